@@ -1,0 +1,513 @@
+"""The one somik configuration: frozen dataclasses, read from and written to TOML.
+
+The CLI (through tyro) and the GUI both read and write this configuration. Every section checks
+its own values in ``__post_init__``, so an invalid configuration cannot exist: constructing one
+raises :class:`~somik.errors.ConfigError` with a one-line message naming the field, the bad value
+and what is valid. Per-joint values (gains, motor constants) are tuples holding either one value
+for every joint or one value per joint; their length is checked against the chain where they are
+used (:func:`per_joint`).
+
+TOML layout (every key optional; a missing key takes its default, an unknown key is an error that
+names it and lists the valid keys)::
+
+    [robot]      urdf, tool_frame
+    [path]       start, end, phi_start_deg, phi_end_deg
+    [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
+                 neighbourhood, damping, orient
+    [[learning.schedule]]  until, radius, alpha   (one table per phase)
+    [readout]    method, samples, refine_steps, refine_damping
+    [tracking]   duration_s, rate_hz, substeps, kp, kd, profile, gravity_compensation,
+                 velocity_feedforward
+    [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
+                 viscous_friction, coulomb_friction, supply_voltage
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from somik.errors import ConfigError, ScheduleError
+
+MAX_NEURONS = 10_000
+"""Largest lattice (rows x cols) accepted: 10^4 neurons keeps one learning step well under a
+millisecond and the streamed scene under a megabyte on a classroom laptop."""
+
+MAX_ITERATIONS = 10_000_000
+"""Largest number of learning iterations accepted (about a minute of the fast path)."""
+
+MAX_CONFIG_BYTES = 1_000_000
+"""Largest TOML file read (configs are a few kilobytes; this bounds uploads)."""
+
+
+def _finite(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _int(name: str, value: int, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value}")
+    return value
+
+
+def _choice(name: str, value: str, valid: tuple[str, ...]) -> str:
+    if value not in valid:
+        raise ConfigError(f"{name} must be one of {', '.join(valid)}; got {value!r}")
+    return value
+
+
+def _per_joint_tuple(name: str, value: tuple[float, ...], *, positive: bool) -> None:
+    if len(value) == 0:
+        raise ConfigError(f"{name} needs one value for all joints or one per joint, got none")
+    for v in value:
+        x = _finite(name, v)
+        if positive and x <= 0:
+            raise ConfigError(f"{name} values must be > 0, got {v}")
+        if not positive and x < 0:
+            raise ConfigError(f"{name} values must be >= 0, got {v}")
+
+
+def per_joint(name: str, value: tuple[float, ...], n_joints: int) -> tuple[float, ...]:
+    """Broadcast a per-joint tuple (one value, or one per joint) to ``n_joints`` values."""
+    if len(value) == 1:
+        return tuple(float(value[0]) for _ in range(n_joints))
+    if len(value) == n_joints:
+        return tuple(float(v) for v in value)
+    raise ConfigError(
+        f"{name} needs 1 value or {n_joints} (one per joint), got {len(value)}: {value}"
+    )
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Which arm to use."""
+
+    urdf: str = ""
+    """URDF file of a serial-chain arm; empty for the bundled arm of the paper."""
+    tool_frame: str = "tool_tip"
+    """Link (frame) at the end of the chain whose origin is the tool point; if the URDF has no
+    such link and this is the default, the chain's last link is used."""
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """The PTP path: a straight line from start to end at constant speed (world frame, metres)."""
+
+    start: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Start point P_s (x, y, z) in metres. The paper's (x, z) = (0.0, 1.0), 0.03 m out of reach."""
+    end: tuple[float, float, float] = (0.485, 0.0, 0.321)
+    """Final point P_f (x, y, z) in metres (the paper's (0.485, 0.321))."""
+    phi_start_deg: float = 0.0
+    """Principal axis (shoulder+elbow+wrist) at the start, degrees from vertical. The paper does
+    not give it; 0 (gripper pointing straight up, the arm's zero pose) is somik's choice."""
+    phi_end_deg: float = 135.0
+    """Principal axis at the end, degrees (the paper's phi_f = 135)."""
+
+    def __post_init__(self) -> None:
+        for name in ("start", "end"):
+            value = getattr(self, name)
+            if len(value) != 3:
+                raise ConfigError(f"path.{name} must be 3 numbers (x, y, z) in m, got {value!r}")
+            object.__setattr__(
+                self, name, tuple(_finite(f"path.{name}", v) for v in value)
+            )
+        for name in ("phi_start_deg", "phi_end_deg"):
+            object.__setattr__(self, name, _finite(f"path.{name}", getattr(self, name)))
+        if math.dist(self.start, self.end) < 1e-6:
+            raise ConfigError(
+                f"path.start and path.end must differ (by at least 1 um), both are {self.start}"
+            )
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One row of the learning schedule (Table 1 of the paper)."""
+
+    until: int
+    """Iteration (exclusive) at which this phase ends; the last phase extends to the end."""
+    radius: float
+    """Neighbourhood radius N(t) in lattice units (0 = the best-matching unit only)."""
+    alpha: float
+    """Learning rate alpha(t) in (0, 1]."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.until, bool) or not isinstance(self.until, int):
+            if isinstance(self.until, float) and self.until.is_integer():
+                object.__setattr__(self, "until", int(self.until))
+            else:
+                raise ScheduleError(f"schedule until must be a whole iteration, got {self.until!r}")
+        if self.until <= 0:
+            raise ScheduleError(f"schedule until must be > 0, got {self.until}")
+        radius = _finite("schedule radius N", self.radius)
+        if radius < 0:
+            raise ScheduleError(f"schedule radius N must be >= 0, got {self.radius}")
+        alpha = _finite("schedule alpha", self.alpha)
+        if not 0.0 < alpha <= 1.0:
+            raise ScheduleError(f"schedule alpha must be in (0, 1], got {self.alpha}")
+        object.__setattr__(self, "radius", radius)
+        object.__setattr__(self, "alpha", alpha)
+
+
+TABLE_1: tuple[Phase, ...] = (
+    Phase(100, 20, 0.35),
+    Phase(500, 16, 0.25),
+    Phase(1_000, 11, 0.20),
+    Phase(2_000, 7, 0.15),
+    Phase(5_000, 3, 0.10),
+    Phase(10_000, 0, 0.10),
+    Phase(20_000, 0, 0.05),
+)
+"""Table 1 of the paper, row by row: (until iteration, N_j(t), alpha(t))."""
+
+
+def check_schedule(phases: tuple[Phase, ...]) -> tuple[Phase, ...]:
+    """Validate a schedule: at least one phase, ``until`` strictly increasing."""
+    if len(phases) == 0:
+        raise ScheduleError("the schedule needs at least one phase (until, N, alpha)")
+    for i in range(1, len(phases)):
+        if phases[i].until <= phases[i - 1].until:
+            raise ScheduleError(
+                f"schedule rows must have increasing until: row {i + 1} has until="
+                f"{phases[i].until} after {phases[i - 1].until}"
+            )
+    return phases
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """The self-organising map and its schedule."""
+
+    rows: int = 10
+    """Lattice rows (the paper: 10)."""
+    cols: int = 10
+    """Lattice columns (the paper: 10)."""
+    iterations: int = 20_000
+    """Total learning iterations (the paper: 2x10^4)."""
+    seed: int = 0
+    """Seed of the random initial angles and of the path samples drawn."""
+    schedule: tuple[Phase, ...] = TABLE_1
+    """Phases (until, N, alpha); default Table 1 of the paper."""
+    sampling: Literal["random", "cycle"] = "random"
+    """How each iteration picks its path point: uniform random s, or cycling through samples."""
+    cycle_samples: int = 100
+    """Number of evenly spaced path samples cycled through when sampling = cycle."""
+    distance: Literal["chebyshev", "euclidean"] = "chebyshev"
+    """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
+    neighbourhood: Literal["hard", "gaussian"] = "hard"
+    """Hard (every neuron within N(t) moves by alpha, the paper) or Gaussian (sigma = N(t))."""
+    damping: float = 0.05
+    """Damping (m) of the least-squares step that realises eq. (4) in joint space."""
+    orient: bool = True
+    """Apply eq. (10) (principal-axis correction of the wrist joint). For general chains with no
+    principal axis this adds an orientation target only when True."""
+
+    def __post_init__(self) -> None:
+        _int("learning.rows", self.rows, 1, MAX_NEURONS)
+        _int("learning.cols", self.cols, 1, MAX_NEURONS)
+        if self.rows * self.cols > MAX_NEURONS:
+            raise ConfigError(
+                f"learning lattice {self.rows}x{self.cols} has {self.rows * self.cols} neurons; "
+                f"at most {MAX_NEURONS} are allowed"
+            )
+        _int("learning.iterations", self.iterations, 1, MAX_ITERATIONS)
+        _int("learning.seed", self.seed, 0, 2**63 - 1)
+        _choice("learning.sampling", self.sampling, ("random", "cycle"))
+        _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
+        _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
+        _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
+        if _finite("learning.damping", self.damping) <= 0:
+            raise ConfigError(f"learning.damping must be > 0, got {self.damping}")
+        object.__setattr__(self, "schedule", check_schedule(tuple(self.schedule)))
+
+
+@dataclass(frozen=True)
+class ReadoutConfig:
+    """How a trained lattice becomes a joint trajectory."""
+
+    method: Literal["waypoints", "lookup", "refined"] = "refined"
+    """waypoints: every neuron, sorted along the path (the paper); lookup: K path samples take
+    their best-matching unit; refined: lookup plus damped least-squares on the exact kinematics."""
+    samples: int = 100
+    """K, the number of evenly spaced path samples of lookup and refined."""
+    refine_steps: int = 30
+    """Damped least-squares iterations per sample of the refined readout."""
+    refine_damping: float = 1e-3
+    """Damping of the refined readout's least-squares steps."""
+
+    def __post_init__(self) -> None:
+        _choice("readout.method", self.method, ("waypoints", "lookup", "refined"))
+        _int("readout.samples", self.samples, 2, 100_000)
+        _int("readout.refine_steps", self.refine_steps, 0, 10_000)
+        if _finite("readout.refine_damping", self.refine_damping) <= 0:
+            raise ConfigError(f"readout.refine_damping must be > 0, got {self.refine_damping}")
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """The PD-tracking experiment (the paper's Fig. 7)."""
+
+    duration_s: float = 2.0
+    """Time to travel the path from start to end, seconds."""
+    rate_hz: float = 1000.0
+    """Control rate, Hz (the controller runs once per period)."""
+    substeps: int = 4
+    """Integrator substeps per control period."""
+    settle_s: float = 0.5
+    """Time simulated after the reference stops, to measure overshoot and settling."""
+    kp: tuple[float, ...] = (400.0,)
+    """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint)."""
+    kd: tuple[float, ...] = (20.0,)
+    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint)."""
+    profile: Literal["constant", "trapezoidal", "quintic"] = "constant"
+    """Timing along the path: constant tip speed (the paper's PTP) or a smooth start and stop."""
+    gravity_compensation: bool = False
+    """Add the model's gravity torque to the PD command."""
+    velocity_feedforward: bool = False
+    """Feed the reference joint velocity forward (PD on the velocity error)."""
+
+    def __post_init__(self) -> None:
+        if _finite("tracking.duration_s", self.duration_s) <= 0:
+            raise ConfigError(f"tracking.duration_s must be > 0 s, got {self.duration_s}")
+        if _finite("tracking.duration_s", self.duration_s) > 600:
+            raise ConfigError(f"tracking.duration_s must be <= 600 s, got {self.duration_s}")
+        rate = _finite("tracking.rate_hz", self.rate_hz)
+        if not 50.0 <= rate <= 100_000.0:
+            raise ConfigError(f"tracking.rate_hz must be in [50, 100000] Hz, got {self.rate_hz}")
+        _int("tracking.substeps", self.substeps, 1, 1000)
+        if not 0 <= _finite("tracking.settle_s", self.settle_s) <= 60:
+            raise ConfigError(f"tracking.settle_s must be in [0, 60] s, got {self.settle_s}")
+        _per_joint_tuple("tracking.kp", self.kp, positive=False)
+        _per_joint_tuple("tracking.kd", self.kd, positive=False)
+        _choice("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """A DC motor with gearbox at each joint (one value for all joints, or one per joint).
+
+    Defaults: a 24 V graphite-brush DC motor of about 60 W (Maxon RE 30, 24 V winding, datasheet
+    values) behind a 100:1 planetary gearbox, the size of motor that drives a 1 m, 2 kg arm.
+    """
+
+    gear_ratio: tuple[float, ...] = (100.0,)
+    """Gear ratio G (motor turns per joint turn)."""
+    torque_constant: tuple[float, ...] = (0.0259,)
+    """Motor torque constant k_t, N m/A."""
+    back_emf_constant: tuple[float, ...] = (0.0259,)
+    """Back-EMF constant k_e, V s/rad (equal to k_t in SI units)."""
+    resistance: tuple[float, ...] = (0.611,)
+    """Winding (terminal) resistance R, ohm."""
+    rotor_inertia: tuple[float, ...] = (3.33e-6,)
+    """Rotor inertia J_m, kg m^2 (reflected to the joint as G^2 J_m)."""
+    viscous_friction: tuple[float, ...] = (1e-6,)
+    """Viscous friction at the motor shaft, N m s/rad."""
+    coulomb_friction: tuple[float, ...] = (0.0,)
+    """Coulomb friction at the motor shaft, N m (0 = off)."""
+    supply_voltage: tuple[float, ...] = (24.0,)
+    """Supply voltage limit, V (the command saturates at +-this)."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            positive = f.name not in ("viscous_friction", "coulomb_friction")
+            _per_joint_tuple(f"motors.{f.name}", getattr(self, f.name), positive=positive)
+
+
+@dataclass(frozen=True)
+class SomikConfig:
+    """The whole set-up: arm, path, lattice and schedule, readout, tracking and motors."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    path: PathConfig = field(default_factory=PathConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    readout: ReadoutConfig = field(default_factory=ReadoutConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    motors: MotorConfig = field(default_factory=MotorConfig)
+
+
+# --------------------------------------------------------------------------------------------
+# TOML reading and writing
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return " or ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return "an array"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(where: str, tp: Any, value: Any) -> Any:
+    """Turn a TOML value into the field type ``tp`` (shape only; values are checked later)."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table, got {value!r}")
+        return _from_dict(tp, value, where)
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(f"{where} must be {_type_name(tp)}, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            if len(args) == 2 and args[1] is Ellipsis and isinstance(value, int | float):
+                value = [value]  # a single number for every joint
+            else:
+                raise ConfigError(f"{where} must be an array, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{where}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{where} must have {len(args)} values, got {len(value)}")
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_coerce(f"{where}[{i}]", a, v) for i, (a, v) in pairs)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    if isinstance(tp, types.UnionType):
+        raise ConfigError(f"{where}: unsupported field type {tp}")  # not used by any section
+    return value
+
+
+def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ConfigError(
+            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} in "
+            f"[{where or 'top level'}]; valid keys: {', '.join(names)}"
+        )
+    kwargs = {
+        k: _coerce(f"{where}.{k}" if where else k, hints[k], v) for k, v in data.items()
+    }
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a required field missing (Phase rows)
+        raise ConfigError(f"[{where}] {exc}") from None
+
+
+def config_from_dict(data: dict[str, Any]) -> SomikConfig:
+    """Build a :class:`SomikConfig` from nested dicts (missing keys take their defaults)."""
+    return _from_dict(SomikConfig, data, "")
+
+
+def loads_config(text: str) -> SomikConfig:
+    """Parse TOML text into a :class:`SomikConfig`; raise :class:`ConfigError` if invalid."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}") from None
+    return config_from_dict(data)
+
+
+def load_config(path: str | os.PathLike[str]) -> SomikConfig:
+    """Read a TOML config file (at most :data:`MAX_CONFIG_BYTES`)."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"config {p} is {size} bytes; at most {MAX_CONFIG_BYTES} are read")
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config {p} is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {p}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config {p} is not UTF-8 text") from None
+    return loads_config(text)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def dumps_config(config: SomikConfig) -> str:
+    """The configuration as TOML text (every key written; :func:`loads_config` reads it back)."""
+    lines: list[str] = ["# somik configuration", ""]
+    for section in dataclasses.fields(config):
+        value = getattr(config, section.name)
+        tables: list[tuple[str, Any]] = []
+        lines.append(f"[{section.name}]")
+        for f in dataclasses.fields(value):
+            item = getattr(value, f.name)
+            if isinstance(item, tuple) and item and dataclasses.is_dataclass(item[0]):
+                tables.append((f.name, item))
+                continue
+            lines.append(f"{f.name} = {_toml_value(item)}")
+        lines.append("")
+        for name, rows in tables:
+            for row in rows:
+                lines.append(f"[[{section.name}.{name}]]")
+                for f in dataclasses.fields(row):
+                    lines.append(f"{f.name} = {_toml_value(getattr(row, f.name))}")
+                lines.append("")
+    return "\n".join(lines)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename),
+    so that a crash never leaves half a file."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def save_config(config: SomikConfig, path: str | os.PathLike[str]) -> Path:
+    """Write the configuration as TOML, atomically."""
+    return atomic_write_text(path, dumps_config(config))
