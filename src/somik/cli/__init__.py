@@ -18,7 +18,9 @@ from somik.errors import SomikError
 
 def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
-    commands: dict[str, Callable[..., Any]] = {}
+    from somik.cli.bench import bench
+
+    commands: dict[str, Callable[..., Any]] = {"bench": bench}
     return commands
 
 

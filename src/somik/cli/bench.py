@@ -1,0 +1,24 @@
+"""``somik bench``: the speed and accuracy figures the issues name, measured on this machine."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Literal
+
+Area = Literal["kinematics", "learning", "readout", "tracking", "serving"]
+AREAS: tuple[Area, ...] = ("kinematics", "learning", "readout", "tracking", "serving")
+
+
+def bench(only: tuple[Area, ...] = AREAS, quick: bool = False) -> int:
+    """Print the benchmark figures of each area (somik.benchmarks.<area>.run).
+
+    Args:
+        only: Areas to measure, in this order.
+        quick: Fewer repetitions and seeds (a smoke run; the figures are noisier).
+    """
+    for area in only:
+        module = importlib.import_module(f"somik.benchmarks.{area}")
+        print(f"== {area} ==", flush=True)
+        module.run(quick=quick)
+        print(flush=True)
+    return 0
