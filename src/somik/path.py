@@ -1,0 +1,139 @@
+"""The PTP path: a straight line travelled at constant speed, with the principal axis along it.
+
+The paper (section 3) plans a point-to-point (PTP) trajectory: the tool tip moves on the straight
+line from the start point P_s to the final point P_f at constant speed, and the principal axis
+phi = theta_1 + theta_2 + theta_3 (the gripper's angle from the vertical, Fig. 3) is interpolated
+between its values at the two ends. The path parameter ``s`` is the fraction of the length
+travelled, so ``s`` in [0, 1] and equal steps of ``s`` are equal distances.
+
+For the planar SOM each path point is also given in the arm plane (:meth:`PtpPath.plane`): the
+azimuth (the waist angle that turns the arm plane onto the point), ``r`` (the distance from the z
+axis) and ``z``. On the z axis the azimuth is undefined; see :meth:`PtpPath.plane`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from somik.config import PathConfig
+from somik.errors import ConfigError
+
+AXIS_TOLERANCE_M = 1e-9
+"""Points closer than this to the z axis have no azimuth of their own (see PtpPath.plane)."""
+
+
+def _vector3(name: str, value: object) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be 3 numbers (x, y, z) in m, got {value!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ConfigError(f"{name} must be 3 finite numbers (x, y, z) in m, got {value!r}")
+    return v
+
+
+def _finite_angle(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise ConfigError(f"{name} must be a number (rad), got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be finite (rad), got {value!r}")
+    return float(value)
+
+
+def _parameter(s: np.ndarray | float) -> np.ndarray:
+    """``s`` as a float array; values outside [0, 1] are refused (the path has no extension)."""
+    s_arr = np.asarray(s, dtype=float)
+    if not np.all(np.isfinite(s_arr)) or np.any(s_arr < 0.0) or np.any(s_arr > 1.0):
+        raise ConfigError("path parameter s must be finite and in [0, 1]")
+    return s_arr
+
+
+@dataclass(frozen=True, eq=False)
+class PtpPath:
+    """A straight PTP path in the world frame (metres), principal axis linear in ``s`` (rad).
+
+    Attributes:
+        p_world_start: (3,) start point P_s, m.
+        p_world_end: (3,) final point P_f, m.
+        phi_start: principal axis at the start, rad from the vertical.
+        phi_end: principal axis at the end, rad.
+    """
+
+    p_world_start: np.ndarray
+    p_world_end: np.ndarray
+    phi_start: float
+    phi_end: float
+
+    def __post_init__(self) -> None:
+        start = _vector3("path start", self.p_world_start)
+        end = _vector3("path end", self.p_world_end)
+        if np.linalg.norm(end - start) < 1e-6:
+            raise ConfigError(
+                f"path start and end must differ (by at least 1 um), both are {start.tolist()}"
+            )
+        start.setflags(write=False)
+        end.setflags(write=False)
+        object.__setattr__(self, "p_world_start", start)
+        object.__setattr__(self, "p_world_end", end)
+        object.__setattr__(self, "phi_start", _finite_angle("phi_start", self.phi_start))
+        object.__setattr__(self, "phi_end", _finite_angle("phi_end", self.phi_end))
+
+    @classmethod
+    def from_config(cls, config: PathConfig) -> PtpPath:
+        """The path of a :class:`~somik.config.PathConfig` (degrees there, radians here)."""
+        return cls(
+            np.array(config.start, dtype=float),
+            np.array(config.end, dtype=float),
+            math.radians(config.phi_start_deg),
+            math.radians(config.phi_end_deg),
+        )
+
+    @property
+    def length(self) -> float:
+        """Length of the line, m."""
+        return float(np.linalg.norm(self.p_world_end - self.p_world_start))
+
+    def samples(self, K: int) -> np.ndarray:
+        """``K`` evenly spaced path parameters, (K,), from 0 to 1 inclusive (K = 1: just 0)."""
+        if isinstance(K, bool) or not isinstance(K, int | np.integer) or K < 1:
+            raise ConfigError(f"number of path samples must be an integer >= 1, got {K!r}")
+        return np.linspace(0.0, 1.0, int(K))
+
+    def point(self, s: np.ndarray | float) -> np.ndarray:
+        """World points at ``s`` (K,) -> (K, 3), m; a scalar ``s`` gives (3,)."""
+        s_arr = _parameter(s)
+        return self.p_world_start + s_arr[..., None] * (self.p_world_end - self.p_world_start)
+
+    def phi(self, s: np.ndarray | float) -> np.ndarray:
+        """Principal axis at ``s`` (K,) -> (K,), rad (linear in ``s``)."""
+        s_arr = _parameter(s)
+        return self.phi_start + s_arr * (self.phi_end - self.phi_start)
+
+    def plane(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arm-plane coordinates of the points at ``s`` (K,): ``(azimuth, r, z)``, each (K,).
+
+        ``azimuth = atan2(y, x)`` (rad, the waist angle), ``r = hypot(x, y) >= 0`` (m), ``z`` (m).
+        Near the z axis (``r < AXIS_TOLERANCE_M``) the azimuth is undefined; such a point takes
+        the azimuth of the path just after it (the line's own limit: the direction of the line's
+        horizontal part), or just before it when it is the end point. If the whole line is on the
+        axis (vertical through the origin) the azimuth is 0. A line whose horizontal projection
+        passes through the origin therefore turns the waist by pi there, and nowhere else.
+        """
+        p = self.point(s)
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
+        r = np.hypot(x, y)
+        azimuth = np.arctan2(y, x)
+        on_axis = r < AXIS_TOLERANCE_M
+        if np.any(on_axis):
+            d_xy = (self.p_world_end - self.p_world_start)[:2]
+            if np.linalg.norm(d_xy) < AXIS_TOLERANCE_M:
+                limit = 0.0  # vertical line; near the axis everywhere means on it everywhere
+            else:
+                s0 = -float(self.p_world_start[:2] @ d_xy) / float(d_xy @ d_xy)
+                sign = -1.0 if s0 >= 1.0 - 1e-12 else 1.0
+                limit = math.atan2(sign * d_xy[1], sign * d_xy[0])
+            azimuth = np.where(on_axis, limit, azimuth)
+        return azimuth, r, z
