@@ -1,0 +1,158 @@
+"""The learning schedule: neighbourhood radius N(t) and learning rate alpha(t) per iteration.
+
+A schedule is a tuple of :class:`~somik.config.Phase` rows ``(until, radius, alpha)``, Table 1 of
+the paper by default. Iteration ``t`` (0-based) uses the first phase with ``t < until``; an
+iteration beyond the last ``until`` keeps using the last phase (Table 1's last row reads
+"10^4 ~": from 10^4 on, for as long as learning runs).
+
+Presets (:data:`PRESETS`):
+
+- ``paper``: Table 1 exactly, meant for 2x10^4 iterations.
+- ``fast``: a compressed schedule of about 2000 iterations that reaches the paper schedule's
+  accuracy, for re-learning live while a point is dragged.
+- ``unsuitable``: the paper's "unsuitable parameters" (section 3.2): no neighbourhood from the start
+  and a large learning rate, so only the neurons that happen to win early ever move, and they
+  jump to the first points drawn. The trained lattice has dense and sparse parts (large gaps
+  between waypoints, many dead units): a teaching example of why the schedule matters.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from somik.config import MAX_CONFIG_BYTES, TABLE_1, Phase, check_schedule
+from somik.errors import ConfigError, ScheduleError
+
+PRESETS: dict[str, tuple[Phase, ...]] = {
+    "paper": TABLE_1,
+    "fast": (
+        Phase(50, 6, 0.5),
+        Phase(200, 4, 0.35),
+        Phase(500, 2, 0.25),
+        Phase(1_000, 1, 0.15),
+        Phase(1_500, 0, 0.1),
+        Phase(2_000, 0, 0.05),
+    ),
+    "unsuitable": (Phase(20_000, 0, 0.9),),
+}
+"""Named schedules; each preset's last ``until`` is the run length it is meant for."""
+
+
+def _preset_list() -> str:
+    return ", ".join(PRESETS)
+
+
+class Schedule:
+    """A validated schedule of phases; looks up ``(radius, alpha)`` per iteration.
+
+    Args:
+        phases: rows ``(until, radius, alpha)``, ``until`` strictly increasing.
+    """
+
+    def __init__(self, phases: tuple[Phase, ...]) -> None:
+        phases = tuple(phases)
+        for row in phases:
+            if not isinstance(row, Phase):
+                raise ScheduleError(
+                    f"schedule rows must be Phase(until, radius, alpha), got {row!r}"
+                )
+        self.phases: tuple[Phase, ...] = check_schedule(phases)
+        self._until = np.array([p.until for p in self.phases], dtype=np.int64)
+        self._radius = np.array([p.radius for p in self.phases], dtype=float)
+        self._alpha = np.array([p.alpha for p in self.phases], dtype=float)
+
+    @property
+    def length(self) -> int:
+        """The last phase's ``until``: the run length the schedule is written for."""
+        return int(self._until[-1])
+
+    def _phase_index(self, t: np.ndarray) -> np.ndarray:
+        # first phase with t < until; beyond the last until, the last phase
+        return np.minimum(np.searchsorted(self._until, t, side="right"), len(self.phases) - 1)
+
+    def at(self, t: int) -> tuple[float, float]:
+        """``(radius, alpha)`` of iteration ``t`` (0-based, ``t >= 0``)."""
+        if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:
+            raise ScheduleError(f"schedule iteration must be an integer >= 0, got {t!r}")
+        i = int(self._phase_index(np.array([t]))[0])
+        return float(self._radius[i]), float(self._alpha[i])
+
+    def tables(self, total: int) -> tuple[np.ndarray, np.ndarray]:
+        """``radius (total,)`` and ``alpha (total,)`` of iterations ``0 .. total-1``."""
+        if isinstance(total, bool) or not isinstance(total, int | np.integer) or total < 0:
+            raise ScheduleError(f"schedule length must be an integer >= 0, got {total!r}")
+        i = self._phase_index(np.arange(int(total)))
+        return self._radius[i], self._alpha[i]
+
+    def __repr__(self) -> str:
+        rows = ", ".join(f"({p.until}, {p.radius:g}, {p.alpha:g})" for p in self.phases)
+        return f"Schedule([{rows}])"
+
+
+def preset(name: str) -> tuple[Phase, ...]:
+    """The phases of a named preset (``paper``, ``fast``, ``unsuitable``)."""
+    try:
+        return PRESETS[name]
+    except (KeyError, TypeError):
+        raise ScheduleError(
+            f"unknown schedule preset {name!r}; presets are {_preset_list()}"
+        ) from None
+
+
+def _rows_from_toml(where: str, rows: object) -> tuple[Phase, ...]:
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise ScheduleError(f"{where}: schedule must be an array of tables [[schedule]]")
+    phases = []
+    for k, row in enumerate(rows, start=1):
+        keys = set(row)
+        if keys != {"until", "radius", "alpha"}:
+            missing = sorted({"until", "radius", "alpha"} - keys)
+            unknown = sorted(keys - {"until", "radius", "alpha"})
+            what = f"missing {', '.join(missing)}" if missing else f"unknown {', '.join(unknown)}"
+            raise ScheduleError(
+                f"{where}: schedule row {k} has {what}; each row needs until, radius, alpha"
+            )
+        try:
+            phases.append(Phase(row["until"], row["radius"], row["alpha"]))
+        except ConfigError as exc:
+            raise ScheduleError(f"{where}: schedule row {k}: {exc}") from None
+    return check_schedule(tuple(phases))
+
+
+def load_schedule(preset_or_path: str | os.PathLike[str]) -> tuple[Phase, ...]:
+    """A preset's phases, or the phases of a TOML file.
+
+    The file holds ``[[schedule]]`` tables (or ``[[learning.schedule]]``, as in a whole somik
+    config), each with ``until``, ``radius`` and ``alpha``.
+    """
+    text = os.fspath(preset_or_path)
+    if text in PRESETS:
+        return PRESETS[text]
+    p = Path(text)
+    if not p.is_file():
+        raise ScheduleError(
+            f"schedule {text!r} is neither a preset ({_preset_list()}) nor a TOML file"
+        )
+    size = p.stat().st_size
+    if size > MAX_CONFIG_BYTES:
+        raise ScheduleError(f"schedule file {p} is {size} bytes; at most {MAX_CONFIG_BYTES}")
+    try:
+        data = tomllib.loads(p.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScheduleError(f"schedule file {p} is not valid TOML: {reason}") from None
+    except OSError as exc:
+        raise ScheduleError(f"cannot read schedule file {p}: {exc.strerror}") from None
+    if "schedule" in data:
+        return _rows_from_toml(str(p), data["schedule"])
+    learning = data.get("learning")
+    if isinstance(learning, dict) and "schedule" in learning:
+        return _rows_from_toml(str(p), learning["schedule"])
+    raise ScheduleError(
+        f"schedule file {p} has no [[schedule]] or [[learning.schedule]] tables; "
+        f"give a TOML file with them or a preset ({_preset_list()})"
+    )

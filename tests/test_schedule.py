@@ -1,0 +1,107 @@
+"""Schedule: Table 1 at every boundary, vectorised tables, presets and TOML files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from somik.config import TABLE_1, Phase
+from somik.errors import ScheduleError
+from somik.schedule import PRESETS, Schedule, load_schedule, preset
+
+# (iteration, N, alpha) at both sides of every Table 1 boundary, and far beyond the last row.
+TABLE_1_BOUNDARIES = [
+    (0, 20, 0.35),
+    (99, 20, 0.35),
+    (100, 16, 0.25),
+    (499, 16, 0.25),
+    (500, 11, 0.20),
+    (999, 11, 0.20),
+    (1_000, 7, 0.15),
+    (1_999, 7, 0.15),
+    (2_000, 3, 0.10),
+    (4_999, 3, 0.10),
+    (5_000, 0, 0.10),
+    (9_999, 0, 0.10),
+    (10_000, 0, 0.05),
+    (19_999, 0, 0.05),
+    (20_000, 0, 0.05),
+    (25_000, 0, 0.05),
+]
+
+
+@pytest.mark.parametrize(("t", "radius", "alpha"), TABLE_1_BOUNDARIES)
+def test_table_1_at_every_boundary(t: int, radius: float, alpha: float) -> None:
+    assert Schedule(TABLE_1).at(t) == (radius, alpha)
+
+
+def test_tables_agree_with_at() -> None:
+    schedule = Schedule(TABLE_1)
+    radius, alpha = schedule.tables(25_001)
+    assert radius.shape == alpha.shape == (25_001,)
+    for t, r, a in TABLE_1_BOUNDARIES:
+        assert (radius[t], alpha[t]) == (r, a)
+    assert np.count_nonzero(radius == 20) == 100
+    assert np.count_nonzero(alpha == 0.05) == 25_001 - 10_000
+    assert schedule.length == 20_000
+
+
+def test_presets() -> None:
+    assert preset("paper") == TABLE_1
+    assert set(PRESETS) == {"paper", "fast", "unsuitable"}
+    for phases in PRESETS.values():
+        Schedule(phases)  # valid
+    assert Schedule(PRESETS["fast"]).length <= 2_000
+    assert Schedule(PRESETS["unsuitable"]).at(0)[0] == 0
+    with pytest.raises(ScheduleError, match="paper, fast, unsuitable"):
+        preset("slow")
+
+
+def test_bad_schedules_are_refused() -> None:
+    with pytest.raises(ScheduleError, match="at least one phase"):
+        Schedule(())
+    with pytest.raises(ScheduleError, match="increasing"):
+        Schedule((Phase(100, 1, 0.1), Phase(100, 0, 0.1)))
+    with pytest.raises(ScheduleError, match="Phase"):
+        Schedule(((100, 1, 0.1),))  # type: ignore[arg-type]
+    with pytest.raises(ScheduleError):
+        Schedule(TABLE_1).at(-1)
+
+
+def test_load_schedule_from_preset_and_toml(tmp_path) -> None:
+    assert load_schedule("fast") == PRESETS["fast"]
+    plain = tmp_path / "plain.toml"
+    plain.write_text(
+        "[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n"
+        "[[schedule]]\nuntil = 30\nradius = 0\nalpha = 0.1\n"
+    )
+    assert load_schedule(plain) == (Phase(10, 2.0, 0.5), Phase(30, 0.0, 0.1))
+    nested = tmp_path / "config.toml"
+    nested.write_text("[learning]\nrows = 5\n[[learning.schedule]]\nuntil=5\nradius=1\nalpha=1\n")
+    assert load_schedule(str(nested)) == (Phase(5, 1.0, 1.0),)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[[schedule]]\nuntil = 10\nradius = 2\n", "missing alpha"),
+        ("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\nbeta = 1\n", "unknown beta"),
+        ("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 1.5\n", r"alpha must be in \(0, 1\]"),
+        ("[[schedule]]\nuntil = 10\nradius = 'x'\nalpha = 0.5\n", "radius N must be a number"),
+        ("[learning]\nrows = 5\n", "no \\[\\[schedule\\]\\]"),
+        ("schedule = [", "not valid TOML"),
+        ("schedule = 3\n", "array of tables"),
+    ],
+)
+def test_bad_schedule_files_give_one_line(tmp_path, text: str, match: str) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    with pytest.raises(ScheduleError, match=match) as info:
+        load_schedule(f)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_name_lists_the_presets(tmp_path) -> None:
+    with pytest.raises(ScheduleError, match="paper, fast, unsuitable") as info:
+        load_schedule(tmp_path / "missing.toml")
+    assert "\n" not in str(info.value)
