@@ -1,0 +1,687 @@
+"""Serial chains read from a URDF: batched forward kinematics, Jacobians and the planar view.
+
+:func:`load_urdf_model` loads a URDF safely (size limit, no XML entities, meshes only from the
+URDF's own folder tree or somik's data folder). :func:`load_chain` reads the serial chain from the
+root link to a tool frame into a :class:`Chain`: the actuated (revolute and continuous) joints
+with their axes, fixed origins (fixed joints folded in), limits and the inertia of the rigid body
+each joint moves. :class:`Chain` computes forward kinematics and the geometric Jacobian of the
+tool point for a whole batch of configurations at once. :func:`planar_view` recognises the
+paper's arm type (a waist about the vertical, then joints about one horizontal axis, straight up
+at zero) and gives its arm-plane coordinates, eq. (8) of the paper.
+
+Conventions: the world frame is the URDF's root link (z up for the bundled arm); lengths in
+metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to frame a.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import urllib.parse
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yourdfpy
+from lxml import etree
+
+from somik.data import bundled_urdf, data_root
+from somik.errors import SomikError, UrdfError
+
+MAX_URDF_BYTES = 10_000_000
+"""Largest URDF file read (real arms are well under a megabyte; this bounds uploads)."""
+
+DEFAULT_TOOL_FRAME = "tool_tip"
+"""The tool frame looked for when none is named; if missing, the chain's last link is used."""
+
+SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "fixed")
+"""Joint types a chain may contain (revolute and continuous are actuated)."""
+
+_PLANAR_TOL = 1e-9
+"""Geometric tolerance (m, or unit vector components) of the planar-arm recognition."""
+
+
+class MeshWarning(UserWarning):
+    """A mesh of the URDF was not found or lies outside the allowed folders; it is left out."""
+
+
+# --------------------------------------------------------------------------------------------
+# Safe loading
+
+
+def _short(exc: BaseException) -> str:
+    """The first line of an exception's message."""
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def _read_xml(path: Path) -> etree._Element:
+    """Read and parse a URDF file with entities never resolved; return its <robot> element."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise UrdfError(f"URDF file {path} does not exist") from None
+    except OSError as exc:
+        raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
+    if path.is_dir():
+        raise UrdfError(f"URDF {path} is a directory, not a .urdf file")
+    if size > MAX_URDF_BYTES:
+        raise UrdfError(f"URDF {path} is {size} bytes; at most {MAX_URDF_BYTES} are read")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
+    parser = etree.XMLParser(
+        resolve_entities=False,
+        no_network=True,
+        load_dtd=False,
+        dtd_validation=False,
+        huge_tree=False,
+        remove_comments=True,
+        remove_pis=True,
+        remove_blank_text=True,
+    )
+    try:
+        root = etree.fromstring(raw, parser=parser)
+    except etree.XMLSyntaxError as exc:
+        raise UrdfError(f"URDF {path} is not well-formed XML: {_short(exc)}") from None
+    if root is None:
+        raise UrdfError(f"URDF {path} is empty; expected a <robot> element")
+    dtd = root.getroottree().docinfo.internalDTD
+    has_entities = dtd is not None and any(True for _ in dtd.iterentities())
+    if has_entities or any(True for _ in root.iter(etree.Entity)):
+        raise UrdfError(f"URDF {path} declares XML entities; they are not allowed")
+    if root.tag != "robot":
+        raise UrdfError(f"URDF {path} has root element <{root.tag}>; expected <robot>")
+    return root
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    """Whether ``path`` (symlinks resolved) lies inside ``folder``."""
+    return path.resolve().is_relative_to(folder.resolve())
+
+
+def resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
+    """Where a mesh file named in a URDF is allowed to be read from, or None.
+
+    Relative paths and ``file://`` URIs resolve inside the URDF's folder tree only;
+    ``package://somik/...`` inside :func:`somik.data.data_root`; any other ``package://pkg/rest``
+    is tried as ``<urdf folder>/rest`` and ``<urdf folder>/../pkg/rest``, each only if it lies in
+    the URDF's folder tree. Other URI schemes, places outside and missing files give None.
+    """
+    parsed = urllib.parse.urlparse(filename)
+    candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
+    if parsed.scheme == "package":
+        rest = urllib.parse.unquote(parsed.path).lstrip("/")
+        if parsed.netloc == "somik":
+            root = data_root()
+            candidates.append((root / rest, root))
+        else:
+            candidates.append((urdf_dir / rest, urdf_dir))
+            candidates.append((urdf_dir.parent / parsed.netloc / rest, urdf_dir))
+    elif parsed.scheme == "file":
+        local = urllib.parse.unquote(parsed.netloc + parsed.path)
+        candidates.append((urdf_dir / local, urdf_dir))
+    elif parsed.scheme == "" or (len(parsed.scheme) == 1 and os.name == "nt"):
+        candidates.append((urdf_dir / filename, urdf_dir))
+    for candidate, folder in candidates:
+        if _inside(candidate, folder) and candidate.is_file():
+            return candidate.resolve()
+    return None
+
+
+def _drop_unusable_meshes(root: etree._Element, urdf_dir: Path, path: Path) -> None:
+    """Remove every <visual>/<collision> whose mesh cannot be used, warning once per file."""
+    warned: set[str] = set()
+    for mesh in list(root.iter("mesh")):
+        filename = mesh.get("filename", "")
+        if resolve_mesh(filename, urdf_dir) is not None:
+            continue
+        if filename not in warned:
+            warned.add(filename)
+            warnings.warn(
+                f"mesh {filename!r} of URDF {path} is missing or outside the URDF's folder "
+                f"and somik's data folder; it is left out",
+                MeshWarning,
+                stacklevel=3,
+            )
+        element = mesh.getparent()
+        while element is not None and element.tag not in ("visual", "collision"):
+            element = element.getparent()
+        if element is not None and element.getparent() is not None:
+            element.getparent().remove(element)
+
+
+def load_urdf_model(
+    path: str | os.PathLike[str],
+    *,
+    build_scene_graph: bool = True,
+    load_meshes: bool = False,
+) -> yourdfpy.URDF:
+    """Load a URDF safely as a :class:`yourdfpy.URDF`.
+
+    The file is at most :data:`MAX_URDF_BYTES`; its XML is parsed by lxml with entities never
+    resolved, no DTD and no network, and a DOCTYPE declaring entities is refused. Meshes are
+    read only from the places :func:`resolve_mesh` allows; a mesh missing or elsewhere is
+    warned about (:class:`MeshWarning`) and its visual or collision element left out.
+
+    Args:
+        path: The URDF file.
+        build_scene_graph: Build yourdfpy's scene graph (needed for ``get_transform``).
+        load_meshes: Load the mesh files into the scene (the app needs them; kinematics not).
+
+    Raises:
+        UrdfError: missing file, too large, not XML, entities, or not a URDF.
+    """
+    p = Path(path)
+    root = _read_xml(p)
+    urdf_dir = p.resolve().parent
+    _drop_unusable_meshes(root, urdf_dir, p)
+
+    def filename_handler(fname: str) -> str:
+        resolved = resolve_mesh(fname, urdf_dir)
+        return "" if resolved is None else str(resolved)
+
+    try:
+        return yourdfpy.URDF.load(
+            io.BytesIO(etree.tostring(root)),
+            build_scene_graph=build_scene_graph,
+            build_collision_scene_graph=False,
+            load_meshes=load_meshes,
+            load_collision_meshes=False,
+            filename_handler=filename_handler,
+        )
+    except Exception as exc:  # yourdfpy raises many types on malformed URDF elements
+        reason = f"{type(exc).__name__}: {_short(exc)}"
+        raise UrdfError(f"URDF {p} is not a valid URDF: {reason}") from None
+
+
+# --------------------------------------------------------------------------------------------
+# The serial chain
+
+
+def _listing(names: list[str] | tuple[str, ...], limit: int = 30) -> str:
+    shown = ", ".join(names[:limit])
+    return shown if len(names) <= limit else f"{shown}, ... ({len(names) - limit} more)"
+
+
+def _origin(T: np.ndarray | None) -> np.ndarray:
+    return np.eye(4) if T is None else np.asarray(T, dtype=float)
+
+
+def _rotation(axes: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotations about unit ``axes (3,)`` by ``angle (N,)`` -> ``(N, 3, 3)``."""
+    x, y, z = axes
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s = np.sin(angle)[:, None, None]
+    c = np.cos(angle)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def _body_inertia(
+    links: list[tuple[yourdfpy.Link, np.ndarray]],
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass, com (3,) and inertia (3, 3) about the com of links given with ``T_body_link``."""
+    masses, coms, inertias = [], [], []
+    for link, T_body_link in links:
+        inertial = link.inertial
+        if inertial is None or not inertial.mass:
+            continue
+        T = T_body_link @ _origin(inertial.origin)
+        I_link = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia)
+        masses.append(float(inertial.mass))
+        coms.append(T[:3, 3])
+        inertias.append(T[:3, :3] @ I_link @ T[:3, :3].T)
+    total = float(sum(masses))
+    if total <= 0.0:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    com = sum(m * c for m, c in zip(masses, coms, strict=True)) / total
+    inertia = np.zeros((3, 3))
+    for m, c, I in zip(masses, coms, inertias, strict=True):
+        d = c - com
+        inertia += I + m * (d @ d * np.eye(3) - np.outer(d, d))
+    return total, com, inertia
+
+
+@dataclass(frozen=True, eq=False)
+class Chain:
+    """A serial chain of revolute joints read from a URDF (arrays are read-only).
+
+    ``n = n_joints`` actuated joints in chain order; ``frame_names`` are the child link of each
+    actuated joint, then the tool frame. All transforms are ``(4, 4)`` homogeneous matrices.
+    """
+
+    joint_names: tuple[str, ...]
+    frame_names: tuple[str, ...]
+    root_link: str
+    """The URDF's root link: the frame FK results are expressed in (the world)."""
+    axes: np.ndarray
+    """(n, 3) unit joint axes in each joint's frame."""
+    T_parent_joint: np.ndarray
+    """(n, 4, 4) fixed transform from the previous joint's moving frame (the root link for the
+    first) to joint i's frame at q_i = 0, fixed joints folded in."""
+    T_last_tool: np.ndarray
+    """(4, 4) fixed transform from the last joint's moving frame to the tool frame."""
+    lower: np.ndarray
+    """(n,) lower position limits, rad (-inf for continuous joints)."""
+    upper: np.ndarray
+    """(n,) upper position limits, rad (inf for continuous joints)."""
+    velocity_limit: np.ndarray
+    """(n,) rad/s (inf where the URDF gives none)."""
+    effort_limit: np.ndarray
+    """(n,) N m (inf where the URDF gives none)."""
+    mass: np.ndarray
+    """(n,) kg of the rigid body moving with each joint (up to the next actuated joint)."""
+    com: np.ndarray
+    """(n, 3) centre of mass of each body in its joint's moving frame, m."""
+    inertia: np.ndarray
+    """(n, 3, 3) inertia tensor of each body about its com, in its joint's moving frame."""
+
+    def __post_init__(self) -> None:
+        for name in ("axes", "T_parent_joint", "T_last_tool", "lower", "upper",
+                     "velocity_limit", "effort_limit", "mass", "com", "inertia"):
+            array = np.array(getattr(self, name), dtype=float)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def tool_frame(self) -> str:
+        return self.frame_names[-1]
+
+    def _batch(self, q: np.ndarray) -> tuple[np.ndarray, bool]:
+        q = np.asarray(q, dtype=float)
+        single = q.ndim == 1
+        q2 = q[None, :] if single else q
+        if q2.ndim != 2 or q2.shape[1] != self.n_joints:
+            raise SomikError(
+                f"q must have shape (N, {self.n_joints}) or ({self.n_joints},) for joints "
+                f"{', '.join(self.joint_names)}; got shape {q.shape}"
+            )
+        return q2, single
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """Root-frame transforms of ``frame_names``: ``q (N, n) -> (N, n+1, 4, 4)``.
+
+        A single ``q (n,)`` gives ``(n+1, 4, 4)``.
+        """
+        q2, single = self._batch(q)
+        N, n = q2.shape
+        frames = np.empty((N, n + 1, 4, 4))
+        T = np.broadcast_to(np.eye(4), (N, 4, 4))
+        for i in range(n):
+            T = T @ self.T_parent_joint[i]
+            R = _rotation(self.axes[i], q2[:, i])
+            T_next = np.empty((N, 4, 4))
+            T_next[:, :3, :3] = T[:, :3, :3] @ R
+            T_next[:, :3, 3] = T[:, :3, 3]
+            T_next[:, 3] = (0.0, 0.0, 0.0, 1.0)
+            T = T_next
+            frames[:, i] = T
+        frames[:, n] = T @ self.T_last_tool
+        return frames[0] if single else frames
+
+    def tool_position(self, q: np.ndarray) -> np.ndarray:
+        """Root-frame position of the tool point: ``q (N, n) -> (N, 3)`` (or ``(n,) -> (3,)``)."""
+        return self.fk(q)[..., -1, :3, 3]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian of the tool point: ``q (N, n) -> (N, 6, n)``, rows ``[v; w]``.
+
+        Linear rows v = z_i x (p_tool - p_i) and angular rows w = z_i, with the joint axes
+        z_i and origins p_i in the root frame. A single ``q (n,)`` gives ``(6, n)``.
+        """
+        q2, single = self._batch(q)
+        frames = self.fk(q2)
+        z = (frames[:, :-1, :3, :3] @ self.axes[:, :, None])[..., 0]
+        p = frames[:, :-1, :3, 3]
+        p_tool = frames[:, -1:, :3, 3]
+        J = np.empty((q2.shape[0], 6, self.n_joints))
+        J[:, :3] = np.cross(z, p_tool - p).transpose(0, 2, 1)
+        J[:, 3:] = z.transpose(0, 2, 1)
+        return J[0] if single else J
+
+
+def _chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Chain:
+    robot = model.robot
+    link_names = [link.name for link in robot.links]
+    link_map = {link.name: link for link in robot.links}
+    parent_joint: dict[str, yourdfpy.Joint] = {}
+    children: dict[str, list[yourdfpy.Joint]] = {name: [] for name in link_names}
+    for joint in robot.joints:
+        for end in (joint.parent, joint.child):
+            if end not in link_map:
+                raise UrdfError(
+                    f"joint {joint.name!r} of {source} names link {end!r}, which does not "
+                    f"exist; links: {_listing(link_names)}"
+                )
+        if joint.child in parent_joint:
+            raise UrdfError(
+                f"link {joint.child!r} of {source} is the child of two joints "
+                f"({parent_joint[joint.child].name!r}, {joint.name!r}); a URDF is a tree"
+            )
+        parent_joint[joint.child] = joint
+        children[joint.parent].append(joint)
+    roots = [name for name in link_names if name not in parent_joint]
+    if len(roots) != 1:
+        raise UrdfError(
+            f"URDF {source} must be one tree with one root link; it has "
+            f"{len(roots)} roots: {_listing(roots) or 'none (a cycle)'}"
+        )
+    root = roots[0]
+
+    if tool_frame not in link_map:
+        if tool_frame != DEFAULT_TOOL_FRAME:
+            raise UrdfError(
+                f"tool frame {tool_frame!r} is not a link of {source}; links: "
+                f"{_listing(link_names)}"
+            )
+        leaves = [name for name in link_names if not children[name]]
+        if len(leaves) != 1:
+            raise UrdfError(
+                f"URDF {source} has no link {DEFAULT_TOOL_FRAME!r} and its tree branches, so "
+                f"there is no last link; name the tool frame, one of: {_listing(leaves)}"
+            )
+        tool_frame = leaves[0]
+
+    path: list[yourdfpy.Joint] = []
+    link = tool_frame
+    while link != root:
+        if link not in parent_joint or len(path) > len(link_names):
+            raise UrdfError(f"tool frame {tool_frame!r} of {source} has no path to root {root!r}")
+        path.append(parent_joint[link])
+        link = parent_joint[link].parent
+    path.reverse()
+
+    joints, axes, origins, lows, highs, vels, efforts = [], [], [], [], [], [], []
+    T_acc = np.eye(4)
+    for joint in path:
+        if joint.type not in SUPPORTED_JOINT_TYPES:
+            raise UrdfError(
+                f"joint {joint.name!r} on the chain to {tool_frame!r} is {joint.type}; "
+                f"supported joint types: {', '.join(SUPPORTED_JOINT_TYPES)}"
+            )
+        if joint.mimic is not None:
+            raise UrdfError(
+                f"joint {joint.name!r} on the chain to {tool_frame!r} mimics "
+                f"{joint.mimic.joint!r}; mimic joints are not supported on the chain"
+            )
+        T_acc = T_acc @ _origin(joint.origin)
+        if joint.type == "fixed":
+            continue
+        axis = np.asarray(joint.axis, dtype=float)
+        norm = float(np.linalg.norm(axis))
+        if not np.isfinite(norm) or norm < 1e-12:
+            raise UrdfError(
+                f"joint {joint.name!r} has axis {axis.tolist()}; the axis must be a nonzero vector"
+            )
+        limit = joint.limit
+        lower = upper = None
+        if joint.type == "revolute" and limit is not None:
+            lower, upper = limit.lower, limit.upper
+        lower = -np.inf if lower is None else float(lower)
+        upper = np.inf if upper is None else float(upper)
+        if lower > upper:
+            raise UrdfError(
+                f"joint {joint.name!r} has lower limit {lower} > upper limit {upper}"
+            )
+        joints.append(joint)
+        axes.append(axis / norm)
+        origins.append(T_acc)
+        lows.append(lower)
+        highs.append(upper)
+        vels.append(np.inf if limit is None or not limit.velocity else float(limit.velocity))
+        efforts.append(np.inf if limit is None or not limit.effort else float(limit.effort))
+        T_acc = np.eye(4)
+    if not joints:
+        raise UrdfError(
+            f"the chain from {root!r} to {tool_frame!r} in {source} has no revolute or "
+            f"continuous joint"
+        )
+
+    # Bodies: every link below joint i's child reached without crossing the next chain joint;
+    # joints off the chain are taken at their zero position (their origin only).
+    chain_joint_names = {j.name for j in joints}
+    masses, coms, inertias = [], [], []
+    for joint in joints:
+        body: list[tuple[yourdfpy.Link, np.ndarray]] = []
+        stack = [(joint.child, np.eye(4))]
+        while stack:
+            name, T_body_link = stack.pop()
+            body.append((link_map[name], T_body_link))
+            for child in children[name]:
+                if child.name not in chain_joint_names:
+                    stack.append((child.child, T_body_link @ _origin(child.origin)))
+        m, c, inertia = _body_inertia(body)
+        masses.append(m)
+        coms.append(c)
+        inertias.append(inertia)
+
+    return Chain(
+        joint_names=tuple(j.name for j in joints),
+        frame_names=(*(j.child for j in joints), tool_frame),
+        root_link=root,
+        axes=np.array(axes),
+        T_parent_joint=np.array(origins),
+        T_last_tool=T_acc,
+        lower=np.array(lows),
+        upper=np.array(highs),
+        velocity_limit=np.array(vels),
+        effort_limit=np.array(efforts),
+        mass=np.array(masses),
+        com=np.array(coms),
+        inertia=np.array(inertias),
+    )
+
+
+def load_chain(
+    path: str | os.PathLike[str] | None = None, tool_frame: str = DEFAULT_TOOL_FRAME
+) -> Chain:
+    """Read the serial chain from the URDF's root link to ``tool_frame``.
+
+    Args:
+        path: URDF file; None for the bundled arm of the paper.
+        tool_frame: Link whose origin is the tool point. If it is the default and the URDF has
+            no such link, the last link of an unbranched URDF is used.
+
+    Raises:
+        UrdfError: file or XML problems, an unknown tool frame, a branching URDF without a tool
+            frame, or a prismatic, floating, planar or mimic joint on the chain.
+    """
+    source = bundled_urdf() if path is None else Path(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)  # kinematics needs no meshes
+        model = load_urdf_model(source, build_scene_graph=False, load_meshes=False)
+    return _chain_from_model(model, tool_frame, source)
+
+
+# --------------------------------------------------------------------------------------------
+# The planar view of the paper's arm type
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarArm:
+    """The arm-plane view of a chain of the paper's Fig. 3 type (arrays are read-only).
+
+    A waist joint about the vertical, then ``m`` joints about one horizontal axis, the links
+    straight up at zero; positive planar angles tilt the arm toward +r. With planar angles
+    ``theta (N, m)`` the tool tip in the arm plane is eq. (8) of the paper:
+    ``r = sum_l L_l sin(theta_1 + .. + theta_l)``, ``z = L0 + sum_l L_l cos(...)``.
+    """
+
+    waist_index: int
+    planar_indices: np.ndarray
+    """(m,) indices in q of the planar joints, in chain order."""
+    L0: float
+    """Height (root-frame z, m) of the first planar axis."""
+    lengths: np.ndarray
+    """(m,) L1..Lm, m: from each planar axis to the next, the last to the tool tip."""
+    lower: np.ndarray
+    """(m,) lower limits of the planar joints, rad."""
+    upper: np.ndarray
+    """(m,) upper limits of the planar joints, rad."""
+    waist_lower: float
+    waist_upper: float
+    n_joints: int
+    waist_xy: np.ndarray
+    """(2,) root-frame (x, y) of the waist axis."""
+    forward_xy: np.ndarray
+    """(2,) unit root-frame direction of +r at waist = 0."""
+    waist_sign: float
+    """+1 if the waist turns about +z, -1 about -z."""
+
+    def __post_init__(self) -> None:
+        for name in ("planar_indices", "lengths", "lower", "upper", "waist_xy", "forward_xy"):
+            array = np.array(getattr(self, name), dtype=int if name == "planar_indices" else float)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    @property
+    def m(self) -> int:
+        return len(self.lengths)
+
+    def _points(self, theta: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape[-1] != self.m:
+            raise SomikError(f"theta must have {self.m} planar angles per row, got {theta.shape}")
+        cum = np.cumsum(theta, axis=-1)[..., : len(lengths)]
+        r = np.sum(lengths * np.sin(cum), axis=-1)
+        z = self.L0 + np.sum(lengths * np.cos(cum), axis=-1)
+        return np.stack([r, z], axis=-1)
+
+    def tip(self, theta: np.ndarray) -> np.ndarray:
+        """Arm-plane (r, z) of the tool tip, eq. (8) with a = 0: ``(N, m) -> (N, 2)``."""
+        return self._points(theta, self.lengths)
+
+    def wrist(self, theta: np.ndarray) -> np.ndarray:
+        """Arm-plane (r, z) of the last planar axis (a = 1): ``(N, m) -> (N, 2)``."""
+        return self._points(theta, self.lengths[:-1])
+
+    def phi(self, theta: np.ndarray) -> np.ndarray:
+        """Principal axis, the sum of the planar angles (rad from vertical): ``(N, m) -> (N,)``."""
+        return np.sum(np.asarray(theta, dtype=float), axis=-1)
+
+    def to_q(self, waist: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Full joint vectors: ``waist (N,)``, ``theta (N, m) -> q (N, n)``."""
+        theta = np.asarray(theta, dtype=float)
+        waist = np.asarray(waist, dtype=float)
+        q = np.zeros((*theta.shape[:-1], self.n_joints))
+        q[..., self.waist_index] = waist
+        q[..., self.planar_indices] = theta
+        return q
+
+    def to_plane(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Waist angle that faces a point, and its arm-plane coordinates.
+
+        ``p_world (N, 3) -> (azimuth (N,), r (N,), z (N,))``; azimuth in [-pi, pi) is the waist
+        angle that puts the point in the arm plane at r >= 0 (0 on the waist axis).
+        """
+        p = np.asarray(p_world, dtype=float)
+        d = p[..., :2] - self.waist_xy
+        f = self.forward_xy
+        along = d @ f
+        across = f[0] * d[..., 1] - f[1] * d[..., 0]
+        azimuth = _wrap(self.waist_sign * np.arctan2(across, along))
+        return azimuth, np.hypot(d[..., 0], d[..., 1]), p[..., 2].copy()
+
+    def from_plane(self, azimuth: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Root-frame points from a waist angle and arm-plane (r, z): ``(N,) x3 -> (N, 3)``."""
+        a = self.waist_sign * np.asarray(azimuth, dtype=float)
+        c, s = np.cos(a), np.sin(a)
+        f = self.forward_xy
+        r = np.asarray(r, dtype=float)
+        x = self.waist_xy[0] + r * (c * f[0] - s * f[1])
+        y = self.waist_xy[1] + r * (s * f[0] + c * f[1])
+        return np.stack([x, y, np.broadcast_to(z, x.shape)], axis=-1)
+
+    def within_limits(self, theta: np.ndarray) -> np.ndarray:
+        """Whether planar angles lie within the joint limits: ``(N, m) -> (N,) bool``."""
+        theta = np.asarray(theta, dtype=float)
+        return np.all((theta >= self.lower) & (theta <= self.upper), axis=-1)
+
+    def ik(
+        self, r: np.ndarray, z: np.ndarray, phi: np.ndarray, elbow: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-form IK of a 3-link planar arm: tip (r, z) with principal axis phi.
+
+        The wrist point is the tip minus L3 along phi; the shoulder and elbow solve the two-link
+        triangle to it. ``elbow = +1`` takes the elbow angle >= 0 (elbow above the
+        shoulder-wrist line when reaching toward +r), ``-1`` the angle <= 0.
+
+        Args:
+            r, z, phi: ``(K,)`` target tip in the arm plane (m) and principal axis (rad).
+            elbow: +1 or -1, the branch.
+
+        Returns:
+            theta ``(K, 3)`` (wrapped to [-pi, pi)) and reachable ``(K,) bool``. Where the wrist
+            point is out of reach, theta is the stretched (or folded) pose toward it.
+            Joint limits are not applied (see :meth:`within_limits`).
+        """
+        if self.m != 3:
+            raise SomikError(f"ik needs a 3-link planar arm; this one has {self.m} planar joints")
+        if elbow not in (1, -1):
+            raise SomikError(f"elbow must be +1 or -1, got {elbow!r}")
+        L1, L2, L3 = self.lengths
+        phi = np.asarray(phi, dtype=float)
+        dx = np.asarray(r, dtype=float) - L3 * np.sin(phi)
+        dz = np.asarray(z, dtype=float) - L3 * np.cos(phi) - self.L0
+        c2 = (dx * dx + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
+        reachable = np.abs(c2) <= 1.0 + 1e-12
+        theta2 = elbow * np.arccos(np.clip(c2, -1.0, 1.0))
+        theta1 = np.arctan2(dx, dz) - np.arctan2(L2 * np.sin(theta2), L1 + L2 * np.cos(theta2))
+        theta3 = phi - theta1 - theta2
+        theta = np.stack([_wrap(theta1), theta2, _wrap(theta3)], axis=-1)
+        return theta, reachable
+
+
+def planar_view(chain: Chain) -> PlanarArm | None:
+    """The :class:`PlanarArm` view of a chain of the paper's arm type, else None.
+
+    Recognised: the first joint turns about the root's vertical (+z or -z); every further
+    joint turns about one common horizontal axis; at q = 0 every later joint and the tool tip
+    lie on the waist axis, above each other.
+    """
+    n = chain.n_joints
+    if n < 2:
+        return None
+    frames = chain.fk(np.zeros(n))
+    axes_world = np.einsum("nij,nj->ni", frames[:-1, :3, :3], chain.axes)
+    points = frames[:, :3, 3]
+    waist_axis = axes_world[0]
+    if abs(abs(waist_axis[2]) - 1.0) > _PLANAR_TOL:
+        return None
+    planar_axis = axes_world[1]
+    if abs(planar_axis[2]) > _PLANAR_TOL or np.any(
+        np.abs(axes_world[1:] - planar_axis) > _PLANAR_TOL
+    ):
+        return None
+    waist_xy = points[0, :2]
+    if np.any(np.abs(points[1:, :2] - waist_xy) > _PLANAR_TOL):
+        return None
+    lengths = np.diff(points[1:, 2])
+    if np.any(lengths <= _PLANAR_TOL):
+        return None
+    forward = np.cross(planar_axis, (0.0, 0.0, 1.0))[:2]
+    return PlanarArm(
+        waist_index=0,
+        planar_indices=np.arange(1, n),
+        L0=float(points[1, 2]),
+        lengths=lengths,
+        lower=chain.lower[1:],
+        upper=chain.upper[1:],
+        waist_lower=float(chain.lower[0]),
+        waist_upper=float(chain.upper[0]),
+        n_joints=n,
+        waist_xy=waist_xy,
+        forward_xy=forward / np.linalg.norm(forward),
+        waist_sign=float(np.sign(waist_axis[2])),
+    )
