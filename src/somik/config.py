@@ -15,7 +15,7 @@ names it and lists the valid keys)::
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
                  neighbourhood, damping, orient
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
-    [readout]    method, samples, refine_steps, refine_damping
+    [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   duration_s, rate_hz, substeps, kp, kd, profile, gravity_compensation,
                  velocity_feedforward
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
@@ -250,6 +250,9 @@ class ReadoutConfig:
     """Damped least-squares iterations per sample of the refined readout."""
     refine_damping: float = 1e-3
     """Damping of the refined readout's least-squares steps."""
+    reach_tolerance_m: float = 1e-4
+    """A sample whose refined tip stays farther than this from the path point counts as
+    unreachable (general chains; the paper's planar arm decides by its closed form)."""
 
     def __post_init__(self) -> None:
         _choice("readout.method", self.method, ("waypoints", "lookup", "refined"))
@@ -257,6 +260,10 @@ class ReadoutConfig:
         _int("readout.refine_steps", self.refine_steps, 0, 10_000)
         if _finite("readout.refine_damping", self.refine_damping) <= 0:
             raise ConfigError(f"readout.refine_damping must be > 0, got {self.refine_damping}")
+        if _finite("readout.reach_tolerance_m", self.reach_tolerance_m) <= 0:
+            raise ConfigError(
+                f"readout.reach_tolerance_m must be > 0 m, got {self.reach_tolerance_m}"
+            )
 
 
 @dataclass(frozen=True)
