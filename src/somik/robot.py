@@ -56,6 +56,31 @@ def _short(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def _safe_parser(recover: bool) -> etree.XMLParser:
+    """An lxml parser that never resolves entities, loads no DTD and uses no network."""
+    return etree.XMLParser(
+        resolve_entities=False,
+        no_network=True,
+        load_dtd=False,
+        dtd_validation=False,
+        huge_tree=False,
+        remove_comments=True,
+        remove_pis=True,
+        remove_blank_text=True,
+        recover=recover,
+    )
+
+
+def _declares_entities(root: etree._Element | None) -> bool:
+    """Whether a parsed document declares or references XML entities."""
+    if root is None:
+        return False
+    dtd = root.getroottree().docinfo.internalDTD
+    if dtd is not None and any(True for _ in dtd.iterentities()):
+        return True
+    return any(True for _ in root.iter(etree.Entity))
+
+
 def _read_xml(path: Path) -> etree._Element:
     """Read and parse a URDF file with entities never resolved; return its <robot> element."""
     try:
@@ -72,25 +97,19 @@ def _read_xml(path: Path) -> etree._Element:
         raw = path.read_bytes()
     except OSError as exc:
         raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
-    parser = etree.XMLParser(
-        resolve_entities=False,
-        no_network=True,
-        load_dtd=False,
-        dtd_validation=False,
-        huge_tree=False,
-        remove_comments=True,
-        remove_pis=True,
-        remove_blank_text=True,
-    )
     try:
-        root = etree.fromstring(raw, parser=parser)
+        root = etree.fromstring(raw, parser=_safe_parser(recover=False))
     except etree.XMLSyntaxError as exc:
+        try:  # an entity reference in an attribute is a syntax error: say why it is there
+            recovered = etree.fromstring(raw, parser=_safe_parser(recover=True))
+        except etree.XMLSyntaxError:
+            recovered = None
+        if _declares_entities(recovered):
+            raise UrdfError(f"URDF {path} declares XML entities; they are not allowed") from None
         raise UrdfError(f"URDF {path} is not well-formed XML: {_short(exc)}") from None
     if root is None:
         raise UrdfError(f"URDF {path} is empty; expected a <robot> element")
-    dtd = root.getroottree().docinfo.internalDTD
-    has_entities = dtd is not None and any(True for _ in dtd.iterentities())
-    if has_entities or any(True for _ in root.iter(etree.Entity)):
+    if _declares_entities(root):
         raise UrdfError(f"URDF {path} declares XML entities; they are not allowed")
     if root.tag != "robot":
         raise UrdfError(f"URDF {path} has root element <{root.tag}>; expected <robot>")
