@@ -38,7 +38,7 @@ def test_constant_speed_and_linear_phi() -> None:
 def test_plane_coordinates_off_axis() -> None:
     path = PtpPath(np.array([0.0, 0.3, 0.5]), np.array([-0.3, 0.0, 0.2]), 0.0, 1.0)
     az, r, z = path.plane(np.array([0.0, 0.5, 1.0]))
-    np.testing.assert_allclose(az, [math.pi / 2, 3 * math.pi / 4, math.pi])
+    np.testing.assert_allclose(az, [math.pi / 2, 3 * math.pi / 4, -math.pi])  # [-pi, pi)
     np.testing.assert_allclose(r, [0.3, math.hypot(0.15, 0.15), 0.3])
     np.testing.assert_allclose(z, [0.5, 0.35, 0.2])
 
@@ -56,7 +56,7 @@ def test_plane_on_the_axis_takes_the_lines_limit() -> None:
     # Crossing the axis: after the crossing point, the line's direction.
     across = PtpPath(np.array([-0.2, 0.0, 0.5]), np.array([0.2, 0.0, 0.5]), 0.0, 0.0)
     az, _, _ = across.plane(np.array([0.25, 0.5, 0.75]))
-    np.testing.assert_allclose(az, [math.pi, 0.0, 0.0])
+    np.testing.assert_allclose(az, [-math.pi, 0.0, 0.0])
     # Vertical line on the axis: azimuth 0 everywhere.
     vertical = PtpPath(np.array([0.0, 0.0, 0.2]), np.array([0.0, 0.0, 0.8]), 0.0, 0.0)
     az, r, _ = vertical.plane(vertical.samples(5))
@@ -85,3 +85,13 @@ def test_parameter_outside_the_path_is_refused() -> None:
         path.point(np.array([0.5, 1.5]))
     with pytest.raises(ConfigError):
         path.samples(0)
+
+
+def test_plane_in_a_shifted_and_turned_waist_frame() -> None:
+    path = PtpPath(np.array([1.0, 1.0, 0.5]), np.array([1.0, 2.0, 0.5]), 0.0, 0.0)
+    # waist axis at (1, 1), azimuth 0 facing +y, turning about -z
+    az, r, _ = path.plane(np.array([0.0, 0.5, 1.0]), (1.0, 1.0), (0.0, 1.0), -1.0)
+    np.testing.assert_allclose(r, [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(az, [0.0, 0.0, 0.0], atol=1e-15)
+    az, _, _ = path.plane(np.array([0.5]), (2.0, 1.5), (0.0, 1.0), -1.0)
+    np.testing.assert_allclose(az, [-math.pi / 2])  # the point lies at -x of the axis

@@ -112,28 +112,48 @@ class PtpPath:
         s_arr = _parameter(s)
         return self.phi_start + s_arr * (self.phi_end - self.phi_start)
 
-    def plane(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def plane(
+        self,
+        s: np.ndarray | float,
+        waist_xy: tuple[float, float] | np.ndarray = (0.0, 0.0),
+        forward_xy: tuple[float, float] | np.ndarray = (1.0, 0.0),
+        waist_sign: float = 1.0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Arm-plane coordinates of the points at ``s`` (K,): ``(azimuth, r, z)``, each (K,).
 
-        ``azimuth = atan2(y, x)`` (rad, the waist angle), ``r = hypot(x, y) >= 0`` (m), ``z`` (m).
-        Near the z axis (``r < AXIS_TOLERANCE_M``) the azimuth is undefined; such a point takes
+        The waist axis is vertical through ``waist_xy`` (m); azimuth 0 faces ``forward_xy``
+        (unit), positive azimuths turn about ``waist_sign`` * z (the defaults: the world z axis,
+        azimuth ``atan2(y, x)``, as for :class:`~somik.robot.PlanarArm` of the bundled arm).
+        ``azimuth`` is in [-pi, pi) (rad, the waist angle), ``r >= 0`` the distance from the
+        axis (m), ``z`` the height (m).
+
+        Near the axis (``r < AXIS_TOLERANCE_M``) the azimuth is undefined; such a point takes
         the azimuth of the path just after it (the line's own limit: the direction of the line's
         horizontal part), or just before it when it is the end point. If the whole line is on the
-        axis (vertical through the origin) the azimuth is 0. A line whose horizontal projection
-        passes through the origin therefore turns the waist by pi there, and nowhere else.
+        axis (vertical through it) the azimuth is 0. A line whose horizontal projection passes
+        through the axis therefore turns the waist by pi there, and nowhere else.
         """
+        f = np.asarray(forward_xy, dtype=float)
+        c = np.asarray(waist_xy, dtype=float)
+
+        def facing(d_xy: np.ndarray) -> np.ndarray:
+            along = d_xy @ f
+            across = f[0] * d_xy[..., 1] - f[1] * d_xy[..., 0]
+            a = waist_sign * np.arctan2(across, along)
+            return (a + np.pi) % (2.0 * np.pi) - np.pi
+
         p = self.point(s)
-        x, y, z = p[..., 0], p[..., 1], p[..., 2]
-        r = np.hypot(x, y)
-        azimuth = np.arctan2(y, x)
+        d = p[..., :2] - c
+        r = np.hypot(d[..., 0], d[..., 1])
+        azimuth = facing(d)
         on_axis = r < AXIS_TOLERANCE_M
         if np.any(on_axis):
             d_xy = (self.p_world_end - self.p_world_start)[:2]
             if np.linalg.norm(d_xy) < AXIS_TOLERANCE_M:
                 limit = 0.0  # vertical line; near the axis everywhere means on it everywhere
             else:
-                s0 = -float(self.p_world_start[:2] @ d_xy) / float(d_xy @ d_xy)
+                s0 = -float((self.p_world_start[:2] - c) @ d_xy) / float(d_xy @ d_xy)
                 sign = -1.0 if s0 >= 1.0 - 1e-12 else 1.0
-                limit = math.atan2(sign * d_xy[1], sign * d_xy[0])
+                limit = float(facing(sign * d_xy))
             azimuth = np.where(on_axis, limit, azimuth)
-        return azimuth, r, z
+        return azimuth, r, p[..., 2].copy()
