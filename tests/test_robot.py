@@ -413,3 +413,13 @@ def test_planar_view_of_a_mirrored_arm(tmp_path: Path) -> None:
     np.testing.assert_allclose(arm.from_plane(q[:, 0], tip[:, 0], tip[:, 1]), p_tool, atol=1e-12)
     az, r, z = arm.to_plane(p_tool)
     np.testing.assert_allclose(arm.from_plane(az, r, z), p_tool, atol=1e-12)
+
+
+def test_kinematics_benchmark_reports_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    from somik.benchmarks import kinematics
+
+    figures = kinematics.run(quick=True)
+    assert set(figures) == {"fk_100_batched_s", "fk_100_yourdfpy_s", "fk_speedup",
+                            "jacobian_100_batched_s"}
+    assert all(np.isfinite(v) and v > 0 for v in figures.values())
+    assert "speed-up" in capsys.readouterr().out
