@@ -44,6 +44,9 @@ def test_tables_agree_with_at() -> None:
     assert np.count_nonzero(radius == 20) == 100
     assert np.count_nonzero(alpha == 0.05) == 25_001 - 10_000
     assert schedule.length == 20_000
+    part_radius, part_alpha = schedule.tables(10_100, start=9_900)
+    np.testing.assert_array_equal(part_radius, radius[9_900:10_100])
+    np.testing.assert_array_equal(part_alpha, alpha[9_900:10_100])
 
 
 def test_presets() -> None:

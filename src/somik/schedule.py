@@ -81,11 +81,15 @@ class Schedule:
         i = int(self._phase_index(np.array([t]))[0])
         return float(self._radius[i]), float(self._alpha[i])
 
-    def tables(self, total: int) -> tuple[np.ndarray, np.ndarray]:
-        """``radius (total,)`` and ``alpha (total,)`` of iterations ``0 .. total-1``."""
-        if isinstance(total, bool) or not isinstance(total, int | np.integer) or total < 0:
-            raise ScheduleError(f"schedule length must be an integer >= 0, got {total!r}")
-        i = self._phase_index(np.arange(int(total)))
+    def tables(self, total: int, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``radius (total - start,)`` and ``alpha (total - start,)`` of iterations
+        ``start .. total-1`` (default: the whole run from iteration 0)."""
+        for name, value in (("length", total), ("start", start)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+                raise ScheduleError(f"schedule {name} must be an integer >= 0, got {value!r}")
+        if start > total:
+            raise ScheduleError(f"schedule start {start} is beyond the length {total}")
+        i = self._phase_index(np.arange(int(start), int(total)))
         return self._radius[i], self._alpha[i]
 
     def __repr__(self) -> str:

@@ -1,0 +1,310 @@
+"""The SOM's hot loops: the planar learning run and the lattice metrics, JIT-compiled by numba.
+
+Each function here works on plain arrays so that a whole run of many iterations happens inside
+one compiled call (the random path samples are drawn beforehand with the seeded generator, in
+numpy). :func:`train_planar_reference` is the same learning step written in plain vectorised
+numpy; the tests check that both agree to ~1e-12 (docs/algorithm.md explains every line).
+
+Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
+``(i, j)``; ``grid (N, 2)`` holds ``(i, j)`` as floats. Planar arms have ``m`` planar joints
+(shoulder, elbow, ..., wrist): ``theta (N, m)`` rad, ``lengths (m,)`` = L1..Lm (m), ``L0`` the
+height of the first planar axis (m). Arm-plane points are ``(r, z)``, m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+@numba.njit(cache=True)
+def _wrap(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
+
+
+@numba.njit(cache=True)
+def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
+    """The wrist angle that makes the principal-axis error 0: ``q + error`` taken modulo 2 pi
+    to the representative inside [lower, upper] (the nearest turn), clipped if none is."""
+    goal = q + _wrap(error)
+    if goal > upper and goal - TWO_PI >= lower:
+        goal -= TWO_PI
+    elif goal < lower and goal + TWO_PI <= upper:
+        goal += TWO_PI
+    return min(max(goal, lower), upper)
+
+
+@numba.njit(cache=True)
+def _lattice_weight(
+    grid: np.ndarray, j: int, b: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
+) -> float:
+    """Update fraction h_j of neuron j when b is the BMU (0 = does not move)."""
+    di = abs(grid[j, 0] - grid[b, 0])
+    dj = abs(grid[j, 1] - grid[b, 1])
+    d = math.sqrt(di * di + dj * dj) if euclidean else max(di, dj)
+    if radius == 0.0:
+        return alpha if d == 0.0 else 0.0
+    if gaussian:
+        if d > 3.0 * radius:
+            return 0.0
+        return alpha * math.exp(-(d * d) / (2.0 * radius * radius))
+    return alpha if d <= radius else 0.0
+
+
+@numba.njit(cache=True)
+def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np.ndarray) -> None:
+    """Wrist (r, z) of neuron j: eq. (8) with a = 1 (links L1..L_{m-1})."""
+    m = theta.shape[1]
+    c = 0.0
+    r = 0.0
+    z = L0
+    for k in range(m - 1):
+        c += theta[j, k]
+        r += lengths[k] * math.sin(c)
+        z += lengths[k] * math.cos(c)
+    out[j, 0] = r
+    out[j, 1] = z
+
+
+@numba.njit(cache=True)
+def wrist_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
+    """Wrist (r, z) of every neuron, (N, 2), eq. (8) with a = 1."""
+    out = np.empty((theta.shape[0], 2))
+    for j in range(theta.shape[0]):
+        _wrist_of(theta, j, lengths, L0, out)
+    return out
+
+
+@numba.njit(cache=True)
+def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
+    """Tool tip (r, z) of every neuron, (N, 2), eq. (8) with a = 0 (links L1..Lm)."""
+    out = np.empty((theta.shape[0], 2))
+    for j in range(theta.shape[0]):
+        c = 0.0
+        r = 0.0
+        z = L0
+        for k in range(theta.shape[1]):
+            c += theta[j, k]
+            r += lengths[k] * math.sin(c)
+            z += lengths[k] * math.cos(c)
+        out[j, 0] = r
+        out[j, 1] = z
+    return out
+
+
+@numba.njit(cache=True)
+def train_planar(
+    theta: np.ndarray,
+    wrist: np.ndarray,
+    grid: np.ndarray,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target_wrist: np.ndarray,
+    target_phi: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+    orient: bool,
+) -> int:
+    """Run ``T`` learning iterations of the planar SOM in place; return the last BMU (flat).
+
+    Args:
+        theta: (N, m) planar joint angles of every neuron, rad; updated in place.
+        wrist: (N, 2) wrist (r, z) of every neuron, m; kept equal to eq. (8) a = 1 of theta.
+        grid: (N, 2) lattice coordinates (i, j) of every neuron.
+        lengths: (m,) L1..Lm, m.  L0: height of the first planar axis, m.
+        lower, upper: (m,) joint limits, rad (may be infinite).
+        target_wrist: (T, 2) wrist targets (r, z), m (the path point minus Lm along phi).
+        target_phi: (T,) principal-axis targets, rad.
+        radius, alpha: (T,) schedule N(t) (lattice units) and alpha(t) of each iteration.
+        euclidean, gaussian: neighbourhood distance and shape (paper: Chebyshev, hard).
+        damping: lambda of the damped least-squares step, m.
+        orient: apply eq. (10) to the wrist joint.
+    """
+    N, m = theta.shape
+    nw = m - 1
+    J = np.empty((2, nw))
+    lam2 = damping * damping
+    bmu = -1
+    for t in range(target_wrist.shape[0]):
+        xr = target_wrist[t, 0]
+        xz = target_wrist[t, 1]
+        # eq. (9): the best-matching unit minimises the squared wrist distance
+        best = np.inf
+        bmu = 0
+        for j in range(N):
+            dr = xr - wrist[j, 0]
+            dz = xz - wrist[j, 1]
+            d2 = dr * dr + dz * dz
+            if d2 < best:
+                best = d2
+                bmu = j
+        for j in range(N):
+            h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
+            if h == 0.0:
+                continue
+            # eq. (4) in the arm plane: move the wrist by h (X - W), realised in joint space by
+            # one damped least-squares step of the wrist Jacobian
+            er = h * (xr - wrist[j, 0])
+            ez = h * (xz - wrist[j, 1])
+            c = 0.0
+            for k in range(nw):
+                c += theta[j, k]
+                J[0, k] = lengths[k] * math.cos(c)
+                J[1, k] = -lengths[k] * math.sin(c)
+            for k in range(nw - 2, -1, -1):  # column k sums the links after joint k
+                J[0, k] += J[0, k + 1]
+                J[1, k] += J[1, k + 1]
+            a00 = lam2
+            a01 = 0.0
+            a11 = lam2
+            for k in range(nw):
+                a00 += J[0, k] * J[0, k]
+                a01 += J[0, k] * J[1, k]
+                a11 += J[1, k] * J[1, k]
+            det = a00 * a11 - a01 * a01
+            y0 = (a11 * er - a01 * ez) / det
+            y1 = (a00 * ez - a01 * er) / det
+            for k in range(nw):
+                q = theta[j, k] + J[0, k] * y0 + J[1, k] * y1
+                theta[j, k] = min(max(q, lower[k]), upper[k])
+            _wrist_of(theta, j, lengths, L0, wrist)
+            if orient:
+                # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
+                phi = 0.0
+                for k in range(m):
+                    phi += theta[j, k]
+                goal = _wrist_goal(theta[j, nw], target_phi[t] - phi, lower[nw], upper[nw])
+                theta[j, nw] += h * (goal - theta[j, nw])
+    return bmu
+
+
+def neighbourhood_weights(
+    grid: np.ndarray, bmu: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
+) -> np.ndarray:
+    """Update fraction h_j of every neuron when ``bmu`` wins, (N,) (numpy twin of
+    ``_lattice_weight``): hard ``alpha`` within lattice distance ``radius``, Gaussian
+    ``alpha exp(-d^2 / 2 radius^2)`` within ``3 radius``; ``radius = 0``: the BMU only."""
+    dij = np.abs(grid - grid[bmu])
+    d = np.sqrt(np.sum(dij * dij, axis=1)) if euclidean else dij.max(axis=1)
+    if radius == 0.0:
+        return np.where(d == 0.0, alpha, 0.0)
+    if gaussian:
+        return np.where(d <= 3.0 * radius, alpha * np.exp(-(d * d) / (2.0 * radius**2)), 0.0)
+    return np.where(d <= radius, alpha, 0.0)
+
+
+def train_planar_reference(
+    theta: np.ndarray,
+    grid: np.ndarray,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target_wrist: np.ndarray,
+    target_phi: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+    orient: bool,
+) -> np.ndarray:
+    """Plain-numpy reference of :func:`train_planar` (vectorised over neurons); returns the new
+    ``theta (N, m)`` (the input is not changed). Same arguments, no wrist cache."""
+    theta = theta.copy()
+    nw = theta.shape[1] - 1
+    lam2 = damping * damping
+    for t in range(target_wrist.shape[0]):
+        cum = np.cumsum(theta[:, :nw], axis=1)  # (N, m-1)
+        wrist = np.stack([lengths[:nw] @ np.sin(cum).T, L0 + lengths[:nw] @ np.cos(cum).T], axis=1)
+        e = target_wrist[t] - wrist  # (N, 2)
+        b = int(np.argmin(np.sum(e * e, axis=1)))
+        h = neighbourhood_weights(grid, b, radius[t], alpha[t], euclidean, gaussian)
+        moving = h > 0.0
+        th = theta[moving]
+        c = np.cumsum(th[:, :nw], axis=1)
+        Jr = np.cumsum((lengths[:nw] * np.cos(c))[:, ::-1], axis=1)[:, ::-1]
+        Jz = -np.cumsum((lengths[:nw] * np.sin(c))[:, ::-1], axis=1)[:, ::-1]
+        J = np.stack([Jr, Jz], axis=1)  # (k, 2, m-1)
+        A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(2)
+        y = np.linalg.solve(A, (h[moving, None] * e[moving])[:, :, None])[:, :, 0]
+        th[:, :nw] = np.clip(th[:, :nw] + np.einsum("kij,ki->kj", J, y), lower[:nw], upper[:nw])
+        if orient:
+            err = target_phi[t] - th.sum(axis=1)
+            goal = th[:, nw] + err - 2.0 * np.pi * np.floor((err + np.pi) / (2.0 * np.pi))
+            down = (goal > upper[nw]) & (goal - 2.0 * np.pi >= lower[nw])
+            up = ~down & (goal < lower[nw]) & (goal + 2.0 * np.pi <= upper[nw])
+            goal = np.clip(goal - 2.0 * np.pi * down + 2.0 * np.pi * up, lower[nw], upper[nw])
+            th[:, nw] += h[moving] * (goal - th[:, nw])
+        theta[moving] = th
+    return theta
+
+
+@numba.njit(cache=True)
+def lattice_metrics(
+    w_neuron: np.ndarray,
+    tip_neuron: np.ndarray,
+    w_target: np.ndarray,
+    tip_target: np.ndarray,
+    grid: np.ndarray,
+) -> tuple[float, float, int]:
+    """Quantisation error, topographic error and dead units of a lattice on ``K`` samples.
+
+    Args:
+        w_neuron: (N, d) matching coordinates of every neuron (the wrist for planar arms).
+        tip_neuron: (N, d) tool tips of every neuron.
+        w_target, tip_target: (K, d) the same for K path samples.
+        grid: (N, 2) lattice coordinates.
+
+    Returns:
+        quantisation error (mean tip distance sample -> its BMU, m), topographic error (fraction
+        of samples whose first and second BMU are not 8-neighbours on the lattice), dead units
+        (neurons that are the BMU of no sample).
+    """
+    N = w_neuron.shape[0]
+    K = w_target.shape[0]
+    d = w_neuron.shape[1]
+    wins = np.zeros(N, dtype=np.int64)
+    qe = 0.0
+    bad = 0
+    for s in range(K):
+        b1 = -1
+        b2 = -1
+        d1 = np.inf
+        d2 = np.inf
+        for j in range(N):
+            dist = 0.0
+            for k in range(d):
+                e = w_target[s, k] - w_neuron[j, k]
+                dist += e * e
+            if dist < d1:
+                d2 = d1
+                b2 = b1
+                d1 = dist
+                b1 = j
+            elif dist < d2:
+                d2 = dist
+                b2 = j
+        wins[b1] += 1
+        e2 = 0.0
+        for k in range(d):
+            e = tip_target[s, k] - tip_neuron[b1, k]
+            e2 += e * e
+        qe += math.sqrt(e2)
+        if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
+            bad += 1
+    dead = 0
+    for j in range(N):
+        if wins[j] == 0:
+            dead += 1
+    return qe / K, bad / K, dead

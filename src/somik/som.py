@@ -1,0 +1,404 @@
+"""The self-organising map that learns inverse kinematics along a PTP path (the paper's 2.1, 3.1).
+
+A ``rows x cols`` lattice of neurons; each neuron holds joint angles, and its *weight* (what
+competes, eq. (9)) is a point the arm reaches with them. For an arm of the paper's type
+(:func:`~somik.robot.planar_view` is not None) a neuron holds the planar angles (shoulder, elbow,
+..., wrist) and its weight is the wrist point in the arm plane, eq. (8) with a = 1; the waist is
+not learned (it faces each path point). For any other serial chain a neuron holds every actuated
+joint and its weight is the tool point in the world. Every iteration draws a path point; the
+best-matching unit (BMU) and its lattice neighbourhood move their weight toward it by alpha(t)
+(eq. (4), realised as a damped least-squares step in joint space) and, for the planar arm, turn
+their wrist joint toward the principal axis (eq. (10)). docs/algorithm.md explains each step.
+
+Lattice order: ``q`` and the positions have shape ``(rows, cols, ...)``; neuron ``(i, j)`` has
+the flat index ``i * cols + j``.
+
+:class:`SomEngine` is steppable (``step(n)`` from one worker thread, ``snapshot()`` from any
+thread; snapshots are copies) and has a one-call fast path (``run()``; :func:`learn`).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from somik import _kernels
+from somik.config import LearningConfig
+from somik.errors import SomikError
+from somik.path import PtpPath
+from somik.robot import Chain, PlanarArm, planar_view
+from somik.schedule import Schedule
+
+_CHUNK = 65_536
+"""Iterations whose path samples are drawn at once: bounds the memory of long runs; the samples
+drawn do not depend on it (the generator's stream is the same in pieces)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """The lattice after ``iteration`` learning iterations (arrays are copies, read-only).
+
+    Attributes:
+        iteration: iterations done so far; ``total`` the run's length.
+        alpha, radius: schedule values of the last iteration done (of iteration 0 before any).
+        q: (rows, cols, n) full joint vectors, rad (planar arms: the waist faces the path, see
+            docs/algorithm.md).
+        p_wrist: (rows, cols, 3) world position of the wrist (the last joint's axis), m.
+        p_tip: (rows, cols, 3) world position of the tool tip, m.
+        bmu: (row, col) of the last iteration's best-matching unit; None before any.
+        neighbourhood: (rows, cols) bool, the neurons the last iteration moved.
+        p_world_target: (3,) the last iteration's path point (tip target), m; None before any.
+        quantisation_error: mean tip distance, m, of ``eval_samples`` evenly spaced path points
+            to the tip of their BMU (the BMU chosen as in learning).
+        topographic_error: fraction of those samples whose first and second BMU are not
+            8-neighbours on the lattice.
+        dead_units: neurons that are the BMU of none of those samples.
+        history: (H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``
+            sampled every ``history_every`` iterations (and at 0 and at the end).
+    """
+
+    iteration: int
+    total: int
+    alpha: float
+    radius: float
+    q: np.ndarray
+    p_wrist: np.ndarray
+    p_tip: np.ndarray
+    bmu: tuple[int, int] | None
+    neighbourhood: np.ndarray
+    p_world_target: np.ndarray | None
+    quantisation_error: float
+    topographic_error: float
+    dead_units: int
+    history: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("q", "p_wrist", "p_tip", "neighbourhood", "p_world_target", "history"):
+            value = getattr(self, name)
+            if value is not None:
+                value.setflags(write=False)
+
+    @property
+    def rows(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def cols(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def done(self) -> bool:
+        return self.iteration >= self.total
+
+
+def _initial_box(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The interval eq. (6) samples from: [-pi, pi) intersected with the joint limits (the
+    limits themselves where they do not meet [-pi, pi])."""
+    lo = np.maximum(lower, -np.pi)
+    hi = np.minimum(upper, np.pi)
+    empty = lo > hi
+    return np.where(empty, lower, lo), np.where(empty, upper, hi)
+
+
+class SomEngine:
+    """The SOM learning one PTP path for one chain (see the module docstring).
+
+    Args:
+        chain: the arm.
+        path: the PTP path (world frame).
+        learning: lattice size, iterations, seed, schedule and options.
+        rng: random generator for the initial angles and the path samples; default
+            ``numpy.random.default_rng(learning.seed)``. It is advanced by the engine.
+        eval_samples: K, evenly spaced path samples on which the metrics are measured.
+        history_every: iterations between two rows of the metrics history.
+    """
+
+    def __init__(
+        self,
+        chain: Chain,
+        path: PtpPath,
+        learning: LearningConfig,
+        rng: np.random.Generator | None = None,
+        *,
+        eval_samples: int = 400,
+        history_every: int = 250,
+    ) -> None:
+        if not isinstance(chain, Chain):
+            raise SomikError(f"chain must be a somik.robot.Chain, got {type(chain).__name__}")
+        if not isinstance(path, PtpPath):
+            raise SomikError(f"path must be a somik.path.PtpPath, got {type(path).__name__}")
+        if not isinstance(learning, LearningConfig):
+            raise SomikError(
+                f"learning must be a somik.config.LearningConfig, got {type(learning).__name__}"
+            )
+        for name, value in (("eval_samples", eval_samples), ("history_every", history_every)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise SomikError(f"{name} must be an integer >= 1, got {value!r}")
+        self.chain = chain
+        self.path = path
+        self.learning = learning
+        self.schedule = Schedule(learning.schedule)
+        self.total = learning.iterations
+        self.history_every = history_every
+        self._lock = threading.RLock()
+        self._rng = np.random.default_rng(learning.seed) if rng is None else rng
+        planar = planar_view(chain)
+        self.planar: PlanarArm | None = planar if planar is not None and planar.m >= 2 else None
+
+        rows, cols = learning.rows, learning.cols
+        i, j = np.divmod(np.arange(rows * cols), cols)
+        self._grid = np.stack([i, j], axis=1).astype(float)  # (N, 2), flat index i * cols + j
+        if self.planar is not None:
+            self._lower = np.asarray(self.planar.lower, dtype=float)
+            self._upper = np.asarray(self.planar.upper, dtype=float)
+        else:
+            self._lower = np.asarray(chain.lower, dtype=float)
+            self._upper = np.asarray(chain.upper, dtype=float)
+        # eq. (6): theta = 360 (O - 0.5) deg, O uniform in [0, 1), kept inside the joint limits
+        lo, hi = _initial_box(self._lower, self._upper)
+        O = self._rng.random((rows * cols, len(self._lower)))
+        self._theta0 = lo + (hi - lo) * O  # (N, m) planar angles or (N, n) joint vectors
+        self._rng_state0 = self._rng.bit_generator.state
+
+        s_eval = path.samples(eval_samples)
+        self._eval_s = s_eval
+        self._eval_w, self._eval_tip, self._eval_azimuth = self._targets(s_eval)
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------
+    # targets
+
+    def _targets(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Matching targets ``(K, d)``, tip targets ``(K, d)`` and azimuths ``(K,)`` at ``s``.
+
+        Planar: d = 2, arm-plane wrist target (the tip minus L_m along phi, eq. (7) a = 1) and
+        tip (a = 0). General chains: d = 3, the world tool point for both (azimuth unused).
+        """
+        if self.planar is None:
+            p = self.path.point(s)
+            return p, p, np.zeros(len(s))
+        arm = self.planar
+        azimuth, r, z = self.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
+        phi = self.path.phi(s)
+        Lm = float(arm.lengths[-1])
+        wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)
+        return wrist, np.stack([r, z], axis=1), azimuth
+
+    def _draw(self, start: int, stop: int) -> np.ndarray:
+        """Path parameters s of iterations ``start .. stop-1``, (stop - start,)."""
+        if self.learning.sampling == "cycle":
+            n = self.learning.cycle_samples
+            return np.arange(start, stop) % n / (n - 1)
+        return self._rng.random(stop - start)
+
+    # ----------------------------------------------------------------------------------------
+    # state
+
+    @property
+    def iteration(self) -> int:
+        return self._iteration
+
+    @property
+    def done(self) -> bool:
+        return self._iteration >= self.total
+
+    def reset(self) -> None:
+        """Back to the seed's initial lattice (the same path samples will be drawn again)."""
+        with self._lock:
+            self._rng.bit_generator.state = self._rng_state0
+            self._state = self._theta0.copy()
+            self._weights = self._weights_of(self._state)
+            self._iteration = 0
+            self._last_bmu = -1
+            self._last_s = -1.0
+            self._history: list[tuple[float, float, float, float]] = []
+            self._record()
+
+    def _weights_of(self, state: np.ndarray) -> np.ndarray:
+        """Matching weight of every neuron: planar wrist (N, 2) or world tool point (N, 3)."""
+        if self.planar is None:
+            return self.chain.tool_position(state)
+        return _kernels.wrist_positions(state, self.planar.lengths, self.planar.L0)
+
+    def _tips_of(self, state: np.ndarray) -> np.ndarray:
+        if self.planar is None:
+            return self._weights
+        return _kernels.tip_positions(state, self.planar.lengths, self.planar.L0)
+
+    def _metrics(self) -> tuple[float, float, int]:
+        qe, te, dead = _kernels.lattice_metrics(
+            self._weights, self._tips_of(self._state), self._eval_w, self._eval_tip, self._grid
+        )
+        return float(qe), float(te), int(dead)
+
+    def _record(self) -> None:
+        qe, te, dead = self._metrics()
+        self._history.append((float(self._iteration), qe, te, float(dead)))
+
+    # ----------------------------------------------------------------------------------------
+    # learning
+
+    def step(self, n: int = 1) -> Snapshot:
+        """Advance ``n`` iterations (at most to the end) and return the snapshot."""
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
+        with self._lock:
+            stop = min(self.total, self._iteration + int(n))
+            while self._iteration < stop:
+                self._learn(self._iteration, min(stop, self._iteration + _CHUNK))
+            return self._snapshot_locked()
+
+    def run(self) -> Snapshot:
+        """Learn to the end (the fast path) and return the final snapshot."""
+        return self.step(self.total - self._iteration)
+
+    def _learn(self, start: int, stop: int) -> None:
+        """Iterations ``start .. stop-1``: draw their path points, learn them in slices that end
+        at the history boundaries, record the metrics there."""
+        s = self._draw(start, stop)
+        radius, alpha = self.schedule.tables(stop, start=start)
+        cfg = self.learning
+        euclidean = cfg.distance == "euclidean"
+        gaussian = cfg.neighbourhood == "gaussian"
+        if self.planar is not None:
+            target, _, _ = self._targets(s)
+            phi = self.path.phi(s)
+            lengths = np.asarray(self.planar.lengths, dtype=float)
+        else:
+            target = self.path.point(s)
+        every = self.history_every
+        while self._iteration < stop:
+            a = self._iteration
+            b = min(stop, (a // every + 1) * every)
+            k = slice(a - start, b - start)
+            if self.planar is not None:
+                self._last_bmu = _kernels.train_planar(
+                    self._state,
+                    self._weights,
+                    self._grid,
+                    lengths,
+                    float(self.planar.L0),
+                    self._lower,
+                    self._upper,
+                    target[k],
+                    phi[k],
+                    radius[k],
+                    alpha[k],
+                    euclidean,
+                    gaussian,
+                    float(cfg.damping),
+                    bool(cfg.orient),
+                )
+            else:
+                self._learn_general(target[k], radius[k], alpha[k], euclidean, gaussian)
+            self._iteration = b
+            if b % every == 0 or b == self.total:
+                self._record()
+        self._last_s = float(s[-1])
+
+    def _learn_general(
+        self,
+        target: np.ndarray,
+        radius: np.ndarray,
+        alpha: np.ndarray,
+        euclidean: bool,
+        gaussian: bool,
+    ) -> None:
+        """General chains: eq. (9) on the world tool point, eq. (4) by a damped least-squares
+        step of the positional Jacobian. ``target (T, 3)``, ``radius, alpha (T,)``."""
+        lam2 = float(self.learning.damping) ** 2
+        q, p = self._state, self._weights
+        for t in range(len(target)):
+            e = target[t] - p  # (N, 3)
+            b = int(np.argmin(np.sum(e * e, axis=1)))
+            h = _kernels.neighbourhood_weights(
+                self._grid, b, radius[t], alpha[t], euclidean, gaussian
+            )
+            moving = np.flatnonzero(h > 0.0)
+            J = self.chain.jacobian(q[moving])[:, :3, :]  # (k, 3, n)
+            A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(3)
+            y = np.linalg.solve(A, (h[moving, None] * e[moving])[:, :, None])  # (k, 3, 1)
+            dq = (J.transpose(0, 2, 1) @ y)[:, :, 0]
+            q[moving] = np.clip(q[moving] + dq, self._lower, self._upper)
+            p[moving] = self.chain.tool_position(q[moving])
+            self._last_bmu = b
+
+    # ----------------------------------------------------------------------------------------
+    # snapshots
+
+    def history(self) -> np.ndarray:
+        """(H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``."""
+        with self._lock:
+            return np.array(self._history, dtype=float).reshape(-1, 4)
+
+    def snapshot(self) -> Snapshot:
+        """The current lattice (copies: safe to keep while the engine goes on learning)."""
+        with self._lock:
+            return self._snapshot_locked()
+
+    def _snapshot_locked(self) -> Snapshot:
+        rows, cols = self.learning.rows, self.learning.cols
+        t_last = max(self._iteration - 1, 0)
+        radius, alpha = self.schedule.at(t_last)
+        qe, te, dead = self._metrics()
+        if self.planar is not None:
+            arm = self.planar
+            wrist = self._weights
+            tip = self._tips_of(self._state)
+            # the waist of each neuron faces the path sample nearest to its tip (arm plane)
+            d2 = np.sum((tip[:, None, :] - self._eval_tip[None, :, :]) ** 2, axis=2)
+            waist = self._eval_azimuth[np.argmin(d2, axis=1)]
+            waist = np.clip(waist, arm.waist_lower, arm.waist_upper)
+            q = arm.to_q(waist, self._state)
+            p_wrist = arm.from_plane(waist, wrist[:, 0], wrist[:, 1])
+            p_tip = arm.from_plane(waist, tip[:, 0], tip[:, 1])
+        else:
+            q = self._state.copy()
+            frames = self.chain.fk(q)
+            p_wrist = frames[:, -2, :3, 3]
+            p_tip = frames[:, -1, :3, 3]
+        if self._last_bmu >= 0:
+            b = self._last_bmu
+            bmu: tuple[int, int] | None = (b // cols, b % cols)
+            h = _kernels.neighbourhood_weights(
+                self._grid,
+                b,
+                radius,
+                alpha,
+                self.learning.distance == "euclidean",
+                self.learning.neighbourhood == "gaussian",
+            )
+            mask = (h > 0.0).reshape(rows, cols)
+            target = self.path.point(self._last_s)
+        else:
+            bmu, target = None, None
+            mask = np.zeros((rows, cols), dtype=bool)
+        n = q.shape[1]
+        return Snapshot(
+            iteration=self._iteration,
+            total=self.total,
+            alpha=alpha,
+            radius=radius,
+            q=q.reshape(rows, cols, n),
+            p_wrist=np.ascontiguousarray(p_wrist).reshape(rows, cols, 3),
+            p_tip=np.ascontiguousarray(p_tip).reshape(rows, cols, 3),
+            bmu=bmu,
+            neighbourhood=mask,
+            p_world_target=target,
+            quantisation_error=qe,
+            topographic_error=te,
+            dead_units=dead,
+            history=np.array(self._history, dtype=float).reshape(-1, 4),
+        )
+
+
+def learn(
+    chain: Chain,
+    path: PtpPath,
+    learning: LearningConfig,
+    rng: np.random.Generator | None = None,
+) -> Snapshot:
+    """One call, the whole run: the final :class:`Snapshot`."""
+    return SomEngine(chain, path, learning, rng).run()
