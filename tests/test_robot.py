@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from somik import robot
+from somik.benchmarks import kinematics
 from somik.data import data_root
 from somik.errors import SomikError, UrdfError
 from somik.robot import MeshWarning, load_chain, load_urdf_model, planar_view, resolve_mesh
@@ -416,8 +417,6 @@ def test_planar_view_of_a_mirrored_arm(tmp_path: Path) -> None:
 
 
 def test_kinematics_benchmark_reports_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
-    from somik.benchmarks import kinematics
-
     figures = kinematics.run(quick=True)
     assert set(figures) == {"fk_100_batched_s", "fk_100_yourdfpy_s", "fk_speedup",
                             "jacobian_100_batched_s"}
