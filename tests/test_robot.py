@@ -265,6 +265,42 @@ def test_joint_naming_missing_link_is_refused(tmp_path: Path) -> None:
         load_chain(write(tmp_path, minimal_urdf(extra=extra)), "b")
 
 
+@pytest.mark.parametrize(
+    ("limit", "message"),
+    [
+        ('lower="1" upper="-1" velocity="1" effort="1"', "need lower <= upper"),
+        ('lower="-1" upper="1" velocity="-2" effort="1"', "both must be > 0"),
+        ('lower="nan" upper="1" velocity="1" effort="1"', "need lower <= upper"),
+    ],
+)
+def test_bad_limits_are_refused(tmp_path: Path, limit: str, message: str) -> None:
+    text = minimal_urdf().replace('lower="-1" upper="1" velocity="1" effort="1"', limit)
+    with pytest.raises(UrdfError, match=rf"joint 'j' has .*; {message}"):
+        load_chain(write(tmp_path, text), "b")
+
+
+def test_missing_velocity_and_effort_mean_unlimited(tmp_path: Path) -> None:
+    text = minimal_urdf().replace(' velocity="1" effort="1"', "")
+    chain = load_chain(write(tmp_path, text), "b")
+    assert (chain.lower[0], chain.upper[0]) == (-1.0, 1.0)
+    assert chain.velocity_limit[0] == np.inf and chain.effort_limit[0] == np.inf
+
+
+def test_negative_mass_is_refused(tmp_path: Path) -> None:
+    extra = '<link name="c"><inertial><mass value="-1"/></inertial></link>'
+    extra += '<joint name="f" type="fixed"><parent link="b"/><child link="c"/></joint>'
+    with pytest.raises(UrdfError, match=r"link 'c' has mass -1\.0"):
+        load_chain(write(tmp_path, minimal_urdf(extra=extra)), "c")
+
+
+def test_tool_frame_in_a_detached_cycle_is_refused(tmp_path: Path) -> None:
+    extra = """<link name="c"/><link name="d"/>
+      <joint name="cd" type="fixed"><parent link="c"/><child link="d"/></joint>
+      <joint name="dc" type="fixed"><parent link="d"/><child link="c"/></joint>"""
+    with pytest.raises(UrdfError, match=r"tool frame 'd' .* has no path to root 'a'"):
+        load_chain(write(tmp_path, minimal_urdf(extra=extra)), "d")
+
+
 # --------------------------------------------------------------------------------------------
 # Safe loading
 

@@ -247,6 +247,8 @@ def _body_inertia(
         inertial = link.inertial
         if inertial is None or not inertial.mass:
             continue
+        if not (np.isfinite(inertial.mass) and inertial.mass > 0):
+            raise UrdfError(f"link {link.name!r} has mass {inertial.mass}; need a mass >= 0")
         T = T_body_link @ _origin(inertial.origin)
         I_link = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia)
         masses.append(float(inertial.mass))
@@ -365,6 +367,31 @@ class Chain:
         return J[0] if single else J
 
 
+def _limits(joint: yourdfpy.Joint) -> tuple[float, float, float, float]:
+    """(lower, upper, velocity, effort) of an actuated joint; inf where none is given.
+
+    Continuous joints have no position limits; a velocity or effort of 0 (or none) means none.
+    """
+    limit = joint.limit
+    if limit is None:
+        return -np.inf, np.inf, np.inf, np.inf
+    lower, upper = -np.inf, np.inf
+    if joint.type == "revolute":
+        lower = -np.inf if limit.lower is None else float(limit.lower)
+        upper = np.inf if limit.upper is None else float(limit.upper)
+    velocity = float(limit.velocity) if limit.velocity else np.inf
+    effort = float(limit.effort) if limit.effort else np.inf
+    if np.isnan(lower) or np.isnan(upper) or not lower <= upper:
+        raise UrdfError(
+            f"joint {joint.name!r} has limits lower={lower}, upper={upper}; need lower <= upper"
+        )
+    if not (velocity > 0 and effort > 0):
+        raise UrdfError(
+            f"joint {joint.name!r} has velocity={velocity}, effort={effort}; both must be > 0"
+        )
+    return lower, upper, velocity, effort
+
+
 def _chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Chain:
     robot = model.robot
     link_names = [link.name for link in robot.links]
@@ -432,29 +459,22 @@ def _chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Ch
         T_acc = T_acc @ _origin(joint.origin)
         if joint.type == "fixed":
             continue
+        if not np.all(np.isfinite(T_acc)):
+            raise UrdfError(f"joint {joint.name!r} of {source} has a non-finite origin")
         axis = np.asarray(joint.axis, dtype=float)
         norm = float(np.linalg.norm(axis))
         if not np.isfinite(norm) or norm < 1e-12:
             raise UrdfError(
                 f"joint {joint.name!r} has axis {axis.tolist()}; the axis must be a nonzero vector"
             )
-        limit = joint.limit
-        lower = upper = None
-        if joint.type == "revolute" and limit is not None:
-            lower, upper = limit.lower, limit.upper
-        lower = -np.inf if lower is None else float(lower)
-        upper = np.inf if upper is None else float(upper)
-        if lower > upper:
-            raise UrdfError(
-                f"joint {joint.name!r} has lower limit {lower} > upper limit {upper}"
-            )
+        lower, upper, velocity, effort = _limits(joint)
         joints.append(joint)
         axes.append(axis / norm)
         origins.append(T_acc)
         lows.append(lower)
         highs.append(upper)
-        vels.append(np.inf if limit is None or not limit.velocity else float(limit.velocity))
-        efforts.append(np.inf if limit is None or not limit.effort else float(limit.effort))
+        vels.append(velocity)
+        efforts.append(effort)
         T_acc = np.eye(4)
     if not joints:
         raise UrdfError(
