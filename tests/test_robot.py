@@ -126,6 +126,37 @@ def test_six_joint_fk_matches_yourdfpy(six_path: Path) -> None:
     check_against_yourdfpy(six_path, "tcp", np.random.default_rng(2))
 
 
+def random_chain_urdf(rng: np.random.Generator, n_actuated: int) -> str:
+    """A random serial chain: random origins and axes, fixed joints mixed in."""
+    links, joints, parent, k = ['<link name="root"/>'], [], "root", 0
+    for i in range(n_actuated):
+        for kind in ["fixed"] * int(rng.integers(0, 2)) + [str(rng.choice(["revolute",
+                                                                             "continuous"]))]:
+            k += 1
+            child = f"link{k}"
+            xyz = " ".join(f"{v:.17g}" for v in rng.normal(0, 0.2, 3))
+            rpy = " ".join(f"{v:.17g}" for v in rng.uniform(-np.pi, np.pi, 3))
+            axis = " ".join(f"{v:.17g}" for v in rng.normal(size=3))
+            body = "" if kind == "fixed" else f'<axis xyz="{axis}"/>'
+            if kind == "revolute":
+                body += '<limit lower="-3" upper="3" velocity="1" effort="1"/>'
+            links.append(f'<link name="{child}"/>')
+            joints.append(f'<joint name="j{k}_{i}" type="{kind}"><parent link="{parent}"/>'
+                          f'<child link="{child}"/><origin xyz="{xyz}" rpy="{rpy}"/>{body}</joint>')
+            parent = child
+    links.append('<link name="tool"/>')
+    joints.append(f'<joint name="tool_joint" type="fixed"><parent link="{parent}"/>'
+                  '<child link="tool"/><origin xyz="0.1 0.2 0.3" rpy="0.3 0.2 0.1"/></joint>')
+    return f'<robot name="random">{"".join(links)}{"".join(joints)}</robot>'
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_chains_match_yourdfpy(tmp_path: Path, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    path = write(tmp_path, random_chain_urdf(rng, n_actuated=seed + 1))
+    check_against_yourdfpy(path, "tool", rng)
+
+
 def test_six_joint_chain_structure(six_path: Path) -> None:
     chain = load_chain(six_path, "tcp")
     assert chain.joint_names == ("j1", "j2", "j3", "j4", "j5", "j6")
