@@ -1,0 +1,414 @@
+"""The SOM engine: exact BMU and update on hand-set lattices, the JIT kernel against its numpy
+reference, neighbourhood options, reproducibility, learning, joint limits, general chains."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from somik import _kernels
+from somik.config import TABLE_1, LearningConfig, PathConfig, Phase
+from somik.errors import SomikError
+from somik.path import PtpPath
+from somik.robot import load_chain, planar_view
+from somik.som import SomEngine, learn
+
+L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
+LENGTHS = np.array([L1, L2, L3])
+NO_LIMIT = np.full(3, np.inf)
+
+
+def grid_of(rows: int, cols: int) -> np.ndarray:
+    i, j = np.divmod(np.arange(rows * cols), cols)
+    return np.stack([i, j], axis=1).astype(float)
+
+
+def run_kernel(theta, grid, target_wrist, target_phi, radius, alpha, **options):
+    """One call of the JIT kernel on copies; returns (theta, wrist, last bmu)."""
+    theta = np.array(theta, dtype=float)
+    wrist = _kernels.wrist_positions(theta, LENGTHS, L0)
+    T = len(target_phi)
+    bmu = _kernels.train_planar(
+        theta,
+        wrist,
+        grid,
+        LENGTHS,
+        L0,
+        options.get("lower", -NO_LIMIT),
+        options.get("upper", NO_LIMIT),
+        np.asarray(target_wrist, dtype=float).reshape(T, 2),
+        np.asarray(target_phi, dtype=float),
+        np.full(T, float(radius)),
+        np.full(T, float(alpha)),
+        options.get("euclidean", False),
+        options.get("gaussian", False),
+        options.get("damping", 1e-9),
+        options.get("orient", True),
+    )
+    return theta, wrist, bmu
+
+
+# --------------------------------------------------------------------------------------------
+# hand-set lattices
+
+
+def test_wrist_and_tip_are_eq_8() -> None:
+    theta = np.array([[0.0, 0.0, 0.0], [math.pi / 2, 0.0, 0.0], [0.0, math.pi / 2, math.pi / 2]])
+    np.testing.assert_allclose(
+        _kernels.wrist_positions(theta, LENGTHS, L0),
+        [[0.0, L0 + L1 + L2], [L1 + L2, L0], [L2, L0 + L1]],
+        atol=1e-15,
+    )
+    np.testing.assert_allclose(
+        _kernels.tip_positions(theta, LENGTHS, L0),
+        [[0.0, L0 + L1 + L2 + L3], [L1 + L2 + L3, L0], [L2, L0 + L1 - L3]],
+        atol=1e-15,
+    )
+
+
+def test_bmu_and_update_on_a_hand_set_lattice() -> None:
+    # three neurons: straight up, bent to +r at the shoulder, elbow at 90 deg
+    theta0 = np.array([[0.0, 0.0, 0.0], [math.pi / 2, 0.0, 0.0], [0.0, math.pi / 2, 0.1]])
+    grid = grid_of(1, 3)
+    # target near neuron 2's wrist (L2, L0 + L1) = (0.16, 0.56)
+    e = np.array([0.001, -0.002])
+    target = np.array([L2, L0 + L1]) + e
+    phi_target = 2.0
+    theta, wrist, bmu = run_kernel(theta0, grid, [target], [phi_target], radius=0, alpha=0.5)
+    assert bmu == 2
+    np.testing.assert_array_equal(theta[:2], theta0[:2])  # radius 0: only the BMU moves
+    # at theta = (0, pi/2) the wrist Jacobian is [[L1, 0], [-L2, -L2]]; damping ~0 -> J^-1
+    J = np.array([[L1, 0.0], [-L2, -L2]])
+    dtheta = np.linalg.solve(J, 0.5 * e)
+    np.testing.assert_allclose(theta[2, :2], theta0[2, :2] + dtheta, rtol=0, atol=1e-14)
+    # eq. (10) after the wrist step: theta3 += alpha (phi_target - phi)
+    phi = theta[2, 0] + theta[2, 1] + theta0[2, 2]
+    np.testing.assert_allclose(theta[2, 2], theta0[2, 2] + 0.5 * (phi_target - phi), atol=1e-15)
+    np.testing.assert_allclose(wrist, _kernels.wrist_positions(theta, LENGTHS, L0), atol=0)
+
+
+def test_first_of_equal_distances_wins_and_alpha_one_reaches_small_targets() -> None:
+    theta0 = np.array([[0.3, 0.4, 0.0], [0.3, 0.4, 0.0]])
+    w0 = _kernels.wrist_positions(theta0, LENGTHS, L0)[0]
+    target = w0 + np.array([1e-7, 1e-7])
+    theta, wrist, bmu = run_kernel(theta0, grid_of(1, 2), [target], [0.7], radius=0, alpha=1.0)
+    assert bmu == 0
+    np.testing.assert_allclose(wrist[0], target, atol=1e-12)  # linear regime: exact step
+    assert theta[0].sum() == pytest.approx(0.7, abs=1e-15)  # alpha 1: phi reaches its target
+    np.testing.assert_array_equal(theta[1], theta0[1])
+
+
+def test_wrist_joint_goes_the_way_its_limits_allow() -> None:
+    # phi error of +100 deg with the wrist at +140 deg of a +-150 deg joint: +100 would pass the
+    # limit, so eq. (10) takes the same orientation the other way round (-260 deg)
+    lower = np.radians([-150.0, -150.0, -150.0])
+    upper = -lower
+    theta0 = np.array([[0.0, 0.0, math.radians(140.0)]])
+    wrist0 = _kernels.wrist_positions(theta0, LENGTHS, L0)[0]
+    theta, _, _ = run_kernel(
+        theta0, grid_of(1, 1), [wrist0], [math.radians(240.0)], 0, 0.5, lower=lower, upper=upper
+    )
+    np.testing.assert_allclose(np.degrees(theta[0, 2]), 140.0 - 0.5 * 260.0, atol=1e-9)
+    # no representative inside the limits: the goal is clipped to the nearer limit
+    theta, _, _ = run_kernel(
+        theta0, grid_of(1, 1), [wrist0], [math.radians(165.0)], 0, 1.0, lower=lower, upper=upper
+    )
+    np.testing.assert_allclose(np.degrees(theta[0, 2]), 150.0, atol=1e-9)
+
+
+def test_joint_limits_hold_for_targets_out_of_reach() -> None:
+    rng = np.random.default_rng(1)
+    lower = np.radians([-120.0, -150.0, -150.0])
+    upper = -lower
+    theta0 = rng.uniform(lower, upper, (25, 3))
+    targets = rng.uniform(-2.0, 2.0, (200, 2))  # mostly out of reach
+    theta, _, _ = run_kernel(
+        theta0, grid_of(5, 5), targets, rng.uniform(-7, 7, 200), 2, 0.9, lower=lower, upper=upper
+    )
+    assert np.all(theta >= lower) and np.all(theta <= upper)
+
+
+# --------------------------------------------------------------------------------------------
+# neighbourhood
+
+
+@pytest.mark.parametrize(
+    ("euclidean", "gaussian", "radius", "expected"),
+    [
+        # 5x5 lattice, BMU in the middle: rows of the (5, 5) weight map / alpha
+        (False, False, 1.0, "00000 01110 01110 01110 00000"),
+        (True, False, 1.0, "00000 00100 01110 00100 00000"),
+        (True, False, 1.5, "00000 01110 01110 01110 00000"),
+        (False, False, 0.0, "00000 00000 00100 00000 00000"),
+        (False, False, 20.0, "11111 11111 11111 11111 11111"),
+    ],
+)
+def test_hard_neighbourhood(euclidean, gaussian, radius, expected) -> None:
+    h = _kernels.neighbourhood_weights(grid_of(5, 5), 12, radius, 0.3, euclidean, gaussian)
+    want = np.array([[int(c) for c in row] for row in expected.split()], dtype=float) * 0.3
+    np.testing.assert_array_equal(h.reshape(5, 5), want)
+
+
+def test_gaussian_neighbourhood() -> None:
+    grid = grid_of(9, 9)
+    h = _kernels.neighbourhood_weights(grid, 40, 1.0, 0.5, True, True).reshape(9, 9)
+    assert h[4, 4] == 0.5
+    assert h[4, 5] == pytest.approx(0.5 * math.exp(-0.5))
+    assert h[5, 5] == pytest.approx(0.5 * math.exp(-1.0))  # Euclidean d^2 = 2
+    assert h[4, 7] == pytest.approx(0.5 * math.exp(-4.5))  # d = 3 = 3 sigma: still moves
+    assert h[4, 8] == 0.0 and h[0, 0] == 0.0  # beyond 3 sigma
+    hc = _kernels.neighbourhood_weights(grid, 40, 1.0, 0.5, False, True).reshape(9, 9)
+    assert hc[5, 5] == pytest.approx(0.5 * math.exp(-0.5))  # Chebyshev: the diagonal is d = 1
+
+
+@pytest.mark.parametrize(("euclidean", "gaussian"), [(False, False), (True, False), (True, True)])
+def test_kernel_moves_exactly_the_neighbourhood(euclidean, gaussian) -> None:
+    rng = np.random.default_rng(2)
+    theta0 = rng.uniform(-1.0, 1.0, (25, 3))
+    grid = grid_of(5, 5)
+    wrist0 = _kernels.wrist_positions(theta0, LENGTHS, L0)
+    target = wrist0[12] + 1e-4  # neuron 12 (the middle) is the BMU
+    theta, _, bmu = run_kernel(
+        theta0, grid, [target], [0.0], 1.0, 0.2, euclidean=euclidean, gaussian=gaussian
+    )
+    assert bmu == 12
+    moved = np.any(theta != theta0, axis=1)
+    h = _kernels.neighbourhood_weights(grid, 12, 1.0, 0.2, euclidean, gaussian)
+    np.testing.assert_array_equal(moved, h > 0)
+    assert moved.sum() == (25 if gaussian else 5 if euclidean else 9)
+
+
+# --------------------------------------------------------------------------------------------
+# JIT kernel == numpy reference
+
+
+@pytest.mark.parametrize(
+    ("euclidean", "gaussian"), [(False, False), (True, False), (False, True), (True, True)]
+)
+def test_jit_equals_numpy_reference(euclidean, gaussian) -> None:
+    rng = np.random.default_rng(0)
+    lower = np.radians([-120.0, -150.0, -150.0])
+    upper = -lower
+    theta0 = rng.uniform(lower, upper, (100, 3))
+    T = 300
+    s = rng.random(T)
+    path = PtpPath.from_config(PathConfig())
+    _, r, z = path.plane(s)
+    phi = path.phi(s)
+    target = np.stack([r - L3 * np.sin(phi), z - L3 * np.cos(phi)], axis=1)
+    # a schedule that does not shrink the lattice to a point (neurons stay distinguishable,
+    # so rounding differences cannot flip a BMU)
+    radius = np.where(np.arange(T) < 150, 2.0, np.where(np.arange(T) < 250, 1.0, 0.0))
+    alpha = np.where(np.arange(T) < 150, 0.3, 0.1)
+    args = (grid_of(10, 10), LENGTHS, L0, lower, upper, target, phi, radius, alpha)
+    opts = (euclidean, gaussian, 0.05, True)
+    theta = theta0.copy()
+    wrist = _kernels.wrist_positions(theta, LENGTHS, L0)
+    _kernels.train_planar(theta, wrist, *args, *opts)
+    reference = _kernels.train_planar_reference(theta0, *args, *opts)
+    assert np.max(np.abs(theta - theta0)) > 0.1  # it learned something
+    np.testing.assert_allclose(theta, reference, rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# the engine on the bundled arm
+
+
+@pytest.fixture(scope="module")
+def chain():
+    return load_chain()
+
+
+@pytest.fixture(scope="module")
+def paper_path() -> PtpPath:
+    return PtpPath.from_config(PathConfig())
+
+
+@pytest.fixture(scope="module")
+def paper_run(chain, paper_path):
+    return learn(chain, paper_path, LearningConfig())
+
+
+def test_paper_run_learns(paper_run) -> None:
+    snap = paper_run
+    assert snap.iteration == snap.total == 20_000 and snap.done
+    assert (snap.radius, snap.alpha) == (0.0, 0.05)
+    h = snap.history
+    assert h[0, 0] == 0 and h[-1, 0] == 20_000 and np.all(np.diff(h[:, 0]) > 0)
+    assert h[0, 1] > 0.1  # random initial lattice: tens of centimetres
+    assert snap.quantisation_error < 0.01 < h[0, 1] / 10
+    assert snap.quantisation_error == h[-1, 1]
+    assert 0.0 <= snap.topographic_error <= 1.0 and 0 <= snap.dead_units < 100
+
+
+def test_snapshot_is_consistent_with_forward_kinematics(chain, paper_run) -> None:
+    snap = paper_run
+    assert snap.q.shape == (10, 10, 4) and snap.p_tip.shape == snap.p_wrist.shape == (10, 10, 3)
+    frames = chain.fk(snap.q.reshape(-1, 4))
+    np.testing.assert_allclose(frames[:, -1, :3, 3], snap.p_tip.reshape(-1, 3), atol=1e-12)
+    np.testing.assert_allclose(frames[:, 3, :3, 3], snap.p_wrist.reshape(-1, 3), atol=1e-12)
+    np.testing.assert_array_equal(snap.q[..., 0], 0.0)  # the paper's path lies in the x-z plane
+    assert snap.bmu is not None and snap.neighbourhood.sum() == 1  # N = 0 at the end
+    assert snap.neighbourhood[snap.bmu]
+    assert not snap.q.flags.writeable
+
+
+def test_joint_limits_respected(chain, paper_run) -> None:
+    q = paper_run.q.reshape(-1, 4)
+    assert np.all(q >= chain.lower) and np.all(q <= chain.upper)
+
+
+def test_seeds_reproduce_bit_for_bit(chain, paper_path, paper_run) -> None:
+    again = learn(chain, paper_path, LearningConfig())
+    np.testing.assert_array_equal(again.q, paper_run.q)
+    np.testing.assert_array_equal(again.history, paper_run.history)
+    other = learn(chain, paper_path, LearningConfig(seed=1))
+    assert np.any(other.q != paper_run.q)
+
+
+def test_steps_in_pieces_equal_one_run_and_reset_restarts(chain, paper_path) -> None:
+    cfg = LearningConfig(iterations=1_200)
+    whole = SomEngine(chain, paper_path, cfg).run()
+    engine = SomEngine(chain, paper_path, cfg)
+    first = engine.snapshot()
+    assert first.iteration == 0 and first.bmu is None and not first.neighbourhood.any()
+    for n in (1, 99, 0, 1, 350, 2_000):
+        snap = engine.step(n)
+    assert snap.iteration == 1_200 and engine.done
+    np.testing.assert_array_equal(snap.q, whole.q)
+    np.testing.assert_array_equal(snap.history, whole.history)
+    engine.reset()
+    np.testing.assert_array_equal(engine.snapshot().q, first.q)
+    np.testing.assert_array_equal(engine.run().q, whole.q)
+
+
+def test_snapshot_radius_and_alpha_follow_table_1(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=600))
+    assert (engine.snapshot().radius, engine.snapshot().alpha) == (20, 0.35)
+    assert (engine.step(100).radius, engine.snapshot().alpha) == (20, 0.35)  # t = 99 done
+    assert (engine.step(1).radius, engine.snapshot().alpha) == (16, 0.25)  # t = 100 done
+    snap = engine.step(400)
+    assert (snap.radius, snap.alpha) == (11, 0.20)
+    assert snap.neighbourhood.all()  # Chebyshev radius 11 covers the 10 x 10 lattice
+
+
+def test_cycle_sampling_visits_the_samples_in_order(chain, paper_path) -> None:
+    cfg = LearningConfig(iterations=7, sampling="cycle", cycle_samples=5)
+    engine = SomEngine(chain, paper_path, cfg)
+    targets = [engine.step(1).p_world_target for _ in range(7)]
+    s = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 0.0, 0.25])
+    np.testing.assert_allclose(targets, paper_path.point(s), atol=1e-15)
+
+
+def test_snapshots_from_another_thread_are_whole(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=3_000))
+    seen = []
+    worker = threading.Thread(target=lambda: [engine.step(100) for _ in range(30)])
+    worker.start()
+    while worker.is_alive():
+        seen.append(engine.snapshot())
+    worker.join()
+    seen.append(engine.snapshot())
+    for snap in seen[:: max(1, len(seen) // 20)] + seen[-1:]:
+        # each snapshot is internally consistent: its tips follow from its own angles
+        assert snap.iteration % 100 == 0
+        assert snap.history[-1, 0] <= snap.iteration
+        tips = chain.tool_position(snap.q.reshape(-1, 4))
+        np.testing.assert_allclose(tips, snap.p_tip.reshape(-1, 3), atol=1e-12)
+    assert seen[-1].iteration == 3_000
+
+
+def test_three_dimensional_path_turns_the_waist(chain) -> None:
+    path = PtpPath(np.array([0.3, 0.3, 0.6]), np.array([0.3, -0.3, 0.6]), 1.0, 1.0)
+    snap = SomEngine(chain, path, LearningConfig(iterations=4_000)).run()
+    assert snap.quantisation_error < 0.02
+    frames = chain.fk(snap.q.reshape(-1, 4))
+    np.testing.assert_allclose(frames[:, -1, :3, 3], snap.p_tip.reshape(-1, 3), atol=1e-12)
+    waist = snap.q[..., 0]
+    assert waist.min() < -0.5 and waist.max() > 0.5  # from +45 deg to -45 deg
+
+
+def test_gaussian_and_euclidean_options_run(chain, paper_path) -> None:
+    for distance, shape in (("euclidean", "hard"), ("chebyshev", "gaussian")):
+        cfg = LearningConfig(iterations=2_000, distance=distance, neighbourhood=shape)
+        snap = SomEngine(chain, paper_path, cfg).step(150)
+        grid = np.indices((10, 10)).reshape(2, -1).T.astype(float)
+        b = snap.bmu[0] * 10 + snap.bmu[1]
+        h = _kernels.neighbourhood_weights(
+            grid, b, 16.0, 0.25, distance == "euclidean", shape == "gaussian"
+        )
+        np.testing.assert_array_equal(snap.neighbourhood.ravel(), h > 0)
+
+
+def test_bad_arguments_are_refused(chain, paper_path) -> None:
+    with pytest.raises(SomikError, match="LearningConfig"):
+        SomEngine(chain, paper_path, {"rows": 3})  # type: ignore[arg-type]
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=10))
+    with pytest.raises(SomikError, match=">= 0"):
+        engine.step(-1)
+
+
+def test_unsuitable_schedule_bunches_neurons(chain, paper_path, paper_run) -> None:
+    cfg = LearningConfig(schedule=(Phase(20_000, 0, 0.9),))
+    snap = learn(chain, paper_path, cfg)
+    assert snap.dead_units > paper_run.dead_units + 30
+    assert snap.quantisation_error > 2 * paper_run.quantisation_error
+
+
+def test_fast_schedule_is_comparable_to_the_paper(chain, paper_path, paper_run) -> None:
+    from somik.schedule import PRESETS
+
+    cfg = LearningConfig(iterations=2_000, schedule=PRESETS["fast"])
+    snap = learn(chain, paper_path, cfg)
+    assert snap.quantisation_error < 1.5 * paper_run.quantisation_error
+
+
+# --------------------------------------------------------------------------------------------
+# general chains
+
+OFFSET_ARM = """<?xml version="1.0"?>
+<robot name="offset">
+  <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="tool"/>
+  <joint name="yaw" type="revolute"><parent link="base"/><child link="a"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5"/></joint>
+  <joint name="pitch" type="revolute"><parent link="a"/><child link="b"/>
+    <origin xyz="0.05 0.04 0.2"/><axis xyz="0 1 0"/><limit lower="-2" upper="2"/></joint>
+  <joint name="roll" type="continuous"><parent link="b"/><child link="c"/>
+    <origin xyz="0 0 0.3"/><axis xyz="1 0 0"/></joint>
+  <joint name="tip" type="fixed"><parent link="c"/><child link="tool"/>
+    <origin xyz="0.05 0 0.25"/></joint>
+</robot>
+"""
+
+
+def test_general_chain_learns_the_tool_point(tmp_path: Path) -> None:
+    urdf = tmp_path / "offset.urdf"
+    urdf.write_text(OFFSET_ARM)
+    chain = load_chain(urdf, "tool")
+    assert planar_view(chain) is None
+    path = PtpPath(np.array([0.3, 0.2, 0.5]), np.array([0.2, -0.3, 0.4]), 0.0, 0.0)
+    cfg = LearningConfig(
+        rows=4,
+        cols=4,
+        iterations=600,
+        schedule=(Phase(100, 3, 0.3), Phase(300, 1, 0.2), Phase(600, 0, 0.1)),
+    )
+    engine = SomEngine(chain, path, cfg)
+    assert engine.planar is None
+    snap = engine.run()
+    assert snap.q.shape == (4, 4, 3)
+    assert snap.quantisation_error < 0.2 * snap.history[0, 1]
+    q = snap.q.reshape(-1, 3)
+    assert np.all(q >= chain.lower) and np.all(q <= chain.upper)
+    np.testing.assert_allclose(chain.tool_position(q), snap.p_tip.reshape(-1, 3), atol=1e-12)
+    again = SomEngine(chain, path, dataclasses.replace(cfg)).run()
+    np.testing.assert_array_equal(again.q, snap.q)
+
+
+def test_table_1_is_the_default(paper_run) -> None:
+    assert LearningConfig().schedule == TABLE_1
