@@ -156,7 +156,6 @@ def test_lookup_takes_the_best_matching_neuron(
     traj = read_out(snap, chain, paper_path, ReadoutConfig(method="lookup", samples=100))
     np.testing.assert_allclose(traj.q, arm.to_q(az, theta), atol=1e-12)
     assert traj.metrics["tip_error_max_m"] < 1e-12
-    assert traj.metrics["dead_units"] == 0
 
 
 def test_waypoints_keep_uneven_density(chain: Chain, arm: PlanarArm, paper_path: PtpPath) -> None:

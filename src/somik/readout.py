@@ -16,32 +16,34 @@ Branch continuity. The lattice may mix elbow-up and elbow-down neurons and angle
 2 pi. For the paper's arm type (:class:`~somik.robot.PlanarArm`) the branch is the sign of the
 elbow angle (the second planar joint): ``elbow-up`` for >= 0, ``elbow-down`` for <= 0 (as in
 :meth:`~somik.robot.PlanarArm.ik`). The readout takes the majority branch of the neurons the
-path uses (every neuron for ``waypoints``, the samples' best-matching units otherwise) and moves
+path uses (the best-matching units of the ``K`` evenly spaced samples, for every method) and moves
 each wrong-branch configuration onto it by its *mirror image*: the first two links reflected
 about the line from the shoulder to the end of the second link, the third link turned back to
 its old direction. The mirror has the same wrist, tool tip and principal axis, so no accuracy is
 lost and every neuron stays a waypoint. A mirror outside the joint limits is not used: a lookup
 sample then takes the nearest neuron of the chosen branch instead, a waypoint is dropped (both
-counted in ``branch_replaced``/``waypoints_dropped``). A refined sample that the least-squares
-steps carry onto the other branch is solved again from its neighbour's refined solution. Last,
+counted in ``branch_replaced``/``waypoints_dropped``). The refinement bounds the elbow to the
+chosen branch's side of 0, so its steps cannot cross to the other branch. Last,
 every joint is unwrapped along the trajectory: each angle is shifted by the multiple of 2 pi that
 brings it nearest the previous sample's, when that stays inside the joint limits. General chains
-(not of the paper's type) have no named branch (``n/a``): their refined samples are continued
-from the previous sample's solution when that converges and lies nearer than the SOM's.
+(not of the paper's type with three planar joints) have no named branch (``n/a``): their refined
+samples are continued from the neighbouring sample's solution when that converges and lies
+nearer than the SOM's, see :func:`_refine_general`.
 
-Reachability. For the 3-link planar arm a sample is reachable when the closed-form solution
+Reachability. For the paper's arm type a sample is reachable when the closed-form solution
 (:meth:`~somik.robot.PlanarArm.ik`) on the chosen branch exists and lies within the joint
-limits (up to 2 pi shifts); otherwise (and for general chains) when the refined residual is at
-most ``reach_tolerance_m``. An unreachable sample keeps the nearest configuration the readout
-finds (refined: the least-squares compromise of tip position and principal axis, the principal
-axis weighted by the last link's length so both are metres; the paper's start point, 0.03 m out
-of reach, gives the arm stretched straight up), flagged ``reachable = False`` with its residual
-distance. Nothing is ever NaN.
+limits (up to 2 pi shifts); for general chains when the refined residual is at most
+``reach_tolerance_m`` (lookup and waypoints run the refinement for this test only). An
+unreachable sample keeps the nearest configuration the readout finds (refined: the
+least-squares compromise of tip position and principal axis, the principal axis weighted by the
+last link's length so both are metres; the paper's start point, 0.03 m out of reach, gives the
+arm stretched straight up), flagged ``reachable = False`` with its residual distance. Nothing is
+ever NaN.
 
-The waist follows the azimuth of each path point (3D targets); near the waist axis, where the
-azimuth is undefined, a sample takes that of its nearest neighbour along the path that has one,
-so a path through the axis turns the waist there, by up to pi in one step (the largest joint
-step reports it).
+The waist follows the azimuth of each path point (3D targets, :meth:`~somik.path.PtpPath.plane`
+in the arm's waist frame, as the SOM learns it), unwrapped along the path. On the waist axis the
+azimuth is the path's own limit there, so a path through the axis turns the waist by pi in one
+step (the largest joint step reports it) and a path near it turns the waist fast.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ import numpy as np
 
 from somik.config import ReadoutConfig, atomic_write_text
 from somik.errors import SomikError
-from somik.path import AXIS_TOLERANCE_M, PtpPath
+from somik.path import PtpPath
 from somik.robot import Chain, PlanarArm, planar_view
 
 TWO_PI = 2.0 * math.pi
@@ -206,14 +208,8 @@ def _targets(path: PtpPath, arm: PlanarArm | None, s: np.ndarray) -> _Targets:
     if arm is None:
         zeros = np.zeros(len(s))
         return _Targets(s, p_world, phi, zeros, zeros, p_world[:, 2].copy())
-    azimuth, r, z = arm.to_plane(p_world)
-    on_axis = r < AXIS_TOLERANCE_M
-    if np.any(on_axis) and not np.all(on_axis):
-        # undefined azimuth: that of the nearest sample (along s) that has one
-        idx = np.flatnonzero(~on_axis)
-        nearest = idx[np.argmin(np.abs(s[on_axis, None] - s[None, idx]), axis=1)]
-        azimuth = azimuth.copy()
-        azimuth[on_axis] = azimuth[nearest]
+    # the arm plane as the SOM sees it (PtpPath.plane gives an on-axis point the path's limit)
+    azimuth, r, z = path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
     return _Targets(s, p_world, phi, np.unwrap(azimuth), r, z)
 
 
@@ -439,8 +435,12 @@ def _planar_readout(
 ) -> tuple[_Result, _Targets]:
     theta_n = lat.q[:, arm.planar_indices]
     signs_n = _elbow_sign(theta_n)
+    # the branch: the majority of the neurons the path uses, the best-matching units of the K
+    # evenly spaced samples (the same for every method)
+    t_samples = _targets(path, arm, path.samples(cfg.samples))
+    bmu = _bmu(lat, arm, t_samples)
+    sign = _majority(signs_n[bmu])
     if cfg.method == "waypoints":
-        sign = _majority(signs_n)
         theta, ok = _on_branch(arm, theta_n, sign)
         order = np.argsort(lat.s[ok], kind="stable")
         keep = np.flatnonzero(ok)[order]
@@ -451,9 +451,7 @@ def _planar_readout(
         }
         theta = theta[keep]
     else:
-        t = _targets(path, arm, path.samples(cfg.samples))
-        bmu = _bmu(lat, arm, t)
-        sign = _majority(signs_n[bmu])
+        t = t_samples
         theta, ok = _on_branch(arm, theta_n[bmu], sign)
         if not np.all(ok):  # mirror out of limits: nearest neuron of the chosen branch
             branch_theta, branch_ok = _on_branch(arm, theta_n, sign)
@@ -601,7 +599,7 @@ def read_out(
         metrics={},
     )
     metrics = trajectory_metrics(traj, t.phi if arm is not None else None)
-    metrics.update(_lattice_metrics(snapshot, lat, arm, path, readout))
+    metrics.update(_lattice_metrics(snapshot, lat))
     metrics.update(res.counts)
     metrics["branch_sign"] = float(res.branch_sign)
     traj.metrics.update(metrics)
@@ -641,15 +639,15 @@ def trajectory_metrics(traj: Trajectory, phi_target: np.ndarray | None) -> dict[
     return out
 
 
-def _lattice_metrics(
-    snapshot: object, lat: _Lattice, arm: PlanarArm | None, path: PtpPath, cfg: ReadoutConfig
-) -> dict[str, float]:
+def _lattice_metrics(snapshot: object, lat: _Lattice) -> dict[str, float]:
     """Metrics of the lattice itself (the same for every readout method)."""
     out: dict[str, float] = {}
-    for name in ("quantisation_error", "topographic_error"):
+    # the lattice's own figures, measured by the SOM on its evaluation samples
+    for name, key in (("quantisation_error", "quantisation_error_m"),
+                      ("topographic_error", "topographic_error"), ("dead_units", "dead_units")):
         value = getattr(snapshot, name, None)
         if value is not None:
-            out[name + ("_m" if name == "quantisation_error" else "")] = float(value)
+            out[key] = float(value)
     out["neurons"] = float(len(lat.s))
     out["neuron_path_distance_p50_m"] = float(np.percentile(lat.dist, 50))
     out["neuron_path_distance_p90_m"] = float(np.percentile(lat.dist, 90))
@@ -661,9 +659,6 @@ def _lattice_metrics(
     inner = np.diff(s)
     mean = float(np.mean(inner)) if inner.size else 0.0
     out["waypoint_spacing_cv"] = float(np.std(inner) / mean) if mean > 0 else 0.0
-    t = _targets(path, arm, path.samples(cfg.samples))
-    winners = np.unique(_bmu(lat, arm, t))
-    out["dead_units"] = float(len(lat.s) - len(winners))
     return out
 
 
