@@ -1,0 +1,447 @@
+"""The GUI of one session: four tabs (Path, Learning, Tracking, Export) of viser widgets.
+
+Every input widget is bound the same way (:meth:`Panels._bind`): its callback hands the new value
+to a session method; if that raises :class:`~somik.errors.SomikError`, the tab shows a
+notification with the one-line message (what is wrong, what is valid) and the widget gets its last
+valid value back, so nothing else is lost. Buttons (:meth:`Panels._button`) call a session method
+and turn a SomikError into a notification. Degrees appear here only: the angle widgets are in
+degrees, the session's state in radians.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+
+from somik.config import MAX_ITERATIONS, MAX_NEURONS, Phase, per_joint
+from somik.errors import SomikError
+from somik.schedule import PRESETS
+
+if TYPE_CHECKING:
+    from .session import Session
+
+PLOT_INTERVAL_S = 0.1
+"""Least time between two updates of the live error plot, s."""
+
+SPEED_LABELS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
+"""Playback speed choices of the Tracking tab."""
+
+SERIES_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+
+
+def _fmt(x: float, digits: int = 4) -> str:
+    return f"{x:.{digits}g}" if np.isfinite(x) else "-"
+
+
+class Panels:
+    """Builds the widgets of one session and keeps them in step with it.
+
+    Args:
+        session: The session the widgets drive (its ``client.gui`` holds them).
+    """
+
+    def __init__(self, session: Session) -> None:
+        self.s = session
+        gui = session.client.gui
+        self.gui = gui
+        config = session.config
+        chain = session.chain
+        self._last_plot = 0.0
+        self._schedule_rows: list[viser.GuiVector3Handle] = []
+        self._restore_state: dict[int, dict[str, Any]] = {}
+
+        gui.configure_theme(
+            control_layout="fixed", control_width="large", show_share_button=False
+        )
+        self.status = gui.add_markdown("**somik**: ready")
+        self.tabs = gui.add_tab_group()
+
+        # -- Path -----------------------------------------------------------------------------
+        with self.tabs.add_tab("Path", viser.Icon.LINE):
+            self.start = gui.add_vector3(
+                "Start (m)", config.path.start, step=0.001,
+                hint="Start point P_s (x, y, z), m; or drag the start handle",
+            )
+            self.end = gui.add_vector3(
+                "End (m)", config.path.end, step=0.001,
+                hint="Final point P_f (x, y, z), m; or drag the end handle",
+            )
+            self.phi_start = gui.add_number(
+                "φ start (°)", config.path.phi_start_deg, step=1.0,
+                hint="Principal axis at the start, degrees from vertical",
+            )
+            self.phi_end = gui.add_number(
+                "φ end (°)", config.path.phi_end_deg, step=1.0,
+                hint="Principal axis at the end, degrees from vertical",
+            )
+            self.mode_3d = gui.add_checkbox(
+                "3D mode", False, hint="Move the handles freely in 3D (else in the arm plane)"
+            )
+            self.live = gui.add_checkbox(
+                "Live re-learn", False,
+                hint="While dragging, re-run the fast schedule and show the learned path",
+            )
+            self.path_info = gui.add_markdown("")
+
+        # -- Learning -------------------------------------------------------------------------
+        with self.tabs.add_tab("Learning", viser.Icon.BRAIN):
+            learning = config.learning
+            self.learn = gui.add_button("Learn", icon=viser.Icon.PLAYER_PLAY, color="green")
+            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT)
+            self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+            self.speed = gui.add_slider(
+                "Iterations/frame", min=1, max=1000, step=1, initial_value=session.speed
+            )
+            self.progress = gui.add_progress_bar(0.0)
+            self.readouts = gui.add_markdown("")
+            self.error_plot = gui.add_uplot(
+                (np.zeros(1), np.zeros(1), np.zeros(1)),
+                (
+                    {"label": "iteration"},
+                    {"label": "QE (mm)", "stroke": SERIES_COLORS[0], "width": 2, "scale": "mm"},
+                    {"label": "TE", "stroke": SERIES_COLORS[1], "width": 2, "scale": "te"},
+                ),
+                title="Errors vs iterations",
+                scales={"x": {"time": False}, "mm": {"auto": True}, "te": {"range": [0, 1]}},
+                axes=({}, {"scale": "mm", "label": "QE (mm)"}, {"scale": "te", "side": 1}),
+                aspect=1.6,
+            )
+            with gui.add_folder("Lattice"):
+                self.rows = gui.add_number("Rows", learning.rows, min=1, max=MAX_NEURONS, step=1)
+                self.cols = gui.add_number("Cols", learning.cols, min=1, max=MAX_NEURONS, step=1)
+                self.iterations = gui.add_number(
+                    "Iterations", learning.iterations, min=1, max=MAX_ITERATIONS, step=1
+                )
+                self.seed = gui.add_number("Seed", learning.seed, min=0, step=1)
+                self.readout = gui.add_dropdown(
+                    "Readout", ("waypoints", "lookup", "refined"),
+                    initial_value=config.readout.method,
+                    hint="waypoints: every neuron sorted along the path (the paper); lookup: "
+                    "best unit per path sample; refined: lookup + exact least squares",
+                )
+                self.wrist = gui.add_checkbox("Wrist lattice", False)
+            with gui.add_folder("Schedule"):
+                self.preset = gui.add_dropdown(
+                    "Preset", (*PRESETS, "custom"), initial_value=self._preset_name()
+                )
+                gui.add_markdown("Rows: **until** iteration, **N** radius, **α** rate")
+                self.schedule_folder = gui.add_folder("Phases")
+                self.add_row = gui.add_button("Add row", icon=viser.Icon.PLUS)
+                self.remove_row = gui.add_button("Remove row", icon=viser.Icon.MINUS)
+            self._build_schedule_rows()
+
+        # -- Tracking -------------------------------------------------------------------------
+        with self.tabs.add_tab("Tracking", viser.Icon.ROBOT):
+            tracking = config.tracking
+            self.track = gui.add_button("Track", icon=viser.Icon.ROBOT, color="green")
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.timeline = gui.add_slider(
+                "Time (s)", min=0.0, max=tracking.duration_s + tracking.settle_s, step=0.01,
+                initial_value=0.0,
+            )
+            self.play_speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="1x")
+            self.loop = gui.add_checkbox("Loop", False)
+            self.metrics = gui.add_markdown("")
+            with gui.add_folder("Experiment"):
+                self.duration = gui.add_number(
+                    "Duration (s)", tracking.duration_s, min=0.01, max=600.0, step=0.1
+                )
+                self.rate = gui.add_number(
+                    "Control rate (Hz)", tracking.rate_hz, min=50.0, max=100_000.0, step=10.0
+                )
+                self.profile = gui.add_dropdown(
+                    "Profile", ("constant", "trapezoidal", "quintic"),
+                    initial_value=tracking.profile,
+                )
+                self.gravity = gui.add_checkbox(
+                    "Gravity compensation", tracking.gravity_compensation
+                )
+                self.feedforward = gui.add_checkbox(
+                    "Velocity feed-forward", tracking.velocity_feedforward
+                )
+            with gui.add_folder("Gains"):
+                n = chain.n_joints
+                kp = per_joint("tracking.kp", tracking.kp, n)
+                kd = per_joint("tracking.kd", tracking.kd, n)
+                self.kp = [
+                    gui.add_number(f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0)
+                    for j, name in enumerate(chain.joint_names)
+                ]
+                self.kd = [
+                    gui.add_number(f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1)
+                    for j, name in enumerate(chain.joint_names)
+                ]
+            with gui.add_folder("Plots"):
+                self.joint_plots = [
+                    gui.add_uplot(
+                        (np.zeros(1), np.zeros(1), np.zeros(1)),
+                        (
+                            {"label": "t (s)"},
+                            {"label": "reference (°)", "stroke": SERIES_COLORS[0], "width": 2},
+                            {"label": "actual (°)", "stroke": SERIES_COLORS[1], "width": 2},
+                        ),
+                        title=f"{name}: reference vs actual",
+                        scales={"x": {"time": False}},
+                        aspect=2.0,
+                    )
+                    for name in chain.joint_names
+                ]
+                self.error_plot_track = gui.add_uplot(
+                    (np.zeros(1), np.zeros(1)),
+                    (
+                        {"label": "t (s)"},
+                        {"label": "tip error (mm)", "stroke": SERIES_COLORS[2], "width": 2},
+                    ),
+                    title="Tracking error",
+                    scales={"x": {"time": False}},
+                    aspect=2.0,
+                )
+
+        # -- Export ---------------------------------------------------------------------------
+        with self.tabs.add_tab("Export", viser.Icon.DOWNLOAD):
+            self.download_trajectory = gui.add_button("Download trajectory CSV")
+            self.download_tracking = gui.add_button("Download tracking CSV")
+            self.download_config = gui.add_button("Download config (TOML)")
+            self.upload = gui.add_upload_button("Load config", mime_type=".toml,text/plain")
+            self.record = gui.add_button(
+                "Record scene", icon=viser.Icon.PLAYER_RECORD,
+                hint="Record the 3D scene; press again to download it as a self-contained HTML",
+            )
+
+        self._wire()
+        self.show_path_info()
+
+    # -- binding --------------------------------------------------------------------------------
+
+    def _bind(self, handle: Any, apply: Callable[[Any], None], title: str) -> None:
+        """On a new value: ``apply(value)``; on SomikError: notify and restore the last valid
+        value (restoring fires this callback again with a value equal to the last: a no-op)."""
+        state = {"last": handle.value}
+
+        def callback(_: Any) -> None:
+            with self.s.gui_lock:
+                value = handle.value
+                if value == state["last"]:
+                    return
+                try:
+                    apply(value)
+                except SomikError as exc:
+                    self.s.notify(f"{title}: not accepted", str(exc), error=True)
+                    handle.value = state["last"]
+                else:
+                    state["last"] = value
+
+        handle.on_update(callback)
+        self._restore_state[id(handle)] = state
+
+    def _set(self, handle: Any, value: Any) -> None:
+        """Show ``value`` in a bound widget (its callback sees the session already agrees)."""
+        state = self._restore_state.get(id(handle))
+        if state is not None:
+            state["last"] = value
+        handle.value = value
+
+    def _button(self, handle: Any, action: Callable[[], None], title: str) -> None:
+        def callback(_: Any) -> None:
+            with self.s.gui_lock:
+                try:
+                    action()
+                except SomikError as exc:
+                    self.s.notify(title, str(exc), error=True)
+
+        handle.on_click(callback)
+
+    def _wire(self) -> None:
+        s = self.s
+        self._bind(self.start, lambda v: s.set_path(start=tuple(v)), "Start")
+        self._bind(self.end, lambda v: s.set_path(end=tuple(v)), "End")
+        self._bind(self.phi_start, lambda v: s.set_path(phi_start_deg=v), "φ start")
+        self._bind(self.phi_end, lambda v: s.set_path(phi_end_deg=v), "φ end")
+        self._bind(self.mode_3d, s.set_mode_3d, "3D mode")
+        self._bind(self.live, s.set_live_relearn, "Live re-learn")
+
+        self._button(self.learn, s.learn, "Learn")
+        self._button(self.pause, s.pause, "Pause")
+        self._button(self.step, s.step, "Step")
+        self._button(self.reset, s.reset, "Reset")
+        self._bind(self.speed, s.set_speed, "Iterations/frame")
+        self._bind(self.rows, lambda v: s.set_learning(rows=v), "Rows")
+        self._bind(self.cols, lambda v: s.set_learning(cols=v), "Cols")
+        self._bind(self.iterations, lambda v: s.set_learning(iterations=v), "Iterations")
+        self._bind(self.seed, lambda v: s.set_learning(seed=v), "Seed")
+        self._bind(self.readout, lambda v: s.set_readout(method=v), "Readout")
+        self._bind(self.wrist, s.set_show_wrist, "Wrist lattice")
+        self._bind(self.preset, self._choose_preset, "Preset")
+        self._button(self.add_row, self._add_schedule_row, "Add row")
+        self._button(self.remove_row, self._remove_schedule_row, "Remove row")
+
+        self._button(self.track, s.track, "Track")
+        self._button(self.play, s.toggle_play, "Play")
+        self._bind(self.timeline, s.scrub, "Time")
+        self._bind(self.play_speed, lambda v: s.set_play_speed(SPEED_LABELS[v]), "Speed")
+        self._bind(self.loop, s.set_loop, "Loop")
+        self._bind(self.duration, lambda v: s.set_tracking(duration_s=v), "Duration")
+        self._bind(self.rate, lambda v: s.set_tracking(rate_hz=v), "Control rate")
+        self._bind(self.profile, lambda v: s.set_tracking(profile=v), "Profile")
+        self._bind(self.gravity, lambda v: s.set_tracking(gravity_compensation=v), "Gravity")
+        self._bind(
+            self.feedforward, lambda v: s.set_tracking(velocity_feedforward=v), "Feed-forward"
+        )
+        for j, handle in enumerate(self.kp):
+            self._bind(handle, lambda v, j=j: s.set_gain("kp", j, v), handle.label)
+        for j, handle in enumerate(self.kd):
+            self._bind(handle, lambda v, j=j: s.set_gain("kd", j, v), handle.label)
+
+        self._button(self.download_trajectory, s.download_trajectory, "Download")
+        self._button(self.download_tracking, s.download_tracking, "Download")
+        self._button(self.download_config, s.download_config, "Download")
+        self._button(self.record, s.toggle_record, "Record")
+
+        def on_upload(_: Any) -> None:
+            file = self.upload.value
+            with s.gui_lock:
+                try:
+                    s.load_config(file.name, file.content)
+                except SomikError as exc:
+                    s.notify("Load config: not accepted", str(exc), error=True)
+
+        self.upload.on_upload(on_upload)
+
+    # -- schedule table -------------------------------------------------------------------------
+
+    def _preset_name(self) -> str:
+        schedule = tuple(self.s.config.learning.schedule)
+        return next((name for name, rows in PRESETS.items() if rows == schedule), "custom")
+
+    def _build_schedule_rows(self) -> None:
+        for handle in self._schedule_rows:
+            self._restore_state.pop(id(handle), None)
+            handle.remove()
+        self._schedule_rows = []
+        with self.schedule_folder:
+            for i, phase in enumerate(self.s.config.learning.schedule):
+                handle = self.gui.add_vector3(
+                    f"Phase {i + 1}", (float(phase.until), phase.radius, phase.alpha),
+                    step=0.01, hint="until (iteration), N (radius), α (rate in (0, 1])",
+                )
+                self._schedule_rows.append(handle)
+                self._bind(handle, lambda v, i=i: self._edit_schedule_row(i, v), f"Phase {i + 1}")
+
+    def _edit_schedule_row(self, i: int, value: tuple[float, float, float]) -> None:
+        phases = list(self.s.config.learning.schedule)
+        phases[i] = Phase(value[0], value[1], value[2])
+        self.s.set_learning(schedule=tuple(phases))
+        self._set(self.preset, self._preset_name())
+
+    def _choose_preset(self, name: str) -> None:
+        if name == "custom":
+            return
+        self.s.apply_preset(name)
+
+    def _add_schedule_row(self) -> None:
+        phases = list(self.s.config.learning.schedule)
+        last = phases[-1]
+        phases.append(Phase(last.until + max(last.until // 2, 1), last.radius, last.alpha))
+        self.s.set_learning(schedule=tuple(phases))
+        self.sync_learning()
+
+    def _remove_schedule_row(self) -> None:
+        phases = tuple(self.s.config.learning.schedule)[:-1]
+        self.s.set_learning(schedule=phases)  # an empty schedule is refused
+        self.sync_learning()
+
+    # -- keeping widgets in step with the session ------------------------------------------
+
+    def sync_path(self) -> None:
+        path = self.s.config.path
+        self._set(self.start, path.start)
+        self._set(self.end, path.end)
+        self._set(self.phi_start, path.phi_start_deg)
+        self._set(self.phi_end, path.phi_end_deg)
+
+    def sync_learning(self) -> None:
+        learning = self.s.config.learning
+        self._set(self.rows, learning.rows)
+        self._set(self.cols, learning.cols)
+        self._set(self.iterations, learning.iterations)
+        self._set(self.seed, learning.seed)
+        self._set(self.readout, self.s.config.readout.method)
+        self._set(self.preset, self._preset_name())
+        self._build_schedule_rows()
+
+    def sync_all(self) -> None:
+        """Every widget from the session's configuration (after a config is loaded)."""
+        self.sync_path()
+        self.sync_learning()
+        tracking = self.s.config.tracking
+        self._set(self.duration, tracking.duration_s)
+        self._set(self.rate, tracking.rate_hz)
+        self._set(self.profile, tracking.profile)
+        self._set(self.gravity, tracking.gravity_compensation)
+        self._set(self.feedforward, tracking.velocity_feedforward)
+        n = self.s.chain.n_joints
+        for handle, v in zip(self.kp, per_joint("tracking.kp", tracking.kp, n), strict=True):
+            self._set(handle, v)
+        for handle, v in zip(self.kd, per_joint("tracking.kd", tracking.kd, n), strict=True):
+            self._set(handle, v)
+
+    def show_status(self) -> None:
+        self.status.content = f"**somik**: {self.s.status}"
+
+    def show_path_info(self) -> None:
+        path = self.s.path
+        lines = [f"Length **{path.length:.3f} m**"]
+        unreachable = self.s._path_unreachable()
+        if len(unreachable):
+            lines.append(
+                f"⚠ {len(unreachable)} path point(s) out of reach (red): the arm gets as close "
+                "as it can"
+            )
+        else:
+            lines.append("Whole path within reach")
+        self.path_info.content = "  \n".join(lines)
+
+    def show_learning(self, snap: Any) -> None:
+        """Progress, readouts and (at most every PLOT_INTERVAL_S) the error plot."""
+        engine = self.s.engine
+        total = engine.total if engine is not None else self.s.config.learning.iterations
+        self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
+        self.readouts.content = (
+            "| iteration | α | N | QE (mm) | TE |\n|---|---|---|---|---|\n"
+            f"| {snap.iteration} / {total} | {_fmt(snap.alpha, 3)} | {_fmt(snap.radius, 3)} "
+            f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
+        )
+        now = time.perf_counter()
+        if now - self._last_plot >= PLOT_INTERVAL_S or snap.iteration >= total:
+            self._last_plot = now
+            self.error_plot.data = self.s.history.arrays(400)
+        self.show_status()
+
+    def show_tracking(self, result: Any, p_reference: np.ndarray) -> None:
+        """Plots of reference vs actual per joint, the tip error, and the metrics."""
+        t = np.asarray(result.t, dtype=float)
+        stride = max(1, len(t) // 1000)
+        q_ref_deg = np.degrees(np.asarray(result.q_ref))
+        q_deg = np.degrees(np.asarray(result.q))
+        for j, plot in enumerate(self.joint_plots):
+            plot.data = (t[::stride], q_ref_deg[::stride, j], q_deg[::stride, j])
+        error_mm = 1000.0 * np.linalg.norm(np.asarray(result.p_tip) - p_reference, axis=1)
+        self.error_plot_track.data = (t[::stride], error_mm[::stride])
+        rows = "\n".join(f"| {k} | {_fmt(float(v))} |" for k, v in result.metrics.items())
+        self.metrics.content = "| metric | value |\n|---|---|\n" + rows
+        self.timeline.max = float(t[-1])
+
+    def show_time(self, t: float) -> None:
+        self._set(self.timeline, float(t))
+
+    def show_playing(self, playing: bool) -> None:
+        self.play.label = "Pause" if playing else "Play"
+        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+
+    def show_recording(self, recording: bool) -> None:
+        self.record.label = "Stop recording and download HTML" if recording else "Record scene"

@@ -1,0 +1,170 @@
+"""A headless viser client: connects to a somik server over a real websocket, like a browser tab.
+
+It decodes what the server streams (viser's wire format: zstd-compressed msgpack followed by the
+raw array buffers), remembers the GUI widgets by label and counts the updates of each scene node,
+and it can press buttons and drag transform controls by sending the messages a browser sends.
+The tests of many sessions and the serving benchmark use it; it has no timing logic of its own
+beyond timestamps.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import msgspec
+import viser
+import zstandard
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+
+def decode_frame(data: bytes) -> list[dict[str, Any]]:
+    """The messages of one websocket frame from the server (array buffers left undecoded)."""
+    inner_size = int.from_bytes(data[0:8], "little")
+    compressed_size = int.from_bytes(data[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(
+        data[16 : 16 + compressed_size], max_output_size=inner_size
+    )
+    return list(msgspec.msgpack.decode(inner)["messages"])
+
+
+class Probe:
+    """A websocket client of a somik (viser) server at ``url`` (``ws://host:port``).
+
+    Attributes:
+        widgets: GUI elements seen, uuid -> their creation message (``props`` has ``label``).
+        node_updates: scene node name -> times (``time.perf_counter()``) a message about it
+            arrived (creation and every property update).
+        gui_updates: widget uuid -> times an update of it arrived.
+        notifications: titles and bodies of the notifications shown.
+    """
+
+    def __init__(self, url: str, timeout: float = 10.0) -> None:
+        self._ws = connect(
+            url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=timeout
+        )
+        self._lock = threading.Lock()
+        self.widgets: dict[str, dict[str, Any]] = {}
+        self.node_updates: dict[str, list[float]] = defaultdict(list)
+        self.node_owner: dict[str, str] = {}
+        self.gui_updates: dict[str, list[float]] = defaultdict(list)
+        self.notifications: list[tuple[str, str]] = []
+        self.bytes_received = 0
+        self.closed = False
+        self._thread = threading.Thread(target=self._read, name="somik-probe", daemon=True)
+        self._thread.start()
+        self._send_camera()  # viser counts a client as connected from its first camera message
+
+    def _send_camera(self) -> None:
+        from viser._messages import ViewerCameraMessage
+
+        self.send(
+            ViewerCameraMessage(
+                wxyz=(1.0, 0.0, 0.0, 0.0), position=(2.0, -2.0, 1.5), fov=1.0, near=0.01,
+                far=100.0, image_height=720, image_width=1280, look_at=(0.0, 0.0, 0.5),
+                up_direction=(0.0, 0.0, 1.0),
+            )
+        )
+
+    def _read(self) -> None:
+        try:
+            for data in self._ws:
+                now = time.perf_counter()
+                assert isinstance(data, bytes)
+                with self._lock:
+                    self.bytes_received += len(data)
+                    for m in decode_frame(data):
+                        self._note(m, now)
+        except ConnectionClosed:
+            pass
+        finally:
+            self.closed = True
+
+    def _note(self, m: dict[str, Any], now: float) -> None:
+        kind = m.get("type", "")
+        if kind.startswith("Gui") and "uuid" in m:
+            if "props" in m and "label" in (m.get("props") or {}):
+                self.widgets[m["uuid"]] = m
+            elif kind == "GuiUpdateMessage":
+                self.gui_updates[m["uuid"]].append(now)
+                widget = self.widgets.get(m["uuid"])
+                if widget is not None:
+                    widget["props"].update(m.get("updates", {}))
+        elif "name" in m:
+            self.node_updates[m["name"]].append(now)
+            if kind == "TransformControlsMessage":
+                self.node_owner[m["name"]] = m.get("owner", "")
+        elif kind == "NotificationMessage":
+            props = m.get("props", {})
+            self.notifications.append((props.get("title", ""), props.get("body", "")))
+
+    def uuid(self, label: str) -> str:
+        """The uuid of the (first) widget whose label is ``label``."""
+        with self._lock:
+            for uuid, m in self.widgets.items():
+                if m["props"].get("label") == label:
+                    return uuid
+        raise KeyError(f"no widget labelled {label!r}")
+
+    def send(self, message: Any) -> None:
+        """Send a client -> server message."""
+        self._ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+    def click(self, label: str) -> float:
+        """Press the button ``label``; returns the time it was sent (perf_counter)."""
+        from viser._messages import GuiUpdateMessage
+
+        uuid = self.uuid(label)
+        t = time.perf_counter()
+        self.send(GuiUpdateMessage(uuid, {"value": True}))
+        return t
+
+    def set_value(self, label: str, value: Any) -> float:
+        """Type ``value`` into the widget ``label``; returns the time it was sent."""
+        from viser._messages import GuiUpdateMessage
+
+        uuid = self.uuid(label)
+        t = time.perf_counter()
+        self.send(GuiUpdateMessage(uuid, {"value": value}))
+        return t
+
+    def drag(self, name: str, position: tuple[float, float, float]) -> float:
+        """Move the transform control ``name`` to ``position``; returns the time it was sent."""
+        from viser._messages import TransformControlsUpdateMessage
+
+        t = time.perf_counter()
+        self.send(
+            TransformControlsUpdateMessage(
+                name, (1.0, 0.0, 0.0, 0.0), tuple(map(float, position)),
+                owner=self.node_owner.get(name, ""),
+            )
+        )
+        return t
+
+    def count(self, name: str, since: float = 0.0) -> int:
+        """Messages about the scene node ``name`` received after ``since``."""
+        with self._lock:
+            return sum(1 for t in self.node_updates.get(name, ()) if t > since)
+
+    def first_after(self, name: str, since: float) -> float | None:
+        """Arrival time of the first message about ``name`` after ``since``."""
+        with self._lock:
+            return next((t for t in self.node_updates.get(name, ()) if t > since), None)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+        """Poll ``predicate`` until true (True) or ``timeout`` seconds pass (False)."""
+        deadline = time.perf_counter() + timeout
+        while time.perf_counter() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.005)
+        return predicate()
+
+    def close(self) -> None:
+        """Close the websocket (the server sees the tab close)."""
+        self._ws.close()
+        self._thread.join(timeout=5.0)

@@ -1,0 +1,459 @@
+"""The 3D scene of one session: every node is created once and owns its handle.
+
+Like viser's ``extras/_urdf.py``, each class here creates its scene nodes in ``__init__`` and
+updates them in place afterwards, by reassigning ``.points`` / ``.colors`` / ``.position``; the
+session wraps each update in :meth:`SessionScene.frame` (``client.atomic()``), so a browser never
+draws half a frame. Nothing here computes learning or dynamics: the scene draws the arrays the
+computation layers return (world frame, metres).
+
+Scene tree::
+
+    /grid                 ground grid
+    /arm, /ghost          the URDF arm (viser's URDF helper) and a translucent reference ghost
+    /ghost_skeleton       line skeleton of the reference pose (visible even without meshes)
+    /path/line            the PTP line; /path/unreachable its points out of reach
+    /path/start, /path/end  transform controls (translation only)
+    /path/axis            principal-axis arrows at both ends
+    /workspace            reachable outline of the tool tip in the arm plane
+    /som/tips, /som/edges         the lattice: one point cloud, one line-segments node
+    /som/wrist, /som/wrist_edges  the wrist lattice (optional)
+    /som/neighbourhood, /som/bmu  highlight of the best-matching unit and its neighbourhood
+    /trajectory/line, /trajectory/waypoints   the learned path
+    /track/reference, /track/trail            tracking: reference tip path and actual tip trail
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import viser
+from viser.extras import ViserUrdf
+
+# Colours (RGB 0-255) of the scene elements.
+PATH_COLOR = (40, 40, 40)
+UNREACHABLE_COLOR = (230, 30, 30)
+AXIS_COLOR = (250, 140, 0)
+WORKSPACE_COLOR = (60, 150, 60)
+BMU_COLOR = (255, 0, 0)
+NEIGHBOURHOOD_COLOR = (255, 200, 0)
+TRAJECTORY_COLOR = (20, 90, 220)
+REFERENCE_COLOR = (120, 120, 120)
+TRAIL_COLOR = (220, 40, 160)
+GHOST_RGBA = (0.35, 0.6, 1.0, 0.3)
+GHOST_COLOR_RGB = (90, 150, 255)
+
+
+def lattice_colors(rows: int, cols: int) -> np.ndarray:
+    """Colour of each neuron by its lattice index: hue along the columns, brightness along the
+    rows. Returns (rows*cols, 3) uint8, row-major (neuron (i, j) at index i*cols + j)."""
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    hue = (j / max(cols - 1, 1)) * 0.8  # red .. violet, not wrapping back to red
+    value = 0.55 + 0.45 * (i / max(rows - 1, 1))
+    h6 = hue * 6.0
+    k = np.stack([(5 + h6) % 6, (3 + h6) % 6, (1 + h6) % 6], axis=-1)
+    rgb = value[..., None] * (1 - 0.85 * np.clip(np.minimum(k, 4 - k), 0, 1))
+    return (rgb.reshape(-1, 3) * 255).astype(np.uint8)
+
+
+def lattice_edges(rows: int, cols: int) -> np.ndarray:
+    """Index pairs of the lattice's grid edges, (E, 2) with E = rows*(cols-1) + (rows-1)*cols,
+    row-major neuron indices."""
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    horizontal = np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1)
+    vertical = np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1)
+    return np.concatenate([horizontal, vertical]).astype(np.int64)
+
+
+def polyline_segments(points: np.ndarray) -> np.ndarray:
+    """Segments (K-1, 2, 3) joining consecutive points (K, 3); a single point gives a zero-length
+    segment so that the node never becomes empty."""
+    points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    if len(points) < 2:
+        p = points[:1] if len(points) else np.zeros((1, 3), np.float32)
+        return np.stack([p, p], axis=1)
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+def workspace_outline(
+    tip_fn: Any, lower: np.ndarray, upper: np.ndarray, shoulder_z: float, n_grid: int = 25,
+    n_bins: int = 180,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Outer and inner outline of the tool tip's reachable set in the arm plane.
+
+    The planar joints are sampled on an ``n_grid``-per-joint grid within their limits
+    (continuous joints over one turn); the tips ``tip_fn(theta (N, m)) -> (N, 2)`` are binned
+    by their direction from the shoulder axis at ``(0, shoulder_z)``. Per direction the farthest
+    and nearest tips give the outer and inner outline.
+
+    Returns:
+        ``(bin_angles (n_bins,), r_max (n_bins,), r_min (n_bins,))``: direction of each bin (rad,
+        from the +r axis towards +z) and the outline radii from the shoulder (m; NaN where no
+        sample fell).
+    """
+    lo = np.where(np.isfinite(lower), lower, -math.pi)
+    hi = np.where(np.isfinite(upper), upper, math.pi)
+    axes = [np.linspace(a, b, n_grid) for a, b in zip(lo, hi, strict=True)]
+    theta = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+    rz = np.asarray(tip_fn(theta), dtype=float)
+    d = rz - np.array([0.0, shoulder_z])
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    dist = np.hypot(d[:, 0], d[:, 1])
+    b = np.clip(((ang + math.pi) / (2 * math.pi) * n_bins).astype(int), 0, n_bins - 1)
+    r_max = np.full(n_bins, -np.inf)
+    r_min = np.full(n_bins, np.inf)
+    np.maximum.at(r_max, b, dist)
+    np.minimum.at(r_min, b, dist)
+    r_max[~np.isfinite(r_max)] = np.nan
+    r_min[~np.isfinite(r_min)] = np.nan
+    centres = -math.pi + (np.arange(n_bins) + 0.5) * (2 * math.pi / n_bins)
+    return centres, r_max, r_min
+
+
+def yaw_wxyz(azimuth: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) of a rotation by ``azimuth`` (rad) about the world z axis."""
+    return (math.cos(azimuth / 2), 0.0, 0.0, math.sin(azimuth / 2))
+
+
+class ArmView:
+    """One drawing of the URDF arm (viser's URDF helper under ``root``), posed by joint angles.
+
+    ``ViserUrdf.update_cfg`` poses the yourdfpy model it was given and reads its transforms back,
+    so views that share one model (the arm and its ghost, or every session of a server) must
+    pose it under one lock: ``model_lock``.
+
+    Args:
+        client: The browser tab (its ``scene``).
+        model: yourdfpy model with its visual scene (``somik.robot.load_urdf_model``).
+        model_lock: Lock guarding ``model``'s configuration.
+        joint_names: Actuated joints of the chain (the order of ``q``).
+        root: Scene node under which the arm is drawn.
+        rgba: Colour override with opacity (the ghost), or None for the URDF's own colours.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        model: Any,
+        model_lock: threading.Lock,
+        joint_names: tuple[str, ...],
+        root: str,
+        rgba: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        self._model_lock = model_lock
+        self._joint_names = joint_names
+        self.root = client.scene.add_frame(root, show_axes=False)
+        with model_lock:
+            self._urdf = ViserUrdf(client, model, root_node_name=root, mesh_color_override=rgba)
+
+    def show(self, q: np.ndarray) -> None:
+        """Pose the arm: ``q (n,)`` joint angles, rad, in chain order."""
+        cfg = {name: float(v) for name, v in zip(self._joint_names, q, strict=True)}
+        with self._model_lock:
+            self._urdf.update_cfg(cfg)
+
+    @property
+    def visible(self) -> bool:
+        """Whether the arm is drawn."""
+        return self.root.visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self.root.visible = value
+
+
+class Recorder:
+    """Records the messages of one session's scene for an offline replay.
+
+    Uses viser's scene serializer on this client's connection (the per-client counterpart of
+    ``ViserServer.get_scene_serializer``); :meth:`tick` inserts the wall time elapsed since the
+    last frame, so the replay runs at the speed it was recorded.
+    """
+
+    def __init__(self, client: viser.ClientHandle, max_duration_s: float) -> None:
+        self._serializer = client._websock_connection.get_message_serializer(
+            filter=lambda message: message.include_in_scene_serialization
+        )
+        self._last = time.perf_counter()
+        self.duration_s = 0.0
+        """Replay time recorded so far, s."""
+        self.max_duration_s = max_duration_s
+
+    def tick(self) -> None:
+        """Advance the replay clock by the wall time since the previous tick."""
+        now = time.perf_counter()
+        dt = min(now - self._last, 1.0)  # idle time is squeezed to at most 1 s
+        self._last = now
+        self._serializer.insert_sleep(dt)
+        self.duration_s += dt
+
+    @property
+    def full(self) -> bool:
+        """Whether the recording reached its maximum duration."""
+        return self.duration_s >= self.max_duration_s
+
+    def html(self) -> str:
+        """Stop recording; the replay as one self-contained HTML page (viser's client with the
+        recording embedded)."""
+        return self._serializer.as_html()
+
+
+class SessionScene:
+    """Every node of one session's 3D scene.
+
+    Args:
+        client: The browser tab.
+        model: yourdfpy model of the arm with its visual scene, or None to draw no meshes.
+        model_lock: Lock guarding ``model``'s configuration (shared by every view of it).
+        joint_names: Actuated joints, chain order.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        model: Any,
+        model_lock: threading.Lock,
+        joint_names: tuple[str, ...],
+    ) -> None:
+        self.client = client
+        self.recorder: Recorder | None = None
+        scene = client.scene
+        self.grid = scene.add_grid("/grid", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        self.arm: ArmView | None = None
+        self.ghost: ArmView | None = None
+        if model is not None:
+            self.arm = ArmView(client, model, model_lock, joint_names, "/arm")
+            self.ghost = ArmView(client, model, model_lock, joint_names, "/ghost", GHOST_RGBA)
+            self.ghost.visible = False
+        zero = np.zeros((1, 2, 3), np.float32)
+        self.ghost_skeleton = scene.add_line_segments(
+            "/ghost_skeleton", zero, GHOST_COLOR_RGB, thickness=0.006, visible=False
+        )
+        self.arm_skeleton = scene.add_line_segments(
+            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01, visible=model is None
+        )
+        self.path_line = scene.add_line_segments("/path/line", zero, PATH_COLOR, thickness=0.004)
+        self.unreachable = scene.add_point_cloud(
+            "/path/unreachable", np.zeros((1, 3), np.float32), UNREACHABLE_COLOR,
+            point_size=0.014, point_shape="circle", precision="float32", visible=False,
+        )
+        self.start_handle = scene.add_transform_controls(
+            "/path/start", scale=0.15, disable_rotations=True, depth_test=False
+        )
+        self.end_handle = scene.add_transform_controls(
+            "/path/end", scale=0.15, disable_rotations=True, depth_test=False
+        )
+        self.axis_arrows = scene.add_arrows(
+            "/path/axis", np.zeros((2, 2, 3), np.float32), AXIS_COLOR,
+            shaft_radius=0.004, head_radius=0.012, head_length=0.03,
+        )
+        self.workspace = scene.add_line_segments(
+            "/workspace", zero, WORKSPACE_COLOR, thickness=0.003, visible=False
+        )
+        points = np.zeros((1, 3), np.float32)
+        self.tips = scene.add_point_cloud(
+            "/som/tips", points, (0, 0, 0), point_size=0.012, point_shape="circle",
+            precision="float32",
+        )
+        self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), thickness=0.002)
+        self.wrist = scene.add_point_cloud(
+            "/som/wrist", points, (0, 0, 0), point_size=0.008, point_shape="circle",
+            precision="float32", visible=False,
+        )
+        self.wrist_edges = scene.add_line_segments(
+            "/som/wrist_edges", zero, (0, 0, 0), thickness=0.0015, visible=False
+        )
+        self.neighbourhood = scene.add_point_cloud(
+            "/som/neighbourhood", points, NEIGHBOURHOOD_COLOR, point_size=0.02,
+            point_shape="circle", precision="float32",
+        )
+        self.bmu = scene.add_point_cloud(
+            "/som/bmu", points, BMU_COLOR, point_size=0.03, point_shape="circle",
+            precision="float32",
+        )
+        self.trajectory_line = scene.add_line_segments(
+            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.006, visible=False
+        )
+        self.waypoints = scene.add_point_cloud(
+            "/trajectory/waypoints", points, TRAJECTORY_COLOR, point_size=0.012,
+            point_shape="diamond", precision="float32", visible=False,
+        )
+        self.reference = scene.add_line_segments(
+            "/track/reference", zero, REFERENCE_COLOR, thickness=0.004, visible=False
+        )
+        self.trail = scene.add_line_segments(
+            "/track/trail", zero, TRAIL_COLOR, thickness=0.006, visible=False
+        )
+        self._lattice_shape: tuple[int, int] | None = None
+        self._edge_index = np.zeros((0, 2), np.int64)
+        self._edge_colors = np.zeros((0, 2, 3), np.uint8)
+        self.frames = 0
+        """Lattice frames drawn (one per :meth:`show_lattice`)."""
+
+    def remove(self) -> None:
+        """Remove every node of this scene (the client's scene is empty afterwards)."""
+        self.client.scene.reset()
+
+    @contextlib.contextmanager
+    def frame(self) -> Iterator[None]:
+        """One atomic scene update: the browser applies everything inside at once. While
+        recording, also advances the replay clock."""
+        if self.recorder is not None:
+            self.recorder.tick()
+        with self.client.atomic():
+            yield
+
+    # -- path -------------------------------------------------------------------------------
+
+    def show_path(
+        self,
+        p_world_start: np.ndarray,
+        p_world_end: np.ndarray,
+        axis_start: np.ndarray,
+        axis_end: np.ndarray,
+        unreachable: np.ndarray,
+    ) -> None:
+        """The PTP line, its handles and principal-axis arrows, and its unreachable points.
+
+        Args:
+            p_world_start, p_world_end: (3,) end points, m.
+            axis_start, axis_end: (3,) unit principal-axis directions at the two ends.
+            unreachable: (U, 3) path points out of reach (U may be 0).
+        """
+        p0 = np.asarray(p_world_start, np.float32)
+        p1 = np.asarray(p_world_end, np.float32)
+        self.path_line.points = np.stack([p0, p1])[None]
+        self.start_handle.position = tuple(map(float, p0))
+        self.end_handle.position = tuple(map(float, p1))
+        length = 0.12
+        self.axis_arrows.points = np.array(
+            [[p0, p0 + length * np.asarray(axis_start)], [p1, p1 + length * np.asarray(axis_end)]],
+            np.float32,
+        )
+        if len(unreachable):
+            self.unreachable.points = np.asarray(unreachable, np.float32)
+        self.unreachable.visible = bool(len(unreachable))
+
+    def set_handle_mode(self, planar: bool, azimuth: float) -> None:
+        """Handles move in the arm plane at ``azimuth`` (rad) only, or freely in 3D."""
+        wxyz = yaw_wxyz(azimuth) if planar else (1.0, 0.0, 0.0, 0.0)
+        axes = (True, False, True) if planar else (True, True, True)
+        for handle in (self.start_handle, self.end_handle):
+            handle.wxyz = wxyz
+            handle.active_axes = axes
+
+    def show_workspace(self, outline_world: np.ndarray | None) -> None:
+        """The reachable outline as segments (S, 2, 3) in the world, or None to hide it."""
+        if outline_world is None or len(outline_world) == 0:
+            self.workspace.visible = False
+            return
+        self.workspace.points = np.asarray(outline_world, np.float32)
+        self.workspace.visible = True
+
+    # -- lattice ----------------------------------------------------------------------------
+
+    def show_lattice(
+        self,
+        p_tip: np.ndarray,
+        p_wrist: np.ndarray,
+        bmu: tuple[int, int] | None,
+        neighbourhood: np.ndarray | None,
+        show_wrist: bool,
+    ) -> None:
+        """Draw the lattice.
+
+        Args:
+            p_tip: (rows, cols, 3) neuron tool tips, world, m.
+            p_wrist: (rows, cols, 3) neuron wrist points, world, m.
+            bmu: (row, col) of the last best-matching unit, or None before the first step.
+            neighbourhood: (rows, cols) bool, the neurons that moved in the last step, or None.
+            show_wrist: Also draw the wrist lattice.
+        """
+        rows, cols, _ = p_tip.shape
+        tips = np.ascontiguousarray(p_tip.reshape(-1, 3), dtype=np.float32)
+        if self._lattice_shape != (rows, cols):
+            colors = lattice_colors(rows, cols)
+            self._edge_index = lattice_edges(rows, cols)
+            self._edge_colors = colors[self._edge_index] if len(self._edge_index) else colors[:1]
+            self._lattice_shape = (rows, cols)
+            self.tips.points = tips
+            self.tips.colors = colors
+            self.wrist.points = np.ascontiguousarray(p_wrist.reshape(-1, 3), np.float32)
+            self.wrist.colors = colors
+            if len(self._edge_index):
+                self.edges.points = tips[self._edge_index]
+                self.edges.colors = self._edge_colors
+                self.wrist_edges.points = self.wrist.points[self._edge_index]
+                self.wrist_edges.colors = self._edge_colors
+            self.edges.visible = bool(len(self._edge_index))
+        else:
+            self.tips.points = tips
+            if len(self._edge_index):
+                self.edges.points = tips[self._edge_index]
+        self.wrist.visible = show_wrist
+        self.wrist_edges.visible = show_wrist and bool(len(self._edge_index))
+        if show_wrist:
+            wrists = np.ascontiguousarray(p_wrist.reshape(-1, 3), dtype=np.float32)
+            self.wrist.points = wrists
+            if len(self._edge_index):
+                self.wrist_edges.points = wrists[self._edge_index]
+        if bmu is None:
+            self.bmu.visible = False
+            self.neighbourhood.visible = False
+        else:
+            self.bmu.points = tips[bmu[0] * cols + bmu[1]][None]
+            self.bmu.visible = True
+            if neighbourhood is not None and neighbourhood.any():
+                self.neighbourhood.points = tips[neighbourhood.reshape(-1)]
+                self.neighbourhood.visible = True
+            else:
+                self.neighbourhood.visible = False
+        self.frames += 1
+
+    # -- learned trajectory and tracking -------------------------------------------------------
+
+    def show_trajectory(self, p_tip: np.ndarray | None) -> None:
+        """The learned path: polyline and waypoints through ``p_tip (K, 3)``; None hides it."""
+        if p_tip is None:
+            self.trajectory_line.visible = False
+            self.waypoints.visible = False
+            return
+        self.trajectory_line.points = polyline_segments(p_tip)
+        self.waypoints.points = np.asarray(p_tip, np.float32).reshape(-1, 3)
+        self.trajectory_line.visible = True
+        self.waypoints.visible = True
+
+    def show_arm(self, q: np.ndarray, skeleton: np.ndarray) -> None:
+        """Pose the arm: ``q (n,)`` rad; ``skeleton (n+2, 3)`` its joint origins (drawn when the
+        URDF has no meshes)."""
+        if self.arm is not None:
+            self.arm.show(q)
+        else:
+            self.arm_skeleton.points = polyline_segments(skeleton)
+
+    def show_ghost(self, q: np.ndarray | None, skeleton: np.ndarray | None) -> None:
+        """The reference pose ``q (n,)`` as a translucent arm and a line skeleton ``(n+2, 3)``;
+        None hides it."""
+        visible = q is not None
+        if self.ghost is not None:
+            if q is not None:
+                self.ghost.show(q)
+            self.ghost.visible = visible
+        if skeleton is not None:
+            self.ghost_skeleton.points = polyline_segments(skeleton)
+        self.ghost_skeleton.visible = visible
+
+    def show_tracking(self, p_reference: np.ndarray | None, p_trail: np.ndarray | None) -> None:
+        """Reference tip path (K, 3) and the actual tip trail so far (k, 3); None hides each."""
+        if p_reference is not None:
+            self.reference.points = polyline_segments(p_reference)
+        self.reference.visible = p_reference is not None
+        if p_trail is not None:
+            self.trail.points = polyline_segments(p_trail)
+        self.trail.visible = p_trail is not None
+

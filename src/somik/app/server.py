@@ -1,0 +1,120 @@
+"""The somik server: one viser server, one :class:`~somik.app.session.Session` per browser tab.
+
+``serve`` blocks until interrupted; :class:`App` is the same server as an object that tests and
+benchmarks start on port 0 and stop again.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import threading
+import time
+
+import viser
+
+from somik.config import SomikConfig
+
+from .session import Session, SharedArm
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` only accepts connections from this machine."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class App:
+    """A running somik server.
+
+    Args:
+        config: The configuration every new session starts from (its ``[robot]`` is the arm).
+        host: Address to bind; 127.0.0.1 unless the user names another.
+        port: TCP port; 0 picks a free one (see :attr:`port`).
+        verbose: Let viser print its connection log.
+
+    Raises:
+        UrdfError: the arm's URDF cannot be read.
+    """
+
+    def __init__(
+        self, config: SomikConfig, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False
+    ) -> None:
+        self.arm = SharedArm.load(config)
+        self._lock = threading.Lock()
+        self.sessions: dict[int, Session] = {}
+        """Live sessions by viser client id."""
+        self.server = viser.ViserServer(host=host, port=port, label="somik", verbose=verbose)
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+
+    @property
+    def port(self) -> int:
+        """The port actually bound."""
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        host = self.server.get_host()
+        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        return f"http://{shown}:{self.port}"
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        session = Session(client, self.arm)
+        with self._lock:
+            self.sessions[client.client_id] = session
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+        if session is not None:
+            session.close()
+
+    def wait_for_session(self, client_id: int | None = None, timeout: float = 10.0) -> Session:
+        """The session of ``client_id`` (or the newest one) once it exists."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if client_id is None and self.sessions:
+                    return self.sessions[max(self.sessions)]
+                if client_id in self.sessions:
+                    return self.sessions[client_id]
+            time.sleep(0.01)
+        raise TimeoutError(f"no session for client {client_id} within {timeout} s")
+
+    def stop(self) -> None:
+        """Close every session and stop the server."""
+        with self._lock:
+            sessions = list(self.sessions.values())
+            self.sessions.clear()
+        for session in sessions:
+            session.close()
+        self.server.stop()
+
+
+def serve(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080) -> None:
+    """Run the browser app until interrupted (Ctrl-C).
+
+    Args:
+        config: Starting configuration of every session; ``config.robot`` picks the arm.
+        host: Address to bind (127.0.0.1: this machine only).
+        port: TCP port.
+    """
+    app = App(config, host=host, port=port, verbose=False)
+    print(f"somik: serving at {app.url}  (Ctrl-C to stop)", flush=True)
+    if not is_loopback(host):
+        print(
+            f"somik: warning: bound to {host}; anyone who can reach this address and port can "
+            "open the app and drive a session",
+            flush=True,
+        )
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()

@@ -1,0 +1,788 @@
+"""One browser tab: its configuration, engine, learned trajectory, tracking run, scene and GUI.
+
+A :class:`Session` is created for every client that connects and closed when it disconnects.
+Its logic lives in plain methods (``learn``, ``pause``, ``step``, ``reset``, ``track``,
+``toggle_play``, ``set_path``, ...); the widgets of :mod:`somik.app.panels` call them, and the
+headless tests drive them through those widgets' handles.
+
+Threads and locks:
+
+- GUI callbacks run concurrently on viser's thread pool. Each holds ``gui_lock`` (re-entrant: a
+  callback that restores a widget's last valid value fires that widget's callback again on the
+  same thread) while it changes the session.
+- Learning, playback, live re-learn and the tracking simulation run on the session's own threads
+  (:mod:`somik.app.worker`), never in a callback. They take ``lock`` (the state lock) for each
+  frame; a frame lasts a few milliseconds, so a callback never waits longer than that.
+- Lock order: ``gui_lock`` before ``lock``. A callback pauses a frame loop (waiting for the
+  frame in flight) before it takes ``lock``, never while holding it.
+
+Angles are radians inside; degrees appear only in the widgets (and in ``PathConfig.*_deg``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from somik.config import (
+    MAX_CONFIG_BYTES,
+    PathConfig,
+    SomikConfig,
+    dumps_config,
+    loads_config,
+    per_joint,
+)
+from somik.errors import ConfigError, SomikError
+from somik.path import PtpPath
+from somik.robot import Chain, PlanarArm, load_chain, load_urdf_model, planar_view
+from somik.schedule import PRESETS
+
+from .panels import Panels
+from .scene import Recorder, SessionScene, workspace_outline
+from .worker import FrameLoop, LatestJob
+
+FRAME_RATE_HZ = 50.0
+"""Target rate of the learning and playback streams, frames/s."""
+
+PLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""Playback speed factors offered in the Tracking tab."""
+
+MAX_RECORDING_S = 120.0
+"""Longest scene recording kept for the HTML replay, s (bounds the session's memory)."""
+
+PLOT_POINTS = 400
+"""Most points sent per error curve (the learning history is thinned to this)."""
+
+
+@dataclass
+class SharedArm:
+    """What every session of one server shares (read-only, except the lock-guarded model).
+
+    Attributes:
+        config: The configuration the server started with (each session starts from it).
+        chain: The serial chain (frozen).
+        planar: Its arm-plane view, or None for a general chain.
+        model: yourdfpy model with visual meshes for viser's URDF helper (or None).
+        model_lock: Guards ``model``'s joint configuration (posed by every session's views).
+        outline: ``(bin_angles, r_max, r_min)`` of the reachable workspace (see
+            :func:`~somik.app.scene.workspace_outline`), or None for a general chain.
+        warnings: Messages about the URDF (meshes left out), shown to each new session.
+    """
+
+    config: SomikConfig
+    chain: Chain
+    planar: PlanarArm | None
+    model: Any
+    model_lock: threading.Lock
+    outline: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    warnings: tuple[str, ...] = ()
+
+    @classmethod
+    def load(cls, config: SomikConfig) -> SharedArm:
+        """Load the arm of ``config.robot`` (the bundled arm when ``urdf`` is empty).
+
+        Raises:
+            UrdfError: the URDF cannot be read as a serial chain.
+        """
+        from somik.data import bundled_urdf
+
+        urdf = Path(config.robot.urdf) if config.robot.urdf else bundled_urdf()
+        chain = load_chain(urdf, config.robot.tool_frame)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model = load_urdf_model(urdf, build_scene_graph=True, load_meshes=True)
+        messages = tuple(str(w.message) for w in caught)
+        planar = planar_view(chain)
+        outline = None
+        if planar is not None:
+            outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
+        return cls(config, chain, planar, model, threading.Lock(), outline, messages)
+
+
+@dataclass
+class LearningHistory:
+    """Errors against iterations, for the live plot (grows while learning, thinned when sent)."""
+
+    iteration: list[float] = field(default_factory=list)
+    quantisation_mm: list[float] = field(default_factory=list)
+    topographic: list[float] = field(default_factory=list)
+
+    def clear(self) -> None:
+        self.iteration.clear()
+        self.quantisation_mm.clear()
+        self.topographic.clear()
+
+    def add(self, iteration: int, quantisation_m: float, topographic: float) -> None:
+        if self.iteration and iteration <= self.iteration[-1]:
+            return
+        self.iteration.append(float(iteration))
+        self.quantisation_mm.append(1000.0 * float(quantisation_m))
+        self.topographic.append(float(topographic))
+
+    def arrays(self, max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The history, at most ``max_points`` evenly chosen points (always the last one)."""
+        n = len(self.iteration)
+        idx = np.unique(np.linspace(0, n - 1, min(n, max_points)).astype(int)) if n else []
+        return (
+            np.asarray(self.iteration)[idx],
+            np.asarray(self.quantisation_mm)[idx],
+            np.asarray(self.topographic)[idx],
+        )
+
+
+class Session:
+    """The state and logic of one browser tab.
+
+    Args:
+        client: The tab's viser client handle.
+        arm: What the server's sessions share.
+    """
+
+    def __init__(self, client: viser.ClientHandle, arm: SharedArm) -> None:
+        self.client = client
+        self.arm = arm
+        self.chain = arm.chain
+        self.config = arm.config
+        self.gui_lock = threading.RLock()
+        self.lock = threading.RLock()
+        self.closed = False
+        self.path = PtpPath.from_config(self.config.path)
+        self.engine: Any = None
+        self.snapshot: Any = None
+        self.trajectory: Any = None
+        self.result: Any = None
+        self.p_reference: np.ndarray | None = None
+        self.history = LearningHistory()
+        self.status = "ready"
+        self.play_t = 0.0
+        self.play_speed = 1.0
+        self.loop = False
+        self.mode_3d = False
+        self.live_relearn = False
+        self.show_wrist = False
+        self.speed = 50
+        """Iterations per learning frame."""
+        self.relearn_latency_ms: float | None = None
+        """Drag event to learned path sent, ms, of the last live re-learn."""
+        self.recorder: Recorder | None = None
+
+        self.scene = self._build_scene()
+        self.panels = Panels(self)
+        self.learner = FrameLoop(
+            f"somik-learn-{client.client_id}", self._learn_frame, FRAME_RATE_HZ, self._on_error
+        )
+        self.player = FrameLoop(
+            f"somik-play-{client.client_id}", self._play_frame, FRAME_RATE_HZ, self._on_error
+        )
+        cid = client.client_id
+        self.relearn = LatestJob(f"somik-relearn-{cid}", self._relearn_job, self._on_error)
+        self.tracker = LatestJob(f"somik-track-{cid}", self._track_job, self._on_error)
+        with self.lock:
+            self._new_engine()
+            self._show_path()
+            self._show_snapshot()
+        for message in arm.warnings:
+            self.notify("URDF", message, error=True)
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def notify(self, title: str, body: str, error: bool = False) -> None:
+        """A notification in this tab (errors stay until closed, others close after 4 s)."""
+        if self.closed:
+            return
+        self.client.add_notification(
+            title, body, color="red" if error else None,
+            auto_close_seconds=None if error else 4.0,
+        )
+
+    def _on_error(self, exc: BaseException) -> None:
+        self.notify("Error", f"{type(exc).__name__}: {exc}", error=True)
+
+    def _build_scene(self) -> SessionScene:
+        scene = SessionScene(
+            self.client, self.arm.model, self.arm.model_lock, self.chain.joint_names
+        )
+
+        def on_drag(which: str):
+            async def callback(event: viser.TransformControlsEvent) -> None:
+                self.drag(which, np.array(event.target.position, dtype=float))
+
+            return callback
+
+        scene.start_handle.on_update(on_drag("start"))
+        scene.end_handle.on_update(on_drag("end"))
+        return scene
+
+    def _skeleton(self, q: np.ndarray) -> np.ndarray:
+        """Joint origins of the arm at ``q (n,)``: root, each joint frame, tool: (n+2, 3)."""
+        frames = self.chain.fk(np.asarray(q, dtype=float))
+        return np.concatenate([np.zeros((1, 3)), frames[:, :3, 3]])
+
+    def _azimuth(self) -> float:
+        """The arm plane of the path: the waist angle facing the path's end (its start if the
+        end is on the waist axis)."""
+        if self.arm.planar is None:
+            return 0.0
+        az, r, _ = self.arm.planar.to_plane(
+            np.stack([self.path.p_world_end, self.path.p_world_start])
+        )
+        return float(az[0] if r[0] > 1e-9 else az[1])
+
+    def _axis_direction(self, phi: float, azimuth: float) -> np.ndarray:
+        """World unit vector of the principal axis ``phi`` (rad from vertical) in the arm plane."""
+        planar = self.arm.planar
+        if planar is None:
+            return np.array([math.sin(phi), 0.0, math.cos(phi)])
+        a = np.array([azimuth, azimuth])
+        p = planar.from_plane(a, np.array([0.0, math.sin(phi)]), np.array([0.0, math.cos(phi)]))
+        return p[1] - p[0]
+
+    def _path_unreachable(self) -> np.ndarray:
+        """Path points out of reach, (U, 3): the readout's flags once there is a trajectory,
+        else the workspace outline's verdict on 101 evenly spaced points."""
+        if self.trajectory is not None:
+            bad = ~np.asarray(self.trajectory.reachable, dtype=bool)
+            if not bad.any():
+                return np.zeros((0, 3))
+            return self.path.point(np.asarray(self.trajectory.s)[bad])
+        planar, outline = self.arm.planar, self.arm.outline
+        if planar is None or outline is None:
+            return np.zeros((0, 3))
+        s = self.path.samples(101)
+        p = self.path.point(s)
+        _, r, z = planar.to_plane(p)
+        centres, r_max, r_min = outline
+        n_bins = len(centres)
+        d = np.stack([r, z - planar.L0], axis=-1)
+        ang = np.arctan2(d[:, 1], d[:, 0])
+        dist = np.hypot(d[:, 0], d[:, 1])
+        b = np.clip(((ang + math.pi) / (2 * math.pi) * n_bins).astype(int), 0, n_bins - 1)
+        outside = ~(dist <= r_max[b] * (1 + 1e-3) + 1e-4) | (dist < r_min[b] * (1 - 1e-3) - 1e-4)
+        return p[outside]
+
+    def _outline_world(self, azimuth: float) -> np.ndarray | None:
+        """Segments (S, 2, 3) of the workspace outline in the arm plane at ``azimuth``."""
+        planar, outline = self.arm.planar, self.arm.outline
+        if planar is None or outline is None:
+            return None
+        centres, r_max, r_min = outline
+        segments = []
+        for radius in (r_max, r_min):
+            if np.nanmax(radius) < 0.02:  # no hole worth drawing
+                continue
+            r = radius * np.cos(centres)
+            z = planar.L0 + radius * np.sin(centres)
+            pts = planar.from_plane(np.full_like(r, azimuth), r, z)
+            nxt = np.roll(np.arange(len(r)), -1)
+            ok = np.isfinite(radius) & np.isfinite(radius[nxt])
+            segments.append(np.stack([pts[ok], pts[nxt][ok]], axis=1))
+        return np.concatenate(segments) if segments else None
+
+    # -- showing state ----------------------------------------------------------------------
+
+    def _show_path(self) -> None:
+        """Path line, handles, axis arrows, unreachable marks and workspace (holds ``lock``)."""
+        azimuth = self._azimuth()
+        with self.scene.frame():
+            self.scene.show_path(
+                self.path.p_world_start,
+                self.path.p_world_end,
+                self._axis_direction(self.path.phi_start, azimuth),
+                self._axis_direction(self.path.phi_end, azimuth),
+                self._path_unreachable(),
+            )
+            self.scene.set_handle_mode(not self.mode_3d, azimuth)
+            self.scene.show_workspace(self._outline_world(azimuth))
+        self.panels.show_path_info()
+
+    def _show_snapshot(self) -> None:
+        """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``)."""
+        snap = self.snapshot
+        if snap is None:
+            return
+        bmu = getattr(snap, "bmu", None)
+        has_step = snap.iteration > 0 and bmu is not None
+        with self.scene.frame():
+            self.scene.show_lattice(
+                snap.p_tip, snap.p_wrist, tuple(bmu) if has_step else None,
+                snap.neighbourhood if has_step else None, self.show_wrist,
+            )
+            if self.result is None or not self.player.running:
+                q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
+                self.scene.show_arm(q, self._skeleton(q))
+            self.panels.show_learning(snap)
+
+    def _show_trajectory(self) -> None:
+        with self.scene.frame():
+            self.scene.show_trajectory(None if self.trajectory is None else self.trajectory.p_tip)
+        self._show_path()
+
+    # -- configuration changes (called by the widgets; raise SomikError on bad values) --------
+
+    def _check(self, config: SomikConfig) -> SomikConfig:
+        per_joint("tracking.kp", config.tracking.kp, self.chain.n_joints)
+        per_joint("tracking.kd", config.tracking.kd, self.chain.n_joints)
+        for f in dataclasses.fields(config.motors):
+            per_joint(f"motors.{f.name}", getattr(config.motors, f.name), self.chain.n_joints)
+        return config
+
+    def set_path(self, **changes: Any) -> None:
+        """Change the path (``start``, ``end`` (3,) m, ``phi_start_deg``, ``phi_end_deg``)."""
+        path_cfg = replace(self.config.path, **changes)  # validates: ConfigError
+        path = PtpPath.from_config(path_cfg)
+        if path_cfg == self.config.path:
+            return
+        self._apply_path(path_cfg, path)
+
+    def _apply_path(self, path_cfg: PathConfig, path: PtpPath, t0: float | None = None) -> None:
+        self.learner.pause()
+        with self.lock:
+            self.config = replace(self.config, path=path_cfg)
+            self.path = path
+            self.trajectory = None
+            if self.live_relearn:
+                self._show_path()
+                self.relearn.submit(("relearn", None, time.perf_counter() if t0 is None else t0))
+            else:
+                self._new_engine()
+                self._show_snapshot()
+                self._show_trajectory()
+                self.status = "path changed: press Learn"
+        self.panels.sync_path()
+
+    def drag(self, which: str, p_world: np.ndarray) -> None:
+        """A handle was dragged to ``p_world (3,)``; the path follows (off the event loop)."""
+        self.relearn.submit((which, np.asarray(p_world, dtype=float).copy(), time.perf_counter()))
+
+    def _relearn_job(self, arg: tuple[str, np.ndarray | None, float]) -> None:
+        which, p, t0 = arg
+        if which == "relearn":
+            with self.lock:
+                if self.closed:
+                    return
+                self._relearn_now()
+            self.relearn_latency_ms = 1000.0 * (time.perf_counter() - t0)
+            self.panels.show_status()
+            return
+        assert p is not None
+        if not self.mode_3d and self.arm.planar is not None:  # keep it in the arm plane
+            planar = self.arm.planar
+            _, r, z = planar.to_plane(p[None])
+            p = planar.from_plane(np.array([self._azimuth()]), r, z)[0]
+        value = tuple(float(v) for v in p)
+        with self.gui_lock:
+            try:
+                path_cfg = replace(self.config.path, **{which: value})
+                path = PtpPath.from_config(path_cfg)
+            except SomikError as exc:
+                self.notify("Path", str(exc), error=True)
+                with self.lock:
+                    self._show_path()  # put the handle back
+                return
+            if path_cfg != self.config.path:
+                self._apply_path(path_cfg, path, t0)
+
+    def _relearn_now(self) -> None:
+        """Learn the whole current schedule at once on the engine's fast path (``run()``: about
+        35 ms for the paper's 2x10^4 iterations on a 10x10 lattice), read it out and show it;
+        holds ``lock``."""
+        from somik.som import SomEngine
+
+        engine = SomEngine(self.chain, self.path, self.config.learning)
+        self.snapshot = engine.run()
+        self.engine = engine
+        self.history.clear()
+        self._readout()
+        self._show_snapshot()
+        self._show_trajectory()
+        self.status = f"re-learned live: {self.engine.iteration} iterations"
+
+    def set_learning(self, **changes: Any) -> None:
+        """Change the lattice or schedule (fields of LearningConfig); rebuilds the engine."""
+        learning = replace(self.config.learning, **changes)  # validates
+        if learning == self.config.learning:
+            return
+        self.learner.pause()
+        with self.lock:
+            self.config = replace(self.config, learning=learning)
+            self._new_engine()
+            self.trajectory = None
+            self._show_snapshot()
+            self._show_trajectory()
+            self.status = "lattice changed: press Learn"
+
+    def apply_preset(self, name: str) -> None:
+        """Use a named schedule; the run length becomes the preset's last ``until``."""
+        if name not in PRESETS:
+            raise ConfigError(f"schedule preset must be one of {', '.join(PRESETS)}; got {name!r}")
+        phases = PRESETS[name]
+        self.set_learning(schedule=phases, iterations=phases[-1].until)
+        self.panels.sync_learning()
+
+    def set_readout(self, **changes: Any) -> None:
+        """Change the readout (fields of ReadoutConfig); re-reads the current lattice."""
+        readout = replace(self.config.readout, **changes)
+        if readout == self.config.readout:
+            return
+        with self.lock:
+            self.config = replace(self.config, readout=readout)
+            if self.trajectory is not None:
+                self._readout()
+                self._show_trajectory()
+
+    def set_tracking(self, **changes: Any) -> None:
+        """Change the tracking experiment (fields of TrackingConfig)."""
+        tracking = replace(self.config.tracking, **changes)
+        self._check(replace(self.config, tracking=tracking))
+        with self.lock:
+            self.config = replace(self.config, tracking=tracking)
+
+    def set_gain(self, kind: str, joint: int, value: float) -> None:
+        """Set ``kp`` or ``kd`` of one joint (N m/rad, N m s/rad)."""
+        if kind not in ("kp", "kd"):
+            raise ConfigError(f"gain must be kp or kd, got {kind!r}")
+        current = getattr(self.config.tracking, kind)
+        gains = list(per_joint(f"tracking.{kind}", current, self.chain.n_joints))
+        gains[joint] = value
+        self.set_tracking(**{kind: tuple(gains)})
+
+    def set_mode_3d(self, on: bool) -> None:
+        """3D mode: handles move freely; off: both ends are brought into the end's arm plane."""
+        self.mode_3d = bool(on)
+        if not on and self.arm.planar is not None:
+            planar = self.arm.planar
+            az = np.array([self._azimuth()])
+            _, r, z = planar.to_plane(self.path.p_world_start[None])
+            start = planar.from_plane(az, r, z)[0]
+            if np.linalg.norm(start - self.path.p_world_start) > 1e-9:
+                self.set_path(start=tuple(float(v) for v in start))
+                return
+        with self.lock:
+            self._show_path()
+
+    def set_live_relearn(self, on: bool) -> None:
+        self.live_relearn = bool(on)
+
+    def set_show_wrist(self, on: bool) -> None:
+        with self.lock:
+            self.show_wrist = bool(on)
+            self._show_snapshot()
+
+    def set_speed(self, iterations_per_frame: int) -> None:
+        if isinstance(iterations_per_frame, bool) or int(iterations_per_frame) < 1:
+            raise ConfigError(f"speed must be >= 1 iteration per frame, got {iterations_per_frame}")
+        self.speed = int(iterations_per_frame)
+
+    # -- learning -----------------------------------------------------------------------------
+
+    def _new_engine(self) -> None:
+        """A fresh engine for the current config, at its initial lattice (holds ``lock``)."""
+        from somik.som import SomEngine
+
+        self.engine = SomEngine(self.chain, self.path, self.config.learning)
+        self.snapshot = self.engine.snapshot()
+        self.history.clear()
+        self.history.add(0, self.snapshot.quantisation_error, self.snapshot.topographic_error)
+
+    def _readout(self) -> None:
+        """Read the current lattice out as a trajectory (holds ``lock``)."""
+        from somik.readout import read_out
+
+        self.trajectory = read_out(self.snapshot, self.chain, self.path, self.config.readout)
+
+    def learn(self) -> None:
+        """Learn from the initial lattice of the seed (restarts if already learning)."""
+        self.learner.pause()
+        with self.lock:
+            self._new_engine()
+            self.trajectory = None
+            self._show_snapshot()
+            self._show_trajectory()
+            self.status = "learning"
+        self.learner.resume()
+        self.panels.show_status()
+
+    def pause(self) -> None:
+        """Stop learning where it is (takes effect before the next frame); Learn restarts,
+        Step continues one iteration at a time."""
+        self.learner.pause()
+        with self.lock:
+            if self.engine is not None and 0 < self.engine.iteration < self.engine.total:
+                self.status = f"paused at iteration {self.engine.iteration}"
+                self._readout()
+                self._show_trajectory()
+        self.panels.show_status()
+
+    def step(self) -> None:
+        """One learning iteration (pauses a running learner first)."""
+        self.learner.pause()
+        with self.lock:
+            if self.engine.done:
+                self.status = "learning is complete: Reset or Learn to start again"
+            else:
+                self.snapshot = self.engine.step(1)
+                self._record_history()
+                self.status = f"stepped to iteration {self.snapshot.iteration}"
+                if self.engine.done:
+                    self._readout()
+                    self._show_trajectory()
+            self._show_snapshot()
+        self.panels.show_status()
+
+    def reset(self) -> None:
+        """Back to the initial lattice of the seed."""
+        self.learner.pause()
+        with self.lock:
+            self.engine.reset()
+            self.snapshot = self.engine.snapshot()
+            self.history.clear()
+            self._record_history()
+            self.trajectory = None
+            self._show_snapshot()
+            self._show_trajectory()
+            self.status = "reset to the initial lattice"
+        self.panels.show_status()
+
+    def _record_history(self) -> None:
+        s = self.snapshot
+        self.history.add(s.iteration, s.quantisation_error, s.topographic_error)
+
+    def _learn_frame(self) -> bool:
+        with self.lock:
+            if self.closed or self.engine is None or self.engine.done:
+                return False
+            n = min(self.speed, self.engine.total - self.engine.iteration)
+            self.snapshot = self.engine.step(n)
+            self._record_history()
+            done = self.engine.done
+            if done:
+                self._readout()
+                self.status = f"learned: {self.engine.iteration} iterations"
+            self._show_snapshot()
+            if done:
+                self._show_trajectory()
+            self._check_recording()
+        if done:
+            self.panels.show_status()
+        return not done
+
+    # -- tracking -----------------------------------------------------------------------------
+
+    def track(self) -> None:
+        """Simulate PD tracking of the learned trajectory (in the background)."""
+        self.player.pause()
+        with self.lock:
+            if self.trajectory is None:
+                self._readout()
+                self._show_trajectory()
+            self.status = "tracking: simulating"
+        self.panels.show_status()
+        self.tracker.submit(None)
+
+    def _track_job(self, _: None) -> None:
+        from somik.tracking import simulate
+
+        with self.lock:
+            chain, trajectory, config = self.chain, self.trajectory, self.config
+        result = simulate(
+            chain, trajectory, config.tracking, config.motors,
+            p_world_line=np.stack([self.path.p_world_start, self.path.p_world_end]),
+        )
+        p_reference = np.asarray(result.p_tip_ref)
+        with self.lock:
+            if self.closed:
+                return
+            self.result = result
+            self.p_reference = p_reference
+            self.play_t = 0.0
+            self.status = "tracked: press Play"
+            self.panels.show_tracking(result, p_reference)
+            self._show_track_frame()
+        self.panels.show_status()
+
+    def _frame_index(self) -> int:
+        t = np.asarray(self.result.t)
+        return int(np.clip(np.searchsorted(t, self.play_t), 0, len(t) - 1))
+
+    def _show_track_frame(self) -> None:
+        """Arm, ghost and trail at ``play_t`` (holds ``lock``)."""
+        r = self.result
+        k = self._frame_index()
+        q = np.asarray(r.q[k])
+        q_ref = np.asarray(r.q_ref[k])
+        with self.scene.frame():
+            self.scene.show_arm(q, self._skeleton(q))
+            self.scene.show_ghost(q_ref, self._skeleton(q_ref))
+            self.scene.show_tracking(self.p_reference, np.asarray(r.p_tip[: k + 1]))
+            self.panels.show_time(self.play_t)
+
+    def toggle_play(self) -> None:
+        """Play the tracking run from the timeline position, or pause it."""
+        if self.player.running:
+            self.player.pause()
+            self.panels.show_playing(False)
+            return
+        with self.lock:
+            if self.result is None:
+                raise ConfigError("nothing to play yet: press Track first")
+            if self.play_t >= float(self.result.t[-1]):
+                self.play_t = 0.0
+        self._play_last = time.perf_counter()
+        self.panels.show_playing(True)
+        self.player.resume()
+
+    def _play_frame(self) -> bool:
+        now = time.perf_counter()
+        dt = min(now - self._play_last, 0.1)
+        self._play_last = now
+        with self.lock:
+            if self.closed or self.result is None:
+                return False
+            end = float(self.result.t[-1])
+            self.play_t += dt * self.play_speed
+            finished = False
+            if self.play_t >= end:
+                if self.loop:
+                    self.play_t = 0.0
+                else:
+                    self.play_t = end
+                    finished = True
+            self._show_track_frame()
+            self._check_recording()
+        if finished:
+            self.panels.show_playing(False)
+        return not finished
+
+    def scrub(self, t: float) -> None:
+        """Show the tracking run at time ``t`` (s)."""
+        with self.lock:
+            if self.result is None:
+                return
+            t = float(np.clip(t, 0.0, float(self.result.t[-1])))
+            if abs(t - self.play_t) < 1e-9:
+                return
+            self.play_t = t
+            self._play_last = time.perf_counter()
+            self._show_track_frame()
+
+    def set_play_speed(self, factor: float) -> None:
+        if factor not in PLAY_SPEEDS:
+            raise ConfigError(f"playback speed must be one of {PLAY_SPEEDS}, got {factor}")
+        self.play_speed = float(factor)
+
+    def set_loop(self, on: bool) -> None:
+        self.loop = bool(on)
+
+    # -- export -------------------------------------------------------------------------------
+
+    def _send(self, filename: str, text: str) -> None:
+        """Send ``text`` to this tab as a file download."""
+        self.client.send_file_download(filename, text.encode("utf-8"), save_immediately=True)
+
+    def download_trajectory(self) -> None:
+        with self.lock:
+            if self.trajectory is None:
+                raise ConfigError("no learned trajectory yet: press Learn (or Pause) first")
+            text = self.trajectory.csv_text()
+        self._send("traj.csv", text)
+
+    def download_tracking(self) -> None:
+        with self.lock:
+            if self.result is None:
+                raise ConfigError("no tracking run yet: press Track first")
+            text = self.result.csv_text()
+        self._send("track.csv", text)
+
+    def download_config(self) -> None:
+        with self.lock:
+            text = dumps_config(self.config)
+        self._send("somik.toml", text)
+
+    def load_config(self, name: str, content: bytes) -> None:
+        """Load an uploaded TOML config (parsed in memory, at most MAX_CONFIG_BYTES). The arm is
+        the server's: an uploaded ``[robot]`` section is ignored (and said so)."""
+        if len(content) > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"config {name!r} is {len(content)} bytes; at most {MAX_CONFIG_BYTES} are read"
+            )
+        try:
+            text = content.decode("utf-8")
+        except UnicodeDecodeError:
+            raise ConfigError(f"config {name!r} is not UTF-8 text") from None
+        uploaded = loads_config(text)
+        config = self._check(replace(uploaded, robot=self.config.robot))
+        ignored = uploaded.robot != self.config.robot
+        PtpPath.from_config(config.path)
+        self.learner.pause()
+        self.player.pause()
+        with self.lock:
+            self.config = config
+            self.path = PtpPath.from_config(config.path)
+            self.result = None
+            self.trajectory = None
+            self._new_engine()
+            self._show_snapshot()
+            self._show_trajectory()
+            self.status = f"loaded {name}"
+        self.panels.sync_all()
+        if ignored:
+            self.notify("Config", "its [robot] section was ignored: the arm is set by the server")
+
+    def toggle_record(self) -> None:
+        """Start recording the 3D scene, or stop and download it as a self-contained HTML
+        replay (viser's client with the recording embedded)."""
+        self.learner.pause()
+        self.player.pause()
+        with self.lock:
+            if self.recorder is None:
+                self.recorder = Recorder(self.client, MAX_RECORDING_S)
+                self.scene.remove()  # re-create every node so the recording holds the scene
+                self.scene = self._build_scene()
+                self.scene.recorder = self.recorder
+                self._show_path()
+                self._show_snapshot()
+                self._show_trajectory()
+                if self.result is not None:
+                    self._show_track_frame()
+                recording = True
+            else:
+                html = self.recorder.html()
+                self.recorder = None
+                self.scene.recorder = None
+                recording = False
+        self.panels.show_recording(recording)
+        if not recording:
+            self._send("somik-replay.html", html)
+
+    def _check_recording(self) -> None:
+        """Stop a recording that reached MAX_RECORDING_S and send it (holds ``lock``)."""
+        if self.recorder is None or not self.recorder.full:
+            return
+        html = self.recorder.html()
+        self.recorder = None
+        self.scene.recorder = None
+        self.panels.show_recording(False)
+        self._send("somik-replay.html", html)
+        self.notify("Recording", f"stopped at its limit of {MAX_RECORDING_S:.0f} s and downloaded")
+
+    # -- lifetime -----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """The tab closed: stop every thread and drop the arrays."""
+        self.closed = True
+        for worker in (self.learner, self.player, self.relearn, self.tracker):
+            worker.close()
+        with self.lock:
+            self.engine = self.snapshot = self.trajectory = self.result = None
+            self.p_reference = None
+            self.recorder = None
+            self.history.clear()
