@@ -486,6 +486,6 @@ def test_planar_view_of_a_mirrored_arm(tmp_path: Path) -> None:
 def test_kinematics_benchmark_reports_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
     figures = kinematics.run(quick=True)
     assert set(figures) == {"fk_100_batched_s", "fk_100_yourdfpy_s", "fk_speedup",
-                            "jacobian_100_batched_s"}
+                            "jacobian_100_batched_s", "fk_1_s", "jacobian_1_s"}
     assert all(np.isfinite(v) and v > 0 for v in figures.values())
     assert "speed-up" in capsys.readouterr().out

@@ -5,7 +5,8 @@ URDF's own folder tree or somik's data folder). :func:`load_chain` reads the ser
 root link to a tool frame into a :class:`Chain`: the actuated (revolute and continuous) joints
 with their axes, fixed origins (fixed joints folded in), limits and the inertia of the rigid body
 each joint moves. :class:`Chain` computes forward kinematics and the geometric Jacobian of the
-tool point for a whole batch of configurations at once. :func:`planar_view` recognises the
+tool point for a whole batch of configurations at once (numba kernels, a few microseconds for
+one configuration). :func:`planar_view` recognises the
 paper's arm type (a waist about the vertical, then joints about one horizontal axis, straight up
 at zero) and gives its arm-plane coordinates, eq. (8) of the paper.
 
@@ -22,6 +23,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 import yourdfpy
 from lxml import etree
@@ -229,13 +231,87 @@ def _origin(T: np.ndarray | None) -> np.ndarray:
     return np.eye(4) if T is None else np.asarray(T, dtype=float)
 
 
-def _rotation(axes: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotations about unit ``axes (3,)`` by ``angle (N,)`` -> ``(N, 3, 3)``."""
-    x, y, z = axes
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    s = np.sin(angle)[:, None, None]
-    c = np.cos(angle)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+@numba.njit(cache=True)
+def _fk_kernel(
+    T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray, q: np.ndarray,
+    frames: np.ndarray,
+) -> None:
+    """Fill ``frames (N, n+1, 4, 4)`` with the root-frame transforms for ``q (N, n)``.
+
+    Per joint: ``T <- T @ T_parent_joint[i] @ Rot(axes[i], q_i)``, the rotation by Rodrigues'
+    formula ``R = c I + s [a]x + (1 - c) a a^T``; then the tool ``T @ T_last_tool``.
+    """
+    N, n = q.shape
+    A = np.empty((4, 4))
+    R = np.empty((3, 3))
+    for k in range(N):
+        for i in range(n):
+            P = T_parent_joint[i]
+            if i == 0:
+                A[:, :] = P
+            else:
+                prev = frames[k, i - 1]
+                for r in range(3):
+                    for c in range(4):
+                        A[r, c] = (prev[r, 0] * P[0, c] + prev[r, 1] * P[1, c]
+                                   + prev[r, 2] * P[2, c] + prev[r, 3] * P[3, c])
+            x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+            s, c = np.sin(q[k, i]), np.cos(q[k, i])
+            t = 1.0 - c
+            R[0, 0] = c + t * x * x
+            R[0, 1] = t * x * y - s * z
+            R[0, 2] = t * x * z + s * y
+            R[1, 0] = t * x * y + s * z
+            R[1, 1] = c + t * y * y
+            R[1, 2] = t * y * z - s * x
+            R[2, 0] = t * x * z - s * y
+            R[2, 1] = t * y * z + s * x
+            R[2, 2] = c + t * z * z
+            T = frames[k, i]
+            for r in range(3):
+                for cc in range(3):
+                    T[r, cc] = A[r, 0] * R[0, cc] + A[r, 1] * R[1, cc] + A[r, 2] * R[2, cc]
+                T[r, 3] = A[r, 3]
+            T[3, 0] = 0.0
+            T[3, 1] = 0.0
+            T[3, 2] = 0.0
+            T[3, 3] = 1.0
+        last = frames[k, n - 1]
+        tool = frames[k, n]
+        for r in range(3):
+            for c in range(4):
+                tool[r, c] = (last[r, 0] * T_last_tool[0, c] + last[r, 1] * T_last_tool[1, c]
+                              + last[r, 2] * T_last_tool[2, c] + last[r, 3] * T_last_tool[3, c])
+        tool[3, 0] = 0.0
+        tool[3, 1] = 0.0
+        tool[3, 2] = 0.0
+        tool[3, 3] = 1.0
+
+
+@numba.njit(cache=True)
+def _jacobian_kernel(frames: np.ndarray, axes: np.ndarray, J: np.ndarray) -> None:
+    """Fill ``J (N, 6, n)`` from ``frames (N, n+1, 4, 4)``.
+
+    Column i is ``[z_i x (p_tool - p_i); z_i]``, with the root-frame joint axis z_i and origin p_i.
+    """
+    N = frames.shape[0]
+    n = axes.shape[0]
+    for k in range(N):
+        tool = frames[k, n]
+        for i in range(n):
+            T = frames[k, i]
+            zx = T[0, 0] * axes[i, 0] + T[0, 1] * axes[i, 1] + T[0, 2] * axes[i, 2]
+            zy = T[1, 0] * axes[i, 0] + T[1, 1] * axes[i, 1] + T[1, 2] * axes[i, 2]
+            zz = T[2, 0] * axes[i, 0] + T[2, 1] * axes[i, 1] + T[2, 2] * axes[i, 2]
+            dx = tool[0, 3] - T[0, 3]
+            dy = tool[1, 3] - T[1, 3]
+            dz = tool[2, 3] - T[2, 3]
+            J[k, 0, i] = zy * dz - zz * dy
+            J[k, 1, i] = zz * dx - zx * dz
+            J[k, 2, i] = zx * dy - zy * dx
+            J[k, 3, i] = zx
+            J[k, 4, i] = zy
+            J[k, 5, i] = zz
 
 
 def _body_inertia(
@@ -331,19 +407,8 @@ class Chain:
         A single ``q (n,)`` gives ``(n+1, 4, 4)``.
         """
         q2, single = self._batch(q)
-        N, n = q2.shape
-        frames = np.empty((N, n + 1, 4, 4))
-        T = np.broadcast_to(np.eye(4), (N, 4, 4))
-        for i in range(n):
-            T = T @ self.T_parent_joint[i]
-            R = _rotation(self.axes[i], q2[:, i])
-            T_next = np.empty((N, 4, 4))
-            T_next[:, :3, :3] = T[:, :3, :3] @ R
-            T_next[:, :3, 3] = T[:, :3, 3]
-            T_next[:, 3] = (0.0, 0.0, 0.0, 1.0)
-            T = T_next
-            frames[:, i] = T
-        frames[:, n] = T @ self.T_last_tool
+        frames = np.empty((q2.shape[0], self.n_joints + 1, 4, 4))
+        _fk_kernel(self.T_parent_joint, self.axes, self.T_last_tool, q2, frames)
         return frames[0] if single else frames
 
     def tool_position(self, q: np.ndarray) -> np.ndarray:
@@ -357,13 +422,8 @@ class Chain:
         z_i and origins p_i in the root frame. A single ``q (n,)`` gives ``(6, n)``.
         """
         q2, single = self._batch(q)
-        frames = self.fk(q2)
-        z = (frames[:, :-1, :3, :3] @ self.axes[:, :, None])[..., 0]
-        p = frames[:, :-1, :3, 3]
-        p_tool = frames[:, -1:, :3, 3]
         J = np.empty((q2.shape[0], 6, self.n_joints))
-        J[:, :3] = np.cross(z, p_tool - p).transpose(0, 2, 1)
-        J[:, 3:] = z.transpose(0, 2, 1)
+        _jacobian_kernel(self.fk(q2), self.axes, J)
         return J[0] if single else J
 
 

@@ -27,7 +27,7 @@ def _best_time(fn: Callable[[], object], repeats: int) -> float:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    """Print and return the kinematics figures (times in seconds for 100 configurations)."""
+    """Print and return the kinematics figures (times in seconds)."""
     repeats = 3 if quick else 20
     chain = load_chain()
     model = load_urdf_model(bundled_urdf())
@@ -42,14 +42,20 @@ def run(quick: bool = False) -> dict[str, float]:
     t_batched = _best_time(lambda: chain.fk(q), repeats)
     t_yourdfpy = _best_time(per_configuration, max(1, repeats // 4))
     t_jacobian = _best_time(lambda: chain.jacobian(q), repeats)
+    t_fk_one = _best_time(lambda: [chain.fk(row) for row in q], repeats) / len(q)
+    t_jacobian_one = _best_time(lambda: [chain.jacobian(row) for row in q], repeats) / len(q)
     figures = {
         "fk_100_batched_s": t_batched,
         "fk_100_yourdfpy_s": t_yourdfpy,
         "fk_speedup": t_yourdfpy / t_batched,
         "jacobian_100_batched_s": t_jacobian,
+        "fk_1_s": t_fk_one,
+        "jacobian_1_s": t_jacobian_one,
     }
     print(f"FK, 100 configurations, batched somik.robot:  {t_batched * 1e3:9.3f} ms")
     print(f"FK, 100 configurations, yourdfpy one by one:  {t_yourdfpy * 1e3:9.3f} ms")
     print(f"speed-up (target >= 10x):                     {figures['fk_speedup']:9.1f} x")
     print(f"Jacobian (6 x 4), 100 configurations, batched: {t_jacobian * 1e3:8.3f} ms")
+    print(f"FK, one configuration (q of shape (4,)):      {t_fk_one * 1e6:9.1f} us")
+    print(f"Jacobian, one configuration:                  {t_jacobian_one * 1e6:9.1f} us")
     return figures
