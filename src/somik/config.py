@@ -16,10 +16,10 @@ names it and lists the valid keys)::
                  neighbourhood, damping, orient
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
-    [tracking]   duration_s, rate_hz, substeps, kp, kd, profile, gravity_compensation,
-                 velocity_feedforward
+    [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd, profile,
+                 ramp_fraction, gravity_compensation, velocity_feedforward
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
-                 viscous_friction, coulomb_friction, supply_voltage
+                 viscous_friction, coulomb_friction, coulomb_velocity, supply_voltage
 """
 
 from __future__ import annotations
@@ -275,19 +275,25 @@ class TrackingConfig:
     rate_hz: float = 1000.0
     """Control rate, Hz (the controller runs once per period)."""
     substeps: int = 4
-    """Integrator substeps per control period."""
+    """Integrator (RK4) substeps per control period."""
     settle_s: float = 0.5
     """Time simulated after the reference stops, to measure overshoot and settling."""
+    settle_tolerance_m: float = 1e-3
+    """Settling band: the tool tip stays within this distance of where it comes to rest, m."""
     kp: tuple[float, ...] = (400.0,)
     """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint)."""
     kd: tuple[float, ...] = (20.0,)
-    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint)."""
+    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint);
+    the motor's back-EMF adds its own damping (see somik.tracking)."""
     profile: Literal["constant", "trapezoidal", "quintic"] = "constant"
     """Timing along the path: constant tip speed (the paper's PTP) or a smooth start and stop."""
+    ramp_fraction: float = 0.25
+    """Trapezoidal profile: fraction of the duration spent accelerating (and again braking)."""
     gravity_compensation: bool = False
-    """Add the model's gravity torque to the PD command."""
+    """Add the model's gravity torque at the measured angles to the PD command."""
     velocity_feedforward: bool = False
-    """Feed the reference joint velocity forward (PD on the velocity error)."""
+    """Feed the reference velocity forward: D on the velocity error, plus the torque that the
+    back-EMF and viscous friction take at the reference velocity (no lag on a ramp)."""
 
     def __post_init__(self) -> None:
         if _finite("tracking.duration_s", self.duration_s) <= 0:
@@ -300,6 +306,14 @@ class TrackingConfig:
         _int("tracking.substeps", self.substeps, 1, 1000)
         if not 0 <= _finite("tracking.settle_s", self.settle_s) <= 60:
             raise ConfigError(f"tracking.settle_s must be in [0, 60] s, got {self.settle_s}")
+        if _finite("tracking.settle_tolerance_m", self.settle_tolerance_m) <= 0:
+            raise ConfigError(
+                f"tracking.settle_tolerance_m must be > 0 m, got {self.settle_tolerance_m}"
+            )
+        if not 0 < _finite("tracking.ramp_fraction", self.ramp_fraction) <= 0.5:
+            raise ConfigError(
+                f"tracking.ramp_fraction must be in (0, 0.5], got {self.ramp_fraction}"
+            )
         _per_joint_tuple("tracking.kp", self.kp, positive=False)
         _per_joint_tuple("tracking.kd", self.kd, positive=False)
         _choice("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
@@ -309,8 +323,11 @@ class TrackingConfig:
 class MotorConfig:
     """A DC motor with gearbox at each joint (one value for all joints, or one per joint).
 
-    Defaults: a 24 V graphite-brush DC motor of about 60 W (Maxon RE 30, 24 V winding, datasheet
-    values) behind a 100:1 planetary gearbox, the size of motor that drives a 1 m, 2 kg arm.
+    Defaults: maxon RE 30, 60 W, graphite brushes, 24 V winding (order no. 310007; maxon catalogue
+    data: terminal resistance 0.611 ohm, torque constant 25.9 mN m/A, speed constant 369 rpm/V,
+    rotor inertia 33.3 g cm^2, no-load 8810 rpm at 88 mA, mechanical time constant 3.05 ms),
+    behind an ideal (lossless, backlash-free) 100:1 planetary gearbox: 5.2 N m continuous and
+    9.3 rad/s no-load at the joint, the size of drive for the paper's 1 m, 2 kg arm.
     """
 
     gear_ratio: tuple[float, ...] = (100.0,)
@@ -318,15 +335,19 @@ class MotorConfig:
     torque_constant: tuple[float, ...] = (0.0259,)
     """Motor torque constant k_t, N m/A."""
     back_emf_constant: tuple[float, ...] = (0.0259,)
-    """Back-EMF constant k_e, V s/rad (equal to k_t in SI units)."""
+    """Back-EMF constant k_e, V s/rad (equal to k_t in SI units; 1/k_e = 369 rpm/V)."""
     resistance: tuple[float, ...] = (0.611,)
     """Winding (terminal) resistance R, ohm."""
     rotor_inertia: tuple[float, ...] = (3.33e-6,)
     """Rotor inertia J_m, kg m^2 (reflected to the joint as G^2 J_m)."""
-    viscous_friction: tuple[float, ...] = (1e-6,)
-    """Viscous friction at the motor shaft, N m s/rad."""
+    viscous_friction: tuple[float, ...] = (2.5e-6,)
+    """Viscous friction at the motor shaft, N m s/rad (reflected as G^2 b_m). Default: the
+    no-load friction (88 mA x k_t = 2.3 mN m at 922 rad/s) taken as viscous."""
     coulomb_friction: tuple[float, ...] = (0.0,)
-    """Coulomb friction at the motor shaft, N m (0 = off)."""
+    """Coulomb friction at the motor shaft, N m (0 = off; reflected as G tau_c)."""
+    coulomb_velocity: tuple[float, ...] = (1.0,)
+    """Motor-shaft speed, rad/s, over which the Coulomb friction builds up (it is smoothed as
+    tau_c tanh(omega / coulomb_velocity), so that the integrator stays well behaved)."""
     supply_voltage: tuple[float, ...] = (24.0,)
     """Supply voltage limit, V (the command saturates at +-this)."""
 

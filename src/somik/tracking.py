@@ -1,0 +1,585 @@
+"""The PD-tracked arm: DC-motor joints on the chain's rigid-body dynamics (the paper's Fig. 7).
+
+The learned joint trajectory is the reference of an independent PD compensator at each joint;
+each joint is driven by a DC motor through a gearbox, and the arm's real motion is compared with
+the reference.
+
+Reference. The path is travelled in ``duration_s`` with ``s(t) = sigma(t / duration_s)``: the
+paper's constant tip speed (``sigma(u) = u``), or a trapezoidal or quintic start and stop. The
+trajectory's samples ``(s_k, q_k)`` (non-uniform ``s`` for the waypoints readout) are joined by
+straight lines in joint space, interpolated on ``s``; ``qd_ref`` is the exact derivative of that
+piecewise-linear ``q_ref(t)``, so a jerky readout gives a jerky reference, as in the paper.
+Before the first and after the last sample the reference holds. Unreachable samples already are
+the nearest realisable configurations (see :mod:`somik.readout`). The arm starts at
+``q_ref(0)`` at rest; after the path, the reference holds for ``settle_s``.
+
+Motor (per joint; :class:`~somik.config.MotorConfig`). Gear ratio ``G``, torque constant
+``k_t``, back-EMF constant ``k_e``, resistance ``R``, rotor inertia ``J_m``, shaft friction
+``b_m`` (viscous) and ``tau_c`` (Coulomb), supply ``V_s``. The winding inductance is neglected
+(``L/R`` is 0.2 ms for the default motor, against a 1 ms control period), so the current is
+``i = (V - k_e G qd) / R``. The joint torque is
+
+    tau = G k_t i - G^2 b_m qd - G tau_c tanh(G qd / omega_c),
+
+the Coulomb term smoothed over the shaft speed ``omega_c`` (``coulomb_velocity``) to keep the
+integrator well behaved; the rotor adds ``G^2 J_m`` to the diagonal of the mass matrix (its
+gyroscopic coupling is neglected) and the gearbox is ideal.
+
+Controller (:class:`~somik.config.TrackingConfig`). Voltage-mode PD at a fixed rate with
+zero-order hold: the PD law gives a joint-torque demand
+
+    tau_d = Kp (q_ref - q) - Kd qd        [+ g(q)] [+ Kd qd_ref + D_m qd_ref]
+
+(the brackets: the options ``gravity_compensation`` and ``velocity_feedforward``, off by
+default), and the amplifier applies the voltage that would give ``tau_d`` at stall,
+``V = R tau_d / (G k_t)``, clipped to ``+-V_s``. ``D_m = G^2 (b_m + k_t k_e / R)`` is the damping
+the motor adds on its own. So for one joint of inertia ``J`` (link plus ``G^2 J_m``), without
+gravity, saturation and Coulomb friction, the closed loop is the second-order system
+
+    J qdd + (Kd + G^2 (b_m + k_t k_e / R)) qd + Kp q = Kp q_ref,
+    omega_n = sqrt(Kp / J),   zeta = (Kd + G^2 (b_m + k_t k_e / R)) / (2 sqrt(Kp J)),
+
+up to the zero-order hold's delay of half a control period. The gains are joint-side: ``Kp`` in
+N m/rad, ``Kd`` in N m s/rad.
+
+Integration. Between control ticks the voltage is held and the state ``(q, qd)`` is advanced by
+``substeps`` classical Runge-Kutta (RK4) steps, all inside one numba loop. The step is checked
+against the fastest motor time constant (``G^2 J_m`` over the motor's damping) before a run.
+
+Metrics (:attr:`TrackingResult.metrics`, over the whole run, reference hold included): RMS and
+largest joint error per joint and overall (rad and deg); the largest distance of the tool tip
+from the straight PTP line (and the reference's own, for comparison) and from the reference's
+tool tip; at the final point, about where the arm comes to rest (its state at the last tick):
+the overshoot (joint, deg, and tip, m, beyond the rest point along the direction the arm
+approached it from when the path ended), the settling time (from the end of the path until the
+tip stays within ``settle_tolerance_m`` of the rest point), ``settled`` (1 if it settled within
+the first half of the hold, so that the hold was long enough to tell) and the final tip error
+(rest point to final reference point: gravity droop without gravity compensation); the fraction
+of control periods in which a voltage command saturated (any joint, and per joint).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+from somik.config import MotorConfig, TrackingConfig, atomic_write_text, per_joint
+from somik.dynamics import RigidBodyModel, forward_dynamics, gravity_torque, new_workspace
+from somik.errors import SomikError
+
+MAX_TRAJECTORY_BYTES = 50_000_000
+"""Largest traj.csv read (a 100 000-sample, 6-joint trajectory is about 20 MB)."""
+
+RK4_STABLE_STEP = 2.5
+"""Largest RK4 step in units of the fastest decay time constant (the method's stability limit
+on the negative real axis is 2.785)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Reference
+
+
+def path_timing(t: np.ndarray, tracking: TrackingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Path parameter ``s (T,)`` and its rate ``ds/dt (T,)`` (1/s) at times ``t (T,)`` (s)."""
+    T = tracking.duration_s
+    u = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+    moving = (t >= 0.0) & (t < T)
+    if tracking.profile == "constant":
+        s, rate = u, np.ones_like(u)
+    elif tracking.profile == "quintic":
+        s = u**3 * (10.0 + u * (-15.0 + 6.0 * u))
+        rate = 30.0 * u**2 * (1.0 - u) ** 2
+    else:  # trapezoidal velocity: accelerate over r, cruise, brake over r
+        r = tracking.ramp_fraction
+        v = 1.0 / (1.0 - r)
+        s = np.where(
+            u < r, 0.5 * v * u**2 / r,
+            np.where(u <= 1.0 - r, v * (u - 0.5 * r), 1.0 - 0.5 * v * (1.0 - u) ** 2 / r),
+        )
+        rate = np.where(u < r, v * u / r, np.where(u <= 1.0 - r, v, v * (1.0 - u) / r))
+    return s, np.where(moving, rate / T, 0.0)
+
+
+def joint_reference(
+    s_samples: np.ndarray, q_samples: np.ndarray, t: np.ndarray, tracking: TrackingConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """``q_ref (T, n)`` (rad) and ``qd_ref (T, n)`` (rad/s) at times ``t (T,)``.
+
+    Args:
+        s_samples: (K,) non-decreasing path parameters of the trajectory's samples.
+        q_samples: (K, n) their joint angles, rad.
+        t: (T,) times, s.
+        tracking: the timing (``duration_s``, ``profile``, ``ramp_fraction``).
+    """
+    s_k = np.asarray(s_samples, dtype=float)
+    q_k = np.asarray(q_samples, dtype=float)
+    s, s_rate = path_timing(t, tracking)
+    if len(s_k) == 1:
+        return np.repeat(q_k, len(s), axis=0), np.zeros((len(s), q_k.shape[1]))
+    # segment j with s_k[j] <= s < s_k[j + 1] (so never one of zero length)
+    j = np.clip(np.searchsorted(s_k, s, side="right") - 1, 0, len(s_k) - 2)
+    inside = (s >= s_k[0]) & (s < s_k[-1])
+    ds = s_k[j + 1] - s_k[j]
+    safe = np.where(ds > 0.0, ds, 1.0)
+    slope = (q_k[j + 1] - q_k[j]) / safe[:, None]
+    u = np.clip(s - s_k[j], 0.0, None)[:, None]
+    q_ref = np.where(inside[:, None], q_k[j] + u * slope, np.where(
+        (s < s_k[0])[:, None], q_k[0], q_k[-1]
+    ))
+    qd_ref = np.where(inside[:, None], slope * s_rate[:, None], 0.0)
+    return q_ref, qd_ref
+
+
+# --------------------------------------------------------------------------------------------
+# The simulation kernel
+
+
+@numba.njit(cache=True, inline="always")
+def _plant_qdd(model, armature, motor, q, qd, voltage, tau, qdd, ws):
+    """Joint accelerations (out ``qdd``) under the motor voltages; ``tau`` is scratch."""
+    axes, T_parent_joint, mass, com, inertia, a_base = model
+    gear, kt, ke, res, visc, coul, coul_speed = motor
+    for i in range(q.shape[0]):
+        current = (voltage[i] - ke[i] * gear[i] * qd[i]) / res[i]
+        tau[i] = (
+            gear[i] * kt[i] * current
+            - gear[i] * gear[i] * visc[i] * qd[i]
+            - gear[i] * coul[i] * math.tanh(gear[i] * qd[i] / coul_speed[i])
+        )
+    return forward_dynamics(
+        axes, T_parent_joint, mass, com, inertia, a_base, armature, q, qd, tau, qdd, ws
+    )
+
+
+@numba.njit(cache=True)
+def _run(
+    model, armature, motor, v_max, kp, kd, ff_damping, gravity_comp, vel_ff,
+    q_ref, qd_ref, q0, qd0, dt, substeps, q_out, qd_out, v_out, tau_out, sat_out,
+):
+    """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
+
+    Args:
+        model: ``(axes, T_parent_joint, mass, com, inertia, a_base)`` of the chain.
+        armature: (n,) reflected rotor inertia G^2 J_m, kg m^2.
+        motor: ``(G, k_t, k_e, R, b_m, tau_c, omega_c)``, each (n,).
+        v_max: (n,) supply voltage, V.
+        kp, kd, ff_damping: (n,) gains (N m/rad, N m s/rad) and the feed-forward damping.
+        gravity_comp, vel_ff: the controller options.
+        q_ref, qd_ref: (N, n) reference at the ticks.
+        q0, qd0: (n,) initial state.
+        dt: control period, s; ``substeps`` RK4 steps per period.
+        q_out, qd_out, v_out, tau_out: (N, n) out: state at each tick, voltage held from it,
+            motor torque at the joint (G k_t i) at it.
+        sat_out: (N, n) out, bool: the voltage command was clipped.
+    """
+    N, n = q_ref.shape
+    gear, kt, ke, res = motor[0], motor[1], motor[2], motor[3]
+    axes, T_parent_joint, mass, com, inertia, a_base = model
+    ws = new_workspace(n)
+    q = q0.copy()
+    qd = qd0.copy()
+    voltage = np.empty(n)
+    grav = np.zeros(n)
+    tau = np.empty(n)
+    k1q, k1v = np.empty(n), np.empty(n)
+    k2q, k2v = np.empty(n), np.empty(n)
+    k3q, k3v = np.empty(n), np.empty(n)
+    k4v = np.empty(n)
+    qs, vs = np.empty(n), np.empty(n)
+    h = dt / substeps
+    for k in range(N):
+        if gravity_comp:
+            gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, grav, ws)
+        for i in range(n):
+            demand = kp[i] * (q_ref[k, i] - q[i]) - kd[i] * qd[i] + grav[i]
+            if vel_ff:
+                demand += (kd[i] + ff_damping[i]) * qd_ref[k, i]
+            v = res[i] * demand / (gear[i] * kt[i])
+            sat_out[k, i] = abs(v) > v_max[i]
+            v = min(max(v, -v_max[i]), v_max[i])
+            voltage[i] = v
+            q_out[k, i] = q[i]
+            qd_out[k, i] = qd[i]
+            v_out[k, i] = v
+            tau_out[k, i] = gear[i] * kt[i] * (v - ke[i] * gear[i] * qd[i]) / res[i]
+        if k == N - 1:
+            return N
+        for _ in range(substeps):
+            ok = _plant_qdd(model, armature, motor, q, qd, voltage, tau, k1v, ws)
+            for i in range(n):
+                k1q[i] = qd[i]
+                qs[i] = q[i] + 0.5 * h * k1q[i]
+                vs[i] = qd[i] + 0.5 * h * k1v[i]
+            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k2v, ws)
+            for i in range(n):
+                k2q[i] = vs[i]
+                qs[i] = q[i] + 0.5 * h * k2q[i]
+                vs[i] = qd[i] + 0.5 * h * k2v[i]
+            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k3v, ws)
+            for i in range(n):
+                k3q[i] = vs[i]
+                qs[i] = q[i] + h * k3q[i]
+                vs[i] = qd[i] + h * k3v[i]
+            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k4v, ws)
+            finite = True
+            for i in range(n):
+                q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + vs[i])
+                qd[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+                finite &= math.isfinite(q[i]) and math.isfinite(qd[i])
+            if not (ok and finite):
+                return k + 1
+    return N
+
+
+# --------------------------------------------------------------------------------------------
+# Result and metrics
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingResult:
+    """A simulated tracking run, one row per control tick.
+
+    Attributes:
+        joint_names: (n,) the chain's actuated joints.
+        t: (T,) time, s.
+        q_ref, qd_ref: (T, n) reference angles (rad) and velocities (rad/s).
+        q, qd: (T, n) the arm's angles and velocities.
+        voltage: (T, n) motor voltage held from each tick, V.
+        torque: (T, n) motor torque at the joint, G k_t i, N m (friction not subtracted).
+        saturated: (T, n) bool, the voltage command was clipped to the supply.
+        p_tip: (T, 3) tool tip, root frame, m; p_tip_ref: (T, 3) the reference's tool tip.
+        metrics: name -> value (see the module docstring).
+    """
+
+    joint_names: tuple[str, ...]
+    t: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    voltage: np.ndarray
+    torque: np.ndarray
+    saturated: np.ndarray
+    p_tip: np.ndarray
+    p_tip_ref: np.ndarray
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("t", "q_ref", "qd_ref", "q", "qd", "voltage", "torque", "saturated",
+                     "p_tip", "p_tip_ref"):
+            getattr(self, name).setflags(write=False)
+
+    def csv_text(self) -> str:
+        """``t``, then per joint ``<name>_ref, <name>, <name>_qd, <name>_voltage,
+        <name>_torque``, then the tool tip ``x, y, z``; SI units, one row per tick."""
+        header = ["t"]
+        for name in self.joint_names:
+            header += [f"{name}_ref", name, f"{name}_qd", f"{name}_voltage", f"{name}_torque"]
+        header += ["x", "y", "z"]
+        per_joint = np.stack([self.q_ref, self.q, self.qd, self.voltage, self.torque], axis=2)
+        table = np.concatenate(
+            [self.t[:, None], per_joint.reshape(len(self.t), -1), self.p_tip], axis=1
+        )
+        lines = [",".join(header)]
+        lines += [",".join(map(repr, row)) for row in table.tolist()]
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`csv_text` to ``path`` atomically (``track.csv``)."""
+        return atomic_write_text(path, self.csv_text())
+
+    def metrics_json(self) -> str:
+        """The metrics as JSON (non-finite values, e.g. an unsettled arm's inf, as null)."""
+        clean = {k: (v if math.isfinite(v) else None) for k, v in self.metrics.items()}
+        return json.dumps(clean, indent=2, sort_keys=True) + "\n"
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (T,) of points ``p (T, 3)`` from the segment from ``a`` to ``b``."""
+    ab = b - a
+    denom = float(ab @ ab)
+    u = np.zeros(len(p)) if denom == 0.0 else np.clip((p - a) @ ab / denom, 0.0, 1.0)
+    return np.linalg.norm(p - (a + u[:, None] * ab), axis=1)
+
+
+def tracking_metrics(
+    result: TrackingResult,
+    motion_end_s: float,
+    settle_tolerance_m: float,
+    p_world_line: np.ndarray | None = None,
+) -> dict[str, float]:
+    """The metrics of a run whose reference stops moving at ``motion_end_s``.
+
+    ``p_world_line (2, 3)``: the straight PTP line's start and end; default the reference's tool
+    tip at the start and at the end.
+    """
+    m: dict[str, float] = {}
+    err = result.q_ref - result.q
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    peak = np.max(np.abs(err), axis=0)
+    m["rms_error_rad"] = float(np.sqrt(np.mean(err**2)))
+    m["max_error_rad"] = float(np.max(peak))
+    m["rms_error_deg"] = math.degrees(m["rms_error_rad"])
+    m["max_error_deg"] = math.degrees(m["max_error_rad"])
+    for i, name in enumerate(result.joint_names):
+        m[f"rms_error_deg_{name}"] = math.degrees(float(rms[i]))
+        m[f"max_error_deg_{name}"] = math.degrees(float(peak[i]))
+    line = (
+        np.stack([result.p_tip_ref[0], result.p_tip_ref[-1]])
+        if p_world_line is None else np.asarray(p_world_line, dtype=float)
+    )
+    m["tip_line_deviation_max_m"] = float(np.max(_segment_distance(result.p_tip, *line)))
+    m["ref_line_deviation_max_m"] = float(np.max(_segment_distance(result.p_tip_ref, *line)))
+    tip_err = np.linalg.norm(result.p_tip - result.p_tip_ref, axis=1)
+    m["tip_ref_deviation_max_m"] = float(np.max(tip_err))
+    m["tip_ref_deviation_rms_m"] = float(np.sqrt(np.mean(tip_err**2)))
+    # the final point, from the first tick at which the reference has stopped; overshoot and
+    # settling are measured about where the arm comes to rest (its state at the last tick),
+    # the remaining offset from the final reference point is final_tip_error_m
+    k_end = min(int(np.searchsorted(result.t, motion_end_s - 1e-12)), len(result.t) - 1)
+    q_rest, p_rest = result.q[-1], result.p_tip[-1]
+    side = np.sign(q_rest - result.q[k_end])
+    past = np.max((result.q[k_end:] - q_rest) * side, axis=0)
+    m["overshoot_deg"] = math.degrees(max(0.0, float(np.max(past))))
+    approach = p_rest - result.p_tip[k_end]
+    norm = float(np.linalg.norm(approach))
+    m["overshoot_m"] = (
+        0.0 if norm == 0.0
+        else max(0.0, float(np.max((result.p_tip[k_end:] - p_rest) @ (approach / norm))))
+    )
+    dist = np.linalg.norm(result.p_tip[k_end:] - p_rest, axis=1)
+    outside = np.flatnonzero(dist > settle_tolerance_m)
+    last = k_end + outside[-1] + 1 if len(outside) else k_end
+    m["settling_time_s"] = float(result.t[last] - result.t[k_end])
+    hold_s = float(result.t[-1] - result.t[k_end])
+    m["settled"] = float(m["settling_time_s"] <= 0.5 * hold_s)
+    m["final_tip_error_m"] = float(np.linalg.norm(p_rest - result.p_tip_ref[-1]))
+    m["saturation_fraction"] = float(np.mean(np.any(result.saturated, axis=1)))
+    for i, name in enumerate(result.joint_names):
+        m[f"saturation_fraction_{name}"] = float(np.mean(result.saturated[:, i]))
+    return m
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+
+
+def _motor_arrays(motors: MotorConfig, n: int) -> dict[str, np.ndarray]:
+    return {
+        name: np.array(per_joint(f"motors.{name}", getattr(motors, name), n))
+        for name in ("gear_ratio", "torque_constant", "back_emf_constant", "resistance",
+                     "rotor_inertia", "viscous_friction", "coulomb_friction",
+                     "coulomb_velocity", "supply_voltage")
+    }
+
+
+def simulate_reference(
+    chain: Any,
+    q_ref: np.ndarray,
+    qd_ref: np.ndarray,
+    tracking: TrackingConfig,
+    motors: MotorConfig,
+    *,
+    q0: np.ndarray | None = None,
+    motion_end_s: float = 0.0,
+    p_world_line: np.ndarray | None = None,
+) -> TrackingResult:
+    """Track a reference given at the control ticks ``t_k = k / rate_hz``.
+
+    Args:
+        chain: a :class:`somik.robot.Chain`.
+        q_ref, qd_ref: (T, n) reference angles (rad) and velocities (rad/s) at the ticks.
+        tracking, motors: controller and motor configuration (``duration_s``, ``settle_s`` and
+            ``profile`` are not used here: the reference is given).
+        q0: (n,) initial angles (at rest), default ``q_ref[0]``.
+        motion_end_s: when the reference stops moving (for overshoot and settling), s.
+        p_world_line: (2, 3) the straight line the tip should follow (see
+            :func:`tracking_metrics`).
+    """
+    model = RigidBodyModel(chain)
+    n = model.n_joints
+    q_ref = np.ascontiguousarray(q_ref, dtype=float)
+    qd_ref = np.ascontiguousarray(qd_ref, dtype=float)
+    if q_ref.ndim != 2 or q_ref.shape[1] != n or q_ref.shape != qd_ref.shape or len(q_ref) < 1:
+        raise SomikError(
+            f"q_ref and qd_ref must both have shape (T, {n}), T >= 1; got {q_ref.shape} and "
+            f"{qd_ref.shape}"
+        )
+    if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
+        raise SomikError("the reference q_ref, qd_ref must be finite")
+    q_start = q_ref[0].copy() if q0 is None else np.array(q0, dtype=float).reshape(n)
+    mot = _motor_arrays(motors, n)
+    kp = np.array(per_joint("tracking.kp", tracking.kp, n))
+    kd = np.array(per_joint("tracking.kd", tracking.kd, n))
+    G = mot["gear_ratio"]
+    armature = G**2 * mot["rotor_inertia"]
+    motor_damping = G**2 * (
+        mot["viscous_friction"]
+        + mot["torque_constant"] * mot["back_emf_constant"] / mot["resistance"]
+    )
+    dt = 1.0 / tracking.rate_hz
+    h = dt / tracking.substeps
+    stiffest = motor_damping + G**2 * mot["coulomb_friction"] / mot["coulomb_velocity"]
+    h_max = RK4_STABLE_STEP * float(np.min(armature)) / float(np.max(stiffest))
+    if h > h_max:
+        need = math.ceil(dt / h_max)
+        raise SomikError(
+            f"tracking.substeps = {tracking.substeps} at {tracking.rate_hz:g} Hz gives an "
+            f"integrator step of {h * 1e3:.3g} ms, above the {h_max * 1e3:.3g} ms the motors' "
+            f"fastest time constant allows; use substeps >= {need}"
+        )
+    motor = (G, mot["torque_constant"], mot["back_emf_constant"], mot["resistance"],
+             mot["viscous_friction"], mot["coulomb_friction"], mot["coulomb_velocity"])
+    T = len(q_ref)
+    q, qd, voltage, torque = (np.zeros((T, n)) for _ in range(4))
+    saturated = np.zeros((T, n), dtype=np.bool_)
+    done = _run(
+        model.arrays(), armature, motor, mot["supply_voltage"], kp, kd, motor_damping,
+        tracking.gravity_compensation, tracking.velocity_feedforward, q_ref, qd_ref,
+        q_start, np.zeros(n), dt, tracking.substeps, q, qd, voltage, torque, saturated,
+    )
+    if done < T:
+        raise SomikError(
+            f"the simulation diverged at t = {done * dt:.4g} s (non-finite state or a mass "
+            "matrix that is not positive definite); check the URDF's inertials and the motors"
+        )
+    result = TrackingResult(
+        joint_names=model.joint_names, t=np.arange(T) * dt, q_ref=q_ref, qd_ref=qd_ref, q=q,
+        qd=qd, voltage=voltage, torque=torque, saturated=saturated,
+        p_tip=np.ascontiguousarray(chain.tool_position(q)),
+        p_tip_ref=np.ascontiguousarray(chain.tool_position(q_ref)),
+    )
+    result.metrics.update(
+        tracking_metrics(result, motion_end_s, tracking.settle_tolerance_m, p_world_line)
+    )
+    return result
+
+
+def _check_trajectory(trajectory: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    s = np.asarray(trajectory.s, dtype=float)
+    q = np.asarray(trajectory.q, dtype=float)
+    if s.ndim != 1 or len(s) < 1 or q.shape != (len(s), n):
+        raise SomikError(
+            f"the trajectory needs s (K,) and q (K, {n}) with K >= 1; got {s.shape}, {q.shape}"
+        )
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(q))):
+        raise SomikError("the trajectory's s and q must be finite")
+    if np.any(s < 0.0) or np.any(s > 1.0) or np.any(np.diff(s) < 0.0):
+        raise SomikError("the trajectory's s must be non-decreasing and within [0, 1]")
+    return s, q
+
+
+def simulate(
+    chain: Any,
+    trajectory: Any,
+    tracking: TrackingConfig,
+    motors: MotorConfig,
+    *,
+    p_world_line: np.ndarray | None = None,
+) -> TrackingResult:
+    """Track a trajectory over ``duration_s``, then hold for ``settle_s``.
+
+    Args:
+        chain: a :class:`somik.robot.Chain`.
+        trajectory: a :class:`somik.readout.Trajectory` (its ``s (K,)`` and ``q (K, n)``).
+        tracking, motors: the controller, timing and motors.
+        p_world_line: (2, 3) the PTP line's start and end points (``PathConfig.start``,
+            ``.end``) for the line-deviation metrics; default the reference's end points.
+    """
+    s, q = _check_trajectory(trajectory, chain.n_joints)
+    ticks = round((tracking.duration_s + tracking.settle_s) * tracking.rate_hz)
+    t = np.arange(ticks + 1) / tracking.rate_hz
+    q_ref, qd_ref = joint_reference(s, q, t, tracking)
+    return simulate_reference(
+        chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
+        p_world_line=p_world_line,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# traj.csv
+
+
+@dataclass(frozen=True, eq=False)
+class JointPath:
+    """A joint trajectory read from ``traj.csv``: ``s (K,)`` and ``q (K, n)`` (rad)."""
+
+    s: np.ndarray
+    q: np.ndarray
+
+
+def read_trajectory_csv(path: str | os.PathLike[str], chain: Any) -> JointPath:
+    """Read ``traj.csv`` (as :meth:`somik.readout.Trajectory.to_csv` writes it) for ``chain``.
+
+    The header must start with ``s`` and then name the chain's joints in order; further columns
+    (``x, y, z, phi, reachable, residual_m``) are not used. Values must be finite numbers, ``s``
+    non-decreasing in [0, 1], angles within the joint limits. Anything else raises a one-line
+    :class:`~somik.errors.SomikError`.
+    """
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_TRAJECTORY_BYTES:
+            raise SomikError(f"{p} is {size} bytes; at most {MAX_TRAJECTORY_BYTES} are read")
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise SomikError(f"trajectory file {p} does not exist") from None
+    except IsADirectoryError:
+        raise SomikError(f"trajectory {p} is a directory, not a CSV file") from None
+    except UnicodeDecodeError:
+        raise SomikError(f"trajectory {p} is not UTF-8 text") from None
+    except OSError as exc:
+        raise SomikError(f"cannot read trajectory {p}: {exc.strerror}") from None
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:
+        raise SomikError(f"{p} is not valid CSV: {exc}") from None
+    names = list(chain.joint_names)
+    expected = ["s", *names]
+    if not rows or [c.strip() for c in rows[0][: len(expected)]] != expected:
+        got = ",".join(rows[0]) if rows else "an empty file"
+        raise SomikError(
+            f"{p}: the header must start with {','.join(expected)} (s, then the chain's joints "
+            f"in order); got {got[:200]}"
+        )
+    width = len(rows[0])
+    body = [r for r in rows[1:] if r]
+    if not body:
+        raise SomikError(f"{p}: no samples after the header; at least one row is needed")
+    values = np.empty((len(body), len(expected)))
+    for k, row in enumerate(body):
+        if len(row) != width:
+            raise SomikError(f"{p} row {k + 2}: {len(row)} values, the header has {width}")
+        for c in range(len(expected)):
+            try:
+                values[k, c] = float(row[c])
+            except ValueError:
+                raise SomikError(
+                    f"{p} row {k + 2}, column {expected[c]}: {row[c][:40]!r} is not a number"
+                ) from None
+            if not math.isfinite(values[k, c]):
+                raise SomikError(
+                    f"{p} row {k + 2}, column {expected[c]}: {row[c]!r} is not finite"
+                )
+    s, q = values[:, 0], values[:, 1:]
+    if np.any(s < 0.0) or np.any(s > 1.0) or np.any(np.diff(s) < 0.0):
+        raise SomikError(f"{p}: s must be non-decreasing and within [0, 1]")
+    lower = np.asarray(chain.lower) - 1e-9
+    upper = np.asarray(chain.upper) + 1e-9
+    bad = np.argwhere((q < lower) | (q > upper))
+    if len(bad):
+        k, i = bad[0]
+        raise SomikError(
+            f"{p} row {k + 2}: {names[i]} = {q[k, i]:.6g} rad is outside its limits "
+            f"[{chain.lower[i]:.6g}, {chain.upper[i]:.6g}]"
+        )
+    return JointPath(s=s, q=q)
