@@ -284,6 +284,9 @@ def test_steps_in_pieces_equal_one_run_and_reset_restarts(chain, paper_path) -> 
     np.testing.assert_array_equal(snap.history, whole.history)
     engine.reset()
     np.testing.assert_array_equal(engine.snapshot().q, first.q)
+    s = engine.planned_samples()
+    assert s.shape == (1_200,)
+    np.testing.assert_array_equal(engine.step(3).p_world_target, paper_path.point(s[2]))
     np.testing.assert_array_equal(engine.run().q, whole.q)
 
 

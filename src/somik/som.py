@@ -164,13 +164,13 @@ class SomEngine:
 
         s_eval = path.samples(eval_samples)
         self._eval_s = s_eval
-        self._eval_w, self._eval_tip, self._eval_azimuth = self._targets(s_eval)
+        self._eval_w, self._eval_tip, self._eval_azimuth = self.targets(s_eval)
         self.reset()
 
     # ----------------------------------------------------------------------------------------
     # targets
 
-    def _targets(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def targets(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Matching targets ``(K, d)``, tip targets ``(K, d)`` and azimuths ``(K,)`` at ``s``.
 
         Planar: d = 2, arm-plane wrist target (the tip minus L_m along phi, eq. (7) a = 1) and
@@ -185,6 +185,16 @@ class SomEngine:
         Lm = float(arm.lengths[-1])
         wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)
         return wrist, np.stack([r, z], axis=1), azimuth
+
+    def planned_samples(self) -> np.ndarray:
+        """The path parameters ``s (total,)`` that iterations ``0 .. total-1`` use (drawn from
+        the seed's generator state again; the engine itself is not disturbed)."""
+        with self._lock:
+            if self.learning.sampling == "cycle":
+                return self._draw(0, self.total)
+            bit_generator = type(self._rng.bit_generator)()
+            bit_generator.state = self._rng_state0
+            return np.random.Generator(bit_generator).random(self.total)
 
     def _draw(self, start: int, stop: int) -> np.ndarray:
         """Path parameters s of iterations ``start .. stop-1``, (stop - start,)."""
@@ -263,7 +273,7 @@ class SomEngine:
         euclidean = cfg.distance == "euclidean"
         gaussian = cfg.neighbourhood == "gaussian"
         if self.planar is not None:
-            target, _, _ = self._targets(s)
+            target, _, _ = self.targets(s)
             phi = self.path.phi(s)
             lengths = np.asarray(self.planar.lengths, dtype=float)
         else:
