@@ -417,10 +417,17 @@ def test_meshes_resolve_only_inside_allowed_folders(tmp_path: Path) -> None:
     assert resolve_mesh("package://pkg/meshes/a.stl", urdf_dir) == inside
     assert resolve_mesh("package://other/meshes/a.stl", urdf_dir) == inside
     assert resolve_mesh("package://somik/assets/meshes/base.stl", urdf_dir) == bundled.resolve()
-    for refused in ("../outside.stl", str(outside), outside.as_uri(), "escape.stl",
+    for refused in ("../outside.stl", str(outside), outside.as_uri(), "escape.stl", "x" * 5000,
                     "package://somik/../../outside.stl", "package://pkg/../outside.stl",
                     "http://example.com/a.stl", "meshes/missing.stl"):
         assert resolve_mesh(refused, urdf_dir) is None, refused
+
+
+def test_oversized_mesh_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "big.stl").write_bytes(b"x" * 101)
+    assert resolve_mesh("big.stl", tmp_path) == (tmp_path / "big.stl").resolve()
+    monkeypatch.setattr(robot, "MAX_MESH_BYTES", 100)
+    assert resolve_mesh("big.stl", tmp_path) is None
 
 
 def test_unusable_mesh_warns_once_and_is_left_out(tmp_path: Path) -> None:

@@ -34,6 +34,9 @@ from somik.errors import SomikError, UrdfError
 MAX_URDF_BYTES = 10_000_000
 """Largest URDF file read (real arms are well under a megabyte; this bounds uploads)."""
 
+MAX_MESH_BYTES = 50_000_000
+"""Largest mesh file loaded (a detailed arm link is a few megabytes)."""
+
 DEFAULT_TOOL_FRAME = "tool_tip"
 """The tool frame looked for when none is named; if missing, the chain's last link is used."""
 
@@ -129,7 +132,8 @@ def resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
     Relative paths and ``file://`` URIs resolve inside the URDF's folder tree only;
     ``package://somik/...`` inside :func:`somik.data.data_root`; any other ``package://pkg/rest``
     is tried as ``<urdf folder>/rest`` and ``<urdf folder>/../pkg/rest``, each only if it lies in
-    the URDF's folder tree. Other URI schemes, places outside and missing files give None.
+    the URDF's folder tree. Other URI schemes, places outside, missing files and files larger
+    than :data:`MAX_MESH_BYTES` give None.
     """
     parsed = urllib.parse.urlparse(filename)
     candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
@@ -147,8 +151,12 @@ def resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
     elif parsed.scheme == "" or (len(parsed.scheme) == 1 and os.name == "nt"):
         candidates.append((urdf_dir / filename, urdf_dir))
     for candidate, folder in candidates:
-        if _inside(candidate, folder) and candidate.is_file():
-            return candidate.resolve()
+        try:
+            if (_inside(candidate, folder) and candidate.is_file()
+                    and candidate.stat().st_size <= MAX_MESH_BYTES):
+                return candidate.resolve()
+        except (OSError, ValueError):  # a name too long for the file system, and the like
+            continue
     return None
 
 
@@ -162,8 +170,8 @@ def _drop_unusable_meshes(root: etree._Element, urdf_dir: Path, path: Path) -> N
         if filename not in warned:
             warned.add(filename)
             warnings.warn(
-                f"mesh {filename!r} of URDF {path} is missing or outside the URDF's folder "
-                f"and somik's data folder; it is left out",
+                f"mesh {filename!r} of URDF {path} is missing, larger than {MAX_MESH_BYTES} "
+                f"bytes, or outside the URDF's folder and somik's data folder; it is left out",
                 MeshWarning,
                 stacklevel=3,
             )
