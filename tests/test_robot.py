@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -390,6 +391,22 @@ def test_internal_entity_expansion_is_refused(tmp_path: Path) -> None:
 def test_doctype_without_entities_is_fine(tmp_path: Path) -> None:
     chain = load_chain(write(tmp_path, "<!DOCTYPE robot>" + minimal_urdf()), "b")
     assert chain.joint_names == ("j",)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('<link name="b"/>', "<link/>", "<link> number 2 has no name"),
+        ('<link name="b"/>', '<link name="a"/>', "two links named 'a'"),
+        ('type="revolute"', 'type="ball"', "type 'ball'; URDF joint types: revolute, continuous"),
+        ('<parent link="a"/>', "", 'needs <parent link="..."/>'),
+        ('<child link="b"/>', "<child/>", 'needs <child link="..."/>'),
+    ],
+)
+def test_structural_mistakes_are_named(tmp_path: Path, old: str, new: str, message: str) -> None:
+    text = minimal_urdf().replace(old, new, 1)
+    with pytest.raises(UrdfError, match=re.escape(message)):
+        load_urdf_model(write(tmp_path, text))
 
 
 def test_malformed_urdf_element_is_one_line(tmp_path: Path) -> None:

@@ -121,6 +121,33 @@ def _read_xml(path: Path) -> etree._Element:
     return root
 
 
+URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def _check_structure(root: etree._Element, path: Path) -> None:
+    """One-line errors for the structural mistakes yourdfpy would trip over."""
+    seen: set[str] = set()
+    for kind in ("link", "joint"):
+        for i, element in enumerate(root.findall(kind)):
+            name = element.get("name")
+            if not name:
+                raise UrdfError(f"URDF {path}: <{kind}> number {i + 1} has no name attribute")
+            if (kind, name) in seen:
+                raise UrdfError(f"URDF {path} has two {kind}s named {name!r}; names must be unique")
+            seen.add((kind, name))
+            if kind == "link":
+                continue
+            if element.get("type") not in URDF_JOINT_TYPES:
+                raise UrdfError(
+                    f"joint {name!r} of {path} has type {element.get('type')!r}; URDF joint "
+                    f"types: {', '.join(URDF_JOINT_TYPES)}"
+                )
+            for end in ("parent", "child"):
+                tag = element.find(end)
+                if tag is None or not tag.get("link"):
+                    raise UrdfError(f"joint {name!r} of {path} needs <{end} link=\"...\"/>")
+
+
 def _inside(path: Path, folder: Path) -> bool:
     """Whether ``path`` (symlinks resolved) lies inside ``folder``."""
     return path.resolve().is_relative_to(folder.resolve())
@@ -205,6 +232,7 @@ def load_urdf_model(
     """
     p = Path(path)
     root = _read_xml(p)
+    _check_structure(root, p)
     urdf_dir = p.resolve().parent
     _drop_unusable_meshes(root, urdf_dir, p)
 
