@@ -6,9 +6,9 @@ root link to a tool frame into a :class:`Chain`: the actuated (revolute and cont
 with their axes, fixed origins (fixed joints folded in), limits and the inertia of the rigid body
 each joint moves. :class:`Chain` computes forward kinematics and the geometric Jacobian of the
 tool point for a whole batch of configurations at once (numba kernels, a few microseconds for
-one configuration). :func:`planar_view` recognises the
-paper's arm type (a waist about the vertical, then joints about one horizontal axis, straight up
-at zero) and gives its arm-plane coordinates, eq. (8) of the paper.
+one configuration). :func:`planar_view` recognises the paper's arm type (a waist about the
+vertical, then joints about one horizontal axis, straight up at zero) and gives its arm-plane
+coordinates, eq. (8) of the paper.
 
 Conventions: the world frame is the URDF's root link (z up for the bundled arm); lengths in
 metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to frame a.
@@ -43,8 +43,9 @@ DEFAULT_TOOL_FRAME = "tool_tip"
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "fixed")
 """Joint types a chain may contain (revolute and continuous are actuated)."""
 
-_PLANAR_TOL = 1e-9
-"""Geometric tolerance (m, or unit vector components) of the planar-arm recognition."""
+_PLANAR_TOL = 1e-6
+"""Geometric tolerance (m, or unit vector components) of the planar-arm recognition: URDFs
+written with rounded angles (rpy 1.5708) are still recognised, at a micrometre of error."""
 
 
 class MeshWarning(UserWarning):
