@@ -1,0 +1,232 @@
+"""``somik learn``: learn the PTP path with the SOM, read out a joint trajectory, print metrics.
+
+With no options: the paper's scenario (start (0, 0, 1.0) m, end (0.485, 0, 0.321) m, principal
+axis 0 -> 135 deg), a 10 x 10 lattice, Table 1 over 2x10^4 iterations, the refined readout of
+100 samples. Every option left out comes from ``--config`` (a somik TOML file) if given, else
+from the default; the options are merged into that configuration, which checks them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Literal, TextIO
+
+import tyro
+
+from somik import config as config_io
+from somik.config import SomikConfig
+from somik.errors import ConfigError, SomikError
+from somik.path import PtpPath
+from somik.readout import Trajectory, read_out
+from somik.robot import Chain, load_chain
+from somik.schedule import load_schedule
+from somik.som import Snapshot, SomEngine
+
+
+def effective_config(
+    base: SomikConfig,
+    *,
+    start: tuple[float, float, float] | None = None,
+    end: tuple[float, float, float] | None = None,
+    phi_start: float | None = None,
+    phi_end: float | None = None,
+    rows: int | None = None,
+    cols: int | None = None,
+    iterations: int | None = None,
+    seed: int | None = None,
+    schedule: str | None = None,
+    readout: str | None = None,
+    samples: int | None = None,
+    urdf: Path | None = None,
+) -> SomikConfig:
+    """``base`` with every option that is not None replaced (the sections validate them).
+
+    A ``schedule`` without ``iterations`` also sets the run length to the schedule's last
+    ``until`` (the length a preset is written for).
+    """
+
+    def given(**kwargs: object) -> dict[str, object]:
+        return {k: v for k, v in kwargs.items() if v is not None}
+
+    path = dataclasses.replace(
+        base.path,
+        **given(start=start, end=end, phi_start_deg=phi_start, phi_end_deg=phi_end),
+    )
+    learning_changes = given(rows=rows, cols=cols, iterations=iterations, seed=seed)
+    if schedule is not None:
+        phases = load_schedule(schedule)
+        learning_changes["schedule"] = phases
+        learning_changes.setdefault("iterations", phases[-1].until)
+    learning = dataclasses.replace(base.learning, **learning_changes)
+    readout_cfg = dataclasses.replace(base.readout, **given(method=readout, samples=samples))
+    robot = base.robot if urdf is None else dataclasses.replace(base.robot, urdf=str(urdf))
+    return dataclasses.replace(
+        base, robot=robot, path=path, learning=learning, readout=readout_cfg
+    )
+
+
+def _progress(stream: TextIO, done: int, total: int, width: int = 40) -> None:
+    filled = width * done // total
+    bar = "#" * filled + "-" * (width - filled)
+    end = "\n" if done >= total else ""
+    stream.write(f"\rlearning [{bar}] {done}/{total}{end}")
+    stream.flush()
+
+
+def run_learning(
+    chain: Chain,
+    path: PtpPath,
+    config: SomikConfig,
+    progress: TextIO | None = None,
+    chunks: int = 50,
+) -> tuple[Snapshot, float]:
+    """Learn ``config``'s path; with ``progress``, a text bar there, the engine stepped in
+    ``chunks`` pieces (one bar update each), else the engine's one-call fast path.
+
+    Returns the final snapshot and the learning time in seconds.
+    """
+    engine = SomEngine(chain, path, config.learning)
+    t0 = time.perf_counter()
+    if progress is None:
+        snap = engine.run()
+    else:
+        chunk = max(1, -(-engine.total // chunks))
+        _progress(progress, 0, engine.total)
+        snap = engine.snapshot()
+        while not engine.done:
+            snap = engine.step(chunk)
+            _progress(progress, engine.iteration, engine.total)
+    return snap, time.perf_counter() - t0
+
+
+def _mm(value_m: float) -> str:
+    return f"{1e3 * value_m:.3g} mm"
+
+
+def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
+    """A short human summary of a run's metrics (a few lines)."""
+    m = traj.metrics
+    n = config.learning.rows * config.learning.cols
+    lines = [
+        f"learned {config.learning.rows}x{config.learning.cols} lattice, "
+        f"{config.learning.iterations} iterations, seed {config.learning.seed} "
+        f"in {learn_s * 1e3:.0f} ms",
+        f"lattice: quantisation error {_mm(m.get('quantisation_error_m', 0.0))}, "
+        f"topographic error {m.get('topographic_error', 0.0):.2f}, "
+        f"dead units {int(m.get('dead_units', 0))}/{n}",
+        f"waypoints: {int(m['neurons'])} neurons, coverage {m['coverage']:.2f} of the path, "
+        f"largest gap {m['waypoint_max_gap_s']:.3f}, spacing CV {m['waypoint_spacing_cv']:.2f}",
+        f"readout {traj.method}: {len(traj)} samples on the {traj.branch} branch",
+    ]
+    if "tip_error_p95_m" in m:
+        line = (
+            f"tip error (reachable samples): p50 {_mm(m['tip_error_p50_m'])}, "
+            f"p95 {_mm(m['tip_error_p95_m'])}, max {_mm(m['tip_error_max_m'])}"
+        )
+        if "phi_error_max_deg" in m:
+            line += f"; principal axis max {m['phi_error_max_deg']:.3g} deg"
+        lines.append(line)
+    lines.append(
+        f"unreachable: {100 * m['unreachable_fraction']:.0f} % of the samples"
+        + (
+            f" (largest residual {_mm(m['max_unreachable_residual_m'])})"
+            if m["unreachable_fraction"] > 0
+            else ""
+        )
+        + f"; largest joint step {m['max_joint_step_rad'] * 57.29577951308232:.2f} deg"
+    )
+    return "\n".join(lines)
+
+
+def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
+    """The run's metrics as JSON text (an object: method, branch, learn time and metrics)."""
+    data: dict[str, object] = {
+        "method": traj.method,
+        "branch": traj.branch,
+        "iterations": config.learning.iterations,
+        "learn_time_s": learn_s,
+        **traj.metrics,
+    }
+    return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def _opt(metavar: str) -> object:
+    """tyro marker of an option that defaults to 'from the config file, else the default'."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
+def learn(
+    start: Annotated[tuple[float, float, float] | None, _opt("X Y Z")] = None,
+    end: Annotated[tuple[float, float, float] | None, _opt("X Y Z")] = None,
+    phi_start: Annotated[float | None, _opt("DEG")] = None,
+    phi_end: Annotated[float | None, _opt("DEG")] = None,
+    rows: Annotated[int | None, _opt("R")] = None,
+    cols: Annotated[int | None, _opt("C")] = None,
+    iterations: Annotated[int | None, _opt("N")] = None,
+    seed: Annotated[int | None, _opt("S")] = None,
+    schedule: Annotated[str | None, _opt("PRESET_OR_TOML")] = None,
+    readout: Annotated[
+        Literal["waypoints", "lookup", "refined"] | None, _opt("{waypoints,lookup,refined}")
+    ] = None,
+    samples: Annotated[int | None, _opt("K")] = None,
+    urdf: Annotated[Path | None, _opt("PATH")] = None,
+    config: Annotated[Path | None, _opt("FILE.toml")] = None,
+    out: Annotated[Path | None, _opt("traj.csv")] = None,
+    metrics: Annotated[Path | None, _opt("metrics.json")] = None,
+    save_config: Annotated[Path | None, _opt("FILE.toml")] = None,
+    quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
+) -> int:
+    """Learn the PTP path with the SOM, read out a joint trajectory and summarise its metrics.
+
+    Options left out come from --config if given, else the defaults named below (the paper's
+    scenario and Table 1).
+
+    Args:
+        start: Start point of the path, m (world frame; default the paper's 0 0 1.0).
+        end: End point of the path, m (default the paper's 0.485 0 0.321).
+        phi_start: Principal axis at the start, degrees from vertical (default 0).
+        phi_end: Principal axis at the end, degrees (default 135).
+        rows: Lattice rows (default 10).
+        cols: Lattice columns (default 10).
+        iterations: Learning iterations (default 20000, or the schedule's length).
+        seed: Seed of the initial lattice and of the path samples drawn (default 0).
+        schedule: Preset paper (Table 1, the default), fast or unsuitable, or a TOML file.
+        readout: How the lattice becomes a trajectory (default refined).
+        samples: Path samples of the lookup and refined readouts (default 100).
+        urdf: URDF of a serial-chain arm (default the bundled arm of the paper).
+        config: somik TOML configuration the options are merged into.
+        out: Write the trajectory here as CSV (s, joints, x y z, phi, reachable, residual_m).
+        metrics: Write the metrics here as JSON.
+        save_config: Write the effective configuration here as TOML.
+        quiet: No progress bar and no summary.
+    """
+    base = config_io.load_config(config) if config is not None else SomikConfig()
+    cfg = effective_config(
+        base, start=start, end=end, phi_start=phi_start, phi_end=phi_end, rows=rows,
+        cols=cols, iterations=iterations, seed=seed, schedule=schedule, readout=readout,
+        samples=samples, urdf=urdf,
+    )
+    for name, target in (("--out", out), ("--metrics", metrics), ("--save-config", save_config)):
+        if target is not None and target.is_dir():
+            raise ConfigError(f"{name} {target} is a directory; give a file name")
+    chain = load_chain(cfg.robot.urdf or None, cfg.robot.tool_frame)
+    path = PtpPath.from_config(cfg.path)
+    try:
+        if save_config is not None:
+            config_io.save_config(cfg, save_config)
+        show = not quiet and sys.stderr.isatty()
+        snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)
+        traj = read_out(snap, chain, path, cfg.readout)
+        if out is not None:
+            traj.to_csv(out)
+        if metrics is not None:
+            config_io.atomic_write_text(metrics, metrics_json(cfg, traj, learn_s))
+    except OSError as exc:
+        raise SomikError(f"cannot write {exc.filename}: {exc.strerror}") from None
+    if not quiet:
+        print(summary(cfg, traj, learn_s))
+    return 0

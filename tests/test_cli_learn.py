@@ -1,0 +1,183 @@
+"""``somik learn``: options merged into the config, outputs written, bad input exits with 2."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from somik.cli import main
+from somik.cli.learn import effective_config, run_learning
+from somik.config import SomikConfig, load_config, loads_config
+from somik.path import PtpPath
+from somik.robot import load_chain
+from somik.schedule import PRESETS
+
+SHORT = ["--schedule", "fast", "--iterations", "300", "--quiet"]
+
+
+def test_outputs_are_written(tmp_path: Path) -> None:
+    out, metrics = tmp_path / "traj.csv", tmp_path / "metrics.json"
+    main(["learn", *SHORT, "--samples", "12", "--out", str(out), "--metrics", str(metrics)])
+    with out.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 12
+    assert list(rows[0]) == [
+        "s", "waist", "shoulder", "elbow", "wrist", "x", "y", "z", "phi", "reachable",
+        "residual_m",
+    ]
+    assert [float(r["s"]) for r in rows] == pytest.approx([k / 11 for k in range(12)])
+    data = json.loads(metrics.read_text())  # strict JSON: no NaN
+    assert data["method"] == "refined"
+    assert data["branch"] in ("elbow-up", "elbow-down")
+    assert data["iterations"] == 300
+    assert data["samples"] == 12
+    # the paper's start point is out of reach: flagged, with its 0.03 m residual
+    assert rows[0]["reachable"] == "0"
+    assert float(rows[0]["residual_m"]) == pytest.approx(0.03, abs=1e-6)
+    assert data["unreachable_fraction"] == pytest.approx(
+        sum(r["reachable"] == "0" for r in rows) / 12
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "traj.csv"]
+
+
+def test_waypoints_readout_writes_one_row_per_kept_neuron(tmp_path: Path) -> None:
+    out, metrics = tmp_path / "wp.csv", tmp_path / "m.json"
+    main(["learn", *SHORT, "--rows", "4", "--cols", "5", "--readout", "waypoints",
+          "--out", str(out), "--metrics", str(metrics)])
+    rows = list(csv.DictReader(out.open()))
+    data = json.loads(metrics.read_text())
+    assert data["method"] == "waypoints"
+    assert len(rows) == 20 - data["waypoints_dropped"]
+    s = [float(r["s"]) for r in rows]
+    assert s == sorted(s)
+
+
+def test_summary_is_printed(capsys: pytest.CaptureFixture[str]) -> None:
+    main(["learn", "--schedule", "fast", "--iterations", "200", "--samples", "5"])
+    text = capsys.readouterr().out
+    assert "learned 10x10 lattice, 200 iterations, seed 0" in text
+    assert "readout refined: 5 samples" in text
+    assert "unreachable:" in text
+
+
+def test_flat_options_reach_the_config() -> None:
+    cfg = effective_config(
+        SomikConfig(), start=(0.1, 0.2, 0.7), end=(0.3, -0.1, 0.4), phi_start=10.0,
+        phi_end=90.0, rows=6, cols=7, iterations=1234, seed=5, readout="lookup", samples=33,
+        urdf=Path("arm.urdf"),
+    )
+    assert cfg.path.start == (0.1, 0.2, 0.7) and cfg.path.end == (0.3, -0.1, 0.4)
+    assert (cfg.path.phi_start_deg, cfg.path.phi_end_deg) == (10.0, 90.0)
+    assert (cfg.learning.rows, cfg.learning.cols) == (6, 7)
+    assert (cfg.learning.iterations, cfg.learning.seed) == (1234, 5)
+    assert (cfg.readout.method, cfg.readout.samples) == ("lookup", 33)
+    assert cfg.robot.urdf == "arm.urdf"
+    assert effective_config(SomikConfig()) == SomikConfig()
+
+
+def test_schedule_sets_its_length_unless_iterations_given(tmp_path: Path) -> None:
+    cfg = effective_config(SomikConfig(), schedule="fast")
+    assert cfg.learning.schedule == PRESETS["fast"]
+    assert cfg.learning.iterations == PRESETS["fast"][-1].until
+    assert effective_config(SomikConfig(), schedule="fast", iterations=77).learning.iterations == 77
+    table = tmp_path / "s.toml"
+    table.write_text("[[schedule]]\nuntil = 50\nradius = 2\nalpha = 0.3\n"
+                     "[[schedule]]\nuntil = 80\nradius = 0\nalpha = 0.1\n")
+    cfg = effective_config(SomikConfig(), schedule=str(table))
+    assert [p.until for p in cfg.learning.schedule] == [50, 80]
+    assert cfg.learning.iterations == 80
+
+
+def test_config_file_then_options(tmp_path: Path) -> None:
+    file = tmp_path / "c.toml"
+    file.write_text("[learning]\nrows = 3\nseed = 9\n[readout]\nsamples = 4\n")
+    saved = tmp_path / "effective.toml"
+    main(["learn", *SHORT, "--config", str(file), "--seed", "2", "--save-config", str(saved)])
+    cfg = load_config(saved)
+    assert (cfg.learning.rows, cfg.learning.seed) == (3, 2)  # file, then option
+    assert cfg.readout.samples == 4
+    assert cfg.learning.cols == 10  # neither: the default
+    assert cfg == loads_config(saved.read_text())
+
+
+def test_progress_bar_in_chunks() -> None:
+    cfg = effective_config(SomikConfig(), schedule="fast", iterations=90)
+    stream = io.StringIO()
+    chain, path = load_chain(), PtpPath.from_config(cfg.path)
+    snap, seconds = run_learning(chain, path, cfg, stream, chunks=4)
+    text = stream.getvalue()
+    assert snap.iteration == 90 and seconds > 0
+    updates = text.split("\r")[1:]
+    assert [u.split()[-1] for u in updates] == ["0/90", "23/90", "46/90", "69/90", "90/90"]
+    assert text.endswith("90/90\n")
+    assert "learning [########################################]" in updates[-1]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--rows", "0"], "learning.rows must be an integer in [1, 10000], got 0"),
+        (["--samples", "1"], "readout.samples must be an integer in [2, 100000], got 1"),
+        (["--schedule", "slow"], "is neither a preset"),
+        (["--start", "0.485", "0", "0.321"], "path.start and path.end must differ"),
+        (["--phi-end", "nan"], "path.phi_end_deg must be a finite number"),
+        (["--config", "missing.toml"], "config file missing.toml does not exist"),
+        (["--urdf", "missing.urdf"], "missing.urdf"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(
+    args: list[str], message: str, capsys: pytest.CaptureFixture[str], tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(["learn", *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("somik: error: ") and err.count("\n") == 1
+    assert message in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_into_a_directory_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["learn", *SHORT, "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_subprocess_exit_status_and_no_traceback() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "somik", "learn", "--iterations", "0"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "somik: error: learning.iterations must be an integer in [1, 10000000], got 0"
+    ]
+    assert proc.stdout == ""
+
+
+def test_readout_choice_is_checked_by_tyro() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "somik", "learn", "--readout", "nearest"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "nearest" in proc.stderr
+
+
+def test_degrees_become_radians_in_the_path() -> None:
+    cfg = effective_config(SomikConfig(), phi_start=30.0, phi_end=60.0)
+    path = PtpPath.from_config(cfg.path)
+    assert path.phi_start == pytest.approx(math.radians(30.0))
+    assert path.phi_end == pytest.approx(math.radians(60.0))
