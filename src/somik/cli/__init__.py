@@ -19,9 +19,10 @@ from somik.errors import SomikError
 def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
     from somik.cli.bench import bench
+    from somik.cli.learn import learn
     from somik.cli.serve import serve
 
-    commands: dict[str, Callable[..., Any]] = {"bench": bench, "serve": serve}
+    commands: dict[str, Callable[..., Any]] = {"bench": bench, "learn": learn, "serve": serve}
     return commands
 
 
