@@ -261,3 +261,18 @@ def test_general_chain_refined_reaches_and_is_continuous(tmp_path: Path) -> None
     np.testing.assert_array_equal(lookup.reachable, traj.reachable)
     wp = read_out(snap, chain, path, ReadoutConfig(method="waypoints"))
     assert np.all(np.diff(wp.s) >= 0.0) and len(wp) == 100
+
+
+def test_waist_limit_behind_the_arm_is_flagged(chain: Chain, arm: PlanarArm) -> None:
+    # behind the arm the azimuth passes +-180 deg; the waist stops at +-170 deg
+    path = PtpPath(np.array([-0.4, 0.15, 0.6]), np.array([-0.4, -0.15, 0.6]), 1.5, 1.5)
+    snap = closed_form_lattice(arm, path, elbow=1, noise=0.005, seed=10)
+    traj = read_out(snap, chain, path, ReadoutConfig(samples=41))
+    assert_within_limits(traj, chain)
+    az, _, _ = arm.to_plane(path.point(traj.s))
+    beyond = np.abs(az) > arm.waist_upper + 1e-12
+    assert np.any(beyond) and np.any(~beyond)
+    np.testing.assert_array_equal(traj.reachable, ~beyond)
+    assert np.all(traj.residual_m[beyond] > 1e-3)
+    assert traj.metrics["tip_error_max_m"] < 1e-9
+    assert np.all(np.isfinite(traj.q))

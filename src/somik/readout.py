@@ -32,13 +32,13 @@ nearer than the SOM's, see :func:`_refine_general`.
 
 Reachability. For the paper's arm type a sample is reachable when the closed-form solution
 (:meth:`~somik.robot.PlanarArm.ik`) on the chosen branch exists and lies within the joint
-limits (up to 2 pi shifts); for general chains when the refined residual is at most
-``reach_tolerance_m`` (lookup and waypoints run the refinement for this test only). An
-unreachable sample keeps the nearest configuration the readout finds (refined: the
-least-squares compromise of tip position and principal axis, the principal axis weighted by the
-last link's length so both are metres; the paper's start point, 0.03 m out of reach, gives the
-arm stretched straight up), flagged ``reachable = False`` with its residual distance. Nothing is
-ever NaN.
+limits (up to 2 pi shifts) and the waist can face the point; for general chains when the
+refined residual is at most ``reach_tolerance_m`` (lookup and waypoints run the refinement for
+this test only). An unreachable sample keeps the nearest configuration the readout finds
+(refined: the least-squares compromise of tip position and principal axis, the principal axis
+weighted by the last link's length so both are metres; the paper's start point, 0.03 m out of
+reach, gives the arm stretched straight up), flagged ``reachable = False`` with its residual
+distance. Nothing is ever NaN.
 
 The waist follows the azimuth of each path point (3D targets, :meth:`~somik.path.PtpPath.plane`
 in the arm's waist frame, as the SOM learns it), unwrapped along the path. On the waist axis the
@@ -469,7 +469,10 @@ def _planar_readout(
     q = _unwrap(q, chain.lower, chain.upper)
     if cfg.method == "refined":
         q = _refine_planar(chain, arm, t, q, sign, cfg)
-    return _Result(t.s, q, _closed_form_reachable(arm, t, sign), sign, counts), t
+    # reachable: the closed form on the branch, and the waist can face the point
+    waist_ok = np.abs(_wrap_pi(q[:, arm.waist_index] - t.azimuth)) <= 1e-9
+    reachable = _closed_form_reachable(arm, t, sign) & waist_ok
+    return _Result(t.s, q, reachable, sign, counts), t
 
 
 def _refine_planar(
@@ -485,8 +488,7 @@ def _refine_planar(
         upper[1] = min(upper[1], 0.0)
     seed = q0.copy()
     seed[:, cols] = np.clip(seed[:, cols], lower, upper)
-    p_target = arm.from_plane(q0[:, arm.waist_index], t.r, t.z)
-    q = _dls(chain, seed, p_target, cols, (lower, upper), cfg.refine_steps, cfg.refine_damping,
+    q = _dls(chain, seed, t.p_world, cols, (lower, upper), cfg.refine_steps, cfg.refine_damping,
              t.phi, float(arm.lengths[-1]))
     return _unwrap(q, chain.lower, chain.upper)
 
