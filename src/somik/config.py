@@ -13,7 +13,7 @@ names it and lists the valid keys)::
     [robot]      urdf, tool_frame
     [path]       start, end, phi_start_deg, phi_end_deg
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
-                 neighbourhood, damping, orient
+                 neighbourhood, neighbourhood_n, damping, orient
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd, profile,
@@ -143,7 +143,8 @@ class Phase:
     until: int
     """Iteration (exclusive) at which this phase ends; the last phase extends to the end."""
     radius: float
-    """Neighbourhood radius N(t) in lattice units (0 = the best-matching unit only)."""
+    """Neighbourhood size N(t) in lattice units (0 = the best-matching unit only); a width or
+    a radius, see LearningConfig.neighbourhood_n."""
     alpha: float
     """Learning rate alpha(t) in (0, 1]."""
 
@@ -212,6 +213,11 @@ class LearningConfig:
     """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
     neighbourhood: Literal["hard", "gaussian"] = "hard"
     """Hard (every neuron within N(t) moves by alpha, the paper) or Gaussian (sigma = N(t))."""
+    neighbourhood_n: Literal["width", "radius"] = "width"
+    """What N(t) measures: the width of the square region around the BMU (neurons within
+    lattice distance N(t)/2 move; Table 1's rows then all differ on a 10x10 lattice) or its
+    radius (within N(t); rows 20, 16 and 11 then all move the whole lattice). See
+    docs/algorithm.md."""
     damping: float = 0.05
     """Damping (m) of the least-squares step that realises eq. (4) in joint space."""
     orient: bool = True
@@ -232,6 +238,7 @@ class LearningConfig:
         _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
+        _choice("learning.neighbourhood_n", self.neighbourhood_n, ("width", "radius"))
         if _finite("learning.damping", self.damping) <= 0:
             raise ConfigError(f"learning.damping must be > 0, got {self.damping}")
         object.__setattr__(self, "schedule", check_schedule(tuple(self.schedule)))
