@@ -281,14 +281,18 @@ class TrackingConfig:
     """Time to travel the path from start to end, seconds."""
     rate_hz: float = 1000.0
     """Control rate, Hz (the controller runs once per period)."""
-    substeps: int = 4
-    """Integrator (RK4) substeps per control period."""
+    substeps: int = 1
+    """Integrator (RK4) substeps per control period. One is enough for the default motors: on
+    the default scenario 16 substeps change q by under 2e-6 rad."""
     settle_s: float = 0.5
     """Time simulated after the reference stops, to measure overshoot and settling."""
     settle_tolerance_m: float = 1e-3
     """Settling band: the tool tip stays within this distance of where it comes to rest, m."""
-    kp: tuple[float, ...] = (400.0,)
-    """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint)."""
+    kp: tuple[float, ...] = (2000.0,)
+    """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint).
+    With kd and the default motors, the paper's arm has natural frequencies of 14-37 Hz and
+    damping ratios of 0.67-1.8 (back-EMF included) along the path: good, not perfect, tracking
+    of the refined readout (about 1 deg RMS) and a visible lag and blur on a jerky one."""
     kd: tuple[float, ...] = (20.0,)
     """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint);
     the motor's back-EMF adds its own damping (see somik.tracking)."""
@@ -469,6 +473,8 @@ def loads_config(text: str) -> SomikConfig:
 def load_config(path: str | os.PathLike[str]) -> SomikConfig:
     """Read a TOML config file (at most :data:`MAX_CONFIG_BYTES`)."""
     p = Path(path)
+    if "\0" in str(p):
+        raise ConfigError(f"config path {str(p)!r} contains a NUL character; give a file name")
     try:
         size = p.stat().st_size
         if size > MAX_CONFIG_BYTES:
