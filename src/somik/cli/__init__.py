@@ -21,8 +21,11 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     from somik.cli.bench import bench
     from somik.cli.learn import learn
     from somik.cli.serve import serve
+    from somik.cli.track import track
 
-    commands: dict[str, Callable[..., Any]] = {"bench": bench, "learn": learn, "serve": serve}
+    commands: dict[str, Callable[..., Any]] = {
+        "bench": bench, "learn": learn, "serve": serve, "track": track
+    }
     return commands
 
 

@@ -1,0 +1,112 @@
+"""``somik track``: the PD-tracked arm following a learned joint trajectory (the paper's Fig. 7).
+
+Examples::
+
+    somik track --trajectory traj.csv --out track.csv --metrics metrics.json
+    somik track --readout waypoints --kp 1500 --kd 5 --duration 3
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from somik.config import SomikConfig, atomic_write_text, load_config
+
+
+def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) -> object:
+    """Learn with the configuration's lattice and schedule, then read the trajectory out."""
+    from somik.path import PtpPath
+    from somik.readout import read_out
+    from somik.som import learn
+
+    path = PtpPath.from_config(config.path)
+    readout = config.readout if method is None else dataclasses.replace(
+        config.readout, method=method
+    )
+    t0 = time.perf_counter()
+    snapshot = learn(chain, path, config.learning)
+    trajectory = read_out(snapshot, chain, path, readout)
+    print(
+        f"learned {config.learning.iterations} iterations on a {config.learning.rows}x"
+        f"{config.learning.cols} lattice, {readout.method} readout of {len(trajectory.s)} "
+        f"samples ({time.perf_counter() - t0:.2f} s)"
+    )
+    return trajectory
+
+
+def track(
+    trajectory: Path | None = None,
+    out: Path = Path("track.csv"),
+    metrics: Path | None = None,
+    config: Path | None = None,
+    duration: float | None = None,
+    kp: tuple[float, ...] | None = None,
+    kd: tuple[float, ...] | None = None,
+    rate: float | None = None,
+    readout: Literal["waypoints", "lookup", "refined"] | None = None,
+) -> int:
+    """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
+
+    Args:
+        trajectory: traj.csv to track (as `somik learn` writes it); without one, learn with the
+            configuration first and track its readout.
+        out: Where to write the time series (track.csv).
+        metrics: Also write the tracking metrics as JSON here.
+        config: TOML configuration (defaults: the paper's scenario, RE 30 motors).
+        duration: Time to travel the path, s (tracking.duration_s).
+        kp: Proportional gain, N m/rad: one value for all joints or one per joint.
+        kd: Derivative gain, N m s/rad: one value for all joints or one per joint.
+        rate: Control rate, Hz (tracking.rate_hz).
+        readout: Readout of the learned lattice when no trajectory is given (readout.method).
+    """
+    from somik.robot import load_chain
+    from somik.tracking import read_trajectory_csv, simulate
+
+    cfg = SomikConfig() if config is None else load_config(config)
+    changes: dict[str, object] = {}
+    if duration is not None:
+        changes["duration_s"] = duration
+    if kp is not None:
+        changes["kp"] = kp
+    if kd is not None:
+        changes["kd"] = kd
+    if rate is not None:
+        changes["rate_hz"] = rate
+    tracking = dataclasses.replace(cfg.tracking, **changes)
+    chain = load_chain(cfg.robot.urdf or None, cfg.robot.tool_frame)
+    if trajectory is None:
+        traj = _learned_trajectory(cfg, chain, readout)
+    else:
+        traj = read_trajectory_csv(trajectory, chain)
+    line = np.array([cfg.path.start, cfg.path.end])
+    t0 = time.perf_counter()
+    result = simulate(chain, traj, tracking, cfg.motors, p_world_line=line)
+    elapsed = time.perf_counter() - t0
+    m = result.metrics
+    print(
+        f"tracked {chain.n_joints} joints for {result.t[-1]:.3g} s at {tracking.rate_hz:g} Hz "
+        f"({len(result.t)} ticks) in {elapsed:.2f} s"
+    )
+    print(
+        f"joint error RMS {m['rms_error_deg']:.3g} deg, max {m['max_error_deg']:.3g} deg; tip "
+        f"up to {m['tip_ref_deviation_max_m'] * 1e3:.3g} mm from the reference, "
+        f"{m['tip_line_deviation_max_m'] * 1e3:.3g} mm from the PTP line"
+    )
+    print(
+        f"final point: overshoot {m['overshoot_m'] * 1e3:.3g} mm, settling "
+        f"{m['settling_time_s']:.3g} s{'' if m['settled'] else ' (not settled)'}, error "
+        f"{m['final_tip_error_m'] * 1e3:.3g} mm; voltage saturated "
+        f"{m['saturation_fraction'] * 100:.3g} % of the time"
+    )
+    result.to_csv(out)
+    written = [str(out)]
+    if metrics is not None:
+        atomic_write_text(metrics, result.metrics_json())
+        written.append(str(metrics))
+    print(f"wrote {', '.join(written)}")
+    return 0
