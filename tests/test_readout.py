@@ -13,7 +13,7 @@ import pytest
 from somik.config import PathConfig, ReadoutConfig
 from somik.errors import SomikError
 from somik.path import PtpPath
-from somik.readout import Trajectory, _mirror, _unwrap, read_out
+from somik.readout import Trajectory, _into_limits, _mirror, _unwrap, read_out
 from somik.robot import Chain, PlanarArm, load_chain, planar_view
 
 METHODS = ("waypoints", "lookup", "refined")
@@ -276,3 +276,12 @@ def test_waist_limit_behind_the_arm_is_flagged(chain: Chain, arm: PlanarArm) -> 
     assert np.all(traj.residual_m[beyond] > 1e-3)
     assert traj.metrics["tip_error_max_m"] < 1e-9
     assert np.all(np.isfinite(traj.q))
+
+
+def test_into_limits_shifts_only_what_is_outside() -> None:
+    lower, upper = np.array([-4.0, -1.0, -np.inf]), np.array([4.0, 1.0, np.inf])
+    q = np.array([[3.0, 0.5, 10.0], [-4.5, 2 * math.pi + 0.2, -10.0], [5.0, 3.0, 0.0]])
+    out = _into_limits(q, lower, upper)
+    np.testing.assert_allclose(out[0], [3.0, 0.5, 10.0])  # inside: kept
+    np.testing.assert_allclose(out[1], [-4.5 + 2 * math.pi, 0.2, -10.0])  # shifted by 2 pi
+    np.testing.assert_allclose(out[2], [5.0 - 2 * math.pi, 1.0, 0.0])  # 3.0: no shift fits

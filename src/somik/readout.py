@@ -49,6 +49,7 @@ step (the largest joint step reports it) and a path near it turns the waist fast
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,7 +115,7 @@ class Trajectory:
             lines.append(",".join(row))
         return "\n".join(lines) + "\n"
 
-    def to_csv(self, path: str) -> None:
+    def to_csv(self, path: str | os.PathLike[str]) -> None:
         """Write :meth:`csv_text` to ``path`` atomically (``traj.csv``)."""
         atomic_write_text(path, self.csv_text())
 
@@ -128,10 +129,12 @@ def _into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndar
 
     ``q (K, n)``, ``lower, upper (n,)`` (infinite for continuous joints) -> ``(K, n)``.
     """
-    lo = np.where(np.isfinite(lower), lower, -np.inf)
-    shifted = np.where(np.isfinite(lo), lo + np.mod(q - lo, TWO_PI), q)
-    ok = shifted <= upper
-    return np.where(ok, shifted, np.clip(q, lower, upper))
+    inside = (q >= lower) & (q <= upper)
+    lo = np.where(np.isfinite(lower), lower, 0.0)
+    # the smallest representative above a finite lower limit (continuous joints: q itself)
+    shifted = np.where(np.isfinite(lower), lo + np.mod(q - lo, TWO_PI), q)
+    fits = shifted <= upper
+    return np.where(inside, q, np.where(fits, shifted, np.clip(q, lower, upper)))
 
 
 def _unwrap(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
