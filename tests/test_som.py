@@ -297,7 +297,13 @@ def test_snapshot_radius_and_alpha_follow_table_1(chain, paper_path) -> None:
     assert (engine.step(1).radius, engine.snapshot().alpha) == (16, 0.25)  # t = 100 done
     snap = engine.step(400)
     assert (snap.radius, snap.alpha) == (11, 0.20)
-    assert snap.neighbourhood.all()  # Chebyshev radius 11 covers the 10 x 10 lattice
+    # N = 11 is the width of the region: Chebyshev radius 5.5 around the BMU
+    i, j = np.indices((10, 10))
+    bi, bj = snap.bmu
+    np.testing.assert_array_equal(snap.neighbourhood, np.maximum(abs(i - bi), abs(j - bj)) <= 5)
+    # read as a radius, N = 11 covers the whole 10 x 10 lattice from any BMU
+    cfg = LearningConfig(iterations=600, neighbourhood_n="radius")
+    assert SomEngine(chain, paper_path, cfg).step(501).neighbourhood.all()
 
 
 def test_cycle_sampling_visits_the_samples_in_order(chain, paper_path) -> None:
@@ -343,7 +349,7 @@ def test_gaussian_and_euclidean_options_run(chain, paper_path) -> None:
         grid = np.indices((10, 10)).reshape(2, -1).T.astype(float)
         b = snap.bmu[0] * 10 + snap.bmu[1]
         h = _kernels.neighbourhood_weights(
-            grid, b, 16.0, 0.25, distance == "euclidean", shape == "gaussian"
+            grid, b, 8.0, 0.25, distance == "euclidean", shape == "gaussian"
         )
         np.testing.assert_array_equal(snap.neighbourhood.ravel(), h > 0)
 

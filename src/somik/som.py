@@ -42,7 +42,8 @@ class Snapshot:
 
     Attributes:
         iteration: iterations done so far; ``total`` the run's length.
-        alpha, radius: schedule values of the last iteration done (of iteration 0 before any).
+        alpha, radius: schedule values alpha(t) and N(t) of the last iteration done (of
+            iteration 0 before any); N(t) is the region's width or radius as configured.
         q: (rows, cols, n) full joint vectors, rad (planar arms: the waist faces the path, see
             docs/algorithm.md).
         p_wrist: (rows, cols, 3) world position of the wrist (the last joint's axis), m.
@@ -186,6 +187,11 @@ class SomEngine:
         wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)
         return wrist, np.stack([r, z], axis=1), azimuth
 
+    def _radius_of(self, n_t: np.ndarray | float) -> np.ndarray | float:
+        """Lattice radius of the neighbourhood for the schedule's N(t): N/2 when N measures the
+        region's width (default), N when it is a radius (``learning.neighbourhood_n``)."""
+        return n_t / 2.0 if self.learning.neighbourhood_n == "width" else n_t
+
     def planned_samples(self) -> np.ndarray:
         """The path parameters ``s (total,)`` that iterations ``0 .. total-1`` use (drawn from
         the seed's generator state again; the engine itself is not disturbed)."""
@@ -268,7 +274,8 @@ class SomEngine:
         """Iterations ``start .. stop-1``: draw their path points, learn them in slices that end
         at the history boundaries, record the metrics there."""
         s = self._draw(start, stop)
-        radius, alpha = self.schedule.tables(stop, start=start)
+        n_t, alpha = self.schedule.tables(stop, start=start)
+        radius = self._radius_of(n_t)
         cfg = self.learning
         euclidean = cfg.distance == "euclidean"
         gaussian = cfg.neighbourhood == "gaussian"
@@ -375,7 +382,7 @@ class SomEngine:
             h = _kernels.neighbourhood_weights(
                 self._grid,
                 b,
-                radius,
+                float(self._radius_of(radius)),
                 alpha,
                 self.learning.distance == "euclidean",
                 self.learning.neighbourhood == "gaussian",
