@@ -178,7 +178,8 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n"
          "[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n",
          "schedule rows must have increasing until: row 2 has until=10 after 10"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = 1\n", "alpha"),
+        ("[[learning.schedule]]\nuntil = 10\nradius = 1\n",
+         "missing key alpha in [learning.schedule[0]]; each needs until, radius, alpha"),
         ("[path]\nstart = [0.1, 0.0, inf]\n", "path.start must be a finite number, got inf"),
         ('[path]\nend = "far"\n', "path.end must be an array"),
         ("[path]\nend = [1.0, 2.0]\n", "path.end must have 3 values, got 2"),

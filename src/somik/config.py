@@ -450,10 +450,15 @@ def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
     kwargs = {
         k: _coerce(f"{where}.{k}" if where else k, hints[k], v) for k, v in data.items()
     }
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # a required field missing (Phase rows)
-        raise ConfigError(f"[{where}] {exc}") from None
+    required = [f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    missing = [name for name in required if name not in data]
+    if missing:  # Phase rows have no defaults
+        raise ConfigError(
+            f"missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} in [{where}]; "
+            f"each needs {', '.join(required)}"
+        )
+    return cls(**kwargs)
 
 
 def config_from_dict(data: dict[str, Any]) -> SomikConfig:
