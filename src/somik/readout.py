@@ -160,7 +160,7 @@ def _elbow_sign(theta: np.ndarray) -> np.ndarray:
 
 def _mirror(arm: PlanarArm, theta: np.ndarray) -> np.ndarray:
     """The other elbow branch of each configuration with the same wrist, tip and principal
-    axis (for m = 2, the same tip): ``theta (N, m) -> (N, m)``, angles not yet in limits."""
+    axis: ``theta (N, 3) -> (N, 3)``, angles not yet in limits."""
     L1, L2 = arm.lengths[0], arm.lengths[1]
     t1, t2 = theta[:, 0], theta[:, 1]
     # end of the second link relative to the shoulder, in the convention r = L sin, z = L cos
@@ -170,8 +170,7 @@ def _mirror(arm: PlanarArm, theta: np.ndarray) -> np.ndarray:
     out = np.array(theta, dtype=float)
     out[:, 0] = 2.0 * beta - t1
     out[:, 1] = -t2
-    if arm.m >= 3:
-        out[:, 2] = theta[:, 2] + 2.0 * (t1 + t2) - 2.0 * beta
+    out[:, 2] = theta[:, 2] + 2.0 * (t1 + t2) - 2.0 * beta
     return out
 
 
@@ -409,8 +408,8 @@ def _on_branch(arm: PlanarArm, theta: np.ndarray, sign: int) -> tuple[np.ndarray
     ok = np.ones(len(theta), dtype=bool)
     if np.any(wrong):
         mirrored = _into_limits(_mirror(arm, theta[wrong]), arm.lower, arm.upper)
-        fits = arm.within_limits(mirrored)
-        fits &= np.all(np.isclose(arm.tip(mirrored), arm.tip(theta[wrong]), atol=1e-9), axis=1)
+        # _into_limits clips what no 2 pi shift brings inside: such a row's tip has moved
+        fits = np.all(np.isclose(arm.tip(mirrored), arm.tip(theta[wrong]), atol=1e-9), axis=1)
         rows = np.flatnonzero(wrong)
         out[rows[fits]] = mirrored[fits]
         ok[rows[~fits]] = False
