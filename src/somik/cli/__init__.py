@@ -19,12 +19,13 @@ from somik.errors import SomikError
 def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
     from somik.cli.bench import bench
+    from somik.cli.figures import figures
     from somik.cli.learn import learn
     from somik.cli.serve import serve
     from somik.cli.track import track
 
     commands: dict[str, Callable[..., Any]] = {
-        "bench": bench, "learn": learn, "serve": serve, "track": track
+        "bench": bench, "figures": figures, "learn": learn, "serve": serve, "track": track
     }
     return commands
 
