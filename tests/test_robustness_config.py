@@ -174,7 +174,8 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0\n", "alpha must be in (0, 1]"),
         ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = nan\n",
          "schedule alpha must be a finite number"),
-        ("[[learning.schedule]]\nuntil = 0\nradius = 1\nalpha = 0.5\n", "until must be > 0"),
+        ("[[learning.schedule]]\nuntil = 0\nradius = 1\nalpha = 0.5\n",
+         "until must be in [1, 10000000]"),
         ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n"
          "[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n",
          "schedule rows must have increasing until: row 2 has until=10 after 10"),
@@ -191,6 +192,8 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("learning = 3\n", "learning must be a table, got 3"),
         ("[robot]\nurdf = 3\n", "robot.urdf must be a string"),
         ("[learning]\nrows = \n", "not valid TOML"),
+        ("[[learning.schedule]]\nuntil = 5635707876\nradius = 0\nalpha = 1\n",
+         "schedule until must be in [1, 10000000] (an iteration), got 5635707876"),
     ],
 )
 def test_bad_values_are_named_in_one_line(text: str, message: str) -> None:

@@ -154,8 +154,10 @@ class Phase:
                 object.__setattr__(self, "until", int(self.until))
             else:
                 raise ScheduleError(f"schedule until must be a whole iteration, got {self.until!r}")
-        if self.until <= 0:
-            raise ScheduleError(f"schedule until must be > 0, got {self.until}")
+        if not 0 < self.until <= MAX_ITERATIONS:
+            raise ScheduleError(
+                f"schedule until must be in [1, {MAX_ITERATIONS}] (an iteration), got {self.until}"
+            )
         radius = _finite("schedule radius N", self.radius)
         if radius < 0:
             raise ScheduleError(f"schedule radius N must be >= 0, got {self.radius}")
