@@ -6,6 +6,9 @@ notification with the one-line message (what is wrong, what is valid) and the wi
 valid value back, so nothing else is lost. Buttons (:meth:`Panels._button`) call a session method
 and turn a SomikError into a notification. Degrees appear here only: the angle widgets are in
 degrees, the session's state in radians.
+
+No widget has an icon: viser reads each icon from a zip archive (about 0.1 s apiece), which
+would make opening a tab take a second longer.
 """
 
 from __future__ import annotations
@@ -54,14 +57,12 @@ class Panels:
         self._schedule_rows: list[viser.GuiVector3Handle] = []
         self._restore_state: dict[int, dict[str, Any]] = {}
 
-        gui.configure_theme(
-            control_layout="fixed", control_width="large", show_share_button=False
-        )
+        gui.configure_theme(control_width="large", show_share_button=False)
         self.status = gui.add_markdown("**somik**: ready")
         self.tabs = gui.add_tab_group()
 
         # -- Path -----------------------------------------------------------------------------
-        with self.tabs.add_tab("Path", viser.Icon.LINE):
+        with self.tabs.add_tab("Path"):
             self.start = gui.add_vector3(
                 "Start (m)", config.path.start, step=0.001,
                 hint="Start point P_s (x, y, z), m; or drag the start handle",
@@ -88,12 +89,12 @@ class Panels:
             self.path_info = gui.add_markdown("")
 
         # -- Learning -------------------------------------------------------------------------
-        with self.tabs.add_tab("Learning", viser.Icon.BRAIN):
+        with self.tabs.add_tab("Learning"):
             learning = config.learning
-            self.learn = gui.add_button("Learn", icon=viser.Icon.PLAYER_PLAY, color="green")
-            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-            self.step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT)
-            self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+            self.learn = gui.add_button("Learn", color="green")
+            self.pause = gui.add_button("Pause")
+            self.step = gui.add_button("Step")
+            self.reset = gui.add_button("Reset")
             self.speed = gui.add_slider(
                 "Iterations/frame", min=1, max=1000, step=1, initial_value=session.speed
             )
@@ -131,15 +132,15 @@ class Panels:
                 )
                 gui.add_markdown("Rows: **until** iteration, **N** radius, **α** rate")
                 self.schedule_folder = gui.add_folder("Phases")
-                self.add_row = gui.add_button("Add row", icon=viser.Icon.PLUS)
-                self.remove_row = gui.add_button("Remove row", icon=viser.Icon.MINUS)
+                self.add_row = gui.add_button("Add row")
+                self.remove_row = gui.add_button("Remove row")
             self._build_schedule_rows()
 
         # -- Tracking -------------------------------------------------------------------------
-        with self.tabs.add_tab("Tracking", viser.Icon.ROBOT):
+        with self.tabs.add_tab("Tracking"):
             tracking = config.tracking
-            self.track = gui.add_button("Track", icon=viser.Icon.ROBOT, color="green")
-            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.track = gui.add_button("Track", color="green")
+            self.play = gui.add_button("Play")
             self.timeline = gui.add_slider(
                 "Time (s)", min=0.0, max=tracking.duration_s + tracking.settle_s, step=0.01,
                 initial_value=0.0,
@@ -203,13 +204,13 @@ class Panels:
                 )
 
         # -- Export ---------------------------------------------------------------------------
-        with self.tabs.add_tab("Export", viser.Icon.DOWNLOAD):
+        with self.tabs.add_tab("Export"):
             self.download_trajectory = gui.add_button("Download trajectory CSV")
             self.download_tracking = gui.add_button("Download tracking CSV")
             self.download_config = gui.add_button("Download config (TOML)")
             self.upload = gui.add_upload_button("Load config", mime_type=".toml,text/plain")
             self.record = gui.add_button(
-                "Record scene", icon=viser.Icon.PLAYER_RECORD,
+                "Record scene",
                 hint="Record the 3D scene; press again to download it as a self-contained HTML",
             )
 
@@ -224,8 +225,8 @@ class Panels:
         state = {"last": handle.value}
 
         def callback(_: Any) -> None:
+            value = handle.value  # before waiting for the lock: a sync may overwrite it
             with self.s.gui_lock:
-                value = handle.value
                 if value == state["last"]:
                     return
                 try:
@@ -441,7 +442,6 @@ class Panels:
 
     def show_playing(self, playing: bool) -> None:
         self.play.label = "Pause" if playing else "Play"
-        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
 
     def show_recording(self, recording: bool) -> None:
         self.record.label = "Stop recording and download HTML" if recording else "Record scene"

@@ -94,13 +94,13 @@ class Probe:
                 widget = self.widgets.get(m["uuid"])
                 if widget is not None:
                     widget["props"].update(m.get("updates", {}))
+        elif kind == "NotificationShowMessage":
+            props = m.get("props", {})
+            self.notifications.append((props.get("title", ""), props.get("body", "")))
         elif "name" in m:
             self.node_updates[m["name"]].append(now)
             if kind == "TransformControlsMessage":
                 self.node_owner[m["name"]] = m.get("owner", "")
-        elif kind == "NotificationMessage":
-            props = m.get("props", {})
-            self.notifications.append((props.get("title", ""), props.get("body", "")))
 
     def uuid(self, label: str) -> str:
         """The uuid of the (first) widget whose label is ``label``."""
@@ -131,6 +131,25 @@ class Probe:
         t = time.perf_counter()
         self.send(GuiUpdateMessage(uuid, {"value": value}))
         return t
+
+    def upload(
+        self, label: str, filename: str, content: bytes, part_bytes: int = 512 * 1024
+    ) -> None:
+        """Upload ``content`` as the file ``filename`` through the upload button ``label``."""
+        import uuid as uuid_module
+
+        from viser._messages import FileTransferPart, FileTransferStartUpload
+
+        source = self.uuid(label)
+        transfer = str(uuid_module.uuid4())
+        parts = [content[i : i + part_bytes] for i in range(0, len(content), part_bytes)]
+        self.send(
+            FileTransferStartUpload(
+                source, transfer, filename, "text/plain", len(parts), len(content)
+            )
+        )
+        for i, part in enumerate(parts):
+            self.send(FileTransferPart(source, transfer, i, part))
 
     def drag(self, name: str, position: tuple[float, float, float]) -> float:
         """Move the transform control ``name`` to ``position``; returns the time it was sent."""

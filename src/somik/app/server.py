@@ -67,11 +67,14 @@ class App:
         with self._lock:
             self.sessions[client.client_id] = session
 
-    def _disconnect(self, client: viser.ClientHandle) -> None:
+    async def _disconnect(self, client: viser.ClientHandle) -> None:
+        # On the event loop, at once: the session stops drawing before its next frame, then
+        # its threads are joined off the loop.
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
         if session is not None:
-            session.close()
+            session.closed = True
+            threading.Thread(target=session.close, name="somik-close", daemon=True).start()
 
     def wait_for_session(self, client_id: int | None = None, timeout: float = 10.0) -> Session:
         """The session of ``client_id`` (or the newest one) once it exists."""

@@ -237,6 +237,17 @@ class Session:
         )
         return float(az[0] if r[0] > 1e-9 else az[1])
 
+    def _into_arm_plane(self, p_world: np.ndarray) -> np.ndarray:
+        """``p_world (3,)`` projected orthogonally onto the arm plane of the path (the vertical
+        plane through the waist axis at :meth:`_azimuth`)."""
+        planar = self.arm.planar
+        if planar is None:
+            return p_world
+        a = np.array([self._azimuth()] * 2)
+        origin, radial = planar.from_plane(a, np.array([0.0, 1.0]), np.zeros(2))
+        r = float(np.dot(p_world[:2] - origin[:2], radial[:2] - origin[:2]))
+        return planar.from_plane(a[:1], np.array([r]), np.array([p_world[2]]))[0]
+
     def _axis_direction(self, phi: float, azimuth: float) -> np.ndarray:
         """World unit vector of the principal axis ``phi`` (rad from vertical) in the arm plane."""
         planar = self.arm.planar
@@ -374,10 +385,8 @@ class Session:
             self.panels.show_status()
             return
         assert p is not None
-        if not self.mode_3d and self.arm.planar is not None:  # keep it in the arm plane
-            planar = self.arm.planar
-            _, r, z = planar.to_plane(p[None])
-            p = planar.from_plane(np.array([self._azimuth()]), r, z)[0]
+        if not self.mode_3d:
+            p = self._into_arm_plane(p)
         value = tuple(float(v) for v in p)
         with self.gui_lock:
             try:
@@ -456,13 +465,10 @@ class Session:
         self.set_tracking(**{kind: tuple(gains)})
 
     def set_mode_3d(self, on: bool) -> None:
-        """3D mode: handles move freely; off: both ends are brought into the end's arm plane."""
+        """3D mode: handles move freely; off: the start is projected into the end's arm plane."""
         self.mode_3d = bool(on)
-        if not on and self.arm.planar is not None:
-            planar = self.arm.planar
-            az = np.array([self._azimuth()])
-            _, r, z = planar.to_plane(self.path.p_world_start[None])
-            start = planar.from_plane(az, r, z)[0]
+        if not on:
+            start = self._into_arm_plane(self.path.p_world_start)
             if np.linalg.norm(start - self.path.p_world_start) > 1e-9:
                 self.set_path(start=tuple(float(v) for v in start))
                 return

@@ -1,0 +1,598 @@
+"""The browser app without a browser: a real viser server on port 0, a real websocket client per
+session (:class:`somik.app.probe.Probe`), and the session driven through its widgets' handles
+(setting ``handle.value`` fires the widget's callbacks; a button's ``value = True`` presses it)."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import msgspec
+import numpy as np
+import pytest
+import zstandard
+
+from somik.app import App, Session
+from somik.app.probe import Probe
+from somik.app.server import is_loopback
+from somik.config import SomikConfig, dumps_config, loads_config, per_joint
+from somik.schedule import PRESETS
+
+SHORT = 300
+"""Iterations of the short learning runs of these tests."""
+
+
+def wait(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def press(button) -> None:
+    button.value = True  # fires the click callbacks synchronously
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[App]:
+    app = App(SomikConfig(), host="127.0.0.1", port=0)
+    yield app
+    app.stop()
+
+
+class Tab:
+    """One connected tab: the websocket client and the server's session for it."""
+
+    def __init__(self, app: App) -> None:
+        before = set(app.sessions)
+        self.probe = Probe(f"ws://127.0.0.1:{app.port}")
+        assert wait(lambda: set(app.sessions) - before)
+        self.session: Session = app.sessions[max(set(app.sessions) - before)]
+        self.notes: list[tuple[str, str]] = []
+        self.downloads: dict[str, bytes] = {}
+        notify = self.session.notify
+
+        def record_notify(title: str, body: str, error: bool = False) -> None:
+            self.notes.append((title, body))
+            notify(title, body, error)
+
+        def record_download(name: str, content: bytes, *args, **kwargs) -> None:
+            self.downloads[name] = content
+
+        self.session.notify = record_notify  # type: ignore[method-assign]
+        self.session.client.send_file_download = record_download  # type: ignore[method-assign]
+
+    @property
+    def panels(self):
+        return self.session.panels
+
+    def close(self, app: App) -> None:
+        cid = self.session.client.client_id
+        self.probe.close()
+        assert wait(lambda: cid not in app.sessions)
+
+
+@pytest.fixture
+def tab(app: App) -> Iterator[Tab]:
+    t = Tab(app)
+    yield t
+    t.close(app)
+
+
+def short_learning(t: Tab) -> None:
+    """Learn SHORT iterations to the end (fast: 1000 iterations a frame)."""
+    t.panels.iterations.value = SHORT
+    t.panels.speed.value = 1000
+    press(t.panels.learn)
+    assert wait(lambda: t.session.engine.done and not t.session.learner.running)
+    assert t.session.trajectory is not None
+
+
+# -- layout ---------------------------------------------------------------------------------------
+
+
+def test_tabs_and_buttons_have_the_names_of_the_issue(tab: Tab) -> None:
+    assert tab.panels.tabs._tab_labels == ("Path", "Learning", "Tracking", "Export")
+    labels = {w["props"]["label"] for w in tab.probe.widgets.values()}
+    for label in ("Learn", "Pause", "Step", "Reset", "Track", "Play"):
+        assert label in labels
+    assert wait(lambda: tab.probe.count("/som/tips") >= 1)  # the initial lattice is shown at once
+    assert tab.probe.count("/arm") >= 1
+
+
+def test_initial_scene_is_the_papers_scenario(tab: Tab) -> None:
+    s = tab.session
+    scene = s.scene
+    np.testing.assert_allclose(scene.start_handle.position, (0.0, 0.0, 1.0))
+    np.testing.assert_allclose(scene.end_handle.position, (0.485, 0.0, 0.321))
+    assert scene.tips.points.dtype == np.float32
+    assert scene.tips.points.shape == (100, 3)
+    np.testing.assert_allclose(scene.tips.points, s.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
+    assert scene.edges.points.shape == (180, 2, 3)  # 10x9 + 9x10 grid edges
+    # the paper's start point is 0.03 m out of reach: marked, and said so
+    assert scene.unreachable.visible
+    assert "out of reach" in tab.panels.path_info.content
+    assert scene.workspace.visible
+
+
+# -- learning -------------------------------------------------------------------------------------
+
+
+def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
+    s = tab.session
+    tab.panels.speed.value = 5
+    t0 = time.perf_counter()
+    press(tab.panels.learn)
+    assert wait(lambda: tab.probe.count("/som/tips", t0) >= 10)
+    assert s.learner.running
+    first = tab.probe.first_after("/som/tips", t0)
+    assert first is not None
+    press(tab.panels.pause)
+    assert not s.learner.running
+    frozen = s.engine.iteration
+    assert 0 < frozen < s.engine.total
+    time.sleep(0.1)
+    assert s.engine.iteration == frozen
+    assert s.status == f"paused at iteration {frozen}"
+    assert frozen % 5 == 0  # the speed control: 5 iterations per frame
+    assert s.trajectory is not None  # a paused lattice is read out (Track can use it)
+
+
+def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
+    s = tab.session
+    press(tab.panels.step)
+    assert s.engine.iteration == 1
+    snap = s.snapshot
+    i, j = snap.bmu
+    assert tab.session.scene.bmu.visible
+    np.testing.assert_allclose(s.scene.bmu.points[0], snap.p_tip[i, j], atol=1e-6)
+    moved = snap.neighbourhood.reshape(-1)
+    assert moved[i * snap.cols + j]
+    np.testing.assert_allclose(
+        s.scene.neighbourhood.points, snap.p_tip.reshape(-1, 3)[moved], atol=1e-6
+    )
+    press(tab.panels.step)
+    assert s.engine.iteration == 2
+
+
+def test_reset_returns_to_the_seeds_initial_lattice(tab: Tab) -> None:
+    s = tab.session
+    initial = s.snapshot.p_tip.copy()
+    tab.panels.speed.value = 100
+    press(tab.panels.learn)
+    assert wait(lambda: s.engine.iteration >= 500)
+    press(tab.panels.pause)
+    assert not np.allclose(s.snapshot.p_tip, initial)
+    press(tab.panels.reset)
+    assert s.engine.iteration == 0
+    np.testing.assert_array_equal(s.snapshot.p_tip, initial)
+    np.testing.assert_allclose(s.scene.tips.points, initial.reshape(-1, 3), atol=1e-6)
+    assert s.trajectory is None and not s.scene.trajectory_line.visible
+
+
+def test_learn_while_learning_restarts_with_one_worker(tab: Tab) -> None:
+    s = tab.session
+    tab.panels.speed.value = 50
+    press(tab.panels.learn)
+    assert wait(lambda: s.engine.iteration >= 1000)
+    engine_before = s.engine
+    press(tab.panels.learn)
+    assert s.engine is not engine_before
+    assert s.engine.iteration < 1000
+    assert s.learner.running
+    for _ in range(20):
+        press(tab.panels.learn)
+    cid = s.client.client_id
+    learners = [t for t in threading.enumerate() if t.name == f"somik-learn-{cid}"]
+    assert len(learners) == 1
+    press(tab.panels.pause)
+
+
+def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> None:
+    short_learning(tab)
+    s = tab.session
+    traj = s.trajectory
+    assert s.snapshot.iteration == SHORT
+    assert s.scene.trajectory_line.visible and s.scene.waypoints.visible
+    np.testing.assert_allclose(s.scene.waypoints.points, traj.p_tip, atol=1e-6)
+    assert tab.panels.progress.value == pytest.approx(100.0)
+    assert f"| {SHORT} / {SHORT} |" in tab.panels.readouts.content
+    x, qe, te = tab.panels.error_plot.data
+    assert x[0] == 0 and x[-1] == SHORT
+    assert qe[-1] < qe[0]  # the quantisation error falls while learning
+    assert np.all((te >= 0) & (te <= 1))
+
+
+def test_readout_dropdown_and_wrist_lattice(tab: Tab) -> None:
+    short_learning(tab)
+    s = tab.session
+    tab.panels.readout.value = "waypoints"
+    assert s.trajectory.method == "waypoints"
+    dropped = s.trajectory.metrics.get("waypoints_dropped", 0)
+    assert len(s.trajectory.p_tip) + dropped == 100  # the paper's readout: every neuron
+    tab.panels.wrist.value = True
+    assert s.scene.wrist.visible and s.scene.wrist_edges.visible
+    np.testing.assert_allclose(
+        s.scene.wrist.points, s.snapshot.p_wrist.reshape(-1, 3), atol=1e-6
+    )
+    tab.panels.wrist.value = False
+    assert not s.scene.wrist.visible
+
+
+def test_lattice_size_and_seed_widgets_rebuild_the_engine(tab: Tab) -> None:
+    s = tab.session
+    tab.panels.rows.value = 4
+    tab.panels.cols.value = 6
+    assert s.engine.learning.rows == 4 and s.engine.learning.cols == 6
+    assert s.scene.tips.points.shape == (24, 3)
+    assert s.scene.edges.points.shape == (4 * 5 + 3 * 6, 2, 3)
+    lattice_seed_0 = s.snapshot.p_tip.copy()
+    tab.panels.seed.value = 7
+    assert s.config.learning.seed == 7
+    assert not np.allclose(s.snapshot.p_tip, lattice_seed_0)
+    tab.panels.seed.value = 0
+    np.testing.assert_array_equal(s.snapshot.p_tip, lattice_seed_0)
+
+
+def test_schedule_table_preset_and_rows(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    panels.preset.value = "fast"
+    assert s.config.learning.schedule == PRESETS["fast"]
+    assert s.config.learning.iterations == PRESETS["fast"][-1].until
+    assert panels.iterations.value == PRESETS["fast"][-1].until
+    assert len(panels._schedule_rows) == len(PRESETS["fast"])
+    press(panels.add_row)
+    assert len(s.config.learning.schedule) == len(PRESETS["fast"]) + 1
+    assert len(panels._schedule_rows) == len(PRESETS["fast"]) + 1
+    assert panels.preset.value == "custom"
+    press(panels.remove_row)
+    assert s.config.learning.schedule == PRESETS["fast"]
+    assert panels.preset.value == "fast"
+    panels._schedule_rows[0].value = (50.0, 6.0, 0.4)
+    assert s.config.learning.schedule[0].alpha == pytest.approx(0.4)
+    assert panels.preset.value == "custom"
+    while len(s.config.learning.schedule) > 1:
+        press(panels.remove_row)
+    press(panels.remove_row)  # an empty schedule is refused
+    assert len(s.config.learning.schedule) == 1
+    assert "at least one phase" in tab.notes[-1][1]
+
+
+# -- bad input ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("widget", "bad", "expect"),
+    [
+        ("start", (float("nan"), 0.0, 1.0), "finite"),
+        ("end", (0.0, 0.0, 1.0), "must differ"),
+        ("phi_end", float("inf"), "finite"),
+        ("rows", 0, "learning.rows"),
+        ("rows", 2000, "at most 10000"),
+        ("iterations", 0, "learning.iterations"),
+        ("duration", 0.0, "duration_s"),
+        ("rate", 10.0, "rate_hz"),
+        ("speed", 0, "speed"),
+    ],
+)
+def test_invalid_widget_input_notifies_and_restores(
+    tab: Tab, widget: str, bad: object, expect: str
+) -> None:
+    s = tab.session
+    handle = getattr(tab.panels, widget)
+    before_value, before_config = handle.value, s.config
+    handle.value = bad
+    assert handle.value == before_value
+    assert s.config == before_config
+    assert tab.notes and expect in tab.notes[-1][1]
+    assert wait(lambda: any(expect in body for _, body in tab.probe.notifications))
+
+
+@pytest.mark.parametrize(
+    ("row", "bad", "expect"),
+    [
+        (0, (100.0, 20.0, 1.5), "alpha must be in (0, 1]"),
+        (1, (50.0, 16.0, 0.25), "increasing until"),
+        (0, (100.0, -1.0, 0.35), "radius N must be >= 0"),
+        (0, (99.5, 20.0, 0.35), "whole iteration"),
+    ],
+)
+def test_invalid_schedule_rows_notify_and_restore(
+    tab: Tab, row: int, bad: tuple[float, float, float], expect: str
+) -> None:
+    s = tab.session
+    handle = tab.panels._schedule_rows[row]
+    before_value, before_schedule = handle.value, s.config.learning.schedule
+    handle.value = bad
+    assert handle.value == before_value
+    assert s.config.learning.schedule == before_schedule
+    assert expect in tab.notes[-1][1]
+
+
+def test_invalid_gain_is_refused(tab: Tab) -> None:
+    s = tab.session
+    before, shown = s.config.tracking.kp, tab.panels.kp[1].value
+    tab.panels.kp[1].value = -5.0
+    assert s.config.tracking.kp == before
+    assert tab.panels.kp[1].value == shown
+    assert ">= 0" in tab.notes[-1][1]
+
+
+# -- path and handles -----------------------------------------------------------------------------
+
+
+def test_path_widgets_move_the_handles_and_axis_arrows(tab: Tab) -> None:
+    s = tab.session
+    tab.panels.start.value = (0.2, 0.0, 0.8)
+    assert s.config.path.start == (0.2, 0.0, 0.8)
+    np.testing.assert_allclose(s.scene.start_handle.position, (0.2, 0.0, 0.8))
+    np.testing.assert_allclose(s.scene.path_line.points[0], [[0.2, 0, 0.8], [0.485, 0, 0.321]],
+                               atol=1e-6)
+    tab.panels.phi_end.value = 90.0
+    assert s.path.phi_end == pytest.approx(np.pi / 2)
+    tail, head = s.scene.axis_arrows.points[1]
+    direction = (head - tail) / np.linalg.norm(head - tail)
+    np.testing.assert_allclose(direction, (1.0, 0.0, 0.0), atol=1e-6)  # 90 deg: horizontal
+    tab.panels.phi_start.value = 0.0
+    tail, head = s.scene.axis_arrows.points[0]
+    np.testing.assert_allclose((head - tail) / np.linalg.norm(head - tail), (0, 0, 1), atol=1e-6)
+
+
+def test_dragging_a_handle_keeps_it_in_the_arm_plane_unless_3d(tab: Tab) -> None:
+    s = tab.session
+    assert wait(lambda: "/path/end" in tab.probe.node_owner)
+    tab.probe.drag("/path/end", (0.4, 0.1, 0.4))
+    assert wait(lambda: s.config.path.end != (0.485, 0.0, 0.321))
+    assert s.relearn.wait_idle()
+    np.testing.assert_allclose(s.config.path.end, (0.4, 0.0, 0.4), atol=1e-9)
+    np.testing.assert_allclose(tab.panels.end.value, (0.4, 0.0, 0.4), atol=1e-9)
+    assert s.scene.end_handle.active_axes == (True, False, True)
+    tab.panels.mode_3d.value = True
+    assert s.scene.end_handle.active_axes == (True, True, True)
+    tab.probe.drag("/path/end", (0.4, 0.1, 0.4))
+    assert wait(lambda: s.config.path.end[1] != 0.0)
+    assert s.relearn.wait_idle()
+    np.testing.assert_allclose(s.config.path.end, (0.4, 0.1, 0.4), atol=1e-9)
+    tab.panels.start.value = (0.1, 0.2, 0.8)
+    tab.panels.mode_3d.value = False  # back to planar: the start joins the end's plane
+    start = np.array(s.config.path.start)
+    normal = np.array([-0.1, 0.4]) / np.hypot(0.1, 0.4)
+    assert abs(start[:2] @ normal) < 1e-9
+    assert start[2] == pytest.approx(0.8)
+
+
+def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
+    s = tab.session
+    tab.panels.iterations.value = 2000
+    tab.panels.live.value = True
+    assert wait(lambda: "/path/end" in tab.probe.node_owner)
+    t0 = tab.probe.drag("/path/end", (0.45, 0.0, 0.35))
+    assert wait(lambda: s.relearn_latency_ms is not None and not s.relearn.busy)
+    assert s.engine.done and s.engine.iteration == 2000
+    traj = s.trajectory
+    assert traj is not None
+    # the learned path ends near the new end point (reachable: within a few mm)
+    assert np.linalg.norm(traj.p_tip[-1] - np.array([0.45, 0.0, 0.35])) < 0.01
+    assert tab.probe.wait_for(lambda: tab.probe.count("/trajectory/line", t0) >= 1)
+
+
+# -- tracking -------------------------------------------------------------------------------------
+
+
+def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    short_learning(tab)
+    panels.duration.value = 0.5
+    panels.play_speed.value = "4x"
+    assert s.play_speed == 4.0
+    press(panels.track)
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    r = s.result
+    assert panels.timeline.max == pytest.approx(float(r.t[-1]))
+    assert len(panels.joint_plots) == s.chain.n_joints
+    t, q_ref_deg, q_deg = panels.joint_plots[1].data
+    stride = max(1, len(r.t) // 1000)
+    np.testing.assert_allclose(t, r.t[::stride])
+    np.testing.assert_allclose(q_ref_deg, np.degrees(r.q_ref[::stride, 1]))
+    np.testing.assert_allclose(q_deg, np.degrees(r.q[::stride, 1]))
+    assert "| " in panels.metrics.content
+    for key in list(r.metrics)[:3]:
+        assert key in panels.metrics.content
+    assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
+
+    frame_pose = s.scene.arm._urdf._joint_frames[2]
+    pose0 = np.array(frame_pose.wxyz)
+    press(panels.play)
+    assert panels.play.label == "Pause"
+    assert wait(lambda: s.play_t > 0.2)
+    assert not np.allclose(frame_pose.wxyz, pose0)  # the arm moved
+    assert wait(lambda: not s.player.running)  # played to the end (no loop)
+    assert panels.play.label == "Play"
+    assert s.play_t == pytest.approx(float(r.t[-1]))
+    panels.timeline.value = 0.25
+    assert s.play_t == pytest.approx(0.25)
+    k = int(np.searchsorted(r.t, 0.25))
+    assert s.scene.trail.points.shape[0] == k  # trail of k+1 samples: k segments
+    panels.loop.value = True
+    press(panels.play)
+    time.sleep(0.5)
+    assert s.player.running  # looping: does not stop at the end
+    press(panels.play)
+    assert not s.player.running and panels.play.label == "Play"
+
+
+def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    panels.rate.value = 500.0
+    panels.profile.value = "quintic"
+    panels.gravity.value = True
+    panels.feedforward.value = True
+    panels.kp[0].value = 250.0
+    panels.kd[3].value = 5.0
+    tr = s.config.tracking
+    assert tr.rate_hz == 500.0 and tr.profile == "quintic"
+    assert tr.gravity_compensation and tr.velocity_feedforward
+    kp = list(per_joint("kp", SomikConfig().tracking.kp, 4))
+    kd = list(per_joint("kd", SomikConfig().tracking.kd, 4))
+    kp[0], kd[3] = 250.0, 5.0
+    assert tr.kp == tuple(kp)
+    assert tr.kd == tuple(kd)
+
+
+def test_play_before_track_says_what_to_do(tab: Tab) -> None:
+    press(tab.panels.play)
+    assert "press Track first" in tab.notes[-1][1]
+    assert tab.panels.play.label == "Play"
+
+
+# -- export ---------------------------------------------------------------------------------------
+
+
+def test_downloads_of_trajectory_tracking_and_config(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    press(panels.download_trajectory)
+    assert "no learned trajectory yet" in tab.notes[-1][1]
+    short_learning(tab)
+    press(panels.download_trajectory)
+    lines = tab.downloads["traj.csv"].decode().splitlines()
+    assert lines[0].startswith("s,")
+    assert len(lines) == 1 + len(s.trajectory.s)
+    press(panels.download_config)
+    assert loads_config(tab.downloads["somik.toml"].decode()) == s.config
+    panels.duration.value = 0.3
+    press(panels.track)
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    press(panels.download_tracking)
+    lines = tab.downloads["track.csv"].decode().splitlines()
+    assert len(lines) == 1 + len(s.result.t)
+
+
+def test_load_config_upload(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+
+    def upload(name: str, content: bytes) -> str:
+        n = len(tab.notes)
+        tab.probe.upload("Load config", name, content)
+        assert wait(lambda: len(tab.notes) > n)
+        return tab.notes[-1][1]
+
+    config = dataclasses.replace(
+        SomikConfig(),
+        learning=dataclasses.replace(SomikConfig().learning, rows=5, cols=7, seed=3),
+    )
+    text = dumps_config(config).replace('urdf = ""', 'urdf = "/etc/passwd"')
+    assert "[robot] section was ignored" in upload("lesson.toml", text.encode())
+    assert s.config.learning.rows == 5 and s.config.learning.cols == 7
+    assert panels.rows.value == 5 and panels.cols.value == 7 and panels.seed.value == 3
+    assert s.scene.tips.points.shape == (35, 3)
+    assert s.config.robot == SomikConfig().robot  # the arm stays the server's
+
+    before = s.config
+    assert "learning.rows" in upload("bad.toml", b"[learning]\nrows = -3\n")
+    assert "unknown key learnin" in upload("bad.toml", b"[learnin]\n")
+    assert "at most 1000000 are read" in upload("big.toml", b"#" * 1_200_000)
+    assert "not UTF-8" in upload("bin.toml", b"\xff\xfe\x00")
+    assert "not valid TOML" in upload("half.toml", b"[learning\nrows = ")
+    assert s.config == before
+
+
+def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    press(panels.record)
+    assert panels.record.label.startswith("Stop recording")
+    panels.iterations.value = SHORT
+    panels.speed.value = 20
+    press(panels.learn)
+    assert wait(lambda: s.engine.done and not s.learner.running)
+    press(panels.record)
+    assert panels.record.label == "Record scene"
+    html = tab.downloads["somik-replay.html"].decode()
+    assert html.startswith("<!doctype html>")
+    marker = 'window.__VISER_EMBED_DATA__="'
+    start = html.index(marker) + len(marker)
+    data = base64.b64decode(html[start : html.index('"', start)])
+    inner_size = int.from_bytes(data[:8], "little")
+    inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=inner_size)
+    n = int.from_bytes(inner[:8], "little")
+    payload = msgspec.msgpack.decode(inner[8 : 8 + n])
+    names = [m.get("name") for _, m in payload["messages"]]
+    assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
+    assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
+    assert payload["durationSeconds"] > 0.1
+
+
+# -- sessions -------------------------------------------------------------------------------------
+
+
+def test_tabs_are_independent_sessions(app: App, tab: Tab) -> None:
+    other = Tab(app)
+    try:
+        assert other.session is not tab.session
+        assert other.session.scene is not tab.session.scene
+        tab.panels.speed.value = 50
+        press(tab.panels.learn)
+        assert wait(lambda: tab.session.engine.iteration > 200)
+        assert other.session.engine.iteration == 0
+        other.panels.rows.value = 3
+        assert tab.session.config.learning.rows == 10
+        press(tab.panels.pause)
+    finally:
+        other.close(app)
+
+
+def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
+    t = Tab(app)
+    s = t.session
+    t.panels.speed.value = 10
+    press(t.panels.learn)
+    assert wait(lambda: s.engine.iteration > 50)
+    t.close(app)
+    assert wait(lambda: not any(w.alive for w in (s.learner, s.player, s.relearn, s.tracker)))
+    assert s.closed and s.engine is None and s.snapshot is None and s.trajectory is None
+
+
+# -- command line ---------------------------------------------------------------------------------
+
+
+def test_loopback_detection() -> None:
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
+
+
+def test_serve_prints_the_url_and_warns_off_loopback() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "somik", "serve", "--host", "0.0.0.0", "--port", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        lines: list[str] = []
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not any("warning" in x for x in lines):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+        text = "".join(lines)
+        assert "somik: serving at http://127.0.0.1:" in text
+        assert "anyone who can reach" in text
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_serve_rejects_a_bad_port_with_status_2() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "somik", "serve", "--port", "70000"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2
+    assert "--port must be in [0, 65535]" in out.stderr
+    assert "Traceback" not in out.stderr

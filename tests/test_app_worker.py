@@ -1,0 +1,94 @@
+"""The session's background threads: paced frames that pause at once, coalesced jobs."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from somik.app.worker import FrameLoop, LatestJob
+
+
+def test_frame_loop_pause_means_no_frame_after_it_returns() -> None:
+    count = [0]
+
+    def frame() -> bool:
+        count[0] += 1
+        return True
+
+    loop = FrameLoop("test-frames", frame, fps=500.0)
+    try:
+        loop.resume()
+        deadline = time.monotonic() + 5.0
+        while count[0] < 5 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert count[0] >= 5
+        loop.pause()
+        frozen = count[0]
+        time.sleep(0.05)
+        assert count[0] == frozen
+        assert not loop.running
+    finally:
+        loop.close()
+    assert not loop.alive
+
+
+def test_frame_loop_stops_itself_when_frame_says_done() -> None:
+    left = [3]
+
+    def frame() -> bool:
+        left[0] -= 1
+        return left[0] > 0
+
+    loop = FrameLoop("test-done", frame, fps=1000.0)
+    try:
+        loop.resume()
+        deadline = time.monotonic() + 5.0
+        while loop.running and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert left[0] == 0
+        assert loop.frames == 3
+    finally:
+        loop.close()
+
+
+def test_frame_loop_survives_an_exception_and_reports_it() -> None:
+    errors: list[BaseException] = []
+
+    def frame() -> bool:
+        raise RuntimeError("boom")
+
+    loop = FrameLoop("test-error", frame, fps=1000.0, on_error=errors.append)
+    try:
+        loop.resume()
+        deadline = time.monotonic() + 5.0
+        while not errors and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert isinstance(errors[0], RuntimeError)
+        assert loop.alive and not loop.running
+    finally:
+        loop.close()
+
+
+def test_latest_job_runs_the_last_submission_and_drops_the_rest() -> None:
+    release = threading.Event()
+    started = threading.Event()
+    seen: list[int] = []
+
+    def job(arg: int) -> None:
+        if arg == 0:
+            started.set()
+            release.wait(5.0)
+        seen.append(arg)
+
+    worker = LatestJob("test-latest", job)
+    try:
+        worker.submit(0)
+        assert started.wait(5.0)
+        for i in range(1, 101):
+            worker.submit(i)
+        release.set()
+        assert worker.wait_idle(5.0)
+        assert seen == [0, 100]
+    finally:
+        worker.close()
+    assert not worker.alive
