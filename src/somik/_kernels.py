@@ -72,6 +72,30 @@ def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np
 
 
 @numba.njit(cache=True)
+def _refresh(
+    theta: np.ndarray,
+    j: int,
+    lengths: np.ndarray,
+    L0: float,
+    wrist: np.ndarray,
+    cosc: np.ndarray,
+    sinc: np.ndarray,
+) -> None:
+    """Wrist (r, z) of neuron j (eq. (8), a = 1) and the cos/sin of its cumulative angles."""
+    c = 0.0
+    r = 0.0
+    z = L0
+    for k in range(theta.shape[1] - 1):
+        c += theta[j, k]
+        cosc[j, k] = math.cos(c)
+        sinc[j, k] = math.sin(c)
+        r += lengths[k] * sinc[j, k]
+        z += lengths[k] * cosc[j, k]
+    wrist[j, 0] = r
+    wrist[j, 1] = z
+
+
+@numba.njit(cache=True)
 def wrist_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
     """Wrist (r, z) of every neuron, (N, 2), eq. (8) with a = 1."""
     out = np.empty((theta.shape[0], 2))
@@ -132,8 +156,15 @@ def train_planar(
     """
     N, m = theta.shape
     nw = m - 1
+    rows = int(grid[N - 1, 0]) + 1
+    cols = int(grid[N - 1, 1]) + 1
     J = np.empty((2, nw))
     lam2 = damping * damping
+    # cos and sin of each neuron's cumulative link angles (its Jacobian), kept with the wrist
+    cosc = np.empty((N, nw))
+    sinc = np.empty((N, nw))
+    for j in range(N):
+        _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
     bmu = -1
     for t in range(target_wrist.shape[0]):
         xr = target_wrist[t, 0]
@@ -148,44 +179,98 @@ def train_planar(
             if d2 < best:
                 best = d2
                 bmu = j
-        for j in range(N):
-            h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
-            if h == 0.0:
-                continue
-            # eq. (4) in the arm plane: move the wrist by h (X - W), realised in joint space by
-            # one damped least-squares step of the wrist Jacobian
-            er = h * (xr - wrist[j, 0])
-            ez = h * (xz - wrist[j, 1])
-            c = 0.0
-            for k in range(nw):
-                c += theta[j, k]
-                J[0, k] = lengths[k] * math.cos(c)
-                J[1, k] = -lengths[k] * math.sin(c)
-            for k in range(nw - 2, -1, -1):  # column k sums the links after joint k
-                J[0, k] += J[0, k + 1]
-                J[1, k] += J[1, k + 1]
-            a00 = lam2
-            a01 = 0.0
-            a11 = lam2
-            for k in range(nw):
-                a00 += J[0, k] * J[0, k]
-                a01 += J[0, k] * J[1, k]
-                a11 += J[1, k] * J[1, k]
-            det = a00 * a11 - a01 * a01
-            y0 = (a11 * er - a01 * ez) / det
-            y1 = (a00 * ez - a01 * er) / det
-            for k in range(nw):
-                q = theta[j, k] + J[0, k] * y0 + J[1, k] * y1
-                theta[j, k] = min(max(q, lower[k]), upper[k])
-            _wrist_of(theta, j, lengths, L0, wrist)
-            if orient:
-                # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
-                phi = 0.0
-                for k in range(m):
-                    phi += theta[j, k]
-                goal = _wrist_goal(theta[j, nw], target_phi[t] - phi, lower[nw], upper[nw])
-                theta[j, nw] += h * (goal - theta[j, nw])
+        # only the lattice window that can lie within the neighbourhood is visited
+        reach = math.floor(3.0 * radius[t] if gaussian else radius[t])
+        bi = bmu // cols
+        bj = bmu % cols
+        for i in range(max(0, bi - reach), min(rows, bi + reach + 1)):
+            for jj in range(max(0, bj - reach), min(cols, bj + reach + 1)):
+                _update(
+                    theta,
+                    wrist,
+                    cosc,
+                    sinc,
+                    J,
+                    i * cols + jj,
+                    bmu,
+                    grid,
+                    lengths,
+                    L0,
+                    lower,
+                    upper,
+                    xr,
+                    xz,
+                    target_phi[t],
+                    radius[t],
+                    alpha[t],
+                    euclidean,
+                    gaussian,
+                    lam2,
+                    orient,
+                )
     return bmu
+
+
+@numba.njit(cache=True)
+def _update(
+    theta: np.ndarray,
+    wrist: np.ndarray,
+    cosc: np.ndarray,
+    sinc: np.ndarray,
+    J: np.ndarray,
+    j: int,
+    bmu: int,
+    grid: np.ndarray,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    xr: float,
+    xz: float,
+    phi_target: float,
+    radius: float,
+    alpha: float,
+    euclidean: bool,
+    gaussian: bool,
+    lam2: float,
+    orient: bool,
+) -> None:
+    """One neuron's learning step toward the wrist target (xr, xz) and phi_target."""
+    nw = theta.shape[1] - 1
+    h = _lattice_weight(grid, j, bmu, radius, alpha, euclidean, gaussian)
+    if h == 0.0:
+        return
+    # eq. (4) in the arm plane: move the wrist by h (X - W), realised in joint space by
+    # one damped least-squares step of the wrist Jacobian
+    er = h * (xr - wrist[j, 0])
+    ez = h * (xz - wrist[j, 1])
+    for k in range(nw):
+        J[0, k] = lengths[k] * cosc[j, k]
+        J[1, k] = -lengths[k] * sinc[j, k]
+    for k in range(nw - 2, -1, -1):  # column k sums the links after joint k
+        J[0, k] += J[0, k + 1]
+        J[1, k] += J[1, k + 1]
+    a00 = lam2
+    a01 = 0.0
+    a11 = lam2
+    for k in range(nw):
+        a00 += J[0, k] * J[0, k]
+        a01 += J[0, k] * J[1, k]
+        a11 += J[1, k] * J[1, k]
+    det = a00 * a11 - a01 * a01
+    y0 = (a11 * er - a01 * ez) / det
+    y1 = (a00 * ez - a01 * er) / det
+    for k in range(nw):
+        q = theta[j, k] + J[0, k] * y0 + J[1, k] * y1
+        theta[j, k] = min(max(q, lower[k]), upper[k])
+    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+    if orient:
+        # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
+        phi = 0.0
+        for k in range(nw + 1):
+            phi += theta[j, k]
+        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
+        theta[j, nw] += h * (goal - theta[j, nw])
 
 
 def neighbourhood_weights(

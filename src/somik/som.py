@@ -124,7 +124,7 @@ class SomEngine:
         rng: np.random.Generator | None = None,
         *,
         eval_samples: int = 400,
-        history_every: int = 250,
+        history_every: int = 500,
     ) -> None:
         if not isinstance(chain, Chain):
             raise SomikError(f"chain must be a somik.robot.Chain, got {type(chain).__name__}")
@@ -365,8 +365,11 @@ class SomEngine:
             wrist = self._weights
             tip = self._tips_of(self._state)
             # the waist of each neuron faces the path sample nearest to its tip (arm plane)
-            d2 = np.sum((tip[:, None, :] - self._eval_tip[None, :, :]) ** 2, axis=2)
-            waist = self._eval_azimuth[np.argmin(d2, axis=1)]
+            if np.all(self._eval_azimuth == self._eval_azimuth[0]):
+                waist = np.full(len(tip), self._eval_azimuth[0])
+            else:
+                d2 = np.sum((tip[:, None, :] - self._eval_tip[None, :, :]) ** 2, axis=2)
+                waist = self._eval_azimuth[np.argmin(d2, axis=1)]
             waist = np.clip(waist, arm.waist_lower, arm.waist_upper)
             q = arm.to_q(waist, self._state)
             p_wrist = arm.from_plane(waist, wrist[:, 0], wrist[:, 1])
