@@ -102,13 +102,17 @@ class Probe:
             if kind == "TransformControlsMessage":
                 self.node_owner[m["name"]] = m.get("owner", "")
 
-    def uuid(self, label: str) -> str:
-        """The uuid of the (first) widget whose label is ``label``."""
-        with self._lock:
-            for uuid, m in self.widgets.items():
-                if m["props"].get("label") == label:
-                    return uuid
-        raise KeyError(f"no widget labelled {label!r}")
+    def uuid(self, label: str, timeout: float = 10.0) -> str:
+        """The uuid of the (first) widget whose label is ``label`` (waits for it to arrive)."""
+        deadline = time.perf_counter() + timeout
+        while True:
+            with self._lock:
+                for uuid, m in self.widgets.items():
+                    if m["props"].get("label") == label:
+                        return uuid
+            if time.perf_counter() > deadline:
+                raise KeyError(f"no widget labelled {label!r} within {timeout} s")
+            time.sleep(0.005)
 
     def send(self, message: Any) -> None:
         """Send a client -> server message."""
