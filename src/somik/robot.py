@@ -89,6 +89,8 @@ def _declares_entities(root: etree._Element | None) -> bool:
 
 def _read_xml(path: Path) -> etree._Element:
     """Read and parse a URDF file with entities never resolved; return its <robot> element."""
+    if "\0" in str(path):
+        raise UrdfError(f"URDF path {str(path)!r} contains a NUL character; give a file name")
     try:
         size = path.stat().st_size
     except FileNotFoundError:
@@ -97,6 +99,8 @@ def _read_xml(path: Path) -> etree._Element:
         raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
     if path.is_dir():
         raise UrdfError(f"URDF {path} is a directory, not a .urdf file")
+    if not path.is_file():  # a device or FIFO (e.g. /dev/zero) would be read without end
+        raise UrdfError(f"URDF {path} is not a regular file")
     if size > MAX_URDF_BYTES:
         raise UrdfError(f"URDF {path} is {size} bytes; at most {MAX_URDF_BYTES} are read")
     try:
@@ -364,6 +368,13 @@ def _body_inertia(
             raise UrdfError(f"link {link.name!r} has mass {inertial.mass}; need a mass >= 0")
         T = T_body_link @ _origin(inertial.origin)
         I_link = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia)
+        if not (np.isfinite(T).all() and np.isfinite(I_link).all()):
+            raise UrdfError(f"link {link.name!r} has a non-finite inertial origin or inertia")
+        if np.linalg.eigvalsh(I_link).min() < -1e-9 * max(1.0, float(np.abs(I_link).max())):
+            raise UrdfError(
+                f"link {link.name!r} has inertia {I_link.tolist()}; it must be positive "
+                f"semi-definite (ixx, iyy, izz >= 0 and the triangle inequalities)"
+            )
         masses.append(float(inertial.mass))
         coms.append(T[:3, 3])
         inertias.append(T[:3, :3] @ I_link @ T[:3, :3].T)
@@ -560,9 +571,10 @@ def _chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Ch
             raise UrdfError(f"joint {joint.name!r} of {source} has a non-finite origin")
         axis = np.asarray(joint.axis, dtype=float)
         norm = float(np.linalg.norm(axis))
-        if not np.isfinite(norm) or norm < 1e-12:
+        if axis.shape != (3,) or not np.isfinite(norm) or norm < 1e-12:
             raise UrdfError(
-                f"joint {joint.name!r} has axis {axis.tolist()}; the axis must be a nonzero vector"
+                f"joint {joint.name!r} has axis {axis.tolist()}; the axis must be a nonzero "
+                f"vector of 3 numbers"
             )
         lower, upper, velocity, effort = _limits(joint)
         joints.append(joint)
