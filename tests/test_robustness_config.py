@@ -241,6 +241,13 @@ def test_config_file_errors_are_one_line(tmp_path: Path) -> None:
         assert_one_line(exc)
 
 
+def test_a_device_is_not_read_without_end() -> None:
+    with pytest.raises(ConfigError, match="config /dev/zero is not a regular file"):
+        load_config("/dev/zero")
+    with pytest.raises(ScheduleError, match="neither a preset"):
+        load_schedule("/dev/zero")
+
+
 def test_a_path_with_a_nul_byte_is_a_config_error() -> None:
     with pytest.raises(ConfigError) as info:
         load_config("bad\0name.toml")

@@ -486,6 +486,8 @@ def load_config(path: str | os.PathLike[str]) -> SomikConfig:
         size = p.stat().st_size
         if size > MAX_CONFIG_BYTES:
             raise ConfigError(f"config {p} is {size} bytes; at most {MAX_CONFIG_BYTES} are read")
+        if not p.is_file() and not p.is_dir():  # a device or FIFO would be read without end
+            raise ConfigError(f"config {p} is not a regular file")
         raw = p.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"config file {p} does not exist") from None
