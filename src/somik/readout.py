@@ -144,11 +144,17 @@ def _unwrap(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     when the shifted angle stays within [lower, upper]; otherwise it is left as it is.
     """
     out = np.array(q, dtype=float)
-    for k in range(1, len(out)):
-        shift = TWO_PI * np.round((out[k - 1] - out[k]) / TWO_PI)
-        candidate = out[k] + shift
-        inside = (candidate >= lower) & (candidate <= upper)
-        out[k] = np.where(inside, candidate, out[k])
+    if len(out) < 2:
+        return out
+    fast = np.unwrap(out, axis=0)  # the same wherever no shifted angle leaves its limits
+    inside = np.all((fast >= lower) & (fast <= upper), axis=0)
+    out[:, inside] = fast[:, inside]
+    for j in np.flatnonzero(~inside):
+        col = out[:, j]
+        for k in range(1, len(col)):
+            candidate = col[k] + TWO_PI * np.round((col[k - 1] - col[k]) / TWO_PI)
+            if lower[j] <= candidate <= upper[j]:
+                col[k] = candidate
     return out
 
 
