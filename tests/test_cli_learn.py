@@ -63,7 +63,7 @@ def test_summary_is_printed(capsys: pytest.CaptureFixture[str]) -> None:
     main(["learn", "--schedule", "fast", "--iterations", "200", "--samples", "5"])
     text = capsys.readouterr().out
     assert "learned 10x10 lattice, 200 iterations, seed 0" in text
-    assert "readout refined: 5 samples" in text
+    assert "readout refined: 5 samples, elbow-" in text
     assert "unreachable:" in text
 
 

@@ -120,7 +120,8 @@ def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
         f"dead units {int(m.get('dead_units', 0))}/{n}",
         f"waypoints: {int(m['neurons'])} neurons, coverage {m['coverage']:.2f} of the path, "
         f"largest gap {m['waypoint_max_gap_s']:.3f}, spacing CV {m['waypoint_spacing_cv']:.2f}",
-        f"readout {traj.method}: {len(traj)} samples on the {traj.branch} branch",
+        f"readout {traj.method}: {len(traj)} samples, "
+        + (f"{traj.branch} branch" if traj.branch != "n/a" else "no named branch (general chain)"),
     ]
     if "tip_error_p95_m" in m:
         line = (
