@@ -55,7 +55,7 @@ def test_presets() -> None:
     for phases in PRESETS.values():
         Schedule(phases)  # valid
     assert Schedule(PRESETS["fast"]).length <= 2_000
-    assert Schedule(PRESETS["unsuitable"]).at(0)[0] == 0
+    assert Schedule(PRESETS["unsuitable"]).at(19_999) == (3, 0.9)  # never narrows or decays
     with pytest.raises(ScheduleError, match="paper, fast, unsuitable"):
         preset("slow")
 

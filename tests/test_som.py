@@ -16,6 +16,7 @@ from somik.config import TABLE_1, LearningConfig, PathConfig, Phase
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
+from somik.schedule import PRESETS
 from somik.som import SomEngine, learn
 
 L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
@@ -362,19 +363,26 @@ def test_bad_arguments_are_refused(chain, paper_path) -> None:
         engine.step(-1)
 
 
-def test_unsuitable_schedule_bunches_neurons(chain, paper_path, paper_run) -> None:
-    cfg = LearningConfig(schedule=(Phase(20_000, 0, 0.9),))
-    snap = learn(chain, paper_path, cfg)
-    assert snap.dead_units > paper_run.dead_units + 30
+def waypoint_gaps(snap, path: PtpPath) -> np.ndarray:
+    """Gaps (m) between the neurons' tips projected onto the path, sorted along it."""
+    d = path.p_world_end - path.p_world_start
+    s = (snap.p_tip.reshape(-1, 3) - path.p_world_start) @ d / (d @ d)
+    return np.diff(np.sort(np.clip(s, 0.0, 1.0))) * path.length
+
+
+def test_unsuitable_schedule_has_dense_and_sparse_parts(chain, paper_path, paper_run) -> None:
+    snap = learn(chain, paper_path, LearningConfig(schedule=PRESETS["unsuitable"]))
+    gaps, paper_gaps = waypoint_gaps(snap, paper_path), waypoint_gaps(paper_run, paper_path)
+    assert gaps.max() > 2 * paper_gaps.max()
+    assert gaps.std() / gaps.mean() > 2 * paper_gaps.std() / paper_gaps.mean()
     assert snap.quantisation_error > 2 * paper_run.quantisation_error
 
 
 def test_fast_schedule_is_comparable_to_the_paper(chain, paper_path, paper_run) -> None:
-    from somik.schedule import PRESETS
-
     cfg = LearningConfig(iterations=2_000, schedule=PRESETS["fast"])
     snap = learn(chain, paper_path, cfg)
     assert snap.quantisation_error < 1.5 * paper_run.quantisation_error
+    assert snap.dead_units < 20
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,12 +8,16 @@ iteration beyond the last ``until`` keeps using the last phase (Table 1's last r
 Presets (:data:`PRESETS`):
 
 - ``paper``: Table 1 exactly, meant for 2x10^4 iterations.
-- ``fast``: a compressed schedule of about 2000 iterations that reaches the paper schedule's
-  accuracy, for re-learning live while a point is dragged.
-- ``unsuitable``: the paper's "unsuitable parameters" (section 3.2): no neighbourhood from the start
-  and a large learning rate, so only the neurons that happen to win early ever move, and they
-  jump to the first points drawn. The trained lattice has dense and sparse parts (large gaps
-  between waypoints, many dead units): a teaching example of why the schedule matters.
+- ``fast``: a compressed schedule of 2000 iterations, for re-learning live while a point is
+  dragged: on the paper's scenario (seeds 0-19) its quantisation error and lookup tip error
+  are within about 25 % of the paper schedule's after a tenth of the iterations.
+- ``unsuitable``: the paper's "unsuitable parameters" (section 3.2): the neighbourhood never
+  narrows below a 3 x 3 block and the learning rate never decays (0.9), so every sample drags a
+  block of neurons most of the way to itself and the lattice ends bunched around the last
+  samples drawn. The neurons lie on the path, but with dense and sparse parts: about 4 times
+  the paper schedule's waypoint-spacing variation and 2.5 times its largest gap (seeds 0-4),
+  and rapid changes in the angles between neighbouring waypoints. A teaching example of why
+  the schedule matters.
 """
 
 from __future__ import annotations
@@ -30,14 +34,14 @@ from somik.errors import ConfigError, ScheduleError
 PRESETS: dict[str, tuple[Phase, ...]] = {
     "paper": TABLE_1,
     "fast": (
-        Phase(50, 6, 0.5),
-        Phase(200, 4, 0.35),
-        Phase(500, 2, 0.25),
-        Phase(1_000, 1, 0.15),
-        Phase(1_500, 0, 0.1),
-        Phase(2_000, 0, 0.05),
+        Phase(100, 8, 0.5),
+        Phase(300, 4, 0.3),
+        Phase(700, 2, 0.25),
+        Phase(1_200, 0, 0.2),
+        Phase(1_600, 0, 0.1),
+        Phase(2_000, 0, 0.04),
     ),
-    "unsuitable": (Phase(20_000, 0, 0.9),),
+    "unsuitable": (Phase(20_000, 3, 0.9),),
 }
 """Named schedules; each preset's last ``until`` is the run length it is meant for."""
 
