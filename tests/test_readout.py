@@ -9,6 +9,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from somik.config import PathConfig, ReadoutConfig
 from somik.errors import SomikError
@@ -77,6 +80,18 @@ def test_unwrap_removes_2pi_jumps_inside_limits() -> None:
     # a limit that forbids the unwrapped value keeps the sample as it was
     limited = _unwrap(q, np.array([-3.15, -1.0]), np.array([3.15, 1.0]))
     np.testing.assert_allclose(limited[:, 0], [3.0, 3.1, 3.2 - 2 * math.pi])
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float64, (30, 2), elements=st.floats(-10.0, 10.0)))
+def test_unwrap_property(q: np.ndarray) -> None:
+    lower, upper = np.array([-np.inf, -4.0]), np.array([np.inf, 4.0])
+    q = np.column_stack([q[:, 0], np.clip(q[:, 1], -4.0, 4.0)])
+    out = _unwrap(q, lower, upper)
+    turns = (out - q) / (2 * math.pi)
+    np.testing.assert_allclose(turns, np.round(turns), atol=1e-9)  # only whole turns added
+    assert np.all(np.abs(np.diff(out[:, 0])) <= math.pi + 1e-9)  # continuous joint: no jump
+    assert np.all((out[:, 1] >= -4.0) & (out[:, 1] <= 4.0))  # limited joint: stays inside
 
 
 @pytest.mark.parametrize("method", METHODS)
