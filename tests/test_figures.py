@@ -117,11 +117,13 @@ def test_calculated_trajectories_are_the_waypoints_readouts(setup: Setup) -> Non
         learning = preset_learning(setup.config.learning, name)
         assert learning.iterations == learning.schedule[-1].until
         assert learning.seed == setup.config.learning.seed
-    # the unsuitable schedule leaves most neurons untrained, far from the path: the teaching
-    # point of Fig. 6; the paper's schedule puts most of them on it
-    far = [int(np.count_nonzero(r > 0.01)) for r in data.residual_m]
-    assert far[1] > 2 * far[0]
-    assert far[0] < 0.4 * len(data.s[0])
+    # the teaching point of Fig. 6: the unsuitable schedule's waypoints have dense and sparse
+    # parts (uneven spacing, large gaps), the paper's are spread evenly along the path
+    paper, unsuitable = 0, 1
+    assert data.spacing_cv[unsuitable] > 2 * data.spacing_cv[paper]
+    assert data.max_gap_s[unsuitable] > 1.5 * data.max_gap_s[paper]
+    gaps = np.diff(data.s[unsuitable])
+    assert data.spacing_cv[unsuitable] == pytest.approx(np.std(gaps) / np.mean(gaps))
 
 
 def test_tip_errors_follow_the_readouts(setup: Setup) -> None:
