@@ -34,7 +34,7 @@ from somik.errors import SomikError
 # numba kernels (plain arrays; every output and workspace array is passed in, none allocated)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def joint_frames(axes, T_parent_joint, q, R, p):
     """Pose of each body in its parent's frame at ``q``.
 
@@ -70,7 +70,7 @@ def joint_frames(axes, T_parent_joint, q, R, p):
             p[i, r] = T_parent_joint[i, r, 3]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def rnea(axes, R, p, mass, com, inertia, qd, qdd, a_base, rws, tau):
     """Recursive Newton-Euler inverse dynamics at the poses ``R, p`` from :func:`joint_frames`.
 
@@ -172,7 +172,7 @@ def rnea(axes, R, p, mass, com, inertia, qd, qdd, a_base, rws, tau):
         tau[i] = axes[i, 0] * nx + axes[i, 1] * ny + axes[i, 2] * nz
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def crba(axes, R, p, mass, com, inertia, cws, M):
     """Composite-rigid-body mass matrix at the poses ``R, p`` from :func:`joint_frames`.
 
@@ -249,7 +249,7 @@ def crba(axes, R, p, mass, com, inertia, cws, M):
             M[i, j - 1] = value
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def cholesky_solve(A, b, x):
     """Solve ``A x = b`` for a symmetric positive definite ``A (n, n)`` (overwritten by its
     Cholesky factor). Returns False, leaving ``x`` undefined, if ``A`` is not positive definite."""
@@ -322,8 +322,9 @@ def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, ws)
 
 
 def _array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """A writable C-ordered float64 copy (one array type for the numba kernels)."""
     try:
-        a = np.ascontiguousarray(value, dtype=np.float64)
+        a = np.array(value, dtype=np.float64, order="C")
     except (TypeError, ValueError):
         raise SomikError(f"{name} must be numbers of shape {shape}, got {value!r}") from None
     if a.shape != shape:

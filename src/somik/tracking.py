@@ -407,8 +407,8 @@ def simulate_reference(
     """
     model = RigidBodyModel(chain)
     n = model.n_joints
-    q_ref = np.ascontiguousarray(q_ref, dtype=float)
-    qd_ref = np.ascontiguousarray(qd_ref, dtype=float)
+    q_ref = np.array(q_ref, dtype=float, order="C")  # writable copies: one numba signature
+    qd_ref = np.array(qd_ref, dtype=float, order="C")
     if q_ref.ndim != 2 or q_ref.shape[1] != n or q_ref.shape != qd_ref.shape or len(q_ref) < 1:
         raise SomikError(
             f"q_ref and qd_ref must both have shape (T, {n}), T >= 1; got {q_ref.shape} and "
