@@ -114,7 +114,7 @@ def _read_xml(path: Path) -> etree._Element:
             recovered = etree.fromstring(raw, parser=_safe_parser(recover=True))
         except etree.XMLSyntaxError:
             recovered = None
-        if _declares_entities(recovered):
+        if _declares_entities(recovered) or (recovered is None and b"<!ENTITY" in raw):
             raise UrdfError(f"URDF {path} declares XML entities; they are not allowed") from None
         raise UrdfError(f"URDF {path} is not well-formed XML: {_short(exc)}") from None
     if root is None:
@@ -373,7 +373,7 @@ def _body_inertia(
         if np.linalg.eigvalsh(I_link).min() < -1e-9 * max(1.0, float(np.abs(I_link).max())):
             raise UrdfError(
                 f"link {link.name!r} has inertia {I_link.tolist()}; it must be positive "
-                f"semi-definite (ixx, iyy, izz >= 0 and the triangle inequalities)"
+                f"semi-definite (no negative principal moment)"
             )
         masses.append(float(inertial.mass))
         coms.append(T[:3, 3])
