@@ -429,3 +429,9 @@ def test_general_chain_learns_the_tool_point(tmp_path: Path) -> None:
 
 def test_table_1_is_the_default(paper_run) -> None:
     assert LearningConfig().schedule == TABLE_1
+
+
+def test_nearest_sample() -> None:
+    samples = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+    points = np.array([[0.9, 0.1], [0.1, 1.5], [-1.0, -1.0], [0.5, 0.0]])
+    np.testing.assert_array_equal(_kernels.nearest(points, samples), [1, 2, 0, 0])

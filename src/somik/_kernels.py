@@ -393,3 +393,20 @@ def lattice_metrics(
         if wins[j] == 0:
             dead += 1
     return qe / K, bad / K, dead
+
+
+@numba.njit(cache=True)
+def nearest(points: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Index of the nearest of ``samples (K, d)`` to each of ``points (N, d)``: (N,) int."""
+    out = np.empty(points.shape[0], dtype=np.int64)
+    for j in range(points.shape[0]):
+        best = np.inf
+        for s in range(samples.shape[0]):
+            dist = 0.0
+            for k in range(points.shape[1]):
+                e = points[j, k] - samples[s, k]
+                dist += e * e
+            if dist < best:
+                best = dist
+                out[j] = s
+    return out

@@ -368,8 +368,7 @@ class SomEngine:
             if np.all(self._eval_azimuth == self._eval_azimuth[0]):
                 waist = np.full(len(tip), self._eval_azimuth[0])
             else:
-                d2 = np.sum((tip[:, None, :] - self._eval_tip[None, :, :]) ** 2, axis=2)
-                waist = self._eval_azimuth[np.argmin(d2, axis=1)]
+                waist = self._eval_azimuth[_kernels.nearest(tip, self._eval_tip)]
             waist = np.clip(waist, arm.waist_lower, arm.waist_upper)
             q = arm.to_q(waist, self._state)
             p_wrist = arm.from_plane(waist, wrist[:, 0], wrist[:, 1])
