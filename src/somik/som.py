@@ -164,7 +164,6 @@ class SomEngine:
         self._rng_state0 = self._rng.bit_generator.state
 
         s_eval = path.samples(eval_samples)
-        self._eval_s = s_eval
         self._eval_w, self._eval_tip, self._eval_azimuth = self.targets(s_eval)
         self.reset()
 
