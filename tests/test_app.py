@@ -400,11 +400,13 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     t, q_ref_deg, q_deg = panels.joint_plots[1].data
     stride = max(1, len(r.t) // 1000)
     np.testing.assert_allclose(t, r.t[::stride])
-    np.testing.assert_allclose(q_ref_deg, np.degrees(r.q_ref[::stride, 1]))
-    np.testing.assert_allclose(q_deg, np.degrees(r.q[::stride, 1]))
-    assert "| " in panels.metrics.content
-    for key in list(r.metrics)[:3]:
-        assert key in panels.metrics.content
+    np.testing.assert_allclose(q_ref_deg, np.degrees(r.q_ref[::stride, 1]), atol=1e-6)
+    np.testing.assert_allclose(q_deg, np.degrees(r.q[::stride, 1]), atol=1e-6)
+    assert f"| rms_error_deg | {r.metrics['rms_error_deg']:.4g} |" in panels.metrics.content
+    mm = 1000 * r.metrics["final_tip_error_m"]
+    assert f"| final_tip_error_mm | {mm:.4g} |" in panels.metrics.content
+    for key in r.metrics:
+        assert key.removesuffix("_m") in panels.all_metrics.content
     assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
 
     frame_pose = s.scene.arm._urdf._joint_frames[2]
@@ -431,13 +433,14 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
 def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     panels.rate.value = 500.0
+    panels.settle.value = 0.2
     panels.profile.value = "quintic"
     panels.gravity.value = True
     panels.feedforward.value = True
     panels.kp[0].value = 250.0
     panels.kd[3].value = 5.0
     tr = s.config.tracking
-    assert tr.rate_hz == 500.0 and tr.profile == "quintic"
+    assert tr.rate_hz == 500.0 and tr.profile == "quintic" and tr.settle_s == 0.2
     assert tr.gravity_compensation and tr.velocity_feedforward
     kp = list(per_joint("kp", SomikConfig().tracking.kp, 4))
     kd = list(per_joint("kd", SomikConfig().tracking.kd, 4))

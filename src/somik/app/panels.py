@@ -36,8 +36,28 @@ SPEED_LABELS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
 SERIES_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 
 
+KEY_METRICS = (
+    "rms_error_deg", "max_error_deg", "tip_ref_deviation_max_m", "tip_line_deviation_max_m",
+    "overshoot_deg", "settling_time_s", "final_tip_error_m", "saturation_fraction",
+)
+"""Tracking metrics shown at once (the rest are in the "All metrics" folder)."""
+
+
 def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
+
+
+def _metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
+    """Markdown table of the named metrics that exist; lengths in mm (``_m`` -> ``_mm``)."""
+    rows = []
+    for name in names:
+        if name not in metrics:
+            continue
+        value = float(metrics[name])
+        if name.endswith("_m"):
+            name, value = name[:-2] + "_mm", 1000.0 * value
+        rows.append(f"| {name} | {_fmt(value)} |")
+    return "| metric | value |\n|---|---|\n" + "\n".join(rows)
 
 
 class Panels:
@@ -148,35 +168,6 @@ class Panels:
             self.play_speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="1x")
             self.loop = gui.add_checkbox("Loop", False)
             self.metrics = gui.add_markdown("")
-            with gui.add_folder("Experiment"):
-                self.duration = gui.add_number(
-                    "Duration (s)", tracking.duration_s, min=0.01, max=600.0, step=0.1
-                )
-                self.rate = gui.add_number(
-                    "Control rate (Hz)", tracking.rate_hz, min=50.0, max=100_000.0, step=10.0
-                )
-                self.profile = gui.add_dropdown(
-                    "Profile", ("constant", "trapezoidal", "quintic"),
-                    initial_value=tracking.profile,
-                )
-                self.gravity = gui.add_checkbox(
-                    "Gravity compensation", tracking.gravity_compensation
-                )
-                self.feedforward = gui.add_checkbox(
-                    "Velocity feed-forward", tracking.velocity_feedforward
-                )
-            with gui.add_folder("Gains"):
-                n = chain.n_joints
-                kp = per_joint("tracking.kp", tracking.kp, n)
-                kd = per_joint("tracking.kd", tracking.kd, n)
-                self.kp = [
-                    gui.add_number(f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0)
-                    for j, name in enumerate(chain.joint_names)
-                ]
-                self.kd = [
-                    gui.add_number(f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1)
-                    for j, name in enumerate(chain.joint_names)
-                ]
             with gui.add_folder("Plots"):
                 self.joint_plots = [
                     gui.add_uplot(
@@ -202,6 +193,41 @@ class Panels:
                     scales={"x": {"time": False}},
                     aspect=2.0,
                 )
+            with gui.add_folder("Experiment"):
+                self.duration = gui.add_number(
+                    "Duration (s)", tracking.duration_s, min=0.01, max=600.0, step=0.1
+                )
+                self.rate = gui.add_number(
+                    "Control rate (Hz)", tracking.rate_hz, min=50.0, max=100_000.0, step=10.0
+                )
+                self.settle = gui.add_number(
+                    "Settle (s)", tracking.settle_s, min=0.0, max=60.0, step=0.1,
+                    hint="Time simulated after the reference stops (overshoot, settling)",
+                )
+                self.profile = gui.add_dropdown(
+                    "Profile", ("constant", "trapezoidal", "quintic"),
+                    initial_value=tracking.profile,
+                )
+                self.gravity = gui.add_checkbox(
+                    "Gravity compensation", tracking.gravity_compensation
+                )
+                self.feedforward = gui.add_checkbox(
+                    "Velocity feed-forward", tracking.velocity_feedforward
+                )
+            with gui.add_folder("Gains"):
+                n = chain.n_joints
+                kp = per_joint("tracking.kp", tracking.kp, n)
+                kd = per_joint("tracking.kd", tracking.kd, n)
+                self.kp = [
+                    gui.add_number(f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0)
+                    for j, name in enumerate(chain.joint_names)
+                ]
+                self.kd = [
+                    gui.add_number(f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1)
+                    for j, name in enumerate(chain.joint_names)
+                ]
+            with gui.add_folder("All metrics", expand_by_default=False):
+                self.all_metrics = gui.add_markdown("")
 
         # -- Export ---------------------------------------------------------------------------
         with self.tabs.add_tab("Export"):
@@ -288,6 +314,7 @@ class Panels:
         self._bind(self.loop, s.set_loop, "Loop")
         self._bind(self.duration, lambda v: s.set_tracking(duration_s=v), "Duration")
         self._bind(self.rate, lambda v: s.set_tracking(rate_hz=v), "Control rate")
+        self._bind(self.settle, lambda v: s.set_tracking(settle_s=v), "Settle")
         self._bind(self.profile, lambda v: s.set_tracking(profile=v), "Profile")
         self._bind(self.gravity, lambda v: s.set_tracking(gravity_compensation=v), "Gravity")
         self._bind(
@@ -382,6 +409,7 @@ class Panels:
         tracking = self.s.config.tracking
         self._set(self.duration, tracking.duration_s)
         self._set(self.rate, tracking.rate_hz)
+        self._set(self.settle, tracking.settle_s)
         self._set(self.profile, tracking.profile)
         self._set(self.gravity, tracking.gravity_compensation)
         self._set(self.feedforward, tracking.velocity_feedforward)
@@ -427,14 +455,15 @@ class Panels:
         """Plots of reference vs actual per joint, the tip error, and the metrics."""
         t = np.asarray(result.t, dtype=float)
         stride = max(1, len(t) // 1000)
-        q_ref_deg = np.degrees(np.asarray(result.q_ref))
-        q_deg = np.degrees(np.asarray(result.q))
+        # rounded to 1e-6 deg: a joint that does not move plots as a flat line, not as noise
+        q_ref_deg = np.round(np.degrees(np.asarray(result.q_ref)), 6)
+        q_deg = np.round(np.degrees(np.asarray(result.q)), 6)
         for j, plot in enumerate(self.joint_plots):
             plot.data = (t[::stride], q_ref_deg[::stride, j], q_deg[::stride, j])
         error_mm = 1000.0 * np.linalg.norm(np.asarray(result.p_tip) - p_reference, axis=1)
         self.error_plot_track.data = (t[::stride], error_mm[::stride])
-        rows = "\n".join(f"| {k} | {_fmt(float(v))} |" for k, v in result.metrics.items())
-        self.metrics.content = "| metric | value |\n|---|---|\n" + rows
+        self.metrics.content = _metrics_table(result.metrics, KEY_METRICS)
+        self.all_metrics.content = _metrics_table(result.metrics, tuple(result.metrics))
         self.timeline.max = float(t[-1])
 
     def show_time(self, t: float) -> None:
@@ -442,6 +471,7 @@ class Panels:
 
     def show_playing(self, playing: bool) -> None:
         self.play.label = "Pause" if playing else "Play"
+        self.show_status()
 
     def show_recording(self, recording: bool) -> None:
         self.record.label = "Stop recording and download HTML" if recording else "Record scene"

@@ -48,6 +48,9 @@ class App:
         self.sessions: dict[int, Session] = {}
         """Live sessions by viser client id."""
         self.server = viser.ViserServer(host=host, port=port, label="somik", verbose=verbose)
+        self.server.scene.set_up_direction("+z")
+        self.server.initial_camera.position = (1.25, -1.45, 1.05)
+        self.server.initial_camera.look_at = (0.2, 0.0, 0.45)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
 

@@ -635,6 +635,7 @@ class Session:
         """Play the tracking run from the timeline position, or pause it."""
         if self.player.running:
             self.player.pause()
+            self.status = f"tracking paused at t = {self.play_t:.2f} s"
             self.panels.show_playing(False)
             return
         with self.lock:
@@ -643,6 +644,7 @@ class Session:
             if self.play_t >= float(self.result.t[-1]):
                 self.play_t = 0.0
         self._play_last = time.perf_counter()
+        self.status = "playing the tracking run"
         self.panels.show_playing(True)
         self.player.resume()
 
@@ -665,6 +667,7 @@ class Session:
             self._show_track_frame()
             self._check_recording()
         if finished:
+            self.status = "tracking played: Play again, or scrub the timeline"
             self.panels.show_playing(False)
         return not finished
 

@@ -1,0 +1,134 @@
+"""The app in a real browser: Debian's Chromium through Playwright, against a real server.
+
+Opens the page, clicks Learn and sees the lattice stream (websocket frames arriving at the
+browser, the 3D canvas changing), clicks Track and Play and sees the arm move, and saves
+``assets/screenshot.png`` (the README's picture) from the real app.
+
+Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from somik.app import App, Session
+from somik.config import SomikConfig
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+SCREENSHOT = Path(__file__).resolve().parents[2] / "assets" / "screenshot.png"
+
+pytestmark = pytest.mark.browser
+
+
+def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def changed_fraction(a: bytes, b: bytes) -> float:
+    """Fraction of pixels that differ noticeably between two screenshots."""
+    pa, pb = pixels(a), pixels(b)
+    return float(np.mean(np.abs(pa - pb).max(axis=-1) > 24))
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    if not CHROMIUM.exists():
+        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"browser tests must run under CI=true: {reason}")
+        pytest.skip(reason)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[App]:
+    app = App(SomikConfig(), host="127.0.0.1", port=0)
+    yield app
+    app.stop()
+
+
+def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    frames: list[float] = []
+    page.on(
+        "websocket",
+        lambda ws: ws.on("framereceived", lambda _: frames.append(time.perf_counter())),
+    )
+    page.goto(f"http://127.0.0.1:{app.port}")
+    page.get_by_role("tab", name="Learning").click(timeout=30_000)
+    learn = page.get_by_role("button", name="Learn", exact=True)
+    learn.wait_for(timeout=30_000)
+    session: Session = app.wait_for_session()
+    canvas = page.locator("canvas").first
+
+    # Learn: the lattice streams to the browser and the picture changes.
+    session.panels.speed.value = 40  # 500 frames for the paper's 2x10^4 iterations
+    before = canvas.screenshot()
+    t0 = time.perf_counter()
+    learn.click()
+    assert wait(lambda: session.engine.iteration >= 2000)
+    page.wait_for_timeout(300)
+    during = canvas.screenshot()
+    arrived = sum(1 for t in frames if t > t0)
+    elapsed = time.perf_counter() - t0
+    assert arrived >= 10, f"{arrived} websocket frames in {elapsed:.1f} s"
+    assert changed_fraction(before, during) > 0.001
+    assert session.scene.frames > 10
+    session.panels.speed.value = 1000  # then run to the end: the trajectory appears
+    assert wait(lambda: session.engine.done, 60.0)
+    assert wait(lambda: session.trajectory is not None and not session.learner.running)
+
+    # Track and Play: the arm moves along the learned path.
+    page.get_by_role("tab", name="Tracking").click()
+    page.get_by_role("button", name="Track", exact=True).click()
+    assert wait(lambda: session.result is not None and not session.tracker.busy, 60.0)
+    page.get_by_text("metric").first.wait_for(timeout=10_000)
+    session.panels.play_speed.value = "0.5x"  # slow enough to catch it moving
+    elbow = session.scene.arm._urdf._joint_frames[2]
+    pose_before = np.array(elbow.wxyz)
+    still = canvas.screenshot()
+    page.get_by_role("button", name="Play", exact=True).click()
+    page.get_by_role("button", name="Pause", exact=True).first.wait_for(timeout=10_000)
+    assert wait(lambda: session.play_t > 0.6)
+    moving = canvas.screenshot()
+    assert not np.allclose(elbow.wxyz, pose_before)
+    assert changed_fraction(still, moving) > 0.001
+
+    # The README's picture: the learned lattice and path, the arm mid-way, the tracking plots.
+    assert wait(lambda: not session.player.running)
+    session.panels.timeline.value = 1.1  # scrub: the arm, its reference ghost and the trail
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()  # the software-WebGL warning of a GPU-less machine
+    page.wait_for_timeout(400)
+    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SCREENSHOT))
+    assert SCREENSHOT.stat().st_size > 10_000
+    page.close()
+    assert wait(lambda: session.closed, 10.0)  # closing the tab ends its session
