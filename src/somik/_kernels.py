@@ -185,29 +185,13 @@ def train_planar(
         bj = bmu % cols
         for i in range(max(0, bi - reach), min(rows, bi + reach + 1)):
             for jj in range(max(0, bj - reach), min(cols, bj + reach + 1)):
-                _update(
-                    theta,
-                    wrist,
-                    cosc,
-                    sinc,
-                    J,
-                    i * cols + jj,
-                    bmu,
-                    grid,
-                    lengths,
-                    L0,
-                    lower,
-                    upper,
-                    xr,
-                    xz,
-                    target_phi[t],
-                    radius[t],
-                    alpha[t],
-                    euclidean,
-                    gaussian,
-                    lam2,
-                    orient,
-                )
+                j = i * cols + jj
+                h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
+                if h > 0.0:
+                    _update(
+                        theta, wrist, cosc, sinc, J, j, h, lengths, L0, lower, upper,
+                        xr, xz, target_phi[t], lam2, orient,
+                    )  # fmt: skip
     return bmu
 
 
@@ -219,8 +203,7 @@ def _update(
     sinc: np.ndarray,
     J: np.ndarray,
     j: int,
-    bmu: int,
-    grid: np.ndarray,
+    h: float,
     lengths: np.ndarray,
     L0: float,
     lower: np.ndarray,
@@ -228,18 +211,11 @@ def _update(
     xr: float,
     xz: float,
     phi_target: float,
-    radius: float,
-    alpha: float,
-    euclidean: bool,
-    gaussian: bool,
     lam2: float,
     orient: bool,
 ) -> None:
-    """One neuron's learning step toward the wrist target (xr, xz) and phi_target."""
+    """Neuron j's learning step, fraction h, toward the wrist target (xr, xz) and phi_target."""
     nw = theta.shape[1] - 1
-    h = _lattice_weight(grid, j, bmu, radius, alpha, euclidean, gaussian)
-    if h == 0.0:
-        return
     # eq. (4) in the arm plane: move the wrist by h (X - W), realised in joint space by
     # one damped least-squares step of the wrist Jacobian
     er = h * (xr - wrist[j, 0])
