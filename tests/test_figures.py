@@ -267,3 +267,12 @@ def test_cli_writes_the_table_into_a_file(tmp_path: Path) -> None:
     assert text.startswith("text\n") and text.endswith("more\n")
     assert "Medians over 1 seed (0)" in text
     assert len(re.findall(r"^\| `(paper|fast|unsuitable)` \| `", text, re.M)) == 9
+
+
+def test_the_table_needs_no_matplotlib(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    main(["figures", "--table", str(tmp_path / "t.md"), "--seeds", "1"])
+    assert (tmp_path / "t.md").read_text().startswith(metrics_table.BEGIN)
+    with pytest.raises(SystemExit) as info:
+        main(["figures", "--out", str(tmp_path / "figs")])
+    assert info.value.code == 2
