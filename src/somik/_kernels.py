@@ -2,7 +2,8 @@
 
 Each function here works on plain arrays so that a whole run of many iterations happens inside
 one compiled call (the random path samples are drawn beforehand with the seeded generator, in
-numpy). :func:`train_planar_reference` is the same learning step written in plain vectorised
+numpy); the long-running kernels release the GIL, so a GUI thread keeps serving while a worker
+thread learns. :func:`train_planar_reference` is the same learning step written in plain vectorised
 numpy; the tests check that both agree to ~1e-12 (docs/algorithm.md explains every line).
 
 Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
@@ -121,7 +122,7 @@ def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarr
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def train_planar(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -311,7 +312,7 @@ def train_planar_reference(
     return theta
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def lattice_metrics(
     w_neuron: np.ndarray,
     tip_neuron: np.ndarray,
