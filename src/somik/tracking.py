@@ -526,10 +526,14 @@ def read_trajectory_csv(path: str | os.PathLike[str], chain: Any) -> JointPath:
     :class:`~somik.errors.SomikError`.
     """
     p = Path(path)
+    if "\0" in str(p):
+        raise SomikError(f"trajectory path {str(p)!r} contains a NUL character; give a file name")
     try:
         size = p.stat().st_size
         if size > MAX_TRAJECTORY_BYTES:
             raise SomikError(f"{p} is {size} bytes; at most {MAX_TRAJECTORY_BYTES} are read")
+        if not p.is_file() and not p.is_dir():  # a device or FIFO would be read without end
+            raise SomikError(f"trajectory {p} is not a regular file")
         text = p.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise SomikError(f"trajectory file {p} does not exist") from None
