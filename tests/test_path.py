@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from somik.config import PathConfig
 from somik.errors import ConfigError
@@ -95,3 +97,18 @@ def test_plane_in_a_shifted_and_turned_waist_frame() -> None:
     np.testing.assert_allclose(az, [0.0, 0.0, 0.0], atol=1e-15)
     az, _, _ = path.plane(np.array([0.5]), (2.0, 1.5), (0.0, 1.0), -1.0)
     np.testing.assert_allclose(az, [-math.pi / 2])  # the point lies at -x of the axis
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    start=st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    end=st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    s=st.floats(0.0, 1.0),
+)
+def test_plane_coordinates_give_the_point_back(start, end, s) -> None:
+    assume(math.dist(start, end) > 1e-3)
+    path = PtpPath(np.array(start), np.array(end), 0.0, 1.0)
+    az, r, z = path.plane(np.array([s]))
+    assert -math.pi <= az[0] < math.pi and r[0] >= 0.0
+    p = np.array([r[0] * math.cos(az[0]), r[0] * math.sin(az[0]), z[0]])
+    np.testing.assert_allclose(p, path.point(s), atol=1e-12)

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from somik import _kernels
 from somik.config import TABLE_1, LearningConfig, PathConfig, Phase
@@ -435,3 +437,30 @@ def test_nearest_sample() -> None:
     samples = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
     points = np.array([[0.9, 0.1], [0.1, 1.5], [-1.0, -1.0], [0.5, 0.0]])
     np.testing.assert_array_equal(_kernels.nearest(points, samples), [1, 2, 0, 0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    radius=st.floats(0.0, 4.0),
+    alpha=st.floats(0.01, 1.0),
+    options=st.tuples(st.booleans(), st.booleans()),
+)
+def test_kernel_invariants_on_random_lattices(seed, radius, alpha, options) -> None:
+    # whatever the lattice and targets: angles stay inside the limits, the cached wrists stay
+    # eq. (8) of the angles, and the returned BMU is the nearest wrist to the last target
+    rng = np.random.default_rng(seed)
+    lower = np.radians([-120.0, -150.0, -150.0])
+    upper = -lower
+    theta0 = rng.uniform(lower, upper, (12, 3))
+    targets = rng.uniform(-0.8, 0.8, (20, 2)) + np.array([0.0, 0.35])
+    phi = rng.uniform(-4, 4, 20)
+    opts = dict(lower=lower, upper=upper, euclidean=options[0], gaussian=options[1], damping=0.05)
+    theta, wrist, bmu = run_kernel(theta0, grid_of(3, 4), targets, phi, radius, alpha, **opts)
+    assert np.all(theta >= lower) and np.all(theta <= upper)
+    assert np.all(np.isfinite(theta))
+    np.testing.assert_allclose(wrist, _kernels.wrist_positions(theta, LENGTHS, L0), atol=1e-14)
+    _, wrist_before, _ = run_kernel(
+        theta0, grid_of(3, 4), targets[:-1], phi[:-1], radius, alpha, **opts
+    )
+    assert bmu == np.argmin(np.sum((wrist_before - targets[-1]) ** 2, axis=1))
