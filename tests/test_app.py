@@ -153,6 +153,8 @@ def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
     i, j = snap.bmu
     assert tab.session.scene.bmu.visible
     np.testing.assert_allclose(s.scene.bmu.points[0], snap.p_tip[i, j], atol=1e-6)
+    assert s.scene.target.visible  # the path point the units competed for
+    np.testing.assert_allclose(s.scene.target.points[0], snap.p_world_target, atol=1e-6)
     moved = snap.neighbourhood.reshape(-1)
     assert moved[i * snap.cols + j]
     np.testing.assert_allclose(

@@ -420,7 +420,9 @@ class Panels:
             self._set(handle, v)
 
     def show_status(self) -> None:
-        self.status.content = f"**somik**: {self.s.status}"
+        content = f"**somik**: {self.s.status}"
+        if self.status.content != content:
+            self.status.content = content
 
     def show_path_info(self) -> None:
         path = self.s.path

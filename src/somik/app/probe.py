@@ -39,7 +39,7 @@ class Probe:
         widgets: GUI elements seen, uuid -> their creation message (``props`` has ``label``).
         node_updates: scene node name -> times (``time.perf_counter()``) a message about it
             arrived (creation and every property update).
-        gui_updates: widget uuid -> times an update of it arrived.
+        gui_updates: widget uuid -> ``(time, updates)`` of each update of it that arrived.
         notifications: titles and bodies of the notifications shown.
     """
 
@@ -51,7 +51,7 @@ class Probe:
         self.widgets: dict[str, dict[str, Any]] = {}
         self.node_updates: dict[str, list[float]] = defaultdict(list)
         self.node_owner: dict[str, str] = {}
-        self.gui_updates: dict[str, list[float]] = defaultdict(list)
+        self.gui_updates: dict[str, list[tuple[float, dict[str, Any]]]] = defaultdict(list)
         self.notifications: list[tuple[str, str]] = []
         self.bytes_received = 0
         self.closed = False
@@ -90,7 +90,7 @@ class Probe:
             if "props" in m and "label" in (m.get("props") or {}):
                 self.widgets[m["uuid"]] = m
             elif kind == "GuiUpdateMessage":
-                self.gui_updates[m["uuid"]].append(now)
+                self.gui_updates[m["uuid"]].append((now, m.get("updates", {})))
                 widget = self.widgets.get(m["uuid"])
                 if widget is not None:
                     widget["props"].update(m.get("updates", {}))
@@ -177,6 +177,14 @@ class Probe:
         """Arrival time of the first message about ``name`` after ``since``."""
         with self._lock:
             return next((t for t in self.node_updates.get(name, ()) if t > since), None)
+
+    def first_update(
+        self, uuid: str, since: float, test: Callable[[dict[str, Any]], bool]
+    ) -> float | None:
+        """Arrival time of the first update of widget ``uuid`` after ``since`` passing ``test``."""
+        with self._lock:
+            updates = list(self.gui_updates.get(uuid, ()))
+        return next((t for t, u in updates if t > since and test(u)), None)
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
         """Poll ``predicate`` until true (True) or ``timeout`` seconds pass (False)."""

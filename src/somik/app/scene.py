@@ -18,6 +18,7 @@ Scene tree::
     /som/tips, /som/edges         the lattice: one point cloud, one line-segments node
     /som/wrist, /som/wrist_edges  the wrist lattice (optional)
     /som/neighbourhood, /som/bmu  highlight of the best-matching unit and its neighbourhood
+    /som/target           the path point drawn in the last step (what the units compete for)
     /trajectory/line, /trajectory/waypoints   the learned path
     /track/reference, /track/trail            tracking: reference tip path and actual tip trail
 """
@@ -41,6 +42,7 @@ UNREACHABLE_COLOR = (230, 30, 30)
 AXIS_COLOR = (250, 140, 0)
 WORKSPACE_COLOR = (60, 150, 60)
 BMU_COLOR = (255, 0, 0)
+TARGET_COLOR = (0, 0, 0)
 NEIGHBOURHOOD_COLOR = (255, 200, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
 REFERENCE_COLOR = (120, 120, 120)
@@ -272,6 +274,10 @@ class SessionScene:
             "/som/neighbourhood", points, NEIGHBOURHOOD_COLOR, point_size=0.02,
             point_shape="circle", precision="float32",
         )
+        self.target = scene.add_point_cloud(
+            "/som/target", points, TARGET_COLOR, point_size=0.025, point_shape="diamond",
+            precision="float32", visible=False,
+        )
         self.bmu = scene.add_point_cloud(
             "/som/bmu", points, BMU_COLOR, point_size=0.03, point_shape="circle",
             precision="float32",
@@ -364,6 +370,7 @@ class SessionScene:
         bmu: tuple[int, int] | None,
         neighbourhood: np.ndarray | None,
         show_wrist: bool,
+        p_world_target: np.ndarray | None = None,
     ) -> None:
         """Draw the lattice.
 
@@ -373,6 +380,7 @@ class SessionScene:
             bmu: (row, col) of the last best-matching unit, or None before the first step.
             neighbourhood: (rows, cols) bool, the neurons that moved in the last step, or None.
             show_wrist: Also draw the wrist lattice.
+            p_world_target: (3,) the path point of the last step (the input the BMU won), m.
         """
         rows, cols, _ = p_tip.shape
         tips = np.ascontiguousarray(p_tip.reshape(-1, 3), dtype=np.float32)
@@ -402,6 +410,9 @@ class SessionScene:
             self.wrist.points = wrists
             if len(self._edge_index):
                 self.wrist_edges.points = wrists[self._edge_index]
+        if p_world_target is not None:
+            self.target.points = np.asarray(p_world_target, np.float32).reshape(1, 3)
+        self.target.visible = p_world_target is not None
         if bmu is None:
             self.bmu.visible = False
             self.neighbourhood.visible = False

@@ -53,6 +53,9 @@ from .worker import FrameLoop, LatestJob
 FRAME_RATE_HZ = 50.0
 """Target rate of the learning and playback streams, frames/s."""
 
+ARM_RATE_HZ = 15.0
+"""Most arm poses a second while the lattice streams (the arm follows the best-matching unit)."""
+
 PLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """Playback speed factors offered in the Tracking tab."""
 
@@ -174,6 +177,7 @@ class Session:
         self.relearn_latency_ms: float | None = None
         """Drag event to learned path sent, ms, of the last live re-learn."""
         self.recorder: Recorder | None = None
+        self._arm_posed_at = 0.0
 
         self.scene = self._build_scene()
         self.panels = Panels(self)
@@ -315,19 +319,27 @@ class Session:
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
-    def _show_snapshot(self) -> None:
-        """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``)."""
+    def _show_snapshot(self, streaming: bool = False) -> None:
+        """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``).
+        While ``streaming`` (learning frames), the arm is posed at most ARM_RATE_HZ times a
+        second: posing the URDF costs more than the lattice and the eye does not need more."""
         snap = self.snapshot
         if snap is None:
             return
-        bmu = getattr(snap, "bmu", None)
+        bmu = snap.bmu
         has_step = snap.iteration > 0 and bmu is not None
+        now = time.perf_counter()
+        pose_arm = (self.result is None or not self.player.running) and (
+            not streaming or now - self._arm_posed_at >= 1.0 / ARM_RATE_HZ
+        )
         with self.scene.frame():
             self.scene.show_lattice(
                 snap.p_tip, snap.p_wrist, tuple(bmu) if has_step else None,
                 snap.neighbourhood if has_step else None, self.show_wrist,
+                snap.p_world_target if has_step else None,
             )
-            if self.result is None or not self.player.running:
+            if pose_arm:
+                self._arm_posed_at = now
                 q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
                 self.scene.show_arm(q, self._skeleton(q))
             self.panels.show_learning(snap)
@@ -360,7 +372,9 @@ class Session:
             self.config = replace(self.config, path=path_cfg)
             self.path = path
             self.trajectory = None
-            if self.live_relearn:
+            if self.live_relearn and self.relearn.on_thread():  # a drag: learn it right here
+                self._relearn_now()
+            elif self.live_relearn:
                 self._show_path()
                 self.relearn.submit(("relearn", None, time.perf_counter() if t0 is None else t0))
             else:
@@ -397,8 +411,12 @@ class Session:
                 with self.lock:
                     self._show_path()  # put the handle back
                 return
-            if path_cfg != self.config.path:
-                self._apply_path(path_cfg, path, t0)
+            if path_cfg == self.config.path:
+                return
+            self._apply_path(path_cfg, path, t0)
+        if self.live_relearn:
+            self.relearn_latency_ms = 1000.0 * (time.perf_counter() - t0)
+            self.panels.show_status()
 
     def _relearn_now(self) -> None:
         """Learn the whole current schedule at once on the engine's fast path (``run()``: about
@@ -573,7 +591,7 @@ class Session:
             if done:
                 self._readout()
                 self.status = f"learned: {self.engine.iteration} iterations"
-            self._show_snapshot()
+            self._show_snapshot(streaming=not done)
             if done:
                 self._show_trajectory()
             self._check_recording()

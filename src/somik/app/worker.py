@@ -172,6 +172,10 @@ class LatestJob:
                 lambda: not self._busy and self._pending is self._NOTHING, timeout
             )
 
+    def on_thread(self) -> bool:
+        """Whether the caller runs on this object's thread (inside ``job``)."""
+        return threading.current_thread() is self._thread
+
     @property
     def busy(self) -> bool:
         """Whether a job is running or pending."""
