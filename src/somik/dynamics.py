@@ -179,11 +179,12 @@ def crba(axes, R, p, mass, com, inertia, cws, M):
     Args:
         axes, mass, com, inertia: the chain's (n, 3), (n,), (n, 3), (n, 3, 3) arrays.
         R, p: (n, 3, 3), (n, 3) poses.
-        cws: workspace ``(Ic (n, 3, 3), hc (n, 3), mc (n,))``: each composite body's rotational
-            inertia about its origin, first moment of mass (kg m) and mass (kg).
+        cws: workspace ``(Ic (n, 3, 3), hc (n, 3), mc (n,), A (3, 3))``: each composite body's
+            rotational inertia about its origin, first moment of mass (kg m) and mass (kg);
+            scratch.
         M: (n, n) out: the mass matrix, kg m^2.
     """
-    Ic, hc, mc = cws
+    Ic, hc, mc, A = cws
     n = mass.shape[0]
     for i in range(n):
         m = mass[i]
@@ -206,14 +207,14 @@ def crba(axes, R, p, mass, com, inertia, cws, M):
         pp = p0 * p0 + p1 * p1 + p2 * p2
         hv = (h0, h1, h2)
         pv = (p0, p1, p2)
+        for a in range(3):  # A = I R^T
+            for k in range(3):
+                A[a, k] = (
+                    Ic[i, a, 0] * R[i, k, 0] + Ic[i, a, 1] * R[i, k, 1] + Ic[i, a, 2] * R[i, k, 2]
+                )
         for r in range(3):
             for k in range(3):
-                rir = 0.0  # (R I R^T)[r, k]
-                for a in range(3):
-                    acc = 0.0
-                    for b in range(3):
-                        acc += Ic[i, a, b] * R[i, k, b]
-                    rir += R[i, r, a] * acc
+                rir = R[i, r, 0] * A[0, k] + R[i, r, 1] * A[1, k] + R[i, r, 2] * A[2, k]
                 # parallel axis with a first moment h:
                 #   + 2 (h.p) E - p h^T - h p^T + m (|p|^2 E - p p^T)
                 extra = -pv[r] * hv[k] - hv[r] * pv[k] - m * pv[r] * pv[k]
@@ -282,23 +283,26 @@ def cholesky_solve(A, b, x):
 
 @numba.njit(cache=True)
 def new_workspace(n):
-    """Workspace arrays of :func:`forward_dynamics` for an ``n``-joint chain."""
-    frames = (np.empty((n, 3, 3)), np.empty((n, 3)))
+    """Workspace of :func:`forward_dynamics` for an ``n``-joint chain: the tuple
+    ``(R, p, rws, cws, M, bias, zero)``, passed on as its seven arguments (unpacked once by the
+    caller: unpacking it at every call would cost more than the dynamics' arithmetic)."""
     rws = (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
-    cws = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n))
-    return frames, rws, cws, np.empty((n, n)), np.empty(n), np.zeros(n)
+    cws = (np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n), np.empty((3, 3)))
+    R, p = np.empty((n, 3, 3)), np.empty((n, 3))
+    return R, p, rws, cws, np.empty((n, n)), np.empty(n), np.zeros(n)
 
 
 @numba.njit(cache=True, inline="always")
 def forward_dynamics(
-    axes, T_parent_joint, mass, com, inertia, a_base, armature, q, qd, tau, qdd, ws
+    axes, T_parent_joint, mass, com, inertia, a_base, armature, q, qd, tau, qdd,
+    R, p, rws, cws, M, bias, zero,
 ):
     """Joint accelerations ``qdd (n,)`` (out) from ``(M + diag(armature)) qdd = tau - b(q, qd)``.
 
-    ``armature (n,)`` is inertia added to each joint (a motor rotor reflected through its gear),
-    ``ws`` a :func:`new_workspace`. Returns False if the mass matrix is not positive definite.
+    ``armature (n,)`` is inertia added to each joint (a motor rotor reflected through its gear);
+    ``R ... zero`` are the seven items of a :func:`new_workspace`. Returns False if the mass
+    matrix is not positive definite.
     """
-    (R, p), rws, cws, M, bias, zero = ws
     joint_frames(axes, T_parent_joint, q, R, p)
     rnea(axes, R, p, mass, com, inertia, qd, zero, a_base, rws, bias)
     crba(axes, R, p, mass, com, inertia, cws, M)
@@ -310,9 +314,9 @@ def forward_dynamics(
 
 
 @numba.njit(cache=True)
-def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, ws):
-    """Gravity torques ``out (n,)`` at ``q`` (``a_base`` = minus gravity), N m."""
-    (R, p), rws, zero = ws[0], ws[1], ws[5]
+def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, R, p, rws, zero):
+    """Gravity torques ``out (n,)`` at ``q`` (``a_base`` = minus gravity), N m; ``R, p, rws,
+    zero`` from a :func:`new_workspace`."""
     joint_frames(axes, T_parent_joint, q, R, p)
     rnea(axes, R, p, mass, com, inertia, zero, zero, a_base, rws, out)
 
@@ -372,7 +376,7 @@ class RigidBodyModel:
     def mass_matrix(self, q: Any) -> np.ndarray:
         """``M(q) (n, n)``, kg m^2: symmetric, positive definite when every joint moves mass."""
         q = self._q("q", q)
-        (R, p), cws = self._ws[0], self._ws[2]
+        R, p, cws = self._ws[0], self._ws[1], self._ws[3]
         joint_frames(self.axes, self.T_parent_joint, q, R, p)
         out = np.empty((self.n_joints, self.n_joints))
         crba(self.axes, R, p, self.mass, self.com, self.inertia, cws, out)
@@ -381,7 +385,7 @@ class RigidBodyModel:
     def inverse_dynamics(self, q: Any, qd: Any, qdd: Any) -> np.ndarray:
         """``tau = M(q) qdd + C(q, qd) qd + g(q)`` (n,), N m, by RNEA."""
         q, qd, qdd = self._q("q", q), self._q("qd", qd), self._q("qdd", qdd)
-        (R, p), rws = self._ws[0], self._ws[1]
+        R, p, rws = self._ws[0], self._ws[1], self._ws[2]
         joint_frames(self.axes, self.T_parent_joint, q, R, p)
         out = np.empty(self.n_joints)
         rnea(self.axes, R, p, self.mass, self.com, self.inertia, qd, qdd, self.a_base, rws, out)
@@ -399,7 +403,7 @@ class RigidBodyModel:
         """``qdd = M(q)^-1 (tau - b(q, qd))`` (n,), rad/s^2."""
         q, qd, tau = self._q("q", q), self._q("qd", qd), self._q("tau", tau)
         out = np.empty(self.n_joints)
-        ok = forward_dynamics(*self.arrays(), self._zero, q, qd, tau, out, self._ws)
+        ok = forward_dynamics(*self.arrays(), self._zero, q, qd, tau, out, *self._ws)
         if not ok:
             raise SomikError(
                 "the mass matrix is not positive definite: every joint must move a body with "
@@ -411,7 +415,7 @@ class RigidBodyModel:
         """Kinetic plus potential energy, J (potential zero at the root frame's origin)."""
         q, qd = self._q("q", q), self._q("qd", qd)
         kinetic = 0.5 * float(qd @ self.mass_matrix(q) @ qd)
-        R, p = self._ws[0]
+        R, p = self._ws[0], self._ws[1]
         joint_frames(self.axes, self.T_parent_joint, q, R, p)
         rot = np.eye(3)
         pos = np.zeros(3)

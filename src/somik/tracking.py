@@ -73,7 +73,15 @@ import numba
 import numpy as np
 
 from somik.config import MotorConfig, TrackingConfig, atomic_write_text, per_joint
-from somik.dynamics import RigidBodyModel, forward_dynamics, gravity_torque, new_workspace
+from somik.dynamics import (
+    RigidBodyModel,
+    cholesky_solve,
+    crba,
+    gravity_torque,
+    joint_frames,
+    new_workspace,
+    rnea,
+)
 from somik.errors import SomikError
 
 MAX_TRAJECTORY_BYTES = 50_000_000
@@ -143,34 +151,19 @@ def joint_reference(
 # The simulation kernel
 
 
-@numba.njit(cache=True, inline="always")
-def _plant_qdd(model, armature, motor, q, qd, voltage, tau, qdd, ws):
-    """Joint accelerations (out ``qdd``) under the motor voltages; ``tau`` is scratch."""
-    axes, T_parent_joint, mass, com, inertia, a_base = model
-    gear, kt, ke, res, visc, coul, coul_speed = motor
-    for i in range(q.shape[0]):
-        current = (voltage[i] - ke[i] * gear[i] * qd[i]) / res[i]
-        tau[i] = (
-            gear[i] * kt[i] * current
-            - gear[i] * gear[i] * visc[i] * qd[i]
-            - gear[i] * coul[i] * math.tanh(gear[i] * qd[i] / coul_speed[i])
-        )
-    return forward_dynamics(
-        axes, T_parent_joint, mass, com, inertia, a_base, armature, q, qd, tau, qdd, ws
-    )
-
-
 @numba.njit(cache=True)
 def _run(
-    model, armature, motor, v_max, kp, kd, ff_damping, gravity_comp, vel_ff,
+    axes, T_parent_joint, mass, com, inertia, a_base, armature,
+    gear, kt, ke, res, visc, coul, coul_speed, v_max, kp, kd, ff_damping, gravity_comp, vel_ff,
     q_ref, qd_ref, q0, qd0, dt, substeps, q_out, qd_out, v_out, tau_out, sat_out,
 ):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
 
     Args:
-        model: ``(axes, T_parent_joint, mass, com, inertia, a_base)`` of the chain.
+        axes, T_parent_joint, mass, com, inertia, a_base: the chain (RigidBodyModel.arrays()).
         armature: (n,) reflected rotor inertia G^2 J_m, kg m^2.
-        motor: ``(G, k_t, k_e, R, b_m, tau_c, omega_c)``, each (n,).
+        gear, kt, ke, res, visc, coul, coul_speed: (n,) motor G, k_t, k_e, R, b_m, tau_c,
+            omega_c.
         v_max: (n,) supply voltage, V.
         kp, kd, ff_damping: (n,) gains (N m/rad, N m s/rad) and the feed-forward damping.
         gravity_comp, vel_ff: the controller options.
@@ -182,23 +175,18 @@ def _run(
         sat_out: (N, n) out, bool: the voltage command was clipped.
     """
     N, n = q_ref.shape
-    gear, kt, ke, res = motor[0], motor[1], motor[2], motor[3]
-    axes, T_parent_joint, mass, com, inertia, a_base = model
-    ws = new_workspace(n)
+    R, p, rws, cws, M, bias, zero = new_workspace(n)
     q = q0.copy()
     qd = qd0.copy()
     voltage = np.empty(n)
     grav = np.zeros(n)
-    tau = np.empty(n)
-    k1q, k1v = np.empty(n), np.empty(n)
-    k2q, k2v = np.empty(n), np.empty(n)
-    k3q, k3v = np.empty(n), np.empty(n)
-    k4v = np.empty(n)
-    qs, vs = np.empty(n), np.empty(n)
+    qs, vs, qdd = np.empty(n), np.empty(n), np.empty(n)
+    kq, kv = np.empty((4, n)), np.empty((4, n))  # RK4 stage derivatives
     h = dt / substeps
     for k in range(N):
         if gravity_comp:
-            gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, grav, ws)
+            gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, grav,
+                           R, p, rws, zero)
         for i in range(n):
             demand = kp[i] * (q_ref[k, i] - q[i]) - kd[i] * qd[i] + grav[i]
             if vel_ff:
@@ -214,26 +202,35 @@ def _run(
         if k == N - 1:
             return N
         for _ in range(substeps):
-            ok = _plant_qdd(model, armature, motor, q, qd, voltage, tau, k1v, ws)
-            for i in range(n):
-                k1q[i] = qd[i]
-                qs[i] = q[i] + 0.5 * h * k1q[i]
-                vs[i] = qd[i] + 0.5 * h * k1v[i]
-            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k2v, ws)
-            for i in range(n):
-                k2q[i] = vs[i]
-                qs[i] = q[i] + 0.5 * h * k2q[i]
-                vs[i] = qd[i] + 0.5 * h * k2v[i]
-            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k3v, ws)
-            for i in range(n):
-                k3q[i] = vs[i]
-                qs[i] = q[i] + h * k3q[i]
-                vs[i] = qd[i] + h * k3v[i]
-            ok &= _plant_qdd(model, armature, motor, qs, vs, voltage, tau, k4v, ws)
+            ok = True
+            for stage in range(4):
+                c = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+                for i in range(n):
+                    qs[i] = q[i] + c * kq[stage - 1, i] if stage else q[i]
+                    vs[i] = qd[i] + c * kv[stage - 1, i] if stage else qd[i]
+                    # joint torque of the motor under the held voltage, minus shaft friction
+                    current = (voltage[i] - ke[i] * gear[i] * vs[i]) / res[i]
+                    bias[i] = (
+                        gear[i] * kt[i] * current
+                        - gear[i] * gear[i] * visc[i] * vs[i]
+                        - gear[i] * coul[i] * math.tanh(gear[i] * vs[i] / coul_speed[i])
+                    )
+                # forward dynamics written out (as dynamics.forward_dynamics): a call with
+                # this many arrays costs about half the arithmetic
+                joint_frames(axes, T_parent_joint, qs, R, p)
+                rnea(axes, R, p, mass, com, inertia, vs, zero, a_base, rws, qdd)
+                crba(axes, R, p, mass, com, inertia, cws, M)
+                for i in range(n):
+                    M[i, i] += armature[i]
+                    bias[i] -= qdd[i]
+                ok &= cholesky_solve(M, bias, qdd)
+                for i in range(n):
+                    kq[stage, i] = vs[i]
+                    kv[stage, i] = qdd[i]
             finite = True
             for i in range(n):
-                q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + vs[i])
-                qd[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+                q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
+                qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
                 finite &= math.isfinite(q[i]) and math.isfinite(qd[i])
             if not (ok and finite):
                 return k + 1
@@ -443,7 +440,7 @@ def simulate_reference(
     q, qd, voltage, torque = (np.zeros((T, n)) for _ in range(4))
     saturated = np.zeros((T, n), dtype=np.bool_)
     done = _run(
-        model.arrays(), armature, motor, mot["supply_voltage"], kp, kd, motor_damping,
+        *model.arrays(), armature, *motor, mot["supply_voltage"], kp, kd, motor_damping,
         tracking.gravity_compensation, tracking.velocity_feedforward, q_ref, qd_ref,
         q_start, np.zeros(n), dt, tracking.substeps, q, qd, voltage, torque, saturated,
     )
