@@ -169,6 +169,18 @@ def test_gaussian_neighbourhood() -> None:
     assert hc[5, 5] == pytest.approx(0.5 * math.exp(-0.5))  # Chebyshev: the diagonal is d = 1
 
 
+@pytest.mark.parametrize("gaussian", [False, True])
+def test_tiny_radius_moves_the_bmu_only(gaussian) -> None:
+    h = _kernels.neighbourhood_weights(grid_of(3, 3), 4, 1e-300, 0.4, True, gaussian)
+    np.testing.assert_array_equal(h, np.where(np.arange(9) == 4, 0.4, 0.0))
+    theta0 = np.zeros((9, 3)) + np.linspace(-0.5, 0.5, 9)[:, None]
+    wrist0 = _kernels.wrist_positions(theta0, LENGTHS, L0)
+    theta, _, bmu = run_kernel(theta0, grid_of(3, 3), [wrist0[4]], [0.3], 1e-300, 0.4,
+                               euclidean=True, gaussian=gaussian)  # fmt: skip
+    assert bmu == 4
+    np.testing.assert_array_equal(np.any(theta != theta0, axis=1), np.arange(9) == 4)
+
+
 @pytest.mark.parametrize(("euclidean", "gaussian"), [(False, False), (True, False), (True, True)])
 def test_kernel_moves_exactly_the_neighbourhood(euclidean, gaussian) -> None:
     rng = np.random.default_rng(2)

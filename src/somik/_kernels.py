@@ -48,12 +48,13 @@ def _lattice_weight(
     di = abs(grid[j, 0] - grid[b, 0])
     dj = abs(grid[j, 1] - grid[b, 1])
     d = math.sqrt(di * di + dj * dj) if euclidean else max(di, dj)
-    if radius == 0.0:
-        return alpha if d == 0.0 else 0.0
+    if d == 0.0:
+        return alpha  # the BMU itself, whatever the radius
     if gaussian:
         if d > 3.0 * radius:
             return 0.0
-        return alpha * math.exp(-(d * d) / (2.0 * radius * radius))
+        x = d / radius  # d >= 1 here, so radius >= 1/3: no overflow or division by zero
+        return alpha * math.exp(-0.5 * x * x)
     return alpha if d <= radius else 0.0
 
 
@@ -258,11 +259,13 @@ def neighbourhood_weights(
     ``alpha exp(-d^2 / 2 radius^2)`` within ``3 radius``; ``radius = 0``: the BMU only."""
     dij = np.abs(grid - grid[bmu])
     d = np.sqrt(np.sum(dij * dij, axis=1)) if euclidean else dij.max(axis=1)
-    if radius == 0.0:
-        return np.where(d == 0.0, alpha, 0.0)
+    h = np.where(d <= radius, alpha, 0.0)
     if gaussian:
-        return np.where(d <= 3.0 * radius, alpha * np.exp(-(d * d) / (2.0 * radius**2)), 0.0)
-    return np.where(d <= radius, alpha, 0.0)
+        near = d <= 3.0 * radius
+        h = np.zeros_like(d)
+        h[near] = alpha * np.exp(-0.5 * (d[near] / radius) ** 2) if radius > 0.0 else alpha
+    h[d == 0.0] = alpha
+    return h
 
 
 def train_planar_reference(
