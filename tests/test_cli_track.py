@@ -89,6 +89,7 @@ def test_track_without_trajectory_learns_first(tmp_path, capsys):
         (["--kp", "1", "2"], "tracking.kp needs 1 value or 4 (one per joint), got 2"),
         (["--duration", "0"], "tracking.duration_s must be > 0 s"),
         (["--rate", "10"], "tracking.rate_hz must be in [50, 100000] Hz"),
+        (["--readout", "lookup"], "it cannot be used with --trajectory"),
     ],
 )
 def test_bad_options_are_one_line_errors(traj_csv, tmp_path, capsys, args, message):

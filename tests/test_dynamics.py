@@ -264,3 +264,19 @@ def test_bad_inputs_name_what_is_valid(arm, call, message):
     with pytest.raises(SomikError, match=message) as err:
         call(RigidBodyModel(arm))
     assert "\n" not in str(err.value)
+
+
+def test_massless_joint_is_a_one_line_error(tmp_path):
+    """A joint that moves no mass has a singular mass matrix: forward dynamics says so."""
+    urdf = (
+        '<robot name="m"><link name="base"/><link name="arm"/>'
+        '<joint name="hinge" type="continuous"><parent link="base"/><child link="arm"/>'
+        '<axis xyz="0 1 0"/></joint></robot>'
+    )
+    path = tmp_path / "m.urdf"
+    path.write_text(urdf)
+    model = RigidBodyModel(load_chain(path, "arm"))
+    np.testing.assert_array_equal(model.mass_matrix([0.3]), [[0.0]])
+    with pytest.raises(SomikError, match="not positive definite") as err:
+        model.forward_dynamics([0.3], [0.0], [1.0])
+    assert "\n" not in str(err.value)

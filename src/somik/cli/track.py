@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from somik.config import SomikConfig, atomic_write_text, load_config
+from somik.errors import SomikError
 
 
 def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) -> object:
@@ -67,6 +68,11 @@ def track(
     from somik.robot import load_chain
     from somik.tracking import read_trajectory_csv, simulate
 
+    if trajectory is not None and readout is not None:
+        raise SomikError(
+            "--readout picks the readout of a lattice learned here; it cannot be used with "
+            "--trajectory (drop one of them)"
+        )
     cfg = SomikConfig() if config is None else load_config(config)
     changes: dict[str, object] = {}
     if duration is not None:
