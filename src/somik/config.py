@@ -241,8 +241,11 @@ class LearningConfig:
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
         _choice("learning.neighbourhood_n", self.neighbourhood_n, ("width", "radius"))
-        if _finite("learning.damping", self.damping) <= 0:
-            raise ConfigError(f"learning.damping must be > 0, got {self.damping}")
+        if _finite("learning.damping", self.damping) < 1e-6:
+            raise ConfigError(
+                f"learning.damping must be >= 1e-6 m (the least-squares step needs it), "
+                f"got {self.damping}"
+            )
         object.__setattr__(self, "schedule", check_schedule(tuple(self.schedule)))
 
 
