@@ -193,11 +193,30 @@ def test_coulomb_friction_is_smoothed_viscous_friction_at_low_speed(turntable):
     assert np.abs(coulomb - base).max() > 0.02 * 0.01
 
 
+def test_at_rest_the_motors_hold_the_arm_against_gravity(arm, ptp_trajectory):
+    """After the hold the arm is still: the motor torque at each joint (G k_t i) is the gravity
+    torque g(q), and the voltage is R g(q) / (G k_t) (no back-EMF at rest)."""
+    from somik.dynamics import RigidBodyModel
+
+    result = simulate(arm, ptp_trajectory, TrackingConfig(settle_s=1.0), MotorConfig())
+    assert np.abs(result.qd[-1]).max() < 1e-4
+    g = RigidBodyModel(arm).gravity(result.q[-1])
+    assert np.abs(g).max() > 1.0
+    np.testing.assert_allclose(result.torque[-1], g, atol=2e-3)
+    np.testing.assert_allclose(result.voltage[-1], 0.611 * g / (100 * 0.0259), atol=1e-3)
+
+
 def test_too_coarse_a_step_is_refused(arm, ptp_trajectory):
     with pytest.raises(SomikError, match=r"use substeps >= \d+") as err:
         simulate(arm, ptp_trajectory, TrackingConfig(rate_hz=50.0),
                  MotorConfig(rotor_inertia=(1e-7,)))
     assert "\n" not in str(err.value)
+
+
+def test_too_long_a_run_is_refused(arm, ptp_trajectory):
+    with pytest.raises(SomikError, match="at most 1000000 are simulated"):
+        simulate(arm, ptp_trajectory, TrackingConfig(duration_s=600.0, rate_hz=10_000.0),
+                 MotorConfig())
 
 
 def test_gains_per_joint_must_match_the_chain(arm, ptp_trajectory):

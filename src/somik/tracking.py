@@ -87,6 +87,10 @@ from somik.errors import SomikError
 MAX_TRAJECTORY_BYTES = 50_000_000
 """Largest traj.csv read (a 100 000-sample, 6-joint trajectory is about 20 MB)."""
 
+MAX_TICKS = 1_000_000
+"""Most control ticks simulated in one run (10 s at 100 kHz; the result then takes about 200 MB
+for a 4-joint arm)."""
+
 RK4_STABLE_STEP = 2.5
 """Largest RK4 step in units of the fastest decay time constant (the method's stability limit
 on the negative real axis is 2.785)."""
@@ -411,6 +415,8 @@ def simulate_reference(
             f"q_ref and qd_ref must both have shape (T, {n}), T >= 1; got {q_ref.shape} and "
             f"{qd_ref.shape}"
         )
+    if len(q_ref) > MAX_TICKS:
+        raise SomikError(f"the reference has {len(q_ref)} ticks; at most {MAX_TICKS} are simulated")
     if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
         raise SomikError("the reference q_ref, qd_ref must be finite")
     q_start = q_ref[0].copy() if q0 is None else np.array(q0, dtype=float).reshape(n)
@@ -494,6 +500,11 @@ def simulate(
     """
     s, q = _check_trajectory(trajectory, chain.n_joints)
     ticks = round((tracking.duration_s + tracking.settle_s) * tracking.rate_hz)
+    if ticks + 1 > MAX_TICKS:
+        raise SomikError(
+            f"(tracking.duration_s + settle_s) x rate_hz is {ticks + 1} control ticks; at most "
+            f"{MAX_TICKS} are simulated (lower the duration or the rate)"
+        )
     t = np.arange(ticks + 1) / tracking.rate_hz
     q_ref, qd_ref = joint_reference(s, q, t, tracking)
     return simulate_reference(
