@@ -32,8 +32,9 @@ from somik.robot import Chain, PlanarArm, planar_view
 from somik.schedule import Schedule
 
 _CHUNK = 65_536
-"""Iterations whose path samples are drawn at once: bounds the memory of long runs; the samples
-drawn do not depend on it (the generator's stream is the same in pieces)."""
+"""Most iterations learnt in one slice (bounds the memory of the samples drawn at once when
+history_every is large); results do not depend on it (the generator's stream is the same in
+pieces)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,22 +257,33 @@ class SomEngine:
     # learning
 
     def step(self, n: int = 1) -> Snapshot:
-        """Advance ``n`` iterations (at most to the end) and return the snapshot."""
+        """Advance ``n`` iterations (at most to the end) and return the snapshot.
+
+        The work is done in slices that end at the history boundaries; between two slices the
+        lock is released, so ``snapshot()`` from another thread waits one slice at most.
+        """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
         with self._lock:
             stop = min(self.total, self._iteration + int(n))
-            while self._iteration < stop:
-                self._learn(self._iteration, min(stop, self._iteration + _CHUNK))
-            return self._snapshot_locked()
+        while True:
+            with self._lock:
+                a = self._iteration
+                if a >= stop:
+                    return self._snapshot_locked()
+                every = self.history_every
+                b = min(stop, (a // every + 1) * every, a + _CHUNK)
+                self._learn(a, b)
+                self._iteration = b
+                if b % every == 0 or b == self.total:
+                    self._record()
 
     def run(self) -> Snapshot:
         """Learn to the end (the fast path) and return the final snapshot."""
         return self.step(self.total - self._iteration)
 
     def _learn(self, start: int, stop: int) -> None:
-        """Iterations ``start .. stop-1``: draw their path points, learn them in slices that end
-        at the history boundaries, record the metrics there."""
+        """Learn iterations ``start .. stop-1``: draw their path points, then one kernel call."""
         s = self._draw(start, stop)
         n_t, alpha = self.schedule.tables(stop, start=start)
         radius = self._radius_of(n_t)
@@ -280,38 +292,25 @@ class SomEngine:
         gaussian = cfg.neighbourhood == "gaussian"
         if self.planar is not None:
             target, _, _ = self.targets(s)
-            phi = self.path.phi(s)
-            lengths = np.asarray(self.planar.lengths, dtype=float)
+            self._last_bmu = _kernels.train_planar(
+                self._state,
+                self._weights,
+                self._grid,
+                np.asarray(self.planar.lengths, dtype=float),
+                float(self.planar.L0),
+                self._lower,
+                self._upper,
+                target,
+                self.path.phi(s),
+                radius,
+                alpha,
+                euclidean,
+                gaussian,
+                float(cfg.damping),
+                bool(cfg.orient),
+            )
         else:
-            target = self.path.point(s)
-        every = self.history_every
-        while self._iteration < stop:
-            a = self._iteration
-            b = min(stop, (a // every + 1) * every)
-            k = slice(a - start, b - start)
-            if self.planar is not None:
-                self._last_bmu = _kernels.train_planar(
-                    self._state,
-                    self._weights,
-                    self._grid,
-                    lengths,
-                    float(self.planar.L0),
-                    self._lower,
-                    self._upper,
-                    target[k],
-                    phi[k],
-                    radius[k],
-                    alpha[k],
-                    euclidean,
-                    gaussian,
-                    float(cfg.damping),
-                    bool(cfg.orient),
-                )
-            else:
-                self._learn_general(target[k], radius[k], alpha[k], euclidean, gaussian)
-            self._iteration = b
-            if b % every == 0 or b == self.total:
-                self._record()
+            self._learn_general(self.path.point(s), radius, alpha, euclidean, gaussian)
         self._last_s = float(s[-1])
 
     def _learn_general(
