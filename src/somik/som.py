@@ -260,7 +260,8 @@ class SomEngine:
         """Advance ``n`` iterations (at most to the end) and return the snapshot.
 
         The work is done in slices that end at the history boundaries; between two slices the
-        lock is released, so ``snapshot()`` from another thread waits one slice at most.
+        lock is released, so ``snapshot()`` from another thread waits for the current slice, not for
+        the whole step.
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
