@@ -4,7 +4,8 @@ The default lattice learns the default path (seed 0), the ``waypoints`` and ``re
 readouts are tracked with the default controller and motors (2 s along the path at 1 kHz, then
 the 0.5 s hold), and this prints:
 
-- the first ``simulate`` call (numba compile, or loading its cache), separately;
+- the numba compile time of the simulation, separately: a fresh process with an empty numba
+  cache (not in the quick run), and the first call in this process (usually a cache load);
 - the time of a whole ``simulate`` call after that (reference, compiled loop, forward kinematics
   of the result, metrics) and the real-time factor, simulated seconds per wall-clock second
   (target: at least 100);
@@ -14,6 +15,10 @@ the 0.5 s hold), and this prints:
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -39,6 +44,30 @@ ROWS = (
     ("final_tip_error_m", "final tip error", "mm", 1e3),
     ("saturation_fraction", "voltage saturated", "%", 100.0),
 )
+
+
+_COLD = """
+import time
+import numpy as np
+from somik.config import MotorConfig, TrackingConfig
+from somik.robot import load_chain
+from somik.tracking import JointPath, simulate
+chain = load_chain()
+chain.tool_position(np.zeros((2, chain.n_joints)))  # the robot's kernels are not ours
+trajectory = JointPath(s=np.array([0.0, 1.0]), q=np.zeros((2, chain.n_joints)))
+t0 = time.perf_counter()
+simulate(chain, trajectory, TrackingConfig(duration_s=0.01, settle_s=0.0), MotorConfig())
+print(time.perf_counter() - t0)
+"""
+
+
+def cold_compile_s() -> float:
+    """Seconds of the first ``simulate`` call in a new process with an empty numba cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out = subprocess.run([sys.executable, "-c", _COLD], env=env, capture_output=True,
+                             text=True, check=True, timeout=600)
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -71,7 +100,10 @@ def run(quick: bool = False) -> dict[str, float]:
         "realtime_factor_median": simulated_s / median_s,
         "realtime_factor_best": simulated_s / best_s,
     }
-    print(f"first simulate call (numba compile or cache load): {first_s:.2f} s")
+    if not quick:
+        figures["cold_compile_s"] = cold_compile_s()
+        print(f"numba compile of the simulation (empty cache): {figures['cold_compile_s']:.1f} s")
+    print(f"first simulate call in this process (compile or cache load): {first_s:.2f} s")
     print(
         f"{simulated_s:g} s simulated at {tracking.rate_hz:g} Hz x {tracking.substeps} RK4 "
         f"substep(s), {chain.n_joints} joints: median {median_s * 1e3:.1f} ms, best "
