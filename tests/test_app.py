@@ -593,6 +593,24 @@ def test_serve_prints_the_url_and_warns_off_loopback() -> None:
         proc.wait(timeout=10)
 
 
+@pytest.mark.parametrize(
+    ("args", "expect"),
+    [
+        (["--urdf", "/nonexistent/arm.urdf"], "/nonexistent/arm.urdf"),
+        (["--config", "/nonexistent/somik.toml"], "does not exist"),
+    ],
+)
+def test_serve_refuses_a_missing_urdf_or_config_with_status_2(
+    args: list[str], expect: str
+) -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "somik", "serve", "--port", "0", *args],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert out.returncode == 2
+    assert expect in out.stderr and "Traceback" not in out.stderr
+
+
 def test_serve_rejects_a_bad_port_with_status_2() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "somik", "serve", "--port", "70000"],

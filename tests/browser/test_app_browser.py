@@ -132,3 +132,44 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
     assert SCREENSHOT.stat().st_size > 10_000
     page.close()
     assert wait(lambda: session.closed, 10.0)  # closing the tab ends its session
+
+
+def test_recorded_html_replay_plays_offline(browser, app: App, tmp_path: Path) -> None:
+    from somik.app.probe import Probe
+
+    before = set(app.sessions)
+    probe = Probe(f"ws://127.0.0.1:{app.port}")
+    assert wait(lambda: set(app.sessions) - before)
+    session = app.sessions[max(set(app.sessions) - before)]
+    files: dict[str, bytes] = {}
+    session.client.send_file_download = lambda name, content, *a, **k: files.update(
+        {name: content}
+    )
+    session.panels.iterations.value = 2000
+    session.panels.speed.value = 50
+    session.panels.record.value = True  # start recording
+    session.panels.learn.value = True
+    assert wait(lambda: session.engine.done and not session.learner.running)
+    session.panels.record.value = True  # stop: the replay is downloaded
+    replay = tmp_path / "somik-replay.html"
+    replay.write_bytes(files["somik-replay.html"])
+    probe.close()
+
+    page = browser.new_page(viewport={"width": 900, "height": 600})
+
+    requests: list[str] = []
+    page.on("request", lambda r: requests.append(r.url))
+    # (Playwright delivers events only inside its calls: wait with expect_*, not time.sleep)
+    with page.expect_console_message(
+        lambda m: "Embedded data loaded" in m.text, timeout=30_000
+    ):
+        page.goto(replay.as_uri())
+    canvas = page.locator("canvas").first
+    page.wait_for_timeout(500)
+    first = canvas.screenshot()
+    page.wait_for_timeout(1500)
+    later = canvas.screenshot()
+    assert changed_fraction(first, later) > 0.0005  # the lattice moves in the replay
+    network = [u for u in requests if u.startswith(("http:", "https:", "ws:", "wss:"))]
+    assert network == []  # self-contained: it plays offline
+    page.close()

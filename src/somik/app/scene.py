@@ -173,14 +173,33 @@ class Recorder:
     """Records the messages of one session's scene for an offline replay.
 
     Uses viser's scene serializer on this client's connection (the per-client counterpart of
-    ``ViserServer.get_scene_serializer``); :meth:`tick` inserts the wall time elapsed since the
-    last frame, so the replay runs at the speed it was recorded.
+    ``ViserServer.get_scene_serializer``, which only sees the scene shared by every client; viser
+    1.1 has no public per-client one, hence ``client._websock_connection``). The session
+    re-creates its scene right after this starts, so the recording holds the whole scene;
+    :meth:`tick` inserts the wall time elapsed since the last frame, so the replay runs at the
+    speed it was recorded. :meth:`html` is viser's ``StateSerializer.as_html``: the built client
+    (one HTML file, scripts inline) with the recording embedded as base64, playable offline.
     """
 
     def __init__(self, client: viser.ClientHandle, max_duration_s: float) -> None:
-        self._serializer = client._websock_connection.get_message_serializer(
+        from viser._messages import (
+            SetCameraLookAtMessage,
+            SetCameraPositionMessage,
+            SetCameraUpDirectionMessage,
+        )
+
+        connection = client._websock_connection
+        self._serializer = connection.get_message_serializer(
             filter=lambda message: message.include_in_scene_serialization
         )
+        # The replay opens on the view the user had when recording started.
+        camera = client.camera
+        for message in (
+            SetCameraUpDirectionMessage(tuple(map(float, camera.up_direction))),
+            SetCameraLookAtMessage(tuple(map(float, camera.look_at))),
+            SetCameraPositionMessage(tuple(map(float, camera.position))),
+        ):
+            connection.queue_message(message)
         self._last = time.perf_counter()
         self.duration_s = 0.0
         """Replay time recorded so far, s."""

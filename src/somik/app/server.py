@@ -9,6 +9,7 @@ from __future__ import annotations
 import ipaddress
 import threading
 import time
+import traceback
 
 import viser
 
@@ -66,7 +67,14 @@ class App:
         return f"http://{shown}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        session = Session(client, self.arm)
+        try:
+            session = Session(client, self.arm)
+        except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
+            traceback.print_exc()
+            client.add_notification(
+                "somik could not start this session", f"{type(exc).__name__}: {exc}", color="red"
+            )
+            return
         with self._lock:
             self.sessions[client.client_id] = session
 

@@ -429,7 +429,7 @@ class Session:
         self.engine = engine
         self.history.clear()
         self._readout()
-        self._show_snapshot()
+        self._show_snapshot(streaming=True)  # the arm is not re-posed for every drag event
         self._show_trajectory()
         self.status = f"re-learned live: {self.engine.iteration} iterations"
 
