@@ -215,11 +215,11 @@ class LearningConfig:
     """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
     neighbourhood: Literal["hard", "gaussian"] = "hard"
     """Hard (every neuron within N(t) moves by alpha, the paper) or Gaussian (sigma = N(t))."""
-    neighbourhood_n: Literal["width", "radius"] = "width"
-    """What N(t) measures: the width of the square region around the BMU (neurons within
-    lattice distance N(t)/2 move; Table 1's rows then all differ on a 10x10 lattice) or its
-    radius (within N(t); rows 20, 16 and 11 then all move the whole lattice). See
-    docs/algorithm.md."""
+    neighbourhood_n: Literal["radius", "width"] = "radius"
+    """What N(t) measures: the radius of the region around the BMU (neurons within lattice
+    distance N(t) move: the issue's and the paper notes' reading, default) or its width (within
+    N(t)/2; Table 1's rows then all differ on a 10x10 lattice, and fewer neurons end dead). See
+    docs/algorithm.md for the measured difference."""
     damping: float = 0.05
     """Damping (m) of the least-squares step that realises eq. (4) in joint space."""
     orient: bool = True
@@ -240,7 +240,7 @@ class LearningConfig:
         _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
-        _choice("learning.neighbourhood_n", self.neighbourhood_n, ("width", "radius"))
+        _choice("learning.neighbourhood_n", self.neighbourhood_n, ("radius", "width"))
         if _finite("learning.damping", self.damping) < 1e-6:
             raise ConfigError(
                 f"learning.damping must be >= 1e-6 m (the least-squares step needs it), "

@@ -34,14 +34,14 @@ from somik.errors import ConfigError, ScheduleError
 PRESETS: dict[str, tuple[Phase, ...]] = {
     "paper": TABLE_1,
     "fast": (
-        Phase(100, 8, 0.5),
-        Phase(300, 4, 0.3),
-        Phase(700, 2, 0.25),
+        Phase(100, 4, 0.5),
+        Phase(300, 2, 0.3),
+        Phase(700, 1, 0.25),
         Phase(1_200, 0, 0.2),
         Phase(1_600, 0, 0.1),
         Phase(2_000, 0, 0.04),
     ),
-    "unsuitable": (Phase(20_000, 3, 0.9),),
+    "unsuitable": (Phase(20_000, 1, 0.9),),
 }
 """Named schedules; each preset's last ``until`` is the run length it is meant for."""
 

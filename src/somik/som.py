@@ -188,8 +188,8 @@ class SomEngine:
         return wrist, np.stack([r, z], axis=1), azimuth
 
     def _radius_of(self, n_t: np.ndarray | float) -> np.ndarray | float:
-        """Lattice radius of the neighbourhood for the schedule's N(t): N/2 when N measures the
-        region's width (default), N when it is a radius (``learning.neighbourhood_n``)."""
+        """Lattice radius of the neighbourhood for the schedule's N(t): N when N is a radius
+        (default), N/2 when it measures the region's width (``learning.neighbourhood_n``)."""
         return n_t / 2.0 if self.learning.neighbourhood_n == "width" else n_t
 
     def planned_samples(self) -> np.ndarray:
