@@ -619,3 +619,61 @@ def test_serve_rejects_a_bad_port_with_status_2() -> None:
     assert out.returncode == 2
     assert "--port must be in [0, 65535]" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+# -- another arm -----------------------------------------------------------------------------------
+
+GENERAL_URDF = """<?xml version="1.0"?>
+<robot name="skew3">
+  <link name="base"/>
+  <link name="a"><inertial><mass value="1.0"/><origin xyz="0 0 0.15"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="b"><inertial><mass value="0.8"/><origin xyz="0.15 0 0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="c"><inertial><mass value="0.5"/><origin xyz="0 0.1 0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool_tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+  <joint name="j2" type="revolute"><parent link="a"/><child link="b"/>
+    <origin xyz="0 0 0.3"/><axis xyz="1 1 0"/><limit lower="-2" upper="2" effort="50" velocity="3"/>
+  </joint>
+  <joint name="j3" type="revolute"><parent link="b"/><child link="c"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 1 1"/><limit lower="-2" upper="2" effort="50" velocity="3"/>
+  </joint>
+  <joint name="tool" type="fixed"><parent link="c"/><child link="tool_tip"/>
+    <origin xyz="0 0.2 0"/></joint>
+</robot>
+"""
+
+
+def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
+    urdf = tmp_path / "skew3.urdf"
+    urdf.write_text(GENERAL_URDF)
+    path = dataclasses.replace(SomikConfig().path, start=(0.3, 0.2, 0.5), end=(0.1, 0.4, 0.3))
+    config = dataclasses.replace(
+        SomikConfig(),
+        robot=dataclasses.replace(SomikConfig().robot, urdf=str(urdf)),
+        path=path,
+        tracking=dataclasses.replace(SomikConfig().tracking, duration_s=0.3, kp=(50.0,)),
+    )
+    other = App(config, host="127.0.0.1", port=0)
+    try:
+        t = Tab(other)
+        s = t.session
+        assert s.arm.planar is None and s.scene.arm is None
+        assert s.scene.arm_skeleton.visible  # no meshes: a line skeleton of the chain
+        assert not s.scene.workspace.visible  # no arm plane
+        assert s.scene.end_handle.active_axes == (True, True, True)
+        assert len(t.panels.kp) == 3
+        short_learning(t)
+        press(t.panels.track)
+        assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+        press(t.panels.play)
+        assert wait(lambda: not s.player.running)
+        np.testing.assert_allclose(
+            s.scene.arm_skeleton.points[-1, 1], s.result.p_tip[-1], atol=1e-5
+        )
+        t.close(other)
+    finally:
+        other.stop()

@@ -5,6 +5,6 @@ same server as an object (tests, benchmarks).
 """
 
 from .server import App, serve
-from .session import Session, SharedArm
+from .session import Session, SharedArm, StreamOptions
 
-__all__ = ["App", "Session", "SharedArm", "serve"]
+__all__ = ["App", "Session", "SharedArm", "StreamOptions", "serve"]

@@ -27,9 +27,6 @@ from somik.schedule import PRESETS
 if TYPE_CHECKING:
     from .session import Session
 
-PLOT_INTERVAL_S = 0.1
-"""Least time between two updates of the live error plot, s."""
-
 SPEED_LABELS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
 """Playback speed choices of the Tracking tab."""
 
@@ -438,7 +435,7 @@ class Panels:
         self.path_info.content = "  \n".join(lines)
 
     def show_learning(self, snap: Any) -> None:
-        """Progress, readouts and (at most every PLOT_INTERVAL_S) the error plot."""
+        """Progress, readouts and (at most every ``plot_interval_s``) the error plot."""
         engine = self.s.engine
         total = engine.total if engine is not None else self.s.config.learning.iterations
         self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
@@ -448,9 +445,10 @@ class Panels:
             f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
         )
         now = time.perf_counter()
-        if now - self._last_plot >= PLOT_INTERVAL_S or snap.iteration >= total:
+        options = self.s.options
+        if now - self._last_plot >= options.plot_interval_s or snap.iteration >= total:
             self._last_plot = now
-            self.error_plot.data = self.s.history.arrays(400)
+            self.error_plot.data = self.s.history.arrays(options.plot_points)
         self.show_status()
 
     def show_tracking(self, result: Any, p_reference: np.ndarray) -> None:

@@ -15,7 +15,7 @@ import viser
 
 from somik.config import SomikConfig
 
-from .session import Session, SharedArm
+from .session import Session, SharedArm, StreamOptions
 
 
 def is_loopback(host: str) -> bool:
@@ -36,15 +36,22 @@ class App:
         host: Address to bind; 127.0.0.1 unless the user names another.
         port: TCP port; 0 picks a free one (see :attr:`port`).
         verbose: Let viser print its connection log.
+        options: How sessions stream (default :class:`~somik.app.session.StreamOptions`).
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
     """
 
     def __init__(
-        self, config: SomikConfig, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False
+        self,
+        config: SomikConfig,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        verbose: bool = False,
+        options: StreamOptions | None = None,
     ) -> None:
         self.arm = SharedArm.load(config)
+        self.options = options or StreamOptions()
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
         """Live sessions by viser client id."""
@@ -68,7 +75,7 @@ class App:
 
     def _connect(self, client: viser.ClientHandle) -> None:
         try:
-            session = Session(client, self.arm)
+            session = Session(client, self.arm, self.options)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
             traceback.print_exc()
             client.add_notification(

@@ -50,20 +50,22 @@ from .panels import Panels
 from .scene import Recorder, SessionScene, workspace_outline
 from .worker import FrameLoop, LatestJob
 
-FRAME_RATE_HZ = 50.0
-"""Target rate of the learning and playback streams, frames/s."""
 
-ARM_RATE_HZ = 15.0
-"""Most arm poses a second while the lattice streams (the arm follows the best-matching unit)."""
+@dataclass(frozen=True)
+class StreamOptions:
+    """How a session streams to its browser tab. These shape the picture, not the experiment, so
+    they are the server's options rather than part of the TOML configuration."""
 
-PLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
-"""Playback speed factors offered in the Tracking tab."""
-
-MAX_RECORDING_S = 120.0
-"""Longest scene recording kept for the HTML replay, s (bounds the session's memory)."""
-
-PLOT_POINTS = 400
-"""Most points sent per error curve (the learning history is thinned to this)."""
+    frame_rate_hz: float = 50.0
+    """Target rate of the learning and playback streams, frames/s."""
+    arm_rate_hz: float = 15.0
+    """Most arm poses a second while the lattice streams (the arm follows the best unit)."""
+    plot_interval_s: float = 0.1
+    """Least time between two updates of the live error plot, s."""
+    plot_points: int = 400
+    """Most points sent per error curve (the learning history is thinned to this)."""
+    max_recording_s: float = 120.0
+    """Longest scene recording kept for the HTML replay, s (bounds the session's memory)."""
 
 
 @dataclass
@@ -104,6 +106,8 @@ class SharedArm:
             warnings.simplefilter("always")
             model = load_urdf_model(urdf, build_scene_graph=True, load_meshes=True)
         messages = tuple(str(w.message) for w in caught)
+        if model.scene is None or len(model.scene.geometry) == 0:
+            model = None  # nothing to draw: the scene shows a line skeleton of the chain
         planar = planar_view(chain)
         outline = None
         if planar is not None:
@@ -148,11 +152,15 @@ class Session:
     Args:
         client: The tab's viser client handle.
         arm: What the server's sessions share.
+        options: How to stream (default :class:`StreamOptions`).
     """
 
-    def __init__(self, client: viser.ClientHandle, arm: SharedArm) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, arm: SharedArm, options: StreamOptions | None = None
+    ) -> None:
         self.client = client
         self.arm = arm
+        self.options = options or StreamOptions()
         self.chain = arm.chain
         self.config = arm.config
         self.gui_lock = threading.RLock()
@@ -182,10 +190,12 @@ class Session:
         self.scene = self._build_scene()
         self.panels = Panels(self)
         self.learner = FrameLoop(
-            f"somik-learn-{client.client_id}", self._learn_frame, FRAME_RATE_HZ, self._on_error
+            f"somik-learn-{client.client_id}", self._learn_frame, self.options.frame_rate_hz,
+            self._on_error,
         )
         self.player = FrameLoop(
-            f"somik-play-{client.client_id}", self._play_frame, FRAME_RATE_HZ, self._on_error
+            f"somik-play-{client.client_id}", self._play_frame, self.options.frame_rate_hz,
+            self._on_error,
         )
         cid = client.client_id
         self.relearn = LatestJob(f"somik-relearn-{cid}", self._relearn_job, self._on_error)
@@ -315,13 +325,13 @@ class Session:
                 self._axis_direction(self.path.phi_end, azimuth),
                 self._path_unreachable(),
             )
-            self.scene.set_handle_mode(not self.mode_3d, azimuth)
+            self.scene.set_handle_mode(not self.mode_3d and self.arm.planar is not None, azimuth)
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
     def _show_snapshot(self, streaming: bool = False) -> None:
         """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``).
-        While ``streaming`` (learning frames), the arm is posed at most ARM_RATE_HZ times a
+        While ``streaming`` (learning frames), the arm is posed at most ``arm_rate_hz`` times a
         second: posing the URDF costs more than the lattice and the eye does not need more."""
         snap = self.snapshot
         if snap is None:
@@ -330,7 +340,7 @@ class Session:
         has_step = snap.iteration > 0 and bmu is not None
         now = time.perf_counter()
         pose_arm = (self.result is None or not self.player.running) and (
-            not streaming or now - self._arm_posed_at >= 1.0 / ARM_RATE_HZ
+            not streaming or now - self._arm_posed_at >= 1.0 / self.options.arm_rate_hz
         )
         with self.scene.frame():
             self.scene.show_lattice(
@@ -702,8 +712,8 @@ class Session:
             self._show_track_frame()
 
     def set_play_speed(self, factor: float) -> None:
-        if factor not in PLAY_SPEEDS:
-            raise ConfigError(f"playback speed must be one of {PLAY_SPEEDS}, got {factor}")
+        if not 0.25 <= factor <= 4.0:
+            raise ConfigError(f"playback speed must be in [0.25, 4], got {factor}")
         self.play_speed = float(factor)
 
     def set_loop(self, on: bool) -> None:
@@ -771,7 +781,7 @@ class Session:
         self.player.pause()
         with self.lock:
             if self.recorder is None:
-                self.recorder = Recorder(self.client, MAX_RECORDING_S)
+                self.recorder = Recorder(self.client, self.options.max_recording_s)
                 self.scene.remove()  # re-create every node so the recording holds the scene
                 self.scene = self._build_scene()
                 self.scene.recorder = self.recorder
@@ -791,7 +801,7 @@ class Session:
             self._send("somik-replay.html", html)
 
     def _check_recording(self) -> None:
-        """Stop a recording that reached MAX_RECORDING_S and send it (holds ``lock``)."""
+        """Stop a recording that reached ``max_recording_s`` and send it (holds ``lock``)."""
         if self.recorder is None or not self.recorder.full:
             return
         html = self.recorder.html()
@@ -799,7 +809,8 @@ class Session:
         self.scene.recorder = None
         self.panels.show_recording(False)
         self._send("somik-replay.html", html)
-        self.notify("Recording", f"stopped at its limit of {MAX_RECORDING_S:.0f} s and downloaded")
+        limit = self.options.max_recording_s
+        self.notify("Recording", f"stopped at its limit of {limit:.0f} s and downloaded")
 
     # -- lifetime -----------------------------------------------------------------------------
 
