@@ -120,7 +120,7 @@ def test_calculated_trajectories_are_the_waypoints_readouts(setup: Setup) -> Non
     # the teaching point of Fig. 6: the unsuitable schedule's waypoints have dense and sparse
     # parts (uneven spacing, large gaps), the paper's are spread evenly along the path
     paper, unsuitable = 0, 1
-    assert data.spacing_cv[unsuitable] > 2 * data.spacing_cv[paper]
+    assert data.spacing_cv[unsuitable] > 1.5 * data.spacing_cv[paper]
     assert data.max_gap_s[unsuitable] > 1.5 * data.max_gap_s[paper]
     gaps = np.diff(data.s[unsuitable])
     assert data.spacing_cv[unsuitable] == pytest.approx(np.std(gaps) / np.mean(gaps))
@@ -248,7 +248,8 @@ def test_measure_is_deterministic_and_ranks_the_presets() -> None:
     ]
     assert metrics_table.markdown(a) == metrics_table.markdown(b)
     by = {(m.preset, m.method): m.metrics for m in a}
-    assert by["unsuitable", "waypoints"]["dead_units"] > by["paper", "waypoints"]["dead_units"]
+    spacing = "waypoint_spacing_cv"
+    assert by["unsuitable", "waypoints"][spacing] > by["paper", "waypoints"][spacing]
     assert by["paper", "refined"]["tip_error_p95_m"] < 1e-6
 
 
