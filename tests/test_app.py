@@ -143,6 +143,11 @@ def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
     assert s.status == f"paused at iteration {frozen}"
     assert frozen % 5 == 0  # the speed control: 5 iterations per frame
     assert s.trajectory is not None  # a paused lattice is read out (Track can use it)
+    engine = s.engine
+    press(tab.panels.learn)  # after Pause, Learn continues where the lattice is
+    assert wait(lambda: s.engine.iteration > frozen)
+    assert s.engine is engine
+    press(tab.panels.pause)
 
 
 def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
@@ -373,7 +378,10 @@ def test_dragging_a_handle_keeps_it_in_the_arm_plane_unless_3d(tab: Tab) -> None
 def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     s = tab.session
     tab.panels.iterations.value = 2000
-    tab.panels.live.value = True
+    tab.panels.live.value = True  # learns the current path at once
+    assert wait(lambda: s.engine.done and not s.relearn.busy)
+    assert s.trajectory is not None
+    s.relearn_latency_ms = None
     assert wait(lambda: "/path/end" in tab.probe.node_owner)
     t0 = tab.probe.drag("/path/end", (0.45, 0.0, 0.35))
     assert wait(lambda: s.relearn_latency_ms is not None and not s.relearn.busy)

@@ -108,10 +108,14 @@ class Panels:
         # -- Learning -------------------------------------------------------------------------
         with self.tabs.add_tab("Learning"):
             learning = config.learning
-            self.learn = gui.add_button("Learn", color="green")
+            self.learn = gui.add_button(
+                "Learn", color="green",
+                hint="Learn from the seed's initial lattice (restarts while learning; after "
+                "Pause or Step, continues)",
+            )
             self.pause = gui.add_button("Pause")
-            self.step = gui.add_button("Step")
-            self.reset = gui.add_button("Reset")
+            self.step = gui.add_button("Step", hint="One learning iteration")
+            self.reset = gui.add_button("Reset", hint="Back to the seed's initial lattice")
             self.speed = gui.add_slider(
                 "Iterations/frame", min=1, max=1000, step=1, initial_value=session.speed
             )

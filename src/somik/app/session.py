@@ -43,8 +43,11 @@ from somik.config import (
 )
 from somik.errors import ConfigError, SomikError
 from somik.path import PtpPath
+from somik.readout import read_out
 from somik.robot import Chain, PlanarArm, load_chain, load_urdf_model, planar_view
 from somik.schedule import PRESETS
+from somik.som import SomEngine
+from somik.tracking import simulate
 
 from .panels import Panels
 from .scene import Recorder, SessionScene, workspace_outline
@@ -432,8 +435,6 @@ class Session:
         """Learn the whole current schedule at once on the engine's fast path (``run()``: about
         35 ms for the paper's 2x10^4 iterations on a 10x10 lattice), read it out and show it;
         holds ``lock``."""
-        from somik.som import SomEngine
-
         engine = SomEngine(self.chain, self.path, self.config.learning)
         self.snapshot = engine.run()
         self.engine = engine
@@ -504,7 +505,11 @@ class Session:
             self._show_path()
 
     def set_live_relearn(self, on: bool) -> None:
+        """Re-learn the whole schedule whenever the path changes (at once when turned on)."""
         self.live_relearn = bool(on)
+        if on:
+            self.learner.pause()
+            self.relearn.submit(("relearn", None, time.perf_counter()))
 
     def set_show_wrist(self, on: bool) -> None:
         with self.lock:
@@ -520,8 +525,6 @@ class Session:
 
     def _new_engine(self) -> None:
         """A fresh engine for the current config, at its initial lattice (holds ``lock``)."""
-        from somik.som import SomEngine
-
         self.engine = SomEngine(self.chain, self.path, self.config.learning)
         self.snapshot = self.engine.snapshot()
         self.history.clear()
@@ -529,19 +532,23 @@ class Session:
 
     def _readout(self) -> None:
         """Read the current lattice out as a trajectory (holds ``lock``)."""
-        from somik.readout import read_out
-
         self.trajectory = read_out(self.snapshot, self.chain, self.path, self.config.readout)
 
     def learn(self) -> None:
-        """Learn from the initial lattice of the seed (restarts if already learning)."""
+        """Learn from the initial lattice of the seed; while learning, restart from it; after
+        Pause (or Step), continue where the lattice is."""
+        restart = self.learner.running
         self.learner.pause()
         with self.lock:
-            self._new_engine()
+            engine = self.engine
+            if restart or engine.done or engine.iteration == 0:
+                self._new_engine()
+                self.status = "learning"
+            else:
+                self.status = f"learning (continued from iteration {engine.iteration})"
             self.trajectory = None
             self._show_snapshot()
             self._show_trajectory()
-            self.status = "learning"
         self.learner.resume()
         self.panels.show_status()
 
@@ -623,8 +630,6 @@ class Session:
         self.tracker.submit(None)
 
     def _track_job(self, _: None) -> None:
-        from somik.tracking import simulate
-
         with self.lock:
             chain, trajectory, config = self.chain, self.trajectory, self.config
         result = simulate(
