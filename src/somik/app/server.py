@@ -7,6 +7,7 @@ benchmarks start on port 0 and stop again.
 from __future__ import annotations
 
 import ipaddress
+import socket
 import threading
 import time
 import traceback
@@ -14,6 +15,7 @@ import traceback
 import viser
 
 from somik.config import SomikConfig
+from somik.errors import ConfigError
 
 from .session import Session, SharedArm, StreamOptions
 
@@ -28,6 +30,21 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def check_host(host: str) -> None:
+    """Raise :class:`ConfigError` unless ``host`` is an address this machine can listen on
+    (viser retries an unusable address forever instead of failing)."""
+    try:
+        with socket.create_server((host, 0), family=socket.AF_INET6 if ":" in host else
+                                  socket.AF_INET):
+            pass
+    except (OSError, OverflowError, UnicodeError) as exc:
+        reason = (getattr(exc, "strerror", None) or str(exc)).split(" (while")[0].strip()
+        raise ConfigError(
+            f"cannot listen on host {host!r} ({reason}); use 127.0.0.1 (this machine only), "
+            "0.0.0.0 (every interface) or an address of this machine"
+        ) from None
+
+
 class App:
     """A running somik server.
 
@@ -40,6 +57,7 @@ class App:
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
+        ConfigError: this machine cannot listen on ``host``.
     """
 
     def __init__(
@@ -50,6 +68,7 @@ class App:
         verbose: bool = False,
         options: StreamOptions | None = None,
     ) -> None:
+        check_host(host)
         self.arm = SharedArm.load(config)
         self.options = options or StreamOptions()
         self._lock = threading.Lock()
