@@ -184,6 +184,8 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("[path]\nstart = [0.1, 0.0, inf]\n", "path.start must be a finite number, got inf"),
         ('[path]\nend = "far"\n', "path.end must be an array"),
         ("[path]\nend = [1.0, 2.0]\n", "path.end must have 3 values, got 2"),
+        ("[path]\nstart = [1e300, 0, 0]\n", "path.start coordinates must be within +-1000 m"),
+        ("[path]\nphi_end_deg = 1e20\n", "path.phi_end_deg must be within +-3600 deg"),
         ("[tracking]\nduration_s = -1\n", "tracking.duration_s must be > 0 s, got -1.0"),
         ("[tracking]\nkd = -2\n", "tracking.kd values must be >= 0, got -2"),
         ("[tracking]\nkp = []\n", "tracking.kp needs one value for all joints or one per joint"),

@@ -44,6 +44,10 @@ millisecond and the streamed scene under a megabyte on a classroom laptop."""
 MAX_ITERATIONS = 10_000_000
 """Largest number of learning iterations accepted (about a minute of the fast path)."""
 
+MAX_COORDINATE_M = 1_000.0
+"""Largest |x|, |y|, |z| of a path point accepted, m (any arm is far smaller; beyond this the
+squared distances of the learning step lose all precision)."""
+
 MAX_CONFIG_BYTES = 1_000_000
 """Largest TOML file read (configs are a few kilobytes; this bounds uploads)."""
 
@@ -128,8 +132,17 @@ class PathConfig:
             object.__setattr__(
                 self, name, tuple(_finite(f"path.{name}", v) for v in value)
             )
+            if max(abs(v) for v in getattr(self, name)) > MAX_COORDINATE_M:
+                raise ConfigError(
+                    f"path.{name} coordinates must be within +-{MAX_COORDINATE_M:g} m, "
+                    f"got {getattr(self, name)}"
+                )
         for name in ("phi_start_deg", "phi_end_deg"):
             object.__setattr__(self, name, _finite(f"path.{name}", getattr(self, name)))
+            if abs(getattr(self, name)) > 3600.0:
+                raise ConfigError(
+                    f"path.{name} must be within +-3600 deg (ten turns), got {getattr(self, name)}"
+                )
         if math.dist(self.start, self.end) < 1e-6:
             raise ConfigError(
                 f"path.start and path.end must differ (by at least 1 um), both are {self.start}"
