@@ -374,6 +374,56 @@ def tracking_metrics(
 # Running
 
 
+def sampled_loop_radius(
+    inertia: np.ndarray, damping: np.ndarray, kp: np.ndarray, kd: np.ndarray, dt: float
+) -> np.ndarray:
+    """Spectral radius (n,) of each joint's sampled PD loop: the joint alone as
+    ``J qdd = u - D qd`` (inertia ``J (n,)`` kg m^2 with the rotor, motor damping ``D (n,)``
+    N m s/rad), ``u = Kp (r - q) - Kd qd`` held over each period ``dt`` s (exact zero-order-hold
+    discretisation). Above 1 the loop is unstable: the rate is too low for the motors and gains
+    (saturation and Coulomb friction aside, the voltage then chatters between the rails)."""
+    a = damping / inertia
+    e = np.exp(-a * dt)
+    radius = np.empty(len(inertia))
+    for i in range(len(inertia)):
+        phi = np.array([[1.0, (1.0 - e[i]) / a[i]], [0.0, e[i]]])
+        gamma = np.array([dt - (1.0 - e[i]) / a[i], 1.0 - e[i]]) / (a[i] * inertia[i])
+        closed = phi - np.outer(gamma, [kp[i], kd[i]])
+        radius[i] = float(np.max(np.abs(np.linalg.eigvals(closed))))
+    return radius
+
+
+def _check_rate(
+    model: RigidBodyModel, q_ref: np.ndarray, armature: np.ndarray, damping: np.ndarray,
+    kp: np.ndarray, kd: np.ndarray, tracking: TrackingConfig,
+) -> None:
+    """Refuse a control rate at which some joint's sampled PD loop is unstable (its lightest
+    inertia along the reference, where the motor's time constant is shortest)."""
+    rows = q_ref[np.unique(np.linspace(0, len(q_ref) - 1, min(len(q_ref), 25)).astype(int))]
+    inertia = np.min([np.diag(model.mass_matrix(q)) for q in rows], axis=0) + armature
+    radius = sampled_loop_radius(inertia, damping, kp, kd, 1.0 / tracking.rate_hz)
+    if np.all(radius <= 1.0 + 1e-9):
+        return
+    i = int(np.argmax(radius))
+
+    def stable(rate_hz: float) -> bool:
+        return sampled_loop_radius(inertia, damping, kp, kd, 1.0 / rate_hz).max() <= 1.0 + 1e-9
+
+    lo, hi = tracking.rate_hz, 100_000.0
+    if stable(hi):
+        for _ in range(40):  # the lowest stable rate, by bisection on log(rate)
+            mid = math.sqrt(lo * hi)
+            lo, hi = (lo, mid) if stable(mid) else (mid, hi)
+        advice = f"use rate_hz >= {math.ceil(hi):d} Hz or lower gains"
+    else:
+        advice = "no rate up to 100000 Hz is stable: lower the gains"
+    raise SomikError(
+        f"tracking.rate_hz = {tracking.rate_hz:g} Hz is too low for these motors and gains: "
+        f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i]:g}, kd {kd[i]:g}) "
+        f"is unstable; {advice}"
+    )
+
+
 def _motor_arrays(motors: MotorConfig, n: int) -> dict[str, np.ndarray]:
     return {
         name: np.array(per_joint(f"motors.{name}", getattr(motors, name), n))
@@ -440,6 +490,7 @@ def simulate_reference(
             f"integrator step of {h * 1e3:.3g} ms, above the {h_max * 1e3:.3g} ms the motors' "
             f"fastest time constant allows; use substeps >= {need}"
         )
+    _check_rate(model, q_ref, armature, motor_damping, kp, kd, tracking)
     motor = (G, mot["torque_constant"], mot["back_emf_constant"], mot["resistance"],
              mot["viscous_friction"], mot["coulomb_friction"], mot["coulomb_velocity"])
     T = len(q_ref)
