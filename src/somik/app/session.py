@@ -714,7 +714,10 @@ class Session:
                 return
             self.play_t = t
             self._play_last = time.perf_counter()
+            if not self.player.running:
+                self.status = f"tracking run at t = {t:.2f} s"
             self._show_track_frame()
+        self.panels.show_status()
 
     def set_play_speed(self, factor: float) -> None:
         if not 0.25 <= factor <= 4.0:
