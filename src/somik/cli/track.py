@@ -74,6 +74,9 @@ def track(
             "--trajectory (drop one of them)"
         )
     cfg = SomikConfig() if config is None else load_config(config)
+    for name, target in (("--out", out), ("--metrics", metrics)):
+        if target is not None and target.is_dir():
+            raise SomikError(f"{name} {target} is a directory; give a file name")
     changes: dict[str, object] = {}
     if duration is not None:
         changes["duration_s"] = duration
@@ -109,10 +112,13 @@ def track(
         f"{m['final_tip_error_m'] * 1e3:.3g} mm; voltage saturated "
         f"{m['saturation_fraction'] * 100:.3g} % of the time"
     )
-    result.to_csv(out)
     written = [str(out)]
-    if metrics is not None:
-        atomic_write_text(metrics, result.metrics_json())
-        written.append(str(metrics))
+    try:
+        result.to_csv(out)
+        if metrics is not None:
+            atomic_write_text(metrics, result.metrics_json())
+            written.append(str(metrics))
+    except OSError as exc:
+        raise SomikError(f"cannot write {exc.filename}: {exc.strerror}") from None
     print(f"wrote {', '.join(written)}")
     return 0
