@@ -621,30 +621,32 @@ class Session:
     def track(self) -> None:
         """Simulate PD tracking of the learned trajectory (in the background)."""
         self.player.pause()
-        with self.lock:
-            if self.trajectory is None:
-                self._readout()
-                self._show_trajectory()
-            self.status = "tracking: simulating"
+        self.status = "tracking: simulating"
         self.panels.show_status()
         self.tracker.submit(None)
 
     def _track_job(self, _: None) -> None:
         with self.lock:
+            if self.closed:
+                return
+            if self.trajectory is None:  # the lattice as it is now
+                self._readout()
+                self._show_trajectory()
             chain, trajectory, config = self.chain, self.trajectory, self.config
-        result = simulate(
-            chain, trajectory, config.tracking, config.motors,
-            p_world_line=np.stack([self.path.p_world_start, self.path.p_world_end]),
-        )
-        p_reference = np.asarray(result.p_tip_ref)
+            line = np.stack([self.path.p_world_start, self.path.p_world_end])
+        try:
+            result = simulate(chain, trajectory, config.tracking, config.motors, p_world_line=line)
+        except SomikError as exc:
+            self.notify("Track", str(exc), error=True)
+            return
         with self.lock:
             if self.closed:
                 return
             self.result = result
-            self.p_reference = p_reference
+            self.p_reference = np.asarray(result.p_tip_ref)
             self.play_t = 0.0
             self.status = "tracked: press Play"
-            self.panels.show_tracking(result, p_reference)
+            self.panels.show_tracking(result, self.p_reference)
             self._show_track_frame()
         self.panels.show_status()
 
