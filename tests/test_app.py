@@ -412,6 +412,10 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     np.testing.assert_allclose(t, r.t[::stride])
     np.testing.assert_allclose(q_ref_deg, np.degrees(r.q_ref[::stride, 1]), atol=1e-6)
     np.testing.assert_allclose(q_deg, np.degrees(r.q[::stride, 1]), atol=1e-6)
+    t_err, error_mm = panels.error_plot_track.data
+    np.testing.assert_allclose(t_err, r.t[::stride])
+    expected_mm = 1000 * np.linalg.norm(r.p_tip - r.p_tip_ref, axis=1)[::stride]
+    np.testing.assert_allclose(error_mm, expected_mm, rtol=1e-9)
     assert f"| rms_error_deg | {r.metrics['rms_error_deg']:.4g} |" in panels.metrics.content
     mm = 1000 * r.metrics["final_tip_error_m"]
     assert f"| final_tip_error_mm | {mm:.4g} |" in panels.metrics.content
