@@ -54,8 +54,14 @@ def test_presets() -> None:
     assert set(PRESETS) == {"paper", "fast", "unsuitable"}
     for phases in PRESETS.values():
         Schedule(phases)  # valid
-    assert Schedule(PRESETS["fast"]).length <= 2_000
-    assert Schedule(PRESETS["unsuitable"]).at(19_999) == (3, 0.9)  # never narrows or decays
+    fast = Schedule(PRESETS["fast"])
+    assert fast.length <= 2_000
+    radius, alpha = fast.tables(fast.length)
+    assert np.all(np.diff(radius) <= 0) and np.all(np.diff(alpha) <= 0)  # narrows and decays
+    assert radius[0] == 4 and radius[-1] == 0  # 9 x 9 blocks (N is a radius) down to the BMU
+    # unsuitable never narrows below the 3 x 3 block (radius 1) nor decays from 0.9
+    radius, alpha = Schedule(PRESETS["unsuitable"]).tables(20_000)
+    assert np.all(radius == 1) and np.all(alpha == 0.9)
     with pytest.raises(ScheduleError, match="paper, fast, unsuitable"):
         preset("slow")
 

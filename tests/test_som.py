@@ -32,7 +32,8 @@ def grid_of(rows: int, cols: int) -> np.ndarray:
 
 
 def run_kernel(theta, grid, target_wrist, target_phi, radius, alpha, **options):
-    """One call of the JIT kernel on copies; returns (theta, wrist, last bmu)."""
+    """One call of the JIT kernel on copies; returns (theta, wrist, last bmu). The damped
+    least-squares realisation of eq. (4) unless ``exact=True``."""
     theta = np.array(theta, dtype=float)
     wrist = _kernels.wrist_positions(theta, LENGTHS, L0)
     T = len(target_phi)
@@ -52,6 +53,7 @@ def run_kernel(theta, grid, target_wrist, target_phi, radius, alpha, **options):
         options.get("gaussian", False),
         options.get("damping", 1e-9),
         options.get("orient", True),
+        options.get("exact", False),
     )
     return theta, wrist, bmu
 
@@ -130,10 +132,73 @@ def test_joint_limits_hold_for_targets_out_of_reach() -> None:
     upper = -lower
     theta0 = rng.uniform(lower, upper, (25, 3))
     targets = rng.uniform(-2.0, 2.0, (200, 2))  # mostly out of reach
-    theta, _, _ = run_kernel(
-        theta0, grid_of(5, 5), targets, rng.uniform(-7, 7, 200), 2, 0.9, lower=lower, upper=upper
-    )
-    assert np.all(theta >= lower) and np.all(theta <= upper)
+    for exact in (False, True):
+        theta, _, _ = run_kernel(theta0, grid_of(5, 5), targets, rng.uniform(-7, 7, 200), 2, 0.9,
+                                 lower=lower, upper=upper, damping=0.05, exact=exact)  # fmt: skip
+        assert np.all(theta >= lower) and np.all(theta <= upper)
+
+
+LIMITS = np.radians([120.0, 150.0, 150.0])
+
+
+@pytest.mark.parametrize("elbow", [0.9, -0.9])
+def test_exact_step_puts_the_wrist_on_eq_4(elbow) -> None:
+    # eq. (4) exactly: the wrist lands on W + h (X - W), however far X is, on the neuron's branch
+    theta0 = np.array([[0.3, elbow, 0.2], [-0.4, elbow, 0.0]])
+    w0 = _kernels.wrist_positions(theta0, LENGTHS, L0)
+    target = np.array([0.12, 0.62])
+    for h in (0.05, 0.35, 0.9):
+        theta, wrist, _ = run_kernel(theta0, grid_of(1, 2), [target], [1.0], 1, h, exact=True,
+                                       lower=-LIMITS, upper=LIMITS)  # fmt: skip
+        np.testing.assert_allclose(wrist, w0 + h * (target - w0), rtol=0, atol=1e-15)
+        assert np.all(np.sign(theta[:, 1]) == np.sign(elbow))  # the branch is kept
+        phi = theta0[:, 2] + theta[:, 0] + theta[:, 1]  # eq. (10) after the wrist step
+        np.testing.assert_allclose(theta[:, 2], theta0[:, 2] + h * (1.0 - phi), atol=1e-15)
+
+
+def test_exact_step_clamps_into_the_annulus_the_elbow_limits_reach() -> None:
+    # cos(elbow) over the elbow's range: +-150 deg reaches from folded to 150 deg to stretched
+    assert _kernels.elbow_cosine_range(-LIMITS[1], LIMITS[1]) == (math.cos(LIMITS[1]), 1.0)
+    assert _kernels.elbow_cosine_range(-np.inf, np.inf) == (-1.0, 1.0)
+    assert _kernels.elbow_cosine_range(-4.0, -3.0) == (-1.0, math.cos(-4.0))
+    assert _kernels.elbow_cosine_range(0.5, 1.0) == (math.cos(1.0), math.cos(0.5))
+    inner = math.sqrt(L1**2 + L2**2 + 2 * L1 * L2 * math.cos(LIMITS[1]))
+    theta0 = np.array([[0.2, 0.5, 0.0], [0.2, -0.5, 0.0]])
+    shoulder = np.array([0.0, L0])
+    # beyond reach: stretched toward the target; inside the inner circle: on it, elbow at its
+    # limit (either branch)
+    for target, radius, elbow in (
+        ((0.9, 0.9), L1 + L2, 0.0),
+        ((0.02, L0 + 0.03), inner, LIMITS[1]),
+    ):
+        theta, wrist, _ = run_kernel(theta0, grid_of(1, 2), [target], [0.0], 1, 1.0, exact=True,
+                                     lower=-LIMITS, upper=LIMITS)  # fmt: skip
+        direction = (np.array(target) - shoulder) / np.linalg.norm(np.array(target) - shoulder)
+        np.testing.assert_allclose(wrist, [shoulder + radius * direction] * 2, atol=1e-15)
+        np.testing.assert_array_equal(np.abs(theta[:, 1]), [elbow, elbow])
+        assert np.all(np.abs(theta) <= LIMITS)
+
+
+def test_exact_step_takes_the_other_branch_or_falls_back_to_dls() -> None:
+    # the wrist target straight ahead at (0.3, L0): elbow-up needs the shoulder at
+    # 90 - 37.8 = 52 deg, elbow-down at 128 deg, beyond a 120 deg shoulder limit
+    target = np.array([0.3, L0])
+    c2 = (0.3**2 - L1**2 - L2**2) / (2 * L1 * L2)
+    e = math.acos(c2)
+    up = math.pi / 2 - math.atan2(L2 * math.sin(e), L1 + L2 * math.cos(e))
+    theta0 = np.array([[1.2, -0.3, 0.0]])  # elbow-down
+    theta, wrist, _ = run_kernel(theta0, grid_of(1, 1), [target], [0.0], 0, 1.0, exact=True,
+                                 lower=-LIMITS, upper=LIMITS)  # fmt: skip
+    np.testing.assert_allclose(theta[0, :2], [up, e], atol=1e-12)  # switched to elbow-up
+    np.testing.assert_allclose(wrist[0], target, atol=1e-15)
+    # a shoulder range that excludes both branches: the clipped least-squares step instead
+    lower, upper = np.radians([60.0, -150.0, -150.0]), np.radians([70.0, 150.0, 150.0])
+    theta0 = np.array([[math.radians(65.0), -0.3, 0.0]])
+    opts = dict(lower=lower, upper=upper, damping=0.05, orient=False)
+    exact, _, _ = run_kernel(theta0, grid_of(1, 1), [target], [0.0], 0, 0.5, exact=True, **opts)
+    dls, _, _ = run_kernel(theta0, grid_of(1, 1), [target], [0.0], 0, 0.5, **opts)
+    np.testing.assert_array_equal(exact, dls)
+    assert np.any(exact != theta0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -202,10 +267,11 @@ def test_kernel_moves_exactly_the_neighbourhood(euclidean, gaussian) -> None:
 # JIT kernel == numpy reference
 
 
+@pytest.mark.parametrize("exact", [False, True])
 @pytest.mark.parametrize(
     ("euclidean", "gaussian"), [(False, False), (True, False), (False, True), (True, True)]
 )
-def test_jit_equals_numpy_reference(euclidean, gaussian) -> None:
+def test_jit_equals_numpy_reference(euclidean, gaussian, exact) -> None:
     rng = np.random.default_rng(0)
     lower = np.radians([-120.0, -150.0, -150.0])
     upper = -lower
@@ -221,7 +287,7 @@ def test_jit_equals_numpy_reference(euclidean, gaussian) -> None:
     radius = np.where(np.arange(T) < 150, 2.0, np.where(np.arange(T) < 250, 1.0, 0.0))
     alpha = np.where(np.arange(T) < 150, 0.3, 0.1)
     args = (grid_of(10, 10), LENGTHS, L0, lower, upper, target, phi, radius, alpha)
-    opts = (euclidean, gaussian, 0.05, True)
+    opts = (euclidean, gaussian, 0.05, True, exact)
     theta = theta0.copy()
     wrist = _kernels.wrist_positions(theta, LENGTHS, L0)
     _kernels.train_planar(theta, wrist, *args, *opts)
@@ -312,13 +378,20 @@ def test_snapshot_radius_and_alpha_follow_table_1(chain, paper_path) -> None:
     assert (engine.step(1).radius, engine.snapshot().alpha) == (16, 0.25)  # t = 100 done
     snap = engine.step(400)
     assert (snap.radius, snap.alpha) == (11, 0.20)
-    # N = 11 is the width of the region: Chebyshev radius 5.5 around the BMU
+    # N = 11 is the radius of the region (default): the whole 10 x 10 lattice from any BMU
+    assert snap.neighbourhood.all()
     i, j = np.indices((10, 10))
+    for n, cheb in ((1_000, 7), (2_000, 3)):  # N = 7 and N = 3: Chebyshev radius 7 and 3
+        snap = SomEngine(chain, paper_path, LearningConfig(iterations=n + 1)).run()
+        bi, bj = snap.bmu
+        mask = np.maximum(abs(i - bi), abs(j - bj)) <= cheb
+        np.testing.assert_array_equal(snap.neighbourhood, mask)
+        assert not mask.all()
+    # read as a width, N = 11 is a Chebyshev radius of 5.5 around the BMU
+    cfg = LearningConfig(iterations=600, neighbourhood_n="width")
+    snap = SomEngine(chain, paper_path, cfg).step(501)
     bi, bj = snap.bmu
     np.testing.assert_array_equal(snap.neighbourhood, np.maximum(abs(i - bi), abs(j - bj)) <= 5)
-    # read as a radius, N = 11 covers the whole 10 x 10 lattice from any BMU
-    cfg = LearningConfig(iterations=600, neighbourhood_n="radius")
-    assert SomEngine(chain, paper_path, cfg).step(501).neighbourhood.all()
 
 
 def test_cycle_sampling_visits_the_samples_in_order(chain, paper_path) -> None:
@@ -358,15 +431,21 @@ def test_three_dimensional_path_turns_the_waist(chain) -> None:
 
 
 def test_gaussian_and_euclidean_options_run(chain, paper_path) -> None:
+    # after 1500 iterations N = 7 (a radius by default, half of it read as a width): the mask is
+    # the neighbourhood of that radius around the last BMU, for each distance and shape
+    grid = np.indices((10, 10)).reshape(2, -1).T.astype(float)
     for distance, shape in (("euclidean", "hard"), ("chebyshev", "gaussian")):
-        cfg = LearningConfig(iterations=2_000, distance=distance, neighbourhood=shape)
-        snap = SomEngine(chain, paper_path, cfg).step(150)
-        grid = np.indices((10, 10)).reshape(2, -1).T.astype(float)
-        b = snap.bmu[0] * 10 + snap.bmu[1]
-        h = _kernels.neighbourhood_weights(
-            grid, b, 8.0, 0.25, distance == "euclidean", shape == "gaussian"
-        )
-        np.testing.assert_array_equal(snap.neighbourhood.ravel(), h > 0)
+        for n_means, radius in (("radius", 7.0), ("width", 3.5)):
+            cfg = LearningConfig(iterations=2_000, distance=distance, neighbourhood=shape,
+                                 neighbourhood_n=n_means)  # fmt: skip
+            snap = SomEngine(chain, paper_path, cfg).step(1_500)
+            assert snap.radius == 7
+            b = snap.bmu[0] * 10 + snap.bmu[1]
+            h = _kernels.neighbourhood_weights(
+                grid, b, radius, 0.15, distance == "euclidean", shape == "gaussian"
+            )
+            np.testing.assert_array_equal(snap.neighbourhood.ravel(), h > 0)
+            assert 0 < np.count_nonzero(h) < 100 or shape == "gaussian"
 
 
 def test_bad_arguments_are_refused(chain, paper_path) -> None:
@@ -390,6 +469,40 @@ def test_unsuitable_schedule_has_dense_and_sparse_parts(chain, paper_path, paper
     assert gaps.max() > 2 * paper_gaps.max()
     assert gaps.std() / gaps.mean() > 2 * paper_gaps.std() / paper_gaps.mean()
     assert snap.quantisation_error > 2 * paper_run.quantisation_error
+
+
+def _tip_line_distance(snap, path: PtpPath) -> np.ndarray:
+    """(N,) distance (m) of every neuron's tool tip to the path segment."""
+    d = path.p_world_end - path.p_world_start
+    p = snap.p_tip.reshape(-1, 3) - path.p_world_start
+    s = np.clip(p @ d / (d @ d), 0.0, 1.0)
+    return np.linalg.norm(p - s[:, None] * d, axis=1)
+
+
+def test_no_neuron_is_left_in_a_joint_limit_corner(chain, paper_path) -> None:
+    # the damped least-squares step stalls where the linearised step points out of the limits:
+    # on seed 0 a neuron ends at shoulder -120, elbow -150 deg, 28 cm off the path. The exact
+    # realisation of eq. (4) leaves no neuron at a shoulder or elbow limit (seeds 0-9) and
+    # every one within 12 cm of the path (measured: at most 11.4 cm, seeds 0-49; the far ones
+    # are dead units on the lattice's folds), every live one within 1.2 cm (measured 9.9 mm)
+    arm = planar_view(chain)
+    lower, upper = arm.lower[:2], arm.upper[:2]
+    for seed in range(10):
+        engine = SomEngine(chain, paper_path, LearningConfig(seed=seed))
+        snap = engine.run()
+        theta = snap.q.reshape(-1, 4)[:, arm.planar_indices[:2]]
+        assert np.all((theta > lower + 1e-6) & (theta < upper - 1e-6)), seed
+        dist = _tip_line_distance(snap, paper_path)
+        assert dist.max() < 0.12, seed
+        # live: the BMU (eq. (9), wrists; the path is in the x-z plane) of some path sample
+        wrist_targets = engine.targets(paper_path.samples(400))[0]
+        live = np.unique(_kernels.nearest(wrist_targets, snap.p_wrist.reshape(-1, 3)[:, [0, 2]]))
+        assert len(live) == 100 - snap.dead_units
+        assert dist[live].max() < 0.012, seed
+    dls = learn(chain, paper_path, LearningConfig(seed=0, realisation="dls"))
+    theta = dls.q.reshape(-1, 4)[:, arm.planar_indices[:2]]
+    stuck = np.all(np.isclose(theta, lower), axis=1)
+    assert stuck.sum() == 1 and _tip_line_distance(dls, paper_path)[stuck][0] > 0.25
 
 
 def test_fast_schedule_is_comparable_to_the_paper(chain, paper_path, paper_run) -> None:
@@ -456,7 +569,7 @@ def test_nearest_sample() -> None:
     seed=st.integers(0, 2**32 - 1),
     radius=st.floats(0.0, 4.0),
     alpha=st.floats(0.01, 1.0),
-    options=st.tuples(st.booleans(), st.booleans()),
+    options=st.tuples(st.booleans(), st.booleans(), st.booleans()),
 )
 def test_kernel_invariants_on_random_lattices(seed, radius, alpha, options) -> None:
     # whatever the lattice and targets: angles stay inside the limits, the cached wrists stay
@@ -467,7 +580,8 @@ def test_kernel_invariants_on_random_lattices(seed, radius, alpha, options) -> N
     theta0 = rng.uniform(lower, upper, (12, 3))
     targets = rng.uniform(-0.8, 0.8, (20, 2)) + np.array([0.0, 0.35])
     phi = rng.uniform(-4, 4, 20)
-    opts = dict(lower=lower, upper=upper, euclidean=options[0], gaussian=options[1], damping=0.05)
+    opts = dict(lower=lower, upper=upper, euclidean=options[0], gaussian=options[1], damping=0.05,
+                exact=options[2])  # fmt: skip
     theta, wrist, bmu = run_kernel(theta0, grid_of(3, 4), targets, phi, radius, alpha, **opts)
     assert np.all(theta >= lower) and np.all(theta <= upper)
     assert np.all(np.isfinite(theta))

@@ -123,6 +123,85 @@ def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarr
     return out
 
 
+@numba.njit(cache=True)
+def _representative(q: float, current: float, lower: float, upper: float) -> float:
+    """The angle ``q`` modulo 2 pi nearest ``current``, moved by one turn if that brings it
+    inside [lower, upper] (the caller checks the limits)."""
+    q = current + _wrap(q - current)
+    if q > upper and q - TWO_PI >= lower:
+        q -= TWO_PI
+    elif q < lower and q + TWO_PI <= upper:
+        q += TWO_PI
+    return q
+
+
+@numba.njit(cache=True)
+def _contains_turn(lower: float, upper: float, angle: float) -> bool:
+    """Whether [lower, upper] holds ``angle`` modulo 2 pi."""
+    if upper - lower >= TWO_PI:
+        return True
+    k = math.ceil((lower - angle) / TWO_PI)
+    return angle + k * TWO_PI <= upper
+
+
+@numba.njit(cache=True)
+def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
+    """Smallest and largest cos(elbow) over elbow angles in [lower, upper] (rad): the range of
+    ``c2`` in the two-link law ``|W - shoulder|^2 = L1^2 + L2^2 + 2 L1 L2 c2``, so the wrist
+    annulus the elbow's limits reach (folded as far as the limits allow .. stretched)."""
+    c_lower = math.cos(lower) if math.isfinite(lower) else -1.0
+    c_upper = math.cos(upper) if math.isfinite(upper) else -1.0
+    c_min = -1.0 if _contains_turn(lower, upper, math.pi) else min(c_lower, c_upper)
+    c_max = 1.0 if _contains_turn(lower, upper, 0.0) else max(c_lower, c_upper)
+    return c_min, c_max
+
+
+@numba.njit(cache=True)
+def _exact_wrist_step(
+    theta: np.ndarray,
+    j: int,
+    h: float,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    wr: float,
+    wz: float,
+    xr: float,
+    xz: float,
+    c_min: float,
+    c_max: float,
+) -> bool:
+    """Eq. (4) exactly for two wrist-positioning joints: the wrist goes to ``W + h (X - W)``
+    (clamped radially into the annulus the elbow's limits reach: ``cos(elbow)`` clipped to
+    ``[c_min, c_max]``, :func:`elbow_cosine_range`), shoulder and elbow by the closed-form
+    two-link IK, on neuron j's elbow branch, else on the other one. Returns False (theta
+    unchanged) when both branches leave the joint limits (by more than 1e-12 rad of rounding,
+    which is clipped)."""
+    L1 = lengths[0]
+    L2 = lengths[1]
+    dr = wr + h * (xr - wr)
+    dz = wz + h * (xz - wz) - L0
+    c2 = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
+    elbow = math.acos(min(max(c2, c_min), c_max))
+    if math.sin(theta[j, 1]) < 0.0:
+        elbow = -elbow  # the neuron's own branch first
+    towards = math.atan2(dr, dz)  # the direction of W' from the shoulder (0: W' = shoulder)
+    for _ in range(2):
+        t1 = towards - math.atan2(L2 * math.sin(elbow), L1 + L2 * math.cos(elbow))
+        t1 = _representative(t1, theta[j, 0], lower[0], upper[0])
+        t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
+        if (
+            lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
+            and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12
+        ):
+            theta[j, 0] = min(max(t1, lower[0]), upper[0])
+            theta[j, 1] = min(max(t2, lower[1]), upper[1])
+            return True
+        elbow = -elbow  # the other branch
+    return False
+
+
 @numba.njit(cache=True, nogil=True)
 def train_planar(
     theta: np.ndarray,
@@ -140,6 +219,7 @@ def train_planar(
     gaussian: bool,
     damping: float,
     orient: bool,
+    exact: bool,
 ) -> int:
     """Run ``T`` learning iterations of the planar SOM in place; return the last BMU (flat).
 
@@ -155,8 +235,13 @@ def train_planar(
         euclidean, gaussian: neighbourhood distance and shape (paper: Chebyshev, hard).
         damping: lambda of the damped least-squares step, m.
         orient: apply eq. (10) to the wrist joint.
+        exact: realise eq. (4) exactly (two-link IK of the displaced wrist) when there are two
+            wrist-positioning joints (m = 3); the damped least-squares step otherwise and
+            where both elbow branches of the exact step leave the joint limits.
     """
     N, m = theta.shape
+    exact = exact and m == 3
+    c_min, c_max = elbow_cosine_range(lower[1], upper[1])
     nw = m - 1
     rows = int(grid[N - 1, 0]) + 1
     cols = int(grid[N - 1, 1]) + 1
@@ -192,7 +277,7 @@ def train_planar(
                 if h > 0.0:
                     _update(
                         theta, wrist, cosc, sinc, J, j, h, lengths, L0, lower, upper,
-                        xr, xz, target_phi[t], lam2, orient,
+                        xr, xz, target_phi[t], lam2, orient, exact, c_min, c_max,
                     )  # fmt: skip
     return bmu
 
@@ -215,11 +300,51 @@ def _update(
     phi_target: float,
     lam2: float,
     orient: bool,
+    exact: bool,
+    c_min: float,
+    c_max: float,
 ) -> None:
     """Neuron j's learning step, fraction h, toward the wrist target (xr, xz) and phi_target."""
     nw = theta.shape[1] - 1
-    # eq. (4) in the arm plane: move the wrist by h (X - W), realised in joint space by
-    # one damped least-squares step of the wrist Jacobian
+    # eq. (4) in the arm plane: move the wrist by h (X - W), exactly by the two-link IK of the
+    # displaced wrist, or (other arms, or both exact branches outside the limits) by one
+    # damped least-squares step of the wrist Jacobian
+    if not (
+        exact
+        and _exact_wrist_step(
+            theta, j, h, lengths, L0, lower, upper, wrist[j, 0], wrist[j, 1], xr, xz, c_min, c_max
+        )
+    ):
+        _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h, lengths, lower, upper, xr, xz, lam2)
+    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+    if orient:
+        # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
+        phi = 0.0
+        for k in range(nw + 1):
+            phi += theta[j, k]
+        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
+        theta[j, nw] += h * (goal - theta[j, nw])
+
+
+@numba.njit(cache=True)
+def _dls_wrist_step(
+    theta: np.ndarray,
+    wrist: np.ndarray,
+    cosc: np.ndarray,
+    sinc: np.ndarray,
+    J: np.ndarray,
+    j: int,
+    h: float,
+    lengths: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    xr: float,
+    xz: float,
+    lam2: float,
+) -> None:
+    """Eq. (4) by one damped least-squares step of neuron j's wrist Jacobian, clipped to the
+    limits (``J (2, m-1)`` is scratch space)."""
+    nw = theta.shape[1] - 1
     er = h * (xr - wrist[j, 0])
     ez = h * (xz - wrist[j, 1])
     for k in range(nw):
@@ -241,14 +366,6 @@ def _update(
     for k in range(nw):
         q = theta[j, k] + J[0, k] * y0 + J[1, k] * y1
         theta[j, k] = min(max(q, lower[k]), upper[k])
-    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
-    if orient:
-        # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
-        phi = 0.0
-        for k in range(nw + 1):
-            phi += theta[j, k]
-        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
-        theta[j, nw] += h * (goal - theta[j, nw])
 
 
 def neighbourhood_weights(
@@ -268,6 +385,50 @@ def neighbourhood_weights(
     return h
 
 
+def _representative_np(
+    q: np.ndarray, current: np.ndarray, lower: float, upper: float
+) -> np.ndarray:
+    """Numpy twin of ``_representative`` (element-wise)."""
+    d = q - current
+    q = current + (d - 2.0 * np.pi * np.floor((d + np.pi) / (2.0 * np.pi)))
+    down = (q > upper) & (q - 2.0 * np.pi >= lower)
+    up = ~down & (q < lower) & (q + 2.0 * np.pi <= upper)
+    return q - 2.0 * np.pi * down + 2.0 * np.pi * up
+
+
+def _exact_wrist_step_np(
+    th: np.ndarray,
+    wrist: np.ndarray,
+    h: np.ndarray,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    x: np.ndarray,
+) -> np.ndarray:
+    """Numpy twin of ``_exact_wrist_step`` for the ``k`` moving neurons: ``th (k, 3)`` updated
+    in place where a branch is inside the limits; returns those ``(k,) bool``."""
+    L1, L2 = float(lengths[0]), float(lengths[1])
+    dr = wrist[:, 0] + h * (x[0] - wrist[:, 0])
+    dz = wrist[:, 1] + h * (x[1] - wrist[:, 1]) - L0
+    c2 = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
+    elbow = np.arccos(np.clip(c2, *elbow_cosine_range(float(lower[1]), float(upper[1]))))
+    elbow = np.where(np.sin(th[:, 1]) < 0.0, -elbow, elbow)  # the neuron's own branch first
+    towards = np.arctan2(dr, dz)
+    done = np.zeros(len(th), dtype=bool)
+    for _ in range(2):
+        t1 = towards - np.arctan2(L2 * np.sin(elbow), L1 + L2 * np.cos(elbow))
+        t1 = _representative_np(t1, th[:, 0], lower[0], upper[0])
+        t2 = _representative_np(elbow, th[:, 1], lower[1], upper[1])
+        ok = ~done & (np.abs(t1 - np.clip(t1, lower[0], upper[0])) <= 1e-12)
+        ok &= np.abs(t2 - np.clip(t2, lower[1], upper[1])) <= 1e-12
+        th[ok, 0] = np.clip(t1[ok], lower[0], upper[0])
+        th[ok, 1] = np.clip(t2[ok], lower[1], upper[1])
+        done |= ok
+        elbow = -elbow  # the other branch
+    return done
+
+
 def train_planar_reference(
     theta: np.ndarray,
     grid: np.ndarray,
@@ -283,27 +444,39 @@ def train_planar_reference(
     gaussian: bool,
     damping: float,
     orient: bool,
+    exact: bool,
 ) -> np.ndarray:
     """Plain-numpy reference of :func:`train_planar` (vectorised over neurons); returns the new
     ``theta (N, m)`` (the input is not changed). Same arguments, no wrist cache."""
     theta = theta.copy()
     nw = theta.shape[1] - 1
+    exact = exact and nw == 2
     lam2 = damping * damping
     for t in range(target_wrist.shape[0]):
         cum = np.cumsum(theta[:, :nw], axis=1)  # (N, m-1)
-        wrist = np.stack([lengths[:nw] @ np.sin(cum).T, L0 + lengths[:nw] @ np.cos(cum).T], axis=1)
+        wrist = np.zeros((len(theta), 2))
+        wrist[:, 1] = L0
+        for k in range(nw):  # summed link by link, as the kernel does
+            wrist[:, 0] += lengths[k] * np.sin(cum[:, k])
+            wrist[:, 1] += lengths[k] * np.cos(cum[:, k])
         e = target_wrist[t] - wrist  # (N, 2)
         b = int(np.argmin(np.sum(e * e, axis=1)))
         h = neighbourhood_weights(grid, b, radius[t], alpha[t], euclidean, gaussian)
         moving = h > 0.0
         th = theta[moving]
+        done = np.zeros(len(th), dtype=bool)
+        if exact:
+            done = _exact_wrist_step_np(
+                th, wrist[moving], h[moving], lengths, L0, lower, upper, target_wrist[t]
+            )
         c = np.cumsum(th[:, :nw], axis=1)
         Jr = np.cumsum((lengths[:nw] * np.cos(c))[:, ::-1], axis=1)[:, ::-1]
         Jz = -np.cumsum((lengths[:nw] * np.sin(c))[:, ::-1], axis=1)[:, ::-1]
         J = np.stack([Jr, Jz], axis=1)  # (k, 2, m-1)
         A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(2)
         y = np.linalg.solve(A, (h[moving, None] * e[moving])[:, :, None])[:, :, 0]
-        th[:, :nw] = np.clip(th[:, :nw] + np.einsum("kij,ki->kj", J, y), lower[:nw], upper[:nw])
+        dls = np.clip(th[:, :nw] + np.einsum("kij,ki->kj", J, y), lower[:nw], upper[:nw])
+        th[~done, :nw] = dls[~done]
         if orient:
             err = target_phi[t] - th.sum(axis=1)
             goal = th[:, nw] + err - 2.0 * np.pi * np.floor((err + np.pi) / (2.0 * np.pi))

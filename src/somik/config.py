@@ -13,7 +13,7 @@ names it and lists the valid keys)::
     [robot]      urdf, tool_frame
     [path]       start, end, phi_start_deg, phi_end_deg
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
-                 neighbourhood, neighbourhood_n, damping, orient
+                 neighbourhood, neighbourhood_n, realisation, damping, orient
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd, profile,
@@ -233,8 +233,15 @@ class LearningConfig:
     distance N(t) move: the issue's and the paper notes' reading, default) or its width (within
     N(t)/2; Table 1's rows then all differ on a 10x10 lattice, and fewer neurons end dead). See
     docs/algorithm.md for the measured difference."""
+    realisation: Literal["exact", "dls"] = "exact"
+    """How eq. (4) (move the wrist by alpha (X - W)) becomes a joint step. exact (default, the
+    paper's arm: two wrist-positioning joints): the wrist goes exactly to W + alpha (X - W) by
+    the closed-form two-link IK on the neuron's elbow branch (else the other; else dls), so no
+    neuron stalls in a joint-limit corner where the linearised step points outside the limits.
+    dls: one damped least-squares step of the wrist Jacobian, clipped (always so for other
+    planar chains). See docs/algorithm.md."""
     damping: float = 0.05
-    """Damping (m) of the least-squares step that realises eq. (4) in joint space."""
+    """Damping (m) of the least-squares step that realises eq. (4) in joint space (dls)."""
     orient: bool = True
     """Apply eq. (10) (principal-axis correction of the wrist joint). For general chains with no
     principal axis this adds an orientation target only when True."""
@@ -254,6 +261,7 @@ class LearningConfig:
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
         _choice("learning.neighbourhood_n", self.neighbourhood_n, ("radius", "width"))
+        _choice("learning.realisation", self.realisation, ("exact", "dls"))
         if _finite("learning.damping", self.damping) < 1e-6:
             raise ConfigError(
                 f"learning.damping must be >= 1e-6 m (the least-squares step needs it), "

@@ -309,6 +309,7 @@ class SomEngine:
                 gaussian,
                 float(cfg.damping),
                 bool(cfg.orient),
+                cfg.realisation == "exact",
             )
         else:
             self._learn_general(self.path.point(s), radius, alpha, euclidean, gaussian)
