@@ -377,20 +377,25 @@ def test_dragging_a_handle_keeps_it_in_the_arm_plane_unless_3d(tab: Tab) -> None
 
 def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     s = tab.session
-    tab.panels.iterations.value = 2000
-    tab.panels.live.value = True  # learns the current path at once
-    assert wait(lambda: s.engine.done and not s.relearn.busy)
+    tab.panels.iterations.value = 3000
+    tab.panels.live.value = True  # learns the current path at once, whole schedule
+    assert wait(lambda: s.engine.total == 3000 and s.engine.done and not s.relearn.busy)
     assert s.trajectory is not None
     s.relearn_latency_ms = None
     assert wait(lambda: "/path/end" in tab.probe.node_owner)
     t0 = tab.probe.drag("/path/end", (0.45, 0.0, 0.35))
     assert wait(lambda: s.relearn_latency_ms is not None and not s.relearn.busy)
-    assert s.engine.done and s.engine.iteration == 2000
+    assert s.engine.done and s.engine.total == 2000  # while dragging: the fast preset
+    assert s.engine.learning.schedule == PRESETS["fast"]
     traj = s.trajectory
     assert traj is not None
     # the learned path ends near the new end point (reachable: within a few mm)
     assert np.linalg.norm(traj.p_tip[-1] - np.array([0.45, 0.0, 0.35])) < 0.01
     assert tab.probe.wait_for(lambda: tab.probe.count("/trajectory/line", t0) >= 1)
+    tab.probe.release("/path/end")  # released: the whole schedule, as Learn would give
+    assert wait(lambda: s.engine.total == 3000 and s.engine.done and not s.relearn.busy)
+    assert s.engine.learning.schedule == s.config.learning.schedule
+    np.testing.assert_allclose(s.config.path.end, (0.45, 0.0, 0.35))
 
 
 # -- tracking -------------------------------------------------------------------------------------

@@ -36,7 +36,8 @@ class Probe:
     """A websocket client of a somik (viser) server at ``url`` (``ws://host:port``).
 
     Attributes:
-        widgets: GUI elements seen, uuid -> their creation message (``props`` has ``label``).
+        elements: GUI elements seen, uuid -> their creation message, ``props`` kept up to date.
+        widgets: the elements with a ``label`` (inputs and buttons).
         node_updates: scene node name -> times (``time.perf_counter()``) a message about it
             arrived (creation and every property update).
         gui_updates: widget uuid -> ``(time, updates)`` of each update of it that arrived.
@@ -48,6 +49,7 @@ class Probe:
             url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=timeout
         )
         self._lock = threading.Lock()
+        self.elements: dict[str, dict[str, Any]] = {}
         self.widgets: dict[str, dict[str, Any]] = {}
         self.node_updates: dict[str, list[float]] = defaultdict(list)
         self.node_owner: dict[str, str] = {}
@@ -87,13 +89,15 @@ class Probe:
     def _note(self, m: dict[str, Any], now: float) -> None:
         kind = m.get("type", "")
         if kind.startswith("Gui") and "uuid" in m:
-            if "props" in m and "label" in (m.get("props") or {}):
-                self.widgets[m["uuid"]] = m
+            if isinstance(m.get("props"), dict):
+                self.elements[m["uuid"]] = m
+                if "label" in m["props"]:
+                    self.widgets[m["uuid"]] = m
             elif kind == "GuiUpdateMessage":
                 self.gui_updates[m["uuid"]].append((now, m.get("updates", {})))
-                widget = self.widgets.get(m["uuid"])
-                if widget is not None:
-                    widget["props"].update(m.get("updates", {}))
+                element = self.elements.get(m["uuid"])
+                if element is not None:
+                    element["props"].update(m.get("updates", {}))
         elif kind == "NotificationShowMessage":
             props = m.get("props", {})
             self.notifications.append((props.get("title", ""), props.get("body", "")))
@@ -112,6 +116,18 @@ class Probe:
                         return uuid
             if time.perf_counter() > deadline:
                 raise KeyError(f"no widget labelled {label!r} within {timeout} s")
+            time.sleep(0.005)
+
+    def element(self, test: Callable[[dict[str, Any]], bool], timeout: float = 10.0) -> str:
+        """The uuid of the first GUI element whose current ``props`` pass ``test``."""
+        deadline = time.perf_counter() + timeout
+        while True:
+            with self._lock:
+                for uuid, m in self.elements.items():
+                    if test(m["props"]):
+                        return uuid
+            if time.perf_counter() > deadline:
+                raise KeyError(f"no GUI element matched within {timeout} s")
             time.sleep(0.005)
 
     def send(self, message: Any) -> None:
@@ -166,6 +182,14 @@ class Probe:
                 owner=self.node_owner.get(name, ""),
             )
         )
+        return t
+
+    def release(self, name: str) -> float:
+        """End a drag of the transform control ``name``; returns the time it was sent."""
+        from viser._messages import TransformControlsDragEndMessage
+
+        t = time.perf_counter()
+        self.send(TransformControlsDragEndMessage(name, owner=self.node_owner.get(name, "")))
         return t
 
     def count(self, name: str, since: float = 0.0) -> int:

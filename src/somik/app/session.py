@@ -35,6 +35,7 @@ import viser
 
 from somik.config import (
     MAX_CONFIG_BYTES,
+    LearningConfig,
     PathConfig,
     SomikConfig,
     dumps_config,
@@ -189,6 +190,7 @@ class Session:
         """Drag event to learned path sent, ms, of the last live re-learn."""
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
+        self._dragging = False
 
         self.scene = self._build_scene()
         self.panels = Panels(self)
@@ -231,7 +233,8 @@ class Session:
 
         def on_drag(which: str):
             async def callback(event: viser.TransformControlsEvent) -> None:
-                self.drag(which, np.array(event.target.position, dtype=float))
+                position = np.array(event.target.position, dtype=float)
+                self.drag(which, position, released=event.phase == "end")
 
             return callback
 
@@ -389,7 +392,9 @@ class Session:
                 self._relearn_now()
             elif self.live_relearn:
                 self._show_path()
-                self.relearn.submit(("relearn", None, time.perf_counter() if t0 is None else t0))
+                self.relearn.submit(
+                    ("relearn", None, time.perf_counter() if t0 is None else t0, True)
+                )
             else:
                 self._new_engine()
                 self._show_snapshot()
@@ -397,12 +402,15 @@ class Session:
                 self.status = "path changed: press Learn"
         self.panels.sync_path()
 
-    def drag(self, which: str, p_world: np.ndarray) -> None:
-        """A handle was dragged to ``p_world (3,)``; the path follows (off the event loop)."""
-        self.relearn.submit((which, np.asarray(p_world, dtype=float).copy(), time.perf_counter()))
+    def drag(self, which: str, p_world: np.ndarray, released: bool = False) -> None:
+        """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended); the
+        path follows, off the event loop. Drag events coalesce: the latest wins."""
+        p = np.asarray(p_world, dtype=float).copy()
+        self.relearn.submit((which, p, time.perf_counter(), released))
 
-    def _relearn_job(self, arg: tuple[str, np.ndarray | None, float]) -> None:
-        which, p, t0 = arg
+    def _relearn_job(self, arg: tuple[str, np.ndarray | None, float, bool]) -> None:
+        which, p, t0, released = arg
+        self._dragging = which != "relearn" and not released
         if which == "relearn":
             with self.lock:
                 if self.closed:
@@ -425,24 +433,39 @@ class Session:
                     self._show_path()  # put the handle back
                 return
             if path_cfg == self.config.path:
+                if released and self.live_relearn:  # the drag ended where it was: learn fully
+                    with self.lock:
+                        self._relearn_now()
                 return
             self._apply_path(path_cfg, path, t0)
         if self.live_relearn:
             self.relearn_latency_ms = 1000.0 * (time.perf_counter() - t0)
             self.panels.show_status()
 
+    def live_learning(self) -> LearningConfig:
+        """The schedule of a live re-learn: while a handle is being dragged, the ``fast`` preset
+        (2000 iterations, same lattice and seed) unless the current run is shorter, so that the
+        learned path follows the handle (the paper's 2x10^4 iterations take 80-170 ms on this
+        2-core machine, the fast preset about a tenth); on release, and for a typed change, the
+        current schedule in full, so the path left on screen is the one Learn would give."""
+        learning = self.config.learning
+        fast = PRESETS["fast"]
+        if self._dragging and learning.iterations > fast[-1].until:
+            return replace(learning, schedule=fast, iterations=fast[-1].until)
+        return learning
+
     def _relearn_now(self) -> None:
-        """Learn the whole current schedule at once on the engine's fast path (``run()``: about
-        35 ms for the paper's 2x10^4 iterations on a 10x10 lattice), read it out and show it;
-        holds ``lock``."""
-        engine = SomEngine(self.chain, self.path, self.config.learning)
+        """Learn the live schedule at once on the engine's fast path (``run()``), read it out
+        and show it (holds ``lock``)."""
+        engine = SomEngine(self.chain, self.path, self.live_learning())
         self.snapshot = engine.run()
         self.engine = engine
         self.history.clear()
         self._readout()
         self._show_snapshot(streaming=True)  # the arm is not re-posed for every drag event
         self._show_trajectory()
-        self.status = f"re-learned live: {self.engine.iteration} iterations"
+        kind = "fast schedule while dragging" if self._dragging else "whole schedule"
+        self.status = f"re-learned live ({kind}): {engine.iteration} iterations"
 
     def set_learning(self, **changes: Any) -> None:
         """Change the lattice or schedule (fields of LearningConfig); rebuilds the engine."""
@@ -509,7 +532,7 @@ class Session:
         self.live_relearn = bool(on)
         if on:
             self.learner.pause()
-            self.relearn.submit(("relearn", None, time.perf_counter()))
+            self.relearn.submit(("relearn", None, time.perf_counter(), True))
 
     def set_show_wrist(self, on: bool) -> None:
         with self.lock:

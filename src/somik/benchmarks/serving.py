@@ -9,7 +9,9 @@ sending the messages a browser sends, and time what comes back:
 - click-to-effect: Pause sent -> the "paused at iteration ..." status arriving back (the learner
   has stopped by then: the status is written after the frame loop is paused);
 - live re-learn: a drag of the end handle sent -> the new learned path (``/trajectory/line``)
-  arriving back, with Live re-learn on and the paper's schedule (2x10^4 iterations, 10x10).
+  arriving back, with Live re-learn on (while dragging the fast preset runs, see
+  :meth:`somik.app.session.Session.live_learning`); and the release of the handle -> the path of
+  the paper's whole schedule (2x10^4 iterations, 10x10) arriving back.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def run(quick: bool = False) -> dict[str, float]:
         probe.wait_for(lambda: probe.count("/som/tips") > 5)
         out["frames_per_s_one_tab"] = _stream_rate(probe, seconds)
 
-        status = session.panels.status._impl.uuid
+        status = probe.element(lambda props: props.get("_markdown", "").startswith("**somik**"))
         latencies = []
         for _ in range(clicks):
             probe.click("Learn")
@@ -86,6 +88,10 @@ def run(quick: bool = False) -> dict[str, float]:
                 relearn.append(1000.0 * (t1 - t0))
                 server_side.append(session.relearn_latency_ms)
             time.sleep(0.1)
+        t0 = probe.release("/path/end")
+        probe.wait_for(lambda: probe.first_after("/trajectory/line", t0) is not None)
+        t1 = probe.first_after("/trajectory/line", t0)
+        out["live_relearn_release_ms"] = 1000.0 * (t1 - t0) if t1 is not None else float("nan")
         out["live_relearn_ms_median"] = statistics.median(relearn)
         out["live_relearn_ms_max"] = max(relearn)
         out["live_relearn_server_ms_median"] = statistics.median(server_side)
@@ -119,6 +125,10 @@ def run(quick: bool = False) -> dict[str, float]:
     print(
         f"live re-learn, drag -> new path at client:  {out['live_relearn_ms_median']:6.1f} ms "
         f"median, {out['live_relearn_ms_max']:.1f} ms max ({drags} drags; server side "
-        f"{out['live_relearn_server_ms_median']:.1f} ms median; paper schedule, 2x10^4 its)"
+        f"{out['live_relearn_server_ms_median']:.1f} ms median; fast preset while dragging)"
+    )
+    print(
+        f"live re-learn, release -> full-schedule path: {out['live_relearn_release_ms']:6.1f} ms "
+        "(paper schedule, 2x10^4 iterations)"
     )
     return out
