@@ -38,9 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 QUICK = SomikConfig(
     learning=LearningConfig(iterations=2_000),
-    tracking=TrackingConfig(duration_s=0.5, settle_s=0.1, rate_hz=200.0),
+    tracking=TrackingConfig(duration_s=0.5, settle_s=0.1, rate_hz=500.0),
 )
-"""A short run: Table 1 up to 2000 iterations, 0.6 s of tracking at 200 Hz."""
+"""A short run: Table 1 up to 2000 iterations, 0.6 s of tracking at 500 Hz."""
 
 
 @pytest.fixture(scope="module")
