@@ -171,24 +171,29 @@ def _exact_wrist_step(
     xz: float,
     c_min: float,
     c_max: float,
+    down: bool,
 ) -> bool:
     """Eq. (4) exactly for two wrist-positioning joints: the wrist goes to ``W + h (X - W)``
     (clamped radially into the annulus the elbow's limits reach: ``cos(elbow)`` clipped to
     ``[c_min, c_max]``, :func:`elbow_cosine_range`), shoulder and elbow by the closed-form
-    two-link IK, on neuron j's elbow branch, else on the other one. Returns False (theta
-    unchanged) when both branches leave the joint limits (by more than 1e-12 rad of rounding,
-    which is clipped)."""
+    two-link IK, on neuron j's elbow branch (``down``: sin(elbow) < 0), else on the other one.
+    Returns False (theta unchanged) when both branches leave the joint limits (by more than
+    1e-12 rad of rounding, which is clipped)."""
     L1 = lengths[0]
     L2 = lengths[1]
     dr = wr + h * (xr - wr)
     dz = wz + h * (xz - wz) - L0
-    c2 = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
-    elbow = math.acos(min(max(c2, c_min), c_max))
-    if math.sin(theta[j, 1]) < 0.0:
-        elbow = -elbow  # the neuron's own branch first
-    towards = math.atan2(dr, dz)  # the direction of W' from the shoulder (0: W' = shoulder)
+    c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
+    elbow = math.acos(c)
+    sin_elbow = math.sqrt(1.0 - c * c)
+    if down:
+        elbow, sin_elbow = -elbow, -sin_elbow  # the neuron's own branch first
     for _ in range(2):
-        t1 = towards - math.atan2(L2 * math.sin(elbow), L1 + L2 * math.cos(elbow))
+        # shoulder = direction of W' from the shoulder minus that of the elbow triangle's
+        # side (L1 + L2 cos, L2 sin), as one atan2 of their cross and dot products
+        a = L1 + L2 * c
+        b = L2 * sin_elbow
+        t1 = math.atan2(dr * a - dz * b, dz * a + dr * b)
         t1 = _representative(t1, theta[j, 0], lower[0], upper[0])
         t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
         if (
@@ -198,7 +203,7 @@ def _exact_wrist_step(
             theta[j, 0] = min(max(t1, lower[0]), upper[0])
             theta[j, 1] = min(max(t2, lower[1]), upper[1])
             return True
-        elbow = -elbow  # the other branch
+        elbow, sin_elbow = -elbow, -sin_elbow  # the other branch
     return False
 
 
@@ -312,7 +317,20 @@ def _update(
     if not (
         exact
         and _exact_wrist_step(
-            theta, j, h, lengths, L0, lower, upper, wrist[j, 0], wrist[j, 1], xr, xz, c_min, c_max
+            theta,
+            j,
+            h,
+            lengths,
+            L0,
+            lower,
+            upper,
+            wrist[j, 0],
+            wrist[j, 1],
+            xr,
+            xz,
+            c_min,
+            c_max,
+            sinc[j, 1] * cosc[j, 0] - cosc[j, 1] * sinc[j, 0] < 0.0,  # sin(elbow) < 0
         )
     ):
         _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h, lengths, lower, upper, xr, xz, lam2)
@@ -411,13 +429,16 @@ def _exact_wrist_step_np(
     L1, L2 = float(lengths[0]), float(lengths[1])
     dr = wrist[:, 0] + h * (x[0] - wrist[:, 0])
     dz = wrist[:, 1] + h * (x[1] - wrist[:, 1]) - L0
-    c2 = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
-    elbow = np.arccos(np.clip(c2, *elbow_cosine_range(float(lower[1]), float(upper[1]))))
-    elbow = np.where(np.sin(th[:, 1]) < 0.0, -elbow, elbow)  # the neuron's own branch first
-    towards = np.arctan2(dr, dz)
+    c = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2)
+    c = np.clip(c, *elbow_cosine_range(float(lower[1]), float(upper[1])))
+    cum = np.cumsum(th[:, :2], axis=1)
+    down = np.sin(cum[:, 1]) * np.cos(cum[:, 0]) - np.cos(cum[:, 1]) * np.sin(cum[:, 0]) < 0.0
+    sign = np.where(down, -1.0, 1.0)  # the neuron's own branch first
+    elbow, sin_elbow = sign * np.arccos(c), sign * np.sqrt(1.0 - c * c)
     done = np.zeros(len(th), dtype=bool)
     for _ in range(2):
-        t1 = towards - np.arctan2(L2 * np.sin(elbow), L1 + L2 * np.cos(elbow))
+        a, b = L1 + L2 * c, L2 * sin_elbow
+        t1 = np.arctan2(dr * a - dz * b, dz * a + dr * b)
         t1 = _representative_np(t1, th[:, 0], lower[0], upper[0])
         t2 = _representative_np(elbow, th[:, 1], lower[1], upper[1])
         ok = ~done & (np.abs(t1 - np.clip(t1, lower[0], upper[0])) <= 1e-12)
@@ -425,7 +446,7 @@ def _exact_wrist_step_np(
         th[ok, 0] = np.clip(t1[ok], lower[0], upper[0])
         th[ok, 1] = np.clip(t2[ok], lower[1], upper[1])
         done |= ok
-        elbow = -elbow  # the other branch
+        elbow, sin_elbow = -elbow, -sin_elbow  # the other branch
     return done
 
 
