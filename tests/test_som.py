@@ -463,12 +463,18 @@ def waypoint_gaps(snap, path: PtpPath) -> np.ndarray:
     return np.diff(np.sort(np.clip(s, 0.0, 1.0))) * path.length
 
 
-def test_unsuitable_schedule_has_dense_and_sparse_parts(chain, paper_path, paper_run) -> None:
-    snap = learn(chain, paper_path, LearningConfig(schedule=PRESETS["unsuitable"]))
-    gaps, paper_gaps = waypoint_gaps(snap, paper_path), waypoint_gaps(paper_run, paper_path)
-    assert gaps.max() > 2 * paper_gaps.max()
-    assert gaps.std() / gaps.mean() > 2 * paper_gaps.std() / paper_gaps.mean()
-    assert snap.quantisation_error > 2 * paper_run.quantisation_error
+def test_unsuitable_schedule_has_dense_and_sparse_parts(chain, paper_path) -> None:
+    # medians over seeds 0-4 of the largest gap, the gaps' coefficient of variation and the
+    # quantisation error: the unsuitable schedule's are more than twice the paper's
+    figures = {}
+    for name in ("paper", "unsuitable"):
+        rows = []
+        for seed in range(5):
+            snap = learn(chain, paper_path, LearningConfig(seed=seed, schedule=PRESETS[name]))
+            gaps = waypoint_gaps(snap, paper_path)
+            rows.append((gaps.max(), gaps.std() / gaps.mean(), snap.quantisation_error))
+        figures[name] = np.median(rows, axis=0)
+    assert np.all(figures["unsuitable"] > 2 * figures["paper"])
 
 
 def _tip_line_distance(snap, path: PtpPath) -> np.ndarray:
