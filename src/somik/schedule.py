@@ -5,19 +5,22 @@ the paper by default. Iteration ``t`` (0-based) uses the first phase with ``t < 
 iteration beyond the last ``until`` keeps using the last phase (Table 1's last row reads
 "10^4 ~": from 10^4 on, for as long as learning runs).
 
-Presets (:data:`PRESETS`):
+Presets (:data:`PRESETS`), their N read as a radius (the default ``learning.neighbourhood_n``;
+read as widths the same neighbourhoods are twice the numbers):
 
 - ``paper``: Table 1 exactly, meant for 2x10^4 iterations.
 - ``fast``: a compressed schedule of 2000 iterations, for re-learning live while a point is
-  dragged: on the paper's scenario (seeds 0-19) its quantisation error and lookup tip error
-  are within about 25 % of the paper schedule's after a tenth of the iterations.
+  dragged: 9 x 9, 5 x 5 and 3 x 3 blocks (radius 4, 2, 1), then the BMU alone with a decaying
+  learning rate. On the paper's scenario (seeds 0-9, medians) its quantisation error (4.1 mm)
+  and lookup tip error p95 (7.7 mm) are *lower* than the paper schedule's (4.9 mm, 10.6 mm)
+  with a tenth of the iterations, and it leaves 10 dead units against 34.
 - ``unsuitable``: the paper's "unsuitable parameters" (section 3.2): the neighbourhood never
-  narrows below a 3 x 3 block and the learning rate never decays (0.9), so every sample drags a
-  block of neurons most of the way to itself and the lattice ends bunched around the last
-  samples drawn. The neurons lie on the path, but with dense and sparse parts: about 4 times
-  the paper schedule's waypoint-spacing variation and 2.5 times its largest gap (seeds 0-4),
-  and rapid changes in the angles between neighbouring waypoints. A teaching example of why
-  the schedule matters.
+  narrows below the 3 x 3 block (radius 1) and the learning rate never decays (0.9), so every
+  sample drags a block of neurons most of the way to itself and the lattice ends bunched around
+  the last samples drawn. The neurons lie on the path, but with dense and sparse parts: 2.5
+  times the paper schedule's waypoint-spacing variation (CV 1.94 against 0.76), 2.6 times its
+  largest gap and 2.4 times its quantisation error (seeds 0-9, medians), and rapid changes in
+  the angles between neighbouring waypoints. A teaching example of why the schedule matters.
 """
 
 from __future__ import annotations

@@ -7,8 +7,10 @@ competes, eq. (9)) is a point the arm reaches with them. For an arm of the paper
 not learned (it faces each path point). For any other serial chain a neuron holds every actuated
 joint and its weight is the tool point in the world. Every iteration draws a path point; the
 best-matching unit (BMU) and its lattice neighbourhood move their weight toward it by alpha(t)
-(eq. (4), realised as a damped least-squares step in joint space) and, for the planar arm, turn
-their wrist joint toward the principal axis (eq. (10)). docs/algorithm.md explains each step.
+(eq. (4): for the paper's arm exactly, the angles by the closed-form IK of the moved wrist;
+otherwise a damped least-squares step in joint space; ``learning.realisation``) and, for the
+planar arm, turn their wrist joint toward the principal axis (eq. (10)). docs/algorithm.md
+explains each step.
 
 Lattice order: ``q`` and the positions have shape ``(rows, cols, ...)``; neuron ``(i, j)`` has
 the flat index ``i * cols + j``.

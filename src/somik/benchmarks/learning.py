@@ -10,7 +10,7 @@ process loading them from the on-disk cache). The quality of the run (quantisati
 topographic error, dead units) is printed for seeds 0..9 (0..2 with ``quick``).
 
 somik's iteration does more than MiniSom's: besides the best-matching unit and the neighbourhood
-update it maps each update into joint space (a damped least-squares step of the wrist Jacobian,
+update it maps each update into joint space (the closed-form two-link step of eq. (4),
 joint limits, eq. (10)); both include their metrics-free training loop only, except that
 somik's run also records its metrics history.
 """
