@@ -276,30 +276,37 @@ def test_schedule_table_preset_and_rows(tab: Tab) -> None:
 
 
 @pytest.mark.parametrize(
-    ("widget", "bad", "expect"),
+    ("widget", "label", "bad", "expect"),
     [
-        ("start", (float("nan"), 0.0, 1.0), "finite"),
-        ("end", (0.0, 0.0, 1.0), "must differ"),
-        ("phi_end", float("inf"), "finite"),
-        ("rows", 0, "learning.rows"),
-        ("rows", 2000, "at most 10000"),
-        ("iterations", 0, "learning.iterations"),
-        ("duration", 0.0, "duration_s"),
-        ("rate", 10.0, "rate_hz"),
-        ("speed", 0, "speed"),
+        ("start", "Start (m)", [float("nan"), 0.0, 1.0], "finite"),
+        ("end", "End (m)", [0.0, 0.0, 1.0], "must differ"),
+        ("phi_end", "φ end (°)", float("inf"), "finite"),
+        ("rows", "Rows", 0, "learning.rows"),
+        ("rows", "Rows", 2000, "at most 10000"),
+        ("iterations", "Iterations", 0, "learning.iterations"),
+        ("duration", "Duration (s)", 0.0, "duration_s"),
+        ("rate", "Control rate (Hz)", 10.0, "rate_hz"),
+        ("speed", "Iterations/frame", 0, "speed"),
     ],
 )
-def test_invalid_widget_input_notifies_and_restores(
-    tab: Tab, widget: str, bad: object, expect: str
+def test_invalid_input_typed_in_the_browser_notifies_and_restores(
+    tab: Tab, widget: str, label: str, bad: object, expect: str
 ) -> None:
+    """The bad value comes over the websocket as a browser sends it; the tab gets the
+    notification and the widget's last valid value back; the session keeps its state."""
     s = tab.session
     handle = getattr(tab.panels, widget)
     before_value, before_config = handle.value, s.config
-    handle.value = bad
+    uuid = tab.probe.uuid(label)
+    t0 = tab.probe.set_value(label, bad)
+    assert wait(lambda: any(expect in body for _, body in tab.probe.notifications))
+    assert expect in tab.notes[-1][1]
+    restored = tab.probe.first_update(uuid, t0, lambda u: "value" in u)
+    assert restored is not None
+    assert wait(lambda: tuple(np.atleast_1d(tab.probe.widgets[uuid]["props"].get("value", ())))
+                == tuple(np.atleast_1d(before_value)))
     assert handle.value == before_value
     assert s.config == before_config
-    assert tab.notes and expect in tab.notes[-1][1]
-    assert wait(lambda: any(expect in body for _, body in tab.probe.notifications))
 
 
 @pytest.mark.parametrize(
