@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zstandard
 
-from somik.app import App, Session
+from somik.app import App, Session, StreamOptions
 from somik.app.probe import Probe
 from somik.app.server import is_loopback
 from somik.config import SomikConfig, dumps_config, loads_config, per_joint
@@ -701,3 +701,27 @@ def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
         t.close(other)
     finally:
         other.stop()
+
+
+def test_a_large_lattice_is_drawn_less_often_within_the_stream_budget() -> None:
+    budget_app = App(
+        SomikConfig(), host="127.0.0.1", port=0,
+        options=StreamOptions(max_stream_bytes_per_s=5 * 5532),  # 5 frames/s of a 10x10 lattice
+    )
+    try:
+        t = Tab(budget_app)
+        s = t.session
+        assert s.scene.lattice_bytes() == 100 * 12 + 180 * 24
+        t.panels.speed.value = 5
+        drawn0, frames0 = s.scene.frames, s.learner.frames
+        press(t.panels.learn)
+        time.sleep(1.0)
+        press(t.panels.pause)
+        learned = s.learner.frames - frames0
+        drawn = s.scene.frames - drawn0
+        assert learned >= 20  # learning keeps its pace ...
+        assert drawn <= 5 + 3  # ... while at most 5 frames/s are drawn (+ Learn, Pause, slack)
+        assert s.engine.iteration == 5 * learned
+        t.close(budget_app)
+    finally:
+        budget_app.stop()

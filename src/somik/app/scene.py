@@ -445,6 +445,13 @@ class SessionScene:
                 self.neighbourhood.visible = False
         self.frames += 1
 
+    def lattice_bytes(self) -> int:
+        """Bytes of array data one :meth:`show_lattice` sends (points and edges drawn)."""
+        nbytes = self.tips.points.nbytes + (self.edges.points.nbytes if self.edges.visible else 0)
+        if self.wrist.visible:
+            nbytes += self.wrist.points.nbytes + self.wrist_edges.points.nbytes
+        return nbytes
+
     # -- learned trajectory and tracking -------------------------------------------------------
 
     def show_trajectory(self, p_tip: np.ndarray | None) -> None:

@@ -68,6 +68,9 @@ class StreamOptions:
     """Least time between two updates of the live error plot, s."""
     plot_points: int = 400
     """Most points sent per error curve (the learning history is thinned to this)."""
+    max_stream_bytes_per_s: float = 8e6
+    """Budget of the lattice stream per tab, bytes/s: a large lattice (10^4 neurons is about
+    0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
     max_recording_s: float = 120.0
     """Longest scene recording kept for the HTML replay, s (bounds the session's memory)."""
 
@@ -191,6 +194,7 @@ class Session:
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
         self._dragging = False
+        self._drawn_at = 0.0
 
         self.scene = self._build_scene()
         self.panels = Panels(self)
@@ -576,15 +580,18 @@ class Session:
         self.panels.show_status()
 
     def pause(self) -> None:
-        """Stop learning where it is (takes effect before the next frame); Learn restarts,
-        Step continues one iteration at a time."""
+        """Stop learning where it is (takes effect before the next frame); then the paused
+        lattice is drawn and read out (Track can use it). Learn continues, Step goes on one
+        iteration at a time."""
         self.learner.pause()
         with self.lock:
-            if self.engine is not None and 0 < self.engine.iteration < self.engine.total:
-                self.status = f"paused at iteration {self.engine.iteration}"
-                self._readout()
-                self._show_trajectory()
-        self.panels.show_status()
+            if self.engine is None or not 0 < self.engine.iteration < self.engine.total:
+                return
+            self.status = f"paused at iteration {self.engine.iteration}"
+            self.panels.show_status()  # the effect, at once; the readout follows
+            self._show_snapshot()
+            self._readout()
+            self._show_trajectory()
 
     def step(self) -> None:
         """One learning iteration (pauses a running learner first)."""
@@ -631,13 +638,25 @@ class Session:
             if done:
                 self._readout()
                 self.status = f"learned: {self.engine.iteration} iterations"
-            self._show_snapshot(streaming=not done)
+            if done or self._may_draw():
+                self._show_snapshot(streaming=not done)
             if done:
                 self._show_trajectory()
             self._check_recording()
         if done:
             self.panels.show_status()
         return not done
+
+    def _may_draw(self) -> bool:
+        """Whether this learning frame is drawn: a large lattice is drawn less often than every
+        frame, so that the stream stays under ``max_stream_bytes_per_s`` (learning itself keeps
+        its speed). Holds ``lock``."""
+        now = time.perf_counter()
+        interval = self.scene.lattice_bytes() / self.options.max_stream_bytes_per_s
+        if now - self._drawn_at < interval:
+            return False
+        self._drawn_at = now
+        return True
 
     # -- tracking -----------------------------------------------------------------------------
 
