@@ -725,3 +725,24 @@ def test_a_large_lattice_is_drawn_less_often_within_the_stream_budget() -> None:
         t.close(budget_app)
     finally:
         budget_app.stop()
+
+
+def test_a_recording_stops_and_downloads_at_its_size_limit() -> None:
+    small = App(
+        SomikConfig(), host="127.0.0.1", port=0,
+        options=StreamOptions(max_recording_bytes=20 * 5532),  # 20 lattice frames
+    )
+    try:
+        t = Tab(small)
+        s = t.session
+        press(t.panels.record)
+        t.panels.speed.value = 5
+        press(t.panels.learn)
+        assert wait(lambda: "somik-replay.html" in t.downloads)
+        assert s.recorder is None and t.panels.record.label == "Record scene"
+        assert "stopped at its limit" in t.notes[-1][1]
+        assert s.learner.running  # learning goes on
+        press(t.panels.pause)
+        t.close(small)
+    finally:
+        small.stop()

@@ -181,7 +181,9 @@ class Recorder:
     (one HTML file, scripts inline) with the recording embedded as base64, playable offline.
     """
 
-    def __init__(self, client: viser.ClientHandle, max_duration_s: float) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, max_duration_s: float, max_bytes: float
+    ) -> None:
         from viser._messages import (
             SetCameraLookAtMessage,
             SetCameraPositionMessage,
@@ -203,7 +205,10 @@ class Recorder:
         self._last = time.perf_counter()
         self.duration_s = 0.0
         """Replay time recorded so far, s."""
+        self.nbytes = 0
+        """Array data recorded so far (lattice frames), bytes."""
         self.max_duration_s = max_duration_s
+        self.max_bytes = max_bytes
 
     def tick(self) -> None:
         """Advance the replay clock by the wall time since the previous tick."""
@@ -215,8 +220,8 @@ class Recorder:
 
     @property
     def full(self) -> bool:
-        """Whether the recording reached its maximum duration."""
-        return self.duration_s >= self.max_duration_s
+        """Whether the recording reached its maximum duration or size."""
+        return self.duration_s >= self.max_duration_s or self.nbytes >= self.max_bytes
 
     def html(self) -> str:
         """Stop recording; the replay as one self-contained HTML page (viser's client with the
@@ -444,6 +449,8 @@ class SessionScene:
             else:
                 self.neighbourhood.visible = False
         self.frames += 1
+        if self.recorder is not None:
+            self.recorder.nbytes += self.lattice_bytes()
 
     def lattice_bytes(self) -> int:
         """Bytes of array data one :meth:`show_lattice` sends (points and edges drawn)."""

@@ -72,7 +72,9 @@ class StreamOptions:
     """Budget of the lattice stream per tab, bytes/s: a large lattice (10^4 neurons is about
     0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
     max_recording_s: float = 120.0
-    """Longest scene recording kept for the HTML replay, s (bounds the session's memory)."""
+    """Longest scene recording kept for the HTML replay, s."""
+    max_recording_bytes: float = 50e6
+    """Most lattice data a recording holds, bytes (with the duration, bounds its memory)."""
 
 
 @dataclass
@@ -833,7 +835,9 @@ class Session:
         self.player.pause()
         with self.lock:
             if self.recorder is None:
-                self.recorder = Recorder(self.client, self.options.max_recording_s)
+                self.recorder = Recorder(
+                    self.client, self.options.max_recording_s, self.options.max_recording_bytes
+                )
                 self.scene.remove()  # re-create every node so the recording holds the scene
                 self.scene = self._build_scene()
                 self.scene.recorder = self.recorder
@@ -853,16 +857,20 @@ class Session:
             self._send("somik-replay.html", html)
 
     def _check_recording(self) -> None:
-        """Stop a recording that reached ``max_recording_s`` and send it (holds ``lock``)."""
+        """Stop a recording that reached its length or size limit and send it (holds ``lock``)."""
         if self.recorder is None or not self.recorder.full:
             return
-        html = self.recorder.html()
+        r = self.recorder
+        html = r.html()
         self.recorder = None
         self.scene.recorder = None
         self.panels.show_recording(False)
         self._send("somik-replay.html", html)
-        limit = self.options.max_recording_s
-        self.notify("Recording", f"stopped at its limit of {limit:.0f} s and downloaded")
+        self.notify(
+            "Recording",
+            f"stopped at its limit ({r.duration_s:.0f} s of at most {r.max_duration_s:.0f} s, "
+            f"{r.nbytes / 1e6:.0f} MB of at most {r.max_bytes / 1e6:.0f} MB) and downloaded",
+        )
 
     # -- lifetime -----------------------------------------------------------------------------
 
