@@ -746,3 +746,28 @@ def test_a_recording_stops_and_downloads_at_its_size_limit() -> None:
         t.close(small)
     finally:
         small.stop()
+
+
+def test_widget_changes_during_playback_do_not_deadlock(tab: Tab) -> None:
+    """The player shows the time in the timeline widget while it holds the state lock; widget
+    callbacks take the GUI lock and then the state lock. Both at once for a while: no hang."""
+    s, panels = tab.session, tab.panels
+    short_learning(tab)
+    panels.duration.value = 0.5
+    press(panels.track)
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    panels.loop.value = True
+    press(panels.play)
+    done = threading.Event()
+
+    def churn() -> None:
+        for i in range(60):
+            panels.seed.value = i % 3  # set_learning: GUI lock, then the state lock
+            panels.rate.value = 1000.0 + i  # set_tracking: likewise
+        done.set()
+
+    worker = threading.Thread(target=churn, daemon=True)
+    worker.start()
+    assert done.wait(30.0), "GUI callbacks and the player deadlocked"
+    assert s.player.running
+    press(panels.play)

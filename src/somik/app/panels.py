@@ -253,6 +253,10 @@ class Panels:
 
         def callback(_: Any) -> None:
             value = handle.value  # before waiting for the lock: a sync may overwrite it
+            if value == state["last"]:
+                # the session showing its own state (``_set``), possibly from a worker that
+                # holds the state lock: return without taking ``gui_lock`` (lock order)
+                return
             with self.s.gui_lock:
                 if value == state["last"]:
                     return
