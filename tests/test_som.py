@@ -201,6 +201,24 @@ def test_exact_step_takes_the_other_branch_or_falls_back_to_dls() -> None:
     assert np.any(exact != theta0)
 
 
+def test_other_planar_chains_take_the_dls_step() -> None:
+    # four planar joints (three position the wrist): no closed form, exact=True is the DLS step
+    lengths = np.array([0.2, 0.15, 0.1, 0.05])
+    rng = np.random.default_rng(3)
+    theta0 = rng.uniform(-1.0, 1.0, (9, 4))
+    targets = rng.uniform(-0.3, 0.3, (30, 2)) + np.array([0.0, L0 + 0.2])
+    runs = []
+    for exact in (False, True):
+        theta = theta0.copy()
+        wrist = _kernels.wrist_positions(theta, lengths, L0)
+        _kernels.train_planar(theta, wrist, grid_of(3, 3), lengths, L0, np.full(4, -3.0),
+                              np.full(4, 3.0), targets, np.zeros(30), np.full(30, 1.0),
+                              np.full(30, 0.3), False, False, 0.05, True, exact)  # fmt: skip
+        runs.append(theta)
+    assert np.any(runs[0] != theta0)
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
 # --------------------------------------------------------------------------------------------
 # neighbourhood
 
