@@ -144,6 +144,22 @@ def test_refined_is_exact_and_start_is_flagged(
     np.testing.assert_allclose(traj.p_tip, chain.tool_position(traj.q))
 
 
+def test_refined_leaves_a_straight_elbow_seed(chain: Chain, paper_path: PtpPath) -> None:
+    # seeds 1 and 3 of the paper's run give the first reachable sample (s = 0.05) a best-matching
+    # neuron stretched exactly straight (elbow 0, where the exact learning step leaves neurons
+    # whose targets are out of reach) on a lattice whose majority branch is elbow-down: the
+    # refined readout must still bend it onto the branch and reach the path exactly
+    from somik.config import LearningConfig
+    from somik.som import learn
+
+    for seed in (1, 3):
+        snap = learn(chain, paper_path, LearningConfig(seed=seed))
+        traj = read_out(snap, chain, paper_path, ReadoutConfig())
+        ok = traj.reachable
+        assert np.max(traj.residual_m[ok]) < 1e-9, seed
+        assert traj.metrics["phi_error_max_deg"] < 0.01, seed
+
+
 def test_refined_steps_follow_the_closed_form(
     chain: Chain, arm: PlanarArm, paper_path: PtpPath
 ) -> None:

@@ -496,6 +496,13 @@ def _refine_planar(
         upper[1] = min(upper[1], 0.0)
     seed = q0.copy()
     seed[:, cols] = np.clip(seed[:, cols], lower, upper)
+    # a seed with the elbow exactly straight sits on the singularity, where the Jacobian has no
+    # radial direction and the bounded steps cannot bend the elbow: start 1 mrad inside the branch
+    # (the bound itself stays at 0, so out-of-reach samples still stretch fully)
+    elbow = cols[1]
+    inside = 1e-3 * sign
+    seed[:, elbow] = np.where(np.abs(seed[:, elbow]) < 1e-3, inside, seed[:, elbow])
+    seed[:, cols] = np.clip(seed[:, cols], lower, upper)
     q = _dls(chain, seed, t.p_world, cols, (lower, upper), cfg.refine_steps, cfg.refine_damping,
              t.phi, float(arm.lengths[-1]))
     return _unwrap(q, chain.lower, chain.upper)
