@@ -11,10 +11,12 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Callable
+from typing import Any
 
 import viser
 
-from somik.config import SomikConfig
+from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError
 
 from .session import Session, SharedArm, StreamOptions
@@ -43,6 +45,37 @@ def check_host(host: str) -> None:
             f"cannot listen on host {host!r} ({reason}); use 127.0.0.1 (this machine only), "
             "0.0.0.0 (every interface) or an address of this machine"
         ) from None
+
+
+def limit_uploads(
+    client: viser.ClientHandle,
+    notify: Callable[[str, str], None],
+    max_bytes: int = MAX_CONFIG_BYTES,
+) -> None:
+    """Drop an upload of this tab as soon as it declares or has sent more than ``max_bytes``.
+
+    viser keeps every part of an upload in memory until as many parts as the client declared
+    have arrived, whatever their size, so a tab could make the server hold any amount. This
+    handler runs after viser's own for each upload message of the tab and forgets the transfer
+    (later parts are ignored) once it is too large, and calls ``notify(title, body)``.
+    """
+    from viser import _messages
+
+    states = client.gui._current_file_upload_states
+
+    def check(_: int, message: Any) -> None:
+        state = states.get(message.transfer_uuid)
+        if state is None:
+            return
+        size = max(state["total_bytes"], state["transferred_bytes"])
+        if size > max_bytes or state["part_count"] > max_bytes:
+            states.pop(message.transfer_uuid, None)
+            notify("Upload refused", f"{state['filename']!r} is {size} bytes; at most "
+                   f"{max_bytes} are read")
+
+    connection = client._websock_connection
+    connection.register_handler(_messages.FileTransferStartUpload, check)
+    connection.register_handler(_messages.FileTransferPart, check)
 
 
 class App:
@@ -93,6 +126,7 @@ class App:
         return f"http://{shown}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
+        limit_uploads(client, lambda title, body: self._notify(client, title, body))
         try:
             session = Session(client, self.arm, self.options)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
@@ -103,6 +137,15 @@ class App:
             return
         with self._lock:
             self.sessions[client.client_id] = session
+
+    def _notify(self, client: viser.ClientHandle, title: str, body: str) -> None:
+        """An error notification in ``client``'s tab, through its session if it has one."""
+        with self._lock:
+            session = self.sessions.get(client.client_id)
+        if session is not None:
+            session.notify(title, body, error=True)
+        else:
+            client.add_notification(title, body, color="red")
 
     async def _disconnect(self, client: viser.ClientHandle) -> None:
         # On the event loop, at once: the session stops drawing before its next frame, then
