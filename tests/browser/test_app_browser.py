@@ -75,7 +75,9 @@ def app() -> Iterator[App]:
 
 
 def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    # a small window while streaming (software WebGL renders every pixel on the CPU), the
+    # README's size for its picture at the end
+    page = browser.new_page(viewport={"width": 960, "height": 640})
     frames: list[float] = []
     page.on(
         "websocket",
@@ -111,6 +113,7 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
     assert wait(lambda: session.result is not None and not session.tracker.busy, 60.0)
     page.get_by_text("metric").first.wait_for(timeout=10_000)
     session.panels.play_speed.value = "0.5x"  # slow enough to catch it moving
+    session.panels.loop.value = True  # keeps playing until Pause
     elbow = session.scene.arm._urdf._joint_frames[2]
     pose_before = np.array(elbow.wxyz)
     still = canvas.screenshot()
@@ -121,12 +124,15 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
     assert not np.allclose(elbow.wxyz, pose_before)
     assert changed_fraction(still, moving) > 0.001
 
-    # The README's picture: the learned lattice and path, the arm mid-way, the tracking plots.
+    page.get_by_role("button", name="Pause", exact=True).first.click()  # Play's other face
     assert wait(lambda: not session.player.running)
+
+    # The README's picture: the learned lattice and path, the arm mid-way, the tracking plots.
     session.panels.timeline.value = 1.1  # scrub: the arm, its reference ghost and the trail
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()  # the software-WebGL warning of a GPU-less machine
-    page.wait_for_timeout(400)
+    page.set_viewport_size({"width": 1400, "height": 900})
+    page.wait_for_timeout(800)
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOT))
     assert SCREENSHOT.stat().st_size > 10_000
