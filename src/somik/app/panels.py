@@ -71,6 +71,7 @@ class Panels:
         config = session.config
         chain = session.chain
         self._last_plot = 0.0
+        self._last_readout = 0.0
         self._schedule_rows: list[viser.GuiVector3Handle] = []
         self._restore_state: dict[int, dict[str, Any]] = {}
 
@@ -442,19 +443,23 @@ class Panels:
             lines.append("Whole path within reach")
         self.path_info.content = "  \n".join(lines)
 
-    def show_learning(self, snap: Any) -> None:
-        """Progress, readouts and (at most every ``plot_interval_s``) the error plot."""
+    def show_learning(self, snap: Any, streaming: bool = False) -> None:
+        """Progress and readouts (while ``streaming``, at most every ``readout_interval_s``) and
+        the error plot (at most every ``plot_interval_s``); the last iteration always."""
         engine = self.s.engine
         total = engine.total if engine is not None else self.s.config.learning.iterations
-        self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
-        self.readouts.content = (
-            "| iteration | α | N | QE (mm) | TE |\n|---|---|---|---|---|\n"
-            f"| {snap.iteration} / {total} | {_fmt(snap.alpha, 3)} | {_fmt(snap.radius, 3)} "
-            f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
-        )
-        now = time.perf_counter()
         options = self.s.options
-        if now - self._last_plot >= options.plot_interval_s or snap.iteration >= total:
+        now = time.perf_counter()
+        last = snap.iteration >= total
+        if not streaming or last or now - self._last_readout >= options.readout_interval_s:
+            self._last_readout = now
+            self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
+            self.readouts.content = (
+                "| iteration | α | N | QE (mm) | TE |\n|---|---|---|---|---|\n"
+                f"| {snap.iteration} / {total} | {_fmt(snap.alpha, 3)} | {_fmt(snap.radius, 3)} "
+                f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
+            )
+        if not streaming or last or now - self._last_plot >= options.plot_interval_s:
             self._last_plot = now
             self.error_plot.data = self.s.history.arrays(options.plot_points)
         self.show_status()

@@ -64,8 +64,10 @@ class StreamOptions:
     """Target rate of the learning and playback streams, frames/s."""
     arm_rate_hz: float = 15.0
     """Most arm poses a second while the lattice streams (the arm follows the best unit)."""
+    readout_interval_s: float = 0.05
+    """Least time between two updates of the progress bar and readouts while streaming, s."""
     plot_interval_s: float = 0.1
-    """Least time between two updates of the live error plot, s."""
+    """Least time between two updates of the live error plot while streaming, s."""
     plot_points: int = 400
     """Most points sent per error curve (the learning history is thinned to this)."""
     max_stream_bytes_per_s: float = 8e6
@@ -364,7 +366,7 @@ class Session:
                 self._arm_posed_at = now
                 q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
                 self.scene.show_arm(q, self._skeleton(q))
-            self.panels.show_learning(snap)
+            self.panels.show_learning(snap, streaming)
 
     def _show_trajectory(self) -> None:
         with self.scene.frame():
