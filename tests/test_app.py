@@ -771,3 +771,16 @@ def test_widget_changes_during_playback_do_not_deadlock(tab: Tab) -> None:
     assert done.wait(30.0), "GUI callbacks and the player deadlocked"
     assert s.player.running
     press(panels.play)
+
+
+def test_learning_options_offer_every_choice_of_the_config(tab: Tab) -> None:
+    s, options = tab.session, tab.panels.learning_options
+    assert {"sampling", "distance", "neighbourhood", "orient"} <= set(options)
+    for name, handle in options.items():
+        if isinstance(handle.value, bool):
+            choice = not handle.value
+        else:
+            choice = next(o for o in handle.options if o != handle.value)
+        handle.value = choice
+        assert getattr(s.config.learning, name) == choice
+        assert getattr(s.engine.learning, name) == choice  # the engine was rebuilt with it

@@ -13,14 +13,16 @@ would make opening a tab take a second longer.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+import typing
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import viser
 
-from somik.config import MAX_ITERATIONS, MAX_NEURONS, Phase, per_joint
+from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, per_joint
 from somik.errors import SomikError
 from somik.schedule import PRESETS
 
@@ -148,6 +150,18 @@ class Panels:
                     "best unit per path sample; refined: lookup + exact least squares",
                 )
                 self.wrist = gui.add_checkbox("Wrist lattice", False)
+            with gui.add_folder("Options", expand_by_default=False):
+                # every choice of LearningConfig (its Literal and bool fields), named as in TOML
+                self.learning_options: dict[str, Any] = {}
+                hints = typing.get_type_hints(LearningConfig)
+                for f in dataclasses.fields(LearningConfig):
+                    value = getattr(learning, f.name)
+                    if typing.get_origin(hints[f.name]) is Literal:
+                        self.learning_options[f.name] = gui.add_dropdown(
+                            f.name, typing.get_args(hints[f.name]), initial_value=value
+                        )
+                    elif hints[f.name] is bool:
+                        self.learning_options[f.name] = gui.add_checkbox(f.name, value)
             with gui.add_folder("Schedule"):
                 self.preset = gui.add_dropdown(
                     "Preset", (*PRESETS, "custom"), initial_value=self._preset_name()
@@ -309,6 +323,8 @@ class Panels:
         self._bind(self.seed, lambda v: s.set_learning(seed=v), "Seed")
         self._bind(self.readout, lambda v: s.set_readout(method=v), "Readout")
         self._bind(self.wrist, s.set_show_wrist, "Wrist lattice")
+        for name, handle in self.learning_options.items():
+            self._bind(handle, lambda v, name=name: s.set_learning(**{name: v}), name)
         self._bind(self.preset, self._choose_preset, "Preset")
         self._button(self.add_row, self._add_schedule_row, "Add row")
         self._button(self.remove_row, self._remove_schedule_row, "Remove row")
@@ -405,6 +421,8 @@ class Panels:
         self._set(self.iterations, learning.iterations)
         self._set(self.seed, learning.seed)
         self._set(self.readout, self.s.config.readout.method)
+        for name, handle in self.learning_options.items():
+            self._set(handle, getattr(learning, name))
         self._set(self.preset, self._preset_name())
         self._build_schedule_rows()
 
