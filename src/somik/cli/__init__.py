@@ -15,6 +15,11 @@ import tyro
 
 from somik.errors import SomikError
 
+DESCRIPTION = (
+    "somik: inverse kinematics of a robot arm by a Kohonen self-organising map "
+    "(learn a PTP path, read out a joint trajectory, track it under PD control, or serve the app)"
+)
+
 
 def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
@@ -34,7 +39,7 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
     try:
         result = tyro.extras.subcommand_cli_from_dict(
-            _subcommands(), prog="somik", args=argv, description=__doc__.splitlines()[0]
+            _subcommands(), prog="somik", args=argv, description=DESCRIPTION
         )
     except SomikError as exc:
         print(f"somik: error: {exc}", file=sys.stderr)

@@ -10,7 +10,7 @@ AREAS: tuple[Area, ...] = ("kinematics", "learning", "readout", "tracking", "ser
 
 
 def bench(only: tuple[Area, ...] = AREAS, quick: bool = False) -> int:
-    """Print the benchmark figures of each area (somik.benchmarks.<area>.run).
+    """Measure and print the speed and accuracy figures the issues name, area by area.
 
     Args:
         only: Areas to measure, in this order.
