@@ -1,0 +1,99 @@
+"""Bad values typed into every widget of a tab, sent over the websocket as a browser sends them:
+each is refused with a notification, the widget gets its last valid value back, the session keeps
+a valid configuration and loses nothing it computed (the learned trajectory, the tracking run),
+and somik prints no traceback."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from somik.app import App, Session
+from somik.app.probe import Probe
+from somik.config import config_from_dict, dumps_config, loads_config
+
+CONFIG = config_from_dict({
+    "learning": {"rows": 5, "cols": 5, "iterations": 300},
+    "readout": {"samples": 30},
+    "tracking": {"duration_s": 0.3, "settle_s": 0.1},
+})
+
+NAN, INF = math.nan, math.inf
+BAD_NUMBERS = [NAN, INF, -INF, -1e308]
+BAD_VECTORS = [[NAN, 0.0, 0.5], [INF, 0.0, 0.5], [0.0, -INF, 0.5], [1e308, 0.0, 0.0]]
+NUMBER_WIDGETS = ["φ start (°)", "φ end (°)", "Rows", "Cols", "Iterations", "Seed",
+                  "Duration (s)", "Control rate (Hz)", "Settle (s)", "Kp waist (N·m/rad)",
+                  "Kd wrist (N·m·s/rad)"]
+VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
+
+
+@pytest.fixture(scope="module")
+def tab() -> Iterator[tuple[Probe, Session]]:
+    app = App(CONFIG, host="127.0.0.1", port=0)
+    before = set(app.sessions)
+    probe = Probe(f"ws://127.0.0.1:{app.port}")
+    assert probe.wait_for(lambda: bool(set(app.sessions) - before))
+    session = app.sessions[max(set(app.sessions) - before)]
+    probe.uuid("Learn")
+    probe.set_value("Iterations/frame", 100)
+    assert probe.wait_for(lambda: session.speed == 100)
+    probe.click("Learn")
+    assert probe.wait_for(lambda: session.status.startswith("learned"), 20)
+    probe.click("Track")
+    assert probe.wait_for(lambda: session.status.startswith("tracked"), 20)
+    yield probe, session
+    probe.close()
+    app.stop()
+
+
+def value_of(probe: Probe, label: str) -> object:
+    uuid = probe.uuid(label)
+    with probe._lock:
+        message = probe.widgets[uuid]
+        return message["props"].get("value", message.get("value"))  # updated, else created
+
+
+def same(a: object, b: object) -> bool:
+    return bool(np.array_equal(np.atleast_1d(np.asarray(a, dtype=float)),
+                               np.atleast_1d(np.asarray(b, dtype=float)), equal_nan=True))
+
+
+VISER_DROPS = pytest.mark.xfail(
+    strict=True,
+    reason="gap: viser converts an integer widget's value with int() before any callback runs; "
+    "int(nan) and int(inf) raise inside viser, so the value is dropped without a notification "
+    "and the tab keeps showing it (the session itself keeps its valid value)",
+)
+INTEGER_WIDGETS = ("Rows", "Cols", "Iterations", "Seed")
+CASES = [
+    pytest.param(label, bad, id=f"{label}={bad}")
+    for label in NUMBER_WIDGETS for bad in BAD_NUMBERS
+    if label not in INTEGER_WIDGETS or bad == -1e308
+] + [pytest.param(label, NAN, marks=VISER_DROPS, id=f"{label}=nan") for label in INTEGER_WIDGETS
+     ] + [pytest.param(label, bad, id=f"{label}={bad}") for label in VECTOR_WIDGETS
+     for bad in BAD_VECTORS]
+
+
+@pytest.mark.parametrize(("label", "bad"), CASES)
+def test_a_bad_value_is_refused_restored_and_loses_nothing(
+    tab: tuple[Probe, Session], label: str, bad: object, capfd: pytest.CaptureFixture[str]
+) -> None:
+    probe, session = tab
+    trajectory, result, config = session.trajectory, session.result, session.config
+    shown = value_of(probe, label)
+    notes = len(probe.notifications)
+    probe.set_value(label, bad)
+    assert probe.wait_for(lambda: len(probe.notifications) > notes, 2.0), "no notification"
+    title, body = probe.notifications[-1]
+    assert "not accepted" in title and body and "\n" not in body
+    assert probe.wait_for(lambda: same(value_of(probe, label), shown)), "not restored in the tab"
+    time.sleep(0.05)
+    assert session.config == config
+    assert loads_config(dumps_config(session.config)) == session.config
+    assert session.trajectory is trajectory and session.result is result  # nothing lost
+    err = capfd.readouterr().err
+    assert "Traceback" not in err, err
