@@ -91,6 +91,11 @@ MAX_TICKS = 1_000_000
 """Most control ticks simulated in one run (10 s at 100 kHz; the result then takes about 200 MB
 for a 4-joint arm)."""
 
+RATE_GAIN_MARGIN = 1.5
+"""A control rate is accepted when each joint's sampled PD loop stays stable with its gains this
+many times higher (the margin the voltage saturation and the coupling of the joints use up: with
+the defaults the simulated arm chatters below about 1.25)."""
+
 RK4_STABLE_STEP = 2.5
 """Largest RK4 step in units of the fastest decay time constant (the method's stability limit
 on the negative real axis is 2.785)."""
@@ -397,10 +402,16 @@ def _check_rate(
     model: RigidBodyModel, q_ref: np.ndarray, armature: np.ndarray, damping: np.ndarray,
     kp: np.ndarray, kd: np.ndarray, tracking: TrackingConfig,
 ) -> None:
-    """Refuse a control rate at which some joint's sampled PD loop is unstable (its lightest
-    inertia along the reference, where the motor's time constant is shortest)."""
+    """Refuse a control rate at which some joint's sampled PD loop, with its gains
+    :data:`RATE_GAIN_MARGIN` times higher, is unstable. Each joint is taken at its lightest
+    effective inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M`` (the other
+    joints free), where the motor's time constant is shortest."""
     rows = q_ref[np.unique(np.linspace(0, len(q_ref) - 1, min(len(q_ref), 25)).astype(int))]
-    inertia = np.min([np.diag(model.mass_matrix(q)) for q in rows], axis=0) + armature
+    inertia = np.min(
+        [1.0 / np.diag(np.linalg.inv(model.mass_matrix(q) + np.diag(armature))) for q in rows],
+        axis=0,
+    )
+    kp, kd = RATE_GAIN_MARGIN * kp, RATE_GAIN_MARGIN * kd
     radius = sampled_loop_radius(inertia, damping, kp, kd, 1.0 / tracking.rate_hz)
     if np.all(radius <= 1.0 + 1e-9):
         return
@@ -416,11 +427,11 @@ def _check_rate(
             lo, hi = (lo, mid) if stable(mid) else (mid, hi)
         advice = f"use rate_hz >= {math.ceil(hi):d} Hz or lower gains"
     else:
-        advice = "no rate up to 100000 Hz is stable: lower the gains"
+        advice = "no rate up to 100000 Hz has it: lower the gains"
     raise SomikError(
         f"tracking.rate_hz = {tracking.rate_hz:g} Hz is too low for these motors and gains: "
-        f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i]:g}, kd {kd[i]:g}) "
-        f"is unstable; {advice}"
+        f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i] / RATE_GAIN_MARGIN:g}, "
+        f"kd {kd[i] / RATE_GAIN_MARGIN:g}) has no gain margin of {RATE_GAIN_MARGIN:g}; {advice}"
     )
 
 
