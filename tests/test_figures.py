@@ -277,3 +277,17 @@ def test_the_table_needs_no_matplotlib(monkeypatch: pytest.MonkeyPatch, tmp_path
     with pytest.raises(SystemExit) as info:
         main(["figures", "--out", str(tmp_path / "figs")])
     assert info.value.code == 2
+
+
+def test_docs_show_what_somik_figures_makes() -> None:
+    """docs/algorithm.md embeds exactly the images `somik figures` writes, and its metrics
+    table is the one the command generates now (rerun `somik figures --table
+    docs/algorithm.md` after changing what it measures)."""
+    text = (ROOT / "docs" / "algorithm.md").read_text(encoding="utf-8")
+    images = set(re.findall(r"\]\(figures/([^)]+\.png)\)", text))
+    assert images == set(FIGURE_FILES.values())
+    assert "somik figures --out docs/figures" in text
+    table = metrics_table.markdown(metrics_table.measure(SomikConfig()))
+    assert metrics_table.replace_block(text, table) == text, (
+        "docs/algorithm.md's metrics table is stale: run somik figures --table docs/algorithm.md"
+    )
