@@ -181,10 +181,14 @@ TYRO_BAD = [
 def test_unparsable_options_exit_2_without_traceback(
     argv: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """tyro rejects these before somik sees them: its own boxed message, status 2."""
+    """tyro rejects these before somik sees them: status 2, its box condensed to one line."""
     assert run(argv) == 2
     captured = capsys.readouterr()
-    assert captured.err.strip() and "Traceback" not in captured.err + captured.out
+    assert "Traceback" not in captured.err + captured.out
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("somik: error: "), captured.err
+    assert "╭" not in lines[0] and "│" not in lines[0] and "'None'" not in lines[0]
+    assert "--help" in lines[0]
 
 
 def test_bad_input_in_a_real_process(files: dict[str, Path], tmp_path: Path) -> None:

@@ -1,12 +1,17 @@
 """The ``somik`` command: tyro subcommands, one module each under ``somik.cli``.
 
 Every subcommand turns a :class:`~somik.errors.SomikError` (bad input) into one line on stderr,
-``somik: error: <message>``, and exit status 2, never a traceback. tyro's own parse errors also
-exit with status 2.
+``somik: error: <message>``, and exit status 2, never a traceback. tyro's own parse errors (an
+option that does not exist, ``--rows abc``) exit with status 2 too; tyro draws them as a box,
+which :func:`main` condenses into the same one-line form.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
+import re
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -35,12 +40,70 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     return commands
 
 
+def _one_line(box: str) -> str:
+    """Condense tyro's boxed parse error into one line: its title and first paragraph, the
+    reasons it lists (without the ``None`` of options that default to the config), and where
+    the help is."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", box)
+    lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
+    title, help_hint, body, reasons = "", "", [], []
+    section = "body"
+    for line in lines:
+        if line.startswith("─") and line.strip("─ ") and not title:
+            title = line.strip("─ ")
+            continue
+        if not line.strip("─ "):
+            if line and set(line) <= {"─", " "}:
+                section = "after"
+            elif section == "body" and body:
+                section = "more"
+            continue
+        if line.startswith("For full helptext"):
+            help_hint = line.replace("For full helptext, run", "see").replace(
+                "For full helptext, see", "see"
+            )
+        elif section == "body":
+            body.append(line)
+        elif section == "more" and line.startswith("- ") and "NoneType" not in line:
+            reasons.append(re.sub(r"<class '(\w+)'>", r"\1", line[2:]))
+    message = " ".join(body)
+    if reasons:
+        message += " (" + "; ".join(reasons) + ")"
+    message = re.sub(r"'None', |, 'None'", "", message)  # options that default to the config
+    if title and not message.startswith(title):
+        message = f"{title}: {message}"
+    message = re.sub(r"\s+", " ", message).strip()
+    return f"{message}; {help_hint}" if help_hint else message
+
+
+def _real_stderr(fn: Callable[..., Any], stream: Any) -> Callable[..., Any]:
+    """``fn`` run with ``stream`` as stderr (undoing :func:`main`'s capture of tyro's output)."""
+
+    @functools.wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with contextlib.redirect_stderr(stream):
+            return fn(*args, **kwargs)
+
+    return run
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
+    stderr = sys.stderr
+    commands = {name: _real_stderr(fn, stderr) for name, fn in _subcommands().items()}
+    captured = io.StringIO()
     try:
-        result = tyro.extras.subcommand_cli_from_dict(
-            _subcommands(), prog="somik", args=argv, description=DESCRIPTION
-        )
+        with contextlib.redirect_stderr(captured):
+            result = tyro.extras.subcommand_cli_from_dict(
+                commands, prog="somik", args=argv, description=DESCRIPTION
+            )
+    except SystemExit as exc:
+        text = captured.getvalue()
+        if exc.code == 2 and text.strip():
+            print(f"somik: error: {_one_line(text)}", file=stderr)
+        elif text:
+            print(text, end="", file=stderr)
+        raise
     except SomikError as exc:
         print(f"somik: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
