@@ -25,9 +25,9 @@ CONFIG = config_from_dict({
 NAN, INF = math.nan, math.inf
 BAD_NUMBERS = [NAN, INF, -INF, -1e308]
 BAD_VECTORS = [[NAN, 0.0, 0.5], [INF, 0.0, 0.5], [0.0, -INF, 0.5], [1e308, 0.0, 0.0]]
-NUMBER_WIDGETS = ["φ start (°)", "φ end (°)", "Rows", "Cols", "Iterations", "Seed",
-                  "Duration (s)", "Control rate (Hz)", "Settle (s)", "Kp waist (N·m/rad)",
-                  "Kd wrist (N·m·s/rad)"]
+INTEGER_WIDGETS = ["Rows", "Cols", "Iterations", "Seed", "Iterations/frame"]
+NUMBER_WIDGETS = ["φ start (°)", "φ end (°)", *INTEGER_WIDGETS, "Time (s)", "Duration (s)",
+                  "Control rate (Hz)", "Settle (s)", "Kp waist (N·m/rad)", "Kd wrist (N·m·s/rad)"]
 VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
 
 
@@ -62,20 +62,13 @@ def same(a: object, b: object) -> bool:
                                np.atleast_1d(np.asarray(b, dtype=float)), equal_nan=True))
 
 
-VISER_DROPS = pytest.mark.xfail(
-    strict=True,
-    reason="gap: viser converts an integer widget's value with int() before any callback runs; "
-    "int(nan) and int(inf) raise inside viser, so the value is dropped without a notification "
-    "and the tab keeps showing it (the session itself keeps its valid value)",
+CASES = (
+    [pytest.param(label, bad, id=f"{label}={bad}") for label in NUMBER_WIDGETS
+     for bad in BAD_NUMBERS]
+    + [pytest.param(label, 2.5, id=f"{label}=2.5") for label in INTEGER_WIDGETS]
+    + [pytest.param(label, bad, id=f"{label}={bad}") for label in VECTOR_WIDGETS
+       for bad in BAD_VECTORS]
 )
-INTEGER_WIDGETS = ("Rows", "Cols", "Iterations", "Seed")
-CASES = [
-    pytest.param(label, bad, id=f"{label}={bad}")
-    for label in NUMBER_WIDGETS for bad in BAD_NUMBERS
-    if label not in INTEGER_WIDGETS or bad == -1e308
-] + [pytest.param(label, NAN, marks=VISER_DROPS, id=f"{label}=nan") for label in INTEGER_WIDGETS
-     ] + [pytest.param(label, bad, id=f"{label}={bad}") for label in VECTOR_WIDGETS
-     for bad in BAD_VECTORS]
 
 
 @pytest.mark.parametrize(("label", "bad"), CASES)
@@ -84,7 +77,8 @@ def test_a_bad_value_is_refused_restored_and_loses_nothing(
 ) -> None:
     probe, session = tab
     trajectory, result, config = session.trajectory, session.result, session.config
-    shown = value_of(probe, label)
+    # the last valid value: the server's (the probe's record misses what the probe typed itself)
+    shown = session.client.gui._gui_input_handle_from_uuid[probe.uuid(label)].value
     notes = len(probe.notifications)
     probe.set_value(label, bad)
     assert probe.wait_for(lambda: len(probe.notifications) > notes, 2.0), "no notification"

@@ -46,6 +46,19 @@ def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
 
 
+def _whole(value: Any) -> Any:
+    """A whole number typed into a widget, as an ``int``; anything else unchanged, for the
+    configuration to refuse with a message that names the valid range.
+
+    The integer widgets (Rows, Cols, Iterations, Seed, Iterations/frame) hold floats with step 1:
+    viser converts a value with the type of the widget's value before any callback runs, and
+    ``int(nan)`` or ``int(inf)`` would fail inside viser, dropping the value unannounced.
+    """
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
 def _metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
     """Markdown table of the named metrics that exist; lengths in mm (``_m`` -> ``_mm``)."""
     rows = []
@@ -119,8 +132,9 @@ class Panels:
             self.pause = gui.add_button("Pause")
             self.step = gui.add_button("Step", hint="One learning iteration")
             self.reset = gui.add_button("Reset", hint="Back to the seed's initial lattice")
-            self.speed = gui.add_slider(
-                "Iterations/frame", min=1, max=1000, step=1, initial_value=session.speed
+            self.speed = gui.add_slider(  # float-valued: see _whole
+                "Iterations/frame", min=1.0, max=1000.0, step=1.0,
+                initial_value=float(session.speed),
             )
             self.progress = gui.add_progress_bar(0.0)
             self.readouts = gui.add_markdown("")
@@ -137,12 +151,18 @@ class Panels:
                 aspect=1.6,
             )
             with gui.add_folder("Lattice"):
-                self.rows = gui.add_number("Rows", learning.rows, min=1, max=MAX_NEURONS, step=1)
-                self.cols = gui.add_number("Cols", learning.cols, min=1, max=MAX_NEURONS, step=1)
-                self.iterations = gui.add_number(
-                    "Iterations", learning.iterations, min=1, max=MAX_ITERATIONS, step=1
+                # whole numbers in float-valued widgets (see _whole)
+                self.rows = gui.add_number(
+                    "Rows", float(learning.rows), min=1.0, max=float(MAX_NEURONS), step=1.0
                 )
-                self.seed = gui.add_number("Seed", learning.seed, min=0, step=1)
+                self.cols = gui.add_number(
+                    "Cols", float(learning.cols), min=1.0, max=float(MAX_NEURONS), step=1.0
+                )
+                self.iterations = gui.add_number(
+                    "Iterations", float(learning.iterations), min=1.0,
+                    max=float(MAX_ITERATIONS), step=1.0,
+                )
+                self.seed = gui.add_number("Seed", float(learning.seed), min=0.0, step=1.0)
                 self.readout = gui.add_dropdown(
                     "Readout", ("waypoints", "lookup", "refined"),
                     initial_value=config.readout.method,
@@ -316,11 +336,11 @@ class Panels:
         self._button(self.pause, s.pause, "Pause")
         self._button(self.step, s.step, "Step")
         self._button(self.reset, s.reset, "Reset")
-        self._bind(self.speed, s.set_speed, "Iterations/frame")
-        self._bind(self.rows, lambda v: s.set_learning(rows=v), "Rows")
-        self._bind(self.cols, lambda v: s.set_learning(cols=v), "Cols")
-        self._bind(self.iterations, lambda v: s.set_learning(iterations=v), "Iterations")
-        self._bind(self.seed, lambda v: s.set_learning(seed=v), "Seed")
+        self._bind(self.speed, lambda v: s.set_speed(_whole(v)), "Iterations/frame")
+        self._bind(self.rows, lambda v: s.set_learning(rows=_whole(v)), "Rows")
+        self._bind(self.cols, lambda v: s.set_learning(cols=_whole(v)), "Cols")
+        self._bind(self.iterations, lambda v: s.set_learning(iterations=_whole(v)), "Iterations")
+        self._bind(self.seed, lambda v: s.set_learning(seed=_whole(v)), "Seed")
         self._bind(self.readout, lambda v: s.set_readout(method=v), "Readout")
         self._bind(self.wrist, s.set_show_wrist, "Wrist lattice")
         for name, handle in self.learning_options.items():

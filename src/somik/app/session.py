@@ -548,9 +548,14 @@ class Session:
             self._show_snapshot()
 
     def set_speed(self, iterations_per_frame: int) -> None:
-        if isinstance(iterations_per_frame, bool) or int(iterations_per_frame) < 1:
-            raise ConfigError(f"speed must be >= 1 iteration per frame, got {iterations_per_frame}")
-        self.speed = int(iterations_per_frame)
+        """Iterations per learning frame: an integer in [1, 1000]."""
+        if (isinstance(iterations_per_frame, bool) or not isinstance(iterations_per_frame, int)
+                or not 1 <= iterations_per_frame <= 1000):
+            raise ConfigError(
+                f"speed must be an integer in [1, 1000] iterations per frame, "
+                f"got {iterations_per_frame!r}"
+            )
+        self.speed = iterations_per_frame
 
     # -- learning -----------------------------------------------------------------------------
 
@@ -753,11 +758,14 @@ class Session:
         return not finished
 
     def scrub(self, t: float) -> None:
-        """Show the tracking run at time ``t`` (s)."""
+        """Show the tracking run at time ``t`` (s), a number in [0, end of the run]."""
         with self.lock:
+            end_s = float(self.result.t[-1]) if self.result is not None else math.inf
+            if isinstance(t, bool) or not isinstance(t, int | float) or not 0.0 <= t <= end_s:
+                raise ConfigError(f"time must be a number of seconds in [0, {end_s:g}], got {t!r}")
             if self.result is None:
                 return
-            t = float(np.clip(t, 0.0, float(self.result.t[-1])))
+            t = float(t)
             if abs(t - self.play_t) < 1e-9:
                 return
             self.play_t = t
