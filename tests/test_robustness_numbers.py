@@ -107,7 +107,7 @@ def test_the_rate_check_agrees_with_the_simulated_arm(
     the rate where the loop without margin is just stable (the accepted rate over the margin,
     roughly) it chatters between the supply rails."""
     accepted = track_without_the_check(chain, lowest_stable_rate, monkeypatch)
-    bare = track_without_the_check(chain, lowest_stable_rate / tracking.RATE_GAIN_MARGIN,
+    bare = track_without_the_check(chain, lowest_stable_rate / TrackingConfig().rate_gain_margin,
                                    monkeypatch)
     assert accepted.metrics["saturation_fraction"] < 0.05
     assert accepted.metrics["settled"] == 1.0

@@ -331,8 +331,16 @@ class TrackingConfig:
     velocity_feedforward: bool = False
     """Feed the reference velocity forward: D on the velocity error, plus the torque that the
     back-EMF and viscous friction take at the reference velocity (no lag on a ramp)."""
+    rate_gain_margin: float = 1.5
+    """A control rate is accepted when each joint's sampled PD loop stays stable with its gains
+    this many times higher (the margin the voltage saturation and the coupling of the joints use
+    up: with the defaults the simulated arm chatters below about 1.25). 1 = bare stability."""
 
     def __post_init__(self) -> None:
+        if not 1.0 <= _finite("tracking.rate_gain_margin", self.rate_gain_margin) <= 100.0:
+            raise ConfigError(
+                f"tracking.rate_gain_margin must be in [1, 100], got {self.rate_gain_margin}"
+            )
         if _finite("tracking.duration_s", self.duration_s) <= 0:
             raise ConfigError(f"tracking.duration_s must be > 0 s, got {self.duration_s}")
         if _finite("tracking.duration_s", self.duration_s) > 600:

@@ -91,11 +91,6 @@ MAX_TICKS = 1_000_000
 """Most control ticks simulated in one run (10 s at 100 kHz; the result then takes about 200 MB
 for a 4-joint arm)."""
 
-RATE_GAIN_MARGIN = 1.5
-"""A control rate is accepted when each joint's sampled PD loop stays stable with its gains this
-many times higher (the margin the voltage saturation and the coupling of the joints use up: with
-the defaults the simulated arm chatters below about 1.25)."""
-
 RK4_STABLE_STEP = 2.5
 """Largest RK4 step in units of the fastest decay time constant (the method's stability limit
 on the negative real axis is 2.785)."""
@@ -403,7 +398,7 @@ def _check_rate(
     kp: np.ndarray, kd: np.ndarray, tracking: TrackingConfig,
 ) -> None:
     """Refuse a control rate at which some joint's sampled PD loop, with its gains
-    :data:`RATE_GAIN_MARGIN` times higher, is unstable. Each joint is taken at its lightest
+    ``tracking.rate_gain_margin`` times higher, is unstable. Each joint is taken at its lightest
     effective inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M`` (the other
     joints free), where the motor's time constant is shortest."""
     rows = q_ref[np.unique(np.linspace(0, len(q_ref) - 1, min(len(q_ref), 25)).astype(int))]
@@ -411,7 +406,8 @@ def _check_rate(
         [1.0 / np.diag(np.linalg.inv(model.mass_matrix(q) + np.diag(armature))) for q in rows],
         axis=0,
     )
-    kp, kd = RATE_GAIN_MARGIN * kp, RATE_GAIN_MARGIN * kd
+    margin = tracking.rate_gain_margin
+    kp, kd = margin * kp, margin * kd
     radius = sampled_loop_radius(inertia, damping, kp, kd, 1.0 / tracking.rate_hz)
     if np.all(radius <= 1.0 + 1e-9):
         return
@@ -430,8 +426,8 @@ def _check_rate(
         advice = "no rate up to 100000 Hz has it: lower the gains"
     raise SomikError(
         f"tracking.rate_hz = {tracking.rate_hz:g} Hz is too low for these motors and gains: "
-        f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i] / RATE_GAIN_MARGIN:g}, "
-        f"kd {kd[i] / RATE_GAIN_MARGIN:g}) has no gain margin of {RATE_GAIN_MARGIN:g}; {advice}"
+        f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i] / margin:g}, "
+        f"kd {kd[i] / margin:g}) has no gain margin of {margin:g}; {advice}"
     )
 
 
