@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from somik.errors import ConfigError, ScheduleError
+from somik.errors import ConfigError, ScheduleError, SomikError
 
 MAX_NEURONS = 10_000
 """Largest lattice (rows x cols) accepted: 10^4 neurons keeps one learning step well under a
@@ -509,28 +509,50 @@ def loads_config(text: str) -> SomikConfig:
     return config_from_dict(data)
 
 
-def load_config(path: str | os.PathLike[str]) -> SomikConfig:
-    """Read a TOML config file (at most :data:`MAX_CONFIG_BYTES`)."""
+def read_user_file(
+    path: str | os.PathLike[str],
+    *,
+    what: str,
+    kind: str,
+    limit: int,
+    error: type[SomikError] = ConfigError,
+) -> bytes:
+    """Read a file a user named (config, URDF, trajectory) with the checks every such read needs:
+    no NUL in the name, a regular file (a device or FIFO such as /dev/zero would be read without
+    end), at most ``limit`` bytes. Each failure is a one-line ``error`` naming ``what`` it was.
+
+    Args:
+        what: what the file is, for the messages ("config", "URDF", "trajectory").
+        kind: what a valid one is, for a directory given instead ("a TOML file").
+    """
     p = Path(path)
     if "\0" in str(p):
-        raise ConfigError(f"config path {str(p)!r} contains a NUL character; give a file name")
+        raise error(f"{what} path {str(p)!r} contains a NUL character; give a file name")
     try:
         size = p.stat().st_size
-        if size > MAX_CONFIG_BYTES:
-            raise ConfigError(f"config {p} is {size} bytes; at most {MAX_CONFIG_BYTES} are read")
-        if not p.is_file() and not p.is_dir():  # a device or FIFO would be read without end
-            raise ConfigError(f"config {p} is not a regular file")
-        raw = p.read_bytes()
     except FileNotFoundError:
-        raise ConfigError(f"config file {p} does not exist") from None
-    except IsADirectoryError:
-        raise ConfigError(f"config {p} is a directory, not a TOML file") from None
+        raise error(f"{what} file {p} does not exist") from None
     except OSError as exc:
-        raise ConfigError(f"cannot read config {p}: {exc.strerror}") from None
+        raise error(f"cannot read {what} {p}: {exc.strerror}") from None
+    if p.is_dir():
+        raise error(f"{what} {p} is a directory, not {kind}")
+    if not p.is_file():
+        raise error(f"{what} {p} is not a regular file")
+    if size > limit:
+        raise error(f"{what} {p} is {size} bytes; at most {limit} are read")
+    try:
+        return p.read_bytes()
+    except OSError as exc:
+        raise error(f"cannot read {what} {p}: {exc.strerror}") from None
+
+
+def load_config(path: str | os.PathLike[str]) -> SomikConfig:
+    """Read a TOML config file (at most :data:`MAX_CONFIG_BYTES`)."""
+    raw = read_user_file(path, what="config", kind="a TOML file", limit=MAX_CONFIG_BYTES)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise ConfigError(f"config {p} is not UTF-8 text") from None
+        raise ConfigError(f"config {Path(path)} is not UTF-8 text") from None
     return loads_config(text)
 
 

@@ -28,6 +28,7 @@ import numpy as np
 import yourdfpy
 from lxml import etree
 
+from somik.config import read_user_file
 from somik.data import bundled_urdf, data_root
 from somik.errors import SomikError, UrdfError
 
@@ -89,24 +90,9 @@ def _declares_entities(root: etree._Element | None) -> bool:
 
 def _read_xml(path: Path) -> etree._Element:
     """Read and parse a URDF file with entities never resolved; return its <robot> element."""
-    if "\0" in str(path):
-        raise UrdfError(f"URDF path {str(path)!r} contains a NUL character; give a file name")
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError:
-        raise UrdfError(f"URDF file {path} does not exist") from None
-    except OSError as exc:
-        raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
-    if path.is_dir():
-        raise UrdfError(f"URDF {path} is a directory, not a .urdf file")
-    if not path.is_file():  # a device or FIFO (e.g. /dev/zero) would be read without end
-        raise UrdfError(f"URDF {path} is not a regular file")
-    if size > MAX_URDF_BYTES:
-        raise UrdfError(f"URDF {path} is {size} bytes; at most {MAX_URDF_BYTES} are read")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UrdfError(f"cannot read URDF {path}: {exc.strerror}") from None
+    raw = read_user_file(
+        path, what="URDF", kind="a .urdf file", limit=MAX_URDF_BYTES, error=UrdfError
+    )
     try:
         root = etree.fromstring(raw, parser=_safe_parser(recover=False))
     except etree.XMLSyntaxError as exc:

@@ -72,7 +72,13 @@ from typing import Any
 import numba
 import numpy as np
 
-from somik.config import MotorConfig, TrackingConfig, atomic_write_text, per_joint
+from somik.config import (
+    MotorConfig,
+    TrackingConfig,
+    atomic_write_text,
+    per_joint,
+    read_user_file,
+)
 from somik.dynamics import (
     RigidBodyModel,
     cholesky_solve,
@@ -592,23 +598,13 @@ def read_trajectory_csv(path: str | os.PathLike[str], chain: Any) -> JointPath:
     :class:`~somik.errors.SomikError`.
     """
     p = Path(path)
-    if "\0" in str(p):
-        raise SomikError(f"trajectory path {str(p)!r} contains a NUL character; give a file name")
+    raw = read_user_file(
+        p, what="trajectory", kind="a CSV file", limit=MAX_TRAJECTORY_BYTES, error=SomikError
+    )
     try:
-        size = p.stat().st_size
-        if size > MAX_TRAJECTORY_BYTES:
-            raise SomikError(f"{p} is {size} bytes; at most {MAX_TRAJECTORY_BYTES} are read")
-        if not p.is_file() and not p.is_dir():  # a device or FIFO would be read without end
-            raise SomikError(f"trajectory {p} is not a regular file")
-        text = p.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise SomikError(f"trajectory file {p} does not exist") from None
-    except IsADirectoryError:
-        raise SomikError(f"trajectory {p} is a directory, not a CSV file") from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise SomikError(f"trajectory {p} is not UTF-8 text") from None
-    except OSError as exc:
-        raise SomikError(f"cannot read trajectory {p}: {exc.strerror}") from None
     try:
         rows = list(csv.reader(io.StringIO(text)))
     except csv.Error as exc:
