@@ -76,9 +76,8 @@ class Setup:
 
     @classmethod
     def load(cls, config: SomikConfig) -> Setup:
-        urdf = config.robot.urdf or bundled_urdf()
-        return cls(config, load_chain(urdf, config.robot.tool_frame), PtpPath.from_config(
-            config.path))
+        chain = load_chain(config.robot.urdf or bundled_urdf(), config.robot.tool_frame)
+        return cls(config, chain, PtpPath.from_config(config.path))
 
 
 def preset_learning(learning: LearningConfig, name: str) -> LearningConfig:
