@@ -1,11 +1,12 @@
-"""The session's background threads: paced frames that pause at once, coalesced jobs."""
+"""The session's background threads: paced frames that pause at once, coalesced jobs, GUI
+events run one at a time in the order submitted."""
 
 from __future__ import annotations
 
 import threading
 import time
 
-from somik.app.worker import FrameLoop, LatestJob
+from somik.app.worker import FrameLoop, LatestJob, SerialQueue
 
 
 def test_frame_loop_pause_means_no_frame_after_it_returns() -> None:
@@ -92,3 +93,47 @@ def test_latest_job_runs_the_last_submission_and_drops_the_rest() -> None:
     finally:
         worker.close()
     assert not worker.alive
+
+
+def test_serial_queue_runs_every_call_in_order_one_at_a_time_from_many_threads() -> None:
+    """Submissions from 8 threads (each in its own order) all run, each thread's in its order,
+    never two at once; an exception is reported and the queue goes on; close drops the rest."""
+    ran: list[tuple[int, int]] = []
+    inside = [0, 0]  # now, most at once
+    errors: list[BaseException] = []
+
+    def call(thread: int, i: int) -> None:
+        inside[0] += 1
+        inside[1] = max(inside[1], inside[0])
+        time.sleep(0.0001)
+        ran.append((thread, i))
+        inside[0] -= 1
+        if (thread, i) == (0, 0):
+            raise ValueError("boom")
+
+    queue = SerialQueue("test-serial", errors.append)
+    try:
+        def submit_all(thread: int) -> None:
+            for i in range(50):
+                queue.submit(lambda thread=thread, i=i: call(thread, i))
+
+        submitters = [threading.Thread(target=submit_all, args=(k,)) for k in range(8)]
+        for t in submitters:
+            t.start()
+        for t in submitters:
+            t.join()
+        assert queue.wait_idle()
+        assert sorted(ran) == [(k, i) for k in range(8) for i in range(50)]
+        for k in range(8):
+            assert [i for t, i in ran if t == k] == list(range(50))
+        assert inside[1] == 1
+        assert [str(e) for e in errors] == ["boom"] and queue.runs == 400
+        started = threading.Event()
+        queue.submit(lambda: (started.set(), time.sleep(0.05)))
+        queue.submit(lambda: ran.append((-1, -1)))
+        assert started.wait(5.0)
+    finally:
+        queue.close()
+    assert not queue.alive and (-1, -1) not in ran
+    queue.submit(lambda: ran.append((-2, -2)))  # ignored once closed
+    assert (-2, -2) not in ran

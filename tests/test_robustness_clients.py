@@ -5,7 +5,8 @@ clients press the buttons by sending the messages a browser sends).
   tab gets an error, every lattice frame reaches its tab.
 - A tab that goes away mid-learning (closed, or its connection cut): its threads end and the
   session with its engine is garbage (weak references die).
-- 100 Learn clicks in a row: one learning thread, and the last click wins.
+- 100 Seed + Learn clicks in a row: they run in the order sent, one learning thread, and the
+  last click wins exactly.
 - Soak: 200 learn + track cycles in one session grow resident memory by less than 20 MB.
 
 A tiny lattice, a short run and a short tracking experiment keep the whole file to seconds.
@@ -64,7 +65,7 @@ def set_speed(probe: Probe, session: Session, per_frame: int) -> None:
 
 
 def session_threads(client_id: int) -> list[threading.Thread]:
-    names = {f"somik-{kind}-{client_id}" for kind in ("learn", "play", "relearn", "track")}
+    names = {f"somik-{kind}-{client_id}" for kind in ("gui", "learn", "play", "relearn", "track")}
     return [t for t in threading.enumerate() if t.name in names]
 
 
@@ -126,7 +127,7 @@ def start_a_long_run(app: App) -> tuple[Probe, int, list[threading.Thread], list
     probe.click("Learn")
     assert probe.wait_for(lambda: session.engine.iteration > 5 and session.learner.running)
     threads = session_threads(session.client.client_id)
-    assert len(threads) == 4 and all(t.is_alive() for t in threads)
+    assert len(threads) == 5 and all(t.is_alive() for t in threads)
     refs = [weakref.ref(session), weakref.ref(session.engine), weakref.ref(session.snapshot)]
     return probe, session.client.client_id, threads, refs
 
@@ -152,12 +153,21 @@ def test_a_tab_gone_mid_learning_stops_its_worker_and_frees_it(app: App, how: st
 
 
 def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> None:
-    """Seed i, then Learn, 100 times in a row as fast as the socket takes them: the lattice at the
-    end is the one seed 99 learns, and only one learning thread ever existed."""
+    """Seed i, then Learn, 100 times in a row as fast as the socket takes them: the clicks run in
+    the order sent, click i learning with seed i; the lattice at the end is exactly the one seed
+    99 learns, and only one learning thread ever existed."""
     probe, session = connect(app)
     try:
         cid = session.client.client_id
         set_speed(probe, session, 5)
+        seeds_learned: list[int] = []  # the seed of each Learn click, in the order they ran
+        resume = session.learner.resume
+
+        def recording_resume() -> None:
+            seeds_learned.append(session.config.learning.seed)
+            resume()
+
+        session.learner.resume = recording_resume  # type: ignore[method-assign]
         somik_before = {t.name for t in threading.enumerate() if t.name.startswith("somik-")}
         peak = [0]
         stop = threading.Event()
@@ -174,9 +184,10 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
             probe.set_value("Seed", i)
             probe.click("Learn")
         assert probe.wait_for(
-            lambda: session.config.learning.seed == 99 and session.status.startswith("learned"),
-            30.0,
-        ), session.status
+            lambda: len(seeds_learned) == 100 and session.status.startswith("learned"), 30.0,
+        ), (len(seeds_learned), session.status)
+        assert seeds_learned == list(range(100))
+        assert session.config.learning.seed == 99
         stop.set()
         watcher.join()
         assert peak[0] == 1
@@ -186,7 +197,7 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
         chain, path = load_chain(), PtpPath.from_config(session.config.path)
         expected = learn(chain, path, session.config.learning)
         assert session.engine.iteration == ITERATIONS
-        np.testing.assert_allclose(session.snapshot.q, expected.q, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(session.snapshot.q, expected.q)
         assert error_notes(probe) == []
     finally:
         probe.close()
@@ -221,6 +232,6 @@ def test_soak_200_learn_and_track_cycles_in_one_session(app: App) -> None:
               f"{start_mb:.0f} MB -> {start_mb + growth_mb:.0f} MB ({growth_mb:+.1f} MB)")
         assert growth_mb < 20.0
         assert len(results) > 1 and error_notes(probe) == []
-        assert len(session_threads(session.client.client_id)) == 4
+        assert len(session_threads(session.client.client_id)) == 5
     finally:
         probe.close()

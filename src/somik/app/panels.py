@@ -281,13 +281,33 @@ class Panels:
 
     # -- binding --------------------------------------------------------------------------------
 
+    def _on_event(
+        self, handle: Any, register: Callable[[Any], Any], run: Callable[[Any], None]
+    ) -> None:
+        """Call ``run(value)`` for each event of ``handle`` (``register``: its ``on_update``,
+        ``on_click`` or ``on_upload``). An event from the tab goes on the session's
+        ``gui_queue`` with the value it carried, at once on the event loop, so the tab's events
+        run one at a time in the order they arrived and a stale value never lands after a newer
+        one. A value set on the server runs ``run`` at once on the setting thread."""
+
+        async def from_tab(event: Any) -> None:
+            if event.client_id is not None:
+                value = handle.value  # this event's: nothing else ran since viser set it
+                self.s.gui_queue.submit(lambda: run(value))
+
+        def from_server(event: Any) -> None:
+            if event.client_id is None:
+                run(handle.value)
+
+        register(from_tab)
+        register(from_server)
+
     def _bind(self, handle: Any, apply: Callable[[Any], None], title: str) -> None:
         """On a new value: ``apply(value)``; on SomikError: notify and restore the last valid
         value (restoring fires this callback again with a value equal to the last: a no-op)."""
         state = {"last": handle.value}
 
-        def callback(_: Any) -> None:
-            value = handle.value  # before waiting for the lock: a sync may overwrite it
+        def callback(value: Any) -> None:
             if value == state["last"]:
                 # the session showing its own state (``_set``), possibly from a worker that
                 # holds the state lock: return without taking ``gui_lock`` (lock order)
@@ -303,7 +323,7 @@ class Panels:
                 else:
                     state["last"] = value
 
-        handle.on_update(callback)
+        self._on_event(handle, handle.on_update, callback)
         self._restore_state[id(handle)] = state
 
     def _set(self, handle: Any, value: Any) -> None:
@@ -321,7 +341,7 @@ class Panels:
                 except SomikError as exc:
                     self.s.notify(title, str(exc), error=True)
 
-        handle.on_click(callback)
+        self._on_event(handle, handle.on_click, callback)
 
     def _wire(self) -> None:
         s = self.s
@@ -372,15 +392,14 @@ class Panels:
         self._button(self.download_config, s.download_config, "Download")
         self._button(self.record, s.toggle_record, "Record")
 
-        def on_upload(_: Any) -> None:
-            file = self.upload.value
+        def on_upload(file: Any) -> None:
             with s.gui_lock:
                 try:
                     s.load_config(file.name, file.content)
                 except SomikError as exc:
                     s.notify("Load config: not accepted", str(exc), error=True)
 
-        self.upload.on_upload(on_upload)
+        self._on_event(self.upload, self.upload.on_upload, on_upload)
 
     # -- schedule table -------------------------------------------------------------------------
 

@@ -7,9 +7,12 @@ headless tests drive them through those widgets' handles.
 
 Threads and locks:
 
-- GUI callbacks run concurrently on viser's thread pool. Each holds ``gui_lock`` (re-entrant: a
-  callback that restores a widget's last valid value fires that widget's callback again on the
-  same thread) while it changes the session.
+- A tab's GUI events run one at a time, in the order the tab sent them, on the session's
+  ``gui_queue`` thread (viser alone would run them concurrently on its thread pool, so a stale
+  value or click could land after a newer one). A value set on the server (the session showing
+  its state, a test driving a widget) runs its callback at once on the setting thread. Each
+  holds ``gui_lock`` (re-entrant: a callback that restores a widget's last valid value fires that
+  widget's callback again on the same thread) while it changes the session.
 - Learning, playback, live re-learn and the tracking simulation run on the session's own threads
   (:mod:`somik.app.worker`), never in a callback. They take ``lock`` (the state lock) for each
   frame; a frame lasts a few milliseconds, so a callback never waits longer than that.
@@ -52,7 +55,7 @@ from somik.tracking import simulate
 
 from .panels import Panels
 from .scene import Recorder, SessionScene, workspace_outline
-from .worker import FrameLoop, LatestJob
+from .worker import FrameLoop, LatestJob, SerialQueue
 
 
 @dataclass(frozen=True)
@@ -200,6 +203,8 @@ class Session:
         self._dragging = False
         self._drawn_at = 0.0
 
+        self.gui_queue = SerialQueue(f"somik-gui-{client.client_id}", self._on_error)
+        """The tab's GUI events, in arrival order (see :meth:`Panels._on_event`)."""
         self.scene = self._build_scene()
         self.panels = Panels(self)
         self.learner = FrameLoop(
@@ -887,7 +892,7 @@ class Session:
     def close(self) -> None:
         """The tab closed: stop every thread and drop the arrays."""
         self.closed = True
-        for worker in (self.learner, self.player, self.relearn, self.tracker):
+        for worker in (self.gui_queue, self.learner, self.player, self.relearn, self.tracker):
             worker.close()
         with self.lock:
             self.engine = self.snapshot = self.trajectory = self.result = None

@@ -1,15 +1,18 @@
-"""Background threads of a session: a paced frame loop and a coalescing job runner.
+"""Background threads of a session: a paced frame loop, a coalescing job runner and a serial
+queue for GUI events.
 
-GUI callbacks run on viser's thread pool and must return quickly, so anything that takes longer
-than a few milliseconds (learning, playback, the live re-learn, a tracking simulation) runs on a
-thread owned by the session. Both classes here are generic: the session hands them a function and
-they only decide *when* it runs.
+GUI events must be handled quickly, so anything that takes longer than a few milliseconds
+(learning, playback, the live re-learn, a tracking simulation) runs on a thread owned by the
+session. The classes here are generic: the session hands them a function and they only decide
+*when* it runs.
 
 - :class:`FrameLoop` calls ``frame()`` repeatedly at a target rate while it is running (learning,
   playback). ``pause()`` takes effect before the next frame; the frame itself is short (a few
   milliseconds), so a click on Pause takes effect within one frame.
 - :class:`LatestJob` runs ``job(arg)`` for the most recent ``submit(arg)`` only: submissions that
   arrive while a job runs are coalesced, the last one wins (drag events, repeated clicks).
+- :class:`SerialQueue` runs every submitted call, one at a time, in the order of submission: a
+  tab's GUI events (viser would run them concurrently on its thread pool, in no fixed order).
 
 Each session owns exactly one thread per instance, started at construction and ended by
 ``close()``, so 100 clicks on Learn still mean one learning thread.
@@ -20,6 +23,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -206,6 +210,79 @@ class LatestJob:
                 self._busy = True
             try:
                 self._job(arg)
+            except Exception as exc:
+                traceback.print_exc()
+                if self._on_error is not None:
+                    self._on_error(exc)
+            with self._cond:
+                self._busy = False
+                self.runs += 1
+                self._cond.notify_all()
+
+
+class SerialQueue:
+    """Run each ``submit(call)`` as ``call()`` on one thread, one at a time, in submission order.
+
+    Args:
+        name: Thread name.
+        on_error: Called with the exception when a call raises (the thread survives).
+    """
+
+    def __init__(
+        self, name: str, on_error: Callable[[BaseException], None] | None = None
+    ) -> None:
+        self._on_error = on_error
+        self._cond = threading.Condition()
+        self._calls: deque[Callable[[], None]] = deque()
+        self._busy = False
+        self._closed = False
+        self.runs = 0
+        """Calls completed since construction."""
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, call: Callable[[], None]) -> None:
+        """Queue ``call()`` after everything submitted before it (ignored after :meth:`close`)."""
+        with self._cond:
+            if self._closed:
+                return
+            self._calls.append(call)
+            self._cond.notify_all()
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Wait until nothing is queued or running; True if idle within ``timeout`` seconds."""
+        with self._cond:
+            return self._cond.wait_for(lambda: not self._busy and not self._calls, timeout)
+
+    def on_thread(self) -> bool:
+        """Whether the caller runs on this object's thread (inside a call)."""
+        return threading.current_thread() is self._thread
+
+    def close(self) -> None:
+        """Drop queued calls, stop the thread and wait for it (at most a few seconds)."""
+        with self._cond:
+            self._closed = True
+            self._calls.clear()
+            self._cond.notify_all()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+
+    @property
+    def alive(self) -> bool:
+        """Whether the thread is still alive (False after :meth:`close`)."""
+        return self._thread.is_alive()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._calls and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                call = self._calls.popleft()
+                self._busy = True
+            try:
+                call()
             except Exception as exc:
                 traceback.print_exc()
                 if self._on_error is not None:
