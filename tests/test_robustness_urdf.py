@@ -15,6 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from somik.app.session import SharedArm
+from somik.config import config_from_dict
 from somik.data import bundled_urdf
 from somik.errors import SomikError, UrdfError
 from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model
@@ -266,6 +268,44 @@ def test_a_mesh_inside_the_folder_is_kept(tmp_path: Path) -> None:
         warnings.simplefilter("error", MeshWarning)
         model = load_urdf_model(path, load_meshes=True)
     assert len(model.link_map["b"].visuals) == 1
+
+
+BOX = '<visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual>'
+
+
+@pytest.mark.parametrize(
+    ("filename", "content", "why"),
+    [
+        ("link.stl", b"this is text, not a mesh\n", "holds no mesh geometry"),
+        ("notes.txt", b"a .txt named as a mesh\n", "cannot be read as a mesh"),
+        ("broken.stl", bytes(80) + (10**6).to_bytes(4, "little") + bytes(50),
+         "holds no mesh geometry"),  # a binary STL header promising 10^6 triangles, then 50 B
+        ("empty.obj", b"", "holds no mesh geometry"),
+    ],
+    ids=["text.stl", "txt", "truncated.stl", "empty.obj"],
+)
+def test_an_unreadable_mesh_inside_the_folder_is_warned_about_once_and_left_out(
+    tmp_path: Path, filename: str, content: bytes, why: str
+) -> None:
+    """The file is where a mesh may be but is no mesh: one MeshWarning, the arm loads without
+    that visual (twice named: still one warning), the rest is drawn; the app shows the warning."""
+    (tmp_path / filename).write_bytes(content)
+    path = tmp_path / "arm.urdf"
+    path.write_text(two_link(link_b=mesh(filename) + BOX + mesh(filename)), encoding="utf-8")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(path, load_meshes=True)
+    mesh_warnings = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(mesh_warnings) == 1, mesh_warnings
+    assert filename in mesh_warnings[0] and why in mesh_warnings[0]
+    assert "left out" in mesh_warnings[0] and "\n" not in mesh_warnings[0]
+    assert [v.geometry.box is not None for v in model.link_map["b"].visuals] == [True]
+    assert len(model.scene.geometry) == 1  # the box: drawn without the mesh
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MeshWarning)  # kinematics reads no mesh: no warning
+        assert len(load_urdf_model(path, load_meshes=False).link_map["b"].visuals) == 3
+    arm = SharedArm.load(config_from_dict({"robot": {"urdf": str(path), "tool_frame": "b"}}))
+    assert arm.model is not None and len(arm.warnings) == 1 and filename in arm.warnings[0]
 
 
 @pytest.mark.parametrize(

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+import trimesh
 import yourdfpy
 from lxml import etree
 
@@ -178,21 +179,41 @@ def resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
     return None
 
 
-def _drop_unusable_meshes(root: etree._Element, urdf_dir: Path, path: Path) -> None:
-    """Remove every <visual>/<collision> whose mesh cannot be used, warning once per file."""
-    warned: set[str] = set()
+def _mesh_problem(file: Path) -> str | None:
+    """Why the mesh file ``file`` cannot be drawn (read as yourdfpy reads it), or None."""
+    try:
+        scene = trimesh.load(str(file), ignore_broken=True, force="scene")
+        vertices = sum(len(getattr(g, "vertices", ())) for g in scene.geometry.values())
+    except Exception as exc:  # trimesh raises many types on unreadable files
+        return f"cannot be read as a mesh ({type(exc).__name__}: {_short(exc)})"
+    return None if vertices > 0 else "holds no mesh geometry"
+
+
+def _drop_unusable_meshes(
+    root: etree._Element, urdf_dir: Path, path: Path, read: bool = False
+) -> None:
+    """Remove every <visual>/<collision> whose mesh cannot be used, warning once per file
+    (``read``: also each mesh that is there but cannot be read as one)."""
+    problems: dict[str, str | None] = {}
     for mesh in list(root.iter("mesh")):
         filename = mesh.get("filename", "")
-        if resolve_mesh(filename, urdf_dir) is not None:
+        if filename not in problems:
+            resolved = resolve_mesh(filename, urdf_dir)
+            if resolved is None:
+                problems[filename] = (
+                    f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside the URDF's "
+                    f"folder and somik's data folder"
+                )
+            else:
+                problems[filename] = _mesh_problem(resolved) if read else None
+            if problems[filename] is not None:
+                warnings.warn(
+                    f"mesh {filename!r} of URDF {path} {problems[filename]}; it is left out",
+                    MeshWarning,
+                    stacklevel=3,
+                )
+        if problems[filename] is None:
             continue
-        if filename not in warned:
-            warned.add(filename)
-            warnings.warn(
-                f"mesh {filename!r} of URDF {path} is missing, larger than {MAX_MESH_BYTES} "
-                f"bytes, or outside the URDF's folder and somik's data folder; it is left out",
-                MeshWarning,
-                stacklevel=3,
-            )
         element = mesh.getparent()
         while element is not None and element.tag not in ("visual", "collision"):
             element = element.getparent()
@@ -210,8 +231,10 @@ def load_urdf_model(
 
     The file is at most :data:`MAX_URDF_BYTES`; its XML is parsed by lxml with entities never
     resolved, no DTD and no network, and a DOCTYPE declaring entities is refused. Meshes are
-    read only from the places :func:`resolve_mesh` allows; a mesh missing or elsewhere is
-    warned about (:class:`MeshWarning`) and its visual or collision element left out.
+    read only from the places :func:`resolve_mesh` allows; a mesh missing or elsewhere (with
+    ``load_meshes``, also one that cannot be read as a mesh: text, a format trimesh does not
+    know, no geometry) is warned about once (:class:`MeshWarning`) and its visual or collision
+    element left out.
 
     Args:
         path: The URDF file.
@@ -225,7 +248,7 @@ def load_urdf_model(
     root = _read_xml(p)
     _check_structure(root, p)
     urdf_dir = p.resolve().parent
-    _drop_unusable_meshes(root, urdf_dir, p)
+    _drop_unusable_meshes(root, urdf_dir, p, read=load_meshes)
 
     def filename_handler(fname: str) -> str:
         resolved = resolve_mesh(fname, urdf_dir)
