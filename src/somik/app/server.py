@@ -109,8 +109,10 @@ class App:
         """Live sessions by viser client id."""
         self.server = viser.ViserServer(host=host, port=port, label="somik", verbose=verbose)
         self.server.scene.set_up_direction("+z")
-        self.server.initial_camera.position = (1.25, -1.45, 1.05)
-        self.server.initial_camera.look_at = (0.2, 0.0, 0.45)
+        # 1.36 m from the arm's workspace in front of the arm plane, aimed a little right of it
+        # so that the arm, lattice and path fill the part of the window the GUI panel leaves
+        self.server.initial_camera.position = (0.99, -1.08, 0.93)
+        self.server.initial_camera.look_at = (0.38, 0.07, 0.55)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
 
