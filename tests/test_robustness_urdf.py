@@ -326,6 +326,8 @@ def test_an_unreadable_mesh_inside_the_folder_is_warned_about_once_and_left_out(
         (two_link(link_b=inertial(mass="nan")), "b", "link 'b' has mass nan"),
         (two_link(link_b=inertial(mass="-2")), "b", "link 'b' has mass -2"),
         (two_link(link_b=inertial(ixx="inf")), "b", "non-finite inertial origin or inertia"),
+        (two_link(link_b=inertial(mass="1e308").replace("<mass", '<origin xyz="0 0 2"/><mass')),
+         "b", "overflow when combined"),  # found by hypothesis: finite mass, infinite com
         (two_link(link_b=inertial(ixx="-1")), "b", "must be positive semi-definite"),
         (two_link(link_b=inertial(rest='iyy="0.1" izz="-0.2"')), "b", "no negative principal"),
         (two_link(extra='<joint name="k" type="fixed"><parent link="b"/><child link="b"/>'

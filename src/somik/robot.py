@@ -17,6 +17,7 @@ metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to fr
 from __future__ import annotations
 
 import io
+import math
 import os
 import urllib.parse
 import warnings
@@ -390,11 +391,18 @@ def _body_inertia(
     total = float(sum(masses))
     if total <= 0.0:
         return 0.0, np.zeros(3), np.zeros((3, 3))
-    com = sum(m * c for m, c in zip(masses, coms, strict=True)) / total
-    inertia = np.zeros((3, 3))
-    for m, c, I in zip(masses, coms, inertias, strict=True):
-        d = c - com
-        inertia += I + m * (d @ d * np.eye(3) - np.outer(d, d))
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is refused just below
+        com = sum(m * c for m, c in zip(masses, coms, strict=True)) / total
+        inertia = np.zeros((3, 3))
+        for m, c, I in zip(masses, coms, inertias, strict=True):
+            d = c - com
+            inertia += I + m * (d @ d * np.eye(3) - np.outer(d, d))
+    if not (math.isfinite(total) and np.isfinite(com).all() and np.isfinite(inertia).all()):
+        names = ", ".join(repr(link.name) for link, _ in links)
+        raise UrdfError(
+            f"the inertials of link(s) {names} overflow when combined (masses {masses}); "
+            f"give masses in kg and inertias in kg m^2 of physical size"
+        )
     return total, com, inertia
 
 
