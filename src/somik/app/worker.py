@@ -128,7 +128,91 @@ class FrameLoop:
                 next_t = time.perf_counter()  # fell behind: do not try to catch up
 
 
-class LatestJob:
+class _QueueThread:
+    """One daemon thread that runs queued work one item at a time; the subclass decides what is
+    queued (:meth:`_has_work`, :meth:`_take`, :meth:`_drop`, all called under the lock).
+
+    Args:
+        name: Thread name.
+        on_error: Called with the exception when a piece of work raises (the thread survives).
+    """
+
+    def __init__(self, name: str, on_error: Callable[[BaseException], None] | None) -> None:
+        self._on_error = on_error
+        self._cond = threading.Condition()
+        self._busy = False
+        self._closed = False
+        self.runs = 0
+        """Pieces of work completed since construction."""
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+
+    def _has_work(self) -> bool:
+        raise NotImplementedError
+
+    def _take(self) -> Callable[[], None]:
+        raise NotImplementedError
+
+    def _drop(self) -> None:
+        raise NotImplementedError
+
+    def _queue(self, put: Callable[[], None]) -> None:
+        with self._cond:
+            if self._closed:
+                return
+            put()
+            self._cond.notify_all()
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Wait until nothing is queued or running; True if idle within ``timeout`` seconds."""
+        with self._cond:
+            return self._cond.wait_for(lambda: not self._busy and not self._has_work(), timeout)
+
+    def on_thread(self) -> bool:
+        """Whether the caller runs on this object's thread (inside the work)."""
+        return threading.current_thread() is self._thread
+
+    @property
+    def busy(self) -> bool:
+        """Whether work is running or queued."""
+        with self._cond:
+            return self._busy or self._has_work()
+
+    def close(self) -> None:
+        """Drop queued work, stop the thread and wait for it (at most a few seconds)."""
+        with self._cond:
+            self._closed = True
+            self._drop()
+            self._cond.notify_all()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+
+    @property
+    def alive(self) -> bool:
+        """Whether the thread is still alive (False after :meth:`close`)."""
+        return self._thread.is_alive()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._has_work() and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                work = self._take()
+                self._busy = True
+            try:
+                work()
+            except Exception as exc:
+                traceback.print_exc()
+                if self._on_error is not None:
+                    self._on_error(exc)
+            with self._cond:
+                self._busy = False
+                self.runs += 1
+                self._cond.notify_all()
+
+
+class LatestJob(_QueueThread):
     """Run ``job(arg)`` on a thread for the latest ``submit(arg)``; older pending args are dropped.
 
     Args:
@@ -145,82 +229,36 @@ class LatestJob:
         job: Callable[[Any], None],
         on_error: Callable[[BaseException], None] | None = None,
     ) -> None:
+        super().__init__(name, on_error)
         self._job = job
-        self._on_error = on_error
-        self._cond = threading.Condition()
         self._pending: Any = self._NOTHING
-        self._busy = False
-        self._closed = False
-        self.runs = 0
-        """Jobs completed since construction."""
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
     def submit(self, arg: Any) -> None:
         """Ask for ``job(arg)``; replaces any submission that has not started yet."""
-        with self._cond:
-            if self._closed:
-                return
+
+        def put() -> None:
             self._pending = arg
-            self._cond.notify_all()
+
+        self._queue(put)
 
     def cancel(self) -> None:
         """Drop a submission that has not started yet."""
         with self._cond:
-            self._pending = self._NOTHING
+            self._drop()
 
-    def wait_idle(self, timeout: float = 10.0) -> bool:
-        """Wait until nothing is pending or running; True if idle within ``timeout`` seconds."""
-        with self._cond:
-            return self._cond.wait_for(
-                lambda: not self._busy and self._pending is self._NOTHING, timeout
-            )
+    def _has_work(self) -> bool:
+        return self._pending is not self._NOTHING
 
-    def on_thread(self) -> bool:
-        """Whether the caller runs on this object's thread (inside ``job``)."""
-        return threading.current_thread() is self._thread
+    def _take(self) -> Callable[[], None]:
+        arg, self._pending = self._pending, self._NOTHING
+        return lambda: self._job(arg)
 
-    @property
-    def busy(self) -> bool:
-        """Whether a job is running or pending."""
-        return self._busy or self._pending is not self._NOTHING
-
-    def close(self) -> None:
-        """Drop pending work, stop the thread and wait for it (at most a few seconds)."""
-        with self._cond:
-            self._closed = True
-            self._pending = self._NOTHING
-            self._cond.notify_all()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5.0)
-
-    @property
-    def alive(self) -> bool:
-        """Whether the thread is still alive (False after :meth:`close`)."""
-        return self._thread.is_alive()
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is self._NOTHING and not self._closed:
-                    self._cond.wait()
-                if self._closed:
-                    return
-                arg, self._pending = self._pending, self._NOTHING
-                self._busy = True
-            try:
-                self._job(arg)
-            except Exception as exc:
-                traceback.print_exc()
-                if self._on_error is not None:
-                    self._on_error(exc)
-            with self._cond:
-                self._busy = False
-                self.runs += 1
-                self._cond.notify_all()
+    def _drop(self) -> None:
+        self._pending = self._NOTHING
 
 
-class SerialQueue:
+class SerialQueue(_QueueThread):
     """Run each ``submit(call)`` as ``call()`` on one thread, one at a time, in submission order.
 
     Args:
@@ -231,63 +269,19 @@ class SerialQueue:
     def __init__(
         self, name: str, on_error: Callable[[BaseException], None] | None = None
     ) -> None:
-        self._on_error = on_error
-        self._cond = threading.Condition()
+        super().__init__(name, on_error)
         self._calls: deque[Callable[[], None]] = deque()
-        self._busy = False
-        self._closed = False
-        self.runs = 0
-        """Calls completed since construction."""
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
     def submit(self, call: Callable[[], None]) -> None:
         """Queue ``call()`` after everything submitted before it (ignored after :meth:`close`)."""
-        with self._cond:
-            if self._closed:
-                return
-            self._calls.append(call)
-            self._cond.notify_all()
+        self._queue(lambda: self._calls.append(call))
 
-    def wait_idle(self, timeout: float = 10.0) -> bool:
-        """Wait until nothing is queued or running; True if idle within ``timeout`` seconds."""
-        with self._cond:
-            return self._cond.wait_for(lambda: not self._busy and not self._calls, timeout)
+    def _has_work(self) -> bool:
+        return bool(self._calls)
 
-    def on_thread(self) -> bool:
-        """Whether the caller runs on this object's thread (inside a call)."""
-        return threading.current_thread() is self._thread
+    def _take(self) -> Callable[[], None]:
+        return self._calls.popleft()
 
-    def close(self) -> None:
-        """Drop queued calls, stop the thread and wait for it (at most a few seconds)."""
-        with self._cond:
-            self._closed = True
-            self._calls.clear()
-            self._cond.notify_all()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5.0)
-
-    @property
-    def alive(self) -> bool:
-        """Whether the thread is still alive (False after :meth:`close`)."""
-        return self._thread.is_alive()
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                while not self._calls and not self._closed:
-                    self._cond.wait()
-                if self._closed:
-                    return
-                call = self._calls.popleft()
-                self._busy = True
-            try:
-                call()
-            except Exception as exc:
-                traceback.print_exc()
-                if self._on_error is not None:
-                    self._on_error(exc)
-            with self._cond:
-                self._busy = False
-                self.runs += 1
-                self._cond.notify_all()
+    def _drop(self) -> None:
+        self._calls.clear()
