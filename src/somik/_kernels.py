@@ -29,14 +29,20 @@ def _wrap(angle: float) -> float:
 
 
 @numba.njit(cache=True)
+def _turn_into(angle: float, lower: float, upper: float) -> float:
+    """``angle`` moved by one turn if that brings it inside [lower, upper], else unchanged."""
+    if angle > upper and angle - TWO_PI >= lower:
+        return angle - TWO_PI
+    if angle < lower and angle + TWO_PI <= upper:
+        return angle + TWO_PI
+    return angle
+
+
+@numba.njit(cache=True)
 def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
     """The wrist angle that makes the principal-axis error 0: ``q + error`` taken modulo 2 pi
     to the representative inside [lower, upper] (the nearest turn), clipped if none is."""
-    goal = q + _wrap(error)
-    if goal > upper and goal - TWO_PI >= lower:
-        goal -= TWO_PI
-    elif goal < lower and goal + TWO_PI <= upper:
-        goal += TWO_PI
+    goal = _turn_into(q + _wrap(error), lower, upper)
     return min(max(goal, lower), upper)
 
 
@@ -127,12 +133,7 @@ def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarr
 def _representative(q: float, current: float, lower: float, upper: float) -> float:
     """The angle ``q`` modulo 2 pi nearest ``current``, moved by one turn if that brings it
     inside [lower, upper] (the caller checks the limits)."""
-    q = current + _wrap(q - current)
-    if q > upper and q - TWO_PI >= lower:
-        q -= TWO_PI
-    elif q < lower and q + TWO_PI <= upper:
-        q += TWO_PI
-    return q
+    return _turn_into(current + _wrap(q - current), lower, upper)
 
 
 @numba.njit(cache=True)
