@@ -51,6 +51,21 @@ def _parameter(s: np.ndarray | float) -> np.ndarray:
     return s_arr
 
 
+def facing_azimuth(
+    d_xy: np.ndarray, forward_xy: tuple[float, float] | np.ndarray, waist_sign: float
+) -> np.ndarray:
+    """Waist angle that faces the horizontal offsets ``d_xy`` (..., 2) from the waist axis:
+    azimuth 0 faces ``forward_xy`` (unit), positive turns about ``waist_sign`` * z; in
+    [-pi, pi), rad, shape (...,). Shared by :meth:`PtpPath.plane` and
+    :meth:`somik.robot.PlanarArm.to_plane`."""
+    f = np.asarray(forward_xy, dtype=float)
+    d = np.asarray(d_xy, dtype=float)
+    along = d @ f
+    across = f[0] * d[..., 1] - f[1] * d[..., 0]
+    a = waist_sign * np.arctan2(across, along)
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
 @dataclass(frozen=True, eq=False)
 class PtpPath:
     """A straight PTP path in the world frame (metres), principal axis linear in ``s`` (rad).
@@ -133,14 +148,10 @@ class PtpPath:
         axis (vertical through it) the azimuth is 0. A line whose horizontal projection passes
         through the axis therefore turns the waist by pi there, and nowhere else.
         """
-        f = np.asarray(forward_xy, dtype=float)
         c = np.asarray(waist_xy, dtype=float)
 
         def facing(d_xy: np.ndarray) -> np.ndarray:
-            along = d_xy @ f
-            across = f[0] * d_xy[..., 1] - f[1] * d_xy[..., 0]
-            a = waist_sign * np.arctan2(across, along)
-            return (a + np.pi) % (2.0 * np.pi) - np.pi
+            return facing_azimuth(d_xy, forward_xy, waist_sign)
 
         p = self.point(s)
         d = p[..., :2] - c

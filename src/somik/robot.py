@@ -33,6 +33,7 @@ from lxml import etree
 from somik.config import read_user_file
 from somik.data import bundled_urdf, data_root
 from somik.errors import SomikError, UrdfError
+from somik.path import facing_azimuth
 
 MAX_URDF_BYTES = 10_000_000
 """Largest URDF file read (real arms are well under a megabyte; this bounds uploads)."""
@@ -752,10 +753,7 @@ class PlanarArm:
         """
         p = np.asarray(p_world, dtype=float)
         d = p[..., :2] - self.waist_xy
-        f = self.forward_xy
-        along = d @ f
-        across = f[0] * d[..., 1] - f[1] * d[..., 0]
-        azimuth = _wrap(self.waist_sign * np.arctan2(across, along))
+        azimuth = facing_azimuth(d, self.forward_xy, self.waist_sign)
         return azimuth, np.hypot(d[..., 0], d[..., 1]), p[..., 2].copy()
 
     def from_plane(self, azimuth: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
