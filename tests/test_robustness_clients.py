@@ -26,7 +26,7 @@ import psutil
 import pytest
 
 from somik.app import App, Session
-from somik.app.probe import Probe
+from somik.app.probe import Probe, open_tab
 from somik.config import SomikConfig, config_from_dict
 from somik.path import PtpPath
 from somik.robot import load_chain
@@ -51,12 +51,7 @@ def app() -> Iterator[App]:
 
 
 def connect(app: App) -> tuple[Probe, Session]:
-    before = set(app.sessions)
-    probe = Probe(f"ws://127.0.0.1:{app.port}")
-    assert probe.wait_for(lambda: bool(set(app.sessions) - before))
-    session = app.sessions[max(set(app.sessions) - before)]
-    probe.uuid("Learn")  # the GUI has arrived
-    return probe, session
+    return open_tab(app, ready="Learn")
 
 
 def set_speed(probe: Probe, session: Session, per_frame: int) -> None:

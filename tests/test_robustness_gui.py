@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from somik.app import App, Session
-from somik.app.probe import Probe
+from somik.app.probe import Probe, open_tab
 from somik.config import config_from_dict, dumps_config, loads_config
 
 CONFIG = config_from_dict({
@@ -34,11 +34,7 @@ VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
 @pytest.fixture(scope="module")
 def tab() -> Iterator[tuple[Probe, Session]]:
     app = App(CONFIG, host="127.0.0.1", port=0)
-    before = set(app.sessions)
-    probe = Probe(f"ws://127.0.0.1:{app.port}")
-    assert probe.wait_for(lambda: bool(set(app.sessions) - before))
-    session = app.sessions[max(set(app.sessions) - before)]
-    probe.uuid("Learn")
+    probe, session = open_tab(app, ready="Learn")
     probe.set_value("Iterations/frame", 100)
     assert probe.wait_for(lambda: session.speed == 100)
     probe.click("Learn")

@@ -22,7 +22,7 @@ import pytest
 
 import somik
 from somik.app import App, Session
-from somik.app.probe import Probe
+from somik.app.probe import Probe, open_tab
 from somik.cli import main
 from somik.config import MAX_CONFIG_BYTES, SomikConfig, loads_config
 from somik.errors import SomikError
@@ -212,12 +212,7 @@ def app() -> Iterator[App]:
 
 
 def connect(app: App) -> tuple[Probe, Session]:
-    before = set(app.sessions)
-    probe = Probe(f"ws://127.0.0.1:{app.port}")
-    assert probe.wait_for(lambda: bool(set(app.sessions) - before))
-    session = app.sessions[max(set(app.sessions) - before)]
-    probe.uuid("Load config")
-    return probe, session
+    return open_tab(app, ready="Load config")
 
 
 def notified(probe: Probe, text: str, timeout: float = 10.0) -> bool:

@@ -13,13 +13,17 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import viser
 import zstandard
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
+
+if TYPE_CHECKING:
+    from somik.app.server import App
+    from somik.app.session import Session
 
 
 def decode_frame(data: bytes) -> list[dict[str, Any]]:
@@ -223,3 +227,18 @@ class Probe:
         """Close the websocket (the server sees the tab close)."""
         self._ws.close()
         self._thread.join(timeout=5.0)
+
+
+def open_tab(app: App, ready: str | None = "Learn", timeout: float = 10.0) -> tuple[Probe, Session]:
+    """Open a tab on ``app``: a :class:`Probe` and the server's new session for it, once the
+    session exists and (unless ``ready`` is None) the widget labelled ``ready`` has arrived.
+    Raises TimeoutError if the session does not appear within ``timeout`` seconds."""
+    before = set(app.sessions)
+    probe = Probe(f"ws://127.0.0.1:{app.port}")
+    if not probe.wait_for(lambda: bool(set(app.sessions) - before), timeout):
+        probe.close()
+        raise TimeoutError(f"no session appeared for a new tab within {timeout} s")
+    session = app.sessions[max(set(app.sessions) - before)]
+    if ready is not None:
+        probe.uuid(ready, timeout)
+    return probe, session

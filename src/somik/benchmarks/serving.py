@@ -22,17 +22,8 @@ import time
 import numpy as np
 
 from somik.app import App
-from somik.app.probe import Probe
+from somik.app.probe import Probe, open_tab
 from somik.config import SomikConfig
-
-
-def _connect(app: App) -> tuple[Probe, object]:
-    before = set(app.sessions)
-    probe = Probe(f"ws://127.0.0.1:{app.port}")
-    probe.wait_for(lambda: bool(set(app.sessions) - before))
-    session = app.sessions[max(set(app.sessions) - before)]
-    probe.uuid("Learn")  # the GUI has arrived
-    return probe, session
 
 
 def _stream_rate(probe: Probe, seconds: float) -> float:
@@ -49,7 +40,7 @@ def run(quick: bool = False) -> dict[str, float]:
     out: dict[str, float] = {}
     app = App(SomikConfig(), host="127.0.0.1", port=0)
     try:
-        probe, session = _connect(app)
+        probe, session = open_tab(app)
         session.panels.speed.value = 10
         probe.click("Learn")
         probe.wait_for(lambda: probe.count("/som/tips") > 5)
@@ -98,7 +89,7 @@ def run(quick: bool = False) -> dict[str, float]:
         probe.close()
 
         if not quick:
-            tabs = [_connect(app) for _ in range(4)]
+            tabs = [open_tab(app) for _ in range(4)]
             for p, s in tabs:
                 s.panels.speed.value = 10
                 p.click("Learn")
