@@ -314,7 +314,7 @@ def test_invalid_input_typed_in_the_browser_notifies_and_restores(
     [
         (0, (100.0, 20.0, 1.5), "alpha must be in (0, 1]"),
         (1, (50.0, 16.0, 0.25), "increasing until"),
-        (0, (100.0, -1.0, 0.35), "radius N must be >= 0"),
+        (0, (100.0, -1.0, 0.35), "radius N must be in [0, 10000]"),
         (0, (99.5, 20.0, 0.35), "whole iteration"),
     ],
 )

@@ -12,14 +12,14 @@ from somik.config import (
     PathConfig,
     Phase,
     SomikConfig,
-    atomic_write_text,
     dumps_config,
     load_config,
     loads_config,
     per_joint,
     save_config,
+    write_output,
 )
-from somik.errors import ConfigError, ScheduleError
+from somik.errors import ConfigError, ScheduleError, SomikError
 
 
 def test_round_trip_is_exact(tmp_path):
@@ -61,7 +61,7 @@ def test_partial_toml_takes_defaults():
         ("[learning]\nrows = 1000\ncols = 1000\n", "at most 10000 are allowed"),
         ("[learning]\niterations = -5\n", "learning.iterations must be an integer"),
         ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 1.5\n", "alpha must be in (0, 1]"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = -1\nalpha = 0.5\n", "radius N must be >= 0"),
+        ("[[learning.schedule]]\nuntil = 10\nradius = -1\nalpha = 0.5\n", "radius N must be in"),
         ("[path]\nstart = [0.0, nan, 1.0]\n", "path.start must be a finite number"),
         ("[path]\nstart = [0.1, 0.0, 0.5]\nend = [0.1, 0.0, 0.5]\n", "must differ"),
         ("[tracking]\nduration_s = 0\n", "tracking.duration_s must be > 0 s"),
@@ -106,7 +106,7 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr("os.replace", boom)
-    with pytest.raises(OSError):
-        atomic_write_text(target, "new")
+    with pytest.raises(SomikError, match=r"cannot write output .*c\.toml: disk full"):
+        write_output(target, "new")
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["c.toml"]

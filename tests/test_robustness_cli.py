@@ -119,7 +119,7 @@ BAD = [
     # somik figures
     (["figures"], "needs --out DIR (figures) or --table FILE"),
     (["figures", "--out", "/tmp", "--seeds", "0"], "--seeds must be in [1, 100], got 0"),
-    (["figures", "--out", "/proc/no/such/figs"], "cannot write /proc/no"),
+    (["figures", "--out", "/proc/no/such/figs"], "cannot write figure /proc/no"),
     (["figures", "--table", "/"], "is a directory"),
     # somik serve (fails before it listens)
     (["serve", "--port", "-1"], "--port must be in [0, 65535], got -1"),

@@ -312,12 +312,12 @@ def test_any_preset_name_or_path_loads_or_fails_with_schedule_error(name: str) -
 
 WRITER = """
 import sys
-from somik.config import atomic_write_text
+from somik.config import write_output
 target, a, b = sys.argv[1], "A" * 2_000_000, "B" * 3_000_000
 print("ready", flush=True)
 while True:
-    atomic_write_text(target, a)
-    atomic_write_text(target, b)
+    write_output(target, a)
+    write_output(target, b)
 """
 
 
@@ -336,7 +336,7 @@ def test_a_killed_writer_never_leaves_half_a_file(tmp_path: Path) -> None:
             text = target.read_text(encoding="utf-8")
             assert text in ("A" * 2_000_000, "B" * 3_000_000), f"{len(text)} characters"
             seen.add(text[0])
-        for leftover in tmp_path.glob(".somik.toml.*.tmp"):
+        for leftover in tmp_path.glob(".somik-*.tmp"):
             leftover.unlink()  # a killed writer may leave its temporary file; never the target
     assert seen, "the writer never finished a single file"
 

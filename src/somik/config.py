@@ -24,10 +24,14 @@ names it and lists the valid keys)::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import math
 import os
-import tempfile
+import re
+import secrets
+import stat
 import tomllib
 import types
 import typing
@@ -50,6 +54,19 @@ squared distances of the learning step lose all precision)."""
 
 MAX_CONFIG_BYTES = 1_000_000
 """Largest TOML file read (configs are a few kilobytes; this bounds uploads)."""
+
+MAX_TOML_DEPTH = 64
+"""Deepest nesting of arrays and inline tables read from a TOML file (a somik config uses 2)."""
+
+MAX_NAME_BYTES = 255
+"""Longest file or folder name accepted, bytes (the limit of Linux and macOS file systems)."""
+
+MAX_PATH_BYTES = 4096
+"""Longest path accepted, bytes (Linux's PATH_MAX)."""
+
+MAX_RADIUS = 10_000.0
+"""Largest neighbourhood size N(t) accepted in a schedule, lattice units: wider than any
+lattice allowed (at most 10^4 neurons in a row), so a larger N would move the same neurons."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -172,8 +189,11 @@ class Phase:
                 f"schedule until must be in [1, {MAX_ITERATIONS}] (an iteration), got {self.until}"
             )
         radius = _finite("schedule radius N", self.radius)
-        if radius < 0:
-            raise ScheduleError(f"schedule radius N must be >= 0, got {self.radius}")
+        if not 0 <= radius <= MAX_RADIUS:
+            raise ScheduleError(
+                f"schedule radius N must be in [0, {MAX_RADIUS:g}] (lattice units), got "
+                f"{self.radius}"
+            )
         alpha = _finite("schedule alpha", self.alpha)
         if not 0.0 < alpha <= 1.0:
             raise ScheduleError(f"schedule alpha must be in (0, 1], got {self.alpha}")
@@ -500,13 +520,80 @@ def config_from_dict(data: dict[str, Any]) -> SomikConfig:
     return _from_dict(SomikConfig, data, "")
 
 
+def toml_depth(text: str) -> int:
+    """How deep ``text`` nests arrays and inline tables (brackets outside strings and comments),
+    found by one pass without recursion. Python's TOML reader recurses once per level, so a text
+    nested some 500 deep exhausts its stack: :func:`parse_toml` asks this first."""
+    depth = deepest = 0
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            newline = text.find("\n", i)
+            i = n if newline < 0 else newline
+            continue
+        if c in "\"'":
+            quote = c * 3 if text.startswith(c * 3, i) else c
+            i += len(quote)
+            while i < n and not text.startswith(quote, i):
+                if len(quote) == 1 and text[i] == "\n":
+                    break  # an unterminated string: the reader names it
+                i += 2 if c == '"' and text[i] == "\\" else 1
+            i += len(quote)
+            continue
+        if c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return deepest
+
+
+def parse_toml(text: str, what: str, error: type[SomikError] = ConfigError) -> dict[str, Any]:
+    """Parse TOML ``text`` (the contents of ``what``, for the messages) into nested dicts; a text
+    nested deeper than :data:`MAX_TOML_DEPTH` or not valid TOML is a one-line ``error``."""
+    depth = toml_depth(text)
+    if depth > MAX_TOML_DEPTH:
+        raise error(
+            f"{what} nests arrays or tables {depth} levels deep; at most {MAX_TOML_DEPTH} are read"
+        )
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise error(f"{what} is not valid TOML: {reason}") from None
+    except RecursionError:  # only if the depth check above was fooled
+        raise error(f"{what} nests arrays or tables too deep to be read") from None
+
+
 def loads_config(text: str) -> SomikConfig:
     """Parse TOML text into a :class:`SomikConfig`; raise :class:`ConfigError` if invalid."""
+    return config_from_dict(parse_toml(text, "the config"))
+
+
+def check_path_name(
+    path: str | os.PathLike[str], what: str, error: type[SomikError] = ConfigError
+) -> Path:
+    """``path`` as a :class:`Path` once it is a name the system can open: no NUL character, no
+    part longer than :data:`MAX_NAME_BYTES` bytes, at most :data:`MAX_PATH_BYTES` bytes in all
+    (each failure a one-line ``error`` naming ``what`` it was)."""
+    text = os.fspath(path)
+    if "\0" in text:
+        raise error(f"{what} path {text!r} contains a NUL character; give a file name")
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}") from None
-    return config_from_dict(data)
+        raw = os.fsencode(text)
+        longest = max((len(os.fsencode(part)) for part in Path(text).parts), default=0)
+    except UnicodeEncodeError:
+        raise error(f"{what} path {text!r} cannot be encoded as a file name") from None
+    if len(raw) > MAX_PATH_BYTES:
+        raise error(f"{what} path is {len(raw)} bytes long; at most {MAX_PATH_BYTES}: {text}")
+    if longest > MAX_NAME_BYTES:
+        raise error(
+            f"{what} path {text} has a name of {longest} bytes; a file or folder name can have "
+            f"at most {MAX_NAME_BYTES}"
+        )
+    return Path(text)
 
 
 def read_user_file(
@@ -525,9 +612,7 @@ def read_user_file(
         what: what the file is, for the messages ("config", "URDF", "trajectory").
         kind: what a valid one is, for a directory given instead ("a TOML file").
     """
-    p = Path(path)
-    if "\0" in str(p):
-        raise error(f"{what} path {str(p)!r} contains a NUL character; give a file name")
+    p = check_path_name(path, what, error)
     try:
         size = p.stat().st_size
     except FileNotFoundError:
@@ -546,17 +631,44 @@ def read_user_file(
         raise error(f"cannot read {what} {p}: {exc.strerror}") from None
 
 
+def decode_text(raw: bytes, what: str, error: type[SomikError] = ConfigError) -> str:
+    """``raw`` decoded as UTF-8 text; a leading byte-order mark (as some Windows editors and
+    spreadsheets write) is dropped. Bytes that are not UTF-8 are a one-line ``error``."""
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} is not UTF-8 text (byte {exc.start} is not)") from None
+
+
 def load_config(path: str | os.PathLike[str]) -> SomikConfig:
     """Read a TOML config file (at most :data:`MAX_CONFIG_BYTES`)."""
     raw = read_user_file(path, what="config", kind="a TOML file", limit=MAX_CONFIG_BYTES)
+    what = f"config {Path(path)}"
+    return config_from_dict(parse_toml(decode_text(raw, what), what))
+
+
+def _toml_string(value: str, where: str) -> str:
+    """``value`` as a TOML basic string: quote, backslash and every control character escaped
+    (TOML allows none of them raw), so that :func:`loads_config` reads back the same text."""
     try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError(f"config {Path(path)} is not UTF-8 text") from None
-    return loads_config(text)
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ConfigError(
+            f"{where} {value!r} holds bytes that are not UTF-8 (a file name in another "
+            "encoding?) and cannot be written to a TOML config; rename the file"
+        ) from None
+    out = []
+    for ch in value:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
-def _toml_value(value: Any) -> str:
+def _toml_value(value: Any, where: str) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -564,15 +676,18 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        return _toml_string(value, where)
     if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} to TOML")
 
 
 def dumps_config(config: SomikConfig) -> str:
-    """The configuration as TOML text (every key written; :func:`loads_config` reads it back)."""
+    """The configuration as TOML text (every key written; :func:`loads_config` reads it back).
+
+    Raises:
+        ConfigError: a text value (the URDF's file name) is not UTF-8 and has no TOML form.
+    """
     lines: list[str] = ["# somik configuration", ""]
     for section in dataclasses.fields(config):
         value = getattr(config, section.name)
@@ -583,35 +698,200 @@ def dumps_config(config: SomikConfig) -> str:
             if isinstance(item, tuple) and item and dataclasses.is_dataclass(item[0]):
                 tables.append((f.name, item))
                 continue
-            lines.append(f"{f.name} = {_toml_value(item)}")
+            lines.append(f"{f.name} = {_toml_value(item, f'{section.name}.{f.name}')}")
         lines.append("")
         for name, rows in tables:
             for row in rows:
                 lines.append(f"[[{section.name}.{name}]]")
                 for f in dataclasses.fields(row):
-                    lines.append(f"{f.name} = {_toml_value(getattr(row, f.name))}")
+                    where = f"{section.name}.{name}.{f.name}"
+                    lines.append(f"{f.name} = {_toml_value(getattr(row, f.name), where)}")
                 lines.append("")
     return "\n".join(lines)
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename),
-    so that a crash never leaves half a file."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+# --------------------------------------------------------------------------------------------
+# Writing the files a user names (--out, --metrics, --save-config, --table, figures)
+
+_DESCRIPTOR_LINK = re.compile(r"/proc/[^/]+/fd/|/dev/fd/")
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO"),
+                       (stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
+                       (stat.S_ISSOCK, "socket")):
+        if test(mode):
+            return name
+    return "regular file" if stat.S_ISREG(mode) else "special file"
+
+
+def _through_descriptor(path: Path) -> bool:
+    """Whether ``path`` reaches its file through an open descriptor's link (``/dev/stdout``,
+    ``/dev/fd/N``, ``/proc/self/fd/N``, a shell's ``>(...)``)."""
+    p = os.path.abspath(path)
+    for _ in range(40):
+        if _DESCRIPTOR_LINK.match(p):
+            return True
+        if not os.path.islink(p):
+            return False
+        p = os.path.normpath(os.path.join(os.path.dirname(p), os.readlink(p)))
+    return False
+
+
+def check_output(path: str | os.PathLike[str], what: str = "output") -> Path:
+    """``path`` once it is somewhere :func:`write_output` can write (checked before a run, so
+    that a long run is not lost to a bad name): a valid name, not a directory, not a block
+    device or socket. Each failure is a one-line :class:`SomikError` naming ``what``."""
+    p = check_path_name(path, what, SomikError)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        return p
+    except OSError as exc:
+        raise SomikError(f"cannot write {what} {p}: {exc.strerror}") from None
+    if stat.S_ISDIR(mode):
+        raise SomikError(f"{what} {p} is a directory; give a file name")
+    if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)):
+        raise SomikError(
+            f"{what} {p} is a {_kind(mode)}; somik writes regular files, FIFOs and character "
+            "devices only"
+        )
+    return p
+
+
+def _identity(path: str | os.PathLike[str]) -> tuple[object, ...] | None:
+    """What names the same file: (device, inode) of an existing regular file, else the resolved
+    path of one that does not exist yet; None for a special file (two outputs may share
+    /dev/null)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return ("path", os.path.realpath(path))
+    return (st.st_dev, st.st_ino) if stat.S_ISREG(st.st_mode) else None
+
+
+def check_outputs(
+    outputs: dict[str, str | os.PathLike[str] | None],
+    inputs: dict[str, str | os.PathLike[str] | None] | None = None,
+) -> None:
+    """Check every output as :func:`check_output` does, and refuse an output that is the same
+    file as an input or as another output (``track --trajectory in.csv --out in.csv`` would
+    replace its own input). Keys are the option names used in the messages; None is skipped."""
+    seen: list[tuple[str, tuple[object, ...]]] = []
+    for name, path in (inputs or {}).items():
+        if path is not None and os.fspath(path) != "":
+            key = _identity(check_path_name(path, name, SomikError))
+            if key is not None:
+                seen.append((name, key))
+    for name, path in outputs.items():
+        if path is None:
+            continue
+        key = _identity(check_output(path, name))
+        for other, other_key in seen:
+            if key is not None and key == other_key:
+                raise SomikError(
+                    f"{name} {path} is the same file as {other}; give another name (it would "
+                    f"be overwritten)"
+                )
+        if key is not None:
+            seen.append((name, key))
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _replace(target: Path, data: bytes, old: os.stat_result | None) -> None:
+    """Atomic replace of a regular file: a new file in the same folder, then a rename. It gets
+    the old file's mode (and owner, where permitted); a new file gets 0666 less the umask."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if old is not None and not os.access(target, os.W_OK):
+        raise PermissionError(errno.EACCES, "Permission denied (the file is read-only)")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    while True:
+        tmp = target.parent / f".somik-{secrets.token_hex(8)}.tmp"
+        try:
+            fd = os.open(tmp, flags, 0o600 if old is not None else 0o666)
+            break
+        except FileExistsError:
+            continue
+        except PermissionError as exc:
+            raise PermissionError(
+                exc.errno, f"{exc.strerror} (its folder {target.parent} is not writable)"
+            ) from None
+    try:
+        try:
+            if old is not None:
+                with contextlib.suppress(PermissionError):
+                    os.fchown(fd, old.st_uid, old.st_gid)
+                os.fchmod(fd, stat.S_IMODE(old.st_mode))
+            _write_all(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, target)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
-    return target
+
+
+def _write_through(path: Path, data: bytes, mode: int) -> None:
+    """Write into an existing FIFO, character device or descriptor link without replacing it
+    (a FIFO must have a reader; a regular file behind a descriptor link is appended to, as a
+    shell's ``>>`` would)."""
+    fifo = stat.S_ISFIFO(mode)
+    flags = os.O_WRONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOCTTY", 0)
+    flags |= os.O_NONBLOCK if fifo else 0
+    flags |= os.O_APPEND if stat.S_ISREG(mode) else 0
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        if fifo and exc.errno == errno.ENXIO:
+            raise SomikError(
+                f"{path} is a FIFO that no process is reading; start its reader first"
+            ) from None
+        raise
+    try:
+        if fifo:
+            os.set_blocking(fd, True)
+        _write_all(fd, data)
+    finally:
+        os.close(fd)
+
+
+def write_output(path: str | os.PathLike[str], data: str | bytes, what: str = "output") -> Path:
+    """Write ``data`` (text is written as UTF-8) to a file the user named; the one way somik
+    writes its outputs.
+
+    - A regular file (new or existing) is replaced atomically, so a crash never leaves half a
+      file; an existing one keeps its mode (and owner where permitted), a new one follows the
+      umask, and a missing folder is created. A symlink is followed: its target is written.
+    - A FIFO, a character device (``/dev/null``) or a descriptor link (``/dev/stdout``,
+      ``/dev/fd/N``) is written through and never replaced; a FIFO needs a reader.
+    - A directory, block device or socket is refused (:func:`check_output`).
+
+    Every failure (read-only file or folder, a full disk, ...) is a one-line
+    :class:`SomikError` that names ``what`` and ``path``.
+    """
+    p = check_output(path, what)
+    payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    try:
+        try:
+            old: os.stat_result | None = os.stat(p)
+        except FileNotFoundError:
+            old = None
+        if old is not None and (not stat.S_ISREG(old.st_mode) or _through_descriptor(p)):
+            _write_through(p, payload, old.st_mode)
+        else:
+            _replace(Path(os.path.realpath(p)), payload, old)
+    except OSError as exc:
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        raise SomikError(f"cannot write {what} {p}: {reason}") from None
+    return p
 
 
 def save_config(config: SomikConfig, path: str | os.PathLike[str]) -> Path:
-    """Write the configuration as TOML, atomically."""
-    return atomic_write_text(path, dumps_config(config))
+    """Write the configuration as TOML (see :func:`write_output`)."""
+    return write_output(path, dumps_config(config), what="config")

@@ -28,13 +28,14 @@ Angles are drawn in degrees (a human reads them); every array here is in radians
 from __future__ import annotations
 
 import dataclasses
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from somik.config import LearningConfig, SomikConfig
+from somik.config import LearningConfig, SomikConfig, check_path_name, write_output
 from somik.data import bundled_urdf
 from somik.errors import SomikError
 from somik.path import PtpPath
@@ -329,10 +330,10 @@ def _matplotlib() -> tuple[Any, Any]:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    png = io.BytesIO()
     # no Software/date metadata: the same data gives the same bytes
-    fig.savefig(path, format="png", dpi=DPI, metadata={"Software": None})
-    return path
+    fig.savefig(png, format="png", dpi=DPI, metadata={"Software": None})
+    return write_output(path, png.getvalue(), what="figure")
 
 
 def _limits(points: np.ndarray, margin: float = 0.05) -> tuple[tuple[float, float], ...]:
@@ -514,7 +515,7 @@ def make_figures(config: SomikConfig, out_dir: str | Path) -> dict[str, Path]:
     ``config.learning``. Returns figure name -> file written.
     """
     _matplotlib()  # fail before any computation if matplotlib is missing
-    out = Path(out_dir)
+    out = check_path_name(out_dir, "--out", SomikError)
     if out.exists() and not out.is_dir():
         raise SomikError(f"--out must be a directory, {out} is a file")
     setup = Setup.load(config)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from somik.config import SomikConfig, atomic_write_text
+from somik.config import SomikConfig, write_output
 from somik.errors import SomikError
 from somik.figures import Setup, preset_learning
 from somik.readout import read_out
@@ -184,9 +184,9 @@ def update_file(path: str | Path, table: str) -> Path:
     if p.is_dir():
         raise SomikError(f"--table must be a markdown file, {p} is a directory")
     if not p.exists():
-        return atomic_write_text(p, f"{BEGIN}\n{table}{END}\n")
+        return write_output(p, f"{BEGIN}\n{table}{END}\n", what="table")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SomikError(f"cannot read {p} as UTF-8 text: {exc}") from None
-    return atomic_write_text(p, replace_block(text, table))
+    return write_output(p, replace_block(text, table), what="table")

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from somik.config import ReadoutConfig, atomic_write_text
+from somik.config import ReadoutConfig, write_output
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.robot import Chain, PlanarArm, planar_view
@@ -116,8 +116,9 @@ class Trajectory:
         return "\n".join(lines) + "\n"
 
     def to_csv(self, path: str | os.PathLike[str]) -> None:
-        """Write :meth:`csv_text` to ``path`` atomically (``traj.csv``)."""
-        atomic_write_text(path, self.csv_text())
+        """Write :meth:`csv_text` to ``path`` (``traj.csv``; see
+        :func:`~somik.config.write_output`)."""
+        write_output(path, self.csv_text(), what="trajectory")
 
 
 # --------------------------------------------------------------------------------------------

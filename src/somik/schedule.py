@@ -26,12 +26,19 @@ read as widths the same neighbourhoods are twice the numbers):
 from __future__ import annotations
 
 import os
-import tomllib
-from pathlib import Path
 
 import numpy as np
 
-from somik.config import MAX_CONFIG_BYTES, TABLE_1, Phase, check_schedule
+from somik.config import (
+    MAX_CONFIG_BYTES,
+    TABLE_1,
+    Phase,
+    check_path_name,
+    check_schedule,
+    decode_text,
+    parse_toml,
+    read_user_file,
+)
 from somik.errors import ConfigError, ScheduleError
 
 PRESETS: dict[str, tuple[Phase, ...]] = {
@@ -143,21 +150,16 @@ def load_schedule(preset_or_path: str | os.PathLike[str]) -> tuple[Phase, ...]:
     text = os.fspath(preset_or_path)
     if text in PRESETS:
         return PRESETS[text]
-    p = Path(text)
+    p = check_path_name(text, "schedule", ScheduleError)
     if not p.is_file():
         raise ScheduleError(
             f"schedule {text!r} is neither a preset ({_preset_list()}) nor a TOML file"
         )
-    size = p.stat().st_size
-    if size > MAX_CONFIG_BYTES:
-        raise ScheduleError(f"schedule file {p} is {size} bytes; at most {MAX_CONFIG_BYTES}")
-    try:
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ScheduleError(f"schedule file {p} is not valid TOML: {reason}") from None
-    except OSError as exc:
-        raise ScheduleError(f"cannot read schedule file {p}: {exc.strerror}") from None
+    raw = read_user_file(
+        p, what="schedule", kind="a TOML file", limit=MAX_CONFIG_BYTES, error=ScheduleError
+    )
+    what = f"schedule file {p}"
+    data = parse_toml(decode_text(raw, what, ScheduleError), what, ScheduleError)
     if "schedule" in data:
         return _rows_from_toml(str(p), data["schedule"])
     learning = data.get("learning")

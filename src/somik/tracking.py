@@ -75,9 +75,10 @@ import numpy as np
 from somik.config import (
     MotorConfig,
     TrackingConfig,
-    atomic_write_text,
+    decode_text,
     per_joint,
     read_user_file,
+    write_output,
 )
 from somik.dynamics import (
     RigidBodyModel,
@@ -301,8 +302,9 @@ class TrackingResult:
         return "\n".join(lines) + "\n"
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write :meth:`csv_text` to ``path`` atomically (``track.csv``)."""
-        return atomic_write_text(path, self.csv_text())
+        """Write :meth:`csv_text` to ``path`` (``track.csv``; see
+        :func:`~somik.config.write_output`)."""
+        return write_output(path, self.csv_text(), what="tracking run")
 
     def metrics_json(self) -> str:
         """The metrics as JSON (non-finite values, e.g. an unsettled arm's inf, as null)."""
@@ -601,10 +603,7 @@ def read_trajectory_csv(path: str | os.PathLike[str], chain: Any) -> JointPath:
     raw = read_user_file(
         p, what="trajectory", kind="a CSV file", limit=MAX_TRAJECTORY_BYTES, error=SomikError
     )
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise SomikError(f"trajectory {p} is not UTF-8 text") from None
+    text = decode_text(raw, f"trajectory {p}", SomikError)
     try:
         rows = list(csv.reader(io.StringIO(text)))
     except csv.Error as exc:

@@ -18,7 +18,7 @@ from typing import Any
 
 import tyro
 
-from somik.errors import SomikError
+from somik.errors import SomikError, one_line
 
 DESCRIPTION = (
     "somik: inverse kinematics of a robot arm by a Kohonen self-organising map "
@@ -40,10 +40,11 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     return commands
 
 
-def _one_line(box: str) -> str:
+def _one_line(box: str, argv: list[str]) -> str:
     """Condense tyro's boxed parse error into one line: its title and first paragraph, the
     reasons it lists (without the ``None`` of options that default to the config), and where
-    the help is."""
+    the help is. A value of ``argv`` that the box wrapped over lines (a long path) is put back
+    whole, so that it can be pasted."""
     text = re.sub(r"\x1b\[[0-9;]*m", "", box)
     lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
     title, help_hint, body, reasons = "", "", [], []
@@ -66,6 +67,8 @@ def _one_line(box: str) -> str:
             body.append(line)
         elif section == "more" and line.startswith("- ") and "NoneType" not in line:
             reasons.append(re.sub(r"<class '(\w+)'>", r"\1", line[2:]))
+        elif section == "more" and reasons:
+            reasons[-1] += f" {line}"
     message = " ".join(body)
     if reasons:
         message += " (" + "; ".join(reasons) + ")"
@@ -73,6 +76,10 @@ def _one_line(box: str) -> str:
     if title and not message.startswith(title):
         message = f"{title}: {message}"
     message = re.sub(r"\s+", " ", message).strip()
+    for value in sorted({v for v in argv if 20 < len(v) <= 4096 and " " not in v}, key=len,
+                        reverse=True):
+        wrapped = r"\s?".join(map(re.escape, value))
+        message = re.sub(wrapped, lambda _, v=value: v, message)
     return f"{message}; {help_hint}" if help_hint else message
 
 
@@ -100,12 +107,17 @@ def main(argv: list[str] | None = None) -> None:
     except SystemExit as exc:
         text = captured.getvalue()
         if exc.code == 2 and text.strip():
-            print(f"somik: error: {_one_line(text)}", file=stderr)
+            args = sys.argv[1:] if argv is None else argv
+            print(f"somik: error: {one_line(_one_line(text, args))}", file=stderr)
         elif text:
             print(text, end="", file=stderr)
         raise
     except SomikError as exc:
         print(f"somik: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except OSError as exc:  # a file the user named, where no check above caught it
+        where = f" {exc.filename}" if exc.filename is not None else ""
+        print(one_line(f"somik: error: cannot use{where}: {exc.strerror or exc}"), file=stderr)
         raise SystemExit(2) from None
     except KeyboardInterrupt:
         print("somik: interrupted", file=sys.stderr)

@@ -12,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from somik.config import SomikConfig, load_config
-from somik.errors import ConfigError, SomikError
+from somik.config import SomikConfig, check_outputs, load_config
+from somik.errors import ConfigError
 
 
 def figures(
@@ -43,19 +43,17 @@ def figures(
     cfg = load_config(config) if config is not None else SomikConfig()
     if seed is not None:
         cfg = dataclasses.replace(cfg, learning=dataclasses.replace(cfg.learning, seed=seed))
-    try:
-        if out is not None:
-            from somik.figures import make_figures
+    check_outputs({"--table": table}, {"--config": config})
+    if out is not None:
+        from somik.figures import make_figures
 
-            for name, path in make_figures(cfg, out).items():
-                print(f"{name}: {path}", flush=True)
-        first = cfg.learning.seed
-        measured = metrics_table.measure(cfg, seeds=tuple(range(first, first + seeds)))
-        text = metrics_table.markdown(measured)
-        if out is not None:
-            print(f"metrics: {metrics_table.update_file(Path(out) / 'metrics.md', text)}")
-        if table is not None:
-            print(f"metrics table: {metrics_table.update_file(table, text)}")
-    except OSError as exc:
-        raise SomikError(f"cannot write {exc.filename}: {exc.strerror}") from None
+        for name, path in make_figures(cfg, out).items():
+            print(f"{name}: {path}", flush=True)
+    first = cfg.learning.seed
+    measured = metrics_table.measure(cfg, seeds=tuple(range(first, first + seeds)))
+    text = metrics_table.markdown(measured)
+    if out is not None:
+        print(f"metrics: {metrics_table.update_file(Path(out) / 'metrics.md', text)}")
+    if table is not None:
+        print(f"metrics table: {metrics_table.update_file(table, text)}")
     return 0

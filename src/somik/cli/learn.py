@@ -19,11 +19,10 @@ import tyro
 
 from somik import config as config_io
 from somik.config import SomikConfig
-from somik.errors import ConfigError, SomikError
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain, load_chain
-from somik.schedule import load_schedule
+from somik.schedule import PRESETS, load_schedule
 from somik.som import Snapshot, SomEngine
 
 
@@ -211,23 +210,24 @@ def learn(
         cols=cols, iterations=iterations, seed=seed, schedule=schedule, readout=readout,
         samples=samples, urdf=urdf,
     )
-    for name, target in (("--out", out), ("--metrics", metrics), ("--save-config", save_config)):
-        if target is not None and target.is_dir():
-            raise ConfigError(f"{name} {target} is a directory; give a file name")
+    schedule_file = None if schedule is None or schedule in PRESETS else schedule
+    config_io.check_outputs(
+        {"--out": out, "--metrics": metrics, "--save-config": save_config},
+        {"--config": config, "--urdf": cfg.robot.urdf or None, "--schedule": schedule_file},
+    )
+    if save_config is not None:
+        config_io.dumps_config(cfg)  # a value TOML cannot hold is refused before the run
     chain = load_chain(cfg.robot.urdf or None, cfg.robot.tool_frame)
     path = PtpPath.from_config(cfg.path)
-    try:
-        if save_config is not None:
-            config_io.save_config(cfg, save_config)
-        show = not quiet and sys.stderr.isatty()
-        snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)
-        traj = read_out(snap, chain, path, cfg.readout)
-        if out is not None:
-            traj.to_csv(out)
-        if metrics is not None:
-            config_io.atomic_write_text(metrics, metrics_json(cfg, traj, learn_s))
-    except OSError as exc:
-        raise SomikError(f"cannot write {exc.filename}: {exc.strerror}") from None
+    show = not quiet and sys.stderr.isatty()
+    snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)
+    traj = read_out(snap, chain, path, cfg.readout)
+    if out is not None:
+        traj.to_csv(out)
+    if metrics is not None:
+        config_io.write_output(metrics, metrics_json(cfg, traj, learn_s), what="metrics")
+    if save_config is not None:  # after the run: a run that fails leaves no config behind
+        config_io.save_config(cfg, save_config)
     if not quiet:
         print(summary(cfg, traj, learn_s))
     return 0

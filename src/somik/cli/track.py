@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from somik.config import SomikConfig, atomic_write_text, load_config
+from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
 
@@ -74,9 +74,10 @@ def track(
             "--trajectory (drop one of them)"
         )
     cfg = SomikConfig() if config is None else load_config(config)
-    for name, target in (("--out", out), ("--metrics", metrics)):
-        if target is not None and target.is_dir():
-            raise SomikError(f"{name} {target} is a directory; give a file name")
+    check_outputs(
+        {"--out": out, "--metrics": metrics},
+        {"--trajectory": trajectory, "--config": config, "--urdf": cfg.robot.urdf or None},
+    )
     changes: dict[str, object] = {}
     if duration is not None:
         changes["duration_s"] = duration
@@ -113,12 +114,9 @@ def track(
         f"{m['saturation_fraction'] * 100:.3g} % of the time"
     )
     written = [str(out)]
-    try:
-        result.to_csv(out)
-        if metrics is not None:
-            atomic_write_text(metrics, result.metrics_json())
-            written.append(str(metrics))
-    except OSError as exc:
-        raise SomikError(f"cannot write {exc.filename}: {exc.strerror}") from None
+    result.to_csv(out)
+    if metrics is not None:
+        write_output(metrics, result.metrics_json(), what="metrics")
+        written.append(str(metrics))
     print(f"wrote {', '.join(written)}")
     return 0
