@@ -32,6 +32,7 @@ import os
 import re
 import secrets
 import stat
+import sys
 import tomllib
 import types
 import typing
@@ -713,7 +714,7 @@ def dumps_config(config: SomikConfig) -> str:
 # --------------------------------------------------------------------------------------------
 # Writing the files a user names (--out, --metrics, --save-config, --table, figures)
 
-_DESCRIPTOR_LINK = re.compile(r"/proc/[^/]+/fd/|/dev/fd/")
+_DESCRIPTOR_LINK = re.compile(r"/(?:proc/(self|\d+)/fd|dev/fd)/(\d+)$")
 
 
 def _kind(mode: int) -> str:
@@ -725,17 +726,20 @@ def _kind(mode: int) -> str:
     return "regular file" if stat.S_ISREG(mode) else "special file"
 
 
-def _through_descriptor(path: Path) -> bool:
+def _descriptor_link(path: Path) -> tuple[bool, int | None]:
     """Whether ``path`` reaches its file through an open descriptor's link (``/dev/stdout``,
-    ``/dev/fd/N``, ``/proc/self/fd/N``, a shell's ``>(...)``)."""
+    ``/dev/fd/N``, ``/proc/self/fd/N``, a shell's ``>(...)``), and that descriptor's number if
+    it is one of this process's."""
     p = os.path.abspath(path)
     for _ in range(40):
-        if _DESCRIPTOR_LINK.match(p):
-            return True
+        match = _DESCRIPTOR_LINK.match(p)
+        if match:
+            mine = match.group(1) in (None, "self", str(os.getpid()))
+            return True, int(match.group(2)) if mine else None
         if not os.path.islink(p):
-            return False
+            return False, None
         p = os.path.normpath(os.path.join(os.path.dirname(p), os.readlink(p)))
-    return False
+    return False, None
 
 
 def check_output(path: str | os.PathLike[str], what: str = "output") -> Path:
@@ -837,10 +841,17 @@ def _replace(target: Path, data: bytes, old: os.stat_result | None) -> None:
         raise
 
 
-def _write_through(path: Path, data: bytes, mode: int) -> None:
-    """Write into an existing FIFO, character device or descriptor link without replacing it
-    (a FIFO must have a reader; a regular file behind a descriptor link is appended to, as a
-    shell's ``>>`` would)."""
+def _write_through(path: Path, data: bytes, mode: int, descriptor: int | None) -> None:
+    """Write into an existing FIFO, character device or descriptor link without replacing it.
+    A FIFO must have a reader. One of this process's descriptors (``/dev/stdout``) is written
+    to directly, after what ``print`` has buffered, so that the output keeps its order; any
+    other regular file behind a descriptor link is appended to."""
+    if descriptor is not None:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        _write_all(descriptor, data)
+        return
     fifo = stat.S_ISFIFO(mode)
     flags = os.O_WRONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOCTTY", 0)
     flags |= os.O_NONBLOCK if fifo else 0
@@ -882,8 +893,9 @@ def write_output(path: str | os.PathLike[str], data: str | bytes, what: str = "o
             old: os.stat_result | None = os.stat(p)
         except FileNotFoundError:
             old = None
-        if old is not None and (not stat.S_ISREG(old.st_mode) or _through_descriptor(p)):
-            _write_through(p, payload, old.st_mode)
+        linked, descriptor = _descriptor_link(p)
+        if old is not None and (linked or not stat.S_ISREG(old.st_mode)):
+            _write_through(p, payload, old.st_mode, descriptor)
         else:
             _replace(Path(os.path.realpath(p)), payload, old)
     except OSError as exc:

@@ -6,7 +6,7 @@ GUI turns it into a notification and keeps the last valid state.
 
 A message echoes what the user gave (a path, a CSV header, a list of gains), and that can hold
 anything. :func:`one_line` is the one place that makes any text fit on one readable line: every
-control or line-separating character is shown escaped (a newline as ``\\n``, an ANSI escape as
+character that is not printable is shown escaped (a newline as ``\\n``, an ANSI escape as
 ``\\x1b``, U+2028 as ``\\u2028``), so the text cannot break the line or drive the terminal, and
 a long value is cut: a run without spaces (a path) longer than :data:`MAX_TOKEN_CHARS` keeps its
 start and end around an ellipsis, and the whole message keeps its first and last characters
@@ -17,7 +17,6 @@ the CLI and the GUI pass every other message through it too.
 from __future__ import annotations
 
 import re
-import unicodedata
 
 MAX_TOKEN_CHARS = 200
 """Longest run of non-space characters (a path, a name) shown whole; a longer one is cut to its
@@ -33,9 +32,10 @@ _SHORT_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t", "\x1b": "\\x1b"}
 
 
 def _escape(ch: str) -> str:
-    """``ch`` as shown in a message: itself, or an escape if it could break the line or act on
-    the terminal (control, format and line/paragraph separator characters)."""
-    if ch == " " or unicodedata.category(ch) not in ("Cc", "Cf", "Zl", "Zp", "Cs", "Co", "Cn"):
+    """``ch`` as shown in a message: itself, or an escape if it is not printable (control and
+    format characters, line and paragraph separators, spaces other than the plain one), since
+    it could break the line, act on the terminal or hide in the text."""
+    if ch.isprintable():
         return ch
     if ch in _SHORT_ESCAPES:
         return _SHORT_ESCAPES[ch]
