@@ -17,7 +17,7 @@ from somik.config import PathConfig, ReadoutConfig
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.readout import Trajectory, _into_limits, _mirror, _unwrap, read_out
-from somik.robot import Chain, PlanarArm, load_chain, planar_view
+from somik.robot import Chain, PlanarArm, load_chain, paper_arm, planar_view
 
 METHODS = ("waypoints", "lookup", "refined")
 
@@ -268,7 +268,7 @@ def test_general_chain_refined_reaches_and_is_continuous(tmp_path: Path) -> None
     urdf = tmp_path / "offset.urdf"
     urdf.write_text(GENERAL_URDF)
     chain = load_chain(urdf, "tip")
-    assert planar_view(chain) is None
+    assert paper_arm(chain) is None  # the planar view of its two pitch joints is not the paper's
     path = PtpPath(np.array([0.3, -0.2, 0.5]), np.array([0.35, 0.25, 0.3]), 0.0, 0.0)
     # a 'trained' lattice: for 100 path points the nearest of 3000 random configurations
     rng = np.random.default_rng(9)

@@ -10,7 +10,7 @@ used (:func:`per_joint`).
 TOML layout (every key optional; a missing key takes its default, an unknown key is an error that
 names it and lists the valid keys)::
 
-    [robot]      urdf, tool_frame
+    [robot]      urdf, name, tool_frame, package_path
     [path]       start, end, phi_start_deg, phi_end_deg
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
                  neighbourhood, neighbourhood_n, realisation, damping, orient
@@ -122,10 +122,21 @@ class RobotConfig:
     """Which arm to use."""
 
     urdf: str = ""
-    """URDF file of a serial-chain arm; empty for the bundled arm of the paper."""
+    """URDF file of a serial-chain arm; empty for the bundled arm of the paper (or the arm
+    that name gives)."""
+    name: str = ""
+    """A published arm by name instead of a URDF file: panda, ur5, kinova, xarm7, so100, so101
+    or z1 (needs pip install 'somik[robots]'); its tool frame is chosen unless tool_frame is
+    given."""
     tool_frame: str = "tool_tip"
     """Link (frame) at the end of the chain whose origin is the tool point; if the URDF has no
     such link and this is the default, the chain's last link is used."""
+    package_path: tuple[str, ...] = ()
+    """Folders searched for the ROS packages the URDF's package:// mesh names point into
+    (after the folders above the URDF, before ROS_PACKAGE_PATH)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "package_path", tuple(str(p) for p in self.package_path))
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ step (the largest joint step reports it) and a path near it turns the waist fast
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -57,7 +58,7 @@ import numpy as np
 from somik.config import ReadoutConfig, write_output
 from somik.errors import SomikError
 from somik.path import PtpPath
-from somik.robot import Chain, PlanarArm, planar_view
+from somik.robot import Chain, PlanarArm, paper_arm
 
 TWO_PI = 2.0 * math.pi
 
@@ -141,8 +142,9 @@ def _into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndar
 def _unwrap(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Make each joint continuous along the samples: ``q (K, n) -> (K, n)``.
 
-    Each sample's angle is shifted by the multiple of 2 pi nearest the previous sample's angle,
-    when the shifted angle stays within [lower, upper]; otherwise it is left as it is.
+    Each sample's angle becomes, of all its 2 pi shifts within [lower, upper], the one nearest
+    the previous sample's (already unwrapped) angle; an angle with no shift inside is left as
+    it is.
     """
     out = np.array(q, dtype=float)
     if len(out) < 2:
@@ -152,9 +154,17 @@ def _unwrap(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     out[:, inside] = fast[:, inside]
     for j in np.flatnonzero(~inside):
         col = out[:, j]
+        lo, hi = lower[j], upper[j]
         for k in range(1, len(col)):
-            candidate = col[k] + TWO_PI * np.round((col[k - 1] - col[k]) / TWO_PI)
-            if lower[j] <= candidate <= upper[j]:
+            # the shifts col + 2 pi t inside the limits are t in [t_lo, t_hi]; the nearest to the
+            # previous angle is the unconstrained nearest turn clipped into that range
+            t_lo = math.ceil((lo - col[k]) / TWO_PI) if math.isfinite(lo) else -math.inf
+            t_hi = math.floor((hi - col[k]) / TWO_PI) if math.isfinite(hi) else math.inf
+            if t_lo > t_hi:
+                continue
+            t = min(max(round((col[k - 1] - col[k]) / TWO_PI), t_lo), t_hi)
+            candidate = col[k] + TWO_PI * t
+            if lo <= candidate <= hi:  # round-off at a limit: keep the angle as it is
                 col[k] = candidate
     return out
 
@@ -218,7 +228,8 @@ def _targets(path: PtpPath, arm: PlanarArm | None, s: np.ndarray) -> _Targets:
         zeros = np.zeros(len(s))
         return _Targets(s, p_world, phi, zeros, zeros, p_world[:, 2].copy())
     # the arm plane as the SOM sees it (PtpPath.plane gives an on-axis point the path's limit)
-    azimuth, r, z = path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
+    facing, rho, z = path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
+    azimuth, r = arm.arm_plane(facing, rho)
     return _Targets(s, p_world, phi, np.unwrap(azimuth), r, z)
 
 
@@ -243,7 +254,7 @@ def _project_planar(
     def dist2(s: np.ndarray) -> np.ndarray:
         # arm-plane (r, z) of the path point at s, as PlanarArm.to_plane computes it
         p = p0 + s[:, None] * d
-        rs = np.hypot(p[:, 0] - arm.waist_xy[0], p[:, 1] - arm.waist_xy[1])
+        rs = arm.plane_r(np.hypot(p[:, 0] - arm.waist_xy[0], p[:, 1] - arm.waist_xy[1]))
         return (tip_plane[:, 0] - rs) ** 2 + (tip_plane[:, 1] - p[:, 2]) ** 2
 
     g = (math.sqrt(5.0) - 1.0) / 2.0
@@ -426,8 +437,9 @@ def _on_branch(arm: PlanarArm, theta: np.ndarray, sign: int) -> tuple[np.ndarray
 def _closed_form_reachable(arm: PlanarArm, t: _Targets, sign: int) -> np.ndarray:
     """Per-sample reachability by the closed form on branch ``sign``: ``(K,) bool``."""
     theta, reachable = arm.ik(t.r, t.z, t.phi, sign)
-    inside = arm.within_limits(_into_limits(theta, arm.lower, arm.upper))
-    return reachable & inside
+    shifted = _into_limits(theta, arm.lower, arm.upper)  # clips what no turn brings inside
+    turned = np.abs(_wrap_pi(shifted - theta)) <= 1e-12
+    return reachable & np.all(turned, axis=1) & arm.within_limits(shifted)
 
 
 @dataclass(frozen=True, eq=False)
@@ -592,9 +604,21 @@ def read_out(
         The :class:`Trajectory` with its metrics (see :func:`trajectory_metrics`).
     """
     Q = _lattice_q(snapshot, chain)
-    arm = planar_view(chain)
-    if arm is not None and arm.m != 3:
-        arm = None  # a planar arm without the paper's three planar joints: a general chain
+    arm = paper_arm(chain)
+    if arm is not None and not arm.plain:
+        # pitch joints with signs or zero-pose offsets: read out on the same arm with its
+        # planar angles as joints, then back to the URDF's joint angles
+        plain = arm.plain_chain(chain)
+        traj = _read_out(snapshot, arm.plain_q(Q), plain, arm.plain_arm(), path, readout)
+        return dataclasses.replace(traj, q=np.clip(arm.real_q(traj.q), chain.lower, chain.upper))
+    return _read_out(snapshot, Q, chain, arm, path, readout)
+
+
+def _read_out(
+    snapshot: object, Q: np.ndarray, chain: Chain, arm: PlanarArm | None, path: PtpPath,
+    readout: ReadoutConfig,
+) -> Trajectory:
+    """:func:`read_out` of the neurons ``Q (N, n)`` (``snapshot`` gives the lattice figures)."""
     lat = _lattice(chain, arm, path, Q)
     if arm is not None:
         res, t = _planar_readout(chain, arm, path, lat, readout)

@@ -16,12 +16,13 @@ metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to fr
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import os
 import urllib.parse
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
@@ -47,9 +48,9 @@ DEFAULT_TOOL_FRAME = "tool_tip"
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "fixed")
 """Joint types a chain may contain (revolute and continuous are actuated)."""
 
-_PLANAR_TOL = 1e-6
+_PLANAR_TOL = 1e-5
 """Geometric tolerance (m, or unit vector components) of the planar-arm recognition: URDFs
-written with rounded angles (rpy 1.5708) are still recognised, at a micrometre of error."""
+written with rounded angles (rpy 1.5708, 1.57079) are still recognised."""
 
 
 class MeshWarning(UserWarning):
@@ -147,30 +148,100 @@ def _inside(path: Path, folder: Path) -> bool:
     return path.resolve().is_relative_to(folder.resolve())
 
 
-def resolve_mesh(filename: str, urdf_dir: Path) -> Path | None:
-    """Where a mesh file named in a URDF is allowed to be read from, or None.
+MAX_PACKAGE_XML_BYTES = 1_000_000
+"""Largest package.xml read to learn a package's name (real ones are a few kilobytes)."""
 
-    Relative paths and ``file://`` URIs resolve inside the URDF's folder tree only;
-    ``package://somik/...`` inside :func:`somik.data.data_root`; any other ``package://pkg/rest``
-    is tried as ``<urdf folder>/rest`` and ``<urdf folder>/../pkg/rest``, each only if it lies in
-    the URDF's folder tree. Other URI schemes, places outside, missing files and files larger
-    than :data:`MAX_MESH_BYTES` give None.
+
+def package_name(folder: Path) -> str | None:
+    """The ``<name>`` of the ROS package whose ``package.xml`` is in ``folder``, or None."""
+    manifest = folder / "package.xml"
+    try:
+        if not manifest.is_file() or manifest.stat().st_size > MAX_PACKAGE_XML_BYTES:
+            return None
+        root = etree.fromstring(manifest.read_bytes(), parser=_safe_parser(recover=True))
+    except (OSError, ValueError, etree.XMLSyntaxError):
+        return None
+    name = None if root is None else root.findtext("name")
+    return name.strip() if name else None
+
+
+def _is_package(folder: Path, name: str) -> bool:
+    return folder.name == name or package_name(folder) == name
+
+
+def package_roots(
+    name: str, urdf_dir: Path, package_path: tuple[str | os.PathLike[str], ...] = ()
+) -> list[Path]:
+    """The folders ``package://NAME/`` may stand for, in the order they are tried.
+
+    First the nearest folder above the URDF (its own folder included) that is named ``NAME`` or
+    holds a ``package.xml`` whose ``<name>`` is ``NAME``; then, for each folder DIR of
+    ``package_path`` and then of the ``ROS_PACKAGE_PATH`` environment variable (separated by
+    ``os.pathsep``): DIR itself, ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each
+    folder directly inside DIR, whichever is that package (named so, or by its package.xml).
+    """
+    roots: list[Path] = []
+    for folder in (urdf_dir, *urdf_dir.parents):
+        if _is_package(folder, name):
+            roots.append(folder)
+            break
+    search = [*package_path, *os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)]
+    for entry in search:
+        if not str(entry).strip():
+            continue
+        base = Path(entry).expanduser()
+        try:
+            children = sorted(c for c in base.iterdir() if c.is_dir()) if base.is_dir() else []
+        except OSError:
+            children = []
+        for folder in (base, base / name, base / "share" / name, *children):
+            try:
+                if folder.is_dir() and _is_package(folder, name) and folder not in roots:
+                    roots.append(folder)
+            except OSError:
+                continue
+    return roots
+
+
+def _own_package(urdf_dir: Path) -> Path:
+    """The package a URDF belongs to: the nearest folder above it with a package.xml (its own
+    folder included), else the URDF's folder."""
+    for folder in (urdf_dir, *urdf_dir.parents):
+        if (folder / "package.xml").is_file():
+            return folder
+    return urdf_dir
+
+
+def resolve_mesh(
+    filename: str,
+    urdf_dir: Path,
+    package_path: tuple[str | os.PathLike[str], ...] = (),
+) -> Path | None:
+    """Where a mesh file named in a URDF is read from (symlinks resolved), or None.
+
+    As ROS resolves them: ``package://NAME/rest`` is ``rest`` inside the first root of
+    :func:`package_roots` that holds it (``package://somik/`` is :func:`somik.data.data_root`);
+    a package found nowhere is tried as ``rest`` inside the URDF's folder. Relative paths and
+    ``file://`` URIs resolve against the URDF's folder and must lie inside the URDF's package
+    (the nearest folder above it with a ``package.xml``; without one, the URDF's folder).
+    A resolved file must lie inside the root it was resolved against after following
+    symlinks. Other URI schemes, places outside, missing files and files larger than
+    :data:`MAX_MESH_BYTES` give None.
     """
     parsed = urllib.parse.urlparse(filename)
     candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
     if parsed.scheme == "package":
         rest = urllib.parse.unquote(parsed.path).lstrip("/")
         if parsed.netloc == "somik":
-            root = data_root()
-            candidates.append((root / rest, root))
+            roots = [data_root()]
         else:
-            candidates.append((urdf_dir / rest, urdf_dir))
-            candidates.append((urdf_dir.parent / parsed.netloc / rest, urdf_dir))
+            roots = package_roots(parsed.netloc, urdf_dir, package_path) or [urdf_dir]
+        candidates.extend((root / rest, root) for root in roots)
     elif parsed.scheme == "file":
         local = urllib.parse.unquote(parsed.netloc + parsed.path)
-        candidates.append((urdf_dir / local, urdf_dir))
+        candidates.append((urdf_dir / local, _own_package(urdf_dir)))
     elif parsed.scheme == "" or (len(parsed.scheme) == 1 and os.name == "nt"):
-        candidates.append((urdf_dir / filename, urdf_dir))
+        candidates.append((urdf_dir / filename, _own_package(urdf_dir)))
     for candidate, folder in candidates:
         try:
             if (_inside(candidate, folder) and candidate.is_file()
@@ -192,7 +263,11 @@ def _mesh_problem(file: Path) -> str | None:
 
 
 def _drop_unusable_meshes(
-    root: etree._Element, urdf_dir: Path, path: Path, read: bool = False
+    root: etree._Element,
+    urdf_dir: Path,
+    path: Path,
+    read: bool = False,
+    package_path: tuple[str | os.PathLike[str], ...] = (),
 ) -> None:
     """Remove every <visual>/<collision> whose mesh cannot be used, warning once per file
     (``read``: also each mesh that is there but cannot be read as one)."""
@@ -200,11 +275,12 @@ def _drop_unusable_meshes(
     for mesh in list(root.iter("mesh")):
         filename = mesh.get("filename", "")
         if filename not in problems:
-            resolved = resolve_mesh(filename, urdf_dir)
+            resolved = resolve_mesh(filename, urdf_dir, package_path)
             if resolved is None:
                 problems[filename] = (
-                    f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside the URDF's "
-                    f"folder and somik's data folder"
+                    f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside its package "
+                    f"(the URDF's own, or one found above the URDF, by --package-path or in "
+                    f"ROS_PACKAGE_PATH)"
                 )
             else:
                 problems[filename] = _mesh_problem(resolved) if read else None
@@ -228,12 +304,14 @@ def load_urdf_model(
     *,
     build_scene_graph: bool = True,
     load_meshes: bool = False,
+    package_path: tuple[str | os.PathLike[str], ...] = (),
 ) -> yourdfpy.URDF:
     """Load a URDF safely as a :class:`yourdfpy.URDF`.
 
     The file is at most :data:`MAX_URDF_BYTES`; its XML is parsed by lxml with entities never
     resolved, no DTD and no network, and a DOCTYPE declaring entities is refused. Meshes are
-    read only from the places :func:`resolve_mesh` allows; a mesh missing or elsewhere (with
+    read only from the places :func:`resolve_mesh` allows (Collada ``.dae`` through pycollada);
+    a mesh missing or elsewhere (with
     ``load_meshes``, also one that cannot be read as a mesh: text, a format trimesh does not
     know, no geometry) is warned about once (:class:`MeshWarning`) and its visual or collision
     element left out.
@@ -242,6 +320,8 @@ def load_urdf_model(
         path: The URDF file.
         build_scene_graph: Build yourdfpy's scene graph (needed for ``get_transform``).
         load_meshes: Load the mesh files into the scene (the app needs them; kinematics not).
+        package_path: Folders searched for the packages ``package://`` names (see
+            :func:`package_roots`).
 
     Raises:
         UrdfError: missing file, too large, not XML, entities, or not a URDF.
@@ -250,10 +330,10 @@ def load_urdf_model(
     root = _read_xml(p)
     _check_structure(root, p)
     urdf_dir = p.resolve().parent
-    _drop_unusable_meshes(root, urdf_dir, p, read=load_meshes)
+    _drop_unusable_meshes(root, urdf_dir, p, read=load_meshes, package_path=package_path)
 
     def filename_handler(fname: str) -> str:
-        resolved = resolve_mesh(fname, urdf_dir)
+        resolved = resolve_mesh(fname, urdf_dir, package_path)
         return "" if resolved is None else str(resolved)
 
     try:
@@ -678,23 +758,29 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 class PlanarArm:
     """The arm-plane view of a chain of the paper's Fig. 3 type (arrays are read-only).
 
-    A waist joint about the vertical, then ``m`` joints about one horizontal axis, the links
-    straight up at zero; positive planar angles tilt the arm toward +r. With planar angles
-    ``theta (N, m)`` the tool tip in the arm plane is eq. (8) of the paper:
-    ``r = sum_l L_l sin(theta_1 + .. + theta_l)``, ``z = L0 + sum_l L_l cos(...)``.
+    A waist joint about the vertical, then ``m`` pitch joints about one horizontal axis, then
+    any joints held at a set value (a wrist roll, a gripper). The SOM works in *planar angles*
+    ``theta (N, m)``: ``theta = sign * q + offset`` per pitch joint, chosen so that at
+    ``theta = 0`` every link points straight up and positive angles tilt the arm toward +r.
+    With them the tool tip in the arm plane is eq. (8) of the paper:
+    ``r = sum_l L_l sin(theta_1 + .. + theta_l)``, ``z = L0 + sum_l L_l cos(...)``, where r is
+    measured from the first pitch axis (``shoulder_r`` in front of the waist axis) and the arm
+    plane lies ``lateral`` m to the side of the waist axis (a real arm's offsets; the paper's arm
+    has neither).
     """
 
     waist_index: int
     planar_indices: np.ndarray
-    """(m,) indices in q of the planar joints, in chain order."""
+    """(m,) indices in q of the planar (pitch) joints, in chain order."""
     L0: float
     """Height (root-frame z, m) of the first planar axis."""
     lengths: np.ndarray
-    """(m,) L1..Lm, m: from each planar axis to the next, the last to the tool tip."""
+    """(m,) L1..Lm, m: from each planar axis to the next, the last to the tool tip (in the arm
+    plane)."""
     lower: np.ndarray
-    """(m,) lower limits of the planar joints, rad."""
+    """(m,) lower limits of the planar angles, rad."""
     upper: np.ndarray
-    """(m,) upper limits of the planar joints, rad."""
+    """(m,) upper limits of the planar angles, rad."""
     waist_lower: float
     waist_upper: float
     n_joints: int
@@ -704,16 +790,47 @@ class PlanarArm:
     """(2,) unit root-frame direction of +r at waist = 0."""
     waist_sign: float
     """+1 if the waist turns about +z, -1 about -z."""
+    signs: np.ndarray = field(default_factory=lambda: np.ones(0))
+    """(m,) +1 where a pitch joint turns about the common axis, -1 where about its reverse
+    (empty: all +1)."""
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(m,) planar angle at q = 0 of each pitch joint, rad (empty: all 0, the links straight up
+    at q = 0)."""
+    shoulder_r: float = 0.0
+    """Distance (m) of the first planar axis in front of the waist axis, along +r."""
+    lateral: float = 0.0
+    """Distance (m) of the arm plane from the waist axis, along the pitch axis."""
+    held_indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    """(h,) indices in q of the joints after the pitch joints, held at ``held_values``."""
+    held_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(h,) the angles they are held at, rad."""
 
     def __post_init__(self) -> None:
-        for name in ("planar_indices", "lengths", "lower", "upper", "waist_xy", "forward_xy"):
-            array = np.array(getattr(self, name), dtype=int if name == "planar_indices" else float)
+        m = len(self.lengths)
+        defaults = {"signs": np.ones(m), "offsets": np.zeros(m)}
+        for name in ("planar_indices", "lengths", "lower", "upper", "waist_xy", "forward_xy",
+                     "signs", "offsets", "held_indices", "held_values"):
+            value = getattr(self, name)
+            if name in defaults and len(value) == 0:
+                value = defaults[name]
+            kind = int if name in ("planar_indices", "held_indices") else float
+            array = np.array(value, dtype=kind)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
 
     @property
     def m(self) -> int:
         return len(self.lengths)
+
+    @property
+    def plain(self) -> bool:
+        """Whether the planar angles are the joint angles themselves (no sign, no offset)."""
+        return bool(np.all(self.signs == 1.0) and np.all(np.abs(self.offsets) < 1e-12))
+
+    def theta_of(self, q: np.ndarray) -> np.ndarray:
+        """Planar angles of joint vectors: ``q (N, n) -> theta (N, m)``."""
+        q = np.asarray(q, dtype=float)
+        return self.signs * q[..., self.planar_indices] + self.offsets
 
     def _points(self, theta: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         theta = np.asarray(theta, dtype=float)
@@ -737,39 +854,93 @@ class PlanarArm:
         return np.sum(np.asarray(theta, dtype=float), axis=-1)
 
     def to_q(self, waist: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """Full joint vectors: ``waist (N,)``, ``theta (N, m) -> q (N, n)``."""
+        """Full joint vectors: ``waist (N,)``, ``theta (N, m) -> q (N, n)`` (held joints at
+        their held values)."""
         theta = np.asarray(theta, dtype=float)
         waist = np.asarray(waist, dtype=float)
         q = np.zeros((*theta.shape[:-1], self.n_joints))
         q[..., self.waist_index] = waist
-        q[..., self.planar_indices] = theta
+        q[..., self.planar_indices] = self.signs * (theta - self.offsets)
+        q[..., self.held_indices] = self.held_values
         return q
+
+    def plane_r(self, rho: np.ndarray) -> np.ndarray:
+        """Arm-plane r of points ``rho`` (m) from the waist axis, faced by the waist (m)."""
+        rho = np.asarray(rho, dtype=float)
+        return np.sqrt(np.maximum(rho * rho - self.lateral**2, 0.0)) - self.shoulder_r
+
+    def arm_plane(
+        self, facing: np.ndarray, rho: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Waist angle and arm-plane r of points at azimuth ``facing`` (the waist angle that
+        points +r straight at them, :func:`somik.path.facing_azimuth`) and distance ``rho``
+        (m) from the waist axis: the waist turns back by the angle the lateral offset needs."""
+        rho = np.asarray(rho, dtype=float)
+        across = np.sqrt(np.maximum(rho * rho - self.lateral**2, 0.0))
+        azimuth = _wrap(np.asarray(facing, dtype=float)
+                        - self.waist_sign * np.arctan2(self.lateral, across))
+        return azimuth, across - self.shoulder_r
 
     def to_plane(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Waist angle that faces a point, and its arm-plane coordinates.
 
         ``p_world (N, 3) -> (azimuth (N,), r (N,), z (N,))``; azimuth in [-pi, pi) is the waist
-        angle that puts the point in the arm plane at r >= 0 (0 on the waist axis).
+        angle that puts the point in the arm plane in front of the waist axis (0 on the axis).
         """
         p = np.asarray(p_world, dtype=float)
         d = p[..., :2] - self.waist_xy
-        azimuth = facing_azimuth(d, self.forward_xy, self.waist_sign)
-        return azimuth, np.hypot(d[..., 0], d[..., 1]), p[..., 2].copy()
+        facing = facing_azimuth(d, self.forward_xy, self.waist_sign)
+        azimuth, r = self.arm_plane(facing, np.hypot(d[..., 0], d[..., 1]))
+        return azimuth, r, p[..., 2].copy()
 
     def from_plane(self, azimuth: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Root-frame points from a waist angle and arm-plane (r, z): ``(N,) x3 -> (N, 3)``."""
         a = self.waist_sign * np.asarray(azimuth, dtype=float)
         c, s = np.cos(a), np.sin(a)
         f = self.forward_xy
-        r = np.asarray(r, dtype=float)
-        x = self.waist_xy[0] + r * (c * f[0] - s * f[1])
-        y = self.waist_xy[1] + r * (s * f[0] + c * f[1])
+        fx, fy = c * f[0] - s * f[1], s * f[0] + c * f[1]  # +r at this waist angle
+        along = np.asarray(r, dtype=float) + self.shoulder_r
+        x = self.waist_xy[0] + along * fx - self.lateral * fy
+        y = self.waist_xy[1] + along * fy + self.lateral * fx
         return np.stack([x, y, np.broadcast_to(z, x.shape)], axis=-1)
 
     def within_limits(self, theta: np.ndarray) -> np.ndarray:
         """Whether planar angles lie within the joint limits: ``(N, m) -> (N,) bool``."""
         theta = np.asarray(theta, dtype=float)
         return np.all((theta >= self.lower) & (theta <= self.upper), axis=-1)
+
+    def plain_chain(self, chain: Chain) -> Chain:
+        """``chain`` with each pitch joint turned into its planar angle (the same arm, its
+        joints counted from the straight-up pose toward +r): FK of ``plain_q(q)`` on it is FK
+        of ``q`` on ``chain``; its view has no signs and no offsets."""
+        T = np.array(chain.T_parent_joint)
+        axes = np.array(chain.axes)
+        lower, upper = np.array(chain.lower), np.array(chain.upper)
+        for k, i in enumerate(self.planar_indices):
+            sign, offset = self.signs[k], self.offsets[k]
+            axes[i] = sign * axes[i]
+            T[i] = T[i] @ _rotation(axes[i], -offset)
+            lower[i], upper[i] = self.lower[k], self.upper[k]
+        return dataclasses.replace(chain, axes=axes, T_parent_joint=T, lower=lower, upper=upper)
+
+    def plain_arm(self) -> PlanarArm:
+        """This view for :meth:`plain_chain`: the planar angles are its joint angles."""
+        m = self.m
+        return dataclasses.replace(self, signs=np.ones(m), offsets=np.zeros(m))
+
+    def plain_q(self, q: np.ndarray) -> np.ndarray:
+        """Joint vectors of ``chain`` as joint vectors of :meth:`plain_chain`: ``(..., n)``."""
+        out = np.array(q, dtype=float)
+        out[..., self.planar_indices] = self.theta_of(q)
+        return out
+
+    def real_q(self, q_plain: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`plain_q`: ``(..., n) -> (..., n)``."""
+        out = np.array(q_plain, dtype=float)
+        out[..., self.planar_indices] = self.signs * (
+            out[..., self.planar_indices] - self.offsets
+        )
+        return out
 
     def ik(
         self, r: np.ndarray, z: np.ndarray, phi: np.ndarray, elbow: int
@@ -806,45 +977,140 @@ class PlanarArm:
         return theta, reachable
 
 
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(4, 4) rotation by ``angle`` (rad) about the unit ``axis`` (Rodrigues' formula)."""
+    x, y, z = (float(v) for v in axis)
+    c, s = math.cos(angle), math.sin(angle)
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    T = np.eye(4)
+    T[:3, :3] = c * np.eye(3) + s * K + (1.0 - c) * np.outer((x, y, z), (x, y, z))
+    return T
+
+
+def home_pose(chain: Chain) -> np.ndarray:
+    """The arm's home pose, rad: each joint at the middle of its limits, or at 0 when it turns
+    a full turn or more (continuous joints, limits of +-2 pi); ``(n,)``."""
+    span = chain.upper - chain.lower
+    middle = 0.5 * (np.where(np.isfinite(chain.lower), chain.lower, 0.0)
+                    + np.where(np.isfinite(chain.upper), chain.upper, 0.0))
+    return np.where(span >= 2.0 * math.pi - 1e-9, np.clip(0.0, chain.lower, chain.upper), middle)
+
+
 def planar_view(chain: Chain) -> PlanarArm | None:
     """The :class:`PlanarArm` view of a chain of the paper's arm type, else None.
 
-    Recognised: the first joint turns about the root's vertical (+z or -z); every further
-    joint turns about one common horizontal axis; at q = 0 every later joint and the tool tip
-    lie on the waist axis, above each other.
+    What qualifies: the first joint (the waist) turns about the root's vertical (+z or -z);
+    the joints right after it, at least two, turn about one common horizontal axis (each about
+    it or about its reverse: the pitch joints); every later joint (a wrist roll, a gripper) is
+    held at its :func:`home_pose` value. Anything else (a shoulder that
+    rolls, a second axis) is a general chain. The zero pose may be any: the planar angles count
+    from the links straight up (``offsets``), the first pitch axis may sit in front of the waist
+    axis (``shoulder_r``) and the arm plane to its side (``lateral``), all read from the FK at
+    the reference pose (waist and pitch joints at 0, the held joints at their value). Axes are
+    compared to 1e-5 (URDFs write pi/2 as 1.57079).
     """
     n = chain.n_joints
-    if n < 2:
+    if n < 3:
         return None
-    frames = chain.fk(np.zeros(n))
+    q_ref = home_pose(chain)
+    frames = chain.fk(q_ref)  # parallelism does not depend on the waist and pitch angles
     axes_world = np.einsum("nij,nj->ni", frames[:-1, :3, :3], chain.axes)
-    points = frames[:, :3, 3]
     waist_axis = axes_world[0]
     if abs(abs(waist_axis[2]) - 1.0) > _PLANAR_TOL:
         return None
-    planar_axis = axes_world[1]
-    if abs(planar_axis[2]) > _PLANAR_TOL or np.any(
-        np.abs(axes_world[1:] - planar_axis) > _PLANAR_TOL
-    ):
+    pitch = axes_world[1]
+    if abs(pitch[2]) > _PLANAR_TOL:
         return None
+    k = 1
+    while k < n and abs(abs(float(axes_world[k] @ pitch)) - 1.0) <= _PLANAR_TOL:
+        k += 1
+    planar = np.arange(1, k)
+    if len(planar) < 2:
+        return None
+    signs = np.sign(axes_world[planar] @ pitch)
+    side = pitch[:2] / np.linalg.norm(pitch[:2])  # along the pitch axis
+    forward = np.array([side[1], -side[0]])  # pitch x z: a positive angle tilts toward it
+    q_ref[:k] = 0.0  # the reference pose: waist and pitch joints at 0, the rest held
+    points = chain.fk(q_ref)[:, :3, 3]
     waist_xy = points[0, :2]
-    if np.any(np.abs(points[1:, :2] - waist_xy) > _PLANAR_TOL):
-        return None
-    lengths = np.diff(points[1:, 2])
+    chain_points = np.vstack([points[planar], points[-1]])  # pitch axes, then the tool
+    rel = chain_points - np.array([*waist_xy, 0.0])
+    r = rel[:, :2] @ forward
+    z = chain_points[:, 2]
+    dr, dz = np.diff(r), np.diff(z)
+    lengths = np.hypot(dr, dz)
     if np.any(lengths <= _PLANAR_TOL):
         return None
-    forward = np.cross(planar_axis, (0.0, 0.0, 1.0))[:2]
+    beta = np.arctan2(dr, dz)  # each link's direction at q = 0, from vertical toward +r
+    offsets = _wrap(np.diff(np.concatenate([[0.0], beta])))
+    lower = np.where(signs > 0, chain.lower[planar], -chain.upper[planar]) + offsets
+    upper = np.where(signs > 0, chain.upper[planar], -chain.lower[planar]) + offsets
+    held = np.arange(k, n)
     return PlanarArm(
         waist_index=0,
-        planar_indices=np.arange(1, n),
-        L0=float(points[1, 2]),
+        planar_indices=planar,
+        L0=float(z[0]),
         lengths=lengths,
-        lower=chain.lower[1:],
-        upper=chain.upper[1:],
+        lower=lower,
+        upper=upper,
         waist_lower=float(chain.lower[0]),
         waist_upper=float(chain.upper[0]),
         n_joints=n,
         waist_xy=waist_xy,
-        forward_xy=forward / np.linalg.norm(forward),
+        forward_xy=forward,
         waist_sign=float(np.sign(waist_axis[2])),
+        signs=signs,
+        offsets=offsets,
+        shoulder_r=float(r[0]),
+        lateral=float(rel[-1, :2] @ side),
+        held_indices=held,
+        held_values=q_ref[held],
     )
+
+
+def paper_arm(chain: Chain) -> PlanarArm | None:
+    """The planar view when the paper's algorithm applies to ``chain``, else None.
+
+    The one rule the SOM, the readout and the app ask: an arm of the paper's type
+    (:func:`planar_view`) with exactly three pitch joints, the shoulder and the elbow placing
+    the wrist and the wrist setting the principal axis (eqs. (7)-(10)); every other chain is
+    learned and read out as a general chain, on its tool point.
+    """
+    arm = planar_view(chain)
+    return arm if arm is not None and arm.m == 3 else None
+
+
+def position_ik(
+    chain: Chain,
+    q0: np.ndarray,
+    p_world_target: np.ndarray,
+    cols: np.ndarray | None = None,
+    steps: int = 200,
+    damping: float = 1e-3,
+) -> np.ndarray:
+    """Joint angles placing the tool point at ``p_world_target (3,)``, from ``q0 (n,)``.
+
+    Damped least squares on the positional Jacobian over the joints ``cols`` (default all),
+    clipped to the joint limits after every step; a step that does not lower the distance is
+    refused and the damping raised. Returns the best ``q (n,)`` found (check its distance).
+    """
+    q = np.clip(np.array(q0, dtype=float), chain.lower, chain.upper)
+    cols = np.arange(chain.n_joints) if cols is None else np.asarray(cols)
+    target = np.asarray(p_world_target, dtype=float)
+    e = target - chain.tool_position(q)
+    cost = float(e @ e)
+    lam = damping
+    for _ in range(steps):
+        if cost < 1e-26 or lam > 1e6:
+            break
+        J = chain.jacobian(q)[:3][:, cols]
+        dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(3), e)
+        candidate = q.copy()
+        candidate[cols] = np.clip(q[cols] + dq, chain.lower[cols], chain.upper[cols])
+        e_new = target - chain.tool_position(candidate)
+        cost_new = float(e_new @ e_new)
+        if cost_new < cost:
+            q, e, cost, lam = candidate, e_new, cost_new, max(lam * 0.3, damping)
+        else:
+            lam *= 10.0
+    return q

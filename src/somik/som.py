@@ -2,7 +2,7 @@
 
 A ``rows x cols`` lattice of neurons; each neuron holds joint angles, and its *weight* (what
 competes, eq. (9)) is a point the arm reaches with them. For an arm of the paper's type
-(:func:`~somik.robot.planar_view` is not None) a neuron holds the planar angles (shoulder, elbow,
+(:func:`~somik.robot.paper_arm` is not None) a neuron holds the planar angles (shoulder, elbow,
 ..., wrist) and its weight is the wrist point in the arm plane, eq. (8) with a = 1; the waist is
 not learned (it faces each path point). For any other serial chain a neuron holds every actuated
 joint and its weight is the tool point in the world. Every iteration draws a path point; the
@@ -30,7 +30,7 @@ from somik import _kernels
 from somik.config import LearningConfig
 from somik.errors import SomikError
 from somik.path import PtpPath
-from somik.robot import Chain, PlanarArm, planar_view
+from somik.robot import Chain, PlanarArm, paper_arm
 from somik.schedule import Schedule
 
 _CHUNK = 65_536
@@ -148,8 +148,7 @@ class SomEngine:
         self.history_every = history_every
         self._lock = threading.RLock()
         self._rng = np.random.default_rng(learning.seed) if rng is None else rng
-        planar = planar_view(chain)
-        self.planar: PlanarArm | None = planar if planar is not None and planar.m >= 2 else None
+        self.planar: PlanarArm | None = paper_arm(chain)
 
         rows, cols = learning.rows, learning.cols
         i, j = np.divmod(np.arange(rows * cols), cols)
@@ -183,7 +182,8 @@ class SomEngine:
             p = self.path.point(s)
             return p, p, np.zeros(len(s))
         arm = self.planar
-        azimuth, r, z = self.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
+        facing, rho, z = self.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
+        azimuth, r = arm.arm_plane(facing, rho)
         phi = self.path.phi(s)
         Lm = float(arm.lengths[-1])
         wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)

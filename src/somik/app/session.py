@@ -48,7 +48,7 @@ from somik.config import (
 from somik.errors import ConfigError, SomikError
 from somik.path import PtpPath
 from somik.readout import read_out
-from somik.robot import Chain, PlanarArm, load_chain, load_urdf_model, planar_view
+from somik.robot import Chain, PlanarArm, load_urdf_model, paper_arm
 from somik.schedule import PRESETS
 from somik.som import SomEngine
 from somik.tracking import simulate
@@ -112,17 +112,21 @@ class SharedArm:
         Raises:
             UrdfError: the URDF cannot be read as a serial chain.
         """
+        from somik.arms import arm_setup
         from somik.data import bundled_urdf
 
+        config, chain = arm_setup(config)  # a named arm's URDF, a foreign arm's default path
         urdf = Path(config.robot.urdf) if config.robot.urdf else bundled_urdf()
-        chain = load_chain(urdf, config.robot.tool_frame)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            model = load_urdf_model(urdf, build_scene_graph=True, load_meshes=True)
+            model = load_urdf_model(
+                urdf, build_scene_graph=True, load_meshes=True,
+                package_path=config.robot.package_path,
+            )
         messages = tuple(str(w.message) for w in caught)
         if model.scene is None or len(model.scene.geometry) == 0:
             model = None  # nothing to draw: the scene shows a line skeleton of the chain
-        planar = planar_view(chain)
+        planar = paper_arm(chain)
         outline = None
         if planar is not None:
             outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)

@@ -18,10 +18,11 @@ from typing import Annotated, Literal, TextIO
 import tyro
 
 from somik import config as config_io
+from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
 from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.robot import Chain, load_chain
+from somik.robot import Chain
 from somik.schedule import PRESETS, load_schedule
 from somik.som import Snapshot, SomEngine
 
@@ -41,6 +42,9 @@ def effective_config(
     readout: str | None = None,
     samples: int | None = None,
     urdf: Path | None = None,
+    robot: str | None = None,
+    tool_frame: str | None = None,
+    package_path: tuple[Path, ...] = (),
 ) -> SomikConfig:
     """``base`` with every option that is not None replaced (the sections validate them).
 
@@ -62,10 +66,10 @@ def effective_config(
         learning_changes.setdefault("iterations", phases[-1].until)
     learning = dataclasses.replace(base.learning, **learning_changes)
     readout_cfg = dataclasses.replace(base.readout, **given(method=readout, samples=samples))
-    robot = base.robot if urdf is None else dataclasses.replace(base.robot, urdf=str(urdf))
-    return dataclasses.replace(
-        base, robot=robot, path=path, learning=learning, readout=readout_cfg
+    base = with_robot(
+        base, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
     )
+    return dataclasses.replace(base, path=path, learning=learning, readout=readout_cfg)
 
 
 def _progress(stream: TextIO, done: int, total: int, width: int = 40) -> None:
@@ -174,6 +178,11 @@ def learn(
     ] = None,
     samples: Annotated[int | None, _opt("K")] = None,
     urdf: Annotated[Path | None, _opt("PATH")] = None,
+    robot: Annotated[RobotName | None, _opt("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
+    tool_frame: Annotated[str | None, _opt("LINK")] = None,
+    package_path: Annotated[
+        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
+    ] = (),
     config: Annotated[Path | None, _opt("FILE.toml")] = None,
     out: Annotated[Path | None, _opt("traj.csv")] = None,
     metrics: Annotated[Path | None, _opt("metrics.json")] = None,
@@ -198,6 +207,12 @@ def learn(
         readout: How the lattice becomes a trajectory (default refined).
         samples: Path samples of the lookup and refined readouts (default 100).
         urdf: URDF of a serial-chain arm (default the bundled arm of the paper).
+        robot: A published arm by name, with its tool frame (needs pip install
+            'somik[robots]'). Without --start/--end an arm other than the paper's gets a path
+            inside its own workspace (see docs/robots.md).
+        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
+        package_path: Folder searched for the ROS packages the URDF's package:// meshes name
+            (repeatable; also ROS_PACKAGE_PATH).
         config: somik TOML configuration the options are merged into.
         out: Write the trajectory here as CSV (s, joints, x y z, phi, reachable, residual_m).
         metrics: Write the metrics here as JSON.
@@ -208,7 +223,8 @@ def learn(
     cfg = effective_config(
         base, start=start, end=end, phi_start=phi_start, phi_end=phi_end, rows=rows,
         cols=cols, iterations=iterations, seed=seed, schedule=schedule, readout=readout,
-        samples=samples, urdf=urdf,
+        samples=samples, urdf=urdf, robot=robot, tool_frame=tool_frame,
+        package_path=package_path,
     )
     schedule_file = None if schedule is None or schedule in PRESETS else schedule
     config_io.check_outputs(
@@ -217,7 +233,7 @@ def learn(
     )
     if save_config is not None:
         config_io.dumps_config(cfg)  # a value TOML cannot hold is refused before the run
-    chain = load_chain(cfg.robot.urdf or None, cfg.robot.tool_frame)
+    cfg, chain = arm_setup(cfg)
     path = PtpPath.from_config(cfg.path)
     show = not quiet and sys.stderr.isatty()
     snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
+from typing import Annotated
 
+import tyro
+
+from somik.arms import PUBLISHED_ARMS, RobotName, with_robot
 from somik.config import SomikConfig, load_config
 
 
@@ -13,6 +16,13 @@ def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
     config: Path | None = None,
+    robot: Annotated[
+        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
+    ] = None,
+    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    package_path: Annotated[
+        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
+    ] = (),
 ) -> int:
     """Open the browser app: drag the PTP points, watch the lattice learn, track the path.
 
@@ -23,6 +33,11 @@ def serve(
         port: TCP port.
         config: TOML configuration every session starts from (``--urdf`` overrides its
             ``[robot] urdf``).
+        robot: A published arm by name, with its tool frame (needs pip install
+            'somik[robots]').
+        tool_frame: Link whose origin is the tool point (needed where the URDF branches; the
+            GUI offers the end links of a branched tree).
+        package_path: Folder searched for the ROS packages of the URDF's meshes (repeatable).
     """
     from somik.app import serve as run
 
@@ -31,7 +46,8 @@ def serve(
 
         raise ConfigError(f"--port must be in [0, 65535], got {port}")
     cfg = load_config(config) if config is not None else SomikConfig()
-    if urdf is not None:
-        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    cfg = with_robot(
+        cfg, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
+    )
     run(cfg, host=host, port=port)
     return 0

@@ -11,10 +11,12 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+import tyro
 
+from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
@@ -50,6 +52,14 @@ def track(
     kd: tuple[float, ...] | None = None,
     rate: float | None = None,
     readout: Literal["waypoints", "lookup", "refined"] | None = None,
+    urdf: Annotated[Path | None, tyro.conf.arg(metavar="PATH")] = None,
+    robot: Annotated[
+        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
+    ] = None,
+    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    package_path: Annotated[
+        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
+    ] = (),
 ) -> int:
     """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
 
@@ -64,8 +74,13 @@ def track(
         kd: Derivative gain, N m s/rad: one value for all joints or one per joint.
         rate: Control rate, Hz (tracking.rate_hz).
         readout: Readout of the learned lattice when no trajectory is given (readout.method).
+        urdf: URDF of the arm (default the config's, else the bundled arm of the paper); a
+            trajectory's joint columns must be this arm's joints.
+        robot: A published arm by name, with its tool frame (needs pip install
+            'somik[robots]').
+        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
+        package_path: Folder searched for the ROS packages of the URDF (repeatable).
     """
-    from somik.robot import load_chain
     from somik.tracking import read_trajectory_csv, simulate
 
     if trajectory is not None and readout is not None:
@@ -74,6 +89,9 @@ def track(
             "--trajectory (drop one of them)"
         )
     cfg = SomikConfig() if config is None else load_config(config)
+    cfg = with_robot(
+        cfg, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
+    )
     check_outputs(
         {"--out": out, "--metrics": metrics},
         {"--trajectory": trajectory, "--config": config, "--urdf": cfg.robot.urdf or None},
@@ -88,12 +106,15 @@ def track(
     if rate is not None:
         changes["rate_hz"] = rate
     tracking = dataclasses.replace(cfg.tracking, **changes)
-    chain = load_chain(cfg.robot.urdf or None, cfg.robot.tool_frame)
+    cfg, chain = arm_setup(cfg)
     if trajectory is None:
         traj = _learned_trajectory(cfg, chain, readout)
+        line = np.array([cfg.path.start, cfg.path.end])
     else:
         traj = read_trajectory_csv(trajectory, chain)
-    line = np.array([cfg.path.start, cfg.path.end])
+        # the trajectory's own PTP line: from its first sample's tool point to its last's
+        # (its s = 0 and s = 1 targets wherever those are reached), not the configured path
+        line = chain.tool_position(np.asarray(traj.q)[[0, -1]])
     t0 = time.perf_counter()
     result = simulate(chain, traj, tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
