@@ -440,6 +440,82 @@ def test_meshes_resolve_only_inside_allowed_folders(tmp_path: Path) -> None:
         assert resolve_mesh(refused, urdf_dir) is None, refused
 
 
+STL = b"solid a\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n" \
+      b"endloop\nendfacet\nendsolid a\n"
+
+
+def ros_package(folder: Path, name: str | None) -> Path:
+    """A ROS package in ``folder``: package.xml (named ``name``; none if None), urdf/, meshes/."""
+    (folder / "urdf").mkdir(parents=True)
+    (folder / "meshes").mkdir()
+    (folder / "meshes" / "a.stl").write_bytes(STL)
+    if name is not None:
+        (folder / "package.xml").write_text(
+            f'<?xml version="1.0"?><package format="3"><name>{name}</name></package>'
+        )
+    return folder
+
+
+def test_ros_layout_resolves_as_ros_does(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    # ws/src/arm_folder holds the package named arm_description (folder and name differ)
+    pkg = ros_package(tmp_path / "ws" / "src" / "arm_folder", "arm_description")
+    urdf_dir = pkg / "urdf"
+    mesh = (pkg / "meshes" / "a.stl").resolve()
+    assert resolve_mesh("package://arm_description/meshes/a.stl", urdf_dir) == mesh
+    assert resolve_mesh("package://arm_folder/meshes/a.stl", urdf_dir) == mesh  # by its folder
+    assert resolve_mesh("../meshes/a.stl", urdf_dir) == mesh  # inside the URDF's package
+    assert resolve_mesh((pkg / "meshes" / "a.stl").as_uri(), urdf_dir) == mesh
+    # another package, found through --package-path or ROS_PACKAGE_PATH (its parent folder,
+    # or the package itself), never by walking up from this URDF
+    other = ros_package(tmp_path / "elsewhere" / "other_pkg", "other")
+    other_mesh = (other / "meshes" / "a.stl").resolve()
+    name = "package://other/meshes/a.stl"
+    assert resolve_mesh(name, urdf_dir) is None
+    assert resolve_mesh(name, urdf_dir, (str(tmp_path / "elsewhere"),)) == other_mesh
+    assert resolve_mesh(name, urdf_dir, (other,)) == other_mesh
+    monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'nowhere'}:{tmp_path / 'elsewhere'}")
+    assert resolve_mesh(name, urdf_dir) == other_mesh
+    # escapes: out of the package by .., by a symlink, or to a package root's outside
+    secret = tmp_path / "secret.stl"
+    secret.write_bytes(STL)
+    (pkg / "meshes" / "link.stl").symlink_to(secret)
+    (other / "meshes" / "dir_link").symlink_to(tmp_path, target_is_directory=True)
+    for refused in ("../../../../secret.stl", "../meshes/link.stl",
+                    "package://arm_description/meshes/link.stl",
+                    "package://arm_description/../../../secret.stl",
+                    "package://other/meshes/dir_link/secret.stl",
+                    "package://other/../../secret.stl", "/etc/passwd", "file:///etc/passwd"):
+        assert resolve_mesh(refused, urdf_dir) is None, refused
+    # a URDF in no package: relative paths stay inside its own folder
+    loose = tmp_path / "loose"
+    (loose / "meshes").mkdir(parents=True)
+    (loose / "meshes" / "a.stl").write_bytes(STL)
+    assert resolve_mesh("meshes/a.stl", loose) == (loose / "meshes" / "a.stl").resolve()
+    assert resolve_mesh("../secret.stl", loose) is None
+
+
+def test_ros_layout_urdf_loads_its_meshes_and_warns_about_escapes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    pkg = ros_package(tmp_path / "ws" / "pkg", "pkg")
+    (tmp_path / "secret.stl").write_bytes(STL)
+    (pkg / "meshes" / "out.stl").symlink_to(tmp_path / "secret.stl")
+    text = SIX_JOINT_URDF.replace(
+        '<link name="l2">',
+        '<link name="l2">' + mesh_visual("package://pkg/meshes/a.stl")
+        + mesh_visual("../meshes/a.stl") + mesh_visual("package://pkg/meshes/out.stl"),
+    )
+    urdf = write(pkg / "urdf", text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(urdf, load_meshes=True)
+    messages = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(messages) == 1 and "out.stl" in messages[0]
+    assert len(model.link_map["l2"].visuals) == 2
+
+
 def test_oversized_mesh_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "big.stl").write_bytes(b"x" * 101)
     assert resolve_mesh("big.stl", tmp_path) == (tmp_path / "big.stl").resolve()
