@@ -21,7 +21,7 @@ from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import load_chain
-from somik.schedule import preset
+from somik.schedule import apply_preset
 from somik.som import SomEngine
 from somik.tracking import simulate
 
@@ -45,11 +45,9 @@ def main(
         out: Folder to write traj.csv and track.csv into.
     """
     config = SomikConfig()  # the paper's arm, path, lattice, PD gains and motors
-    phases = preset(schedule)
-    learning = dataclasses.replace(
-        config.learning, schedule=phases, seed=seed,
-        iterations=phases[-1].until if iterations is None else iterations,
-    )
+    learning = apply_preset(dataclasses.replace(config.learning, seed=seed), schedule)
+    if iterations is not None:
+        learning = dataclasses.replace(learning, iterations=iterations)
     chain = load_chain()  # the bundled RRRR arm of the paper's Fig. 3
     path = PtpPath.from_config(config.path)
 

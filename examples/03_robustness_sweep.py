@@ -19,7 +19,7 @@ from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import load_chain
-from somik.schedule import load_schedule
+from somik.schedule import with_schedule
 from somik.som import SomEngine
 
 COLUMNS = (
@@ -38,12 +38,10 @@ def sweep(schedule: str, seeds: range) -> list[dict[str, float]]:
     config = SomikConfig()
     chain = load_chain()
     path = PtpPath.from_config(config.path)
-    phases = load_schedule(schedule)
+    base = with_schedule(config.learning, schedule)
     rows = []
     for seed in seeds:
-        learning = dataclasses.replace(
-            config.learning, schedule=phases, iterations=phases[-1].until, seed=seed
-        )
+        learning = dataclasses.replace(base, seed=seed)
         snap = SomEngine(chain, path, learning, np.random.default_rng(seed)).run()
         waypoints = read_out(snap, chain, path, dataclasses.replace(config.readout,
                                                                       method="waypoints"))

@@ -251,16 +251,16 @@ def test_lattice_size_and_seed_widgets_rebuild_the_engine(tab: Tab) -> None:
 def test_schedule_table_preset_and_rows(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     panels.preset.value = "fast"
-    assert s.config.learning.schedule == PRESETS["fast"]
-    assert s.config.learning.iterations == PRESETS["fast"][-1].until
-    assert panels.iterations.value == PRESETS["fast"][-1].until
-    assert len(panels._schedule_rows) == len(PRESETS["fast"])
+    assert s.config.learning.schedule == PRESETS["fast"].phases
+    assert s.config.learning.iterations == PRESETS["fast"].iterations
+    assert panels.iterations.value == PRESETS["fast"].iterations
+    assert len(panels._schedule_rows) == len(PRESETS["fast"].phases)
     press(panels.add_row)
-    assert len(s.config.learning.schedule) == len(PRESETS["fast"]) + 1
-    assert len(panels._schedule_rows) == len(PRESETS["fast"]) + 1
+    assert len(s.config.learning.schedule) == len(PRESETS["fast"].phases) + 1
+    assert len(panels._schedule_rows) == len(PRESETS["fast"].phases) + 1
     assert panels.preset.value == "custom"
     press(panels.remove_row)
-    assert s.config.learning.schedule == PRESETS["fast"]
+    assert s.config.learning.schedule == PRESETS["fast"].phases
     assert panels.preset.value == "fast"
     panels._schedule_rows[0].value = (50.0, 6.0, 0.4)
     assert s.config.learning.schedule[0].alpha == pytest.approx(0.4)
@@ -393,7 +393,7 @@ def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     t0 = tab.probe.drag("/path/end", (0.45, 0.0, 0.35))
     assert wait(lambda: s.relearn_latency_ms is not None and not s.relearn.busy)
     assert s.engine.done and s.engine.total == 2000  # while dragging: the fast preset
-    assert s.engine.learning.schedule == PRESETS["fast"]
+    assert s.engine.learning.schedule == PRESETS["fast"].phases
     traj = s.trajectory
     assert traj is not None
     # the learned path ends near the new end point (reachable: within a few mm)

@@ -17,7 +17,7 @@ from somik.cli.learn import effective_config, run_learning
 from somik.config import SomikConfig, load_config, loads_config
 from somik.path import PtpPath
 from somik.robot import load_chain
-from somik.schedule import PRESETS
+from somik.schedule import PRESETS, apply_preset
 
 SHORT = ["--schedule", "fast", "--iterations", "300", "--quiet"]
 
@@ -84,8 +84,10 @@ def test_flat_options_reach_the_config() -> None:
 
 def test_schedule_sets_its_length_unless_iterations_given(tmp_path: Path) -> None:
     cfg = effective_config(SomikConfig(), schedule="fast")
-    assert cfg.learning.schedule == PRESETS["fast"]
-    assert cfg.learning.iterations == PRESETS["fast"][-1].until
+    assert cfg.learning == apply_preset(SomikConfig().learning, "fast")
+    assert cfg.learning.iterations == PRESETS["fast"].iterations
+    unsuitable = effective_config(SomikConfig(), schedule="unsuitable", seed=4).learning
+    assert (unsuitable.sampling, unsuitable.seed) == ("cycle", 4)  # the whole preset
     assert effective_config(SomikConfig(), schedule="fast", iterations=77).learning.iterations == 77
     table = tmp_path / "s.toml"
     table.write_text("[[schedule]]\nuntil = 50\nradius = 2\nalpha = 0.3\n"

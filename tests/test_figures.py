@@ -24,14 +24,13 @@ from somik.figures import (
     make_figures,
     pd_tracking,
     plane_coordinates,
-    preset_learning,
     readouts,
     render_calculated_trajectories,
     render_tip_error,
     tip_errors,
     trained,
 )
-from somik.schedule import Schedule
+from somik.schedule import Schedule, apply_preset
 from somik.som import SomEngine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +113,7 @@ def test_calculated_trajectories_are_the_waypoints_readouts(setup: Setup) -> Non
         assert np.all(np.diff(data.s[k]) >= 0), "waypoints sorted along the path"
         assert data.q[k].shape == (len(data.s[k]), 4)
         assert len(data.s[k]) <= 100  # at most one waypoint per neuron
-        learning = preset_learning(setup.config.learning, name)
+        learning = apply_preset(setup.config.learning, name)
         assert learning.iterations == learning.schedule[-1].until
         assert learning.seed == setup.config.learning.seed
     # the teaching point of Fig. 6: the unsuitable schedule's waypoints have dense and sparse

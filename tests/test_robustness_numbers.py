@@ -36,7 +36,7 @@ def chain():
 
 def learned(chain, path_cfg: PathConfig):
     path = PtpPath.from_config(path_cfg)
-    fast = PRESETS["fast"]
+    fast = PRESETS["fast"].phases
     snap = learn(chain, path, LearningConfig(rows=6, cols=6, iterations=fast[-1].until,
                                              schedule=fast))
     return path, read_out(snap, chain, path, ReadoutConfig(samples=40))

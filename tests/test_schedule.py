@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from somik.config import TABLE_1, Phase
+from somik.config import TABLE_1, LearningConfig, Phase
 from somik.errors import ScheduleError
-from somik.schedule import PRESETS, Schedule, load_schedule, preset
+from somik.schedule import (
+    PRESETS,
+    Preset,
+    Schedule,
+    apply_preset,
+    load_schedule,
+    preset,
+    preset_name,
+    with_schedule,
+)
 
 # (iteration, N, alpha) at both sides of every Table 1 boundary, and far beyond the last row.
 TABLE_1_BOUNDARIES = [
@@ -50,20 +61,49 @@ def test_tables_agree_with_at() -> None:
 
 
 def test_presets() -> None:
-    assert preset("paper") == TABLE_1
+    assert preset("paper") == Preset(TABLE_1) and preset("paper").sampling == "random"
     assert set(PRESETS) == {"paper", "fast", "unsuitable"}
-    for phases in PRESETS.values():
-        Schedule(phases)  # valid
-    fast = Schedule(PRESETS["fast"])
-    assert fast.length <= 2_000
+    for p in PRESETS.values():
+        Schedule(p.phases)  # valid
+    fast = Schedule(PRESETS["fast"].phases)
+    assert fast.length == PRESETS["fast"].iterations <= 2_000
     radius, alpha = fast.tables(fast.length)
     assert np.all(np.diff(radius) <= 0) and np.all(np.diff(alpha) <= 0)  # narrows and decays
-    assert radius[0] == 4 and radius[-1] == 0  # 9 x 9 blocks (N is a radius) down to the BMU
-    # unsuitable never narrows below the 3 x 3 block (radius 1) nor decays from 0.9
-    radius, alpha = Schedule(PRESETS["unsuitable"]).tables(20_000)
-    assert np.all(radius == 1) and np.all(alpha == 0.9)
+    assert radius[0] == 8 and radius[-1] == 0  # 9 x 9 blocks (N is a width) down to the BMU
+    # unsuitable never narrows below the 3 x 3 block (width 2) nor decays from 0.9, and
+    # presents its samples in one direction only
+    unsuitable = PRESETS["unsuitable"]
+    radius, alpha = Schedule(unsuitable.phases).tables(20_000)
+    assert np.all(radius == 2) and np.all(alpha == 0.9)
+    assert (unsuitable.sampling, unsuitable.cycle_samples) == ("cycle", 100)
     with pytest.raises(ScheduleError, match="paper, fast, unsuitable"):
         preset("slow")
+
+
+def test_apply_preset_sets_rows_length_and_order_and_keeps_the_rest() -> None:
+    base = LearningConfig(rows=7, cols=8, seed=3, neighbourhood_n="radius", iterations=5)
+    unsuitable = apply_preset(base, "unsuitable")
+    assert unsuitable.schedule == PRESETS["unsuitable"].phases
+    assert (unsuitable.iterations, unsuitable.sampling) == (20_000, "cycle")
+    assert (unsuitable.rows, unsuitable.cols, unsuitable.seed) == (7, 8, 3)
+    assert unsuitable.neighbourhood_n == "radius"
+    back = apply_preset(unsuitable, "paper")
+    assert back == dataclasses.replace(base, iterations=20_000)  # the sample order is reset
+    assert [preset_name(c) for c in (back, unsuitable, apply_preset(base, "fast"))] == [
+        "paper", "unsuitable", "fast"
+    ]
+    assert preset_name(dataclasses.replace(unsuitable, sampling="random")) == "custom"
+    assert preset_name(dataclasses.replace(back, schedule=(Phase(10, 1, 0.5),))) == "custom"
+
+
+def test_with_schedule_takes_a_preset_whole_or_a_files_rows(tmp_path) -> None:
+    base = LearningConfig(seed=2)
+    assert with_schedule(base, "unsuitable") == apply_preset(base, "unsuitable")
+    f = tmp_path / "s.toml"
+    f.write_text("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n")
+    cycled = dataclasses.replace(base, sampling="cycle")
+    mine = with_schedule(cycled, f)
+    assert mine == dataclasses.replace(cycled, schedule=(Phase(10, 2.0, 0.5),), iterations=10)
 
 
 def test_bad_schedules_are_refused() -> None:
@@ -78,7 +118,7 @@ def test_bad_schedules_are_refused() -> None:
 
 
 def test_load_schedule_from_preset_and_toml(tmp_path) -> None:
-    assert load_schedule("fast") == PRESETS["fast"]
+    assert load_schedule("fast") == PRESETS["fast"].phases
     plain = tmp_path / "plain.toml"
     plain.write_text(
         "[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n"

@@ -18,8 +18,8 @@ from somik.config import TABLE_1, LearningConfig, PathConfig, Phase
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
-from somik.schedule import PRESETS
-from somik.som import SomEngine, learn
+from somik.schedule import apply_preset
+from somik.som import SomEngine, eval_samples_for, learn, neighbourhood_radius
 
 L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
 LENGTHS = np.array([L1, L2, L3])
@@ -396,20 +396,72 @@ def test_snapshot_radius_and_alpha_follow_table_1(chain, paper_path) -> None:
     assert (engine.step(1).radius, engine.snapshot().alpha) == (16, 0.25)  # t = 100 done
     snap = engine.step(400)
     assert (snap.radius, snap.alpha) == (11, 0.20)
-    # N = 11 is the radius of the region (default): the whole 10 x 10 lattice from any BMU
-    assert snap.neighbourhood.all()
     i, j = np.indices((10, 10))
-    for n, cheb in ((1_000, 7), (2_000, 3)):  # N = 7 and N = 3: Chebyshev radius 7 and 3
+    # N = 11 is the width of the region (default): Chebyshev radius 5.5 around the BMU
+    bi, bj = snap.bmu
+    np.testing.assert_array_equal(snap.neighbourhood, np.maximum(abs(i - bi), abs(j - bj)) <= 5)
+    for n, cheb in ((1_000, 3), (2_000, 1)):  # N = 7 and N = 3: Chebyshev radius 3.5 and 1.5
         snap = SomEngine(chain, paper_path, LearningConfig(iterations=n + 1)).run()
         bi, bj = snap.bmu
         mask = np.maximum(abs(i - bi), abs(j - bj)) <= cheb
         np.testing.assert_array_equal(snap.neighbourhood, mask)
-        assert not mask.all()
-    # read as a width, N = 11 is a Chebyshev radius of 5.5 around the BMU
-    cfg = LearningConfig(iterations=600, neighbourhood_n="width")
-    snap = SomEngine(chain, paper_path, cfg).step(501)
-    bi, bj = snap.bmu
-    np.testing.assert_array_equal(snap.neighbourhood, np.maximum(abs(i - bi), abs(j - bj)) <= 5)
+    # read as a radius, N = 11 moves the whole 10 x 10 lattice from any BMU
+    cfg = LearningConfig(iterations=600, neighbourhood_n="radius")
+    assert SomEngine(chain, paper_path, cfg).step(501).neighbourhood.all()
+
+
+# Table 1's N on a 10 x 10 lattice, BMU in the corner (0, 0): the side of the square of neurons
+# that moves, per reading of N (a 30 x 30 lattice for "scaled", whose N is a width on the
+# paper's 10 x 10 lattice)
+TABLE_1_N = (20, 16, 11, 7, 3, 0)
+
+
+@pytest.mark.parametrize(
+    ("reading", "side", "sides"),
+    [
+        ("width", 10, (10, 9, 6, 4, 2, 1)),  # radius N / 2: 10, 8, 5.5, 3.5, 1.5, 0
+        ("radius", 10, (10, 10, 10, 8, 4, 1)),  # 20, 16 and 11 all move the whole lattice
+        ("area", 10, (2, 2, 2, 1, 1, 1)),  # (sqrt(N) - 1) / 2: 1.74, 1.5, 1.16, 0.82, 0.37, 0
+        ("scaled", 10, (10, 9, 6, 4, 2, 1)),  # the width on the paper's lattice
+        ("scaled", 30, (30, 25, 17, 11, 5, 1)),  # radius 3 N / 2: 30, 24, 16.5, 10.5, 4.5, 0
+    ],
+)
+def test_each_reading_of_n_moves_exactly_its_square(reading, side, sides) -> None:
+    grid = grid_of(side, side)
+    i, j = np.indices((side, side))
+    moved = []
+    for n, k in zip(TABLE_1_N, sides, strict=True):
+        radius = neighbourhood_radius(float(n), reading, side, side)
+        h = _kernels.neighbourhood_weights(grid, 0, radius, 0.3, False, False).reshape(side, side)
+        np.testing.assert_array_equal(h > 0, np.maximum(i, j) < k)
+        assert np.all(h[h > 0] == 0.3)
+        moved.append(int(np.count_nonzero(h)))
+    rows_differ = len(set(moved)) == len(TABLE_1_N)
+    assert rows_differ == (reading in ("width", "scaled")), moved
+
+
+def test_with_the_default_reading_every_row_of_table_1_acts_differently() -> None:
+    # the mean number of neurons moved over every BMU of the 10 x 10 lattice falls row by row
+    grid = grid_of(10, 10)
+
+    def mean_moved(reading: str, n: float) -> float:
+        r = neighbourhood_radius(n, reading, 10, 10)
+        return np.mean([np.count_nonzero(_kernels.neighbourhood_weights(
+            grid, b, r, 1.0, False, False)) for b in range(100)])  # fmt: skip
+
+    width = [mean_moved(LearningConfig().neighbourhood_n, n) for n in TABLE_1_N]
+    assert np.all(np.diff(width) < 0), width
+    radius = [mean_moved("radius", n) for n in TABLE_1_N]
+    assert radius[0] == radius[1] == radius[2] == 100.0
+
+
+def test_eval_samples_follow_the_lattice(chain, paper_path) -> None:
+    # dead units count neurons that win no evaluation sample: at least 4 samples per neuron
+    assert eval_samples_for(100) == 400 and eval_samples_for(900) == 3_600
+    engine = SomEngine(chain, paper_path, LearningConfig(rows=30, cols=30, iterations=1))
+    assert engine.eval_samples == 3_600
+    snap = engine.snapshot()
+    assert 0 <= snap.dead_units < 900
 
 
 def test_cycle_sampling_visits_the_samples_in_order(chain, paper_path) -> None:
@@ -418,6 +470,13 @@ def test_cycle_sampling_visits_the_samples_in_order(chain, paper_path) -> None:
     targets = [engine.step(1).p_world_target for _ in range(7)]
     s = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 0.0, 0.25])
     np.testing.assert_allclose(targets, paper_path.point(s), atol=1e-15)
+
+
+def test_sweep_sampling_goes_once_from_start_to_end(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=5, sampling="sweep"))
+    np.testing.assert_array_equal(engine.planned_samples(), [0.0, 0.25, 0.5, 0.75, 1.0])
+    targets = [engine.step(1).p_world_target for _ in range(5)]
+    np.testing.assert_allclose(targets, paper_path.point(engine.planned_samples()), atol=1e-15)
 
 
 def test_snapshots_from_another_thread_are_whole(chain, paper_path) -> None:
@@ -481,18 +540,41 @@ def waypoint_gaps(snap, path: PtpPath) -> np.ndarray:
     return np.diff(np.sort(np.clip(s, 0.0, 1.0))) * path.length
 
 
-def test_unsuitable_schedule_has_dense_and_sparse_parts(chain, paper_path) -> None:
-    # medians over seeds 0-4 of the largest gap, the gaps' coefficient of variation and the
-    # quantisation error: the unsuitable schedule's are more than twice the paper's
+def test_unsuitable_presents_the_samples_in_one_direction(chain, paper_path) -> None:
+    # the paper's cause: "neuron value increases from one direction only"; the samples go from
+    # the start to the end in 100 evenly spaced steps, again and again
+    engine = SomEngine(chain, paper_path, apply_preset(LearningConfig(), "unsuitable"))
+    s = engine.planned_samples()
+    assert len(s) == 20_000
+    passes = s.reshape(200, 100)
+    np.testing.assert_array_equal(passes, np.tile(np.arange(100) / 99, (200, 1)))
+    paper = SomEngine(chain, paper_path, apply_preset(LearningConfig(), "paper"))
+    assert np.count_nonzero(np.diff(paper.planned_samples()) < 0) > 9_000  # both directions
+
+
+def test_unsuitable_deflects_to_the_first_output_position(chain, paper_path) -> None:
+    # seeds 0-4: the waypoints pile up at the start of the path (where every pass begins) and
+    # leave sparse parts after: the largest gap and the gaps' variation are more than twice the
+    # paper's; the same rows with the samples in random order (directions made uniform) do not
+    # pile up at the start
     figures = {}
-    for name in ("paper", "unsuitable"):
+    for name, sampling in (("paper", None), ("unsuitable", None), ("unsuitable", "random")):
         rows = []
         for seed in range(5):
-            snap = learn(chain, paper_path, LearningConfig(seed=seed, schedule=PRESETS[name]))
+            cfg = apply_preset(LearningConfig(seed=seed), name)
+            if sampling is not None:
+                cfg = dataclasses.replace(cfg, sampling=sampling)
+            snap = learn(chain, paper_path, cfg)
             gaps = waypoint_gaps(snap, paper_path)
-            rows.append((gaps.max(), gaps.std() / gaps.mean(), snap.quantisation_error))
-        figures[name] = np.median(rows, axis=0)
-    assert np.all(figures["unsuitable"] > 2 * figures["paper"])
+            s = np.sort((snap.p_tip.reshape(-1, 3) - paper_path.p_world_start)[:, [0, 2]]
+                        @ (paper_path.p_world_end - paper_path.p_world_start)[[0, 2]]
+                        / paper_path.length**2)  # fmt: skip
+            rows.append((gaps.max(), gaps.std() / gaps.mean(), np.mean(s < 0.2)))
+        figures[name, sampling] = np.median(rows, axis=0)
+    paper, unsuitable = figures["paper", None], figures["unsuitable", None]
+    assert np.all(unsuitable[:2] > 2 * paper[:2])
+    assert unsuitable[2] > 0.5 > 0.3 > paper[2]  # over half the neurons in the first fifth
+    assert figures["unsuitable", "random"][2] < 0.3
 
 
 def _tip_line_distance(snap, path: PtpPath) -> np.ndarray:
@@ -532,7 +614,7 @@ def test_no_neuron_is_left_in_a_joint_limit_corner(chain, paper_path) -> None:
 
 
 def test_fast_schedule_is_comparable_to_the_paper(chain, paper_path, paper_run) -> None:
-    cfg = LearningConfig(iterations=2_000, schedule=PRESETS["fast"])
+    cfg = apply_preset(LearningConfig(), "fast")
     snap = learn(chain, paper_path, cfg)
     assert snap.quantisation_error < 1.5 * paper_run.quantisation_error
     assert snap.dead_units < 20

@@ -15,12 +15,17 @@ from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
 from somik.tracking import (
+    METRIC_LABELS,
     JointPath,
+    TrackingResult,
     joint_reference,
+    metric_label,
     path_timing,
     read_trajectory_csv,
+    reference_s,
     simulate,
     simulate_reference,
+    tracking_metrics,
 )
 
 # one link turning about the vertical (no gravity torque): I_zz 0.2 about its com 0.1 m out
@@ -115,9 +120,32 @@ def test_reference_interpolates_on_non_uniform_s():
     s = np.array([0.2, 0.3, 0.3, 0.8])
     q = np.array([[0.0], [1.0], [2.0], [0.0]])
     t = np.array([0.0, 0.1, 0.25, 0.3, 0.55, 0.9, 1.2])
-    q_ref, qd_ref = joint_reference(s, q, t, TrackingConfig(duration_s=1.0))
+    q_ref, qd_ref = joint_reference(s, q, t, TrackingConfig(duration_s=1.0, waypoint_timing="s"))
     np.testing.assert_allclose(q_ref[:, 0], [0.0, 0.0, 0.5, 2.0, 1.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(qd_ref[:, 0], [0.0, 0.0, 10.0, -4.0, -4.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_sequence_timing_gives_every_waypoint_an_equal_time_step():
+    """The same samples played as the paper's sequence (the default): sample k at t = k / 3 s
+    whatever its s, so the repeated s is no longer a step and the wide gap no longer a ramp."""
+    s = np.array([0.2, 0.3, 0.3, 0.8])
+    q = np.array([[0.0], [1.0], [2.0], [0.0]])
+    tracking = TrackingConfig(duration_s=1.0)
+    assert tracking.waypoint_timing == "sequence"
+    np.testing.assert_allclose(reference_s(s, tracking), [0.0, 1 / 3, 2 / 3, 1.0])
+    t = np.array([0.0, 0.1, 0.25, 0.3, 0.55, 0.9, 1.2])
+    q_ref, qd_ref = joint_reference(s, q, t, tracking)
+    np.testing.assert_allclose(q_ref[:, 0], [0.0, 0.3, 0.75, 0.9, 1.65, 0.6, 0.0], atol=1e-12)
+    np.testing.assert_allclose(qd_ref[:, 0], [3.0, 3.0, 3.0, 3.0, 3.0, -6.0, 0.0], atol=1e-12)
+    q_at, _ = joint_reference(s, q, np.array([0.0, 1 / 3, 2 / 3, 1.0]) * 2.0,
+                              TrackingConfig(duration_s=2.0))  # fmt: skip
+    np.testing.assert_allclose(q_at[:3, 0], q[:3, 0], atol=1e-12)  # the hold after: q_K-1
+    # evenly spaced samples (lookup, refined): both timings are the same
+    even = np.linspace(0.0, 1.0, 4)
+    for timing in ("sequence", "s"):
+        np.testing.assert_array_equal(
+            reference_s(even, TrackingConfig(waypoint_timing=timing)), even
+        )
 
 
 def test_higher_kp_lowers_the_tracking_error(arm, ptp_trajectory):
@@ -239,6 +267,54 @@ def test_metrics_on_a_hand_set_result(arm, ptp_trajectory):
     assert len(result.t) == 2501 and result.t[-1] == pytest.approx(2.5)
     np.testing.assert_array_equal(result.q[0], result.q_ref[0])
     np.testing.assert_array_equal(result.qd[0], 0.0)
+
+
+def _hand_set_result(p_tip, p_tip_ref, t):
+    """A one-joint TrackingResult with the given tool tips (T, 3) at times t (T,)."""
+    zeros = np.zeros((len(t), 1))
+    return TrackingResult(
+        joint_names=("j",), t=np.asarray(t, dtype=float), q_ref=zeros.copy(),
+        qd_ref=zeros.copy(), q=zeros.copy(), qd=zeros.copy(), voltage=zeros.copy(),
+        torque=zeros.copy(), saturated=np.zeros((len(t), 1), dtype=bool),
+        p_tip=np.asarray(p_tip, dtype=float), p_tip_ref=np.asarray(p_tip_ref, dtype=float),
+    )
+
+
+def test_tracked_and_reference_line_deviations_are_separate():
+    """Hand-made tips, the line from (0, 0, 0) to (1, 0, 0), the reference moving until 1 s."""
+    t = [0.0, 0.5, 1.0, 1.5]
+    ref = [[0.0, 0, 0.0], [0.5, 0, 0.03], [1.0, 0, 0.0], [1.0, 0, 0.0]]
+    tip = [[0.0, 0, 0.0], [0.4, 0, 0.01], [0.9, 0, -0.02], [1.03, 0, 0.04]]  # past the end
+    m = tracking_metrics(_hand_set_result(tip, ref, t), 1.0, 1e-3,
+                         np.array([[0.0, 0, 0], [1.0, 0, 0]]))  # fmt: skip
+    assert m["ref_line_deviation_max_m"] == pytest.approx(0.03)
+    assert m["ref_line_deviation_rms_m"] == pytest.approx(math.sqrt(0.03**2 / 3))
+    assert m["tip_line_deviation_max_m"] == pytest.approx(0.05)  # 3 cm past the end, 4 up
+    assert m["tip_line_deviation_rms_m"] == pytest.approx(math.sqrt((0.01**2 + 0.02**2) / 3))
+
+
+def test_the_tracked_arms_line_deviation_changes_with_the_gains(arm, ptp_trajectory):
+    line = np.array([PathConfig().start, PathConfig().end])
+    runs = [simulate(arm, ptp_trajectory, TrackingConfig(kp=(kp,), kd=(kd,)), MotorConfig(),
+                     p_world_line=line).metrics for kp, kd in ((500.0, 10.0), (8000.0, 40.0))]
+    soft, stiff = runs
+    assert soft["ref_line_deviation_rms_m"] == stiff["ref_line_deviation_rms_m"]
+    assert soft["ref_line_deviation_max_m"] == stiff["ref_line_deviation_max_m"]
+    assert soft["tip_line_deviation_rms_m"] > 1.1 * stiff["tip_line_deviation_rms_m"]
+    assert stiff["tip_line_deviation_rms_m"] > stiff["ref_line_deviation_rms_m"]
+
+
+def test_every_tracking_metric_has_a_human_label(arm, ptp_trajectory):
+    m = simulate(arm, ptp_trajectory, TrackingConfig(duration_s=0.1, settle_s=0.0),
+                 MotorConfig()).metrics
+    for key in m:
+        label = metric_label(key)
+        assert label.label != key and "_" not in label.label, key
+    assert metric_label("rms_error_deg_elbow").text == "RMS joint error, elbow (deg)"
+    assert metric_label("tip_line_deviation_max_m").format(0.0123) == "12.3 mm"
+    assert metric_label("max_error_rad").format(math.pi / 2) == "90 deg"
+    assert metric_label("settled").text == METRIC_LABELS["settled"].label
+    assert metric_label("no_such_key").text == "no_such_key"
 
 
 def test_csv_columns_and_values_round_trip(arm, ptp_trajectory, tmp_path):

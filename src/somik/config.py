@@ -17,7 +17,7 @@ names it and lists the valid keys)::
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd, profile,
-                 ramp_fraction, gravity_compensation, velocity_feedforward
+                 ramp_fraction, waypoint_timing, gravity_compensation, velocity_feedforward
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
                  viscous_friction, coulomb_friction, coulomb_velocity, supply_voltage
 """
@@ -68,6 +68,16 @@ MAX_PATH_BYTES = 4096
 MAX_RADIUS = 10_000.0
 """Largest neighbourhood size N(t) accepted in a schedule, lattice units: wider than any
 lattice allowed (at most 10^4 neurons in a row), so a larger N would move the same neurons."""
+
+
+Sampling = Literal["random", "cycle", "sweep"]
+"""How each learning iteration picks its path point (``learning.sampling``)."""
+
+NeighbourhoodReading = Literal["width", "radius", "area", "scaled"]
+"""What the schedule's N(t) measures on the lattice (``learning.neighbourhood_n``)."""
+
+WaypointTiming = Literal["sequence", "s"]
+"""When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -185,8 +195,9 @@ class Phase:
     until: int
     """Iteration (exclusive) at which this phase ends; the last phase extends to the end."""
     radius: float
-    """Neighbourhood size N(t) in lattice units (0 = the best-matching unit only); a width or
-    a radius, see LearningConfig.neighbourhood_n."""
+    """Neighbourhood size N(t) in lattice units (0 = the best-matching unit only); by default
+    the width of the square region around the best-matching unit (LearningConfig.neighbourhood_n
+    says what it measures)."""
     alpha: float
     """Learning rate alpha(t) in (0, 1]."""
 
@@ -252,19 +263,28 @@ class LearningConfig:
     """Seed of the random initial angles and of the path samples drawn."""
     schedule: tuple[Phase, ...] = TABLE_1
     """Phases (until, N, alpha); default Table 1 of the paper."""
-    sampling: Literal["random", "cycle"] = "random"
-    """How each iteration picks its path point: uniform random s, or cycling through samples."""
+    sampling: Sampling = "random"
+    """How each iteration picks its path point. random: s drawn uniformly (the path is
+    approached from every direction; the paper's suitable learning). cycle: cycle_samples evenly
+    spaced samples presented from the start to the end, again and again (one direction only:
+    the unsuitable preset). sweep: one pass from the start to the end over the whole run."""
     cycle_samples: int = 100
-    """Number of evenly spaced path samples cycled through when sampling = cycle."""
+    """Number of evenly spaced path samples per pass when sampling = cycle."""
     distance: Literal["chebyshev", "euclidean"] = "chebyshev"
     """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
     neighbourhood: Literal["hard", "gaussian"] = "hard"
-    """Hard (every neuron within N(t) moves by alpha, the paper) or Gaussian (sigma = N(t))."""
-    neighbourhood_n: Literal["radius", "width"] = "radius"
-    """What N(t) measures: the radius of the region around the BMU (neurons within lattice
-    distance N(t) move: the issue's and the paper notes' reading, default) or its width (within
-    N(t)/2; Table 1's rows then all differ on a 10x10 lattice, and fewer neurons end dead). See
-    docs/algorithm.md for the measured difference."""
+    """Hard (every neuron in the region N(t) moves by alpha, the paper) or Gaussian (standard
+    deviation the region's half-width, as neighbourhood_n reads N(t))."""
+    neighbourhood_n: NeighbourhoodReading = "width"
+    """What Table 1's N(t) measures on the lattice. width (default): the side of the square
+    region around the best-matching unit, so neurons within lattice distance N/2 move; on the
+    paper's 10 x 10 lattice each of Table 1's rows 20, 16, 11, 7, 3, 0 then moves a different
+    region, and it is the reading that reproduces the paper's evenly covered trajectory (10 %
+    dead units, 91.5 % of the waypoint neurons within 1 cm of the path, medians of seeds 0-9).
+    radius: neurons within distance N move (rows 20, 16 and 11 all move the whole 10 x 10
+    lattice; 34 % dead units, 73 % within 1 cm). area: the region holds N neurons (a square of
+    side sqrt(N)). scaled: a width on the paper's 10 x 10 lattice, scaled to this lattice's
+    size. docs/algorithm.md has the measured table of every reading."""
     realisation: Literal["exact", "dls"] = "exact"
     """How eq. (4) (move the wrist by alpha (X - W)) becomes a joint step. exact (default, the
     paper's arm: two wrist-positioning joints): the wrist goes exactly to W + alpha (X - W) by
@@ -288,11 +308,13 @@ class LearningConfig:
             )
         _int("learning.iterations", self.iterations, 1, MAX_ITERATIONS)
         _int("learning.seed", self.seed, 0, 2**63 - 1)
-        _choice("learning.sampling", self.sampling, ("random", "cycle"))
+        _choice("learning.sampling", self.sampling, typing.get_args(Sampling))
         _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
-        _choice("learning.neighbourhood_n", self.neighbourhood_n, ("radius", "width"))
+        _choice(
+            "learning.neighbourhood_n", self.neighbourhood_n, typing.get_args(NeighbourhoodReading)
+        )
         _choice("learning.realisation", self.realisation, ("exact", "dls"))
         if _finite("learning.damping", self.damping) < 1e-6:
             raise ConfigError(
@@ -360,6 +382,13 @@ class TrackingConfig:
     """Trapezoidal profile: fraction of the duration spent accelerating (and again braking)."""
     gravity_compensation: bool = False
     """Add the model's gravity torque at the measured angles to the PD command."""
+    waypoint_timing: WaypointTiming = "sequence"
+    """When the reference reaches each trajectory sample. sequence: sample k of K at the k-th of
+    K - 1 equal steps of the timing profile (equal time per waypoint with the constant profile),
+    as the paper feeds its sorted circle points to the PD loop, so a dense part of the waypoints
+    makes the arm crawl and a sparse part makes it jump. s: at the sample's own path parameter
+    s, straight lines in joint space between (a gap becomes a smooth ramp). The same for the
+    lookup and refined readouts, whose samples are evenly spaced in s."""
     velocity_feedforward: bool = False
     """Feed the reference velocity forward: D on the velocity error, plus the torque that the
     back-EMF and viscous friction take at the reference velocity (no lag on a ramp)."""
@@ -394,6 +423,7 @@ class TrackingConfig:
         _per_joint_tuple("tracking.kp", self.kp, positive=False)
         _per_joint_tuple("tracking.kd", self.kd, positive=False)
         _choice("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
+        _choice("tracking.waypoint_timing", self.waypoint_timing, typing.get_args(WaypointTiming))
 
 
 @dataclass(frozen=True)

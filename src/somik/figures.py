@@ -35,13 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from somik.config import LearningConfig, SomikConfig, check_path_name, write_output
+from somik.config import SomikConfig, check_path_name, write_output
 from somik.data import bundled_urdf
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain, load_chain, planar_view
-from somik.schedule import preset
+from somik.schedule import apply_preset
 from somik.som import Snapshot, SomEngine
 from somik.tracking import TrackingResult, simulate
 
@@ -79,13 +79,6 @@ class Setup:
     def load(cls, config: SomikConfig) -> Setup:
         chain = load_chain(config.robot.urdf or bundled_urdf(), config.robot.tool_frame)
         return cls(config, chain, PtpPath.from_config(config.path))
-
-
-def preset_learning(learning: LearningConfig, name: str) -> LearningConfig:
-    """``learning`` with the schedule of preset ``name`` and the run length it is meant for (its
-    last ``until``); seed, lattice and options unchanged."""
-    phases = preset(name)
-    return dataclasses.replace(learning, schedule=phases, iterations=phases[-1].until)
 
 
 def plane_coordinates(setup: Setup, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +179,7 @@ def trained(setup: Setup, preset_name: str | None = None) -> Snapshot:
     (its own run length; seed and lattice from the configuration)."""
     learning = setup.config.learning
     if preset_name is not None:
-        learning = preset_learning(learning, preset_name)
+        learning = apply_preset(learning, preset_name)
     return SomEngine(setup.chain, setup.path, learning).run()
 
 

@@ -24,9 +24,9 @@ import numpy as np
 
 from somik.config import SomikConfig, write_output
 from somik.errors import SomikError
-from somik.figures import Setup, preset_learning
+from somik.figures import Setup
 from somik.readout import read_out
-from somik.schedule import preset
+from somik.schedule import apply_preset, preset
 from somik.som import SomEngine
 from somik.tracking import simulate
 
@@ -91,7 +91,7 @@ def measure(
     out: list[Measurement] = []
     for name in presets:
         for seed in seeds:
-            learning = preset_learning(dataclasses.replace(config.learning, seed=seed), name)
+            learning = apply_preset(dataclasses.replace(config.learning, seed=seed), name)
             t0 = time.perf_counter()
             snapshot = SomEngine(chain, path, learning).run()
             learn_s = time.perf_counter() - t0
@@ -149,7 +149,7 @@ def markdown(measurements: list[Measurement], timing: bool = False) -> str:
     rows = []
     for p in presets:
         first = [m for m in measurements if m.preset == p and m.method == methods[0]]
-        its = preset(p)[-1].until
+        its = preset(p).iterations
         rows.append([f"`{p}`", f"{its:,}", *(_median(first, k, s) for k, _, s in lattice_cols)])
     lines += _table(["preset", "iterations", *(h for _, h, _ in lattice_cols)], rows)
     lines.append("")

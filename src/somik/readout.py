@@ -62,6 +62,10 @@ from somik.robot import Chain, PlanarArm, paper_arm
 
 TWO_PI = 2.0 * math.pi
 
+NEAR_PATH_M = 0.01
+"""A neuron whose tool tip lies within this distance of the path (1 cm) counts as on the path
+(``neurons_within_1cm_fraction``)."""
+
 BRANCH_NAMES = {1: "elbow-up", -1: "elbow-down", 0: "n/a"}
 """Trajectory.branch per elbow sign (0: a general chain, no named branch)."""
 
@@ -694,6 +698,7 @@ def _lattice_metrics(snapshot: object, lat: _Lattice) -> dict[str, float]:
     out["neuron_path_distance_p50_m"] = float(np.percentile(lat.dist, 50))
     out["neuron_path_distance_p90_m"] = float(np.percentile(lat.dist, 90))
     out["neuron_path_distance_max_m"] = float(np.max(lat.dist))
+    out["neurons_within_1cm_fraction"] = float(np.mean(lat.dist <= NEAR_PATH_M))
     s = np.sort(lat.s)
     out["coverage"] = float(s[-1] - s[0])
     gaps = np.diff(np.concatenate([[0.0], s, [1.0]]))

@@ -1,38 +1,55 @@
-"""The learning schedule: neighbourhood radius N(t) and learning rate alpha(t) per iteration.
+"""The learning schedule: neighbourhood N(t) and learning rate alpha(t) per iteration, and the
+named presets.
 
 A schedule is a tuple of :class:`~somik.config.Phase` rows ``(until, radius, alpha)``, Table 1 of
 the paper by default. Iteration ``t`` (0-based) uses the first phase with ``t < until``; an
 iteration beyond the last ``until`` keeps using the last phase (Table 1's last row reads
-"10^4 ~": from 10^4 on, for as long as learning runs).
+"10^4 ~": from 10^4 on, for as long as learning runs). What the number N(t) measures on the
+lattice is ``learning.neighbourhood_n`` (default ``width``: the neurons within N/2 of the
+best-matching unit move, so Table 1's rows 20, 16, 11, 7, 3, 0 each move a different
+neighbourhood on the paper's 10 x 10 lattice; docs/algorithm.md has the measured readings).
 
-Presets (:data:`PRESETS`), their N read as a radius (the default ``learning.neighbourhood_n``;
-read as widths the same neighbourhoods are twice the numbers):
+A preset (:data:`PRESETS`, :class:`Preset`) is a schedule together with the learning options it
+is meant with (the order the path samples are presented in) and its run length; the CLI
+(``--schedule NAME``) and the GUI both apply one by :func:`apply_preset`. Their N are widths (the
+default reading):
 
-- ``paper``: Table 1 exactly, meant for 2x10^4 iterations.
+- ``paper``: Table 1 exactly, 2x10^4 iterations, path samples drawn uniformly at random (from
+  every direction). On the paper's scenario (seeds 0-9, medians): 10 % dead units, 91.5 % of the
+  waypoint neurons within 1 cm of the path, lookup tip error p95 6.2 mm.
 - ``fast``: a compressed schedule of 2000 iterations, for re-learning live while a point is
-  dragged: 9 x 9, 5 x 5 and 3 x 3 blocks (radius 4, 2, 1), then the BMU alone with a decaying
-  learning rate. On the paper's scenario (seeds 0-9, medians) its quantisation error (4.1 mm)
-  and lookup tip error p95 (7.7 mm) are *lower* than the paper schedule's (4.9 mm, 10.6 mm)
-  with a tenth of the iterations, and it leaves 10 dead units against 34.
-- ``unsuitable``: the paper's "unsuitable parameters" (section 3.2): the neighbourhood never
-  narrows below the 3 x 3 block (radius 1) and the learning rate never decays (0.9), so every
-  sample drags a block of neurons most of the way to itself and the lattice ends bunched around
-  the last samples drawn. The neurons lie on the path, but with dense and sparse parts: 2.5
-  times the paper schedule's waypoint-spacing variation (CV 1.94 against 0.76), 2.6 times its
-  largest gap and 2.4 times its quantisation error (seeds 0-9, medians), and rapid changes in
-  the angles between neighbouring waypoints. A teaching example of why the schedule matters.
+  dragged: 9 x 9, 5 x 5 and 3 x 3 blocks (N = 8, 4, 2), then the best-matching unit alone with a
+  decaying learning rate.
+- ``unsuitable``: the paper's "unsuitable parameters" (section 3.2) and the cause it gives for
+  their failure, "output data tends to deflect to first output position when neuron value
+  increases from one direction only": the path samples are presented in one direction only
+  (``sampling = cycle``: 100 evenly spaced samples from the start to the end, again and again),
+  with a neighbourhood that never narrows below the 3 x 3 block (N = 2) and a learning rate that
+  never decays (0.9). Each sample drags the block that won the previous one a little further
+  along, and every new pass starts again at the start, so the neurons pile up where the passes
+  begin: the waypoints lie on the path but with a dense part at the start and sparse parts
+  after (seeds 0-9, medians: waypoint spacing CV 6.4 against the paper's 0.43, largest gap 0.63
+  of the path against 0.034). Played to the PD loop as the paper does (one waypoint per equal
+  time step, ``tracking.waypoint_timing = sequence``), the arm crawls through the dense part and
+  jumps across the sparse ones: RMS joint error 4.8 deg against 2.2 (larger on 10 of 10 seeds).
+  With the samples in random order the same rows give CV 1.9 and track no worse than ``paper``:
+  making the directions uniform avoids the deflection, as the paper says.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from somik.config import (
     MAX_CONFIG_BYTES,
     TABLE_1,
+    LearningConfig,
     Phase,
+    Sampling,
     check_path_name,
     check_schedule,
     decode_text,
@@ -41,19 +58,41 @@ from somik.config import (
 )
 from somik.errors import ConfigError, ScheduleError
 
-PRESETS: dict[str, tuple[Phase, ...]] = {
-    "paper": TABLE_1,
-    "fast": (
-        Phase(100, 4, 0.5),
-        Phase(300, 2, 0.3),
-        Phase(700, 1, 0.25),
+
+@dataclass(frozen=True)
+class Preset:
+    """A named learning set-up: schedule rows, the sample order they are meant with, run length.
+
+    Attributes:
+        phases: the schedule rows ``(until, N, alpha)``; the last ``until`` is the run length.
+        sampling: ``learning.sampling`` (random: uniformly drawn path samples; cycle: evenly
+            spaced samples presented from start to end, again and again).
+        cycle_samples: ``learning.cycle_samples`` (samples per pass when sampling = cycle).
+    """
+
+    phases: tuple[Phase, ...]
+    sampling: Sampling = "random"
+    cycle_samples: int = 100
+
+    @property
+    def iterations(self) -> int:
+        """The run length the preset is meant for (its last ``until``)."""
+        return self.phases[-1].until
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(TABLE_1),
+    "fast": Preset((
+        Phase(100, 8, 0.5),
+        Phase(300, 4, 0.3),
+        Phase(700, 2, 0.25),
         Phase(1_200, 0, 0.2),
         Phase(1_600, 0, 0.1),
         Phase(2_000, 0, 0.04),
-    ),
-    "unsuitable": (Phase(20_000, 1, 0.9),),
+    )),
+    "unsuitable": Preset((Phase(20_000, 2, 0.9),), sampling="cycle", cycle_samples=100),
 }
-"""Named schedules; each preset's last ``until`` is the run length it is meant for."""
+"""Named presets (see the module docstring)."""
 
 
 def _preset_list() -> str:
@@ -111,14 +150,47 @@ class Schedule:
         return f"Schedule([{rows}])"
 
 
-def preset(name: str) -> tuple[Phase, ...]:
-    """The phases of a named preset (``paper``, ``fast``, ``unsuitable``)."""
+def preset(name: str) -> Preset:
+    """The named preset (``paper``, ``fast``, ``unsuitable``)."""
     try:
         return PRESETS[name]
     except (KeyError, TypeError):
         raise ScheduleError(
             f"unknown schedule preset {name!r}; presets are {_preset_list()}"
         ) from None
+
+
+def apply_preset(learning: LearningConfig, name: str) -> LearningConfig:
+    """``learning`` with preset ``name``'s schedule, run length and sample order (the lattice,
+    seed and neighbourhood options kept). The one way the CLI and the GUI apply a preset."""
+    p = preset(name)
+    return dataclasses.replace(
+        learning, schedule=p.phases, iterations=p.iterations, sampling=p.sampling,
+        cycle_samples=p.cycle_samples,
+    )
+
+
+def with_schedule(
+    learning: LearningConfig, preset_or_path: str | os.PathLike[str]
+) -> LearningConfig:
+    """``learning`` with a preset applied (:func:`apply_preset`) or with the rows of a schedule
+    TOML file (:func:`load_schedule`) and their run length (the last ``until``)."""
+    if os.fspath(preset_or_path) in PRESETS:
+        return apply_preset(learning, os.fspath(preset_or_path))
+    phases = load_schedule(preset_or_path)
+    return dataclasses.replace(learning, schedule=phases, iterations=phases[-1].until)
+
+
+def preset_name(learning: LearningConfig) -> str:
+    """The name of the preset ``learning`` follows (schedule and sample order; any run length),
+    or ``custom``."""
+    for name, p in PRESETS.items():
+        same_order = learning.sampling == p.sampling and (
+            p.sampling == "random" or learning.cycle_samples == p.cycle_samples
+        )
+        if learning.schedule == p.phases and same_order:
+            return name
+    return "custom"
 
 
 def _rows_from_toml(where: str, rows: object) -> tuple[Phase, ...]:
@@ -142,14 +214,15 @@ def _rows_from_toml(where: str, rows: object) -> tuple[Phase, ...]:
 
 
 def load_schedule(preset_or_path: str | os.PathLike[str]) -> tuple[Phase, ...]:
-    """A preset's phases, or the phases of a TOML file.
+    """A preset's phases (its schedule rows only: :func:`apply_preset` applies a whole preset),
+    or the phases of a TOML file.
 
     The file holds ``[[schedule]]`` tables (or ``[[learning.schedule]]``, as in a whole somik
     config), each with ``until``, ``radius`` and ``alpha``.
     """
     text = os.fspath(preset_or_path)
     if text in PRESETS:
-        return PRESETS[text]
+        return PRESETS[text].phases
     p = check_path_name(text, "schedule", ScheduleError)
     if not p.is_file():
         raise ScheduleError(

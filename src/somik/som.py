@@ -33,6 +33,9 @@ from somik.path import PtpPath
 from somik.robot import Chain, PlanarArm, paper_arm
 from somik.schedule import Schedule
 
+PAPER_LATTICE_SIDE = 10
+"""The paper's lattice is 10 x 10: the ``scaled`` reading of N(t) measures on that lattice."""
+
 _CHUNK = 65_536
 """Most iterations learnt in one slice (bounds the memory of the samples drawn at once when
 history_every is large); results do not depend on it (the generator's stream is the same in
@@ -46,7 +49,8 @@ class Snapshot:
     Attributes:
         iteration: iterations done so far; ``total`` the run's length.
         alpha, radius: schedule values alpha(t) and N(t) of the last iteration done (of
-            iteration 0 before any); N(t) is the region's width or radius as configured.
+            iteration 0 before any); N(t) as the schedule gives it (by default the region's
+            width; ``learning.neighbourhood_n``, :func:`neighbourhood_radius`).
         q: (rows, cols, n) full joint vectors, rad (planar arms: the waist faces the path, see
             docs/algorithm.md).
         p_wrist: (rows, cols, 3) world position of the wrist (the last joint's axis), m.
@@ -58,7 +62,9 @@ class Snapshot:
             to the tip of their BMU (the BMU chosen as in learning).
         topographic_error: fraction of those samples whose first and second BMU are not
             8-neighbours on the lattice.
-        dead_units: neurons that are the BMU of none of those samples.
+        dead_units: neurons that are the BMU of none of those samples (``eval_samples`` is at
+            least 4 per neuron, :func:`eval_samples_for`: with fewer samples than neurons some
+            would be dead whatever was learned).
         history: (H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``
             sampled every ``history_every`` iterations (and at 0 and at the end).
     """
@@ -106,6 +112,37 @@ def _initial_box(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.n
     return np.where(empty, lower, lo), np.where(empty, upper, hi)
 
 
+EVAL_SAMPLES_PER_NEURON = 4
+"""Evaluation samples per neuron (at least): dead units count neurons that win no sample, which
+says something only with several samples per neuron."""
+
+
+def eval_samples_for(neurons: int) -> int:
+    """Evaluation path samples of a lattice of ``neurons``: 400, or 4 per neuron if more."""
+    return max(400, EVAL_SAMPLES_PER_NEURON * neurons)
+
+
+def neighbourhood_radius(
+    n_t: np.ndarray | float, reading: str, rows: int, cols: int
+) -> np.ndarray | float:
+    """Lattice radius (distance from the BMU, lattice units) of the neighbourhood N(t) under a
+    reading of ``learning.neighbourhood_n``: ``radius`` N; ``width`` N / 2; ``area`` the
+    half-side of a square of N neurons, (sqrt(N) - 1) / 2 (0 for N <= 1); ``scaled`` the width
+    on the paper's 10 x 10 lattice, scaled to this one, N / 2 x max(rows, cols) / 10."""
+    n = np.asarray(n_t, dtype=float)
+    if reading == "radius":
+        r = n
+    elif reading == "width":
+        r = n / 2.0
+    elif reading == "area":
+        r = np.maximum(np.sqrt(n) - 1.0, 0.0) / 2.0
+    elif reading == "scaled":
+        r = n / 2.0 * max(rows, cols) / PAPER_LATTICE_SIDE
+    else:
+        raise SomikError(f"unknown neighbourhood reading {reading!r}")
+    return float(r) if np.ndim(n_t) == 0 else r
+
+
 class SomEngine:
     """The SOM learning one PTP path for one chain (see the module docstring).
 
@@ -115,7 +152,9 @@ class SomEngine:
         learning: lattice size, iterations, seed, schedule and options.
         rng: random generator for the initial angles and the path samples; default
             ``numpy.random.default_rng(learning.seed)``. It is advanced by the engine.
-        eval_samples: K, evenly spaced path samples on which the metrics are measured.
+        eval_samples: K, evenly spaced path samples on which the metrics are measured; default
+            :func:`eval_samples_for` the lattice (at least 4 per neuron, so that a dead unit,
+            a neuron that wins none of them, means a neuron the path does not use).
         history_every: iterations between two rows of the metrics history.
     """
 
@@ -126,7 +165,7 @@ class SomEngine:
         learning: LearningConfig,
         rng: np.random.Generator | None = None,
         *,
-        eval_samples: int = 400,
+        eval_samples: int | None = None,
         history_every: int = 500,
     ) -> None:
         if not isinstance(chain, Chain):
@@ -137,6 +176,8 @@ class SomEngine:
             raise SomikError(
                 f"learning must be a somik.config.LearningConfig, got {type(learning).__name__}"
             )
+        if eval_samples is None:
+            eval_samples = eval_samples_for(learning.rows * learning.cols)
         for name, value in (("eval_samples", eval_samples), ("history_every", history_every)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SomikError(f"{name} must be an integer >= 1, got {value!r}")
@@ -165,7 +206,8 @@ class SomEngine:
         self._theta0 = lo + (hi - lo) * O  # (N, m) planar angles or (N, n) joint vectors
         self._rng_state0 = self._rng.bit_generator.state
 
-        s_eval = path.samples(eval_samples)
+        self.eval_samples = int(eval_samples)
+        s_eval = path.samples(self.eval_samples)
         self._eval_w, self._eval_tip, self._eval_azimuth = self.targets(s_eval)
         self.reset()
 
@@ -190,15 +232,16 @@ class SomEngine:
         return wrist, np.stack([r, z], axis=1), azimuth
 
     def _radius_of(self, n_t: np.ndarray | float) -> np.ndarray | float:
-        """Lattice radius of the neighbourhood for the schedule's N(t): N when N is a radius
-        (default), N/2 when it measures the region's width (``learning.neighbourhood_n``)."""
-        return n_t / 2.0 if self.learning.neighbourhood_n == "width" else n_t
+        """Lattice radius of the neighbourhood for the schedule's N(t), as
+        ``learning.neighbourhood_n`` reads it (:func:`neighbourhood_radius`)."""
+        cfg = self.learning
+        return neighbourhood_radius(n_t, cfg.neighbourhood_n, cfg.rows, cfg.cols)
 
     def planned_samples(self) -> np.ndarray:
         """The path parameters ``s (total,)`` that iterations ``0 .. total-1`` use (drawn from
         the seed's generator state again; the engine itself is not disturbed)."""
         with self._lock:
-            if self.learning.sampling == "cycle":
+            if self.learning.sampling != "random":
                 return self._draw(0, self.total)
             bit_generator = type(self._rng.bit_generator)()
             bit_generator.state = self._rng_state0
@@ -209,6 +252,8 @@ class SomEngine:
         if self.learning.sampling == "cycle":
             n = self.learning.cycle_samples
             return np.arange(start, stop) % n / (n - 1)
+        if self.learning.sampling == "sweep":
+            return np.arange(start, stop) / max(self.total - 1, 1)
         return self._rng.random(stop - start)
 
     # ----------------------------------------------------------------------------------------

@@ -4,14 +4,20 @@ The learned joint trajectory is the reference of an independent PD compensator a
 each joint is driven by a DC motor through a gearbox, and the arm's real motion is compared with
 the reference.
 
-Reference. The path is travelled in ``duration_s`` with ``s(t) = sigma(t / duration_s)``: the
-paper's constant tip speed (``sigma(u) = u``), or a trapezoidal or quintic start and stop. The
-trajectory's samples ``(s_k, q_k)`` (non-uniform ``s`` for the waypoints readout) are joined by
-straight lines in joint space, interpolated on ``s``; ``qd_ref`` is the exact derivative of that
-piecewise-linear ``q_ref(t)``, so a jerky readout gives a jerky reference, as in the paper.
-Before the first and after the last sample the reference holds. Unreachable samples already are
-the nearest realisable configurations (see :mod:`somik.readout`). The arm starts at
-``q_ref(0)`` at rest; after the path, the reference holds for ``settle_s``.
+Reference. The path is travelled in ``duration_s`` with ``u(t) = sigma(t / duration_s)``: the
+paper's constant tip speed (``sigma(u) = u``), or a trapezoidal or quintic start and stop. Each
+of the trajectory's ``K`` samples ``q_k`` is reached at a point ``u_k`` of that profile
+(:func:`reference_s`, ``tracking.waypoint_timing``): ``sequence`` (default), ``u_k = k / (K - 1)``,
+equal steps, as the paper feeds its sorted circle points to the PD loop one after the
+other, so dense waypoints make the arm crawl and a sparse part makes it jump; ``s``, ``u_k = s_k``,
+the sample's own path parameter (the waypoints readout's are non-uniform), a gap then
+becomes a smooth ramp. The lookup and refined readouts' samples are evenly spaced, so both
+timings are the same for them. The samples are joined by straight lines in joint space;
+``qd_ref`` is the exact derivative of that piecewise-linear ``q_ref(t)``, so a jerky readout
+gives a jerky reference, as in the paper. Before the first and after the last sample the
+reference holds. Unreachable samples already are the nearest realisable configurations (see
+:mod:`somik.readout`). The arm starts at ``q_ref(0)`` at rest; after the path, the reference
+holds for ``settle_s``.
 
 Motor (per joint; :class:`~somik.config.MotorConfig`). Gear ratio ``G``, torque constant
 ``k_t``, back-EMF constant ``k_e``, resistance ``R``, rotor inertia ``J_m``, shaft friction
@@ -47,15 +53,18 @@ Integration. Between control ticks the voltage is held and the state ``(q, qd)``
 against the fastest motor time constant (``G^2 J_m`` over the motor's damping) before a run.
 
 Metrics (:attr:`TrackingResult.metrics`, over the whole run, reference hold included): RMS and
-largest joint error per joint and overall (rad and deg); the largest distance of the tool tip
-from the straight PTP line (and the reference's own, for comparison) and from the reference's
-tool tip; at the final point, about where the arm comes to rest (its state at the last tick):
-the overshoot (joint, deg, and tip, m, beyond the rest point along the direction the arm
-approached it from when the path ended), the settling time (from the end of the path until the
-tip stays within ``settle_tolerance_m`` of the rest point), ``settled`` (1 if it settled within
-the first half of the hold, so that the hold was long enough to tell) and the final tip error
-(rest point to final reference point: gravity droop without gravity compensation); the fraction
-of control periods in which a voltage command saturated (any joint, and per joint).
+largest joint error per joint and overall (rad and deg); the distance from the straight PTP line
+of the tracked tool tip and, separately, of the reference's tool tip, each as its largest value
+(over the whole run; an unreachable start point sets it for both, whatever the gains) and as its
+RMS while the reference moves (where the gains show); the tool tip's distance from the
+reference's tool tip (largest and RMS); at the final point, about where the arm comes to rest
+(its state at the last tick): the overshoot (joint, deg, and tip, m, beyond the rest point along
+the direction the arm approached it from when the path ended), the settling time (from the end
+of the path until the tip stays within ``settle_tolerance_m`` of the rest point), ``settled``
+(1 if it settled within the first half of the hold, so that the hold was long enough to tell) and
+the final tip error (rest point to final reference point: gravity droop without gravity
+compensation); the fraction of control periods in which a voltage command saturated (any joint,
+and per joint).
 """
 
 from __future__ import annotations
@@ -128,18 +137,30 @@ def path_timing(t: np.ndarray, tracking: TrackingConfig) -> tuple[np.ndarray, np
     return s, np.where(moving, rate / T, 0.0)
 
 
+def reference_s(s_samples: np.ndarray, tracking: TrackingConfig) -> np.ndarray:
+    """Where on the timing profile the reference reaches each sample, ``(K,)`` in [0, 1]:
+    ``tracking.waypoint_timing`` sequence, ``k / (K - 1)`` (equal steps, one per sample); s,
+    the samples' own path parameters ``s_samples (K,)``."""
+    s_k = np.asarray(s_samples, dtype=float)
+    if tracking.waypoint_timing == "sequence" and len(s_k) > 1:
+        return np.linspace(0.0, 1.0, len(s_k))
+    return s_k
+
+
 def joint_reference(
     s_samples: np.ndarray, q_samples: np.ndarray, t: np.ndarray, tracking: TrackingConfig
 ) -> tuple[np.ndarray, np.ndarray]:
     """``q_ref (T, n)`` (rad) and ``qd_ref (T, n)`` (rad/s) at times ``t (T,)``.
 
     Args:
-        s_samples: (K,) non-decreasing path parameters of the trajectory's samples.
+        s_samples: (K,) non-decreasing path parameters of the trajectory's samples (used as
+            they are with ``waypoint_timing = s``; ``sequence`` takes equal steps).
         q_samples: (K, n) their joint angles, rad.
         t: (T,) times, s.
-        tracking: the timing (``duration_s``, ``profile``, ``ramp_fraction``).
+        tracking: the timing (``duration_s``, ``profile``, ``ramp_fraction``,
+            ``waypoint_timing``).
     """
-    s_k = np.asarray(s_samples, dtype=float)
+    s_k = reference_s(s_samples, tracking)
     q_k = np.asarray(q_samples, dtype=float)
     s, s_rate = path_timing(t, tracking)
     if len(s_k) == 1:
@@ -320,13 +341,73 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(p - (a + u[:, None] * ab), axis=1)
 
 
+@dataclass(frozen=True)
+class MetricLabel:
+    """How a person reads a metric: ``label`` and ``unit``; the value times ``scale`` is in
+    ``unit`` (metres shown in mm, radians in deg)."""
+
+    label: str
+    unit: str = ""
+    scale: float = 1.0
+
+    @property
+    def text(self) -> str:
+        """``label (unit)``, or the label alone for a unitless metric."""
+        return f"{self.label} ({self.unit})" if self.unit else self.label
+
+    def format(self, value: float, digits: int = 3) -> str:
+        """The value in the label's unit, ``digits`` significant digits (``n/a`` if not finite)."""
+        if not math.isfinite(value):
+            return "n/a"
+        return f"{value * self.scale:.{digits}g}" + (f" {self.unit}" if self.unit else "")
+
+
+METRIC_LABELS: dict[str, MetricLabel] = {
+    "rms_error_deg": MetricLabel("RMS joint error", "deg"),
+    "max_error_deg": MetricLabel("Largest joint error", "deg"),
+    "rms_error_rad": MetricLabel("RMS joint error", "deg", math.degrees(1.0)),
+    "max_error_rad": MetricLabel("Largest joint error", "deg", math.degrees(1.0)),
+    "tip_line_deviation_max_m": MetricLabel("Tracked tip's largest distance from the PTP line",
+                                            "mm", 1e3),
+    "tip_line_deviation_rms_m": MetricLabel("Tracked tip's RMS distance from the PTP line",
+                                            "mm", 1e3),
+    "ref_line_deviation_max_m": MetricLabel("Reference tip's largest distance from the PTP line",
+                                            "mm", 1e3),
+    "ref_line_deviation_rms_m": MetricLabel("Reference tip's RMS distance from the PTP line",
+                                            "mm", 1e3),
+    "tip_ref_deviation_max_m": MetricLabel("Largest tip distance from the reference", "mm", 1e3),
+    "tip_ref_deviation_rms_m": MetricLabel("RMS tip distance from the reference", "mm", 1e3),
+    "overshoot_deg": MetricLabel("Overshoot at the end", "deg"),
+    "overshoot_m": MetricLabel("Tip overshoot at the end", "mm", 1e3),
+    "settling_time_s": MetricLabel("Settling time", "s"),
+    "settled": MetricLabel("Settled within half the hold (1 = yes)"),
+    "final_tip_error_m": MetricLabel("Final tip error", "mm", 1e3),
+    "saturation_fraction": MetricLabel("Time at the voltage limit", "%", 100.0),
+}
+"""Tracking metric key -> how a person reads it (label, unit, scale); per-joint keys
+(``rms_error_deg_<joint>`` ...) are named by :func:`metric_label`."""
+
+
+def metric_label(key: str) -> MetricLabel:
+    """The human label of a tracking metric key, per-joint keys included (``rms_error_deg_elbow``
+    -> "RMS joint error, elbow (deg)"); an unknown key is its own label."""
+    if key in METRIC_LABELS:
+        return METRIC_LABELS[key]
+    for base in ("rms_error_deg", "max_error_deg", "saturation_fraction"):
+        if key.startswith(base + "_"):
+            b = METRIC_LABELS[base]
+            return MetricLabel(f"{b.label}, {key[len(base) + 1:]}", b.unit, b.scale)
+    return MetricLabel(key)
+
+
 def tracking_metrics(
     result: TrackingResult,
     motion_end_s: float,
     settle_tolerance_m: float,
     p_world_line: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """The metrics of a run whose reference stops moving at ``motion_end_s``.
+    """The metrics of a run whose reference stops moving at ``motion_end_s`` (keys and their
+    human labels: :data:`METRIC_LABELS`, :func:`metric_label`).
 
     ``p_world_line (2, 3)``: the straight PTP line's start and end; default the reference's tool
     tip at the start and at the end.
@@ -346,8 +427,14 @@ def tracking_metrics(
         np.stack([result.p_tip_ref[0], result.p_tip_ref[-1]])
         if p_world_line is None else np.asarray(p_world_line, dtype=float)
     )
-    m["tip_line_deviation_max_m"] = float(np.max(_segment_distance(result.p_tip, *line)))
-    m["ref_line_deviation_max_m"] = float(np.max(_segment_distance(result.p_tip_ref, *line)))
+    # the tracked arm's and the reference's distance from the PTP line, each on its own: the
+    # largest (often at an unreachable start, the same for both, whatever the gains) and the
+    # RMS while the reference moves (where the gains show)
+    moving = result.t <= motion_end_s + 1e-12
+    for who, p_tip in (("tip", result.p_tip), ("ref", result.p_tip_ref)):
+        d = _segment_distance(p_tip, *line)
+        m[f"{who}_line_deviation_max_m"] = float(np.max(d))
+        m[f"{who}_line_deviation_rms_m"] = float(np.sqrt(np.mean(d[moving] ** 2)))
     tip_err = np.linalg.norm(result.p_tip - result.p_tip_ref, axis=1)
     m["tip_ref_deviation_max_m"] = float(np.max(tip_err))
     m["tip_ref_deviation_rms_m"] = float(np.sqrt(np.mean(tip_err**2)))

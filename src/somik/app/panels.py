@@ -24,7 +24,7 @@ import viser
 
 from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, per_joint
 from somik.errors import SomikError
-from somik.schedule import PRESETS
+from somik.schedule import PRESETS, preset_name
 
 if TYPE_CHECKING:
     from .session import Session
@@ -404,8 +404,7 @@ class Panels:
     # -- schedule table -------------------------------------------------------------------------
 
     def _preset_name(self) -> str:
-        schedule = tuple(self.s.config.learning.schedule)
-        return next((name for name, rows in PRESETS.items() if rows == schedule), "custom")
+        return preset_name(self.s.config.learning)
 
     def _build_schedule_rows(self) -> None:
         for handle in self._schedule_rows:

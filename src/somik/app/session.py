@@ -49,7 +49,7 @@ from somik.errors import ConfigError, SomikError
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import Chain, PlanarArm, load_urdf_model, paper_arm
-from somik.schedule import PRESETS
+from somik.schedule import PRESETS, apply_preset
 from somik.som import SomEngine
 from somik.tracking import simulate
 
@@ -466,7 +466,7 @@ class Session:
         2-core machine, the fast preset about a tenth); on release, and for a typed change, the
         current schedule in full, so the path left on screen is the one Learn would give."""
         learning = self.config.learning
-        fast = PRESETS["fast"]
+        fast = PRESETS["fast"].phases
         if self._dragging and learning.iterations > fast[-1].until:
             return replace(learning, schedule=fast, iterations=fast[-1].until)
         return learning
@@ -499,11 +499,13 @@ class Session:
             self.status = "lattice changed: press Learn"
 
     def apply_preset(self, name: str) -> None:
-        """Use a named schedule; the run length becomes the preset's last ``until``."""
+        """Use a named preset (:func:`somik.schedule.apply_preset`: its schedule, run length and
+        sample order)."""
         if name not in PRESETS:
             raise ConfigError(f"schedule preset must be one of {', '.join(PRESETS)}; got {name!r}")
-        phases = PRESETS[name]
-        self.set_learning(schedule=phases, iterations=phases[-1].until)
+        learning = apply_preset(self.config.learning, name)
+        fields = dataclasses.fields(learning)
+        self.set_learning(**{f.name: getattr(learning, f.name) for f in fields})
         self.panels.sync_learning()
 
     def set_readout(self, **changes: Any) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import importlib
 from typing import Literal
 
-Area = Literal["kinematics", "learning", "readout", "tracking", "serving"]
-AREAS: tuple[Area, ...] = ("kinematics", "learning", "readout", "tracking", "serving")
+Area = Literal["kinematics", "learning", "readout", "tracking", "serving", "schedule"]
+AREAS: tuple[Area, ...] = ("kinematics", "learning", "readout", "tracking", "serving", "schedule")
 
 
 def bench(only: tuple[Area, ...] = AREAS, quick: bool = False) -> int:

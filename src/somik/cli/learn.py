@@ -23,7 +23,7 @@ from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain
-from somik.schedule import PRESETS, load_schedule
+from somik.schedule import PRESETS, with_schedule
 from somik.som import Snapshot, SomEngine
 
 
@@ -49,7 +49,8 @@ def effective_config(
     """``base`` with every option that is not None replaced (the sections validate them).
 
     A ``schedule`` without ``iterations`` also sets the run length to the schedule's last
-    ``until`` (the length a preset is written for).
+    ``until`` (the length a preset is written for); a preset's name applies the whole preset
+    (:func:`~somik.schedule.apply_preset`: its rows and its sample order).
     """
 
     def given(**kwargs: object) -> dict[str, object]:
@@ -60,11 +61,8 @@ def effective_config(
         **given(start=start, end=end, phi_start_deg=phi_start, phi_end_deg=phi_end),
     )
     learning_changes = given(rows=rows, cols=cols, iterations=iterations, seed=seed)
-    if schedule is not None:
-        phases = load_schedule(schedule)
-        learning_changes["schedule"] = phases
-        learning_changes.setdefault("iterations", phases[-1].until)
-    learning = dataclasses.replace(base.learning, **learning_changes)
+    learning = base.learning if schedule is None else with_schedule(base.learning, schedule)
+    learning = dataclasses.replace(learning, **learning_changes)
     readout_cfg = dataclasses.replace(base.readout, **given(method=readout, samples=samples))
     base = with_robot(
         base, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
