@@ -246,6 +246,7 @@ class PdTracking:
         t: per method, (T,) time, s.
         q_ref, q: per method, (T, n) reference and actual angles, rad.
         metrics: per method, the tracking metrics (:mod:`somik.tracking`).
+        waypoint_timing: how the reference reached each sample (``tracking.waypoint_timing``).
     """
 
     methods: tuple[str, ...]
@@ -254,6 +255,7 @@ class PdTracking:
     q_ref: tuple[np.ndarray, ...]
     q: tuple[np.ndarray, ...]
     metrics: tuple[dict[str, float], ...]
+    waypoint_timing: str = "sequence"
 
 
 def pd_tracking(
@@ -274,6 +276,7 @@ def pd_tracking(
         q_ref=tuple(r.q_ref for r in results),
         q=tuple(r.q for r in results),
         metrics=tuple(dict(r.metrics) for r in results),
+        waypoint_timing=cfg.tracking.waypoint_timing,
     )
 
 
@@ -466,8 +469,10 @@ def render_pd_tracking(data: PdTracking, path: Path, min_span_deg: float = 10.0)
                 ax.grid(alpha=0.3)
             axes[-1, k].set_xlabel("time (s)")
         axes[0, 0].legend(fontsize=7, loc="best")
+        played = ("one waypoint per equal time step, as the paper"
+                  if data.waypoint_timing == "sequence" else "each waypoint at its s")
         fig.suptitle("PD tracking (paper Fig. 7): reference (dashed) and actual (solid) joint "
-                     "angles", fontsize=10)
+                     f"angles; waypoints played {played}", fontsize=10)
         return _save(fig, path)
 
 

@@ -7,9 +7,11 @@ seeds ``seed .. seed + seeds - 1`` (the paper tuned its parameters by trial and 
 says little), printed to three significant digits. Needs numpy only (no matplotlib:
 :mod:`somik.figures` imports it only to draw).
 
-For each preset (:data:`PRESET_NAMES`) the lattice is trained for the preset's own run length
-(its last ``until``), read out by each method, and each trajectory tracked by the PD-controlled
-arm of the configuration's ``[tracking]`` and ``[motors]``.
+For each preset (:data:`PRESET_NAMES`, applied whole: its rows, run length and sample order) the
+lattice is trained, read out by each method, and each trajectory tracked by the PD-controlled
+arm of the configuration's ``[tracking]`` and ``[motors]`` (by default the waypoints are played
+as the paper's sequence, one per equal time step). Dead units are counted on at least 4
+evaluation samples per neuron (:func:`somik.som.eval_samples_for`).
 """
 
 from __future__ import annotations
@@ -48,7 +50,8 @@ solutions) and printed as ``< 1e-06``: their digits differ between machines."""
 LATTICE_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("quantisation_error_m", "quantisation error (mm)", 1000.0),
     ("topographic_error", "topographic error", 1.0),
-    ("dead_units", "dead units", 1.0),
+    ("dead_units_percent", "dead units (% of the neurons)", 1.0),
+    ("neurons_within_1cm_fraction", "waypoint neurons within 1 cm (%)", 100.0),
     ("waypoint_spacing_cv", "waypoint spacing CV", 1.0),
     ("waypoint_max_gap_s", "largest waypoint gap (s)", 1.0),
     ("learn_s", "learning time (s)", 1.0),
@@ -61,7 +64,10 @@ READOUT_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("max_joint_step_deg", "largest joint step (deg)", 1.0),
     ("unreachable_fraction", "unreachable samples", 1.0),
     ("track_rms_error_deg", "PD: RMS joint error (deg)", 1.0),
-    ("track_tip_ref_deviation_max_m", "PD: largest tip deviation (mm)", 1000.0),
+    ("track_max_error_deg", "PD: largest joint error (deg)", 1.0),
+    ("track_tip_ref_deviation_max_m", "PD: tip's largest distance from the reference (mm)",
+     1000.0),
+    ("track_tip_line_deviation_rms_m", "PD: tip's RMS distance from the PTP line (mm)", 1000.0),
 )
 """(metric key, column heading, scale) of the readout table, one row per preset and readout."""
 
@@ -102,8 +108,11 @@ def measure(
                 m = dict(traj.metrics)
                 m["learn_s"] = learn_s
                 m["max_joint_step_deg"] = math.degrees(m["max_joint_step_rad"])
+                m["dead_units_percent"] = 100.0 * m["dead_units"] / m["neurons"]
                 m["track_rms_error_deg"] = result.metrics["rms_error_deg"]
+                m["track_max_error_deg"] = result.metrics["max_error_deg"]
                 m["track_tip_ref_deviation_max_m"] = result.metrics["tip_ref_deviation_max_m"]
+                m["track_tip_line_deviation_rms_m"] = result.metrics["tip_line_deviation_rms_m"]
                 out.append(Measurement(name, method, seed, m))
     return out
 
