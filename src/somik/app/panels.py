@@ -26,6 +26,8 @@ from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, per
 from somik.errors import SomikError
 from somik.schedule import PRESETS, preset_name
 
+from .tune_panel import TunePanel
+
 if TYPE_CHECKING:
     from .session import Session
 
@@ -191,6 +193,7 @@ class Panels:
                 self.add_row = gui.add_button("Add row")
                 self.remove_row = gui.add_button("Remove row")
             self._build_schedule_rows()
+            self.tune = TunePanel(session, self)
 
         # -- Tracking -------------------------------------------------------------------------
         with self.tabs.add_tab("Tracking"):

@@ -898,6 +898,7 @@ class Session:
     def close(self) -> None:
         """The tab closed: stop every thread and drop the arrays."""
         self.closed = True
+        self.panels.tune.close()
         for worker in (self.gui_queue, self.learner, self.player, self.relearn, self.tracker):
             worker.close()
         with self.lock:

@@ -33,10 +33,12 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     from somik.cli.learn import learn
     from somik.cli.serve import serve
     from somik.cli.track import track
+    from somik.cli.tune import tune
 
     commands: dict[str, Callable[..., Any]] = {
         "bench": bench, "figures": figures, "learn": learn, "serve": serve, "track": track
     }
+    commands["tune"] = tune
     return commands
 
 

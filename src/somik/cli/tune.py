@@ -1,0 +1,167 @@
+"""``somik tune``: search the learning schedule with Optuna (see :mod:`somik.tune`).
+
+Examples::
+
+    somik tune --trials 30 --seeds 3 --out best.toml
+    somik learn --schedule best.toml          # the tuned schedule
+    somik tune --storage sqlite:///sweep.db --study arm2 --urdf my_arm.urdf
+
+Several ``somik tune`` processes given the same ``--storage`` and ``--study`` work on one
+study: each runs its own ``--trials``. On one machine share the SQLite file; across machines
+give each the URL of one PostgreSQL or MySQL database (``postgresql://user:pass@host/db``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, TextIO
+
+import tyro
+
+from somik.config import SomikConfig, atomic_write_text, load_config
+from somik.errors import ConfigError, SomikError
+from somik.tune import ObjectiveName, TrialReport, TuneConfig
+
+DEFAULT_STORAGE = "sqlite:///somik-tune.db"
+"""The study storage when --storage is not given: an SQLite file in the current folder."""
+
+
+def _check_out(out: Path | None) -> None:
+    """Refuse an --out that cannot be written, before minutes of search."""
+    if out is None:
+        return
+    if "\0" in str(out):
+        raise ConfigError("--out contains a NUL character; give a file name")
+    if out.is_dir():
+        raise ConfigError(f"--out {out} is a directory; give a file name")
+    if out.exists() and not out.is_file():
+        raise ConfigError(f"--out {out} is not a regular file (it is never replaced)")
+    folder = out.absolute().parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigError(f"--out {out} cannot be written: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out} cannot be written: no permission to write in {folder}")
+
+
+def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
+    filled = width * min(report.done, report.total) // report.total
+    best = "-" if report.best_value is None else f"{report.best_value:.4g} (trial " \
+        f"{report.best_number})"
+    per_trial = report.elapsed_s / max(report.done, 1)
+    end = "\n" if report.done >= report.total else ""
+    stream.write(
+        f"\rtrials [{'#' * filled}{'-' * (width - filled)}] {report.done}/{report.total}  "
+        f"best {best}  {per_trial:.2f} s/trial{end}"
+    )
+    stream.flush()
+
+
+def tune(
+    trials: int = 30,
+    seeds: int = 3,
+    storage: Annotated[str, tyro.conf.arg(metavar="URL")] = DEFAULT_STORAGE,
+    study: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None,
+    out: Annotated[Path | None, tyro.conf.arg(metavar="best.toml")] = None,
+    objective: ObjectiveName = "waypoints",
+    config: Annotated[Path | None, tyro.conf.arg(metavar="FILE.toml")] = None,
+    timeout: Annotated[float | None, tyro.conf.arg(metavar="S")] = None,
+    urdf: Annotated[Path | None, tyro.conf.arg(metavar="PATH")] = None,
+    options: bool = False,
+    phases: int = 7,
+    sampler_seed: int = 0,
+    quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
+) -> int:
+    """Search the learning schedule (phase ends, N(t), alpha(t)) with Optuna for the configured
+    arm and path; print the best schedule against Table 1 on the same seeds.
+
+    Each trial learns the path on --seeds seeds, reads every neuron out as a waypoint and
+    tracks that under PD control. Objectives (lower is better, means over the seeds):
+    waypoints = the fraction of neurons more than 1 cm off the path + the fraction of dead
+    units + the waypoint spacing CV + 10 x the largest waypoint gap (in s); tracking =
+    waypoints + the PD-tracked RMS joint error in degrees; spacing = the spacing CV alone.
+
+    Args:
+        trials: Trials (schedules tried) by this process.
+        seeds: Seeds each trial learns on (learning.seed, learning.seed + 1, ...).
+        storage: Optuna storage URL of the study: an SQLite file (resumable, shared by the
+            processes of one machine) or a PostgreSQL/MySQL URL (shared by many machines).
+        study: Study name (default somik-OBJECTIVE); a study belongs to one objective and
+            scenario.
+        out: Write the best schedule here, as a somik TOML configuration (somik learn
+            --schedule or --config, and the app's Load config, read it).
+        objective: What a trial minimises (see above).
+        config: somik TOML configuration: arm, path, lattice, run length, tracking.
+        timeout: Stop starting trials after this many seconds.
+        urdf: URDF of a serial-chain arm (default: the bundled arm of the paper).
+        options: Also search the lattice choices sampling, distance and neighbourhood.
+        phases: Phases of the searched schedules (Table 1 has 7).
+        sampler_seed: Seed of Optuna's TPE sampler (one process: reproducible trials).
+        quiet: No progress bar.
+    """
+    import optuna
+
+    from somik import tune as tuning
+    from somik.figures import Setup
+
+    cfg = load_config(config) if config is not None else SomikConfig()
+    if urdf is not None:
+        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    settings = TuneConfig(
+        trials=trials, seeds=seeds, objective=objective, phases=phases, options=options,
+        sampler_seed=sampler_seed, timeout_s=timeout,
+    )
+    if cfg.learning.iterations < settings.phases:
+        raise ConfigError(
+            f"--phases {phases} needs at least {phases} learning iterations, the configuration "
+            f"has {cfg.learning.iterations}"
+        )
+    _check_out(out)
+    name = study if study is not None else f"somik-{objective}"
+    setup = Setup.load(cfg)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    where = tuning.safe_url(storage)
+    the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)
+    before = len(the_study.trials)
+    show = not quiet and sys.stderr.isatty()
+    best = tuning.search(
+        the_study, cfg, settings, on_trial=(lambda r: _bar(sys.stderr, r)) if show else None,
+        setup=setup,
+    )
+    if show:
+        sys.stderr.write("\n")
+    if best is None:
+        raise SomikError(f"no trial of study {name!r} completed; nothing to report")
+    print(
+        f"study {name!r} in {where}: {len(the_study.trials)} trials "
+        f"({len(the_study.trials) - before} by this process); best: trial {best.number}, "
+        f"objective {objective} = {best.value:.4g}"
+    )
+    print()
+    print(tuning.schedule_markdown(best.learning.schedule))
+    if settings.options:
+        print("lattice choices: " + ", ".join(
+            f"{n} = {getattr(best.learning, n)}" for n in tuning.OPTION_FIELDS))
+        print()
+    seed_list = settings.seed_list(cfg.learning)
+    rows = tuning.compare(
+        cfg, tuning.reference_candidates(cfg.learning, best.learning, f"tuned (trial "
+                                         f"{best.number})"),
+        seed_list, objective, setup,
+    )
+    print(tuning.comparison_markdown(rows, objective, seed_list))
+    weights = tuning.importance(the_study)
+    if weights:
+        print("parameter importance (Optuna PED-ANOVA): " + ", ".join(
+            f"{label} {value:.2f}" for label, value in weights.items()))
+    if out is not None:
+        try:
+            atomic_write_text(out, tuning.best_toml(cfg, best, name, objective))
+        except OSError as exc:
+            raise SomikError(f"cannot write {out}: {exc.strerror}") from None
+        print(f"best schedule: {out}")
+    return 0

@@ -1,0 +1,674 @@
+"""Searching the learning schedule with Optuna: ``somik tune`` and the GUI's Tune panel.
+
+The paper ends: "to tune parameters suitably is important, however, it is not easy to find its
+regularity. Therefore, in tuning the parameters, we must still depend on trial-and-error." Here
+the trial and error is done by Optuna's TPE sampler over a small family of schedules, each
+trial scored by what the learned lattice measures.
+
+The family (:func:`schedule_of`): ``P`` phases (``TuneConfig.phases``, 7 as in Table 1) over
+the configured run length ``learning.iterations``.
+
+- Phase ends are spaced geometrically from ``first_end`` (a fraction of the run, the end of
+  phase 1) to the end of the run, as Table 1's 100, 500, 1000, ..., 2x10^4 roughly are.
+- N(t) goes linearly from ``radius_start`` (phase 1) to ``radius_end`` over the first
+  ``narrowing_phases`` phases and stays there (Table 1: 20 down to 0 over five phases). N is
+  read as the configuration's ``learning.neighbourhood_n`` says (radius or width), so its range,
+  0 to twice the longer lattice side, covers the whole lattice under either reading.
+- alpha(t) goes geometrically from ``alpha_start`` (phase 1) to ``alpha_end`` (the last phase).
+- With ``TuneConfig.options``, the lattice choices of ``LearningConfig`` named in
+  :data:`OPTION_FIELDS` are searched too (each over its ``Literal`` choices).
+
+The first trial of a new study is the member of the family nearest Table 1 (its first phase
+end, first and last N and alpha, and the phase where N reaches its last value), so the search
+starts from the paper's schedule and the best found is never worse than that on the search's
+seeds.
+
+Quality (:func:`measure`): each trial learns the path on ``seeds`` seeds (``learning.seed`` ..
+``learning.seed + seeds - 1``), reads each lattice out by the ``waypoints`` readout (the
+paper's: every neuron a waypoint, :func:`somik.readout.read_out`), and tracks that trajectory
+under PD control (:func:`somik.tracking.simulate`, the configuration's ``[tracking]`` and
+``[motors]``). Its terms (:data:`TERMS`), means over the seeds:
+
+- ``miss_fraction``: the fraction of the lattice's neurons whose tool tip is farther than 1 cm
+  from the path point it is read out at (the readout's ``residual_m``; a neuron off the path is
+  no waypoint of it);
+- ``dead_fraction``: the SOM's dead units (best-matching unit of no evaluation sample) over the
+  number of neurons;
+- ``spacing_cv``: the coefficient of variation of the spacing of the waypoints along the path
+  (dense and sparse parts, the paper's Fig. 6);
+- ``max_gap_s``: the largest gap between waypoints (and to the path's ends), in s;
+- ``track_rms_deg``: the PD-tracked arm's RMS joint error along the waypoints trajectory, deg.
+
+Objectives (:data:`OBJECTIVES`, minimised) are weighted sums of the terms:
+
+- ``waypoints`` (default): ``miss_fraction + dead_fraction + spacing_cv + 10 max_gap_s``. Each
+  term is about 0.3-0.8 for Table 1 on the paper's scenario; a gap of a tenth of the path
+  counts as much as a spacing CV of 1. Lower is a lattice more of whose neurons lie on the path,
+  evenly spread, none unused: the waypoints the paper reads out.
+- ``tracking``: ``waypoints`` plus ``track_rms_deg`` (per degree). Tracking alone would favour
+  the bunched lattice of the ``unsuitable`` preset (its few large steps track with less RMS
+  error than Table 1's), so the waypoint terms stay.
+- ``spacing``: ``spacing_cv`` alone (the evenness the paper's Fig. 6 shows).
+
+Storage: a study lives in an Optuna storage (an SQLite file by default in ``somik tune``, any
+Optuna RDB URL such as PostgreSQL or MySQL, or memory in the GUI); several processes given the
+same storage and study name share its trials. A study remembers the objective, the seeds and a
+fingerprint of the scenario it was made for (:func:`open_study`), so a study is never extended
+with trials scored differently. With one worker the trials are reproducible: the TPE sampler is
+seeded (``TuneConfig.sampler_seed``) and each trial's learning runs are seeded.
+
+Nothing here prints: :func:`search` reports each finished trial to a callback, and asks a
+``should_stop`` callback between the seeds of a trial, so a Stop takes effect within one trial.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import optuna
+
+from somik.config import (
+    TABLE_1,
+    LearningConfig,
+    Phase,
+    SomikConfig,
+    dumps_config,
+)
+from somik.errors import ConfigError, SomikError
+from somik.figures import Setup, preset_learning
+from somik.readout import read_out
+from somik.tracking import simulate
+
+WITHIN_M = 0.01
+"""A waypoint neuron counts as on the path when its tip is within this distance of it, m."""
+
+ObjectiveName = Literal["waypoints", "tracking", "spacing"]
+
+TERMS: dict[str, str] = {
+    "miss_fraction": "waypoint neurons farther than 1 cm from the path (fraction)",
+    "dead_fraction": "dead units (fraction of the neurons)",
+    "spacing_cv": "waypoint spacing CV",
+    "max_gap_s": "largest waypoint gap (s)",
+    "track_rms_deg": "PD: RMS joint error (deg)",
+}
+"""Quality term -> what it measures, for a person (see the module docstring)."""
+
+_WAYPOINTS = {"miss_fraction": 1.0, "dead_fraction": 1.0, "spacing_cv": 1.0, "max_gap_s": 10.0}
+
+OBJECTIVES: dict[str, dict[str, float]] = {
+    "waypoints": _WAYPOINTS,
+    "tracking": {**_WAYPOINTS, "track_rms_deg": 1.0},
+    "spacing": {"spacing_cv": 1.0},
+}
+"""Objective name -> weight of each quality term (the objective is the weighted sum)."""
+
+OPTION_FIELDS: tuple[str, ...] = ("sampling", "distance", "neighbourhood")
+"""The ``LearningConfig`` choices searched with ``TuneConfig.options``."""
+
+PARAM_LABELS: dict[str, str] = {
+    "first_end": "end of phase 1 (fraction of the run)",
+    "radius_start": "N of phase 1",
+    "radius_end": "N of the last phases",
+    "narrowing_phases": "phases over which N narrows",
+    "alpha_start": "alpha of phase 1",
+    "alpha_end": "alpha of the last phase",
+    **{name: f"learning.{name}" for name in OPTION_FIELDS},
+}
+"""Search parameter -> what it is, for a person (tables, importance)."""
+
+
+_STUDY_KEY = "somik_tune"
+"""The study's user attribute that records what it was made for."""
+
+
+class TuneError(SomikError):
+    """A search that cannot run as asked (storage, study, output)."""
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """How the schedule is searched."""
+
+    trials: int = 30
+    """Trials (schedules tried) by this worker."""
+    seeds: int = 3
+    """Seeds each trial learns the path on (learning.seed, learning.seed + 1, ...)."""
+    objective: ObjectiveName = "waypoints"
+    """What a trial minimises (see somik tune --help)."""
+    phases: int = 7
+    """Phases of the searched schedules (Table 1 has 7)."""
+    options: bool = False
+    """Also search the lattice choices sampling, distance and neighbourhood."""
+    sampler_seed: int = 0
+    """Seed of the TPE sampler (with one worker the trials are then reproducible)."""
+    timeout_s: float | None = None
+    """Stop starting trials after this many seconds (None: no limit)."""
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100), ("phases", 2, 50),
+                             ("sampler_seed", 0, 2**32 - 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ConfigError(f"tune {name} must be an integer in [{lo}, {hi}], got {value!r}")
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(
+                f"tune objective must be one of {', '.join(OBJECTIVES)}; got {self.objective!r}"
+            )
+        if self.timeout_s is not None and not (
+            isinstance(self.timeout_s, int | float) and math.isfinite(self.timeout_s)
+            and self.timeout_s > 0
+        ):
+            raise ConfigError(f"tune timeout must be a number of seconds > 0, got "
+                              f"{self.timeout_s!r}")
+
+    def seed_list(self, learning: LearningConfig) -> tuple[int, ...]:
+        """The learning seeds of every trial."""
+        return tuple(learning.seed + k for k in range(self.seeds))
+
+
+# --------------------------------------------------------------------------------------------
+# The family of schedules
+
+
+def _radius_max(learning: LearningConfig) -> float:
+    return 2.0 * max(learning.rows, learning.cols)
+
+
+def schedule_of(params: dict[str, Any], iterations: int, phases: int) -> tuple[Phase, ...]:
+    """The schedule of the family (see the module docstring) for search parameters ``params``
+    over ``iterations`` iterations in ``phases`` phases. N is rounded to 0.01, alpha to four
+    significant digits (what is evaluated is exactly what is written)."""
+    if iterations < phases:
+        raise ConfigError(
+            f"tuning {phases} phases needs at least {phases} learning iterations, got {iterations}"
+        )
+    P = phases
+    untils: list[int] = []
+    for k in range(P):
+        u = round(iterations * params["first_end"] ** ((P - 1 - k) / (P - 1)))
+        u = max(u, untils[-1] + 1 if untils else 1)
+        untils.append(min(u, iterations - (P - 1 - k)))
+    untils[-1] = iterations
+    K = int(params["narrowing_phases"])
+    n0, n1 = float(params["radius_start"]), float(params["radius_end"])
+    a0, a1 = float(params["alpha_start"]), float(params["alpha_end"])
+    rows = []
+    for k in range(P):
+        radius = n0 + (n1 - n0) * min(k, K) / K
+        alpha = a0 * (a1 / a0) ** (k / (P - 1))
+        alpha = float(f"{min(alpha, 1.0):.4g}")
+        rows.append(Phase(untils[k], round(radius, 2), alpha))
+    return tuple(rows)
+
+
+def _ranges(learning: LearningConfig, phases: int) -> dict[str, tuple[float, float, bool]]:
+    """Search parameter -> (low, high, log scale)."""
+    return {
+        "first_end": (1e-3, 0.2, True),
+        "radius_start": (0.0, _radius_max(learning), False),
+        "radius_end": (0.0, 2.0, False),
+        "narrowing_phases": (1, phases - 1, False),
+        "alpha_start": (0.01, 1.0, True),
+        "alpha_end": (1e-3, 1.0, True),
+    }
+
+
+def _choices(name: str) -> tuple[str, ...]:
+    return typing.get_args(typing.get_type_hints(LearningConfig)[name])
+
+
+def suggest(
+    trial: optuna.Trial, learning: LearningConfig, tune: TuneConfig
+) -> LearningConfig:
+    """The learning configuration of ``trial``: ``learning`` with a schedule of the family (and,
+    with ``tune.options``, lattice choices) asked from the trial."""
+    params: dict[str, Any] = {}
+    for name, (lo, hi, log) in _ranges(learning, tune.phases).items():
+        if name == "narrowing_phases":
+            params[name] = trial.suggest_int(name, int(lo), int(hi))
+        else:
+            params[name] = trial.suggest_float(name, lo, hi, log=log)
+    changes: dict[str, Any] = {"schedule": schedule_of(params, learning.iterations, tune.phases)}
+    if tune.options:
+        for name in OPTION_FIELDS:
+            changes[name] = trial.suggest_categorical(name, _choices(name))
+    return dataclasses.replace(learning, **changes)
+
+
+def params_near(
+    schedule: tuple[Phase, ...], learning: LearningConfig, tune: TuneConfig
+) -> dict[str, Any]:
+    """The search parameters of the family member nearest ``schedule`` (Table 1 for the first
+    trial), clipped to the search ranges."""
+    ranges = _ranges(learning, tune.phases)
+    last = schedule[-1].radius
+    reached = next((k for k, p in enumerate(schedule) if p.radius == last), len(schedule) - 1)
+    fraction = reached / max(len(schedule) - 1, 1)
+    raw = {
+        "first_end": schedule[0].until / schedule[-1].until,
+        "radius_start": schedule[0].radius,
+        "radius_end": last,
+        "narrowing_phases": round(fraction * (tune.phases - 1)),
+        "alpha_start": schedule[0].alpha,
+        "alpha_end": schedule[-1].alpha,
+    }
+    params: dict[str, Any] = {}
+    for name, value in raw.items():
+        lo, hi, _ = ranges[name]
+        params[name] = min(max(value, lo), hi)
+    params["narrowing_phases"] = int(params["narrowing_phases"])
+    if tune.options:
+        params.update({name: getattr(learning, name) for name in OPTION_FIELDS})
+    return params
+
+
+# --------------------------------------------------------------------------------------------
+# Measuring a schedule
+
+
+@dataclass(frozen=True)
+class Quality:
+    """What one learned lattice measures (see the module docstring).
+
+    Attributes:
+        neurons: neurons of the lattice.
+        within_1cm: waypoint neurons whose tip is within 1 cm of the path.
+        dead_units: the SOM's dead units.
+        spacing_cv: waypoint spacing CV.
+        max_gap_s: largest waypoint gap, s.
+        track_rms_deg: PD-tracked RMS joint error along the waypoints, deg.
+        learn_s: learning time, s.
+    """
+
+    neurons: int
+    within_1cm: float
+    dead_units: float
+    spacing_cv: float
+    max_gap_s: float
+    track_rms_deg: float
+    learn_s: float
+
+    def terms(self) -> dict[str, float]:
+        """The objective's terms (:data:`TERMS`)."""
+        return {
+            "miss_fraction": 1.0 - self.within_1cm / self.neurons,
+            "dead_fraction": self.dead_units / self.neurons,
+            "spacing_cv": self.spacing_cv,
+            "max_gap_s": self.max_gap_s,
+            "track_rms_deg": self.track_rms_deg,
+        }
+
+
+def measure(setup: Setup, learning: LearningConfig) -> Quality:
+    """Learn ``setup``'s path with ``learning``, read it out by waypoints, track it."""
+    from somik.som import SomEngine
+
+    config = setup.config
+    t0 = time.perf_counter()
+    snapshot = SomEngine(setup.chain, setup.path, learning).run()
+    learn_s = time.perf_counter() - t0
+    readout = dataclasses.replace(config.readout, method="waypoints")
+    traj = read_out(snapshot, setup.chain, setup.path, readout)
+    line = np.array([config.path.start, config.path.end], dtype=float)
+    result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line)
+    m = traj.metrics
+    return Quality(
+        neurons=learning.rows * learning.cols,
+        within_1cm=float(np.count_nonzero(np.asarray(traj.residual_m) <= WITHIN_M)),
+        dead_units=float(m["dead_units"]),
+        spacing_cv=float(m["waypoint_spacing_cv"]),
+        max_gap_s=float(m["waypoint_max_gap_s"]),
+        track_rms_deg=float(result.metrics["rms_error_deg"]),
+        learn_s=learn_s,
+    )
+
+
+def mean_quality(qualities: list[Quality]) -> Quality:
+    """The mean of several seeds' qualities."""
+    if not qualities:
+        raise SomikError("no qualities to average")
+    fields = [f.name for f in dataclasses.fields(Quality) if f.name != "neurons"]
+    means = {name: float(np.mean([getattr(q, name) for q in qualities])) for name in fields}
+    return Quality(neurons=qualities[0].neurons, **means)
+
+
+def score(objective: str, quality: Quality) -> float:
+    """The objective ``objective`` (:data:`OBJECTIVES`) of a (mean) quality; lower is better."""
+    try:
+        weights = OBJECTIVES[objective]
+    except KeyError:
+        raise ConfigError(
+            f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}"
+        ) from None
+    terms = quality.terms()
+    return float(sum(w * terms[name] for name, w in weights.items()))
+
+
+# --------------------------------------------------------------------------------------------
+# Studies
+
+
+def safe_url(url: str) -> str:
+    """``url`` with any password hidden (for messages)."""
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # not a URL at all: show it as given
+        return url
+
+
+def sqlite_url(path: str) -> str:
+    """The Optuna storage URL of an SQLite file."""
+    return f"sqlite:///{path}"
+
+
+def open_storage(url: str | None) -> optuna.storages.BaseStorage:
+    """The Optuna storage at ``url`` (None: in memory). A bad URL, a missing database driver or
+    a server that cannot be reached is a one-line :class:`TuneError`."""
+    if url is None:
+        return optuna.storages.InMemoryStorage()
+    import sqlalchemy.exc
+
+    kwargs: dict[str, Any] = {}
+    if url.startswith("sqlite"):
+        # several processes on one file: wait for a writer's lock instead of failing at once
+        kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60.0}}
+    try:
+        return optuna.storages.RDBStorage(url, **kwargs)
+    except (ImportError, ValueError, RuntimeError, OSError, sqlalchemy.exc.SQLAlchemyError) as exc:
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise TuneError(
+            f"cannot open the study storage {safe_url(url)!r}: {reason} (give an Optuna "
+            "storage URL such as sqlite:///somik-tune.db or postgresql://user@host/db)"
+        ) from None
+
+
+def scenario_fingerprint(config: SomikConfig, tune: TuneConfig) -> str:
+    """A short hash of everything a trial's score depends on besides its own parameters: the
+    arm, path, lattice, readout, tracking and motors, the seeds and the search space."""
+    learning = config.learning
+    if tune.options:
+        learning = dataclasses.replace(
+            learning, **{name: _choices(name)[0] for name in OPTION_FIELDS}
+        )
+    neutral = dataclasses.replace(config, learning=dataclasses.replace(learning, schedule=TABLE_1))
+    space = f"seeds={tune.seeds} phases={tune.phases} options={tune.options}"
+    text = dumps_config(neutral) + "\n" + space
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def open_study(
+    config: SomikConfig,
+    tune: TuneConfig,
+    storage: optuna.storages.BaseStorage,
+    name: str,
+    where: str = "memory",
+) -> optuna.Study:
+    """The study ``name`` in ``storage`` (created if new) for ``config`` and ``tune``.
+
+    Raises:
+        TuneError: the study was made for another objective or another scenario (arm, path,
+            lattice, seeds or search space), or is not a somik study.
+    """
+    if not name or len(name) > 200:
+        raise TuneError(f"study name must be 1 to 200 characters, got {name!r}")
+    sampler = optuna.samplers.TPESampler(seed=tune.sampler_seed)
+    study = optuna.create_study(
+        storage=storage, study_name=name, sampler=sampler, direction="minimize",
+        load_if_exists=True,
+    )
+    made_for = {"objective": tune.objective, "scenario": scenario_fingerprint(config, tune)}
+    if _STUDY_KEY not in study.user_attrs:
+        if not study.trials:
+            # one attribute, set at once: a second worker opening the study meanwhile sees
+            # either nothing (and makes the same) or all of it
+            study.set_user_attr(_STUDY_KEY, made_for)
+            study.enqueue_trial(params_near(TABLE_1, config.learning, tune))
+        elif _STUDY_KEY not in study.user_attrs:  # re-read: another worker may just have made it
+            raise TuneError(f"study {name!r} in {where} is not a somik tune study; "
+                            "give another --study")
+    found = study.user_attrs[_STUDY_KEY]
+    if found["objective"] != tune.objective:
+        raise TuneError(
+            f"study {name!r} in {where} belongs to objective {found['objective']!r}, "
+            f"not {tune.objective!r}; give another --study or --objective {found['objective']}"
+        )
+    if found["scenario"] != made_for["scenario"]:
+        raise TuneError(
+            f"study {name!r} in {where} was made for another scenario (arm, path, lattice, "
+            "tracking, seeds or search space differ); give another --study"
+        )
+    return study
+
+
+# --------------------------------------------------------------------------------------------
+# The search
+
+
+@dataclass(frozen=True)
+class TrialReport:
+    """One finished trial, as the progress callback receives it.
+
+    Attributes:
+        number: the trial's number in the study (0-based).
+        value: its objective (None for a trial that did not complete).
+        best_value: the study's best objective so far (None if no trial completed).
+        best_number: the trial that has it.
+        done: trials this worker has finished; ``total`` the trials it was asked for.
+        elapsed_s: time since this worker started, s.
+    """
+
+    number: int
+    value: float | None
+    best_value: float | None
+    best_number: int | None
+    done: int
+    total: int
+    elapsed_s: float
+
+
+@dataclass(frozen=True)
+class Best:
+    """The best trial of a study: its number, objective, learning configuration and quality."""
+
+    number: int
+    value: float
+    learning: LearningConfig
+    quality: Quality
+
+
+def _quality_attr(quality: Quality) -> dict[str, float]:
+    return dataclasses.asdict(quality)
+
+
+def best_of(study: optuna.Study, learning: LearningConfig) -> Best | None:
+    """The best completed trial of ``study`` (any worker's), on ``learning``'s lattice; None if
+    no trial has completed."""
+    try:
+        trial = study.best_trial
+    except ValueError:
+        return None
+    rows = trial.user_attrs["schedule"]
+    options = trial.user_attrs.get("options", {})
+    best = dataclasses.replace(
+        learning, schedule=tuple(Phase(int(u), float(n), float(a)) for u, n, a in rows),
+        **options,
+    )
+    return Best(trial.number, float(trial.value), best, Quality(**trial.user_attrs["quality"]))
+
+
+def search(
+    study: optuna.Study,
+    config: SomikConfig,
+    tune: TuneConfig,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_trial: Callable[[TrialReport], None] | None = None,
+    setup: Setup | None = None,
+) -> Best | None:
+    """Run ``tune.trials`` trials of ``study`` (opened by :func:`open_study` for the same
+    ``config`` and ``tune``) in this thread; return the study's best.
+
+    Args:
+        should_stop: asked before each learning run; True ends the search within the trial
+            in flight (that trial is recorded as pruned).
+        on_trial: called after each trial (progress; never called concurrently).
+        setup: the loaded arm and path of ``config`` (loaded here if None).
+    """
+    setup = setup or Setup.load(config)
+    seeds = tune.seed_list(config.learning)
+    t0 = time.perf_counter()
+    done = 0
+
+    def objective(trial: optuna.Trial) -> float:
+        learning = suggest(trial, config.learning, tune)
+        qualities = []
+        for seed in seeds:
+            if should_stop():
+                trial.study.stop()
+                raise optuna.TrialPruned("stopped")
+            qualities.append(measure(setup, dataclasses.replace(learning, seed=seed)))
+        quality = mean_quality(qualities)
+        trial.set_user_attr("schedule", [[p.until, p.radius, p.alpha] for p in learning.schedule])
+        if tune.options:
+            trial.set_user_attr("options", {n: getattr(learning, n) for n in OPTION_FIELDS})
+        trial.set_user_attr("quality", _quality_attr(quality))
+        return score(tune.objective, quality)
+
+    def after(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        nonlocal done
+        done += 1
+        if on_trial is not None:
+            try:
+                best = study.best_trial
+                best_value, best_number = float(best.value), best.number
+            except ValueError:
+                best_value = best_number = None
+            on_trial(TrialReport(
+                trial.number, None if trial.value is None else float(trial.value), best_value,
+                best_number, done, tune.trials, time.perf_counter() - t0,
+            ))
+        if should_stop():
+            study.stop()
+
+    if not should_stop():
+        study.optimize(
+            objective, n_trials=tune.trials, timeout=tune.timeout_s, callbacks=[after],
+            catch=(SomikError,),
+        )
+    return best_of(study, config.learning)
+
+
+def importance(study: optuna.Study) -> dict[str, float]:
+    """Optuna's parameter importance of the completed trials (PED-ANOVA: how much each
+    parameter's distribution in the best trials differs from its distribution in all), labelled
+    for a person (:data:`PARAM_LABELS`), largest first; empty with fewer than two completed
+    trials."""
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if len(complete) < 2:
+        return {}
+    evaluator = optuna.importance.PedAnovaImportanceEvaluator()
+    raw = optuna.importance.get_param_importances(study, evaluator=evaluator)
+    return {PARAM_LABELS.get(k, k): float(v) for k, v in raw.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Comparing schedules and writing the best
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One schedule measured on seeds: its label, run length, objective and mean quality."""
+
+    label: str
+    iterations: int
+    value: float
+    quality: Quality
+
+
+def compare(
+    config: SomikConfig,
+    candidates: dict[str, LearningConfig],
+    seeds: tuple[int, ...],
+    objective: str,
+    setup: Setup | None = None,
+) -> list[Comparison]:
+    """Measure each candidate (label -> learning configuration) on ``seeds``."""
+    setup = setup or Setup.load(config)
+    out = []
+    for label, learning in candidates.items():
+        quality = mean_quality(
+            [measure(setup, dataclasses.replace(learning, seed=s)) for s in seeds]
+        )
+        out.append(Comparison(label, learning.iterations, score(objective, quality), quality))
+    return out
+
+
+def reference_candidates(
+    learning: LearningConfig, best: LearningConfig | None, label: str = "tuned"
+) -> dict[str, LearningConfig]:
+    """The tuned schedule (if any), Table 1 (preset ``paper``) and the ``unsuitable`` preset,
+    each presets for its own run length, on ``learning``'s lattice."""
+    out: dict[str, LearningConfig] = {}
+    if best is not None:
+        out[label] = best
+    out["Table 1 (`paper`)"] = preset_learning(learning, "paper")
+    out["`unsuitable`"] = preset_learning(learning, "unsuitable")
+    return out
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.3g}" if math.isfinite(value) else "n/a"
+
+
+def comparison_markdown(rows: list[Comparison], objective: str, seeds: tuple[int, ...]) -> str:
+    """The comparison as a markdown table (means over the seeds)."""
+    header = [
+        "schedule", "iterations", f"objective ({objective})", "waypoint neurons within 1 cm",
+        "waypoint spacing CV", "largest waypoint gap (s)", "dead units",
+        "PD: RMS joint error (deg)",
+    ]
+    lines = [
+        f"Means over {len(seeds)} seed{'s' if len(seeds) > 1 else ''} "
+        f"({', '.join(map(str, seeds))}); lower objective is better.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for r in rows:
+        q = r.quality
+        cells = [
+            r.label, f"{r.iterations:,}", _fmt(r.value), f"{q.within_1cm:.1f} / {q.neurons}",
+            _fmt(q.spacing_cv), _fmt(q.max_gap_s), f"{q.dead_units:.1f}", _fmt(q.track_rms_deg),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def schedule_markdown(schedule: tuple[Phase, ...]) -> str:
+    """A schedule as a markdown table (phase, until, N, alpha)."""
+    lines = ["| phase | until (iteration) | N | α |", "|---|---|---|---|"]
+    lines += [f"| {k} | {p.until:,} | {p.radius:g} | {p.alpha:g} |"
+              for k, p in enumerate(schedule, start=1)]
+    return "\n".join(lines) + "\n"
+
+
+def best_toml(config: SomikConfig, best: Best, study_name: str, objective: str) -> str:
+    """The whole configuration with the tuned learning section, as TOML: ``somik learn
+    --schedule FILE`` takes its ``[[learning.schedule]]``, ``--config FILE`` and the GUI's Load
+    config take all of it."""
+    tuned = dataclasses.replace(config, learning=dataclasses.replace(
+        best.learning, seed=config.learning.seed))
+    header = (
+        f"# somik tune: the best schedule of study {study_name!r} (trial {best.number}, "
+        f"objective {objective} = {best.value:.4g})\n"
+    )
+    return header + dumps_config(tuned)
