@@ -383,6 +383,13 @@ def open_storage(url: str | None) -> optuna.storages.BaseStorage:
         # several processes on one file: wait for a writer's lock instead of failing at once
         kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60.0}}
     try:
+        for attempt in range(2):
+            try:
+                return optuna.storages.RDBStorage(url, **kwargs)
+            except (sqlalchemy.exc.OperationalError, sqlalchemy.exc.IntegrityError):
+                # another worker creating the tables of a new storage at the same moment
+                # ("table already exists", a duplicate schema version): they exist now
+                time.sleep(0.2 * (attempt + 1))
         return optuna.storages.RDBStorage(url, **kwargs)
     except (ImportError, ValueError, RuntimeError, OSError, sqlalchemy.exc.SQLAlchemyError) as exc:
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]

@@ -5,8 +5,10 @@ from __future__ import annotations
 import importlib
 from typing import Literal
 
-Area = Literal["kinematics", "learning", "readout", "tracking", "serving", "schedule"]
-AREAS: tuple[Area, ...] = ("kinematics", "learning", "readout", "tracking", "serving", "schedule")
+Area = Literal["kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune"]
+AREAS: tuple[Area, ...] = (
+    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune"
+)
 
 
 def bench(only: tuple[Area, ...] = AREAS, quick: bool = False) -> int:

@@ -1,0 +1,237 @@
+"""somik.tune and ``somik tune``: the schedule family on hand-set parameters, a short study that
+beats ``unsuitable``, seeded trials, two processes on one SQLite study, the written TOML, and
+the one-line errors (bad storage, unwritable --out, a study of another objective)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import optuna
+import pytest
+
+from somik import tune
+from somik.cli import main
+from somik.config import TABLE_1, LearningConfig, SomikConfig, dumps_config, load_config
+from somik.figures import Setup
+from somik.schedule import load_schedule
+
+TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
+"""A small lattice and a short run: a trial of two seeds takes a few tens of milliseconds."""
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+@pytest.fixture(scope="module")
+def setup() -> Setup:
+    return Setup.load(TINY)
+
+
+def quiet_optuna() -> None:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+# -- the family of schedules -------------------------------------------------------------------
+
+
+def test_schedule_of_hand_set_parameters() -> None:
+    params = {"first_end": 0.01, "radius_start": 4.0, "radius_end": 0.0, "narrowing_phases": 1,
+              "alpha_start": 0.5, "alpha_end": 0.05}
+    rows = tune.schedule_of(params, 1000, 3)
+    assert [p.until for p in rows] == [10, 100, 1000]  # geometric from 1 % of the run
+    assert [p.radius for p in rows] == [4.0, 0.0, 0.0]  # narrowed in one phase
+    assert [p.alpha for p in rows] == [0.5, 0.1581, 0.05]  # geometric, 4 significant digits
+    params.update(narrowing_phases=2, radius_end=1.0)
+    assert [p.radius for p in tune.schedule_of(params, 1000, 3)] == [4.0, 2.5, 1.0]
+
+
+def test_schedule_of_keeps_phases_distinct_on_a_short_run() -> None:
+    params = {"first_end": 0.001, "radius_start": 3.0, "radius_end": 0.0, "narrowing_phases": 2,
+              "alpha_start": 0.3, "alpha_end": 0.01}
+    rows = tune.schedule_of(params, 7, 7)
+    assert [p.until for p in rows] == [1, 2, 3, 4, 5, 6, 7]
+    with pytest.raises(tune.SomikError, match="at least 7 learning iterations"):
+        tune.schedule_of(params, 6, 7)
+
+
+def test_the_first_trial_is_table_1_s_nearest_family_member() -> None:
+    learning = LearningConfig()
+    settings = tune.TuneConfig()
+    rows = tune.schedule_of(tune.params_near(TABLE_1, learning, settings), 20_000, 7)
+    assert [p.until for p in rows] == [100, 242, 585, 1414, 3420, 8270, 20_000]
+    assert [p.radius for p in rows] == [20.0, 16.0, 12.0, 8.0, 4.0, 0.0, 0.0]
+    assert rows[0].alpha == 0.35 and rows[-1].alpha == 0.05
+
+
+# -- studies -------------------------------------------------------------------------------------
+
+
+def run_study(setup: Setup, settings: tune.TuneConfig, **kwargs) -> tuple[optuna.Study, object]:
+    quiet_optuna()
+    study = tune.open_study(TINY, settings, tune.open_storage(None), "test")
+    return study, tune.search(study, TINY, settings, setup=setup, **kwargs)
+
+
+def test_a_short_study_beats_unsuitable(setup: Setup) -> None:
+    settings = tune.TuneConfig(trials=8, seeds=2)
+    _, best = run_study(setup, settings)
+    seeds = settings.seed_list(TINY.learning)
+    rows = tune.compare(TINY, tune.reference_candidates(TINY.learning, best.learning), seeds,
+                        settings.objective, setup)
+    by_label = {r.label: r for r in rows}
+    assert by_label["tuned"].value == pytest.approx(best.value)  # re-measured: the same runs
+    assert best.value < by_label["`unsuitable`"].value
+    assert best.learning.iterations == TINY.learning.iterations
+
+
+def test_trials_are_reproducible_with_one_worker(setup: Setup) -> None:
+    settings = tune.TuneConfig(trials=4, seeds=1, sampler_seed=7)
+    a, _ = run_study(setup, settings)
+    b, _ = run_study(setup, settings)
+    assert [t.params for t in a.trials] == [t.params for t in b.trials]
+    assert [t.value for t in a.trials] == [t.value for t in b.trials]
+    c, _ = run_study(setup, dataclasses.replace(settings, sampler_seed=8))
+    assert [t.params for t in c.trials][1:] != [t.params for t in a.trials][1:]
+
+
+def test_stop_ends_the_search_within_one_trial(setup: Setup) -> None:
+    asked = []
+
+    def should_stop() -> bool:
+        asked.append(1)
+        # asked before the search, before each seed and after each trial: True from the
+        # second seed of trial 1 on, while that trial is in flight
+        return len(asked) > 6
+
+    reports = []
+    study, best = run_study(setup, tune.TuneConfig(trials=50, seeds=3), should_stop=should_stop,
+                            on_trial=reports.append)
+    states = [t.state for t in study.trials]
+    assert states == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED]
+    assert [r.number for r in reports] == [0, 1] and reports[0].value == best.value
+
+
+def test_options_search_the_lattice_choices(setup: Setup) -> None:
+    study, best = run_study(setup, tune.TuneConfig(trials=3, seeds=1, options=True))
+    for name in tune.OPTION_FIELDS:
+        assert name in study.trials[-1].params
+        assert getattr(best.learning, name) == study.best_trial.params[name]
+
+
+def test_a_study_refuses_another_objective_or_scenario(setup: Setup) -> None:
+    storage = tune.open_storage(None)
+    settings = tune.TuneConfig(trials=1, seeds=1)
+    tune.open_study(TINY, settings, storage, "s")
+    with pytest.raises(tune.TuneError, match="belongs to objective 'waypoints', not 'spacing'"):
+        tune.open_study(TINY, dataclasses.replace(settings, objective="spacing"), storage, "s")
+    with pytest.raises(tune.TuneError, match="another scenario"):
+        tune.open_study(TINY, dataclasses.replace(settings, seeds=2), storage, "s")
+    other = dataclasses.replace(TINY, learning=dataclasses.replace(TINY.learning, rows=6))
+    with pytest.raises(tune.TuneError, match="another scenario"):
+        tune.open_study(other, settings, storage, "s")
+    tune.open_study(TINY, settings, storage, "s")  # the same again: resumed
+
+
+def test_bad_storage_urls_are_one_line_errors() -> None:
+    for url in ("notaurl", "foo://bar", "sqlite:////no/such/folder/x.db",
+                "postgresql://user:secret@127.0.0.1:1/db"):
+        with pytest.raises(tune.TuneError) as info:
+            tune.open_storage(url)
+        message = str(info.value)
+        assert "\n" not in message and "cannot open the study storage" in message
+        assert "secret" not in message
+
+
+# -- the command -----------------------------------------------------------------------------
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    try:
+        main(["tune", *args])
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture
+def tiny_config(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(dumps_config(TINY))
+    return path
+
+
+def test_cli_writes_a_schedule_that_learn_and_load_config_read(
+    tmp_path: Path, tiny_config: Path, capsys
+) -> None:
+    out = tmp_path / "best.toml"
+    db = tmp_path / "study.db"
+    code, text, err = run_cli(
+        ["--trials", "3", "--seeds", "1", "--config", str(tiny_config), "--storage",
+         f"sqlite:///{db}", "--out", str(out), "--quiet"], capsys,
+    )
+    assert code == 0, err
+    assert "| tuned (trial" in text and "| Table 1 (`paper`) |" in text
+    assert "waypoint neurons within 1 cm" in text
+    schedule = load_schedule(out)
+    study = optuna.load_study(study_name="somik-waypoints", storage=f"sqlite:///{db}")
+    best = tune.best_of(study, TINY.learning)
+    assert schedule == best.learning.schedule
+    assert load_config(out).learning == dataclasses.replace(best.learning, seed=0)
+    code, text, err = run_cli(  # resumed: three more trials in the same study
+        ["--trials", "3", "--seeds", "1", "--config", str(tiny_config), "--storage",
+         f"sqlite:///{db}", "--quiet"], capsys,
+    )
+    assert code == 0 and "6 trials (3 by this process)" in text
+    main(["learn", "--schedule", str(out), "--config", str(tiny_config), "--quiet"])
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--storage", "notaurl"], "cannot open the study storage 'notaurl'"),
+        (["--out", "{tmp}/file.txt/best.toml"], "is not a folder"),
+        (["--out", "{tmp}"], "is a directory"),
+        (["--out", "/dev/null"], "is not a regular file"),
+        (["--phases", "1"], "phases must be an integer in [2, 50]"),
+    ],
+)
+def test_cli_bad_input_is_one_line(tmp_path: Path, capsys, args, expected) -> None:
+    (tmp_path / "file.txt").write_text("x")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    code, _, err = run_cli(["--trials", "1", "--seeds", "1", "--storage",
+                            f"sqlite:///{tmp_path}/s.db", *args], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("somik: error: ") and expected in err
+    assert not (tmp_path / "best.toml").exists()
+
+
+def test_cli_study_of_another_objective_is_one_line(
+    tmp_path: Path, tiny_config: Path, capsys
+) -> None:
+    base = ["--trials", "1", "--seeds", "1", "--config", str(tiny_config), "--storage",
+            f"sqlite:///{tmp_path}/s.db", "--study", "mine", "--quiet"]
+    assert run_cli(base, capsys)[0] == 0
+    code, _, err = run_cli([*base, "--objective", "spacing"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "study 'mine'" in err and "belongs to objective 'waypoints'" in err
+
+
+def test_two_processes_share_one_sqlite_study(tmp_path: Path, tiny_config: Path) -> None:
+    url = f"sqlite:///{tmp_path}/shared.db"
+    command = [sys.executable, "-m", "somik", "tune", "--trials", "4", "--seeds", "1",
+               "--config", str(tiny_config), "--storage", url, "--study", "shared", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": SRC}
+    workers = [subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True) for _ in range(2)]
+    results = [w.communicate(timeout=600) for w in workers]
+    for w, (_, err) in zip(workers, results, strict=True):
+        assert w.returncode == 0, err
+    study = optuna.load_study(study_name="shared", storage=url)
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 8
+    assert sorted(t.number for t in complete) == list(range(8))
