@@ -194,14 +194,15 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
     ("args", "expected"),
     [
         (["--storage", "notaurl"], "cannot open the study storage 'notaurl'"),
-        (["--out", "{tmp}/file.txt/best.toml"], "is not a folder"),
+        (["--out", "{tmp}/file.txt/best.toml"], "Not a directory"),
         (["--out", "{tmp}"], "is a directory"),
-        (["--out", "/dev/null"], "is not a regular file"),
+        (["--out", "{tmp}/tiny.toml", "--config", "{tmp}/tiny.toml"], "same file as --config"),
         (["--phases", "1"], "phases must be an integer in [2, 50]"),
     ],
 )
 def test_cli_bad_input_is_one_line(tmp_path: Path, capsys, args, expected) -> None:
     (tmp_path / "file.txt").write_text("x")
+    (tmp_path / "tiny.toml").write_text(dumps_config(TINY))
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     code, _, err = run_cli(["--trials", "1", "--seeds", "1", "--storage",
                             f"sqlite:///{tmp_path}/s.db", *args], capsys)

@@ -76,6 +76,7 @@ import numpy as np
 import optuna
 
 from somik.config import (
+    MAX_RADIUS,
     TABLE_1,
     LearningConfig,
     Phase,
@@ -179,7 +180,7 @@ class TuneConfig:
 
 
 def _radius_max(learning: LearningConfig) -> float:
-    return 2.0 * max(learning.rows, learning.cols)
+    return min(2.0 * max(learning.rows, learning.cols), MAX_RADIUS)
 
 
 def schedule_of(params: dict[str, Any], iterations: int, phases: int) -> tuple[Phase, ...]:

@@ -21,7 +21,7 @@ from typing import Annotated, TextIO
 
 import tyro
 
-from somik.config import SomikConfig, atomic_write_text, load_config
+from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import ObjectiveName, TrialReport, TuneConfig
 
@@ -29,22 +29,16 @@ DEFAULT_STORAGE = "sqlite:///somik-tune.db"
 """The study storage when --storage is not given: an SQLite file in the current folder."""
 
 
-def _check_out(out: Path | None) -> None:
-    """Refuse an --out that cannot be written, before minutes of search."""
-    if out is None:
+def _check_out(out: Path | None, inputs: dict[str, str | Path | None]) -> None:
+    """Refuse an --out that cannot be written before the search (the project's output checks,
+    and a folder this process may write a new file in)."""
+    check_outputs({"--out": out}, inputs)
+    if out is None or out.exists():
         return
-    if "\0" in str(out):
-        raise ConfigError("--out contains a NUL character; give a file name")
-    if out.is_dir():
-        raise ConfigError(f"--out {out} is a directory; give a file name")
-    if out.exists() and not out.is_file():
-        raise ConfigError(f"--out {out} is not a regular file (it is never replaced)")
     folder = out.absolute().parent
     while not folder.exists():
         folder = folder.parent
-    if not folder.is_dir():
-        raise ConfigError(f"--out {out} cannot be written: {folder} is not a folder")
-    if not os.access(folder, os.W_OK | os.X_OK):
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
         raise ConfigError(f"--out {out} cannot be written: no permission to write in {folder}")
 
 
@@ -120,7 +114,7 @@ def tune(
             f"--phases {phases} needs at least {phases} learning iterations, the configuration "
             f"has {cfg.learning.iterations}"
         )
-    _check_out(out)
+    _check_out(out, {"--config": config, "--urdf": cfg.robot.urdf or None})
     name = study if study is not None else f"somik-{objective}"
     setup = Setup.load(cfg)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -159,9 +153,6 @@ def tune(
         print("parameter importance (Optuna PED-ANOVA): " + ", ".join(
             f"{label} {value:.2f}" for label, value in weights.items()))
     if out is not None:
-        try:
-            atomic_write_text(out, tuning.best_toml(cfg, best, name, objective))
-        except OSError as exc:
-            raise SomikError(f"cannot write {out}: {exc.strerror}") from None
+        write_output(out, tuning.best_toml(cfg, best, name, objective), what="--out")
         print(f"best schedule: {out}")
     return 0
