@@ -236,3 +236,20 @@ def test_two_processes_share_one_sqlite_study(tmp_path: Path, tiny_config: Path)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 8
     assert sorted(t.number for t in complete) == list(range(8))
+
+
+def test_a_foreign_arm_is_tuned_and_is_part_of_the_scenario(
+    tmp_path: Path, tiny_config: Path, capsys
+) -> None:
+    from somik.arms import robots_data_root
+
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data (the robots extra) is not installed")
+    base = ["--trials", "2", "--seeds", "1", "--config", str(tiny_config), "--storage",
+            f"sqlite:///{tmp_path}/s.db", "--study", "arm", "--quiet"]
+    code, text, err = run_cli([*base, "--robot", "so100", "--out", str(tmp_path / "b.toml")],
+                              capsys)
+    assert code == 0, err
+    assert "so100" in load_config(tmp_path / "b.toml").robot.urdf.lower()
+    code, _, err = run_cli(base, capsys)  # the paper's arm on the SO-100's study
+    assert code == 2 and "another scenario" in err

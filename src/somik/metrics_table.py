@@ -29,7 +29,7 @@ from somik.errors import SomikError
 from somik.figures import Setup
 from somik.readout import read_out
 from somik.schedule import apply_preset, preset
-from somik.som import SomEngine
+from somik.som import Snapshot, SomEngine
 from somik.tracking import simulate
 
 PRESET_NAMES: tuple[str, ...] = ("paper", "fast", "unsuitable")
@@ -82,6 +82,26 @@ class Measurement:
     metrics: dict[str, float]
 
 
+def run_metrics(setup: Setup, snapshot: Snapshot, method: str, learn_s: float) -> dict[str, float]:
+    """The metrics of one learned lattice read out by ``method`` and tracked by the PD loop of
+    ``setup.config``: the readout's (:func:`~somik.readout.read_out`), the learning time
+    ``learn_s``, and the derived keys of the column tables."""
+    config = setup.config
+    line = np.array([config.path.start, config.path.end], dtype=float)
+    readout = dataclasses.replace(config.readout, method=method)
+    traj = read_out(snapshot, setup.chain, setup.path, readout)
+    result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line)
+    m = dict(traj.metrics)
+    m["learn_s"] = learn_s
+    m["max_joint_step_deg"] = math.degrees(m["max_joint_step_rad"])
+    m["dead_units_percent"] = 100.0 * m["dead_units"] / m["neurons"]
+    m["track_rms_error_deg"] = result.metrics["rms_error_deg"]
+    m["track_max_error_deg"] = result.metrics["max_error_deg"]
+    m["track_tip_ref_deviation_max_m"] = result.metrics["tip_ref_deviation_max_m"]
+    m["track_tip_line_deviation_rms_m"] = result.metrics["tip_line_deviation_rms_m"]
+    return m
+
+
 def measure(
     config: SomikConfig,
     presets: tuple[str, ...] = PRESET_NAMES,
@@ -92,27 +112,15 @@ def measure(
     if not seeds:
         raise SomikError("the metrics table needs at least one seed")
     setup = Setup.load(config)
-    chain, path = setup.chain, setup.path
-    line = np.array([config.path.start, config.path.end], dtype=float)
     out: list[Measurement] = []
     for name in presets:
         for seed in seeds:
             learning = apply_preset(dataclasses.replace(config.learning, seed=seed), name)
             t0 = time.perf_counter()
-            snapshot = SomEngine(chain, path, learning).run()
+            snapshot = SomEngine(setup.chain, setup.path, learning).run()
             learn_s = time.perf_counter() - t0
             for method in methods:
-                readout = dataclasses.replace(config.readout, method=method)
-                traj = read_out(snapshot, chain, path, readout)
-                result = simulate(chain, traj, config.tracking, config.motors, p_world_line=line)
-                m = dict(traj.metrics)
-                m["learn_s"] = learn_s
-                m["max_joint_step_deg"] = math.degrees(m["max_joint_step_rad"])
-                m["dead_units_percent"] = 100.0 * m["dead_units"] / m["neurons"]
-                m["track_rms_error_deg"] = result.metrics["rms_error_deg"]
-                m["track_max_error_deg"] = result.metrics["max_error_deg"]
-                m["track_tip_ref_deviation_max_m"] = result.metrics["tip_ref_deviation_max_m"]
-                m["track_tip_line_deviation_rms_m"] = result.metrics["tip_line_deviation_rms_m"]
+                m = run_metrics(setup, snapshot, method, learn_s)
                 out.append(Measurement(name, method, seed, m))
     return out
 

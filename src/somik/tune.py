@@ -84,12 +84,9 @@ from somik.config import (
     dumps_config,
 )
 from somik.errors import ConfigError, SomikError
-from somik.figures import Setup, preset_learning
-from somik.readout import read_out
-from somik.tracking import simulate
-
-WITHIN_M = 0.01
-"""A waypoint neuron counts as on the path when its tip is within this distance of it, m."""
+from somik.figures import Setup
+from somik.metrics_table import run_metrics
+from somik.schedule import apply_preset, preset
 
 ObjectiveName = Literal["waypoints", "tracking", "spacing"]
 
@@ -309,25 +306,22 @@ class Quality:
 
 
 def measure(setup: Setup, learning: LearningConfig) -> Quality:
-    """Learn ``setup``'s path with ``learning``, read it out by waypoints, track it."""
+    """Learn ``setup``'s path with ``learning``, read it out by waypoints and track it; the
+    metrics are those of the docs' metrics table (:func:`somik.metrics_table.run_metrics`)."""
     from somik.som import SomEngine
 
-    config = setup.config
     t0 = time.perf_counter()
     snapshot = SomEngine(setup.chain, setup.path, learning).run()
     learn_s = time.perf_counter() - t0
-    readout = dataclasses.replace(config.readout, method="waypoints")
-    traj = read_out(snapshot, setup.chain, setup.path, readout)
-    line = np.array([config.path.start, config.path.end], dtype=float)
-    result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line)
-    m = traj.metrics
+    m = run_metrics(setup, snapshot, "waypoints", learn_s)
+    neurons = learning.rows * learning.cols
     return Quality(
-        neurons=learning.rows * learning.cols,
-        within_1cm=float(np.count_nonzero(np.asarray(traj.residual_m) <= WITHIN_M)),
+        neurons=neurons,
+        within_1cm=neurons * float(m["neurons_within_1cm_fraction"]),
         dead_units=float(m["dead_units"]),
         spacing_cv=float(m["waypoint_spacing_cv"]),
         max_gap_s=float(m["waypoint_max_gap_s"]),
-        track_rms_deg=float(result.metrics["rms_error_deg"]),
+        track_rms_deg=float(m["track_rms_error_deg"]),
         learn_s=learn_s,
     )
 
@@ -440,7 +434,7 @@ def open_study(
             # one attribute, set at once: a second worker opening the study meanwhile sees
             # either nothing (and makes the same) or all of it
             study.set_user_attr(_STUDY_KEY, made_for)
-            study.enqueue_trial(params_near(TABLE_1, config.learning, tune))
+            study.enqueue_trial(params_near(preset("paper").phases, config.learning, tune))
         elif _STUDY_KEY not in study.user_attrs:  # re-read: another worker may just have made it
             raise TuneError(f"study {name!r} in {where} is not a somik tune study; "
                             "give another --study")
@@ -624,12 +618,13 @@ def reference_candidates(
     learning: LearningConfig, best: LearningConfig | None, label: str = "tuned"
 ) -> dict[str, LearningConfig]:
     """The tuned schedule (if any), Table 1 (preset ``paper``) and the ``unsuitable`` preset,
-    each presets for its own run length, on ``learning``'s lattice."""
+    each preset as :func:`somik.schedule.apply_preset` sets it (its run length and sample
+    order), on ``learning``'s lattice."""
     out: dict[str, LearningConfig] = {}
     if best is not None:
         out[label] = best
-    out["Table 1 (`paper`)"] = preset_learning(learning, "paper")
-    out["`unsuitable`"] = preset_learning(learning, "unsuitable")
+    out["Table 1 (`paper`)"] = apply_preset(learning, "paper")
+    out["`unsuitable`"] = apply_preset(learning, "unsuitable")
     return out
 
 

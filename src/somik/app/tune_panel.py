@@ -22,6 +22,8 @@ import optuna
 from somik import tune
 from somik.config import LearningConfig, SomikConfig
 from somik.errors import ConfigError
+from somik.figures import Setup
+from somik.path import PtpPath
 
 from .worker import LatestJob
 
@@ -178,7 +180,8 @@ class TunePanel:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
         self._searched = (study, config)
-        best = tune.search(study, config, settings, self._should_stop, self._on_trial)
+        setup = Setup(config, self.s.chain, PtpPath.from_config(config.path))
+        best = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
         if self.s.closed:
             return
         done = len(self._trial)

@@ -13,7 +13,6 @@ give each the URL of one PostgreSQL or MySQL database (``postgresql://user:pass@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Annotated, TextIO
 
 import tyro
 
+from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import ObjectiveName, TrialReport, TuneConfig
@@ -65,6 +65,13 @@ def tune(
     config: Annotated[Path | None, tyro.conf.arg(metavar="FILE.toml")] = None,
     timeout: Annotated[float | None, tyro.conf.arg(metavar="S")] = None,
     urdf: Annotated[Path | None, tyro.conf.arg(metavar="PATH")] = None,
+    robot: Annotated[
+        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
+    ] = None,
+    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    package_path: Annotated[
+        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
+    ] = (),
     options: bool = False,
     phases: int = 7,
     sampler_seed: int = 0,
@@ -92,6 +99,11 @@ def tune(
         config: somik TOML configuration: arm, path, lattice, run length, tracking.
         timeout: Stop starting trials after this many seconds.
         urdf: URDF of a serial-chain arm (default: the bundled arm of the paper).
+        robot: A published arm by name, with its tool frame (needs pip install
+            'somik[robots]'). Without a [path] in --config an arm other than the paper's gets
+            a path inside its own workspace, as in somik learn.
+        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
+        package_path: Folder searched for the ROS packages of the URDF's meshes (repeatable).
         options: Also search the lattice choices sampling, distance and neighbourhood.
         phases: Phases of the searched schedules (Table 1 has 7).
         sampler_seed: Seed of Optuna's TPE sampler (one process: reproducible trials).
@@ -101,10 +113,11 @@ def tune(
 
     from somik import tune as tuning
     from somik.figures import Setup
+    from somik.path import PtpPath
 
     cfg = load_config(config) if config is not None else SomikConfig()
-    if urdf is not None:
-        cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, urdf=str(urdf)))
+    cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame,
+                     package_path=package_path)
     settings = TuneConfig(
         trials=trials, seeds=seeds, objective=objective, phases=phases, options=options,
         sampler_seed=sampler_seed, timeout_s=timeout,
@@ -116,7 +129,8 @@ def tune(
         )
     _check_out(out, {"--config": config, "--urdf": cfg.robot.urdf or None})
     name = study if study is not None else f"somik-{objective}"
-    setup = Setup.load(cfg)
+    cfg, chain = arm_setup(cfg)
+    setup = Setup(cfg, chain, PtpPath.from_config(cfg.path))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     where = tuning.safe_url(storage)
     the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)
