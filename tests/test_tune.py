@@ -247,7 +247,7 @@ def test_a_foreign_arm_is_tuned_and_is_part_of_the_scenario(
         pytest.skip("example-robot-data (the robots extra) is not installed")
     base = ["--trials", "2", "--seeds", "1", "--config", str(tiny_config), "--storage",
             f"sqlite:///{tmp_path}/s.db", "--study", "arm", "--quiet"]
-    code, text, err = run_cli([*base, "--robot", "so100", "--out", str(tmp_path / "b.toml")],
+    code, _, err = run_cli([*base, "--robot", "so100", "--out", str(tmp_path / "b.toml")],
                               capsys)
     assert code == 0, err
     assert "so100" in load_config(tmp_path / "b.toml").robot.urdf.lower()
