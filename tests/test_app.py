@@ -461,6 +461,9 @@ def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
     panels.rate.value = 500.0
     panels.settle.value = 0.2
     panels.profile.value = "quintic"
+    assert s.config.tracking.waypoint_timing == "sequence"
+    panels.waypoint_timing.value = "s"
+    assert s.config.tracking.waypoint_timing == "s"
     panels.gravity.value = True
     panels.feedforward.value = True
     panels.kp[0].value = 250.0

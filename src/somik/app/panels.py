@@ -22,7 +22,14 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import viser
 
-from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, per_joint
+from somik.config import (
+    MAX_ITERATIONS,
+    MAX_NEURONS,
+    LearningConfig,
+    Phase,
+    WaypointTiming,
+    per_joint,
+)
 from somik.errors import SomikError
 from somik.schedule import PRESETS, preset_name
 
@@ -247,6 +254,13 @@ class Panels:
                     "Profile", ("constant", "trapezoidal", "quintic"),
                     initial_value=tracking.profile,
                 )
+                self.waypoint_timing = gui.add_dropdown(
+                    "Waypoint timing", typing.get_args(WaypointTiming),
+                    initial_value=tracking.waypoint_timing,
+                    hint="sequence: one waypoint per equal time step, as the paper plays its "
+                    "circle points (dense waypoints crawl, sparse ones jump); s: each waypoint "
+                    "at its own place s along the path (gaps become smooth ramps)",
+                )
                 self.gravity = gui.add_checkbox(
                     "Gravity compensation", tracking.gravity_compensation
                 )
@@ -381,6 +395,9 @@ class Panels:
         self._bind(self.rate, lambda v: s.set_tracking(rate_hz=v), "Control rate")
         self._bind(self.settle, lambda v: s.set_tracking(settle_s=v), "Settle")
         self._bind(self.profile, lambda v: s.set_tracking(profile=v), "Profile")
+        self._bind(
+            self.waypoint_timing, lambda v: s.set_tracking(waypoint_timing=v), "Waypoint timing"
+        )
         self._bind(self.gravity, lambda v: s.set_tracking(gravity_compensation=v), "Gravity")
         self._bind(
             self.feedforward, lambda v: s.set_tracking(velocity_feedforward=v), "Feed-forward"
@@ -476,6 +493,7 @@ class Panels:
         self._set(self.rate, tracking.rate_hz)
         self._set(self.settle, tracking.settle_s)
         self._set(self.profile, tracking.profile)
+        self._set(self.waypoint_timing, tracking.waypoint_timing)
         self._set(self.gravity, tracking.gravity_compensation)
         self._set(self.feedforward, tracking.velocity_feedforward)
         n = self.s.chain.n_joints
