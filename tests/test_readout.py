@@ -205,6 +205,24 @@ def test_waypoints_keep_uneven_density(chain: Chain, arm: PlanarArm, paper_path:
     assert traj.metrics["tip_error_max_m"] < 1e-9
 
 
+def test_neurons_within_1cm_counts_the_tips_near_the_path(
+    chain: Chain, arm: PlanarArm, paper_path: PtpPath
+) -> None:
+    # 70 tips 5 mm beside the path and 30 tips 20 mm beside it (perpendicular, in the arm plane)
+    s = np.linspace(0.3, 0.8, 100)
+    d = paper_path.p_world_end - paper_path.p_world_start
+    normal = np.array([-d[2], 0.0, d[0]]) / math.hypot(d[0], d[2])
+    offset = np.where(np.arange(100) < 70, 0.005, 0.02)
+    p = paper_path.point(s) + offset[:, None] * normal
+    az, r, z = arm.to_plane(p)
+    theta, ok = arm.ik(r, z, paper_path.phi(s), 1)
+    assert np.all(ok)
+    snap = SimpleNamespace(q=arm.to_q(az, theta).reshape(10, 10, 4))
+    m = read_out(snap, chain, paper_path, ReadoutConfig(method="waypoints")).metrics
+    assert m["neurons_within_1cm_fraction"] == pytest.approx(0.7)
+    assert m["neuron_path_distance_max_m"] == pytest.approx(0.02, abs=1e-9)
+
+
 def test_three_d_path_turns_the_waist(chain: Chain, arm: PlanarArm) -> None:
     path = PtpPath(np.array([0.45, -0.2, 0.4]), np.array([0.1, 0.4, 0.6]), 1.5, 1.8)
     snap = closed_form_lattice(arm, path, elbow=1, noise=0.01, seed=7, flip_every=3)

@@ -686,7 +686,11 @@ def trajectory_metrics(traj: Trajectory, phi_target: np.ndarray | None) -> dict[
 
 
 def _lattice_metrics(snapshot: object, lat: _Lattice) -> dict[str, float]:
-    """Metrics of the lattice itself (the same for every readout method)."""
+    """Metrics of the lattice itself (the same for every readout method): the SOM's own
+    ``quantisation_error_m``, ``topographic_error`` and ``dead_units`` (neurons that win none of
+    the engine's evaluation samples, at least 4 per neuron), every neuron's tip distance from
+    the path (p50, p90, max; ``neurons_within_1cm_fraction``, the share within
+    :data:`NEAR_PATH_M`), ``coverage``, ``waypoint_max_gap_s`` and ``waypoint_spacing_cv``."""
     out: dict[str, float] = {}
     # the lattice's own figures, measured by the SOM on its evaluation samples
     for name, key in (("quantisation_error", "quantisation_error_m"),

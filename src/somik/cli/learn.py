@@ -24,7 +24,7 @@ from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain
 from somik.schedule import PRESETS, with_schedule
-from somik.som import Snapshot, SomEngine
+from somik.som import Snapshot, SomEngine, eval_samples_for
 
 
 def effective_config(
@@ -118,8 +118,10 @@ def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
         f"in {learn_s * 1e3:.0f} ms",
         f"lattice: quantisation error {_mm(m.get('quantisation_error_m', 0.0))}, "
         f"topographic error {m.get('topographic_error', 0.0):.2f}, "
-        f"dead units {int(m.get('dead_units', 0))}/{n}",
-        f"waypoints: {int(m['neurons'])} neurons, coverage {m['coverage']:.2f} of the path, "
+        f"dead units {int(m.get('dead_units', 0))}/{n} (neurons that win none of "
+        f"{eval_samples_for(n)} evenly spaced path samples)",
+        f"waypoints: {int(m['neurons'])} neurons, {100 * m['neurons_within_1cm_fraction']:.0f} % "
+        f"within 1 cm of the path, coverage {m['coverage']:.2f} of the path, "
         f"largest gap {m['waypoint_max_gap_s']:.3f}, spacing CV {m['waypoint_spacing_cv']:.2f}",
         f"readout {traj.method}: {len(traj)} samples, "
         + (f"{traj.branch} branch" if traj.branch != "n/a" else "no named branch (general chain)"),
