@@ -22,6 +22,7 @@ thread; snapshots are copies) and has a one-call fast path (``run()``; :func:`le
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,10 +37,13 @@ from somik.schedule import Schedule
 PAPER_LATTICE_SIDE = 10
 """The paper's lattice is 10 x 10: the ``scaled`` reading of N(t) measures on that lattice."""
 
-_CHUNK = 65_536
-"""Most iterations learnt in one slice (bounds the memory of the samples drawn at once when
-history_every is large); results do not depend on it (the generator's stream is the same in
-pieces)."""
+_SLICE_WORK = 1 << 19
+"""Most neuron-iterations (iterations x neurons) learnt in one slice of :meth:`SomEngine.step`:
+a slice of the paper's arm then lasts at most some tens of milliseconds on any lattice (about
+50 ms for 52 iterations of a 100 x 100 lattice on a loaded 2-core machine), so that a caller can
+pause or stop between slices. A general chain's step costs some 64 times as much per neuron, so
+its slices are 64 times shorter. Results do not depend on the slicing (the generator's stream
+is the same in pieces)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,32 +307,38 @@ class SomEngine:
     # ----------------------------------------------------------------------------------------
     # learning
 
-    def step(self, n: int = 1) -> Snapshot:
+    def step(self, n: int = 1, should_stop: Callable[[], bool] | None = None) -> Snapshot:
         """Advance ``n`` iterations (at most to the end) and return the snapshot.
 
-        The work is done in slices that end at the history boundaries; between two slices the
-        lock is released, so ``snapshot()`` from another thread waits for the current slice, not for
-        the whole step.
+        The work is done in slices of at most :data:`_SLICE_WORK` neuron-iterations that end at
+        the history boundaries; between two slices the lock is released, so ``snapshot()`` from
+        another thread waits for the current slice, not for the whole step, and after each
+        slice ``should_stop()`` is asked: when it is true, the step ends there (at least one
+        slice, fewer than ``n`` iterations done; :attr:`iteration` says how many).
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
         with self._lock:
-            stop = min(self.total, self._iteration + int(n))
+            start = self._iteration
+            stop = min(self.total, start + int(n))
+        work = _SLICE_WORK if self.planar is not None else _SLICE_WORK // 64
+        per_slice = max(1, work // len(self._grid))
         while True:
             with self._lock:
                 a = self._iteration
-                if a >= stop:
+                if a >= stop or (a > start and should_stop is not None and should_stop()):
                     return self._snapshot_locked()
                 every = self.history_every
-                b = min(stop, (a // every + 1) * every, a + _CHUNK)
+                b = min(stop, (a // every + 1) * every, a + per_slice)
                 self._learn(a, b)
                 self._iteration = b
                 if b % every == 0 or b == self.total:
                     self._record()
 
-    def run(self) -> Snapshot:
-        """Learn to the end (the fast path) and return the final snapshot."""
-        return self.step(self.total - self._iteration)
+    def run(self, should_stop: Callable[[], bool] | None = None) -> Snapshot:
+        """Learn to the end (the fast path) and return the final snapshot; with
+        ``should_stop``, end early where it is true (see :meth:`step`)."""
+        return self.step(self.total - self._iteration, should_stop)
 
     def _learn(self, start: int, stop: int) -> None:
         """Learn iterations ``start .. stop-1``: draw their path points, then one kernel call."""

@@ -184,6 +184,9 @@ class Session:
         self.gui_lock = threading.RLock()
         self.lock = threading.RLock()
         self.closed = False
+        self.halt = threading.Event()
+        """Set by Pause: the live re-learn in progress stops after its current slice (a few tens
+        of milliseconds); cleared by the next path change or re-learn asked for."""
         self.path = PtpPath.from_config(self.config.path)
         self.engine: Any = None
         self.snapshot: Any = None
@@ -409,6 +412,7 @@ class Session:
                 self._relearn_now()
             elif self.live_relearn:
                 self._show_path()
+                self.halt.clear()
                 self.relearn.submit(
                     ("relearn", None, time.perf_counter() if t0 is None else t0, True)
                 )
@@ -423,6 +427,7 @@ class Session:
         """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended); the
         path follows, off the event loop. Drag events coalesce: the latest wins."""
         p = np.asarray(p_world, dtype=float).copy()
+        self.halt.clear()
         self.relearn.submit((which, p, time.perf_counter(), released))
 
     def _relearn_job(self, arg: tuple[str, np.ndarray | None, float, bool]) -> None:
@@ -475,9 +480,13 @@ class Session:
         """Learn the live schedule at once on the engine's fast path (``run()``), read it out
         and show it (holds ``lock``)."""
         engine = SomEngine(self.chain, self.path, self.live_learning())
-        self.snapshot = engine.run()
+        self.snapshot = engine.run(should_stop=self._stop_relearn)
         self.engine = engine
         self.history.clear()
+        if not engine.done:  # paused (Pause reads the lattice out) or the tab closed
+            self.status = f"paused at iteration {engine.iteration}"
+            self._show_snapshot()
+            return
         self._readout()
         self._show_snapshot(streaming=True)  # the arm is not re-posed for every drag event
         self._show_trajectory()
@@ -551,6 +560,7 @@ class Session:
         self.live_relearn = bool(on)
         if on:
             self.learner.pause()
+            self.halt.clear()
             self.relearn.submit(("relearn", None, time.perf_counter(), True))
 
     def set_show_wrist(self, on: bool) -> None:
@@ -602,7 +612,9 @@ class Session:
     def pause(self) -> None:
         """Stop learning where it is (takes effect before the next frame); then the paused
         lattice is drawn and read out (Track can use it). Learn continues, Step goes on one
-        iteration at a time."""
+        iteration at a time. A live re-learn in progress stops too (within one slice of the
+        engine, see :meth:`_stop_relearn`)."""
+        self.halt.set()
         self.learner.pause()
         with self.lock:
             if self.engine is None or not 0 < self.engine.iteration < self.engine.total:
@@ -643,6 +655,16 @@ class Session:
             self.status = "reset to the initial lattice"
         self.panels.show_status()
 
+    def _stop_learning(self) -> bool:
+        """Whether a learning frame in progress stops after the engine's current slice (Pause
+        or a closed tab: a frame of 1000 iterations of a 100 x 100 lattice lasts about a
+        second, a slice some tens of milliseconds)."""
+        return self.closed or not self.learner.running
+
+    def _stop_relearn(self) -> bool:
+        """Whether the live re-learn in progress stops after the engine's current slice."""
+        return self.closed or self.halt.is_set()
+
     def _record_history(self) -> None:
         s = self.snapshot
         self.history.add(s.iteration, s.quantisation_error, s.topographic_error)
@@ -652,7 +674,7 @@ class Session:
             if self.closed or self.engine is None or self.engine.done:
                 return False
             n = min(self.speed, self.engine.total - self.engine.iteration)
-            self.snapshot = self.engine.step(n)
+            self.snapshot = self.engine.step(n, should_stop=self._stop_learning)
             self._record_history()
             done = self.engine.done
             if done:
