@@ -7,17 +7,19 @@ benchmarks start on port 0 and stop again.
 from __future__ import annotations
 
 import ipaddress
+import math
 import socket
 import threading
 import time
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import viser
 
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
-from somik.errors import ConfigError
+from somik.errors import ConfigError, one_line
 
 from .session import Session, SharedArm, StreamOptions
 
@@ -47,35 +49,115 @@ def check_host(host: str) -> None:
         ) from None
 
 
-def limit_uploads(
-    client: viser.ClientHandle,
-    notify: Callable[[str, str], None],
-    max_bytes: int = MAX_CONFIG_BYTES,
-) -> None:
-    """Drop an upload of this tab as soon as it declares or has sent more than ``max_bytes``.
+@dataclass(frozen=True)
+class UploadLimits:
+    """Bytes of unfinished uploads the server holds in memory (viser keeps every part of an
+    upload until as many parts as the client declared have arrived). An upload counts with the
+    larger of its declared size and the bytes it has sent."""
 
-    viser keeps every part of an upload in memory until as many parts as the client declared
-    have arrived, whatever their size, so a tab could make the server hold any amount. This
-    handler runs after viser's own for each upload message of the tab and forgets the transfer
-    (later parts are ignored) once it is too large, and calls ``notify(title, body)``.
+    per_upload: int = MAX_CONFIG_BYTES
+    """Most bytes of one upload (the largest config read)."""
+    per_tab: int = 2 * MAX_CONFIG_BYTES
+    """Most bytes of a tab's unfinished uploads together (two configs at once)."""
+    per_server: int = 16 * MAX_CONFIG_BYTES
+    """Most bytes of every tab's unfinished uploads together."""
+
+
+class RateLimit:
+    """At most one event per key every ``interval_s`` seconds; the others are counted.
+
+    Args:
+        interval_s: Least time between two events of one key let through, s.
     """
-    from viser import _messages
 
-    states = client.gui._current_file_upload_states
+    def __init__(self, interval_s: float = 1.0) -> None:
+        self.interval_s = interval_s
+        self._lock = threading.Lock()
+        self._last: dict[object, float] = {}
+        self._dropped: dict[object, int] = {}
 
-    def check(_: int, message: Any) -> None:
-        state = states.get(message.transfer_uuid)
-        if state is None:
-            return
-        size = max(state["total_bytes"], state["transferred_bytes"])
-        if size > max_bytes or state["part_count"] > max_bytes:
-            states.pop(message.transfer_uuid, None)
-            notify("Upload refused", f"{state['filename']!r} is {size} bytes; at most "
-                   f"{max_bytes} are read")
+    def allow(self, key: object) -> tuple[bool, int]:
+        """Whether an event of ``key`` goes through now, and how many of its events were held
+        back since the last one that went through."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last.get(key, -math.inf) < self.interval_s:
+                self._dropped[key] = self._dropped.get(key, 0) + 1
+                return False, 0
+            self._last[key] = now
+            return True, self._dropped.pop(key, 0)
 
-    connection = client._websock_connection
-    connection.register_handler(_messages.FileTransferStartUpload, check)
-    connection.register_handler(_messages.FileTransferPart, check)
+    def forget(self, key: object) -> None:
+        with self._lock:
+            self._last.pop(key, None)
+            self._dropped.pop(key, None)
+
+
+class UploadGuard:
+    """Holds every tab's unfinished uploads within :class:`UploadLimits`: an upload that would
+    go beyond them is dropped (its parts are no longer kept) and its tab told so, in one
+    notification a second at most."""
+
+    def __init__(self, limits: UploadLimits) -> None:
+        self.limits = limits
+        self._lock = threading.Lock()
+        self._tabs: dict[int, dict[str, Any]] = {}
+        self._notes = RateLimit(1.0)
+
+    @staticmethod
+    def _held(states: dict[str, Any]) -> int:
+        return sum(max(s["total_bytes"], s["transferred_bytes"]) for s in list(states.values()))
+
+    def held(self, client_id: int | None = None) -> int:
+        """Bytes of unfinished uploads held for tab ``client_id`` (or all tabs)."""
+        with self._lock:
+            tabs = [self._tabs[client_id]] if client_id in self._tabs else (
+                [] if client_id is not None else list(self._tabs.values()))
+        return sum(self._held(states) for states in tabs)
+
+    def watch(self, client: viser.ClientHandle, notify: Callable[[str, str], None]) -> None:
+        """Check each upload message of ``client``'s tab (after viser's own handler has stored
+        it); ``notify(title, body)`` tells the tab of a refusal."""
+        from viser import _messages
+
+        states = client.gui._current_file_upload_states
+        cid = client.client_id
+        with self._lock:
+            self._tabs[cid] = states
+        limits = self.limits
+
+        def refuse(transfer: str, body: str) -> None:
+            states.pop(transfer, None)
+            if self._notes.allow(cid)[0]:
+                notify("Upload refused", body)
+
+        def check(_: int, message: Any) -> None:
+            state = states.get(message.transfer_uuid)
+            if state is None:
+                return
+            size = max(state["total_bytes"], state["transferred_bytes"])
+            name = one_line(repr(state["filename"]))
+            if size > limits.per_upload or state["part_count"] > limits.per_upload:
+                refuse(message.transfer_uuid, f"{name} is {size} bytes; at most "
+                       f"{limits.per_upload} are read")
+            elif isinstance(message, _messages.FileTransferStartUpload):
+                tab = self._held(states)
+                if tab > limits.per_tab:
+                    refuse(message.transfer_uuid, f"{name}: this tab's unfinished uploads would "
+                           f"hold {tab} bytes; at most {limits.per_tab} (wait for the others)")
+                elif (total := self.held()) > limits.per_server:
+                    refuse(message.transfer_uuid, f"{name}: the server holds {total} bytes of "
+                           f"unfinished uploads; at most {limits.per_server} (try again soon)")
+
+        connection = client._websock_connection
+        connection.register_handler(_messages.FileTransferStartUpload, check)
+        connection.register_handler(_messages.FileTransferPart, check)
+
+    def forget(self, client_id: int) -> None:
+        """The tab left (viser drops its uploads)."""
+        with self._lock:
+            self._tabs.pop(client_id, None)
+        self._notes.forget(client_id)
 
 
 class App:
@@ -87,6 +169,7 @@ class App:
         port: TCP port; 0 picks a free one (see :attr:`port`).
         verbose: Let viser print its connection log.
         options: How sessions stream (default :class:`~somik.app.session.StreamOptions`).
+        uploads: Bounds of the unfinished uploads held (default :class:`UploadLimits`).
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
@@ -100,10 +183,12 @@ class App:
         port: int = 8080,
         verbose: bool = False,
         options: StreamOptions | None = None,
+        uploads: UploadLimits | None = None,
     ) -> None:
         check_host(host)
         self.arm = SharedArm.load(config)
         self.options = options or StreamOptions()
+        self.uploads = UploadGuard(uploads or UploadLimits())
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
         """Live sessions by viser client id."""
@@ -128,7 +213,7 @@ class App:
         return f"http://{shown}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        limit_uploads(client, lambda title, body: self._notify(client, title, body))
+        self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         try:
             session = Session(client, self.arm, self.options)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
@@ -154,6 +239,7 @@ class App:
         # its threads are joined off the loop.
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
+        self.uploads.forget(client.client_id)
         if session is not None:
             session.closed = True
             threading.Thread(target=session.close, name="somik-close", daemon=True).start()
