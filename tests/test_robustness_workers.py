@@ -35,8 +35,15 @@ def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
     assert probe.wait_for(lambda: (session.config.learning.rows, session.config.learning.cols,
                                    session.config.learning.iterations) == (100, 100, BIG), 30)
     probe.set_value("Live re-learn", True)
-    assert probe.wait_for(lambda: session.live_relearn and session.relearn.busy, 30)
-    return probe, session
+    assert probe.wait_for(lambda: session.live_relearn and held_elsewhere(session.lock), 30)
+    return probe, session  # the re-learn runs (it holds the state lock while it learns)
+
+
+def held_elsewhere(lock: threading.RLock) -> bool:
+    if lock.acquire(blocking=False):
+        lock.release()
+        return False
+    return True
 
 
 def test_pause_stops_a_live_relearn_of_3_million_iterations(app: App) -> None:

@@ -479,13 +479,18 @@ class Session:
     def _relearn_now(self) -> None:
         """Learn the live schedule at once on the engine's fast path (``run()``), read it out
         and show it (holds ``lock``)."""
+        if self._stop_relearn():  # Pause came first: nothing to re-learn
+            return
         engine = SomEngine(self.chain, self.path, self.live_learning())
         self.snapshot = engine.run(should_stop=self._stop_relearn)
         self.engine = engine
         self.history.clear()
-        if not engine.done:  # paused (Pause reads the lattice out) or the tab closed
+        if not engine.done:  # paused (or the tab closed): the lattice as it is, read out
             self.status = f"paused at iteration {engine.iteration}"
-            self._show_snapshot()
+            if not self.closed:
+                self._readout()
+                self._show_snapshot()
+                self._show_trajectory()
             return
         self._readout()
         self._show_snapshot(streaming=True)  # the arm is not re-posed for every drag event
