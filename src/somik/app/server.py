@@ -95,14 +95,12 @@ class RateLimit:
 
 class UploadGuard:
     """Holds every tab's unfinished uploads within :class:`UploadLimits`: an upload that would
-    go beyond them is dropped (its parts are no longer kept) and its tab told so, in one
-    notification a second at most."""
+    go beyond them is dropped (its parts are no longer kept) and its tab told so."""
 
     def __init__(self, limits: UploadLimits) -> None:
         self.limits = limits
         self._lock = threading.Lock()
         self._tabs: dict[int, dict[str, Any]] = {}
-        self._notes = RateLimit(1.0)
 
     @staticmethod
     def _held(states: dict[str, Any]) -> int:
@@ -128,8 +126,7 @@ class UploadGuard:
 
         def refuse(transfer: str, body: str) -> None:
             states.pop(transfer, None)
-            if self._notes.allow(cid)[0]:
-                notify("Upload refused", body)
+            notify("Upload refused", body)
 
         def check(_: int, message: Any) -> None:
             state = states.get(message.transfer_uuid)
@@ -157,7 +154,6 @@ class UploadGuard:
         """The tab left (viser drops its uploads)."""
         with self._lock:
             self._tabs.pop(client_id, None)
-        self._notes.forget(client_id)
 
 
 class App:
