@@ -724,6 +724,22 @@ def _chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Ch
     )
 
 
+def end_links(model: yourdfpy.URDF, source: Path) -> dict[str, tuple[str, ...]]:
+    """The end links (leaves) of a URDF's tree that end a serial chain somik can use, each
+    with the actuated joints of its chain, in the URDF's order (a leaf behind a prismatic or
+    mimic joint is left out)."""
+    parents = {joint.parent for joint in model.robot.joints}
+    out: dict[str, tuple[str, ...]] = {}
+    for link in model.robot.links:
+        if link.name in parents:
+            continue
+        try:
+            out[link.name] = _chain_from_model(model, link.name, source).joint_names
+        except UrdfError:
+            continue
+    return out
+
+
 def load_chain(
     path: str | os.PathLike[str] | None = None, tool_frame: str = DEFAULT_TOOL_FRAME
 ) -> Chain:

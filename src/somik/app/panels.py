@@ -121,6 +121,13 @@ class Panels:
                 "φ end (°)", config.path.phi_end_deg, step=1.0,
                 hint="Principal axis at the end, degrees from vertical",
             )
+            self.tool_frame = None  # only for a branched tree: its end links
+            if len(session.arm.tool_frames) > 1:
+                self.tool_frame = gui.add_dropdown(
+                    "Tool frame", session.arm.tool_frames, initial_value=chain.tool_frame,
+                    hint="The link whose origin is the tool point that follows the path (the "
+                    "URDF's tree branches; each end link shown ends a chain of the same joints)",
+                )
             self.mode_3d = gui.add_checkbox(
                 "3D mode", False, hint="Move the handles freely in 3D (else in the arm plane)"
             )
@@ -366,6 +373,8 @@ class Panels:
         self._bind(self.end, lambda v: s.set_path(end=tuple(v)), "End")
         self._bind(self.phi_start, lambda v: s.set_path(phi_start_deg=v), "φ start")
         self._bind(self.phi_end, lambda v: s.set_path(phi_end_deg=v), "φ end")
+        if self.tool_frame is not None:
+            self._bind(self.tool_frame, s.set_tool_frame, "Tool frame")
         self._bind(self.mode_3d, s.set_mode_3d, "3D mode")
         self._bind(self.live, s.set_live_relearn, "Live re-learn")
 

@@ -48,7 +48,14 @@ from somik.config import (
 from somik.errors import ConfigError, SomikError
 from somik.path import PtpPath
 from somik.readout import read_out
-from somik.robot import Chain, PlanarArm, load_urdf_model, paper_arm
+from somik.robot import (
+    DEFAULT_TOOL_FRAME,
+    Chain,
+    PlanarArm,
+    end_links,
+    load_urdf_model,
+    paper_arm,
+)
 from somik.schedule import PRESETS, apply_preset
 from somik.som import SomEngine
 from somik.tracking import simulate
@@ -104,6 +111,9 @@ class SharedArm:
     model_lock: threading.Lock
     outline: tuple[np.ndarray, np.ndarray, np.ndarray] | None
     warnings: tuple[str, ...] = ()
+    tool_frames: tuple[str, ...] = ()
+    """The end links offered as the tool frame (the chain's first; the others end chains of
+    the same joints), one only where the tree does not branch."""
 
     @classmethod
     def load(cls, config: SomikConfig) -> SharedArm:
@@ -112,10 +122,10 @@ class SharedArm:
         Raises:
             UrdfError: the URDF cannot be read as a serial chain.
         """
-        from somik.arms import arm_setup
+        from somik.arms import arm_setup, resolve_robot
         from somik.data import bundled_urdf
 
-        config, chain = arm_setup(config)  # a named arm's URDF, a foreign arm's default path
+        config = resolve_robot(config)
         urdf = Path(config.robot.urdf) if config.robot.urdf else bundled_urdf()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -123,6 +133,16 @@ class SharedArm:
                 urdf, build_scene_graph=True, load_meshes=True,
                 package_path=config.robot.package_path,
             )
+            links = end_links(model, urdf)
+            if config.robot.tool_frame == DEFAULT_TOOL_FRAME and len(links) > 1 and (
+                    DEFAULT_TOOL_FRAME not in links):  # a branched tree: its first end link
+                first = next(iter(links))
+                config = replace(config, robot=replace(config.robot, tool_frame=first))
+                warnings.warn(
+                    f"URDF {urdf} branches and names no tool frame; the tool point is the end "
+                    f"link {first!r} (choose another under Path > Tool frame)", stacklevel=1,
+                )
+            config, chain = arm_setup(config)  # a foreign arm's default path
         messages = tuple(str(w.message) for w in caught)
         if model.scene is None or len(model.scene.geometry) == 0:
             model = None  # nothing to draw: the scene shows a line skeleton of the chain
@@ -130,7 +150,34 @@ class SharedArm:
         outline = None
         if planar is not None:
             outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
-        return cls(config, chain, planar, model, threading.Lock(), outline, messages)
+        frames = (chain.tool_frame, *(name for name, joints in links.items()
+                                      if joints == chain.joint_names and name != chain.tool_frame))
+        return cls(config, chain, planar, model, threading.Lock(), outline, messages, frames)
+
+    def with_tool_frame(self, tool_frame: str) -> SharedArm:
+        """The same arm and model with another of its :attr:`tool_frames` as the tool point
+        (its own default path where the arm is not the paper's).
+
+        Raises:
+            ConfigError: ``tool_frame`` is not one of :attr:`tool_frames`.
+        """
+        from somik.arms import arm_setup
+
+        if tool_frame not in self.tool_frames:
+            raise ConfigError(
+                f"tool frame {tool_frame!r} is not an end link of this arm; choose one of "
+                f"{', '.join(self.tool_frames)}"
+            )
+        base = replace(self.config, robot=replace(self.config.robot, tool_frame=tool_frame),
+                       path=PathConfig())
+        config, chain = arm_setup(base)
+        if config.path == PathConfig():  # the bundled arm keeps its configured path
+            config = replace(config, path=self.config.path)
+        planar = paper_arm(chain)
+        outline = None
+        if planar is not None:
+            outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
+        return replace(self, config=config, chain=chain, planar=planar, outline=outline)
 
 
 @dataclass
@@ -393,6 +440,22 @@ class Session:
         for f in dataclasses.fields(config.motors):
             per_joint(f"motors.{f.name}", getattr(config.motors, f.name), self.chain.n_joints)
         return config
+
+    def set_tool_frame(self, tool_frame: str) -> None:
+        """Make another end link of a branched tree the tool point (one of
+        ``arm.tool_frames``): the lattice starts again; a path still at the arm's default
+        becomes the new tool point's default path."""
+        if tool_frame == self.chain.tool_frame:
+            return
+        arm = self.arm.with_tool_frame(tool_frame)  # ConfigError: not an end link
+        path_cfg = arm.config.path if self.config.path == self.arm.config.path else None
+        self.learner.pause()
+        with self.lock:
+            self.arm, self.chain = arm, arm.chain
+            self.config = replace(self.config, robot=arm.config.robot)
+            path_cfg = path_cfg or self.config.path
+            self._apply_path(path_cfg, PtpPath.from_config(path_cfg))
+            self.status = f"tool frame {tool_frame}: press Learn"
 
     def set_path(self, **changes: Any) -> None:
         """Change the path (``start``, ``end`` (3,) m, ``phi_start_deg``, ``phi_end_deg``)."""

@@ -1,0 +1,82 @@
+"""A published arm in a real browser: ``somik serve --urdf panda.urdf --tool-frame
+panda_hand_tcp`` draws the real panda (every mesh, no warning), learns and tracks its default
+path, and saves a screenshot (``SOMIK_SCREENSHOT_DIR``, else pytest's temporary folder).
+
+Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from test_app_browser import ARGS, CHROMIUM, changed_fraction, wait  # same folder
+
+from somik.app import App, Session
+from somik.arms import published_urdf, robots_data_root
+from somik.config import LearningConfig, RobotConfig, SomikConfig
+from somik.schedule import PRESETS
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    if not CHROMIUM.exists():
+        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"browser tests must run under CI=true: {reason}")
+        pytest.skip(reason)
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+def test_the_panda_is_drawn_with_its_meshes_and_learns(
+    browser, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    urdf, tool = published_urdf("panda")
+    config = SomikConfig(
+        robot=RobotConfig(urdf=str(urdf), tool_frame=tool),
+        learning=LearningConfig(rows=8, cols=8, iterations=2000, schedule=PRESETS["fast"]),
+    )
+    app = App(config, host="127.0.0.1", port=0)
+    try:
+        assert app.arm.warnings == ()  # every mesh found: no red notice
+        assert app.arm.model is not None and len(app.arm.model.scene.geometry) >= 11
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.goto(f"http://127.0.0.1:{app.port}")
+        page.get_by_role("tab", name="Learning").click(timeout=120_000)  # after the meshes
+        learn = page.get_by_role("button", name="Learn", exact=True)
+        learn.wait_for(timeout=30_000)
+        session: Session = app.wait_for_session()
+        assert session.config.path != SomikConfig().path  # its own workspace's path
+        canvas = page.locator("canvas").first
+        page.wait_for_timeout(1500)
+        before = canvas.screenshot()
+        learn.click()
+        assert wait(lambda: session.engine is not None and session.engine.done, 60.0)
+        assert wait(lambda: session.trajectory is not None and not session.learner.running,
+                    60.0)
+        assert session.trajectory.metrics["tip_error_p95_m"] <= 1e-6
+        page.wait_for_timeout(1000)
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click()  # the software-WebGL warning of a GPU-less machine
+        page.wait_for_timeout(500)
+        after = canvas.screenshot()
+        assert changed_fraction(before, after) > 0.001  # the lattice and path appeared
+        folder = Path(os.environ.get("SOMIK_SCREENSHOT_DIR") or tmp_path_factory.mktemp("shots"))
+        shot = folder / "panda.png"
+        page.screenshot(path=str(shot))
+        assert shot.stat().st_size > 10_000
+        print(f"screenshot: {shot}")
+        page.close()
+    finally:
+        app.stop()

@@ -1,0 +1,78 @@
+"""The app on published arms: a real viser server on port 0 and a real websocket client.
+
+A branched URDF without a tool frame opens on its first end link and offers the others in a
+dropdown; a named arm is drawn with all its meshes; an SO-100 gets the planar view."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from somik.app import App
+from somik.app.probe import open_tab
+from somik.arms import published_urdf, robots_data_root
+from somik.config import LearningConfig, RobotConfig, SomikConfig
+
+if robots_data_root() is None:
+    pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')",
+                allow_module_level=True)
+
+
+def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:
+    urdf, _ = published_urdf("kinova")  # end effector and two finger tips, one set of joints
+    config = SomikConfig(
+        robot=RobotConfig(urdf=str(urdf)), learning=LearningConfig(rows=4, cols=4, iterations=200)
+    )
+    app = App(config, host="127.0.0.1", port=0)
+    try:
+        assert app.arm.tool_frames[0] == "j2s6s200_end_effector"  # its first end link
+        assert set(app.arm.tool_frames) == {
+            "j2s6s200_end_effector", "j2s6s200_link_finger_tip_1", "j2s6s200_link_finger_tip_2"}
+        assert any("names no tool frame" in m for m in app.arm.warnings)
+        probe, session = open_tab(app)
+        try:
+            dropdown = session.panels.tool_frame
+            assert dropdown is not None and dropdown.options == app.arm.tool_frames
+            old_path = session.config.path
+            dropdown.value = "j2s6s200_link_finger_tip_1"
+            assert wait(lambda: session.chain.tool_frame == "j2s6s200_link_finger_tip_1")
+            assert session.config.robot.tool_frame == "j2s6s200_link_finger_tip_1"
+            # the path was the arm's default: it moves to the new tool point's default
+            assert session.config.path != old_path
+            np.testing.assert_allclose(session.path.p_world_start, session.config.path.start)
+            session.panels.learn.value = True
+            assert wait(lambda: session.trajectory is not None and not session.learner.running)
+            assert session.trajectory.metrics["unreachable_fraction"] == 0.0
+            with pytest.raises(Exception, match="not an end link"):
+                session.set_tool_frame("j2s6s200_link_3")
+        finally:
+            probe.close()
+    finally:
+        app.stop()
+
+
+def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
+    app = App(SomikConfig(robot=RobotConfig(name="so100")), host="127.0.0.1", port=0)
+    try:
+        assert app.arm.warnings == ()
+        assert app.arm.planar is not None and app.arm.outline is not None
+        assert app.arm.tool_frames == ("jaw",)  # one end link: no dropdown
+        probe, session = open_tab(app)
+        try:
+            assert session.panels.tool_frame is None
+        finally:
+            probe.close()
+    finally:
+        app.stop()
