@@ -379,8 +379,10 @@ def _fk_kernel(
     for k in range(N):
         for i in range(n):
             P = T_parent_joint[i]
-            if i == 0:
-                A[:, :] = P
+            if i == 0:  # element by element: a slice assignment compiles ~2.5 s of checks
+                for r in range(3):
+                    for c in range(4):
+                        A[r, c] = P[r, c]
             else:
                 prev = frames[k, i - 1]
                 for r in range(3):
@@ -537,6 +539,9 @@ class Chain:
         return self.frame_names[-1]
 
     def _batch(self, q: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``q`` as ``(N, n)`` and whether it was one configuration. The kernels always see
+        one array type (C-contiguous, writable float64; a read-only or strided ``q`` is copied),
+        so numba compiles each of them once per process, whoever calls."""
         q = np.asarray(q, dtype=float)
         single = q.ndim == 1
         q2 = q[None, :] if single else q
@@ -545,7 +550,7 @@ class Chain:
                 f"q must have shape (N, {self.n_joints}) or ({self.n_joints},) for joints "
                 f"{', '.join(self.joint_names)}; got shape {q.shape}"
             )
-        return q2, single
+        return np.require(q2, np.float64, ("C", "A", "W")), single
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """Root-frame transforms of ``frame_names``: ``q (N, n) -> (N, n+1, 4, 4)``.
