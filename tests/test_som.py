@@ -698,3 +698,28 @@ def test_kernel_invariants_on_random_lattices(seed, radius, alpha, options) -> N
         theta0, grid_of(3, 4), targets[:-1], phi[:-1], radius, alpha, **opts
     )
     assert bmu == np.argmin(np.sum((wrist_before - targets[-1]) ** 2, axis=1))
+
+
+def _first_nearest(wrist: np.ndarray, x: np.ndarray) -> int:
+    """The plain scan's answer: the first neuron of smallest squared distance, 0 if none < inf."""
+    d2 = ((x - wrist) ** 2).sum(axis=1)
+    finite = d2 < np.inf
+    return int(np.flatnonzero(d2 == d2[finite].min())[0]) if finite.any() else 0
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 16, 23, 100, 2500])
+def test_lane_scan_finds_the_first_nearest_unit(n) -> None:
+    """The 8-lane best-matching-unit scan equals the plain first-minimum scan: ties (points on
+    a coarse grid, duplicated wrists in different lanes and in the tail) go to the smaller
+    index, and NaN or infinite wrists are never chosen."""
+    rng = np.random.default_rng(n)
+    lane_d, lane_j = np.empty(8), np.empty(8, dtype=np.int64)
+    wrist = rng.integers(0, 3, size=(n, 2)).astype(float)  # many equal distances
+    for trial in range(50):
+        if trial == 25:
+            wrist[rng.integers(0, n, size=max(1, n // 4))] = np.nan
+            wrist[rng.integers(0, n, size=max(1, n // 5))] = np.inf
+        x = rng.integers(0, 3, size=2).astype(float)
+        expected = _first_nearest(wrist, x)
+        assert _kernels._best_matching_unit(wrist, x[0], x[1], lane_d, lane_j) == expected
+    assert _kernels._best_matching_unit(np.full((n, 2), np.nan), 0.0, 0.0, lane_d, lane_j) == 0

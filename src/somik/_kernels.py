@@ -6,6 +6,12 @@ numpy); the long-running kernels release the GIL, so a GUI thread keeps serving 
 thread learns. :func:`train_planar_reference` is the same learning step written in plain vectorised
 numpy; the tests check that both agree to ~1e-12 (docs/algorithm.md explains every line).
 
+Speed: the learning run's helpers that only read and write arrays they are handed are compiled
+with numba's ``_nrt=False`` (no reference counting of array arguments: a call to them from the
+learning loop cost more atomic reference-count updates than arithmetic), and the best-matching
+unit is found by a scan over 8 lanes (:func:`_best_matching_unit`). Both leave every result
+bit-identical to the plain loops (``somik bench --only learning`` measures them).
+
 Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
 ``(i, j)``; ``grid (N, 2)`` holds ``(i, j)`` as floats. Planar arms have ``m`` planar joints
 (shoulder, elbow, ..., wrist): ``theta (N, m)`` rad, ``lengths (m,)`` = L1..Lm (m), ``L0`` the
@@ -46,7 +52,7 @@ def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
     return min(max(goal, lower), upper)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _lattice_weight(
     grid: np.ndarray, j: int, b: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
 ) -> float:
@@ -79,7 +85,7 @@ def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np
     out[j, 1] = z
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _refresh(
     theta: np.ndarray,
     j: int,
@@ -157,7 +163,7 @@ def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
     return c_min, c_max
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _exact_wrist_step(
     theta: np.ndarray,
     j: int,
@@ -206,6 +212,53 @@ def _exact_wrist_step(
             return True
         elbow, sin_elbow = -elbow, -sin_elbow  # the other branch
     return False
+
+
+_LANES = 8
+"""Lanes of the best-matching-unit scan: 8 float64 minima fill two AVX2 registers (or four SSE2
+ones), so the compiler vectorises the scan over 8 neurons at a time."""
+
+
+@numba.njit(cache=True, _nrt=False)
+def _best_matching_unit(
+    wrist: np.ndarray, xr: float, xz: float, lane_d: np.ndarray, lane_j: np.ndarray
+) -> int:
+    """Eq. (9): the neuron whose wrist is nearest (xr, xz), the first one of equal distances
+    (as a plain scan finds it; 0 if no distance is smaller than inf).
+
+    The scan keeps one running minimum and its index per lane (neuron ``j`` in lane ``j % 8``;
+    ``lane_d, lane_j (8,)`` are scratch space), a loop the compiler turns into vector compares
+    and selects: about half the time of one minimum per neuron on 10^4 neurons. The lane
+    minima are then merged, the smaller index winning a tie, so the result is the plain scan's.
+    """
+    N = wrist.shape[0]
+    n_lanes = N - N % _LANES
+    for lane in range(_LANES):
+        lane_d[lane] = np.inf
+        lane_j[lane] = 0
+    for j0 in range(0, n_lanes, _LANES):
+        for lane in range(_LANES):
+            j = j0 + lane
+            dr = xr - wrist[j, 0]
+            dz = xz - wrist[j, 1]
+            d2 = dr * dr + dz * dz
+            if d2 < lane_d[lane]:
+                lane_d[lane] = d2
+                lane_j[lane] = j
+    best = np.inf
+    bmu = 0
+    for lane in range(_LANES):
+        if lane_d[lane] < best or (lane_d[lane] == best and lane_j[lane] < bmu):
+            best = lane_d[lane]
+            bmu = lane_j[lane]
+    for j in range(n_lanes, N):
+        dr = xr - wrist[j, 0]
+        dz = xz - wrist[j, 1]
+        d2 = dr * dr + dz * dz
+        if d2 < best:
+            best = d2
+            bmu = j
+    return bmu
 
 
 @numba.njit(cache=True, nogil=True)
@@ -258,20 +311,13 @@ def train_planar(
     sinc = np.empty((N, nw))
     for j in range(N):
         _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+    lane_d = np.empty(_LANES)
+    lane_j = np.empty(_LANES, dtype=np.int64)
     bmu = -1
     for t in range(target_wrist.shape[0]):
         xr = target_wrist[t, 0]
         xz = target_wrist[t, 1]
-        # eq. (9): the best-matching unit minimises the squared wrist distance
-        best = np.inf
-        bmu = 0
-        for j in range(N):
-            dr = xr - wrist[j, 0]
-            dz = xz - wrist[j, 1]
-            d2 = dr * dr + dz * dz
-            if d2 < best:
-                best = d2
-                bmu = j
+        bmu = _best_matching_unit(wrist, xr, xz, lane_d, lane_j)
         # only the lattice window that can lie within the neighbourhood is visited
         reach = math.floor(3.0 * radius[t] if gaussian else radius[t])
         bi = bmu // cols
@@ -288,7 +334,7 @@ def train_planar(
     return bmu
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _update(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -345,7 +391,7 @@ def _update(
         theta[j, nw] += h * (goal - theta[j, nw])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _dls_wrist_step(
     theta: np.ndarray,
     wrist: np.ndarray,
