@@ -22,6 +22,7 @@ from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
 from .session import Session, SharedArm, StreamOptions
+from .warmup import WarmUp
 
 
 def is_loopback(host: str) -> bool:
@@ -196,6 +197,8 @@ class App:
         self.server.initial_camera.look_at = (0.38, 0.07, 0.55)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+        self.warm_up = WarmUp(self.arm)
+        """The kernels compiling in the background (the URL is already served)."""
 
     @property
     def port(self) -> int:

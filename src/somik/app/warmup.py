@@ -1,0 +1,66 @@
+"""Compile the numba kernels a session runs while the server starts, so no tab waits for them.
+
+With an empty numba cache (a fresh install) the kernels take seconds to compile; warm, loading
+them from the cache takes a fraction of that. :func:`warm_up` runs, on a background thread the
+server starts once its URL is served, what a tab does in the order a student does it: open
+(forward kinematics, the initial lattice and its metrics), Learn (the SOM kernel), the readout,
+Track (the tracking simulation). Each kernel is called with the array types the session passes,
+so a tab that opens afterwards compiles nothing (the tests check the numba dispatchers'
+signatures). A tab that opens or learns while the warm-up is still compiling waits only for the
+kernel it needs next; the page itself is never held back.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from somik.path import PtpPath
+from somik.readout import read_out
+from somik.som import SomEngine
+from somik.tracking import simulate
+
+if TYPE_CHECKING:
+    from .session import SharedArm
+
+
+def warm_up(arm: SharedArm) -> None:
+    """Run each kernel of a session once on the server's starting configuration (a few
+    iterations, the readout, one tracking run of the result)."""
+    config = arm.config
+    chain = arm.chain
+    chain.fk(np.zeros(chain.n_joints))
+    path = PtpPath.from_config(config.path)
+    engine = SomEngine(chain, path, config.learning)
+    engine.step(min(10, engine.total))
+    trajectory = read_out(engine.snapshot(), chain, path, config.readout)
+    line = np.stack([path.p_world_start, path.p_world_end])
+    simulate(chain, trajectory, config.tracking, config.motors, p_world_line=line)
+
+
+class WarmUp:
+    """:func:`warm_up` on a daemon thread, started at construction.
+
+    Attributes:
+        done: Set when the warm-up has finished (or failed: a session then meets the same
+            problem itself and reports it in its tab).
+        error: The exception the warm-up raised, or None.
+    """
+
+    def __init__(self, arm: SharedArm) -> None:
+        self.done = threading.Event()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(
+            target=self._run, args=(arm,), name="somik-warm-up", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self, arm: SharedArm) -> None:
+        try:
+            warm_up(arm)
+        except Exception as exc:  # a session meets the same problem and reports it in its tab
+            self.error = exc
+        finally:
+            self.done.set()
