@@ -5,15 +5,15 @@ clients (:class:`somik.app.probe.Probe`). Nothing here is timed: the rates are i
 
 from __future__ import annotations
 
+import json
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
 
-import numba
 import pytest
 
 from somik.app import App
-from somik.app.probe import open_tab
 from somik.config import SomikConfig
 
 
@@ -26,16 +26,65 @@ def wait(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
     return predicate()
 
 
-def compiled_signatures() -> dict[str, tuple[str, ...]]:
-    """Every somik numba kernel (module.name) -> the signatures it has compiled so far."""
+_FRESH_SERVER = """
+import json, sys, time
+import numba
+from somik.app import App
+from somik.app.probe import open_tab
+from somik.config import SomikConfig
+
+
+def signatures():
     out = {}
     for name, module in list(sys.modules.items()):
-        if not name.startswith("somik"):
-            continue
-        for attr, value in vars(module).items():
-            if isinstance(value, numba.core.registry.CPUDispatcher):
-                out[f"{name}.{attr}"] = tuple(str(sig) for sig in value.signatures)
+        if name.startswith("somik"):
+            for attr, value in vars(module).items():
+                if isinstance(value, numba.core.registry.CPUDispatcher):
+                    out[name + "." + attr] = [str(sig) for sig in value.signatures]
     return out
+
+
+def wait(predicate, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+app = App(SomikConfig(), host="127.0.0.1", port=0)
+app.warm_up.done.wait(300.0)
+before = signatures()
+probe, session = open_tab(app)
+session.panels.iterations.value = 300
+session.panels.speed.value = 100
+session.panels.learn.value = True
+wait(lambda: session.engine.done and session.trajectory is not None)
+session.panels.track.value = True
+wait(lambda: session.result is not None)
+frames = probe.count("/som/tips")
+tracked = session.result is not None
+probe.close()
+app.stop()
+print(json.dumps({"error": repr(app.warm_up.error), "before": before, "after": signatures(),
+                  "frames": frames, "tracked": tracked}))
+"""
+
+
+def test_a_new_tab_compiles_nothing() -> None:
+    """In a fresh server process, the warm-up at start runs every kernel a tab uses with the
+    tab's array types: a tab that opens, learns, reads out and tracks afterwards adds no numba
+    signature (a read-only or strided array passed by a session used to compile
+    ``_fk_kernel`` a second time when the first tab opened)."""
+    out = subprocess.run(
+        [sys.executable, "-c", _FRESH_SERVER], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["error"] == "None"
+    assert result["frames"] > 1 and result["tracked"]
+    before, after = result["before"], result["after"]
+    assert len(before["somik.robot._fk_kernel"]) == 1
+    assert len(before["somik._kernels.train_planar"]) == 1
+    assert after == before
 
 
 @pytest.fixture(scope="module")
@@ -43,25 +92,3 @@ def app() -> Iterator[App]:
     app = App(SomikConfig(), host="127.0.0.1", port=0)
     yield app
     app.stop()
-
-
-def test_a_new_tab_compiles_nothing(app: App) -> None:
-    """The warm-up at server start runs every kernel a tab uses with the tab's array types: a
-    tab that opens, learns, reads out and tracks afterwards adds no numba signature (a
-    read-only or strided array passed by a session would compile the kernel a second time)."""
-    assert app.warm_up.done.wait(120.0) and app.warm_up.error is None
-    before = compiled_signatures()
-    assert len(before["somik.robot._fk_kernel"]) == 1
-    assert len(before["somik._kernels.train_planar"]) == 1
-    probe, session = open_tab(app)
-    try:
-        session.panels.iterations.value = 300
-        session.panels.speed.value = 100
-        session.panels.learn.value = True
-        assert wait(lambda: session.engine.done and session.trajectory is not None)
-        session.panels.track.value = True
-        assert wait(lambda: session.result is not None)
-        assert probe.count("/som/tips") > 1
-    finally:
-        probe.close()
-    assert compiled_signatures() == before
