@@ -70,3 +70,95 @@ def test_unfinished_uploads_are_bounded_per_server(app: App) -> None:
     finally:
         for probe, _ in tabs:
             probe.close()
+
+
+# --------------------------------------------------------------------------------------------
+# values that pass the wire and break later: refused at the edge, with the CLI's rules
+
+
+def notes(probe: Probe, text: str) -> int:
+    return sum(text in f"{title} {body}" for title, body in probe.notifications)
+
+
+def send_value(probe: Probe, label: str, value: object) -> None:
+    from viser._messages import GuiUpdateMessage
+
+    probe.send(GuiUpdateMessage(probe.uuid(label), {"value": value}))
+
+
+def test_wrong_typed_widget_values_are_refused_and_the_tab_keeps_working(app: App) -> None:
+    probe, session = open_tab(app)
+    try:
+        before = session.config
+        send_value(probe, "Rows", "abc")
+        assert probe.wait_for(lambda: notes(probe, "Rows: not accepted") == 1)
+        for bad in ("", [1, 2]):
+            send_value(probe, "Phase 1", bad)
+        assert probe.wait_for(lambda: notes(probe, "Phase 1: not accepted") == 2)
+        assert session.config == before
+        send_value(probe, "Phase 1", [50.0, 20.0, 0.35])  # a valid edit still works
+        assert probe.wait_for(lambda: session.config.learning.schedule[0].until == 50)
+    finally:
+        probe.close()
+
+
+def test_a_handle_sent_two_numbers_does_not_wedge_the_tab(app: App) -> None:
+    import msgspec
+
+    probe, session = open_tab(app)
+    try:
+        owner = probe.node_owner.get("/path/end", "")
+        bad = {"type": "TransformControlsUpdateMessage", "name": "/path/end",
+               "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.1, 0.2], "owner": owner}
+        probe._ws.send(msgspec.msgpack.encode(bad))
+        assert probe.wait_for(lambda: notes(probe, "a handle position must be 3 finite") == 1)
+        assert not any(title == "Error" for title, _ in probe.notifications)
+        end = session.config.path.end
+        probe.drag("/path/end", (0.45, 0.0, 0.35))  # later edits still work
+        probe.release("/path/end")
+        assert probe.wait_for(lambda: session.config.path.end != end)
+        probe.set_value("Rows", 4)
+        assert probe.wait_for(lambda: session.config.learning.rows == 4)
+        assert not any(title == "Error" for title, _ in probe.notifications)
+    finally:
+        probe.close()
+
+
+def test_a_deeply_nested_upload_is_one_line(app: App) -> None:
+    probe, session = open_tab(app, ready="Load config")
+    try:
+        deep = b"[robot]\nurdf = " + b"[" * 600 + b"1" + b"]" * 600 + b"\n"
+        probe.upload("Load config", "deep.toml", deep)
+        assert probe.wait_for(lambda: notes(probe, "600 levels deep") == 1)
+        assert session.config == SomikConfig()
+    finally:
+        probe.close()
+
+
+# --------------------------------------------------------------------------------------------
+# a quieter server log
+
+
+def test_rejected_messages_log_one_rate_limited_line_each(
+    app: App, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    from somik.app.probe import Probe
+
+    probe, _ = open_tab(app)
+    try:
+        for _ in range(50):
+            send_value(probe, "Rows", "abc")
+        assert probe.wait_for(lambda: notes(probe, "Rows: not accepted") >= 50, 30)
+    finally:
+        probe.close()
+    for _ in range(10):  # frames that are not viser messages end their connection
+        garbage = Probe(f"ws://127.0.0.1:{app.port}")
+        garbage._ws.send(b"\x00\x01 not msgpack")
+        assert garbage.wait_for(lambda g=garbage: g.closed, 10)
+    records = [r for r in caplog.records
+               if r.name in ("somik.server", "websockets.server", "asyncio")]
+    assert records, "nothing was logged"
+    assert all(r.exc_info is None and "\n" not in r.getMessage() for r in records)
+    assert all(r.getMessage().startswith("somik: rejected") for r in records)
+    assert len(records) < 30, [r.getMessage() for r in records]  # 60 rejections, rate-limited
+    assert "Traceback" not in capfd.readouterr().err

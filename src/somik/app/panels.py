@@ -55,6 +55,28 @@ def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
 
 
+def _unlike(last: Any, value: Any) -> str | None:
+    """What is wrong with ``value`` sent for a widget whose last valid value is ``last``, if it
+    is not of the widget's kind (a tab can send anything): a checkbox takes true or false, a
+    number field a number, a vector as many numbers as it has, a text or dropdown a text."""
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    if isinstance(last, bool):
+        ok, kind = isinstance(value, bool), "true or false"
+    elif number(last):
+        ok, kind = number(value), "a number"
+    elif isinstance(last, tuple):
+        ok = isinstance(value, tuple | list) and len(value) == len(last) and all(
+            number(v) for v in value)
+        kind = f"{len(last)} numbers"
+    elif isinstance(last, str):
+        ok, kind = isinstance(value, str), "a text"
+    else:
+        return None
+    return None if ok else f"needs {kind}, got {value!r}"
+
+
 def _whole(value: Any) -> Any:
     """A whole number typed into a widget, as an ``int``; anything else unchanged, for the
     configuration to refuse with a message that names the valid range.
@@ -338,6 +360,11 @@ class Panels:
                 return
             with self.s.gui_lock:
                 if value == state["last"]:
+                    return
+                wrong = _unlike(state["last"], value)
+                if wrong is not None:  # the same refusal as a value the configuration refuses
+                    self.s.notify(f"{title}: not accepted", wrong, error=True)
+                    handle.value = state["last"]
                     return
                 try:
                     apply(value)

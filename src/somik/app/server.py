@@ -7,6 +7,7 @@ benchmarks start on port 0 and stop again.
 from __future__ import annotations
 
 import ipaddress
+import logging
 import math
 import socket
 import threading
@@ -157,6 +158,97 @@ class UploadGuard:
             self._tabs.pop(client_id, None)
 
 
+class RejectLog(logging.Filter):
+    """The server's log of what tabs send that cannot be used: one line per rejected message
+    (a frame that is not a viser message, a widget value of the wrong type), at most one a
+    second per kind of failure, with the count of those held back; never a traceback.
+
+    It filters the records of the websockets server (a frame it cannot decode ends that
+    connection) and :meth:`rejected` logs a message a handler failed on.
+    """
+
+    LOGGERS = ("websockets.server", "asyncio")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.limit = RateLimit(1.0)
+        self.log = logging.getLogger("somik.server")
+        self.lines = 0
+        """Lines let through (for tests and the bench)."""
+
+    def _line(self, what: str, exc: BaseException) -> str | None:
+        allowed, held = self.limit.allow((what, type(exc).__name__))
+        if not allowed:
+            return None
+        self.lines += 1
+        more = f" ({held} more like it not shown)" if held else ""
+        return one_line(f"somik: rejected {what}: {type(exc).__name__}: {exc}") + more
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if exc is None:
+            return True
+        line = self._line("a websocket message", exc)
+        if line is None:
+            return False
+        record.msg, record.args, record.exc_info, record.exc_text = line, None, None, None
+        return True
+
+    def rejected(self, what: str, exc: BaseException) -> None:
+        line = self._line(what, exc)
+        if line is not None:
+            self.log.warning(line)
+
+    def install(self) -> None:
+        for name in self.LOGGERS:
+            logging.getLogger(name).addFilter(self)
+
+    def remove(self) -> None:
+        for name in self.LOGGERS:
+            logging.getLogger(name).removeFilter(self)
+
+
+def malformed(message: Any) -> str | None:
+    """What is wrong with a message whose fields viser would store without checking them (it
+    only warns), if anything: a transform control's position must be 3 finite numbers and its
+    orientation 4 (a handle stored at 2 numbers fails every later update of it)."""
+    if type(message).__name__ != "TransformControlsUpdateMessage":
+        return None
+    for name, size in (("position", 3), ("wxyz", 4)):
+        value = getattr(message, name, None)
+        ok = isinstance(value, tuple | list) and len(value) == size and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in value)
+        if not ok:
+            return f"a handle {name} must be {size} finite numbers, got {value!r}"
+    return None
+
+
+def guard_handlers(
+    interface: Any, on_error: Callable[[int, Any, Exception], None], report: bool = True
+) -> None:
+    """Make viser's dispatch of the messages a tab sends on ``interface`` (the server's or one
+    tab's) refuse a :func:`malformed` message before any handler stores it, and call
+    ``on_error(client_id, message, exc)`` for it or where a handler raises, instead of leaving
+    the exception to asyncio (which prints a traceback per message). Every message reaches
+    both the server's interface and its tab's: only one of them (``report``) reports a
+    malformed one."""
+    dispatch = interface._handle_incoming_message
+
+    async def guarded(client_id: int, message: Any) -> None:
+        problem = malformed(message)
+        if problem is not None:
+            if report:
+                on_error(client_id, message, ValueError(problem))
+            return
+        try:
+            await dispatch(client_id, message)
+        except Exception as exc:
+            on_error(client_id, message, exc)
+
+    interface._handle_incoming_message = guarded
+
+
 class App:
     """A running somik server.
 
@@ -195,6 +287,9 @@ class App:
         # so that the arm, lattice and path fill the part of the window the GUI panel leaves
         self.server.initial_camera.position = (0.99, -1.08, 0.93)
         self.server.initial_camera.look_at = (0.38, 0.07, 0.55)
+        self.rejects = RejectLog()
+        self.rejects.install()
+        guard_handlers(self.server._websock_server, self._rejected, report=False)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self.warm_up = WarmUp(self.arm)
@@ -212,6 +307,7 @@ class App:
         return f"http://{shown}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
+        guard_handlers(client._websock_connection, self._rejected)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         try:
             session = Session(client, self.arm, self.options)
@@ -223,6 +319,24 @@ class App:
             return
         with self._lock:
             self.sessions[client.client_id] = session
+
+    def _rejected(self, client_id: int, message: Any, exc: Exception) -> None:
+        """A handler failed on a message from tab ``client_id``: one line in the log; a widget
+        value is also refused in the tab (the widget keeps its last valid value)."""
+        kind = type(message).__name__
+        self.rejects.rejected(f"a {kind} from tab {client_id}", exc)
+        with self._lock:
+            session = self.sessions.get(client_id)
+        reason = str(exc) or type(exc).__name__
+        if session is not None and kind == "TransformControlsUpdateMessage":
+            session.notify("Path: not accepted", reason, error=True)
+        uuid = getattr(message, "uuid", None)
+        if session is None or kind != "GuiUpdateMessage" or uuid is None:
+            return
+        handle = session.client.gui._gui_input_handle_from_uuid.get(uuid)
+        label = getattr(handle, "label", None) or "a widget"
+        session.notify(f"{label}: not accepted", f"the value sent cannot be read: {reason}",
+                       error=True)
 
     def _notify(self, client: viser.ClientHandle, title: str, body: str) -> None:
         """An error notification in ``client``'s tab, through its session if it has one."""
@@ -263,6 +377,7 @@ class App:
         for session in sessions:
             session.close()
         self.server.stop()
+        self.rejects.remove()
 
 
 def serve(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080) -> None:

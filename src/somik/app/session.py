@@ -489,7 +489,12 @@ class Session:
     def drag(self, which: str, p_world: np.ndarray, released: bool = False) -> None:
         """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended); the
         path follows, off the event loop. Drag events coalesce: the latest wins."""
-        p = np.asarray(p_world, dtype=float).copy()
+        try:
+            p = np.asarray(p_world, dtype=float).reshape(-1).copy()
+        except (TypeError, ValueError):
+            self.notify("Path", f"a handle position must be 3 numbers (x, y, z) in m, got "
+                        f"{p_world!r}", error=True)
+            return
         self.halt.clear()
         self.relearn.submit((which, p, time.perf_counter(), released))
 
@@ -505,12 +510,13 @@ class Session:
             self.panels.show_status()
             return
         assert p is not None
-        if not self.mode_3d:
-            p = self._into_arm_plane(p)
-        value = tuple(float(v) for v in p)
         with self.gui_lock:
             try:
-                path_cfg = replace(self.config.path, **{which: value})
+                # the CLI's rules first (3 finite numbers within range), then the arm plane
+                replace(self.config.path, **{which: tuple(float(v) for v in p)})
+                if not self.mode_3d:
+                    p = self._into_arm_plane(p)
+                path_cfg = replace(self.config.path, **{which: tuple(float(v) for v in p)})
                 path = PtpPath.from_config(path_cfg)
             except SomikError as exc:
                 self.notify("Path", str(exc), error=True)
