@@ -27,7 +27,7 @@ import numpy as np
 import trimesh
 import tyro
 
-from somik.config import MotorConfig
+from somik.config import PAPER_DRIVE, MotorConfig
 
 L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
 """The paper's link lengths (m): shoulder height, upper arm, forearm, wrist axis to tool tip."""
@@ -266,7 +266,7 @@ def build(mesh_dir: Path) -> ET.Element:
     """Write the meshes into ``mesh_dir`` and return the URDF's <robot> element."""
     motors = MotorConfig()
     no_load_speed = motors.supply_voltage[0] / motors.back_emf_constant[0]  # rad/s at the motor
-    velocity = no_load_speed / motors.gear_ratio[0]  # rad/s at the joint
+    velocity = no_load_speed / PAPER_DRIVE["gear_ratio"][0]  # rad/s at the joint
 
     robot = ET.Element("robot", name="somik_arm")
     for name, rgba in MATERIALS.items():

@@ -20,7 +20,7 @@ import zstandard
 from somik.app import App, Session, StreamOptions
 from somik.app.probe import Probe
 from somik.app.server import is_loopback
-from somik.config import SomikConfig, dumps_config, loads_config, per_joint
+from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
 
 SHORT = 300
@@ -471,11 +471,16 @@ def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
     tr = s.config.tracking
     assert tr.rate_hz == 500.0 and tr.profile == "quintic" and tr.settle_s == 0.2
     assert tr.gravity_compensation and tr.velocity_feedforward
-    kp = list(per_joint("kp", SomikConfig().tracking.kp, 4))
-    kd = list(per_joint("kd", SomikConfig().tracking.kd, 4))
+    # the bundled arm's gains from the arm are the paper's; editing one sets them all by hand
+    kp = list(per_joint("kp", PAPER_DRIVE["kp"], 4))
+    kd = list(per_joint("kd", PAPER_DRIVE["kd"], 4))
     kp[0], kd[3] = 250.0, 5.0
     assert tr.kp == tuple(kp)
     assert tr.kd == tuple(kd)
+    assert panels.gains_from_arm.value is False
+    panels.gains_from_arm.value = True
+    assert s.config.tracking.kp == s.config.tracking.kd == ()
+    assert [h.value for h in panels.kp] == [2000.0] * 4
 
 
 def test_play_before_track_says_what_to_do(tab: Tab) -> None:

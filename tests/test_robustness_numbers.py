@@ -105,14 +105,17 @@ def test_the_rate_check_agrees_with_the_simulated_arm(
 ) -> None:
     """At the lowest rate the check accepts, the simulated arm tracks quietly and settles; at
     the rate where the loop without margin is just stable (the accepted rate over the margin,
-    roughly) it chatters between the supply rails."""
+    roughly) it chatters between the amplifier's current limits (the URDF's effort limits; the
+    limited torque keeps the chatter small enough that the joints still follow)."""
     accepted = track_without_the_check(chain, lowest_stable_rate, monkeypatch)
     bare = track_without_the_check(chain, lowest_stable_rate / TrackingConfig().rate_gain_margin,
                                    monkeypatch)
     assert accepted.metrics["saturation_fraction"] < 0.05
+    assert accepted.metrics["torque_limited_fraction"] < 0.05
     assert accepted.metrics["settled"] == 1.0
-    assert bare.metrics["saturation_fraction"] > 0.3
-    assert accepted.metrics["rms_error_deg"] < bare.metrics["rms_error_deg"]
+    assert bare.metrics["torque_limited_fraction"] > 0.3
+    reversals = np.mean(np.diff(np.sign(bare.torque), axis=0) != 0)
+    assert reversals > 10 * np.mean(np.diff(np.sign(accepted.torque), axis=0) != 0)
 
 
 def test_the_check_accepts_the_rate_it_names(chain, lowest_stable_rate: float) -> None:

@@ -35,7 +35,7 @@ TURNTABLE = (
     '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.2"/></inertial></link>'
     '<link name="tip"/>'
     '<joint name="spin" type="revolute"><parent link="base"/><child link="arm"/>'
-    '<axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="10" effort="20"/></joint>'
+    '<axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="10" effort="50"/></joint>'
     '<joint name="tip_joint" type="fixed"><parent link="arm"/><child link="tip"/>'
     '<origin xyz="0.5 0 0"/></joint></robot>'
 )
@@ -69,7 +69,7 @@ def test_one_joint_step_response_is_the_analytic_second_order_system(turntable):
     """J qdd + (Kd + G^2 (b_m + k_t k_e / R)) qd + Kp q = Kp q_ref, J = I_zz + m c^2 + G^2 J_m.
     At 20 kHz (zero-order-hold delay 25 us) the simulated step follows the closed form within
     0.3 % of the step; overshoot and settling time agree with the same formula."""
-    motors = MotorConfig()
+    motors = MotorConfig(gear_ratio=(100.0,))
     G, kt, ke, R = 100.0, 0.0259, 0.0259, 0.611
     J = 0.2 + 1.0 * 0.1**2 + G**2 * 3.33e-6
     kp, kd = 400.0, 2.0
@@ -195,11 +195,13 @@ def test_same_inputs_give_the_same_output_bit_for_bit(arm, ptp_trajectory):
 
 
 def test_one_substep_is_converged(arm, ptp_trajectory):
-    """The default single RK4 step per 1 ms period against 16 substeps."""
+    """The default single RK4 step per 1 ms period against 16 substeps (the current limit,
+    reached on this path, is a kink in the dynamics that RK4 steps over at first order)."""
     motors = MotorConfig()
     one = simulate(arm, ptp_trajectory, TrackingConfig(substeps=1), motors)
     many = simulate(arm, ptp_trajectory, TrackingConfig(substeps=16), motors)
-    assert np.abs(one.q - many.q).max() < 1e-5
+    assert one.torque_limited.any()
+    assert np.abs(one.q - many.q).max() < 2e-5
     assert not np.array_equal(one.q, many.q)
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from somik.config import MotorConfig, PathConfig
+from somik.config import PAPER_DRIVE, MotorConfig, PathConfig
 from somik.data import bundled_urdf, data_root
 from somik.robot import load_chain, load_urdf_model, planar_view, resolve_mesh
 
@@ -120,7 +120,7 @@ def test_limits_keep_both_elbow_branches_on_the_paper_path(chain) -> None:
 
 def test_velocity_and_effort_limits_match_the_motors(chain) -> None:
     motors = MotorConfig()
-    G, k_t, R, V = (motors.gear_ratio[0], motors.torque_constant[0], motors.resistance[0],
+    G, k_t, R, V = (PAPER_DRIVE["gear_ratio"][0], motors.torque_constant[0], motors.resistance[0],
                     motors.supply_voltage[0])
     no_load = V / motors.back_emf_constant[0] / G
     np.testing.assert_allclose(chain.velocity_limit, no_load, rtol=1e-3)

@@ -5,7 +5,9 @@ its own values in ``__post_init__``, so an invalid configuration cannot exist: c
 raises :class:`~somik.errors.ConfigError` with a one-line message naming the field, the bad value
 and what is valid. Per-joint values (gains, motor constants) are tuples holding either one value
 for every joint or one value per joint; their length is checked against the chain where they are
-used (:func:`per_joint`).
+used (:func:`per_joint`). The gains and the gear ratios may also be left to the arm
+(:data:`DERIVED`, an empty array): the paper's for the bundled arm, derived from the URDF's
+inertials and limits for any other (:func:`somik.tracking.resolve_drive`).
 
 TOML layout (every key optional; a missing key takes its default, an unknown key is an error that
 names it and lists the valid keys)::
@@ -16,8 +18,9 @@ names it and lists the valid keys)::
                  neighbourhood, neighbourhood_n, realisation, damping, orient
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
-    [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd, profile,
-                 ramp_fraction, waypoint_timing, gravity_compensation, velocity_feedforward
+    [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
+                 bandwidth_hz, damping_ratio, profile, ramp_fraction, waypoint_timing,
+                 gravity_compensation, velocity_feedforward, rate_gain_margin
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
                  viscous_friction, coulomb_friction, coulomb_velocity, supply_voltage
 """
@@ -114,6 +117,31 @@ def _per_joint_tuple(name: str, value: tuple[float, ...], *, positive: bool) -> 
             raise ConfigError(f"{name} values must be > 0, got {v}")
         if not positive and x < 0:
             raise ConfigError(f"{name} values must be >= 0, got {v}")
+
+
+DERIVED: tuple[float, ...] = ()
+"""The value of a per-joint field that the arm decides (``[]`` in TOML, ``--kp`` with no
+number on the command line, "from the arm" in the GUI): the gear ratios, Kp and Kd that
+:func:`somik.tracking.resolve_drive` derives from the arm's own URDF."""
+
+PAPER_DRIVE: dict[str, tuple[float, ...]] = {
+    "gear_ratio": (100.0,),
+    "kp": (2000.0,),
+    "kd": (20.0,),
+}
+"""What :data:`DERIVED` means for the bundled arm of the paper: its RE 30 motors' 100:1
+gearboxes and the gains of the paper's Fig. 7 experiment (Kp 2000 N m/rad, Kd 20 N m s/rad)."""
+
+
+def is_derived(value: tuple[float, ...]) -> bool:
+    """Whether a per-joint field is :data:`DERIVED` (left to the arm)."""
+    return len(value) == 0
+
+
+def _derivable_tuple(name: str, value: tuple[float, ...], *, positive: bool) -> None:
+    """A per-joint tuple that may also be :data:`DERIVED`."""
+    if not is_derived(value):
+        _per_joint_tuple(name, value, positive=positive)
 
 
 def per_joint(name: str, value: tuple[float, ...], n_joints: int) -> tuple[float, ...]:
@@ -363,19 +391,29 @@ class TrackingConfig:
     """Control rate, Hz (the controller runs once per period)."""
     substeps: int = 1
     """Integrator (RK4) substeps per control period. One is enough for the default motors: on
-    the default scenario 16 substeps change q by under 2e-6 rad."""
+    the default scenario 16 substeps change q by under 2e-5 rad (0.001 deg)."""
     settle_s: float = 0.5
     """Time simulated after the reference stops, to measure overshoot and settling."""
     settle_tolerance_m: float = 1e-3
     """Settling band: the tool tip stays within this distance of where it comes to rest, m."""
-    kp: tuple[float, ...] = (2000.0,)
-    """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint).
-    With kd and the default motors, the paper's arm has natural frequencies of 14-37 Hz and
-    damping ratios of 0.67-1.8 (back-EMF included) along the path: good, not perfect, tracking
-    of the refined readout (about 1 deg RMS) and a visible lag and blur on a jerky one."""
-    kd: tuple[float, ...] = (20.0,)
-    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint);
-    the motor's back-EMF adds its own damping (see somik.tracking)."""
+    kp: tuple[float, ...] = DERIVED
+    """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint;
+    none: from the arm). From the arm: the paper's 2000 for the bundled arm (with kd and its
+    motors, natural frequencies of 14-37 Hz and damping ratios of 0.67-1.8 along the path:
+    good, not perfect, tracking of the refined readout, about 1 deg RMS, and a visible lag and
+    blur on a jerky one); for any other arm J w^2, with J the joint's largest effective inertia
+    along the reference (rotor included) and w = 2 pi bandwidth_hz."""
+    kd: tuple[float, ...] = DERIVED
+    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint;
+    none: from the arm); the motor's back-EMF adds its own damping (see somik.tracking). From
+    the arm: the paper's 20 for the bundled arm; for any other arm the damping that, with the
+    motor's, gives damping_ratio: 2 damping_ratio sqrt(Kp J) less the motor's (at least 0)."""
+    bandwidth_hz: float = 15.0
+    """Natural frequency of each joint's PD loop, Hz, when kp is from the arm (not the bundled
+    arm, whose gains are the paper's)."""
+    damping_ratio: float = 1.0
+    """Damping ratio of each joint's PD loop (motor damping included) when kd is from the arm
+    (not the bundled arm)."""
     profile: Literal["constant", "trapezoidal", "quintic"] = "constant"
     """Timing along the path: constant tip speed (the paper's PTP) or a smooth start and stop."""
     ramp_fraction: float = 0.25
@@ -420,8 +458,16 @@ class TrackingConfig:
             raise ConfigError(
                 f"tracking.ramp_fraction must be in (0, 0.5], got {self.ramp_fraction}"
             )
-        _per_joint_tuple("tracking.kp", self.kp, positive=False)
-        _per_joint_tuple("tracking.kd", self.kd, positive=False)
+        _derivable_tuple("tracking.kp", self.kp, positive=False)
+        _derivable_tuple("tracking.kd", self.kd, positive=False)
+        if not 0.01 <= _finite("tracking.bandwidth_hz", self.bandwidth_hz) <= 1000.0:
+            raise ConfigError(
+                f"tracking.bandwidth_hz must be in [0.01, 1000] Hz, got {self.bandwidth_hz}"
+            )
+        if not 0.05 <= _finite("tracking.damping_ratio", self.damping_ratio) <= 10.0:
+            raise ConfigError(
+                f"tracking.damping_ratio must be in [0.05, 10], got {self.damping_ratio}"
+            )
         _choice("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
         _choice("tracking.waypoint_timing", self.waypoint_timing, typing.get_args(WaypointTiming))
 
@@ -437,8 +483,10 @@ class MotorConfig:
     9.3 rad/s no-load at the joint, the size of drive for the paper's 1 m, 2 kg arm.
     """
 
-    gear_ratio: tuple[float, ...] = (100.0,)
-    """Gear ratio G (motor turns per joint turn)."""
+    gear_ratio: tuple[float, ...] = DERIVED
+    """Gear ratio G (motor turns per joint turn; none: from the arm). From the arm: 100 for the
+    bundled arm; for any other arm the ratio whose no-load speed at the joint, supply voltage
+    over (k_e G), is the joint's URDF velocity limit (100 where the URDF gives none)."""
     torque_constant: tuple[float, ...] = (0.0259,)
     """Motor torque constant k_t, N m/A."""
     back_emf_constant: tuple[float, ...] = (0.0259,)
@@ -461,7 +509,8 @@ class MotorConfig:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             positive = f.name not in ("viscous_friction", "coulomb_friction")
-            _per_joint_tuple(f"motors.{f.name}", getattr(self, f.name), positive=positive)
+            check = _derivable_tuple if f.name == "gear_ratio" else _per_joint_tuple
+            check(f"motors.{f.name}", getattr(self, f.name), positive=positive)
 
 
 @dataclass(frozen=True)

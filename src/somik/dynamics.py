@@ -250,11 +250,11 @@ def crba(axes, R, p, mass, com, inertia, cws, M):
             M[i, j - 1] = value
 
 
-@numba.njit(cache=True)
-def cholesky_solve(A, b, x):
-    """Solve ``A x = b`` for a symmetric positive definite ``A (n, n)`` (overwritten by its
-    Cholesky factor). Returns False, leaving ``x`` undefined, if ``A`` is not positive definite."""
-    n = b.shape[0]
+@numba.njit(cache=True, inline="always")
+def cholesky_factor(A):
+    """Overwrite the lower triangle of a symmetric ``A (n, n)`` by its Cholesky factor ``L``
+    (``A = L L^T``). Returns False, leaving ``A`` undefined, if ``A`` is not positive definite."""
+    n = A.shape[0]
     for j in range(n):
         d = A[j, j]
         for k in range(j):
@@ -268,16 +268,32 @@ def cholesky_solve(A, b, x):
             for k in range(j):
                 s -= A[i, k] * A[j, k]
             A[i, j] = s / d
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def cholesky_substitute(L, b, x):
+    """Solve ``L L^T x = b`` with the factor ``L`` from :func:`cholesky_factor`."""
+    n = b.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
-            s -= A[i, k] * x[k]
-        x[i] = s / A[i, i]
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for k in range(i + 1, n):
-            s -= A[k, i] * x[k]
-        x[i] = s / A[i, i]
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@numba.njit(cache=True)
+def cholesky_solve(A, b, x):
+    """Solve ``A x = b`` for a symmetric positive definite ``A (n, n)`` (overwritten by its
+    Cholesky factor). Returns False, leaving ``x`` undefined, if ``A`` is not positive definite."""
+    if not cholesky_factor(A):
+        return False
+    cholesky_substitute(A, b, x)
     return True
 
 
@@ -319,6 +335,68 @@ def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, R, 
     zero`` from a :func:`new_workspace`."""
     joint_frames(axes, T_parent_joint, q, R, p)
     rnea(axes, R, p, mass, com, inertia, zero, zero, a_base, rws, out)
+
+
+STOP_SWEEPS = 8
+"""Most passes over the joints on their stops of :func:`stop_at_limits` in one call (with one
+joint on a stop one pass is exact; each further pass only removes more kinetic energy)."""
+
+
+@numba.njit(cache=True)
+def stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower, upper, q, qd,
+                   R, p, cws, M, unit, col, minv):
+    """The joint stops: an inelastic (plastic) impact of each joint that is past a position
+    limit. ``q`` is put back on the limit, and if the joint still moves outward an impulse at
+    that joint alone stops it: ``qd <- qd - (qd_i / W_ii) W[:, i]`` with ``W = (M(q) +
+    diag(armature))^-1``, which sets ``qd_i`` to 0 and changes the other joints' velocities as
+    the coupling of the bodies makes them, at the smallest loss of kinetic energy,
+    ``qd_i^2 / (2 W_ii)`` (so energy is never created). Several joints on their stops are
+    taken in turn, up to :data:`STOP_SWEEPS` passes (each one removes energy). Returns the
+    number of impulses applied (0: no joint was past a limit moving outward; -1: the mass matrix
+    is not positive definite); ``q`` and ``qd`` (n,) are updated in place, ``R, p, cws, M`` a
+    :func:`new_workspace`'s, ``unit, col (n,)`` and ``minv (n, n)`` scratch."""
+    n = q.shape[0]
+    on_stop = False
+    for i in range(n):
+        if q[i] > upper[i]:
+            q[i] = upper[i]
+            on_stop = True
+        elif q[i] < lower[i]:
+            q[i] = lower[i]
+            on_stop = True
+    if not on_stop:
+        return 0
+    impulses = 0
+    have_minv = False
+    for _ in range(STOP_SWEEPS):
+        moved = False
+        for i in range(n):
+            outward = (q[i] >= upper[i] and qd[i] > 0.0) or (q[i] <= lower[i] and qd[i] < 0.0)
+            if not outward:
+                continue
+            if not have_minv:
+                joint_frames(axes, T_parent_joint, q, R, p)
+                crba(axes, R, p, mass, com, inertia, cws, M)
+                for k in range(n):
+                    M[k, k] += armature[k]
+                if not cholesky_factor(M):
+                    return -1
+                for j in range(n):  # column j of W: solve with the unit vector j
+                    for k in range(n):
+                        unit[k] = 1.0 if k == j else 0.0
+                    cholesky_substitute(M, unit, col)
+                    for k in range(n):
+                        minv[k, j] = col[k]
+                have_minv = True
+            scale = qd[i] / minv[i, i]
+            for k in range(n):
+                qd[k] -= scale * minv[k, i]
+            qd[i] = 0.0  # exactly, not up to round-off
+            impulses += 1
+            moved = True
+        if not moved:
+            break
+    return impulses
 
 
 # --------------------------------------------------------------------------------------------

@@ -70,6 +70,8 @@ and per joint).
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import io
 import json
 import math
@@ -82,9 +84,11 @@ import numba
 import numpy as np
 
 from somik.config import (
+    PAPER_DRIVE,
     MotorConfig,
     TrackingConfig,
     decode_text,
+    is_derived,
     per_joint,
     read_user_file,
     write_output,
@@ -97,8 +101,10 @@ from somik.dynamics import (
     joint_frames,
     new_workspace,
     rnea,
+    stop_at_limits,
 )
 from somik.errors import SomikError
+from somik.robot import load_chain
 
 MAX_TRAJECTORY_BYTES = 50_000_000
 """Largest traj.csv read (a 100 000-sample, 6-joint trajectory is about 20 MB)."""
@@ -186,8 +192,9 @@ def joint_reference(
 @numba.njit(cache=True)
 def _run(
     axes, T_parent_joint, mass, com, inertia, a_base, armature,
-    gear, kt, ke, res, visc, coul, coul_speed, v_max, kp, kd, ff_damping, gravity_comp, vel_ff,
-    q_ref, qd_ref, q0, qd0, dt, substeps, q_out, qd_out, v_out, tau_out, sat_out,
+    gear, kt, ke, res, visc, coul, coul_speed, v_max, i_max, kp, kd, ff_damping, gravity_comp,
+    vel_ff, lower, upper, q_ref, qd_ref, q0, qd0, dt, substeps, q_out, qd_out, v_out, tau_out,
+    sat_out, lim_out,
 ):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
 
@@ -197,14 +204,17 @@ def _run(
         gear, kt, ke, res, visc, coul, coul_speed: (n,) motor G, k_t, k_e, R, b_m, tau_c,
             omega_c.
         v_max: (n,) supply voltage, V.
+        i_max: (n,) the amplifier's current limit, A (the effort limit over G k_t; inf: none).
         kp, kd, ff_damping: (n,) gains (N m/rad, N m s/rad) and the feed-forward damping.
         gravity_comp, vel_ff: the controller options.
+        lower, upper: (n,) position limits, rad: the joint stops (inf: none).
         q_ref, qd_ref: (N, n) reference at the ticks.
         q0, qd0: (n,) initial state.
         dt: control period, s; ``substeps`` RK4 steps per period.
         q_out, qd_out, v_out, tau_out: (N, n) out: state at each tick, voltage held from it,
             motor torque at the joint (G k_t i) at it.
         sat_out: (N, n) out, bool: the voltage command was clipped.
+        lim_out: (N, n) out, bool: the current was at the amplifier's limit at the tick.
     """
     N, n = q_ref.shape
     R, p, rws, cws, M, bias, zero = new_workspace(n)
@@ -214,6 +224,7 @@ def _run(
     grav = np.zeros(n)
     qs, vs, qdd = np.empty(n), np.empty(n), np.empty(n)
     kq, kv = np.empty((4, n)), np.empty((4, n))  # RK4 stage derivatives
+    unit, col, minv = np.empty(n), np.empty(n), np.empty((n, n))  # the stops' scratch
     h = dt / substeps
     for k in range(N):
         if gravity_comp:
@@ -230,7 +241,9 @@ def _run(
             q_out[k, i] = q[i]
             qd_out[k, i] = qd[i]
             v_out[k, i] = v
-            tau_out[k, i] = gear[i] * kt[i] * (v - ke[i] * gear[i] * qd[i]) / res[i]
+            current = (v - ke[i] * gear[i] * qd[i]) / res[i]
+            lim_out[k, i] = abs(current) >= i_max[i]
+            tau_out[k, i] = gear[i] * kt[i] * min(max(current, -i_max[i]), i_max[i])
         if k == N - 1:
             return N
         for _ in range(substeps):
@@ -242,6 +255,7 @@ def _run(
                     vs[i] = qd[i] + c * kv[stage - 1, i] if stage else qd[i]
                     # joint torque of the motor under the held voltage, minus shaft friction
                     current = (voltage[i] - ke[i] * gear[i] * vs[i]) / res[i]
+                    current = min(max(current, -i_max[i]), i_max[i])
                     bias[i] = (
                         gear[i] * kt[i] * current
                         - gear[i] * gear[i] * visc[i] * vs[i]
@@ -266,6 +280,9 @@ def _run(
                 finite &= math.isfinite(q[i]) and math.isfinite(qd[i])
             if not (ok and finite):
                 return k + 1
+            if stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower, upper,
+                              q, qd, R, p, cws, M, unit, col, minv) < 0:
+                return k + 1
     return N
 
 
@@ -283,9 +300,13 @@ class TrackingResult:
         q_ref, qd_ref: (T, n) reference angles (rad) and velocities (rad/s).
         q, qd: (T, n) the arm's angles and velocities.
         voltage: (T, n) motor voltage held from each tick, V.
-        torque: (T, n) motor torque at the joint, G k_t i, N m (friction not subtracted).
+        torque: (T, n) motor torque at the joint, G k_t i, N m (friction not subtracted):
+            never beyond the effort limit.
         saturated: (T, n) bool, the voltage command was clipped to the supply.
+        torque_limited: (T, n) bool, the current was at the amplifier's limit (the torque at
+            the URDF's effort limit).
         p_tip: (T, 3) tool tip, root frame, m; p_tip_ref: (T, 3) the reference's tool tip.
+        drive: the motors and gains used (derived values filled in).
         metrics: name -> value (see the module docstring).
     """
 
@@ -298,13 +319,15 @@ class TrackingResult:
     voltage: np.ndarray
     torque: np.ndarray
     saturated: np.ndarray
+    torque_limited: np.ndarray
     p_tip: np.ndarray
     p_tip_ref: np.ndarray
+    drive: Drive
     metrics: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("t", "q_ref", "qd_ref", "q", "qd", "voltage", "torque", "saturated",
-                     "p_tip", "p_tip_ref"):
+                     "torque_limited", "p_tip", "p_tip_ref"):
             getattr(self, name).setflags(write=False)
 
     def csv_text(self) -> str:
@@ -465,6 +488,39 @@ def tracking_metrics(
     return m
 
 
+def limit_metrics(result: TrackingResult, chain: Any) -> dict[str, float]:
+    """How the run met the URDF's limits (per joint and overall):
+
+    - ``peak_torque_nm_<joint>`` and ``peak_torque_ratio`` (the largest |torque| over the
+      effort limit, joints with one): at most 1, the amplifier limits the current;
+    - ``torque_limited_fraction``: the fraction of ticks with some joint's current at the limit;
+    - ``velocity_limit_violations`` (and ``_<joint>``): the number of ticks at which the
+      joint's |qd| exceeded its velocity limit (the simulation does not stop it: a real drive
+      would fault), and ``peak_velocity_ratio``, the largest |qd| over the limit;
+    - ``position_limit_fraction``: the fraction of ticks with some joint on a stop.
+    """
+    m: dict[str, float] = {}
+    effort = np.asarray(chain.effort_limit, dtype=float)
+    velocity = np.asarray(chain.velocity_limit, dtype=float)
+    peak = np.max(np.abs(result.torque), axis=0)
+    speed = np.abs(result.qd)
+    over = speed > velocity
+    for i, name in enumerate(result.joint_names):
+        m[f"peak_torque_nm_{name}"] = float(peak[i])
+        m[f"velocity_limit_violations_{name}"] = float(np.count_nonzero(over[:, i]))
+    rated = np.isfinite(effort)
+    m["peak_torque_ratio"] = float(np.max(peak[rated] / effort[rated])) if rated.any() else 0.0
+    m["torque_limited_fraction"] = float(np.mean(np.any(result.torque_limited, axis=1)))
+    m["velocity_limit_violations"] = float(np.count_nonzero(np.any(over, axis=1)))
+    rated = np.isfinite(velocity)
+    m["peak_velocity_ratio"] = (
+        float(np.max(speed[:, rated] / velocity[rated])) if rated.any() else 0.0
+    )
+    on_stop = (result.q <= np.asarray(chain.lower)) | (result.q >= np.asarray(chain.upper))
+    m["position_limit_fraction"] = float(np.mean(np.any(on_stop, axis=1)))
+    return m
+
+
 # --------------------------------------------------------------------------------------------
 # Running
 
@@ -496,11 +552,7 @@ def _check_rate(
     ``tracking.rate_gain_margin`` times higher, is unstable. Each joint is taken at its lightest
     effective inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M`` (the other
     joints free), where the motor's time constant is shortest."""
-    rows = q_ref[np.unique(np.linspace(0, len(q_ref) - 1, min(len(q_ref), 25)).astype(int))]
-    inertia = np.min(
-        [1.0 / np.diag(np.linalg.inv(model.mass_matrix(q) + np.diag(armature))) for q in rows],
-        axis=0,
-    )
+    inertia = np.min(effective_inertia(model, _reference_rows(q_ref), armature), axis=0)
     margin = tracking.rate_gain_margin
     kp, kd = margin * kp, margin * kd
     radius = sampled_loop_radius(inertia, damping, kp, kd, 1.0 / tracking.rate_hz)
@@ -526,13 +578,172 @@ def _check_rate(
     )
 
 
-def _motor_arrays(motors: MotorConfig, n: int) -> dict[str, np.ndarray]:
-    return {
-        name: np.array(per_joint(f"motors.{name}", getattr(motors, name), n))
-        for name in ("gear_ratio", "torque_constant", "back_emf_constant", "resistance",
-                     "rotor_inertia", "viscous_friction", "coulomb_friction",
-                     "coulomb_velocity", "supply_voltage")
+MOTOR_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(MotorConfig))
+
+
+@dataclass(frozen=True, eq=False)
+class Drive:
+    """The motors and gains of one run, one value per joint: the configuration's, with every
+    value left to the arm (:data:`~somik.config.DERIVED`) filled in by :func:`resolve_drive`.
+
+    Attributes:
+        motors: field name of :class:`~somik.config.MotorConfig` -> (n,) values.
+        kp, kd: (n,) gains, N m/rad and N m s/rad at the joint.
+        effort_limit: (n,) the URDF's effort limits, N m: the amplifier's current limit is
+            effort_limit / (G k_t) (inf: none).
+        inertia: (n,) each joint's largest effective inertia along the reference, rotor
+            included, kg m^2 (what the derived gains are computed from).
+        derived: the fields that were left to the arm (``gear_ratio``, ``kp``, ``kd``).
+        paper: the arm is the bundled arm of the paper, whose derived values are
+            :data:`~somik.config.PAPER_DRIVE`.
+    """
+
+    motors: dict[str, np.ndarray]
+    kp: np.ndarray
+    kd: np.ndarray
+    effort_limit: np.ndarray
+    inertia: np.ndarray
+    derived: tuple[str, ...]
+    paper: bool
+
+    @property
+    def armature(self) -> np.ndarray:
+        """(n,) reflected rotor inertia G^2 J_m, kg m^2."""
+        return self.motors["gear_ratio"] ** 2 * self.motors["rotor_inertia"]
+
+    @property
+    def motor_damping(self) -> np.ndarray:
+        """(n,) damping the motor adds at the joint, G^2 (b_m + k_t k_e / R), N m s/rad."""
+        m = self.motors
+        return m["gear_ratio"] ** 2 * (
+            m["viscous_friction"] + m["torque_constant"] * m["back_emf_constant"] / m["resistance"]
+        )
+
+
+@functools.cache
+def _paper_arm_signature() -> tuple[bytes, ...]:
+    return _signature(load_chain())
+
+
+def _signature(chain: Any) -> tuple[bytes, ...]:
+    """The joints, bodies and limits of a chain (its tool frame aside), as bytes."""
+    return tuple(
+        np.ascontiguousarray(getattr(chain, name), dtype=float).tobytes()
+        for name in ("axes", "T_parent_joint", "mass", "com", "inertia", "lower", "upper",
+                     "velocity_limit", "effort_limit")
+    )
+
+
+def is_paper_arm(chain: Any) -> bool:
+    """Whether ``chain`` is the bundled arm of the paper (the same joints, bodies and limits as
+    ``urdf/somik_arm.urdf``, whatever its tool frame or file name)."""
+    return chain.n_joints == 4 and _signature(chain) == _paper_arm_signature()
+
+
+def effective_inertia(
+    model: RigidBodyModel, q_rows: np.ndarray, armature: np.ndarray
+) -> np.ndarray:
+    """``1 / (M(q) + diag(armature))^-1_ii`` (K, n) at each row of ``q_rows (K, n)``: the inertia
+    joint i moves when the other joints are free, kg m^2."""
+    return np.array(
+        [1.0 / np.diag(np.linalg.inv(model.mass_matrix(q) + np.diag(armature))) for q in q_rows]
+    )
+
+
+def _reference_rows(q_ref: np.ndarray, count: int = 25) -> np.ndarray:
+    """Up to ``count`` rows of ``q_ref (T, n)`` evenly spread over the run."""
+    return q_ref[np.unique(np.linspace(0, len(q_ref) - 1, min(len(q_ref), count)).astype(int))]
+
+
+def derived_gear_ratio(chain: Any, motors: MotorConfig) -> np.ndarray:
+    """The rule for a gear ratio left to the arm (not the paper's): the ratio at which the
+    motor's no-load speed, ``V_s / (k_e G)``, is the joint's URDF velocity limit (so the motor
+    can just drive the joint at its rated speed and the current limit gives its rated effort);
+    100 where the URDF gives no velocity limit."""
+    n = chain.n_joints
+    v_s = np.array(per_joint("motors.supply_voltage", motors.supply_voltage, n))
+    k_e = np.array(per_joint("motors.back_emf_constant", motors.back_emf_constant, n))
+    limit = np.asarray(chain.velocity_limit, dtype=float)
+    safe = np.where(np.isfinite(limit), limit, 1.0)
+    return np.where(np.isfinite(limit), v_s / (k_e * safe), 100.0)
+
+
+def check_drive(chain: Any, tracking: TrackingConfig, motors: MotorConfig) -> None:
+    """Check that every per-joint gain and motor value given (not left to the arm) has 1 value
+    or one per joint of ``chain``; else a one-line :class:`~somik.config.ConfigError`."""
+    n = chain.n_joints
+    for section, config, names in (("tracking", tracking, ("kp", "kd")),
+                                   ("motors", motors, MOTOR_FIELDS)):
+        for name in names:
+            value = getattr(config, name)
+            if not is_derived(value):
+                per_joint(f"{section}.{name}", value, n)
+
+
+def resolve_drive(
+    chain: Any, q_ref: np.ndarray, tracking: TrackingConfig, motors: MotorConfig
+) -> Drive:
+    """The motors and gains of a run of ``chain`` along ``q_ref (T, n)`` (rad).
+
+    Values given in the configuration are used as they are; values left to the arm
+    (:data:`~somik.config.DERIVED`) are, for the bundled arm of the paper,
+    :data:`~somik.config.PAPER_DRIVE` (RE 30 motors through 100:1, Kp 2000, Kd 20), and for any
+    other arm:
+
+    - gear ratio: :func:`derived_gear_ratio` (no-load speed = the URDF velocity limit);
+    - Kp = J w^2 with w = 2 pi ``tracking.bandwidth_hz`` and J the joint's largest effective
+      inertia along the reference, ``1 / (M^-1)_ii`` with the rotors' ``G^2 J_m`` in M (the
+      other joints free), so that every joint's loop has the same natural frequency and a
+      common lag moves the tip along the path rather than off it;
+    - Kd = 2 zeta sqrt(Kp J) - D_m (at least 0), zeta = ``tracking.damping_ratio``: with the
+      motor's own damping D_m = G^2 (b_m + k_t k_e / R) the loop has that damping ratio.
+
+    A per-joint value whose length does not match the chain is a one-line
+    :class:`~somik.config.ConfigError`.
+    """
+    n = chain.n_joints
+    paper = is_paper_arm(chain)
+    derived = tuple(
+        name for name, value in (("gear_ratio", motors.gear_ratio), ("kp", tracking.kp),
+                                 ("kd", tracking.kd))
+        if is_derived(value)
+    )
+
+    def values(section: str, name: str, value: tuple[float, ...]) -> np.ndarray:
+        if is_derived(value) and paper:
+            value = PAPER_DRIVE[name]
+        return np.array(per_joint(f"{section}.{name}", value, n))
+
+    mot = {
+        name: values("motors", name, getattr(motors, name))
+        for name in MOTOR_FIELDS if not (name == "gear_ratio" and is_derived(motors.gear_ratio)
+                                         and not paper)
     }
+    if "gear_ratio" not in mot:
+        mot["gear_ratio"] = derived_gear_ratio(chain, motors)
+    mot = {name: mot[name] for name in MOTOR_FIELDS}
+    model = RigidBodyModel(chain)
+    G = mot["gear_ratio"]
+    armature = G**2 * mot["rotor_inertia"]
+    inertia = np.max(effective_inertia(model, _reference_rows(q_ref), armature), axis=0)
+    motor_damping = G**2 * (
+        mot["viscous_friction"]
+        + mot["torque_constant"] * mot["back_emf_constant"] / mot["resistance"]
+    )
+    if is_derived(tracking.kp) and not paper:
+        kp = inertia * (2.0 * math.pi * tracking.bandwidth_hz) ** 2
+    else:
+        kp = values("tracking", "kp", tracking.kp)
+    if is_derived(tracking.kd) and not paper:
+        kd = np.maximum(
+            2.0 * tracking.damping_ratio * np.sqrt(kp * inertia) - motor_damping, 0.0
+        )
+    else:
+        kd = values("tracking", "kd", tracking.kd)
+    return Drive(
+        motors=mot, kp=kp, kd=kd, effort_limit=np.asarray(chain.effort_limit, dtype=float),
+        inertia=inertia, derived=derived, paper=paper,
+    )
 
 
 def simulate_reference(
@@ -572,15 +783,14 @@ def simulate_reference(
     if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
         raise SomikError("the reference q_ref, qd_ref must be finite")
     q_start = q_ref[0].copy() if q0 is None else np.array(q0, dtype=float).reshape(n)
-    mot = _motor_arrays(motors, n)
-    kp = np.array(per_joint("tracking.kp", tracking.kp, n))
-    kd = np.array(per_joint("tracking.kd", tracking.kd, n))
+    lower = np.array(chain.lower, dtype=float)
+    upper = np.array(chain.upper, dtype=float)
+    q_start = np.clip(q_start, lower, upper)  # the arm starts on its stops, not past them
+    drive = resolve_drive(chain, q_ref, tracking, motors)
+    mot, kp, kd = drive.motors, drive.kp, drive.kd
     G = mot["gear_ratio"]
-    armature = G**2 * mot["rotor_inertia"]
-    motor_damping = G**2 * (
-        mot["viscous_friction"]
-        + mot["torque_constant"] * mot["back_emf_constant"] / mot["resistance"]
-    )
+    armature = drive.armature
+    motor_damping = drive.motor_damping
     dt = 1.0 / tracking.rate_hz
     h = dt / tracking.substeps
     stiffest = motor_damping + G**2 * mot["coulomb_friction"] / mot["coulomb_velocity"]
@@ -598,10 +808,13 @@ def simulate_reference(
     T = len(q_ref)
     q, qd, voltage, torque = (np.zeros((T, n)) for _ in range(4))
     saturated = np.zeros((T, n), dtype=np.bool_)
+    limited = np.zeros((T, n), dtype=np.bool_)
+    i_max = drive.effort_limit / (G * mot["torque_constant"])
     done = _run(
-        *model.arrays(), armature, *motor, mot["supply_voltage"], kp, kd, motor_damping,
-        tracking.gravity_compensation, tracking.velocity_feedforward, q_ref, qd_ref,
-        q_start, np.zeros(n), dt, tracking.substeps, q, qd, voltage, torque, saturated,
+        *model.arrays(), armature, *motor, mot["supply_voltage"], i_max, kp, kd, motor_damping,
+        tracking.gravity_compensation, tracking.velocity_feedforward, lower, upper, q_ref,
+        qd_ref, q_start, np.zeros(n), dt, tracking.substeps, q, qd, voltage, torque, saturated,
+        limited,
     )
     if done < T:
         raise SomikError(
@@ -610,13 +823,14 @@ def simulate_reference(
         )
     result = TrackingResult(
         joint_names=model.joint_names, t=np.arange(T) * dt, q_ref=q_ref, qd_ref=qd_ref, q=q,
-        qd=qd, voltage=voltage, torque=torque, saturated=saturated,
+        qd=qd, voltage=voltage, torque=torque, saturated=saturated, torque_limited=limited,
         p_tip=np.ascontiguousarray(chain.tool_position(q)),
-        p_tip_ref=np.ascontiguousarray(chain.tool_position(q_ref)),
+        p_tip_ref=np.ascontiguousarray(chain.tool_position(q_ref)), drive=drive,
     )
     result.metrics.update(
         tracking_metrics(result, motion_end_s, tracking.settle_tolerance_m, p_world_line)
     )
+    result.metrics.update(limit_metrics(result, chain))
     return result
 
 

@@ -28,7 +28,7 @@ from somik.config import (
     LearningConfig,
     Phase,
     WaypointTiming,
-    per_joint,
+    is_derived,
 )
 from somik.errors import SomikError
 from somik.schedule import PRESETS, preset_name
@@ -297,9 +297,14 @@ class Panels:
                     "Velocity feed-forward", tracking.velocity_feedforward
                 )
             with gui.add_folder("Gains"):
-                n = chain.n_joints
-                kp = per_joint("tracking.kp", tracking.kp, n)
-                kd = per_joint("tracking.kd", tracking.kd, n)
+                drive = session.gains()
+                kp, kd = drive.kp, drive.kd
+                self.gains_from_arm = gui.add_checkbox(
+                    "Gains from the arm", is_derived(tracking.kp) and is_derived(tracking.kd),
+                    hint="Kp and Kd chosen for this arm: the paper's for the bundled arm, else "
+                    "from each joint's inertia along the path (a set bandwidth and damping); the "
+                    "numbers show them. Editing a number sets the gains by hand.",
+                )
                 self.kp = [
                     gui.add_number(f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0)
                     for j, name in enumerate(chain.joint_names)
@@ -438,10 +443,10 @@ class Panels:
         self._bind(
             self.feedforward, lambda v: s.set_tracking(velocity_feedforward=v), "Feed-forward"
         )
-        for j, handle in enumerate(self.kp):
-            self._bind(handle, lambda v, j=j: s.set_gain("kp", j, v), handle.label)
-        for j, handle in enumerate(self.kd):
-            self._bind(handle, lambda v, j=j: s.set_gain("kd", j, v), handle.label)
+        self._bind(self.gains_from_arm, self._gains_from_arm, "Gains from the arm")
+        for kind, handles in (("kp", self.kp), ("kd", self.kd)):
+            for j, handle in enumerate(handles):
+                self._bind(handle, lambda v, k=kind, j=j: self._edit_gain(k, j, v), handle.label)
 
         self._button(self.download_trajectory, s.download_trajectory, "Download")
         self._button(self.download_tracking, s.download_tracking, "Download")
@@ -532,11 +537,25 @@ class Panels:
         self._set(self.waypoint_timing, tracking.waypoint_timing)
         self._set(self.gravity, tracking.gravity_compensation)
         self._set(self.feedforward, tracking.velocity_feedforward)
-        n = self.s.chain.n_joints
-        for handle, v in zip(self.kp, per_joint("tracking.kp", tracking.kp, n), strict=True):
-            self._set(handle, v)
-        for handle, v in zip(self.kd, per_joint("tracking.kd", tracking.kd, n), strict=True):
-            self._set(handle, v)
+        self._set(self.gains_from_arm, is_derived(tracking.kp) and is_derived(tracking.kd))
+        self.show_gains(self.s.gains())
+
+    def _gains_from_arm(self, on: bool) -> None:
+        self.s.set_gains_from_arm(on)
+        self.show_gains(self.s.gains())
+
+    def _edit_gain(self, kind: str, joint: int, value: float) -> None:
+        """A gain typed in: set by hand from now on (the other gains keep what they show)."""
+        self.s.set_gain(kind, joint, value)
+        self._set(self.gains_from_arm, is_derived(self.s.config.tracking.kp)
+                  and is_derived(self.s.config.tracking.kd))
+
+    def show_gains(self, drive: Any) -> None:
+        """Show the gains of ``drive`` (a :class:`somik.tracking.Drive`) in the number widgets."""
+        for handle, v in zip(self.kp, drive.kp, strict=True):
+            self._set(handle, float(v))
+        for handle, v in zip(self.kd, drive.kd, strict=True):
+            self._set(handle, float(v))
 
     def show_status(self) -> None:
         content = f"**somik**: {self.s.status}"
@@ -590,6 +609,7 @@ class Panels:
         self.error_plot_track.data = (t[::stride], error_mm[::stride])
         self.metrics.content = _metrics_table(result.metrics, KEY_METRICS)
         self.all_metrics.content = _metrics_table(result.metrics, tuple(result.metrics))
+        self.show_gains(result.drive)
         self.timeline.max = float(t[-1])
 
     def show_time(self, t: float) -> None:

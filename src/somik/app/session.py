@@ -37,11 +37,13 @@ import numpy as np
 import viser
 
 from somik.config import (
+    DERIVED,
     MAX_CONFIG_BYTES,
     LearningConfig,
     PathConfig,
     SomikConfig,
     dumps_config,
+    is_derived,
     loads_config,
     per_joint,
 )
@@ -58,7 +60,7 @@ from somik.robot import (
 )
 from somik.schedule import PRESETS, apply_preset
 from somik.som import SomEngine
-from somik.tracking import simulate
+from somik.tracking import check_drive, resolve_drive, simulate
 
 from .panels import Panels
 from .scene import Recorder, SessionScene, workspace_outline
@@ -435,10 +437,7 @@ class Session:
     # -- configuration changes (called by the widgets; raise SomikError on bad values) --------
 
     def _check(self, config: SomikConfig) -> SomikConfig:
-        per_joint("tracking.kp", config.tracking.kp, self.chain.n_joints)
-        per_joint("tracking.kd", config.tracking.kd, self.chain.n_joints)
-        for f in dataclasses.fields(config.motors):
-            per_joint(f"motors.{f.name}", getattr(config.motors, f.name), self.chain.n_joints)
+        check_drive(self.chain, config.tracking, config.motors)
         return config
 
     def set_tool_frame(self, tool_frame: str) -> None:
@@ -614,9 +613,32 @@ class Session:
         if kind not in ("kp", "kd"):
             raise ConfigError(f"gain must be kp or kd, got {kind!r}")
         current = getattr(self.config.tracking, kind)
-        gains = list(per_joint(f"tracking.{kind}", current, self.chain.n_joints))
+        gains = list(
+            getattr(self.gains(), kind) if is_derived(current)
+            else per_joint(f"tracking.{kind}", current, self.chain.n_joints)
+        )
         gains[joint] = value
-        self.set_tracking(**{kind: tuple(gains)})
+        self.set_tracking(**{kind: tuple(float(g) for g in gains)})
+
+    def set_gains_from_arm(self, on: bool) -> None:
+        """Leave Kp and Kd to the arm (on), or keep the values they have now as set values."""
+        if on:
+            self.set_tracking(kp=DERIVED, kd=DERIVED)
+        else:
+            drive = self.gains()
+            self.set_tracking(kp=tuple(map(float, drive.kp)), kd=tuple(map(float, drive.kd)))
+
+    def gains(self) -> Any:
+        """The drive (:class:`somik.tracking.Drive`: motors, ``kp``, ``kd`` per joint) the next
+        run uses: values left to the arm resolved along the current trajectory (at the arm's
+        zero pose, within its limits, before there is one)."""
+        with self.lock:
+            chain, config, trajectory = self.chain, self.config, self.trajectory
+        q = (
+            np.asarray(trajectory.q, dtype=float) if trajectory is not None
+            else np.clip(np.zeros((1, chain.n_joints)), chain.lower, chain.upper)
+        )
+        return resolve_drive(chain, q, config.tracking, config.motors)
 
     def set_mode_3d(self, on: bool) -> None:
         """3D mode: handles move freely; off: the start is projected into the end's arm plane."""

@@ -70,8 +70,10 @@ def track(
         metrics: Also write the tracking metrics as JSON here.
         config: TOML configuration (defaults: the paper's scenario, RE 30 motors).
         duration: Time to travel the path, s (tracking.duration_s).
-        kp: Proportional gain, N m/rad: one value for all joints or one per joint.
-        kd: Derivative gain, N m s/rad: one value for all joints or one per joint.
+        kp: Proportional gain, N m/rad: one value for all joints or one per joint; the flag
+            alone: from the arm (the paper's for the bundled arm).
+        kd: Derivative gain, N m s/rad: one value for all joints or one per joint; the flag
+            alone: from the arm (the paper's for the bundled arm).
         rate: Control rate, Hz (tracking.rate_hz).
         readout: Readout of the learned lattice when no trajectory is given (readout.method).
         urdf: URDF of the arm (default the config's, else the bundled arm of the paper); a
@@ -133,6 +135,15 @@ def track(
         f"{m['settling_time_s']:.3g} s{'' if m['settled'] else ' (not settled)'}, error "
         f"{m['final_tip_error_m'] * 1e3:.3g} mm; voltage saturated "
         f"{m['saturation_fraction'] * 100:.3g} % of the time"
+    )
+    print(
+        f"limits: peak torque {m['peak_torque_ratio'] * 100:.3g} % of the effort limit (at it "
+        f"{m['torque_limited_fraction'] * 100:.3g} % of the time), speed over the velocity "
+        f"limit in {m['velocity_limit_violations']:.0f} ticks, a joint on a stop "
+        f"{m['position_limit_fraction'] * 100:.3g} % of the time; Kp "
+        f"{', '.join(f'{v:.4g}' for v in result.drive.kp)} N m/rad, Kd "
+        f"{', '.join(f'{v:.4g}' for v in result.drive.kd)} N m s/rad"
+        f"{' (from the arm)' if 'kp' in result.drive.derived else ''}"
     )
     written = [str(out)]
     result.to_csv(out)
