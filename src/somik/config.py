@@ -479,8 +479,11 @@ class MotorConfig:
     Defaults: maxon RE 30, 60 W, graphite brushes, 24 V winding (order no. 310007; maxon catalogue
     data: terminal resistance 0.611 ohm, torque constant 25.9 mN m/A, speed constant 369 rpm/V,
     rotor inertia 33.3 g cm^2, no-load 8810 rpm at 88 mA, mechanical time constant 3.05 ms),
-    behind an ideal (lossless, backlash-free) 100:1 planetary gearbox: 5.2 N m continuous and
-    9.3 rad/s no-load at the joint, the size of drive for the paper's 1 m, 2 kg arm.
+    behind an ideal (lossless, backlash-free) planetary gearbox whose ratio is the arm's: for the
+    bundled arm 100:1, 5.2 N m continuous and 9.3 rad/s no-load at the joint, the size of drive
+    for the paper's 1 m, 2 kg arm; for another arm the ratio that makes the no-load speed its
+    URDF's velocity limit. The current is limited so that the torque stays within the URDF's
+    effort limit.
     """
 
     gear_ratio: tuple[float, ...] = DERIVED

@@ -29,7 +29,32 @@ Motor (per joint; :class:`~somik.config.MotorConfig`). Gear ratio ``G``, torque 
 
 the Coulomb term smoothed over the shaft speed ``omega_c`` (``coulomb_velocity``) to keep the
 integrator well behaved; the rotor adds ``G^2 J_m`` to the diagonal of the mass matrix (its
-gyroscopic coupling is neglected) and the gearbox is ideal.
+gyroscopic coupling is neglected) and the gearbox is ideal. The amplifier limits the current to
+``effort / (G k_t)``, the URDF's effort limit, so the motor torque at the joint, ``G k_t i``,
+never exceeds it (driving or braking); the voltage is still clipped to the supply.
+
+The arm's own motors and gains (:func:`resolve_drive`). The gear ratios, Kp and Kd may be left to
+the arm (:data:`~somik.config.DERIVED`, the default). The bundled arm of the paper then has the
+paper's set-up (RE 30 through 100:1, Kp 2000, Kd 20: :data:`~somik.config.PAPER_DRIVE`); any
+other arm gets, per joint, the gear ratio at which the motor's no-load speed is the URDF's
+velocity limit, and PD gains that give every joint the same natural frequency
+``tracking.bandwidth_hz`` and damping ratio ``tracking.damping_ratio`` at its largest effective
+inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M``. (The bundled arm's URDF
+gives 12 N m, its gearboxes' continuous rating, as the effort limit; the paper's gains ask for
+up to 29 N m on the refined readout and 190 N m on the waypoints, so its runs now reach the
+limit: 3 % and 31 % of the time; the figures keep their contrast, see docs/algorithm.md.)
+
+Joint stops (position limits). A joint that reaches a limit stops there in an inelastic impact:
+the integrator step is cut where the joint reaches the limit (linearly interpolated), and an
+impulse at that joint alone removes its velocity into the stop, ``qd <- qd - (qd_i / W_ii)
+W e_i`` with ``W = (M + diag(G^2 J_m))^-1``: the other joints' velocities change as the bodies'
+coupling makes them, and the kinetic energy falls by ``qd_i^2 / (2 W_ii)``
+(:func:`somik.dynamics.stop_at_limits`). The joint then rests on the stop, held at
+``qdd_i = 0`` by the stop's torque, until that torque would have to pull it onto the stop; then
+it is free again. So no joint is ever past its limits (they are the tolerance: a joint ends
+each step within or exactly on them), and the stops never add energy: a passive panda falling
+onto its stops gains at most 1e-9 J in a control period (RK4's error), and loses most of its
+energy in the impacts.
 
 Controller (:class:`~somik.config.TrackingConfig`). Voltage-mode PD at a fixed rate with
 zero-order hold: the PD law gives a joint-torque demand
@@ -64,7 +89,10 @@ of the path until the tip stays within ``settle_tolerance_m`` of the rest point)
 (1 if it settled within the first half of the hold, so that the hold was long enough to tell) and
 the final tip error (rest point to final reference point: gravity droop without gravity
 compensation); the fraction of control periods in which a voltage command saturated (any joint,
-and per joint).
+and per joint); and how the run met the URDF's limits (:func:`limit_metrics`): the peak torque
+per joint and against the effort limit, the time at the current limit, the ticks with a joint
+beyond its velocity limit (counted, not prevented: a real drive would fault) and the time with a
+joint on a stop.
 """
 
 from __future__ import annotations
@@ -189,6 +217,46 @@ def joint_reference(
 # The simulation kernel
 
 
+STOP_EVENTS = 4
+"""Most impacts on the joint stops located within one integrator step (more, within one step,
+are put back on their stops where the step ends)."""
+
+
+@numba.njit(cache=True)
+def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
+    """Joint accelerations ``qdd (n,)`` (out) of ``M qdd = bias + stop torques`` with the
+    ``locked`` joints resting on their stops held there (``qdd_i = 0``: the free joints'
+    system, a locked joint's row and column made the unit matrix's). With ``release``, a joint
+    whose stop would have to pull it (a stop torque ``(M qdd - bias)_i`` toward the limit at
+    ``q``, upper if ``q_i >= upper_i``) leaves the stop (``locked`` updated) and the rest are
+    solved again. ``Mr (n, n)``, ``rhs (n,)`` are scratch. False if the mass matrix is not
+    positive definite."""
+    n = bias.shape[0]
+    for _ in range(n + 1):
+        for i in range(n):
+            for j in range(n):
+                Mr[i, j] = 0.0 if locked[i] or locked[j] else M[i, j]
+            if locked[i]:
+                Mr[i, i] = 1.0
+            rhs[i] = 0.0 if locked[i] else bias[i]
+        if not cholesky_solve(Mr, rhs, qdd):
+            return False
+        if not release:
+            return True
+        released = False
+        for i in range(n):
+            if locked[i]:
+                push = -bias[i]
+                for j in range(n):
+                    push += M[i, j] * qdd[j]
+                if push > 0.0 if q[i] >= upper[i] else push < 0.0:
+                    locked[i] = False
+                    released = True
+        if not released:
+            return True
+    return True
+
+
 @numba.njit(cache=True)
 def _run(
     axes, T_parent_joint, mass, com, inertia, a_base, armature,
@@ -225,6 +293,9 @@ def _run(
     qs, vs, qdd = np.empty(n), np.empty(n), np.empty(n)
     kq, kv = np.empty((4, n)), np.empty((4, n))  # RK4 stage derivatives
     unit, col, minv = np.empty(n), np.empty(n), np.empty((n, n))  # the stops' scratch
+    q1, qd1 = np.empty(n), np.empty(n)
+    Mr, rhs = np.empty((n, n)), np.empty(n)
+    locked = np.zeros(n, dtype=np.bool_)  # joints resting on a stop
     h = dt / substeps
     for k in range(N):
         if gravity_comp:
@@ -247,42 +318,75 @@ def _run(
         if k == N - 1:
             return N
         for _ in range(substeps):
-            ok = True
-            for stage in range(4):
-                c = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+            # one RK4 step; if it carries a joint across a limit, first the step to where it
+            # reaches the limit (linear in q), the impact there, then the rest of the step
+            left = h
+            for event in range(STOP_EVENTS + 1):
+                step = left
+                f = 1.0
+                for attempt in range(2):
+                    ok = True
+                    for stage in range(4):
+                        c = 0.0 if stage == 0 else (step if stage == 3 else 0.5 * step)
+                        for i in range(n):
+                            qs[i] = q[i] + c * kq[stage - 1, i] if stage else q[i]
+                            vs[i] = qd[i] + c * kv[stage - 1, i] if stage else qd[i]
+                        for i in range(n):
+                            current = (voltage[i] - ke[i] * gear[i] * vs[i]) / res[i]
+                            current = min(max(current, -i_max[i]), i_max[i])
+                            bias[i] = (
+                                gear[i] * kt[i] * current
+                                - gear[i] * gear[i] * visc[i] * vs[i]
+                                - gear[i] * coul[i] * math.tanh(gear[i] * vs[i] / coul_speed[i])
+                            )
+                        # forward dynamics written out (as dynamics.forward_dynamics): a call
+                        # with this many arrays costs about half the arithmetic
+                        joint_frames(axes, T_parent_joint, qs, R, p)
+                        rnea(axes, R, p, mass, com, inertia, vs, zero, a_base, rws, qdd)
+                        crba(axes, R, p, mass, com, inertia, cws, M)
+                        held = False
+                        for i in range(n):
+                            M[i, i] += armature[i]
+                            bias[i] -= qdd[i]
+                            held |= locked[i]
+                        if not held:
+                            ok &= cholesky_solve(M, bias, qdd)
+                        else:  # a joint resting on a stop
+                            ok &= _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper,
+                                              stage == 0 and attempt == 0 and event == 0)
+                        for i in range(n):
+                            kq[stage, i] = vs[i]
+                            kv[stage, i] = qdd[i]
+                    finite = True
+                    for i in range(n):
+                        q1[i] = q[i] + step / 6.0 * (
+                            kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
+                        qd1[i] = qd[i] + step / 6.0 * (
+                            kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
+                        finite &= math.isfinite(q1[i]) and math.isfinite(qd1[i])
+                    if not (ok and finite):
+                        return k + 1
+                    if attempt == 1 or event == STOP_EVENTS:
+                        break
+                    for i in range(n):
+                        if q1[i] > upper[i] and q[i] < upper[i]:
+                            f = min(f, (upper[i] - q[i]) / (q1[i] - q[i]))
+                        elif q1[i] < lower[i] and q[i] > lower[i]:
+                            f = min(f, (lower[i] - q[i]) / (q1[i] - q[i]))
+                    if f >= 1.0:
+                        break
+                    step = f * left
+                left -= step
                 for i in range(n):
-                    qs[i] = q[i] + c * kq[stage - 1, i] if stage else q[i]
-                    vs[i] = qd[i] + c * kv[stage - 1, i] if stage else qd[i]
-                    # joint torque of the motor under the held voltage, minus shaft friction
-                    current = (voltage[i] - ke[i] * gear[i] * vs[i]) / res[i]
-                    current = min(max(current, -i_max[i]), i_max[i])
-                    bias[i] = (
-                        gear[i] * kt[i] * current
-                        - gear[i] * gear[i] * visc[i] * vs[i]
-                        - gear[i] * coul[i] * math.tanh(gear[i] * vs[i] / coul_speed[i])
-                    )
-                # forward dynamics written out (as dynamics.forward_dynamics): a call with
-                # this many arrays costs about half the arithmetic
-                joint_frames(axes, T_parent_joint, qs, R, p)
-                rnea(axes, R, p, mass, com, inertia, vs, zero, a_base, rws, qdd)
-                crba(axes, R, p, mass, com, inertia, cws, M)
-                for i in range(n):
-                    M[i, i] += armature[i]
-                    bias[i] -= qdd[i]
-                ok &= cholesky_solve(M, bias, qdd)
-                for i in range(n):
-                    kq[stage, i] = vs[i]
-                    kv[stage, i] = qdd[i]
-            finite = True
-            for i in range(n):
-                q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
-                qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
-                finite &= math.isfinite(q[i]) and math.isfinite(qd[i])
-            if not (ok and finite):
-                return k + 1
-            if stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower, upper,
-                              q, qd, R, p, cws, M, unit, col, minv) < 0:
-                return k + 1
+                    q[i] = q1[i]
+                    qd[i] = qd1[i]
+                if stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower,
+                                  upper, q, qd, R, p, cws, M, unit, col, minv) < 0:
+                    return k + 1
+                for i in range(n):  # stopped on a stop: held there until it is pulled off
+                    locked[i] |= (q[i] >= upper[i] or q[i] <= lower[i]) and qd[i] == 0.0
+                if f >= 1.0 or event == STOP_EVENTS:
+                    break
     return N
 
 

@@ -43,6 +43,8 @@ ROWS = (
     ("settling_time_s", "settling (1 mm band)", "s", 1.0),
     ("final_tip_error_m", "final tip error", "mm", 1e3),
     ("saturation_fraction", "voltage saturated", "%", 100.0),
+    ("torque_limited_fraction", "torque at the effort limit", "%", 100.0),
+    ("peak_torque_ratio", "peak torque / effort limit", "", 1.0),
 )
 
 
@@ -116,18 +118,22 @@ def run(quick: bool = False) -> dict[str, float]:
         f"{'met' if ok else 'NOT met'})"
     )
 
-    results = {
-        method: simulate(chain, traj, tracking, motors, p_world_line=line).metrics
+    runs = {
+        method: simulate(chain, traj, tracking, motors, p_world_line=line)
         for method, traj in trajectories.items()
     }
+    results = {method: run.metrics for method, run in runs.items()}
+    drive = runs["refined"].drive
     print(
-        f"default scenario, Kp {tracking.kp} Kd {tracking.kd}, {tracking.duration_s:g} s "
+        f"default scenario, Kp {', '.join(f'{v:g}' for v in drive.kp)} Kd "
+        f"{', '.join(f'{v:g}' for v in drive.kd)}, {tracking.duration_s:g} s "
         f"path + {tracking.settle_s:g} s hold:"
     )
     print(f"  {'':28s} {'waypoints':>10s} {'refined':>10s}")
     for key, label, unit, scale in ROWS:
         cells = [results[m][key] * scale for m in ("waypoints", "refined")]
-        print(f"  {label + ' (' + unit + ')':28s} {cells[0]:10.3g} {cells[1]:10.3g}")
+        name = f"{label} ({unit})" if unit else label
+        print(f"  {name:28s} {cells[0]:10.3g} {cells[1]:10.3g}")
         for method in ("waypoints", "refined"):
             figures[f"{method}_{key}"] = results[method][key]
     return figures
