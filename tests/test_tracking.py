@@ -278,7 +278,9 @@ def _hand_set_result(p_tip, p_tip_ref, t):
         joint_names=("j",), t=np.asarray(t, dtype=float), q_ref=zeros.copy(),
         qd_ref=zeros.copy(), q=zeros.copy(), qd=zeros.copy(), voltage=zeros.copy(),
         torque=zeros.copy(), saturated=np.zeros((len(t), 1), dtype=bool),
+        torque_limited=np.zeros((len(t), 1), dtype=bool),
         p_tip=np.asarray(p_tip, dtype=float), p_tip_ref=np.asarray(p_tip_ref, dtype=float),
+        drive=None,
     )
 
 
@@ -298,7 +300,9 @@ def test_tracked_and_reference_line_deviations_are_separate():
 def test_the_tracked_arms_line_deviation_changes_with_the_gains(arm, ptp_trajectory):
     line = np.array([PathConfig().start, PathConfig().end])
     runs = [simulate(arm, ptp_trajectory, TrackingConfig(kp=(kp,), kd=(kd,)), MotorConfig(),
-                     p_world_line=line).metrics for kp, kd in ((500.0, 10.0), (8000.0, 40.0))]
+                     p_world_line=line).metrics for kp, kd in ((300.0, 5.0), (1000.0, 10.0))]
+    # (stiffer gains than these run into the 12 N m effort limit where the path leaves its
+    # out-of-reach start, and the tip leaves the line further: 5.8 mm RMS at Kp 8000)
     soft, stiff = runs
     assert soft["ref_line_deviation_rms_m"] == stiff["ref_line_deviation_rms_m"]
     assert soft["ref_line_deviation_max_m"] == stiff["ref_line_deviation_max_m"]

@@ -410,7 +410,8 @@ class TrackingResult:
         torque_limited: (T, n) bool, the current was at the amplifier's limit (the torque at
             the URDF's effort limit).
         p_tip: (T, 3) tool tip, root frame, m; p_tip_ref: (T, 3) the reference's tool tip.
-        drive: the motors and gains used (derived values filled in).
+        drive: the motors and gains used (derived values filled in; None for a result made
+            by hand).
         metrics: name -> value (see the module docstring).
     """
 
@@ -426,7 +427,7 @@ class TrackingResult:
     torque_limited: np.ndarray
     p_tip: np.ndarray
     p_tip_ref: np.ndarray
-    drive: Drive
+    drive: Drive | None
     metrics: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -510,6 +511,13 @@ METRIC_LABELS: dict[str, MetricLabel] = {
     "settled": MetricLabel("Settled within half the hold (1 = yes)"),
     "final_tip_error_m": MetricLabel("Final tip error", "mm", 1e3),
     "saturation_fraction": MetricLabel("Time at the voltage limit", "%", 100.0),
+    "peak_torque_nm": MetricLabel("Peak motor torque", "N m"),
+    "peak_torque_ratio": MetricLabel("Peak motor torque against the effort limit", "%", 100.0),
+    "torque_limited_fraction": MetricLabel("Time at the effort limit", "%", 100.0),
+    "velocity_limit_violations": MetricLabel("Control periods beyond the velocity limit"),
+    "peak_velocity_ratio": MetricLabel("Peak joint speed against the velocity limit", "%",
+                                       100.0),
+    "position_limit_fraction": MetricLabel("Time with a joint on a stop", "%", 100.0),
 }
 """Tracking metric key -> how a person reads it (label, unit, scale); per-joint keys
 (``rms_error_deg_<joint>`` ...) are named by :func:`metric_label`."""
@@ -520,7 +528,8 @@ def metric_label(key: str) -> MetricLabel:
     -> "RMS joint error, elbow (deg)"); an unknown key is its own label."""
     if key in METRIC_LABELS:
         return METRIC_LABELS[key]
-    for base in ("rms_error_deg", "max_error_deg", "saturation_fraction"):
+    for base in ("rms_error_deg", "max_error_deg", "saturation_fraction", "peak_torque_nm",
+                 "velocity_limit_violations"):
         if key.startswith(base + "_"):
             b = METRIC_LABELS[base]
             return MetricLabel(f"{b.label}, {key[len(base) + 1:]}", b.unit, b.scale)
