@@ -134,6 +134,12 @@ class Schedule:
         i = int(self._phase_index(np.array([t]))[0])
         return float(self._radius[i]), float(self._alpha[i])
 
+    def phase(self, t: int) -> int:
+        """Index (0-based) of the phase in force at iteration ``t`` (``t >= 0``)."""
+        if isinstance(t, bool) or not isinstance(t, int | np.integer) or t < 0:
+            raise ScheduleError(f"schedule iteration must be an integer >= 0, got {t!r}")
+        return int(self._phase_index(np.array([t]))[0])
+
     def tables(self, total: int, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``radius (total - start,)`` and ``alpha (total - start,)`` of iterations
         ``start .. total-1`` (default: the whole run from iteration 0)."""
