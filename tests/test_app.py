@@ -18,6 +18,7 @@ import pytest
 import zstandard
 
 from somik.app import App, Session, StreamOptions
+from somik.app.panels import metric_text
 from somik.app.probe import Probe
 from somik.app.server import is_loopback
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
@@ -48,13 +49,16 @@ def app() -> Iterator[App]:
 
 
 class Tab:
-    """One connected tab: the websocket client and the server's session for it."""
+    """One connected tab: the websocket client and the server's session for it. Unless
+    ``lesson``, Lesson pace is unticked (the tests stream at Iterations per frame)."""
 
-    def __init__(self, app: App) -> None:
+    def __init__(self, app: App, lesson: bool = False) -> None:
         before = set(app.sessions)
         self.probe = Probe(f"ws://127.0.0.1:{app.port}")
         assert wait(lambda: set(app.sessions) - before)
         self.session: Session = app.sessions[max(set(app.sessions) - before)]
+        if not lesson:
+            self.session.panels.lesson.value = False
         self.notes: list[tuple[str, str]] = []
         self.downloads: dict[str, bytes] = {}
         notify = self.session.notify
@@ -211,8 +215,9 @@ def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> Non
     np.testing.assert_allclose(s.scene.waypoints.points, traj.p_tip, atol=1e-6)
     assert tab.panels.progress.value == pytest.approx(100.0)
     assert f"| {SHORT} / {SHORT} |" in tab.panels.readouts.content
-    x, qe, te = tab.panels.error_plot.data
+    x, qe, te, cursor = tab.panels.error_plot.data
     assert x[0] == 0 and x[-1] == SHORT
+    assert np.nanmax(np.where(np.isnan(cursor), np.nan, x)) == SHORT  # the cursor: now
     assert qe[-1] < qe[0]  # the quantisation error falls while learning
     assert np.all((te >= 0) & (te <= 1))
 
@@ -286,7 +291,7 @@ def test_schedule_table_preset_and_rows(tab: Tab) -> None:
         ("iterations", "Iterations", 0, "learning.iterations"),
         ("duration", "Duration (s)", 0.0, "duration_s"),
         ("rate", "Control rate (Hz)", 10.0, "rate_hz"),
-        ("speed", "Iterations/frame", 0, "speed"),
+        ("speed", "Iterations per frame", 0, "speed"),
     ],
 )
 def test_invalid_input_typed_in_the_browser_notifies_and_restores(
@@ -419,20 +424,26 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     r = s.result
     assert panels.timeline.max == pytest.approx(float(r.t[-1]))
     assert len(panels.joint_plots) == s.chain.n_joints
-    t, q_ref_deg, q_deg = panels.joint_plots[1].data
-    stride = max(1, len(r.t) // 1000)
-    np.testing.assert_allclose(t, r.t[::stride])
-    np.testing.assert_allclose(q_ref_deg, np.degrees(r.q_ref[::stride, 1]), atol=1e-6)
-    np.testing.assert_allclose(q_deg, np.degrees(r.q[::stride, 1]), atol=1e-6)
-    t_err, error_mm = panels.error_plot_track.data
-    np.testing.assert_allclose(t_err, r.t[::stride])
+    t, q_ref_deg, q_deg, cursor = panels.joint_plots[1].data
+    curve = np.isnan(cursor)  # the two points of the time cursor (at t = 0) aside
+    assert np.sum(~curve) == 2 and np.all(t[~curve] == 0.0)
+    stride = max(1, len(r.t) // s.options.plot_points)
+    np.testing.assert_allclose(t[curve], r.t[::stride])
+    np.testing.assert_allclose(q_ref_deg[curve], np.degrees(r.q_ref[::stride, 1]), atol=1e-6)
+    np.testing.assert_allclose(q_deg[curve], np.degrees(r.q[::stride, 1]), atol=1e-6)
+    t_err, error_mm, cursor = panels.error_plot_track.data
+    curve = np.isnan(cursor)
+    np.testing.assert_allclose(t_err[curve], r.t[::stride])
     expected_mm = 1000 * np.linalg.norm(r.p_tip - r.p_tip_ref, axis=1)[::stride]
-    np.testing.assert_allclose(error_mm, expected_mm, rtol=1e-9)
-    assert f"| rms_error_deg | {r.metrics['rms_error_deg']:.4g} |" in panels.metrics.content
+    np.testing.assert_allclose(error_mm[curve], expected_mm, rtol=1e-9)
+    rms = r.metrics["rms_error_deg"]
+    assert f"| RMS joint error (deg) | {rms:.4g} |" in panels.metrics.content
     mm = 1000 * r.metrics["final_tip_error_m"]
-    assert f"| final_tip_error_mm | {mm:.4g} |" in panels.metrics.content
+    assert f"| Final tip error (mm) | {mm:.4g} |" in panels.metrics.content
     for key in r.metrics:
-        assert key.removesuffix("_m") in panels.all_metrics.content
+        label, _ = metric_text(key)
+        assert f"| {label} |" in panels.all_metrics.content
+        assert "_" not in label  # words, not identifiers
     assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
 
     frame_pose = s.scene.arm._urdf._joint_frames[2]
@@ -591,7 +602,8 @@ def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
     press(t.panels.learn)
     assert wait(lambda: s.engine.iteration > 50)
     t.close(app)
-    assert wait(lambda: not any(w.alive for w in (s.learner, s.player, s.relearn, s.tracker)))
+    workers = (s.learner, s.player, s.replayer, s.relearn, s.tracker)
+    assert wait(lambda: not any(w.alive for w in workers))
     assert s.closed and s.engine is None and s.snapshot is None and s.trajectory is None
 
 
@@ -770,15 +782,19 @@ def test_widget_changes_during_playback_do_not_deadlock(tab: Tab) -> None:
 
     def churn() -> None:
         for i in range(60):
-            panels.seed.value = i % 3  # set_learning: GUI lock, then the state lock
-            panels.rate.value = 1000.0 + i  # set_tracking: likewise
+            panels.show["Lattice"].value = bool(i % 2)  # set_shown: GUI lock, then state lock
+            panels.rate.value = 1000.0 + i  # set_tracking: likewise (marks the run stale)
         done.set()
 
     worker = threading.Thread(target=churn, daemon=True)
     worker.start()
     assert done.wait(30.0), "GUI callbacks and the player deadlocked"
     assert s.player.running
+    assert "previous tracking settings" in panels.metrics.content
     press(panels.play)
+    panels.seed.value = 3  # a new lattice: the run is cleared, and the player stops
+    assert s.result is None and not s.player.running
+    assert "press **Track**" in panels.metrics.content
 
 
 def test_learning_options_offer_every_choice_of_the_config(tab: Tab) -> None:

@@ -61,7 +61,7 @@ def test_memory_is_bounded_by_frames_and_bytes(chain, path) -> None:
 
 
 def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, path) -> None:
-    learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"])
+    learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
     engine = SomEngine(chain, path, learning)
     timeline = Timeline(engine, max_frames=120)
     for n in (7, 1, 250, 999, 5000):  # frames of any size, as the stream makes them
@@ -91,7 +91,8 @@ def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, path) -> N
 
 
 def test_the_scrubbed_lattice_changes_with_the_iteration(chain, path) -> None:
-    engine = SomEngine(chain, path, LearningConfig(iterations=2000, schedule=PRESETS["fast"]))
+    learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
+    engine = SomEngine(chain, path, learning)
     timeline = Timeline(engine)
     timeline.run()
     a, b = timeline.at(10).p_tip, timeline.at(1500).p_tip
@@ -119,8 +120,8 @@ def test_lesson_pace_gives_every_phase_the_same_screen_time() -> None:
 def test_lesson_pace_cuts_the_schedule_at_the_run_length() -> None:
     ends = lesson_pace(TABLE_1, 700, 1.0, 10.0)  # three phases reached: 0-100, 100-500, 500-700
     assert len(ends) == 30 and ends[-1] == 700
-    longer = lesson_pace(PRESETS["fast"], 5000, 1.0, 10.0)  # the last phase runs to the end
-    assert longer[-1] == 5000 and len(longer) == 10 * len(PRESETS["fast"])
+    longer = lesson_pace(PRESETS["fast"].phases, 5000, 1.0, 10.0)  # the last phase runs to the end
+    assert longer[-1] == 5000 and len(longer) == 10 * len(PRESETS["fast"].phases)
     one = lesson_pace((dataclasses.replace(TABLE_1[0], until=50),), 20, 1.0, 4.0)
     np.testing.assert_array_equal(one, [5, 10, 15, 20])
     with pytest.raises(SomikError):

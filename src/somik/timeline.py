@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from somik.config import Phase, check_schedule
 from somik.errors import SomikError
-from somik.som import SomEngine, Snapshot
+from somik.som import Snapshot, SomEngine
 
 
 def _log_spaced(a: int, b: int, n: int) -> np.ndarray:
@@ -119,9 +120,10 @@ class Timeline:
         self._iterations.append(t)
         return True
 
-    def advance(self, n: int) -> Snapshot:
+    def advance(self, n: int, should_stop: Callable[[], bool] | None = None) -> Snapshot:
         """Step the engine ``n`` iterations (at most to its end), stopping at each planned
-        iteration on the way to keep its snapshot; returns the last snapshot."""
+        iteration on the way to keep its snapshot; returns the last snapshot. With
+        ``should_stop``, end early where the engine does (see :meth:`SomEngine.step`)."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"advance needs a number of iterations >= 0, got {n!r}")
         engine = self.engine
@@ -132,14 +134,15 @@ class Timeline:
             now = engine.iteration
             k = int(np.searchsorted(self.planned, now, side="right"))
             stop = min(target, int(self.planned[k])) if k < len(self.planned) else target
-            snapshot = engine.step(stop - now)
+            snapshot = engine.step(stop - now, should_stop)
             self.observe(snapshot)
-            if engine.iteration >= target:
+            if engine.iteration >= target or engine.iteration < stop:
                 return snapshot
 
-    def run(self) -> Snapshot:
-        """Learn to the end, keeping the planned snapshots; the final snapshot."""
-        return self.advance(self.total - self.engine.iteration)
+    def run(self, should_stop: Callable[[], bool] | None = None) -> Snapshot:
+        """Learn to the end (or until ``should_stop``), keeping the planned snapshots; the last
+        snapshot."""
+        return self.advance(self.total - self.engine.iteration, should_stop)
 
     # -- reading -------------------------------------------------------------------------------
 

@@ -13,7 +13,12 @@ would make opening a tab take a second longer.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
+import itertools
+import textwrap
 import time
 import typing
 from collections.abc import Callable
@@ -32,24 +37,42 @@ from somik.config import (
 )
 from somik.errors import SomikError
 from somik.schedule import PRESETS, preset_name
+from somik.tracking import metric_label
 
+from .scene import SHOW_GROUPS
 from .tune_panel import TunePanel
 
 if TYPE_CHECKING:
     from .session import Session
 
 SPEED_LABELS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
-"""Playback speed choices of the Tracking tab."""
+"""Playback and replay speed choices."""
 
 SERIES_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
-
+CURSOR_SERIES = {
+    "label": "now", "stroke": "#444444", "width": 1, "scale": "cursor", "dash": (4.0, 4.0),
+    "points": {"show": False},
+}
+"""The time cursor of a plot: a vertical line drawn as two points on its own 0..1 scale."""
+NO_LIVE_LEGEND = {"live": False}
+"""Plot legends name the series only (no value placeholders while the mouse is elsewhere)."""
 
 KEY_METRICS = (
-    "rms_error_deg", "max_error_deg", "tip_ref_deviation_max_m", "tip_line_deviation_max_m",
+    "rms_error_deg", "max_error_deg", "tip_ref_deviation_max_m", "tip_line_deviation_rms_m",
+    "ref_line_deviation_rms_m", "tip_line_deviation_max_m", "ref_line_deviation_max_m",
     "overshoot_deg", "settling_time_s", "final_tip_error_m", "saturation_fraction",
 )
 """Tracking metrics shown at once (the rest are in the "All metrics" folder)."""
 
+OPTION_LABELS = {
+    "sampling": "Path samples",
+    "distance": "Lattice distance",
+    "neighbourhood": "Neighbourhood",
+    "neighbourhood_n": "N(t) measures",
+    "realisation": "Step of eq. (4)",
+    "orient": "Turn wrist (eq. 10)",
+}
+"""Labels of the Learning > Options widgets (their hints are the configuration's docstrings)."""
 
 def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
@@ -90,17 +113,98 @@ def _whole(value: Any) -> Any:
     return value
 
 
+@functools.cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a configuration dataclass (what ``--help`` shows), one line
+    each: the GUI's hints say what the configuration says."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def metric_text(key: str) -> tuple[str, float]:
+    """``(label with its unit, factor from the key's unit)`` of a tracking metric, in the words
+    of :func:`somik.tracking.metric_label`."""
+    m = metric_label(key)
+    return m.text, float(m.scale)
+
+
 def _metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
-    """Markdown table of the named metrics that exist; lengths in mm (``_m`` -> ``_mm``)."""
+    """Markdown table of the named metrics that exist, in words with units."""
     rows = []
     for name in names:
         if name not in metrics:
             continue
-        value = float(metrics[name])
-        if name.endswith("_m"):
-            name, value = name[:-2] + "_mm", 1000.0 * value
-        rows.append(f"| {name} | {_fmt(value)} |")
-    return "| metric | value |\n|---|---|\n" + "\n".join(rows)
+        label, factor = metric_text(name)
+        rows.append(f"| {label} | {_fmt(factor * float(metrics[name]))} |")
+    return "| Tracking metric | value |\n|---|---|\n" + "\n".join(rows)
+
+
+def with_cursor(
+    x: np.ndarray, ys: tuple[np.ndarray, ...], at: float | None
+) -> tuple[np.ndarray, ...]:
+    """Plot data ``(x, *ys, cursor)``: the curves with a vertical cursor line at ``x = at``
+    (two points inserted there, the curves interpolated; the cursor series is NaN elsewhere, 0
+    and 1 at the cursor on its own scale). ``at`` None: no cursor (all NaN)."""
+    x = np.asarray(x, dtype=float)
+    if at is None or len(x) == 0:
+        return (x, *(np.asarray(y, dtype=float) for y in ys), np.full(len(x), np.nan))
+    k = int(np.searchsorted(x, at))
+    xs = np.insert(x, [k, k], [at, at])
+    curves = []
+    for y in ys:
+        y = np.asarray(y, dtype=float)
+        value = float(np.interp(at, x, y)) if len(x) > 1 else float(y[0])
+        curves.append(np.insert(y, [k, k], [value, value]))
+    cursor = np.full(len(xs), np.nan)
+    cursor[k], cursor[k + 1] = 0.0, 1.0
+    return (xs, *curves, cursor)
+
+
+def joint_range_deg(*curves: np.ndarray, least_span: float = 2.0) -> list[float]:
+    """A y range (deg) holding the curves with 5 % margins, at least ``least_span`` wide (a
+    joint that does not move is a flat line in the middle, not on an arbitrary 0..100 axis)."""
+    lo = float(min(np.nanmin(c) for c in curves))
+    hi = float(max(np.nanmax(c) for c in curves))
+    mid, half = (lo + hi) / 2, max((hi - lo) / 2 * 1.05, least_span / 2)
+    return [mid - half, mid + half]
+
+
+def phase_text(phases: tuple[Phase, ...], index: int, started: bool) -> str:
+    """The phase in force, in words: "phase 2 of 7: N = 16, α = 0.25 (iterations 100-499)"."""
+    phase = phases[index]
+    first = phases[index - 1].until if index else 0
+    span = (
+        f"iterations {first}-{phase.until - 1}" if index < len(phases) - 1
+        else f"iterations from {first}"
+    )
+    when = "" if started else ", from the first iteration"
+    return (
+        f"phase {index + 1} of {len(phases)}: N = {phase.radius:g}, α = {phase.alpha:g} "
+        f"({span}{when})"
+    )
+
+
+LEGEND = """\
+- **Lattice**: one dot per neuron, at the tool tip its angles reach; hue along the lattice's
+  columns (red to violet), brighter along its rows; thin lines join lattice neighbours
+- 🔴 big red dot: the **best-matching unit** (BMU) of the last step
+- 🟡 yellow dots: its **neighbourhood**, the neurons the step moved
+- ◆ black diamond: the path point the neurons competed for
+- ⬛ dark-red squares: path points **out of reach**
+- ⚫ black line: the straight path; 🟠 orange arrows: the principal axis at its ends
+- 🔷 blue diamonds and line: the learned **waypoints** (the readout)
+- 🟢 green outline: the **workspace**, where the tool tip reaches in the arm plane
+- translucent blue arm: the **ghost**, the reference pose at the playback time
+- 🟣 thick magenta line: the **trail** of the real tool tip; grey line: the reference's
+- the axis gizmos at the path's ends are the **handles**: drag them to move the path
+"""
 
 
 class Panels:
@@ -118,11 +222,26 @@ class Panels:
         chain = session.chain
         self._last_plot = 0.0
         self._last_readout = 0.0
+        self._last_track_plot = 0.0
         self._schedule_rows: list[viser.GuiVector3Handle] = []
         self._restore_state: dict[int, dict[str, Any]] = {}
+        self._track_data: list[tuple[np.ndarray, tuple[np.ndarray, ...]]] = []
+        self._phase_shown: tuple[Any, ...] | None = None
+        docs = field_docs(LearningConfig)
 
         gui.configure_theme(control_width="large", show_share_button=False)
         self.status = gui.add_markdown("**somik**: ready")
+        self.phase = gui.add_markdown("")
+        with gui.add_folder("Show", expand_by_default=False):
+            self.show = {
+                label: gui.add_checkbox(
+                    label, session.shown[label],
+                    hint=f"Show or hide the {label.lower()} in the 3D view",
+                )
+                for label in SHOW_GROUPS
+            }
+        with gui.add_folder("Legend", expand_by_default=False):
+            gui.add_markdown(LEGEND)
         self.tabs = gui.add_tab_group()
 
         # -- Path -----------------------------------------------------------------------------
@@ -167,113 +286,184 @@ class Panels:
                 hint="Learn from the seed's initial lattice (restarts while learning; after "
                 "Pause or Step, continues)",
             )
-            self.pause = gui.add_button("Pause")
+            self.pause = gui.add_button("Pause", hint="Stop learning here (Learn continues)")
             self.step = gui.add_button("Step", hint="One learning iteration")
             self.reset = gui.add_button("Reset", hint="Back to the seed's initial lattice")
+            self.lesson = gui.add_checkbox(
+                "Lesson pace", session.lesson_pace,
+                hint="Give every phase of the schedule the same screen time (Table 1: "
+                "iterations 0-1000 in 12 s); untick for the fastest run at Iterations per frame",
+            )
             self.speed = gui.add_slider(  # float-valued: see _whole
-                "Iterations/frame", min=1.0, max=1000.0, step=1.0,
+                "Iterations per frame", min=1.0, max=1000.0, step=1.0,
                 initial_value=float(session.speed),
+                hint="Learning iterations drawn per frame (50 frames/s) without Lesson pace",
             )
             self.progress = gui.add_progress_bar(0.0)
+            self.learning_time = gui.add_slider(
+                "Learning time", min=0.0, max=float(learning.iterations), step=1.0,
+                initial_value=0.0,
+                hint="Iteration of the recorded run to show (lattice, best unit, neighbourhood, "
+                "phase, plot cursor); recorded log-spaced, nothing is learned again",
+            )
+            self.replay = gui.add_button(
+                "Replay", hint="Play the recorded learning run from the Learning time on"
+            )
+            self.replay_speed = gui.add_dropdown(
+                "Replay speed", tuple(SPEED_LABELS), initial_value="1x",
+                hint="1x: 25 recorded frames a second (the early iterations are recorded densely)",
+            )
             self.readouts = gui.add_markdown("")
             self.error_plot = gui.add_uplot(
-                (np.zeros(1), np.zeros(1), np.zeros(1)),
+                with_cursor(np.zeros(1), (np.ones(1), np.zeros(1)), None),
                 (
                     {"label": "iteration"},
                     {"label": "QE (mm)", "stroke": SERIES_COLORS[0], "width": 2, "scale": "mm"},
                     {"label": "TE", "stroke": SERIES_COLORS[1], "width": 2, "scale": "te"},
+                    CURSOR_SERIES,
                 ),
                 title="Errors vs iterations",
-                scales={"x": {"time": False}, "mm": {"auto": True}, "te": {"range": [0, 1]}},
-                axes=({}, {"scale": "mm", "label": "QE (mm)"}, {"scale": "te", "side": 1}),
-                aspect=1.6,
+                scales={
+                    "x": {"time": False, "distr": 4},  # asinh: linear near 0, log beyond
+                    "mm": {"auto": True, "distr": 3},
+                    "te": {"range": [0, 1]},
+                    "cursor": {"range": [0, 1]},
+                },
+                axes=(
+                    {"label": "iteration (log scale)"},
+                    {"scale": "mm", "label": "QE (mm, log scale)"},
+                    {"scale": "te", "side": 1, "label": "TE"},
+                ),
+                legend=NO_LIVE_LEGEND,
+                aspect=1.4,
             )
-            with gui.add_folder("Lattice"):
+            gui.add_markdown(
+                "**QE**, quantisation error: mean distance from a path point to the tool tip of "
+                "its best unit. **TE**, topographic error: share of path points whose best and "
+                "second-best units are not lattice neighbours (0 = the lattice keeps the "
+                "path's order)."
+            )
+            with gui.add_folder("Lattice and readout"):
                 # whole numbers in float-valued widgets (see _whole)
                 self.rows = gui.add_number(
-                    "Rows", float(learning.rows), min=1.0, max=float(MAX_NEURONS), step=1.0
+                    "Rows", float(learning.rows), min=1.0, max=float(MAX_NEURONS), step=1.0,
+                    hint=docs.get("rows"),
                 )
                 self.cols = gui.add_number(
-                    "Cols", float(learning.cols), min=1.0, max=float(MAX_NEURONS), step=1.0
+                    "Cols", float(learning.cols), min=1.0, max=float(MAX_NEURONS), step=1.0,
+                    hint=docs.get("cols"),
                 )
                 self.iterations = gui.add_number(
                     "Iterations", float(learning.iterations), min=1.0,
-                    max=float(MAX_ITERATIONS), step=1.0,
+                    max=float(MAX_ITERATIONS), step=1.0, hint=docs.get("iterations"),
                 )
-                self.seed = gui.add_number("Seed", float(learning.seed), min=0.0, step=1.0)
+                self.seed = gui.add_number(
+                    "Seed", float(learning.seed), min=0.0, step=1.0, hint=docs.get("seed")
+                )
                 self.readout = gui.add_dropdown(
                     "Readout", ("waypoints", "lookup", "refined"),
                     initial_value=config.readout.method,
                     hint="waypoints: every neuron sorted along the path (the paper); lookup: "
                     "best unit per path sample; refined: lookup + exact least squares",
                 )
-                self.wrist = gui.add_checkbox("Wrist lattice", False)
+                self.wrist = gui.add_checkbox(
+                    "Wrist lattice", False,
+                    hint="Also draw each neuron's wrist point: what competes for a path point",
+                )
             with gui.add_folder("Options", expand_by_default=False):
-                # every choice of LearningConfig (its Literal and bool fields), named as in TOML
+                # every choice of LearningConfig (its Literal and bool fields); the hint is the
+                # configuration's own docstring
                 self.learning_options: dict[str, Any] = {}
                 hints = typing.get_type_hints(LearningConfig)
                 for f in dataclasses.fields(LearningConfig):
                     value = getattr(learning, f.name)
+                    label = OPTION_LABELS.get(f.name, f.name.replace("_", " ").capitalize())
+                    hint = f"{docs.get(f.name, '')} (learning.{f.name})"
                     if typing.get_origin(hints[f.name]) is Literal:
                         self.learning_options[f.name] = gui.add_dropdown(
-                            f.name, typing.get_args(hints[f.name]), initial_value=value
+                            label, typing.get_args(hints[f.name]), initial_value=value, hint=hint
                         )
                     elif hints[f.name] is bool:
-                        self.learning_options[f.name] = gui.add_checkbox(f.name, value)
+                        self.learning_options[f.name] = gui.add_checkbox(label, value, hint=hint)
             with gui.add_folder("Schedule"):
                 self.preset = gui.add_dropdown(
-                    "Preset", (*PRESETS, "custom"), initial_value=self._preset_name()
+                    "Preset", (*PRESETS, "custom"), initial_value=self._preset_name(),
+                    hint="paper: Table 1; fast: for live re-learning; unsuitable: the paper's "
+                    "unsuitable parameters",
                 )
-                gui.add_markdown("Rows: **until** iteration, **N** radius, **α** rate")
-                self.schedule_folder = gui.add_folder("Phases")
-                self.add_row = gui.add_button("Add row")
-                self.remove_row = gui.add_button("Remove row")
+                self.schedule_table = gui.add_markdown("")
+                with gui.add_folder("Edit phases", expand_by_default=False):
+                    gui.add_markdown(
+                        "Each row: **until** (iteration the phase ends), **N** (neighbourhood "
+                        "size), **α** (learning rate in (0, 1])"
+                    )
+                    self.schedule_folder = gui.add_folder("Phases")
+                    self.add_row = gui.add_button("Add row", hint="Append a phase")
+                    self.remove_row = gui.add_button("Remove row", hint="Drop the last phase")
             self._build_schedule_rows()
             self.tune = TunePanel(session, self)
 
         # -- Tracking -------------------------------------------------------------------------
         with self.tabs.add_tab("Tracking"):
             tracking = config.tracking
-            self.track = gui.add_button("Track", color="green")
-            self.play = gui.add_button("Play")
+            self.track = gui.add_button(
+                "Track", color="green",
+                hint="Simulate the PD-controlled motors following the learned path",
+            )
+            self.play = gui.add_button("Play", hint="Play the tracking run (or pause it)")
             self.timeline = gui.add_slider(
                 "Time (s)", min=0.0, max=tracking.duration_s + tracking.settle_s, step=0.01,
-                initial_value=0.0,
+                initial_value=0.0, hint="Time of the tracking run to show",
             )
-            self.play_speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS), initial_value="1x")
-            self.loop = gui.add_checkbox("Loop", False)
+            self.play_speed = gui.add_dropdown(
+                "Speed", tuple(SPEED_LABELS), initial_value="1x", hint="Playback speed"
+            )
+            self.loop = gui.add_checkbox("Loop", False, hint="Play again from the start")
             self.metrics = gui.add_markdown("")
             with gui.add_folder("Plots"):
                 self.joint_plots = [
                     gui.add_uplot(
-                        (np.zeros(1), np.zeros(1), np.zeros(1)),
+                        with_cursor(np.zeros(1), (np.zeros(1), np.zeros(1)), None),
                         (
                             {"label": "t (s)"},
-                            {"label": "reference (°)", "stroke": SERIES_COLORS[0], "width": 2},
-                            {"label": "actual (°)", "stroke": SERIES_COLORS[1], "width": 2},
+                            {"label": "reference", "stroke": SERIES_COLORS[0], "width": 2,
+                             "scale": "deg"},
+                            {"label": "actual", "stroke": SERIES_COLORS[1], "width": 2,
+                             "scale": "deg"},
+                            CURSOR_SERIES,
                         ),
-                        title=f"{name}: reference vs actual",
-                        scales={"x": {"time": False}},
+                        title=f"{name} (deg): reference vs actual",
+                        scales={"x": {"time": False}, "deg": {"range": [-1.0, 1.0]},
+                                "cursor": {"range": [0, 1]}},
+                        axes=({"label": "t (s)"}, {"scale": "deg"}),
+                        legend=NO_LIVE_LEGEND,
                         aspect=2.0,
                     )
                     for name in chain.joint_names
                 ]
                 self.error_plot_track = gui.add_uplot(
-                    (np.zeros(1), np.zeros(1)),
+                    with_cursor(np.zeros(1), (np.zeros(1),), None),
                     (
                         {"label": "t (s)"},
-                        {"label": "tip error (mm)", "stroke": SERIES_COLORS[2], "width": 2},
+                        {"label": "tip distance from the reference (mm)",
+                         "stroke": SERIES_COLORS[2], "width": 2, "scale": "mm"},
+                        CURSOR_SERIES,
                     ),
-                    title="Tracking error",
-                    scales={"x": {"time": False}},
+                    title="Tracking error (mm)",
+                    scales={"x": {"time": False}, "mm": {"auto": True},
+                            "cursor": {"range": [0, 1]}},
+                    axes=({"label": "t (s)"}, {"scale": "mm"}),
+                    legend=NO_LIVE_LEGEND,
                     aspect=2.0,
                 )
             with gui.add_folder("Experiment"):
                 self.duration = gui.add_number(
-                    "Duration (s)", tracking.duration_s, min=0.01, max=600.0, step=0.1
+                    "Duration (s)", tracking.duration_s, min=0.01, max=600.0, step=0.1,
+                    hint="Time to travel the path from start to end, s",
                 )
                 self.rate = gui.add_number(
-                    "Control rate (Hz)", tracking.rate_hz, min=50.0, max=100_000.0, step=10.0
+                    "Control rate (Hz)", tracking.rate_hz, min=50.0, max=100_000.0, step=10.0,
+                    hint="How often the PD controller runs, Hz",
                 )
                 self.settle = gui.add_number(
                     "Settle (s)", tracking.settle_s, min=0.0, max=60.0, step=0.1,
@@ -282,6 +472,8 @@ class Panels:
                 self.profile = gui.add_dropdown(
                     "Profile", ("constant", "trapezoidal", "quintic"),
                     initial_value=tracking.profile,
+                    hint="constant: the paper's constant tip speed; trapezoidal or quintic: a "
+                    "smooth start and stop",
                 )
                 self.waypoint_timing = gui.add_dropdown(
                     "Waypoint timing", typing.get_args(WaypointTiming),
@@ -291,10 +483,12 @@ class Panels:
                     "at its own place s along the path (gaps become smooth ramps)",
                 )
                 self.gravity = gui.add_checkbox(
-                    "Gravity compensation", tracking.gravity_compensation
+                    "Gravity compensation", tracking.gravity_compensation,
+                    hint="Add the model's gravity torque to the PD command",
                 )
                 self.feedforward = gui.add_checkbox(
-                    "Velocity feed-forward", tracking.velocity_feedforward
+                    "Velocity feed-forward", tracking.velocity_feedforward,
+                    hint="Add the reference joint velocity to the command",
                 )
             with gui.add_folder("Gains"):
                 drive = session.gains()
@@ -306,11 +500,17 @@ class Panels:
                     "numbers show them. Editing a number sets the gains by hand.",
                 )
                 self.kp = [
-                    gui.add_number(f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0)
+                    gui.add_number(
+                        f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0,
+                        hint=f"Proportional gain of the {name} joint, N·m/rad",
+                    )
                     for j, name in enumerate(chain.joint_names)
                 ]
                 self.kd = [
-                    gui.add_number(f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1)
+                    gui.add_number(
+                        f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1,
+                        hint=f"Derivative gain of the {name} joint, N·m·s/rad",
+                    )
                     for j, name in enumerate(chain.joint_names)
                 ]
             with gui.add_folder("All metrics", expand_by_default=False):
@@ -329,6 +529,7 @@ class Panels:
 
         self._wire()
         self.show_path_info()
+        self.clear_tracking()
 
     # -- binding --------------------------------------------------------------------------------
 
@@ -414,7 +615,15 @@ class Panels:
         self._button(self.pause, s.pause, "Pause")
         self._button(self.step, s.step, "Step")
         self._button(self.reset, s.reset, "Reset")
-        self._bind(self.speed, lambda v: s.set_speed(_whole(v)), "Iterations/frame")
+        self._bind(self.lesson, s.set_lesson_pace, "Lesson pace")
+        self._bind(self.speed, lambda v: s.set_speed(_whole(v)), "Iterations per frame")
+        self._bind(self.learning_time, lambda v: s.scrub_learning(_whole(v)), "Learning time")
+        self._button(self.replay, s.toggle_replay, "Replay")
+        self._bind(
+            self.replay_speed, lambda v: s.set_replay_speed(SPEED_LABELS[v]), "Replay speed"
+        )
+        for label, handle in self.show.items():
+            self._bind(handle, lambda v, label=label: s.set_shown(label, v), label)
         self._bind(self.rows, lambda v: s.set_learning(rows=_whole(v)), "Rows")
         self._bind(self.cols, lambda v: s.set_learning(cols=_whole(v)), "Cols")
         self._bind(self.iterations, lambda v: s.set_learning(iterations=_whole(v)), "Iterations")
@@ -476,7 +685,8 @@ class Panels:
             for i, phase in enumerate(self.s.config.learning.schedule):
                 handle = self.gui.add_vector3(
                     f"Phase {i + 1}", (float(phase.until), phase.radius, phase.alpha),
-                    step=0.01, hint="until (iteration), N (radius), α (rate in (0, 1])",
+                    step=0.01, hint="until (iteration the phase ends), N (neighbourhood size), "
+                    "α (learning rate in (0, 1])",
                 )
                 self._schedule_rows.append(handle)
                 self._bind(handle, lambda v, i=i: self._edit_schedule_row(i, v), f"Phase {i + 1}")
@@ -568,19 +778,45 @@ class Panels:
         unreachable = self.s._path_unreachable()
         if len(unreachable):
             lines.append(
-                f"⚠ {len(unreachable)} path point(s) out of reach (red): the arm gets as close "
-                "as it can"
+                f"⚠ {len(unreachable)} path point(s) out of reach (dark-red squares): the arm "
+                "gets as close as it can"
             )
         else:
             lines.append("Whole path within reach")
         self.path_info.content = "  \n".join(lines)
 
-    def show_learning(self, snap: Any, streaming: bool = False) -> None:
-        """Progress and readouts (while ``streaming``, at most every ``readout_interval_s``) and
-        the error plot (at most every ``plot_interval_s``); the last iteration always."""
+    def show_phase(self, snap: Any) -> None:
+        """The schedule phase in force at ``snap`` (the line under the status, and the schedule
+        table's row in bold); sent only when it changes."""
         engine = self.s.engine
-        total = engine.total if engine is not None else self.s.config.learning.iterations
-        options = self.s.options
+        phases = engine.schedule.phases if engine is not None else self.s.config.learning.schedule
+        started = snap.iteration > 0
+        index = engine.schedule.phase(max(snap.iteration - 1, 0)) if engine is not None else 0
+        key = (phases, index, started)
+        if key == self._phase_shown:
+            return
+        self._phase_shown = key
+        name = "Table 1 " if tuple(phases) == PRESETS["paper"].phases else "Schedule "
+        self.phase.content = f"**{name}{phase_text(phases, index, started)}**"
+        rows = ["| phase | iterations | N | α |", "|---|---|---|---|"]
+        first = 0
+        for i, p in enumerate(phases):
+            span = f"{first}-{p.until - 1}" if i < len(phases) - 1 else f"{first}-"
+            cells = [str(i + 1), span, f"{p.radius:g}", f"{p.alpha:g}"]
+            if i == index:
+                cells = [f"**▶ {cells[0]}**", *(f"**{c}**" for c in cells[1:])]
+            rows.append("| " + " | ".join(cells) + " |")
+            first = p.until
+        self.schedule_table.content = "\n".join(rows)
+
+    def show_learning(self, snap: Any, streaming: bool = False) -> None:
+        """Progress, readouts and the phase (while ``streaming``, at most every
+        ``readout_interval_s``), the Learning time slider and the error plot with its cursor
+        (at most every ``plot_interval_s``); the last iteration always."""
+        s = self.s
+        engine = s.engine
+        total = engine.total if engine is not None else s.config.learning.iterations
+        options = s.options
         now = time.perf_counter()
         last = snap.iteration >= total
         if not streaming or last or now - self._last_readout >= options.readout_interval_s:
@@ -591,32 +827,97 @@ class Panels:
                 f"| {snap.iteration} / {total} | {_fmt(snap.alpha, 3)} | {_fmt(snap.radius, 3)} "
                 f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
             )
+            if self.learning_time.max != float(total):
+                self.learning_time.max = float(total)
+            self._set(self.learning_time, float(snap.iteration))
+            self.show_phase(snap)
         if not streaming or last or now - self._last_plot >= options.plot_interval_s:
             self._last_plot = now
-            self.error_plot.data = self.s.history.arrays(options.plot_points)
+            timeline = s.timeline
+            if timeline is not None and len(timeline):
+                x, qe, te = timeline.errors()
+                if s.shown_iteration is None:  # live: the recording so far and this point
+                    keep = x < snap.iteration
+                    x = np.append(x[keep], snap.iteration)
+                    qe = np.append(qe[keep], snap.quantisation_error)
+                    te = np.append(te[keep], snap.topographic_error)
+                self.error_plot.data = with_cursor(
+                    x, (1000.0 * qe, te), float(snap.iteration)
+                )
         self.show_status()
 
     def show_tracking(self, result: Any, p_reference: np.ndarray) -> None:
-        """Plots of reference vs actual per joint, the tip error, and the metrics."""
+        """Plots of reference vs actual per joint (each on its own range), the tip error, and
+        the metrics in words with units."""
         t = np.asarray(result.t, dtype=float)
-        stride = max(1, len(t) // 1000)
+        stride = max(1, len(t) // self.s.options.plot_points)
         # rounded to 1e-6 deg: a joint that does not move plots as a flat line, not as noise
         q_ref_deg = np.round(np.degrees(np.asarray(result.q_ref)), 6)
         q_deg = np.round(np.degrees(np.asarray(result.q)), 6)
+        names = self.s.chain.joint_names
+        self._track_data = []
         for j, plot in enumerate(self.joint_plots):
-            plot.data = (t[::stride], q_ref_deg[::stride, j], q_deg[::stride, j])
+            ref, act = q_ref_deg[::stride, j], q_deg[::stride, j]
+            self._track_data.append((t[::stride], (ref, act)))
+            plot.scales = {
+                "x": {"time": False}, "deg": {"range": joint_range_deg(ref, act)},
+                "cursor": {"range": [0, 1]},
+            }
+            still = np.ptp(q_ref_deg[:, j]) < 1e-6
+            plot.title = (
+                f"{names[j]} (deg): does not move, held at {q_ref_deg[0, j]:.1f}°" if still
+                else f"{names[j]} (deg): reference vs actual"
+            )
         error_mm = 1000.0 * np.linalg.norm(np.asarray(result.p_tip) - p_reference, axis=1)
-        self.error_plot_track.data = (t[::stride], error_mm[::stride])
+        self._track_data.append((t[::stride], (error_mm[::stride],)))
+        self._draw_track_plots(None)
         self.metrics.content = _metrics_table(result.metrics, KEY_METRICS)
         self.all_metrics.content = _metrics_table(result.metrics, tuple(result.metrics))
         self.show_gains(result.drive)
         self.timeline.max = float(t[-1])
 
-    def show_time(self, t: float) -> None:
+    def _draw_track_plots(self, at: float | None) -> None:
+        plots = [*self.joint_plots, self.error_plot_track]
+        for plot, (t, curves) in zip(plots, self._track_data, strict=True):
+            plot.data = with_cursor(t, curves, at)
+
+    def clear_tracking(self) -> None:
+        """No tracking run: empty plots and metrics that say so, the time back at 0."""
+        self._track_data = []
+        for plot in self.joint_plots:
+            plot.data = with_cursor(np.zeros(1), (np.zeros(1), np.zeros(1)), None)
+        self.error_plot_track.data = with_cursor(np.zeros(1), (np.zeros(1),), None)
+        self.metrics.content = (
+            "*No tracking run for the learned path on screen: press **Track**.*"
+        )
+        self.all_metrics.content = ""
+        self._set(self.timeline, 0.0)
+        self.play.label = "Play"
+
+    def mark_tracking_stale(self) -> None:
+        """The tracking settings changed after the run on screen: say its numbers are old."""
+        self.metrics.content = (
+            "⚠ *These results are for the previous tracking settings: press **Track** again.*"
+            "\n\n" + self.metrics.content
+        )
+
+    def show_time(self, t: float, streaming: bool = False) -> None:
+        """The playback time on its slider and, as a cursor, on the tracking plots (while
+        ``streaming``, at most every ``plot_interval_s``)."""
         self._set(self.timeline, float(t))
+        now = time.perf_counter()
+        if self._track_data and (
+            not streaming or now - self._last_track_plot >= self.s.options.plot_interval_s
+        ):
+            self._last_track_plot = now
+            self._draw_track_plots(float(t))
 
     def show_playing(self, playing: bool) -> None:
         self.play.label = "Pause" if playing else "Play"
+        self.show_status()
+
+    def show_replaying(self, replaying: bool) -> None:
+        self.replay.label = "Stop replay" if replaying else "Replay"
         self.show_status()
 
     def show_recording(self, recording: bool) -> None:

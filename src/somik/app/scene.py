@@ -21,6 +21,10 @@ Scene tree::
     /som/target           the path point drawn in the last step (what the units compete for)
     /trajectory/line, /trajectory/waypoints   the learned path
     /track/reference, /track/trail            tracking: reference tip path and actual tip trail
+
+The **Show** checkboxes hide groups of these nodes (:data:`SHOW_GROUPS`): a node is visible
+when it has something to show and its group is shown, so hiding never loses what is drawn and
+learning and tracking keep updating hidden nodes.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from viser.extras import ViserUrdf
 
 # Colours (RGB 0-255) of the scene elements.
 PATH_COLOR = (40, 40, 40)
-UNREACHABLE_COLOR = (230, 30, 30)
+UNREACHABLE_COLOR = (150, 0, 0)
 AXIS_COLOR = (250, 140, 0)
 WORKSPACE_COLOR = (60, 150, 60)
 BMU_COLOR = (255, 0, 0)
@@ -46,9 +50,21 @@ TARGET_COLOR = (0, 0, 0)
 NEIGHBOURHOOD_COLOR = (255, 200, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
 REFERENCE_COLOR = (120, 120, 120)
-TRAIL_COLOR = (220, 40, 160)
+TRAIL_COLOR = (255, 0, 170)
 GHOST_RGBA = (0.35, 0.6, 1.0, 0.3)
 GHOST_COLOR_RGB = (90, 150, 255)
+
+SHOW_GROUPS: dict[str, tuple[str, ...]] = {
+    "Lattice": ("tips", "bmu", "neighbourhood", "target", "wrist"),
+    "Lattice edges": ("edges", "wrist_edges"),
+    "Waypoints": ("waypoints", "trajectory_line"),
+    "Path": ("path_line", "axis_arrows", "unreachable"),
+    "Trail": ("trail", "reference"),
+    "Ghost": ("ghost", "ghost_skeleton"),
+    "Workspace": ("workspace",),
+    "Handles": ("start_handle", "end_handle"),
+}
+"""The Show checkboxes (their labels) and the :class:`SessionScene` nodes each one hides."""
 
 
 def lattice_colors(rows: int, cols: int) -> np.ndarray:
@@ -237,6 +253,8 @@ class SessionScene:
         model: yourdfpy model of the arm with its visual scene, or None to draw no meshes.
         model_lock: Lock guarding ``model``'s configuration (shared by every view of it).
         joint_names: Actuated joints, chain order.
+        shown: Show group label -> shown (see :data:`SHOW_GROUPS`); the session's dict, kept
+            across scene rebuilds. Default: every group shown.
     """
 
     def __init__(
@@ -245,8 +263,10 @@ class SessionScene:
         model: Any,
         model_lock: threading.Lock,
         joint_names: tuple[str, ...],
+        shown: dict[str, bool] | None = None,
     ) -> None:
         self.client = client
+        self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
         self.recorder: Recorder | None = None
         scene = client.scene
         self.grid = scene.add_grid("/grid", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
@@ -266,13 +286,15 @@ class SessionScene:
         self.path_line = scene.add_line_segments("/path/line", zero, PATH_COLOR, thickness=0.004)
         self.unreachable = scene.add_point_cloud(
             "/path/unreachable", np.zeros((1, 3), np.float32), UNREACHABLE_COLOR,
-            point_size=0.014, point_shape="circle", precision="float32", visible=False,
+            point_size=0.012, point_shape="square", precision="float32", visible=False,
         )
+        # small handles: the principal-axis arrows (0.15 m) and the unreachable marks reach
+        # out of them
         self.start_handle = scene.add_transform_controls(
-            "/path/start", scale=0.15, disable_rotations=True, depth_test=False
+            "/path/start", scale=0.08, disable_rotations=True, depth_test=False
         )
         self.end_handle = scene.add_transform_controls(
-            "/path/end", scale=0.15, disable_rotations=True, depth_test=False
+            "/path/end", scale=0.08, disable_rotations=True, depth_test=False
         )
         self.axis_arrows = scene.add_arrows(
             "/path/axis", np.zeros((2, 2, 3), np.float32), AXIS_COLOR,
@@ -317,8 +339,14 @@ class SessionScene:
             "/track/reference", zero, REFERENCE_COLOR, thickness=0.004, visible=False
         )
         self.trail = scene.add_line_segments(
-            "/track/trail", zero, TRAIL_COLOR, thickness=0.006, visible=False
+            "/track/trail", zero, TRAIL_COLOR, thickness=0.009, visible=False
         )
+        self._group_of = {attr: g for g, attrs in SHOW_GROUPS.items() for attr in attrs}
+        self._content: dict[str, bool] = {}
+        for attr in self._group_of:
+            node = getattr(self, attr)
+            if node is not None:
+                self._show(attr, node.visible)
         self._lattice_shape: tuple[int, int] | None = None
         self._edge_index = np.zeros((0, 2), np.int64)
         self._edge_colors = np.zeros((0, 2, 3), np.uint8)
@@ -328,6 +356,24 @@ class SessionScene:
     def remove(self) -> None:
         """Remove every node of this scene (the client's scene is empty afterwards)."""
         self.client.scene.reset()
+
+    def _show(self, attr: str, has_content: bool) -> None:
+        """Node ``attr`` has something to show (or not); visible if its group is shown too."""
+        self._content[attr] = bool(has_content)
+        node = getattr(self, attr)
+        if node is not None:
+            node.visible = bool(has_content) and self.shown[self._group_of[attr]]
+
+    def has_content(self, attr: str) -> bool:
+        """Whether node ``attr`` has something to show (shown or hidden by its group)."""
+        return self._content.get(attr, False)
+
+    def set_shown(self, group: str, on: bool) -> None:
+        """Show or hide the nodes of the Show group ``group`` (a key of :data:`SHOW_GROUPS`)."""
+        self.shown[group] = bool(on)
+        for attr in SHOW_GROUPS[group]:
+            if getattr(self, attr) is not None:
+                self._show(attr, self._content.get(attr, False))
 
     @contextlib.contextmanager
     def frame(self) -> Iterator[None]:
@@ -360,14 +406,14 @@ class SessionScene:
         self.path_line.points = np.stack([p0, p1])[None]
         self.start_handle.position = tuple(map(float, p0))
         self.end_handle.position = tuple(map(float, p1))
-        length = 0.12
+        length = 0.15
         self.axis_arrows.points = np.array(
             [[p0, p0 + length * np.asarray(axis_start)], [p1, p1 + length * np.asarray(axis_end)]],
             np.float32,
         )
         if len(unreachable):
             self.unreachable.points = np.asarray(unreachable, np.float32)
-        self.unreachable.visible = bool(len(unreachable))
+        self._show("unreachable", bool(len(unreachable)))
 
     def set_handle_mode(self, planar: bool, azimuth: float) -> None:
         """Handles move in the arm plane at ``azimuth`` (rad) only, or freely in 3D."""
@@ -380,10 +426,10 @@ class SessionScene:
     def show_workspace(self, outline_world: np.ndarray | None) -> None:
         """The reachable outline as segments (S, 2, 3) in the world, or None to hide it."""
         if outline_world is None or len(outline_world) == 0:
-            self.workspace.visible = False
+            self._show("workspace", False)
             return
         self.workspace.points = np.asarray(outline_world, np.float32)
-        self.workspace.visible = True
+        self._show("workspace", True)
 
     # -- lattice ----------------------------------------------------------------------------
 
@@ -422,13 +468,13 @@ class SessionScene:
                 self.edges.colors = self._edge_colors
                 self.wrist_edges.points = self.wrist.points[self._edge_index]
                 self.wrist_edges.colors = self._edge_colors
-            self.edges.visible = bool(len(self._edge_index))
+            self._show("edges", bool(len(self._edge_index)))
         else:
             self.tips.points = tips
             if len(self._edge_index):
                 self.edges.points = tips[self._edge_index]
-        self.wrist.visible = show_wrist
-        self.wrist_edges.visible = show_wrist and bool(len(self._edge_index))
+        self._show("wrist", show_wrist)
+        self._show("wrist_edges", show_wrist and bool(len(self._edge_index)))
         if show_wrist:
             wrists = np.ascontiguousarray(p_wrist.reshape(-1, 3), dtype=np.float32)
             self.wrist.points = wrists
@@ -436,26 +482,27 @@ class SessionScene:
                 self.wrist_edges.points = wrists[self._edge_index]
         if p_world_target is not None:
             self.target.points = np.asarray(p_world_target, np.float32).reshape(1, 3)
-        self.target.visible = p_world_target is not None
+        self._show("target", p_world_target is not None)
         if bmu is None:
-            self.bmu.visible = False
-            self.neighbourhood.visible = False
+            self._show("bmu", False)
+            self._show("neighbourhood", False)
         else:
             self.bmu.points = tips[bmu[0] * cols + bmu[1]][None]
-            self.bmu.visible = True
+            self._show("bmu", True)
             if neighbourhood is not None and neighbourhood.any():
                 self.neighbourhood.points = tips[neighbourhood.reshape(-1)]
-                self.neighbourhood.visible = True
+                self._show("neighbourhood", True)
             else:
-                self.neighbourhood.visible = False
+                self._show("neighbourhood", False)
         self.frames += 1
         if self.recorder is not None:
             self.recorder.nbytes += self.lattice_bytes()
 
     def lattice_bytes(self) -> int:
         """Bytes of array data one :meth:`show_lattice` sends (points and edges drawn)."""
-        nbytes = self.tips.points.nbytes + (self.edges.points.nbytes if self.edges.visible else 0)
-        if self.wrist.visible:
+        nbytes = self.tips.points.nbytes
+        nbytes += self.edges.points.nbytes if self.has_content("edges") else 0
+        if self.has_content("wrist"):
             nbytes += self.wrist.points.nbytes + self.wrist_edges.points.nbytes
         return nbytes
 
@@ -464,13 +511,13 @@ class SessionScene:
     def show_trajectory(self, p_tip: np.ndarray | None) -> None:
         """The learned path: polyline and waypoints through ``p_tip (K, 3)``; None hides it."""
         if p_tip is None:
-            self.trajectory_line.visible = False
-            self.waypoints.visible = False
+            self._show("trajectory_line", False)
+            self._show("waypoints", False)
             return
         self.trajectory_line.points = polyline_segments(p_tip)
         self.waypoints.points = np.asarray(p_tip, np.float32).reshape(-1, 3)
-        self.trajectory_line.visible = True
-        self.waypoints.visible = True
+        self._show("trajectory_line", True)
+        self._show("waypoints", True)
 
     def show_arm(self, q: np.ndarray, skeleton: np.ndarray) -> None:
         """Pose the arm: ``q (n,)`` rad; ``skeleton (n+2, 3)`` its joint origins (drawn when the
@@ -487,17 +534,17 @@ class SessionScene:
         if self.ghost is not None:
             if q is not None:
                 self.ghost.show(q)
-            self.ghost.visible = visible
+            self._show("ghost", visible)
         if skeleton is not None:
             self.ghost_skeleton.points = polyline_segments(skeleton)
-        self.ghost_skeleton.visible = visible
+        self._show("ghost_skeleton", visible)
 
     def show_tracking(self, p_reference: np.ndarray | None, p_trail: np.ndarray | None) -> None:
         """Reference tip path (K, 3) and the actual tip trail so far (k, 3); None hides each."""
         if p_reference is not None:
             self.reference.points = polyline_segments(p_reference)
-        self.reference.visible = p_reference is not None
+        self._show("reference", p_reference is not None)
         if p_trail is not None:
             self.trail.points = polyline_segments(p_trail)
-        self.trail.visible = p_trail is not None
+        self._show("trail", p_trail is not None)
 

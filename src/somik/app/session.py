@@ -29,7 +29,7 @@ import math
 import threading
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,11 +59,12 @@ from somik.robot import (
     paper_arm,
 )
 from somik.schedule import PRESETS, apply_preset
-from somik.som import SomEngine
+from somik.som import Snapshot, SomEngine
+from somik.timeline import Timeline, lesson_pace
 from somik.tracking import check_drive, resolve_drive, simulate
 
 from .panels import Panels
-from .scene import Recorder, SessionScene, workspace_outline
+from .scene import SHOW_GROUPS, Recorder, SessionScene, workspace_outline
 from .worker import FrameLoop, LatestJob, SerialQueue
 
 
@@ -89,6 +90,14 @@ class StreamOptions:
     """Longest scene recording kept for the HTML replay, s."""
     max_recording_bytes: float = 50e6
     """Most lattice data a recording holds, bytes (with the duration, bounds its memory)."""
+    timeline_frames: int = 400
+    """Most snapshots a learning run's timeline keeps (log-spaced, see somik.timeline)."""
+    timeline_bytes: float = 64e6
+    """Most bytes of lattice snapshots a timeline keeps (a large lattice gets fewer frames)."""
+    lesson_phase_s: float = 4.0
+    """Screen time of each schedule phase at lesson pace, s (Table 1: 0-1000 in 12 s)."""
+    replay_frames_per_s: float = 25.0
+    """Recorded frames shown per second by Replay at 1x."""
 
 
 @dataclass
@@ -182,37 +191,6 @@ class SharedArm:
         return replace(self, config=config, chain=chain, planar=planar, outline=outline)
 
 
-@dataclass
-class LearningHistory:
-    """Errors against iterations, for the live plot (grows while learning, thinned when sent)."""
-
-    iteration: list[float] = field(default_factory=list)
-    quantisation_mm: list[float] = field(default_factory=list)
-    topographic: list[float] = field(default_factory=list)
-
-    def clear(self) -> None:
-        self.iteration.clear()
-        self.quantisation_mm.clear()
-        self.topographic.clear()
-
-    def add(self, iteration: int, quantisation_m: float, topographic: float) -> None:
-        if self.iteration and iteration <= self.iteration[-1]:
-            return
-        self.iteration.append(float(iteration))
-        self.quantisation_mm.append(1000.0 * float(quantisation_m))
-        self.topographic.append(float(topographic))
-
-    def arrays(self, max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The history, at most ``max_points`` evenly chosen points (always the last one)."""
-        n = len(self.iteration)
-        idx = np.unique(np.linspace(0, n - 1, min(n, max_points)).astype(int)) if n else []
-        return (
-            np.asarray(self.iteration)[idx],
-            np.asarray(self.quantisation_mm)[idx],
-            np.asarray(self.topographic)[idx],
-        )
-
-
 class Session:
     """The state and logic of one browser tab.
 
@@ -242,7 +220,22 @@ class Session:
         self.trajectory: Any = None
         self.result: Any = None
         self.p_reference: np.ndarray | None = None
-        self.history = LearningHistory()
+        self.timeline: Timeline | None = None
+        """Snapshots of the current learning run (scrubbed by Learning time, played by Replay)."""
+        self.shown_iteration: int | None = None
+        """The timeline iteration on screen while scrubbing or replaying (None: the live one)."""
+        self.lesson_pace = True
+        """Stream learning at lesson pace (every schedule phase the same screen time)."""
+        self._pace: np.ndarray | None = None
+        self._pace_k = 0
+        self.replay_speed = 1.0
+        self._replay_pos = 0.0
+        self._run_id = 0
+        """Counts the trajectories: a tracking run in flight for an older one is dropped."""
+        self.tracking_stale = False
+        """The tracking run on screen was simulated with other tracking settings."""
+        self.shown: dict[str, bool] = dict.fromkeys(SHOW_GROUPS, True)
+        """Show group -> shown (the Show checkboxes; kept when the scene is rebuilt)."""
         self.status = "ready"
         self.play_t = 0.0
         self.play_speed = 1.0
@@ -251,10 +244,13 @@ class Session:
         self.live_relearn = False
         self.show_wrist = False
         self.speed = 50
-        """Iterations per learning frame."""
+        """Iterations per learning frame (when not at lesson pace)."""
         self.relearn_latency_ms: float | None = None
         """Drag event to learned path sent, ms, of the last live re-learn."""
         self.recorder: Recorder | None = None
+        self._tracked: Any = None
+        """The trajectory the tracking run on screen was simulated from."""
+        self._replay_last = 0.0
         self._arm_posed_at = 0.0
         self._dragging = False
         self._drawn_at = 0.0
@@ -269,6 +265,10 @@ class Session:
         )
         self.player = FrameLoop(
             f"somik-play-{client.client_id}", self._play_frame, self.options.frame_rate_hz,
+            self._on_error,
+        )
+        self.replayer = FrameLoop(
+            f"somik-replay-{client.client_id}", self._replay_frame, self.options.frame_rate_hz,
             self._on_error,
         )
         cid = client.client_id
@@ -297,7 +297,7 @@ class Session:
 
     def _build_scene(self) -> SessionScene:
         scene = SessionScene(
-            self.client, self.arm.model, self.arm.model_lock, self.chain.joint_names
+            self.client, self.arm.model, self.arm.model_lock, self.chain.joint_names, self.shown
         )
 
         def on_drag(which: str):
@@ -404,11 +404,13 @@ class Session:
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
-    def _show_snapshot(self, streaming: bool = False) -> None:
-        """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``).
+    def _show_snapshot(self, streaming: bool = False, snap: Snapshot | None = None) -> None:
+        """Lattice, arm at the best-matching unit, readouts, progress, plot (holds ``lock``):
+        of ``snap`` (a timeline frame being scrubbed or replayed), default the live snapshot.
         While ``streaming`` (learning frames), the arm is posed at most ``arm_rate_hz`` times a
         second: posing the URDF costs more than the lattice and the eye does not need more."""
-        snap = self.snapshot
+        self.shown_iteration = None if snap is None else snap.iteration
+        snap = snap if snap is not None else self.snapshot
         if snap is None:
             return
         bmu = snap.bmu
@@ -430,9 +432,27 @@ class Session:
             self.panels.show_learning(snap, streaming)
 
     def _show_trajectory(self) -> None:
+        """The learned path (or none) and the path; a tracking run of another trajectory is
+        cleared from the scene, the metrics and the plots (holds ``lock``)."""
+        if self.result is not None and self.trajectory is not self._tracked:
+            self._clear_tracking()
         with self.scene.frame():
             self.scene.show_trajectory(None if self.trajectory is None else self.trajectory.p_tip)
         self._show_path()
+
+    def _clear_tracking(self) -> None:
+        """Forget the tracking run: its trail, ghost, reference, metrics and plots go until the
+        next Track (holds ``lock``; a playback frame in flight sees no run and stops)."""
+        self.player.pause(wait=False)
+        self.result = None
+        self.p_reference = None
+        self._tracked = None
+        self.tracking_stale = False
+        self.play_t = 0.0
+        with self.scene.frame():
+            self.scene.show_ghost(None, None)
+            self.scene.show_tracking(None, None)
+        self.panels.clear_tracking()
 
     # -- configuration changes (called by the widgets; raise SomikError on bad values) --------
 
@@ -465,7 +485,7 @@ class Session:
         self._apply_path(path_cfg, path)
 
     def _apply_path(self, path_cfg: PathConfig, path: PtpPath, t0: float | None = None) -> None:
-        self.learner.pause()
+        self._pause_learning()
         with self.lock:
             self.config = replace(self.config, path=path_cfg)
             self.path = path
@@ -484,6 +504,7 @@ class Session:
                 self._show_trajectory()
                 self.status = "path changed: press Learn"
         self.panels.sync_path()
+        self.panels.show_status()
 
     def drag(self, which: str, p_world: np.ndarray, released: bool = False) -> None:
         """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended); the
@@ -526,6 +547,9 @@ class Session:
                 if released and self.live_relearn:  # the drag ended where it was: learn fully
                     with self.lock:
                         self._relearn_now()
+                    self.panels.show_status()
+                elif released:
+                    self.panels.show_status()
                 return
             self._apply_path(path_cfg, path, t0)
         if self.live_relearn:
@@ -545,14 +569,19 @@ class Session:
         return learning
 
     def _relearn_now(self) -> None:
-        """Learn the live schedule at once on the engine's fast path (``run()``), read it out
-        and show it (holds ``lock``)."""
+        """Learn the live schedule at once, read it out and show it (holds ``lock``). The whole
+        schedule is recorded in the timeline; while dragging only its first and last frames
+        (the engine's fast path: a frame kept costs about 0.2 ms)."""
         if self._stop_relearn():  # Pause came first: nothing to re-learn
             return
         engine = SomEngine(self.chain, self.path, self.live_learning())
-        self.snapshot = engine.run(should_stop=self._stop_relearn)
         self.engine = engine
-        self.history.clear()
+        self.timeline = self._new_timeline(engine)
+        if self._dragging:
+            self.snapshot = engine.run(should_stop=self._stop_relearn)
+            self.timeline.observe(self.snapshot)
+        else:
+            self.snapshot = self.timeline.run(should_stop=self._stop_relearn)
         if not engine.done:  # paused (or the tab closed): the lattice as it is, read out
             self.status = f"paused at iteration {engine.iteration}"
             if not self.closed:
@@ -571,7 +600,7 @@ class Session:
         learning = replace(self.config.learning, **changes)  # validates
         if learning == self.config.learning:
             return
-        self.learner.pause()
+        self._pause_learning()
         with self.lock:
             self.config = replace(self.config, learning=learning)
             self._new_engine()
@@ -606,7 +635,11 @@ class Session:
         tracking = replace(self.config.tracking, **changes)
         self._check(replace(self.config, tracking=tracking))
         with self.lock:
+            changed = tracking != self.config.tracking
             self.config = replace(self.config, tracking=tracking)
+            if changed and self.result is not None and not self.tracking_stale:
+                self.tracking_stale = True
+                self.panels.mark_tracking_stale()
 
     def set_gain(self, kind: str, joint: int, value: float) -> None:
         """Set ``kp`` or ``kd`` of one joint (N m/rad, N m s/rad)."""
@@ -655,7 +688,7 @@ class Session:
         """Re-learn the whole schedule whenever the path changes (at once when turned on)."""
         self.live_relearn = bool(on)
         if on:
-            self.learner.pause()
+            self._pause_learning()
             self.halt.clear()
             self.relearn.submit(("relearn", None, time.perf_counter(), True))
 
@@ -663,6 +696,20 @@ class Session:
         with self.lock:
             self.show_wrist = bool(on)
             self._show_snapshot()
+
+    def set_shown(self, group: str, on: bool) -> None:
+        """Show or hide a group of scene nodes (a Show checkbox); nothing else changes."""
+        if group not in self.shown:
+            raise ConfigError(f"no scene group {group!r}; groups are {', '.join(self.shown)}")
+        with self.lock, self.scene.frame():
+            self.scene.set_shown(group, on)
+
+    def set_lesson_pace(self, on: bool) -> None:
+        """Stream learning at lesson pace (each schedule phase the same screen time) or at
+        Iterations/frame (the fastest run: 1000)."""
+        self.lesson_pace = bool(on)
+        with self.lock:
+            self._plan_pace()
 
     def set_speed(self, iterations_per_frame: int) -> None:
         """Iterations per learning frame: an integer in [1, 1000]."""
@@ -676,22 +723,43 @@ class Session:
 
     # -- learning -----------------------------------------------------------------------------
 
+    def _new_timeline(self, engine: SomEngine) -> Timeline:
+        return Timeline(engine, self.options.timeline_frames, self.options.timeline_bytes)
+
     def _new_engine(self) -> None:
-        """A fresh engine for the current config, at its initial lattice (holds ``lock``)."""
+        """A fresh engine for the current config, at its initial lattice, with a new timeline
+        (holds ``lock``)."""
         self.engine = SomEngine(self.chain, self.path, self.config.learning)
-        self.snapshot = self.engine.snapshot()
-        self.history.clear()
-        self.history.add(0, self.snapshot.quantisation_error, self.snapshot.topographic_error)
+        self.timeline = self._new_timeline(self.engine)
+        self.snapshot = self.timeline.frame(0)
 
     def _readout(self) -> None:
         """Read the current lattice out as a trajectory (holds ``lock``)."""
         self.trajectory = read_out(self.snapshot, self.chain, self.path, self.config.readout)
 
+    def _pause_learning(self) -> None:
+        """Stop the learning stream and a replay (never call it holding ``lock``)."""
+        self.learner.pause()
+        self.replayer.pause()
+
+    def _plan_pace(self) -> None:
+        """The lesson-pace plan of the current engine, continued from its iteration (holds
+        ``lock``)."""
+        engine = self.engine
+        if not self.lesson_pace or engine is None:
+            self._pace = None
+            return
+        self._pace = lesson_pace(
+            self.engine.schedule.phases, engine.total, self.options.lesson_phase_s,
+            self.options.frame_rate_hz,
+        )
+        self._pace_k = int(np.searchsorted(self._pace, engine.iteration, side="right"))
+
     def learn(self) -> None:
         """Learn from the initial lattice of the seed; while learning, restart from it; after
         Pause (or Step), continue where the lattice is."""
         restart = self.learner.running
-        self.learner.pause()
+        self._pause_learning()
         with self.lock:
             engine = self.engine
             if restart or engine.done or engine.iteration == 0:
@@ -699,6 +767,7 @@ class Session:
                 self.status = "learning"
             else:
                 self.status = f"learning (continued from iteration {engine.iteration})"
+            self._plan_pace()
             self.trajectory = None
             self._show_snapshot()
             self._show_trajectory()
@@ -711,7 +780,7 @@ class Session:
         iteration at a time. A live re-learn in progress stops too (within one slice of the
         engine, see :meth:`_stop_relearn`)."""
         self.halt.set()
-        self.learner.pause()
+        self._pause_learning()
         with self.lock:
             if self.engine is None or not 0 < self.engine.iteration < self.engine.total:
                 return
@@ -723,13 +792,12 @@ class Session:
 
     def step(self) -> None:
         """One learning iteration (pauses a running learner first)."""
-        self.learner.pause()
+        self._pause_learning()
         with self.lock:
             if self.engine.done:
                 self.status = "learning is complete: Reset or Learn to start again"
             else:
-                self.snapshot = self.engine.step(1)
-                self._record_history()
+                self.snapshot = self.timeline.advance(1)
                 self.status = f"stepped to iteration {self.snapshot.iteration}"
                 if self.engine.done:
                     self._readout()
@@ -738,13 +806,12 @@ class Session:
         self.panels.show_status()
 
     def reset(self) -> None:
-        """Back to the initial lattice of the seed."""
-        self.learner.pause()
+        """Back to the initial lattice of the seed (a new, empty timeline)."""
+        self._pause_learning()
         with self.lock:
             self.engine.reset()
-            self.snapshot = self.engine.snapshot()
-            self.history.clear()
-            self._record_history()
+            self.timeline = self._new_timeline(self.engine)
+            self.snapshot = self.timeline.frame(0)
             self.trajectory = None
             self._show_snapshot()
             self._show_trajectory()
@@ -761,17 +828,22 @@ class Session:
         """Whether the live re-learn in progress stops after the engine's current slice."""
         return self.closed or self.halt.is_set()
 
-    def _record_history(self) -> None:
-        s = self.snapshot
-        self.history.add(s.iteration, s.quantisation_error, s.topographic_error)
-
     def _learn_frame(self) -> bool:
         with self.lock:
             if self.closed or self.engine is None or self.engine.done:
                 return False
-            n = min(self.speed, self.engine.total - self.engine.iteration)
-            self.snapshot = self.engine.step(n, should_stop=self._stop_learning)
-            self._record_history()
+            left = self.engine.total - self.engine.iteration
+            if self._pace is not None:
+                if self._pace_k >= len(self._pace):
+                    n = left
+                else:
+                    n = int(self._pace[self._pace_k]) - self.engine.iteration
+                    self._pace_k += 1
+                if n <= 0:
+                    return True  # lesson pace: this frame holds the picture
+            else:
+                n = min(self.speed, left)
+            self.snapshot = self.timeline.advance(n, should_stop=self._stop_learning)
             done = self.engine.done
             if done:
                 self._readout()
@@ -784,6 +856,88 @@ class Session:
         if done:
             self.panels.show_status()
         return not done
+
+    # -- the timeline: scrub and replay ---------------------------------------------------------
+
+    def scrub_learning(self, iteration: float) -> None:
+        """Show the recorded lattice in force at ``iteration`` (a number in [0, the run's
+        length]): the latest kept snapshot at or before it. Pauses learning; never learns."""
+        with self.lock:
+            total = self.engine.total if self.engine is not None else 0
+        if (isinstance(iteration, bool) or not isinstance(iteration, int | float)
+                or not 0 <= iteration <= total):
+            raise ConfigError(
+                f"learning time must be an iteration in [0, {total}], got {iteration!r}"
+            )
+        if self.learner.running:
+            self.learner.pause()
+            with self.lock:
+                self._readout()
+                self._show_trajectory()
+        self.replayer.pause()
+        with self.lock:
+            if self.timeline is None:
+                return
+            k = self.timeline.index(iteration)
+            self._replay_pos = float(k)
+            self._show_frame(k)
+        self.panels.show_status()
+
+    def _show_frame(self, k: int) -> None:
+        """Draw the timeline's ``k``-th frame and say which it is (holds ``lock``)."""
+        timeline = self.timeline
+        frame = timeline.frame(k)
+        live = self.snapshot.iteration if self.snapshot is not None else 0
+        self.status = (
+            f"learning time: iteration {frame.iteration} (recorded frame {k + 1} of "
+            f"{len(timeline)}; the lattice has learned {live} iterations)"
+        )
+        self._show_snapshot(snap=frame)
+
+    def toggle_replay(self) -> None:
+        """Play the recorded timeline from the Learning time on (from the start if at its end),
+        or stop the replay. Never learns."""
+        if self.replayer.running:
+            self.replayer.pause()
+            with self.lock:
+                self.status = f"replay stopped at iteration {self.shown_iteration}"
+            self.panels.show_replaying(False)
+            return
+        self.learner.pause()
+        with self.lock:
+            if self.timeline is None or len(self.timeline) < 2:
+                raise ConfigError("nothing recorded to replay yet: press Learn first")
+            if self.shown_iteration is None or self._replay_pos >= len(self.timeline) - 1:
+                self._replay_pos = 0.0
+        self._replay_last = time.perf_counter()
+        self.status = "replaying the learning run"
+        self.panels.show_replaying(True)
+        self.replayer.resume()
+
+    def _replay_frame(self) -> bool:
+        now = time.perf_counter()
+        dt = min(now - self._replay_last, 0.1)
+        self._replay_last = now
+        with self.lock:
+            if self.closed or self.timeline is None:
+                return False
+            last = len(self.timeline) - 1
+            self._replay_pos = min(
+                self._replay_pos + dt * self.options.replay_frames_per_s * self.replay_speed,
+                float(last),
+            )
+            self._show_frame(int(self._replay_pos))
+            finished = self._replay_pos >= last
+            self._check_recording()
+        if finished:
+            self.status = "replay finished: Replay again, or scrub Learning time"
+            self.panels.show_replaying(False)
+        return not finished
+
+    def set_replay_speed(self, factor: float) -> None:
+        if not 0.25 <= factor <= 4.0:
+            raise ConfigError(f"replay speed must be in [0.25, 4], got {factor}")
+        self.replay_speed = float(factor)
 
     def _may_draw(self) -> bool:
         """Whether this learning frame is drawn: a large lattice is drawn less often than every
@@ -822,7 +976,13 @@ class Session:
         with self.lock:
             if self.closed:
                 return
+            if self.trajectory is not trajectory:  # re-learned or edited while simulating
+                self.status = "tracking dropped: the learned path changed meanwhile; press Track"
+                self.panels.show_status()
+                return
             self.result = result
+            self._tracked = trajectory
+            self.tracking_stale = False
             self.p_reference = np.asarray(result.p_tip_ref)
             self.play_t = 0.0
             self.status = "tracked: press Play"
@@ -844,7 +1004,7 @@ class Session:
             self.scene.show_arm(q, self._skeleton(q))
             self.scene.show_ghost(q_ref, self._skeleton(q_ref))
             self.scene.show_tracking(self.p_reference, np.asarray(r.p_tip[: k + 1]))
-            self.panels.show_time(self.play_t)
+            self.panels.show_time(self.play_t, streaming=self.player.running)
 
     def toggle_play(self) -> None:
         """Play the tracking run from the timeline position, or pause it."""
@@ -952,12 +1112,11 @@ class Session:
         config = self._check(replace(uploaded, robot=self.config.robot))
         ignored = uploaded.robot != self.config.robot
         PtpPath.from_config(config.path)
-        self.learner.pause()
+        self._pause_learning()
         self.player.pause()
         with self.lock:
             self.config = config
             self.path = PtpPath.from_config(config.path)
-            self.result = None
             self.trajectory = None
             self._new_engine()
             self._show_snapshot()
@@ -970,7 +1129,7 @@ class Session:
     def toggle_record(self) -> None:
         """Start recording the 3D scene, or stop and download it as a self-contained HTML
         replay (viser's client with the recording embedded)."""
-        self.learner.pause()
+        self._pause_learning()
         self.player.pause()
         with self.lock:
             if self.recorder is None:
@@ -1017,10 +1176,12 @@ class Session:
         """The tab closed: stop every thread and drop the arrays."""
         self.closed = True
         self.panels.tune.close()
-        for worker in (self.gui_queue, self.learner, self.player, self.relearn, self.tracker):
+        for worker in (
+            self.gui_queue, self.learner, self.player, self.replayer, self.relearn, self.tracker,
+        ):
             worker.close()
         with self.lock:
             self.engine = self.snapshot = self.trajectory = self.result = None
             self.p_reference = None
             self.recorder = None
-            self.history.clear()
+            self.timeline = None
