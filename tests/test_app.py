@@ -20,6 +20,7 @@ import zstandard
 from somik.app import App, Session, StreamOptions
 from somik.app.panels import metric_text
 from somik.app.probe import Probe
+from somik.app.scene import lattice_edges
 from somik.app.server import is_loopback
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
@@ -166,8 +167,12 @@ def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
     np.testing.assert_allclose(s.scene.target.points[0], snap.p_world_target, atol=1e-6)
     moved = snap.neighbourhood.reshape(-1)
     assert moved[i * snap.cols + j]
+    # the neighbourhood: the lattice edges whose both neurons moved
+    edges = lattice_edges(snap.rows, snap.cols)
+    inside = edges[moved[edges].all(axis=1)]
+    assert len(inside) > 0
     np.testing.assert_allclose(
-        s.scene.neighbourhood.points, snap.p_tip.reshape(-1, 3)[moved], atol=1e-6
+        s.scene.neighbourhood.points, snap.p_tip.reshape(-1, 3)[inside], atol=1e-6
     )
     press(tab.panels.step)
     assert s.engine.iteration == 2
@@ -808,3 +813,200 @@ def test_learning_options_offer_every_choice_of_the_config(tab: Tab) -> None:
         handle.value = choice
         assert getattr(s.config.learning, name) == choice
         assert getattr(s.engine.learning, name) == choice  # the engine was rebuilt with it
+
+
+# -- the learning timeline, the Show folder, nothing stale, labels (issue 10) ---------------------
+
+
+def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -> None:
+    t = Tab(app, lesson=True)
+    try:
+        s = t.session
+        assert t.panels.lesson.value and s.lesson_pace
+        press(t.panels.learn)
+        assert wait(lambda: s.engine.iteration >= 3)
+        press(t.panels.pause)
+        # every frame ends on the lesson plan (Table 1's first phase: 100 iterations in 4 s at
+        # 50 frames/s, half an iteration a frame), not on Iterations per frame (50)
+        assert s.engine.iteration in set(s._pace.tolist())
+        assert s.engine.iteration < 50
+        t.panels.lesson.value = False
+        assert s._pace is None
+    finally:
+        t.close(app)
+
+
+def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    panels.iterations.value = 2000
+    panels.speed.value = 37  # frames of any size: the timeline stops at its own iterations
+    press(panels.learn)
+    assert wait(lambda: s.engine.done and not s.learner.running, 30.0)
+    timeline = s.timeline
+    np.testing.assert_array_equal(timeline.iterations, timeline.planned)
+    assert panels.learning_time.max == 2000 and panels.learning_time.value == 2000
+    final = s.scene.tips.points.copy()
+
+    def no_learning(*args, **kwargs):
+        raise AssertionError("scrubbing stepped the SOM")
+
+    s.engine.step = no_learning
+    panels.learning_time.value = 150
+    frame = timeline.at(150)
+    assert s.shown_iteration == frame.iteration <= 150
+    np.testing.assert_allclose(s.scene.tips.points, frame.p_tip.reshape(-1, 3), atol=1e-6)
+    assert np.abs(s.scene.tips.points - final).max() > 0.01  # the picture changed
+    np.testing.assert_allclose(s.scene.bmu.points[0], frame.p_tip[frame.bmu], atol=1e-6)
+    assert "phase 2 of" in panels.phase.content  # Table 1's row 100-499 in force
+    assert "**▶ 2**" in panels.schedule_table.content
+    assert not s.scene.waypoints.visible  # the learned path belongs to the final lattice
+    x, _, _, cursor = panels.error_plot.data
+    assert x[~np.isnan(cursor)].tolist() == [frame.iteration, frame.iteration]
+    assert np.isnan(cursor).sum() == len(timeline)  # the whole recording stays plotted
+    assert s.snapshot.iteration == 2000 and s.engine.iteration == 2000
+
+    panels.replay_speed.value = "4x"
+    press(panels.replay)
+    assert panels.replay.label == "Stop replay"
+    assert wait(lambda: not s.replayer.running, 30.0)  # replays to the last frame
+    assert s.shown_iteration == 2000 and panels.replay.label == "Replay"
+    np.testing.assert_allclose(s.scene.tips.points, final, atol=1e-6)
+    assert s.scene.waypoints.visible
+
+    bad = tab.probe.set_value("Learning time", 1e9)
+    assert wait(lambda: any("learning time must be" in b for _, b in tab.probe.notifications))
+    assert bad and s.shown_iteration == 2000
+
+
+def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> None:
+    s, panels, probe = tab.session, tab.panels, tab.probe
+    assert tuple(panels.show) == (
+        "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Ghost", "Workspace", "Handles"
+    )
+    short_learning(tab)
+    panels.duration.value = 0.3
+    press(panels.track)
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    nodes = {
+        "Lattice": ["/som/tips", "/som/bmu"],
+        "Lattice edges": ["/som/edges"],
+        "Waypoints": ["/trajectory/waypoints", "/trajectory/line"],
+        "Path": ["/path/line", "/path/axis", "/path/unreachable"],
+        "Trail": ["/track/trail", "/track/reference"],
+        "Ghost": ["/ghost", "/ghost_skeleton"],
+        "Workspace": ["/workspace"],
+        "Handles": ["/path/start", "/path/end"],
+    }
+    for label, names in nodes.items():
+        panels.show[label].value = False
+        assert probe.wait_for(lambda names=names: all(
+            probe.node_visible.get(n) is False for n in names)), label
+        for other, other_names in nodes.items():
+            if other != label:  # the other groups stay as they were
+                assert all(probe.node_visible.get(n, True) for n in other_names), (label, other)
+        panels.show[label].value = True
+        assert probe.wait_for(lambda names=names: all(
+            probe.node_visible.get(n) is True for n in names)), label
+    # hidden nodes keep updating: learning and tracking go on behind them
+    panels.show["Lattice"].value = False
+    press(panels.step)  # learning is complete: Step says so, Learn restarts
+    panels.speed.value = 1000
+    press(panels.learn)
+    assert wait(lambda: s.engine.done and not s.learner.running)
+    assert not s.scene.tips.visible and s.scene.has_content("tips")
+    np.testing.assert_allclose(s.scene.tips.points, s.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
+    panels.show["Lattice"].value = True
+    assert s.scene.tips.visible
+
+
+def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+
+    def tracked() -> None:
+        short_learning(tab)
+        panels.duration.value = 0.3
+        press(panels.track)
+        assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+        assert s.scene.trail.visible and s.scene.ghost_skeleton.visible
+        assert "RMS joint error (deg)" in panels.metrics.content
+
+    def cleared() -> None:
+        assert s.result is None
+        assert not s.scene.has_content("trail")
+        assert not s.scene.has_content("ghost_skeleton") and not s.scene.has_content("reference")
+        assert "press **Track**" in panels.metrics.content and panels.all_metrics.content == ""
+        assert all(len(p.data[0]) == 1 for p in (*panels.joint_plots, panels.error_plot_track))
+        assert panels.timeline.value == 0.0
+        press(panels.play)
+        assert "press Track first" in tab.notes[-1][1]
+
+    tracked()
+    panels.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
+    assert s.result is not None and "previous tracking settings" in panels.metrics.content
+    panels.end.value = (0.45, 0.0, 0.35)  # a path edit
+    cleared()
+    tracked()
+    panels.rows.value = 8  # a new lattice
+    cleared()
+    tracked()
+    panels.preset.value = "fast"  # a new schedule
+    cleared()
+    tracked()
+    panels.live.value = True  # a live re-learn
+    assert wait(lambda: not s.relearn.busy and s.trajectory is not None, 30.0)
+    cleared()
+    x = panels.error_plot.data[0]
+    assert len(x) > 100 and x[0] == 0  # the re-learn's errors are plotted, not cleared
+
+
+def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
+    s, probe = tab.session, tab.probe
+    short_learning(tab)
+    assert wait(lambda: "/path/end" in probe.node_owner)
+    probe.drag("/path/end", (0.45, 0.0, 0.35))
+    probe.release("/path/end")
+    assert wait(lambda: not s.relearn.busy and s.config.path.end[0] == pytest.approx(0.45))
+    assert s.status == "path changed: press Learn"
+    assert probe.wait_for(lambda: any(
+        "path changed: press Learn" in str(e["props"].get("_markdown", ""))
+        for e in probe.elements.values()))
+
+
+def test_every_option_widget_has_a_hint_and_labels_are_words(tab: Tab) -> None:
+    panels = tab.panels
+    widgets = [*panels.learning_options.values(), *panels.show.values(), panels.lesson,
+               panels.speed, panels.learning_time, panels.replay, panels.replay_speed,
+               panels.rows, panels.cols, panels.iterations, panels.seed, panels.wrist,
+               panels.duration, panels.rate, panels.settle, panels.profile, panels.gravity,
+               panels.feedforward, *panels.kp, *panels.kd]
+    for handle in widgets:
+        assert handle.hint, handle.label
+        assert "_" not in handle.label, handle.label
+    hint = panels.learning_options["neighbourhood_n"].hint
+    assert "radius" in hint and "width" in hint  # the configuration's own words
+    assert "topographic error" in " ".join(
+        str(e["props"].get("_markdown", "")) for e in tab.probe.elements.values()
+    )
+    for plot in (panels.error_plot, *panels.joint_plots, panels.error_plot_track):
+        assert plot.legend == {"live": False}  # no "--" value placeholders
+
+
+def test_a_joint_that_does_not_move_gets_its_own_small_range(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    short_learning(tab)
+    panels.duration.value = 0.3
+    press(panels.track)
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    waist = panels.joint_plots[0]  # the paper's path lies in the x-z plane: the waist is still
+    lo, hi = waist.scales["deg"]["range"]
+    assert hi - lo == pytest.approx(2.0) and lo < 0 < hi
+    assert "does not move" in waist.title
+    lo, hi = panels.joint_plots[2].scales["deg"]["range"]  # the elbow moves: its own span
+    q = np.degrees(s.result.q_ref[:, 2])
+    assert lo <= q.min() and hi >= q.max() and hi - lo < 1.2 * np.ptp(q) + 1e-9
+    panels.loop.value = True
+    press(panels.play)
+    assert wait(lambda: s.play_t > 0.1)
+    press(panels.play)
+    t, *_, cursor = waist.data
+    assert t[~np.isnan(cursor)] == pytest.approx([s.play_t] * 2, abs=0.05)  # the time cursor

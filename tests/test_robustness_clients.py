@@ -55,12 +55,14 @@ def connect(app: App) -> tuple[Probe, Session]:
 
 
 def set_speed(probe: Probe, session: Session, per_frame: int) -> None:
-    probe.set_value("Iterations/frame", per_frame)
+    probe.set_value("Lesson pace", False)  # stream at Iterations per frame
+    probe.set_value("Iterations per frame", per_frame)
     assert probe.wait_for(lambda: session.speed == per_frame)
 
 
 def session_threads(client_id: int) -> list[threading.Thread]:
-    names = {f"somik-{kind}-{client_id}" for kind in ("gui", "learn", "play", "relearn", "track")}
+    kinds = ("gui", "learn", "play", "replay", "relearn", "track")
+    names = {f"somik-{kind}-{client_id}" for kind in kinds}
     return [t for t in threading.enumerate() if t.name in names]
 
 
@@ -122,7 +124,7 @@ def start_a_long_run(app: App) -> tuple[Probe, int, list[threading.Thread], list
     probe.click("Learn")
     assert probe.wait_for(lambda: session.engine.iteration > 5 and session.learner.running)
     threads = session_threads(session.client.client_id)
-    assert len(threads) == 5 and all(t.is_alive() for t in threads)
+    assert len(threads) == 6 and all(t.is_alive() for t in threads)
     refs = [weakref.ref(session), weakref.ref(session.engine), weakref.ref(session.snapshot)]
     return probe, session.client.client_id, threads, refs
 
@@ -227,6 +229,6 @@ def test_soak_200_learn_and_track_cycles_in_one_session(app: App) -> None:
               f"{start_mb:.0f} MB -> {start_mb + growth_mb:.0f} MB ({growth_mb:+.1f} MB)")
         assert growth_mb < 20.0
         assert len(results) > 1 and error_notes(probe) == []
-        assert len(session_threads(session.client.client_id)) == 5
+        assert len(session_threads(session.client.client_id)) == 6
     finally:
         probe.close()

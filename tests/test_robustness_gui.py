@@ -25,7 +25,7 @@ CONFIG = config_from_dict({
 NAN, INF = math.nan, math.inf
 BAD_NUMBERS = [NAN, INF, -INF, -1e308]
 BAD_VECTORS = [[NAN, 0.0, 0.5], [INF, 0.0, 0.5], [0.0, -INF, 0.5], [1e308, 0.0, 0.0]]
-INTEGER_WIDGETS = ["Rows", "Cols", "Iterations", "Seed", "Iterations/frame"]
+INTEGER_WIDGETS = ["Rows", "Cols", "Iterations", "Seed", "Iterations per frame"]
 NUMBER_WIDGETS = ["φ start (°)", "φ end (°)", *INTEGER_WIDGETS, "Time (s)", "Duration (s)",
                   "Control rate (Hz)", "Settle (s)", "Kp waist (N·m/rad)", "Kd wrist (N·m·s/rad)"]
 VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
@@ -35,7 +35,8 @@ VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
 def tab() -> Iterator[tuple[Probe, Session]]:
     app = App(CONFIG, host="127.0.0.1", port=0)
     probe, session = open_tab(app, ready="Learn")
-    probe.set_value("Iterations/frame", 100)
+    probe.set_value("Lesson pace", False)  # stream at Iterations per frame
+    probe.set_value("Iterations per frame", 100)
     assert probe.wait_for(lambda: session.speed == 100)
     probe.click("Learn")
     assert probe.wait_for(lambda: session.status.startswith("learned"), 20)

@@ -91,6 +91,7 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
     canvas = page.locator("canvas").first
 
     # Learn: the lattice streams to the browser and the picture changes.
+    session.panels.lesson.value = False  # stream at Iterations per frame
     session.panels.speed.value = 40  # 500 frames for the paper's 2x10^4 iterations
     before = canvas.screenshot()
     t0 = time.perf_counter()
@@ -152,6 +153,7 @@ def test_recorded_html_replay_plays_offline(browser, app: App, tmp_path: Path) -
         {name: content}
     )
     session.panels.iterations.value = 2000
+    session.panels.lesson.value = False
     session.panels.speed.value = 50
     session.panels.record.value = True  # start recording
     session.panels.learn.value = True

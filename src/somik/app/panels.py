@@ -67,7 +67,7 @@ KEY_METRICS = (
 OPTION_LABELS = {
     "sampling": "Path samples",
     "distance": "Lattice distance",
-    "neighbourhood": "Neighbourhood",
+    "neighbourhood": "Region shape",
     "neighbourhood_n": "N(t) measures",
     "realisation": "Step of eq. (4)",
     "orient": "Turn wrist (eq. 10)",
@@ -98,6 +98,15 @@ def _unlike(last: Any, value: Any) -> str | None:
     else:
         return None
     return None if ok else f"needs {kind}, got {value!r}"
+
+
+def _fmt_metric(x: float) -> str:
+    """A metric's value: 4 significant digits, a tiny one as "< 0.001" (not 4.36e-05)."""
+    if not np.isfinite(x):
+        return "-"
+    if x != 0.0 and abs(x) < 1e-3:
+        return "< 0.001" if x > 0 else "> -0.001"
+    return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.0f}"
 
 
 def _whole(value: Any) -> Any:
@@ -142,7 +151,7 @@ def _metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
         if name not in metrics:
             continue
         label, factor = metric_text(name)
-        rows.append(f"| {label} | {_fmt(factor * float(metrics[name]))} |")
+        rows.append(f"| {label} | {_fmt_metric(factor * float(metrics[name]))} |")
     return "| Tracking metric | value |\n|---|---|\n" + "\n".join(rows)
 
 
@@ -191,20 +200,31 @@ def phase_text(phases: tuple[Phase, ...], index: int, started: bool) -> str:
     )
 
 
-LEGEND = """\
-- **Lattice**: one dot per neuron, at the tool tip its angles reach; hue along the lattice's
-  columns (red to violet), brighter along its rows; thin lines join lattice neighbours
-- 🔴 big red dot: the **best-matching unit** (BMU) of the last step
-- 🟡 yellow dots: its **neighbourhood**, the neurons the step moved
-- ◆ black diamond: the path point the neurons competed for
-- ⬛ dark-red squares: path points **out of reach**
-- ⚫ black line: the straight path; 🟠 orange arrows: the principal axis at its ends
-- 🔷 blue diamonds and line: the learned **waypoints** (the readout)
-- 🟢 green outline: the **workspace**, where the tool tip reaches in the arm plane
-- translucent blue arm: the **ghost**, the reference pose at the playback time
-- 🟣 thick magenta line: the **trail** of the real tool tip; grey line: the reference's
-- the axis gizmos at the path's ends are the **handles**: drag them to move the path
-"""
+def _mark(color: str, shape: str = "●") -> str:
+    return f'<span style="color:{color};font-size:1.2em">{shape}</span>'
+
+
+LEGEND = "\n".join((
+    "- **Lattice**: one dot per neuron, at the tool tip its angles reach; hue along the "
+    "lattice's columns (red to violet), brighter along its rows; thin lines join lattice "
+    "neighbours",
+    f"- {_mark('#ff0000')} red dot: the **best-matching unit** (BMU) of the last step",
+    f"- {_mark('#ffc800', '▦')} yellow mesh: its **neighbourhood**, the neurons the step moved",
+    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for",
+    f"- {_mark('#960000', '■')} dark-red squares: path points **out of reach**",
+    f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
+    "arrows: the principal axis at its ends",
+    f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
+    f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
+    "in the arm plane",
+    f"- {_mark('#5a96ff', '▮')} translucent blue arm: the **ghost**, the reference pose at "
+    "the playback time",
+    f"- {_mark('#ff00aa', '━')} thick magenta line: the **trail** of the real tool tip; "
+    f"{_mark('#787878', '━')} grey line: the reference tip's path",
+    "- the axis gizmos at the path's ends are the **handles**: drag them to move the path",
+))
+"""What each colour and marker of the 3D view means (the colours of somik.app.scene)."""
+
 
 
 class Panels:
@@ -324,7 +344,8 @@ class Panels:
                 ),
                 title="Errors vs iterations",
                 scales={
-                    "x": {"time": False, "distr": 4},  # asinh: linear near 0, log beyond
+                    # asinh: linear near 0, logarithmic beyond, so 0 has a place
+                    "x": {"time": False, "distr": 4, "range": [0, float(learning.iterations)]},
                     "mm": {"auto": True, "distr": 3},
                     "te": {"range": [0, 1]},
                     "cursor": {"range": [0, 1]},
@@ -829,6 +850,9 @@ class Panels:
             )
             if self.learning_time.max != float(total):
                 self.learning_time.max = float(total)
+                scales = dict(self.error_plot.scales)
+                scales["x"] = {**scales["x"], "range": [0, float(total)]}
+                self.error_plot.scales = scales
             self._set(self.learning_time, float(snap.iteration))
             self.show_phase(snap)
         if not streaming or last or now - self._last_plot >= options.plot_interval_s:
@@ -856,11 +880,13 @@ class Panels:
         q_deg = np.round(np.degrees(np.asarray(result.q)), 6)
         names = self.s.chain.joint_names
         self._track_data = []
+        # explicit ranges (a scale's auto range is not redone when only the data change)
+        x_scale = {"time": False, "range": [0.0, float(t[-1])]}
         for j, plot in enumerate(self.joint_plots):
             ref, act = q_ref_deg[::stride, j], q_deg[::stride, j]
             self._track_data.append((t[::stride], (ref, act)))
             plot.scales = {
-                "x": {"time": False}, "deg": {"range": joint_range_deg(ref, act)},
+                "x": x_scale, "deg": {"range": joint_range_deg(ref, act)},
                 "cursor": {"range": [0, 1]},
             }
             still = np.ptp(q_ref_deg[:, j]) < 1e-6
@@ -870,6 +896,10 @@ class Panels:
             )
         error_mm = 1000.0 * np.linalg.norm(np.asarray(result.p_tip) - p_reference, axis=1)
         self._track_data.append((t[::stride], (error_mm[::stride],)))
+        self.error_plot_track.scales = {
+            "x": x_scale, "mm": {"range": [0.0, max(1.05 * float(np.max(error_mm)), 1.0)]},
+            "cursor": {"range": [0, 1]},
+        }
         self._draw_track_plots(None)
         self.metrics.content = _metrics_table(result.metrics, KEY_METRICS)
         self.all_metrics.content = _metrics_table(result.metrics, tuple(result.metrics))

@@ -46,6 +46,7 @@ class Probe:
             arrived (creation and every property update).
         gui_updates: widget uuid -> ``(time, updates)`` of each update of it that arrived.
         notifications: titles and bodies of the notifications shown.
+        node_visible: scene node name -> the visibility the server last set for it.
     """
 
     def __init__(self, url: str, timeout: float = 10.0) -> None:
@@ -57,6 +58,7 @@ class Probe:
         self.widgets: dict[str, dict[str, Any]] = {}
         self.node_updates: dict[str, list[float]] = defaultdict(list)
         self.node_owner: dict[str, str] = {}
+        self.node_visible: dict[str, bool] = {}
         self.gui_updates: dict[str, list[tuple[float, dict[str, Any]]]] = defaultdict(list)
         self.notifications: list[tuple[str, str]] = []
         self.bytes_received = 0
@@ -109,6 +111,8 @@ class Probe:
             self.node_updates[m["name"]].append(now)
             if kind == "TransformControlsMessage":
                 self.node_owner[m["name"]] = m.get("owner", "")
+            elif kind == "SetSceneNodeVisibilityMessage":
+                self.node_visible[m["name"]] = bool(m["visible"])
 
     def uuid(self, label: str, timeout: float = 10.0) -> str:
         """The uuid of the (first) widget whose label is ``label`` (waits for it to arrive)."""

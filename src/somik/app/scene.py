@@ -17,7 +17,7 @@ Scene tree::
     /workspace            reachable outline of the tool tip in the arm plane
     /som/tips, /som/edges         the lattice: one point cloud, one line-segments node
     /som/wrist, /som/wrist_edges  the wrist lattice (optional)
-    /som/neighbourhood, /som/bmu  highlight of the best-matching unit and its neighbourhood
+    /som/neighbourhood, /som/bmu  the best-matching unit and the lattice edges of its neighbourhood
     /som/target           the path point drawn in the last step (what the units compete for)
     /trajectory/line, /trajectory/waypoints   the learned path
     /track/reference, /track/trail            tracking: reference tip path and actual tip trail
@@ -316,30 +316,31 @@ class SessionScene:
         self.wrist_edges = scene.add_line_segments(
             "/som/wrist_edges", zero, (0, 0, 0), thickness=0.0015, visible=False
         )
-        self.neighbourhood = scene.add_point_cloud(
-            "/som/neighbourhood", points, NEIGHBOURHOOD_COLOR, point_size=0.02,
-            point_shape="circle", precision="float32",
+        # the neighbourhood is drawn as the lattice edges among the neurons that moved (a
+        # yellow mesh), so the neurons keep their own colours inside it
+        self.neighbourhood = scene.add_line_segments(
+            "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, thickness=0.004, visible=False
         )
         self.target = scene.add_point_cloud(
-            "/som/target", points, TARGET_COLOR, point_size=0.025, point_shape="diamond",
+            "/som/target", points, TARGET_COLOR, point_size=0.016, point_shape="diamond",
             precision="float32", visible=False,
         )
         self.bmu = scene.add_point_cloud(
-            "/som/bmu", points, BMU_COLOR, point_size=0.03, point_shape="circle",
+            "/som/bmu", points, BMU_COLOR, point_size=0.02, point_shape="circle",
             precision="float32",
         )
         self.trajectory_line = scene.add_line_segments(
-            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.006, visible=False
+            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.003, visible=False
         )
         self.waypoints = scene.add_point_cloud(
-            "/trajectory/waypoints", points, TRAJECTORY_COLOR, point_size=0.012,
+            "/trajectory/waypoints", points, TRAJECTORY_COLOR, point_size=0.008,
             point_shape="diamond", precision="float32", visible=False,
         )
         self.reference = scene.add_line_segments(
             "/track/reference", zero, REFERENCE_COLOR, thickness=0.004, visible=False
         )
         self.trail = scene.add_line_segments(
-            "/track/trail", zero, TRAIL_COLOR, thickness=0.009, visible=False
+            "/track/trail", zero, TRAIL_COLOR, thickness=0.012, visible=False
         )
         self._group_of = {attr: g for g, attrs in SHOW_GROUPS.items() for attr in attrs}
         self._content: dict[str, bool] = {}
@@ -448,7 +449,8 @@ class SessionScene:
             p_tip: (rows, cols, 3) neuron tool tips, world, m.
             p_wrist: (rows, cols, 3) neuron wrist points, world, m.
             bmu: (row, col) of the last best-matching unit, or None before the first step.
-            neighbourhood: (rows, cols) bool, the neurons that moved in the last step, or None.
+            neighbourhood: (rows, cols) bool, the neurons that moved in the last step, or None
+                (drawn as the lattice edges between two of them).
             show_wrist: Also draw the wrist lattice.
             p_world_target: (3,) the path point of the last step (the input the BMU won), m.
         """
@@ -489,8 +491,13 @@ class SessionScene:
         else:
             self.bmu.points = tips[bmu[0] * cols + bmu[1]][None]
             self._show("bmu", True)
-            if neighbourhood is not None and neighbourhood.any():
-                self.neighbourhood.points = tips[neighbourhood.reshape(-1)]
+            moved = (
+                neighbourhood.reshape(-1)[self._edge_index].all(axis=1)
+                if neighbourhood is not None and len(self._edge_index)
+                else np.zeros(0, dtype=bool)
+            )
+            if moved.any():
+                self.neighbourhood.points = tips[self._edge_index[moved]]
                 self._show("neighbourhood", True)
             else:
                 self._show("neighbourhood", False)

@@ -893,6 +893,10 @@ class Session:
             f"{len(timeline)}; the lattice has learned {live} iterations)"
         )
         self._show_snapshot(snap=frame)
+        # the learned path belongs to the live lattice: shown with it only
+        current = self.trajectory is not None and frame.iteration >= live
+        with self.scene.frame():
+            self.scene.show_trajectory(self.trajectory.p_tip if current else None)
 
     def toggle_replay(self) -> None:
         """Play the recorded timeline from the Learning time on (from the start if at its end),
@@ -955,6 +959,7 @@ class Session:
     def track(self) -> None:
         """Simulate PD tracking of the learned trajectory (in the background)."""
         self.player.pause()
+        self.replayer.pause()
         self.status = "tracking: simulating"
         self.panels.show_status()
         self.tracker.submit(None)
@@ -984,6 +989,9 @@ class Session:
             self._tracked = trajectory
             self.tracking_stale = False
             self.p_reference = np.asarray(result.p_tip_ref)
+            if self.shown_iteration is not None:  # back from a recorded frame to the lattice
+                self._show_snapshot()  # the run was tracked from
+                self._show_trajectory()
             self.play_t = 0.0
             self.status = "tracked: press Play"
             self.panels.show_tracking(result, self.p_reference)

@@ -41,6 +41,7 @@ def run(quick: bool = False) -> dict[str, float]:
     app = App(SomikConfig(), host="127.0.0.1", port=0)
     try:
         probe, session = open_tab(app)
+        session.panels.lesson.value = False  # every frame draws: 10 iterations each
         session.panels.speed.value = 10
         probe.click("Learn")
         probe.wait_for(lambda: probe.count("/som/tips") > 5)
@@ -91,6 +92,7 @@ def run(quick: bool = False) -> dict[str, float]:
         if not quick:
             tabs = [open_tab(app) for _ in range(4)]
             for p, s in tabs:
+                s.panels.lesson.value = False
                 s.panels.speed.value = 10
                 p.click("Learn")
             time.sleep(0.5)
