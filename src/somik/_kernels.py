@@ -575,7 +575,8 @@ def lattice_metrics(
     Returns:
         quantisation error (mean tip distance sample -> its BMU, m), topographic error (fraction
         of samples whose first and second BMU are not 8-neighbours on the lattice), dead units
-        (neurons that are the BMU of no sample).
+        (neurons that are the BMU of no sample: meaningful only with several samples per
+        neuron, K >= 4 N as :class:`somik.som.SomEngine` takes them).
     """
     N = w_neuron.shape[0]
     K = w_target.shape[0]
