@@ -31,9 +31,9 @@ default reading):
   after (seeds 0-9, medians: waypoint spacing CV 6.4 against the paper's 0.43, largest gap 0.63
   of the path against 0.034). Played to the PD loop as the paper does (one waypoint per equal
   time step, ``tracking.waypoint_timing = sequence``), the arm crawls through the dense part and
-  jumps across the sparse ones: RMS joint error 4.8 deg against 2.2 (larger on 10 of 10 seeds).
-  With the samples in random order the same rows give CV 1.9 and track no worse than ``paper``:
-  making the directions uniform avoids the deflection, as the paper says.
+  jumps across the sparse ones: RMS joint error 9.1 deg against 3.0 (larger on 10 of 10 seeds).
+  With the samples in random order the same rows give CV 1.9 and track about as well as
+  ``paper`` (2.8 deg): making the directions uniform avoids the deflection, as the paper says.
 """
 
 from __future__ import annotations
