@@ -15,7 +15,14 @@ import pytest
 
 from somik import tune
 from somik.cli import main
-from somik.config import TABLE_1, LearningConfig, SomikConfig, dumps_config, load_config
+from somik.config import (
+    TABLE_1,
+    LearningConfig,
+    Phase,
+    SomikConfig,
+    dumps_config,
+    load_config,
+)
 from somik.figures import Setup
 from somik.schedule import load_schedule
 
@@ -37,33 +44,32 @@ def quiet_optuna() -> None:
 # -- the family of schedules -------------------------------------------------------------------
 
 
+REFERENCE = (Phase(10, 4.0, 0.5), Phase(100, 2.0, 0.2), Phase(1000, 0.0, 0.05))
+
+
+def test_the_reference_parameters_give_the_reference_back() -> None:
+    assert tune.schedule_of(tune.REFERENCE_PARAMS, TABLE_1, 20_000) == TABLE_1
+    assert tune.schedule_of(tune.REFERENCE_PARAMS, REFERENCE, 1000) == REFERENCE
+    for name, (lo, hi, _) in tune.RANGES.items():  # the reference is inside every range
+        assert lo <= tune.REFERENCE_PARAMS[name] <= hi
+
+
 def test_schedule_of_hand_set_parameters() -> None:
-    params = {"first_end": 0.01, "radius_start": 4.0, "radius_end": 0.0, "narrowing_phases": 1,
-              "alpha_start": 0.5, "alpha_end": 0.05}
-    rows = tune.schedule_of(params, 1000, 3)
-    assert [p.until for p in rows] == [10, 100, 1000]  # geometric from 1 % of the run
-    assert [p.radius for p in rows] == [4.0, 0.0, 0.0]  # narrowed in one phase
-    assert [p.alpha for p in rows] == [0.5, 0.1581, 0.05]  # geometric, 4 significant digits
-    params.update(narrowing_phases=2, radius_end=1.0)
-    assert [p.radius for p in tune.schedule_of(params, 1000, 3)] == [4.0, 2.5, 1.0]
+    params = {**tune.REFERENCE_PARAMS, "phase_warp": 0.5, "radius_scale": 2.0,
+              "radius_floor": 1.0, "alpha_scale": 0.5, "alpha_decay": 0.0}
+    rows = tune.schedule_of(params, REFERENCE, 4000)
+    assert [p.until for p in rows] == [400, 1265, 4000]  # 4000 * (0.01, 0.1, 1) ** 0.5
+    assert [p.radius for p in rows] == [8.0, 4.0, 1.0]  # doubled, floored at 1
+    assert [p.alpha for p in rows] == [0.25, 0.25, 0.25]  # halved, no decay
+    params.update(alpha_scale=4.0, alpha_decay=2.0)
+    assert [p.alpha for p in tune.schedule_of(params, REFERENCE, 4000)] == [1.0, 0.32, 0.02]
 
 
 def test_schedule_of_keeps_phases_distinct_on_a_short_run() -> None:
-    params = {"first_end": 0.001, "radius_start": 3.0, "radius_end": 0.0, "narrowing_phases": 2,
-              "alpha_start": 0.3, "alpha_end": 0.01}
-    rows = tune.schedule_of(params, 7, 7)
-    assert [p.until for p in rows] == [1, 2, 3, 4, 5, 6, 7]
+    params = {**tune.REFERENCE_PARAMS, "phase_warp": 3.0}
+    assert [p.until for p in tune.schedule_of(params, TABLE_1, 7)] == [1, 2, 3, 4, 5, 6, 7]
     with pytest.raises(tune.SomikError, match="at least 7 learning iterations"):
-        tune.schedule_of(params, 6, 7)
-
-
-def test_the_first_trial_is_table_1_s_nearest_family_member() -> None:
-    learning = LearningConfig()
-    settings = tune.TuneConfig()
-    rows = tune.schedule_of(tune.params_near(TABLE_1, learning, settings), 20_000, 7)
-    assert [p.until for p in rows] == [100, 242, 585, 1414, 3420, 8270, 20_000]
-    assert [p.radius for p in rows] == [20.0, 16.0, 12.0, 8.0, 4.0, 0.0, 0.0]
-    assert rows[0].alpha == 0.35 and rows[-1].alpha == 0.05
+        tune.schedule_of(params, TABLE_1, 6)
 
 
 # -- studies -------------------------------------------------------------------------------------
@@ -197,12 +203,13 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
         (["--out", "{tmp}/file.txt/best.toml"], "Not a directory"),
         (["--out", "{tmp}"], "is a directory"),
         (["--out", "{tmp}/tiny.toml", "--config", "{tmp}/tiny.toml"], "same file as --config"),
-        (["--phases", "1"], "phases must be an integer in [2, 50]"),
+        (["--config", "{tmp}/short.toml"], "at least 7 learning iterations"),
     ],
 )
 def test_cli_bad_input_is_one_line(tmp_path: Path, capsys, args, expected) -> None:
     (tmp_path / "file.txt").write_text("x")
     (tmp_path / "tiny.toml").write_text(dumps_config(TINY))
+    (tmp_path / "short.toml").write_text("[learning]\niterations = 5\n")  # Table 1 has 7 rows
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     code, _, err = run_cli(["--trials", "1", "--seeds", "1", "--storage",
                             f"sqlite:///{tmp_path}/s.db", *args], capsys)

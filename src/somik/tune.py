@@ -5,23 +5,26 @@ regularity. Therefore, in tuning the parameters, we must still depend on trial-a
 the trial and error is done by Optuna's TPE sampler over a small family of schedules, each
 trial scored by what the learned lattice measures.
 
-The family (:func:`schedule_of`): ``P`` phases (``TuneConfig.phases``, 7 as in Table 1) over
-the configured run length ``learning.iterations``.
+The family (:func:`schedule_of`) is built on a *reference* schedule, the configuration's
+``learning.schedule`` (Table 1 by default), and keeps its number of phases; five parameters
+(:data:`RANGES`) reshape it over the configured run length ``learning.iterations``:
 
-- Phase ends are spaced geometrically from ``first_end`` (a fraction of the run, the end of
-  phase 1) to the end of the run, as Table 1's 100, 500, 1000, ..., 2x10^4 roughly are.
-- N(t) goes linearly from ``radius_start`` (phase 1) to ``radius_end`` over the first
-  ``narrowing_phases`` phases and stays there (Table 1: 20 down to 0 over five phases). N is
-  read as the configuration's ``learning.neighbourhood_n`` says (radius or width), so its range,
-  0 to twice the longer lattice side, covers the whole lattice under either reading.
-- alpha(t) goes geometrically from ``alpha_start`` (phase 1) to ``alpha_end`` (the last phase).
-- With ``TuneConfig.options``, the lattice choices of ``LearningConfig`` named in
-  :data:`OPTION_FIELDS` are searched too (each over its ``Literal`` choices).
+- ``phase_warp`` w: phase k ends at ``iterations * (until_k / until_last) ** w`` (1: the
+  reference's phase ends; above 1 the early phases are shorter, below 1 longer);
+- ``radius_scale`` c and ``radius_floor`` f: N_k = max(c N_k, f) (a floor keeps a neighbourhood
+  to the end, as ``unsuitable`` does). N is read as the configuration's
+  ``learning.neighbourhood_n`` says;
+- ``alpha_scale`` a and ``alpha_decay`` d: alpha_k = a alpha_1 (alpha_k / alpha_1) ** d
+  (d = 1: the reference's decay; 0: a constant rate; 2: decaying twice as fast), at most 1;
+- with ``TuneConfig.options``, the lattice choices of ``LearningConfig`` named in
+  :data:`OPTION_FIELDS` too (each over its ``Literal`` choices).
 
-The first trial of a new study is the member of the family nearest Table 1 (its first phase
-end, first and last N and alpha, and the phase where N reaches its last value), so the search
-starts from the paper's schedule and the best found is never worse than that on the search's
-seeds.
+:data:`REFERENCE_PARAMS` (1, 1, 0, 1, 1) give the reference itself: it is the first trial of a
+new study, so the search starts from the paper's schedule and what it reports as best is never
+worse than Table 1 on the search's own seeds. (A family of its own shape, geometric phase ends
+and a linear N, was tried first: with N read as a width its member nearest Table 1 scored 1.19
+against Table 1's 0.95, so the search started behind the paper and the best of 30 trials fell
+back to Table 1's level on fresh seeds.)
 
 Quality (:func:`measure`): each trial learns the path on ``seeds`` seeds (``learning.seed`` ..
 ``learning.seed + seeds - 1``), reads each lattice out by the ``waypoints`` readout (the
@@ -45,9 +48,8 @@ Objectives (:data:`OBJECTIVES`, minimised) are weighted sums of the terms:
   term is about 0.3-0.8 for Table 1 on the paper's scenario; a gap of a tenth of the path
   counts as much as a spacing CV of 1. Lower is a lattice more of whose neurons lie on the path,
   evenly spread, none unused: the waypoints the paper reads out.
-- ``tracking``: ``waypoints`` plus ``track_rms_deg`` (per degree). Tracking alone would favour
-  the bunched lattice of the ``unsuitable`` preset (its few large steps track with less RMS
-  error than Table 1's), so the waypoint terms stay.
+- ``tracking``: ``waypoints`` plus ``track_rms_deg`` (per degree): a lattice whose waypoints
+  the PD-controlled arm also follows closely when they are played to it.
 - ``spacing``: ``spacing_cv`` alone (the evenness the paper's Fig. 6 shows).
 
 Storage: a study lives in an Optuna storage (an SQLite file by default in ``somik tune``, any
@@ -77,7 +79,6 @@ import optuna
 
 from somik.config import (
     MAX_RADIUS,
-    TABLE_1,
     LearningConfig,
     Phase,
     SomikConfig,
@@ -86,7 +87,7 @@ from somik.config import (
 from somik.errors import ConfigError, SomikError
 from somik.figures import Setup
 from somik.metrics_table import run_metrics
-from somik.schedule import apply_preset, preset
+from somik.schedule import apply_preset
 
 ObjectiveName = Literal["waypoints", "tracking", "spacing"]
 
@@ -112,12 +113,11 @@ OPTION_FIELDS: tuple[str, ...] = ("sampling", "distance", "neighbourhood")
 """The ``LearningConfig`` choices searched with ``TuneConfig.options``."""
 
 PARAM_LABELS: dict[str, str] = {
-    "first_end": "end of phase 1 (fraction of the run)",
-    "radius_start": "N of phase 1",
-    "radius_end": "N of the last phases",
-    "narrowing_phases": "phases over which N narrows",
-    "alpha_start": "alpha of phase 1",
-    "alpha_end": "alpha of the last phase",
+    "phase_warp": "phase ends warped (power of the reference's)",
+    "radius_scale": "N scaled",
+    "radius_floor": "least N",
+    "alpha_scale": "alpha scaled",
+    "alpha_decay": "alpha's decay (power of the reference's)",
     **{name: f"learning.{name}" for name in OPTION_FIELDS},
 }
 """Search parameter -> what it is, for a person (tables, importance)."""
@@ -141,8 +141,6 @@ class TuneConfig:
     """Seeds each trial learns the path on (learning.seed, learning.seed + 1, ...)."""
     objective: ObjectiveName = "waypoints"
     """What a trial minimises (see somik tune --help)."""
-    phases: int = 7
-    """Phases of the searched schedules (Table 1 has 7)."""
     options: bool = False
     """Also search the lattice choices sampling, distance and neighbourhood."""
     sampler_seed: int = 0
@@ -151,7 +149,7 @@ class TuneConfig:
     """Stop starting trials after this many seconds (None: no limit)."""
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100), ("phases", 2, 50),
+        for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100),
                              ("sampler_seed", 0, 2**32 - 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -176,47 +174,45 @@ class TuneConfig:
 # The family of schedules
 
 
-def _radius_max(learning: LearningConfig) -> float:
-    return min(2.0 * max(learning.rows, learning.cols), MAX_RADIUS)
+RANGES: dict[str, tuple[float, float, bool]] = {
+    "phase_warp": (0.3, 3.0, True),
+    "radius_scale": (0.25, 2.0, True),
+    "radius_floor": (0.0, 3.0, False),
+    "alpha_scale": (0.2, 2.5, True),
+    "alpha_decay": (0.0, 2.0, False),
+}
+"""Search parameter -> (low, high, log scale); every range holds the reference's value."""
+
+REFERENCE_PARAMS: dict[str, float] = {
+    "phase_warp": 1.0, "radius_scale": 1.0, "radius_floor": 0.0, "alpha_scale": 1.0,
+    "alpha_decay": 1.0,
+}
+"""The parameters that give the reference schedule itself (the first trial of a study)."""
 
 
-def schedule_of(params: dict[str, Any], iterations: int, phases: int) -> tuple[Phase, ...]:
-    """The schedule of the family (see the module docstring) for search parameters ``params``
-    over ``iterations`` iterations in ``phases`` phases. N is rounded to 0.01, alpha to four
-    significant digits (what is evaluated is exactly what is written)."""
-    if iterations < phases:
+def schedule_of(
+    params: dict[str, Any], reference: tuple[Phase, ...], iterations: int
+) -> tuple[Phase, ...]:
+    """The family member of ``reference`` (see the module docstring) for search parameters
+    ``params`` over a run of ``iterations``. N is rounded to 0.01, alpha to four significant
+    digits (what is evaluated is exactly what is written); :data:`REFERENCE_PARAMS` give the
+    reference rows back, ended at ``iterations``."""
+    P = len(reference)
+    if iterations < P:
         raise ConfigError(
-            f"tuning {phases} phases needs at least {phases} learning iterations, got {iterations}"
+            f"tuning a schedule of {P} phases needs at least {P} learning iterations, got "
+            f"{iterations}"
         )
-    P = phases
-    untils: list[int] = []
-    for k in range(P):
-        u = round(iterations * params["first_end"] ** ((P - 1 - k) / (P - 1)))
-        u = max(u, untils[-1] + 1 if untils else 1)
-        untils.append(min(u, iterations - (P - 1 - k)))
-    untils[-1] = iterations
-    K = int(params["narrowing_phases"])
-    n0, n1 = float(params["radius_start"]), float(params["radius_end"])
-    a0, a1 = float(params["alpha_start"]), float(params["alpha_end"])
-    rows = []
-    for k in range(P):
-        radius = n0 + (n1 - n0) * min(k, K) / K
-        alpha = a0 * (a1 / a0) ** (k / (P - 1))
-        alpha = float(f"{min(alpha, 1.0):.4g}")
-        rows.append(Phase(untils[k], round(radius, 2), alpha))
+    end, a0 = reference[-1].until, reference[0].alpha
+    rows: list[Phase] = []
+    for k, row in enumerate(reference):
+        until = round(iterations * (row.until / end) ** params["phase_warp"])
+        until = max(until, rows[-1].until + 1 if rows else 1)
+        until = iterations if k == P - 1 else min(until, iterations - (P - 1 - k))
+        radius = round(max(params["radius_scale"] * row.radius, params["radius_floor"]), 2)
+        alpha = params["alpha_scale"] * a0 * (row.alpha / a0) ** params["alpha_decay"]
+        rows.append(Phase(until, min(radius, MAX_RADIUS), float(f"{min(alpha, 1.0):.4g}")))
     return tuple(rows)
-
-
-def _ranges(learning: LearningConfig, phases: int) -> dict[str, tuple[float, float, bool]]:
-    """Search parameter -> (low, high, log scale)."""
-    return {
-        "first_end": (1e-3, 0.2, True),
-        "radius_start": (0.0, _radius_max(learning), False),
-        "radius_end": (0.0, 2.0, False),
-        "narrowing_phases": (1, phases - 1, False),
-        "alpha_start": (0.01, 1.0, True),
-        "alpha_end": (1e-3, 1.0, True),
-    }
 
 
 def _choices(name: str) -> tuple[str, ...]:
@@ -226,43 +222,22 @@ def _choices(name: str) -> tuple[str, ...]:
 def suggest(
     trial: optuna.Trial, learning: LearningConfig, tune: TuneConfig
 ) -> LearningConfig:
-    """The learning configuration of ``trial``: ``learning`` with a schedule of the family (and,
-    with ``tune.options``, lattice choices) asked from the trial."""
-    params: dict[str, Any] = {}
-    for name, (lo, hi, log) in _ranges(learning, tune.phases).items():
-        if name == "narrowing_phases":
-            params[name] = trial.suggest_int(name, int(lo), int(hi))
-        else:
-            params[name] = trial.suggest_float(name, lo, hi, log=log)
-    changes: dict[str, Any] = {"schedule": schedule_of(params, learning.iterations, tune.phases)}
+    """The learning configuration of ``trial``: ``learning`` with a member of its schedule's
+    family (and, with ``tune.options``, lattice choices) asked from the trial."""
+    params = {name: trial.suggest_float(name, lo, hi, log=log)
+              for name, (lo, hi, log) in RANGES.items()}
+    changes: dict[str, Any] = {
+        "schedule": schedule_of(params, learning.schedule, learning.iterations)
+    }
     if tune.options:
         for name in OPTION_FIELDS:
             changes[name] = trial.suggest_categorical(name, _choices(name))
     return dataclasses.replace(learning, **changes)
 
 
-def params_near(
-    schedule: tuple[Phase, ...], learning: LearningConfig, tune: TuneConfig
-) -> dict[str, Any]:
-    """The search parameters of the family member nearest ``schedule`` (Table 1 for the first
-    trial), clipped to the search ranges."""
-    ranges = _ranges(learning, tune.phases)
-    last = schedule[-1].radius
-    reached = next((k for k, p in enumerate(schedule) if p.radius == last), len(schedule) - 1)
-    fraction = reached / max(len(schedule) - 1, 1)
-    raw = {
-        "first_end": schedule[0].until / schedule[-1].until,
-        "radius_start": schedule[0].radius,
-        "radius_end": last,
-        "narrowing_phases": round(fraction * (tune.phases - 1)),
-        "alpha_start": schedule[0].alpha,
-        "alpha_end": schedule[-1].alpha,
-    }
-    params: dict[str, Any] = {}
-    for name, value in raw.items():
-        lo, hi, _ = ranges[name]
-        params[name] = min(max(value, lo), hi)
-    params["narrowing_phases"] = int(params["narrowing_phases"])
+def reference_params(learning: LearningConfig, tune: TuneConfig) -> dict[str, Any]:
+    """The search parameters of the reference itself (with its lattice choices)."""
+    params: dict[str, Any] = dict(REFERENCE_PARAMS)
     if tune.options:
         params.update({name: getattr(learning, name) for name in OPTION_FIELDS})
     return params
@@ -402,9 +377,8 @@ def scenario_fingerprint(config: SomikConfig, tune: TuneConfig) -> str:
         learning = dataclasses.replace(
             learning, **{name: _choices(name)[0] for name in OPTION_FIELDS}
         )
-    neutral = dataclasses.replace(config, learning=dataclasses.replace(learning, schedule=TABLE_1))
-    space = f"seeds={tune.seeds} phases={tune.phases} options={tune.options}"
-    text = dumps_config(neutral) + "\n" + space
+    text = dumps_config(dataclasses.replace(config, learning=learning))
+    text += f"\nseeds={tune.seeds} options={tune.options}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -434,7 +408,7 @@ def open_study(
             # one attribute, set at once: a second worker opening the study meanwhile sees
             # either nothing (and makes the same) or all of it
             study.set_user_attr(_STUDY_KEY, made_for)
-            study.enqueue_trial(params_near(preset("paper").phases, config.learning, tune))
+            study.enqueue_trial(reference_params(config.learning, tune))
         elif _STUDY_KEY not in study.user_attrs:  # re-read: another worker may just have made it
             raise TuneError(f"study {name!r} in {where} is not a somik tune study; "
                             "give another --study")

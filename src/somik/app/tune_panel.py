@@ -130,11 +130,8 @@ class TunePanel:
         settings = self.settings()
         with self.s.lock:
             config: SomikConfig = self.s.config
-        if config.learning.iterations < settings.phases:
-            raise ConfigError(
-                f"tuning needs at least {settings.phases} iterations (one per phase), the "
-                f"lattice has {config.learning.iterations}"
-            )
+        tune.schedule_of(tune.REFERENCE_PARAMS, config.learning.schedule,
+                         config.learning.iterations)  # the run can hold the phases
         self._stop.clear()
         with self._lock:
             self._trial, self._value, self._best_so_far = [], [], []

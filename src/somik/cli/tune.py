@@ -73,7 +73,6 @@ def tune(
         tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
     ] = (),
     options: bool = False,
-    phases: int = 7,
     sampler_seed: int = 0,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
 ) -> int:
@@ -105,7 +104,6 @@ def tune(
         tool_frame: Link whose origin is the tool point (needed where the URDF branches).
         package_path: Folder searched for the ROS packages of the URDF's meshes (repeatable).
         options: Also search the lattice choices sampling, distance and neighbourhood.
-        phases: Phases of the searched schedules (Table 1 has 7).
         sampler_seed: Seed of Optuna's TPE sampler (one process: reproducible trials).
         quiet: No progress bar.
     """
@@ -119,14 +117,11 @@ def tune(
     cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame,
                      package_path=package_path)
     settings = TuneConfig(
-        trials=trials, seeds=seeds, objective=objective, phases=phases, options=options,
+        trials=trials, seeds=seeds, objective=objective, options=options,
         sampler_seed=sampler_seed, timeout_s=timeout,
     )
-    if cfg.learning.iterations < settings.phases:
-        raise ConfigError(
-            f"--phases {phases} needs at least {phases} learning iterations, the configuration "
-            f"has {cfg.learning.iterations}"
-        )
+    tuning.schedule_of(tuning.REFERENCE_PARAMS, cfg.learning.schedule,
+                       cfg.learning.iterations)  # the run can hold the reference's phases
     _check_out(out, {"--config": config, "--urdf": cfg.robot.urdf or None})
     name = study if study is not None else f"somik-{objective}"
     cfg, chain = arm_setup(cfg)
