@@ -92,6 +92,8 @@ class TunePanel:
                 ),
                 title="Objective per trial",
                 scales={"x": {"time": False}},
+                axes=({"label": "trial", "incrs": [1, 2, 5, 10, 20, 50, 100, 200, 500]},
+                      {"label": "objective"}),
                 aspect=1.6,
             )
             self.table = gui.add_markdown("")

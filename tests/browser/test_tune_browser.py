@@ -1,0 +1,69 @@
+"""The Tune panel in a real browser (Debian's Chromium through Playwright): Start in the page
+runs a search whose plot and best schedule appear, Use best fills the schedule editor.
+
+Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from test_app_browser import ARGS, CHROMIUM, wait  # same folder
+
+from somik.app import App, Session
+from somik.config import LearningConfig, SomikConfig
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    if not CHROMIUM.exists():
+        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"browser tests must run under CI=true: {reason}")
+        pytest.skip(reason)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
+    browser, tmp_path: Path
+) -> None:
+    app = App(SomikConfig(learning=LearningConfig(rows=6, cols=6, iterations=2000)),
+              host="127.0.0.1", port=0)
+    try:
+        page = browser.new_page(viewport={"width": 960, "height": 640})
+        page.goto(f"http://127.0.0.1:{app.port}")
+        page.get_by_role("tab", name="Learning").click(timeout=30_000)
+        session: Session = app.wait_for_session()
+        panel = session.panels.tune
+        page.get_by_text("Tune", exact=True).click()  # open the folder
+        start = page.get_by_role("button", name="Start", exact=True)
+        start.wait_for(timeout=30_000)
+        panel.trials.value = 12.0
+        panel.seeds.value = 2.0
+        start.click()
+        assert wait(lambda: panel.running, 30.0)
+        assert wait(lambda: not panel.running, 120.0)
+        page.get_by_text("Best: trial").wait_for(timeout=10_000)
+        page.get_by_text("search finished: 12 trials").wait_for(timeout=10_000)
+        assert page.locator(".uplot").count() >= 2  # the error plot and the objective plot
+        page.get_by_role("button", name="Use best", exact=True).click()
+        assert wait(lambda: session.config.learning.schedule == panel.best.learning.schedule)
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click()
+        page.set_viewport_size({"width": 1400, "height": 1000})
+        page.wait_for_timeout(800)
+        page.screenshot(path=str(tmp_path / "tune.png"), full_page=True)
+        assert (tmp_path / "tune.png").stat().st_size > 10_000
+        print(tmp_path / "tune.png")
+        page.close()
+    finally:
+        app.stop()
