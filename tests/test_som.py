@@ -672,6 +672,48 @@ def test_nearest_sample() -> None:
     np.testing.assert_array_equal(_kernels.nearest(points, samples), [1, 2, 0, 0])
 
 
+def _two_nearest_by_scan(points: np.ndarray, queries: np.ndarray) -> tuple[list, list]:
+    """Nearest and second-nearest by a scan of every point in index order (first of equals)."""
+    b1, b2 = [], []
+    for q in queries:
+        d = np.sum((points - q) ** 2, axis=1)
+        order = np.lexsort((np.arange(len(points)), d))
+        b1.append(int(order[0]))
+        b2.append(int(order[1]) if len(points) > 1 else -1)
+    return b1, b2
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_two_nearest_equals_the_scan_of_every_point(dims) -> None:
+    rng = np.random.default_rng(dims)
+    for points, queries in (
+        (rng.uniform(-1, 1, (300, dims)), rng.uniform(-1.2, 1.2, (500, dims))),
+        (rng.integers(0, 4, (60, dims)).astype(float), rng.integers(0, 4, (80, dims)) * 1.0),
+        (np.zeros((5, dims)), np.ones((3, dims))),  # all tied: indices 0 and 1
+        (np.ones((1, dims)), np.zeros((2, dims))),  # one point: no second
+    ):
+        b1, b2 = _kernels.two_nearest(points, queries)
+        want1, want2 = _two_nearest_by_scan(points, queries)
+        np.testing.assert_array_equal(b1, want1)
+        np.testing.assert_array_equal(b2, want2)
+
+
+def test_lattice_metrics_on_a_hand_set_lattice() -> None:
+    # a 1 x 4 lattice on the x axis at 0, 1, 2, 3 (tips = weights) and samples at 0, 0.4, 2.9,
+    # 3: neurons 1 and 2 win nothing (the sample at 0.4 is nearer 0); at 2.9 and 3 the second
+    # BMU (2) is a lattice neighbour, at 0 and 0.4 too (1): no topographic error
+    w = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    x = np.array([[0.0, 0.0], [0.4, 0.0], [2.9, 0.0], [3.0, 0.0]])
+    qe, te, dead = _kernels.lattice_metrics(w, w, x, x, grid_of(1, 4))
+    assert qe == pytest.approx((0.0 + 0.4 + 0.1 + 0.0) / 4)
+    assert (te, dead) == (0.0, 2)
+    # the lattice folded: neuron 3 sits at 0.5, so the sample at 0.4 has BMUs 0 and 3
+    w[3, 0] = 0.5
+    qe, te, dead = _kernels.lattice_metrics(w, w, x, x, grid_of(1, 4))
+    assert te == pytest.approx(2 / 4)  # samples 0 and 0.4: first and second BMU 0 and 3
+    assert dead == 1  # neuron 1 wins nothing
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),

@@ -556,6 +556,69 @@ def train_planar_reference(
     return theta
 
 
+@numba.njit(cache=True)
+def _sq_dist(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
+    """Squared distance between row i of ``a`` and row j of ``b`` (same width)."""
+    dist = 0.0
+    for k in range(a.shape[1]):
+        e = a[i, k] - b[j, k]
+        dist += e * e
+    return dist
+
+
+@numba.njit(cache=True, nogil=True)
+def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest and second-nearest of ``points (N, d)`` to each of ``queries (K, d)``:
+    ``(b1 (K,), b2 (K,))`` flat indices (b2 = -1 when N = 1), equal distances going to the
+    lower index, exactly as a scan of every point in index order gives them.
+
+    The points are sorted along the coordinate in which the queries spread most; each query
+    scans outward from its place in that order and stops on each side once the coordinate gap
+    alone exceeds its second-best distance. So a lattice along the path costs a few distances
+    per query instead of N (the evaluation samples grow with the lattice, 4 per neuron)."""
+    N = points.shape[0]
+    K = queries.shape[0]
+    axis = 0
+    widest = -1.0
+    for k in range(queries.shape[1]):
+        span = np.max(queries[:, k]) - np.min(queries[:, k]) if K else 0.0
+        if span > widest:
+            widest = span
+            axis = k
+    order = np.argsort(points[:, axis], kind="mergesort")
+    key = points[order, axis]
+    b1 = np.full(K, -1, dtype=np.int64)
+    b2 = np.full(K, -1, dtype=np.int64)
+    for s in range(K):
+        x = queries[s, axis]
+        d1 = np.inf
+        d2 = np.inf
+        i1 = -1
+        i2 = -1
+        lo = np.searchsorted(key, x) - 1  # the next point to the left
+        hi = lo + 1  # and to the right
+        while lo >= 0 or hi < N:
+            gap_lo = x - key[lo] if lo >= 0 else np.inf
+            gap_hi = key[hi] - x if hi < N else np.inf
+            if gap_lo <= gap_hi:
+                gap, j = gap_lo, order[lo]
+                lo -= 1
+            else:
+                gap, j = gap_hi, order[hi]
+                hi += 1
+            if gap * gap > d2:
+                break  # every point left on either side is farther than the second best
+            dist = _sq_dist(queries, s, points, j)
+            if dist < d1 or (dist == d1 and j < i1):
+                d2, i2 = d1, i1
+                d1, i1 = dist, j
+            elif dist < d2 or (dist == d2 and j < i2):
+                d2, i2 = dist, j
+        b1[s] = i1
+        b2[s] = i2
+    return b1, b2
+
+
 @numba.njit(cache=True, nogil=True)
 def lattice_metrics(
     w_neuron: np.ndarray,
@@ -576,38 +639,20 @@ def lattice_metrics(
         quantisation error (mean tip distance sample -> its BMU, m), topographic error (fraction
         of samples whose first and second BMU are not 8-neighbours on the lattice), dead units
         (neurons that are the BMU of no sample: meaningful only with several samples per
-        neuron, K >= 4 N as :class:`somik.som.SomEngine` takes them).
+        neuron, K >= 4 N as :class:`somik.som.SomEngine` takes them). The BMUs are
+        :func:`two_nearest`'s (the same as a scan of every neuron).
     """
     N = w_neuron.shape[0]
     K = w_target.shape[0]
-    d = w_neuron.shape[1]
     wins = np.zeros(N, dtype=np.int64)
     qe = 0.0
     bad = 0
+    first, second = two_nearest(w_neuron, w_target)
     for s in range(K):
-        b1 = -1
-        b2 = -1
-        d1 = np.inf
-        d2 = np.inf
-        for j in range(N):
-            dist = 0.0
-            for k in range(d):
-                e = w_target[s, k] - w_neuron[j, k]
-                dist += e * e
-            if dist < d1:
-                d2 = d1
-                b2 = b1
-                d1 = dist
-                b1 = j
-            elif dist < d2:
-                d2 = dist
-                b2 = j
+        b1 = first[s]
+        b2 = second[s]
         wins[b1] += 1
-        e2 = 0.0
-        for k in range(d):
-            e = tip_target[s, k] - tip_neuron[b1, k]
-            e2 += e * e
-        qe += math.sqrt(e2)
+        qe += math.sqrt(_sq_dist(tip_target, s, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
             bad += 1
     dead = 0
