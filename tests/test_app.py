@@ -1010,3 +1010,13 @@ def test_a_joint_that_does_not_move_gets_its_own_small_range(tab: Tab) -> None:
     press(panels.play)
     t, *_, cursor = waist.data
     assert t[~np.isnan(cursor)] == pytest.approx([s.play_t] * 2, abs=0.05)  # the time cursor
+
+
+def test_the_learned_paths_coverage_is_said_in_words(tab: Tab) -> None:
+    short_learning(tab)
+    m = tab.session.trajectory.metrics
+    info = tab.panels.trajectory_info.content
+    assert f"variation (CV) **{m['waypoint_spacing_cv']:.2f}**" in info
+    assert f"**{m['dead_units']:.0f}** of 100" in info
+    press(tab.panels.reset)
+    assert tab.panels.trajectory_info.content == ""

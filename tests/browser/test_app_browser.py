@@ -10,7 +10,6 @@ Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true``
 from __future__ import annotations
 
 import io
-import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -50,21 +49,6 @@ def changed_fraction(a: bytes, b: bytes) -> float:
     """Fraction of pixels that differ noticeably between two screenshots."""
     pa, pb = pixels(a), pixels(b)
     return float(np.mean(np.abs(pa - pb).max(axis=-1) > 24))
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    if not CHROMIUM.exists():
-        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests must run under CI=true: {reason}")
-        pytest.skip(reason)
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -312,7 +312,8 @@ class Panels:
             self.lesson = gui.add_checkbox(
                 "Lesson pace", session.lesson_pace,
                 hint="Give every phase of the schedule the same screen time (Table 1: "
-                "iterations 0-1000 in 12 s); untick for the fastest run at Iterations per frame",
+                "iterations 0-1000 in 12 s); untick to learn at Iterations per frame instead "
+                "(1000: the fastest run)",
             )
             self.speed = gui.add_slider(  # float-valued: see _whole
                 "Iterations per frame", min=1.0, max=1000.0, step=1.0,
@@ -334,6 +335,7 @@ class Panels:
                 hint="1x: 25 recorded frames a second (the early iterations are recorded densely)",
             )
             self.readouts = gui.add_markdown("")
+            self.trajectory_info = gui.add_markdown("")
             self.error_plot = gui.add_uplot(
                 with_cursor(np.zeros(1), (np.ones(1), np.zeros(1)), None),
                 (
@@ -870,6 +872,31 @@ class Panels:
                 )
         self.show_status()
 
+    def show_trajectory_info(self, trajectory: Any) -> None:
+        """How evenly the learned lattice covers the path (the paper's dense and sparse parts),
+        or nothing before a trajectory is read out."""
+        if trajectory is None:
+            self.trajectory_info.content = ""
+            return
+        m = trajectory.metrics
+        neurons = self.s.config.learning.rows * self.s.config.learning.cols
+        lines = []
+        if "waypoint_spacing_cv" in m:
+            lines.append(
+                f"Waypoint spacing: variation (CV) **{m['waypoint_spacing_cv']:.2f}**, largest "
+                f"gap **{100 * m['waypoint_max_gap_s']:.1f} %** of the path"
+            )
+        if "dead_units" in m:
+            lines.append(
+                f"Dead units (win no path sample): **{m['dead_units']:.0f}** of {neurons}"
+            )
+        if "neurons_within_1cm_fraction" in m:
+            lines.append(
+                f"Neurons within 1 cm of the path: **{100 * m['neurons_within_1cm_fraction']:.0f} "
+                "%**"
+            )
+        self.trajectory_info.content = "  \n".join(lines)
+
     def show_tracking(self, result: Any, p_reference: np.ndarray) -> None:
         """Plots of reference vs actual per joint (each on its own range), the tip error, and
         the metrics in words with units."""
@@ -914,7 +941,8 @@ class Panels:
     def clear_tracking(self) -> None:
         """No tracking run: empty plots and metrics that say so, the time back at 0."""
         self._track_data = []
-        for plot in self.joint_plots:
+        for plot, name in zip(self.joint_plots, self.s.chain.joint_names, strict=True):
+            plot.title = f"{name} (deg): reference vs actual"
             plot.data = with_cursor(np.zeros(1), (np.zeros(1), np.zeros(1)), None)
         self.error_plot_track.data = with_cursor(np.zeros(1), (np.zeros(1),), None)
         self.metrics.content = (

@@ -438,6 +438,7 @@ class Session:
             self._clear_tracking()
         with self.scene.frame():
             self.scene.show_trajectory(None if self.trajectory is None else self.trajectory.p_tip)
+        self.panels.show_trajectory_info(self.trajectory)
         self._show_path()
 
     def _clear_tracking(self) -> None:

@@ -1,0 +1,105 @@
+"""The README's 5-minute tour in a real browser (Debian's Chromium through Playwright).
+
+Follows the tour's steps on the defaults: Learn at lesson pace (the phase named on the page),
+scrub the recorded learning time (the lattice picture changes, nothing is learned again), the
+Show checkboxes (clicked on the page, each hides its scene nodes), Track and scrub the run (the
+trail), then a live re-learn, which clears the tracking run. Saves a screenshot of each step
+under the test's temporary directory (``pytest --basetemp DIR`` keeps them in DIR).
+
+Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_app_browser import changed_fraction, wait  # same folder
+
+from somik.app import App, Session
+from somik.config import SomikConfig
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[App]:
+    app = App(SomikConfig(), host="127.0.0.1", port=0)
+    yield app
+    app.stop()
+
+
+def test_the_tour(browser, app: App, tmp_path: Path) -> None:
+    page = browser.new_page(viewport={"width": 960, "height": 640})
+    page.goto(f"http://127.0.0.1:{app.port}")
+    page.get_by_role("tab", name="Learning").click(timeout=60_000)
+    learn = page.get_by_role("button", name="Learn", exact=True)
+    learn.wait_for(timeout=30_000)
+    s: Session = app.wait_for_session()
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()  # the software-WebGL warning of a GPU-less machine
+    canvas = page.locator("canvas").first
+
+    def shot(name: str) -> bytes:
+        page.mouse.move(5, 5)  # no hint tooltip over the picture
+        page.wait_for_timeout(400)
+        page.screenshot(path=str(tmp_path / name))
+        return canvas.screenshot()
+
+    # Step 2: Learn at lesson pace (on by default); the phase in force is named on the page.
+    assert page.get_by_role("checkbox", name="Lesson pace").is_checked()
+    learn.click()
+    assert wait(lambda: s.engine.iteration >= 110, 30.0)  # into Table 1's second row
+    page.get_by_text("phase 2 of 7").first.wait_for(timeout=10_000)
+    shot("tour_1_lesson_pace.png")
+    page.get_by_role("checkbox", name="Lesson pace").click()  # the fastest run from here
+    assert wait(lambda: not s.lesson_pace)
+    s.panels.speed.value = 1000
+    assert wait(lambda: s.engine.done and s.trajectory is not None, 60.0)
+    learned = shot("tour_2_learned.png")
+
+    # The recorded learning time: an early lattice, drawn from the recording.
+    s.panels.learning_time.value = 300
+    assert s.shown_iteration is not None and s.shown_iteration <= 300
+    page.get_by_text("phase 2 of 7").first.wait_for(timeout=10_000)
+    early = shot("tour_3_learning_time_300.png")
+    assert changed_fraction(learned, early) > 0.002
+    assert s.engine.iteration == s.engine.total  # scrubbing learned nothing
+
+    # Show: untick Lattice and Workspace on the page; their nodes hide, the picture changes.
+    s.panels.learning_time.value = s.engine.total
+    page.get_by_text("Show", exact=True).first.click()
+    before = shot("tour_4_show_all.png")
+    for label, node in (("Lattice", s.scene.tips), ("Workspace", s.scene.workspace)):
+        page.get_by_role("checkbox", name=label, exact=True).click()
+        assert wait(lambda node=node: not node.visible), label
+    hidden = shot("tour_5_lattice_and_workspace_hidden.png")
+    assert changed_fraction(before, hidden) > 0.002
+    assert s.scene.waypoints.visible and s.scene.path_line.visible  # the rest stays
+    for label in ("Lattice", "Workspace"):
+        page.get_by_role("checkbox", name=label, exact=True).click()
+    assert wait(lambda: s.scene.tips.visible and s.scene.workspace.visible)
+    page.get_by_text("Show", exact=True).first.click()  # fold it again
+
+    # Step 3-4: the waypoints readout, Track, and the trail at t = 1.1 s.
+    s.panels.readout.value = "waypoints"
+    page.get_by_role("tab", name="Tracking").click()
+    page.get_by_role("button", name="Track", exact=True).click()
+    assert wait(lambda: s.result is not None and not s.tracker.busy, 60.0)
+    page.get_by_text("RMS joint error (deg)").first.wait_for(timeout=10_000)
+    s.panels.timeline.value = 1.1
+    assert s.scene.trail.visible and s.scene.ghost_skeleton.visible
+    shot("tour_6_tracked.png")
+
+    # Step 5: a live re-learn (Path tab) clears the tracking run until the next Track.
+    page.get_by_role("tab", name="Path").click()
+    page.get_by_role("checkbox", name="Live re-learn").click()
+    assert wait(lambda: s.result is None and not s.relearn.busy, 60.0)
+    assert not s.scene.trail.visible and not s.scene.ghost_skeleton.visible
+    page.get_by_role("tab", name="Tracking").click()
+    page.get_by_text("press Track").first.wait_for(timeout=10_000)
+    shot("tour_7_relearned_cleared.png")
+    assert np.all(s.panels.joint_plots[0].data[0] == 0.0)  # the plots are empty
+    page.close()
