@@ -45,7 +45,7 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
     urdf, tool = published_urdf("panda")
     config = SomikConfig(
         robot=RobotConfig(urdf=str(urdf), tool_frame=tool),
-        learning=LearningConfig(rows=8, cols=8, iterations=2000, schedule=PRESETS["fast"]),
+        learning=LearningConfig(rows=8, cols=8, iterations=2000, schedule=PRESETS["fast"].phases),
     )
     app = App(config, host="127.0.0.1", port=0)
     try:
@@ -61,6 +61,7 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
         canvas = page.locator("canvas").first
         page.wait_for_timeout(1500)
         before = canvas.screenshot()
+        session.panels.lesson.value = False  # at Iterations per frame: 40 frames
         learn.click()
         assert wait(lambda: session.engine is not None and session.engine.done, 60.0)
         assert wait(lambda: session.trajectory is not None and not session.learner.running,
