@@ -56,7 +56,7 @@ class Tab:
     def __init__(self, app: App, lesson: bool = False) -> None:
         before = set(app.sessions)
         self.probe = Probe(f"ws://127.0.0.1:{app.port}")
-        assert wait(lambda: set(app.sessions) - before)
+        assert wait(lambda: set(app.sessions) - before, 30.0)  # after the kernels warm up
         self.session: Session = app.sessions[max(set(app.sessions) - before)]
         if not lesson:
             self.session.panels.lesson.value = False
