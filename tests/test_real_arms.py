@@ -211,3 +211,18 @@ def test_unwrap_takes_the_nearest_turn_inside_the_limits() -> None:
     # no turn nearer inside: left as it is
     q = _unwrap(np.array([[3.0], [-3.0]]), np.array([-3.1]), np.array([3.1]))
     assert q[1, 0] == -3.0
+
+
+def test_an_arm_without_a_default_path_keeps_the_papers_with_one_warning_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    urdf = tmp_path / "spinner.urdf"  # one joint turning its tool point in place: no reach
+    urdf.write_text(
+        '<robot name="s"><link name="a"/><link name="b"/><joint name="j" type="revolute">'
+        '<parent link="a"/><child link="b"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>'
+    )
+    code, _, err = run(["learn", "--urdf", str(urdf), *FAST], capsys)
+    assert code == 0
+    assert err.startswith("somik: warning: ") and err.count("\n") == 1
+    assert "--start and --end" in err and "paper's path is used" in err

@@ -15,6 +15,7 @@ import importlib.metadata
 import math
 import os
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -277,14 +278,17 @@ def is_foreign(config: SomikConfig) -> bool:
         return True
 
 
-def arm_setup(config: SomikConfig) -> tuple[SomikConfig, Chain]:
+def arm_setup(
+    config: SomikConfig, warn: Callable[[str], None] | None = None
+) -> tuple[SomikConfig, Chain]:
     """The configuration every command runs on, and its chain.
 
     ``robot.name`` becomes its URDF and tool frame (:func:`resolve_robot`); for an arm other
     than the bundled one whose path is still the paper's default (``[path]`` not configured,
     no --start/--end), the path becomes :func:`default_path`, so the returned configuration
     (saved with --save-config) states the path used. When no such path is found the paper's
-    path stays, with a :class:`PathWarning` saying so.
+    path stays, with a :class:`PathWarning` saying so (or ``warn(message)`` when given: the
+    command line prints one line).
     """
     config = resolve_robot(config)
     chain = load_chain(config.robot.urdf or None, config.robot.tool_frame)
@@ -292,5 +296,9 @@ def arm_setup(config: SomikConfig) -> tuple[SomikConfig, Chain]:
         try:
             config = dataclasses.replace(config, path=default_path(chain))
         except UrdfError as exc:  # keep the paper's path; say why
-            warnings.warn(f"{exc}; the paper's path is used", PathWarning, stacklevel=2)
+            message = f"{exc}; the paper's path is used"
+            if warn is None:
+                warnings.warn(message, PathWarning, stacklevel=2)
+            else:
+                warn(message)
     return config, chain

@@ -233,7 +233,7 @@ def learn(
     )
     if save_config is not None:
         config_io.dumps_config(cfg)  # a value TOML cannot hold is refused before the run
-    cfg, chain = arm_setup(cfg)
+    cfg, chain = arm_setup(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     path = PtpPath.from_config(cfg.path)
     show = not quiet and sys.stderr.isatty()
     snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)

@@ -9,6 +9,7 @@ Examples::
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 from typing import Annotated, Literal
@@ -108,7 +109,7 @@ def track(
     if rate is not None:
         changes["rate_hz"] = rate
     tracking = dataclasses.replace(cfg.tracking, **changes)
-    cfg, chain = arm_setup(cfg)
+    cfg, chain = arm_setup(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     if trajectory is None:
         traj = _learned_trajectory(cfg, chain, readout)
         line = np.array([cfg.path.start, cfg.path.end])
