@@ -1,14 +1,16 @@
 """Serial chains read from a URDF: batched forward kinematics, Jacobians and the planar view.
 
-:func:`load_urdf_model` loads a URDF safely (size limit, no XML entities, meshes only from the
-URDF's own folder tree or somik's data folder). :func:`load_chain` reads the serial chain from the
-root link to a tool frame into a :class:`Chain`: the actuated (revolute and continuous) joints
-with their axes, fixed origins (fixed joints folded in), limits and the inertia of the rigid body
-each joint moves. :class:`Chain` computes forward kinematics and the geometric Jacobian of the
-tool point for a whole batch of configurations at once (numba kernels, a few microseconds for
-one configuration). :func:`planar_view` recognises the paper's arm type (a waist about the
-vertical, then joints about one horizontal axis, straight up at zero) and gives its arm-plane
-coordinates, eq. (8) of the paper.
+:func:`load_urdf_model` loads a URDF safely (size limit, no XML entities, meshes resolved as ROS
+resolves them and only inside the package root they resolve against: :func:`resolve_mesh`).
+:func:`load_chain` reads the serial chain from the root link to a tool frame into a
+:class:`Chain`: the actuated (revolute and continuous) joints with their axes, fixed origins
+(fixed joints folded in), limits and the inertia of the rigid body each joint moves.
+:class:`Chain` computes forward kinematics and the geometric Jacobian of the tool point for a
+whole batch of configurations at once (numba kernels, a few microseconds for one
+configuration). :func:`planar_view` recognises the paper's arm type on any arm (a waist about
+the vertical, then joints about one horizontal axis, then joints held still; any zero pose) and
+gives its arm-plane coordinates, eq. (8) of the paper; :func:`paper_arm` is the one rule for
+when the paper's algorithm applies.
 
 Conventions: the world frame is the URDF's root link (z up for the bundled arm); lengths in
 metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to frame a.

@@ -17,7 +17,7 @@ from test_app_browser import ARGS, CHROMIUM, changed_fraction, wait  # same fold
 from somik.app import App, Session
 from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, RobotConfig, SomikConfig
-from somik.schedule import PRESETS
+from somik.schedule import apply_preset
 
 pytestmark = pytest.mark.browser
 
@@ -45,7 +45,7 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
     urdf, tool = published_urdf("panda")
     config = SomikConfig(
         robot=RobotConfig(urdf=str(urdf), tool_frame=tool),
-        learning=LearningConfig(rows=8, cols=8, iterations=2000, schedule=PRESETS["fast"].phases),
+        learning=apply_preset(LearningConfig(rows=8, cols=8), "fast"),
     )
     app = App(config, host="127.0.0.1", port=0)
     try:
