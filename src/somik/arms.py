@@ -206,7 +206,8 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
     The rule: the start is the tool point at the arm's home pose
     (:func:`somik.robot.home_pose`: each joint in the middle of its limits); the end lies
     :data:`PATH_REACH_FRACTION` of the arm's :func:`reach` away along the first of down, back
-    (-x), forward (+x), -y, +y, up, for which ``samples`` evenly spaced points of the line
+    (-x), forward (+x), -y, +y, up that ends above the floor the base stands on (root-frame
+    z >= 0) and for which ``samples`` evenly spaced points of the line
     (both ends included) are each reached within ``tolerance_m`` by joint angles within the
     limits (damped least squares from the home pose, continued along the line, each step also
     tried from the previous solution nudged by 0.1 rad per joint). For an arm of
@@ -231,6 +232,8 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
     nudge = 0.1 * (-1.0) ** np.arange(chain.n_joints)  # rad, alternating
     for direction in _DIRECTIONS:
         p_end = p_start + length * np.asarray(direction)
+        if p_end[2] < 0.0:  # into the floor the base stands on
+            continue
         points = p_start + s[:, None] * (p_end - p_start)
         q, ok = q_home, True
         for p in points[1:]:
