@@ -76,3 +76,36 @@ def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
             probe.close()
     finally:
         app.stop()
+
+
+def test_the_app_finds_meshes_through_the_configured_package_path(
+    tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from somik.app.session import SharedArm
+    from somik.config import loads_config
+
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    meshes = tmp_path / "share" / "other_meshes" / "meshes"
+    meshes.mkdir(parents=True)
+    (meshes.parent / "package.xml").write_text("<package><name>other</name></package>")
+    (meshes / "link.stl").write_bytes(
+        b"solid a\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.1 0 0\n"
+        b"vertex 0 0.1 0\nendloop\nendfacet\nendsolid a\n"
+    )
+    urdf = tmp_path / "robot" / "arm.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text(
+        '<robot name="r"><link name="a"/><link name="b"><visual><geometry>'
+        '<mesh filename="package://other/meshes/link.stl"/></geometry></visual></link>'
+        '<link name="tip"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+        '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1" upper="1"/></joint>'
+        '<joint name="t" type="fixed"><parent link="b"/><child link="tip"/>'
+        '<origin xyz="0 0 0.3"/></joint></robot>'
+    )
+    path = "[path]\nstart = [0.1, 0.0, 0.3]\nend = [0.2, 0.0, 0.3]\n"  # no default path needed
+    text = f'[robot]\nurdf = "{urdf}"\ntool_frame = "tip"\n'
+    alone = SharedArm.load(loads_config(text + path))
+    assert len(alone.warnings) == 1 and "package://other/meshes/link.stl" in alone.warnings[0]
+    found = SharedArm.load(loads_config(
+        text + f'package_path = ["{tmp_path / "share"}"]\n' + path))
+    assert found.warnings == () and found.model is not None
