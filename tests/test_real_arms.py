@@ -226,3 +226,18 @@ def test_an_arm_without_a_default_path_keeps_the_papers_with_one_warning_line(
     assert code == 0
     assert err.startswith("somik: warning: ") and err.count("\n") == 1
     assert "--start and --end" in err and "paper's path is used" in err
+
+
+def test_a_singular_home_pose_is_nudged_so_the_whole_path_is_reached(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, chain = arm_setup(SomikConfig(robot=RobotConfig(name="kinova")))
+    home = home_pose(chain)  # the stretched candle: no sideways motion of the tool point
+    assert np.linalg.svd(chain.jacobian(home)[:3], compute_uv=False).min() < 1e-9
+    start = np.array(config.path.start)
+    assert 0.01 < np.linalg.norm(start - chain.tool_position(home)) < 0.2
+    metrics = tmp_path / "m.json"
+    code, _, err = run(["learn", "--robot", "kinova", *FAST, "--metrics", str(metrics)], capsys)
+    assert code == 0, err
+    m = json.loads(metrics.read_text())
+    assert m["unreachable_fraction"] == 0.0 and m["tip_error_p95_m"] <= 1e-6

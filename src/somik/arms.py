@@ -179,6 +179,9 @@ def reach(chain: Chain) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
 
+SINGULAR_M_PER_RAD = 1e-3
+"""A home pose whose tool point moves less than this (m/rad) in some direction is singular."""
+
 _DIRECTIONS = ((0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0),
                (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 """Directions tried, in order, for the default path: down, then each horizontal, then up."""
@@ -204,7 +207,10 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
     """A straight path inside the arm's own workspace (for an arm other than the paper's).
 
     The rule: the start is the tool point at the arm's home pose
-    (:func:`somik.robot.home_pose`: each joint in the middle of its limits); the end lies
+    (:func:`somik.robot.home_pose`: each joint in the middle of its limits; where that pose is
+    singular, the tool point unable to move in some direction (a stretched arm: the smallest
+    singular value of the positional Jacobian below :data:`SINGULAR_M_PER_RAD`), nudged off it
+    by 0.1 rad per joint, alternately up and down); the end lies
     :data:`PATH_REACH_FRACTION` of the arm's :func:`reach` away along the first of down, back
     (-x), forward (+x), -y, +y, up that ends above the floor the base stands on (root-frame
     z >= 0) and for which ``samples`` evenly spaced points of the line
@@ -219,7 +225,6 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
         UrdfError: no direction gives a reachable line (the message says so).
     """
     q_home = home_pose(chain)
-    p_start = chain.tool_position(q_home)
     length = PATH_REACH_FRACTION * reach(chain)
     if length < 1e-4:
         raise UrdfError(
@@ -227,9 +232,15 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
             f"path with --start and --end"
         )
     arm = paper_arm(chain)
-    cols = None if arm is None else np.array([arm.waist_index, *arm.planar_indices])
+    cols = (np.arange(chain.n_joints) if arm is None
+            else np.array([arm.waist_index, *arm.planar_indices]))
     s = np.linspace(0.0, 1.0, samples)
-    nudge = 0.1 * (-1.0) ** np.arange(chain.n_joints)  # rad, alternating
+    nudge = np.zeros(chain.n_joints)
+    nudge[cols] = 0.1 * (-1.0) ** np.arange(len(cols))  # rad, alternating
+    J = chain.jacobian(q_home)[:3][:, cols]
+    if np.linalg.svd(J, compute_uv=False).min() < SINGULAR_M_PER_RAD:
+        q_home = np.clip(q_home + nudge, chain.lower, chain.upper)  # off a stretched pose
+    p_start = chain.tool_position(q_home)
     for direction in _DIRECTIONS:
         p_end = p_start + length * np.asarray(direction)
         if p_end[2] < 0.0:  # into the floor the base stands on
