@@ -168,10 +168,6 @@ def resolve_robot(config: SomikConfig) -> SomikConfig:
 # --------------------------------------------------------------------------------------------
 # A default path inside a foreign arm's workspace
 
-PATH_REACH_FRACTION = 0.25
-"""The default path of a foreign arm is this fraction of the arm's reach long."""
-
-
 def reach(chain: Chain) -> float:
     """The arm's reach, m: the summed distances from the first joint's origin through every
     later joint origin to the tool point, at the home pose (no point can be farther)."""
@@ -179,8 +175,10 @@ def reach(chain: Chain) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
 
-SINGULAR_M_PER_RAD = 1e-3
-"""A home pose whose tool point moves less than this (m/rad) in some direction is singular."""
+def arm_scale(chain: Chain) -> float:
+    """The arm's size relative to the paper's arm: its :func:`reach` over the paper's arm's."""
+    return reach(chain) / reach(load_chain())
+
 
 _DIRECTIONS = ((0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0),
                (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -203,15 +201,21 @@ def _closed_form_ok(arm: PlanarArm, p_world: np.ndarray, phi: np.ndarray, elbow:
     return bool(np.all(reachable & inside & waist))
 
 
-def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> PathConfig:
+def default_path(
+    chain: Chain,
+    fraction: float = 0.25,
+    samples: int = 11,
+    tolerance_m: float = 1e-6,
+    singular_m_per_rad: float = 1e-3,
+) -> PathConfig:
     """A straight path inside the arm's own workspace (for an arm other than the paper's).
 
     The rule: the start is the tool point at the arm's home pose
     (:func:`somik.robot.home_pose`: each joint in the middle of its limits; where that pose is
     singular, the tool point unable to move in some direction (a stretched arm: the smallest
-    singular value of the positional Jacobian below :data:`SINGULAR_M_PER_RAD`), nudged off it
+    singular value of the positional Jacobian below ``singular_m_per_rad``), nudged off it
     by 0.1 rad per joint, alternately up and down); the end lies
-    :data:`PATH_REACH_FRACTION` of the arm's :func:`reach` away along the first of down, back
+    ``fraction`` of the arm's :func:`reach` away along the first of down, back
     (-x), forward (+x), -y, +y, up that ends above the floor the base stands on (root-frame
     z >= 0) and for which ``samples`` evenly spaced points of the line
     (both ends included) are each reached within ``tolerance_m`` by joint angles within the
@@ -225,7 +229,7 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
         UrdfError: no direction gives a reachable line (the message says so).
     """
     q_home = home_pose(chain)
-    length = PATH_REACH_FRACTION * reach(chain)
+    length = fraction * reach(chain)
     if length < 1e-4:
         raise UrdfError(
             f"the arm reaches {reach(chain):.3g} m, too little for a default path; give the "
@@ -238,7 +242,7 @@ def default_path(chain: Chain, samples: int = 11, tolerance_m: float = 1e-6) -> 
     nudge = np.zeros(chain.n_joints)
     nudge[cols] = 0.1 * (-1.0) ** np.arange(len(cols))  # rad, alternating
     J = chain.jacobian(q_home)[:3][:, cols]
-    if np.linalg.svd(J, compute_uv=False).min() < SINGULAR_M_PER_RAD:
+    if np.linalg.svd(J, compute_uv=False).min() < singular_m_per_rad:
         q_home = np.clip(q_home + nudge, chain.lower, chain.upper)  # off a stretched pose
     p_start = chain.tool_position(q_home)
     for direction in _DIRECTIONS:

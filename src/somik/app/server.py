@@ -19,6 +19,7 @@ from typing import Any
 
 import viser
 
+from somik.arms import arm_scale, is_foreign
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
@@ -285,8 +286,10 @@ class App:
         self.server.scene.set_up_direction("+z")
         # 1.36 m from the arm's workspace in front of the arm plane, aimed a little right of it
         # so that the arm, lattice and path fill the part of the window the GUI panel leaves
-        self.server.initial_camera.position = (0.99, -1.08, 0.93)
-        self.server.initial_camera.look_at = (0.38, 0.07, 0.55)
+        # (another arm: the same view scaled by its reach over the paper's arm's, 0.97 m)
+        scale = arm_scale(self.arm.chain) if is_foreign(self.arm.config) else 1.0
+        self.server.initial_camera.position = tuple(scale * v for v in (0.99, -1.08, 0.93))
+        self.server.initial_camera.look_at = tuple(scale * v for v in (0.38, 0.07, 0.55))
         self.rejects = RejectLog()
         self.rejects.install()
         guard_handlers(self.server._websock_server, self._rejected, report=False)
