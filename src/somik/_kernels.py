@@ -433,6 +433,221 @@ def _dls_wrist_step(
         theta[j, k] = min(max(q, lower[k]), upper[k])
 
 
+@numba.njit(cache=True)
+def _tool_point(
+    q: np.ndarray,
+    j: int,
+    T_parent_joint: np.ndarray,
+    axes: np.ndarray,
+    T_last_tool: np.ndarray,
+    tool: np.ndarray,
+    Z: np.ndarray,
+    O: np.ndarray,
+    A: np.ndarray,
+) -> None:
+    """Root-frame tool point ``tool (3,)`` (out) of neuron j's joint vector ``q[j]``, composed
+    as :meth:`somik.robot.Chain.fk` does (per joint ``T <- T @ T_parent_joint[i] @ Rot(axes[i],
+    q_i)``, the rotation by Rodrigues' formula), and each joint's root-frame axis ``Z (n, 3)``
+    and origin ``O (n, 3)`` (out: the positional Jacobian's column i is
+    ``Z_i x (tool - O_i)``). ``A (3, 4)`` is scratch."""
+    n = axes.shape[0]
+    # the frame walked so far (rotation t.. and origin t.3), root frame
+    t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
+    t10, t11, t12, t13 = 0.0, 1.0, 0.0, 0.0
+    t20, t21, t22, t23 = 0.0, 0.0, 1.0, 0.0
+    for i in range(n):
+        P = T_parent_joint[i]
+        for c in range(4):
+            A[0, c] = t00 * P[0, c] + t01 * P[1, c] + t02 * P[2, c]
+            A[1, c] = t10 * P[0, c] + t11 * P[1, c] + t12 * P[2, c]
+            A[2, c] = t20 * P[0, c] + t21 * P[1, c] + t22 * P[2, c]
+        A[0, 3] += t03
+        A[1, 3] += t13
+        A[2, 3] += t23
+        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+        # the joint's axis and origin (the rotation about the axis leaves both)
+        Z[i, 0] = A[0, 0] * x + A[0, 1] * y + A[0, 2] * z
+        Z[i, 1] = A[1, 0] * x + A[1, 1] * y + A[1, 2] * z
+        Z[i, 2] = A[2, 0] * x + A[2, 1] * y + A[2, 2] * z
+        O[i, 0], O[i, 1], O[i, 2] = A[0, 3], A[1, 3], A[2, 3]
+        sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
+        v = 1.0 - cs
+        r00, r01, r02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
+        r10, r11, r12 = v * x * y + sn * z, cs + v * y * y, v * y * z - sn * x
+        r20, r21, r22 = v * x * z - sn * y, v * y * z + sn * x, cs + v * z * z
+        t00 = A[0, 0] * r00 + A[0, 1] * r10 + A[0, 2] * r20
+        t01 = A[0, 0] * r01 + A[0, 1] * r11 + A[0, 2] * r21
+        t02 = A[0, 0] * r02 + A[0, 1] * r12 + A[0, 2] * r22
+        t10 = A[1, 0] * r00 + A[1, 1] * r10 + A[1, 2] * r20
+        t11 = A[1, 0] * r01 + A[1, 1] * r11 + A[1, 2] * r21
+        t12 = A[1, 0] * r02 + A[1, 1] * r12 + A[1, 2] * r22
+        t20 = A[2, 0] * r00 + A[2, 1] * r10 + A[2, 2] * r20
+        t21 = A[2, 0] * r01 + A[2, 1] * r11 + A[2, 2] * r21
+        t22 = A[2, 0] * r02 + A[2, 1] * r12 + A[2, 2] * r22
+        t03, t13, t23 = A[0, 3], A[1, 3], A[2, 3]
+    L = T_last_tool
+    tool[0] = t00 * L[0, 3] + t01 * L[1, 3] + t02 * L[2, 3] + t03
+    tool[1] = t10 * L[0, 3] + t11 * L[1, 3] + t12 * L[2, 3] + t13
+    tool[2] = t20 * L[0, 3] + t21 * L[1, 3] + t22 * L[2, 3] + t23
+
+
+@numba.njit(cache=True)
+def tool_points(
+    q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray
+) -> np.ndarray:
+    """Root-frame tool point of every row of ``q (N, n)``: (N, 3), m."""
+    n = axes.shape[0]
+    out = np.empty((q.shape[0], 3))
+    Z, O, A = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 4))
+    for j in range(q.shape[0]):
+        _tool_point(q, j, T_parent_joint, axes, T_last_tool, out[j], Z, O, A)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def train_general(
+    q: np.ndarray,
+    tool: np.ndarray,
+    grid: np.ndarray,
+    T_parent_joint: np.ndarray,
+    axes: np.ndarray,
+    T_last_tool: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+) -> int:
+    """Run ``T`` learning iterations of the SOM of a general serial chain in place; return the
+    last BMU (flat index).
+
+    Each iteration: eq. (9) on the root-frame tool point (the BMU is the neuron whose tool is
+    nearest the target); then every neuron of the BMU's lattice neighbourhood, weight h, takes
+    one damped least-squares step of its positional Jacobian toward ``h (X - p)`` (eq. (4) in
+    joint space), ``dq = J^T (J J^T + damping^2 I)^-1 h (X - p)``, clipped to the limits.
+
+    Args:
+        q: (N, n) joint vectors, rad; updated in place.
+        tool: (N, 3) their tool points, m; set to the forward kinematics of q.
+        grid: (N, 2) lattice coordinates (i, j).
+        T_parent_joint, axes, T_last_tool: the chain (:class:`somik.robot.Chain`).
+        lower, upper: (n,) joint limits, rad (may be infinite).
+        target: (T, 3) tool targets, m.
+        radius, alpha: (T,) schedule N(t) (lattice units) and alpha(t).
+        euclidean, gaussian: neighbourhood distance and shape.
+        damping: lambda of the least-squares step, m.
+    """
+    N, n = q.shape
+    rows = int(grid[N - 1, 0]) + 1
+    cols = int(grid[N - 1, 1]) + 1
+    # each neuron's joint axes and origins (its Jacobian), kept with its tool point
+    Z, O, A = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((3, 4))
+    for j in range(N):
+        _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool[j], Z[j], O[j], A)
+    J = np.empty((3, n))
+    lam2 = damping * damping
+    bmu = -1
+    for t in range(target.shape[0]):
+        x0, x1, x2 = target[t, 0], target[t, 1], target[t, 2]
+        best = np.inf
+        bmu = 0
+        for j in range(N):
+            d0 = x0 - tool[j, 0]
+            d1 = x1 - tool[j, 1]
+            d2 = x2 - tool[j, 2]
+            d = d0 * d0 + d1 * d1 + d2 * d2
+            if d < best:
+                best = d
+                bmu = j
+        reach = math.floor(3.0 * radius[t] if gaussian else radius[t])
+        bi = bmu // cols
+        bj = bmu % cols
+        for i in range(max(0, bi - reach), min(rows, bi + reach + 1)):
+            for jj in range(max(0, bj - reach), min(cols, bj + reach + 1)):
+                j = i * cols + jj
+                h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
+                if h <= 0.0:
+                    continue
+                e0 = h * (x0 - tool[j, 0])
+                e1 = h * (x1 - tool[j, 1])
+                e2 = h * (x2 - tool[j, 2])
+                # J = [z_k x (p - o_k)], and the 3 x 3 system (J J^T + lam^2 I) y = e
+                a00 = lam2
+                a01 = 0.0
+                a02 = 0.0
+                a11 = lam2
+                a12 = 0.0
+                a22 = lam2
+                for k in range(n):
+                    dx = tool[j, 0] - O[j, k, 0]
+                    dy = tool[j, 1] - O[j, k, 1]
+                    dz = tool[j, 2] - O[j, k, 2]
+                    c0 = Z[j, k, 1] * dz - Z[j, k, 2] * dy
+                    c1 = Z[j, k, 2] * dx - Z[j, k, 0] * dz
+                    c2 = Z[j, k, 0] * dy - Z[j, k, 1] * dx
+                    J[0, k], J[1, k], J[2, k] = c0, c1, c2
+                    a00 += c0 * c0
+                    a01 += c0 * c1
+                    a02 += c0 * c2
+                    a11 += c1 * c1
+                    a12 += c1 * c2
+                    a22 += c2 * c2
+                # Cholesky of the symmetric positive definite 3 x 3
+                l00 = math.sqrt(a00)
+                l10 = a01 / l00
+                l20 = a02 / l00
+                l11 = math.sqrt(a11 - l10 * l10)
+                l21 = (a12 - l20 * l10) / l11
+                l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+                w0 = e0 / l00
+                w1 = (e1 - l10 * w0) / l11
+                w2 = (e2 - l20 * w0 - l21 * w1) / l22
+                y2 = w2 / l22
+                y1 = (w1 - l21 * y2) / l11
+                y0 = (w0 - l10 * y1 - l20 * y2) / l00
+                for k in range(n):
+                    v = q[j, k] + J[0, k] * y0 + J[1, k] * y1 + J[2, k] * y2
+                    q[j, k] = min(max(v, lower[k]), upper[k])
+                _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool[j], Z[j], O[j], A)
+    return bmu
+
+
+def train_general_reference(
+    q: np.ndarray,
+    grid: np.ndarray,
+    chain: object,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+) -> np.ndarray:
+    """Plain-numpy reference of :func:`train_general` (vectorised over the moving neurons, the
+    chain's own batched ``jacobian`` and ``tool_position``); returns the new ``q (N, n)`` (the
+    input is not changed)."""
+    q = q.copy()
+    lam2 = damping * damping
+    p = chain.tool_position(q)
+    for t in range(len(target)):
+        e = target[t] - p  # (N, 3)
+        b = int(np.argmin(np.sum(e * e, axis=1)))
+        h = neighbourhood_weights(grid, b, radius[t], alpha[t], euclidean, gaussian)
+        moving = np.flatnonzero(h > 0.0)
+        J = chain.jacobian(q[moving])[:, :3, :]  # (k, 3, n)
+        A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(3)
+        y = np.linalg.solve(A, (h[moving, None] * e[moving])[:, :, None])  # (k, 3, 1)
+        dq = (J.transpose(0, 2, 1) @ y)[:, :, 0]
+        q[moving] = np.clip(q[moving] + dq, lower, upper)
+        p[moving] = chain.tool_position(q[moving])
+    return q
+
+
 def neighbourhood_weights(
     grid: np.ndarray, bmu: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
 ) -> np.ndarray:

@@ -41,9 +41,9 @@ _SLICE_WORK = 1 << 19
 """Most neuron-iterations (iterations x neurons) learnt in one slice of :meth:`SomEngine.step`:
 a slice of the paper's arm then lasts at most some tens of milliseconds on any lattice (about
 50 ms for 52 iterations of a 100 x 100 lattice on a loaded 2-core machine), so that a caller can
-pause or stop between slices. A general chain's step costs some 64 times as much per neuron, so
-its slices are 64 times shorter. Results do not depend on the slicing (the generator's stream
-is the same in pieces)."""
+pause or stop between slices. A general chain's step (compiled too) costs some 4 times as much
+per neuron for a 7-joint arm (``somik bench --only arms``), so its slices are 4 times shorter.
+Results do not depend on the slicing (the generator's stream is the same in pieces)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -286,7 +286,7 @@ class SomEngine:
     def _weights_of(self, state: np.ndarray) -> np.ndarray:
         """Matching weight of every neuron: planar wrist (N, 2) or world tool point (N, 3)."""
         if self.planar is None:
-            return self.chain.tool_position(state)
+            return np.ascontiguousarray(self.chain.tool_position(state))
         return _kernels.wrist_positions(state, self.planar.lengths, self.planar.L0)
 
     def _tips_of(self, state: np.ndarray) -> np.ndarray:
@@ -321,7 +321,7 @@ class SomEngine:
         with self._lock:
             start = self._iteration
             stop = min(self.total, start + int(n))
-        work = _SLICE_WORK if self.planar is not None else _SLICE_WORK // 64
+        work = _SLICE_WORK if self.planar is not None else _SLICE_WORK // 4
         per_slice = max(1, work // len(self._grid))
         while True:
             with self._lock:
@@ -381,23 +381,16 @@ class SomEngine:
         gaussian: bool,
     ) -> None:
         """General chains: eq. (9) on the world tool point, eq. (4) by a damped least-squares
-        step of the positional Jacobian. ``target (T, 3)``, ``radius, alpha (T,)``."""
-        lam2 = float(self.learning.damping) ** 2
-        q, p = self._state, self._weights
-        for t in range(len(target)):
-            e = target[t] - p  # (N, 3)
-            b = int(np.argmin(np.sum(e * e, axis=1)))
-            h = _kernels.neighbourhood_weights(
-                self._grid, b, radius[t], alpha[t], euclidean, gaussian
-            )
-            moving = np.flatnonzero(h > 0.0)
-            J = self.chain.jacobian(q[moving])[:, :3, :]  # (k, 3, n)
-            A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(3)
-            y = np.linalg.solve(A, (h[moving, None] * e[moving])[:, :, None])  # (k, 3, 1)
-            dq = (J.transpose(0, 2, 1) @ y)[:, :, 0]
-            q[moving] = np.clip(q[moving] + dq, self._lower, self._upper)
-            p[moving] = self.chain.tool_position(q[moving])
-            self._last_bmu = b
+        step of the positional Jacobian (:func:`somik._kernels.train_general`).
+        ``target (T, 3)``, ``radius, alpha (T,)``."""
+        chain = self.chain
+        self._last_bmu = _kernels.train_general(
+            self._state, self._weights, self._grid, np.ascontiguousarray(chain.T_parent_joint),
+            np.ascontiguousarray(chain.axes), np.ascontiguousarray(chain.T_last_tool),
+            self._lower, self._upper, np.ascontiguousarray(target, dtype=float),
+            np.asarray(radius, dtype=float), np.asarray(alpha, dtype=float), euclidean,
+            gaussian, float(self.learning.damping),
+        )
 
     # ----------------------------------------------------------------------------------------
     # snapshots

@@ -5,9 +5,11 @@ from __future__ import annotations
 import importlib
 from typing import Literal
 
-Area = Literal["kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune"]
+Area = Literal[
+    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms"
+]
 AREAS: tuple[Area, ...] = (
-    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune"
+    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms"
 )
 
 

@@ -1,0 +1,170 @@
+"""Published arms against the bundled one: learning time per iteration and tracking within limits.
+
+For the bundled arm (the paper's planar SOM) and each published arm of ``example-robot-data``
+that is installed (panda, ur5, xarm7: general chains, learned by the compiled damped
+least-squares step; so100), the same lattice and schedule as the paper (10 x 10, Table 1,
+2x10^4 iterations) learn a reachable 0.5 m line (0.25 m for the small so100) from a home pose
+of the arm, and this prints:
+
+- the time per learning iteration (best of a few whole runs) and its ratio to the bundled arm's
+  (target: at most 3x for a 7-joint arm);
+- the line solved by damped least squares at 101 samples and tracked in 2 s with the drive
+  derived from the arm (gear ratios from the velocity limits, gains from the effective
+  inertia), then held 0.5 s: the tracked tip's largest distance from the line (target: 10 mm),
+  the peak motor torque against the URDF's effort limit, the control periods beyond a velocity
+  limit, the time with a joint on a stop.
+
+The bundled arm tracks the paper's own path and refined readout with the paper's gains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sysconfig
+import time
+from pathlib import Path
+
+import numpy as np
+
+from somik.config import LearningConfig, MotorConfig, SomikConfig, TrackingConfig
+from somik.path import PtpPath
+from somik.readout import read_out
+from somik.robot import Chain, load_chain
+from somik.som import SomEngine, learn
+from somik.tracking import JointPath, TrackingResult, simulate
+
+TARGET_RATIO = 3.0
+TARGET_LINE_M = 0.010
+
+ARMS: dict[str, tuple[str, str, tuple[float, ...], tuple[float, float, float], float]] = {
+    # name: (URDF under example-robot-data's robots/, tool frame, home pose (rad),
+    #        direction of the line from the home pose's tool point, its length (m))
+    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp",
+              (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785), (0.0, 0.6, -0.8), 0.5),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0",
+            (0.0, -1.2, 1.5, -1.9, -1.57, 0.0), (0.0, 0.6, -0.8), 0.5),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef",
+              (0.0, 0.3, 0.0, 1.0, 0.0, 0.7, 0.0), (0.0, 0.6, -0.8), 0.5),
+    "so100": ("so_arm_description/urdf/so100.urdf", "jaw",
+              (0.0, 1.5, -1.5, 0.5, 0.0, 0.0), (0.0, 0.6, -0.8), 0.25),
+}
+
+
+def robots_folder() -> Path:
+    """Where example-robot-data installs its URDFs (it may not be installed)."""
+    return (Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"
+            / "example-robot-data" / "robots")
+
+
+def line_trajectory(
+    chain: Chain, q_home: np.ndarray, p_end: np.ndarray, samples: int = 101
+) -> tuple[JointPath, float]:
+    """The straight line from the home pose's tool point to ``p_end`` solved sample by sample
+    by damped least squares; the trajectory and its largest tip error, m."""
+    p_start = chain.tool_position(q_home)
+    s = np.linspace(0.0, 1.0, samples)
+    line = p_start + s[:, None] * (p_end - p_start)
+    q = np.array(q_home, dtype=float)
+    rows = []
+    for x in line:
+        for _ in range(50):
+            J = chain.jacobian(q)[:3]
+            step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), x - chain.tool_position(q))
+            q = np.clip(q + step, chain.lower, chain.upper)
+        rows.append(q.copy())
+    q_rows = np.array(rows)
+    error = float(np.max(np.linalg.norm(chain.tool_position(q_rows) - line, axis=1)))
+    return JointPath(s=s, q=q_rows), error
+
+
+def _seconds_per_iteration(chain: Chain, path: PtpPath, repeats: int) -> float:
+    cfg = LearningConfig()
+    learn(chain, path, LearningConfig(iterations=300))  # compile or load the kernels
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        learn(chain, path, cfg)
+        best = min(best, time.perf_counter() - start)
+    return best / cfg.iterations
+
+
+def _limits_line(result: TrackingResult, chain: Chain) -> str:
+    m = result.metrics
+    effort = np.asarray(chain.effort_limit)
+    peak = np.max(np.abs(result.torque), axis=0)
+    worst = int(np.argmax(np.where(np.isfinite(effort), peak / effort, 0.0)))
+    return (
+        f"peak torque {peak[worst]:.3g} of {effort[worst]:.3g} N m "
+        f"({chain.joint_names[worst]}; all joints <= {m['peak_torque_ratio'] * 100:.3g} % of "
+        f"their limits), {m['velocity_limit_violations']:.0f} periods beyond a velocity limit, "
+        f"a joint on a stop {m['position_limit_fraction'] * 100:.3g} % of the time"
+    )
+
+
+def learn_is_planar(chain: Chain, path: PtpPath) -> bool:
+    """Whether the SOM learns ``chain`` as an arm of the paper's type (planar kernel)."""
+    engine = SomEngine(chain, path, dataclasses.replace(LearningConfig(), iterations=1))
+    return engine.planar is not None
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    """Print and return the figures (``quick``: one timed run per arm instead of three)."""
+    repeats = 1 if quick else 3
+    figures: dict[str, float] = {}
+    config = SomikConfig()
+    bundled = load_chain()
+    paper_path = PtpPath.from_config(config.path)
+    base = _seconds_per_iteration(bundled, paper_path, repeats)
+    figures["bundled_s_per_iteration"] = base
+    snapshot = learn(bundled, paper_path, config.learning)
+    trajectory = read_out(snapshot, bundled, paper_path, config.readout)
+    line = np.array([config.path.start, config.path.end])
+    result = simulate(bundled, trajectory, config.tracking, config.motors, p_world_line=line)
+    print(f"bundled arm, 4 joints (planar SOM): {base * 1e6:.1f} us per iteration")
+    print(f"  paper's path, refined readout, paper's gains: tip up to "
+          f"{result.metrics['tip_line_deviation_max_m'] * 1e3:.3g} mm from the line (its "
+          f"start is out of reach); {_limits_line(result, bundled)}")
+    figures["bundled_peak_torque_ratio"] = result.metrics["peak_torque_ratio"]
+    folder = robots_folder()
+    for name, (urdf, tool, home, direction, length) in ARMS.items():
+        if not (folder / urdf).is_file():
+            print(f"{name}: example-robot-data is not installed (pip install "
+                  "example-robot-data); skipped")
+            continue
+        chain = load_chain(folder / urdf, tool)
+        q_home = np.array(home)
+        p_start = chain.tool_position(q_home)
+        p_end = p_start + length * np.asarray(direction) / np.linalg.norm(direction)
+        path = PtpPath(p_start, p_end, 0.0, 0.0)
+        per_iteration = _seconds_per_iteration(chain, path, repeats)
+        ratio = per_iteration / base
+        joint_path, ik_error = line_trajectory(chain, q_home, p_end)
+        result = simulate(chain, joint_path, TrackingConfig(), MotorConfig(),
+                          p_world_line=np.stack([p_start, p_end]))
+        deviation = result.metrics["tip_line_deviation_max_m"]
+        kind = "planar SOM" if learn_is_planar(chain, path) else "general chain"
+        print(f"{name}, {chain.n_joints} joints ({kind}): {per_iteration * 1e6:.1f} us per "
+              f"iteration, {ratio:.2f}x the bundled arm's (target <= {TARGET_RATIO:g}x: "
+              f"{'met' if ratio <= TARGET_RATIO else 'NOT met'})")
+        print(f"  {length:g} m line in 2 s (solved to {ik_error:.1g} m), derived gains: tip up "
+              f"to {deviation * 1e3:.3g} mm from the line (target <= {TARGET_LINE_M * 1e3:g} mm:"
+              f" {'met' if deviation <= TARGET_LINE_M else 'NOT met'}); "
+              f"{_limits_line(result, chain)}")
+        drive = result.drive
+        print(f"  gear ratios {', '.join(f'{v:.0f}' for v in drive.motors['gear_ratio'])}; "
+              f"Kp {', '.join(f'{v:.3g}' for v in drive.kp)} N m/rad; "
+              f"Kd {', '.join(f'{v:.3g}' for v in drive.kd)} N m s/rad")
+        figures[f"{name}_s_per_iteration"] = per_iteration
+        figures[f"{name}_iteration_ratio"] = ratio
+        figures[f"{name}_line_deviation_m"] = deviation
+        figures[f"{name}_peak_torque_ratio"] = result.metrics["peak_torque_ratio"]
+    return figures
+
+
+def main() -> None:
+    """Print the figures."""
+    run()
+
+
+if __name__ == "__main__":
+    main()
