@@ -1,10 +1,12 @@
-"""The SOM's hot loops: the planar learning run and the lattice metrics, JIT-compiled by numba.
+"""The SOM's hot loops: the planar and the general-chain learning runs and the lattice metrics,
+JIT-compiled by numba.
 
 Each function here works on plain arrays so that a whole run of many iterations happens inside
 one compiled call (the random path samples are drawn beforehand with the seeded generator, in
 numpy); the long-running kernels release the GIL, so a GUI thread keeps serving while a worker
-thread learns. :func:`train_planar_reference` is the same learning step written in plain vectorised
-numpy; the tests check that both agree to ~1e-12 (docs/algorithm.md explains every line).
+thread learns. :func:`train_planar_reference` and :func:`train_general_reference` are the same
+learning steps written in plain vectorised numpy; the tests check that each pair agrees to
+~1e-12 (docs/algorithm.md explains every line).
 
 Speed: the learning run's helpers that only read and write arrays they are handed are compiled
 with numba's ``_nrt=False`` (no reference counting of array arguments: a call to them from the
@@ -433,7 +435,7 @@ def _dls_wrist_step(
         theta[j, k] = min(max(q, lower[k]), upper[k])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _tool_point(
     q: np.ndarray,
     j: int,
@@ -445,11 +447,11 @@ def _tool_point(
     O: np.ndarray,
     A: np.ndarray,
 ) -> None:
-    """Root-frame tool point ``tool (3,)`` (out) of neuron j's joint vector ``q[j]``, composed
-    as :meth:`somik.robot.Chain.fk` does (per joint ``T <- T @ T_parent_joint[i] @ Rot(axes[i],
-    q_i)``, the rotation by Rodrigues' formula), and each joint's root-frame axis ``Z (n, 3)``
-    and origin ``O (n, 3)`` (out: the positional Jacobian's column i is
-    ``Z_i x (tool - O_i)``). ``A (3, 4)`` is scratch."""
+    """Root-frame tool point ``tool[j] (3,)`` (out) of neuron j's joint vector ``q[j]``,
+    composed as :meth:`somik.robot.Chain.fk` does (per joint ``T <- T @ T_parent_joint[i] @
+    Rot(axes[i], q_i)``, the rotation by Rodrigues' formula), and each joint's root-frame axis
+    ``Z[j] (n, 3)`` and origin ``O[j] (n, 3)`` (out: the positional Jacobian's column i is
+    ``Z[j, i] x (tool[j] - O[j, i])``). ``A (3, 4)`` is scratch."""
     n = axes.shape[0]
     # the frame walked so far (rotation t.. and origin t.3), root frame
     t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
@@ -466,10 +468,10 @@ def _tool_point(
         A[2, 3] += t23
         x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
         # the joint's axis and origin (the rotation about the axis leaves both)
-        Z[i, 0] = A[0, 0] * x + A[0, 1] * y + A[0, 2] * z
-        Z[i, 1] = A[1, 0] * x + A[1, 1] * y + A[1, 2] * z
-        Z[i, 2] = A[2, 0] * x + A[2, 1] * y + A[2, 2] * z
-        O[i, 0], O[i, 1], O[i, 2] = A[0, 3], A[1, 3], A[2, 3]
+        Z[j, i, 0] = A[0, 0] * x + A[0, 1] * y + A[0, 2] * z
+        Z[j, i, 1] = A[1, 0] * x + A[1, 1] * y + A[1, 2] * z
+        Z[j, i, 2] = A[2, 0] * x + A[2, 1] * y + A[2, 2] * z
+        O[j, i, 0], O[j, i, 1], O[j, i, 2] = A[0, 3], A[1, 3], A[2, 3]
         sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
         v = 1.0 - cs
         r00, r01, r02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
@@ -486,9 +488,9 @@ def _tool_point(
         t22 = A[2, 0] * r02 + A[2, 1] * r12 + A[2, 2] * r22
         t03, t13, t23 = A[0, 3], A[1, 3], A[2, 3]
     L = T_last_tool
-    tool[0] = t00 * L[0, 3] + t01 * L[1, 3] + t02 * L[2, 3] + t03
-    tool[1] = t10 * L[0, 3] + t11 * L[1, 3] + t12 * L[2, 3] + t13
-    tool[2] = t20 * L[0, 3] + t21 * L[1, 3] + t22 * L[2, 3] + t23
+    tool[j, 0] = t00 * L[0, 3] + t01 * L[1, 3] + t02 * L[2, 3] + t03
+    tool[j, 1] = t10 * L[0, 3] + t11 * L[1, 3] + t12 * L[2, 3] + t13
+    tool[j, 2] = t20 * L[0, 3] + t21 * L[1, 3] + t22 * L[2, 3] + t23
 
 
 @numba.njit(cache=True)
@@ -498,9 +500,10 @@ def tool_points(
     """Root-frame tool point of every row of ``q (N, n)``: (N, 3), m."""
     n = axes.shape[0]
     out = np.empty((q.shape[0], 3))
-    Z, O, A = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, 4))
-    for j in range(q.shape[0]):
-        _tool_point(q, j, T_parent_joint, axes, T_last_tool, out[j], Z, O, A)
+    N = q.shape[0]
+    Z, O, A = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((3, 4))
+    for j in range(N):
+        _tool_point(q, j, T_parent_joint, axes, T_last_tool, out, Z, O, A)
     return out
 
 
@@ -546,7 +549,7 @@ def train_general(
     # each neuron's joint axes and origins (its Jacobian), kept with its tool point
     Z, O, A = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((3, 4))
     for j in range(N):
-        _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool[j], Z[j], O[j], A)
+        _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool, Z, O, A)
     J = np.empty((3, n))
     lam2 = damping * damping
     bmu = -1
@@ -611,7 +614,7 @@ def train_general(
                 for k in range(n):
                     v = q[j, k] + J[0, k] * y0 + J[1, k] * y1 + J[2, k] * y2
                     q[j, k] = min(max(v, lower[k]), upper[k])
-                _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool[j], Z[j], O[j], A)
+                _tool_point(q, j, T_parent_joint, axes, T_last_tool, tool, Z, O, A)
     return bmu
 
 

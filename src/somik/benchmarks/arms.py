@@ -6,8 +6,9 @@ least-squares step; so100), the same lattice and schedule as the paper (10 x 10,
 2x10^4 iterations) learn a reachable 0.5 m line (0.25 m for the small so100) from a home pose
 of the arm, and this prints:
 
-- the time per learning iteration (best of a few whole runs) and its ratio to the bundled arm's
-  (target: at most 3x for a 7-joint arm);
+- the processor time per learning iteration (best of a few whole runs: wall-clock time on a
+  shared machine also counts other processes' work) and its ratio to the bundled arm's (target:
+  at most 3x for a 7-joint arm);
 - the line solved by damped least squares at 101 samples and tracked in 2 s with the drive
   derived from the arm (gear ratios from the velocity limits, gains from the effective
   inertia), then held 0.5 s: the tracked tip's largest distance from the line (target: 10 mm),
@@ -81,10 +82,10 @@ def _seconds_per_iteration(chain: Chain, path: PtpPath, repeats: int) -> float:
     cfg = LearningConfig()
     learn(chain, path, LearningConfig(iterations=300))  # compile or load the kernels
     best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
+    for _ in range(repeats):  # processor time: on a shared machine wall time adds others' work
+        start = time.process_time()
         learn(chain, path, cfg)
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best / cfg.iterations
 
 
@@ -108,8 +109,8 @@ def learn_is_planar(chain: Chain, path: PtpPath) -> bool:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    """Print and return the figures (``quick``: one timed run per arm instead of three)."""
-    repeats = 1 if quick else 3
+    """Print and return the figures (``quick``: two timed runs per arm instead of five)."""
+    repeats = 2 if quick else 5
     figures: dict[str, float] = {}
     config = SomikConfig()
     bundled = load_chain()
