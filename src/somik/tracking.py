@@ -41,8 +41,8 @@ velocity limit, and PD gains that give every joint the same natural frequency
 ``tracking.bandwidth_hz`` and damping ratio ``tracking.damping_ratio`` at its largest effective
 inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M``. (The bundled arm's URDF
 gives 12 N m, its gearboxes' continuous rating, as the effort limit; the paper's gains ask for
-up to 29 N m on the refined readout and 190 N m on the waypoints, so its runs now reach the
-limit: 3 % and 31 % of the time; the figures keep their contrast, see docs/algorithm.md.)
+up to 29 N m on the refined readout and 130 N m on the waypoints (seed 0), so its runs now reach the
+limit: 3 % and 29 % of the time; the figures keep their contrast, see docs/algorithm.md.)
 
 Joint stops (position limits). A joint that reaches a limit stops there in an inelastic impact:
 the integrator step is cut where the joint reaches the limit (linearly interpolated), and an
