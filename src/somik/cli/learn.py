@@ -212,7 +212,7 @@ def learn(
             inside its own workspace (see docs/robots.md).
         tool_frame: Link whose origin is the tool point (needed where the URDF branches).
         package_path: Folder searched for the ROS packages the URDF's package:// meshes name
-            (repeatable; also ROS_PACKAGE_PATH).
+            (also ROS_PACKAGE_PATH); learning needs no mesh, --save-config keeps it for serve.
         config: somik TOML configuration the options are merged into.
         out: Write the trajectory here as CSV (s, joints, x y z, phi, reachable, residual_m).
         metrics: Write the metrics here as JSON.

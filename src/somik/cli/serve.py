@@ -37,7 +37,8 @@ def serve(
             'somik[robots]').
         tool_frame: Link whose origin is the tool point (needed where the URDF branches; the
             GUI offers the end links of a branched tree).
-        package_path: Folder searched for the ROS packages of the URDF's meshes (repeatable).
+        package_path: Folder searched for the ROS packages of the URDF's meshes (also
+            ROS_PACKAGE_PATH).
     """
     from somik.app import serve as run
 

@@ -58,9 +58,6 @@ def track(
         RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
     ] = None,
     tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
-    package_path: Annotated[
-        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
-    ] = (),
 ) -> int:
     """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
 
@@ -82,7 +79,6 @@ def track(
         robot: A published arm by name, with its tool frame (needs pip install
             'somik[robots]').
         tool_frame: Link whose origin is the tool point (needed where the URDF branches).
-        package_path: Folder searched for the ROS packages of the URDF (repeatable).
     """
     from somik.tracking import read_trajectory_csv, simulate
 
@@ -92,9 +88,7 @@ def track(
             "--trajectory (drop one of them)"
         )
     cfg = SomikConfig() if config is None else load_config(config)
-    cfg = with_robot(
-        cfg, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
-    )
+    cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame)
     check_outputs(
         {"--out": out, "--metrics": metrics},
         {"--trajectory": trajectory, "--config": config, "--urdf": cfg.robot.urdf or None},
