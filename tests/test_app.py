@@ -446,6 +446,9 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     mm = 1000 * r.metrics["final_tip_error_m"]
     assert f"| Final tip error (mm) | {mm:.4g} |" in panels.metrics.content
     for key in r.metrics:
+        if "_rad" in key:
+            assert key.replace("_rad", "_deg") in r.metrics  # shown once, in deg
+            continue
         label, _ = metric_text(key)
         assert f"| {label} |" in panels.all_metrics.content
         assert "_" not in label  # words, not identifiers

@@ -27,7 +27,7 @@ BAD_NUMBERS = [NAN, INF, -INF, -1e308]
 BAD_VECTORS = [[NAN, 0.0, 0.5], [INF, 0.0, 0.5], [0.0, -INF, 0.5], [1e308, 0.0, 0.0]]
 INTEGER_WIDGETS = ["Rows", "Cols", "Iterations", "Seed", "Iterations per frame"]
 NUMBER_WIDGETS = ["φ start (°)", "φ end (°)", *INTEGER_WIDGETS, "Time (s)", "Duration (s)",
-                  "Control rate (Hz)", "Settle (s)", "Kp waist (N·m/rad)", "Kd wrist (N·m·s/rad)"]
+                  "Control rate (Hz)", "Settle (s)", "Kp waist", "Kd wrist"]
 VECTOR_WIDGETS = ["Start (m)", "End (m)", "Phase 1", "Phase 7"]
 
 

@@ -105,7 +105,7 @@ def _fmt_metric(x: float) -> str:
     if not np.isfinite(x):
         return "-"
     if x != 0.0 and abs(x) < 1e-3:
-        return "< 0.001" if x > 0 else "> -0.001"
+        return "<\u00a00.001" if x > 0 else ">\u00a0-0.001"  # no break inside
     return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.0f}"
 
 
@@ -145,10 +145,11 @@ def metric_text(key: str) -> tuple[str, float]:
 
 
 def _metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
-    """Markdown table of the named metrics that exist, in words with units."""
+    """Markdown table of the named metrics that exist, in words with units (a metric in rad
+    whose twin in deg is there too is shown once, in deg)."""
     rows = []
     for name in names:
-        if name not in metrics:
+        if name not in metrics or ("_rad" in name and name.replace("_rad", "_deg") in metrics):
             continue
         label, factor = metric_text(name)
         rows.append(f"| {label} | {_fmt_metric(factor * float(metrics[name]))} |")
@@ -421,6 +422,12 @@ class Panels:
                         "size), **α** (learning rate in (0, 1])"
                     )
                     self.schedule_folder = gui.add_folder("Phases")
+                    with self.schedule_folder:  # column headings over the rows' three fields
+                        gui.add_markdown(
+                            '<div style="display:grid;grid-template-columns:27% 1fr 1fr 1fr;'
+                            'font-size:0.85em;font-weight:bold;text-align:center">'
+                            "<span></span><span>until</span><span>N</span><span>α</span></div>"
+                        )
                     self.add_row = gui.add_button("Add row", hint="Append a phase")
                     self.remove_row = gui.add_button("Remove row", hint="Drop the last phase")
             self._build_schedule_rows()
@@ -522,16 +529,18 @@ class Panels:
                     "from each joint's inertia along the path (a set bandwidth and damping); the "
                     "numbers show them. Editing a number sets the gains by hand.",
                 )
+                # the units once, above: "Kp shoulder (N·m/rad)" would wrap inside its unit
+                gui.add_markdown("Kp in N·m/rad, Kd in N·m·s/rad, at the joint")
                 self.kp = [
                     gui.add_number(
-                        f"Kp {name} (N·m/rad)", kp[j], min=0.0, step=1.0,
+                        f"Kp {name}", kp[j], min=0.0, step=1.0,
                         hint=f"Proportional gain of the {name} joint, N·m/rad",
                     )
                     for j, name in enumerate(chain.joint_names)
                 ]
                 self.kd = [
                     gui.add_number(
-                        f"Kd {name} (N·m·s/rad)", kd[j], min=0.0, step=0.1,
+                        f"Kd {name}", kd[j], min=0.0, step=0.1,
                         hint=f"Derivative gain of the {name} joint, N·m·s/rad",
                     )
                     for j, name in enumerate(chain.joint_names)
