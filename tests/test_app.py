@@ -454,7 +454,7 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
         assert "_" not in label  # words, not identifiers
     assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
 
-    frame_pose = s.scene.arm._urdf._joint_frames[2]
+    frame_pose = s.scene.arm.frames[2]
     pose0 = np.array(frame_pose.wxyz)
     press(panels.play)
     assert panels.play.label == "Pause"

@@ -99,7 +99,7 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
     page.get_by_text("metric").first.wait_for(timeout=10_000)
     session.panels.play_speed.value = "0.5x"  # slow enough to catch it moving
     session.panels.loop.value = True  # keeps playing until Pause
-    elbow = session.scene.arm._urdf._joint_frames[2]
+    elbow = session.scene.arm.frames[2]
     pose_before = np.array(elbow.wxyz)
     still = canvas.screenshot()
     page.get_by_role("button", name="Play", exact=True).click()

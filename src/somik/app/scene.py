@@ -31,14 +31,14 @@ from __future__ import annotations
 
 import contextlib
 import math
-import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import viser
-from viser.extras import ViserUrdf
+
+from .arm_drawing import ArmDrawing, ArmView
 
 # Colours (RGB 0-255) of the scene elements.
 PATH_COLOR = (40, 40, 40)
@@ -138,53 +138,6 @@ def yaw_wxyz(azimuth: float) -> tuple[float, float, float, float]:
     return (math.cos(azimuth / 2), 0.0, 0.0, math.sin(azimuth / 2))
 
 
-class ArmView:
-    """One drawing of the URDF arm (viser's URDF helper under ``root``), posed by joint angles.
-
-    ``ViserUrdf.update_cfg`` poses the yourdfpy model it was given and reads its transforms back,
-    so views that share one model (the arm and its ghost, or every session of a server) must
-    pose it under one lock: ``model_lock``.
-
-    Args:
-        client: The browser tab (its ``scene``).
-        model: yourdfpy model with its visual scene (``somik.robot.load_urdf_model``).
-        model_lock: Lock guarding ``model``'s configuration.
-        joint_names: Actuated joints of the chain (the order of ``q``).
-        root: Scene node under which the arm is drawn.
-        rgba: Colour override with opacity (the ghost), or None for the URDF's own colours.
-    """
-
-    def __init__(
-        self,
-        client: viser.ClientHandle,
-        model: Any,
-        model_lock: threading.Lock,
-        joint_names: tuple[str, ...],
-        root: str,
-        rgba: tuple[float, float, float, float] | None = None,
-    ) -> None:
-        self._model_lock = model_lock
-        self._joint_names = joint_names
-        self.root = client.scene.add_frame(root, show_axes=False)
-        with model_lock:
-            self._urdf = ViserUrdf(client, model, root_node_name=root, mesh_color_override=rgba)
-
-    def show(self, q: np.ndarray) -> None:
-        """Pose the arm: ``q (n,)`` joint angles, rad, in chain order."""
-        cfg = {name: float(v) for name, v in zip(self._joint_names, q, strict=True)}
-        with self._model_lock:
-            self._urdf.update_cfg(cfg)
-
-    @property
-    def visible(self) -> bool:
-        """Whether the arm is drawn."""
-        return self.root.visible
-
-    @visible.setter
-    def visible(self, value: bool) -> None:
-        self.root.visible = value
-
-
 class Recorder:
     """Records the messages of one session's scene for an offline replay.
 
@@ -250,8 +203,7 @@ class SessionScene:
 
     Args:
         client: The browser tab.
-        model: yourdfpy model of the arm with its visual scene, or None to draw no meshes.
-        model_lock: Lock guarding ``model``'s configuration (shared by every view of it).
+        drawing: The arm's joint tree and meshes, or None to draw no meshes.
         joint_names: Actuated joints, chain order.
         shown: Show group label -> shown (see :data:`SHOW_GROUPS`); the session's dict, kept
             across scene rebuilds. Default: every group shown.
@@ -260,8 +212,7 @@ class SessionScene:
     def __init__(
         self,
         client: viser.ClientHandle,
-        model: Any,
-        model_lock: threading.Lock,
+        drawing: ArmDrawing | None,
         joint_names: tuple[str, ...],
         shown: dict[str, bool] | None = None,
     ) -> None:
@@ -272,16 +223,16 @@ class SessionScene:
         self.grid = scene.add_grid("/grid", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
         self.arm: ArmView | None = None
         self.ghost: ArmView | None = None
-        if model is not None:
-            self.arm = ArmView(client, model, model_lock, joint_names, "/arm")
-            self.ghost = ArmView(client, model, model_lock, joint_names, "/ghost", GHOST_RGBA)
+        if drawing is not None:
+            self.arm = ArmView(client, drawing, joint_names, "/arm")
+            self.ghost = ArmView(client, drawing, joint_names, "/ghost", GHOST_RGBA)
             self.ghost.visible = False
         zero = np.zeros((1, 2, 3), np.float32)
         self.ghost_skeleton = scene.add_line_segments(
             "/ghost_skeleton", zero, GHOST_COLOR_RGB, thickness=0.006, visible=False
         )
         self.arm_skeleton = scene.add_line_segments(
-            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01, visible=model is None
+            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01, visible=drawing is None
         )
         self.path_line = scene.add_line_segments("/path/line", zero, PATH_COLOR, thickness=0.004)
         self.unreachable = scene.add_point_cloud(

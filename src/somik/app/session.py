@@ -63,6 +63,7 @@ from somik.som import Snapshot, SomEngine
 from somik.timeline import Timeline, lesson_pace
 from somik.tracking import check_drive, resolve_drive, simulate
 
+from .arm_drawing import ArmDrawing
 from .panels import Panels
 from .scene import SHOW_GROUPS, Recorder, SessionScene, workspace_outline
 from .worker import FrameLoop, LatestJob, SerialQueue
@@ -102,14 +103,14 @@ class StreamOptions:
 
 @dataclass
 class SharedArm:
-    """What every session of one server shares (read-only, except the lock-guarded model).
+    """What every session of one server shares (read-only).
 
     Attributes:
         config: The configuration the server started with (each session starts from it).
         chain: The serial chain (frozen).
         planar: Its arm-plane view, or None for a general chain.
-        model: yourdfpy model with visual meshes for viser's URDF helper (or None).
-        model_lock: Guards ``model``'s joint configuration (posed by every session's views).
+        model: yourdfpy model with its visual meshes (or None: nothing to draw).
+        drawing: What each tab draws of ``model`` and poses on its own (or None).
         outline: ``(bin_angles, r_max, r_min)`` of the reachable workspace (see
             :func:`~somik.app.scene.workspace_outline`), or None for a general chain.
         warnings: Messages about the URDF (meshes left out), shown to each new session.
@@ -119,7 +120,7 @@ class SharedArm:
     chain: Chain
     planar: PlanarArm | None
     model: Any
-    model_lock: threading.Lock
+    drawing: ArmDrawing | None
     outline: tuple[np.ndarray, np.ndarray, np.ndarray] | None
     warnings: tuple[str, ...] = ()
     tool_frames: tuple[str, ...] = ()
@@ -163,7 +164,8 @@ class SharedArm:
             outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
         frames = (chain.tool_frame, *(name for name, joints in links.items()
                                       if joints == chain.joint_names and name != chain.tool_frame))
-        return cls(config, chain, planar, model, threading.Lock(), outline, messages, frames)
+        drawing = None if model is None else ArmDrawing.from_model(model)
+        return cls(config, chain, planar, model, drawing, outline, messages, frames)
 
     def with_tool_frame(self, tool_frame: str) -> SharedArm:
         """The same arm and model with another of its :attr:`tool_frames` as the tool point
@@ -297,7 +299,7 @@ class Session:
 
     def _build_scene(self) -> SessionScene:
         scene = SessionScene(
-            self.client, self.arm.model, self.arm.model_lock, self.chain.joint_names, self.shown
+            self.client, self.arm.drawing, self.chain.joint_names, self.shown
         )
 
         def on_drag(which: str):
