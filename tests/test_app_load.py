@@ -13,7 +13,10 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from somik.app import App
+from somik import _kernels
+from somik.app import App, StreamOptions
+from somik.app.budget import FrameBudget, RateLimit
+from somik.app.probe import open_tab
 from somik.config import SomikConfig
 
 
@@ -29,7 +32,10 @@ def wait(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
 _FRESH_SERVER = """
 import json, sys, time
 import numba
-from somik.app import App
+from somik import _kernels
+from somik.app import App, StreamOptions
+from somik.app.budget import FrameBudget, RateLimit
+from somik.app.probe import open_tab
 from somik.app.probe import open_tab
 from somik.config import SomikConfig
 
@@ -92,3 +98,109 @@ def app() -> Iterator[App]:
     app = App(SomikConfig(), host="127.0.0.1", port=0)
     yield app
     app.stop()
+
+
+class Loop:
+    """A stand-in frame loop: running or not."""
+
+    def __init__(self, running: bool) -> None:
+        self.running = running
+
+
+def test_frame_budget_is_shared_equally_by_the_streaming_tabs() -> None:
+    budget = FrameBudget(frames_per_s=300.0, tab_rate_hz=50.0)
+    assert budget.period_s() == pytest.approx(1 / 50)  # nobody streams: a tab's own rate
+    loops = [Loop(True) for _ in range(5)]
+    for loop in loops:
+        budget.add(loop)
+    assert budget.streaming == 5 and budget.period_s() == pytest.approx(1 / 50)  # 60 > 50
+    loops += [Loop(k % 2 == 0) for k in range(30)]
+    for loop in loops[5:]:
+        budget.add(loop)
+    assert budget.streaming == 20 and budget.period_s() == pytest.approx(20 / 300)
+    running = [loop for loop in loops if loop.running]
+    for loop in running[:10]:  # ten tabs pause
+        loop.running = False
+    assert budget.streaming == 10 and budget.period_s() == pytest.approx(10 / 300)
+    budget.remove(running[10])
+    assert budget.streaming == 9
+    del loops, running, loop  # closed sessions' loops are forgotten once they are garbage
+    assert budget.streaming == 0
+
+
+def test_rate_limit_counts_what_it_lets_through() -> None:
+    limit = RateLimit(10.0)
+    start = time.perf_counter()
+    passed = sum(limit.ready() for _ in range(20_000))
+    elapsed = time.perf_counter() - start
+    assert passed == limit.count and 1 <= passed <= 10 * elapsed + 1
+
+
+def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_per_s(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A lattice over its stream budget is drawn only on some learning frames (a budget of
+    100 kB/s makes the 6 kB 10x10 lattice one of those): frames not drawn take no snapshot,
+    and the metrics are measured for at most 10 drawn frames a second; pausing shows and
+    records the lattice where it stopped."""
+    app = App(SomikConfig(), host="127.0.0.1", port=0,
+              options=StreamOptions(max_stream_bytes_per_s=1e5))  # fmt: skip
+    probe, session = open_tab(app)
+    try:
+        session.panels.speed.value = 10
+        session.learn()
+        session.learner.pause()
+        calls = {"metrics": 0, "snapshots": 0}
+        metrics = _kernels.lattice_metrics
+
+        def counted_metrics(*args):
+            calls["metrics"] += 1
+            return metrics(*args)
+
+        engine = session.engine
+        snapshot = engine.snapshot
+
+        def counted_snapshot(*args, **kwargs):
+            calls["snapshots"] += 1
+            return snapshot(*args, **kwargs)
+
+        monkeypatch.setattr(_kernels, "lattice_metrics", counted_metrics)
+        monkeypatch.setattr(engine, "snapshot", counted_snapshot)
+        drawn0, measured0 = session.scene.frames, session.metrics_rate.count
+        start = time.perf_counter()
+        for _ in range(40):
+            session._learn_frame()
+        elapsed = time.perf_counter() - start
+        drawn = session.scene.frames - drawn0
+        measured = session.metrics_rate.count - measured0
+        assert 1 <= drawn < 40
+        assert drawn <= elapsed * 1e5 / session.scene.lattice_bytes() + 1
+        assert calls["snapshots"] == drawn
+        assert 1 <= measured <= min(drawn, 10 * elapsed + 1)
+        assert calls["metrics"] == measured  # 400 iterations: no history row fell due
+        session.pause()
+        assert session.snapshot.iteration == engine.iteration == 400
+        assert session.history.iteration[-1] == 400
+    finally:
+        probe.close()
+        app.stop()
+
+
+def test_twenty_tabs_learning_at_once_each_receive_frames(app: App) -> None:
+    """20 headless tabs press Learn over their websockets: all 20 stream at once, each at its
+    share of the server's frame budget, and every one of them receives lattice frames."""
+    tabs = [open_tab(app, timeout=60.0) for _ in range(20)]
+    try:
+        for _, session in tabs:
+            session.panels.speed.value = 10
+        start = time.perf_counter()
+        for probe, _ in tabs:
+            probe.click("Learn")
+        assert wait(lambda: app.budget.streaming == 20, 60.0)
+        assert app.budget.period_s() == pytest.approx(20 / app.options.server_frames_per_s)
+        for probe, _ in tabs:
+            assert wait(lambda probe=probe: probe.count("/som/tips", start) >= 3, 60.0)
+    finally:
+        for probe, _ in tabs:
+            probe.close()
+    assert wait(lambda: app.budget.streaming == 0)

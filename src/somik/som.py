@@ -298,7 +298,8 @@ class SomEngine:
         qe, te, dead = _kernels.lattice_metrics(
             self._weights, self._tips_of(self._state), self._eval_w, self._eval_tip, self._grid
         )
-        return float(qe), float(te), int(dead)
+        self._measured = float(qe), float(te), int(dead)
+        return self._measured
 
     def _record(self) -> None:
         qe, te, dead = self._metrics()
@@ -307,8 +308,12 @@ class SomEngine:
     # ----------------------------------------------------------------------------------------
     # learning
 
-    def step(self, n: int = 1, should_stop: Callable[[], bool] | None = None) -> Snapshot:
-        """Advance ``n`` iterations (at most to the end) and return the snapshot.
+    def step(
+        self, n: int = 1, should_stop: Callable[[], bool] | None = None, snapshot: bool = True
+    ) -> Snapshot | None:
+        """Advance ``n`` iterations (at most to the end) and return the snapshot (None with
+        ``snapshot=False``: a stream that draws only some frames takes :meth:`snapshot` when
+        it draws).
 
         The work is done in slices of at most :data:`_SLICE_WORK` neuron-iterations that end at
         the history boundaries; between two slices the lock is released, so ``snapshot()`` from
@@ -327,7 +332,7 @@ class SomEngine:
             with self._lock:
                 a = self._iteration
                 if a >= stop or (a > start and should_stop is not None and should_stop()):
-                    return self._snapshot_locked()
+                    return self._snapshot_locked() if snapshot else None
                 every = self.history_every
                 b = min(stop, (a // every + 1) * every, a + per_slice)
                 self._learn(a, b)
@@ -400,16 +405,22 @@ class SomEngine:
         with self._lock:
             return np.array(self._history, dtype=float).reshape(-1, 4)
 
-    def snapshot(self) -> Snapshot:
-        """The current lattice (copies: safe to keep while the engine goes on learning)."""
-        with self._lock:
-            return self._snapshot_locked()
+    def snapshot(self, metrics: bool = True) -> Snapshot:
+        """The current lattice (copies: safe to keep while the engine goes on learning).
 
-    def _snapshot_locked(self) -> Snapshot:
+        With ``metrics=False`` its quantisation and topographic error and dead units are the
+        ones measured last (by a snapshot or a history row), not measured again: on a large
+        lattice they cost more than the rest of a snapshot, and a stream needs them only a few
+        times a second.
+        """
+        with self._lock:
+            return self._snapshot_locked(metrics)
+
+    def _snapshot_locked(self, metrics: bool = True) -> Snapshot:
         rows, cols = self.learning.rows, self.learning.cols
         t_last = max(self._iteration - 1, 0)
         radius, alpha = self.schedule.at(t_last)
-        qe, te, dead = self._metrics()
+        qe, te, dead = self._metrics() if metrics else self._measured
         if self.planar is not None:
             arm = self.planar
             wrist = self._weights

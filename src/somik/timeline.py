@@ -120,24 +120,30 @@ class Timeline:
         self._iterations.append(t)
         return True
 
-    def advance(self, n: int, should_stop: Callable[[], bool] | None = None) -> Snapshot:
+    def advance(
+        self, n: int, should_stop: Callable[[], bool] | None = None, snapshot: bool = True
+    ) -> Snapshot | None:
         """Step the engine ``n`` iterations (at most to its end), stopping at each planned
         iteration on the way to keep its snapshot; returns the last snapshot. With
-        ``should_stop``, end early where the engine does (see :meth:`SomEngine.step`)."""
+        ``should_stop``, end early where the engine does (see :meth:`SomEngine.step`). With
+        ``snapshot=False`` only the planned iterations take a snapshot, and None is returned
+        unless the last step ended on one (a stream that draws only some frames)."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"advance needs a number of iterations >= 0, got {n!r}")
         engine = self.engine
         target = min(self.total, engine.iteration + int(n))
         if engine.iteration >= target:
-            return engine.snapshot()
+            return engine.snapshot() if snapshot else None
         while True:
             now = engine.iteration
             k = int(np.searchsorted(self.planned, now, side="right"))
             stop = min(target, int(self.planned[k])) if k < len(self.planned) else target
-            snapshot = engine.step(stop - now, should_stop)
-            self.observe(snapshot)
+            planned = k < len(self.planned) and stop == int(self.planned[k])
+            taken = engine.step(stop - now, should_stop, snapshot=snapshot or planned)
+            if taken is not None:
+                self.observe(taken)
             if engine.iteration >= target or engine.iteration < stop:
-                return snapshot
+                return taken
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> Snapshot:
         """Learn to the end (or until ``should_stop``), keeping the planned snapshots; the last

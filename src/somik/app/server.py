@@ -23,6 +23,7 @@ from somik.arms import arm_scale, is_foreign
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
+from .budget import FrameBudget
 from .session import Session, SharedArm, StreamOptions
 from .warmup import WarmUp
 
@@ -278,6 +279,8 @@ class App:
         check_host(host)
         self.arm = SharedArm.load(config)
         self.options = options or StreamOptions()
+        self.budget = FrameBudget(self.options.server_frames_per_s, self.options.frame_rate_hz)
+        """Frames/s shared by every streaming tab of this server."""
         self.uploads = UploadGuard(uploads or UploadLimits())
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
@@ -313,7 +316,7 @@ class App:
         guard_handlers(client._websock_connection, self._rejected)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         try:
-            session = Session(client, self.arm, self.options)
+            session = Session(client, self.arm, self.options, self.budget)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
             traceback.print_exc()
             client.add_notification(

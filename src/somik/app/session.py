@@ -64,6 +64,7 @@ from somik.timeline import Timeline, lesson_pace
 from somik.tracking import check_drive, resolve_drive, simulate
 
 from .arm_drawing import ArmDrawing
+from .budget import FrameBudget, RateLimit
 from .panels import Panels
 from .scene import SHOW_GROUPS, Recorder, SessionScene, workspace_outline
 from .worker import FrameLoop, LatestJob, SerialQueue
@@ -89,6 +90,13 @@ class StreamOptions:
     0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
     max_recording_s: float = 120.0
     """Longest scene recording kept for the HTML replay, s."""
+    server_frames_per_s: float = 300.0
+    """Frames/s the server streams for all its tabs together, shared equally by the tabs
+    streaming (each at most ``frame_rate_hz``): the server stays within what one core draws,
+    so 20 tabs each get 15 frames/s instead of all slowing to a crawl."""
+    metrics_rate_hz: float = 10.0
+    """Most lattice-metric measurements a second while streaming (only for frames drawn, and
+    in at most a quarter of the time: on a 100x100 lattice one takes seconds)."""
     max_recording_bytes: float = 50e6
     """Most lattice data a recording holds, bytes (with the duration, bounds its memory)."""
     timeline_frames: int = 400
@@ -203,11 +211,21 @@ class Session:
     """
 
     def __init__(
-        self, client: viser.ClientHandle, arm: SharedArm, options: StreamOptions | None = None
+        self,
+        client: viser.ClientHandle,
+        arm: SharedArm,
+        options: StreamOptions | None = None,
+        budget: FrameBudget | None = None,
     ) -> None:
         self.client = client
         self.arm = arm
         self.options = options or StreamOptions()
+        self.budget = budget or FrameBudget(
+            self.options.server_frames_per_s, self.options.frame_rate_hz
+        )
+        """The server's frame budget this tab's streams share (:mod:`somik.app.budget`)."""
+        self.metrics_rate = RateLimit(self.options.metrics_rate_hz)
+        """Lattice metrics measured while learning (``count``: how many so far)."""
         self.chain = arm.chain
         self.config = arm.config
         self.gui_lock = threading.RLock()
@@ -263,16 +281,18 @@ class Session:
         self.panels = Panels(self)
         self.learner = FrameLoop(
             f"somik-learn-{client.client_id}", self._learn_frame, self.options.frame_rate_hz,
-            self._on_error,
+            self._on_error, self.budget.period_s,
         )
         self.player = FrameLoop(
             f"somik-play-{client.client_id}", self._play_frame, self.options.frame_rate_hz,
-            self._on_error,
+            self._on_error, self.budget.period_s,
         )
         self.replayer = FrameLoop(
             f"somik-replay-{client.client_id}", self._replay_frame, self.options.frame_rate_hz,
-            self._on_error,
+            self._on_error, self.budget.period_s,
         )
+        for loop in (self.learner, self.player, self.replayer):
+            self.budget.add(loop)
         cid = client.client_id
         self.relearn = LatestJob(f"somik-relearn-{cid}", self._relearn_job, self._on_error)
         self.tracker = LatestJob(f"somik-track-{cid}", self._track_job, self._on_error)
@@ -789,6 +809,9 @@ class Session:
                 return
             self.status = f"paused at iteration {self.engine.iteration}"
             self.panels.show_status()  # the effect, at once; the readout follows
+            if self.snapshot.iteration != self.engine.iteration:  # frames not drawn since
+                self.snapshot = self.engine.snapshot()
+                self._record_history()
             self._show_snapshot()
             self._readout()
             self._show_trajectory()
@@ -846,12 +869,20 @@ class Session:
                     return True  # lesson pace: this frame holds the picture
             else:
                 n = min(self.speed, left)
-            self.snapshot = self.timeline.advance(n, should_stop=self._stop_learning)
+            self.timeline.advance(n, should_stop=self._stop_learning, snapshot=False)
             done = self.engine.done
+            draw = done or self._may_draw()
+            if draw:  # a snapshot only for frames drawn, metrics at most metrics_rate_hz
+                measure = done or self.metrics_rate.ready()
+                start = time.perf_counter()
+                self.snapshot = self.engine.snapshot(metrics=measure)
+                if measure:
+                    self.metrics_rate.spent(time.perf_counter() - start)
+                    self._record_history()
             if done:
                 self._readout()
                 self.status = f"learned: {self.engine.iteration} iterations"
-            if done or self._may_draw():
+            if draw:
                 self._show_snapshot(streaming=not done)
             if done:
                 self._show_trajectory()
@@ -1191,6 +1222,8 @@ class Session:
             self.gui_queue, self.learner, self.player, self.replayer, self.relearn, self.tracker,
         ):
             worker.close()
+        for loop in (self.learner, self.player, self.replayer):
+            self.budget.remove(loop)
         with self.lock:
             self.engine = self.snapshot = self.trajectory = self.result = None
             self.p_reference = None

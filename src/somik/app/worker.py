@@ -40,6 +40,8 @@ class FrameLoop:
         frame: The work of one frame.
         fps: Target frame rate, frames/s (the loop sleeps off the rest of each period).
         on_error: Called with the exception when ``frame()`` raises.
+        period_s: If given, asked after each frame for the least time to the next one, s
+            (instead of ``1 / fps``): a server's frame budget shared by its tabs.
     """
 
     def __init__(
@@ -48,9 +50,10 @@ class FrameLoop:
         frame: Callable[[], bool],
         fps: float,
         on_error: Callable[[BaseException], None] | None = None,
+        period_s: Callable[[], float] | None = None,
     ) -> None:
         self._frame = frame
-        self._period_s = 1.0 / fps
+        self._period_s = period_s or (lambda: 1.0 / fps)
         self._on_error = on_error
         self._cond = threading.Condition()
         self._running = False
@@ -119,7 +122,7 @@ class FrameLoop:
                 if not keep_going:
                     self._running = False
                 self._cond.notify_all()
-            next_t += self._period_s
+            next_t += self._period_s()
             delay = next_t - time.perf_counter()
             if delay > 0:
                 with self._cond:
