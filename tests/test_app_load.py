@@ -13,7 +13,6 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from somik import _kernels
 from somik.app import App, StreamOptions
 from somik.app.budget import FrameBudget, RateLimit
 from somik.app.probe import open_tab
@@ -32,7 +31,6 @@ def wait(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
 _FRESH_SERVER = """
 import json, sys, time
 import numba
-from somik import _kernels
 from somik.app import App, StreamOptions
 from somik.app.budget import FrameBudget, RateLimit
 from somik.app.probe import open_tab
@@ -141,30 +139,25 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
 ) -> None:
     """A lattice over its stream budget is drawn only on some learning frames (a budget of
     100 kB/s makes the 6 kB 10x10 lattice one of those): frames not drawn take no snapshot,
-    and the metrics are measured for at most 10 drawn frames a second; pausing shows and
-    records the lattice where it stopped."""
+    and the metrics are measured for at most 10 drawn frames a second; pausing shows the
+    lattice where it stopped."""
     app = App(SomikConfig(), host="127.0.0.1", port=0,
               options=StreamOptions(max_stream_bytes_per_s=1e5))  # fmt: skip
     probe, session = open_tab(app)
     try:
         session.panels.speed.value = 10
+        session.set_lesson_pace(False)  # 10 iterations every frame
         session.learn()
         session.learner.pause()
-        calls = {"metrics": 0, "snapshots": 0}
-        metrics = _kernels.lattice_metrics
-
-        def counted_metrics(*args):
-            calls["metrics"] += 1
-            return metrics(*args)
-
+        calls = {"measured": 0, "snapshots": 0}
         engine = session.engine
         snapshot = engine.snapshot
 
-        def counted_snapshot(*args, **kwargs):
+        def counted_snapshot(metrics: bool = True):
             calls["snapshots"] += 1
-            return snapshot(*args, **kwargs)
+            calls["measured"] += metrics
+            return snapshot(metrics)
 
-        monkeypatch.setattr(_kernels, "lattice_metrics", counted_metrics)
         monkeypatch.setattr(engine, "snapshot", counted_snapshot)
         drawn0, measured0 = session.scene.frames, session.metrics_rate.count
         start = time.perf_counter()
@@ -177,10 +170,9 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
         assert drawn <= elapsed * 1e5 / session.scene.lattice_bytes() + 1
         assert calls["snapshots"] == drawn
         assert 1 <= measured <= min(drawn, 10 * elapsed + 1)
-        assert calls["metrics"] == measured  # 400 iterations: no history row fell due
+        assert calls["measured"] == measured
         session.pause()
         assert session.snapshot.iteration == engine.iteration == 400
-        assert session.history.iteration[-1] == 400
     finally:
         probe.close()
         app.stop()

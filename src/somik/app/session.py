@@ -811,7 +811,6 @@ class Session:
             self.panels.show_status()  # the effect, at once; the readout follows
             if self.snapshot.iteration != self.engine.iteration:  # frames not drawn since
                 self.snapshot = self.engine.snapshot()
-                self._record_history()
             self._show_snapshot()
             self._readout()
             self._show_trajectory()
@@ -878,7 +877,6 @@ class Session:
                 self.snapshot = self.engine.snapshot(metrics=measure)
                 if measure:
                     self.metrics_rate.spent(time.perf_counter() - start)
-                    self._record_history()
             if done:
                 self._readout()
                 self.status = f"learned: {self.engine.iteration} iterations"
