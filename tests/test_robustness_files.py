@@ -477,3 +477,53 @@ def test_any_path_is_written_or_refused_in_one_line(
     if code != 0:
         assert code == 2 and len(captured.err.splitlines()) == 1, captured.err
         assert captured.err.startswith("somik: error: ")
+
+
+# --------------------------------------------------------------------------------------------
+# --help is written for a person (issue 10, part 5)
+
+
+@pytest.mark.parametrize("command", ["learn", "track", "serve", "figures", "bench"])
+def test_help_has_readable_metavars_and_no_internal_words(
+    command: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("COLUMNS", "100")
+    assert run([command, "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "{None}" not in text and "(default: None)" not in text and "FLOAT" not in text
+    assert "the issues" not in text and "tracking.duration_s" not in text
+
+
+def test_docstring_args_are_joined_for_tyro() -> None:
+    """tyro keeps the line breaks of a parameter's description: each entry is put on one line
+    (the rest of the docstring is left as it is)."""
+    from somik.cli import _args_on_one_line
+
+    doc = """Do it.
+
+    More text
+    on two lines.
+
+    Args:
+        seed: Seed of the run. The table uses seeds seed to
+            seed + seeds - 1.
+        table: Markdown file.
+    """
+    joined = _args_on_one_line(doc)
+    lines = joined.splitlines()
+    assert "        seed: Seed of the run. The table uses seeds seed to seed + seeds - 1." in lines
+    assert "        table: Markdown file." in lines
+    assert "    More text" in lines and "    on two lines." in lines
+
+
+@pytest.mark.parametrize(("argv", "said"), [
+    (["track", "--kp", "x"], "cannot read 'x' (numbers are expected)"),
+    (["learn", "--rows", "x"], "cannot read 'x' ('x' is not a whole number)"),
+    (["learn", "--start", "1", "2"], "(3 values are expected, got 2)"),
+])
+def test_parse_errors_name_no_internal_types(
+    argv: list[str], said: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert run(argv) == 2
+    line = one_error_line(capsys)
+    assert said in line and "{None}" not in line and "tuple[" not in line

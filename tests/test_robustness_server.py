@@ -162,3 +162,51 @@ def test_rejected_messages_log_one_rate_limited_line_each(
     assert all(r.getMessage().startswith("somik: rejected") for r in records)
     assert len(records) < 30, [r.getMessage() for r in records]  # 60 rejections, rate-limited
     assert "Traceback" not in capfd.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# small ones: a taken port, the server's URDF path
+
+
+def test_a_taken_port_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    from somik.cli import main
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(SystemExit) as info:
+            main(["serve", "--port", str(port)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err == (f"somik: error: port {port} on 127.0.0.1 is in use (Address already in use); "
+                   "give another --port, or --port 0 for any free one\n")
+
+
+def test_tabs_see_the_urdf_by_name_not_its_path(tmp_path) -> None:
+    import shutil
+
+    from somik.config import config_from_dict, dumps_config, loads_config
+    from somik.data import bundled_urdf
+
+    folder = tmp_path / "lecturer-private-folder"
+    folder.mkdir()
+    urdf = folder / "arm.urdf"
+    shutil.copy(bundled_urdf(), urdf)
+    app = App(config_from_dict({"robot": {"urdf": str(urdf)}}), host="127.0.0.1", port=0)
+    try:
+        probe, session = open_tab(app, ready="Load config")
+        shown = dumps_config(session.shown_config())
+        assert 'urdf = "arm.urdf"' in shown and "lecturer-private-folder" not in shown
+        session.notify("URDF", f"mesh {folder}/meshes/a.stl of {urdf} cannot be read")
+        assert probe.wait_for(lambda: notes(probe, "mesh a.stl of arm.urdf cannot be read") == 1)
+        assert not any("lecturer-private" in t + b for t, b in probe.notifications)
+        probe.upload("Load config", "back.toml", shown.encode())  # its own download, back
+        assert probe.wait_for(lambda: session.status == "loaded back.toml")
+        assert not any("ignored" in b for _, b in probe.notifications)
+        assert loads_config(shown).robot.urdf == "arm.urdf"
+        probe.close()
+    finally:
+        app.stop()

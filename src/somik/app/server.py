@@ -53,6 +53,24 @@ def check_host(host: str) -> None:
         ) from None
 
 
+def check_port(host: str, port: int) -> None:
+    """Raise :class:`ConfigError` if ``port`` (not 0) is taken on ``host``: viser would quietly
+    serve on the next free port, and the address printed or bookmarked would be another
+    program's. ``--port 0`` asks for any free port (the one taken is printed)."""
+    if port == 0:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+            probe.bind((host, port))
+    except OSError as exc:
+        raise ConfigError(
+            f"port {port} on {host} is in use ({exc.strerror}); give another --port, or "
+            "--port 0 for any free one"
+        ) from None
+
+
 @dataclass(frozen=True)
 class UploadLimits:
     """Bytes of unfinished uploads the server holds in memory (viser keeps every part of an
@@ -264,7 +282,7 @@ class App:
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
-        ConfigError: this machine cannot listen on ``host``.
+        ConfigError: this machine cannot listen on ``host``, or ``port`` (not 0) is taken.
     """
 
     def __init__(
@@ -277,6 +295,7 @@ class App:
         uploads: UploadLimits | None = None,
     ) -> None:
         check_host(host)
+        check_port(host, port)
         self.arm = SharedArm.load(config)
         self.options = options or StreamOptions()
         self.budget = FrameBudget(self.options.server_frames_per_s, self.options.frame_rate_hz)
@@ -286,6 +305,10 @@ class App:
         self.sessions: dict[int, Session] = {}
         """Live sessions by viser client id."""
         self.server = viser.ViserServer(host=host, port=port, label="somik", verbose=verbose)
+        if port != 0 and self.server.get_port() != port:  # taken between the check and now
+            self.server.stop()
+            raise ConfigError(f"port {port} on {host} is in use; give another --port, or "
+                              "--port 0 for any free one")
         self.server.scene.set_up_direction("+z")
         # 1.36 m from the arm's workspace in front of the arm plane, aimed a little right of it
         # so that the arm, lattice and path fill the part of the window the GUI panel leaves

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import threading
 import time
 import warnings
@@ -47,7 +48,7 @@ from somik.config import (
     loads_config,
     per_joint,
 )
-from somik.errors import ConfigError, SomikError
+from somik.errors import ConfigError, SomikError, one_line
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import (
@@ -68,6 +69,13 @@ from .budget import FrameBudget, RateLimit
 from .panels import Panels
 from .scene import SHOW_GROUPS, Recorder, SessionScene, workspace_outline
 from .worker import FrameLoop, LatestJob, SerialQueue
+
+
+def without_folders(text: str) -> str:
+    """``text`` with every absolute path cut to its last part (``/srv/arms/ur5/ur5.urdf`` ->
+    ``ur5.urdf``): a tab is told which of the server's files a message is about, not where the
+    server keeps them."""
+    return re.sub(r"(?<![\w.~])/(?:[^/\s'\"]+/)+", "", text)
 
 
 @dataclass(frozen=True)
@@ -306,11 +314,14 @@ class Session:
     # -- helpers ------------------------------------------------------------------------------
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
-        """A notification in this tab (errors stay until closed, others close after 4 s)."""
+        """A notification in this tab (errors stay until closed, others close after 4 s). Its
+        text is made one readable line (:func:`~somik.errors.one_line`) and shows the server's
+        files by name only (:func:`without_folders`)."""
         if self.closed:
             return
         self.client.add_notification(
-            title, body, color="red" if error else None,
+            one_line(without_folders(title)), one_line(without_folders(body)),
+            color="red" if error else None,
             auto_close_seconds=None if error else 4.0,
         )
 
@@ -1132,9 +1143,15 @@ class Session:
             text = self.result.csv_text()
         self._send("track.csv", text)
 
+    def shown_config(self) -> SomikConfig:
+        """The configuration as a tab sees it: the server's URDF by file name, not its path."""
+        robot = self.config.robot
+        return replace(self.config, robot=replace(robot, urdf=Path(robot.urdf).name)) if (
+            robot.urdf) else self.config
+
     def download_config(self) -> None:
         with self.lock:
-            text = dumps_config(self.config)
+            text = dumps_config(self.shown_config())
         self._send("somik.toml", text)
 
     def load_config(self, name: str, content: bytes) -> None:
@@ -1150,7 +1167,7 @@ class Session:
             raise ConfigError(f"config {name!r} is not UTF-8 text") from None
         uploaded = loads_config(text)
         config = self._check(replace(uploaded, robot=self.config.robot))
-        ignored = uploaded.robot != self.config.robot
+        ignored = uploaded.robot not in (self.config.robot, self.shown_config().robot)
         PtpPath.from_config(config.path)
         self._pause_learning()
         self.player.pause()

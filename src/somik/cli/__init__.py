@@ -26,6 +26,38 @@ DESCRIPTION = (
 )
 
 
+def option(metavar: str) -> Any:
+    """tyro marker of an option shown as ``metavar`` (words a person reads, not a type) whose
+    default its help text names (tyro's own "(default: None)" would say nothing)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
+def _args_on_one_line(doc: str | None) -> str | None:
+    """``doc`` with each entry of its ``Args:`` section on one line: tyro keeps the line breaks
+    of a parameter's description, so a wrapped docstring line would break the help mid-sentence
+    (rich wraps the joined line to the terminal instead)."""
+    if doc is None:
+        return None
+    out: list[str] = []
+    indent: int | None = None
+    in_args = False
+    for line in doc.splitlines():
+        stripped = line.strip()
+        depth = len(line) - len(line.lstrip())
+        if stripped in ("Args:", "Arguments:"):
+            in_args, indent = True, None
+        elif in_args and not stripped:
+            in_args = False
+        elif in_args:
+            indent = depth if indent is None else indent
+            if depth > indent and out:
+                out[-1] += f" {stripped}"
+                continue
+            in_args = depth == indent
+        out.append(line)
+    return "\n".join(out)
+
+
 def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
     from somik.cli.bench import bench
@@ -42,6 +74,19 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     return commands
 
 
+_PLAIN = (
+    (r"no type matching .+? could be instantiated from \[(.*?)\]\.?", r"cannot read \1"),
+    (r"tuple\[[^\]]*\]: input length (\d+) did not match expected argument count (\d+) of .*?"
+     r"(?=\)|$)", r"\2 values are expected, got \1"),
+    (r"tuple\[float, \.\.\.\]: Could not find valid parse for arguments: \[.*?\]",
+     "numbers are expected"),
+    (r"int: invalid literal for int\(\) with base 10: ('.*?')", r"\1 is not a whole number"),
+    (r"float: could not convert string to float: ('.*?')", r"\1 is not a number"),
+)
+"""tyro's words for a value it cannot parse (its internal type names, e.g. ``{None}|INT``), and
+what the condensed message says instead."""
+
+
 def _one_line(box: str, argv: list[str]) -> str:
     """Condense tyro's boxed parse error into one line: its title and first paragraph, the
     reasons it lists (without the ``None`` of options that default to the config), and where
@@ -49,14 +94,22 @@ def _one_line(box: str, argv: list[str]) -> str:
     whole, so that it can be pasted."""
     text = re.sub(r"\x1b\[[0-9;]*m", "", box)
     lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
+
+    def rule(line: str) -> bool:  # a box's inner rule, or the dashes of tyro's plain style
+        return len(line) >= 3 and set(line) <= {"─", "-"}
+
     title, help_hint, body, reasons = "", "", [], []
     section = "body"
-    for line in lines:
-        if line.startswith("─") and line.strip("─ ") and not title:
-            title = line.strip("─ ")
-            continue
-        if not line.strip("─ "):
-            if line and set(line) <= {"─", " "}:
+    for k, line in enumerate(lines):
+        if not title and not body and line:
+            if line.startswith("─") and line.strip("─ "):  # ╭─ Title ───╮
+                title = line.strip("─ ")
+                continue
+            if not rule(line) and k + 1 < len(lines) and rule(lines[k + 1]):  # Title / ----
+                title = line
+                continue
+        if rule(line) or not line:
+            if rule(line) and (body or reasons):
                 section = "after"
             elif section == "body" and body:
                 section = "more"
@@ -69,7 +122,7 @@ def _one_line(box: str, argv: list[str]) -> str:
             body.append(line)
         elif section == "more" and line.startswith("- ") and "NoneType" not in line:
             reasons.append(re.sub(r"<class '(\w+)'>", r"\1", line[2:]))
-        elif section == "more" and reasons:
+        elif section == "more" and reasons and not line.startswith("- "):
             reasons[-1] += f" {line}"
     message = " ".join(body)
     if reasons:
@@ -78,6 +131,8 @@ def _one_line(box: str, argv: list[str]) -> str:
     if title and not message.startswith(title):
         message = f"{title}: {message}"
     message = re.sub(r"\s+", " ", message).strip()
+    for pattern, plain in _PLAIN:
+        message = re.sub(pattern, plain, message)
     for value in sorted({v for v in argv if 20 < len(v) <= 4096 and " " not in v}, key=len,
                         reverse=True):
         wrapped = r"\s?".join(map(re.escape, value))
@@ -99,7 +154,10 @@ def _real_stderr(fn: Callable[..., Any], stream: Any) -> Callable[..., Any]:
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
     stderr = sys.stderr
-    commands = {name: _real_stderr(fn, stderr) for name, fn in _subcommands().items()}
+    commands = {}
+    for name, fn in _subcommands().items():
+        fn.__doc__ = _args_on_one_line(fn.__doc__)  # tyro reads the function's own docstring
+        commands[name] = _real_stderr(fn, stderr)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):

@@ -1,4 +1,4 @@
-"""``somik bench``: the speed and accuracy figures the issues name, measured on this machine."""
+"""``somik bench``: somik's speed and accuracy, measured on this machine."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ AREAS: tuple[Area, ...] = (
 
 
 def bench(only: tuple[Area, ...] = AREAS, quick: bool = False) -> int:
-    """Measure and print the speed and accuracy figures the issues name, area by area.
+    """Measure and print somik's speed and accuracy on this machine, area by area.
 
     Args:
         only: Areas to measure, in this order.

@@ -11,24 +11,28 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Annotated
 
+import tyro
+
+from somik.cli import option
 from somik.config import SomikConfig, check_outputs, load_config
 from somik.errors import ConfigError
 
 
 def figures(
-    out: Path | None = None,
-    seed: int | None = None,
-    table: Path | None = None,
-    seeds: int = 5,
-    config: Path | None = None,
+    out: Annotated[Path | None, option("DIR")] = None,
+    seed: Annotated[int | None, option("S")] = None,
+    table: Annotated[Path | None, option("FILE.md")] = None,
+    seeds: Annotated[int, tyro.conf.arg(metavar="N")] = 5,
+    config: Annotated[Path | None, option("FILE.toml")] = None,
 ) -> int:
     """Reproduce the paper's figures from a real run, and the table of measured metrics.
 
     Args:
         out: Folder for the PNG figures and metrics.md (created if missing).
-        seed: Seed of the run (default: the configuration's learning.seed, 0). The table uses
-            seeds seed .. seed + seeds - 1.
+        seed: Seed of the run (default: the configuration's, 0). The table uses seeds seed to
+            seed + seeds - 1.
         table: Markdown file whose generated metrics table (between its marker lines) is
             rewritten; a new file is created with the markers.
         seeds: Number of seeds the table takes medians over.

@@ -19,6 +19,7 @@ import tyro
 
 from somik import config as config_io
 from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
+from somik.cli import option
 from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
@@ -158,35 +159,30 @@ def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
     return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
 
 
-def _opt(metavar: str) -> object:
-    """tyro marker of an option that defaults to 'from the config file, else the default'."""
-    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
-
-
 def learn(
-    start: Annotated[tuple[float, float, float] | None, _opt("X Y Z")] = None,
-    end: Annotated[tuple[float, float, float] | None, _opt("X Y Z")] = None,
-    phi_start: Annotated[float | None, _opt("DEG")] = None,
-    phi_end: Annotated[float | None, _opt("DEG")] = None,
-    rows: Annotated[int | None, _opt("R")] = None,
-    cols: Annotated[int | None, _opt("C")] = None,
-    iterations: Annotated[int | None, _opt("N")] = None,
-    seed: Annotated[int | None, _opt("S")] = None,
-    schedule: Annotated[str | None, _opt("PRESET_OR_TOML")] = None,
+    start: Annotated[tuple[float, float, float] | None, option("X Y Z")] = None,
+    end: Annotated[tuple[float, float, float] | None, option("X Y Z")] = None,
+    phi_start: Annotated[float | None, option("DEG")] = None,
+    phi_end: Annotated[float | None, option("DEG")] = None,
+    rows: Annotated[int | None, option("R")] = None,
+    cols: Annotated[int | None, option("C")] = None,
+    iterations: Annotated[int | None, option("N")] = None,
+    seed: Annotated[int | None, option("S")] = None,
+    schedule: Annotated[str | None, option("PRESET_OR_TOML")] = None,
     readout: Annotated[
-        Literal["waypoints", "lookup", "refined"] | None, _opt("{waypoints,lookup,refined}")
+        Literal["waypoints", "lookup", "refined"] | None, option("{waypoints,lookup,refined}")
     ] = None,
-    samples: Annotated[int | None, _opt("K")] = None,
-    urdf: Annotated[Path | None, _opt("PATH")] = None,
-    robot: Annotated[RobotName | None, _opt("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
-    tool_frame: Annotated[str | None, _opt("LINK")] = None,
+    samples: Annotated[int | None, option("K")] = None,
+    urdf: Annotated[Path | None, option("PATH")] = None,
+    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
+    tool_frame: Annotated[str | None, option("LINK")] = None,
     package_path: Annotated[
         tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
     ] = (),
-    config: Annotated[Path | None, _opt("FILE.toml")] = None,
-    out: Annotated[Path | None, _opt("traj.csv")] = None,
-    metrics: Annotated[Path | None, _opt("metrics.json")] = None,
-    save_config: Annotated[Path | None, _opt("FILE.toml")] = None,
+    config: Annotated[Path | None, option("FILE.toml")] = None,
+    out: Annotated[Path | None, option("traj.csv")] = None,
+    metrics: Annotated[Path | None, option("metrics.json")] = None,
+    save_config: Annotated[Path | None, option("FILE.toml")] = None,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
 ) -> int:
     """Learn the PTP path with the SOM, read out a joint trajectory and summarise its metrics.

@@ -8,18 +8,17 @@ from typing import Annotated
 import tyro
 
 from somik.arms import PUBLISHED_ARMS, RobotName, with_robot
+from somik.cli import option
 from somik.config import SomikConfig, load_config
 
 
 def serve(
-    urdf: Path | None = None,
-    host: str = "127.0.0.1",
-    port: int = 8080,
-    config: Path | None = None,
-    robot: Annotated[
-        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
-    ] = None,
-    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    urdf: Annotated[Path | None, option("FILE.urdf")] = None,
+    host: Annotated[str, tyro.conf.arg(metavar="ADDRESS")] = "127.0.0.1",
+    port: Annotated[int, tyro.conf.arg(metavar="PORT")] = 8080,
+    config: Annotated[Path | None, option("FILE.toml")] = None,
+    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
+    tool_frame: Annotated[str | None, option("LINK")] = None,
     package_path: Annotated[
         tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
     ] = (),
@@ -27,12 +26,14 @@ def serve(
     """Open the browser app: drag the PTP points, watch the lattice learn, track the path.
 
     Args:
-        urdf: URDF of a serial-chain arm (default: the bundled arm of the paper).
+        urdf: URDF of a serial-chain arm (default: the bundled arm of the paper). Tabs are
+            shown its file name, not where it is on this machine.
         host: Address to bind. 127.0.0.1 serves this machine only; any other address lets
             everyone who can reach it drive a session (a warning is printed).
-        port: TCP port.
-        config: TOML configuration every session starts from (``--urdf`` overrides its
-            ``[robot] urdf``).
+        port: TCP port. If another program has it, serve stops with one line; 0 takes any
+            free port (the address printed says which).
+        config: somik TOML configuration every session starts from (--urdf overrides its
+            [robot] urdf).
         robot: A published arm by name, with its tool frame (needs pip install
             'somik[robots]').
         tool_frame: Link whose origin is the tool point (needed where the URDF branches; the

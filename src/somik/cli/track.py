@@ -18,6 +18,7 @@ import numpy as np
 import tyro
 
 from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
+from somik.cli import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
@@ -44,36 +45,41 @@ def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) 
 
 
 def track(
-    trajectory: Path | None = None,
-    out: Path = Path("track.csv"),
-    metrics: Path | None = None,
-    config: Path | None = None,
-    duration: float | None = None,
-    kp: tuple[float, ...] | None = None,
-    kd: tuple[float, ...] | None = None,
-    rate: float | None = None,
-    readout: Literal["waypoints", "lookup", "refined"] | None = None,
-    urdf: Annotated[Path | None, tyro.conf.arg(metavar="PATH")] = None,
-    robot: Annotated[
-        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
+    trajectory: Annotated[Path | None, option("traj.csv")] = None,
+    out: Annotated[Path, tyro.conf.arg(metavar="track.csv")] = Path("track.csv"),
+    metrics: Annotated[Path | None, option("metrics.json")] = None,
+    config: Annotated[Path | None, option("FILE.toml")] = None,
+    duration: Annotated[float | None, option("S")] = None,
+    kp: Annotated[tuple[float, ...] | None, option("[KP ...]")] = None,
+    kd: Annotated[tuple[float, ...] | None, option("[KD ...]")] = None,
+    rate: Annotated[float | None, option("HZ")] = None,
+    readout: Annotated[
+        Literal["waypoints", "lookup", "refined"] | None, option("{waypoints,lookup,refined}")
     ] = None,
-    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    urdf: Annotated[Path | None, option("FILE.urdf")] = None,
+    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
+    tool_frame: Annotated[str | None, option("LINK")] = None,
 ) -> int:
     """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
 
+    Options left out come from --config if given, else the defaults named below (the paper's
+    Fig. 7 set-up: maxon RE 30 motors behind 100:1 gears).
+
     Args:
-        trajectory: traj.csv to track (as `somik learn` writes it); without one, learn with the
-            configuration first and track its readout.
-        out: Where to write the time series (track.csv).
-        metrics: Also write the tracking metrics as JSON here.
-        config: TOML configuration (defaults: the paper's scenario, RE 30 motors).
-        duration: Time to travel the path, s (tracking.duration_s).
+        trajectory: Joint trajectory to track, a CSV as somik learn --out writes it (default:
+            learn with the configuration first and track its readout).
+        out: Where to write the tracked run as CSV (time, reference, angles, velocities,
+            voltages, torques and tip position per control tick).
+        metrics: Also write the tracking metrics here as JSON.
+        config: somik TOML configuration (arm, path, lattice, readout, tracking, motors).
+        duration: Time to travel the path, s (default 2).
         kp: Proportional gain, N m/rad: one value for all joints or one per joint; the flag
-            alone: from the arm (the paper's for the bundled arm).
+            alone: from the arm (default: the paper's 2000 for the bundled arm).
         kd: Derivative gain, N m s/rad: one value for all joints or one per joint; the flag
-            alone: from the arm (the paper's for the bundled arm).
-        rate: Control rate, Hz (tracking.rate_hz).
-        readout: Readout of the learned lattice when no trajectory is given (readout.method).
+            alone: from the arm (default: the paper's 20 for the bundled arm).
+        rate: Control rate, Hz (default 1000).
+        readout: Readout of the lattice learned here when no trajectory is given (default
+            refined).
         urdf: URDF of the arm (default the config's, else the bundled arm of the paper); a
             trajectory's joint columns must be this arm's joints.
         robot: A published arm by name, with its tool frame (needs pip install
