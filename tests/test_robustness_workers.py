@@ -33,9 +33,10 @@ def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG)):
         probe.set_value(label, value)
     assert probe.wait_for(lambda: (session.config.learning.rows, session.config.learning.cols,
-                                   session.config.learning.iterations) == (100, 100, BIG), 30)
+                                   session.config.learning.iterations) == (100, 100, BIG), 60)
+    assert session.gui_queue.wait_idle(120)  # a new 100 x 100 engine takes a few seconds
     probe.set_value("Live re-learn", True)
-    assert probe.wait_for(lambda: session.live_relearn and held_elsewhere(session.lock), 30)
+    assert probe.wait_for(lambda: session.live_relearn and held_elsewhere(session.lock), 60)
     return probe, session  # the re-learn runs (it holds the state lock while it learns)
 
 
@@ -53,7 +54,7 @@ def test_pause_stops_a_live_relearn_of_3_million_iterations(app: App) -> None:
     # Pause then reads the paused lattice out
     assert probe.wait_for(lambda: session.trajectory is not None, 30)
     assert session.status.startswith("paused at iteration")
-    assert 0 < session.engine.iteration < BIG // 100  # stopped long before its end
+    assert session.engine.iteration < BIG // 100  # stopped long before its end
     probe.close()
 
 
@@ -73,10 +74,11 @@ def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
     after the engine's current slice, so the lattice stops off the frame boundary."""
     probe, session = open_tab(app)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG),
-                         ("Iterations/frame", 1000)):
+                         ("Iterations per frame", 1000)):
         probe.set_value(label, value)
     assert probe.wait_for(lambda: session.speed == 1000
-                          and session.config.learning.iterations == BIG, 30)
+                          and session.config.learning.iterations == BIG, 60)
+    assert session.gui_queue.wait_idle(120)
     probe.click("Learn")
     assert probe.wait_for(lambda: session.engine.iteration > 0, 30)
     probe.click("Pause")
@@ -89,8 +91,11 @@ def test_a_step_stops_after_one_slice_when_asked() -> None:
     chain = load_chain(None)
     path = PtpPath.from_config(PathConfig())
     engine = SomEngine(chain, path, LearningConfig(rows=100, cols=100, iterations=BIG))
-    engine.step(10_000, should_stop=lambda: True)
+    answers = iter([False, True])  # go on before the first slice, stop before the second
+    engine.step(10_000, should_stop=lambda: next(answers))
     assert engine.iteration == _SLICE_WORK // 10_000  # one slice of work, not 10^4 iterations
+    engine.step(10_000, should_stop=lambda: True)
+    assert engine.iteration == _SLICE_WORK // 10_000  # asked before any work: none done
 
 
 def test_slicing_and_stopping_do_not_change_the_result() -> None:
@@ -101,6 +106,7 @@ def test_slicing_and_stopping_do_not_change_the_result() -> None:
     engine = SomEngine(chain, path, learning)
     asked = []
     while not engine.done:
-        engine.run(should_stop=lambda: asked.append(1) is None)  # stop after every slice
+        asked.append(engine.iteration)
+        engine.run(should_stop=lambda: engine.iteration > asked[-1])  # one slice per call
     assert len(asked) > 3
     np.testing.assert_array_equal(engine.snapshot().q, whole.q)

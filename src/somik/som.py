@@ -317,21 +317,20 @@ class SomEngine:
 
         The work is done in slices of at most :data:`_SLICE_WORK` neuron-iterations that end at
         the history boundaries; between two slices the lock is released, so ``snapshot()`` from
-        another thread waits for the current slice, not for the whole step, and after each
-        slice ``should_stop()`` is asked: when it is true, the step ends there (at least one
-        slice, fewer than ``n`` iterations done; :attr:`iteration` says how many).
+        another thread waits for the current slice, not for the whole step, and before each
+        slice ``should_stop()`` is asked: when it is true, the step ends there (fewer than
+        ``n`` iterations done, maybe none; :attr:`iteration` says how many).
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
         with self._lock:
-            start = self._iteration
-            stop = min(self.total, start + int(n))
+            stop = min(self.total, self._iteration + int(n))
         work = _SLICE_WORK if self.planar is not None else _SLICE_WORK // 4
         per_slice = max(1, work // len(self._grid))
         while True:
             with self._lock:
                 a = self._iteration
-                if a >= stop or (a > start and should_stop is not None and should_stop()):
+                if a >= stop or (should_stop is not None and should_stop()):
                     return self._snapshot_locked() if snapshot else None
                 every = self.history_every
                 b = min(stop, (a // every + 1) * every, a + per_slice)
