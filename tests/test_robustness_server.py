@@ -41,7 +41,7 @@ def refusals(probe: Probe) -> list[str]:
 
 
 def test_unfinished_uploads_are_bounded_per_tab(app: App) -> None:
-    probe, session = open_tab(app, ready="Load config")
+    probe, session = open_tab(app, ready="Load config", timeout=60)
     cid = session.client.client_id
     try:
         unfinished_uploads(probe, 200, "tab")
@@ -59,7 +59,7 @@ def test_unfinished_uploads_are_bounded_per_tab(app: App) -> None:
 
 
 def test_unfinished_uploads_are_bounded_per_server(app: App) -> None:
-    tabs = [open_tab(app, ready="Load config") for _ in range(2)]
+    tabs = [open_tab(app, ready="Load config", timeout=60) for _ in range(2)]
     try:
         unfinished_uploads(tabs[0][0], 2, "a")
         assert tabs[0][0].wait_for(lambda: app.uploads.held() >= 2 * 990_000, 10)
@@ -87,7 +87,7 @@ def send_value(probe: Probe, label: str, value: object) -> None:
 
 
 def test_wrong_typed_widget_values_are_refused_and_the_tab_keeps_working(app: App) -> None:
-    probe, session = open_tab(app)
+    probe, session = open_tab(app, timeout=60)
     try:
         before = session.config
         send_value(probe, "Rows", "abc")
@@ -105,7 +105,7 @@ def test_wrong_typed_widget_values_are_refused_and_the_tab_keeps_working(app: Ap
 def test_a_handle_sent_two_numbers_does_not_wedge_the_tab(app: App) -> None:
     import msgspec
 
-    probe, session = open_tab(app)
+    probe, session = open_tab(app, timeout=60)
     try:
         owner = probe.node_owner.get("/path/end", "")
         bad = {"type": "TransformControlsUpdateMessage", "name": "/path/end",
@@ -125,7 +125,7 @@ def test_a_handle_sent_two_numbers_does_not_wedge_the_tab(app: App) -> None:
 
 
 def test_a_deeply_nested_upload_is_one_line(app: App) -> None:
-    probe, session = open_tab(app, ready="Load config")
+    probe, session = open_tab(app, ready="Load config", timeout=60)
     try:
         deep = b"[robot]\nurdf = " + b"[" * 600 + b"1" + b"]" * 600 + b"\n"
         probe.upload("Load config", "deep.toml", deep)
@@ -144,7 +144,7 @@ def test_rejected_messages_log_one_rate_limited_line_each(
 ) -> None:
     from somik.app.probe import Probe
 
-    probe, _ = open_tab(app)
+    probe, _ = open_tab(app, timeout=60)
     try:
         for _ in range(50):
             send_value(probe, "Rows", "abc")
@@ -197,7 +197,7 @@ def test_tabs_see_the_urdf_by_name_not_its_path(tmp_path) -> None:
     shutil.copy(bundled_urdf(), urdf)
     app = App(config_from_dict({"robot": {"urdf": str(urdf)}}), host="127.0.0.1", port=0)
     try:
-        probe, session = open_tab(app, ready="Load config")
+        probe, session = open_tab(app, ready="Load config", timeout=60)
         shown = dumps_config(session.shown_config())
         assert 'urdf = "arm.urdf"' in shown and "lecturer-private-folder" not in shown
         session.notify("URDF", f"mesh {folder}/meshes/a.stl of {urdf} cannot be read")

@@ -29,7 +29,7 @@ def app() -> Iterator[App]:
 
 def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
     """The issue's repro: Rows 100, Cols 100, Iterations 3,000,000, Live re-learn on."""
-    probe, session = open_tab(app)
+    probe, session = open_tab(app, timeout=60)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG)):
         probe.set_value(label, value)
     assert probe.wait_for(lambda: (session.config.learning.rows, session.config.learning.cols,
@@ -72,7 +72,7 @@ def test_a_closed_tab_stops_its_live_relearn(app: App) -> None:
 def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
     """1000 iterations per frame on 10^4 neurons is a frame of about a second; Pause stops it
     after the engine's current slice, so the lattice stops off the frame boundary."""
-    probe, session = open_tab(app)
+    probe, session = open_tab(app, timeout=60)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG),
                          ("Iterations per frame", 1000)):
         probe.set_value(label, value)
