@@ -29,6 +29,11 @@ DEFAULT_STORAGE = "sqlite:///somik-tune.db"
 """The study storage when --storage is not given: an SQLite file in the current folder."""
 
 
+def _opt(metavar: str) -> object:
+    """tyro marker of an option whose default the help text states itself."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
 def _check_out(out: Path | None, inputs: dict[str, str | Path | None]) -> None:
     """Refuse an --out that cannot be written before the search (the project's output checks,
     and a folder this process may write a new file in)."""
@@ -59,20 +64,21 @@ def tune(
     trials: int = 30,
     seeds: int = 3,
     storage: Annotated[str, tyro.conf.arg(metavar="URL")] = DEFAULT_STORAGE,
-    study: Annotated[str | None, tyro.conf.arg(metavar="NAME")] = None,
-    out: Annotated[Path | None, tyro.conf.arg(metavar="best.toml")] = None,
+    study: Annotated[str | None, _opt("NAME")] = None,
+    out: Annotated[Path | None, _opt("best.toml")] = None,
     objective: ObjectiveName = "waypoints",
-    config: Annotated[Path | None, tyro.conf.arg(metavar="FILE.toml")] = None,
-    timeout: Annotated[float | None, tyro.conf.arg(metavar="S")] = None,
-    urdf: Annotated[Path | None, tyro.conf.arg(metavar="PATH")] = None,
+    config: Annotated[Path | None, _opt("FILE.toml")] = None,
+    timeout: Annotated[float | None, _opt("S")] = None,
+    urdf: Annotated[Path | None, _opt("PATH")] = None,
     robot: Annotated[
-        RobotName | None, tyro.conf.arg(metavar="{" + ",".join(PUBLISHED_ARMS) + "}")
+        RobotName | None,
+        _opt("{" + ",".join(PUBLISHED_ARMS) + "}"),
     ] = None,
-    tool_frame: Annotated[str | None, tyro.conf.arg(metavar="LINK")] = None,
+    tool_frame: Annotated[str | None, _opt("LINK")] = None,
     package_path: Annotated[
         tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
     ] = (),
-    options: bool = False,
+    options: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
     sampler_seed: int = 0,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
 ) -> int:
@@ -96,7 +102,7 @@ def tune(
             --schedule or --config, and the app's Load config, read it).
         objective: What a trial minimises (see above).
         config: somik TOML configuration: arm, path, lattice, run length, tracking.
-        timeout: Stop starting trials after this many seconds.
+        timeout: Stop starting trials after this many seconds (default: no limit).
         urdf: URDF of a serial-chain arm (default: the bundled arm of the paper).
         robot: A published arm by name, with its tool frame (needs pip install
             'somik[robots]'). Without a [path] in --config an arm other than the paper's gets
