@@ -37,13 +37,15 @@ from somik.schedule import Schedule
 PAPER_LATTICE_SIDE = 10
 """The paper's lattice is 10 x 10: the ``scaled`` reading of N(t) measures on that lattice."""
 
-_SLICE_WORK = 1 << 19
+_SLICE_WORK = 1 << 17
 """Most neuron-iterations (iterations x neurons) learnt in one slice of :meth:`SomEngine.step`:
-a slice of the paper's arm then lasts at most some tens of milliseconds on any lattice (about
-50 ms for 52 iterations of a 100 x 100 lattice on a loaded 2-core machine), so that a caller can
-pause or stop between slices. A general chain's step (compiled too) costs some 4 times as much
-per neuron for a 7-joint arm (``somik bench --only arms``), so its slices are 4 times shorter.
-Results do not depend on the slicing (the generator's stream is the same in pieces)."""
+13 iterations of a 100 x 100 lattice, 1310 of a 10 x 10 one. A slice of the paper's arm then
+lasts at most about 60 ms on any lattice (52 iterations of a 100 x 100 lattice under Table 1's
+first row took 200-300 ms on the shared 2-core machine at load 8-10, so a quarter of that), so
+that a caller can pause or stop between slices. A general chain's step (compiled too) costs
+some 4 times as much per neuron for a 7-joint arm (``somik bench --only arms``), so its slices
+are 4 times shorter. Results do not depend on the slicing (the generator's stream is the same
+in pieces)."""
 
 
 @dataclass(frozen=True, eq=False)
