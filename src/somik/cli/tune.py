@@ -21,17 +21,13 @@ from typing import Annotated, TextIO
 import tyro
 
 from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
+from somik.cli import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import ObjectiveName, TrialReport, TuneConfig
 
 DEFAULT_STORAGE = "sqlite:///somik-tune.db"
 """The study storage when --storage is not given: an SQLite file in the current folder."""
-
-
-def _opt(metavar: str) -> object:
-    """tyro marker of an option whose default the help text states itself."""
-    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
 
 
 def _check_out(out: Path | None, inputs: dict[str, str | Path | None]) -> None:
@@ -64,17 +60,17 @@ def tune(
     trials: int = 30,
     seeds: int = 3,
     storage: Annotated[str, tyro.conf.arg(metavar="URL")] = DEFAULT_STORAGE,
-    study: Annotated[str | None, _opt("NAME")] = None,
-    out: Annotated[Path | None, _opt("best.toml")] = None,
+    study: Annotated[str | None, option("NAME")] = None,
+    out: Annotated[Path | None, option("best.toml")] = None,
     objective: ObjectiveName = "waypoints",
-    config: Annotated[Path | None, _opt("FILE.toml")] = None,
-    timeout: Annotated[float | None, _opt("S")] = None,
-    urdf: Annotated[Path | None, _opt("PATH")] = None,
+    config: Annotated[Path | None, option("FILE.toml")] = None,
+    timeout: Annotated[float | None, option("S")] = None,
+    urdf: Annotated[Path | None, option("PATH")] = None,
     robot: Annotated[
         RobotName | None,
-        _opt("{" + ",".join(PUBLISHED_ARMS) + "}"),
+        option("{" + ",".join(PUBLISHED_ARMS) + "}"),
     ] = None,
-    tool_frame: Annotated[str | None, _opt("LINK")] = None,
+    tool_frame: Annotated[str | None, option("LINK")] = None,
     package_path: Annotated[
         tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
     ] = (),
@@ -108,7 +104,7 @@ def tune(
             'somik[robots]'). Without a [path] in --config an arm other than the paper's gets
             a path inside its own workspace, as in somik learn.
         tool_frame: Link whose origin is the tool point (needed where the URDF branches).
-        package_path: Folder searched for the ROS packages of the URDF's meshes (repeatable).
+        package_path: Folder searched for the ROS packages of the URDF's meshes.
         options: Also search the lattice choices sampling, distance and neighbourhood.
         sampler_seed: Seed of Optuna's TPE sampler (one process: reproducible trials).
         quiet: No progress bar.
