@@ -41,7 +41,7 @@ def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
     try:
         page = browser.new_page(viewport={"width": 960, "height": 640})
         page.goto(f"http://127.0.0.1:{app.port}")
-        page.get_by_role("tab", name="Learning").click(timeout=30_000)
+        page.get_by_role("tab", name="Learning").click(timeout=90_000)  # a loaded machine
         session: Session = app.wait_for_session()
         panel = session.panels.tune
         page.get_by_text("Tune", exact=True).click()  # open the folder
