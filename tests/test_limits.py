@@ -194,6 +194,24 @@ def test_a_passive_arm_falls_onto_its_stop_and_creates_no_energy(tmp_path):
     assert result.metrics["position_limit_fraction"] == pytest.approx((T - hit) / T)
 
 
+def test_a_joint_resting_on_its_stop_leaves_it_when_driven_off(tmp_path):
+    """The pendulum rests on its lower stop (gravity holds it there) and is asked for 0.5 rad:
+    the motor lifts it off the stop at once and it gets there; asked for a point beyond the
+    stop, it stays on the stop, pressed against it, and never past it."""
+    chain = _chain(tmp_path, PENDULUM.format(effort=20.0))
+    tracking = TrackingConfig(kp=(50.0,), kd=(2.0,))
+    motors = MotorConfig(gear_ratio=(100.0,))
+    T = 1501
+    up = simulate_reference(chain, np.full((T, 1), 0.5), np.zeros((T, 1)), tracking, motors,
+                            q0=np.array([-0.5]))
+    assert up.q[1, 0] > -0.5 and abs(up.q[-1, 0] - 0.5) < 0.05
+    assert up.metrics["position_limit_fraction"] == pytest.approx(1 / T)  # the first tick
+    down = simulate_reference(chain, np.full((T, 1), -0.8), np.zeros((T, 1)), tracking, motors,
+                              q0=np.array([-0.5]))
+    assert np.all(down.q[:, 0] == -0.5) and np.all(down.qd[:, 0] == 0.0)
+    assert np.all(down.torque[1:, 0] < 0.0)  # the motor pushes into the stop
+
+
 def test_the_stop_impulse_is_the_coupled_inelastic_one(tmp_path):
     """Elbow past its upper stop, moving outward: the impulse at the elbow alone sets its
     velocity to 0 and changes the shoulder's by the bodies' coupling, qd - (qd_e / W_ee) W e_e

@@ -877,7 +877,8 @@ def simulate_reference(
         q_ref, qd_ref: (T, n) reference angles (rad) and velocities (rad/s) at the ticks.
         tracking, motors: controller and motor configuration (``duration_s``, ``settle_s`` and
             ``profile`` are not used here: the reference is given).
-        q0: (n,) initial angles (at rest), default ``q_ref[0]``.
+        q0: (n,) initial angles (at rest), default ``q_ref[0]``; one beyond a joint's limits
+            starts on that limit.
         motion_end_s: when the reference stops moving (for overshoot and settling), s.
         p_world_line: (2, 3) the straight line the tip should follow (see
             :func:`tracking_metrics`).
