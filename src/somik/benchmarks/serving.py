@@ -11,13 +11,25 @@ sending the messages a browser sends, and time what comes back:
 - live re-learn: a drag of the end handle sent -> the new learned path (``/trajectory/line``)
   arriving back, with Live re-learn on (while dragging the fast preset runs, see
   :meth:`somik.app.session.Session.live_learning`); and the release of the handle -> the path of
-  the paper's whole schedule (2x10^4 iterations, 10x10) arriving back.
+  the paper's whole schedule (2x10^4 iterations, 10x10) arriving back;
+- many tabs: 1, 5, 10 and 20 tabs learning at once (10x10, 10 iterations a frame): lattice
+  frames/s each tab receives (slowest and median) and all together, and how many cores the
+  server process used (the headless clients run in the same process, so they are counted too);
+- cold start: ``somik serve`` started as its own process with an empty numba cache, then again
+  with the cache that run wrote: seconds to its page (HTTP 200), to a tab's Learn button, and
+  from the first Learn click to the first lattice frame of learning.
 """
 
 from __future__ import annotations
 
+import os
+import socket
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+import urllib.request
 
 import numpy as np
 
@@ -30,6 +42,103 @@ def _stream_rate(probe: Probe, seconds: float) -> float:
     t0 = time.perf_counter()
     time.sleep(seconds)
     return probe.count("/som/tips", t0) / (time.perf_counter() - t0)
+
+
+def many_tabs(counts: tuple[int, ...], seconds: float) -> dict[str, float]:
+    """Frames/s per tab and in total with ``counts`` tabs learning at once on one server."""
+    out: dict[str, float] = {}
+    app = App(SomikConfig(), host="127.0.0.1", port=0)
+    try:
+        app.warm_up.done.wait(300.0)
+        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
+        for n in counts:
+            tabs = [open_tab(app, timeout=60.0) for _ in range(n)]
+            for probe, session in tabs:
+                session.panels.lesson.value = False
+                session.panels.speed.value = 10
+                probe.click("Learn")
+            time.sleep(1.0)
+            t0, cpu0 = time.perf_counter(), time.process_time()
+            time.sleep(seconds)
+            wall = time.perf_counter() - t0
+            cores = (time.process_time() - cpu0) / wall
+            rates = [probe.count("/som/tips", t0) / wall for probe, _ in tabs]
+            out[f"frames_per_s_per_tab_{n}_tabs_min"] = min(rates)
+            out[f"frames_per_s_per_tab_{n}_tabs_median"] = statistics.median(rates)
+            out[f"frames_per_s_total_{n}_tabs"] = sum(rates)
+            out[f"server_cores_{n}_tabs"] = cores
+            print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
+                  f"              {sum(rates):8.1f}  {cores:6.2f}")  # fmt: skip
+            for probe, _ in tabs:
+                probe.close()
+            time.sleep(1.0)
+    finally:
+        app.stop()
+    return out
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _serve_timings(cache_dir: str) -> tuple[float, float, float]:
+    """``somik serve`` as a fresh process: seconds to its page, to a tab's Learn button, and
+    from the first Learn click to the first learning frame."""
+    port = _free_port()
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    start = time.perf_counter()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "somik", "serve", "--port", str(port)], env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = start + 300.0
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5.0) as page:
+                    if page.status == 200:
+                        break
+            except OSError:
+                if time.perf_counter() > deadline or server.poll() is not None:
+                    raise RuntimeError("somik serve did not serve its page") from None
+                time.sleep(0.02)
+        page_s = time.perf_counter() - start
+        probe = Probe(f"ws://127.0.0.1:{port}", timeout=60.0)
+        try:
+            probe.uuid("Learn", timeout=300.0)
+            tab_s = time.perf_counter() - start
+            t0 = probe.click("Learn")
+            probe.wait_for(lambda: probe.count("/som/tips", t0) > 0, 300.0)
+            first = probe.first_after("/som/tips", t0)
+            frame_s = float("nan") if first is None else first - t0
+        finally:
+            probe.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=30.0)
+    return page_s, tab_s, frame_s
+
+
+def cold_start(repeats: int) -> dict[str, float]:
+    """``somik serve`` with an empty numba cache and then warm (medians of ``repeats``)."""
+    cold, warm = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            cold.append(_serve_timings(cache))
+            warm.append(_serve_timings(cache))
+    c, w = np.median(cold, axis=0), np.median(warm, axis=0)
+    print("somik serve               empty numba cache   warm cache   cold/warm")
+    for k, label in enumerate(("to its page", "to a tab's Learn button", "Learn -> first frame")):
+        print(f"{label:24s}  {c[k]:10.2f} s   {w[k]:10.2f} s   {c[k] / w[k]:6.2f} x")
+    print("(targets: page cold/warm <= 2x; first Learn of a fresh server <= 0.3 s)")
+    return {
+        "serve_page_cold_s": float(c[0]), "serve_page_warm_s": float(w[0]),
+        "serve_tab_cold_s": float(c[1]), "serve_tab_warm_s": float(w[1]),
+        "serve_first_learn_frame_cold_s": float(c[2]),
+        "serve_first_learn_frame_warm_s": float(w[2]),
+    }  # fmt: skip
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -124,4 +233,6 @@ def run(quick: bool = False) -> dict[str, float]:
         f"live re-learn, release -> full-schedule path: {out['live_relearn_release_ms']:6.1f} ms "
         "(paper schedule, 2x10^4 iterations)"
     )
+    out.update(many_tabs((1, 5) if quick else (1, 5, 10, 20), seconds))
+    out.update(cold_start(1 if quick else 3))
     return out
