@@ -765,3 +765,15 @@ def test_lane_scan_finds_the_first_nearest_unit(n) -> None:
         expected = _first_nearest(wrist, x)
         assert _kernels._best_matching_unit(wrist, x[0], x[1], lane_d, lane_j) == expected
     assert _kernels._best_matching_unit(np.full((n, 2), np.nan), 0.0, 0.0, lane_d, lane_j) == 0
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 8, 100, 1001])
+def test_argsort_is_numpys_stable_sort(n) -> None:
+    """The two-nearest sweep's own merge sort orders exactly as np.argsort(kind="mergesort"):
+    ties (integer values) in index order, NaN last."""
+    rng = np.random.default_rng(n)
+    for values in (rng.integers(0, 5, n).astype(float), rng.random(n)):
+        if n:
+            values[rng.integers(0, n, max(1, n // 5))] = np.nan
+        for v in (values, np.nan_to_num(values)):
+            np.testing.assert_array_equal(_kernels._argsort(v), np.argsort(v, kind="mergesort"))

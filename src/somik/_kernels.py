@@ -784,6 +784,36 @@ def _sq_dist(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     return dist
 
 
+@numba.njit(cache=True)
+def _argsort(values: np.ndarray) -> np.ndarray:
+    """Indices that sort ``values (N,)`` ascending, equal values in index order and NaN last
+    (a bottom-up merge sort: ``np.argsort(kind="mergesort")``)."""
+    n = values.shape[0]
+    order = np.arange(n)
+    scratch = np.empty(n, dtype=np.int64)
+    width = 1
+    while width < n:
+        for start in range(0, n, 2 * width):
+            mid = min(start + width, n)
+            end = min(start + 2 * width, n)
+            i, j = start, mid
+            for k in range(start, end):
+                take_left = i < mid
+                if take_left and j < end:
+                    vl = values[order[i]]
+                    vr = values[order[j]]
+                    take_left = not (vr < vl or (vl != vl and vr == vr))  # NaN is largest
+                if take_left:
+                    scratch[k] = order[i]
+                    i += 1
+                else:
+                    scratch[k] = order[j]
+                    j += 1
+        order, scratch = scratch, order
+        width *= 2
+    return order
+
+
 @numba.njit(cache=True, nogil=True)
 def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The nearest and second-nearest of ``points (N, d)`` to each of ``queries (K, d)``:
@@ -799,21 +829,40 @@ def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np
     axis = 0
     widest = -1.0
     for k in range(queries.shape[1]):
-        span = np.max(queries[:, k]) - np.min(queries[:, k]) if K else 0.0
+        low = np.inf
+        high = -np.inf
+        for s in range(K):
+            low = min(low, queries[s, k])
+            high = max(high, queries[s, k])
+        span = high - low if K else 0.0
         if span > widest:
             widest = span
             axis = k
-    order = np.argsort(points[:, axis], kind="mergesort")
-    key = points[order, axis]
-    b1 = np.full(K, -1, dtype=np.int64)
-    b2 = np.full(K, -1, dtype=np.int64)
+    # plain loops instead of np.argsort, fancy indexing and np.searchsorted: the same result,
+    # and numba compiles them in a fraction of the time of its generic sort and take
+    key = np.empty(N)
+    for i in range(N):
+        key[i] = points[i, axis]
+    order = _argsort(key)
+    for i in range(N):
+        key[i] = points[order[i], axis]
+    b1 = np.empty(K, dtype=np.int64)
+    b2 = np.empty(K, dtype=np.int64)
     for s in range(K):
         x = queries[s, axis]
         d1 = np.inf
         d2 = np.inf
         i1 = -1
         i2 = -1
-        lo = np.searchsorted(key, x) - 1  # the next point to the left
+        left = 0  # the first place whose key is >= x (np.searchsorted's side "left")
+        right = N
+        while left < right:
+            mid = (left + right) // 2
+            if key[mid] < x:
+                left = mid + 1
+            else:
+                right = mid
+        lo = left - 1  # the next point to the left
         hi = lo + 1  # and to the right
         while lo >= 0 or hi < N:
             gap_lo = x - key[lo] if lo >= 0 else np.inf
