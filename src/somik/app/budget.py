@@ -3,8 +3,9 @@
 One somik server is one Python process: every tab's frames (learning a step, drawing the
 lattice, serialising it for the websocket) run on the one core the interpreter uses at a time.
 Past that core's capacity every tab slows down together and the total of frames delivered falls
-(20 tabs asking 50 frames/s each got under 1 frame/s each). :class:`FrameBudget` gives the
-server a number of frames per second for all its streaming tabs together and splits it equally:
+(20 tabs asking 50 frames/s each got 2 frames/s each, 50 in all, on a loaded 2-core machine).
+:class:`FrameBudget` gives the server a number of frames per second for all its streaming tabs
+together and splits it equally:
 each streaming tab's frame loop runs at ``min(tab rate, budget / streaming tabs)``, so the server
 stays under its capacity and the tabs share it fairly. :class:`RateLimit` lets an event happen
 at most so many times a second and in at most a share of the time (the lattice metrics while
