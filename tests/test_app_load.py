@@ -159,6 +159,7 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
             return snapshot(metrics)
 
         monkeypatch.setattr(engine, "snapshot", counted_snapshot)
+        monkeypatch.setattr(session, "_stop_learning", lambda: False)  # frames run by hand
         drawn0, measured0 = session.scene.frames, session.metrics_rate.count
         start = time.perf_counter()
         for _ in range(40):
