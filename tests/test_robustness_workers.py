@@ -74,7 +74,7 @@ def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
     after the engine's current slice, so the lattice stops off the frame boundary."""
     probe, session = open_tab(app, timeout=60)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG),
-                         ("Iterations per frame", 1000)):
+                         ("Lesson pace", False), ("Iterations per frame", 1000)):
         probe.set_value(label, value)
     assert probe.wait_for(lambda: session.speed == 1000
                           and session.config.learning.iterations == BIG, 60)

@@ -126,3 +126,17 @@ def test_lesson_pace_cuts_the_schedule_at_the_run_length() -> None:
     np.testing.assert_array_equal(one, [5, 10, 15, 20])
     with pytest.raises(SomikError):
         lesson_pace(TABLE_1, 100, 0.0, 50.0)
+
+
+def test_advance_stops_between_kept_frames_when_asked(chain, path) -> None:
+    engine = SomEngine(chain, path, LearningConfig(iterations=2000))
+    timeline = Timeline(engine)
+    asked = []
+
+    def stop() -> bool:
+        asked.append(engine.iteration)
+        return engine.iteration >= 5
+
+    timeline.advance(1000, should_stop=stop)
+    assert engine.iteration == 5  # every early iteration is kept: it stops at the first >= 5
+    assert timeline.last == 5

@@ -92,7 +92,8 @@ class StreamOptions:
     plot_interval_s: float = 0.1
     """Least time between two updates of the live error plot while streaming, s."""
     plot_points: int = 400
-    """Most points sent per error curve (the learning history is thinned to this)."""
+    """Most points sent per tracking plot curve (the simulation's samples are thinned to this;
+    the learning error plot shows the timeline's frames)."""
     max_stream_bytes_per_s: float = 8e6
     """Budget of the lattice stream per tab, bytes/s: a large lattice (10^4 neurons is about
     0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
