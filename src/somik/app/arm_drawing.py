@@ -60,9 +60,11 @@ class ArmDrawing:
 
         def path(node: str) -> str:
             names = []
-            while node != base:
+            while node != base and node in parents:
                 names.append(node)
                 node = parents[node]
+            if node != base:  # a root link the scene graph does not join to its base frame
+                names.append(node)
             return "/".join(reversed(names))
 
         frames, names, wxyz, pos, axes, kinds, drivers, mult, off = ([] for _ in range(9))
@@ -82,8 +84,9 @@ class ArmDrawing:
             mult.append(float(mimic.multiplier or 1.0) if mimic else 1.0)
             off.append(float(mimic.offset or 0.0) if mimic else 0.0)
         glb, simple = [], []
-        for node, mesh in scene.geometry.items():
-            placed = mesh.copy()
+        for node in scene.graph.nodes_geometry:  # by node: a mesh's own name may differ
+            _, geometry = scene.graph.get(node)
+            placed = scene.geometry[geometry].copy()
             placed.apply_transform(model.get_transform(node, parents[node]))
             with io.BytesIO() as buffer:
                 placed.export(buffer, file_type="glb")
