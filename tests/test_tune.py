@@ -93,6 +93,57 @@ def test_a_short_study_beats_unsuitable(setup: Setup) -> None:
     assert best.learning.iterations == TINY.learning.iterations
 
 
+def test_the_best_is_no_worse_than_the_reference_on_each_guarded_term(setup: Setup) -> None:
+    settings = tune.TuneConfig(trials=8, seeds=2)
+    study, best = run_study(setup, settings)
+    reference = study.trials[0]
+    assert reference.params == tune.REFERENCE_PARAMS and best is not None
+    reference_quality = tune.Quality(**reference.user_attrs["quality"])
+    for trial in study.trials:  # each trial's constraints: its terms minus the reference's
+        shortfall = tune.shortfalls(tune.Quality(**trial.user_attrs["quality"]),
+                                    reference_quality)
+        assert trial.constraints == pytest.approx(shortfall)
+    assert any(max(t.constraints.values()) > 0 for t in study.trials)  # some were infeasible
+    feasible = [t for t in study.trials if max(t.constraints.values()) <= 0]
+    assert best.number == min(feasible, key=lambda t: t.value).number
+    # measured again on the search's seeds, the best against the reference itself
+    seeds = settings.seed_list(TINY.learning)
+    tuned, ref = tune.compare(TINY, {"tuned": best.learning,
+                                     "reference": tune.reference_learning(TINY.learning)},
+                              seeds, settings.objective, setup)
+    assert tuned.value <= ref.value
+    for name in tune.GUARDED:
+        assert tuned.quality.terms()[name] <= ref.quality.terms()[name], name
+
+
+def test_best_of_skips_a_lower_objective_that_is_worse_than_the_reference() -> None:
+    quiet_optuna()
+    study = optuna.create_study()
+    quality = tune.Quality(neurons=25, within_1cm=20.0, dead_units=2.0, spacing_cv=0.5,
+                           max_gap_s=0.05, track_rms_deg=3.0, learn_s=0.1)
+    worse_cv = dataclasses.replace(quality, spacing_cv=0.6, dead_units=0.0)
+    better = dataclasses.replace(quality, within_1cm=21.0)
+    rows = [[p.until, p.radius, p.alpha] for p in TINY.learning.schedule]
+
+    def objective(trial: optuna.Trial) -> float:
+        q = (quality, worse_cv, better)[trial.number]
+        trial.set_user_attr("schedule", rows)
+        trial.set_user_attr("quality", dataclasses.asdict(q))
+        for name, value in tune.shortfalls(q, quality).items():
+            trial.set_constraint(name, value)
+        return (1.0, 0.5, 0.9)[trial.number]
+
+    study.optimize(objective, n_trials=1)
+    assert tune.best_of(study, TINY.learning).number == 0
+    study.optimize(objective, n_trials=1)  # lower objective, larger spacing CV: not the best
+    assert tune.shortfalls(worse_cv, quality) == pytest.approx(
+        {"miss_fraction": 0.0, "dead_fraction": -0.08, "spacing_cv": 0.1})
+    assert tune.best_of(study, TINY.learning).number == 0
+    study.optimize(objective, n_trials=1)  # one more neuron on the path, the rest equal
+    best = tune.best_of(study, TINY.learning)
+    assert (best.number, best.value, best.quality) == (2, 0.9, better)
+
+
 def test_trials_are_reproducible_with_one_worker(setup: Setup) -> None:
     settings = tune.TuneConfig(trials=4, seeds=1, sampler_seed=7)
     a, _ = run_study(setup, settings)

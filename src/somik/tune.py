@@ -20,11 +20,10 @@ The family (:func:`schedule_of`) is built on a *reference* schedule, the configu
   :data:`OPTION_FIELDS` too (each over its ``Literal`` choices).
 
 :data:`REFERENCE_PARAMS` (1, 1, 0, 1, 1) give the reference itself: it is the first trial of a
-new study, so the search starts from the paper's schedule and what it reports as best is never
-worse than Table 1 on the search's own seeds. (A family of its own shape, geometric phase ends
-and a linear N, was tried first: with N read as a width its member nearest Table 1 scored 1.19
-against Table 1's 0.95, so the search started behind the paper and the best of 30 trials fell
-back to Table 1's level on fresh seeds.)
+new study, so the search starts from the paper's schedule. (A family of its own shape,
+geometric phase ends and a linear N, was tried first: with N read as a width its member nearest
+Table 1 scored 1.19 against Table 1's 0.95, so the search started behind the paper and the best
+of 30 trials fell back to Table 1's level on fresh seeds.)
 
 Quality (:func:`measure`): each trial learns the path on ``seeds`` seeds (``learning.seed`` ..
 ``learning.seed + seeds - 1``), reads each lattice out by the ``waypoints`` readout (the
@@ -51,6 +50,17 @@ Objectives (:data:`OBJECTIVES`, minimised) are weighted sums of the terms:
 - ``tracking``: ``waypoints`` plus ``track_rms_deg`` (per degree): a lattice whose waypoints
   the PD-controlled arm also follows closely when they are played to it.
 - ``spacing``: ``spacing_cv`` alone (the evenness the paper's Fig. 6 shows).
+
+The best is no worse than the reference on each guarded term: every trial is also scored
+against the reference measured on the same seeds, one Optuna constraint per term of
+:data:`GUARDED` (the trial's term minus the reference's; feasible when <= 0, set with
+``optuna.Trial.set_constraint``). The TPE sampler then ranks infeasible trials below the
+feasible ones, and Optuna's ``best_trial`` is the lowest objective among the feasible trials;
+the reference is feasible, so the reported best is never worse than the reference on the
+objective nor on any guarded term, on the search's own seeds. (The objective alone, a weighted
+sum, let the search trade one term for another: the best of 30 unconstrained trials had more
+neurons on the path and fewer dead units than Table 1 on fresh seeds but a larger spacing CV,
+0.50 against 0.45.)
 
 Storage: a study lives in an Optuna storage (an SQLite file by default in ``somik tune``, any
 Optuna RDB URL such as PostgreSQL or MySQL, or memory in the GUI); several processes given the
@@ -108,6 +118,10 @@ OBJECTIVES: dict[str, dict[str, float]] = {
     "spacing": {"spacing_cv": 1.0},
 }
 """Objective name -> weight of each quality term (the objective is the weighted sum)."""
+
+GUARDED: tuple[str, ...] = ("miss_fraction", "dead_fraction", "spacing_cv")
+"""The terms on which the reported best is no worse than the reference on the search's seeds
+(waypoint neurons within 1 cm, dead units, spacing CV), besides the objective itself."""
 
 OPTION_FIELDS: tuple[str, ...] = ("sampling", "distance", "neighbourhood")
 """The ``LearningConfig`` choices searched with ``TuneConfig.options``."""
@@ -243,6 +257,12 @@ def reference_params(learning: LearningConfig, tune: TuneConfig) -> dict[str, An
     return params
 
 
+def reference_learning(learning: LearningConfig) -> LearningConfig:
+    """The learning configuration of the reference trial (:data:`REFERENCE_PARAMS`)."""
+    return dataclasses.replace(learning, schedule=schedule_of(
+        REFERENCE_PARAMS, learning.schedule, learning.iterations))
+
+
 # --------------------------------------------------------------------------------------------
 # Measuring a schedule
 
@@ -308,6 +328,13 @@ def mean_quality(qualities: list[Quality]) -> Quality:
     fields = [f.name for f in dataclasses.fields(Quality) if f.name != "neurons"]
     means = {name: float(np.mean([getattr(q, name) for q in qualities])) for name in fields}
     return Quality(neurons=qualities[0].neurons, **means)
+
+
+def shortfalls(quality: Quality, reference: Quality) -> dict[str, float]:
+    """How much worse ``quality`` is than ``reference`` on each :data:`GUARDED` term (its term
+    minus the reference's: <= 0 is no worse)."""
+    mine, theirs = quality.terms(), reference.terms()
+    return {name: mine[name] - theirs[name] for name in GUARDED}
 
 
 def score(objective: str, quality: Quality) -> float:
@@ -467,8 +494,9 @@ def _quality_attr(quality: Quality) -> dict[str, float]:
 
 
 def best_of(study: optuna.Study, learning: LearningConfig) -> Best | None:
-    """The best completed trial of ``study`` (any worker's), on ``learning``'s lattice; None if
-    no trial has completed."""
+    """The best completed trial of ``study`` (any worker's; the lowest objective among those no
+    worse than the reference on each :data:`GUARDED` term), on ``learning``'s lattice; None if
+    no such trial has completed."""
     try:
         trial = study.best_trial
     except ValueError:
@@ -503,20 +531,36 @@ def search(
     seeds = tune.seed_list(config.learning)
     t0 = time.perf_counter()
     done = 0
+    reference = reference_learning(config.learning)
+    # the reference's quality on these seeds: another worker's completed reference trial, or
+    # measured by the first trial that needs it (trial 0 of a new study is the reference)
+    measured: dict[LearningConfig, Quality] = {}
+    for old in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        if old.params == reference_params(config.learning, tune) and "quality" in old.user_attrs:
+            measured[reference] = Quality(**old.user_attrs["quality"])
+            break
+
+    def quality_of(trial: optuna.Trial, learning: LearningConfig) -> Quality:
+        if learning not in measured:
+            qualities = []
+            for seed in seeds:
+                if should_stop():
+                    trial.study.stop()
+                    raise optuna.TrialPruned("stopped")
+                qualities.append(measure(setup, dataclasses.replace(learning, seed=seed)))
+            measured[learning] = mean_quality(qualities)
+        return measured[learning]
 
     def objective(trial: optuna.Trial) -> float:
         learning = suggest(trial, config.learning, tune)
-        qualities = []
-        for seed in seeds:
-            if should_stop():
-                trial.study.stop()
-                raise optuna.TrialPruned("stopped")
-            qualities.append(measure(setup, dataclasses.replace(learning, seed=seed)))
-        quality = mean_quality(qualities)
+        reference_quality = quality_of(trial, reference)
+        quality = quality_of(trial, learning)
         trial.set_user_attr("schedule", [[p.until, p.radius, p.alpha] for p in learning.schedule])
         if tune.options:
             trial.set_user_attr("options", {n: getattr(learning, n) for n in OPTION_FIELDS})
         trial.set_user_attr("quality", _quality_attr(quality))
+        for name, value in shortfalls(quality, reference_quality).items():
+            trial.set_constraint(name, value)
         return score(tune.objective, quality)
 
     def after(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:

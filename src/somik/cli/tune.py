@@ -86,6 +86,9 @@ def tune(
     waypoints = the fraction of neurons more than 1 cm off the path + the fraction of dead
     units + the waypoint spacing CV + 10 x the largest waypoint gap (in s); tracking =
     waypoints + the PD-tracked RMS joint error in degrees; spacing = the spacing CV alone.
+    The best is the lowest objective among the trials no worse than the configured schedule
+    (Table 1 by default, always the study's first trial) on the neurons within 1 cm, the dead
+    units and the spacing CV, on the same seeds.
 
     Args:
         trials: Trials (schedules tried) by this process.
