@@ -10,6 +10,9 @@ paper's scenario, two processes on one SQLite study, and the tuned schedule agai
   completed trials. Their wall time includes starting Python and importing somik.
 - Unseen seeds: the best schedule of the 30-trial search, Table 1 (preset ``paper``) and
   ``unsuitable``, each measured on seeds 100-109 (100-102 with ``quick``); the search used 0-2.
+  The best is the lowest objective among the trials no worse than Table 1 (trial 0) on the
+  neurons within 1 cm, the dead units and the spacing CV on seeds 0-2; printed: how many trials
+  were, and whether the best is at least as good as Table 1 on each on the unseen seeds.
   Printed as the table of docs/algorithm.md, with Optuna's parameter importance of the search.
 """
 
@@ -73,6 +76,9 @@ def run(quick: bool = False) -> dict[str, float]:
     print(f"time per trial, mean / slowest:            {total_s / len(times):8.2f} s / "
           f"{max(per_trial):.2f} s")
     print(f"best: trial {best.number}, objective {settings.objective} = {best.value:.4g}")
+    feasible = [t for t in study.trials if t.constraints and max(t.constraints.values()) <= 0]
+    print(f"trials no worse than Table 1 on {', '.join(tune.GUARDED)} (seeds 0-2): "
+          f"{len(feasible)} of {len(study.trials)} (trial 0 is Table 1)")
 
     n = 3 if quick else 5
     done, wall_s = _two_processes(n)
@@ -87,6 +93,15 @@ def run(quick: bool = False) -> dict[str, float]:
     print(tune.schedule_markdown(best.learning.schedule))
     print("on seeds the search never saw:")
     print(tune.comparison_markdown(rows, settings.objective, unseen))
+    tuned, table_1 = rows[0], rows[1]
+    verdict = {
+        "objective": tuned.value <= table_1.value,
+        "within 1 cm": tuned.quality.within_1cm >= table_1.quality.within_1cm,
+        "spacing CV": tuned.quality.spacing_cv <= table_1.quality.spacing_cv,
+        "dead units": tuned.quality.dead_units <= table_1.quality.dead_units,
+    }
+    print("tuned at least as good as Table 1 on unseen seeds: " + ", ".join(
+        f"{name} {'yes' if ok else 'NO'}" for name, ok in verdict.items()))
     weights = tune.importance(study)
     print("parameter importance (Optuna PED-ANOVA): " + ", ".join(
         f"{label} {value:.2f}" for label, value in weights.items()))
@@ -97,6 +112,8 @@ def run(quick: bool = False) -> dict[str, float]:
         "two_process_trials": float(done),
         "two_process_expected": float(2 * n),
         "two_process_wall_s": wall_s,
+        "feasible_trials": float(len(feasible)),
+        "tuned_at_least_table_1": float(all(verdict.values())),
     }
     for r in rows:
         figures[f"unseen_objective[{r.label}]"] = r.value
