@@ -146,7 +146,8 @@ def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
     time.sleep(0.1)
     assert s.engine.iteration == frozen
     assert s.status == f"paused at iteration {frozen}"
-    assert frozen % 5 == 0  # the speed control: 5 iterations per frame
+    # Pause takes effect inside the frame in flight, at the engine's next slice (a frame of a
+    # large lattice lasts seconds), so the lattice need not stop on a frame boundary
     assert s.trajectory is not None  # a paused lattice is read out (Track can use it)
     engine = s.engine
     press(tab.panels.learn)  # after Pause, Learn continues where the lattice is
