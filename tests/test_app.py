@@ -750,7 +750,8 @@ def test_a_large_lattice_is_drawn_less_often_within_the_stream_budget() -> None:
         drawn = s.scene.frames - drawn0
         assert learned >= 20  # learning keeps its pace ...
         assert drawn <= 5 + 3  # ... while at most 5 frames/s are drawn (+ Learn, Pause, slack)
-        assert s.engine.iteration == 5 * learned
+        # the frame in flight at Pause stops at the engine's next slice
+        assert 5 * (learned - 1) < s.engine.iteration <= 5 * learned
         t.close(budget_app)
     finally:
         budget_app.stop()

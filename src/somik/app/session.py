@@ -242,6 +242,8 @@ class Session:
         self.lock = threading.RLock()
         self.closed = False
         self.halt = threading.Event()
+        self._streaming = False
+        """Whether the learning frame in progress was started by the running stream."""
         """Set by Pause: the live re-learn in progress stops after its current slice (a few tens
         of milliseconds); cleared by the next path change or re-learn asked for."""
         self.path = PtpPath.from_config(self.config.path)
@@ -857,10 +859,11 @@ class Session:
         self.panels.show_status()
 
     def _stop_learning(self) -> bool:
-        """Whether a learning frame in progress stops after the engine's current slice (Pause
-        or a closed tab: a frame of 1000 iterations of a 100 x 100 lattice lasts about a
-        second, a slice some tens of milliseconds)."""
-        return self.closed or not self.learner.running
+        """Whether a learning frame of the stream stops after the engine's current slice (Pause
+        or a closed tab: a frame of 1000 iterations of a 100 x 100 lattice lasts seconds, a
+        slice some milliseconds). A frame run while the stream is paused (a test) is not
+        stopped by the pause."""
+        return self.closed or (self._streaming and not self.learner.running)
 
     def _stop_relearn(self) -> bool:
         """Whether the live re-learn in progress stops after the engine's current slice."""
@@ -870,6 +873,7 @@ class Session:
         with self.lock:
             if self.closed or self.engine is None or self.engine.done:
                 return False
+            self._streaming = self.learner.running
             left = self.engine.total - self.engine.iteration
             if self._pace is not None:
                 if self._pace_k >= len(self._pace):
