@@ -37,6 +37,7 @@ from somik.config import (
 )
 from somik.errors import SomikError
 from somik.schedule import PRESETS, preset_name
+from somik.som import eval_samples_for
 from somik.tracking import metric_label
 
 from .scene import SHOW_GROUPS
@@ -897,7 +898,9 @@ class Panels:
             )
         if "dead_units" in m:
             lines.append(
-                f"Dead units (win no path sample): **{m['dead_units']:.0f}** of {neurons}"
+                f"Dead units: **{m['dead_units']:.0f}** of {neurons} neurons win none of "
+                f"{eval_samples_for(neurons)} evenly spaced path samples (a count that means "
+                "something only with more samples than neurons, as here)"
             )
         if "neurons_within_1cm_fraction" in m:
             lines.append(
