@@ -19,7 +19,7 @@ import zstandard
 
 from somik.app import App, Session, StreamOptions
 from somik.app.panels import metric_text
-from somik.app.probe import Probe
+from somik.app.probe import Probe, wait_until
 from somik.app.scene import lattice_edges
 from somik.app.server import is_loopback
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
@@ -30,12 +30,7 @@ SHORT = 300
 
 
 def wait(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
+    return wait_until(predicate, timeout)
 
 
 def press(button) -> None:

@@ -15,17 +15,12 @@ import pytest
 
 from somik.app import App, StreamOptions
 from somik.app.budget import FrameBudget, RateLimit
-from somik.app.probe import open_tab
+from somik.app.probe import open_tab, wait_until
 from somik.config import SomikConfig
 
 
 def wait(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+    return wait_until(predicate, timeout)
 
 
 _FRESH_SERVER = """

@@ -5,14 +5,13 @@ dropdown; a named arm is drawn with all its meshes; an SO-100 gets the planar vi
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from somik.app import App
-from somik.app.probe import open_tab
+from somik.app.probe import open_tab, wait_until
 from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, RobotConfig, SomikConfig
 
@@ -22,12 +21,7 @@ if robots_data_root() is None:
 
 
 def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+    return wait_until(predicate, timeout)
 
 
 def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:

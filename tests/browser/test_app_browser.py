@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from somik.app import App, Session
+from somik.app.probe import wait_until
 from somik.config import SomikConfig
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -31,12 +32,7 @@ pytestmark = pytest.mark.browser
 
 
 def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
+    return wait_until(predicate, timeout)
 
 
 def pixels(png: bytes) -> np.ndarray:

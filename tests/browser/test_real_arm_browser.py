@@ -8,11 +8,10 @@ Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true``
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_app_browser import ARGS, CHROMIUM, changed_fraction, wait  # same folder
+from test_app_browser import changed_fraction, wait  # same folder
 
 from somik.app import App, Session
 from somik.arms import published_urdf, robots_data_root
@@ -22,21 +21,10 @@ from somik.schedule import apply_preset
 pytestmark = pytest.mark.browser
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    if not CHROMIUM.exists():
-        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests must run under CI=true: {reason}")
-        pytest.skip(reason)
+@pytest.fixture(scope="module", autouse=True)
+def _robots_data() -> None:
     if robots_data_root() is None:
         pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        yield b
-        b.close()
 
 
 def test_the_panda_is_drawn_with_its_meshes_and_learns(

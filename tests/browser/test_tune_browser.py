@@ -5,32 +5,15 @@ Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true``
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_app_browser import ARGS, CHROMIUM, wait  # same folder
+from test_app_browser import wait  # same folder
 
 from somik.app import App, Session
 from somik.config import LearningConfig, SomikConfig
 
 pytestmark = pytest.mark.browser
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    if not CHROMIUM.exists():
-        reason = f"{CHROMIUM} is missing (apt-get install chromium)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests must run under CI=true: {reason}")
-        pytest.skip(reason)
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        yield b
-        b.close()
 
 
 def test_start_in_the_page_shows_the_search_and_use_best_loads_it(

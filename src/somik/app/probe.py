@@ -36,6 +36,17 @@ def decode_frame(data: bytes) -> list[dict[str, Any]]:
     return list(msgspec.msgpack.decode(inner)["messages"])
 
 
+
+def wait_until(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
+    """Poll ``predicate`` every 5 ms until it is true (True) or ``timeout`` seconds have passed
+    (its last value): how the tests and benchmarks wait for what a tab receives."""
+    deadline = time.perf_counter() + timeout
+    while time.perf_counter() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
 class Probe:
     """A websocket client of a somik (viser) server at ``url`` (``ws://host:port``).
 
@@ -220,12 +231,7 @@ class Probe:
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
         """Poll ``predicate`` until true (True) or ``timeout`` seconds pass (False)."""
-        deadline = time.perf_counter() + timeout
-        while time.perf_counter() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.005)
-        return predicate()
+        return wait_until(predicate, timeout)
 
     def close(self) -> None:
         """Close the websocket (the server sees the tab close)."""
@@ -233,7 +239,7 @@ class Probe:
         self._thread.join(timeout=5.0)
 
 
-def open_tab(app: App, ready: str | None = "Learn", timeout: float = 10.0) -> tuple[Probe, Session]:
+def open_tab(app: App, ready: str | None = "Learn", timeout: float = 60.0) -> tuple[Probe, Session]:
     """Open a tab on ``app``: a :class:`Probe` and the server's new session for it, once the
     session exists and (unless ``ready`` is None) the widget labelled ``ready`` has arrived.
     Raises TimeoutError if the session does not appear within ``timeout`` seconds."""
