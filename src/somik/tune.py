@@ -398,14 +398,16 @@ def open_storage(url: str | None) -> optuna.storages.BaseStorage:
 
 def scenario_fingerprint(config: SomikConfig, tune: TuneConfig) -> str:
     """A short hash of everything a trial's score depends on besides its own parameters: the
-    arm, path, lattice, readout, tracking and motors, the seeds and the search space."""
+    arm, path, lattice, readout, tracking and motors, the seeds, the search space and the terms
+    the best is guarded on (:data:`GUARDED`)."""
     learning = config.learning
     if tune.options:
         learning = dataclasses.replace(
             learning, **{name: _choices(name)[0] for name in OPTION_FIELDS}
         )
     text = dumps_config(dataclasses.replace(config, learning=learning))
-    text += f"\nseeds={tune.seeds} options={tune.options}"
+    # the guarded terms too: a study of trials without these constraints is not extended
+    text += f"\nseeds={tune.seeds} options={tune.options} guarded={','.join(GUARDED)}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
