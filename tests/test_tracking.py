@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from somik.config import MotorConfig, PathConfig, TrackingConfig
-from somik.errors import SomikError
+from somik.errors import SomikError, Stopped
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
 from somik.tracking import (
@@ -400,3 +400,38 @@ def test_metrics_json_has_no_nan_or_inf(arm, ptp_trajectory):
                       MotorConfig())
     text = result.metrics_json()
     assert "NaN" not in text and "Infinity" not in text
+
+
+def _passive_fall(arm, slice_ticks, monkeypatch, should_stop=None):
+    """The paper's arm with no gains, let go leaning out: it falls onto its joint stops."""
+    import somik.tracking as tracking_module
+
+    monkeypatch.setattr(tracking_module, "TICKS_PER_SLICE", slice_ticks)
+    q_lean = np.array([0.0, 2.0, 0.0, 0.0])  # the shoulder 0.1 rad from its stop
+    q_ref = np.tile(q_lean, (1500, 1))
+    return simulate_reference(
+        arm, q_ref, np.zeros_like(q_ref), TrackingConfig(kp=(0.0,), kd=(0.0,)), MotorConfig(),
+        should_stop=should_stop,
+    )
+
+
+def test_a_run_in_slices_is_bit_equal_to_one_call_stops_included(arm, monkeypatch):
+    whole = _passive_fall(arm, 1_000_000, monkeypatch)
+    lower, upper = np.asarray(arm.lower), np.asarray(arm.upper)
+    on_stop = (whole.q <= lower) | (whole.q >= upper)
+    assert on_stop[-1].any()  # the fall ends on a stop: the held state crosses slices
+    sliced = _passive_fall(arm, 37, monkeypatch)
+    for name in ("q", "qd", "voltage", "torque", "saturated", "torque_limited"):
+        np.testing.assert_array_equal(getattr(sliced, name), getattr(whole, name), err_msg=name)
+
+
+def test_should_stop_ends_a_run_between_slices(arm, monkeypatch):
+    asked = []
+
+    def stop_on_third() -> bool:
+        asked.append(True)
+        return len(asked) >= 3
+
+    with pytest.raises(Stopped, match="tracking stopped"):
+        _passive_fall(arm, 100, monkeypatch, should_stop=stop_on_third)
+    assert len(asked) == 3  # asked once per slice, and the run ended at the first True

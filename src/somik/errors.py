@@ -79,3 +79,8 @@ class ConfigError(SomikError):
 
 class ScheduleError(ConfigError):
     """A learning schedule that is not valid."""
+
+
+class Stopped(Exception):  # noqa: N818 (what happened, not a fault)
+    """A long computation ended early because its caller asked it to (Pause, a closed tab):
+    not an error; the caller drops the partial work."""

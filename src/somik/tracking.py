@@ -104,6 +104,7 @@ import io
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -131,7 +132,7 @@ from somik.dynamics import (
     rnea,
     stop_at_limits,
 )
-from somik.errors import SomikError
+from somik.errors import SomikError, Stopped
 from somik.robot import load_chain
 
 MAX_TRAJECTORY_BYTES = 50_000_000
@@ -140,6 +141,10 @@ MAX_TRAJECTORY_BYTES = 50_000_000
 MAX_TICKS = 1_000_000
 """Most control ticks simulated in one run (10 s at 100 kHz; the result then takes about 200 MB
 for a 4-joint arm)."""
+
+TICKS_PER_SLICE = 1024
+"""Control ticks simulated in one compiled call before ``should_stop`` is asked again (about
+10 ms for the paper's arm, 40 ms for a 7-joint one); the result does not depend on it."""
 
 RK4_STABLE_STEP = 2.5
 """Largest RK4 step in units of the fastest decay time constant (the method's stability limit
@@ -261,8 +266,8 @@ def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
 def _run(
     axes, T_parent_joint, mass, com, inertia, a_base, armature,
     gear, kt, ke, res, visc, coul, coul_speed, v_max, i_max, kp, kd, ff_damping, gravity_comp,
-    vel_ff, lower, upper, q_ref, qd_ref, q0, qd0, dt, substeps, q_out, qd_out, v_out, tau_out,
-    sat_out, lim_out,
+    vel_ff, lower, upper, q_ref, qd_ref, q0, qd0, locked, dt, substeps, q_out, qd_out, v_out,
+    tau_out, sat_out, lim_out,
 ):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
 
@@ -278,6 +283,8 @@ def _run(
         lower, upper: (n,) position limits, rad: the joint stops (inf: none).
         q_ref, qd_ref: (N, n) reference at the ticks.
         q0, qd0: (n,) initial state.
+        locked: (n,) bool, in and out: the joints resting on a stop (held there until the
+            stop would have to pull); a run continued from its last tick passes it on.
         dt: control period, s; ``substeps`` RK4 steps per period.
         q_out, qd_out, v_out, tau_out: (N, n) out: state at each tick, voltage held from it,
             motor torque at the joint (G k_t i) at it.
@@ -295,7 +302,6 @@ def _run(
     unit, col, minv = np.empty(n), np.empty(n), np.empty((n, n))  # the stops' scratch
     q1, qd1 = np.empty(n), np.empty(n)
     Mr, rhs = np.empty((n, n)), np.empty(n)
-    locked = np.zeros(n, dtype=np.bool_)  # joints resting on a stop
     h = dt / substeps
     for k in range(N):
         if gravity_comp:
@@ -869,6 +875,7 @@ def simulate_reference(
     q0: np.ndarray | None = None,
     motion_end_s: float = 0.0,
     p_world_line: np.ndarray | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrackingResult:
     """Track a reference given at the control ticks ``t_k = k / rate_hz``.
 
@@ -882,6 +889,8 @@ def simulate_reference(
         motion_end_s: when the reference stops moving (for overshoot and settling), s.
         p_world_line: (2, 3) the straight line the tip should follow (see
             :func:`tracking_metrics`).
+        should_stop: asked every :data:`TICKS_PER_SLICE` ticks; when it returns True the run
+            ends by raising :class:`~somik.errors.Stopped` (a closed tab).
     """
     model = RigidBodyModel(chain)
     n = model.n_joints
@@ -924,12 +933,26 @@ def simulate_reference(
     saturated = np.zeros((T, n), dtype=np.bool_)
     limited = np.zeros((T, n), dtype=np.bool_)
     i_max = drive.effort_limit / (G * mot["torque_constant"])
-    done = _run(
-        *model.arrays(), armature, *motor, mot["supply_voltage"], i_max, kp, kd, motor_damping,
-        tracking.gravity_compensation, tracking.velocity_feedforward, lower, upper, q_ref,
-        qd_ref, q_start, np.zeros(n), dt, tracking.substeps, q, qd, voltage, torque, saturated,
-        limited,
-    )
+    arrays = model.arrays()
+    locked = np.zeros(n, dtype=np.bool_)
+    q_k, qd_k = q_start, np.zeros(n)
+    # slices of TICKS_PER_SLICE ticks, each starting on the last tick of the one before (that
+    # tick is recomputed from the same state, then integrated on): the same run as one call
+    a, done = 0, 0
+    while True:
+        b = min(T, a + TICKS_PER_SLICE)
+        done = a + _run(
+            *arrays, armature, *motor, mot["supply_voltage"], i_max, kp, kd, motor_damping,
+            tracking.gravity_compensation, tracking.velocity_feedforward, lower, upper,
+            q_ref[a:b], qd_ref[a:b], q_k, qd_k, locked, dt, tracking.substeps, q[a:b],
+            qd[a:b], voltage[a:b], torque[a:b], saturated[a:b], limited[a:b],
+        )
+        if done < b or b == T:
+            break
+        if should_stop is not None and should_stop():
+            raise Stopped(f"tracking stopped at t = {(b - 1) * dt:.4g} s")
+        a = b - 1
+        q_k, qd_k = q[a].copy(), qd[a].copy()
     if done < T:
         raise SomikError(
             f"the simulation diverged at t = {done * dt:.4g} s (non-finite state or a mass "
@@ -969,6 +992,7 @@ def simulate(
     motors: MotorConfig,
     *,
     p_world_line: np.ndarray | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrackingResult:
     """Track a trajectory over ``duration_s``, then hold for ``settle_s``.
 
@@ -978,6 +1002,7 @@ def simulate(
         tracking, motors: the controller, timing and motors.
         p_world_line: (2, 3) the PTP line's start and end points (``PathConfig.start``,
             ``.end``) for the line-deviation metrics; default the reference's end points.
+        should_stop: see :func:`simulate_reference`.
     """
     s, q = _check_trajectory(trajectory, chain.n_joints)
     ticks = round((tracking.duration_s + tracking.settle_s) * tracking.rate_hz)
@@ -990,7 +1015,7 @@ def simulate(
     q_ref, qd_ref = joint_reference(s, q, t, tracking)
     return simulate_reference(
         chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
-        p_world_line=p_world_line,
+        p_world_line=p_world_line, should_stop=should_stop,
     )
 
 

@@ -48,7 +48,7 @@ from somik.config import (
     loads_config,
     per_joint,
 )
-from somik.errors import ConfigError, SomikError, one_line
+from somik.errors import ConfigError, SomikError, Stopped, one_line
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import (
@@ -1023,7 +1023,12 @@ class Session:
             chain, trajectory, config = self.chain, self.trajectory, self.config
             line = np.stack([self.path.p_world_start, self.path.p_world_end])
         try:
-            result = simulate(chain, trajectory, config.tracking, config.motors, p_world_line=line)
+            result = simulate(
+                chain, trajectory, config.tracking, config.motors, p_world_line=line,
+                should_stop=lambda: self.closed,
+            )
+        except Stopped:  # the tab closed
+            return
         except SomikError as exc:
             self.notify("Track", str(exc), error=True)
             return
