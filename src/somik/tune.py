@@ -547,7 +547,6 @@ def search(
             qualities = []
             for seed in seeds:
                 if should_stop():
-                    trial.study.stop()
                     raise optuna.TrialPruned("stopped")
                 qualities.append(measure(setup, dataclasses.replace(learning, seed=seed)))
             measured[learning] = mean_quality(qualities)
@@ -565,7 +564,7 @@ def search(
             trial.set_constraint(name, value)
         return score(tune.objective, quality)
 
-    def after(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+    def after(trial: optuna.trial.FrozenTrial) -> None:
         nonlocal done
         done += 1
         if on_trial is not None:
@@ -578,14 +577,30 @@ def search(
                 trial.number, None if trial.value is None else float(trial.value), best_value,
                 best_number, done, tune.trials, time.perf_counter() - t0,
             ))
-        if should_stop():
-            study.stop()
 
-    if not should_stop():
-        study.optimize(
-            objective, n_trials=tune.trials, timeout=tune.timeout_s, callbacks=[after],
-            catch=(SomikError,),
-        )
+    # ask and tell rather than study.optimize: on SQLite two workers can both be handed the
+    # same queued trial (the reference); the one that finishes second finds it told already
+    # (a ValueError from tell, or UpdateFinishedTrialError from writing its attributes) and
+    # goes on with a trial of its own, so each worker still completes its share
+    def told_elsewhere(trial: optuna.Trial) -> bool:
+        return study.get_trials(deepcopy=False)[trial.number].state.is_finished()
+
+    deadline = None if tune.timeout_s is None else time.monotonic() + tune.timeout_s
+    while done < tune.trials and not should_stop() and (
+        deadline is None or time.monotonic() < deadline
+    ):
+        trial = study.ask()
+        try:
+            try:
+                value, state = objective(trial), optuna.trial.TrialState.COMPLETE
+            except optuna.TrialPruned:
+                value, state = None, optuna.trial.TrialState.PRUNED
+            except SomikError:
+                value, state = None, optuna.trial.TrialState.FAIL
+            after(study.tell(trial, value, state=state))
+        except (ValueError, optuna.exceptions.UpdateFinishedTrialError):
+            if not told_elsewhere(trial):
+                raise
     return best_of(study, config.learning)
 
 
