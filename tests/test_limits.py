@@ -13,11 +13,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from somik.benchmarks.arms import line_trajectory
 from somik.config import PAPER_DRIVE, MotorConfig, TrackingConfig, dumps_config, loads_config
 from somik.dynamics import RigidBodyModel, new_workspace, stop_at_limits
 from somik.robot import load_chain
 from somik.tracking import (
-    JointPath,
     derived_gear_ratio,
     is_paper_arm,
     limit_metrics,
@@ -90,22 +90,11 @@ def _published(name: str):
 
 
 def _line_trajectory(chain, q_home: np.ndarray, p_end: np.ndarray, samples: int = 101):
-    """A joint trajectory along the straight line from the home pose's tool point to
-    ``p_end``, by damped least squares from each sample's solution to the next."""
-    p_start = chain.tool_position(q_home)
-    s = np.linspace(0.0, 1.0, samples)
-    q = np.array(q_home, dtype=float)
-    rows = []
-    for x in p_start + s[:, None] * (p_end - p_start):
-        for _ in range(50):
-            J = chain.jacobian(q)[:3]
-            step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), x - chain.tool_position(q))
-            q = np.clip(q + step, chain.lower, chain.upper)
-        rows.append(q.copy())
-    q_rows = np.array(rows)
-    line = p_start + s[:, None] * (p_end - p_start)
-    assert np.abs(chain.tool_position(q_rows) - line).max() < 1e-9  # reachable, solved
-    return JointPath(s=s, q=q_rows), np.stack([p_start, p_end])
+    """A joint trajectory along the straight line from the home pose's tool point to ``p_end``
+    (the benchmark's), and the line's ends."""
+    trajectory, error = line_trajectory(chain, q_home, p_end, samples)
+    assert error < 1e-9  # reachable, solved
+    return trajectory, np.stack([chain.tool_position(q_home), p_end])
 
 
 def _energy(model: RigidBodyModel, armature: np.ndarray, q: np.ndarray, qd: np.ndarray):

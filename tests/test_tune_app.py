@@ -11,17 +11,12 @@ import numpy as np
 import pytest
 
 from somik.app import App
-from somik.app.probe import open_tab
+from somik.app.probe import open_tab, wait_until
 from somik.config import LearningConfig, SomikConfig
 
 
 def wait(predicate: Callable[[], bool], timeout: float = 60.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+    return wait_until(predicate, timeout)
 
 
 @pytest.fixture(scope="module")
