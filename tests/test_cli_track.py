@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from somik.cli import main
+from somik.cli import run
 from somik.config import PathConfig
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
@@ -34,13 +34,6 @@ def traj_csv(tmp_path_factory):
     target.write_text("\n".join(lines) + "\n")
     return target
 
-
-def run(argv: list[str]) -> int:
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code)
-    return 0
 
 
 def test_track_writes_csv_metrics_and_a_summary(traj_csv, tmp_path, capsys):

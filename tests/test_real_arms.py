@@ -14,7 +14,7 @@ from lxml import etree
 
 from somik import arms
 from somik.arms import PUBLISHED_ARMS, arm_setup, default_path, published_urdf, reach
-from somik.cli import main
+from somik.cli import run as run_somik
 from somik.config import RobotConfig, SomikConfig
 from somik.readout import _unwrap
 from somik.robot import (
@@ -35,11 +35,7 @@ FAST = ["--rows", "5", "--cols", "5", "--iterations", "600", "--schedule", "fast
 
 
 def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
+    code = run_somik(argv)
     out, err = capsys.readouterr()
     return code, out, err
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from somik.cli import main
+from somik.cli import run
 from somik.data import bundled_urdf
 
 SENTINEL = "saved by an earlier run\n"
@@ -55,13 +55,6 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
           '<robot name="&x;"><link name="a"/></robot>')
     return made
 
-
-def run(argv: list[str]) -> int:
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
 
 
 def F(name: str) -> str:

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from somik.cli import main
+from somik.cli import run
 from somik.config import (
     MAX_TOML_DEPTH,
     SomikConfig,
@@ -31,13 +31,6 @@ from somik.schedule import load_schedule
 
 TINY = ["--rows", "3", "--cols", "3", "--iterations", "300", "--schedule", "fast", "--quiet"]
 
-
-def run(argv: list[str]) -> int:
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:

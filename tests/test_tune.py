@@ -14,7 +14,7 @@ import optuna
 import pytest
 
 from somik import tune
-from somik.cli import main
+from somik.cli import main, run
 from somik.config import (
     TABLE_1,
     LearningConfig,
@@ -206,11 +206,7 @@ def test_bad_storage_urls_are_one_line_errors() -> None:
 
 
 def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        main(["tune", *args])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
+    code = run(["tune", *args])
     out = capsys.readouterr()
     return code, out.out, out.err
 

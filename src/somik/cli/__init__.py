@@ -14,10 +14,12 @@ import io
 import re
 import sys
 from collections.abc import Callable
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
 import tyro
 
+from somik.arms import PUBLISHED_ARMS, RobotName
 from somik.errors import SomikError, one_line
 
 DESCRIPTION = (
@@ -30,6 +32,16 @@ def option(metavar: str) -> Any:
     """tyro marker of an option shown as ``metavar`` (words a person reads, not a type) whose
     default its help text names (tyro's own "(default: None)" would say nothing)."""
     return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
+RobotOption = Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")]
+"""``--robot NAME``: a published arm by name (the subcommands that load an arm)."""
+ToolFrameOption = Annotated[str | None, option("LINK")]
+"""``--tool-frame LINK``."""
+PackagePathOption = Annotated[
+    tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
+]
+"""``--package-path DIR``, repeatable."""
 
 
 def _args_on_one_line(doc: str | None) -> str | None:
@@ -184,3 +196,13 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(130) from None
     if isinstance(result, int) and result != 0:
         raise SystemExit(result)
+
+
+def run(argv: list[str]) -> int:
+    """Run the ``somik`` command on ``argv`` and return its exit status (0; 2 for bad input)
+    instead of exiting: :func:`main` for scripts and tests."""
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0

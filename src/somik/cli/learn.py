@@ -18,8 +18,8 @@ from typing import Annotated, Literal, TextIO
 import tyro
 
 from somik import config as config_io
-from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
-from somik.cli import option
+from somik.arms import arm_setup, with_robot
+from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
@@ -174,11 +174,9 @@ def learn(
     ] = None,
     samples: Annotated[int | None, option("K")] = None,
     urdf: Annotated[Path | None, option("PATH")] = None,
-    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
-    tool_frame: Annotated[str | None, option("LINK")] = None,
-    package_path: Annotated[
-        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
-    ] = (),
+    robot: RobotOption = None,
+    tool_frame: ToolFrameOption = None,
+    package_path: PackagePathOption = (),
     config: Annotated[Path | None, option("FILE.toml")] = None,
     out: Annotated[Path | None, option("traj.csv")] = None,
     metrics: Annotated[Path | None, option("metrics.json")] = None,

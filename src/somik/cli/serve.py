@@ -7,8 +7,8 @@ from typing import Annotated
 
 import tyro
 
-from somik.arms import PUBLISHED_ARMS, RobotName, with_robot
-from somik.cli import option
+from somik.arms import with_robot
+from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig, load_config
 
 
@@ -17,11 +17,9 @@ def serve(
     host: Annotated[str, tyro.conf.arg(metavar="ADDRESS")] = "127.0.0.1",
     port: Annotated[int, tyro.conf.arg(metavar="PORT")] = 8080,
     config: Annotated[Path | None, option("FILE.toml")] = None,
-    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
-    tool_frame: Annotated[str | None, option("LINK")] = None,
-    package_path: Annotated[
-        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
-    ] = (),
+    robot: RobotOption = None,
+    tool_frame: ToolFrameOption = None,
+    package_path: PackagePathOption = (),
 ) -> int:
     """Open the browser app: drag the PTP points, watch the lattice learn, track the path.
 

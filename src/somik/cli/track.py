@@ -17,8 +17,8 @@ from typing import Annotated, Literal
 import numpy as np
 import tyro
 
-from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
-from somik.cli import option
+from somik.arms import arm_setup, with_robot
+from somik.cli import RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
@@ -57,8 +57,8 @@ def track(
         Literal["waypoints", "lookup", "refined"] | None, option("{waypoints,lookup,refined}")
     ] = None,
     urdf: Annotated[Path | None, option("FILE.urdf")] = None,
-    robot: Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")] = None,
-    tool_frame: Annotated[str | None, option("LINK")] = None,
+    robot: RobotOption = None,
+    tool_frame: ToolFrameOption = None,
 ) -> int:
     """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
 

@@ -20,8 +20,8 @@ from typing import Annotated, TextIO
 
 import tyro
 
-from somik.arms import PUBLISHED_ARMS, RobotName, arm_setup, with_robot
-from somik.cli import option
+from somik.arms import arm_setup, with_robot
+from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import ObjectiveName, TrialReport, TuneConfig
@@ -66,14 +66,9 @@ def tune(
     config: Annotated[Path | None, option("FILE.toml")] = None,
     timeout: Annotated[float | None, option("S")] = None,
     urdf: Annotated[Path | None, option("PATH")] = None,
-    robot: Annotated[
-        RobotName | None,
-        option("{" + ",".join(PUBLISHED_ARMS) + "}"),
-    ] = None,
-    tool_frame: Annotated[str | None, option("LINK")] = None,
-    package_path: Annotated[
-        tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
-    ] = (),
+    robot: RobotOption = None,
+    tool_frame: ToolFrameOption = None,
+    package_path: PackagePathOption = (),
     options: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
     sampler_seed: int = 0,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
