@@ -73,6 +73,21 @@ def _lattice_weight(
 
 
 @numba.njit(cache=True)
+def _window(
+    bmu: int, radius: float, gaussian: bool, rows: int, cols: int
+) -> tuple[int, int, int, int]:
+    """The lattice rows ``i0 .. i1-1`` and columns ``j0 .. j1-1`` that can lie within the
+    neighbourhood of the BMU (flat index ``bmu``): the only ones a learning step visits."""
+    reach = math.floor(3.0 * radius if gaussian else radius)
+    bi = bmu // cols
+    bj = bmu % cols
+    return (
+        max(0, bi - reach), min(rows, bi + reach + 1), max(0, bj - reach),
+        min(cols, bj + reach + 1),
+    )
+
+
+@numba.njit(cache=True)
 def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np.ndarray) -> None:
     """Wrist (r, z) of neuron j: eq. (8) with a = 1 (links L1..L_{m-1})."""
     m = theta.shape[1]
@@ -320,12 +335,9 @@ def train_planar(
         xr = target_wrist[t, 0]
         xz = target_wrist[t, 1]
         bmu = _best_matching_unit(wrist, xr, xz, lane_d, lane_j)
-        # only the lattice window that can lie within the neighbourhood is visited
-        reach = math.floor(3.0 * radius[t] if gaussian else radius[t])
-        bi = bmu // cols
-        bj = bmu % cols
-        for i in range(max(0, bi - reach), min(rows, bi + reach + 1)):
-            for jj in range(max(0, bj - reach), min(cols, bj + reach + 1)):
+        i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
+        for i in range(i0, i1):
+            for jj in range(j0, j1):
                 j = i * cols + jj
                 h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
                 if h > 0.0:
@@ -565,11 +577,9 @@ def train_general(
             if d < best:
                 best = d
                 bmu = j
-        reach = math.floor(3.0 * radius[t] if gaussian else radius[t])
-        bi = bmu // cols
-        bj = bmu % cols
-        for i in range(max(0, bi - reach), min(rows, bi + reach + 1)):
-            for jj in range(max(0, bj - reach), min(cols, bj + reach + 1)):
+        i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
+        for i in range(i0, i1):
+            for jj in range(j0, j1):
                 j = i * cols + jj
                 h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
                 if h <= 0.0:
