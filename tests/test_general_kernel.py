@@ -3,22 +3,15 @@ its plain-numpy reference, on a hand-made offset arm and a published 7-joint arm
 
 from __future__ import annotations
 
-import sysconfig
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from somik import _kernels
+from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, Phase
 from somik.path import PtpPath
 from somik.robot import load_chain
 from somik.som import SomEngine
-
-ROBOTS = (
-    Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
-    / "robots"
-)
 
 OFFSET_ARM = """<?xml version="1.0"?>
 <robot name="offset">
@@ -50,10 +43,9 @@ def offset(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def panda():
-    urdf = ROBOTS / "panda_description" / "urdf" / "panda.urdf"
-    if not urdf.is_file():
-        pytest.skip("example-robot-data is not installed (pip install example-robot-data)")
-    return load_chain(urdf, "panda_hand_tcp")
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
+    return load_chain(*published_urdf("panda"))
 
 
 def _run_both(chain, rows, cols, T, euclidean, gaussian, seed=0):

@@ -6,13 +6,13 @@ within 10 mm with those defaults."""
 from __future__ import annotations
 
 import math
-import sysconfig
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from somik.arms import published_urdf, robots_data_root
 from somik.benchmarks.arms import line_trajectory
 from somik.config import PAPER_DRIVE, MotorConfig, TrackingConfig, dumps_config, loads_config
 from somik.dynamics import RigidBodyModel, new_workspace, stop_at_limits
@@ -26,18 +26,10 @@ from somik.tracking import (
     simulate_reference,
 )
 
-ROBOTS = (
-    Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
-    / "robots"
-)
-"""Where example-robot-data installs its URDFs."""
-
 PUBLISHED = {
-    # name: (URDF, tool frame, a home pose, the direction of a reachable 0.5 m line from it)
-    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp",
-              (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785), (0.0, 0.6, -0.8)),
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0",
-            (0.0, -1.2, 1.5, -1.9, -1.57, 0.0), (0.0, 0.6, -0.8)),
+    # --robot name: (a home pose, the direction of a reachable 0.5 m line from it)
+    "panda": ((0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785), (0.0, 0.6, -0.8)),
+    "ur5": ((0.0, -1.2, 1.5, -1.9, -1.57, 0.0), (0.0, 0.6, -0.8)),
 }
 
 # a link swinging about a horizontal axis (y): com 0.25 m out along x, so gravity pulls it
@@ -83,10 +75,10 @@ def _chain(tmp_path: Path, text: str, name: str = "arm.urdf"):
 
 
 def _published(name: str):
-    urdf, tool, home, direction = PUBLISHED[name]
-    if not (ROBOTS / urdf).is_file():
-        pytest.skip("example-robot-data is not installed (pip install example-robot-data)")
-    return load_chain(ROBOTS / urdf, tool), np.array(home), np.array(direction)
+    home, direction = PUBLISHED[name]
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
+    return load_chain(*published_urdf(name)), np.array(home), np.array(direction)
 
 
 def _line_trajectory(chain, q_home: np.ndarray, p_end: np.ndarray, samples: int = 101):

@@ -21,12 +21,11 @@ The bundled arm tracks the paper's own path and refined readout with the paper's
 from __future__ import annotations
 
 import dataclasses
-import sysconfig
 import time
-from pathlib import Path
 
 import numpy as np
 
+from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, MotorConfig, SomikConfig, TrackingConfig
 from somik.path import PtpPath
 from somik.readout import read_out
@@ -37,24 +36,14 @@ from somik.tracking import JointPath, TrackingResult, simulate
 TARGET_RATIO = 3.0
 TARGET_LINE_M = 0.010
 
-ARMS: dict[str, tuple[str, str, tuple[float, ...], tuple[float, float, float], float]] = {
-    # name: (URDF under example-robot-data's robots/, tool frame, home pose (rad),
-    #        direction of the line from the home pose's tool point, its length (m))
-    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp",
-              (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785), (0.0, 0.6, -0.8), 0.5),
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0",
-            (0.0, -1.2, 1.5, -1.9, -1.57, 0.0), (0.0, 0.6, -0.8), 0.5),
-    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef",
-              (0.0, 0.3, 0.0, 1.0, 0.0, 0.7, 0.0), (0.0, 0.6, -0.8), 0.5),
-    "so100": ("so_arm_description/urdf/so100.urdf", "jaw",
-              (0.0, 1.5, -1.5, 0.5, 0.0, 0.0), (0.0, 0.6, -0.8), 0.25),
+ARMS: dict[str, tuple[tuple[float, ...], tuple[float, float, float], float]] = {
+    # --robot name: (home pose (rad), direction of the line from the home pose's tool point,
+    #                its length (m)); URDF and tool frame from somik.arms
+    "panda": ((0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785), (0.0, 0.6, -0.8), 0.5),
+    "ur5": ((0.0, -1.2, 1.5, -1.9, -1.57, 0.0), (0.0, 0.6, -0.8), 0.5),
+    "xarm7": ((0.0, 0.3, 0.0, 1.0, 0.0, 0.7, 0.0), (0.0, 0.6, -0.8), 0.5),
+    "so100": ((0.0, 1.5, -1.5, 0.5, 0.0, 0.0), (0.0, 0.6, -0.8), 0.25),
 }
-
-
-def robots_folder() -> Path:
-    """Where example-robot-data installs its URDFs (it may not be installed)."""
-    return (Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"
-            / "example-robot-data" / "robots")
 
 
 def line_trajectory(
@@ -126,13 +115,12 @@ def run(quick: bool = False) -> dict[str, float]:
           f"{result.metrics['tip_line_deviation_max_m'] * 1e3:.3g} mm from the line (its "
           f"start is out of reach); {_limits_line(result, bundled)}")
     figures["bundled_peak_torque_ratio"] = result.metrics["peak_torque_ratio"]
-    folder = robots_folder()
-    for name, (urdf, tool, home, direction, length) in ARMS.items():
-        if not (folder / urdf).is_file():
+    for name, (home, direction, length) in ARMS.items():
+        if robots_data_root() is None:
             print(f"{name}: example-robot-data is not installed (pip install "
-                  "example-robot-data); skipped")
+                  "'somik[robots]'); skipped")
             continue
-        chain = load_chain(folder / urdf, tool)
+        chain = load_chain(*published_urdf(name))
         q_home = np.array(home)
         p_start = chain.tool_position(q_home)
         p_end = p_start + length * np.asarray(direction) / np.linalg.norm(direction)
