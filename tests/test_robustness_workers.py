@@ -110,3 +110,79 @@ def test_slicing_and_stopping_do_not_change_the_result() -> None:
         engine.run(should_stop=lambda: engine.iteration > asked[-1])  # one slice per call
     assert len(asked) > 3
     np.testing.assert_array_equal(engine.snapshot().q, whole.q)
+
+
+# --------------------------------------------------------------------------------------------
+# Track: Pause stops a long simulation, Track again starts one, a closed tab ends it
+
+LONG_TRACK = (("Control rate (Hz)", 100_000.0), ("Duration (s)", 9.0))
+"""The longest run a tab can ask for: 10^6 control ticks (977 slices; seconds of work)."""
+
+
+def tracking_a_long_run(app: App) -> tuple[Probe, Session, list[int]]:
+    """A tab whose Track simulates 10^6 ticks, with the simulation under way (it has asked
+    whether to stop at least twice: in its loop of slices). Returns the count of those asks."""
+    probe, session = open_tab(app, timeout=60)
+    for label, value in LONG_TRACK:
+        probe.set_value(label, value)
+    assert probe.wait_for(lambda: session.config.tracking.duration_s == 9.0
+                          and session.config.tracking.rate_hz == 100_000.0, 30)
+    asked: list[int] = []
+    stop_tracking = session._stop_tracking
+    session._stop_tracking = lambda press: asked.append(press) or stop_tracking(press)
+    probe.click("Track")
+    assert probe.wait_for(lambda: len(asked) >= 2, 120), "the simulation did not start"
+    return probe, session, asked
+
+
+def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -> None:
+    probe, session, asked = tracking_a_long_run(app)
+    probe.click("Pause")
+    assert probe.wait_for(lambda: not session.tracker.busy, 30), "the simulation did not stop"
+    assert session.status == "tracking stopped by Pause: press Track to simulate it again"
+    assert session.result is None  # the partial run is dropped
+    assert len(asked) < 900  # 10^6 ticks are 977 slices: it stopped long before its end
+    probe.set_value("Duration (s)", 0.2)  # a short run: Track again completes it
+    probe.set_value("Control rate (Hz)", 1000.0)
+    assert probe.wait_for(lambda: session.config.tracking.rate_hz == 1000.0, 30)
+    probe.click("Track")
+    assert probe.wait_for(lambda: session.status.startswith("tracked"), 120), session.status
+    ticks = round((0.2 + session.config.tracking.settle_s) * 1000.0) + 1
+    assert session.result is not None and len(session.result.t) == ticks
+    probe.close()
+
+
+def test_a_closed_tab_stops_its_tracking_simulation(app: App) -> None:
+    probe, session, asked = tracking_a_long_run(app)
+    threads = [t for t in threading.enumerate()
+               if t.name == f"somik-track-{session.client.client_id}"]
+    assert len(threads) == 1
+    probe.close()
+    threads[0].join(timeout=30)
+    assert not threads[0].is_alive(), "the tracking thread outlived its tab"
+    assert len(asked) < 900 and session.result is None
+
+
+def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tool path of 10^6 ticks and the run's metrics take seconds after the last slice:
+    the run asks between their blocks too, and the blocks give the numbers of one call."""
+    import somik.tracking as tracking_module
+    from somik.config import TrackingConfig
+    from somik.errors import Stopped
+
+    monkeypatch.setattr(tracking_module, "TICKS_PER_SLICE", 10)  # tool path blocks of 640
+    chain = load_chain(None)
+    q_ref = np.linspace([0.0, 1.0, -0.5, 0.2], [0.3, 1.5, -1.0, 0.4], 1500)
+    args = (chain, q_ref, np.zeros_like(q_ref), TrackingConfig(), SomikConfig().motors)
+    asked: list[int] = []
+    result = tracking_module.simulate_reference(
+        *args, should_stop=lambda: asked.append(1) and False)
+    slices = len(asked) - 2 - 2 * 2  # 2 between the measurements, 2 x 2 between path blocks
+    assert slices == 1500 // 9  # one ask per slice of 10 ticks starting on the last one
+    np.testing.assert_array_equal(result.p_tip, chain.tool_position(result.q))
+    np.testing.assert_array_equal(result.p_tip_ref, chain.tool_position(q_ref))
+    for stop_at in (slices + 1, len(asked)):  # in the tool path, before the last metrics
+        calls = iter(range(1, len(asked) + 1))
+        with pytest.raises(Stopped, match="while measuring"):
+            tracking_module.simulate_reference(
+                *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)

@@ -889,8 +889,9 @@ def simulate_reference(
         motion_end_s: when the reference stops moving (for overshoot and settling), s.
         p_world_line: (2, 3) the straight line the tip should follow (see
             :func:`tracking_metrics`).
-        should_stop: asked every :data:`TICKS_PER_SLICE` ticks; when it returns True the run
-            ends by raising :class:`~somik.errors.Stopped` (a closed tab).
+        should_stop: asked every :data:`TICKS_PER_SLICE` ticks and between the measurements
+            of the run; when it returns True the run ends by raising
+            :class:`~somik.errors.Stopped` (Pause, a closed tab).
     """
     model = RigidBodyModel(chain)
     n = model.n_joints
@@ -949,8 +950,7 @@ def simulate_reference(
         )
         if done < b or b == T:
             break
-        if should_stop is not None and should_stop():
-            raise Stopped(f"tracking stopped at t = {(b - 1) * dt:.4g} s")
+        _stop_if(should_stop, f"tracking stopped at t = {(b - 1) * dt:.4g} s")
         a = b - 1
         q_k, qd_k = q[a].copy(), qd[a].copy()
     if done < T:
@@ -961,14 +961,37 @@ def simulate_reference(
     result = TrackingResult(
         joint_names=model.joint_names, t=np.arange(T) * dt, q_ref=q_ref, qd_ref=qd_ref, q=q,
         qd=qd, voltage=voltage, torque=torque, saturated=saturated, torque_limited=limited,
-        p_tip=np.ascontiguousarray(chain.tool_position(q)),
-        p_tip_ref=np.ascontiguousarray(chain.tool_position(q_ref)), drive=drive,
+        p_tip=_tool_path(chain, q, should_stop), p_tip_ref=_tool_path(chain, q_ref, should_stop),
+        drive=drive,
     )
+    _stop_if(should_stop, "tracking stopped while measuring the run")
     result.metrics.update(
         tracking_metrics(result, motion_end_s, tracking.settle_tolerance_m, p_world_line)
     )
+    _stop_if(should_stop, "tracking stopped while measuring the run")
     result.metrics.update(limit_metrics(result, chain))
     return result
+
+
+def _stop_if(should_stop: Callable[[], bool] | None, what: str) -> None:
+    """Raise :class:`~somik.errors.Stopped` (``what`` happened) if ``should_stop()`` is true."""
+    if should_stop is not None and should_stop():
+        raise Stopped(what)
+
+
+def _tool_path(
+    chain: Any, q: np.ndarray, should_stop: Callable[[], bool] | None
+) -> np.ndarray:
+    """``chain.tool_position(q)`` of a run's ``q (T, n)``, (T, 3), in blocks of
+    ``64 * TICKS_PER_SLICE`` ticks with ``should_stop`` asked between them (the same numbers:
+    each tick is its own forward kinematics; 10^6 ticks take 0.3-1 s in one call)."""
+    block = 64 * TICKS_PER_SLICE
+    p = np.empty((len(q), 3))
+    for a in range(0, len(q), block):
+        if a:
+            _stop_if(should_stop, "tracking stopped while measuring the run")
+        p[a:a + block] = chain.tool_position(q[a:a + block])
+    return p
 
 
 def _check_trajectory(trajectory: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1013,6 +1036,7 @@ def simulate(
         )
     t = np.arange(ticks + 1) / tracking.rate_hz
     q_ref, qd_ref = joint_reference(s, q, t, tracking)
+    _stop_if(should_stop, "tracking stopped before the simulation")
     return simulate_reference(
         chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
         p_world_line=p_world_line, should_stop=should_stop,

@@ -308,7 +308,10 @@ class Panels:
                 hint="Learn from the seed's initial lattice (restarts while learning; after "
                 "Pause or Step, continues)",
             )
-            self.pause = gui.add_button("Pause", hint="Stop learning here (Learn continues)")
+            self.pause = gui.add_button(
+                "Pause", hint="Stop learning here (Learn continues); also stops a live re-learn "
+                "and a tracking simulation (Track simulates again from the start)",
+            )
             self.step = gui.add_button("Step", hint="One learning iteration")
             self.reset = gui.add_button("Reset", hint="Back to the seed's initial lattice")
             self.lesson = gui.add_checkbox(

@@ -264,6 +264,11 @@ class Session:
         self._replay_pos = 0.0
         self._run_id = 0
         """Counts the trajectories: a tracking run in flight for an older one is dropped."""
+        self._track_asked = 0
+        """Counts the presses of Track: a simulation for an earlier one stops at its next slice."""
+        self.track_halt = threading.Event()
+        """Set by Pause: the tracking simulation in progress stops after its current slice of
+        control ticks (milliseconds) and its partial run is dropped; cleared by Track."""
         self.tracking_stale = False
         """The tracking run on screen was simulated with other tracking settings."""
         self.shown: dict[str, bool] = dict.fromkeys(SHOW_GROUPS, True)
@@ -816,8 +821,12 @@ class Session:
         """Stop learning where it is (takes effect before the next frame); then the paused
         lattice is drawn and read out (Track can use it). Learn continues, Step goes on one
         iteration at a time. A live re-learn in progress stops too (within one slice of the
-        engine, see :meth:`_stop_relearn`)."""
+        engine, see :meth:`_stop_relearn`), and so does a tracking simulation (within one
+        slice of control ticks): its partial run is dropped, the run on screen (if any) stays,
+        and Track simulates again from the start (a simulation is not resumed: it is seconds
+        at most, and a half-simulated run has no metrics to show)."""
         self.halt.set()
+        self.track_halt.set()
         self._pause_learning()
         with self.lock:
             if self.engine is None or not 0 < self.engine.iteration < self.engine.total:
@@ -1006,14 +1015,22 @@ class Session:
     # -- tracking -----------------------------------------------------------------------------
 
     def track(self) -> None:
-        """Simulate PD tracking of the learned trajectory (in the background)."""
+        """Simulate PD tracking of the learned trajectory (in the background). A simulation
+        still running for an earlier press stops at its next slice and this one starts from
+        the beginning; Pause stops it (see :meth:`pause`)."""
         self.player.pause()
         self.replayer.pause()
-        self.status = "tracking: simulating"
+        self._track_asked += 1
+        self.track_halt.clear()
+        self.status = "tracking: simulating (Pause stops it)"
         self.panels.show_status()
-        self.tracker.submit(None)
+        self.tracker.submit(self._track_asked)
 
-    def _track_job(self, _: None) -> None:
+    def _stop_tracking(self, asked: int) -> bool:
+        """Whether the simulation of Track press ``asked`` stops after its current slice."""
+        return self.closed or self.track_halt.is_set() or asked != self._track_asked
+
+    def _track_job(self, asked: int) -> None:
         with self.lock:
             if self.closed:
                 return
@@ -1025,9 +1042,12 @@ class Session:
         try:
             result = simulate(
                 chain, trajectory, config.tracking, config.motors, p_world_line=line,
-                should_stop=lambda: self.closed,
+                should_stop=lambda: self._stop_tracking(asked),
             )
-        except Stopped:  # the tab closed
+        except Stopped:  # Pause, a later Track or the tab closed: the partial run is dropped
+            if not self.closed and asked == self._track_asked:
+                self.status = "tracking stopped by Pause: press Track to simulate it again"
+                self.panels.show_status()
             return
         except SomikError as exc:
             self.notify("Track", str(exc), error=True)
