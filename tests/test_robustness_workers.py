@@ -91,8 +91,8 @@ def test_a_step_stops_after_one_slice_when_asked() -> None:
     chain = load_chain(None)
     path = PtpPath.from_config(PathConfig())
     engine = SomEngine(chain, path, LearningConfig(rows=100, cols=100, iterations=BIG))
-    answers = iter([False, True])  # go on before the first slice, stop before the second
-    engine.step(10_000, should_stop=lambda: next(answers))
+    answers = iter([False])  # go on before the first slice, stop before the second
+    engine.step(10_000, should_stop=lambda: next(answers, True))
     assert engine.iteration == _SLICE_WORK // 10_000  # one slice of work, not 10^4 iterations
     engine.step(10_000, should_stop=lambda: True)
     assert engine.iteration == _SLICE_WORK // 10_000  # asked before any work: none done
@@ -186,3 +186,36 @@ def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> No
         with pytest.raises(Stopped, match="while measuring"):
             tracking_module.simulate_reference(
                 *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)
+
+
+def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -> None:
+    """A 100 x 100 lattice's history record measures 40,000 samples (0.1-0.35 s under load):
+    it asks should_stop between parts of the samples, and a record stopped there is made
+    before the lattice learns on, with the numbers of one uninterrupted run."""
+    from somik.som import _METRICS_PART
+
+    chain = load_chain(None)
+    path = PtpPath.from_config(PathConfig())
+    learning = LearningConfig(rows=40, cols=40, iterations=1500)  # 6400 samples: 2 parts
+    whole = SomEngine(chain, path, learning)
+    assert len(whole._eval_w) > _METRICS_PART
+    final = whole.run()
+    engine = SomEngine(chain, path, learning)
+    asks, inside = [0], []
+
+    def stop_in_each_record_and_every_fifth_ask() -> bool:
+        asks[0] += 1
+        if engine._unrecorded and engine.iteration not in inside:  # a record's parts asking
+            inside.append(engine.iteration)
+            return True
+        return asks[0] % 5 == 0
+
+    while not engine.done or engine._unrecorded:
+        engine.step(learning.iterations, should_stop=stop_in_each_record_and_every_fifth_ask,
+                    snapshot=False)
+    assert inside == [500, 1000, 1500]  # each record was stopped once, then made
+    np.testing.assert_array_equal(engine.history(), whole.history())
+    snap = engine.snapshot()
+    np.testing.assert_array_equal(snap.q, final.q)
+    assert (snap.quantisation_error, snap.topographic_error, snap.dead_units) == (
+        final.quantisation_error, final.topographic_error, final.dead_units)

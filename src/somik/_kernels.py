@@ -919,24 +919,49 @@ def lattice_metrics(
         neuron, K >= 4 N as :class:`somik.som.SomEngine` takes them). The BMUs are
         :func:`two_nearest`'s (the same as a scan of every neuron).
     """
-    N = w_neuron.shape[0]
-    K = w_target.shape[0]
-    wins = np.zeros(N, dtype=np.int64)
-    qe = 0.0
-    bad = 0
-    first, second = two_nearest(w_neuron, w_target)
-    for s in range(K):
-        b1 = first[s]
-        b2 = second[s]
+    wins = np.zeros(w_neuron.shape[0], dtype=np.int64)
+    sums = np.zeros(2)
+    lattice_metrics_part(w_neuron, tip_neuron, w_target, tip_target, grid, 0,
+                         w_target.shape[0], wins, sums)
+    return lattice_metrics_of(wins, sums, w_target.shape[0])
+
+
+@numba.njit(cache=True, nogil=True)
+def lattice_metrics_part(
+    w_neuron: np.ndarray,
+    tip_neuron: np.ndarray,
+    w_target: np.ndarray,
+    tip_target: np.ndarray,
+    grid: np.ndarray,
+    start: int,
+    stop: int,
+    wins: np.ndarray,
+    sums: np.ndarray,
+) -> None:
+    """Samples ``start .. stop-1`` of :func:`lattice_metrics`: adds to ``wins (N,)`` the
+    samples each neuron wins and to ``sums (2,)`` their tip distances to their BMUs (m) and
+    their topographic faults, in sample order, so that the parts taken in order give
+    :func:`lattice_metrics`'s numbers to the bit (each sample's BMUs do not depend on the
+    others: :func:`two_nearest` gives those of a scan of every neuron)."""
+    first, second = two_nearest(w_neuron, w_target[start:stop])
+    for k in range(stop - start):
+        b1 = first[k]
+        b2 = second[k]
         wins[b1] += 1
-        qe += math.sqrt(_sq_dist(tip_target, s, tip_neuron, b1))
+        sums[0] += math.sqrt(_sq_dist(tip_target, start + k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
-            bad += 1
+            sums[1] += 1.0
+
+
+@numba.njit(cache=True, nogil=True)
+def lattice_metrics_of(wins: np.ndarray, sums: np.ndarray, K: int) -> tuple[float, float, int]:
+    """:func:`lattice_metrics`'s result from the ``wins`` and ``sums`` of all ``K`` samples
+    (:func:`lattice_metrics_part`)."""
     dead = 0
-    for j in range(N):
+    for j in range(wins.shape[0]):
         if wins[j] == 0:
             dead += 1
-    return qe / K, bad / K, dead
+    return sums[0] / K, sums[1] / K, dead
 
 
 @numba.njit(cache=True)

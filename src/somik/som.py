@@ -47,6 +47,12 @@ some 4 times as much per neuron for a 7-joint arm (``somik bench --only arms``),
 are 4 times shorter. Results do not depend on the slicing (the generator's stream is the same
 in pieces)."""
 
+_METRICS_PART = 4096
+"""Evaluation samples measured in one compiled call of the lattice metrics (the history record,
+a snapshot's metrics) before ``should_stop`` is asked again: a 100 x 100 lattice has 40,000
+(4 per neuron), which took 36-58 ms in all on the 2-core machine and 100-350 ms under load, so
+a tenth of that between two asks. The parts give the numbers of one call to the bit."""
+
 
 @dataclass(frozen=True, eq=False)
 class Snapshot:
@@ -283,6 +289,8 @@ class SomEngine:
             self._last_bmu = -1
             self._last_s = -1.0
             self._history: list[tuple[float, float, float, float]] = []
+            self._unrecorded = True
+            """A history row is due (its record was stopped, or the slice just ended on one)."""
             self._record()
 
     def _weights_of(self, state: np.ndarray) -> np.ndarray:
@@ -296,16 +304,34 @@ class SomEngine:
             return self._weights
         return _kernels.tip_positions(state, self.planar.lengths, self.planar.L0)
 
-    def _metrics(self) -> tuple[float, float, int]:
-        qe, te, dead = _kernels.lattice_metrics(
-            self._weights, self._tips_of(self._state), self._eval_w, self._eval_tip, self._grid
-        )
+    def _metrics(self, should_stop: Callable[[], bool] | None = None) -> bool:
+        """Measure the lattice's metrics into ``_measured``, in parts of :data:`_METRICS_PART`
+        samples with ``should_stop`` asked between them; False (nothing measured) if it said
+        stop."""
+        K = len(self._eval_w)
+        tips = self._tips_of(self._state)
+        wins = np.zeros(len(self._grid), dtype=np.int64)
+        sums = np.zeros(2)
+        for a in range(0, K, _METRICS_PART):
+            if a and should_stop is not None and should_stop():
+                return False
+            _kernels.lattice_metrics_part(
+                self._weights, tips, self._eval_w, self._eval_tip, self._grid, a,
+                min(K, a + _METRICS_PART), wins, sums,
+            )
+        qe, te, dead = _kernels.lattice_metrics_of(wins, sums, K)
         self._measured = float(qe), float(te), int(dead)
-        return self._measured
+        return True
 
-    def _record(self) -> None:
-        qe, te, dead = self._metrics()
+    def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
+        """The due history row (see :meth:`_metrics`); False if stopped: it stays due and is
+        made before anything else changes the lattice (the next step, a snapshot's metrics)."""
+        if not self._metrics(should_stop):
+            return False
+        qe, te, dead = self._measured
         self._history.append((float(self._iteration), qe, te, float(dead)))
+        self._unrecorded = False
+        return True
 
     # ----------------------------------------------------------------------------------------
     # learning
@@ -331,15 +357,15 @@ class SomEngine:
         per_slice = max(1, work // len(self._grid))
         while True:
             with self._lock:
+                stopped = self._unrecorded and not self._record(should_stop)
                 a = self._iteration
-                if a >= stop or (should_stop is not None and should_stop()):
-                    return self._snapshot_locked() if snapshot else None
+                if stopped or a >= stop or (should_stop is not None and should_stop()):
+                    return self._snapshot_locked(should_stop=should_stop) if snapshot else None
                 every = self.history_every
                 b = min(stop, (a // every + 1) * every, a + per_slice)
                 self._learn(a, b)
                 self._iteration = b
-                if b % every == 0 or b == self.total:
-                    self._record()
+                self._unrecorded = b % every == 0 or b == self.total
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> Snapshot:
         """Learn to the end (the fast path) and return the final snapshot; with
@@ -406,22 +432,31 @@ class SomEngine:
         with self._lock:
             return np.array(self._history, dtype=float).reshape(-1, 4)
 
-    def snapshot(self, metrics: bool = True) -> Snapshot:
+    def snapshot(
+        self, metrics: bool = True, should_stop: Callable[[], bool] | None = None
+    ) -> Snapshot:
         """The current lattice (copies: safe to keep while the engine goes on learning).
 
         With ``metrics=False`` its quantisation and topographic error and dead units are the
         ones measured last (by a snapshot or a history row), not measured again: on a large
         lattice they cost more than the rest of a snapshot, and a stream needs them only a few
-        times a second.
+        times a second. The measurement asks ``should_stop`` between its parts and, stopped,
+        keeps the ones measured last.
         """
         with self._lock:
-            return self._snapshot_locked(metrics)
+            return self._snapshot_locked(metrics, should_stop)
 
-    def _snapshot_locked(self, metrics: bool = True) -> Snapshot:
+    def _snapshot_locked(
+        self, metrics: bool = True, should_stop: Callable[[], bool] | None = None
+    ) -> Snapshot:
         rows, cols = self.learning.rows, self.learning.cols
         t_last = max(self._iteration - 1, 0)
         radius, alpha = self.schedule.at(t_last)
-        qe, te, dead = self._metrics() if metrics else self._measured
+        if metrics and self._unrecorded:
+            self._record(should_stop)
+        elif metrics:
+            self._metrics(should_stop)
+        qe, te, dead = self._measured
         if self.planar is not None:
             arm = self.planar
             wrist = self._weights

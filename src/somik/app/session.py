@@ -900,7 +900,8 @@ class Session:
             if draw:  # a snapshot only for frames drawn, metrics at most metrics_rate_hz
                 measure = done or self.metrics_rate.ready()
                 start = time.perf_counter()
-                self.snapshot = self.engine.snapshot(metrics=measure)
+                self.snapshot = self.engine.snapshot(metrics=measure,
+                                                     should_stop=self._stop_learning)
                 if measure:
                     self.metrics_rate.spent(time.perf_counter() - start)
             if done:
