@@ -603,7 +603,7 @@ def test_no_neuron_is_left_in_a_joint_limit_corner(chain, paper_path) -> None:
         dist = _tip_line_distance(snap, paper_path)
         assert dist.max() < 0.12, seed
         # live: the BMU (eq. (9), wrists; the path is in the x-z plane) of some path sample
-        wrist_targets = engine.targets(paper_path.samples(400))[0]
+        wrist_targets = engine.targets(paper_path.samples(400)).match
         live = np.unique(_kernels.nearest(wrist_targets, snap.p_wrist.reshape(-1, 3)[:, [0, 2]]))
         assert len(live) == 100 - snap.dead_units
         assert dist[live].max() < 0.02, seed
@@ -651,7 +651,7 @@ def test_general_chain_learns_the_tool_point(tmp_path: Path) -> None:
         schedule=(Phase(100, 3, 0.3), Phase(300, 1, 0.2), Phase(600, 0, 0.1)),
     )
     engine = SomEngine(chain, path, cfg)
-    assert engine.planar is None
+    assert engine.model.plane() is None
     snap = engine.run()
     assert snap.q.shape == (4, 4, 3)
     assert snap.quantisation_error < 0.2 * snap.history[0, 1]

@@ -1,16 +1,16 @@
 """The self-organising map that learns inverse kinematics along a PTP path (the paper's 2.1, 3.1).
 
 A ``rows x cols`` lattice of neurons; each neuron holds joint angles, and its *weight* (what
-competes, eq. (9)) is a point the arm reaches with them. For an arm of the paper's type
-(:func:`~somik.robot.paper_arm` is not None) a neuron holds the planar angles (shoulder, elbow,
-..., wrist) and its weight is the wrist point in the arm plane, eq. (8) with a = 1; the waist is
-not learned (it faces each path point). For any other serial chain a neuron holds every actuated
-joint and its weight is the tool point in the world. Every iteration draws a path point; the
-best-matching unit (BMU) and its lattice neighbourhood move their weight toward it by alpha(t)
-(eq. (4): for the paper's arm exactly, the angles by the closed-form IK of the moved wrist;
-otherwise a damped least-squares step in joint space; ``learning.realisation``) and, for the
-planar arm, turn their wrist joint toward the principal axis (eq. (10)). docs/algorithm.md
-explains each step.
+competes, eq. (9)) is a point the arm reaches with them. What a neuron holds, what its weight is
+and how it learns is the arm model's (:mod:`somik.models`, chosen by
+:func:`~somik.models.model_for`): for an arm of the paper's type the planar angles (shoulder,
+elbow, wrist) and the wrist point in the arm plane, eq. (8) with a = 1, the waist facing each
+path point; for any other chain every joint and the tool point in the world. Every iteration
+draws a path point; the best-matching unit (BMU) and its lattice neighbourhood move their weight
+toward it by alpha(t) (eq. (4)) and, where the model has one, their orientation toward the
+path's (the paper's eq. (10)). The engine draws the samples, keeps the schedule, the slices,
+the metrics and the snapshots; it never asks the arm's type. docs/algorithm.md explains each
+step.
 
 Lattice order: ``q`` and the positions have shape ``(rows, cols, ...)``; neuron ``(i, j)`` has
 the flat index ``i * cols + j``.
@@ -30,8 +30,9 @@ import numpy as np
 from somik import _kernels
 from somik.config import LearningConfig
 from somik.errors import SomikError
+from somik.models import ArmModel, Targets, model_for
 from somik.path import PtpPath
-from somik.robot import Chain, PlanarArm, paper_arm
+from somik.robot import Chain
 from somik.schedule import Schedule
 
 PAPER_LATTICE_SIDE = 10
@@ -42,10 +43,10 @@ _SLICE_WORK = 1 << 17
 13 iterations of a 100 x 100 lattice, 1310 of a 10 x 10 one. A slice of the paper's arm then
 lasts at most about 60 ms on any lattice (52 iterations of a 100 x 100 lattice under Table 1's
 first row took 200-300 ms on the shared 2-core machine at load 8-10, so a quarter of that), so
-that a caller can pause or stop between slices. A general chain's step (compiled too) costs
-some 4 times as much per neuron for a 7-joint arm (``somik bench --only arms``), so its slices
-are 4 times shorter. Results do not depend on the slicing (the generator's stream is the same
-in pieces)."""
+that a caller can pause or stop between slices. A model whose step costs more per neuron
+(:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 for a 7-joint arm) learns
+that many times fewer per slice. Results do not depend on the slicing (the generator's stream
+is the same in pieces)."""
 
 _METRICS_PART = 4096
 """Evaluation samples measured in one compiled call of the lattice metrics (the history record,
@@ -168,6 +169,8 @@ class SomEngine:
             :func:`eval_samples_for` the lattice (at least 4 per neuron, so that a dead unit,
             a neuron that wins none of them, means a neuron the path does not use).
         history_every: iterations between two rows of the metrics history.
+        model: the arm model; default :func:`~somik.models.model_for` the chain, path and
+            learning options.
     """
 
     def __init__(
@@ -179,6 +182,7 @@ class SomEngine:
         *,
         eval_samples: int | None = None,
         history_every: int = 500,
+        model: ArmModel | None = None,
     ) -> None:
         if not isinstance(chain, Chain):
             raise SomikError(f"chain must be a somik.robot.Chain, got {type(chain).__name__}")
@@ -201,47 +205,28 @@ class SomEngine:
         self.history_every = history_every
         self._lock = threading.RLock()
         self._rng = np.random.default_rng(learning.seed) if rng is None else rng
-        self.planar: PlanarArm | None = paper_arm(chain)
+        self.model: ArmModel = model_for(chain, path, learning) if model is None else model
 
         rows, cols = learning.rows, learning.cols
         i, j = np.divmod(np.arange(rows * cols), cols)
         self._grid = np.stack([i, j], axis=1).astype(float)  # (N, 2), flat index i * cols + j
-        if self.planar is not None:
-            self._lower = np.asarray(self.planar.lower, dtype=float)
-            self._upper = np.asarray(self.planar.upper, dtype=float)
-        else:
-            self._lower = np.asarray(chain.lower, dtype=float)
-            self._upper = np.asarray(chain.upper, dtype=float)
         # eq. (6): theta = 360 (O - 0.5) deg, O uniform in [0, 1), kept inside the joint limits
-        lo, hi = _initial_box(self._lower, self._upper)
-        O = self._rng.random((rows * cols, len(self._lower)))
-        self._theta0 = lo + (hi - lo) * O  # (N, m) planar angles or (N, n) joint vectors
+        lo, hi = _initial_box(self.model.lower, self.model.upper)
+        O = self._rng.random((rows * cols, len(self.model.lower)))
+        self._theta0 = lo + (hi - lo) * O  # (N, m): the angles a neuron of the model holds
         self._rng_state0 = self._rng.bit_generator.state
 
         self.eval_samples = int(eval_samples)
-        s_eval = path.samples(self.eval_samples)
-        self._eval_w, self._eval_tip, self._eval_azimuth = self.targets(s_eval)
+        self._eval = self.targets(path.samples(self.eval_samples))
         self.reset()
 
     # ----------------------------------------------------------------------------------------
     # targets
 
-    def targets(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Matching targets ``(K, d)``, tip targets ``(K, d)`` and azimuths ``(K,)`` at ``s``.
-
-        Planar: d = 2, arm-plane wrist target (the tip minus L_m along phi, eq. (7) a = 1) and
-        tip (a = 0). General chains: d = 3, the world tool point for both (azimuth unused).
-        """
-        if self.planar is None:
-            p = self.path.point(s)
-            return p, p, np.zeros(len(s))
-        arm = self.planar
-        facing, rho, z = self.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
-        azimuth, r = arm.arm_plane(facing, rho)
-        phi = self.path.phi(s)
-        Lm = float(arm.lengths[-1])
-        wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)
-        return wrist, np.stack([r, z], axis=1), azimuth
+    def targets(self, s: np.ndarray) -> Targets:
+        """The path samples at ``s (K,)`` as the model sees them (its ``match`` competes with
+        the neurons' weights, eq. (9); see :class:`~somik.models.base.Targets`)."""
+        return self.model.targets(self.path, s)
 
     def _radius_of(self, n_t: np.ndarray | float) -> np.ndarray | float:
         """Lattice radius of the neighbourhood for the schedule's N(t), as
@@ -284,7 +269,7 @@ class SomEngine:
         with self._lock:
             self._rng.bit_generator.state = self._rng_state0
             self._state = self._theta0.copy()
-            self._weights = self._weights_of(self._state)
+            self._weights = self.model.weights(self._state)
             self._iteration = 0
             self._last_bmu = -1
             self._last_s = -1.0
@@ -293,30 +278,23 @@ class SomEngine:
             """A history row is due (its record was stopped, or the slice just ended on one)."""
             self._record()
 
-    def _weights_of(self, state: np.ndarray) -> np.ndarray:
-        """Matching weight of every neuron: planar wrist (N, 2) or world tool point (N, 3)."""
-        if self.planar is None:
-            return np.ascontiguousarray(self.chain.tool_position(state))
-        return _kernels.wrist_positions(state, self.planar.lengths, self.planar.L0)
-
-    def _tips_of(self, state: np.ndarray) -> np.ndarray:
-        if self.planar is None:
-            return self._weights
-        return _kernels.tip_positions(state, self.planar.lengths, self.planar.L0)
+    def _tips(self) -> np.ndarray:
+        """The neurons' tool tips in the coordinates of the evaluation samples' ``tip``."""
+        return self.model.tips(self._state, self._weights)
 
     def _metrics(self, should_stop: Callable[[], bool] | None = None) -> bool:
         """Measure the lattice's metrics into ``_measured``, in parts of :data:`_METRICS_PART`
         samples with ``should_stop`` asked between them; False (nothing measured) if it said
         stop."""
-        K = len(self._eval_w)
-        tips = self._tips_of(self._state)
+        K = len(self._eval)
+        tips = self._tips()
         wins = np.zeros(len(self._grid), dtype=np.int64)
         sums = np.zeros(2)
         for a in range(0, K, _METRICS_PART):
             if a and should_stop is not None and should_stop():
                 return False
             _kernels.lattice_metrics_part(
-                self._weights, tips, self._eval_w, self._eval_tip, self._grid, a,
+                self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
                 min(K, a + _METRICS_PART), wins, sums,
             )
         qe, te, dead = _kernels.lattice_metrics_of(wins, sums, K)
@@ -353,7 +331,7 @@ class SomEngine:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
         with self._lock:
             stop = min(self.total, self._iteration + int(n))
-        work = _SLICE_WORK if self.planar is not None else _SLICE_WORK // 4
+        work = _SLICE_WORK // self.model.step_cost
         per_slice = max(1, work // len(self._grid))
         while True:
             with self._lock:
@@ -376,53 +354,11 @@ class SomEngine:
         """Learn iterations ``start .. stop-1``: draw their path points, then one kernel call."""
         s = self._draw(start, stop)
         n_t, alpha = self.schedule.tables(stop, start=start)
-        radius = self._radius_of(n_t)
-        cfg = self.learning
-        euclidean = cfg.distance == "euclidean"
-        gaussian = cfg.neighbourhood == "gaussian"
-        if self.planar is not None:
-            target, _, _ = self.targets(s)
-            self._last_bmu = _kernels.train_planar(
-                self._state,
-                self._weights,
-                self._grid,
-                np.asarray(self.planar.lengths, dtype=float),
-                float(self.planar.L0),
-                self._lower,
-                self._upper,
-                target,
-                self.path.phi(s),
-                radius,
-                alpha,
-                euclidean,
-                gaussian,
-                float(cfg.damping),
-                bool(cfg.orient),
-                cfg.realisation == "exact",
-            )
-        else:
-            self._learn_general(self.path.point(s), radius, alpha, euclidean, gaussian)
-        self._last_s = float(s[-1])
-
-    def _learn_general(
-        self,
-        target: np.ndarray,
-        radius: np.ndarray,
-        alpha: np.ndarray,
-        euclidean: bool,
-        gaussian: bool,
-    ) -> None:
-        """General chains: eq. (9) on the world tool point, eq. (4) by a damped least-squares
-        step of the positional Jacobian (:func:`somik._kernels.train_general`).
-        ``target (T, 3)``, ``radius, alpha (T,)``."""
-        chain = self.chain
-        self._last_bmu = _kernels.train_general(
-            self._state, self._weights, self._grid, np.ascontiguousarray(chain.T_parent_joint),
-            np.ascontiguousarray(chain.axes), np.ascontiguousarray(chain.T_last_tool),
-            self._lower, self._upper, np.ascontiguousarray(target, dtype=float),
-            np.asarray(radius, dtype=float), np.asarray(alpha, dtype=float), euclidean,
-            gaussian, float(self.learning.damping),
+        self._last_bmu = self.model.learn(
+            self._state, self._weights, self._grid, self.targets(s), self._radius_of(n_t),
+            alpha, self.learning,
         )
+        self._last_s = float(s[-1])
 
     # ----------------------------------------------------------------------------------------
     # snapshots
@@ -457,24 +393,8 @@ class SomEngine:
         elif metrics:
             self._metrics(should_stop)
         qe, te, dead = self._measured
-        if self.planar is not None:
-            arm = self.planar
-            wrist = self._weights
-            tip = self._tips_of(self._state)
-            # the waist of each neuron faces the path sample nearest to its tip (arm plane)
-            if np.all(self._eval_azimuth == self._eval_azimuth[0]):
-                waist = np.full(len(tip), self._eval_azimuth[0])
-            else:
-                waist = self._eval_azimuth[_kernels.nearest(tip, self._eval_tip)]
-            waist = np.clip(waist, arm.waist_lower, arm.waist_upper)
-            q = arm.to_q(waist, self._state)
-            p_wrist = arm.from_plane(waist, wrist[:, 0], wrist[:, 1])
-            p_tip = arm.from_plane(waist, tip[:, 0], tip[:, 1])
-        else:
-            q = self._state.copy()
-            frames = self.chain.fk(q)
-            p_wrist = frames[:, -2, :3, 3]
-            p_tip = frames[:, -1, :3, 3]
+        q = self.model.joint_q(self._state, self._tips(), self._eval)
+        p_wrist, p_tip = self.model.lattice_positions(q, self._state)
         if self._last_bmu >= 0:
             b = self._last_bmu
             bmu: tuple[int, int] | None = (b // cols, b % cols)

@@ -20,17 +20,17 @@ The bundled arm tracks the paper's own path and refined readout with the paper's
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
 
 from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, MotorConfig, SomikConfig, TrackingConfig
+from somik.models import model_for
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import Chain, load_chain
-from somik.som import SomEngine, learn
+from somik.som import learn
 from somik.tracking import JointPath, TrackingResult, simulate
 
 TARGET_RATIO = 3.0
@@ -91,10 +91,9 @@ def _limits_line(result: TrackingResult, chain: Chain) -> str:
     )
 
 
-def learn_is_planar(chain: Chain, path: PtpPath) -> bool:
-    """Whether the SOM learns ``chain`` as an arm of the paper's type (planar kernel)."""
-    engine = SomEngine(chain, path, dataclasses.replace(LearningConfig(), iterations=1))
-    return engine.planar is not None
+def model_kind(chain: Chain, path: PtpPath) -> str:
+    """The kind of arm model the SOM learns ``chain`` with (:func:`somik.models.model_for`)."""
+    return model_for(chain, path, LearningConfig()).kind
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -131,7 +130,7 @@ def run(quick: bool = False) -> dict[str, float]:
         result = simulate(chain, joint_path, TrackingConfig(), MotorConfig(),
                           p_world_line=np.stack([p_start, p_end]))
         deviation = result.metrics["tip_line_deviation_max_m"]
-        kind = "planar SOM" if learn_is_planar(chain, path) else "general chain"
+        kind = f"{model_kind(chain, path)} model"
         print(f"{name}, {chain.n_joints} joints ({kind}): {per_iteration * 1e6:.1f} us per "
               f"iteration, {ratio:.2f}x the bundled arm's (target <= {TARGET_RATIO:g}x: "
               f"{'met' if ratio <= TARGET_RATIO else 'NOT met'})")

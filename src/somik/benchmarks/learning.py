@@ -78,26 +78,18 @@ def _minisom_rate(targets: np.ndarray, seed: int) -> float:
 
 
 def _kernel_rate(engine: SomEngine, repeats: int) -> float:
-    """Iterations/s of the planar SOM kernel alone over the engine's whole schedule."""
-    from somik import _kernels
-
+    """Iterations/s of the model's learning kernel alone over the engine's whole schedule."""
     total = engine.total
-    s = engine.planned_samples()
-    target, _, _ = engine.targets(s)
+    targets = engine.targets(engine.planned_samples())
     n_t, alpha = engine.schedule.tables(total, start=0)
-    cfg = engine.learning
+    model = engine.model
     best = np.inf
     for _ in range(repeats + 1):  # the first call may compile
-        theta = engine._theta0.copy()
-        wrist = engine._weights_of(theta)
+        state = engine._theta0.copy()
+        weights = model.weights(state)
         start = time.perf_counter()
-        _kernels.train_planar(
-            theta, wrist, engine._grid, np.asarray(engine.planar.lengths, dtype=float),
-            float(engine.planar.L0), engine._lower, engine._upper, target, engine.path.phi(s),
-            engine._radius_of(n_t), alpha, cfg.distance == "euclidean",
-            cfg.neighbourhood == "gaussian", float(cfg.damping), bool(cfg.orient),
-            cfg.realisation == "exact",
-        )  # fmt: skip
+        model.learn(state, weights, engine._grid, targets, engine._radius_of(n_t), alpha,
+                    engine.learning)
         best = min(best, time.perf_counter() - start)
     return total / best
 
@@ -126,7 +118,7 @@ def kernel_vs_minisom(sizes: tuple[int, ...], repeats: int) -> dict[str, float]:
     for size in sizes:
         engine = SomEngine(chain, path, LearningConfig(rows=size, cols=size))
         somik = _kernel_rate(engine, repeats)
-        targets, _, _ = engine.targets(engine.planned_samples())
+        targets = engine.targets(engine.planned_samples()).match
         minisom = _minisom_rate_at(size, targets, repeats)
         out[f"kernel_iterations_per_s_{size}x{size}"] = somik
         out[f"minisom_iterations_per_s_{size}x{size}"] = minisom
@@ -187,7 +179,7 @@ def run(quick: bool = False) -> dict[str, float]:
 
     # the same 2x10^4 wrist targets the default run draws, for MiniSom
     engine = SomEngine(chain, path, cfg)
-    targets, _, _ = engine.targets(engine.planned_samples())
+    targets = engine.targets(engine.planned_samples()).match
     minisom_rate = max(_minisom_rate(targets, seed) for seed in range(max(1, repeats // 3)))
 
     with tempfile.TemporaryDirectory() as empty_cache:

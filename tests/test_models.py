@@ -1,0 +1,308 @@
+"""The arm-model protocol (somik.models), tested once per model by the same parametrised suite.
+
+Each :class:`Case` is one model on one arm with a hand-set lattice and the model's own formulas
+written out in numpy (its weights, eq. (8)/(9), and one neuron's update, eq. (4) and (10)): the
+suite checks the model's compiled learning step and its readouts against them. A new model is
+one more entry in :data:`CASES`.
+
+The paper's scenario is also pinned: the lattice, history and readouts of the same seeds are the
+exact numbers measured before the model layer existed (bit-equal).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from somik.arms import arm_setup, default_path, published_urdf, with_robot
+from somik.config import LearningConfig, ReadoutConfig, SomikConfig
+from somik.models import ArmModel, PlanarModel, PointModel, model_for
+from somik.path import PtpPath
+from somik.readout import read_out
+from somik.robot import Chain, home_pose, load_chain, paper_arm, position_ik
+from somik.som import SomEngine
+
+# --------------------------------------------------------------------------------------------
+# The cases: a model, a path, a hand-set lattice and the model's formulas in numpy
+
+
+ROWS, COLS = 3, 4
+"""The hand-set lattice: 3 x 4 neurons, flat index row * 4 + column."""
+
+BMU = 5
+"""The neuron (row 1, column 1) the hand-set lattice puts nearest the target."""
+
+S_TARGET = 0.5
+"""The path sample learned in the one-step tests."""
+
+
+def _planar_wrist(model: PlanarModel, theta: np.ndarray) -> np.ndarray:
+    """Eq. (8) with a = 1: the wrist (r, z) of planar angles ``theta (N, 3)``."""
+    L, L0 = model.arm.lengths, model.arm.L0
+    c1, c12 = theta[:, 0], theta[:, 0] + theta[:, 1]
+    return np.stack([L[0] * np.sin(c1) + L[1] * np.sin(c12),
+                     L0 + L[0] * np.cos(c1) + L[1] * np.cos(c12)], axis=1)
+
+
+def _planar_step(
+    model: PlanarModel, theta: np.ndarray, target: np.ndarray, phi: float, h: float
+) -> np.ndarray:
+    """One neuron's update: the wrist exactly to W + h (X - W) by the two-link IK on the
+    neuron's elbow branch (eq. (4), ``realisation = exact``), then eq. (10): the wrist joint
+    turned by h of the principal-axis error."""
+    L1, L2 = model.arm.lengths[:2]
+    W = _planar_wrist(model, theta[None])[0]
+    dr, dz = W + h * (target - W) - np.array([0.0, model.arm.L0])
+    c2 = (dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2 * L1 * L2)
+    t2 = math.copysign(math.acos(c2), math.sin(theta[1]))
+    t1 = math.atan2(dr, dz) - math.atan2(L2 * math.sin(t2), L1 + L2 * math.cos(t2))
+    error = phi - (t1 + t2 + theta[2])
+    error = (error + math.pi) % (2 * math.pi) - math.pi
+    return np.array([t1, t2, theta[2] + h * error])
+
+
+def _planar_lattice(model: PlanarModel, path: PtpPath) -> np.ndarray:
+    """Planar angles well inside the limits; neuron :data:`BMU` 3 cm from the target's wrist."""
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(-1.2, 1.2, (ROWS * COLS, 3))
+    theta[:, 1] = np.abs(theta[:, 1]) + 0.3  # elbow-up, away from straight
+    t = model.targets(path, np.array([S_TARGET]))
+    near, _ = model.arm.ik(t.r - 0.03, t.z + 0.01, t.phi + 0.2, 1)
+    theta[BMU] = near[0]
+    return theta
+
+
+def _point_weights(model: PointModel, q: np.ndarray) -> np.ndarray:
+    """The tool point by the chain's forward kinematics (the frames' product)."""
+    return model.chain.fk(q)[:, -1, :3, 3]
+
+
+def _point_step(
+    model: PointModel, q: np.ndarray, target: np.ndarray, phi: float, h: float
+) -> np.ndarray:
+    """Eq. (4) in joint space: dq = J^T (J J^T + lambda^2 I)^-1 h (X - p), clipped."""
+    chain = model.chain
+    J = chain.jacobian(q[None])[0, :3]
+    e = h * (target - _point_weights(model, q[None])[0])
+    lam = LearningConfig().damping
+    dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(3), e)
+    return np.clip(q + dq, chain.lower, chain.upper)
+
+
+def _point_lattice(model: PointModel, path: PtpPath) -> np.ndarray:
+    """Joint vectors near the arm's home pose; neuron :data:`BMU` 2 cm from the target."""
+    chain = model.chain
+    rng = np.random.default_rng(7)
+    home = home_pose(chain)
+    q = np.clip(home + rng.uniform(-0.6, 0.6, (ROWS * COLS, chain.n_joints)),
+                chain.lower, chain.upper)
+    p = path.point(S_TARGET) + np.array([0.02, 0.0, 0.0])
+    q[BMU] = position_ik(chain, home, p)
+    return q
+
+
+@dataclass(frozen=True)
+class Case:
+    """One model under the protocol suite."""
+
+    name: str
+    build: Callable[[], tuple[ArmModel, PtpPath]]
+    lattice: Callable[[ArmModel, PtpPath], np.ndarray]
+    """A hand-set lattice ``(ROWS * COLS, m)`` with neuron :data:`BMU` nearest the target."""
+    weights: Callable[[ArmModel, np.ndarray], np.ndarray]
+    """The model's weights in numpy, ``(N, m) -> (N, d)``."""
+    step: Callable[[ArmModel, np.ndarray, np.ndarray, float, float], np.ndarray]
+    """One neuron's update in numpy: ``(state (m,), match target (d,), phi, h) -> (m,)``."""
+
+
+def _bundled() -> tuple[ArmModel, PtpPath]:
+    chain = load_chain()
+    return PlanarModel(chain, paper_arm(chain)), PtpPath.from_config(SomikConfig().path)
+
+
+def _xarm7() -> tuple[ArmModel, PtpPath]:
+    chain = load_chain(*published_urdf("xarm7"))
+    return PointModel(chain), PtpPath.from_config(default_path(chain))
+
+
+CASES = [
+    Case("planar-bundled", _bundled, _planar_lattice, _planar_wrist, _planar_step),
+    Case("point-xarm7", _xarm7, _point_lattice, _point_weights, _point_step),
+]
+
+
+@pytest.fixture(params=CASES, ids=lambda case: case.name)
+def case(request) -> Case:
+    return request.param
+
+
+@pytest.fixture
+def built(case: Case) -> tuple[ArmModel, PtpPath]:
+    return case.build()
+
+
+def _grid() -> np.ndarray:
+    i, j = np.divmod(np.arange(ROWS * COLS), COLS)
+    return np.stack([i, j], axis=1).astype(float)
+
+
+# --------------------------------------------------------------------------------------------
+# The learning side
+
+
+def test_model_for_classifies_the_arms() -> None:
+    bundled, _ = _bundled()
+    xarm7, path = _xarm7()
+    assert isinstance(model_for(bundled.chain, path, LearningConfig()), PlanarModel)
+    assert isinstance(model_for(xarm7.chain, path, LearningConfig()), PointModel)
+    assert model_for(bundled.chain, path, LearningConfig()).plane() is not None
+    assert model_for(xarm7.chain, path, LearningConfig()).plane() is None
+
+
+def test_weights_are_the_models_formula(case: Case, built) -> None:
+    model, path = built
+    state = case.lattice(model, path)
+    np.testing.assert_allclose(model.weights(state), case.weights(model, state), atol=1e-12)
+
+
+def test_hand_set_lattice_has_the_expected_bmu(case: Case, built) -> None:
+    model, path = built
+    state = case.lattice(model, path)
+    t = model.targets(path, np.array([S_TARGET]))
+    d2 = np.sum((case.weights(model, state) - t.match[0]) ** 2, axis=1)
+    assert int(np.argmin(d2)) == BMU  # the lattice is set up so
+    weights = model.weights(state)
+    bmu = model.learn(state, weights, _grid(), t, np.array([0.0]), np.array([0.0001]),
+                      LearningConfig())
+    assert bmu == BMU
+
+
+@pytest.mark.parametrize("radius", [0.0, 1.0])
+def test_one_learning_step_is_the_models_update(case: Case, built, radius: float) -> None:
+    model, path = built
+    state = case.lattice(model, path)
+    before = state.copy()
+    t = model.targets(path, np.array([S_TARGET]))
+    alpha = 0.3
+    weights = model.weights(state)
+    bmu = model.learn(state, weights, _grid(), t, np.array([radius]), np.array([alpha]),
+                      LearningConfig())
+    assert bmu == BMU
+    moved = np.max(np.abs(_grid() - _grid()[BMU]), axis=1) <= radius  # Chebyshev, hard
+    assert np.count_nonzero(moved) == (1 if radius == 0.0 else 9)
+    phi = float(path.phi(S_TARGET))
+    for j in np.flatnonzero(moved):
+        want = case.step(model, before[j], t.match[0], phi, alpha)
+        np.testing.assert_allclose(state[j], want, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(state[~moved], before[~moved])
+    # the weights are kept up to date with the state
+    np.testing.assert_allclose(weights, case.weights(model, state), atol=1e-12)
+
+
+def test_snapshot_positions_are_the_chains_kinematics(case: Case, built) -> None:
+    model, path = built
+    state = case.lattice(model, path)
+    eval_targets = model.targets(path, path.samples(40))
+    q = model.joint_q(state, model.tips(state, model.weights(state)), eval_targets)
+    assert q.shape == (ROWS * COLS, model.chain.n_joints)
+    p_wrist, p_tip = model.lattice_positions(q)
+    np.testing.assert_allclose(p_tip, model.chain.tool_position(q), atol=1e-12)
+    np.testing.assert_allclose(p_wrist, model.chain.fk(q)[:, -2, :3, 3], atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# Bit-equality with the engine before the model layer (numbers measured on that code)
+
+
+def _fingerprint(a: np.ndarray) -> tuple[float, float]:
+    """The sum and a cosine-weighted sum of every element: equal arrays give equal numbers."""
+    a = np.asarray(a, dtype=float).ravel()
+    return float(a.sum()), float(a @ np.cos(np.arange(a.size)))
+
+
+PAPER_LATTICES = {
+    0: ((126.43208532345332, 0.23570900930584204), (90.08241833918649, -0.21352911588067128),
+        (410721.4147778703, -11070.313682350732)),
+    1: ((127.07360451244541, -6.579939688597159), (90.07277368210501, -0.1906661541405631),
+        (410705.6909832364, -11066.390451834777)),
+    2: ((131.80266442693704, 4.1794911697902695), (89.62624203167394, -0.21908773422288072),
+        (410738.32642136916, -11075.618338439977)),
+}
+"""Seed -> fingerprints of the final q, p_tip and history of the paper's scenario."""
+
+OTHER_LATTICES = {
+    "xarm7": ((313.7876696025995, -30.522984089140092), (114.14345608837073, -0.2507303710297718),
+              (10768.126407433912, 1142.7513060448532)),
+    "so100": ((71.33534808379214, -2.4381939979718434), (-9.323885091606257, -0.0865526769831478),
+              (10799.743922493688, 1148.642304137812)),
+}
+"""Arm -> fingerprints of q, p_tip and history after 3000 iterations of seed 0 on its default
+path (xarm7: the point model; so100: the planar model of an arm with zero-pose offsets)."""
+
+READOUTS = {
+    ("bundled", "waypoints"): ((126.43208532345332, 0.2509742673087145),
+                               (53.74470951097704, -0.853055159033764), 99,
+                               (0.4081657931029652, 0.15214616965893782)),
+    ("bundled", "lookup"): ((117.76182077516637, -0.6468105434085507),
+                            (50.0, -0.9051565643069817), 95,
+                            (0.361115823912162, 0.03445771585557015)),
+    ("bundled", "refined"): ((117.79991532175515, -0.7667909608693347),
+                             (50.0, -0.9051565643069817), 95,
+                             (0.08342972840271386, 0.02333328033569404)),
+    ("xarm7", "waypoints"): ((269.80537245234245, -4.923966641243925),
+                             (48.325374078309906, -0.8590126023233399), 100,
+                             (0.01206767596825415, -0.002491451168519911)),
+    ("xarm7", "lookup"): ((312.21463382497825, -19.183968572975232),
+                          (50.0, -0.9051565643069817), 100,
+                          (0.1536954930828637, -0.0001308233225224935)),
+    ("xarm7", "refined"): ((1186.0217545243402, -5.153694394747075),
+                           (50.0, -0.9051565643069817), 100,
+                           (1.6551457205609753e-14, 2.8711853348593334e-16)),
+    ("so100", "waypoints"): ((71.33534808379216, -2.5970587108436796),
+                             (48.99246789017446, -0.8681422472998712), 100,
+                             (0.00634351974362074, 0.0006797216425895017)),
+    ("so100", "lookup"): ((71.94135214048987, -2.9058779568018753),
+                          (50.0, -0.9051565643069817), 100,
+                          (0.08979388811828352, -0.007370529382028105)),
+    ("so100", "refined"): ((71.94149707161439, -2.7665121354502764),
+                           (50.0, -0.9051565643069817), 100,
+                           (5.885385340488775e-15, 1.9428527226730017e-16)),
+}
+"""(arm, readout) -> fingerprints of the trajectory's q and s, its reachable samples and the
+fingerprint of its residuals, from the seed-0 lattices above."""
+
+
+def _setup(name: str) -> tuple[Chain, PtpPath, SomikConfig]:
+    config = SomikConfig() if name == "bundled" else with_robot(SomikConfig(), name=name)
+    config, chain = arm_setup(config)
+    return chain, PtpPath.from_config(config.path), config
+
+
+@pytest.mark.parametrize("seed", sorted(PAPER_LATTICES))
+def test_paper_lattices_are_bit_equal(seed: int) -> None:
+    chain, path, config = _setup("bundled")
+    snap = SomEngine(chain, path, dataclasses.replace(config.learning, seed=seed)).run()
+    got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
+    assert got == PAPER_LATTICES[seed]
+
+
+@pytest.mark.parametrize("name", ["bundled", *OTHER_LATTICES])
+def test_readouts_are_bit_equal(name: str) -> None:
+    chain, path, config = _setup(name)
+    learning = config.learning
+    if name != "bundled":
+        learning = dataclasses.replace(learning, iterations=3000)
+    snap = SomEngine(chain, path, learning).run()
+    if name != "bundled":
+        got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
+        assert got == OTHER_LATTICES[name]
+    for method in ("waypoints", "lookup", "refined"):
+        traj = read_out(snap, chain, path, ReadoutConfig(method=method))
+        got = (_fingerprint(traj.q), _fingerprint(traj.s), int(traj.reachable.sum()),
+               _fingerprint(traj.residual_m))
+        assert got == READOUTS[name, method], method
