@@ -29,8 +29,8 @@ def test_outputs_are_written(tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 12
     assert list(rows[0]) == [
-        "s", "waist", "shoulder", "elbow", "wrist", "x", "y", "z", "phi", "reachable",
-        "residual_m",
+        "s", "waist", "shoulder", "elbow", "wrist", "x", "y", "z", "qx", "qy", "qz", "qw",
+        "orientation_residual_deg", "phi", "reachable", "residual_m",
     ]
     assert [float(r["s"]) for r in rows] == pytest.approx([k / 11 for k in range(12)])
     data = json.loads(metrics.read_text())  # strict JSON: no NaN

@@ -242,13 +242,18 @@ def test_csv_columns_and_values(
     traj.to_csv(out)
     with out.open() as fh:
         rows = list(csv.DictReader(fh))
-    expected = ["s", *chain.joint_names, "x", "y", "z", "phi", "reachable", "residual_m"]
+    expected = ["s", *chain.joint_names, "x", "y", "z", "qx", "qy", "qz", "qw",
+                "orientation_residual_deg", "phi", "reachable", "residual_m"]
     assert list(rows[0]) == expected
     assert len(rows) == 7
     for k, row in enumerate(rows):
         assert float(row["s"]) == traj.s[k]
         assert [float(row[j]) for j in chain.joint_names] == traj.q[k].tolist()
         assert [float(row[c]) for c in "xyz"] == traj.p_tip[k].tolist()
+        assert [float(row[c]) for c in ("qx", "qy", "qz", "qw")] == traj.quaternion[k].tolist()
+        assert float(row["orientation_residual_deg"]) == 0.0  # the planar path asks phi only
+        # the achieved principal axis: the sum of the planar angles
+        assert float(row["phi"]) == pytest.approx(float(traj.q[k, 1:].sum()), abs=1e-12)
         assert row["reachable"] == ("1" if traj.reachable[k] else "0")
         assert float(row["residual_m"]) == traj.residual_m[k]
     assert [p.name for p in out.parent.iterdir()] == ["traj.csv"]  # no temporary left

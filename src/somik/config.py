@@ -13,9 +13,10 @@ TOML layout (every key optional; a missing key takes its default, an unknown key
 names it and lists the valid keys)::
 
     [robot]      urdf, name, tool_frame, package_path
-    [path]       start, end, phi_start_deg, phi_end_deg
+    [path]       start, end, phi_start_deg, phi_end_deg, rpy_start_deg, rpy_end_deg
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
-                 neighbourhood, neighbourhood_n, realisation, damping, orient
+                 neighbourhood, neighbourhood_n, realisation, damping, orient,
+                 orientation_weight_m_per_rad
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
@@ -78,6 +79,13 @@ Sampling = Literal["random", "cycle", "sweep"]
 
 NeighbourhoodReading = Literal["width", "radius", "area", "scaled"]
 """What the schedule's N(t) measures on the lattice (``learning.neighbourhood_n``)."""
+
+Orient = Literal["auto", "none"]
+"""Whether the tool's orientation is learned (``learning.orient``)."""
+
+BOOL_CHOICES: dict[object, dict[bool, str]] = {Orient: {True: "auto", False: "none"}}
+"""Choices that were once true/false: what an old configuration's boolean means
+(``orient = true`` is the default, ``false`` is none)."""
 
 WaypointTiming = Literal["sequence", "s"]
 """When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""
@@ -190,6 +198,16 @@ class PathConfig:
     not give it; 0 (gripper pointing straight up, the arm's zero pose) is somik's choice."""
     phi_end_deg: float = 135.0
     """Principal axis at the end, degrees (the paper's phi_f = 135)."""
+    rpy_start_deg: tuple[float, float, float] | None = None
+    """Tool orientation at the start as roll, pitch, yaw in degrees: URDF's fixed-axis angles of
+    the tool frame in the world frame (turn by roll about x, then pitch about y, then yaw about
+    z). Along the path the orientation turns at constant speed about one axis (slerp) to the
+    end's. Given, the arm learns its tool's position and orientation (an arm of fewer than 6
+    joints reaches what it can; the rest is reported). Not given: arms of 6 or more joints keep
+    the orientation their tool has at the home pose, the paper's arm follows phi."""
+    rpy_end_deg: tuple[float, float, float] | None = None
+    """Tool orientation at the end, roll, pitch, yaw in degrees (as rpy_start_deg); one of the
+    two given alone sets both."""
 
     def __post_init__(self) -> None:
         for name in ("start", "end"):
@@ -214,6 +232,29 @@ class PathConfig:
             raise ConfigError(
                 f"path.start and path.end must differ (by at least 1 um), both are {self.start}"
             )
+        for name in ("rpy_start_deg", "rpy_end_deg"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != 3:
+                raise ConfigError(
+                    f"path.{name} must be 3 numbers (roll, pitch, yaw) in degrees, got {value!r}"
+                )
+            angles = tuple(_finite(f"path.{name}", v) for v in value)
+            if max(abs(v) for v in angles) > 3600.0:
+                raise ConfigError(
+                    f"path.{name} angles must be within +-3600 deg (ten turns), got {angles}"
+                )
+            object.__setattr__(self, name, angles)
+        if self.rpy_start_deg is None:  # one end given alone: the orientation stays
+            object.__setattr__(self, "rpy_start_deg", self.rpy_end_deg)
+        if self.rpy_end_deg is None:
+            object.__setattr__(self, "rpy_end_deg", self.rpy_start_deg)
+
+    @property
+    def has_orientation(self) -> bool:
+        """Whether the path gives the tool an orientation (rpy_start_deg / rpy_end_deg)."""
+        return self.rpy_start_deg is not None
 
 
 @dataclass(frozen=True)
@@ -322,9 +363,17 @@ class LearningConfig:
     planar chains). See docs/algorithm.md."""
     damping: float = 0.05
     """Damping (m) of the least-squares step that realises eq. (4) in joint space (dls)."""
-    orient: bool = True
-    """Apply eq. (10) (principal-axis correction of the wrist joint). For general chains with no
-    principal axis this adds an orientation target only when True."""
+    orient: Orient = "auto"
+    """Whether the tool's orientation is learned. auto (default): the paper's arm turns its
+    wrist toward the principal axis (eq. (10)); an arm of 6 or more joints, or any arm whose
+    path gives rpy_start_deg/rpy_end_deg, learns its tool's position and orientation (the
+    path's, else the one its tool has at the home pose). none: position only (the paper's arm
+    without eq. (10)). Old files' true means auto, false none."""
+    orientation_weight_m_per_rad: float = 0.1
+    """How much an orientation error counts against a position error where both are learned,
+    m per rad: a neuron's distance to a path sample is sqrt(|position error|^2 + (w angle)^2).
+    0.1 m/rad (the default) is a hand's size: turning a gripper 10 cm long by an angle moves its
+    fingertips by about 0.1 m times the angle, so 1 deg counts as 1.7 mm."""
 
     def __post_init__(self) -> None:
         _int("learning.rows", self.rows, 1, MAX_NEURONS)
@@ -344,6 +393,16 @@ class LearningConfig:
             "learning.neighbourhood_n", self.neighbourhood_n, typing.get_args(NeighbourhoodReading)
         )
         _choice("learning.realisation", self.realisation, ("exact", "dls"))
+        if isinstance(self.orient, bool):
+            object.__setattr__(self, "orient", BOOL_CHOICES[Orient][self.orient])
+        _choice("learning.orient", self.orient, typing.get_args(Orient))
+        weight = _finite("learning.orientation_weight_m_per_rad", self.orientation_weight_m_per_rad)
+        if not 1e-6 <= weight <= 100.0:
+            raise ConfigError(
+                "learning.orientation_weight_m_per_rad must be in [1e-06, 100] m/rad, got "
+                f"{self.orientation_weight_m_per_rad}"
+            )
+        object.__setattr__(self, "orientation_weight_m_per_rad", weight)
         if _finite("learning.damping", self.damping) < 1e-6:
             raise ConfigError(
                 f"learning.damping must be >= 1e-6 m (the least-squares step needs it), "
@@ -549,6 +608,8 @@ def _coerce(where: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{where} must be a table, got {value!r}")
         return _from_dict(tp, value, where)
     if origin is Literal:
+        if isinstance(value, bool) and tp in BOOL_CHOICES:
+            value = BOOL_CHOICES[tp][value]  # an old file's true/false
         if value not in typing.get_args(tp):
             raise ConfigError(f"{where} must be {_type_name(tp)}, got {value!r}")
         return value
@@ -582,6 +643,9 @@ def _coerce(where: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{where} must be a string, got {value!r}")
         return value
     if isinstance(tp, types.UnionType):
+        kinds = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(kinds) == 1:  # X | None: TOML has no null, a missing key is the None
+            return _coerce(where, kinds[0], value)
         raise ConfigError(f"{where}: unsupported field type {tp}")  # not used by any section
     return value
 
@@ -791,6 +855,8 @@ def dumps_config(config: SomikConfig) -> str:
             item = getattr(value, f.name)
             if isinstance(item, tuple) and item and dataclasses.is_dataclass(item[0]):
                 tables.append((f.name, item))
+                continue
+            if item is None:  # TOML has no null: a missing key reads back as None
                 continue
             lines.append(f"{f.name} = {_toml_value(item, f'{section.name}.{f.name}')}")
         lines.append("")

@@ -6,6 +6,12 @@ phi = theta_1 + theta_2 + theta_3 (the gripper's angle from the vertical, Fig. 3
 between its values at the two ends. The path parameter ``s`` is the fraction of the length
 travelled, so ``s`` in [0, 1] and equal steps of ``s`` are equal distances.
 
+The tool's orientation may be given at the two ends (``R_world_start``, ``R_world_end``, from
+the configuration's roll-pitch-yaw); it is then interpolated by slerp at constant angular speed
+in ``s`` (:meth:`PtpPath.R_world_tool`), the principal axis's linear interpolation generalised:
+for two orientations that differ by a turn about one fixed axis, slerp is exactly linear in the
+angle about it (docs/algorithm.md).
+
 For the planar SOM each path point is also given in the arm plane (:meth:`PtpPath.plane`): the
 azimuth (the waist angle that turns the arm plane onto the point), ``r`` (the distance from the z
 axis) and ``z``. On the z axis the azimuth is undefined; see :meth:`PtpPath.plane`.
@@ -20,6 +26,7 @@ import numpy as np
 
 from somik.config import PathConfig
 from somik.errors import ConfigError
+from somik.orientation import rpy_deg_to_matrix, slerp
 
 AXIS_TOLERANCE_M = 1e-9
 """Points closer than this to the z axis have no azimuth of their own (see PtpPath.plane)."""
@@ -41,6 +48,23 @@ def _finite_angle(name: str, value: float) -> float:
     if not math.isfinite(value):
         raise ConfigError(f"{name} must be finite (rad), got {value!r}")
     return float(value)
+
+
+def _rotation(name: str, value: object) -> np.ndarray:
+    """``value`` as a read-only (3, 3) rotation matrix (orthonormal to 1e-6, determinant +1,
+    then re-orthonormalised to round-off), else a one-line ConfigError."""
+    try:
+        R = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a 3 x 3 rotation matrix, got {value!r}") from None
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ConfigError(f"{name} must be a finite 3 x 3 rotation matrix, got {value!r}")
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0.0:
+        raise ConfigError(f"{name} must be a rotation (orthonormal, determinant +1)")
+    u, _, vt = np.linalg.svd(R)
+    R = u @ vt
+    R.setflags(write=False)
+    return R
 
 
 def _parameter(s: np.ndarray | float) -> np.ndarray:
@@ -75,12 +99,17 @@ class PtpPath:
         p_world_end: (3,) final point P_f, m.
         phi_start: principal axis at the start, rad from the vertical.
         phi_end: principal axis at the end, rad.
+        R_world_start, R_world_end: (3, 3) tool orientation at the start and the end (tool
+            frame in the world frame), or both None: the path gives no orientation. One given
+            alone is also the other.
     """
 
     p_world_start: np.ndarray
     p_world_end: np.ndarray
     phi_start: float
     phi_end: float
+    R_world_start: np.ndarray | None = None
+    R_world_end: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         start = _vector3("path start", self.p_world_start)
@@ -95,16 +124,44 @@ class PtpPath:
         object.__setattr__(self, "p_world_end", end)
         object.__setattr__(self, "phi_start", _finite_angle("phi_start", self.phi_start))
         object.__setattr__(self, "phi_end", _finite_angle("phi_end", self.phi_end))
+        ends = [self.R_world_start, self.R_world_end]
+        for i, name in enumerate(("R_world_start", "R_world_end")):
+            if ends[i] is not None:
+                ends[i] = _rotation(name, ends[i])
+        ends = [ends[0] if ends[0] is not None else ends[1],
+                ends[1] if ends[1] is not None else ends[0]]
+        object.__setattr__(self, "R_world_start", ends[0])
+        object.__setattr__(self, "R_world_end", ends[1])
 
     @classmethod
     def from_config(cls, config: PathConfig) -> PtpPath:
         """The path of a :class:`~somik.config.PathConfig` (degrees there, radians here)."""
+        R_start = R_end = None
+        if config.rpy_start_deg is not None and config.rpy_end_deg is not None:
+            R_start = rpy_deg_to_matrix(config.rpy_start_deg)
+            R_end = rpy_deg_to_matrix(config.rpy_end_deg)
         return cls(
             np.array(config.start, dtype=float),
             np.array(config.end, dtype=float),
             math.radians(config.phi_start_deg),
             math.radians(config.phi_end_deg),
+            R_start,
+            R_end,
         )
+
+    @property
+    def has_orientation(self) -> bool:
+        """Whether the path gives the tool an orientation (:meth:`R_world_tool` is not None)."""
+        return self.R_world_start is not None
+
+    def R_world_tool(self, s: np.ndarray | float) -> np.ndarray | None:
+        """Tool orientation at ``s`` (K,) -> (K, 3, 3) (a scalar ``s`` gives (3, 3)), or None
+        when the path gives none: the slerp from the start's to the end's, a turn about one
+        fixed axis at constant angular speed in ``s`` (:func:`somik.orientation.slerp`)."""
+        s_arr = _parameter(s)
+        if self.R_world_start is None or self.R_world_end is None:
+            return None
+        return slerp(self.R_world_start, self.R_world_end, s_arr)
 
     @property
     def length(self) -> float:

@@ -57,6 +57,7 @@ import numpy as np
 
 from somik.config import ReadoutConfig, write_output
 from somik.errors import SomikError
+from somik.orientation import matrix_to_quaternion
 from somik.path import PtpPath
 from somik.robot import Chain, PlanarArm, paper_arm
 
@@ -80,11 +81,15 @@ class Trajectory:
         s: (K,) path parameter of each sample, non-decreasing in [0, 1].
         q: (K, n) joint angles, rad, within the joint limits.
         p_tip: (K, 3) tool tip by forward kinematics of ``q``, world frame, m.
-        phi: (K,) principal axis of ``q`` (sum of the planar angles), rad; for a general chain
-            (no principal axis) the path's requested value.
+        phi: (K,) principal axis of ``q`` (sum of the planar angles), rad, for an arm of the
+            paper's type; None for any other (it has no principal axis).
         reachable: (K,) bool, whether the path point at ``s`` can be reached (see the module).
         residual_m: (K,) distance from the tool tip to the path point at ``s``, m.
         branch: ``elbow-up``, ``elbow-down`` or ``n/a``.
+        quaternion: (K, 4) the tool's orientation in the world frame by forward kinematics of
+            ``q``, unit quaternions ``(x, y, z, w)``, ``w >= 0``.
+        orientation_residual_deg: (K,) angle between the tool's orientation and the one the
+            path asks at ``s``, degrees (0 where the path asks none).
         metrics: name -> value, see :func:`trajectory_metrics`.
     """
 
@@ -93,14 +98,19 @@ class Trajectory:
     s: np.ndarray
     q: np.ndarray
     p_tip: np.ndarray
-    phi: np.ndarray
+    phi: np.ndarray | None
     reachable: np.ndarray
     residual_m: np.ndarray
     branch: str
+    quaternion: np.ndarray
+    orientation_residual_deg: np.ndarray
     metrics: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("s", "q", "p_tip", "phi", "reachable", "residual_m"):
+        for name in ("s", "q", "p_tip", "phi", "reachable", "residual_m", "quaternion",
+                     "orientation_residual_deg"):
+            if getattr(self, name) is None:
+                continue
             array = np.array(getattr(self, name), dtype=bool if name == "reachable" else float)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
@@ -109,12 +119,19 @@ class Trajectory:
         return len(self.s)
 
     def csv_text(self) -> str:
-        """The trajectory as CSV text: ``s``, one column per joint (rad), ``x, y, z`` (m),
-        ``phi`` (rad), ``reachable`` (0/1), ``residual_m``; one row per sample."""
-        header = ["s", *self.joint_names, "x", "y", "z", "phi", "reachable", "residual_m"]
+        """The trajectory as CSV text, one row per sample: ``s``, one column per joint (rad),
+        the tool point ``x, y, z`` (m) and orientation ``qx, qy, qz, qw`` (world frame),
+        ``orientation_residual_deg``, ``phi`` (rad, only for an arm of the paper's type: the
+        achieved principal axis), ``reachable`` (0/1), ``residual_m``."""
+        header = ["s", *self.joint_names, "x", "y", "z", "qx", "qy", "qz", "qw",
+                  "orientation_residual_deg", *(["phi"] if self.phi is not None else []),
+                  "reachable", "residual_m"]
         lines = [",".join(header)]
         for k in range(len(self.s)):
-            values = [self.s[k], *self.q[k], *self.p_tip[k], self.phi[k]]
+            values = [self.s[k], *self.q[k], *self.p_tip[k], *self.quaternion[k],
+                      self.orientation_residual_deg[k]]
+            if self.phi is not None:
+                values.append(self.phi[k])
             row = [repr(float(v)) for v in values]
             row += ["1" if self.reachable[k] else "0", repr(float(self.residual_m[k]))]
             lines.append(",".join(row))
@@ -631,7 +648,8 @@ def _read_out(
     p_tip = chain.tool_position(res.q) if len(res.q) else np.zeros((0, 3))
     residual = np.linalg.norm(p_tip - t.p_world, axis=1)
     reachable = res.reachable
-    phi = res.q[:, arm.planar_indices].sum(axis=1) if arm is not None else t.phi
+    phi = res.q[:, arm.planar_indices].sum(axis=1) if arm is not None else None
+    R_tool = chain.fk(res.q)[:, -1, :3, :3] if len(res.q) else np.zeros((0, 3, 3))
     traj = Trajectory(
         method=readout.method,
         joint_names=chain.joint_names,
@@ -642,6 +660,8 @@ def _read_out(
         reachable=reachable,
         residual_m=residual,
         branch=BRANCH_NAMES[res.branch_sign],
+        quaternion=matrix_to_quaternion(R_tool),
+        orientation_residual_deg=np.zeros(len(res.q)),
         metrics={},
     )
     metrics = trajectory_metrics(traj, t.phi if arm is not None else None)

@@ -20,7 +20,7 @@ import tyro
 from somik import config as config_io
 from somik.arms import arm_setup, with_robot
 from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
-from somik.config import SomikConfig
+from somik.config import Orient, SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain
@@ -35,6 +35,9 @@ def effective_config(
     end: tuple[float, float, float] | None = None,
     phi_start: float | None = None,
     phi_end: float | None = None,
+    rpy_start: tuple[float, float, float] | None = None,
+    rpy_end: tuple[float, float, float] | None = None,
+    orient: str | None = None,
     rows: int | None = None,
     cols: int | None = None,
     iterations: int | None = None,
@@ -61,7 +64,13 @@ def effective_config(
         base.path,
         **given(start=start, end=end, phi_start_deg=phi_start, phi_end_deg=phi_end),
     )
-    learning_changes = given(rows=rows, cols=cols, iterations=iterations, seed=seed)
+    if rpy_start is not None or rpy_end is not None:  # one alone: the other equals it
+        path = dataclasses.replace(
+            path, rpy_start_deg=rpy_start or rpy_end, rpy_end_deg=rpy_end or rpy_start
+        )
+    learning_changes = given(
+        rows=rows, cols=cols, iterations=iterations, seed=seed, orient=orient
+    )
     learning = base.learning if schedule is None else with_schedule(base.learning, schedule)
     learning = dataclasses.replace(learning, **learning_changes)
     readout_cfg = dataclasses.replace(base.readout, **given(method=readout, samples=samples))
@@ -164,6 +173,9 @@ def learn(
     end: Annotated[tuple[float, float, float] | None, option("X Y Z")] = None,
     phi_start: Annotated[float | None, option("DEG")] = None,
     phi_end: Annotated[float | None, option("DEG")] = None,
+    rpy_start: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
+    rpy_end: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
+    orient: Annotated[Orient | None, option("{auto,none}")] = None,
     rows: Annotated[int | None, option("R")] = None,
     cols: Annotated[int | None, option("C")] = None,
     iterations: Annotated[int | None, option("N")] = None,
@@ -193,6 +205,14 @@ def learn(
         end: End point of the path, m (default the paper's 0.485 0 0.321).
         phi_start: Principal axis at the start, degrees from vertical (default 0).
         phi_end: Principal axis at the end, degrees (default 135).
+        rpy_start: Tool orientation at the start, degrees: roll, pitch, yaw of the tool frame
+            in the world frame (URDF's fixed axes x, y, z); turned at constant speed to the
+            end's along the path. Given alone, also the end's. Default: none (arms of 6 or
+            more joints keep their home pose's orientation, the paper's arm follows phi).
+        rpy_end: Tool orientation at the end, degrees, as --rpy-start; given alone, also the
+            start's.
+        orient: auto (default): learn the tool's orientation where the arm can (eq. (10) on
+            the paper's arm); none: the tool's position only.
         rows: Lattice rows (default 10).
         cols: Lattice columns (default 10).
         iterations: Learning iterations (default 20000, or the schedule's length).
@@ -208,14 +228,16 @@ def learn(
         package_path: Folder searched for the ROS packages the URDF's package:// meshes name
             (also ROS_PACKAGE_PATH); learning needs no mesh, --save-config keeps it for serve.
         config: somik TOML configuration the options are merged into.
-        out: Write the trajectory here as CSV (s, joints, x y z, phi, reachable, residual_m).
+        out: Write the trajectory here as CSV (s, joints, x y z, qx qy qz qw of the tool,
+            orientation_residual_deg, phi for the paper's arm, reachable, residual_m).
         metrics: Write the metrics here as JSON.
         save_config: Write the effective configuration here as TOML.
         quiet: No progress bar and no summary.
     """
     base = config_io.load_config(config) if config is not None else SomikConfig()
     cfg = effective_config(
-        base, start=start, end=end, phi_start=phi_start, phi_end=phi_end, rows=rows,
+        base, start=start, end=end, phi_start=phi_start, phi_end=phi_end,
+        rpy_start=rpy_start, rpy_end=rpy_end, orient=orient, rows=rows,
         cols=cols, iterations=iterations, seed=seed, schedule=schedule, readout=readout,
         samples=samples, urdf=urdf, robot=robot, tool_frame=tool_frame,
         package_path=package_path,

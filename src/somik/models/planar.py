@@ -124,7 +124,7 @@ class PlanarModel(ArmModel):
             learning.distance == "euclidean",
             learning.neighbourhood == "gaussian",
             float(learning.damping),
-            bool(learning.orient),
+            learning.orient != "none",
             learning.realisation == "exact",
         )
 

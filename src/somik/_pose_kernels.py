@@ -1,0 +1,392 @@
+"""The learning run of a SOM that learns the tool's position and orientation, JIT-compiled.
+
+The pose of a neuron is its tool point ``p (3,)`` and orientation ``R (3, 3)`` (tool frame in the
+world frame), by the forward kinematics of its joint vector. A path sample is a target point
+``p_t`` and orientation ``R_t``. Both are stored as rows of 12 numbers, ``(x, y, z, R00, R01,
+..., R22)`` (``pose (N, 12)``, ``target (T, 12)``).
+
+- **Competition** (eq. (9) generalised): the best-matching unit minimises
+  ``d^2 = |p_t - p|^2 + w^2 angle(R_t R^T)^2``, ``w`` (m/rad) the orientation weight
+  (``LearningConfig.orientation_weight_m_per_rad``), the angle in [0, pi] the geodesic distance
+  of the two orientations (:func:`somik.orientation.rotation_error_angle`).
+- **Update** (eq. (4) generalised; eq. (10) is its one-axis case): each neuron of the
+  neighbourhood, fraction ``h``, moves its pose toward the target by ``h``: its point by
+  ``h (p_t - p)`` (linearly) and its orientation by ``h log(R_t R^T)`` (the first ``h`` of the
+  slerp from ``R`` to ``R_t``). The joint step realising both is one damped least-squares step of
+  the 6-D geometric Jacobian, rows in metres: ``e = [h (p_t - p); w h log(R_t R^T)]``,
+  ``J = [J_v; w J_w]``, ``dq = J^T (J J^T + lambda^2 I)^-1 e``, clipped to the joint limits.
+
+:func:`train_pose` is the compiled run (one call for ``T`` iterations, the GIL released) and
+:func:`train_pose_reference` the same steps in plain vectorised numpy; the tests check that they
+agree to 1e-12. The positional twin is :func:`somik._kernels.train_general`, whose
+neighbourhood helpers this module shares.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from somik._kernels import _lattice_weight, _window, neighbourhood_weights
+from somik.orientation import NEAR_HALF_TURN_COS, SMALL_ANGLE_RAD, log_map, rotation_angle
+
+POSE_WIDTH = 12
+"""Numbers per pose row: the point (3) and the rotation matrix row by row (9)."""
+
+
+@numba.njit(cache=True, _nrt=False)
+def _tool_pose(
+    q: np.ndarray,
+    j: int,
+    T_parent_joint: np.ndarray,
+    axes: np.ndarray,
+    T_last_tool: np.ndarray,
+    pose: np.ndarray,
+    Z: np.ndarray,
+    O: np.ndarray,
+    F: np.ndarray,
+    A: np.ndarray,
+) -> None:
+    """Neuron j's tool pose ``pose[j] (12,)`` (out) of its joints ``q[j]``, composed as
+    :meth:`somik.robot.Chain.fk` does (``F <- F @ T_parent_joint[i] @ Rot(axes[i], q_i)``), and
+    each joint's world axis ``Z[j, i]`` and origin ``O[j, i]`` (out; the Jacobian's columns are
+    ``[Z x (p - O); Z]``). ``F, A (3, 4)`` are scratch: the frame walked so far and the joint's
+    frame."""
+    n = axes.shape[0]
+    for r in range(3):
+        for c in range(4):
+            F[r, c] = 1.0 if r == c else 0.0
+    for i in range(n):
+        P = T_parent_joint[i]
+        for r in range(3):  # A = F @ P (homogeneous, last row of P is 0 0 0 1)
+            for c in range(4):
+                A[r, c] = F[r, 0] * P[0, c] + F[r, 1] * P[1, c] + F[r, 2] * P[2, c]
+            A[r, 3] += F[r, 3]
+        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+        for r in range(3):
+            Z[j, i, r] = A[r, 0] * x + A[r, 1] * y + A[r, 2] * z
+            O[j, i, r] = A[r, 3]
+        sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
+        v = 1.0 - cs
+        # Rodrigues' rotation about the joint's axis, row by row
+        k00, k01, k02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
+        k10, k11, k12 = v * x * y + sn * z, cs + v * y * y, v * y * z - sn * x
+        k20, k21, k22 = v * x * z - sn * y, v * y * z + sn * x, cs + v * z * z
+        for r in range(3):
+            a0, a1, a2 = A[r, 0], A[r, 1], A[r, 2]
+            F[r, 0] = a0 * k00 + a1 * k10 + a2 * k20
+            F[r, 1] = a0 * k01 + a1 * k11 + a2 * k21
+            F[r, 2] = a0 * k02 + a1 * k12 + a2 * k22
+            F[r, 3] = A[r, 3]
+    L = T_last_tool
+    for r in range(3):
+        pose[j, r] = F[r, 0] * L[0, 3] + F[r, 1] * L[1, 3] + F[r, 2] * L[2, 3] + F[r, 3]
+        for c in range(3):
+            pose[j, 3 + 3 * r + c] = F[r, 0] * L[0, c] + F[r, 1] * L[1, c] + F[r, 2] * L[2, c]
+
+
+@numba.njit(cache=True)
+def tool_poses(
+    q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray
+) -> np.ndarray:
+    """World tool pose rows of every ``q (N, n)``: ``(N, 12)`` (point, m; rotation row by row)."""
+    N, n = q.shape
+    pose = np.empty((N, POSE_WIDTH))
+    Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
+    F, A = np.empty((3, 4)), np.empty((3, 4))
+    for j in range(N):
+        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+    return pose
+
+
+@numba.njit(cache=True, _nrt=False)
+def _relative(target: np.ndarray, t: int, pose: np.ndarray, j: int, M: np.ndarray) -> None:
+    """``M (3, 3)`` (out) = R_t R_j^T, the turn from neuron j's orientation to target t's."""
+    for r in range(3):
+        for c in range(3):
+            M[r, c] = (target[t, 3 + 3 * r] * pose[j, 3 + 3 * c]
+                       + target[t, 4 + 3 * r] * pose[j, 4 + 3 * c]
+                       + target[t, 5 + 3 * r] * pose[j, 5 + 3 * c])
+
+
+@numba.njit(cache=True, _nrt=False)
+def _angle(M: np.ndarray) -> float:
+    """Angle of the rotation M, rad in [0, pi] (:func:`somik.orientation.rotation_angle`)."""
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    v0 = 0.5 * (M[2, 1] - M[1, 2])
+    v1 = 0.5 * (M[0, 2] - M[2, 0])
+    v2 = 0.5 * (M[1, 0] - M[0, 1])
+    return math.atan2(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), c)
+
+
+@numba.njit(cache=True, _nrt=False)
+def _log(M: np.ndarray, out: np.ndarray) -> None:
+    """Rotation vector of M into ``out (3,)`` (:func:`somik.orientation.log_map`, the same
+    branches)."""
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    v0 = 0.5 * (M[2, 1] - M[1, 2])
+    v1 = 0.5 * (M[0, 2] - M[2, 0])
+    v2 = 0.5 * (M[1, 0] - M[0, 1])
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    t = math.atan2(s, c)
+    if c < NEAR_HALF_TURN_COS:
+        # (M + M^T)/2 - cos(t) I = (1 - cos(t)) axis axis^T: the column of its largest diagonal
+        k = 0
+        for i in range(1, 3):
+            if M[i, i] - c > M[k, k] - c:
+                k = i
+        a0 = 0.5 * (M[0, k] + M[k, 0]) - (c if k == 0 else 0.0)
+        a1 = 0.5 * (M[1, k] + M[k, 1]) - (c if k == 1 else 0.0)
+        a2 = 0.5 * (M[2, k] + M[k, 2]) - (c if k == 2 else 0.0)
+        norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        sign = -1.0 if a0 * v0 + a1 * v1 + a2 * v2 < 0.0 else 1.0
+        f = sign * t / norm
+        out[0], out[1], out[2] = f * a0, f * a1, f * a2
+        return
+    f = 1.0 + t * t / 6.0 if t < SMALL_ANGLE_RAD else t / max(s, 1e-300)
+    out[0], out[1], out[2] = f * v0, f * v1, f * v2
+
+
+@numba.njit(cache=True, _nrt=False)
+def _best_pose(pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray) -> int:
+    """Eq. (9) generalised: the neuron nearest target t in
+    ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances)."""
+    best = np.inf
+    bmu = 0
+    for j in range(pose.shape[0]):
+        d0 = target[t, 0] - pose[j, 0]
+        d1 = target[t, 1] - pose[j, 1]
+        d2 = target[t, 2] - pose[j, 2]
+        _relative(target, t, pose, j, M)
+        a = _angle(M)
+        d = d0 * d0 + d1 * d1 + d2 * d2 + w2 * a * a
+        if d < best:
+            best = d
+            bmu = j
+    return bmu
+
+
+@numba.njit(cache=True, _nrt=False)
+def _cholesky_solve(S: np.ndarray, b: np.ndarray, y: np.ndarray) -> None:
+    """Solve ``S y = b`` for the symmetric positive definite ``S (d, d)`` (overwritten by its
+    Cholesky factor, lower triangle)."""
+    d = S.shape[0]
+    for i in range(d):
+        for k in range(i + 1):
+            acc = S[i, k]
+            for m in range(k):
+                acc -= S[i, m] * S[k, m]
+            S[i, k] = math.sqrt(acc) if i == k else acc / S[k, k]
+    for i in range(d):  # L w = b
+        acc = b[i]
+        for m in range(i):
+            acc -= S[i, m] * y[m]
+        y[i] = acc / S[i, i]
+    for i in range(d - 1, -1, -1):  # L^T y = w
+        acc = y[i]
+        for m in range(i + 1, d):
+            acc -= S[m, i] * y[m]
+        y[i] = acc / S[i, i]
+
+
+@numba.njit(cache=True, _nrt=False)
+def _pose_step(
+    q: np.ndarray,
+    j: int,
+    h: float,
+    pose: np.ndarray,
+    Z: np.ndarray,
+    O: np.ndarray,
+    target: np.ndarray,
+    t: int,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    lam2: float,
+    weight: float,
+    J: np.ndarray,
+    S: np.ndarray,
+    e: np.ndarray,
+    y: np.ndarray,
+    M: np.ndarray,
+    rot: np.ndarray,
+) -> None:
+    """Neuron j's step toward target t by the fraction h: ``dq = J^T (J J^T + lam2 I)^-1 e``,
+    ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, clipped.
+    ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``, ``rot (3,)`` are scratch."""
+    n = q.shape[1]
+    _relative(target, t, pose, j, M)
+    _log(M, rot)
+    for r in range(3):
+        e[r] = h * (target[t, r] - pose[j, r])
+        e[3 + r] = weight * h * rot[r]
+    for k in range(n):
+        dx = pose[j, 0] - O[j, k, 0]
+        dy = pose[j, 1] - O[j, k, 1]
+        dz = pose[j, 2] - O[j, k, 2]
+        J[0, k] = Z[j, k, 1] * dz - Z[j, k, 2] * dy
+        J[1, k] = Z[j, k, 2] * dx - Z[j, k, 0] * dz
+        J[2, k] = Z[j, k, 0] * dy - Z[j, k, 1] * dx
+        J[3, k] = weight * Z[j, k, 0]
+        J[4, k] = weight * Z[j, k, 1]
+        J[5, k] = weight * Z[j, k, 2]
+    for a in range(6):
+        for b in range(a + 1):
+            acc = lam2 if a == b else 0.0
+            for k in range(n):
+                acc += J[a, k] * J[b, k]
+            S[a, b] = acc
+            S[b, a] = acc
+    _cholesky_solve(S, e, y)
+    for k in range(n):
+        v = q[j, k]
+        for r in range(6):
+            v += J[r, k] * y[r]
+        q[j, k] = min(max(v, lower[k]), upper[k])
+
+
+@numba.njit(cache=True, nogil=True)
+def train_pose(
+    q: np.ndarray,
+    pose: np.ndarray,
+    grid: np.ndarray,
+    T_parent_joint: np.ndarray,
+    axes: np.ndarray,
+    T_last_tool: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+    weight: float,
+) -> int:
+    """Run ``T`` pose-learning iterations in place (see the module); return the last BMU.
+
+    Args:
+        q: (N, n) joint vectors, rad; updated in place.
+        pose: (N, 12) their tool poses; set to the forward kinematics of q.
+        grid: (N, 2) lattice coordinates (i, j).
+        T_parent_joint, axes, T_last_tool: the chain (:class:`somik.robot.Chain`).
+        lower, upper: (n,) joint limits, rad (may be infinite).
+        target: (T, 12) pose targets (point, m; rotation row by row).
+        radius, alpha: (T,) schedule N(t) (lattice units) and alpha(t).
+        euclidean, gaussian: neighbourhood distance and shape.
+        damping: lambda of the least-squares step, m.
+        weight: w, m/rad, of the orientation in the competition and in the step.
+    """
+    N, n = q.shape
+    rows = int(grid[N - 1, 0]) + 1
+    cols = int(grid[N - 1, 1]) + 1
+    Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
+    F, A = np.empty((3, 4)), np.empty((3, 4))
+    for j in range(N):
+        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+    J, S = np.empty((6, n)), np.empty((6, 6))
+    e, y = np.empty(6), np.empty(6)
+    M, rot = np.empty((3, 3)), np.empty(3)
+    lam2 = damping * damping
+    w2 = weight * weight
+    bmu = -1
+    for t in range(target.shape[0]):
+        bmu = _best_pose(pose, target, t, w2, M)
+        i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
+        for i in range(i0, i1):
+            for jj in range(j0, j1):
+                j = i * cols + jj
+                h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
+                if h <= 0.0:
+                    continue
+                _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
+                           J, S, e, y, M, rot)
+                _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+    return bmu
+
+
+@numba.njit(cache=True, nogil=True)
+def best_poses(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
+    """The best-matching unit of each of ``target (K, 12)`` among ``pose (N, 12)`` in the
+    learning's distance (:func:`train_pose`'s competition): ``(K,)`` flat indices."""
+    out = np.empty(target.shape[0], dtype=np.int64)
+    M = np.empty((3, 3))
+    for t in range(target.shape[0]):
+        out[t] = _best_pose(pose, target, t, weight * weight, M)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Plain numpy: the same steps, for the tests and for reading
+
+
+def pose_rows(p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Pose rows of points ``p (K, 3)`` and rotations ``R (K, 3, 3)``: ``(K, 12)``."""
+    p = np.asarray(p, dtype=float)
+    return np.ascontiguousarray(np.concatenate([p, np.asarray(R, float).reshape(len(p), 9)], 1))
+
+
+def pose_distance2(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
+    """``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` of every neuron to every target:
+    ``pose (N, 12), target (K, 12) -> (K, N)``, m^2."""
+    dp = target[:, None, :3] - pose[None, :, :3]
+    Rt = target[:, 3:].reshape(-1, 1, 3, 3)
+    R = pose[:, 3:].reshape(1, -1, 3, 3)
+    angle = rotation_angle(Rt @ np.swapaxes(R, -1, -2))
+    return np.sum(dp * dp, axis=-1) + weight * weight * angle * angle
+
+
+def pose_error(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
+    """The 6-D error of each pose row to its target row, ``(K, 6)``, m:
+    ``[p_t - p; w log(R_t R^T)]`` (what one learning step moves by the fraction h)."""
+    Rt = target[:, 3:].reshape(-1, 3, 3)
+    R = pose[:, 3:].reshape(-1, 3, 3)
+    rot = log_map(Rt @ np.swapaxes(R, -1, -2))
+    return np.concatenate([target[:, :3] - pose[:, :3], weight * rot], axis=1)
+
+
+def weighted_jacobian(chain: object, q: np.ndarray, weight: float) -> np.ndarray:
+    """``[J_v; w J_w]`` of ``q (K, n)``: ``(K, 6, n)``, every row in metres per radian of joint
+    (the chain's geometric Jacobian with its angular rows scaled by the weight)."""
+    J = np.array(chain.jacobian(q), dtype=float)
+    J[:, 3:] *= weight
+    return J
+
+
+def train_pose_reference(
+    q: np.ndarray,
+    grid: np.ndarray,
+    chain: object,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray,
+    radius: np.ndarray,
+    alpha: np.ndarray,
+    euclidean: bool,
+    gaussian: bool,
+    damping: float,
+    weight: float,
+) -> np.ndarray:
+    """Plain-numpy reference of :func:`train_pose` (vectorised over the moving neurons, the
+    chain's own ``fk`` and ``jacobian``); returns the new ``q (N, n)`` (the input is kept)."""
+    q = np.array(q, dtype=float)
+    lam2 = damping * damping
+
+    def poses(qs: np.ndarray) -> np.ndarray:
+        T = chain.fk(qs)[:, -1]
+        return pose_rows(T[:, :3, 3], T[:, :3, :3])
+
+    pose = poses(q)
+    for t in range(len(target)):
+        b = int(np.argmin(pose_distance2(pose, target[t : t + 1], weight)[0]))
+        h = neighbourhood_weights(grid, b, radius[t], alpha[t], euclidean, gaussian)
+        moving = np.flatnonzero(h > 0.0)
+        e = h[moving, None] * pose_error(pose[moving], np.repeat(target[t : t + 1], len(moving),
+                                                                 axis=0), weight)
+        J = weighted_jacobian(chain, q[moving], weight)
+        A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(6)
+        dq = (J.transpose(0, 2, 1) @ np.linalg.solve(A, e[:, :, None]))[:, :, 0]
+        q[moving] = np.clip(q[moving] + dq, lower, upper)
+        pose[moving] = poses(q[moving])
+    return q

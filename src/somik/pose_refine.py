@@ -1,0 +1,189 @@
+"""Exact pose readout: joint vectors that put the tool at a point with an orientation.
+
+The refinement minimises the 6-D residual ``[p_t - p(q); w log(R_t R(q)^T)]`` (metres; ``w`` the
+orientation weight in m/rad, as the learning weighs it) by damped least squares
+(Levenberg-Marquardt) on the chain's exact forward kinematics, the joint limits enforced by
+clipping after every step. Where the pose cannot be reached (an arm of fewer than six joints, a
+target past a joint limit, out of reach) it converges to the nearest compromise in that metric,
+and :func:`pose_residuals` reports how far it stays; :func:`refine_path` continues the solution
+along the path so that consecutive samples stay on one branch (no joint jumps where a nearby
+solution exists).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from somik._pose_kernels import pose_error, pose_rows, weighted_jacobian
+from somik.robot import Chain
+
+
+def _poses(chain: Chain, q: np.ndarray) -> np.ndarray:
+    T = chain.fk(q)[:, -1]
+    return pose_rows(T[:, :3, 3], T[:, :3, :3])
+
+
+def pose_residuals(
+    chain: Chain, q: np.ndarray, p_target: np.ndarray, R_target: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """How far each ``q (K, n)`` leaves its target: ``(position m (K,), orientation rad (K,))``,
+    the tool point's distance from ``p_target (K, 3)`` and the angle between the tool's
+    orientation and ``R_target (K, 3, 3)``."""
+    e = pose_error(_poses(chain, q), pose_rows(p_target, R_target), 1.0)
+    return np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+
+
+def refine_poses(
+    chain: Chain,
+    q0: np.ndarray,
+    p_target: np.ndarray,
+    R_target: np.ndarray,
+    weight: float,
+    steps: int,
+    damping: float,
+) -> np.ndarray:
+    """Damped least-squares refinement of a batch of configurations toward their poses.
+
+    Minimises ``|p_t - p(q)|^2 + w^2 |log(R_t R(q)^T)|^2`` over every joint by steps
+    ``dq = J^T (J J^T + lambda^2 I)^-1 e`` with ``J = [J_v; w J_w]``, clipped to the joint
+    limits. Each sample has its own ``lambda``, starting at ``damping`` (m): a step that lowers
+    the cost is taken and ``lambda`` shrinks (not below ``damping``); one that does not is
+    refused and ``lambda`` grows tenfold, so an unreachable pose settles at the least-squares
+    compromise instead of jumping.
+
+    Args:
+        q0: (K, n) start configurations.
+        p_target: (K, 3) tool points, m; R_target: (K, 3, 3) tool orientations (world).
+        weight: w, m/rad.
+        steps: most iterations; damping: the smallest lambda, m.
+
+    Returns:
+        q (K, n), within the joint limits.
+    """
+    q = np.clip(np.array(q0, dtype=float), chain.lower, chain.upper)
+    if len(q) == 0 or steps == 0:
+        return q
+    target = pose_rows(p_target, R_target)
+
+    def residual(qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        return pose_error(_poses(chain, qs), target[rows], weight)
+
+    e = residual(q, np.arange(len(q)))
+    cost = np.sum(e * e, axis=1)
+    lam = np.full(len(q), float(damping))
+    active = np.arange(len(q))
+    for _ in range(steps):
+        if len(active) == 0:
+            break
+        qa, ea, la = q[active], e[active], lam[active]
+        J = weighted_jacobian(chain, qa, weight)
+        Jt = J.transpose(0, 2, 1)
+        A = J @ Jt + (la * la)[:, None, None] * np.eye(6)
+        dq = (Jt @ np.linalg.solve(A, ea[:, :, None]))[..., 0]
+        candidate = np.clip(qa + dq, chain.lower, chain.upper)
+        e_new = residual(candidate, active)
+        cost_new = np.sum(e_new * e_new, axis=1)
+        better = cost_new < cost[active]
+        # done: the cost no longer falls beyond round-off, or lambda dwarfs the Jacobian
+        settled = better & (cost[active] - cost_new <= 1e-9 * cost[active] + 1e-26)
+        taken = active[better]
+        q[taken], e[taken], cost[taken] = candidate[better], e_new[better], cost_new[better]
+        la = np.where(better, np.maximum(la * 0.3, damping), la * 10.0)
+        lam[active] = la
+        active = active[~settled & (la < 1e6)]
+    return q
+
+
+def _unwrapped(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Each joint shifted by whole turns toward the previous sample's angle, where the shifted
+    angle stays within its limits (continuous joints, limits wider than a turn)."""
+    out = np.array(q, dtype=float)
+    for k in range(1, len(out)):
+        turns = np.round((out[k - 1] - out[k]) / (2.0 * np.pi))
+        shifted = out[k] + 2.0 * np.pi * turns
+        ok = (shifted >= lower) & (shifted <= upper)
+        out[k] = np.where(ok, shifted, out[k])
+    return out
+
+
+def continue_along(
+    q_seed: np.ndarray,
+    solve: Callable[[np.ndarray, int], np.ndarray],
+    residual: Callable[[np.ndarray, int], float],
+    tolerance: float,
+) -> tuple[np.ndarray, int]:
+    """Continuation of per-sample solutions ``q_seed (K, n)`` along the path.
+
+    Each sample is solved again from its predecessor's solution (``solve(q (n,), k)``) and
+    that solution is kept when it converges at least as well (``residual(q, k)`` at most the
+    seed's, or ``tolerance``) and lies nearer the predecessor: the seeds may come from neurons
+    on different branches. It runs from the start and from the end; the pass with the smaller
+    largest joint step wins (a branch that runs into a joint limit on the way is then avoided
+    if the other one is not). Returns ``(q (K, n), samples continued)``.
+    """
+    K = len(q_seed)
+    res_seed = np.array([residual(q_seed[k], k) for k in range(K)])
+    passes = []
+    for order in (range(K), range(K - 1, -1, -1)):
+        q, continued, prev = q_seed.copy(), 0, None
+        for k in order:
+            if prev is not None:
+                qk = solve(q[prev], k)
+                nearer = np.max(np.abs(qk - q[prev])) < np.max(np.abs(q[k] - q[prev]))
+                if nearer and residual(qk, k) <= max(res_seed[k], tolerance):
+                    q[k] = qk
+                    continued += 1
+            prev = k
+        step = float(np.max(np.abs(np.diff(q, axis=0)), initial=0.0))
+        passes.append((step, continued, q))
+    step, continued, q = min(passes, key=lambda p: p[0])
+    return q, continued
+
+
+def refine_path(
+    chain: Chain,
+    q_seed: np.ndarray,
+    p_target: np.ndarray,
+    R_target: np.ndarray,
+    weight: float,
+    steps: int,
+    damping: float,
+    tolerance_m: float,
+) -> tuple[np.ndarray, int]:
+    """Refine the seeds ``q_seed (K, n)`` of the path samples (:func:`refine_poses`), then
+    continue the solutions along the path (:func:`continue_along`); ``tolerance_m`` is the
+    weighted 6-D residual (m) below which a continued solution counts as converged. Returns
+    ``(q (K, n), samples continued)``."""
+    lower, upper = chain.lower, chain.upper
+    q_som = _unwrapped(refine_poses(chain, q_seed, p_target, R_target, weight, steps, damping),
+                       lower, upper)
+
+    def solve(q_prev: np.ndarray, k: int) -> np.ndarray:
+        return refine_poses(chain, q_prev[None], p_target[k : k + 1], R_target[k : k + 1],
+                            weight, steps, damping)[0]
+
+    def residual(q: np.ndarray, k: int) -> float:
+        e = pose_error(_poses(chain, q[None]), pose_rows(p_target[k : k + 1],
+                                                         R_target[k : k + 1]), weight)
+        return float(np.linalg.norm(e))
+
+    q, continued = continue_along(q_som, solve, residual, tolerance_m)
+    return _unwrapped(q, lower, upper), continued
+
+
+def reachable_poses(
+    chain: Chain,
+    q: np.ndarray,
+    p_target: np.ndarray,
+    R_target: np.ndarray,
+    weight: float,
+    tolerance_m: float,
+) -> np.ndarray:
+    """Whether each ``q (K, n)`` meets its pose: the tool point within ``tolerance_m`` of
+    ``p_target`` and the orientation within ``tolerance_m / weight`` rad of ``R_target`` (the
+    same tolerance in the weighted metric: 1e-4 m and 0.1 m/rad give 1e-3 rad, 0.057 deg);
+    ``(K,) bool``."""
+    pos, ang = pose_residuals(chain, q, p_target, R_target)
+    return (pos <= tolerance_m) & (weight * ang <= tolerance_m)

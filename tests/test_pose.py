@@ -1,0 +1,269 @@
+"""Learning and reading out the tool's pose (position and orientation) on published arms."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from somik import _pose_kernels as pk
+from somik.arms import published_urdf
+from somik.config import TABLE_1, ReadoutConfig
+from somik.orientation import (
+    exp_map,
+    log_map,
+    quaternion_to_matrix,
+    rotation_error_angle,
+    slerp,
+)
+from somik.path import PtpPath
+from somik.pose_refine import pose_residuals, reachable_poses, refine_path, refine_poses
+from somik.readout import read_out
+from somik.robot import Chain, home_pose, load_chain
+from somik.schedule import Schedule
+from somik.som import neighbourhood_radius
+from somik.tracking import read_trajectory_csv
+
+pytest.importorskip("cmeel", reason="the published arms come from example-robot-data")
+
+WEIGHT = 0.1
+"""The default orientation weight, m/rad."""
+
+BASE = {
+    "panda": None,  # its home pose (the middle of its limits) is well inside the workspace
+    "ur5": np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0]),  # its home pose is stretched: singular
+}
+"""A configuration of each arm away from singularities, near which the test paths start."""
+
+
+def arm(name: str) -> Chain:
+    return load_chain(*published_urdf(name))
+
+
+def chain_arrays(chain: Chain) -> tuple[np.ndarray, ...]:
+    return (np.ascontiguousarray(chain.T_parent_joint), np.ascontiguousarray(chain.axes),
+            np.ascontiguousarray(chain.T_last_tool))
+
+
+def lattice(rows: int, cols: int) -> np.ndarray:
+    i, j = np.divmod(np.arange(rows * cols), cols)
+    return np.stack([i, j], axis=1).astype(float)
+
+
+def certified_path(chain: Chain, seed: int) -> tuple[PtpPath, np.ndarray]:
+    """A line + slerp path whose ends are the tool poses of two configurations near the arm's
+    base configuration, certified reachable by dense continuation IK (400 steps, each exact to
+    1e-10 and within the limits); returns the path and the continuation's start."""
+    base = BASE[next(k for k in BASE if arm(k).joint_names == chain.joint_names)]
+    base = home_pose(chain) if base is None else base
+    rng = np.random.default_rng(seed)
+    qa, qb = (np.clip(base + 0.25 * rng.standard_normal(chain.n_joints), chain.lower,
+                      chain.upper) for _ in range(2))
+    Ta, Tb = chain.fk(qa)[-1], chain.fk(qb)[-1]
+    path = PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
+    s = np.linspace(0.0, 1.0, 401)
+    p, R = path.point(s), path.R_world_tool(s)
+    q = qa
+    for k in range(len(s)):
+        q = refine_poses(chain, q[None], p[k : k + 1], R[k : k + 1], WEIGHT, 60, 1e-3)[0]
+        pos, ang = pose_residuals(chain, q[None], p[k : k + 1], R[k : k + 1])
+        assert pos[0] < 1e-10 and ang[0] < 1e-9, f"sample {k} of the test path not reached"
+        assert np.all((q >= chain.lower) & (q <= chain.upper))
+    return path, qa
+
+
+def test_tool_poses_are_the_forward_kinematics() -> None:
+    chain = arm("panda")
+    q = np.random.default_rng(0).uniform(chain.lower, chain.upper, (20, chain.n_joints))
+    T = chain.fk(q)[:, -1]
+    np.testing.assert_allclose(pk.tool_poses(q, *chain_arrays(chain)),
+                               pk.pose_rows(T[:, :3, 3], T[:, :3, :3]), atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
+    chain = arm(name)
+    rng = np.random.default_rng(1)
+    rows, cols = 5, 6
+    grid = lattice(rows, cols)
+    q0 = rng.uniform(np.maximum(chain.lower, -np.pi), np.minimum(chain.upper, np.pi),
+                     (rows * cols, chain.n_joints))
+    T = 120
+    qt = np.clip(home_pose(chain) + 0.4 * rng.standard_normal((T, chain.n_joints)),
+                 chain.lower, chain.upper)
+    F = chain.fk(qt)[:, -1]
+    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3])
+    radius, alpha = np.linspace(3.0, 0.0, T), np.linspace(0.4, 0.05, T)
+    for euclidean, gaussian in ((False, False), (True, True)):
+        q = q0.copy()
+        pose = np.empty((rows * cols, pk.POSE_WIDTH))
+        bmu = pk.train_pose(q, pose, grid, *chain_arrays(chain), chain.lower.copy(),
+                            chain.upper.copy(), target, radius, alpha, euclidean, gaussian,
+                            0.05, WEIGHT)
+        ref = pk.train_pose_reference(q0, grid, chain, chain.lower, chain.upper, target,
+                                      radius, alpha, euclidean, gaussian, 0.05, WEIGHT)
+        np.testing.assert_allclose(q, ref, atol=1e-12, rtol=0)
+        assert np.all((q >= chain.lower) & (q <= chain.upper))
+        np.testing.assert_allclose(pose, pk.tool_poses(q, *chain_arrays(chain)), atol=1e-14)
+        d2 = pk.pose_distance2(pose, target[-1:], WEIGHT)[0]
+        assert 0 <= bmu < rows * cols
+        assert not np.array_equal(q, q0)  # it learned
+        assert d2.shape == (rows * cols,)
+
+
+def test_competition_of_a_hand_set_lattice() -> None:
+    """Eq. (9) generalised, on hand-set poses: position and w x angle both count."""
+    R0 = np.eye(3)
+    poses = pk.pose_rows(
+        np.array([[0.01, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.03, 0.0]]),
+        np.stack([exp_map([0.0, 0.0, 0.6]), R0, exp_map([0.0, 0.3, 0.0])]),
+    )
+    target = pk.pose_rows(np.zeros((1, 3)), R0[None])
+    # distances^2: 0.01^2 + (0.1 * 0.6)^2, 0.05^2, 0.03^2 + (0.1 * 0.3)^2
+    np.testing.assert_allclose(pk.pose_distance2(poses, target, WEIGHT)[0],
+                               [0.0037, 0.0025, 0.0018], rtol=1e-12)
+    assert pk.best_poses(poses, target, WEIGHT).tolist() == [2]
+    assert pk.best_poses(poses, target, 0.01).tolist() == [0]  # position counts more
+    assert pk.best_poses(poses, target, 1.0).tolist() == [1]  # orientation counts more
+
+
+def test_one_step_moves_the_pose_by_h_toward_the_target() -> None:
+    """Eq. (4) generalised: one step of the BMU with a small h changes its 6-D error by
+    -h (J J^T (J J^T + lambda^2 I)^-1) e, i.e. by about -h e; checked against finite
+    differences of the error itself, not the Jacobian the kernel uses."""
+    chain = arm("panda")
+    q0 = home_pose(chain)[None] + 0.1
+    F = chain.fk(q0 + 0.05)[:, -1]
+    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3])
+    pose0 = pk.tool_poses(q0, *chain_arrays(chain))
+    e0 = pk.pose_error(pose0, target, WEIGHT)[0]
+    h = 1e-4
+    q = q0.copy()
+    pk.train_pose(q, np.empty((1, 12)), lattice(1, 1), *chain_arrays(chain), chain.lower.copy(),
+                  chain.upper.copy(), target, np.zeros(1), np.full(1, h), False, False, 1e-6,
+                  WEIGHT)
+    e1 = pk.pose_error(pk.tool_poses(q, *chain_arrays(chain)), target, WEIGHT)[0]
+    np.testing.assert_allclose(e1, (1.0 - h) * e0, atol=1e-3 * h * np.linalg.norm(e0))
+    # the Jacobian it steps with: the finite difference of the weighted pose
+    eps = 1e-7
+    J = pk.weighted_jacobian(chain, q0, WEIGHT)[0]
+    for k in range(chain.n_joints):
+        dq = np.zeros(chain.n_joints)
+        dq[k] = eps
+        Fp, Fm = chain.fk(q0[0] + dq)[-1], chain.fk(q0[0] - dq)[-1]
+        dp = (Fp[:3, 3] - Fm[:3, 3]) / (2 * eps)
+        dw = log_map(Fp[:3, :3] @ Fm[:3, :3].T) / (2 * eps)
+        np.testing.assert_allclose(J[:3, k], dp, atol=1e-7)
+        np.testing.assert_allclose(J[3:, k], WEIGHT * dw, atol=1e-7)
+
+
+def learned_lattice(chain: Chain, path: PtpPath, seed: int) -> np.ndarray:
+    """A 10 x 10 lattice learned on the path by Table 1 (q (100, n))."""
+    rng = np.random.default_rng(seed)
+    rows = cols = 10
+    lo, hi = np.maximum(chain.lower, -np.pi), np.minimum(chain.upper, np.pi)
+    q = lo + (hi - lo) * rng.random((rows * cols, chain.n_joints))
+    n_t, alpha = Schedule(TABLE_1).tables(20_000, start=0)
+    radius = np.asarray(neighbourhood_radius(n_t, "width", rows, cols), dtype=float)
+    s = rng.random(20_000)
+    target = pk.pose_rows(path.point(s), path.R_world_tool(s))
+    pk.train_pose(q, np.empty((rows * cols, 12)), lattice(rows, cols), *chain_arrays(chain),
+                  chain.lower.copy(), chain.upper.copy(), target, radius,
+                  np.asarray(alpha, dtype=float), False, False, 0.05, WEIGHT)
+    return q
+
+
+@pytest.mark.parametrize(("name", "seed"), [("panda", 1), ("ur5", 2)])
+def test_refined_pose_readout_is_exact_and_continuous(name: str, seed: int) -> None:
+    chain = arm(name)
+    path, _ = certified_path(chain, seed)
+    q_lattice = learned_lattice(chain, path, seed)
+    s = path.samples(100)
+    p, R = path.point(s), path.R_world_tool(s)
+    pose = pk.tool_poses(q_lattice, *chain_arrays(chain))
+    bmu = pk.best_poses(pose, pk.pose_rows(p, R), WEIGHT)
+    # the lattice learned the orientation: its best units are within a few degrees
+    assert np.median(rotation_error_angle(R, pose[bmu, 3:].reshape(-1, 3, 3))) < np.radians(2)
+    q, _ = refine_path(chain, q_lattice[bmu], p, R, WEIGHT, 30, 1e-3, 1e-4)
+    pos, ang = pose_residuals(chain, q, p, R)
+    assert np.percentile(pos, 95) <= 1e-6
+    assert np.degrees(np.percentile(ang, 95)) <= 0.01
+    assert np.all(reachable_poses(chain, q, p, R, WEIGHT, 1e-4))
+    assert np.degrees(np.max(np.abs(np.diff(q, axis=0)))) <= 10.0
+    assert np.all((q >= chain.lower) & (q <= chain.upper))
+
+
+def test_an_unreachable_orientation_is_the_nearest_and_flagged() -> None:
+    """so100 (tool point at the jaw hinge) asked for its home pose's tool point with the tool
+    turned 90 deg about the vertical: its joints cannot turn the jaw so at that point (200
+    random starts leave at least 19 deg); the readout gives the nearest pose, flagged, with
+    its residual reported."""
+    chain = arm("so100")
+    q = home_pose(chain)
+    F = chain.fk(q[None])[:, -1]
+    p, R = F[:, :3, 3], exp_map([0.0, 0.0, np.pi / 2]) @ F[:, :3, :3]
+    out = refine_poses(chain, q[None], p, R, WEIGHT, 100, 1e-3)
+    pos, ang = pose_residuals(chain, out, p, R)
+    assert np.all((out >= chain.lower) & (out <= chain.upper))
+    assert not reachable_poses(chain, out, p, R, WEIGHT, 1e-4)[0]
+    assert 10.0 < np.degrees(ang[0]) < 90.0  # reported, and better than the start
+    # the nearest: no joint vector within the limits nearby does better in the weighted metric
+    best = pos[0] ** 2 + (WEIGHT * ang[0]) ** 2
+    rng = np.random.default_rng(0)
+    trial = np.clip(out + 0.02 * rng.standard_normal((200, chain.n_joints)), chain.lower,
+                    chain.upper)
+    tp, ta = pose_residuals(chain, trial, np.repeat(p, 200, 0), np.repeat(R, 200, 0))
+    assert np.all(tp**2 + (WEIGHT * ta) ** 2 >= best - 1e-12)
+
+
+def test_a_five_joint_arm_reaches_what_it_can() -> None:
+    """so101 has five joints: a tool pose turned 30 deg about the vertical from a reachable one
+    cannot be met at the same point; the compromise is flagged with both residuals."""
+    chain = arm("so101")
+    q = home_pose(chain) + 0.2
+    F = chain.fk(q[None])[:, -1]
+    p, R = F[:, :3, 3], exp_map([0.0, 0.0, np.radians(30.0)]) @ F[:, :3, :3]
+    out = refine_poses(chain, q[None], p, R, WEIGHT, 100, 1e-3)
+    pos, ang = pose_residuals(chain, out, p, R)
+    assert not reachable_poses(chain, out, p, R, WEIGHT, 1e-4)[0]
+    assert pos[0] > 1e-4 or WEIGHT * ang[0] > 1e-4
+    # the compromise is better than the start (which had the full 30 deg)
+    assert pos[0] ** 2 + (WEIGHT * ang[0]) ** 2 < (WEIGHT * np.radians(30.0)) ** 2
+
+
+def test_traj_csv_holds_the_orientation_and_track_reads_it(tmp_path: Path) -> None:
+    chain = arm("panda")
+    path = PtpPath(np.array([0.4, 0.1, 0.4]), np.array([0.4, -0.1, 0.3]), 0.0, 0.0)
+    rng = np.random.default_rng(3)
+    snap = SimpleNamespace(q=rng.uniform(chain.lower, chain.upper, (4, 5, chain.n_joints)))
+    traj = read_out(snap, chain, path, ReadoutConfig(method="lookup", samples=6))
+    assert traj.phi is None  # no principal axis on a general chain
+    new = tmp_path / "traj.csv"
+    traj.to_csv(new)
+    rows = list(csv.DictReader(new.open()))
+    assert list(rows[0]) == ["s", *chain.joint_names, "x", "y", "z", "qx", "qy", "qz", "qw",
+                             "orientation_residual_deg", "reachable", "residual_m"]
+    R = chain.fk(traj.q)[:, -1, :3, :3]
+    for k, row in enumerate(rows):
+        quat = [float(row[c]) for c in ("qx", "qy", "qz", "qw")]
+        np.testing.assert_allclose(quaternion_to_matrix(quat), R[k], atol=1e-12)
+        assert float(row["orientation_residual_deg"]) == 0.0  # the path asks none
+    # somik track reads the new file and an old one (before the orientation columns) alike
+    old = tmp_path / "old.csv"
+    columns = ["s", *chain.joint_names, "x", "y", "z", "reachable", "residual_m"]
+    old.write_text("\n".join([",".join(columns)]
+                             + [",".join(row[c] for c in columns) for row in rows]) + "\n")
+    for f in (new, old):
+        read = read_trajectory_csv(f, chain)
+        np.testing.assert_array_equal(read.q, traj.q)
+        np.testing.assert_array_equal(read.s, traj.s)
+
+
+def test_slerp_path_targets_are_what_the_kernel_learns() -> None:
+    R0, R1 = exp_map([0.0, 0.0, 0.0]), exp_map([0.0, 1.0, 0.0])
+    path = PtpPath(np.zeros(3), np.ones(3), 0.0, 0.0, R0, R1)
+    s = np.array([0.0, 0.25, 1.0])
+    np.testing.assert_allclose(path.R_world_tool(s), slerp(R0, R1, s), atol=0)
