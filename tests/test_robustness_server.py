@@ -3,6 +3,7 @@ over real websockets (:class:`somik.app.probe.Probe` sends what a browser would,
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -98,6 +99,29 @@ def test_wrong_typed_widget_values_are_refused_and_the_tab_keeps_working(app: Ap
         assert session.config == before
         send_value(probe, "Phase 1", [50.0, 20.0, 0.35])  # a valid edit still works
         assert probe.wait_for(lambda: session.config.learning.schedule[0].until == 50)
+    finally:
+        probe.close()
+
+
+@pytest.mark.parametrize("bad", [1, 0.5, "no", "", [True], None])
+def test_a_checkbox_sent_a_number_or_text_keeps_its_value(app: App, bad: object) -> None:
+    """viser converts a value to its widget's type (``bool(1)``, ``bool("no")`` are true) before
+    any callback could see what was sent: the server refuses it first, and shows the tab the
+    value kept."""
+    probe, session = open_tab(app, timeout=60)
+    try:
+        assert session.loop is False
+        since = time.perf_counter()
+        send_value(probe, "Loop", bad)
+        assert probe.wait_for(lambda: notes(probe, "Loop: not accepted") == 1)
+        assert notes(probe, "needs true or false") == 1
+        uuid = probe.uuid("Loop")
+        assert probe.wait_for(lambda: probe.first_update(
+            uuid, since, lambda u: u.get("value") is False) is not None), "not shown again"
+        assert session.loop is False
+        assert session.client.gui._gui_input_handle_from_uuid[uuid].value is False
+        send_value(probe, "Loop", True)  # a true or false is still taken
+        assert probe.wait_for(lambda: session.loop is True)
     finally:
         probe.close()
 

@@ -219,3 +219,30 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
     np.testing.assert_array_equal(snap.q, final.q)
     assert (snap.quantisation_error, snap.topographic_error, snap.dead_units) == (
         final.quantisation_error, final.topographic_error, final.dead_units)
+
+
+# --------------------------------------------------------------------------------------------
+# Tune: a trial's learning and tracking runs stop within a slice
+
+
+def test_a_tune_trial_stops_inside_its_learning_and_its_tracking_run() -> None:
+    """A trial learns the tab's lattice for each seed (a 100 x 100 lattice for minutes):
+    Stop and a closed tab end it inside the learning run, and inside the tracking run."""
+    from somik import tune
+    from somik.errors import Stopped
+    from somik.figures import Setup
+
+    config = SomikConfig(learning=LearningConfig(rows=30, cols=30, iterations=3000))
+    setup = Setup.load(config)
+    asked: list[int] = []
+    tune.measure(setup, config.learning, should_stop=lambda: asked.append(1) and False)
+    learning_asks: list[int] = []
+    SomEngine(setup.chain, setup.path, config.learning).run(
+        should_stop=lambda: learning_asks.append(1) and False)
+    assert len(asked) > len(learning_asks) + 2  # the tracking run asked too
+    for stop_at, what in ((3, "learning stopped at iteration"),
+                          (len(learning_asks) + 1, "tracking stopped")):
+        calls = iter(range(1, len(asked) + 1))
+        with pytest.raises(Stopped, match=what):
+            tune.measure(setup, config.learning,
+                         should_stop=lambda c=calls, k=stop_at: next(c) >= k)

@@ -156,14 +156,14 @@ def test_trials_are_reproducible_with_one_worker(setup: Setup) -> None:
 
 def test_stop_ends_the_search_within_one_trial(setup: Setup) -> None:
     asked = []
+    reports = []
 
     def should_stop() -> bool:
-        asked.append(1)
-        # asked before the search, before each seed and after each trial: True from the
-        # second seed of trial 1 on, while that trial is in flight
-        return len(asked) > 6
+        # asked before the search, before each seed, within each learning and tracking run
+        # and after each trial: True once trial 1 is in flight (asked 3 times since trial 0)
+        asked.extend([1] if reports else [])
+        return len(asked) > 3
 
-    reports = []
     study, best = run_study(setup, tune.TuneConfig(trials=50, seeds=3), should_stop=should_stop,
                             on_trial=reports.append)
     states = [t.state for t in study.trials]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,15 +83,20 @@ class Measurement:
     metrics: dict[str, float]
 
 
-def run_metrics(setup: Setup, snapshot: Snapshot, method: str, learn_s: float) -> dict[str, float]:
+def run_metrics(
+    setup: Setup, snapshot: Snapshot, method: str, learn_s: float,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict[str, float]:
     """The metrics of one learned lattice read out by ``method`` and tracked by the PD loop of
     ``setup.config``: the readout's (:func:`~somik.readout.read_out`), the learning time
-    ``learn_s``, and the derived keys of the column tables."""
+    ``learn_s``, and the derived keys of the column tables. The tracking run asks
+    ``should_stop`` (see :func:`~somik.tracking.simulate`)."""
     config = setup.config
     line = np.array([config.path.start, config.path.end], dtype=float)
     readout = dataclasses.replace(config.readout, method=method)
     traj = read_out(snapshot, setup.chain, setup.path, readout)
-    result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line)
+    result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line,
+                      should_stop=should_stop)
     m = dict(traj.metrics)
     m["learn_s"] = learn_s
     m["max_joint_step_deg"] = math.degrees(m["max_joint_step_rad"])

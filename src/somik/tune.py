@@ -70,7 +70,8 @@ with trials scored differently. With one worker the trials are reproducible: the
 seeded (``TuneConfig.sampler_seed``) and each trial's learning runs are seeded.
 
 Nothing here prints: :func:`search` reports each finished trial to a callback, and asks a
-``should_stop`` callback between the seeds of a trial, so a Stop takes effect within one trial.
+``should_stop`` callback between the seeds of a trial and within each learning and tracking
+run (between their slices), so a Stop takes effect within milliseconds.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ from somik.config import (
     SomikConfig,
     dumps_config,
 )
-from somik.errors import ConfigError, SomikError
+from somik.errors import ConfigError, SomikError, Stopped
 from somik.figures import Setup
 from somik.metrics_table import run_metrics
 from somik.schedule import apply_preset
@@ -300,15 +301,25 @@ class Quality:
         }
 
 
-def measure(setup: Setup, learning: LearningConfig) -> Quality:
+def measure(
+    setup: Setup, learning: LearningConfig, should_stop: Callable[[], bool] | None = None
+) -> Quality:
     """Learn ``setup``'s path with ``learning``, read it out by waypoints and track it; the
-    metrics are those of the docs' metrics table (:func:`somik.metrics_table.run_metrics`)."""
+    metrics are those of the docs' metrics table (:func:`somik.metrics_table.run_metrics`).
+
+    Raises:
+        Stopped: ``should_stop()`` said stop (asked between the learning's slices and the
+            tracking's, see :meth:`somik.som.SomEngine.step`).
+    """
     from somik.som import SomEngine
 
     t0 = time.perf_counter()
-    snapshot = SomEngine(setup.chain, setup.path, learning).run()
+    engine = SomEngine(setup.chain, setup.path, learning)
+    snapshot = engine.run(should_stop)
+    if not engine.done:
+        raise Stopped(f"learning stopped at iteration {engine.iteration}")
     learn_s = time.perf_counter() - t0
-    m = run_metrics(setup, snapshot, "waypoints", learn_s)
+    m = run_metrics(setup, snapshot, "waypoints", learn_s, should_stop)
     neurons = learning.rows * learning.cols
     return Quality(
         neurons=neurons,
@@ -524,8 +535,9 @@ def search(
     ``config`` and ``tune``) in this thread; return the study's best.
 
     Args:
-        should_stop: asked before each learning run; True ends the search within the trial
-            in flight (that trial is recorded as pruned).
+        should_stop: asked before each learning run and within it (between the engine's
+            slices, the tracking's); True ends the search within milliseconds (the trial in
+            flight is recorded as pruned).
         on_trial: called after each trial (progress; never called concurrently).
         setup: the loaded arm and path of ``config`` (loaded here if None).
     """
@@ -548,7 +560,11 @@ def search(
             for seed in seeds:
                 if should_stop():
                     raise optuna.TrialPruned("stopped")
-                qualities.append(measure(setup, dataclasses.replace(learning, seed=seed)))
+                try:
+                    qualities.append(
+                        measure(setup, dataclasses.replace(learning, seed=seed), should_stop))
+                except Stopped:
+                    raise optuna.TrialPruned("stopped") from None
             measured[learning] = mean_quality(qualities)
         return measured[learning]
 

@@ -79,10 +79,12 @@ def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
 
 
-def _unlike(last: Any, value: Any) -> str | None:
+def wrong_kind(last: Any, value: Any) -> str | None:
     """What is wrong with ``value`` sent for a widget whose last valid value is ``last``, if it
     is not of the widget's kind (a tab can send anything): a checkbox takes true or false, a
-    number field a number, a vector as many numbers as it has, a text or dropdown a text."""
+    number field a number, a vector as many numbers as it has, a text or dropdown a text. The
+    server asks it of every widget value a tab sends, before viser converts the value to the
+    widget's type (``bool(5)`` and ``bool("no")`` are true), and a bound widget again."""
     def number(v: Any) -> bool:
         return isinstance(v, int | float) and not isinstance(v, bool)
 
@@ -603,7 +605,7 @@ class Panels:
             with self.s.gui_lock:
                 if value == state["last"]:
                     return
-                wrong = _unlike(state["last"], value)
+                wrong = wrong_kind(state["last"], value)
                 if wrong is not None:  # the same refusal as a value the configuration refuses
                     self.s.notify(f"{title}: not accepted", wrong, error=True)
                     handle.value = state["last"]

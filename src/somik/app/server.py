@@ -18,12 +18,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import viser
+from viser import _messages
 
 from somik.arms import arm_scale, is_foreign
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
 from .budget import FrameBudget
+from .panels import wrong_kind
 from .session import Session, SharedArm, StreamOptions
 from .warmup import WarmUp
 
@@ -138,8 +140,6 @@ class UploadGuard:
     def watch(self, client: viser.ClientHandle, notify: Callable[[str, str], None]) -> None:
         """Check each upload message of ``client``'s tab (after viser's own handler has stored
         it); ``notify(title, body)`` tells the tab of a refusal."""
-        from viser import _messages
-
         states = client.gui._current_file_upload_states
         cid = client.client_id
         with self._lock:
@@ -228,11 +228,20 @@ class RejectLog(logging.Filter):
             logging.getLogger(name).removeFilter(self)
 
 
-def malformed(message: Any) -> str | None:
+def malformed(message: Any, widgets: Any = None) -> str | None:
     """What is wrong with a message whose fields viser would store without checking them (it
-    only warns), if anything: a transform control's position must be 3 finite numbers and its
-    orientation 4 (a handle stored at 2 numbers fails every later update of it)."""
-    if type(message).__name__ != "TransformControlsUpdateMessage":
+    only warns) or convert to anything, if anything: a transform control's position must be 3
+    finite numbers and its orientation 4 (a handle stored at 2 numbers fails every later update
+    of it); a value for one of ``widgets``' (a tab's ``client.gui``) inputs must be of its
+    kind (:func:`~somik.app.panels.wrong_kind`: viser makes a checkbox sent 5 or "no" true)."""
+    kind = type(message).__name__
+    if kind == "GuiUpdateMessage" and widgets is not None:
+        handle = widgets._gui_input_handle_from_uuid.get(message.uuid)
+        updates = message.updates
+        if handle is None or not isinstance(updates, dict) or "value" not in updates:
+            return None
+        return wrong_kind(handle.value, updates["value"])
+    if kind != "TransformControlsUpdateMessage":
         return None
     for name, size in (("position", 3), ("wxyz", 4)):
         value = getattr(message, name, None)
@@ -245,18 +254,19 @@ def malformed(message: Any) -> str | None:
 
 
 def guard_handlers(
-    interface: Any, on_error: Callable[[int, Any, Exception], None], report: bool = True
+    interface: Any, on_error: Callable[[int, Any, Exception], None], report: bool = True,
+    widgets: Any = None,
 ) -> None:
     """Make viser's dispatch of the messages a tab sends on ``interface`` (the server's or one
-    tab's) refuse a :func:`malformed` message before any handler stores it, and call
-    ``on_error(client_id, message, exc)`` for it or where a handler raises, instead of leaving
-    the exception to asyncio (which prints a traceback per message). Every message reaches
-    both the server's interface and its tab's: only one of them (``report``) reports a
-    malformed one."""
+    tab's, whose inputs are ``widgets``) refuse a :func:`malformed` message before any handler
+    stores it, and call ``on_error(client_id, message, exc)`` for it or where a handler raises,
+    instead of leaving the exception to asyncio (which prints a traceback per message). Every
+    message reaches both the server's interface and its tab's: only one of them (``report``)
+    reports a malformed one."""
     dispatch = interface._handle_incoming_message
 
     async def guarded(client_id: int, message: Any) -> None:
-        problem = malformed(message)
+        problem = malformed(message, widgets)
         if problem is not None:
             if report:
                 on_error(client_id, message, ValueError(problem))
@@ -336,7 +346,7 @@ class App:
         return f"http://{shown}:{self.port}"
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        guard_handlers(client._websock_connection, self._rejected)
+        guard_handlers(client._websock_connection, self._rejected, widgets=client.gui)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         try:
             session = Session(client, self.arm, self.options, self.budget)
@@ -366,6 +376,9 @@ class App:
         label = getattr(handle, "label", None) or "a widget"
         session.notify(f"{label}: not accepted", f"the value sent cannot be read: {reason}",
                        error=True)
+        if handle is not None and not handle._impl.is_button:  # the tab shows the value kept
+            handle._impl.gui_api._websock_interface.queue_message(
+                _messages.GuiUpdateMessage(uuid, {"value": handle.value}))
 
     def _notify(self, client: viser.ClientHandle, title: str, body: str) -> None:
         """An error notification in ``client``'s tab, through its session if it has one."""

@@ -4,9 +4,9 @@ Start runs :func:`somik.tune.search` on the panel's own worker thread (a
 :class:`~somik.app.worker.LatestJob`), on the tab's configuration as it is at Start, in an
 in-memory study (a browser click writes no file). Each finished trial adds a point to the plot
 (objective per trial, and the best so far) and, when it is the new best, its schedule to the
-table. Stop ends the search within the trial in flight (the search asks between the learning
-runs of a trial); closing the tab does the same. Use best loads the best schedule (and its run
-length) into the schedule editor, as a preset would be.
+table. Stop ends the search within milliseconds, dropping the trial in flight (the search asks
+between the slices of its learning and tracking runs); closing the tab does the same. Use best
+loads the best schedule (and its run length) into the schedule editor, as a preset would be.
 """
 
 from __future__ import annotations
@@ -79,7 +79,8 @@ class TunePanel:
                 "Start", color="green", hint="Search from the current path, lattice and run "
                 "length (the search runs in the background)",
             )
-            self.stop = gui.add_button("Stop", hint="End the search after the trial in flight")
+            self.stop = gui.add_button(
+                "Stop", hint="End the search now (the trial in flight is dropped)")
             self.progress = gui.add_progress_bar(0.0)
             self.info = gui.add_markdown("")
             self.plot = gui.add_uplot(
@@ -145,11 +146,11 @@ class TunePanel:
         self.job.submit((config, settings))
 
     def end(self) -> None:
-        """Stop the search within the trial in flight."""
+        """Stop the search (within one slice of the trial in flight, which is dropped)."""
         if not self.running:
             return
         self._stop.set()
-        self.info.content = "stopping after the trial in flight"
+        self.info.content = "stopping (the trial in flight is dropped)"
 
     def apply_best(self) -> None:
         """Load the best schedule (and its run length and lattice choices) into the editor."""
