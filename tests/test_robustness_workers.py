@@ -198,7 +198,7 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
     path = PtpPath.from_config(PathConfig())
     learning = LearningConfig(rows=40, cols=40, iterations=1500)  # 6400 samples: 2 parts
     whole = SomEngine(chain, path, learning)
-    assert len(whole._eval_w) > _METRICS_PART
+    assert len(whole._eval) > _METRICS_PART
     final = whole.run()
     engine = SomEngine(chain, path, learning)
     asks, inside = [0], []
