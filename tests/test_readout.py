@@ -15,8 +15,9 @@ from hypothesis.extra.numpy import arrays
 
 from somik.config import PathConfig, ReadoutConfig
 from somik.errors import SomikError
+from somik.models.joints import into_limits, unwrap
 from somik.path import PtpPath
-from somik.readout import Trajectory, _into_limits, _mirror, _unwrap, read_out
+from somik.readout import Trajectory, read_out
 from somik.robot import Chain, PlanarArm, load_chain, paper_arm, planar_view
 
 METHODS = ("waypoints", "lookup", "refined")
@@ -50,7 +51,7 @@ def closed_form_lattice(
     theta, _ = arm.ik(r, z, path.phi(s), elbow)
     theta = np.clip(theta + rng.normal(0.0, noise, theta.shape), arm.lower, arm.upper)
     if flip_every:
-        theta[::flip_every] = _mirror(arm, theta[::flip_every])
+        theta[::flip_every] = arm.mirror(theta[::flip_every])
     return SimpleNamespace(q=arm.to_q(azimuth, theta).reshape(10, 10, arm.n_joints))
 
 
@@ -65,7 +66,7 @@ def assert_within_limits(traj: Trajectory, chain: Chain) -> None:
 def test_mirror_keeps_wrist_tip_and_principal_axis(arm: PlanarArm) -> None:
     rng = np.random.default_rng(3)
     theta = rng.uniform(-2.0, 2.0, (200, 3))
-    mirrored = _mirror(arm, theta)
+    mirrored = arm.mirror(theta)
     np.testing.assert_allclose(arm.tip(mirrored), arm.tip(theta), atol=1e-12)
     np.testing.assert_allclose(arm.wrist(mirrored), arm.wrist(theta), atol=1e-12)
     np.testing.assert_allclose(arm.phi(mirrored), arm.phi(theta), atol=1e-12)
@@ -74,11 +75,11 @@ def test_mirror_keeps_wrist_tip_and_principal_axis(arm: PlanarArm) -> None:
 
 def test_unwrap_removes_2pi_jumps_inside_limits() -> None:
     q = np.array([[3.0, 0.1], [3.1 - 2 * math.pi, 0.2], [3.2 - 2 * math.pi, 0.3]])
-    out = _unwrap(q, np.array([-np.inf, -1.0]), np.array([np.inf, 1.0]))
+    out = unwrap(q, np.array([-np.inf, -1.0]), np.array([np.inf, 1.0]))
     np.testing.assert_allclose(out[:, 0], [3.0, 3.1, 3.2])
     np.testing.assert_allclose(out[:, 1], q[:, 1])
     # a limit that forbids the unwrapped value keeps the sample as it was
-    limited = _unwrap(q, np.array([-3.15, -1.0]), np.array([3.15, 1.0]))
+    limited = unwrap(q, np.array([-3.15, -1.0]), np.array([3.15, 1.0]))
     np.testing.assert_allclose(limited[:, 0], [3.0, 3.1, 3.2 - 2 * math.pi])
 
 
@@ -87,7 +88,7 @@ def test_unwrap_removes_2pi_jumps_inside_limits() -> None:
 def test_unwrap_property(q: np.ndarray) -> None:
     lower, upper = np.array([-np.inf, -4.0]), np.array([np.inf, 4.0])
     q = np.column_stack([q[:, 0], np.clip(q[:, 1], -4.0, 4.0)])
-    out = _unwrap(q, lower, upper)
+    out = unwrap(q, lower, upper)
     turns = (out - q) / (2 * math.pi)
     np.testing.assert_allclose(turns, np.round(turns), atol=1e-9)  # only whole turns added
     assert np.all(np.abs(np.diff(out[:, 0])) <= math.pi + 1e-9)  # continuous joint: no jump
@@ -167,7 +168,7 @@ def test_refined_steps_follow_the_closed_form(
     traj = read_out(snap, chain, paper_path, ReadoutConfig())
     _, r, z = arm.to_plane(paper_path.point(traj.s))
     theta, _ = arm.ik(r, z, paper_path.phi(traj.s), 1 if traj.branch == "elbow-up" else -1)
-    exact = _unwrap(arm.to_q(np.zeros(len(r)), theta), chain.lower, chain.upper)
+    exact = unwrap(arm.to_q(np.zeros(len(r)), theta), chain.lower, chain.upper)
     excess = np.abs(np.diff(traj.q, axis=0)) - np.abs(np.diff(exact, axis=0))
     assert np.max(excess) < math.radians(1.0)
     assert traj.metrics["max_joint_step_rad"] == pytest.approx(
@@ -335,7 +336,7 @@ def test_waist_limit_behind_the_arm_is_flagged(chain: Chain, arm: PlanarArm) -> 
 def test_into_limits_shifts_only_what_is_outside() -> None:
     lower, upper = np.array([-4.0, -1.0, -np.inf]), np.array([4.0, 1.0, np.inf])
     q = np.array([[3.0, 0.5, 10.0], [-4.5, 2 * math.pi + 0.2, -10.0], [5.0, 3.0, 0.0]])
-    out = _into_limits(q, lower, upper)
+    out = into_limits(q, lower, upper)
     np.testing.assert_allclose(out[0], [3.0, 0.5, 10.0])  # inside: kept
     np.testing.assert_allclose(out[1], [-4.5 + 2 * math.pi, 0.2, -10.0])  # shifted by 2 pi
     np.testing.assert_allclose(out[2], [5.0 - 2 * math.pi, 1.0, 0.0])  # 3.0: no shift fits

@@ -16,7 +16,7 @@ from somik import arms
 from somik.arms import PUBLISHED_ARMS, arm_setup, default_path, published_urdf, reach
 from somik.cli import run as run_somik
 from somik.config import RobotConfig, SomikConfig
-from somik.readout import _unwrap
+from somik.models.joints import unwrap
 from somik.robot import (
     MeshWarning,
     home_pose,
@@ -197,15 +197,15 @@ def test_learn_and_track_the_panda_by_urdf_and_tool_frame(
 def test_unwrap_takes_the_nearest_turn_inside_the_limits() -> None:
     # the issue's example: 4.9836 - 2 pi = -1.2996 is inside [-2 pi, 2 pi] and 4.96 rad nearer
     # -6.2459 than 4.9836 is (ur5's lookup readout jumped 643 deg there)
-    q = _unwrap(np.array([[-6.2459], [4.9836]]), np.array([-2 * math.pi]),
+    q = unwrap(np.array([[-6.2459], [4.9836]]), np.array([-2 * math.pi]),
                 np.array([2 * math.pi]))
     assert q[1, 0] == pytest.approx(4.9836 - 2 * math.pi)
     # two turns away, limits +-3 turns: the nearest of all turns
-    q = _unwrap(np.array([[0.1], [0.2 + 4 * math.pi]]), np.array([-6 * math.pi]),
+    q = unwrap(np.array([[0.1], [0.2 + 4 * math.pi]]), np.array([-6 * math.pi]),
                 np.array([6 * math.pi]))
     assert q[1, 0] == pytest.approx(0.2)
     # no turn nearer inside: left as it is
-    q = _unwrap(np.array([[3.0], [-3.0]]), np.array([-3.1]), np.array([3.1]))
+    q = unwrap(np.array([[3.0], [-3.0]]), np.array([-3.1]), np.array([3.1]))
     assert q[1, 0] == -3.0
 
 

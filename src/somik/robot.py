@@ -965,6 +965,23 @@ class PlanarArm:
         )
         return out
 
+    def mirror(self, theta: np.ndarray) -> np.ndarray:
+        """The other elbow branch of 3-link configurations with the same wrist, tip and
+        principal axis: the first two links reflected about the line from the shoulder to the
+        end of the second link, the third turned back to its old direction.
+        ``theta (N, 3) -> (N, 3)``, not yet within the joint limits."""
+        L1, L2 = self.lengths[0], self.lengths[1]
+        t1, t2 = theta[:, 0], theta[:, 1]
+        # end of the second link relative to the shoulder, in the convention r = L sin, z = L cos
+        dr = L1 * np.sin(t1) + L2 * np.sin(t1 + t2)
+        dz = L1 * np.cos(t1) + L2 * np.cos(t1 + t2)
+        beta = np.arctan2(dr, dz)
+        out = np.array(theta, dtype=float)
+        out[:, 0] = 2.0 * beta - t1
+        out[:, 1] = -t2
+        out[:, 2] = theta[:, 2] + 2.0 * (t1 + t2) - 2.0 * beta
+        return out
+
     def ik(
         self, r: np.ndarray, z: np.ndarray, phi: np.ndarray, elbow: int
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from somik.orientation import matrix_to_quaternion
+
 if TYPE_CHECKING:
     from somik.config import LearningConfig, ReadoutConfig
     from somik.path import PtpPath
@@ -231,10 +233,23 @@ class ArmModel(ABC):
         neurons: Neurons,
         readout: ReadoutConfig,
         q_exact: np.ndarray | None = None,
+        should_stop: ShouldStop = None,
     ) -> np.ndarray:
         """Whether each sample's target can be reached, ``(K,) bool``. ``q (K, n)`` is the
         trajectory; ``q_exact`` its refinement when the caller has one (else the model
-        refines when its test needs it)."""
+        refines when its test needs it, asking ``should_stop`` as :meth:`refine` does)."""
+
+    def orientation(self, q: np.ndarray) -> np.ndarray:
+        """The tool's orientation in the world by forward kinematics of ``q (K, n)``: unit
+        quaternions ``(x, y, z, w)``, ``w >= 0``, ``(K, 4)``."""
+        R = self.chain.fk(q)[:, -1, :3, :3] if len(q) else np.zeros((0, 3, 3))
+        return matrix_to_quaternion(R)
+
+    def orientation_residual_deg(self, q: np.ndarray, targets: Targets) -> np.ndarray:
+        """Angle between the tool's orientation at ``q (K, n)`` and the one the samples ask,
+        degrees, ``(K,)``; 0 where no orientation is asked (this default: a model that learns
+        none)."""
+        return np.zeros(len(q))
 
     def phi(self, q: np.ndarray) -> np.ndarray | None:
         """The achieved principal axis of ``q (K, n)``, rad, ``(K,)``; None for a model without

@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik import _kernels
-from somik.models._joints import dls, into_limits, unwrap, wrap_pi
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
+from somik.models.joints import dls, into_limits, unwrap, wrap_pi
 from somik.robot import Chain, PlanarArm
 
 if TYPE_CHECKING:
@@ -247,6 +247,7 @@ class PlanarModel(ArmModel):
         neurons: Neurons,
         readout: ReadoutConfig,
         q_exact: np.ndarray | None = None,
+        should_stop: ShouldStop = None,
     ) -> np.ndarray:
         """The closed form on the branch exists within the joint limits (up to 2 pi turns),
         and the waist of ``q`` faces the point."""
@@ -297,22 +298,6 @@ class PlanarModel(ArmModel):
         s = 0.5 * (a + b)
         return s, np.sqrt(dist2(s))
 
-    def _mirror(self, theta: np.ndarray) -> np.ndarray:
-        """The other elbow branch of each configuration with the same wrist, tip and principal
-        axis (the first two links reflected about the line from the shoulder to the end of the
-        second link, the third turned back): ``(N, 3) -> (N, 3)``, not yet in limits."""
-        L1, L2 = self.arm.lengths[0], self.arm.lengths[1]
-        t1, t2 = theta[:, 0], theta[:, 1]
-        # end of the second link relative to the shoulder, in the convention r = L sin, z = L cos
-        dr = L1 * np.sin(t1) + L2 * np.sin(t1 + t2)
-        dz = L1 * np.cos(t1) + L2 * np.cos(t1 + t2)
-        beta = np.arctan2(dr, dz)
-        out = np.array(theta, dtype=float)
-        out[:, 0] = 2.0 * beta - t1
-        out[:, 1] = -t2
-        out[:, 2] = theta[:, 2] + 2.0 * (t1 + t2) - 2.0 * beta
-        return out
-
     def _on_branch(self, theta: np.ndarray, sign: int) -> tuple[np.ndarray, np.ndarray]:
         """Each configuration on branch ``sign``, by its mirror where needed:
         ``(N, 3) -> (theta (N, 3), ok (N,) bool)``; ``ok`` False where the mirror would leave
@@ -322,7 +307,7 @@ class PlanarModel(ArmModel):
         out = np.array(theta, dtype=float)
         ok = np.ones(len(theta), dtype=bool)
         if np.any(wrong):
-            mirrored = into_limits(self._mirror(theta[wrong]), arm.lower, arm.upper)
+            mirrored = into_limits(arm.mirror(theta[wrong]), arm.lower, arm.upper)
             # into_limits clips what no 2 pi shift brings inside: such a row's tip has moved
             fits = np.all(np.isclose(arm.tip(mirrored), arm.tip(theta[wrong]), atol=1e-9), axis=1)
             rows = np.flatnonzero(wrong)

@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik import _kernels
-from somik.models._joints import dls, stop_if_asked, unwrap
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
+from somik.models.joints import dls, stop_if_asked, unwrap
 from somik.robot import Chain
 
 if TYPE_CHECKING:
@@ -171,11 +171,12 @@ class PointModel(ArmModel):
         neurons: Neurons,
         readout: ReadoutConfig,
         q_exact: np.ndarray | None = None,
+        should_stop: ShouldStop = None,
     ) -> np.ndarray:
         """The refined tool point lies within ``readout.reach_tolerance_m`` of the target (for
         a trajectory that is not refined, the refinement is run for this test only)."""
         if q_exact is None:
-            q_exact = self._solve(q, targets.p_world, readout)
+            q_exact = self._solve(q, targets.p_world, readout, should_stop)
         residual = np.linalg.norm(self.chain.tool_position(q_exact) - targets.p_world, axis=1)
         return residual <= readout.reach_tolerance_m
 

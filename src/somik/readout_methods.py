@@ -1,0 +1,150 @@
+"""The readouts: how a trained lattice becomes joint angles along the path, one function each.
+
+:data:`READOUTS` is the registry: name -> function, in the order the choices are listed
+(``readout.method`` in the configuration, ``--readout`` on the command line, the GUI's Readout
+menu and the figures all take their choices from it). Each readout is written once, against the
+arm-model protocol (:class:`~somik.models.base.ArmModel`): it takes the model, the lattice in
+the readouts' terms (:class:`~somik.models.base.Neurons`, the branch already chosen), the path,
+the :class:`~somik.config.ReadoutConfig` and ``should_stop``, and returns a
+:class:`ReadoutResult`; :func:`somik.readout.read_out` turns that into the
+:class:`~somik.readout.Trajectory` with its metrics.
+
+A new readout is one function here, decorated with ``@readout("name")``; its docstring's first
+paragraph says what it does (docs/architecture.md). This module depends on nothing but numpy
+and the models' protocol (by its methods), so the configuration can list its names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from somik.errors import Stopped
+
+if TYPE_CHECKING:
+    from somik.config import ReadoutConfig
+    from somik.models.base import ArmModel, Neurons, Targets
+    from somik.path import PtpPath
+
+
+@dataclass(frozen=True, eq=False)
+class ReadoutResult:
+    """What a readout returns: its samples, joint vectors and reachability.
+
+    Attributes:
+        targets: the K path samples the trajectory goes through (the model's view of them).
+        q: (K, n) joint angles, rad, within the joint limits, continuous along the samples.
+        reachable: (K,) bool, whether each sample's target can be reached (the model decides).
+        counts: what the readout did, e.g. ``branch_replaced`` (neurons moved onto the
+            trajectory's branch), ``waypoints_dropped``, ``refine_continued``.
+    """
+
+    targets: Targets
+    q: np.ndarray
+    reachable: np.ndarray
+    counts: dict[str, float] = field(default_factory=dict)
+
+
+class Readout(Protocol):
+    def __call__(
+        self,
+        model: ArmModel,
+        neurons: Neurons,
+        path: PtpPath,
+        readout: ReadoutConfig,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> ReadoutResult: ...
+
+
+READOUTS: dict[str, Readout] = {}
+"""Readout name -> function (registered by :func:`readout`, in this module's order)."""
+
+
+def readout(name: str) -> Callable[[Readout], Readout]:
+    """Register the decorated function as the readout ``name``."""
+
+    def register(fn: Readout) -> Readout:
+        READOUTS[name] = fn
+        return fn
+
+    return register
+
+
+def _stop_if_asked(should_stop: Callable[[], bool] | None) -> None:
+    if should_stop is not None and should_stop():
+        raise Stopped("readout stopped")
+
+
+@readout("waypoints")
+def waypoints(
+    model: ArmModel,
+    neurons: Neurons,
+    path: PtpPath,
+    readout: ReadoutConfig,
+    should_stop: Callable[[], bool] | None = None,
+) -> ReadoutResult:
+    """Every neuron is a waypoint, sorted by the path point nearest its tool tip (the paper's
+    section 3.2, "rearranged monotonously"); nothing is resampled. A neuron that cannot serve
+    on the trajectory's branch is dropped (``waypoints_dropped``)."""
+    ok = neurons.usable
+    keep = np.flatnonzero(ok)[np.argsort(neurons.s[ok], kind="stable")]
+    t = model.targets(path, neurons.s[keep])
+    q = model.joint_path(neurons.state[keep], t)
+    _stop_if_asked(should_stop)
+    counts = {
+        "branch_replaced": float(np.count_nonzero(neurons.flipped & ok)),
+        "waypoints_dropped": float(np.count_nonzero(~ok)),
+    }
+    return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
+
+
+def _looked_up(
+    model: ArmModel, neurons: Neurons, path: PtpPath, readout: ReadoutConfig
+) -> tuple[Targets, np.ndarray, dict[str, float]]:
+    """``readout.samples`` evenly spaced samples, each with its best-matching unit's angles on
+    the branch (a unit that cannot serve on it: the best-matching one that can)."""
+    t = model.targets(path, path.samples(readout.samples))
+    bmu = model.bmu(neurons, t)
+    state = neurons.state[bmu]
+    bad = ~neurons.usable[bmu]
+    if np.any(bad) and np.any(neurons.usable):
+        state[bad] = neurons.state[model.bmu(neurons, t.take(bad), among=neurons.usable)]
+    counts = {"branch_replaced": float(np.count_nonzero(neurons.flipped[bmu]))}
+    return t, model.joint_path(state, t), counts
+
+
+@readout("lookup")
+def lookup(
+    model: ArmModel,
+    neurons: Neurons,
+    path: PtpPath,
+    readout: ReadoutConfig,
+    should_stop: Callable[[], bool] | None = None,
+) -> ReadoutResult:
+    """``K`` evenly spaced path samples (``readout.samples``), each takes the angles of its
+    best-matching unit."""
+    t, q, counts = _looked_up(model, neurons, path, readout)
+    _stop_if_asked(should_stop)
+    return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
+
+
+@readout("refined")
+def refined(
+    model: ArmModel,
+    neurons: Neurons,
+    path: PtpPath,
+    readout: ReadoutConfig,
+    should_stop: Callable[[], bool] | None = None,
+) -> ReadoutResult:
+    """The lookup, then damped least-squares steps on the exact forward kinematics started from
+    the SOM's answer, joint limits kept (beyond the paper; the default)."""
+    t, q0, counts = _looked_up(model, neurons, path, readout)
+    q = model.refine(q0, t, neurons, readout, should_stop, counts)
+    return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)
+
+
+READOUT_METHODS: tuple[str, ...] = tuple(READOUTS)
+"""The readout names, in the registry's order (``readout.method``'s choices)."""
