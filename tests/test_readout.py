@@ -18,9 +18,10 @@ from somik.errors import SomikError
 from somik.models.joints import into_limits, unwrap
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
+from somik.readout_methods import READOUT_METHODS
 from somik.robot import Chain, PlanarArm, load_chain, paper_arm, planar_view
 
-METHODS = ("waypoints", "lookup", "refined")
+METHODS = READOUT_METHODS
 
 
 @pytest.fixture(scope="module")

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from somik.errors import ConfigError, ScheduleError, SomikError
+from somik.readout_methods import READOUT_METHODS
 
 MAX_NEURONS = 10_000
 """Largest lattice (rows x cols) accepted: 10^4 neurons keeps one learning step well under a
@@ -86,6 +87,9 @@ Orient = Literal["auto", "none"]
 BOOL_CHOICES: dict[object, dict[bool, str]] = {Orient: {True: "auto", False: "none"}}
 """Choices that were once true/false: what an old configuration's boolean means
 (``orient = true`` is the default, ``false`` is none)."""
+
+ReadoutMethod = Literal[READOUT_METHODS]  # type: ignore[valid-type]
+"""The readout names (``readout.method``): the registry :data:`somik.readout_methods.READOUTS`."""
 
 WaypointTiming = Literal["sequence", "s"]
 """When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""
@@ -415,9 +419,10 @@ class LearningConfig:
 class ReadoutConfig:
     """How a trained lattice becomes a joint trajectory."""
 
-    method: Literal["waypoints", "lookup", "refined"] = "refined"
-    """waypoints: every neuron, sorted along the path (the paper); lookup: K path samples take
-    their best-matching unit; refined: lookup plus damped least-squares on the exact kinematics."""
+    method: ReadoutMethod = "refined"
+    """How the lattice becomes a trajectory. waypoints: every neuron, sorted along the path (the
+    paper); lookup: K path samples take their best-matching unit; refined (default): lookup
+    plus damped least squares on the exact kinematics. docs/architecture.md describes each."""
     samples: int = 100
     """K, the number of evenly spaced path samples of lookup and refined."""
     refine_steps: int = 30
@@ -429,7 +434,7 @@ class ReadoutConfig:
     unreachable (general chains; the paper's planar arm decides by its closed form)."""
 
     def __post_init__(self) -> None:
-        _choice("readout.method", self.method, ("waypoints", "lookup", "refined"))
+        _choice("readout.method", self.method, READOUT_METHODS)
         _int("readout.samples", self.samples, 2, 100_000)
         _int("readout.refine_steps", self.refine_steps, 0, 10_000)
         if _finite("readout.refine_damping", self.refine_damping) <= 0:

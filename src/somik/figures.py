@@ -28,6 +28,7 @@ Angles are drawn in degrees (a human reads them); every array here is in radians
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,9 +39,11 @@ import numpy as np
 from somik.config import SomikConfig, check_path_name, write_output
 from somik.data import bundled_urdf
 from somik.errors import SomikError
+from somik.models import ArmModel, model_for
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.robot import Chain, load_chain, planar_view
+from somik.readout_methods import READOUT_METHODS
+from somik.robot import Chain, load_chain
 from somik.schedule import apply_preset
 from somik.som import Snapshot, SomEngine
 from somik.tracking import TrackingResult, simulate
@@ -55,9 +58,6 @@ FIGURE_FILES: dict[str, str] = {
     "tip_error": "tip_error.png",
 }
 """Figure name -> PNG file name written by :func:`make_figures`."""
-
-READOUTS: tuple[str, ...] = ("waypoints", "lookup", "refined")
-"""The readout methods, in the order the figures show them."""
 
 DPI = 100
 """Resolution of the PNGs, dots per inch (figure sizes are given in inches)."""
@@ -75,6 +75,11 @@ class Setup:
     chain: Chain
     path: PtpPath
 
+    @functools.cached_property
+    def model(self) -> ArmModel:
+        """The arm model the configuration learns with (:func:`somik.models.model_for`)."""
+        return model_for(self.chain, self.path, self.config.learning)
+
     @classmethod
     def load(cls, config: SomikConfig) -> Setup:
         chain = load_chain(config.robot.urdf or bundled_urdf(), config.robot.tool_frame)
@@ -84,22 +89,22 @@ class Setup:
 def plane_coordinates(setup: Setup, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
     """Tool tips and wrists of a snapshot in the drawing plane: ``((rows, cols, 2),) * 2``.
 
-    For an arm of the paper's type the arm plane (r, z) of each neuron's planar angles, eq. (8),
-    r signed (a neuron reaching behind the waist has r < 0); for the paper's path, in the x-z
-    plane, r is x. For any other chain the world (x, z).
+    For a model with an arm plane (the paper's arm type) the arm plane (r, z) of each neuron's
+    planar angles, eq. (8), r signed (a neuron reaching behind the waist has r < 0); for the
+    paper's path, in the x-z plane, r is x. For any other the world (x, z).
     """
-    arm = planar_view(setup.chain)
+    arm = setup.model.plane()
     rows, cols, n = snapshot.q.shape
     if arm is None:
         return snapshot.p_tip[..., [0, 2]], snapshot.p_wrist[..., [0, 2]]
-    theta = snapshot.q.reshape(-1, n)[:, arm.planar_indices]
+    theta = arm.theta_of(snapshot.q.reshape(-1, n))
     return arm.tip(theta).reshape(rows, cols, 2), arm.wrist(theta).reshape(rows, cols, 2)
 
 
 def path_plane(setup: Setup, samples: int = 200) -> np.ndarray:
     """The path in the drawing plane (see :func:`plane_coordinates`): ``(samples, 2)``."""
     s = setup.path.samples(samples)
-    arm = planar_view(setup.chain)
+    arm = setup.model.plane()
     if arm is None:
         return setup.path.point(s)[:, [0, 2]]
     _, r, z = setup.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
@@ -107,7 +112,7 @@ def path_plane(setup: Setup, samples: int = 200) -> np.ndarray:
 
 
 def _plane_labels(setup: Setup) -> tuple[str, str]:
-    if planar_view(setup.chain) is None:
+    if setup.model.plane() is None:
         return "x (m)", "z (m)"
     return "r, arm plane (m)  [= x on the paper's path]", "z (m)"
 
@@ -226,7 +231,7 @@ def calculated_trajectories(
 
 
 def readouts(
-    setup: Setup, snapshot: Snapshot, methods: tuple[str, ...] = READOUTS
+    setup: Setup, snapshot: Snapshot, methods: tuple[str, ...] = READOUT_METHODS
 ) -> dict[str, Trajectory]:
     """Read one lattice out by each of ``methods`` (other readout settings from the config)."""
     return {

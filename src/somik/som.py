@@ -80,6 +80,8 @@ class Snapshot:
             would be dead whatever was learned).
         history: (H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``
             sampled every ``history_every`` iterations (and at 0 and at the end).
+        model: the arm model that learned the lattice (:func:`somik.readout.read_out` reads
+            it out with the same one); None for a lattice made by hand.
     """
 
     iteration: int
@@ -96,6 +98,7 @@ class Snapshot:
     topographic_error: float
     dead_units: int
     history: np.ndarray
+    model: ArmModel | None = None
 
     def __post_init__(self) -> None:
         for name in ("q", "p_wrist", "p_tip", "neighbourhood", "p_world_target", "history"):
@@ -427,6 +430,7 @@ class SomEngine:
             topographic_error=te,
             dead_units=dead,
             history=np.array(self._history, dtype=float).reshape(-1, 4),
+            model=self.model,
         )
 
 

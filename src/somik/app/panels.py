@@ -36,6 +36,7 @@ from somik.config import (
     is_derived,
 )
 from somik.errors import SomikError
+from somik.readout_methods import READOUT_METHODS
 from somik.schedule import PRESETS, preset_name
 from somik.som import eval_samples_for
 from somik.tracking import metric_label
@@ -391,7 +392,7 @@ class Panels:
                     "Seed", float(learning.seed), min=0.0, step=1.0, hint=docs.get("seed")
                 )
                 self.readout = gui.add_dropdown(
-                    "Readout", ("waypoints", "lookup", "refined"),
+                    "Readout", READOUT_METHODS,
                     initial_value=config.readout.method,
                     hint="waypoints: every neuron sorted along the path (the paper); lookup: "
                     "best unit per path sample; refined: lookup + exact least squares",

@@ -13,16 +13,17 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Literal, TextIO
+from typing import Annotated, TextIO
 
 import tyro
 
 from somik import config as config_io
 from somik.arms import arm_setup, with_robot
 from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
-from somik.config import Orient, SomikConfig
+from somik.config import Orient, ReadoutMethod, SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
+from somik.readout_methods import READOUT_METHODS
 from somik.robot import Chain
 from somik.schedule import PRESETS, with_schedule
 from somik.som import Snapshot, SomEngine, eval_samples_for
@@ -182,7 +183,7 @@ def learn(
     seed: Annotated[int | None, option("S")] = None,
     schedule: Annotated[str | None, option("PRESET_OR_TOML")] = None,
     readout: Annotated[
-        Literal["waypoints", "lookup", "refined"] | None, option("{waypoints,lookup,refined}")
+        ReadoutMethod | None, option("{" + ",".join(READOUT_METHODS) + "}")
     ] = None,
     samples: Annotated[int | None, option("K")] = None,
     urdf: Annotated[Path | None, option("PATH")] = None,

@@ -12,15 +12,16 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import numpy as np
 import tyro
 
 from somik.arms import arm_setup, with_robot
 from somik.cli import RobotOption, ToolFrameOption, option
-from somik.config import SomikConfig, check_outputs, load_config, write_output
+from somik.config import ReadoutMethod, SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
+from somik.readout_methods import READOUT_METHODS
 
 
 def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) -> object:
@@ -54,7 +55,7 @@ def track(
     kd: Annotated[tuple[float, ...] | None, option("[KD ...]")] = None,
     rate: Annotated[float | None, option("HZ")] = None,
     readout: Annotated[
-        Literal["waypoints", "lookup", "refined"] | None, option("{waypoints,lookup,refined}")
+        ReadoutMethod | None, option("{" + ",".join(READOUT_METHODS) + "}")
     ] = None,
     urdf: Annotated[Path | None, option("FILE.urdf")] = None,
     robot: RobotOption = None,
