@@ -91,8 +91,8 @@ def test_a_step_stops_after_one_slice_when_asked() -> None:
     chain = load_chain(None)
     path = PtpPath.from_config(PathConfig())
     engine = SomEngine(chain, path, LearningConfig(rows=100, cols=100, iterations=BIG))
-    answers = iter([False])  # go on before the first slice, stop before the second
-    engine.step(10_000, should_stop=lambda: next(answers, True))
+    # go on before the first slice (and while the first history row is measured), stop after
+    engine.step(10_000, should_stop=lambda: engine.iteration > 0)
     assert engine.iteration == _SLICE_WORK // 10_000  # one slice of work, not 10^4 iterations
     engine.step(10_000, should_stop=lambda: True)
     assert engine.iteration == _SLICE_WORK // 10_000  # asked before any work: none done
@@ -213,7 +213,7 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
     while not engine.done or engine._unrecorded:
         engine.step(learning.iterations, should_stop=stop_in_each_record_and_every_fifth_ask,
                     snapshot=False)
-    assert inside == [500, 1000, 1500]  # each record was stopped once, then made
+    assert inside == [0, 500, 1000, 1500]  # each record was stopped once, then made
     np.testing.assert_array_equal(engine.history(), whole.history())
     snap = engine.snapshot()
     np.testing.assert_array_equal(snap.q, final.q)

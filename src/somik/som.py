@@ -21,6 +21,7 @@ thread; snapshots are copies) and has a one-call fast path (``run()``; :func:`le
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -278,8 +279,11 @@ class SomEngine:
             self._last_s = -1.0
             self._history: list[tuple[float, float, float, float]] = []
             self._unrecorded = True
-            """A history row is due (its record was stopped, or the slice just ended on one)."""
-            self._record()
+            """A history row is due: the first (made by the first step, snapshot or history,
+            so that a new engine measures nothing until it is used), one whose record was
+            stopped, or the one the last slice ended on."""
+            self._measured = (math.nan, math.nan, 0)  # shown only if stopped before measuring
+            self._measured_at = -1
 
     def _tips(self) -> np.ndarray:
         """The neurons' tool tips in the coordinates of the evaluation samples' ``tip``."""
@@ -302,6 +306,7 @@ class SomEngine:
             )
         qe, te, dead = _kernels.lattice_metrics_of(wins, sums, K)
         self._measured = float(qe), float(te), int(dead)
+        self._measured_at = self._iteration  # the lattice changes only by learning on
         return True
 
     def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
@@ -369,6 +374,8 @@ class SomEngine:
     def history(self) -> np.ndarray:
         """(H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``."""
         with self._lock:
+            if self._unrecorded:
+                self._record()
             return np.array(self._history, dtype=float).reshape(-1, 4)
 
     def snapshot(
@@ -391,9 +398,9 @@ class SomEngine:
         rows, cols = self.learning.rows, self.learning.cols
         t_last = max(self._iteration - 1, 0)
         radius, alpha = self.schedule.at(t_last)
-        if metrics and self._unrecorded:
+        if self._unrecorded and (metrics or not self._history):
             self._record(should_stop)
-        elif metrics:
+        elif metrics and self._measured_at != self._iteration:  # else measured already
             self._metrics(should_stop)
         qe, te, dead = self._measured
         q = self.model.joint_q(self._state, self._tips(), self._eval)

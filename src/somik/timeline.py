@@ -87,16 +87,21 @@ class Timeline:
             at once if it sits on a planned iteration, e.g. 0).
         max_frames: Most snapshots kept.
         max_bytes: Most bytes of snapshot arrays kept; a large lattice gets fewer frames.
+        should_stop: Asked while the first snapshot is measured (see
+            :meth:`SomEngine.snapshot`: a new 100 x 100 lattice takes about 0.1 s).
     """
 
-    def __init__(self, engine: SomEngine, max_frames: int = 400, max_bytes: float = 64e6) -> None:
+    def __init__(
+        self, engine: SomEngine, max_frames: int = 400, max_bytes: float = 64e6,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> None:
         if isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 2:
             raise SomikError(f"a timeline keeps at least 2 frames, got max_frames={max_frames!r}")
         if not max_bytes > 0:
             raise SomikError(f"a timeline needs max_bytes > 0, got {max_bytes!r}")
         self.engine = engine
         self.total = int(engine.total)
-        first = engine.snapshot()
+        first = engine.snapshot(should_stop=should_stop)
         per_frame = max(snapshot_bytes(first), 1)
         frames = int(max(2, min(max_frames, max_bytes // per_frame)))
         self.planned = log_iterations(self.total, frames)

@@ -30,6 +30,7 @@ import re
 import threading
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -619,7 +620,7 @@ class Session:
             return
         engine = SomEngine(self.chain, self.path, self.live_learning())
         self.engine = engine
-        self.timeline = self._new_timeline(engine)
+        self.timeline = self._new_timeline(engine, self._stop_relearn)
         if self._dragging:
             self.snapshot = engine.run(should_stop=self._stop_relearn)
             self.timeline.observe(self.snapshot)
@@ -766,8 +767,11 @@ class Session:
 
     # -- learning -----------------------------------------------------------------------------
 
-    def _new_timeline(self, engine: SomEngine) -> Timeline:
-        return Timeline(engine, self.options.timeline_frames, self.options.timeline_bytes)
+    def _new_timeline(
+        self, engine: SomEngine, should_stop: Callable[[], bool] | None = None
+    ) -> Timeline:
+        return Timeline(engine, self.options.timeline_frames, self.options.timeline_bytes,
+                        should_stop)
 
     def _new_engine(self) -> None:
         """A fresh engine for the current config, at its initial lattice, with a new timeline
