@@ -709,7 +709,7 @@ def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
     try:
         t = Tab(other)
         s = t.session
-        assert s.arm.planar is None and s.scene.arm is None
+        assert s.arm.plane is None and s.scene.arm is None
         assert s.scene.arm_skeleton.visible  # no meshes: a line skeleton of the chain
         assert not s.scene.workspace.visible  # no arm plane
         assert s.scene.end_handle.active_axes == (True, True, True)

@@ -61,7 +61,7 @@ def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
     app = App(SomikConfig(robot=RobotConfig(name="so100")), host="127.0.0.1", port=0)
     try:
         assert app.arm.warnings == ()
-        assert app.arm.planar is not None and app.arm.outline is not None
+        assert app.arm.plane is not None and app.arm.plane.outline is not None
         assert app.arm.tool_frames == ("jaw",)  # one end link: no dropdown
         probe, session = open_tab(app)
         try:

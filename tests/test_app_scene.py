@@ -6,13 +6,8 @@ import math
 
 import numpy as np
 
-from somik.app.scene import (
-    lattice_colors,
-    lattice_edges,
-    polyline_segments,
-    workspace_outline,
-    yaw_wxyz,
-)
+from somik.app.scene import lattice_colors, lattice_edges, polyline_segments, yaw_wxyz
+from somik.models.plane import workspace_outline
 
 
 def test_lattice_edges_join_grid_neighbours_only() -> None:

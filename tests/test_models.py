@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,10 +22,14 @@ import pytest
 
 from somik.arms import arm_setup, default_path, published_urdf, with_robot
 from somik.config import LearningConfig, ReadoutConfig, SomikConfig
+from somik.errors import ConfigError, Stopped
 from somik.models import ArmModel, PlanarModel, PointModel, model_for
+from somik.orientation import rpy_to_matrix
 from somik.path import PtpPath
-from somik.readout import read_out
+from somik.readout import Trajectory, read_out
+from somik.readout_methods import READOUT_METHODS, READOUTS
 from somik.robot import Chain, home_pose, load_chain, paper_arm, position_ik
+from somik.schedule import PRESETS
 from somik.som import SomEngine
 
 # --------------------------------------------------------------------------------------------
@@ -244,7 +249,7 @@ OTHER_LATTICES = {
 """Arm -> fingerprints of q, p_tip and history after 3000 iterations of seed 0 on its default
 path (xarm7: the point model; so100: the planar model of an arm with zero-pose offsets)."""
 
-READOUTS = {
+PINNED_READOUTS = {
     ("bundled", "waypoints"): ((126.43208532345332, 0.2509742673087145),
                                (53.74470951097704, -0.853055159033764), 99,
                                (0.4081657931029652, 0.15214616965893782)),
@@ -305,4 +310,116 @@ def test_readouts_are_bit_equal(name: str) -> None:
         traj = read_out(snap, chain, path, ReadoutConfig(method=method))
         got = (_fingerprint(traj.q), _fingerprint(traj.s), int(traj.reachable.sum()),
                _fingerprint(traj.residual_m))
-        assert got == READOUTS[name, method], method
+        assert got == PINNED_READOUTS[name, method], method
+
+
+# --------------------------------------------------------------------------------------------
+# The readout side
+
+
+QUICK = LearningConfig(rows=6, cols=6, iterations=2000, schedule=PRESETS["fast"].phases)
+"""A short run: the readouts start from its lattice."""
+
+
+def _learned(model: ArmModel, path: PtpPath, learning: LearningConfig = QUICK):
+    return SomEngine(model.chain, path, learning, model=model).run()
+
+
+def test_readout_registry_is_the_configs_choices() -> None:
+    assert READOUT_METHODS == tuple(READOUTS) == ("waypoints", "lookup", "refined")
+    assert typing.get_args(typing.get_type_hints(ReadoutConfig)["method"]) == READOUT_METHODS
+    with pytest.raises(ConfigError, match=r"readout\.method must be one of waypoints, lookup"):
+        ReadoutConfig(method="best")
+
+
+@pytest.mark.parametrize("method", READOUT_METHODS)
+def test_readouts_keep_the_limits_and_the_path_order(case: Case, built, method: str) -> None:
+    model, path = built
+    traj = read_out(_learned(model, path), model.chain, path, ReadoutConfig(method=method))
+    chain = model.chain
+    assert np.all(traj.q >= chain.lower) and np.all(traj.q <= chain.upper)
+    assert np.all(np.diff(traj.s) >= 0.0)
+    np.testing.assert_allclose(traj.p_tip, chain.tool_position(traj.q), atol=1e-12)
+    assert len(traj) == (36 - traj.metrics["waypoints_dropped"] if method == "waypoints"
+                         else ReadoutConfig().samples)
+
+
+def test_should_stop_stops_a_refined_readout(case: Case, built) -> None:
+    model, path = built
+    snap = _learned(model, path)
+    readout = ReadoutConfig(method="refined")
+    asked = 0
+
+    def never() -> bool:
+        nonlocal asked
+        asked += 1
+        return False
+
+    whole = read_out(snap, model.chain, path, readout)
+    counted = read_out(snap, model.chain, path, readout, should_stop=never)
+    np.testing.assert_array_equal(counted.q, whole.q)  # asking changes nothing
+    assert asked >= 3  # before the readout, and during the refinement
+
+    for stop_at in (1, 2, asked):
+        calls = 0
+
+        def after(n: int = stop_at) -> bool:
+            nonlocal calls
+            calls += 1
+            return calls >= n
+
+        with pytest.raises(Stopped):
+            read_out(snap, model.chain, path, readout, should_stop=after)
+        assert calls == stop_at
+
+
+def _refined_on(chain: Chain, path: PtpPath) -> Trajectory:
+    model = model_for(chain, path, LearningConfig())
+    return read_out(_learned(model, path), chain, path, ReadoutConfig(method="refined"))
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_refined_readout_is_exact_on_published_arms(name: str) -> None:
+    chain = load_chain(*published_urdf(name))
+    path = PtpPath.from_config(default_path(chain))
+    traj = _refined_on(chain, path)
+    assert traj.metrics["unreachable_fraction"] == 0.0  # the default path is reachable
+    assert traj.metrics["tip_error_p95_m"] <= 1e-6
+    assert np.all(traj.q >= chain.lower) and np.all(traj.q <= chain.upper)
+    assert math.degrees(traj.metrics["max_joint_step_rad"]) <= 10.0
+
+
+def _random_chain(seed: int, n: int = 6) -> Chain:
+    """A chain of ``n`` revolute joints about random axes, each joint's origin turned by a
+    random roll, pitch and yaw and shifted up to 0.15 m; limits +-pi."""
+    rng = np.random.default_rng(seed)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    for i in range(n):
+        T[i, :3, :3] = rpy_to_matrix(rng.uniform(-math.pi, math.pi, 3))
+        T[i, :3, 3] = rng.normal(0.0, 0.15, 3)
+    axes = rng.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    T_tool = np.eye(4)
+    T_tool[:3, 3] = (0.0, 0.05, 0.1)
+    return Chain(
+        joint_names=tuple(f"j{i}" for i in range(n)),
+        frame_names=(*(f"link{i}" for i in range(n)), "tool"), root_link="root",
+        axes=axes, T_parent_joint=T, T_last_tool=T_tool,
+        lower=np.full(n, -math.pi), upper=np.full(n, math.pi),
+        velocity_limit=np.ones(n), effort_limit=np.ones(n), mass=np.ones(n),
+        com=np.zeros((n, 3)), inertia=np.tile(0.01 * np.eye(3), (n, 1, 1)),
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_refined_readout_is_exact_on_random_chains(seed: int) -> None:
+    chain = _random_chain(seed)
+    rng = np.random.default_rng(100 + seed)
+    p_start = chain.tool_position(rng.uniform(-2.0, 2.0, chain.n_joints))
+    direction = rng.normal(size=3)
+    path = PtpPath(p_start, p_start + 0.1 * direction / np.linalg.norm(direction), 0.0, 0.0)
+    assert model_for(chain, path, LearningConfig()).plane() is None  # no arm plane
+    traj = _refined_on(chain, path)
+    assert traj.metrics["unreachable_fraction"] <= 0.1
+    assert traj.metrics["tip_error_p95_m"] <= 1e-6
+    assert np.all(traj.q >= chain.lower) and np.all(traj.q <= chain.upper)

@@ -89,26 +89,25 @@ class Setup:
 def plane_coordinates(setup: Setup, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
     """Tool tips and wrists of a snapshot in the drawing plane: ``((rows, cols, 2),) * 2``.
 
-    For a model with an arm plane (the paper's arm type) the arm plane (r, z) of each neuron's
-    planar angles, eq. (8), r signed (a neuron reaching behind the waist has r < 0); for the
-    paper's path, in the x-z plane, r is x. For any other the world (x, z).
+    For a model with an arm plane (the paper's arm type) the arm plane (r, z) of each neuron,
+    eq. (8) (:meth:`~somik.models.plane.ArmPlane.neurons`); for the paper's path, in the x-z
+    plane, r is x. For any other the world (x, z).
     """
-    arm = setup.model.plane()
+    plane = setup.model.plane()
     rows, cols, n = snapshot.q.shape
-    if arm is None:
+    if plane is None:
         return snapshot.p_tip[..., [0, 2]], snapshot.p_wrist[..., [0, 2]]
-    theta = arm.theta_of(snapshot.q.reshape(-1, n))
-    return arm.tip(theta).reshape(rows, cols, 2), arm.wrist(theta).reshape(rows, cols, 2)
+    tip, wrist = plane.neurons(snapshot.q.reshape(-1, n))
+    return tip.reshape(rows, cols, 2), wrist.reshape(rows, cols, 2)
 
 
 def path_plane(setup: Setup, samples: int = 200) -> np.ndarray:
     """The path in the drawing plane (see :func:`plane_coordinates`): ``(samples, 2)``."""
     s = setup.path.samples(samples)
-    arm = setup.model.plane()
-    if arm is None:
+    plane = setup.model.plane()
+    if plane is None:
         return setup.path.point(s)[:, [0, 2]]
-    _, r, z = setup.path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
-    return np.stack([r, z], axis=1)
+    return plane.path_points(setup.path, s)
 
 
 def _plane_labels(setup: Setup) -> tuple[str, str]:

@@ -33,7 +33,6 @@ import contextlib
 import math
 import time
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 import viser
@@ -96,41 +95,6 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
         p = points[:1] if len(points) else np.zeros((1, 3), np.float32)
         return np.stack([p, p], axis=1)
     return np.stack([points[:-1], points[1:]], axis=1)
-
-
-def workspace_outline(
-    tip_fn: Any, lower: np.ndarray, upper: np.ndarray, shoulder_z: float, n_grid: int = 25,
-    n_bins: int = 180,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Outer and inner outline of the tool tip's reachable set in the arm plane.
-
-    The planar joints are sampled on an ``n_grid``-per-joint grid within their limits
-    (continuous joints over one turn); the tips ``tip_fn(theta (N, m)) -> (N, 2)`` are binned
-    by their direction from the shoulder axis at ``(0, shoulder_z)``. Per direction the farthest
-    and nearest tips give the outer and inner outline.
-
-    Returns:
-        ``(bin_angles (n_bins,), r_max (n_bins,), r_min (n_bins,))``: direction of each bin (rad,
-        from the +r axis towards +z) and the outline radii from the shoulder (m; NaN where no
-        sample fell).
-    """
-    lo = np.where(np.isfinite(lower), lower, -math.pi)
-    hi = np.where(np.isfinite(upper), upper, math.pi)
-    axes = [np.linspace(a, b, n_grid) for a, b in zip(lo, hi, strict=True)]
-    theta = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
-    rz = np.asarray(tip_fn(theta), dtype=float)
-    d = rz - np.array([0.0, shoulder_z])
-    ang = np.arctan2(d[:, 1], d[:, 0])
-    dist = np.hypot(d[:, 0], d[:, 1])
-    b = np.clip(((ang + math.pi) / (2 * math.pi) * n_bins).astype(int), 0, n_bins - 1)
-    r_max = np.full(n_bins, -np.inf)
-    r_min = np.full(n_bins, np.inf)
-    np.maximum.at(r_max, b, dist)
-    np.minimum.at(r_min, b, dist)
-    r_max[~np.isfinite(r_max)] = np.nan
-    r_min[~np.isfinite(r_min)] = np.nan
-    centres = -math.pi + (np.arange(n_bins) + 0.5) * (2 * math.pi / n_bins)
-    return centres, r_max, r_min
 
 
 def yaw_wxyz(azimuth: float) -> tuple[float, float, float, float]:

@@ -50,16 +50,11 @@ from somik.config import (
     per_joint,
 )
 from somik.errors import ConfigError, SomikError, Stopped, one_line
+from somik.models import model_for
+from somik.models.plane import ArmPlane
 from somik.path import PtpPath
 from somik.readout import read_out
-from somik.robot import (
-    DEFAULT_TOOL_FRAME,
-    Chain,
-    PlanarArm,
-    end_links,
-    load_urdf_model,
-    paper_arm,
-)
+from somik.robot import DEFAULT_TOOL_FRAME, Chain, end_links, load_urdf_model
 from somik.schedule import PRESETS, apply_preset
 from somik.som import Snapshot, SomEngine
 from somik.timeline import Timeline, lesson_pace
@@ -68,7 +63,7 @@ from somik.tracking import check_drive, resolve_drive, simulate
 from .arm_drawing import ArmDrawing
 from .budget import FrameBudget, RateLimit
 from .panels import Panels
-from .scene import SHOW_GROUPS, Recorder, SessionScene, workspace_outline
+from .scene import SHOW_GROUPS, Recorder, SessionScene
 from .worker import FrameLoop, LatestJob, SerialQueue
 
 
@@ -127,20 +122,19 @@ class SharedArm:
     Attributes:
         config: The configuration the server started with (each session starts from it).
         chain: The serial chain (frozen).
-        planar: Its arm-plane view, or None for a general chain.
+        plane: The arm plane the scene draws the path and the workspace in, as the arm model
+            of the configuration gives it (:meth:`~somik.models.base.ArmModel.plane`), or None
+            (3D handles, no outline).
         model: yourdfpy model with its visual meshes (or None: nothing to draw).
         drawing: What each tab draws of ``model`` and poses on its own (or None).
-        outline: ``(bin_angles, r_max, r_min)`` of the reachable workspace (see
-            :func:`~somik.app.scene.workspace_outline`), or None for a general chain.
         warnings: Messages about the URDF (meshes left out), shown to each new session.
     """
 
     config: SomikConfig
     chain: Chain
-    planar: PlanarArm | None
+    plane: ArmPlane | None
     model: Any
     drawing: ArmDrawing | None
-    outline: tuple[np.ndarray, np.ndarray, np.ndarray] | None
     warnings: tuple[str, ...] = ()
     tool_frames: tuple[str, ...] = ()
     """The end links offered as the tool frame (the chain's first; the others end chains of
@@ -177,14 +171,10 @@ class SharedArm:
         messages = tuple(str(w.message) for w in caught)
         if model.scene is None or len(model.scene.geometry) == 0:
             model = None  # nothing to draw: the scene shows a line skeleton of the chain
-        planar = paper_arm(chain)
-        outline = None
-        if planar is not None:
-            outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
         frames = (chain.tool_frame, *(name for name, joints in links.items()
                                       if joints == chain.joint_names and name != chain.tool_frame))
         drawing = None if model is None else ArmDrawing.from_model(model)
-        return cls(config, chain, planar, model, drawing, outline, messages, frames)
+        return cls(config, chain, _plane_of(config, chain), model, drawing, messages, frames)
 
     def with_tool_frame(self, tool_frame: str) -> SharedArm:
         """The same arm and model with another of its :attr:`tool_frames` as the tool point
@@ -205,11 +195,16 @@ class SharedArm:
         config, chain = arm_setup(base)
         if config.path == PathConfig():  # the bundled arm keeps its configured path
             config = replace(config, path=self.config.path)
-        planar = paper_arm(chain)
-        outline = None
-        if planar is not None:
-            outline = workspace_outline(planar.tip, planar.lower, planar.upper, planar.L0)
-        return replace(self, config=config, chain=chain, planar=planar, outline=outline)
+        return replace(self, config=config, chain=chain, plane=_plane_of(config, chain))
+
+
+def _plane_of(config: SomikConfig, chain: Chain) -> ArmPlane | None:
+    """The arm plane of the configuration's model, its workspace outline computed (once per
+    server)."""
+    plane = model_for(chain, PtpPath.from_config(config.path), config.learning).plane()
+    if plane is not None:
+        _ = plane.outline
+    return plane
 
 
 class Session:
@@ -360,34 +355,23 @@ class Session:
         return np.concatenate([np.zeros((1, 3)), frames[:, :3, 3]])
 
     def _azimuth(self) -> float:
-        """The arm plane of the path: the waist angle facing the path's end (its start if the
-        end is on the waist axis)."""
-        if self.arm.planar is None:
-            return 0.0
-        az, r, _ = self.arm.planar.to_plane(
-            np.stack([self.path.p_world_end, self.path.p_world_start])
-        )
-        return float(az[0] if r[0] > 1e-9 else az[1])
+        """The arm plane of the path (:meth:`~somik.models.plane.ArmPlane.path_azimuth`); 0
+        without one."""
+        return 0.0 if self.arm.plane is None else self.arm.plane.path_azimuth(self.path)
 
     def _into_arm_plane(self, p_world: np.ndarray) -> np.ndarray:
-        """``p_world (3,)`` projected orthogonally onto the arm plane of the path (the vertical
-        plane through the waist axis at :meth:`_azimuth`)."""
-        planar = self.arm.planar
-        if planar is None:
+        """``p_world (3,)`` projected orthogonally onto the arm plane of the path (itself
+        without one)."""
+        if self.arm.plane is None:
             return p_world
-        a = np.array([self._azimuth()] * 2)
-        origin, radial = planar.from_plane(a, np.array([0.0, 1.0]), np.zeros(2))
-        r = float(np.dot(p_world[:2] - origin[:2], radial[:2] - origin[:2]))
-        return planar.from_plane(a[:1], np.array([r]), np.array([p_world[2]]))[0]
+        return self.arm.plane.into_plane(p_world, self._azimuth())
 
     def _axis_direction(self, phi: float, azimuth: float) -> np.ndarray:
-        """World unit vector of the principal axis ``phi`` (rad from vertical) in the arm plane."""
-        planar = self.arm.planar
-        if planar is None:
+        """World unit vector of the principal axis ``phi`` (rad from vertical) in the arm plane
+        (without one: in the world x-z plane)."""
+        if self.arm.plane is None:
             return np.array([math.sin(phi), 0.0, math.cos(phi)])
-        a = np.array([azimuth, azimuth])
-        p = planar.from_plane(a, np.array([0.0, math.sin(phi)]), np.array([0.0, math.cos(phi)]))
-        return p[1] - p[0]
+        return self.arm.plane.axis_direction(phi, azimuth)
 
     def _path_unreachable(self) -> np.ndarray:
         """Path points out of reach, (U, 3): the readout's flags once there is a trajectory,
@@ -397,38 +381,14 @@ class Session:
             if not bad.any():
                 return np.zeros((0, 3))
             return self.path.point(np.asarray(self.trajectory.s)[bad])
-        planar, outline = self.arm.planar, self.arm.outline
-        if planar is None or outline is None:
+        if self.arm.plane is None:
             return np.zeros((0, 3))
-        s = self.path.samples(101)
-        p = self.path.point(s)
-        _, r, z = planar.to_plane(p)
-        centres, r_max, r_min = outline
-        n_bins = len(centres)
-        d = np.stack([r, z - planar.L0], axis=-1)
-        ang = np.arctan2(d[:, 1], d[:, 0])
-        dist = np.hypot(d[:, 0], d[:, 1])
-        b = np.clip(((ang + math.pi) / (2 * math.pi) * n_bins).astype(int), 0, n_bins - 1)
-        outside = ~(dist <= r_max[b] * (1 + 1e-3) + 1e-4) | (dist < r_min[b] * (1 - 1e-3) - 1e-4)
-        return p[outside]
+        p = self.path.point(self.path.samples(101))
+        return p[self.arm.plane.outside_workspace(p)]
 
     def _outline_world(self, azimuth: float) -> np.ndarray | None:
         """Segments (S, 2, 3) of the workspace outline in the arm plane at ``azimuth``."""
-        planar, outline = self.arm.planar, self.arm.outline
-        if planar is None or outline is None:
-            return None
-        centres, r_max, r_min = outline
-        segments = []
-        for radius in (r_max, r_min):
-            if np.nanmax(radius) < 0.02:  # no hole worth drawing
-                continue
-            r = radius * np.cos(centres)
-            z = planar.L0 + radius * np.sin(centres)
-            pts = planar.from_plane(np.full_like(r, azimuth), r, z)
-            nxt = np.roll(np.arange(len(r)), -1)
-            ok = np.isfinite(radius) & np.isfinite(radius[nxt])
-            segments.append(np.stack([pts[ok], pts[nxt][ok]], axis=1))
-        return np.concatenate(segments) if segments else None
+        return None if self.arm.plane is None else self.arm.plane.outline_world(azimuth)
 
     # -- showing state ----------------------------------------------------------------------
 
@@ -443,7 +403,7 @@ class Session:
                 self._axis_direction(self.path.phi_end, azimuth),
                 self._path_unreachable(),
             )
-            self.scene.set_handle_mode(not self.mode_3d and self.arm.planar is not None, azimuth)
+            self.scene.set_handle_mode(not self.mode_3d and self.arm.plane is not None, azimuth)
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
@@ -781,8 +741,14 @@ class Session:
         self.snapshot = self.timeline.frame(0)
 
     def _readout(self) -> None:
-        """Read the current lattice out as a trajectory (holds ``lock``)."""
-        self.trajectory = read_out(self.snapshot, self.chain, self.path, self.config.readout)
+        """Read the current lattice out as a trajectory (holds ``lock``). A readout of a
+        large lattice takes up to seconds: it stops when the tab closes (a Pause does not stop
+        it, it reads out the paused lattice), the last trajectory kept."""
+        try:
+            self.trajectory = read_out(self.snapshot, self.chain, self.path, self.config.readout,
+                                       should_stop=lambda: self.closed)
+        except Stopped:
+            return
 
     def _pause_learning(self) -> None:
         """Stop the learning stream and a replay (never call it holding ``lock``)."""

@@ -21,9 +21,11 @@ import time
 import numpy as np
 
 from somik.config import ReadoutConfig, SomikConfig
+from somik.models import model_for
+from somik.models.joints import unwrap
 from somik.path import PtpPath
-from somik.readout import Trajectory, _unwrap, read_out
-from somik.robot import Chain, PlanarArm, load_chain, planar_view
+from somik.readout import Trajectory, read_out
+from somik.robot import Chain, PlanarArm, load_chain
 from somik.som import learn
 
 TARGETS = {
@@ -46,7 +48,7 @@ def _step_excess_deg(traj: Trajectory, chain: Chain, arm: PlanarArm, path: PtpPa
     _, r, z = path.plane(traj.s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
     theta, _ = arm.ik(r, z, path.phi(traj.s), sign)
     exact = arm.to_q(traj.q[:, arm.waist_index], theta)
-    exact = _unwrap(exact, chain.lower, chain.upper)
+    exact = unwrap(exact, chain.lower, chain.upper)
     excess = np.abs(np.diff(traj.q, axis=0)) - np.abs(np.diff(exact, axis=0))
     return math.degrees(float(np.max(excess)))
 
@@ -94,10 +96,11 @@ def run(quick: bool = False) -> dict[str, float]:
     """Print per-seed figures, the summary against the targets, and the whole-run time."""
     config = SomikConfig()
     chain = load_chain()
-    arm = planar_view(chain)
-    if arm is None:
-        raise RuntimeError("the bundled arm must be of the paper's planar type")
     path = PtpPath.from_config(config.path)
+    plane = model_for(chain, path, config.learning).plane()
+    if plane is None:
+        raise RuntimeError("the bundled arm must be of the paper's planar type")
+    arm = plane.arm
     seeds = range(3) if quick else range(10)
     rows = []
     print(

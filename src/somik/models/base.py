@@ -30,6 +30,7 @@ from somik.orientation import matrix_to_quaternion
 
 if TYPE_CHECKING:
     from somik.config import LearningConfig, ReadoutConfig
+    from somik.models.plane import ArmPlane
     from somik.path import PtpPath
     from somik.robot import Chain
 
@@ -268,7 +269,7 @@ class ArmModel(ABC):
     # ----------------------------------------------------------------------------------------
     # the scene and the figures
 
-    def plane(self) -> object | None:
-        """The arm plane the scene and the figures draw in (a
-        :class:`~somik.robot.PlanarArm`), or None for a model without one."""
+    def plane(self) -> ArmPlane | None:
+        """The arm plane the scene and the figures draw in
+        (:class:`~somik.models.plane.ArmPlane`), or None for a model without one."""
         return None

@@ -25,6 +25,7 @@ import numpy as np
 from somik import _kernels
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
 from somik.models.joints import dls, into_limits, unwrap, wrap_pi
+from somik.models.plane import ArmPlane
 from somik.robot import Chain, PlanarArm
 
 if TYPE_CHECKING:
@@ -73,6 +74,7 @@ class PlanarModel(ArmModel):
         self.lower = np.asarray(arm.lower, dtype=float)
         self.upper = np.asarray(arm.upper, dtype=float)
         self._plain: PlanarModel | None = None
+        self._plane: ArmPlane | None = None
 
     # ----------------------------------------------------------------------------------------
     # learning
@@ -318,5 +320,8 @@ class PlanarModel(ArmModel):
     # ----------------------------------------------------------------------------------------
     # the scene
 
-    def plane(self) -> PlanarArm:
-        return self.arm
+    def plane(self) -> ArmPlane:
+        """The arm plane (:class:`~somik.models.plane.ArmPlane`) of this arm."""
+        if self._plane is None:
+            self._plane = ArmPlane(self.arm)
+        return self._plane
