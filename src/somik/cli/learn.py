@@ -246,7 +246,7 @@ def learn(
     schedule_file = None if schedule is None or schedule in PRESETS else schedule
     config_io.check_outputs(
         {"--out": out, "--metrics": metrics, "--save-config": save_config},
-        {"--config": config, "--urdf": cfg.robot.urdf or None, "--schedule": schedule_file},
+        {"--config": config, "the URDF": cfg.robot.urdf or None, "--schedule": schedule_file},
     )
     if save_config is not None:
         config_io.dumps_config(cfg)  # a value TOML cannot hold is refused before the run

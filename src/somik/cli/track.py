@@ -98,7 +98,7 @@ def track(
     cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame)
     check_outputs(
         {"--out": out, "--metrics": metrics},
-        {"--trajectory": trajectory, "--config": config, "--urdf": cfg.robot.urdf or None},
+        {"--trajectory": trajectory, "--config": config, "the URDF": cfg.robot.urdf or None},
     )
     changes: dict[str, object] = {}
     if duration is not None:

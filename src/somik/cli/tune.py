@@ -122,7 +122,7 @@ def tune(
     )
     tuning.schedule_of(tuning.REFERENCE_PARAMS, cfg.learning.schedule,
                        cfg.learning.iterations)  # the run can hold the reference's phases
-    _check_out(out, {"--config": config, "--urdf": cfg.robot.urdf or None})
+    _check_out(out, {"--config": config, "the URDF": cfg.robot.urdf or None})
     name = study if study is not None else f"somik-{objective}"
     cfg, chain = arm_setup(cfg)
     setup = Setup(cfg, chain, PtpPath.from_config(cfg.path))
