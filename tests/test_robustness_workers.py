@@ -225,9 +225,10 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
 # Tune: a trial's learning and tracking runs stop within a slice
 
 
-def test_a_tune_trial_stops_inside_its_learning_and_its_tracking_run() -> None:
+def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> None:
     """A trial learns the tab's lattice for each seed (a 100 x 100 lattice for minutes):
-    Stop and a closed tab end it inside the learning run, and inside the tracking run."""
+    Stop and a closed tab end it inside the learning run, the readout and the tracking run,
+    at whichever of their asks it comes."""
     from somik import tune
     from somik.errors import Stopped
     from somik.figures import Setup
@@ -236,13 +237,11 @@ def test_a_tune_trial_stops_inside_its_learning_and_its_tracking_run() -> None:
     setup = Setup.load(config)
     asked: list[int] = []
     tune.measure(setup, config.learning, should_stop=lambda: asked.append(1) and False)
-    learning_asks: list[int] = []
-    SomEngine(setup.chain, setup.path, config.learning).run(
-        should_stop=lambda: learning_asks.append(1) and False)
-    assert len(asked) > len(learning_asks) + 2  # the tracking run asked too
-    for stop_at, what in ((3, "learning stopped at iteration"),
-                          (len(learning_asks) + 1, "tracking stopped")):
+    stopped_in = set()
+    for stop_at in range(1, len(asked) + 1):
         calls = iter(range(1, len(asked) + 1))
-        with pytest.raises(Stopped, match=what):
+        with pytest.raises(Stopped) as info:
             tune.measure(setup, config.learning,
                          should_stop=lambda c=calls, k=stop_at: next(c) >= k)
+        stopped_in.add(str(info.value).split(" stopped")[0])
+    assert stopped_in == {"learning", "readout", "tracking"}

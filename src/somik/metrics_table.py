@@ -87,12 +87,12 @@ def run_metrics(
 ) -> dict[str, float]:
     """The metrics of one learned lattice read out by ``method`` and tracked by the PD loop of
     ``setup.config``: the readout's (:func:`~somik.readout.read_out`), the learning time
-    ``learn_s``, and the derived keys of the column tables. The tracking run asks
+    ``learn_s``, and the derived keys of the column tables. The readout and the tracking run ask
     ``should_stop`` (see :func:`~somik.tracking.simulate`)."""
     config = setup.config
     line = np.array([config.path.start, config.path.end], dtype=float)
     readout = dataclasses.replace(config.readout, method=method)
-    traj = read_out(snapshot, setup.chain, setup.path, readout)
+    traj = read_out(snapshot, setup.chain, setup.path, readout, should_stop=should_stop)
     result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line,
                       should_stop=should_stop)
     m = dict(traj.metrics)
