@@ -137,3 +137,71 @@ def test_serial_queue_runs_every_call_in_order_one_at_a_time_from_many_threads()
     assert not queue.alive and (-1, -1) not in ran
     queue.submit(lambda: ran.append((-2, -2)))  # ignored once closed
     assert (-2, -2) not in ran
+
+
+def test_frame_loops_sharing_a_budget_run_one_frame_at_a_time() -> None:
+    """With ``frames_at_once=1`` four loops never have two frames in progress together (a
+    counter of frames in flight, raised inside each frame), and every loop still runs."""
+    from somik.app.budget import FrameBudget
+
+    budget = FrameBudget(frames_per_s=200.0, tab_rate_hz=50.0, frames_at_once=1)
+    lock = threading.Lock()
+    in_flight, most, counts = [0], [0], [0, 0, 0, 0]
+
+    def frame_of(k: int):
+        def frame() -> bool:
+            with lock:
+                in_flight[0] += 1
+                most[0] = max(most[0], in_flight[0])
+            time.sleep(0.002)  # long enough for another loop's frame to start meanwhile
+            with lock:
+                in_flight[0] -= 1
+                counts[k] += 1
+            return True
+
+        return frame
+
+    loops = [FrameLoop(f"test-slot-{k}", frame_of(k), 50.0, period_s=budget.period_s,
+                       slot=budget.slot) for k in range(4)]  # fmt: skip
+    try:
+        for loop in loops:
+            loop.resume()
+        deadline = time.monotonic() + 10.0
+        while min(counts) < 5 and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        for loop in loops:
+            loop.close()
+    assert min(counts) >= 5
+    assert most[0] == 1
+    assert budget.slot_timeouts == 0
+
+
+def test_frame_loop_runs_no_frame_until_ready() -> None:
+    """A frame is due only once ``ready()`` holds (the tab received the last one): until then
+    no frame runs and the loop counts the periods held; Pause still stops it."""
+    ready = threading.Event()
+    count = [0]
+
+    def frame() -> bool:
+        count[0] += 1
+        return True
+
+    loop = FrameLoop("test-ready", frame, fps=200.0, ready=ready.is_set)
+    try:
+        loop.resume()
+        deadline = time.monotonic() + 5.0
+        while loop.held < 5 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert loop.held >= 5 and count[0] == 0 and loop.frames == 0
+        ready.set()
+        while count[0] < 3 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert count[0] >= 3
+        loop.pause()
+        frozen = count[0]
+        time.sleep(0.05)
+        assert count[0] == frozen
+    finally:
+        loop.close()
+    assert not loop.alive

@@ -14,9 +14,11 @@ streaming: on a 100x100 lattice one measurement takes seconds) and counts those 
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 import weakref
+from collections.abc import Iterator
 from typing import Protocol
 
 
@@ -28,14 +30,31 @@ class _Streamer(Protocol):
 class FrameBudget:
     """Frames per second for all streaming tabs of a server together, shared equally.
 
+    It also bounds the frames in progress at once (:meth:`slot`): a tab's frame loop waits for
+    a free slot before its frame, so at most ``frames_at_once`` frame threads compete with viser's
+    event loop (the one thread that sends every tab's frames) for the interpreter. With 20
+    frame threads running at once the event loop got about one turn in 21 and fell behind:
+    frames were drawn and then overwritten in the tab's send buffer before they left.
+
     Args:
         frames_per_s: The server's budget, frames/s (all tabs together).
         tab_rate_hz: The most frames/s one tab streams, budget permitting.
+        frames_at_once: Most frames in progress at once (0: no bound).
+        slot_wait_s: Longest wait for a slot, s; a frame that waited this long runs anyway
+            (another tab's frame may last seconds: a large lattice, a long readout).
     """
 
-    def __init__(self, frames_per_s: float, tab_rate_hz: float) -> None:
+    def __init__(
+        self, frames_per_s: float, tab_rate_hz: float, frames_at_once: int = 0,
+        slot_wait_s: float = 0.5,
+    ) -> None:
         self.frames_per_s = float(frames_per_s)
         self.tab_rate_hz = float(tab_rate_hz)
+        self.frames_at_once = int(frames_at_once)
+        self.slot_wait_s = float(slot_wait_s)
+        self._slots = threading.Semaphore(self.frames_at_once) if frames_at_once > 0 else None
+        self.slot_timeouts = 0
+        """Frames that ran without a slot after waiting ``slot_wait_s``."""
         self._lock = threading.Lock()
         self._streamers: weakref.WeakSet[_Streamer] = weakref.WeakSet()
 
@@ -54,6 +73,21 @@ class FrameBudget:
         """The frame loops running now."""
         with self._lock:
             return sum(1 for s in self._streamers if s.running)
+
+    @contextlib.contextmanager
+    def slot(self) -> Iterator[None]:
+        """Hold one of the ``frames_at_once`` slots for the frame inside (waiting at most
+        ``slot_wait_s`` for it)."""
+        slots = self._slots
+        held = slots is not None and slots.acquire(timeout=self.slot_wait_s)
+        if slots is not None and not held:
+            with self._lock:
+                self.slot_timeouts += 1
+        try:
+            yield
+        finally:
+            if held:
+                slots.release()
 
     def period_s(self) -> float:
         """Least time between two frames of one streaming tab now, s."""

@@ -181,6 +181,8 @@ class SessionScene:
         shown: dict[str, bool] | None = None,
     ) -> None:
         self.client = client
+        self._buffer = client._websock_connection.get_message_buffer()
+        self._queued = -1
         self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
         self.recorder: Recorder | None = None
         scene = client.scene
@@ -293,12 +295,22 @@ class SessionScene:
 
     @contextlib.contextmanager
     def frame(self) -> Iterator[None]:
-        """One atomic scene update: the browser applies everything inside at once. While
-        recording, also advances the replay clock."""
+        """One atomic scene update: the browser applies everything inside at once, sent at
+        once. While recording, also advances the replay clock."""
         if self.recorder is not None:
             self.recorder.tick()
         with self.client.atomic():
             yield
+        self._queued = self._buffer.message_counter - 1
+        self.client.flush()  # sent now, not at viser's next window (up to 1/60 s later)
+
+    def sent(self) -> bool:
+        """Whether everything the last :meth:`frame` queued has left for the tab (viser's send
+        loop for this tab has taken it from the tab's buffer). A tab whose send loop lags
+        behind (the server's event loop is busy with other tabs, or its network is slow) is
+        drawn again only once it has caught up: a frame drawn before would only replace the
+        previous one in the buffer, unseen."""
+        return self._buffer.generator_cursors.get(self.client.client_id, -1) >= self._queued
 
     # -- path -------------------------------------------------------------------------------
 

@@ -308,7 +308,8 @@ class App:
         check_port(host, port)
         self.arm = SharedArm.load(config)
         self.options = options or StreamOptions()
-        self.budget = FrameBudget(self.options.server_frames_per_s, self.options.frame_rate_hz)
+        self.budget = FrameBudget(self.options.server_frames_per_s, self.options.frame_rate_hz,
+                                  self.options.frames_at_once)
         """Frames/s shared by every streaming tab of this server."""
         self.uploads = UploadGuard(uploads or UploadLimits())
         self._lock = threading.Lock()

@@ -95,11 +95,13 @@ class StreamOptions:
     0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
     max_recording_s: float = 120.0
     """Longest scene recording kept for the HTML replay, s."""
-    server_frames_per_s: float = 300.0
+    server_frames_per_s: float = 600.0
     """Frames/s the server streams for all its tabs together, shared equally by the tabs
-    streaming (each at most ``frame_rate_hz``), so that the server stays within what its one
-    core draws: 20 learning tabs asking 50 frames/s each got 2 each (50 in all) without it,
-    7 each (150 in all) with it, on the 2-core development machine under load."""
+    streaming (each at most ``frame_rate_hz``): 20 learning tabs get at most 30 each."""
+    frames_at_once: int = 1
+    """Most tabs' frames in progress at once on the server (the others wait their turn, at
+    most half a second): each tab's frame thread competing for the one interpreter left
+    viser's event loop, which sends every tab's frames, one turn in 21 with 20 tabs."""
     metrics_rate_hz: float = 10.0
     """Most lattice-metric measurements a second while streaming (only for frames drawn, and
     in at most a quarter of the time: on a 100x100 lattice one takes seconds)."""
@@ -294,15 +296,15 @@ class Session:
         self.panels = Panels(self)
         self.learner = FrameLoop(
             f"somik-learn-{client.client_id}", self._learn_frame, self.options.frame_rate_hz,
-            self._on_error, self.budget.period_s,
+            self._on_error, self.budget.period_s, self.budget.slot, self._sent,
         )
         self.player = FrameLoop(
             f"somik-play-{client.client_id}", self._play_frame, self.options.frame_rate_hz,
-            self._on_error, self.budget.period_s,
+            self._on_error, self.budget.period_s, self.budget.slot, self._sent,
         )
         self.replayer = FrameLoop(
             f"somik-replay-{client.client_id}", self._replay_frame, self.options.frame_rate_hz,
-            self._on_error, self.budget.period_s,
+            self._on_error, self.budget.period_s, self.budget.slot, self._sent,
         )
         for loop in (self.learner, self.player, self.replayer):
             self.budget.add(loop)
@@ -329,6 +331,10 @@ class Session:
             color="red" if error else None,
             auto_close_seconds=None if error else 4.0,
         )
+
+    def _sent(self) -> bool:
+        """Whether the tab has received the last frame (a stream's next frame waits for it)."""
+        return self.scene.sent()
 
     def _on_error(self, exc: BaseException) -> None:
         self.notify("Error", f"{type(exc).__name__}: {exc}", error=True)

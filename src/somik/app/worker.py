@@ -20,6 +20,7 @@ Each session owns exactly one thread per instance, started at construction and e
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 import traceback
@@ -42,6 +43,10 @@ class FrameLoop:
         on_error: Called with the exception when ``frame()`` raises.
         period_s: If given, asked after each frame for the least time to the next one, s
             (instead of ``1 / fps``): a server's frame budget shared by its tabs.
+        slot: If given, each frame runs inside ``slot()`` (a context manager): the server's
+            bound on frames in progress at once (:meth:`somik.app.budget.FrameBudget.slot`).
+        ready: If given, a frame is due only once ``ready()`` is true (the tab has received
+            the last one); until then the loop asks again every period, and nothing runs.
     """
 
     def __init__(
@@ -51,9 +56,15 @@ class FrameLoop:
         fps: float,
         on_error: Callable[[BaseException], None] | None = None,
         period_s: Callable[[], float] | None = None,
+        slot: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
+        ready: Callable[[], bool] | None = None,
     ) -> None:
         self._frame = frame
         self._period_s = period_s or (lambda: 1.0 / fps)
+        self._slot = slot or contextlib.nullcontext
+        self._ready = ready or (lambda: True)
+        self.held = 0
+        """Periods in which a frame was due but ``ready()`` was false."""
         self._on_error = on_error
         self._cond = threading.Condition()
         self._running = False
@@ -108,20 +119,32 @@ class FrameLoop:
                     next_t = time.perf_counter()
                 if self._closed:
                     return
-                self._in_frame = True
-            keep_going = False
-            try:
-                keep_going = bool(self._frame())
-            except Exception as exc:  # a bug or bad state: report, pause, keep the thread
-                traceback.print_exc()
-                if self._on_error is not None:
-                    self._on_error(exc)
-            with self._cond:
-                self._in_frame = False
-                self.frames += 1
-                if not keep_going:
-                    self._running = False
-                self._cond.notify_all()
+            if not self._ready():
+                self.held += 1
+                with self._cond:
+                    self._cond.wait_for(lambda: self._closed or not self._running,
+                                        min(self._period_s(), 0.01))
+                continue
+            with self._slot():  # waiting for a slot is not "in a frame": Pause does not wait
+                with self._cond:
+                    if self._closed:
+                        return
+                    if not self._running:
+                        continue
+                    self._in_frame = True
+                keep_going = False
+                try:
+                    keep_going = bool(self._frame())
+                except Exception as exc:  # a bug or bad state: report, pause, keep the thread
+                    traceback.print_exc()
+                    if self._on_error is not None:
+                        self._on_error(exc)
+                with self._cond:
+                    self._in_frame = False
+                    self.frames += 1
+                    if not keep_going:
+                        self._running = False
+                    self._cond.notify_all()
             next_t += self._period_s()
             delay = next_t - time.perf_counter()
             if delay > 0:
