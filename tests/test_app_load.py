@@ -148,10 +148,10 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
         engine = session.engine
         snapshot = engine.snapshot
 
-        def counted_snapshot(metrics: bool = True):
+        def counted_snapshot(metrics: bool = True, **kwargs):
             calls["snapshots"] += 1
             calls["measured"] += metrics
-            return snapshot(metrics)
+            return snapshot(metrics, **kwargs)
 
         monkeypatch.setattr(engine, "snapshot", counted_snapshot)
         monkeypatch.setattr(session, "_stop_learning", lambda: False)  # frames run by hand
