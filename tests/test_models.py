@@ -23,9 +23,10 @@ import pytest
 from somik.arms import arm_setup, default_path, published_urdf, with_robot
 from somik.config import LearningConfig, ReadoutConfig, SomikConfig
 from somik.errors import ConfigError, Stopped
-from somik.models import ArmModel, PlanarModel, PointModel, model_for
-from somik.orientation import rpy_to_matrix
+from somik.models import ArmModel, PlanarModel, PointModel, PoseModel, model_for
+from somik.orientation import log_map, rpy_to_matrix
 from somik.path import PtpPath
+from somik.pose_refine import refine_poses
 from somik.readout import Trajectory, read_out
 from somik.readout_methods import READOUT_METHODS, READOUTS
 from somik.robot import Chain, home_pose, load_chain, paper_arm, position_ik
@@ -111,6 +112,68 @@ def _point_lattice(model: PointModel, path: PtpPath) -> np.ndarray:
     return q
 
 
+def _pose_weights(model: PoseModel, q: np.ndarray) -> np.ndarray:
+    """The tool point and the orientation (times w / sqrt(2)) by forward kinematics."""
+    T = model.chain.fk(q)[:, -1]
+    c = model.weight / math.sqrt(2.0)
+    return np.concatenate([T[:, :3, 3], c * T[:, :3, :3].reshape(-1, 9)], axis=1)
+
+
+def _pose_error(model: PoseModel, q: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``[p_t - p; w log(R_t R^T)]`` of one ``q (n,)`` to a pose row, by scipy-free numpy."""
+    w = _pose_weights(model, q[None])[0]
+    c = model.weight / math.sqrt(2.0)
+    M = target[3:].reshape(3, 3) @ w[3:].reshape(3, 3).T / (c * c)
+    angle = math.acos(min(1.0, max(-1.0, 0.5 * (np.trace(M) - 1.0))))
+    v = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    rot = v * (angle / math.sin(angle)) if angle > 1e-9 else v
+    return np.concatenate([target[:3] - w[:3], model.weight * rot])
+
+
+def _pose_step(
+    model: PoseModel, q: np.ndarray, target: np.ndarray, phi: float, h: float
+) -> np.ndarray:
+    """Eq. (4)/(10) on the pose: dq = J^T (J J^T + lambda^2 I)^-1 h e, ``J = [J_v; w J_w]``,
+    clipped; J by central finite differences of the tool pose (the point's change and the
+    turn log(R(q + dq) R(q - dq)^T)), not the chain's Jacobian."""
+    chain = model.chain
+    e = _pose_error(model, q, target)
+    eps = 1e-6
+    J = np.empty((6, chain.n_joints))
+    for k in range(chain.n_joints):
+        dq = np.zeros(chain.n_joints)
+        dq[k] = eps
+        Fp, Fm = chain.fk(q + dq)[-1], chain.fk(q - dq)[-1]
+        J[:3, k] = (Fp[:3, 3] - Fm[:3, 3]) / (2 * eps)
+        J[3:, k] = model.weight * log_map(Fp[:3, :3] @ Fm[:3, :3].T) / (2 * eps)
+    lam = LearningConfig().damping
+    dq = J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), h * e)
+    return np.clip(q + dq, chain.lower, chain.upper)
+
+
+def _pose_lattice(model: PoseModel, path: PtpPath) -> np.ndarray:
+    """Joint vectors near the home pose; neuron :data:`BMU` 1 cm from the target's point, its
+    orientation the target's."""
+    chain = model.chain
+    rng = np.random.default_rng(11)
+    home = home_pose(chain)
+    q = np.clip(home + rng.uniform(-0.6, 0.6, (ROWS * COLS, chain.n_joints)),
+                chain.lower, chain.upper)
+    t = model.targets(path, np.array([S_TARGET]))
+    q[BMU] = refine_poses(chain, home[None], t.p_world + np.array([0.01, 0.0, 0.0]),
+                          t.R_world_tool, model.weight, 100, 1e-3)[0]
+    return q
+
+
+def _panda_pose() -> tuple[ArmModel, PtpPath]:
+    chain = load_chain(*published_urdf("panda"))
+    path = PtpPath.from_config(default_path(chain))
+    R = chain.fk(home_pose(chain)[None])[0, -1, :3, :3]
+    turned = R @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # 90 deg
+    return PoseModel(chain, 0.1), PtpPath(path.p_world_start, path.p_world_end, 0.0, 0.0, R,
+                                          turned)
+
+
 @dataclass(frozen=True)
 class Case:
     """One model under the protocol suite."""
@@ -123,6 +186,9 @@ class Case:
     """The model's weights in numpy, ``(N, m) -> (N, d)``."""
     step: Callable[[ArmModel, np.ndarray, np.ndarray, float, float], np.ndarray]
     """One neuron's update in numpy: ``(state (m,), match target (d,), phi, h) -> (m,)``."""
+    atol: float = 1e-12
+    """How closely the update agrees (rad): the pose model's numpy step takes its Jacobian
+    from finite differences of its own error, good to about 1e-10."""
 
 
 def _bundled() -> tuple[ArmModel, PtpPath]:
@@ -138,6 +204,7 @@ def _xarm7() -> tuple[ArmModel, PtpPath]:
 CASES = [
     Case("planar-bundled", _bundled, _planar_lattice, _planar_wrist, _planar_step),
     Case("point-xarm7", _xarm7, _point_lattice, _point_weights, _point_step),
+    Case("pose-panda", _panda_pose, _pose_lattice, _pose_weights, _pose_step, atol=1e-9),
 ]
 
 
@@ -163,8 +230,16 @@ def _grid() -> np.ndarray:
 def test_model_for_classifies_the_arms() -> None:
     bundled, _ = _bundled()
     xarm7, path = _xarm7()
+    none = LearningConfig(orient="none")
     assert isinstance(model_for(bundled.chain, path, LearningConfig()), PlanarModel)
-    assert isinstance(model_for(xarm7.chain, path, LearningConfig()), PointModel)
+    assert isinstance(model_for(bundled.chain, path, none), PlanarModel)
+    # rule 3: 7 joints learn the pose (the home pose's orientation); none: the point only
+    assert isinstance(model_for(xarm7.chain, path, LearningConfig()), PoseModel)
+    assert isinstance(model_for(xarm7.chain, path, none), PointModel)
+    # rule 1: a path with an orientation makes any arm a pose model, unless none
+    turned = PtpPath(path.p_world_start, path.p_world_end, 0.0, 0.0, np.eye(3))
+    assert isinstance(model_for(bundled.chain, turned, LearningConfig()), PoseModel)
+    assert isinstance(model_for(bundled.chain, turned, none), PlanarModel)
     assert model_for(bundled.chain, path, LearningConfig()).plane() is not None
     assert model_for(xarm7.chain, path, LearningConfig()).plane() is None
 
@@ -203,7 +278,7 @@ def test_one_learning_step_is_the_models_update(case: Case, built, radius: float
     phi = float(path.phi(S_TARGET))
     for j in np.flatnonzero(moved):
         want = case.step(model, before[j], t.match[0], phi, alpha)
-        np.testing.assert_allclose(state[j], want, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(state[j], want, rtol=0, atol=case.atol)
     np.testing.assert_array_equal(state[~moved], before[~moved])
     # the weights are kept up to date with the state
     np.testing.assert_allclose(weights, case.weights(model, state), atol=1e-12)
@@ -302,6 +377,8 @@ def test_readouts_are_bit_equal(name: str) -> None:
     learning = config.learning
     if name != "bundled":
         learning = dataclasses.replace(learning, iterations=3000)
+    if name == "xarm7":  # as the point model learned it (orient none: position only)
+        learning = dataclasses.replace(learning, orient="none")
     snap = SomEngine(chain, path, learning).run()
     if name != "bundled":
         got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))

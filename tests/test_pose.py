@@ -48,6 +48,11 @@ def chain_arrays(chain: Chain) -> tuple[np.ndarray, ...]:
             np.ascontiguousarray(chain.T_last_tool))
 
 
+def poses_of(chain: Chain, q: np.ndarray) -> np.ndarray:
+    """The compiled tool pose rows of ``q (N, n)`` for the default weight."""
+    return pk.tool_poses(q, *chain_arrays(chain), pk.row_scale(WEIGHT))
+
+
 def lattice(rows: int, cols: int) -> np.ndarray:
     i, j = np.divmod(np.arange(rows * cols), cols)
     return np.stack([i, j], axis=1).astype(float)
@@ -79,8 +84,8 @@ def test_tool_poses_are_the_forward_kinematics() -> None:
     chain = arm("panda")
     q = np.random.default_rng(0).uniform(chain.lower, chain.upper, (20, chain.n_joints))
     T = chain.fk(q)[:, -1]
-    np.testing.assert_allclose(pk.tool_poses(q, *chain_arrays(chain)),
-                               pk.pose_rows(T[:, :3, 3], T[:, :3, :3]), atol=1e-14)
+    np.testing.assert_allclose(poses_of(chain, q),
+                               pk.pose_rows(T[:, :3, 3], T[:, :3, :3], WEIGHT), atol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["panda", "ur5"])
@@ -95,7 +100,7 @@ def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
     qt = np.clip(home_pose(chain) + 0.4 * rng.standard_normal((T, chain.n_joints)),
                  chain.lower, chain.upper)
     F = chain.fk(qt)[:, -1]
-    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3])
+    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3], WEIGHT)
     radius, alpha = np.linspace(3.0, 0.0, T), np.linspace(0.4, 0.05, T)
     for euclidean, gaussian in ((False, False), (True, True)):
         q = q0.copy()
@@ -107,7 +112,7 @@ def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
                                       radius, alpha, euclidean, gaussian, 0.05, WEIGHT)
         np.testing.assert_allclose(q, ref, atol=1e-12, rtol=0)
         assert np.all((q >= chain.lower) & (q <= chain.upper))
-        np.testing.assert_allclose(pose, pk.tool_poses(q, *chain_arrays(chain)), atol=1e-14)
+        np.testing.assert_allclose(pose, poses_of(chain, q), atol=1e-14)
         d2 = pk.pose_distance2(pose, target[-1:], WEIGHT)[0]
         assert 0 <= bmu < rows * cols
         assert not np.array_equal(q, q0)  # it learned
@@ -117,17 +122,26 @@ def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
 def test_competition_of_a_hand_set_lattice() -> None:
     """Eq. (9) generalised, on hand-set poses: position and w x angle both count."""
     R0 = np.eye(3)
-    poses = pk.pose_rows(
-        np.array([[0.01, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.03, 0.0]]),
-        np.stack([exp_map([0.0, 0.0, 0.6]), R0, exp_map([0.0, 0.3, 0.0])]),
-    )
-    target = pk.pose_rows(np.zeros((1, 3)), R0[None])
+    p = np.array([[0.01, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.03, 0.0]])
+    R = np.stack([exp_map([0.0, 0.0, 0.6]), R0, exp_map([0.0, 0.3, 0.0])])
+
+    def best(weight: float) -> list[int]:
+        target = pk.pose_rows(np.zeros((1, 3)), R0[None], weight)
+        return pk.best_poses(pk.pose_rows(p, R, weight), target, weight).tolist()
+
     # distances^2: 0.01^2 + (0.1 * 0.6)^2, 0.05^2, 0.03^2 + (0.1 * 0.3)^2
-    np.testing.assert_allclose(pk.pose_distance2(poses, target, WEIGHT)[0],
+    target = pk.pose_rows(np.zeros((1, 3)), R0[None], WEIGHT)
+    np.testing.assert_allclose(pk.pose_distance2(pk.pose_rows(p, R, WEIGHT), target, WEIGHT)[0],
                                [0.0037, 0.0025, 0.0018], rtol=1e-12)
-    assert pk.best_poses(poses, target, WEIGHT).tolist() == [2]
-    assert pk.best_poses(poses, target, 0.01).tolist() == [0]  # position counts more
-    assert pk.best_poses(poses, target, 1.0).tolist() == [1]  # orientation counts more
+    assert best(WEIGHT) == [2]
+    assert best(0.01) == [0]  # position counts more
+    assert best(1.0) == [1]  # orientation counts more
+    # the rows' plain Euclidean distance is the chord of the same: 4 w^2 sin^2(angle / 2)
+    rows = pk.pose_rows(p, R, WEIGHT)
+    chord = np.sum((rows - target) ** 2, axis=1)
+    np.testing.assert_allclose(
+        chord, np.sum(p**2, axis=1) + (2 * WEIGHT * np.sin(np.array([0.6, 0.0, 0.3]) / 2)) ** 2,
+        rtol=1e-12)
 
 
 def test_one_step_moves_the_pose_by_h_toward_the_target() -> None:
@@ -137,15 +151,15 @@ def test_one_step_moves_the_pose_by_h_toward_the_target() -> None:
     chain = arm("panda")
     q0 = home_pose(chain)[None] + 0.1
     F = chain.fk(q0 + 0.05)[:, -1]
-    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3])
-    pose0 = pk.tool_poses(q0, *chain_arrays(chain))
+    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3], WEIGHT)
+    pose0 = poses_of(chain, q0)
     e0 = pk.pose_error(pose0, target, WEIGHT)[0]
     h = 1e-4
     q = q0.copy()
     pk.train_pose(q, np.empty((1, 12)), lattice(1, 1), *chain_arrays(chain), chain.lower.copy(),
                   chain.upper.copy(), target, np.zeros(1), np.full(1, h), False, False, 1e-6,
                   WEIGHT)
-    e1 = pk.pose_error(pk.tool_poses(q, *chain_arrays(chain)), target, WEIGHT)[0]
+    e1 = pk.pose_error(poses_of(chain, q), target, WEIGHT)[0]
     np.testing.assert_allclose(e1, (1.0 - h) * e0, atol=1e-3 * h * np.linalg.norm(e0))
     # the Jacobian it steps with: the finite difference of the weighted pose
     eps = 1e-7
@@ -169,7 +183,7 @@ def learned_lattice(chain: Chain, path: PtpPath, seed: int) -> np.ndarray:
     n_t, alpha = Schedule(TABLE_1).tables(20_000, start=0)
     radius = np.asarray(neighbourhood_radius(n_t, "width", rows, cols), dtype=float)
     s = rng.random(20_000)
-    target = pk.pose_rows(path.point(s), path.R_world_tool(s))
+    target = pk.pose_rows(path.point(s), path.R_world_tool(s), WEIGHT)
     pk.train_pose(q, np.empty((rows * cols, 12)), lattice(rows, cols), *chain_arrays(chain),
                   chain.lower.copy(), chain.upper.copy(), target, radius,
                   np.asarray(alpha, dtype=float), False, False, 0.05, WEIGHT)
@@ -183,10 +197,10 @@ def test_refined_pose_readout_is_exact_and_continuous(name: str, seed: int) -> N
     q_lattice = learned_lattice(chain, path, seed)
     s = path.samples(100)
     p, R = path.point(s), path.R_world_tool(s)
-    pose = pk.tool_poses(q_lattice, *chain_arrays(chain))
-    bmu = pk.best_poses(pose, pk.pose_rows(p, R), WEIGHT)
+    pose = poses_of(chain, q_lattice)
+    bmu = pk.best_poses(pose, pk.pose_rows(p, R, WEIGHT), WEIGHT)
     # the lattice learned the orientation: its best units are within a few degrees
-    assert np.median(rotation_error_angle(R, pose[bmu, 3:].reshape(-1, 3, 3))) < np.radians(2)
+    assert np.median(rotation_error_angle(R, pk.rotations(pose[bmu], WEIGHT))) < np.radians(2)
     q, _ = refine_path(chain, q_lattice[bmu], p, R, WEIGHT, 30, 1e-3, 1e-4)
     pos, ang = pose_residuals(chain, q, p, R)
     assert np.percentile(pos, 95) <= 1e-6

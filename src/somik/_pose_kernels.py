@@ -2,8 +2,12 @@
 
 The pose of a neuron is its tool point ``p (3,)`` and orientation ``R (3, 3)`` (tool frame in the
 world frame), by the forward kinematics of its joint vector. A path sample is a target point
-``p_t`` and orientation ``R_t``. Both are stored as rows of 12 numbers, ``(x, y, z, R00, R01,
-..., R22)`` (``pose (N, 12)``, ``target (T, 12)``).
+``p_t`` and orientation ``R_t``. Both are stored as rows of 12 numbers, ``(x, y, z, c R00,
+c R01, ..., c R22)`` (``pose (N, 12)``, ``target (T, 12)``), the matrix scaled by
+``c = w / sqrt(2)`` (:func:`row_scale`): then the plain Euclidean distance of two rows,
+``|p_t - p|^2 + w^2 (2 sin(angle / 2))^2``, is the competition's distance below to within
+1 % up to 28 deg (the chord of the angle), so the lattice metrics and nearest-neighbour searches
+written for points (:func:`somik._kernels.lattice_metrics_part`) measure poses too.
 
 - **Competition** (eq. (9) generalised): the best-matching unit minimises
   ``d^2 = |p_t - p|^2 + w^2 angle(R_t R^T)^2``, ``w`` (m/rad) the orientation weight
@@ -48,12 +52,13 @@ def _tool_pose(
     O: np.ndarray,
     F: np.ndarray,
     A: np.ndarray,
+    scale: float,
 ) -> None:
     """Neuron j's tool pose ``pose[j] (12,)`` (out) of its joints ``q[j]``, composed as
     :meth:`somik.robot.Chain.fk` does (``F <- F @ T_parent_joint[i] @ Rot(axes[i], q_i)``), and
     each joint's world axis ``Z[j, i]`` and origin ``O[j, i]`` (out; the Jacobian's columns are
     ``[Z x (p - O); Z]``). ``F, A (3, 4)`` are scratch: the frame walked so far and the joint's
-    frame."""
+    frame. The rotation is stored times ``scale`` (:func:`row_scale`)."""
     n = axes.shape[0]
     for r in range(3):
         for c in range(4):
@@ -84,31 +89,37 @@ def _tool_pose(
     for r in range(3):
         pose[j, r] = F[r, 0] * L[0, 3] + F[r, 1] * L[1, 3] + F[r, 2] * L[2, 3] + F[r, 3]
         for c in range(3):
-            pose[j, 3 + 3 * r + c] = F[r, 0] * L[0, c] + F[r, 1] * L[1, c] + F[r, 2] * L[2, c]
+            pose[j, 3 + 3 * r + c] = scale * (F[r, 0] * L[0, c] + F[r, 1] * L[1, c]
+                                              + F[r, 2] * L[2, c])
 
 
 @numba.njit(cache=True)
 def tool_poses(
-    q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray
+    q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray,
+    scale: float,
 ) -> np.ndarray:
-    """World tool pose rows of every ``q (N, n)``: ``(N, 12)`` (point, m; rotation row by row)."""
+    """World tool pose rows of every ``q (N, n)``: ``(N, 12)`` (point, m; rotation row by row
+    times ``scale``)."""
     N, n = q.shape
     pose = np.empty((N, POSE_WIDTH))
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
     F, A = np.empty((3, 4)), np.empty((3, 4))
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
     return pose
 
 
 @numba.njit(cache=True, _nrt=False)
-def _relative(target: np.ndarray, t: int, pose: np.ndarray, j: int, M: np.ndarray) -> None:
-    """``M (3, 3)`` (out) = R_t R_j^T, the turn from neuron j's orientation to target t's."""
+def _relative(
+    target: np.ndarray, t: int, pose: np.ndarray, j: int, M: np.ndarray, inv_scale2: float
+) -> None:
+    """``M (3, 3)`` (out) = R_t R_j^T, the turn from neuron j's orientation to target t's (the
+    rows hold both times the scale: ``inv_scale2`` is 1 / scale^2)."""
     for r in range(3):
         for c in range(3):
-            M[r, c] = (target[t, 3 + 3 * r] * pose[j, 3 + 3 * c]
-                       + target[t, 4 + 3 * r] * pose[j, 4 + 3 * c]
-                       + target[t, 5 + 3 * r] * pose[j, 5 + 3 * c])
+            M[r, c] = inv_scale2 * (target[t, 3 + 3 * r] * pose[j, 3 + 3 * c]
+                                    + target[t, 4 + 3 * r] * pose[j, 4 + 3 * c]
+                                    + target[t, 5 + 3 * r] * pose[j, 5 + 3 * c])
 
 
 @numba.njit(cache=True, _nrt=False)
@@ -150,7 +161,9 @@ def _log(M: np.ndarray, out: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, _nrt=False)
-def _best_pose(pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray) -> int:
+def _best_pose(
+    pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray, inv_scale2: float
+) -> int:
     """Eq. (9) generalised: the neuron nearest target t in
     ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances)."""
     best = np.inf
@@ -159,7 +172,7 @@ def _best_pose(pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.nd
         d0 = target[t, 0] - pose[j, 0]
         d1 = target[t, 1] - pose[j, 1]
         d2 = target[t, 2] - pose[j, 2]
-        _relative(target, t, pose, j, M)
+        _relative(target, t, pose, j, M, inv_scale2)
         a = _angle(M)
         d = d0 * d0 + d1 * d1 + d2 * d2 + w2 * a * a
         if d < best:
@@ -211,12 +224,13 @@ def _pose_step(
     y: np.ndarray,
     M: np.ndarray,
     rot: np.ndarray,
+    inv_scale2: float,
 ) -> None:
     """Neuron j's step toward target t by the fraction h: ``dq = J^T (J J^T + lam2 I)^-1 e``,
     ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, clipped.
     ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``, ``rot (3,)`` are scratch."""
     n = q.shape[1]
-    _relative(target, t, pose, j, M)
+    _relative(target, t, pose, j, M, inv_scale2)
     _log(M, rot)
     for r in range(3):
         e[r] = h * (target[t, r] - pose[j, r])
@@ -268,11 +282,12 @@ def train_pose(
 
     Args:
         q: (N, n) joint vectors, rad; updated in place.
-        pose: (N, 12) their tool poses; set to the forward kinematics of q.
+        pose: (N, 12) their tool pose rows (:func:`row_scale` of ``weight``); set to the
+            forward kinematics of q.
         grid: (N, 2) lattice coordinates (i, j).
         T_parent_joint, axes, T_last_tool: the chain (:class:`somik.robot.Chain`).
         lower, upper: (n,) joint limits, rad (may be infinite).
-        target: (T, 12) pose targets (point, m; rotation row by row).
+        target: (T, 12) pose target rows (point, m; rotation row by row, scaled alike).
         radius, alpha: (T,) schedule N(t) (lattice units) and alpha(t).
         euclidean, gaussian: neighbourhood distance and shape.
         damping: lambda of the least-squares step, m.
@@ -281,10 +296,12 @@ def train_pose(
     N, n = q.shape
     rows = int(grid[N - 1, 0]) + 1
     cols = int(grid[N - 1, 1]) + 1
+    scale = weight / math.sqrt(2.0)
+    inv_scale2 = 1.0 / (scale * scale)
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
     F, A = np.empty((3, 4)), np.empty((3, 4))
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
     J, S = np.empty((6, n)), np.empty((6, 6))
     e, y = np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
@@ -292,7 +309,7 @@ def train_pose(
     w2 = weight * weight
     bmu = -1
     for t in range(target.shape[0]):
-        bmu = _best_pose(pose, target, t, w2, M)
+        bmu = _best_pose(pose, target, t, w2, M, inv_scale2)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
         for i in range(i0, i1):
             for jj in range(j0, j1):
@@ -301,8 +318,8 @@ def train_pose(
                 if h <= 0.0:
                     continue
                 _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
-                           J, S, e, y, M, rot)
-                _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A)
+                           J, S, e, y, M, rot, inv_scale2)
+                _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
     return bmu
 
 
@@ -312,8 +329,9 @@ def best_poses(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarra
     learning's distance (:func:`train_pose`'s competition): ``(K,)`` flat indices."""
     out = np.empty(target.shape[0], dtype=np.int64)
     M = np.empty((3, 3))
+    scale = weight / math.sqrt(2.0)
     for t in range(target.shape[0]):
-        out[t] = _best_pose(pose, target, t, weight * weight, M)
+        out[t] = _best_pose(pose, target, t, weight * weight, M, 1.0 / (scale * scale))
     return out
 
 
@@ -321,18 +339,30 @@ def best_poses(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarra
 # Plain numpy: the same steps, for the tests and for reading
 
 
-def pose_rows(p: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Pose rows of points ``p (K, 3)`` and rotations ``R (K, 3, 3)``: ``(K, 12)``."""
+def row_scale(weight: float) -> float:
+    """The factor ``w / sqrt(2)`` of the rotation in a pose row (see the module)."""
+    return weight / math.sqrt(2.0)
+
+
+def pose_rows(p: np.ndarray, R: np.ndarray, weight: float) -> np.ndarray:
+    """Pose rows of points ``p (K, 3)`` and rotations ``R (K, 3, 3)`` for the orientation
+    weight ``weight`` (m/rad): ``(K, 12)``."""
     p = np.asarray(p, dtype=float)
-    return np.ascontiguousarray(np.concatenate([p, np.asarray(R, float).reshape(len(p), 9)], 1))
+    R9 = row_scale(weight) * np.asarray(R, float).reshape(len(p), 9)
+    return np.ascontiguousarray(np.concatenate([p, R9], axis=1))
+
+
+def rotations(rows: np.ndarray, weight: float) -> np.ndarray:
+    """The rotation matrices ``(K, 3, 3)`` of pose rows ``(K, 12)``."""
+    return rows[:, 3:].reshape(-1, 3, 3) / row_scale(weight)
 
 
 def pose_distance2(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
     """``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` of every neuron to every target:
     ``pose (N, 12), target (K, 12) -> (K, N)``, m^2."""
     dp = target[:, None, :3] - pose[None, :, :3]
-    Rt = target[:, 3:].reshape(-1, 1, 3, 3)
-    R = pose[:, 3:].reshape(1, -1, 3, 3)
+    Rt = rotations(target, weight)[:, None]
+    R = rotations(pose, weight)[None]
     angle = rotation_angle(Rt @ np.swapaxes(R, -1, -2))
     return np.sum(dp * dp, axis=-1) + weight * weight * angle * angle
 
@@ -340,9 +370,7 @@ def pose_distance2(pose: np.ndarray, target: np.ndarray, weight: float) -> np.nd
 def pose_error(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
     """The 6-D error of each pose row to its target row, ``(K, 6)``, m:
     ``[p_t - p; w log(R_t R^T)]`` (what one learning step moves by the fraction h)."""
-    Rt = target[:, 3:].reshape(-1, 3, 3)
-    R = pose[:, 3:].reshape(-1, 3, 3)
-    rot = log_map(Rt @ np.swapaxes(R, -1, -2))
+    rot = log_map(rotations(target, weight) @ np.swapaxes(rotations(pose, weight), -1, -2))
     return np.concatenate([target[:, :3] - pose[:, :3], weight * rot], axis=1)
 
 
@@ -375,7 +403,7 @@ def train_pose_reference(
 
     def poses(qs: np.ndarray) -> np.ndarray:
         T = chain.fk(qs)[:, -1]
-        return pose_rows(T[:, :3, 3], T[:, :3, :3])
+        return pose_rows(T[:, :3, 3], T[:, :3, :3], weight)
 
     pose = poses(q)
     for t in range(len(target)):

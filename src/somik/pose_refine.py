@@ -20,9 +20,9 @@ from somik._pose_kernels import pose_error, pose_rows, weighted_jacobian
 from somik.robot import Chain
 
 
-def _poses(chain: Chain, q: np.ndarray) -> np.ndarray:
+def _poses(chain: Chain, q: np.ndarray, weight: float) -> np.ndarray:
     T = chain.fk(q)[:, -1]
-    return pose_rows(T[:, :3, 3], T[:, :3, :3])
+    return pose_rows(T[:, :3, 3], T[:, :3, :3], weight)
 
 
 def pose_residuals(
@@ -31,7 +31,7 @@ def pose_residuals(
     """How far each ``q (K, n)`` leaves its target: ``(position m (K,), orientation rad (K,))``,
     the tool point's distance from ``p_target (K, 3)`` and the angle between the tool's
     orientation and ``R_target (K, 3, 3)``."""
-    e = pose_error(_poses(chain, q), pose_rows(p_target, R_target), 1.0)
+    e = pose_error(_poses(chain, q, 1.0), pose_rows(p_target, R_target, 1.0), 1.0)
     return np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
 
 
@@ -65,10 +65,10 @@ def refine_poses(
     q = np.clip(np.array(q0, dtype=float), chain.lower, chain.upper)
     if len(q) == 0 or steps == 0:
         return q
-    target = pose_rows(p_target, R_target)
+    target = pose_rows(p_target, R_target, weight)
 
     def residual(qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        return pose_error(_poses(chain, qs), target[rows], weight)
+        return pose_error(_poses(chain, qs, weight), target[rows], weight)
 
     e = residual(q, np.arange(len(q)))
     cost = np.sum(e * e, axis=1)
@@ -165,8 +165,8 @@ def refine_path(
                             weight, steps, damping)[0]
 
     def residual(q: np.ndarray, k: int) -> float:
-        e = pose_error(_poses(chain, q[None]), pose_rows(p_target[k : k + 1],
-                                                         R_target[k : k + 1]), weight)
+        e = pose_error(_poses(chain, q[None], weight),
+                       pose_rows(p_target[k : k + 1], R_target[k : k + 1], weight), weight)
         return float(np.linalg.norm(e))
 
     q, continued = continue_along(q_som, solve, residual, tolerance_m)

@@ -6,7 +6,8 @@ never the arm's type. The protocol is :class:`~somik.models.base.ArmModel`
 (docs/architecture.md lists each method with its shapes, frames and units):
 
 - :class:`~somik.models.planar.PlanarModel`: the paper's arm type, eqs. (7)-(10);
-- :class:`~somik.models.point.PointModel`: any serial chain, the tool point only.
+- :class:`~somik.models.point.PointModel`: any serial chain, the tool point only;
+- :class:`~somik.models.pose.PoseModel`: any serial chain, the tool's point and orientation.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import TYPE_CHECKING
 from somik.models.base import ArmModel, Neurons, Targets
 from somik.models.planar import PlanarModel, PlanarTargets
 from somik.models.point import PointModel
+from somik.models.pose import PoseModel, PoseTargets
 from somik.robot import Chain, paper_arm
 
 if TYPE_CHECKING:
@@ -23,7 +25,8 @@ if TYPE_CHECKING:
     from somik.path import PtpPath
 
 __all__ = [
-    "ArmModel", "Neurons", "PlanarModel", "PlanarTargets", "PointModel", "Targets", "model_for",
+    "ArmModel", "Neurons", "PlanarModel", "PlanarTargets", "PointModel", "PoseModel",
+    "PoseTargets", "Targets", "model_for",
 ]
 
 
@@ -39,8 +42,7 @@ def model_for(chain: Chain, path: PtpPath, learning: LearningConfig) -> ArmModel
        the orientation it has at the arm's home pose along the path;
     4. any other chain: :class:`PointModel` (the tool point only).
 
-    The pose model (rules 1 and 3) is not part of somik yet: until ``somik/models/pose.py``
-    exists those rules fall through to rules 2 and 4 (:func:`_pose_model` is the hook).
+    Rules 1 and 3 are :func:`_pose_model` (:class:`PoseModel`).
     """
     arm = paper_arm(chain)
     pose = _pose_model(chain, path, learning, planar=arm is not None)
@@ -54,6 +56,9 @@ def model_for(chain: Chain, path: PtpPath, learning: LearningConfig) -> ArmModel
 def _pose_model(
     chain: Chain, path: PtpPath, learning: LearningConfig, planar: bool
 ) -> ArmModel | None:
-    """Rules 1 and 3 of :func:`model_for`: the pose model when they apply, else None.
-    The pose model lands with ``somik/models/pose.py``; until then no chain gets it."""
+    """Rules 1 and 3 of :func:`model_for`: the pose model when they apply, else None."""
+    if learning.orient == "none":
+        return None
+    if path.has_orientation or (not planar and chain.n_joints >= 6):
+        return PoseModel(chain, learning.orientation_weight_m_per_rad)
     return None
