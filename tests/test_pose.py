@@ -11,7 +11,8 @@ import pytest
 
 from somik import _pose_kernels as pk
 from somik.arms import published_urdf
-from somik.config import TABLE_1, ReadoutConfig
+from somik.config import TABLE_1, LearningConfig, ReadoutConfig
+from somik.models import PointModel, PoseModel
 from somik.orientation import (
     exp_map,
     log_map,
@@ -24,7 +25,7 @@ from somik.pose_refine import pose_residuals, reachable_poses, refine_path, refi
 from somik.readout import read_out
 from somik.robot import Chain, home_pose, load_chain
 from somik.schedule import Schedule
-from somik.som import neighbourhood_radius
+from somik.som import SomEngine, neighbourhood_radius
 from somik.tracking import read_trajectory_csv
 
 pytest.importorskip("cmeel", reason="the published arms come from example-robot-data")
@@ -253,7 +254,9 @@ def test_traj_csv_holds_the_orientation_and_track_reads_it(tmp_path: Path) -> No
     path = PtpPath(np.array([0.4, 0.1, 0.4]), np.array([0.4, -0.1, 0.3]), 0.0, 0.0)
     rng = np.random.default_rng(3)
     snap = SimpleNamespace(q=rng.uniform(chain.lower, chain.upper, (4, 5, chain.n_joints)))
-    traj = read_out(snap, chain, path, ReadoutConfig(method="lookup", samples=6))
+    # the point model: no orientation asked (the pose model's is checked below)
+    traj = read_out(snap, chain, path, ReadoutConfig(method="lookup", samples=6),
+                    model=PointModel(chain))
     assert traj.phi is None  # no principal axis on a general chain
     new = tmp_path / "traj.csv"
     traj.to_csv(new)
@@ -281,3 +284,27 @@ def test_slerp_path_targets_are_what_the_kernel_learns() -> None:
     path = PtpPath(np.zeros(3), np.ones(3), 0.0, 0.0, R0, R1)
     s = np.array([0.0, 0.25, 1.0])
     np.testing.assert_allclose(path.R_world_tool(s), slerp(R0, R1, s), atol=0)
+
+
+def test_the_engine_and_readout_learn_and_meet_the_path_orientation() -> None:
+    """The whole pipeline on a certified panda path: model_for gives the pose model (the path
+    has an orientation), SomEngine learns with it and read_out reads its snapshot with it."""
+    chain = arm("panda")
+    path, _ = certified_path(chain, 1)
+    learning = LearningConfig(iterations=20_000)
+    snap = SomEngine(chain, path, learning).run()
+    assert isinstance(snap.model, PoseModel)
+    traj = read_out(snap, chain, path, ReadoutConfig())
+    m = traj.metrics
+    assert m["unreachable_fraction"] == 0.0
+    assert m["tip_error_p95_m"] <= 1e-6 and m["orientation_error_p95_deg"] <= 0.01
+    assert np.degrees(m["max_joint_step_rad"]) <= 10.0
+    np.testing.assert_allclose(
+        traj.orientation_residual_deg,
+        np.degrees(rotation_error_angle(path.R_world_tool(traj.s),
+                                        quaternion_to_matrix(traj.quaternion))), atol=1e-9)
+    # none: the point model, no orientation asked
+    plain = SomEngine(chain, path, LearningConfig(iterations=500, orient="none")).run()
+    assert isinstance(plain.model, PointModel)
+    assert "orientation_error_p95_deg" not in read_out(plain, chain, path, ReadoutConfig(
+        samples=5)).metrics

@@ -207,8 +207,9 @@ class PathConfig:
     the tool frame in the world frame (turn by roll about x, then pitch about y, then yaw about
     z). Along the path the orientation turns at constant speed about one axis (slerp) to the
     end's. Given, the arm learns its tool's position and orientation (an arm of fewer than 6
-    joints reaches what it can; the rest is reported). Not given: arms of 6 or more joints keep
-    the orientation their tool has at the home pose, the paper's arm follows phi."""
+    joints reaches what it can; the rest is reported). Not given: the paper's arm follows phi,
+    any other arm of 6 or more joints keeps the orientation its tool has when it reaches the
+    start from its home pose."""
     rpy_end_deg: tuple[float, float, float] | None = None
     """Tool orientation at the end, roll, pitch, yaw in degrees (as rpy_start_deg); one of the
     two given alone sets both."""
@@ -368,11 +369,12 @@ class LearningConfig:
     damping: float = 0.05
     """Damping (m) of the least-squares step that realises eq. (4) in joint space (dls)."""
     orient: Orient = "auto"
-    """Whether the tool's orientation is learned. auto (default): the paper's arm turns its
-    wrist toward the principal axis (eq. (10)); an arm of 6 or more joints, or any arm whose
-    path gives rpy_start_deg/rpy_end_deg, learns its tool's position and orientation (the
-    path's, else the one its tool has at the home pose). none: position only (the paper's arm
-    without eq. (10)). Old files' true means auto, false none."""
+    """Whether the tool's orientation is learned. auto (default): any arm whose path gives
+    rpy_start_deg/rpy_end_deg learns its tool's position and that orientation; otherwise the
+    paper's arm turns its wrist toward the principal axis (eq. (10)) and any other arm of 6 or
+    more joints learns the orientation its tool has when it reaches the start from the home
+    pose, kept along the path. none: position only (the paper's arm without eq. (10)). Old
+    files' true means auto, false none."""
     orientation_weight_m_per_rad: float = 0.1
     """How much an orientation error counts against a position error where both are learned,
     m per rad: a neuron's distance to a path sample is sqrt(|position error|^2 + (w angle)^2).

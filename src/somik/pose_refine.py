@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from somik._pose_kernels import pose_error, pose_rows, weighted_jacobian
+from somik.errors import Stopped
 from somik.robot import Chain
 
 
@@ -43,6 +44,7 @@ def refine_poses(
     weight: float,
     steps: int,
     damping: float,
+    should_stop: Callable[[], bool] | None = None,
 ) -> np.ndarray:
     """Damped least-squares refinement of a batch of configurations toward their poses.
 
@@ -58,6 +60,8 @@ def refine_poses(
         p_target: (K, 3) tool points, m; R_target: (K, 3, 3) tool orientations (world).
         weight: w, m/rad.
         steps: most iterations; damping: the smallest lambda, m.
+        should_stop: asked before every iteration; True ends the refinement by raising
+            :class:`~somik.errors.Stopped`.
 
     Returns:
         q (K, n), within the joint limits.
@@ -77,6 +81,8 @@ def refine_poses(
     for _ in range(steps):
         if len(active) == 0:
             break
+        if should_stop is not None and should_stop():
+            raise Stopped("refinement stopped")
         qa, ea, la = q[active], e[active], lam[active]
         J = weighted_jacobian(chain, qa, weight)
         Jt = J.transpose(0, 2, 1)

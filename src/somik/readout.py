@@ -203,7 +203,7 @@ def read_out(
         orientation_residual_deg=view.orientation_residual_deg(q, t),
         metrics={},
     )
-    metrics = trajectory_metrics(traj, view.phi_target(t))
+    metrics = trajectory_metrics(traj, view.phi_target(t), t.R_world_tool is not None)
     metrics.update(_lattice_metrics(snapshot, neurons))
     metrics.update(result.counts)
     metrics["branch_sign"] = float(neurons.branch)
@@ -215,12 +215,15 @@ def read_out(
 # Metrics
 
 
-def trajectory_metrics(traj: Trajectory, phi_target: np.ndarray | None) -> dict[str, float]:
+def trajectory_metrics(
+    traj: Trajectory, phi_target: np.ndarray | None, orientation: bool = False
+) -> dict[str, float]:
     """Accuracy and smoothness of a trajectory.
 
-    Keys: ``samples``; ``tip_error_p50_m``, ``tip_error_p95_m``, ``tip_error_max_m`` and (planar
-    arm, ``phi_target (K,)`` given) ``phi_error_p95_deg``, ``phi_error_max_deg`` over the
-    reachable samples (absent if none is); ``unreachable_fraction`` of the samples;
+    Keys: ``samples``; ``tip_error_p50_m``, ``tip_error_p95_m``, ``tip_error_max_m``, (planar
+    arm, ``phi_target (K,)`` given) ``phi_error_p95_deg``, ``phi_error_max_deg`` and (the path
+    asks an ``orientation``) ``orientation_error_p95_deg``, ``orientation_error_max_deg`` over
+    the reachable samples (absent if none is); ``unreachable_fraction`` of the samples;
     ``max_unreachable_residual_m``; ``max_joint_step_rad``, the largest change of any joint
     between consecutive samples.
     """
@@ -235,6 +238,10 @@ def trajectory_metrics(traj: Trajectory, phi_target: np.ndarray | None) -> dict[
             e_phi = np.degrees(np.abs(wrap_pi(traj.phi - phi_target)))[reach]
             out["phi_error_p95_deg"] = float(np.percentile(e_phi, 95))
             out["phi_error_max_deg"] = float(np.max(e_phi))
+        if orientation:
+            e_rot = traj.orientation_residual_deg[reach]
+            out["orientation_error_p95_deg"] = float(np.percentile(e_rot, 95))
+            out["orientation_error_max_deg"] = float(np.max(e_rot))
     out["unreachable_fraction"] = float(np.mean(~reach)) if len(traj) else 0.0
     out["max_unreachable_residual_m"] = (
         float(np.max(traj.residual_m[~reach])) if np.any(~reach) else 0.0

@@ -144,6 +144,9 @@ def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
         )
         if "phi_error_max_deg" in m:
             line += f"; principal axis max {m['phi_error_max_deg']:.3g} deg"
+        if "orientation_error_max_deg" in m:
+            line += (f"; orientation p95 {m['orientation_error_p95_deg']:.3g} deg, "
+                     f"max {m['orientation_error_max_deg']:.3g} deg")
         lines.append(line)
     lines.append(
         f"unreachable: {100 * m['unreachable_fraction']:.0f} % of the samples"
@@ -209,7 +212,8 @@ def learn(
         rpy_start: Tool orientation at the start, degrees: roll, pitch, yaw of the tool frame
             in the world frame (URDF's fixed axes x, y, z); turned at constant speed to the
             end's along the path. Given alone, also the end's. Default: none (arms of 6 or
-            more joints keep their home pose's orientation, the paper's arm follows phi).
+            more joints keep the orientation they reach the start with from their home pose, the
+            paper's arm follows phi).
         rpy_end: Tool orientation at the end, degrees, as --rpy-start; given alone, also the
             start's.
         orient: auto (default): learn the tool's orientation where the arm can (eq. (10) on

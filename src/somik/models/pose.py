@@ -6,8 +6,9 @@ pose, the point and the orientation, at the distance ``|p_t - p|^2 + w^2 angle(R
 target by alpha (eq. (4) and (10) generalised: the point linearly, the orientation along the
 slerp) with one damped least-squares step of the 6-D Jacobian (:mod:`somik._pose_kernels`,
 docs/algorithm.md). The orientation targets are the path's (``path.rpy_start_deg`` /
-``rpy_end_deg``), or, where the path gives none, the orientation the tool has at the arm's home
-pose (:func:`somik.robot.home_pose`), kept along the whole path.
+``rpy_end_deg``), or, where the path gives none, the orientation the tool has when the arm reaches
+the path's start from its home pose (:func:`somik.robot.home_pose`), kept along the whole path
+(:meth:`PoseModel.kept_orientation`).
 
 The readout refines the 6-D residual by damped least squares with continuation along the path
 (:mod:`somik.pose_refine`); a sample is reachable when the tool point is within
@@ -24,12 +25,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik import _pose_kernels as pk
-from somik.models._joints import stop_if_asked, unwrap
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
+from somik.models.joints import stop_if_asked, unwrap
 from somik.models.point import PointModel
 from somik.orientation import rotation_error_angle
 from somik.pose_refine import continue_along, reachable_poses, refine_poses
-from somik.robot import Chain, home_pose
+from somik.robot import Chain, home_pose, position_ik
 
 if TYPE_CHECKING:
     from somik.config import LearningConfig, ReadoutConfig
@@ -62,8 +63,16 @@ class PoseModel(ArmModel):
         self.upper = np.asarray(chain.upper, dtype=float)
         self._scale = pk.row_scale(self.weight)
         self._point = PointModel(chain)  # the same chain's projections and snapshot positions
-        self.R_world_home = chain.fk(home_pose(chain)[None])[0, -1, :3, :3]
-        """The tool's orientation at the home pose: the target where the path gives none."""
+        self._kept: tuple[PtpPath, np.ndarray] | None = None
+
+    def kept_orientation(self, path: PtpPath) -> np.ndarray:
+        """The orientation kept along a path that gives none, ``(3, 3)``: the tool's when the
+        arm reaches the path's start from its home pose (:func:`somik.robot.home_pose`, the
+        tool point moved there by damped least squares, :func:`somik.robot.position_ik`)."""
+        if self._kept is None or self._kept[0] is not path:
+            q = position_ik(self.chain, home_pose(self.chain), path.p_world_start)
+            self._kept = (path, self.chain.fk(q[None])[0, -1, :3, :3])
+        return self._kept[1]
 
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = self.chain
@@ -79,7 +88,7 @@ class PoseModel(ArmModel):
         p = path.point(s)
         R = path.R_world_tool(s)
         if R is None:
-            R = np.broadcast_to(self.R_world_home, (len(s), 3, 3)).copy()
+            R = np.broadcast_to(self.kept_orientation(path), (len(s), 3, 3)).copy()
         return PoseTargets(s=s, p_world=p, match=pk.pose_rows(p, R, self.weight), tip=p,
                            R_world_tool=R)
 
@@ -140,9 +149,13 @@ class PoseModel(ArmModel):
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:
         return unwrap(state, self.chain.lower, self.chain.upper)
 
-    def _solve(self, seed: np.ndarray, targets: Targets, readout: ReadoutConfig) -> np.ndarray:
+    def _solve(
+        self, seed: np.ndarray, targets: Targets, readout: ReadoutConfig,
+        should_stop: ShouldStop = None,
+    ) -> np.ndarray:
         return refine_poses(self.chain, seed, targets.p_world, targets.R_world_tool,
-                            self.weight, readout.refine_steps, readout.refine_damping)
+                            self.weight, readout.refine_steps, readout.refine_damping,
+                            should_stop)
 
     def refine(
         self,
@@ -157,7 +170,8 @@ class PoseModel(ArmModel):
         (:func:`somik.pose_refine.continue_along`; ``counts["refine_continued"]``);
         ``should_stop`` is asked before every sample."""
         chain = self.chain
-        q_som = unwrap(self._solve(q0, targets, readout), chain.lower, chain.upper)
+        q_som = unwrap(self._solve(q0, targets, readout, should_stop), chain.lower,
+                       chain.upper)
 
         def solve(q_prev: np.ndarray, k: int) -> np.ndarray:
             stop_if_asked(should_stop, "refinement")
@@ -179,18 +193,21 @@ class PoseModel(ArmModel):
         neurons: Neurons,
         readout: ReadoutConfig,
         q_exact: np.ndarray | None = None,
+        should_stop: ShouldStop = None,
     ) -> np.ndarray:
         """The refined pose meets the target: the point within ``readout.reach_tolerance_m``
         and ``w`` times the orientation's angle too (a trajectory that is not refined is
         refined for this test only)."""
         if q_exact is None:
-            q_exact = self._solve(q, targets, readout)
+            q_exact = self._solve(q, targets, readout, should_stop)
         return reachable_poses(self.chain, q_exact, targets.p_world, targets.R_world_tool,
                                self.weight, readout.reach_tolerance_m)
 
     def orientation_residual_deg(self, q: np.ndarray, targets: Targets) -> np.ndarray:
         """Angle between the tool's orientation at ``q (K, n)`` and the samples' targets,
         degrees, ``(K,)``."""
+        if len(q) == 0:
+            return np.zeros(0)
         R = self.chain.fk(q)[:, -1, :3, :3]
         return np.degrees(rotation_error_angle(targets.R_world_tool, R))
 
