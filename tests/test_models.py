@@ -450,8 +450,8 @@ def test_should_stop_stops_a_refined_readout(case: Case, built) -> None:
         assert calls == stop_at
 
 
-def _refined_on(chain: Chain, path: PtpPath) -> Trajectory:
-    model = model_for(chain, path, LearningConfig())
+def _refined_on(chain: Chain, path: PtpPath, learning: LearningConfig | None = None) -> Trajectory:
+    model = model_for(chain, path, learning or LearningConfig())
     return read_out(_learned(model, path), chain, path, ReadoutConfig(method="refined"))
 
 
@@ -496,7 +496,9 @@ def test_refined_readout_is_exact_on_random_chains(seed: int) -> None:
     direction = rng.normal(size=3)
     path = PtpPath(p_start, p_start + 0.1 * direction / np.linalg.norm(direction), 0.0, 0.0)
     assert model_for(chain, path, LearningConfig()).plane() is None  # no arm plane
-    traj = _refined_on(chain, path)
+    # the tool point only: a random chain need not keep one orientation along a random line
+    # (the pose model on random chains: tests/test_pose.py, on a path certified reachable)
+    traj = _refined_on(chain, path, LearningConfig(orient="none"))
     assert traj.metrics["unreachable_fraction"] <= 0.1
     assert traj.metrics["tip_error_p95_m"] <= 1e-6
     assert np.all(traj.q >= chain.lower) and np.all(traj.q <= chain.upper)

@@ -61,8 +61,8 @@ def lattice(rows: int, cols: int) -> np.ndarray:
 
 def certified_path(chain: Chain, seed: int) -> tuple[PtpPath, np.ndarray]:
     """A line + slerp path whose ends are the tool poses of two configurations near the arm's
-    base configuration, certified reachable by dense continuation IK (400 steps, each exact to
-    1e-10 and within the limits); returns the path and the continuation's start."""
+    base configuration (:data:`BASE`), certified reachable by :func:`reached_densely`; returns
+    the path and the continuation's start."""
     base = BASE[next(k for k in BASE if arm(k).joint_names == chain.joint_names)]
     base = home_pose(chain) if base is None else base
     rng = np.random.default_rng(seed)
@@ -70,15 +70,23 @@ def certified_path(chain: Chain, seed: int) -> tuple[PtpPath, np.ndarray]:
                       chain.upper) for _ in range(2))
     Ta, Tb = chain.fk(qa)[-1], chain.fk(qb)[-1]
     path = PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
+    assert reached_densely(chain, path, qa), "the test path is not reachable"
+    return path, qa
+
+
+def reached_densely(chain: Chain, path: PtpPath, q_start: np.ndarray) -> bool:
+    """Whether continuation IK from ``q_start`` reaches 400 evenly spaced poses of the path,
+    each exact to 1e-10 m and 1e-9 rad within the joint limits (the path's certificate)."""
     s = np.linspace(0.0, 1.0, 401)
     p, R = path.point(s), path.R_world_tool(s)
-    q = qa
+    q = q_start
     for k in range(len(s)):
         q = refine_poses(chain, q[None], p[k : k + 1], R[k : k + 1], WEIGHT, 60, 1e-3)[0]
         pos, ang = pose_residuals(chain, q[None], p[k : k + 1], R[k : k + 1])
-        assert pos[0] < 1e-10 and ang[0] < 1e-9, f"sample {k} of the test path not reached"
+        if not (pos[0] < 1e-10 and ang[0] < 1e-9):
+            return False
         assert np.all((q >= chain.lower) & (q <= chain.upper))
-    return path, qa
+    return True
 
 
 def test_tool_poses_are_the_forward_kinematics() -> None:
@@ -308,3 +316,27 @@ def test_the_engine_and_readout_learn_and_meet_the_path_orientation() -> None:
     assert isinstance(plain.model, PointModel)
     assert "orientation_error_p95_deg" not in read_out(plain, chain, path, ReadoutConfig(
         samples=5)).metrics
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pose_readout_is_exact_on_random_chains(seed: int) -> None:
+    """Random 6-joint chains with rotated joint origins (tests/test_models.py's), on a line +
+    slerp path certified reachable: the pose model meets point and orientation."""
+    from tests.test_models import _random_chain
+
+    chain = _random_chain(seed)
+    rng = np.random.default_rng(200 + seed)
+    for _ in range(20):  # two configurations whose line + slerp is certified reachable
+        qa, qb = rng.uniform(-2.0, 2.0, (2, chain.n_joints))
+        qb = qa + 0.25 * (qb - qa) / np.linalg.norm(qb - qa)
+        Ta, Tb = chain.fk(qa)[-1], chain.fk(qb)[-1]
+        path = PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
+        if path.length > 0.01 and reached_densely(chain, path, qa):
+            break
+    else:
+        pytest.fail("no certified path found on this chain")
+    snap = SomEngine(chain, path, LearningConfig(iterations=20_000)).run()
+    assert isinstance(snap.model, PoseModel)
+    m = read_out(snap, chain, path, ReadoutConfig()).metrics
+    assert m["unreachable_fraction"] <= 0.05
+    assert m["tip_error_p95_m"] <= 1e-6 and m["orientation_error_p95_deg"] <= 0.01
