@@ -14,6 +14,7 @@ from somik.app import App
 from somik.app.probe import open_tab, wait_until
 from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, RobotConfig, SomikConfig
+from somik.orientation import matrix_to_quaternion, matrix_to_rpy_deg, rpy_deg_to_matrix
 
 if robots_data_root() is None:
     pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')",
@@ -103,3 +104,40 @@ def test_the_app_finds_meshes_through_the_configured_package_path(
     found = SharedArm.load(loads_config(
         text + f'package_path = ["{tmp_path / "share"}"]\n' + path))
     assert found.warnings == () and found.model is not None
+
+
+def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
+    """panda learns its tool's orientation: the path handles turn and show the orientation at
+    each end, the path info gives it in degrees, and turning a handle sets the path's
+    roll-pitch-yaw (the other end keeps its own)."""
+    app = App(SomikConfig(robot=RobotConfig(name="panda")), host="127.0.0.1", port=0)
+    try:
+        probe, session = open_tab(app)
+        try:
+            assert session.config.path.rpy_start_deg is None  # kept from the start
+            scene = session.scene
+            assert not scene.start_handle.disable_rotations
+            ends = session.path_orientation()
+            assert ends is not None
+            w, x, y, z = scene.end_handle.wxyz
+            np.testing.assert_allclose(
+                rpy_deg_to_matrix(matrix_to_rpy_deg(ends[1])), ends[1], atol=1e-9)
+            assert abs(abs(np.dot((x, y, z, w), matrix_to_quaternion(ends[1]))) - 1.0) < 1e-9
+            info = session.panels.path_info.content
+            assert "Tool roll, pitch, yaw: start" in info and "kept from the start" in info
+            # turn the end handle to roll 180, pitch 0, yaw 90 (tool pointing down)
+            assert wait(lambda: "/path/end" in probe.node_owner)
+            turned = rpy_deg_to_matrix((180.0, 0.0, 90.0))
+            qx, qy, qz, qw = matrix_to_quaternion(turned)
+            probe.drag("/path/end", tuple(session.config.path.end), (qw, qx, qy, qz))
+            assert wait(lambda: session.config.path.rpy_end_deg is not None)
+            assert session.relearn.wait_idle()
+            np.testing.assert_allclose(
+                rpy_deg_to_matrix(session.config.path.rpy_end_deg), turned, atol=1e-9)
+            np.testing.assert_allclose(
+                rpy_deg_to_matrix(session.config.path.rpy_start_deg), ends[0], atol=1e-9)
+            assert "kept from the start" not in session.panels.path_info.content
+        finally:
+            probe.close()
+    finally:
+        app.stop()

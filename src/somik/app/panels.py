@@ -36,6 +36,7 @@ from somik.config import (
     is_derived,
 )
 from somik.errors import SomikError
+from somik.orientation import matrix_to_rpy_deg
 from somik.readout_methods import READOUT_METHODS
 from somik.schedule import PRESETS, preset_name
 from somik.som import eval_samples_for
@@ -822,6 +823,12 @@ class Panels:
             )
         else:
             lines.append("Whole path within reach")
+        ends = self.s.path_orientation()
+        if ends is not None:  # a model that learns the tool's orientation
+            r0, r1 = (", ".join(f"{a:.1f}" for a in matrix_to_rpy_deg(R)) for R in ends)
+            kept = "" if self.s.config.path.has_orientation else (
+                " (kept from the start; turn a handle to set it)")
+            lines.append(f"Tool roll, pitch, yaw: start **{r0}°**, end **{r1}°**{kept}")
         self.path_info.content = "  \n".join(lines)
 
     def show_phase(self, snap: Any) -> None:

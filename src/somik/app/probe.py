@@ -190,14 +190,18 @@ class Probe:
         for i, part in enumerate(parts):
             self.send(FileTransferPart(source, transfer, i, part))
 
-    def drag(self, name: str, position: tuple[float, float, float]) -> float:
-        """Move the transform control ``name`` to ``position``; returns the time it was sent."""
+    def drag(
+        self, name: str, position: tuple[float, float, float],
+        wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+    ) -> float:
+        """Move the transform control ``name`` to ``position``, turned to ``wxyz`` (a
+        quaternion, scalar first); returns the time it was sent."""
         from viser._messages import TransformControlsUpdateMessage
 
         t = time.perf_counter()
         self.send(
             TransformControlsUpdateMessage(
-                name, (1.0, 0.0, 0.0, 0.0), tuple(map(float, position)),
+                name, tuple(map(float, wxyz)), tuple(map(float, position)),
                 owner=self.node_owner.get(name, ""),
             )
         )

@@ -37,6 +37,8 @@ from collections.abc import Iterator
 import numpy as np
 import viser
 
+from somik.orientation import matrix_to_quaternion
+
 from .arm_drawing import ArmDrawing, ArmView
 
 # Colours (RGB 0-255) of the scene elements.
@@ -350,6 +352,17 @@ class SessionScene:
         for handle in (self.start_handle, self.end_handle):
             handle.wxyz = wxyz
             handle.active_axes = axes
+
+    def set_handle_rotation(self, R_world: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """Handles that also turn, showing the tool's orientation at the start and the end
+        (``R_world``: two (3, 3) rotations, world frame), or that only move (None)."""
+        handles = (self.start_handle, self.end_handle)
+        for handle in handles:
+            handle.disable_rotations = R_world is None
+        if R_world is not None:
+            for handle, R in zip(handles, R_world, strict=True):
+                x, y, z, w = (float(v) for v in matrix_to_quaternion(R))
+                handle.wxyz = (w, x, y, z)
 
     def show_workspace(self, outline_world: np.ndarray | None) -> None:
         """The reachable outline as segments (S, 2, 3) in the world, or None to hide it."""

@@ -52,6 +52,7 @@ from somik.config import (
 from somik.errors import ConfigError, SomikError, Stopped, one_line
 from somik.models import model_for
 from somik.models.plane import ArmPlane
+from somik.orientation import matrix_to_rpy_deg, quaternion_to_matrix, rotation_error_angle
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import DEFAULT_TOOL_FRAME, Chain, end_links, load_urdf_model
@@ -347,7 +348,8 @@ class Session:
         def on_drag(which: str):
             async def callback(event: viser.TransformControlsEvent) -> None:
                 position = np.array(event.target.position, dtype=float)
-                self.drag(which, position, released=event.phase == "end")
+                wxyz = np.array(event.target.wxyz, dtype=float)
+                self.drag(which, position, released=event.phase == "end", wxyz=wxyz)
 
             return callback
 
@@ -410,6 +412,7 @@ class Session:
                 self._path_unreachable(),
             )
             self.scene.set_handle_mode(not self.mode_3d and self.arm.plane is not None, azimuth)
+            self.scene.set_handle_rotation(self.path_orientation())
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
@@ -506,7 +509,7 @@ class Session:
                 self._show_path()
                 self.halt.clear()
                 self.relearn.submit(
-                    ("relearn", None, time.perf_counter() if t0 is None else t0, True)
+                    ("relearn", None, time.perf_counter() if t0 is None else t0, True, None)
                 )
             else:
                 self._new_engine()
@@ -516,9 +519,41 @@ class Session:
         self.panels.sync_path()
         self.panels.show_status()
 
-    def drag(self, which: str, p_world: np.ndarray, released: bool = False) -> None:
-        """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended); the
-        path follows, off the event loop. Drag events coalesce: the latest wins."""
+    def path_orientation(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The tool orientation the arm model learns at the path's start and end, two (3, 3)
+        rotations (world frame), or None for a model that learns none (its handles only
+        move)."""
+        model = getattr(self.engine, "model", None)
+        if model is None or self.engine.path is not self.path:
+            model = model_for(self.chain, self.path, self.config.learning)
+        R = model.targets(self.path, np.array([0.0, 1.0])).R_world_tool
+        return None if R is None else (R[0], R[1])
+
+    def _turned(
+        self, path_cfg: PathConfig, which: str, wxyz: np.ndarray | None
+    ) -> PathConfig:
+        """``path_cfg`` with the orientation handle ``which`` was turned to (``wxyz``, the
+        handle's quaternion (w, x, y, z)) as its roll-pitch-yaw, where the handles turn and the
+        turn is new; the other end keeps the orientation it has."""
+        ends = self.path_orientation()
+        if ends is None or wxyz is None or wxyz.shape != (4,) or not np.all(np.isfinite(wxyz)):
+            return path_cfg
+        R = quaternion_to_matrix(np.roll(wxyz, -1))  # (x, y, z, w)
+        k = 0 if which == "start" else 1
+        if rotation_error_angle(R, ends[k]) < 1e-6:
+            return path_cfg
+        rpy = [matrix_to_rpy_deg(ends[0]), matrix_to_rpy_deg(ends[1])]
+        rpy[k] = matrix_to_rpy_deg(R)
+        return replace(path_cfg, rpy_start_deg=rpy[0], rpy_end_deg=rpy[1])
+
+    def drag(
+        self, which: str, p_world: np.ndarray, released: bool = False,
+        wxyz: np.ndarray | None = None,
+    ) -> None:
+        """Handle ``which`` was dragged to ``p_world (3,)`` (``released``: the drag ended), and
+        turned to ``wxyz`` (its quaternion (w, x, y, z), for a model that learns the tool's
+        orientation); the path follows, off the event loop. Drag events coalesce: the latest
+        wins."""
         try:
             p = np.asarray(p_world, dtype=float).reshape(-1).copy()
         except (TypeError, ValueError):
@@ -526,10 +561,12 @@ class Session:
                         f"{p_world!r}", error=True)
             return
         self.halt.clear()
-        self.relearn.submit((which, p, time.perf_counter(), released))
+        self.relearn.submit((which, p, time.perf_counter(), released, wxyz))
 
-    def _relearn_job(self, arg: tuple[str, np.ndarray | None, float, bool]) -> None:
-        which, p, t0, released = arg
+    def _relearn_job(
+        self, arg: tuple[str, np.ndarray | None, float, bool, np.ndarray | None]
+    ) -> None:
+        which, p, t0, released, wxyz = arg
         self._dragging = which != "relearn" and not released
         if which == "relearn":
             with self.lock:
@@ -547,6 +584,7 @@ class Session:
                 if not self.mode_3d:
                     p = self._into_arm_plane(p)
                 path_cfg = replace(self.config.path, **{which: tuple(float(v) for v in p)})
+                path_cfg = self._turned(path_cfg, which, wxyz)
                 path = PtpPath.from_config(path_cfg)
             except SomikError as exc:
                 self.notify("Path", str(exc), error=True)
@@ -700,7 +738,7 @@ class Session:
         if on:
             self._pause_learning()
             self.halt.clear()
-            self.relearn.submit(("relearn", None, time.perf_counter(), True))
+            self.relearn.submit(("relearn", None, time.perf_counter(), True, None))
 
     def set_show_wrist(self, on: bool) -> None:
         with self.lock:
