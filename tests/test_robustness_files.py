@@ -449,19 +449,37 @@ def test_any_nesting_loads_or_fails_in_one_line(value: str, section: str, key: s
         assert isinstance(cfg, SomikConfig)
 
 
+@given(nested_values(), st.sampled_from(["until", "radius", "alpha", "x"]))
+@settings(max_examples=80, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+def test_any_nesting_in_a_schedule_file_loads_or_fails_in_one_line(
+    tmp_path: Path, value: str, key: str
+) -> None:
+    schedule = tmp_path / "nested.toml"
+    schedule.write_text(f"[[schedule]]\n{key} = {value}\n")
+    try:
+        load_schedule(schedule)
+    except ScheduleError as exc:
+        assert len(str(exc).splitlines()) == 1 and len(str(exc)) <= 600
+
+
 path_parts = st.text(
     st.characters(blacklist_categories=("Cs",), blacklist_characters="/\0"), min_size=1,
     max_size=300,
 )
 
 
-@given(st.lists(path_parts, min_size=1, max_size=3),
-       st.sampled_from(["--out", "--metrics", "--save-config", "--config", "--schedule"]))
-@settings(max_examples=60, deadline=None,
+@given(st.lists(path_parts, min_size=1, max_size=3) | st.lists(path_parts, min_size=14,
+                                                                max_size=20),
+       st.sampled_from(["--out", "--metrics", "--save-config", "--config", "--schedule",
+                        "--urdf"]))
+@settings(max_examples=80, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 def test_any_path_is_written_or_refused_in_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], parts: list[str], option: str
 ) -> None:
+    """Parts of up to 300 characters of any kind but '/' and NUL (control characters, U+2028,
+    ANSI escapes), up to 20 of them (paths over the 4096 bytes a path may have)."""
     target = os.path.join(str(tmp_path), *parts)
     capsys.readouterr()
     code = run(["learn", *TINY, option, target])
@@ -470,6 +488,8 @@ def test_any_path_is_written_or_refused_in_one_line(
     if code != 0:
         assert code == 2 and len(captured.err.splitlines()) == 1, captured.err
         assert captured.err.startswith("somik: error: ")
+        assert captured.err.rstrip("\n").isprintable(), captured.err  # escaped, not raw
+        assert len(captured.err) <= 700
 
 
 # --------------------------------------------------------------------------------------------
