@@ -165,27 +165,31 @@ def test_a_closed_tab_stops_its_tracking_simulation(app: App) -> None:
 
 def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> None:
     """The tool path of 10^6 ticks and the run's metrics take seconds after the last slice:
-    the run asks between their blocks too, and the blocks give the numbers of one call."""
+    the run asks between their blocks and groups too, and the blocks give the numbers of one
+    call."""
     import somik.tracking as tracking_module
     from somik.config import TrackingConfig
     from somik.errors import Stopped
 
-    monkeypatch.setattr(tracking_module, "TICKS_PER_SLICE", 10)  # tool path blocks of 640
+    monkeypatch.setattr(tracking_module, "TICKS_PER_SLICE", 10)  # tool path blocks of 160
     chain = load_chain(None)
     q_ref = np.linspace([0.0, 1.0, -0.5, 0.2], [0.3, 1.5, -1.0, 0.4], 1500)
     args = (chain, q_ref, np.zeros_like(q_ref), TrackingConfig(), SomikConfig().motors)
     asked: list[int] = []
     result = tracking_module.simulate_reference(
         *args, should_stop=lambda: asked.append(1) and False)
-    slices = len(asked) - 2 - 2 * 2  # 2 between the measurements, 2 x 2 between path blocks
-    assert slices == 1500 // 9  # one ask per slice of 10 ticks starting on the last one
     np.testing.assert_array_equal(result.p_tip, chain.tool_position(result.q))
     np.testing.assert_array_equal(result.p_tip_ref, chain.tool_position(q_ref))
-    for stop_at in (slices + 1, len(asked)):  # in the tool path, before the last metrics
+    stopped = []
+    for stop_at in range(1, len(asked) + 1):  # stop at each ask in turn
         calls = iter(range(1, len(asked) + 1))
-        with pytest.raises(Stopped, match="while measuring"):
+        with pytest.raises(Stopped) as info:
             tracking_module.simulate_reference(
                 *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)
+        stopped.append("while measuring" in str(info.value))
+    slices = 1500 // 9  # slices of 10 ticks, each starting on the last tick of the one before
+    assert stopped == [False] * slices + [True] * (len(asked) - slices)
+    assert len(asked) - slices >= 2 * 1500 // 160 + 5  # the tool path blocks and the groups
 
 
 def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -> None:

@@ -547,14 +547,21 @@ def tracking_metrics(
     motion_end_s: float,
     settle_tolerance_m: float,
     p_world_line: np.ndarray | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> dict[str, float]:
     """The metrics of a run whose reference stops moving at ``motion_end_s`` (keys and their
     human labels: :data:`METRIC_LABELS`, :func:`metric_label`).
 
     ``p_world_line (2, 3)``: the straight PTP line's start and end; default the reference's tool
-    tip at the start and at the end.
+    tip at the start and at the end. ``should_stop`` is asked between the groups of metrics
+    (each a few passes over the run: 10^6 ticks take up to a second under load); True raises
+    :class:`~somik.errors.Stopped`.
     """
+    def stop_if_asked() -> None:
+        _stop_if(should_stop, "tracking stopped while measuring the run")
+
     m: dict[str, float] = {}
+    stop_if_asked()
     err = result.q_ref - result.q
     rms = np.sqrt(np.mean(err**2, axis=0))
     peak = np.max(np.abs(err), axis=0)
@@ -574,15 +581,18 @@ def tracking_metrics(
     # RMS while the reference moves (where the gains show)
     moving = result.t <= motion_end_s + 1e-12
     for who, p_tip in (("tip", result.p_tip), ("ref", result.p_tip_ref)):
+        stop_if_asked()
         d = _segment_distance(p_tip, *line)
         m[f"{who}_line_deviation_max_m"] = float(np.max(d))
         m[f"{who}_line_deviation_rms_m"] = float(np.sqrt(np.mean(d[moving] ** 2)))
+    stop_if_asked()
     tip_err = np.linalg.norm(result.p_tip - result.p_tip_ref, axis=1)
     m["tip_ref_deviation_max_m"] = float(np.max(tip_err))
     m["tip_ref_deviation_rms_m"] = float(np.sqrt(np.mean(tip_err**2)))
     # the final point, from the first tick at which the reference has stopped; overshoot and
     # settling are measured about where the arm comes to rest (its state at the last tick),
     # the remaining offset from the final reference point is final_tip_error_m
+    stop_if_asked()
     k_end = min(int(np.searchsorted(result.t, motion_end_s - 1e-12)), len(result.t) - 1)
     q_rest, p_rest = result.q[-1], result.p_tip[-1]
     side = np.sign(q_rest - result.q[k_end])
@@ -607,7 +617,9 @@ def tracking_metrics(
     return m
 
 
-def limit_metrics(result: TrackingResult, chain: Any) -> dict[str, float]:
+def limit_metrics(
+    result: TrackingResult, chain: Any, should_stop: Callable[[], bool] | None = None
+) -> dict[str, float]:
     """How the run met the URDF's limits (per joint and overall):
 
     - ``peak_torque_nm_<joint>`` and ``peak_torque_ratio`` (the largest |torque| over the
@@ -617,6 +629,8 @@ def limit_metrics(result: TrackingResult, chain: Any) -> dict[str, float]:
       joint's |qd| exceeded its velocity limit (the simulation does not stop it: a real drive
       would fault), and ``peak_velocity_ratio``, the largest |qd| over the limit;
     - ``position_limit_fraction``: the fraction of ticks with some joint on a stop.
+
+    ``should_stop`` is asked between the groups (see :func:`tracking_metrics`).
     """
     m: dict[str, float] = {}
     effort = np.asarray(chain.effort_limit, dtype=float)
@@ -631,6 +645,7 @@ def limit_metrics(result: TrackingResult, chain: Any) -> dict[str, float]:
     m["peak_torque_ratio"] = float(np.max(peak[rated] / effort[rated])) if rated.any() else 0.0
     m["torque_limited_fraction"] = float(np.mean(np.any(result.torque_limited, axis=1)))
     m["velocity_limit_violations"] = float(np.count_nonzero(np.any(over, axis=1)))
+    _stop_if(should_stop, "tracking stopped while measuring the run")
     rated = np.isfinite(velocity)
     m["peak_velocity_ratio"] = (
         float(np.max(speed[:, rated] / velocity[rated])) if rated.any() else 0.0
@@ -964,12 +979,11 @@ def simulate_reference(
         p_tip=_tool_path(chain, q, should_stop), p_tip_ref=_tool_path(chain, q_ref, should_stop),
         drive=drive,
     )
+    result.metrics.update(tracking_metrics(
+        result, motion_end_s, tracking.settle_tolerance_m, p_world_line, should_stop
+    ))
     _stop_if(should_stop, "tracking stopped while measuring the run")
-    result.metrics.update(
-        tracking_metrics(result, motion_end_s, tracking.settle_tolerance_m, p_world_line)
-    )
-    _stop_if(should_stop, "tracking stopped while measuring the run")
-    result.metrics.update(limit_metrics(result, chain))
+    result.metrics.update(limit_metrics(result, chain, should_stop))
     return result
 
 
@@ -983,13 +997,12 @@ def _tool_path(
     chain: Any, q: np.ndarray, should_stop: Callable[[], bool] | None
 ) -> np.ndarray:
     """``chain.tool_position(q)`` of a run's ``q (T, n)``, (T, 3), in blocks of
-    ``64 * TICKS_PER_SLICE`` ticks with ``should_stop`` asked between them (the same numbers:
+    ``16 * TICKS_PER_SLICE`` ticks with ``should_stop`` asked before each (the same numbers:
     each tick is its own forward kinematics; 10^6 ticks take 0.3-1 s in one call)."""
-    block = 64 * TICKS_PER_SLICE
+    block = 16 * TICKS_PER_SLICE
     p = np.empty((len(q), 3))
     for a in range(0, len(q), block):
-        if a:
-            _stop_if(should_stop, "tracking stopped while measuring the run")
+        _stop_if(should_stop, "tracking stopped while measuring the run")
         p[a:a + block] = chain.tool_position(q[a:a + block])
     return p
 
@@ -1035,7 +1048,11 @@ def simulate(
             f"{MAX_TICKS} are simulated (lower the duration or the rate)"
         )
     t = np.arange(ticks + 1) / tracking.rate_hz
-    q_ref, qd_ref = joint_reference(s, q, t, tracking)
+    q_ref, qd_ref = (np.empty((len(t), chain.n_joints)) for _ in range(2))
+    block = 64 * TICKS_PER_SLICE  # 10^6 ticks take 0.2-0.5 s in one call
+    for a in range(0, len(t), block):  # the same numbers: each tick is its own
+        _stop_if(should_stop, "tracking stopped before the simulation")
+        q_ref[a:a + block], qd_ref[a:a + block] = joint_reference(s, q, t[a:a + block], tracking)
     _stop_if(should_stop, "tracking stopped before the simulation")
     return simulate_reference(
         chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
