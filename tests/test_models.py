@@ -24,9 +24,9 @@ from somik.arms import arm_setup, default_path, published_urdf, with_robot
 from somik.config import LearningConfig, ReadoutConfig, SomikConfig
 from somik.errors import ConfigError, Stopped
 from somik.models import ArmModel, PlanarModel, PointModel, PoseModel, model_for
+from somik.models.pose_refine import refine_poses
 from somik.orientation import log_map, rpy_to_matrix
 from somik.path import PtpPath
-from somik.pose_refine import refine_poses
 from somik.readout import Trajectory, read_out
 from somik.readout_methods import READOUT_METHODS, READOUTS
 from somik.robot import Chain, home_pose, load_chain, paper_arm, position_ik

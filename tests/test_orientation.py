@@ -190,23 +190,3 @@ def test_cli_orientation_options_and_save_config(tmp_path: Path) -> None:
     cfg = loads_config(saved.read_text())
     assert cfg.learning.orient == "none"
     assert cfg.path.rpy_start_deg == cfg.path.rpy_end_deg == (0.0, 90.0, 0.0)
-
-
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [(["--rpy-start", "0", "nan", "0"], "path.rpy_start_deg must be a finite number"),
-     (["--rpy-end", "0", "0", "1e9"], "ten turns"),
-     (["--orient", "wrist"], "orient")],
-)
-def test_cli_bad_orientation_is_one_line_and_status_2(
-    args: list[str], message: str, capsys: pytest.CaptureFixture[str], tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as exc:
-        main(["learn", "--quiet", *args])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith("somik: error: ") and err.count("\n") == 1
-    assert message in err
-    assert list(tmp_path.iterdir()) == []

@@ -13,6 +13,7 @@ from somik import _pose_kernels as pk
 from somik.arms import published_urdf
 from somik.config import TABLE_1, LearningConfig, ReadoutConfig
 from somik.models import PointModel, PoseModel
+from somik.models.pose_refine import pose_residuals, reachable_poses, refine_path, refine_poses
 from somik.orientation import (
     exp_map,
     log_map,
@@ -21,7 +22,6 @@ from somik.orientation import (
     slerp,
 )
 from somik.path import PtpPath
-from somik.pose_refine import pose_residuals, reachable_poses, refine_path, refine_poses
 from somik.readout import read_out
 from somik.robot import Chain, home_pose, load_chain
 from somik.schedule import Schedule

@@ -103,10 +103,6 @@ def dls(
     Returns:
         q (K, n).
     """
-    q = np.array(q0, dtype=float)
-    if len(q) == 0 or steps == 0:
-        return q
-    lower, upper = bounds
     rows = 3 if phi_target is None else 4
 
     def residual(qs: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -116,20 +112,57 @@ def dls(
             e[:, 3] = phi_scale * (phi_target[idx] - qs[:, cols].sum(axis=1))
         return e
 
+    def jacobian(qa: np.ndarray) -> np.ndarray:
+        J = np.empty((len(qa), rows, len(cols)))
+        J[:, :3] = chain.jacobian(qa)[:, :3][:, :, cols]
+        if phi_target is not None:
+            J[:, 3] = phi_scale
+        return J
+
+    return levenberg_marquardt(q0, residual, jacobian, cols, bounds, steps, damping,
+                               should_stop)
+
+
+def levenberg_marquardt(
+    q0: np.ndarray,
+    residual: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    jacobian: Callable[[np.ndarray], np.ndarray],
+    cols: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    steps: int,
+    damping: float,
+    should_stop: Callable[[], bool] | None = None,
+) -> np.ndarray:
+    """The damped least-squares iteration of :func:`dls` for any residual: per sample, steps
+    ``dq = J^T (J J^T + lambda^2 I)^-1 e`` over the joints ``cols``, clipped to ``bounds``,
+    a step taken when it lowers ``|e|^2`` (then ``lambda`` shrinks by 0.3, not below
+    ``damping``), refused otherwise (``lambda`` tenfold); a sample stops when its cost no
+    longer falls beyond round-off or ``lambda`` exceeds 1e6.
+
+    Args:
+        q0: (K, n) start configurations.
+        residual: ``(q (k, n), sample indices (k,)) -> e (k, r)``, the residual to drive to 0.
+        jacobian: ``q (k, n) -> (k, r, c)``, the derivative of the model that ``e`` subtracts
+            from its target (so that ``dq`` above lowers ``e``), over the joints ``cols``.
+
+    Returns:
+        q (K, n).
+    """
+    q = np.array(q0, dtype=float)
+    if len(q) == 0 or steps == 0:
+        return q
+    lower, upper = bounds
     e = residual(q, np.arange(len(q)))
     cost = np.sum(e * e, axis=1)
     lam = np.full(len(q), float(damping))
-    eye = np.eye(rows)
+    eye = np.eye(e.shape[1])
     active = np.arange(len(q))  # samples still moving
     for _ in range(steps):
         if len(active) == 0:
             break
         stop_if_asked(should_stop, "refinement")
         qa, ea, la = q[active], e[active], lam[active]
-        J = np.empty((len(active), rows, len(cols)))
-        J[:, :3] = chain.jacobian(qa)[:, :3][:, :, cols]
-        if phi_target is not None:
-            J[:, 3] = phi_scale
+        J = jacobian(qa)
         Jt = J.transpose(0, 2, 1)
         A = J @ Jt + (la * la)[:, None, None] * eye
         dq = (Jt @ np.linalg.solve(A, ea[:, :, None]))[..., 0]

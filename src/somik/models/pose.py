@@ -11,7 +11,7 @@ the path's start from its home pose (:func:`somik.robot.home_pose`), kept along 
 (:meth:`PoseModel.kept_orientation`).
 
 The readout refines the 6-D residual by damped least squares with continuation along the path
-(:mod:`somik.pose_refine`); a sample is reachable when the tool point is within
+(:mod:`somik.models.pose_refine`); a sample is reachable when the tool point is within
 ``readout.reach_tolerance_m`` of its target and ``w`` times the orientation's angle is too. An arm
 that cannot reach an orientation (fewer than six joints, a joint limit) gets the nearest pose,
 flagged, its residuals reported.
@@ -28,8 +28,8 @@ from somik import _pose_kernels as pk
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
 from somik.models.joints import stop_if_asked, unwrap
 from somik.models.point import PointModel
+from somik.models.pose_refine import continue_along, reachable_poses, refine_poses
 from somik.orientation import rotation_error_angle
-from somik.pose_refine import continue_along, reachable_poses, refine_poses
 from somik.robot import Chain, home_pose, position_ik
 
 if TYPE_CHECKING:
@@ -167,7 +167,7 @@ class PoseModel(ArmModel):
         counts: dict[str, float] | None = None,
     ) -> np.ndarray:
         """Refine the 6-D residual from the seeds ``q0 (K, n)``, then continue along the path
-        (:func:`somik.pose_refine.continue_along`; ``counts["refine_continued"]``);
+        (:func:`somik.models.pose_refine.continue_along`; ``counts["refine_continued"]``);
         ``should_stop`` is asked before every sample."""
         chain = self.chain
         q_som = unwrap(self._solve(q0, targets, readout, should_stop), chain.lower,

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from somik._pose_kernels import pose_error, pose_rows, weighted_jacobian
-from somik.errors import Stopped
+from somik.models.joints import levenberg_marquardt, unwrap
 from somik.robot import Chain
 
 
@@ -67,51 +67,15 @@ def refine_poses(
         q (K, n), within the joint limits.
     """
     q = np.clip(np.array(q0, dtype=float), chain.lower, chain.upper)
-    if len(q) == 0 or steps == 0:
-        return q
     target = pose_rows(p_target, R_target, weight)
 
     def residual(qs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         return pose_error(_poses(chain, qs, weight), target[rows], weight)
 
-    e = residual(q, np.arange(len(q)))
-    cost = np.sum(e * e, axis=1)
-    lam = np.full(len(q), float(damping))
-    active = np.arange(len(q))
-    for _ in range(steps):
-        if len(active) == 0:
-            break
-        if should_stop is not None and should_stop():
-            raise Stopped("refinement stopped")
-        qa, ea, la = q[active], e[active], lam[active]
-        J = weighted_jacobian(chain, qa, weight)
-        Jt = J.transpose(0, 2, 1)
-        A = J @ Jt + (la * la)[:, None, None] * np.eye(6)
-        dq = (Jt @ np.linalg.solve(A, ea[:, :, None]))[..., 0]
-        candidate = np.clip(qa + dq, chain.lower, chain.upper)
-        e_new = residual(candidate, active)
-        cost_new = np.sum(e_new * e_new, axis=1)
-        better = cost_new < cost[active]
-        # done: the cost no longer falls beyond round-off, or lambda dwarfs the Jacobian
-        settled = better & (cost[active] - cost_new <= 1e-9 * cost[active] + 1e-26)
-        taken = active[better]
-        q[taken], e[taken], cost[taken] = candidate[better], e_new[better], cost_new[better]
-        la = np.where(better, np.maximum(la * 0.3, damping), la * 10.0)
-        lam[active] = la
-        active = active[~settled & (la < 1e6)]
-    return q
-
-
-def _unwrapped(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Each joint shifted by whole turns toward the previous sample's angle, where the shifted
-    angle stays within its limits (continuous joints, limits wider than a turn)."""
-    out = np.array(q, dtype=float)
-    for k in range(1, len(out)):
-        turns = np.round((out[k - 1] - out[k]) / (2.0 * np.pi))
-        shifted = out[k] + 2.0 * np.pi * turns
-        ok = (shifted >= lower) & (shifted <= upper)
-        out[k] = np.where(ok, shifted, out[k])
-    return out
+    return levenberg_marquardt(
+        q, residual, lambda qa: weighted_jacobian(chain, qa, weight),
+        np.arange(chain.n_joints), (chain.lower, chain.upper), steps, damping, should_stop,
+    )
 
 
 def continue_along(
@@ -163,7 +127,7 @@ def refine_path(
     weighted 6-D residual (m) below which a continued solution counts as converged. Returns
     ``(q (K, n), samples continued)``."""
     lower, upper = chain.lower, chain.upper
-    q_som = _unwrapped(refine_poses(chain, q_seed, p_target, R_target, weight, steps, damping),
+    q_som = unwrap(refine_poses(chain, q_seed, p_target, R_target, weight, steps, damping),
                        lower, upper)
 
     def solve(q_prev: np.ndarray, k: int) -> np.ndarray:
@@ -176,7 +140,7 @@ def refine_path(
         return float(np.linalg.norm(e))
 
     q, continued = continue_along(q_som, solve, residual, tolerance_m)
-    return _unwrapped(q, lower, upper), continued
+    return unwrap(q, lower, upper), continued
 
 
 def reachable_poses(
