@@ -58,15 +58,20 @@ def test_pause_stops_a_live_relearn_of_3_million_iterations(app: App) -> None:
     probe.close()
 
 
-def test_a_closed_tab_stops_its_live_relearn(app: App) -> None:
-    probe, session = relearning_a_huge_lattice(app)
+def close_and_join(probe: Probe, session: Session, worker: str) -> None:
+    """Close the tab; its thread ``somik-<worker>-<client id>`` ends (within 30 s)."""
     threads = [t for t in threading.enumerate()
-               if t.name == f"somik-relearn-{session.client.client_id}"]
+               if t.name == f"somik-{worker}-{session.client.client_id}"]
     assert len(threads) == 1
     probe.close()
     threads[0].join(timeout=30)
-    assert not threads[0].is_alive(), "the re-learn thread outlived its tab"
+    assert not threads[0].is_alive(), f"the {worker} thread outlived its tab"
     assert session.closed
+
+
+def test_a_closed_tab_stops_its_live_relearn(app: App) -> None:
+    probe, session = relearning_a_huge_lattice(app)
+    close_and_join(probe, session, "relearn")
 
 
 def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
@@ -154,12 +159,7 @@ def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -
 
 def test_a_closed_tab_stops_its_tracking_simulation(app: App) -> None:
     probe, session, asked = tracking_a_long_run(app)
-    threads = [t for t in threading.enumerate()
-               if t.name == f"somik-track-{session.client.client_id}"]
-    assert len(threads) == 1
-    probe.close()
-    threads[0].join(timeout=30)
-    assert not threads[0].is_alive(), "the tracking thread outlived its tab"
+    close_and_join(probe, session, "track")
     assert len(asked) < 900 and session.result is None
 
 
