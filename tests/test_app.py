@@ -730,12 +730,13 @@ def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
 def test_a_large_lattice_is_drawn_less_often_within_the_stream_budget() -> None:
     budget_app = App(
         SomikConfig(), host="127.0.0.1", port=0,
-        options=StreamOptions(max_stream_bytes_per_s=5 * 5532),  # 5 frames/s of a 10x10 lattice
+        options=StreamOptions(max_stream_bytes_per_s=5 * 1800),  # 5 frames/s of a 10x10 lattice
     )
     try:
         t = Tab(budget_app)
         s = t.session
-        assert s.scene.lattice_bytes() == 100 * 12 + 180 * 24
+        # sent compact (its full frame, 100 * 12 + 180 * 24 bytes, is over the budget at 50/s)
+        assert s.scene.compact and s.scene.lattice_bytes() == 100 * (6 + 12)
         t.panels.speed.value = 5
         drawn0, frames0 = s.scene.frames, s.learner.frames
         press(t.panels.learn)

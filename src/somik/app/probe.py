@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import msgspec
+import numpy as np
 import viser
 import zstandard
 from websockets.exceptions import ConnectionClosed
@@ -27,14 +28,33 @@ if TYPE_CHECKING:
 
 
 def decode_frame(data: bytes) -> list[dict[str, Any]]:
-    """The messages of one websocket frame from the server (array buffers left undecoded)."""
+    """The messages of one websocket frame from the server, each array in them decoded as a
+    flat numpy array of its dtype (viser sends the shape only in the meaning of the field:
+    a point cloud's ``points`` is (N, 3))."""
     inner_size = int.from_bytes(data[0:8], "little")
     compressed_size = int.from_bytes(data[8:16], "little")
     inner = zstandard.ZstdDecompressor().decompress(
         data[16 : 16 + compressed_size], max_output_size=inner_size
     )
-    return list(msgspec.msgpack.decode(inner)["messages"])
+    payload = msgspec.msgpack.decode(inner)
+    buffers, offset = [], 16 + compressed_size
+    for nbytes in payload.get("binaryBufferLengths", ()):  # each 8-byte aligned
+        offset += (8 - offset % 8) % 8
+        buffers.append(memoryview(data)[offset : offset + nbytes])
+        offset += nbytes
+    return [_with_arrays(m, buffers) for m in payload["messages"]]
 
+
+def _with_arrays(value: Any, buffers: list[memoryview]) -> Any:
+    """``value`` with viser's binary placeholders (``{"__binary_index": i, "dtype": d}``)
+    replaced by the arrays they stand for."""
+    if isinstance(value, dict):
+        if "__binary_index" in value:
+            return np.frombuffer(buffers[value["__binary_index"]], dtype=np.dtype(value["dtype"]))
+        return {k: _with_arrays(v, buffers) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_with_arrays(v, buffers) for v in value)
+    return value
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
@@ -58,6 +78,8 @@ class Probe:
         gui_updates: widget uuid -> ``(time, updates)`` of each update of it that arrived.
         notifications: titles and bodies of the notifications shown.
         node_visible: scene node name -> the visibility the server last set for it.
+        node_props: scene node name -> its properties as last sent (arrays flat, see
+            :func:`decode_frame`).
     """
 
     def __init__(self, url: str, timeout: float = 10.0) -> None:
@@ -70,6 +92,7 @@ class Probe:
         self.node_updates: dict[str, list[float]] = defaultdict(list)
         self.node_owner: dict[str, str] = {}
         self.node_visible: dict[str, bool] = {}
+        self.node_props: dict[str, dict[str, Any]] = {}
         self.gui_updates: dict[str, list[tuple[float, dict[str, Any]]]] = defaultdict(list)
         self.notifications: list[tuple[str, str]] = []
         self.bytes_received = 0
@@ -120,6 +143,10 @@ class Probe:
             self.notifications.append((props.get("title", ""), props.get("body", "")))
         elif "name" in m:
             self.node_updates[m["name"]].append(now)
+            if isinstance(m.get("props"), dict):
+                self.node_props[m["name"]] = dict(m["props"])
+            elif kind == "SceneNodeUpdateMessage":
+                self.node_props.setdefault(m["name"], {}).update(m.get("updates", {}))
             if kind == "TransformControlsMessage":
                 self.node_owner[m["name"]] = m.get("owner", "")
             elif kind == "SetSceneNodeVisibilityMessage":
@@ -219,6 +246,11 @@ class Probe:
         """Messages about the scene node ``name`` received after ``since``."""
         with self._lock:
             return sum(1 for t in self.node_updates.get(name, ()) if t > since)
+
+    def props(self, name: str) -> dict[str, Any]:
+        """The properties of scene node ``name`` as the tab has them now (empty if none)."""
+        with self._lock:
+            return dict(self.node_props.get(name, {}))
 
     def first_after(self, name: str, since: float) -> float | None:
         """Arrival time of the first message about ``name`` after ``since``."""

@@ -16,6 +16,7 @@ Scene tree::
     /path/axis            principal-axis arrows at both ends
     /workspace            reachable outline of the tool tip in the arm plane
     /som/tips, /som/edges         the lattice: one point cloud, one line-segments node
+    /som/edge_mesh        a large lattice's edges in its compact frame (see show_lattice)
     /som/wrist, /som/wrist_edges  the wrist lattice (optional)
     /som/neighbourhood, /som/bmu  the best-matching unit and the lattice edges of its neighbourhood
     /som/target           the path point drawn in the last step (what the units compete for)
@@ -50,6 +51,7 @@ BMU_COLOR = (255, 0, 0)
 TARGET_COLOR = (0, 0, 0)
 NEIGHBOURHOOD_COLOR = (255, 200, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
+EDGE_MESH_COLOR = (110, 110, 110)
 REFERENCE_COLOR = (120, 120, 120)
 TRAIL_COLOR = (255, 0, 170)
 GHOST_RGBA = (0.35, 0.6, 1.0, 0.3)
@@ -57,7 +59,7 @@ GHOST_COLOR_RGB = (90, 150, 255)
 
 SHOW_GROUPS: dict[str, tuple[str, ...]] = {
     "Lattice": ("tips", "bmu", "neighbourhood", "target", "wrist"),
-    "Lattice edges": ("edges", "wrist_edges"),
+    "Lattice edges": ("edges", "edge_mesh", "wrist_edges"),
     "Waypoints": ("waypoints", "trajectory_line"),
     "Path": ("path_line", "axis_arrows", "unreachable"),
     "Trail": ("trail", "reference"),
@@ -97,6 +99,28 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
         p = points[:1] if len(points) else np.zeros((1, 3), np.float32)
         return np.stack([p, p], axis=1)
     return np.stack([points[:-1], points[1:]], axis=1)
+
+
+FLOAT16_RELATIVE_ERROR = 2.0**-11
+"""Most rounding error of a coordinate sent as float16, relative to its size (half a unit in
+the last of float16's 10 mantissa bits)."""
+
+
+def compact_error_m(points: np.ndarray) -> float:
+    """The most a coordinate of ``points`` moves when sent as float16 (the compact lattice
+    frame), m: ``max |x| * 2**-11`` (and 2**-25 m near 0, float16's subnormal spacing). Within
+    1 m of the arm's base that is 0.49 mm; from the default camera (1.4 m away, a 50 degree
+    view 1080 pixels high) one pixel is 1.2 mm there, so the error stays under half a pixel."""
+    extent = float(np.max(np.abs(points))) if np.size(points) else 0.0
+    return max(extent * FLOAT16_RELATIVE_ERROR, 2.0**-25)
+
+
+def edge_faces(edge_index: np.ndarray) -> np.ndarray:
+    """The lattice edges ``(E, 2)`` as the faces of a wireframe mesh, (E, 3) uint32: each edge
+    ``(a, b)`` a degenerate triangle ``(a, b, b)``, whose wireframe is the segment a-b alone
+    (its third side has no length), so the mesh's vertices are the neurons themselves."""
+    edge_index = np.asarray(edge_index, dtype=np.uint32).reshape(-1, 2)
+    return np.ascontiguousarray(edge_index[:, [0, 1, 1]])
 
 
 def yaw_wxyz(azimuth: float) -> tuple[float, float, float, float]:
@@ -173,6 +197,8 @@ class SessionScene:
         joint_names: Actuated joints, chain order.
         shown: Show group label -> shown (see :data:`SHOW_GROUPS`); the session's dict, kept
             across scene rebuilds. Default: every group shown.
+        max_frame_bytes: Most bytes of a lattice frame drawn in full; a lattice whose full
+            frame is larger is sent compact (see :meth:`show_lattice`).
     """
 
     def __init__(
@@ -181,8 +207,12 @@ class SessionScene:
         drawing: ArmDrawing | None,
         joint_names: tuple[str, ...],
         shown: dict[str, bool] | None = None,
+        max_frame_bytes: float = math.inf,
     ) -> None:
         self.client = client
+        self.max_frame_bytes = float(max_frame_bytes)
+        self.compact = False
+        """Whether the lattice on screen is sent compact (see :meth:`show_lattice`)."""
         self._buffer = client._websock_connection.get_message_buffer()
         self._queued = -1
         self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
@@ -228,6 +258,10 @@ class SessionScene:
             precision="float32",
         )
         self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), thickness=0.002)
+        self.edge_mesh = scene.add_mesh_simple(
+            "/som/edge_mesh", np.zeros((2, 3), np.float32), np.array([[0, 1, 1]], np.uint32),
+            color=EDGE_MESH_COLOR, wireframe=True, visible=False,
+        )
         self.wrist = scene.add_point_cloud(
             "/som/wrist", points, (0, 0, 0), point_size=0.008, point_shape="circle",
             precision="float32", visible=False,
@@ -401,19 +435,30 @@ class SessionScene:
             self._edge_index = lattice_edges(rows, cols)
             self._edge_colors = colors[self._edge_index] if len(self._edge_index) else colors[:1]
             self._lattice_shape = (rows, cols)
+            full_bytes = tips.nbytes + len(self._edge_index) * 2 * tips[:1].nbytes
+            self.compact = full_bytes > self.max_frame_bytes
+            self.tips.precision = "float16" if self.compact else "float32"
             self.tips.points = tips
             self.tips.colors = colors
             self.wrist.points = np.ascontiguousarray(p_wrist.reshape(-1, 3), np.float32)
             self.wrist.colors = colors
-            if len(self._edge_index):
+            if len(self._edge_index) and self.compact:
+                self.edge_mesh.vertices = tips
+                self.edge_mesh.faces = edge_faces(self._edge_index)
+            elif len(self._edge_index):
                 self.edges.points = tips[self._edge_index]
                 self.edges.colors = self._edge_colors
+            if len(self._edge_index):
                 self.wrist_edges.points = self.wrist.points[self._edge_index]
                 self.wrist_edges.colors = self._edge_colors
-            self._show("edges", bool(len(self._edge_index)))
+            has_edges = bool(len(self._edge_index))
+            self._show("edges", has_edges and not self.compact)
+            self._show("edge_mesh", has_edges and self.compact)
         else:
             self.tips.points = tips
-            if len(self._edge_index):
+            if len(self._edge_index) and self.compact:
+                self.edge_mesh.vertices = tips
+            elif len(self._edge_index):
                 self.edges.points = tips[self._edge_index]
         self._show("wrist", show_wrist)
         self._show("wrist_edges", show_wrist and bool(len(self._edge_index)))
@@ -449,6 +494,7 @@ class SessionScene:
         """Bytes of array data one :meth:`show_lattice` sends (points and edges drawn)."""
         nbytes = self.tips.points.nbytes
         nbytes += self.edges.points.nbytes if self.has_content("edges") else 0
+        nbytes += self.edge_mesh.vertices.nbytes if self.has_content("edge_mesh") else 0
         if self.has_content("wrist"):
             nbytes += self.wrist.points.nbytes + self.wrist_edges.points.nbytes
         return nbytes

@@ -92,8 +92,10 @@ class StreamOptions:
     """Most points sent per tracking plot curve (the simulation's samples are thinned to this;
     the learning error plot shows the timeline's frames)."""
     max_stream_bytes_per_s: float = 8e6
-    """Budget of the lattice stream per tab, bytes/s: a large lattice (10^4 neurons is about
-    0.6 MB a frame) is drawn at fewer frames/s; a 10x10 one (6 kB) is never held back."""
+    """Budget of the lattice stream per tab, bytes/s: a lattice whose full frame would exceed
+    it at ``frame_rate_hz`` is sent compact (positions as float16, its edges as one wireframe
+    mesh on the neurons: 10^4 neurons take 0.18 MB a frame instead of 0.6 MB), and drawn at
+    fewer frames/s if even that exceeds it; a 10x10 lattice (6 kB) is never held back."""
     max_recording_s: float = 120.0
     """Longest scene recording kept for the HTML replay, s."""
     server_frames_per_s: float = 600.0
@@ -341,8 +343,10 @@ class Session:
         self.notify("Error", f"{type(exc).__name__}: {exc}", error=True)
 
     def _build_scene(self) -> SessionScene:
+        options = self.options
         scene = SessionScene(
-            self.client, self.arm.drawing, self.chain.joint_names, self.shown
+            self.client, self.arm.drawing, self.chain.joint_names, self.shown,
+            options.max_stream_bytes_per_s / options.frame_rate_hz,
         )
 
         def on_drag(which: str):
