@@ -13,7 +13,14 @@ from somik import _pose_kernels as pk
 from somik.arms import published_urdf
 from somik.config import TABLE_1, LearningConfig, ReadoutConfig
 from somik.models import PointModel, PoseModel
-from somik.models.pose_refine import pose_residuals, reachable_poses, refine_path, refine_poses
+from somik.models.pose_refine import (
+    pose_path,
+    pose_residuals,
+    reachable_poses,
+    reached_densely,
+    refine_path,
+    refine_poses,
+)
 from somik.orientation import (
     exp_map,
     log_map,
@@ -68,25 +75,9 @@ def certified_path(chain: Chain, seed: int) -> tuple[PtpPath, np.ndarray]:
     rng = np.random.default_rng(seed)
     qa, qb = (np.clip(base + 0.25 * rng.standard_normal(chain.n_joints), chain.lower,
                       chain.upper) for _ in range(2))
-    Ta, Tb = chain.fk(qa)[-1], chain.fk(qb)[-1]
-    path = PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
-    assert reached_densely(chain, path, qa), "the test path is not reachable"
+    path = pose_path(chain, qa, qb)
+    assert reached_densely(chain, path, qa, WEIGHT), "the test path is not reachable"
     return path, qa
-
-
-def reached_densely(chain: Chain, path: PtpPath, q_start: np.ndarray) -> bool:
-    """Whether continuation IK from ``q_start`` reaches 400 evenly spaced poses of the path,
-    each exact to 1e-10 m and 1e-9 rad within the joint limits (the path's certificate)."""
-    s = np.linspace(0.0, 1.0, 401)
-    p, R = path.point(s), path.R_world_tool(s)
-    q = q_start
-    for k in range(len(s)):
-        q = refine_poses(chain, q[None], p[k : k + 1], R[k : k + 1], WEIGHT, 60, 1e-3)[0]
-        pos, ang = pose_residuals(chain, q[None], p[k : k + 1], R[k : k + 1])
-        if not (pos[0] < 1e-10 and ang[0] < 1e-9):
-            return False
-        assert np.all((q >= chain.lower) & (q <= chain.upper))
-    return True
 
 
 def test_tool_poses_are_the_forward_kinematics() -> None:
@@ -329,9 +320,8 @@ def test_pose_readout_is_exact_on_random_chains(seed: int) -> None:
     for _ in range(20):  # two configurations whose line + slerp is certified reachable
         qa, qb = rng.uniform(-2.0, 2.0, (2, chain.n_joints))
         qb = qa + 0.25 * (qb - qa) / np.linalg.norm(qb - qa)
-        Ta, Tb = chain.fk(qa)[-1], chain.fk(qb)[-1]
-        path = PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
-        if path.length > 0.01 and reached_densely(chain, path, qa):
+        path = pose_path(chain, qa, qb)
+        if path.length > 0.01 and reached_densely(chain, path, qa, WEIGHT):
             break
     else:
         pytest.fail("no certified path found on this chain")
@@ -340,3 +330,34 @@ def test_pose_readout_is_exact_on_random_chains(seed: int) -> None:
     m = read_out(snap, chain, path, ReadoutConfig()).metrics
     assert m["unreachable_fraction"] <= 0.05
     assert m["tip_error_p95_m"] <= 1e-6 and m["orientation_error_p95_deg"] <= 0.01
+
+
+def test_a_step_against_a_joint_limit_is_clamped_and_solved_again() -> None:
+    """A joint the step would take past its limit stops there, and the other joints take
+    the step it could not: the linearised error falls further than by clipping alone, and
+    every joint stays within its limits."""
+    chain = arm("panda")
+    q = home_pose(chain)
+    q[3] = chain.upper[3]  # the elbow (joint 4) at its upper limit
+    J = pk.weighted_jacobian(chain, q[None], WEIGHT)[0]
+    e = 0.05 * J[:, 3] + 0.01 * J[:, 0]  # asks joint 4 to go 0.05 rad past its limit
+    lam2 = 1e-4
+    clamped = pk.clamped_step(J, e, q, chain.lower, chain.upper, lam2)
+    clipped = np.clip(q + J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), e), chain.lower,
+                      chain.upper)
+    assert clamped[3] == chain.upper[3]
+    assert np.all((clamped >= chain.lower) & (clamped <= chain.upper))
+    left = np.linalg.norm(e - J @ (clamped - q))
+    assert left < 0.5 * np.linalg.norm(e - J @ (clipped - q))
+    # the compiled kernel takes the same step (one neuron, h = 1, the target e away)
+    F = chain.fk(q[None])[:, -1]
+    dp, rot = e[:3], e[3:] / WEIGHT
+    target = pk.pose_rows(F[:, :3, 3] + dp, exp_map(rot)[None] @ F[:, :3, :3], WEIGHT)
+    e_kernel = pk.pose_error(poses_of(chain, q[None]), target, WEIGHT)[0]
+    q_kernel = q[None].copy()
+    pk.train_pose(q_kernel, np.empty((1, 12)), lattice(1, 1), *chain_arrays(chain),
+                  chain.lower.copy(), chain.upper.copy(), target, np.zeros(1), np.ones(1),
+                  False, False, 1e-2, WEIGHT)
+    np.testing.assert_allclose(
+        q_kernel[0], pk.clamped_step(J, e_kernel, q, chain.lower, chain.upper, lam2),
+        atol=1e-12)

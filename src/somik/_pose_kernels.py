@@ -18,7 +18,9 @@ written for points (:func:`somik._kernels.lattice_metrics_part`) measure poses t
   ``h (p_t - p)`` (linearly) and its orientation by ``h log(R_t R^T)`` (the first ``h`` of the
   slerp from ``R`` to ``R_t``). The joint step realising both is one damped least-squares step of
   the 6-D geometric Jacobian, rows in metres: ``e = [h (p_t - p); w h log(R_t R^T)]``,
-  ``J = [J_v; w J_w]``, ``dq = J^T (J J^T + lambda^2 I)^-1 e``, clipped to the joint limits.
+  ``J = [J_v; w J_w]``, ``dq = J^T (J J^T + lambda^2 I)^-1 e``, the joint limits kept by
+  clamping (a joint the step takes past a limit stops there and the others are solved again,
+  :func:`clamped_step`).
 
 :func:`train_pose` is the compiled run (one call for ``T`` iterations, the GIL released) and
 :func:`train_pose_reference` the same steps in plain vectorised numpy; the tests check that they
@@ -225,10 +227,16 @@ def _pose_step(
     M: np.ndarray,
     rot: np.ndarray,
     inv_scale2: float,
+    free: np.ndarray,
+    dq: np.ndarray,
 ) -> None:
     """Neuron j's step toward target t by the fraction h: ``dq = J^T (J J^T + lam2 I)^-1 e``,
-    ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, clipped.
-    ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``, ``rot (3,)`` are scratch."""
+    ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, joint limits
+    kept by clamping: a joint the step would take past a limit is set to the limit, its part of
+    the step taken from ``e`` and its column from ``J``, and the step is solved again for the
+    others (at most n times), so that a neuron against a limit still moves the way the others
+    allow instead of stalling. ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``,
+    ``rot (3,)``, ``free, dq (n,)`` are scratch."""
     n = q.shape[1]
     _relative(target, t, pose, j, M, inv_scale2)
     _log(M, rot)
@@ -245,19 +253,36 @@ def _pose_step(
         J[3, k] = weight * Z[j, k, 0]
         J[4, k] = weight * Z[j, k, 1]
         J[5, k] = weight * Z[j, k, 2]
-    for a in range(6):
-        for b in range(a + 1):
-            acc = lam2 if a == b else 0.0
-            for k in range(n):
-                acc += J[a, k] * J[b, k]
-            S[a, b] = acc
-            S[b, a] = acc
-    _cholesky_solve(S, e, y)
+        free[k] = 1.0
+    for _ in range(n + 1):
+        for a in range(6):
+            for b in range(a + 1):
+                acc = lam2 if a == b else 0.0
+                for k in range(n):
+                    acc += free[k] * J[a, k] * J[b, k]
+                S[a, b] = acc
+                S[b, a] = acc
+        _cholesky_solve(S, e, y)
+        clamped = False
+        for k in range(n):
+            dq[k] = 0.0
+            if free[k] == 0.0:
+                continue
+            for r in range(6):
+                dq[k] += J[r, k] * y[r]
+            v = q[j, k] + dq[k]
+            if v > upper[k] or v < lower[k]:
+                limit = upper[k] if v > upper[k] else lower[k]
+                for r in range(6):
+                    e[r] -= J[r, k] * (limit - q[j, k])
+                q[j, k] = limit
+                free[k] = 0.0
+                clamped = True
+        if not clamped:
+            break
     for k in range(n):
-        v = q[j, k]
-        for r in range(6):
-            v += J[r, k] * y[r]
-        q[j, k] = min(max(v, lower[k]), upper[k])
+        if free[k] != 0.0:
+            q[j, k] = min(max(q[j, k] + dq[k], lower[k]), upper[k])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -305,6 +330,7 @@ def train_pose(
     J, S = np.empty((6, n)), np.empty((6, 6))
     e, y = np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
+    free, dq = np.empty(n), np.empty(n)
     lam2 = damping * damping
     w2 = weight * weight
     bmu = -1
@@ -318,7 +344,7 @@ def train_pose(
                 if h <= 0.0:
                     continue
                 _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
-                           J, S, e, y, M, rot, inv_scale2)
+                           J, S, e, y, M, rot, inv_scale2, free, dq)
                 _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
     return bmu
 
@@ -382,6 +408,31 @@ def weighted_jacobian(chain: object, q: np.ndarray, weight: float) -> np.ndarray
     return J
 
 
+def clamped_step(
+    J: np.ndarray, e: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    lam2: float,
+) -> np.ndarray:
+    """One damped least-squares step ``J (6, n)``, error ``e (6,)`` from ``q (n,)``, the
+    limits kept by clamping as :func:`train_pose` does (numpy twin of its step); the new q."""
+    q = np.array(q, dtype=float)
+    e = np.array(e, dtype=float)
+    free = np.ones(len(q), dtype=bool)
+    dq = np.zeros(len(q))
+    for _ in range(len(q) + 1):
+        Jf = J * free
+        y = np.linalg.solve(Jf @ Jf.T + lam2 * np.eye(6), e)
+        dq = np.where(free, J.T @ y, 0.0)
+        v = q + dq
+        over = free & ((v > upper) | (v < lower))
+        if not over.any():
+            break
+        limit = np.where(v > upper, upper, lower)
+        e -= J[:, over] @ (limit[over] - q[over])
+        q[over] = limit[over]
+        free &= ~over
+    return np.where(free, np.clip(q + dq, lower, upper), q)
+
+
 def train_pose_reference(
     q: np.ndarray,
     grid: np.ndarray,
@@ -413,8 +464,7 @@ def train_pose_reference(
         e = h[moving, None] * pose_error(pose[moving], np.repeat(target[t : t + 1], len(moving),
                                                                  axis=0), weight)
         J = weighted_jacobian(chain, q[moving], weight)
-        A = J @ J.transpose(0, 2, 1) + lam2 * np.eye(6)
-        dq = (J.transpose(0, 2, 1) @ np.linalg.solve(A, e[:, :, None]))[:, :, 0]
-        q[moving] = np.clip(q[moving] + dq, lower, upper)
+        for i, k in enumerate(moving):
+            q[k] = clamped_step(J[i], e[i], q[k], lower, upper, lam2)
         pose[moving] = poses(q[moving])
     return q

@@ -6,10 +6,12 @@ import importlib
 from typing import Literal
 
 Area = Literal[
-    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms"
+    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms",
+    "pose",
 ]
 AREAS: tuple[Area, ...] = (
-    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms"
+    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms",
+    "pose",
 )
 
 

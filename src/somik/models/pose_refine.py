@@ -18,6 +18,7 @@ import numpy as np
 
 from somik._pose_kernels import pose_error, pose_rows, weighted_jacobian
 from somik.models.joints import levenberg_marquardt, unwrap
+from somik.path import PtpPath
 from somik.robot import Chain
 
 
@@ -157,3 +158,35 @@ def reachable_poses(
     ``(K,) bool``."""
     pos, ang = pose_residuals(chain, q, p_target, R_target)
     return (pos <= tolerance_m) & (weight * ang <= tolerance_m)
+
+
+def reached_densely(
+    chain: Chain,
+    path: PtpPath,
+    q_start: np.ndarray,
+    weight: float,
+    samples: int = 401,
+    tolerance_m: float = 1e-10,
+    tolerance_rad: float = 1e-9,
+) -> bool:
+    """Whether continuation from ``q_start (n,)`` reaches ``samples`` evenly spaced poses of
+    ``path`` (each solved from the previous one's solution, within the joint limits, to
+    ``tolerance_m`` and ``tolerance_rad``): a certificate that the path's line and slerp can be
+    followed, used to build reachable test and benchmark paths."""
+    s = path.samples(samples)
+    p, R = path.point(s), path.R_world_tool(s)
+    if R is None:
+        raise ValueError("the path gives no orientation to follow")
+    q = np.asarray(q_start, dtype=float)
+    for k in range(len(s)):
+        q = refine_poses(chain, q[None], p[k : k + 1], R[k : k + 1], weight, 60, 1e-3)[0]
+        pos, ang = pose_residuals(chain, q[None], p[k : k + 1], R[k : k + 1])
+        if not (pos[0] < tolerance_m and ang[0] < tolerance_rad):
+            return False
+    return True
+
+
+def pose_path(chain: Chain, q_start: np.ndarray, q_end: np.ndarray) -> PtpPath:
+    """The line + slerp path between the tool poses of two joint vectors ``(n,)``."""
+    Ta, Tb = chain.fk(np.stack([q_start, q_end]))[:, -1]
+    return PtpPath(Ta[:3, 3], Tb[:3, 3], 0.0, 0.0, Ta[:3, :3], Tb[:3, :3])
