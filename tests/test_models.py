@@ -135,8 +135,8 @@ def _pose_step(
 ) -> np.ndarray:
     """Eq. (4)/(10) on the pose: dq = J^T (J J^T + lambda^2 I)^-1 h e, ``J = [J_v; w J_w]``
     (no joint of the hand-set lattice reaches a limit; the clamping there is tested in
-    tests/test_pose.py); J by central finite differences of the tool pose (the point's change and the
-    turn log(R(q + dq) R(q - dq)^T)), not the chain's Jacobian."""
+    tests/test_pose.py); J by central finite differences of the tool pose (the point's change
+    and the turn log(R(q + dq) R(q - dq)^T)), not the chain's Jacobian."""
     chain = model.chain
     e = _pose_error(model, q, target)
     eps = 1e-6
