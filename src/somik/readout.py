@@ -1,7 +1,9 @@
 """From a trained lattice to a joint trajectory: waypoints, lookup and refined readouts.
 
-Three readouts (:class:`~somik.config.ReadoutConfig` ``method``), each returning ONE continuous
-trajectory as a :class:`Trajectory`:
+The readouts are the registry :data:`somik.readout_methods.READOUTS` (:class:`~somik.config.
+ReadoutConfig` ``method``), each one function written once against the arm model's protocol
+(:mod:`somik.models`); :func:`read_out` runs the configured one and returns ONE continuous
+trajectory as a :class:`Trajectory`, with its metrics:
 
 - ``waypoints`` (the paper, section 3.2): every neuron is a waypoint. Its tool tip is projected
   onto the path (``s`` of the nearest path point) and the neurons are sorted by ``s``
@@ -11,6 +13,9 @@ trajectory as a :class:`Trajectory`:
 - ``refined`` (beyond the paper, the default): lookup, then damped least-squares steps on the
   exact forward kinematics (:meth:`~somik.robot.Chain.jacobian`), started from the SOM's answer,
   joint limits enforced by projection (clipping) after every step.
+
+What follows is what the models do for them (:class:`~somik.models.planar.PlanarModel` and
+:class:`~somik.models.point.PointModel`).
 
 Branch continuity. The lattice may mix elbow-up and elbow-down neurons and angles that differ by
 2 pi. For the paper's arm type (:class:`~somik.robot.PlanarArm`) the branch is the sign of the
@@ -28,7 +33,7 @@ every joint is unwrapped along the trajectory: each angle is shifted by the mult
 brings it nearest the previous sample's, when that stays inside the joint limits. General chains
 (not of the paper's type with three planar joints) have no named branch (``n/a``): their refined
 samples are continued from the neighbouring sample's solution when that converges and lies
-nearer than the SOM's, see :func:`_refine_general`.
+nearer than the SOM's, see :meth:`~somik.models.point.PointModel.refine`.
 
 Reachability. For the paper's arm type a sample is reachable when the closed-form solution
 (:meth:`~somik.robot.PlanarArm.ik`) on the chosen branch exists and lies within the joint
