@@ -904,6 +904,13 @@ class PlanarArm:
                         - self.waist_sign * np.arctan2(self.lateral, across))
         return azimuth, across - self.shoulder_r
 
+    def plane_rz(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arm-plane coordinates of points, the waist facing each: ``p_world (N, 3) ->
+        (r (N,), z (N,))`` (:meth:`to_plane` without the waist angle)."""
+        p = np.asarray(p_world, dtype=float)
+        d = p[..., :2] - self.waist_xy
+        return self.plane_r(np.hypot(d[..., 0], d[..., 1])), p[..., 2].copy()
+
     def to_plane(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Waist angle that faces a point, and its arm-plane coordinates.
 

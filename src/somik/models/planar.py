@@ -271,7 +271,7 @@ class PlanarModel(ArmModel):
     def project(self, p_tip: np.ndarray, path: PtpPath) -> tuple[np.ndarray, np.ndarray]:
         """Nearest path point of arm-plane points ``p_tip (N, 2)``.
 
-        The path in the arm plane is ``(r(s), z(s))`` (:meth:`~somik.robot.PlanarArm.to_plane`),
+        The path in the arm plane is ``(r(s), z(s))`` (:meth:`~somik.robot.PlanarArm.plane_rz`),
         a straight line for a path in a vertical plane through the waist axis and a
         hyperbola-like curve otherwise: a grid of 257 points brackets the nearest one, then
         golden-section search narrows the bracket to 1e-10 in s.
@@ -279,11 +279,11 @@ class PlanarModel(ArmModel):
         arm = self.arm
 
         def dist2(s: np.ndarray) -> np.ndarray:
-            _, r, z = arm.to_plane(path.point(s))
+            r, z = arm.plane_rz(path.point(s))
             return (p_tip[:, 0] - r) ** 2 + (p_tip[:, 1] - z) ** 2
 
         grid = np.linspace(0.0, 1.0, 257)
-        _, r, z = arm.to_plane(path.point(grid))
+        r, z = arm.plane_rz(path.point(grid))
         d2 = (p_tip[:, None, 0] - r[None]) ** 2 + (p_tip[:, None, 1] - z[None]) ** 2
         i = np.argmin(d2, axis=1)
         a = grid[np.maximum(i - 1, 0)]
