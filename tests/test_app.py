@@ -223,6 +223,23 @@ def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> Non
     assert np.all((te >= 0) & (te <= 1))
 
 
+def test_a_readout_asked_as_the_tab_closes_stops_and_keeps_the_trajectory(tab: Tab) -> None:
+    short_learning(tab)
+    s = tab.session
+    shown = s.trajectory
+    with s.lock:
+        s.closed = True  # the readout asks it (read_out's should_stop)
+        try:
+            s._readout()
+        finally:
+            s.closed = False
+    assert s.trajectory is shown  # stopped: the last trajectory kept
+    with s.lock:
+        s._readout()
+    assert s.trajectory is not shown
+    np.testing.assert_array_equal(s.trajectory.q, shown.q)
+
+
 def test_readout_dropdown_and_wrist_lattice(tab: Tab) -> None:
     short_learning(tab)
     s = tab.session
