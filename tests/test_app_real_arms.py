@@ -123,6 +123,10 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
             np.testing.assert_allclose(
                 rpy_deg_to_matrix(matrix_to_rpy_deg(ends[1])), ends[1], atol=1e-9)
             assert abs(abs(np.dot((x, y, z, w), matrix_to_quaternion(ends[1]))) - 1.0) < 1e-9
+            # the arrows at the ends point along the tool's z axis
+            tail, head = scene.axis_arrows.points[1]
+            np.testing.assert_allclose((head - tail) / np.linalg.norm(head - tail),
+                                       ends[1][:, 2], atol=1e-6)
             info = session.panels.path_info.content
             assert "Tool roll, pitch, yaw: start" in info and "kept from the start" in info
             # turn the end handle to roll 180, pitch 0, yaw 90 (tool pointing down)

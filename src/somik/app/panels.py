@@ -219,7 +219,8 @@ LEGEND = "\n".join((
     f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for",
     f"- {_mark('#960000', '■')} dark-red squares: path points **out of reach**",
     f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
-    "arrows: the principal axis at its ends",
+    "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
+    "the tool's z axis; turn a handle to turn it)",
     f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
     "in the arm plane",

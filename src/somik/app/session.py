@@ -407,16 +407,19 @@ class Session:
     def _show_path(self) -> None:
         """Path line, handles, axis arrows, unreachable marks and workspace (holds ``lock``)."""
         azimuth = self._azimuth()
+        ends = self.path_orientation()
+        # the arrows: the tool's z axis where the model learns its orientation, else phi's
+        axes = (
+            (ends[0][:, 2], ends[1][:, 2]) if ends is not None else
+            (self._axis_direction(self.path.phi_start, azimuth),
+             self._axis_direction(self.path.phi_end, azimuth))
+        )
         with self.scene.frame():
             self.scene.show_path(
-                self.path.p_world_start,
-                self.path.p_world_end,
-                self._axis_direction(self.path.phi_start, azimuth),
-                self._axis_direction(self.path.phi_end, azimuth),
-                self._path_unreachable(),
+                self.path.p_world_start, self.path.p_world_end, *axes, self._path_unreachable()
             )
             self.scene.set_handle_mode(not self.mode_3d and self.arm.plane is not None, azimuth)
-            self.scene.set_handle_rotation(self.path_orientation())
+            self.scene.set_handle_rotation(ends)
             self.scene.show_workspace(self._outline_world(azimuth))
         self.panels.show_path_info()
 
