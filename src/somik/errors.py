@@ -17,6 +17,7 @@ the CLI and the GUI pass every other message through it too.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 MAX_TOKEN_CHARS = 200
 """Longest run of non-space characters (a path, a name) shown whole; a longer one is cut to its
@@ -84,3 +85,10 @@ class ScheduleError(ConfigError):
 class Stopped(Exception):  # noqa: N818 (what happened, not a fault)
     """A long computation ended early because its caller asked it to (Pause, a closed tab):
     not an error; the caller drops the partial work."""
+
+
+def stop_if_asked(should_stop: Callable[[], bool] | None, what: str) -> None:
+    """Raise :class:`Stopped` (``"<what> stopped"``) when ``should_stop`` is given and returns
+    True: what a long computation calls between its slices."""
+    if should_stop is not None and should_stop():
+        raise Stopped(f"{what} stopped")

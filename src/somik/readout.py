@@ -61,9 +61,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from somik.config import LearningConfig, ReadoutConfig, write_output
-from somik.errors import SomikError
+from somik.errors import SomikError, stop_if_asked
 from somik.models import ArmModel, Neurons, model_for
-from somik.models.joints import stop_if_asked, wrap_pi
+from somik.models.joints import wrap_pi
 from somik.path import PtpPath
 from somik.readout_methods import READOUTS
 from somik.robot import Chain

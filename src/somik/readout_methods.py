@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from somik.errors import Stopped
+from somik.errors import stop_if_asked
 
 if TYPE_CHECKING:
     from somik.config import ReadoutConfig
@@ -49,6 +49,8 @@ class ReadoutResult:
 
 
 class Readout(Protocol):
+    """What a readout function is (see the module docstring)."""
+
     def __call__(
         self,
         model: ArmModel,
@@ -73,11 +75,6 @@ def readout(name: str) -> Callable[[Readout], Readout]:
     return register
 
 
-def _stop_if_asked(should_stop: Callable[[], bool] | None) -> None:
-    if should_stop is not None and should_stop():
-        raise Stopped("readout stopped")
-
-
 @readout("waypoints")
 def waypoints(
     model: ArmModel,
@@ -93,7 +90,7 @@ def waypoints(
     keep = np.flatnonzero(ok)[np.argsort(neurons.s[ok], kind="stable")]
     t = model.targets(path, neurons.s[keep])
     q = model.joint_path(neurons.state[keep], t)
-    _stop_if_asked(should_stop)
+    stop_if_asked(should_stop, "readout")
     counts = {
         "branch_replaced": float(np.count_nonzero(neurons.flipped & ok)),
         "waypoints_dropped": float(np.count_nonzero(~ok)),
@@ -127,7 +124,7 @@ def lookup(
     """``K`` evenly spaced path samples (``readout.samples``), each takes the angles of its
     best-matching unit."""
     t, q, counts = _looked_up(model, neurons, path, readout)
-    _stop_if_asked(should_stop)
+    stop_if_asked(should_stop, "readout")
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
 
 

@@ -8,16 +8,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from somik.errors import Stopped
+from somik.errors import stop_if_asked
 from somik.robot import Chain
 
 TWO_PI = 2.0 * math.pi
-
-
-def stop_if_asked(should_stop: Callable[[], bool] | None, what: str) -> None:
-    """Raise :class:`~somik.errors.Stopped` when ``should_stop`` is given and returns True."""
-    if should_stop is not None and should_stop():
-        raise Stopped(f"{what} stopped")
 
 
 def into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
