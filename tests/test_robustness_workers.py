@@ -157,6 +157,18 @@ def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -
     probe.close()
 
 
+def test_track_again_stops_the_simulation_in_progress_and_starts_anew(app: App) -> None:
+    probe, session, asked = tracking_a_long_run(app)
+    first = asked[-1]  # the number of the Track press being simulated
+    probe.click("Track")
+    assert probe.wait_for(lambda: asked.count(first + 1) >= 2, 120), "no new simulation"
+    assert asked.count(first) < 900  # the first one stopped long before its 977 slices
+    assert session.status == "tracking: simulating (Pause stops it)"
+    probe.click("Pause")
+    assert probe.wait_for(lambda: not session.tracker.busy, 30)
+    probe.close()
+
+
 def test_a_closed_tab_stops_its_tracking_simulation(app: App) -> None:
     probe, session, asked = tracking_a_long_run(app)
     close_and_join(probe, session, "track")
