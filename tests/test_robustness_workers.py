@@ -198,7 +198,7 @@ def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> No
         with pytest.raises(Stopped) as info:
             tracking_module.simulate_reference(
                 *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)
-        stopped.append("while measuring" in str(info.value))
+        stopped.append(str(info.value) == "measuring the tracking run stopped")
     slices = 1500 // 9  # slices of 10 ticks, each starting on the last tick of the one before
     assert stopped == [False] * slices + [True] * (len(asked) - slices)
     assert len(asked) - slices >= 2 * 1500 // 160 + 5  # the tool path blocks and the groups
@@ -259,5 +259,5 @@ def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> N
         with pytest.raises(Stopped) as info:
             tune.measure(setup, config.learning,
                          should_stop=lambda c=calls, k=stop_at: next(c) >= k)
-        stopped_in.add(str(info.value).split(" stopped")[0])
+        stopped_in.add(next(w for w in ("learning", "readout", "tracking") if w in str(info.value)))
     assert stopped_in == {"learning", "readout", "tracking"}

@@ -132,7 +132,7 @@ from somik.dynamics import (
     rnea,
     stop_at_limits,
 )
-from somik.errors import SomikError, Stopped
+from somik.errors import SomikError, stop_if_asked
 from somik.robot import load_chain
 
 MAX_TRAJECTORY_BYTES = 50_000_000
@@ -557,11 +557,8 @@ def tracking_metrics(
     (each a few passes over the run: 10^6 ticks take up to a second under load); True raises
     :class:`~somik.errors.Stopped`.
     """
-    def stop_if_asked() -> None:
-        _stop_if(should_stop, "tracking stopped while measuring the run")
-
     m: dict[str, float] = {}
-    stop_if_asked()
+    stop_if_asked(should_stop, "measuring the tracking run")
     err = result.q_ref - result.q
     rms = np.sqrt(np.mean(err**2, axis=0))
     peak = np.max(np.abs(err), axis=0)
@@ -581,18 +578,18 @@ def tracking_metrics(
     # RMS while the reference moves (where the gains show)
     moving = result.t <= motion_end_s + 1e-12
     for who, p_tip in (("tip", result.p_tip), ("ref", result.p_tip_ref)):
-        stop_if_asked()
+        stop_if_asked(should_stop, "measuring the tracking run")
         d = _segment_distance(p_tip, *line)
         m[f"{who}_line_deviation_max_m"] = float(np.max(d))
         m[f"{who}_line_deviation_rms_m"] = float(np.sqrt(np.mean(d[moving] ** 2)))
-    stop_if_asked()
+    stop_if_asked(should_stop, "measuring the tracking run")
     tip_err = np.linalg.norm(result.p_tip - result.p_tip_ref, axis=1)
     m["tip_ref_deviation_max_m"] = float(np.max(tip_err))
     m["tip_ref_deviation_rms_m"] = float(np.sqrt(np.mean(tip_err**2)))
     # the final point, from the first tick at which the reference has stopped; overshoot and
     # settling are measured about where the arm comes to rest (its state at the last tick),
     # the remaining offset from the final reference point is final_tip_error_m
-    stop_if_asked()
+    stop_if_asked(should_stop, "measuring the tracking run")
     k_end = min(int(np.searchsorted(result.t, motion_end_s - 1e-12)), len(result.t) - 1)
     q_rest, p_rest = result.q[-1], result.p_tip[-1]
     side = np.sign(q_rest - result.q[k_end])
@@ -645,7 +642,7 @@ def limit_metrics(
     m["peak_torque_ratio"] = float(np.max(peak[rated] / effort[rated])) if rated.any() else 0.0
     m["torque_limited_fraction"] = float(np.mean(np.any(result.torque_limited, axis=1)))
     m["velocity_limit_violations"] = float(np.count_nonzero(np.any(over, axis=1)))
-    _stop_if(should_stop, "tracking stopped while measuring the run")
+    stop_if_asked(should_stop, "measuring the tracking run")
     rated = np.isfinite(velocity)
     m["peak_velocity_ratio"] = (
         float(np.max(speed[:, rated] / velocity[rated])) if rated.any() else 0.0
@@ -965,7 +962,7 @@ def simulate_reference(
         )
         if done < b or b == T:
             break
-        _stop_if(should_stop, f"tracking stopped at t = {(b - 1) * dt:.4g} s")
+        stop_if_asked(should_stop, "tracking")
         a = b - 1
         q_k, qd_k = q[a].copy(), qd[a].copy()
     if done < T:
@@ -982,15 +979,9 @@ def simulate_reference(
     result.metrics.update(tracking_metrics(
         result, motion_end_s, tracking.settle_tolerance_m, p_world_line, should_stop
     ))
-    _stop_if(should_stop, "tracking stopped while measuring the run")
+    stop_if_asked(should_stop, "measuring the tracking run")
     result.metrics.update(limit_metrics(result, chain, should_stop))
     return result
-
-
-def _stop_if(should_stop: Callable[[], bool] | None, what: str) -> None:
-    """Raise :class:`~somik.errors.Stopped` (``what`` happened) if ``should_stop()`` is true."""
-    if should_stop is not None and should_stop():
-        raise Stopped(what)
 
 
 def _tool_path(
@@ -1002,7 +993,7 @@ def _tool_path(
     block = 16 * TICKS_PER_SLICE
     p = np.empty((len(q), 3))
     for a in range(0, len(q), block):
-        _stop_if(should_stop, "tracking stopped while measuring the run")
+        stop_if_asked(should_stop, "measuring the tracking run")
         p[a:a + block] = chain.tool_position(q[a:a + block])
     return p
 
@@ -1051,9 +1042,9 @@ def simulate(
     q_ref, qd_ref = (np.empty((len(t), chain.n_joints)) for _ in range(2))
     block = 64 * TICKS_PER_SLICE  # 10^6 ticks take 0.2-0.5 s in one call
     for a in range(0, len(t), block):  # the same numbers: each tick is its own
-        _stop_if(should_stop, "tracking stopped before the simulation")
+        stop_if_asked(should_stop, "the tracking reference")
         q_ref[a:a + block], qd_ref[a:a + block] = joint_reference(s, q, t[a:a + block], tracking)
-    _stop_if(should_stop, "tracking stopped before the simulation")
+    stop_if_asked(should_stop, "the tracking reference")
     return simulate_reference(
         chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
         p_world_line=p_world_line, should_stop=should_stop,
