@@ -53,6 +53,7 @@ class Tab:
         self.probe = Probe(f"ws://127.0.0.1:{app.port}")
         assert wait(lambda: set(app.sessions) - before, 30.0)  # after the kernels warm up
         self.session: Session = app.sessions[max(set(app.sessions) - before)]
+        self.probe.uuid("Learn", 30.0)  # the session's widgets arrive once it is built
         if not lesson:
             self.session.panels.lesson.value = False
         self.notes: list[tuple[str, str]] = []

@@ -192,3 +192,33 @@ def test_twenty_tabs_learning_at_once_each_receive_frames(app: App) -> None:
         for probe, _ in tabs:
             probe.close()
     assert wait(lambda: app.budget.streaming == 0)
+
+
+def test_a_click_sent_as_soon_as_the_button_arrives_is_not_lost(
+    app: App, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A tab receives its session's widgets once the session is built: Learn pressed the moment
+    its button reaches the tab starts learning, in each of 3 tabs, even where the session makes
+    its frame loops 0.3 s after its widgets (the click ran before and raised AttributeError on
+    the session's thread: it was lost)."""
+    from somik.app import session as session_module
+    from somik.app.probe import Probe
+
+    class SlowFrameLoop(session_module.FrameLoop):
+        def __init__(self, *args, **kwargs) -> None:
+            time.sleep(0.1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(session_module, "FrameLoop", SlowFrameLoop)
+    before = set(app.sessions)
+    probes = [Probe(f"ws://127.0.0.1:{app.port}") for _ in range(3)]
+    try:
+        for probe in probes:
+            probe.click("Learn", timeout=60.0)  # waits for the button only
+        assert wait(lambda: len(set(app.sessions) - before) == 3, 60.0)
+        sessions = [app.sessions[k] for k in set(app.sessions) - before]
+        for session in sessions:
+            assert wait(lambda session=session: session.learner.frames > 0, 30.0)
+    finally:
+        for probe in probes:
+            probe.close()

@@ -180,11 +180,12 @@ class Probe:
         """Send a client -> server message."""
         self._ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
 
-    def click(self, label: str) -> float:
-        """Press the button ``label``; returns the time it was sent (perf_counter)."""
+    def click(self, label: str, timeout: float = 10.0) -> float:
+        """Press the button ``label`` (waiting up to ``timeout`` s for it to arrive); returns
+        the time it was sent (perf_counter)."""
         from viser._messages import GuiUpdateMessage
 
-        uuid = self.uuid(label)
+        uuid = self.uuid(label, timeout)
         t = time.perf_counter()
         self.send(GuiUpdateMessage(uuid, {"value": True}))
         return t
@@ -273,6 +274,17 @@ class Probe:
         """Close the websocket (the server sees the tab close)."""
         self._ws.close()
         self._thread.join(timeout=5.0)
+
+
+def start_learning(probe: Probe, iterations_per_frame: int = 10, timeout: float = 60.0) -> float:
+    """As a student would: untick Lesson pace, set Iterations per frame and press Learn, once
+    the tab's session is built (its first path length shown: a widget's handler is registered
+    only after the widget has been sent, so an earlier click could be lost). Returns the time
+    Learn was sent."""
+    probe.element(lambda props: props.get("_markdown", "").startswith("Length **"), timeout)
+    probe.set_value("Lesson pace", False)
+    probe.set_value("Iterations per frame", float(iterations_per_frame))
+    return probe.click("Learn")
 
 
 def open_tab(app: App, ready: str | None = "Learn", timeout: float = 60.0) -> tuple[Probe, Session]:

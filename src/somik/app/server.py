@@ -350,7 +350,10 @@ class App:
         guard_handlers(client._websock_connection, self._rejected, widgets=client.gui)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         try:
-            session = Session(client, self.arm, self.options, self.budget)
+            # the tab receives the session's widgets once all of them handle events (a click
+            # sent the moment its button arrived could reach the session before it was built)
+            with client.atomic():
+                session = Session(client, self.arm, self.options, self.budget)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
             traceback.print_exc()
             client.add_notification(

@@ -12,9 +12,8 @@ sending the messages a browser sends, and time what comes back:
   arriving back, with Live re-learn on (while dragging the fast preset runs, see
   :meth:`somik.app.session.Session.live_learning`); and the release of the handle -> the path of
   the paper's whole schedule (2x10^4 iterations, 10x10) arriving back;
-- many tabs: 1, 5, 10 and 20 tabs learning at once (10x10, 10 iterations a frame): lattice
-  frames/s each tab receives (slowest and median) and all together, and how many cores the
-  server process used (the headless clients run in the same process, so they are counted too);
+- a classroom: :mod:`somik.benchmarks.classroom` (many tabs on one ``somik serve``, what one
+  core holds, a 100x100 lattice; also ``somik bench --only classroom``);
 - cold start: ``somik serve`` started as its own process with an empty numba cache, then again
   with the cache that run wrote: seconds to its page (HTTP 200), to a tab's Learn button, and
   from the first Learn click to the first lattice frame of learning.
@@ -22,19 +21,15 @@ sending the messages a browser sends, and time what comes back:
 
 from __future__ import annotations
 
-import os
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
-import urllib.request
 
 import numpy as np
 
 from somik.app import App
 from somik.app.probe import Probe, open_tab
+from somik.benchmarks import classroom
 from somik.config import SomikConfig
 
 
@@ -44,68 +39,13 @@ def _stream_rate(probe: Probe, seconds: float) -> float:
     return probe.count("/som/tips", t0) / (time.perf_counter() - t0)
 
 
-def many_tabs(counts: tuple[int, ...], seconds: float) -> dict[str, float]:
-    """Frames/s per tab and in total with ``counts`` tabs learning at once on one server."""
-    out: dict[str, float] = {}
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    try:
-        app.warm_up.done.wait(300.0)
-        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
-        for n in counts:
-            tabs = [open_tab(app, timeout=60.0) for _ in range(n)]
-            for probe, session in tabs:
-                session.panels.lesson.value = False
-                session.panels.speed.value = 10
-                probe.click("Learn")
-            time.sleep(1.0)
-            t0, cpu0 = time.perf_counter(), time.process_time()
-            time.sleep(seconds)
-            wall = time.perf_counter() - t0
-            cores = (time.process_time() - cpu0) / wall
-            rates = [probe.count("/som/tips", t0) / wall for probe, _ in tabs]
-            out[f"frames_per_s_per_tab_{n}_tabs_min"] = min(rates)
-            out[f"frames_per_s_per_tab_{n}_tabs_median"] = statistics.median(rates)
-            out[f"frames_per_s_total_{n}_tabs"] = sum(rates)
-            out[f"server_cores_{n}_tabs"] = cores
-            print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
-                  f"              {sum(rates):8.1f}  {cores:6.2f}")  # fmt: skip
-            for probe, _ in tabs:
-                probe.close()
-            time.sleep(1.0)
-    finally:
-        app.stop()
-    return out
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _serve_timings(cache_dir: str) -> tuple[float, float, float]:
     """``somik serve`` as a fresh process: seconds to its page, to a tab's Learn button, and
     from the first Learn click to the first learning frame."""
-    port = _free_port()
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     start = time.perf_counter()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "somik", "serve", "--port", str(port)], env=env,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    try:
-        deadline = start + 300.0
-        while True:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5.0) as page:
-                    if page.status == 200:
-                        break
-            except OSError:
-                if time.perf_counter() > deadline or server.poll() is not None:
-                    raise RuntimeError("somik serve did not serve its page") from None
-                time.sleep(0.02)
+    with classroom.served(env={"NUMBA_CACHE_DIR": cache_dir}) as (url, _):
         page_s = time.perf_counter() - start
-        probe = Probe(f"ws://127.0.0.1:{port}", timeout=60.0)
+        probe = Probe(url, timeout=60.0)
         try:
             probe.uuid("Learn", timeout=300.0)
             tab_s = time.perf_counter() - start
@@ -115,9 +55,6 @@ def _serve_timings(cache_dir: str) -> tuple[float, float, float]:
             frame_s = float("nan") if first is None else first - t0
         finally:
             probe.close()
-    finally:
-        server.terminate()
-        server.wait(timeout=30.0)
     return page_s, tab_s, frame_s
 
 
@@ -233,6 +170,6 @@ def run(quick: bool = False) -> dict[str, float]:
         f"live re-learn, release -> full-schedule path: {out['live_relearn_release_ms']:6.1f} ms "
         "(paper schedule, 2x10^4 iterations)"
     )
-    out.update(many_tabs((1, 5) if quick else (1, 5, 10, 20), seconds))
     out.update(cold_start(1 if quick else 3))
+    out.update(classroom.run(quick))
     return out

@@ -1,0 +1,216 @@
+"""A classroom on one server: many tabs learning at once, what one core holds, a big lattice.
+
+``somik serve`` runs as its own process (optionally pinned to one core with ``taskset``) and
+headless tabs (:class:`somik.app.probe.Probe`) connect to it from this process over real
+websockets, untick Lesson pace, set 10 iterations a frame (10x10 lattice) and press Learn, as
+a student would. Measured, in one run:
+
+- many tabs: 1, 5, 10 and 20 tabs learning at once: lattice frames/s each tab receives
+  (slowest and median), all tabs together, and the cores the server process used (its own
+  CPU time; the tabs run in this process);
+- one core: the server pinned to core 0 (this process kept off it where the machine has more
+  cores), tabs added 5 at a time: the most tabs whose slowest tab still receives 15 frames/s;
+- one big lattice: one tab streaming a 100x100 lattice (in this process): frames/s received
+  from the start of a run (the timeline's snapshots, each measured, are dense in its first
+  thousand iterations) and from iteration 3000 on, bytes per frame, metric measurements a
+  second (at most 10).
+
+The machine's load average is printed with the figures: on a shared machine they move with it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from somik.app import App
+from somik.app.probe import Probe, open_tab, start_learning
+from somik.config import SomikConfig
+
+TARGET_FRAMES_PER_S = 15.0
+"""The frames/s a student's tab should receive (the issue's target)."""
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system) process ``pid`` has used, s."""
+    with open(f"/proc/{pid}/stat") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _load() -> str:
+    return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+
+
+@contextmanager
+def served(
+    core: int | None = None, env: dict[str, str] | None = None
+) -> Iterator[tuple[str, int]]:
+    """``somik serve`` as its own process (pinned to ``core`` if given, with ``env`` added to
+    this process's environment): its websocket URL and process id, once its page is served."""
+    port = _free_port()
+    command = [sys.executable, "-m", "somik", "serve", "--port", str(port)]
+    if core is not None:
+        command = ["taskset", "-c", str(core), *command]
+    server = subprocess.Popen(command, env=dict(os.environ, **(env or {})),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.perf_counter() + 300.0
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5.0):
+                    break
+            except OSError:
+                if time.perf_counter() > deadline or server.poll() is not None:
+                    raise RuntimeError("somik serve did not serve its page") from None
+                time.sleep(0.02)
+        yield f"ws://127.0.0.1:{port}", server.pid
+    finally:
+        server.terminate()
+        server.wait(timeout=30.0)
+
+
+def _warm(url: str) -> None:
+    """One tab learns until its first frame arrives and closes: the server's kernels are
+    ready (it compiles or loads them in the background after serving its page)."""
+    probe = Probe(url, timeout=60.0)
+    try:
+        t0 = start_learning(probe, iterations_per_frame=10, timeout=300.0)
+        probe.wait_for(lambda: probe.count("/som/tips", t0) > 0, 300.0)
+    finally:
+        probe.close()
+    time.sleep(0.5)
+
+
+def _learning_tabs(url: str, n: int) -> list[Probe]:
+    tabs = [Probe(url, timeout=60.0) for _ in range(n)]
+    for probe in tabs:
+        start_learning(probe, iterations_per_frame=10)
+    return tabs
+
+
+def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], float]:
+    """Frames/s each of ``n`` learning tabs receives, and the server's cores used."""
+    tabs = _learning_tabs(url, n)
+    try:
+        time.sleep(1.5)  # every tab streaming
+        t0, cpu0 = time.perf_counter(), _cpu_s(pid)
+        time.sleep(seconds)
+        wall = time.perf_counter() - t0
+        cores = (_cpu_s(pid) - cpu0) / wall
+        return [probe.count("/som/tips", t0) / wall for probe in tabs], cores
+    finally:
+        for probe in tabs:
+            probe.close()
+        time.sleep(1.0)  # the closed tabs' sessions end
+
+
+def many_tabs(counts: tuple[int, ...], seconds: float) -> dict[str, float]:
+    """Frames/s per tab and in total with ``counts`` tabs learning at once on one server."""
+    out: dict[str, float] = {}
+    print(f"tabs learning at once on one somik serve (10x10, 10 iterations a frame; {_load()})")
+    print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
+    with served() as (url, pid):
+        _warm(url)
+        for n in counts:
+            rates, cores = _rates(url, pid, n, seconds)
+            out[f"frames_per_s_per_tab_{n}_tabs_min"] = min(rates)
+            out[f"frames_per_s_per_tab_{n}_tabs_median"] = statistics.median(rates)
+            out[f"frames_per_s_total_{n}_tabs"] = sum(rates)
+            out[f"server_cores_{n}_tabs"] = cores
+            print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
+                  f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
+    print(f"(target: >= {TARGET_FRAMES_PER_S:g} frames/s per tab with 20 tabs; the total "
+          "should not fall as tabs are added)")  # fmt: skip
+    return out
+
+
+def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
+    """The most tabs a server pinned to one core streams at 15 frames/s each (slowest tab)."""
+    if shutil.which("taskset") is None:
+        print("one core: taskset is not available here; not measured")
+        return {}
+    others = set(os.sched_getaffinity(0)) - {0}
+    mine = os.sched_getaffinity(0)
+    if others:
+        os.sched_setaffinity(0, others)  # the tabs off the server's core
+    print(f"somik serve pinned to core 0 (taskset -c 0; tabs on cores {sorted(others) or [0]};"
+          f" {_load()})")  # fmt: skip
+    print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
+    held = 0
+    try:
+        with served(core=0) as (url, pid):
+            _warm(url)
+            for n in range(step, most + 1, step):
+                rates, cores = _rates(url, pid, n, seconds)
+                print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
+                      f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
+                if min(rates) < TARGET_FRAMES_PER_S:
+                    break
+                held = n
+    finally:
+        os.sched_setaffinity(0, mine)
+    print(f"one core holds {held} tabs at >= {TARGET_FRAMES_PER_S:g} frames/s each (slowest "
+          f"tab; tried in steps of {step})")  # fmt: skip
+    return {"tabs_one_core_at_15_frames_per_s": float(held)}
+
+
+def big_lattice(seconds: float) -> dict[str, float]:
+    """One tab streaming a 100x100 lattice: frames/s from the start and from iteration 3000."""
+    out: dict[str, float] = {}
+    app = App(SomikConfig(), host="127.0.0.1", port=0)
+    try:
+        app.warm_up.done.wait(300.0)
+        probe, session = open_tab(app)
+        session.set_learning(rows=100, cols=100)
+        for label, skip in (("from the start", 0), ("from iteration 3000", 3000)):
+            session.pause()
+            session.reset()
+            if skip:
+                with session.lock:
+                    session.timeline.advance(skip)
+                    session.snapshot = session.engine.snapshot()
+            start_learning(probe, iterations_per_frame=10)
+            t0, b0 = time.perf_counter(), probe.bytes_received
+            m0 = session.metrics_rate.count
+            time.sleep(seconds)
+            wall = time.perf_counter() - t0
+            frames = probe.count("/som/tips", t0)
+            key = "start" if not skip else "from_3000"
+            out[f"big_lattice_frames_per_s_{key}"] = frames / wall
+            out[f"big_lattice_metrics_per_s_{key}"] = (session.metrics_rate.count - m0) / wall
+            out[f"big_lattice_kb_per_frame_{key}"] = (
+                (probe.bytes_received - b0) / max(frames, 1) / 1e3)
+            print(f"100x100 lattice, one tab, {label:20s}: {frames / wall:5.1f} frames/s, "
+                  f"{out[f'big_lattice_kb_per_frame_{key}']:4.0f} kB a frame, "
+                  f"{out[f'big_lattice_metrics_per_s_{key}']:4.1f} metric measurements/s "
+                  f"(compact frame: {session.scene.compact}; {_load()})", flush=True)
+        print(f"(target: >= 25 frames/s; metrics at most {session.options.metrics_rate_hz:g}/s)")
+        probe.close()
+    finally:
+        app.stop()
+    return out
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    """Print and return the classroom figures."""
+    seconds = 2.0 if quick else 5.0
+    out = many_tabs((1, 5) if quick else (1, 5, 10, 20), seconds)
+    out.update(big_lattice(seconds))
+    if not quick:
+        out.update(one_core(seconds))
+    return out
