@@ -73,7 +73,7 @@ OPTION_LABELS = {
     "neighbourhood": "Region shape",
     "neighbourhood_n": "N(t) measures",
     "realisation": "Step of eq. (4)",
-    "orient": "Turn wrist (eq. 10)",
+    "orient": "Tool orientation (eq. 10)",
 }
 """Labels of the Learning > Options widgets (their hints are the configuration's docstrings)."""
 
