@@ -167,13 +167,24 @@ def _best_pose(
     pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray, inv_scale2: float
 ) -> int:
     """Eq. (9) generalised: the neuron nearest target t in
-    ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances)."""
+    ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances).
+
+    The rows' plain squared distance is ``|p_t - p|^2 + w^2 chord^2`` with the chord
+    ``2 sin(angle / 2) <= angle`` (see the module), a lower bound: a neuron whose bound is not
+    below the best so far cannot win and its angle (an atan2) is not computed. The result is
+    the full scan's."""
     best = np.inf
     bmu = 0
     for j in range(pose.shape[0]):
         d0 = target[t, 0] - pose[j, 0]
         d1 = target[t, 1] - pose[j, 1]
         d2 = target[t, 2] - pose[j, 2]
+        bound = d0 * d0 + d1 * d1 + d2 * d2
+        for k in range(3, POSE_WIDTH):
+            dk = target[t, k] - pose[j, k]
+            bound += dk * dk
+        if bound >= best:
+            continue
         _relative(target, t, pose, j, M, inv_scale2)
         a = _angle(M)
         d = d0 * d0 + d1 * d1 + d2 * d2 + w2 * a * a
