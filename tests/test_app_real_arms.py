@@ -127,8 +127,13 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
             tail, head = scene.axis_arrows.points[1]
             np.testing.assert_allclose((head - tail) / np.linalg.norm(head - tail),
                                        ends[1][:, 2], atol=1e-6)
-            info = session.panels.path_info.content
-            assert "Tool roll, pitch, yaw: start" in info and "kept from the start" in info
+            panels = session.panels
+            # the tool's roll, pitch, yaw widgets show the kept orientation; no phi widgets
+            assert panels.rpy_start.visible and panels.rpy_end.visible
+            assert not panels.phi_start.visible and not panels.phi_end.visible
+            np.testing.assert_allclose(rpy_deg_to_matrix(panels.rpy_end.value), ends[1],
+                                       atol=1e-5)
+            assert "kept along the path" in panels.path_info.content
             # turn the end handle to roll 180, pitch 0, yaw 90 (tool pointing down)
             assert wait(lambda: "/path/end" in probe.node_owner)
             turned = rpy_deg_to_matrix((180.0, 0.0, 90.0))
@@ -140,7 +145,46 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
                 rpy_deg_to_matrix(session.config.path.rpy_end_deg), turned, atol=1e-9)
             np.testing.assert_allclose(
                 rpy_deg_to_matrix(session.config.path.rpy_start_deg), ends[0], atol=1e-9)
-            assert "kept from the start" not in session.panels.path_info.content
+            assert "kept along the path" not in session.panels.path_info.content
+            # the widgets follow the turned handle
+            assert wait(lambda: np.allclose(
+                rpy_deg_to_matrix(panels.rpy_end.value), turned, atol=1e-5))
+        finally:
+            probe.close()
+    finally:
+        app.stop()
+
+
+def test_a_pose_arms_tool_orientation_is_typed_in_degrees() -> None:
+    """panda's roll, pitch, yaw typed at the end turn the end handle (the start keeps its
+    orientation); a value the path refuses is one notification and the last valid one stays;
+    orient none (the point model) hides the widgets and the handles stop turning."""
+    app = App(SomikConfig(robot=RobotConfig(name="panda"),
+                          learning=LearningConfig(rows=4, cols=4, iterations=200)),
+              host="127.0.0.1", port=0)
+    try:
+        probe, session = open_tab(app)
+        try:
+            panels, scene = session.panels, session.scene
+            start = session.path_orientation()[0]
+            panels.rpy_end.value = (180.0, 0.0, 90.0)
+            assert wait(lambda: session.config.path.rpy_end_deg == (180.0, 0.0, 90.0))
+            np.testing.assert_allclose(rpy_deg_to_matrix(session.config.path.rpy_start_deg),
+                                       start, atol=1e-9)
+            w, x, y, z = scene.end_handle.wxyz
+            qx, qy, qz, qw = matrix_to_quaternion(rpy_deg_to_matrix((180.0, 0.0, 90.0)))
+            assert abs(abs(np.dot((x, y, z, w), (qx, qy, qz, qw))) - 1.0) < 1e-9
+            before = len(probe.notifications)
+            panels.rpy_start.value = (0.0, 5000.0, 0.0)  # past ten turns
+            assert wait(lambda: len(probe.notifications) > before)
+            assert "within +-3600 deg" in probe.notifications[-1][1]
+            assert wait(lambda: np.allclose(panels.rpy_start.value,
+                                            session.config.path.rpy_start_deg, atol=1e-5))
+            assert session.config.path.rpy_end_deg == (180.0, 0.0, 90.0)
+            panels.learning_options["orient"].value = "none"
+            assert wait(lambda: session.config.learning.orient == "none")
+            assert session.path_model().orientation_inputs == ()
+            assert not panels.rpy_start.visible and not panels.phi_start.visible
         finally:
             probe.close()
     finally:

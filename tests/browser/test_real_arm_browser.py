@@ -69,3 +69,36 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
         page.close()
     finally:
         app.stop()
+
+
+def test_the_pandas_tool_orientation_is_typed_in_the_path_tab(
+    browser, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """panda learns its tool's orientation: the Path tab shows the tool's roll, pitch, yaw at
+    both ends (no principal axis φ), a roll typed at the end turns the path's end orientation,
+    and the page is saved as a screenshot."""
+    app = App(SomikConfig(robot=RobotConfig(name="panda")), host="127.0.0.1", port=0)
+    try:
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.goto(f"http://127.0.0.1:{app.port}")
+        end_roll = page.get_by_label("Tool roll, pitch, yaw at end (°)")
+        end_roll.wait_for(timeout=120_000)
+        session: Session = app.wait_for_session()
+        assert page.get_by_text("Tool roll, pitch, yaw at start (°)").is_visible()
+        assert not page.get_by_text("φ start (°)").is_visible()
+        assert session.config.path.rpy_end_deg is None  # kept from the start
+        end_roll.fill("90")
+        end_roll.press("Enter")
+        assert wait(lambda: session.config.path.rpy_end_deg is not None
+                    and session.config.path.rpy_end_deg[0] == 90.0)
+        page.wait_for_timeout(1500)
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click()
+        page.wait_for_timeout(500)
+        folder = Path(os.environ.get("SOMIK_SCREENSHOT_DIR") or tmp_path_factory.mktemp("shots"))
+        shot = folder / "panda_tool_orientation.png"
+        page.screenshot(path=str(shot))
+        print(f"screenshot: {shot}")
+        page.close()
+    finally:
+        app.stop()

@@ -36,7 +36,6 @@ from somik.config import (
     is_derived,
 )
 from somik.errors import SomikError
-from somik.orientation import matrix_to_rpy_deg
 from somik.readout_methods import READOUT_METHODS
 from somik.schedule import PRESETS, preset_name
 from somik.som import eval_samples_for
@@ -289,6 +288,23 @@ class Panels:
                 "φ end (°)", config.path.phi_end_deg, step=1.0,
                 hint="Principal axis at the end, degrees from vertical",
             )
+            self.rpy_start = gui.add_vector3(
+                "Tool roll, pitch, yaw at start (°)", (0.0, 0.0, 0.0), step=0.1,
+                hint="The tool's orientation at the start: roll, pitch, yaw in degrees (turn "
+                "by roll about the world x axis, then pitch about y, then yaw about z); or turn "
+                "the start handle. Along the path the tool turns at constant speed to the end's",
+            )
+            self.rpy_end = gui.add_vector3(
+                "Tool roll, pitch, yaw at end (°)", (0.0, 0.0, 0.0), step=0.1,
+                hint="The tool's orientation at the end: roll, pitch, yaw in degrees (as at the "
+                "start); or turn the end handle",
+            )
+            self.orientation_inputs = {
+                "phi_start_deg": self.phi_start, "phi_end_deg": self.phi_end,
+                "rpy_start_deg": self.rpy_start, "rpy_end_deg": self.rpy_end,
+            }
+            """The widget of each orientation field of the path; only those the arm model
+            learns from are shown (:attr:`~somik.models.base.ArmModel.orientation_inputs`)."""
             self.tool_frame = None  # only for a branched tree: its end links
             if len(session.arm.tool_frames) > 1:
                 self.tool_frame = gui.add_dropdown(
@@ -647,6 +663,8 @@ class Panels:
         self._bind(self.end, lambda v: s.set_path(end=tuple(v)), "End")
         self._bind(self.phi_start, lambda v: s.set_path(phi_start_deg=v), "φ start")
         self._bind(self.phi_end, lambda v: s.set_path(phi_end_deg=v), "φ end")
+        self._bind(self.rpy_start, lambda v: s.set_tool_rpy("start", tuple(v)), "Tool at start")
+        self._bind(self.rpy_end, lambda v: s.set_tool_rpy("end", tuple(v)), "Tool at end")
         if self.tool_frame is not None:
             self._bind(self.tool_frame, s.set_tool_frame, "Tool frame")
         self._bind(self.mode_3d, s.set_mode_3d, "3D mode")
@@ -764,6 +782,20 @@ class Panels:
         self._set(self.phi_start, path.phi_start_deg)
         self._set(self.phi_end, path.phi_end_deg)
 
+    def show_orientation_inputs(self) -> None:
+        """Show the path's orientation widgets the arm model learns from, the others hidden,
+        and the tool's roll, pitch, yaw at the ends (the kept orientation's until one is set)."""
+        inputs = self.s.path_model().orientation_inputs
+        for name, handle in self.orientation_inputs.items():
+            if handle.visible != (name in inputs):
+                handle.visible = name in inputs
+        rpy = self.s.tool_rpy_deg()
+        if rpy is not None:
+            for handle, angles in zip((self.rpy_start, self.rpy_end), rpy, strict=True):
+                shown = tuple(round(float(a), 6) + 0.0 for a in angles)
+                if handle.value != shown:
+                    self._set(handle, shown)
+
     def sync_learning(self) -> None:
         learning = self.s.config.learning
         self._set(self.rows, learning.rows)
@@ -824,12 +856,10 @@ class Panels:
             )
         else:
             lines.append("Whole path within reach")
-        ends = self.s.path_orientation()
-        if ends is not None:  # a model that learns the tool's orientation
-            r0, r1 = (", ".join(f"{a:.1f}" for a in matrix_to_rpy_deg(R)) for R in ends)
-            kept = "" if self.s.config.path.has_orientation else (
-                " (kept from the start; turn a handle to set it)")
-            lines.append(f"Tool roll, pitch, yaw: start **{r0}°**, end **{r1}°**{kept}")
+        if self.s.tool_rpy_deg() is not None and not self.s.config.path.has_orientation:
+            lines.append("Tool orientation: the one it has on reaching the start from the home "
+                         "pose, kept along the path (type or turn a handle to set it)")
+        self.show_orientation_inputs()
         self.path_info.content = "  \n".join(lines)
 
     def show_phase(self, snap: Any) -> None:

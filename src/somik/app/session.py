@@ -50,7 +50,7 @@ from somik.config import (
     per_joint,
 )
 from somik.errors import ConfigError, SomikError, Stopped, one_line
-from somik.models import model_for
+from somik.models import ArmModel, model_for
 from somik.models.plane import ArmPlane
 from somik.orientation import matrix_to_rpy_deg, quaternion_to_matrix, rotation_error_angle
 from somik.path import PtpPath
@@ -526,15 +526,54 @@ class Session:
         self.panels.sync_path()
         self.panels.show_status()
 
+    def path_model(self) -> ArmModel:
+        """The arm model that learns the current path: the engine's, or (before the engine
+        has it) the one :func:`~somik.models.model_for` gives."""
+        model = getattr(self.engine, "model", None)
+        if model is None or self.engine.path is not self.path:
+            model = model_for(self.chain, self.path, self.config.learning)
+        return model
+
     def path_orientation(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The tool orientation the arm model learns at the path's start and end, two (3, 3)
         rotations (world frame), or None for a model that learns none (its handles only
         move)."""
-        model = getattr(self.engine, "model", None)
-        if model is None or self.engine.path is not self.path:
-            model = model_for(self.chain, self.path, self.config.learning)
-        R = model.targets(self.path, np.array([0.0, 1.0])).R_world_tool
+        R = self.path_model().targets(self.path, np.array([0.0, 1.0])).R_world_tool
         return None if R is None else (R[0], R[1])
+
+    def tool_rpy_deg(self) -> tuple[tuple[float, float, float], ...] | None:
+        """The tool's roll, pitch, yaw at the path's start and end, degrees: the path's own
+        where it gives them, else those of the orientation the model keeps; None for a model
+        that learns no orientation."""
+        ends = self.path_orientation()
+        if ends is None:
+            return None
+        path_cfg = self.config.path
+        if path_cfg.has_orientation:
+            return path_cfg.rpy_start_deg, path_cfg.rpy_end_deg
+        return tuple(tuple(float(a) for a in matrix_to_rpy_deg(R)) for R in ends)
+
+    def _with_rpy(
+        self, path_cfg: PathConfig, which: str, rpy_deg: tuple[float, float, float]
+    ) -> PathConfig:
+        """``path_cfg`` with the tool's roll, pitch, yaw at end ``which`` (``start`` or
+        ``end``) set to ``rpy_deg``; the other end keeps the orientation it has (validates:
+        ConfigError)."""
+        rpy = self.tool_rpy_deg()
+        if rpy is None:
+            raise SomikError("this arm learns no tool orientation (its path has none)")
+        both = list(rpy)
+        both[0 if which == "start" else 1] = tuple(rpy_deg)
+        return replace(path_cfg, rpy_start_deg=both[0], rpy_end_deg=both[1])
+
+    def set_tool_rpy(self, which: str, rpy_deg: tuple[float, float, float]) -> None:
+        """The tool's roll, pitch, yaw (degrees) at the path's ``start`` or ``end`` typed in;
+        the other end keeps its orientation."""
+        path_cfg = self._with_rpy(self.config.path, which, rpy_deg)
+        path = PtpPath.from_config(path_cfg)
+        if path_cfg == self.config.path:
+            return
+        self._apply_path(path_cfg, path)
 
     def _turned(
         self, path_cfg: PathConfig, which: str, wxyz: np.ndarray | None
@@ -546,12 +585,9 @@ class Session:
         if ends is None or wxyz is None or wxyz.shape != (4,) or not np.all(np.isfinite(wxyz)):
             return path_cfg
         R = quaternion_to_matrix(np.roll(wxyz, -1))  # (x, y, z, w)
-        k = 0 if which == "start" else 1
-        if rotation_error_angle(R, ends[k]) < 1e-6:
+        if rotation_error_angle(R, ends[0 if which == "start" else 1]) < 1e-6:
             return path_cfg
-        rpy = [matrix_to_rpy_deg(ends[0]), matrix_to_rpy_deg(ends[1])]
-        rpy[k] = matrix_to_rpy_deg(R)
-        return replace(path_cfg, rpy_start_deg=rpy[0], rpy_end_deg=rpy[1])
+        return self._with_rpy(path_cfg, which, tuple(float(a) for a in matrix_to_rpy_deg(R)))
 
     def drag(
         self, which: str, p_world: np.ndarray, released: bool = False,

@@ -111,6 +111,10 @@ class ArmModel(ABC):
             to decide anything.
         step_cost: the cost of one neuron's learning step relative to the planar kernel's
             (the SOM learns ``1 / step_cost`` as many neuron-iterations per slice).
+        orientation_inputs: the fields of :class:`~somik.config.PathConfig` that give the
+            orientation this model learns (the app shows a widget for each): the planar model
+            the principal axis ``phi_start_deg, phi_end_deg``, the pose model the tool's
+            ``rpy_start_deg, rpy_end_deg``; none for a model that learns the tool point only.
     """
 
     chain: Chain
@@ -118,6 +122,7 @@ class ArmModel(ABC):
     upper: np.ndarray
     kind: str = ""
     step_cost: int = 1
+    orientation_inputs: tuple[str, ...] = ()
 
     # ----------------------------------------------------------------------------------------
     # learning (somik.som)

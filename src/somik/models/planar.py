@@ -67,6 +67,7 @@ class PlanarModel(ArmModel):
 
     kind = "planar"
     step_cost = 1
+    orientation_inputs = ("phi_start_deg", "phi_end_deg")
 
     def __init__(self, chain: Chain, arm: PlanarArm) -> None:
         self.chain = chain

@@ -55,6 +55,7 @@ class PoseModel(ArmModel):
     step_cost = 8
     """A 7-joint arm's pose step (a 6 x 6 solve) costs some 8 times the planar one per neuron
     (about twice the point model's)."""
+    orientation_inputs = ("rpy_start_deg", "rpy_end_deg")
 
     def __init__(self, chain: Chain, weight: float) -> None:
         self.chain = chain
