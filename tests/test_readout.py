@@ -341,3 +341,45 @@ def test_into_limits_shifts_only_what_is_outside() -> None:
     np.testing.assert_allclose(out[0], [3.0, 0.5, 10.0])  # inside: kept
     np.testing.assert_allclose(out[1], [-4.5 + 2 * math.pi, 0.2, -10.0])  # shifted by 2 pi
     np.testing.assert_allclose(out[2], [5.0 - 2 * math.pi, 1.0, 0.0])  # 3.0: no shift fits
+
+
+def _nearest_neuron(model, neurons, path, readout, should_stop=None):  # pragma: no cover
+    """Each sample takes the angles of the neuron nearest it, a readout made up by a test.
+
+    This second paragraph is for the code's reader only."""
+    raise NotImplementedError
+
+
+def test_a_registered_readout_is_described_in_learns_help_and_the_gui_hint(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--readout's help and the GUI's Readout hint say what every registered readout does, in
+    the first paragraph of its docstring: a new readout is described without another edit."""
+    from somik.app import App
+    from somik.app.probe import open_tab
+    from somik.cli import run
+    from somik.config import LearningConfig, SomikConfig
+    from somik.readout_methods import READOUTS, describe, describe_text
+
+    monkeypatch.setitem(READOUTS, "nearest", _nearest_neuron)
+    said = ("nearest: Each sample takes the angles of the neuron nearest it, a readout made up "
+            "by a test.")
+    assert describe()["nearest"] == said.removeprefix("nearest: ")
+    assert list(describe()) == [*READOUT_METHODS, "nearest"]
+    monkeypatch.setenv("COLUMNS", "100")
+    assert run(["learn", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    for name, doc in describe().items():
+        assert f"{name}: {doc}" in text
+    assert said in text and "second paragraph" not in text
+    app = App(SomikConfig(learning=LearningConfig(rows=3, cols=3, iterations=10)),
+              host="127.0.0.1", port=0)
+    try:
+        probe, session = open_tab(app)
+        try:
+            hint = session.panels.readout.hint
+            assert hint == describe_text() and said in hint
+        finally:
+            probe.close()
+    finally:
+        app.stop()

@@ -422,9 +422,9 @@ class ReadoutConfig:
     """How a trained lattice becomes a joint trajectory."""
 
     method: ReadoutMethod = "refined"
-    """How the lattice becomes a trajectory. waypoints: every neuron, sorted along the path (the
-    paper); lookup: K path samples take their best-matching unit; refined (default): lookup
-    plus damped least squares on the exact kinematics. docs/architecture.md describes each."""
+    """How the lattice becomes a trajectory: one of the readouts of the registry
+    (somik.readout_methods; refined by default). --readout's help and the GUI's Readout hint
+    say what each does, in its own docstring's words."""
     samples: int = 100
     """K, the number of evenly spaced path samples of lookup and refined."""
     refine_steps: int = 30

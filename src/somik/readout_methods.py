@@ -83,9 +83,11 @@ def waypoints(
     readout: ReadoutConfig,
     should_stop: Callable[[], bool] | None = None,
 ) -> ReadoutResult:
-    """Every neuron is a waypoint, sorted by the path point nearest its tool tip (the paper's
-    section 3.2, "rearranged monotonously"); nothing is resampled. A neuron that cannot serve
-    on the trajectory's branch is dropped (``waypoints_dropped``)."""
+    """Every neuron is a waypoint, sorted along the path by the path point nearest its tool
+    tip (the paper's section 3.2, "rearranged monotonously").
+
+    Nothing is resampled. A neuron that cannot serve on the trajectory's branch is dropped
+    (``waypoints_dropped``)."""
     ok = neurons.usable
     keep = np.flatnonzero(ok)[np.argsort(neurons.s[ok], kind="stable")]
     t = model.targets(path, neurons.s[keep])
@@ -121,8 +123,9 @@ def lookup(
     readout: ReadoutConfig,
     should_stop: Callable[[], bool] | None = None,
 ) -> ReadoutResult:
-    """``K`` evenly spaced path samples (``readout.samples``), each takes the angles of its
-    best-matching unit."""
+    """Evenly spaced path samples, each taking the angles of its best-matching unit.
+
+    As many samples as ``readout.samples``."""
     t, q, counts = _looked_up(model, neurons, path, readout)
     stop_if_asked(should_stop, "readout")
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
@@ -137,7 +140,7 @@ def refined(
     should_stop: Callable[[], bool] | None = None,
 ) -> ReadoutResult:
     """The lookup, then damped least-squares steps on the exact forward kinematics started from
-    the SOM's answer, joint limits kept (beyond the paper; the default)."""
+    the SOM's answer, joint limits kept (beyond the paper)."""
     t, q0, counts = _looked_up(model, neurons, path, readout)
     q = model.refine(q0, t, neurons, readout, should_stop, counts)
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)
@@ -145,3 +148,19 @@ def refined(
 
 READOUT_METHODS: tuple[str, ...] = tuple(READOUTS)
 """The readout names, in the registry's order (``readout.method``'s choices)."""
+
+
+def describe() -> dict[str, str]:
+    """What each registered readout does, name -> the first paragraph of its docstring on one
+    line (the words ``--readout``'s help and the GUI's Readout hint show), in the registry's
+    order."""
+    out = {}
+    for name, fn in READOUTS.items():
+        first = (fn.__doc__ or "").strip().split("\n\n")[0]
+        out[name] = " ".join(first.replace("``", "").split())
+    return out
+
+
+def describe_text() -> str:
+    """:func:`describe` as one text: ``name: what it does`` for each readout."""
+    return " ".join(f"{name}: {text}" for name, text in describe().items())

@@ -36,7 +36,7 @@ from somik.config import (
     is_derived,
 )
 from somik.errors import SomikError
-from somik.readout_methods import READOUT_METHODS
+from somik.readout_methods import READOUT_METHODS, describe_text
 from somik.schedule import PRESETS, preset_name
 from somik.som import eval_samples_for
 from somik.tracking import metric_label
@@ -412,8 +412,7 @@ class Panels:
                 self.readout = gui.add_dropdown(
                     "Readout", READOUT_METHODS,
                     initial_value=config.readout.method,
-                    hint="waypoints: every neuron sorted along the path (the paper); lookup: "
-                    "best unit per path sample; refined: lookup + exact least squares",
+                    hint=describe_text(),  # what each readout's docstring says
                 )
                 self.wrist = gui.add_checkbox(
                     "Wrist lattice", False,

@@ -21,6 +21,7 @@ import tyro
 
 from somik.arms import PUBLISHED_ARMS, RobotName
 from somik.errors import SomikError, one_line
+from somik.readout_methods import READOUT_METHODS, describe_text
 
 DESCRIPTION = (
     "somik: inverse kinematics of a robot arm by a Kohonen self-organising map "
@@ -32,6 +33,14 @@ def option(metavar: str) -> Any:
     """tyro marker of an option shown as ``metavar`` (words a person reads, not a type) whose
     default its help text names (tyro's own "(default: None)" would say nothing)."""
     return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
+def readout_option(lead: str) -> Any:
+    """tyro marker of ``--readout``: the registry's names as its metavar and, after ``lead``,
+    what each readout does in its own docstring's words
+    (:func:`somik.readout_methods.describe_text`), so that a new readout is described too."""
+    return tyro.conf.arg(metavar="{" + ",".join(READOUT_METHODS) + "}",
+                         help=f"{lead} {describe_text()}", help_behavior_hint="")
 
 
 RobotOption = Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")]

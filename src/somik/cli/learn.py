@@ -19,11 +19,10 @@ import tyro
 
 from somik import config as config_io
 from somik.arms import arm_setup, with_robot
-from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
+from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option, readout_option
 from somik.config import Orient, ReadoutMethod, SomikConfig
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.readout_methods import READOUT_METHODS
 from somik.robot import Chain
 from somik.schedule import PRESETS, with_schedule
 from somik.som import Snapshot, SomEngine, eval_samples_for
@@ -186,7 +185,8 @@ def learn(
     seed: Annotated[int | None, option("S")] = None,
     schedule: Annotated[str | None, option("PRESET_OR_TOML")] = None,
     readout: Annotated[
-        ReadoutMethod | None, option("{" + ",".join(READOUT_METHODS) + "}")
+        ReadoutMethod | None,
+        readout_option("How the lattice becomes a trajectory (default refined)."),
     ] = None,
     samples: Annotated[int | None, option("K")] = None,
     urdf: Annotated[Path | None, option("PATH")] = None,
@@ -223,7 +223,6 @@ def learn(
         iterations: Learning iterations (default 20000, or the schedule's length).
         seed: Seed of the initial lattice and of the path samples drawn (default 0).
         schedule: Preset paper (Table 1, the default), fast or unsuitable, or a TOML file.
-        readout: How the lattice becomes a trajectory (default refined).
         samples: Path samples of the lookup and refined readouts (default 100).
         urdf: URDF of a serial-chain arm (default the bundled arm of the paper).
         robot: A published arm by name, with its tool frame (needs pip install

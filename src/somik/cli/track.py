@@ -18,10 +18,9 @@ import numpy as np
 import tyro
 
 from somik.arms import arm_setup, with_robot
-from somik.cli import RobotOption, ToolFrameOption, option
+from somik.cli import RobotOption, ToolFrameOption, option, readout_option
 from somik.config import ReadoutMethod, SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
-from somik.readout_methods import READOUT_METHODS
 
 
 def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) -> object:
@@ -55,7 +54,9 @@ def track(
     kd: Annotated[tuple[float, ...] | None, option("[KD ...]")] = None,
     rate: Annotated[float | None, option("HZ")] = None,
     readout: Annotated[
-        ReadoutMethod | None, option("{" + ",".join(READOUT_METHODS) + "}")
+        ReadoutMethod | None,
+        readout_option("Readout of the lattice learned here when no trajectory is given "
+                       "(default refined)."),
     ] = None,
     urdf: Annotated[Path | None, option("FILE.urdf")] = None,
     robot: RobotOption = None,
@@ -79,8 +80,6 @@ def track(
         kd: Derivative gain, N m s/rad: one value for all joints or one per joint; the flag
             alone: from the arm (default: the paper's 20 for the bundled arm).
         rate: Control rate, Hz (default 1000).
-        readout: Readout of the lattice learned here when no trajectory is given (default
-            refined).
         urdf: URDF of the arm (default the config's, else the bundled arm of the paper); a
             trajectory's joint columns must be this arm's joints.
         robot: A published arm by name, with its tool frame (needs pip install
