@@ -28,6 +28,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from somik._twin import runnable
 from somik.errors import SomikError
 
 # --------------------------------------------------------------------------------------------
@@ -441,7 +442,7 @@ class RigidBodyModel:
         if np.any(self.mass < 0):
             raise SomikError(f"body masses must be >= 0 kg, got {self.mass.tolist()}")
         self.a_base = -self.gravity_world
-        self._ws = new_workspace(n)
+        self._ws = runnable(new_workspace)(n)
         self._zero = np.zeros(n)
 
     def arrays(self) -> tuple[np.ndarray, ...]:
@@ -455,18 +456,20 @@ class RigidBodyModel:
         """``M(q) (n, n)``, kg m^2: symmetric, positive definite when every joint moves mass."""
         q = self._q("q", q)
         R, p, cws = self._ws[0], self._ws[1], self._ws[3]
-        joint_frames(self.axes, self.T_parent_joint, q, R, p)
+        runnable(joint_frames)(self.axes, self.T_parent_joint, q, R, p)
         out = np.empty((self.n_joints, self.n_joints))
-        crba(self.axes, R, p, self.mass, self.com, self.inertia, cws, out)
+        runnable(crba)(self.axes, R, p, self.mass, self.com, self.inertia, cws, out)
         return out
 
     def inverse_dynamics(self, q: Any, qd: Any, qdd: Any) -> np.ndarray:
         """``tau = M(q) qdd + C(q, qd) qd + g(q)`` (n,), N m, by RNEA."""
         q, qd, qdd = self._q("q", q), self._q("qd", qd), self._q("qdd", qdd)
         R, p, rws = self._ws[0], self._ws[1], self._ws[2]
-        joint_frames(self.axes, self.T_parent_joint, q, R, p)
+        runnable(joint_frames)(self.axes, self.T_parent_joint, q, R, p)
         out = np.empty(self.n_joints)
-        rnea(self.axes, R, p, self.mass, self.com, self.inertia, qd, qdd, self.a_base, rws, out)
+        runnable(rnea)(
+            self.axes, R, p, self.mass, self.com, self.inertia, qd, qdd, self.a_base, rws, out
+        )
         return out
 
     def bias(self, q: Any, qd: Any) -> np.ndarray:
@@ -481,7 +484,7 @@ class RigidBodyModel:
         """``qdd = M(q)^-1 (tau - b(q, qd))`` (n,), rad/s^2."""
         q, qd, tau = self._q("q", q), self._q("qd", qd), self._q("tau", tau)
         out = np.empty(self.n_joints)
-        ok = forward_dynamics(*self.arrays(), self._zero, q, qd, tau, out, *self._ws)
+        ok = runnable(forward_dynamics)(*self.arrays(), self._zero, q, qd, tau, out, *self._ws)
         if not ok:
             raise SomikError(
                 "the mass matrix is not positive definite: every joint must move a body with "
@@ -494,7 +497,7 @@ class RigidBodyModel:
         q, qd = self._q("q", q), self._q("qd", qd)
         kinetic = 0.5 * float(qd @ self.mass_matrix(q) @ qd)
         R, p = self._ws[0], self._ws[1]
-        joint_frames(self.axes, self.T_parent_joint, q, R, p)
+        runnable(joint_frames)(self.axes, self.T_parent_joint, q, R, p)
         rot = np.eye(3)
         pos = np.zeros(3)
         potential = 0.0

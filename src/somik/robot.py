@@ -33,6 +33,7 @@ import trimesh
 import yourdfpy
 from lxml import etree
 
+from somik._twin import python_twin, runnable
 from somik.config import read_user_file
 from somik.data import bundled_urdf, data_root
 from somik.errors import SomikError, UrdfError
@@ -554,14 +555,17 @@ class Chain:
             )
         return np.require(q2, np.float64, ("C", "A", "W")), single
 
-    def fk(self, q: np.ndarray) -> np.ndarray:
+    def fk(self, q: np.ndarray, *, compiled: bool = True) -> np.ndarray:
         """Root-frame transforms of ``frame_names``: ``q (N, n) -> (N, n+1, 4, 4)``.
 
-        A single ``q (n,)`` gives ``(n+1, 4, 4)``.
+        A single ``q (n,)`` gives ``(n+1, 4, 4)``. ``compiled=False`` runs the kernel's
+        Python twin (the same numbers, :mod:`somik._twin`): for a few configurations at
+        start-up, which then wait for no compile.
         """
         q2, single = self._batch(q)
         frames = np.empty((q2.shape[0], self.n_joints + 1, 4, 4))
-        _fk_kernel(self.T_parent_joint, self.axes, self.T_last_tool, q2, frames)
+        kernel = runnable(_fk_kernel) if compiled else python_twin(_fk_kernel)
+        kernel(self.T_parent_joint, self.axes, self.T_last_tool, q2, frames)
         return frames[0] if single else frames
 
     def tool_position(self, q: np.ndarray) -> np.ndarray:
@@ -576,7 +580,7 @@ class Chain:
         """
         q2, single = self._batch(q)
         J = np.empty((q2.shape[0], 6, self.n_joints))
-        _jacobian_kernel(self.fk(q2), self.axes, J)
+        runnable(_jacobian_kernel)(self.fk(q2), self.axes, J)
         return J[0] if single else J
 
 
@@ -1060,7 +1064,9 @@ def planar_view(chain: Chain) -> PlanarArm | None:
     if n < 3:
         return None
     q_ref = home_pose(chain)
-    frames = chain.fk(q_ref)  # parallelism does not depend on the waist and pitch angles
+    # parallelism does not depend on the waist and pitch angles (the FK of this function's
+    # two poses is interpreted, so that loading an arm compiles nothing)
+    frames = chain.fk(q_ref, compiled=False)
     axes_world = np.einsum("nij,nj->ni", frames[:-1, :3, :3], chain.axes)
     waist_axis = axes_world[0]
     if abs(abs(waist_axis[2]) - 1.0) > _PLANAR_TOL:
@@ -1078,7 +1084,7 @@ def planar_view(chain: Chain) -> PlanarArm | None:
     side = pitch[:2] / np.linalg.norm(pitch[:2])  # along the pitch axis
     forward = np.array([side[1], -side[0]])  # pitch x z: a positive angle tilts toward it
     q_ref[:k] = 0.0  # the reference pose: waist and pitch joints at 0, the rest held
-    points = chain.fk(q_ref)[:, :3, 3]
+    points = chain.fk(q_ref, compiled=False)[:, :3, 3]
     waist_xy = points[0, :2]
     chain_points = np.vstack([points[planar], points[-1]])  # pitch axes, then the tool
     rel = chain_points - np.array([*waist_xy, 0.0])

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from somik import _kernels
+from somik._twin import runnable
 from somik.config import LearningConfig
 from somik.errors import SomikError
 from somik.models import ArmModel, Targets, model_for
@@ -300,11 +301,11 @@ class SomEngine:
         for a in range(0, K, _METRICS_PART):
             if a and should_stop is not None and should_stop():
                 return False
-            _kernels.lattice_metrics_part(
+            runnable(_kernels.lattice_metrics_part)(
                 self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
                 min(K, a + _METRICS_PART), wins, sums,
             )
-        qe, te, dead = _kernels.lattice_metrics_of(wins, sums, K)
+        qe, te, dead = runnable(_kernels.lattice_metrics_of)(wins, sums, K)
         self._measured = float(qe), float(te), int(dead)
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True

@@ -6,8 +6,13 @@ server starts once its URL is served, what a tab does in the order a student doe
 (forward kinematics, the initial lattice and its metrics), Learn (the SOM kernel), the readout,
 Track (the tracking simulation). Each kernel is called with the array types the session passes,
 so a tab that opens afterwards compiles nothing (the tests check the numba dispatchers'
-signatures). A tab that opens or learns while the warm-up is still compiling waits only for the
-kernel it needs next; the page itself is never held back.
+signatures). The page itself is never held back.
+
+The thread holds numba's compiler lock from its first compile to its last, so a tab that opens
+or learns meanwhile never waits for a compile: a kernel it calls that is not compiled yet runs
+as its Python twin (:func:`somik._twin.runnable`, the same code interpreted, results equal to
+the bit), and the first call after the kernel is compiled runs compiled. A tab's first learning
+frame on a fresh install comes a few tens of milliseconds after Learn, as on a warm one.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import threading
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
 
 from somik.path import PtpPath
 from somik.readout import read_out
@@ -59,7 +65,8 @@ class WarmUp:
 
     def _run(self, arm: SharedArm) -> None:
         try:
-            warm_up(arm)
+            with global_compiler_lock:  # a session's uncompiled kernel runs as its twin meanwhile
+                warm_up(arm)
         except Exception as exc:  # a session meets the same problem and reports it in its tab
             self.error = exc
         finally:

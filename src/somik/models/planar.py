@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik import _kernels
+from somik._twin import runnable
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
 from somik.models.joints import dls, into_limits, unwrap, wrap_pi
 from somik.models.plane import ArmPlane
@@ -95,11 +96,11 @@ class PlanarModel(ArmModel):
 
     def weights(self, state: np.ndarray) -> np.ndarray:
         """Arm-plane wrist (r, z) of every neuron, eq. (8) with a = 1: ``(N, 3) -> (N, 2)``."""
-        return _kernels.wrist_positions(state, self.arm.lengths, self.arm.L0)
+        return runnable(_kernels.wrist_positions)(state, self.arm.lengths, self.arm.L0)
 
     def tips(self, state: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Arm-plane tool tip (r, z), eq. (8) with a = 0: ``(N, 3) -> (N, 2)``."""
-        return _kernels.tip_positions(state, self.arm.lengths, self.arm.L0)
+        return runnable(_kernels.tip_positions)(state, self.arm.lengths, self.arm.L0)
 
     def learn(
         self,
@@ -112,7 +113,7 @@ class PlanarModel(ArmModel):
         learning: LearningConfig,
     ) -> int:
         """Eqs. (9), (4) and (10) in :func:`somik._kernels.train_planar`."""
-        return _kernels.train_planar(
+        return runnable(_kernels.train_planar)(
             state,
             weights,
             grid,
@@ -139,7 +140,7 @@ class PlanarModel(ArmModel):
         if np.all(azimuth == azimuth[0]):
             waist = np.full(len(tips), azimuth[0])
         else:
-            waist = azimuth[_kernels.nearest(tips, eval_targets.tip)]
+            waist = azimuth[runnable(_kernels.nearest)(tips, eval_targets.tip)]
         waist = np.clip(waist, arm.waist_lower, arm.waist_upper)
         return arm.to_q(waist, state)
 
@@ -150,8 +151,8 @@ class PlanarModel(ArmModel):
         arm = self.arm
         theta = np.ascontiguousarray(arm.theta_of(q) if state is None else state)
         waist = q[:, arm.waist_index]
-        wrist = _kernels.wrist_positions(theta, arm.lengths, arm.L0)
-        tip = _kernels.tip_positions(theta, arm.lengths, arm.L0)
+        wrist = runnable(_kernels.wrist_positions)(theta, arm.lengths, arm.L0)
+        tip = runnable(_kernels.tip_positions)(theta, arm.lengths, arm.L0)
         return (arm.from_plane(waist, wrist[:, 0], wrist[:, 1]),
                 arm.from_plane(waist, tip[:, 0], tip[:, 1]))
 

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik import _kernels
+from somik._twin import runnable
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
 from somik.models.joints import dls, stop_if_asked, unwrap
 from somik.robot import Chain
@@ -69,7 +70,7 @@ class PointModel(ArmModel):
     ) -> int:
         """Eq. (9) on the world tool point, eq. (4) by a damped least-squares step."""
         chain = self.chain
-        return _kernels.train_general(
+        return runnable(_kernels.train_general)(
             state, weights, grid, np.ascontiguousarray(chain.T_parent_joint),
             np.ascontiguousarray(chain.axes), np.ascontiguousarray(chain.T_last_tool),
             self.lower, self.upper, np.ascontiguousarray(targets.match, dtype=float),

@@ -1,0 +1,65 @@
+"""A compiled kernel's Python twin: the kernel run while numba is still compiling it.
+
+With an empty numba cache (a fresh install) the server compiles its kernels for seconds after it
+starts (:mod:`somik.app.warmup`); a tab that learns in that time would wait for them. Instead,
+:func:`runnable` hands such a call the kernel's *twin*: the kernel's own Python source run by
+the interpreter, every compiled helper it calls replaced by that helper's twin. It is the same
+code, not a second implementation, so it gives the compiled kernel's results to the bit: the
+same IEEE double operations in the same order (numba compiles without fast-math, so nothing is
+reordered or fused) and the same C library for ``math.sin``, ``cos``, ``atan2``, ``acos``,
+``exp`` (``sqrt`` is correctly rounded in both). The tests compare twin and kernel to the bit
+on whole learning runs. A twin is some hundred times slower than the compiled kernel (about
+1 ms per iteration of a 10 x 10 lattice early in Table 1), fast enough for the few iterations
+of a tab's first frames; the next call after the compile has finished runs compiled.
+"""
+
+from __future__ import annotations
+
+import functools
+import types
+from collections.abc import Callable
+from typing import Any
+
+from numba.core.compiler_lock import global_compiler_lock
+from numba.core.registry import CPUDispatcher
+
+
+@functools.cache
+def python_twin(kernel: CPUDispatcher) -> Callable[..., Any]:
+    """The plain-Python function of ``kernel`` (a ``numba.njit`` function), whose calls of
+    other compiled kernels go to their twins (made once per kernel)."""
+    return _twin(kernel, {})
+
+
+def _twin(kernel: CPUDispatcher, made: dict[CPUDispatcher, Callable[..., Any]]) -> Callable:
+    if kernel in made:
+        return made[kernel]
+    f = kernel.py_func
+    names = dict(f.__globals__)
+    twin = types.FunctionType(f.__code__, names, f.__name__, f.__defaults__, f.__closure__)
+    made[kernel] = twin  # before the helpers: a kernel that calls itself finds its twin
+    for name in f.__code__.co_names:
+        value = names.get(name)
+        if isinstance(value, CPUDispatcher):
+            names[name] = _twin(value, made)
+    return twin
+
+
+def _another_thread_compiles() -> bool:
+    """Whether another thread holds numba's compiler lock (a compile or a cache load)."""
+    lock = global_compiler_lock._lock  # numba's re-entrant lock: this thread's own is free
+    if lock.acquire(blocking=False):
+        lock.release()
+        return False
+    return True
+
+
+def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
+    """``kernel`` itself, or its :func:`python_twin` when ``kernel`` has no compiled version
+    yet and another thread is compiling (the server's warm-up holds numba's compiler lock
+    while it compiles): a call then runs at once, interpreted, instead of waiting for the
+    compile. Where no other thread compiles (the command line), the kernel compiles in this
+    thread on its first call, as any numba function does."""
+    if kernel.signatures or not _another_thread_compiles():
+        return kernel
+    return python_twin(kernel)
