@@ -14,13 +14,9 @@ update it maps each update into joint space (the closed-form two-link step of eq
 joint limits, eq. (10)); both include their metrics-free training loop only, except that
 somik's run also records its metrics history.
 
-The kernel against MiniSom at every lattice size (10x10, 20x20, 50x50, 100x100): the SOM kernel
-alone (``train_planar``, the paper's whole schedule of 2x10^4 iterations on the engine's own
-targets, no metrics) against MiniSom's ``train`` on the same targets (at most 2000 of them at
-the largest sizes: its cost per iteration does not depend on the iteration).
-
-Cold start of the CLI: ``somik learn`` (the paper's scenario) timed as a whole process, first
-with an empty numba cache (every kernel compiled), then again with the cache that run wrote.
+The kernel alone against MiniSom at every lattice size is ``somik bench --only kernel``
+(:mod:`somik.benchmarks.kernel`); ``somik learn`` and ``somik serve`` from an empty numba cache
+against a warm one are ``somik bench --only startup`` (:mod:`somik.benchmarks.startup`).
 """
 
 from __future__ import annotations
@@ -75,90 +71,6 @@ def _minisom_rate(targets: np.ndarray, seed: int) -> float:
     start = time.perf_counter()
     som.train(targets, len(targets))
     return len(targets) / (time.perf_counter() - start)
-
-
-def _kernel_rate(engine: SomEngine, repeats: int) -> float:
-    """Iterations/s of the model's learning kernel alone over the engine's whole schedule."""
-    total = engine.total
-    targets = engine.targets(engine.planned_samples())
-    n_t, alpha = engine.schedule.tables(total, start=0)
-    model = engine.model
-    best = np.inf
-    for _ in range(repeats + 1):  # the first call may compile
-        state = engine._theta0.copy()
-        weights = model.weights(state)
-        start = time.perf_counter()
-        model.learn(state, weights, engine._grid, targets, engine._radius_of(n_t), alpha,
-                    engine.learning)
-        best = min(best, time.perf_counter() - start)
-    return total / best
-
-
-def _minisom_rate_at(size: int, targets: np.ndarray, repeats: int) -> float:
-    """MiniSom iterations/s on a ``size x size`` map over (at most 2000 of) ``targets``."""
-    from minisom import MiniSom
-
-    n = min(len(targets), 20_000 if size <= 20 else 2_000)
-    best = np.inf
-    for seed in range(repeats):
-        som = MiniSom(size, size, 2, sigma=3.0, learning_rate=0.35,
-                      neighborhood_function="bubble", random_seed=seed)  # fmt: skip
-        start = time.perf_counter()
-        som.train(targets[:n], n)
-        best = min(best, time.perf_counter() - start)
-    return n / best
-
-
-def kernel_vs_minisom(sizes: tuple[int, ...], repeats: int) -> dict[str, float]:
-    """Print and return the kernel's and MiniSom's iterations/s and their ratio per size."""
-    chain = load_chain()
-    path = PtpPath.from_config(PathConfig())
-    out: dict[str, float] = {}
-    print("lattice   somik kernel it/s   MiniSom it/s   ratio (target >= 10x)")
-    for size in sizes:
-        engine = SomEngine(chain, path, LearningConfig(rows=size, cols=size))
-        somik = _kernel_rate(engine, repeats)
-        targets = engine.targets(engine.planned_samples()).match
-        minisom = _minisom_rate_at(size, targets, repeats)
-        out[f"kernel_iterations_per_s_{size}x{size}"] = somik
-        out[f"minisom_iterations_per_s_{size}x{size}"] = minisom
-        out[f"kernel_ratio_{size}x{size}"] = somik / minisom
-        print(f"{size:3d}x{size:<3d}  {somik:17.0f}   {minisom:12.0f}   {somik / minisom:6.1f} x")
-    return out
-
-
-def _cli_learn_s(cache_dir: str) -> float:
-    """Wall time of one whole ``somik learn`` process with ``cache_dir`` as numba's cache, s."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "somik", "learn"], env=env, capture_output=True,
-                   check=True)  # fmt: skip
-    return time.perf_counter() - start
-
-
-def cli_cold_start(repeats: int) -> dict[str, float]:
-    """``somik learn`` with an empty numba cache against the same with the cache warm (one
-    fresh cache per repeat; min and median of the repeats)."""
-    cold, warm = [], []
-    for _ in range(repeats):
-        with tempfile.TemporaryDirectory() as cache:
-            cold.append(_cli_learn_s(cache))
-            warm.append(_cli_learn_s(cache))
-    ratio = [c / w for c, w in zip(cold, warm, strict=True)]
-    print(
-        f"somik learn, empty numba cache:               {min(cold):6.2f} s min, "
-        f"{np.median(cold):.2f} s median"
-    )
-    print(
-        f"somik learn, warm cache:                      {min(warm):6.2f} s min, "
-        f"{np.median(warm):.2f} s median"
-    )
-    print(f"cold / warm (target <= 2x):                   {np.median(ratio):6.2f} x median")
-    return {
-        "cli_learn_cold_s": float(np.median(cold)),
-        "cli_learn_warm_s": float(np.median(warm)),
-        "cli_learn_cold_over_warm": float(np.median(ratio)),
-    }
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -219,8 +131,6 @@ def run(quick: bool = False) -> dict[str, float]:
     figures["topographic_error_seed0"] = float(quality[0, 1])
     figures["dead_units_seed0"] = float(quality[0, 2])
     figures["quantisation_error_mean_m"] = float(quality[:, 0].mean())
-    figures.update(kernel_vs_minisom((10, 20) if quick else (10, 20, 50, 100), 2 if quick else 3))
-    figures.update(cli_cold_start(1 if quick else 3))
     return figures
 
 

@@ -14,15 +14,13 @@ sending the messages a browser sends, and time what comes back:
   the paper's whole schedule (2x10^4 iterations, 10x10) arriving back;
 - a classroom: :mod:`somik.benchmarks.classroom` (many tabs on one ``somik serve``, what one
   core holds, a 100x100 lattice; also ``somik bench --only classroom``);
-- cold start: ``somik serve`` started as its own process with an empty numba cache, then again
-  with the cache that run wrote: seconds to its page (HTTP 200), to a tab's Learn button, and
-  from the first Learn click to the first lattice frame of learning.
+- cold start: :mod:`somik.benchmarks.startup` (``somik bench --only startup``: ``somik serve``
+  and ``somik learn`` from an empty numba cache against a warm one).
 """
 
 from __future__ import annotations
 
 import statistics
-import tempfile
 import time
 
 import numpy as np
@@ -37,45 +35,6 @@ def _stream_rate(probe: Probe, seconds: float) -> float:
     t0 = time.perf_counter()
     time.sleep(seconds)
     return probe.count("/som/tips", t0) / (time.perf_counter() - t0)
-
-
-def _serve_timings(cache_dir: str) -> tuple[float, float, float]:
-    """``somik serve`` as a fresh process: seconds to its page, to a tab's Learn button, and
-    from the first Learn click to the first learning frame."""
-    start = time.perf_counter()
-    with classroom.served(env={"NUMBA_CACHE_DIR": cache_dir}) as (url, _):
-        page_s = time.perf_counter() - start
-        probe = Probe(url, timeout=60.0)
-        try:
-            probe.uuid("Learn", timeout=300.0)
-            tab_s = time.perf_counter() - start
-            t0 = probe.click("Learn")
-            probe.wait_for(lambda: probe.count("/som/tips", t0) > 0, 300.0)
-            first = probe.first_after("/som/tips", t0)
-            frame_s = float("nan") if first is None else first - t0
-        finally:
-            probe.close()
-    return page_s, tab_s, frame_s
-
-
-def cold_start(repeats: int) -> dict[str, float]:
-    """``somik serve`` with an empty numba cache and then warm (medians of ``repeats``)."""
-    cold, warm = [], []
-    for _ in range(repeats):
-        with tempfile.TemporaryDirectory() as cache:
-            cold.append(_serve_timings(cache))
-            warm.append(_serve_timings(cache))
-    c, w = np.median(cold, axis=0), np.median(warm, axis=0)
-    print("somik serve               empty numba cache   warm cache   cold/warm")
-    for k, label in enumerate(("to its page", "to a tab's Learn button", "Learn -> first frame")):
-        print(f"{label:24s}  {c[k]:10.2f} s   {w[k]:10.2f} s   {c[k] / w[k]:6.2f} x")
-    print("(targets: page cold/warm <= 2x; first Learn of a fresh server <= 0.3 s)")
-    return {
-        "serve_page_cold_s": float(c[0]), "serve_page_warm_s": float(w[0]),
-        "serve_tab_cold_s": float(c[1]), "serve_tab_warm_s": float(w[1]),
-        "serve_first_learn_frame_cold_s": float(c[2]),
-        "serve_first_learn_frame_warm_s": float(w[2]),
-    }  # fmt: skip
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -170,6 +129,5 @@ def run(quick: bool = False) -> dict[str, float]:
         f"live re-learn, release -> full-schedule path: {out['live_relearn_release_ms']:6.1f} ms "
         "(paper schedule, 2x10^4 iterations)"
     )
-    out.update(cold_start(1 if quick else 3))
     out.update(classroom.run(quick))
     return out

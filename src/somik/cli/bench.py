@@ -6,12 +6,12 @@ import importlib
 from typing import Literal
 
 Area = Literal[
-    "kinematics", "learning", "readout", "tracking", "serving", "classroom", "schedule",
-    "tune", "arms", "pose",
+    "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving",
+    "classroom", "schedule", "tune", "arms", "pose",
 ]
 AREAS: tuple[Area, ...] = (
-    "kinematics", "learning", "readout", "tracking", "serving", "schedule", "tune", "arms",
-    "pose",
+    "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving", "schedule",
+    "tune", "arms", "pose",
 )
 """The areas a full ``somik bench`` runs (serving includes classroom)."""
 

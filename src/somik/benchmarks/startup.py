@@ -1,0 +1,116 @@
+"""Start-up figures: a fresh install (empty numba cache) against a warm one, whole processes.
+
+Each repeat gives numba a new, empty cache folder (``NUMBA_CACHE_DIR``), runs the command once
+(cold: every kernel compiled) and then again with the cache that run wrote (warm), so each
+cold/warm ratio pairs two runs taken moments apart on the same machine; the medians over the
+repeats are printed.
+
+- ``somik learn`` (the paper's scenario, the default output) from start to exit;
+- ``somik serve`` started as its own process: seconds to its page (HTTP 200), to a tab's Learn
+  button (a headless tab, :class:`somik.app.probe.Probe`, connects as soon as the page is
+  served; a tab's widgets arrive once its session is built), and from a click of Learn the
+  moment the button arrives to the tab's first lattice frame (the initial lattice, drawn again
+  by the click) and to its first learning frame (the first frame drawn after a learning step:
+  it also marks the step's target). On a fresh install the server is still compiling then: the
+  tab learns on the kernels' Python twins until the compile is done (:mod:`somik.app.warmup`).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from somik.app.probe import Probe
+from somik.benchmarks import classroom
+
+
+def _learn_s(cache_dir: str) -> float:
+    """Wall time of one whole ``somik learn`` process with ``cache_dir`` as numba's cache, s."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "somik", "learn"], env=env, capture_output=True,
+                   check=True)  # fmt: skip
+    return time.perf_counter() - start
+
+
+def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
+    """``somik serve`` as a fresh process: seconds to its page, to a tab's Learn button, and
+    from the first Learn click to the first lattice frame and to the first learning frame."""
+    start = time.perf_counter()
+    with classroom.served(env={"NUMBA_CACHE_DIR": cache_dir}) as (url, _):
+        page_s = time.perf_counter() - start
+        probe = Probe(url, timeout=60.0)
+        try:
+            probe.uuid("Learn", timeout=300.0)  # a tab's widgets come once its session is built
+            tab_s = time.perf_counter() - start
+            t0 = probe.click("Learn")
+            # the click redraws the initial lattice; a learning frame also marks its target
+            probe.wait_for(lambda: probe.first_after("/som/target", t0) is not None, 300.0)
+            first = probe.first_after("/som/tips", t0)
+            learned = probe.first_after("/som/target", t0)
+            frame_s = float("nan") if first is None else first - t0
+            learning_s = float("nan") if learned is None else learned - t0
+        finally:
+            probe.close()
+    return page_s, tab_s, frame_s, learning_s
+
+
+def learn_cold_start(repeats: int) -> dict[str, float]:
+    """``somik learn`` with an empty numba cache against the same with that cache warm."""
+    cold, warm = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            cold.append(_learn_s(cache))
+            warm.append(_learn_s(cache))
+    ratio = np.median([c / w for c, w in zip(cold, warm, strict=True)])
+    print(f"somik learn, whole process ({repeats} pairs)   empty numba cache   warm cache"
+          "   cold/warm")  # fmt: skip
+    print(f"{'  paper scenario, start to exit':40s} {np.median(cold):10.2f} s  "
+          f"{np.median(warm):9.2f} s  {ratio:7.2f} x   (target <= 2x)")  # fmt: skip
+    return {"learn_cold_s": float(np.median(cold)), "learn_warm_s": float(np.median(warm)),
+            "learn_cold_over_warm": float(ratio)}  # fmt: skip
+
+
+def serve_cold_start(repeats: int) -> dict[str, float]:
+    """``somik serve`` with an empty numba cache and then warm (medians of ``repeats``)."""
+    cold, warm = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            cold.append(_serve_s(cache))
+            warm.append(_serve_s(cache))
+    c, w = np.median(cold, axis=0), np.median(warm, axis=0)
+    ratio = np.median(np.asarray(cold) / np.asarray(warm), axis=0)
+    print(f"somik serve, own process ({repeats} pairs)      empty numba cache   warm cache"
+          "   cold/warm")  # fmt: skip
+    labels = (
+        "  start to its page (target <= 2x)",
+        "  start to a tab's Learn button",
+        "  Learn click to first lattice frame",
+        "  Learn click to first learning frame",
+    )
+    for k, label in enumerate(labels):
+        print(f"{label:40s} {c[k]:10.2f} s  {w[k]:9.2f} s  {ratio[k]:7.2f} x")
+    print("  (target: the first Learn of a fresh server streams within 0.3 s)")
+    keys = ("page", "tab", "first_frame", "first_learning_frame")
+    out: dict[str, float] = {}
+    for k, key in enumerate(keys):
+        out[f"serve_{key}_cold_s"] = float(c[k])
+        out[f"serve_{key}_warm_s"] = float(w[k])
+    out["serve_page_cold_over_warm"] = float(ratio[0])
+    return out
+
+
+def run(quick: bool = False) -> dict[str, float]:
+    """Print and return the start-up figures."""
+    repeats = 1 if quick else 3
+    if hasattr(os, "getloadavg"):
+        print(f"load average at start: {os.getloadavg()[0]:.1f} (the ratios pair runs moments "
+              "apart)")  # fmt: skip
+    out = learn_cold_start(repeats)
+    out.update(serve_cold_start(repeats))
+    return out
