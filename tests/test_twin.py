@@ -137,13 +137,14 @@ twins_only = not _kernels.train_planar.signatures and not _kernels.lattice_metri
 release.set()
 thread.join()
 compiled = SomEngine(chain, path, learning).run()
+initial = SomEngine(chain, path, learning).snapshot()
 print(json.dumps({
     "twins_only": twins_only,
     "compiled_now": bool(_kernels.train_planar.signatures),
     "same_q": bool(np.array_equal(interpreted.q, compiled.q)),
     "same_tips": bool(np.array_equal(interpreted.p_tip, compiled.p_tip)),
     "same_history": bool(np.array_equal(interpreted.history, compiled.history)),
-    "learned": bool(not np.array_equal(interpreted.q, engine._theta0.reshape(interpreted.q.shape))),
+    "learned": bool(not np.array_equal(interpreted.q, initial.q)),
 }))
 """
 
