@@ -361,3 +361,41 @@ def test_a_step_against_a_joint_limit_is_clamped_and_solved_again() -> None:
     np.testing.assert_allclose(
         q_kernel[0], pk.clamped_step(J, e_kernel, q, chain.lower, chain.upper, lam2),
         atol=1e-12)
+
+
+def test_the_pose_model_starts_in_the_middle_of_the_limits_and_reaches_the_path() -> None:
+    """learning.initial_angles auto: the pose model draws eq. (6)'s numbers into the middle
+    quarter of each joint's range (uniform: eq. (6) itself, the planar model's auto); on panda's
+    default path nearly every neuron then ends on the path, where eq. (6)'s uniform starts
+    leave about a third stranded against a joint limit (docs/algorithm.md)."""
+    from somik.arms import default_path
+
+    chain = arm("panda")
+    path = PtpPath.from_config(default_path(chain))
+    middle = SomEngine(chain, path, LearningConfig())
+    uniform = SomEngine(chain, path, LearningConfig(initial_angles="uniform"))
+    assert middle.model.initial_angles == "middle" and uniform.model.kind == "pose"
+    lo, hi = np.maximum(chain.lower, -np.pi), np.minimum(chain.upper, np.pi)
+    draws = (uniform.snapshot().q.reshape(-1, 7) - lo) / (hi - lo)  # eq. (6)'s O in [0, 1)
+    assert draws.min() >= 0.0 and draws.max() < 1.0 and draws.max() > 0.95
+    np.testing.assert_allclose(middle.snapshot().q.reshape(-1, 7),
+                               0.5 * (lo + hi) + (draws - 0.5) * 0.25 * (hi - lo), atol=1e-12)
+    share = {}
+    for name, engine in (("middle", middle), ("uniform", uniform)):
+        snap = engine.run()
+        _, dist = snap.model.project(snap.p_tip.reshape(-1, 3), path)
+        share[name] = (float(np.mean(dist <= 0.01)), snap.dead_units)
+    assert share["middle"][0] >= 0.95 and share["middle"][1] <= 10, share
+    assert share["uniform"][0] <= 0.8 and share["uniform"][1] >= 30, share
+
+
+def test_the_paper_arms_initial_angles_are_eq_6_whatever_auto_says() -> None:
+    from somik.config import PathConfig
+
+    chain = load_chain()
+    path = PtpPath.from_config(PathConfig())
+    auto = SomEngine(chain, path, LearningConfig(rows=4, cols=4)).snapshot().q
+    uniform = SomEngine(chain, path, LearningConfig(rows=4, cols=4, initial_angles="uniform"))
+    np.testing.assert_array_equal(auto, uniform.snapshot().q)
+    middle = SomEngine(chain, path, LearningConfig(rows=4, cols=4, initial_angles="middle"))
+    assert not np.array_equal(auto, middle.snapshot().q)

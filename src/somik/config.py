@@ -82,6 +82,8 @@ NeighbourhoodReading = Literal["width", "radius", "area", "scaled"]
 """What the schedule's N(t) measures on the lattice (``learning.neighbourhood_n``)."""
 
 Orient = Literal["auto", "none"]
+InitialAngles = Literal["auto", "uniform", "middle"]
+"""``learning.initial_angles``' choices."""
 """Whether the tool's orientation is learned (``learning.orient``)."""
 
 BOOL_CHOICES: dict[object, dict[bool, str]] = {Orient: {True: "auto", False: "none"}}
@@ -375,6 +377,12 @@ class LearningConfig:
     more joints learns the orientation its tool has when it reaches the start from the home
     pose, kept along the path. none: position only (the paper's arm without eq. (10)). Old
     files' true means auto, false none."""
+    initial_angles: InitialAngles = "auto"
+    """Where the neurons' angles start. uniform: eq. (6), each angle drawn uniformly in
+    [-180, 180) deg within its joint's limits (the paper). middle: drawn uniformly in the
+    middle quarter of that range. auto (default): uniform, except for an arm that learns its
+    tool's orientation, which starts in the middle (from uniform starts a third of panda's
+    neurons end against a joint limit, off the path, half of them dead; docs/algorithm.md)."""
     orientation_weight_m_per_rad: float = 0.1
     """How much an orientation error counts against a position error where both are learned,
     m per rad: a neuron's distance to a path sample is sqrt(|position error|^2 + (w angle)^2).
@@ -395,6 +403,7 @@ class LearningConfig:
         _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
         _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
         _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
+        _choice("learning.initial_angles", self.initial_angles, typing.get_args(InitialAngles))
         _choice(
             "learning.neighbourhood_n", self.neighbourhood_n, typing.get_args(NeighbourhoodReading)
         )

@@ -121,13 +121,20 @@ class Snapshot:
         return self.iteration >= self.total
 
 
-def _initial_box(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The interval eq. (6) samples from: [-pi, pi) intersected with the joint limits (the
-    limits themselves where they do not meet [-pi, pi])."""
+def _initial_box(
+    lower: np.ndarray, upper: np.ndarray, reading: str = "uniform"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The interval the initial angles are drawn from (``learning.initial_angles`` as the model
+    reads ``auto``): uniform, eq. (6), [-pi, pi) intersected with the joint limits (the limits
+    themselves where they do not meet [-pi, pi]); middle, the middle quarter of that interval."""
     lo = np.maximum(lower, -np.pi)
     hi = np.minimum(upper, np.pi)
     empty = lo > hi
-    return np.where(empty, lower, lo), np.where(empty, upper, hi)
+    lo, hi = np.where(empty, lower, lo), np.where(empty, upper, hi)
+    if reading == "middle":
+        middle, eighth = 0.5 * (lo + hi), 0.125 * (hi - lo)
+        return middle - eighth, middle + eighth
+    return lo, hi
 
 
 EVAL_SAMPLES_PER_NEURON = 4
@@ -216,7 +223,10 @@ class SomEngine:
         i, j = np.divmod(np.arange(rows * cols), cols)
         self._grid = np.stack([i, j], axis=1).astype(float)  # (N, 2), flat index i * cols + j
         # eq. (6): theta = 360 (O - 0.5) deg, O uniform in [0, 1), kept inside the joint limits
-        lo, hi = _initial_box(self.model.lower, self.model.upper)
+        # (or in their middle quarter: learning.initial_angles)
+        reading = learning.initial_angles
+        reading = self.model.initial_angles if reading == "auto" else reading
+        lo, hi = _initial_box(self.model.lower, self.model.upper, reading)
         O = self._rng.random((rows * cols, len(self.model.lower)))
         self._theta0 = lo + (hi - lo) * O  # (N, m): the angles a neuron of the model holds
         self._rng_state0 = self._rng.bit_generator.state

@@ -115,6 +115,9 @@ class ArmModel(ABC):
             orientation this model learns (the app shows a widget for each): the planar model
             the principal axis ``phi_start_deg, phi_end_deg``, the pose model the tool's
             ``rpy_start_deg, rpy_end_deg``; none for a model that learns the tool point only.
+        initial_angles: where this model's neurons start when ``learning.initial_angles`` is
+            ``auto``: ``uniform`` (eq. (6), within the limits) or ``middle`` (the middle
+            quarter of that range).
     """
 
     chain: Chain
@@ -123,6 +126,7 @@ class ArmModel(ABC):
     kind: str = ""
     step_cost: int = 1
     orientation_inputs: tuple[str, ...] = ()
+    initial_angles: str = "uniform"
 
     # ----------------------------------------------------------------------------------------
     # learning (somik.som)

@@ -56,6 +56,11 @@ class PoseModel(ArmModel):
     """A 7-joint arm's pose step (a 6 x 6 solve) costs some 8 times the planar one per neuron
     (about twice the point model's)."""
     orientation_inputs = ("rpy_start_deg", "rpy_end_deg")
+    initial_angles = "middle"
+    """From eq. (6)'s uniform starts a third of panda's neurons end against a joint limit,
+    their tool turned tens of degrees from the path's, and half the lattice is dead; from the
+    middle quarter of the range all reach the path (docs/algorithm.md, the tool's
+    orientation)."""
 
     def __init__(self, chain: Chain, weight: float) -> None:
         self.chain = chain
