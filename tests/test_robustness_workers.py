@@ -199,7 +199,9 @@ def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> No
             tracking_module.simulate_reference(
                 *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)
         stopped.append(str(info.value) == "measuring the tracking run stopped")
-    slices = 1500 // 9  # slices of 10 ticks, each starting on the last tick of the one before
+    # the set-up's 3 asks (between the copies and checks of the reference), then the slices
+    # of 10 ticks, each starting on the last tick of the one before
+    slices = 3 + 1500 // 9
     assert stopped == [False] * slices + [True] * (len(asked) - slices)
     assert len(asked) - slices >= 2 * 1500 // 160 + 5  # the tool path blocks and the groups
 
@@ -261,3 +263,58 @@ def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> N
                          should_stop=lambda c=calls, k=stop_at: next(c) >= k)
         stopped_in.add(next(w for w in ("learning", "readout", "tracking") if w in str(info.value)))
     assert stopped_in == {"learning", "readout", "tracking"}
+
+
+# --------------------------------------------------------------------------------------------
+# The cuts somik bench --only stops measured: the same numbers in smaller pieces
+
+
+def test_the_lookup_searches_in_blocks_with_the_units_of_one_search(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """100,000 readout samples of a 100 x 100 lattice compared at once took 24 GB (the server
+    died): the best-matching units are searched in blocks of samples, asking between them,
+    and the readout is the one of a single search to the bit."""
+    import somik.models.base as base
+    from somik.config import ReadoutConfig
+    from somik.readout import read_out
+
+    chain = load_chain(None)
+    path = PtpPath.from_config(PathConfig())
+    snapshot = SomEngine(chain, path, LearningConfig(rows=20, cols=20, iterations=2000)).run()
+    readout = ReadoutConfig(samples=3000, refine_steps=3)
+    monkeypatch.setattr(base, "BMU_PAIRS", 10**12)  # one block: the search of all at once
+    whole = read_out(snapshot, chain, path, readout)
+    monkeypatch.setattr(base, "BMU_PAIRS", 400 * 7)  # blocks of 7 samples
+    asked: list[int] = []
+    blocked = read_out(snapshot, chain, path, readout,
+                       should_stop=lambda: asked.append(1) and False)
+    assert len(asked) >= 2 * 3000 // 7  # the branch's search and the lookup's, block by block
+    np.testing.assert_array_equal(blocked.q, whole.q)
+    np.testing.assert_array_equal(blocked.reachable, whole.reachable)
+    assert blocked.metrics == whole.metrics
+
+
+def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A pose neuron costs 8 planar ones to compare: its lattice metrics are measured in parts
+    of 4096 / 8 samples (4096 took 250 ms on a 100 x 100 lattice), the numbers of one call."""
+    import somik.som as som
+    from somik.arms import arm_setup, robots_data_root, with_robot
+
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed")
+    config, chain = arm_setup(with_robot(SomikConfig(), name="panda"))
+    path = PtpPath.from_config(config.path)
+    learning = LearningConfig(rows=30, cols=30, iterations=300, orient=config.learning.orient)
+    engine = SomEngine(chain, path, learning)
+    assert engine.model.step_cost == 8 and len(engine._eval) == 3600
+    in_record: list[bool] = []  # for each ask, whether a history record's parts asked it
+    parts = engine.run(should_stop=lambda: in_record.append(engine._unrecorded) and False)
+    monkeypatch.setattr(som, "_METRICS_PART", 10**9)  # one part
+    whole = SomEngine(chain, path, learning).run()
+    assert sum(in_record) >= 2 * (3600 // 512 - 1)  # the first record's parts, the last's
+    np.testing.assert_array_equal(parts.history, whole.history)
+    assert (parts.quantisation_error, parts.topographic_error, parts.dead_units) == (
+        whole.quantisation_error, whole.topographic_error, whole.dead_units)

@@ -189,7 +189,7 @@ def read_out(
     if model is None:
         model = getattr(snapshot, "model", None) or model_for(chain, path, LearningConfig())
     view = model.readout_view()
-    neurons = view.neurons(model.from_joint(Q), path, readout)
+    neurons = view.neurons(model.from_joint(Q), path, readout, should_stop)
     stop_if_asked(should_stop, "readout")
     result = READOUTS[readout.method](view, neurons, path, readout, should_stop)
     t, q = result.targets, result.q

@@ -101,16 +101,18 @@ def waypoints(
 
 
 def _looked_up(
-    model: ArmModel, neurons: Neurons, path: PtpPath, readout: ReadoutConfig
+    model: ArmModel, neurons: Neurons, path: PtpPath, readout: ReadoutConfig,
+    should_stop: Callable[[], bool] | None = None,
 ) -> tuple[Targets, np.ndarray, dict[str, float]]:
     """``readout.samples`` evenly spaced samples, each with its best-matching unit's angles on
     the branch (a unit that cannot serve on it: the best-matching one that can)."""
     t = model.targets(path, path.samples(readout.samples))
-    bmu = model.bmu(neurons, t)
+    bmu = model.units(neurons, t, should_stop=should_stop)
     state = neurons.state[bmu]
     bad = ~neurons.usable[bmu]
     if np.any(bad) and np.any(neurons.usable):
-        state[bad] = neurons.state[model.bmu(neurons, t.take(bad), among=neurons.usable)]
+        state[bad] = neurons.state[model.units(neurons, t.take(bad), neurons.usable,
+                                               should_stop)]
     counts = {"branch_replaced": float(np.count_nonzero(neurons.flipped[bmu]))}
     return t, model.joint_path(state, t), counts
 
@@ -126,7 +128,7 @@ def lookup(
     """Evenly spaced path samples, each taking the angles of its best-matching unit.
 
     As many samples as ``readout.samples``."""
-    t, q, counts = _looked_up(model, neurons, path, readout)
+    t, q, counts = _looked_up(model, neurons, path, readout, should_stop)
     stop_if_asked(should_stop, "readout")
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
 
@@ -141,7 +143,7 @@ def refined(
 ) -> ReadoutResult:
     """The lookup, then damped least-squares steps on the exact forward kinematics started from
     the SOM's answer, joint limits kept (beyond the paper)."""
-    t, q0, counts = _looked_up(model, neurons, path, readout)
+    t, q0, counts = _looked_up(model, neurons, path, readout, should_stop)
     q = model.refine(q0, t, neurons, readout, should_stop, counts)
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)
 

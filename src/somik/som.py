@@ -54,7 +54,10 @@ _METRICS_PART = 4096
 """Evaluation samples measured in one compiled call of the lattice metrics (the history record,
 a snapshot's metrics) before ``should_stop`` is asked again: a 100 x 100 lattice has 40,000
 (4 per neuron), which took 36-58 ms in all on the 2-core machine and 100-350 ms under load, so
-a tenth of that between two asks. The parts give the numbers of one call to the bit."""
+a tenth of that between two asks. A model whose neurons cost more to compare
+(:attr:`~somik.models.base.ArmModel.step_cost`) measures that many times fewer per call (the
+pose model's 4096 took 250 ms at load 2.5). The parts give the numbers of one call to the
+bit."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,12 +311,13 @@ class SomEngine:
         tips = self._tips()
         wins = np.zeros(len(self._grid), dtype=np.int64)
         sums = np.zeros(2)
-        for a in range(0, K, _METRICS_PART):
+        part = max(1, _METRICS_PART // self.model.step_cost)
+        for a in range(0, K, part):
             if a and should_stop is not None and should_stop():
                 return False
             runnable(_kernels.lattice_metrics_part)(
                 self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
-                min(K, a + _METRICS_PART), wins, sums,
+                min(K, a + part), wins, sums,
             )
         qe, te, dead = runnable(_kernels.lattice_metrics_of)(wins, sums, K)
         self._measured = float(qe), float(te), int(dead)

@@ -467,12 +467,18 @@ class TrackingResult:
         return json.dumps(clean, indent=2, sort_keys=True) + "\n"
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance (T,) of points ``p (T, 3)`` from the segment from ``a`` to ``b``."""
+def _segment_distance(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, should_stop: Callable[[], bool] | None = None
+) -> np.ndarray:
+    """Distance (T,) of points ``p (T, 3)`` from the segment from ``a`` to ``b`` (``should_stop``
+    asked between its parts: 10^6 points take 30-70 ms each)."""
     ab = b - a
     denom = float(ab @ ab)
     u = np.zeros(len(p)) if denom == 0.0 else np.clip((p - a) @ ab / denom, 0.0, 1.0)
-    return np.linalg.norm(p - (a + u[:, None] * ab), axis=1)
+    stop_if_asked(should_stop, "measuring the tracking run")
+    away = p - (a + u[:, None] * ab)
+    stop_if_asked(should_stop, "measuring the tracking run")
+    return np.linalg.norm(away, axis=1)
 
 
 @dataclass(frozen=True)
@@ -559,10 +565,15 @@ def tracking_metrics(
     """
     m: dict[str, float] = {}
     stop_if_asked(should_stop, "measuring the tracking run")
-    err = result.q_ref - result.q
-    rms = np.sqrt(np.mean(err**2, axis=0))
+    err = result.q_ref - result.q  # 10^6 ticks: 30-70 ms each pass over the run, so an ask
+    stop_if_asked(should_stop, "measuring the tracking run")  # between every two
+    squared = err**2
+    stop_if_asked(should_stop, "measuring the tracking run")
+    rms = np.sqrt(np.mean(squared, axis=0))
+    stop_if_asked(should_stop, "measuring the tracking run")
     peak = np.max(np.abs(err), axis=0)
-    m["rms_error_rad"] = float(np.sqrt(np.mean(err**2)))
+    stop_if_asked(should_stop, "measuring the tracking run")
+    m["rms_error_rad"] = float(np.sqrt(np.mean(squared)))
     m["max_error_rad"] = float(np.max(peak))
     m["rms_error_deg"] = math.degrees(m["rms_error_rad"])
     m["max_error_deg"] = math.degrees(m["max_error_rad"])
@@ -579,7 +590,8 @@ def tracking_metrics(
     moving = result.t <= motion_end_s + 1e-12
     for who, p_tip in (("tip", result.p_tip), ("ref", result.p_tip_ref)):
         stop_if_asked(should_stop, "measuring the tracking run")
-        d = _segment_distance(p_tip, *line)
+        d = _segment_distance(p_tip, *line, should_stop)
+        stop_if_asked(should_stop, "measuring the tracking run")
         m[f"{who}_line_deviation_max_m"] = float(np.max(d))
         m[f"{who}_line_deviation_rms_m"] = float(np.sqrt(np.mean(d[moving] ** 2)))
     stop_if_asked(should_stop, "measuring the tracking run")
@@ -601,6 +613,7 @@ def tracking_metrics(
         0.0 if norm == 0.0
         else max(0.0, float(np.max((result.p_tip[k_end:] - p_rest) @ (approach / norm))))
     )
+    stop_if_asked(should_stop, "measuring the tracking run")
     dist = np.linalg.norm(result.p_tip[k_end:] - p_rest, axis=1)
     outside = np.flatnonzero(dist > settle_tolerance_m)
     last = k_end + outside[-1] + 1 if len(outside) else k_end
@@ -608,6 +621,7 @@ def tracking_metrics(
     hold_s = float(result.t[-1] - result.t[k_end])
     m["settled"] = float(m["settling_time_s"] <= 0.5 * hold_s)
     m["final_tip_error_m"] = float(np.linalg.norm(p_rest - result.p_tip_ref[-1]))
+    stop_if_asked(should_stop, "measuring the tracking run")
     m["saturation_fraction"] = float(np.mean(np.any(result.saturated, axis=1)))
     for i, name in enumerate(result.joint_names):
         m[f"saturation_fraction_{name}"] = float(np.mean(result.saturated[:, i]))
@@ -633,6 +647,7 @@ def limit_metrics(
     effort = np.asarray(chain.effort_limit, dtype=float)
     velocity = np.asarray(chain.velocity_limit, dtype=float)
     peak = np.max(np.abs(result.torque), axis=0)
+    stop_if_asked(should_stop, "measuring the tracking run")
     speed = np.abs(result.qd)
     over = speed > velocity
     for i, name in enumerate(result.joint_names):
@@ -640,6 +655,7 @@ def limit_metrics(
         m[f"velocity_limit_violations_{name}"] = float(np.count_nonzero(over[:, i]))
     rated = np.isfinite(effort)
     m["peak_torque_ratio"] = float(np.max(peak[rated] / effort[rated])) if rated.any() else 0.0
+    stop_if_asked(should_stop, "measuring the tracking run")
     m["torque_limited_fraction"] = float(np.mean(np.any(result.torque_limited, axis=1)))
     m["velocity_limit_violations"] = float(np.count_nonzero(np.any(over, axis=1)))
     stop_if_asked(should_stop, "measuring the tracking run")
@@ -647,6 +663,7 @@ def limit_metrics(
     m["peak_velocity_ratio"] = (
         float(np.max(speed[:, rated] / velocity[rated])) if rated.any() else 0.0
     )
+    stop_if_asked(should_stop, "measuring the tracking run")
     on_stop = (result.q <= np.asarray(chain.lower)) | (result.q >= np.asarray(chain.upper))
     m["position_limit_fraction"] = float(np.mean(np.any(on_stop, axis=1)))
     return m
@@ -908,7 +925,9 @@ def simulate_reference(
     model = RigidBodyModel(chain)
     n = model.n_joints
     q_ref = np.array(q_ref, dtype=float, order="C")  # writable copies: one numba signature
+    stop_if_asked(should_stop, "tracking")  # 10^6 ticks: each copy and check takes 30-80 ms
     qd_ref = np.array(qd_ref, dtype=float, order="C")
+    stop_if_asked(should_stop, "tracking")
     if q_ref.ndim != 2 or q_ref.shape[1] != n or q_ref.shape != qd_ref.shape or len(q_ref) < 1:
         raise SomikError(
             f"q_ref and qd_ref must both have shape (T, {n}), T >= 1; got {q_ref.shape} and "
@@ -918,6 +937,7 @@ def simulate_reference(
         raise SomikError(f"the reference has {len(q_ref)} ticks; at most {MAX_TICKS} are simulated")
     if not (np.all(np.isfinite(q_ref)) and np.all(np.isfinite(qd_ref))):
         raise SomikError("the reference q_ref, qd_ref must be finite")
+    stop_if_asked(should_stop, "tracking")
     q_start = q_ref[0].copy() if q0 is None else np.array(q0, dtype=float).reshape(n)
     lower = np.array(chain.lower, dtype=float)
     upper = np.array(chain.upper, dtype=float)

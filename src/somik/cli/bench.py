@@ -7,11 +7,11 @@ from typing import Literal
 
 Area = Literal[
     "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving",
-    "classroom", "schedule", "tune", "arms", "pose",
+    "classroom", "schedule", "tune", "arms", "pose", "stops",
 ]
 AREAS: tuple[Area, ...] = (
     "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving", "schedule",
-    "tune", "arms", "pose",
+    "tune", "arms", "pose", "stops",
 )
 """The areas a full ``somik bench`` runs (serving includes classroom)."""
 

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from somik.errors import stop_if_asked
 from somik.orientation import matrix_to_quaternion
 
 if TYPE_CHECKING:
@@ -37,6 +38,12 @@ if TYPE_CHECKING:
 ShouldStop = Callable[[], bool] | None
 """Asked during long work; when it returns True the work ends by raising
 :class:`~somik.errors.Stopped`."""
+
+BMU_PAIRS = 1 << 20
+"""Most sample-neuron pairs :meth:`ArmModel.units` compares in one :meth:`ArmModel.bmu` call
+(``should_stop`` asked between): 100 samples of a 100 x 100 lattice, about 10-30 ms and 25 MB,
+where 100,000 samples at once would need 24 GB. Each sample's unit is its own, so the blocks
+give the units of one call."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,7 +211,9 @@ class ArmModel(ABC):
         return q
 
     @abstractmethod
-    def neurons(self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig) -> Neurons:
+    def neurons(
+        self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig, should_stop: ShouldStop = None
+    ) -> Neurons:
         """The neurons ``q (N, n)`` in the readouts' terms: projected on the path, the branch
         chosen (from the best-matching units of ``readout.samples`` evenly spaced samples)."""
 
@@ -214,6 +223,20 @@ class ArmModel(ABC):
     ) -> np.ndarray:
         """Best-matching unit of each sample, ``(K,)`` flat neuron indices, among all neurons or
         those where ``among (N,) bool`` is True (at least one)."""
+
+    def units(
+        self, neurons: Neurons, targets: Targets, among: np.ndarray | None = None,
+        should_stop: ShouldStop = None,
+    ) -> np.ndarray:
+        """:meth:`bmu` of many samples: in blocks of at most :data:`BMU_PAIRS` sample-neuron
+        pairs, ``should_stop`` asked before each."""
+        n = len(neurons.q) if among is None else int(np.count_nonzero(among))
+        block = max(1, BMU_PAIRS // max(n, 1))
+        found = np.empty(len(targets), dtype=np.int64)
+        for a in range(0, len(targets), block):
+            stop_if_asked(should_stop, "readout")
+            found[a:a + block] = self.bmu(neurons, targets.take(slice(a, a + block)), among)
+        return found
 
     @abstractmethod
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:

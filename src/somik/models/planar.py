@@ -176,7 +176,9 @@ class PlanarModel(ArmModel):
             return q
         return np.clip(self.arm.real_q(q), self.chain.lower, self.chain.upper)
 
-    def neurons(self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig) -> Neurons:
+    def neurons(
+        self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig, should_stop: ShouldStop = None
+    ) -> Neurons:
         """The branch: the majority of the best-matching units of ``readout.samples`` evenly
         spaced samples (for every readout); each neuron moved onto it by its mirror."""
         arm = self.arm
@@ -187,7 +189,8 @@ class PlanarModel(ArmModel):
         extra = {"tip": tip, "wrist": arm.wrist(theta)}
         ones = np.ones(len(q), dtype=bool)
         plain = Neurons(q, theta, ones, ~ones, s, dist, 0, extra)
-        sign = majority(signs[self.bmu(plain, self.targets(path, path.samples(readout.samples)))])
+        samples = self.targets(path, path.samples(readout.samples))
+        sign = majority(signs[self.units(plain, samples, should_stop=should_stop)])
         state, ok = self._on_branch(theta, sign)
         return Neurons(q, state, ok, signs == -sign, s, dist, sign, extra)
 

@@ -92,7 +92,9 @@ class PointModel(ArmModel):
     # ----------------------------------------------------------------------------------------
     # readout
 
-    def neurons(self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig) -> Neurons:
+    def neurons(
+        self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig, should_stop: ShouldStop = None
+    ) -> Neurons:
         """Every neuron as learned (no branch to move it onto)."""
         tip = self.chain.tool_position(q)
         s, dist = self.project(tip, path)

@@ -137,7 +137,9 @@ class PoseModel(ArmModel):
     # ----------------------------------------------------------------------------------------
     # readout
 
-    def neurons(self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig) -> Neurons:
+    def neurons(
+        self, q: np.ndarray, path: PtpPath, readout: ReadoutConfig, should_stop: ShouldStop = None
+    ) -> Neurons:
         """Every neuron as learned (no named branch), with its pose rows."""
         pose = self.weights(q)
         s, dist = self.project(pose[:, :3], path)
