@@ -48,7 +48,22 @@ BASE = {
 
 
 def arm(name: str) -> Chain:
+    if name == "mixed axes":
+        return mixed_axes_chain()
     return load_chain(*published_urdf(name))
+
+
+def mixed_axes_chain() -> Chain:
+    """tests/test_models.py's random chain (rotated, shifted joint origins) with joints about
+    +x, -y, +z, -x, a random axis and -z: every case of the kernel's forward kinematics."""
+    import dataclasses
+
+    from tests.test_models import _random_chain
+
+    chain = _random_chain(7)
+    axes = np.array([(1, 0, 0), (0, -1, 0), (0, 0, 1), (-1, 0, 0), (0.6, 0.0, 0.8), (0, 0, -1)],
+                    dtype=float)
+    return dataclasses.replace(chain, axes=axes)
 
 
 def chain_arrays(chain: Chain) -> tuple[np.ndarray, ...]:
@@ -80,15 +95,16 @@ def certified_path(chain: Chain, seed: int) -> tuple[PtpPath, np.ndarray]:
     return path, qa
 
 
-def test_tool_poses_are_the_forward_kinematics() -> None:
-    chain = arm("panda")
+@pytest.mark.parametrize("name", ["panda", "mixed axes"])
+def test_tool_poses_are_the_forward_kinematics(name: str) -> None:
+    chain = arm(name)
     q = np.random.default_rng(0).uniform(chain.lower, chain.upper, (20, chain.n_joints))
     T = chain.fk(q)[:, -1]
     np.testing.assert_allclose(poses_of(chain, q),
                                pk.pose_rows(T[:, :3, 3], T[:, :3, :3], WEIGHT), atol=1e-14)
 
 
-@pytest.mark.parametrize("name", ["panda", "ur5"])
+@pytest.mark.parametrize("name", ["panda", "ur5", "mixed axes"])
 def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
     chain = arm(name)
     rng = np.random.default_rng(1)

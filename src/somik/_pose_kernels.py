@@ -43,11 +43,50 @@ POSE_WIDTH = 12
 
 
 @numba.njit(cache=True, _nrt=False)
+def _axis_codes(axes: np.ndarray, codes: np.ndarray) -> None:
+    """``codes (n,)`` (out): 0, 1 or 2 for a joint turning about its frame's x, y or z axis
+    (the usual URDF joint, whose rotation :func:`_tool_pose` composes with fewer products),
+    plus 3 for the negative axis; -1 for any other axis."""
+    for i in range(axes.shape[0]):
+        codes[i] = -1
+        for k in range(3):
+            others = 0.0
+            for m in range(3):
+                if m != k:
+                    others += abs(axes[i, m])
+            if others == 0.0 and abs(axes[i, k]) == 1.0:
+                codes[i] = k if axes[i, k] > 0.0 else k + 3
+
+
+@numba.njit(cache=True, _nrt=False)
+def _origin_codes(T_parent_joint: np.ndarray, codes: np.ndarray) -> None:
+    """``codes (n, 3)`` (out): where joint i's origin turns by a signed permutation (URDF's
+    origins are mostly turns by multiples of 90 deg), column c of its rotation is row
+    ``codes[i, c] % 3`` of the identity, negated when ``codes[i, c] >= 3``, to within 1e-12;
+    ``codes[i, 0] = -1`` for any other origin."""
+    for i in range(T_parent_joint.shape[0]):
+        for c in range(3):
+            codes[i, c] = -1
+            for r in range(3):
+                v = T_parent_joint[i, r, c]
+                rest = 0.0
+                for m in range(3):
+                    if m != r:
+                        rest += abs(T_parent_joint[i, m, c])
+                if abs(abs(v) - 1.0) <= 1e-12 and rest <= 1e-12:
+                    codes[i, c] = r if v > 0.0 else r + 3
+        if codes[i, 0] < 0 or codes[i, 1] < 0 or codes[i, 2] < 0:
+            codes[i, 0] = -1
+
+
+@numba.njit(cache=True, _nrt=False)
 def _tool_pose(
     q: np.ndarray,
     j: int,
     T_parent_joint: np.ndarray,
     axes: np.ndarray,
+    codes: np.ndarray,
+    origins: np.ndarray,
     T_last_tool: np.ndarray,
     pose: np.ndarray,
     Z: np.ndarray,
@@ -60,22 +99,57 @@ def _tool_pose(
     :meth:`somik.robot.Chain.fk` does (``F <- F @ T_parent_joint[i] @ Rot(axes[i], q_i)``), and
     each joint's world axis ``Z[j, i]`` and origin ``O[j, i]`` (out; the Jacobian's columns are
     ``[Z x (p - O); Z]``). ``F, A (3, 4)`` are scratch: the frame walked so far and the joint's
-    frame. The rotation is stored times ``scale`` (:func:`row_scale`)."""
+    frame. ``codes`` are :func:`_axis_codes` of ``axes``: a joint about a coordinate axis turns
+    two columns of A by (cos, sin) instead of multiplying by its whole rotation matrix;
+    ``origins`` are :func:`_origin_codes`: an origin turned by a signed permutation moves F's
+    columns instead of multiplying; and the first joint's frame is ``T_parent_joint[0]`` itself
+    (the walk starts at the identity). The
+    rotation is stored times ``scale`` (:func:`row_scale`)."""
     n = axes.shape[0]
-    for r in range(3):
-        for c in range(4):
-            F[r, c] = 1.0 if r == c else 0.0
     for i in range(n):
         P = T_parent_joint[i]
-        for r in range(3):  # A = F @ P (homogeneous, last row of P is 0 0 0 1)
-            for c in range(4):
-                A[r, c] = F[r, 0] * P[0, c] + F[r, 1] * P[1, c] + F[r, 2] * P[2, c]
-            A[r, 3] += F[r, 3]
+        if i == 0:
+            for r in range(3):
+                for c in range(4):
+                    A[r, c] = P[r, c]
+        elif origins[i, 0] >= 0:  # a signed permutation: A's columns are F's, the point moved
+            for c in range(3):
+                o = origins[i, c]
+                src = o % 3
+                sign = -1.0 if o >= 3 else 1.0
+                for r in range(3):
+                    A[r, c] = sign * F[r, src]
+            for r in range(3):
+                A[r, 3] = F[r, 0] * P[0, 3] + F[r, 1] * P[1, 3] + F[r, 2] * P[2, 3] + F[r, 3]
+        else:
+            for r in range(3):  # A = F @ P (homogeneous, last row of P is 0 0 0 1)
+                f0, f1, f2 = F[r, 0], F[r, 1], F[r, 2]
+                for c in range(4):
+                    A[r, c] = f0 * P[0, c] + f1 * P[1, c] + f2 * P[2, c]
+                A[r, 3] += F[r, 3]
         x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+        sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
+        code = codes[i]
+        if code >= 0:
+            # about +-axis k: the world axis is +-A's column k, the other two columns (a, b),
+            # in cyclic order, turn by the angle
+            k = code % 3
+            sign = 1.0
+            if code >= 3:
+                sn, sign = -sn, -1.0
+            a, b = (k + 1) % 3, (k + 2) % 3
+            for r in range(3):
+                Z[j, i, r] = sign * A[r, k]
+                O[j, i, r] = A[r, 3]
+                ua, ub = A[r, a], A[r, b]
+                F[r, a] = ua * cs + ub * sn
+                F[r, b] = ub * cs - ua * sn
+                F[r, k] = A[r, k]
+                F[r, 3] = A[r, 3]
+            continue
         for r in range(3):
             Z[j, i, r] = A[r, 0] * x + A[r, 1] * y + A[r, 2] * z
             O[j, i, r] = A[r, 3]
-        sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
         v = 1.0 - cs
         # Rodrigues' rotation about the joint's axis, row by row
         k00, k01, k02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
@@ -89,10 +163,10 @@ def _tool_pose(
             F[r, 3] = A[r, 3]
     L = T_last_tool
     for r in range(3):
-        pose[j, r] = F[r, 0] * L[0, 3] + F[r, 1] * L[1, 3] + F[r, 2] * L[2, 3] + F[r, 3]
+        f0, f1, f2 = F[r, 0], F[r, 1], F[r, 2]
+        pose[j, r] = f0 * L[0, 3] + f1 * L[1, 3] + f2 * L[2, 3] + F[r, 3]
         for c in range(3):
-            pose[j, 3 + 3 * r + c] = scale * (F[r, 0] * L[0, c] + F[r, 1] * L[1, c]
-                                              + F[r, 2] * L[2, c])
+            pose[j, 3 + 3 * r + c] = scale * (f0 * L[0, c] + f1 * L[1, c] + f2 * L[2, c])
 
 
 @numba.njit(cache=True)
@@ -106,8 +180,12 @@ def tool_poses(
     pose = np.empty((N, POSE_WIDTH))
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
     F, A = np.empty((3, 4)), np.empty((3, 4))
+    codes, origins = np.empty(n, dtype=np.int64), np.empty((n, 3), dtype=np.int64)
+    _axis_codes(axes, codes)
+    _origin_codes(T_parent_joint, origins)
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
+        _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O, F, A,
+                   scale)
     return pose
 
 
@@ -170,16 +248,20 @@ def _best_pose(
     ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances).
 
     The rows' plain squared distance is ``|p_t - p|^2 + w^2 chord^2`` with the chord
-    ``2 sin(angle / 2) <= angle`` (see the module), a lower bound: a neuron whose bound is not
-    below the best so far cannot win and its angle (an atan2) is not computed. The result is
-    the full scan's."""
+    ``2 sin(angle / 2) <= angle`` (see the module), a lower bound, and its point part
+    ``|p_t - p|^2`` a lower bound of that: a neuron whose bound is not below the best so far
+    cannot win, and neither its rotation rows nor its angle (an atan2) are looked at. The
+    result is the full scan's."""
     best = np.inf
     bmu = 0
     for j in range(pose.shape[0]):
         d0 = target[t, 0] - pose[j, 0]
         d1 = target[t, 1] - pose[j, 1]
         d2 = target[t, 2] - pose[j, 2]
-        bound = d0 * d0 + d1 * d1 + d2 * d2
+        dp = d0 * d0 + d1 * d1 + d2 * d2
+        if dp >= best:
+            continue
+        bound = dp
         for k in range(3, POSE_WIDTH):
             dk = target[t, k] - pose[j, k]
             bound += dk * dk
@@ -187,7 +269,7 @@ def _best_pose(
             continue
         _relative(target, t, pose, j, M, inv_scale2)
         a = _angle(M)
-        d = d0 * d0 + d1 * d1 + d2 * d2 + w2 * a * a
+        d = dp + w2 * a * a
         if d < best:
             best = d
             bmu = j
@@ -195,26 +277,31 @@ def _best_pose(
 
 
 @numba.njit(cache=True, _nrt=False)
-def _cholesky_solve(S: np.ndarray, b: np.ndarray, y: np.ndarray) -> None:
+def _cholesky_solve(S: np.ndarray, b: np.ndarray, y: np.ndarray, inv: np.ndarray) -> None:
     """Solve ``S y = b`` for the symmetric positive definite ``S (d, d)`` (overwritten by its
-    Cholesky factor, lower triangle)."""
+    Cholesky factor, lower triangle); ``inv (d,)`` (scratch) holds the factor's reciprocal
+    diagonal, so that the solve divides d times instead of d (d + 3) / 2."""
     d = S.shape[0]
     for i in range(d):
         for k in range(i + 1):
             acc = S[i, k]
             for m in range(k):
                 acc -= S[i, m] * S[k, m]
-            S[i, k] = math.sqrt(acc) if i == k else acc / S[k, k]
+            if i == k:
+                S[i, i] = math.sqrt(acc)
+                inv[i] = 1.0 / S[i, i]
+            else:
+                S[i, k] = acc * inv[k]
     for i in range(d):  # L w = b
         acc = b[i]
         for m in range(i):
             acc -= S[i, m] * y[m]
-        y[i] = acc / S[i, i]
+        y[i] = acc * inv[i]
     for i in range(d - 1, -1, -1):  # L^T y = w
         acc = y[i]
         for m in range(i + 1, d):
             acc -= S[m, i] * y[m]
-        y[i] = acc / S[i, i]
+        y[i] = acc * inv[i]
 
 
 @numba.njit(cache=True, _nrt=False)
@@ -240,14 +327,15 @@ def _pose_step(
     inv_scale2: float,
     free: np.ndarray,
     dq: np.ndarray,
+    inv: np.ndarray,
 ) -> None:
     """Neuron j's step toward target t by the fraction h: ``dq = J^T (J J^T + lam2 I)^-1 e``,
     ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, joint limits
     kept by clamping: a joint the step would take past a limit is set to the limit, its part of
-    the step taken from ``e`` and its column from ``J``, and the step is solved again for the
-    others (at most n times), so that a neuron against a limit still moves the way the others
-    allow instead of stalling. ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``,
-    ``rot (3,)``, ``free, dq (n,)`` are scratch."""
+    the step taken from ``e`` and its column from ``J`` (zeroed), and the step is solved again
+    for the others (at most n times), so that a neuron against a limit still moves the way the
+    others allow instead of stalling. ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``,
+    ``rot (3,)``, ``free, dq (n,)``, ``inv (6,)`` are scratch."""
     n = q.shape[1]
     _relative(target, t, pose, j, M, inv_scale2)
     _log(M, rot)
@@ -269,11 +357,11 @@ def _pose_step(
         for a in range(6):
             for b in range(a + 1):
                 acc = lam2 if a == b else 0.0
-                for k in range(n):
-                    acc += free[k] * J[a, k] * J[b, k]
+                for k in range(n):  # a clamped joint's column is zero
+                    acc += J[a, k] * J[b, k]
                 S[a, b] = acc
                 S[b, a] = acc
-        _cholesky_solve(S, e, y)
+        _cholesky_solve(S, e, y, inv)
         clamped = False
         for k in range(n):
             dq[k] = 0.0
@@ -286,6 +374,7 @@ def _pose_step(
                 limit = upper[k] if v > upper[k] else lower[k]
                 for r in range(6):
                     e[r] -= J[r, k] * (limit - q[j, k])
+                    J[r, k] = 0.0
                 q[j, k] = limit
                 free[k] = 0.0
                 clamped = True
@@ -336,10 +425,14 @@ def train_pose(
     inv_scale2 = 1.0 / (scale * scale)
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
     F, A = np.empty((3, 4)), np.empty((3, 4))
+    codes, origins = np.empty(n, dtype=np.int64), np.empty((n, 3), dtype=np.int64)
+    _axis_codes(axes, codes)
+    _origin_codes(T_parent_joint, origins)
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
+        _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O, F, A,
+                   scale)
     J, S = np.empty((6, n)), np.empty((6, 6))
-    e, y = np.empty(6), np.empty(6)
+    e, y, inv = np.empty(6), np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
     free, dq = np.empty(n), np.empty(n)
     lam2 = damping * damping
@@ -355,8 +448,9 @@ def train_pose(
                 if h <= 0.0:
                     continue
                 _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
-                           J, S, e, y, M, rot, inv_scale2, free, dq)
-                _tool_pose(q, j, T_parent_joint, axes, T_last_tool, pose, Z, O, F, A, scale)
+                           J, S, e, y, M, rot, inv_scale2, free, dq, inv)
+                _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O,
+                           F, A, scale)
     return bmu
 
 
