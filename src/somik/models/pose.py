@@ -92,9 +92,10 @@ class PoseModel(ArmModel):
         """The world path points and the path's orientations (else the home pose's)."""
         s = np.asarray(s, dtype=float)
         p = path.point(s)
-        R = path.R_world_tool(s)
-        if R is None:
-            R = np.broadcast_to(self.kept_orientation(path), (len(s), 3, 3)).copy()
+        if path.has_orientation:
+            R = path.R_world_tool(s)
+        else:  # one orientation for every sample: a read-only view of it (no copies)
+            R = np.broadcast_to(self.kept_orientation(path), (len(s), 3, 3))
         return PoseTargets(s=s, p_world=p, match=pk.pose_rows(p, R, self.weight), tip=p,
                            R_world_tool=R)
 
