@@ -142,7 +142,9 @@ class ArmView:
         self._drawing = drawing
         index = {name: k for k, name in enumerate(joint_names)}
         self._source = np.array([index.get(d, -1) if d else -1 for d in drawing.driver])
-        self._moving = np.flatnonzero(self._source >= 0)
+        moving = self._source >= 0
+        self._turning = np.flatnonzero(moving & (drawing.kind == 1))  # only wxyz changes
+        self._sliding = np.flatnonzero(moving & (drawing.kind == 2))  # only position changes
         scene = client.scene
         self.root = scene.add_frame(root, show_axes=False)
         visual = f"{root}/visual"
@@ -167,11 +169,13 @@ class ArmView:
         return np.where(self._source >= 0, d.multiplier * driven + d.offset, 0.0)
 
     def show(self, q: np.ndarray) -> None:
-        """Pose the arm: ``q (n,)`` joint angles, rad, in chain order (only the frames that
-        joints move are sent)."""
+        """Pose the arm: ``q (n,)`` joint angles, rad, in chain order (only what joints move is
+        sent: a revolute joint's frame turns about its fixed origin, a prismatic one's slides
+        without turning)."""
         wxyz, position = self._drawing.local_poses(self._values(q))
-        for k in self._moving:
+        for k in self._turning:
             self.frames[k].wxyz = wxyz[k]
+        for k in self._sliding:
             self.frames[k].position = position[k]
 
     @property

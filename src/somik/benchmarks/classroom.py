@@ -84,16 +84,22 @@ def served(
         server.wait(timeout=30.0)
 
 
-def _warm(url: str) -> None:
-    """One tab learns until its first frame arrives and closes: the server's kernels are
-    ready (it compiles or loads them in the background after serving its page)."""
+def _warm(url: str, pid: int) -> None:
+    """One tab learns until its first frame arrives and closes, then the server is left until
+    it idles (under a tenth of a core for half a second, at most 60 s): its kernels are ready
+    (it compiles or loads them in the background after serving its page)."""
     probe = Probe(url, timeout=60.0)
     try:
         t0 = start_learning(probe, iterations_per_frame=10, timeout=300.0)
         probe.wait_for(lambda: probe.count("/som/tips", t0) > 0, 300.0)
     finally:
         probe.close()
-    time.sleep(0.5)
+    deadline = time.perf_counter() + 60.0
+    while time.perf_counter() < deadline:
+        cpu0 = _cpu_s(pid)
+        time.sleep(0.5)
+        if _cpu_s(pid) - cpu0 < 0.05:
+            break
 
 
 def _learning_tabs(url: str, n: int) -> list[Probe]:
@@ -125,7 +131,7 @@ def many_tabs(counts: tuple[int, ...], seconds: float) -> dict[str, float]:
     print(f"tabs learning at once on one somik serve (10x10, 10 iterations a frame; {_load()})")
     print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
     with served() as (url, pid):
-        _warm(url)
+        _warm(url, pid)
         for n in counts:
             rates, cores = _rates(url, pid, n, seconds)
             out[f"frames_per_s_per_tab_{n}_tabs_min"] = min(rates)
@@ -154,7 +160,7 @@ def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
     held = 0
     try:
         with served(core=0) as (url, pid):
-            _warm(url)
+            _warm(url, pid)
             for n in range(step, most + 1, step):
                 rates, cores = _rates(url, pid, n, seconds)
                 print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
