@@ -60,6 +60,8 @@ def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
     while it compiles): a call then runs at once, interpreted, instead of waiting for the
     compile. Where no other thread compiles (the command line), the kernel compiles in this
     thread on its first call, as any numba function does."""
+    if not isinstance(kernel, CPUDispatcher):  # numba's jit disabled: a plain function
+        return kernel
     if kernel.signatures or not _another_thread_compiles():
         return kernel
     return python_twin(kernel)

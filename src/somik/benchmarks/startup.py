@@ -22,6 +22,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -60,14 +62,21 @@ def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
     return page_s, tab_s, frame_s, learning_s
 
 
-def learn_cold_start(repeats: int) -> dict[str, float]:
-    """``somik learn`` with an empty numba cache against the same with that cache warm."""
+def _pairs(measure: Callable[[str], Any], repeats: int) -> tuple[np.ndarray, np.ndarray]:
+    """``measure(cache_dir)`` with a new, empty numba cache (cold) and then again with the
+    cache that run wrote (warm), ``repeats`` times: the cold and the warm results."""
     cold, warm = [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as cache:
-            cold.append(_learn_s(cache))
-            warm.append(_learn_s(cache))
-    ratio = np.median([c / w for c, w in zip(cold, warm, strict=True)])
+            cold.append(measure(cache))
+            warm.append(measure(cache))
+    return np.asarray(cold, dtype=float), np.asarray(warm, dtype=float)
+
+
+def learn_cold_start(repeats: int) -> dict[str, float]:
+    """``somik learn`` with an empty numba cache against the same with that cache warm."""
+    cold, warm = _pairs(_learn_s, repeats)
+    ratio = np.median(cold / warm)
     print(f"somik learn, whole process ({repeats} pairs)   empty numba cache   warm cache"
           "   cold/warm")  # fmt: skip
     print(f"{'  paper scenario, start to exit':40s} {np.median(cold):10.2f} s  "
@@ -78,13 +87,9 @@ def learn_cold_start(repeats: int) -> dict[str, float]:
 
 def serve_cold_start(repeats: int) -> dict[str, float]:
     """``somik serve`` with an empty numba cache and then warm (medians of ``repeats``)."""
-    cold, warm = [], []
-    for _ in range(repeats):
-        with tempfile.TemporaryDirectory() as cache:
-            cold.append(_serve_s(cache))
-            warm.append(_serve_s(cache))
+    cold, warm = _pairs(_serve_s, repeats)
     c, w = np.median(cold, axis=0), np.median(warm, axis=0)
-    ratio = np.median(np.asarray(cold) / np.asarray(warm), axis=0)
+    ratio = np.median(cold / warm, axis=0)
     print(f"somik serve, own process ({repeats} pairs)      empty numba cache   warm cache"
           "   cold/warm")  # fmt: skip
     labels = (
