@@ -12,7 +12,10 @@ The thread holds numba's compiler lock from its first compile to its last, so a 
 or learns meanwhile never waits for a compile: a kernel it calls that is not compiled yet runs
 as its Python twin (:func:`somik._twin.runnable`, the same code interpreted, results equal to
 the bit), and the first call after the kernel is compiled runs compiled. A tab's first learning
-frame on a fresh install comes a few tens of milliseconds after Learn, as on a warm one.
+frame on a fresh install comes about 0.1 s after Learn, as on a warm one. The tracking
+simulation has no twin: interpreted, a 2.5 s run takes about 8 s, longer than its compile, so
+a Track pressed while the warm-up is still compiling waits for it (a trajectory to track needs
+a learned lattice first, by which time the warm-up has usually finished).
 """
 
 from __future__ import annotations
