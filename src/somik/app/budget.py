@@ -3,7 +3,8 @@
 One somik server is one Python process: every tab's frames (learning a step, drawing the
 lattice, serialising it for the websocket) run on the one core the interpreter uses at a time.
 Past that core's capacity every tab slows down together and the total of frames delivered falls
-(20 tabs asking 50 frames/s each got 2 frames/s each, 50 in all, on a loaded 2-core machine).
+(20 tabs asking 50 frames/s each got 2 frames/s each, 50 in all, on a loaded 2-core machine),
+the more so as the tabs' frame threads crowd out viser's event loop (see :meth:`FrameBudget.slot`).
 :class:`FrameBudget` gives the server a number of frames per second for all its streaming tabs
 together and splits it equally:
 each streaming tab's frame loop runs at ``min(tab rate, budget / streaming tabs)``, so the server
@@ -46,7 +47,7 @@ class FrameBudget:
 
     def __init__(
         self, frames_per_s: float, tab_rate_hz: float, frames_at_once: int = 0,
-        slot_wait_s: float = 0.5,
+        slot_wait_s: float = 0.1,
     ) -> None:
         self.frames_per_s = float(frames_per_s)
         self.tab_rate_hz = float(tab_rate_hz)

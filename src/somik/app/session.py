@@ -103,8 +103,10 @@ class StreamOptions:
     streaming (each at most ``frame_rate_hz``): 20 learning tabs get at most 30 each."""
     frames_at_once: int = 1
     """Most tabs' frames in progress at once on the server (the others wait their turn, at
-    most half a second): each tab's frame thread competing for the one interpreter left
-    viser's event loop, which sends every tab's frames, one turn in 21 with 20 tabs."""
+    most 0.1 s, so one tab's long frame, a 100x100 lattice at 1000 iterations a frame, holds
+    the others back that long at most): each tab's frame thread competing for the one
+    interpreter left viser's event loop, which sends every tab's frames, one turn in 21 with
+    20 tabs."""
     metrics_rate_hz: float = 10.0
     """Most lattice-metric measurements a second while streaming (only for frames drawn, and
     in at most a quarter of the time: on a 100x100 lattice one takes seconds)."""
