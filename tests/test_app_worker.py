@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 import time
 
+from somik.app.probe import wait_until
 from somik.app.worker import FrameLoop, LatestJob, SerialQueue
 
 
@@ -166,9 +167,7 @@ def test_frame_loops_sharing_a_budget_run_one_frame_at_a_time() -> None:
     try:
         for loop in loops:
             loop.resume()
-        deadline = time.monotonic() + 10.0
-        while min(counts) < 5 and time.monotonic() < deadline:
-            time.sleep(0.005)
+        wait_until(lambda: min(counts) >= 5, 10.0)
     finally:
         for loop in loops:
             loop.close()
@@ -190,14 +189,10 @@ def test_frame_loop_runs_no_frame_until_ready() -> None:
     loop = FrameLoop("test-ready", frame, fps=200.0, ready=ready.is_set)
     try:
         loop.resume()
-        deadline = time.monotonic() + 5.0
-        while loop.held < 5 and time.monotonic() < deadline:
-            time.sleep(0.005)
-        assert loop.held >= 5 and count[0] == 0 and loop.frames == 0
+        assert wait_until(lambda: loop.held >= 5, 5.0)
+        assert count[0] == 0 and loop.frames == 0
         ready.set()
-        while count[0] < 3 and time.monotonic() < deadline:
-            time.sleep(0.005)
-        assert count[0] >= 3
+        assert wait_until(lambda: count[0] >= 3, 5.0)
         loop.pause()
         frozen = count[0]
         time.sleep(0.05)
