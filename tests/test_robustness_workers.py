@@ -4,6 +4,7 @@ slices bounded by work (iterations x neurons) and asks between slices whether to
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Iterator
 
@@ -318,3 +319,37 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
     np.testing.assert_array_equal(parts.history, whole.history)
     assert (parts.quantisation_error, parts.topographic_error, parts.dead_units) == (
         whole.quantisation_error, whole.topographic_error, whole.dead_units)
+
+
+@pytest.mark.parametrize("arm", ["paper", "panda"])
+def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch(
+    monkeypatch: pytest.MonkeyPatch, arm: str,
+) -> None:
+    """A refinement step of 100,000 samples took 250 ms in one batch: the step is taken in
+    blocks of samples with should_stop asked between them, and gives the trajectory of one
+    batch to the bit (the planar model's refinement and the pose model's)."""
+    import somik.models.joints as joints
+    from somik.arms import arm_setup, robots_data_root, with_robot
+    from somik.config import ReadoutConfig
+    from somik.readout import read_out
+
+    config = SomikConfig()
+    if arm != "paper":
+        if robots_data_root() is None:
+            pytest.skip("example-robot-data is not installed")
+        config = with_robot(config, name=arm)
+    config, chain = arm_setup(config)
+    path = PtpPath.from_config(config.path)
+    learning = dataclasses.replace(config.learning, rows=12, cols=12, iterations=1500)
+    snapshot = SomEngine(chain, path, learning).run()
+    readout = ReadoutConfig(samples=1000, refine_steps=6)
+    monkeypatch.setattr(joints, "LM_BLOCK", 10**9)
+    whole = read_out(snapshot, chain, path, readout)
+    monkeypatch.setattr(joints, "LM_BLOCK", 37)
+    asked: list[str] = []
+    blocked = read_out(snapshot, chain, path, readout,
+                       should_stop=lambda: asked.append("") and False)
+    assert len(asked) >= 1000 // 37  # at least one step's blocks
+    np.testing.assert_array_equal(blocked.q, whole.q)
+    np.testing.assert_array_equal(blocked.reachable, whole.reachable)
+    assert blocked.metrics == whole.metrics

@@ -193,7 +193,9 @@ def read_out(
     stop_if_asked(should_stop, "readout")
     result = READOUTS[readout.method](view, neurons, path, readout, should_stop)
     t, q = result.targets, result.q
+    stop_if_asked(should_stop, "readout")  # 100,000 samples: each part below 20-100 ms
     p_tip = view.chain.tool_position(q) if len(q) else np.zeros((0, 3))
+    stop_if_asked(should_stop, "readout")
     traj = Trajectory(
         method=readout.method,
         joint_names=chain.joint_names,
@@ -208,7 +210,9 @@ def read_out(
         orientation_residual_deg=view.orientation_residual_deg(q, t),
         metrics={},
     )
+    stop_if_asked(should_stop, "readout")
     metrics = trajectory_metrics(traj, view.phi_target(t), t.R_world_tool is not None)
+    stop_if_asked(should_stop, "readout")
     metrics.update(_lattice_metrics(snapshot, neurons))
     metrics.update(result.counts)
     metrics["branch_sign"] = float(neurons.branch)

@@ -321,7 +321,8 @@ def cases(sizes: Sizes) -> list[Case]:
     short = sc.learning(PRESETS["fast"].phases[-1].until, "fast", side)
     snapshot = SomEngine(sc.chain, sc.path, short).run()
     readout = dataclasses.replace(sc.config.readout, samples=sizes.samples)
-    one_step = dataclasses.replace(readout, refine_steps=1)
+    one_step = dataclasses.replace(readout, refine_steps=1)  # the end of a readout: its
+    small = SomEngine(sc.chain, sc.path, sc.config.learning).run()  # samples, not its lattice
     trajectory = default_trajectory(sc)
     tracking = max_ticks_tracking(sc.config.tracking, sizes.ticks)
     line = np.array([sc.config.path.start, sc.config.path.end])
@@ -343,8 +344,8 @@ def cases(sizes: Sizes) -> list[Case]:
         Case(f"refined readout {n}, {readout.samples} samples (stopped)",
              lambda stop: read_out(snapshot, sc.chain, sc.path, readout, should_stop=stop),
              asks),
-        Case(f"refined readout {n}, {readout.samples} samples, 1 step, to the end",
-             lambda stop: read_out(snapshot, sc.chain, sc.path, one_step, should_stop=stop)),
+        Case(f"refined readout 10x10, {readout.samples} samples, 1 step, to the end",
+             lambda stop: read_out(small, sc.chain, sc.path, one_step, should_stop=stop)),
         Case(f"Track {sizes.ticks} ticks (stopped)", track, asks),
         Case(f"Track {sizes.ticks} ticks, to the end", track),
         Case(f"Tune trial {n}, 10^7 iterations (stopped)", tune_trial(sc, big, 3), asks),

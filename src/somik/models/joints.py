@@ -13,6 +13,11 @@ from somik.robot import Chain
 
 TWO_PI = 2.0 * math.pi
 
+LM_BLOCK = 8192
+"""Most samples of one :func:`levenberg_marquardt` step computed at once, ``should_stop`` asked
+between the blocks: a step of 100,000 samples of the paper's arm took 250 ms of CPU in one
+batch. Each sample's step is its own, so the blocks give the numbers of one batch."""
+
 
 def into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Shift each angle by a multiple of 2 pi into [lower, upper] if possible, else clip.
@@ -154,23 +159,27 @@ def levenberg_marquardt(
     for _ in range(steps):
         if len(active) == 0:
             break
-        stop_if_asked(should_stop, "refinement")
-        qa, ea, la = q[active], e[active], lam[active]
-        J = jacobian(qa)
-        Jt = J.transpose(0, 2, 1)
-        A = J @ Jt + (la * la)[:, None, None] * eye
-        dq = (Jt @ np.linalg.solve(A, ea[:, :, None]))[..., 0]
-        candidate = qa.copy()
-        candidate[:, cols] = np.clip(qa[:, cols] + dq, lower, upper)
-        e_new = residual(candidate, active)
-        cost_new = np.sum(e_new * e_new, axis=1)
-        better = cost_new < cost[active]
-        # done: the cost no longer falls beyond round-off (1e-9 relative, (1e-12 m)^2
-        # absolute), or the step was refused so often that lambda dwarfs J
-        settled = better & (cost[active] - cost_new <= 1e-9 * cost[active] + 1e-24)
-        taken = active[better]
-        q[taken], e[taken], cost[taken] = candidate[better], e_new[better], cost_new[better]
-        la = np.where(better, np.maximum(la * 0.3, damping), la * 10.0)
-        lam[active] = la
-        active = active[~settled & (la < 1e6)]
+        moving = []
+        for a in range(0, len(active), LM_BLOCK):
+            stop_if_asked(should_stop, "refinement")
+            block = active[a:a + LM_BLOCK]
+            qa, ea, la = q[block], e[block], lam[block]
+            J = jacobian(qa)
+            Jt = J.transpose(0, 2, 1)
+            A = J @ Jt + (la * la)[:, None, None] * eye
+            dq = (Jt @ np.linalg.solve(A, ea[:, :, None]))[..., 0]
+            candidate = qa.copy()
+            candidate[:, cols] = np.clip(qa[:, cols] + dq, lower, upper)
+            e_new = residual(candidate, block)
+            cost_new = np.sum(e_new * e_new, axis=1)
+            better = cost_new < cost[block]
+            # done: the cost no longer falls beyond round-off (1e-9 relative, (1e-12 m)^2
+            # absolute), or the step was refused so often that lambda dwarfs J
+            settled = better & (cost[block] - cost_new <= 1e-9 * cost[block] + 1e-24)
+            taken = block[better]
+            q[taken], e[taken], cost[taken] = candidate[better], e_new[better], cost_new[better]
+            la = np.where(better, np.maximum(la * 0.3, damping), la * 10.0)
+            lam[block] = la
+            moving.append(block[~settled & (la < 1e6)])
+        active = np.concatenate(moving)
     return q
