@@ -353,3 +353,25 @@ def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch
     np.testing.assert_array_equal(blocked.q, whole.q)
     np.testing.assert_array_equal(blocked.reachable, whole.reachable)
     assert blocked.metrics == whole.metrics
+
+
+def test_a_tool_path_in_blocks_is_the_forward_kinematics_of_one_call() -> None:
+    """The tool path of a readout's or a run's samples is made in blocks (10^5 at once took
+    150-200 ms: every link's frames first), asking between them; the same numbers as one call,
+    and the tool's orientation likewise."""
+    from somik.errors import Stopped
+    from somik.models import model_for
+    from somik.orientation import matrix_to_quaternion
+
+    chain = load_chain(None)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(chain.lower, chain.upper, (20_000, chain.n_joints))
+    asked: list[int] = []
+    p = chain.tool_path(q, should_stop=lambda: asked.append(1) and False, block=700)
+    np.testing.assert_array_equal(p, chain.tool_position(q))
+    assert len(asked) == -(-20_000 // 700)
+    with pytest.raises(Stopped, match="readout stopped"):
+        chain.tool_path(q, should_stop=lambda: True, what="readout")
+    model = model_for(chain, PtpPath.from_config(PathConfig()), LearningConfig())
+    np.testing.assert_array_equal(model.orientation(q),
+                                  matrix_to_quaternion(chain.fk(q)[:, -1, :3, :3]))

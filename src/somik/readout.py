@@ -194,7 +194,11 @@ def read_out(
     result = READOUTS[readout.method](view, neurons, path, readout, should_stop)
     t, q = result.targets, result.q
     stop_if_asked(should_stop, "readout")  # 100,000 samples: each part below 20-100 ms
-    p_tip = view.chain.tool_position(q) if len(q) else np.zeros((0, 3))
+    p_tip = view.chain.tool_path(q, should_stop, what="readout")
+    stop_if_asked(should_stop, "readout")
+    quaternion = view.orientation(q)
+    stop_if_asked(should_stop, "readout")
+    orientation_residual_deg = view.orientation_residual_deg(q, t)
     stop_if_asked(should_stop, "readout")
     traj = Trajectory(
         method=readout.method,
@@ -206,8 +210,8 @@ def read_out(
         reachable=result.reachable,
         residual_m=np.linalg.norm(p_tip - t.p_world, axis=1),
         branch=BRANCH_NAMES[neurons.branch],
-        quaternion=view.orientation(q),
-        orientation_residual_deg=view.orientation_residual_deg(q, t),
+        quaternion=quaternion,
+        orientation_residual_deg=orientation_residual_deg,
         metrics={},
     )
     stop_if_asked(should_stop, "readout")

@@ -114,6 +114,7 @@ def _looked_up(
         state[bad] = neurons.state[model.units(neurons, t.take(bad), neurons.usable,
                                                should_stop)]
     counts = {"branch_replaced": float(np.count_nonzero(neurons.flipped[bmu]))}
+    stop_if_asked(should_stop, "readout")
     return t, model.joint_path(state, t), counts
 
 
@@ -144,6 +145,7 @@ def refined(
     """The lookup, then damped least-squares steps on the exact forward kinematics started from
     the SOM's answer, joint limits kept (beyond the paper)."""
     t, q0, counts = _looked_up(model, neurons, path, readout, should_stop)
+    stop_if_asked(should_stop, "readout")
     q = model.refine(q0, t, neurons, readout, should_stop, counts)
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)
 

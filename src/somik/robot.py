@@ -24,6 +24,7 @@ import math
 import os
 import urllib.parse
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +37,7 @@ from lxml import etree
 from somik._twin import python_twin, runnable
 from somik.config import read_user_file
 from somik.data import bundled_urdf, data_root
-from somik.errors import SomikError, UrdfError
+from somik.errors import SomikError, UrdfError, stop_if_asked
 from somik.path import facing_azimuth
 
 MAX_URDF_BYTES = 10_000_000
@@ -571,6 +572,20 @@ class Chain:
     def tool_position(self, q: np.ndarray) -> np.ndarray:
         """Root-frame position of the tool point: ``q (N, n) -> (N, 3)`` (or ``(n,) -> (3,)``)."""
         return self.fk(q)[..., -1, :3, 3]
+
+    def tool_path(
+        self, q: np.ndarray, should_stop: Callable[[], bool] | None = None,
+        block: int = 16384, what: str = "the tool path",
+    ) -> np.ndarray:
+        """:meth:`tool_position` of many configurations ``q (T, n) -> (T, 3)``, in blocks of
+        ``block`` with ``should_stop`` asked before each (10^5 took 200 ms in one call: the
+        frames of every link are made first); the same numbers, each configuration is its own
+        forward kinematics. Stopped, it raises ``Stopped("<what> stopped")``."""
+        p = np.empty((len(q), 3))
+        for a in range(0, len(q), block):
+            stop_if_asked(should_stop, what)
+            p[a:a + block] = self.tool_position(q[a:a + block])
+        return p
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Geometric Jacobian of the tool point: ``q (N, n) -> (N, 6, n)``, rows ``[v; w]``.

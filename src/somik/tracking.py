@@ -993,7 +993,9 @@ def simulate_reference(
     result = TrackingResult(
         joint_names=model.joint_names, t=np.arange(T) * dt, q_ref=q_ref, qd_ref=qd_ref, q=q,
         qd=qd, voltage=voltage, torque=torque, saturated=saturated, torque_limited=limited,
-        p_tip=_tool_path(chain, q, should_stop), p_tip_ref=_tool_path(chain, q_ref, should_stop),
+        p_tip=chain.tool_path(q, should_stop, 16 * TICKS_PER_SLICE, "measuring the tracking run"),
+        p_tip_ref=chain.tool_path(q_ref, should_stop, 16 * TICKS_PER_SLICE,
+                                  "measuring the tracking run"),
         drive=drive,
     )
     result.metrics.update(tracking_metrics(
@@ -1002,20 +1004,6 @@ def simulate_reference(
     stop_if_asked(should_stop, "measuring the tracking run")
     result.metrics.update(limit_metrics(result, chain, should_stop))
     return result
-
-
-def _tool_path(
-    chain: Any, q: np.ndarray, should_stop: Callable[[], bool] | None
-) -> np.ndarray:
-    """``chain.tool_position(q)`` of a run's ``q (T, n)``, (T, 3), in blocks of
-    ``16 * TICKS_PER_SLICE`` ticks with ``should_stop`` asked before each (the same numbers:
-    each tick is its own forward kinematics; 10^6 ticks take 0.3-1 s in one call)."""
-    block = 16 * TICKS_PER_SLICE
-    p = np.empty((len(q), 3))
-    for a in range(0, len(q), block):
-        stop_if_asked(should_stop, "measuring the tracking run")
-        p[a:a + block] = chain.tool_position(q[a:a + block])
-    return p
 
 
 def _check_trajectory(trajectory: Any, n: int) -> tuple[np.ndarray, np.ndarray]:

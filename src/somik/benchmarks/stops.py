@@ -19,7 +19,9 @@ do not depend on how many iterations came before). The computations:
   iterations (the most per frame) each with the snapshot and metrics a drawn frame takes;
 - a live re-learn of the same lattice: the whole schedule (a typed change or a release) and the
   ``fast`` schedule a drag learns, to the end;
-- the refined readout of a 100 x 100 lattice with 100,000 samples (the most allowed);
+- the refined readout of a 100 x 100 lattice with 100,000 samples (the most allowed; its lookup
+  alone takes about 100 s), and its end on the default 10 x 10 lattice with the same samples
+  and one refinement step (the end of a readout depends on its samples, not its lattice);
 - Track of 10^6 control ticks (the most simulated: 10 s at 100 kHz);
 - one Tune trial on the 100 x 100 lattice (started, and one of the ``fast`` schedule to the end);
 - the pose model learning panda's tool pose on a 100 x 100 lattice (example-robot-data).

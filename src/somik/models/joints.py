@@ -106,7 +106,7 @@ def dls(
 
     def residual(qs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         e = np.empty((len(qs), rows))
-        e[:, :3] = p_target[idx] - chain.tool_position(qs)
+        e[:, :3] = p_target[idx] - chain.tool_path(qs)  # in blocks: 10^5 at once took 140 ms
         if phi_target is not None:
             e[:, 3] = phi_scale * (phi_target[idx] - qs[:, cols].sum(axis=1))
         return e
@@ -151,7 +151,9 @@ def levenberg_marquardt(
     if len(q) == 0 or steps == 0:
         return q
     lower, upper = bounds
+    stop_if_asked(should_stop, "refinement")
     e = residual(q, np.arange(len(q)))
+    stop_if_asked(should_stop, "refinement")
     cost = np.sum(e * e, axis=1)
     lam = np.full(len(q), float(damping))
     eye = np.eye(e.shape[1])

@@ -24,6 +24,7 @@ import numpy as np
 
 from somik import _kernels
 from somik._twin import runnable
+from somik.errors import stop_if_asked
 from somik.models.base import ArmModel, Neurons, ShouldStop, Targets
 from somik.models.joints import dls, into_limits, unwrap, wrap_pi
 from somik.models.plane import ArmPlane
@@ -184,12 +185,15 @@ class PlanarModel(ArmModel):
         arm = self.arm
         theta = q[:, arm.planar_indices]
         tip = arm.tip(theta)
+        stop_if_asked(should_stop, "readout")  # 10^4 neurons: about 100 ms for the projection
         s, dist = self.project(tip, path)
+        stop_if_asked(should_stop, "readout")
         signs = elbow_sign(theta)
         extra = {"tip": tip, "wrist": arm.wrist(theta)}
         ones = np.ones(len(q), dtype=bool)
         plain = Neurons(q, theta, ones, ~ones, s, dist, 0, extra)
         samples = self.targets(path, path.samples(readout.samples))
+        stop_if_asked(should_stop, "readout")
         sign = majority(signs[self.units(plain, samples, should_stop=should_stop)])
         state, ok = self._on_branch(theta, sign)
         return Neurons(q, state, ok, signs == -sign, s, dist, sign, extra)
