@@ -2,7 +2,8 @@
 
 Opens the page, clicks Learn and sees the lattice stream (websocket frames arriving at the
 browser, the 3D canvas changing), clicks Track and Play and sees the arm move, and saves
-``assets/screenshot.png`` (the README's picture) from the real app.
+``screenshot.png`` from the real app (``SOMIK_SCREENSHOT_DIR=assets`` makes the README's
+picture, see conftest.py).
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
 """
@@ -26,7 +27,6 @@ ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]
-SCREENSHOT = Path(__file__).resolve().parents[2] / "assets" / "screenshot.png"
 
 pytestmark = pytest.mark.browser
 
@@ -54,7 +54,7 @@ def app() -> Iterator[App]:
     app.stop()
 
 
-def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
+def test_learn_streams_and_track_play_moves_the_arm(browser, app: App, shot_dir: Path) -> None:
     # a small window while streaming (software WebGL renders every pixel on the CPU), the
     # README's size for its picture at the end
     page = browser.new_page(viewport={"width": 960, "height": 640})
@@ -114,9 +114,9 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App) -> None:
         close.click()  # the software-WebGL warning of a GPU-less machine
     page.set_viewport_size({"width": 1400, "height": 900})
     page.wait_for_timeout(800)
-    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(SCREENSHOT))
-    assert SCREENSHOT.stat().st_size > 10_000
+    shot = shot_dir / "screenshot.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 10_000
     page.close()
     assert wait(lambda: session.closed, 10.0)  # closing the tab ends its session
 

@@ -4,7 +4,7 @@ Follows the tour's steps on the defaults: Learn at lesson pace (the phase named 
 scrub the recorded learning time (the lattice picture changes, nothing is learned again), the
 Show checkboxes (clicked on the page, each hides its scene nodes), Track and scrub the run (the
 trail), then a live re-learn, which clears the tracking run. Saves a screenshot of each step
-under the test's temporary directory (``pytest --basetemp DIR`` keeps them in DIR).
+in ``SOMIK_SCREENSHOT_DIR`` (else pytest's temporary folder, see conftest.py).
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
 """
@@ -31,7 +31,7 @@ def app() -> Iterator[App]:
     app.stop()
 
 
-def test_the_tour(browser, app: App, tmp_path: Path) -> None:
+def test_the_tour(browser, app: App, shot_dir: Path) -> None:
     page = browser.new_page(viewport={"width": 960, "height": 640})
     page.goto(f"http://127.0.0.1:{app.port}")
     page.get_by_role("tab", name="Learning").click(timeout=60_000)
@@ -45,7 +45,7 @@ def test_the_tour(browser, app: App, tmp_path: Path) -> None:
     def shot(name: str) -> bytes:
         page.mouse.move(5, 5)  # no hint tooltip over the picture
         page.wait_for_timeout(400)
-        page.screenshot(path=str(tmp_path / name))
+        page.screenshot(path=str(shot_dir / name))
         return canvas.screenshot()
 
     # Step 2: Learn at lesson pace (on by default); the phase in force is named on the page.
