@@ -375,3 +375,23 @@ def test_a_tool_path_in_blocks_is_the_forward_kinematics_of_one_call() -> None:
     model = model_for(chain, PtpPath.from_config(PathConfig()), LearningConfig())
     np.testing.assert_array_equal(model.orientation(q),
                                   matrix_to_quaternion(chain.fk(q)[:, -1, :3, :3]))
+
+
+def test_the_planar_readout_projects_its_neurons_in_blocks_as_in_one_call() -> None:
+    """10^4 neurons projected on the path at once took 80-160 ms: the readout projects them
+    in blocks, asking between, with the numbers of one projection."""
+    from somik.benchmarks.stops import Asks
+    from somik.config import ReadoutConfig
+
+    chain = load_chain(None)
+    path = PtpPath.from_config(PathConfig())
+    snapshot = SomEngine(chain, path, LearningConfig(rows=50, cols=50)).snapshot()
+    model = snapshot.model.readout_view()
+    q = model.from_joint(snapshot.q.reshape(-1, chain.n_joints))
+    asks = Asks()
+    neurons = model.neurons(q, path, ReadoutConfig(), asks)
+    s, dist = model.project(model.arm.tip(q[:, model.arm.planar_indices]), path)
+    np.testing.assert_array_equal(neurons.s, s)
+    np.testing.assert_array_equal(neurons.dist, dist)
+    # before each block of 2048 neurons, after the projection and after the samples' targets
+    assert sum(w.startswith("planar.neurons") for w in asks.where) >= 2 + 2

@@ -185,8 +185,10 @@ class PlanarModel(ArmModel):
         arm = self.arm
         theta = q[:, arm.planar_indices]
         tip = arm.tip(theta)
-        stop_if_asked(should_stop, "readout")  # 10^4 neurons: about 100 ms for the projection
-        s, dist = self.project(tip, path)
+        s, dist = np.empty(len(tip)), np.empty(len(tip))
+        for a in range(0, len(tip), 2048):  # 10^4 neurons at once took 80-160 ms; each is its
+            stop_if_asked(should_stop, "readout")  # own projection: the numbers of one call
+            s[a:a + 2048], dist[a:a + 2048] = self.project(tip[a:a + 2048], path)
         stop_if_asked(should_stop, "readout")
         signs = elbow_sign(theta)
         extra = {"tip": tip, "wrist": arm.wrist(theta)}
