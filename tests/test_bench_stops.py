@@ -44,7 +44,7 @@ def test_the_area_reports_every_computations_stretches(capsys: pytest.CaptureFix
 
 
 def test_the_stretches_are_the_gaps_between_the_asks() -> None:
-    asks = stops.Asks()
+    asks = stops.Asks(asked=3)
     asks.wall[:] = [0.0, 0.010, 0.050, 0.060, 0.200]  # start, three asks, end
     asks.cpu[:] = [0.0, 0.005, 0.045, 0.050, 0.100]
     asks.where[:] = ["start", "a", "b", "c", "end"]

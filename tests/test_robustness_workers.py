@@ -395,3 +395,19 @@ def test_the_planar_readout_projects_its_neurons_in_blocks_as_in_one_call() -> N
     np.testing.assert_array_equal(neurons.dist, dist)
     # before each block of 2048 neurons, after the projection and after the samples' targets
     assert sum(w.startswith("planar.neurons") for w in asks.where) >= 2 + 2
+
+
+def test_the_distance_from_the_line_in_parts_is_the_one_of_one_expression() -> None:
+    """A 10^6-tick run's distance from the PTP line took 100-250 ms in one expression: it is
+    made in parts and blocks of rows, asking between, with the numbers of the expression."""
+    from somik.tracking import _segment_distance
+
+    rng = np.random.default_rng(5)
+    p = rng.standard_normal((600_000, 3))
+    a, b = np.array([0.1, 0.2, 0.3]), np.array([0.7, -0.4, 0.9])
+    ab = b - a
+    u = np.clip((p - a) @ ab / float(ab @ ab), 0.0, 1.0)
+    asked: list[int] = []
+    d = _segment_distance(p, a, b, lambda: asked.append(1) and False)
+    np.testing.assert_array_equal(d, np.linalg.norm(p - (a + u[:, None] * ab), axis=1))
+    assert len(asked) >= 2 + 600_000 // (1 << 18)

@@ -476,9 +476,14 @@ def _segment_distance(
     denom = float(ab @ ab)
     u = np.zeros(len(p)) if denom == 0.0 else np.clip((p - a) @ ab / denom, 0.0, 1.0)
     stop_if_asked(should_stop, "measuring the tracking run")
-    away = p - (a + u[:, None] * ab)
+    nearest = a + u[:, None] * ab
     stop_if_asked(should_stop, "measuring the tracking run")
-    return np.linalg.norm(away, axis=1)
+    away = p - nearest
+    d = np.empty(len(p))
+    for k in range(0, len(p), 1 << 18):  # each row's norm is its own: the numbers of one call
+        stop_if_asked(should_stop, "measuring the tracking run")
+        d[k:k + (1 << 18)] = np.linalg.norm(away[k:k + (1 << 18)], axis=1)
+    return d
 
 
 @dataclass(frozen=True)
@@ -571,7 +576,9 @@ def tracking_metrics(
     stop_if_asked(should_stop, "measuring the tracking run")
     rms = np.sqrt(np.mean(squared, axis=0))
     stop_if_asked(should_stop, "measuring the tracking run")
-    peak = np.max(np.abs(err), axis=0)
+    magnitude = np.abs(err)
+    stop_if_asked(should_stop, "measuring the tracking run")
+    peak = np.max(magnitude, axis=0)
     stop_if_asked(should_stop, "measuring the tracking run")
     m["rms_error_rad"] = float(np.sqrt(np.mean(squared)))
     m["max_error_rad"] = float(np.max(peak))

@@ -73,24 +73,32 @@ FRAME_ITERATIONS = 1000
 SIDE = 100
 """The largest lattice a tab can ask for (10^4 neurons: 100 x 100)."""
 
-_RELAY = Path(errors.__file__).resolve()
-"""The module whose ``stop_if_asked`` relays an ask: the place named is its caller's."""
+_RELAY = errors.stop_if_asked.__code__
+"""What relays an ask (``stop_if_asked``): the place named is its caller's."""
 
 
 @dataclass
 class Asks:
     """A ``should_stop`` that notes when (and from where) it is asked; it says stop once it has
     been asked ``stop_after`` times (never with None). Call :meth:`begin` and :meth:`end` on
-    the computation's thread around the run."""
+    the computation's thread around the run.
+
+    Attributes:
+        asked: how many times it was asked.
+        wall, cpu: the wall-clock and thread processor times (s) of the start, each ask and
+            the end; ``where`` the place of each (``module.function:line``, ``start``, ``end``).
+    """
 
     stop_after: int | None = None
+    asked: int = 0
     wall: list[float] = field(default_factory=list)
     cpu: list[float] = field(default_factory=list)
     where: list[str] = field(default_factory=list)
 
     def begin(self) -> None:
-        self.wall[:], self.cpu[:], self.where[:] = [time.perf_counter()], [time.thread_time()], [
-            "start"]
+        self.asked = 0
+        self.wall[:], self.cpu[:], self.where[:] = [], [], []
+        self._note("start")
 
     def end(self) -> None:
         self._note("end")
@@ -103,18 +111,13 @@ class Asks:
     def __call__(self) -> bool:
         frame = sys._getframe(1)
         while frame.f_back is not None and (
-            Path(frame.f_code.co_filename).resolve() == _RELAY
-            or frame.f_code.co_name == "<lambda>"
+            frame.f_code is _RELAY or frame.f_code.co_name == "<lambda>"
         ):
             frame = frame.f_back
         code = frame.f_code
         self._note(f"{Path(code.co_filename).stem}.{code.co_name}:{frame.f_lineno}")
+        self.asked += 1
         return self.stop_after is not None and self.asked >= self.stop_after
-
-    @property
-    def asked(self) -> int:
-        """How many times ``should_stop`` was asked."""
-        return len(self.wall) - 1 - (self.where[-1] == "end")
 
 
 @dataclass(frozen=True)
