@@ -1,13 +1,13 @@
 """A published arm in a real browser: ``somik serve --urdf panda.urdf --tool-frame
 panda_hand_tcp`` draws the real panda (every mesh, no warning), learns and tracks its default
-path, and saves a screenshot (``SOMIK_SCREENSHOT_DIR``, else pytest's temporary folder).
+path, and saves a screenshot (``SOMIK_SCREENSHOT_DIR``, else pytest's temporary folder, see
+conftest.py); panda's tool orientation is typed in the Path tab.
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -28,7 +28,7 @@ def _robots_data() -> None:
 
 
 def test_the_panda_is_drawn_with_its_meshes_and_learns(
-    browser, tmp_path_factory: pytest.TempPathFactory
+    browser, shot_dir: Path
 ) -> None:
     urdf, tool = published_urdf("panda")
     config = SomikConfig(
@@ -61,8 +61,7 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
         page.wait_for_timeout(500)
         after = canvas.screenshot()
         assert changed_fraction(before, after) > 0.001  # the lattice and path appeared
-        folder = Path(os.environ.get("SOMIK_SCREENSHOT_DIR") or tmp_path_factory.mktemp("shots"))
-        shot = folder / "panda.png"
+        shot = shot_dir / "panda.png"
         page.screenshot(path=str(shot))
         assert shot.stat().st_size > 10_000
         print(f"screenshot: {shot}")
@@ -72,7 +71,7 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
 
 
 def test_the_pandas_tool_orientation_is_typed_in_the_path_tab(
-    browser, tmp_path_factory: pytest.TempPathFactory
+    browser, shot_dir: Path
 ) -> None:
     """panda learns its tool's orientation: the Path tab shows the tool's roll, pitch, yaw at
     both ends (no principal axis φ), a roll typed at the end turns the path's end orientation,
@@ -95,8 +94,7 @@ def test_the_pandas_tool_orientation_is_typed_in_the_path_tab(
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()
         page.wait_for_timeout(500)
-        folder = Path(os.environ.get("SOMIK_SCREENSHOT_DIR") or tmp_path_factory.mktemp("shots"))
-        shot = folder / "panda_tool_orientation.png"
+        shot = shot_dir / "panda_tool_orientation.png"
         page.screenshot(path=str(shot))
         print(f"screenshot: {shot}")
         page.close()
