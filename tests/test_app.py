@@ -121,6 +121,10 @@ def test_initial_scene_is_the_papers_scenario(tab: Tab) -> None:
     assert scene.unreachable.visible
     assert "out of reach" in tab.panels.path_info.content
     assert scene.workspace.visible
+    # the paper's arm takes the principal axis phi, not the tool's roll, pitch, yaw
+    assert s.path_model().orientation_inputs == ("phi_start_deg", "phi_end_deg")
+    assert tab.panels.phi_start.visible and tab.panels.phi_end.visible
+    assert not tab.panels.rpy_start.visible and not tab.panels.rpy_end.visible
 
 
 # -- learning -------------------------------------------------------------------------------------
