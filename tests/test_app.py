@@ -24,6 +24,7 @@ from somik.app.scene import lattice_edges
 from somik.app.server import is_loopback
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
+from somik.som import SomEngine
 
 SHORT = 300
 """Iterations of the short learning runs of these tests."""
@@ -899,6 +900,36 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     bad = tab.probe.set_value("Learning time", 1e9)
     assert wait(lambda: any("learning time must be" in b for _, b in tab.probe.notifications))
     assert bad and s.shown_iteration == 2000
+
+
+def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_measured(
+    tab: Tab,
+) -> None:
+    s, panels = tab.session, tab.panels
+    s.set_learning(rows=40, cols=40)  # 6400 samples x 1600 neurons: frames kept unmeasured
+    panels.iterations.value = 1200
+    panels.speed.value = 50
+    start = s.engine.measurements
+    press(panels.learn)
+    assert wait(lambda: s.engine.done and not s.learner.running, 60.0)
+    timeline = s.timeline
+    assert not timeline.measures_frames
+    # measured: the history rows, the drawn frames (at most 10 a second), not every kept frame
+    assert s.engine.measurements - start < len(timeline)
+    stale = [k for k in range(len(timeline))
+             if timeline.frame(k).metrics_iteration != timeline.frame(k).iteration]
+    frame = timeline.frame(stale[len(stale) // 2])
+    panels.learning_time.value = float(frame.iteration)
+    assert s.shown_iteration == frame.iteration
+    at = frame.metrics_iteration
+    assert 0 <= at < frame.iteration
+    readouts = panels.readouts.content
+    assert f"| {frame.iteration} / 1200 |" in readouts
+    assert f"{1000.0 * frame.quantisation_error:.4g} (at iteration {at})" in readouts
+    fresh = SomEngine(s.chain, s.path, s.config.learning)  # the values are iteration at's
+    measured = fresh.step(at) if at else fresh.snapshot()
+    assert measured.quantisation_error == frame.quantisation_error
+    assert measured.topographic_error == frame.topographic_error
 
 
 def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> None:

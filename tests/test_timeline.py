@@ -140,3 +140,48 @@ def test_advance_stops_between_kept_frames_when_asked(chain, path) -> None:
     timeline.advance(1000, should_stop=stop)
     assert engine.iteration == 5  # every early iteration is kept: it stops at the first >= 5
     assert timeline.last == 5
+
+
+def test_a_large_lattice_keeps_its_frames_unmeasured_and_the_same_lattices(chain, path) -> None:
+    learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
+    measured = Timeline(SomEngine(chain, path, learning), max_frames=120)
+    engine = SomEngine(chain, path, learning)
+    timeline = Timeline(engine, max_frames=120, measure_pairs=0)  # as if it were large
+    assert measured.measures_frames and not timeline.measures_frames
+    for n in (7, 1, 250, 999, 5000):
+        measured.advance(n, snapshot=False)
+    start = engine.measurements
+    for n in (7, 1, 250, 999, 5000):  # a stream that draws no frame
+        timeline.advance(n, snapshot=False)
+    assert engine.done and len(timeline) == len(measured) > 100
+    # measured only for the history rows (500, 1000, 1500, 2000), none for the kept frames
+    assert engine.measurements - start == 4
+    assert measured.engine.measurements > len(measured)
+    rows = {int(r[0]): (r[1], r[2]) for r in engine.history()}  # the engine's own record
+    assert sorted(rows) == [0, 500, 1000, 1500, 2000]
+    for k in range(len(timeline)):
+        a, b = timeline.frame(k), measured.frame(k)
+        assert a.iteration == b.iteration
+        for name in ("q", "p_wrist", "p_tip", "neighbourhood"):  # metrics do not feed learning
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        # the values of the iteration they say they were measured at
+        at = a.metrics_iteration
+        assert at <= a.iteration and (a.quantisation_error, a.topographic_error) == rows[at]
+        if at in measured.iterations:
+            assert a.quantisation_error == measured.at(at).quantisation_error
+    assert timeline.frame(5).iteration == 5 and timeline.frame(5).measured_at == 0
+    assert measured.frame(5).metrics_iteration == 5
+    x, qe, _ = timeline.errors()  # each measurement once, where it was made
+    np.testing.assert_array_equal(x, [0, 500, 1000, 1500, 2000])
+    assert qe[-1] < qe[0]
+
+
+def test_a_100x100_lattice_does_not_measure_its_kept_frames(chain, path) -> None:
+    engine = SomEngine(chain, path, LearningConfig(rows=100, cols=100, iterations=100))
+    timeline = Timeline(engine)
+    assert not timeline.measures_frames
+    start = engine.measurements
+    timeline.advance(40, snapshot=False)  # 40 planned frames early in the run
+    assert len(timeline) == 41 and engine.measurements == start
+    shown = timeline.advance(10)  # a frame drawn: measured, its own iteration
+    assert engine.measurements == start + 1 and shown.metrics_iteration == shown.iteration == 50

@@ -87,6 +87,9 @@ class Snapshot:
             sampled every ``history_every`` iterations (and at 0 and at the end).
         model: the arm model that learned the lattice (:func:`somik.readout.read_out` reads
             it out with the same one); None for a lattice made by hand.
+        measured_at: the iteration at which ``quantisation_error``, ``topographic_error`` and
+            ``dead_units`` were measured (a snapshot taken with ``metrics=False`` carries the
+            last ones measured, see :meth:`SomEngine.snapshot`); None: at ``iteration``.
     """
 
     iteration: int
@@ -104,6 +107,7 @@ class Snapshot:
     dead_units: int
     history: np.ndarray
     model: ArmModel | None = None
+    measured_at: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("q", "p_wrist", "p_tip", "neighbourhood", "p_world_target", "history"):
@@ -122,6 +126,11 @@ class Snapshot:
     @property
     def done(self) -> bool:
         return self.iteration >= self.total
+
+    @property
+    def metrics_iteration(self) -> int:
+        """The iteration the metrics are of (``measured_at``, else ``iteration``)."""
+        return self.iteration if self.measured_at is None else self.measured_at
 
 
 def _initial_box(
@@ -235,6 +244,9 @@ class SomEngine:
         self._rng_state0 = self._rng.bit_generator.state
 
         self.eval_samples = int(eval_samples)
+        self.measurements = 0
+        """Lattice metric measurements made so far (each compares every evaluation sample
+        with every neuron: 50-100 ms on a 100 x 100 lattice)."""
         self._eval = self.targets(path.samples(self.eval_samples))
         self.reset()
 
@@ -321,6 +333,7 @@ class SomEngine:
             )
         qe, te, dead = runnable(_kernels.lattice_metrics_of)(wins, sums, K)
         self._measured = float(qe), float(te), int(dead)
+        self.measurements += 1
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True
 
@@ -338,11 +351,12 @@ class SomEngine:
     # learning
 
     def step(
-        self, n: int = 1, should_stop: Callable[[], bool] | None = None, snapshot: bool = True
+        self, n: int = 1, should_stop: Callable[[], bool] | None = None, snapshot: bool = True,
+        metrics: bool = True,
     ) -> Snapshot | None:
         """Advance ``n`` iterations (at most to the end) and return the snapshot (None with
         ``snapshot=False``: a stream that draws only some frames takes :meth:`snapshot` when
-        it draws).
+        it draws; ``metrics`` as in :meth:`snapshot`).
 
         The work is done in slices of at most :data:`_SLICE_WORK` neuron-iterations that end at
         the history boundaries; between two slices the lock is released, so ``snapshot()`` from
@@ -361,7 +375,9 @@ class SomEngine:
                 stopped = self._unrecorded and not self._record(should_stop)
                 a = self._iteration
                 if stopped or a >= stop or (should_stop is not None and should_stop()):
-                    return self._snapshot_locked(should_stop=should_stop) if snapshot else None
+                    if not snapshot:
+                        return None
+                    return self._snapshot_locked(metrics, should_stop)
                 every = self.history_every
                 b = min(stop, (a // every + 1) * every, a + per_slice)
                 self._learn(a, b)
@@ -401,7 +417,8 @@ class SomEngine:
         With ``metrics=False`` its quantisation and topographic error and dead units are the
         ones measured last (by a snapshot or a history row), not measured again: on a large
         lattice they cost more than the rest of a snapshot, and a stream needs them only a few
-        times a second. The measurement asks ``should_stop`` between its parts and, stopped,
+        times a second (the snapshot's ``measured_at`` says at which iteration they were
+        measured). The measurement asks ``should_stop`` between its parts and, stopped,
         keeps the ones measured last.
         """
         with self._lock:
@@ -453,6 +470,7 @@ class SomEngine:
             dead_units=dead,
             history=np.array(self._history, dtype=float).reshape(-1, 4),
             model=self.model,
+            measured_at=self._measured_at if self._measured_at >= 0 else None,
         )
 
 

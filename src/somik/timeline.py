@@ -14,6 +14,19 @@ Memory is bounded: at most ``max_frames`` snapshots and at most ``max_bytes`` of
 about 3 MB; a 100 x 100 lattice gets fewer frames, as many as fit in ``max_bytes``). The kept
 snapshots carry no metrics history (the timeline's own :meth:`Timeline.errors` replaces it).
 
+Metrics of kept frames: on a small lattice every kept snapshot measures its own quantisation
+and topographic error and dead units (the paper's 10 x 10 lattice: 400 samples x 100 neurons,
+well under a millisecond). On a large one (more than ``measure_pairs`` sample-neuron pairs;
+100 x 100: 40,000 samples x 10,000 neurons, 50-100 ms, and half the planned frames fall in the
+first thousand iterations) a kept snapshot is taken without measuring: it carries the values
+measured last (by the engine's history row, every 500 iterations, or by a frame the stream
+drew, at most ``metrics_rate_hz`` a second) and its ``measured_at`` says at which iteration,
+which the page shows next to them. They are not measured when the frame is shown instead,
+because measuring needs the neurons' internal state (the model's weights), which a snapshot
+does not keep: keeping it would take a third or more bytes per frame, so fewer frames. Metrics
+do not feed learning, so the lattices are the same to the bit either way; :meth:`Timeline.errors`
+lists each measurement once, at the iteration it was made.
+
 :func:`lesson_pace` plans a stream at *lesson pace*: every phase of the schedule gets the same
 screen time, so the iterations per frame grow with the phases' lengths.
 """
@@ -89,11 +102,15 @@ class Timeline:
         max_bytes: Most bytes of snapshot arrays kept; a large lattice gets fewer frames.
         should_stop: Asked while the first snapshot is measured (see
             :meth:`SomEngine.snapshot`: a new 100 x 100 lattice takes about 0.1 s).
+        measure_pairs: Most evaluation-sample x neuron pairs (times the model's step cost)
+            of a lattice whose kept snapshots measure their own metrics (a larger one keeps
+            the last measured ones, see the module docstring); the default 2^22 measures
+            every frame up to about 30 x 30 neurons.
     """
 
     def __init__(
         self, engine: SomEngine, max_frames: int = 400, max_bytes: float = 64e6,
-        should_stop: Callable[[], bool] | None = None,
+        should_stop: Callable[[], bool] | None = None, measure_pairs: float = 2.0**22,
     ) -> None:
         if isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 2:
             raise SomikError(f"a timeline keeps at least 2 frames, got max_frames={max_frames!r}")
@@ -107,6 +124,9 @@ class Timeline:
         self.planned = log_iterations(self.total, frames)
         """Iterations at which a snapshot is kept, (F,) int64."""
         self.max_bytes = float(max_bytes)
+        pairs = engine.eval_samples * first.rows * first.cols * engine.model.step_cost
+        self.measures_frames = bool(pairs <= measure_pairs)
+        """Whether each kept snapshot measures its own metrics (a small lattice)."""
         self._frames: list[Snapshot] = []
         self._iterations: list[int] = []
         self.observe(first)
@@ -132,7 +152,9 @@ class Timeline:
         iteration on the way to keep its snapshot; returns the last snapshot. With
         ``should_stop``, end early where the engine does (see :meth:`SomEngine.step`). With
         ``snapshot=False`` only the planned iterations take a snapshot, and None is returned
-        unless the last step ended on one (a stream that draws only some frames)."""
+        unless the last step ended on one (a stream that draws only some frames). A planned
+        snapshot measures its metrics only if :attr:`measures_frames`; the returned one
+        (``snapshot=True``) always does."""
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"advance needs a number of iterations >= 0, got {n!r}")
         engine = self.engine
@@ -144,7 +166,10 @@ class Timeline:
             k = int(np.searchsorted(self.planned, now, side="right"))
             stop = min(target, int(self.planned[k])) if k < len(self.planned) else target
             planned = k < len(self.planned) and stop == int(self.planned[k])
-            taken = engine.step(stop - now, should_stop, snapshot=snapshot or planned)
+            measure = self.measures_frames or (snapshot and stop == target)
+            taken = engine.step(
+                stop - now, should_stop, snapshot=snapshot or planned, metrics=measure
+            )
             if taken is not None:
                 self.observe(taken)
             if engine.iteration >= target or engine.iteration < stop:
@@ -191,12 +216,19 @@ class Timeline:
 
     def errors(self, upto: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(iteration, quantisation error (m), topographic error)`` of the kept snapshots (up
-        to ``upto`` iterations, default all), each (K,)."""
+        to ``upto`` iterations, default all), each (M,), M <= K: each measurement once, at the
+        iteration it was measured (a frame kept unmeasured repeats the last one, see the module
+        docstring), none that was never measured."""
         frames = self._frames if upto is None else self._frames[: self.index(upto) + 1]
+        seen: dict[int, tuple[float, float]] = {}
+        for f in frames:
+            if math.isfinite(f.quantisation_error):
+                seen.setdefault(f.metrics_iteration, (f.quantisation_error, f.topographic_error))
+        at = sorted(seen)
         return (
-            np.array([f.iteration for f in frames], dtype=float),
-            np.array([f.quantisation_error for f in frames], dtype=float),
-            np.array([f.topographic_error for f in frames], dtype=float),
+            np.array(at, dtype=float),
+            np.array([seen[t][0] for t in at], dtype=float),
+            np.array([seen[t][1] for t in at], dtype=float),
         )
 
 

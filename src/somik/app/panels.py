@@ -898,10 +898,13 @@ class Panels:
         if not streaming or last or now - self._last_readout >= options.readout_interval_s:
             self._last_readout = now
             self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
+            at = snap.metrics_iteration
+            when = "" if at == snap.iteration else f" (at iteration {at})"
             self.readouts.content = (
                 "| iteration | α | N | QE (mm) | TE |\n|---|---|---|---|---|\n"
                 f"| {snap.iteration} / {total} | {_fmt(snap.alpha, 3)} | {_fmt(snap.radius, 3)} "
-                f"| {_fmt(1000.0 * snap.quantisation_error)} | {_fmt(snap.topographic_error, 3)} |"
+                f"| {_fmt(1000.0 * snap.quantisation_error)}{when} "
+                f"| {_fmt(snap.topographic_error, 3)}{when} |"
             )
             if self.learning_time.max != float(total):
                 self.learning_time.max = float(total)
@@ -916,8 +919,8 @@ class Panels:
             if timeline is not None and len(timeline):
                 x, qe, te = timeline.errors()
                 if s.shown_iteration is None:  # live: the recording so far and this point
-                    keep = x < snap.iteration
-                    x = np.append(x[keep], snap.iteration)
+                    keep = x < snap.metrics_iteration  # where its metrics were measured
+                    x = np.append(x[keep], snap.metrics_iteration)
                     qe = np.append(qe[keep], snap.quantisation_error)
                     te = np.append(te[keep], snap.topographic_error)
                 self.error_plot.data = with_cursor(
