@@ -192,18 +192,23 @@ def big_lattice(seconds: float) -> dict[str, float]:
                     session.snapshot = session.engine.snapshot()
             start_learning(probe, iterations_per_frame=10)
             t0, b0 = time.perf_counter(), probe.bytes_received
-            m0 = session.metrics_rate.count
+            m0, engine = session.metrics_rate.count, session.engine
+            n0 = engine.measurements
             time.sleep(seconds)
             wall = time.perf_counter() - t0
             frames = probe.count("/som/tips", t0)
             key = "start" if not skip else "from_3000"
             out[f"big_lattice_frames_per_s_{key}"] = frames / wall
             out[f"big_lattice_metrics_per_s_{key}"] = (session.metrics_rate.count - m0) / wall
+            # every measurement: the drawn frames', the history rows', the timeline's (if any)
+            measured = session.engine.measurements - (n0 if session.engine is engine else 0)
+            out[f"big_lattice_all_metrics_per_s_{key}"] = measured / wall
             out[f"big_lattice_kb_per_frame_{key}"] = (
                 (probe.bytes_received - b0) / max(frames, 1) / 1e3)
             print(f"100x100 lattice, one tab, {label:20s}: {frames / wall:5.1f} frames/s, "
                   f"{out[f'big_lattice_kb_per_frame_{key}']:4.0f} kB a frame, "
                   f"{out[f'big_lattice_metrics_per_s_{key}']:4.1f} metric measurements/s "
+                  f"for drawn frames, {out[f'big_lattice_all_metrics_per_s_{key}']:4.1f} in all "
                   f"(compact frame: {session.scene.compact}; {_load()})", flush=True)
         print(f"(target: >= 25 frames/s; metrics at most {session.options.metrics_rate_hz:g}/s)")
         probe.close()
