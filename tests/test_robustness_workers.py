@@ -411,3 +411,25 @@ def test_the_distance_from_the_line_in_parts_is_the_one_of_one_expression() -> N
     d = _segment_distance(p, a, b, lambda: asked.append(1) and False)
     np.testing.assert_array_equal(d, np.linalg.norm(p - (a + u[:, None] * ab), axis=1))
     assert len(asked) >= 2 + 600_000 // (1 << 18)
+
+
+def test_a_new_lattice_is_measured_asking_whether_its_tab_closed(
+    app: App, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first measurement of a new engine's lattice (0.1-0.35 s on 100 x 100 under load)
+    asks the tab's closed flag between its parts."""
+    probe, session = open_tab(app, timeout=60)
+    asked: list[object] = []
+    snapshot = SomEngine.snapshot
+
+    def spy(engine: SomEngine, metrics: bool = True, should_stop: object = None) -> object:
+        asked.append(should_stop)
+        return snapshot(engine, metrics, should_stop)
+
+    monkeypatch.setattr(SomEngine, "snapshot", spy)
+    with session.lock:
+        session._new_engine()
+    assert asked and callable(asked[0]) and asked[0]() is False
+    probe.close()
+    assert probe.wait_for(lambda: session.closed, 30)
+    assert asked[0]() is True

@@ -824,9 +824,11 @@ class Session:
 
     def _new_engine(self) -> None:
         """A fresh engine for the current config, at its initial lattice, with a new timeline
-        (holds ``lock``)."""
+        (holds ``lock``). Measuring the first lattice of a 100 x 100 engine takes 0.1-0.35 s
+        under load: it asks whether the tab has closed between its parts (closed, the frame
+        keeps no measurement; nobody sees it)."""
         self.engine = SomEngine(self.chain, self.path, self.config.learning)
-        self.timeline = self._new_timeline(self.engine)
+        self.timeline = self._new_timeline(self.engine, lambda: self.closed)
         self.snapshot = self.timeline.frame(0)
 
     def _readout(self) -> None:
