@@ -200,9 +200,10 @@ def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> No
             tracking_module.simulate_reference(
                 *args, should_stop=lambda c=calls, k=stop_at: next(c) >= k)
         stopped.append(str(info.value) == "measuring the tracking run stopped")
-    # the set-up's 3 asks (between the copies and checks of the reference), then the slices
-    # of 10 ticks, each starting on the last tick of the one before
-    slices = 3 + 1500 // 9
+    # the set-up's asks (before each block of 160 rows of the two copies of the reference,
+    # then after its checks), then the slices of 10 ticks, each starting on the last tick of
+    # the one before
+    slices = 2 * -(-1500 // 160) + 1 + 1500 // 9
     assert stopped == [False] * slices + [True] * (len(asked) - slices)
     assert len(asked) - slices >= 2 * 1500 // 160 + 5  # the tool path blocks and the groups
 
@@ -406,11 +407,14 @@ def test_the_distance_from_the_line_in_parts_is_the_one_of_one_expression() -> N
     p = rng.standard_normal((600_000, 3))
     a, b = np.array([0.1, 0.2, 0.3]), np.array([0.7, -0.4, 0.9])
     ab = b - a
-    u = np.clip((p - a) @ ab / float(ab @ ab), 0.0, 1.0)
     asked: list[int] = []
     d = _segment_distance(p, a, b, lambda: asked.append(1) and False)
-    np.testing.assert_array_equal(d, np.linalg.norm(p - (a + u[:, None] * ab), axis=1))
-    assert len(asked) >= 2 + 600_000 // (1 << 18)
+    one = np.concatenate([_segment_distance(p[k:k + 1], a, b) for k in range(0, 600_000, 997)])
+    np.testing.assert_array_equal(d[::997], one)  # a row alone has the numbers it has in a block
+    u = np.clip((p - a) @ ab / float(ab @ ab), 0.0, 1.0)
+    np.testing.assert_allclose(d, np.linalg.norm(p - (a + u[:, None] * ab), axis=1),
+                               rtol=1e-13, atol=1e-15)  # the segment distance
+    assert len(asked) == -(-600_000 // (1 << 17))  # one ask per block of 2^17 rows
 
 
 def test_a_new_lattice_is_measured_asking_whether_its_tab_closed(
@@ -433,3 +437,17 @@ def test_a_new_lattice_is_measured_asking_whether_its_tab_closed(
     probe.close()
     assert probe.wait_for(lambda: session.closed, 30)
     assert asked[0]() is True
+
+
+def test_the_tracking_reference_is_copied_in_blocks_asking_between_them() -> None:
+    """simulate_reference copies a 10^6-tick reference in blocks (its first touch of fresh
+    memory took up to 0.1 s of CPU in one copy): the same numbers, an ask per block."""
+    from somik.tracking import TICKS_PER_SLICE, _copy_in_blocks
+
+    rows = 16 * TICKS_PER_SLICE
+    a = np.random.default_rng(0).random((2 * rows + 5, 4))
+    asks = []
+    out = _copy_in_blocks(a[::1], lambda: asks.append(1) is not None and False)
+    assert np.array_equal(out, a) and out.flags.c_contiguous and out.flags.writeable
+    assert out is not a and not np.shares_memory(out, a)
+    assert len(asks) == 3

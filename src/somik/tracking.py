@@ -467,22 +467,41 @@ class TrackingResult:
         return json.dumps(clean, indent=2, sort_keys=True) + "\n"
 
 
+def _row_distance(
+    p: np.ndarray, q: np.ndarray, should_stop: Callable[[], bool] | None = None
+) -> np.ndarray:
+    """Distance (T,) of each row of ``p (T, 3)`` from the same row of ``q (T, 3)``, in blocks
+    of rows with ``should_stop`` asked before each (10^6 rows took 0.1 s in one expression;
+    each row is its own, so the numbers are those of one expression)."""
+    d = np.empty(len(p))
+    rows = 1 << 17
+    for k in range(0, len(p), rows):
+        stop_if_asked(should_stop, "measuring the tracking run")
+        d[k:k + rows] = np.linalg.norm(p[k:k + rows] - q[k:k + rows], axis=1)
+    return d
+
+
 def _segment_distance(
     p: np.ndarray, a: np.ndarray, b: np.ndarray, should_stop: Callable[[], bool] | None = None
 ) -> np.ndarray:
     """Distance (T,) of points ``p (T, 3)`` from the segment from ``a`` to ``b`` (``should_stop``
-    asked between its parts: 10^6 points take 30-70 ms each)."""
+    asked before each block of rows: 10^6 points took 0.1 s in one expression). Each row's
+    numbers are its own (the projection is written out per coordinate, not left to a
+    matrix-vector product whose rounding may depend on where a row falls in it), so the blocks
+    give the numbers of one call."""
     ab = b - a
     denom = float(ab @ ab)
-    u = np.zeros(len(p)) if denom == 0.0 else np.clip((p - a) @ ab / denom, 0.0, 1.0)
-    stop_if_asked(should_stop, "measuring the tracking run")
-    nearest = a + u[:, None] * ab
-    stop_if_asked(should_stop, "measuring the tracking run")
-    away = p - nearest
     d = np.empty(len(p))
-    for k in range(0, len(p), 1 << 18):  # each row's norm is its own: the numbers of one call
+    rows = 1 << 17
+    for k in range(0, len(p), rows):
         stop_if_asked(should_stop, "measuring the tracking run")
-        d[k:k + (1 << 18)] = np.linalg.norm(away[k:k + (1 << 18)], axis=1)
+        rel = p[k:k + rows] - a
+        if denom == 0.0:
+            u = np.zeros(len(rel))
+        else:
+            dot = rel[:, 0] * ab[0] + rel[:, 1] * ab[1] + rel[:, 2] * ab[2]
+            u = np.clip(dot / denom, 0.0, 1.0)
+        d[k:k + rows] = np.linalg.norm(rel - u[:, None] * ab, axis=1)
     return d
 
 
@@ -602,7 +621,7 @@ def tracking_metrics(
         m[f"{who}_line_deviation_max_m"] = float(np.max(d))
         m[f"{who}_line_deviation_rms_m"] = float(np.sqrt(np.mean(d[moving] ** 2)))
     stop_if_asked(should_stop, "measuring the tracking run")
-    tip_err = np.linalg.norm(result.p_tip - result.p_tip_ref, axis=1)
+    tip_err = _row_distance(result.p_tip, result.p_tip_ref, should_stop)
     m["tip_ref_deviation_max_m"] = float(np.max(tip_err))
     m["tip_ref_deviation_rms_m"] = float(np.sqrt(np.mean(tip_err**2)))
     # the final point, from the first tick at which the reference has stopped; overshoot and
@@ -613,6 +632,7 @@ def tracking_metrics(
     q_rest, p_rest = result.q[-1], result.p_tip[-1]
     side = np.sign(q_rest - result.q[k_end])
     past = np.max((result.q[k_end:] - q_rest) * side, axis=0)
+    stop_if_asked(should_stop, "measuring the tracking run")
     m["overshoot_deg"] = math.degrees(max(0.0, float(np.max(past))))
     approach = p_rest - result.p_tip[k_end]
     norm = float(np.linalg.norm(approach))
@@ -901,6 +921,20 @@ def resolve_drive(
     )
 
 
+def _copy_in_blocks(a: Any, should_stop: Callable[[], bool] | None) -> np.ndarray:
+    """A C-ordered float copy of ``a``, made :data:`TICKS_PER_SLICE` x 16 rows at a time with
+    ``should_stop`` asked before each block (the same numbers as one ``np.array`` copy)."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0:
+        return np.array(a)
+    out = np.empty(a.shape, dtype=float)
+    rows = 16 * TICKS_PER_SLICE
+    for i in range(0, len(a), rows):
+        stop_if_asked(should_stop, "tracking")
+        out[i:i + rows] = a[i:i + rows]
+    return out
+
+
 def simulate_reference(
     chain: Any,
     q_ref: np.ndarray,
@@ -931,10 +965,10 @@ def simulate_reference(
     """
     model = RigidBodyModel(chain)
     n = model.n_joints
-    q_ref = np.array(q_ref, dtype=float, order="C")  # writable copies: one numba signature
-    stop_if_asked(should_stop, "tracking")  # 10^6 ticks: each copy and check takes 30-80 ms
-    qd_ref = np.array(qd_ref, dtype=float, order="C")
-    stop_if_asked(should_stop, "tracking")
+    # writable copies (one numba signature), in blocks: the first touch of 10^6 ticks' fresh
+    # memory took up to 0.1 s of CPU in one copy
+    q_ref = _copy_in_blocks(q_ref, should_stop)
+    qd_ref = _copy_in_blocks(qd_ref, should_stop)
     if q_ref.ndim != 2 or q_ref.shape[1] != n or q_ref.shape != qd_ref.shape or len(q_ref) < 1:
         raise SomikError(
             f"q_ref and qd_ref must both have shape (T, {n}), T >= 1; got {q_ref.shape} and "
