@@ -145,8 +145,10 @@ class Stretches:
     last: Stretch | None
     load: float
 
-    def longest_cpu_ms(self) -> float:
-        return max(s.cpu_ms for s in (self.first, self.between, self.last) if s is not None)
+    def worst(self) -> Stretch:
+        """The stretch of the most CPU time of the three kinds."""
+        return max((s for s in (self.first, self.between, self.last) if s is not None),
+                   key=lambda s: s.cpu_ms)
 
 
 def stretches(asks: Asks, to_the_end: bool) -> Stretches:
@@ -421,8 +423,7 @@ def print_table(rows: list[tuple[str, Stretches]]) -> None:
               f"{_cell(st.last):>16s} {st.load:5.1f}")
     print("  where each run's longest (CPU) stretch ends, and its verdict:")
     for label, st in rows:
-        worst = max((s for s in (st.first, st.between, st.last) if s is not None),
-                    key=lambda s: s.cpu_ms)
+        worst = st.worst()
         verdict = "met" if worst.cpu_ms <= TARGET_MS else "NOT met"
         print(f"  {label:66s} {worst.cpu_ms:7.1f} ms CPU, {worst.since} -> {worst.until}: "
               f"{verdict}")
