@@ -42,131 +42,116 @@ POSE_WIDTH = 12
 """Numbers per pose row: the point (3) and the rotation matrix row by row (9)."""
 
 
-@numba.njit(cache=True, _nrt=False)
-def _axis_codes(axes: np.ndarray, codes: np.ndarray) -> None:
-    """``codes (n,)`` (out): 0, 1 or 2 for a joint turning about its frame's x, y or z axis
-    (the usual URDF joint, whose rotation :func:`_tool_pose` composes with fewer products),
-    plus 3 for the negative axis; -1 for any other axis."""
-    for i in range(axes.shape[0]):
-        codes[i] = -1
-        for k in range(3):
-            others = 0.0
-            for m in range(3):
-                if m != k:
-                    others += abs(axes[i, m])
-            if others == 0.0 and abs(axes[i, k]) == 1.0:
-                codes[i] = k if axes[i, k] > 0.0 else k + 3
+@numba.njit(cache=True)
+def _joint_frames(
+    T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray,
+    frames: np.ndarray, last: np.ndarray,
+) -> None:
+    """The chain rewritten so that every joint turns about its own frame's z axis:
+    ``frames (n, 3, 4)`` and ``last (3, 4)`` (out).
 
-
-@numba.njit(cache=True, _nrt=False)
-def _origin_codes(T_parent_joint: np.ndarray, codes: np.ndarray) -> None:
-    """``codes (n, 3)`` (out): where joint i's origin turns by a signed permutation (URDF's
-    origins are mostly turns by multiples of 90 deg), column c of its rotation is row
-    ``codes[i, c] % 3`` of the identity, negated when ``codes[i, c] >= 3``, to within 1e-12;
-    ``codes[i, 0] = -1`` for any other origin."""
-    for i in range(T_parent_joint.shape[0]):
-        for c in range(3):
-            codes[i, c] = -1
+    Joint i's axis ``a`` is the last column of a rotation ``B_i = [b0, b1, a]`` (``b0 = a x
+    e_m / |a x e_m|`` for the coordinate axis ``e_m`` least along ``a``, ``b1 = a x b0``), so
+    ``Rot(a, q) = B_i Rot_z(q) B_i^T`` and the chain's product ``... T_parent_joint[i]
+    Rot(a, q_i) T_parent_joint[i+1] ...`` is ``... frames[i] Rot_z(q_i) frames[i+1] ...`` with
+    ``frames[i] = B_{i-1}^T T_parent_joint[i] B_i`` (``B_{-1} = I``; the translation turned by
+    ``B_{i-1}^T`` only) and ``last = B_{n-1}^T T_last_tool``. For an axis along a coordinate
+    axis (the usual URDF joint) ``B_i`` is a signed permutation and every product is exact."""
+    n = axes.shape[0]
+    B = np.empty((3, 3))
+    prev = np.eye(3)
+    for i in range(n + 1):
+        if i < n:
+            a0, a1, a2 = axes[i, 0], axes[i, 1], axes[i, 2]
+            m = 0
+            for k in range(1, 3):
+                if abs(axes[i, k]) < abs(axes[i, m]):
+                    m = k
+            e = np.zeros(3)
+            e[m] = 1.0
+            c0, c1, c2 = a1 * e[2] - a2 * e[1], a2 * e[0] - a0 * e[2], a0 * e[1] - a1 * e[0]
+            norm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
+            B[0, 0], B[1, 0], B[2, 0] = c0, c1, c2
+            B[0, 1], B[1, 1], B[2, 1] = a1 * c2 - a2 * c1, a2 * c0 - a0 * c2, a0 * c1 - a1 * c0
+            B[0, 2], B[1, 2], B[2, 2] = a0, a1, a2
+            P = T_parent_joint[i]
+            out = frames[i]
+        else:
             for r in range(3):
-                v = T_parent_joint[i, r, c]
-                rest = 0.0
-                for m in range(3):
-                    if m != r:
-                        rest += abs(T_parent_joint[i, m, c])
-                if abs(abs(v) - 1.0) <= 1e-12 and rest <= 1e-12:
-                    codes[i, c] = r if v > 0.0 else r + 3
-        if codes[i, 0] < 0 or codes[i, 1] < 0 or codes[i, 2] < 0:
-            codes[i, 0] = -1
+                for c in range(3):
+                    B[r, c] = 1.0 if r == c else 0.0
+            P = T_last_tool
+            out = last
+        for r in range(3):
+            for c in range(4):
+                acc = 0.0
+                for k in range(3):  # (prev^T P)[r, c]
+                    acc += prev[k, r] * P[k, c]
+                out[r, c] = acc
+        for r in range(3):
+            u0, u1, u2 = out[r, 0], out[r, 1], out[r, 2]
+            for c in range(3):
+                out[r, c] = u0 * B[0, c] + u1 * B[1, c] + u2 * B[2, c]
+        for r in range(3):
+            for c in range(3):
+                prev[r, c] = B[r, c]
 
 
 @numba.njit(cache=True, _nrt=False)
 def _tool_pose(
     q: np.ndarray,
     j: int,
-    T_parent_joint: np.ndarray,
-    axes: np.ndarray,
-    codes: np.ndarray,
-    origins: np.ndarray,
-    T_last_tool: np.ndarray,
+    frames: np.ndarray,
+    last: np.ndarray,
     pose: np.ndarray,
     Z: np.ndarray,
     O: np.ndarray,
-    F: np.ndarray,
-    A: np.ndarray,
     scale: float,
 ) -> None:
-    """Neuron j's tool pose ``pose[j] (12,)`` (out) of its joints ``q[j]``, composed as
-    :meth:`somik.robot.Chain.fk` does (``F <- F @ T_parent_joint[i] @ Rot(axes[i], q_i)``), and
-    each joint's world axis ``Z[j, i]`` and origin ``O[j, i]`` (out; the Jacobian's columns are
-    ``[Z x (p - O); Z]``). ``F, A (3, 4)`` are scratch: the frame walked so far and the joint's
-    frame. ``codes`` are :func:`_axis_codes` of ``axes``: a joint about a coordinate axis turns
-    two columns of A by (cos, sin) instead of multiplying by its whole rotation matrix;
-    ``origins`` are :func:`_origin_codes`: an origin turned by a signed permutation moves F's
-    columns instead of multiplying; and the first joint's frame is ``T_parent_joint[0]`` itself
-    (the walk starts at the identity). The
-    rotation is stored times ``scale`` (:func:`row_scale`)."""
-    n = axes.shape[0]
-    for i in range(n):
-        P = T_parent_joint[i]
-        if i == 0:
-            for r in range(3):
-                for c in range(4):
-                    A[r, c] = P[r, c]
-        elif origins[i, 0] >= 0:  # a signed permutation: A's columns are F's, the point moved
-            for c in range(3):
-                o = origins[i, c]
-                src = o % 3
-                sign = -1.0 if o >= 3 else 1.0
-                for r in range(3):
-                    A[r, c] = sign * F[r, src]
-            for r in range(3):
-                A[r, 3] = F[r, 0] * P[0, 3] + F[r, 1] * P[1, 3] + F[r, 2] * P[2, 3] + F[r, 3]
-        else:
-            for r in range(3):  # A = F @ P (homogeneous, last row of P is 0 0 0 1)
-                f0, f1, f2 = F[r, 0], F[r, 1], F[r, 2]
-                for c in range(4):
-                    A[r, c] = f0 * P[0, c] + f1 * P[1, c] + f2 * P[2, c]
-                A[r, 3] += F[r, 3]
-        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+    """Neuron j's tool pose ``pose[j] (12,)`` (out) of its joints ``q[j]``, and each joint's
+    world axis ``Z[j, i]`` and origin ``O[j, i]`` (out; the Jacobian's columns are
+    ``[Z x (p - O); Z]``), by the chain of :func:`_joint_frames` (``frames``, ``last``):
+    ``F <- F @ frames[i]`` gives joint i's frame, whose z column is its axis, then
+    ``F <- F @ Rot_z(q_i)`` turns the first two columns by (cos, sin). The frame walked so far
+    is held in twelve local numbers (registers, not memory). The rotation is stored times
+    ``scale`` (:func:`row_scale`)."""
+    f00, f01, f02, f03 = 1.0, 0.0, 0.0, 0.0
+    f10, f11, f12, f13 = 0.0, 1.0, 0.0, 0.0
+    f20, f21, f22, f23 = 0.0, 0.0, 1.0, 0.0
+    for i in range(frames.shape[0]):
+        P = frames[i]
+        p00, p01, p02, p03 = P[0, 0], P[0, 1], P[0, 2], P[0, 3]
+        p10, p11, p12, p13 = P[1, 0], P[1, 1], P[1, 2], P[1, 3]
+        p20, p21, p22, p23 = P[2, 0], P[2, 1], P[2, 2], P[2, 3]
+        # A = F @ P (homogeneous: P's last row is 0 0 0 1)
+        a00 = f00 * p00 + f01 * p10 + f02 * p20
+        a01 = f00 * p01 + f01 * p11 + f02 * p21
+        a02 = f00 * p02 + f01 * p12 + f02 * p22
+        a03 = f00 * p03 + f01 * p13 + f02 * p23 + f03
+        a10 = f10 * p00 + f11 * p10 + f12 * p20
+        a11 = f10 * p01 + f11 * p11 + f12 * p21
+        a12 = f10 * p02 + f11 * p12 + f12 * p22
+        a13 = f10 * p03 + f11 * p13 + f12 * p23 + f13
+        a20 = f20 * p00 + f21 * p10 + f22 * p20
+        a21 = f20 * p01 + f21 * p11 + f22 * p21
+        a22 = f20 * p02 + f21 * p12 + f22 * p22
+        a23 = f20 * p03 + f21 * p13 + f22 * p23 + f23
+        Z[j, i, 0], Z[j, i, 1], Z[j, i, 2] = a02, a12, a22
+        O[j, i, 0], O[j, i, 1], O[j, i, 2] = a03, a13, a23
         sn, cs = math.sin(q[j, i]), math.cos(q[j, i])
-        code = codes[i]
-        if code >= 0:
-            # about +-axis k: the world axis is +-A's column k, the other two columns (a, b),
-            # in cyclic order, turn by the angle
-            k = code % 3
-            sign = 1.0
-            if code >= 3:
-                sn, sign = -sn, -1.0
-            a, b = (k + 1) % 3, (k + 2) % 3
-            for r in range(3):
-                Z[j, i, r] = sign * A[r, k]
-                O[j, i, r] = A[r, 3]
-                ua, ub = A[r, a], A[r, b]
-                F[r, a] = ua * cs + ub * sn
-                F[r, b] = ub * cs - ua * sn
-                F[r, k] = A[r, k]
-                F[r, 3] = A[r, 3]
-            continue
-        for r in range(3):
-            Z[j, i, r] = A[r, 0] * x + A[r, 1] * y + A[r, 2] * z
-            O[j, i, r] = A[r, 3]
-        v = 1.0 - cs
-        # Rodrigues' rotation about the joint's axis, row by row
-        k00, k01, k02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
-        k10, k11, k12 = v * x * y + sn * z, cs + v * y * y, v * y * z - sn * x
-        k20, k21, k22 = v * x * z - sn * y, v * y * z + sn * x, cs + v * z * z
-        for r in range(3):
-            a0, a1, a2 = A[r, 0], A[r, 1], A[r, 2]
-            F[r, 0] = a0 * k00 + a1 * k10 + a2 * k20
-            F[r, 1] = a0 * k01 + a1 * k11 + a2 * k21
-            F[r, 2] = a0 * k02 + a1 * k12 + a2 * k22
-            F[r, 3] = A[r, 3]
-    L = T_last_tool
-    for r in range(3):
-        f0, f1, f2 = F[r, 0], F[r, 1], F[r, 2]
-        pose[j, r] = f0 * L[0, 3] + f1 * L[1, 3] + f2 * L[2, 3] + F[r, 3]
-        for c in range(3):
-            pose[j, 3 + 3 * r + c] = scale * (f0 * L[0, c] + f1 * L[1, c] + f2 * L[2, c])
+        f00, f01, f02, f03 = a00 * cs + a01 * sn, a01 * cs - a00 * sn, a02, a03
+        f10, f11, f12, f13 = a10 * cs + a11 * sn, a11 * cs - a10 * sn, a12, a13
+        f20, f21, f22, f23 = a20 * cs + a21 * sn, a21 * cs - a20 * sn, a22, a23
+    L = last
+    pose[j, 0] = f00 * L[0, 3] + f01 * L[1, 3] + f02 * L[2, 3] + f03
+    pose[j, 1] = f10 * L[0, 3] + f11 * L[1, 3] + f12 * L[2, 3] + f13
+    pose[j, 2] = f20 * L[0, 3] + f21 * L[1, 3] + f22 * L[2, 3] + f23
+    for c in range(3):
+        l0, l1, l2 = L[0, c], L[1, c], L[2, c]
+        pose[j, 3 + c] = scale * (f00 * l0 + f01 * l1 + f02 * l2)
+        pose[j, 6 + c] = scale * (f10 * l0 + f11 * l1 + f12 * l2)
+        pose[j, 9 + c] = scale * (f20 * l0 + f21 * l1 + f22 * l2)
 
 
 @numba.njit(cache=True)
@@ -179,13 +164,10 @@ def tool_poses(
     N, n = q.shape
     pose = np.empty((N, POSE_WIDTH))
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
-    F, A = np.empty((3, 4)), np.empty((3, 4))
-    codes, origins = np.empty(n, dtype=np.int64), np.empty((n, 3), dtype=np.int64)
-    _axis_codes(axes, codes)
-    _origin_codes(T_parent_joint, origins)
+    frames, last = np.empty((n, 3, 4)), np.empty((3, 4))
+    _joint_frames(T_parent_joint, axes, T_last_tool, frames, last)
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O, F, A,
-                   scale)
+        _tool_pose(q, j, frames, last, pose, Z, O, scale)
     return pose
 
 
@@ -277,31 +259,74 @@ def _best_pose(
 
 
 @numba.njit(cache=True, _nrt=False)
-def _cholesky_solve(S: np.ndarray, b: np.ndarray, y: np.ndarray, inv: np.ndarray) -> None:
-    """Solve ``S y = b`` for the symmetric positive definite ``S (d, d)`` (overwritten by its
-    Cholesky factor, lower triangle); ``inv (d,)`` (scratch) holds the factor's reciprocal
-    diagonal, so that the solve divides d times instead of d (d + 3) / 2."""
-    d = S.shape[0]
-    for i in range(d):
-        for k in range(i + 1):
-            acc = S[i, k]
-            for m in range(k):
-                acc -= S[i, m] * S[k, m]
-            if i == k:
-                S[i, i] = math.sqrt(acc)
-                inv[i] = 1.0 / S[i, i]
-            else:
-                S[i, k] = acc * inv[k]
-    for i in range(d):  # L w = b
-        acc = b[i]
-        for m in range(i):
-            acc -= S[i, m] * y[m]
-        y[i] = acc * inv[i]
-    for i in range(d - 1, -1, -1):  # L^T y = w
-        acc = y[i]
-        for m in range(i + 1, d):
-            acc -= S[m, i] * y[m]
-        y[i] = acc * inv[i]
+def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> None:
+    """Solve ``(J J^T + lam2 I) y = b`` for ``J (6, n)``, ``b, y (6,)``: the 21 numbers of the
+    lower triangle summed column by column of J, then its factorisation ``L D L^T`` (L unit
+    lower triangular, D diagonal: Cholesky's without square roots), the two triangular solves,
+    all in local numbers (registers, not memory)."""
+    s00 = s11 = s22 = s33 = s44 = s55 = lam2
+    s10 = s20 = s21 = s30 = s31 = s32 = 0.0
+    s40 = s41 = s42 = s43 = s50 = s51 = s52 = s53 = s54 = 0.0
+    for k in range(J.shape[1]):  # a clamped joint's column is zero
+        j0, j1, j2, j3, j4, j5 = J[0, k], J[1, k], J[2, k], J[3, k], J[4, k], J[5, k]
+        s00 += j0 * j0
+        s10 += j1 * j0
+        s11 += j1 * j1
+        s20 += j2 * j0
+        s21 += j2 * j1
+        s22 += j2 * j2
+        s30 += j3 * j0
+        s31 += j3 * j1
+        s32 += j3 * j2
+        s33 += j3 * j3
+        s40 += j4 * j0
+        s41 += j4 * j1
+        s42 += j4 * j2
+        s43 += j4 * j3
+        s44 += j4 * j4
+        s50 += j5 * j0
+        s51 += j5 * j1
+        s52 += j5 * j2
+        s53 += j5 * j3
+        s54 += j5 * j4
+        s55 += j5 * j5
+    # row i: t_k = L[i, k] D[k] = S[i, k] - sum_{m < k} t_m L[k, m],
+    # D[i] = S[i, i] - sum_k t_k L[i, k]; i_k = 1 / D[k]
+    i0 = 1.0 / s00
+    l10 = s10 * i0
+    i1 = 1.0 / (s11 - s10 * l10)
+    t1 = s21 - s20 * l10
+    l20, l21 = s20 * i0, t1 * i1
+    i2 = 1.0 / (s22 - s20 * l20 - t1 * l21)
+    t1 = s31 - s30 * l10
+    t2 = s32 - s30 * l20 - t1 * l21
+    l30, l31, l32 = s30 * i0, t1 * i1, t2 * i2
+    i3 = 1.0 / (s33 - s30 * l30 - t1 * l31 - t2 * l32)
+    t1 = s41 - s40 * l10
+    t2 = s42 - s40 * l20 - t1 * l21
+    t3 = s43 - s40 * l30 - t1 * l31 - t2 * l32
+    l40, l41, l42, l43 = s40 * i0, t1 * i1, t2 * i2, t3 * i3
+    i4 = 1.0 / (s44 - s40 * l40 - t1 * l41 - t2 * l42 - t3 * l43)
+    t1 = s51 - s50 * l10
+    t2 = s52 - s50 * l20 - t1 * l21
+    t3 = s53 - s50 * l30 - t1 * l31 - t2 * l32
+    t4 = s54 - s50 * l40 - t1 * l41 - t2 * l42 - t3 * l43
+    l50, l51, l52, l53, l54 = s50 * i0, t1 * i1, t2 * i2, t3 * i3, t4 * i4
+    i5 = 1.0 / (s55 - s50 * l50 - t1 * l51 - t2 * l52 - t3 * l53 - t4 * l54)
+    # L z = b, then L^T y = D^-1 z
+    z0 = b[0]
+    z1 = b[1] - l10 * z0
+    z2 = b[2] - l20 * z0 - l21 * z1
+    z3 = b[3] - l30 * z0 - l31 * z1 - l32 * z2
+    z4 = b[4] - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3
+    z5 = b[5] - l50 * z0 - l51 * z1 - l52 * z2 - l53 * z3 - l54 * z4
+    y5 = z5 * i5
+    y4 = z4 * i4 - l54 * y5
+    y3 = z3 * i3 - l43 * y4 - l53 * y5
+    y2 = z2 * i2 - l32 * y3 - l42 * y4 - l52 * y5
+    y1 = z1 * i1 - l21 * y2 - l31 * y3 - l41 * y4 - l51 * y5
+    y0 = z0 * i0 - l10 * y1 - l20 * y2 - l30 * y3 - l40 * y4 - l50 * y5
+    y[0], y[1], y[2], y[3], y[4], y[5] = y0, y1, y2, y3, y4, y5
 
 
 @numba.njit(cache=True, _nrt=False)
@@ -319,7 +344,6 @@ def _pose_step(
     lam2: float,
     weight: float,
     J: np.ndarray,
-    S: np.ndarray,
     e: np.ndarray,
     y: np.ndarray,
     M: np.ndarray,
@@ -327,15 +351,14 @@ def _pose_step(
     inv_scale2: float,
     free: np.ndarray,
     dq: np.ndarray,
-    inv: np.ndarray,
 ) -> None:
     """Neuron j's step toward target t by the fraction h: ``dq = J^T (J J^T + lam2 I)^-1 e``,
     ``e = [h (p_t - p); weight h log(R_t R^T)]``, ``J = [Z x (p - O); weight Z]``, joint limits
     kept by clamping: a joint the step would take past a limit is set to the limit, its part of
     the step taken from ``e`` and its column from ``J`` (zeroed), and the step is solved again
     for the others (at most n times), so that a neuron against a limit still moves the way the
-    others allow instead of stalling. ``J (6, n)``, ``S (6, 6)``, ``e, y (6,)``, ``M (3, 3)``,
-    ``rot (3,)``, ``free, dq (n,)``, ``inv (6,)`` are scratch."""
+    others allow instead of stalling. ``J (6, n)``, ``e, y (6,)``, ``M (3, 3)``, ``rot (3,)``,
+    ``free, dq (n,)`` are scratch."""
     n = q.shape[1]
     _relative(target, t, pose, j, M, inv_scale2)
     _log(M, rot)
@@ -354,22 +377,17 @@ def _pose_step(
         J[5, k] = weight * Z[j, k, 2]
         free[k] = 1.0
     for _ in range(n + 1):
-        for a in range(6):
-            for b in range(a + 1):
-                acc = lam2 if a == b else 0.0
-                for k in range(n):  # a clamped joint's column is zero
-                    acc += J[a, k] * J[b, k]
-                S[a, b] = acc
-                S[b, a] = acc
-        _cholesky_solve(S, e, y, inv)
+        _solve_normal(J, lam2, e, y)
         clamped = False
         for k in range(n):
             dq[k] = 0.0
             if free[k] == 0.0:
                 continue
+            step = 0.0
             for r in range(6):
-                dq[k] += J[r, k] * y[r]
-            v = q[j, k] + dq[k]
+                step += J[r, k] * y[r]
+            dq[k] = step
+            v = q[j, k] + step
             if v > upper[k] or v < lower[k]:
                 limit = upper[k] if v > upper[k] else lower[k]
                 for r in range(6):
@@ -424,15 +442,12 @@ def train_pose(
     scale = weight / math.sqrt(2.0)
     inv_scale2 = 1.0 / (scale * scale)
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
-    F, A = np.empty((3, 4)), np.empty((3, 4))
-    codes, origins = np.empty(n, dtype=np.int64), np.empty((n, 3), dtype=np.int64)
-    _axis_codes(axes, codes)
-    _origin_codes(T_parent_joint, origins)
+    frames, last = np.empty((n, 3, 4)), np.empty((3, 4))
+    _joint_frames(T_parent_joint, axes, T_last_tool, frames, last)
     for j in range(N):
-        _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O, F, A,
-                   scale)
-    J, S = np.empty((6, n)), np.empty((6, 6))
-    e, y, inv = np.empty(6), np.empty(6), np.empty(6)
+        _tool_pose(q, j, frames, last, pose, Z, O, scale)
+    J = np.empty((6, n))
+    e, y = np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
     free, dq = np.empty(n), np.empty(n)
     lam2 = damping * damping
@@ -448,9 +463,8 @@ def train_pose(
                 if h <= 0.0:
                     continue
                 _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
-                           J, S, e, y, M, rot, inv_scale2, free, dq, inv)
-                _tool_pose(q, j, T_parent_joint, axes, codes, origins, T_last_tool, pose, Z, O,
-                           F, A, scale)
+                           J, e, y, M, rot, inv_scale2, free, dq)
+                _tool_pose(q, j, frames, last, pose, Z, O, scale)
     return bmu
 
 
