@@ -301,6 +301,20 @@ def test_slerp_path_targets_are_what_the_kernel_learns() -> None:
     np.testing.assert_allclose(path.R_world_tool(s), slerp(R0, R1, s), atol=0)
 
 
+def test_a_kept_orientation_is_one_rotation_row_for_every_sample() -> None:
+    """A path without an orientation: every sample's target is the kept orientation, its
+    match rows the pose rows of the points and that rotation (to the bit)."""
+    chain = arm("panda")
+    model = PoseModel(chain, WEIGHT)
+    path = PtpPath(chain.tool_position(home_pose(chain)), np.array([0.3, 0.2, 0.4]), 0.0, 0.0)
+    s = np.array([0.0, 0.3, 1.0])
+    t = model.targets(path, s)
+    R = model.kept_orientation(path)
+    np.testing.assert_array_equal(t.R_world_tool, np.broadcast_to(R, (3, 3, 3)))
+    np.testing.assert_array_equal(t.match, pk.pose_rows(path.point(s), t.R_world_tool, WEIGHT))
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+
+
 def test_the_engine_and_readout_learn_and_meet_the_path_orientation() -> None:
     """The whole pipeline on a certified panda path: model_for gives the pose model (the path
     has an orientation), SomEngine learns with it and read_out reads its snapshot with it."""

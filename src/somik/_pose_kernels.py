@@ -67,9 +67,10 @@ def _joint_frames(
             for k in range(1, 3):
                 if abs(axes[i, k]) < abs(axes[i, m]):
                     m = k
-            e = np.zeros(3)
-            e[m] = 1.0
-            c0, c1, c2 = a1 * e[2] - a2 * e[1], a2 * e[0] - a0 * e[2], a0 * e[1] - a1 * e[0]
+            e0 = 1.0 if m == 0 else 0.0
+            e1 = 1.0 if m == 1 else 0.0
+            e2 = 1.0 if m == 2 else 0.0
+            c0, c1, c2 = a1 * e2 - a2 * e1, a2 * e0 - a0 * e2, a0 * e1 - a1 * e0
             norm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
             c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
             B[0, 0], B[1, 0], B[2, 0] = c0, c1, c2

@@ -94,10 +94,14 @@ class PoseModel(ArmModel):
         p = path.point(s)
         if path.has_orientation:
             R = path.R_world_tool(s)
+            match = pk.pose_rows(p, R, self.weight)
         else:  # one orientation for every sample: a read-only view of it (no copies)
-            R = np.broadcast_to(self.kept_orientation(path), (len(s), 3, 3))
-        return PoseTargets(s=s, p_world=p, match=pk.pose_rows(p, R, self.weight), tip=p,
-                           R_world_tool=R)
+            R_kept = self.kept_orientation(path)
+            R = np.broadcast_to(R_kept, (len(s), 3, 3))
+            match = np.empty((len(s), pk.POSE_WIDTH))  # pose_rows(p, R), one rotation row
+            match[:, :3] = p
+            match[:, 3:] = self._scale * R_kept.reshape(9)
+        return PoseTargets(s=s, p_world=p, match=match, tip=p, R_world_tool=R)
 
     def weights(self, state: np.ndarray) -> np.ndarray:
         """The tool pose row of every neuron, ``(N, n) -> (N, 12)``."""
