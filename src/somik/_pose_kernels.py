@@ -262,9 +262,11 @@ def _best_pose(
 @numba.njit(cache=True, _nrt=False)
 def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> None:
     """Solve ``(J J^T + lam2 I) y = b`` for ``J (6, n)``, ``b, y (6,)``: the 21 numbers of the
-    lower triangle summed column by column of J, then its factorisation ``L D L^T`` (L unit
-    lower triangular, D diagonal: Cholesky's without square roots), the two triangular solves,
-    all in local numbers (registers, not memory)."""
+    lower triangle summed column by column of J, its Cholesky factor ``L`` (six reciprocals of
+    its diagonal, so the solve divides six times), the two triangular solves, all in local
+    numbers (registers, not memory). The operations and their order are those of the loops
+    over a 6 x 6 array this replaces, so the results are the same to the bit; the
+    square-root-free ``L D L^T`` was measured 5 % faster but rounds differently."""
     s00 = s11 = s22 = s33 = s44 = s55 = lam2
     s10 = s20 = s21 = s30 = s31 = s32 = 0.0
     s40 = s41 = s42 = s43 = s50 = s51 = s52 = s53 = s54 = 0.0
@@ -291,42 +293,48 @@ def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> N
         s53 += j5 * j3
         s54 += j5 * j4
         s55 += j5 * j5
-    # row i: t_k = L[i, k] D[k] = S[i, k] - sum_{m < k} t_m L[k, m],
-    # D[i] = S[i, i] - sum_k t_k L[i, k]; i_k = 1 / D[k]
-    i0 = 1.0 / s00
+    # S = L L^T, row by row: L[i, k] = (S[i, k] - sum_{m < k} L[i, m] L[k, m]) / L[k, k],
+    # L[i, i] = sqrt(S[i, i] - sum_{m < i} L[i, m]^2); i_k = 1 / L[k, k]
+    l00 = math.sqrt(s00)
+    i0 = 1.0 / l00
     l10 = s10 * i0
-    i1 = 1.0 / (s11 - s10 * l10)
-    t1 = s21 - s20 * l10
-    l20, l21 = s20 * i0, t1 * i1
-    i2 = 1.0 / (s22 - s20 * l20 - t1 * l21)
-    t1 = s31 - s30 * l10
-    t2 = s32 - s30 * l20 - t1 * l21
-    l30, l31, l32 = s30 * i0, t1 * i1, t2 * i2
-    i3 = 1.0 / (s33 - s30 * l30 - t1 * l31 - t2 * l32)
-    t1 = s41 - s40 * l10
-    t2 = s42 - s40 * l20 - t1 * l21
-    t3 = s43 - s40 * l30 - t1 * l31 - t2 * l32
-    l40, l41, l42, l43 = s40 * i0, t1 * i1, t2 * i2, t3 * i3
-    i4 = 1.0 / (s44 - s40 * l40 - t1 * l41 - t2 * l42 - t3 * l43)
-    t1 = s51 - s50 * l10
-    t2 = s52 - s50 * l20 - t1 * l21
-    t3 = s53 - s50 * l30 - t1 * l31 - t2 * l32
-    t4 = s54 - s50 * l40 - t1 * l41 - t2 * l42 - t3 * l43
-    l50, l51, l52, l53, l54 = s50 * i0, t1 * i1, t2 * i2, t3 * i3, t4 * i4
-    i5 = 1.0 / (s55 - s50 * l50 - t1 * l51 - t2 * l52 - t3 * l53 - t4 * l54)
-    # L z = b, then L^T y = D^-1 z
-    z0 = b[0]
-    z1 = b[1] - l10 * z0
-    z2 = b[2] - l20 * z0 - l21 * z1
-    z3 = b[3] - l30 * z0 - l31 * z1 - l32 * z2
-    z4 = b[4] - l40 * z0 - l41 * z1 - l42 * z2 - l43 * z3
-    z5 = b[5] - l50 * z0 - l51 * z1 - l52 * z2 - l53 * z3 - l54 * z4
-    y5 = z5 * i5
-    y4 = z4 * i4 - l54 * y5
-    y3 = z3 * i3 - l43 * y4 - l53 * y5
-    y2 = z2 * i2 - l32 * y3 - l42 * y4 - l52 * y5
-    y1 = z1 * i1 - l21 * y2 - l31 * y3 - l41 * y4 - l51 * y5
-    y0 = z0 * i0 - l10 * y1 - l20 * y2 - l30 * y3 - l40 * y4 - l50 * y5
+    l11 = math.sqrt(s11 - l10 * l10)
+    i1 = 1.0 / l11
+    l20 = s20 * i0
+    l21 = (s21 - l20 * l10) * i1
+    l22 = math.sqrt(s22 - l20 * l20 - l21 * l21)
+    i2 = 1.0 / l22
+    l30 = s30 * i0
+    l31 = (s31 - l30 * l10) * i1
+    l32 = (s32 - l30 * l20 - l31 * l21) * i2
+    l33 = math.sqrt(s33 - l30 * l30 - l31 * l31 - l32 * l32)
+    i3 = 1.0 / l33
+    l40 = s40 * i0
+    l41 = (s41 - l40 * l10) * i1
+    l42 = (s42 - l40 * l20 - l41 * l21) * i2
+    l43 = (s43 - l40 * l30 - l41 * l31 - l42 * l32) * i3
+    l44 = math.sqrt(s44 - l40 * l40 - l41 * l41 - l42 * l42 - l43 * l43)
+    i4 = 1.0 / l44
+    l50 = s50 * i0
+    l51 = (s51 - l50 * l10) * i1
+    l52 = (s52 - l50 * l20 - l51 * l21) * i2
+    l53 = (s53 - l50 * l30 - l51 * l31 - l52 * l32) * i3
+    l54 = (s54 - l50 * l40 - l51 * l41 - l52 * l42 - l53 * l43) * i4
+    l55 = math.sqrt(s55 - l50 * l50 - l51 * l51 - l52 * l52 - l53 * l53 - l54 * l54)
+    i5 = 1.0 / l55
+    # L w = b, then L^T y = w
+    w0 = b[0] * i0
+    w1 = (b[1] - l10 * w0) * i1
+    w2 = (b[2] - l20 * w0 - l21 * w1) * i2
+    w3 = (b[3] - l30 * w0 - l31 * w1 - l32 * w2) * i3
+    w4 = (b[4] - l40 * w0 - l41 * w1 - l42 * w2 - l43 * w3) * i4
+    w5 = (b[5] - l50 * w0 - l51 * w1 - l52 * w2 - l53 * w3 - l54 * w4) * i5
+    y5 = w5 * i5
+    y4 = (w4 - l54 * y5) * i4
+    y3 = (w3 - l43 * y4 - l53 * y5) * i3
+    y2 = (w2 - l32 * y3 - l42 * y4 - l52 * y5) * i2
+    y1 = (w1 - l21 * y2 - l31 * y3 - l41 * y4 - l51 * y5) * i1
+    y0 = (w0 - l10 * y1 - l20 * y2 - l30 * y3 - l40 * y4 - l50 * y5) * i0
     y[0], y[1], y[2], y[3], y[4], y[5] = y0, y1, y2, y3, y4, y5
 
 
