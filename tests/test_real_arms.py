@@ -15,8 +15,10 @@ from lxml import etree
 from somik import arms
 from somik.arms import PUBLISHED_ARMS, arm_setup, default_path, published_urdf, reach
 from somik.cli import run as run_somik
-from somik.config import RobotConfig, SomikConfig
+from somik.config import LearningConfig, RobotConfig, SomikConfig
+from somik.models import model_for
 from somik.models.joints import unwrap
+from somik.path import PtpPath
 from somik.robot import (
     MeshWarning,
     home_pose,
@@ -142,6 +144,22 @@ def test_default_path_starts_at_home_and_is_a_quarter_reach_long(name: str) -> N
     configured = configured.__class__(robot=configured.robot, path=path.__class__(
         start=(0.3, 0.1, 0.4), end=(0.3, -0.1, 0.4)))
     assert arm_setup(configured)[0].path == configured.path  # a configured path is kept
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "so100", "xarm7"])
+def test_the_default_path_is_built_for_the_model_that_learns_it(name: str) -> None:
+    """default_path asks model_for (a path not chosen yet): the planar model's arms get a
+    principal axis and a path their waist and pitch joints reach, the others none; the model
+    of the path it gives is the model it was built for."""
+    chain = load_chain(*published_urdf(name))
+    path = default_path(chain)
+    before = model_for(chain, None, LearningConfig())
+    after = model_for(chain, PtpPath.from_config(path), LearningConfig())
+    assert type(before) is type(after)
+    has_axis = (path.phi_start_deg, path.phi_end_deg) != (0.0, 0.0)
+    assert has_axis == (before.plane() is not None) == (name in ("ur5", "so100"))
+    # with orient none the same path (the planar rule does not depend on it)
+    assert default_path(chain, learning=LearningConfig(orient="none")) == path
 
 
 @pytest.mark.parametrize("name", ["ur5", "so100"])

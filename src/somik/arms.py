@@ -22,18 +22,11 @@ from typing import Literal
 
 import numpy as np
 
-from somik.config import PathConfig, SomikConfig
+from somik.config import LearningConfig, PathConfig, SomikConfig
 from somik.data import bundled_urdf
 from somik.errors import ConfigError, UrdfError
-from somik.robot import (
-    DEFAULT_TOOL_FRAME,
-    Chain,
-    PlanarArm,
-    home_pose,
-    load_chain,
-    paper_arm,
-    position_ik,
-)
+from somik.models import model_for
+from somik.robot import DEFAULT_TOOL_FRAME, Chain, PlanarArm, home_pose, load_chain, position_ik
 
 ROBOTS_PACKAGE = "example-robot-data"
 """The Python distribution holding the published arms' URDFs and meshes."""
@@ -207,6 +200,7 @@ def default_path(
     samples: int = 11,
     tolerance_m: float = 1e-6,
     singular_m_per_rad: float = 1e-3,
+    learning: LearningConfig | None = None,
 ) -> PathConfig:
     """A straight path inside the arm's own workspace (for an arm other than the paper's).
 
@@ -220,10 +214,14 @@ def default_path(
     z >= 0) and for which ``samples`` evenly spaced points of the line
     (both ends included) are each reached within ``tolerance_m`` by joint angles within the
     limits (damped least squares from the home pose, continued along the line, each step also
-    tried from the previous solution nudged by 0.1 rad per joint). For an arm of
-    the paper's type (:func:`somik.robot.paper_arm`) the principal axis runs from the home
-    pose's to that of the solution at the end, and every sample must also be reached with its
-    principal axis by the closed form on the home pose's elbow branch; otherwise it is 0.
+    tried from the previous solution nudged by 0.1 rad per joint). The path is built for the
+    model that will learn it (:func:`somik.models.model_for` of the chain, a path that gives
+    no orientation and ``learning``, default :class:`~somik.config.LearningConfig`: the one
+    place an arm is classified): where that model has an arm plane (the paper's type, the
+    planar model) only the waist and the planar joints move, the principal axis runs from the
+    home pose's to that of the solution at the end, and every sample must also be reached
+    with its principal axis by the closed form on the home pose's elbow branch; otherwise
+    every joint moves and the principal axis is 0.
 
     Raises:
         UrdfError: no direction gives a reachable line (the message says so).
@@ -235,7 +233,8 @@ def default_path(
             f"the arm reaches {reach(chain):.3g} m, too little for a default path; give the "
             f"path with --start and --end"
         )
-    arm = paper_arm(chain)
+    plane = model_for(chain, None, LearningConfig() if learning is None else learning).plane()
+    arm = None if plane is None else plane.arm
     cols = (np.arange(chain.n_joints) if arm is None
             else np.array([arm.waist_index, *arm.planar_indices]))
     s = np.linspace(0.0, 1.0, samples)
@@ -312,7 +311,8 @@ def arm_setup(
     chain = load_chain(config.robot.urdf or None, config.robot.tool_frame)
     if is_foreign(config) and config.path == PathConfig():
         try:
-            config = dataclasses.replace(config, path=default_path(chain))
+            config = dataclasses.replace(
+                config, path=default_path(chain, learning=config.learning))
         except UrdfError as exc:  # keep the paper's path; say why
             message = f"{exc}; the paper's path is used"
             if warn is None:

@@ -30,8 +30,10 @@ __all__ = [
 ]
 
 
-def model_for(chain: Chain, path: PtpPath, learning: LearningConfig) -> ArmModel:
-    """The model of ``chain`` learning ``path`` with ``learning``'s options.
+def model_for(chain: Chain, path: PtpPath | None, learning: LearningConfig) -> ArmModel:
+    """The model of ``chain`` learning ``path`` with ``learning``'s options; ``path`` None is
+    a path not chosen yet, which gives no orientation (:func:`somik.arms.default_path` builds a
+    foreign arm's default path for the model this gives).
 
     The rules, in order:
 
@@ -54,11 +56,12 @@ def model_for(chain: Chain, path: PtpPath, learning: LearningConfig) -> ArmModel
 
 
 def _pose_model(
-    chain: Chain, path: PtpPath, learning: LearningConfig, planar: bool
+    chain: Chain, path: PtpPath | None, learning: LearningConfig, planar: bool
 ) -> ArmModel | None:
     """Rules 1 and 3 of :func:`model_for`: the pose model when they apply, else None."""
     if learning.orient == "none":
         return None
-    if path.has_orientation or (not planar and chain.n_joints >= 6):
+    oriented = path is not None and path.has_orientation
+    if oriented or (not planar and chain.n_joints >= 6):
         return PoseModel(chain, learning.orientation_weight_m_per_rad)
     return None
