@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
+import re
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
 
-from somik.cli import main
+from somik.cli import main, run
 from somik.cli.learn import effective_config, run_learning
-from somik.config import SomikConfig, load_config, loads_config
+from somik.config import LearningConfig, SomikConfig, load_config, loads_config
 from somik.path import PtpPath
 from somik.robot import load_chain
 from somik.schedule import PRESETS, apply_preset
@@ -186,3 +189,116 @@ def test_degrees_become_radians_in_the_path() -> None:
     path = PtpPath.from_config(cfg.path)
     assert path.phi_start == pytest.approx(math.radians(30.0))
     assert path.phi_end == pytest.approx(math.radians(60.0))
+
+
+# --------------------------------------------------------------------------------------------
+# Every learning option on the command line
+
+
+LEARNING_FLAGS = {
+    "schedule": "--schedule", "orientation_weight_m_per_rad": "--orientation-weight",
+}
+"""The learning fields whose flag is not the field's own name (the rest: --rows for rows)."""
+
+
+def _learn_help(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setenv("COLUMNS", "200")
+    assert run(["learn", "--help"]) == 0
+    return " ".join(capsys.readouterr().out.replace("│", " ").split())
+
+
+def test_every_learning_option_has_a_flag_with_its_choices(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each LearningConfig field is a flag of somik learn; a field with a list of choices shows
+    that list (the configuration's Literal, the one the check accepts) and every choice is
+    explained in words."""
+    text = _learn_help(capsys, monkeypatch)
+    hints = typing.get_type_hints(LearningConfig)
+    for field in dataclasses.fields(LearningConfig):
+        flag = LEARNING_FLAGS.get(field.name, "--" + field.name.replace("_", "-"))
+        assert f" {flag} " in text, flag
+        if typing.get_origin(hints[field.name]) is typing.Literal:
+            names = typing.get_args(hints[field.name])
+            assert f"{flag} {{{','.join(names)}}}" in text
+            said = text.split(f"{flag} {{{','.join(names)}}}", 1)[1][:700]
+            for name in names:  # "name: ..." or "name (default...): ..."
+                assert re.search(rf"\b{name}( \(default[^)]*\))?:", said), (flag, name)
+    assert "--orientation-weight M/RAD" in text and "--damping M " in text
+
+
+def _run(args: list[str], tmp_path: Path, name: str) -> tuple[dict, SomikConfig]:
+    metrics, saved = tmp_path / f"{name}.json", tmp_path / f"{name}.toml"
+    assert run(["learn", "--quiet", "--readout", "lookup", "--samples", "20", *args,
+                "--metrics", str(metrics), "--save-config", str(saved)]) == 0
+    data = json.loads(metrics.read_text())
+    data.pop("learn_time_s")
+    return data, load_config(saved)
+
+
+@pytest.mark.parametrize(("args", "field", "value"), [
+    (["--initial-angles", "middle"], "initial_angles", "middle"),
+    (["--sampling", "sweep"], "sampling", "sweep"),
+    (["--sampling", "cycle", "--cycle-samples", "7"], "cycle_samples", 7),
+    (["--neighbourhood-n", "area"], "neighbourhood_n", "area"),
+    (["--neighbourhood", "gaussian"], "neighbourhood", "gaussian"),
+    (["--distance", "euclidean"], "distance", "euclidean"),
+    (["--realisation", "dls"], "realisation", "dls"),
+    (["--realisation", "dls", "--damping", "0.3"], "damping", 0.3),
+])
+def test_a_learning_flag_reaches_the_config_and_changes_the_run(
+    args: list[str], field: str, value: object, tmp_path: Path
+) -> None:
+    default, _ = _run(["--iterations", "2000"], tmp_path, "default")
+    changed, cfg = _run(["--iterations", "2000", *args], tmp_path, "changed")
+    assert getattr(cfg.learning, field) == value
+    assert changed != default
+    if field == "damping":  # against dls with its default damping
+        assert changed != _run(["--iterations", "2000", "--realisation", "dls"], tmp_path,
+                               "dls")[0]
+
+
+def test_a_flag_replaces_the_presets_sample_order(tmp_path: Path) -> None:
+    _, cfg = _run(["--schedule", "unsuitable", "--sampling", "random"], tmp_path, "mixed")
+    assert cfg.learning.sampling == "random"
+    assert cfg.learning.schedule == PRESETS["unsuitable"].phases  # the rest of the preset
+
+
+def test_neighbourhood_n_radius_leaves_more_dead_units_as_documented(tmp_path: Path) -> None:
+    """docs/algorithm.md: width (default) leaves about 10 % dead units, radius about a third."""
+    width, _ = _run([], tmp_path, "width")
+    radius, _ = _run(["--neighbourhood-n", "radius"], tmp_path, "radius")
+    assert width["dead_units"] <= 12 and radius["dead_units"] >= 2 * width["dead_units"]
+    assert radius["neurons_within_1cm_fraction"] < width["neurons_within_1cm_fraction"]
+
+
+def test_initial_angles_flag_does_what_its_help_says(tmp_path: Path) -> None:
+    """auto is uniform (eq. (6)) on the paper's arm and middle on an arm that learns its
+    tool's orientation; from uniform starts many of the Panda's neurons end off the path."""
+    bundled_auto, _ = _run([], tmp_path, "bundled_auto")
+    assert _run(["--initial-angles", "uniform"], tmp_path, "bundled_uniform")[0] == bundled_auto
+    assert _run(["--initial-angles", "middle"], tmp_path, "bundled_middle")[0] != bundled_auto
+    pytest.importorskip("cmeel", reason="the Panda comes from example-robot-data")
+    auto, _ = _run(["--robot", "panda"], tmp_path, "panda_auto")
+    assert _run(["--robot", "panda", "--initial-angles", "middle"], tmp_path,
+                "panda_middle")[0] == auto
+    uniform, cfg = _run(["--robot", "panda", "--initial-angles", "uniform"], tmp_path,
+                        "panda_uniform")
+    assert cfg.learning.initial_angles == "uniform"
+    assert auto["neurons_within_1cm_fraction"] >= 0.95 and auto["dead_units"] <= 10
+    assert uniform["neurons_within_1cm_fraction"] < 0.8 and uniform["dead_units"] >= 30
+
+
+def test_orientation_weight_counts_only_where_the_orientation_is_learned(
+    tmp_path: Path,
+) -> None:
+    """The paper's arm learns its principal axis by eq. (10), not by the weight; on the Panda
+    a larger weight matches the tool's orientation more closely."""
+    assert (_run(["--orientation-weight", "1.0"], tmp_path, "bundled_heavy")[0]
+            == _run([], tmp_path, "bundled")[0])
+    pytest.importorskip("cmeel", reason="the Panda comes from example-robot-data")
+    light, _ = _run(["--robot", "panda"], tmp_path, "panda")
+    heavy, cfg = _run(["--robot", "panda", "--orientation-weight", "1.0"], tmp_path,
+                      "panda_heavy")
+    assert cfg.learning.orientation_weight_m_per_rad == 1.0
+    assert heavy["orientation_error_p95_deg"] < 0.1 * light["orientation_error_p95_deg"]

@@ -82,9 +82,19 @@ NeighbourhoodReading = Literal["width", "radius", "area", "scaled"]
 """What the schedule's N(t) measures on the lattice (``learning.neighbourhood_n``)."""
 
 Orient = Literal["auto", "none"]
+"""Whether the tool's orientation is learned (``learning.orient``)."""
+
 InitialAngles = Literal["auto", "uniform", "middle"]
 """``learning.initial_angles``' choices."""
-"""Whether the tool's orientation is learned (``learning.orient``)."""
+
+LatticeDistance = Literal["chebyshev", "euclidean"]
+"""The lattice distance of the neighbourhood (``learning.distance``)."""
+
+RegionShape = Literal["hard", "gaussian"]
+"""The neighbourhood's shape (``learning.neighbourhood``)."""
+
+Realisation = Literal["exact", "dls"]
+"""How eq. (4) becomes a joint step (``learning.realisation``)."""
 
 BOOL_CHOICES: dict[object, dict[bool, str]] = {Orient: {True: "auto", False: "none"}}
 """Choices that were once true/false: what an old configuration's boolean means
@@ -346,9 +356,9 @@ class LearningConfig:
     the unsuitable preset). sweep: one pass from the start to the end over the whole run."""
     cycle_samples: int = 100
     """Number of evenly spaced path samples per pass when sampling = cycle."""
-    distance: Literal["chebyshev", "euclidean"] = "chebyshev"
+    distance: LatticeDistance = "chebyshev"
     """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
-    neighbourhood: Literal["hard", "gaussian"] = "hard"
+    neighbourhood: RegionShape = "hard"
     """Hard (every neuron in the region N(t) moves by alpha, the paper) or Gaussian (standard
     deviation the region's half-width, as neighbourhood_n reads N(t))."""
     neighbourhood_n: NeighbourhoodReading = "width"
@@ -361,7 +371,7 @@ class LearningConfig:
     lattice; 34 % dead units, 73 % within 1 cm). area: the region holds N neurons (a square of
     side sqrt(N)). scaled: a width on the paper's 10 x 10 lattice, scaled to this lattice's
     size. docs/algorithm.md has the measured table of every reading."""
-    realisation: Literal["exact", "dls"] = "exact"
+    realisation: Realisation = "exact"
     """How eq. (4) (move the wrist by alpha (X - W)) becomes a joint step. exact (default, the
     paper's arm: two wrist-positioning joints): the wrist goes exactly to W + alpha (X - W) by
     the closed-form two-link IK on the neuron's elbow branch (else the other; else dls), so no
@@ -401,13 +411,13 @@ class LearningConfig:
         _int("learning.seed", self.seed, 0, 2**63 - 1)
         _choice("learning.sampling", self.sampling, typing.get_args(Sampling))
         _int("learning.cycle_samples", self.cycle_samples, 2, 1_000_000)
-        _choice("learning.distance", self.distance, ("chebyshev", "euclidean"))
-        _choice("learning.neighbourhood", self.neighbourhood, ("hard", "gaussian"))
+        _choice("learning.distance", self.distance, typing.get_args(LatticeDistance))
+        _choice("learning.neighbourhood", self.neighbourhood, typing.get_args(RegionShape))
         _choice("learning.initial_angles", self.initial_angles, typing.get_args(InitialAngles))
         _choice(
             "learning.neighbourhood_n", self.neighbourhood_n, typing.get_args(NeighbourhoodReading)
         )
-        _choice("learning.realisation", self.realisation, ("exact", "dls"))
+        _choice("learning.realisation", self.realisation, typing.get_args(Realisation))
         if isinstance(self.orient, bool):
             object.__setattr__(self, "orient", BOOL_CHOICES[Orient][self.orient])
         _choice("learning.orient", self.orient, typing.get_args(Orient))

@@ -13,6 +13,7 @@ import functools
 import io
 import re
 import sys
+import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
@@ -33,6 +34,12 @@ def option(metavar: str) -> Any:
     """tyro marker of an option shown as ``metavar`` (words a person reads, not a type) whose
     default its help text names (tyro's own "(default: None)" would say nothing)."""
     return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
+
+
+def choices(literal: Any) -> str:
+    """The metavar ``{a,b,c}`` of an option whose values are the ``Literal`` type ``literal``
+    (the configuration's own list of choices, so the help lists what the check accepts)."""
+    return "{" + ",".join(typing.get_args(literal)) + "}"
 
 
 def readout_option(lead: str) -> Any:

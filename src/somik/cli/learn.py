@@ -19,8 +19,25 @@ import tyro
 
 from somik import config as config_io
 from somik.arms import arm_setup, with_robot
-from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option, readout_option
-from somik.config import Orient, ReadoutMethod, SomikConfig
+from somik.cli import (
+    PackagePathOption,
+    RobotOption,
+    ToolFrameOption,
+    choices,
+    option,
+    readout_option,
+)
+from somik.config import (
+    InitialAngles,
+    LatticeDistance,
+    NeighbourhoodReading,
+    Orient,
+    ReadoutMethod,
+    Realisation,
+    RegionShape,
+    Sampling,
+    SomikConfig,
+)
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.robot import Chain
@@ -38,11 +55,20 @@ def effective_config(
     rpy_start: tuple[float, float, float] | None = None,
     rpy_end: tuple[float, float, float] | None = None,
     orient: str | None = None,
+    orientation_weight: float | None = None,
+    initial_angles: str | None = None,
     rows: int | None = None,
     cols: int | None = None,
     iterations: int | None = None,
     seed: int | None = None,
     schedule: str | None = None,
+    sampling: str | None = None,
+    cycle_samples: int | None = None,
+    neighbourhood_n: str | None = None,
+    neighbourhood: str | None = None,
+    distance: str | None = None,
+    realisation: str | None = None,
+    damping: float | None = None,
     readout: str | None = None,
     samples: int | None = None,
     urdf: Path | None = None,
@@ -54,7 +80,10 @@ def effective_config(
 
     A ``schedule`` without ``iterations`` also sets the run length to the schedule's last
     ``until`` (the length a preset is written for); a preset's name applies the whole preset
-    (:func:`~somik.schedule.apply_preset`: its rows and its sample order).
+    (:func:`~somik.schedule.apply_preset`: its rows and its sample order), and the learning
+    options given with it (``sampling``, ``cycle_samples``, ...) then replace the preset's.
+    The learning options are :class:`~somik.config.LearningConfig`'s fields of the same names
+    (``orientation_weight`` is ``orientation_weight_m_per_rad``).
     """
 
     def given(**kwargs: object) -> dict[str, object]:
@@ -69,7 +98,11 @@ def effective_config(
             path, rpy_start_deg=rpy_start or rpy_end, rpy_end_deg=rpy_end or rpy_start
         )
     learning_changes = given(
-        rows=rows, cols=cols, iterations=iterations, seed=seed, orient=orient
+        rows=rows, cols=cols, iterations=iterations, seed=seed, orient=orient,
+        orientation_weight_m_per_rad=orientation_weight, initial_angles=initial_angles,
+        sampling=sampling, cycle_samples=cycle_samples, neighbourhood_n=neighbourhood_n,
+        neighbourhood=neighbourhood, distance=distance, realisation=realisation,
+        damping=damping,
     )
     learning = base.learning if schedule is None else with_schedule(base.learning, schedule)
     learning = dataclasses.replace(learning, **learning_changes)
@@ -178,12 +211,23 @@ def learn(
     phi_end: Annotated[float | None, option("DEG")] = None,
     rpy_start: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
     rpy_end: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
-    orient: Annotated[Orient | None, option("{auto,none}")] = None,
+    orient: Annotated[Orient | None, option(choices(Orient))] = None,
+    orientation_weight: Annotated[float | None, option("M/RAD")] = None,
+    initial_angles: Annotated[InitialAngles | None, option(choices(InitialAngles))] = None,
     rows: Annotated[int | None, option("R")] = None,
     cols: Annotated[int | None, option("C")] = None,
     iterations: Annotated[int | None, option("N")] = None,
     seed: Annotated[int | None, option("S")] = None,
     schedule: Annotated[str | None, option("PRESET_OR_TOML")] = None,
+    sampling: Annotated[Sampling | None, option(choices(Sampling))] = None,
+    cycle_samples: Annotated[int | None, option("K")] = None,
+    neighbourhood_n: Annotated[
+        NeighbourhoodReading | None, option(choices(NeighbourhoodReading))
+    ] = None,
+    neighbourhood: Annotated[RegionShape | None, option(choices(RegionShape))] = None,
+    distance: Annotated[LatticeDistance | None, option(choices(LatticeDistance))] = None,
+    realisation: Annotated[Realisation | None, option(choices(Realisation))] = None,
+    damping: Annotated[float | None, option("M")] = None,
     readout: Annotated[
         ReadoutMethod | None,
         readout_option("How the lattice becomes a trajectory (default refined)."),
@@ -218,11 +262,42 @@ def learn(
             start's.
         orient: auto (default): learn the tool's orientation where the arm can (eq. (10) on
             the paper's arm); none: the tool's position only.
+        orientation_weight: Where the orientation is learned, how much a turn counts against
+            a distance, metres per radian: a neuron's distance to a path sample is
+            sqrt(position error^2 + (weight x angle)^2). Default 0.1 (a hand's size: 1 deg
+            counts as 1.7 mm).
+        initial_angles: Where the neurons' angles start. uniform: the paper's eq. (6), each
+            drawn uniformly over its joint's range; middle: drawn in the middle quarter of
+            the range; auto (default): uniform, but middle for an arm that learns its tool's
+            orientation (from uniform starts a third of the Panda's neurons end against a
+            joint limit, off the path).
         rows: Lattice rows (default 10).
         cols: Lattice columns (default 10).
         iterations: Learning iterations (default 20000, or the schedule's length).
         seed: Seed of the initial lattice and of the path samples drawn (default 0).
         schedule: Preset paper (Table 1, the default), fast or unsuitable, or a TOML file.
+            A preset also sets how the path samples are presented (unsuitable: in one
+            direction only); --sampling and --cycle-samples replace that.
+        sampling: How each iteration picks its path point. random (default): anywhere on the
+            path, uniformly; cycle: --cycle-samples evenly spaced points from the start to the
+            end, again and again (one direction only, the unsuitable preset); sweep: one pass
+            from the start to the end over the whole run.
+        cycle_samples: Evenly spaced path points of one pass with --sampling cycle (default
+            100).
+        neighbourhood_n: What the schedule's N(t) measures on the lattice. width (default): the
+            side of the square region around the winning neuron (neurons within N/2 move; the
+            reading that reproduces the paper's evenly covered trajectory); radius: neurons
+            within N move; area: the region holds N neurons; scaled: a width on the paper's
+            10 x 10 lattice, scaled to this lattice (docs/algorithm.md measures each).
+        neighbourhood: Region shape. hard (default, the paper): every neuron in the region
+            moves by alpha; gaussian: by alpha times a Gaussian of its lattice distance (its
+            standard deviation the region's half-width).
+        distance: Lattice distance of the region. chebyshev (default, the paper): a square;
+            euclidean: a disc.
+        realisation: How a neuron's move toward the sample becomes joint angles on the paper's
+            arm. exact (default): the wrist goes exactly where eq. (4) puts it (closed-form
+            two-link IK); dls: one damped least-squares step (always so on other arms).
+        damping: Damping of the least-squares steps that move the neurons, m (default 0.05).
         samples: Path samples of the lookup and refined readouts (default 100).
         urdf: URDF of a serial-chain arm (default the bundled arm of the paper).
         robot: A published arm by name, with its tool frame (needs pip install
@@ -241,8 +316,12 @@ def learn(
     base = config_io.load_config(config) if config is not None else SomikConfig()
     cfg = effective_config(
         base, start=start, end=end, phi_start=phi_start, phi_end=phi_end,
-        rpy_start=rpy_start, rpy_end=rpy_end, orient=orient, rows=rows,
-        cols=cols, iterations=iterations, seed=seed, schedule=schedule, readout=readout,
+        rpy_start=rpy_start, rpy_end=rpy_end, orient=orient,
+        orientation_weight=orientation_weight, initial_angles=initial_angles, rows=rows,
+        cols=cols, iterations=iterations, seed=seed, schedule=schedule, sampling=sampling,
+        cycle_samples=cycle_samples, neighbourhood_n=neighbourhood_n,
+        neighbourhood=neighbourhood, distance=distance, realisation=realisation,
+        damping=damping, readout=readout,
         samples=samples, urdf=urdf, robot=robot, tool_frame=tool_frame,
         package_path=package_path,
     )
