@@ -325,6 +325,18 @@ OTHER_LATTICES = {
 """Arm -> fingerprints of q, p_tip and history after 3000 iterations of seed 0 on its default
 path (xarm7: the point model; so100: the planar model of an arm with zero-pose offsets)."""
 
+POSE_LATTICES = {
+    "panda": ((29.55953798376237, 11.7763548535057), (103.2646443792821, 0.03294629475201836),
+              (410396.64269541984, -11088.964110476272)),
+    "xarm7": ((172.81728850247055, -2.0080428173287843),
+              (113.80146027599412, -0.23554648601117018),
+              (410381.80933794857, -11072.433892447605)),
+}
+"""Arm -> fingerprints of q, p_tip and history of the pose model's whole default run (seed 0,
+Table 1, its default path), measured with the pose kernel before it was made cheaper per
+iteration (frames in registers, the 6 x 6 Cholesky unrolled, the competition started at the
+nearest point): the faster kernel computes the same numbers to the bit."""
+
 PINNED_READOUTS = {
     ("bundled", "waypoints"): ((126.43208532345332, 0.2509742673087145),
                                (53.74470951097704, -0.853055159033764), 99,
@@ -370,6 +382,15 @@ def test_paper_lattices_are_bit_equal(seed: int) -> None:
     snap = SomEngine(chain, path, dataclasses.replace(config.learning, seed=seed)).run()
     got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
     assert got == PAPER_LATTICES[seed]
+
+
+@pytest.mark.parametrize("name", sorted(POSE_LATTICES))
+def test_pose_lattices_are_bit_equal(name: str) -> None:
+    chain, path, config = _setup(name)
+    snap = SomEngine(chain, path, config.learning).run()
+    assert isinstance(snap.model, PoseModel)
+    got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
+    assert got == POSE_LATTICES[name]
 
 
 @pytest.mark.parametrize("name", ["bundled", *OTHER_LATTICES])

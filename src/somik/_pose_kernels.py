@@ -42,6 +42,31 @@ POSE_WIDTH = 12
 """Numbers per pose row: the point (3) and the rotation matrix row by row (9)."""
 
 
+@numba.njit(cache=True, _nrt=False)
+def _quarter_turns(P: np.ndarray, out: np.ndarray) -> None:
+    """``out (4, 4)`` (out) = ``P (4, 4)``, except where P's rotation is a signed permutation
+    to within 1e-12 (a URDF origin turned by multiples of 90 deg, whose rpy of
+    1.5707963267948966 leaves 6e-17 where a 0 is meant): then that exact permutation, with P's
+    translation."""
+    exact = True
+    for c in range(3):
+        found = False
+        for r in range(3):
+            rest = 0.0
+            for m in range(3):
+                if m != r:
+                    rest += abs(P[m, c])
+            if abs(abs(P[r, c]) - 1.0) <= 1e-12 and rest <= 1e-12:
+                found = True
+        exact = exact and found
+    for r in range(4):
+        for c in range(4):
+            v = P[r, c]
+            if exact and r < 3 and c < 3:
+                v = 0.0 if abs(v) < 0.5 else math.copysign(1.0, v)
+            out[r, c] = v
+
+
 @numba.njit(cache=True)
 def _joint_frames(
     T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray,
@@ -56,9 +81,10 @@ def _joint_frames(
     Rot(a, q_i) T_parent_joint[i+1] ...`` is ``... frames[i] Rot_z(q_i) frames[i+1] ...`` with
     ``frames[i] = B_{i-1}^T T_parent_joint[i] B_i`` (``B_{-1} = I``; the translation turned by
     ``B_{i-1}^T`` only) and ``last = B_{n-1}^T T_last_tool``. For an axis along a coordinate
-    axis (the usual URDF joint) ``B_i`` is a signed permutation and every product is exact."""
+    axis (the usual URDF joint) ``B_i`` is a signed permutation and every product is exact;
+    an origin turned by quarter turns is taken as exactly that (:func:`_quarter_turns`)."""
     n = axes.shape[0]
-    B = np.empty((3, 3))
+    B, Pq = np.empty((3, 3)), np.empty((4, 4))
     prev = np.eye(3)
     for i in range(n + 1):
         if i < n:
@@ -76,7 +102,8 @@ def _joint_frames(
             B[0, 0], B[1, 0], B[2, 0] = c0, c1, c2
             B[0, 1], B[1, 1], B[2, 1] = a1 * c2 - a2 * c1, a2 * c0 - a0 * c2, a0 * c1 - a1 * c0
             B[0, 2], B[1, 2], B[2, 2] = a0, a1, a2
-            P = T_parent_joint[i]
+            _quarter_turns(T_parent_joint[i], Pq)
+            P = Pq
             out = frames[i]
         else:
             for r in range(3):
@@ -225,35 +252,49 @@ def _log(M: np.ndarray, out: np.ndarray) -> None:
 
 @numba.njit(cache=True, _nrt=False)
 def _best_pose(
-    pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray, inv_scale2: float
+    pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray, inv_scale2: float,
+    dp: np.ndarray,
 ) -> int:
     """Eq. (9) generalised: the neuron nearest target t in
-    ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances).
+    ``|p_t - p|^2 + w^2 angle(R_t R^T)^2`` (the first of equal distances). ``dp (N,)`` is
+    scratch.
 
     The rows' plain squared distance is ``|p_t - p|^2 + w^2 chord^2`` with the chord
     ``2 sin(angle / 2) <= angle`` (see the module), a lower bound, and its point part
-    ``|p_t - p|^2`` a lower bound of that: a neuron whose bound is not below the best so far
-    cannot win, and neither its rotation rows nor its angle (an atan2) are looked at. The
-    result is the full scan's."""
-    best = np.inf
-    bmu = 0
-    for j in range(pose.shape[0]):
+    ``|p_t - p|^2`` a lower bound of that: a neuron whose bound is above the best so far (or
+    equal to it, after it in the lattice) cannot win, and neither its rotation rows nor its
+    angle (an atan2) are looked at. The best so far starts at the neuron whose tool point is
+    nearest (a first pass over the points only): a lattice ordered along the path, scanned
+    from its far end, would otherwise improve on nearly every neuron and measure a dozen
+    angles per scan instead of one or two. The result is the full scan's."""
+    N = pose.shape[0]
+    near, near_dp = 0, np.inf
+    for j in range(N):
         d0 = target[t, 0] - pose[j, 0]
         d1 = target[t, 1] - pose[j, 1]
         d2 = target[t, 2] - pose[j, 2]
-        dp = d0 * d0 + d1 * d1 + d2 * d2
-        if dp >= best:
+        dj = d0 * d0 + d1 * d1 + d2 * d2
+        dp[j] = dj
+        if dj < near_dp:
+            near, near_dp = j, dj
+    _relative(target, t, pose, near, M, inv_scale2)
+    a = _angle(M)
+    best = near_dp + w2 * a * a
+    bmu = near
+    for j in range(N):
+        dj = dp[j]
+        if dj > best or (dj == best and j > bmu) or j == near:
             continue
-        bound = dp
+        bound = dj
         for k in range(3, POSE_WIDTH):
             dk = target[t, k] - pose[j, k]
             bound += dk * dk
-        if bound >= best:
+        if bound > best or (bound == best and j > bmu):
             continue
         _relative(target, t, pose, j, M, inv_scale2)
         a = _angle(M)
-        d = dp + w2 * a * a
-        if d < best:
+        d = dj + w2 * a * a
+        if d < best or (d == best and j < bmu):
             best = d
             bmu = j
     return bmu
@@ -459,11 +500,12 @@ def train_pose(
     e, y = np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
     free, dq = np.empty(n), np.empty(n)
+    dp = np.empty(N)
     lam2 = damping * damping
     w2 = weight * weight
     bmu = -1
     for t in range(target.shape[0]):
-        bmu = _best_pose(pose, target, t, w2, M, inv_scale2)
+        bmu = _best_pose(pose, target, t, w2, M, inv_scale2, dp)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
         for i in range(i0, i1):
             for jj in range(j0, j1):
@@ -482,10 +524,10 @@ def best_poses(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarra
     """The best-matching unit of each of ``target (K, 12)`` among ``pose (N, 12)`` in the
     learning's distance (:func:`train_pose`'s competition): ``(K,)`` flat indices."""
     out = np.empty(target.shape[0], dtype=np.int64)
-    M = np.empty((3, 3))
+    M, dp = np.empty((3, 3)), np.empty(pose.shape[0])
     scale = weight / math.sqrt(2.0)
     for t in range(target.shape[0]):
-        out[t] = _best_pose(pose, target, t, weight * weight, M, 1.0 / (scale * scale))
+        out[t] = _best_pose(pose, target, t, weight * weight, M, 1.0 / (scale * scale), dp)
     return out
 
 

@@ -7,8 +7,9 @@ least-squares step; so100), the same lattice and schedule as the paper (10 x 10,
 of the arm, and this prints:
 
 - the processor time per learning iteration (best of a few whole runs: wall-clock time on a
-  shared machine also counts other processes' work) and its ratio to the bundled arm's (target:
-  at most 3x for a 7-joint arm);
+  shared machine also counts other processes' work) and its ratio to the bundled arm's, whose
+  runs are taken in turn with the arm's so that both see the same load (target: at most 3x for
+  a 7-joint arm);
 - the line solved by damped least squares at 101 samples and tracked in 2 s with the drive
   derived from the arm (gear ratios from the velocity limits, gains from the effective
   inertia), then held 0.5 s: the tracked tip's largest distance from the line (target: 10 mm),
@@ -20,6 +21,7 @@ The bundled arm tracks the paper's own path and refined readout with the paper's
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -67,15 +69,23 @@ def line_trajectory(
     return JointPath(s=s, q=q_rows), error
 
 
-def _seconds_per_iteration(chain: Chain, path: PtpPath, repeats: int) -> float:
-    cfg = LearningConfig()
-    learn(chain, path, LearningConfig(iterations=300))  # compile or load the kernels
-    best = np.inf
-    for _ in range(repeats):  # processor time: on a shared machine wall time adds others' work
-        start = time.process_time()
-        learn(chain, path, cfg)
-        best = min(best, time.process_time() - start)
-    return best / cfg.iterations
+def seconds_per_iteration(
+    runs: list[tuple[Chain, PtpPath, LearningConfig]], repeats: int
+) -> list[float]:
+    """The processor time per learning iteration of each ``(chain, path, learning)``: the
+    best of ``repeats`` whole runs, the runs taken in turn (one of each, again and again), so
+    that a ratio of two compares runs made under the same load of the shared machine (wall
+    time would add other processes' work; timed one after the other, a change of load between
+    them moved a ratio by a third)."""
+    for chain, path, learning in runs:  # compile or load the kernels
+        learn(chain, path, dataclasses.replace(learning, iterations=300))
+    best = [np.inf] * len(runs)
+    for _ in range(repeats):
+        for k, (chain, path, learning) in enumerate(runs):
+            start = time.process_time()
+            learn(chain, path, learning)
+            best[k] = min(best[k], time.process_time() - start)
+    return [b / learning.iterations for b, (_, _, learning) in zip(best, runs, strict=True)]
 
 
 def _limits_line(result: TrackingResult, chain: Chain) -> str:
@@ -97,13 +107,14 @@ def model_kind(chain: Chain, path: PtpPath) -> str:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    """Print and return the figures (``quick``: two timed runs per arm instead of five)."""
-    repeats = 2 if quick else 5
+    """Print and return the figures (``quick``: three timed runs per arm instead of nine)."""
+    repeats = 3 if quick else 9
     figures: dict[str, float] = {}
     config = SomikConfig()
     bundled = load_chain()
     paper_path = PtpPath.from_config(config.path)
-    base = _seconds_per_iteration(bundled, paper_path, repeats)
+    paper_run = (bundled, paper_path, config.learning)
+    base = seconds_per_iteration([paper_run], repeats)[0]
     figures["bundled_s_per_iteration"] = base
     snapshot = learn(bundled, paper_path, config.learning)
     trajectory = read_out(snapshot, bundled, paper_path, config.readout)
@@ -124,8 +135,9 @@ def run(quick: bool = False) -> dict[str, float]:
         p_start = chain.tool_position(q_home)
         p_end = p_start + length * np.asarray(direction) / np.linalg.norm(direction)
         path = PtpPath(p_start, p_end, 0.0, 0.0)
-        per_iteration = _seconds_per_iteration(chain, path, repeats)
-        ratio = per_iteration / base
+        per_iteration, base_now = seconds_per_iteration(
+            [(chain, path, config.learning), paper_run], repeats)
+        ratio = per_iteration / base_now  # against the bundled arm's runs made beside them
         joint_path, ik_error = line_trajectory(chain, q_home, p_end)
         result = simulate(chain, joint_path, TrackingConfig(), MotorConfig(),
                           p_world_line=np.stack([p_start, p_end]))

@@ -14,11 +14,11 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 
 from somik.arms import default_path, published_urdf, robots_data_root
+from somik.benchmarks.arms import seconds_per_iteration
 from somik.config import LearningConfig, ReadoutConfig
 from somik.models.pose_refine import pose_path, reached_densely
 from somik.orientation import exp_map, matrix_to_rpy_deg, rotation_error_angle
@@ -50,17 +50,6 @@ def _certified(name: str) -> tuple[object, PtpPath]:
     if not reached_densely(chain, path, qa, WEIGHT):
         raise RuntimeError(f"{name}: the benchmark path is not reachable")
     return chain, path
-
-
-def _seconds_per_iteration(chain: object, path: PtpPath, orient: str, repeats: int) -> float:
-    learning = LearningConfig(orient=orient)
-    SomEngine(chain, path, dataclasses.replace(learning, iterations=300)).run()  # compile
-    best = np.inf
-    for _ in range(repeats):  # processor time: on a shared machine wall time adds others' work
-        start = time.process_time()
-        SomEngine(chain, path, learning).run()
-        best = min(best, time.process_time() - start)
-    return best / learning.iterations
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -107,9 +96,9 @@ def run(quick: bool = False) -> dict[str, float]:
     figures["so100_orientation_residual_min_deg"] = float(traj.orientation_residual_deg.min())
     chain = load_chain(*published_urdf("panda"))
     path = PtpPath.from_config(default_path(chain))
-    repeats = 2 if quick else 5
-    pose = _seconds_per_iteration(chain, path, "auto", repeats)
-    point = _seconds_per_iteration(chain, path, "none", repeats)
+    pose, point = seconds_per_iteration(
+        [(chain, path, LearningConfig(orient=orient)) for orient in ("auto", "none")],
+        3 if quick else 9)
     print(f"panda, 10 x 10 lattice, Table 1: {pose * 1e6:.1f} us per iteration learning the "
           f"pose, {point * 1e6:.1f} us the tool point only ({pose / point:.2f}x)")
     figures["panda_pose_s_per_iteration"] = pose
