@@ -20,8 +20,8 @@ import zstandard
 from somik.app import App, Session, StreamOptions
 from somik.app.panels import metric_text
 from somik.app.probe import Probe, wait_until
+from somik.app.processes import is_loopback
 from somik.app.scene import lattice_edges
-from somik.app.server import is_loopback
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
 from somik.som import SomEngine

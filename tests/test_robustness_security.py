@@ -94,9 +94,11 @@ def test_every_entry_point_defaults_to_loopback() -> None:
 
     from somik.app import server
     from somik.cli import serve as cli_serve
+    from somik.config import ServeConfig
 
-    for fn in (server.serve, server.App.__init__, cli_serve.serve):
+    for fn in (server.serve_here, server.App.__init__, cli_serve.serve):
         assert inspect.signature(fn).parameters["host"].default == "127.0.0.1", fn
+    assert ServeConfig().host == "127.0.0.1"  # somik.app.serve's, with or without workers
 
 
 # --------------------------------------------------------------------------------------------

@@ -6,10 +6,8 @@ benchmarks start on port 0 and stop again.
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import math
-import socket
 import threading
 import time
 import traceback
@@ -26,51 +24,9 @@ from somik.errors import ConfigError, one_line
 
 from .budget import FrameBudget
 from .panels import wrong_kind
+from .processes import announce, check_host, check_port, shown_url
 from .session import Session, SharedArm, StreamOptions
 from .warmup import WarmUp
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` only accepts connections from this machine."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def check_host(host: str) -> None:
-    """Raise :class:`ConfigError` unless ``host`` is an address this machine can listen on
-    (viser retries an unusable address forever instead of failing)."""
-    try:
-        with socket.create_server((host, 0), family=socket.AF_INET6 if ":" in host else
-                                  socket.AF_INET):
-            pass
-    except (OSError, OverflowError, UnicodeError) as exc:
-        reason = (getattr(exc, "strerror", None) or str(exc)).split(" (while")[0].strip()
-        raise ConfigError(
-            f"cannot listen on host {host!r} ({reason}); use 127.0.0.1 (this machine only), "
-            "0.0.0.0 (every interface) or an address of this machine"
-        ) from None
-
-
-def check_port(host: str, port: int) -> None:
-    """Raise :class:`ConfigError` if ``port`` (not 0) is taken on ``host``: viser would quietly
-    serve on the next free port, and the address printed or bookmarked would be another
-    program's. ``--port 0`` asks for any free port (the one taken is printed)."""
-    if port == 0:
-        return
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    try:
-        with socket.socket(family, socket.SOCK_STREAM) as probe:
-            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
-            probe.bind((host, port))
-    except OSError as exc:
-        raise ConfigError(
-            f"port {port} on {host} is in use ({exc.strerror}); give another --port, or "
-            "--port 0 for any free one"
-        ) from None
 
 
 @dataclass(frozen=True)
@@ -342,9 +298,7 @@ class App:
 
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-        return f"http://{shown}:{self.port}"
+        return shown_url(self.server.get_host(), self.port)
 
     def _connect(self, client: viser.ClientHandle) -> None:
         guard_handlers(client._websock_connection, self._rejected, widgets=client.gui)
@@ -426,22 +380,11 @@ class App:
         self.rejects.remove()
 
 
-def serve(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080) -> None:
-    """Run the browser app until interrupted (Ctrl-C).
-
-    Args:
-        config: Starting configuration of every session; ``config.robot`` picks the arm.
-        host: Address to bind (127.0.0.1: this machine only).
-        port: TCP port.
-    """
+def serve_here(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080) -> None:
+    """The browser app in this process, every session in it, until interrupted (Ctrl-C)
+    (``somik serve --workers 1``; :func:`somik.app.processes.serve` decides)."""
     app = App(config, host=host, port=port, verbose=False)
-    print(f"somik: serving at {app.url}  (Ctrl-C to stop)", flush=True)
-    if not is_loopback(host):
-        print(
-            f"somik: warning: bound to {host}; anyone who can reach this address and port can "
-            "open the app and drive a session",
-            flush=True,
-        )
+    announce(app.url, host, "one process; ")
     try:
         while True:
             time.sleep(3600)

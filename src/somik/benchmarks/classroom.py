@@ -5,9 +5,11 @@ headless tabs (:class:`somik.app.probe.Probe`) connect to it from this process o
 websockets, untick Lesson pace, set 10 iterations a frame (10x10 lattice) and press Learn, as
 a student would. Measured, in one run:
 
-- many tabs: 1, 5, 10 and 20 tabs learning at once: lattice frames/s each tab receives
-  (slowest and median), all tabs together, and the cores the server process used (its own
-  CPU time; the tabs run in this process);
+- many tabs: 1, 5, 10 and 20 tabs learning at once on the default ``somik serve`` (one worker
+  process per core this process may use, :mod:`somik.app.processes`) and on ``--workers 1``
+  (every session in one process): lattice frames/s each tab receives (slowest and median), all
+  tabs together, and the cores the server used (the CPU time of its processes, the listening
+  one and its workers; the tabs run in this process);
 - one core: the server pinned to core 0 (this process kept off it where the machine has more
   cores), tabs added 5 at a time: the most tabs whose slowest tab still receives 15 frames/s;
 - one big lattice: one tab streaming a 100x100 lattice (in this process): frames/s received
@@ -20,19 +22,25 @@ The machine's load average is printed with the figures: on a shared machine they
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import shutil
 import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
+
+import psutil
 
 from somik.app import App
-from somik.app.probe import Probe, open_tab, start_learning
+from somik.app.probe import Probe, open_tab, start_learning, wait_until
 from somik.config import SomikConfig
 
 TARGET_FRAMES_PER_S = 15.0
@@ -46,28 +54,58 @@ def _free_port() -> int:
 
 
 def _cpu_s(pid: int) -> float:
-    """CPU time (user + system) process ``pid`` has used, s."""
-    with open(f"/proc/{pid}/stat") as stat:
-        fields = stat.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU time (user + system) process ``pid`` and its children (a server's workers) have
+    used, s."""
+    server = psutil.Process(pid)
+    total = 0.0
+    for process in (server, *server.children()):
+        with contextlib.suppress(psutil.NoSuchProcess):
+            times = process.cpu_times()
+            total += times.user + times.system
+    return total
 
 
 def _load() -> str:
     return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+@dataclass
+class Served:
+    """A ``somik serve`` process: its websocket URL and process id, and what it printed."""
+
+    url: str
+    pid: int
+    lines: list[str]
+
+    @property
+    def workers(self) -> int:
+        """Worker processes it says it runs (1: every session in the one process)."""
+        match = re.search(r"\((\d+) worker processes", "".join(self.lines))
+        return int(match.group(1)) if match else 1
+
+    def all_ready(self, timeout: float = 300.0) -> None:
+        """Wait until every worker serves (the page is served once the first one does)."""
+        if self.workers > 1:
+            wait_until(lambda: "worker processes ready" in "".join(self.lines), timeout)
+
+
 @contextmanager
 def served(
-    core: int | None = None, env: dict[str, str] | None = None
-) -> Iterator[tuple[str, int]]:
+    core: int | None = None, env: dict[str, str] | None = None, workers: int | None = None,
+) -> Iterator[Served]:
     """``somik serve`` as its own process (pinned to ``core`` if given, with ``env`` added to
-    this process's environment): its websocket URL and process id, once its page is served."""
+    this process's environment, ``--workers`` if given), once its page is served."""
     port = _free_port()
     command = [sys.executable, "-m", "somik", "serve", "--port", str(port)]
+    if workers is not None:
+        command += ["--workers", str(workers)]
     if core is not None:
         command = ["taskset", "-c", str(core), *command]
-    server = subprocess.Popen(command, env=dict(os.environ, **(env or {})),
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(command, env=dict(os.environ, **(env or {})), text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(iter(server.stdout.readline, "")),
+                     daemon=True).start()
     try:
         deadline = time.perf_counter() + 300.0
         while True:
@@ -78,7 +116,7 @@ def served(
                 if time.perf_counter() > deadline or server.poll() is not None:
                     raise RuntimeError("somik serve did not serve its page") from None
                 time.sleep(0.02)
-        yield f"ws://127.0.0.1:{port}", server.pid
+        yield Served(f"ws://127.0.0.1:{port}", server.pid, lines)
     finally:
         server.terminate()
         server.wait(timeout=30.0)
@@ -125,19 +163,28 @@ def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], flo
         time.sleep(1.0)  # the closed tabs' sessions end
 
 
-def many_tabs(counts: tuple[int, ...], seconds: float) -> dict[str, float]:
-    """Frames/s per tab and in total with ``counts`` tabs learning at once on one server."""
+def many_tabs(
+    counts: tuple[int, ...], seconds: float, workers: int | None = None
+) -> dict[str, float]:
+    """Frames/s per tab and in total with ``counts`` tabs learning at once on one server of
+    ``workers`` worker processes (None: the default, one per core)."""
     out: dict[str, float] = {}
-    print(f"tabs learning at once on one somik serve (10x10, 10 iterations a frame; {_load()})")
-    print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
-    with served() as (url, pid):
-        _warm(url, pid)
+    with served(workers=workers) as server:
+        server.all_ready()
+        _warm(server.url, server.pid)
+        how = (f"{server.workers} worker processes" if server.workers > 1
+               else "one process, --workers 1")
+        key = "" if workers is None else f"_workers_{workers}"
+        print(f"tabs learning at once on one somik serve ({how}; 10x10, 10 iterations a "
+              f"frame; {_load()})")  # fmt: skip
+        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
+        out[f"workers{key}"] = float(server.workers)
         for n in counts:
-            rates, cores = _rates(url, pid, n, seconds)
-            out[f"frames_per_s_per_tab_{n}_tabs_min"] = min(rates)
-            out[f"frames_per_s_per_tab_{n}_tabs_median"] = statistics.median(rates)
-            out[f"frames_per_s_total_{n}_tabs"] = sum(rates)
-            out[f"server_cores_{n}_tabs"] = cores
+            rates, cores = _rates(server.url, server.pid, n, seconds)
+            out[f"frames_per_s_per_tab_{n}_tabs_min{key}"] = min(rates)
+            out[f"frames_per_s_per_tab_{n}_tabs_median{key}"] = statistics.median(rates)
+            out[f"frames_per_s_total_{n}_tabs{key}"] = sum(rates)
+            out[f"server_cores_{n}_tabs{key}"] = cores
             print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
                   f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
     print(f"(target: >= {TARGET_FRAMES_PER_S:g} frames/s per tab with 20 tabs; the total "
@@ -159,10 +206,10 @@ def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
     print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
     held = 0
     try:
-        with served(core=0) as (url, pid):
-            _warm(url, pid)
+        with served(core=0) as server:  # one usable core: one process (--workers 1)
+            _warm(server.url, server.pid)
             for n in range(step, most + 1, step):
-                rates, cores = _rates(url, pid, n, seconds)
+                rates, cores = _rates(server.url, server.pid, n, seconds)
                 print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
                       f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
                 if min(rates) < TARGET_FRAMES_PER_S:
@@ -220,7 +267,10 @@ def big_lattice(seconds: float) -> dict[str, float]:
 def run(quick: bool = False) -> dict[str, float]:
     """Print and return the classroom figures."""
     seconds = 2.0 if quick else 5.0
-    out = many_tabs((1, 5) if quick else (1, 5, 10, 20), seconds)
+    counts = (1, 5) if quick else (1, 5, 10, 20)
+    out = many_tabs(counts, seconds)  # the default: one worker process per core
+    if out["workers"] > 1:
+        out.update(many_tabs(counts, seconds, workers=1))  # every session in one process
     out.update(big_lattice(seconds))
     if not quick:
         out.update(one_core(seconds))

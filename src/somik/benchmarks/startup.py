@@ -44,8 +44,8 @@ def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
     """``somik serve`` as a fresh process: seconds to its page, to a tab's Learn button, and
     from the first Learn click to the first lattice frame and to the first learning frame."""
     start = time.perf_counter()
-    with classroom.served(env={"NUMBA_CACHE_DIR": cache_dir}) as (url, _):
-        page_s = time.perf_counter() - start
+    with classroom.served(env={"NUMBA_CACHE_DIR": cache_dir}) as server:
+        page_s, url = time.perf_counter() - start, server.url
         probe = Probe(url, timeout=60.0)
         try:
             probe.uuid("Learn", timeout=300.0)  # a tab's widgets come once its session is built

@@ -1,0 +1,440 @@
+"""``somik serve`` in worker processes: one listening process, each tab's session in a worker.
+
+One Python process runs one thread of Python at a time: 20 tabs learning at once in one server
+need about 300 frames/s, more than one interpreter delivers (it stalls near one core, each
+tab's frame threads and viser's event loop taking turns). With ``--workers N`` (default: one
+per core this process may use) the process the user starts
+
+- checks and binds ``--host``/``--port`` itself (a taken port or an unusable host is one line,
+  exit status 2, before any worker starts; ``--port 0`` prints the port taken);
+- starts N workers, each ``python -m somik.app.processes``: a whole somik server
+  (:class:`~somik.app.server.App`) on 127.0.0.1 and a free port, with ``1/N`` of the frame
+  budget (:class:`~somik.app.budget.FrameBudget`), reporting its port on its standard output;
+- hands each TCP connection to the ready worker with the fewest open connections and copies the
+  bytes both ways (a small asyncio proxy): the page, its files, uploads and the tab's websocket,
+  which stays on that worker for its life. Closing a tab closes both connections at once, so
+  its session ends as it does without workers.
+
+The page is served as soon as the first worker is ready (the others join when they are; a
+worker's kernels compile in the background, as a single server's do, and the numba cache on
+disk is shared: a cold start compiles once per worker at worst). A worker that stops is
+replaced in the background; the tabs it held are lost, the others carry on.
+
+Workers end with the listening process: each reads its standard input, a pipe from the
+listening process, until it closes, which happens when that process exits for any reason
+(Ctrl-C, a kill, even ``kill -9``, or a crash), and then stops its server. Workers run in a
+session of their own, so a Ctrl-C at the terminal reaches only the listening process, which
+stops them in order.
+
+This module imports no viser, numba or mesh library in the listening process: it starts in a
+fraction of a second and only the workers load the app.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import ipaddress
+import os
+import signal
+import socket
+import sys
+import threading
+from collections.abc import Callable
+
+from somik.config import ServeConfig, SomikConfig, dumps_config, loads_config, usable_cores
+from somik.errors import ConfigError, SomikError, one_line
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` only accepts connections from this machine."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _family(host: str) -> socket.AddressFamily:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+def check_host(host: str) -> None:
+    """Raise :class:`ConfigError` unless ``host`` is an address this machine can listen on
+    (viser retries an unusable address forever instead of failing)."""
+    try:
+        with socket.create_server((host, 0), family=_family(host)):
+            pass
+    except (OSError, OverflowError, UnicodeError) as exc:
+        reason = (getattr(exc, "strerror", None) or str(exc)).split(" (while")[0].strip()
+        raise ConfigError(
+            f"cannot listen on host {host!r} ({reason}); use 127.0.0.1 (this machine only), "
+            "0.0.0.0 (every interface) or an address of this machine"
+        ) from None
+
+
+def _taken(host: str, port: int, exc: OSError | None = None) -> ConfigError:
+    reason = f" ({os.strerror(exc.errno)})" if exc is not None and exc.errno else ""
+    return ConfigError(f"port {port} on {host} is in use{reason}; give another --port, or "
+                       "--port 0 for any free one")
+
+
+def check_port(host: str, port: int) -> None:
+    """Raise :class:`ConfigError` if ``port`` (not 0) is taken on ``host``: viser would quietly
+    serve on the next free port, and the address printed or bookmarked would be another
+    program's. ``--port 0`` asks for any free port (the one taken is printed)."""
+    if port == 0:
+        return
+    try:
+        with socket.socket(_family(host), socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+            probe.bind((host, port))
+    except OSError as exc:
+        raise _taken(host, port, exc) from None
+
+
+def shown_url(host: str, port: int) -> str:
+    """The address to print for a server bound to ``host``:``port`` (a wildcard address is
+    shown as this machine's loopback, which a browser here can open)."""
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
+    return f"http://[{shown}]:{port}" if ":" in shown else f"http://{shown}:{port}"
+
+
+def announce(url: str, host: str, detail: str = "") -> None:
+    """The lines ``somik serve`` prints once its page is served."""
+    print(f"somik: serving at {url}  ({detail}Ctrl-C to stop)", flush=True)
+    if not is_loopback(host):
+        print(
+            f"somik: warning: bound to {host}; anyone who can reach this address and port can "
+            "open the app and drive a session",
+            flush=True,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkerTimes:
+    """How long the listening process waits for its workers, s."""
+
+    start_s: float = 300.0
+    """Longest wait for a worker to report its port (a first start on a fresh install loads
+    the arm and imports the app: seconds; a slow shared machine more)."""
+    stop_s: float = 5.0
+    """Longest wait for a worker to stop after its pipe closed (then it is killed)."""
+    restart_s: float = 1.0
+    """Pause before a worker that stopped is replaced (a worker failing at once does not spin)."""
+
+
+class Worker:
+    """One worker process: its port once ready and its open connections."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+        self.process: asyncio.subprocess.Process | None = None
+        self.port: int | None = None
+        self.connections = 0
+        """TCP connections handed to this worker and still open."""
+
+    @property
+    def ready(self) -> bool:
+        return self.port is not None and self.process is not None \
+            and self.process.returncode is None
+
+
+class WorkerPool:
+    """The workers of one listening server and the proxy that hands them connections.
+
+    Args:
+        config: The configuration every session starts from (sent to each worker).
+        count: Worker processes.
+        times: How long to wait for them.
+        on_line: Prints a line of the server's log (a worker stopped, a worker replaced).
+    """
+
+    def __init__(
+        self, config: SomikConfig, count: int, times: WorkerTimes | None = None,
+        on_line: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+    ) -> None:
+        self.config = config
+        self.times = times or WorkerTimes()
+        self.workers = [Worker(i) for i in range(count)]
+        self.on_line = on_line
+        self._any_ready: asyncio.Event | None = None
+        self._failed: asyncio.Future[str] | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._closing = False
+
+    # -- workers ------------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Start every worker; return once one is ready. Raises :class:`SomikError` with the
+        first worker's reason if a worker cannot start (a URDF that cannot be read) before any
+        is ready."""
+        loop = asyncio.get_running_loop()
+        self._any_ready = asyncio.Event()
+        self._failed = loop.create_future()
+        for worker in self.workers:
+            self._spawn(worker, delay=0.0)
+        ready = loop.create_task(self._any_ready.wait())
+        done, _ = await asyncio.wait({ready, self._failed}, timeout=self.times.start_s,
+                                     return_when=asyncio.FIRST_COMPLETED)
+        if self._failed.done():
+            ready.cancel()
+            raise SomikError(self._failed.result())
+        if not done:
+            ready.cancel()
+            raise SomikError(f"no worker process started within {self.times.start_s:g} s")
+
+    def _spawn(self, worker: Worker, delay: float) -> None:
+        task = asyncio.get_running_loop().create_task(self._run(worker, delay))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _run(self, worker: Worker, delay: float) -> None:
+        """Run ``worker`` until it exits; replace it unless the pool is closing."""
+        await asyncio.sleep(delay)
+        if self._closing:
+            return
+        replacing = worker.process is not None
+        toml = dumps_config(self.config).encode()  # the configuration's own text form
+        payload = f"{len(self.workers)} {len(toml)}\n".encode() + toml
+        process = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "somik.app.processes", env=_worker_environment(),
+            stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+            start_new_session=True,  # a Ctrl-C at the terminal reaches the listening process only
+        )
+        worker.process, worker.port, worker.connections = process, None, 0
+        assert process.stdin is not None and process.stdout is not None
+        process.stdin.write(payload)  # the pipe stays open: its end is the worker's signal
+        with contextlib.suppress(ConnectionError):
+            await process.stdin.drain()
+        error = None
+        while line := (await process.stdout.readline()).decode(errors="replace").strip():
+            kind, _, rest = line.partition(" ")
+            if kind == "ready":
+                worker.port = int(rest)
+                assert self._any_ready is not None
+                self._any_ready.set()
+                if replacing:
+                    self.on_line(f"somik: worker {worker.index + 1} ready again")
+                elif all(w.ready for w in self.workers):
+                    self.on_line(f"somik: all {len(self.workers)} worker processes ready")
+            elif kind == "error":
+                error = rest
+        status = await process.wait()
+        worker.port = None
+        if self._closing:
+            return
+        assert self._failed is not None
+        reason = error or f"exit status {status}"
+        if not self._any_ready.is_set():  # none has started: neither will another
+            if not self._failed.done():
+                self._failed.set_result(error or f"a worker process stopped as it started "
+                                        f"({reason})")
+            return
+        self.on_line(f"somik: worker {worker.index + 1} stopped ({reason}); starting another")
+        self._spawn(worker, self.times.restart_s)
+
+    async def close(self) -> None:
+        """Stop every worker: close its pipe (it stops its server), kill it if it has not
+        exited within ``times.stop_s``."""
+        self._closing = True
+        processes = [w.process for w in self.workers if w.process is not None]
+        for process in processes:
+            if process.stdin is not None:
+                process.stdin.close()
+        waits = [p.wait() for p in processes if p.returncode is None]
+        if waits:
+            await asyncio.wait([asyncio.ensure_future(w) for w in waits],
+                               timeout=self.times.stop_s)
+            for process in processes:
+                if process.returncode is None:
+                    with contextlib.suppress(ProcessLookupError):
+                        process.kill()
+            for process in processes:
+                await process.wait()
+        for task in list(self._tasks):
+            task.cancel()
+
+    # -- connections --------------------------------------------------------------------------
+
+    def pick(self) -> Worker | None:
+        """The ready worker with the fewest open connections (the first of equals), if any."""
+        ready = [w for w in self.workers if w.ready]
+        return min(ready, key=lambda w: w.connections) if ready else None
+
+    async def _wait_for_worker(self) -> Worker | None:
+        """:meth:`pick`, waiting up to ``times.start_s`` while no worker is ready (each is
+        being replaced)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.times.start_s
+        while (worker := self.pick()) is None and loop.time() < deadline and not self._closing:
+            await asyncio.sleep(0.05)
+        return worker
+
+    async def handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        """Copy one client connection to and from the worker :meth:`pick` chooses (another
+        one if that worker has just stopped)."""
+        upstream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+        held: tuple[Worker, asyncio.subprocess.Process | None] | None = None
+        try:
+            for _ in self.workers:
+                worker = await self._wait_for_worker()
+                if worker is None:
+                    break
+                held = worker, worker.process
+                worker.connections += 1
+                try:
+                    upstream = await asyncio.open_connection("127.0.0.1", worker.port)
+                    break
+                except OSError:
+                    worker.connections -= 1
+                    held = None
+            if upstream is not None:
+                await asyncio.gather(_copy(reader, upstream[1]), _copy(upstream[0], writer))
+        finally:
+            if held is not None and held[0].process is held[1]:  # not since replaced
+                held[0].connections -= 1
+            for w in (writer, upstream[1] if upstream else None):
+                if w is not None:
+                    w.close()
+                    with contextlib.suppress(OSError):
+                        await w.wait_closed()
+
+
+def _worker_environment() -> dict[str, str]:
+    """This process's environment, with the folder this somik was imported from first on the
+    module path: a worker runs the same somik as the process that starts it (a checkout's, not
+    another installed one)."""
+    import somik
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(somik.__file__)))
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": root + (os.pathsep + path if path else "")}
+
+
+async def _copy(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    """Bytes from ``reader`` to ``writer`` until the reader's end closes (then the writer's
+    sending half is closed too, so the other end sees it at once)."""
+    try:
+        while data := await reader.read(1 << 16):
+            writer.write(data)
+            await writer.drain()
+    except OSError:  # a connection reset: the other direction ends with it
+        pass
+    finally:
+        with contextlib.suppress(OSError, RuntimeError):
+            if writer.can_write_eof():
+                writer.write_eof()
+            else:
+                writer.close()
+
+
+async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
+    count = serve.worker_count
+    try:  # bound and listening: a connection waits in the queue until a worker is ready
+        listener = socket.create_server((serve.host, serve.port), family=_family(serve.host))
+    except OSError as exc:
+        raise _taken(serve.host, serve.port, exc) from None
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        loop.add_signal_handler(sig, stop.set)
+    pool = WorkerPool(config, count)
+    try:
+        starting = loop.create_task(pool.start())
+        stopped = loop.create_task(stop.wait())
+        await asyncio.wait({starting, stopped}, return_when=asyncio.FIRST_COMPLETED)
+        if not starting.done():  # interrupted while the workers start
+            starting.cancel()
+            return
+        stopped.cancel()
+        starting.result()  # a worker's reason it could not start
+        async with await asyncio.start_server(pool.handle, sock=listener):
+            cores = usable_cores()
+            announce(shown_url(serve.host, listener.getsockname()[1]), serve.host,
+                     f"{count} worker processes on {cores} cores; ")
+            if count > cores:
+                print(f"somik: warning: {count} workers share {cores} cores: no faster than "
+                      f"{cores}", flush=True)
+            await stop.wait()
+    finally:
+        await pool.close()
+        listener.close()
+
+
+def serve(config: SomikConfig, listen: ServeConfig | None = None) -> None:
+    """Run the browser app until interrupted (Ctrl-C).
+
+    Args:
+        config: Starting configuration of every session; ``config.robot`` picks the arm.
+        listen: Where to listen and how many worker processes run the sessions (default
+            :class:`~somik.config.ServeConfig`: 127.0.0.1:8080, one worker per core); with one
+            worker every session runs in this process
+            (:func:`~somik.app.server.serve_here`), else in workers (:func:`serve_workers`).
+    """
+    listen = listen or ServeConfig()
+    if listen.worker_count == 1:
+        from .server import serve_here
+
+        serve_here(config, listen.host, listen.port)
+    else:
+        serve_workers(config, listen)
+
+
+def serve_workers(config: SomikConfig, serve: ServeConfig) -> None:
+    """Run ``somik serve`` with ``serve.worker_count`` worker processes until interrupted
+    (Ctrl-C, SIGTERM or SIGHUP), then stop them.
+
+    Raises:
+        ConfigError: ``serve.host`` cannot be listened on, or ``serve.port`` is taken.
+        SomikError: a worker could not start its server (the arm's URDF cannot be read).
+    """
+    check_host(serve.host)
+    check_port(serve.host, serve.port)
+    asyncio.run(_listen(config, serve))
+
+
+# -- the worker side ---------------------------------------------------------------------------
+
+
+def run_worker() -> int:
+    """A worker's life (``python -m somik.app.processes``): read the worker count and the
+    configuration (TOML, :func:`~somik.config.dumps_config`) from standard input, start a
+    somik server on 127.0.0.1 and a free port with its share of the frame budget, say
+    ``ready PORT`` (or ``error REASON``) on standard output, and serve until standard input
+    closes (the listening process stopped it or is gone)."""
+    report = os.fdopen(os.dup(1), "w", buffering=1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)  # viser's banner and prints go nowhere; the report pipe stays
+    os.close(devnull)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the listening process decides when to stop
+    head = sys.stdin.buffer.readline().split()
+    if len(head) != 2:  # the listening process went before it sent the configuration
+        return 0
+    count, size = int(head[0]), int(head[1])
+    config = loads_config(sys.stdin.buffer.read(size).decode())
+
+    from .server import App
+    from .session import StreamOptions
+
+    defaults = StreamOptions()
+    options = dataclasses.replace(
+        defaults, server_frames_per_s=defaults.server_frames_per_s / count)
+    try:
+        app = App(config, host="127.0.0.1", port=0, options=options)
+    except SomikError as exc:
+        report.write(f"error {one_line(str(exc))}\n")
+        return 2
+    report.write(f"ready {app.port}\n")
+    sys.stdin.buffer.read()  # until the pipe closes
+    stopping = threading.Thread(target=app.stop, name="somik-stop", daemon=True)
+    stopping.start()  # the sessions end (their threads joined), at most half the parent's wait
+    stopping.join(WorkerTimes().stop_s / 2)
+    sys.stderr.flush()
+    os._exit(0)  # viser's threads are not waited for
+
+
+if __name__ == "__main__":
+    sys.exit(run_worker())
