@@ -120,7 +120,7 @@ def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
     radius, alpha = np.linspace(3.0, 0.0, T), np.linspace(0.4, 0.05, T)
     for euclidean, gaussian in ((False, False), (True, True)):
         q = q0.copy()
-        pose = np.empty((rows * cols, pk.POSE_WIDTH))
+        pose = poses_of(chain, q)
         bmu = pk.train_pose(q, pose, grid, *chain_arrays(chain), chain.lower.copy(),
                             chain.upper.copy(), target, radius, alpha, euclidean, gaussian,
                             0.05, WEIGHT)
@@ -133,6 +133,37 @@ def test_compiled_learning_matches_the_numpy_reference(name: str) -> None:
         assert 0 <= bmu < rows * cols
         assert not np.array_equal(q, q0)  # it learned
         assert d2.shape == (rows * cols,)
+
+
+def test_learning_in_one_call_or_one_iteration_per_call_is_the_same() -> None:
+    """The kernel walks a neuron's chain when the neuron first moves in a call; the pose rows
+    it is handed (and hands back) carry the lattice between calls: many short calls give the
+    numbers of one long one, to the bit."""
+    chain = arm("mixed axes")
+    rng = np.random.default_rng(3)
+    rows, cols = 4, 5
+    grid = lattice(rows, cols)
+    q0 = rng.uniform(-1.0, 1.0, (rows * cols, chain.n_joints))
+    T = 40
+    qt = rng.uniform(-1.0, 1.0, (T, chain.n_joints))
+    F = chain.fk(qt)[:, -1]
+    target = pk.pose_rows(F[:, :3, 3], F[:, :3, :3], WEIGHT)
+    radius, alpha = np.linspace(2.0, 0.0, T), np.linspace(0.5, 0.1, T)
+    lo, hi = chain.lower.copy(), chain.upper.copy()
+
+    def learn(q: np.ndarray, pose: np.ndarray, a: int, b: int) -> int:
+        return pk.train_pose(q, pose, grid, *chain_arrays(chain), lo, hi, target[a:b],
+                             radius[a:b], alpha[a:b], False, False, 0.05, WEIGHT)
+
+    q_one, pose_one = q0.copy(), poses_of(chain, q0)
+    last = learn(q_one, pose_one, 0, T)
+    q_many, pose_many = q0.copy(), poses_of(chain, q0)
+    for t in range(T):
+        bmu = learn(q_many, pose_many, t, t + 1)
+    np.testing.assert_array_equal(q_many, q_one)
+    np.testing.assert_array_equal(pose_many, pose_one)
+    np.testing.assert_array_equal(pose_one, poses_of(chain, q_one))
+    assert bmu == last and not np.array_equal(q_one, q0)
 
 
 def test_competition_of_a_hand_set_lattice() -> None:
@@ -172,7 +203,7 @@ def test_one_step_moves_the_pose_by_h_toward_the_target() -> None:
     e0 = pk.pose_error(pose0, target, WEIGHT)[0]
     h = 1e-4
     q = q0.copy()
-    pk.train_pose(q, np.empty((1, 12)), lattice(1, 1), *chain_arrays(chain), chain.lower.copy(),
+    pk.train_pose(q, poses_of(chain, q), lattice(1, 1), *chain_arrays(chain), chain.lower.copy(),
                   chain.upper.copy(), target, np.zeros(1), np.full(1, h), False, False, 1e-6,
                   WEIGHT)
     e1 = pk.pose_error(poses_of(chain, q), target, WEIGHT)[0]
@@ -200,7 +231,7 @@ def learned_lattice(chain: Chain, path: PtpPath, seed: int) -> np.ndarray:
     radius = np.asarray(neighbourhood_radius(n_t, "width", rows, cols), dtype=float)
     s = rng.random(20_000)
     target = pk.pose_rows(path.point(s), path.R_world_tool(s), WEIGHT)
-    pk.train_pose(q, np.empty((rows * cols, 12)), lattice(rows, cols), *chain_arrays(chain),
+    pk.train_pose(q, poses_of(chain, q), lattice(rows, cols), *chain_arrays(chain),
                   chain.lower.copy(), chain.upper.copy(), target, radius,
                   np.asarray(alpha, dtype=float), False, False, 0.05, WEIGHT)
     return q
@@ -385,7 +416,7 @@ def test_a_step_against_a_joint_limit_is_clamped_and_solved_again() -> None:
     target = pk.pose_rows(F[:, :3, 3] + dp, exp_map(rot)[None] @ F[:, :3, :3], WEIGHT)
     e_kernel = pk.pose_error(poses_of(chain, q[None]), target, WEIGHT)[0]
     q_kernel = q[None].copy()
-    pk.train_pose(q_kernel, np.empty((1, 12)), lattice(1, 1), *chain_arrays(chain),
+    pk.train_pose(q_kernel, poses_of(chain, q_kernel), lattice(1, 1), *chain_arrays(chain),
                   chain.lower.copy(), chain.upper.copy(), target, np.zeros(1), np.ones(1),
                   False, False, 1e-2, WEIGHT)
     np.testing.assert_allclose(

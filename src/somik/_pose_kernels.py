@@ -475,8 +475,12 @@ def train_pose(
 
     Args:
         q: (N, n) joint vectors, rad; updated in place.
-        pose: (N, 12) their tool pose rows (:func:`row_scale` of ``weight``); set to the
-            forward kinematics of q.
+        pose: (N, 12) their tool pose rows (:func:`row_scale` of ``weight``): the forward
+            kinematics of q as :func:`tool_poses` gives them (the SOM keeps them so between
+            calls); kept so. A neuron's joint axes and origins (its Jacobian) are computed
+            when it first moves in the call, so that a short call on a large lattice does not
+            walk the chain of every neuron (a 100 x 100 lattice learnt one iteration per call
+            spent 90 % of its time there).
         grid: (N, 2) lattice coordinates (i, j).
         T_parent_joint, axes, T_last_tool: the chain (:class:`somik.robot.Chain`).
         lower, upper: (n,) joint limits, rad (may be infinite).
@@ -494,8 +498,7 @@ def train_pose(
     Z, O = np.empty((N, n, 3)), np.empty((N, n, 3))
     frames, last = np.empty((n, 3, 4)), np.empty((3, 4))
     _joint_frames(T_parent_joint, axes, T_last_tool, frames, last)
-    for j in range(N):
-        _tool_pose(q, j, frames, last, pose, Z, O, scale)
+    walked = np.zeros(N, dtype=np.bool_)  # Z and O of the neuron are its q's
     J = np.empty((6, n))
     e, y = np.empty(6), np.empty(6)
     M, rot = np.empty((3, 3)), np.empty(3)
@@ -513,6 +516,9 @@ def train_pose(
                 h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
                 if h <= 0.0:
                     continue
+                if not walked[j]:  # the same numbers as the rows it was given
+                    _tool_pose(q, j, frames, last, pose, Z, O, scale)
+                    walked[j] = True
                 _pose_step(q, j, h, pose, Z, O, target, t, lower, upper, lam2, weight,
                            J, e, y, M, rot, inv_scale2, free, dq)
                 _tool_pose(q, j, frames, last, pose, Z, O, scale)
