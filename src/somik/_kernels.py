@@ -23,6 +23,8 @@ height of the first planar axis (m). Arm-plane points are ``(r, z)``, m.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -30,13 +32,22 @@ import numpy as np
 TWO_PI = 2.0 * math.pi
 
 
-@numba.njit(cache=True)
+def _helper(**options: bool) -> Callable[[Callable[..., Any]], Any]:
+    """``numba.njit`` for a helper that only compiled kernels call: without the CPython and C
+    wrappers numba otherwise makes for every function (they were a quarter of
+    :func:`train_planar`'s compile time on a fresh install). A call from Python would crash:
+    Python calls the kernels that use them, and a kernel's twin calls the helpers' twins
+    (:mod:`somik._twin`)."""
+    return numba.njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, **options)
+
+
+@_helper()
 def _wrap(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
 
 
-@numba.njit(cache=True)
+@_helper()
 def _turn_into(angle: float, lower: float, upper: float) -> float:
     """``angle`` moved by one turn if that brings it inside [lower, upper], else unchanged."""
     if angle > upper and angle - TWO_PI >= lower:
@@ -46,7 +57,7 @@ def _turn_into(angle: float, lower: float, upper: float) -> float:
     return angle
 
 
-@numba.njit(cache=True)
+@_helper()
 def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
     """The wrist angle that makes the principal-axis error 0: ``q + error`` taken modulo 2 pi
     to the representative inside [lower, upper] (the nearest turn), clipped if none is."""
@@ -54,7 +65,7 @@ def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
     return min(max(goal, lower), upper)
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _lattice_weight(
     grid: np.ndarray, j: int, b: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
 ) -> float:
@@ -72,7 +83,7 @@ def _lattice_weight(
     return alpha if d <= radius else 0.0
 
 
-@numba.njit(cache=True)
+@_helper()
 def _window(
     bmu: int, radius: float, gaussian: bool, rows: int, cols: int
 ) -> tuple[int, int, int, int]:
@@ -87,7 +98,7 @@ def _window(
     )
 
 
-@numba.njit(cache=True)
+@_helper()
 def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np.ndarray) -> None:
     """Wrist (r, z) of neuron j: eq. (8) with a = 1 (links L1..L_{m-1})."""
     m = theta.shape[1]
@@ -102,7 +113,7 @@ def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np
     out[j, 1] = z
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _refresh(
     theta: np.ndarray,
     j: int,
@@ -152,14 +163,14 @@ def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarr
     return out
 
 
-@numba.njit(cache=True)
+@_helper()
 def _representative(q: float, current: float, lower: float, upper: float) -> float:
     """The angle ``q`` modulo 2 pi nearest ``current``, moved by one turn if that brings it
     inside [lower, upper] (the caller checks the limits)."""
     return _turn_into(current + _wrap(q - current), lower, upper)
 
 
-@numba.njit(cache=True)
+@_helper()
 def _contains_turn(lower: float, upper: float, angle: float) -> bool:
     """Whether [lower, upper] holds ``angle`` modulo 2 pi."""
     if upper - lower >= TWO_PI:
@@ -180,7 +191,7 @@ def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
     return c_min, c_max
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _exact_wrist_step(
     theta: np.ndarray,
     j: int,
@@ -348,7 +359,7 @@ def train_planar(
     return bmu
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _update(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -405,7 +416,7 @@ def _update(
         theta[j, nw] += h * (goal - theta[j, nw])
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _dls_wrist_step(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -447,7 +458,7 @@ def _dls_wrist_step(
         theta[j, k] = min(max(q, lower[k]), upper[k])
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _tool_point(
     q: np.ndarray,
     j: int,
@@ -784,7 +795,7 @@ def train_planar_reference(
     return theta
 
 
-@numba.njit(cache=True)
+@_helper()
 def _sq_dist(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     """Squared distance between row i of ``a`` and row j of ``b`` (same width)."""
     dist = 0.0
@@ -951,6 +962,52 @@ def lattice_metrics_part(
         sums[0] += math.sqrt(_sq_dist(tip_target, start + k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
             sums[1] += 1.0
+
+
+def lattice_metrics_part_numpy(
+    w_neuron: np.ndarray,
+    tip_neuron: np.ndarray,
+    w_target: np.ndarray,
+    tip_target: np.ndarray,
+    grid: np.ndarray,
+    start: int,
+    stop: int,
+    wins: np.ndarray,
+    sums: np.ndarray,
+) -> None:
+    """:func:`lattice_metrics_part` in numpy, the same numbers to the bit, for small lattices
+    (it makes the ``(stop - start, N)`` matrix of squared distances): each squared distance
+    summed coordinate by coordinate in order, the BMU the first of equal distances and the
+    second BMU the first of the others (a scan's ties), a NaN or infinite distance never a BMU
+    (-1 when none is finite, which, as in the kernel, counts the win for the last neuron), and
+    the tip distances added one by one in sample order."""
+    queries = w_target[start:stop]
+    K = queries.shape[0]
+    d = np.zeros((K, w_neuron.shape[0]))
+    for k in range(queries.shape[1]):
+        e = queries[:, k, None] - w_neuron[None, :, k]
+        d += e * e
+    d[~(d < np.inf)] = np.inf  # NaN: never smaller than the best so far
+    rows = np.arange(K)
+    first = d.argmin(axis=1)
+    found = d[rows, first] < np.inf
+    d[rows, first] = np.inf
+    second = d.argmin(axis=1)
+    second = np.where(found & (d[rows, second] < np.inf), second, -1)
+    first = np.where(found, first, -1)
+    np.add.at(wins, first, 1)
+    tips = tip_target[start:stop]
+    dist = np.zeros(K)
+    for k in range(tips.shape[1]):
+        e = tips[:, k] - tip_neuron[first, k]
+        dist += e * e
+    total = float(sums[0])
+    for value in np.sqrt(dist).tolist():  # in order, as the kernel adds them
+        total += value
+    sums[0] = total
+    b1, b2 = grid[first], grid[second]
+    apart = np.maximum(np.abs(b1[:, 0] - b2[:, 0]), np.abs(b1[:, 1] - b2[:, 1])) > 1.0
+    sums[1] += float(np.count_nonzero(apart & (second >= 0)))
 
 
 @numba.njit(cache=True, nogil=True)

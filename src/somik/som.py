@@ -60,6 +60,19 @@ pose model's 4096 took 250 ms at load 2.5). The parts give the numbers of one ca
 bit."""
 
 
+def lattice_metrics_part_for(samples: int, neurons: int) -> Callable[..., None]:
+    """The function that measures one part of ``samples`` evaluation samples against a lattice
+    of ``neurons`` (:func:`somik._kernels.lattice_metrics_part`'s arguments and numbers to the
+    bit): :func:`~somik._kernels.lattice_metrics_part_numpy` where their matrix of distances is
+    small (at most 2^18 entries, 2 MB: a 10 x 10 lattice's 400 samples x 100 neurons take about
+    a millisecond, and nothing is compiled for them), else the compiled kernel, whose sorted scan
+    visits a few neurons per sample (:func:`~somik._twin.runnable`: or its twin while another
+    thread compiles)."""
+    if samples * neurons <= 1 << 18:
+        return _kernels.lattice_metrics_part_numpy
+    return runnable(_kernels.lattice_metrics_part)
+
+
 @dataclass(frozen=True, eq=False)
 class Snapshot:
     """The lattice after ``iteration`` learning iterations (arrays are copies, read-only).
@@ -324,15 +337,14 @@ class SomEngine:
         wins = np.zeros(len(self._grid), dtype=np.int64)
         sums = np.zeros(2)
         part = max(1, _METRICS_PART // self.model.step_cost)
+        measure = lattice_metrics_part_for(min(K, part), len(self._grid))
         for a in range(0, K, part):
             if a and should_stop is not None and should_stop():
                 return False
-            runnable(_kernels.lattice_metrics_part)(
-                self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
-                min(K, a + part), wins, sums,
-            )
-        qe, te, dead = runnable(_kernels.lattice_metrics_of)(wins, sums, K)
-        self._measured = float(qe), float(te), int(dead)
+            measure(self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
+                    min(K, a + part), wins, sums)  # fmt: skip
+        # _kernels.lattice_metrics_of's numbers, a few operations on (N,) wins
+        self._measured = float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(wins == 0))
         self.measurements += 1
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True

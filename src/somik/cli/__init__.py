@@ -4,6 +4,10 @@ Every subcommand turns a :class:`~somik.errors.SomikError` (bad input) into one 
 ``somik: error: <message>``, and exit status 2, never a traceback. tyro's own parse errors (an
 option that does not exist, ``--rows abc``) exit with status 2 too; tyro draws them as a box,
 which :func:`main` condenses into the same one-line form.
+
+This module imports nothing heavy (no tyro, numba, trimesh): :func:`main` first starts the
+compile helper of ``somik learn`` (:mod:`somik._compile_ahead`) and only then imports the
+subcommands, so that on a fresh install the helper compiles while this process imports.
 """
 
 from __future__ import annotations
@@ -13,51 +17,16 @@ import functools
 import io
 import re
 import sys
-import typing
 from collections.abc import Callable
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-import tyro
-
-from somik.arms import PUBLISHED_ARMS, RobotName
+from somik._compile_ahead import compile_ahead_for
 from somik.errors import SomikError, one_line
-from somik.readout_methods import READOUT_METHODS, describe_text
 
 DESCRIPTION = (
     "somik: inverse kinematics of a robot arm by a Kohonen self-organising map "
     "(learn a PTP path, read out a joint trajectory, track it under PD control, or serve the app)"
 )
-
-
-def option(metavar: str) -> Any:
-    """tyro marker of an option shown as ``metavar`` (words a person reads, not a type) whose
-    default its help text names (tyro's own "(default: None)" would say nothing)."""
-    return tyro.conf.arg(metavar=metavar, help_behavior_hint="")
-
-
-def choices(literal: Any) -> str:
-    """The metavar ``{a,b,c}`` of an option whose values are the ``Literal`` type ``literal``
-    (the configuration's own list of choices, so the help lists what the check accepts)."""
-    return "{" + ",".join(typing.get_args(literal)) + "}"
-
-
-def readout_option(lead: str) -> Any:
-    """tyro marker of ``--readout``: the registry's names as its metavar and, after ``lead``,
-    what each readout does in its own docstring's words
-    (:func:`somik.readout_methods.describe_text`), so that a new readout is described too."""
-    return tyro.conf.arg(metavar="{" + ",".join(READOUT_METHODS) + "}",
-                         help=f"{lead} {describe_text()}", help_behavior_hint="")
-
-
-RobotOption = Annotated[RobotName | None, option("{" + ",".join(PUBLISHED_ARMS) + "}")]
-"""``--robot NAME``: a published arm by name (the subcommands that load an arm)."""
-ToolFrameOption = Annotated[str | None, option("LINK")]
-"""``--tool-frame LINK``."""
-PackagePathOption = Annotated[
-    tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="DIR")
-]
-"""``--package-path DIR``, repeatable."""
 
 
 def _args_on_one_line(doc: str | None) -> str | None:
@@ -181,6 +150,14 @@ def _real_stderr(fn: Callable[..., Any], stream: Any) -> Callable[..., Any]:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
+    args = sys.argv[1:] if argv is None else argv
+    with compile_ahead_for(args):
+        _main(argv, args)
+
+
+def _main(argv: list[str] | None, args: list[str]) -> None:
+    import tyro
+
     stderr = sys.stderr
     commands = {}
     for name, fn in _subcommands().items():
@@ -195,7 +172,6 @@ def main(argv: list[str] | None = None) -> None:
     except SystemExit as exc:
         text = captured.getvalue()
         if exc.code == 2 and text.strip():
-            args = sys.argv[1:] if argv is None else argv
             print(f"somik: error: {one_line(_one_line(text, args))}", file=stderr)
         elif text:
             print(text, end="", file=stderr)

@@ -15,7 +15,7 @@ from typing import Annotated
 
 import tyro
 
-from somik.cli import option
+from somik.cli.options import option
 from somik.config import SomikConfig, check_outputs, load_config
 from somik.errors import ConfigError
 

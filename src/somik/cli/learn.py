@@ -19,7 +19,7 @@ import tyro
 
 from somik import config as config_io
 from somik.arms import arm_setup, with_robot
-from somik.cli import (
+from somik.cli.options import (
     PackagePathOption,
     RobotOption,
     ToolFrameOption,

@@ -8,7 +8,7 @@ from typing import Annotated
 import tyro
 
 from somik.arms import with_robot
-from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
+from somik.cli.options import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import ServeConfig, SomikConfig, load_config
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import tyro
 
 from somik.arms import arm_setup, with_robot
-from somik.cli import RobotOption, ToolFrameOption, option, readout_option
+from somik.cli.options import RobotOption, ToolFrameOption, option, readout_option
 from somik.config import ReadoutMethod, SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 

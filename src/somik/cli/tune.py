@@ -21,7 +21,7 @@ from typing import Annotated, TextIO
 import tyro
 
 from somik.arms import arm_setup, with_robot
-from somik.cli import PackagePathOption, RobotOption, ToolFrameOption, option
+from somik.cli.options import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import ObjectiveName, TrialReport, TuneConfig

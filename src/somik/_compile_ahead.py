@@ -1,0 +1,205 @@
+"""The compile helper of ``somik learn``: on a fresh install, a child process compiles the
+kernels of the learn path into numba's cache while the command imports and starts learning.
+
+Why a second process. With an empty numba cache (a fresh install) ``somik learn`` spends most
+of its time in numba's compiler, whose cost is its Python front end (type inference and the
+wrappers of each compiled function, not LLVM's optimisation), so it holds the interpreter: a
+thread cannot compile while the command's own thread imports (tyro, trimesh, yourdfpy: about
+1.5-2.5 s) or learns. A second process can, on the machine's second core: the command's wall
+time becomes about the longer of the two, not their sum. The helper is started first thing
+(:func:`somik.cli.main`, before those imports) and compiles the learn path's kernels in the order
+the command needs them, :func:`somik._kernels.train_planar` first, each with the argument types
+the command passes (:func:`learn_path`), into the same cache (``NUMBA_CACHE_DIR``), reporting
+each one on a pipe as it is written.
+
+Meanwhile a thread of the command (:class:`CompileAhead`) holds numba's compiler lock, as the
+server's warm-up does (:mod:`somik.app.warmup`): a kernel the command calls before it is ready
+runs as its Python twin (:func:`somik._twin.runnable`: the same code interpreted, the same
+numbers to the bit), and each kernel the helper reports is loaded from the cache at once, so
+the next call runs compiled. The engine learns in slices (:meth:`somik.som.SomEngine.step`), so
+a run switches from the twin to the compiled kernel between two slices with the same results.
+
+The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
+that succeeds waits for it to finish (a fraction of a second after the learning, so that the
+next run finds every kernel cached); and the helper exits by itself when the command's end of
+the pipe closes (the command killed). If the helper fails, the lock is released and the
+command compiles what it still needs itself, as without a helper. With a warm cache (every
+kernel of the list found in it) no helper is started. The list is the paper's arm's (the
+default arm, the planar model): the helper is started only when the command names no other
+arm (no ``--robot``, ``--urdf`` or ``--config``); other arms compile in the command as before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+_OTHER_ARM_OPTIONS = ("--robot", "--urdf", "--config", "--tool-frame", "--package-path")
+"""Options of ``somik learn`` that may name an arm other than the paper's (whose kernels the
+helper does not compile)."""
+
+
+def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
+    """The kernels ``somik learn`` compiles for the paper's arm, in the order it first calls
+    them after its start: ``(module, function name, argument types)`` as the command passes
+    them (C-contiguous float64 arrays, the arm's own arrays read-only). The lattice metrics of
+    a small lattice are numpy, not compiled (:func:`somik.som.lattice_metrics_part_for`)."""
+    from numba import types
+
+    f8, b1 = types.float64, types.boolean
+
+    def a(ndim: int, readonly: bool = False) -> types.Array:
+        return types.Array(f8, ndim, "C", readonly=readonly)
+
+    arm = a(1, readonly=True)  # the arm's lengths and joint limits
+    return [
+        ("somik._kernels", "train_planar",
+         (a(2), a(2), a(2), arm, f8, arm, arm, a(2), a(1), a(1), a(1), b1, b1, f8, b1, b1)),
+        ("somik._kernels", "wrist_positions", (a(2), arm, f8)),
+        ("somik._kernels", "tip_positions", (a(2), arm, f8)),
+        ("somik.robot", "_fk_kernel",
+         (a(3, readonly=True), a(2, readonly=True), a(2, readonly=True), a(2), a(4))),
+        ("somik.robot", "_jacobian_kernel", (a(4), a(2, readonly=True), a(3))),
+    ]  # fmt: skip
+
+
+def _kernel(module: str, name: str) -> Any:
+    return getattr(importlib.import_module(module), name)
+
+
+def _cached(kernel: Any, signature: tuple[Any, ...]) -> bool:
+    """Whether ``kernel`` has a compiled version for ``signature`` in this process or in
+    numba's cache (then it is loaded, as its first call would load it)."""
+    if signature in kernel.overloads:
+        return True
+    from numba.core.compiler_lock import global_compiler_lock
+
+    with global_compiler_lock:
+        # what numba's Dispatcher.compile does on a cache hit, without compiling on a miss
+        compiled = kernel._cache.load_overload(signature, kernel.targetctx)
+        if compiled is None:
+            return False
+        kernel.targetctx.insert_user_function(
+            compiled.entry_point, compiled.fndesc, [compiled.library]
+        )
+        kernel.add_overload(compiled)
+        return True
+
+
+class CompileAhead:
+    """The helper process and the thread that holds numba's compiler lock until it is done.
+
+    Started by :func:`compile_ahead_for`; :meth:`close` ends both (``wait=True``: let the
+    helper finish its list first).
+    """
+
+    def __init__(self) -> None:
+        from numba.core.compiler_lock import global_compiler_lock
+
+        self._lock = global_compiler_lock
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "somik._compile_ahead"], stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
+        )  # fmt: skip
+        self.ready: list[str] = []
+        """The kernels the helper has compiled and this process has loaded, in order."""
+        held = threading.Event()
+        self._thread = threading.Thread(
+            target=self._follow, args=(held,), name="somik-compile-ahead", daemon=True
+        )
+        self._thread.start()
+        held.wait()
+
+    @property
+    def pid(self) -> int:
+        return self._process.pid
+
+    def _follow(self, held: threading.Event) -> None:
+        signatures = {name: (module, sig) for module, name, sig in learn_path()}
+        with self._lock:  # the command's uncompiled kernels run as their twins meanwhile
+            held.set()
+            assert self._process.stdout is not None
+            for line in self._process.stdout:
+                name = line.strip()
+                if name not in signatures:
+                    continue
+                module, sig = signatures[name]
+                with contextlib.suppress(Exception):  # the command compiles it itself then
+                    _kernel(module, name).compile(sig)  # from the cache the helper wrote
+                    self.ready.append(name)
+
+    def close(self, wait: bool) -> None:
+        """End the helper: with ``wait``, after it has compiled its whole list; else at once."""
+        if not wait and self._process.poll() is None:
+            self._process.terminate()
+        with contextlib.suppress(OSError):
+            self._process.stdin.close()  # type: ignore[union-attr]
+        try:
+            self._process.wait(timeout=None if wait else 5.0)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._thread.join()
+        self._process.stdout.close()  # type: ignore[union-attr]
+
+
+def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
+    """Whether ``argv`` is a ``somik learn`` run on the paper's arm (not ``--help``)."""
+    if not argv or argv[0] != "learn":
+        return False
+    return not any(
+        arg in ("-h", "--help") or arg.split("=")[0] in _OTHER_ARM_OPTIONS for arg in argv
+    )
+
+
+@contextlib.contextmanager
+def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
+    """Around a run of the ``somik`` command on ``argv``: the compile helper, where ``argv`` is
+    a ``somik learn`` on the paper's arm and some kernel of :func:`learn_path` is not in numba's
+    cache; else None. The helper ends with the block: after its list when the block succeeds,
+    at once when it raises (an error, ``--help``, Ctrl-C)."""
+    if not _learns_the_paper_arm(argv):
+        yield None
+        return
+    from numba.core.registry import CPUDispatcher
+
+    from somik import _kernels  # numba's target is made here, before the lock is held
+
+    if not isinstance(_kernels.train_planar, CPUDispatcher) or all(
+        _cached(_kernel(module, name), sig)
+        for module, name, sig in learn_path() if module == "somik._kernels"
+    ):  # numba's jit disabled, or a warm cache: nothing to compile ahead
+        yield None
+        return
+    helper = CompileAhead()
+    try:
+        yield helper
+    except BaseException:
+        helper.close(wait=False)
+        raise
+    helper.close(wait=True)
+
+
+def _exit_with_the_command() -> None:
+    """In the helper: exit when the command's end of the pipe closes (the command ended)."""
+    sys.stdin.read()
+    os._exit(0)
+
+
+def _compile() -> None:
+    """The helper process: compile :func:`learn_path` in order into numba's cache, printing
+    each kernel's name once it is written."""
+    threading.Thread(target=_exit_with_the_command, daemon=True).start()
+    for module, name, sig in learn_path():
+        _kernel(module, name).compile(sig)
+        print(name, flush=True)
+
+
+if __name__ == "__main__":
+    _compile()
