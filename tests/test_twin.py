@@ -128,7 +128,7 @@ thread.start()
 held.wait()
 chain = load_chain()
 path = PtpPath.from_config(SomikConfig().path)
-learning = LearningConfig(seed=1, iterations=600)
+learning = LearningConfig(seed=1, iterations=1600)
 engine = SomEngine(chain, path, learning)
 engine.step(250)
 engine.step(350)
@@ -136,14 +136,22 @@ interpreted = engine.snapshot()
 twins_only = not _kernels.train_planar.signatures and not _kernels.lattice_metrics_part.signatures
 release.set()
 thread.join()
-compiled = SomEngine(chain, path, learning).run()
+mixed = engine.run()  # the rest compiled, as somik learn goes on once its helper is done
+reference = SomEngine(chain, path, learning)
+reference.step(250)
+reference.step(350)
+compiled = reference.snapshot()
+compiled_end = reference.run()
 initial = SomEngine(chain, path, learning).snapshot()
+def same(a, b):
+    return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("q", "p_tip", "history"))
 print(json.dumps({
     "twins_only": twins_only,
     "compiled_now": bool(_kernels.train_planar.signatures),
     "same_q": bool(np.array_equal(interpreted.q, compiled.q)),
     "same_tips": bool(np.array_equal(interpreted.p_tip, compiled.p_tip)),
     "same_history": bool(np.array_equal(interpreted.history, compiled.history)),
+    "same_end": bool(same(mixed, compiled_end) and mixed.done),
     "learned": bool(not np.array_equal(interpreted.q, initial.q)),
 }))
 """
@@ -153,11 +161,14 @@ def test_the_start_path_learns_the_compiled_lattice() -> None:
     """In a fresh process, while another thread holds numba's compiler lock (as the server's
     warm-up does), an engine learns 600 iterations with the kernels' twins (nothing compiled
     meanwhile); the same run compiled afterwards gives the same lattice, tips and metrics
-    history to the bit."""
+    history to the bit, and so does the first engine learning on to the end once the lock is
+    released (compiled: the switch from the twin to the kernel between two slices, as in
+    ``somik learn`` on a fresh install)."""
     out = subprocess.run(
         [sys.executable, "-c", _START_PATH], capture_output=True, text=True, timeout=600
     )
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result == {"twins_only": True, "compiled_now": True, "same_q": True,
-                      "same_tips": True, "same_history": True, "learned": True}  # fmt: skip
+                      "same_tips": True, "same_history": True, "same_end": True,
+                      "learned": True}  # fmt: skip

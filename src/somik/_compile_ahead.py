@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -67,6 +68,14 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
          (a(3, readonly=True), a(2, readonly=True), a(2, readonly=True), a(2), a(4))),
         ("somik.robot", "_jacobian_kernel", (a(4), a(2, readonly=True), a(3))),
     ]  # fmt: skip
+
+
+def _compiled_by_the_helper() -> list[tuple[str, str, tuple[Any, ...]]]:
+    """The part of :func:`learn_path` the helper compiles: the kernels of
+    :mod:`somik._kernels`, which it imports in a fraction of a second (the rest are
+    :mod:`somik.robot`'s, whose import takes trimesh and yourdfpy: the command, which imports
+    them anyway, compiles those itself)."""
+    return [entry for entry in learn_path() if entry[0] == "somik._kernels"]
 
 
 def _kernel(module: str, name: str) -> Any:
@@ -121,7 +130,7 @@ class CompileAhead:
         return self._process.pid
 
     def _follow(self, held: threading.Event) -> None:
-        signatures = {name: (module, sig) for module, name, sig in learn_path()}
+        signatures = {name: (module, sig) for module, name, sig in _compiled_by_the_helper()}
         with self._lock:  # the command's uncompiled kernels run as their twins meanwhile
             held.set()
             assert self._process.stdout is not None
@@ -135,18 +144,24 @@ class CompileAhead:
                     self.ready.append(name)
 
     def close(self, wait: bool) -> None:
-        """End the helper: with ``wait``, after it has compiled its whole list; else at once."""
+        """End the helper: with ``wait``, after it has compiled its whole list, and then compile
+        the rest of :func:`learn_path` here, where the command ran them as twins (so that the
+        next run finds all of them cached); else at once."""
         if not wait and self._process.poll() is None:
             self._process.terminate()
-        with contextlib.suppress(OSError):
-            self._process.stdin.close()  # type: ignore[union-attr]
         try:
             self._process.wait(timeout=None if wait else 5.0)
         except subprocess.TimeoutExpired:
             self._process.kill()
             self._process.wait()
+        with contextlib.suppress(OSError):  # after the helper: its end of the pipe ends it
+            self._process.stdin.close()  # type: ignore[union-attr]
         self._thread.join()
         self._process.stdout.close()  # type: ignore[union-attr]
+        if wait:
+            for module, name, sig in learn_path():
+                if module in sys.modules:  # a module the command did not use: not needed
+                    _kernel(module, name).compile(sig)  # loaded already, or compiled now
 
 
 def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
@@ -173,7 +188,7 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
 
     if not isinstance(_kernels.train_planar, CPUDispatcher) or all(
         _cached(_kernel(module, name), sig)
-        for module, name, sig in learn_path() if module == "somik._kernels"
+        for module, name, sig in _compiled_by_the_helper()
     ):  # numba's jit disabled, or a warm cache: nothing to compile ahead
         yield None
         return
@@ -195,8 +210,9 @@ def _exit_with_the_command() -> None:
 def _compile() -> None:
     """The helper process: compile :func:`learn_path` in order into numba's cache, printing
     each kernel's name once it is written."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the command ends the helper
     threading.Thread(target=_exit_with_the_command, daemon=True).start()
-    for module, name, sig in learn_path():
+    for module, name, sig in _compiled_by_the_helper():
         _kernel(module, name).compile(sig)
         print(name, flush=True)
 

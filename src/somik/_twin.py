@@ -27,7 +27,10 @@ from numba.core.registry import CPUDispatcher
 @functools.cache
 def python_twin(kernel: CPUDispatcher) -> Callable[..., Any]:
     """The plain-Python function of ``kernel`` (a ``numba.njit`` function), whose calls of
-    other compiled kernels go to their twins (made once per kernel)."""
+    other compiled kernels go to their twins (made once per kernel); with numba's jit
+    disabled (``NUMBA_DISABLE_JIT=1``) ``kernel`` is a plain function already, its own twin."""
+    if not isinstance(kernel, CPUDispatcher):
+        return kernel
     return _twin(kernel, {})
 
 

@@ -151,8 +151,12 @@ def _real_stderr(fn: Callable[..., Any], stream: Any) -> Callable[..., Any]:
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
     args = sys.argv[1:] if argv is None else argv
-    with compile_ahead_for(args):
-        _main(argv, args)
+    try:
+        with compile_ahead_for(args):
+            _main(argv, args)
+    except KeyboardInterrupt:
+        print("somik: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
 
 
 def _main(argv: list[str] | None, args: list[str]) -> None:
@@ -183,9 +187,6 @@ def _main(argv: list[str] | None, args: list[str]) -> None:
         where = f" {exc.filename}" if exc.filename is not None else ""
         print(one_line(f"somik: error: cannot use{where}: {exc.strerror or exc}"), file=stderr)
         raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        print("somik: interrupted", file=sys.stderr)
-        raise SystemExit(130) from None
     if isinstance(result, int) and result != 0:
         raise SystemExit(result)
 

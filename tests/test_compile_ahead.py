@@ -1,0 +1,273 @@
+"""The start of ``somik learn`` on a fresh install (somik._compile_ahead): the compile helper
+compiles exactly what the learn path calls, a cold run writes what a warm one writes, the next
+run compiles nothing, the helper never outlives the command, and the numpy metrics of small
+lattices are the kernel's to the bit."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from somik import _kernels
+from somik._compile_ahead import _learns_the_paper_arm
+from somik.som import lattice_metrics_part_for
+
+
+def _somik(*args: str, cache: Path, **kwargs) -> subprocess.Popen:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    env.pop("NUMBA_DISABLE_JIT", None)
+    return subprocess.Popen([sys.executable, "-m", "somik", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            **kwargs)  # fmt: skip
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` running the compile helper."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and b"somik._compile_ahead" in cmdline:
+            found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+
+
+def _wait_for(condition, what: str, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+def _helper_of(process: subprocess.Popen) -> int:
+    """The pid of ``process``'s compile helper, once it has started."""
+    found: list[int] = []
+
+    def started() -> bool:
+        found[:] = _children(process.pid)
+        return bool(found) or process.poll() is not None
+
+    _wait_for(started, "the command started no compile helper")
+    assert found, process.communicate()
+    return found[0]
+
+
+def test_only_a_learn_run_on_the_paper_arm_starts_the_helper() -> None:
+    assert _learns_the_paper_arm(["learn"])
+    assert _learns_the_paper_arm(["learn", "--rows", "5", "--out", "t.csv"])
+    assert not _learns_the_paper_arm(["learn", "--robot", "panda"])
+    assert not _learns_the_paper_arm(["learn", "--urdf=arm.urdf"])
+    assert not _learns_the_paper_arm(["learn", "--config", "a.toml"])
+    assert not _learns_the_paper_arm(["learn", "--help"])
+    assert not _learns_the_paper_arm(["serve"])
+    assert not _learns_the_paper_arm([])
+
+
+_SIGNATURES = """
+import json, sys
+from somik.cli import run
+from somik._compile_ahead import _kernel, learn_path
+assert run(["learn", "--quiet", "--iterations", "600"]) == 0
+from somik import _kernels
+other = sorted(name for name in dir(_kernels)
+               if getattr(getattr(_kernels, name), "signatures", None)
+               and name not in {entry[1] for entry in learn_path()})
+print(json.dumps({
+    "same": [[str(s) for s in _kernel(m, n).signatures] == [str(sig)]
+             for m, n, sig in learn_path()],
+    "other": other,
+}))
+"""
+
+
+def test_the_helper_compiles_the_signatures_the_learn_path_calls(tmp_path: Path) -> None:
+    """A whole ``somik learn`` run in a fresh process calls each kernel of the list with exactly
+    the argument types listed (else the command would compile it itself) and no other kernel
+    of somik._kernels (the metrics of its 10 x 10 lattice are numpy)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", _SIGNATURES], capture_output=True, text=True,
+                         env=env, timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result == {"same": [True] * 5, "other": []}
+
+
+_COMPILES = """
+import sys
+import numba.core.event as ev
+compiled = []
+class Listener(ev.Listener):
+    def on_start(self, event):
+        compiled.append(event.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, event):
+        pass
+ev.register("numba:compile", Listener())
+from somik.cli import main
+try:
+    main(sys.argv[1:])
+finally:
+    print("compiled:", ",".join(compiled), file=sys.stderr)
+"""
+
+
+def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: Path) -> None:
+    """One small run with an empty numba cache (the helper compiles, the command learns on the
+    twins until its kernel is ready) and then the same run warm: the trajectory CSV to the
+    byte, the metrics equal but for the learning time; the warm run compiles nothing."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    outputs = []
+    for name in ("cold", "warm"):
+        csv, metrics = tmp_path / f"{name}.csv", tmp_path / f"{name}.json"
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+        env.pop("NUMBA_DISABLE_JIT", None)
+        run = subprocess.run(
+            [sys.executable, "-c", _COMPILES, "learn", "--quiet", "--iterations", "3000",
+             "--out", str(csv), "--metrics", str(metrics)],
+            capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        data = json.loads(metrics.read_text())
+        data.pop("learn_time_s")
+        outputs.append((csv.read_bytes(), data, run.stderr.strip().splitlines()[-1]))
+    (cold_csv, cold_metrics, _), (warm_csv, warm_metrics, warm_compiled) = outputs
+    assert cold_csv == warm_csv
+    assert cold_metrics == warm_metrics
+    assert warm_compiled == "compiled:"
+
+
+def test_the_jit_disabled_run_writes_the_compiled_numbers(tmp_path: Path) -> None:
+    """``NUMBA_DISABLE_JIT=1`` (every kernel plain Python, no helper) still runs and writes the
+    compiled run's trajectory to the byte."""
+    outputs = []
+    for disabled in (True, False):
+        csv = tmp_path / f"{disabled}.csv"
+        env = dict(os.environ)
+        env.pop("NUMBA_DISABLE_JIT", None)
+        if disabled:
+            env["NUMBA_DISABLE_JIT"] = "1"
+        run = subprocess.run(
+            [sys.executable, "-m", "somik", "learn", "--quiet", "--iterations", "300", "--out",
+             str(csv)], capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        outputs.append(csv.read_bytes())
+    assert outputs[0] == outputs[1]
+
+
+def test_the_helper_ends_with_a_killed_command(tmp_path: Path) -> None:
+    """The command killed outright (SIGKILL, no clean-up of its own): the helper sees its pipe
+    close and exits."""
+    process = _somik("learn", "--quiet", "--iterations", "200000", cache=tmp_path)
+    helper = _helper_of(process)
+    process.kill()
+    process.communicate()
+    _wait_for(lambda: not _alive(helper), "the helper outlived the killed command")
+
+
+def test_the_helper_ends_with_ctrl_c_and_with_an_error(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the command alone) and a run that fails on bad input: the command
+    ends its helper before it exits (status 130, and 2 with one line)."""
+    process = _somik("learn", "--quiet", "--iterations", "200000", cache=tmp_path / "a")
+    helper = _helper_of(process)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    # 130, or killed by the signal itself when it came at the very start (still importing)
+    assert process.returncode in (130, -signal.SIGINT), err
+    assert "somik: interrupted" in err
+    _wait_for(lambda: not _alive(helper), "the helper outlived Ctrl-C", 30.0)
+    process = _somik("learn", "--quiet", "--rows", "0", cache=tmp_path / "b")
+    helper = _helper_of(process)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 2
+    assert err.startswith("somik: error:") and len(err.strip().splitlines()) == 1, err
+    _wait_for(lambda: not _alive(helper), "the helper outlived the failed run", 30.0)
+
+
+def _lattice(points: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
+    w = np.asarray(points, dtype=float)
+    n = len(w)
+    return w, np.stack([np.zeros(n), np.arange(n)], axis=1).astype(float)
+
+
+def _both(w, tips, queries, query_tips, grid, parts):
+    """wins and sums of the kernel and of the numpy part over the same ``parts``."""
+    out = []
+    for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
+        wins = np.zeros(len(w), dtype=np.int64)
+        sums = np.zeros(2)
+        for a, b in parts:
+            measure(w, tips, queries, query_tips, grid, a, b, wins, sums)
+        out.append((wins, sums))
+    return out
+
+
+def test_numpy_metrics_on_a_hand_set_lattice_with_ties() -> None:
+    """Neurons 1 and 2 coincide (a tie: the lower index wins, the other is second), neuron 3
+    lies two cells away; the numbers by hand, and the kernel's."""
+    w, grid = _lattice([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    queries = np.array([[1.0, 0.0], [2.0, 0.0], [0.4, 0.0], [3.0, 0.0], [2.5, 0.0]])
+    (kw, ks), (nw, ns) = _both(w, w, queries, queries, grid, [(0, 2), (2, 5)])
+    # BMUs: 1 (2nd 2), 1 (2nd 2: distances 4, 1, 1, 1), 0 (2nd 1), 3 (2nd 1), 3 (2nd 1)
+    np.testing.assert_array_equal(nw, [1, 2, 0, 2])
+    # tip distances 0, 1, 0.4, 0, 0.5 added in order; faults: BMUs 3 and 1 are 2 cells apart
+    np.testing.assert_array_equal(ns, [((0.0 + 1.0) + 0.4) + 0.0 + 0.5, 2.0])
+    np.testing.assert_array_equal(nw, kw)
+    np.testing.assert_array_equal(ns, ks)
+
+
+def test_numpy_metrics_with_nan_and_infinite_neurons_and_samples() -> None:
+    """A NaN neuron and an infinite one never win; a NaN sample has no BMU (the kernel counts
+    it for the last neuron, and so does the numpy part); one neuron has no second BMU."""
+    w, grid = _lattice([[np.nan, 0.0], [0.0, 0.0], [np.inf, 0.0], [0.5, 0.5]])
+    queries = np.array([[0.1, 0.0], [np.nan, 0.0], [0.4, 0.6], [1e3, 0.0]])
+    (kw, ks), (nw, ns) = _both(w, w, queries, queries, grid, [(0, 4)])
+    np.testing.assert_array_equal(nw, kw)
+    np.testing.assert_array_equal(ns.view(np.int64), ks.view(np.int64))  # NaN sums too
+    one, one_grid = _lattice([[0.2, 0.1]])
+    (kw, ks), (nw, ns) = _both(one, one, queries[:1], queries[:1], one_grid, [(0, 1)])
+    np.testing.assert_array_equal(nw, kw)
+    np.testing.assert_array_equal(ns, ks)
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_numpy_metrics_equal_the_kernel_on_random_lattices_with_repeated_neurons(dims) -> None:
+    rng = np.random.default_rng(dims)
+    for rows, cols in ((10, 10), (3, 7), (1, 5)):
+        w = rng.random((rows * cols, dims))
+        w[::3] = w[0]  # many equal distances
+        tips = rng.random((rows * cols, dims))
+        queries = rng.random((4 * rows * cols, dims))
+        queries[::5] = w[0]
+        i, j = np.divmod(np.arange(rows * cols), cols)
+        grid = np.stack([i, j], axis=1).astype(float)
+        K = len(queries)
+        (kw, ks), (nw, ns) = _both(w, tips, queries, queries, grid, [(0, K // 3), (K // 3, K)])
+        np.testing.assert_array_equal(nw, kw)
+        np.testing.assert_array_equal(ns, ks)
+
+
+def test_the_metrics_are_numpy_for_small_lattices_only() -> None:
+    assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part_numpy
+    assert lattice_metrics_part_for(4096, 10_000) is _kernels.lattice_metrics_part
