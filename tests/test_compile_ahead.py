@@ -132,9 +132,10 @@ finally:
 
 
 def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: Path) -> None:
-    """One small run with an empty numba cache (the helper compiles, the command learns on the
-    twins until its kernel is ready) and then the same run warm: the trajectory CSV to the
-    byte, the metrics equal but for the learning time; the warm run compiles nothing."""
+    """One small run with an empty numba cache (the helper and the command each compile their
+    share; the initial lattice is measured on the twins) and then the same run warm: the
+    trajectory CSV to the byte, the metrics equal but for the learning time; the warm run
+    compiles nothing."""
     cache = tmp_path / "cache"
     cache.mkdir()
     outputs = []

@@ -1,32 +1,36 @@
 """The compile helper of ``somik learn``: on a fresh install, a child process compiles the
-kernels of the learn path into numba's cache while the command imports and starts learning.
+SOM kernels into numba's cache while the command imports and compiles the rest itself.
 
 Why a second process. With an empty numba cache (a fresh install) ``somik learn`` spends most
-of its time in numba's compiler, whose cost is its Python front end (type inference and the
-wrappers of each compiled function, not LLVM's optimisation), so it holds the interpreter: a
-thread cannot compile while the command's own thread imports (tyro, trimesh, yourdfpy: about
-1.5-2.5 s) or learns. A second process can, on the machine's second core: the command's wall
-time becomes about the longer of the two, not their sum. The helper is started first thing
-(:func:`somik.cli.main`, before those imports) and compiles the learn path's kernels in the order
-the command needs them, :func:`somik._kernels.train_planar` first, each with the argument types
-the command passes (:func:`learn_path`), into the same cache (``NUMBA_CACHE_DIR``), reporting
-each one on a pipe as it is written.
+of its time in numba's compiler, and that cost is numba's Python front end (type inference and
+the wrappers of each compiled function; LLVM's optimisation is a small part): it holds the
+interpreter, so a thread cannot compile while the command's own thread imports (tyro, trimesh,
+yourdfpy: 1.5-2.5 s) or learns. On a 2-core machine the cold run's wall time is at least
+(warm CPU + compile CPU) / 2, and only a second process gets that second half: it compiles
+:func:`somik._kernels.train_planar` (the largest, 2-3 s) and the lattice's positions while the
+command imports and then compiles :mod:`somik.robot`'s forward kinematics and Jacobian (which
+the helper would have to import trimesh for), so that the two finish at about the same time.
+The metrics of a small lattice are numpy and compile nothing
+(:func:`somik.som.lattice_metrics_part_for`).
 
-Meanwhile a thread of the command (:class:`CompileAhead`) holds numba's compiler lock, as the
-server's warm-up does (:mod:`somik.app.warmup`): a kernel the command calls before it is ready
-runs as its Python twin (:func:`somik._twin.runnable`: the same code interpreted, the same
-numbers to the bit), and each kernel the helper reports is loaded from the cache at once, so
-the next call runs compiled. The engine learns in slices (:meth:`somik.som.SomEngine.step`), so
-a run switches from the twin to the compiled kernel between two slices with the same results.
+How. :func:`somik.cli.main` starts the helper first thing, before those imports, when the
+command is a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with the
+argument types the command passes them; other arms, named by ``--robot``, ``--urdf`` or
+``--config``, compile in the command as before) and a kernel of the list is not in the cache
+(``NUMBA_CACHE_DIR``). A thread of the command (:class:`CompileAhead`) holds numba's compiler
+lock meanwhile, as the server's warm-up does (:mod:`somik.app.warmup`): it compiles the
+command's share as soon as the command's import defines it, and loads each kernel the helper
+reports on its pipe. The command waits for that lock before it learns
+(:func:`somik._twin.wait_for_compiles`): learning on the twins instead (the kernels' Python
+source, the same numbers to the bit, :func:`somik._twin.runnable`) would take the processor the
+compile needs for a few hundred iterations that take a millisecond compiled; a call made
+earlier (the initial lattice) runs as its twin. A cold run's files are a warm run's to the byte.
 
 The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
-that succeeds waits for it to finish (a fraction of a second after the learning, so that the
-next run finds every kernel cached); and the helper exits by itself when the command's end of
-the pipe closes (the command killed). If the helper fails, the lock is released and the
-command compiles what it still needs itself, as without a helper. With a warm cache (every
-kernel of the list found in it) no helper is started. The list is the paper's arm's (the
-default arm, the planar model): the helper is started only when the command names no other
-arm (no ``--robot``, ``--urdf`` or ``--config``); other arms compile in the command as before.
+that succeeds waits for it (so that the next run finds every kernel cached); and the helper
+exits by itself when the command's end of the pipe closes (the command killed). If it fails,
+the lock is released and the command compiles what it still needs itself, as without a helper.
+With a warm cache no helper is started.
 """
 
 from __future__ import annotations
@@ -47,10 +51,11 @@ helper does not compile)."""
 
 
 def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
-    """The kernels ``somik learn`` compiles for the paper's arm, in the order it first calls
-    them after its start: ``(module, function name, argument types)`` as the command passes
-    them (C-contiguous float64 arrays, the arm's own arrays read-only). The lattice metrics of
-    a small lattice are numpy, not compiled (:func:`somik.som.lattice_metrics_part_for`)."""
+    """The kernels ``somik learn`` runs on the paper's arm, the helper's first (the learning
+    kernel first): ``(module, function name, argument types)`` as the command passes them
+    (C-contiguous float64 arrays, the arm's own arrays read-only; a test checks them against
+    a run). The metrics of a small lattice are numpy
+    (:func:`somik.som.lattice_metrics_part_for`)."""
     from numba import types
 
     f8, b1 = types.float64, types.boolean
@@ -102,7 +107,9 @@ def _cached(kernel: Any, signature: tuple[Any, ...]) -> bool:
 
 
 class CompileAhead:
-    """The helper process and the thread that holds numba's compiler lock until it is done.
+    """The helper process, and the command's thread that holds numba's compiler lock until
+    both are done: it compiles the command's share of :func:`learn_path` and loads each kernel
+    the helper reports.
 
     Started by :func:`compile_ahead_for`; :meth:`close` ends both (``wait=True``: let the
     helper finish its list first).
@@ -116,6 +123,7 @@ class CompileAhead:
             [sys.executable, "-m", "somik._compile_ahead"], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
         )  # fmt: skip
+        self._closing = threading.Event()
         self.ready: list[str] = []
         """The kernels the helper has compiled and this process has loaded, in order."""
         held = threading.Event()
@@ -129,10 +137,29 @@ class CompileAhead:
     def pid(self) -> int:
         return self._process.pid
 
+    def _defined(self, module: str, name: str) -> Any:
+        """The kernel ``name`` of ``module`` once the command's own import of ``module`` has
+        defined it (this thread imports nothing: two threads importing at once can meet
+        half-initialised modules); None if the helper is closed first."""
+        while not self._closing.is_set():
+            kernel = getattr(sys.modules.get(module), name, None)
+            if kernel is not None:
+                return kernel
+            self._closing.wait(0.02)
+        return None
+
     def _follow(self, held: threading.Event) -> None:
         signatures = {name: (module, sig) for module, name, sig in _compiled_by_the_helper()}
-        with self._lock:  # the command's uncompiled kernels run as their twins meanwhile
+        with self._lock:  # a call of an uncompiled kernel runs as its twin meanwhile
             held.set()
+            for module, name, sig in learn_path():  # the command's share, while the helper
+                if (module, name, sig) in _compiled_by_the_helper():  # compiles the rest
+                    continue
+                kernel = self._defined(module, name)
+                if kernel is None:
+                    break
+                with contextlib.suppress(Exception):  # the command compiles it itself then
+                    kernel.compile(sig)
             assert self._process.stdout is not None
             for line in self._process.stdout:
                 name = line.strip()
@@ -147,8 +174,10 @@ class CompileAhead:
         """End the helper: with ``wait``, after it has compiled its whole list, and then compile
         the rest of :func:`learn_path` here, where the command ran them as twins (so that the
         next run finds all of them cached); else at once."""
-        if not wait and self._process.poll() is None:
-            self._process.terminate()
+        if not wait:
+            self._closing.set()
+            if self._process.poll() is None:
+                self._process.terminate()
         try:
             self._process.wait(timeout=None if wait else 5.0)
         except subprocess.TimeoutExpired:

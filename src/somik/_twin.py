@@ -68,3 +68,13 @@ def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
     if kernel.signatures or not _another_thread_compiles():
         return kernel
     return python_twin(kernel)
+
+
+def wait_for_compiles() -> None:
+    """Wait until no other thread holds numba's compiler lock (returns at once where none
+    does). For a caller that would rather wait than interpret: ``somik learn``, whose whole run
+    compiled takes a fraction of a second, waits for its compile helper
+    (:mod:`somik._compile_ahead`) instead of learning on the twins, which would take the
+    processor the helper's compile runs on."""
+    with global_compiler_lock:
+        pass

@@ -5,7 +5,11 @@ Each repeat gives numba a new, empty cache folder (``NUMBA_CACHE_DIR``), runs th
 cold/warm ratio pairs two runs taken moments apart on the same machine; the medians over the
 repeats are printed.
 
-- ``somik learn`` (the paper's scenario, the default output) from start to exit;
+- ``somik learn`` (the paper's scenario, the default output) from start to exit, and the
+  processor time it took (its compile helper's included: on a fresh install the command starts
+  a child process that compiles the learning kernels while the command imports and compiles
+  the rest, :mod:`somik._compile_ahead`; on 2 cores the wall time cannot be below half the
+  processor time);
 - ``somik serve`` started as its own process: seconds to its page (HTTP 200), to a tab's Learn
   button (a headless tab, :class:`somik.app.probe.Probe`, connects as soon as the page is
   served; a tab's widgets arrive once its session is built), and from a click of Learn the
@@ -18,6 +22,7 @@ repeats are printed.
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,13 +36,17 @@ from somik.app.probe import Probe
 from somik.benchmarks import classroom
 
 
-def _learn_s(cache_dir: str) -> float:
-    """Wall time of one whole ``somik learn`` process with ``cache_dir`` as numba's cache, s."""
+def _learn_s(cache_dir: str) -> tuple[float, float]:
+    """Wall time and processor time (user + system, the processes it waited for included) of
+    one whole ``somik learn`` process with ``cache_dir`` as numba's cache, s."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "somik", "learn"], env=env, capture_output=True,
                    check=True)  # fmt: skip
-    return time.perf_counter() - start
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
 def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
@@ -75,14 +84,20 @@ def _pairs(measure: Callable[[str], Any], repeats: int) -> tuple[np.ndarray, np.
 
 def learn_cold_start(repeats: int) -> dict[str, float]:
     """``somik learn`` with an empty numba cache against the same with that cache warm."""
-    cold, warm = _pairs(_learn_s, repeats)
+    cold_both, warm_both = _pairs(_learn_s, repeats)
+    (cold, cold_cpu), (warm, warm_cpu) = cold_both.T, warm_both.T
     ratio = np.median(cold / warm)
     print(f"somik learn, whole process ({repeats} pairs)   empty numba cache   warm cache"
           "   cold/warm")  # fmt: skip
     print(f"{'  paper scenario, start to exit':40s} {np.median(cold):10.2f} s  "
           f"{np.median(warm):9.2f} s  {ratio:7.2f} x   (target <= 2x)")  # fmt: skip
+    print(f"{'    min of the pairs':40s} {np.min(cold):10.2f} s  {np.min(warm):9.2f} s  "
+          f"{np.min(cold / warm):7.2f} x")  # fmt: skip
+    print(f"{'  processor time (helper included)':40s} {np.median(cold_cpu):10.2f} s  "
+          f"{np.median(warm_cpu):9.2f} s")  # fmt: skip
     return {"learn_cold_s": float(np.median(cold)), "learn_warm_s": float(np.median(warm)),
-            "learn_cold_over_warm": float(ratio)}  # fmt: skip
+            "learn_cold_over_warm": float(ratio), "learn_cold_cpu_s": float(np.median(cold_cpu)),
+            "learn_warm_cpu_s": float(np.median(warm_cpu))}  # fmt: skip
 
 
 def serve_cold_start(repeats: int) -> dict[str, float]:

@@ -18,6 +18,7 @@ from typing import Annotated, TextIO
 import tyro
 
 from somik import config as config_io
+from somik._twin import wait_for_compiles
 from somik.arms import arm_setup, with_robot
 from somik.cli.options import (
     PackagePathOption,
@@ -335,6 +336,7 @@ def learn(
     cfg, chain = arm_setup(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     path = PtpPath.from_config(cfg.path)
     show = not quiet and sys.stderr.isatty()
+    wait_for_compiles()  # a fresh install's compile helper (somik._compile_ahead), if any
     snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)
     traj = read_out(snap, chain, path, cfg.readout)
     if out is not None:
