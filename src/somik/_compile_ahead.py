@@ -16,21 +16,22 @@ The metrics of a small lattice are numpy and compile nothing
 How. :func:`somik.cli.main` starts the helper first thing, before those imports, when the
 command is a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with the
 argument types the command passes them; other arms, named by ``--robot``, ``--urdf`` or
-``--config``, compile in the command as before) and a kernel of the list is not in the cache
-(``NUMBA_CACHE_DIR``). A thread of the command (:class:`CompileAhead`) holds numba's compiler
-lock meanwhile, as the server's warm-up does (:mod:`somik.app.warmup`): it compiles the
-command's share as soon as the command's import defines it, and loads each kernel the helper
-reports on its pipe. The command waits for that lock before it learns
-(:func:`somik._twin.wait_for_compiles`): learning on the twins instead (the kernels' Python
-source, the same numbers to the bit, :func:`somik._twin.runnable`) would take the processor the
-compile needs for a few hundred iterations that take a millisecond compiled; a call made
-earlier (the initial lattice) runs as its twin. A cold run's files are a warm run's to the byte.
+``--config``, compile in the command as before), and ends it at once if the command then finds
+every kernel of the helper's part in the cache (``NUMBA_CACHE_DIR``; it looks after starting the
+helper, because importing numba to look takes a few tenths of a second). A thread of the command
+(:class:`CompileAhead`) holds numba's compiler lock meanwhile, as the server's warm-up does
+(:mod:`somik.app.warmup`): it compiles the command's share as soon as the command's import
+defines it, and loads each kernel the helper reports on its pipe. The command waits for that
+lock before it learns (:func:`somik._twin.wait_for_compiles`): learning on the twins instead
+(the kernels' Python source, the same numbers to the bit, :func:`somik._twin.runnable`) would
+take the processor the compile needs for a few hundred iterations that take a millisecond
+compiled; a call made earlier (the initial lattice) runs as its twin. A cold run's files are a
+warm run's to the byte.
 
 The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
 that succeeds waits for it (so that the next run finds every kernel cached); and the helper
 exits by itself when the command's end of the pipe closes (the command killed). If it fails,
 the lock is released and the command compiles what it still needs itself, as without a helper.
-With a warm cache no helper is started.
 """
 
 from __future__ import annotations
@@ -116,16 +117,20 @@ class CompileAhead:
     """
 
     def __init__(self) -> None:
-        from numba.core.compiler_lock import global_compiler_lock
-
-        self._lock = global_compiler_lock
         self._process = subprocess.Popen(
             [sys.executable, "-m", "somik._compile_ahead"], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
         )  # fmt: skip
         self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
         self.ready: list[str] = []
         """The kernels the helper has compiled and this process has loaded, in order."""
+
+    def follow(self) -> None:
+        """Start the thread that holds numba's compiler lock (returns once it holds it)."""
+        from numba.core.compiler_lock import global_compiler_lock
+
+        self._lock = global_compiler_lock
         held = threading.Event()
         self._thread = threading.Thread(
             target=self._follow, args=(held,), name="somik-compile-ahead", daemon=True
@@ -171,9 +176,9 @@ class CompileAhead:
                     self.ready.append(name)
 
     def close(self, wait: bool) -> None:
-        """End the helper: with ``wait``, after it has compiled its whole list, and then compile
-        the rest of :func:`learn_path` here, where the command ran them as twins (so that the
-        next run finds all of them cached); else at once."""
+        """End the helper: with ``wait``, after it has compiled its whole list (and then compile
+        here what of :func:`learn_path` this process could not load, so that the next run
+        finds all of it cached); else at once."""
         if not wait:
             self._closing.set()
             if self._process.poll() is None:
@@ -185,9 +190,10 @@ class CompileAhead:
             self._process.wait()
         with contextlib.suppress(OSError):  # after the helper: its end of the pipe ends it
             self._process.stdin.close()  # type: ignore[union-attr]
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
         self._process.stdout.close()  # type: ignore[union-attr]
-        if wait:
+        if wait and self._thread is not None:
             for module, name, sig in learn_path():
                 if module in sys.modules:  # a module the command did not use: not needed
                     _kernel(module, name).compile(sig)  # loaded already, or compiled now
@@ -205,29 +211,34 @@ def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
 @contextlib.contextmanager
 def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     """Around a run of the ``somik`` command on ``argv``: the compile helper, where ``argv`` is
-    a ``somik learn`` on the paper's arm and some kernel of :func:`learn_path` is not in numba's
-    cache; else None. The helper ends with the block: after its list when the block succeeds,
-    at once when it raises (an error, ``--help``, Ctrl-C)."""
+    a ``somik learn`` on the paper's arm and some kernel of the helper's part of
+    :func:`learn_path` is not in numba's cache; else None (a helper started is ended at once).
+    The helper ends with the block: after its list when the block succeeds, at once when it
+    raises (an error, ``--help``, Ctrl-C)."""
     if not _learns_the_paper_arm(argv):
         yield None
         return
-    from numba.core.registry import CPUDispatcher
-
-    from somik import _kernels  # numba's target is made here, before the lock is held
-
-    if not isinstance(_kernels.train_planar, CPUDispatcher) or all(
-        _cached(_kernel(module, name), sig)
-        for module, name, sig in _compiled_by_the_helper()
-    ):  # numba's jit disabled, or a warm cache: nothing to compile ahead
-        yield None
-        return
-    helper = CompileAhead()
+    helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
     try:
+        from numba.core.registry import CPUDispatcher
+
+        from somik import _kernels  # numba's target is made here, before the lock is held
+
+        if not isinstance(_kernels.train_planar, CPUDispatcher) or all(
+            _cached(_kernel(module, name), sig)
+            for module, name, sig in _compiled_by_the_helper()
+        ):  # numba's jit disabled, or a warm cache: nothing to compile ahead
+            helper.close(wait=False)
+            helper = None
+        else:
+            helper.follow()
         yield helper
     except BaseException:
-        helper.close(wait=False)
+        if helper is not None:
+            helper.close(wait=False)
         raise
-    helper.close(wait=True)
+    if helper is not None:
+        helper.close(wait=True)
 
 
 def _exit_with_the_command() -> None:
@@ -237,8 +248,8 @@ def _exit_with_the_command() -> None:
 
 
 def _compile() -> None:
-    """The helper process: compile :func:`learn_path` in order into numba's cache, printing
-    each kernel's name once it is written."""
+    """The helper process: compile its part of :func:`learn_path` in order into numba's cache
+    (loaded from it where it is there already), printing each kernel's name once written."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the command ends the helper
     threading.Thread(target=_exit_with_the_command, daemon=True).start()
     for module, name, sig in _compiled_by_the_helper():
