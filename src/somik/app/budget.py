@@ -1,7 +1,9 @@
 """How much a server streams: a frame budget shared by its streaming tabs, and a rate limit.
 
-One somik server is one Python process: every tab's frames (learning a step, drawing the
-lattice, serialising it for the websocket) run on the one core the interpreter uses at a time.
+One somik server (one worker process of ``somik serve``, see :mod:`somik.app.processes`, or
+the whole server with ``--workers 1``) is one Python process: every one of its tabs' frames
+(learning a step, drawing the lattice, serialising it for the websocket) runs on the one core
+the interpreter uses at a time; a worker's budget is its share of the server's.
 Past that core's capacity every tab slows down together and the total of frames delivered falls
 (20 tabs asking 50 frames/s each got 2 frames/s each, 50 in all, on a loaded 2-core machine),
 the more so as the tabs' frame threads crowd out viser's event loop (see :meth:`FrameBudget.slot`).

@@ -10,8 +10,9 @@ a student would. Measured, in one run:
   (every session in one process): lattice frames/s each tab receives (slowest and median), all
   tabs together, and the cores the server used (the CPU time of its processes, the listening
   one and its workers; the tabs run in this process);
-- one core: the server pinned to core 0 (this process kept off it where the machine has more
-  cores), tabs added 5 at a time: the most tabs whose slowest tab still receives 15 frames/s;
+- one core: the server pinned to core 0 (one usable core: one process, no workers; this
+  process kept off it where the machine has more cores), tabs added 5 at a time: the most tabs
+  whose slowest tab still receives 15 frames/s;
 - one big lattice: one tab streaming a 100x100 lattice (in this process): frames/s received
   from the start of a run (the timeline's snapshots, each measured, are dense in its first
   thousand iterations) and from iteration 3000 on, bytes per frame, metric measurements a
