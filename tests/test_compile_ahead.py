@@ -91,12 +91,13 @@ from somik._compile_ahead import _kernel, learn_path
 assert run(["learn", "--quiet", "--iterations", "600"]) == 0
 from somik import _kernels
 other = sorted(name for name in dir(_kernels)
-               if getattr(getattr(_kernels, name), "signatures", None)
+               if getattr(getattr(_kernels, name), "signatures", None) and name[0] != "_"
                and name not in {entry[1] for entry in learn_path()})
 print(json.dumps({
     "same": [[str(s) for s in _kernel(m, n).signatures] == [str(sig)]
              for m, n, sig in learn_path()],
     "other": other,
+    "learning_kernel_loaded": not _kernels._update.signatures,  # its helper compiled elsewhere
 }))
 """
 
@@ -104,13 +105,14 @@ print(json.dumps({
 def test_the_helper_compiles_the_signatures_the_learn_path_calls(tmp_path: Path) -> None:
     """A whole ``somik learn`` run in a fresh process calls each kernel of the list with exactly
     the argument types listed (else the command would compile it itself) and no other kernel
-    of somik._kernels (the metrics of its 10 x 10 lattice are numpy)."""
+    of somik._kernels (the metrics of its 10 x 10 lattice are numpy); the learning kernel was
+    compiled by the helper (its helpers were not compiled here)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", _SIGNATURES], capture_output=True, text=True,
                          env=env, timeout=600)  # fmt: skip
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result == {"same": [True] * 5, "other": []}
+    assert result == {"same": [True] * 5, "other": [], "learning_kernel_loaded": True}
 
 
 _COMPILES = """

@@ -7,9 +7,10 @@ the wrappers of each compiled function; LLVM's optimisation is a small part): it
 interpreter, so a thread cannot compile while the command's own thread imports (tyro, trimesh,
 yourdfpy: 1.5-2.5 s) or learns. On a 2-core machine the cold run's wall time is at least
 (warm CPU + compile CPU) / 2, and only a second process gets that second half: it compiles
-:func:`somik._kernels.train_planar` (the largest, 2-3 s) and the lattice's positions while the
-command imports and then compiles :mod:`somik.robot`'s forward kinematics and Jacobian (which
-the helper would have to import trimesh for), so that the two finish at about the same time.
+:func:`somik._kernels.train_planar` (the largest, 3-4 s with its helpers) while the command
+imports and compiles the lattice's positions and :mod:`somik.robot`'s forward kinematics and
+Jacobian (which the helper would have to import trimesh for), so that the two finish at about
+the same time.
 The metrics of a small lattice are numpy and compile nothing
 (:func:`somik.som.lattice_metrics_part_for`).
 
@@ -77,11 +78,10 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
 
 
 def _compiled_by_the_helper() -> list[tuple[str, str, tuple[Any, ...]]]:
-    """The part of :func:`learn_path` the helper compiles: the kernels of
-    :mod:`somik._kernels`, which it imports in a fraction of a second (the rest are
-    :mod:`somik.robot`'s, whose import takes trimesh and yourdfpy: the command, which imports
-    them anyway, compiles those itself)."""
-    return [entry for entry in learn_path() if entry[0] == "somik._kernels"]
+    """The part of :func:`learn_path` the helper compiles: the learning kernel, the largest
+    (2-3 s, about as long as the command takes to import and compile the rest meanwhile, the
+    lattice positions and :mod:`somik.robot`'s kernels, whose import costs trimesh)."""
+    return learn_path()[:1]
 
 
 def _kernel(module: str, name: str) -> Any:
@@ -158,7 +158,7 @@ class CompileAhead:
         with self._lock:  # a call of an uncompiled kernel runs as its twin meanwhile
             held.set()
             for module, name, sig in learn_path():  # the command's share, while the helper
-                if (module, name, sig) in _compiled_by_the_helper():  # compiles the rest
+                if (module, name, sig) in _compiled_by_the_helper():  # compiles its part
                     continue
                 kernel = self._defined(module, name)
                 if kernel is None:
@@ -218,20 +218,21 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     if not _learns_the_paper_arm(argv):
         yield None
         return
-    helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
     try:
-        from numba.core.registry import CPUDispatcher
-
-        from somik import _kernels  # numba's target is made here, before the lock is held
-
-        if not isinstance(_kernels.train_planar, CPUDispatcher) or all(
-            _cached(_kernel(module, name), sig)
-            for module, name, sig in _compiled_by_the_helper()
-        ):  # numba's jit disabled, or a warm cache: nothing to compile ahead
+        helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
+    except OSError:  # no interpreter to start (an embedded Python): the command compiles
+        helper = None
+    if helper is not None:
+        try:
+            if _needed():
+                helper.follow()
+            else:
+                helper.close(wait=False)
+                helper = None
+        except BaseException:
             helper.close(wait=False)
-            helper = None
-        else:
-            helper.follow()
+            raise
+    try:
         yield helper
     except BaseException:
         if helper is not None:
@@ -239,6 +240,24 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
         raise
     if helper is not None:
         helper.close(wait=True)
+
+
+def _needed() -> bool:
+    """Whether some kernel of the helper's part of :func:`learn_path` is not in numba's cache
+    (False as well with numba's jit disabled, or where numba's cache cannot be read as
+    :func:`_cached` reads it: the command then compiles what it needs itself)."""
+    from numba.core.registry import CPUDispatcher
+
+    from somik import _kernels  # numba's target is made here, before the lock is held
+
+    if not isinstance(_kernels.train_planar, CPUDispatcher):
+        return False
+    try:
+        return not all(
+            _cached(_kernel(module, name), sig) for module, name, sig in _compiled_by_the_helper()
+        )
+    except Exception:  # another numba's internals
+        return False
 
 
 def _exit_with_the_command() -> None:
