@@ -8,6 +8,7 @@ import math
 import threading
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -154,6 +155,11 @@ def test_exact_step_puts_the_wrist_on_eq_4(elbow) -> None:
         assert np.all(np.sign(theta[:, 1]) == np.sign(elbow))  # the branch is kept
         phi = theta0[:, 2] + theta[:, 0] + theta[:, 1]  # eq. (10) after the wrist step
         np.testing.assert_allclose(theta[:, 2], theta0[:, 2] + h * (1.0 - phi), atol=1e-15)
+
+
+@numba.njit
+def _best_matching_unit(wrist, xr, xz, lane_d, lane_j):  # the kernel's helper has no Python
+    return _kernels._best_matching_unit(wrist, xr, xz, lane_d, lane_j)  # entry of its own
 
 
 def test_exact_step_clamps_into_the_annulus_the_elbow_limits_reach() -> None:
@@ -763,8 +769,8 @@ def test_lane_scan_finds_the_first_nearest_unit(n) -> None:
             wrist[rng.integers(0, n, size=max(1, n // 5))] = np.inf
         x = rng.integers(0, 3, size=2).astype(float)
         expected = _first_nearest(wrist, x)
-        assert _kernels._best_matching_unit(wrist, x[0], x[1], lane_d, lane_j) == expected
-    assert _kernels._best_matching_unit(np.full((n, 2), np.nan), 0.0, 0.0, lane_d, lane_j) == 0
+        assert _best_matching_unit(wrist, x[0], x[1], lane_d, lane_j) == expected
+    assert _best_matching_unit(np.full((n, 2), np.nan), 0.0, 0.0, lane_d, lane_j) == 0
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 8, 100, 1001])

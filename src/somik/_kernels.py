@@ -247,7 +247,7 @@ _LANES = 8
 ones), so the compiler vectorises the scan over 8 neurons at a time."""
 
 
-@numba.njit(cache=True, _nrt=False)
+@_helper(_nrt=False)
 def _best_matching_unit(
     wrist: np.ndarray, xr: float, xz: float, lane_d: np.ndarray, lane_j: np.ndarray
 ) -> int:
