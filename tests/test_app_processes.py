@@ -202,3 +202,16 @@ def test_a_worker_count_out_of_range_is_one_line_and_status_2(
 def test_the_default_is_one_worker_per_usable_core() -> None:
     assert ServeConfig().worker_count == len(os.sched_getaffinity(0)) == usable_cores()
     assert ServeConfig(workers=3).worker_count == 3
+
+
+def test_more_workers_than_cores_are_started_with_a_warning() -> None:
+    count = usable_cores() + 1
+    server = Served("--workers", str(count))
+    try:
+        assert wait_until(lambda: "worker processes ready" in server.text, 120.0), server.text
+        assert f"({count} worker processes on {usable_cores()} cores" in server.text
+        assert (f"somik: warning: {count} workers share {usable_cores()} cores: no faster than "
+                f"{usable_cores()}") in server.text
+        assert len(server.workers()) == count
+    finally:
+        server.stop()
