@@ -18,7 +18,6 @@ import pytest
 
 from somik import _kernels
 from somik._compile_ahead import _learns_the_paper_arm
-from somik.som import lattice_metrics_part_for
 
 
 def _somik(*args: str, cache: Path, **kwargs) -> subprocess.Popen:
@@ -271,6 +270,37 @@ def test_numpy_metrics_equal_the_kernel_on_random_lattices_with_repeated_neurons
         np.testing.assert_array_equal(ns, ks)
 
 
-def test_the_metrics_are_numpy_for_small_lattices_only() -> None:
-    assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part_numpy
-    assert lattice_metrics_part_for(4096, 10_000) is _kernels.lattice_metrics_part
+_METRICS_CHOICE = """
+from somik import _kernels
+from somik.arms import arm_setup
+from somik.config import SomikConfig
+from somik.path import PtpPath
+from somik.som import SomEngine, lattice_metrics_part_for
+
+config, chain = arm_setup(SomikConfig())
+engine = SomEngine(chain, PtpPath.from_config(config.path), config.learning)
+assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part_numpy
+assert lattice_metrics_part_for(4096, 10_000) is _kernels.lattice_metrics_part
+engine.step(700)
+def figures(snap):
+    return (snap.quantisation_error, snap.topographic_error, snap.dead_units,
+            snap.history.tobytes())
+
+
+before = figures(engine.snapshot())
+engine.load_metrics_kernel()
+assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part
+engine.reset()
+engine.step(700)
+after = figures(engine.snapshot())
+assert after == before, (before, after)
+print("ok")
+"""
+
+
+def test_small_lattices_are_measured_in_numpy_until_the_kernel_is_loaded() -> None:
+    # a fresh process: this one may have compiled the kernel in another test
+    done = subprocess.run([sys.executable, "-c", _METRICS_CHOICE], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"

@@ -63,14 +63,18 @@ bit."""
 def lattice_metrics_part_for(samples: int, neurons: int) -> Callable[..., None]:
     """The function that measures one part of ``samples`` evaluation samples against a lattice
     of ``neurons`` (:func:`somik._kernels.lattice_metrics_part`'s arguments and numbers to the
-    bit): :func:`~somik._kernels.lattice_metrics_part_numpy` where their matrix of distances is
-    small (at most 2^18 entries, 2 MB: a 10 x 10 lattice's 400 samples x 100 neurons take about
-    a millisecond, and nothing is compiled for them), else the compiled kernel, whose sorted scan
-    visits a few neurons per sample (:func:`~somik._twin.runnable`: or its twin while another
-    thread compiles)."""
-    if samples * neurons <= 1 << 18:
+    bit): the compiled kernel once this process has it (its sorted scan visits a few neurons
+    per sample: 0.07 ms for a 10 x 10 lattice's 400 samples); before that, where the matrix of
+    distances is small (at most 2^18 entries, 2 MB), :func:`~somik._kernels.
+    lattice_metrics_part_numpy` (0.4 ms for the 10 x 10 lattice, and nothing to compile: a
+    command that measures a few dozen times is done before the kernel would have compiled),
+    else the kernel (:func:`~somik._twin.runnable`: or its twin while another thread
+    compiles). A server loads the kernel as it starts (:meth:`SomEngine.load_metrics_kernel`),
+    so its tabs measure compiled. Both give the same numbers to the bit."""
+    kernel = _kernels.lattice_metrics_part
+    if samples * neurons <= 1 << 18 and not getattr(kernel, "signatures", None):
         return _kernels.lattice_metrics_part_numpy
-    return runnable(_kernels.lattice_metrics_part)
+    return runnable(kernel)
 
 
 @dataclass(frozen=True, eq=False)
@@ -348,6 +352,17 @@ class SomEngine:
         self.measurements += 1
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True
+
+    def load_metrics_kernel(self) -> None:
+        """Compile (or load from numba's cache) the lattice-metrics kernel for the arrays this
+        engine measures with: from then on this process measures every lattice with it
+        (:func:`lattice_metrics_part_for`), small ones included. Nothing is measured."""
+        kernel = _kernels.lattice_metrics_part
+        if not hasattr(kernel, "signatures"):  # numba's jit disabled: nothing to compile
+            return
+        wins = np.zeros(len(self._grid), dtype=np.int64)
+        kernel(self._weights, self._tips(), self._eval.match, self._eval.tip, self._grid, 0,
+               min(1, len(self._eval)), wins, np.zeros(2))  # fmt: skip
 
     def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
         """The due history row (see :meth:`_metrics`); False if stopped: it stays due and is

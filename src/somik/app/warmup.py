@@ -43,6 +43,7 @@ def warm_up(arm: SharedArm) -> None:
     chain.fk(np.zeros(chain.n_joints))
     path = PtpPath.from_config(config.path)
     engine = SomEngine(chain, path, config.learning)
+    engine.load_metrics_kernel()  # a tab's small lattice is measured 5x faster compiled
     engine.step(min(10, engine.total))
     trajectory = read_out(engine.snapshot(), chain, path, config.readout)
     line = np.stack([path.p_world_start, path.p_world_end])
