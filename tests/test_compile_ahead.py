@@ -197,7 +197,7 @@ def test_the_helper_ends_with_ctrl_c_and_with_an_error(tmp_path: Path) -> None:
     _, err = process.communicate(timeout=120)
     # 130, or killed by the signal itself when it came at the very start (still importing)
     assert process.returncode in (130, -signal.SIGINT), err
-    assert "somik: interrupted" in err
+    assert process.returncode == -signal.SIGINT or "somik: interrupted" in err, err
     _wait_for(lambda: not _alive(helper), "the helper outlived Ctrl-C", 30.0)
     process = _somik("learn", "--quiet", "--rows", "0", cache=tmp_path / "b")
     helper = _helper_of(process)
@@ -304,3 +304,31 @@ def test_small_lattices_are_measured_in_numpy_until_the_kernel_is_loaded() -> No
                           text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
+
+
+_INFINITE_POINTS = """
+import numpy as np
+from somik import _kernels
+
+w = np.array([[0.0, 0.0], [np.inf, 0.0], [1.0, 1.0]])
+q = np.array([[1e300, 0.0], [0.5, 0.5], [-np.inf, 1.0], [np.nan, 0.0]])
+grid = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]])
+found = []
+for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
+    wins, sums = np.zeros(3, dtype=np.int64), np.zeros(2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        measure(w, w, q, q, grid, 0, len(q), wins, sums)
+    found.append((wins, sums))
+(kw, ks), (nw, ns) = found
+print(np.array_equal(kw, nw) and np.array_equal(ks, ns, equal_nan=True), kw.tolist())
+"""
+
+
+def test_the_metrics_kernel_measures_infinite_points_and_queries_without_reading_past_its_arrays(
+) -> None:
+    # it read one place past its sorted points (a crash) for an infinite neuron and a query
+    # at 1e300; in a process of its own, so that a crash fails this test only
+    done = subprocess.run([sys.executable, "-c", _INFINITE_POINTS], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert done.stdout.split() == ["True", "[1,", "0,", "3]"]

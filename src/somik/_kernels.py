@@ -888,7 +888,9 @@ def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np
         while lo >= 0 or hi < N:
             gap_lo = x - key[lo] if lo >= 0 else np.inf
             gap_hi = key[hi] - x if hi < N else np.inf
-            if gap_lo <= gap_hi:
+            # the nearer side, the left one on a tie or where a gap is NaN (an infinite point
+            # at an infinite query): never past either end
+            if lo >= 0 and (hi >= N or not gap_hi < gap_lo):
                 gap, j = gap_lo, order[lo]
                 lo -= 1
             else:
