@@ -563,7 +563,11 @@ def test_load_config_upload(tab: Tab) -> None:
         learning=dataclasses.replace(SomikConfig().learning, rows=5, cols=7, seed=3),
     )
     text = dumps_config(config).replace('urdf = ""', 'urdf = "/etc/passwd"')
+    short_learning(tab)
+    assert panels.status.content.startswith("**somik**: learned")
     assert "[robot] section was ignored" in upload("lesson.toml", text.encode())
+    # the status line tells the new, unlearned lattice, not the run before it
+    assert panels.status.content == "**somik**: loaded lesson.toml"
     assert s.config.learning.rows == 5 and s.config.learning.cols == 7
     assert panels.rows.value == 5 and panels.cols.value == 7 and panels.seed.value == 3
     assert s.scene.tips.points.shape == (35, 3)
