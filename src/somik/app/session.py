@@ -276,7 +276,7 @@ class Session:
         """The tracking run on screen was simulated with other tracking settings."""
         self.shown: dict[str, bool] = dict.fromkeys(SHOW_GROUPS, True)
         """Show group -> shown (the Show checkboxes; kept when the scene is rebuilt)."""
-        self._status = "ready"
+        self.status = "ready"
         self.play_t = 0.0
         self.play_speed = 1.0
         self.loop = False
@@ -526,6 +526,7 @@ class Session:
                 self._show_trajectory()
                 self.status = "path changed: press Learn"
         self.panels.sync_path()
+        self.panels.show_status()
 
     def path_model(self) -> ArmModel:
         """The arm model that learns the current path: the engine's, or (before the engine
@@ -618,6 +619,7 @@ class Session:
                     return
                 self._relearn_now()
             self.relearn_latency_ms = 1000.0 * (time.perf_counter() - t0)
+            self.panels.show_status()
             return
         assert p is not None
         with self.gui_lock:
@@ -638,10 +640,14 @@ class Session:
                 if released and self.live_relearn:  # the drag ended where it was: learn fully
                     with self.lock:
                         self._relearn_now()
+                    self.panels.show_status()
+                elif released:
+                    self.panels.show_status()
                 return
             self._apply_path(path_cfg, path, t0)
         if self.live_relearn:
             self.relearn_latency_ms = 1000.0 * (time.perf_counter() - t0)
+            self.panels.show_status()
 
     def live_learning(self) -> LearningConfig:
         """The schedule of a live re-learn: while a handle is being dragged, the ``fast`` preset
@@ -870,6 +876,7 @@ class Session:
             self._show_snapshot()
             self._show_trajectory()
         self.learner.resume()
+        self.panels.show_status()
 
     def pause(self) -> None:
         """Stop learning where it is (takes effect before the next frame); then the paused
@@ -885,7 +892,8 @@ class Session:
         with self.lock:
             if self.engine is None or not 0 < self.engine.iteration < self.engine.total:
                 return
-            self.status = f"paused at iteration {self.engine.iteration}"  # shown at once
+            self.status = f"paused at iteration {self.engine.iteration}"
+            self.panels.show_status()  # the effect, at once; the readout follows
             if self.snapshot.iteration != self.engine.iteration:  # frames not drawn since
                 self.snapshot = self.engine.snapshot()
             self._show_snapshot()
@@ -905,6 +913,7 @@ class Session:
                     self._readout()
                     self._show_trajectory()
             self._show_snapshot()
+        self.panels.show_status()
 
     def reset(self) -> None:
         """Back to the initial lattice of the seed (a new, empty timeline)."""
@@ -917,6 +926,7 @@ class Session:
             self._show_snapshot()
             self._show_trajectory()
             self.status = "reset to the initial lattice"
+        self.panels.show_status()
 
     def _stop_learning(self) -> bool:
         """Whether a learning frame of the stream stops after the engine's current slice (Pause
@@ -963,6 +973,8 @@ class Session:
             if done:
                 self._show_trajectory()
             self._check_recording()
+        if done:
+            self.panels.show_status()
         return not done
 
     # -- the timeline: scrub and replay ---------------------------------------------------------
@@ -989,6 +1001,7 @@ class Session:
             k = self.timeline.index(iteration)
             self._replay_pos = float(k)
             self._show_frame(k)
+        self.panels.show_status()
 
     def _show_frame(self, k: int) -> None:
         """Draw the timeline's ``k``-th frame and say which it is (holds ``lock``)."""
@@ -1072,6 +1085,7 @@ class Session:
         self._track_asked += 1
         self.track_halt.clear()
         self.status = "tracking: simulating (Pause stops it)"
+        self.panels.show_status()
         self.tracker.submit(self._track_asked)
 
     def _stop_tracking(self, asked: int) -> bool:
@@ -1095,6 +1109,7 @@ class Session:
         except Stopped:  # Pause, a later Track or the tab closed: the partial run is dropped
             if not self.closed and asked == self._track_asked:
                 self.status = "tracking stopped by Pause: press Track to simulate it again"
+                self.panels.show_status()
             return
         except SomikError as exc:
             self.notify("Track", str(exc), error=True)
@@ -1104,6 +1119,7 @@ class Session:
                 return
             if self.trajectory is not trajectory:  # re-learned or edited while simulating
                 self.status = "tracking dropped: the learned path changed meanwhile; press Track"
+                self.panels.show_status()
                 return
             self.result = result
             self._tracked = trajectory
@@ -1116,6 +1132,7 @@ class Session:
             self.status = "tracked: press Play"
             self.panels.show_tracking(result, self.p_reference)
             self._show_track_frame()
+        self.panels.show_status()
 
     def _frame_index(self) -> int:
         t = np.asarray(self.result.t)
@@ -1189,6 +1206,7 @@ class Session:
             if not self.player.running:
                 self.status = f"tracking run at t = {t:.2f} s"
             self._show_track_frame()
+        self.panels.show_status()
 
     def set_play_speed(self, factor: float) -> None:
         if not 0.25 <= factor <= 4.0:
@@ -1255,6 +1273,7 @@ class Session:
             self._show_trajectory()
             self.status = f"loaded {name}"
         self.panels.sync_all()
+        self.panels.show_status()
         if ignored:
             self.notify("Config", "its [robot] section was ignored: the arm is set by the server")
 
@@ -1303,19 +1322,6 @@ class Session:
         )
 
     # -- lifetime -----------------------------------------------------------------------------
-
-    @property
-    def status(self) -> str:
-        """The status line's text; setting it shows it (once the panels exist), so no change
-        of state can leave the line telling the one before."""
-        return self._status
-
-    @status.setter
-    def status(self, text: str) -> None:
-        self._status = text
-        panels = getattr(self, "panels", None)
-        if panels is not None:
-            panels.show_status()
 
     def close(self) -> None:
         """The tab closed: stop every thread and drop the arrays."""
