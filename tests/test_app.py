@@ -18,10 +18,10 @@ import pytest
 import zstandard
 
 from somik.app import App, Session, StreamOptions
-from somik.app.panels import metric_text
 from somik.app.probe import Probe, wait_until
 from somik.app.processes import is_loopback
 from somik.app.scene import lattice_edges
+from somik.app.tabs.tracking import metric_text
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
 from somik.som import SomEngine
@@ -56,7 +56,7 @@ class Tab:
         self.session: Session = app.sessions[max(set(app.sessions) - before)]
         self.probe.uuid("Learn", 30.0)  # the session's widgets arrive once it is built
         if not lesson:
-            self.session.panels.lesson.value = False
+            self.session.tabs.learning.lesson.value = False
         self.notes: list[tuple[str, str]] = []
         self.downloads: dict[str, bytes] = {}
         notify = self.session.notify
@@ -73,7 +73,7 @@ class Tab:
 
     @property
     def panels(self):
-        return self.session.panels
+        return self.session.tabs
 
     def close(self, app: App) -> None:
         cid = self.session.client.client_id
@@ -90,18 +90,18 @@ def tab(app: App) -> Iterator[Tab]:
 
 def short_learning(t: Tab) -> None:
     """Learn SHORT iterations to the end (fast: 1000 iterations a frame)."""
-    t.panels.iterations.value = SHORT
-    t.panels.speed.value = 1000
-    press(t.panels.learn)
-    assert wait(lambda: t.session.engine.done and not t.session.learner.running)
-    assert t.session.trajectory is not None
+    t.panels.learning.iterations.value = SHORT
+    t.panels.learning.speed.value = 1000
+    press(t.panels.learning.learn)
+    assert wait(lambda: t.session.exp.engine.done and not t.session.streams.learner.running)
+    assert t.session.exp.trajectory is not None
 
 
 # -- layout ---------------------------------------------------------------------------------------
 
 
 def test_tabs_and_buttons_have_the_names_of_the_issue(tab: Tab) -> None:
-    assert tab.panels.tabs._tab_labels == ("Path", "Learning", "Tracking", "Export")
+    assert tab.panels.group._tab_labels == ("Path", "Learning", "Tracking", "Export")
     labels = {w["props"]["label"] for w in tab.probe.widgets.values()}
     for label in ("Learn", "Pause", "Step", "Reset", "Track", "Play"):
         assert label in labels
@@ -116,16 +116,16 @@ def test_initial_scene_is_the_papers_scenario(tab: Tab) -> None:
     np.testing.assert_allclose(scene.end_handle.position, (0.485, 0.0, 0.321))
     assert scene.tips.points.dtype == np.float32
     assert scene.tips.points.shape == (100, 3)
-    np.testing.assert_allclose(scene.tips.points, s.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
+    np.testing.assert_allclose(scene.tips.points, s.exp.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
     assert scene.edges.points.shape == (180, 2, 3)  # 10x9 + 9x10 grid edges
     # the paper's start point is 0.03 m out of reach: marked, and said so
     assert scene.unreachable.visible
-    assert "out of reach" in tab.panels.path_info.content
+    assert "out of reach" in tab.panels.path.path_info.content
     assert scene.workspace.visible
     # the paper's arm takes the principal axis phi, not the tool's roll, pitch, yaw
-    assert s.path_model().orientation_inputs == ("phi_start_deg", "phi_end_deg")
-    assert tab.panels.phi_start.visible and tab.panels.phi_end.visible
-    assert not tab.panels.rpy_start.visible and not tab.panels.rpy_end.visible
+    assert s.exp.path_model().orientation_inputs == ("phi_start_deg", "phi_end_deg")
+    assert tab.panels.path.phi_start.visible and tab.panels.path.phi_end.visible
+    assert not tab.panels.path.rpy_start.visible and not tab.panels.path.rpy_end.visible
 
 
 # -- learning -------------------------------------------------------------------------------------
@@ -133,35 +133,35 @@ def test_initial_scene_is_the_papers_scenario(tab: Tab) -> None:
 
 def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
     s = tab.session
-    tab.panels.speed.value = 5
+    tab.panels.learning.speed.value = 5
     t0 = time.perf_counter()
-    press(tab.panels.learn)
+    press(tab.panels.learning.learn)
     assert wait(lambda: tab.probe.count("/som/tips", t0) >= 10)
-    assert s.learner.running
+    assert s.streams.learner.running
     first = tab.probe.first_after("/som/tips", t0)
     assert first is not None
-    press(tab.panels.pause)
-    assert not s.learner.running
-    frozen = s.engine.iteration
-    assert 0 < frozen < s.engine.total
+    press(tab.panels.learning.pause)
+    assert not s.streams.learner.running
+    frozen = s.exp.engine.iteration
+    assert 0 < frozen < s.exp.engine.total
     time.sleep(0.1)
-    assert s.engine.iteration == frozen
-    assert s.status == f"paused at iteration {frozen}"
+    assert s.exp.engine.iteration == frozen
+    assert s.exp.status == f"paused at iteration {frozen}"
     # Pause takes effect inside the frame in flight, at the engine's next slice (a frame of a
     # large lattice lasts seconds), so the lattice need not stop on a frame boundary
-    assert s.trajectory is not None  # a paused lattice is read out (Track can use it)
-    engine = s.engine
-    press(tab.panels.learn)  # after Pause, Learn continues where the lattice is
-    assert wait(lambda: s.engine.iteration > frozen)
-    assert s.engine is engine
-    press(tab.panels.pause)
+    assert s.exp.trajectory is not None  # a paused lattice is read out (Track can use it)
+    engine = s.exp.engine
+    press(tab.panels.learning.learn)  # after Pause, Learn continues where the lattice is
+    assert wait(lambda: s.exp.engine.iteration > frozen)
+    assert s.exp.engine is engine
+    press(tab.panels.learning.pause)
 
 
 def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
     s = tab.session
-    press(tab.panels.step)
-    assert s.engine.iteration == 1
-    snap = s.snapshot
+    press(tab.panels.learning.step)
+    assert s.exp.engine.iteration == 1
+    snap = s.exp.snapshot
     i, j = snap.bmu
     assert tab.session.scene.bmu.visible
     np.testing.assert_allclose(s.scene.bmu.points[0], snap.p_tip[i, j], atol=1e-6)
@@ -176,53 +176,53 @@ def test_step_is_one_iteration_and_highlights_the_bmu(tab: Tab) -> None:
     np.testing.assert_allclose(
         s.scene.neighbourhood.points, snap.p_tip.reshape(-1, 3)[inside], atol=1e-6
     )
-    press(tab.panels.step)
-    assert s.engine.iteration == 2
+    press(tab.panels.learning.step)
+    assert s.exp.engine.iteration == 2
 
 
 def test_reset_returns_to_the_seeds_initial_lattice(tab: Tab) -> None:
     s = tab.session
-    initial = s.snapshot.p_tip.copy()
-    tab.panels.speed.value = 100
-    press(tab.panels.learn)
-    assert wait(lambda: s.engine.iteration >= 500)
-    press(tab.panels.pause)
-    assert not np.allclose(s.snapshot.p_tip, initial)
-    press(tab.panels.reset)
-    assert s.engine.iteration == 0
-    np.testing.assert_array_equal(s.snapshot.p_tip, initial)
+    initial = s.exp.snapshot.p_tip.copy()
+    tab.panels.learning.speed.value = 100
+    press(tab.panels.learning.learn)
+    assert wait(lambda: s.exp.engine.iteration >= 500)
+    press(tab.panels.learning.pause)
+    assert not np.allclose(s.exp.snapshot.p_tip, initial)
+    press(tab.panels.learning.reset)
+    assert s.exp.engine.iteration == 0
+    np.testing.assert_array_equal(s.exp.snapshot.p_tip, initial)
     np.testing.assert_allclose(s.scene.tips.points, initial.reshape(-1, 3), atol=1e-6)
-    assert s.trajectory is None and not s.scene.trajectory_line.visible
+    assert s.exp.trajectory is None and not s.scene.trajectory_line.visible
 
 
 def test_learn_while_learning_restarts_with_one_worker(tab: Tab) -> None:
     s = tab.session
-    tab.panels.speed.value = 50
-    press(tab.panels.learn)
-    assert wait(lambda: s.engine.iteration >= 1000)
-    engine_before = s.engine
-    press(tab.panels.learn)
-    assert s.engine is not engine_before
-    assert s.engine.iteration < 1000
-    assert s.learner.running
+    tab.panels.learning.speed.value = 50
+    press(tab.panels.learning.learn)
+    assert wait(lambda: s.exp.engine.iteration >= 1000)
+    engine_before = s.exp.engine
+    press(tab.panels.learning.learn)
+    assert s.exp.engine is not engine_before
+    assert s.exp.engine.iteration < 1000
+    assert s.streams.learner.running
     for _ in range(20):
-        press(tab.panels.learn)
+        press(tab.panels.learning.learn)
     cid = s.client.client_id
     learners = [t for t in threading.enumerate() if t.name == f"somik-learn-{cid}"]
     assert len(learners) == 1
-    press(tab.panels.pause)
+    press(tab.panels.learning.pause)
 
 
 def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> None:
     short_learning(tab)
     s = tab.session
-    traj = s.trajectory
-    assert s.snapshot.iteration == SHORT
+    traj = s.exp.trajectory
+    assert s.exp.snapshot.iteration == SHORT
     assert s.scene.trajectory_line.visible and s.scene.waypoints.visible
     np.testing.assert_allclose(s.scene.waypoints.points, traj.p_tip, atol=1e-6)
-    assert tab.panels.progress.value == pytest.approx(100.0)
-    assert f"| {SHORT} / {SHORT} |" in tab.panels.readouts.content
-    x, qe, te, cursor = tab.panels.error_plot.data
+    assert tab.panels.learning.progress.value == pytest.approx(100.0)
+    assert f"| {SHORT} / {SHORT} |" in tab.panels.learning.readouts.content
+    x, qe, te, cursor = tab.panels.learning.error_plot.data
     assert x[0] == 0 and x[-1] == SHORT
     assert np.nanmax(np.where(np.isnan(cursor), np.nan, x)) == SHORT  # the cursor: now
     assert qe[-1] < qe[0]  # the quantisation error falls while learning
@@ -232,72 +232,72 @@ def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> Non
 def test_a_readout_asked_as_the_tab_closes_stops_and_keeps_the_trajectory(tab: Tab) -> None:
     short_learning(tab)
     s = tab.session
-    shown = s.trajectory
+    shown = s.exp.trajectory
     with s.lock:
         s.closed = True  # the readout asks it (read_out's should_stop)
         try:
-            s._readout()
+            s.exp.read_out()
         finally:
             s.closed = False
-    assert s.trajectory is shown  # stopped: the last trajectory kept
+    assert s.exp.trajectory is shown  # stopped: the last trajectory kept
     with s.lock:
-        s._readout()
-    assert s.trajectory is not shown
-    np.testing.assert_array_equal(s.trajectory.q, shown.q)
+        s.exp.read_out()
+    assert s.exp.trajectory is not shown
+    np.testing.assert_array_equal(s.exp.trajectory.q, shown.q)
 
 
 def test_readout_dropdown_and_wrist_lattice(tab: Tab) -> None:
     short_learning(tab)
     s = tab.session
-    tab.panels.readout.value = "waypoints"
-    assert s.trajectory.method == "waypoints"
-    dropped = s.trajectory.metrics.get("waypoints_dropped", 0)
-    assert len(s.trajectory.p_tip) + dropped == 100  # the paper's readout: every neuron
-    tab.panels.wrist.value = True
+    tab.panels.learning.readout.value = "waypoints"
+    assert s.exp.trajectory.method == "waypoints"
+    dropped = s.exp.trajectory.metrics.get("waypoints_dropped", 0)
+    assert len(s.exp.trajectory.p_tip) + dropped == 100  # the paper's readout: every neuron
+    tab.panels.learning.wrist.value = True
     assert s.scene.wrist.visible and s.scene.wrist_edges.visible
     np.testing.assert_allclose(
-        s.scene.wrist.points, s.snapshot.p_wrist.reshape(-1, 3), atol=1e-6
+        s.scene.wrist.points, s.exp.snapshot.p_wrist.reshape(-1, 3), atol=1e-6
     )
-    tab.panels.wrist.value = False
+    tab.panels.learning.wrist.value = False
     assert not s.scene.wrist.visible
 
 
 def test_lattice_size_and_seed_widgets_rebuild_the_engine(tab: Tab) -> None:
     s = tab.session
-    tab.panels.rows.value = 4
-    tab.panels.cols.value = 6
-    assert s.engine.learning.rows == 4 and s.engine.learning.cols == 6
+    tab.panels.learning.rows.value = 4
+    tab.panels.learning.cols.value = 6
+    assert s.exp.engine.learning.rows == 4 and s.exp.engine.learning.cols == 6
     assert s.scene.tips.points.shape == (24, 3)
     assert s.scene.edges.points.shape == (4 * 5 + 3 * 6, 2, 3)
-    lattice_seed_0 = s.snapshot.p_tip.copy()
-    tab.panels.seed.value = 7
-    assert s.config.learning.seed == 7
-    assert not np.allclose(s.snapshot.p_tip, lattice_seed_0)
-    tab.panels.seed.value = 0
-    np.testing.assert_array_equal(s.snapshot.p_tip, lattice_seed_0)
+    lattice_seed_0 = s.exp.snapshot.p_tip.copy()
+    tab.panels.learning.seed.value = 7
+    assert s.exp.config.learning.seed == 7
+    assert not np.allclose(s.exp.snapshot.p_tip, lattice_seed_0)
+    tab.panels.learning.seed.value = 0
+    np.testing.assert_array_equal(s.exp.snapshot.p_tip, lattice_seed_0)
 
 
 def test_schedule_table_preset_and_rows(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
-    panels.preset.value = "fast"
-    assert s.config.learning.schedule == PRESETS["fast"].phases
-    assert s.config.learning.iterations == PRESETS["fast"].iterations
-    assert panels.iterations.value == PRESETS["fast"].iterations
-    assert len(panels._schedule_rows) == len(PRESETS["fast"].phases)
-    press(panels.add_row)
-    assert len(s.config.learning.schedule) == len(PRESETS["fast"].phases) + 1
-    assert len(panels._schedule_rows) == len(PRESETS["fast"].phases) + 1
-    assert panels.preset.value == "custom"
-    press(panels.remove_row)
-    assert s.config.learning.schedule == PRESETS["fast"].phases
-    assert panels.preset.value == "fast"
-    panels._schedule_rows[0].value = (50.0, 6.0, 0.4)
-    assert s.config.learning.schedule[0].alpha == pytest.approx(0.4)
-    assert panels.preset.value == "custom"
-    while len(s.config.learning.schedule) > 1:
-        press(panels.remove_row)
-    press(panels.remove_row)  # an empty schedule is refused
-    assert len(s.config.learning.schedule) == 1
+    panels.learning.preset.value = "fast"
+    assert s.exp.config.learning.schedule == PRESETS["fast"].phases
+    assert s.exp.config.learning.iterations == PRESETS["fast"].iterations
+    assert panels.learning.iterations.value == PRESETS["fast"].iterations
+    assert len(panels.learning._schedule_rows) == len(PRESETS["fast"].phases)
+    press(panels.learning.add_row)
+    assert len(s.exp.config.learning.schedule) == len(PRESETS["fast"].phases) + 1
+    assert len(panels.learning._schedule_rows) == len(PRESETS["fast"].phases) + 1
+    assert panels.learning.preset.value == "custom"
+    press(panels.learning.remove_row)
+    assert s.exp.config.learning.schedule == PRESETS["fast"].phases
+    assert panels.learning.preset.value == "fast"
+    panels.learning._schedule_rows[0].value = (50.0, 6.0, 0.4)
+    assert s.exp.config.learning.schedule[0].alpha == pytest.approx(0.4)
+    assert panels.learning.preset.value == "custom"
+    while len(s.exp.config.learning.schedule) > 1:
+        press(panels.learning.remove_row)
+    press(panels.learning.remove_row)  # an empty schedule is refused
+    assert len(s.exp.config.learning.schedule) == 1
     assert "at least one phase" in tab.notes[-1][1]
 
 
@@ -307,15 +307,15 @@ def test_schedule_table_preset_and_rows(tab: Tab) -> None:
 @pytest.mark.parametrize(
     ("widget", "label", "bad", "expect"),
     [
-        ("start", "Start (m)", [float("nan"), 0.0, 1.0], "finite"),
-        ("end", "End (m)", [0.0, 0.0, 1.0], "must differ"),
-        ("phi_end", "φ end (°)", float("inf"), "finite"),
-        ("rows", "Rows", 0, "learning.rows"),
-        ("rows", "Rows", 2000, "at most 10000"),
-        ("iterations", "Iterations", 0, "learning.iterations"),
-        ("duration", "Duration (s)", 0.0, "duration_s"),
-        ("rate", "Control rate (Hz)", 10.0, "rate_hz"),
-        ("speed", "Iterations per frame", 0, "speed"),
+        ("path.start", "Start (m)", [float("nan"), 0.0, 1.0], "finite"),
+        ("path.end", "End (m)", [0.0, 0.0, 1.0], "must differ"),
+        ("path.phi_end", "φ end (°)", float("inf"), "finite"),
+        ("learning.rows", "Rows", 0, "learning.rows"),
+        ("learning.rows", "Rows", 2000, "at most 10000"),
+        ("learning.iterations", "Iterations", 0, "learning.iterations"),
+        ("tracking.fields.duration_s", "Duration (s)", 0.0, "duration_s"),
+        ("tracking.fields.rate_hz", "Control rate (Hz)", 10.0, "rate_hz"),
+        ("learning.speed", "Iterations per frame", 0, "speed"),
     ],
 )
 def test_invalid_input_typed_in_the_browser_notifies_and_restores(
@@ -324,8 +324,11 @@ def test_invalid_input_typed_in_the_browser_notifies_and_restores(
     """The bad value comes over the websocket as a browser sends it; the tab gets the
     notification and the widget's last valid value back; the session keeps its state."""
     s = tab.session
-    handle = getattr(tab.panels, widget)
-    before_value, before_config = handle.value, s.config
+    panel, *names = widget.split(".")
+    handle = getattr(tab.panels, panel)
+    for name in names:
+        handle = handle[name] if isinstance(handle, dict) else getattr(handle, name)
+    before_value, before_config = handle.value, s.exp.config
     uuid = tab.probe.uuid(label)
     t0 = tab.probe.set_value(label, bad)
     assert wait(lambda: any(expect in body for _, body in tab.probe.notifications))
@@ -335,7 +338,7 @@ def test_invalid_input_typed_in_the_browser_notifies_and_restores(
     assert wait(lambda: tuple(np.atleast_1d(tab.probe.widgets[uuid]["props"].get("value", ())))
                 == tuple(np.atleast_1d(before_value)))
     assert handle.value == before_value
-    assert s.config == before_config
+    assert s.exp.config == before_config
 
 
 @pytest.mark.parametrize(
@@ -351,20 +354,20 @@ def test_invalid_schedule_rows_notify_and_restore(
     tab: Tab, row: int, bad: tuple[float, float, float], expect: str
 ) -> None:
     s = tab.session
-    handle = tab.panels._schedule_rows[row]
-    before_value, before_schedule = handle.value, s.config.learning.schedule
+    handle = tab.panels.learning._schedule_rows[row]
+    before_value, before_schedule = handle.value, s.exp.config.learning.schedule
     handle.value = bad
     assert handle.value == before_value
-    assert s.config.learning.schedule == before_schedule
+    assert s.exp.config.learning.schedule == before_schedule
     assert expect in tab.notes[-1][1]
 
 
 def test_invalid_gain_is_refused(tab: Tab) -> None:
     s = tab.session
-    before, shown = s.config.tracking.kp, tab.panels.kp[1].value
-    tab.panels.kp[1].value = -5.0
-    assert s.config.tracking.kp == before
-    assert tab.panels.kp[1].value == shown
+    before, shown = s.exp.config.tracking.kp, tab.panels.tracking.kp[1].value
+    tab.panels.tracking.kp[1].value = -5.0
+    assert s.exp.config.tracking.kp == before
+    assert tab.panels.tracking.kp[1].value == shown
     assert ">= 0" in tab.notes[-1][1]
 
 
@@ -373,17 +376,17 @@ def test_invalid_gain_is_refused(tab: Tab) -> None:
 
 def test_path_widgets_move_the_handles_and_axis_arrows(tab: Tab) -> None:
     s = tab.session
-    tab.panels.start.value = (0.2, 0.0, 0.8)
-    assert s.config.path.start == (0.2, 0.0, 0.8)
+    tab.panels.path.start.value = (0.2, 0.0, 0.8)
+    assert s.exp.config.path.start == (0.2, 0.0, 0.8)
     np.testing.assert_allclose(s.scene.start_handle.position, (0.2, 0.0, 0.8))
     np.testing.assert_allclose(s.scene.path_line.points[0], [[0.2, 0, 0.8], [0.485, 0, 0.321]],
                                atol=1e-6)
-    tab.panels.phi_end.value = 90.0
-    assert s.path.phi_end == pytest.approx(np.pi / 2)
+    tab.panels.path.phi_end.value = 90.0
+    assert s.exp.path.phi_end == pytest.approx(np.pi / 2)
     tail, head = s.scene.axis_arrows.points[1]
     direction = (head - tail) / np.linalg.norm(head - tail)
     np.testing.assert_allclose(direction, (1.0, 0.0, 0.0), atol=1e-6)  # 90 deg: horizontal
-    tab.panels.phi_start.value = 0.0
+    tab.panels.path.phi_start.value = 0.0
     tail, head = s.scene.axis_arrows.points[0]
     np.testing.assert_allclose((head - tail) / np.linalg.norm(head - tail), (0, 0, 1), atol=1e-6)
 
@@ -392,20 +395,20 @@ def test_dragging_a_handle_keeps_it_in_the_arm_plane_unless_3d(tab: Tab) -> None
     s = tab.session
     assert wait(lambda: "/path/end" in tab.probe.node_owner)
     tab.probe.drag("/path/end", (0.4, 0.1, 0.4))
-    assert wait(lambda: s.config.path.end != (0.485, 0.0, 0.321))
-    assert s.relearn.wait_idle()
-    np.testing.assert_allclose(s.config.path.end, (0.4, 0.0, 0.4), atol=1e-9)
-    np.testing.assert_allclose(tab.panels.end.value, (0.4, 0.0, 0.4), atol=1e-9)
+    assert wait(lambda: s.exp.config.path.end != (0.485, 0.0, 0.321))
+    assert s.streams.relearn.wait_idle()
+    np.testing.assert_allclose(s.exp.config.path.end, (0.4, 0.0, 0.4), atol=1e-9)
+    np.testing.assert_allclose(tab.panels.path.end.value, (0.4, 0.0, 0.4), atol=1e-9)
     assert s.scene.end_handle.active_axes == (True, False, True)
-    tab.panels.mode_3d.value = True
+    tab.panels.path.mode_3d.value = True
     assert s.scene.end_handle.active_axes == (True, True, True)
     tab.probe.drag("/path/end", (0.4, 0.1, 0.4))
-    assert wait(lambda: s.config.path.end[1] != 0.0)
-    assert s.relearn.wait_idle()
-    np.testing.assert_allclose(s.config.path.end, (0.4, 0.1, 0.4), atol=1e-9)
-    tab.panels.start.value = (0.1, 0.2, 0.8)
-    tab.panels.mode_3d.value = False  # back to planar: the start joins the end's plane
-    start = np.array(s.config.path.start)
+    assert wait(lambda: s.exp.config.path.end[1] != 0.0)
+    assert s.streams.relearn.wait_idle()
+    np.testing.assert_allclose(s.exp.config.path.end, (0.4, 0.1, 0.4), atol=1e-9)
+    tab.panels.path.start.value = (0.1, 0.2, 0.8)
+    tab.panels.path.mode_3d.value = False  # back to planar: the start joins the end's plane
+    start = np.array(s.exp.config.path.start)
     normal = np.array([-0.1, 0.4]) / np.hypot(0.1, 0.4)
     assert abs(start[:2] @ normal) < 1e-9
     assert start[2] == pytest.approx(0.8)
@@ -413,25 +416,25 @@ def test_dragging_a_handle_keeps_it_in_the_arm_plane_unless_3d(tab: Tab) -> None
 
 def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     s = tab.session
-    tab.panels.iterations.value = 3000
-    tab.panels.live.value = True  # learns the current path at once, whole schedule
-    assert wait(lambda: s.engine.total == 3000 and s.engine.done and not s.relearn.busy)
-    assert s.trajectory is not None
-    s.relearn_latency_ms = None
+    tab.panels.learning.iterations.value = 3000
+    tab.panels.path.live.value = True  # learns the current path at once, whole schedule
+    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done and not s.streams.relearn.busy)
+    assert s.exp.trajectory is not None
+    s.streams.relearn_latency_ms = None
     assert wait(lambda: "/path/end" in tab.probe.node_owner)
     t0 = tab.probe.drag("/path/end", (0.45, 0.0, 0.35))
-    assert wait(lambda: s.relearn_latency_ms is not None and not s.relearn.busy)
-    assert s.engine.done and s.engine.total == 2000  # while dragging: the fast preset
-    assert s.engine.learning.schedule == PRESETS["fast"].phases
-    traj = s.trajectory
+    assert wait(lambda: s.streams.relearn_latency_ms is not None and not s.streams.relearn.busy)
+    assert s.exp.engine.done and s.exp.engine.total == 2000  # while dragging: the fast preset
+    assert s.exp.engine.learning.schedule == PRESETS["fast"].phases
+    traj = s.exp.trajectory
     assert traj is not None
     # the learned path ends near the new end point (reachable: within a few mm)
     assert np.linalg.norm(traj.p_tip[-1] - np.array([0.45, 0.0, 0.35])) < 0.01
     assert tab.probe.wait_for(lambda: tab.probe.count("/trajectory/line", t0) >= 1)
     tab.probe.release("/path/end")  # released: the whole schedule, as Learn would give
-    assert wait(lambda: s.engine.total == 3000 and s.engine.done and not s.relearn.busy)
-    assert s.engine.learning.schedule == s.config.learning.schedule
-    np.testing.assert_allclose(s.config.path.end, (0.45, 0.0, 0.35))
+    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done and not s.streams.relearn.busy)
+    assert s.exp.engine.learning.schedule == s.exp.config.learning.schedule
+    np.testing.assert_allclose(s.exp.config.path.end, (0.45, 0.0, 0.35))
 
 
 # -- tracking -------------------------------------------------------------------------------------
@@ -440,73 +443,73 @@ def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
 def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     short_learning(tab)
-    panels.duration.value = 0.5
-    panels.play_speed.value = "4x"
-    assert s.play_speed == 4.0
-    press(panels.track)
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
-    r = s.result
-    assert panels.timeline.max == pytest.approx(float(r.t[-1]))
-    assert len(panels.joint_plots) == s.chain.n_joints
-    t, q_ref_deg, q_deg, cursor = panels.joint_plots[1].data
+    panels.tracking.fields['duration_s'].value = 0.5
+    panels.tracking.play_speed.value = "4x"
+    assert s.view.play_speed == 4.0
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    r = s.exp.result
+    assert panels.tracking.timeline.max == pytest.approx(float(r.t[-1]))
+    assert len(panels.tracking.joint_plots) == s.exp.chain.n_joints
+    t, q_ref_deg, q_deg, cursor = panels.tracking.joint_plots[1].data
     curve = np.isnan(cursor)  # the two points of the time cursor (at t = 0) aside
     assert np.sum(~curve) == 2 and np.all(t[~curve] == 0.0)
     stride = max(1, len(r.t) // s.options.plot_points)
     np.testing.assert_allclose(t[curve], r.t[::stride])
     np.testing.assert_allclose(q_ref_deg[curve], np.degrees(r.q_ref[::stride, 1]), atol=1e-6)
     np.testing.assert_allclose(q_deg[curve], np.degrees(r.q[::stride, 1]), atol=1e-6)
-    t_err, error_mm, cursor = panels.error_plot_track.data
+    t_err, error_mm, cursor = panels.tracking.error_plot_track.data
     curve = np.isnan(cursor)
     np.testing.assert_allclose(t_err[curve], r.t[::stride])
     expected_mm = 1000 * np.linalg.norm(r.p_tip - r.p_tip_ref, axis=1)[::stride]
     np.testing.assert_allclose(error_mm[curve], expected_mm, rtol=1e-9)
     rms = r.metrics["rms_error_deg"]
-    assert f"| RMS joint error (deg) | {rms:.4g} |" in panels.metrics.content
+    assert f"| RMS joint error (deg) | {rms:.4g} |" in panels.tracking.metrics.content
     mm = 1000 * r.metrics["final_tip_error_m"]
-    assert f"| Final tip error (mm) | {mm:.4g} |" in panels.metrics.content
+    assert f"| Final tip error (mm) | {mm:.4g} |" in panels.tracking.metrics.content
     for key in r.metrics:
         if "_rad" in key:
             assert key.replace("_rad", "_deg") in r.metrics  # shown once, in deg
             continue
         label, _ = metric_text(key)
-        assert f"| {label} |" in panels.all_metrics.content
+        assert f"| {label} |" in panels.tracking.all_metrics.content
         assert "_" not in label  # words, not identifiers
     assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
 
     frame_pose = s.scene.arm.frames[2]
     pose0 = np.array(frame_pose.wxyz)
-    press(panels.play)
-    assert panels.play.label == "Pause"
-    assert wait(lambda: s.play_t > 0.2)
+    press(panels.tracking.play)
+    assert panels.tracking.play.label == "Pause"
+    assert wait(lambda: s.view.play_t > 0.2)
     assert not np.allclose(frame_pose.wxyz, pose0)  # the arm moved
-    assert wait(lambda: not s.player.running)  # played to the end (no loop)
-    assert panels.play.label == "Play"
-    assert s.play_t == pytest.approx(float(r.t[-1]))
-    panels.timeline.value = 0.25
-    assert s.play_t == pytest.approx(0.25)
+    assert wait(lambda: not s.streams.player.running)  # played to the end (no loop)
+    assert panels.tracking.play.label == "Play"
+    assert s.view.play_t == pytest.approx(float(r.t[-1]))
+    panels.tracking.timeline.value = 0.25
+    assert s.view.play_t == pytest.approx(0.25)
     k = int(np.searchsorted(r.t, 0.25))
     assert s.scene.trail.points.shape[0] == k  # trail of k+1 samples: k segments
-    panels.loop.value = True
-    press(panels.play)
+    panels.tracking.loop.value = True
+    press(panels.tracking.play)
     time.sleep(0.5)
-    assert s.player.running  # looping: does not stop at the end
-    press(panels.play)
-    assert not s.player.running and panels.play.label == "Play"
+    assert s.streams.player.running  # looping: does not stop at the end
+    press(panels.tracking.play)
+    assert not s.streams.player.running and panels.tracking.play.label == "Play"
 
 
 def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
-    panels.rate.value = 500.0
-    panels.settle.value = 0.2
-    panels.profile.value = "quintic"
-    assert s.config.tracking.waypoint_timing == "sequence"
-    panels.waypoint_timing.value = "s"
-    assert s.config.tracking.waypoint_timing == "s"
-    panels.gravity.value = True
-    panels.feedforward.value = True
-    panels.kp[0].value = 250.0
-    panels.kd[3].value = 5.0
-    tr = s.config.tracking
+    panels.tracking.fields['rate_hz'].value = 500.0
+    panels.tracking.fields['settle_s'].value = 0.2
+    panels.tracking.fields['profile'].value = "quintic"
+    assert s.exp.config.tracking.waypoint_timing == "sequence"
+    panels.tracking.fields['waypoint_timing'].value = "s"
+    assert s.exp.config.tracking.waypoint_timing == "s"
+    panels.tracking.fields['gravity_compensation'].value = True
+    panels.tracking.fields['velocity_feedforward'].value = True
+    panels.tracking.kp[0].value = 250.0
+    panels.tracking.kd[3].value = 5.0
+    tr = s.exp.config.tracking
     assert tr.rate_hz == 500.0 and tr.profile == "quintic" and tr.settle_s == 0.2
     assert tr.gravity_compensation and tr.velocity_feedforward
     # the bundled arm's gains from the arm are the paper's; editing one sets them all by hand
@@ -515,16 +518,16 @@ def test_tracking_widgets_set_the_experiment(tab: Tab) -> None:
     kp[0], kd[3] = 250.0, 5.0
     assert tr.kp == tuple(kp)
     assert tr.kd == tuple(kd)
-    assert panels.gains_from_arm.value is False
-    panels.gains_from_arm.value = True
-    assert s.config.tracking.kp == s.config.tracking.kd == ()
-    assert [h.value for h in panels.kp] == [2000.0] * 4
+    assert panels.tracking.gains_from_arm.value is False
+    panels.tracking.gains_from_arm.value = True
+    assert s.exp.config.tracking.kp == s.exp.config.tracking.kd == ()
+    assert [h.value for h in panels.tracking.kp] == [2000.0] * 4
 
 
 def test_play_before_track_says_what_to_do(tab: Tab) -> None:
-    press(tab.panels.play)
+    press(tab.panels.tracking.play)
     assert "press Track first" in tab.notes[-1][1]
-    assert tab.panels.play.label == "Play"
+    assert tab.panels.tracking.play.label == "Play"
 
 
 # -- export ---------------------------------------------------------------------------------------
@@ -532,21 +535,21 @@ def test_play_before_track_says_what_to_do(tab: Tab) -> None:
 
 def test_downloads_of_trajectory_tracking_and_config(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
-    press(panels.download_trajectory)
+    press(panels.export.download_trajectory)
     assert "no learned trajectory yet" in tab.notes[-1][1]
     short_learning(tab)
-    press(panels.download_trajectory)
+    press(panels.export.download_trajectory)
     lines = tab.downloads["traj.csv"].decode().splitlines()
     assert lines[0].startswith("s,")
-    assert len(lines) == 1 + len(s.trajectory.s)
-    press(panels.download_config)
-    assert loads_config(tab.downloads["somik.toml"].decode()) == s.config
-    panels.duration.value = 0.3
-    press(panels.track)
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
-    press(panels.download_tracking)
+    assert len(lines) == 1 + len(s.exp.trajectory.s)
+    press(panels.export.download_config)
+    assert loads_config(tab.downloads["somik.toml"].decode()) == s.exp.config
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    press(panels.export.download_tracking)
     lines = tab.downloads["track.csv"].decode().splitlines()
-    assert len(lines) == 1 + len(s.result.t)
+    assert len(lines) == 1 + len(s.exp.result.t)
 
 
 def test_load_config_upload(tab: Tab) -> None:
@@ -564,34 +567,34 @@ def test_load_config_upload(tab: Tab) -> None:
     )
     text = dumps_config(config).replace('urdf = ""', 'urdf = "/etc/passwd"')
     short_learning(tab)
-    assert panels.status.content.startswith("**somik**: learned")
+    assert panels.top.status.content.startswith("**somik**: learned")
     assert "[robot] section was ignored" in upload("lesson.toml", text.encode())
     # the status line tells the new, unlearned lattice, not the run before it
-    assert panels.status.content == "**somik**: loaded lesson.toml"
-    assert s.config.learning.rows == 5 and s.config.learning.cols == 7
-    assert panels.rows.value == 5 and panels.cols.value == 7 and panels.seed.value == 3
+    assert panels.top.status.content == "**somik**: loaded lesson.toml"
+    assert s.exp.config.learning.rows == 5 and s.exp.config.learning.cols == 7
+    assert panels.learning.rows.value == 5 and panels.learning.cols.value == 7 and panels.learning.seed.value == 3
     assert s.scene.tips.points.shape == (35, 3)
-    assert s.config.robot == SomikConfig().robot  # the arm stays the server's
+    assert s.exp.config.robot == SomikConfig().robot  # the arm stays the server's
 
-    before = s.config
+    before = s.exp.config
     assert "learning.rows" in upload("bad.toml", b"[learning]\nrows = -3\n")
     assert "unknown key learnin" in upload("bad.toml", b"[learnin]\n")
     assert "at most 1000000 are read" in upload("big.toml", b"#" * 1_200_000)
     assert "not UTF-8" in upload("bin.toml", b"\xff\xfe\x00")
     assert "not valid TOML" in upload("half.toml", b"[learning\nrows = ")
-    assert s.config == before
+    assert s.exp.config == before
 
 
 def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
-    press(panels.record)
-    assert panels.record.label.startswith("Stop recording")
-    panels.iterations.value = SHORT
-    panels.speed.value = 20
-    press(panels.learn)
-    assert wait(lambda: s.engine.done and not s.learner.running)
-    press(panels.record)
-    assert panels.record.label == "Record scene"
+    press(panels.export.record)
+    assert panels.export.record.label.startswith("Stop recording")
+    panels.learning.iterations.value = SHORT
+    panels.learning.speed.value = 20
+    press(panels.learning.learn)
+    assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
+    press(panels.export.record)
+    assert panels.export.record.label == "Record scene"
     html = tab.downloads["somik-replay.html"].decode()
     assert html.startswith("<!doctype html>")
     marker = 'window.__VISER_EMBED_DATA__="'
@@ -615,13 +618,13 @@ def test_tabs_are_independent_sessions(app: App, tab: Tab) -> None:
     try:
         assert other.session is not tab.session
         assert other.session.scene is not tab.session.scene
-        tab.panels.speed.value = 50
-        press(tab.panels.learn)
-        assert wait(lambda: tab.session.engine.iteration > 200)
-        assert other.session.engine.iteration == 0
-        other.panels.rows.value = 3
-        assert tab.session.config.learning.rows == 10
-        press(tab.panels.pause)
+        tab.panels.learning.speed.value = 50
+        press(tab.panels.learning.learn)
+        assert wait(lambda: tab.session.exp.engine.iteration > 200)
+        assert other.session.exp.engine.iteration == 0
+        other.panels.learning.rows.value = 3
+        assert tab.session.exp.config.learning.rows == 10
+        press(tab.panels.learning.pause)
     finally:
         other.close(app)
 
@@ -629,13 +632,13 @@ def test_tabs_are_independent_sessions(app: App, tab: Tab) -> None:
 def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
     t = Tab(app)
     s = t.session
-    t.panels.speed.value = 10
-    press(t.panels.learn)
-    assert wait(lambda: s.engine.iteration > 50)
+    t.panels.learning.speed.value = 10
+    press(t.panels.learning.learn)
+    assert wait(lambda: s.exp.engine.iteration > 50)
     t.close(app)
-    workers = (s.learner, s.player, s.replayer, s.relearn, s.tracker)
+    workers = (s.streams.learner, s.streams.player, s.streams.replayer, s.streams.relearn, s.streams.tracker)
     assert wait(lambda: not any(w.alive for w in workers))
-    assert s.closed and s.engine is None and s.snapshot is None and s.trajectory is None
+    assert s.closed and s.exp.engine is None and s.exp.snapshot is None and s.exp.trajectory is None
 
 
 # -- command line ---------------------------------------------------------------------------------
@@ -740,14 +743,14 @@ def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
         assert s.scene.arm_skeleton.visible  # no meshes: a line skeleton of the chain
         assert not s.scene.workspace.visible  # no arm plane
         assert s.scene.end_handle.active_axes == (True, True, True)
-        assert len(t.panels.kp) == 3
+        assert len(t.panels.tracking.kp) == 3
         short_learning(t)
-        press(t.panels.track)
-        assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
-        press(t.panels.play)
-        assert wait(lambda: not s.player.running)
+        press(t.panels.tracking.track)
+        assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+        press(t.panels.tracking.play)
+        assert wait(lambda: not s.streams.player.running)
         np.testing.assert_allclose(
-            s.scene.arm_skeleton.points[-1, 1], s.result.p_tip[-1], atol=1e-5
+            s.scene.arm_skeleton.points[-1, 1], s.exp.result.p_tip[-1], atol=1e-5
         )
         t.close(other)
     finally:
@@ -764,17 +767,17 @@ def test_a_large_lattice_is_drawn_less_often_within_the_stream_budget() -> None:
         s = t.session
         # sent compact (its full frame, 100 * 12 + 180 * 24 bytes, is over the budget at 50/s)
         assert s.scene.compact and s.scene.lattice_bytes() == 100 * (6 + 12)
-        t.panels.speed.value = 5
-        drawn0, frames0 = s.scene.frames, s.learner.frames
-        press(t.panels.learn)
+        t.panels.learning.speed.value = 5
+        drawn0, frames0 = s.scene.frames, s.streams.learner.frames
+        press(t.panels.learning.learn)
         time.sleep(1.0)
-        press(t.panels.pause)
-        learned = s.learner.frames - frames0
+        press(t.panels.learning.pause)
+        learned = s.streams.learner.frames - frames0
         drawn = s.scene.frames - drawn0
         assert learned >= 20  # learning keeps its pace ...
         assert drawn <= 5 + 3  # ... while at most 5 frames/s are drawn (+ Learn, Pause, slack)
         # the frame in flight at Pause stops at the engine's next slice
-        assert 5 * (learned - 1) < s.engine.iteration <= 5 * learned
+        assert 5 * (learned - 1) < s.exp.engine.iteration <= 5 * learned
         t.close(budget_app)
     finally:
         budget_app.stop()
@@ -788,14 +791,14 @@ def test_a_recording_stops_and_downloads_at_its_size_limit() -> None:
     try:
         t = Tab(small)
         s = t.session
-        press(t.panels.record)
-        t.panels.speed.value = 5
-        press(t.panels.learn)
+        press(t.panels.export.record)
+        t.panels.learning.speed.value = 5
+        press(t.panels.learning.learn)
         assert wait(lambda: "somik-replay.html" in t.downloads)
-        assert s.recorder is None and t.panels.record.label == "Record scene"
+        assert s.recorder is None and t.panels.export.record.label == "Record scene"
         assert "stopped at its limit" in t.notes[-1][1]
-        assert s.learner.running  # learning goes on
-        press(t.panels.pause)
+        assert s.streams.learner.running  # learning goes on
+        press(t.panels.learning.pause)
         t.close(small)
     finally:
         small.stop()
@@ -806,41 +809,43 @@ def test_widget_changes_during_playback_do_not_deadlock(tab: Tab) -> None:
     callbacks take the GUI lock and then the state lock. Both at once for a while: no hang."""
     s, panels = tab.session, tab.panels
     short_learning(tab)
-    panels.duration.value = 0.5
-    press(panels.track)
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
-    panels.loop.value = True
-    press(panels.play)
+    panels.tracking.fields['duration_s'].value = 0.5
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    panels.tracking.loop.value = True
+    press(panels.tracking.play)
     done = threading.Event()
 
     def churn() -> None:
         for i in range(60):
-            panels.show["Lattice"].value = bool(i % 2)  # set_shown: GUI lock, then state lock
-            panels.rate.value = 1000.0 + i  # set_tracking: likewise (marks the run stale)
+            panels.top.show_groups["Lattice"].value = bool(i % 2)  # set_shown: GUI lock, then state lock
+            panels.tracking.fields['rate_hz'].value = 1000.0 + i  # set_tracking: likewise (marks the run stale)
         done.set()
 
     worker = threading.Thread(target=churn, daemon=True)
     worker.start()
     assert done.wait(30.0), "GUI callbacks and the player deadlocked"
-    assert s.player.running
-    assert "previous tracking settings" in panels.metrics.content
-    press(panels.play)
-    panels.seed.value = 3  # a new lattice: the run is cleared, and the player stops
-    assert s.result is None and not s.player.running
-    assert "press **Track**" in panels.metrics.content
+    assert s.streams.player.running
+    assert "previous tracking settings" in panels.tracking.metrics.content
+    press(panels.tracking.play)
+    panels.learning.seed.value = 3  # a new lattice: the run is cleared, and the player stops
+    assert s.exp.result is None and not s.streams.player.running
+    assert "press **Track**" in panels.tracking.metrics.content
 
 
 def test_learning_options_offer_every_choice_of_the_config(tab: Tab) -> None:
-    s, options = tab.session, tab.panels.learning_options
+    s, options = tab.session, tab.panels.learning.learning_options
     assert {"sampling", "distance", "neighbourhood", "orient"} <= set(options)
     for name, handle in options.items():
         if isinstance(handle.value, bool):
             choice = not handle.value
-        else:
+        elif isinstance(handle.value, str):
             choice = next(o for o in handle.options if o != handle.value)
+        else:  # a number: a little more
+            choice = type(getattr(s.exp.config.learning, name))(handle.value * 2)
         handle.value = choice
-        assert getattr(s.config.learning, name) == choice
-        assert getattr(s.engine.learning, name) == choice  # the engine was rebuilt with it
+        assert getattr(s.exp.config.learning, name) == choice
+        assert getattr(s.exp.engine.learning, name) == choice  # the engine was rebuilt with it
 
 
 # -- the learning timeline, the Show folder, nothing stale, labels (issue 10) ---------------------
@@ -850,87 +855,87 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
     t = Tab(app, lesson=True)
     try:
         s = t.session
-        assert t.panels.lesson.value and s.lesson_pace
-        press(t.panels.learn)
-        assert wait(lambda: s.engine.iteration >= 3)
-        press(t.panels.pause)
+        assert t.panels.learning.lesson.value and s.view.lesson_pace
+        press(t.panels.learning.learn)
+        assert wait(lambda: s.exp.engine.iteration >= 3)
+        press(t.panels.learning.pause)
         # every frame ends on the lesson plan (Table 1's first phase: 100 iterations in 4 s at
         # 50 frames/s, half an iteration a frame), not on Iterations per frame (50)
-        assert s.engine.iteration in set(s._pace.tolist())
-        assert s.engine.iteration < 50
-        t.panels.lesson.value = False
-        assert s._pace is None
+        assert s.exp.engine.iteration in set(s.streams._pace.tolist())
+        assert s.exp.engine.iteration < 50
+        t.panels.learning.lesson.value = False
+        assert s.streams._pace is None
     finally:
         t.close(app)
 
 
 def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
-    panels.iterations.value = 2000
-    panels.speed.value = 37  # frames of any size: the timeline stops at its own iterations
-    press(panels.learn)
-    assert wait(lambda: s.engine.done and not s.learner.running, 30.0)
-    timeline = s.timeline
+    panels.learning.iterations.value = 2000
+    panels.learning.speed.value = 37  # frames of any size: the timeline stops at its own iterations
+    press(panels.learning.learn)
+    assert wait(lambda: s.exp.engine.done and not s.streams.learner.running, 30.0)
+    timeline = s.exp.timeline
     np.testing.assert_array_equal(timeline.iterations, timeline.planned)
-    assert panels.learning_time.max == 2000 and panels.learning_time.value == 2000
+    assert panels.learning.learning_time.max == 2000 and panels.learning.learning_time.value == 2000
     final = s.scene.tips.points.copy()
 
     def no_learning(*args, **kwargs):
         raise AssertionError("scrubbing stepped the SOM")
 
-    s.engine.step = no_learning
-    panels.learning_time.value = 150
+    s.exp.engine.step = no_learning
+    panels.learning.learning_time.value = 150
     frame = timeline.at(150)
-    assert s.shown_iteration == frame.iteration <= 150
+    assert s.view.shown_iteration == frame.iteration <= 150
     np.testing.assert_allclose(s.scene.tips.points, frame.p_tip.reshape(-1, 3), atol=1e-6)
     assert np.abs(s.scene.tips.points - final).max() > 0.01  # the picture changed
     np.testing.assert_allclose(s.scene.bmu.points[0], frame.p_tip[frame.bmu], atol=1e-6)
-    assert "phase 2 of" in panels.phase.content  # Table 1's row 100-499 in force
-    assert "**▶ 2**" in panels.schedule_table.content
+    assert "phase 2 of" in panels.top.phase.content  # Table 1's row 100-499 in force
+    assert "**▶ 2**" in panels.learning.schedule_table.content
     assert not s.scene.waypoints.visible  # the learned path belongs to the final lattice
-    x, _, _, cursor = panels.error_plot.data
+    x, _, _, cursor = panels.learning.error_plot.data
     assert x[~np.isnan(cursor)].tolist() == [frame.iteration, frame.iteration]
     assert np.isnan(cursor).sum() == len(timeline)  # the whole recording stays plotted
-    assert s.snapshot.iteration == 2000 and s.engine.iteration == 2000
+    assert s.exp.snapshot.iteration == 2000 and s.exp.engine.iteration == 2000
 
-    panels.replay_speed.value = "4x"
-    press(panels.replay)
-    assert panels.replay.label == "Stop replay"
-    assert wait(lambda: not s.replayer.running, 30.0)  # replays to the last frame
-    assert s.shown_iteration == 2000 and panels.replay.label == "Replay"
+    panels.learning.replay_speed.value = "4x"
+    press(panels.learning.replay)
+    assert panels.learning.replay.label == "Stop replay"
+    assert wait(lambda: not s.streams.replayer.running, 30.0)  # replays to the last frame
+    assert s.view.shown_iteration == 2000 and panels.learning.replay.label == "Replay"
     np.testing.assert_allclose(s.scene.tips.points, final, atol=1e-6)
     assert s.scene.waypoints.visible
 
     bad = tab.probe.set_value("Learning time", 1e9)
     assert wait(lambda: any("learning time must be" in b for _, b in tab.probe.notifications))
-    assert bad and s.shown_iteration == 2000
+    assert bad and s.view.shown_iteration == 2000
 
 
 def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_measured(
     tab: Tab,
 ) -> None:
     s, panels = tab.session, tab.panels
-    s.set_learning(rows=40, cols=40)  # 6400 samples x 1600 neurons: frames kept unmeasured
-    panels.iterations.value = 1200
-    panels.speed.value = 50
-    start = s.engine.measurements
-    press(panels.learn)
-    assert wait(lambda: s.engine.done and not s.learner.running, 60.0)
-    timeline = s.timeline
+    s.do(lambda e: e.set_learning(rows=40, cols=40))  # 6400 samples x 1600 neurons: frames kept unmeasured
+    panels.learning.iterations.value = 1200
+    panels.learning.speed.value = 50
+    start = s.exp.engine.measurements
+    press(panels.learning.learn)
+    assert wait(lambda: s.exp.engine.done and not s.streams.learner.running, 60.0)
+    timeline = s.exp.timeline
     assert not timeline.measures_frames
     # measured: the history rows, the drawn frames (at most 10 a second), not every kept frame
-    assert s.engine.measurements - start < len(timeline)
+    assert s.exp.engine.measurements - start < len(timeline)
     stale = [k for k in range(len(timeline))
              if timeline.frame(k).metrics_iteration != timeline.frame(k).iteration]
     frame = timeline.frame(stale[len(stale) // 2])
-    panels.learning_time.value = float(frame.iteration)
-    assert s.shown_iteration == frame.iteration
+    panels.learning.learning_time.value = float(frame.iteration)
+    assert s.view.shown_iteration == frame.iteration
     at = frame.metrics_iteration
     assert 0 <= at < frame.iteration
-    readouts = panels.readouts.content
+    readouts = panels.learning.readouts.content
     assert f"| {frame.iteration} / 1200 |" in readouts
     assert f"{1000.0 * frame.quantisation_error:.4g} (at iteration {at})" in readouts
-    fresh = SomEngine(s.chain, s.path, s.config.learning)  # the values are iteration at's
+    fresh = SomEngine(s.exp.chain, s.exp.path, s.exp.config.learning)  # the values are iteration at's
     measured = fresh.step(at) if at else fresh.snapshot()
     assert measured.quantisation_error == frame.quantisation_error
     assert measured.topographic_error == frame.topographic_error
@@ -938,13 +943,13 @@ def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_mea
 
 def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> None:
     s, panels, probe = tab.session, tab.panels, tab.probe
-    assert tuple(panels.show) == (
+    assert tuple(panels.top.show_groups) == (
         "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Ghost", "Workspace", "Handles"
     )
     short_learning(tab)
-    panels.duration.value = 0.3
-    press(panels.track)
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
     nodes = {
         "Lattice": ["/som/tips", "/som/bmu"],
         "Lattice edges": ["/som/edges"],
@@ -956,24 +961,24 @@ def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> No
         "Handles": ["/path/start", "/path/end"],
     }
     for label, names in nodes.items():
-        panels.show[label].value = False
+        panels.top.show_groups[label].value = False
         assert probe.wait_for(lambda names=names: all(
             probe.node_visible.get(n) is False for n in names)), label
         for other, other_names in nodes.items():
             if other != label:  # the other groups stay as they were
                 assert all(probe.node_visible.get(n, True) for n in other_names), (label, other)
-        panels.show[label].value = True
+        panels.top.show_groups[label].value = True
         assert probe.wait_for(lambda names=names: all(
             probe.node_visible.get(n) is True for n in names)), label
     # hidden nodes keep updating: learning and tracking go on behind them
-    panels.show["Lattice"].value = False
-    press(panels.step)  # learning is complete: Step says so, Learn restarts
-    panels.speed.value = 1000
-    press(panels.learn)
-    assert wait(lambda: s.engine.done and not s.learner.running)
+    panels.top.show_groups["Lattice"].value = False
+    press(panels.learning.step)  # learning is complete: Step says so, Learn restarts
+    panels.learning.speed.value = 1000
+    press(panels.learning.learn)
+    assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
     assert not s.scene.tips.visible and s.scene.has_content("tips")
-    np.testing.assert_allclose(s.scene.tips.points, s.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
-    panels.show["Lattice"].value = True
+    np.testing.assert_allclose(s.scene.tips.points, s.exp.snapshot.p_tip.reshape(-1, 3), atol=1e-6)
+    panels.top.show_groups["Lattice"].value = True
     assert s.scene.tips.visible
 
 
@@ -982,38 +987,38 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
 
     def tracked() -> None:
         short_learning(tab)
-        panels.duration.value = 0.3
-        press(panels.track)
-        assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
+        panels.tracking.fields['duration_s'].value = 0.3
+        press(panels.tracking.track)
+        assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
         assert s.scene.trail.visible and s.scene.ghost_skeleton.visible
-        assert "RMS joint error (deg)" in panels.metrics.content
+        assert "RMS joint error (deg)" in panels.tracking.metrics.content
 
     def cleared() -> None:
-        assert s.result is None
+        assert s.exp.result is None
         assert not s.scene.has_content("trail")
         assert not s.scene.has_content("ghost_skeleton") and not s.scene.has_content("reference")
-        assert "press **Track**" in panels.metrics.content and panels.all_metrics.content == ""
-        assert all(len(p.data[0]) == 1 for p in (*panels.joint_plots, panels.error_plot_track))
-        assert panels.timeline.value == 0.0
-        press(panels.play)
+        assert "press **Track**" in panels.tracking.metrics.content and panels.tracking.all_metrics.content == ""
+        assert all(len(p.data[0]) == 1 for p in (*panels.tracking.joint_plots, panels.tracking.error_plot_track))
+        assert panels.tracking.timeline.value == 0.0
+        press(panels.tracking.play)
         assert "press Track first" in tab.notes[-1][1]
 
     tracked()
-    panels.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
-    assert s.result is not None and "previous tracking settings" in panels.metrics.content
-    panels.end.value = (0.45, 0.0, 0.35)  # a path edit
+    panels.tracking.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
+    assert s.exp.result is not None and "previous tracking settings" in panels.tracking.metrics.content
+    panels.path.end.value = (0.45, 0.0, 0.35)  # a path edit
     cleared()
     tracked()
-    panels.rows.value = 8  # a new lattice
+    panels.learning.rows.value = 8  # a new lattice
     cleared()
     tracked()
-    panels.preset.value = "fast"  # a new schedule
+    panels.learning.preset.value = "fast"  # a new schedule
     cleared()
     tracked()
-    panels.live.value = True  # a live re-learn
-    assert wait(lambda: not s.relearn.busy and s.trajectory is not None, 30.0)
+    panels.path.live.value = True  # a live re-learn
+    assert wait(lambda: not s.streams.relearn.busy and s.exp.trajectory is not None, 30.0)
     cleared()
-    x = panels.error_plot.data[0]
+    x = panels.learning.error_plot.data[0]
     assert len(x) > 100 and x[0] == 0  # the re-learn's errors are plotted, not cleared
 
 
@@ -1023,8 +1028,8 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
     assert wait(lambda: "/path/end" in probe.node_owner)
     probe.drag("/path/end", (0.45, 0.0, 0.35))
     probe.release("/path/end")
-    assert wait(lambda: not s.relearn.busy and s.config.path.end[0] == pytest.approx(0.45))
-    assert s.status == "path changed: press Learn"
+    assert wait(lambda: not s.streams.relearn.busy and s.exp.config.path.end[0] == pytest.approx(0.45))
+    assert s.exp.status == "path changed: press Learn"
     assert probe.wait_for(lambda: any(
         "path changed: press Learn" in str(e["props"].get("_markdown", ""))
         for e in probe.elements.values()))
@@ -1032,49 +1037,49 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
 
 def test_every_option_widget_has_a_hint_and_labels_are_words(tab: Tab) -> None:
     panels = tab.panels
-    widgets = [*panels.learning_options.values(), *panels.show.values(), panels.lesson,
-               panels.speed, panels.learning_time, panels.replay, panels.replay_speed,
-               panels.rows, panels.cols, panels.iterations, panels.seed, panels.wrist,
-               panels.duration, panels.rate, panels.settle, panels.profile, panels.gravity,
-               panels.feedforward, *panels.kp, *panels.kd]
+    widgets = [*panels.learning.learning_options.values(), *panels.top.show_groups.values(), panels.learning.lesson,
+               panels.learning.speed, panels.learning.learning_time, panels.learning.replay, panels.learning.replay_speed,
+               panels.learning.rows, panels.learning.cols, panels.learning.iterations, panels.learning.seed, panels.learning.wrist,
+               panels.tracking.fields['duration_s'], panels.tracking.fields['rate_hz'], panels.tracking.fields['settle_s'], panels.tracking.fields['profile'], panels.tracking.fields['gravity_compensation'],
+               panels.tracking.fields['velocity_feedforward'], *panels.tracking.kp, *panels.tracking.kd]
     for handle in widgets:
         assert handle.hint, handle.label
         assert "_" not in handle.label, handle.label
-    hint = panels.learning_options["neighbourhood_n"].hint
+    hint = panels.learning.learning_options["neighbourhood_n"].hint
     assert "radius" in hint and "width" in hint  # the configuration's own words
     assert "topographic error" in " ".join(
         str(e["props"].get("_markdown", "")) for e in tab.probe.elements.values()
     )
-    for plot in (panels.error_plot, *panels.joint_plots, panels.error_plot_track):
+    for plot in (panels.learning.error_plot, *panels.tracking.joint_plots, panels.tracking.error_plot_track):
         assert plot.legend == {"live": False}  # no "--" value placeholders
 
 
 def test_a_joint_that_does_not_move_gets_its_own_small_range(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     short_learning(tab)
-    panels.duration.value = 0.3
-    press(panels.track)
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 30.0)
-    waist = panels.joint_plots[0]  # the paper's path lies in the x-z plane: the waist is still
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    waist = panels.tracking.joint_plots[0]  # the paper's path lies in the x-z plane: the waist is still
     lo, hi = waist.scales["deg"]["range"]
     assert hi - lo == pytest.approx(2.0) and lo < 0 < hi
     assert "does not move" in waist.title
-    lo, hi = panels.joint_plots[2].scales["deg"]["range"]  # the elbow moves: its own span
-    q = np.degrees(s.result.q_ref[:, 2])
+    lo, hi = panels.tracking.joint_plots[2].scales["deg"]["range"]  # the elbow moves: its own span
+    q = np.degrees(s.exp.result.q_ref[:, 2])
     assert lo <= q.min() and hi >= q.max() and hi - lo < 1.2 * np.ptp(q) + 1e-9
-    panels.loop.value = True
-    press(panels.play)
-    assert wait(lambda: s.play_t > 0.1)
-    press(panels.play)
+    panels.tracking.loop.value = True
+    press(panels.tracking.play)
+    assert wait(lambda: s.view.play_t > 0.1)
+    press(panels.tracking.play)
     t, *_, cursor = waist.data
-    assert t[~np.isnan(cursor)] == pytest.approx([s.play_t] * 2, abs=0.05)  # the time cursor
+    assert t[~np.isnan(cursor)] == pytest.approx([s.view.play_t] * 2, abs=0.05)  # the time cursor
 
 
 def test_the_learned_paths_coverage_is_said_in_words(tab: Tab) -> None:
     short_learning(tab)
-    m = tab.session.trajectory.metrics
-    info = tab.panels.trajectory_info.content
+    m = tab.session.exp.trajectory.metrics
+    info = tab.panels.learning.trajectory_info.content
     assert f"variation (CV) **{m['waypoint_spacing_cv']:.2f}**" in info
     assert f"**{m['dead_units']:.0f}** of 100" in info
-    press(tab.panels.reset)
-    assert tab.panels.trajectory_info.content == ""
+    press(tab.panels.learning.reset)
+    assert tab.panels.learning.trajectory_info.content == ""

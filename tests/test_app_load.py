@@ -53,14 +53,14 @@ app = App(SomikConfig(), host="127.0.0.1", port=0)
 app.warm_up.done.wait(300.0)
 before = signatures()
 probe, session = open_tab(app)
-session.panels.iterations.value = 300
-session.panels.speed.value = 100
-session.panels.learn.value = True
-wait(lambda: session.engine.done and session.trajectory is not None)
-session.panels.track.value = True
-wait(lambda: session.result is not None)
+session.tabs.learning.iterations.value = 300
+session.tabs.learning.speed.value = 100
+session.tabs.learning.learn.value = True
+wait(lambda: session.exp.engine.done and session.exp.trajectory is not None)
+session.tabs.tracking.track.value = True
+wait(lambda: session.exp.result is not None)
 frames = probe.count("/som/tips")
-tracked = session.result is not None
+tracked = session.exp.result is not None
 probe.close()
 app.stop()
 print(json.dumps({"error": repr(app.warm_up.error), "before": before, "after": signatures(),
@@ -140,12 +140,12 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
               options=StreamOptions(max_stream_bytes_per_s=1e5))  # fmt: skip
     probe, session = open_tab(app)
     try:
-        session.panels.speed.value = 10
+        session.tabs.learning.speed.value = 10
         session.set_lesson_pace(False)  # 10 iterations every frame
         session.learn()
-        session.learner.pause()
+        session.streams.learner.pause()
         calls = {"measured": 0, "snapshots": 0}
-        engine = session.engine
+        engine = session.exp.engine
         snapshot = engine.snapshot
 
         def counted_snapshot(metrics: bool = True, **kwargs):
@@ -155,20 +155,20 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
 
         monkeypatch.setattr(engine, "snapshot", counted_snapshot)
         monkeypatch.setattr(session, "_stop_learning", lambda: False)  # frames run by hand
-        drawn0, measured0 = session.scene.frames, session.metrics_rate.count
+        drawn0, measured0 = session.scene.frames, session.streams.metrics_rate.count
         start = time.perf_counter()
         for _ in range(40):
-            session._learn_frame()
+            session.streams._learn_frame()
         elapsed = time.perf_counter() - start
         drawn = session.scene.frames - drawn0
-        measured = session.metrics_rate.count - measured0
+        measured = session.streams.metrics_rate.count - measured0
         assert 1 <= drawn < 40
         assert drawn <= elapsed * 1e5 / session.scene.lattice_bytes() + 1
         assert calls["snapshots"] == drawn
         assert 1 <= measured <= min(drawn, 10 * elapsed + 1)
         assert calls["measured"] == measured
         session.pause()
-        assert session.snapshot.iteration == engine.iteration == 400
+        assert session.exp.snapshot.iteration == engine.iteration == 400
     finally:
         probe.close()
         app.stop()
@@ -180,7 +180,7 @@ def test_twenty_tabs_learning_at_once_each_receive_frames(app: App) -> None:
     tabs = [open_tab(app, timeout=60.0) for _ in range(20)]
     try:
         for _, session in tabs:
-            session.panels.speed.value = 10
+            session.tabs.learning.speed.value = 10
         start = time.perf_counter()
         for probe, _ in tabs:
             probe.click("Learn")
@@ -218,7 +218,7 @@ def test_a_click_sent_as_soon_as_the_button_arrives_is_not_lost(
         assert wait(lambda: len(set(app.sessions) - before) == 3, 60.0)
         sessions = [app.sessions[k] for k in set(app.sessions) - before]
         for session in sessions:
-            assert wait(lambda session=session: session.learner.frames > 0, 30.0)
+            assert wait(lambda session=session: session.streams.learner.frames > 0, 30.0)
     finally:
         for probe in probes:
             probe.close()

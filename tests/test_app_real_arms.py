@@ -38,20 +38,20 @@ def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:
         assert any("names no tool frame" in m for m in app.arm.warnings)
         probe, session = open_tab(app)
         try:
-            dropdown = session.panels.tool_frame
+            dropdown = session.tabs.path.tool_frame
             assert dropdown is not None and dropdown.options == app.arm.tool_frames
-            old_path = session.config.path
+            old_path = session.exp.config.path
             dropdown.value = "j2s6s200_link_finger_tip_1"
-            assert wait(lambda: session.chain.tool_frame == "j2s6s200_link_finger_tip_1")
-            assert session.config.robot.tool_frame == "j2s6s200_link_finger_tip_1"
+            assert wait(lambda: session.exp.chain.tool_frame == "j2s6s200_link_finger_tip_1")
+            assert session.exp.config.robot.tool_frame == "j2s6s200_link_finger_tip_1"
             # the path was the arm's default: it moves to the new tool point's default
-            assert session.config.path != old_path
-            np.testing.assert_allclose(session.path.p_world_start, session.config.path.start)
-            session.panels.learn.value = True
-            assert wait(lambda: session.trajectory is not None and not session.learner.running)
-            assert session.trajectory.metrics["unreachable_fraction"] == 0.0
+            assert session.exp.config.path != old_path
+            np.testing.assert_allclose(session.exp.path.p_world_start, session.exp.config.path.start)
+            session.tabs.learning.learn.value = True
+            assert wait(lambda: session.exp.trajectory is not None and not session.streams.learner.running)
+            assert session.exp.trajectory.metrics["unreachable_fraction"] == 0.0
             with pytest.raises(Exception, match="not an end link"):
-                session.set_tool_frame("j2s6s200_link_3")
+                session.do(lambda e: e.set_tool_frame("j2s6s200_link_3"))
         finally:
             probe.close()
     finally:
@@ -66,7 +66,7 @@ def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
         assert app.arm.tool_frames == ("jaw",)  # one end link: no dropdown
         probe, session = open_tab(app)
         try:
-            assert session.panels.tool_frame is None
+            assert session.tabs.path.tool_frame is None
         finally:
             probe.close()
     finally:
@@ -114,10 +114,10 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
     try:
         probe, session = open_tab(app)
         try:
-            assert session.config.path.rpy_start_deg is None  # kept from the start
+            assert session.exp.config.path.rpy_start_deg is None  # kept from the start
             scene = session.scene
             assert not scene.start_handle.disable_rotations
-            ends = session.path_orientation()
+            ends = session.exp.path_orientation()
             assert ends is not None
             w, x, y, z = scene.end_handle.wxyz
             np.testing.assert_allclose(
@@ -127,28 +127,28 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
             tail, head = scene.axis_arrows.points[1]
             np.testing.assert_allclose((head - tail) / np.linalg.norm(head - tail),
                                        ends[1][:, 2], atol=1e-6)
-            panels = session.panels
+            panels = session.tabs
             # the tool's roll, pitch, yaw widgets show the kept orientation; no phi widgets
-            assert panels.rpy_start.visible and panels.rpy_end.visible
-            assert not panels.phi_start.visible and not panels.phi_end.visible
-            np.testing.assert_allclose(rpy_deg_to_matrix(panels.rpy_end.value), ends[1],
+            assert panels.path.rpy_start.visible and panels.path.rpy_end.visible
+            assert not panels.path.phi_start.visible and not panels.path.phi_end.visible
+            np.testing.assert_allclose(rpy_deg_to_matrix(panels.path.rpy_end.value), ends[1],
                                        atol=1e-5)
-            assert "kept along the path" in panels.path_info.content
+            assert "kept along the path" in panels.path.path_info.content
             # turn the end handle to roll 180, pitch 0, yaw 90 (tool pointing down)
             assert wait(lambda: "/path/end" in probe.node_owner)
             turned = rpy_deg_to_matrix((180.0, 0.0, 90.0))
             qx, qy, qz, qw = matrix_to_quaternion(turned)
-            probe.drag("/path/end", tuple(session.config.path.end), (qw, qx, qy, qz))
-            assert wait(lambda: session.config.path.rpy_end_deg is not None)
-            assert session.relearn.wait_idle()
+            probe.drag("/path/end", tuple(session.exp.config.path.end), (qw, qx, qy, qz))
+            assert wait(lambda: session.exp.config.path.rpy_end_deg is not None)
+            assert session.streams.relearn.wait_idle()
             np.testing.assert_allclose(
-                rpy_deg_to_matrix(session.config.path.rpy_end_deg), turned, atol=1e-9)
+                rpy_deg_to_matrix(session.exp.config.path.rpy_end_deg), turned, atol=1e-9)
             np.testing.assert_allclose(
-                rpy_deg_to_matrix(session.config.path.rpy_start_deg), ends[0], atol=1e-9)
-            assert "kept along the path" not in session.panels.path_info.content
+                rpy_deg_to_matrix(session.exp.config.path.rpy_start_deg), ends[0], atol=1e-9)
+            assert "kept along the path" not in session.tabs.path.path_info.content
             # the widgets follow the turned handle
             assert wait(lambda: np.allclose(
-                rpy_deg_to_matrix(panels.rpy_end.value), turned, atol=1e-5))
+                rpy_deg_to_matrix(panels.path.rpy_end.value), turned, atol=1e-5))
         finally:
             probe.close()
     finally:
@@ -165,26 +165,26 @@ def test_a_pose_arms_tool_orientation_is_typed_in_degrees() -> None:
     try:
         probe, session = open_tab(app)
         try:
-            panels, scene = session.panels, session.scene
-            start = session.path_orientation()[0]
-            panels.rpy_end.value = (180.0, 0.0, 90.0)
-            assert wait(lambda: session.config.path.rpy_end_deg == (180.0, 0.0, 90.0))
-            np.testing.assert_allclose(rpy_deg_to_matrix(session.config.path.rpy_start_deg),
+            panels, scene = session.tabs, session.scene
+            start = session.exp.path_orientation()[0]
+            panels.path.rpy_end.value = (180.0, 0.0, 90.0)
+            assert wait(lambda: session.exp.config.path.rpy_end_deg == (180.0, 0.0, 90.0))
+            np.testing.assert_allclose(rpy_deg_to_matrix(session.exp.config.path.rpy_start_deg),
                                        start, atol=1e-9)
             w, x, y, z = scene.end_handle.wxyz
             qx, qy, qz, qw = matrix_to_quaternion(rpy_deg_to_matrix((180.0, 0.0, 90.0)))
             assert abs(abs(np.dot((x, y, z, w), (qx, qy, qz, qw))) - 1.0) < 1e-9
             before = len(probe.notifications)
-            panels.rpy_start.value = (0.0, 5000.0, 0.0)  # past ten turns
+            panels.path.rpy_start.value = (0.0, 5000.0, 0.0)  # past ten turns
             assert wait(lambda: len(probe.notifications) > before)
             assert "within +-3600 deg" in probe.notifications[-1][1]
-            assert wait(lambda: np.allclose(panels.rpy_start.value,
-                                            session.config.path.rpy_start_deg, atol=1e-5))
-            assert session.config.path.rpy_end_deg == (180.0, 0.0, 90.0)
-            panels.learning_options["orient"].value = "none"
-            assert wait(lambda: session.config.learning.orient == "none")
-            assert session.path_model().orientation_inputs == ()
-            assert not panels.rpy_start.visible and not panels.phi_start.visible
+            assert wait(lambda: np.allclose(panels.path.rpy_start.value,
+                                            session.exp.config.path.rpy_start_deg, atol=1e-5))
+            assert session.exp.config.path.rpy_end_deg == (180.0, 0.0, 90.0)
+            panels.learning.learning_options["orient"].value = "none"
+            assert wait(lambda: session.exp.config.learning.orient == "none")
+            assert session.exp.path_model().orientation_inputs == ()
+            assert not panels.path.rpy_start.visible and not panels.path.phi_start.visible
         finally:
             probe.close()
     finally:

@@ -30,7 +30,7 @@ def _received_after_step(probe, session) -> tuple[np.ndarray, dict, dict]:
     its tips match the stepped lattice (to within the compact error; 30 s at most)."""
     session.step()
     with session.lock:
-        p_tip = session.snapshot.p_tip.reshape(-1, 3).copy()
+        p_tip = session.exp.snapshot.p_tip.reshape(-1, 3).copy()
     bound = compact_error_m(p_tip)
 
     def arrived() -> bool:
@@ -45,7 +45,7 @@ def _received_after_step(probe, session) -> tuple[np.ndarray, dict, dict]:
 def test_a_large_lattice_is_sent_compact_and_decodes_to_the_lattice(app: App) -> None:
     probe, session = open_tab(app)
     try:
-        session.set_learning(rows=60, cols=60)  # full frame 0.21 MB > 8 MB/s / 50 frames/s
+        session.do(lambda e: e.set_learning(rows=60, cols=60))  # full frame 0.21 MB > 8 MB/s / 50 frames/s
         p_tip, tips, mesh = _received_after_step(probe, session)
         assert session.scene.compact
         points = tips["points"]

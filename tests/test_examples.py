@@ -91,9 +91,9 @@ def test_02_embed_viewer_gives_each_tab_a_session_and_its_own_button() -> None:
         assert probe.wait_for(lambda: "/lab3/goal" in probe.node_updates)
         probe.click("Demo: unsuitable schedule")
         assert probe.wait_for(
-            lambda: session.config.learning.schedule == PRESETS["unsuitable"].phases
-            and session.config.learning.sampling == "cycle"
-            and session.engine is not None and session.engine.iteration > 0
+            lambda: session.exp.config.learning.schedule == PRESETS["unsuitable"].phases
+            and session.exp.config.learning.sampling == "cycle"
+            and session.exp.engine is not None and session.exp.engine.iteration > 0
         )
         session.pause()  # no frames in flight while the tab closes
     finally:

@@ -377,7 +377,7 @@ def test_a_registered_readout_is_described_in_learns_help_and_the_gui_hint(
     try:
         probe, session = open_tab(app)
         try:
-            hint = session.panels.readout.hint
+            hint = session.tabs.learning.readout.hint
             assert hint == describe_text() and said in hint
         finally:
             probe.close()

@@ -57,7 +57,7 @@ def connect(app: App) -> tuple[Probe, Session]:
 def set_speed(probe: Probe, session: Session, per_frame: int) -> None:
     probe.set_value("Lesson pace", False)  # stream at Iterations per frame
     probe.set_value("Iterations per frame", per_frame)
-    assert probe.wait_for(lambda: session.speed == per_frame)
+    assert probe.wait_for(lambda: session.view.speed == per_frame)
 
 
 def session_threads(client_id: int) -> list[threading.Thread]:
@@ -81,20 +81,20 @@ def test_ten_sessions_learn_and_track_at_once(
         for probe, _ in tabs:
             probe.click("Learn")
         for probe, session in tabs:
-            assert probe.wait_for(lambda s=session: s.status.startswith("learned"), 60.0)
+            assert probe.wait_for(lambda s=session: s.exp.status.startswith("learned"), 60.0)
         learned_s = time.perf_counter() - t0
         for probe, _ in tabs:
             probe.click("Track")
         for probe, session in tabs:
-            assert probe.wait_for(lambda s=session: s.status.startswith("tracked"), 60.0)
+            assert probe.wait_for(lambda s=session: s.exp.status.startswith("tracked"), 60.0)
         total_s = time.perf_counter() - t0
         frames = []
         for probe, session in tabs:
-            assert session.engine.iteration == ITERATIONS
-            assert np.isfinite(session.result.q).all()
+            assert session.exp.engine.iteration == ITERATIONS
+            assert np.isfinite(session.exp.result.q).all()
             # the tab itself sees the end: its status says so (sent after the last lattice
             # frame, the learned path and the tracking run, on the same ordered socket)
-            status = session.panels.status._impl.uuid
+            status = session.tabs.top.status._impl.uuid
             assert probe.wait_for(lambda p=probe, u=status: p.first_update(
                 u, t0, lambda m: "tracked" in str(m.get("_markdown", ""))) is not None)
             assert probe.count("/trajectory/line", t0) > 0 and probe.count("/track/trail", t0) > 0
@@ -119,13 +119,13 @@ def start_a_long_run(app: App) -> tuple[Probe, int, list[threading.Thread], list
     """A tab learning 5x10^6 iterations one per frame; returns weak references only."""
     probe, session = connect(app)
     probe.set_value("Iterations", 5_000_000)
-    assert probe.wait_for(lambda: session.config.learning.iterations == 5_000_000)
+    assert probe.wait_for(lambda: session.exp.config.learning.iterations == 5_000_000)
     set_speed(probe, session, 1)
     probe.click("Learn")
-    assert probe.wait_for(lambda: session.engine.iteration > 5 and session.learner.running)
+    assert probe.wait_for(lambda: session.exp.engine.iteration > 5 and session.streams.learner.running)
     threads = session_threads(session.client.client_id)
     assert len(threads) == 6 and all(t.is_alive() for t in threads)
-    refs = [weakref.ref(session), weakref.ref(session.engine), weakref.ref(session.snapshot)]
+    refs = [weakref.ref(session), weakref.ref(session.exp.engine), weakref.ref(session.exp.snapshot)]
     return probe, session.client.client_id, threads, refs
 
 
@@ -158,13 +158,13 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
         cid = session.client.client_id
         set_speed(probe, session, 5)
         seeds_learned: list[int] = []  # the seed of each Learn click, in the order they ran
-        resume = session.learner.resume
+        resume = session.streams.learner.resume
 
         def recording_resume() -> None:
-            seeds_learned.append(session.config.learning.seed)
+            seeds_learned.append(session.exp.config.learning.seed)
             resume()
 
-        session.learner.resume = recording_resume  # type: ignore[method-assign]
+        session.streams.learner.resume = recording_resume  # type: ignore[method-assign]
         somik_before = {t.name for t in threading.enumerate() if t.name.startswith("somik-")}
         peak = [0]
         stop = threading.Event()
@@ -181,20 +181,20 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
             probe.set_value("Seed", i)
             probe.click("Learn")
         assert probe.wait_for(
-            lambda: len(seeds_learned) == 100 and session.status.startswith("learned"), 30.0,
-        ), (len(seeds_learned), session.status)
+            lambda: len(seeds_learned) == 100 and session.exp.status.startswith("learned"), 30.0,
+        ), (len(seeds_learned), session.exp.status)
         assert seeds_learned == list(range(100))
-        assert session.config.learning.seed == 99
+        assert session.exp.config.learning.seed == 99
         stop.set()
         watcher.join()
         assert peak[0] == 1
         assert {t.name for t in threading.enumerate() if t.name.startswith("somik-")} == (
             somik_before
         )
-        chain, path = load_chain(), PtpPath.from_config(session.config.path)
-        expected = learn(chain, path, session.config.learning)
-        assert session.engine.iteration == ITERATIONS
-        np.testing.assert_array_equal(session.snapshot.q, expected.q)
+        chain, path = load_chain(), PtpPath.from_config(session.exp.config.path)
+        expected = learn(chain, path, session.exp.config.learning)
+        assert session.exp.engine.iteration == ITERATIONS
+        np.testing.assert_array_equal(session.exp.snapshot.q, expected.q)
         assert error_notes(probe) == []
     finally:
         probe.close()
@@ -210,10 +210,10 @@ def test_soak_200_learn_and_track_cycles_in_one_session(app: App) -> None:
 
         def cycle() -> None:
             probe.click("Learn")
-            assert probe.wait_for(lambda: session.status.startswith("learned"), 20.0)
+            assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20.0)
             probe.click("Track")
-            assert probe.wait_for(lambda: session.status.startswith("tracked"), 20.0)
-            results.add(id(session.result))
+            assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20.0)
+            results.add(id(session.exp.result))
 
         for _ in range(20):  # warm up: caches, compiled kernels, allocator pools
             cycle()

@@ -37,11 +37,11 @@ def tab() -> Iterator[tuple[Probe, Session]]:
     probe, session = open_tab(app, ready="Learn")
     probe.set_value("Lesson pace", False)  # stream at Iterations per frame
     probe.set_value("Iterations per frame", 100)
-    assert probe.wait_for(lambda: session.speed == 100)
+    assert probe.wait_for(lambda: session.view.speed == 100)
     probe.click("Learn")
-    assert probe.wait_for(lambda: session.status.startswith("learned"), 20)
+    assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20)
     probe.click("Track")
-    assert probe.wait_for(lambda: session.status.startswith("tracked"), 20)
+    assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20)
     yield probe, session
     probe.close()
     app.stop()
@@ -73,7 +73,7 @@ def test_a_bad_value_is_refused_restored_and_loses_nothing(
     tab: tuple[Probe, Session], label: str, bad: object, capfd: pytest.CaptureFixture[str]
 ) -> None:
     probe, session = tab
-    trajectory, result, config = session.trajectory, session.result, session.config
+    trajectory, result, config = session.exp.trajectory, session.exp.result, session.exp.config
     # the last valid value: the server's (the probe's record misses what the probe typed itself)
     shown = session.client.gui._gui_input_handle_from_uuid[probe.uuid(label)].value
     notes = len(probe.notifications)
@@ -83,8 +83,8 @@ def test_a_bad_value_is_refused_restored_and_loses_nothing(
     assert "not accepted" in title and body and "\n" not in body
     assert probe.wait_for(lambda: same(value_of(probe, label), shown)), "not restored in the tab"
     time.sleep(0.05)
-    assert session.config == config
-    assert loads_config(dumps_config(session.config)) == session.config
-    assert session.trajectory is trajectory and session.result is result  # nothing lost
+    assert session.exp.config == config
+    assert loads_config(dumps_config(session.exp.config)) == session.exp.config
+    assert session.exp.trajectory is trajectory and session.exp.result is result  # nothing lost
     err = capfd.readouterr().err
     assert "Traceback" not in err, err

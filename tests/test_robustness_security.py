@@ -235,14 +235,14 @@ def test_uploads_are_parsed_in_memory_and_never_touch_the_disk(
         monkeypatch.setattr(tempfile, "tempdir", str(temp))
         good = b"[learning]\nrows = 4\ncols = 6\n[robot]\nurdf = \"/etc/passwd\"\n"
         probe.upload("Load config", "../../../etc/lesson.toml", good)
-        assert probe.wait_for(lambda: session.config.learning.cols == 6)
-        assert session.config.robot == SomikConfig().robot  # the arm stays the server's
-        before = session.config
+        assert probe.wait_for(lambda: session.exp.config.learning.cols == 6)
+        assert session.exp.config.robot == SomikConfig().robot  # the arm stays the server's
+        before = session.exp.config
         probe.upload("Load config", "evil.pkl", pickle.dumps(Evil(marker)))
         assert notified(probe, "not UTF-8") or notified(probe, "not valid TOML")
         probe.upload("Load config", "big.toml", b"#" * (MAX_CONFIG_BYTES + 1))
         assert notified(probe, f"at most {MAX_CONFIG_BYTES} are read")
-        assert session.config == before
+        assert session.exp.config == before
         assert list(work.iterdir()) == [] and list(temp.iterdir()) == []
         assert not Path("/etc/lesson.toml").exists()
     finally:
@@ -265,7 +265,7 @@ def test_a_client_lying_about_the_upload_size_is_cut_off(app: App) -> None:
         assert notified(probe, "Upload refused")
         assert probe.wait_for(lambda: "lie" not in states)
         time.sleep(0.3)  # the remaining parts arrive and are ignored
-        assert "lie" not in states and session.config == SomikConfig()
+        assert "lie" not in states and session.exp.config == SomikConfig()
         probe.send(FileTransferStartUpload(source, "huge", "huge.toml", "text/plain", 10,
                                            10 * MAX_CONFIG_BYTES))
         assert probe.wait_for(lambda: sum("at most" in b for _, b in probe.notifications) >= 2)
@@ -283,19 +283,19 @@ def test_the_app_writes_no_file_on_the_server(
     probe, session = connect(app)
     try:
         probe.set_value("Iterations", 200)
-        assert probe.wait_for(lambda: session.config.learning.iterations == 200)
+        assert probe.wait_for(lambda: session.exp.config.learning.iterations == 200)
         probe.click("Record scene")
         assert probe.wait_for(lambda: session.recorder is not None)
         probe.click("Learn")
-        assert probe.wait_for(lambda: session.status.startswith("learned"), 20)
+        assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20)
         probe.click("Track")
-        assert probe.wait_for(lambda: session.status.startswith("tracked"), 20)
+        assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20)
         for label in ("Download trajectory CSV", "Download tracking CSV",
                       "Download config (TOML)"):
             probe.click(label)
         from viser._messages import GuiUpdateMessage
 
-        probe.send(GuiUpdateMessage(session.panels.record._impl.uuid, {"value": True}))
+        probe.send(GuiUpdateMessage(session.tabs.export.record._impl.uuid, {"value": True}))
         assert probe.wait_for(lambda: session.recorder is None)  # stopped: the replay is sent
         time.sleep(0.5)
         assert list(tmp_path.iterdir()) == []

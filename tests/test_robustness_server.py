@@ -50,10 +50,10 @@ def test_unfinished_uploads_are_bounded_per_tab(app: App) -> None:
         assert "this tab's unfinished uploads would hold" in refusals(probe)[0]
         states = session.client.gui._current_file_upload_states
         assert len(states) == 2 and app.uploads.held(cid) <= LIMITS.per_tab
-        assert session.config == SomikConfig()  # nothing half-uploaded was applied
+        assert session.exp.config == SomikConfig()  # nothing half-uploaded was applied
         good = b"[learning]\nrows = 4\n"  # a small config still fits beside the two
         probe.upload("Load config", "good.toml", good)
-        assert probe.wait_for(lambda: session.config.learning.rows == 4, 10)
+        assert probe.wait_for(lambda: session.exp.config.learning.rows == 4, 10)
     finally:
         probe.close()
     assert probe.wait_for(lambda: app.uploads.held(cid) == 0, 10)  # gone with its tab
@@ -90,15 +90,15 @@ def send_value(probe: Probe, label: str, value: object) -> None:
 def test_wrong_typed_widget_values_are_refused_and_the_tab_keeps_working(app: App) -> None:
     probe, session = open_tab(app, timeout=60)
     try:
-        before = session.config
+        before = session.exp.config
         send_value(probe, "Rows", "abc")
         assert probe.wait_for(lambda: notes(probe, "Rows: not accepted") == 1)
         for bad in ("", [1, 2]):
             send_value(probe, "Phase 1", bad)
         assert probe.wait_for(lambda: notes(probe, "Phase 1: not accepted") == 2)
-        assert session.config == before
+        assert session.exp.config == before
         send_value(probe, "Phase 1", [50.0, 20.0, 0.35])  # a valid edit still works
-        assert probe.wait_for(lambda: session.config.learning.schedule[0].until == 50)
+        assert probe.wait_for(lambda: session.exp.config.learning.schedule[0].until == 50)
     finally:
         probe.close()
 
@@ -110,7 +110,7 @@ def test_a_checkbox_sent_a_number_or_text_keeps_its_value(app: App, bad: object)
     value kept."""
     probe, session = open_tab(app, timeout=60)
     try:
-        assert session.loop is False
+        assert session.view.loop is False
         since = time.perf_counter()
         send_value(probe, "Loop", bad)
         assert probe.wait_for(lambda: notes(probe, "Loop: not accepted") == 1)
@@ -118,10 +118,10 @@ def test_a_checkbox_sent_a_number_or_text_keeps_its_value(app: App, bad: object)
         uuid = probe.uuid("Loop")
         assert probe.wait_for(lambda: probe.first_update(
             uuid, since, lambda u: u.get("value") is False) is not None), "not shown again"
-        assert session.loop is False
+        assert session.view.loop is False
         assert session.client.gui._gui_input_handle_from_uuid[uuid].value is False
         send_value(probe, "Loop", True)  # a true or false is still taken
-        assert probe.wait_for(lambda: session.loop is True)
+        assert probe.wait_for(lambda: session.view.loop is True)
     finally:
         probe.close()
 
@@ -137,12 +137,12 @@ def test_a_handle_sent_two_numbers_does_not_wedge_the_tab(app: App) -> None:
         probe._ws.send(msgspec.msgpack.encode(bad))
         assert probe.wait_for(lambda: notes(probe, "a handle position must be 3 finite") == 1)
         assert not any(title == "Error" for title, _ in probe.notifications)
-        end = session.config.path.end
+        end = session.exp.config.path.end
         probe.drag("/path/end", (0.45, 0.0, 0.35))  # later edits still work
         probe.release("/path/end")
-        assert probe.wait_for(lambda: session.config.path.end != end)
+        assert probe.wait_for(lambda: session.exp.config.path.end != end)
         probe.set_value("Rows", 4)
-        assert probe.wait_for(lambda: session.config.learning.rows == 4)
+        assert probe.wait_for(lambda: session.exp.config.learning.rows == 4)
         assert not any(title == "Error" for title, _ in probe.notifications)
     finally:
         probe.close()
@@ -154,7 +154,7 @@ def test_a_deeply_nested_upload_is_one_line(app: App) -> None:
         deep = b"[robot]\nurdf = " + b"[" * 600 + b"1" + b"]" * 600 + b"\n"
         probe.upload("Load config", "deep.toml", deep)
         assert probe.wait_for(lambda: notes(probe, "600 levels deep") == 1)
-        assert session.config == SomikConfig()
+        assert session.exp.config == SomikConfig()
     finally:
         probe.close()
 
@@ -222,13 +222,13 @@ def test_tabs_see_the_urdf_by_name_not_its_path(tmp_path) -> None:
     app = App(config_from_dict({"robot": {"urdf": str(urdf)}}), host="127.0.0.1", port=0)
     try:
         probe, session = open_tab(app, ready="Load config", timeout=60)
-        shown = dumps_config(session.shown_config())
+        shown = dumps_config(session.exp.shown_config())
         assert 'urdf = "arm.urdf"' in shown and "lecturer-private-folder" not in shown
         session.notify("URDF", f"mesh {folder}/meshes/a.stl of {urdf} cannot be read")
         assert probe.wait_for(lambda: notes(probe, "mesh a.stl of arm.urdf cannot be read") == 1)
         assert not any("lecturer-private" in t + b for t, b in probe.notifications)
         probe.upload("Load config", "back.toml", shown.encode())  # its own download, back
-        assert probe.wait_for(lambda: session.status == "loaded back.toml")
+        assert probe.wait_for(lambda: session.exp.status == "loaded back.toml")
         assert not any("ignored" in b for _, b in probe.notifications)
         assert loads_config(shown).robot.urdf == "arm.urdf"
         probe.close()

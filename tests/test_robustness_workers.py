@@ -33,11 +33,11 @@ def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
     probe, session = open_tab(app, timeout=60)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG)):
         probe.set_value(label, value)
-    assert probe.wait_for(lambda: (session.config.learning.rows, session.config.learning.cols,
-                                   session.config.learning.iterations) == (100, 100, BIG), 60)
+    assert probe.wait_for(lambda: (session.exp.config.learning.rows, session.exp.config.learning.cols,
+                                   session.exp.config.learning.iterations) == (100, 100, BIG), 60)
     assert session.gui_queue.wait_idle(120)  # a new 100 x 100 engine takes a few seconds
     probe.set_value("Live re-learn", True)
-    assert probe.wait_for(lambda: session.live_relearn and held_elsewhere(session.lock), 60)
+    assert probe.wait_for(lambda: session.exp.live_relearn and held_elsewhere(session.lock), 60)
     return probe, session  # the re-learn runs (it holds the state lock while it learns)
 
 
@@ -51,11 +51,11 @@ def held_elsewhere(lock: threading.RLock) -> bool:
 def test_pause_stops_a_live_relearn_of_3_million_iterations(app: App) -> None:
     probe, session = relearning_a_huge_lattice(app)
     probe.click("Pause")
-    assert probe.wait_for(lambda: not session.relearn.busy, 30), "the re-learn did not stop"
+    assert probe.wait_for(lambda: not session.streams.relearn.busy, 30), "the re-learn did not stop"
     # Pause then reads the paused lattice out
-    assert probe.wait_for(lambda: session.trajectory is not None, 30)
-    assert session.status.startswith("paused at iteration")
-    assert session.engine.iteration < BIG // 100  # stopped long before its end
+    assert probe.wait_for(lambda: session.exp.trajectory is not None, 30)
+    assert session.exp.status.startswith("paused at iteration")
+    assert session.exp.engine.iteration < BIG // 100  # stopped long before its end
     probe.close()
 
 
@@ -82,14 +82,14 @@ def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG),
                          ("Lesson pace", False), ("Iterations per frame", 1000)):
         probe.set_value(label, value)
-    assert probe.wait_for(lambda: session.speed == 1000
-                          and session.config.learning.iterations == BIG, 60)
+    assert probe.wait_for(lambda: session.view.speed == 1000
+                          and session.exp.config.learning.iterations == BIG, 60)
     assert session.gui_queue.wait_idle(120)
     probe.click("Learn")
-    assert probe.wait_for(lambda: session.engine.iteration > 0, 30)
+    assert probe.wait_for(lambda: session.exp.engine.iteration > 0, 30)
     probe.click("Pause")
-    assert probe.wait_for(lambda: session.status.startswith("paused at iteration"), 30)
-    assert not session.learner.running and session.engine.iteration < BIG // 100
+    assert probe.wait_for(lambda: session.exp.status.startswith("paused at iteration"), 30)
+    assert not session.streams.learner.running and session.exp.engine.iteration < BIG // 100
     probe.close()
 
 
@@ -131,11 +131,11 @@ def tracking_a_long_run(app: App) -> tuple[Probe, Session, list[int]]:
     probe, session = open_tab(app, timeout=60)
     for label, value in LONG_TRACK:
         probe.set_value(label, value)
-    assert probe.wait_for(lambda: session.config.tracking.duration_s == 9.0
-                          and session.config.tracking.rate_hz == 100_000.0, 30)
+    assert probe.wait_for(lambda: session.exp.config.tracking.duration_s == 9.0
+                          and session.exp.config.tracking.rate_hz == 100_000.0, 30)
     asked: list[int] = []
-    stop_tracking = session._stop_tracking
-    session._stop_tracking = lambda press: asked.append(press) or stop_tracking(press)
+    stop_tracking = session.streams._stop_tracking
+    session.streams._stop_tracking = lambda press: asked.append(press) or stop_tracking(press)
     probe.click("Track")
     assert probe.wait_for(lambda: len(asked) >= 2, 120), "the simulation did not start"
     return probe, session, asked
@@ -144,17 +144,17 @@ def tracking_a_long_run(app: App) -> tuple[Probe, Session, list[int]]:
 def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -> None:
     probe, session, asked = tracking_a_long_run(app)
     probe.click("Pause")
-    assert probe.wait_for(lambda: not session.tracker.busy, 30), "the simulation did not stop"
-    assert session.status == "tracking stopped by Pause: press Track to simulate it again"
-    assert session.result is None  # the partial run is dropped
+    assert probe.wait_for(lambda: not session.streams.tracker.busy, 30), "the simulation did not stop"
+    assert session.exp.status == "tracking stopped by Pause: press Track to simulate it again"
+    assert session.exp.result is None  # the partial run is dropped
     assert len(asked) < 900  # 10^6 ticks are 977 slices: it stopped long before its end
     probe.set_value("Duration (s)", 0.2)  # a short run: Track again completes it
     probe.set_value("Control rate (Hz)", 1000.0)
-    assert probe.wait_for(lambda: session.config.tracking.rate_hz == 1000.0, 30)
+    assert probe.wait_for(lambda: session.exp.config.tracking.rate_hz == 1000.0, 30)
     probe.click("Track")
-    assert probe.wait_for(lambda: session.status.startswith("tracked"), 120), session.status
-    ticks = round((0.2 + session.config.tracking.settle_s) * 1000.0) + 1
-    assert session.result is not None and len(session.result.t) == ticks
+    assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 120), session.exp.status
+    ticks = round((0.2 + session.exp.config.tracking.settle_s) * 1000.0) + 1
+    assert session.exp.result is not None and len(session.exp.result.t) == ticks
     probe.close()
 
 
@@ -164,16 +164,16 @@ def test_track_again_stops_the_simulation_in_progress_and_starts_anew(app: App) 
     probe.click("Track")
     assert probe.wait_for(lambda: asked.count(first + 1) >= 2, 120), "no new simulation"
     assert asked.count(first) < 900  # the first one stopped long before its 977 slices
-    assert session.status == "tracking: simulating (Pause stops it)"
+    assert session.exp.status == "tracking: simulating (Pause stops it)"
     probe.click("Pause")
-    assert probe.wait_for(lambda: not session.tracker.busy, 30)
+    assert probe.wait_for(lambda: not session.streams.tracker.busy, 30)
     probe.close()
 
 
 def test_a_closed_tab_stops_its_tracking_simulation(app: App) -> None:
     probe, session, asked = tracking_a_long_run(app)
     close_and_join(probe, session, "track")
-    assert len(asked) < 900 and session.result is None
+    assert len(asked) < 900 and session.exp.result is None
 
 
 def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -432,7 +432,7 @@ def test_a_new_lattice_is_measured_asking_whether_its_tab_closed(
 
     monkeypatch.setattr(SomEngine, "snapshot", spy)
     with session.lock:
-        session._new_engine()
+        session.exp.new_run()
     assert asked and callable(asked[0]) and asked[0]() is False
     probe.close()
     assert probe.wait_for(lambda: session.closed, 30)

@@ -29,7 +29,7 @@ def app() -> Iterator[App]:
 
 def test_a_search_shows_its_trials_and_use_best_loads_the_schedule(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
-    panel = session.panels.tune
+    panel = session.tabs.learning.tune
     try:
         probe.set_value("Trials", 4.0)
         probe.set_value("Seeds", 1.0)
@@ -44,24 +44,24 @@ def test_a_search_shows_its_trials_and_use_best_loads_the_schedule(app: App) -> 
         assert "search finished: 4 trials" in panel.info.content
         assert "| phase | until (iteration) | N | α |" in panel.table.content
         assert not panel.use_best.disabled
-        assert session.config.learning.schedule != panel.best.learning.schedule
+        assert session.exp.config.learning.schedule != panel.best.learning.schedule
         probe.click("Use best")
         tuned = [(float(p.until), p.radius, p.alpha) for p in panel.best.learning.schedule]
 
         def editor_rows() -> list[tuple[float, ...]]:
-            return [tuple(h.value) for h in session.panels._schedule_rows]
+            return [tuple(h.value) for h in session.tabs.learning._schedule_rows]
 
         assert wait(lambda: editor_rows() == tuned)  # the schedule editor shows it
-        assert session.config.learning.schedule == panel.best.learning.schedule
-        assert session.panels.preset.value == "custom"
-        assert "tuned schedule of trial" in session.status
+        assert session.exp.config.learning.schedule == panel.best.learning.schedule
+        assert session.tabs.learning.preset.value == "custom"
+        assert "tuned schedule of trial" in session.exp.status
     finally:
         probe.close()
 
 
 def test_stop_ends_the_search_within_one_trial(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
-    panel = session.panels.tune
+    panel = session.tabs.learning.tune
     try:
         probe.set_value("Trials", 1000.0)
         assert wait(lambda: panel.trials.value == 1000.0)
@@ -80,7 +80,7 @@ def test_stop_ends_the_search_within_one_trial(app: App) -> None:
 
 def test_a_closed_tab_ends_its_search(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
-    panel = session.panels.tune
+    panel = session.tabs.learning.tune
     probe.set_value("Trials", 1000.0)
     assert wait(lambda: panel.trials.value == 1000.0)
     probe.click("Start")
@@ -92,7 +92,7 @@ def test_a_closed_tab_ends_its_search(app: App) -> None:
 
 def test_bad_trials_is_a_notification_and_nothing_runs(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
-    panel = session.panels.tune
+    panel = session.tabs.learning.tune
     try:
         probe.set_value("Trials", 0.5)
         assert wait(lambda: panel.trials.value == 0.5)

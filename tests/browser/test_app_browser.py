@@ -71,12 +71,12 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App, shot_dir:
     canvas = page.locator("canvas").first
 
     # Learn: the lattice streams to the browser and the picture changes.
-    session.panels.lesson.value = False  # stream at Iterations per frame
-    session.panels.speed.value = 40  # 500 frames for the paper's 2x10^4 iterations
+    session.tabs.learning.lesson.value = False  # stream at Iterations per frame
+    session.tabs.learning.speed.value = 40  # 500 frames for the paper's 2x10^4 iterations
     before = canvas.screenshot()
     t0 = time.perf_counter()
     learn.click()
-    assert wait(lambda: session.engine.iteration >= 2000)
+    assert wait(lambda: session.exp.engine.iteration >= 2000)
     page.wait_for_timeout(300)
     during = canvas.screenshot()
     arrived = sum(1 for t in frames if t > t0)
@@ -84,32 +84,32 @@ def test_learn_streams_and_track_play_moves_the_arm(browser, app: App, shot_dir:
     assert arrived >= 10, f"{arrived} websocket frames in {elapsed:.1f} s"
     assert changed_fraction(before, during) > 0.001
     assert session.scene.frames > 10
-    session.panels.speed.value = 1000  # then run to the end: the trajectory appears
-    assert wait(lambda: session.engine.done, 60.0)
-    assert wait(lambda: session.trajectory is not None and not session.learner.running)
+    session.tabs.learning.speed.value = 1000  # then run to the end: the trajectory appears
+    assert wait(lambda: session.exp.engine.done, 60.0)
+    assert wait(lambda: session.exp.trajectory is not None and not session.streams.learner.running)
 
     # Track and Play: the arm moves along the learned path.
     page.get_by_role("tab", name="Tracking").click()
     page.get_by_role("button", name="Track", exact=True).click()
-    assert wait(lambda: session.result is not None and not session.tracker.busy, 60.0)
+    assert wait(lambda: session.exp.result is not None and not session.streams.tracker.busy, 60.0)
     page.get_by_text("metric").first.wait_for(timeout=10_000)
-    session.panels.play_speed.value = "0.5x"  # slow enough to catch it moving
-    session.panels.loop.value = True  # keeps playing until Pause
+    session.tabs.tracking.play_speed.value = "0.5x"  # slow enough to catch it moving
+    session.tabs.tracking.loop.value = True  # keeps playing until Pause
     elbow = session.scene.arm.frames[2]
     pose_before = np.array(elbow.wxyz)
     still = canvas.screenshot()
     page.get_by_role("button", name="Play", exact=True).click()
     page.get_by_role("button", name="Pause", exact=True).first.wait_for(timeout=10_000)
-    assert wait(lambda: session.play_t > 0.6)
+    assert wait(lambda: session.view.play_t > 0.6)
     moving = canvas.screenshot()
     assert not np.allclose(elbow.wxyz, pose_before)
     assert changed_fraction(still, moving) > 0.001
 
     page.get_by_role("button", name="Pause", exact=True).first.click()  # Play's other face
-    assert wait(lambda: not session.player.running)
+    assert wait(lambda: not session.streams.player.running)
 
     # The README's picture: the learned lattice and path, the arm mid-way, the tracking plots.
-    session.panels.timeline.value = 1.1  # scrub: the arm, its reference ghost and the trail
+    session.tabs.tracking.timeline.value = 1.1  # scrub: the arm, its reference ghost and the trail
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()  # the software-WebGL warning of a GPU-less machine
     page.set_viewport_size({"width": 1400, "height": 900})
@@ -132,13 +132,13 @@ def test_recorded_html_replay_plays_offline(browser, app: App, tmp_path: Path) -
     session.client.send_file_download = lambda name, content, *a, **k: files.update(
         {name: content}
     )
-    session.panels.iterations.value = 2000
-    session.panels.lesson.value = False
-    session.panels.speed.value = 50
-    session.panels.record.value = True  # start recording
-    session.panels.learn.value = True
-    assert wait(lambda: session.engine.done and not session.learner.running)
-    session.panels.record.value = True  # stop: the replay is downloaded
+    session.tabs.learning.iterations.value = 2000
+    session.tabs.learning.lesson.value = False
+    session.tabs.learning.speed.value = 50
+    session.tabs.export.record.value = True  # start recording
+    session.tabs.learning.learn.value = True
+    assert wait(lambda: session.exp.engine.done and not session.streams.learner.running)
+    session.tabs.export.record.value = True  # stop: the replay is downloaded
     replay = tmp_path / "somik-replay.html"
     replay.write_bytes(files["somik-replay.html"])
     probe.close()

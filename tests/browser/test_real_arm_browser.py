@@ -45,16 +45,16 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
         learn = page.get_by_role("button", name="Learn", exact=True)
         learn.wait_for(timeout=30_000)
         session: Session = app.wait_for_session()
-        assert session.config.path != SomikConfig().path  # its own workspace's path
+        assert session.exp.config.path != SomikConfig().path  # its own workspace's path
         canvas = page.locator("canvas").first
         page.wait_for_timeout(1500)
         before = canvas.screenshot()
-        session.panels.lesson.value = False  # at Iterations per frame: 40 frames
+        session.tabs.learning.lesson.value = False  # at Iterations per frame: 40 frames
         learn.click()
-        assert wait(lambda: session.engine is not None and session.engine.done, 60.0)
-        assert wait(lambda: session.trajectory is not None and not session.learner.running,
+        assert wait(lambda: session.exp.engine is not None and session.exp.engine.done, 60.0)
+        assert wait(lambda: session.exp.trajectory is not None and not session.streams.learner.running,
                     60.0)
-        assert session.trajectory.metrics["tip_error_p95_m"] <= 1e-6
+        assert session.exp.trajectory.metrics["tip_error_p95_m"] <= 1e-6
         page.wait_for_timeout(1000)
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()  # the software-WebGL warning of a GPU-less machine
@@ -85,11 +85,11 @@ def test_the_pandas_tool_orientation_is_typed_in_the_path_tab(
         session: Session = app.wait_for_session()
         assert page.get_by_text("Tool roll, pitch, yaw at start (°)").is_visible()
         assert not page.get_by_text("φ start (°)").is_visible()
-        assert session.config.path.rpy_end_deg is None  # kept from the start
+        assert session.exp.config.path.rpy_end_deg is None  # kept from the start
         end_roll.fill("90")
         end_roll.press("Enter")
-        assert wait(lambda: session.config.path.rpy_end_deg is not None
-                    and session.config.path.rpy_end_deg[0] == 90.0)
+        assert wait(lambda: session.exp.config.path.rpy_end_deg is not None
+                    and session.exp.config.path.rpy_end_deg[0] == 90.0)
         page.wait_for_timeout(1500)
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()

@@ -51,25 +51,25 @@ def test_the_tour(browser, app: App, shot_dir: Path) -> None:
     # Step 2: Learn at lesson pace (on by default); the phase in force is named on the page.
     assert page.get_by_role("checkbox", name="Lesson pace").is_checked()
     learn.click()
-    assert wait(lambda: s.engine.iteration >= 110, 30.0)  # into Table 1's second row
+    assert wait(lambda: s.exp.engine.iteration >= 110, 30.0)  # into Table 1's second row
     page.get_by_text("phase 2 of 7").first.wait_for(timeout=10_000)
     shot("tour_1_lesson_pace.png")
     page.get_by_role("checkbox", name="Lesson pace").click()  # the fastest run from here
-    assert wait(lambda: not s.lesson_pace)
-    s.panels.speed.value = 1000
-    assert wait(lambda: s.engine.done and s.trajectory is not None, 60.0)
+    assert wait(lambda: not s.view.lesson_pace)
+    s.tabs.learning.speed.value = 1000
+    assert wait(lambda: s.exp.engine.done and s.exp.trajectory is not None, 60.0)
     learned = shot("tour_2_learned.png")
 
     # The recorded learning time: an early lattice, drawn from the recording.
-    s.panels.learning_time.value = 300
-    assert s.shown_iteration is not None and s.shown_iteration <= 300
+    s.tabs.learning.learning_time.value = 300
+    assert s.view.shown_iteration is not None and s.view.shown_iteration <= 300
     page.get_by_text("phase 2 of 7").first.wait_for(timeout=10_000)
     early = shot("tour_3_learning_time_300.png")
     assert changed_fraction(learned, early) > 0.002
-    assert s.engine.iteration == s.engine.total  # scrubbing learned nothing
+    assert s.exp.engine.iteration == s.exp.engine.total  # scrubbing learned nothing
 
     # Show: untick Lattice and Workspace on the page; their nodes hide, the picture changes.
-    s.panels.learning_time.value = s.engine.total
+    s.tabs.learning.learning_time.value = s.exp.engine.total
     page.get_by_text("Show", exact=True).first.click()
     before = shot("tour_4_show_all.png")
     for label, node in (("Lattice", s.scene.tips), ("Workspace", s.scene.workspace)):
@@ -84,22 +84,22 @@ def test_the_tour(browser, app: App, shot_dir: Path) -> None:
     page.get_by_text("Show", exact=True).first.click()  # fold it again
 
     # Step 3-4: the waypoints readout, Track, and the trail at t = 1.1 s.
-    s.panels.readout.value = "waypoints"
+    s.tabs.learning.readout.value = "waypoints"
     page.get_by_role("tab", name="Tracking").click()
     page.get_by_role("button", name="Track", exact=True).click()
-    assert wait(lambda: s.result is not None and not s.tracker.busy, 60.0)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 60.0)
     page.get_by_text("RMS joint error (deg)").first.wait_for(timeout=10_000)
-    s.panels.timeline.value = 1.1
+    s.tabs.tracking.timeline.value = 1.1
     assert s.scene.trail.visible and s.scene.ghost_skeleton.visible
     shot("tour_6_tracked.png")
 
     # Step 5: a live re-learn (Path tab) clears the tracking run until the next Track.
     page.get_by_role("tab", name="Path").click()
     page.get_by_role("checkbox", name="Live re-learn").click()
-    assert wait(lambda: s.result is None and not s.relearn.busy, 60.0)
+    assert wait(lambda: s.exp.result is None and not s.streams.relearn.busy, 60.0)
     assert not s.scene.trail.visible and not s.scene.ghost_skeleton.visible
     page.get_by_role("tab", name="Tracking").click()
     page.get_by_text("press Track").first.wait_for(timeout=10_000)
     shot("tour_7_relearned_cleared.png")
-    assert np.all(s.panels.joint_plots[0].data[0] == 0.0)  # the plots are empty
+    assert np.all(s.tabs.tracking.joint_plots[0].data[0] == 0.0)  # the plots are empty
     page.close()

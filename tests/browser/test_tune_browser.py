@@ -26,7 +26,7 @@ def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
         page.goto(f"http://127.0.0.1:{app.port}")
         page.get_by_role("tab", name="Learning").click(timeout=90_000)  # a loaded machine
         session: Session = app.wait_for_session()
-        panel = session.panels.tune
+        panel = session.tabs.learning.tune
         page.get_by_text("Tune", exact=True).click()  # open the folder
         start = page.get_by_role("button", name="Start", exact=True)
         start.wait_for(timeout=30_000)
@@ -39,7 +39,7 @@ def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
         page.get_by_text("search finished: 12 trials").wait_for(timeout=10_000)
         assert page.locator(".uplot").count() >= 2  # the error plot and the objective plot
         page.get_by_role("button", name="Use best", exact=True).click()
-        assert wait(lambda: session.config.learning.schedule == panel.best.learning.schedule)
+        assert wait(lambda: session.exp.config.learning.schedule == panel.best.learning.schedule)
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()
         page.set_viewport_size({"width": 1400, "height": 1000})

@@ -12,14 +12,16 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from .options import StreamOptions
     from .processes import serve
     from .server import App
-    from .session import Session, SharedArm, StreamOptions
+    from .session import Session
+    from .shared import SharedArm
 
 __all__ = ["App", "Session", "SharedArm", "StreamOptions", "serve"]
 
-_HOMES = {"App": "server", "serve": "processes", "Session": "session", "SharedArm": "session",
-          "StreamOptions": "session"}
+_HOMES = {"App": "server", "serve": "processes", "Session": "session", "SharedArm": "shared",
+          "StreamOptions": "options"}
 
 
 def __getattr__(name: str) -> Any:

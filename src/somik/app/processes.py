@@ -416,8 +416,8 @@ def run_worker() -> int:
     count, size = int(head[0]), int(head[1])
     config = loads_config(sys.stdin.buffer.read(size).decode())
 
+    from .options import StreamOptions
     from .server import App
-    from .session import StreamOptions
 
     defaults = StreamOptions()
     options = dataclasses.replace(

@@ -23,10 +23,12 @@ from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
 from .budget import FrameBudget
-from .panels import wrong_kind
+from .options import StreamOptions
 from .processes import announce, check_host, check_port, shown_url
-from .session import Session, SharedArm, StreamOptions
+from .session import Session
+from .shared import SharedArm
 from .warmup import WarmUp
+from .widgets import wrong_kind
 
 
 @dataclass(frozen=True)
@@ -189,7 +191,7 @@ def malformed(message: Any, widgets: Any = None) -> str | None:
     only warns) or convert to anything, if anything: a transform control's position must be 3
     finite numbers and its orientation 4 (a handle stored at 2 numbers fails every later update
     of it); a value for one of ``widgets``' (a tab's ``client.gui``) inputs must be of its
-    kind (:func:`~somik.app.panels.wrong_kind`: viser makes a checkbox sent 5 or "no" true)."""
+    kind (:func:`~somik.app.widgets.wrong_kind`: viser makes a checkbox sent 5 or "no" true)."""
     kind = type(message).__name__
     if kind == "GuiUpdateMessage" and widgets is not None:
         handle = widgets._gui_input_handle_from_uuid.get(message.uuid)

@@ -32,7 +32,7 @@ from somik.som import SomEngine
 from somik.tracking import simulate
 
 if TYPE_CHECKING:
-    from .session import SharedArm
+    from .shared import SharedArm
 
 
 def warm_up(arm: SharedArm) -> None:

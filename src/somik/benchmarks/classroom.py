@@ -230,26 +230,26 @@ def big_lattice(seconds: float) -> dict[str, float]:
     try:
         app.warm_up.done.wait(300.0)
         probe, session = open_tab(app)
-        session.set_learning(rows=100, cols=100)
+        session.do(lambda e: e.set_learning(rows=100, cols=100))
         for label, skip in (("from the start", 0), ("from iteration 3000", 3000)):
             session.pause()
             session.reset()
             if skip:
                 with session.lock:
-                    session.timeline.advance(skip)
-                    session.snapshot = session.engine.snapshot()
+                    session.exp.timeline.advance(skip)
+                    session.exp.snapshot = session.exp.engine.snapshot()
             start_learning(probe, iterations_per_frame=10)
             t0, b0 = time.perf_counter(), probe.bytes_received
-            m0, engine = session.metrics_rate.count, session.engine
+            m0, engine = session.streams.metrics_rate.count, session.exp.engine
             n0 = engine.measurements
             time.sleep(seconds)
             wall = time.perf_counter() - t0
             frames = probe.count("/som/tips", t0)
             key = "start" if not skip else "from_3000"
             out[f"big_lattice_frames_per_s_{key}"] = frames / wall
-            out[f"big_lattice_metrics_per_s_{key}"] = (session.metrics_rate.count - m0) / wall
+            out[f"big_lattice_metrics_per_s_{key}"] = (session.streams.metrics_rate.count - m0) / wall
             # every measurement: the drawn frames', the history rows', the timeline's (if any)
-            measured = session.engine.measurements - (n0 if session.engine is engine else 0)
+            measured = session.exp.engine.measurements - (n0 if session.exp.engine is engine else 0)
             out[f"big_lattice_all_metrics_per_s_{key}"] = measured / wall
             out[f"big_lattice_kb_per_frame_{key}"] = (
                 (probe.bytes_received - b0) / max(frames, 1) / 1e3)

@@ -46,8 +46,8 @@ def run(quick: bool = False) -> dict[str, float]:
     app = App(SomikConfig(), host="127.0.0.1", port=0)
     try:
         probe, session = open_tab(app)
-        session.panels.lesson.value = False  # every frame draws: 10 iterations each
-        session.panels.speed.value = 10
+        session.tabs.learning.lesson.value = False  # every frame draws: 10 iterations each
+        session.tabs.learning.speed.value = 10
         probe.click("Learn")
         probe.wait_for(lambda: probe.count("/som/tips") > 5)
         out["frames_per_s_one_tab"] = _stream_rate(probe, seconds)
@@ -71,7 +71,7 @@ def run(quick: bool = False) -> dict[str, float]:
         out["pause_click_to_effect_ms_median"] = statistics.median(latencies)
         out["pause_click_to_effect_ms_max"] = max(latencies)
 
-        session.panels.live.value = True
+        session.tabs.path.live.value = True
         probe.wait_for(lambda: "/path/end" in probe.node_owner)
         rng = np.random.default_rng(0)
         relearn, server_side = [], []
@@ -80,10 +80,10 @@ def run(quick: bool = False) -> dict[str, float]:
             t0 = probe.drag("/path/end", target)
             probe.wait_for(lambda t0=t0: probe.first_after("/trajectory/line", t0) is not None)
             t1 = probe.first_after("/trajectory/line", t0)
-            session.relearn.wait_idle()
+            session.streams.relearn.wait_idle()
             if t1 is not None:
                 relearn.append(1000.0 * (t1 - t0))
-                server_side.append(session.relearn_latency_ms)
+                server_side.append(session.streams.relearn_latency_ms)
             time.sleep(0.1)
         t0 = probe.release("/path/end")
         probe.wait_for(lambda: probe.first_after("/trajectory/line", t0) is not None)
@@ -97,8 +97,8 @@ def run(quick: bool = False) -> dict[str, float]:
         if not quick:
             tabs = [open_tab(app) for _ in range(4)]
             for p, s in tabs:
-                s.panels.lesson.value = False
-                s.panels.speed.value = 10
+                s.tabs.learning.lesson.value = False
+                s.tabs.learning.speed.value = 10
                 p.click("Learn")
             time.sleep(0.5)
             t0 = time.perf_counter()

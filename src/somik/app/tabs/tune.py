@@ -1,4 +1,4 @@
-"""The Tune panel of the Learning tab: an Optuna search of the schedule (:mod:`somik.tune`).
+"""The Tune folder of the Learning tab: an Optuna search of the schedule (:mod:`somik.tune`).
 
 Start runs :func:`somik.tune.search` on the panel's own worker thread (a
 :class:`~somik.app.worker.LatestJob`), on the tab's configuration as it is at Start, in an
@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import optuna
@@ -25,28 +25,25 @@ from somik.errors import ConfigError
 from somik.figures import Setup
 from somik.path import PtpPath
 
-from .worker import LatestJob
-
-if TYPE_CHECKING:
-    from .panels import Panels
-    from .session import Session
+from ..widgets import Binder, whole
+from ..worker import LatestJob
+from .controls import Controls
 
 PLOT_COLORS = ("#1f77b4", "#d62728")
 """Strokes of the objective per trial and of the best so far."""
 
 
-class TunePanel:
+class TuneFolder:
     """The Tune folder's widgets and the search they run.
 
     Args:
-        session: The tab's session (its configuration is what is tuned).
-        panels: The tab's panels (binding helpers; the schedule editor Use best fills).
+        gui: Where the widgets go.
+        binder: Binds them.
+        ctl: The tab's session (its configuration is what is tuned).
     """
 
-    def __init__(self, session: Session, panels: Panels) -> None:
-        self.s = session
-        self.panels = panels
-        gui = session.client.gui
+    def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
+        self.s = ctl
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._trial: list[float] = []
@@ -61,7 +58,7 @@ class TunePanel:
                 "Search the schedule with Optuna: each trial learns the path on every seed; "
                 "lower objective is better."
             )
-            # whole numbers in float-valued widgets, as Rows and Cols (see panels._whole)
+            # whole numbers in float-valued widgets, as Rows and Cols (see widgets.whole)
             self.trials = gui.add_number(
                 "Trials", float(defaults.trials), min=1.0, max=1000.0, step=1.0,
                 hint="Schedules to try",
@@ -101,12 +98,10 @@ class TunePanel:
             self.use_best = gui.add_button(
                 "Use best", disabled=True, hint="Load the best schedule into the schedule editor"
             )
-        self.job = LatestJob(
-            f"somik-tune-{session.client.client_id}", self._run, session._on_error
-        )
-        panels._button(self.start, self.begin, "Tune")
-        panels._button(self.stop, self.end, "Tune")
-        panels._button(self.use_best, self.apply_best, "Use best")
+        self.job = LatestJob("somik-tune", self._run, ctl.report_error)
+        binder.button(self.start, self.begin, "Tune")
+        binder.button(self.stop, self.end, "Tune")
+        binder.button(self.use_best, self.apply_best, "Use best")
 
     # -- actions (the buttons) ------------------------------------------------------------------
 
@@ -117,9 +112,6 @@ class TunePanel:
 
     def settings(self) -> tune.TuneConfig:
         """The search the widgets ask for (ConfigError on values out of range)."""
-
-        def whole(value: Any) -> Any:
-            return int(value) if isinstance(value, float) and value.is_integer() else value
 
         return tune.TuneConfig(
             trials=whole(self.trials.value), seeds=whole(self.seeds.value),
@@ -132,7 +124,7 @@ class TunePanel:
             raise ConfigError("a search is running: press Stop first")
         settings = self.settings()
         with self.s.lock:
-            config: SomikConfig = self.s.config
+            config: SomikConfig = self.s.exp.config
         tune.schedule_of(tune.REFERENCE_PARAMS, config.learning.schedule,
                          config.learning.iterations)  # the run can hold the phases
         self._stop.clear()
@@ -160,10 +152,8 @@ class TunePanel:
         learning = best.learning
         changes = {f.name: getattr(learning, f.name) for f in dataclasses.fields(LearningConfig)
                    if f.name in ("schedule", "iterations", *tune.OPTION_FIELDS)}
-        self.s.set_learning(**changes)
-        self.panels.sync_learning()
-        self.s.status = f"tuned schedule of trial {best.number} loaded: press Learn"
-        self.panels.show_status()
+        self.s.do(lambda e: e.set_learning(**changes)
+                  | e.say(f"tuned schedule of trial {best.number} loaded: press Learn"))
 
     def close(self) -> None:
         """The tab closed: end the search and its thread."""
@@ -180,7 +170,7 @@ class TunePanel:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
         self._searched = (study, config)
-        setup = Setup(config, self.s.chain, PtpPath.from_config(config.path))
+        setup = Setup(config, self.s.exp.chain, PtpPath.from_config(config.path))
         best = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
         if self.s.closed:
             return

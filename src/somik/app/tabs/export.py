@@ -1,0 +1,46 @@
+"""The Export tab: the trajectory and tracking CSVs, the TOML config, loading a config, and a
+recording of the 3D scene as a self-contained HTML replay."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from somik.errors import SomikError
+from somik.experiment import Changed
+
+from ..view import Shown
+from ..widgets import Binder
+from .controls import Controls
+
+
+class ExportTab:
+    """The export widgets."""
+
+    def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
+        self.ctl = ctl
+        button = binder.button
+        self.download_trajectory = button(gui.add_button("Download trajectory CSV"),
+                                          ctl.download_trajectory, "Download")
+        self.download_tracking = button(gui.add_button("Download tracking CSV"),
+                                        ctl.download_tracking, "Download")
+        self.download_config = button(gui.add_button("Download config (TOML)"),
+                                      ctl.download_config, "Download")
+        self.upload = gui.add_upload_button("Load config", mime_type=".toml,text/plain")
+        self.record = button(gui.add_button(
+            "Record scene",
+            hint="Record the 3D scene; press again to download it as a self-contained HTML",
+        ), ctl.toggle_record, "Record")
+
+        def on_upload(file: Any) -> None:
+            with binder.gui_lock:
+                try:
+                    ctl.load_config(file.name, file.content)
+                except SomikError as exc:
+                    ctl.notify("Load config: not accepted", str(exc), error=True)
+
+        binder.on_event(self.upload, self.upload.on_upload, on_upload)
+
+    def show(self, changed: Changed, shown: Shown, streaming: bool) -> None:
+        if shown & Shown.RECORDING:
+            self.record.label = ("Stop recording and download HTML" if self.ctl.view.recording
+                                 else "Record scene")

@@ -1,0 +1,115 @@
+"""Above the tabs: the status line, the schedule phase in force, Show and Legend."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from somik.config import Phase
+from somik.experiment import Changed
+from somik.schedule import PRESETS
+
+from ..scene import SHOW_GROUPS
+from ..view import Shown
+from ..widgets import Binder
+from .controls import Controls
+
+
+def phase_text(phases: tuple[Phase, ...], index: int, started: bool) -> str:
+    """The phase in force, in words: "phase 2 of 7: N = 16, α = 0.25 (iterations 100-499)"."""
+    phase = phases[index]
+    first = phases[index - 1].until if index else 0
+    span = (
+        f"iterations {first}-{phase.until - 1}" if index < len(phases) - 1
+        else f"iterations from {first}"
+    )
+    when = "" if started else ", from the first iteration"
+    return (
+        f"phase {index + 1} of {len(phases)}: N = {phase.radius:g}, α = {phase.alpha:g} "
+        f"({span}{when})"
+    )
+
+
+def schedule_table(phases: tuple[Phase, ...], index: int | None) -> str:
+    """Markdown table of the schedule, the row in force (``index``) in bold."""
+    rows = ["| phase | iterations | N | α |", "|---|---|---|---|"]
+    first = 0
+    for i, p in enumerate(phases):
+        span = f"{first}-{p.until - 1}" if i < len(phases) - 1 else f"{first}-"
+        cells = [str(i + 1), span, f"{p.radius:g}", f"{p.alpha:g}"]
+        if i == index:
+            cells = [f"**▶ {cells[0]}**", *(f"**{c}**" for c in cells[1:])]
+        rows.append("| " + " | ".join(cells) + " |")
+        first = p.until
+    return "\n".join(rows)
+
+
+def _mark(color: str, shape: str = "●") -> str:
+    return f'<span style="color:{color};font-size:1.2em">{shape}</span>'
+
+
+LEGEND = "\n".join((
+    "- **Lattice**: one dot per neuron, at the tool tip its angles reach; hue along the "
+    "lattice's columns (red to violet), brighter along its rows; thin lines join lattice "
+    "neighbours",
+    f"- {_mark('#ff0000')} red dot: the **best-matching unit** (BMU) of the last step",
+    f"- {_mark('#ffc800', '▦')} yellow mesh: its **neighbourhood**, the neurons the step moved",
+    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for",
+    f"- {_mark('#960000', '■')} dark-red squares: path points **out of reach**",
+    f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
+    "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
+    "the tool's z axis; turn a handle to turn it)",
+    f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
+    f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
+    "in the arm plane",
+    f"- {_mark('#5a96ff', '▮')} translucent blue arm: the **ghost**, the reference pose at "
+    "the playback time",
+    f"- {_mark('#ff00aa', '━')} thick magenta line: the **trail** of the real tool tip; "
+    f"{_mark('#787878', '━')} grey line: the reference tip's path",
+    "- the axis gizmos at the path's ends are the **handles**: drag them to move the path",
+))
+"""What each colour and marker of the 3D view means (the colours of somik.app.scene)."""
+
+
+class TopPanel:
+    """The status line, the phase line, Show (a checkbox per part of the 3D view) and Legend."""
+
+    def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
+        self.ctl = ctl
+        self.status = gui.add_markdown("**somik**: ready")
+        self.phase = gui.add_markdown("")
+        self._phase_shown: tuple[Any, ...] | None = None
+        with gui.add_folder("Show", expand_by_default=False):
+            self.show_groups = {
+                label: binder.bind(
+                    gui.add_checkbox(label, ctl.view.shown[label],
+                                     hint=f"Show or hide the {label.lower()} in the 3D view"),
+                    lambda v, label=label: ctl.set_shown(label, v), label,
+                )
+                for label in SHOW_GROUPS
+            }
+        with gui.add_folder("Legend", expand_by_default=False):
+            gui.add_markdown(LEGEND)
+
+    def show_status(self, status: str) -> None:
+        content = f"**somik**: {status}"
+        if self.status.content != content:
+            self.status.content = content
+
+    def show_phase(self, iteration: int) -> str | None:
+        """The schedule phase in force at ``iteration`` (the line under the status); returns
+        the schedule table with that row in bold when it changed, else None."""
+        engine = self.ctl.exp.engine
+        phases = engine.schedule.phases if engine is not None else (
+            self.ctl.exp.config.learning.schedule)
+        started = iteration > 0
+        index = engine.schedule.phase(max(iteration - 1, 0)) if engine is not None else 0
+        key = (tuple(phases), index, started)
+        if key == self._phase_shown:
+            return None
+        self._phase_shown = key
+        name = "Table 1 " if tuple(phases) == PRESETS["paper"].phases else "Schedule "
+        self.phase.content = f"**{name}{phase_text(phases, index, started)}**"
+        return schedule_table(tuple(phases), index)
+
+    def show(self, changed: Changed, shown: Shown, streaming: bool) -> None:
+        """Nothing of its own to show again (the learning tab asks for the phase)."""

@@ -1,0 +1,53 @@
+"""What a tab shows besides the experiment: the view's own state, and the flags that say which
+part of it changed (the streams report them with the experiment's
+:class:`~somik.experiment.Changed`)."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+from .scene import SHOW_GROUPS
+
+
+class Shown(enum.Flag):
+    """What changed in the view (not in the experiment)."""
+
+    NOTHING = 0
+    PLAY_TIME = enum.auto()
+    """The tracking run's playback time (its slider, the arm, ghost and trail)."""
+    PLAYING = enum.auto()
+    """Playback started or stopped."""
+    REPLAYING = enum.auto()
+    """The learning replay started or stopped."""
+    RECORDING = enum.auto()
+    """A scene recording started or stopped."""
+    FRAME = enum.auto()
+    """A recorded lattice of the timeline is on screen (scrubbed or replayed)."""
+    HANDLES = enum.auto()
+    """How the handles move (3D mode)."""
+
+
+@dataclass
+class ViewState:
+    """The view's settings and positions (the widgets show them; none is saved in a config)."""
+
+    shown: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(SHOW_GROUPS, True))
+    """Show group -> shown (the Show checkboxes; kept when the scene is rebuilt)."""
+    lesson_pace: bool = True
+    """Stream learning at lesson pace (every schedule phase the same screen time)."""
+    speed: int = 50
+    """Iterations per learning frame (when not at lesson pace)."""
+    replay_speed: float = 1.0
+    play_t: float = 0.0
+    """Time of the tracking run on screen, s."""
+    play_speed: float = 1.0
+    loop: bool = False
+    mode_3d: bool = False
+    """The handles move freely in 3D (else in the path's arm plane)."""
+    show_wrist: bool = False
+    shown_iteration: int | None = None
+    """The timeline iteration on screen while scrubbing or replaying (None: the live one)."""
+    playing: bool = False
+    replaying: bool = False
+    recording: bool = False
