@@ -52,7 +52,7 @@ class CourseApp:
         @demo.on_click
         def _(_: viser.GuiEvent) -> None:
             with session.gui_lock:
-                session.apply_preset("unsuitable")
+                session.do(lambda exp: exp.apply_preset("unsuitable"))
                 session.learn()
 
         end = self.arm.config.path.end

@@ -18,8 +18,8 @@ import pytest
 import zstandard
 
 from somik.app import App, Session, StreamOptions
+from somik.app.address import is_loopback
 from somik.app.probe import Probe, wait_until
-from somik.app.processes import is_loopback
 from somik.app.scene import lattice_edges
 from somik.app.tabs.tracking import metric_text
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint

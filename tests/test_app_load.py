@@ -154,7 +154,7 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
             return snapshot(metrics, **kwargs)
 
         monkeypatch.setattr(engine, "snapshot", counted_snapshot)
-        monkeypatch.setattr(session, "_stop_learning", lambda: False)  # frames run by hand
+        monkeypatch.setattr(session.streams, "_stop_learning", lambda: False)  # frames run by hand
         drawn0, measured0 = session.scene.frames, session.streams.metrics_rate.count
         start = time.perf_counter()
         for _ in range(40):
@@ -201,15 +201,15 @@ def test_a_click_sent_as_soon_as_the_button_arrives_is_not_lost(
     its button reaches the tab starts learning, in each of 3 tabs, even where the session makes
     its frame loops 0.3 s after its widgets (the click ran before and raised AttributeError on
     the session's thread: it was lost)."""
-    from somik.app import session as session_module
+    from somik.app import streams as streams_module
     from somik.app.probe import Probe
 
-    class SlowFrameLoop(session_module.FrameLoop):
+    class SlowFrameLoop(streams_module.FrameLoop):
         def __init__(self, *args, **kwargs) -> None:
             time.sleep(0.1)
             super().__init__(*args, **kwargs)
 
-    monkeypatch.setattr(session_module, "FrameLoop", SlowFrameLoop)
+    monkeypatch.setattr(streams_module, "FrameLoop", SlowFrameLoop)
     before = set(app.sessions)
     probes = [Probe(f"ws://127.0.0.1:{app.port}") for _ in range(3)]
     try:

@@ -165,7 +165,11 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
             resume()
 
         session.streams.learner.resume = recording_resume  # type: ignore[method-assign]
-        somik_before = {t.name for t in threading.enumerate() if t.name.startswith("somik-")}
+        def own() -> set[str]:  # this tab's threads (the server's warm-up may end meanwhile)
+            return {t.name for t in threading.enumerate()
+                    if t.name.startswith("somik-") and t.name.endswith(f"-{cid}")}
+
+        somik_before = own()
         peak = [0]
         stop = threading.Event()
 
@@ -188,7 +192,7 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
         stop.set()
         watcher.join()
         assert peak[0] == 1
-        assert {t.name for t in threading.enumerate() if t.name.startswith("somik-")} == (
+        assert own() == (
             somik_before
         )
         chain, path = load_chain(), PtpPath.from_config(session.exp.config.path)

@@ -43,7 +43,7 @@ from somik.config import (
     loads_config,
     per_joint,
 )
-from somik.errors import ConfigError, SomikError, Stopped
+from somik.errors import ConfigError, Stopped
 from somik.models import ArmModel, model_for
 from somik.orientation import matrix_to_rpy_deg, quaternion_to_matrix, rotation_error_angle
 from somik.path import PtpPath
@@ -254,7 +254,7 @@ class Experiment:
         ``end``) set to ``rpy_deg``; the other end keeps the orientation it has."""
         rpy = self.tool_rpy_deg()
         if rpy is None:
-            raise SomikError("this arm learns no tool orientation (its path has none)")
+            raise ConfigError("this arm learns no tool orientation (its path has none)")
         both = list(rpy)
         both[0 if which == "start" else 1] = tuple(rpy_deg)
         return replace(path_cfg, rpy_start_deg=both[0], rpy_end_deg=both[1])

@@ -22,9 +22,9 @@ from somik.arms import arm_scale, is_foreign
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
+from .address import announce, check_host, check_port, shown_url
 from .budget import FrameBudget
 from .options import StreamOptions
-from .processes import announce, check_host, check_port, shown_url
 from .session import Session
 from .shared import SharedArm
 from .warmup import WarmUp

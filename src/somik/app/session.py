@@ -87,10 +87,12 @@ class Session:
             timeline_bytes=self.options.timeline_bytes, cancelled=lambda: self.closed,
         )
         cid = client.client_id
+        self.name = str(cid)
+        """Tells this tab's threads apart from other tabs' (its client id)."""
         self.gui_queue = SerialQueue(f"somik-gui-{cid}", self.report_error)
         """The tab's GUI events, in arrival order (see :meth:`Binder.on_event`)."""
         self.scene = self._build_scene()
-        self.streams = Streams(self, str(cid), self.budget)
+        self.streams = Streams(self, self.name, self.budget)
         binder = Binder(self.gui_queue.submit, self.gui_lock,
                         lambda *args, **kwargs: self.notify(*args, **kwargs))
         self.tabs = Tabs(client.gui, binder, self)

@@ -22,6 +22,8 @@ class Controls(Protocol):
     options: StreamOptions
     view: ViewState
     closed: bool
+    name: str
+    """Tells this tab's threads apart from other tabs' (its client id)."""
 
     def do(self, command: Callable[[Experiment], Changed], *,
            keeps_lattice: bool = False) -> None:

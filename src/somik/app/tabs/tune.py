@@ -98,7 +98,7 @@ class TuneFolder:
             self.use_best = gui.add_button(
                 "Use best", disabled=True, hint="Load the best schedule into the schedule editor"
             )
-        self.job = LatestJob("somik-tune", self._run, ctl.report_error)
+        self.job = LatestJob(f"somik-tune-{ctl.name}", self._run, ctl.report_error)
         binder.button(self.start, self.begin, "Tune")
         binder.button(self.stop, self.end, "Tune")
         binder.button(self.use_best, self.apply_best, "Use best")
