@@ -418,7 +418,8 @@ def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     s = tab.session
     tab.panels.learning.iterations.value = 3000
     tab.panels.path.live.value = True  # learns the current path at once, whole schedule
-    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done and not s.streams.relearn.busy)
+    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done
+                and not s.streams.relearn.busy)
     assert s.exp.trajectory is not None
     s.streams.relearn_latency_ms = None
     assert wait(lambda: "/path/end" in tab.probe.node_owner)
@@ -432,7 +433,8 @@ def test_live_relearn_follows_the_dragged_handle(tab: Tab) -> None:
     assert np.linalg.norm(traj.p_tip[-1] - np.array([0.45, 0.0, 0.35])) < 0.01
     assert tab.probe.wait_for(lambda: tab.probe.count("/trajectory/line", t0) >= 1)
     tab.probe.release("/path/end")  # released: the whole schedule, as Learn would give
-    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done and not s.streams.relearn.busy)
+    assert wait(lambda: s.exp.engine.total == 3000 and s.exp.engine.done
+                and not s.streams.relearn.busy)
     assert s.exp.engine.learning.schedule == s.exp.config.learning.schedule
     np.testing.assert_allclose(s.exp.config.path.end, (0.45, 0.0, 0.35))
 
@@ -572,7 +574,8 @@ def test_load_config_upload(tab: Tab) -> None:
     # the status line tells the new, unlearned lattice, not the run before it
     assert panels.top.status.content == "**somik**: loaded lesson.toml"
     assert s.exp.config.learning.rows == 5 and s.exp.config.learning.cols == 7
-    assert panels.learning.rows.value == 5 and panels.learning.cols.value == 7 and panels.learning.seed.value == 3
+    learning = panels.learning
+    assert learning.rows.value == 5 and learning.cols.value == 7 and learning.seed.value == 3
     assert s.scene.tips.points.shape == (35, 3)
     assert s.exp.config.robot == SomikConfig().robot  # the arm stays the server's
 
@@ -636,7 +639,8 @@ def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
     press(t.panels.learning.learn)
     assert wait(lambda: s.exp.engine.iteration > 50)
     t.close(app)
-    workers = (s.streams.learner, s.streams.player, s.streams.replayer, s.streams.relearn, s.streams.tracker)
+    st = s.streams
+    workers = (st.learner, st.player, st.replayer, st.relearn, st.tracker)
     assert wait(lambda: not any(w.alive for w in workers))
     assert s.closed and s.exp.engine is None and s.exp.snapshot is None and s.exp.trajectory is None
 
@@ -818,8 +822,10 @@ def test_widget_changes_during_playback_do_not_deadlock(tab: Tab) -> None:
 
     def churn() -> None:
         for i in range(60):
-            panels.top.show_groups["Lattice"].value = bool(i % 2)  # set_shown: GUI lock, then state lock
-            panels.tracking.fields['rate_hz'].value = 1000.0 + i  # set_tracking: likewise (marks the run stale)
+            # set_shown: GUI lock, then state lock
+            panels.top.show_groups["Lattice"].value = bool(i % 2)
+            # set_tracking: likewise (marks the run stale)
+            panels.tracking.fields['rate_hz'].value = 1000.0 + i
         done.set()
 
     worker = threading.Thread(target=churn, daemon=True)
@@ -915,7 +921,8 @@ def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_mea
     tab: Tab,
 ) -> None:
     s, panels = tab.session, tab.panels
-    s.do(lambda e: e.set_learning(rows=40, cols=40))  # 6400 samples x 1600 neurons: frames kept unmeasured
+    # 6400 samples x 1600 neurons: frames kept unmeasured
+    s.do(lambda e: e.set_learning(rows=40, cols=40))
     panels.learning.iterations.value = 1200
     panels.learning.speed.value = 50
     start = s.exp.engine.measurements
@@ -935,7 +942,8 @@ def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_mea
     readouts = panels.learning.readouts.content
     assert f"| {frame.iteration} / 1200 |" in readouts
     assert f"{1000.0 * frame.quantisation_error:.4g} (at iteration {at})" in readouts
-    fresh = SomEngine(s.exp.chain, s.exp.path, s.exp.config.learning)  # the values are iteration at's
+    # the values are iteration at's
+    fresh = SomEngine(s.exp.chain, s.exp.path, s.exp.config.learning)
     measured = fresh.step(at) if at else fresh.snapshot()
     assert measured.quantisation_error == frame.quantisation_error
     assert measured.topographic_error == frame.topographic_error
@@ -997,15 +1005,19 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
         assert s.exp.result is None
         assert not s.scene.has_content("trail")
         assert not s.scene.has_content("ghost_skeleton") and not s.scene.has_content("reference")
-        assert "press **Track**" in panels.tracking.metrics.content and panels.tracking.all_metrics.content == ""
-        assert all(len(p.data[0]) == 1 for p in (*panels.tracking.joint_plots, panels.tracking.error_plot_track))
+        tracking = panels.tracking
+        assert "press **Track**" in tracking.metrics.content
+        assert tracking.all_metrics.content == ""
+        assert all(len(p.data[0]) == 1
+                   for p in (*tracking.joint_plots, tracking.error_plot_track))
         assert panels.tracking.timeline.value == 0.0
         press(panels.tracking.play)
         assert "press Track first" in tab.notes[-1][1]
 
     tracked()
     panels.tracking.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
-    assert s.exp.result is not None and "previous tracking settings" in panels.tracking.metrics.content
+    assert s.exp.result is not None
+    assert "previous tracking settings" in panels.tracking.metrics.content
     panels.path.end.value = (0.45, 0.0, 0.35)  # a path edit
     cleared()
     tracked()
@@ -1028,7 +1040,8 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
     assert wait(lambda: "/path/end" in probe.node_owner)
     probe.drag("/path/end", (0.45, 0.0, 0.35))
     probe.release("/path/end")
-    assert wait(lambda: not s.streams.relearn.busy and s.exp.config.path.end[0] == pytest.approx(0.45))
+    assert wait(lambda: not s.streams.relearn.busy
+                and s.exp.config.path.end[0] == pytest.approx(0.45))
     assert s.exp.status == "path changed: press Learn"
     assert probe.wait_for(lambda: any(
         "path changed: press Learn" in str(e["props"].get("_markdown", ""))
@@ -1037,11 +1050,12 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
 
 def test_every_option_widget_has_a_hint_and_labels_are_words(tab: Tab) -> None:
     panels = tab.panels
-    widgets = [*panels.learning.learning_options.values(), *panels.top.show_groups.values(), panels.learning.lesson,
-               panels.learning.speed, panels.learning.learning_time, panels.learning.replay, panels.learning.replay_speed,
-               panels.learning.rows, panels.learning.cols, panels.learning.iterations, panels.learning.seed, panels.learning.wrist,
-               panels.tracking.fields['duration_s'], panels.tracking.fields['rate_hz'], panels.tracking.fields['settle_s'], panels.tracking.fields['profile'], panels.tracking.fields['gravity_compensation'],
-               panels.tracking.fields['velocity_feedforward'], *panels.tracking.kp, *panels.tracking.kd]
+    learning, tracking = panels.learning, panels.tracking
+    widgets = [*learning.learning_options.values(), *panels.top.show_groups.values(),
+               learning.lesson, learning.speed, learning.learning_time, learning.replay,
+               learning.replay_speed, learning.rows, learning.cols, learning.iterations,
+               learning.seed, learning.wrist, *tracking.fields.values(), *tracking.kp,
+               *tracking.kd]
     for handle in widgets:
         assert handle.hint, handle.label
         assert "_" not in handle.label, handle.label
@@ -1050,7 +1064,8 @@ def test_every_option_widget_has_a_hint_and_labels_are_words(tab: Tab) -> None:
     assert "topographic error" in " ".join(
         str(e["props"].get("_markdown", "")) for e in tab.probe.elements.values()
     )
-    for plot in (panels.learning.error_plot, *panels.tracking.joint_plots, panels.tracking.error_plot_track):
+    tracking = panels.tracking
+    for plot in (panels.learning.error_plot, *tracking.joint_plots, tracking.error_plot_track):
         assert plot.legend == {"live": False}  # no "--" value placeholders
 
 
@@ -1060,7 +1075,8 @@ def test_a_joint_that_does_not_move_gets_its_own_small_range(tab: Tab) -> None:
     panels.tracking.fields['duration_s'].value = 0.3
     press(panels.tracking.track)
     assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
-    waist = panels.tracking.joint_plots[0]  # the paper's path lies in the x-z plane: the waist is still
+    # the paper's path lies in the x-z plane: the waist is still
+    waist = panels.tracking.joint_plots[0]
     lo, hi = waist.scales["deg"]["range"]
     assert hi - lo == pytest.approx(2.0) and lo < 0 < hi
     assert "does not move" in waist.title
@@ -1083,3 +1099,22 @@ def test_the_learned_paths_coverage_is_said_in_words(tab: Tab) -> None:
     assert f"**{m['dead_units']:.0f}** of 100" in info
     press(tab.panels.learning.reset)
     assert tab.panels.learning.trajectory_info.content == ""
+
+
+def test_every_configuration_field_has_a_widget(tab: Tab) -> None:
+    """Each field of the sections a tab edits has its widget (a new field without one fails
+    here); the motors are the arm's hardware, set in the TOML file's [motors] only."""
+    from somik.config import LearningConfig, PathConfig, ReadoutConfig, TrackingConfig
+
+    panels = tab.panels
+    learning, tracking, path = panels.learning, panels.tracking, panels.path
+    shown = {
+        LearningConfig: {*learning.numbers, *learning.learning_options, "schedule"},
+        ReadoutConfig: {"method", *learning.readout_options.handles},
+        TrackingConfig: {*tracking.fields, "kp", "kd"},
+        PathConfig: {"start", "end", *path.orientation_inputs},
+    }
+    for cls, names in shown.items():
+        assert {f.name for f in dataclasses.fields(cls)} == names, cls.__name__
+    assert learning.preset is not None and learning.readout is not None
+    assert len(tracking.kp) == len(tracking.kd) == tab.session.exp.chain.n_joints

@@ -46,9 +46,11 @@ def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:
             assert session.exp.config.robot.tool_frame == "j2s6s200_link_finger_tip_1"
             # the path was the arm's default: it moves to the new tool point's default
             assert session.exp.config.path != old_path
-            np.testing.assert_allclose(session.exp.path.p_world_start, session.exp.config.path.start)
+            exp = session.exp
+            np.testing.assert_allclose(exp.path.p_world_start, exp.config.path.start)
             session.tabs.learning.learn.value = True
-            assert wait(lambda: session.exp.trajectory is not None and not session.streams.learner.running)
+            assert wait(lambda: session.exp.trajectory is not None
+                        and not session.streams.learner.running)
             assert session.exp.trajectory.metrics["unreachable_fraction"] == 0.0
             with pytest.raises(Exception, match="not an end link"):
                 session.do(lambda e: e.set_tool_frame("j2s6s200_link_3"))

@@ -45,7 +45,8 @@ def _received_after_step(probe, session) -> tuple[np.ndarray, dict, dict]:
 def test_a_large_lattice_is_sent_compact_and_decodes_to_the_lattice(app: App) -> None:
     probe, session = open_tab(app)
     try:
-        session.do(lambda e: e.set_learning(rows=60, cols=60))  # full frame 0.21 MB > 8 MB/s / 50 frames/s
+        # full frame 0.21 MB > 8 MB/s / 50 frames/s
+        session.do(lambda e: e.set_learning(rows=60, cols=60))
         p_tip, tips, mesh = _received_after_step(probe, session)
         assert session.scene.compact
         points = tips["points"]

@@ -109,7 +109,7 @@ def test_new_learning_settings_start_a_new_lattice(exp: Experiment) -> None:
     assert exp.status == "lattice changed: press Learn"
     assert exp.set_learning(rows=4) == Changed.NOTHING
     config = exp.config
-    with pytest.raises(ConfigError, match="learning.rows"):
+    with pytest.raises(ConfigError, match=r"learning\.rows"):
         exp.set_learning(rows=0)
     assert exp.config is config
 

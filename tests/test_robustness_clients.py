@@ -122,10 +122,12 @@ def start_a_long_run(app: App) -> tuple[Probe, int, list[threading.Thread], list
     assert probe.wait_for(lambda: session.exp.config.learning.iterations == 5_000_000)
     set_speed(probe, session, 1)
     probe.click("Learn")
-    assert probe.wait_for(lambda: session.exp.engine.iteration > 5 and session.streams.learner.running)
+    assert probe.wait_for(lambda: session.exp.engine.iteration > 5
+                          and session.streams.learner.running)
     threads = session_threads(session.client.client_id)
     assert len(threads) == 6 and all(t.is_alive() for t in threads)
-    refs = [weakref.ref(session), weakref.ref(session.exp.engine), weakref.ref(session.exp.snapshot)]
+    exp = session.exp
+    refs = [weakref.ref(session), weakref.ref(exp.engine), weakref.ref(exp.snapshot)]
     return probe, session.client.client_id, threads, refs
 
 

@@ -33,7 +33,8 @@ def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
     probe, session = open_tab(app, timeout=60)
     for label, value in (("Rows", 100), ("Cols", 100), ("Iterations", BIG)):
         probe.set_value(label, value)
-    assert probe.wait_for(lambda: (session.exp.config.learning.rows, session.exp.config.learning.cols,
+    assert probe.wait_for(lambda: (session.exp.config.learning.rows,
+                                   session.exp.config.learning.cols,
                                    session.exp.config.learning.iterations) == (100, 100, BIG), 60)
     assert session.gui_queue.wait_idle(120)  # a new 100 x 100 engine takes a few seconds
     probe.set_value("Live re-learn", True)
@@ -144,7 +145,8 @@ def tracking_a_long_run(app: App) -> tuple[Probe, Session, list[int]]:
 def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -> None:
     probe, session, asked = tracking_a_long_run(app)
     probe.click("Pause")
-    assert probe.wait_for(lambda: not session.streams.tracker.busy, 30), "the simulation did not stop"
+    stopped = probe.wait_for(lambda: not session.streams.tracker.busy, 30)
+    assert stopped, "the simulation did not stop"
     assert session.exp.status == "tracking stopped by Pause: press Track to simulate it again"
     assert session.exp.result is None  # the partial run is dropped
     assert len(asked) < 900  # 10^6 ticks are 977 slices: it stopped long before its end

@@ -52,7 +52,8 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
         session.tabs.learning.lesson.value = False  # at Iterations per frame: 40 frames
         learn.click()
         assert wait(lambda: session.exp.engine is not None and session.exp.engine.done, 60.0)
-        assert wait(lambda: session.exp.trajectory is not None and not session.streams.learner.running,
+        assert wait(lambda: session.exp.trajectory is not None
+                    and not session.streams.learner.running,
                     60.0)
         assert session.exp.trajectory.metrics["tip_error_p95_m"] <= 1e-6
         page.wait_for_timeout(1000)

@@ -247,7 +247,8 @@ def big_lattice(seconds: float) -> dict[str, float]:
             frames = probe.count("/som/tips", t0)
             key = "start" if not skip else "from_3000"
             out[f"big_lattice_frames_per_s_{key}"] = frames / wall
-            out[f"big_lattice_metrics_per_s_{key}"] = (session.streams.metrics_rate.count - m0) / wall
+            measured_drawn = session.streams.metrics_rate.count - m0
+            out[f"big_lattice_metrics_per_s_{key}"] = measured_drawn / wall
             # every measurement: the drawn frames', the history rows', the timeline's (if any)
             measured = session.exp.engine.measurements - (n0 if session.exp.engine is engine else 0)
             out[f"big_lattice_all_metrics_per_s_{key}"] = measured / wall

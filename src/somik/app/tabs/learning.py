@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase
+from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, ReadoutConfig
 from somik.experiment import Changed
 from somik.readout_methods import READOUT_METHODS, describe_text
 from somik.schedule import PRESETS, preset_name
@@ -48,6 +48,17 @@ NUMBER_FIELDS = ("rows", "cols", "iterations", "seed")
 """The LearningConfig fields shown as whole-number fields under Lattice and readout."""
 EDITOR_FIELDS = ("schedule",)
 """The LearningConfig fields the schedule editor (Preset and Edit phases) shows."""
+
+
+READOUT_LABELS = {"samples": "Readout samples", "refine_steps": "Refinement steps",
+                  "refine_damping": "Refinement damping",
+                  "reach_tolerance_m": "Reach tolerance (m)"}
+"""Labels of the readout's number fields."""
+
+
+def readout_fields() -> tuple[str, ...]:
+    """The ReadoutConfig fields shown as numbers under the Readout dropdown (all but it)."""
+    return tuple(f.name for f in dataclasses.fields(ReadoutConfig) if f.name != "method")
 
 
 def option_fields() -> tuple[str, ...]:
@@ -192,6 +203,12 @@ class LearningTab:
                 hint=describe_text(),  # what each readout's docstring says
             ), lambda v: ctl.do(lambda e: e.set_readout(method=v), keeps_lattice=True),
                 "Readout")
+            self.readout_options = FieldForm(
+                gui, binder, ReadoutConfig, readout_fields(), ctl.exp.config.readout,
+                lambda name, v: ctl.do(lambda e: e.set_readout(**{name: v}),
+                                       keeps_lattice=True),
+                "readout", READOUT_LABELS,
+            )
             self.wrist = bind(gui.add_checkbox(
                 "Wrist lattice", False,
                 hint="Also draw each neuron's wrist point: what competes for a path point",
@@ -288,6 +305,7 @@ class LearningTab:
             for name, handle in self.numbers.items():
                 self.binder.set(handle, getattr(learning, name))
             self.binder.set(self.readout, exp.config.readout.method)
+            self.readout_options.show(exp.config.readout)
             self.options.show(learning)
             self.binder.set(self.preset, preset_name(learning))
             self._show_schedule_rows()
