@@ -290,10 +290,3 @@ def _lattice_metrics(snapshot: object, lat: Neurons) -> dict[str, float]:
     mean = float(np.mean(inner)) if inner.size else 0.0
     out["waypoint_spacing_cv"] = float(np.std(inner) / mean) if mean > 0 else 0.0
     return out
-
-
-def snapshot_metrics(
-    snapshot: object, chain: Chain, path: PtpPath, readout: ReadoutConfig
-) -> dict[str, float]:
-    """The metrics of :func:`read_out` for a snapshot during learning (live plots)."""
-    return read_out(snapshot, chain, path, readout).metrics
