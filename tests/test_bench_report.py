@@ -54,6 +54,12 @@ def test_the_page_names_machine_date_load_and_areas_not_run() -> None:
     # printed text in a text block, the area's own markdown table as it is, then its figures
     assert "```text\na line\n```\n\n| a | b |\n|---|---|\n| 1 | 2 |\n" in text
     assert "| `speedup` | 42 |" in text
+    odd = report.AreaRun("odd", {"objective[Table 1 (`paper`)]": 1.0, "a|b": 2.0}, "", 0.0,
+                         None, None)
+    text = report.page([odd], "somik bench --only odd --write x.md", when=WHEN)
+    assert "| `` objective[Table 1 (`paper`)] `` | 1 |" in text
+    assert "| `a\\|b` | 2 |" in text
+    assert "| load average at the start (1, 5, 15 min) | " in text
     assert "(was" not in text
 
 

@@ -140,6 +140,12 @@ def _printed_markdown(printed: str) -> list[str]:
     return out
 
 
+def _code(name: str) -> str:
+    """``name`` as inline code in a table cell (a name holding backticks gets a double fence)."""
+    name = name.replace("|", "\\|")
+    return f"`` {name} ``" if "`" in name else f"`{name}`"
+
+
 def _value(value: object) -> str:
     if isinstance(value, bool):
         return str(value)
@@ -205,7 +211,7 @@ def page(
             *_printed_markdown(run.printed),
             "| figure | value |",
             "|---|---|",
-            *(f"| `{name}` | {_value(value)} |" for name, value in run.figures.items()),
+            *(f"| {_code(name)} | {_value(value)} |" for name, value in run.figures.items()),
             "",
         ]
     return "\n".join(lines)
