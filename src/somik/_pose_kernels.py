@@ -306,8 +306,8 @@ def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> N
     lower triangle summed column by column of J, its Cholesky factor ``L`` (six reciprocals of
     its diagonal, so the solve divides six times), the two triangular solves, all in local
     numbers (registers, not memory). The operations and their order are those of the loops
-    over a 6 x 6 array this replaces, so the results are the same to the bit; the
-    square-root-free ``L D L^T`` was measured 5 % faster but rounds differently."""
+    over a 6 x 6 array this replaces, so the results are the same to the bit (a
+    square-root-free ``L D L^T`` would round differently)."""
     s00 = s11 = s22 = s33 = s44 = s55 = lam2
     s10 = s20 = s21 = s30 = s31 = s32 = 0.0
     s40 = s41 = s42 = s43 = s50 = s51 = s52 = s53 = s54 = 0.0

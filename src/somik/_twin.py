@@ -8,9 +8,9 @@ code, not a second implementation, so it gives the compiled kernel's results to 
 same IEEE double operations in the same order (numba compiles without fast-math, so nothing is
 reordered or fused) and the same C library for ``math.sin``, ``cos``, ``atan2``, ``acos``,
 ``exp`` (``sqrt`` is correctly rounded in both). The tests compare twin and kernel to the bit
-on whole learning runs. A twin is some hundred times slower than the compiled kernel (about
-1 ms per iteration of a 10 x 10 lattice early in Table 1), fast enough for the few iterations
-of a tab's first frames; the next call after the compile has finished runs compiled.
+on whole learning runs. A twin runs at the interpreter's speed, far slower than the compiled
+kernel but fast enough for the few iterations of a tab's first frames; the next call after the
+compile has finished runs compiled.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
 def wait_for_compiles() -> None:
     """Wait until no other thread holds numba's compiler lock (returns at once where none
     does). For a caller that would rather wait than interpret: ``somik learn``, whose whole run
-    compiled takes a fraction of a second, waits for its compile helper
+    compiled is short, waits for its compile helper
     (:mod:`somik._compile_ahead`) instead of learning on the twins, which would take the
     processor the helper's compile runs on."""
     with global_compiler_lock:

@@ -7,7 +7,7 @@ iteration beyond the last ``until`` keeps using the last phase (Table 1's last r
 "10^4 ~": from 10^4 on, for as long as learning runs). What the number N(t) measures on the
 lattice is ``learning.neighbourhood_n`` (default ``width``: the neurons within N/2 of the
 best-matching unit move, so Table 1's rows 20, 16, 11, 7, 3, 0 each move a different
-neighbourhood on the paper's 10 x 10 lattice; docs/algorithm.md has the measured readings).
+neighbourhood on the paper's 10 x 10 lattice; docs/algorithm.md compares the readings).
 
 A preset (:data:`PRESETS`, :class:`Preset`) is a schedule together with the learning options it
 is meant with (the order the path samples are presented in) and its run length; the CLI
@@ -15,8 +15,7 @@ is meant with (the order the path samples are presented in) and its run length; 
 default reading):
 
 - ``paper``: Table 1 exactly, 2x10^4 iterations, path samples drawn uniformly at random (from
-  every direction). On the paper's scenario (seeds 0-9, medians): 10 % dead units, 91.5 % of the
-  waypoint neurons within 1 cm of the path, lookup tip error p95 6.2 mm.
+  every direction).
 - ``fast``: a compressed schedule of 2000 iterations, for re-learning live while a point is
   dragged: 9 x 9, 5 x 5 and 3 x 3 blocks (N = 8, 4, 2), then the best-matching unit alone with a
   decaying learning rate.
@@ -28,12 +27,11 @@ default reading):
   never decays (0.9). Each sample drags the block that won the previous one a little further
   along, and every new pass starts again at the start, so the neurons pile up where the passes
   begin: the waypoints lie on the path but with a dense part at the start and sparse parts
-  after (seeds 0-9, medians: waypoint spacing CV 6.4 against the paper's 0.43, largest gap 0.63
-  of the path against 0.034). Played to the PD loop as the paper does (one waypoint per equal
-  time step, ``tracking.waypoint_timing = sequence``), the arm crawls through the dense part and
-  jumps across the sparse ones: RMS joint error 9.1 deg against 3.0 (larger on 10 of 10 seeds).
-  With the samples in random order the same rows give CV 1.9 and track about as well as
-  ``paper`` (2.8 deg): making the directions uniform avoids the deflection, as the paper says.
+  after. Played to the PD loop as the paper does (one waypoint per equal time step,
+  ``tracking.waypoint_timing = sequence``), the arm crawls through the dense part and jumps
+  across the sparse ones. With the samples in random order the same rows spread far more
+  evenly: making the directions uniform avoids the deflection, as the paper says
+  (docs/algorithm.md has the figures, ``somik bench --only schedule`` measures them).
 """
 
 from __future__ import annotations

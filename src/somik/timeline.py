@@ -15,9 +15,9 @@ about 3 MB; a 100 x 100 lattice gets fewer frames, as many as fit in ``max_bytes
 snapshots carry no metrics history (the timeline's own :meth:`Timeline.errors` replaces it).
 
 Metrics of kept frames: on a small lattice every kept snapshot measures its own quantisation
-and topographic error and dead units (the paper's 10 x 10 lattice: 400 samples x 100 neurons,
-well under a millisecond). On a large one (more than ``measure_pairs`` sample-neuron pairs;
-100 x 100: 40,000 samples x 10,000 neurons, 50-100 ms, and half the planned frames fall in the
+and topographic error and dead units (the paper's 10 x 10 lattice: 400 samples x 100
+neurons). On a large one (more than ``measure_pairs`` sample-neuron pairs; 100 x 100: 40,000
+samples x 10,000 neurons, ten thousand times the work, and half the planned frames fall in the
 first thousand iterations) a kept snapshot is taken without measuring: it carries the values
 measured last (by the engine's history row, every 500 iterations, or by a frame the stream
 drew, at most ``metrics_rate_hz`` a second) and its ``measured_at`` says at which iteration,
@@ -101,7 +101,7 @@ class Timeline:
         max_frames: Most snapshots kept.
         max_bytes: Most bytes of snapshot arrays kept; a large lattice gets fewer frames.
         should_stop: Asked while the first snapshot is measured (see
-            :meth:`SomEngine.snapshot`: a new 100 x 100 lattice takes about 0.1 s).
+            :meth:`SomEngine.snapshot`: it is long on a large lattice).
         measure_pairs: Most evaluation-sample x neuron pairs (times the model's step cost)
             of a lattice whose kept snapshots measure their own metrics (a larger one keeps
             the last measured ones, see the module docstring); the default 2^22 measures

@@ -4,15 +4,15 @@ One somik server (one worker process of ``somik serve``, see :mod:`somik.app.pro
 the whole server with ``--workers 1``) is one Python process: every one of its tabs' frames
 (learning a step, drawing the lattice, serialising it for the websocket) runs on the one core
 the interpreter uses at a time; a worker's budget is its share of the server's.
-Past that core's capacity every tab slows down together and the total of frames delivered falls
-(20 tabs asking 50 frames/s each got 2 frames/s each, 50 in all, on a loaded 2-core machine),
-the more so as the tabs' frame threads crowd out viser's event loop (see :meth:`FrameBudget.slot`).
+Past that core's capacity every tab slows down together and the total of frames delivered
+falls, the more so as the tabs' frame threads crowd out viser's event loop (see
+:meth:`FrameBudget.slot`).
 :class:`FrameBudget` gives the server a number of frames per second for all its streaming tabs
 together and splits it equally:
 each streaming tab's frame loop runs at ``min(tab rate, budget / streaming tabs)``, so the server
 stays under its capacity and the tabs share it fairly. :class:`RateLimit` lets an event happen
 at most so many times a second and in at most a share of the time (the lattice metrics while
-streaming: on a 100x100 lattice one measurement takes seconds) and counts those it let through.
+streaming: on a 100x100 lattice one measurement is long) and counts those it let through.
 """
 
 from __future__ import annotations

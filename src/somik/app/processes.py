@@ -1,8 +1,8 @@
 """``somik serve`` in worker processes: one listening process, each tab's session in a worker.
 
-One Python process runs one thread of Python at a time: 20 tabs learning at once in one server
-need about 300 frames/s, more than one interpreter delivers (it stalls near one core, each
-tab's frame threads and viser's event loop taking turns). With ``--workers N`` (default: one
+One Python process runs one thread of Python at a time: a classroom of tabs learning at once
+needs more frames than one interpreter delivers (it stalls near one core, each tab's frame
+threads and viser's event loop taking turns). With ``--workers N`` (default: one
 per core this process may use) the process the user starts
 
 - checks and binds ``--host``/``--port`` itself (a taken port or an unusable host is one line,

@@ -11,9 +11,9 @@ signatures). The page itself is never held back.
 The thread holds numba's compiler lock from its first compile to its last, so a tab that opens
 or learns meanwhile never waits for a compile: a kernel it calls that is not compiled yet runs
 as its Python twin (:func:`somik._twin.runnable`, the same code interpreted, results equal to
-the bit), and the first call after the kernel is compiled runs compiled. A tab's first learning
-frame on a fresh install comes about 0.1 s after Learn, as on a warm one. The tracking
-simulation has no twin: interpreted, a 2.5 s run takes about 8 s, longer than its compile, so
+the bit), and the first call after the kernel is compiled runs compiled. So a tab's first
+learning frame on a fresh install comes as soon after Learn as on a warm one. The tracking
+simulation has no twin: interpreted, a run would take longer than its compile, so
 a Track pressed while the warm-up is still compiling waits for it (a trajectory to track needs
 a learned lattice first, by which time the warm-up has usually finished).
 """
@@ -43,7 +43,7 @@ def warm_up(arm: SharedArm) -> None:
     chain.fk(np.zeros(chain.n_joints))
     path = PtpPath.from_config(config.path)
     engine = SomEngine(chain, path, config.learning)
-    engine.load_metrics_kernel()  # a tab's small lattice is measured 5x faster compiled
+    engine.load_metrics_kernel()  # a tab's small lattice is measured by the compiled kernel
     engine.step(min(10, engine.total))
     trajectory = read_out(engine.snapshot(), chain, path, config.readout)
     line = np.stack([path.p_world_start, path.p_world_end])

@@ -76,7 +76,7 @@ def seconds_per_iteration(
     best of ``repeats`` whole runs, the runs taken in turn (one of each, again and again), so
     that a ratio of two compares runs made under the same load of the shared machine (wall
     time would add other processes' work; timed one after the other, a change of load between
-    them moved a ratio by a third)."""
+    them would move the ratio)."""
     for chain, path, learning in runs:  # compile or load the kernels
         learn(chain, path, dataclasses.replace(learning, iterations=300))
     best = [np.inf] * len(runs)

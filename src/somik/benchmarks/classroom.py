@@ -45,7 +45,7 @@ from somik.app.probe import Probe, open_tab, start_learning, wait_until
 from somik.config import SomikConfig
 
 TARGET_FRAMES_PER_S = 15.0
-"""The frames/s a student's tab should receive (the issue's target)."""
+"""The frames/s a student's tab should receive (the target)."""
 
 
 def _free_port() -> int:

@@ -1,8 +1,8 @@
 """Kinematics speed: batched FK and Jacobian of the bundled arm against yourdfpy.
 
-The figure the issue names: forward kinematics of the default arm for 100 configurations, one
-batched call of :meth:`somik.robot.Chain.fk` (every joint frame and the tool) against yourdfpy
-per configuration (``update_cfg`` then ``get_transform`` of the tool frame).
+Forward kinematics of the default arm for 100 configurations, one batched call of
+:meth:`somik.robot.Chain.fk` (every joint frame and the tool) against yourdfpy per configuration
+(``update_cfg`` then ``get_transform`` of the tool frame).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Learning speed: the somik SOM against MiniSom on the same lattice and the same samples.
 
-The figures the issue names: iterations per second of a whole default run (the paper's scenario,
+Measured: iterations per second of a whole default run (the paper's scenario,
 10 x 10 lattice, Table 1, 2x10^4 iterations) of :func:`somik.som.learn`, against MiniSom
 (the ``bench`` extra) training a 10 x 10 map on the same 2x10^4 wrist targets with its own
 ``train`` (bubble neighbourhood, one sample per iteration, in the order drawn); their ratio; the

@@ -1,4 +1,4 @@
-"""The pose model (issue 12): the tool's orientation learned and read out on published arms.
+"""The pose model: the tool's orientation learned and read out on published arms.
 
 - panda and ur5 on a line + slerp path between the tool poses of two configurations near a
   non-singular pose, certified reachable by dense continuation

@@ -36,7 +36,7 @@ TARGETS = {
     "lookup_tip_p95_m": 0.01,
     "waypoints_near_fraction": 0.9,
 }
-"""The issue's targets; every figure is 'at most' the target except the near fraction."""
+"""The targets; every figure is 'at most' the target except the near fraction."""
 
 
 def _step_excess_deg(traj: Trajectory, chain: Chain, arm: PlanarArm, path: PtpPath) -> float:

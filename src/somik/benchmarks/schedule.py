@@ -1,7 +1,7 @@
 """Table 1 and the unsuitable preset, measured: every reading of N(t), ``paper`` against
 ``unsuitable``, and the two waypoint timings of the tracking reference.
 
-The figures issue 10 names, on the paper's scenario (defaults; seeds 0-9, 0-2 with ``quick``):
+Measured on the paper's scenario (defaults; seeds 0-9, 0-2 with ``quick``):
 
 1. Every reading of Table 1's N(t) (``learning.neighbourhood_n``, and the Gaussian
    neighbourhood with the width and radius readings): how many neurons each row 20, 16, 11, 7,
@@ -51,10 +51,10 @@ TABLE_1_N: tuple[float, ...] = (20.0, 16.0, 11.0, 7.0, 3.0, 0.0)
 """Table 1's distinct N(t), row by row."""
 
 WITHIN_TARGET = 0.9
-"""Issue 10's target: at least this fraction of the waypoint neurons within 1 cm of the path."""
+"""The target: at least this fraction of the waypoint neurons within 1 cm of the path."""
 
 LOOKUP_TARGET_M = 0.01
-"""Issue 10's target: lookup tip error p95 at most this, m."""
+"""The target: lookup tip error p95 at most this, m."""
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""How often every long computation asks whether to stop (issue 14: Pause and a closed tab).
+"""How often every long computation asks whether to stop (for Pause and a closed tab).
 
 Every long computation a tab can start takes a ``should_stop`` callback and asks it between
 slices of its work; the target is at least one ask every 100 ms of the computation's own work,
@@ -20,8 +20,9 @@ do not depend on how many iterations came before). The computations:
 - a live re-learn of the same lattice: the whole schedule (a typed change or a release) and the
   ``fast`` schedule a drag learns, to the end;
 - the refined readout of a 100 x 100 lattice with 100,000 samples (the most allowed; its lookup
-  alone takes about 100 s), and its end on the default 10 x 10 lattice with the same samples
-  and one refinement step (the end of a readout depends on its samples, not its lattice);
+  alone is too long to run to the end), and its end on the default 10 x 10 lattice with the
+  same samples and one refinement step (the end of a readout depends on its samples, not its
+  lattice);
 - Track of 10^6 control ticks (the most simulated: 10 s at 100 kHz);
 - one Tune trial on the 100 x 100 lattice (started, and one of the ``fast`` schedule to the end);
 - the pose model learning panda's tool pose on a 100 x 100 lattice (example-robot-data).
@@ -62,10 +63,10 @@ from somik.timeline import Timeline
 from somik.tracking import MAX_TICKS, simulate
 
 TARGET_MS = 100.0
-"""Longest stretch without an ask that the issue allows, ms of the computation's own work."""
+"""Longest stretch without an ask allowed, ms of the computation's own work."""
 
 CLOSE_TARGET_S = 1.0
-"""Longest time from a closed tab to the end of its work that the issue allows, s."""
+"""Longest time allowed from a closed tab to the end of its work, s."""
 
 FRAME_ITERATIONS = 1000
 """The most iterations a learning frame of the stream takes (the GUI's speed slider)."""

@@ -1,5 +1,5 @@
-"""Schedule search figures (``somik bench --only tune``): the issue's 30 trials x 3 seeds of the
-paper's scenario, two processes on one SQLite study, and the tuned schedule against Table 1 and
+"""Schedule search figures (``somik bench --only tune``): 30 trials x 3 seeds of the paper's
+scenario, two processes on one SQLite study, and the tuned schedule against Table 1 and
 ``unsuitable`` on seeds the search never saw.
 
 - Search time: an in-memory study of the default configuration (10 x 10 lattice, 2x10^4
