@@ -1,4 +1,4 @@
-"""The README's 5-minute tour in a real browser (Debian's Chromium through Playwright).
+"""The 5-minute tour (README; in full in docs/app.md) in Chromium through Playwright.
 
 Follows the tour's steps on the defaults: Learn at lesson pace (the phase named on the page),
 scrub the recorded learning time (the lattice picture changes, nothing is learned again), the
