@@ -81,7 +81,7 @@ def test_a_new_tab_compiles_nothing() -> None:
     assert result["error"] == "None"
     assert result["frames"] > 1 and result["tracked"]
     before, after = result["before"], result["after"]
-    assert len(before["somik.robot._fk_kernel"]) == 1
+    assert len(before["somik.robot.chain._fk_kernel"]) == 1
     assert len(before["somik._kernels.train_planar"]) == 1
     assert after == before
 

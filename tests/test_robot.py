@@ -14,6 +14,7 @@ from somik.benchmarks import kinematics
 from somik.data import data_root
 from somik.errors import SomikError, UrdfError
 from somik.robot import MeshWarning, load_chain, load_urdf_model, planar_view, resolve_mesh
+from somik.robot import urdf as robot_urdf
 
 # A 6-joint arm unlike the paper's: offsets, rotated origins, non-axis-aligned axes, a
 # continuous joint, fixed joints between actuated ones, a side branch and off-chain links.
@@ -359,7 +360,7 @@ def test_not_a_urdf(tmp_path: Path, text: str, message: str) -> None:
 
 def test_oversized_file_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = write(tmp_path, minimal_urdf())
-    monkeypatch.setattr(robot, "MAX_URDF_BYTES", 100)
+    monkeypatch.setattr(robot_urdf, "MAX_URDF_BYTES", 100)
     with pytest.raises(UrdfError, match=r"bytes; at most 100 are read"):
         load_urdf_model(path)
 
@@ -519,7 +520,7 @@ def test_ros_layout_urdf_loads_its_meshes_and_warns_about_escapes(
 def test_oversized_mesh_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "big.stl").write_bytes(b"x" * 101)
     assert resolve_mesh("big.stl", tmp_path) == (tmp_path / "big.stl").resolve()
-    monkeypatch.setattr(robot, "MAX_MESH_BYTES", 100)
+    monkeypatch.setattr(robot_urdf, "MAX_MESH_BYTES", 100)
     assert resolve_mesh("big.stl", tmp_path) is None
 
 

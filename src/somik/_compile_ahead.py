@@ -71,9 +71,9 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
          (a(2), a(2), a(2), arm, f8, arm, arm, a(2), a(1), a(1), a(1), b1, b1, f8, b1, b1)),
         ("somik._kernels", "wrist_positions", (a(2), arm, f8)),
         ("somik._kernels", "tip_positions", (a(2), arm, f8)),
-        ("somik.robot", "_fk_kernel",
+        ("somik.robot.chain", "_fk_kernel",
          (a(3, readonly=True), a(2, readonly=True), a(2, readonly=True), a(2), a(4))),
-        ("somik.robot", "_jacobian_kernel", (a(4), a(2, readonly=True), a(3))),
+        ("somik.robot.chain", "_jacobian_kernel", (a(4), a(2, readonly=True), a(3))),
     ]  # fmt: skip
 
 
