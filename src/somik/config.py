@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 from somik.errors import ConfigError, ScheduleError, SomikError
-from somik.readout_methods import READOUT_METHODS
 
 MAX_NEURONS = 10_000
 """Largest lattice (rows x cols) accepted: 10^4 neurons keeps one learning step well under a
@@ -100,8 +99,13 @@ BOOL_CHOICES: dict[object, dict[bool, str]] = {Orient: {True: "auto", False: "no
 """Choices that were once true/false: what an old configuration's boolean means
 (``orient = true`` is the default, ``false`` is none)."""
 
+READOUT_METHODS: tuple[str, ...] = ("waypoints", "lookup", "refined")
+"""The readout names (``readout.method``'s choices), in the order they are listed: the
+registry :data:`somik.readout_methods.READOUTS` holds one function for each (a test checks the
+two against each other)."""
+
 ReadoutMethod = Literal[READOUT_METHODS]  # type: ignore[valid-type]
-"""The readout names (``readout.method``): the registry :data:`somik.readout_methods.READOUTS`."""
+"""The readout names (``readout.method``)."""
 
 WaypointTiming = Literal["sequence", "s"]
 """When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""

@@ -10,8 +10,8 @@ the :class:`~somik.config.ReadoutConfig` and ``should_stop``, and returns a
 :class:`~somik.readout.Trajectory` with its metrics.
 
 A new readout is one function here, decorated with ``@readout("name")``; its docstring's first
-paragraph says what it does (docs/architecture.md). This module depends on nothing but numpy
-and the models' protocol (by its methods), so the configuration can list its names.
+paragraph says what it does (docs/architecture.md), and its name is added to
+:data:`somik.config.READOUT_METHODS` (``readout.method``'s choices; exported here too).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from somik.config import READOUT_METHODS as READOUT_METHODS  # the names, exported here too
 from somik.errors import stop_if_asked
 
 if TYPE_CHECKING:
@@ -148,10 +149,6 @@ def refined(
     stop_if_asked(should_stop, "readout")
     q = model.refine(q0, t, neurons, readout, should_stop, counts)
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)
-
-
-READOUT_METHODS: tuple[str, ...] = tuple(READOUTS)
-"""The readout names, in the registry's order (``readout.method``'s choices)."""
 
 
 def describe() -> dict[str, str]:

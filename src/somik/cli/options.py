@@ -9,7 +9,8 @@ from typing import Annotated, Any
 import tyro
 
 from somik.arms import PUBLISHED_ARMS, RobotName
-from somik.readout_methods import READOUT_METHODS, describe_text
+from somik.config import READOUT_METHODS
+from somik.readout_methods import describe_text
 
 
 def option(metavar: str) -> Any:
