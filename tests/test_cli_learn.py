@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
+from somik.arms import ArmSetup
 from somik.cli import main, run
 from somik.cli.learn import effective_config, run_learning
 from somik.config import LearningConfig, SomikConfig, load_config, loads_config
 from somik.path import PtpPath
-from somik.robot import load_chain
 from somik.schedule import PRESETS, apply_preset
 
 SHORT = ["--schedule", "fast", "--iterations", "300", "--quiet"]
@@ -115,8 +115,7 @@ def test_config_file_then_options(tmp_path: Path) -> None:
 def test_progress_bar_in_chunks() -> None:
     cfg = effective_config(SomikConfig(), schedule="fast", iterations=90)
     stream = io.StringIO()
-    chain, path = load_chain(), PtpPath.from_config(cfg.path)
-    snap, seconds = run_learning(chain, path, cfg, stream, chunks=4)
+    snap, seconds = run_learning(ArmSetup.load(cfg), stream, chunks=4)
     text = stream.getvalue()
     assert snap.iteration == 90 and seconds > 0
     updates = text.split("\r")[1:]

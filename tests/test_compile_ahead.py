@@ -272,13 +272,13 @@ def test_numpy_metrics_equal_the_kernel_on_random_lattices_with_repeated_neurons
 
 _METRICS_CHOICE = """
 from somik import _kernels
-from somik.arms import arm_setup
+from somik.arms import ArmSetup
 from somik.config import SomikConfig
-from somik.path import PtpPath
 from somik.som import SomEngine, lattice_metrics_part_for
 
-config, chain = arm_setup(SomikConfig())
-engine = SomEngine(chain, PtpPath.from_config(config.path), config.learning)
+setup = ArmSetup.load(SomikConfig())
+engine = SomEngine(setup.chain, setup.path, setup.config.learning,
+                   model=setup.model(setup.path, setup.config.learning))
 assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part_numpy
 assert lattice_metrics_part_for(4096, 10_000) is _kernels.lattice_metrics_part
 engine.step(700)

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from somik import metrics_table
+from somik.arms import ArmSetup
 from somik.cli import main
 from somik.config import TABLE_1, LearningConfig, SomikConfig, TrackingConfig
 from somik.errors import SomikError
 from somik.figures import (
     FIG5_ITERATIONS,
     FIGURE_FILES,
-    Setup,
     calculated_trajectories,
     learning_process,
     make_figures,
@@ -43,8 +43,8 @@ QUICK = SomikConfig(
 
 
 @pytest.fixture(scope="module")
-def setup() -> Setup:
-    return Setup.load(SomikConfig())
+def setup() -> ArmSetup:
+    return ArmSetup.load(SomikConfig())
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +65,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 # Fig. 5
 
 
-def test_learning_process_shows_exactly_the_papers_iterations(setup: Setup) -> None:
+def test_learning_process_shows_exactly_the_papers_iterations(setup: ArmSetup) -> None:
     data = learning_process(setup)
     assert FIG5_ITERATIONS == (0, 100, 500, 1_000, 2_000, 5_000, 10_000, 20_000)
     assert data.iterations.tolist() == list(FIG5_ITERATIONS)
@@ -80,7 +80,7 @@ def test_learning_process_shows_exactly_the_papers_iterations(setup: Setup) -> N
     assert data.quantisation_error[-1] < data.quantisation_error[0] / 50
 
 
-def test_learning_process_frames_are_the_engines_lattice(setup: Setup) -> None:
+def test_learning_process_frames_are_the_engines_lattice(setup: ArmSetup) -> None:
     data = learning_process(setup, (0, 100, 700))
     engine = SomEngine(setup.chain, setup.path, setup.config.learning)
     for k, it in enumerate((0, 100, 700)):
@@ -97,7 +97,7 @@ def test_learning_process_frames_are_the_engines_lattice(setup: Setup) -> None:
 
 
 @pytest.mark.parametrize("iterations", [(), (0, 0), (100, 50), (-1, 5), (0, 20_001)])
-def test_learning_process_refuses_bad_iterations(setup: Setup, iterations: tuple) -> None:
+def test_learning_process_refuses_bad_iterations(setup: ArmSetup, iterations: tuple) -> None:
     with pytest.raises(SomikError, match=r"increase within \[0, 20000\]"):
         learning_process(setup, iterations)
 
@@ -106,7 +106,7 @@ def test_learning_process_refuses_bad_iterations(setup: Setup, iterations: tuple
 # Fig. 6, Fig. 7 and the tip errors
 
 
-def test_calculated_trajectories_are_the_waypoints_readouts(setup: Setup) -> None:
+def test_calculated_trajectories_are_the_waypoints_readouts(setup: ArmSetup) -> None:
     data = calculated_trajectories(setup)
     assert data.presets == ("paper", "unsuitable")
     for k, name in enumerate(data.presets):
@@ -125,7 +125,7 @@ def test_calculated_trajectories_are_the_waypoints_readouts(setup: Setup) -> Non
     assert data.spacing_cv[unsuitable] == pytest.approx(np.std(gaps) / np.mean(gaps))
 
 
-def test_tip_errors_follow_the_readouts(setup: Setup) -> None:
+def test_tip_errors_follow_the_readouts(setup: ArmSetup) -> None:
     trajectories = readouts(setup, trained(setup))
     data = tip_errors(trajectories)
     assert data.methods == ("waypoints", "lookup", "refined")
@@ -151,7 +151,7 @@ def test_figures_are_pngs_of_a_sensible_size(quick_figures: dict[str, Path]) -> 
 def test_same_seed_gives_the_same_data_and_bytes(
     quick_figures: dict[str, Path], tmp_path: Path
 ) -> None:
-    setup = Setup.load(QUICK)
+    setup = ArmSetup.load(QUICK)
     # the data of every figure, computed again from the seed: identical arrays
     a, b = learning_process(setup, (0, 100, 2_000)), learning_process(setup, (0, 100, 2_000))
     np.testing.assert_array_equal(a.tip, b.tip)
@@ -167,8 +167,8 @@ def test_same_seed_gives_the_same_data_and_bytes(
 
 def test_another_seed_gives_another_lattice() -> None:
     other = dataclasses.replace(QUICK, learning=dataclasses.replace(QUICK.learning, seed=7))
-    data = learning_process(Setup.load(other), (0,))
-    base = learning_process(Setup.load(QUICK), (0,))
+    data = learning_process(ArmSetup.load(other), (0,))
+    base = learning_process(ArmSetup.load(QUICK), (0,))
     assert not np.allclose(data.tip, base.tip)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from somik.arms import arm_setup, default_path, published_urdf, with_robot
+from somik.arms import ArmSetup, default_path, published_urdf, with_robot
 from somik.config import LearningConfig, ReadoutConfig, SomikConfig
 from somik.errors import ConfigError, Stopped
 from somik.models import ArmModel, PlanarModel, PointModel, PoseModel, model_for
@@ -45,6 +45,11 @@ BMU = 5
 
 S_TARGET = 0.5
 """The path sample learned in the one-step tests."""
+
+
+def default_path_of(chain: Chain) -> PtpPath:
+    """The arm's default path (somik.arms.default_path for the model of a path not chosen)."""
+    return PtpPath.from_config(default_path(chain, model_for(chain, None, LearningConfig())))
 
 
 def _planar_wrist(model: PlanarModel, theta: np.ndarray) -> np.ndarray:
@@ -168,7 +173,7 @@ def _pose_lattice(model: PoseModel, path: PtpPath) -> np.ndarray:
 
 def _panda_pose() -> tuple[ArmModel, PtpPath]:
     chain = load_chain(*published_urdf("panda"))
-    path = PtpPath.from_config(default_path(chain))
+    path = default_path_of(chain)
     R = chain.fk(home_pose(chain)[None])[0, -1, :3, :3]
     turned = R @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # 90 deg
     return PoseModel(chain, 0.1), PtpPath(path.p_world_start, path.p_world_end, 0.0, 0.0, R,
@@ -199,7 +204,7 @@ def _bundled() -> tuple[ArmModel, PtpPath]:
 
 def _xarm7() -> tuple[ArmModel, PtpPath]:
     chain = load_chain(*published_urdf("xarm7"))
-    return PointModel(chain), PtpPath.from_config(default_path(chain))
+    return PointModel(chain), default_path_of(chain)
 
 
 CASES = [
@@ -372,8 +377,8 @@ fingerprint of its residuals, from the seed-0 lattices above."""
 
 def _setup(name: str) -> tuple[Chain, PtpPath, SomikConfig]:
     config = SomikConfig() if name == "bundled" else with_robot(SomikConfig(), name=name)
-    config, chain = arm_setup(config)
-    return chain, PtpPath.from_config(config.path), config
+    setup = ArmSetup.load(config)
+    return setup.chain, setup.path, setup.config
 
 
 @pytest.mark.parametrize("seed", sorted(PAPER_LATTICES))
@@ -480,7 +485,7 @@ def _refined_on(chain: Chain, path: PtpPath, learning: LearningConfig | None = N
 @pytest.mark.parametrize("name", ["panda", "ur5"])
 def test_refined_readout_is_exact_on_published_arms(name: str) -> None:
     chain = load_chain(*published_urdf(name))
-    path = PtpPath.from_config(default_path(chain))
+    path = default_path_of(chain)
     traj = _refined_on(chain, path)
     assert traj.metrics["unreachable_fraction"] == 0.0  # the default path is reachable
     assert traj.metrics["tip_error_p95_m"] <= 1e-6

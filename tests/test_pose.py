@@ -11,7 +11,7 @@ import pytest
 
 from somik import _pose_kernels as pk
 from somik.arms import published_urdf
-from somik.config import TABLE_1, LearningConfig, ReadoutConfig
+from somik.config import TABLE_1, LearningConfig, ReadoutConfig, SomikConfig
 from somik.models import PointModel, PoseModel
 from somik.models.pose_refine import (
     pose_path,
@@ -429,10 +429,10 @@ def test_the_pose_model_starts_in_the_middle_of_the_limits_and_reaches_the_path(
     quarter of each joint's range (uniform: eq. (6) itself, the planar model's auto); on panda's
     default path nearly every neuron then ends on the path, where eq. (6)'s uniform starts
     leave about a third stranded against a joint limit (docs/algorithm.md)."""
-    from somik.arms import default_path
+    from somik.arms import ArmSetup, with_robot
 
-    chain = arm("panda")
-    path = PtpPath.from_config(default_path(chain))
+    setup = ArmSetup.load(with_robot(SomikConfig(), name="panda"))
+    chain, path = setup.chain, setup.path
     middle = SomEngine(chain, path, LearningConfig())
     uniform = SomEngine(chain, path, LearningConfig(initial_angles="uniform"))
     assert middle.model.initial_angles == "middle" and uniform.model.kind == "pose"

@@ -13,15 +13,24 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from somik.config import PathConfig, ReadoutConfig
+from somik import readout
+from somik.config import LearningConfig, PathConfig, ReadoutConfig
 from somik.errors import SomikError
+from somik.models import model_for
 from somik.models.joints import into_limits, unwrap
 from somik.path import PtpPath
-from somik.readout import Trajectory, read_out
+from somik.readout import Trajectory
 from somik.readout_methods import READOUT_METHODS
 from somik.robot import Chain, PlanarArm, load_chain, paper_arm, planar_view
 
 METHODS = READOUT_METHODS
+
+
+def read_out(snap, chain: Chain, path: PtpPath, config: ReadoutConfig, **kwargs) -> Trajectory:
+    """:func:`somik.readout.read_out` of a hand-set lattice (no model of its own), read out by
+    the model the chain learns the path with."""
+    model = getattr(snap, "model", None) or model_for(chain, path, LearningConfig())
+    return readout.read_out(snap, chain, path, config, model=model, **kwargs)
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import pytest
 from lxml import etree
 
 from somik import arms
-from somik.arms import PUBLISHED_ARMS, arm_setup, default_path, published_urdf, reach
+from somik.arms import PUBLISHED_ARMS, ArmSetup, default_path, published_urdf, reach
 from somik.cli import run as run_somik
 from somik.config import LearningConfig, RobotConfig, SomikConfig
 from somik.models import model_for
@@ -135,31 +135,33 @@ def test_general_arms_are_not_of_the_papers_type() -> None:
 
 @pytest.mark.parametrize("name", ["panda", "ur5", "so100"])
 def test_default_path_starts_at_home_and_is_a_quarter_reach_long(name: str) -> None:
-    config, chain = arm_setup(SomikConfig(robot=RobotConfig(name=name)))
+    setup = ArmSetup.load(SomikConfig(robot=RobotConfig(name=name)))
+    config, chain = setup.config, setup.chain
     path = config.path
     np.testing.assert_allclose(path.start, chain.tool_position(home_pose(chain)), atol=1e-12)
     assert math.dist(path.start, path.end) == pytest.approx(0.25 * reach(chain))
-    assert config.path == default_path(chain)
+    assert config.path == default_path(chain, model_for(chain, None, LearningConfig()))
+    assert config.path == setup.default_path
     configured = SomikConfig(robot=RobotConfig(name=name))
     configured = configured.__class__(robot=configured.robot, path=path.__class__(
         start=(0.3, 0.1, 0.4), end=(0.3, -0.1, 0.4)))
-    assert arm_setup(configured)[0].path == configured.path  # a configured path is kept
+    assert ArmSetup.load(configured).config.path == configured.path  # a configured path is kept
 
 
 @pytest.mark.parametrize("name", ["panda", "ur5", "so100", "xarm7"])
 def test_the_default_path_is_built_for_the_model_that_learns_it(name: str) -> None:
-    """default_path asks model_for (a path not chosen yet): the planar model's arms get a
-    principal axis and a path their waist and pitch joints reach, the others none; the model
-    of the path it gives is the model it was built for."""
+    """default_path is built for the model of a path not chosen yet: the planar model's arms
+    get a principal axis and a path their waist and pitch joints reach, the others none; the
+    model of the path it gives is the model it was built for."""
     chain = load_chain(*published_urdf(name))
-    path = default_path(chain)
     before = model_for(chain, None, LearningConfig())
+    path = default_path(chain, before)
     after = model_for(chain, PtpPath.from_config(path), LearningConfig())
     assert type(before) is type(after)
     has_axis = (path.phi_start_deg, path.phi_end_deg) != (0.0, 0.0)
     assert has_axis == (before.plane() is not None) == (name in ("ur5", "so100"))
     # with orient none the same path (the planar rule does not depend on it)
-    assert default_path(chain, learning=LearningConfig(orient="none")) == path
+    assert default_path(chain, model_for(chain, None, LearningConfig(orient="none"))) == path
 
 
 @pytest.mark.parametrize("name", ["ur5", "so100"])
@@ -245,7 +247,8 @@ def test_an_arm_without_a_default_path_keeps_the_papers_with_one_warning_line(
 def test_a_singular_home_pose_is_nudged_so_the_whole_path_is_reached(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    config, chain = arm_setup(SomikConfig(robot=RobotConfig(name="kinova")))
+    setup = ArmSetup.load(SomikConfig(robot=RobotConfig(name="kinova")))
+    config, chain = setup.config, setup.chain
     home = home_pose(chain)  # the stretched candle: no sideways motion of the tool point
     assert np.linalg.svd(chain.jacobian(home)[:3], compute_uv=False).min() < 1e-9
     start = np.array(config.path.start)

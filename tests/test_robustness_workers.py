@@ -250,11 +250,11 @@ def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> N
     Stop and a closed tab end it inside the learning run, the readout and the tracking run,
     at whichever of their asks it comes."""
     from somik import tune
+    from somik.arms import ArmSetup
     from somik.errors import Stopped
-    from somik.figures import Setup
 
     config = SomikConfig(learning=LearningConfig(rows=30, cols=30, iterations=3000))
-    setup = Setup.load(config)
+    setup = ArmSetup.load(config)
     asked: list[int] = []
     tune.measure(setup, config.learning, should_stop=lambda: asked.append(1) and False)
     stopped_in = set()
@@ -303,12 +303,12 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
     """A pose neuron costs 8 planar ones to compare: its lattice metrics are measured in parts
     of 4096 / 8 samples (4096 took 250 ms on a 100 x 100 lattice), the numbers of one call."""
     import somik.som as som
-    from somik.arms import arm_setup, robots_data_root, with_robot
+    from somik.arms import ArmSetup, robots_data_root, with_robot
 
     if robots_data_root() is None:
         pytest.skip("example-robot-data is not installed")
-    config, chain = arm_setup(with_robot(SomikConfig(), name="panda"))
-    path = PtpPath.from_config(config.path)
+    setup = ArmSetup.load(with_robot(SomikConfig(), name="panda"))
+    config, chain, path = setup.config, setup.chain, setup.path
     learning = LearningConfig(rows=30, cols=30, iterations=300, orient=config.learning.orient)
     engine = SomEngine(chain, path, learning)
     assert engine.model.step_cost == 8 and len(engine._eval) == 3600
@@ -330,7 +330,7 @@ def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch
     blocks of samples with should_stop asked between them, and gives the trajectory of one
     batch to the bit (the planar model's refinement and the pose model's)."""
     import somik.models.joints as joints
-    from somik.arms import arm_setup, robots_data_root, with_robot
+    from somik.arms import ArmSetup, robots_data_root, with_robot
     from somik.config import ReadoutConfig
     from somik.readout import read_out
 
@@ -339,8 +339,8 @@ def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch
         if robots_data_root() is None:
             pytest.skip("example-robot-data is not installed")
         config = with_robot(config, name=arm)
-    config, chain = arm_setup(config)
-    path = PtpPath.from_config(config.path)
+    setup = ArmSetup.load(config)
+    config, chain, path = setup.config, setup.chain, setup.path
     learning = dataclasses.replace(config.learning, rows=12, cols=12, iterations=1500)
     snapshot = SomEngine(chain, path, learning).run()
     readout = ReadoutConfig(samples=1000, refine_steps=6)

@@ -14,6 +14,7 @@ import optuna
 import pytest
 
 from somik import tune
+from somik.arms import ArmSetup
 from somik.cli import main, run
 from somik.config import (
     TABLE_1,
@@ -23,7 +24,6 @@ from somik.config import (
     dumps_config,
     load_config,
 )
-from somik.figures import Setup
 from somik.schedule import load_schedule
 
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
@@ -33,8 +33,8 @@ SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 
 @pytest.fixture(scope="module")
-def setup() -> Setup:
-    return Setup.load(TINY)
+def setup() -> ArmSetup:
+    return ArmSetup.load(TINY)
 
 
 def quiet_optuna() -> None:
@@ -75,13 +75,13 @@ def test_schedule_of_keeps_phases_distinct_on_a_short_run() -> None:
 # -- studies -------------------------------------------------------------------------------------
 
 
-def run_study(setup: Setup, settings: tune.TuneConfig, **kwargs) -> tuple[optuna.Study, object]:
+def run_study(setup: ArmSetup, settings: tune.TuneConfig, **kwargs) -> tuple[optuna.Study, object]:
     quiet_optuna()
     study = tune.open_study(TINY, settings, tune.open_storage(None), "test")
     return study, tune.search(study, TINY, settings, setup=setup, **kwargs)
 
 
-def test_a_short_study_beats_unsuitable(setup: Setup) -> None:
+def test_a_short_study_beats_unsuitable(setup: ArmSetup) -> None:
     settings = tune.TuneConfig(trials=8, seeds=2)
     _, best = run_study(setup, settings)
     seeds = settings.seed_list(TINY.learning)
@@ -93,7 +93,7 @@ def test_a_short_study_beats_unsuitable(setup: Setup) -> None:
     assert best.learning.iterations == TINY.learning.iterations
 
 
-def test_the_best_is_no_worse_than_the_reference_on_each_guarded_term(setup: Setup) -> None:
+def test_the_best_is_no_worse_than_the_reference_on_each_guarded_term(setup: ArmSetup) -> None:
     settings = tune.TuneConfig(trials=8, seeds=2)
     study, best = run_study(setup, settings)
     reference = study.trials[0]
@@ -144,7 +144,7 @@ def test_best_of_skips_a_lower_objective_that_is_worse_than_the_reference() -> N
     assert (best.number, best.value, best.quality) == (2, 0.9, better)
 
 
-def test_trials_are_reproducible_with_one_worker(setup: Setup) -> None:
+def test_trials_are_reproducible_with_one_worker(setup: ArmSetup) -> None:
     settings = tune.TuneConfig(trials=4, seeds=1, sampler_seed=7)
     a, _ = run_study(setup, settings)
     b, _ = run_study(setup, settings)
@@ -154,7 +154,7 @@ def test_trials_are_reproducible_with_one_worker(setup: Setup) -> None:
     assert [t.params for t in c.trials][1:] != [t.params for t in a.trials][1:]
 
 
-def test_stop_ends_the_search_within_one_trial(setup: Setup) -> None:
+def test_stop_ends_the_search_within_one_trial(setup: ArmSetup) -> None:
     asked = []
     reports = []
 
@@ -171,14 +171,14 @@ def test_stop_ends_the_search_within_one_trial(setup: Setup) -> None:
     assert [r.number for r in reports] == [0, 1] and reports[0].value == best.value
 
 
-def test_options_search_the_lattice_choices(setup: Setup) -> None:
+def test_options_search_the_lattice_choices(setup: ArmSetup) -> None:
     study, best = run_study(setup, tune.TuneConfig(trials=3, seeds=1, options=True))
     for name in tune.OPTION_FIELDS:
         assert name in study.trials[-1].params
         assert getattr(best.learning, name) == study.best_trial.params[name]
 
 
-def test_a_study_refuses_another_objective_or_scenario(setup: Setup) -> None:
+def test_a_study_refuses_another_objective_or_scenario(setup: ArmSetup) -> None:
     storage = tune.open_storage(None)
     settings = tune.TuneConfig(trials=1, seeds=1)
     tune.open_study(TINY, settings, storage, "s")

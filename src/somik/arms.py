@@ -11,22 +11,36 @@ path inside that arm's own workspace unless one is configured (see :func:`defaul
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 import math
 import os
+import threading
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from somik.config import LearningConfig, PathConfig, SomikConfig
 from somik.data import bundled_urdf
 from somik.errors import ConfigError, UrdfError
-from somik.models import model_for
-from somik.robot import DEFAULT_TOOL_FRAME, Chain, PlanarArm, home_pose, load_chain, position_ik
+from somik.models import MODEL_OPTIONS, ArmModel, model_for
+from somik.models.plane import ArmPlane
+from somik.path import PtpPath
+from somik.robot import (
+    DEFAULT_TOOL_FRAME,
+    Chain,
+    MeshWarning,
+    chain_from_model,
+    end_links,
+    home_pose,
+    load_chain,
+    load_urdf_model,
+    position_ik,
+)
 
 ROBOTS_PACKAGE = "example-robot-data"
 """The Python distribution holding the published arms' URDFs and meshes."""
@@ -178,29 +192,13 @@ _DIRECTIONS = ((0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 
 """Directions tried, in order, for the default path: down, then each horizontal, then up."""
 
 
-def _turns_into(angle: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Whether each angle, or one of its shifts by a whole turn, lies within its limits."""
-    return np.any([(angle + k * 2.0 * math.pi >= lower) & (angle + k * 2.0 * math.pi <= upper)
-                   for k in (-1, 0, 1)], axis=0)
-
-
-def _closed_form_ok(arm: PlanarArm, p_world: np.ndarray, phi: np.ndarray, elbow: int) -> bool:
-    """Whether every point is reached with its principal axis on the ``elbow`` branch by the
-    closed form, within the joint limits (the readout's test of reachability)."""
-    azimuth, r, z = arm.to_plane(p_world)
-    theta, reachable = arm.ik(r, z, phi, elbow)
-    inside = np.all(_turns_into(theta, arm.lower, arm.upper), axis=-1)
-    waist = _turns_into(azimuth, arm.waist_lower, arm.waist_upper)
-    return bool(np.all(reachable & inside & waist))
-
-
 def default_path(
     chain: Chain,
+    model: ArmModel,
     fraction: float = 0.25,
     samples: int = 11,
     tolerance_m: float = 1e-6,
     singular_m_per_rad: float = 1e-3,
-    learning: LearningConfig | None = None,
 ) -> PathConfig:
     """A straight path inside the arm's own workspace (for an arm other than the paper's).
 
@@ -214,14 +212,14 @@ def default_path(
     z >= 0) and for which ``samples`` evenly spaced points of the line
     (both ends included) are each reached within ``tolerance_m`` by joint angles within the
     limits (damped least squares from the home pose, continued along the line, each step also
-    tried from the previous solution nudged by 0.1 rad per joint). The path is built for the
-    model that will learn it (:func:`somik.models.model_for` of the chain, a path that gives
-    no orientation and ``learning``, default :class:`~somik.config.LearningConfig`: the one
-    place an arm is classified): where that model has an arm plane (the paper's type, the
-    planar model) only the waist and the planar joints move, the principal axis runs from the
-    home pose's to that of the solution at the end, and every sample must also be reached
-    with its principal axis by the closed form on the home pose's elbow branch; otherwise
-    every joint moves and the principal axis is 0.
+    tried from the previous solution nudged by 0.1 rad per joint). The path is built for
+    ``model``, the model that will learn it (:meth:`ArmSetup.model` of a path not chosen yet):
+    the joints it moves are the model's :meth:`~somik.models.base.ArmModel.path_joints`, and
+    its principal axis :meth:`~somik.models.base.ArmModel.path_axis`, which may also refuse
+    the line (the planar model: the waist and the planar joints move, the principal axis runs
+    from the home pose's to that of the solution at the end, and every sample must also be
+    reached with its principal axis by the closed form on the home pose's elbow branch; any
+    other: every joint moves and the principal axis is 0).
 
     Raises:
         UrdfError: no direction gives a reachable line (the message says so).
@@ -233,10 +231,7 @@ def default_path(
             f"the arm reaches {reach(chain):.3g} m, too little for a default path; give the "
             f"path with --start and --end"
         )
-    plane = model_for(chain, None, LearningConfig() if learning is None else learning).plane()
-    arm = None if plane is None else plane.arm
-    cols = (np.arange(chain.n_joints) if arm is None
-            else np.array([arm.waist_index, *arm.planar_indices]))
+    cols = model.path_joints()
     s = np.linspace(0.0, 1.0, samples)
     nudge = np.zeros(chain.n_joints)
     nudge[cols] = 0.1 * (-1.0) ** np.arange(len(cols))  # rad, alternating
@@ -262,13 +257,9 @@ def default_path(
             q = q_new
         if not ok:
             continue
-        phi = (0.0, 0.0)
-        if arm is not None:
-            theta_home = arm.theta_of(q_home)
-            phi = (float(arm.phi(theta_home)), float(arm.phi(arm.theta_of(q))))
-            elbow = -1 if np.sin(theta_home[1]) < 0 else 1
-            if not _closed_form_ok(arm, points, phi[0] + s * (phi[1] - phi[0]), elbow):
-                continue
+        phi = model.path_axis(q_home, q, points, s)
+        if phi is None:
+            continue
         return PathConfig(
             start=tuple(float(v) for v in p_start),
             end=tuple(float(v) for v in p_end),
@@ -285,38 +276,205 @@ class PathWarning(UserWarning):
     """No default path was found inside a foreign arm's workspace; the paper's is used."""
 
 
-def is_foreign(config: SomikConfig) -> bool:
-    """Whether the configured arm is another than the bundled arm of the paper."""
-    if not config.robot.urdf:
-        return False
+@dataclass(frozen=True, eq=False)
+class ArmSetup:
+    """The arm a configuration runs on, loaded once: what the commands, the figures, the
+    search, the benchmarks and the app all take (:meth:`load`).
+
+    Attributes:
+        config: The configuration resolved: ``robot.name`` turned into its URDF and tool frame
+            (:func:`resolve_robot`), the tool frame chosen where :meth:`load` chose it, and a
+            foreign arm's path still at the paper's default replaced by :attr:`default_path`
+            (so a configuration saved from it states the path used).
+        chain: The serial chain to ``config.robot.tool_frame``.
+        tool_frames: The end links offered as the tool frame: the chain's first, then the other
+            leaves of the URDF's tree ending a chain of the same joints (one only where the
+            tree does not branch).
+        foreign: Whether the arm is another than the bundled arm of the paper.
+        urdf_model: The :class:`yourdfpy.URDF` with its visual meshes, what the app draws
+            (loaded with ``meshes=True``); None without meshes or when there is nothing to draw.
+        warnings: The messages of loading: meshes left out, the tool frame chosen, no default
+            path found (each also given to ``warn`` or warned about as it happened).
+    """
+
+    config: SomikConfig
+    chain: Chain
+    tool_frames: tuple[str, ...]
+    foreign: bool = False
+    urdf_model: Any = None
+    warnings: tuple[str, ...] = ()
+    _models: dict[tuple[Any, ...], ArmModel] = field(
+        default_factory=dict, init=False, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+
+    @classmethod
+    def load(
+        cls,
+        config: SomikConfig,
+        *,
+        meshes: bool = False,
+        warn: Callable[[str], None] | None = None,
+        first_end_link: bool = False,
+    ) -> ArmSetup:
+        """Load the arm of ``config.robot`` (the bundled arm when ``urdf`` and ``name`` are
+        empty), its URDF read once.
+
+        Args:
+            config: The configuration (``robot`` and ``path`` sections are resolved).
+            meshes: Load the visual meshes too (:attr:`urdf_model`; the app draws them).
+            warn: Given each message of :attr:`warnings` (the command line prints one line);
+                default: :func:`warnings.warn` (a :class:`PathWarning` for the path,
+                :class:`~somik.robot.MeshWarning` for a mesh).
+            first_end_link: Where the URDF's tree branches and the default tool frame is not
+                one of its links, take its first end link (with a warning) instead of refusing
+                it (the app, whose tool-frame menu offers the others).
+
+        Raises:
+            ConfigError: an unknown published arm, or one not installed.
+            UrdfError: the URDF cannot be read as a serial chain to the tool frame.
+        """
+        config = resolve_robot(config)
+        robot = config.robot
+        urdf = Path(robot.urdf) if robot.urdf else bundled_urdf()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if not meshes:
+                warnings.simplefilter("ignore", MeshWarning)  # kinematics needs no meshes
+            model = load_urdf_model(urdf, build_scene_graph=meshes, load_meshes=meshes,
+                                    package_path=robot.package_path)
+            links = end_links(model, urdf)
+            if first_end_link and robot.tool_frame == DEFAULT_TOOL_FRAME and len(links) > 1 and (
+                    DEFAULT_TOOL_FRAME not in links):  # a branched tree: its first end link
+                first = next(iter(links))
+                config = dataclasses.replace(
+                    config, robot=dataclasses.replace(robot, tool_frame=first))
+                warnings.warn(
+                    f"URDF {urdf} branches and names no tool frame; the tool point is the end "
+                    f"link {first!r} (choose another under Path > Tool frame)", stacklevel=1,
+                )
+            chain = chain_from_model(model, config.robot.tool_frame, urdf)
+        frames = (chain.tool_frame, *(name for name, joints in links.items()
+                                      if joints == chain.joint_names and name != chain.tool_frame))
+        drawn = meshes and model.scene is not None and len(model.scene.geometry) > 0
+        setup = cls(config, chain, frames, _is_foreign(urdf), model if drawn else None)
+        messages = [(str(w.message), w.category) for w in caught]
+        if setup.foreign and config.path == PathConfig():
+            path, reason = setup.found_default_path
+            if reason is None:
+                setup = dataclasses.replace(setup, config=dataclasses.replace(config, path=path))
+            else:
+                messages.append((reason, PathWarning))
+        for message, category in messages:
+            if warn is None:
+                warnings.warn(message, category, stacklevel=2)
+            else:
+                warn(message)
+        return dataclasses.replace(setup, warnings=tuple(m for m, _ in messages))
+
+    @classmethod
+    def for_chain(cls, chain: Chain, config: SomikConfig | None = None) -> ArmSetup:
+        """The set-up of a chain loaded already (a script's or a test's), with ``config``
+        (default :class:`~somik.config.SomikConfig`) as it is: no URDF is read, the chain's
+        tool frame is the only one offered, and the arm counts as the paper's."""
+        return cls(SomikConfig() if config is None else config, chain, (chain.tool_frame,))
+
+    @functools.cached_property
+    def path(self) -> PtpPath:
+        """The configured path (``config.path``)."""
+        return PtpPath.from_config(self.config.path)
+
+    def model(self, path: PtpPath | None, learning: LearningConfig) -> ArmModel:
+        """The arm model learning ``path`` (None: a path not chosen yet) with ``learning``'s
+        options, worked out once per path and per the options that choose it
+        (:data:`somik.models.MODEL_OPTIONS`): the same object for the same path and options."""
+        key = (_path_key(path), tuple(getattr(learning, name) for name in MODEL_OPTIONS))
+        with self._lock:
+            if key not in self._models:
+                self._models[key] = model_for(self.chain, path, learning)
+            return self._models[key]
+
+    @functools.cached_property
+    def plane(self) -> ArmPlane | None:
+        """The arm plane of the configured path's model (what the scene draws the path and the
+        workspace in), or None for a model without one (3D handles, no outline)."""
+        return self.model(self.path, self.config.learning).plane()
+
+    @functools.cached_property
+    def found_default_path(self) -> tuple[PathConfig, str | None]:
+        """The arm's default path and None, or the paper's path and why no default path was
+        found. The bundled arm's default is the paper's path; another arm's is
+        :func:`default_path`, built for the model that learns a path not chosen yet."""
+        if not self.foreign:
+            return PathConfig(), None
+        try:
+            return default_path(self.chain, self.model(None, self.config.learning)), None
+        except UrdfError as exc:  # keep the paper's path; say why
+            return PathConfig(), f"{exc}; the paper's path is used"
+
+    @property
+    def default_path(self) -> PathConfig:
+        """The path a configuration that names none runs on (see :attr:`found_default_path`)."""
+        return self.found_default_path[0]
+
+    @functools.cached_property
+    def scale(self) -> float:
+        """The arm's size relative to the paper's arm (:func:`arm_scale`; 1 for the bundled
+        arm): the app's camera is placed by it."""
+        return arm_scale(self.chain) if self.foreign else 1.0
+
+    def with_tool_frame(
+        self, tool_frame: str, warn: Callable[[str], None] | None = None
+    ) -> ArmSetup:
+        """The same arm with another of its :attr:`tool_frames` as the tool point: its own
+        default path where the arm is not the paper's (the configured path kept where none is
+        found, said by ``warn`` or a :class:`PathWarning`); the bundled arm keeps its path.
+
+        Raises:
+            ConfigError: ``tool_frame`` is not one of :attr:`tool_frames` (the message lists
+                them).
+        """
+        if tool_frame not in self.tool_frames:
+            raise ConfigError(
+                f"tool frame {tool_frame!r} is not an end link of this arm; choose one of "
+                f"{', '.join(self.tool_frames)}"
+            )
+        robot = dataclasses.replace(self.config.robot, tool_frame=tool_frame)
+        config = dataclasses.replace(self.config, robot=robot)
+        chain = load_chain(robot.urdf or None, tool_frame)
+        setup = dataclasses.replace(self, config=config, chain=chain)
+        path, reason = setup.found_default_path
+        if reason is not None:
+            if warn is None:
+                warnings.warn(reason, PathWarning, stacklevel=2)
+            else:
+                warn(reason)
+        elif setup.foreign:
+            setup = dataclasses.replace(setup, config=dataclasses.replace(config, path=path))
+        return setup
+
+
+def _is_foreign(urdf: Path) -> bool:
+    """Whether ``urdf`` is another file than the bundled arm's."""
     try:
-        return Path(config.robot.urdf).resolve() != bundled_urdf().resolve()
+        return urdf.resolve() != bundled_urdf().resolve()
     except (OSError, ValueError):
         return True
+
+
+def _path_key(path: PtpPath | None) -> tuple[float, ...] | None:
+    """What :meth:`ArmSetup.model` tells paths apart by: every number of the path."""
+    if path is None:
+        return None
+    ends = (path.R_world_start, path.R_world_end) if path.has_orientation else ()
+    return tuple(float(v) for v in np.concatenate(
+        [path.p_world_start, path.p_world_end, [path.phi_start, path.phi_end],
+         *(R.ravel() for R in ends)]))
 
 
 def arm_setup(
     config: SomikConfig, warn: Callable[[str], None] | None = None
 ) -> tuple[SomikConfig, Chain]:
-    """The configuration every command runs on, and its chain.
-
-    ``robot.name`` becomes its URDF and tool frame (:func:`resolve_robot`); for an arm other
-    than the bundled one whose path is still the paper's default (``[path]`` not configured,
-    no --start/--end), the path becomes :func:`default_path`, so the returned configuration
-    (saved with --save-config) states the path used. When no such path is found the paper's
-    path stays, with a :class:`PathWarning` saying so (or ``warn(message)`` when given: the
-    command line prints one line).
-    """
-    config = resolve_robot(config)
-    chain = load_chain(config.robot.urdf or None, config.robot.tool_frame)
-    if is_foreign(config) and config.path == PathConfig():
-        try:
-            config = dataclasses.replace(
-                config, path=default_path(chain, learning=config.learning))
-        except UrdfError as exc:  # keep the paper's path; say why
-            message = f"{exc}; the paper's path is used"
-            if warn is None:
-                warnings.warn(message, PathWarning, stacklevel=2)
-            else:
-                warn(message)
-    return config, chain
+    """The resolved configuration and the chain of :meth:`ArmSetup.load` (``config``,
+    ``warn``): what app/session.py asks until it holds an :class:`ArmSetup`."""
+    setup = ArmSetup.load(config, warn=warn)
+    return setup.config, setup.chain

@@ -28,7 +28,6 @@ Angles are drawn in degrees (a human reads them); every array here is in radians
 from __future__ import annotations
 
 import dataclasses
-import functools
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,14 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from somik.config import SomikConfig, check_path_name, write_output
-from somik.data import bundled_urdf
+from somik.arms import ArmSetup
+from somik.config import READOUT_METHODS, SomikConfig, check_path_name, write_output
 from somik.errors import SomikError
-from somik.models import ArmModel, model_for
+from somik.models import ArmModel
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.readout_methods import READOUT_METHODS
-from somik.robot import Chain, load_chain
+from somik.robot import Chain
 from somik.schedule import apply_preset
 from somik.som import Snapshot, SomEngine
 from somik.tracking import TrackingResult, simulate
@@ -67,53 +65,34 @@ DPI = 100
 # The run the figures are made from
 
 
-@dataclass(frozen=True)
-class Setup:
-    """The arm and path of a configuration (loaded once, shared by every figure)."""
-
-    config: SomikConfig
-    chain: Chain
-    path: PtpPath
-
-    @functools.cached_property
-    def model(self) -> ArmModel:
-        """The arm model the configuration learns with (:func:`somik.models.model_for`)."""
-        return model_for(self.chain, self.path, self.config.learning)
-
-    @classmethod
-    def load(cls, config: SomikConfig) -> Setup:
-        chain = load_chain(config.robot.urdf or bundled_urdf(), config.robot.tool_frame)
-        return cls(config, chain, PtpPath.from_config(config.path))
+def Setup(config: SomikConfig, chain: Chain, path: PtpPath) -> ArmSetup:
+    """The set-up app/tune_panel.py builds from its session's chain (``path`` is
+    ``config.path``'s), until it takes the server's :class:`~somik.arms.ArmSetup`."""
+    return ArmSetup.for_chain(chain, config)
 
 
-def plane_coordinates(setup: Setup, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
+def _model(setup: ArmSetup) -> ArmModel:
+    """The arm model the configuration learns its path with."""
+    return setup.model(setup.path, setup.config.learning)
+
+
+def plane_coordinates(setup: ArmSetup, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
     """Tool tips and wrists of a snapshot in the drawing plane: ``((rows, cols, 2),) * 2``.
 
-    For a model with an arm plane (the paper's arm type) the arm plane (r, z) of each neuron,
-    eq. (8) (:meth:`~somik.models.plane.ArmPlane.neurons`); for the paper's path, in the x-z
-    plane, r is x. For any other the world (x, z).
+    The model's :meth:`~somik.models.base.ArmModel.drawing_plane`: for a model with an arm
+    plane (the paper's arm type) the arm plane (r, z) of each neuron, eq. (8); for the paper's
+    path, in the x-z plane, r is x. For any other the world (x, z).
     """
-    plane = setup.model.plane()
     rows, cols, n = snapshot.q.shape
-    if plane is None:
-        return snapshot.p_tip[..., [0, 2]], snapshot.p_wrist[..., [0, 2]]
-    tip, wrist = plane.neurons(snapshot.q.reshape(-1, n))
+    tip, wrist = _model(setup).drawing_plane().lattice_points(
+        snapshot.q.reshape(-1, n), snapshot.p_tip.reshape(-1, 3),
+        snapshot.p_wrist.reshape(-1, 3))
     return tip.reshape(rows, cols, 2), wrist.reshape(rows, cols, 2)
 
 
-def path_plane(setup: Setup, samples: int = 200) -> np.ndarray:
+def path_plane(setup: ArmSetup, samples: int = 200) -> np.ndarray:
     """The path in the drawing plane (see :func:`plane_coordinates`): ``(samples, 2)``."""
-    s = setup.path.samples(samples)
-    plane = setup.model.plane()
-    if plane is None:
-        return setup.path.point(s)[:, [0, 2]]
-    return plane.path_points(setup.path, s)
-
-
-def _plane_labels(setup: Setup) -> tuple[str, str]:
-    if setup.model.plane() is None:
-        return "x (m)", "z (m)"
-    return "r, arm plane (m)  [= x on the paper's path]", "z (m)"
+    return _model(setup).drawing_plane().path_points(setup.path, setup.path.samples(samples))
 
 
 # --------------------------------------------------------------------------------------------
@@ -145,7 +124,7 @@ class LearningProcess:
 
 
 def learning_process(
-    setup: Setup, iterations: tuple[int, ...] = FIG5_ITERATIONS
+    setup: ArmSetup, iterations: tuple[int, ...] = FIG5_ITERATIONS
 ) -> LearningProcess:
     """Learn with ``setup.config.learning`` and keep the lattice at each of ``iterations``
     (increasing, at most the run's length)."""
@@ -156,7 +135,7 @@ def learning_process(
             f"figure iterations must increase within [0, {learning.iterations}] (the run's "
             f"length, learning.iterations), got {tuple(iterations)}"
         )
-    engine = SomEngine(setup.chain, setup.path, learning)
+    engine = SomEngine(setup.chain, setup.path, learning, model=_model(setup))
     tips, wrists, radius, alpha, qe = [], [], [], [], []
     for it in its:
         snap = engine.step(it - engine.iteration)
@@ -174,17 +153,18 @@ def learning_process(
         alpha=np.array(alpha),
         quantisation_error=np.array(qe),
         path=path_plane(setup),
-        labels=_plane_labels(setup),
+        labels=_model(setup).drawing_plane().labels,
     )
 
 
-def trained(setup: Setup, preset_name: str | None = None) -> Snapshot:
+def trained(setup: ArmSetup, preset_name: str | None = None) -> Snapshot:
     """The final lattice of the configuration's learning, or of schedule preset ``preset_name``
     (its own run length; seed and lattice from the configuration)."""
     learning = setup.config.learning
     if preset_name is not None:
         learning = apply_preset(learning, preset_name)
-    return SomEngine(setup.chain, setup.path, learning).run()
+    model = setup.model(setup.path, learning)
+    return SomEngine(setup.chain, setup.path, learning, model=model).run()
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,7 +193,7 @@ class CalculatedTrajectories:
 
 
 def calculated_trajectories(
-    setup: Setup, presets: tuple[str, ...] = ("paper", "unsuitable")
+    setup: ArmSetup, presets: tuple[str, ...] = ("paper", "unsuitable")
 ) -> CalculatedTrajectories:
     """Train each preset and read its lattice out as waypoints (the paper's sorted neurons)."""
     readout = dataclasses.replace(setup.config.readout, method="waypoints")
@@ -230,7 +210,7 @@ def calculated_trajectories(
 
 
 def readouts(
-    setup: Setup, snapshot: Snapshot, methods: tuple[str, ...] = READOUT_METHODS
+    setup: ArmSetup, snapshot: Snapshot, methods: tuple[str, ...] = READOUT_METHODS
 ) -> dict[str, Trajectory]:
     """Read one lattice out by each of ``methods`` (other readout settings from the config)."""
     return {
@@ -263,7 +243,7 @@ class PdTracking:
 
 
 def pd_tracking(
-    setup: Setup, trajectories: dict[str, Trajectory],
+    setup: ArmSetup, trajectories: dict[str, Trajectory],
     methods: tuple[str, ...] = ("waypoints", "refined"),
 ) -> PdTracking:
     """Simulate the PD-tracked arm on each of ``methods``' trajectories."""
@@ -520,7 +500,7 @@ def make_figures(config: SomikConfig, out_dir: str | Path) -> dict[str, Path]:
     out = check_path_name(out_dir, "--out", SomikError)
     if out.exists() and not out.is_dir():
         raise SomikError(f"--out must be a directory, {out} is a file")
-    setup = Setup.load(config)
+    setup = ArmSetup.load(config)
     total = config.learning.iterations
     shown = (*(i for i in FIG5_ITERATIONS if i < total), total)
     written = {

@@ -25,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from somik.config import SomikConfig, write_output
+from somik.arms import ArmSetup
+from somik.config import READOUT_METHODS, SomikConfig, write_output
 from somik.errors import SomikError
-from somik.figures import Setup
 from somik.readout import read_out
-from somik.readout_methods import READOUT_METHODS
 from somik.schedule import apply_preset, preset
 from somik.som import Snapshot, SomEngine
 from somik.tracking import simulate
@@ -82,7 +81,7 @@ class Measurement:
 
 
 def run_metrics(
-    setup: Setup, snapshot: Snapshot, method: str, learn_s: float,
+    setup: ArmSetup, snapshot: Snapshot, method: str, learn_s: float,
     should_stop: Callable[[], bool] | None = None,
 ) -> dict[str, float]:
     """The metrics of one learned lattice read out by ``method`` and tracked by the PD loop of
@@ -115,13 +114,14 @@ def measure(
     """Train, read out and track every preset x seed x readout (see the module docstring)."""
     if not seeds:
         raise SomikError("the metrics table needs at least one seed")
-    setup = Setup.load(config)
+    setup = ArmSetup.load(config)
     out: list[Measurement] = []
     for name in presets:
         for seed in seeds:
             learning = apply_preset(dataclasses.replace(config.learning, seed=seed), name)
             t0 = time.perf_counter()
-            snapshot = SomEngine(setup.chain, setup.path, learning).run()
+            model = setup.model(setup.path, learning)
+            snapshot = SomEngine(setup.chain, setup.path, learning, model=model).run()
             learn_s = time.perf_counter() - t0
             for method in methods:
                 m = run_metrics(setup, snapshot, method, learn_s)

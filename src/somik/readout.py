@@ -60,9 +60,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from somik.config import LearningConfig, ReadoutConfig, write_output
+from somik.config import ReadoutConfig, write_output
 from somik.errors import SomikError, stop_if_asked
-from somik.models import ArmModel, Neurons, model_for
+from somik.models import ArmModel, Neurons
 from somik.models.joints import wrap_pi
 from somik.path import PtpPath
 from somik.readout_methods import READOUTS
@@ -180,14 +180,17 @@ def read_out(
             every few tens of milliseconds); when it returns True the readout ends by raising
             :class:`~somik.errors.Stopped`.
         model: the arm model the lattice was learned with; default the snapshot's
-            (``snapshot.model``), else :func:`~somik.models.model_for` the chain and path.
+            (``snapshot.model``). A lattice made by hand (no model) needs it given.
 
     Returns:
         The :class:`Trajectory` with its metrics (see :func:`trajectory_metrics`).
     """
     Q = _lattice_q(snapshot, chain)
     if model is None:
-        model = getattr(snapshot, "model", None) or model_for(chain, path, LearningConfig())
+        model = getattr(snapshot, "model", None)
+    if model is None:
+        raise SomikError("read_out needs the arm model the lattice was learned with: the "
+                         "snapshot has none, give model=")
     view = model.readout_view()
     neurons = view.neurons(model.from_joint(Q), path, readout, should_stop)
     stop_if_asked(should_stop, "readout")

@@ -3,7 +3,7 @@
 A ``rows x cols`` lattice of neurons; each neuron holds joint angles, and its *weight* (what
 competes, eq. (9)) is a point the arm reaches with them. What a neuron holds, what its weight is
 and how it learns is the arm model's (:mod:`somik.models`, chosen by
-:func:`~somik.models.model_for`): for an arm of the paper's type the planar angles (shoulder,
+:meth:`somik.arms.ArmSetup.model`): for an arm of the paper's type the planar angles (shoulder,
 elbow, wrist) and the wrist point in the arm plane, eq. (8) with a = 1, the waist facing each
 path point; for any other chain every joint and the tool point in the world. Every iteration
 draws a path point; the best-matching unit (BMU) and its lattice neighbourhood move their weight
@@ -30,9 +30,10 @@ import numpy as np
 
 from somik import _kernels
 from somik._twin import runnable
+from somik.arms import ArmSetup
 from somik.config import LearningConfig
 from somik.errors import SomikError
-from somik.models import ArmModel, Targets, model_for
+from somik.models import ArmModel, Targets
 from somik.path import PtpPath
 from somik.robot import Chain
 from somik.schedule import Schedule
@@ -210,8 +211,9 @@ class SomEngine:
             :func:`eval_samples_for` the lattice (at least 4 per neuron, so that a dead unit,
             a neuron that wins none of them, means a neuron the path does not use).
         history_every: iterations between two rows of the metrics history.
-        model: the arm model; default :func:`~somik.models.model_for` the chain, path and
-            learning options.
+        model: the arm model (the caller's :meth:`somik.arms.ArmSetup.model`, worked out once
+            for the arm); default the model a set-up of ``chain`` alone gives
+            (:meth:`~somik.arms.ArmSetup.for_chain`), for a script holding only a chain.
     """
 
     def __init__(
@@ -246,7 +248,9 @@ class SomEngine:
         self.history_every = history_every
         self._lock = threading.RLock()
         self._rng = np.random.default_rng(learning.seed) if rng is None else rng
-        self.model: ArmModel = model_for(chain, path, learning) if model is None else model
+        if model is None:
+            model = ArmSetup.for_chain(chain).model(path, learning)
+        self.model: ArmModel = model
 
         rows, cols = learning.rows, learning.cols
         i, j = np.divmod(np.arange(rows * cols), cols)
@@ -506,6 +510,9 @@ def learn(
     path: PtpPath,
     learning: LearningConfig,
     rng: np.random.Generator | None = None,
+    *,
+    model: ArmModel | None = None,
 ) -> Snapshot:
-    """One call, the whole run: the final :class:`Snapshot`."""
-    return SomEngine(chain, path, learning, rng).run()
+    """One call, the whole run: the final :class:`Snapshot` (``model`` as for
+    :class:`SomEngine`)."""
+    return SomEngine(chain, path, learning, rng, model=model).run()

@@ -88,6 +88,7 @@ from typing import Any, Literal
 import numpy as np
 import optuna
 
+from somik.arms import ArmSetup
 from somik.config import (
     MAX_RADIUS,
     LearningConfig,
@@ -96,7 +97,6 @@ from somik.config import (
     dumps_config,
 )
 from somik.errors import ConfigError, SomikError, Stopped
-from somik.figures import Setup
 from somik.metrics_table import run_metrics
 from somik.schedule import apply_preset
 
@@ -302,7 +302,7 @@ class Quality:
 
 
 def measure(
-    setup: Setup, learning: LearningConfig, should_stop: Callable[[], bool] | None = None
+    setup: ArmSetup, learning: LearningConfig, should_stop: Callable[[], bool] | None = None
 ) -> Quality:
     """Learn ``setup``'s path with ``learning``, read it out by waypoints and track it; the
     metrics are those of the docs' metrics table (:func:`somik.metrics_table.run_metrics`).
@@ -314,7 +314,8 @@ def measure(
     from somik.som import SomEngine
 
     t0 = time.perf_counter()
-    engine = SomEngine(setup.chain, setup.path, learning)
+    engine = SomEngine(setup.chain, setup.path, learning,
+                       model=setup.model(setup.path, learning))
     snapshot = engine.run(should_stop)
     if not engine.done:
         raise Stopped(f"learning stopped at iteration {engine.iteration}")
@@ -529,7 +530,7 @@ def search(
     tune: TuneConfig,
     should_stop: Callable[[], bool] = lambda: False,
     on_trial: Callable[[TrialReport], None] | None = None,
-    setup: Setup | None = None,
+    setup: ArmSetup | None = None,
 ) -> Best | None:
     """Run ``tune.trials`` trials of ``study`` (opened by :func:`open_study` for the same
     ``config`` and ``tune``) in this thread; return the study's best.
@@ -541,7 +542,7 @@ def search(
         on_trial: called after each trial (progress; never called concurrently).
         setup: the loaded arm and path of ``config`` (loaded here if None).
     """
-    setup = setup or Setup.load(config)
+    setup = setup or ArmSetup.load(config)
     seeds = tune.seed_list(config.learning)
     t0 = time.perf_counter()
     done = 0
@@ -652,10 +653,10 @@ def compare(
     candidates: dict[str, LearningConfig],
     seeds: tuple[int, ...],
     objective: str,
-    setup: Setup | None = None,
+    setup: ArmSetup | None = None,
 ) -> list[Comparison]:
     """Measure each candidate (label -> learning configuration) on ``seeds``."""
-    setup = setup or Setup.load(config)
+    setup = setup or ArmSetup.load(config)
     out = []
     for label, learning in candidates.items():
         quality = mean_quality(

@@ -18,10 +18,11 @@ from typing import Any
 import viser
 from viser import _messages
 
-from somik.arms import arm_scale, is_foreign
+from somik.arms import ArmSetup
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
 
+from .arm_drawing import ArmDrawing
 from .budget import FrameBudget
 from .panels import wrong_kind
 from .processes import announce, check_host, check_port, shown_url
@@ -235,6 +236,10 @@ def guard_handlers(
     interface._handle_incoming_message = guarded
 
 
+def _shown_per_tab(message: str) -> None:
+    """A message of loading the arm: not printed, each new tab shows the set-up's warnings."""
+
+
 class App:
     """A running somik server.
 
@@ -262,7 +267,10 @@ class App:
     ) -> None:
         check_host(host)
         check_port(host, port)
-        self.arm = SharedArm.load(config)
+        setup = ArmSetup.load(config, meshes=True, first_end_link=True, warn=_shown_per_tab)
+        drawing = None if setup.urdf_model is None else ArmDrawing.from_model(setup.urdf_model)
+        self.arm = SharedArm(setup.config, setup.chain, setup.plane, setup.urdf_model, drawing,
+                             setup.warnings, setup.tool_frames)
         self.options = options or StreamOptions()
         self.budget = FrameBudget(self.options.server_frames_per_s, self.options.frame_rate_hz,
                                   self.options.frames_at_once)
@@ -280,7 +288,7 @@ class App:
         # 1.36 m from the arm's workspace in front of the arm plane, aimed a little right of it
         # so that the arm, lattice and path fill the part of the window the GUI panel leaves
         # (another arm: the same view scaled by its reach over the paper's arm's, 0.97 m)
-        scale = arm_scale(self.arm.chain) if is_foreign(self.arm.config) else 1.0
+        scale = setup.scale
         self.server.initial_camera.position = tuple(scale * v for v in (0.99, -1.08, 0.93))
         self.server.initial_camera.look_at = tuple(scale * v for v in (0.38, 0.07, 0.55))
         self.rejects = RejectLog()

@@ -26,9 +26,8 @@ import time
 
 import numpy as np
 
-from somik.arms import published_urdf, robots_data_root
+from somik.arms import ArmSetup, published_urdf, robots_data_root
 from somik.config import LearningConfig, MotorConfig, SomikConfig, TrackingConfig
-from somik.models import model_for
 from somik.path import PtpPath
 from somik.readout import read_out
 from somik.robot import Chain, load_chain
@@ -102,8 +101,8 @@ def _limits_line(result: TrackingResult, chain: Chain) -> str:
 
 
 def model_kind(chain: Chain, path: PtpPath) -> str:
-    """The kind of arm model the SOM learns ``chain`` with (:func:`somik.models.model_for`)."""
-    return model_for(chain, path, LearningConfig()).kind
+    """The kind of arm model the SOM learns ``chain`` with (:meth:`somik.arms.ArmSetup.model`)."""
+    return ArmSetup.for_chain(chain).model(path, LearningConfig()).kind
 
 
 def run(quick: bool = False) -> dict[str, float]:

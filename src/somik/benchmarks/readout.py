@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
+from somik.arms import ArmSetup
 from somik.config import ReadoutConfig, SomikConfig
-from somik.models import model_for
 from somik.models.joints import unwrap
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.robot import Chain, PlanarArm, load_chain
+from somik.robot import Chain, PlanarArm
 from somik.som import learn
 
 TARGETS = {
@@ -95,9 +95,8 @@ def _seed_figures(
 def run(quick: bool = False) -> dict[str, float]:
     """Print per-seed figures, the summary against the targets, and the whole-run time."""
     config = SomikConfig()
-    chain = load_chain()
-    path = PtpPath.from_config(config.path)
-    plane = model_for(chain, path, config.learning).plane()
+    setup = ArmSetup.load(config)
+    chain, path, plane = setup.chain, setup.path, setup.plane
     if plane is None:
         raise RuntimeError("the bundled arm must be of the paper's planar type")
     arm = plane.arm

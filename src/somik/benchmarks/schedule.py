@@ -29,11 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from somik import _kernels
-from somik.config import ReadoutConfig, SomikConfig, TrackingConfig
-from somik.figures import Setup
+from somik.arms import ArmSetup
+from somik.config import LearningConfig, ReadoutConfig, SomikConfig, TrackingConfig
 from somik.readout import read_out
 from somik.schedule import apply_preset
-from somik.som import SomEngine, neighbourhood_radius
+from somik.som import Snapshot, SomEngine, neighbourhood_radius
 from somik.tracking import simulate
 
 READINGS: tuple[tuple[str, str], ...] = (
@@ -82,8 +82,14 @@ def mean_moved(n: float, reading: str, neighbourhood: str, rows: int = 10, cols:
     ]))
 
 
+def _learned(setup: ArmSetup, learning: LearningConfig) -> Snapshot:
+    """The final lattice of ``learning`` on the set-up's path."""
+    return SomEngine(setup.chain, setup.path, learning,
+                     model=setup.model(setup.path, learning)).run()
+
+
 def measure_reading(
-    setup: Setup, reading: str, neighbourhood: str, seeds: range, big_seeds: range
+    setup: ArmSetup, reading: str, neighbourhood: str, seeds: range, big_seeds: range
 ) -> Reading:
     """Train the ``paper`` preset with one reading on every seed (and 30 x 30 on ``big_seeds``)."""
     base = dataclasses.replace(
@@ -93,7 +99,7 @@ def measure_reading(
     dead, within, p95 = [], [], []
     for seed in seeds:
         learning = dataclasses.replace(base, seed=seed)
-        snap = SomEngine(setup.chain, setup.path, learning).run()
+        snap = _learned(setup, learning)
         way = read_out(snap, setup.chain, setup.path, ReadoutConfig(method="waypoints")).metrics
         look = read_out(snap, setup.chain, setup.path, ReadoutConfig(method="lookup")).metrics
         dead.append(100.0 * way["dead_units"] / (learning.rows * learning.cols))
@@ -102,7 +108,7 @@ def measure_reading(
     big = []
     for seed in big_seeds:
         learning = dataclasses.replace(base, seed=seed, rows=30, cols=30)
-        snap = SomEngine(setup.chain, setup.path, learning).run()
+        snap = _learned(setup, learning)
         way = read_out(snap, setup.chain, setup.path, ReadoutConfig(method="waypoints")).metrics
         big.append(way["neurons_within_1cm_fraction"])
     moved = tuple(mean_moved(n, reading, neighbourhood) for n in TABLE_1_N)
@@ -136,7 +142,7 @@ def readings_markdown(rows: list[Reading]) -> str:
 TIMINGS: tuple[str, ...] = ("sequence", "s")
 
 
-def measure_presets(setup: Setup, seeds: range) -> dict[str, dict[str, np.ndarray]]:
+def measure_presets(setup: ArmSetup, seeds: range) -> dict[str, dict[str, np.ndarray]]:
     """Per preset (``paper``, ``unsuitable``), per-seed arrays: ``cv``, ``gap`` and, for each
     timing, ``rms_<timing>``, ``max_<timing>`` (deg), ``line_<timing>`` (tracked tip's RMS
     distance from the PTP line, m)."""
@@ -147,7 +153,7 @@ def measure_presets(setup: Setup, seeds: range) -> dict[str, dict[str, np.ndarra
         values: dict[str, list[float]] = {}
         for seed in seeds:
             learning = apply_preset(dataclasses.replace(config.learning, seed=seed), name)
-            snap = SomEngine(setup.chain, setup.path, learning).run()
+            snap = _learned(setup, learning)
             readout = dataclasses.replace(config.readout, method="waypoints")
             traj = read_out(snap, setup.chain, setup.path, readout)
             values.setdefault("cv", []).append(traj.metrics["waypoint_spacing_cv"])
@@ -207,7 +213,7 @@ def timing_markdown(m: dict[str, dict[str, np.ndarray]]) -> str:
 
 def run(quick: bool = False) -> dict[str, float]:
     """Measure and print the three tables; returns the headline figures."""
-    setup = Setup.load(SomikConfig())
+    setup = ArmSetup.load(SomikConfig())
     seeds = range(3 if quick else 10)
     big_seeds = range(2 if quick else 5)
     rows = [measure_reading(setup, r, nb, seeds, big_seeds) for r, nb in READINGS]

@@ -264,14 +264,14 @@ def tune_trial(scenario: Scenario, learning: LearningConfig, seeds: int
     """One Tune trial of the tab's configuration with ``learning`` (the study opened first, as
     the Tune panel does)."""
     from somik import tune
-    from somik.figures import Setup
+    from somik.arms import ArmSetup
 
     config = dataclasses.replace(scenario.config, learning=learning)
     settings = tune.TuneConfig(trials=1, seeds=seeds)
 
     def work(should_stop: Callable[[], bool]) -> None:
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
-        setup = Setup(config, scenario.chain, scenario.path)
+        setup = ArmSetup.for_chain(scenario.chain, config)
         tune.search(study, config, settings, should_stop, None, setup)
 
     return work
@@ -280,12 +280,12 @@ def tune_trial(scenario: Scenario, learning: LearningConfig, seeds: int
 def panda() -> tuple[object, PtpPath, LearningConfig] | None:
     """panda's chain, its default path and learning configuration (the pose model), or None
     without example-robot-data."""
-    from somik.arms import arm_setup, robots_data_root, with_robot
+    from somik.arms import ArmSetup, robots_data_root, with_robot
 
     if robots_data_root() is None:
         return None
-    config, chain = arm_setup(with_robot(SomikConfig(), name="panda"))
-    return chain, PtpPath.from_config(config.path), config.learning
+    setup = ArmSetup.load(with_robot(SomikConfig(), name="panda"))
+    return setup.chain, setup.path, setup.config.learning
 
 
 @dataclass(frozen=True)

@@ -28,8 +28,8 @@ from pathlib import Path
 import optuna
 
 from somik import tune
+from somik.arms import ArmSetup
 from somik.config import SomikConfig
-from somik.figures import Setup
 
 
 def _two_processes(trials: int) -> tuple[int, float]:
@@ -60,7 +60,7 @@ def run(quick: bool = False) -> dict[str, float]:
     """Print and return the search figures."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SomikConfig()
-    setup = Setup.load(config)
+    setup = ArmSetup.load(config)
     settings = tune.TuneConfig(trials=30, seeds=3)
     tune.measure(setup, config.learning)  # compile or load the kernels first
 

@@ -19,7 +19,7 @@ import tyro
 
 from somik import config as config_io
 from somik._twin import wait_for_compiles
-from somik.arms import arm_setup, with_robot
+from somik.arms import ArmSetup, with_robot
 from somik.cli.options import (
     PackagePathOption,
     RobotOption,
@@ -39,9 +39,7 @@ from somik.config import (
     Sampling,
     SomikConfig,
 )
-from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.robot import Chain
 from somik.schedule import PRESETS, with_schedule
 from somik.som import Snapshot, SomEngine, eval_samples_for
 
@@ -123,18 +121,19 @@ def _progress(stream: TextIO, done: int, total: int, width: int = 40) -> None:
 
 
 def run_learning(
-    chain: Chain,
-    path: PtpPath,
-    config: SomikConfig,
+    setup: ArmSetup,
     progress: TextIO | None = None,
     chunks: int = 50,
 ) -> tuple[Snapshot, float]:
-    """Learn ``config``'s path; with ``progress``, a text bar there, the engine stepped in
-    ``chunks`` pieces (one bar update each), else the engine's one-call fast path.
+    """Learn the set-up's path with its configuration; with ``progress``, a text bar there,
+    the engine stepped in ``chunks`` pieces (one bar update each), else the engine's one-call
+    fast path.
 
     Returns the final snapshot and the learning time in seconds.
     """
-    engine = SomEngine(chain, path, config.learning)
+    learning = setup.config.learning
+    engine = SomEngine(setup.chain, setup.path, learning,
+                       model=setup.model(setup.path, learning))
     t0 = time.perf_counter()
     if progress is None:
         snap = engine.run()
@@ -333,12 +332,12 @@ def learn(
     )
     if save_config is not None:
         config_io.dumps_config(cfg)  # a value TOML cannot hold is refused before the run
-    cfg, chain = arm_setup(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
-    path = PtpPath.from_config(cfg.path)
+    setup = ArmSetup.load(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
+    cfg = setup.config
     show = not quiet and sys.stderr.isatty()
     wait_for_compiles()  # a fresh install's compile helper (somik._compile_ahead), if any
-    snap, learn_s = run_learning(chain, path, cfg, sys.stderr if show else None)
-    traj = read_out(snap, chain, path, cfg.readout)
+    snap, learn_s = run_learning(setup, sys.stderr if show else None)
+    traj = read_out(snap, setup.chain, setup.path, cfg.readout)
     if out is not None:
         traj.to_csv(out)
     if metrics is not None:

@@ -17,24 +17,23 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from somik.arms import arm_setup, with_robot
+from somik.arms import ArmSetup, with_robot
 from somik.cli.options import RobotOption, ToolFrameOption, option, readout_option
 from somik.config import ReadoutMethod, SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
 
-def _learned_trajectory(config: SomikConfig, chain: object, method: str | None) -> object:
+def _learned_trajectory(setup: ArmSetup, method: str | None) -> object:
     """Learn with the configuration's lattice and schedule, then read the trajectory out."""
-    from somik.path import PtpPath
     from somik.readout import read_out
     from somik.som import learn
 
-    path = PtpPath.from_config(config.path)
+    config, chain, path = setup.config, setup.chain, setup.path
     readout = config.readout if method is None else dataclasses.replace(
         config.readout, method=method
     )
     t0 = time.perf_counter()
-    snapshot = learn(chain, path, config.learning)
+    snapshot = learn(chain, path, config.learning, model=setup.model(path, config.learning))
     trajectory = read_out(snapshot, chain, path, readout)
     print(
         f"learned {config.learning.iterations} iterations on a {config.learning.rows}x"
@@ -109,9 +108,10 @@ def track(
     if rate is not None:
         changes["rate_hz"] = rate
     tracking = dataclasses.replace(cfg.tracking, **changes)
-    cfg, chain = arm_setup(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
+    setup = ArmSetup.load(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
+    cfg, chain = setup.config, setup.chain
     if trajectory is None:
-        traj = _learned_trajectory(cfg, chain, readout)
+        traj = _learned_trajectory(setup, readout)
         line = np.array([cfg.path.start, cfg.path.end])
     else:
         traj = read_trajectory_csv(trajectory, chain)

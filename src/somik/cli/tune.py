@@ -20,7 +20,7 @@ from typing import Annotated, TextIO
 
 import tyro
 
-from somik.arms import arm_setup, with_robot
+from somik.arms import ArmSetup, with_robot
 from somik.cli.options import PackagePathOption, RobotOption, ToolFrameOption, option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
@@ -110,8 +110,6 @@ def tune(
     import optuna
 
     from somik import tune as tuning
-    from somik.figures import Setup
-    from somik.path import PtpPath
 
     cfg = load_config(config) if config is not None else SomikConfig()
     cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame,
@@ -124,8 +122,8 @@ def tune(
                        cfg.learning.iterations)  # the run can hold the reference's phases
     _check_out(out, {"--config": config, "the URDF": cfg.robot.urdf or None})
     name = study if study is not None else f"somik-{objective}"
-    cfg, chain = arm_setup(cfg)
-    setup = Setup(cfg, chain, PtpPath.from_config(cfg.path))
+    setup = ArmSetup.load(cfg)
+    cfg = setup.config
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     where = tuning.safe_url(storage)
     the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)

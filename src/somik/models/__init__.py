@@ -25,9 +25,15 @@ if TYPE_CHECKING:
     from somik.path import PtpPath
 
 __all__ = [
-    "ArmModel", "Neurons", "PlanarModel", "PlanarTargets", "PointModel", "PoseModel",
-    "PoseTargets", "Targets", "model_for",
+    "MODEL_OPTIONS", "ArmModel", "Neurons", "PlanarModel", "PlanarTargets", "PointModel",
+    "PoseModel", "PoseTargets", "Targets", "model_for",
 ]
+
+
+MODEL_OPTIONS: tuple[str, ...] = ("orient", "orientation_weight_m_per_rad")
+"""The fields of :class:`~somik.config.LearningConfig` that :func:`model_for` reads (the rest,
+the lattice, the schedule, the seed, do not change which model learns): what a memo of models
+tells learning options apart by (:meth:`somik.arms.ArmSetup.model`)."""
 
 
 def model_for(chain: Chain, path: PtpPath | None, learning: LearningConfig) -> ArmModel:

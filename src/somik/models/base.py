@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from somik.errors import stop_if_asked
+from somik.models.plane import WorldPlane
 from somik.orientation import matrix_to_quaternion
 
 if TYPE_CHECKING:
@@ -307,3 +308,25 @@ class ArmModel(ABC):
         """The arm plane the scene and the figures draw in
         (:class:`~somik.models.plane.ArmPlane`), or None for a model without one."""
         return None
+
+    def drawing_plane(self) -> ArmPlane | WorldPlane:
+        """The plane the figures draw the lattice and the path in: :meth:`plane` where the
+        model has one, else the world's x-z plane (:class:`~somik.models.plane.WorldPlane`)."""
+        plane = self.plane()
+        return WorldPlane() if plane is None else plane
+
+    # ----------------------------------------------------------------------------------------
+    # a default path inside the arm's workspace (somik.arms.default_path)
+
+    def path_joints(self) -> np.ndarray:
+        """Indices of the joints a default path moves (this default: every joint)."""
+        return np.arange(self.chain.n_joints)
+
+    def path_axis(
+        self, q_start: np.ndarray, q_end: np.ndarray, p_world: np.ndarray, s: np.ndarray
+    ) -> tuple[float, float] | None:
+        """The principal axis ``(phi_start, phi_end)`` (rad) of a default path whose tool
+        points ``p_world (K, 3)`` at ``s (K,)`` the arm reaches from ``q_start (n,)`` to
+        ``q_end (n,)``, or None when this model cannot learn that path (this default: 0 at
+        both ends, a model without a principal axis)."""
+        return (0.0, 0.0)

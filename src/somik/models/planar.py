@@ -336,3 +336,32 @@ class PlanarModel(ArmModel):
         if self._plane is None:
             self._plane = ArmPlane(self.arm)
         return self._plane
+
+    # ----------------------------------------------------------------------------------------
+    # a default path inside the arm's workspace
+
+    def path_joints(self) -> np.ndarray:
+        """The waist and the planar joints (the held joints stay at the home pose)."""
+        return np.array([self.arm.waist_index, *self.arm.planar_indices])
+
+    def path_axis(
+        self, q_start: np.ndarray, q_end: np.ndarray, p_world: np.ndarray, s: np.ndarray
+    ) -> tuple[float, float] | None:
+        """From the principal axis of ``q_start`` to that of ``q_end``, when every point is
+        also reached with its principal axis by the closed form on ``q_start``'s elbow branch
+        within the joint limits (the readout's test of reachability); else None."""
+        arm = self.arm
+        theta_start = arm.theta_of(q_start)
+        phi = (float(arm.phi(theta_start)), float(arm.phi(arm.theta_of(q_end))))
+        elbow = -1 if np.sin(theta_start[1]) < 0 else 1
+        azimuth, r, z = arm.to_plane(p_world)
+        theta, reachable = arm.ik(r, z, phi[0] + s * (phi[1] - phi[0]), elbow)
+        inside = np.all(_turns_into(theta, arm.lower, arm.upper), axis=-1)
+        waist = _turns_into(azimuth, arm.waist_lower, arm.waist_upper)
+        return phi if bool(np.all(reachable & inside & waist)) else None
+
+
+def _turns_into(angle: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Whether each angle, or one of its shifts by a whole turn, lies within its limits."""
+    return np.any([(angle + k * 2.0 * math.pi >= lower) & (angle + k * 2.0 * math.pi <= upper)
+                   for k in (-1, 0, 1)], axis=0)

@@ -6,6 +6,11 @@ holds what is drawn in it: the plane a path lies in (the waist facing the path's
 projected into it, the direction of a principal axis, and the outline of the tool tip's
 reachable set. A model with an arm plane returns one from
 :meth:`~somik.models.base.ArmModel.plane`; any other returns None.
+
+The figures draw a lattice and its path in a *drawing plane*
+(:meth:`~somik.models.base.ArmModel.drawing_plane`): the arm plane where the model has one,
+else :class:`WorldPlane`, the world's x-z plane. Both answer :meth:`~ArmPlane.lattice_points`,
+:meth:`~ArmPlane.path_points` and :attr:`~ArmPlane.labels`, so a caller never asks which.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -64,6 +70,9 @@ class ArmPlane:
     """
 
     arm: PlanarArm
+
+    labels: ClassVar[tuple[str, str]] = ("r, arm plane (m)  [= x on the paper's path]", "z (m)")
+    """Axis labels of the drawing plane (horizontal, vertical)."""
 
     @functools.cached_property
     def outline(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -129,8 +138,36 @@ class ArmPlane:
         theta = self.arm.theta_of(q)
         return self.arm.tip(theta), self.arm.wrist(theta)
 
+    def lattice_points(
+        self, q: np.ndarray, p_tip: np.ndarray, p_wrist: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Tool tips and wrists of neurons ``q (N, n)`` in the drawing plane: their arm-plane
+        (r, z), eq. (8) (:meth:`neurons`; the world points ``p_tip, p_wrist (N, 3)`` are not
+        needed): ``((N, 2), (N, 2))``, m."""
+        return self.neurons(q)
+
     def path_points(self, path: PtpPath, s: np.ndarray) -> np.ndarray:
         """Arm-plane (r, z) of the path at ``s (K,)``, as the SOM sees it: ``(K, 2)``, m."""
         arm = self.arm
         _, r, z = path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
         return np.stack([r, z], axis=1)
+
+
+@dataclass(frozen=True)
+class WorldPlane:
+    """The drawing plane of a model without an arm plane: the world's x-z plane (a point
+    ``(x, y, z)`` is drawn at ``(x, z)``), m."""
+
+    labels: ClassVar[tuple[str, str]] = ("x (m)", "z (m)")
+    """Axis labels of the drawing plane (horizontal, vertical)."""
+
+    def lattice_points(
+        self, q: np.ndarray, p_tip: np.ndarray, p_wrist: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Tool tips and wrists ``p_tip, p_wrist (N, 3)`` in the x-z plane (``q`` not needed):
+        ``((N, 2), (N, 2))``, m."""
+        return p_tip[..., [0, 2]], p_wrist[..., [0, 2]]
+
+    def path_points(self, path: PtpPath, s: np.ndarray) -> np.ndarray:
+        """The path at ``s (K,)`` in the x-z plane: ``(K, 2)``, m."""
+        return path.point(s)[:, [0, 2]]
