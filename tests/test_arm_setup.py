@@ -54,8 +54,14 @@ def test_the_bundled_arm_loads_its_chain_and_keeps_the_papers_path() -> None:
 
 @needs_robots
 @pytest.mark.parametrize("name", ["ur5", "so100"])
-def test_a_published_arm_is_resolved_to_its_urdf_tool_frame_and_default_path(name: str) -> None:
+def test_a_published_arm_is_resolved_to_its_urdf_tool_frame_and_default_path(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    searches: list[str] = []
+    search = arms.default_path
+    monkeypatch.setattr(arms, "default_path", lambda *a: searches.append("") or search(*a))
     setup = ArmSetup.load(with_robot(SomikConfig(), name=name))
+    assert setup.default_path == setup.default_path and len(searches) == 1  # searched once
     urdf, tool = published_urdf(name)
     robot = setup.config.robot
     assert (robot.name, robot.urdf, robot.tool_frame) == ("", str(urdf), tool)
@@ -220,7 +226,7 @@ own calls until then."""
 def test_model_for_is_called_in_one_place_outside_the_models() -> None:
     calls = calls_in_src(r"\bmodel_for\(")
     assert {f: n for f, n in calls.items() if f not in PENDING} == {"arms.py": 1}
-    assert "self._models[key] = model_for(" in (SRC / "arms.py").read_text()
+    assert "self._memo[key] = model_for(" in (SRC / "arms.py").read_text()
 
 
 def test_no_arm_type_is_asked_outside_the_models() -> None:

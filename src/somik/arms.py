@@ -3,9 +3,11 @@
 :data:`PUBLISHED_ARMS` is the one registry of the arms ``--robot NAME`` offers: each name gives a
 URDF inside the ``example-robot-data`` package (``pip install 'somik[robots]'``) and the tool
 frame chosen for it. :func:`resolve_robot` turns a configuration's ``[robot]`` section into the
-URDF file and tool frame to load, and :func:`arm_setup` the configuration into what every
-command runs on: the chain, and the path, which for an arm other than the paper's is a default
-path inside that arm's own workspace unless one is configured (see :func:`default_path`).
+URDF file and tool frame to load, and :meth:`ArmSetup.load` the configuration into the one arm
+set-up every command, the figures, the search, the benchmarks and the app run on: the chain,
+its tool frames, the path (for an arm other than the paper's a default path inside that arm's
+own workspace unless one is configured, see :func:`default_path`) and the arm model of each
+path, worked out once.
 """
 
 from __future__ import annotations
@@ -303,8 +305,9 @@ class ArmSetup:
     foreign: bool = False
     urdf_model: Any = None
     warnings: tuple[str, ...] = ()
-    _models: dict[tuple[Any, ...], ArmModel] = field(
-        default_factory=dict, init=False, repr=False)
+    _memo: dict[tuple[Any, ...], Any] = field(default_factory=dict, init=False, repr=False)
+    """What was worked out for this chain: models, default paths (shared by the set-ups
+    :meth:`_replaced` makes of the same chain)."""
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     @classmethod
@@ -361,7 +364,7 @@ class ArmSetup:
         if setup.foreign and config.path == PathConfig():
             path, reason = setup.found_default_path
             if reason is None:
-                setup = dataclasses.replace(setup, config=dataclasses.replace(config, path=path))
+                setup = setup._replaced(config=dataclasses.replace(config, path=path))
             else:
                 messages.append((reason, PathWarning))
         for message, category in messages:
@@ -369,7 +372,7 @@ class ArmSetup:
                 warnings.warn(message, category, stacklevel=2)
             else:
                 warn(message)
-        return dataclasses.replace(setup, warnings=tuple(m for m, _ in messages))
+        return setup._replaced(warnings=tuple(m for m, _ in messages))
 
     @classmethod
     def for_chain(cls, chain: Chain, config: SomikConfig | None = None) -> ArmSetup:
@@ -387,11 +390,11 @@ class ArmSetup:
         """The arm model learning ``path`` (None: a path not chosen yet) with ``learning``'s
         options, worked out once per path and per the options that choose it
         (:data:`somik.models.MODEL_OPTIONS`): the same object for the same path and options."""
-        key = (_path_key(path), tuple(getattr(learning, name) for name in MODEL_OPTIONS))
+        key = ("model", _path_key(path), _options(learning))
         with self._lock:
-            if key not in self._models:
-                self._models[key] = model_for(self.chain, path, learning)
-            return self._models[key]
+            if key not in self._memo:
+                self._memo[key] = model_for(self.chain, path, learning)
+            return self._memo[key]
 
     @functools.cached_property
     def plane(self) -> ArmPlane | None:
@@ -399,17 +402,22 @@ class ArmSetup:
         workspace in), or None for a model without one (3D handles, no outline)."""
         return self.model(self.path, self.config.learning).plane()
 
-    @functools.cached_property
+    @property
     def found_default_path(self) -> tuple[PathConfig, str | None]:
         """The arm's default path and None, or the paper's path and why no default path was
-        found. The bundled arm's default is the paper's path; another arm's is
-        :func:`default_path`, built for the model that learns a path not chosen yet."""
+        found (worked out once). The bundled arm's default is the paper's path; another arm's
+        is :func:`default_path`, built for the model that learns a path not chosen yet."""
         if not self.foreign:
             return PathConfig(), None
-        try:
-            return default_path(self.chain, self.model(None, self.config.learning)), None
-        except UrdfError as exc:  # keep the paper's path; say why
-            return PathConfig(), f"{exc}; the paper's path is used"
+        learning = self.config.learning
+        key = ("default path", _options(learning))
+        if key not in self._memo:  # outside the lock: the search asks model()
+            try:
+                found = default_path(self.chain, self.model(None, learning)), None
+            except UrdfError as exc:  # keep the paper's path; say why
+                found = PathConfig(), f"{exc}; the paper's path is used"
+            self._memo.setdefault(key, found)
+        return self._memo[key]
 
     @property
     def default_path(self) -> PathConfig:
@@ -441,7 +449,7 @@ class ArmSetup:
         robot = dataclasses.replace(self.config.robot, tool_frame=tool_frame)
         config = dataclasses.replace(self.config, robot=robot)
         chain = load_chain(robot.urdf or None, tool_frame)
-        setup = dataclasses.replace(self, config=config, chain=chain)
+        setup = dataclasses.replace(self, config=config, chain=chain)  # its own models
         path, reason = setup.found_default_path
         if reason is not None:
             if warn is None:
@@ -449,7 +457,15 @@ class ArmSetup:
             else:
                 warn(reason)
         elif setup.foreign:
-            setup = dataclasses.replace(setup, config=dataclasses.replace(config, path=path))
+            setup = setup._replaced(config=dataclasses.replace(config, path=path))
+        return setup
+
+    def _replaced(self, **changes: Any) -> ArmSetup:
+        """``dataclasses.replace(self, **changes)`` sharing what was worked out for the chain
+        (the chain itself not among the changes)."""
+        setup = dataclasses.replace(self, **changes)
+        object.__setattr__(setup, "_memo", self._memo)
+        object.__setattr__(setup, "_lock", self._lock)
         return setup
 
 
@@ -459,6 +475,11 @@ def _is_foreign(urdf: Path) -> bool:
         return urdf.resolve() != bundled_urdf().resolve()
     except (OSError, ValueError):
         return True
+
+
+def _options(learning: LearningConfig) -> tuple[Any, ...]:
+    """The learning options that choose the model (:data:`somik.models.MODEL_OPTIONS`)."""
+    return tuple(getattr(learning, name) for name in MODEL_OPTIONS)
 
 
 def _path_key(path: PtpPath | None) -> tuple[float, ...] | None:
