@@ -250,3 +250,33 @@ def test_the_configuration_names_the_readouts_without_importing_them() -> None:
     from somik.readout_methods import READOUTS
 
     assert tuple(READOUTS) == READOUT_METHODS
+
+
+def test_every_model_answers_its_drawing_plane_and_default_path_joints() -> None:
+    """The figures draw in the model's drawing plane and default_path moves its path joints,
+    whatever the model: the planar model its arm plane and waist + pitch joints, the point
+    model the world's x-z plane and every joint."""
+    from somik.models import PlanarModel, PointModel
+    from somik.models.plane import ArmPlane, WorldPlane
+    from somik.robot import paper_arm
+
+    chain = load_chain()
+    planar, point = PlanarModel(chain, paper_arm(chain)), PointModel(chain)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(chain.lower, chain.upper, (5, chain.n_joints))
+    frames = chain.fk(q)
+    p_tip, p_wrist = frames[:, -1, :3, 3], frames[:, -2, :3, 3]
+    world = point.drawing_plane()
+    assert isinstance(world, WorldPlane) and world.labels == ("x (m)", "z (m)")
+    tip, wrist = world.lattice_points(q, p_tip, p_wrist)
+    np.testing.assert_array_equal(tip, p_tip[:, [0, 2]])
+    np.testing.assert_array_equal(wrist, p_wrist[:, [0, 2]])
+    arm_plane = planar.drawing_plane()
+    assert isinstance(arm_plane, ArmPlane) and arm_plane is planar.plane()
+    tip, _ = arm_plane.lattice_points(q, p_tip, p_wrist)
+    _, r, z = planar.arm.to_plane(p_tip)  # the paper's arm: r is the distance from the waist
+    np.testing.assert_allclose(np.abs(tip[:, 0]), r, atol=1e-12)
+    np.testing.assert_allclose(tip[:, 1], z, atol=1e-12)
+    np.testing.assert_array_equal(point.path_joints(), np.arange(chain.n_joints))
+    np.testing.assert_array_equal(planar.path_joints(), [0, 1, 2, 3])
+    assert point.path_axis(q[0], q[1], p_tip, np.linspace(0, 1, 5)) == (0.0, 0.0)
