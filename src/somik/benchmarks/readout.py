@@ -60,9 +60,11 @@ def _limit_violation(traj: Trajectory, chain: Chain) -> float:
 
 
 def _seed_figures(
-    config: SomikConfig, chain: Chain, arm: PlanarArm, path: PtpPath, seed: int
+    setup: ArmSetup, arm: PlanarArm, seed: int
 ) -> dict[str, float]:
-    snap = learn(chain, path, dataclasses.replace(config.learning, seed=seed))
+    config, chain, path = setup.config, setup.chain, setup.path
+    learning = dataclasses.replace(config.learning, seed=seed)
+    snap = learn(chain, path, learning, model=setup.model(path, learning))
     refined = read_out(snap, chain, path, dataclasses.replace(config.readout, method="refined"))
     lookup = read_out(snap, chain, path, dataclasses.replace(config.readout, method="lookup"))
     waypoints = read_out(snap, chain, path, dataclasses.replace(config.readout,
@@ -107,7 +109,7 @@ def run(quick: bool = False) -> dict[str, float]:
         "near_frac  monotone  cv    dead"
     )
     for seed in seeds:
-        f = _seed_figures(config, chain, arm, path, seed)
+        f = _seed_figures(setup, arm, seed)
         rows.append(f)
         branch = "elbow-up" if f["is_elbow_up"] else "elbow-down"
         print(
