@@ -32,14 +32,14 @@ def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:
     )
     app = App(config, host="127.0.0.1", port=0)
     try:
-        assert app.arm.tool_frames[0] == "j2s6s200_end_effector"  # its first end link
-        assert set(app.arm.tool_frames) == {
+        assert app.arm.setup.tool_frames[0] == "j2s6s200_end_effector"  # its first end link
+        assert set(app.arm.setup.tool_frames) == {
             "j2s6s200_end_effector", "j2s6s200_link_finger_tip_1", "j2s6s200_link_finger_tip_2"}
         assert any("names no tool frame" in m for m in app.arm.warnings)
         probe, session = open_tab(app)
         try:
             dropdown = session.tabs.path.tool_frame
-            assert dropdown is not None and dropdown.options == app.arm.tool_frames
+            assert dropdown is not None and dropdown.options == app.arm.setup.tool_frames
             old_path = session.exp.config.path
             dropdown.value = "j2s6s200_link_finger_tip_1"
             assert wait(lambda: session.exp.chain.tool_frame == "j2s6s200_link_finger_tip_1")
@@ -64,8 +64,8 @@ def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
     app = App(SomikConfig(robot=RobotConfig(name="so100")), host="127.0.0.1", port=0)
     try:
         assert app.arm.warnings == ()
-        assert app.arm.plane is not None and app.arm.plane.outline is not None
-        assert app.arm.tool_frames == ("jaw",)  # one end link: no dropdown
+        assert app.arm.setup.drawing_plane.outline is not None
+        assert app.arm.setup.tool_frames == ("jaw",)  # one end link: no dropdown
         probe, session = open_tab(app)
         try:
             assert session.tabs.path.tool_frame is None
@@ -78,7 +78,7 @@ def test_a_named_so100_has_its_meshes_and_the_papers_planar_view() -> None:
 def test_the_app_finds_meshes_through_the_configured_package_path(
     tmp_path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from somik.app.session import SharedArm
+    from somik.app.shared import SharedArm
     from somik.config import loads_config
 
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
@@ -105,7 +105,7 @@ def test_the_app_finds_meshes_through_the_configured_package_path(
     assert len(alone.warnings) == 1 and "package://other/meshes/link.stl" in alone.warnings[0]
     found = SharedArm.load(loads_config(
         text + f'package_path = ["{tmp_path / "share"}"]\n' + path))
-    assert found.warnings == () and found.model is not None
+    assert found.warnings == () and found.setup.urdf_model is not None
 
 
 def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -44,7 +43,7 @@ from somik.config import (
     per_joint,
 )
 from somik.errors import ConfigError, Stopped
-from somik.models import ArmModel, model_for
+from somik.models import ArmModel
 from somik.orientation import matrix_to_rpy_deg, quaternion_to_matrix, rotation_error_angle
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
@@ -87,9 +86,10 @@ class Arm(Protocol):
 
     config: SomikConfig
     chain: Any
-    plane: Any
     tool_frames: tuple[str, ...]
+    drawing_plane: Any
 
+    def model(self, path: PtpPath | None, learning: LearningConfig) -> ArmModel: ...
     def with_tool_frame(self, tool_frame: str) -> Arm: ...
 
 
@@ -144,7 +144,9 @@ class Experiment:
     def new_run(self) -> Changed:
         """A fresh engine for the current configuration at the seed's initial lattice, with a
         new timeline; the learned trajectory dropped."""
-        self.engine = SomEngine(self.chain, self.path, self.config.learning)
+        learning = self.config.learning
+        self.engine = SomEngine(self.chain, self.path, learning,
+                                model=self.arm.model(self.path, learning))
         self.timeline = self._new_timeline(self.engine, self.cancelled)
         self.snapshot = self.timeline.frame(0)
         return Changed.LATTICE | self.set_trajectory(None)
@@ -190,7 +192,7 @@ class Experiment:
         """
         if tool_frame == self.chain.tool_frame:
             return Changed.NOTHING
-        arm = self.arm.with_tool_frame(tool_frame)
+        arm = self.arm.with_tool_frame(tool_frame, warn=lambda m: self.notes.append(("Path", m)))
         at_default = self.config.path == self.arm.config.path
         self.arm = arm
         self.config = replace(self.config, robot=arm.config.robot)
@@ -227,7 +229,7 @@ class Experiment:
         engine = self.engine
         if engine is not None and engine.path is self.path:
             return engine.model
-        return model_for(self.chain, self.path, self.config.learning)
+        return self.arm.model(self.path, self.config.learning)
 
     def path_orientation(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The tool orientation the arm model learns at the path's start and end, two (3, 3)
@@ -286,34 +288,35 @@ class Experiment:
             return path_cfg
         return self.with_tool_rpy(path_cfg, which, tuple(float(a) for a in matrix_to_rpy_deg(R)))
 
-    # the arm plane of the path (the bundled arm's type); without one, the world x-z plane
+    # the drawing plane of the arm (its arm plane, or the world's x-z plane)
+
+    @property
+    def plane(self) -> Any:
+        """The plane the path, its handles and the workspace are drawn in
+        (:meth:`~somik.models.base.ArmModel.drawing_plane` of the arm's model)."""
+        return self.arm.drawing_plane
 
     def azimuth(self) -> float:
-        """The waist angle facing the path (the arm plane it lies in), rad; 0 without one."""
-        plane = self.arm.plane
-        return 0.0 if plane is None else plane.path_azimuth(self.path)
+        """The waist angle facing the path (the arm plane it lies in), rad."""
+        return self.plane.path_azimuth(self.path)
 
     def into_arm_plane(self, p_world: np.ndarray) -> np.ndarray:
-        """``p_world (3,)`` projected onto the arm plane of the path (itself without one)."""
-        plane = self.arm.plane
-        return p_world if plane is None else plane.into_plane(p_world, self.azimuth())
+        """``p_world (3,)`` projected onto the drawing plane of the path (a free handle: as it
+        is)."""
+        return self.plane.into_plane(p_world, self.azimuth())
 
     def axis_direction(self, phi: float) -> np.ndarray:
         """World unit vector of the principal axis ``phi`` (rad from vertical) in the path's
-        arm plane (without one: in the world x-z plane)."""
-        plane = self.arm.plane
-        if plane is None:
-            return np.array([math.sin(phi), 0.0, math.cos(phi)])
-        return plane.axis_direction(phi, self.azimuth())
+        drawing plane."""
+        return self.plane.axis_direction(phi, self.azimuth())
 
     def outline_world(self) -> np.ndarray | None:
-        """Segments (S, 2, 3) of the workspace outline in the path's arm plane, or None."""
-        plane = self.arm.plane
-        return None if plane is None else plane.outline_world(self.azimuth())
+        """Segments (S, 2, 3) of the workspace outline in the path's plane, or None."""
+        return self.plane.outline_world(self.azimuth())
 
     def has_arm_plane(self) -> bool:
         """Whether the handles move in an arm plane (else freely in 3D)."""
-        return self.arm.plane is not None
+        return self.plane.holds_handles
 
     def path_unreachable(self) -> np.ndarray:
         """Path points out of reach, (U, 3): the readout's flags once there is a trajectory,
@@ -323,11 +326,8 @@ class Experiment:
             if not bad.any():
                 return np.zeros((0, 3))
             return self.path.point(np.asarray(self.trajectory.s)[bad])
-        plane = self.arm.plane
-        if plane is None:
-            return np.zeros((0, 3))
         p = self.path.point(self.path.samples(101))
-        return p[plane.outside_workspace(p)]
+        return p[self.plane.outside_workspace(p)]
 
     # -- learning and readout settings ----------------------------------------------------------
 
@@ -516,7 +516,8 @@ class Experiment:
         schedule) on the current path at once and read it out: a live re-learn. The whole run
         is recorded in the timeline when ``keep_frames``, else its first and last frames only.
         Stopped part-way, the lattice as it is is read out."""
-        engine = SomEngine(self.chain, self.path, learning)
+        engine = SomEngine(self.chain, self.path, learning,
+                           model=self.arm.model(self.path, learning))
         self.engine = engine
         self.timeline = self._new_timeline(engine, should_stop)
         if keep_frames:

@@ -38,7 +38,8 @@ def test_the_panda_is_drawn_with_its_meshes_and_learns(
     app = App(config, host="127.0.0.1", port=0)
     try:
         assert app.arm.warnings == ()  # every mesh found: no red notice
-        assert app.arm.model is not None and len(app.arm.model.scene.geometry) >= 11
+        urdf_model = app.arm.setup.urdf_model
+        assert urdf_model is not None and len(urdf_model.scene.geometry) >= 11
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         page.goto(f"http://127.0.0.1:{app.port}")
         page.get_by_role("tab", name="Learning").click(timeout=120_000)  # after the meshes

@@ -83,7 +83,7 @@ class Session:
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
         self.exp = Experiment(
-            arm, timeline_frames=self.options.timeline_frames,
+            arm.setup, timeline_frames=self.options.timeline_frames,
             timeline_bytes=self.options.timeline_bytes, cancelled=lambda: self.closed,
         )
         cid = client.client_id

@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 
-from somik.path import PtpPath
 from somik.readout import read_out
 from somik.som import SomEngine
 from somik.tracking import simulate
@@ -38,11 +37,10 @@ if TYPE_CHECKING:
 def warm_up(arm: SharedArm) -> None:
     """Run each kernel of a session once on the server's starting configuration (a few
     iterations, the readout, one tracking run of the result)."""
-    config = arm.config
-    chain = arm.chain
+    setup = arm.setup
+    config, chain, path = setup.config, setup.chain, setup.path
     chain.fk(np.zeros(chain.n_joints))
-    path = PtpPath.from_config(config.path)
-    engine = SomEngine(chain, path, config.learning)
+    engine = SomEngine(chain, path, config.learning, model=setup.model(path, config.learning))
     engine.load_metrics_kernel()  # a tab's small lattice is measured by the compiled kernel
     engine.step(min(10, engine.total))
     trajectory = read_out(engine.snapshot(), chain, path, config.readout)

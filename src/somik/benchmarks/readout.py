@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
+from somik.arms import ArmSetup
 from somik.config import ReadoutConfig, SomikConfig
-from somik.models import model_for
 from somik.models.joints import unwrap
 from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
-from somik.robot import Chain, PlanarArm, load_chain
+from somik.robot import Chain, PlanarArm
 from somik.som import learn
 
 TARGETS = {
@@ -60,9 +60,11 @@ def _limit_violation(traj: Trajectory, chain: Chain) -> float:
 
 
 def _seed_figures(
-    config: SomikConfig, chain: Chain, arm: PlanarArm, path: PtpPath, seed: int
+    setup: ArmSetup, arm: PlanarArm, seed: int
 ) -> dict[str, float]:
-    snap = learn(chain, path, dataclasses.replace(config.learning, seed=seed))
+    config, chain, path = setup.config, setup.chain, setup.path
+    learning = dataclasses.replace(config.learning, seed=seed)
+    snap = learn(chain, path, learning, model=setup.model(path, learning))
     refined = read_out(snap, chain, path, dataclasses.replace(config.readout, method="refined"))
     lookup = read_out(snap, chain, path, dataclasses.replace(config.readout, method="lookup"))
     waypoints = read_out(snap, chain, path, dataclasses.replace(config.readout,
@@ -95,9 +97,8 @@ def _seed_figures(
 def run(quick: bool = False) -> dict[str, float]:
     """Print per-seed figures, the summary against the targets, and the whole-run time."""
     config = SomikConfig()
-    chain = load_chain()
-    path = PtpPath.from_config(config.path)
-    plane = model_for(chain, path, config.learning).plane()
+    setup = ArmSetup.load(config)
+    chain, path, plane = setup.chain, setup.path, setup.plane
     if plane is None:
         raise RuntimeError("the bundled arm must be of the paper's planar type")
     arm = plane.arm
@@ -108,7 +109,7 @@ def run(quick: bool = False) -> dict[str, float]:
         "near_frac  monotone  cv    dead"
     )
     for seed in seeds:
-        f = _seed_figures(config, chain, arm, path, seed)
+        f = _seed_figures(setup, arm, seed)
         rows.append(f)
         branch = "elbow-up" if f["is_elbow_up"] else "elbow-down"
         print(

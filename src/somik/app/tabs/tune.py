@@ -20,10 +20,9 @@ import numpy as np
 import optuna
 
 from somik import tune
+from somik.arms import ArmSetup
 from somik.config import LearningConfig, SomikConfig
 from somik.errors import ConfigError
-from somik.figures import Setup
-from somik.path import PtpPath
 
 from ..widgets import Binder, whole
 from ..worker import LatestJob
@@ -170,7 +169,7 @@ class TuneFolder:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
         self._searched = (study, config)
-        setup = Setup(config, self.s.exp.chain, PtpPath.from_config(config.path))
+        setup = ArmSetup.for_chain(self.s.exp.chain, config)  # the tab's path
         best = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
         if self.s.closed:
             return
