@@ -306,7 +306,8 @@ def test_an_unreadable_mesh_inside_the_folder_is_warned_about_once_and_left_out(
         assert len(load_urdf_model(path, load_meshes=False).link_map["b"].visuals) == 3
     arm = SharedArm.load(config_from_dict({"robot": {"urdf": str(path), "tool_frame": "b"}}))
     about_meshes = [w for w in arm.warnings if "mesh" in w]  # (and one: no default path)
-    assert arm.setup.urdf_model is not None and len(about_meshes) == 1 and filename in about_meshes[0]
+    assert arm.setup.urdf_model is not None
+    assert len(about_meshes) == 1 and filename in about_meshes[0]
 
 
 @pytest.mark.parametrize(
