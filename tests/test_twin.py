@@ -30,11 +30,11 @@ def _planar_run(engine: SomEngine, iterations: int, euclidean: bool, gaussian: b
     s = engine.planned_samples()[:iterations]
     targets = engine.targets(s)
     n_t, alpha = engine.schedule.tables(iterations, start=0)
-    theta = engine._theta0.copy()
+    theta = engine.initial_state()
     wrist = _kernels.wrist_positions(theta, model.arm.lengths, model.arm.L0)
-    return (theta, wrist, engine._grid, np.asarray(model.arm.lengths, dtype=float),
+    return (theta, wrist, engine.grid, np.asarray(model.arm.lengths, dtype=float),
             float(model.arm.L0), model.lower, model.upper, targets.match, targets.phi,
-            np.asarray(engine._radius_of(n_t), dtype=float), alpha, euclidean, gaussian,
+            np.asarray(engine.lattice_radius(n_t), dtype=float), alpha, euclidean, gaussian,
             float(engine.learning.damping), True, True)  # fmt: skip
 
 
@@ -55,7 +55,7 @@ def test_the_planar_twin_learns_the_compiled_lattice_to_the_bit(
     bmu = _kernels.train_planar(*args)
     twin_bmu = python_twin(_kernels.train_planar)(*twin_args)
     assert twin_bmu == bmu
-    assert not np.array_equal(args[0], engine._theta0)  # it learned
+    assert not np.array_equal(args[0], engine.initial_state())  # it learned
     np.testing.assert_array_equal(twin_args[0], args[0])  # theta
     np.testing.assert_array_equal(twin_args[1], args[1])  # the wrist cache
 

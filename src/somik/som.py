@@ -279,11 +279,22 @@ class SomEngine:
         the neurons' weights, eq. (9); see :class:`~somik.models.base.Targets`)."""
         return self.model.targets(self.path, s)
 
-    def _radius_of(self, n_t: np.ndarray | float) -> np.ndarray | float:
+    def lattice_radius(self, n_t: np.ndarray | float) -> np.ndarray | float:
         """Lattice radius of the neighbourhood for the schedule's N(t), as
         ``learning.neighbourhood_n`` reads it (:func:`neighbourhood_radius`)."""
         cfg = self.learning
         return neighbourhood_radius(n_t, cfg.neighbourhood_n, cfg.rows, cfg.cols)
+
+    @property
+    def grid(self) -> np.ndarray:
+        """(N, 2) lattice coordinates (row, column) of each neuron, flat index ``i * cols + j``
+        (a copy)."""
+        return self._grid.copy()
+
+    def initial_state(self) -> np.ndarray:
+        """The seed's initial state of the neurons, as the model's learning kernel takes it
+        (a copy)."""
+        return self._theta0.copy()
 
     def planned_samples(self) -> np.ndarray:
         """The path parameters ``s (total,)`` that iterations ``0 .. total-1`` use (drawn from
@@ -425,7 +436,7 @@ class SomEngine:
         s = self._draw(start, stop)
         n_t, alpha = self.schedule.tables(stop, start=start)
         self._last_bmu = self.model.learn(
-            self._state, self._weights, self._grid, self.targets(s), self._radius_of(n_t),
+            self._state, self._weights, self._grid, self.targets(s), self.lattice_radius(n_t),
             alpha, self.learning,
         )
         self._last_s = float(s[-1])
@@ -474,7 +485,7 @@ class SomEngine:
             h = _kernels.neighbourhood_weights(
                 self._grid,
                 b,
-                float(self._radius_of(radius)),
+                float(self.lattice_radius(radius)),
                 alpha,
                 self.learning.distance == "euclidean",
                 self.learning.neighbourhood == "gaussian",

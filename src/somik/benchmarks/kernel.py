@@ -33,11 +33,11 @@ def _kernel_rate(engine: SomEngine, repeats: int) -> float:
     model = engine.model
     best = np.inf
     for _ in range(repeats + 1):  # the first call may compile
-        state = engine._theta0.copy()
+        state = engine.initial_state()
         weights = model.weights(state)
         start = time.perf_counter()
         model.learn(
-            state, weights, engine._grid, targets, engine._radius_of(n_t), alpha, engine.learning
+            state, weights, engine.grid, targets, engine.lattice_radius(n_t), alpha, engine.learning
         )
         best = min(best, time.perf_counter() - start)
     return total / best
