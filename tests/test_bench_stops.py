@@ -83,7 +83,7 @@ def test_the_readout_asks_between_its_blocks_of_samples(scenario: stops.Scenario
                                          should_stop=stop))
     blocks = math.ceil(samples / (BMU_PAIRS // 1600))
     assert asks.asked >= 2 * blocks  # the branch's search and the lookup's, then refinement
-    assert any(w.startswith("base.units") for w in asks.where)
+    assert any(w.startswith("models.base.units") for w in asks.where)
 
 
 def test_tracking_asks_before_every_slice_and_block(scenario: stops.Scenario) -> None:

@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from somik import tracking
 from somik.config import (
     LearningConfig,
     MotorConfig,
@@ -23,7 +22,7 @@ from somik.readout import read_out
 from somik.robot import load_chain
 from somik.schedule import PRESETS
 from somik.som import learn
-from somik.tracking import JointPath, sampled_loop_radius, simulate
+from somik.tracking import JointPath, sampled_loop_radius, simulate, simulation
 
 REACH_M = 0.97
 """L0 + L1 + L2 + L3 of the bundled arm: the farthest its tip gets from the base, m."""
@@ -92,7 +91,7 @@ def lowest_stable_rate(chain) -> float:
 
 
 def track_without_the_check(chain, rate_hz: float, monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.setattr(tracking, "_check_rate", lambda *args: None)
+    monkeypatch.setattr(simulation, "check_rate", lambda *args: None)
     traj = JointPath(s=np.array([0.0, 1.0]),
                      q=np.array([[0.0, 0.2, 0.5, 0.3], [0.4, 0.5, 0.9, 0.6]]))
     cfg = TrackingConfig(rate_hz=rate_hz, substeps=max(1, math.ceil(4000 / rate_hz)),

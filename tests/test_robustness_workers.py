@@ -182,7 +182,7 @@ def test_a_run_stops_while_it_is_measured(monkeypatch: pytest.MonkeyPatch) -> No
     """The tool path of 10^6 ticks and the run's metrics take seconds after the last slice:
     the run asks between their blocks and groups too, and the blocks give the numbers of one
     call."""
-    import somik.tracking as tracking_module
+    import somik.tracking.simulation as tracking_module
     from somik.config import TrackingConfig
     from somik.errors import Stopped
 
@@ -403,7 +403,7 @@ def test_the_planar_readout_projects_its_neurons_in_blocks_as_in_one_call() -> N
 def test_the_distance_from_the_line_in_parts_is_the_one_of_one_expression() -> None:
     """A 10^6-tick run's distance from the PTP line took 100-250 ms in one expression: it is
     made in parts and blocks of rows, asking between, with the numbers of the expression."""
-    from somik.tracking import _segment_distance
+    from somik.tracking.metrics import _segment_distance
 
     rng = np.random.default_rng(5)
     p = rng.standard_normal((600_000, 3))
@@ -444,7 +444,7 @@ def test_a_new_lattice_is_measured_asking_whether_its_tab_closed(
 def test_the_tracking_reference_is_copied_in_blocks_asking_between_them() -> None:
     """simulate_reference copies a 10^6-tick reference in blocks (its first touch of fresh
     memory took up to 0.1 s of CPU in one copy): the same numbers, an ask per block."""
-    from somik.tracking import TICKS_PER_SLICE, _copy_in_blocks
+    from somik.tracking.simulation import TICKS_PER_SLICE, _copy_in_blocks
 
     rows = 16 * TICKS_PER_SLICE
     a = np.random.default_rng(0).random((2 * rows + 5, 4))

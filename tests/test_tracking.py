@@ -404,7 +404,7 @@ def test_metrics_json_has_no_nan_or_inf(arm, ptp_trajectory):
 
 def _passive_fall(arm, slice_ticks, monkeypatch, should_stop=None):
     """The paper's arm with no gains, let go leaning out: it falls onto its joint stops."""
-    import somik.tracking as tracking_module
+    import somik.tracking.simulation as tracking_module
 
     monkeypatch.setattr(tracking_module, "TICKS_PER_SLICE", slice_ticks)
     q_lean = np.array([0.0, 2.0, 0.0, 0.0])  # the shoulder 0.1 rad from its stop

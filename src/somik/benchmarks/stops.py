@@ -41,7 +41,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -115,8 +114,8 @@ class Asks:
             frame.f_code is _RELAY or frame.f_code.co_name == "<lambda>"
         ):
             frame = frame.f_back
-        code = frame.f_code
-        self._note(f"{Path(code.co_filename).stem}.{code.co_name}:{frame.f_lineno}")
+        module = str(frame.f_globals.get("__name__", "")).removeprefix("somik.")
+        self._note(f"{module}.{frame.f_code.co_name}:{frame.f_lineno}")
         self.asked += 1
         return self.stop_after is not None and self.asked >= self.stop_after
 
