@@ -16,10 +16,10 @@ from somik.arms import published_urdf, robots_data_root
 from somik.benchmarks.arms import line_trajectory
 from somik.config import PAPER_DRIVE, MotorConfig, TrackingConfig, dumps_config, loads_config
 from somik.dynamics import RigidBodyModel, new_workspace, stop_at_limits
+from somik.models import paper_drive
 from somik.robot import load_chain
 from somik.tracking import (
     derived_gear_ratio,
-    is_paper_arm,
     limit_metrics,
     resolve_drive,
     simulate,
@@ -328,12 +328,12 @@ def test_the_bundled_arm_keeps_the_papers_drive(tmp_path):
     too (its URDF's velocity limit is that motor's no-load speed); another arm does not."""
     bundled = load_chain()
     drive = resolve_drive(bundled, np.zeros((1, 4)), TrackingConfig(), MotorConfig())
-    assert drive.paper and is_paper_arm(load_chain(None, "hand_link"))
+    assert drive.paper and paper_drive(load_chain(None, "hand_link")) is PAPER_DRIVE
     np.testing.assert_array_equal(drive.motors["gear_ratio"], PAPER_DRIVE["gear_ratio"] * 4)
     np.testing.assert_array_equal(drive.kp, [2000.0] * 4)
     np.testing.assert_array_equal(drive.kd, [20.0] * 4)
     np.testing.assert_allclose(derived_gear_ratio(bundled, MotorConfig()), 100.0, rtol=1e-3)
-    assert not is_paper_arm(_chain(tmp_path, DOUBLE))
+    assert paper_drive(_chain(tmp_path, DOUBLE)) is None
 
 
 def test_derived_values_are_written_and_read_as_empty_arrays():

@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from somik.models.base import ArmModel, Neurons, Targets
+from somik.models.paper import paper_drive
 from somik.models.planar import PlanarModel, PlanarTargets
 from somik.models.point import PointModel
 from somik.models.pose import PoseModel, PoseTargets
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MODEL_OPTIONS", "ArmModel", "Neurons", "PlanarModel", "PlanarTargets", "PointModel",
-    "PoseModel", "PoseTargets", "Targets", "model_for",
+    "PoseModel", "PoseTargets", "Targets", "model_for", "paper_drive",
 ]
 
 

@@ -42,7 +42,6 @@ from somik.tracking.drive import (
     check_drive,
     derived_gear_ratio,
     effective_inertia,
-    is_paper_arm,
     resolve_drive,
     sampled_loop_radius,
 )
@@ -86,7 +85,6 @@ __all__ = [
     "check_drive",
     "derived_gear_ratio",
     "effective_inertia",
-    "is_paper_arm",
     "joint_reference",
     "limit_metrics",
     "metric_label",

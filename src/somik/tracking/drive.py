@@ -15,17 +15,16 @@ limit: 3 % and 29 % of the time; the figures keep their contrast, see docs/algor
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from somik.config import PAPER_DRIVE, MotorConfig, TrackingConfig, is_derived, per_joint
+from somik.config import MotorConfig, TrackingConfig, is_derived, per_joint
 from somik.dynamics import RigidBodyModel
 from somik.errors import SomikError
-from somik.robot import load_chain
+from somik.models.paper import paper_drive
 
 
 def sampled_loop_radius(
@@ -97,8 +96,8 @@ class Drive:
         inertia: (n,) each joint's largest effective inertia along the reference, rotor
             included, kg m^2 (what the derived gains are computed from).
         derived: the fields that were left to the arm (``gear_ratio``, ``kp``, ``kd``).
-        paper: the arm is the bundled arm of the paper, whose derived values are
-            :data:`~somik.config.PAPER_DRIVE`.
+        paper: the arm has its own drive for the values left to it, the paper's
+            (:func:`somik.models.paper.paper_drive`: the bundled arm).
     """
 
     motors: dict[str, np.ndarray]
@@ -121,26 +120,6 @@ class Drive:
         return m["gear_ratio"] ** 2 * (
             m["viscous_friction"] + m["torque_constant"] * m["back_emf_constant"] / m["resistance"]
         )
-
-
-@functools.cache
-def _paper_arm_signature() -> tuple[bytes, ...]:
-    return _signature(load_chain())
-
-
-def _signature(chain: Any) -> tuple[bytes, ...]:
-    """The joints, bodies and limits of a chain (its tool frame aside), as bytes."""
-    return tuple(
-        np.ascontiguousarray(getattr(chain, name), dtype=float).tobytes()
-        for name in ("axes", "T_parent_joint", "mass", "com", "inertia", "lower", "upper",
-                     "velocity_limit", "effort_limit")
-    )
-
-
-def is_paper_arm(chain: Any) -> bool:
-    """Whether ``chain`` is the bundled arm of the paper (the same joints, bodies and limits as
-    ``urdf/somik_arm.urdf``, whatever its tool frame or file name)."""
-    return chain.n_joints == 4 and _signature(chain) == _paper_arm_signature()
 
 
 def effective_inertia(
@@ -189,9 +168,9 @@ def resolve_drive(
     """The motors and gains of a run of ``chain`` along ``q_ref (T, n)`` (rad).
 
     Values given in the configuration are used as they are; values left to the arm
-    (:data:`~somik.config.DERIVED`) are, for the bundled arm of the paper,
-    :data:`~somik.config.PAPER_DRIVE` (RE 30 motors through 100:1, Kp 2000, Kd 20), and for any
-    other arm:
+    (:data:`~somik.config.DERIVED`) are the arm's own where it has them
+    (:func:`somik.models.paper.paper_drive`: the paper's RE 30 motors through 100:1, Kp 2000,
+    Kd 20 for the bundled arm), else derived from its URDF:
 
     - gear ratio: :func:`derived_gear_ratio` (no-load speed = the URDF velocity limit);
     - Kp = J w^2 with w = 2 pi ``tracking.bandwidth_hz`` and J the joint's largest effective
@@ -205,7 +184,7 @@ def resolve_drive(
     :class:`~somik.config.ConfigError`.
     """
     n = chain.n_joints
-    paper = is_paper_arm(chain)
+    own = paper_drive(chain) or {}
     derived = tuple(
         name for name, value in (("gear_ratio", motors.gear_ratio), ("kp", tracking.kp),
                                  ("kd", tracking.kd))
@@ -213,14 +192,14 @@ def resolve_drive(
     )
 
     def values(section: str, name: str, value: tuple[float, ...]) -> np.ndarray:
-        if is_derived(value) and paper:
-            value = PAPER_DRIVE[name]
+        if is_derived(value) and name in own:
+            value = own[name]
         return np.array(per_joint(f"{section}.{name}", value, n))
 
     mot = {
         name: values("motors", name, getattr(motors, name))
         for name in MOTOR_FIELDS if not (name == "gear_ratio" and is_derived(motors.gear_ratio)
-                                         and not paper)
+                                         and name not in own)
     }
     if "gear_ratio" not in mot:
         mot["gear_ratio"] = derived_gear_ratio(chain, motors)
@@ -233,11 +212,11 @@ def resolve_drive(
         mot["viscous_friction"]
         + mot["torque_constant"] * mot["back_emf_constant"] / mot["resistance"]
     )
-    if is_derived(tracking.kp) and not paper:
+    if is_derived(tracking.kp) and "kp" not in own:
         kp = inertia * (2.0 * math.pi * tracking.bandwidth_hz) ** 2
     else:
         kp = values("tracking", "kp", tracking.kp)
-    if is_derived(tracking.kd) and not paper:
+    if is_derived(tracking.kd) and "kd" not in own:
         kd = np.maximum(
             2.0 * tracking.damping_ratio * np.sqrt(kp * inertia) - motor_damping, 0.0
         )
@@ -245,6 +224,6 @@ def resolve_drive(
         kd = values("tracking", "kd", tracking.kd)
     return Drive(
         motors=mot, kp=kp, kd=kd, effort_limit=np.asarray(chain.effort_limit, dtype=float),
-        inertia=inertia, derived=derived, paper=paper,
+        inertia=inertia, derived=derived, paper=bool(own),
     )
 
