@@ -19,7 +19,7 @@ names it and lists the valid keys)::
                  orientation_weight_m_per_rad
     [[learning.schedule]]  until, radius, alpha   (one table per phase)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
-    [tracking]   duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
+    [tracking]   controller, duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
                  bandwidth_hz, damping_ratio, profile, ramp_fraction, waypoint_timing,
                  gravity_compensation, velocity_feedforward, rate_gain_margin
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
@@ -109,6 +109,10 @@ ReadoutMethod = Literal[READOUT_METHODS]  # type: ignore[valid-type]
 
 WaypointTiming = Literal["sequence", "s"]
 """When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""
+
+ControllerName = Literal["pd", "computed-torque"]
+"""The tracking controllers (``tracking.controller``): the registry
+:data:`somik.tracking.controllers.CONTROLLERS` implements each."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -472,8 +476,18 @@ class ReadoutConfig:
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """The PD-tracking experiment (the paper's Fig. 7)."""
+    """The tracking experiment: the arm's motors follow the learned trajectory under a
+    controller (the paper's Fig. 7 uses PD)."""
 
+    controller: ControllerName = "pd"
+    """How each joint's motor is commanded. pd (the paper's): every joint on its own, the
+    torque is Kp times the angle error less Kd times the joint's speed, so the arm lags behind a
+    moving reference and gravity pulls it off a still one (unless gravity_compensation).
+    computed-torque: the arm's model works out the torque the reference needs at every instant
+    (its inertia, the coupling of the joints, gravity, the motors' friction) and sends that, with
+    the same PD on the error on top to correct what is off; on an exact model the arm stays on a
+    smooth reference, and only the motors' limits and a jerky reference leave an error. Both
+    drive the same motors with the same current limits."""
     duration_s: float = 2.0
     """Time to travel the path from start to end, seconds."""
     rate_hz: float = 1000.0
@@ -557,6 +571,7 @@ class TrackingConfig:
             raise ConfigError(
                 f"tracking.damping_ratio must be in [0.05, 10], got {self.damping_ratio}"
             )
+        _choice("tracking.controller", self.controller, typing.get_args(ControllerName))
         _choice("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
         _choice("tracking.waypoint_timing", self.waypoint_timing, typing.get_args(WaypointTiming))
 

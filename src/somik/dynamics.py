@@ -338,6 +338,16 @@ def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, R, 
     rnea(axes, R, p, mass, com, inertia, zero, zero, a_base, rws, out)
 
 
+@numba.njit(cache=True)
+def inverse_dynamics_rows(axes, T_parent_joint, mass, com, inertia, a_base, q, qd, qdd, out):
+    """``out[k] = M(q_k) qdd_k + C(q_k, qd_k) qd_k + g(q_k)`` (K, n), N m, by RNEA at each row
+    ``k`` of ``q, qd, qdd (K, n)`` (rad, rad/s, rad/s^2; ``a_base`` = minus gravity)."""
+    R, p, rws = new_workspace(q.shape[1])[:3]
+    for k in range(q.shape[0]):
+        joint_frames(axes, T_parent_joint, q[k], R, p)
+        rnea(axes, R, p, mass, com, inertia, qd[k], qdd[k], a_base, rws, out[k])
+
+
 STOP_SWEEPS = 8
 """Most passes over the joints on their stops of :func:`stop_at_limits` in one call (with one
 joint on a stop one pass is exact; each further pass only removes more kinetic energy)."""

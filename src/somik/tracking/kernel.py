@@ -14,6 +14,11 @@ gyroscopic coupling is neglected) and the gearbox is ideal. The amplifier limits
 ``effort / (G k_t)``, the URDF's effort limit, so the motor torque at the joint, ``G k_t i``,
 never exceeds it (driving or braking); the voltage is still clipped to the supply.
 
+Amplifier. At each control tick the controller's law gives a joint-torque demand ``tau_d``
+(:func:`somik.tracking.controllers.torque_demand`), and the amplifier applies the voltage that
+would give ``tau_d`` at stall, ``V = R tau_d / (G k_t)``, clipped to ``+-V_s``, held until the
+next tick.
+
 Joint stops (position limits). A joint that reaches a limit stops there in an inelastic impact:
 the integrator step is cut where the joint reaches the limit (linearly interpolated), and an
 impulse at that joint alone removes its velocity into the stop, ``qd <- qd - (qd_i / W_ii)
@@ -41,12 +46,12 @@ import numpy as np
 from somik.dynamics import (
     cholesky_solve,
     crba,
-    gravity_torque,
     joint_frames,
     new_workspace,
     rnea,
     stop_at_limits,
 )
+from somik.tracking.controllers import torque_demand
 
 STOP_EVENTS = 4
 """Most impacts on the joint stops located within one integrator step (more, within one step,
@@ -89,40 +94,40 @@ def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
 
 
 @numba.njit(cache=True)
-def run_ticks(
-    axes, T_parent_joint, mass, com, inertia, a_base, armature,
-    gear, kt, ke, res, visc, coul, coul_speed, v_max, i_max, kp, kd, ff_damping, gravity_comp,
-    vel_ff, lower, upper, q_ref, qd_ref, q0, qd0, locked, dt, substeps, q_out, qd_out, v_out,
-    tau_out, sat_out, lim_out,
-):
+def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
 
     Args:
-        axes, T_parent_joint, mass, com, inertia, a_base: the chain (RigidBodyModel.arrays()).
-        armature: (n,) reflected rotor inertia G^2 J_m, kg m^2.
-        gear, kt, ke, res, visc, coul, coul_speed: (n,) motor G, k_t, k_e, R, b_m, tau_c,
-            omega_c.
-        v_max: (n,) supply voltage, V.
-        i_max: (n,) the amplifier's current limit, A (the effort limit over G k_t; inf: none).
-        kp, kd, ff_damping: (n,) gains (N m/rad, N m s/rad) and the feed-forward damping.
-        gravity_comp, vel_ff: the controller options.
-        lower, upper: (n,) position limits, rad: the joint stops (inf: none).
-        q_ref, qd_ref: (N, n) reference at the ticks.
-        q0, qd0: (n,) initial state.
-        locked: (n,) bool, in and out: the joints resting on a stop (held there until the
-            stop would have to pull); a run continued from its last tick passes it on.
+        chain: ``(axes, T_parent_joint, mass, com, inertia, a_base)``, the chain
+            (:meth:`somik.dynamics.RigidBodyModel.arrays`).
+        motor: ``(armature, gear, kt, ke, res, visc, coul, coul_speed, v_max, i_max)``, each
+            (n,): reflected rotor inertia G^2 J_m (kg m^2); the motor's G, k_t, k_e, R, b_m,
+            tau_c, omega_c; supply voltage (V); the amplifier's current limit (A, the effort
+            limit over G k_t; inf: none).
+        stops: ``(lower, upper)``, (n,) position limits, rad: the joint stops (inf: none).
+        law: the controller's law, ``(kp, kd, feedforward, measured_gravity)``
+            (:func:`somik.tracking.controllers.torque_demand`); its ``feedforward`` has a row
+            per tick, like ``q_ref``.
+        q_ref: (N, n) reference angles at the ticks, rad.
+        state: ``(q0, qd0, locked)``: (n,) initial state, and the joints resting on a stop
+            (bool, in and out: held there until the stop would have to pull); a run continued
+            from its last tick passes it on.
         dt: control period, s; ``substeps`` RK4 steps per period.
-        q_out, qd_out, v_out, tau_out: (N, n) out: state at each tick, voltage held from it,
-            motor torque at the joint (G k_t i) at it.
-        sat_out: (N, n) out, bool: the voltage command was clipped.
-        lim_out: (N, n) out, bool: the current was at the amplifier's limit at the tick.
+        out: ``(q_out, qd_out, v_out, tau_out, sat_out, lim_out)``, (N, n) out: the state at
+            each tick, the voltage held from it, the motor torque at the joint (G k_t i) at it;
+            bool: the voltage command was clipped, the current was at the amplifier's limit.
     """
+    axes, T_parent_joint, mass, com, inertia, a_base = chain
+    armature, gear, kt, ke, res, visc, coul, coul_speed, v_max, i_max = motor
+    lower, upper = stops
+    q0, qd0, locked = state
+    q_out, qd_out, v_out, tau_out, sat_out, lim_out = out
     N, n = q_ref.shape
     R, p, rws, cws, M, bias, zero = new_workspace(n)
     q = q0.copy()
     qd = qd0.copy()
     voltage = np.empty(n)
-    grav = np.zeros(n)
+    demand, grav = np.empty(n), np.zeros(n)
     qs, vs, qdd = np.empty(n), np.empty(n), np.empty(n)
     kq, kv = np.empty((4, n)), np.empty((4, n))  # RK4 stage derivatives
     unit, col, minv = np.empty(n), np.empty(n), np.empty((n, n))  # the stops' scratch
@@ -130,14 +135,9 @@ def run_ticks(
     Mr, rhs = np.empty((n, n)), np.empty(n)
     h = dt / substeps
     for k in range(N):
-        if gravity_comp:
-            gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, grav,
-                           R, p, rws, zero)
-        for i in range(n):
-            demand = kp[i] * (q_ref[k, i] - q[i]) - kd[i] * qd[i] + grav[i]
-            if vel_ff:
-                demand += (kd[i] + ff_damping[i]) * qd_ref[k, i]
-            v = res[i] * demand / (gear[i] * kt[i])
+        torque_demand(law, k, q_ref, q, qd, demand, grav, chain, R, p, rws, zero)
+        for i in range(n):  # the amplifier: the voltage that gives the demand at stall
+            v = res[i] * demand[i] / (gear[i] * kt[i])
             sat_out[k, i] = abs(v) > v_max[i]
             v = min(max(v, -v_max[i]), v_max[i])
             voltage[i] = v

@@ -11,6 +11,7 @@ import numpy as np
 from somik.config import MotorConfig, TrackingConfig
 from somik.dynamics import RigidBodyModel
 from somik.errors import SomikError, stop_if_asked
+from somik.tracking.controllers import controller_for
 from somik.tracking.drive import check_rate, resolve_drive
 from somik.tracking.kernel import run_ticks
 from somik.tracking.metrics import TrackingResult, limit_metrics, tracking_metrics
@@ -61,8 +62,9 @@ def simulate_reference(
     Args:
         chain: a :class:`somik.robot.Chain`.
         q_ref, qd_ref: (T, n) reference angles (rad) and velocities (rad/s) at the ticks.
-        tracking, motors: controller and motor configuration (``duration_s``, ``settle_s`` and
-            ``profile`` are not used here: the reference is given).
+        tracking, motors: controller (``tracking.controller``, :mod:`somik.tracking.controllers`)
+            and motor configuration (``duration_s``, ``settle_s`` and ``profile`` are not used
+            here: the reference is given).
         q0: (n,) initial angles (at rest), default ``q_ref[0]``; one beyond a joint's limits
             starts on that limit.
         motion_end_s: when the reference stops moving (for overshoot and settling), s.
@@ -92,6 +94,7 @@ def simulate_reference(
     lower = np.array(chain.lower, dtype=float)
     upper = np.array(chain.upper, dtype=float)
     q_start = np.clip(q_start, lower, upper)  # the arm starts on its stops, not past them
+    controller = controller_for(tracking)
     drive = resolve_drive(chain, q_ref, tracking, motors)
     mot, kp, kd = drive.motors, drive.kp, drive.kd
     G = mot["gear_ratio"]
@@ -109,13 +112,17 @@ def simulate_reference(
             f"fastest time constant allows; use substeps >= {need}"
         )
     check_rate(model, q_ref, armature, motor_damping, kp, kd, tracking)
-    motor = (G, mot["torque_constant"], mot["back_emf_constant"], mot["resistance"],
-             mot["viscous_friction"], mot["coulomb_friction"], mot["coulomb_velocity"])
+    kp, kd, feedforward, measured_gravity = controller.law(
+        model, q_ref, qd_ref, dt, drive, should_stop
+    )
+    i_max = drive.effort_limit / (G * mot["torque_constant"])
+    motor = (armature, G, mot["torque_constant"], mot["back_emf_constant"], mot["resistance"],
+             mot["viscous_friction"], mot["coulomb_friction"], mot["coulomb_velocity"],
+             mot["supply_voltage"], i_max)
     T = len(q_ref)
     q, qd, voltage, torque = (np.zeros((T, n)) for _ in range(4))
     saturated = np.zeros((T, n), dtype=np.bool_)
     limited = np.zeros((T, n), dtype=np.bool_)
-    i_max = drive.effort_limit / (G * mot["torque_constant"])
     arrays = model.arrays()
     locked = np.zeros(n, dtype=np.bool_)
     q_k, qd_k = q_start, np.zeros(n)
@@ -125,10 +132,9 @@ def simulate_reference(
     while True:
         b = min(T, a + TICKS_PER_SLICE)
         done = a + run_ticks(
-            *arrays, armature, *motor, mot["supply_voltage"], i_max, kp, kd, motor_damping,
-            tracking.gravity_compensation, tracking.velocity_feedforward, lower, upper,
-            q_ref[a:b], qd_ref[a:b], q_k, qd_k, locked, dt, tracking.substeps, q[a:b],
-            qd[a:b], voltage[a:b], torque[a:b], saturated[a:b], limited[a:b],
+            arrays, motor, (lower, upper), (kp, kd, feedforward[a:b], measured_gravity),
+            q_ref[a:b], (q_k, qd_k, locked), dt, tracking.substeps,
+            (q[a:b], qd[a:b], voltage[a:b], torque[a:b], saturated[a:b], limited[a:b]),
         )
         if done < b or b == T:
             break
