@@ -43,7 +43,7 @@ def test_track_writes_csv_metrics_and_a_summary(traj_csv, tmp_path, capsys):
                   "--kd", "10", "20", "10", "5", "--rate", "500"])
     assert status == 0
     text = capsys.readouterr().out
-    assert "tracked 4 joints for 2 s at 500 Hz (1001 ticks)" in text
+    assert "tracked 4 joints (pd) for 2 s at 500 Hz (1001 ticks)" in text
     assert "joint error RMS" in text and f"wrote {out}, {metrics}" in text
     header = out.read_text().splitlines()[0].split(",")
     assert header[:3] == ["t", "waist_ref", "waist"] and header[-3:] == ["x", "y", "z"]
@@ -52,6 +52,19 @@ def test_track_writes_csv_metrics_and_a_summary(traj_csv, tmp_path, capsys):
     assert table[-1, 0] == pytest.approx(2.0)
     values = json.loads(metrics.read_text())
     assert values["rms_error_deg"] > 0 and 0 <= values["saturation_fraction"] <= 1
+
+
+def test_the_controller_is_chosen_on_the_command_line(traj_csv, tmp_path, capsys):
+    """--controller computed-torque runs the same motors and gains under the other law."""
+    runs = {}
+    for name in ("pd", "computed-torque"):
+        metrics = tmp_path / f"{name}.json"
+        assert run(["track", "--trajectory", str(traj_csv), "--out", str(tmp_path / "t.csv"),
+                    "--metrics", str(metrics), "--controller", name]) == 0
+        assert f"tracked 4 joints ({name}) for 2.5 s" in capsys.readouterr().out
+        runs[name] = json.loads(metrics.read_text())
+    assert runs["pd"]["rms_error_rad"] != runs["computed-torque"]["rms_error_rad"]
+    assert runs["pd"]["final_tip_error_m"] > 10 * runs["computed-torque"]["final_tip_error_m"]
 
 
 def test_config_file_then_options(traj_csv, tmp_path, capsys):

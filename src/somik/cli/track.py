@@ -1,9 +1,11 @@
-"""``somik track``: the PD-tracked arm following a learned joint trajectory (the paper's Fig. 7).
+"""``somik track``: the arm under PD (or computed-torque) control following a learned joint
+trajectory (the paper's Fig. 7).
 
 Examples::
 
     somik track --trajectory traj.csv --out track.csv --metrics metrics.json
     somik track --readout waypoints --kp 1500 --kd 5 --duration 3
+    somik track --controller computed-torque
 """
 
 from __future__ import annotations
@@ -18,8 +20,15 @@ import numpy as np
 import tyro
 
 from somik.arms import ArmSetup, with_robot
-from somik.cli.options import RobotOption, ToolFrameOption, option, readout_option
-from somik.config import ReadoutMethod, SomikConfig, check_outputs, load_config, write_output
+from somik.cli.options import RobotOption, ToolFrameOption, choices, option, readout_option
+from somik.config import (
+    ControllerName,
+    ReadoutMethod,
+    SomikConfig,
+    check_outputs,
+    load_config,
+    write_output,
+)
 from somik.errors import SomikError
 
 
@@ -48,6 +57,7 @@ def track(
     out: Annotated[Path, tyro.conf.arg(metavar="track.csv")] = Path("track.csv"),
     metrics: Annotated[Path | None, option("metrics.json")] = None,
     config: Annotated[Path | None, option("FILE.toml")] = None,
+    controller: Annotated[ControllerName | None, option(choices(ControllerName))] = None,
     duration: Annotated[float | None, option("S")] = None,
     kp: Annotated[tuple[float, ...] | None, option("[KP ...]")] = None,
     kd: Annotated[tuple[float, ...] | None, option("[KD ...]")] = None,
@@ -61,7 +71,8 @@ def track(
     robot: RobotOption = None,
     tool_frame: ToolFrameOption = None,
 ) -> int:
-    """Simulate the arm's DC-motor joints under PD control along a joint trajectory.
+    """Simulate the arm's DC-motor joints under PD (or computed-torque) control along a joint
+    trajectory.
 
     Options left out come from --config if given, else the defaults named below (the paper's
     Fig. 7 set-up: maxon RE 30 motors behind 100:1 gears).
@@ -73,6 +84,9 @@ def track(
             voltages, torques and tip position per control tick).
         metrics: Also write the tracking metrics here as JSON.
         config: somik TOML configuration (arm, path, lattice, readout, tracking, motors).
+        controller: How the motors are commanded (default pd): pd, the paper's PD at each joint;
+            computed-torque, the arm model's torque for the reference plus the same PD on the
+            error.
         duration: Time to travel the path, s (default 2).
         kp: Proportional gain, N m/rad: one value for all joints or one per joint; the flag
             alone: from the arm (default: the paper's 2000 for the bundled arm).
@@ -99,6 +113,8 @@ def track(
         {"--trajectory": trajectory, "--config": config, "the URDF": cfg.robot.urdf or None},
     )
     changes: dict[str, object] = {}
+    if controller is not None:
+        changes["controller"] = controller
     if duration is not None:
         changes["duration_s"] = duration
     if kp is not None:
@@ -123,7 +139,8 @@ def track(
     elapsed = time.perf_counter() - t0
     m = result.metrics
     print(
-        f"tracked {chain.n_joints} joints for {result.t[-1]:.3g} s at {tracking.rate_hz:g} Hz "
+        f"tracked {chain.n_joints} joints ({tracking.controller}) for {result.t[-1]:.3g} s at "
+        f"{tracking.rate_hz:g} Hz "
         f"({len(result.t)} ticks) in {elapsed:.2f} s"
     )
     print(
