@@ -397,7 +397,7 @@ def test_the_planar_readout_projects_its_neurons_in_blocks_as_in_one_call() -> N
     np.testing.assert_array_equal(neurons.s, s)
     np.testing.assert_array_equal(neurons.dist, dist)
     # before each block of 2048 neurons, after the projection and after the samples' targets
-    assert sum(w.startswith("planar.neurons") for w in asks.where) >= 2 + 2
+    assert sum(w.startswith("models.planar.neurons") for w in asks.where) >= 2 + 2
 
 
 def test_the_distance_from_the_line_in_parts_is_the_one_of_one_expression() -> None:
