@@ -522,7 +522,8 @@ class TrackingConfig:
     ramp_fraction: float = 0.25
     """Trapezoidal profile: fraction of the duration spent accelerating (and again braking)."""
     gravity_compensation: bool = False
-    """Add the model's gravity torque at the measured angles to the PD command."""
+    """Add the model's gravity torque at the measured angles to the PD command (pd only:
+    computed-torque has the gravity of the reference in its law)."""
     waypoint_timing: WaypointTiming = "sequence"
     """When the reference reaches each trajectory sample. sequence: sample k of K at the k-th of
     K - 1 equal steps of the timing profile (equal time per waypoint with the constant profile),
@@ -532,7 +533,8 @@ class TrackingConfig:
     lookup and refined readouts, whose samples are evenly spaced in s."""
     velocity_feedforward: bool = False
     """Feed the reference velocity forward: D on the velocity error, plus the torque that the
-    back-EMF and viscous friction take at the reference velocity (no lag on a ramp)."""
+    back-EMF and viscous friction take at the reference velocity (no lag on a ramp). pd only:
+    computed-torque feeds these forward always."""
     rate_gain_margin: float = 1.5
     """A control rate is accepted when each joint's sampled PD loop stays stable with its gains
     this many times higher (the margin the voltage saturation and the coupling of the joints use
