@@ -39,8 +39,8 @@ from somik.errors import ConfigError, stop_if_asked
 from somik.tracking.drive import Drive
 
 ROWS_PER_ASK = 16_384
-"""Ticks of a feed-forward worked out between two asks of ``should_stop`` (about 20 ms of
-inverse dynamics for a 7-joint arm)."""
+"""Ticks of a feed-forward worked out between two asks of ``should_stop`` (the inverse
+dynamics of a whole 10^6-tick run takes seconds)."""
 
 
 @numba.njit(cache=True, inline="always")
