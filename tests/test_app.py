@@ -1118,3 +1118,21 @@ def test_every_configuration_field_has_a_widget(tab: Tab) -> None:
         assert {f.name for f in dataclasses.fields(cls)} == names, cls.__name__
     assert learning.preset is not None and learning.readout is not None
     assert len(tracking.kp) == len(tracking.kd) == tab.session.exp.chain.n_joints
+
+
+def test_the_controller_is_chosen_in_the_tracking_tab(tab: Tab) -> None:
+    """Tracking > Experiment offers every controller; computed torque tracks, and choosing
+    another controller marks the run on screen as old."""
+    from somik.tracking import CONTROLLERS
+
+    s, tracking = tab.session, tab.panels.tracking
+    controller = tracking.fields["controller"]
+    assert tuple(controller.options) == tuple(CONTROLLERS) and controller.value == "pd"
+    short_learning(tab)
+    controller.value = "computed-torque"
+    assert s.exp.config.tracking.controller == "computed-torque"
+    press(tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 60.0)
+    assert s.exp.result.metrics["rms_error_deg"] < 10.0
+    controller.value = "pd"
+    assert s.exp.tracking_stale and "previous tracking settings" in tracking.metrics.content

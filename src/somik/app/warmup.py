@@ -20,6 +20,7 @@ a learned lattice first, by which time the warm-up has usually finished).
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from typing import TYPE_CHECKING
 
@@ -28,7 +29,7 @@ from numba.core.compiler_lock import global_compiler_lock
 
 from somik.readout import read_out
 from somik.som import SomEngine
-from somik.tracking import simulate
+from somik.tracking import CONTROLLERS, simulate
 
 if TYPE_CHECKING:
     from .shared import SharedArm
@@ -45,7 +46,9 @@ def warm_up(arm: SharedArm) -> None:
     engine.step(min(10, engine.total))
     trajectory = read_out(engine.snapshot(), chain, path, config.readout)
     line = np.stack([path.p_world_start, path.p_world_end])
-    simulate(chain, trajectory, config.tracking, config.motors, p_world_line=line)
+    for name in CONTROLLERS:  # each controller's kernels
+        tracking = dataclasses.replace(config.tracking, controller=name)
+        simulate(chain, trajectory, tracking, config.motors, p_world_line=line)
 
 
 class WarmUp:
