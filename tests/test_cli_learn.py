@@ -17,7 +17,8 @@ import pytest
 
 from somik.arms import ArmSetup
 from somik.cli import main, run
-from somik.cli.learn import effective_config, run_learning
+from somik.cli.flags import effective_config
+from somik.cli.learn import run_learning
 from somik.config import LearningConfig, SomikConfig, load_config, loads_config
 from somik.path import PtpPath
 from somik.schedule import PRESETS, apply_preset
@@ -201,7 +202,7 @@ LEARNING_FLAGS = {
 
 
 def _learn_help(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> str:
-    monkeypatch.setenv("COLUMNS", "200")
+    monkeypatch.setenv("COLUMNS", "100")  # one column of groups (wider, rich puts two side by side)
     assert run(["learn", "--help"]) == 0
     return " ".join(capsys.readouterr().out.replace("│", " ").split())
 

@@ -10,7 +10,7 @@ import pytest
 
 from somik import orientation as ori
 from somik.cli import main
-from somik.cli.learn import effective_config
+from somik.cli.flags import effective_config
 from somik.config import LearningConfig, PathConfig, SomikConfig, dumps_config, loads_config
 from somik.errors import ConfigError
 from somik.path import PtpPath

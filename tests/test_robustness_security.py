@@ -94,10 +94,13 @@ def test_every_entry_point_defaults_to_loopback() -> None:
 
     from somik.app import server
     from somik.cli import serve as cli_serve
+    from somik.cli.flags import build
     from somik.config import ServeConfig
 
-    for fn in (server.serve_here, server.App.__init__, cli_serve.serve):
+    for fn in (server.serve_here, server.App.__init__):
         assert inspect.signature(fn).parameters["host"].default == "127.0.0.1", fn
+    default = inspect.signature(cli_serve.serve).parameters["listen"].default
+    assert build(cli_serve.LISTEN, default).host == "127.0.0.1"  # somik serve with no --host
     assert ServeConfig().host == "127.0.0.1"  # somik.app.serve's, with or without workers
 
 

@@ -151,17 +151,17 @@ class TuneConfig:
     """How the schedule is searched."""
 
     trials: int = 30
-    """Trials (schedules tried) by this worker."""
+    """Trials (schedules tried) by this process."""
     seeds: int = 3
-    """Seeds each trial learns the path on (learning.seed, learning.seed + 1, ...)."""
+    """Seeds each trial learns the path on (the learning seed, that seed + 1, ...)."""
     objective: ObjectiveName = "waypoints"
-    """What a trial minimises (see somik tune --help)."""
+    """What a trial minimises (the objectives are described above)."""
     options: bool = False
     """Also search the lattice choices sampling, distance and neighbourhood."""
     sampler_seed: int = 0
-    """Seed of the TPE sampler (with one worker the trials are then reproducible)."""
+    """Seed of Optuna's TPE sampler (with one process the trials are then reproducible)."""
     timeout_s: float | None = None
-    """Stop starting trials after this many seconds (None: no limit)."""
+    """Stop starting trials after this many seconds (none: no limit)."""
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100),

@@ -8,7 +8,6 @@ from the default; the options are merged into that configuration, which checks t
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -19,97 +18,24 @@ import tyro
 
 from somik import config as config_io
 from somik._twin import wait_for_compiles
-from somik.arms import ArmSetup, with_robot
-from somik.cli.options import (
-    PackagePathOption,
-    RobotOption,
-    ToolFrameOption,
-    choices,
-    option,
-    readout_option,
+from somik.arms import ArmSetup
+from somik.cli.flags import (
+    LEARNING,
+    PATH,
+    READOUT,
+    ROBOT,
+    LearningOptions,
+    PathOptions,
+    ReadoutOptions,
+    RobotOptions,
+    effective_config,
+    given,
 )
-from somik.config import (
-    InitialAngles,
-    LatticeDistance,
-    NeighbourhoodReading,
-    Orient,
-    ReadoutMethod,
-    Realisation,
-    RegionShape,
-    Sampling,
-    SomikConfig,
-)
+from somik.cli.options import option
+from somik.config import SomikConfig
 from somik.readout import Trajectory, read_out
-from somik.schedule import PRESETS, with_schedule
+from somik.schedule import PRESETS
 from somik.som import Snapshot, SomEngine, eval_samples_for
-
-
-def effective_config(
-    base: SomikConfig,
-    *,
-    start: tuple[float, float, float] | None = None,
-    end: tuple[float, float, float] | None = None,
-    phi_start: float | None = None,
-    phi_end: float | None = None,
-    rpy_start: tuple[float, float, float] | None = None,
-    rpy_end: tuple[float, float, float] | None = None,
-    orient: str | None = None,
-    orientation_weight: float | None = None,
-    initial_angles: str | None = None,
-    rows: int | None = None,
-    cols: int | None = None,
-    iterations: int | None = None,
-    seed: int | None = None,
-    schedule: str | None = None,
-    sampling: str | None = None,
-    cycle_samples: int | None = None,
-    neighbourhood_n: str | None = None,
-    neighbourhood: str | None = None,
-    distance: str | None = None,
-    realisation: str | None = None,
-    damping: float | None = None,
-    readout: str | None = None,
-    samples: int | None = None,
-    urdf: Path | None = None,
-    robot: str | None = None,
-    tool_frame: str | None = None,
-    package_path: tuple[Path, ...] = (),
-) -> SomikConfig:
-    """``base`` with every option that is not None replaced (the sections validate them).
-
-    A ``schedule`` without ``iterations`` also sets the run length to the schedule's last
-    ``until`` (the length a preset is written for); a preset's name applies the whole preset
-    (:func:`~somik.schedule.apply_preset`: its rows and its sample order), and the learning
-    options given with it (``sampling``, ``cycle_samples``, ...) then replace the preset's.
-    The learning options are :class:`~somik.config.LearningConfig`'s fields of the same names
-    (``orientation_weight`` is ``orientation_weight_m_per_rad``).
-    """
-
-    def given(**kwargs: object) -> dict[str, object]:
-        return {k: v for k, v in kwargs.items() if v is not None}
-
-    path = dataclasses.replace(
-        base.path,
-        **given(start=start, end=end, phi_start_deg=phi_start, phi_end_deg=phi_end),
-    )
-    if rpy_start is not None or rpy_end is not None:  # one alone: the other equals it
-        path = dataclasses.replace(
-            path, rpy_start_deg=rpy_start or rpy_end, rpy_end_deg=rpy_end or rpy_start
-        )
-    learning_changes = given(
-        rows=rows, cols=cols, iterations=iterations, seed=seed, orient=orient,
-        orientation_weight_m_per_rad=orientation_weight, initial_angles=initial_angles,
-        sampling=sampling, cycle_samples=cycle_samples, neighbourhood_n=neighbourhood_n,
-        neighbourhood=neighbourhood, distance=distance, realisation=realisation,
-        damping=damping,
-    )
-    learning = base.learning if schedule is None else with_schedule(base.learning, schedule)
-    learning = dataclasses.replace(learning, **learning_changes)
-    readout_cfg = dataclasses.replace(base.readout, **given(method=readout, samples=samples))
-    base = with_robot(
-        base, urdf=urdf, name=robot, tool_frame=tool_frame, package_path=package_path
-    )
-    return dataclasses.replace(base, path=path, learning=learning, readout=readout_cfg)
 
 
 def _progress(stream: TextIO, done: int, total: int, width: int = 40) -> None:
@@ -205,38 +131,10 @@ def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
 
 
 def learn(
-    start: Annotated[tuple[float, float, float] | None, option("X Y Z")] = None,
-    end: Annotated[tuple[float, float, float] | None, option("X Y Z")] = None,
-    phi_start: Annotated[float | None, option("DEG")] = None,
-    phi_end: Annotated[float | None, option("DEG")] = None,
-    rpy_start: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
-    rpy_end: Annotated[tuple[float, float, float] | None, option("ROLL PITCH YAW")] = None,
-    orient: Annotated[Orient | None, option(choices(Orient))] = None,
-    orientation_weight: Annotated[float | None, option("M/RAD")] = None,
-    initial_angles: Annotated[InitialAngles | None, option(choices(InitialAngles))] = None,
-    rows: Annotated[int | None, option("R")] = None,
-    cols: Annotated[int | None, option("C")] = None,
-    iterations: Annotated[int | None, option("N")] = None,
-    seed: Annotated[int | None, option("S")] = None,
-    schedule: Annotated[str | None, option("PRESET_OR_TOML")] = None,
-    sampling: Annotated[Sampling | None, option(choices(Sampling))] = None,
-    cycle_samples: Annotated[int | None, option("K")] = None,
-    neighbourhood_n: Annotated[
-        NeighbourhoodReading | None, option(choices(NeighbourhoodReading))
-    ] = None,
-    neighbourhood: Annotated[RegionShape | None, option(choices(RegionShape))] = None,
-    distance: Annotated[LatticeDistance | None, option(choices(LatticeDistance))] = None,
-    realisation: Annotated[Realisation | None, option(choices(Realisation))] = None,
-    damping: Annotated[float | None, option("M")] = None,
-    readout: Annotated[
-        ReadoutMethod | None,
-        readout_option("How the lattice becomes a trajectory (default refined)."),
-    ] = None,
-    samples: Annotated[int | None, option("K")] = None,
-    urdf: Annotated[Path | None, option("PATH")] = None,
-    robot: RobotOption = None,
-    tool_frame: ToolFrameOption = None,
-    package_path: PackagePathOption = (),
+    robot: RobotOptions = ROBOT.left_out,
+    path: PathOptions = PATH.left_out,
+    learning: LearningOptions = LEARNING.left_out,
+    readout: ReadoutOptions = READOUT.left_out,
     config: Annotated[Path | None, option("FILE.toml")] = None,
     out: Annotated[Path | None, option("traj.csv")] = None,
     metrics: Annotated[Path | None, option("metrics.json")] = None,
@@ -249,63 +147,6 @@ def learn(
     scenario and Table 1).
 
     Args:
-        start: Start point of the path, m (world frame; default the paper's 0 0 1.0).
-        end: End point of the path, m (default the paper's 0.485 0 0.321).
-        phi_start: Principal axis at the start, degrees from vertical (default 0).
-        phi_end: Principal axis at the end, degrees (default 135).
-        rpy_start: Tool orientation at the start, degrees: roll, pitch, yaw of the tool frame
-            in the world frame (URDF's fixed axes x, y, z); turned at constant speed to the
-            end's along the path. Given alone, also the end's. Default: none (arms of 6 or
-            more joints keep the orientation they reach the start with from their home pose, the
-            paper's arm follows phi).
-        rpy_end: Tool orientation at the end, degrees, as --rpy-start; given alone, also the
-            start's.
-        orient: auto (default): learn the tool's orientation where the arm can (eq. (10) on
-            the paper's arm); none: the tool's position only.
-        orientation_weight: Where the orientation is learned, how much a turn counts against
-            a distance, metres per radian: a neuron's distance to a path sample is
-            sqrt(position error^2 + (weight x angle)^2). Default 0.1 (a hand's size: 1 deg
-            counts as 1.7 mm).
-        initial_angles: Where the neurons' angles start. uniform: the paper's eq. (6), each
-            drawn uniformly over its joint's range; middle: drawn in the middle quarter of
-            the range; auto (default): uniform, but middle for an arm that learns its tool's
-            orientation (from uniform starts a third of the Panda's neurons end against a
-            joint limit, off the path).
-        rows: Lattice rows (default 10).
-        cols: Lattice columns (default 10).
-        iterations: Learning iterations (default 20000, or the schedule's length).
-        seed: Seed of the initial lattice and of the path samples drawn (default 0).
-        schedule: Preset paper (Table 1, the default), fast or unsuitable, or a TOML file.
-            A preset also sets how the path samples are presented (unsuitable: in one
-            direction only); --sampling and --cycle-samples replace that.
-        sampling: How each iteration picks its path point. random (default): anywhere on the
-            path, uniformly; cycle: --cycle-samples evenly spaced points from the start to the
-            end, again and again (one direction only, the unsuitable preset); sweep: one pass
-            from the start to the end over the whole run.
-        cycle_samples: Evenly spaced path points of one pass with --sampling cycle (default
-            100).
-        neighbourhood_n: What the schedule's N(t) measures on the lattice. width (default): the
-            side of the square region around the winning neuron (neurons within N/2 move; the
-            reading that reproduces the paper's evenly covered trajectory); radius: neurons
-            within N move; area: the region holds N neurons; scaled: a width on the paper's
-            10 x 10 lattice, scaled to this lattice (docs/algorithm.md measures each).
-        neighbourhood: Region shape. hard (default, the paper): every neuron in the region
-            moves by alpha; gaussian: by alpha times a Gaussian of its lattice distance (its
-            standard deviation the region's half-width).
-        distance: Lattice distance of the region. chebyshev (default, the paper): a square;
-            euclidean: a disc.
-        realisation: How a neuron's move toward the sample becomes joint angles on the paper's
-            arm. exact (default): the wrist goes exactly where eq. (4) puts it (closed-form
-            two-link IK); dls: one damped least-squares step (always so on other arms).
-        damping: Damping of the least-squares steps that move the neurons, m (default 0.05).
-        samples: Path samples of the lookup and refined readouts (default 100).
-        urdf: URDF of a serial-chain arm (default the bundled arm of the paper).
-        robot: A published arm by name, with its tool frame (needs pip install
-            'somik[robots]'). Without --start/--end an arm other than the paper's gets a path
-            inside its own workspace (see docs/robots.md).
-        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
-        package_path: Folder searched for the ROS packages the URDF's package:// meshes name
-            (also ROS_PACKAGE_PATH); learning needs no mesh, --save-config keeps it for serve.
         config: somik TOML configuration the options are merged into.
         out: Write the trajectory here as CSV (s, joints, x y z, qx qy qz qw of the tool,
             orientation_residual_deg, phi for the paper's arm, reachable, residual_m).
@@ -314,17 +155,9 @@ def learn(
         quiet: No progress bar and no summary.
     """
     base = config_io.load_config(config) if config is not None else SomikConfig()
-    cfg = effective_config(
-        base, start=start, end=end, phi_start=phi_start, phi_end=phi_end,
-        rpy_start=rpy_start, rpy_end=rpy_end, orient=orient,
-        orientation_weight=orientation_weight, initial_angles=initial_angles, rows=rows,
-        cols=cols, iterations=iterations, seed=seed, schedule=schedule, sampling=sampling,
-        cycle_samples=cycle_samples, neighbourhood_n=neighbourhood_n,
-        neighbourhood=neighbourhood, distance=distance, realisation=realisation,
-        damping=damping, readout=readout,
-        samples=samples, urdf=urdf, robot=robot, tool_frame=tool_frame,
-        package_path=package_path,
-    )
+    options = given(robot=robot, path=path, learning=learning, readout=readout)
+    cfg = effective_config(base, **options)
+    schedule = options.get("schedule")
     schedule_file = None if schedule is None or schedule in PRESETS else schedule
     config_io.check_outputs(
         {"--out": out, "--metrics": metrics, "--save-config": save_config},

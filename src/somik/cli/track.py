@@ -10,7 +10,6 @@ Examples::
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -19,115 +18,99 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from somik.arms import ArmSetup, with_robot
-from somik.cli.options import RobotOption, ToolFrameOption, choices, option, readout_option
-from somik.config import (
-    ControllerName,
-    ReadoutMethod,
-    SomikConfig,
-    check_outputs,
-    load_config,
-    write_output,
+from somik.arms import ArmSetup
+from somik.cli.flags import (
+    LEARNING,
+    MOTORS,
+    PATH,
+    READOUT,
+    ROBOT,
+    SECTIONS,
+    TRACKING,
+    LearningOptions,
+    MotorOptions,
+    PathOptions,
+    ReadoutOptions,
+    RobotOptions,
+    TrackingOptions,
+    effective_config,
+    given,
 )
+from somik.cli.options import option
+from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 
 
-def _learned_trajectory(setup: ArmSetup, method: str | None) -> object:
+def _learned_trajectory(setup: ArmSetup) -> object:
     """Learn with the configuration's lattice and schedule, then read the trajectory out."""
     from somik.readout import read_out
     from somik.som import learn
 
     config, chain, path = setup.config, setup.chain, setup.path
-    readout = config.readout if method is None else dataclasses.replace(
-        config.readout, method=method
-    )
     t0 = time.perf_counter()
     snapshot = learn(chain, path, config.learning, model=setup.model(path, config.learning))
-    trajectory = read_out(snapshot, chain, path, readout)
+    trajectory = read_out(snapshot, chain, path, config.readout)
     print(
         f"learned {config.learning.iterations} iterations on a {config.learning.rows}x"
-        f"{config.learning.cols} lattice, {readout.method} readout of {len(trajectory.s)} "
-        f"samples ({time.perf_counter() - t0:.2f} s)"
+        f"{config.learning.cols} lattice, {config.readout.method} readout of "
+        f"{len(trajectory.s)} samples ({time.perf_counter() - t0:.2f} s)"
     )
     return trajectory
 
 
+LEARNED_HERE = ("path", "learning", "readout")
+"""The sections that set the lattice learned here when no --trajectory is given."""
+
+
 def track(
+    robot: RobotOptions = ROBOT.left_out,
+    tracking: TrackingOptions = TRACKING.left_out,
+    motors: MotorOptions = MOTORS.left_out,
+    path: PathOptions = PATH.left_out,
+    learning: LearningOptions = LEARNING.left_out,
+    readout: ReadoutOptions = READOUT.left_out,
     trajectory: Annotated[Path | None, option("traj.csv")] = None,
     out: Annotated[Path, tyro.conf.arg(metavar="track.csv")] = Path("track.csv"),
     metrics: Annotated[Path | None, option("metrics.json")] = None,
     config: Annotated[Path | None, option("FILE.toml")] = None,
-    controller: Annotated[ControllerName | None, option(choices(ControllerName))] = None,
-    duration: Annotated[float | None, option("S")] = None,
-    kp: Annotated[tuple[float, ...] | None, option("[KP ...]")] = None,
-    kd: Annotated[tuple[float, ...] | None, option("[KD ...]")] = None,
-    rate: Annotated[float | None, option("HZ")] = None,
-    readout: Annotated[
-        ReadoutMethod | None,
-        readout_option("Readout of the lattice learned here when no trajectory is given "
-                       "(default refined)."),
-    ] = None,
-    urdf: Annotated[Path | None, option("FILE.urdf")] = None,
-    robot: RobotOption = None,
-    tool_frame: ToolFrameOption = None,
 ) -> int:
     """Simulate the arm's DC-motor joints under PD (or computed-torque) control along a joint
     trajectory.
 
     Options left out come from --config if given, else the defaults named below (the paper's
-    Fig. 7 set-up: maxon RE 30 motors behind 100:1 gears).
+    Fig. 7 set-up: maxon RE 30 motors behind 100:1 gears). Without --trajectory the path is
+    learned first (the path, learning and readout options) and its readout is tracked.
 
     Args:
         trajectory: Joint trajectory to track, a CSV as somik learn --out writes it (default:
-            learn with the configuration first and track its readout).
+            learn with the configuration first and track its readout); its joint columns must
+            be the arm's joints.
         out: Where to write the tracked run as CSV (time, reference, angles, velocities,
             voltages, torques and tip position per control tick).
         metrics: Also write the tracking metrics here as JSON.
         config: somik TOML configuration (arm, path, lattice, readout, tracking, motors).
-        controller: How the motors are commanded (default pd): pd, the paper's PD at each joint;
-            computed-torque, the arm model's torque for the reference plus the same PD on the
-            error.
-        duration: Time to travel the path, s (default 2).
-        kp: Proportional gain, N m/rad: one value for all joints or one per joint; the flag
-            alone: from the arm (default: the paper's 2000 for the bundled arm).
-        kd: Derivative gain, N m s/rad: one value for all joints or one per joint; the flag
-            alone: from the arm (default: the paper's 20 for the bundled arm).
-        rate: Control rate, Hz (default 1000).
-        urdf: URDF of the arm (default the config's, else the bundled arm of the paper); a
-            trajectory's joint columns must be this arm's joints.
-        robot: A published arm by name, with its tool frame (needs pip install
-            'somik[robots]').
-        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
     """
     from somik.tracking import read_trajectory_csv, simulate
 
-    if trajectory is not None and readout is not None:
+    sections = dict(robot=robot, tracking=tracking, motors=motors, path=path,
+                    learning=learning, readout=readout)
+    options = given(**sections)
+    learned = [o.flag for key in LEARNED_HERE for o in SECTIONS[key].options
+               if o.name in options]
+    if trajectory is not None and learned:
         raise SomikError(
-            "--readout picks the readout of a lattice learned here; it cannot be used with "
-            "--trajectory (drop one of them)"
+            f"{', '.join(learned)} set{'s' if len(learned) == 1 else ''} the lattice learned "
+            "here; it cannot be used with --trajectory (drop one of them)"
         )
-    cfg = SomikConfig() if config is None else load_config(config)
-    cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame)
+    cfg = effective_config(SomikConfig() if config is None else load_config(config), **options)
     check_outputs(
         {"--out": out, "--metrics": metrics},
         {"--trajectory": trajectory, "--config": config, "the URDF": cfg.robot.urdf or None},
     )
-    changes: dict[str, object] = {}
-    if controller is not None:
-        changes["controller"] = controller
-    if duration is not None:
-        changes["duration_s"] = duration
-    if kp is not None:
-        changes["kp"] = kp
-    if kd is not None:
-        changes["kd"] = kd
-    if rate is not None:
-        changes["rate_hz"] = rate
-    tracking = dataclasses.replace(cfg.tracking, **changes)
     setup = ArmSetup.load(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     cfg, chain = setup.config, setup.chain
     if trajectory is None:
-        traj = _learned_trajectory(setup, readout)
+        traj = _learned_trajectory(setup)
         line = np.array([cfg.path.start, cfg.path.end])
     else:
         traj = read_trajectory_csv(trajectory, chain)
@@ -135,13 +118,12 @@ def track(
         # (its s = 0 and s = 1 targets wherever those are reached), not the configured path
         line = chain.tool_position(np.asarray(traj.q)[[0, -1]])
     t0 = time.perf_counter()
-    result = simulate(chain, traj, tracking, cfg.motors, p_world_line=line)
+    result = simulate(chain, traj, cfg.tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
     m = result.metrics
     print(
-        f"tracked {chain.n_joints} joints ({tracking.controller}) for {result.t[-1]:.3g} s at "
-        f"{tracking.rate_hz:g} Hz "
-        f"({len(result.t)} ticks) in {elapsed:.2f} s"
+        f"tracked {chain.n_joints} joints ({cfg.tracking.controller}) for {result.t[-1]:.3g} s "
+        f"at {cfg.tracking.rate_hz:g} Hz ({len(result.t)} ticks) in {elapsed:.2f} s"
     )
     print(
         f"joint error RMS {m['rms_error_deg']:.3g} deg, max {m['max_error_deg']:.3g} deg; tip "

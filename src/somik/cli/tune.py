@@ -20,11 +20,27 @@ from typing import Annotated, TextIO
 
 import tyro
 
-from somik.arms import ArmSetup, with_robot
-from somik.cli.options import PackagePathOption, RobotOption, ToolFrameOption, option
+from somik.arms import ArmSetup
+from somik.cli.flags import (
+    LEARNING,
+    MOTORS,
+    PATH,
+    ROBOT,
+    TRACKING,
+    LearningOptions,
+    MotorOptions,
+    PathOptions,
+    RobotOptions,
+    TrackingOptions,
+    build,
+    effective_config,
+    given,
+    section,
+)
+from somik.cli.options import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
-from somik.tune import ObjectiveName, TrialReport, TuneConfig
+from somik.tune import TrialReport, TuneConfig
 
 DEFAULT_STORAGE = "sqlite:///somik-tune.db"
 """The study storage when --storage is not given: an SQLite file in the current folder."""
@@ -56,21 +72,23 @@ def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
     stream.flush()
 
 
+SEARCH = section(TuneConfig)
+"""``--trials``, ``--seeds``, ``--objective``, ...: :class:`~somik.tune.TuneConfig`'s fields."""
+
+SearchOptions = SEARCH.annotation
+
+
 def tune(
-    trials: int = 30,
-    seeds: int = 3,
+    search: SearchOptions = SEARCH.left_out,
+    robot: RobotOptions = ROBOT.left_out,
+    path: PathOptions = PATH.left_out,
+    learning: LearningOptions = LEARNING.left_out,
+    tracking: TrackingOptions = TRACKING.left_out,
+    motors: MotorOptions = MOTORS.left_out,
     storage: Annotated[str, tyro.conf.arg(metavar="URL")] = DEFAULT_STORAGE,
     study: Annotated[str | None, option("NAME")] = None,
     out: Annotated[Path | None, option("best.toml")] = None,
-    objective: ObjectiveName = "waypoints",
     config: Annotated[Path | None, option("FILE.toml")] = None,
-    timeout: Annotated[float | None, option("S")] = None,
-    urdf: Annotated[Path | None, option("PATH")] = None,
-    robot: RobotOption = None,
-    tool_frame: ToolFrameOption = None,
-    package_path: PackagePathOption = (),
-    options: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
-    sampler_seed: int = 0,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
 ) -> int:
     """Search the learning schedule (phase ends, N(t), alpha(t)) with Optuna for the configured
@@ -85,26 +103,18 @@ def tune(
     (Table 1 by default, always the study's first trial) on the neurons within 1 cm, the dead
     units and the spacing CV, on the same seeds.
 
+    Options left out come from --config if given, else the defaults named below; the path,
+    learning, tracking and motor options set the scenario every trial learns and tracks (its
+    learning schedule is the reference the search starts from).
+
     Args:
-        trials: Trials (schedules tried) by this process.
-        seeds: Seeds each trial learns on (learning.seed, learning.seed + 1, ...).
         storage: Optuna storage URL of the study: an SQLite file (resumable, shared by the
             processes of one machine) or a PostgreSQL/MySQL URL (shared by many machines).
         study: Study name (default somik-OBJECTIVE); a study belongs to one objective and
             scenario.
         out: Write the best schedule here, as a somik TOML configuration (somik learn
             --schedule or --config, and the app's Load config, read it).
-        objective: What a trial minimises (see above).
         config: somik TOML configuration: arm, path, lattice, run length, tracking.
-        timeout: Stop starting trials after this many seconds (default: no limit).
-        urdf: URDF of a serial-chain arm (default: the bundled arm of the paper).
-        robot: A published arm by name, with its tool frame (needs pip install
-            'somik[robots]'). Without a [path] in --config an arm other than the paper's gets
-            a path inside its own workspace, as in somik learn.
-        tool_frame: Link whose origin is the tool point (needed where the URDF branches).
-        package_path: Folder searched for the ROS packages of the URDF's meshes.
-        options: Also search the lattice choices sampling, distance and neighbourhood.
-        sampler_seed: Seed of Optuna's TPE sampler (one process: reproducible trials).
         quiet: No progress bar.
     """
     import optuna
@@ -112,12 +122,10 @@ def tune(
     from somik import tune as tuning
 
     cfg = load_config(config) if config is not None else SomikConfig()
-    cfg = with_robot(cfg, urdf=urdf, name=robot, tool_frame=tool_frame,
-                     package_path=package_path)
-    settings = TuneConfig(
-        trials=trials, seeds=seeds, objective=objective, options=options,
-        sampler_seed=sampler_seed, timeout_s=timeout,
-    )
+    cfg = effective_config(cfg, **given(robot=robot, path=path, learning=learning,
+                                        tracking=tracking, motors=motors))
+    settings = build(SEARCH, search)
+    objective = settings.objective
     tuning.schedule_of(tuning.REFERENCE_PARAMS, cfg.learning.schedule,
                        cfg.learning.iterations)  # the run can hold the reference's phases
     _check_out(out, {"--config": config, "the URDF": cfg.robot.urdf or None})

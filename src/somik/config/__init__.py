@@ -27,7 +27,8 @@ names it and lists the valid keys)::
 
 The package's modules: :mod:`~somik.config.checks` (the value checks, per-joint values),
 :mod:`~somik.config.sections` (the dataclasses), :mod:`~somik.config.toml` (TOML read and
-written), :mod:`~somik.config.files` (the files a user names, read and written) and
+written), :mod:`~somik.config.files` (the files a user names, read and written),
+:mod:`~somik.config.fields` (the fields' own docstrings) and
 :mod:`~somik.config.serve` (the server's options). Every public name is exported here.
 """
 
@@ -42,6 +43,7 @@ from somik.config.checks import (
     one_of,
     per_joint,
 )
+from somik.config.fields import field_docs
 from somik.config.files import (
     MAX_NAME_BYTES,
     MAX_PATH_BYTES,
@@ -140,6 +142,7 @@ __all__ = [
     "config_from_dict",
     "decode_text",
     "dumps_config",
+    "field_docs",
     "finite_number",
     "integer_in",
     "is_derived",

@@ -86,18 +86,19 @@ class RobotConfig:
     """Which arm to use."""
 
     urdf: str = ""
-    """URDF file of a serial-chain arm; empty for the bundled arm of the paper (or the arm
-    that name gives)."""
+    """URDF file of a serial-chain arm (empty: the bundled arm of the paper, or the published
+    arm named)."""
     name: str = ""
-    """A published arm by name instead of a URDF file: panda, ur5, kinova, xarm7, so100, so101
-    or z1 (needs pip install 'somik[robots]'); its tool frame is chosen unless tool_frame is
-    given."""
+    """A published arm by name instead of a URDF file, with its tool frame unless one is given
+    (needs pip install 'somik[robots]'). Without a start and end of its own, an arm other than
+    the paper's gets a path inside its workspace (docs/robots.md)."""
     tool_frame: str = "tool_tip"
-    """Link (frame) at the end of the chain whose origin is the tool point; if the URDF has no
-    such link and this is the default, the chain's last link is used."""
+    """Link (frame) whose origin is the tool point, needed where the URDF branches; if the URDF
+    has no such link and this is the default, the chain's last link is used."""
     package_path: tuple[str, ...] = ()
     """Folders searched for the ROS packages the URDF's package:// mesh names point into
-    (after the folders above the URDF, before ROS_PACKAGE_PATH)."""
+    (after the folders above the URDF, before ROS_PACKAGE_PATH); learning needs no mesh, the
+    app draws them. On the command line one folder per option, before the configuration's."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "package_path", tuple(str(p) for p in self.package_path))
@@ -108,25 +109,26 @@ class PathConfig:
     """The PTP path: a straight line from start to end at constant speed (world frame, metres)."""
 
     start: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    """Start point P_s (x, y, z) in metres. The paper's (x, z) = (0.0, 1.0), 0.03 m out of reach."""
+    """Start point of the path (x, y, z), metres in the world frame; the paper's (x, z) =
+    (0.0, 1.0), 0.03 m out of the bundled arm's reach."""
     end: tuple[float, float, float] = (0.485, 0.0, 0.321)
-    """Final point P_f (x, y, z) in metres (the paper's (0.485, 0.321))."""
+    """End point of the path (x, y, z), metres (the paper's (x, z) = (0.485, 0.321))."""
     phi_start_deg: float = 0.0
     """Principal axis (shoulder+elbow+wrist) at the start, degrees from vertical. The paper does
     not give it; 0 (gripper pointing straight up, the arm's zero pose) is somik's choice."""
     phi_end_deg: float = 135.0
-    """Principal axis at the end, degrees (the paper's phi_f = 135)."""
+    """Principal axis at the end, degrees from vertical (the paper's 135)."""
     rpy_start_deg: tuple[float, float, float] | None = None
     """Tool orientation at the start as roll, pitch, yaw in degrees: URDF's fixed-axis angles of
     the tool frame in the world frame (turn by roll about x, then pitch about y, then yaw about
     z). Along the path the orientation turns at constant speed about one axis (slerp) to the
     end's. Given, the arm learns its tool's position and orientation (an arm of fewer than 6
-    joints reaches what it can; the rest is reported). Not given: the paper's arm follows phi,
-    any other arm of 6 or more joints keeps the orientation its tool has when it reaches the
-    start from its home pose."""
+    joints reaches what it can; the rest is reported). Not given: the paper's arm follows its
+    principal axis, any other arm of 6 or more joints keeps the orientation its tool has when
+    it reaches the start from its home pose."""
     rpy_end_deg: tuple[float, float, float] | None = None
-    """Tool orientation at the end, roll, pitch, yaw in degrees (as rpy_start_deg); one of the
-    two given alone sets both."""
+    """Tool orientation at the end, roll, pitch, yaw in degrees, as at the start; one end given
+    alone sets both (the orientation stays)."""
 
     def __post_init__(self) -> None:
         for name in ("start", "end"):
@@ -250,21 +252,25 @@ class LearningConfig:
     seed: int = 0
     """Seed of the random initial angles and of the path samples drawn."""
     schedule: tuple[Phase, ...] = TABLE_1
-    """Phases (until, N, alpha); default Table 1 of the paper."""
+    """The learning schedule: phases of (until iteration, neighbourhood size N, learning rate
+    alpha), Table 1 of the paper unless changed."""
     sampling: Sampling = "random"
-    """How each iteration picks its path point. random: s drawn uniformly (the path is
-    approached from every direction; the paper's suitable learning). cycle: cycle_samples evenly
-    spaced samples presented from the start to the end, again and again (one direction only:
-    the unsuitable preset). sweep: one pass from the start to the end over the whole run."""
+    """How each iteration picks its path point. random: anywhere on the path, uniformly (the
+    path is approached from every direction; the paper's suitable learning). cycle: the cycle
+    samples' evenly spaced points from the start to the end, again and again (one direction
+    only: the unsuitable preset). sweep: one pass from the start to the end over the whole
+    run."""
     cycle_samples: int = 100
-    """Number of evenly spaced path samples per pass when sampling = cycle."""
+    """Evenly spaced path points of one pass when the sampling is cycle."""
     distance: LatticeDistance = "chebyshev"
-    """Lattice distance of the neighbourhood N(t) (paper: a square region, Chebyshev)."""
+    """Lattice distance of the neighbourhood region N(t). chebyshev: a square (the paper);
+    euclidean: a disc."""
     neighbourhood: RegionShape = "hard"
-    """Hard (every neuron in the region N(t) moves by alpha, the paper) or Gaussian (standard
-    deviation the region's half-width, as neighbourhood_n reads N(t))."""
+    """Shape of the neighbourhood. hard: every neuron in the region N(t) moves by alpha (the
+    paper); gaussian: by alpha times a Gaussian of its lattice distance, its standard deviation
+    the region's half-width."""
     neighbourhood_n: NeighbourhoodReading = "width"
-    """What Table 1's N(t) measures on the lattice. width (default): the side of the square
+    """What Table 1's N(t) measures on the lattice. width: the side of the square
     region around the best-matching unit, so neurons within lattice distance N/2 move; on the
     paper's 10 x 10 lattice each of Table 1's rows 20, 16, 11, 7, 3, 0 then moves a different
     region, and it is the reading that reproduces the paper's evenly covered trajectory (10 %
@@ -274,17 +280,17 @@ class LearningConfig:
     side sqrt(N)). scaled: a width on the paper's 10 x 10 lattice, scaled to this lattice's
     size. docs/algorithm.md has the measured table of every reading."""
     realisation: Realisation = "exact"
-    """How eq. (4) (move the wrist by alpha (X - W)) becomes a joint step. exact (default, the
-    paper's arm: two wrist-positioning joints): the wrist goes exactly to W + alpha (X - W) by
-    the closed-form two-link IK on the neuron's elbow branch (else the other; else dls), so no
-    neuron stalls in a joint-limit corner where the linearised step points outside the limits.
-    dls: one damped least-squares step of the wrist Jacobian, clipped (always so for other
-    planar chains). See docs/algorithm.md."""
+    """How a neuron's move toward the sample (eq. (4): the wrist by alpha (X - W)) becomes a
+    joint step. exact: on the paper's arm (two wrist-positioning joints) the wrist goes exactly
+    to W + alpha (X - W) by the closed-form two-link IK on the neuron's elbow branch (else the
+    other; else dls), so no neuron stalls in a joint-limit corner where the linearised step
+    points outside the limits. dls: one damped least-squares step of the wrist Jacobian,
+    clipped (always so on other arms). See docs/algorithm.md."""
     damping: float = 0.05
-    """Damping (m) of the least-squares step that realises eq. (4) in joint space (dls)."""
+    """Damping of the least-squares steps that move the neurons (the dls realisation), m."""
     orient: Orient = "auto"
-    """Whether the tool's orientation is learned. auto (default): any arm whose path gives
-    rpy_start_deg/rpy_end_deg learns its tool's position and that orientation; otherwise the
+    """Whether the tool's orientation is learned. auto: any arm whose path gives a tool
+    orientation (roll, pitch, yaw) learns its tool's position and that orientation; otherwise the
     paper's arm turns its wrist toward the principal axis (eq. (10)) and any other arm of 6 or
     more joints learns the orientation its tool has when it reaches the start from the home
     pose, kept along the path. none: position only (the paper's arm without eq. (10)). Old
@@ -292,13 +298,13 @@ class LearningConfig:
     initial_angles: InitialAngles = "auto"
     """Where the neurons' angles start. uniform: eq. (6), each angle drawn uniformly in
     [-180, 180) deg within its joint's limits (the paper). middle: drawn uniformly in the
-    middle quarter of that range. auto (default): uniform, except for an arm that learns its
+    middle quarter of that range. auto: uniform, except for an arm that learns its
     tool's orientation, which starts in the middle (from uniform starts a third of panda's
     neurons end against a joint limit, off the path, half of them dead; docs/algorithm.md)."""
     orientation_weight_m_per_rad: float = 0.1
     """How much an orientation error counts against a position error where both are learned,
     m per rad: a neuron's distance to a path sample is sqrt(|position error|^2 + (w angle)^2).
-    0.1 m/rad (the default) is a hand's size: turning a gripper 10 cm long by an angle moves its
+    0.1 m/rad is a hand's size: turning a gripper 10 cm long by an angle moves its
     fingertips by about 0.1 m times the angle, so 1 deg counts as 1.7 mm."""
 
     def __post_init__(self) -> None:
@@ -345,18 +351,17 @@ class ReadoutConfig:
     """How a trained lattice becomes a joint trajectory."""
 
     method: ReadoutMethod = "refined"
-    """How the lattice becomes a trajectory: one of the readouts of the registry
-    (somik.readout_methods; refined by default). --readout's help and the GUI's Readout hint
-    say what each does, in its own docstring's words."""
+    """How the lattice becomes a joint trajectory (each readout is described in its own
+    words below and in the app's Readout hint)."""
     samples: int = 100
-    """K, the number of evenly spaced path samples of lookup and refined."""
+    """Evenly spaced path samples of the lookup and refined readouts."""
     refine_steps: int = 30
     """Damped least-squares iterations per sample of the refined readout."""
     refine_damping: float = 1e-3
     """Damping of the refined readout's least-squares steps."""
     reach_tolerance_m: float = 1e-4
-    """A sample whose refined tip stays farther than this from the path point counts as
-    unreachable (general chains; the paper's planar arm decides by its closed form)."""
+    """A sample whose refined tool tip stays farther than this from the path point counts as
+    unreachable, m (general chains; the paper's planar arm decides by its closed form)."""
 
     def __post_init__(self) -> None:
         one_of("readout.method", self.method, READOUT_METHODS)
@@ -392,26 +397,26 @@ class TrackingConfig:
     """Integrator (RK4) substeps per control period. One is enough for the default motors: on
     the default scenario 16 substeps change q by under 2e-5 rad (0.001 deg)."""
     settle_s: float = 0.5
-    """Time simulated after the reference stops, to measure overshoot and settling."""
+    """Time simulated after the reference stops, to measure overshoot and settling, s."""
     settle_tolerance_m: float = 1e-3
     """Settling band: the tool tip stays within this distance of where it comes to rest, m."""
     kp: tuple[float, ...] = DERIVED
     """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint;
-    none: from the arm). From the arm: the paper's 2000 for the bundled arm (with kd and its
-    motors, natural frequencies of 14-37 Hz and damping ratios of 0.67-1.8 along the path:
-    good, not perfect, tracking of the refined readout, about 1 deg RMS, and a visible lag and
-    blur on a jerky one); for any other arm J w^2, with J the joint's largest effective inertia
-    along the reference (rotor included) and w = 2 pi bandwidth_hz."""
+    none, or the option alone: from the arm). From the arm: the paper's 2000 for the bundled arm
+    (with Kd and its motors, natural frequencies of 14-37 Hz and damping ratios of 0.67-1.8
+    along the path: good, not perfect, tracking of the refined readout, about 1 deg RMS, and a
+    visible lag and blur on a jerky one); for any other arm J w^2, with J the joint's largest
+    effective inertia along the reference (rotor included) and w = 2 pi times the bandwidth."""
     kd: tuple[float, ...] = DERIVED
     """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint;
-    none: from the arm); the motor's back-EMF adds its own damping (see somik.tracking). From
+    none, or the option alone: from the arm); the motor's back-EMF adds its own damping. From
     the arm: the paper's 20 for the bundled arm; for any other arm the damping that, with the
-    motor's, gives damping_ratio: 2 damping_ratio sqrt(Kp J) less the motor's (at least 0)."""
+    motor's, gives the damping ratio: 2 ratio sqrt(Kp J) less the motor's (at least 0)."""
     bandwidth_hz: float = 15.0
-    """Natural frequency of each joint's PD loop, Hz, when kp is from the arm (not the bundled
+    """Natural frequency of each joint's PD loop, Hz, when Kp is from the arm (not the bundled
     arm, whose gains are the paper's)."""
     damping_ratio: float = 1.0
-    """Damping ratio of each joint's PD loop (motor damping included) when kd is from the arm
+    """Damping ratio of each joint's PD loop (motor damping included) when Kd is from the arm
     (not the bundled arm)."""
     profile: Literal["constant", "trapezoidal", "quintic"] = "constant"
     """Timing along the path: constant tip speed (the paper's PTP) or a smooth start and stop."""
@@ -507,7 +512,7 @@ class MotorConfig:
     """Coulomb friction at the motor shaft, N m (0 = off; reflected as G tau_c)."""
     coulomb_velocity: tuple[float, ...] = (1.0,)
     """Motor-shaft speed, rad/s, over which the Coulomb friction builds up (it is smoothed as
-    tau_c tanh(omega / coulomb_velocity), so that the integrator stays well behaved)."""
+    tau_c tanh(omega / this speed), so that the integrator stays well behaved)."""
     supply_voltage: tuple[float, ...] = (24.0,)
     """Supply voltage limit, V (the command saturates at +-this)."""
 

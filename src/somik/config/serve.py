@@ -19,8 +19,8 @@ def usable_cores() -> int:
 
 @dataclass(frozen=True)
 class ServeConfig:
-    """Where ``somik serve`` listens and how many processes run its tabs (the command line's
-    options; not part of the TOML configuration).
+    """Where somik serve listens and how many processes run its tabs (options of the command
+    line, not of the TOML configuration).
 
     A server of several worker processes listens on ``host``:``port`` itself and hands each
     connection to the worker with the fewest open connections; each worker is a whole somik
@@ -28,13 +28,15 @@ class ServeConfig:
     """
 
     host: str = "127.0.0.1"
-    """Address to listen on (127.0.0.1: this machine only)."""
+    """Address to listen on. 127.0.0.1 serves this machine only; any other address lets
+    everyone who can reach it drive a session (a warning is printed)."""
     port: int = 8080
-    """TCP port (0: any free one, printed)."""
+    """TCP port. If another program has it, serve stops with one line; 0 takes any free port
+    (the address printed says which)."""
     workers: int | None = None
-    """Worker processes running the tabs' sessions (None: one per core this process may use;
-    1: the sessions run in the listening process itself, no other process). More than the
-    cores is allowed, up to four per core (they share the cores, so no faster)."""
+    """Processes that run the tabs (none: one per core this process may use). Each tab stays on
+    one of them; 1 runs every tab in the listening process itself. More than the cores is
+    allowed, up to four per core, but no faster."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
