@@ -68,7 +68,7 @@ def test_summary_is_printed(capsys: pytest.CaptureFixture[str]) -> None:
     text = capsys.readouterr().out
     assert "learned 10x10 lattice, 200 iterations, seed 0" in text
     assert "readout refined: 5 samples, elbow-" in text
-    assert "unreachable:" in text
+    assert "  Unreachable samples: " in text
 
 
 def test_flat_options_reach_the_config() -> None:

@@ -44,7 +44,7 @@ def test_track_writes_csv_metrics_and_a_summary(traj_csv, tmp_path, capsys):
     assert status == 0
     text = capsys.readouterr().out
     assert "tracked 4 joints (pd) for 2 s at 500 Hz (1001 ticks)" in text
-    assert "joint error RMS" in text and f"wrote {out}, {metrics}" in text
+    assert "  RMS joint error: " in text and f"wrote {out}, {metrics}" in text
     header = out.read_text().splitlines()[0].split(",")
     assert header[:3] == ["t", "waist_ref", "waist"] and header[-3:] == ["x", "y", "z"]
     table = np.loadtxt(out, delimiter=",", skiprows=1)

@@ -213,8 +213,8 @@ def test_markdown_takes_medians_and_marks_round_off() -> None:
     refined = next(line for line in lines if "`refined`" in line).split(" | ")
     assert lookup[2] == "2"  # median of 1, 4, 2 mm
     assert refined[2] == "< 1e-06"
-    assert "learning time" not in text  # machine-dependent, left out of the docs
-    assert "learning time" in metrics_table.markdown(rows, timing=True)
+    assert "Learning time" not in text  # machine-dependent, left out of the docs
+    assert "Learning time" in metrics_table.markdown(rows, timing=True)
     lattice = next(line for line in lines if line.startswith("| `paper` | 20,000"))
     assert lattice.split(" | ")[2] == "500"  # 0.5 m quantisation error, in mm
 

@@ -12,14 +12,13 @@ import pytest
 
 from somik.config import MotorConfig, PathConfig, TrackingConfig
 from somik.errors import SomikError, Stopped
+from somik.metrics import METRICS, metric
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
 from somik.tracking import (
-    METRIC_LABELS,
     JointPath,
     TrackingResult,
     joint_reference,
-    metric_label,
     path_timing,
     read_trajectory_csv,
     reference_s,
@@ -314,13 +313,13 @@ def test_every_tracking_metric_has_a_human_label(arm, ptp_trajectory):
     m = simulate(arm, ptp_trajectory, TrackingConfig(duration_s=0.1, settle_s=0.0),
                  MotorConfig()).metrics
     for key in m:
-        label = metric_label(key)
+        label = metric(key)
         assert label.label != key and "_" not in label.label, key
-    assert metric_label("rms_error_deg_elbow").text == "RMS joint error, elbow (deg)"
-    assert metric_label("tip_line_deviation_max_m").format(0.0123) == "12.3 mm"
-    assert metric_label("max_error_rad").format(math.pi / 2) == "90 deg"
-    assert metric_label("settled").text == METRIC_LABELS["settled"].label
-    assert metric_label("no_such_key").text == "no_such_key"
+    assert metric("rms_error_deg_elbow").text == "RMS joint error, elbow (deg)"
+    assert metric("tip_line_deviation_max_m").format(0.0123) == "12.3 mm"
+    assert metric("max_error_rad").format(math.pi / 2) == "90 deg"
+    assert metric("settled").text == METRICS["settled"].label
+    assert metric("no_such_key").text == "no_such_key"
 
 
 def test_csv_columns_and_values_round_trip(arm, ptp_trajectory, tmp_path):

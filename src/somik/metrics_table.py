@@ -28,6 +28,7 @@ import numpy as np
 from somik.arms import ArmSetup
 from somik.config import READOUT_METHODS, SomikConfig, write_output
 from somik.errors import SomikError
+from somik.metrics import DOCS_LATTICE, DOCS_READOUT, view
 from somik.readout import read_out
 from somik.schedule import apply_preset, preset
 from somik.som import Snapshot, SomEngine
@@ -45,29 +46,17 @@ ROUND_OFF = 1e-6
 """Values smaller than this (in the column's unit) are round-off (the refined readout's exact
 solutions) and printed as ``< 1e-06``: their digits differ between machines."""
 
-LATTICE_COLUMNS: tuple[tuple[str, str, float], ...] = (
-    ("quantisation_error_m", "quantisation error (mm)", 1000.0),
-    ("topographic_error", "topographic error", 1.0),
-    ("dead_units_percent", "dead units (% of the neurons)", 1.0),
-    ("neurons_within_1cm_fraction", "waypoint neurons within 1 cm (%)", 100.0),
-    ("waypoint_spacing_cv", "waypoint spacing CV", 1.0),
-    ("waypoint_max_gap_s", "largest waypoint gap (s)", 1.0),
-    ("learn_s", "learning time (s)", 1.0),
+LATTICE_COLUMNS: tuple[tuple[str, str, float], ...] = tuple(
+    (m.key, m.text, m.scale) for m in view(DOCS_LATTICE)
 )
-"""(metric key, column heading, scale) of the lattice table, one row per preset."""
+"""(metric key, column heading, scale) of the lattice table, one row per preset: the metrics
+of the registry's docs lattice view (:mod:`somik.metrics`), in its words and units."""
 
-READOUT_COLUMNS: tuple[tuple[str, str, float], ...] = (
-    ("tip_error_p95_m", "tip error p95 (mm)", 1000.0),
-    ("phi_error_p95_deg", "principal-axis error p95 (deg)", 1.0),
-    ("max_joint_step_deg", "largest joint step (deg)", 1.0),
-    ("unreachable_fraction", "unreachable samples", 1.0),
-    ("track_rms_error_deg", "PD: RMS joint error (deg)", 1.0),
-    ("track_max_error_deg", "PD: largest joint error (deg)", 1.0),
-    ("track_tip_ref_deviation_max_m", "PD: tip's largest distance from the reference (mm)",
-     1000.0),
-    ("track_tip_line_deviation_rms_m", "PD: tip's RMS distance from the PTP line (mm)", 1000.0),
+READOUT_COLUMNS: tuple[tuple[str, str, float], ...] = tuple(
+    (m.key, m.text, m.scale) for m in view(DOCS_READOUT)
 )
-"""(metric key, column heading, scale) of the readout table, one row per preset and readout."""
+"""(metric key, column heading, scale) of the readout table, one row per preset and readout:
+the registry's docs readout view."""
 
 
 @dataclass(frozen=True)

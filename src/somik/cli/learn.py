@@ -8,7 +8,6 @@ from the default; the options are merged into that configuration, which checks t
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ from somik.cli.flags import (
 )
 from somik.cli.options import option
 from somik.config import SomikConfig
+from somik.metrics import LEARN, to_json, view
 from somik.readout import Trajectory, read_out
 from somik.schedule import PRESETS
 from somik.som import Snapshot, SomEngine, eval_samples_for
@@ -73,61 +73,39 @@ def run_learning(
     return snap, time.perf_counter() - t0
 
 
-def _mm(value_m: float) -> str:
-    return f"{1e3 * value_m:.3g} mm"
-
-
-def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
-    """A short human summary of a run's metrics (a few lines)."""
-    m = traj.metrics
-    n = config.learning.rows * config.learning.cols
-    lines = [
-        f"learned {config.learning.rows}x{config.learning.cols} lattice, "
-        f"{config.learning.iterations} iterations, seed {config.learning.seed} "
-        f"in {learn_s * 1e3:.0f} ms",
-        f"lattice: quantisation error {_mm(m.get('quantisation_error_m', 0.0))}, "
-        f"topographic error {m.get('topographic_error', 0.0):.2f}, "
-        f"dead units {int(m.get('dead_units', 0))}/{n} (neurons that win none of "
-        f"{eval_samples_for(n)} evenly spaced path samples)",
-        f"waypoints: {int(m['neurons'])} neurons, {100 * m['neurons_within_1cm_fraction']:.0f} % "
-        f"within 1 cm of the path, coverage {m['coverage']:.2f} of the path, "
-        f"largest gap {m['waypoint_max_gap_s']:.3f}, spacing CV {m['waypoint_spacing_cv']:.2f}",
-        f"readout {traj.method}: {len(traj)} samples, "
-        + (f"{traj.branch} branch" if traj.branch != "n/a" else "no named branch (general chain)"),
-    ]
-    if "tip_error_p95_m" in m:
-        line = (
-            f"tip error (reachable samples): p50 {_mm(m['tip_error_p50_m'])}, "
-            f"p95 {_mm(m['tip_error_p95_m'])}, max {_mm(m['tip_error_max_m'])}"
-        )
-        if "phi_error_max_deg" in m:
-            line += f"; principal axis max {m['phi_error_max_deg']:.3g} deg"
-        if "orientation_error_max_deg" in m:
-            line += (f"; orientation p95 {m['orientation_error_p95_deg']:.3g} deg, "
-                     f"max {m['orientation_error_max_deg']:.3g} deg")
-        lines.append(line)
-    lines.append(
-        f"unreachable: {100 * m['unreachable_fraction']:.0f} % of the samples"
-        + (
-            f" (largest residual {_mm(m['max_unreachable_residual_m'])})"
-            if m["unreachable_fraction"] > 0
-            else ""
-        )
-        + f"; largest joint step {m['max_joint_step_rad'] * 57.29577951308232:.2f} deg"
-    )
-    return "\n".join(lines)
-
-
-def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
-    """The run's metrics as JSON text (an object: method, branch, learn time and metrics)."""
-    data: dict[str, object] = {
+def run_values(config: SomikConfig, traj: Trajectory, learn_s: float) -> dict[str, object]:
+    """What a run measured, as its metrics file holds it: method, branch, run length, learning
+    time and the trajectory's metrics."""
+    return {
         "method": traj.method,
         "branch": traj.branch,
         "iterations": config.learning.iterations,
         "learn_time_s": learn_s,
         **traj.metrics,
     }
-    return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
+    """A short human summary of a run: what was learned and read out, then each metric of the
+    ``somik learn`` view (:mod:`somik.metrics`) of :func:`run_values` as ``label: value unit``,
+    one per line."""
+    n = config.learning.rows * config.learning.cols
+    values = run_values(config, traj, learn_s)
+    head = [
+        f"learned {config.learning.rows}x{config.learning.cols} lattice, "
+        f"{config.learning.iterations} iterations, seed {config.learning.seed}; dead units "
+        f"are counted on {eval_samples_for(n)} evenly spaced path samples",
+        f"readout {traj.method}: {len(traj)} samples, "
+        + (f"{traj.branch} branch" if traj.branch != "n/a" else "no named branch (general chain)"),
+    ]
+    lines = [f"  {m.label}: {m.format(float(values[m.key]))}"  # type: ignore[arg-type]
+             for m in view(LEARN) if m.key in values]
+    return "\n".join([*head, *lines])
+
+
+def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
+    """The run's metrics as JSON text (:func:`run_values`)."""
+    return to_json(run_values(config, traj, learn_s))
 
 
 def learn(

@@ -39,6 +39,7 @@ from somik.cli.flags import (
 from somik.cli.options import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
+from somik.metrics import TRACK, view
 
 
 def _learned_trajectory(setup: ArmSetup) -> object:
@@ -120,28 +121,15 @@ def track(
     t0 = time.perf_counter()
     result = simulate(chain, traj, cfg.tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
-    m = result.metrics
     print(
         f"tracked {chain.n_joints} joints ({cfg.tracking.controller}) for {result.t[-1]:.3g} s "
         f"at {cfg.tracking.rate_hz:g} Hz ({len(result.t)} ticks) in {elapsed:.2f} s"
     )
+    for x in view(TRACK):
+        if x.key in result.metrics:
+            print(f"  {x.label}: {x.format(float(result.metrics[x.key]))}")
     print(
-        f"joint error RMS {m['rms_error_deg']:.3g} deg, max {m['max_error_deg']:.3g} deg; tip "
-        f"up to {m['tip_ref_deviation_max_m'] * 1e3:.3g} mm from the reference, "
-        f"{m['tip_line_deviation_max_m'] * 1e3:.3g} mm from the PTP line"
-    )
-    print(
-        f"final point: overshoot {m['overshoot_m'] * 1e3:.3g} mm, settling "
-        f"{m['settling_time_s']:.3g} s{'' if m['settled'] else ' (not settled)'}, error "
-        f"{m['final_tip_error_m'] * 1e3:.3g} mm; voltage saturated "
-        f"{m['saturation_fraction'] * 100:.3g} % of the time"
-    )
-    print(
-        f"limits: peak torque {m['peak_torque_ratio'] * 100:.3g} % of the effort limit (at it "
-        f"{m['torque_limited_fraction'] * 100:.3g} % of the time), speed over the velocity "
-        f"limit in {m['velocity_limit_violations']:.0f} ticks, a joint on a stop "
-        f"{m['position_limit_fraction'] * 100:.3g} % of the time; Kp "
-        f"{', '.join(f'{v:.4g}' for v in result.drive.kp)} N m/rad, Kd "
+        f"Kp {', '.join(f'{v:.4g}' for v in result.drive.kp)} N m/rad, Kd "
         f"{', '.join(f'{v:.4g}' for v in result.drive.kd)} N m s/rad"
         f"{' (from the arm)' if 'kp' in result.drive.derived else ''}"
     )

@@ -26,6 +26,7 @@ motors through the same amplifiers, integrator and stops.
 
 from __future__ import annotations
 
+from somik.metrics import metric as metric_label  # the app's name for the registry's metric
 from somik.tracking.controllers import (
     CONTROLLERS,
     PD,
@@ -44,11 +45,8 @@ from somik.tracking.drive import (
     sampled_loop_radius,
 )
 from somik.tracking.metrics import (
-    METRIC_LABELS,
-    MetricLabel,
     TrackingResult,
     limit_metrics,
-    metric_label,
     tracking_metrics,
 )
 from somik.tracking.reference import (
@@ -73,7 +71,6 @@ __all__ = [
     "CONTROLLERS",
     "MAX_TICKS",
     "MAX_TRAJECTORY_BYTES",
-    "METRIC_LABELS",
     "MOTOR_FIELDS",
     "PD",
     "RK4_STABLE_STEP",
@@ -82,7 +79,6 @@ __all__ = [
     "Controller",
     "Drive",
     "JointPath",
-    "MetricLabel",
     "TrackingResult",
     "check_drive",
     "controller",

@@ -20,7 +20,6 @@ joint on a stop.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable
@@ -32,6 +31,7 @@ import numpy as np
 
 from somik.config import write_output
 from somik.errors import stop_if_asked
+from somik.metrics import to_json
 
 if TYPE_CHECKING:
     from somik.tracking.drive import Drive
@@ -99,9 +99,8 @@ class TrackingResult:
         return write_output(path, self.csv_text(), what="tracking run")
 
     def metrics_json(self) -> str:
-        """The metrics as JSON (non-finite values, e.g. an unsettled arm's inf, as null)."""
-        clean = {k: (v if math.isfinite(v) else None) for k, v in self.metrics.items()}
-        return json.dumps(clean, indent=2, sort_keys=True) + "\n"
+        """The metrics as JSON (:func:`somik.metrics.to_json`: an unsettled arm's inf as null)."""
+        return to_json(dict(self.metrics))
 
 
 def _row_distance(
@@ -142,73 +141,6 @@ def _segment_distance(
     return d
 
 
-@dataclass(frozen=True)
-class MetricLabel:
-    """How a person reads a metric: ``label`` and ``unit``; the value times ``scale`` is in
-    ``unit`` (metres shown in mm, radians in deg)."""
-
-    label: str
-    unit: str = ""
-    scale: float = 1.0
-
-    @property
-    def text(self) -> str:
-        """``label (unit)``, or the label alone for a unitless metric."""
-        return f"{self.label} ({self.unit})" if self.unit else self.label
-
-    def format(self, value: float, digits: int = 3) -> str:
-        """The value in the label's unit, ``digits`` significant digits (``n/a`` if not finite)."""
-        if not math.isfinite(value):
-            return "n/a"
-        return f"{value * self.scale:.{digits}g}" + (f" {self.unit}" if self.unit else "")
-
-
-METRIC_LABELS: dict[str, MetricLabel] = {
-    "rms_error_deg": MetricLabel("RMS joint error", "deg"),
-    "max_error_deg": MetricLabel("Largest joint error", "deg"),
-    "rms_error_rad": MetricLabel("RMS joint error", "deg", math.degrees(1.0)),
-    "max_error_rad": MetricLabel("Largest joint error", "deg", math.degrees(1.0)),
-    "tip_line_deviation_max_m": MetricLabel("Tracked tip's largest distance from the PTP line",
-                                            "mm", 1e3),
-    "tip_line_deviation_rms_m": MetricLabel("Tracked tip's RMS distance from the PTP line",
-                                            "mm", 1e3),
-    "ref_line_deviation_max_m": MetricLabel("Reference tip's largest distance from the PTP line",
-                                            "mm", 1e3),
-    "ref_line_deviation_rms_m": MetricLabel("Reference tip's RMS distance from the PTP line",
-                                            "mm", 1e3),
-    "tip_ref_deviation_max_m": MetricLabel("Largest tip distance from the reference", "mm", 1e3),
-    "tip_ref_deviation_rms_m": MetricLabel("RMS tip distance from the reference", "mm", 1e3),
-    "overshoot_deg": MetricLabel("Overshoot at the end", "deg"),
-    "overshoot_m": MetricLabel("Tip overshoot at the end", "mm", 1e3),
-    "settling_time_s": MetricLabel("Settling time", "s"),
-    "settled": MetricLabel("Settled within half the hold (1 = yes)"),
-    "final_tip_error_m": MetricLabel("Final tip error", "mm", 1e3),
-    "saturation_fraction": MetricLabel("Time at the voltage limit", "%", 100.0),
-    "peak_torque_nm": MetricLabel("Peak motor torque", "N m"),
-    "peak_torque_ratio": MetricLabel("Peak motor torque against the effort limit", "%", 100.0),
-    "torque_limited_fraction": MetricLabel("Time at the effort limit", "%", 100.0),
-    "velocity_limit_violations": MetricLabel("Control periods beyond the velocity limit"),
-    "peak_velocity_ratio": MetricLabel("Peak joint speed against the velocity limit", "%",
-                                       100.0),
-    "position_limit_fraction": MetricLabel("Time with a joint on a stop", "%", 100.0),
-}
-"""Tracking metric key -> how a person reads it (label, unit, scale); per-joint keys
-(``rms_error_deg_<joint>`` ...) are named by :func:`metric_label`."""
-
-
-def metric_label(key: str) -> MetricLabel:
-    """The human label of a tracking metric key, per-joint keys included (``rms_error_deg_elbow``
-    -> "RMS joint error, elbow (deg)"); an unknown key is its own label."""
-    if key in METRIC_LABELS:
-        return METRIC_LABELS[key]
-    for base in ("rms_error_deg", "max_error_deg", "saturation_fraction", "peak_torque_nm",
-                 "velocity_limit_violations"):
-        if key.startswith(base + "_"):
-            b = METRIC_LABELS[base]
-            return MetricLabel(f"{b.label}, {key[len(base) + 1:]}", b.unit, b.scale)
-    return MetricLabel(key)
-
-
 def tracking_metrics(
     result: TrackingResult,
     motion_end_s: float,
@@ -217,7 +149,7 @@ def tracking_metrics(
     should_stop: Callable[[], bool] | None = None,
 ) -> dict[str, float]:
     """The metrics of a run whose reference stops moving at ``motion_end_s`` (keys and their
-    human labels: :data:`METRIC_LABELS`, :func:`metric_label`).
+    labels and units: :mod:`somik.metrics`).
 
     ``p_world_line (2, 3)``: the straight PTP line's start and end; default the reference's tool
     tip at the start and at the end. ``should_stop`` is asked between the groups of metrics
