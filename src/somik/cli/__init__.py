@@ -59,6 +59,7 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
     """Subcommand name -> function; tyro builds each one's options from its signature."""
     from somik.cli.bench import bench
     from somik.cli.figures import figures
+    from somik.cli.flags import refresh_help
     from somik.cli.learn import learn
     from somik.cli.serve import serve
     from somik.cli.track import track
@@ -68,6 +69,7 @@ def _subcommands() -> dict[str, Callable[..., Any]]:
         "bench": bench, "figures": figures, "learn": learn, "serve": serve, "track": track
     }
     commands["tune"] = tune
+    refresh_help()  # the options' help as the registries now stand (a readout added since)
     return commands
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -75,15 +76,17 @@ TYPES: dict[tuple[type, str], Any] = {
 """Options that read something else than their field's type: a file name, a published arm's
 name, a schedule preset's name or file."""
 
-EXTRA_HELP: dict[tuple[type, str], str] = {
-    (ReadoutConfig, "method"): describe_text(),
-    (LearningConfig, "schedule"): (
-        f"Preset {', '.join(PRESETS)} or a schedule TOML file; a preset also sets how the "
-        "path samples are presented and, unless --iterations is given, the run length."
-    ),
+def _schedule_words() -> str:
+    return (f"Preset {', '.join(PRESETS)} or a schedule TOML file; a preset also sets how the "
+            "path samples are presented and, unless --iterations is given, the run length.")
+
+
+EXTRA_HELP: dict[tuple[type, str], Callable[[], str]] = {
+    (ReadoutConfig, "method"): describe_text,
+    (LearningConfig, "schedule"): _schedule_words,
 }
-"""Words added to a field's docstring in its option's help (the readouts' own descriptions;
-what the schedule option reads)."""
+"""Words added to a field's docstring in its option's help, asked each time the options are
+built (:func:`refresh_help`): the readouts' own descriptions, what the schedule option reads."""
 
 APPENDED = ("package_path",)
 """Options given once per value (``--package-path A --package-path B``), added to the
@@ -152,7 +155,7 @@ def _default_words(config: type, f: dataclasses.Field[Any]) -> str:
 def _help(config: type, f: dataclasses.Field[Any]) -> str:
     text = field_docs(config).get(f.name, "")
     extra = EXTRA_HELP.get((config, f.name))
-    return f"{text} {extra}" if extra else text
+    return f"{text} {extra()}" if extra else text
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,6 +177,13 @@ class Section:
         """The type of a command's parameter holding these options (no ``learning.`` prefix)."""
         return Annotated[self.options_class, tyro.conf.OmitArgPrefixes]
 
+    def refresh(self) -> None:
+        """Build the options' help again (:data:`EXTRA_HELP`'s words may have changed: a
+        readout registered after this module was imported)."""
+        for name, tp, _ in _specs(self.config)[0]:
+            self.options_class.__annotations__[name] = tp
+            self.options_class.__dataclass_fields__[name].type = tp
+
     def given(self, values: object) -> dict[str, object]:
         """The options given in ``values`` (an :attr:`options_class`), by option name; a
         true/false pair given both ways is a one-line :class:`~somik.errors.ConfigError`."""
@@ -192,10 +202,10 @@ class Section:
         return out
 
 
-def section(config: type) -> Section:
-    """The options of ``config``'s fields (see the module's docstring for the names)."""
+def _specs(config: type) -> tuple[list[tuple[str, Any, Any]], list[Option]]:
+    """The fields of the options dataclass of ``config`` (name, type, field) and its options."""
     hints = typing.get_type_hints(config)
-    specs: list[tuple[str, Any, dataclasses.Field[Any]]] = []
+    specs: list[tuple[str, Any, Any]] = []
     options = []
     for f in dataclasses.fields(config):
         name = option_name(config, f.name)
@@ -219,6 +229,12 @@ def section(config: type) -> Section:
                           dataclasses.field(default=())))
         else:
             specs.append((name, Annotated[tp | None, marker], dataclasses.field(default=None)))
+    return specs, options
+
+
+def section(config: type) -> Section:
+    """The options of ``config``'s fields (see the module's docstring for the names)."""
+    specs, options = _specs(config)
     names = [o.name for o in options]
     if len(set(names)) != len(names):
         raise TypeError(f"{config.__name__} has two fields with one option name: {names}")
@@ -240,6 +256,14 @@ SECTIONS: dict[str, Section] = {
     "tracking": TRACKING, "motors": MOTORS,
 }
 """The options of each section of :class:`~somik.config.SomikConfig`, by section name."""
+
+
+
+def refresh_help() -> None:
+    """Build every section's help again (:meth:`Section.refresh`), before a command parses."""
+    for sec in SECTIONS.values():
+        sec.refresh()
+
 
 RobotOptions = ROBOT.annotation
 PathOptions = PATH.annotation
