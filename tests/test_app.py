@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import zstandard
 
+from somik import metrics
 from somik.app import App, Session, StreamOptions
 from somik.app.address import is_loopback
 from somik.app.probe import Probe, wait_until
 from somik.app.scene import lattice_edges
-from somik.app.tabs.tracking import metric_text
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
 from somik.schedule import PRESETS
 from somik.som import SomEngine
@@ -467,13 +467,13 @@ def test_track_then_play_moves_the_arm_and_scrub_and_speed(tab: Tab) -> None:
     np.testing.assert_allclose(error_mm[curve], expected_mm, rtol=1e-9)
     rms = r.metrics["rms_error_deg"]
     assert f"| RMS joint error (deg) | {rms:.4g} |" in panels.tracking.metrics.content
-    mm = 1000 * r.metrics["final_tip_error_m"]
-    assert f"| Final tip error (mm) | {mm:.4g} |" in panels.tracking.metrics.content
+    final = metrics.metric("final_tip_error_m").number(r.metrics["final_tip_error_m"])
+    assert f"| Final tip error (mm) | {final} |" in panels.tracking.metrics.content
     for key in r.metrics:
         if "_rad" in key:
             assert key.replace("_rad", "_deg") in r.metrics  # shown once, in deg
             continue
-        label, _ = metric_text(key)
+        label = metrics.metric(key).text
         assert f"| {label} |" in panels.tracking.all_metrics.content
         assert "_" not in label  # words, not identifiers
     assert s.scene.ghost_skeleton.visible and s.scene.reference.visible
@@ -1095,8 +1095,11 @@ def test_the_learned_paths_coverage_is_said_in_words(tab: Tab) -> None:
     short_learning(tab)
     m = tab.session.exp.trajectory.metrics
     info = tab.panels.learning.trajectory_info.content
-    assert f"variation (CV) **{m['waypoint_spacing_cv']:.2f}**" in info
-    assert f"**{m['dead_units']:.0f}** of 100" in info
+    cv = metrics.metric("waypoint_spacing_cv")
+    assert f"| {cv.text} | {cv.number(m['waypoint_spacing_cv'])} |" in info
+    dead = metrics.metric("dead_units")
+    assert f"| {dead.text} | {m['dead_units']:.0f} |" in info
+    assert "evenly spaced path samples (100 neurons)" in info
     press(tab.panels.learning.reset)
     assert tab.panels.learning.trajectory_info.content == ""
 
@@ -1136,3 +1139,25 @@ def test_the_controller_is_chosen_in_the_tracking_tab(tab: Tab) -> None:
     assert s.exp.result.metrics["rms_error_deg"] < 10.0
     controller.value = "pd"
     assert s.exp.tracking_stale and "previous tracking settings" in tracking.metrics.content
+
+
+def test_the_cli_prints_what_the_tab_shows_for_the_same_run(
+    tab: Tab, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`somik track` learning the same lattice (seed, schedule, run length) prints every number
+    of the tab's tracking table, with the same label and unit (the metric registry's)."""
+    from somik.cli import run
+
+    short_learning(tab)
+    press(tab.panels.tracking.track)
+    s = tab.session
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 60.0)
+    table = tab.panels.tracking.metrics.content.splitlines()[2:]
+    capsys.readouterr()
+    assert run(["track", "--iterations", str(SHORT)]) == 0
+    out = capsys.readouterr().out
+    assert len(table) >= 8
+    for line in table:
+        heading, number = (cell.strip() for cell in line.strip("|").split("|"))
+        m = next(m for m in metrics.view(metrics.TRACKING) if m.text == heading)
+        assert f"  {m.label}: {number}{' ' + m.unit if m.unit else ''}" in out, line

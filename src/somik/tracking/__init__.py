@@ -26,7 +26,6 @@ motors through the same amplifiers, integrator and stops.
 
 from __future__ import annotations
 
-from somik.metrics import metric as metric_label  # the app's name for the registry's metric
 from somik.tracking.controllers import (
     CONTROLLERS,
     PD,
@@ -87,7 +86,6 @@ __all__ = [
     "effective_inertia",
     "joint_reference",
     "limit_metrics",
-    "metric_label",
     "path_timing",
     "read_trajectory_csv",
     "reference_s",

@@ -11,7 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from somik.config import MAX_ITERATIONS, MAX_NEURONS, LearningConfig, Phase, ReadoutConfig
+from somik import metrics
+from somik.config import (
+    MAX_ITERATIONS,
+    MAX_NEURONS,
+    LearningConfig,
+    Phase,
+    ReadoutConfig,
+    field_docs,
+)
 from somik.experiment import Changed
 from somik.readout_methods import READOUT_METHODS, describe_text
 from somik.schedule import PRESETS, preset_name
@@ -25,7 +33,6 @@ from ..widgets import (
     SPEED_LABELS,
     Binder,
     FieldForm,
-    field_docs,
     fmt,
     whole,
     with_cursor,
@@ -71,29 +78,17 @@ def option_fields() -> tuple[str, ...]:
 
 
 def trajectory_info(trajectory: Any, neurons: int) -> str:
-    """How evenly the learned lattice covers the path (the paper's dense and sparse parts),
-    or nothing before a trajectory is read out."""
+    """How evenly the learned lattice covers the path (the paper's dense and sparse parts), in
+    the words and units of the metric registry (:data:`somik.metrics.READOUTS`), or nothing
+    before a trajectory is read out."""
     if trajectory is None:
         return ""
-    m = trajectory.metrics
-    lines = []
-    if "waypoint_spacing_cv" in m:
-        lines.append(
-            f"Waypoint spacing: variation (CV) **{m['waypoint_spacing_cv']:.2f}**, largest "
-            f"gap **{100 * m['waypoint_max_gap_s']:.1f} %** of the path"
-        )
-    if "dead_units" in m:
-        lines.append(
-            f"Dead units: **{m['dead_units']:.0f}** of {neurons} neurons win none of "
-            f"{eval_samples_for(neurons)} evenly spaced path samples (a count that means "
-            "something only with more samples than neurons, as here)"
-        )
-    if "neurons_within_1cm_fraction" in m:
-        lines.append(
-            f"Neurons within 1 cm of the path: **{100 * m['neurons_within_1cm_fraction']:.0f} "
-            "%**"
-        )
-    return "  \n".join(lines)
+    table = metrics.markdown(metrics.READOUTS, trajectory.metrics, "Learned path")
+    if "dead_units" not in trajectory.metrics:
+        return table
+    return (f"{table}\n\nA dead unit wins none of {eval_samples_for(neurons)} evenly spaced path "
+            f"samples ({neurons} neurons): a count that means something only with more samples "
+            "than neurons, as here.")
 
 
 class LearningTab:

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from somik import metrics
 from somik.config import TrackingConfig
 from somik.experiment import Changed
-from somik.tracking import metric_label
 
 from ..view import Shown
 from ..widgets import (
@@ -24,13 +24,6 @@ from ..widgets import (
     with_cursor,
 )
 from .controls import Controls
-
-KEY_METRICS = (
-    "rms_error_deg", "max_error_deg", "tip_ref_deviation_max_m", "tip_line_deviation_rms_m",
-    "ref_line_deviation_rms_m", "tip_line_deviation_max_m", "ref_line_deviation_max_m",
-    "overshoot_deg", "settling_time_s", "final_tip_error_m", "saturation_fraction",
-)
-"""Tracking metrics shown at once (the rest are in the "All metrics" folder)."""
 
 GAIN_FIELDS = ("kp", "kd")
 """The TrackingConfig fields the Gains folder shows (one number per joint)."""
@@ -46,34 +39,6 @@ def experiment_fields() -> tuple[str, ...]:
     """The TrackingConfig fields of the Experiment folder: all but the gains."""
     return tuple(f.name for f in dataclasses.fields(TrackingConfig)
                  if f.name not in GAIN_FIELDS)
-
-
-def fmt_metric(x: float) -> str:
-    """A metric's value: 4 significant digits, a tiny one as "< 0.001" (not 4.36e-05)."""
-    if not np.isfinite(x):
-        return "-"
-    if x != 0.0 and abs(x) < 1e-3:
-        return "<\u00a00.001" if x > 0 else ">\u00a0-0.001"  # no break inside
-    return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.0f}"
-
-
-def metric_text(key: str) -> tuple[str, float]:
-    """``(label with its unit, factor from the key's unit)`` of a tracking metric, in the words
-    of :func:`somik.tracking.metric_label`."""
-    m = metric_label(key)
-    return m.text, float(m.scale)
-
-
-def metrics_table(metrics: dict[str, float], names: tuple[str, ...]) -> str:
-    """Markdown table of the named metrics that exist, in words with units (a metric in rad
-    whose twin in deg is there too is shown once, in deg)."""
-    rows = []
-    for name in names:
-        if name not in metrics or ("_rad" in name and name.replace("_rad", "_deg") in metrics):
-            continue
-        label, factor = metric_text(name)
-        rows.append(f"| {label} | {fmt_metric(factor * float(metrics[name]))} |")
-    return "| Tracking metric | value |\n|---|---|\n" + "\n".join(rows)
 
 
 def joint_range_deg(*curves: np.ndarray, least_span: float = 2.0) -> list[float]:
@@ -113,7 +78,7 @@ class TrackingTab:
         ), lambda v: ctl.set_play_speed(SPEED_LABELS[v]), "Speed")
         self.loop = bind(gui.add_checkbox("Loop", False, hint="Play again from the start"),
                          ctl.set_loop, "Loop")
-        self.metrics = gui.add_markdown("")
+        self.metrics = gui.add_markdown("")  # the registry's tracking view (somik.metrics)
         with gui.add_folder("Plots"):
             self.joint_plots = [
                 gui.add_uplot(
@@ -251,8 +216,10 @@ class TrackingTab:
             "cursor": {"range": [0, 1]},
         }
         self._draw_plots(None)
-        self.metrics.content = metrics_table(result.metrics, KEY_METRICS)
-        self.all_metrics.content = metrics_table(result.metrics, tuple(result.metrics))
+        self.metrics.content = metrics.markdown(metrics.TRACKING, result.metrics,
+                                                "Tracking metric")
+        self.all_metrics.content = metrics.markdown(metrics.ALL, result.metrics,
+                                                    "Tracking metric")
         self._show_gains(result.drive)
         self.timeline.max = float(t[-1])
 
