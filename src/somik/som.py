@@ -43,10 +43,9 @@ PAPER_LATTICE_SIDE = 10
 
 _SLICE_WORK = 1 << 17
 """Most neuron-iterations (iterations x neurons) learnt in one slice of :meth:`SomEngine.step`:
-13 iterations of a 100 x 100 lattice, 1310 of a 10 x 10 one. A slice of the paper's arm then
-lasts at most about 60 ms on any lattice (52 iterations of a 100 x 100 lattice under Table 1's
-first row took 200-300 ms on the shared 2-core machine at load 8-10, so a quarter of that), so
-that a caller can pause or stop between slices. A model whose step costs more per neuron
+13 iterations of a 100 x 100 lattice, 1310 of a 10 x 10 one: the same work in every slice,
+whatever the lattice's size, small enough that a caller can pause or stop between slices within
+a frame or so (``somik bench --only stops`` measures how long). A model whose step costs more per neuron
 (:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 for a 7-joint arm) learns
 that many times fewer per slice. Results do not depend on the slicing (the generator's stream
 is the same in pieces)."""
@@ -54,11 +53,9 @@ is the same in pieces)."""
 _METRICS_PART = 4096
 """Evaluation samples measured in one compiled call of the lattice metrics (the history record,
 a snapshot's metrics) before ``should_stop`` is asked again: a 100 x 100 lattice has 40,000
-(4 per neuron), which took 36-58 ms in all on the 2-core machine and 100-350 ms under load, so
-a tenth of that between two asks. A model whose neurons cost more to compare
-(:attr:`~somik.models.base.ArmModel.step_cost`) measures that many times fewer per call (the
-pose model's 4096 took 250 ms at load 2.5). The parts give the numbers of one call to the
-bit."""
+(4 per neuron), so about a tenth of them between two asks. A model whose neurons cost more to
+compare (:attr:`~somik.models.base.ArmModel.step_cost`) measures that many times fewer per
+call. The parts give the numbers of one call to the bit."""
 
 
 def lattice_metrics_part_for(samples: int, neurons: int) -> Callable[..., None]:
@@ -267,7 +264,7 @@ class SomEngine:
         self.eval_samples = int(eval_samples)
         self.measurements = 0
         """Lattice metric measurements made so far (each compares every evaluation sample
-        with every neuron: 50-100 ms on a 100 x 100 lattice)."""
+        with every neuron)."""
         self._eval = self.targets(path.samples(self.eval_samples))
         self.reset()
 

@@ -42,8 +42,8 @@ ShouldStop = Callable[[], bool] | None
 
 BMU_PAIRS = 1 << 19
 """Most sample-neuron pairs :meth:`ArmModel.units` compares in one :meth:`ArmModel.bmu` call
-(``should_stop`` asked between): 52 samples of a 100 x 100 lattice, 12 MB (2^20 pairs took up
-to 134 ms of CPU at load 5), where 100,000 samples at once would need 24 GB. Each sample's
+(``should_stop`` asked between): 52 samples of a 100 x 100 lattice, 12 MB, where 100,000
+samples at once would need 24 GB. Each sample's
 unit is its own, so the blocks give the units of one call."""
 
 
@@ -277,8 +277,8 @@ class ArmModel(ABC):
         """The tool's orientation in the world by forward kinematics of ``q (K, n)``: unit
         quaternions ``(x, y, z, w)``, ``w >= 0``, ``(K, 4)``."""
         R = np.zeros((len(q), 3, 3))
-        for a in range(0, len(q), 16384):  # in blocks: the frames of every link of 10^5 at
-            R[a:a + 16384] = self.chain.fk(q[a:a + 16384])[:, -1, :3, :3]  # once took 150 ms
+        for a in range(0, len(q), 16384):  # in blocks: the frames of every link, a block at
+            R[a:a + 16384] = self.chain.fk(q[a:a + 16384])[:, -1, :3, :3]  # a time
         return matrix_to_quaternion(R)
 
     def orientation_residual_deg(self, q: np.ndarray, targets: Targets) -> np.ndarray:

@@ -15,8 +15,7 @@ TWO_PI = 2.0 * math.pi
 
 LM_BLOCK = 8192
 """Most samples of one :func:`levenberg_marquardt` step computed at once, ``should_stop`` asked
-between the blocks: a step of 100,000 samples of the paper's arm took 250 ms of CPU in one
-batch. Each sample's step is its own, so the blocks give the numbers of one batch."""
+between the blocks, so that a large batch can be stopped part-way. Each sample's step is its own, so the blocks give the numbers of one batch."""
 
 
 def into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -106,7 +105,7 @@ def dls(
 
     def residual(qs: np.ndarray, idx: np.ndarray) -> np.ndarray:
         e = np.empty((len(qs), rows))
-        e[:, :3] = p_target[idx] - chain.tool_path(qs)  # in blocks: 10^5 at once took 140 ms
+        e[:, :3] = p_target[idx] - chain.tool_path(qs)  # in blocks, stoppable
         if phi_target is not None:
             e[:, 3] = phi_scale * (phi_target[idx] - qs[:, cols].sum(axis=1))
         return e

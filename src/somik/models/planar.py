@@ -186,7 +186,7 @@ class PlanarModel(ArmModel):
         theta = q[:, arm.planar_indices]
         tip = arm.tip(theta)
         s, dist = np.empty(len(tip)), np.empty(len(tip))
-        for a in range(0, len(tip), 2048):  # 10^4 neurons at once took 80-160 ms; each is its
+        for a in range(0, len(tip), 2048):  # stoppable between blocks; each neuron is its
             stop_if_asked(should_stop, "readout")  # own projection: the numbers of one call
             s[a:a + 2048], dist[a:a + 2048] = self.project(tip[a:a + 2048], path)
         stop_if_asked(should_stop, "readout")

@@ -54,10 +54,9 @@ class PoseModel(ArmModel):
     kind = "pose"
     step_cost = 8
     """A pose neuron is compared on 12 numbers (the planar model's on 2): the lattice metrics
-    of a pose neuron cost some 8 planar ones (4096 samples took 250 ms on a 100 x 100 lattice
-    at load 2.5), and the SOM measures and learns that many times fewer per slice. Its
-    learning step alone (a 6 x 6 solve and the forward kinematics of 7 joints) costs about
-    2-2.5 planar ones, as the point model's does (somik bench --only arms)."""
+    of a pose neuron cost some 8 planar ones, and the SOM measures and learns that many times
+    fewer per slice. Its learning step alone is a 6 x 6 solve and the forward kinematics of
+    the chain (``somik bench --only arms`` measures it against the planar model's)."""
     orientation_inputs = ("rpy_start_deg", "rpy_end_deg")
     initial_angles = "middle"
     """From eq. (6)'s uniform starts a third of panda's neurons end against a joint limit,

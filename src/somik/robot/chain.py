@@ -256,8 +256,8 @@ class Chain:
         block: int = 16384, what: str = "the tool path",
     ) -> np.ndarray:
         """:meth:`tool_position` of many configurations ``q (T, n) -> (T, 3)``, in blocks of
-        ``block`` with ``should_stop`` asked before each (10^5 took 200 ms in one call: the
-        frames of every link are made first); the same numbers, each configuration is its own
+        ``block`` with ``should_stop`` asked before each (the frames of every link are made
+        first, so a large batch is long work); the same numbers, each configuration is its own
         forward kinematics. Stopped, it raises ``Stopped("<what> stopped")``."""
         p = np.empty((len(q), 3))
         for a in range(0, len(q), block):

@@ -107,8 +107,7 @@ def _row_distance(
     p: np.ndarray, q: np.ndarray, should_stop: Callable[[], bool] | None = None
 ) -> np.ndarray:
     """Distance (T,) of each row of ``p (T, 3)`` from the same row of ``q (T, 3)``, in blocks
-    of rows with ``should_stop`` asked before each (10^6 rows took 0.1 s in one expression;
-    each row is its own, so the numbers are those of one expression)."""
+    of rows with ``should_stop`` asked before each (each row is its own, so the numbers are those of one expression)."""
     d = np.empty(len(p))
     rows = 1 << 17
     for k in range(0, len(p), rows):
@@ -121,7 +120,7 @@ def _segment_distance(
     p: np.ndarray, a: np.ndarray, b: np.ndarray, should_stop: Callable[[], bool] | None = None
 ) -> np.ndarray:
     """Distance (T,) of points ``p (T, 3)`` from the segment from ``a`` to ``b`` (``should_stop``
-    asked before each block of rows: 10^6 points took 0.1 s in one expression). Each row's
+    asked before each block of rows). Each row's
     numbers are its own (the projection is written out per coordinate, not left to a
     matrix-vector product whose rounding may depend on where a row falls in it), so the blocks
     give the numbers of one call."""
