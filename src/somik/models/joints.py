@@ -15,7 +15,8 @@ TWO_PI = 2.0 * math.pi
 
 LM_BLOCK = 8192
 """Most samples of one :func:`levenberg_marquardt` step computed at once, ``should_stop`` asked
-between the blocks, so that a large batch can be stopped part-way. Each sample's step is its own, so the blocks give the numbers of one batch."""
+between the blocks, so that a large batch can be stopped part-way. Each sample's step is its
+own, so the blocks give the numbers of one batch."""
 
 
 def into_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -107,7 +107,8 @@ def _row_distance(
     p: np.ndarray, q: np.ndarray, should_stop: Callable[[], bool] | None = None
 ) -> np.ndarray:
     """Distance (T,) of each row of ``p (T, 3)`` from the same row of ``q (T, 3)``, in blocks
-    of rows with ``should_stop`` asked before each (each row is its own, so the numbers are those of one expression)."""
+    of rows with ``should_stop`` asked before each (each row is its own, so the numbers are
+    those of one expression)."""
     d = np.empty(len(p))
     rows = 1 << 17
     for k in range(0, len(p), rows):
