@@ -46,8 +46,8 @@ _SLICE_WORK = 1 << 17
 13 iterations of a 100 x 100 lattice, 1310 of a 10 x 10 one: the same work in every slice,
 whatever the lattice's size, small enough that a caller can pause or stop between slices within
 a frame or so (``somik bench --only stops`` measures how long). A model whose step costs more
-per neuron (:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 for a 7-joint arm) learns
-that many times fewer per slice. Results do not depend on the slicing (the generator's stream
+per neuron (:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 for a 7-joint
+arm) learns that many times fewer per slice. Results do not depend on the slicing (the generator's stream
 is the same in pieces)."""
 
 _METRICS_PART = 4096
