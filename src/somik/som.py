@@ -47,8 +47,8 @@ _SLICE_WORK = 1 << 17
 whatever the lattice's size, small enough that a caller can pause or stop between slices within
 a frame or so (``somik bench --only stops`` measures how long). A model whose step costs more
 per neuron (:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 for a 7-joint
-arm) learns that many times fewer per slice. Results do not depend on the slicing (the generator's stream
-is the same in pieces)."""
+arm) learns that many times fewer per slice. Results do not depend on the slicing (the
+generator's stream is the same in pieces)."""
 
 _METRICS_PART = 4096
 """Evaluation samples measured in one compiled call of the lattice metrics (the history record,
