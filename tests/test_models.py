@@ -6,7 +6,8 @@ suite checks the model's compiled learning step and its readouts against them. A
 one more entry in :data:`CASES`.
 
 The paper's scenario is also pinned: the lattice, history and readouts of the same seeds are the
-exact numbers measured before the model layer existed (bit-equal).
+numbers measured before the model layer existed, to within a stated tolerance (the last bits of
+a long run depend on the CPU's C library and BLAS).
 """
 
 from __future__ import annotations
@@ -302,74 +303,93 @@ def test_snapshot_positions_are_the_chains_kinematics(case: Case, built) -> None
 
 
 # --------------------------------------------------------------------------------------------
-# Bit-equality with the engine before the model layer (numbers measured on that code)
+# The paper's scenario and the other arms' runs, pinned (numbers measured on the engine before
+# the model layer existed, to within FINGERPRINT_TOL)
 
 
 def _fingerprint(a: np.ndarray) -> tuple[float, float]:
-    """The sum and a cosine-weighted sum of every element: equal arrays give equal numbers."""
+    """The sum of every element and their sum weighted by 1, 2, ..., 7, 1, 2, ... (the flat
+    index mod 7, plus 1), both summed exactly (``math.fsum``; a product by a small integer is
+    rounded the same on any machine): the same array gives the same two numbers on any CPU,
+    whatever BLAS or SIMD kernel numpy picks."""
     a = np.asarray(a, dtype=float).ravel()
-    return float(a.sum()), float(a @ np.cos(np.arange(a.size)))
+    weights = np.arange(a.size) % 7 + 1.0
+    return math.fsum(a.tolist()), math.fsum((a * weights).tolist())
+
+
+FINGERPRINT_TOL = 1e-6
+"""How far a fingerprint may be from its pinned value, per element of its array (in the array's
+unit: rad, m, or the history's): the sum may move by ``n * 1e-6``, the weighted sum by
+``4 n * 1e-6`` (``n`` elements). Why not exact: the kernels call the C library's sin, cos and
+atan2, whose last bit depends on the CPU (glibc picks an FMA or a non-FMA variant), and the
+readouts call BLAS, which picks a kernel per CPU; 20,000 learning steps carry a last-bit
+difference on to a few neurons. Measured on a 2-core AMD EPYC (AVX2) against glibc's non-FMA
+variant (``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX``): seed 0's q moved by up to
+2e-5 rad in 29 of 400 elements, its fingerprints by 2.2e-5 and 9.8e-5, 18 times inside this
+tolerance; another seed's lattice is 0.6 away in the sum of q (1,500 times outside it)."""
+
+
+def _assert_fingerprints(got: tuple, want: tuple, arrays: tuple[np.ndarray, ...], what: str):
+    """``got`` (fingerprints, or exact counts as ints) matches ``want`` within
+    :data:`FINGERPRINT_TOL`, each fingerprint's tolerance scaled by its array's size."""
+    for name, g, w, a in zip(what.split(), got, want, arrays, strict=True):
+        if isinstance(w, int):
+            assert g == w, name
+            continue
+        n = np.asarray(a).size
+        tol = (FINGERPRINT_TOL * n, FINGERPRINT_TOL * 4 * n)
+        assert abs(g[0] - w[0]) <= tol[0] and abs(g[1] - w[1]) <= tol[1], (name, g, w)
 
 
 PAPER_LATTICES = {
-    0: ((126.43208532345332, 0.23570900930584204), (90.08241833918649, -0.21352911588067128),
-        (410721.4147778703, -11070.313682350732)),
-    1: ((127.07360451244541, -6.579939688597159), (90.07277368210501, -0.1906661541405631),
-        (410705.6909832364, -11066.390451834777)),
-    2: ((131.80266442693704, 4.1794911697902695), (89.62624203167394, -0.21908773422288072),
-        (410738.32642136916, -11075.618338439977)),
+    0: ((126.432085323, 445.57417856), (90.0824183392, 360.639112565),
+        (410721.414778, 1684658.91676)),
+    1: ((127.073604512, 539.857669654), (90.0727736821, 360.636285304),
+        (410705.690983, 1684608.59356)),
+    2: ((131.802664427, 502.487138203), (89.6262420317, 358.750923684),
+        (410738.326421, 1684728.58942)),
 }
 """Seed -> fingerprints of the final q, p_tip and history of the paper's scenario."""
 
 OTHER_LATTICES = {
-    "xarm7": ((313.7876696025995, -30.522984089140092), (114.14345608837073, -0.2507303710297718),
-              (10768.126407433912, 1142.7513060448532)),
-    "so100": ((71.33534808379214, -2.4381939979718434), (-9.323885091606257, -0.0865526769831478),
-              (10799.743922493688, 1148.642304137812)),
+    "xarm7": ((313.787669603, 1265.23713185), (114.143456088, 455.685989865),
+        (10768.1264074, 49863.2255732)),
+    "so100": ((71.3353480838, 283.776208927), (-9.32388509161, -36.6135678804),
+        (10799.7439225, 50002.3967266)),
 }
 """Arm -> fingerprints of q, p_tip and history after 3000 iterations of seed 0 on its default
 path (xarm7: the point model; so100: the planar model of an arm with zero-pose offsets)."""
 
 POSE_LATTICES = {
-    "panda": ((29.55953798376237, 11.7763548535057), (103.2646443792821, 0.03294629475201836),
-              (410396.64269541984, -11088.964110476272)),
-    "xarm7": ((172.81728850247055, -2.0080428173287843),
-              (113.80146027599412, -0.23554648601117018),
-              (410381.80933794857, -11072.433892447605)),
+    "panda": ((29.5595379838, 554.332597541), (103.264644379, 411.695267328),
+        (410396.642695, 1683372.37592)),
+    "xarm7": ((172.817288502, 785.862901512), (113.801460276, 454.174449419),
+        (410381.809338, 1683290.31079)),
 }
 """Arm -> fingerprints of q, p_tip and history of the pose model's whole default run (seed 0,
 Table 1, its default path), measured with the pose kernel before it was made cheaper per
 iteration (frames in registers, the 6 x 6 Cholesky unrolled, the competition started at the
-nearest point): the faster kernel computes the same numbers to the bit."""
+nearest point): the faster kernel computes the same numbers."""
 
 PINNED_READOUTS = {
-    ("bundled", "waypoints"): ((126.43208532345332, 0.2509742673087145),
-                               (53.74470951097704, -0.853055159033764), 99,
-                               (0.4081657931029652, 0.15214616965893782)),
-    ("bundled", "lookup"): ((117.76182077516637, -0.6468105434085507),
-                            (50.0, -0.9051565643069817), 95,
-                            (0.361115823912162, 0.03445771585557015)),
-    ("bundled", "refined"): ((117.79991532175515, -0.7667909608693347),
-                             (50.0, -0.9051565643069817), 95,
-                             (0.08342972840271386, 0.02333328033569404)),
-    ("xarm7", "waypoints"): ((269.80537245234245, -4.923966641243925),
-                             (48.325374078309906, -0.8590126023233399), 100,
-                             (0.01206767596825415, -0.002491451168519911)),
-    ("xarm7", "lookup"): ((312.21463382497825, -19.183968572975232),
-                          (50.0, -0.9051565643069817), 100,
-                          (0.1536954930828637, -0.0001308233225224935)),
-    ("xarm7", "refined"): ((1186.0217545243402, -5.153694394747075),
-                           (50.0, -0.9051565643069817), 100,
-                           (1.6551457205609753e-14, 2.8711853348593334e-16)),
-    ("so100", "waypoints"): ((71.33534808379216, -2.5970587108436796),
-                             (48.99246789017446, -0.8681422472998712), 100,
-                             (0.00634351974362074, 0.0006797216425895017)),
-    ("so100", "lookup"): ((71.94135214048987, -2.9058779568018753),
-                          (50.0, -0.9051565643069817), 100,
-                          (0.08979388811828352, -0.007370529382028105)),
-    ("so100", "refined"): ((71.94149707161439, -2.7665121354502764),
-                           (50.0, -0.9051565643069817), 100,
-                           (5.885385340488775e-15, 1.9428527226730017e-16)),
+    ("bundled", "waypoints"): ((126.432085323, 502.863958812), (53.744709511, 213.751312508), 99,
+        (0.408165793103, 1.11776672852)),
+    ("bundled", "lookup"): ((117.761820775, 472.75488944), (50, 198.98989899), 95,
+        (0.361115823912, 1.27996871979)),
+    ("bundled", "refined"): ((117.799915322, 472.199189057), (50, 198.98989899), 95,
+        (0.0834297284027, 0.184467092924)),
+    ("xarm7", "waypoints"): ((269.805372452, 1045.3256461), (48.3253740783, 192.179839868), 100,
+        (0.0120676759683, 0.0500593847244)),
+    ("xarm7", "lookup"): ((312.214633825, 1313.84216559), (50, 198.98989899), 100,
+        (0.153695493083, 0.560045903589)),
+    ("xarm7", "refined"): ((1186.02175452, 4547.65124231), (50, 198.98989899), 100,
+        (1.67927883952e-14, 6.63986080876e-14)),
+    ("so100", "waypoints"): ((71.3353480838, 284.186478971), (48.9924678902, 194.910638674), 100,
+        (0.00634351974362, 0.0250869389974)),
+    ("so100", "lookup"): ((71.9413521405, 286.646374715), (50, 198.98989899), 100,
+        (0.0897938881183, 0.315871661595)),
+    ("so100", "refined"): ((71.9414970716, 286.581484576), (50, 198.98989899), 100,
+        (5.85421289737e-15, 2.26819744945e-14)),
 }
 """(arm, readout) -> fingerprints of the trajectory's q and s, its reachable samples and the
 fingerprint of its residuals, from the seed-0 lattices above."""
@@ -381,25 +401,28 @@ def _setup(name: str) -> tuple[Chain, PtpPath, SomikConfig]:
     return setup.chain, setup.path, setup.config
 
 
+def _assert_lattice(snap, want: tuple) -> None:
+    arrays = (snap.q, snap.p_tip, snap.history)
+    _assert_fingerprints(tuple(map(_fingerprint, arrays)), want, arrays, "q p_tip history")
+
+
 @pytest.mark.parametrize("seed", sorted(PAPER_LATTICES))
-def test_paper_lattices_are_bit_equal(seed: int) -> None:
+def test_paper_lattices_are_as_pinned(seed: int) -> None:
     chain, path, config = _setup("bundled")
     snap = SomEngine(chain, path, dataclasses.replace(config.learning, seed=seed)).run()
-    got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
-    assert got == PAPER_LATTICES[seed]
+    _assert_lattice(snap, PAPER_LATTICES[seed])
 
 
 @pytest.mark.parametrize("name", sorted(POSE_LATTICES))
-def test_pose_lattices_are_bit_equal(name: str) -> None:
+def test_pose_lattices_are_as_pinned(name: str) -> None:
     chain, path, config = _setup(name)
     snap = SomEngine(chain, path, config.learning).run()
     assert isinstance(snap.model, PoseModel)
-    got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
-    assert got == POSE_LATTICES[name]
+    _assert_lattice(snap, POSE_LATTICES[name])
 
 
 @pytest.mark.parametrize("name", ["bundled", *OTHER_LATTICES])
-def test_readouts_are_bit_equal(name: str) -> None:
+def test_readouts_are_as_pinned(name: str) -> None:
     chain, path, config = _setup(name)
     learning = config.learning
     if name != "bundled":
@@ -408,13 +431,14 @@ def test_readouts_are_bit_equal(name: str) -> None:
         learning = dataclasses.replace(learning, orient="none")
     snap = SomEngine(chain, path, learning).run()
     if name != "bundled":
-        got = (_fingerprint(snap.q), _fingerprint(snap.p_tip), _fingerprint(snap.history))
-        assert got == OTHER_LATTICES[name]
+        _assert_lattice(snap, OTHER_LATTICES[name])
     for method in ("waypoints", "lookup", "refined"):
         traj = read_out(snap, chain, path, ReadoutConfig(method=method))
+        arrays = (traj.q, traj.s, traj.reachable, traj.residual_m)
         got = (_fingerprint(traj.q), _fingerprint(traj.s), int(traj.reachable.sum()),
                _fingerprint(traj.residual_m))
-        assert got == PINNED_READOUTS[name, method], method
+        _assert_fingerprints(got, PINNED_READOUTS[name, method], arrays,
+                             f"{method}.q {method}.s {method}.reachable {method}.residual_m")
 
 
 # --------------------------------------------------------------------------------------------
