@@ -38,13 +38,6 @@ def press(button) -> None:
     button.value = True  # fires the click callbacks synchronously
 
 
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
-
-
 class Tab:
     """One connected tab: the websocket client and the server's session for it. Unless
     ``lesson``, Lesson pace is unticked (the tests stream at Iterations per frame)."""

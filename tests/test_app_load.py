@@ -9,7 +9,7 @@ import json
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 
@@ -84,13 +84,6 @@ def test_a_new_tab_compiles_nothing() -> None:
     assert len(before["somik.robot.chain._fk_kernel"]) == 1
     assert len(before["somik._kernels.train_planar"]) == 1
     assert after == before
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
 
 
 class Loop:

@@ -5,24 +5,11 @@ real websocket client (:class:`somik.app.probe.Probe`)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
-import pytest
 
 from somik.app import App
 from somik.app.probe import open_tab, wait_until
 from somik.app.scene import compact_error_m, lattice_edges
-from somik.config import SomikConfig
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    server = App(SomikConfig(), host="127.0.0.1", port=0)
-    try:
-        yield server
-    finally:
-        server.stop()
 
 
 def _received_after_step(probe, session) -> tuple[np.ndarray, dict, dict]:

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from somik import readout
-from somik.config import LearningConfig, PathConfig, ReadoutConfig
+from somik.config import LearningConfig, ReadoutConfig
 from somik.errors import SomikError
 from somik.models import model_for
 from somik.models.joints import into_limits, unwrap
@@ -34,20 +34,10 @@ def read_out(snap, chain: Chain, path: PtpPath, config: ReadoutConfig, **kwargs)
 
 
 @pytest.fixture(scope="module")
-def chain() -> Chain:
-    return load_chain()
-
-
-@pytest.fixture(scope="module")
 def arm(chain: Chain) -> PlanarArm:
     view = planar_view(chain)
     assert view is not None
     return view
-
-
-@pytest.fixture(scope="module")
-def paper_path() -> PtpPath:
-    return PtpPath.from_config(PathConfig())
 
 
 def closed_form_lattice(

@@ -19,7 +19,6 @@ import socket
 import threading
 import time
 import weakref
-from collections.abc import Iterator
 
 import numpy as np
 import psutil
@@ -44,10 +43,8 @@ CONFIG: SomikConfig = config_from_dict({
 
 
 @pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(CONFIG, host="127.0.0.1", port=0)
-    yield app
-    app.stop()
+def app_config() -> SomikConfig:
+    return CONFIG
 
 
 def connect(app: App) -> tuple[Probe, Session]:

@@ -19,18 +19,12 @@ from somik.config import (
 from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.readout import read_out
-from somik.robot import load_chain
 from somik.schedule import PRESETS
 from somik.som import learn
 from somik.tracking import JointPath, sampled_loop_radius, simulate, simulation
 
 REACH_M = 0.97
 """L0 + L1 + L2 + L3 of the bundled arm: the farthest its tip gets from the base, m."""
-
-
-@pytest.fixture(scope="module")
-def chain():
-    return load_chain()
 
 
 def learned(chain, path_cfg: PathConfig):

@@ -209,13 +209,6 @@ def test_the_source_never_evaluates_unpickles_or_spawns_a_shell() -> None:
 # Uploads, and no file written or read outside the documented places by the app
 
 
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
-
-
 def connect(app: App) -> tuple[Probe, Session]:
     return open_tab(app, ready="Load config")
 

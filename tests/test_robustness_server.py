@@ -4,7 +4,6 @@ over real websockets (:class:`somik.app.probe.Probe` sends what a browser would,
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 
 import pytest
 
@@ -18,10 +17,8 @@ LIMITS = UploadLimits(per_upload=MAX_CONFIG_BYTES, per_tab=2 * MAX_CONFIG_BYTES,
 
 
 @pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0, uploads=LIMITS)
-    yield app
-    app.stop()
+def app_options() -> dict[str, UploadLimits]:
+    return {"uploads": LIMITS}
 
 
 def unfinished_uploads(probe: Probe, count: int, prefix: str, size: int = 990_000) -> None:

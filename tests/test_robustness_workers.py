@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -19,13 +18,6 @@ from somik.robot import load_chain
 from somik.som import _SLICE_WORK, SomEngine
 
 BIG = 3_000_000
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
 
 
 def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:

@@ -325,16 +325,6 @@ def test_jit_equals_numpy_reference(euclidean, gaussian, exact) -> None:
 
 
 @pytest.fixture(scope="module")
-def chain():
-    return load_chain()
-
-
-@pytest.fixture(scope="module")
-def paper_path() -> PtpPath:
-    return PtpPath.from_config(PathConfig())
-
-
-@pytest.fixture(scope="module")
 def paper_run(chain, paper_path):
     return learn(chain, paper_path, LearningConfig())
 

@@ -8,23 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from somik.config import TABLE_1, LearningConfig, PathConfig
+from somik.config import TABLE_1, LearningConfig
 from somik.errors import SomikError
-from somik.path import PtpPath
-from somik.robot import load_chain
 from somik.schedule import PRESETS, Schedule
 from somik.som import SomEngine
 from somik.timeline import Timeline, lesson_pace, log_iterations, snapshot_bytes
-
-
-@pytest.fixture(scope="module")
-def chain():
-    return load_chain()
-
-
-@pytest.fixture(scope="module")
-def path():
-    return PtpPath.from_config(PathConfig())
 
 
 def test_log_spacing_gives_the_first_thousand_iterations_half_the_frames() -> None:
@@ -46,8 +34,8 @@ def test_log_spacing_gives_the_first_thousand_iterations_half_the_frames() -> No
         log_iterations(0, 10)
 
 
-def test_memory_is_bounded_by_frames_and_bytes(chain, path) -> None:
-    engine = SomEngine(chain, path, LearningConfig(iterations=3000))
+def test_memory_is_bounded_by_frames_and_bytes(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=3000))
     timeline = Timeline(engine, max_frames=50)
     timeline.run()
     assert len(timeline) <= 50 and timeline.last == 3000
@@ -60,9 +48,9 @@ def test_memory_is_bounded_by_frames_and_bytes(chain, path) -> None:
     assert all(small.frame(k).history.shape == (0, 4) for k in range(len(small)))
 
 
-def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, path) -> None:
+def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, paper_path) -> None:
     learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
-    engine = SomEngine(chain, path, learning)
+    engine = SomEngine(chain, paper_path, learning)
     timeline = Timeline(engine, max_frames=120)
     for n in (7, 1, 250, 999, 5000):  # frames of any size, as the stream makes them
         timeline.advance(n)
@@ -77,7 +65,7 @@ def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, path) -> N
         k = timeline.index(t)
         shown = timeline.at(t)
         assert shown.iteration == timeline.iterations[k] <= t
-        fresh = SomEngine(chain, path, learning)
+        fresh = SomEngine(chain, paper_path, learning)
         expected = fresh.step(shown.iteration) if shown.iteration else fresh.snapshot()
         for name in ("q", "p_wrist", "p_tip", "neighbourhood"):
             np.testing.assert_array_equal(getattr(shown, name), getattr(expected, name))
@@ -90,9 +78,9 @@ def test_scrub_is_bit_equal_to_a_fresh_engine_and_never_learns(chain, path) -> N
     assert len(timeline.errors(upto=150)[0]) == timeline.index(150) + 1
 
 
-def test_the_scrubbed_lattice_changes_with_the_iteration(chain, path) -> None:
+def test_the_scrubbed_lattice_changes_with_the_iteration(chain, paper_path) -> None:
     learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
-    engine = SomEngine(chain, path, learning)
+    engine = SomEngine(chain, paper_path, learning)
     timeline = Timeline(engine)
     timeline.run()
     a, b = timeline.at(10).p_tip, timeline.at(1500).p_tip
@@ -128,8 +116,8 @@ def test_lesson_pace_cuts_the_schedule_at_the_run_length() -> None:
         lesson_pace(TABLE_1, 100, 0.0, 50.0)
 
 
-def test_advance_stops_between_kept_frames_when_asked(chain, path) -> None:
-    engine = SomEngine(chain, path, LearningConfig(iterations=2000))
+def test_advance_stops_between_kept_frames_when_asked(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(iterations=2000))
     timeline = Timeline(engine)
     asked = []
 
@@ -142,10 +130,12 @@ def test_advance_stops_between_kept_frames_when_asked(chain, path) -> None:
     assert timeline.last == 5
 
 
-def test_a_large_lattice_keeps_its_frames_unmeasured_and_the_same_lattices(chain, path) -> None:
+def test_a_large_lattice_keeps_its_frames_unmeasured_and_the_same_lattices(
+    chain, paper_path
+) -> None:
     learning = LearningConfig(iterations=2000, schedule=PRESETS["fast"].phases)
-    measured = Timeline(SomEngine(chain, path, learning), max_frames=120)
-    engine = SomEngine(chain, path, learning)
+    measured = Timeline(SomEngine(chain, paper_path, learning), max_frames=120)
+    engine = SomEngine(chain, paper_path, learning)
     timeline = Timeline(engine, max_frames=120, measure_pairs=0)  # as if it were large
     assert measured.measures_frames and not timeline.measures_frames
     for n in (7, 1, 250, 999, 5000):
@@ -176,8 +166,8 @@ def test_a_large_lattice_keeps_its_frames_unmeasured_and_the_same_lattices(chain
     assert qe[-1] < qe[0]
 
 
-def test_a_100x100_lattice_does_not_measure_its_kept_frames(chain, path) -> None:
-    engine = SomEngine(chain, path, LearningConfig(rows=100, cols=100, iterations=100))
+def test_a_100x100_lattice_does_not_measure_its_kept_frames(chain, paper_path) -> None:
+    engine = SomEngine(chain, paper_path, LearningConfig(rows=100, cols=100, iterations=100))
     timeline = Timeline(engine)
     assert not timeline.measures_frames
     start = engine.measurements

@@ -5,7 +5,7 @@ the search."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -20,11 +20,8 @@ def wait(predicate: Callable[[], bool], timeout: float = 60.0) -> bool:
 
 
 @pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000)),
-              host="127.0.0.1", port=0)
-    yield app
-    app.stop()
+def app_config() -> SomikConfig:
+    return SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
 
 
 def test_a_search_shows_its_trials_and_use_best_loads_the_schedule(app: App) -> None:

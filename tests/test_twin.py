@@ -15,13 +15,7 @@ from somik import _kernels, dynamics
 from somik._twin import python_twin, runnable
 from somik.config import LearningConfig, SomikConfig
 from somik.path import PtpPath
-from somik.robot import load_chain
 from somik.som import SomEngine
-
-
-@pytest.fixture(scope="module")
-def chain():
-    return load_chain()
 
 
 def _planar_run(engine: SomEngine, iterations: int, euclidean: bool, gaussian: bool):

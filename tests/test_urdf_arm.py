@@ -12,15 +12,10 @@ import trimesh
 
 from somik.config import PAPER_DRIVE, MotorConfig, PathConfig
 from somik.data import bundled_urdf, data_root
-from somik.robot import load_chain, load_urdf_model, planar_view, resolve_mesh
+from somik.robot import load_urdf_model, planar_view, resolve_mesh
 
 L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
 REPO = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def chain():
-    return load_chain()
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_app_browser import ARGS, CHROMIUM  # same folder
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+"""Chromium's flags for the tests: headless, software rendering, nothing fetched in the
+background."""
 
 
 @pytest.fixture(scope="module")

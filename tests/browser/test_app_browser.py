@@ -10,48 +10,16 @@ Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true``
 
 from __future__ import annotations
 
-import io
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pages import changed_fraction, wait  # same folder
 
 from somik.app import App, Session
-from somik.app.probe import wait_until
-from somik.config import SomikConfig
 
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]
-
-pytestmark = pytest.mark.browser
-
-
-def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-    return wait_until(predicate, timeout)
-
-
-def pixels(png: bytes) -> np.ndarray:
-    from PIL import Image
-
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
-
-
-def changed_fraction(a: bytes, b: bytes) -> float:
-    """Fraction of pixels that differ noticeably between two screenshots."""
-    pa, pb = pixels(a), pixels(b)
-    return float(np.mean(np.abs(pa - pb).max(axis=-1) > 24))
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def test_learn_streams_and_track_play_moves_the_arm(browser, app: App, shot_dir: Path) -> None:

@@ -11,14 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_app_browser import changed_fraction, wait  # same folder
+from pages import changed_fraction, wait  # same folder
 
 from somik.app import App, Session
 from somik.arms import published_urdf, robots_data_root
 from somik.config import LearningConfig, RobotConfig, SomikConfig
 from somik.schedule import apply_preset
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import psutil
 import pytest
-from test_app_browser import changed_fraction, wait
+from pages import changed_fraction, wait
 
 from somik.config import usable_cores
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def tabs_on(worker: psutil.Process) -> int:

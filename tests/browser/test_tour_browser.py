@@ -11,24 +11,15 @@ Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true``
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_app_browser import changed_fraction, wait  # same folder
+from pages import changed_fraction, wait  # same folder
 
 from somik.app import App, Session
-from somik.config import SomikConfig
 
-pytestmark = pytest.mark.browser
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def test_the_tour(browser, app: App, shot_dir: Path) -> None:

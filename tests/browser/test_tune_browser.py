@@ -8,12 +8,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_app_browser import wait  # same folder
+from pages import wait  # same folder
 
 from somik.app import App, Session
 from somik.config import LearningConfig, SomikConfig
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
