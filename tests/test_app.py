@@ -646,6 +646,7 @@ def test_loopback_detection() -> None:
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
 
 
+@pytest.mark.slow
 def test_serve_prints_the_url_and_warns_off_loopback() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "somik", "serve", "--host", "0.0.0.0", "--port", "0"],
@@ -675,6 +676,7 @@ def test_serve_prints_the_url_and_warns_off_loopback() -> None:
         (["--config", "/nonexistent/somik.toml"], "does not exist"),
     ],
 )
+@pytest.mark.slow
 def test_serve_refuses_a_missing_urdf_or_config_with_status_2(
     args: list[str], expect: str
 ) -> None:
@@ -686,6 +688,7 @@ def test_serve_refuses_a_missing_urdf_or_config_with_status_2(
     assert expect in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_serve_rejects_a_bad_port_with_status_2() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "somik", "serve", "--port", "70000"],
@@ -722,6 +725,7 @@ GENERAL_URDF = """<?xml version="1.0"?>
 """
 
 
+@pytest.mark.slow
 def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
     urdf = tmp_path / "skew3.urdf"
     urdf.write_text(GENERAL_URDF)

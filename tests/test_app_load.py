@@ -68,6 +68,7 @@ print(json.dumps({"error": repr(app.warm_up.error), "before": before, "after": s
 """
 
 
+@pytest.mark.slow
 def test_a_new_tab_compiles_nothing() -> None:
     """In a fresh server process, the warm-up at start runs every kernel a tab uses with the
     tab's array types: a tab that opens, learns, reads out and tracks afterwards adds no numba
@@ -167,6 +168,7 @@ def test_frames_not_drawn_take_no_snapshot_and_metrics_are_measured_at_most_10_p
         app.stop()
 
 
+@pytest.mark.slow
 def test_twenty_tabs_learning_at_once_each_receive_frames(app: App) -> None:
     """20 headless tabs press Learn over their websockets: all 20 stream at once, each at its
     share of the server's frame budget, and every one of them receives lattice frames."""

@@ -71,6 +71,7 @@ def served() -> Iterator[Served]:
     server.stop()
 
 
+@pytest.mark.slow
 def test_tabs_land_on_different_workers_and_each_receives_frames(served: Served) -> None:
     workers = served.workers()
     assert len(workers) == 2
@@ -87,6 +88,7 @@ def test_tabs_land_on_different_workers_and_each_receives_frames(served: Served)
     assert wait_until(lambda: all(tabs_on(w) == 0 for w in workers), 30.0)
 
 
+@pytest.mark.slow
 def test_twenty_tabs_each_receive_frames_shared_by_the_workers(served: Served) -> None:
     tabs = [Probe(served.url, timeout=60.0) for _ in range(20)]
     try:
@@ -108,6 +110,7 @@ def learn_and_open(url: str) -> Probe:
     return tab
 
 
+@pytest.mark.slow
 def test_a_closed_tab_ends_its_session_in_its_worker(served: Served) -> None:
     assert wait_until(lambda: all(tabs_on(w) == 0 for w in served.workers()), 30.0)
     tab = learn_and_open(served.url)
@@ -119,6 +122,7 @@ def test_a_closed_tab_ends_its_session_in_its_worker(served: Served) -> None:
         (worker.num_threads(), threads)
 
 
+@pytest.mark.slow
 def test_an_upload_reaches_the_tab_s_session_through_the_listening_process(
     served: Served,
 ) -> None:
@@ -131,6 +135,7 @@ def test_an_upload_reaches_the_tab_s_session_through_the_listening_process(
         tab.close()
 
 
+@pytest.mark.slow
 def test_a_worker_that_stops_is_replaced_and_new_tabs_are_served(served: Served) -> None:
     first = served.workers()[0]
     first.kill()
@@ -149,6 +154,7 @@ def test_a_worker_that_stops_is_replaced_and_new_tabs_are_served(served: Served)
             tab.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_the_workers_end_with_the_listening_process(sig: signal.Signals) -> None:
     server = Served("--workers", "2")
@@ -175,6 +181,7 @@ def test_the_listening_process_loads_no_viser() -> None:
     assert out.stdout.strip() == "[]"  # neither viser nor the app's server and sessions
 
 
+@pytest.mark.slow
 def test_a_worker_that_cannot_load_the_arm_is_one_line_and_status_2(tmp_path) -> None:
     urdf = tmp_path / "broken.urdf"
     urdf.write_text("<robot name='x'><link")
@@ -204,6 +211,7 @@ def test_the_default_is_one_worker_per_usable_core() -> None:
     assert ServeConfig(workers=3).worker_count == 3
 
 
+@pytest.mark.slow
 def test_more_workers_than_cores_are_started_with_a_warning() -> None:
     count = usable_cores() + 1
     server = Served("--workers", str(count))

@@ -25,6 +25,7 @@ def wait(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
     return wait_until(predicate, timeout)
 
 
+@pytest.mark.slow
 def test_a_branched_tree_offers_its_end_links_as_the_tool_frame() -> None:
     urdf, _ = published_urdf("kinova")  # end effector and two finger tips, one set of joints
     config = SomikConfig(

@@ -101,6 +101,7 @@ print(json.dumps({
 """
 
 
+@pytest.mark.slow
 def test_the_helper_compiles_the_signatures_the_learn_path_calls(tmp_path: Path) -> None:
     """A whole ``somik learn`` run in a fresh process calls each kernel of the list with exactly
     the argument types listed (else the command would compile it itself) and no other kernel
@@ -132,6 +133,7 @@ finally:
 """
 
 
+@pytest.mark.slow
 def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: Path) -> None:
     """One small run with an empty numba cache (the helper and the command each compile their
     share; the initial lattice is measured on the twins) and then the same run warm: the
@@ -159,6 +161,7 @@ def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: 
     assert warm_compiled == "compiled:"
 
 
+@pytest.mark.slow
 def test_the_jit_disabled_run_writes_the_compiled_numbers(tmp_path: Path) -> None:
     """``NUMBA_DISABLE_JIT=1`` (every kernel plain Python, no helper) still runs and writes the
     compiled run's trajectory to the byte."""
@@ -188,6 +191,7 @@ def test_the_helper_ends_with_a_killed_command(tmp_path: Path) -> None:
     _wait_for(lambda: not _alive(helper), "the helper outlived the killed command")
 
 
+@pytest.mark.slow
 def test_the_helper_ends_with_ctrl_c_and_with_an_error(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT to the command alone) and a run that fails on bad input: the command
     ends its helper before it exits (status 130, and 2 with one line)."""

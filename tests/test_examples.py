@@ -55,6 +55,7 @@ def test_01_train_headless(tmp_path: Path) -> None:
     assert (tmp_path / "track.csv").read_text().startswith("t,waist_ref,waist,")
 
 
+@pytest.mark.slow
 def test_03_robustness_sweep_separates_the_schedules() -> None:
     out = run("03_robustness_sweep.py", "--schedules", "paper", "unsuitable", "--seeds", "2")
     lines = out.splitlines()
@@ -71,6 +72,7 @@ def test_03_robustness_sweep_separates_the_schedules() -> None:
     assert rows["unsuitable"][-1] == "0/2"
 
 
+@pytest.mark.slow
 def test_02_embed_viewer_sets_up_and_exits() -> None:
     out = run("02_embed_viewer.py", "--port", "0", "--serve-seconds", "0")
     assert "course app at http://127.0.0.1:" in out

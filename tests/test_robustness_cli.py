@@ -184,6 +184,7 @@ def test_unparsable_options_exit_2_without_traceback(
     assert "--help" in lines[0]
 
 
+@pytest.mark.slow
 def test_bad_input_in_a_real_process(files: dict[str, Path], tmp_path: Path) -> None:
     """The console script itself: status 2, one line, no traceback (no pytest in between)."""
     for argv in (["learn", "--iterations", "0"], ["track", "--rate", "nan"],

@@ -67,6 +67,7 @@ def error_notes(probe: Probe) -> list[tuple[str, str]]:
     return [n for n in probe.notifications if "error" in (n[0] + n[1]).lower()]
 
 
+@pytest.mark.slow
 def test_ten_sessions_learn_and_track_at_once(
     app: App, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -148,6 +149,7 @@ def test_a_tab_gone_mid_learning_stops_its_worker_and_frees_it(app: App, how: st
     assert session_threads(cid) == []
 
 
+@pytest.mark.slow
 def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> None:
     """Seed i, then Learn, 100 times in a row as fast as the socket takes them: the clicks run in
     the order sent, click i learning with seed i; the lattice at the end is exactly the one seed

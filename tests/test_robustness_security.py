@@ -63,6 +63,7 @@ def other_address() -> str | None:
     return None
 
 
+@pytest.mark.slow
 def test_serve_binds_loopback_only_by_default() -> None:
     proc, port, lines = start_serve()
     try:
@@ -78,6 +79,7 @@ def test_serve_binds_loopback_only_by_default() -> None:
         proc.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_a_named_non_loopback_host_is_warned_about() -> None:
     proc, port, lines = start_serve("--host", "0.0.0.0")
     try:
@@ -270,6 +272,7 @@ def test_a_client_lying_about_the_upload_size_is_cut_off(app: App) -> None:
         probe.close()
 
 
+@pytest.mark.slow
 def test_the_app_writes_no_file_on_the_server(
     app: App, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -239,6 +239,7 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
 # Tune: a trial's learning and tracking runs stop within a slice
 
 
+@pytest.mark.slow
 def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> None:
     """A trial learns the tab's lattice for each seed (a 100 x 100 lattice for minutes):
     Stop and a closed tab end it inside the learning run, the readout and the tracking run,
@@ -316,6 +317,7 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
         whole.quantisation_error, whole.topographic_error, whole.dead_units)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arm", ["paper", "panda"])
 def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch(
     monkeypatch: pytest.MonkeyPatch, arm: str,

@@ -276,6 +276,7 @@ def test_cli_study_of_another_objective_is_one_line(
     assert "study 'mine'" in err and "belongs to objective 'waypoints'" in err
 
 
+@pytest.mark.slow
 def test_two_processes_share_one_sqlite_study(tmp_path: Path, tiny_config: Path) -> None:
     url = f"sqlite:///{tmp_path}/shared.db"
     command = [sys.executable, "-m", "somik", "tune", "--trials", "4", "--seeds", "1",
