@@ -872,6 +872,7 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
         t.close(app)
 
 
+@pytest.mark.slow
 def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     panels.learning.iterations.value = 2000

@@ -24,6 +24,7 @@ def scenario() -> stops.Scenario:
     return stops.Scenario.load()
 
 
+@pytest.mark.slow
 def test_the_area_reports_every_computations_stretches(capsys: pytest.CaptureFixture) -> None:
     figures = stops.run(quick=True, sizes=TINY, tries=1)
     out = capsys.readouterr().out

@@ -108,6 +108,7 @@ def assert_valid(cfg: SomikConfig) -> None:
         assert all(math.isfinite(v) and v >= 0 for v in getattr(cfg.motors, f.name))
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(config_dicts())
 def test_any_dict_loads_or_fails_with_config_error(data: dict[str, Any]) -> None:

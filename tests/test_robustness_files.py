@@ -147,6 +147,7 @@ def test_a_full_disk_on_a_regular_file_keeps_the_old_file(
     assert target.read_text() == "old" and os.listdir(tmp_path) == ["traj.csv"]
 
 
+@pytest.mark.slow
 def test_dev_stdout_is_written_through(tmp_path: Path) -> None:
     """/dev/stdout (a descriptor link) is written through, in a real process whose stdout is a
     regular file: that file gets the trajectory after the summary, and is not replaced."""
@@ -439,6 +440,7 @@ def nested_values(draw: st.DrawFn) -> str:
 
 @given(nested_values(), st.sampled_from(["robot", "learning", "tracking", "path"]),
        st.sampled_from(["urdf", "kp", "rows", "start", "x"]))
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_any_nesting_loads_or_fails_in_one_line(value: str, section: str, key: str) -> None:
     try:
@@ -475,6 +477,7 @@ path_parts = st.text(
                         "--urdf"]))
 @settings(max_examples=80, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@pytest.mark.slow
 def test_any_path_is_written_or_refused_in_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], parts: list[str], option: str
 ) -> None:

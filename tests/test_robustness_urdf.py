@@ -150,6 +150,7 @@ def random_urdfs(draw: st.DrawFn) -> tuple[str, str]:
     return '<robot name="r">' + "".join(parts) + "</robot>", tool
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(random_urdfs())
 def test_any_small_urdf_loads_as_a_sane_chain_or_is_refused(case: tuple[str, str]) -> None:

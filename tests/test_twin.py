@@ -151,6 +151,7 @@ print(json.dumps({
 """
 
 
+@pytest.mark.slow
 def test_the_start_path_learns_the_compiled_lattice() -> None:
     """In a fresh process, while another thread holds numba's compiler lock (as the server's
     warm-up does), an engine learns 600 iterations with the kernels' twins (nothing compiled
