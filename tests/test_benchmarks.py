@@ -1,0 +1,84 @@
+"""``somik bench``'s areas run and report sane figures: the cheap ones whole (``quick``), the
+others through their parts on small lattices. What they measure is not checked here (timings
+depend on the machine); that they run, print and return finite figures of the right names is.
+
+Not run by any test: ``startup``, ``serving``, ``classroom`` and ``tune`` (cold starts, served
+processes and a two-process study; the properties they time are tested in
+tests/test_compile_ahead.py, tests/test_app_processes.py and tests/test_tune.py)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from somik.benchmarks import kernel, learning, pose, readout, schedule, tracking
+from somik.cli.bench import bench
+from somik.config import SomikConfig
+from somik.figures import Setup
+
+
+def _finite(figures: dict[str, float]) -> bool:
+    return all(isinstance(v, float | int | bool) and math.isfinite(v) for v in figures.values())
+
+
+def test_bench_runs_the_areas_it_is_given_in_order(capsys: pytest.CaptureFixture[str]) -> None:
+    assert bench(only=("kinematics",), quick=True) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("== kinematics ==\n") and "speed-up" in out
+
+
+def test_the_kernel_is_measured_against_minisom(capsys: pytest.CaptureFixture[str]) -> None:
+    figures = kernel.kernel_vs_minisom((4,), repeats=1)
+    assert set(figures) == {"kernel_iterations_per_s_4x4", "minisom_iterations_per_s_4x4",
+                            "kernel_ratio_4x4"}
+    assert _finite(figures) and min(figures.values()) > 0
+    assert "  4x4  " in capsys.readouterr().out
+
+
+def test_the_readings_of_n_move_fewer_neurons_row_by_row() -> None:
+    # Table 1's rows move no more neurons of a 10 x 10 lattice as N falls, N = 0 only the
+    # best-matching unit; N = 20 read as the region's width moves all 100
+    for reading, neighbourhood in schedule.READINGS:
+        moved = [schedule.mean_moved(n, reading, neighbourhood) for n in schedule.TABLE_1_N]
+        assert all(a >= b for a, b in itertools.pairwise(moved)), reading
+        assert moved[-1] == 1.0
+    assert schedule.mean_moved(20.0, "width", "hard") == 100.0
+
+
+@pytest.mark.filterwarnings("ignore:Mean of empty slice", "ignore:invalid value")
+def test_the_schedule_tables_are_measured_and_printed() -> None:
+    setup = Setup.load(SomikConfig())
+    # no 30 x 30 seed (its median is nan): one seed of the 10 x 10 lattice is the cheap part
+    row = schedule.measure_reading(setup, "width", "hard", range(1), range(0))
+    table = schedule.readings_markdown([row])
+    assert table.count("\n") == 3 and "| width | 100, " in table
+    presets = schedule.measure_presets(setup, range(1))
+    assert set(presets) == {"paper", "unsuitable"}
+    assert presets_rows(schedule.presets_markdown(presets, "sequence")) >= 1
+    assert "`sequence`" in schedule.timing_markdown(presets)
+
+
+def presets_rows(markdown: str) -> int:
+    """The data rows of a markdown table (after its header and rule)."""
+    return len(markdown.strip().splitlines()) - 2
+
+
+@pytest.mark.parametrize("area", [readout, tracking])
+def test_the_quick_readout_and_tracking_figures(area, capsys: pytest.CaptureFixture[str]) -> None:
+    figures = area.run(quick=True)
+    assert figures and _finite(figures)
+    assert capsys.readouterr().out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("area", [learning, pose])
+def test_the_quick_learning_and_pose_figures(area, capsys: pytest.CaptureFixture[str]) -> None:
+    figures = area.run(quick=True)
+    assert _finite(figures)
+    assert capsys.readouterr().out
+    if area is learning:
+        assert figures["speed_ratio"] > 0 and 0 <= figures["dead_units_seed0"] <= 100
+        assert np.isfinite(figures["compile_cold_s"])
