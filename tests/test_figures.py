@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import struct
 import sys
@@ -278,15 +279,41 @@ def test_the_table_needs_no_matplotlib(monkeypatch: pytest.MonkeyPatch, tmp_path
     assert info.value.code == 2
 
 
+TABLE_RTOL = 0.05
+"""How far a number of docs/algorithm.md's metrics table may be from the one measured now
+(relative). The table's medians come from runs whose last bits depend on the CPU's C library
+(sin, cos) and BLAS, and the ``unsuitable`` preset's lattice folds chaotically: glibc's non-FMA
+variant (``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX``) moved its dead units from 38 to
+37 % and its PD RMS joint error from 7.65 to 7.52 deg (under 3 %) and left every other cell as
+printed; a change to what is measured moves cells by more."""
+
+
+def _cells(table: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()]
+
+
+def _close(a: str, b: str) -> bool:
+    """Two cells of the table: the same text, or numbers within :data:`TABLE_RTOL`."""
+    try:
+        x, y = float(a.replace(",", "")), float(b.replace(",", ""))
+    except ValueError:
+        return a == b
+    return math.isclose(x, y, rel_tol=TABLE_RTOL)
+
+
 def test_docs_show_what_somik_figures_makes() -> None:
     """docs/algorithm.md embeds exactly the images `somik figures` writes, and its metrics
-    table is the one the command generates now (rerun `somik figures --table
-    docs/algorithm.md` after changing what it measures)."""
+    table is the one the command generates now, every number to within :data:`TABLE_RTOL`
+    (rerun `somik figures --table docs/algorithm.md` after changing what it measures)."""
     text = (ROOT / "docs" / "algorithm.md").read_text(encoding="utf-8")
     images = set(re.findall(r"\]\(figures/([^)]+\.png)\)", text))
     assert images == set(FIGURE_FILES.values())
     assert "somik figures --out docs/figures" in text
     table = metrics_table.markdown(metrics_table.measure(SomikConfig()))
-    assert metrics_table.replace_block(text, table) == text, (
-        "docs/algorithm.md's metrics table is stale: run somik figures --table docs/algorithm.md"
-    )
+    committed = text.split(metrics_table.BEGIN + "\n", 1)[1].split(metrics_table.END, 1)[0]
+    stale = "docs/algorithm.md's metrics table is stale: run somik figures --table " \
+            "docs/algorithm.md"
+    got, want = _cells(table.strip()), _cells(committed.strip())
+    assert [len(row) for row in got] == [len(row) for row in want], stale
+    for row, want_row in zip(got, want, strict=True):
+        assert all(map(_close, row, want_row)), f"{stale}: {row} != {want_row}"

@@ -183,7 +183,20 @@ def test_visuals_collisions_and_materials(model) -> None:
     assert len(fingers) == 2
 
 
+def _stl_triangles(path: Path) -> tuple[bytes, np.ndarray]:
+    """A binary STL's header (80 bytes and the triangle count) and its triangles, ``(n, 12)``
+    float32: each one's normal and three vertices."""
+    data = path.read_bytes()
+    count = int.from_bytes(data[80:84], "little")
+    record = np.dtype([("floats", "<f4", (12,)), ("attribute", "<u2")])
+    assert len(data) == 84 + count * record.itemsize, path.name
+    return data[:84], np.frombuffer(data, record, count=count, offset=84)["floats"]
+
+
 def test_committed_arm_is_what_the_script_makes(tmp_path: Path) -> None:
+    """The URDF to the character; the meshes triangle by triangle to within 1e-6 (m, and unit
+    normals): the script turns its solids with the C library's sin and cos, whose last bit
+    depends on the CPU, and a float32 coordinate of under a metre resolves 6e-8 m."""
     runpy.run_path(str(REPO / "scripts" / "make_arm.py"))["main"](root=tmp_path)
     made = tmp_path / "urdf" / "somik_arm.urdf"
     assert made.read_text(encoding="utf-8") == (REPO / "urdf" / "somik_arm.urdf").read_text(
@@ -191,8 +204,10 @@ def test_committed_arm_is_what_the_script_makes(tmp_path: Path) -> None:
     committed = sorted(p.name for p in (REPO / "assets" / "meshes").glob("*.stl"))
     assert sorted(p.name for p in (tmp_path / "assets" / "meshes").iterdir()) == committed
     for name in committed:
-        assert (tmp_path / "assets" / "meshes" / name).read_bytes() == (
-            REPO / "assets" / "meshes" / name).read_bytes(), name
+        header, triangles = _stl_triangles(tmp_path / "assets" / "meshes" / name)
+        want_header, want = _stl_triangles(REPO / "assets" / "meshes" / name)
+        assert header == want_header, name
+        np.testing.assert_allclose(triangles, want, rtol=0, atol=1e-6, err_msg=name)
 
 
 def test_joint_limits_in_degrees(chain) -> None:
