@@ -323,13 +323,15 @@ unit: rad, m, or the history's): the sum may move by ``n * 1e-6``, the weighted 
 ``4 n * 1e-6`` (``n`` elements). Why not exact: the kernels call the C library's sin, cos and
 atan2, whose last bit depends on the CPU (glibc picks an FMA or a non-FMA variant), and the
 readouts call BLAS, which picks a kernel per CPU; 20,000 learning steps carry a last-bit
-difference on to a few neurons. Measured on a 2-core AMD EPYC (AVX2) against glibc's non-FMA
-variant (``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX``): seed 0's q moved by up to
-2e-5 rad in 29 of 400 elements, its fingerprints by 2.2e-5 and 9.8e-5, 18 times inside this
+difference on to a few neurons. glibc's non-FMA variant against its FMA one on the same
+x86-64 machine (``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX``) moves seed 0's q by up to
+2e-5 rad in 29 of 400 elements and its fingerprints by 2.2e-5 and 9.8e-5, 18 times inside this
 tolerance; another seed's lattice is 0.6 away in the sum of q (1,500 times outside it)."""
 
 
-def _assert_fingerprints(got: tuple, want: tuple, arrays: tuple[np.ndarray, ...], what: str):
+def _assert_fingerprints(
+    got: tuple, want: tuple, arrays: tuple[np.ndarray, ...], what: str
+) -> None:
     """``got`` (fingerprints, or exact counts as ints) matches ``want`` within
     :data:`FINGERPRINT_TOL`, each fingerprint's tolerance scaled by its array's size."""
     for name, g, w, a in zip(what.split(), got, want, arrays, strict=True):
