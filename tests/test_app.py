@@ -38,13 +38,6 @@ def press(button) -> None:
     button.value = True  # fires the click callbacks synchronously
 
 
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
-
-
 class Tab:
     """One connected tab: the websocket client and the server's session for it. Unless
     ``lesson``, Lesson pace is unticked (the tests stream at Iterations per frame)."""
@@ -653,6 +646,7 @@ def test_loopback_detection() -> None:
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
 
 
+@pytest.mark.slow
 def test_serve_prints_the_url_and_warns_off_loopback() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "somik", "serve", "--host", "0.0.0.0", "--port", "0"],
@@ -682,6 +676,7 @@ def test_serve_prints_the_url_and_warns_off_loopback() -> None:
         (["--config", "/nonexistent/somik.toml"], "does not exist"),
     ],
 )
+@pytest.mark.slow
 def test_serve_refuses_a_missing_urdf_or_config_with_status_2(
     args: list[str], expect: str
 ) -> None:
@@ -693,6 +688,7 @@ def test_serve_refuses_a_missing_urdf_or_config_with_status_2(
     assert expect in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_serve_rejects_a_bad_port_with_status_2() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "somik", "serve", "--port", "70000"],
@@ -729,6 +725,7 @@ GENERAL_URDF = """<?xml version="1.0"?>
 """
 
 
+@pytest.mark.slow
 def test_a_general_chain_without_meshes_learns_and_tracks(tmp_path) -> None:
     urdf = tmp_path / "skew3.urdf"
     urdf.write_text(GENERAL_URDF)
@@ -875,6 +872,7 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
         t.close(app)
 
 
+@pytest.mark.slow
 def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     panels.learning.iterations.value = 2000

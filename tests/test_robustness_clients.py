@@ -19,7 +19,6 @@ import socket
 import threading
 import time
 import weakref
-from collections.abc import Iterator
 
 import numpy as np
 import psutil
@@ -44,10 +43,8 @@ CONFIG: SomikConfig = config_from_dict({
 
 
 @pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(CONFIG, host="127.0.0.1", port=0)
-    yield app
-    app.stop()
+def app_config() -> SomikConfig:
+    return CONFIG
 
 
 def connect(app: App) -> tuple[Probe, Session]:
@@ -70,6 +67,7 @@ def error_notes(probe: Probe) -> list[tuple[str, str]]:
     return [n for n in probe.notifications if "error" in (n[0] + n[1]).lower()]
 
 
+@pytest.mark.slow
 def test_ten_sessions_learn_and_track_at_once(
     app: App, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -151,6 +149,7 @@ def test_a_tab_gone_mid_learning_stops_its_worker_and_frees_it(app: App, how: st
     assert session_threads(cid) == []
 
 
+@pytest.mark.slow
 def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> None:
     """Seed i, then Learn, 100 times in a row as fast as the socket takes them: the clicks run in
     the order sent, click i learning with seed i; the lattice at the end is exactly the one seed

@@ -63,6 +63,7 @@ def other_address() -> str | None:
     return None
 
 
+@pytest.mark.slow
 def test_serve_binds_loopback_only_by_default() -> None:
     proc, port, lines = start_serve()
     try:
@@ -78,6 +79,7 @@ def test_serve_binds_loopback_only_by_default() -> None:
         proc.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_a_named_non_loopback_host_is_warned_about() -> None:
     proc, port, lines = start_serve("--host", "0.0.0.0")
     try:
@@ -209,13 +211,6 @@ def test_the_source_never_evaluates_unpickles_or_spawns_a_shell() -> None:
 # Uploads, and no file written or read outside the documented places by the app
 
 
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
-
-
 def connect(app: App) -> tuple[Probe, Session]:
     return open_tab(app, ready="Load config")
 
@@ -277,6 +272,7 @@ def test_a_client_lying_about_the_upload_size_is_cut_off(app: App) -> None:
         probe.close()
 
 
+@pytest.mark.slow
 def test_the_app_writes_no_file_on_the_server(
     app: App, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

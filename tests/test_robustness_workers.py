@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -19,13 +18,6 @@ from somik.robot import load_chain
 from somik.som import _SLICE_WORK, SomEngine
 
 BIG = 3_000_000
-
-
-@pytest.fixture(scope="module")
-def app() -> Iterator[App]:
-    app = App(SomikConfig(), host="127.0.0.1", port=0)
-    yield app
-    app.stop()
 
 
 def relearning_a_huge_lattice(app: App) -> tuple[Probe, Session]:
@@ -247,6 +239,7 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
 # Tune: a trial's learning and tracking runs stop within a slice
 
 
+@pytest.mark.slow
 def test_a_tune_trial_stops_inside_its_learning_readout_and_tracking_runs() -> None:
     """A trial learns the tab's lattice for each seed (a 100 x 100 lattice for minutes):
     Stop and a closed tab end it inside the learning run, the readout and the tracking run,
@@ -324,6 +317,7 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
         whole.quantisation_error, whole.topographic_error, whole.dead_units)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arm", ["paper", "panda"])
 def test_the_refinement_steps_in_blocks_of_samples_with_the_numbers_of_one_batch(
     monkeypatch: pytest.MonkeyPatch, arm: str,
