@@ -66,13 +66,7 @@ def presets_rows(markdown: str) -> int:
     return len(markdown.strip().splitlines()) - 2
 
 
-@pytest.mark.parametrize("area", [
-    pytest.param(readout, marks=pytest.mark.xfail(
-        raises=AttributeError, strict=True,
-        reason="somik.benchmarks.readout reads ArmSetup.plane, which the arm set-up no longer "
-               "has (somik bench --only readout fails the same way)")),
-    tracking,
-])
+@pytest.mark.parametrize("area", [readout, tracking])
 def test_the_quick_readout_and_tracking_figures(area, capsys: pytest.CaptureFixture[str]) -> None:
     figures = area.run(quick=True)
     assert figures and _finite(figures)

@@ -98,10 +98,8 @@ def run(quick: bool = False) -> dict[str, float]:
     """Print per-seed figures, the summary against the targets, and the whole-run time."""
     config = SomikConfig()
     setup = ArmSetup.load(config)
-    chain, path, plane = setup.chain, setup.path, setup.plane
-    if plane is None:
-        raise RuntimeError("the bundled arm must be of the paper's planar type")
-    arm = plane.arm
+    chain, path = setup.chain, setup.path
+    arm = setup.model(path, config.learning).arm  # the bundled arm's planar view (eq. (8))
     seeds = range(3) if quick else range(10)
     rows = []
     print(
