@@ -30,7 +30,9 @@ SHORT = 300
 """Iterations of the short learning runs of these tests."""
 
 
-def wait(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+def wait(predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
+    """Whether ``predicate`` came true within ``timeout`` s (generous: a loaded machine is slow,
+    and a true predicate returns at once)."""
     return wait_until(predicate, timeout)
 
 

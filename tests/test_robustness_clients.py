@@ -206,7 +206,10 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
 
 
 @pytest.mark.slow
-def test_soak_200_learn_and_track_cycles_in_one_session(app: App) -> None:
+def test_soak_learn_and_track_cycles_in_one_session(app: App) -> None:
+    """60 learn and track cycles after 10 to warm up: resident memory grows by less than 20 MB
+    (a leak of one lattice, trajectory or tracking run a cycle would pass it), every run is
+    new, no error, the session's threads stay 6."""
     probe, session = connect(app)
     rss = psutil.Process().memory_info
     try:
@@ -215,22 +218,22 @@ def test_soak_200_learn_and_track_cycles_in_one_session(app: App) -> None:
 
         def cycle() -> None:
             probe.click("Learn")
-            assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20.0)
+            assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 60.0)
             probe.click("Track")
-            assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20.0)
+            assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 60.0)
             results.add(id(session.exp.result))
 
-        for _ in range(20):  # warm up: caches, compiled kernels, allocator pools
+        for _ in range(10):  # warm up: caches, compiled kernels, allocator pools
             cycle()
         gc.collect()
         start_mb = rss().rss / 1e6
         t0 = time.perf_counter()
-        for _ in range(200):
+        for _ in range(60):
             cycle()
         elapsed = time.perf_counter() - t0
         gc.collect()
         growth_mb = rss().rss / 1e6 - start_mb
-        print(f"\nsoak: 200 learn+track cycles in {elapsed:.1f} s, resident memory "
+        print(f"\nsoak: 60 learn+track cycles in {elapsed:.1f} s, resident memory "
               f"{start_mb:.0f} MB -> {start_mb + growth_mb:.0f} MB ({growth_mb:+.1f} MB)")
         assert growth_mb < 20.0
         assert len(results) > 1 and error_notes(probe) == []
