@@ -82,7 +82,7 @@ class Binder:
         state = {"last": handle.value}
 
         def callback(value: Any) -> None:
-            if value == state["last"]:
+            if state.get("setting") or value == state["last"]:
                 # the session showing its own state (``set``), possibly from a stream that
                 # holds the state lock: return without taking ``gui_lock`` (lock order)
                 return
@@ -120,15 +120,34 @@ class Binder:
         return handle
 
     def set(self, handle: Any, value: Any) -> None:
-        """Show ``value`` in a bound widget (its callback sees the session already agrees)."""
+        """Show ``value`` in a bound widget (its callback sees the session already agrees). A
+        widget that shows it already is left alone, and the callback this assignment fires is
+        not taken for the user's: a value the tab sent meanwhile would otherwise be read back
+        from the widget and applied out of its turn."""
         state = self._last.get(id(handle))
         if state is not None:
             state["last"] = value
-        handle.value = value
+        if _same(handle.value, value):
+            return
+        if state is None:
+            handle.value = value
+            return
+        state["setting"] = True
+        try:
+            handle.value = value
+        finally:
+            state["setting"] = False
 
     def forget(self, handle: Any) -> None:
         """Drop a removed widget's last value."""
         self._last.pop(id(handle), None)
+
+
+def _same(shown: Any, value: Any) -> bool:
+    """Whether a widget showing ``shown`` shows ``value`` (a vector as a tuple or a list)."""
+    if isinstance(shown, tuple | list) and isinstance(value, tuple | list):
+        return tuple(shown) == tuple(value)
+    return type(shown) is type(value) and shown == value
 
 
 def wrong_kind(last: Any, value: Any) -> str | None:

@@ -17,9 +17,9 @@ import dataclasses
 
 import numpy as np
 
-from somik.arms import default_path, published_urdf, robots_data_root
+from somik.arms import ArmSetup, published_urdf, robots_data_root, with_robot
 from somik.benchmarks.arms import seconds_per_iteration
-from somik.config import LearningConfig, ReadoutConfig
+from somik.config import LearningConfig, ReadoutConfig, SomikConfig
 from somik.models.pose_refine import pose_path, reached_densely
 from somik.orientation import exp_map, matrix_to_rpy_deg, rotation_error_angle
 from somik.path import PtpPath
@@ -80,10 +80,11 @@ def run(quick: bool = False) -> dict[str, float]:
         figures[f"{name}_tip_error_p95_m"] = m["tip_error_p95_m"]
         figures[f"{name}_orientation_error_p95_deg"] = m["orientation_error_p95_deg"]
         figures[f"{name}_max_joint_step_deg"] = float(np.degrees(m["max_joint_step_rad"]))
-    chain = load_chain(*published_urdf("so100"))
+    so100 = ArmSetup.load(with_robot(SomikConfig(), name="so100"))
+    chain = so100.chain
     R_home = chain.fk(home_pose(chain)[None])[0, -1, :3, :3]
     rpy = matrix_to_rpy_deg(exp_map([0.0, 0.0, np.pi / 2]) @ R_home)
-    config = dataclasses.replace(default_path(chain), rpy_start_deg=rpy, rpy_end_deg=rpy)
+    config = dataclasses.replace(so100.default_path, rpy_start_deg=rpy, rpy_end_deg=rpy)
     path = PtpPath.from_config(config)
     traj = read_out(SomEngine(chain, path, LearningConfig()).run(), chain, path,
                     ReadoutConfig())
@@ -94,8 +95,8 @@ def run(quick: bool = False) -> dict[str, float]:
           f" deg, tip residual up to {traj.residual_m.max() * 1e3:.2f} mm")
     figures["so100_unreachable_fraction"] = flagged
     figures["so100_orientation_residual_min_deg"] = float(traj.orientation_residual_deg.min())
-    chain = load_chain(*published_urdf("panda"))
-    path = PtpPath.from_config(default_path(chain))
+    panda = ArmSetup.load(with_robot(SomikConfig(), name="panda"))
+    chain, path = panda.chain, panda.path
     pose, point = seconds_per_iteration(
         [(chain, path, LearningConfig(orient=orient)) for orient in ("auto", "none")],
         3 if quick else 9)
