@@ -464,7 +464,8 @@ def test_ros_layout_resolves_as_ros_does(tmp_path: Path, monkeypatch: pytest.Mon
     urdf_dir = pkg / "urdf"
     mesh = (pkg / "meshes" / "a.stl").resolve()
     assert resolve_mesh("package://arm_description/meshes/a.stl", urdf_dir) == mesh
-    assert resolve_mesh("package://arm_folder/meshes/a.stl", urdf_dir) == mesh  # by its folder
+    # its folder's name makes no package (ROS knows a package by its package.xml)
+    assert resolve_mesh("package://arm_folder/meshes/a.stl", urdf_dir) is None
     assert resolve_mesh("../meshes/a.stl", urdf_dir) == mesh  # inside the URDF's package
     assert resolve_mesh((pkg / "meshes" / "a.stl").as_uri(), urdf_dir) == mesh
     # another package, found through --package-path or ROS_PACKAGE_PATH (its parent folder,

@@ -19,7 +19,7 @@ from somik.app.shared import SharedArm
 from somik.config import config_from_dict
 from somik.data import bundled_urdf
 from somik.errors import SomikError, UrdfError
-from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model
+from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model, resolve_mesh
 
 BUNDLED = bundled_urdf().read_text(encoding="utf-8")
 SECRET = "TOP-SECRET-4711"
@@ -256,6 +256,47 @@ def test_meshes_outside_the_folder_are_warned_about_and_left_out(
     assert len(mesh_warnings) == 1 and filename in mesh_warnings[0]
     assert "left out" in mesh_warnings[0] and "\n" not in mesh_warnings[0]
     assert model.link_map["b"].visuals == []  # drawn without it
+
+
+STL_TRIANGLE = (b"solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
+                b"vertex 0 1 0\nendloop\nendfacet\nendsolid s\n")
+
+
+def test_package_names_never_reach_past_the_roots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """package:/// (no name) is not the file system's root; a folder above the URDF is no
+    package by its folder name alone; a name like .. never climbs out of a package path."""
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    shared = tmp_path / "shared"
+    folder = shared / "robot"
+    folder.mkdir(parents=True)
+    secret = shared / "secret.stl"
+    secret.write_bytes(STL_TRIANGLE)
+    searched = tmp_path / "search" / "pkgs"
+    searched.mkdir(parents=True)
+    names = [f"package:///{secret}", f"package:{secret}", "package://shared/secret.stl",
+             "package://../secret.stl", "package://..%2f/secret.stl", "package://./secret.stl"]
+    for name in names:
+        assert resolve_mesh(name, folder, (searched,)) is None, name
+    path = folder / "arm.urdf"
+    path.write_text(two_link(link_b="".join(mesh(name) for name in names)), encoding="utf-8")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(path, load_meshes=True)
+    mesh_warnings = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(mesh_warnings) == len(names)
+    assert "names no package" in mesh_warnings[0]
+    assert model.link_map["b"].visuals == []
+    # the same folder is a package once a package.xml names it, or through the package path
+    (shared / "package.xml").write_text("<package><name>shared</name></package>")
+    assert resolve_mesh("package://shared/secret.stl", folder) == secret.resolve()
+    (shared / "package.xml").unlink()
+    assert resolve_mesh("package://shared/secret.stl", folder, (tmp_path,)) == secret.resolve()
+    installed = tmp_path / "prefix" / "share" / "shared"  # an install prefix's share/NAME
+    (installed / "robot").mkdir(parents=True)
+    (installed / "a.stl").write_bytes(STL_TRIANGLE)
+    assert resolve_mesh("package://shared/a.stl", installed / "robot") == (installed / "a.stl")
 
 
 def test_a_mesh_inside_the_folder_is_kept(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import urllib.parse
 import warnings
 from pathlib import Path
@@ -139,8 +140,17 @@ def package_name(folder: Path) -> str | None:
     return name.strip() if name else None
 
 
-def _is_package(folder: Path, name: str) -> bool:
-    return folder.name == name or package_name(folder) == name
+PACKAGE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+"""What a package name may be (ROS's letters, digits, ``_`` and ``-``, and dots inside)."""
+
+
+def package_name_problem(name: str) -> str | None:
+    """Why ``name`` (the NAME of ``package://NAME/``) cannot name a package, or None."""
+    if not name:
+        return "names no package (package:/// is not a package)"
+    if not PACKAGE_NAME.fullmatch(name) or name.strip(".") == "":
+        return f"names the package {name!r}, which is not a package name"
+    return None
 
 
 def package_roots(
@@ -148,15 +158,20 @@ def package_roots(
 ) -> list[Path]:
     """The folders ``package://NAME/`` may stand for, in the order they are tried.
 
-    First the nearest folder above the URDF (its own folder included) that is named ``NAME`` or
-    holds a ``package.xml`` whose ``<name>`` is ``NAME``; then, for each folder DIR of
-    ``package_path`` and then of the ``ROS_PACKAGE_PATH`` environment variable (separated by
-    ``os.pathsep``): DIR itself, ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each
-    folder directly inside DIR, whichever is that package (named so, or by its package.xml).
+    First the nearest folder above the URDF (its own folder included) holding a
+    ``package.xml`` whose ``<name>`` is ``NAME``, or installed as ``PREFIX/share/NAME`` (where
+    ROS 2 installs a package; a folder's own name elsewhere does not make it a package); then, for each folder DIR of ``package_path`` and then of the
+    ``ROS_PACKAGE_PATH`` environment variable (separated by ``os.pathsep``): DIR itself,
+    ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each folder directly inside DIR,
+    whichever is that package (named so, or by its package.xml). A name that is no package
+    name (:func:`package_name_problem`: empty, ``..``) has no roots.
     """
+    if package_name_problem(name) is not None:
+        return []
     roots: list[Path] = []
     for folder in (urdf_dir, *urdf_dir.parents):
-        if _is_package(folder, name):
+        installed = folder.name == name and folder.parent.name == "share"
+        if installed or package_name(folder) == name:
             roots.append(folder)
             break
     search = [*package_path, *os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)]
@@ -170,7 +185,8 @@ def package_roots(
             children = []
         for folder in (base, base / name, base / "share" / name, *children):
             try:
-                if folder.is_dir() and _is_package(folder, name) and folder not in roots:
+                if (folder.is_dir() and folder not in roots
+                        and (folder.name == name or package_name(folder) == name)):
                     roots.append(folder)
             except OSError:
                 continue
@@ -195,7 +211,8 @@ def resolve_mesh(
 
     As ROS resolves them: ``package://NAME/rest`` is ``rest`` inside the first root of
     :func:`package_roots` that holds it (``package://somik/`` is :func:`somik.data.data_root`);
-    a package found nowhere is tried as ``rest`` inside the URDF's folder. Relative paths and
+    a package found nowhere is tried as ``rest`` inside the URDF's folder; a NAME that is no
+    package name (``package:///``) resolves to nothing. Relative paths and
     ``file://`` URIs resolve against the URDF's folder and must lie inside the URDF's package
     (the nearest folder above it with a ``package.xml``; without one, the URDF's folder).
     A resolved file must lie inside the root it was resolved against after following
@@ -206,6 +223,8 @@ def resolve_mesh(
     candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
     if parsed.scheme == "package":
         rest = urllib.parse.unquote(parsed.path).lstrip("/")
+        if package_name_problem(parsed.netloc) is not None:
+            return None
         if parsed.netloc == "somik":
             roots = [data_root()]
         else:
@@ -250,7 +269,11 @@ def _drop_unusable_meshes(
         filename = mesh.get("filename", "")
         if filename not in problems:
             resolved = resolve_mesh(filename, urdf_dir, package_path)
-            if resolved is None:
+            parsed = urllib.parse.urlparse(filename)
+            bad_name = package_name_problem(parsed.netloc) if parsed.scheme == "package" else None
+            if bad_name is not None:
+                problems[filename] = bad_name
+            elif resolved is None:
                 problems[filename] = (
                     f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside its package "
                     f"(the URDF's own, or one found above the URDF, by --package-path or in "
