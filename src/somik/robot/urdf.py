@@ -160,8 +160,9 @@ def package_roots(
 
     First the nearest folder above the URDF (its own folder included) holding a
     ``package.xml`` whose ``<name>`` is ``NAME``, or installed as ``PREFIX/share/NAME`` (where
-    ROS 2 installs a package; a folder's own name elsewhere does not make it a package); then, for each folder DIR of ``package_path`` and then of the
-    ``ROS_PACKAGE_PATH`` environment variable (separated by ``os.pathsep``): DIR itself,
+    ROS 2 installs a package; a folder's own name elsewhere does not make it a package); then,
+    for each folder DIR of ``package_path`` and then of the ``ROS_PACKAGE_PATH`` environment
+    variable (separated by ``os.pathsep``): DIR itself,
     ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each folder directly inside DIR,
     whichever is that package (named so, or by its package.xml). A name that is no package
     name (:func:`package_name_problem`: empty, ``..``) has no roots.
