@@ -8,6 +8,7 @@ import os
 import tempfile
 import time
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from somik.config import config_from_dict
 from somik.data import bundled_urdf
 from somik.errors import SomikError, UrdfError
 from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model, resolve_mesh
+from somik.robot import urdf as robot_urdf
 
 BUNDLED = bundled_urdf().read_text(encoding="utf-8")
 SECRET = "TOP-SECRET-4711"
@@ -297,6 +299,53 @@ def test_package_names_never_reach_past_the_roots(
     (installed / "robot").mkdir(parents=True)
     (installed / "a.stl").write_bytes(STL_TRIANGLE)
     assert resolve_mesh("package://shared/a.stl", installed / "robot") == (installed / "a.stl")
+
+
+def zip_bomb(path: Path, member: str, expanded: int) -> Path:
+    """A zip archive at ``path`` of one member ``member`` expanding to ``expanded`` spaces."""
+    with (zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive,
+          archive.open(member, "w", force_zip64=True) as out):
+        for start in range(0, expanded, 1 << 20):
+            out.write(b" " * min(1 << 20, expanded - start))
+    return path
+
+
+@pytest.fixture(scope="module")
+def bomb_bytes(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    """A zip of a few kilobytes expanding to one byte more than the mesh limit."""
+    folder = tmp_path_factory.mktemp("bomb")
+    return zip_bomb(folder / "bomb.zip", "model.dae", robot_urdf.MAX_MESH_BYTES + 1).read_bytes()
+
+
+@pytest.mark.parametrize("name", ["bomb.dae", "bomb.zae", "bomb.3mf", "bomb.zip"])
+def test_zip_based_meshes_are_bounded_by_what_they_expand_to(
+    tmp_path: Path, name: str, bomb_bytes: bytes
+) -> None:
+    """A small zip (a zipped .dae, .zae, .3mf) expanding past the mesh limit is refused from its
+    directory, before anything is expanded: one warning, the URDF loads without it."""
+    limit = robot_urdf.MAX_MESH_BYTES
+    bomb = tmp_path / name
+    bomb.write_bytes(bomb_bytes)
+    assert bomb.stat().st_size < limit // 100
+    assert resolve_mesh(name, tmp_path) is None
+    path = tmp_path / "arm.urdf"
+    path.write_text(two_link(link_b=mesh(name)), encoding="utf-8")
+    started = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(path, load_meshes=True)
+    assert time.perf_counter() - started < 5  # expanding and parsing it takes far longer
+    mesh_warnings = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(mesh_warnings) == 1 and f"expanding to {limit + 1} bytes" in mesh_warnings[0]
+    assert model.link_map["b"].visuals == []
+    small = zip_bomb(tmp_path / f"small-{name}", "model.dae", 1000)  # within the limit: found
+    assert resolve_mesh(small.name, tmp_path) == small.resolve()
+
+
+def test_meshes_compressed_without_a_directory_are_refused(tmp_path: Path) -> None:
+    for name in ("mesh.stl.bz2", "mesh.tar.gz"):
+        (tmp_path / name).write_bytes(b"compressed")
+        assert resolve_mesh(name, tmp_path) is None, name
 
 
 def test_a_mesh_inside_the_folder_is_kept(tmp_path: Path) -> None:

@@ -12,6 +12,7 @@ import os
 import re
 import urllib.parse
 import warnings
+import zipfile
 from pathlib import Path
 
 import trimesh
@@ -217,15 +218,54 @@ def resolve_mesh(
     ``file://`` URIs resolve against the URDF's folder and must lie inside the URDF's package
     (the nearest folder above it with a ``package.xml``; without one, the URDF's folder).
     A resolved file must lie inside the root it was resolved against after following
-    symlinks. Other URI schemes, places outside, missing files and files larger than
-    :data:`MAX_MESH_BYTES` give None.
+    symlinks. Other URI schemes, places outside, missing files, files larger than
+    :data:`MAX_MESH_BYTES` and archives expanding to more (:func:`archive_problem`) give None.
     """
+    found = _find_mesh(filename, urdf_dir, package_path)
+    return found if isinstance(found, Path) else None
+
+
+MAX_ARCHIVE_MEMBERS = 10_000
+"""Most files a zip-based mesh (``.zae``, ``.3mf``, a zipped ``.dae``) may hold."""
+
+
+def archive_problem(file: Path) -> str | None:
+    """Why the mesh file ``file`` would expand past :data:`MAX_MESH_BYTES` when read, or None.
+
+    A zip archive (whatever its name: pycollada and trimesh open ``.dae``, ``.zae``, ``.3mf``,
+    ``.3dxml`` and ``.zip`` files that are one) is measured by the sizes its directory declares
+    for its members, read before anything is expanded (Python's zip reader never expands a
+    member past its declared size). Meshes compressed by bzip2 or tar+gzip, whose expanded size
+    is known only by expanding them, are refused.
+    """
+    if file.name.lower().endswith((".bz2", ".tar.gz")):
+        return "is compressed by bzip2 or gzip, whose expanded size is not known before expanding"
+    try:
+        if not zipfile.is_zipfile(file):
+            return None
+        with zipfile.ZipFile(file) as archive:
+            members = archive.infolist()
+    except (OSError, ValueError, zipfile.BadZipFile, NotImplementedError) as exc:
+        return f"is a broken zip archive ({_short(exc)})"
+    if len(members) > MAX_ARCHIVE_MEMBERS:
+        return f"is an archive of {len(members)} files (at most {MAX_ARCHIVE_MEMBERS})"
+    expanded = sum(member.file_size for member in members)
+    if expanded > MAX_MESH_BYTES:
+        return f"is an archive expanding to {expanded} bytes (at most {MAX_MESH_BYTES})"
+    return None
+
+
+def _find_mesh(
+    filename: str, urdf_dir: Path, package_path: tuple[str | os.PathLike[str], ...]
+) -> Path | str:
+    """:func:`resolve_mesh`'s file, or why there is none (a phrase after "mesh NAME")."""
     parsed = urllib.parse.urlparse(filename)
     candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
     if parsed.scheme == "package":
+        bad_name = package_name_problem(parsed.netloc)
+        if bad_name is not None:
+            return bad_name
         rest = urllib.parse.unquote(parsed.path).lstrip("/")
-        if package_name_problem(parsed.netloc) is not None:
-            return None
         if parsed.netloc == "somik":
             roots = [data_root()]
         else:
@@ -238,12 +278,18 @@ def resolve_mesh(
         candidates.append((urdf_dir / filename, _own_package(urdf_dir)))
     for candidate, folder in candidates:
         try:
-            if (_inside(candidate, folder) and candidate.is_file()
-                    and candidate.stat().st_size <= MAX_MESH_BYTES):
-                return candidate.resolve()
+            if not (_inside(candidate, folder) and candidate.is_file()):
+                continue
+            if candidate.stat().st_size > MAX_MESH_BYTES:
+                return f"is larger than {MAX_MESH_BYTES} bytes"
+            problem = archive_problem(candidate)
         except (OSError, ValueError):  # a name too long for the file system, and the like
             continue
-    return None
+        return candidate.resolve() if problem is None else problem
+    return (
+        "is missing or outside its package (the URDF's own, or one found above the URDF, by "
+        "--package-path or in ROS_PACKAGE_PATH)"
+    )
 
 
 def _mesh_problem(file: Path) -> str | None:
@@ -269,19 +315,11 @@ def _drop_unusable_meshes(
     for mesh in list(root.iter("mesh")):
         filename = mesh.get("filename", "")
         if filename not in problems:
-            resolved = resolve_mesh(filename, urdf_dir, package_path)
-            parsed = urllib.parse.urlparse(filename)
-            bad_name = package_name_problem(parsed.netloc) if parsed.scheme == "package" else None
-            if bad_name is not None:
-                problems[filename] = bad_name
-            elif resolved is None:
-                problems[filename] = (
-                    f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside its package "
-                    f"(the URDF's own, or one found above the URDF, by --package-path or in "
-                    f"ROS_PACKAGE_PATH)"
-                )
+            found = _find_mesh(filename, urdf_dir, package_path)
+            if isinstance(found, str):
+                problems[filename] = found
             else:
-                problems[filename] = _mesh_problem(resolved) if read else None
+                problems[filename] = _mesh_problem(found) if read else None
             if problems[filename] is not None:
                 warnings.warn(
                     f"mesh {filename!r} of URDF {path} {problems[filename]}; it is left out",
