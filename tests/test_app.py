@@ -640,6 +640,35 @@ def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
     assert s.closed and s.exp.engine is None and s.exp.snapshot is None and s.exp.trajectory is None
 
 
+def test_a_tab_closing_while_track_reads_the_lattice_out_logs_nothing(
+    tab: Tab, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Track with no learned trajectory reads the lattice out first; the tab closes during that
+    readout (it stops, nothing read out): the simulation never starts, no error is shown or
+    printed."""
+    s = tab.session
+    assert s.exp.trajectory is None
+    asked: list[bool] = []
+
+    def closing() -> bool:  # the tab closes while the readout runs
+        s.closed = True
+        asked.append(True)
+        return True
+
+    s.exp.cancelled = closing
+    capfd.readouterr()
+    try:
+        press(tab.panels.tracking.track)
+        assert wait(lambda: not s.streams.tracker.busy)
+    finally:
+        s.exp.cancelled = lambda: s.closed
+        s.closed = False
+    assert asked and s.exp.trajectory is None and s.exp.result is None
+    assert s.streams.tracker.runs >= 1
+    assert "Traceback" not in capfd.readouterr().err
+    assert not [note for note in tab.notes if note[0] == "Error"]
+
+
 # -- command line ---------------------------------------------------------------------------------
 
 
