@@ -44,6 +44,7 @@ import signal
 import subprocess
 import sys
 import threading
+import warnings
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -269,7 +270,10 @@ def _exit_with_the_command() -> None:
 def _compile() -> None:
     """The helper process: compile its part of :func:`learn_path` in order into numba's cache
     (loaded from it where it is there already), printing each kernel's name once written."""
+    from somik._jit import CacheWarning
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the command ends the helper
+    warnings.simplefilter("ignore", CacheWarning)  # a broken cache: the command says so
     threading.Thread(target=_exit_with_the_command, daemon=True).start()
     for module, name, sig in _compiled_by_the_helper():
         _kernel(module, name).compile(sig)

@@ -26,8 +26,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-import numba
 import numpy as np
+
+from somik._jit import kernel
 
 TWO_PI = 2.0 * math.pi
 
@@ -38,7 +39,7 @@ def _helper(**options: bool) -> Callable[[Callable[..., Any]], Any]:
     :func:`train_planar`'s compile time on a fresh install). A call from Python would crash:
     Python calls the kernels that use them, and a kernel's twin calls the helpers' twins
     (:mod:`somik._twin`)."""
-    return numba.njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, **options)
+    return kernel(no_cpython_wrapper=True, no_cfunc_wrapper=True, **options)
 
 
 @_helper()
@@ -137,7 +138,7 @@ def _refresh(
     wrist[j, 1] = z
 
 
-@numba.njit(cache=True)
+@kernel()
 def wrist_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
     """Wrist (r, z) of every neuron, (N, 2), eq. (8) with a = 1."""
     out = np.empty((theta.shape[0], 2))
@@ -146,7 +147,7 @@ def wrist_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.nda
     return out
 
 
-@numba.njit(cache=True)
+@kernel()
 def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
     """Tool tip (r, z) of every neuron, (N, 2), eq. (8) with a = 0 (links L1..Lm)."""
     out = np.empty((theta.shape[0], 2))
@@ -179,7 +180,7 @@ def _contains_turn(lower: float, upper: float, angle: float) -> bool:
     return angle + k * TWO_PI <= upper
 
 
-@numba.njit(cache=True)
+@kernel()
 def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
     """Smallest and largest cos(elbow) over elbow angles in [lower, upper] (rad): the range of
     ``c2`` in the two-link law ``|W - shoulder|^2 = L1^2 + L2^2 + 2 L1 L2 c2``, so the wrist
@@ -289,7 +290,7 @@ def _best_matching_unit(
     return bmu
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def train_planar(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -516,7 +517,7 @@ def _tool_point(
     tool[j, 2] = t20 * L[0, 3] + t21 * L[1, 3] + t22 * L[2, 3] + t23
 
 
-@numba.njit(cache=True)
+@kernel()
 def tool_points(
     q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray
 ) -> np.ndarray:
@@ -530,7 +531,7 @@ def tool_points(
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def train_general(
     q: np.ndarray,
     tool: np.ndarray,
@@ -805,7 +806,7 @@ def _sq_dist(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     return dist
 
 
-@numba.njit(cache=True)
+@kernel()
 def _argsort(values: np.ndarray) -> np.ndarray:
     """Indices that sort ``values (N,)`` ascending, equal values in index order and NaN last
     (a bottom-up merge sort: ``np.argsort(kind="mergesort")``)."""
@@ -835,7 +836,7 @@ def _argsort(values: np.ndarray) -> np.ndarray:
     return order
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The nearest and second-nearest of ``points (N, d)`` to each of ``queries (K, d)``:
     ``(b1 (K,), b2 (K,))`` flat indices (b2 = -1 when N = 1), equal distances going to the
@@ -909,7 +910,7 @@ def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np
     return b1, b2
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def lattice_metrics(
     w_neuron: np.ndarray,
     tip_neuron: np.ndarray,
@@ -939,7 +940,7 @@ def lattice_metrics(
     return lattice_metrics_of(wins, sums, w_target.shape[0])
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def lattice_metrics_part(
     w_neuron: np.ndarray,
     tip_neuron: np.ndarray,
@@ -1012,7 +1013,7 @@ def lattice_metrics_part_numpy(
     sums[1] += float(np.count_nonzero(apart & (second >= 0)))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def lattice_metrics_of(wins: np.ndarray, sums: np.ndarray, K: int) -> tuple[float, float, int]:
     """:func:`lattice_metrics`'s result from the ``wins`` and ``sums`` of all ``K`` samples
     (:func:`lattice_metrics_part`)."""
@@ -1023,7 +1024,7 @@ def lattice_metrics_of(wins: np.ndarray, sums: np.ndarray, K: int) -> tuple[floa
     return sums[0] / K, sums[1] / K, dead
 
 
-@numba.njit(cache=True)
+@kernel()
 def nearest(points: np.ndarray, samples: np.ndarray) -> np.ndarray:
     """Index of the nearest of ``samples (K, d)`` to each of ``points (N, d)``: (N,) int."""
     out = np.empty(points.shape[0], dtype=np.int64)

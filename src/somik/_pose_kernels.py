@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from somik._jit import kernel
 from somik._kernels import _lattice_weight, _window, neighbourhood_weights
 from somik.orientation import NEAR_HALF_TURN_COS, SMALL_ANGLE_RAD, log_map, rotation_angle
 
@@ -42,7 +42,7 @@ POSE_WIDTH = 12
 """Numbers per pose row: the point (3) and the rotation matrix row by row (9)."""
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _quarter_turns(P: np.ndarray, out: np.ndarray) -> None:
     """``out (4, 4)`` (out) = ``P (4, 4)``, except where P's rotation is a signed permutation
     to within 1e-12 (a URDF origin turned by multiples of 90 deg, whose rpy of
@@ -67,7 +67,7 @@ def _quarter_turns(P: np.ndarray, out: np.ndarray) -> None:
             out[r, c] = v
 
 
-@numba.njit(cache=True)
+@kernel()
 def _joint_frames(
     T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray,
     frames: np.ndarray, last: np.ndarray,
@@ -126,7 +126,7 @@ def _joint_frames(
                 prev[r, c] = B[r, c]
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _tool_pose(
     q: np.ndarray,
     j: int,
@@ -182,7 +182,7 @@ def _tool_pose(
         pose[j, 9 + c] = scale * (f20 * l0 + f21 * l1 + f22 * l2)
 
 
-@numba.njit(cache=True)
+@kernel()
 def tool_poses(
     q: np.ndarray, T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray,
     scale: float,
@@ -199,7 +199,7 @@ def tool_poses(
     return pose
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _relative(
     target: np.ndarray, t: int, pose: np.ndarray, j: int, M: np.ndarray, inv_scale2: float
 ) -> None:
@@ -212,7 +212,7 @@ def _relative(
                                     + target[t, 5 + 3 * r] * pose[j, 5 + 3 * c])
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _angle(M: np.ndarray) -> float:
     """Angle of the rotation M, rad in [0, pi] (:func:`somik.orientation.rotation_angle`)."""
     c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
@@ -222,7 +222,7 @@ def _angle(M: np.ndarray) -> float:
     return math.atan2(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), c)
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _log(M: np.ndarray, out: np.ndarray) -> None:
     """Rotation vector of M into ``out (3,)`` (:func:`somik.orientation.log_map`, the same
     branches)."""
@@ -250,7 +250,7 @@ def _log(M: np.ndarray, out: np.ndarray) -> None:
     out[0], out[1], out[2] = f * v0, f * v1, f * v2
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _best_pose(
     pose: np.ndarray, target: np.ndarray, t: int, w2: float, M: np.ndarray, inv_scale2: float,
     dp: np.ndarray,
@@ -300,7 +300,7 @@ def _best_pose(
     return bmu
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> None:
     """Solve ``(J J^T + lam2 I) y = b`` for ``J (6, n)``, ``b, y (6,)``: the 21 numbers of the
     lower triangle summed column by column of J, its Cholesky factor ``L`` (six reciprocals of
@@ -379,7 +379,7 @@ def _solve_normal(J: np.ndarray, lam2: float, b: np.ndarray, y: np.ndarray) -> N
     y[0], y[1], y[2], y[3], y[4], y[5] = y0, y1, y2, y3, y4, y5
 
 
-@numba.njit(cache=True, _nrt=False)
+@kernel(_nrt=False)
 def _pose_step(
     q: np.ndarray,
     j: int,
@@ -453,7 +453,7 @@ def _pose_step(
             q[j, k] = min(max(q[j, k] + dq[k], lower[k]), upper[k])
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def train_pose(
     q: np.ndarray,
     pose: np.ndarray,
@@ -525,7 +525,7 @@ def train_pose(
     return bmu
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def best_poses(pose: np.ndarray, target: np.ndarray, weight: float) -> np.ndarray:
     """The best-matching unit of each of ``target (K, 12)`` among ``pose (N, 12)`` in the
     learning's distance (:func:`train_pose`'s competition): ``(K,)`` flat indices."""

@@ -25,9 +25,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numba
 import numpy as np
 
+from somik._jit import kernel
 from somik._twin import runnable
 from somik.errors import SomikError
 
@@ -35,7 +35,7 @@ from somik.errors import SomikError
 # numba kernels (plain arrays; every output and workspace array is passed in, none allocated)
 
 
-@numba.njit(cache=True)
+@kernel()
 def joint_frames(axes, T_parent_joint, q, R, p):
     """Pose of each body in its parent's frame at ``q``.
 
@@ -71,7 +71,7 @@ def joint_frames(axes, T_parent_joint, q, R, p):
             p[i, r] = T_parent_joint[i, r, 3]
 
 
-@numba.njit(cache=True)
+@kernel()
 def rnea(axes, R, p, mass, com, inertia, qd, qdd, a_base, rws, tau):
     """Recursive Newton-Euler inverse dynamics at the poses ``R, p`` from :func:`joint_frames`.
 
@@ -173,7 +173,7 @@ def rnea(axes, R, p, mass, com, inertia, qd, qdd, a_base, rws, tau):
         tau[i] = axes[i, 0] * nx + axes[i, 1] * ny + axes[i, 2] * nz
 
 
-@numba.njit(cache=True)
+@kernel()
 def crba(axes, R, p, mass, com, inertia, cws, M):
     """Composite-rigid-body mass matrix at the poses ``R, p`` from :func:`joint_frames`.
 
@@ -251,7 +251,7 @@ def crba(axes, R, p, mass, com, inertia, cws, M):
             M[i, j - 1] = value
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def cholesky_factor(A):
     """Overwrite the lower triangle of a symmetric ``A (n, n)`` by its Cholesky factor ``L``
     (``A = L L^T``). Returns False, leaving ``A`` undefined, if ``A`` is not positive definite."""
@@ -272,7 +272,7 @@ def cholesky_factor(A):
     return True
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def cholesky_substitute(L, b, x):
     """Solve ``L L^T x = b`` with the factor ``L`` from :func:`cholesky_factor`."""
     n = b.shape[0]
@@ -288,7 +288,7 @@ def cholesky_substitute(L, b, x):
         x[i] = s / L[i, i]
 
 
-@numba.njit(cache=True)
+@kernel()
 def cholesky_solve(A, b, x):
     """Solve ``A x = b`` for a symmetric positive definite ``A (n, n)`` (overwritten by its
     Cholesky factor). Returns False, leaving ``x`` undefined, if ``A`` is not positive definite."""
@@ -298,7 +298,7 @@ def cholesky_solve(A, b, x):
     return True
 
 
-@numba.njit(cache=True)
+@kernel()
 def new_workspace(n):
     """Workspace of :func:`forward_dynamics` for an ``n``-joint chain: the tuple
     ``(R, p, rws, cws, M, bias, zero)``, passed on as its seven arguments (unpacked once by the
@@ -309,7 +309,7 @@ def new_workspace(n):
     return R, p, rws, cws, np.empty((n, n)), np.empty(n), np.zeros(n)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def forward_dynamics(
     axes, T_parent_joint, mass, com, inertia, a_base, armature, q, qd, tau, qdd,
     R, p, rws, cws, M, bias, zero,
@@ -330,7 +330,7 @@ def forward_dynamics(
     return cholesky_solve(M, bias, qdd)
 
 
-@numba.njit(cache=True)
+@kernel()
 def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, R, p, rws, zero):
     """Gravity torques ``out (n,)`` at ``q`` (``a_base`` = minus gravity), N m; ``R, p, rws,
     zero`` from a :func:`new_workspace`."""
@@ -338,7 +338,7 @@ def gravity_torque(axes, T_parent_joint, mass, com, inertia, a_base, q, out, R, 
     rnea(axes, R, p, mass, com, inertia, zero, zero, a_base, rws, out)
 
 
-@numba.njit(cache=True)
+@kernel()
 def inverse_dynamics_rows(axes, T_parent_joint, mass, com, inertia, a_base, q, qd, qdd, out):
     """``out[k] = M(q_k) qdd_k + C(q_k, qd_k) qd_k + g(q_k)`` (K, n), N m, by RNEA at each row
     ``k`` of ``q, qd, qdd (K, n)`` (rad, rad/s, rad/s^2; ``a_base`` = minus gravity)."""
@@ -353,7 +353,7 @@ STOP_SWEEPS = 8
 joint on a stop one pass is exact; each further pass only removes more kinetic energy)."""
 
 
-@numba.njit(cache=True)
+@kernel()
 def stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower, upper, q, qd,
                    R, p, cws, M, unit, col, minv):
     """The joint stops: an inelastic (plastic) impact of each joint that is past a position

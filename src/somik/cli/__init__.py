@@ -17,7 +17,8 @@ import functools
 import io
 import re
 import sys
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from somik._compile_ahead import compile_ahead_for
@@ -150,11 +151,30 @@ def _real_stderr(fn: Callable[..., Any], stream: Any) -> Callable[..., Any]:
     return run
 
 
+@contextlib.contextmanager
+def _somik_warnings_on_one_line() -> Iterator[None]:
+    """Within the block, a warning of somik's own (a category defined in somik) is one line
+    ``somik: warning: <message>``; others are shown as Python shows them."""
+    shown = warnings.showwarning
+
+    def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+        if category.__module__.split(".")[0] != "somik":
+            shown(message, category, *args, **kwargs)
+        else:
+            print(one_line(f"somik: warning: {message}"), file=sys.stderr)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``somik`` console script and of ``python -m somik``."""
     args = sys.argv[1:] if argv is None else argv
     try:
-        with compile_ahead_for(args):
+        with _somik_warnings_on_one_line(), compile_ahead_for(args):
             _main(argv, args)
     except KeyboardInterrupt:
         print("somik: interrupted", file=sys.stderr)

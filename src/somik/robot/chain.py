@@ -17,10 +17,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba
 import numpy as np
 import yourdfpy
 
+from somik._jit import kernel
 from somik._twin import python_twin, runnable
 from somik.data import bundled_urdf
 from somik.errors import SomikError, UrdfError, stop_if_asked
@@ -45,7 +45,7 @@ def _origin(T: np.ndarray | None) -> np.ndarray:
     return np.eye(4) if T is None else np.asarray(T, dtype=float)
 
 
-@numba.njit(cache=True)
+@kernel()
 def _fk_kernel(
     T_parent_joint: np.ndarray, axes: np.ndarray, T_last_tool: np.ndarray, q: np.ndarray,
     frames: np.ndarray,
@@ -104,7 +104,7 @@ def _fk_kernel(
         tool[3, 3] = 1.0
 
 
-@numba.njit(cache=True)
+@kernel()
 def _jacobian_kernel(frames: np.ndarray, axes: np.ndarray, J: np.ndarray) -> None:
     """Fill ``J (N, 6, n)`` from ``frames (N, n+1, 4, 4)``.
 

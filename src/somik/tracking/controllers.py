@@ -30,9 +30,9 @@ import typing
 from collections.abc import Callable
 from typing import ClassVar
 
-import numba
 import numpy as np
 
+from somik._jit import kernel
 from somik.config import ControllerName, TrackingConfig
 from somik.dynamics import RigidBodyModel, gravity_torque, inverse_dynamics_rows
 from somik.errors import ConfigError, stop_if_asked
@@ -43,7 +43,7 @@ ROWS_PER_ASK = 16_384
 dynamics of a whole 10^6-tick run takes seconds)."""
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def torque_demand(law, k, q_ref, q, qd, demand, grav, chain, R, p, rws, zero):
     """The joint-torque demand ``demand (n,)`` (out), N m, at tick ``k``, measured angles ``q``
     and velocities ``qd`` (n,): ``Kp (q_ref[k] - q) - Kd qd [+ g(q)] + feedforward[k]``.

@@ -40,9 +40,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from somik._jit import kernel
 from somik.dynamics import (
     cholesky_solve,
     crba,
@@ -58,7 +58,7 @@ STOP_EVENTS = 4
 are put back on their stops where the step ends)."""
 
 
-@numba.njit(cache=True)
+@kernel()
 def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
     """Joint accelerations ``qdd (n,)`` (out) of ``M qdd = bias + stop torques`` with the
     ``locked`` joints resting on their stops held there (``qdd_i = 0``: the free joints'
@@ -93,7 +93,7 @@ def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
     return True
 
 
-@numba.njit(cache=True)
+@kernel()
 def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
 
