@@ -16,8 +16,11 @@ the CLI and the GUI pass every other message through it too.
 
 from __future__ import annotations
 
+import contextlib
 import re
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 
 MAX_TOKEN_CHARS = 200
 """Longest run of non-space characters (a path, a name) shown whole; a longer one is cut to its
@@ -92,3 +95,25 @@ def stop_if_asked(should_stop: Callable[[], bool] | None, what: str) -> None:
     True: what a long computation calls between its slices."""
     if should_stop is not None and should_stop():
         raise Stopped(f"{what} stopped")
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Ctrl-C (SIGINT) pressed within the block takes effect when the block ends instead of
+    inside it: around the import of a library that catches every exception while it imports
+    (trimesh does, KeyboardInterrupt included, which would swallow the Ctrl-C). Off the main
+    thread, where no signal handler can be set, the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pressed: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pressed:
+        if callable(previous):
+            previous(signal.SIGINT, None)  # Python's own handler raises KeyboardInterrupt
+        elif previous != signal.SIG_IGN:
+            raise KeyboardInterrupt

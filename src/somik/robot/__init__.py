@@ -20,6 +20,11 @@ Conventions: the world frame is the URDF's root link (z up for the bundled arm);
 metres, angles in radians; transforms ``T_a_b`` map coordinates in frame b to frame a.
 """
 
+from somik.errors import interrupts_deferred
+
+with interrupts_deferred():  # trimesh catches every exception while it imports, Ctrl-C too
+    import trimesh  # noqa: F401 (imported here, first, so that a Ctrl-C is not swallowed)
+
 from somik.robot.chain import (
     DEFAULT_TOOL_FRAME,
     SUPPORTED_JOINT_TYPES,
