@@ -8,6 +8,8 @@ import dataclasses
 import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import optuna
@@ -308,3 +310,66 @@ def test_a_foreign_arm_is_tuned_and_is_part_of_the_scenario(
     assert "so100" in load_config(tmp_path / "b.toml").robot.urdf.lower()
     code, _, err = run_cli(base, capsys)  # the paper's arm on the SO-100's study
     assert code == 2 and "another scenario" in err
+
+
+# -- studies that stay whole ---------------------------------------------------------------------
+
+
+def test_a_study_made_by_another_process_keeps_its_objective(tmp_path: Path) -> None:
+    """A process opening a study another has just created (its record not written yet) waits
+    for the record and refuses another objective instead of writing its own."""
+    quiet_optuna()
+    url = f"sqlite:///{tmp_path}/race.db"
+    made = optuna.create_study(storage=url, study_name="race", direction="minimize")
+    settings = tune.TuneConfig(trials=1, seeds=1, objective="spacing")
+    record = {"objective": "spacing", "scenario": tune.scenario_fingerprint(TINY, settings)}
+    writer = threading.Timer(0.3, made.set_user_attr, ("somik_tune", record))
+    writer.start()
+    with pytest.raises(tune.TuneError, match="belongs to objective 'spacing', not 'waypoints'"):
+        tune.open_study(TINY, dataclasses.replace(settings, objective="waypoints"),
+                        tune.open_storage(url), "race")
+    writer.join()
+    assert made.user_attrs["somik_tune"]["objective"] == "spacing"
+
+
+def test_a_killed_trial_is_failed_on_the_next_open_and_the_reference_runs_again(
+    tmp_path: Path, setup: ArmSetup, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    quiet_optuna()
+    monkeypatch.setattr(tune, "STALE_AFTER_S", 1)
+    url = f"sqlite:///{tmp_path}/killed.db"
+    settings = tune.TuneConfig(trials=1, seeds=1)
+    study = tune.open_study(TINY, settings, tune.open_storage(url), "k")
+    running = study.ask()  # the reference trial, then its process killed: no tell, no beats
+    study._storage.record_heartbeat(running._trial_id)
+    time.sleep(2.2)  # SQLite's clock counts whole seconds: 2 of them past the 1 s grace
+    again = tune.open_study(TINY, settings, tune.open_storage(url), "k")
+    states = [t.state for t in again.trials]
+    assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.WAITING]
+    best = tune.search(again, TINY, settings, setup=setup)
+    assert best is not None and best.number == 1  # the reference, run again
+    assert again.trials[1].params == tune.reference_params(TINY.learning, settings)
+
+
+def test_resumed_and_shared_studies_draw_different_trials(tmp_path: Path, setup: ArmSetup) -> None:
+    quiet_optuna()
+    url = f"sqlite:///{tmp_path}/shared.db"
+    settings = tune.TuneConfig(trials=3, seeds=1)
+    first = tune.open_study(TINY, settings, tune.open_storage(url), "r")
+    second = tune.open_study(TINY, settings, tune.open_storage(url), "r")  # another process
+    tune.search(first, TINY, settings, setup=setup)
+    tune.search(second, TINY, settings, setup=setup)  # resumed by the other
+    drawn = [tuple(sorted(t.params.items())) for t in first.trials][1:]  # after the reference
+    assert len(drawn) == 5 and len(set(drawn)) == 5
+
+
+def test_a_read_only_study_database_is_one_line(tmp_path: Path, setup: ArmSetup) -> None:
+    quiet_optuna()
+    path = tmp_path / "ro.db"
+    settings = tune.TuneConfig(trials=1, seeds=1)
+    tune.open_study(TINY, settings, tune.open_storage(f"sqlite:///{path}"), "ro")
+    read_only = tune.open_storage(f"sqlite:///file:{path}?mode=ro&uri=true")
+    with pytest.raises(tune.TuneError) as info:
+        tune.search(tune.open_study(TINY, settings, read_only, "ro"), TINY, settings,
+                    setup=setup)
+    assert "readonly database" in str(info.value) and "\n" not in str(info.value)

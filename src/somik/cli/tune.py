@@ -135,19 +135,22 @@ def tune(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     where = tuning.safe_url(storage)
     the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)
-    before = len(the_study.trials)
     show = not quiet and sys.stderr.isatty()
-    best = tuning.search(
-        the_study, cfg, settings, on_trial=(lambda r: _bar(sys.stderr, r)) if show else None,
-        setup=setup,
-    )
+    told: list[int] = []  # the trials this process finished
+
+    def on_trial(report: tuning.TrialReport) -> None:
+        told.append(report.number)
+        if show:
+            _bar(sys.stderr, report)
+
+    best = tuning.search(the_study, cfg, settings, on_trial=on_trial, setup=setup)
     if show:
         sys.stderr.write("\n")
     if best is None:
         raise SomikError(f"no trial of study {name!r} completed; nothing to report")
     print(
         f"study {name!r} in {where}: {len(the_study.trials)} trials "
-        f"({len(the_study.trials) - before} by this process); best: trial {best.number}, "
+        f"({len(told)} by this process); best: trial {best.number}, "
         f"objective {objective} = {best.value:.4g}"
     )
     print()
