@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import re
+import time
 import warnings
 from pathlib import Path
 
@@ -13,7 +15,15 @@ from somik import robot
 from somik.benchmarks import kinematics
 from somik.data import data_root
 from somik.errors import SomikError, UrdfError
-from somik.robot import MeshWarning, load_chain, load_urdf_model, planar_view, resolve_mesh
+from somik.robot import (
+    MeshWarning,
+    chain_from_model,
+    end_links,
+    load_chain,
+    load_urdf_model,
+    planar_view,
+    resolve_mesh,
+)
 from somik.robot import urdf as robot_urdf
 
 # A 6-joint arm unlike the paper's: offsets, rotated origins, non-axis-aligned axes, a
@@ -591,3 +601,52 @@ def test_kinematics_benchmark_reports_its_figures(capsys: pytest.CaptureFixture[
                             "jacobian_100_batched_s", "fk_1_s", "jacobian_1_s"}
     assert all(np.isfinite(v) and v > 0 for v in figures.values())
     assert "speed-up" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------------
+# End links
+
+
+def tree_joint(name: str, kind: str, parent: str, child: str, extra: str = "") -> str:
+    limit = '<limit lower="-1" upper="1" velocity="1" effort="1"/>' if kind != "fixed" else ""
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>{limit}{extra}</joint>')
+
+
+def leafy_urdf(fixed_leaves: int) -> str:
+    """Two revolute joints base -> l1 -> l2, ``fixed_leaves`` end links fixed to l2, and leaves
+    behind a revolute, a prismatic and a mimic joint and a fixed leaf on the base."""
+    parts = ['<robot name="leafy"><link name="base"/><link name="l1"/><link name="l2"/>',
+             tree_joint("j1", "revolute", "base", "l1"), tree_joint("j2", "revolute", "l1", "l2")]
+    for i in range(fixed_leaves):
+        parts.append(f'<link name="e{i}"/>' + tree_joint(f"f{i}", "fixed", "l2", f"e{i}"))
+    parts += ['<link name="r"/>', tree_joint("jr", "revolute", "l2", "r"),
+              '<link name="p"/>', tree_joint("jp", "prismatic", "l1", "p"),
+              '<link name="m"/>', tree_joint("jm", "revolute", "l1", "m", '<mimic joint="j1"/>'),
+              '<link name="b"/>', tree_joint("fb", "fixed", "base", "b"), "</robot>"]
+    return "".join(parts)
+
+
+def test_end_links_are_the_leaves_whose_chains_load(tmp_path: Path) -> None:
+    path = write(tmp_path, leafy_urdf(3))
+    model = load_urdf_model(path, build_scene_graph=False)
+    expected = {}
+    for link in model.robot.links:
+        if link.name in {j.parent for j in model.robot.joints}:
+            continue
+        with contextlib.suppress(UrdfError):
+            expected[link.name] = chain_from_model(model, link.name, path).joint_names
+    assert end_links(model, path) == expected
+    assert list(expected) == ["e0", "e1", "e2", "r"]
+    assert expected["r"] == ("j1", "j2", "jr") and expected["e0"] == ("j1", "j2")
+
+
+def test_many_end_links_are_listed_in_linear_time(tmp_path: Path) -> None:
+    """5000 end links fixed to one link: listed in well under a second (each chain built
+    anew took minutes)."""
+    path = write(tmp_path, leafy_urdf(5000))
+    model = load_urdf_model(path, build_scene_graph=False)
+    started = time.perf_counter()
+    links = end_links(model, path)
+    assert time.perf_counter() - started < 3.0
+    assert len(links) == 5001 and links["e4999"] == ("j1", "j2")

@@ -302,7 +302,18 @@ def _limits(joint: yourdfpy.Joint) -> tuple[float, float, float, float]:
     return lower, upper, velocity, effort
 
 
-def chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Chain:
+@dataclass(frozen=True)
+class _Tree:
+    """A URDF's links and joints as a tree (checked to be one)."""
+
+    link_names: list[str]
+    link_map: dict[str, yourdfpy.Link]
+    parent_joint: dict[str, yourdfpy.Joint]
+    children: dict[str, list[yourdfpy.Joint]]
+    root: str
+
+
+def _tree(model: yourdfpy.URDF, source: Path) -> _Tree:
     robot = model.robot
     link_names = [link.name for link in robot.links]
     link_map = {link.name: link for link in robot.links}
@@ -328,8 +339,16 @@ def chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Cha
             f"URDF {source} must be one tree with one root link; it has "
             f"{len(roots)} roots: {_listing(roots) or 'none (a cycle)'}"
         )
-    root = roots[0]
+    return _Tree(link_names, link_map, parent_joint, children, roots[0])
 
+
+def chain_from_model(model: yourdfpy.URDF, tool_frame: str, source: Path) -> Chain:
+    return _chain_from_tree(_tree(model, source), tool_frame, source)
+
+
+def _chain_from_tree(tree: _Tree, tool_frame: str, source: Path) -> Chain:
+    link_names, link_map, root = tree.link_names, tree.link_map, tree.root
+    parent_joint, children = tree.parent_joint, tree.children
     if tool_frame not in link_map:
         if tool_frame != DEFAULT_TOOL_FRAME:
             raise UrdfError(
@@ -432,15 +451,31 @@ def end_links(model: yourdfpy.URDF, source: Path) -> dict[str, tuple[str, ...]]:
     """The end links (leaves) of a URDF's tree that end a serial chain somik can use, each
     with the actuated joints of its chain, in the URDF's order (a leaf behind a prismatic or
     mimic joint is left out)."""
-    parents = {joint.parent for joint in model.robot.joints}
+    tree = _tree(model, source)
+    # leaves behind the same joint, by plain fixed joints only, end chains of the same joints
+    # that are usable or not together: one chain is built for each such joint (linear time in
+    # the links where many leaves hang off one link)
+    behind: dict[str, str | None] = {tree.root: None}  # link -> last joint not plain fixed
+    stack = [tree.root]
+    while stack:
+        name = stack.pop()
+        for joint in tree.children[name]:
+            plain = joint.type == "fixed" and joint.mimic is None
+            behind[joint.child] = behind[name] if plain else joint.name
+            stack.append(joint.child)
+    joints_of: dict[str | None, tuple[str, ...] | None] = {}
     out: dict[str, tuple[str, ...]] = {}
-    for link in model.robot.links:
-        if link.name in parents:
+    for name in tree.link_names:
+        if tree.children[name] or name not in behind:
             continue
-        try:
-            out[link.name] = chain_from_model(model, link.name, source).joint_names
-        except UrdfError:
-            continue
+        key = behind[name]
+        if key not in joints_of:
+            try:
+                joints_of[key] = _chain_from_tree(tree, name, source).joint_names
+            except UrdfError:
+                joints_of[key] = None
+        if joints_of[key] is not None:
+            out[name] = joints_of[key]
     return out
 
 
