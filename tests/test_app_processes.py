@@ -223,3 +223,31 @@ def test_more_workers_than_cores_are_started_with_a_warning() -> None:
         assert len(server.workers()) == count
     finally:
         server.stop()
+
+
+@pytest.mark.slow
+def test_a_worker_that_fails_to_start_twice_is_not_restarted_in_a_loop(tmp_path) -> None:
+    """The URDF is deleted while serving: a worker that stops then fails to start twice is
+    said once and left stopped, the other keeps serving; once none is left the server exits
+    with status 2 and the reason."""
+    from somik.data import bundled_urdf
+
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(bundled_urdf().read_text(encoding="utf-8"), encoding="utf-8")
+    server = Served("--workers", "2", "--urdf", str(urdf))
+    try:
+        assert wait_until(lambda: "all 2 worker processes ready" in server.text, 120.0)
+        urdf.unlink()
+        first, second = server.workers()
+        first.kill()
+        assert wait_until(lambda: "it is not started again, serving on the other 1"
+                          in server.text, 120.0), server.text
+        assert server.text.count("starting another") == 2  # the kill, then one failed start
+        assert server.proc.poll() is None and second.is_running()
+        second.kill()
+        assert server.proc.wait(timeout=120) == 2
+        assert "no worker is left" in server.text
+        assert "every worker process failed to start twice in a row" in server.text
+        assert server.text.count("starting another") == 4 and "Traceback" not in server.text
+    finally:
+        server.stop()

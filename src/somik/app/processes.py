@@ -77,6 +77,8 @@ class Worker:
         self.port: int | None = None
         self.connections = 0
         """TCP connections handed to this worker and still open."""
+        self.failed_starts = 0
+        """Starts in a row that stopped before the worker was ready."""
 
     @property
     def ready(self) -> bool:
@@ -104,6 +106,9 @@ class WorkerPool:
         self.on_line = on_line
         self._any_ready: asyncio.Event | None = None
         self._failed: asyncio.Future[str] | None = None
+        self.given_up: asyncio.Future[str] | None = None
+        """Done, with the reason, once no worker is left (each failed to start twice in a row
+        after it stopped)."""
         self._tasks: set[asyncio.Task[None]] = set()
         self._closing = False
 
@@ -116,6 +121,7 @@ class WorkerPool:
         loop = asyncio.get_running_loop()
         self._any_ready = asyncio.Event()
         self._failed = loop.create_future()
+        self.given_up = loop.create_future()
         for worker in self.workers:
             self._spawn(worker, delay=0.0)
         ready = loop.create_task(self._any_ready.wait())
@@ -156,6 +162,7 @@ class WorkerPool:
             kind, _, rest = line.partition(" ")
             if kind == "ready":
                 worker.port = int(rest)
+                worker.failed_starts = 0
                 assert self._any_ready is not None
                 self._any_ready.set()
                 if replacing:
@@ -165,6 +172,8 @@ class WorkerPool:
             elif kind == "error":
                 error = rest
         status = await process.wait()
+        if worker.port is None:  # stopped before it was ready
+            worker.failed_starts += 1
         worker.port = None
         if self._closing:
             return
@@ -174,6 +183,15 @@ class WorkerPool:
             if not self._failed.done():
                 self._failed.set_result(error or f"a worker process stopped as it started "
                                         f"({reason})")
+            return
+        if worker.failed_starts >= 2:  # it would fail again: not started in a loop
+            serving = [w for w in self.workers if w.failed_starts < 2]  # or restarting
+            left = f"serving on the other {len(serving)}" if serving else "no worker is left"
+            self.on_line(f"somik: worker {worker.index + 1} failed to start twice in a row "
+                         f"({reason}); it is not started again, {left}")
+            if not serving and not self.given_up.done():
+                self.given_up.set_result(f"every worker process failed to start twice in a row "
+                                         f"({reason})")
             return
         self.on_line(f"somik: worker {worker.index + 1} stopped ({reason}); starting another")
         self._spawn(worker, self.times.restart_s)
@@ -300,7 +318,12 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
             if count > cores:
                 print(f"somik: warning: {count} workers share {cores} cores: no faster than "
                       f"{cores}", flush=True)
-            await stop.wait()
+            stopped = loop.create_task(stop.wait())
+            assert pool.given_up is not None
+            await asyncio.wait({stopped, pool.given_up}, return_when=asyncio.FIRST_COMPLETED)
+            stopped.cancel()
+            if pool.given_up.done():
+                raise SomikError(pool.given_up.result())
     finally:
         await pool.close()
         listener.close()
