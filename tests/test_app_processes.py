@@ -251,3 +251,22 @@ def test_a_worker_that_fails_to_start_twice_is_not_restarted_in_a_loop(tmp_path)
         assert server.text.count("starting another") == 4 and "Traceback" not in server.text
     finally:
         server.stop()
+
+
+def test_a_worker_whose_listener_dies_as_it_starts_exits_quietly() -> None:
+    """The listening process killed (kill -9) while a worker starts: its pipes close; the
+    worker exits at once, printing no BrokenPipeError."""
+    from somik.config import SomikConfig, dumps_config
+
+    toml = dumps_config(SomikConfig()).encode()
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "somik.app.processes"], stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+    )
+    worker.stdin.write(f"2 {len(toml)}\n".encode() + toml)
+    worker.stdin.flush()
+    worker.stdin.close()  # what the listening process's death does to both pipes
+    worker.stdout.close()
+    err = worker.stderr.read()
+    assert worker.wait(timeout=120) == 0
+    assert b"Traceback" not in err and b"BrokenPipe" not in err, err

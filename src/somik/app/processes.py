@@ -387,13 +387,29 @@ def run_worker() -> int:
     defaults = StreamOptions()
     options = dataclasses.replace(
         defaults, server_frames_per_s=defaults.server_frames_per_s / count)
+    serving = threading.Event()
+    gone = threading.Event()
+
+    def watch() -> None:  # the pipe closes: the listening process stopped this worker or died
+        sys.stdin.buffer.read()
+        gone.set()
+        if not serving.is_set():
+            os._exit(0)  # still starting: nobody is left to serve
+
+    threading.Thread(target=watch, name="somik-listener-pipe", daemon=True).start()
     try:
-        app = App(config, host="127.0.0.1", port=0, options=options)
-    except SomikError as exc:
-        report.write(f"error {one_line(str(exc))}\n")
-        return 2
-    report.write(f"ready {app.port}\n")
-    sys.stdin.buffer.read()  # until the pipe closes
+        try:
+            app = App(config, host="127.0.0.1", port=0, options=options)
+        except SomikError as exc:
+            report.write(f"error {one_line(str(exc))}\n")
+            report.flush()
+            sys.stderr.flush()
+            os._exit(2)  # the pipe's watcher is still reading: no interpreter shutdown
+        serving.set()
+        report.write(f"ready {app.port}\n")
+    except BrokenPipeError:  # the listening process is gone (killed while this one started)
+        os._exit(0)
+    gone.wait()
     stopping = threading.Thread(target=app.stop, name="somik-stop", daemon=True)
     stopping.start()  # the sessions end (their threads joined), at most half the parent's wait
     stopping.join(WorkerTimes().stop_s / 2)
