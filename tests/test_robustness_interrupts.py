@@ -51,3 +51,13 @@ def test_an_interrupt_inside_the_block_is_raised_when_it_ends() -> None:
         reached.append(True)
     assert reached
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_output_to_a_reader_that_went_is_not_an_error() -> None:
+    """``somik learn --help | head``: the reader closes the pipe; nothing is said on stderr."""
+    process = subprocess.Popen([sys.executable, "-m", "somik", "learn", "--help"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()  # the reader went before the help was written
+    err = process.stderr.read().decode()
+    assert process.wait(timeout=120) == 1
+    assert err == "", err

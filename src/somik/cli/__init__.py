@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import os
 import re
 import sys
 import warnings
@@ -179,6 +180,10 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         print("somik: interrupted", file=sys.stderr)
         raise SystemExit(130) from None
+    except BrokenPipeError:  # the reader of the output went (somik ... | head): say nothing
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # what is still buffered goes nowhere at exit
+        raise SystemExit(1) from None
 
 
 def _main(argv: list[str] | None, args: list[str]) -> None:
@@ -205,6 +210,8 @@ def _main(argv: list[str] | None, args: list[str]) -> None:
     except SomikError as exc:
         print(f"somik: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    except BrokenPipeError:
+        raise
     except OSError as exc:  # a file the user named, where no check above caught it
         where = f" {exc.filename}" if exc.filename is not None else ""
         print(one_line(f"somik: error: cannot use{where}: {exc.strerror or exc}"), file=stderr)
