@@ -19,7 +19,7 @@ import zstandard
 
 from somik import metrics
 from somik.app import App, Session, StreamOptions
-from somik.app.address import is_loopback
+from somik.app.address import announce, is_loopback, shown_url
 from somik.app.probe import Probe, wait_until
 from somik.app.scene import lattice_edges
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
@@ -675,6 +675,13 @@ def test_a_tab_closing_while_track_reads_the_lattice_out_logs_nothing(
 def test_loopback_detection() -> None:
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
+
+
+def test_an_empty_host_is_named_every_interface(capsys: pytest.CaptureFixture[str]) -> None:
+    announce(shown_url("", 8080), "")
+    out = capsys.readouterr().out
+    assert "serving at http://127.0.0.1:8080" in out
+    assert "bound to every interface (an empty --host);" in out
 
 
 @pytest.mark.slow

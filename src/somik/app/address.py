@@ -70,8 +70,9 @@ def announce(url: str, host: str, detail: str = "") -> None:
     """The lines ``somik serve`` prints once its page is served."""
     print(f"somik: serving at {url}  ({detail}Ctrl-C to stop)", flush=True)
     if not is_loopback(host):
+        where = host if host.strip() else "every interface (an empty --host)"
         print(
-            f"somik: warning: bound to {host}; anyone who can reach this address and port can "
+            f"somik: warning: bound to {where}; anyone who can reach this address and port can "
             "open the app and drive a session",
             flush=True,
         )
