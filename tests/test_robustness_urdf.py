@@ -401,6 +401,20 @@ def test_an_unreadable_mesh_inside_the_folder_is_warned_about_once_and_left_out(
     assert len(about_meshes) == 1 and filename in about_meshes[0]
 
 
+def test_a_huge_joint_origin_is_one_line_without_overflow_warnings(tmp_path: Path) -> None:
+    """An origin of 1e308 m is finite but overflows every transform: refused on reading, before
+    anything computes with it (no RuntimeWarning first)."""
+    path = tmp_path / "arm.urdf"
+    path.write_text(two_link(origin='<origin xyz="1e308 1e308 0" rpy="1 1 1"/>'),
+                    encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(UrdfError, match=r"origin xyz \[1e\+308, 1e\+308, 0.0\] m; each "
+                           r"coordinate must be a number within 10000 m") as info:
+            load_chain(path, "b")
+    assert_one_line(info.value)
+
+
 @pytest.mark.parametrize(
     ("text", "tool", "message"),
     [

@@ -41,6 +41,11 @@ def _listing(names: list[str] | tuple[str, ...], limit: int = 30) -> str:
     return shown if len(names) <= limit else f"{shown}, ... ({len(names) - limit} more)"
 
 
+MAX_OFFSET_M = 1e4
+"""Largest offset of a joint from its parent link on a chain, m (real arms: metres at most; an
+origin of 1e308 m would overflow every forward kinematics)."""
+
+
 def _origin(T: np.ndarray | None) -> np.ndarray:
     return np.eye(4) if T is None else np.asarray(T, dtype=float)
 
@@ -385,7 +390,15 @@ def _chain_from_tree(tree: _Tree, tool_frame: str, source: Path) -> Chain:
                 f"joint {joint.name!r} on the chain to {tool_frame!r} mimics "
                 f"{joint.mimic.joint!r}; mimic joints are not supported on the chain"
             )
-        T_acc = T_acc @ _origin(joint.origin)
+        origin = _origin(joint.origin)
+        if not np.all(np.isfinite(origin)):
+            raise UrdfError(f"joint {joint.name!r} of {source} has a non-finite origin")
+        if not np.all(np.abs(origin[:3, 3]) <= MAX_OFFSET_M):
+            raise UrdfError(
+                f"joint {joint.name!r} of {source} has origin xyz {origin[:3, 3].tolist()} m; "
+                f"each coordinate must be a number within {MAX_OFFSET_M:g} m"
+            )
+        T_acc = T_acc @ origin
         if joint.type == "fixed":
             continue
         if not np.all(np.isfinite(T_acc)):
