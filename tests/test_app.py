@@ -19,7 +19,7 @@ import zstandard
 
 from somik import metrics
 from somik.app import App, Session, StreamOptions
-from somik.app.address import is_loopback
+from somik.app.address import announce, is_loopback, shown_url
 from somik.app.probe import Probe, wait_until
 from somik.app.scene import lattice_edges
 from somik.config import PAPER_DRIVE, SomikConfig, dumps_config, loads_config, per_joint
@@ -640,12 +640,48 @@ def test_closing_a_tab_stops_its_workers_and_frees_its_state(app: App) -> None:
     assert s.closed and s.exp.engine is None and s.exp.snapshot is None and s.exp.trajectory is None
 
 
+def test_a_tab_closing_while_track_reads_the_lattice_out_logs_nothing(
+    tab: Tab, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Track with no learned trajectory reads the lattice out first; the tab closes during that
+    readout (it stops, nothing read out): the simulation never starts, no error is shown or
+    printed."""
+    s = tab.session
+    assert s.exp.trajectory is None
+    asked: list[bool] = []
+
+    def closing() -> bool:  # the tab closes while the readout runs
+        s.closed = True
+        asked.append(True)
+        return True
+
+    s.exp.cancelled = closing
+    capfd.readouterr()
+    try:
+        press(tab.panels.tracking.track)
+        assert wait(lambda: not s.streams.tracker.busy)
+    finally:
+        s.exp.cancelled = lambda: s.closed
+        s.closed = False
+    assert asked and s.exp.trajectory is None and s.exp.result is None
+    assert s.streams.tracker.runs >= 1
+    assert "Traceback" not in capfd.readouterr().err
+    assert not [note for note in tab.notes if note[0] == "Error"]
+
+
 # -- command line ---------------------------------------------------------------------------------
 
 
 def test_loopback_detection() -> None:
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2")
+
+
+def test_an_empty_host_is_named_every_interface(capsys: pytest.CaptureFixture[str]) -> None:
+    announce(shown_url("", 8080), "")
+    out = capsys.readouterr().out
+    assert "serving at http://127.0.0.1:8080" in out
+    assert "bound to every interface (an empty --host);" in out
 
 
 @pytest.mark.slow

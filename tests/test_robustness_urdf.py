@@ -8,6 +8,7 @@ import os
 import tempfile
 import time
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,8 @@ from somik.app.shared import SharedArm
 from somik.config import config_from_dict
 from somik.data import bundled_urdf
 from somik.errors import SomikError, UrdfError
-from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model
+from somik.robot import Chain, MeshWarning, load_chain, load_urdf_model, resolve_mesh
+from somik.robot import urdf as robot_urdf
 
 BUNDLED = bundled_urdf().read_text(encoding="utf-8")
 SECRET = "TOP-SECRET-4711"
@@ -258,6 +260,94 @@ def test_meshes_outside_the_folder_are_warned_about_and_left_out(
     assert model.link_map["b"].visuals == []  # drawn without it
 
 
+STL_TRIANGLE = (b"solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
+                b"vertex 0 1 0\nendloop\nendfacet\nendsolid s\n")
+
+
+def test_package_names_never_reach_past_the_roots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """package:/// (no name) is not the file system's root; a folder above the URDF is no
+    package by its folder name alone; a name like .. never climbs out of a package path."""
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    shared = tmp_path / "shared"
+    folder = shared / "robot"
+    folder.mkdir(parents=True)
+    secret = shared / "secret.stl"
+    secret.write_bytes(STL_TRIANGLE)
+    searched = tmp_path / "search" / "pkgs"
+    searched.mkdir(parents=True)
+    names = [f"package:///{secret}", f"package:{secret}", "package://shared/secret.stl",
+             "package://../secret.stl", "package://..%2f/secret.stl", "package://./secret.stl"]
+    for name in names:
+        assert resolve_mesh(name, folder, (searched,)) is None, name
+    path = folder / "arm.urdf"
+    path.write_text(two_link(link_b="".join(mesh(name) for name in names)), encoding="utf-8")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(path, load_meshes=True)
+    mesh_warnings = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(mesh_warnings) == len(names)
+    assert "names no package" in mesh_warnings[0]
+    assert model.link_map["b"].visuals == []
+    # the same folder is a package once a package.xml names it, or through the package path
+    (shared / "package.xml").write_text("<package><name>shared</name></package>")
+    assert resolve_mesh("package://shared/secret.stl", folder) == secret.resolve()
+    (shared / "package.xml").unlink()
+    assert resolve_mesh("package://shared/secret.stl", folder, (tmp_path,)) == secret.resolve()
+    installed = tmp_path / "prefix" / "share" / "shared"  # an install prefix's share/NAME
+    (installed / "robot").mkdir(parents=True)
+    (installed / "a.stl").write_bytes(STL_TRIANGLE)
+    assert resolve_mesh("package://shared/a.stl", installed / "robot") == (installed / "a.stl")
+
+
+def zip_bomb(path: Path, member: str, expanded: int) -> Path:
+    """A zip archive at ``path`` of one member ``member`` expanding to ``expanded`` spaces."""
+    with (zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive,
+          archive.open(member, "w", force_zip64=True) as out):
+        for start in range(0, expanded, 1 << 20):
+            out.write(b" " * min(1 << 20, expanded - start))
+    return path
+
+
+@pytest.fixture(scope="module")
+def bomb_bytes(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    """A zip of a few kilobytes expanding to one byte more than the mesh limit."""
+    folder = tmp_path_factory.mktemp("bomb")
+    return zip_bomb(folder / "bomb.zip", "model.dae", robot_urdf.MAX_MESH_BYTES + 1).read_bytes()
+
+
+@pytest.mark.parametrize("name", ["bomb.dae", "bomb.zae", "bomb.3mf", "bomb.zip"])
+def test_zip_based_meshes_are_bounded_by_what_they_expand_to(
+    tmp_path: Path, name: str, bomb_bytes: bytes
+) -> None:
+    """A small zip (a zipped .dae, .zae, .3mf) expanding past the mesh limit is refused from its
+    directory, before anything is expanded: one warning, the URDF loads without it."""
+    limit = robot_urdf.MAX_MESH_BYTES
+    bomb = tmp_path / name
+    bomb.write_bytes(bomb_bytes)
+    assert bomb.stat().st_size < limit // 100
+    assert resolve_mesh(name, tmp_path) is None
+    path = tmp_path / "arm.urdf"
+    path.write_text(two_link(link_b=mesh(name)), encoding="utf-8")
+    started = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = load_urdf_model(path, load_meshes=True)
+    assert time.perf_counter() - started < 5  # expanding and parsing it takes far longer
+    mesh_warnings = [str(w.message) for w in caught if issubclass(w.category, MeshWarning)]
+    assert len(mesh_warnings) == 1 and f"expanding to {limit + 1} bytes" in mesh_warnings[0]
+    assert model.link_map["b"].visuals == []
+    small = zip_bomb(tmp_path / f"small-{name}", "model.dae", 1000)  # within the limit: found
+    assert resolve_mesh(small.name, tmp_path) == small.resolve()
+
+
+def test_meshes_compressed_without_a_directory_are_refused(tmp_path: Path) -> None:
+    for name in ("mesh.stl.bz2", "mesh.tar.gz"):
+        (tmp_path / name).write_bytes(b"compressed")
+        assert resolve_mesh(name, tmp_path) is None, name
+
+
 def test_a_mesh_inside_the_folder_is_kept(tmp_path: Path) -> None:
     folder = tmp_path / "robot"
     (folder / "meshes").mkdir(parents=True)
@@ -309,6 +399,20 @@ def test_an_unreadable_mesh_inside_the_folder_is_warned_about_once_and_left_out(
     about_meshes = [w for w in arm.warnings if "mesh" in w]  # (and one: no default path)
     assert arm.setup.urdf_model is not None
     assert len(about_meshes) == 1 and filename in about_meshes[0]
+
+
+def test_a_huge_joint_origin_is_one_line_without_overflow_warnings(tmp_path: Path) -> None:
+    """An origin of 1e308 m is finite but overflows every transform: refused on reading, before
+    anything computes with it (no RuntimeWarning first)."""
+    path = tmp_path / "arm.urdf"
+    path.write_text(two_link(origin='<origin xyz="1e308 1e308 0" rpy="1 1 1"/>'),
+                    encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(UrdfError, match=r"origin xyz \[1e\+308, 1e\+308, 0.0\] m; each "
+                           r"coordinate must be a number within 10000 m") as info:
+            load_chain(path, "b")
+    assert_one_line(info.value)
 
 
 @pytest.mark.parametrize(

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import urllib.parse
 import warnings
+import zipfile
 from pathlib import Path
 
 import trimesh
@@ -139,8 +141,17 @@ def package_name(folder: Path) -> str | None:
     return name.strip() if name else None
 
 
-def _is_package(folder: Path, name: str) -> bool:
-    return folder.name == name or package_name(folder) == name
+PACKAGE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+"""What a package name may be (ROS's letters, digits, ``_`` and ``-``, and dots inside)."""
+
+
+def package_name_problem(name: str) -> str | None:
+    """Why ``name`` (the NAME of ``package://NAME/``) cannot name a package, or None."""
+    if not name:
+        return "names no package (package:/// is not a package)"
+    if not PACKAGE_NAME.fullmatch(name) or name.strip(".") == "":
+        return f"names the package {name!r}, which is not a package name"
+    return None
 
 
 def package_roots(
@@ -148,15 +159,21 @@ def package_roots(
 ) -> list[Path]:
     """The folders ``package://NAME/`` may stand for, in the order they are tried.
 
-    First the nearest folder above the URDF (its own folder included) that is named ``NAME`` or
-    holds a ``package.xml`` whose ``<name>`` is ``NAME``; then, for each folder DIR of
-    ``package_path`` and then of the ``ROS_PACKAGE_PATH`` environment variable (separated by
-    ``os.pathsep``): DIR itself, ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each
-    folder directly inside DIR, whichever is that package (named so, or by its package.xml).
+    First the nearest folder above the URDF (its own folder included) holding a
+    ``package.xml`` whose ``<name>`` is ``NAME``, or installed as ``PREFIX/share/NAME`` (where
+    ROS 2 installs a package; a folder's own name elsewhere does not make it a package); then,
+    for each folder DIR of ``package_path`` and then of the ``ROS_PACKAGE_PATH`` environment
+    variable (separated by ``os.pathsep``): DIR itself,
+    ``DIR/NAME``, ``DIR/share/NAME`` (an install prefix) and each folder directly inside DIR,
+    whichever is that package (named so, or by its package.xml). A name that is no package
+    name (:func:`package_name_problem`: empty, ``..``) has no roots.
     """
+    if package_name_problem(name) is not None:
+        return []
     roots: list[Path] = []
     for folder in (urdf_dir, *urdf_dir.parents):
-        if _is_package(folder, name):
+        installed = folder.name == name and folder.parent.name == "share"
+        if installed or package_name(folder) == name:
             roots.append(folder)
             break
     search = [*package_path, *os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)]
@@ -170,7 +187,8 @@ def package_roots(
             children = []
         for folder in (base, base / name, base / "share" / name, *children):
             try:
-                if folder.is_dir() and _is_package(folder, name) and folder not in roots:
+                if (folder.is_dir() and folder not in roots
+                        and (folder.name == name or package_name(folder) == name)):
                     roots.append(folder)
             except OSError:
                 continue
@@ -195,16 +213,58 @@ def resolve_mesh(
 
     As ROS resolves them: ``package://NAME/rest`` is ``rest`` inside the first root of
     :func:`package_roots` that holds it (``package://somik/`` is :func:`somik.data.data_root`);
-    a package found nowhere is tried as ``rest`` inside the URDF's folder. Relative paths and
+    a package found nowhere is tried as ``rest`` inside the URDF's folder; a NAME that is no
+    package name (``package:///``) resolves to nothing. Relative paths and
     ``file://`` URIs resolve against the URDF's folder and must lie inside the URDF's package
     (the nearest folder above it with a ``package.xml``; without one, the URDF's folder).
     A resolved file must lie inside the root it was resolved against after following
-    symlinks. Other URI schemes, places outside, missing files and files larger than
-    :data:`MAX_MESH_BYTES` give None.
+    symlinks. Other URI schemes, places outside, missing files, files larger than
+    :data:`MAX_MESH_BYTES` and archives expanding to more (:func:`archive_problem`) give None.
     """
+    found = _find_mesh(filename, urdf_dir, package_path)
+    return found if isinstance(found, Path) else None
+
+
+MAX_ARCHIVE_MEMBERS = 10_000
+"""Most files a zip-based mesh (``.zae``, ``.3mf``, a zipped ``.dae``) may hold."""
+
+
+def archive_problem(file: Path) -> str | None:
+    """Why the mesh file ``file`` would expand past :data:`MAX_MESH_BYTES` when read, or None.
+
+    A zip archive (whatever its name: pycollada and trimesh open ``.dae``, ``.zae``, ``.3mf``,
+    ``.3dxml`` and ``.zip`` files that are one) is measured by the sizes its directory declares
+    for its members, read before anything is expanded (Python's zip reader never expands a
+    member past its declared size). Meshes compressed by bzip2 or tar+gzip, whose expanded size
+    is known only by expanding them, are refused.
+    """
+    if file.name.lower().endswith((".bz2", ".tar.gz")):
+        return "is compressed by bzip2 or gzip, whose expanded size is not known before expanding"
+    try:
+        if not zipfile.is_zipfile(file):
+            return None
+        with zipfile.ZipFile(file) as archive:
+            members = archive.infolist()
+    except (OSError, ValueError, zipfile.BadZipFile, NotImplementedError) as exc:
+        return f"is a broken zip archive ({_short(exc)})"
+    if len(members) > MAX_ARCHIVE_MEMBERS:
+        return f"is an archive of {len(members)} files (at most {MAX_ARCHIVE_MEMBERS})"
+    expanded = sum(member.file_size for member in members)
+    if expanded > MAX_MESH_BYTES:
+        return f"is an archive expanding to {expanded} bytes (at most {MAX_MESH_BYTES})"
+    return None
+
+
+def _find_mesh(
+    filename: str, urdf_dir: Path, package_path: tuple[str | os.PathLike[str], ...]
+) -> Path | str:
+    """:func:`resolve_mesh`'s file, or why there is none (a phrase after "mesh NAME")."""
     parsed = urllib.parse.urlparse(filename)
     candidates: list[tuple[Path, Path]] = []  # (file, folder it must lie in)
     if parsed.scheme == "package":
+        bad_name = package_name_problem(parsed.netloc)
+        if bad_name is not None:
+            return bad_name
         rest = urllib.parse.unquote(parsed.path).lstrip("/")
         if parsed.netloc == "somik":
             roots = [data_root()]
@@ -218,12 +278,18 @@ def resolve_mesh(
         candidates.append((urdf_dir / filename, _own_package(urdf_dir)))
     for candidate, folder in candidates:
         try:
-            if (_inside(candidate, folder) and candidate.is_file()
-                    and candidate.stat().st_size <= MAX_MESH_BYTES):
-                return candidate.resolve()
+            if not (_inside(candidate, folder) and candidate.is_file()):
+                continue
+            if candidate.stat().st_size > MAX_MESH_BYTES:
+                return f"is larger than {MAX_MESH_BYTES} bytes"
+            problem = archive_problem(candidate)
         except (OSError, ValueError):  # a name too long for the file system, and the like
             continue
-    return None
+        return candidate.resolve() if problem is None else problem
+    return (
+        "is missing or outside its package (the URDF's own, or one found above the URDF, by "
+        "--package-path or in ROS_PACKAGE_PATH)"
+    )
 
 
 def _mesh_problem(file: Path) -> str | None:
@@ -249,15 +315,11 @@ def _drop_unusable_meshes(
     for mesh in list(root.iter("mesh")):
         filename = mesh.get("filename", "")
         if filename not in problems:
-            resolved = resolve_mesh(filename, urdf_dir, package_path)
-            if resolved is None:
-                problems[filename] = (
-                    f"is missing, larger than {MAX_MESH_BYTES} bytes, or outside its package "
-                    f"(the URDF's own, or one found above the URDF, by --package-path or in "
-                    f"ROS_PACKAGE_PATH)"
-                )
+            found = _find_mesh(filename, urdf_dir, package_path)
+            if isinstance(found, str):
+                problems[filename] = found
             else:
-                problems[filename] = _mesh_problem(resolved) if read else None
+                problems[filename] = _mesh_problem(found) if read else None
             if problems[filename] is not None:
                 warnings.warn(
                     f"mesh {filename!r} of URDF {path} {problems[filename]}; it is left out",
