@@ -141,7 +141,7 @@ def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
     assert 0 < frozen < s.exp.engine.total
     time.sleep(0.1)
     assert s.exp.engine.iteration == frozen
-    assert s.exp.status == f"paused at iteration {frozen}"
+    assert s.status_text().startswith(f"paused at iteration {frozen} of")
     # Pause takes effect inside the frame in flight, at the engine's next slice (a frame of a
     # large lattice lasts seconds), so the lattice need not stop on a frame boundary
     assert s.exp.trajectory is not None  # a paused lattice is read out (Track can use it)
@@ -567,7 +567,8 @@ def test_load_config_upload(tab: Tab) -> None:
     assert panels.top.status.content.startswith("**somik**: learned")
     assert "[robot] section was ignored" in upload("lesson.toml", text.encode())
     # the status line tells the new, unlearned lattice, not the run before it
-    assert panels.top.status.content == "**somik**: loaded lesson.toml"
+    assert panels.top.status.content == (
+        "**somik**: not learned yet (loaded lesson.toml): press Learn")
     assert s.exp.config.learning.rows == 5 and s.exp.config.learning.cols == 7
     learning = panels.learning
     assert learning.rows.value == 5 and learning.cols.value == 7 and learning.seed.value == 3
@@ -885,6 +886,7 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     np.testing.assert_array_equal(timeline.iterations, timeline.planned)
     assert panels.learning.learning_time.max == 2000 and panels.learning.learning_time.value == 2000
     final = s.scene.tips.points.copy()
+    final_info = panels.learning.trajectory_info.content
 
     def no_learning(*args, **kwargs):
         raise AssertionError("scrubbing stepped the SOM")
@@ -899,6 +901,11 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     assert "phase 2 of" in panels.top.phase.content  # Table 1's row 100-499 in force
     assert "**▶ 2**" in panels.learning.schedule_table.content
     assert not s.scene.waypoints.visible  # the learned path belongs to the final lattice
+    # the readouts are the shown lattice's, and the status line says which lattice that is
+    info = panels.learning.trajectory_info.content
+    assert f"iteration {frame.iteration}** (of 2000 learned)" in info and info != final_info
+    assert panels.top.status.content.startswith(
+        f"**somik**: showing the lattice at iteration {frame.iteration} of the 2000 learned")
     x, _, _, cursor = panels.learning.error_plot.data
     assert x[~np.isnan(cursor)].tolist() == [frame.iteration, frame.iteration]
     assert np.isnan(cursor).sum() == len(timeline)  # the whole recording stays plotted
@@ -909,6 +916,8 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     assert panels.learning.replay.label == "Stop replay"
     assert wait(lambda: not s.streams.replayer.running, 30.0)  # replays to the last frame
     assert s.view.shown_iteration == 2000 and panels.learning.replay.label == "Replay"
+    assert panels.learning.trajectory_info.content == final_info
+    assert panels.top.status.content.startswith("**somik**: learned: 2000 iterations")
     np.testing.assert_allclose(s.scene.tips.points, final, atol=1e-6)
     assert s.scene.waypoints.visible
 
@@ -952,7 +961,8 @@ def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_mea
 def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> None:
     s, panels, probe = tab.session, tab.panels, tab.probe
     assert tuple(panels.top.show_groups) == (
-        "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Ghost", "Workspace", "Handles"
+        "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Arm", "Ghost", "Workspace",
+        "Handles",
     )
     short_learning(tab)
     panels.tracking.fields['duration_s'].value = 0.3
@@ -964,6 +974,7 @@ def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> No
         "Waypoints": ["/trajectory/waypoints", "/trajectory/line"],
         "Path": ["/path/line", "/path/axis", "/path/unreachable"],
         "Trail": ["/track/trail", "/track/reference"],
+        "Arm": ["/arm"],
         "Ghost": ["/ghost", "/ghost_skeleton"],
         "Workspace": ["/workspace"],
         "Handles": ["/path/start", "/path/end"],
@@ -990,6 +1001,24 @@ def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> No
     assert s.scene.tips.visible
 
 
+def test_the_arm_can_be_hidden_while_learning_and_comes_back_to_track(tab: Tab) -> None:
+    s, panels, probe = tab.session, tab.panels, tab.probe
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm", True) is True)
+    panels.top.arm_while_learning.value = "hidden"
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm") is False)
+    short_learning(tab)  # the lattice streams, the arm stays hidden
+    assert not s.scene.has_content("arm")
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    panels.tracking.timeline.value = 0.1  # a tracking frame poses the arm again
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm") is True)
+    panels.top.arm_while_learning.value = "best unit"
+    bad = probe.set_value("Arm while learning", "sideways")
+    assert probe.wait_for(lambda: any("arm while learning" in b for _, b in probe.notifications))
+    assert bad and s.view.arm_while_learning == "best unit"
+
+
 def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
 
@@ -1011,6 +1040,9 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
         assert all(len(p.data[0]) == 1
                    for p in (*tracking.joint_plots, tracking.error_plot_track))
         assert panels.tracking.timeline.value == 0.0
+        # the status line has no tracked run left to speak of
+        status = panels.top.status.content
+        assert "tracked" not in status and "Play" not in status, status
         press(panels.tracking.play)
         assert "press Track first" in tab.notes[-1][1]
 
@@ -1018,6 +1050,7 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
     panels.tracking.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
     assert s.exp.result is not None
     assert "previous tracking settings" in panels.tracking.metrics.content
+    assert "tracking run stale" in panels.top.status.content
     panels.path.end.value = (0.45, 0.0, 0.35)  # a path edit
     cleared()
     tracked()
@@ -1042,9 +1075,9 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
     probe.release("/path/end")
     assert wait(lambda: not s.streams.relearn.busy
                 and s.exp.config.path.end[0] == pytest.approx(0.45))
-    assert s.exp.status == "path changed: press Learn"
+    assert s.status_text() == "not learned yet (path changed): press Learn"
     assert probe.wait_for(lambda: any(
-        "path changed: press Learn" in str(e["props"].get("_markdown", ""))
+        "(path changed): press Learn" in str(e["props"].get("_markdown", ""))
         for e in probe.elements.values()))
 
 

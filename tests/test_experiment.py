@@ -42,27 +42,28 @@ def tracked(exp: Experiment) -> None:
 
 def test_a_new_experiment_is_at_the_seeds_initial_lattice(exp: Experiment) -> None:
     assert exp.engine.iteration == 0 and exp.snapshot.iteration == 0
-    assert exp.trajectory is None and exp.result is None and exp.status == "ready"
+    assert exp.trajectory is None and exp.result is None
+    assert exp.status == "not learned yet: press Learn"
 
 
 def test_learning_to_the_end_reads_out(exp: Experiment) -> None:
     changed = learned(exp)
     assert changed & Changed.LATTICE and changed & Changed.TRAJECTORY
     assert exp.engine.done and exp.trajectory is not None
-    assert exp.status == f"learned: {SHORT} iterations"
+    assert exp.status == f"learned: {SHORT} iterations; press Track"
 
 
 def test_learn_continues_after_pause_and_restarts_when_done(exp: Experiment) -> None:
     exp.learn()
     exp.learn_slice(100)
     assert exp.pause() & Changed.TRAJECTORY  # the paused lattice is read out
-    assert exp.status == "paused at iteration 100" and exp.trajectory is not None
+    assert exp.status.startswith(f"paused at iteration 100 of {SHORT}")
+    assert exp.trajectory is not None
     exp.learn()
     assert exp.engine.iteration == 100 and exp.trajectory is None  # continued
-    assert exp.status == "learning (continued from iteration 100)"
     exp.learn_slice(SHORT)
     exp.learn()
-    assert exp.engine.iteration == 0 and exp.status == "learning"  # a finished run restarts
+    assert exp.engine.iteration == 0  # a finished run restarts
     exp.learn_slice(10)
     exp.learn(restart=True)
     assert exp.engine.iteration == 0
@@ -70,10 +71,10 @@ def test_learn_continues_after_pause_and_restarts_when_done(exp: Experiment) -> 
 
 def test_step_and_reset(exp: Experiment) -> None:
     assert exp.step() & Changed.LATTICE and exp.engine.iteration == 1
-    assert exp.status == "stepped to iteration 1"
+    assert exp.status.startswith(f"paused at iteration 1 of {SHORT}")
     exp.learn_slice(SHORT)
     assert not exp.step() & Changed.LATTICE
-    assert exp.status.startswith("learning is complete")
+    assert exp.notes[-1] == ("Step", "learning is complete: Reset or Learn to start again")
     changed = exp.reset()
     assert changed & Changed.LATTICE and changed & Changed.TRAJECTORY
     assert exp.engine.iteration == 0 and exp.trajectory is None and len(exp.timeline) == 1
@@ -87,7 +88,7 @@ def test_a_new_path_starts_a_new_lattice_and_drops_trajectory_and_tracking(
     for flag in (Changed.PATH, Changed.LATTICE, Changed.TRAJECTORY, Changed.TRACKING):
         assert changed & flag
     assert exp.engine.iteration == 0 and exp.trajectory is None and exp.result is None
-    assert exp.status == "path changed: press Learn"
+    assert exp.status == "not learned yet (path changed): press Learn"
     assert exp.set_path(start=(0.45, 0.0, 0.35)) == Changed.NOTHING  # the same path
 
 
@@ -106,7 +107,7 @@ def test_new_learning_settings_start_a_new_lattice(exp: Experiment) -> None:
     changed = exp.set_learning(rows=4)
     assert changed & Changed.LEARNING_SETTINGS and changed & Changed.TRACKING
     assert exp.engine.learning.rows == 4 and exp.result is None and exp.trajectory is None
-    assert exp.status == "lattice changed: press Learn"
+    assert exp.status == "not learned yet (lattice changed): press Learn"
     assert exp.set_learning(rows=4) == Changed.NOTHING
     config = exp.config
     with pytest.raises(ConfigError, match=r"learning\.rows"):
@@ -172,7 +173,8 @@ def test_a_run_of_a_trajectory_that_changed_meanwhile_is_dropped(exp: Experiment
     exp.set_readout(method="lookup")  # re-read while "simulating"
     changed = exp.accept_tracking(result, trajectory)
     assert not changed & Changed.TRACKING and exp.result is None
-    assert exp.status.startswith("tracking dropped")
+    assert exp.notes[-1][1].startswith("tracking dropped")
+    assert exp.status.endswith("; press Track")
 
 
 def test_track_reads_out_an_unfinished_lattice(exp: Experiment) -> None:
@@ -194,7 +196,7 @@ def test_a_loaded_config_replaces_everything_but_the_arm(exp: Experiment) -> Non
     assert exp.config.learning.rows == 3 and exp.engine.learning.rows == 3 and exp.result is None
     assert exp.config.robot == exp.arm.config.robot  # the arm stays
     assert exp.notes and "[robot] section was ignored" in exp.notes[-1][1]
-    assert exp.status == "loaded other.toml"
+    assert exp.status == "not learned yet (loaded other.toml): press Learn"
     config = exp.config
     for bad in (b"\xff\xfe", b"[learning]\nrows = 0\n", b"x" * 10**6):
         with pytest.raises(ConfigError):
@@ -209,7 +211,7 @@ def test_live_relearn_keeps_the_lattice_until_it_relearns(exp: Experiment) -> No
     assert changed & Changed.PATH and not changed & Changed.LATTICE and exp.engine is engine
     changed = exp.relearn(exp.live_learning(dragging=False))
     assert changed & Changed.TRAJECTORY and exp.engine.done and exp.trajectory is not None
-    assert exp.status == f"re-learned live (whole schedule): {SHORT} iterations"
+    assert exp.status.startswith(f"learned: {SHORT} iterations")
     assert len(exp.timeline) > 2  # every frame recorded
 
 
@@ -244,3 +246,53 @@ def test_orientation_is_only_for_a_model_that_learns_it(exp: Experiment) -> None
     assert exp.path_orientation() is None and exp.tool_rpy_deg() is None
     with pytest.raises(ConfigError, match="no tool orientation"):
         exp.set_tool_rpy("start", (0.0, 0.0, 0.0))
+
+
+# -- the status line: derived from the state and the view's activity, never set --------------
+
+
+def test_the_status_line_follows_the_state_through_a_lesson(exp: Experiment) -> None:
+    from somik.status import Activity, status_line
+
+    assert status_line(exp, Activity(learning=True)) == f"learning ({SHORT} iterations)"
+    tracked(exp)
+    end = float(exp.result.t[-1])
+    assert exp.status == f"learned: {SHORT} iterations; tracked ({end:.2f} s): press Play"
+    playing = status_line(exp, Activity(playing=True, play_t=0.5))
+    assert playing == f"learned: {SHORT} iterations; playing the tracking run ({end:.2f} s)"
+    assert status_line(exp, Activity(play_t=end)).endswith("Play again, or scrub Time (s)")
+    assert "t = 0.50 of" in status_line(exp, Activity(play_t=0.5))
+    exp.set_tracking(duration_s=exp.config.tracking.duration_s + 0.5)
+    assert exp.status.endswith("tracking run stale (a tracking setting changed): press Track")
+    # a preset drops the lattice, the trajectory and the run: nothing of them is left to say
+    exp.apply_preset("unsuitable")
+    assert exp.status == "not learned yet (lattice changed): press Learn"
+    assert exp.result is None and exp.trajectory is None
+
+
+def test_the_status_line_says_what_the_view_shows_and_does(exp: Experiment) -> None:
+    from somik.status import Activity, status_line
+
+    learned(exp)
+    scrubbed = status_line(exp, Activity(shown_iteration=50))
+    assert scrubbed.startswith(f"showing the lattice at iteration 50 of the {SHORT} learned")
+    assert status_line(exp, Activity(shown_iteration=SHORT)).startswith("learned")
+    assert status_line(exp, Activity(replaying=True)).startswith("replaying the learning run")
+    line = status_line(exp, Activity(simulating=True, recording_s=12.3, tuning="3 of 20 trials"))
+    assert line == (f"learned: {SHORT} iterations; tracking: simulating (Pause stops it); "
+                    "recording the scene (12 s so far); tuning: 3 of 20 trials")
+    # learning that reached its end is learned, even while the stream winds down
+    assert status_line(exp, Activity(learning=True)).startswith("learned")
+
+
+def test_a_recorded_lattice_is_read_out_on_demand(exp: Experiment) -> None:
+    learned(exp)
+    assert exp.readout_at(SHORT) is exp.trajectory  # the live lattice: the learned readout
+    early = exp.readout_at(20)
+    assert early is not None and early is exp.readout_at(20)  # kept for the next question
+    # twenty iterations in, the lattice is a clump: farther from the path, covering less of it
+    m, final = early.metrics, exp.trajectory.metrics
+    assert m["quantisation_error_m"] > final["quantisation_error_m"]
+    assert m["coverage"] < final["coverage"]
+    exp.set_readout(method="lookup")
+    assert exp.readout_at(20) is not early  # another readout: read out again

@@ -79,12 +79,12 @@ def test_ten_sessions_learn_and_track_at_once(
         for probe, _ in tabs:
             probe.click("Learn")
         for probe, session in tabs:
-            assert probe.wait_for(lambda s=session: s.exp.status.startswith("learned"), 60.0)
+            assert probe.wait_for(lambda s=session: s.status_text().startswith("learned"), 60.0)
         learned_s = time.perf_counter() - t0
         for probe, _ in tabs:
             probe.click("Track")
         for probe, session in tabs:
-            assert probe.wait_for(lambda s=session: s.exp.status.startswith("tracked"), 60.0)
+            assert probe.wait_for(lambda s=session: "tracked (" in s.status_text(), 60.0)
         total_s = time.perf_counter() - t0
         frames = []
         for probe, session in tabs:
@@ -186,8 +186,8 @@ def test_a_hundred_learn_clicks_run_one_worker_and_the_last_wins(app: App) -> No
             probe.set_value("Seed", i)
             probe.click("Learn")
         assert probe.wait_for(
-            lambda: len(seeds_learned) == 100 and session.exp.status.startswith("learned"), 30.0,
-        ), (len(seeds_learned), session.exp.status)
+            lambda: len(seeds_learned) == 100 and session.status_text().startswith("learned"), 30.0,
+        ), (len(seeds_learned), session.status_text())
         assert seeds_learned == list(range(100))
         assert session.exp.config.learning.seed == 99
         stop.set()
@@ -218,9 +218,9 @@ def test_soak_learn_and_track_cycles_in_one_session(app: App) -> None:
 
         def cycle() -> None:
             probe.click("Learn")
-            assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 60.0)
+            assert probe.wait_for(lambda: session.status_text().startswith("learned"), 60.0)
             probe.click("Track")
-            assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 60.0)
+            assert probe.wait_for(lambda: "tracked (" in session.status_text(), 60.0)
             results.add(id(session.exp.result))
 
         for _ in range(10):  # warm up: caches, compiled kernels, allocator pools

@@ -39,9 +39,9 @@ def tab() -> Iterator[tuple[Probe, Session]]:
     probe.set_value("Iterations per frame", 100)
     assert probe.wait_for(lambda: session.view.speed == 100)
     probe.click("Learn")
-    assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20)
+    assert probe.wait_for(lambda: session.status_text().startswith("learned"), 20)
     probe.click("Track")
-    assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20)
+    assert probe.wait_for(lambda: "tracked (" in session.status_text(), 20)
     yield probe, session
     probe.close()
     app.stop()

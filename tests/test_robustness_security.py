@@ -286,9 +286,9 @@ def test_the_app_writes_no_file_on_the_server(
         probe.click("Record scene")
         assert probe.wait_for(lambda: session.recorder is not None)
         probe.click("Learn")
-        assert probe.wait_for(lambda: session.exp.status.startswith("learned"), 20)
+        assert probe.wait_for(lambda: session.status_text().startswith("learned"), 20)
         probe.click("Track")
-        assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 20)
+        assert probe.wait_for(lambda: "tracked (" in session.status_text(), 20)
         for label in ("Download trajectory CSV", "Download tracking CSV",
                       "Download config (TOML)"):
             probe.click(label)

@@ -225,7 +225,7 @@ def test_tabs_see_the_urdf_by_name_not_its_path(tmp_path) -> None:
         assert probe.wait_for(lambda: notes(probe, "mesh a.stl of arm.urdf cannot be read") == 1)
         assert not any("lecturer-private" in t + b for t, b in probe.notifications)
         probe.upload("Load config", "back.toml", shown.encode())  # its own download, back
-        assert probe.wait_for(lambda: session.exp.status == "loaded back.toml")
+        assert probe.wait_for(lambda: "(loaded back.toml)" in session.status_text())
         assert not any("ignored" in b for _, b in probe.notifications)
         assert loads_config(shown).robot.urdf == "arm.urdf"
         probe.close()

@@ -47,7 +47,7 @@ def test_pause_stops_a_live_relearn_of_3_million_iterations(app: App) -> None:
     assert probe.wait_for(lambda: not session.streams.relearn.busy, 30), "the re-learn did not stop"
     # Pause then reads the paused lattice out
     assert probe.wait_for(lambda: session.exp.trajectory is not None, 30)
-    assert session.exp.status.startswith("paused at iteration")
+    assert session.status_text().startswith("paused at iteration")
     assert session.exp.engine.iteration < BIG // 100  # stopped long before its end
     probe.close()
 
@@ -81,7 +81,7 @@ def test_pause_stops_a_learning_frame_within_a_slice(app: App) -> None:
     probe.click("Learn")
     assert probe.wait_for(lambda: session.exp.engine.iteration > 0, 30)
     probe.click("Pause")
-    assert probe.wait_for(lambda: session.exp.status.startswith("paused at iteration"), 30)
+    assert probe.wait_for(lambda: session.status_text().startswith("paused at iteration"), 30)
     assert not session.streams.learner.running and session.exp.engine.iteration < BIG // 100
     probe.close()
 
@@ -139,14 +139,14 @@ def test_pause_stops_a_tracking_simulation_and_track_simulates_again(app: App) -
     probe.click("Pause")
     stopped = probe.wait_for(lambda: not session.streams.tracker.busy, 30)
     assert stopped, "the simulation did not stop"
-    assert session.exp.status == "tracking stopped by Pause: press Track to simulate it again"
+    assert session.status_text().endswith("; press Track")  # the partial run dropped
     assert session.exp.result is None  # the partial run is dropped
     assert len(asked) < 900  # 10^6 ticks are 977 slices: it stopped long before its end
     probe.set_value("Duration (s)", 0.2)  # a short run: Track again completes it
     probe.set_value("Control rate (Hz)", 1000.0)
     assert probe.wait_for(lambda: session.exp.config.tracking.rate_hz == 1000.0, 30)
     probe.click("Track")
-    assert probe.wait_for(lambda: session.exp.status.startswith("tracked"), 120), session.exp.status
+    assert probe.wait_for(lambda: "tracked (" in session.status_text(), 120), session.status_text()
     ticks = round((0.2 + session.exp.config.tracking.settle_s) * 1000.0) + 1
     assert session.exp.result is not None and len(session.exp.result.t) == ticks
     probe.close()
@@ -158,7 +158,7 @@ def test_track_again_stops_the_simulation_in_progress_and_starts_anew(app: App) 
     probe.click("Track")
     assert probe.wait_for(lambda: asked.count(first + 1) >= 2, 120), "no new simulation"
     assert asked.count(first) < 900  # the first one stopped long before its 977 slices
-    assert session.exp.status == "tracking: simulating (Pause stops it)"
+    assert session.status_text().endswith("tracking: simulating (Pause stops it)")
     probe.click("Pause")
     assert probe.wait_for(lambda: not session.streams.tracker.busy, 30)
     probe.close()

@@ -51,7 +51,7 @@ def test_a_search_shows_its_trials_and_use_best_loads_the_schedule(app: App) -> 
         assert wait(lambda: editor_rows() == tuned)  # the schedule editor shows it
         assert session.exp.config.learning.schedule == panel.best.learning.schedule
         assert session.tabs.learning.preset.value == "custom"
-        assert "tuned schedule of trial" in session.exp.status
+        assert "tuned schedule of trial" in session.status_text()
     finally:
         probe.close()
 

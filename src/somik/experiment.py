@@ -49,6 +49,7 @@ from somik.path import PtpPath
 from somik.readout import Trajectory, read_out
 from somik.schedule import PRESETS, apply_preset
 from somik.som import Snapshot, SomEngine
+from somik.status import status_line
 from somik.timeline import Timeline
 from somik.tracking import TrackingResult, check_drive, resolve_drive, simulate
 
@@ -126,8 +127,9 @@ class Experiment:
         """The trajectory :attr:`result` was simulated from."""
         self.tracking_stale = False
         """:attr:`result` was simulated with other tracking settings than the current."""
-        self.status = "ready"
-        """What the experiment is doing or did last, in words."""
+        self._readout_at: tuple[tuple[Any, ...], Trajectory] | None = None
+        self.new_lattice_cause = ""
+        """Why the lattice was started again, in words ("path changed"; empty: the first)."""
         self.live_relearn = False
         """A changed path keeps the lattice until a live re-learn replaces it (else a path
         change starts a new lattice at once)."""
@@ -175,9 +177,14 @@ class Experiment:
         check_drive(self.chain, config.tracking, config.motors)
         return config
 
-    def say(self, status: str) -> Changed:
-        """Set the status line."""
-        self.status = status
+    @property
+    def status(self) -> str:
+        """The status line with no view activity (:func:`somik.status.status_line`)."""
+        return status_line(self)
+
+    def started_again(self, cause: str) -> Changed:
+        """Say why the lattice was started again (the status line shows it until it learns)."""
+        self.new_lattice_cause = cause
         return Changed.STATUS
 
     # -- the path -------------------------------------------------------------------------------
@@ -200,7 +207,7 @@ class Experiment:
         self.config = replace(self.config, path=path_cfg)
         self.path = PtpPath.from_config(path_cfg)
         changed = Changed.ARM | Changed.PATH | self.new_run()
-        return changed | self.say(f"tool frame {tool_frame}: press Learn")
+        return changed | self.started_again(f"tool frame {tool_frame}")
 
     def set_path(self, **changes: Any) -> Changed:
         """Change the path (``start``, ``end`` (3,) m, ``phi_start_deg``, ``phi_end_deg``,
@@ -222,7 +229,7 @@ class Experiment:
         self.path = path
         if self.live_relearn:
             return Changed.PATH | self.set_trajectory(None)
-        return Changed.PATH | self.new_run() | self.say("path changed: press Learn")
+        return Changed.PATH | self.new_run() | self.started_again("path changed")
 
     def path_model(self) -> ArmModel:
         """The arm model that learns the current path."""
@@ -338,7 +345,7 @@ class Experiment:
             return Changed.NOTHING
         self.config = replace(self.config, learning=learning)
         return (Changed.LEARNING_SETTINGS | self.new_run()
-                | self.say("lattice changed: press Learn"))
+                | self.started_again("lattice changed"))
 
     def apply_preset(self, name: str) -> Changed:
         """Use a named preset (:func:`somik.schedule.apply_preset`: its schedule, run length
@@ -439,7 +446,7 @@ class Experiment:
         path = PtpPath.from_config(config.path)
         self.config, self.path = config, path
         changed = Changed.EVERYTHING & ~Changed.ARM | self.new_run()
-        self.say(f"loaded {name}")
+        self.started_again(f"loaded {name}")
         if ignored:
             self.notes.append(
                 ("Config", "its [robot] section was ignored: the arm is set by the server"))
@@ -452,11 +459,10 @@ class Experiment:
         unstarted run), else on from where the lattice is (after Pause or Step)."""
         engine = self.engine
         if restart or engine is None or engine.done or engine.iteration == 0:
-            changed = self.new_run() | self.say("learning")
+            changed = self.new_run()
         else:
-            changed = self.set_trajectory(None) | self.say(
-                f"learning (continued from iteration {engine.iteration})")
-        return changed | Changed.LATTICE
+            changed = self.set_trajectory(None)
+        return changed | Changed.LATTICE | Changed.STATUS
 
     def learn_slice(
         self, n: int, should_stop: Callable[[], bool] | None = None, *, draw: bool = True,
@@ -474,7 +480,7 @@ class Experiment:
             self.snapshot = engine.snapshot(metrics=measure or done, should_stop=should_stop)
             changed |= Changed.LATTICE
         if done:
-            changed |= self.read_out() | self.say(f"learned: {engine.iteration} iterations")
+            changed |= self.read_out() | Changed.STATUS
         return changed
 
     def pause(self) -> Changed:
@@ -482,7 +488,7 @@ class Experiment:
         engine = self.engine
         if engine is None or not 0 < engine.iteration < engine.total:
             return Changed.NOTHING
-        changed = self.say(f"paused at iteration {engine.iteration}")
+        changed = Changed.STATUS
         if self.snapshot is None or self.snapshot.iteration != engine.iteration:
             self.snapshot = engine.snapshot()
         return changed | Changed.LATTICE | self.read_out()
@@ -492,9 +498,10 @@ class Experiment:
         engine, timeline = self.engine, self.timeline
         assert engine is not None and timeline is not None
         if engine.done:
-            return self.say("learning is complete: Reset or Learn to start again")
+            self.notes.append(("Step", "learning is complete: Reset or Learn to start again"))
+            return Changed.NOTHING
         self.snapshot = timeline.advance(1)
-        changed = Changed.LATTICE | self.say(f"stepped to iteration {self.snapshot.iteration}")
+        changed = Changed.LATTICE | Changed.STATUS
         if engine.done:
             changed |= self.read_out()
         return changed
@@ -506,11 +513,11 @@ class Experiment:
         self.timeline = self._new_timeline(self.engine)
         self.snapshot = self.timeline.frame(0)
         return (Changed.LATTICE | self.set_trajectory(None)
-                | self.say("reset to the initial lattice"))
+                | self.started_again("reset"))
 
     def relearn(
         self, learning: LearningConfig, *, keep_frames: bool = True,
-        should_stop: Callable[[], bool] | None = None, what: str = "whole schedule",
+        should_stop: Callable[[], bool] | None = None,
     ) -> Changed:
         """Learn ``learning`` (the configuration's lattice and seed, perhaps a shorter
         schedule) on the current path at once and read it out: a live re-learn. The whole run
@@ -525,14 +532,10 @@ class Experiment:
         else:
             self.snapshot = engine.run(should_stop=should_stop)
             self.timeline.observe(self.snapshot)
-        changed = Changed.LATTICE
-        if not engine.done:
-            changed |= self.say(f"paused at iteration {engine.iteration}")
-            if self.cancelled():
-                return changed
-            return changed | self.read_out()
-        return changed | self.read_out() | self.say(
-            f"re-learned live ({what}): {engine.iteration} iterations")
+        changed = Changed.LATTICE | Changed.STATUS
+        if not engine.done and self.cancelled():
+            return changed
+        return changed | self.read_out()
 
     def live_learning(self, dragging: bool) -> LearningConfig:
         """The schedule of a live re-learn: while a handle is being dragged, the ``fast``
@@ -554,6 +557,27 @@ class Experiment:
         except Stopped:
             return Changed.NOTHING
         return self.set_trajectory(trajectory)
+
+    def readout_at(self, iteration: float) -> Trajectory | None:
+        """The readout of the recorded lattice in force at ``iteration`` (the learned
+        trajectory for the live lattice; the last one asked for is kept). None: nothing
+        recorded, or the readout was stopped (:attr:`cancelled`)."""
+        timeline = self.timeline
+        if timeline is None:
+            return None
+        frame = timeline.at(iteration)
+        if self.snapshot is not None and frame.iteration >= self.snapshot.iteration:
+            return self.trajectory
+        key = (frame, self.path, self.config.readout)
+        kept = self._readout_at
+        if kept is None or any(a is not b for a, b in zip(kept[0], key, strict=True)):
+            try:
+                trajectory = read_out(frame, self.chain, self.path, self.config.readout,
+                                      should_stop=self.cancelled)
+            except Stopped:
+                return None
+            self._readout_at = key, trajectory
+        return self._readout_at[1]
 
     # -- tracking -------------------------------------------------------------------------------
 
@@ -580,18 +604,19 @@ class Experiment:
         """A simulation of ``trajectory`` finished: its run becomes the one on screen, unless
         the learned trajectory has changed meanwhile (then it is dropped)."""
         if self.trajectory is not trajectory:
-            return self.say(
-                "tracking dropped: the learned path changed meanwhile; press Track")
+            self.notes.append(
+                ("Track", "tracking dropped: the learned path changed meanwhile; press Track"))
+            return Changed.STATUS
         self.result = result
         self.tracked = trajectory
         self.tracking_stale = False
-        return Changed.TRACKING | self.say("tracked: press Play")
+        return Changed.TRACKING | Changed.STATUS
 
     def close(self) -> None:
         """Drop the arrays (the tab closed)."""
-        self.engine = self.timeline = self.snapshot = None
+        self.engine = self.timeline = self.snapshot = self._readout_at = None
         self.trajectory = self.result = self.tracked = None
 
     def tracking_stopped(self) -> Changed:
         """A simulation was stopped by Pause: its partial run is dropped."""
-        return self.say("tracking stopped by Pause: press Track to simulate it again")
+        return Changed.STATUS

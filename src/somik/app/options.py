@@ -16,6 +16,12 @@ class StreamOptions:
     """Most arm poses a second while the lattice streams (the arm follows the best unit)."""
     readout_interval_s: float = 0.05
     """Least time between two updates of the progress bar and readouts while streaming, s."""
+    scrub_readout_neurons: int = 2500
+    """Largest lattice whose waypoint readouts (spacing, dead units, within 1 cm) are worked out
+    again for a scrubbed or replayed iteration; a larger lattice's say they are the final
+    lattice's."""
+    scrub_readout_interval_s: float = 0.5
+    """Least time between two such readouts while a replay runs, s."""
     plot_interval_s: float = 0.1
     """Least time between two updates of the live error plot while streaming, s."""
     plot_points: int = 400

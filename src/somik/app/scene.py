@@ -63,6 +63,7 @@ SHOW_GROUPS: dict[str, tuple[str, ...]] = {
     "Waypoints": ("waypoints", "trajectory_line"),
     "Path": ("path_line", "axis_arrows", "unreachable"),
     "Trail": ("trail", "reference"),
+    "Arm": ("arm", "arm_skeleton"),
     "Ghost": ("ghost", "ghost_skeleton"),
     "Workspace": ("workspace",),
     "Handles": ("start_handle", "end_handle"),
@@ -512,13 +513,14 @@ class SessionScene:
         self._show("trajectory_line", True)
         self._show("waypoints", True)
 
-    def show_arm(self, q: np.ndarray, skeleton: np.ndarray) -> None:
+    def show_arm(self, q: np.ndarray | None, skeleton: np.ndarray | None) -> None:
         """Pose the arm: ``q (n,)`` rad; ``skeleton (n+2, 3)`` its joint origins (drawn when the
-        URDF has no meshes)."""
-        if self.arm is not None:
+        URDF has no meshes); None hides it."""
+        if q is not None and self.arm is not None:
             self.arm.show(q)
-        else:
+        elif skeleton is not None:
             self.arm_skeleton.points = polyline_segments(skeleton)
+        self._show("arm" if self.arm is not None else "arm_skeleton", q is not None)
 
     def show_ghost(self, q: np.ndarray | None, skeleton: np.ndarray | None) -> None:
         """The reference pose ``q (n,)`` as a translucent arm and a line skeleton ``(n+2, 3)``;

@@ -33,6 +33,7 @@ from somik.config import dumps_config
 from somik.errors import ConfigError, one_line
 from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
+from somik.status import Activity, status_line
 
 from .budget import FrameBudget
 from .options import StreamOptions
@@ -40,7 +41,7 @@ from .scene import Recorder, SessionScene
 from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
-from .view import Shown, ViewState
+from .view import ARM_WHILE_LEARNING, Shown, ViewState
 from .widgets import Binder
 from .worker import SerialQueue
 
@@ -179,10 +180,26 @@ class Session:
                 self._draw_path()
             if shown & Shown.PLAY_TIME and exp.result is not None:
                 self._draw_track_frame()
-            self.tabs.show(changed, shown, streaming, status=exp.status)
+            self.tabs.show(changed, shown, streaming, status=self.status_text())
         for title, body in exp.notes:
             self.notify(title, body)
         exp.notes.clear()
+
+    def status_text(self) -> str:
+        """The status line as the tab shows it (holds ``lock``)."""
+        return status_line(self.exp, self.activity())
+
+    def activity(self) -> Activity:
+        """What this tab's view and streams are doing (for the status line)."""
+        view, streams, recorder = self.view, self.streams, self.recorder
+        tune = self.tabs.learning.tune
+        return Activity(
+            learning=streams.learner.running, simulating=streams.simulating,
+            playing=view.playing, play_t=view.play_t, replaying=view.replaying,
+            shown_iteration=view.shown_iteration,
+            recording_s=None if recorder is None else recorder.duration_s,
+            tuning=tune.progress_text(),
+        )
 
     def _skeleton(self, q: np.ndarray) -> np.ndarray:
         """Joint origins of the arm at ``q (n,)``: root, each joint frame, tool: (n+2, 3)."""
@@ -219,7 +236,9 @@ class Session:
             snap.neighbourhood if has_step else None, self.view.show_wrist,
             snap.p_world_target if has_step else None,
         )
-        if pose_arm:
+        if pose_arm and self.view.arm_while_learning == "hidden":
+            self.scene.show_arm(None, None)
+        elif pose_arm:
             self._arm_posed_at = now
             q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
             self.scene.show_arm(q, self._skeleton(q))
@@ -335,6 +354,16 @@ class Session:
     def set_show_wrist(self, on: bool) -> None:
         with self.lock:
             self.view.show_wrist = bool(on)
+            self.report(Changed.LATTICE)
+
+    def set_arm_while_learning(self, choice: str) -> None:
+        """What the arm shows while the lattice is on screen (a key of
+        :data:`~somik.app.view.ARM_WHILE_LEARNING`)."""
+        if choice not in ARM_WHILE_LEARNING:
+            raise ConfigError(f"the arm while learning is one of "
+                              f"{', '.join(ARM_WHILE_LEARNING)}; got {choice!r}")
+        with self.lock:
+            self.view.arm_while_learning = choice
             self.report(Changed.LATTICE)
 
     def set_shown(self, group: str, on: bool) -> None:

@@ -80,6 +80,8 @@ class Streams:
         self._drawn_at = 0.0
         self._dragging = False
         self._track_asked = 0
+        self.simulating = False
+        """A tracking simulation is running (Track pressed, its run not yet shown)."""
 
         def loop(kind: str, frame) -> FrameLoop:
             return FrameLoop(f"somik-{kind}-{name}", frame, options.frame_rate_hz,
@@ -128,8 +130,8 @@ class Streams:
             host.view.shown_iteration = None
             changed = host.exp.learn(restart=restart)
             self.plan_pace()
+            self.learner.resume()  # its first frame waits for the lock
             host.report(changed)
-        self.learner.resume()
 
     def pause(self) -> None:
         """Stop learning where it is (before the next frame); the paused lattice is drawn and
@@ -145,7 +147,6 @@ class Streams:
             engine = host.exp.engine
             if engine is None or not 0 < engine.iteration < engine.total:
                 return
-            host.exp.say(f"paused at iteration {engine.iteration}")
             host.report(Changed.STATUS)  # the effect, at once; the readout follows
             host.view.shown_iteration = None
             host.report(host.exp.pause())
@@ -245,12 +246,7 @@ class Streams:
         host = self.host
         exp = host.exp
         frame = exp.timeline.frame(k)
-        live = exp.snapshot.iteration if exp.snapshot is not None else 0
         host.view.shown_iteration = frame.iteration
-        exp.say(
-            f"learning time: iteration {frame.iteration} (recorded frame {k + 1} of "
-            f"{len(exp.timeline)}; the lattice has learned {live} iterations)"
-        )
         host.report(Changed.STATUS, Shown.FRAME)
 
     def toggle_replay(self) -> None:
@@ -261,7 +257,6 @@ class Streams:
             self.replayer.pause()
             with host.lock:
                 host.view.replaying = False
-                host.exp.say(f"replay stopped at iteration {host.view.shown_iteration}")
                 host.report(Changed.STATUS, Shown.REPLAYING)
             return
         self.learner.pause()
@@ -273,7 +268,6 @@ class Streams:
                 self._replay_pos = 0.0
             self._replay_last = time.perf_counter()
             host.view.replaying = True
-            host.exp.say("replaying the learning run")
             host.report(Changed.STATUS, Shown.REPLAYING)
         self.replayer.resume()
 
@@ -295,7 +289,6 @@ class Streams:
             finished = self._replay_pos >= last
             if finished:
                 host.view.replaying = False
-                host.exp.say("replay finished: Replay again, or scrub Learning time")
                 host.report(Changed.STATUS, Shown.REPLAYING)
             host.check_recording()
         return not finished
@@ -338,7 +331,6 @@ class Streams:
         changed = exp.relearn(
             exp.live_learning(self._dragging), keep_frames=not self._dragging,
             should_stop=self._stop_relearn,
-            what="fast schedule while dragging" if self._dragging else "whole schedule",
         )
         if not host.closed:
             host.report(changed, streaming=self._dragging)
@@ -395,7 +387,7 @@ class Streams:
         self.track_halt.clear()
         with host.lock:
             host.view.playing = host.view.replaying = False
-            host.exp.say("tracking: simulating (Pause stops it)")
+            self.simulating = True
             host.report(Changed.STATUS, Shown.PLAYING | Shown.REPLAYING)
         self.tracker.submit(self._track_asked)
 
@@ -404,6 +396,16 @@ class Streams:
         return self.host.closed or self.track_halt.is_set() or asked != self._track_asked
 
     def _track_job(self, asked: int) -> None:
+        try:
+            self._simulate(asked)
+        finally:
+            host = self.host
+            with host.lock:
+                if asked == self._track_asked and self.simulating:
+                    self.simulating = False
+                    host.report(Changed.STATUS)
+
+    def _simulate(self, asked: int) -> None:
         host = self.host
         with host.lock:
             if host.closed:
@@ -442,7 +444,6 @@ class Streams:
             self.player.pause()
             with host.lock:
                 host.view.playing = False
-                host.exp.say(f"tracking paused at t = {host.view.play_t:.2f} s")
                 host.report(Changed.STATUS, Shown.PLAYING)
             return
         with host.lock:
@@ -453,7 +454,6 @@ class Streams:
                 host.view.play_t = 0.0
             self._play_last = time.perf_counter()
             host.view.playing = True
-            host.exp.say("playing the tracking run")
             host.report(Changed.STATUS, Shown.PLAYING)
         self.player.resume()
 
@@ -478,7 +478,6 @@ class Streams:
                     finished = True
             if finished:
                 view.playing = False
-                host.exp.say("tracking played: Play again, or scrub the timeline")
                 host.report(Changed.STATUS, Shown.PLAY_TIME | Shown.PLAYING)
             else:
                 host.report(Changed.NOTHING, Shown.PLAY_TIME, streaming=True)
@@ -500,7 +499,5 @@ class Streams:
                 return
             host.view.play_t = t
             self._play_last = time.perf_counter()
-            changed = Changed.NOTHING
-            if not self.player.running:
-                changed = host.exp.say(f"tracking run at t = {t:.2f} s")
-            host.report(changed, Shown.PLAY_TIME)
+            host.report(Changed.NOTHING if self.player.running else Changed.STATUS,
+                        Shown.PLAY_TIME)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import Literal
 
 from .scene import SHOW_GROUPS
 
@@ -28,6 +29,13 @@ class Shown(enum.Flag):
     """How the handles move (3D mode)."""
 
 
+ARM_WHILE_LEARNING = {
+    "best unit": "posed at the best-matching unit of each step (the angles the neuron holds)",
+    "hidden": "hidden, so the lattice under it shows (it comes back to play a tracking run)",
+}
+"""What the arm shows while the lattice is on screen (the Show folder's choice), in words."""
+
+
 @dataclass
 class ViewState:
     """The view's settings and positions (the widgets show them; none is saved in a config)."""
@@ -46,6 +54,8 @@ class ViewState:
     mode_3d: bool = False
     """The handles move freely in 3D (else in the path's arm plane)."""
     show_wrist: bool = False
+    arm_while_learning: Literal["best unit", "hidden"] = "best unit"
+    """What the arm shows while the lattice is on screen (see :data:`ARM_WHILE_LEARNING`)."""
     shown_iteration: int | None = None
     """The timeline iteration on screen while scrubbing or replaying (None: the live one)."""
     playing: bool = False

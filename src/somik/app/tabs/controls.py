@@ -11,7 +11,7 @@ from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
 
 from ..options import StreamOptions
-from ..view import ViewState
+from ..view import Shown, ViewState
 
 
 class Controls(Protocol):
@@ -29,6 +29,10 @@ class Controls(Protocol):
            keeps_lattice: bool = False) -> None:
         """Run an experiment command (learning and replay paused first unless it
         ``keeps_lattice``) and show what it changed."""
+
+    def report(self, changed: Changed, shown: Shown = Shown.NOTHING,
+               streaming: bool = False) -> None:
+        """Show what changed (holds ``lock``)."""
 
     def shown_snapshot(self) -> Snapshot | None:
         """The lattice on screen: a recorded frame being scrubbed or replayed, else the live
@@ -52,6 +56,7 @@ class Controls(Protocol):
     def set_live_relearn(self, on: bool) -> None: ...
     def set_show_wrist(self, on: bool) -> None: ...
     def set_shown(self, group: str, on: bool) -> None: ...
+    def set_arm_while_learning(self, choice: str) -> None: ...
     # tracking
     def track(self) -> None: ...
     def toggle_play(self) -> None: ...

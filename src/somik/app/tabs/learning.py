@@ -101,6 +101,7 @@ class LearningTab:
         self.top = top
         self._last_plot = 0.0
         self._last_readout = 0.0
+        self._last_info = 0.0
         self._schedule_rows: list[Any] = []
         learning = ctl.exp.config.learning
         docs = field_docs(LearningConfig)
@@ -304,16 +305,50 @@ class LearningTab:
             self.options.show(learning)
             self.binder.set(self.preset, preset_name(learning))
             self._show_schedule_rows()
-        if changed & Changed.TRAJECTORY:
-            learning = exp.config.learning
-            self.trajectory_info.content = trajectory_info(
-                exp.trajectory, learning.rows * learning.cols)
+        if changed & (Changed.TRAJECTORY | Changed.LATTICE) or shown & (
+                Shown.FRAME | Shown.REPLAYING):
+            self._show_trajectory_info()
         if changed & Changed.LATTICE or shown & Shown.FRAME:
             snap = ctl.shown_snapshot()
             if snap is not None:
                 self._show_snapshot(snap, streaming)
         if shown & Shown.REPLAYING:
             self.replay.label = "Stop replay" if ctl.view.replaying else "Replay"
+
+    def _show_trajectory_info(self) -> None:
+        """The waypoint readouts of the lattice on screen: the learned trajectory's for the live
+        lattice; for a recorded one scrubbed or replayed, its own readout (while a replay runs,
+        at most every ``scrub_readout_interval_s``), or for a lattice too large to read out
+        again, the final lattice's, saying so."""
+        ctl = self.ctl
+        exp = ctl.exp
+        learning = exp.config.learning
+        neurons = learning.rows * learning.cols
+        shown = ctl.view.shown_iteration
+        live = exp.snapshot.iteration if exp.snapshot is not None else 0
+        if shown is None or shown >= live:
+            self._set_info(trajectory_info(exp.trajectory, neurons))
+            return
+        if neurons > ctl.options.scrub_readout_neurons:
+            self._set_info(
+                f"*The numbers below are the lattice's at iteration {live}, not the one "
+                f"shown (a lattice of {neurons} neurons is not read out again)*  \n"
+                + trajectory_info(exp.trajectory, neurons))
+            return
+        now = time.perf_counter()
+        if ctl.view.replaying and now - self._last_info < ctl.options.scrub_readout_interval_s:
+            return
+        self._last_info = now
+        trajectory = exp.readout_at(shown)
+        if trajectory is None:
+            return
+        self._set_info(
+            f"Readout of the lattice shown, **iteration {shown}** (of {live} learned):  \n"
+            + trajectory_info(trajectory, neurons))
+
+    def _set_info(self, text: str) -> None:
+        if self.trajectory_info.content != text:
+            self.trajectory_info.content = text
 
     def _show_snapshot(self, snap: Any, streaming: bool) -> None:
         """Progress, readouts and the phase (while ``streaming``, at most every

@@ -9,7 +9,7 @@ from somik.experiment import Changed
 from somik.schedule import PRESETS
 
 from ..scene import SHOW_GROUPS
-from ..view import Shown
+from ..view import ARM_WHILE_LEARNING, Shown
 from ..widgets import Binder
 from .controls import Controls
 
@@ -87,6 +87,12 @@ class TopPanel:
                 )
                 for label in SHOW_GROUPS
             }
+            self.arm_while_learning = binder.bind(
+                gui.add_dropdown(
+                    "Arm while learning", tuple(ARM_WHILE_LEARNING),
+                    initial_value=ctl.view.arm_while_learning,
+                    hint="; ".join(f"{k}: {v}" for k, v in ARM_WHILE_LEARNING.items()),
+                ), ctl.set_arm_while_learning, "Arm while learning")
         with gui.add_folder("Legend", expand_by_default=False):
             gui.add_markdown(LEGEND)
 

@@ -23,6 +23,7 @@ from somik import tune
 from somik.arms import ArmSetup
 from somik.config import LearningConfig, SomikConfig
 from somik.errors import ConfigError
+from somik.experiment import Changed
 
 from ..widgets import Binder, whole
 from ..worker import LatestJob
@@ -51,6 +52,7 @@ class TuneFolder:
         self._searched: tuple[Any, SomikConfig] | None = None
         self.best: tune.Best | None = None
         """The best trial of the last search (None before one completes)."""
+        self._progress: str | None = None
         defaults = tune.TuneConfig()
         with gui.add_folder("Tune", expand_by_default=False):
             gui.add_markdown(
@@ -109,6 +111,15 @@ class TuneFolder:
         """Whether a search is running or about to."""
         return self.job.busy
 
+    def progress_text(self) -> str | None:
+        """How far the search is, for the status line (None: no search running)."""
+        return self._progress
+
+    def _show_progress(self, text: str | None) -> None:
+        self._progress = text
+        with self.s.lock:
+            self.s.report(Changed.STATUS)
+
     def settings(self) -> tune.TuneConfig:
         """The search the widgets ask for (ConfigError on values out of range)."""
 
@@ -134,6 +145,7 @@ class TuneFolder:
         self.table.content = ""
         self.progress.value = 0.0
         self.info.content = f"searching: 0 / {settings.trials} trials"
+        self._show_progress(f"0 of {settings.trials} trials")
         self.job.submit((config, settings))
 
     def end(self) -> None:
@@ -152,7 +164,7 @@ class TuneFolder:
         changes = {f.name: getattr(learning, f.name) for f in dataclasses.fields(LearningConfig)
                    if f.name in ("schedule", "iterations", *tune.OPTION_FIELDS)}
         self.s.do(lambda e: e.set_learning(**changes)
-                  | e.say(f"tuned schedule of trial {best.number} loaded: press Learn"))
+                  | e.started_again(f"tuned schedule of trial {best.number} loaded"))
 
     def close(self) -> None:
         """The tab closed: end the search and its thread."""
@@ -165,7 +177,13 @@ class TuneFolder:
         return self._stop.is_set() or self.s.closed
 
     def _run(self, arg: tuple[SomikConfig, tune.TuneConfig]) -> None:
-        config, settings = arg
+        try:
+            self._search(*arg)
+        finally:
+            if not self.s.closed:
+                self._show_progress(None)
+
+    def _search(self, config: SomikConfig, settings: tune.TuneConfig) -> None:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
         self._searched = (study, config)
@@ -200,6 +218,7 @@ class TuneFolder:
         if len(data[0]):
             self.plot.data = data
         self.progress.value = 100.0 * report.done / report.total
+        self._show_progress(f"{report.done} of {report.total} trials")
         best = "-" if report.best_value is None else f"{report.best_value:.4g}"
         self.info.content = (
             f"searching: {report.done} / {report.total} trials, best {best}, "
