@@ -875,6 +875,26 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
         t.close(app)
 
 
+def test_slow_steps_learn_one_iteration_a_frame_and_draw_the_neurons_moves(tab: Tab) -> None:
+    s, panels, probe = tab.session, tab.panels, tab.probe
+    panels.learning.slow_steps.value = True
+    press(panels.learning.learn)
+    seen: set[int] = set()
+    assert wait(lambda: seen.add(s.exp.engine.iteration) or s.exp.engine.iteration >= 3, 60.0)
+    press(panels.learning.pause)
+    assert {1, 2, 3} <= seen  # one iteration at a time
+    assert probe.wait_for(lambda: probe.node_visible.get("/som/moves") is True)
+    # the moves end on the neurons drawn: N(t) = 20 moves the whole 10 x 10 lattice
+    ends = s.scene.moves.points[:, 1]
+    tips = s.scene.tips.points
+    assert len(ends) == 100
+    assert np.abs(ends[:, None, :] - tips[None]).max(axis=2).min(axis=1).max() < 1e-6
+    assert s.scene.target.visible and s.scene.bmu.visible and s.scene.neighbourhood.visible
+    press(panels.learning.reset)  # back to the initial lattice: no moves to draw
+    assert probe.wait_for(lambda: probe.node_visible.get("/som/moves") is False)
+    panels.learning.slow_steps.value = False
+
+
 @pytest.mark.slow
 def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
     s, panels = tab.session, tab.panels

@@ -112,3 +112,19 @@ def test_plane_coordinates_give_the_point_back(start, end, s) -> None:
     assert -math.pi <= az[0] < math.pi and r[0] >= 0.0
     p = np.array([r[0] * math.cos(az[0]), r[0] * math.sin(az[0]), z[0]])
     np.testing.assert_allclose(p, path.point(s), atol=1e-12)
+
+
+def test_spread_along_and_across_the_line() -> None:
+    path = PtpPath.from_config(PathConfig(start=(0.0, 0.0, 1.0), end=(0.3, 0.0, 0.6)))
+    L = path.length
+    assert pytest.approx(0.5) == L
+    even = path.point(np.linspace(0.0, 1.0, 101))  # on the line, end to end
+    along, across = path.spread(even)
+    assert along == pytest.approx(0.9 * L) and across == pytest.approx(0.0, abs=1e-12)
+    clump = np.repeat(path.point(0.5)[None], 20, axis=0)
+    assert path.spread(clump) == pytest.approx((0.0, 0.0), abs=1e-12)
+    # 0.1 m off the line, at right angles to it (in the x-z plane and along y): across 0.1 m
+    normal = np.array([0.8, 0.0, 0.6])  # perpendicular to (0.3, 0, -0.4) / 0.5
+    off = np.concatenate([even + 0.1 * normal, even + np.array([0.0, 0.1, 0.0])])
+    along_off, across_off = path.spread(off)
+    assert along_off == pytest.approx(along) and across_off == pytest.approx(0.1)

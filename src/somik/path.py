@@ -225,3 +225,15 @@ class PtpPath:
                 limit = float(facing(sign * d_xy))
             azimuth = np.where(on_axis, limit, azimuth)
         return azimuth, r, p[..., 2].copy()
+
+    def spread(self, p_world: np.ndarray) -> tuple[float, float]:
+        """How far points ``p_world (..., 3)`` (a lattice's tool tips) spread along the line and
+        across it, m: along, the extent of their projections onto the line between the 5th and
+        95th percentiles (the path's length when they cover it evenly end to end, 0 for a
+        clump); across, the 95th percentile of their distances from the line (0 on it)."""
+        p = np.asarray(p_world, dtype=float).reshape(-1, 3) - self.p_world_start
+        u = (self.p_world_end - self.p_world_start) / self.length
+        along = p @ u
+        across = np.linalg.norm(p - along[:, None] * u, axis=1)
+        lo, hi = np.percentile(along, [5.0, 95.0])
+        return float(hi - lo), float(np.percentile(across, 95.0))

@@ -52,5 +52,7 @@ class StreamOptions:
     """Most bytes of lattice snapshots a timeline keeps (a large lattice gets fewer frames)."""
     lesson_phase_s: float = 4.0
     """Screen time of each schedule phase at lesson pace, s."""
+    slow_step_s: float = 0.6
+    """Screen time of each learning iteration under Slow steps, s."""
     replay_frames_per_s: float = 25.0
     """Recorded frames shown per second by Replay at 1x."""

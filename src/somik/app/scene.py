@@ -50,6 +50,7 @@ WORKSPACE_COLOR = (60, 150, 60)
 BMU_COLOR = (255, 0, 0)
 TARGET_COLOR = (0, 0, 0)
 NEIGHBOURHOOD_COLOR = (255, 200, 0)
+MOVE_COLOR = (170, 90, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
 EDGE_MESH_COLOR = (110, 110, 110)
 REFERENCE_COLOR = (120, 120, 120)
@@ -58,7 +59,7 @@ GHOST_RGBA = (0.35, 0.6, 1.0, 0.3)
 GHOST_COLOR_RGB = (90, 150, 255)
 
 SHOW_GROUPS: dict[str, tuple[str, ...]] = {
-    "Lattice": ("tips", "bmu", "neighbourhood", "target", "wrist"),
+    "Lattice": ("tips", "bmu", "neighbourhood", "target", "wrist", "moves"),
     "Lattice edges": ("edges", "edge_mesh", "wrist_edges"),
     "Waypoints": ("waypoints", "trajectory_line"),
     "Path": ("path_line", "axis_arrows", "unreachable"),
@@ -274,6 +275,9 @@ class SessionScene:
         # yellow mesh), so the neurons keep their own colours inside it
         self.neighbourhood = scene.add_line_segments(
             "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, thickness=0.004, visible=False
+        )
+        self.moves = scene.add_line_segments(
+            "/som/moves", zero, MOVE_COLOR, thickness=0.003, visible=False
         )
         self.target = scene.add_point_cloud(
             "/som/target", points, TARGET_COLOR, point_size=0.016, point_shape="diamond",
@@ -512,6 +516,15 @@ class SessionScene:
         self.waypoints.points = np.asarray(p_tip, np.float32).reshape(-1, 3)
         self._show("trajectory_line", True)
         self._show("waypoints", True)
+
+    def show_moves(self, p_from: np.ndarray | None, p_to: np.ndarray | None) -> None:
+        """Each neuron's move, a segment from ``p_from`` to ``p_to`` (N, 3) m (the neurons that
+        moved); None hides them."""
+        if p_from is None or p_to is None or not len(p_from):
+            self._show("moves", False)
+            return
+        self.moves.points = np.stack([p_from, p_to], axis=1).astype(np.float32)
+        self._show("moves", True)
 
     def show_arm(self, q: np.ndarray | None, skeleton: np.ndarray | None) -> None:
         """Pose the arm: ``q (n,)`` rad; ``skeleton (n+2, 3)`` its joint origins (drawn when the

@@ -83,6 +83,9 @@ class Session:
         self.view = ViewState()
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
+        self._drawn: tuple[int, np.ndarray] | None = None
+        """The lattice drawn last: its iteration and tool tips (its neurons' moves start
+        there)."""
         self.exp = Experiment(
             arm.setup, timeline_frames=self.options.timeline_frames,
             timeline_bytes=self.options.timeline_bytes, cancelled=lambda: self.closed,
@@ -236,12 +239,26 @@ class Session:
             snap.neighbourhood if has_step else None, self.view.show_wrist,
             snap.p_world_target if has_step else None,
         )
+        self._draw_moves(snap)
         if pose_arm and self.view.arm_while_learning == "hidden":
             self.scene.show_arm(None, None)
         elif pose_arm:
             self._arm_posed_at = now
             q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
             self.scene.show_arm(q, self._skeleton(q))
+
+    def _draw_moves(self, snap: Snapshot) -> None:
+        """The neurons' moves from the lattice drawn last to ``snap`` (one learning step each
+        frame early in a lesson-paced run, and under Slow steps); none after a jump back or to
+        another lattice."""
+        drawn, self._drawn = self._drawn, (snap.iteration, snap.p_tip)
+        p_to = snap.p_tip.reshape(-1, 3)
+        if drawn is None or drawn[0] >= snap.iteration or drawn[1].shape != snap.p_tip.shape:
+            self.scene.show_moves(None, None)
+            return
+        p_from = drawn[1].reshape(-1, 3)
+        moved = np.linalg.norm(p_to - p_from, axis=1) > 1e-6
+        self.scene.show_moves(p_from[moved], p_to[moved])
 
     def _draw_track_frame(self) -> None:
         """Arm, ghost and trail at the playback time."""
@@ -319,6 +336,13 @@ class Session:
         Iterations per frame."""
         self.view.lesson_pace = bool(on)
         with self.lock:
+            self.streams.plan_pace()
+
+    def set_slow_steps(self, on: bool) -> None:
+        """Stream learning one iteration at a time, each ``slow_step_s`` on screen (else at
+        lesson pace or Iterations per frame)."""
+        with self.lock:
+            self.view.slow_steps = bool(on)
             self.streams.plan_pace()
 
     def set_speed(self, iterations_per_frame: int) -> None:

@@ -80,6 +80,7 @@ class Streams:
         self._drawn_at = 0.0
         self._dragging = False
         self._track_asked = 0
+        self._held = 0
         self.simulating = False
         """A tracking simulation is running (Track pressed, its run not yet shown)."""
 
@@ -191,7 +192,13 @@ class Streams:
                 return False
             self._streaming = self.learner.running
             left = engine.total - engine.iteration
-            if self._pace is not None:
+            if host.view.slow_steps:
+                self._held += 1
+                if self._held < host.options.slow_step_s * host.options.frame_rate_hz:
+                    return True  # this frame holds the step on screen
+                self._held = 0
+                n = 1
+            elif self._pace is not None:
                 if self._pace_k >= len(self._pace):
                     n = left
                 else:
@@ -201,7 +208,8 @@ class Streams:
                     return True  # lesson pace: this frame holds the picture
             else:
                 n = min(host.view.speed, left)
-            draw = (engine.iteration + n >= engine.total) or self._may_draw()
+            draw = (engine.iteration + n >= engine.total or host.view.slow_steps
+                    or self._may_draw())
             measure = draw and (engine.iteration + n >= engine.total
                                 or self.metrics_rate.ready())
             start = time.perf_counter()

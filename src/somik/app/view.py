@@ -44,6 +44,9 @@ class ViewState:
     """Show group -> shown (the Show checkboxes; kept when the scene is rebuilt)."""
     lesson_pace: bool = True
     """Stream learning at lesson pace (every schedule phase the same screen time)."""
+    slow_steps: bool = False
+    """Stream learning one iteration at a time, each on screen for ``slow_step_s``: the sample,
+    its best unit, the neighbourhood and the neurons' moves, at a pace a class can follow."""
     speed: int = 50
     """Iterations per learning frame (when not at lesson pace)."""
     replay_speed: float = 1.0

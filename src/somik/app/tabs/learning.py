@@ -126,6 +126,12 @@ class LearningTab:
             "iterations 0-1000 in 12 s); untick to learn at Iterations per frame instead "
             "(1000: the fastest run)",
         ), ctl.set_lesson_pace, "Lesson pace")
+        self.slow_steps = bind(gui.add_checkbox(
+            "Slow steps", ctl.view.slow_steps,
+            hint="Learn one iteration at a time, each on screen for a moment: the path sample "
+            "(black diamond), its best unit (red), the neighbourhood (yellow) and each "
+            "neuron's move (brown lines); untick to go on at Lesson pace",
+        ), ctl.set_slow_steps, "Slow steps")
         self.speed = bind(gui.add_slider(  # float-valued: see widgets.whole
             "Iterations per frame", min=1.0, max=1000.0, step=1.0,
             initial_value=float(ctl.view.speed),

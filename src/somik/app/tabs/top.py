@@ -53,7 +53,10 @@ LEGEND = "\n".join((
     "neighbours",
     f"- {_mark('#ff0000')} red dot: the **best-matching unit** (BMU) of the last step",
     f"- {_mark('#ffc800', '▦')} yellow mesh: its **neighbourhood**, the neurons the step moved",
-    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for",
+    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for (the "
+    "sample X of eq. (7))",
+    f"- {_mark('#aa5a00', '━')} brown lines: each neuron's move since the lattice drawn before "
+    "(one step at a time under *Slow steps* and early at lesson pace)",
     f"- {_mark('#960000', '■')} dark-red squares: path points **out of reach**",
     f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
     "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
@@ -61,6 +64,8 @@ LEGEND = "\n".join((
     f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
     "in the arm plane",
+    "- the solid arm: posed at the best unit while learning (Show > *Arm while learning*: "
+    "hidden), at the real pose while a tracking run plays",
     f"- {_mark('#5a96ff', '▮')} translucent blue arm: the **ghost**, the reference pose at "
     "the playback time",
     f"- {_mark('#ff00aa', '━')} thick magenta line: the **trail** of the real tool tip; "
