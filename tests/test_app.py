@@ -875,6 +875,30 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
         t.close(app)
 
 
+def test_presentation_mode_from_the_address_or_the_checkbox(app: App, tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    assert not s.view.presenting and panels.top.style.content == ""
+    panels.top.presenting.value = True
+    assert s.view.presenting and "font-size" in panels.top.style.content
+    # the camera looks at the arm plane head-on (along its normal), z up
+    camera = s.client.camera
+    view = np.asarray(camera.look_at) - np.asarray(camera.position)
+    azimuth = s.exp.azimuth()
+    normal = np.array([-np.sin(azimuth), np.cos(azimuth), 0.0])
+    assert view / np.linalg.norm(view) == pytest.approx(normal, abs=1e-6)
+    panels.top.presenting.value = False
+    assert not s.view.presenting and panels.top.style.content == ""
+    before = set(app.sessions)
+    probe = Probe(f"ws://127.0.0.1:{app.port}/present")  # ?websocket=ws://HOST:PORT/present
+    try:
+        assert wait(lambda: set(app.sessions) - before, 30.0)
+        other = app.sessions[max(set(app.sessions) - before)]
+        assert wait(lambda: other.view.presenting, 30.0)
+        assert other.tabs.top.presenting.value
+    finally:
+        probe.close()
+
+
 def test_slow_steps_learn_one_iteration_a_frame_and_draw_the_neurons_moves(tab: Tab) -> None:
     s, panels, probe = tab.session, tab.panels, tab.probe
     panels.learning.slow_steps.value = True

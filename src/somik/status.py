@@ -61,7 +61,9 @@ def tracking_part(exp: Any, activity: Activity) -> str | None:
     result = exp.result
     if result is None:
         learned = exp.trajectory is not None and not activity.learning
-        return "press Track" if learned else None
+        scrubbed = activity.shown_iteration is not None and activity.shown_iteration < (
+            exp.engine.iteration if exp.engine is not None else 0)
+        return "press Track" if learned and not scrubbed else None
     end = float(result.t[-1])
     if exp.tracking_stale:
         return "tracking run stale (a tracking setting changed): press Track"

@@ -3,8 +3,10 @@
 Follows the tour's steps on the defaults: Learn at lesson pace (the phase named on the page),
 scrub the recorded learning time (the lattice picture changes, nothing is learned again), the
 Show checkboxes (clicked on the page, each hides its scene nodes), Track and scrub the run (the
-trail), then a live re-learn, which clears the tracking run. Saves a screenshot of each step
-in ``SOMIK_SCREENSHOT_DIR`` (else pytest's temporary folder, see conftest.py).
+trail), then a live re-learn, which clears the tracking run; then presentation mode, asked for
+in the page's address at 1920 x 1080 and ticked at 1366 x 768. Saves a screenshot of each step
+at 1920 x 1080 (a projector) in ``SOMIK_SCREENSHOT_DIR`` (else pytest's temporary folder, see
+conftest.py).
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails instead.
 """
@@ -23,7 +25,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def test_the_tour(browser, app: App, shot_dir: Path) -> None:
-    page = browser.new_page(viewport={"width": 960, "height": 640})
+    page = browser.new_page(viewport={"width": 1920, "height": 1080})
     page.goto(f"http://127.0.0.1:{app.port}")
     page.get_by_role("tab", name="Learning").click(timeout=60_000)
     learn = page.get_by_role("button", name="Learn", exact=True)
@@ -93,4 +95,38 @@ def test_the_tour(browser, app: App, shot_dir: Path) -> None:
     page.get_by_text("press Track").first.wait_for(timeout=10_000)
     shot("tour_7_relearned_cleared.png")
     assert np.all(s.tabs.tracking.joint_plots[0].data[0] == 0.0)  # the plots are empty
+    page.close()
+
+
+@pytest.mark.parametrize("size", [(1920, 1080), (1366, 768)])
+def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, int]) -> None:
+    """At 1920 x 1080 asked for in the address, at 1366 x 768 ticked on the page: the camera
+    head-on on the arm plane, the arm and path filling most of the view, larger text."""
+    width, height = size
+    page = browser.new_page(viewport={"width": width, "height": height})
+    url = f"http://127.0.0.1:{app.port}"
+    by_address = width == 1920
+    page.goto(f"{url}/?websocket=ws://127.0.0.1:{app.port}/present" if by_address else url)
+    page.get_by_role("tab", name="Learning").click(timeout=60_000)
+    s: Session = app.wait_for_session()
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()
+    box = page.get_by_role("checkbox", name="Presentation mode")
+    if not by_address:
+        box.click()
+    assert wait(lambda: s.view.presenting, 30.0)
+    assert box.is_checked()
+    s.tabs.learning.lesson.value = False
+    s.tabs.learning.speed.value = 1000
+    page.get_by_role("button", name="Learn", exact=True).click()
+    assert wait(lambda: s.exp.engine.done and s.exp.trajectory is not None, 120.0)
+    with s.lock:
+        s.frame_arm_and_path()  # framed again now that the browser has told its view's size
+    page.mouse.move(5, 5)
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(shot_dir / f"present_{width}x{height}.png"))
+    # the text is larger than outside presentation mode (Mantine's 14 px "sm")
+    size_px = page.get_by_text("Presentation mode").first.evaluate(
+        "e => parseFloat(getComputedStyle(e).fontSize)")
+    assert size_px >= 17
     page.close()

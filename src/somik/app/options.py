@@ -52,6 +52,10 @@ class StreamOptions:
     """Most bytes of lattice snapshots a timeline keeps (a large lattice gets fewer frames)."""
     lesson_phase_s: float = 4.0
     """Screen time of each schedule phase at lesson pace, s."""
+    presentation_fill: float = 0.7
+    """Share of the view's height the arm and path fill in presentation mode."""
+    presentation_panel_px: float = 600.0
+    """Width of the GUI panel in presentation mode, px (its plots grow with it)."""
     slow_step_s: float = 0.6
     """Screen time of each learning iteration under Slow steps, s."""
     replay_frames_per_s: float = 25.0

@@ -21,6 +21,7 @@ Threads and locks:
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import time
@@ -41,7 +42,7 @@ from .scene import Recorder, SessionScene
 from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
-from .view import ARM_WHILE_LEARNING, Shown, ViewState
+from .view import ARM_WHILE_LEARNING, Shown, ViewState, head_on_camera
 from .widgets import Binder
 from .worker import SerialQueue
 
@@ -51,6 +52,20 @@ def without_folders(text: str) -> str:
     ``ur5.urdf``): a tab is told which of the server's files a message is about, not where the
     server keeps them."""
     return re.sub(r"(?<![\w.~])/(?:[^/\s'\"]+/)+", "", text)
+
+
+def asks_presentation(client: viser.ClientHandle) -> bool:
+    """Whether the tab asked for presentation mode in its address: the page opened as
+    ``http://HOST:PORT/?websocket=ws://HOST:PORT/present`` (viser's client connects to the
+    ``websocket`` parameter's address, and it drops the page's own query string from it, so
+    ``/present`` is the one part of the page's URL the server sees; viser 1.1 has no public
+    handle on it, hence the server's ``_live_connections``)."""
+    try:
+        connections = client._viser_server._websock_server._live_connections
+        path = connections[client.client_id].request.path
+    except (AttributeError, KeyError):
+        return False
+    return path.partition("?")[0].rstrip("/").endswith("/present")
 
 
 class Session:
@@ -84,8 +99,8 @@ class Session:
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
         self._drawn: tuple[int, np.ndarray] | None = None
-        """The lattice drawn last: its iteration and tool tips (its neurons' moves start
-        there)."""
+        """The live lattice drawn last: its iteration and tool tips (its neurons' moves start
+        there); None after a recorded one."""
         self.exp = Experiment(
             arm.setup, timeline_frames=self.options.timeline_frames,
             timeline_bytes=self.options.timeline_bytes, cancelled=lambda: self.closed,
@@ -102,6 +117,8 @@ class Session:
         self.tabs = Tabs(client.gui, binder, self)
         with self.lock:
             self.report(Changed.EVERYTHING & ~Changed.SETTINGS)
+        if asks_presentation(client):
+            self.set_presenting(True)
         for message in arm.warnings:
             self.notify("URDF", message, error=True)
 
@@ -248,10 +265,14 @@ class Session:
             self.scene.show_arm(q, self._skeleton(q))
 
     def _draw_moves(self, snap: Snapshot) -> None:
-        """The neurons' moves from the lattice drawn last to ``snap`` (one learning step each
-        frame early in a lesson-paced run, and under Slow steps); none after a jump back or to
-        another lattice."""
-        drawn, self._drawn = self._drawn, (snap.iteration, snap.p_tip)
+        """The neurons' moves from the live lattice drawn last to ``snap`` as it learns (one
+        learning step each frame early in a lesson-paced run, and under Slow steps); none for
+        a recorded lattice, after one, or after a jump back or to another lattice."""
+        live = self.view.shown_iteration is None
+        drawn, self._drawn = self._drawn, (snap.iteration, snap.p_tip) if live else None
+        if live and drawn is not None and drawn[0] == snap.iteration:
+            self._drawn = drawn  # the same lattice drawn again: its moves stay
+            return
         p_to = snap.p_tip.reshape(-1, 3)
         if drawn is None or drawn[0] >= snap.iteration or drawn[1].shape != snap.p_tip.shape:
             self.scene.show_moves(None, None)
@@ -379,6 +400,35 @@ class Session:
         with self.lock:
             self.view.show_wrist = bool(on)
             self.report(Changed.LATTICE)
+
+    def set_presenting(self, on: bool) -> None:
+        """Presentation mode: on, a head-on camera on the arm plane framing the arm and the
+        path (``presentation_fill`` of the view's height), larger text and a wider panel
+        (larger plots); off, the panel as it was (the camera stays where it is)."""
+        with self.lock:
+            self.view.presenting = bool(on)
+            self.tabs.top.show_presenting(self.view.presenting)
+            if on:
+                self.frame_arm_and_path()
+
+    def frame_arm_and_path(self) -> None:
+        """Point the camera at the arm plane head-on, the arm and the path filling
+        ``presentation_fill`` of the view's height in the part the GUI panel leaves."""
+        exp, camera = self.exp, self.client.camera
+        snap = self.shown_snapshot()
+        q = (snap.q.reshape(-1, snap.q.shape[-1])[0] if snap is not None
+             else np.zeros(exp.chain.n_joints))
+        points = np.concatenate([self._skeleton(q), exp.path.point(np.array([0.0, 1.0]))])
+        width, height = camera.image_width, camera.image_height
+        aspect = width / height if width > 0 and height > 0 else 16 / 9
+        fov = camera.fov if camera.fov > 0 else math.radians(50.0)  # viser's default view
+        panel = self.options.presentation_panel_px
+        left = max(0.3, 1.0 - panel / width) if width > 0 else 0.7
+        position, look_at = head_on_camera(points, exp.azimuth(), fov, aspect,
+                                           self.options.presentation_fill, left)
+        camera.up_direction = (0.0, 0.0, 1.0)
+        camera.position = tuple(map(float, position))  # moves look_at along with it
+        camera.look_at = tuple(map(float, look_at))
 
     def set_arm_while_learning(self, choice: str) -> None:
         """What the arm shows while the lattice is on screen (a key of

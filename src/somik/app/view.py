@@ -5,8 +5,11 @@ part of it changed (the streams report them with the experiment's
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Literal
+
+import numpy as np
 
 from .scene import SHOW_GROUPS
 
@@ -64,3 +67,30 @@ class ViewState:
     playing: bool = False
     replaying: bool = False
     recording: bool = False
+    presenting: bool = False
+    """Presentation mode: a head-on camera on the arm plane, larger text and plots."""
+
+
+def head_on_camera(
+    p_world: np.ndarray, azimuth: float, fov_rad: float, aspect: float, fill: float,
+    left_share: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A camera that looks at the arm plane of ``azimuth`` (rad) head-on, along its normal,
+    with the z axis up and the arm's forward to the right, framing points ``p_world (K, 3)``
+    (the arm, the path) to fill ``fill`` of the view's height, or less where the view's width
+    (the ``left_share`` of it the GUI panel leaves, at ``aspect`` width / height) is the
+    tighter bound; they are centred in that share. Returns (position (3,), look_at (3,)), m."""
+    p = np.asarray(p_world, dtype=float).reshape(-1, 3)
+    u = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])  # in the plane, forward
+    n = np.array([-math.sin(azimuth), math.cos(azimuth), 0.0])  # the plane's normal
+    z = np.array([0.0, 0.0, 1.0])
+    h, v = p @ u, p[:, 2]
+    height, width = max(float(np.ptp(v)), 1e-3), max(float(np.ptp(h)), 1e-3)
+    t = math.tan(fov_rad / 2.0)
+    view_width = aspect * left_share
+    d = max(height / (2.0 * t * fill), width / (2.0 * t * view_width * fill))
+    centre = (u * (h.min() + h.max()) / 2.0 + z * (v.min() + v.max()) / 2.0
+              + n * float(np.mean(p @ n)))
+    # the share's centre is off the view's centre by (1 - left_share) / 2 of its width
+    look_at = centre + u * (1.0 - left_share) * aspect * t * d
+    return look_at - n * d, look_at

@@ -75,12 +75,32 @@ LEGEND = "\n".join((
 """What each colour and marker of the 3D view means (the colours of somik.app.scene)."""
 
 
+PRESENTATION_CSS = (
+    "<style>:root{--mantine-font-size-xs:15px;--mantine-font-size-sm:18px;"
+    "--mantine-font-size-md:20px;--mantine-font-size-lg:22px}"
+    ".u-legend,.u-title{font-size:16px!important}</style>"
+)
+"""Presentation mode's text sizes (Mantine's font-size variables, the plots' titles)."""
+CONTROL_WIDTH_PX = 384.0
+"""The panel's width outside presentation mode, px (viser's "large" control width: 24 em)."""
+
+
 class TopPanel:
     """The status line, the phase line, Show (a checkbox per part of the 3D view) and Legend."""
 
     def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
         self.ctl = ctl
+        self.gui = gui
+        self.binder = binder
         self.status = gui.add_markdown("**somik**: ready")
+        self.style = gui.add_html("")
+        """Presentation mode's larger text (a style sheet; empty otherwise)."""
+        self.presenting = binder.bind(gui.add_checkbox(
+            "Presentation mode", ctl.view.presenting,
+            hint="For a projector: the camera head-on on the arm plane, the arm and path "
+            "filling most of the view, larger text and plots (or open the page as "
+            "?websocket=ws://HOST:PORT/present)",
+        ), ctl.set_presenting, "Presentation mode")
         self.phase = gui.add_markdown("")
         self._phase_shown: tuple[Any, ...] | None = None
         with gui.add_folder("Show", expand_by_default=False):
@@ -100,6 +120,14 @@ class TopPanel:
                 ), ctl.set_arm_while_learning, "Arm while learning")
         with gui.add_folder("Legend", expand_by_default=False):
             gui.add_markdown(LEGEND)
+
+    def show_presenting(self, on: bool) -> None:
+        """Larger text and a wider panel (presentation mode), or the defaults."""
+        self.style.content = PRESENTATION_CSS if on else ""
+        if self.presenting.value != on:
+            self.binder.set(self.presenting, on)
+        width = self.ctl.options.presentation_panel_px if on else CONTROL_WIDTH_PX
+        self.gui.main_panel.set_width(width)
 
     def show_status(self, status: str) -> None:
         content = f"**somik**: {status}"
