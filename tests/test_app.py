@@ -594,7 +594,16 @@ def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
     press(panels.export.record)
     assert panels.export.record.label == "Record scene"
-    html = tab.downloads["somik-replay.html"].decode()
+    payload = replay_payload(tab.downloads["somik-replay.html"])
+    names = [m.get("name") for _, m in payload["messages"]]
+    assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
+    assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
+    assert payload["durationSeconds"] > 0.1
+
+
+def replay_payload(content: bytes) -> dict:
+    """The recording embedded in a downloaded HTML replay (viser's serialized messages)."""
+    html = content.decode()
     assert html.startswith("<!doctype html>")
     marker = 'window.__VISER_EMBED_DATA__="'
     start = html.index(marker) + len(marker)
@@ -602,11 +611,30 @@ def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     inner_size = int.from_bytes(data[:8], "little")
     inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=inner_size)
     n = int.from_bytes(inner[:8], "little")
-    payload = msgspec.msgpack.decode(inner[8 : 8 + n])
+    return msgspec.msgpack.decode(inner[8 : 8 + n])
+
+
+def test_save_replay_holds_the_whole_learning_and_tracking_run_without_recording(
+    tab: Tab,
+) -> None:
+    s, panels = tab.session, tab.panels
+    press(panels.export.save_replay)  # nothing learned yet: one line says so
+    assert "press Learn first" in tab.notes[-1][1]
+    short_learning(tab)
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    press(panels.export.save_replay)
+    payload = replay_payload(tab.downloads["somik-replay.html"])
     names = [m.get("name") for _, m in payload["messages"]]
-    assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
-    assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
-    assert payload["durationSeconds"] > 0.1
+    frames = len(s.exp.timeline)
+    assert names.count("/som/tips") >= frames  # every recorded lattice
+    assert names.count("/track/trail") >= 5  # the tracking run, played
+    # at Replay's 1x: 25 frames a second, the learning run then the tracking run
+    run_s = float(s.exp.result.t[-1])
+    assert payload["durationSeconds"] == pytest.approx(frames / 25 + run_s, rel=0.2)
+    assert s.recorder is None and s.scene.recorder is None  # the tab records nothing more
+    assert s.view.shown_iteration is None and s.scene.trail.visible  # as it was
 
 
 # -- sessions -------------------------------------------------------------------------------------
@@ -897,6 +925,16 @@ def test_presentation_mode_from_the_address_or_the_checkbox(app: App, tab: Tab) 
         assert other.tabs.top.presenting.value
     finally:
         probe.close()
+
+
+def test_path_fields_show_lengths_to_a_tenth_of_a_mm_and_angles_to_a_hundredth(
+    tab: Tab,
+) -> None:
+    s, panels = tab.session, tab.panels
+    s.do(lambda e: e.set_path(end=(0.45, -1e-7, 0.31380172), phi_end_deg=69.1523803))
+    assert panels.path.end.value == (0.45, 0.0, 0.3138)
+    assert panels.path.phi_end.value == 69.15
+    assert s.exp.config.path.end == (0.45, -1e-7, 0.31380172)  # the path keeps its numbers
 
 
 def test_slow_steps_learn_one_iteration_a_frame_and_draw_the_neurons_moves(tab: Tab) -> None:

@@ -52,6 +52,8 @@ TARGET_COLOR = (0, 0, 0)
 NEIGHBOURHOOD_COLOR = (255, 200, 0)
 MOVE_COLOR = (170, 90, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
+WAYPOINT_COLOR = (0, 0, 0)
+"""Black: no neuron has it (every lattice colour is saturated and at least half bright)."""
 EDGE_MESH_COLOR = (110, 110, 110)
 REFERENCE_COLOR = (120, 120, 120)
 TRAIL_COLOR = (255, 0, 170)
@@ -143,7 +145,8 @@ class Recorder:
     """
 
     def __init__(
-        self, client: viser.ClientHandle, max_duration_s: float, max_bytes: float
+        self, client: viser.ClientHandle, max_duration_s: float, max_bytes: float,
+        step_s: float | None = None,
     ) -> None:
         from viser._messages import (
             SetCameraLookAtMessage,
@@ -170,12 +173,14 @@ class Recorder:
         """Array data recorded so far (lattice frames), bytes."""
         self.max_duration_s = max_duration_s
         self.max_bytes = max_bytes
+        self.step_s = step_s
+        """Replay time of each frame, s (None: the wall time since the last one)."""
 
     def tick(self) -> None:
         """Advance the replay clock by the wall time since the previous tick."""
         now = time.perf_counter()
-        dt = min(now - self._last, 1.0)  # idle time is squeezed to at most 1 s
-        self._last = now
+        dt = min(now - self._last, 1.0) if self.step_s is None else self.step_s
+        self._last = now  # idle time is squeezed to at most 1 s
         self._serializer.insert_sleep(dt)
         self.duration_s += dt
 
@@ -201,6 +206,8 @@ class SessionScene:
             across scene rebuilds. Default: every group shown.
         max_frame_bytes: Most bytes of a lattice frame drawn in full; a lattice whose full
             frame is larger is sent compact (see :meth:`show_lattice`).
+        size: The markers' size relative to the bundled arm's (its reach over the paper
+            arm's: :attr:`somik.arms.ArmSetup.scale`).
     """
 
     def __init__(
@@ -210,8 +217,12 @@ class SessionScene:
         joint_names: tuple[str, ...],
         shown: dict[str, bool] | None = None,
         max_frame_bytes: float = math.inf,
+        size: float = 1.0,
     ) -> None:
         self.client = client
+        self.size = float(size)
+        """The markers' size (points, lines, arrows, handles, grid) relative to those drawn
+        for the bundled arm: the arm's reach over the paper arm's."""
         self.max_frame_bytes = float(max_frame_bytes)
         self.compact = False
         """Whether the lattice on screen is sent compact (see :meth:`show_lattice`)."""
@@ -220,7 +231,8 @@ class SessionScene:
         self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
         self.recorder: Recorder | None = None
         scene = client.scene
-        self.grid = scene.add_grid("/grid", width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
+        self.grid = scene.add_grid("/grid", width=3.0 * size, height=3.0 * size,
+                                   cell_size=0.1 * size, section_size=0.5 * size)
         self.arm: ArmView | None = None
         self.ghost: ArmView | None = None
         if drawing is not None:
@@ -229,76 +241,77 @@ class SessionScene:
             self.ghost.visible = False
         zero = np.zeros((1, 2, 3), np.float32)
         self.ghost_skeleton = scene.add_line_segments(
-            "/ghost_skeleton", zero, GHOST_COLOR_RGB, thickness=0.006, visible=False
+            "/ghost_skeleton", zero, GHOST_COLOR_RGB, thickness=0.006 * size, visible=False
         )
         self.arm_skeleton = scene.add_line_segments(
-            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01, visible=drawing is None
+            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01 * size, visible=drawing is None
         )
-        self.path_line = scene.add_line_segments("/path/line", zero, PATH_COLOR, thickness=0.004)
+        self.path_line = scene.add_line_segments(
+            "/path/line", zero, PATH_COLOR, thickness=0.004 * size)
         self.unreachable = scene.add_point_cloud(
             "/path/unreachable", np.zeros((1, 3), np.float32), UNREACHABLE_COLOR,
-            point_size=0.012, point_shape="square", precision="float32", visible=False,
+            point_size=0.012 * size, point_shape="square", precision="float32", visible=False,
         )
         # small handles: the principal-axis arrows (0.15 m) and the unreachable marks reach
         # out of them
         self.start_handle = scene.add_transform_controls(
-            "/path/start", scale=0.08, disable_rotations=True, depth_test=False
+            "/path/start", scale=0.08 * size, disable_rotations=True, depth_test=False
         )
         self.end_handle = scene.add_transform_controls(
-            "/path/end", scale=0.08, disable_rotations=True, depth_test=False
+            "/path/end", scale=0.08 * size, disable_rotations=True, depth_test=False
         )
         self.axis_arrows = scene.add_arrows(
             "/path/axis", np.zeros((2, 2, 3), np.float32), AXIS_COLOR,
-            shaft_radius=0.004, head_radius=0.012, head_length=0.03,
+            shaft_radius=0.004 * size, head_radius=0.012 * size, head_length=0.03 * size,
         )
         self.workspace = scene.add_line_segments(
-            "/workspace", zero, WORKSPACE_COLOR, thickness=0.003, visible=False
+            "/workspace", zero, WORKSPACE_COLOR, thickness=0.003 * size, visible=False
         )
         points = np.zeros((1, 3), np.float32)
         self.tips = scene.add_point_cloud(
-            "/som/tips", points, (0, 0, 0), point_size=0.012, point_shape="circle",
+            "/som/tips", points, (0, 0, 0), point_size=0.012 * size, point_shape="circle",
             precision="float32",
         )
-        self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), thickness=0.002)
+        self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), thickness=0.002 * size)
         self.edge_mesh = scene.add_mesh_simple(
             "/som/edge_mesh", np.zeros((2, 3), np.float32), np.array([[0, 1, 1]], np.uint32),
             color=EDGE_MESH_COLOR, wireframe=True, visible=False,
         )
         self.wrist = scene.add_point_cloud(
-            "/som/wrist", points, (0, 0, 0), point_size=0.008, point_shape="circle",
+            "/som/wrist", points, (0, 0, 0), point_size=0.008 * size, point_shape="circle",
             precision="float32", visible=False,
         )
         self.wrist_edges = scene.add_line_segments(
-            "/som/wrist_edges", zero, (0, 0, 0), thickness=0.0015, visible=False
+            "/som/wrist_edges", zero, (0, 0, 0), thickness=0.0015 * size, visible=False
         )
         # the neighbourhood is drawn as the lattice edges among the neurons that moved (a
         # yellow mesh), so the neurons keep their own colours inside it
         self.neighbourhood = scene.add_line_segments(
-            "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, thickness=0.004, visible=False
+            "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, thickness=0.004 * size, visible=False
         )
         self.moves = scene.add_line_segments(
-            "/som/moves", zero, MOVE_COLOR, thickness=0.003, visible=False
+            "/som/moves", zero, MOVE_COLOR, thickness=0.003 * size, visible=False
         )
         self.target = scene.add_point_cloud(
-            "/som/target", points, TARGET_COLOR, point_size=0.016, point_shape="diamond",
+            "/som/target", points, TARGET_COLOR, point_size=0.024 * size, point_shape="sparkle",
             precision="float32", visible=False,
         )
         self.bmu = scene.add_point_cloud(
-            "/som/bmu", points, BMU_COLOR, point_size=0.02, point_shape="circle",
+            "/som/bmu", points, BMU_COLOR, point_size=0.02 * size, point_shape="circle",
             precision="float32",
         )
         self.trajectory_line = scene.add_line_segments(
-            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.003, visible=False
+            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.003 * size, visible=False
         )
         self.waypoints = scene.add_point_cloud(
-            "/trajectory/waypoints", points, TRAJECTORY_COLOR, point_size=0.008,
+            "/trajectory/waypoints", points, WAYPOINT_COLOR, point_size=0.012 * size,
             point_shape="diamond", precision="float32", visible=False,
         )
         self.reference = scene.add_line_segments(
-            "/track/reference", zero, REFERENCE_COLOR, thickness=0.004, visible=False
+            "/track/reference", zero, REFERENCE_COLOR, thickness=0.004 * size, visible=False
         )
         self.trail = scene.add_line_segments(
-            "/track/trail", zero, TRAIL_COLOR, thickness=0.012, visible=False
+            "/track/trail", zero, TRAIL_COLOR, thickness=0.012 * size, visible=False
         )
         self._group_of = {attr: g for g, attrs in SHOW_GROUPS.items() for attr in attrs}
         self._content: dict[str, bool] = {}
@@ -375,7 +388,7 @@ class SessionScene:
         self.path_line.points = np.stack([p0, p1])[None]
         self.start_handle.position = tuple(map(float, p0))
         self.end_handle.position = tuple(map(float, p1))
-        length = 0.15
+        length = 0.15 * self.size
         self.axis_arrows.points = np.array(
             [[p0, p0 + length * np.asarray(axis_start)], [p1, p1 + length * np.asarray(axis_end)]],
             np.float32,

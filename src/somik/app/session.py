@@ -295,7 +295,7 @@ class Session:
         options = self.options
         scene = SessionScene(
             self.client, self.arm.drawing, self.exp.chain.joint_names, self.view.shown,
-            options.max_stream_bytes_per_s / options.frame_rate_hz,
+            options.max_stream_bytes_per_s / options.frame_rate_hz, self.arm.setup.scale,
         )
 
         def on_drag(which: str):
@@ -500,6 +500,50 @@ class Session:
                 self._stop_recording()
         if html is not None:
             self._send("somik-replay.html", html)
+
+    def save_replay(self) -> None:
+        """Download the learning run as recorded (every frame of its timeline, at Replay's 1x)
+        and the tracking run on screen (at its own speed) as a self-contained HTML replay,
+        without having recorded: the scene is drawn frame by frame into a recording made for
+        it (the tab shows them pass), then as it was."""
+        self.streams.pause_learning()
+        self.streams.player.pause()
+        options = self.options
+        with self.lock:
+            exp, view = self.exp, self.view
+            timeline = exp.timeline
+            if timeline is None or len(timeline) < 2:
+                raise ConfigError("nothing learned to save yet: press Learn first")
+            if self.recorder is not None:
+                raise ConfigError("a recording is running: press Stop recording first")
+            step = 1.0 / options.replay_frames_per_s
+            recorder = Recorder(self.client, math.inf, options.max_recording_bytes, step)
+            kept = view.shown_iteration, view.play_t
+            self.scene.remove()  # re-create every node so the replay holds the scene
+            self.scene = self._build_scene()
+            self.scene.recorder = recorder
+            with self.scene.frame():
+                self._draw_path()
+            for k in range(len(timeline)):
+                view.shown_iteration = timeline.frame(k).iteration
+                with self.scene.frame():
+                    self._draw_lattice(False)
+                if recorder.full:
+                    break
+            if exp.trajectory is not None:
+                with self.scene.frame():
+                    self.scene.show_trajectory(exp.trajectory.p_tip)
+            if exp.result is not None:
+                for t in np.arange(0.0, float(exp.result.t[-1]) + step, step):
+                    view.play_t = float(t)
+                    with self.scene.frame():
+                        self._draw_track_frame()
+            html = recorder.html()
+            self.scene.recorder = None
+            view.shown_iteration, view.play_t = kept
+            self.report(Changed.LATTICE | Changed.TRAJECTORY | Changed.PATH,
+                        Shown.FRAME | Shown.PLAY_TIME)
+        self._send("somik-replay.html", html)
 
     def _stop_recording(self) -> None:
         self.recorder = None

@@ -26,9 +26,17 @@ class ExportTab:
         self.download_config = button(gui.add_button("Download config (TOML)"),
                                       ctl.download_config, "Download")
         self.upload = gui.add_upload_button("Load config", mime_type=".toml,text/plain")
+        self.save_replay = button(gui.add_button(
+            "Save replay (HTML)",
+            hint="Download the learning run (every recorded frame, at Replay's 1x) and the "
+            "tracking run on screen as one HTML page that replays them in any browser, "
+            "without somik; no need to record first",
+        ), ctl.save_replay, "Save replay")
         self.record = button(gui.add_button(
             "Record scene",
-            hint="Record the 3D scene; press again to download it as a self-contained HTML",
+            hint="Record what the 3D view shows from now on, at the pace it happens (a pause "
+            "longer than 1 s is kept as 1 s; the status line counts the seconds); press "
+            "again to stop and download it as one HTML page",
         ), ctl.toggle_record, "Record")
 
         def on_upload(file: Any) -> None:

@@ -129,7 +129,7 @@ class LearningTab:
         self.slow_steps = bind(gui.add_checkbox(
             "Slow steps", ctl.view.slow_steps,
             hint="Learn one iteration at a time, each on screen for a moment: the path sample "
-            "(black diamond), its best unit (red), the neighbourhood (yellow) and each "
+            "(black star), its best unit (red), the neighbourhood (yellow) and each "
             "neuron's move (brown lines); untick to go on at Lesson pace",
         ), ctl.set_slow_steps, "Slow steps")
         self.speed = bind(gui.add_slider(  # float-valued: see widgets.whole

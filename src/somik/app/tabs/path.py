@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from somik.experiment import Changed, Experiment
 
 from ..view import Shown
@@ -89,10 +91,10 @@ class PathTab:
         exp = self.ctl.exp
         path = exp.config.path
         binder = self.binder
-        binder.set(self.start, path.start)
-        binder.set(self.end, path.end)
-        binder.set(self.phi_start, path.phi_start_deg)
-        binder.set(self.phi_end, path.phi_end_deg)
+        binder.set(self.start, rounded(path.start, MM_TENTHS))
+        binder.set(self.end, rounded(path.end, MM_TENTHS))
+        binder.set(self.phi_start, rounded(path.phi_start_deg, DEG_HUNDREDTHS))
+        binder.set(self.phi_end, rounded(path.phi_end_deg, DEG_HUNDREDTHS))
         if self.tool_frame is not None:
             binder.set(self.tool_frame, exp.chain.tool_frame)
         self._show_orientation_inputs(exp)
@@ -108,9 +110,23 @@ class PathTab:
         rpy = exp.tool_rpy_deg()
         if rpy is not None:
             for handle, angles in zip((self.rpy_start, self.rpy_end), rpy, strict=True):
-                shown = tuple(round(float(a), 6) + 0.0 for a in angles)
+                shown = rounded(angles, DEG_HUNDREDTHS)
                 if handle.value != shown:
                     self.binder.set(handle, shown)
+
+
+MM_TENTHS = 4
+"""Decimals of a length in m shown in a field: 0.1 mm."""
+DEG_HUNDREDTHS = 2
+"""Decimals of an angle in degrees shown in a field: 0.01 deg."""
+
+
+def rounded(value: Any, digits: int) -> Any:
+    """``value`` (a number or a tuple of them) rounded to ``digits`` decimals for a field, -0
+    shown as 0 (a dragged handle's 1e-7 m off the plane is noise, not a number to read)."""
+    if isinstance(value, tuple | list | np.ndarray):
+        return tuple(round(float(v), digits) + 0.0 for v in value)
+    return round(float(value), digits) + 0.0
 
 
 def path_info(exp: Experiment) -> str:

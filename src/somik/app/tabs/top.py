@@ -53,7 +53,7 @@ LEGEND = "\n".join((
     "neighbours",
     f"- {_mark('#ff0000')} red dot: the **best-matching unit** (BMU) of the last step",
     f"- {_mark('#ffc800', '▦')} yellow mesh: its **neighbourhood**, the neurons the step moved",
-    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for (the "
+    f"- {_mark('#000000', '✦')} black star: the path point the neurons competed for (the "
     "sample X of eq. (7))",
     f"- {_mark('#aa5a00', '━')} brown lines: each neuron's move since the lattice drawn before "
     "(one step at a time under *Slow steps* and early at lesson pace)",
@@ -61,7 +61,8 @@ LEGEND = "\n".join((
     f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
     "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
     "the tool's z axis; turn a handle to turn it)",
-    f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
+    f"- {_mark('#000000', '◆')} black diamonds joined by a {_mark('#145adc', '━')} blue line: "
+    "the learned **waypoints** (readout)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
     "in the arm plane",
     "- the solid arm: posed at the best unit while learning (Show > *Arm while learning*: "
