@@ -94,8 +94,8 @@ def test_schedule_sets_its_length_unless_iterations_given(tmp_path: Path) -> Non
     assert (unsuitable.sampling, unsuitable.seed) == ("cycle", 4)  # the whole preset
     assert effective_config(SomikConfig(), schedule="fast", iterations=77).learning.iterations == 77
     table = tmp_path / "s.toml"
-    table.write_text("[[schedule]]\nuntil = 50\nradius = 2\nalpha = 0.3\n"
-                     "[[schedule]]\nuntil = 80\nradius = 0\nalpha = 0.1\n")
+    table.write_text("[[schedule]]\nuntil = 50\nN = 2\nalpha = 0.3\n"
+                     "[[schedule]]\nuntil = 80\nN = 0\nalpha = 0.1\n")
     cfg = effective_config(SomikConfig(), schedule=str(table))
     assert [p.until for p in cfg.learning.schedule] == [50, 80]
     assert cfg.learning.iterations == 80

@@ -43,9 +43,9 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     write("corrupt.toml", "[learning\nrows = 3\n")
     write("unknown.toml", "[learning]\nrowz = 3\n")
     write("badgain.toml", "[tracking]\nkp = -1\n")
-    write("nonincreasing.toml", "[[schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n"
-          "[[schedule]]\nuntil = 5\nradius = 0\nalpha = 0.5\n")
-    write("alpha0.toml", "[[schedule]]\nuntil = 10\nradius = 1\nalpha = 0\n")
+    write("nonincreasing.toml", "[[schedule]]\nuntil = 10\nN = 1\nalpha = 0.5\n"
+          "[[schedule]]\nuntil = 5\nN = 0\nalpha = 0.5\n")
+    write("alpha0.toml", "[[schedule]]\nuntil = 10\nN = 1\nalpha = 0\n")
     write("notxml.urdf", "this is not xml")
     write("truncated.urdf", bundled_urdf().read_text(encoding="utf-8")[:3000])
     write("fixed.urdf", '<robot name="r"><link name="a"/><link name="b"/><joint name="j" '

@@ -60,7 +60,7 @@ value = st.one_of(
     st.dictionaries(st.text(max_size=6), leaf, max_size=3),
 )
 phase_row = st.dictionaries(
-    st.sampled_from(["until", "radius", "alpha", "until", "radius", "alpha", "extra"]),
+    st.sampled_from(["until", "N", "alpha", "until", "N", "alpha", "radius", "extra"]),
     numbers, max_size=4,
 )
 
@@ -172,16 +172,16 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("[learning]\niterations = 0\n", "learning.iterations must be an integer in [1, "),
         ("[learning]\nrows = 101\ncols = 100\n", f"at most {MAX_NEURONS} are allowed"),
         ("[learning]\nrows = true\n", "learning.rows must be an integer, got True"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0\n", "alpha must be in (0, 1]"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = nan\n",
+        ("[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = 0\n", "alpha must be in (0, 1]"),
+        ("[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = nan\n",
          "schedule alpha must be a finite number"),
-        ("[[learning.schedule]]\nuntil = 0\nradius = 1\nalpha = 0.5\n",
+        ("[[learning.schedule]]\nuntil = 0\nN = 1\nalpha = 0.5\n",
          "until must be in [1, 10000000]"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n"
-         "[[learning.schedule]]\nuntil = 10\nradius = 1\nalpha = 0.5\n",
+        ("[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = 0.5\n"
+         "[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = 0.5\n",
          "schedule rows must have increasing until: row 2 has until=10 after 10"),
-        ("[[learning.schedule]]\nuntil = 10\nradius = 1\n",
-         "missing key alpha in [learning.schedule[0]]; each needs until, radius, alpha"),
+        ("[[learning.schedule]]\nuntil = 10\nN = 1\n",
+         "missing key alpha in [learning.schedule[0]]; each needs until, N, alpha"),
         ("[path]\nstart = [0.1, 0.0, inf]\n", "path.start must be a finite number, got inf"),
         ('[path]\nend = "far"\n', "path.end must be an array"),
         ("[path]\nend = [1.0, 2.0]\n", "path.end must have 3 values, got 2"),
@@ -196,7 +196,7 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
         ("learning = 3\n", "learning must be a table, got 3"),
         ("[robot]\nurdf = 3\n", "robot.urdf must be a string"),
         ("[learning]\nrows = \n", "not valid TOML"),
-        ("[[learning.schedule]]\nuntil = 5635707876\nradius = 0\nalpha = 1\n",
+        ("[[learning.schedule]]\nuntil = 5635707876\nN = 0\nalpha = 1\n",
          "schedule until must be in [1, 10000000] (an iteration), got 5635707876"),
     ],
 )
@@ -212,8 +212,8 @@ def test_unknown_keys_are_named_and_valid_ones_listed() -> None:
         loads_config("[learning]\nrows = 4\nlatice = 3\nspeed = 1\n")
     assert str(info.value).startswith("unknown keys latice, speed in [learning]; valid keys: rows")
     with pytest.raises(ConfigError, match=r"unknown key colour in \[learning.schedule\[1\]\]"):
-        loads_config("[[learning.schedule]]\nuntil = 5\nradius = 0\nalpha = 1\n"
-                     "[[learning.schedule]]\nuntil = 9\nradius = 0\nalpha = 1\ncolour = 2\n")
+        loads_config("[[learning.schedule]]\nuntil = 5\nN = 0\nalpha = 1\n"
+                     "[[learning.schedule]]\nuntil = 9\nN = 0\nalpha = 1\ncolour = 2\n")
 
 
 def test_partial_config_takes_defaults_everywhere_else() -> None:

@@ -100,7 +100,7 @@ def test_with_schedule_takes_a_preset_whole_or_a_files_rows(tmp_path) -> None:
     base = LearningConfig(seed=2)
     assert with_schedule(base, "unsuitable") == apply_preset(base, "unsuitable")
     f = tmp_path / "s.toml"
-    f.write_text("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n")
+    f.write_text("[[schedule]]\nuntil = 10\nN = 2\nalpha = 0.5\n")
     cycled = dataclasses.replace(base, sampling="cycle")
     mine = with_schedule(cycled, f)
     assert mine == dataclasses.replace(cycled, schedule=(Phase(10, 2.0, 0.5),), iterations=10)
@@ -121,8 +121,8 @@ def test_load_schedule_from_preset_and_toml(tmp_path) -> None:
     assert load_schedule("fast") == PRESETS["fast"].phases
     plain = tmp_path / "plain.toml"
     plain.write_text(
-        "[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n"
-        "[[schedule]]\nuntil = 30\nradius = 0\nalpha = 0.1\n"
+        "[[schedule]]\nuntil = 10\nN = 2\nalpha = 0.5\n"
+        "[[schedule]]\nuntil = 30\nN = 0\nalpha = 0.1\n"
     )
     assert load_schedule(plain) == (Phase(10, 2.0, 0.5), Phase(30, 0.0, 0.1))
     nested = tmp_path / "config.toml"
@@ -133,10 +133,10 @@ def test_load_schedule_from_preset_and_toml(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("[[schedule]]\nuntil = 10\nradius = 2\n", "missing alpha"),
-        ("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\nbeta = 1\n", "unknown beta"),
-        ("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 1.5\n", r"alpha must be in \(0, 1\]"),
-        ("[[schedule]]\nuntil = 10\nradius = 'x'\nalpha = 0.5\n", "radius N must be a number"),
+        ("[[schedule]]\nuntil = 10\nN = 2\n", "missing alpha"),
+        ("[[schedule]]\nuntil = 10\nN = 2\nalpha = 0.5\nbeta = 1\n", "unknown beta"),
+        ("[[schedule]]\nuntil = 10\nN = 2\nalpha = 1.5\n", r"alpha must be in \(0, 1\]"),
+        ("[[schedule]]\nuntil = 10\nN = 'x'\nalpha = 0.5\n", "radius N must be a number"),
         ("[learning]\nrows = 5\n", "no \\[\\[schedule\\]\\]"),
         ("schedule = [", "not valid TOML"),
         ("schedule = 3\n", "array of tables"),
@@ -154,3 +154,17 @@ def test_unknown_name_lists_the_presets(tmp_path) -> None:
     with pytest.raises(ScheduleError, match="paper, fast, unsuitable") as info:
         load_schedule(tmp_path / "missing.toml")
     assert "\n" not in str(info.value)
+
+
+def test_the_toml_key_of_n_is_n_and_the_old_radius_is_read_with_a_note(tmp_path) -> None:
+    from somik.config import SomikConfig, dumps_config, loads_config
+
+    text = dumps_config(SomikConfig())
+    assert "\nN = 20.0\n" in text and "radius" not in text
+    with pytest.warns(FutureWarning, match=r"key radius is now N \(the same value\)"):
+        old = loads_config(text.replace("\nN = ", "\nradius = "))
+    assert old == SomikConfig()
+    f = tmp_path / "old.toml"
+    f.write_text("[[schedule]]\nuntil = 10\nradius = 2\nalpha = 0.5\n")
+    with pytest.warns(FutureWarning, match="schedule row 1"):
+        assert load_schedule(str(f)) == (Phase(10, 2.0, 0.5),)

@@ -100,3 +100,19 @@ def test_bad_trials_is_a_notification_and_nothing_runs(app: App) -> None:
         assert not panel.running and panel.best is None
     finally:
         probe.close()
+
+
+def test_a_fractional_n_is_explained_and_a_whole_one_needs_nothing() -> None:
+    import dataclasses
+
+    from somik.app.tabs.tune import fractional_n_note
+    from somik.config import LearningConfig, Phase
+
+    learning = LearningConfig()
+    assert fractional_n_note(learning) == ""  # Table 1: whole numbers
+    tuned = dataclasses.replace(learning, schedule=(Phase(100, 14.59, 0.3), Phase(200, 0.0, 0.1)),
+                                iterations=200)
+    note = fractional_n_note(tuned)
+    assert "neighbourhood_n = width" in note and "N = 14.59 as 14" in note
+    gaussian = dataclasses.replace(tuned, neighbourhood="gaussian")
+    assert "as it is" in fractional_n_note(gaussian)

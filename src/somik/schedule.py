@@ -53,6 +53,7 @@ from somik.config import (
     decode_text,
     parse_toml,
     read_user_file,
+    renamed_keys,
 )
 from somik.errors import ConfigError, ScheduleError
 
@@ -202,13 +203,14 @@ def _rows_from_toml(where: str, rows: object) -> tuple[Phase, ...]:
         raise ScheduleError(f"{where}: schedule must be an array of tables [[schedule]]")
     phases = []
     for k, row in enumerate(rows, start=1):
+        row = renamed_keys(Phase, row, f"{where}: schedule row {k}")  # N, or the old radius
         keys = set(row)
         if keys != {"until", "radius", "alpha"}:
-            missing = sorted({"until", "radius", "alpha"} - keys)
+            missing = sorted({"until", "N", "alpha"} - {"N" if x == "radius" else x for x in keys})
             unknown = sorted(keys - {"until", "radius", "alpha"})
             what = f"missing {', '.join(missing)}" if missing else f"unknown {', '.join(unknown)}"
             raise ScheduleError(
-                f"{where}: schedule row {k} has {what}; each row needs until, radius, alpha"
+                f"{where}: schedule row {k} has {what}; each row needs until, N, alpha"
             )
         try:
             phases.append(Phase(row["until"], row["radius"], row["alpha"]))
@@ -222,7 +224,7 @@ def load_schedule(preset_or_path: str | os.PathLike[str]) -> tuple[Phase, ...]:
     or the phases of a TOML file.
 
     The file holds ``[[schedule]]`` tables (or ``[[learning.schedule]]``, as in a whole somik
-    config), each with ``until``, ``radius`` and ``alpha``.
+    config), each with ``until``, ``N`` and ``alpha`` (an old file's ``radius`` is read as N).
     """
     text = os.fspath(preset_or_path)
     if text in PRESETS:

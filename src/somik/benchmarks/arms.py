@@ -16,7 +16,8 @@ of the arm, and this prints:
   the peak motor torque against the URDF's effort limit, the control periods beyond a velocity
   limit, the time with a joint on a stop.
 
-The bundled arm tracks the paper's own path and refined readout with the paper's gains.
+The bundled arm tracks the paper's own path and refined readout with somik's gains for it
+(Kp 2000, Kd 20; the paper names none).
 """
 
 from __future__ import annotations
@@ -120,7 +121,7 @@ def run(quick: bool = False) -> dict[str, float]:
     line = np.array([config.path.start, config.path.end])
     result = simulate(bundled, trajectory, config.tracking, config.motors, p_world_line=line)
     print(f"bundled arm, 4 joints (planar SOM): {base * 1e6:.1f} us per iteration")
-    print(f"  paper's path, refined readout, paper's gains: tip up to "
+    print(f"  paper's path, refined readout, somik's gains for it: tip up to "
           f"{result.metrics['tip_line_deviation_max_m'] * 1e3:.3g} mm from the line (its "
           f"start is out of reach); {_limits_line(result, bundled)}")
     figures["bundled_peak_torque_ratio"] = result.metrics["peak_torque_ratio"]

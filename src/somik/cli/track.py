@@ -78,8 +78,9 @@ def track(
     """Simulate the arm's DC-motor joints under PD (or computed-torque) control along a joint
     trajectory.
 
-    Options left out come from --config if given, else the defaults named below (the paper's
-    Fig. 7 set-up: maxon RE 30 motors behind 100:1 gears). Without --trajectory the path is
+    Options left out come from --config if given, else the defaults named below (somik's set-up for
+    the bundled arm: maxon RE 30 motors behind 100:1 gears, Kp 2000, Kd 20; the paper's Fig. 7 says
+    only that a DC motor under PD control drives each joint). Without --trajectory the path is
     learned first (the path, learning and readout options) and its readout is tracked.
 
     Args:

@@ -17,7 +17,7 @@ names it and lists the valid keys)::
     [learning]   rows, cols, iterations, seed, sampling, cycle_samples, distance,
                  neighbourhood, neighbourhood_n, realisation, damping, orient,
                  orientation_weight_m_per_rad
-    [[learning.schedule]]  until, radius, alpha   (one table per phase)
+    [[learning.schedule]]  until, N, alpha   (one table per phase; the old key radius is read too)
     [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
     [tracking]   controller, duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
                  bandwidth_hz, damping_ratio, profile, ramp_fraction, waypoint_timing,
@@ -94,8 +94,10 @@ from somik.config.toml import (
     load_config,
     loads_config,
     parse_toml,
+    renamed_keys,
     save_config,
     toml_depth,
+    toml_key,
 )
 from somik.errors import ConfigError
 
@@ -152,8 +154,10 @@ __all__ = [
     "parse_toml",
     "per_joint",
     "read_user_file",
+    "renamed_keys",
     "save_config",
     "toml_depth",
+    "toml_key",
     "usable_cores",
     "write_output",
 ]

@@ -59,8 +59,9 @@ PAPER_DRIVE: dict[str, tuple[float, ...]] = {
     "kp": (2000.0,),
     "kd": (20.0,),
 }
-"""What :data:`DERIVED` means for the bundled arm of the paper: its RE 30 motors' 100:1
-gearboxes and the gains of the paper's Fig. 7 experiment (Kp 2000 N m/rad, Kd 20 N m s/rad)."""
+"""What :data:`DERIVED` means for the bundled arm of the paper: somik's own drive for it (the
+paper says only that a DC motor under a PD compensator drives each joint and names no motor,
+gear or gain): maxon RE 30 motors behind 100:1 gearboxes, Kp 2000 N m/rad, Kd 20 N m s/rad."""
 
 
 def is_derived(value: tuple[float, ...]) -> bool:

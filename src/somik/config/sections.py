@@ -402,19 +402,20 @@ class TrackingConfig:
     """Settling band: the tool tip stays within this distance of where it comes to rest, m."""
     kp: tuple[float, ...] = DERIVED
     """Proportional gain per joint, N m/rad at the joint (one value for all, or one per joint;
-    none, or the option alone: from the arm). From the arm: the paper's 2000 for the bundled arm
+    none, or the option alone: from the arm). From the arm: somik's 2000 for the bundled arm (the
+    paper names no gain)
     (with Kd and its motors, natural frequencies of 14-37 Hz and damping ratios of 0.67-1.8
     along the path: good, not perfect, tracking of the refined readout, about 1 deg RMS, and a
     visible lag and blur on a jerky one); for any other arm J w^2, with J the joint's largest
     effective inertia along the reference (rotor included) and w = 2 pi times the bandwidth."""
     kd: tuple[float, ...] = DERIVED
-    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint;
-    none, or the option alone: from the arm); the motor's back-EMF adds its own damping. From
-    the arm: the paper's 20 for the bundled arm; for any other arm the damping that, with the
-    motor's, gives the damping ratio: 2 ratio sqrt(Kp J) less the motor's (at least 0)."""
+    """Derivative gain per joint, N m s/rad at the joint (one value for all, or one per joint; none,
+    or the option alone: from the arm); the motor's back-EMF adds its own damping. From the arm:
+    somik's 20 for the bundled arm (the paper names no gain); for any other arm the damping that,
+    with the motor's, gives the damping ratio: 2 ratio sqrt(Kp J) less the motor's (at least 0)."""
     bandwidth_hz: float = 15.0
     """Natural frequency of each joint's PD loop, Hz, when Kp is from the arm (not the bundled
-    arm, whose gains are the paper's)."""
+    arm, whose gains are somik's 2000 and 20)."""
     damping_ratio: float = 1.0
     """Damping ratio of each joint's PD loop (motor damping included) when Kd is from the arm
     (not the bundled arm)."""
@@ -483,14 +484,14 @@ class TrackingConfig:
 class MotorConfig:
     """A DC motor with gearbox at each joint (one value for all joints, or one per joint).
 
-    Defaults: maxon RE 30, 60 W, graphite brushes, 24 V winding (order no. 310007; maxon catalogue
-    data: terminal resistance 0.611 ohm, torque constant 25.9 mN m/A, speed constant 369 rpm/V,
-    rotor inertia 33.3 g cm^2, no-load 8810 rpm at 88 mA, mechanical time constant 3.05 ms),
+    Defaults (somik's choice: the paper says only that a DC motor drives each joint and names no
+    motor or gear): maxon RE 30, 60 W, graphite brushes, 24 V winding (order no. 310007; maxon
+    catalogue data: terminal resistance 0.611 ohm, torque constant 25.9 mN m/A, speed constant 369
+    rpm/V, rotor inertia 33.3 g cm^2, no-load 8810 rpm at 88 mA, mechanical time constant 3.05 ms),
     behind an ideal (lossless, backlash-free) planetary gearbox whose ratio is the arm's: for the
-    bundled arm 100:1, 5.2 N m continuous and 9.3 rad/s no-load at the joint, the size of drive
-    for the paper's 1 m, 2 kg arm; for another arm the ratio that makes the no-load speed its
-    URDF's velocity limit. The current is limited so that the torque stays within the URDF's
-    effort limit.
+    bundled arm 100:1, 5.2 N m continuous and 9.3 rad/s no-load at the joint, the size of drive for
+    the bundled 0.97 m arm; for another arm the ratio that makes the no-load speed its URDF's
+    velocity limit. The current is limited so that the torque stays within the URDF's effort limit.
     """
 
     gear_ratio: tuple[float, ...] = DERIVED

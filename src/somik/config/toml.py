@@ -7,11 +7,12 @@ import os
 import tomllib
 import types
 import typing
+import warnings
 from pathlib import Path
 from typing import Any, Literal
 
 from somik.config.files import decode_text, read_user_file, write_output
-from somik.config.sections import BOOL_CHOICES, SomikConfig
+from somik.config.sections import BOOL_CHOICES, Phase, SomikConfig
 from somik.errors import ConfigError, SomikError
 
 MAX_CONFIG_BYTES = 1_000_000
@@ -80,25 +81,53 @@ def _coerce(where: str, tp: Any, value: Any) -> Any:
     return value
 
 
+TOML_KEYS: dict[type, dict[str, str]] = {Phase: {"radius": "N"}}
+"""Fields written under another key in TOML: a schedule row's N(t) is ``N`` (Table 1's name:
+``learning.neighbourhood_n`` says whether it is the region's width, radius or area; the field's
+old key ``radius`` said one of them). The old key is still read, with a one-line note."""
+
+
+def toml_key(cls: type, name: str) -> str:
+    """The TOML key of field ``name`` of ``cls``."""
+    return TOML_KEYS.get(cls, {}).get(name, name)
+
+
+def renamed_keys(cls: type, data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` with its TOML keys read as field names (an old key accepted, with a note)."""
+    keys = TOML_KEYS.get(cls)
+    if not keys:
+        return data
+    data = dict(data)
+    for name, key in keys.items():
+        if key in data:
+            data[name] = data.pop(key)
+        elif name in data:
+            warnings.warn(f"[{where}] key {name} is now {key} (the same value); "
+                          f"write {key} = {data[name]!r}", FutureWarning, stacklevel=4)
+    return data
+
+
 def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
     hints = typing.get_type_hints(cls)
+    data = renamed_keys(cls, data, where)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(
             f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} in "
-            f"[{where or 'top level'}]; valid keys: {', '.join(names)}"
+            f"[{where or 'top level'}]; valid keys: "
+            f"{', '.join(toml_key(cls, n) for n in names)}"
         )
     kwargs = {
         k: _coerce(f"{where}.{k}" if where else k, hints[k], v) for k, v in data.items()
     }
     required = [f.name for f in dataclasses.fields(cls)
                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
-    missing = [name for name in required if name not in data]
+    missing = [toml_key(cls, name) for name in required if name not in data]
     if missing:  # Phase rows have no defaults
         raise ConfigError(
             f"missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} in [{where}]; "
-            f"each needs {', '.join(required)}"
+            f"each needs {', '.join(toml_key(cls, n) for n in required)}"
         )
     return cls(**kwargs)
 
@@ -227,7 +256,8 @@ def dumps_config(config: SomikConfig) -> str:
                 lines.append(f"[[{section.name}.{name}]]")
                 for f in dataclasses.fields(row):
                     where = f"{section.name}.{name}.{f.name}"
-                    lines.append(f"{f.name} = {_toml_value(getattr(row, f.name), where)}")
+                    key = toml_key(type(row), f.name)
+                    lines.append(f"{key} = {_toml_value(getattr(row, f.name), where)}")
                 lines.append("")
     return "\n".join(lines)
 

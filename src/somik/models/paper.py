@@ -1,9 +1,11 @@
-"""Which arm the paper's drive belongs to: the one place that tells the bundled arm apart.
+"""Which arm somik's own drive belongs to: the one place that tells the bundled arm apart.
 
-The paper's Fig. 7 experiment drives its arm with maxon RE 30 motors through 100:1 gearboxes
-under Kp 2000 N m/rad and Kd 20 N m s/rad (:data:`~somik.config.PAPER_DRIVE`). Those are the
-bundled arm's own motors and gains: :func:`paper_drive` gives them for that arm and nothing for
-any other, whose drive the tracking derives from its URDF (:func:`somik.tracking.resolve_drive`).
+The paper's Fig. 7 experiment drives each joint by a DC motor under a PD compensator and names no
+motor, gear or gain; somik drives the bundled arm with maxon RE 30 motors through 100:1 gearboxes
+under Kp 2000 N m/rad and Kd 20 N m s/rad (:data:`~somik.config.PAPER_DRIVE`), its own choice. Those
+are the bundled arm's own motors and gains: :func:`paper_drive` gives them for that arm and nothing
+for any other, whose drive the tracking derives from its URDF
+(:func:`somik.tracking.resolve_drive`).
 """
 
 from __future__ import annotations

@@ -1,13 +1,14 @@
 """The motors and gains of a tracking run, and the control rate they need.
 
 The arm's own motors and gains (:func:`resolve_drive`). The gear ratios, Kp and Kd may be left to
-the arm (:data:`~somik.config.DERIVED`, the default). The bundled arm of the paper then has the
-paper's set-up (RE 30 through 100:1, Kp 2000, Kd 20: :data:`~somik.config.PAPER_DRIVE`); any
+the arm (:data:`~somik.config.DERIVED`, the default). The bundled arm of the paper then has
+somik's set-up for it (RE 30 through 100:1, Kp 2000, Kd 20: :data:`~somik.config.PAPER_DRIVE`;
+the paper names no motor, gear or gain); any
 other arm gets, per joint, the gear ratio at which the motor's no-load speed is the URDF's
 velocity limit, and PD gains that give every joint the same natural frequency
 ``tracking.bandwidth_hz`` and damping ratio ``tracking.damping_ratio`` at its largest effective
 inertia along the reference, ``1 / (M^-1)_ii`` with the rotors in ``M``. (The bundled arm's URDF
-gives 12 N m, its gearboxes' continuous rating, as the effort limit; the paper's gains ask for
+gives 12 N m, its gearboxes' continuous rating, as the effort limit; those gains ask for
 up to 29 N m on the refined readout and 130 N m on the waypoints (seed 0), so its runs now reach the
 limit: 3 % and 29 % of the time; the figures keep their contrast, see docs/algorithm.md.)
 """
@@ -169,7 +170,7 @@ def resolve_drive(
 
     Values given in the configuration are used as they are; values left to the arm
     (:data:`~somik.config.DERIVED`) are the arm's own where it has them
-    (:func:`somik.models.paper.paper_drive`: the paper's RE 30 motors through 100:1, Kp 2000,
+    (:func:`somik.models.paper.paper_drive`: somik's RE 30 motors through 100:1, Kp 2000,
     Kd 20 for the bundled arm), else derived from its URDF:
 
     - gear ratio: :func:`derived_gear_ratio` (no-load speed = the URDF velocity limit);

@@ -33,6 +33,21 @@ PLOT_COLORS = ("#1f77b4", "#d62728")
 """Strokes of the objective per trial and of the best so far."""
 
 
+def fractional_n_note(learning: LearningConfig) -> str:
+    """What a tuned, fractional N means under ``learning``'s region and reading of N(t)."""
+    if all(float(p.radius).is_integer() for p in learning.schedule):
+        return ""
+    if learning.neighbourhood == "gaussian":
+        return "N need not be whole: the Gaussian region's width follows it as it is."
+    return (
+        f"N need not be whole: it sets the region's radius (learning.neighbourhood_n = "
+        f"{learning.neighbourhood_n}: the radius is N / 2 for a width), and a neuron moves when "
+        "its lattice distance from the best unit is within it, so a fractional N moves the "
+        "same neurons as a whole N that reaches the same lattice distances (under width, "
+        "N = 14.59 as 14)."
+    )
+
+
 class TuneFolder:
     """The Tune folder's widgets and the search they run.
 
@@ -197,13 +212,17 @@ class TuneFolder:
             self.info.content = f"search {verb}: no trial completed"
             return
         self._show_best(best)
-        weights = tune.importance(study)
         lines = [
             f"search {verb}: {done} trials; best **{best.value:.4g}** (trial {best.number})"
         ]
+        least = self.s.options.importance_trials
+        weights = tune.importance(study) if done >= least else {}
         if weights:
             lines.append("What mattered (Optuna importance): " + ", ".join(
                 f"{label} {value:.2f}" for label, value in list(weights.items())[:3]))
+        elif done < least:
+            lines.append(f"What mattered is shown after {least} trials or more (over {done} "
+                         "it would mean little)")
         self.info.content = "  \n".join(lines)
 
     def _on_trial(self, report: tune.TrialReport) -> None:
@@ -238,5 +257,6 @@ class TuneFolder:
             f"{q.within_1cm:.1f} / {q.neurons} waypoints within 1 cm, spacing CV "
             f"{q.spacing_cv:.3g}, {q.dead_units:.1f} dead units (means over the seeds)\n\n"
             + tune.schedule_markdown(best.learning.schedule)
+            + "\n" + fractional_n_note(best.learning)
         )
         self.use_best.disabled = False
