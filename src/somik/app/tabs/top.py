@@ -64,7 +64,9 @@ LEGEND = "\n".join((
     f"- {_mark('#000000', '◆')} black diamonds joined by a {_mark('#145adc', '━')} blue line: "
     "the learned **waypoints** (readout)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
-    "in the arm plane",
+    "in the arm plane: its outer edge, and near the shoulder its inner edge (in each direction "
+    "from the shoulder, the nearest the tip comes; its spikes are the grid of joint angles it "
+    "is sampled on, 25 per joint)",
     "- the solid arm: posed at the best unit while learning (Show > *Arm while learning*: "
     "hidden), at the real pose while a tracking run plays",
     f"- {_mark('#5a96ff', '▮')} translucent blue arm: the **ghost**, the reference pose at "
