@@ -214,7 +214,7 @@ class Session:
         view, streams, recorder = self.view, self.streams, self.recorder
         tune = self.tabs.learning.tune
         return Activity(
-            learning=streams.learner.running, simulating=streams.simulating,
+            learning=streams.learning, simulating=streams.simulating,
             playing=view.playing, play_t=view.play_t, replaying=view.replaying,
             shown_iteration=view.shown_iteration,
             recording_s=None if recorder is None else recorder.duration_s,

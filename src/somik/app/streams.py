@@ -83,6 +83,8 @@ class Streams:
         self._held = 0
         self.simulating = False
         """A tracking simulation is running (Track pressed, its run not yet shown)."""
+        self.learning = False
+        """Learn was pressed and the learning stream not paused since (it may be finishing)."""
 
         def loop(kind: str, frame) -> FrameLoop:
             return FrameLoop(f"somik-{kind}-{name}", frame, options.frame_rate_hz,
@@ -98,6 +100,7 @@ class Streams:
 
     def pause_learning(self) -> None:
         """Stop the learning stream and a replay (never call it holding ``lock``)."""
+        self.learning = False
         self.learner.pause()
         self.replayer.pause()
 
@@ -131,8 +134,9 @@ class Streams:
             host.view.shown_iteration = None
             changed = host.exp.learn(restart=restart)
             self.plan_pace()
-            self.learner.resume()  # its first frame waits for the lock
+            self.learning = True  # said at once; the stream starts next
             host.report(changed)
+        self.learner.resume()
 
     def pause(self) -> None:
         """Stop learning where it is (before the next frame); the paused lattice is drawn and
@@ -237,6 +241,7 @@ class Streams:
                 f"learning time must be an iteration in [0, {total}], got {iteration!r}"
             )
         if self.learner.running:
+            self.learning = False
             self.learner.pause()
             with host.lock:
                 host.report(host.exp.read_out())
@@ -267,6 +272,7 @@ class Streams:
                 host.view.replaying = False
                 host.report(Changed.STATUS, Shown.REPLAYING)
             return
+        self.learning = False
         self.learner.pause()
         with host.lock:
             timeline = host.exp.timeline
