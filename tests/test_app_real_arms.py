@@ -135,7 +135,7 @@ def test_a_pose_arms_handles_turn_the_tool_orientation() -> None:
             assert panels.path.rpy_start.visible and panels.path.rpy_end.visible
             assert not panels.path.phi_start.visible and not panels.path.phi_end.visible
             np.testing.assert_allclose(rpy_deg_to_matrix(panels.path.rpy_end.value), ends[1],
-                                       atol=1e-5)
+                                       atol=3e-4)  # the field shows 0.01 deg (1.7e-4 rad)
             assert "kept along the path" in panels.path.path_info.content
             # turn the end handle to roll 180, pitch 0, yaw 90 (tool pointing down)
             assert wait(lambda: "/path/end" in probe.node_owner)
@@ -181,8 +181,8 @@ def test_a_pose_arms_tool_orientation_is_typed_in_degrees() -> None:
             panels.path.rpy_start.value = (0.0, 5000.0, 0.0)  # past ten turns
             assert wait(lambda: len(probe.notifications) > before)
             assert "within +-3600 deg" in probe.notifications[-1][1]
-            assert wait(lambda: np.allclose(panels.path.rpy_start.value,
-                                            session.exp.config.path.rpy_start_deg, atol=1e-5))
+            assert wait(lambda: np.allclose(panels.path.rpy_start.value,  # shown to 0.01 deg
+                                            session.exp.config.path.rpy_start_deg, atol=0.005))
             assert session.exp.config.path.rpy_end_deg == (180.0, 0.0, 90.0)
             panels.learning.learning_options["orient"].value = "none"
             assert wait(lambda: session.exp.config.learning.orient == "none")
