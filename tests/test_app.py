@@ -141,7 +141,7 @@ def test_learn_streams_frames_and_pause_stops_within_a_frame(tab: Tab) -> None:
     assert 0 < frozen < s.exp.engine.total
     time.sleep(0.1)
     assert s.exp.engine.iteration == frozen
-    assert s.exp.status == f"paused at iteration {frozen}"
+    assert s.status_text().startswith(f"paused at iteration {frozen} of")
     # Pause takes effect inside the frame in flight, at the engine's next slice (a frame of a
     # large lattice lasts seconds), so the lattice need not stop on a frame boundary
     assert s.exp.trajectory is not None  # a paused lattice is read out (Track can use it)
@@ -567,7 +567,8 @@ def test_load_config_upload(tab: Tab) -> None:
     assert panels.top.status.content.startswith("**somik**: learned")
     assert "[robot] section was ignored" in upload("lesson.toml", text.encode())
     # the status line tells the new, unlearned lattice, not the run before it
-    assert panels.top.status.content == "**somik**: loaded lesson.toml"
+    assert panels.top.status.content == (
+        "**somik**: not learned yet (loaded lesson.toml): press Learn")
     assert s.exp.config.learning.rows == 5 and s.exp.config.learning.cols == 7
     learning = panels.learning
     assert learning.rows.value == 5 and learning.cols.value == 7 and learning.seed.value == 3
@@ -593,7 +594,16 @@ def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
     press(panels.export.record)
     assert panels.export.record.label == "Record scene"
-    html = tab.downloads["somik-replay.html"].decode()
+    payload = replay_payload(tab.downloads["somik-replay.html"])
+    names = [m.get("name") for _, m in payload["messages"]]
+    assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
+    assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
+    assert payload["durationSeconds"] > 0.1
+
+
+def replay_payload(content: bytes) -> dict:
+    """The recording embedded in a downloaded HTML replay (viser's serialized messages)."""
+    html = content.decode()
     assert html.startswith("<!doctype html>")
     marker = 'window.__VISER_EMBED_DATA__="'
     start = html.index(marker) + len(marker)
@@ -601,11 +611,30 @@ def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     inner_size = int.from_bytes(data[:8], "little")
     inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=inner_size)
     n = int.from_bytes(inner[:8], "little")
-    payload = msgspec.msgpack.decode(inner[8 : 8 + n])
+    return msgspec.msgpack.decode(inner[8 : 8 + n])
+
+
+def test_save_replay_holds_the_whole_learning_and_tracking_run_without_recording(
+    tab: Tab,
+) -> None:
+    s, panels = tab.session, tab.panels
+    press(panels.export.save_replay)  # nothing learned yet: one line says so
+    assert "press Learn first" in tab.notes[-1][1]
+    short_learning(tab)
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    press(panels.export.save_replay)
+    payload = replay_payload(tab.downloads["somik-replay.html"])
     names = [m.get("name") for _, m in payload["messages"]]
-    assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
-    assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
-    assert payload["durationSeconds"] > 0.1
+    frames = len(s.exp.timeline)
+    assert names.count("/som/tips") >= frames  # every recorded lattice
+    assert names.count("/track/trail") >= 5  # the tracking run, played
+    # at Replay's 1x: 25 frames a second, the learning run then the tracking run
+    run_s = float(s.exp.result.t[-1])
+    assert payload["durationSeconds"] == pytest.approx(frames / 25 + run_s, rel=0.2)
+    assert s.recorder is None and s.scene.recorder is None  # the tab records nothing more
+    assert s.view.shown_iteration is None and s.scene.trail.visible  # as it was
 
 
 # -- sessions -------------------------------------------------------------------------------------
@@ -910,6 +939,60 @@ def test_lesson_pace_is_on_by_default_and_streams_the_planned_frames(app: App) -
         t.close(app)
 
 
+def test_presentation_mode_from_the_address_or_the_checkbox(app: App, tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    assert not s.view.presenting and panels.top.style.content == ""
+    panels.top.presenting.value = True
+    assert s.view.presenting and "font-size" in panels.top.style.content
+    # the camera looks at the arm plane head-on (along its normal), z up
+    camera = s.client.camera
+    view = np.asarray(camera.look_at) - np.asarray(camera.position)
+    azimuth = s.exp.azimuth()
+    normal = np.array([-np.sin(azimuth), np.cos(azimuth), 0.0])
+    assert view / np.linalg.norm(view) == pytest.approx(normal, abs=1e-6)
+    panels.top.presenting.value = False
+    assert not s.view.presenting and panels.top.style.content == ""
+    before = set(app.sessions)
+    probe = Probe(f"ws://127.0.0.1:{app.port}/present")  # ?websocket=ws://HOST:PORT/present
+    try:
+        assert wait(lambda: set(app.sessions) - before, 30.0)
+        other = app.sessions[max(set(app.sessions) - before)]
+        assert wait(lambda: other.view.presenting, 30.0)
+        assert other.tabs.top.presenting.value
+    finally:
+        probe.close()
+
+
+def test_path_fields_show_lengths_to_a_tenth_of_a_mm_and_angles_to_a_hundredth(
+    tab: Tab,
+) -> None:
+    s, panels = tab.session, tab.panels
+    s.do(lambda e: e.set_path(end=(0.45, -1e-7, 0.31380172), phi_end_deg=69.1523803))
+    assert panels.path.end.value == (0.45, 0.0, 0.3138)
+    assert panels.path.phi_end.value == 69.15
+    assert s.exp.config.path.end == (0.45, -1e-7, 0.31380172)  # the path keeps its numbers
+
+
+def test_slow_steps_learn_one_iteration_a_frame_and_draw_the_neurons_moves(tab: Tab) -> None:
+    s, panels, probe = tab.session, tab.panels, tab.probe
+    panels.learning.slow_steps.value = True
+    press(panels.learning.learn)
+    seen: set[int] = set()
+    assert wait(lambda: seen.add(s.exp.engine.iteration) or s.exp.engine.iteration >= 3, 60.0)
+    press(panels.learning.pause)
+    assert {1, 2, 3} <= seen  # one iteration at a time
+    assert probe.wait_for(lambda: probe.node_visible.get("/som/moves") is True)
+    # the moves end on the neurons drawn: N(t) = 20 moves the whole 10 x 10 lattice
+    ends = s.scene.moves.points[:, 1]
+    tips = s.scene.tips.points
+    assert len(ends) == 100
+    assert np.abs(ends[:, None, :] - tips[None]).max(axis=2).min(axis=1).max() < 1e-6
+    assert s.scene.target.visible and s.scene.bmu.visible and s.scene.neighbourhood.visible
+    press(panels.learning.reset)  # back to the initial lattice: no moves to draw
+    assert probe.wait_for(lambda: probe.node_visible.get("/som/moves") is False)
+    panels.learning.slow_steps.value = False
+
+
 @pytest.mark.slow
 def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
@@ -921,6 +1004,7 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     np.testing.assert_array_equal(timeline.iterations, timeline.planned)
     assert panels.learning.learning_time.max == 2000 and panels.learning.learning_time.value == 2000
     final = s.scene.tips.points.copy()
+    final_info = panels.learning.trajectory_info.content
 
     def no_learning(*args, **kwargs):
         raise AssertionError("scrubbing stepped the SOM")
@@ -935,6 +1019,11 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     assert "phase 2 of" in panels.top.phase.content  # Table 1's row 100-499 in force
     assert "**▶ 2**" in panels.learning.schedule_table.content
     assert not s.scene.waypoints.visible  # the learned path belongs to the final lattice
+    # the readouts are the shown lattice's, and the status line says which lattice that is
+    info = panels.learning.trajectory_info.content
+    assert f"iteration {frame.iteration}** (of 2000 learned)" in info and info != final_info
+    assert panels.top.status.content.startswith(
+        f"**somik**: showing the lattice at iteration {frame.iteration} of the 2000 learned")
     x, _, _, cursor = panels.learning.error_plot.data
     assert x[~np.isnan(cursor)].tolist() == [frame.iteration, frame.iteration]
     assert np.isnan(cursor).sum() == len(timeline)  # the whole recording stays plotted
@@ -945,6 +1034,8 @@ def test_learning_time_scrubs_the_recorded_lattice_without_learning(tab: Tab) ->
     assert panels.learning.replay.label == "Stop replay"
     assert wait(lambda: not s.streams.replayer.running, 30.0)  # replays to the last frame
     assert s.view.shown_iteration == 2000 and panels.learning.replay.label == "Replay"
+    assert panels.learning.trajectory_info.content == final_info
+    assert panels.top.status.content.startswith("**somik**: learned: 2000 iterations")
     np.testing.assert_allclose(s.scene.tips.points, final, atol=1e-6)
     assert s.scene.waypoints.visible
 
@@ -988,7 +1079,8 @@ def test_learning_time_says_at_which_iteration_a_large_lattices_metrics_were_mea
 def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> None:
     s, panels, probe = tab.session, tab.panels, tab.probe
     assert tuple(panels.top.show_groups) == (
-        "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Ghost", "Workspace", "Handles"
+        "Lattice", "Lattice edges", "Waypoints", "Path", "Trail", "Arm", "Ghost", "Workspace",
+        "Handles",
     )
     short_learning(tab)
     panels.tracking.fields['duration_s'].value = 0.3
@@ -1000,6 +1092,7 @@ def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> No
         "Waypoints": ["/trajectory/waypoints", "/trajectory/line"],
         "Path": ["/path/line", "/path/axis", "/path/unreachable"],
         "Trail": ["/track/trail", "/track/reference"],
+        "Arm": ["/arm"],
         "Ghost": ["/ghost", "/ghost_skeleton"],
         "Workspace": ["/workspace"],
         "Handles": ["/path/start", "/path/end"],
@@ -1026,6 +1119,24 @@ def test_show_checkboxes_hide_their_nodes_in_the_browser_at_once(tab: Tab) -> No
     assert s.scene.tips.visible
 
 
+def test_the_arm_can_be_hidden_while_learning_and_comes_back_to_track(tab: Tab) -> None:
+    s, panels, probe = tab.session, tab.panels, tab.probe
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm", True) is True)
+    panels.top.arm_while_learning.value = "hidden"
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm") is False)
+    short_learning(tab)  # the lattice streams, the arm stays hidden
+    assert not s.scene.has_content("arm")
+    panels.tracking.fields['duration_s'].value = 0.3
+    press(panels.tracking.track)
+    assert wait(lambda: s.exp.result is not None and not s.streams.tracker.busy, 30.0)
+    panels.tracking.timeline.value = 0.1  # a tracking frame poses the arm again
+    assert probe.wait_for(lambda: probe.node_visible.get("/arm") is True)
+    panels.top.arm_while_learning.value = "best unit"
+    bad = probe.set_value("Arm while learning", "sideways")
+    assert probe.wait_for(lambda: any("arm while learning" in b for _, b in probe.notifications))
+    assert bad and s.view.arm_while_learning == "best unit"
+
+
 def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
 
@@ -1047,6 +1158,9 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
         assert all(len(p.data[0]) == 1
                    for p in (*tracking.joint_plots, tracking.error_plot_track))
         assert panels.tracking.timeline.value == 0.0
+        # the status line has no tracked run left to speak of
+        status = panels.top.status.content
+        assert "tracked" not in status and "Play" not in status, status
         press(panels.tracking.play)
         assert "press Track first" in tab.notes[-1][1]
 
@@ -1054,6 +1168,7 @@ def test_a_new_path_lattice_or_relearn_clears_the_tracking_run(tab: Tab) -> None
     panels.tracking.kp[1].value = 500.0  # new gains: the numbers are marked old, not thrown away
     assert s.exp.result is not None
     assert "previous tracking settings" in panels.tracking.metrics.content
+    assert "tracking run stale" in panels.top.status.content
     panels.path.end.value = (0.45, 0.0, 0.35)  # a path edit
     cleared()
     tracked()
@@ -1078,9 +1193,9 @@ def test_the_status_line_is_right_after_a_handle_release(tab: Tab) -> None:
     probe.release("/path/end")
     assert wait(lambda: not s.streams.relearn.busy
                 and s.exp.config.path.end[0] == pytest.approx(0.45))
-    assert s.exp.status == "path changed: press Learn"
+    assert s.status_text() == "not learned yet (path changed): press Learn"
     assert probe.wait_for(lambda: any(
-        "path changed: press Learn" in str(e["props"].get("_markdown", ""))
+        "(path changed): press Learn" in str(e["props"].get("_markdown", ""))
         for e in probe.elements.values()))
 
 

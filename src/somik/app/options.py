@@ -16,6 +16,12 @@ class StreamOptions:
     """Most arm poses a second while the lattice streams (the arm follows the best unit)."""
     readout_interval_s: float = 0.05
     """Least time between two updates of the progress bar and readouts while streaming, s."""
+    scrub_readout_neurons: int = 2500
+    """Largest lattice whose waypoint readouts (spacing, dead units, within 1 cm) are worked out
+    again for a scrubbed or replayed iteration; a larger lattice's say they are the final
+    lattice's."""
+    scrub_readout_interval_s: float = 0.5
+    """Least time between two such readouts while a replay runs, s."""
     plot_interval_s: float = 0.1
     """Least time between two updates of the live error plot while streaming, s."""
     plot_points: int = 400
@@ -46,5 +52,14 @@ class StreamOptions:
     """Most bytes of lattice snapshots a timeline keeps (a large lattice gets fewer frames)."""
     lesson_phase_s: float = 4.0
     """Screen time of each schedule phase at lesson pace, s."""
+    presentation_fill: float = 0.7
+    """Share of the view's height the arm and path fill in presentation mode."""
+    presentation_panel_px: float = 600.0
+    """Width of the GUI panel in presentation mode, px (its plots grow with it)."""
+    importance_trials: int = 20
+    """Fewest completed trials of a schedule search before the Tune folder shows what mattered
+    (Optuna's parameter importances mean little over a handful of trials)."""
+    slow_step_s: float = 0.6
+    """Screen time of each learning iteration under Slow steps, s."""
     replay_frames_per_s: float = 25.0
     """Recorded frames shown per second by Replay at 1x."""

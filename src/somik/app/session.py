@@ -21,6 +21,7 @@ Threads and locks:
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import time
@@ -33,6 +34,7 @@ from somik.config import dumps_config
 from somik.errors import ConfigError, one_line
 from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
+from somik.status import Activity, status_line
 
 from .budget import FrameBudget
 from .options import StreamOptions
@@ -40,7 +42,7 @@ from .scene import Recorder, SessionScene
 from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
-from .view import Shown, ViewState
+from .view import ARM_WHILE_LEARNING, Shown, ViewState, head_on_camera
 from .widgets import Binder
 from .worker import SerialQueue
 
@@ -50,6 +52,20 @@ def without_folders(text: str) -> str:
     ``ur5.urdf``): a tab is told which of the server's files a message is about, not where the
     server keeps them."""
     return re.sub(r"(?<![\w.~])/(?:[^/\s'\"]+/)+", "", text)
+
+
+def asks_presentation(client: viser.ClientHandle) -> bool:
+    """Whether the tab asked for presentation mode in its address: the page opened as
+    ``http://HOST:PORT/?websocket=ws://HOST:PORT/present`` (viser's client connects to the
+    ``websocket`` parameter's address, and it drops the page's own query string from it, so
+    ``/present`` is the one part of the page's URL the server sees; viser 1.1 has no public
+    handle on it, hence the server's ``_live_connections``)."""
+    try:
+        connections = client._viser_server._websock_server._live_connections
+        path = connections[client.client_id].request.path
+    except (AttributeError, KeyError):
+        return False
+    return path.partition("?")[0].rstrip("/").endswith("/present")
 
 
 class Session:
@@ -82,6 +98,9 @@ class Session:
         self.view = ViewState()
         self.recorder: Recorder | None = None
         self._arm_posed_at = 0.0
+        self._drawn: tuple[int, np.ndarray] | None = None
+        """The live lattice drawn last: its iteration and tool tips (its neurons' moves start
+        there); None after a recorded one."""
         self.exp = Experiment(
             arm.setup, timeline_frames=self.options.timeline_frames,
             timeline_bytes=self.options.timeline_bytes, cancelled=lambda: self.closed,
@@ -98,6 +117,8 @@ class Session:
         self.tabs = Tabs(client.gui, binder, self)
         with self.lock:
             self.report(Changed.EVERYTHING & ~Changed.SETTINGS)
+        if asks_presentation(client):
+            self.set_presenting(True)
         for message in arm.warnings:
             self.notify("URDF", message, error=True)
 
@@ -179,10 +200,26 @@ class Session:
                 self._draw_path()
             if shown & Shown.PLAY_TIME and exp.result is not None:
                 self._draw_track_frame()
-            self.tabs.show(changed, shown, streaming, status=exp.status)
+            self.tabs.show(changed, shown, streaming, status=self.status_text())
         for title, body in exp.notes:
             self.notify(title, body)
         exp.notes.clear()
+
+    def status_text(self) -> str:
+        """The status line as the tab shows it (holds ``lock``)."""
+        return status_line(self.exp, self.activity())
+
+    def activity(self) -> Activity:
+        """What this tab's view and streams are doing (for the status line)."""
+        view, streams, recorder = self.view, self.streams, self.recorder
+        tune = self.tabs.learning.tune
+        return Activity(
+            learning=streams.learning, simulating=streams.simulating,
+            playing=view.playing, play_t=view.play_t, replaying=view.replaying,
+            shown_iteration=view.shown_iteration,
+            recording_s=None if recorder is None else recorder.duration_s,
+            tuning=tune.progress_text(),
+        )
 
     def _skeleton(self, q: np.ndarray) -> np.ndarray:
         """Joint origins of the arm at ``q (n,)``: root, each joint frame, tool: (n+2, 3)."""
@@ -219,10 +256,30 @@ class Session:
             snap.neighbourhood if has_step else None, self.view.show_wrist,
             snap.p_world_target if has_step else None,
         )
-        if pose_arm:
+        self._draw_moves(snap)
+        if pose_arm and self.view.arm_while_learning == "hidden":
+            self.scene.show_arm(None, None)
+        elif pose_arm:
             self._arm_posed_at = now
             q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
             self.scene.show_arm(q, self._skeleton(q))
+
+    def _draw_moves(self, snap: Snapshot) -> None:
+        """The neurons' moves from the live lattice drawn last to ``snap`` as it learns (one
+        learning step each frame early in a lesson-paced run, and under Slow steps); none for
+        a recorded lattice, after one, or after a jump back or to another lattice."""
+        live = self.view.shown_iteration is None
+        drawn, self._drawn = self._drawn, (snap.iteration, snap.p_tip) if live else None
+        if live and drawn is not None and drawn[0] == snap.iteration:
+            self._drawn = drawn  # the same lattice drawn again: its moves stay
+            return
+        p_to = snap.p_tip.reshape(-1, 3)
+        if drawn is None or drawn[0] >= snap.iteration or drawn[1].shape != snap.p_tip.shape:
+            self.scene.show_moves(None, None)
+            return
+        p_from = drawn[1].reshape(-1, 3)
+        moved = np.linalg.norm(p_to - p_from, axis=1) > 1e-6
+        self.scene.show_moves(p_from[moved], p_to[moved])
 
     def _draw_track_frame(self) -> None:
         """Arm, ghost and trail at the playback time."""
@@ -238,7 +295,7 @@ class Session:
         options = self.options
         scene = SessionScene(
             self.client, self.arm.drawing, self.exp.chain.joint_names, self.view.shown,
-            options.max_stream_bytes_per_s / options.frame_rate_hz,
+            options.max_stream_bytes_per_s / options.frame_rate_hz, self.arm.setup.scale,
         )
 
         def on_drag(which: str):
@@ -302,6 +359,13 @@ class Session:
         with self.lock:
             self.streams.plan_pace()
 
+    def set_slow_steps(self, on: bool) -> None:
+        """Stream learning one iteration at a time, each ``slow_step_s`` on screen (else at
+        lesson pace or Iterations per frame)."""
+        with self.lock:
+            self.view.slow_steps = bool(on)
+            self.streams.plan_pace()
+
     def set_speed(self, iterations_per_frame: int) -> None:
         """Iterations per learning frame: an integer in [1, 1000]."""
         if (isinstance(iterations_per_frame, bool) or not isinstance(iterations_per_frame, int)
@@ -335,6 +399,45 @@ class Session:
     def set_show_wrist(self, on: bool) -> None:
         with self.lock:
             self.view.show_wrist = bool(on)
+            self.report(Changed.LATTICE)
+
+    def set_presenting(self, on: bool) -> None:
+        """Presentation mode: on, a head-on camera on the arm plane framing the arm and the
+        path (``presentation_fill`` of the view's height), larger text and a wider panel
+        (larger plots); off, the panel as it was (the camera stays where it is)."""
+        with self.lock:
+            self.view.presenting = bool(on)
+            self.tabs.top.show_presenting(self.view.presenting)
+            if on:
+                self.frame_arm_and_path()
+
+    def frame_arm_and_path(self) -> None:
+        """Point the camera at the arm plane head-on, the arm and the path filling
+        ``presentation_fill`` of the view's height in the part the GUI panel leaves."""
+        exp, camera = self.exp, self.client.camera
+        snap = self.shown_snapshot()
+        q = (snap.q.reshape(-1, snap.q.shape[-1])[0] if snap is not None
+             else np.zeros(exp.chain.n_joints))
+        points = np.concatenate([self._skeleton(q), exp.path.point(np.array([0.0, 1.0]))])
+        width, height = camera.image_width, camera.image_height
+        aspect = width / height if width > 0 and height > 0 else 16 / 9
+        fov = camera.fov if camera.fov > 0 else math.radians(50.0)  # viser's default view
+        panel = self.options.presentation_panel_px
+        left = max(0.3, 1.0 - panel / width) if width > 0 else 0.7
+        position, look_at = head_on_camera(points, exp.azimuth(), fov, aspect,
+                                           self.options.presentation_fill, left)
+        camera.up_direction = (0.0, 0.0, 1.0)
+        camera.position = tuple(map(float, position))  # moves look_at along with it
+        camera.look_at = tuple(map(float, look_at))
+
+    def set_arm_while_learning(self, choice: str) -> None:
+        """What the arm shows while the lattice is on screen (a key of
+        :data:`~somik.app.view.ARM_WHILE_LEARNING`)."""
+        if choice not in ARM_WHILE_LEARNING:
+            raise ConfigError(f"the arm while learning is one of "
+                              f"{', '.join(ARM_WHILE_LEARNING)}; got {choice!r}")
+        with self.lock:
+            self.view.arm_while_learning = choice
             self.report(Changed.LATTICE)
 
     def set_shown(self, group: str, on: bool) -> None:
@@ -397,6 +500,50 @@ class Session:
                 self._stop_recording()
         if html is not None:
             self._send("somik-replay.html", html)
+
+    def save_replay(self) -> None:
+        """Download the learning run as recorded (every frame of its timeline, at Replay's 1x)
+        and the tracking run on screen (at its own speed) as a self-contained HTML replay,
+        without having recorded: the scene is drawn frame by frame into a recording made for
+        it (the tab shows them pass), then as it was."""
+        self.streams.pause_learning()
+        self.streams.player.pause()
+        options = self.options
+        with self.lock:
+            exp, view = self.exp, self.view
+            timeline = exp.timeline
+            if timeline is None or len(timeline) < 2:
+                raise ConfigError("nothing learned to save yet: press Learn first")
+            if self.recorder is not None:
+                raise ConfigError("a recording is running: press Stop recording first")
+            step = 1.0 / options.replay_frames_per_s
+            recorder = Recorder(self.client, math.inf, options.max_recording_bytes, step)
+            kept = view.shown_iteration, view.play_t
+            self.scene.remove()  # re-create every node so the replay holds the scene
+            self.scene = self._build_scene()
+            self.scene.recorder = recorder
+            with self.scene.frame():
+                self._draw_path()
+            for k in range(len(timeline)):
+                view.shown_iteration = timeline.frame(k).iteration
+                with self.scene.frame():
+                    self._draw_lattice(False)
+                if recorder.full:
+                    break
+            if exp.trajectory is not None:
+                with self.scene.frame():
+                    self.scene.show_trajectory(exp.trajectory.p_tip)
+            if exp.result is not None:
+                for t in np.arange(0.0, float(exp.result.t[-1]) + step, step):
+                    view.play_t = float(t)
+                    with self.scene.frame():
+                        self._draw_track_frame()
+            html = recorder.html()
+            self.scene.recorder = None
+            view.shown_iteration, view.play_t = kept
+            self.report(Changed.LATTICE | Changed.TRAJECTORY | Changed.PATH,
+                        Shown.FRAME | Shown.PLAY_TIME)
+        self._send("somik-replay.html", html)
 
     def _stop_recording(self) -> None:
         self.recorder = None

@@ -9,7 +9,7 @@ from somik.experiment import Changed
 from somik.schedule import PRESETS
 
 from ..scene import SHOW_GROUPS
-from ..view import Shown
+from ..view import ARM_WHILE_LEARNING, Shown
 from ..widgets import Binder
 from .controls import Controls
 
@@ -53,14 +53,22 @@ LEGEND = "\n".join((
     "neighbours",
     f"- {_mark('#ff0000')} red dot: the **best-matching unit** (BMU) of the last step",
     f"- {_mark('#ffc800', '▦')} yellow mesh: its **neighbourhood**, the neurons the step moved",
-    f"- {_mark('#000000', '◆')} black diamond: the path point the neurons competed for",
+    f"- {_mark('#000000', '✦')} black star: the path point the neurons competed for (the "
+    "sample X of eq. (7))",
+    f"- {_mark('#aa5a00', '━')} brown lines: each neuron's move since the lattice drawn before "
+    "(one step at a time under *Slow steps* and early at lesson pace)",
     f"- {_mark('#960000', '■')} dark-red squares: path points **out of reach**",
     f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
     "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
     "the tool's z axis; turn a handle to turn it)",
-    f"- {_mark('#145adc', '◆')} blue diamonds and line: the learned **waypoints** (readout)",
+    f"- {_mark('#000000', '◆')} black diamonds joined by a {_mark('#145adc', '━')} blue line: "
+    "the learned **waypoints** (readout)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
-    "in the arm plane",
+    "in the arm plane: its outer edge, and near the shoulder its inner edge (in each direction "
+    "from the shoulder, the nearest the tip comes; its spikes are the grid of joint angles it "
+    "is sampled on, 25 per joint)",
+    "- the solid arm: posed at the best unit while learning (Show > *Arm while learning*: "
+    "hidden), at the real pose while a tracking run plays",
     f"- {_mark('#5a96ff', '▮')} translucent blue arm: the **ghost**, the reference pose at "
     "the playback time",
     f"- {_mark('#ff00aa', '━')} thick magenta line: the **trail** of the real tool tip; "
@@ -70,12 +78,32 @@ LEGEND = "\n".join((
 """What each colour and marker of the 3D view means (the colours of somik.app.scene)."""
 
 
+PRESENTATION_CSS = (
+    "<style>:root{--mantine-font-size-xs:15px;--mantine-font-size-sm:18px;"
+    "--mantine-font-size-md:20px;--mantine-font-size-lg:22px}"
+    ".u-legend,.u-title{font-size:16px!important}</style>"
+)
+"""Presentation mode's text sizes (Mantine's font-size variables, the plots' titles)."""
+CONTROL_WIDTH_PX = 384.0
+"""The panel's width outside presentation mode, px (viser's "large" control width: 24 em)."""
+
+
 class TopPanel:
     """The status line, the phase line, Show (a checkbox per part of the 3D view) and Legend."""
 
     def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
         self.ctl = ctl
+        self.gui = gui
+        self.binder = binder
         self.status = gui.add_markdown("**somik**: ready")
+        self.style = gui.add_html("")
+        """Presentation mode's larger text (a style sheet; empty otherwise)."""
+        self.presenting = binder.bind(gui.add_checkbox(
+            "Presentation mode", ctl.view.presenting,
+            hint="For a projector: the camera head-on on the arm plane, the arm and path "
+            "filling most of the view, larger text and plots (or open the page as "
+            "?websocket=ws://HOST:PORT/present)",
+        ), ctl.set_presenting, "Presentation mode")
         self.phase = gui.add_markdown("")
         self._phase_shown: tuple[Any, ...] | None = None
         with gui.add_folder("Show", expand_by_default=False):
@@ -87,8 +115,22 @@ class TopPanel:
                 )
                 for label in SHOW_GROUPS
             }
+            self.arm_while_learning = binder.bind(
+                gui.add_dropdown(
+                    "Arm while learning", tuple(ARM_WHILE_LEARNING),
+                    initial_value=ctl.view.arm_while_learning,
+                    hint="; ".join(f"{k}: {v}" for k, v in ARM_WHILE_LEARNING.items()),
+                ), ctl.set_arm_while_learning, "Arm while learning")
         with gui.add_folder("Legend", expand_by_default=False):
             gui.add_markdown(LEGEND)
+
+    def show_presenting(self, on: bool) -> None:
+        """Larger text and a wider panel (presentation mode), or the defaults."""
+        self.style.content = PRESENTATION_CSS if on else ""
+        if self.presenting.value != on:
+            self.binder.set(self.presenting, on)
+        width = self.ctl.options.presentation_panel_px if on else CONTROL_WIDTH_PX
+        self.gui.main_panel.set_width(width)
 
     def show_status(self, status: str) -> None:
         content = f"**somik**: {status}"

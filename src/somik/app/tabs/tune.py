@@ -23,6 +23,7 @@ from somik import tune
 from somik.arms import ArmSetup
 from somik.config import LearningConfig, SomikConfig
 from somik.errors import ConfigError
+from somik.experiment import Changed
 
 from ..widgets import Binder, whole
 from ..worker import LatestJob
@@ -30,6 +31,21 @@ from .controls import Controls
 
 PLOT_COLORS = ("#1f77b4", "#d62728")
 """Strokes of the objective per trial and of the best so far."""
+
+
+def fractional_n_note(learning: LearningConfig) -> str:
+    """What a tuned, fractional N means under ``learning``'s region and reading of N(t)."""
+    if all(float(p.radius).is_integer() for p in learning.schedule):
+        return ""
+    if learning.neighbourhood == "gaussian":
+        return "N need not be whole: the Gaussian region's width follows it as it is."
+    return (
+        f"N need not be whole: it sets the region's radius (learning.neighbourhood_n = "
+        f"{learning.neighbourhood_n}: the radius is N / 2 for a width), and a neuron moves when "
+        "its lattice distance from the best unit is within it, so a fractional N moves the "
+        "same neurons as a whole N that reaches the same lattice distances (under width, "
+        "N = 14.59 as 14)."
+    )
 
 
 class TuneFolder:
@@ -51,6 +67,7 @@ class TuneFolder:
         self._searched: tuple[Any, SomikConfig] | None = None
         self.best: tune.Best | None = None
         """The best trial of the last search (None before one completes)."""
+        self._progress: str | None = None
         defaults = tune.TuneConfig()
         with gui.add_folder("Tune", expand_by_default=False):
             gui.add_markdown(
@@ -109,6 +126,15 @@ class TuneFolder:
         """Whether a search is running or about to."""
         return self.job.busy
 
+    def progress_text(self) -> str | None:
+        """How far the search is, for the status line (None: no search running)."""
+        return self._progress
+
+    def _show_progress(self, text: str | None) -> None:
+        self._progress = text
+        with self.s.lock:
+            self.s.report(Changed.STATUS)
+
     def settings(self) -> tune.TuneConfig:
         """The search the widgets ask for (ConfigError on values out of range)."""
 
@@ -134,6 +160,7 @@ class TuneFolder:
         self.table.content = ""
         self.progress.value = 0.0
         self.info.content = f"searching: 0 / {settings.trials} trials"
+        self._show_progress(f"0 of {settings.trials} trials")
         self.job.submit((config, settings))
 
     def end(self) -> None:
@@ -152,7 +179,7 @@ class TuneFolder:
         changes = {f.name: getattr(learning, f.name) for f in dataclasses.fields(LearningConfig)
                    if f.name in ("schedule", "iterations", *tune.OPTION_FIELDS)}
         self.s.do(lambda e: e.set_learning(**changes)
-                  | e.say(f"tuned schedule of trial {best.number} loaded: press Learn"))
+                  | e.started_again(f"tuned schedule of trial {best.number} loaded"))
 
     def close(self) -> None:
         """The tab closed: end the search and its thread."""
@@ -165,7 +192,13 @@ class TuneFolder:
         return self._stop.is_set() or self.s.closed
 
     def _run(self, arg: tuple[SomikConfig, tune.TuneConfig]) -> None:
-        config, settings = arg
+        try:
+            self._search(*arg)
+        finally:
+            if not self.s.closed:
+                self._show_progress(None)
+
+    def _search(self, config: SomikConfig, settings: tune.TuneConfig) -> None:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
         self._searched = (study, config)
@@ -179,13 +212,17 @@ class TuneFolder:
             self.info.content = f"search {verb}: no trial completed"
             return
         self._show_best(best)
-        weights = tune.importance(study)
         lines = [
             f"search {verb}: {done} trials; best **{best.value:.4g}** (trial {best.number})"
         ]
+        least = self.s.options.importance_trials
+        weights = tune.importance(study) if done >= least else {}
         if weights:
             lines.append("What mattered (Optuna importance): " + ", ".join(
                 f"{label} {value:.2f}" for label, value in list(weights.items())[:3]))
+        elif done < least:
+            lines.append(f"What mattered is shown after {least} trials or more (over {done} "
+                         "it would mean little)")
         self.info.content = "  \n".join(lines)
 
     def _on_trial(self, report: tune.TrialReport) -> None:
@@ -200,6 +237,7 @@ class TuneFolder:
         if len(data[0]):
             self.plot.data = data
         self.progress.value = 100.0 * report.done / report.total
+        self._show_progress(f"{report.done} of {report.total} trials")
         best = "-" if report.best_value is None else f"{report.best_value:.4g}"
         self.info.content = (
             f"searching: {report.done} / {report.total} trials, best {best}, "
@@ -219,5 +257,6 @@ class TuneFolder:
             f"{q.within_1cm:.1f} / {q.neurons} waypoints within 1 cm, spacing CV "
             f"{q.spacing_cv:.3g}, {q.dead_units:.1f} dead units (means over the seeds)\n\n"
             + tune.schedule_markdown(best.learning.schedule)
+            + "\n" + fractional_n_note(best.learning)
         )
         self.use_best.disabled = False
