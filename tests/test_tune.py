@@ -26,6 +26,7 @@ from somik.config import (
     dumps_config,
     load_config,
 )
+from somik.errors import SomikError
 from somik.schedule import load_schedule
 
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
@@ -70,7 +71,7 @@ def test_schedule_of_hand_set_parameters() -> None:
 def test_schedule_of_keeps_phases_distinct_on_a_short_run() -> None:
     params = {**tune.REFERENCE_PARAMS, "phase_warp": 3.0}
     assert [p.until for p in tune.schedule_of(params, TABLE_1, 7)] == [1, 2, 3, 4, 5, 6, 7]
-    with pytest.raises(tune.SomikError, match="at least 7 learning iterations"):
+    with pytest.raises(SomikError, match="at least 7 learning iterations"):
         tune.schedule_of(params, TABLE_1, 6)
 
 
@@ -336,7 +337,7 @@ def test_a_killed_trial_is_failed_on_the_next_open_and_the_reference_runs_again(
     tmp_path: Path, setup: ArmSetup, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     quiet_optuna()
-    monkeypatch.setattr(tune, "STALE_AFTER_S", 1)
+    monkeypatch.setattr(tune.storage, "STALE_AFTER_S", 1)
     url = f"sqlite:///{tmp_path}/killed.db"
     settings = tune.TuneConfig(trials=1, seeds=1)
     study = tune.open_study(TINY, settings, tune.open_storage(url), "k")
