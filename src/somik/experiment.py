@@ -146,9 +146,7 @@ class Experiment:
     def new_run(self) -> Changed:
         """A fresh engine for the current configuration at the seed's initial lattice, with a
         new timeline; the learned trajectory dropped."""
-        learning = self.config.learning
-        self.engine = SomEngine(self.chain, self.path, learning,
-                                model=self.arm.model(self.path, learning))
+        self.engine = self._engine(self.config.learning)
         self.timeline = self._new_timeline(self.engine, self.cancelled)
         self.snapshot = self.timeline.frame(0)
         return Changed.LATTICE | self.set_trajectory(None)
@@ -167,6 +165,11 @@ class Experiment:
         self.tracked = None
         self.tracking_stale = False
         return Changed.TRACKING
+
+    def _engine(self, learning: LearningConfig) -> SomEngine:
+        """An engine learning the current path with ``learning``, on the arm's model for it."""
+        return SomEngine(self.chain, self.path, learning,
+                         model=self.arm.model(self.path, learning))
 
     def _new_timeline(
         self, engine: SomEngine, should_stop: Callable[[], bool] | None = None
@@ -202,9 +205,8 @@ class Experiment:
         arm = self.arm.with_tool_frame(tool_frame, warn=lambda m: self.notes.append(("Path", m)))
         at_default = self.config.path == self.arm.config.path
         self.arm = arm
-        self.config = replace(self.config, robot=arm.config.robot)
         path_cfg = arm.config.path if at_default else self.config.path
-        self.config = replace(self.config, path=path_cfg)
+        self.config = replace(self.config, robot=arm.config.robot, path=path_cfg)
         self.path = PtpPath.from_config(path_cfg)
         changed = Changed.ARM | Changed.PATH | self.new_run()
         return changed | self.started_again(f"tool frame {tool_frame}")
@@ -488,10 +490,9 @@ class Experiment:
         engine = self.engine
         if engine is None or not 0 < engine.iteration < engine.total:
             return Changed.NOTHING
-        changed = Changed.STATUS
         if self.snapshot is None or self.snapshot.iteration != engine.iteration:
             self.snapshot = engine.snapshot()
-        return changed | Changed.LATTICE | self.read_out()
+        return Changed.STATUS | Changed.LATTICE | self.read_out()
 
     def step(self) -> Changed:
         """One learning iteration."""
@@ -523,9 +524,7 @@ class Experiment:
         schedule) on the current path at once and read it out: a live re-learn. The whole run
         is recorded in the timeline when ``keep_frames``, else its first and last frames only.
         Stopped part-way, the lattice as it is is read out."""
-        engine = SomEngine(self.chain, self.path, learning,
-                           model=self.arm.model(self.path, learning))
-        self.engine = engine
+        engine = self.engine = self._engine(learning)
         self.timeline = self._new_timeline(engine, should_stop)
         if keep_frames:
             self.snapshot = self.timeline.run(should_stop=should_stop)
