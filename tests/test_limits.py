@@ -206,8 +206,9 @@ def test_the_stop_impulse_is_the_coupled_inelastic_one(tmp_path):
     expected = qd - qd[1] / W[1, 1] * W[:, 1]
     R, p, _, cws, M, _, _ = new_workspace(2)
     q_out, qd_out = q.copy(), qd.copy()
+    free = np.zeros(2, dtype=bool)  # no joint held whatever it does
     hits = stop_at_limits(*model.arrays()[:5], armature, np.asarray(chain.lower),
-                          np.asarray(chain.upper), q_out, qd_out, R, p, cws, M,
+                          np.asarray(chain.upper), q_out, qd_out, free, R, p, cws, M,
                           np.empty(2), np.empty(2), np.empty((2, 2)))
     assert hits == 1
     np.testing.assert_array_equal(q_out, [0.4, 0.3])
@@ -220,7 +221,7 @@ def test_the_stop_impulse_is_the_coupled_inelastic_one(tmp_path):
     qd_in = np.array([0.7, -1.5])
     q_in = q.copy()
     stop_at_limits(*model.arrays()[:5], armature, np.asarray(chain.lower),
-                   np.asarray(chain.upper), q_in, qd_in, R, p, cws, M,
+                   np.asarray(chain.upper), q_in, qd_in, free, R, p, cws, M,
                    np.empty(2), np.empty(2), np.empty((2, 2)))
     np.testing.assert_array_equal(qd_in, [0.7, -1.5])
 
@@ -258,6 +259,57 @@ def test_a_passive_panda_stays_within_its_limits():
     energy = _energy(RigidBodyModel(chain), np.full(n, 1e-6), result.q, result.qd)
     assert np.all(np.diff(energy) <= 1e-8)
     assert energy[-1] < 0.5 * energy[0]
+
+
+def _passive_fall(chain, q0: np.ndarray, seconds: float = 3.0, substeps: int = 1):
+    """The arm with its motors off (no gains, back-EMF or friction) let go at ``q0``: the
+    energy at every control tick, J (the rotors' 1e-6 kg m^2 included)."""
+    n = chain.n_joints
+    T = round(seconds * 1000) + 1
+    result = simulate_reference(chain, np.tile(q0, (T, 1)), np.zeros((T, n)),
+                                TrackingConfig(kp=(0.0,), kd=(0.0,), substeps=substeps),
+                                PASSIVE, q0=q0)
+    assert np.all(result.q >= chain.lower) and np.all(result.q <= chain.upper)
+    return _energy(RigidBodyModel(chain), np.full(n, 1e-6), result.q, result.qd)
+
+
+def _largest_rise(energy: np.ndarray) -> float:
+    """The most the energy ever rises above a value it had before, J."""
+    return float(np.max(energy - np.minimum.accumulate(energy)))
+
+
+def test_a_shoulder_knocked_off_its_stop_is_released():
+    """The bundled arm let go at q0 = (0.264, -0.766, 1.59, -1.825) for 3 s, motors off: the
+    shoulder, resting on its stop, is knocked inward by the elbow's impact; it must then move
+    under gravity (it used to stay held and glide at 1.48 rad/s through its range, +5.4 J).
+    The energy never rises by more than 1e-6 J, at the default single RK4 step per tick."""
+    chain = load_chain()
+    energy = _passive_fall(chain, np.array([0.264, -0.766, 1.59, -1.825]))
+    assert _largest_rise(energy) <= 1e-6
+    assert energy[-1] < energy[0] - 1.0  # the impacts took energy
+
+
+@pytest.mark.slow
+def test_passive_falls_on_every_published_arm_never_gain_energy():
+    """Random starts within the limits (six per arm) of the bundled arm and every arm of
+    somik.arms, motors off, 3 s: the energy never rises by more than 1e-6 J. The integrator
+    step is 0.1 ms (10 RK4 steps a tick) so that RK4's own error on a loose wrist spinning at
+    tens of rad/s (up to 1e-4 J over 3 s at 1 ms) stays below what is checked; the stops add
+    none at any step."""
+    from somik.arms import PUBLISHED_ARMS
+
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
+    rng = np.random.default_rng(23)
+    chains = {"bundled": load_chain()}
+    chains.update({name: load_chain(*published_urdf(name)) for name in PUBLISHED_ARMS})
+    for name, chain in chains.items():
+        lo = np.where(np.isfinite(chain.lower), chain.lower, -np.pi)
+        hi = np.where(np.isfinite(chain.upper), chain.upper, np.pi)
+        for _ in range(6):
+            q0 = rng.uniform(lo, hi)
+            rise = _largest_rise(_passive_fall(chain, q0, substeps=10))
+            assert rise <= 1e-6, (name, q0.tolist(), rise)
 
 
 # -- the velocity limit ---------------------------------------------------------------------

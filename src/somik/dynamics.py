@@ -348,66 +348,73 @@ def inverse_dynamics_rows(axes, T_parent_joint, mass, com, inertia, a_base, q, q
         rnea(axes, R, p, mass, com, inertia, qd[k], qdd[k], a_base, rws, out[k])
 
 
-STOP_SWEEPS = 8
-"""Most passes over the joints on their stops of :func:`stop_at_limits` in one call (with one
-joint on a stop one pass is exact; each further pass only removes more kinetic energy)."""
-
-
 @kernel()
 def stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower, upper, q, qd,
-                   R, p, cws, M, unit, col, minv):
-    """The joint stops: an inelastic (plastic) impact of each joint that is past a position
-    limit. ``q`` is put back on the limit, and if the joint still moves outward an impulse at
-    that joint alone stops it: ``qd <- qd - (qd_i / W_ii) W[:, i]`` with ``W = (M(q) +
-    diag(armature))^-1``, which sets ``qd_i`` to 0 and changes the other joints' velocities as
-    the coupling of the bodies makes them, at the smallest loss of kinetic energy,
-    ``qd_i^2 / (2 W_ii)`` (so energy is never created). Several joints on their stops are
-    taken in turn, up to :data:`STOP_SWEEPS` passes (each one removes energy). Returns the
-    number of impulses applied (0: no joint was past a limit moving outward; -1: the mass matrix
-    is not positive definite); ``q`` and ``qd`` (n,) are updated in place, ``R, p, cws, M`` a
-    :func:`new_workspace`'s, ``unit, col (n,)`` and ``minv (n, n)`` scratch."""
+                   hold, R, p, cws, M, unit, col, minv):
+    """The joint stops: an inelastic (plastic) impact of the joints on or past a position
+    limit that move outward. ``q`` is put back on the limits, and the impulses at those joints
+    alone stop them together: with ``W = (M(q) + diag(armature))^-1`` and ``A`` the stopped
+    joints, ``qd <- qd - W[:, A] W[A, A]^-1 qd[A]``, which sets ``qd[A]`` to 0 and changes the
+    other joints' velocities as the coupling of the bodies makes them. That is the projection
+    of ``qd`` onto the velocities with ``qd[A] = 0`` in the kinetic energy's metric, so it
+    removes the least kinetic energy that stops them and never creates any. A joint on a stop
+    that the impulses set moving outward joins ``A`` and the impact is taken again (at most
+    ``n`` times). Returns the number of joints stopped (0: no joint on or past a limit moved
+    outward; -1: the mass matrix is not positive definite); ``q`` and ``qd`` (n,) are updated
+    in place, ``R, p, cws, M`` a :func:`new_workspace`'s, ``unit, col (n,)`` and
+    ``minv (n, n)`` scratch."""
     n = q.shape[0]
-    on_stop = False
+    moving_out = False
     for i in range(n):
-        if q[i] > upper[i]:
+        if q[i] >= upper[i]:
             q[i] = upper[i]
-            on_stop = True
-        elif q[i] < lower[i]:
+            moving_out |= qd[i] > 0.0 or hold[i]
+        elif q[i] <= lower[i]:
             q[i] = lower[i]
-            on_stop = True
-    if not on_stop:
+            moving_out |= qd[i] < 0.0 or hold[i]
+    if not moving_out:
         return 0
-    impulses = 0
-    have_minv = False
-    for _ in range(STOP_SWEEPS):
-        moved = False
+    joint_frames(axes, T_parent_joint, q, R, p)
+    crba(axes, R, p, mass, com, inertia, cws, M)
+    for k in range(n):
+        M[k, k] += armature[k]
+    if not cholesky_factor(M):
+        return -1
+    for j in range(n):  # column j of W: solve with the unit vector j
+        for k in range(n):
+            unit[k] = 1.0 if k == j else 0.0
+        cholesky_substitute(M, unit, col)
+        for k in range(n):
+            minv[k, j] = col[k]
+    stopped = np.zeros(n, dtype=np.bool_)
+    count = 0
+    for _ in range(n):
+        grew = False
         for i in range(n):
-            outward = (q[i] >= upper[i] and qd[i] > 0.0) or (q[i] <= lower[i] and qd[i] < 0.0)
-            if not outward:
-                continue
-            if not have_minv:
-                joint_frames(axes, T_parent_joint, q, R, p)
-                crba(axes, R, p, mass, com, inertia, cws, M)
-                for k in range(n):
-                    M[k, k] += armature[k]
-                if not cholesky_factor(M):
-                    return -1
-                for j in range(n):  # column j of W: solve with the unit vector j
-                    for k in range(n):
-                        unit[k] = 1.0 if k == j else 0.0
-                    cholesky_substitute(M, unit, col)
-                    for k in range(n):
-                        minv[k, j] = col[k]
-                have_minv = True
-            scale = qd[i] / minv[i, i]
-            for k in range(n):
-                qd[k] -= scale * minv[k, i]
-            qd[i] = 0.0  # exactly, not up to round-off
-            impulses += 1
-            moved = True
-        if not moved:
+            if not stopped[i] and ((q[i] >= upper[i] and (qd[i] > 0.0 or hold[i]))
+                                   or (q[i] <= lower[i] and (qd[i] < 0.0 or hold[i]))):
+                stopped[i] = True
+                count += 1
+                grew = True
+        if not grew:
             break
-    return impulses
+        # W[A, A] x = qd[A] (the other rows and columns the unit matrix's, x 0 there)
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = minv[i, j] if stopped[i] and stopped[j] else 0.0
+            if not stopped[i]:
+                M[i, i] = 1.0
+            unit[i] = qd[i] if stopped[i] else 0.0
+        if not cholesky_solve(M, unit, col):
+            return -1
+        for k in range(n):
+            for j in range(n):
+                if stopped[j]:
+                    qd[k] -= minv[k, j] * col[j]
+        for i in range(n):
+            if stopped[i]:
+                qd[i] = 0.0  # exactly, not up to round-off
+    return count
 
 
 # --------------------------------------------------------------------------------------------

@@ -20,16 +20,19 @@ would give ``tau_d`` at stall, ``V = R tau_d / (G k_t)``, clipped to ``+-V_s``, 
 next tick.
 
 Joint stops (position limits). A joint that reaches a limit stops there in an inelastic impact:
-the integrator step is cut where the joint reaches the limit (linearly interpolated), and an
-impulse at that joint alone removes its velocity into the stop, ``qd <- qd - (qd_i / W_ii)
-W e_i`` with ``W = (M + diag(G^2 J_m))^-1``: the other joints' velocities change as the bodies'
-coupling makes them, and the kinetic energy falls by ``qd_i^2 / (2 W_ii)``
-(:func:`somik.dynamics.stop_at_limits`). The joint then rests on the stop, held at
-``qdd_i = 0`` by the stop's torque, until that torque would have to pull it onto the stop; then
-it is free again. So no joint is ever past its limits (they are the tolerance: a joint ends
-each step within or exactly on them), and the stops never add energy: a passive panda falling
-onto its stops gains at most 1e-9 J in a control period (RK4's error), and loses most of its
-energy in the impacts.
+the integrator step is cut where the joint reaches the limit (the first root of the cubic
+Hermite interpolant of its angle over the step), and impulses at the joints on their stops alone
+remove their velocities into the stops together, ``qd <- qd - W[:, A] W[A, A]^-1 qd[A]`` with
+``W = (M + diag(G^2 J_m))^-1`` (:func:`somik.dynamics.stop_at_limits`): the other joints'
+velocities change as the bodies' coupling makes them, and kinetic energy is only removed (the
+impact is a projection in the kinetic energy's metric). The joint then rests on the stop, held
+at ``qd_i = qdd_i = 0`` by the stop's torque, which does no work. It is released as soon as
+that torque would have to pull it onto the stop, or an impact at another joint gives it a
+velocity away from the stop; a joint that would leave its stop and come back to it within one
+integrator step stays on it (stopped there, which removes energy too). So no joint is ever past
+its limits (they are the tolerance: a joint ends each step within or exactly on them), and the
+stops never add energy: passive falls of every published arm (motors off, 3 s) gain at most
+RK4's own error (``tests/test_limits.py``).
 
 Integration. Between control ticks the voltage is held and the state ``(q, qd)`` is advanced by
 ``substeps`` classical Runge-Kutta (RK4) steps, all inside one numba loop. The step is checked
@@ -93,6 +96,41 @@ def _solve_held(M, bias, locked, Mr, rhs, qdd, q, upper, release):
     return True
 
 
+CROSSING_SAMPLES = 16
+"""Points of a step at which :func:`_crossing` looks for the first one past the limit."""
+
+
+@kernel()
+def _crossing(q0, qd0, q1, qd1, step, limit):
+    """Fraction of a step, in [0, 1], at which a joint going from ``q0`` (at most ``limit``)
+    to ``q1`` (past it), with velocities ``qd0``, ``qd1``, first reaches ``limit``: the
+    first root of the cubic Hermite interpolant of its angle, so a joint that starts on the
+    limit moving away and comes back within the step is caught where it comes back (a linear
+    guess would put that at the step's start and let the joint end the step past its stop)."""
+    a, b = 0.0, 1.0
+    for k in range(1, CROSSING_SAMPLES + 1):
+        t = k / CROSSING_SAMPLES
+        if _hermite(q0, qd0, q1, qd1, step, t) > limit:
+            a, b = (k - 1) / CROSSING_SAMPLES, t
+            break
+    for _ in range(40):  # bisection: the root within 1e-12 of the step
+        mid = 0.5 * (a + b)
+        if _hermite(q0, qd0, q1, qd1, step, mid) > limit:
+            b = mid
+        else:
+            a = mid
+    return a
+
+
+@kernel()
+def _hermite(q0, qd0, q1, qd1, step, t):
+    """The cubic Hermite interpolant of an angle over a step at the fraction ``t``."""
+    t2 = t * t
+    t3 = t2 * t
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * q0 + (t3 - 2.0 * t2 + t) * step * qd0
+            + (-2.0 * t3 + 3.0 * t2) * q1 + (t3 - t2) * step * qd1)
+
+
 @kernel()
 def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
     """Simulate ``N = len(q_ref)`` control ticks; returns the number of ticks completed.
@@ -132,6 +170,7 @@ def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
     kq, kv = np.empty((4, n)), np.empty((4, n))  # RK4 stage derivatives
     unit, col, minv = np.empty(n), np.empty(n), np.empty((n, n))  # the stops' scratch
     q1, qd1 = np.empty(n), np.empty(n)
+    hold = np.zeros(n, dtype=np.bool_)  # joints that come back to their stop within a step
     Mr, rhs = np.empty((n, n)), np.empty(n)
     h = dt / substeps
     for k in range(N):
@@ -151,7 +190,7 @@ def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
             return N
         for _ in range(substeps):
             # one RK4 step; if it carries a joint across a limit, first the step to where it
-            # reaches the limit (linear in q), the impact there, then the rest of the step
+            # reaches the limit, the impact there, then the rest of the step
             left = h
             for event in range(STOP_EVENTS + 1):
                 step = left
@@ -200,11 +239,24 @@ def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
                         return k + 1
                     if attempt == 1 or event == STOP_EVENTS:
                         break
+                    back = False
                     for i in range(n):
-                        if q1[i] > upper[i] and q[i] < upper[i]:
-                            f = min(f, (upper[i] - q[i]) / (q1[i] - q[i]))
-                        elif q1[i] < lower[i] and q[i] > lower[i]:
-                            f = min(f, (lower[i] - q[i]) / (q1[i] - q[i]))
+                        hold[i] = False
+                        if q1[i] > upper[i] and q[i] <= upper[i]:
+                            hold[i] = q[i] == upper[i]
+                            f = min(f, _crossing(q[i], qd[i], q1[i], qd1[i], step, upper[i]))
+                        elif q1[i] < lower[i] and q[i] >= lower[i]:
+                            hold[i] = q[i] == lower[i]
+                            f = min(f, _crossing(-q[i], -qd[i], -q1[i], -qd1[i], step,
+                                                 -lower[i]))
+                        back |= hold[i]
+                    if back:  # a joint on its stop would leave it and come back within the
+                        f = 0.0  # step: it stays (stopped now, held), as the stop holds it
+                        step = 0.0
+                        for i in range(n):
+                            q1[i] = q[i]
+                            qd1[i] = qd[i]
+                        break
                     if f >= 1.0:
                         break
                     step = f * left
@@ -213,10 +265,14 @@ def run_ticks(chain, motor, stops, law, q_ref, state, dt, substeps, out):
                     q[i] = q1[i]
                     qd[i] = qd1[i]
                 if stop_at_limits(axes, T_parent_joint, mass, com, inertia, armature, lower,
-                                  upper, q, qd, R, p, cws, M, unit, col, minv) < 0:
+                                  upper, q, qd, hold, R, p, cws, M, unit, col, minv) < 0:
                     return k + 1
+                for i in range(n):
+                    hold[i] = False
                 for i in range(n):  # stopped on a stop: held there until it is pulled off
-                    locked[i] |= (q[i] >= upper[i] or q[i] <= lower[i]) and qd[i] == 0.0
+                    # or moved off (an impact at another joint gave it a velocity inward)
+                    on_stop = q[i] >= upper[i] or q[i] <= lower[i]
+                    locked[i] = on_stop and qd[i] == 0.0
                 if f >= 1.0 or event == STOP_EVENTS:
                     break
     return N
