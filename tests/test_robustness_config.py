@@ -179,7 +179,7 @@ def test_any_text_loads_or_fails_with_config_error(text: str) -> None:
          "until must be in [1, 10000000]"),
         ("[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = 0.5\n"
          "[[learning.schedule]]\nuntil = 10\nN = 1\nalpha = 0.5\n",
-         "schedule rows must have increasing until: row 2 has until=10 after 10"),
+         "learning.schedule rows must have increasing until: row 2 has until=10 after 10"),
         ("[[learning.schedule]]\nuntil = 10\nN = 1\n",
          "missing key alpha in [learning.schedule[0]]; each needs until, N, alpha"),
         ("[path]\nstart = [0.1, 0.0, inf]\n", "path.start must be a finite number, got inf"),

@@ -81,7 +81,7 @@ def lowest_stable_rate(chain) -> float:
         simulate(chain, traj, TrackingConfig(rate_hz=100.0, substeps=8), MotorConfig())
     text = str(info.value)
     assert "\n" not in text and "the sampled PD loop of joint '" in text
-    return float(text.split("use rate_hz >= ")[1].split(" Hz")[0])
+    return float(text.split("use tracking.rate_hz >= ")[1].split(" Hz")[0])
 
 
 def track_without_the_check(chain, rate_hz: float, monkeypatch: pytest.MonkeyPatch):

@@ -237,7 +237,7 @@ def test_at_rest_the_motors_hold_the_arm_against_gravity(arm, ptp_trajectory):
 
 
 def test_too_coarse_a_step_is_refused(arm, ptp_trajectory):
-    with pytest.raises(SomikError, match=r"use substeps >= \d+") as err:
+    with pytest.raises(SomikError, match=r"use tracking\.substeps >= \d+") as err:
         simulate(arm, ptp_trajectory, TrackingConfig(rate_hz=50.0),
                  MotorConfig(rotor_inertia=(1e-7,)))
     assert "\n" not in str(err.value)

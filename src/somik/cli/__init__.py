@@ -208,7 +208,9 @@ def _main(argv: list[str] | None, args: list[str]) -> None:
             print(text, end="", file=stderr)
         raise
     except SomikError as exc:
-        print(f"somik: error: {exc}", file=sys.stderr)
+        from somik.cli.flags import with_flags  # imported by every command by now
+
+        print(f"somik: error: {with_flags(str(exc))}", file=sys.stderr)
         raise SystemExit(2) from None
     except BrokenPipeError:
         raise

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import typing
 from collections.abc import Callable
 from pathlib import Path
@@ -257,6 +258,31 @@ SECTIONS: dict[str, Section] = {
 }
 """The options of each section of :class:`~somik.config.SomikConfig`, by section name."""
 
+
+def flag_of(key: str) -> str | None:
+    """The command-line option of a configuration key ``section.field`` (``tracking.substeps``
+    -> ``--substeps``), or None when the key is no field of a section."""
+    section_name, _, field_name = key.partition(".")
+    sec = SECTIONS.get(section_name)
+    for o in sec.options if sec is not None else ():
+        if o.field == field_name:
+            return o.flag
+    return None
+
+
+def with_flags(message: str) -> str:
+    """``message`` with the command-line options of the configuration keys it names added at
+    its end (``tracking.substeps = 1 ...; use tracking.substeps >= 2`` -> ``...; use
+    tracking.substeps >= 2 (on the command line: --substeps)``): a refusal names the key a TOML
+    file sets, and the command line's words for it follow. Options the message already names
+    are not added again."""
+    flags = []
+    for key in re.findall(r"\b[a-z]+\.[a-z_]+\b", message):
+        flag = flag_of(key)
+        if flag is not None and flag not in flags and not re.search(
+                re.escape(flag) + r"(?![\w-])", message):
+            flags.append(flag)
+    return f"{message} (on the command line: {', '.join(flags)})" if flags else message
 
 
 def refresh_help() -> None:

@@ -229,11 +229,11 @@ TABLE_1: tuple[Phase, ...] = (
 def check_schedule(phases: tuple[Phase, ...]) -> tuple[Phase, ...]:
     """Validate a schedule: at least one phase, ``until`` strictly increasing."""
     if len(phases) == 0:
-        raise ScheduleError("the schedule needs at least one phase (until, N, alpha)")
+        raise ScheduleError("learning.schedule needs at least one phase (until, N, alpha)")
     for i in range(1, len(phases)):
         if phases[i].until <= phases[i - 1].until:
             raise ScheduleError(
-                f"schedule rows must have increasing until: row {i + 1} has until="
+                f"learning.schedule rows must have increasing until: row {i + 1} has until="
                 f"{phases[i].until} after {phases[i - 1].until}"
             )
     return phases

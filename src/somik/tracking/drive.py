@@ -71,9 +71,10 @@ def check_rate(
         for _ in range(40):  # the lowest stable rate, by bisection on log(rate)
             mid = math.sqrt(lo * hi)
             lo, hi = (lo, mid) if stable(mid) else (mid, hi)
-        advice = f"use rate_hz >= {math.ceil(hi):d} Hz or lower gains"
+        advice = (f"use tracking.rate_hz >= {math.ceil(hi):d} Hz or lower gains (tracking.kp, "
+                  "tracking.kd)")
     else:
-        advice = "no rate up to 100000 Hz has it: lower the gains"
+        advice = "no rate up to 100000 Hz has it: lower the gains (tracking.kp, tracking.kd)"
     raise SomikError(
         f"tracking.rate_hz = {tracking.rate_hz:g} Hz is too low for these motors and gains: "
         f"the sampled PD loop of joint {model.joint_names[i]!r} (kp {kp[i] / margin:g}, "

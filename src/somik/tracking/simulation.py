@@ -109,7 +109,7 @@ def simulate_reference(
         raise SomikError(
             f"tracking.substeps = {tracking.substeps} at {tracking.rate_hz:g} Hz gives an "
             f"integrator step of {h * 1e3:.3g} ms, above the {h_max * 1e3:.3g} ms the motors' "
-            f"fastest time constant allows; use substeps >= {need}"
+            f"fastest time constant allows; use tracking.substeps >= {need}"
         )
     check_rate(model, q_ref, armature, motor_damping, kp, kd, tracking)
     kp, kd, feedforward, measured_gravity = controller.law(
@@ -199,8 +199,8 @@ def simulate(
     ticks = round((tracking.duration_s + tracking.settle_s) * tracking.rate_hz)
     if ticks + 1 > MAX_TICKS:
         raise SomikError(
-            f"(tracking.duration_s + settle_s) x rate_hz is {ticks + 1} control ticks; at most "
-            f"{MAX_TICKS} are simulated (lower the duration or the rate)"
+            f"(tracking.duration_s + tracking.settle_s) x tracking.rate_hz is {ticks + 1} "
+            f"control ticks; at most {MAX_TICKS} are simulated (lower the duration or the rate)"
         )
     t = np.arange(ticks + 1) / tracking.rate_hz
     q_ref, qd_ref = (np.empty((len(t), chain.n_joints)) for _ in range(2))
