@@ -434,8 +434,9 @@ def test_readouts_are_as_pinned(name: str) -> None:
     snap = SomEngine(chain, path, learning).run()
     if name != "bundled":
         _assert_lattice(snap, OTHER_LATTICES[name])
-    for method in ("waypoints", "lookup", "refined"):
-        traj = read_out(snap, chain, path, ReadoutConfig(method=method))
+    for method in ("waypoints", "lookup", "refined"):  # the paper's choice of neurons
+        traj = read_out(snap, chain, path, ReadoutConfig(method=method,
+                                                         continuity_m_per_rad=0.0))
         arrays = (traj.q, traj.s, traj.reachable, traj.residual_m)
         got = (_fingerprint(traj.q), _fingerprint(traj.s), int(traj.reachable.sum()),
                _fingerprint(traj.residual_m))

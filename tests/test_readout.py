@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -309,12 +310,18 @@ def test_general_chain_refined_reaches_and_is_continuous(tmp_path: Path) -> None
     assert_within_limits(traj, chain)
     # continuation: one IK branch, steps of the order of the path's own 1/99 of 0.5 m
     assert traj.metrics["max_joint_step_rad"] < 0.1
-    lookup = read_out(snap, chain, path, ReadoutConfig(method="lookup"))
-    # lookup: each sample's residual is its distance to the nearest neuron tip
+    paper = ReadoutConfig(method="lookup", continuity_m_per_rad=0.0)
+    lookup = read_out(snap, chain, path, paper)
+    # the paper's lookup: each sample's residual is its distance to the nearest neuron tip
     d = np.linalg.norm(path.point(lookup.s)[:, None] - tips[nearest][None], axis=2)
     np.testing.assert_allclose(lookup.residual_m, d.min(axis=1), atol=1e-12)
     np.testing.assert_array_equal(lookup.reachable, traj.reachable)
-    wp = read_out(snap, chain, path, ReadoutConfig(method="waypoints"))
+    # chosen along the path: never nearer than the nearest tip, never a larger joint step
+    along = read_out(snap, chain, path, ReadoutConfig(method="lookup"))
+    assert np.all(along.residual_m >= d.min(axis=1) - 1e-12)
+    assert along.metrics["max_joint_step_rad"] <= lookup.metrics["max_joint_step_rad"]
+    np.testing.assert_array_equal(along.reachable, traj.reachable)
+    wp = read_out(snap, chain, path, dataclasses.replace(paper, method="waypoints"))
     assert np.all(np.diff(wp.s) >= 0.0) and len(wp) == 100
 
 

@@ -31,15 +31,21 @@ counted in ``branch_replaced``/``waypoints_dropped``). The refinement bounds the
 chosen branch's side of 0, so its steps cannot cross to the other branch. Last,
 every joint is unwrapped along the trajectory: each angle is shifted by the multiple of 2 pi that
 brings it nearest the previous sample's, when that stays inside the joint limits. General chains
-(not of the paper's type with three planar joints) have no named branch (``n/a``): their refined
-samples are continued from the neighbouring sample's solution when that converges and lies
-nearer than the SOM's, see :meth:`~somik.models.point.PointModel.refine`.
+(not of the paper's type with three planar joints) have no named branch (``n/a``): the lookup and
+waypoint readouts choose their neurons along the whole path at once so that neighbouring samples
+stay on one branch and one region of the null space (:mod:`somik.continuity`,
+``readout.continuity_m_per_rad``), and the refined samples are continued from the neighbouring
+sample's solution when that converges and lies nearer than the SOM's, see
+:meth:`~somik.models.point.PointModel.refine`.
 
 Reachability. For the paper's arm type a sample is reachable when the closed-form solution
 (:meth:`~somik.robot.PlanarArm.ik`) on the chosen branch exists and lies within the joint
 limits (up to 2 pi shifts) and the waist can face the point; for general chains when the
-refined residual is at most ``reach_tolerance_m`` (lookup and waypoints run the refinement for
-this test only). An unreachable sample keeps the nearest configuration the readout finds
+refined residual is at most ``reach_tolerance_m``, decided once by the exact solver on that
+lattice: lookup and waypoints run the refined readout's refinement and continuation from their
+own angles for this test only (the lookup's are the refined readout's starts, so lookup and
+refined flag the same samples). An unreachable sample keeps the nearest configuration the
+readout finds
 (refined: the least-squares compromise of tip position and principal axis, the principal axis
 weighted by the last link's length so both are metres; the paper's start point, 0.03 m out of
 reach, gives the arm stretched straight up), flagged ``reachable = False`` with its residual

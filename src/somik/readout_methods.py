@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from somik.config import READOUT_METHODS as READOUT_METHODS  # the names, exported here too
+from somik.continuity import continuous_units, continuous_waypoints
 from somik.errors import stop_if_asked
 
 if TYPE_CHECKING:
@@ -88,9 +89,17 @@ def waypoints(
     tip (the paper's section 3.2, "rearranged monotonously").
 
     Nothing is resampled. A neuron that cannot serve on the trajectory's branch is dropped
-    (``waypoints_dropped``)."""
+    (``waypoints_dropped``), and on an arm without a named branch so is one that would leave
+    the branch the others follow (:func:`somik.continuity.continuous_waypoints`)."""
     ok = neurons.usable
     keep = np.flatnonzero(ok)[np.argsort(neurons.s[ok], kind="stable")]
+    if model.matching_rows(neurons) is not None:
+        kept = continuous_waypoints(neurons.state[keep], neurons.dist[keep],
+                                    model.wrapping_joints(), readout.continuity_m_per_rad,
+                                    should_stop)
+        ok = np.zeros_like(ok)
+        ok[keep[kept]] = True
+        keep = keep[kept]
     t = model.targets(path, neurons.s[keep])
     q = model.joint_path(neurons.state[keep], t)
     stop_if_asked(should_stop, "readout")
@@ -106,9 +115,16 @@ def _looked_up(
     should_stop: Callable[[], bool] | None = None,
 ) -> tuple[Targets, np.ndarray, dict[str, float]]:
     """``readout.samples`` evenly spaced samples, each with its best-matching unit's angles on
-    the branch (a unit that cannot serve on it: the best-matching one that can)."""
+    the branch (a unit that cannot serve on it: the best-matching one that can); on an arm
+    without a named branch the units chosen along the whole path at once, so that they stay
+    on one branch (:func:`somik.continuity.continuous_units`)."""
     t = model.targets(path, path.samples(readout.samples))
-    bmu = model.units(neurons, t, should_stop=should_stop)
+    rows = model.matching_rows(neurons)
+    if rows is None:
+        bmu = model.units(neurons, t, should_stop=should_stop)
+    else:
+        bmu = continuous_units(rows, neurons.state, t.match, model.wrapping_joints(),
+                               readout.continuity_m_per_rad, should_stop)
     state = neurons.state[bmu]
     bad = ~neurons.usable[bmu]
     if np.any(bad) and np.any(neurons.usable):

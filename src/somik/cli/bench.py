@@ -12,11 +12,11 @@ from somik.config import check_output
 
 Area = Literal[
     "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving",
-    "classroom", "schedule", "tune", "arms", "pose", "stops",
+    "classroom", "schedule", "tune", "arms", "pose", "stops", "branches",
 ]
 AREAS: tuple[Area, ...] = (
     "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving", "schedule",
-    "tune", "arms", "pose", "stops",
+    "tune", "arms", "pose", "stops", "branches",
 )
 """The areas a full ``somik bench`` runs (serving includes classroom)."""
 

@@ -362,6 +362,13 @@ class ReadoutConfig:
     reach_tolerance_m: float = 1e-4
     """A sample whose refined tool tip stays farther than this from the path point counts as
     unreachable, m (general chains; the paper's planar arm decides by its closed form)."""
+    continuity_m_per_rad: float = 1.0
+    """How much the joint motion from one sample to the next weighs when the lookup and
+    waypoint readouts choose their neurons, m of a neuron's distance from its sample per rad of
+    the largest joint's step: they are chosen along the whole path at once, so that the arm
+    stays on one inverse-kinematics branch (arms without an elbow branch of their own, such as
+    6- and 7-joint arms learning the tool's pose; the paper's arm keeps its branch by the mirror
+    image). 0 takes each sample's best-matching unit and every neuron, as the paper does."""
 
     def __post_init__(self) -> None:
         one_of("readout.method", self.method, READOUT_METHODS)
@@ -373,6 +380,9 @@ class ReadoutConfig:
             raise ConfigError(
                 f"readout.reach_tolerance_m must be > 0 m, got {self.reach_tolerance_m}"
             )
+        if finite_number("readout.continuity_m_per_rad", self.continuity_m_per_rad) < 0:
+            raise ConfigError("readout.continuity_m_per_rad must be >= 0 m/rad, got "
+                              f"{self.continuity_m_per_rad}")
 
 
 @dataclass(frozen=True)

@@ -239,6 +239,20 @@ class ArmModel(ABC):
             found[a:a + block] = self.bmu(neurons, targets.take(slice(a, a + block)), among)
         return found
 
+    def matching_rows(self, neurons: Neurons) -> np.ndarray | None:
+        """Each neuron's matching weights as rows whose Euclidean distance from a sample's
+        :attr:`Targets.match` ranks the neurons for it, ``(N, d)``: what the lookup and
+        waypoint readouts choose neurons along the path by (:mod:`somik.continuity`). None
+        (this default) for a model whose readout keeps one branch by itself (the planar
+        model's named elbow branch)."""
+        return None
+
+    def wrapping_joints(self) -> np.ndarray:
+        """``(n,) bool``: the continuous joints (no limits), whose steps along a path count
+        modulo 2 pi (the readouts unwrap them); a joint with limits may not turn past them,
+        whatever its range."""
+        return ~(np.isfinite(self.chain.lower) & np.isfinite(self.chain.upper))
+
     @abstractmethod
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:
         """Joint vectors along the samples from neuron states, ``(K, m) -> (K, n)``: inside the

@@ -110,6 +110,10 @@ class PointModel(ArmModel):
         d2 = np.sum((targets.p_world[:, None] - tip[None]) ** 2, axis=-1)
         return rows[np.argmin(d2, axis=1)]
 
+    def matching_rows(self, neurons: Neurons) -> np.ndarray:
+        """The neurons' world tool points."""
+        return neurons.extra["tip"]
+
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:
         return unwrap(state, self.chain.lower, self.chain.upper)
 
@@ -176,10 +180,12 @@ class PointModel(ArmModel):
         q_exact: np.ndarray | None = None,
         should_stop: ShouldStop = None,
     ) -> np.ndarray:
-        """The refined tool point lies within ``readout.reach_tolerance_m`` of the target (for
-        a trajectory that is not refined, the refinement is run for this test only)."""
+        """The refined tool point lies within ``readout.reach_tolerance_m`` of the target: the
+        refined readout's test (for a trajectory that is not refined, :meth:`refine` with its
+        continuation is run from it for this test only; from the lookup's angles it is the
+        refined readout itself, so both flag the same samples)."""
         if q_exact is None:
-            q_exact = self._solve(q, targets.p_world, readout, should_stop)
+            q_exact = self.refine(q, targets, neurons, readout, should_stop)
         residual = np.linalg.norm(self.chain.tool_position(q_exact) - targets.p_world, axis=1)
         return residual <= readout.reach_tolerance_m
 

@@ -161,6 +161,11 @@ class PoseModel(ArmModel):
         pose = np.ascontiguousarray(neurons.extra["pose"][rows])
         return rows[pk.best_poses(pose, np.ascontiguousarray(targets.match), self.weight)]
 
+    def matching_rows(self, neurons: Neurons) -> np.ndarray:
+        """The neurons' pose rows: their Euclidean distance from a sample's is the learning's
+        distance with the orientation's angle measured by its chord, ``2 sin(angle / 2)``."""
+        return neurons.extra["pose"]
+
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:
         return unwrap(state, self.chain.lower, self.chain.upper)
 
@@ -211,10 +216,11 @@ class PoseModel(ArmModel):
         should_stop: ShouldStop = None,
     ) -> np.ndarray:
         """The refined pose meets the target: the point within ``readout.reach_tolerance_m``
-        and ``w`` times the orientation's angle too (a trajectory that is not refined is
-        refined for this test only)."""
+        and ``w`` times the orientation's angle too: the refined readout's test (a trajectory
+        that is not refined is refined, with the continuation, for this test only; from the
+        lookup's angles that is the refined readout itself, so both flag the same samples)."""
         if q_exact is None:
-            q_exact = self._solve(q, targets, readout, should_stop)
+            q_exact = self.refine(q, targets, neurons, readout, should_stop)
         return reachable_poses(self.chain, q_exact, targets.p_world, targets.R_world_tool,
                                self.weight, readout.reach_tolerance_m)
 
