@@ -73,9 +73,11 @@ TYPES: dict[tuple[type, str], Any] = {
     (RobotConfig, "name"): RobotName,
     (RobotConfig, "package_path"): tuple[Path, ...],
     (LearningConfig, "schedule"): str,
+    (TrackingConfig, "duration_s"): float | Literal["auto"],
 }
 """Options that read something else than their field's type: a file name, a published arm's
-name, a schedule preset's name or file."""
+name, a schedule preset's name or file, a duration or ``auto`` (``somik track`` works it out
+from the trajectory, :func:`somik.tracking.duration_within_limits`)."""
 
 def _schedule_words() -> str:
     return (f"Preset {', '.join(PRESETS)} or a schedule TOML file; a preset also sets how the "

@@ -10,10 +10,11 @@ Examples::
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import tyro
@@ -37,9 +38,12 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
-from somik.config import SomikConfig, check_outputs, load_config, write_output
+from somik.config import PathConfig, SomikConfig, check_outputs, load_config, write_output
 from somik.errors import SomikError
 from somik.metrics import TRACK, view
+
+if TYPE_CHECKING:
+    from somik.robot import Chain
 
 
 def _learned_trajectory(setup: ArmSetup) -> object:
@@ -57,6 +61,37 @@ def _learned_trajectory(setup: ArmSetup) -> object:
         f"{len(trajectory.s)} samples ({time.perf_counter() - t0:.2f} s)"
     )
     return trajectory
+
+
+def _within_velocity_limits(cfg: SomikConfig, chain: Chain, traj: object, auto: bool
+                            ) -> SomikConfig:
+    """``cfg`` with the duration at which the trajectory's reference needs at most the URDF's
+    velocity limits: that duration (``auto``), or at least it (a foreign arm's default path)."""
+    from somik.tracking import duration_within_limits
+
+    needed = duration_within_limits(np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
+                                    chain.velocity_limit)
+    duration = needed if auto else max(needed, cfg.tracking.duration_s)
+    if duration != cfg.tracking.duration_s:
+        print(f"duration {duration:g} s: the shortest in which no joint needs more than its "
+              "velocity limit")
+    return dataclasses.replace(
+        cfg, tracking=dataclasses.replace(cfg.tracking, duration_s=duration))
+
+
+def _speed_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikConfig) -> str:
+    """What to say of a reference ``qd_ref (T, n)`` faster than the URDF's velocity limits
+    (its factor, the joint, the duration that keeps within them), or nothing."""
+    from somik.tracking import duration_within_limits, speed_factor
+
+    factor, j = speed_factor(qd_ref, chain.velocity_limit)
+    if factor <= 1.0 + 1e-9:
+        return ""
+    within = duration_within_limits(np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
+                                    chain.velocity_limit)
+    return (f"the reference needs up to {factor:.3g} times joint {chain.joint_names[j]}'s "
+            f"velocity limit ({chain.velocity_limit[j]:.3g} rad/s) in {cfg.tracking.duration_s:g}"
+            f" s; {within:g} s keeps every joint within its limit (--duration auto)")
 
 
 LEARNED_HERE = ("path", "learning", "readout")
@@ -97,6 +132,9 @@ def track(
     sections = dict(robot=robot, tracking=tracking, motors=motors, path=path,
                     learning=learning, readout=readout)
     options = given(**sections)
+    auto = options.get("duration") == "auto"  # worked out from the trajectory, below
+    if auto:
+        del options["duration"]
     learned = [o.flag for key in LEARNED_HERE for o in SECTIONS[key].options
                if o.name in options]
     if trajectory is not None and learned:
@@ -109,8 +147,10 @@ def track(
         {"--out": out, "--metrics": metrics},
         {"--trajectory": trajectory, "--config": config, "the URDF": cfg.robot.urdf or None},
     )
+    on_default_path = cfg.path == PathConfig()
     setup = ArmSetup.load(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     cfg, chain = setup.config, setup.chain
+    on_default_path &= setup.foreign and trajectory is None
     if trajectory is None:
         traj = _learned_trajectory(setup)
         line = np.array([cfg.path.start, cfg.path.end])
@@ -119,9 +159,14 @@ def track(
         # the trajectory's own PTP line: from its first sample's tool point to its last's
         # (its s = 0 and s = 1 targets wherever those are reached), not the configured path
         line = chain.tool_position(np.asarray(traj.q)[[0, -1]])
+    if auto or (on_default_path and "duration" not in options):
+        cfg = _within_velocity_limits(cfg, chain, traj, auto)
     t0 = time.perf_counter()
     result = simulate(chain, traj, cfg.tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
+    too_fast = _speed_warning(result.qd_ref, chain, traj, cfg)
+    if too_fast:
+        print(f"somik: warning: {too_fast}", file=sys.stderr)
     print(
         f"tracked {chain.n_joints} joints ({cfg.tracking.controller}) for {result.t[-1]:.3g} s "
         f"at {cfg.tracking.rate_hz:g} Hz ({len(result.t)} ticks) in {elapsed:.2f} s"

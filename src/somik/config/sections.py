@@ -400,7 +400,9 @@ class TrackingConfig:
     smooth reference, and only the motors' limits and a jerky reference leave an error. Both
     drive the same motors with the same current limits."""
     duration_s: float = 2.0
-    """Time to travel the path from start to end, seconds."""
+    """Time to travel the path from start to end, seconds (somik track --duration auto: the
+    shortest at which no joint needs more than its URDF velocity limit; a foreign arm's default
+    path takes at least that)."""
     rate_hz: float = 1000.0
     """Control rate, Hz (the controller runs once per period)."""
     substeps: int = 1

@@ -49,9 +49,11 @@ from somik.tracking.metrics import (
     tracking_metrics,
 )
 from somik.tracking.reference import (
+    duration_within_limits,
     joint_reference,
     path_timing,
     reference_s,
+    speed_factor,
 )
 from somik.tracking.simulation import (
     MAX_TICKS,
@@ -83,6 +85,7 @@ __all__ = [
     "controller",
     "controller_for",
     "derived_gear_ratio",
+    "duration_within_limits",
     "effective_inertia",
     "joint_reference",
     "limit_metrics",
@@ -93,5 +96,6 @@ __all__ = [
     "sampled_loop_radius",
     "simulate",
     "simulate_reference",
+    "speed_factor",
     "tracking_metrics",
 ]

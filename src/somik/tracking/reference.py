@@ -18,6 +18,9 @@ holds for ``settle_s``.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
 from somik.config import TrackingConfig
@@ -85,3 +88,31 @@ def joint_reference(
     qd_ref = np.where(inside[:, None], slope * s_rate[:, None], 0.0)
     return q_ref, qd_ref
 
+
+
+def speed_factor(qd_ref: np.ndarray, velocity_limit: np.ndarray) -> tuple[float, int]:
+    """How many times its velocity limit the reference ``qd_ref (T, n)`` (rad/s) needs at its
+    fastest, and of which joint: ``(max_j max_t |qd_ref_j| / limit_j, j)`` (0 and -1 for a
+    reference that never moves or joints without a limit)."""
+    limit = np.asarray(velocity_limit, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(limit) & (limit > 0), np.abs(qd_ref).max(axis=0, initial=0.0)
+                         / limit, 0.0)
+    j = int(np.argmax(ratio)) if ratio.size else -1
+    return (float(ratio[j]), j) if j >= 0 and ratio[j] > 0 else (0.0, -1)
+
+
+def duration_within_limits(
+    s_samples: np.ndarray, q_samples: np.ndarray, tracking: TrackingConfig,
+    velocity_limit: np.ndarray,
+) -> float:
+    """The shortest duration (s, rounded up to 10 ms) at which the reference of the trajectory
+    ``s_samples (K,)``, ``q_samples (K, n)`` with ``tracking``'s timing needs at most the
+    joints' velocity limits (``velocity_limit (n,)``, rad/s): the reference's speed scales as
+    one over the duration, so it is the factor of a one-second reference (sampled at 20
+    points per trajectory sample, at least 10,000)."""
+    one = dataclasses.replace(tracking, duration_s=1.0)
+    t = np.linspace(0.0, 1.0, max(10_000, 20 * len(s_samples)), endpoint=False)
+    _, qd_ref = joint_reference(s_samples, q_samples, t, one)
+    factor, _ = speed_factor(qd_ref, velocity_limit)
+    return max(math.ceil(factor * 100.0 - 1e-9) / 100.0, 0.01)
