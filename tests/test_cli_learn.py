@@ -169,7 +169,8 @@ def test_subprocess_exit_status_and_no_traceback() -> None:
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        "somik: error: learning.iterations must be an integer in [1, 10000000], got 0"
+        "somik: error: learning.iterations must be an integer in [1, 10000000], got 0 (on the "
+        "command line: --iterations)"
     ]
     assert proc.stdout == ""
 

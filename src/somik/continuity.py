@@ -87,7 +87,7 @@ def continuous_units(
     each sample's :data:`CANDIDATES` nearest rows (``rows (N, d)`` the neurons' matching rows,
     ``q (N, n)`` their joint vectors, ``match (K, d)`` the samples') that minimises the squared
     distances plus ``weight`` times the joint steps (see the module)."""
-    index, dist2 = nearest_rows(rows, match, CANDIDATES if weight > 0 else 1, should_stop)
+    index, dist2 = nearest_rows(rows, match, CANDIDATES, should_stop)
     if weight <= 0 or len(match) < 2:
         return index[:, 0]
     K, c = index.shape

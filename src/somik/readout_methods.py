@@ -120,7 +120,7 @@ def _looked_up(
     on one branch (:func:`somik.continuity.continuous_units`)."""
     t = model.targets(path, path.samples(readout.samples))
     rows = model.matching_rows(neurons)
-    if rows is None:
+    if rows is None or readout.continuity_m_per_rad <= 0:
         bmu = model.units(neurons, t, should_stop=should_stop)
     else:
         bmu = continuous_units(rows, neurons.state, t.match, model.wrapping_joints(),
