@@ -443,16 +443,21 @@ class Experiment:
         except UnicodeDecodeError:
             raise ConfigError(f"config {name!r} is not UTF-8 text") from None
         uploaded = loads_config(text)
-        config = self._check(replace(uploaded, robot=self.config.robot))
         ignored = uploaded.robot not in (self.config.robot, self.shown_config().robot)
-        path = PtpPath.from_config(config.path)
-        self.config, self.path = config, path
-        changed = Changed.EVERYTHING & ~Changed.ARM | self.new_run()
+        changed = self.use_config(uploaded)
         self.started_again(f"loaded {name}")
         if ignored:
             self.notes.append(
                 ("Config", "its [robot] section was ignored: the arm is set by the server"))
         return changed
+
+    def use_config(self, config: SomikConfig) -> Changed:
+        """Make ``config`` the configuration (its ``[robot]`` section aside: the arm stays): a
+        new lattice. A value the drive refuses is a ConfigError, nothing changed."""
+        config = self._check(replace(config, robot=self.config.robot))
+        path = PtpPath.from_config(config.path)
+        self.config, self.path = config, path
+        return Changed.EVERYTHING & ~Changed.ARM | self.new_run()
 
     # -- learning -------------------------------------------------------------------------------
 

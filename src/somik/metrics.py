@@ -52,6 +52,10 @@ UNITS: dict[str, str] = {
 }
 """Every unit a metric is shown in, and what it is in words."""
 
+LOWER, HIGHER = "lower", "higher"
+BETTER: tuple[str, ...] = (LOWER, HIGHER, "")
+"""Which value of a metric is the better: the lower, the higher, or neither."""
+
 ALL = "all"
 """For :func:`rows`: every metric of the values given (the app's "All metrics")."""
 
@@ -74,6 +78,10 @@ class Metric:
     """``number``, ``count`` (a whole number) or ``yes/no`` (1 is yes)."""
     views: frozenset[str] = frozenset({JSON})
     """Where it is shown (:data:`VIEWS`)."""
+    better: str = LOWER
+    """Which value of two is the better (:data:`BETTER`): ``lower`` (an error, a time, a
+    count of failures: most metrics), ``higher`` (a share of the path covered), or ``""`` for a
+    metric that says how a run is, not how well it did (its size, its elbow branch)."""
 
     @property
     def text(self) -> str:
@@ -100,6 +108,17 @@ class Metric:
         number = self.number(value)
         return f"{number} {self.unit}" if self.unit and number != "n/a" else number
 
+    def better_of(self, a: float, b: float) -> int | None:
+        """Which of two runs' values is the better: 0 (``a``), 1 (``b``), or None where the
+        metric has no better direction or the two read the same as shown (:meth:`number`). A
+        value that is not finite (a run that never settled) is the worse."""
+        if not self.better or self.number(a) == self.number(b):
+            return None
+        if not math.isfinite(a) or not math.isfinite(b):
+            return 0 if math.isfinite(a) else 1 if math.isfinite(b) else None
+        lower_wins = (a < b) == (self.better == LOWER)
+        return 0 if lower_wins else 1
+
 
 MM, DEG = 1e3, math.degrees(1.0)
 _L, _T, _R, _TT = (frozenset(v) for v in (
@@ -120,25 +139,25 @@ METRICS: dict[str, Metric] = _entries(
            kind="count", views=_R),
     Metric("dead_units_percent", "Dead units", "% of the neurons",
            views=frozenset({DOCS_LATTICE})),
-    Metric("neurons", "Neurons", "neurons", kind="count", views=_L),
+    Metric("neurons", "Neurons", "neurons", kind="count", views=_L, better=""),
     Metric("neurons_within_1cm_fraction", "Waypoint neurons within 1 cm of the path", "%", 100.0,
-           digits=3, views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON})),
+           digits=3, views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON}), better=HIGHER),
     Metric("neuron_path_distance_p50_m", "Neuron tip distance from the path, median", "mm", MM),
     Metric("neuron_path_distance_p90_m", "Neuron tip distance from the path, 90th percentile",
            "mm", MM),
     Metric("neuron_path_distance_max_m", "Largest neuron tip distance from the path", "mm", MM,
            views=_L),
     Metric("coverage", "Path covered from the first waypoint to the last", "% of the path", 100.0,
-           digits=3, views=_L),
+           digits=3, views=_L, better=HIGHER),
     Metric("waypoint_spacing_cv", "Waypoint spacing variation (CV)", digits=3,
            views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON})),
     Metric("waypoint_max_gap_s", "Largest waypoint gap", "% of the path", 100.0, digits=3,
            views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON})),
     Metric("learn_s", "Learning time", "s", digits=3, views=frozenset({DOCS_LATTICE})),
     Metric("learn_time_s", "Learning time", "ms", 1e3, kind="count", views=_L),
-    Metric("iterations", "Learning iterations", "iterations", kind="count"),
+    Metric("iterations", "Learning iterations", "iterations", kind="count", better=""),
     # the readout
-    Metric("samples", "Trajectory samples", "samples", kind="count"),
+    Metric("samples", "Trajectory samples", "samples", kind="count", better=""),
     Metric("tip_error_p50_m", "Tip error of the reachable samples, median", "mm", MM, views=_L),
     Metric("tip_error_p95_m", "Tip error of the reachable samples, 95th percentile", "mm", MM,
            views=frozenset({LEARN, DOCS_READOUT, JSON})),
@@ -158,11 +177,12 @@ METRICS: dict[str, Metric] = _entries(
     Metric("max_joint_step_rad", "Largest joint step between samples", "deg", DEG, views=_L),
     Metric("branch_replaced", "Neurons read out on their other elbow branch", "neurons",
            kind="count", views=_L),
-    Metric("branch_sign", "Elbow branch of the lattice (1 up, -1 down, 0 none)", kind="count"),
+    Metric("branch_sign", "Elbow branch of the lattice (1 up, -1 down, 0 none)", kind="count",
+           better=""),
     Metric("waypoints_dropped", "Waypoints dropped (out of reach)", "neurons", kind="count",
            views=_L),
     Metric("refine_continued", "Samples refined from the previous sample's answer", "samples",
-           kind="count", views=_L),
+           kind="count", views=_L, better=""),
     # the tracking run
     Metric("rms_error_deg", "RMS joint error", "deg", views=_TT),
     Metric("max_error_deg", "Largest joint error", "deg", views=_TT),
@@ -182,7 +202,8 @@ METRICS: dict[str, Metric] = _entries(
     Metric("overshoot_deg", "Overshoot at the end", "deg", views=_TT),
     Metric("overshoot_m", "Tip overshoot at the end", "mm", MM, views=_T),
     Metric("settling_time_s", "Settling time", "s", views=_TT),
-    Metric("settled", "Settled within half the hold", kind="yes/no", views=_T),
+    Metric("settled", "Settled within half the hold", kind="yes/no", views=_T,
+           better=HIGHER),
     Metric("final_tip_error_m", "Final tip error", "mm", MM, views=_TT),
     Metric("saturation_fraction", "Time at the voltage limit", "%", 100.0, views=_TT),
     Metric("peak_torque_nm", "Peak motor torque", "N m"),
