@@ -92,7 +92,7 @@ def test_the_second_configuration_of_each_kind(arm: ArmSetup, tmp_path) -> None:
     ("suitable", "paper, fast, unsuitable"),
     ("", "compare with what"),
     ("missing.toml", "does not exist"),
-    ("seed=x", "seed='x'"),
+    ("seed=x", "seed='x': seed is a whole number"),
     ("speed=3", "cannot compare with 'speed=3'"),
     ("rows=0", "learning.rows"),
     ("unsuitable,unsuitable", "cannot compare"),
@@ -152,3 +152,24 @@ def test_the_second_run_follows_the_first(arm: ArmSetup) -> None:
     assert second.engine.done and second.engine.total == 20_000  # the preset's own length
     assert comparison.names == ("paper", "unsuitable")
     assert Second.parse("seed=1").names(first.config) == ("paper", "paper (seed=1)")
+
+
+def test_learn_compare_prints_both_runs_side_by_side(capsys) -> None:
+    from somik.cli import run
+
+    assert run(["learn", "--rows", "4", "--cols", "4", "--compare", "unsuitable,seed=3"]) == 0
+    out = capsys.readouterr().out
+    assert "paper: 4x4 lattice, 20000 iterations, seed 0" in out
+    assert "unsuitable: 4x4 lattice, 20000 iterations, seed 3" in out
+    heading = next(line for line in out.splitlines() if line.startswith("metric"))
+    assert heading.split() == ["metric", "paper", "unsuitable"]
+    assert "Quantisation error (mm)" in out and "*" in out
+
+
+@pytest.mark.parametrize("value", ["nope", "seed=x", "nothere.toml"])
+def test_learn_compare_refuses_a_bad_value_in_one_line(value, capsys) -> None:
+    from somik.cli import run
+
+    assert run(["learn", "--compare", value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("somik: error: ") and "\n" not in err and "compare" in err

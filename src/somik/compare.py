@@ -91,7 +91,9 @@ def _value(name: str, text: str, tp: Any) -> Any:
             return tuple(float(v) for v in text.replace(";", " ").split())
     except ValueError:
         pass
-    raise ConfigError(f"compare setting {name}={text!r} is not a valid value for {name}")
+    wanted = ("true or false" if tp is bool else "a whole number" if tp is int
+              else "a number" if tp is float else "numbers separated by spaces")
+    raise ConfigError(f"compare setting {name}={text!r}: {name} is {wanted}")
 
 
 @dataclass(frozen=True)

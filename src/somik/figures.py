@@ -14,7 +14,8 @@ Figures (file names in :data:`FIGURE_FILES`):
    arm plane, as the paper's Fig. 5.
 2. ``fig6_calculated_trajectories.png``: the joint angles of the waypoints (every neuron, sorted
    along the path, the paper's circle points) against the path parameter s, for the ``paper``
-   and the ``unsuitable`` schedule side by side, as the paper's Fig. 6. A rug under each plot
+   and the ``unsuitable`` schedule side by side (a :mod:`somik.compare` comparison of the two),
+   as the paper's Fig. 6. A rug under each plot
    marks every waypoint's s, so dense and sparse parts show.
 3. ``fig7_pd_tracking.png``: the PD-tracked arm, reference against actual angle per joint over
    time, for the ``waypoints`` and the ``refined`` readouts, as the paper's Fig. 7.
@@ -36,8 +37,10 @@ from typing import Any
 import numpy as np
 
 from somik.arms import ArmSetup
+from somik.compare import Comparison, Second
 from somik.config import READOUT_METHODS, SomikConfig, check_path_name, write_output
 from somik.errors import SomikError
+from somik.experiment import Experiment
 from somik.models import ArmModel
 from somik.readout import Trajectory, read_out
 from somik.schedule import apply_preset
@@ -149,12 +152,9 @@ def learning_process(
     )
 
 
-def trained(setup: ArmSetup, preset_name: str | None = None) -> Snapshot:
-    """The final lattice of the configuration's learning, or of schedule preset ``preset_name``
-    (its own run length; seed and lattice from the configuration)."""
+def trained(setup: ArmSetup) -> Snapshot:
+    """The final lattice of the configuration's learning."""
     learning = setup.config.learning
-    if preset_name is not None:
-        learning = apply_preset(learning, preset_name)
     model = setup.model(setup.path, learning)
     return SomEngine(setup.chain, setup.path, learning, model=model).run()
 
@@ -185,11 +185,19 @@ class CalculatedTrajectories:
 
 
 def calculated_trajectories(
-    setup: ArmSetup, presets: tuple[str, ...] = ("paper", "unsuitable")
+    setup: ArmSetup, presets: tuple[str, str] = ("paper", "unsuitable")
 ) -> CalculatedTrajectories:
-    """Train each preset and read its lattice out as waypoints (the paper's sorted neurons)."""
-    readout = dataclasses.replace(setup.config.readout, method="waypoints")
-    trajs = [read_out(trained(setup, p), setup.chain, setup.path, readout) for p in presets]
+    """Train the two presets from the configuration's seed, a comparison
+    (:class:`somik.compare.Comparison`), and read each lattice out as waypoints (the paper's
+    sorted neurons)."""
+    config = setup.config
+    first = Experiment(setup)
+    first.use_config(dataclasses.replace(
+        config, learning=apply_preset(config.learning, presets[0]),
+        readout=dataclasses.replace(config.readout, method="waypoints")))
+    comparison = Comparison(first, Second(presets[1], presets[1]))
+    comparison.run()
+    trajs = [exp.trajectory for exp in comparison.experiments]
     return CalculatedTrajectories(
         presets=tuple(presets),
         joint_names=setup.chain.joint_names,

@@ -31,7 +31,9 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
+from somik.compare import Comparison, Second, side_by_side
 from somik.config import SomikConfig
+from somik.experiment import Experiment
 from somik.metrics import LEARN, to_json, view
 from somik.readout import Trajectory, read_out
 from somik.schedule import PRESETS
@@ -103,6 +105,17 @@ def summary(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
     return "\n".join([*head, *lines])
 
 
+def comparison_summary(comparison: Comparison) -> str:
+    """The two runs of a comparison: what each learned and read out, then the ``somik learn``
+    view's metrics side by side (:func:`somik.compare.side_by_side`)."""
+    head = []
+    for name, exp in zip(comparison.names, comparison.experiments, strict=True):
+        learning = exp.config.learning
+        head.append(f"{name}: {learning.rows}x{learning.cols} lattice, {learning.iterations} "
+                    f"iterations, seed {learning.seed}, readout {exp.config.readout.method}")
+    return "\n".join([*head, side_by_side(comparison.table(LEARN), comparison.names)])
+
+
 def metrics_json(config: SomikConfig, traj: Trajectory, learn_s: float) -> str:
     """The run's metrics as JSON text (:func:`run_values`)."""
     return to_json(run_values(config, traj, learn_s))
@@ -118,6 +131,7 @@ def learn(
     metrics: Annotated[Path | None, option("metrics.json")] = None,
     save_config: Annotated[Path | None, option("FILE.toml")] = None,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
+    compare: Annotated[str | None, option("PRESET|FILE.toml|SETTING=VALUE,...")] = None,
 ) -> int:
     """Learn the PTP path with the SOM, read out a joint trajectory and summarise its metrics.
 
@@ -131,8 +145,14 @@ def learn(
         metrics: Write the metrics here as JSON.
         save_config: Write the effective configuration here as TOML.
         quiet: No progress bar and no summary.
+        compare: Learn a second run beside this one, from the same seed on the same arm and
+            path, and print the two runs' metrics side by side (the better marked): a schedule
+            preset (unsuitable), a somik TOML file (its learning, readout and tracking), or
+            settings (seed=1, readout=lookup), comma-separated after a preset or file. --out
+            and --metrics hold the first run's.
     """
     base = config_io.load_config(config) if config is not None else SomikConfig()
+    second = Second.parse(compare) if compare is not None else None
     options = given(robot=robot, path=path, learning=learning, readout=readout)
     cfg = effective_config(base, **options)
     schedule = options.get("schedule")
@@ -147,14 +167,21 @@ def learn(
     cfg = setup.config
     show = not quiet and sys.stderr.isatty()
     wait_for_compiles()  # a fresh install's compile helper (somik._compile_ahead), if any
-    snap, learn_s = run_learning(setup, sys.stderr if show else None)
-    traj = read_out(snap, setup.chain, setup.path, cfg.readout)
+    if second is not None:
+        comparison = Comparison(Experiment(setup), second)
+        comparison.run()
+        traj, learn_s = comparison.first.trajectory, comparison.learn_s[0]
+    else:
+        snap, learn_s = run_learning(setup, sys.stderr if show else None)
+        traj = read_out(snap, setup.chain, setup.path, cfg.readout)
     if out is not None:
         traj.to_csv(out)
     if metrics is not None:
         config_io.write_output(metrics, metrics_json(cfg, traj, learn_s), what="metrics")
     if save_config is not None:  # after the run: a run that fails leaves no config behind
         config_io.save_config(cfg, save_config)
-    if not quiet:
+    if not quiet and second is not None:
+        print(comparison_summary(comparison))
+    elif not quiet:
         print(summary(cfg, traj, learn_s))
     return 0
