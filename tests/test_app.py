@@ -96,7 +96,7 @@ def short_learning(t: Tab) -> None:
 
 
 def test_tabs_and_buttons_have_the_names_of_the_issue(tab: Tab) -> None:
-    assert tab.panels.group._tab_labels == ("Path", "Learning", "Tracking", "Export")
+    assert tab.panels.group._tab_labels == ("Path", "Learning", "Tracking", "Export", "Compare")
     labels = {w["props"]["label"] for w in tab.probe.widgets.values()}
     for label in ("Learn", "Pause", "Step", "Reset", "Track", "Play"):
         assert label in labels

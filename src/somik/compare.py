@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import time
 import typing
 from collections.abc import Callable
@@ -28,12 +29,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 from somik.config import (
+    MAX_CONFIG_BYTES,
     LearningConfig,
     ReadoutConfig,
     SomikConfig,
     TrackingConfig,
-    load_config,
-    loads_config,
+    config_from_dict,
+    decode_text,
+    dumps_config,
+    parse_toml,
+    read_user_file,
 )
 from somik.errors import ConfigError
 from somik.experiment import Changed, Experiment
@@ -110,7 +115,7 @@ class Second:
     """(section, field, value) set on top."""
 
     @classmethod
-    def parse(cls, text: str, read: Callable[[Path], SomikConfig] = load_config) -> Second:
+    def parse(cls, text: str, read: Callable[[Path], SomikConfig] | None = None) -> Second:
         """Read ``text`` (see the module's docstring); a file is read by ``read``.
 
         Raises:
@@ -129,7 +134,7 @@ class Second:
                 if not os.path.isfile(first):
                     raise ConfigError(f"compare file {first!r} does not exist; give "
                                       f"{valid_words()}")
-                loaded = read(Path(first))
+                loaded = (read or load_second)(Path(first))
             else:
                 raise ConfigError(f"cannot compare with {first!r}: give {valid_words()}")
         fields = _setting_fields()
@@ -152,7 +157,7 @@ class Second:
             text = content.decode("utf-8")
         except UnicodeDecodeError:
             raise ConfigError(f"config {name!r} is not UTF-8 text") from None
-        return cls(name, None, loads_config(text))
+        return cls(name, None, loads_second(text))
 
     def config(self, first: SomikConfig) -> SomikConfig:
         """The second configuration of ``first``: its arm and path, its seed unless a setting
@@ -176,6 +181,38 @@ class Second:
         the second's with what it was given where the two would read the same."""
         a, b = preset_name(first.learning), preset_name(self.config(first).learning)
         return (a, b) if a != b else (a, f"{b} ({self.text})")
+
+
+PAIR = ("first", "second")
+"""The tables of a file holding both configurations of a comparison (:func:`dumps_comparison`)."""
+
+
+def dumps_comparison(first: SomikConfig, second: SomikConfig, names: tuple[str, str]) -> str:
+    """Both configurations of a comparison as one TOML text: each a whole somik configuration
+    under ``[first.*]`` and ``[second.*]`` (``[first.learning]``, ...), the runs' names in a
+    comment. ``--compare`` and the app's Load second config read its ``[second]``
+    (:func:`loads_second`)."""
+    parts = [f"# two runs of a comparison: first {names[0]!r}, second {names[1]!r}\n"]
+    for table, config in zip(PAIR, (first, second), strict=True):
+        text = dumps_config(config)
+        parts.append(re.sub(r"^\[(\[?)", rf"[\1{table}.", text, flags=re.MULTILINE))
+    return "\n".join(parts)
+
+
+def loads_second(text: str, what: str = "the config") -> SomikConfig:
+    """The configuration of a TOML text: a whole somik configuration, or the ``[second]`` of
+    a comparison's file (:func:`dumps_comparison`)."""
+    data = parse_toml(text, what)
+    if set(data) == set(PAIR) and isinstance(data["second"], dict):
+        data = data["second"]
+    return config_from_dict(data)
+
+
+def load_second(path: Path) -> SomikConfig:
+    """:func:`loads_second` of a file (at most ``MAX_CONFIG_BYTES``)."""
+    raw = read_user_file(path, what="config", kind="a TOML file", limit=MAX_CONFIG_BYTES)
+    what = f"config {path}"
+    return loads_second(decode_text(raw, what), what)
 
 
 def run_values(exp: Experiment) -> dict[str, float]:

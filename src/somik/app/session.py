@@ -21,11 +21,13 @@ Threads and locks:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import threading
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 import viser
@@ -68,6 +70,14 @@ def asks_presentation(client: viser.ClientHandle) -> bool:
     return path.partition("?")[0].rstrip("/").endswith("/present")
 
 
+class Companion(Protocol):
+    """A second run drawn beside this tab's (:class:`somik.app.compare_view.CompareView`)."""
+
+    def draw_lattice(self) -> None: ...
+    def draw_track(self) -> None: ...
+    def rebuild(self) -> None: ...
+
+
 class Session:
     """One browser tab.
 
@@ -97,6 +107,8 @@ class Session:
         self.closed = False
         self.view = ViewState()
         self.recorder: Recorder | None = None
+        self.companion: Companion | None = None
+        """The second run of a comparison, drawn wherever this tab's run is (Compare tab)."""
         self._arm_posed_at = 0.0
         self._drawn: tuple[int, np.ndarray] | None = None
         """The live lattice drawn last: its iteration and tool tips (its neurons' moves start
@@ -263,6 +275,8 @@ class Session:
             self._arm_posed_at = now
             q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
             self.scene.show_arm(q, self._skeleton(q))
+        if self.companion is not None:
+            self.companion.draw_lattice()
 
     def _draw_moves(self, snap: Snapshot) -> None:
         """The neurons' moves from the live lattice drawn last to ``snap`` as it learns (one
@@ -290,6 +304,8 @@ class Session:
         self.scene.show_arm(q, self._skeleton(q))
         self.scene.show_ghost(q_ref, self._skeleton(q_ref))
         self.scene.show_tracking(np.asarray(r.p_tip_ref), np.asarray(r.p_tip[: k + 1]))
+        if self.companion is not None:
+            self.companion.draw_track()
 
     def _build_scene(self) -> SessionScene:
         options = self.options
@@ -308,7 +324,13 @@ class Session:
 
         scene.start_handle.on_update(on_drag("start"))
         scene.end_handle.on_update(on_drag("end"))
+        if self.companion is not None:  # a rebuilt scene (a recording): the second run's too
+            self.companion.rebuild()
         return scene
+
+    def scene_frame(self) -> contextlib.AbstractContextManager[None]:
+        """One atomic update of the 3D view (:meth:`SessionScene.frame`)."""
+        return self.scene.frame()
 
     # -- controls (the buttons and view settings) -----------------------------------------------
 
@@ -570,6 +592,7 @@ class Session:
     def close(self) -> None:
         """The tab closed: stop every thread and drop the arrays."""
         self.closed = True
+        self.companion = None
         self.tabs.close()
         self.gui_queue.close()
         self.streams.close()

@@ -1,5 +1,5 @@
-"""The GUI of one session: a status line and Show/Legend folders over four tabs (Path,
-Learning, Tracking, Export), one module each.
+"""The GUI of one session: a status line and Show/Legend folders over five tabs (Path,
+Learning, Tracking, Export, Compare), one module each.
 
 Each tab builds and binds its widgets where it makes them, calls the experiment's commands (and
 the session's stream controls) through :class:`~somik.app.tabs.controls.Controls`, and shows
@@ -14,6 +14,7 @@ from somik.experiment import Changed
 
 from ..view import Shown
 from ..widgets import Binder
+from .compare import CompareTab
 from .controls import Controls
 from .export import ExportTab
 from .learning import LearningTab
@@ -43,7 +44,9 @@ class Tabs:
             self.tracking = TrackingTab(gui, binder, ctl)
         with tabs.add_tab("Export"):
             self.export = ExportTab(gui, binder, ctl)
-        self.panels = (self.path, self.learning, self.tracking, self.export)
+        with tabs.add_tab("Compare"):
+            self.compare = CompareTab(gui, binder, ctl)
+        self.panels = (self.path, self.learning, self.tracking, self.export, self.compare)
 
     def show(self, changed: Changed, shown: Shown = Shown.NOTHING, streaming: bool = False,
              status: str | None = None) -> None:
@@ -55,3 +58,4 @@ class Tabs:
 
     def close(self) -> None:
         self.learning.tune.close()
+        self.compare.close()

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import Protocol
+from contextlib import AbstractContextManager
+from typing import Any, Protocol
 
 from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
@@ -24,6 +25,15 @@ class Controls(Protocol):
     closed: bool
     name: str
     """Tells this tab's threads apart from other tabs' (its client id)."""
+    client: Any
+    """The tab's viser client (its scene, downloads)."""
+    arm: Any
+    """What the server's sessions share (the arm's drawing and set-up)."""
+    companion: Any
+    """The second run of a comparison, drawn with this tab's (None: Compare is off)."""
+
+    def scene_frame(self) -> AbstractContextManager[None]:
+        """One atomic update of the 3D view."""
 
     def do(self, command: Callable[[Experiment], Changed], *,
            keeps_lattice: bool = False) -> None:

@@ -1,0 +1,132 @@
+"""The Compare tab on a real server: the second run follows the tab's own (learned to the same
+iteration, scrubbed with it, tracked with it, re-learned with a dragged path), is drawn beside
+it, tabulated with the better marked, and exported with it."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from tests.test_app import SHORT, Tab, press, replay_payload, wait
+
+from somik.app import App
+from somik.compare import loads_second
+from somik.schedule import apply_preset
+from somik.som import SomEngine
+
+
+@pytest.fixture
+def tab(app: App) -> Iterator[Tab]:
+    t = Tab(app)
+    yield t
+    t.close(app)
+
+
+def compared(t: Tab, choice: str = "unsuitable") -> None:
+    """Compare on with ``choice``, learning SHORT iterations at 1000 a frame."""
+    t.panels.learning.iterations.value = SHORT
+    t.panels.learning.speed.value = 1000
+    t.panels.compare.on.value = True
+    t.panels.compare.choice.value = choice
+    assert t.session.companion is not None
+
+
+def learned_both(t: Tab) -> None:
+    press(t.panels.compare.learn)
+    s = t.session
+    assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
+    assert wait(lambda: s.companion.second.trajectory is not None)
+
+
+def test_compare_learns_both_from_one_seed_and_draws_both(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    compared(tab)
+    second = s.companion.second
+    assert second.config.learning.seed == s.exp.config.learning.seed
+    assert wait(lambda: tab.probe.props("/compare/label"))  # the second run is in the scene
+    learned_both(tab)
+    # the second lattice is the one a separate run of the same seed learns
+    learning = apply_preset(s.exp.config.learning, "unsuitable")
+    alone = SomEngine(s.exp.chain, s.exp.path, learning,
+                      model=s.arm.setup.model(s.exp.path, learning)).run()
+    assert second.engine.total == learning.iterations
+    np.testing.assert_allclose(second.snapshot.q, alone.q, rtol=1e-9, atol=1e-12)
+    # drawn beside the first, along the arm plane's normal (+y on the paper's path)
+    root = s.companion.scene.root
+    assert root.position[1] > 0.5 and abs(root.position[0]) < 1e-9
+    panels.compare.placement.value = "overlaid"
+    assert np.allclose(root.position, 0.0)
+    # the table: both columns, the better marked
+    table = panels.compare.table.content
+    assert "① paper" in table and "② unsuitable" in table and "✓" in table
+    assert "Quantisation error" in table
+    assert "① **paper** at" in panels.compare.phases.content
+    assert "② **unsuitable** at" in panels.compare.phases.content
+
+
+def test_one_timeline_scrubs_both(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    compared(tab)
+    learned_both(tab)
+    s.scrub_learning(100)
+    shown = s.companion.shown_snapshot()
+    assert shown.iteration <= 100 and shown.iteration == s.shown_snapshot().iteration
+    assert "at 100 /" in panels.compare.phases.content or (
+        f"at {shown.iteration} /" in panels.compare.phases.content)
+
+
+def test_track_both_plays_both_and_exports_both(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    compared(tab, "gravity compensation")
+    panels.tracking.fields["duration_s"].value = 0.3
+    learned_both(tab)
+    press(panels.compare.track)
+    second = s.companion.second
+    assert wait(lambda: s.exp.result is not None and second.result is not None, 60.0)
+    assert second.config.tracking.gravity_compensation
+    assert wait(lambda: "RMS joint error" in panels.compare.table.content)
+    assert panels.compare._joint_data  # per-joint plots of both
+    s.scrub(0.2)
+    assert wait(lambda: s.companion.scene.trail.visible)
+    for button in (panels.compare.download_trajectories, panels.compare.download_tracking,
+                   panels.compare.download_config):
+        press(button)
+    names = set(tab.downloads)
+    assert {"traj-1-paper.csv", "track-1-paper.csv", "somik-compare.toml"} <= names
+    assert any(n.startswith("traj-2-") for n in names)
+    both = tab.downloads["somik-compare.toml"].decode()
+    assert loads_second(both).tracking.gravity_compensation
+    press(panels.export.save_replay)
+    payload = replay_payload(tab.downloads["somik-replay.html"])
+    recorded = [m.get("name") for _, m in payload["messages"]]
+    assert recorded.count("/compare/som/tips") >= len(second.timeline) // 2
+    assert "/compare/track/trail" in recorded
+
+
+def test_a_dragged_path_relearns_both(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    compared(tab)
+    learned_both(tab)
+    panels.path.live.value = True
+    end = np.array(s.exp.path.p_world_end) + np.array([0.0, 0.0, 0.03])
+    s.streams.drag("end", end, released=True)
+    assert wait(lambda: abs(s.exp.path.p_world_end[2] - end[2]) < 1e-9
+                and not s.streams.relearn.busy, 60.0)
+    second = s.companion.second
+    assert wait(lambda: second.trajectory is not None and second.engine.done)
+    assert second.config.path == s.exp.config.path
+
+
+def test_a_bad_second_configuration_is_refused_and_the_last_kept(tab: Tab) -> None:
+    panels = tab.panels
+    compared(tab)
+    panels.compare.settings.value = "speed=3"
+    assert "cannot compare with 'speed=3'" in tab.notes[-1][1]
+    assert panels.compare.settings.value == "seed=1"
+    assert tab.session.companion.comparison.spec.text == "unsuitable"
+    t0 = time.perf_counter()
+    panels.compare.on.value = False
+    assert tab.session.companion is None
+    assert wait(lambda: tab.probe.count("/compare", t0) > 0)  # its nodes removed
