@@ -67,7 +67,7 @@ def test_areas_not_run_and_the_command_that_measures_them() -> None:
     assert not_run(AREAS) == []  # a full run covers classroom through serving
     assert not_run(("kinematics", "serving")) == [
         a for a in ("learning", "kernel", "startup", "readout", "tracking", "schedule",
-                    "tune", "arms", "pose", "stops", "branches")]  # fmt: skip
+                    "tune", "arms", "pose", "stops", "branches", "compare")]  # fmt: skip
     assert "classroom" in not_run(("kinematics",))
     assert command_line(AREAS, False, Path("docs/benchmarks.md")) == (
         "somik bench --write docs/benchmarks.md")

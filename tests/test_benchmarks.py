@@ -82,3 +82,16 @@ def test_the_quick_learning_and_pose_figures(area, capsys: pytest.CaptureFixture
     if area is learning:
         assert figures["speed_ratio"] > 0 and 0 <= figures["dead_units_seed0"] <= 100
         assert np.isfinite(figures["compile_cold_s"])
+
+
+def test_compare_area_measures_a_tab_with_compare_off_and_on(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from somik.benchmarks import compare
+
+    figures = compare.run(quick=True)
+    assert set(figures) == {"tab_frames_per_s_alone", "tab_frames_per_s_compare",
+                            "tab_frames_per_s_compare_second"}
+    assert _finite(figures) and all(v > 0 for v in figures.values())
+    out = capsys.readouterr().out
+    assert "Compare on" in out and "load average" in out
