@@ -130,3 +130,37 @@ def test_a_bad_second_configuration_is_refused_and_the_last_kept(tab: Tab) -> No
     panels.compare.on.value = False
     assert tab.session.companion is None
     assert wait(lambda: tab.probe.count("/compare", t0) > 0)  # its nodes removed
+
+
+def test_compare_works_on_a_published_arm_and_follows_its_tool_frame() -> None:
+    from somik.app.probe import open_tab
+    from somik.arms import published_urdf, robots_data_root
+    from somik.config import LearningConfig, RobotConfig, SomikConfig
+
+    if robots_data_root() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'somik[robots]')")
+    urdf, _ = published_urdf("kinova")  # a 6-joint arm whose tree branches: the point model
+    config = SomikConfig(robot=RobotConfig(urdf=str(urdf)),
+                         learning=LearningConfig(rows=4, cols=4, iterations=200))
+    app = App(config, host="127.0.0.1", port=0)
+    try:
+        probe, s = open_tab(app)
+        try:
+            s.tabs.compare.on.value = True
+            s.tabs.compare.choice.value = "another seed (seed + 1)"
+            second = s.companion.second
+            assert second.config.learning.seed == 1 and second.chain is s.exp.chain
+            s.tabs.learning.lesson.value = False
+            press(s.tabs.compare.learn)
+            assert wait(lambda: s.exp.trajectory is not None and second.trajectory is not None
+                        and not s.streams.learner.running, 60.0)
+            assert second.engine.total == 200
+            s.tabs.path.tool_frame.value = "j2s6s200_link_finger_tip_1"
+            assert wait(lambda: s.exp.chain.tool_frame == "j2s6s200_link_finger_tip_1")
+            with s.lock:
+                assert second.chain is s.exp.chain
+                assert second.config.path == s.exp.config.path
+        finally:
+            probe.close()
+    finally:
+        app.stop()

@@ -46,7 +46,7 @@ class CompareHost(Protocol):
     def report_error(self, exc: BaseException) -> None: ...
 
 
-SIDE_BY_SIDE_M = 1.1
+SIDE_BY_SIDE_M = 1.3
 """How far apart the two runs stand side by side, in the arm's size (the bundled arm reaches
 about 1 m): their lattices and arms do not overlap."""
 
@@ -113,6 +113,19 @@ class CompareView:
         above = np.array([0.0, 0.0, 1.25 * scale])  # over the arm's base, in each run's frame
         raised = above + np.array([0.0, 0.0, 0.1 * scale if self.overlaid else 0.0])
         self.scene.name(*self.comparison.names, above, raised)
+
+    def frame_both(self) -> None:
+        """Point the camera at both runs from in front of the arm and to the side, so the two
+        arms side by side and their arm planes show."""
+        exp, camera = self.host.exp, self.host.client.camera
+        scale, azimuth = self.host.arm.setup.scale, exp.azimuth()
+        forward = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+        middle = 0.5 * beside(azimuth, SIDE_BY_SIDE_M * scale) + np.array([0.0, 0.0, 0.55 * scale])
+        position = middle + scale * (1.5 * forward - 2.2 * beside(azimuth, 1.0)
+                                     + np.array([0.0, 0.0, 0.3]))
+        camera.up_direction = (0.0, 0.0, 1.0)
+        camera.position = tuple(map(float, position))
+        camera.look_at = tuple(map(float, middle))
 
     def shown_snapshot(self) -> Snapshot | None:
         """The second's lattice at the iteration on screen (a recorded one while scrubbing or

@@ -190,6 +190,7 @@ class CompareTab:
                     self.view.draw_lattice()
                     self.view.set_overlaid(self.placement.value == "overlaid")
                     self.view.follow_tracking()
+                self.view.frame_both()
             elif not on and self.view is not None:
                 ctl.companion = None
                 self.view.close()
