@@ -136,6 +136,12 @@ def test_the_second_run_follows_the_first(arm: ArmSetup) -> None:
     first.reset()
     comparison.follow()
     assert second.engine.iteration == 0 and second.trajectory is None
+    lattice = second.engine
+    first.set_tracking(duration_s=1.5)  # a tracking setting: the second's lattice kept
+    first.set_readout(samples=30)
+    comparison.follow()
+    assert second.engine is lattice and second.config.tracking.duration_s == 1.5
+    assert second.config.readout.samples == 30
     first.set_learning(rows=4)  # the first's settings: the second's derived again
     comparison.follow()
     assert second.config.learning.rows == 4 and second.engine.iteration == 0

@@ -153,6 +153,9 @@ class Second:
     @classmethod
     def of_file(cls, name: str, content: bytes) -> Second:
         """The second configuration of an uploaded TOML file (its text, UTF-8)."""
+        if len(content) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"config {name!r} is {len(content)} bytes; at most "
+                              f"{MAX_CONFIG_BYTES} are read")
         try:
             text = content.decode("utf-8")
         except UnicodeDecodeError:
@@ -270,6 +273,10 @@ def side_by_side(table: list[Row], names: tuple[str, str]) -> str:
     return "\n".join([*lines, f"({BETTER_MARK}: the better of the two)"])
 
 
+def _fields(section: Any) -> dict[str, Any]:
+    return {f.name: getattr(section, f.name) for f in dataclasses.fields(section)}
+
+
 class Comparison:
     """Two experiments on one arm and path, from one seed (see the module's docstring).
 
@@ -319,7 +326,11 @@ class Comparison:
             second.arm = first.arm
             self._followed = None
         wanted = self.spec.config(first.config)
-        if wanted != second.config:
+        kept = second.config
+        if replace(wanted, readout=kept.readout, tracking=kept.tracking) == kept:
+            changed |= second.set_readout(**_fields(wanted.readout))  # the lattice kept
+            changed |= second.set_tracking(**_fields(wanted.tracking))
+        elif wanted != kept:
             changed |= second.use_config(wanted)
             self._followed = None
         engine = first.engine

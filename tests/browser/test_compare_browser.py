@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 def test_paper_beside_unsuitable_learned_and_tracked(browser, app: App, shot_dir: Path) -> None:
     page = browser.new_page(viewport={"width": 1920, "height": 1080})
     page.goto(f"http://127.0.0.1:{app.port}")
-    page.get_by_role("tab", name="Compare").click(timeout=60_000)
+    page.get_by_role("tab", name="Compare", exact=True).click(timeout=120_000)
     s: Session = app.wait_for_session()
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()  # the software-WebGL warning of a GPU-less machine
