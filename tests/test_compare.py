@@ -179,3 +179,13 @@ def test_learn_compare_refuses_a_bad_value_in_one_line(value, capsys) -> None:
     assert run(["learn", "--compare", value]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("somik: error: ") and "\n" not in err and "compare" in err
+
+
+def test_every_metric_says_which_value_is_the_better() -> None:
+    from somik.metrics import BETTER, HIGHER, LOWER, METRICS
+
+    assert all(m.better in BETTER for m in METRICS.values())
+    assert METRICS["coverage"].better == HIGHER and METRICS["settled"].better == HIGHER
+    assert METRICS["quantisation_error_m"].better == LOWER
+    assert METRICS["neurons"].better == "" and METRICS["iterations"].better == ""
+    assert metric("rms_error_deg_elbow").better == LOWER  # a per-joint metric: its metric's
