@@ -318,8 +318,10 @@ class Comparison:
         self._followed = None
         return self.second.use_config(config)
 
-    def follow(self, should_stop: Callable[[], bool] | None = None) -> Changed:
-        """Bring the second run in step with the first (what changed in the second)."""
+    def follow(self, should_stop: Callable[[], bool] | None = None, *,
+               measure: bool = True) -> Changed:
+        """Bring the second run in step with the first (what changed in the second); its new
+        snapshot's lattice metrics are measured when ``measure`` (and at the end of its run)."""
         first, second = self.first, self.second
         changed = Changed.NOTHING
         if second.arm is not first.arm:
@@ -347,7 +349,8 @@ class Comparison:
         self._at = engine.iteration
         target = second.engine.total if engine.done else min(engine.iteration, second.engine.total)
         if target > second.engine.iteration:
-            changed |= second.learn_slice(target - second.engine.iteration, should_stop)
+            changed |= second.learn_slice(target - second.engine.iteration, should_stop,
+                                          measure=measure)
         if (first.trajectory is not None and second.trajectory is None
                 and second.engine.iteration > 0):
             changed |= second.pause() if not second.engine.done else second.read_out()

@@ -1,5 +1,5 @@
 """Compare in Chromium through Playwright: the paper's schedule beside ``unsuitable``, learned
-and tracked, at 1920 x 1080 (a projector).
+(the waypoints readout, as the paper's Fig. 6) and tracked, at 1920 x 1080 (a projector).
 
 On the page: the Compare tab, Compare ticked (the camera turns to both runs), Lesson pace off,
 Learn both; the two lattices stand side by side, each labelled, and the table marks the
@@ -38,6 +38,7 @@ def test_paper_beside_unsuitable_learned_and_tracked(browser, app: App, shot_dir
     before = shot("compare_0_off.png")
     page.get_by_role("checkbox", name="Compare", exact=True).click()
     assert wait(lambda: s.companion is not None, 30.0)
+    s.tabs.learning.readout.value = "waypoints"  # the paper's Fig. 6: every neuron a waypoint
     s.tabs.learning.lesson.value = False
     s.tabs.learning.speed.value = 1000
     page.get_by_role("button", name="Learn both").click()

@@ -138,7 +138,9 @@ class CompareView:
     def draw_lattice(self) -> None:
         """Bring the second run in step with the first and draw it (holds ``lock``)."""
         host = self.host
-        changed = self.comparison.follow(should_stop=lambda: host.closed)
+        first = host.exp.snapshot  # measured this frame: the second's is measured too
+        measure = first is None or first.metrics_iteration == first.iteration
+        changed = self.comparison.follow(should_stop=lambda: host.closed, measure=measure)
         if changed & (Changed.TRACKING | Changed.TRAJECTORY):
             self.scene.show_tracking(None, None)
         snap = self.shown_snapshot()
