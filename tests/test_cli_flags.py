@@ -30,7 +30,7 @@ from somik.schedule import PRESETS
 
 COMMANDS: dict[str, tuple[tuple[str, ...], tuple[Section, ...], tuple[str, ...]]] = {
     "learn": (("robot", "path", "learning", "readout"), (),
-              ("--config", "--out", "--metrics", "--save-config", "--quiet")),
+              ("--config", "--out", "--metrics", "--save-config", "--quiet", "--compare")),
     "track": (("robot", "path", "learning", "readout", "tracking", "motors"), (),
               ("--trajectory", "--out", "--metrics", "--config")),
     "tune": (("robot", "path", "learning", "tracking", "motors"), (cli_tune.SEARCH,),
