@@ -20,7 +20,13 @@ from somik.errors import SomikError
 from somik.path import PtpPath
 from somik.robot import load_chain, planar_view
 from somik.schedule import apply_preset
-from somik.som import SomEngine, eval_samples_for, learn, neighbourhood_radius
+from somik.som import (
+    SomEngine,
+    eval_samples_for,
+    history_every_for,
+    learn,
+    neighbourhood_radius,
+)
 
 L0, L1, L2, L3 = 0.35, 0.21, 0.16, 0.25
 LENGTHS = np.array([L1, L2, L3])
@@ -692,6 +698,38 @@ def test_two_nearest_equals_the_scan_of_every_point(dims) -> None:
         want1, want2 = _two_nearest_by_scan(points, queries)
         np.testing.assert_array_equal(b1, want1)
         np.testing.assert_array_equal(b2, want2)
+
+
+def test_two_nearest_on_clumps_outliers_and_queries_along_a_line() -> None:
+    """A lattice's weights are uneven (clumps, far outliers, ties on a line) and the
+    evaluation samples come in order along a path: the strips and the last query's start give
+    the scan's indices all the same."""
+    rng = np.random.default_rng(11)
+    clump = rng.normal(0.0, 1e-4, (400, 2))
+    line = np.stack([np.repeat(np.linspace(0, 1, 50), 4), np.zeros(200)], axis=1)  # ties
+    outliers = rng.uniform(-50, 50, (20, 2))
+    points = np.concatenate([clump, line, outliers])[rng.permutation(620)]
+    s = np.linspace(-0.2, 1.2, 2000)[:, None]
+    queries = np.concatenate([s, 0.01 * np.sin(9 * s)], axis=1)
+    b1, b2 = _kernels.two_nearest(points, queries)
+    want1, want2 = _two_nearest_by_scan(points, queries)
+    np.testing.assert_array_equal(b1, want1)
+    np.testing.assert_array_equal(b2, want2)
+
+
+def test_a_big_lattice_keeps_every_other_row_of_the_history(chain) -> None:
+    """30 x 30 (900 neurons): a row every 1000 iterations, each the row a history every 500
+    has at that iteration (the same lattice measured the same way: equal within 1e-12)."""
+    path = PtpPath.from_config(PathConfig())
+    learning = LearningConfig(rows=30, cols=30, iterations=6000)
+    assert history_every_for(900) == 1000
+    assert history_every_for(100) == history_every_for(400) == 500
+    assert history_every_for(10_000) == 2500
+    sparse = SomEngine(chain, path, learning).run()
+    dense = SomEngine(chain, path, learning, history_every=500).run()
+    np.testing.assert_array_equal(sparse.history[:, 0], np.arange(0, 6001, 1000))
+    np.testing.assert_allclose(sparse.history, dense.history[::2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sparse.q, dense.q, rtol=0, atol=1e-12)
 
 
 def test_lattice_metrics_on_a_hand_set_lattice() -> None:

@@ -138,6 +138,16 @@ def _refresh(
     wrist[j, 1] = z
 
 
+@_helper(_nrt=False)
+def _cumulative_trig(theta: np.ndarray, j: int, cosc: np.ndarray, sinc: np.ndarray) -> None:
+    """The cos/sin of neuron j's cumulative angles, as :func:`_refresh` computes them."""
+    c = 0.0
+    for k in range(theta.shape[1] - 1):
+        c += theta[j, k]
+        cosc[j, k] = math.cos(c)
+        sinc[j, k] = math.sin(c)
+
+
 @kernel()
 def wrist_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarray:
     """Wrist (r, z) of every neuron, (N, 2), eq. (8) with a = 1."""
@@ -313,7 +323,8 @@ def train_planar(
 
     Args:
         theta: (N, m) planar joint angles of every neuron, rad; updated in place.
-        wrist: (N, 2) wrist (r, z) of every neuron, m; kept equal to eq. (8) a = 1 of theta.
+        wrist: (N, 2) wrist (r, z) of every neuron, m: eq. (8) a = 1 of theta
+            (:func:`wrist_positions`), kept so.
         grid: (N, 2) lattice coordinates (i, j) of every neuron.
         lengths: (m,) L1..Lm, m.  L0: height of the first planar axis, m.
         lower, upper: (m,) joint limits, rad (may be infinite).
@@ -335,11 +346,13 @@ def train_planar(
     cols = int(grid[N - 1, 1]) + 1
     J = np.empty((2, nw))
     lam2 = damping * damping
-    # cos and sin of each neuron's cumulative link angles (its Jacobian), kept with the wrist
+    # cos and sin of each neuron's cumulative link angles (its Jacobian), worked out when the
+    # neuron first moves in this call and kept with the wrist from then on (the caller's wrist
+    # is eq. (8) of theta already: a call of a few iterations on a big lattice, as the engine's
+    # slices are, touches a few neurons, not all N)
     cosc = np.empty((N, nw))
     sinc = np.empty((N, nw))
-    for j in range(N):
-        _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+    fresh = np.zeros(N, dtype=np.bool_)
     lane_d = np.empty(_LANES)
     lane_j = np.empty(_LANES, dtype=np.int64)
     bmu = -1
@@ -353,6 +366,9 @@ def train_planar(
                 j = i * cols + jj
                 h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
                 if h > 0.0:
+                    if not fresh[j]:
+                        _cumulative_trig(theta, j, cosc, sinc)
+                        fresh[j] = True
                     _update(
                         theta, wrist, cosc, sinc, J, j, h, lengths, L0, lower, upper,
                         xr, xz, target_phi[t], lam2, orient, exact, c_min, c_max,
@@ -836,16 +852,158 @@ def _argsort(values: np.ndarray) -> np.ndarray:
     return order
 
 
+@_helper()
+def _offer(dist: float, j: int, best: np.ndarray, index: np.ndarray) -> None:
+    """Point j at squared distance ``dist`` into the two best so far (``best (2,)``, ``index
+    (2,)``), equal distances going to the lower index (a point offered again changes
+    nothing)."""
+    if j == index[0] or j == index[1]:
+        return
+    if dist < best[0] or (dist == best[0] and j < index[0]):
+        best[1], index[1] = best[0], index[0]
+        best[0], index[0] = dist, j
+    elif dist < best[1] or (dist == best[1] and j < index[1]):
+        best[1], index[1] = dist, j
+
+
+@_helper()
+def _strip_scan(
+    strip: int, first: np.ndarray, ykey: np.ndarray, yorder: np.ndarray, x1: float,
+    xgap2: float, queries: np.ndarray, s: int, points: np.ndarray, best: np.ndarray,
+    index: np.ndarray,
+) -> None:
+    """Offer query s the points of one strip (``ykey, yorder[first[strip]:first[strip + 1]]``,
+    sorted by the second coordinate), outward from x1 on both sides, each side stopping once
+    ``xgap2`` (the squared gap to the strip) plus the squared gap along the strip exceeds the
+    second-best distance."""
+    a = first[strip]
+    b = first[strip + 1]
+    left = a  # the first place whose key is >= x1
+    right = b
+    while left < right:
+        mid = (left + right) // 2
+        if ykey[mid] < x1:
+            left = mid + 1
+        else:
+            right = mid
+    for m in range(left - 1, a - 1, -1):
+        gap = x1 - ykey[m]
+        if xgap2 + gap * gap > best[1]:
+            break
+        j = yorder[m]
+        _offer(_sq_dist(queries, s, points, j), j, best, index)
+    for m in range(left, b):
+        gap = ykey[m] - x1
+        if xgap2 + gap * gap > best[1]:
+            break
+        j = yorder[m]
+        _offer(_sq_dist(queries, s, points, j), j, best, index)
+
+
 @kernel(nogil=True)
 def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The nearest and second-nearest of ``points (N, d)`` to each of ``queries (K, d)``:
     ``(b1 (K,), b2 (K,))`` flat indices (b2 = -1 when N = 1), equal distances going to the
     lower index, exactly as a scan of every point in index order gives them.
 
-    The points are sorted along the coordinate in which the queries spread most; each query
-    scans outward from its place in that order and stops on each side once the coordinate gap
-    alone exceeds its second-best distance. So a lattice along the path costs a few distances
-    per query instead of N (the evaluation samples grow with the lattice, 4 per neuron)."""
+    The points are cut into about sqrt(N) strips of equal count along the coordinate in which
+    they spread most, each strip sorted along the next widest; a query visits the strips
+    outward from its own, nearest first, and in each the points outward from its place,
+    stopping wherever the gaps alone exceed its second-best distance: a few dozen distances per
+    query instead of N, however unevenly the lattice lies (the evaluation samples grow with the
+    lattice, 4 per neuron). Points of one coordinate, or with a coordinate that is not finite,
+    are searched along one sorted axis instead (:func:`_two_nearest_sorted`)."""
+    N, d = points.shape
+    if d < 2 or N < 4:
+        return _two_nearest_sorted(points, queries)
+    a0, a1 = 0, 1
+    w0, w1 = -1.0, -1.0
+    for k in range(d):
+        low = np.inf
+        high = -np.inf
+        for i in range(N):
+            low = min(low, points[i, k])
+            high = max(high, points[i, k])
+        span = high - low
+        if not (span < np.inf):  # inf or NaN
+            return _two_nearest_sorted(points, queries)
+        if span > w0:
+            a1, w1 = a0, w0
+            a0, w0 = k, span
+        elif span > w1:
+            a1, w1 = k, span
+    n = max(1, int(math.sqrt(N)))
+    key = np.empty(N)
+    for i in range(N):
+        key[i] = points[i, a0]
+    xorder = _argsort(key)
+    first = np.empty(n + 1, dtype=np.int64)
+    xmin = np.empty(n)
+    xmax = np.empty(n)
+    ykey = np.empty(N)
+    yorder = np.empty(N, dtype=np.int64)
+    for strip in range(n):
+        a = strip * N // n
+        b = (strip + 1) * N // n
+        first[strip] = a
+        xmin[strip] = points[xorder[a], a0]
+        xmax[strip] = points[xorder[b - 1], a0]
+        sub = np.empty(b - a)
+        for m in range(a, b):
+            sub[m - a] = points[xorder[m], a1]
+        order = _argsort(sub)
+        for m in range(b - a):
+            yorder[a + m] = xorder[a + order[m]]
+            ykey[a + m] = sub[order[m]]
+    first[n] = N
+    K = queries.shape[0]
+    b1 = np.empty(K, dtype=np.int64)
+    b2 = np.empty(K, dtype=np.int64)
+    best = np.empty(2)
+    index = np.empty(2, dtype=np.int64)
+    for s in range(K):
+        x0 = queries[s, a0]
+        x1 = queries[s, a1]
+        best[0], best[1] = np.inf, np.inf
+        index[0], index[1] = -1, -1
+        if s > 0:  # the last query's two first: queries in order along a path are near
+            for j in (b1[s - 1], b2[s - 1]):
+                if j >= 0:
+                    _offer(_sq_dist(queries, s, points, j), j, best, index)
+        left = 0  # the first strip whose smallest key is > x0, less one: x0's strip
+        right = n
+        while left < right:
+            mid = (left + right) // 2
+            if xmin[mid] <= x0:
+                left = mid + 1
+            else:
+                right = mid
+        lo = left - 1
+        hi = left
+        while lo >= 0 or hi < n:
+            gap_lo = max(x0 - xmax[lo], 0.0) if lo >= 0 else np.inf
+            gap_hi = max(xmin[hi] - x0, 0.0) if hi < n else np.inf
+            if lo >= 0 and (hi >= n or not gap_hi < gap_lo):
+                gap, strip = gap_lo, lo
+                lo -= 1
+            else:
+                gap, strip = gap_hi, hi
+                hi += 1
+            if gap * gap > best[1]:
+                break  # every strip left on either side is farther than the second best
+            _strip_scan(strip, first, ykey, yorder, x1, gap * gap, queries, s, points, best,
+                        index)  # fmt: skip
+        b1[s], b2[s] = index[0], index[1]
+    return b1, b2
+
+
+@_helper()
+def _two_nearest_sorted(
+    points: np.ndarray, queries: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`two_nearest` along one axis: the points are sorted along the coordinate in
+    which the queries spread most; each query scans outward from its place in that order and
+    stops on each side once the coordinate gap alone exceeds its second-best distance."""
     N = points.shape[0]
     K = queries.shape[0]
     axis = 0

@@ -50,6 +50,11 @@ per neuron (:attr:`~somik.models.base.ArmModel.step_cost`: the point model's 4 f
 arm) learns that many times fewer per slice. Results do not depend on the slicing (the
 generator's stream is the same in pieces)."""
 
+_PLAN_CHUNK = 4096
+"""Iterations whose path samples are drawn and made into the model's targets at once (the
+slices of a big lattice are a few iterations each, and making a few targets at a time cost
+more than learning them). The generator's stream is the same in chunks."""
+
 _METRICS_PART = 4096
 """Evaluation samples measured in one compiled call of the lattice metrics (the history record,
 a snapshot's metrics) before ``should_stop`` is asked again: a 100 x 100 lattice has 40,000
@@ -99,7 +104,8 @@ class Snapshot:
             least 4 per neuron, :func:`eval_samples_for`: with fewer samples than neurons some
             would be dead whatever was learned).
         history: (H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``
-            sampled every ``history_every`` iterations (and at 0 and at the end).
+            sampled every ``history_every`` iterations (and at 0 and at the end;
+            :func:`history_every_for`: every 500 up to 20 x 20).
         model: the arm model that learned the lattice (:func:`somik.readout.read_out` reads
             it out with the same one); None for a lattice made by hand.
         measured_at: the iteration at which ``quantisation_error``, ``topographic_error`` and
@@ -174,6 +180,25 @@ def eval_samples_for(neurons: int) -> int:
     return max(400, EVAL_SAMPLES_PER_NEURON * neurons)
 
 
+HISTORY_EVERY = 500
+"""Iterations between two rows of the metrics history of a lattice of at most
+:data:`HISTORY_NEURONS` neurons (the paper's 10 x 10: 41 rows in 2x10^4 iterations)."""
+
+HISTORY_NEURONS = 400
+"""Neurons up to which the history has a row every :data:`HISTORY_EVERY` iterations."""
+
+
+def history_every_for(neurons: int) -> int:
+    """Iterations between two history rows of a lattice of ``neurons``: every
+    :data:`HISTORY_EVERY` up to :data:`HISTORY_NEURONS` neurons (20 x 20), then that many
+    times ``ceil(sqrt(neurons / HISTORY_NEURONS))`` (50 x 50: every 1500, 100 x 100: every
+    2500). A row measures 4 evaluation samples per neuron, so its cost grows with the lattice
+    while a learning iteration's grows less; so the history of a big lattice costs about what
+    its learning does (9 rows of a 100 x 100 lattice's 2x10^4 iterations, not 41). The rows it
+    keeps are those a row every 500 iterations has, to the same numbers."""
+    return HISTORY_EVERY * math.ceil(math.sqrt(max(neurons, 1) / HISTORY_NEURONS))
+
+
 def neighbourhood_radius(
     n_t: np.ndarray | float, reading: str, rows: int, cols: int
 ) -> np.ndarray | float:
@@ -207,7 +232,8 @@ class SomEngine:
         eval_samples: K, evenly spaced path samples on which the metrics are measured; default
             :func:`eval_samples_for` the lattice (at least 4 per neuron, so that a dead unit,
             a neuron that wins none of them, means a neuron the path does not use).
-        history_every: iterations between two rows of the metrics history.
+        history_every: iterations between two rows of the metrics history; default
+            :func:`history_every_for` the lattice (every 500 up to 20 x 20).
         model: the arm model (the caller's :meth:`somik.arms.ArmSetup.model`, worked out once
             for the arm); default the model a set-up of ``chain`` alone gives
             (:meth:`~somik.arms.ArmSetup.for_chain`), for a script holding only a chain.
@@ -221,7 +247,7 @@ class SomEngine:
         rng: np.random.Generator | None = None,
         *,
         eval_samples: int | None = None,
-        history_every: int = 500,
+        history_every: int | None = None,
         model: ArmModel | None = None,
     ) -> None:
         if not isinstance(chain, Chain):
@@ -234,6 +260,8 @@ class SomEngine:
             )
         if eval_samples is None:
             eval_samples = eval_samples_for(learning.rows * learning.cols)
+        if history_every is None:
+            history_every = history_every_for(learning.rows * learning.cols)
         for name, value in (("eval_samples", eval_samples), ("history_every", history_every)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SomikError(f"{name} must be an integer >= 1, got {value!r}")
@@ -332,6 +360,9 @@ class SomEngine:
             self._iteration = 0
             self._last_bmu = -1
             self._last_s = -1.0
+            self._plan_start = 0
+            self._plan_s = np.zeros(0)
+            self._plan: Targets | None = None
             self._history: list[tuple[float, float, float, float]] = []
             self._unrecorded = True
             """A history row is due: the first (made by the first step, snapshot or history,
@@ -418,7 +449,7 @@ class SomEngine:
                         return None
                     return self._snapshot_locked(metrics, should_stop)
                 every = self.history_every
-                b = min(stop, (a // every + 1) * every, a + per_slice)
+                b = min(stop, (a // every + 1) * every, a + per_slice, self._planned_to(a))
                 self._learn(a, b)
                 self._iteration = b
                 self._unrecorded = b % every == 0 or b == self.total
@@ -428,15 +459,28 @@ class SomEngine:
         ``should_stop``, end early where it is true (see :meth:`step`)."""
         return self.step(self.total - self._iteration, should_stop)
 
+    def _planned_to(self, start: int) -> int:
+        """The end of the drawn samples that iteration ``start`` is in: a new chunk of
+        :data:`_PLAN_CHUNK` iterations drawn and made into targets where the last one ends at
+        ``start``."""
+        end = self._plan_start + len(self._plan_s)
+        if start < end:
+            return end
+        self._plan_start = start
+        self._plan_s = self._draw(start, min(self.total, start + _PLAN_CHUNK))
+        self._plan = self.targets(self._plan_s)
+        return start + len(self._plan_s)
+
     def _learn(self, start: int, stop: int) -> None:
-        """Learn iterations ``start .. stop-1``: draw their path points, then one kernel call."""
-        s = self._draw(start, stop)
+        """Learn iterations ``start .. stop-1`` (within one drawn chunk): one kernel call."""
+        rows = slice(start - self._plan_start, stop - self._plan_start)
+        assert self._plan is not None and stop <= self._plan_start + len(self._plan_s)
         n_t, alpha = self.schedule.tables(stop, start=start)
         self._last_bmu = self.model.learn(
-            self._state, self._weights, self._grid, self.targets(s), self.lattice_radius(n_t),
-            alpha, self.learning,
-        )
-        self._last_s = float(s[-1])
+            self._state, self._weights, self._grid, self._plan.take(rows),
+            self.lattice_radius(n_t), alpha, self.learning,
+        )  # fmt: skip
+        self._last_s = float(self._plan_s[rows][-1])
 
     # ----------------------------------------------------------------------------------------
     # snapshots
