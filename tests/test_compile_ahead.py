@@ -223,10 +223,15 @@ def _both(w, tips, queries, query_tips, grid, parts):
     for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
         wins = np.zeros(len(w), dtype=np.int64)
         sums = np.zeros(2)
+        bmus = np.zeros(len(queries), dtype=np.int64)
         for a, b in parts:
-            measure(w, tips, queries, query_tips, grid, a, b, wins, sums)
-        out.append((wins, sums))
-    return out
+            measure(w, tips, queries, query_tips, grid, a, b, wins, sums, bmus)
+        out.append((wins, sums, bmus))
+    np.testing.assert_array_equal(out[0][2], out[1][2])  # each sample's BMU
+    np.testing.assert_array_equal(np.bincount(out[1][2][out[1][2] >= 0], minlength=len(w)),
+                                  out[1][0] - np.bincount([len(w) - 1] * int(np.sum(
+                                      out[1][2] < 0)), minlength=len(w)))  # fmt: skip
+    return [(wins, sums) for wins, sums, _ in out]
 
 
 def test_numpy_metrics_on_a_hand_set_lattice_with_ties() -> None:
@@ -321,7 +326,7 @@ found = []
 for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
     wins, sums = np.zeros(3, dtype=np.int64), np.zeros(2)
     with np.errstate(over="ignore", invalid="ignore"):
-        measure(w, w, q, q, grid, 0, len(q), wins, sums)
+        measure(w, w, q, q, grid, 0, len(q), wins, sums, np.zeros(len(q), dtype=np.int64))
     found.append((wins, sums))
 (kw, ks), (nw, ns) = found
 print(np.array_equal(kw, nw) and np.array_equal(ks, ns, equal_nan=True), kw.tolist())

@@ -78,8 +78,9 @@ def test_the_general_and_metrics_twins_equal_the_compiled_kernels(chain) -> None
     metrics = []
     for part in (_kernels.lattice_metrics_part, python_twin(_kernels.lattice_metrics_part)):
         wins, sums = np.zeros(36, dtype=np.int64), np.zeros(2)
-        part(out[0][2], out[0][2], samples, samples, grid, 0, 400, wins, sums)
-        metrics.append((wins, sums))
+        bmus = np.zeros(400, dtype=np.int64)
+        part(out[0][2], out[0][2], samples, samples, grid, 0, 400, wins, sums, bmus)
+        metrics.append((wins, sums, bmus))
     np.testing.assert_array_equal(metrics[1][0], metrics[0][0])
     np.testing.assert_array_equal(metrics[1][1], metrics[0][1])
     np.testing.assert_array_equal(chain.fk(q0, compiled=False), chain.fk(q0))

@@ -430,7 +430,9 @@ def _update(
         for k in range(nw + 1):
             phi += theta[j, k]
         goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
-        theta[j, nw] += h * (goal - theta[j, nw])
+        # (clipped: with h = 1 the sum can round a goal on a limit past it)
+        moved = theta[j, nw] + h * (goal - theta[j, nw])
+        theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
 
 
 @_helper(_nrt=False)
@@ -807,7 +809,8 @@ def train_planar_reference(
             down = (goal > upper[nw]) & (goal - 2.0 * np.pi >= lower[nw])
             up = ~down & (goal < lower[nw]) & (goal + 2.0 * np.pi <= upper[nw])
             goal = np.clip(goal - 2.0 * np.pi * down + 2.0 * np.pi * up, lower[nw], upper[nw])
-            th[:, nw] += h[moving] * (goal - th[:, nw])
+            moved = th[:, nw] + h[moving] * (goal - th[:, nw])
+            th[:, nw] = np.minimum(np.maximum(moved, lower[nw]), upper[nw])
         theta[moving] = th
     return theta
 
@@ -1094,7 +1097,8 @@ def lattice_metrics(
     wins = np.zeros(w_neuron.shape[0], dtype=np.int64)
     sums = np.zeros(2)
     lattice_metrics_part(w_neuron, tip_neuron, w_target, tip_target, grid, 0,
-                         w_target.shape[0], wins, sums)
+                         w_target.shape[0], wins, sums,
+                         np.empty(w_target.shape[0], dtype=np.int64))
     return lattice_metrics_of(wins, sums, w_target.shape[0])
 
 
@@ -1109,16 +1113,19 @@ def lattice_metrics_part(
     stop: int,
     wins: np.ndarray,
     sums: np.ndarray,
+    bmus: np.ndarray,
 ) -> None:
     """Samples ``start .. stop-1`` of :func:`lattice_metrics`: adds to ``wins (N,)`` the
     samples each neuron wins and to ``sums (2,)`` their tip distances to their BMUs (m) and
-    their topographic faults, in sample order, so that the parts taken in order give
+    their topographic faults, and sets ``bmus[start:stop]`` (of ``(K,)``) to their BMUs (-1
+    where none is found), in sample order, so that the parts taken in order give
     :func:`lattice_metrics`'s numbers to the bit (each sample's BMUs do not depend on the
     others: :func:`two_nearest` gives those of a scan of every neuron)."""
     first, second = two_nearest(w_neuron, w_target[start:stop])
     for k in range(stop - start):
         b1 = first[k]
         b2 = second[k]
+        bmus[start + k] = b1
         wins[b1] += 1
         sums[0] += math.sqrt(_sq_dist(tip_target, start + k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
@@ -1135,6 +1142,7 @@ def lattice_metrics_part_numpy(
     stop: int,
     wins: np.ndarray,
     sums: np.ndarray,
+    bmus: np.ndarray,
 ) -> None:
     """:func:`lattice_metrics_part` in numpy, the same numbers to the bit, for small lattices
     (it makes the ``(stop - start, N)`` matrix of squared distances): each squared distance
@@ -1156,6 +1164,7 @@ def lattice_metrics_part_numpy(
     second = d.argmin(axis=1)
     second = np.where(found & (d[rows, second] < np.inf), second, -1)
     first = np.where(found, first, -1)
+    bmus[start:stop] = first
     np.add.at(wins, first, 1)
     tips = tip_target[start:stop]
     dist = np.zeros(K)

@@ -37,6 +37,7 @@ from somik.models import ArmModel, Targets
 from somik.path import PtpPath
 from somik.robot import Chain
 from somik.schedule import Schedule
+from somik.shares import nearest_numpy, path_shares
 
 PAPER_LATTICE_SIDE = 10
 """The paper's lattice is 10 x 10: the ``scaled`` reading of N(t) measures on that lattice."""
@@ -100,14 +101,17 @@ class Snapshot:
             to the tip of their BMU (the BMU chosen as in learning).
         topographic_error: fraction of those samples whose first and second BMU are not
             8-neighbours on the lattice.
-        dead_units: neurons that are the BMU of none of those samples (``eval_samples`` is at
-            least 4 per neuron, :func:`eval_samples_for`: with fewer samples than neurons some
-            would be dead whatever was learned).
+        dead_units: neurons with no share of the path (``path_share`` 0): the BMU of none of
+            those samples nor of any point between two of them (:mod:`somik.shares`), so the
+            count does not change with the number of samples.
         history: (H, 4) rows ``(iteration, quantisation_error, topographic_error, dead_units)``
             sampled every ``history_every`` iterations (and at 0 and at the end;
             :func:`history_every_for`: every 500 up to 20 x 20).
         model: the arm model that learned the lattice (:func:`somik.readout.read_out` reads
             it out with the same one); None for a lattice made by hand.
+        path_share: (rows, cols) the fraction of the path parameter s on which each neuron is
+            the BMU, summing to 1 (the segments between the evaluation samples, exactly:
+            :func:`somik.shares.path_shares`); None for a lattice made by hand.
         measured_at: the iteration at which ``quantisation_error``, ``topographic_error`` and
             ``dead_units`` were measured (a snapshot taken with ``metrics=False`` carries the
             last ones measured, see :meth:`SomEngine.snapshot`); None: at ``iteration``.
@@ -129,9 +133,11 @@ class Snapshot:
     history: np.ndarray
     model: ArmModel | None = None
     measured_at: int | None = None
+    path_share: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("q", "p_wrist", "p_tip", "neighbourhood", "p_world_target", "history"):
+        for name in ("q", "p_wrist", "p_tip", "neighbourhood", "p_world_target", "history",
+                     "path_share"):  # fmt: skip
             value = getattr(self, name)
             if value is not None:
                 value.setflags(write=False)
@@ -369,6 +375,7 @@ class SomEngine:
             so that a new engine measures nothing until it is used), one whose record was
             stopped, or the one the last slice ended on."""
             self._measured = (math.nan, math.nan, 0)  # shown only if stopped before measuring
+            self._share = np.full(len(self._grid), math.nan)
             self._measured_at = -1
 
     def _tips(self) -> np.ndarray:
@@ -382,6 +389,7 @@ class SomEngine:
         K = len(self._eval)
         tips = self._tips()
         wins = np.zeros(len(self._grid), dtype=np.int64)
+        bmus = np.zeros(K, dtype=np.int64)
         sums = np.zeros(2)
         part = max(1, _METRICS_PART // self.model.step_cost)
         measure = lattice_metrics_part_for(min(K, part), len(self._grid))
@@ -389,12 +397,25 @@ class SomEngine:
             if a and should_stop is not None and should_stop():
                 return False
             measure(self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
-                    min(K, a + part), wins, sums)  # fmt: skip
-        # _kernels.lattice_metrics_of's numbers, a few operations on (N,) wins
-        self._measured = float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(wins == 0))
+                    min(K, a + part), wins, sums, bmus)  # fmt: skip
+        if should_stop is not None and should_stop():
+            return False
+        share = path_shares(self._weights, lambda s: self.targets(s).match, self._eval.s,
+                            bmus, self._nearest(K))  # fmt: skip
+        self._share = share
+        self._measured = float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0))
         self.measurements += 1
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True
+
+    def _nearest(self, samples: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """BMUs of more points for :func:`somik.shares.path_shares`, as the metrics of
+        ``samples`` samples find them (numpy where they are, else the compiled search)."""
+        if lattice_metrics_part_for(samples, len(self._grid)) is (
+                _kernels.lattice_metrics_part_numpy):  # fmt: skip
+            return nearest_numpy
+        two_nearest = runnable(_kernels.two_nearest)
+        return lambda points, queries: two_nearest(points, np.ascontiguousarray(queries))[0]
 
     def load_metrics_kernel(self) -> None:
         """Compile (or load from numba's cache) the lattice-metrics kernel for the arrays this
@@ -405,7 +426,8 @@ class SomEngine:
             return
         wins = np.zeros(len(self._grid), dtype=np.int64)
         kernel(self._weights, self._tips(), self._eval.match, self._eval.tip, self._grid, 0,
-               min(1, len(self._eval)), wins, np.zeros(2))  # fmt: skip
+               min(1, len(self._eval)), wins, np.zeros(2),
+               np.zeros(len(self._eval), dtype=np.int64))  # fmt: skip
 
     def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
         """The due history row (see :meth:`_metrics`); False if stopped: it stays due and is
@@ -554,6 +576,7 @@ class SomEngine:
             history=np.array(self._history, dtype=float).reshape(-1, 4),
             model=self.model,
             measured_at=self._measured_at if self._measured_at >= 0 else None,
+            path_share=self._share.reshape(rows, cols).copy(),
         )
 
 
