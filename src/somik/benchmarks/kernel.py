@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from somik.benchmarks import others
 from somik.config import LearningConfig, PathConfig
 from somik.path import PtpPath
 from somik.robot import load_chain
@@ -45,17 +46,12 @@ def _kernel_rate(engine: SomEngine, repeats: int) -> float:
 
 def _minisom_rate_at(size: int, targets: np.ndarray, repeats: int) -> float:
     """MiniSom iterations/s on a ``size x size`` map over (at most 2000 of) ``targets``."""
-    from minisom import MiniSom
-
-    n = min(len(targets), 20_000 if size <= 20 else 2_000)
     best = np.inf
     for seed in range(repeats):
-        som = MiniSom(size, size, 2, sigma=3.0, learning_rate=0.35,
-                      neighborhood_function="bubble", random_seed=seed)  # fmt: skip
         start = time.perf_counter()
-        som.train(targets[:n], n)
-        best = min(best, time.perf_counter() - start)
-    return n / best
+        scale = others.minisom_train(size, targets, seed)
+        best = min(best, (time.perf_counter() - start) * scale)
+    return len(targets) / best
 
 
 def kernel_vs_minisom(sizes: tuple[int, ...], repeats: int) -> dict[str, float]:

@@ -11,12 +11,12 @@ from somik.cli.options import option
 from somik.config import check_output
 
 Area = Literal[
-    "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving",
-    "classroom", "schedule", "tune", "arms", "pose", "stops", "branches", "compare",
+    "kinematics", "learning", "kernel", "minisom", "numbasom", "startup", "readout", "tracking",
+    "serving", "classroom", "schedule", "tune", "arms", "pose", "stops", "branches", "compare",
 ]
 AREAS: tuple[Area, ...] = (
-    "kinematics", "learning", "kernel", "startup", "readout", "tracking", "serving", "schedule",
-    "tune", "arms", "pose", "stops", "branches", "compare",
+    "kinematics", "learning", "kernel", "minisom", "numbasom", "startup", "readout", "tracking",
+    "serving", "schedule", "tune", "arms", "pose", "stops", "branches", "compare",
 )
 """The areas a full ``somik bench`` runs (serving includes classroom)."""
 
