@@ -97,6 +97,7 @@ class Probe:
         self.notifications: list[tuple[str, str]] = []
         self.bytes_received = 0
         self.closed = False
+        self._counted: tuple[bytes, ...] = ()
         self._thread = threading.Thread(target=self._read, name="somik-probe", daemon=True)
         self._thread.start()
         self._send_camera()  # viser counts a client as connected from its first camera message
@@ -119,6 +120,9 @@ class Probe:
                 assert isinstance(data, bytes)
                 with self._lock:
                     self.bytes_received += len(data)
+                    if self._counted:
+                        self._count_raw(data, now)
+                        continue
                     for m in decode_frame(data):
                         self._note(m, now)
         except ConnectionClosed:
@@ -151,6 +155,24 @@ class Probe:
                 self.node_owner[m["name"]] = m.get("owner", "")
             elif kind == "SetSceneNodeVisibilityMessage":
                 self.node_visible[m["name"]] = bool(m["visible"])
+
+    def count_only(self, *names: str) -> None:
+        """From now on only count the messages about the scene nodes ``names`` (their times in
+        ``node_updates``), without decoding them: each frame decompressed and its names
+        searched for, a fraction of a full decode (a load generator's tabs)."""
+        with self._lock:
+            self._counted = tuple(name.encode() for name in names)
+
+    def _count_raw(self, data: bytes, now: float) -> None:
+        inner_size = int.from_bytes(data[0:8], "little")
+        compressed_size = int.from_bytes(data[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(
+            data[16 : 16 + compressed_size], max_output_size=inner_size
+        )
+        for name in self._counted:
+            # msgpack writes a node's name as a string: its length byte, then the bytes
+            hits = inner.count(bytes([0xA0 | len(name)]) + name) if len(name) < 32 else 0
+            self.node_updates[name.decode()].extend([now] * hits)
 
     def uuid(self, label: str, timeout: float = 10.0) -> str:
         """The uuid of the (first) widget whose label is ``label`` (waits for it to arrive)."""

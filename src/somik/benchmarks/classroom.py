@@ -1,15 +1,17 @@
 """A classroom on one server: many tabs learning at once, what one core holds, a big lattice.
 
 ``somik serve`` runs as its own process (optionally pinned to one core with ``taskset``) and
-headless tabs (:class:`somik.app.probe.Probe`) connect to it from this process over real
-websockets, untick Lesson pace, set 10 iterations a frame (10x10 lattice) and press Learn, as
-a student would. Measured, in one run:
+headless tabs connect to it over real websockets from a load generator's process of their own
+(:func:`somik.benchmarks.load.learning_tabs`), untick Lesson pace, set 10 iterations a frame
+(10x10 lattice) and press Learn, as a student would, then only count the lattice frames they
+receive (not decoding them: the generator's own processor time is printed beside the
+server's, on the same cores). Measured, in one run:
 
 - many tabs: 1, 5, 10 and 20 tabs learning at once on the default ``somik serve`` (one worker
   process per core this process may use, :mod:`somik.app.processes`) and on ``--workers 1``
   (every session in one process): lattice frames/s each tab receives (slowest and median), all
-  tabs together, and the cores the server used (the CPU time of its processes, the listening
-  one and its workers; the tabs run in this process);
+  tabs together, the cores the server used (the CPU time of its processes, the listening one
+  and its workers) and the cores the tabs used;
 - one core: the server pinned to core 0 (one usable core: one process, no workers; this
   process kept off it where the machine has more cores), tabs added 5 at a time: the most tabs
   whose slowest tab still receives 15 frames/s;
@@ -42,6 +44,7 @@ import psutil
 
 from somik.app import App
 from somik.app.probe import Probe, open_tab, start_learning, wait_until
+from somik.benchmarks import load
 from somik.config import SomikConfig
 
 TARGET_FRAMES_PER_S = 15.0
@@ -141,27 +144,17 @@ def _warm(url: str, pid: int) -> None:
             break
 
 
-def _learning_tabs(url: str, n: int) -> list[Probe]:
-    tabs = [Probe(url, timeout=60.0) for _ in range(n)]
-    for probe in tabs:
-        start_learning(probe, iterations_per_frame=10)
-    return tabs
-
-
-def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], float]:
-    """Frames/s each of ``n`` learning tabs receives, and the server's cores used."""
-    tabs = _learning_tabs(url, n)
-    try:
-        time.sleep(1.5)  # every tab streaming
-        t0, cpu0 = time.perf_counter(), _cpu_s(pid)
-        time.sleep(seconds)
-        wall = time.perf_counter() - t0
-        cores = (_cpu_s(pid) - cpu0) / wall
-        return [probe.count("/som/tips", t0) / wall for probe in tabs], cores
-    finally:
-        for probe in tabs:
-            probe.close()
-        time.sleep(1.0)  # the closed tabs' sessions end
+def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], float, float]:
+    """Frames/s each of ``n`` learning tabs receives (the tabs in a process of their own,
+    :func:`somik.benchmarks.load.learning_tabs`), the server's cores used meanwhile and the
+    tabs' own."""
+    cpu0, t0 = _cpu_s(pid), time.perf_counter()
+    tabs = load.learning_tabs(url, n, seconds)
+    # the server's processor time over the whole call: the tabs' set-up and settling too,
+    # so its share of the measured seconds (the streaming is steady) is taken
+    cores = (_cpu_s(pid) - cpu0) / (time.perf_counter() - t0)
+    time.sleep(1.0)  # the closed tabs' sessions end
+    return tabs.rates, cores, tabs.cores
 
 
 def many_tabs(
@@ -178,16 +171,19 @@ def many_tabs(
         key = "" if workers is None else f"_workers_{workers}"
         print(f"tabs learning at once on one somik serve ({how}; 10x10, 10 iterations a "
               f"frame; {_load()})")  # fmt: skip
-        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
+        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used  "
+              "tabs' cores (their own process)")  # fmt: skip
         out[f"workers{key}"] = float(server.workers)
         for n in counts:
-            rates, cores = _rates(server.url, server.pid, n, seconds)
+            rates, cores, clients = _rates(server.url, server.pid, n, seconds)
+            out[f"client_cores_{n}_tabs{key}"] = clients
             out[f"frames_per_s_per_tab_{n}_tabs_min{key}"] = min(rates)
             out[f"frames_per_s_per_tab_{n}_tabs_median{key}"] = statistics.median(rates)
             out[f"frames_per_s_total_{n}_tabs{key}"] = sum(rates)
             out[f"server_cores_{n}_tabs{key}"] = cores
             print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
-                  f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
+                  f"              {sum(rates):8.1f}  {cores:6.2f}             {clients:6.2f}",
+                  flush=True)  # fmt: skip
     print(f"(target: >= {TARGET_FRAMES_PER_S:g} frames/s per tab with 20 tabs; the total "
           "should not fall as tabs are added)")  # fmt: skip
     return out
@@ -210,9 +206,10 @@ def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
         with served(core=0) as server:  # one usable core: one process (--workers 1)
             _warm(server.url, server.pid)
             for n in range(step, most + 1, step):
-                rates, cores = _rates(server.url, server.pid, n, seconds)
+                rates, cores, clients = _rates(server.url, server.pid, n, seconds)
                 print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
-                      f"              {sum(rates):8.1f}  {cores:6.2f}", flush=True)  # fmt: skip
+                      f"              {sum(rates):8.1f}  {cores:6.2f}  (tabs {clients:.2f})",
+                      flush=True)  # fmt: skip
                 if min(rates) < TARGET_FRAMES_PER_S:
                     break
                 held = n
