@@ -20,7 +20,7 @@ def _shares(weights: np.ndarray, ends: np.ndarray, samples: int = 2) -> np.ndarr
     def line(s: np.ndarray) -> np.ndarray:
         return ends[0] + s[:, None] * (ends[1] - ends[0])
 
-    return path_shares(weights, line, s, nearest_numpy(weights, line(s)))
+    return path_shares(weights, line, s, line(s), nearest_numpy(weights, line(s)))
 
 
 def test_shares_of_neurons_on_the_line_by_hand() -> None:

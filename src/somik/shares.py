@@ -71,6 +71,7 @@ def path_shares(
     weights: np.ndarray,
     curve: Callable[[np.ndarray], np.ndarray],
     s: np.ndarray,
+    match: np.ndarray,
     bmus: np.ndarray,
     nearest: Callable[[np.ndarray, np.ndarray], np.ndarray] = nearest_numpy,
 ) -> np.ndarray:
@@ -80,6 +81,7 @@ def path_shares(
         weights: (N, d) the neurons' matching coordinates.
         curve: ``s (P,) -> (P, d)`` the path's matching coordinates (what competes in eq. (9)).
         s: (K,) the evaluation samples' path parameters, increasing.
+        match: (K, d) their matching coordinates (``curve(s)``).
         bmus: (K,) each sample's BMU (the first of equal distances).
         nearest: ``(points, queries) -> (P,)`` BMUs of more points (a scan's ties).
     """
@@ -93,7 +95,7 @@ def path_shares(
     seg = np.flatnonzero(~same)
     if not len(seg):
         return share
-    ends = curve(np.concatenate([s[seg], s[seg + 1]])).reshape(2, len(seg), d)
+    ends = np.stack([match[seg], match[seg + 1]])
     # a stretch whose ends differ is cut in _SUBDIVIDE pieces first where a neuron that wins
     # no sample lies near it (where the path bends, such a neuron can win a sliver beside the
     # crossing of the two ends' neurons, not at it): within twice the reach of a winner

@@ -401,7 +401,7 @@ class SomEngine:
         if should_stop is not None and should_stop():
             return False
         share = path_shares(self._weights, lambda s: self.targets(s).match, self._eval.s,
-                            bmus, self._nearest(K))  # fmt: skip
+                            self._eval.match, bmus, self._nearest(K))  # fmt: skip
         self._share = share
         self._measured = float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0))
         self.measurements += 1
