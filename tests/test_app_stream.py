@@ -68,3 +68,23 @@ def test_a_small_lattice_is_sent_in_full(app: App) -> None:
         assert not probe.node_visible.get("/som/edge_mesh", False)
     finally:
         probe.close()
+
+
+def test_a_counting_probe_counts_the_frames_a_decoding_one_sees() -> None:
+    """Probe.count_only's count (the load generator's tabs): the lattice node's messages in a
+    frame counted without decoding, as many as a full decode finds; a name inside a longer one
+    (/som/tip in /som/tips) is not counted."""
+    import msgspec
+    import zstandard
+
+    from somik.app.probe import count_names, decode_frame
+
+    messages = [{"type": "SceneNodeUpdateMessage", "name": "/som/tips", "updates": {}},
+                {"type": "SceneNodeUpdateMessage", "name": "/som/tips_old", "updates": {}},
+                {"type": "SceneNodeUpdateMessage", "name": "/som/tips", "updates": {"a": 1}},
+                {"type": "GuiUpdateMessage", "uuid": "x", "updates": {"value": "tips"}}]
+    inner = msgspec.msgpack.encode({"messages": messages})
+    packed = zstandard.ZstdCompressor().compress(inner)
+    frame = len(inner).to_bytes(8, "little") + len(packed).to_bytes(8, "little") + packed
+    decoded = [m for m in decode_frame(frame) if m.get("name") == "/som/tips"]
+    assert count_names(frame, (b"/som/tips", b"/som/tip")) == [len(decoded), 0] == [2, 0]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from somik.arms import ArmSetup
-from somik.benchmarks import kernel, learning, pose, readout, schedule, tracking
+from somik.benchmarks import kernel, learning, others, pose, readout, schedule, tracking
 from somik.cli.bench import bench
 from somik.config import SomikConfig
 
@@ -28,6 +28,24 @@ def test_bench_runs_the_areas_it_is_given_in_order(capsys: pytest.CaptureFixture
     assert bench(only=("kinematics",), quick=True) == 0
     out = capsys.readouterr().out
     assert out.startswith("== kinematics ==\n") and "speed-up" in out
+
+
+@pytest.mark.parametrize("other", ["minisom", "numbasom"])
+def test_learn_is_measured_against_minisom_and_numbasom(
+    other: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    figures = others.against(other, (4,), rounds=1)
+    assert set(figures) == {"somik_learn_ms_4x4", "somik_no_history_ms_4x4",
+                            f"{other}_ms_4x4", f"{other}_ratio_4x4", f"{other}_cpu_ratio_4x4"}
+    assert _finite(figures) and min(figures.values()) > 0
+    assert "4x4" in capsys.readouterr().out
+
+
+def test_the_phases_count_every_neuron_update(capsys: pytest.CaptureFixture[str]) -> None:
+    """On 4 x 4, Table 1's first 1000 iterations move the whole lattice (16 updates each)."""
+    figures = others.phases((4,), rounds=1)
+    assert _finite(figures) and figures["update_floor_ns"] > 0
+    assert "(    16000)" in capsys.readouterr().out
 
 
 def test_the_kernel_is_measured_against_minisom(capsys: pytest.CaptureFixture[str]) -> None:

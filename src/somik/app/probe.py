@@ -45,6 +45,19 @@ def decode_frame(data: bytes) -> list[dict[str, Any]]:
     return [_with_arrays(m, buffers) for m in payload["messages"]]
 
 
+def count_names(data: bytes, names: tuple[bytes, ...]) -> list[int]:
+    """How many times each of ``names`` (each under 32 bytes) is written as a msgpack string in
+    one websocket frame from the server, without decoding it (decompressed only): a scene
+    node's messages carry its name once, so these are the messages about each node."""
+    inner_size = int.from_bytes(data[0:8], "little")
+    compressed_size = int.from_bytes(data[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(
+        data[16 : 16 + compressed_size], max_output_size=inner_size
+    )
+    # msgpack writes a short string as its length in one byte (0xa0 | n), then its bytes
+    return [inner.count(bytes([0xA0 | len(name)]) + name) for name in names]
+
+
 def _with_arrays(value: Any, buffers: list[memoryview]) -> Any:
     """``value`` with viser's binary placeholders (``{"__binary_index": i, "dtype": d}``)
     replaced by the arrays they stand for."""
@@ -164,14 +177,7 @@ class Probe:
             self._counted = tuple(name.encode() for name in names)
 
     def _count_raw(self, data: bytes, now: float) -> None:
-        inner_size = int.from_bytes(data[0:8], "little")
-        compressed_size = int.from_bytes(data[8:16], "little")
-        inner = zstandard.ZstdDecompressor().decompress(
-            data[16 : 16 + compressed_size], max_output_size=inner_size
-        )
-        for name in self._counted:
-            # msgpack writes a node's name as a string: its length byte, then the bytes
-            hits = inner.count(bytes([0xA0 | len(name)]) + name) if len(name) < 32 else 0
+        for name, hits in zip(self._counted, count_names(data, self._counted), strict=True):
             self.node_updates[name.decode()].extend([now] * hits)
 
     def uuid(self, label: str, timeout: float = 10.0) -> str:
