@@ -135,7 +135,7 @@ METRICS: dict[str, Metric] = _entries(
            views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON})),
     Metric("topographic_error", "Topographic error", digits=3,
            views=frozenset({LEARN, READOUTS, DOCS_LATTICE, JSON})),
-    Metric("dead_units", "Dead units, winning no path sample", "neurons",
+    Metric("dead_units", "Dead units, winning no part of the path", "neurons",
            kind="count", views=_R),
     Metric("dead_units_percent", "Dead units", "% of the neurons",
            views=frozenset({DOCS_LATTICE})),
