@@ -870,6 +870,19 @@ def _offer(dist: float, j: int, best: np.ndarray, index: np.ndarray) -> None:
 
 
 @_helper()
+def _search_left(key: np.ndarray, x: float, left: int, right: int) -> int:
+    """The first place in ``key[left:right]`` (sorted) whose key is >= x (np.searchsorted's
+    side "left"; ``right`` if none)."""
+    while left < right:
+        mid = (left + right) // 2
+        if key[mid] < x:
+            left = mid + 1
+        else:
+            right = mid
+    return left
+
+
+@_helper()
 def _strip_scan(
     strip: int, first: np.ndarray, ykey: np.ndarray, yorder: np.ndarray, x1: float,
     xgap2: float, queries: np.ndarray, s: int, points: np.ndarray, best: np.ndarray,
@@ -881,14 +894,7 @@ def _strip_scan(
     second-best distance."""
     a = first[strip]
     b = first[strip + 1]
-    left = a  # the first place whose key is >= x1
-    right = b
-    while left < right:
-        mid = (left + right) // 2
-        if ykey[mid] < x1:
-            left = mid + 1
-        else:
-            right = mid
+    left = _search_left(ykey, x1, a, b)
     for m in range(left - 1, a - 1, -1):
         gap = x1 - ykey[m]
         if xgap2 + gap * gap > best[1]:
@@ -1037,14 +1043,7 @@ def _two_nearest_sorted(
         d2 = np.inf
         i1 = -1
         i2 = -1
-        left = 0  # the first place whose key is >= x (np.searchsorted's side "left")
-        right = N
-        while left < right:
-            mid = (left + right) // 2
-            if key[mid] < x:
-                left = mid + 1
-            else:
-                right = mid
+        left = _search_left(key, x, 0, N)
         lo = left - 1  # the next point to the left
         hi = lo + 1  # and to the right
         while lo >= 0 or hi < N:
