@@ -66,8 +66,9 @@ def test_the_page_names_machine_date_load_and_areas_not_run() -> None:
 def test_areas_not_run_and_the_command_that_measures_them() -> None:
     assert not_run(AREAS) == []  # a full run covers classroom through serving
     assert not_run(("kinematics", "serving")) == [
-        a for a in ("learning", "kernel", "startup", "readout", "tracking", "schedule",
-                    "tune", "arms", "pose", "stops", "branches", "compare")]  # fmt: skip
+        a for a in ("learning", "kernel", "minisom", "numbasom", "startup", "readout",
+                    "tracking", "schedule", "tune", "arms", "pose", "stops", "branches",
+                    "compare")]  # fmt: skip
     assert "classroom" in not_run(("kinematics",))
     assert command_line(AREAS, False, Path("docs/benchmarks.md")) == (
         "somik bench --write docs/benchmarks.md")
