@@ -316,6 +316,17 @@ def _save(fig: Any, path: Path) -> Path:
     return write_output(path, png.getvalue(), what="figure")
 
 
+def matplotlib_figure() -> tuple[Any, Any]:
+    """``(matplotlib, Figure)`` for a renderer outside this module (one-line SomikError if
+    matplotlib is missing); :func:`save_figure` writes what it draws as these figures are."""
+    return _matplotlib()
+
+
+def save_figure(fig: Any, path: Path) -> Path:
+    """Write ``fig`` to ``path`` as a PNG the way every figure here is written."""
+    return _save(fig, path)
+
+
 def _limits(points: np.ndarray, margin: float = 0.05) -> tuple[tuple[float, float], ...]:
     lo, hi = points.min(axis=0), points.max(axis=0)
     pad = margin * float(np.max(hi - lo))

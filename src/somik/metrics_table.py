@@ -173,30 +173,31 @@ def markdown(measurements: list[Measurement], timing: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
-def replace_block(text: str, table: str) -> str:
-    """``text`` with everything between the :data:`BEGIN` and :data:`END` lines replaced by
-    ``table`` (the marker lines kept)."""
+def replace_block(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:
+    """``text`` with everything between the ``begin`` and ``end`` lines (by default
+    :data:`BEGIN` and :data:`END`) replaced by ``table`` (the marker lines kept)."""
     lines = text.splitlines(keepends=True)
-    begins = [i for i, line in enumerate(lines) if line.strip() == BEGIN]
-    ends = [i for i, line in enumerate(lines) if line.strip() == END]
+    begins = [i for i, line in enumerate(lines) if line.strip() == begin]
+    ends = [i for i, line in enumerate(lines) if line.strip() == end]
     if len(begins) != 1 or len(ends) != 1 or ends[0] < begins[0]:
         raise SomikError(
-            f"the table file needs exactly one line {BEGIN!r} followed by one line {END!r}; "
+            f"the table file needs exactly one line {begin!r} followed by one line {end!r}; "
             f"found {len(begins)} and {len(ends)}"
         )
     return "".join(lines[: begins[0] + 1]) + table + "".join(lines[ends[0]:])
 
 
-def update_file(path: str | Path, table: str) -> Path:
-    """Write ``table`` between the markers of ``path`` (atomically); a file that does not exist
-    yet is created holding just the markers and the table."""
+def update_file(path: str | Path, table: str, begin: str = BEGIN, end: str = END) -> Path:
+    """Write ``table`` between the marker lines ``begin`` and ``end`` (by default the metrics
+    table's) of ``path`` (atomically); a file that does not exist yet is created holding just
+    the markers and the table."""
     p = Path(path)
     if p.is_dir():
         raise SomikError(f"--table must be a markdown file, {p} is a directory")
     if not p.exists():
-        return write_output(p, f"{BEGIN}\n{table}{END}\n", what="table")
+        return write_output(p, f"{begin}\n{table}{end}\n", what="table")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SomikError(f"cannot read {p} as UTF-8 text: {exc}") from None
-    return write_output(p, replace_block(text, table), what="table")
+    return write_output(p, replace_block(text, table, begin, end), what="table")

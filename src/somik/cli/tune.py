@@ -2,13 +2,16 @@
 
 Examples::
 
-    somik tune --trials 30 --seeds 3 --out best.toml
-    somik learn --schedule best.toml          # the tuned schedule
+    somik tune --trials 200 --out best.toml --plot front.png
+    somik learn --schedule best.toml          # the picked schedule
+    somik tune --pick best-spacing-cv --out even.toml   # the same study, another point
     somik tune --storage sqlite:///sweep.db --study arm2 --urdf my_arm.urdf
 
-Several ``somik tune`` processes given the same ``--storage`` and ``--study`` work on one
-study: each runs its own ``--trials``. On one machine share the SQLite file; across machines
-give each the URL of one PostgreSQL or MySQL database (``postgresql://user:pass@host/db``).
+``--jobs N`` runs N worker processes on the study (one per core by default). Several ``somik
+tune`` commands given the same ``--storage`` and ``--study`` work on one study too: each runs
+its own ``--trials``. On one machine share the SQLite file; across machines give each the URL
+of one PostgreSQL or MySQL database (``postgresql://user:pass@host/db``). An interrupted study
+(Ctrl-C, ``kill -9``) keeps every finished trial; the same command goes on with it.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from somik.cli.options import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import TrialReport, TuneConfig
+from somik.tune.stats import Pick
 
 DEFAULT_STORAGE = "sqlite:///somik-tune.db"
 """The study storage when --storage is not given: an SQLite file in the current folder."""
@@ -61,13 +65,12 @@ def _check_out(out: Path | None, inputs: dict[str, str | Path | None]) -> None:
 
 def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
     filled = width * min(report.done, report.total) // report.total
-    best = "-" if report.best_value is None else f"{report.best_value:.4g} (trial " \
-        f"{report.best_number})"
-    per_trial = report.elapsed_s / max(report.done, 1)
     end = "\n" if report.done >= report.total else ""
+    how = f"pruned after {report.seeds} seeds" if report.pruned else (
+        "failed" if report.means is None else f"judged on {report.seeds} seeds")
     stream.write(
         f"\rtrials [{'#' * filled}{'-' * (width - filled)}] {report.done}/{report.total}  "
-        f"best {best}  {per_trial:.2f} s/trial{end}"
+        f"trial {report.number} {how}, {report.elapsed_s:.0f} s{' ' * 8}{end}"
     )
     stream.flush()
 
@@ -87,21 +90,27 @@ def tune(
     motors: MotorOptions = MOTORS.left_out,
     storage: Annotated[str, tyro.conf.arg(metavar="URL")] = DEFAULT_STORAGE,
     study: Annotated[str | None, option("NAME")] = None,
+    jobs: Annotated[int | None, option("N")] = None,
+    pick: Annotated[Pick, tyro.conf.arg(metavar="RULE")] = "dominates-table1",
     out: Annotated[Path | None, option("best.toml")] = None,
+    plot: Annotated[Path | None, option("front.png")] = None,
+    table: Annotated[Path | None, option("FILE.md")] = None,
     config: Annotated[Path | None, option("FILE.toml")] = None,
     quiet: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
 ) -> int:
-    """Search the learning schedule (phase ends, N(t), alpha(t)) with Optuna for the configured
-    arm and path; print the best schedule against Table 1 on the same seeds.
+    """Search the learning schedule (phase ends, N(t), alpha(t)) with Optuna's
+    multi-objective samplers for the configured arm and path; print the Pareto front, pick a
+    point and compare it with Table 1 on fresh seeds.
 
-    Each trial learns the path on --seeds seeds, reads every neuron out as a waypoint and
-    tracks that under PD control. Objectives (lower is better, means over the seeds):
-    waypoints = the fraction of neurons more than 1 cm off the path + the fraction of dead
-    units + the waypoint spacing CV + 10 x the largest waypoint gap (in s); tracking =
-    waypoints + the PD-tracked RMS joint error in degrees; spacing = the spacing CV alone.
-    The best is the lowest objective among the trials no worse than the configured schedule
-    (Table 1 by default, always the study's first trial) on the neurons within 1 cm, the dead
-    units and the spacing CV, on the same seeds.
+    Each trial learns the path seed by seed, reads every neuron out as a waypoint and tracks
+    that under PD control; it is judged on the counts of --objective at once (waypoints: the
+    neurons within 1 cm of the path, the dead units, the waypoint spacing CV and the largest
+    gap; tracking: those and the PD-tracked RMS joint error). A trial worse than Table 1
+    (always trial 0) on a count by more than the seed-to-seed noise and better on none is
+    pruned between seeds; the rest are judged on all --seeds. The front is the trials no other
+    dominates. --pick names one point of it; that point and Table 1 are then learned on
+    --confirm-seeds fresh seeds and each count's paired difference is reported with its 95 %
+    bootstrap interval and a verdict: better, no different or worse.
 
     Options left out come from --config if given, else the defaults named below; the path,
     learning, tracking and motor options set the scenario every trial learns and tracks (its
@@ -112,65 +121,126 @@ def tune(
             processes of one machine) or a PostgreSQL/MySQL URL (shared by many machines).
         study: Study name (default somik-OBJECTIVE); a study belongs to one objective and
             scenario.
-        out: Write the best schedule here, as a somik TOML configuration (somik learn
+        jobs: Worker processes running the trials on the study (default: one per core).
+        pick: The point of the front to compare and write. dominates-table1: of the points
+            no worse than Table 1 on any count and better on one, the one ahead by most
+            standard errors; best-within-1cm, best-dead-units, best-spacing-cv,
+            best-largest-gap, best-tracking: the best on that count among the points better
+            than Table 1 on it and no worse than it within their noise on the others.
+        out: Write the picked schedule here, as a somik TOML configuration (somik learn
             --schedule or --config, and the app's Load config, read it).
+        plot: Draw the front here as a PNG (needs matplotlib: pip install 'somik[figures]').
+        table: Markdown file whose generated tune block (between its marker lines) is
+            rewritten with the front, the picked schedule and its comparison.
         config: somik TOML configuration: arm, path, lattice, run length, tracking.
         quiet: No progress bar.
     """
+    import time
+
     import optuna
 
     from somik import tune as tuning
 
+    t0 = time.perf_counter()
     cfg = load_config(config) if config is not None else SomikConfig()
     cfg = effective_config(cfg, **given(robot=robot, path=path, learning=learning,
                                         tracking=tracking, motors=motors))
     settings = build(SEARCH, search)
-    objective = settings.objective
+    if jobs is not None and not 1 <= jobs <= 256:
+        raise ConfigError(f"--jobs must be in [1, 256], got {jobs}")
+    workers = min(jobs or tuning.default_jobs(), settings.trials)
+    tuning.stats.check_pick(pick, settings.counts)
     tuning.schedule_of(tuning.REFERENCE_PARAMS, cfg.learning.schedule,
                        cfg.learning.iterations)  # the run can hold the reference's phases
     _check_out(out, {"--config": config, "the URDF": cfg.robot.urdf or None})
-    name = study if study is not None else f"somik-{objective}"
+    check_outputs({"--plot": plot, "--table": table}, {"--config": config})
+    if plot is not None:
+        from somik.figures import matplotlib_figure
+
+        matplotlib_figure()  # missing matplotlib: said before the search
+    name = study if study is not None else f"somik-{settings.objective}"
     setup = ArmSetup.load(cfg)
     cfg = setup.config
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     where = tuning.safe_url(storage)
-    the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)
+    opened = tuning.open_storage(storage)
+    the_study = tuning.open_study(cfg, settings, opened, name, where)
     show = not quiet and sys.stderr.isatty()
-    told: list[int] = []  # the trials this process finished
 
     def on_trial(report: tuning.TrialReport) -> None:
-        told.append(report.number)
         if show:
             _bar(sys.stderr, report)
 
-    best = tuning.search(the_study, cfg, settings, on_trial=on_trial, setup=setup)
+    try:
+        if workers > 1:
+            ran = tuning.run_jobs(storage, name, cfg, settings, workers, on_trial)
+        else:
+            ran = 0
+
+            def count(report: tuning.TrialReport) -> None:
+                nonlocal ran
+                ran += 1
+                on_trial(report)
+
+            tuning.search(the_study, cfg, settings, on_trial=count, setup=setup,
+                          storage=opened)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\ninterrupted: the study {name!r} in {where} keeps every finished "
+                         "trial; run the same command to go on\n")
+        return 130
     if show:
         sys.stderr.write("\n")
-    if best is None:
-        raise SomikError(f"no trial of study {name!r} completed; nothing to report")
-    print(
-        f"study {name!r} in {where}: {len(the_study.trials)} trials "
-        f"({len(told)} by this process); best: trial {best.number}, "
-        f"objective {objective} = {best.value:.4g}"
-    )
+    front = tuning.front_of(the_study, cfg, settings)
+    if front is None:
+        raise SomikError(f"the reference trial of study {name!r} has not completed; nothing "
+                         "to report")
+    search_s = time.perf_counter() - t0
+    print(f"study {name!r} in {where}: {len(front.completed)} trials judged on "
+          f"{settings.seeds} seeds, {len(front.points) - len(front.completed)} pruned early "
+          f"({ran} run now by {workers} worker{'s' if workers > 1 else ''} in {search_s:.0f} s)")
     print()
-    print(tuning.schedule_markdown(best.learning.schedule))
-    if settings.options:
-        print("lattice choices: " + ", ".join(
-            f"{n} = {getattr(best.learning, n)}" for n in tuning.OPTION_FIELDS))
+    picked = front.pick(pick)
+    print(tuning.front_markdown(front, picked))
+    confirmation = None
+    if picked is not None:
+        print(f"--pick {pick}: trial {picked.number}")
         print()
-    seed_list = settings.seed_list(cfg.learning)
-    rows = tuning.compare(
-        cfg, tuning.reference_candidates(cfg.learning, best.learning, f"tuned (trial "
-                                         f"{best.number})"),
-        seed_list, objective, setup,
-    )
-    print(tuning.comparison_markdown(rows, objective, seed_list))
-    weights = tuning.importance(the_study)
+        print(tuning.schedule_markdown(picked.learning.schedule))
+        if settings.options:
+            print(tuning.report.choices_line(picked))
+            print()
+        confirmation = tuning.confirm(cfg, front, picked, settings, setup)
+        print(tuning.confirmation_markdown(front, confirmation))
+    print(tuning.verdict_line(confirmation, pick))
+    weights = tuning.importance(the_study, settings.counts)
     if weights:
-        print("parameter importance (Optuna PED-ANOVA): " + ", ".join(
-            f"{label} {value:.2f}" for label, value in weights.items()))
+        print()
+        for count_name, ranked in weights.items():
+            print(f"what mattered for {tuning.COUNTS[count_name].label} (Optuna PED-ANOVA): "
+                  + ", ".join(f"{label} {value:.2f}" for label, value in list(
+                      ranked.items())[:3]))
+    else:
+        print(f"(parameter importance is shown once {tuning.IMPORTANCE_MIN_TRIALS} trials are "
+              f"judged on every seed; this study has {len(front.completed)})")
+    if plot is not None:
+        from somik.tune.figure import render_front
+
+        print(f"front: {render_front(front, plot, picked)}")
+    if table is not None:
+        from somik import metrics_table
+
+        how = (f"Generated by `somik tune --trials {settings.trials} --jobs {workers} --pick "
+               f"{pick} --table FILE` (objective {settings.objective}, seeds "
+               f"{cfg.learning.seed}-{cfg.learning.seed + settings.seeds - 1} in the search, "
+               f"sampler seed {settings.sampler_seed}; {search_s:.0f} s).")
+        text = tuning.results_markdown(front, picked, confirmation, pick, how)
+        marks = (tuning.report.BEGIN, tuning.report.END)
+        print(f"tune results: {metrics_table.update_file(table, text, *marks)}")
+    print(f"took {time.perf_counter() - t0:.0f} s")
     if out is not None:
-        write_output(out, tuning.best_toml(cfg, best, name, objective), what="--out")
-        print(f"best schedule: {out}")
+        if picked is None:
+            print(f"--out {out} not written: no point for --pick {pick}")
+            return 1
+        write_output(out, tuning.point_toml(cfg, picked, name, pick), what="--out")
+        print(f"picked schedule: {out}")
     return 0

@@ -1,5 +1,5 @@
-"""The search's settings, the schedule family it searches, and a schedule's quality on
-seeds (measured, averaged, scored against Table 1)."""
+"""The search's settings, the schedule family it searches, and a schedule's counts on one seed
+(measured by learning, reading out and tracking)."""
 
 from __future__ import annotations
 
@@ -24,32 +24,50 @@ from somik.errors import ConfigError, SomikError, Stopped
 from somik.metrics_table import run_metrics
 
 ObjectiveName = Literal["waypoints", "tracking", "spacing"]
+SamplerName = Literal["tpe", "nsga2"]
 
 
-TERMS: dict[str, str] = {
-    "miss_fraction": "waypoint neurons farther than 1 cm from the path (fraction)",
-    "dead_fraction": "dead units (fraction of the neurons)",
-    "spacing_cv": "waypoint spacing CV",
-    "max_gap_s": "largest waypoint gap (s)",
-    "track_rms_deg": "PD: RMS joint error (deg)",
+@dataclass(frozen=True)
+class Count:
+    """One count a trial is judged on.
+
+    Attributes:
+        label: what it is, for a person.
+        higher_is_better: True for the neurons within 1 cm, False for the rest.
+        resolution: the smallest step it moves by on one seed (1 for a count of neurons, 0 for
+            a continuous measure); the noise of a count is never taken below half of it.
+        digits: significant digits shown.
+    """
+
+    label: str
+    higher_is_better: bool
+    resolution: float
+    digits: int = 3
+
+    def worse_by(self, mine: float, reference: float) -> float:
+        """How much worse ``mine`` is than ``reference`` (negative: better)."""
+        return reference - mine if self.higher_is_better else mine - reference
+
+
+COUNTS: dict[str, Count] = {
+    "within_1cm": Count("waypoint neurons within 1 cm of the path", True, 1.0),
+    "dead_units": Count("dead units (neurons)", False, 1.0),
+    "spacing_cv": Count("waypoint spacing CV", False, 0.0),
+    "max_gap_s": Count("largest waypoint gap (s)", False, 0.0),
+    "track_rms_deg": Count("PD: RMS joint error (deg)", False, 0.0),
 }
-"""Quality term -> what it measures, for a person (see the module docstring)."""
+"""The counts a user cares about, by their :class:`Quality` field (see the package docstring)."""
 
-_WAYPOINTS = {"miss_fraction": 1.0, "dead_fraction": 1.0, "spacing_cv": 1.0, "max_gap_s": 10.0}
-
-OBJECTIVES: dict[str, dict[str, float]] = {
-    "waypoints": _WAYPOINTS,
-    "tracking": {**_WAYPOINTS, "track_rms_deg": 1.0},
-    "spacing": {"spacing_cv": 1.0},
+OBJECTIVES: dict[str, tuple[str, ...]] = {
+    "waypoints": ("within_1cm", "dead_units", "spacing_cv", "max_gap_s"),
+    "tracking": ("within_1cm", "dead_units", "spacing_cv", "max_gap_s", "track_rms_deg"),
+    "spacing": ("spacing_cv",),
 }
-"""Objective name -> weight of each quality term (the objective is the weighted sum)."""
+"""Objective name -> the counts searched together (each one objective of the study)."""
 
-GUARDED: tuple[str, ...] = ("miss_fraction", "dead_fraction", "spacing_cv")
-"""The terms on which the reported best is no worse than the reference on the search's seeds
-(waypoint neurons within 1 cm, dead units, spacing CV), besides the objective itself."""
-
-OPTION_FIELDS: tuple[str, ...] = ("sampling", "distance", "neighbourhood")
-"""The ``LearningConfig`` choices searched with ``TuneConfig.options``."""
+OPTION_FIELDS: tuple[str, ...] = ("sampling", "distance", "neighbourhood", "neighbourhood_n")
+"""The ``LearningConfig`` choices searched with ``TuneConfig.options``: sample order, the
+neighbourhood's shape (a square or a disc) and kind (hard or Gaussian), and what N(t) measures."""
 
 PARAM_LABELS: dict[str, str] = {
     "phase_warp": "phase ends warped (power of the reference's)",
@@ -70,21 +88,35 @@ class TuneError(SomikError):
 class TuneConfig:
     """How the schedule is searched."""
 
-    trials: int = 30
-    """Trials (schedules tried) by this process."""
-    seeds: int = 3
-    """Seeds each trial learns the path on (the learning seed, that seed + 1, ...)."""
+    trials: int = 200
+    """Trials (schedules tried) by this command, shared among its worker processes."""
+    seeds: int = 10
+    """Seeds a trial that is not pruned is judged on (the learning seed, that seed + 1, ...)."""
+    prune: bool = True
+    """Stop a trial early, between its seeds, once it is worse than the reference (Table 1) on
+    a count by more than the noise and better on none."""
+    prune_after: int = 3
+    """Seeds every trial is learned on before it may be pruned."""
     objective: ObjectiveName = "waypoints"
-    """What a trial minimises (the objectives are described above)."""
+    """The counts searched together. waypoints: neurons within 1 cm, dead units, spacing CV,
+    largest gap; tracking: those and the PD-tracked RMS joint error; spacing: spacing CV alone."""
     options: bool = False
-    """Also search the lattice choices sampling, distance and neighbourhood."""
+    """Also search the lattice choices: sample order, neighbourhood shape and kind, and what
+    N(t) measures."""
+    sampler: SamplerName = "tpe"
+    """Optuna's multi-objective sampler. tpe: tree-structured Parzen estimator; nsga2: the
+    NSGA-II genetic algorithm."""
     sampler_seed: int = 0
-    """Seed of Optuna's TPE sampler (with one process the trials are then reproducible)."""
+    """Seed of the sampler (with one process the trials are then reproducible)."""
+    confirm_seeds: int = 20
+    """Fresh seeds (never used by the search) the picked schedule is compared with the
+    reference on, seed by seed."""
     timeout_s: float | None = None
     """Stop starting trials after this many seconds (none: no limit)."""
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100),
+                             ("prune_after", 1, 100), ("confirm_seeds", 2, 1000),
                              ("sampler_seed", 0, 2**32 - 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -93,6 +125,8 @@ class TuneConfig:
             raise ConfigError(
                 f"tune objective must be one of {', '.join(OBJECTIVES)}; got {self.objective!r}"
             )
+        if self.sampler not in typing.get_args(SamplerName):
+            raise ConfigError(f"tune sampler must be tpe or nsga2, got {self.sampler!r}")
         if self.timeout_s is not None and not (
             isinstance(self.timeout_s, int | float) and math.isfinite(self.timeout_s)
             and self.timeout_s > 0
@@ -100,9 +134,23 @@ class TuneConfig:
             raise ConfigError(f"tune timeout must be a number of seconds > 0, got "
                               f"{self.timeout_s!r}")
 
+    @property
+    def counts(self) -> tuple[str, ...]:
+        """The counts of the objective (:data:`OBJECTIVES`)."""
+        return OBJECTIVES[self.objective]
+
     def seed_list(self, learning: LearningConfig) -> tuple[int, ...]:
         """The learning seeds of every trial."""
         return tuple(learning.seed + k for k in range(self.seeds))
+
+    def confirm_seed_list(self, learning: LearningConfig) -> tuple[int, ...]:
+        """The fresh seeds of the final comparison: from the learning seed + 1000 on, never
+        among a search's (at most 100) seeds."""
+        return tuple(learning.seed + FRESH_SEED_OFFSET + k for k in range(self.confirm_seeds))
+
+
+FRESH_SEED_OFFSET = 1000
+"""The final comparison's seeds start this far after the learning seed."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,14 +160,18 @@ class TuneConfig:
 RANGES: dict[str, tuple[float, float, bool]] = {
     "phase_warp": (0.3, 3.0, True),
     "radius_scale": (0.25, 2.0, True),
-    "radius_floor": (0.0, 3.0, False),
+    "radius_floor": (0, 3, False),
     "alpha_scale": (0.2, 2.5, True),
     "alpha_decay": (0.0, 2.0, False),
 }
-"""Search parameter -> (low, high, log scale); every range holds the reference's value."""
+"""Search parameter -> (low, high, log scale); every range holds the reference's value. The
+least N is a whole number (:data:`WHOLE`), the others are continuous."""
+
+WHOLE: frozenset[str] = frozenset({"radius_floor"})
+"""The search parameters that are whole numbers."""
 
 REFERENCE_PARAMS: dict[str, float] = {
-    "phase_warp": 1.0, "radius_scale": 1.0, "radius_floor": 0.0, "alpha_scale": 1.0,
+    "phase_warp": 1.0, "radius_scale": 1.0, "radius_floor": 0, "alpha_scale": 1.0,
     "alpha_decay": 1.0,
 }
 """The parameters that give the reference schedule itself (the first trial of a study)."""
@@ -129,9 +181,12 @@ def schedule_of(
     params: dict[str, Any], reference: tuple[Phase, ...], iterations: int
 ) -> tuple[Phase, ...]:
     """The family member of ``reference`` (see the module docstring) for search parameters
-    ``params`` over a run of ``iterations``. N is rounded to 0.01, alpha to four significant
-    digits (what is evaluated is exactly what is written); :data:`REFERENCE_PARAMS` give the
-    reference rows back, ended at ``iterations``."""
+    ``params`` over a run of ``iterations``. N is rounded to a whole number, as Table 1's are
+    (the lattice distances it is compared with are whole, so under the hard neighbourhood a
+    fractional N would move the same neurons as a whole one and only look more precise), alpha
+    to four significant digits (what is evaluated is exactly what is written);
+    :data:`REFERENCE_PARAMS` give a whole-numbered reference's rows back, ended at
+    ``iterations``."""
     P = len(reference)
     if iterations < P:
         raise ConfigError(
@@ -144,7 +199,7 @@ def schedule_of(
         until = round(iterations * (row.until / end) ** params["phase_warp"])
         until = max(until, rows[-1].until + 1 if rows else 1)
         until = iterations if k == P - 1 else min(until, iterations - (P - 1 - k))
-        radius = round(max(params["radius_scale"] * row.radius, params["radius_floor"]), 2)
+        radius = float(round(max(params["radius_scale"] * row.radius, params["radius_floor"])))
         alpha = params["alpha_scale"] * a0 * (row.alpha / a0) ** params["alpha_decay"]
         rows.append(Phase(until, min(radius, MAX_RADIUS), float(f"{min(alpha, 1.0):.4g}")))
     return tuple(rows)
@@ -159,7 +214,8 @@ def suggest(
 ) -> LearningConfig:
     """The learning configuration of ``trial``: ``learning`` with a member of its schedule's
     family (and, with ``tune.options``, lattice choices) asked from the trial."""
-    params = {name: trial.suggest_float(name, lo, hi, log=log)
+    params = {name: trial.suggest_int(name, int(lo), int(hi)) if name in WHOLE
+              else trial.suggest_float(name, lo, hi, log=log)
               for name, (lo, hi, log) in RANGES.items()}
     changes: dict[str, Any] = {
         "schedule": schedule_of(params, learning.schedule, learning.iterations)
@@ -210,15 +266,9 @@ class Quality:
     track_rms_deg: float
     learn_s: float
 
-    def terms(self) -> dict[str, float]:
-        """The objective's terms (:data:`TERMS`)."""
-        return {
-            "miss_fraction": 1.0 - self.within_1cm / self.neurons,
-            "dead_fraction": self.dead_units / self.neurons,
-            "spacing_cv": self.spacing_cv,
-            "max_gap_s": self.max_gap_s,
-            "track_rms_deg": self.track_rms_deg,
-        }
+    def counts(self) -> dict[str, float]:
+        """The counts (:data:`COUNTS`) by name."""
+        return {name: float(getattr(self, name)) for name in COUNTS}
 
 
 def measure(
@@ -260,22 +310,3 @@ def mean_quality(qualities: list[Quality]) -> Quality:
     fields = [f.name for f in dataclasses.fields(Quality) if f.name != "neurons"]
     means = {name: float(np.mean([getattr(q, name) for q in qualities])) for name in fields}
     return Quality(neurons=qualities[0].neurons, **means)
-
-
-def shortfalls(quality: Quality, reference: Quality) -> dict[str, float]:
-    """How much worse ``quality`` is than ``reference`` on each :data:`GUARDED` term (its term
-    minus the reference's: <= 0 is no worse)."""
-    mine, theirs = quality.terms(), reference.terms()
-    return {name: mine[name] - theirs[name] for name in GUARDED}
-
-
-def score(objective: str, quality: Quality) -> float:
-    """The objective ``objective`` (:data:`OBJECTIVES`) of a (mean) quality; lower is better."""
-    try:
-        weights = OBJECTIVES[objective]
-    except KeyError:
-        raise ConfigError(
-            f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}"
-        ) from None
-    terms = quality.terms()
-    return float(sum(w * terms[name] for name, w in weights.items()))

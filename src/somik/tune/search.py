@@ -1,41 +1,116 @@
-"""The search itself (trials on seeds, progress reports, the best trial), parameter
-importance, and the comparison of schedules on fresh seeds."""
+"""The search itself: trials learned seed by seed and pruned between seeds, progress reports,
+the points of a study and its Pareto front, parameter importance, and the final comparison of
+a picked point with the reference on fresh seeds."""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import optuna
 
 from somik.arms import ArmSetup
-from somik.config import (
-    LearningConfig,
-    Phase,
-    SomikConfig,
-    dumps_config,
-)
+from somik.config import LearningConfig, Phase, SomikConfig, dumps_config
 from somik.errors import SomikError, Stopped
-from somik.schedule import apply_preset
 
+from . import stats
 from .family import (
     OPTION_FIELDS,
     PARAM_LABELS,
-    Quality,
     TuneConfig,
-    mean_quality,
     measure,
     reference_learning,
     reference_params,
-    score,
-    shortfalls,
     suggest,
 )
 from .storage import heartbeat, storage_errors_as_tune_errors, trial_sampler
+
+# --------------------------------------------------------------------------------------------
+# Points of a study
+
+
+@dataclass(frozen=True)
+class Point:
+    """A finished trial: its number, learning configuration and counts on each seed it learned.
+
+    Attributes:
+        number: the trial's number in the study (0-based; 0 is the reference on a new study).
+        learning: its learning configuration (schedule, run length, lattice choices).
+        per_seed: its counts (:data:`~somik.tune.COUNTS` and the learning time ``learn_s``) on
+            each seed, in seed order: all the search's seeds, or fewer if it was pruned.
+        pruned: why it was pruned (None: judged on every seed).
+    """
+
+    number: int
+    learning: LearningConfig
+    per_seed: tuple[dict[str, float], ...]
+    pruned: str | None = None
+
+    @property
+    def means(self) -> dict[str, float]:
+        """Its mean counts over the seeds it learned."""
+        return stats.means(self.per_seed)
+
+
+def _point(trial: optuna.trial.FrozenTrial, learning: LearningConfig) -> Point | None:
+    attrs = trial.user_attrs
+    if "schedule" not in attrs or not attrs.get("per_seed"):
+        return None
+    schedule = tuple(Phase(int(u), float(n), float(a)) for u, n, a in attrs["schedule"])
+    mine = dataclasses.replace(learning, schedule=schedule, **attrs.get("options", {}))
+    return Point(trial.number, mine, tuple(attrs["per_seed"]), attrs.get("pruned"))
+
+
+@dataclass(frozen=True)
+class Front:
+    """What a study found: the reference, every finished trial and the Pareto front.
+
+    Attributes:
+        reference: the reference (Table 1 by default) judged on every seed.
+        points: every completed or pruned trial, by number.
+        front: the completed trials no other completed trial dominates on ``counts`` (means
+            over the search's seeds; :func:`somik.tune.stats.pareto_front`), by number.
+        counts: the counts of the objective.
+    """
+
+    reference: Point
+    points: tuple[Point, ...]
+    front: tuple[Point, ...]
+    counts: tuple[str, ...]
+
+    @property
+    def completed(self) -> tuple[Point, ...]:
+        """The trials judged on every seed (not pruned)."""
+        return tuple(p for p in self.points if p.pruned is None)
+
+    def pick(self, rule: str) -> Point | None:
+        """The front's point ``rule`` names (:func:`somik.tune.stats.pick`), or None."""
+        key = stats.pick(rule, {p.number: p.per_seed for p in self.front},
+                         self.reference.per_seed, self.counts)
+        return next((p for p in self.front if p.number == key), None)
+
+
+def front_of(study: optuna.Study, config: SomikConfig, tune: TuneConfig) -> Front | None:
+    """The front of ``study`` (any worker's trials) on ``config``'s lattice; None before the
+    reference has completed."""
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    with storage_errors_as_tune_errors():
+        trials = study.get_trials(deepcopy=False, states=finished)
+    pairs = [(t, _point(t, config.learning)) for t in trials]
+    points = [p for _, p in pairs if p is not None]
+    ref_params = reference_params(config.learning, tune)
+    reference = next((p for t, p in pairs if p is not None and p.pruned is None
+                      and t.params == ref_params and len(p.per_seed) == tune.seeds), None)
+    if reference is None:
+        return None
+    complete = {p.number: p.means for p in points if p.pruned is None}
+    on_front = set(stats.pareto_front(complete, tune.counts))
+    return Front(reference, tuple(points), tuple(p for p in points if p.number in on_front),
+                 tune.counts)
+
 
 # --------------------------------------------------------------------------------------------
 # The search
@@ -47,51 +122,29 @@ class TrialReport:
 
     Attributes:
         number: the trial's number in the study (0-based).
-        value: its objective (None for a trial that did not complete).
-        best_value: the study's best objective so far (None if no trial completed).
-        best_number: the trial that has it.
+        means: its mean counts over the seeds it learned (None: it failed or was stopped).
+        seeds: the seeds it learned; ``pruned`` why it stopped early (None: it did not).
         done: trials this worker has finished; ``total`` the trials it was asked for.
         elapsed_s: time since this worker started, s.
     """
 
     number: int
-    value: float | None
-    best_value: float | None
-    best_number: int | None
+    means: dict[str, float] | None
+    seeds: int
+    pruned: str | None
     done: int
     total: int
     elapsed_s: float
 
 
-@dataclass(frozen=True)
-class Best:
-    """The best trial of a study: its number, objective, learning configuration and quality."""
-
-    number: int
-    value: float
-    learning: LearningConfig
-    quality: Quality
-
-
-def _quality_attr(quality: Quality) -> dict[str, float]:
-    return dataclasses.asdict(quality)
-
-
-def best_of(study: optuna.Study, learning: LearningConfig) -> Best | None:
-    """The best completed trial of ``study`` (any worker's; the lowest objective among those no
-    worse than the reference on each :data:`GUARDED` term), on ``learning``'s lattice; None if
-    no such trial has completed."""
-    try:
-        trial = study.best_trial
-    except ValueError:
-        return None
-    rows = trial.user_attrs["schedule"]
-    options = trial.user_attrs.get("options", {})
-    best = dataclasses.replace(
-        learning, schedule=tuple(Phase(int(u), float(n), float(a)) for u, n, a in rows),
-        **options,
-    )
-    return Best(trial.number, float(trial.value), best, Quality(**trial.user_attrs["quality"]))
+def measure_seeds(setup: ArmSetup, learning: LearningConfig, seeds: Sequence[int],
+                  should_stop: Callable[[], bool] | None = None) -> list[dict[str, float]]:
+    """``learning``'s counts on each of ``seeds`` (see :func:`somik.tune.measure`)."""
+    out = []
+    for seed in seeds:
+        quality = measure(setup, dataclasses.replace(learning, seed=seed), should_stop)
+        out.append({**quality.counts(), "learn_s": quality.learn_s})
+    return out
 
 
 def search(
@@ -101,69 +154,74 @@ def search(
     should_stop: Callable[[], bool] = lambda: False,
     on_trial: Callable[[TrialReport], None] | None = None,
     setup: ArmSetup | None = None,
-) -> Best | None:
+    storage: optuna.storages.BaseStorage | None = None,
+) -> Front | None:
     """Run ``tune.trials`` trials of ``study`` (opened by :func:`open_study` for the same
-    ``config`` and ``tune``) in this thread; return the study's best.
+    ``config`` and ``tune``) in this thread; return the study's front.
+
+    Each trial learns its schedule seed by seed; from ``tune.prune_after`` seeds on, with
+    ``tune.prune``, it is pruned when :func:`somik.tune.stats.prune_reason` says it cannot win
+    against the reference on the same seeds. A completed trial's values are its mean counts
+    over all ``tune.seeds``.
 
     Args:
         should_stop: asked before each learning run and within it (between the engine's
             slices, the tracking's); True ends the search within milliseconds (the trial in
-            flight is recorded as pruned).
+            flight is recorded as failed, "stopped").
         on_trial: called after each trial (progress; never called concurrently).
         setup: the loaded arm and path of ``config`` (loaded here if None).
+        storage: the storage ``study`` was opened on: a shared one is told, while a trial
+            runs, that its process is alive (see :func:`somik.tune.heartbeat`).
     """
     setup = setup or ArmSetup.load(config)
     seeds = tune.seed_list(config.learning)
     t0 = time.perf_counter()
     done = 0
     reference = reference_learning(config.learning)
-    # the reference's quality on these seeds: another worker's completed reference trial, or
-    # measured by the first trial that needs it (trial 0 of a new study is the reference)
-    measured: dict[LearningConfig, Quality] = {}
-    for old in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        if old.params == reference_params(config.learning, tune) and "quality" in old.user_attrs:
-            measured[reference] = Quality(**old.user_attrs["quality"])
-            break
+    measured: dict[LearningConfig, list[dict[str, float]]] = {}  # this worker's runs
+    found = front_of(study, config, tune)
+    if found is not None:  # another worker's reference trial
+        measured[reference] = list(found.reference.per_seed)
 
-    def quality_of(trial: optuna.Trial, learning: LearningConfig) -> Quality:
-        if learning not in measured:
-            qualities = []
-            for seed in seeds:
-                if should_stop():
-                    raise optuna.TrialPruned("stopped")
-                try:
-                    qualities.append(
-                        measure(setup, dataclasses.replace(learning, seed=seed), should_stop))
-                except Stopped:
-                    raise optuna.TrialPruned("stopped") from None
-            measured[learning] = mean_quality(qualities)
-        return measured[learning]
+    def runs(learning: LearningConfig, k: int) -> dict[str, float]:
+        """``learning``'s counts on seed k (measured once by this worker)."""
+        have = measured.setdefault(learning, [])
+        while len(have) <= k:
+            if should_stop():
+                raise Stopped("stopped")
+            have += measure_seeds(setup, learning, [seeds[len(have)]], should_stop)
+        return have[k]
 
-    def objective(trial: optuna.Trial) -> float:
+    def objective(trial: optuna.Trial) -> list[float]:
         learning = suggest(trial, config.learning, tune)
-        reference_quality = quality_of(trial, reference)
-        quality = quality_of(trial, learning)
         trial.set_user_attr("schedule", [[p.until, p.radius, p.alpha] for p in learning.schedule])
         if tune.options:
             trial.set_user_attr("options", {n: getattr(learning, n) for n in OPTION_FIELDS})
-        trial.set_user_attr("quality", _quality_attr(quality))
-        for name, value in shortfalls(quality, reference_quality).items():
-            trial.set_constraint(name, value)
-        return score(tune.objective, quality)
+        per_seed: list[dict[str, float]] = []
+        for k in range(len(seeds)):
+            per_seed.append(runs(learning, k))
+            if (tune.prune and learning != reference and tune.prune_after <= k + 1 < len(seeds)):
+                ref = [runs(reference, j) for j in range(len(seeds))]
+                reason = stats.prune_reason(tune.counts, per_seed, ref)
+                if reason is not None:
+                    trial.set_user_attr("per_seed", per_seed)
+                    trial.set_user_attr("pruned", reason)
+                    raise optuna.TrialPruned(reason)
+        trial.set_user_attr("per_seed", per_seed)
+        means = stats.means(per_seed)
+        return [means[n] for n in tune.counts]
 
     def after(trial: optuna.trial.FrozenTrial) -> None:
         nonlocal done
         done += 1
-        if on_trial is not None:
-            try:
-                best = study.best_trial
-                best_value, best_number = float(best.value), best.number
-            except ValueError:
-                best_value = best_number = None
-            on_trial(TrialReport(
-                trial.number, None if trial.value is None else float(trial.value), best_value,
-                best_number, done, tune.trials, time.perf_counter() - t0,
-            ))
+        if on_trial is None:
+            return
+        per_seed = trial.user_attrs.get("per_seed")
+        on_trial(TrialReport(
+            trial.number, stats.means(per_seed) if per_seed else None,
+            len(per_seed or ()), trial.user_attrs.get("pruned"), done, tune.trials,
+            time.perf_counter() - t0,
+        ))
 
     # ask and tell rather than study.optimize: on SQLite two workers can both be handed the
     # same queued trial (the reference); the one that finishes second finds it told already
@@ -183,123 +241,95 @@ def search(
             study.sampler = trial_sampler(tune, trial.number)
             try:
                 try:
-                    with heartbeat(study, trial):
-                        value, state = objective(trial), optuna.trial.TrialState.COMPLETE
+                    with heartbeat(storage, study, trial):
+                        values, state = objective(trial), optuna.trial.TrialState.COMPLETE
                 except optuna.TrialPruned:
-                    value, state = None, optuna.trial.TrialState.PRUNED
+                    values, state = None, optuna.trial.TrialState.PRUNED
+                except Stopped:
+                    trial.set_user_attr("stopped", True)
+                    values, state = None, optuna.trial.TrialState.FAIL
                 except SomikError:
-                    value, state = None, optuna.trial.TrialState.FAIL
-                after(study.tell(trial, value, state=state))
+                    values, state = None, optuna.trial.TrialState.FAIL
+                except BaseException:  # Ctrl-C: the trial failed, not left running
+                    study.tell(trial, None, state=optuna.trial.TrialState.FAIL)
+                    raise
+                finished = study.tell(trial, values, state=state)
+                if state != optuna.trial.TrialState.FAIL or not should_stop():
+                    after(finished)
             except (ValueError, optuna.exceptions.UpdateFinishedTrialError):
                 if not told_elsewhere(trial):
                     raise
-    with storage_errors_as_tune_errors():
-        return best_of(study, config.learning)
-
-
-def importance(study: optuna.Study) -> dict[str, float]:
-    """Optuna's parameter importance of the completed trials (PED-ANOVA: how much each
-    parameter's distribution in the best trials differs from its distribution in all), labelled
-    for a person (:data:`PARAM_LABELS`), largest first; empty with fewer than two completed
-    trials."""
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    if len(complete) < 2:
-        return {}
-    evaluator = optuna.importance.PedAnovaImportanceEvaluator()
-    raw = optuna.importance.get_param_importances(study, evaluator=evaluator)
-    return {PARAM_LABELS.get(k, k): float(v) for k, v in raw.items()}
+    return front_of(study, config, tune)
 
 
 # --------------------------------------------------------------------------------------------
-# Comparing schedules and writing the best
+# Importance and the final comparison
+
+
+IMPORTANCE_MIN_TRIALS = 30
+"""Fewest trials judged on every seed before parameter importance is reported: PED-ANOVA
+compares each parameter's distribution in the best tenth of the trials with its distribution
+in all, and under 30 that best tenth holds one or two trials, whose parameters are chance."""
+
+
+def importance(study: optuna.Study, counts: Sequence[str]) -> dict[str, dict[str, float]]:
+    """Optuna's parameter importance (PED-ANOVA) of the completed trials for each count (its
+    own target: the counts pull different ways), labelled for a person (:data:`PARAM_LABELS`),
+    largest first; empty below :data:`IMPORTANCE_MIN_TRIALS` completed trials."""
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    if len(complete) < IMPORTANCE_MIN_TRIALS:
+        return {}
+    out: dict[str, dict[str, float]] = {}
+    for k, name in enumerate(counts):
+        sign = -1.0 if stats.COUNTS[name].higher_is_better else 1.0  # the best: the lowest
+        with warnings.catch_warnings():  # PED-ANOVA is "experimental" in Optuna
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            raw = optuna.importance.get_param_importances(
+                study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
+                target=lambda t, k=k, sign=sign: sign * t.values[k])
+        out[name] = {PARAM_LABELS.get(p, p): float(v) for p, v in raw.items()}
+    return out
 
 
 @dataclass(frozen=True)
-class Comparison:
-    """One schedule measured on seeds: its label, run length, objective and mean quality."""
+class Confirmation:
+    """The final comparison: the picked point and the reference on the same fresh seeds.
 
-    label: str
-    iterations: int
-    value: float
-    quality: Quality
+    Attributes:
+        point: the picked point (from the search).
+        seeds: the fresh seeds.
+        rows: each count's paired difference and verdict.
+    """
+
+    point: Point
+    seeds: tuple[int, ...]
+    rows: tuple[stats.Paired, ...]
+
+    @property
+    def wins(self) -> bool:
+        """Better on one count, by more than its interval, and worse on none."""
+        verdicts = [r.verdict for r in self.rows]
+        return "better" in verdicts and "worse" not in verdicts
 
 
-def compare(
-    config: SomikConfig,
-    candidates: dict[str, LearningConfig],
-    seeds: tuple[int, ...],
-    objective: str,
-    setup: ArmSetup | None = None,
-) -> list[Comparison]:
-    """Measure each candidate (label -> learning configuration) on ``seeds``."""
+def confirm(config: SomikConfig, front: Front, point: Point, tune: TuneConfig,
+            setup: ArmSetup | None = None,
+            should_stop: Callable[[], bool] | None = None) -> Confirmation:
+    """``point`` and the reference measured on ``tune.confirm_seeds`` fresh seeds
+    (:meth:`TuneConfig.confirm_seed_list`, never among the search's), compared seed by seed
+    (:func:`somik.tune.stats.paired_comparison`)."""
     setup = setup or ArmSetup.load(config)
-    out = []
-    for label, learning in candidates.items():
-        quality = mean_quality(
-            [measure(setup, dataclasses.replace(learning, seed=s)) for s in seeds]
-        )
-        out.append(Comparison(label, learning.iterations, score(objective, quality), quality))
-    return out
+    seeds = tune.confirm_seed_list(config.learning)
+    mine = measure_seeds(setup, point.learning, seeds, should_stop)
+    ref = measure_seeds(setup, front.reference.learning, seeds, should_stop)
+    return Confirmation(point, seeds, tuple(stats.paired_comparison(front.counts, mine, ref)))
 
 
-def reference_candidates(
-    learning: LearningConfig, best: LearningConfig | None, label: str = "tuned"
-) -> dict[str, LearningConfig]:
-    """The tuned schedule (if any), Table 1 (preset ``paper``) and the ``unsuitable`` preset,
-    each preset as :func:`somik.schedule.apply_preset` sets it (its run length and sample
-    order), on ``learning``'s lattice."""
-    out: dict[str, LearningConfig] = {}
-    if best is not None:
-        out[label] = best
-    out["Table 1 (`paper`)"] = apply_preset(learning, "paper")
-    out["`unsuitable`"] = apply_preset(learning, "unsuitable")
-    return out
-
-
-def _fmt(value: float) -> str:
-    return f"{value:.3g}" if math.isfinite(value) else "n/a"
-
-
-def comparison_markdown(rows: list[Comparison], objective: str, seeds: tuple[int, ...]) -> str:
-    """The comparison as a markdown table (means over the seeds)."""
-    header = [
-        "schedule", "iterations", f"objective ({objective})", "waypoint neurons within 1 cm",
-        "waypoint spacing CV", "largest waypoint gap (s)", "dead units",
-        "PD: RMS joint error (deg)",
-    ]
-    lines = [
-        f"Means over {len(seeds)} seed{'s' if len(seeds) > 1 else ''} "
-        f"({', '.join(map(str, seeds))}); lower objective is better.",
-        "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
-    ]
-    for r in rows:
-        q = r.quality
-        cells = [
-            r.label, f"{r.iterations:,}", _fmt(r.value), f"{q.within_1cm:.1f} / {q.neurons}",
-            _fmt(q.spacing_cv), _fmt(q.max_gap_s), f"{q.dead_units:.1f}", _fmt(q.track_rms_deg),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def schedule_markdown(schedule: tuple[Phase, ...]) -> str:
-    """A schedule as a markdown table (phase, until, N, alpha)."""
-    lines = ["| phase | until (iteration) | N | α |", "|---|---|---|---|"]
-    lines += [f"| {k} | {p.until:,} | {p.radius:g} | {p.alpha:g} |"
-              for k, p in enumerate(schedule, start=1)]
-    return "\n".join(lines) + "\n"
-
-
-def best_toml(config: SomikConfig, best: Best, study_name: str, objective: str) -> str:
-    """The whole configuration with the tuned learning section, as TOML: ``somik learn
+def point_toml(config: SomikConfig, point: Point, study_name: str, rule: str) -> str:
+    """The whole configuration with ``point``'s learning section, as TOML: ``somik learn
     --schedule FILE`` takes its ``[[learning.schedule]]``, ``--config FILE`` and the GUI's Load
     config take all of it."""
     tuned = dataclasses.replace(config, learning=dataclasses.replace(
-        best.learning, seed=config.learning.seed))
-    header = (
-        f"# somik tune: the best schedule of study {study_name!r} (trial {best.number}, "
-        f"objective {objective} = {best.value:.4g})\n"
-    )
+        point.learning, seed=config.learning.seed))
+    header = f"# somik tune: trial {point.number} of study {study_name!r} (--pick {rule})\n"
     return header + dumps_config(tuned)

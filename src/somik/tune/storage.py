@@ -21,8 +21,9 @@ from somik.config import (
 )
 
 from .family import (
-    GUARDED,
+    COUNTS,
     OPTION_FIELDS,
+    RANGES,
     TuneConfig,
     TuneError,
     choices,
@@ -106,8 +107,8 @@ def scenario_fingerprint(config: SomikConfig, tune: TuneConfig) -> str:
             learning, **{name: choices(name)[0] for name in OPTION_FIELDS}
         )
     text = dumps_config(dataclasses.replace(config, learning=learning))
-    # the guarded terms too: a study of trials without these constraints is not extended
-    text += f"\nseeds={tune.seeds} options={tune.options} guarded={','.join(GUARDED)}"
+    text += (f"\nseeds={tune.seeds} options={tune.options} ranges={sorted(RANGES.items())} "
+             f"counts={','.join(tune.counts)} whole-N")
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -135,11 +136,18 @@ def storage_errors_as_tune_errors() -> typing.Iterator[None]:
         raise storage_error(exc) from None
 
 
-def _create_or_load(storage: optuna.storages.BaseStorage, name: str) -> tuple[optuna.Study, bool]:
+def directions(tune: TuneConfig) -> list[str]:
+    """The study's directions: one per count of the objective, in order."""
+    return ["maximize" if COUNTS[n].higher_is_better else "minimize" for n in tune.counts]
+
+
+def _create_or_load(storage: optuna.storages.BaseStorage, name: str,
+                    tune: TuneConfig) -> tuple[optuna.Study, bool]:
     """The study ``name``, and whether this call created it (the storage creates a name once:
     of processes creating it at the same moment, one does and the others load it)."""
     try:
-        return optuna.create_study(storage=storage, study_name=name, direction="minimize"), True
+        return optuna.create_study(storage=storage, study_name=name,
+                                   directions=directions(tune)), True
     except optuna.exceptions.DuplicatedStudyError:
         return optuna.load_study(study_name=name, storage=storage), False
 
@@ -168,7 +176,7 @@ def open_study(
         raise TuneError(f"study name must be 1 to 200 characters, got {name!r}")
     made_for = {"objective": tune.objective, "scenario": scenario_fingerprint(config, tune)}
     with storage_errors_as_tune_errors():
-        study, created = _create_or_load(storage, name)
+        study, created = _create_or_load(storage, name, tune)
         if created:  # the reference first: a process that sees the record sees it queued
             study.enqueue_trial(reference_params(config.learning, tune))
             study.set_user_attr(STUDY_KEY, made_for)
@@ -205,27 +213,34 @@ def open_study(
 
 
 def trial_sampler(tune: TuneConfig, number: int) -> optuna.samplers.BaseSampler:
-    """The sampler of trial ``number``: TPE seeded by the sampler seed and the trial's number,
-    so that processes sharing a study (each trial number is drawn once) and a resumed study
-    draw different trials, and one process on a new study draws the same ones every time."""
+    """The sampler of trial ``number`` (``tune.sampler``: multi-objective TPE or NSGA-II),
+    seeded by the sampler seed and the trial's number, so that processes sharing a study (each
+    trial number is drawn once) and a resumed study draw different trials, and one process on
+    a new study draws the same ones every time."""
     seed = int(np.random.SeedSequence([tune.sampler_seed, number]).generate_state(1)[0])
+    if tune.sampler == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed)
     return optuna.samplers.TPESampler(seed=seed)
 
 
 @contextlib.contextmanager
-def heartbeat(study: optuna.Study, trial: optuna.Trial) -> typing.Iterator[None]:
-    """While the block runs, tell a shared storage every :data:`HEARTBEAT_S` that ``trial``'s
-    process is alive (Optuna's ask-and-tell does not; its optimize loop does the same)."""
-    storage = study._storage  # Optuna's: the storage the study was opened on
-    if getattr(storage, "get_heartbeat_interval", lambda: None)() is None:  # in memory
+def heartbeat(storage: optuna.storages.BaseStorage | None, study: optuna.Study,
+              trial: optuna.Trial) -> typing.Iterator[None]:
+    """While the block runs, tell ``storage`` (the one ``study`` was opened on; None or one in
+    memory: nothing to tell) every :data:`HEARTBEAT_S` that ``trial``'s process is alive
+    (Optuna's ask-and-tell does not; its optimize loop does the same)."""
+    if not isinstance(storage, optuna.storages.RDBStorage) or \
+            storage.get_heartbeat_interval() is None:
         yield
         return
+    trial_id = storage.get_trial_id_from_study_id_trial_number(
+        storage.get_study_id_from_name(study.study_name), trial.number)
     done = threading.Event()
 
     def beat() -> None:
         while True:
             with contextlib.suppress(Exception):  # a locked database: the next beat
-                storage.record_heartbeat(trial._trial_id)  # Optuna's id of the trial
+                storage.record_heartbeat(trial_id)
             if done.wait(HEARTBEAT_S):
                 return
 
