@@ -1,6 +1,8 @@
-"""somik.tune and ``somik tune``: the schedule family on hand-set parameters, a short study that
-beats ``unsuitable``, seeded trials, two processes on one SQLite study, the written TOML, and
-the one-line errors (bad storage, unwritable --out, a study of another objective)."""
+"""somik.tune and ``somik tune``: the schedule family on hand-set parameters, a search that
+finds the schedule a tiny scenario needs, the Pareto front, the pruning rule and a pruned
+trial, the picks and the paired comparison on hand-set counts, seeded trials, --jobs workers
+and several processes on one SQLite study, a killed study resumed, the written TOML, and the
+one-line errors (bad storage, unwritable --out, a study of another objective)."""
 
 from __future__ import annotations
 
@@ -12,8 +14,11 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from somik import tune
 from somik.arms import ArmSetup
@@ -25,9 +30,10 @@ from somik.config import (
     SomikConfig,
     dumps_config,
     load_config,
+    loads_config,
 )
 from somik.errors import SomikError
-from somik.schedule import load_schedule
+from somik.schedule import apply_preset, load_schedule
 
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
 """A small lattice and a short run: a trial of two seeds takes a few tens of milliseconds."""
@@ -78,73 +84,186 @@ def test_schedule_of_keeps_phases_distinct_on_a_short_run() -> None:
 # -- studies -------------------------------------------------------------------------------------
 
 
-def run_study(setup: ArmSetup, settings: tune.TuneConfig, **kwargs) -> tuple[optuna.Study, object]:
+def run_study(setup: ArmSetup, settings: tune.TuneConfig, config: SomikConfig = TINY,
+              **kwargs) -> tuple[optuna.Study, tune.Front | None]:
     quiet_optuna()
-    study = tune.open_study(TINY, settings, tune.open_storage(None), "test")
-    return study, tune.search(study, TINY, settings, setup=setup, **kwargs)
+    study = tune.open_study(config, settings, tune.open_storage(None), "test")
+    return study, tune.search(study, config, settings, setup=setup, **kwargs)
 
 
 def test_a_short_study_beats_unsuitable(setup: ArmSetup) -> None:
     settings = tune.TuneConfig(trials=8, seeds=2)
-    _, best = run_study(setup, settings)
+    _, front = run_study(setup, settings)
     seeds = settings.seed_list(TINY.learning)
-    rows = tune.compare(TINY, tune.reference_candidates(TINY.learning, best.learning), seeds,
-                        settings.objective, setup)
-    by_label = {r.label: r for r in rows}
-    assert by_label["tuned"].value == pytest.approx(best.value)  # re-measured: the same runs
-    assert best.value < by_label["`unsuitable`"].value
-    assert best.learning.iterations == TINY.learning.iterations
+    unsuitable = tune.stats.means(tune.measure_seeds(
+        setup, apply_preset(TINY.learning, "unsuitable"), seeds))
+    for point in front.front:  # every point of the front is better on three counts at least
+        better = [n for n in settings.counts
+                  if tune.COUNTS[n].worse_by(point.means[n], unsuitable[n]) < 0]
+        assert len(better) >= 3, (point.number, better)
+        assert point.learning.iterations == TINY.learning.iterations
 
 
-def test_the_best_is_no_worse_than_the_reference_on_each_guarded_term(setup: ArmSetup) -> None:
-    settings = tune.TuneConfig(trials=8, seeds=2)
-    study, best = run_study(setup, settings)
-    reference = study.trials[0]
-    assert reference.params == tune.REFERENCE_PARAMS and best is not None
-    reference_quality = tune.Quality(**reference.user_attrs["quality"])
-    for trial in study.trials:  # each trial's constraints: its terms minus the reference's
-        shortfall = tune.shortfalls(tune.Quality(**trial.user_attrs["quality"]),
-                                    reference_quality)
-        assert trial.constraints == pytest.approx(shortfall)
-    assert any(max(t.constraints.values()) > 0 for t in study.trials)  # some were infeasible
-    feasible = [t for t in study.trials if max(t.constraints.values()) <= 0]
-    assert best.number == min(feasible, key=lambda t: t.value).number
-    # measured again on the search's seeds, the best against the reference itself
-    seeds = settings.seed_list(TINY.learning)
-    tuned, ref = tune.compare(TINY, {"tuned": best.learning,
-                                     "reference": tune.reference_learning(TINY.learning)},
-                              seeds, settings.objective, setup)
-    assert tuned.value <= ref.value
-    for name in tune.GUARDED:
-        assert tuned.quality.terms()[name] <= ref.quality.terms()[name], name
+SHORT_ORDERING = (Phase(4, 4.0, 0.6), Phase(1500, 0.0, 0.1), Phase(2000, 0.0, 0.02))
+"""A schedule whose neighbourhood (N = 4, the whole 5 x 5 lattice) lasts 4 iterations: the
+lattice stays tangled (about 12 of 25 neurons within 1 cm, 12 dead units). Its fix is known: a
+neighbourhood that lasts, either a longer ordering phase (the family's phase ends warped below
+1: ends at 89 with a warp of 0.5, 20 within 1 cm and 5.5 dead on seeds 0-7) or a floor that
+keeps N >= 1 in the later phases."""
 
 
-def test_best_of_skips_a_lower_objective_that_is_worse_than_the_reference() -> None:
-    quiet_optuna()
-    study = optuna.create_study()
-    quality = tune.Quality(neurons=25, within_1cm=20.0, dead_units=2.0, spacing_cv=0.5,
-                           max_gap_s=0.05, track_rms_deg=3.0, learn_s=0.1)
-    worse_cv = dataclasses.replace(quality, spacing_cv=0.6, dead_units=0.0)
-    better = dataclasses.replace(quality, within_1cm=21.0)
-    rows = [[p.until, p.radius, p.alpha] for p in TINY.learning.schedule]
+def test_a_search_finds_the_longer_ordering_phase_a_tiny_scenario_needs() -> None:
+    config = dataclasses.replace(TINY, learning=dataclasses.replace(
+        TINY.learning, schedule=SHORT_ORDERING))
+    setup = ArmSetup.load(config)
+    settings = tune.TuneConfig(trials=10, seeds=3, confirm_seeds=8)
+    _, front = run_study(setup, settings, config)
+    assert front.reference.number == 0
+    assert front.reference.learning.schedule == SHORT_ORDERING
+    assert front.reference not in front.front
+    for point in front.front:  # each keeps a neighbourhood ten times as long or more
+        rows = point.learning.schedule
+        assert rows[0].until >= 40 or rows[1].radius >= 1.0, rows
+    picked = front.pick("dominates-table1")
+    assert picked is not None
+    confirmation = tune.confirm(config, front, picked, settings, setup)
+    verdicts = {r.name: r.verdict for r in confirmation.rows}
+    assert verdicts["within_1cm"] == verdicts["dead_units"] == "better", verdicts
+    assert confirmation.wins
+    assert set(confirmation.seeds).isdisjoint(settings.seed_list(config.learning))
 
-    def objective(trial: optuna.Trial) -> float:
-        q = (quality, worse_cv, better)[trial.number]
-        trial.set_user_attr("schedule", rows)
-        trial.set_user_attr("quality", dataclasses.asdict(q))
-        for name, value in tune.shortfalls(q, quality).items():
-            trial.set_constraint(name, value)
-        return (1.0, 0.5, 0.9)[trial.number]
 
-    study.optimize(objective, n_trials=1)
-    assert tune.best_of(study, TINY.learning).number == 0
-    study.optimize(objective, n_trials=1)  # lower objective, larger spacing CV: not the best
-    assert tune.shortfalls(worse_cv, quality) == pytest.approx(
-        {"miss_fraction": 0.0, "dead_fraction": -0.08, "spacing_cv": 0.1})
-    assert tune.best_of(study, TINY.learning).number == 0
-    study.optimize(objective, n_trials=1)  # one more neuron on the path, the rest equal
-    best = tune.best_of(study, TINY.learning)
-    assert (best.number, best.value, best.quality) == (2, 0.9, better)
+def test_the_front_holds_no_dominated_point_and_every_other_trial_is_dominated(
+    setup: ArmSetup
+) -> None:
+    settings = tune.TuneConfig(trials=10, seeds=2, prune=False)
+    study, front = run_study(setup, settings)
+    assert len(front.completed) == 10 and len(front.front) >= 1
+    means = {p.number: p.means for p in front.completed}
+    on_front = {p.number for p in front.front}
+    for a in on_front:
+        assert not any(tune.stats.dominates(means[b], means[a], settings.counts)
+                       for b in means if b != a)
+    for a in set(means) - on_front:  # dominated, or the same counts as a point of the front
+        assert any(tune.stats.dominates(means[b], means[a], settings.counts)
+                   or means[b] == means[a] for b in on_front)
+    for t in study.trials:  # the study's values are the counts' means, in the objective's order
+        assert t.values == pytest.approx([means[t.number][n] for n in settings.counts])
+    assert study.directions == [optuna.study.StudyDirection.MAXIMIZE,
+                                *[optuna.study.StudyDirection.MINIMIZE] * 3]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(*[st.integers(0, 4)] * 3), min_size=1, max_size=25))
+def test_pareto_front_of_arbitrary_points(rows: list[tuple[int, int, int]]) -> None:
+    counts = ("within_1cm", "dead_units", "spacing_cv")
+    points = {k: dict(zip(counts, map(float, r), strict=True)) for k, r in enumerate(rows)}
+    front = tune.stats.pareto_front(points, counts)
+    assert front
+    for a in front:
+        assert not any(tune.stats.dominates(points[b], points[a], counts) for b in points)
+    for a in set(points) - set(front):
+        assert any(tune.stats.dominates(points[b], points[a], counts)
+                   or points[b] == points[a] for b in front)
+
+
+def per_seed(**columns: list[float]) -> list[dict[str, float]]:
+    names = list(columns)
+    return [dict(zip(names, values, strict=True)) for values in zip(*columns.values(),
+                                                                     strict=True)]
+
+
+REFERENCE_RUNS = per_seed(within_1cm=[20, 21, 20, 21, 20, 21], dead_units=[4, 5, 4, 5, 4, 5],
+                          spacing_cv=[0.50, 0.52, 0.48, 0.50, 0.51, 0.49])
+
+
+def test_the_pruning_rule_on_hand_set_counts() -> None:
+    counts = ("within_1cm", "dead_units", "spacing_cv")
+    same = REFERENCE_RUNS[:3]
+    assert tune.stats.prune_reason(counts, same, REFERENCE_RUNS) is None
+    far_worse = per_seed(within_1cm=[14, 15, 14], dead_units=[9, 10, 9],
+                         spacing_cv=[0.9, 0.95, 0.9])
+    reason = tune.stats.prune_reason(counts, far_worse, REFERENCE_RUNS)
+    assert reason is not None and "after 3 seeds" in reason and "dead units" in reason
+    # as bad on dead units, but clearly better on the spacing CV: a trade-off, kept
+    trade = per_seed(within_1cm=[20, 21, 20], dead_units=[9, 10, 9],
+                     spacing_cv=[0.30, 0.31, 0.30])
+    assert tune.stats.prune_reason(counts, trade, REFERENCE_RUNS) is None
+    # worse by a hair less than the noise: kept (one dead unit more on one seed of three)
+    slightly = per_seed(within_1cm=[20, 21, 20], dead_units=[5, 5, 4],
+                        spacing_cv=[0.50, 0.52, 0.48])
+    assert tune.stats.prune_reason(counts, slightly, REFERENCE_RUNS) is None
+
+
+def test_a_pruned_trial_stops_after_the_seeds_it_needed(setup: ArmSetup) -> None:
+    config = dataclasses.replace(TINY, learning=dataclasses.replace(
+        TINY.learning, schedule=tune.schedule_of(tune.REFERENCE_PARAMS, TABLE_1, 2000)))
+    settings = tune.TuneConfig(trials=12, seeds=6, prune_after=2)
+    reports: list[tune.TrialReport] = []
+    study, front = run_study(setup, settings, config, on_trial=reports.append)
+    pruned = [t for t in study.trials if t.state == optuna.trial.TrialState.PRUNED]
+    assert pruned, "no trial of 12 was pruned"
+    for t in pruned:
+        runs = t.user_attrs["per_seed"]
+        assert 2 <= len(runs) < 6 and "worse than the reference" in t.user_attrs["pruned"]
+        ref = list(front.reference.per_seed)
+        assert tune.stats.prune_reason(settings.counts, runs, ref) is not None
+        assert tune.stats.prune_reason(settings.counts, runs[:-1], ref) is None or \
+            len(runs) == 2  # pruned at the first seed the rule allowed
+    by_number = {r.number: r for r in reports}
+    assert all(by_number[t.number].pruned and by_number[t.number].seeds < 6 for t in pruned)
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert all(len(t.user_attrs["per_seed"]) == 6 for t in complete)
+
+
+def test_picks_on_hand_set_points() -> None:
+    counts = ("within_1cm", "dead_units", "spacing_cv")
+    ref = REFERENCE_RUNS
+    shift = lambda **d: [{k: v + d.get(k, 0.0) for k, v in r.items()} for r in ref]  # noqa: E731
+    front = {
+        1: shift(within_1cm=1.0),  # one neuron more within 1 cm, the rest equal: dominates
+        2: shift(within_1cm=3.0, spacing_cv=0.005),  # more within 1 cm, a hair worse CV
+        3: shift(spacing_cv=-0.2, dead_units=3.0),  # much better CV, many more dead units
+        4: shift(within_1cm=0.5, dead_units=-0.5),  # dominates, by less each
+    }
+    assert tune.stats.pick("dominates-table1", front, ref, counts) == 1
+    assert tune.stats.pick("best-within-1cm", front, ref, counts) == 2  # CV within its noise
+    assert tune.stats.pick("best-spacing-cv", front, ref, counts) is None  # dead: too many
+    assert tune.stats.pick("best-dead-units", front, ref, counts) == 4
+    assert tune.stats.pick("dominates-table1", {3: front[3]}, ref, counts) is None
+    with pytest.raises(SomikError, match="use --objective tracking"):
+        tune.stats.pick("best-tracking", front, ref, counts)
+
+
+def test_the_paired_comparison_says_better_no_different_or_worse() -> None:
+    rng = np.random.default_rng(3)
+    ref = per_seed(within_1cm=list(rng.integers(88, 95, 20).astype(float)),
+                   dead_units=list(rng.integers(8, 12, 20).astype(float)),
+                   spacing_cv=list(rng.normal(0.45, 0.03, 20)))
+    mine = [{"within_1cm": r["within_1cm"] + 2.0, "dead_units": r["dead_units"] + 1.0,
+             "spacing_cv": r["spacing_cv"] + rng.normal(0.0, 0.01)} for r in ref]
+    rows = {r.name: r for r in tune.stats.paired_comparison(
+        ("within_1cm", "dead_units", "spacing_cv"), mine, ref)}
+    assert rows["within_1cm"].verdict == "better" and rows["within_1cm"].difference == 2.0
+    assert rows["dead_units"].verdict == "worse"
+    assert rows["spacing_cv"].verdict == "no different"
+    assert rows["spacing_cv"].low < 0 < rows["spacing_cv"].high
+    again = tune.stats.paired_comparison(("spacing_cv",), mine, ref)  # seeded: the same
+    assert (again[0].low, again[0].high) == (rows["spacing_cv"].low, rows["spacing_cv"].high)
+
+
+def test_importance_waits_for_enough_completed_trials(setup: ArmSetup) -> None:
+    settings = tune.TuneConfig(trials=4, seeds=1, prune=False)
+    study, _ = run_study(setup, settings)
+    assert tune.importance(study, settings.counts) == {}
+    assert tune.IMPORTANCE_MIN_TRIALS >= 20
+
+
+def test_n_is_whole_in_every_family_member() -> None:
+    params = {**tune.REFERENCE_PARAMS, "radius_scale": 0.73, "radius_floor": 1}
+    rows = tune.schedule_of(params, TABLE_1, 20_000)
+    assert all(float(p.radius).is_integer() for p in rows)
+    assert [p.radius for p in rows][:3] == [15.0, 12.0, 8.0]  # 0.73 x (20, 16, 11), rounded
 
 
 def test_trials_are_reproducible_with_one_worker(setup: ArmSetup) -> None:
@@ -152,7 +271,7 @@ def test_trials_are_reproducible_with_one_worker(setup: ArmSetup) -> None:
     a, _ = run_study(setup, settings)
     b, _ = run_study(setup, settings)
     assert [t.params for t in a.trials] == [t.params for t in b.trials]
-    assert [t.value for t in a.trials] == [t.value for t in b.trials]
+    assert [t.values for t in a.trials] == [t.values for t in b.trials]
     c, _ = run_study(setup, dataclasses.replace(settings, sampler_seed=8))
     assert [t.params for t in c.trials][1:] != [t.params for t in a.trials][1:]
 
@@ -167,18 +286,20 @@ def test_stop_ends_the_search_within_one_trial(setup: ArmSetup) -> None:
         asked.extend([1] if reports else [])
         return len(asked) > 3
 
-    study, best = run_study(setup, tune.TuneConfig(trials=50, seeds=3), should_stop=should_stop,
-                            on_trial=reports.append)
+    study, front = run_study(setup, tune.TuneConfig(trials=50, seeds=3),
+                             should_stop=should_stop, on_trial=reports.append)
     states = [t.state for t in study.trials]
-    assert states == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED]
-    assert [r.number for r in reports] == [0, 1] and reports[0].value == best.value
+    assert states == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL]
+    assert study.trials[1].user_attrs["stopped"]  # stopped, not pruned by the rule
+    assert [r.number for r in reports] == [0] and reports[0].means == front.reference.means
 
 
 def test_options_search_the_lattice_choices(setup: ArmSetup) -> None:
-    study, best = run_study(setup, tune.TuneConfig(trials=3, seeds=1, options=True))
+    study, front = run_study(setup, tune.TuneConfig(trials=3, seeds=1, options=True))
     for name in tune.OPTION_FIELDS:
         assert name in study.trials[-1].params
-        assert getattr(best.learning, name) == study.best_trial.params[name]
+        for point in front.points:
+            assert getattr(point.learning, name) == study.trials[point.number].params[name]
 
 
 def test_a_study_refuses_another_objective_or_scenario(setup: ArmSetup) -> None:
@@ -226,24 +347,34 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
 ) -> None:
     out = tmp_path / "best.toml"
     db = tmp_path / "study.db"
-    code, text, err = run_cli(
-        ["--trials", "3", "--seeds", "1", "--config", str(tiny_config), "--storage",
-         f"sqlite:///{db}", "--out", str(out), "--quiet"], capsys,
-    )
-    assert code == 0, err
-    assert "| tuned (trial" in text and "| Table 1 (`paper`) |" in text
-    assert "waypoint neurons within 1 cm" in text
-    schedule = load_schedule(out)
+    base = ["--seeds", "2", "--prune-after", "1", "--confirm-seeds", "4", "--config",
+            str(tiny_config), "--storage", f"sqlite:///{db}", "--jobs", "1", "--quiet"]
+    code, text, err = run_cli(["--trials", "6", *base, "--pick", "best-within-1cm", "--out",
+                               str(out), "--plot", str(tmp_path / "front.png"), "--table",
+                               str(tmp_path / "results.md")], capsys)
+    assert code in (0, 1), err
+    assert "| Table 1 (trial 0) |" in text and "waypoint neurons within 1 cm" in text
     study = optuna.load_study(study_name="somik-waypoints", storage=f"sqlite:///{db}")
-    best = tune.best_of(study, TINY.learning)
-    assert schedule == best.learning.schedule
-    assert load_config(out).learning == dataclasses.replace(best.learning, seed=0)
-    code, text, err = run_cli(  # resumed: three more trials in the same study
-        ["--trials", "3", "--seeds", "1", "--config", str(tiny_config), "--storage",
-         f"sqlite:///{db}", "--quiet"], capsys,
-    )
-    assert code == 0 and "6 trials (3 by this process)" in text
-    main(["learn", "--schedule", str(out), "--config", str(tiny_config), "--quiet"])
+    front = tune.front_of(study, TINY, tune.TuneConfig(seeds=2, prune_after=1))
+    picked = front.pick("best-within-1cm")
+    if picked is None:
+        assert code == 1 and "not written: no point for --pick best-within-1cm" in text
+        assert not out.exists()
+    else:
+        assert code == 0 and f"--pick best-within-1cm: trial {picked.number}" in text
+        assert "95 % interval" in text and "verdict" in text
+        assert load_schedule(out) == picked.learning.schedule
+        assert load_config(out).learning == dataclasses.replace(picked.learning, seed=0)
+        main(["learn", "--schedule", str(out), "--config", str(tiny_config), "--quiet"])
+    assert (tmp_path / "front.png").stat().st_size > 10_000
+    block = (tmp_path / "results.md").read_text()
+    assert block.startswith(tune.report.BEGIN) and "| Table 1 (trial 0) |" in block
+    assert "parameter importance is shown once 30 trials" in text
+    code, text, err = run_cli(["--trials", "3", *base], capsys)  # resumed: three more trials
+    assert code == 0, err
+    assert "3 run now by 1 worker" in text
+    assert len(optuna.load_study(study_name="somik-waypoints",
+                                 storage=f"sqlite:///{db}").trials) == 9
 
 
 @pytest.mark.parametrize(
@@ -254,6 +385,9 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
         (["--out", "{tmp}"], "is a directory"),
         (["--out", "{tmp}/tiny.toml", "--config", "{tmp}/tiny.toml"], "same file as --config"),
         (["--config", "{tmp}/short.toml"], "at least 7 learning iterations"),
+        (["--pick", "best-tracking"], "use --objective tracking"),
+        (["--jobs", "0"], "--jobs must be in [1, 256]"),
+        (["--plot", "{tmp}"], "is a directory"),
     ],
 )
 def test_cli_bad_input_is_one_line(tmp_path: Path, capsys, args, expected) -> None:
@@ -261,7 +395,7 @@ def test_cli_bad_input_is_one_line(tmp_path: Path, capsys, args, expected) -> No
     (tmp_path / "tiny.toml").write_text(dumps_config(TINY))
     (tmp_path / "short.toml").write_text("[learning]\niterations = 5\n")  # Table 1 has 7 rows
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    code, _, err = run_cli(["--trials", "1", "--seeds", "1", "--storage",
+    code, _, err = run_cli(["--trials", "1", "--seeds", "1", "--jobs", "1", "--storage",
                             f"sqlite:///{tmp_path}/s.db", *args], capsys)
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("somik: error: ") and expected in err
@@ -272,7 +406,7 @@ def test_cli_study_of_another_objective_is_one_line(
     tmp_path: Path, tiny_config: Path, capsys
 ) -> None:
     base = ["--trials", "1", "--seeds", "1", "--config", str(tiny_config), "--storage",
-            f"sqlite:///{tmp_path}/s.db", "--study", "mine", "--quiet"]
+            f"sqlite:///{tmp_path}/s.db", "--study", "mine", "--jobs", "1", "--quiet"]
     assert run_cli(base, capsys)[0] == 0
     code, _, err = run_cli([*base, "--objective", "spacing"], capsys)
     assert code == 2 and err.count("\n") == 1
@@ -283,7 +417,8 @@ def test_cli_study_of_another_objective_is_one_line(
 def test_two_processes_share_one_sqlite_study(tmp_path: Path, tiny_config: Path) -> None:
     url = f"sqlite:///{tmp_path}/shared.db"
     command = [sys.executable, "-m", "somik", "tune", "--trials", "4", "--seeds", "1",
-               "--config", str(tiny_config), "--storage", url, "--study", "shared", "--quiet"]
+               "--config", str(tiny_config), "--storage", url, "--study", "shared", "--jobs",
+               "1", "--quiet"]
     env = {**os.environ, "PYTHONPATH": SRC}
     workers = [subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True) for _ in range(2)]
@@ -291,9 +426,64 @@ def test_two_processes_share_one_sqlite_study(tmp_path: Path, tiny_config: Path)
     for w, (_, err) in zip(workers, results, strict=True):
         assert w.returncode == 0, err
     study = optuna.load_study(study_name="shared", storage=url)
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(complete) == 8
-    assert sorted(t.number for t in complete) == list(range(8))
+    finished = [t for t in study.trials if t.state in FINISHED]
+    assert len(finished) == 8
+    assert sorted(t.number for t in finished) == list(range(8))
+
+
+FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+
+
+def test_jobs_2_completes_the_asked_trials_once_each(tmp_path: Path, tiny_config: Path) -> None:
+    url = f"sqlite:///{tmp_path}/jobs.db"
+    done = subprocess.run(
+        [sys.executable, "-m", "somik", "tune", "--trials", "6", "--seeds", "2", "--config",
+         str(tiny_config), "--storage", url, "--study", "jobs", "--jobs", "2", "--quiet",
+         "--confirm-seeds", "2"],
+        env={**os.environ, "PYTHONPATH": SRC}, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "6 run now by 2 workers" in done.stdout
+    study = optuna.load_study(study_name="jobs", storage=url)
+    assert sorted(t.number for t in study.trials) == list(range(6))
+    assert all(t.state in FINISHED for t in study.trials)
+    params = [tuple(sorted(t.params.items())) for t in study.trials]
+    assert len(set(params)) == 6  # each worker drew its own
+
+
+def test_a_killed_study_resumes_with_every_finished_trial(tmp_path: Path,
+                                                          tiny_config: Path) -> None:
+    """``kill -9`` of the command and its workers mid-search, then the same command again: the
+    trials finished before the kill are all there, and the new run adds its own."""
+    import signal
+
+    url = f"sqlite:///{tmp_path}/killed.db"
+    command = [sys.executable, "-m", "somik", "tune", "--seeds", "2", "--config",
+               str(tiny_config), "--storage", url, "--study", "k", "--jobs", "2", "--quiet",
+               "--confirm-seeds", "2"]
+    env = {**os.environ, "PYTHONPATH": SRC}
+    first = subprocess.Popen([*command, "--trials", "1000"], env=env, start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    quiet_optuna()
+
+    def finished() -> list[int]:
+        try:
+            study = optuna.load_study(study_name="k", storage=url)
+        except (KeyError, ValueError, optuna.exceptions.StorageInternalError):
+            return []
+        return sorted(t.number for t in study.trials if t.state in FINISHED)
+
+    deadline = time.monotonic() + 300
+    while len(finished()) < 4 and time.monotonic() < deadline and first.poll() is None:
+        time.sleep(0.2)
+    os.killpg(first.pid, signal.SIGKILL)  # the command and both workers, no goodbye
+    first.wait()
+    before = finished()
+    assert len(before) >= 4
+    again = subprocess.run([*command, "--trials", "3"], env=env, capture_output=True,
+                           text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    after = finished()
+    assert set(before) <= set(after) and len(after) == len(before) + 3
 
 
 def test_a_foreign_arm_is_tuned_and_is_part_of_the_scenario(
@@ -304,11 +494,19 @@ def test_a_foreign_arm_is_tuned_and_is_part_of_the_scenario(
     if robots_data_root() is None:
         pytest.skip("example-robot-data (the robots extra) is not installed")
     base = ["--trials", "2", "--seeds", "1", "--config", str(tiny_config), "--storage",
-            f"sqlite:///{tmp_path}/s.db", "--study", "arm", "--quiet"]
-    code, _, err = run_cli([*base, "--robot", "so100", "--out", str(tmp_path / "b.toml")],
-                              capsys)
-    assert code == 0, err
-    assert "so100" in load_config(tmp_path / "b.toml").robot.urdf.lower()
+            f"sqlite:///{tmp_path}/s.db", "--study", "arm", "--jobs", "1", "--quiet"]
+    out = tmp_path / "b.toml"
+    code, _, err = run_cli([*base, "--robot", "so100", "--out", str(out)], capsys)
+    assert code in (0, 1), err  # 1: no point beat the reference, nothing written
+    from somik.cli.flags import effective_config
+
+    config = effective_config(TINY, robot="so100")
+    study = optuna.load_study(study_name="arm", storage=f"sqlite:///{tmp_path}/s.db")
+    front = tune.front_of(study, config, tune.TuneConfig(seeds=1))
+    written = out.read_text() if code == 0 else tune.point_toml(config, front.reference, "arm",
+                                                                "dominates-table1")
+    robot = loads_config(written).robot  # the arm by its name, or its URDF's path
+    assert "so100" in (robot.name + robot.urdf).lower()
     code, _, err = run_cli(base, capsys)  # the paper's arm on the SO-100's study
     assert code == 2 and "another scenario" in err
 
@@ -340,15 +538,17 @@ def test_a_killed_trial_is_failed_on_the_next_open_and_the_reference_runs_again(
     monkeypatch.setattr(tune.storage, "STALE_AFTER_S", 1)
     url = f"sqlite:///{tmp_path}/killed.db"
     settings = tune.TuneConfig(trials=1, seeds=1)
-    study = tune.open_study(TINY, settings, tune.open_storage(url), "k")
+    storage = tune.open_storage(url)
+    study = tune.open_study(TINY, settings, storage, "k")
     running = study.ask()  # the reference trial, then its process killed: no tell, no beats
-    study._storage.record_heartbeat(running._trial_id)
+    with tune.heartbeat(storage, study, running):
+        pass  # one beat, the last
     time.sleep(2.2)  # SQLite's clock counts whole seconds: 2 of them past the 1 s grace
     again = tune.open_study(TINY, settings, tune.open_storage(url), "k")
     states = [t.state for t in again.trials]
     assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.WAITING]
-    best = tune.search(again, TINY, settings, setup=setup)
-    assert best is not None and best.number == 1  # the reference, run again
+    front = tune.search(again, TINY, settings, setup=setup)
+    assert front is not None and front.reference.number == 1  # the reference, run again
     assert again.trials[1].params == tune.reference_params(TINY.learning, settings)
 
 

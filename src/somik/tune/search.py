@@ -282,8 +282,9 @@ def importance(study: optuna.Study, counts: Sequence[str]) -> dict[str, dict[str
     out: dict[str, dict[str, float]] = {}
     for k, name in enumerate(counts):
         sign = -1.0 if stats.COUNTS[name].higher_is_better else 1.0  # the best: the lowest
-        with warnings.catch_warnings():  # PED-ANOVA is "experimental" in Optuna
+        with warnings.catch_warnings():  # "experimental", and a note that low is best
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            warnings.simplefilter("ignore", UserWarning)
             raw = optuna.importance.get_param_importances(
                 study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
                 target=lambda t, k=k, sign=sign: sign * t.values[k])

@@ -59,6 +59,14 @@ def standard_error(name: str, diffs: np.ndarray, reference: PerSeed) -> float:
     return spread / math.sqrt(max(n, 1))
 
 
+def _z(name: str, diffs: np.ndarray, reference: PerSeed) -> float:
+    """The mean of ``diffs`` in standard errors (a difference with no noise at all: +-inf)."""
+    mean, se = float(np.mean(diffs)), standard_error(name, diffs, reference)
+    if se > 0:
+        return mean / se
+    return 0.0 if mean == 0 else math.copysign(math.inf, mean)
+
+
 def prune_reason(counts: Sequence[str], mine: PerSeed, reference: PerSeed) -> str | None:
     """Why a trial measured on the seeds of ``mine`` so far cannot win, or None.
 
@@ -71,8 +79,7 @@ def prune_reason(counts: Sequence[str], mine: PerSeed, reference: PerSeed) -> st
     trade-off worth seeing on the front."""
     worse: list[str] = []
     for name in counts:
-        diffs = worse_by(name, mine, reference)
-        z = float(np.mean(diffs)) / standard_error(name, diffs, reference)
+        z = _z(name, worse_by(name, mine, reference), reference)
         if z < -PRUNE_BETTER_Z:
             return None
         if z > PRUNE_WORSE_Z:
@@ -135,11 +142,7 @@ def check_pick(rule: str, counts: Sequence[str]) -> None:
 def z_scores(counts: Sequence[str], mine: PerSeed, reference: PerSeed) -> dict[str, float]:
     """On each count, the mean paired difference from the reference in standard errors
     (positive: worse)."""
-    out = {}
-    for name in counts:
-        diffs = worse_by(name, mine, reference)
-        out[name] = float(np.mean(diffs)) / standard_error(name, diffs, reference)
-    return out
+    return {name: _z(name, worse_by(name, mine, reference), reference) for name in counts}
 
 
 def pick(rule: str, front: dict[int, PerSeed], reference: PerSeed,
