@@ -1,6 +1,6 @@
 """The Tune panel of the Learning tab: a real server on port 0, a real websocket client per tab
-(:class:`somik.app.probe.Probe`) pressing Start, Stop and Use best; Stop and a closed tab end
-the search."""
+(:class:`somik.app.probe.Probe`) pressing Start, Stop and Use on a point of the Pareto front;
+Stop and a closed tab end the search."""
 
 from __future__ import annotations
 
@@ -24,34 +24,49 @@ def app_config() -> SomikConfig:
     return SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
 
 
-def test_a_search_shows_its_trials_and_use_best_loads_the_schedule(app: App) -> None:
+def test_a_search_plots_its_front_and_use_loads_a_front_point(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
     panel = session.tabs.learning.tune
     try:
-        probe.set_value("Trials", 4.0)
-        probe.set_value("Seeds", 1.0)
-        assert wait(lambda: panel.trials.value == 4.0 and panel.seeds.value == 1.0)
+        probe.set_value("Trials", 6.0)
+        probe.set_value("Seeds", 2.0)
+        assert wait(lambda: panel.trials.value == 6.0 and panel.seeds.value == 2.0)
         probe.click("Start")
         assert wait(lambda: panel.running)
         assert wait(lambda: not panel.running)
-        trial, value, best = panel.plot.data
-        assert list(trial) == [0.0, 1.0, 2.0, 3.0]
-        np.testing.assert_array_equal(best, np.minimum.accumulate(value))
-        assert panel.best is not None and panel.best.value == best[-1]
-        assert "search finished: 4 trials" in panel.info.content
-        assert "| phase | until (iteration) | N | α |" in panel.table.content
-        assert not panel.use_best.disabled
-        assert session.exp.config.learning.schedule != panel.best.learning.schedule
-        probe.click("Use best")
-        tuned = [(float(p.until), p.radius, p.alpha) for p in panel.best.learning.schedule]
+        front = panel.front
+        assert front is not None and front.reference.number == 0
+        assert "search finished: 6 trials" in panel.info.content
+        assert "shown once 30 trials are judged on every seed" in panel.info.content
+        x, trials, on_front, table_1 = panel.plot.data
+        assert len(x) == len(front.completed) and np.all(np.diff(x) >= 0)
+        low = panel.plot.scales["y"]["range"][0]
+        shown = [int(np.sum(s >= low)) for s in (trials, on_front, table_1)]
+        assert shown[2] == 1  # Table 1 marked once
+        assert shown[1] == len(front.front) - (front.reference in front.front)
+        assert sum(shown) == len(front.completed)
+        assert "| Table 1 (trial 0) |" in panel.table.content
+        assert "N is a whole number" in panel.table.content
+        assert not panel.use.disabled
+        labels = panel.point.options
+        assert len(labels) == len(front.front)
+        probe.set_value("Front point", labels[-1])
+        assert wait(lambda: panel.point.value == labels[-1])
+        chosen = panel.chosen()
+        assert chosen is not None and chosen.number == front.front[-1].number
+        probe.click("Use")
+        tuned = [(float(p.until), p.radius, p.alpha) for p in chosen.learning.schedule]
 
         def editor_rows() -> list[tuple[float, ...]]:
             return [tuple(h.value) for h in session.tabs.learning._schedule_rows]
 
         assert wait(lambda: editor_rows() == tuned)  # the schedule editor shows it
-        assert session.exp.config.learning.schedule == panel.best.learning.schedule
-        assert session.tabs.learning.preset.value == "custom"
-        assert "tuned schedule of trial" in session.status_text()
+        assert session.exp.config.learning.schedule == chosen.learning.schedule
+        assert all(float(p.radius).is_integer() for p in chosen.learning.schedule)
+        assert f"tuned schedule of trial {chosen.number} loaded" in session.status_text()
+        probe.set_value("Plot", panel.pair.options[-1])  # another pair of counts: redrawn
+        assert wait(lambda: panel.plot.axes[1]["label"] != "within 1 cm (neurons, higher "
+                    "is better)")
     finally:
         probe.close()
 
@@ -63,14 +78,14 @@ def test_stop_ends_the_search_within_one_trial(app: App) -> None:
         probe.set_value("Trials", 1000.0)
         assert wait(lambda: panel.trials.value == 1000.0)
         probe.click("Start")
-        assert wait(lambda: len(panel.plot.data[0]) >= 2)
+        assert wait(lambda: panel.front is not None and len(panel.front.points) >= 2)
         probe.click("Stop")
         assert wait(lambda: not panel.running)
-        stopped_at = len(panel.plot.data[0])
+        stopped_at = len(panel.front.points)
         assert stopped_at < 1000
         assert "search stopped" in panel.info.content
         time.sleep(0.3)
-        assert len(panel.plot.data[0]) == stopped_at  # nothing ran after the stop
+        assert len(panel.front.points) == stopped_at  # nothing ran after the stop
     finally:
         probe.close()
 
@@ -81,10 +96,10 @@ def test_a_closed_tab_ends_its_search(app: App) -> None:
     probe.set_value("Trials", 1000.0)
     assert wait(lambda: panel.trials.value == 1000.0)
     probe.click("Start")
-    assert wait(lambda: len(panel.plot.data[0]) >= 1)
+    assert wait(lambda: panel.front is not None)
     probe.close()
     assert wait(lambda: session.closed and not panel.job.alive)
-    assert len(panel.plot.data[0]) < 1000
+    assert len(panel.front.points) < 1000
 
 
 def test_bad_trials_is_a_notification_and_nothing_runs(app: App) -> None:
@@ -97,22 +112,17 @@ def test_bad_trials_is_a_notification_and_nothing_runs(app: App) -> None:
         assert wait(lambda: any(t == "Tune" for t, _ in probe.notifications))
         body = next(b for t, b in probe.notifications if t == "Tune")
         assert "trials must be an integer" in body
-        assert not panel.running and panel.best is None
+        assert not panel.running and panel.front is None
     finally:
         probe.close()
 
 
-def test_a_fractional_n_is_explained_and_a_whole_one_needs_nothing() -> None:
-    import dataclasses
+def test_tuned_n_is_whole_and_the_folder_says_why() -> None:
+    from somik import tune
+    from somik.app.tabs.tune import WHOLE_N_NOTE
+    from somik.config import TABLE_1
 
-    from somik.app.tabs.tune import fractional_n_note
-    from somik.config import LearningConfig, Phase
-
-    learning = LearningConfig()
-    assert fractional_n_note(learning) == ""  # Table 1: whole numbers
-    tuned = dataclasses.replace(learning, schedule=(Phase(100, 14.59, 0.3), Phase(200, 0.0, 0.1)),
-                                iterations=200)
-    note = fractional_n_note(tuned)
-    assert "neighbourhood_n = width" in note and "N = 14.59 as 14" in note
-    gaussian = dataclasses.replace(tuned, neighbourhood="gaussian")
-    assert "as it is" in fractional_n_note(gaussian)
+    params = {**tune.REFERENCE_PARAMS, "radius_scale": 0.7295, "alpha_scale": 0.97}
+    rows = tune.schedule_of(params, TABLE_1, 20_000)
+    assert [p.radius for p in rows] == [15.0, 12.0, 8.0, 5.0, 2.0, 0.0, 0.0]
+    assert "whole number" in WHOLE_N_NOTE and "N / 2" in WHOLE_N_NOTE

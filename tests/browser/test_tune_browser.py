@@ -1,5 +1,6 @@
 """The Tune panel in a real browser (Debian's Chromium through Playwright): Start in the page
-runs a search whose plot and best schedule appear, Use best fills the schedule editor.
+runs a search whose Pareto front plot and table appear, Use fills the schedule editor with the
+chosen front point.
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails."""
 
@@ -16,7 +17,7 @@ from somik.config import LearningConfig, SomikConfig
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
-def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
+def test_start_in_the_page_shows_the_front_and_use_loads_a_point(
     browser, tmp_path: Path
 ) -> None:
     app = App(SomikConfig(learning=LearningConfig(rows=6, cols=6, iterations=2000)),
@@ -35,11 +36,12 @@ def test_start_in_the_page_shows_the_search_and_use_best_loads_it(
         start.click()
         assert wait(lambda: panel.running, 30.0)
         assert wait(lambda: not panel.running, 120.0)
-        page.get_by_text("Best: trial").wait_for(timeout=10_000)
-        page.get_by_text("search finished: 12 trials").wait_for(timeout=10_000)
-        assert page.locator(".uplot").count() >= 2  # the error plot and the objective plot
-        page.get_by_role("button", name="Use best", exact=True).click()
-        assert wait(lambda: session.exp.config.learning.schedule == panel.best.learning.schedule)
+        page.get_by_text("Table 1 (trial 0)").first.wait_for(timeout=10_000)
+        page.get_by_text("search finished: 12 trials", exact=False).wait_for(timeout=10_000)
+        assert page.locator(".uplot").count() >= 2  # the error plot and the front plot
+        page.get_by_role("button", name="Use", exact=True).click()
+        assert wait(lambda: session.exp.config.learning.schedule
+                    == panel.chosen().learning.schedule)
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()
         page.set_viewport_size({"width": 1400, "height": 1000})

@@ -56,9 +56,6 @@ class StreamOptions:
     """Share of the view's height the arm and path fill in presentation mode."""
     presentation_panel_px: float = 600.0
     """Width of the GUI panel in presentation mode, px (its plots grow with it)."""
-    importance_trials: int = 20
-    """Fewest completed trials of a schedule search before the Tune folder shows what mattered
-    (Optuna's parameter importances mean little over a handful of trials)."""
     slow_step_s: float = 0.6
     """Screen time of each learning iteration under Slow steps, s."""
     replay_frames_per_s: float = 25.0

@@ -36,13 +36,13 @@ class Count:
         higher_is_better: True for the neurons within 1 cm, False for the rest.
         resolution: the smallest step it moves by on one seed (1 for a count of neurons, 0 for
             a continuous measure); the noise of a count is never taken below half of it.
-        digits: significant digits shown.
+        short: a short label (plot axes).
     """
 
     label: str
     higher_is_better: bool
     resolution: float
-    digits: int = 3
+    short: str
 
     def worse_by(self, mine: float, reference: float) -> float:
         """How much worse ``mine`` is than ``reference`` (negative: better)."""
@@ -50,11 +50,12 @@ class Count:
 
 
 COUNTS: dict[str, Count] = {
-    "within_1cm": Count("waypoint neurons within 1 cm of the path", True, 1.0),
-    "dead_units": Count("dead units (neurons)", False, 1.0),
-    "spacing_cv": Count("waypoint spacing CV", False, 0.0),
-    "max_gap_s": Count("largest waypoint gap (s)", False, 0.0),
-    "track_rms_deg": Count("PD: RMS joint error (deg)", False, 0.0),
+    "within_1cm": Count("waypoint neurons within 1 cm of the path", True, 1.0,
+                        "within 1 cm (neurons, higher is better)"),
+    "dead_units": Count("dead units (neurons)", False, 1.0, "dead units (neurons)"),
+    "spacing_cv": Count("waypoint spacing CV", False, 0.0, "spacing CV"),
+    "max_gap_s": Count("largest waypoint gap (s)", False, 0.0, "largest gap (s)"),
+    "track_rms_deg": Count("PD: RMS joint error (deg)", False, 0.0, "PD RMS error (deg)"),
 }
 """The counts a user cares about, by their :class:`Quality` field (see the package docstring)."""
 

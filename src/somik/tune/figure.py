@@ -55,10 +55,8 @@ def render_front(front: Front, path: Path, picked: Point | None = None) -> Path:
                 lo, hi = (f([p.means[name] for p in judged]) for f in (min, max))
                 pad = 0.15 * (hi - lo) or 0.05 * abs(hi) or 0.05
                 axis(lo - pad, hi + pad)
-            ax.set_xlabel(COUNTS[x].label + (" (higher is better)"
-                                             if COUNTS[x].higher_is_better else ""))
-            ax.set_ylabel(COUNTS[y].label + (" (higher is better)"
-                                             if COUNTS[y].higher_is_better else ""))
+            ax.set_xlabel(COUNTS[x].short)
+            ax.set_ylabel(COUNTS[y].short)
             ax.grid(True, alpha=0.3)
             if k == 0:
                 ax.legend(fontsize="small")

@@ -1,18 +1,20 @@
-"""The Tune folder of the Learning tab: an Optuna search of the schedule (:mod:`somik.tune`).
+"""The Tune folder of the Learning tab: the multi-objective search of the schedule
+(:mod:`somik.tune`) and its Pareto front.
 
 Start runs :func:`somik.tune.search` on the panel's own worker thread (a
 :class:`~somik.app.worker.LatestJob`), on the tab's configuration as it is at Start, in an
-in-memory study (a browser click writes no file). Each finished trial adds a point to the plot
-(objective per trial, and the best so far) and, when it is the new best, its schedule to the
-table. Stop ends the search within milliseconds, dropping the trial in flight (the search asks
-between the slices of its learning and tracking runs); closing the tab does the same. Use best
-loads the best schedule (and its run length) into the schedule editor, as a preset would be.
+in-memory study (a browser click writes no file). Each finished trial redraws the front plot
+(two counts of the objective, chosen with *Plot*: the trials judged on every seed, the front,
+Table 1 marked) and the front's table, and refills *Front point*. Stop ends the search within
+milliseconds, dropping the trial in flight (the search asks between the slices of its learning
+and tracking runs); closing the tab does the same. Use loads the chosen front point's schedule
+(and its run length and lattice choices) into the schedule editor, as a preset would be.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import itertools
 import threading
 from typing import Any
 
@@ -29,23 +31,49 @@ from ..widgets import Binder, whole
 from ..worker import LatestJob
 from .controls import Controls
 
-PLOT_COLORS = ("#1f77b4", "#d62728")
-"""Strokes of the objective per trial and of the best so far."""
+PLOT_COLORS = ("#b0b0b0", "#1f77b4", "#d62728")
+"""Points of the trials judged on every seed, of the Pareto front, and of Table 1."""
+
+GUI_TRIALS = 40
+"""The Trials the folder starts with (``somik tune``'s 200 take minutes in one tab)."""
+
+WHOLE_N_NOTE = (
+    "N is a whole number, as in Table 1: it is compared with whole lattice distances (read as "
+    "`learning.neighbourhood_n` says; width: neurons within N / 2 move), so a fractional N "
+    "would move the same neurons as a whole one."
+)
 
 
-def fractional_n_note(learning: LearningConfig) -> str:
-    """What a tuned, fractional N means under ``learning``'s region and reading of N(t)."""
-    if all(float(p.radius).is_integer() for p in learning.schedule):
-        return ""
-    if learning.neighbourhood == "gaussian":
-        return "N need not be whole: the Gaussian region's width follows it as it is."
-    return (
-        f"N need not be whole: it sets the region's radius (learning.neighbourhood_n = "
-        f"{learning.neighbourhood_n}: the radius is N / 2 for a width), and a neuron moves when "
-        "its lattice distance from the best unit is within it, so a fractional N moves the "
-        "same neurons as a whole N that reaches the same lattice distances (under width, "
-        "N = 14.59 as 14)."
-    )
+def plot_pairs(objective: str) -> dict[str, tuple[str, str]]:
+    """The *Plot* choices of an objective: "y vs x" -> (x count, y count)."""
+    counts = tune.OBJECTIVES[objective]
+    pairs = list(itertools.combinations(counts, 2)) or [(counts[0], counts[0])]
+    return {f"{tune.COUNTS[y].short} vs {tune.COUNTS[x].short}": (x, y)
+            for y, x in pairs}
+
+
+def front_plot_data(front: tune.Front, x: str, y: str) -> tuple[tuple[np.ndarray, ...],
+                                                                  dict[str, Any]]:
+    """The plot's series (x ascending; trials, front, Table 1) and scales: a point absent from
+    a series is drawn below the y axis' range, outside the plot."""
+    judged = list(front.completed)
+    xs = np.array([p.means[x] for p in judged])
+    ys = np.array([p.means[y] for p in judged])
+    order = np.argsort(xs, kind="stable")
+    lo, hi = float(ys.min()), float(ys.max())
+    pad = 0.15 * (hi - lo) or 0.05 * abs(hi) or 0.05
+    xlo, xhi = float(xs.min()), float(xs.max())
+    xpad = 0.15 * (xhi - xlo) or 0.05 * abs(xhi) or 0.05
+    off = lo - 1e3 * (hi - lo + pad)
+    on_front = {p.number for p in front.front}
+    series = [np.full(len(judged), off) for _ in range(3)]
+    for k, i in enumerate(order):
+        p = judged[i]
+        which = 2 if p.number == front.reference.number else 1 if p.number in on_front else 0
+        series[which][k] = ys[i]
+    scales = {"x": {"time": False, "range": (xlo - xpad, xhi + xpad)},
+              "y": {"range": (lo - pad, hi + pad)}}
+    return (xs[order], *series), scales
 
 
 class TuneFolder:
@@ -61,32 +89,33 @@ class TuneFolder:
         self.s = ctl
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._trial: list[float] = []
-        self._value: list[float] = []
-        self._best_so_far: list[float] = []
-        self._searched: tuple[Any, SomikConfig] | None = None
-        self.best: tune.Best | None = None
-        """The best trial of the last search (None before one completes)."""
+        self._searched: tuple[optuna.Study, SomikConfig, tune.TuneConfig] | None = None
+        self._done = 0
+        self.front: tune.Front | None = None
+        """The front of the last search (None before its reference trial completes)."""
         self._progress: str | None = None
         defaults = tune.TuneConfig()
         with gui.add_folder("Tune", expand_by_default=False):
             gui.add_markdown(
-                "Search the schedule with Optuna: each trial learns the path on every seed; "
-                "lower objective is better."
+                "Search the schedule with Optuna: each trial learns the path seed by seed and "
+                "is judged on several counts at once; Table 1 is trial 0. A trial worse than "
+                "Table 1 on a count beyond the seed-to-seed noise and better on none stops "
+                "early. The front: the trials no other beats on every count."
             )
             # whole numbers in float-valued widgets, as Rows and Cols (see widgets.whole)
             self.trials = gui.add_number(
-                "Trials", float(defaults.trials), min=1.0, max=1000.0, step=1.0,
+                "Trials", float(GUI_TRIALS), min=1.0, max=1000.0, step=1.0,
                 hint="Schedules to try",
             )
             self.seeds = gui.add_number(
                 "Seeds", float(defaults.seeds), min=1.0, max=20.0, step=1.0,
-                hint="Seeds each trial learns on (from the lattice's Seed on)",
+                hint="Seeds a trial that is not stopped early is judged on (from the "
+                "lattice's Seed on)",
             )
             self.objective = gui.add_dropdown(
                 "Objective", tuple(tune.OBJECTIVES), initial_value=defaults.objective,
-                hint="waypoints: neurons off the path + dead units + spacing CV + 10 x largest "
-                "gap; tracking: that + PD RMS joint error (deg); spacing: spacing CV alone",
+                hint="waypoints: neurons within 1 cm, dead units, spacing CV, largest gap; "
+                "tracking: those and the PD RMS joint error; spacing: spacing CV alone",
             )
             self.start = gui.add_button(
                 "Start", color="green", hint="Search from the current path, lattice and run "
@@ -96,28 +125,36 @@ class TuneFolder:
                 "Stop", hint="End the search now (the trial in flight is dropped)")
             self.progress = gui.add_progress_bar(0.0)
             self.info = gui.add_markdown("")
+            pairs = plot_pairs(defaults.objective)
+            self.pair = gui.add_dropdown("Plot", tuple(pairs), initial_value=next(iter(pairs)),
+                                         hint="The two counts the front is drawn on")
             self.plot = gui.add_uplot(
-                (np.zeros(1), np.zeros(1), np.zeros(1)),
+                (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1)),
                 (
-                    {"label": "trial"},
-                    {"label": "objective", "stroke": PLOT_COLORS[0], "width": 1,
-                     "points": {"show": True, "size": 5}},
-                    {"label": "best so far", "stroke": PLOT_COLORS[1], "width": 2},
+                    {"label": "count"},
+                    *({"label": label, "stroke": color, "width": 0,
+                       "points": {"show": True, "size": size, "fill": color}}
+                      for label, color, size in zip(
+                          ("trial", "Pareto front", "Table 1"), PLOT_COLORS, (5, 7, 11),
+                          strict=True)),
                 ),
-                title="Objective per trial",
+                title="Pareto front (means over the seeds)",
                 scales={"x": {"time": False}},
-                axes=({"label": "trial", "incrs": [1, 2, 5, 10, 20, 50, 100, 200, 500]},
-                      {"label": "objective"}),
-                aspect=1.6,
+                axes=({"label": ""}, {"label": ""}),
+                aspect=1.4,
             )
             self.table = gui.add_markdown("")
-            self.use_best = gui.add_button(
-                "Use best", disabled=True, hint="Load the best schedule into the schedule editor"
-            )
+            self.point = gui.add_dropdown("Front point", ("-",), initial_value="-",
+                                          hint="A trial of the front (its counts in the table)")
+            self.use = gui.add_button(
+                "Use", disabled=True,
+                hint="Load the chosen front point's schedule into the schedule editor")
         self.job = LatestJob(f"somik-tune-{ctl.name}", self._run, ctl.report_error)
         binder.button(self.start, self.begin, "Tune")
         binder.button(self.stop, self.end, "Tune")
-        binder.button(self.use_best, self.apply_best, "Use best")
+        binder.button(self.use, self.apply_point, "Use")
+        binder.on_event(self.pair, self.pair.on_update, lambda _: self._draw())
+        binder.on_event(self.objective, self.objective.on_update, self._objective_changed)
 
     # -- actions (the buttons) ------------------------------------------------------------------
 
@@ -135,12 +172,19 @@ class TuneFolder:
         with self.s.lock:
             self.s.report(Changed.STATUS)
 
+    def _objective_changed(self, objective: str) -> None:
+        if objective in tune.OBJECTIVES and not self.running:
+            pairs = plot_pairs(objective)
+            self.pair.options = tuple(pairs)
+            self.pair.value = next(iter(pairs))
+
     def settings(self) -> tune.TuneConfig:
         """The search the widgets ask for (ConfigError on values out of range)."""
-
+        seeds = whole(self.seeds.value)
         return tune.TuneConfig(
-            trials=whole(self.trials.value), seeds=whole(self.seeds.value),
-            objective=self.objective.value,
+            trials=whole(self.trials.value), seeds=seeds, objective=self.objective.value,
+            prune_after=min(tune.TuneConfig().prune_after, seeds) if isinstance(seeds, int)
+            else 1,
         )
 
     def begin(self) -> None:
@@ -154,12 +198,12 @@ class TuneFolder:
                          config.learning.iterations)  # the run can hold the phases
         self._stop.clear()
         with self._lock:
-            self._trial, self._value, self._best_so_far = [], [], []
-            self.best = None
-        self.use_best.disabled = True
+            self.front, self._done = None, 0
+        self.use.disabled = True
         self.table.content = ""
         self.progress.value = 0.0
         self.info.content = f"searching: 0 / {settings.trials} trials"
+        self._objective_changed(settings.objective)
         self._show_progress(f"0 of {settings.trials} trials")
         self.job.submit((config, settings))
 
@@ -170,16 +214,24 @@ class TuneFolder:
         self._stop.set()
         self.info.content = "stopping (the trial in flight is dropped)"
 
-    def apply_best(self) -> None:
-        """Load the best schedule (and its run length and lattice choices) into the editor."""
-        best = self.best
-        if best is None:
-            raise ConfigError("no tuned schedule yet: press Start and let a trial finish")
-        learning = best.learning
+    def chosen(self) -> tune.Point | None:
+        """The front point *Front point* names (None: none yet)."""
+        front = self.front
+        if front is None:
+            return None
+        return next((p for p in front.front if self._label(front, p) == self.point.value), None)
+
+    def apply_point(self) -> None:
+        """Load the chosen point's schedule (and run length and lattice choices) into the
+        editor."""
+        point = self.chosen()
+        if point is None:
+            raise ConfigError("no front point yet: press Start and let a trial finish")
+        learning = point.learning
         changes = {f.name: getattr(learning, f.name) for f in dataclasses.fields(LearningConfig)
                    if f.name in ("schedule", "iterations", *tune.OPTION_FIELDS)}
         self.s.do(lambda e: e.set_learning(**changes)
-                  | e.started_again(f"tuned schedule of trial {best.number} loaded"))
+                  | e.started_again(f"tuned schedule of trial {point.number} loaded"))
 
     def close(self) -> None:
         """The tab closed: end the search and its thread."""
@@ -201,62 +253,75 @@ class TuneFolder:
     def _search(self, config: SomikConfig, settings: tune.TuneConfig) -> None:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
-        self._searched = (study, config)
+        self._searched = (study, config, settings)
         setup = ArmSetup.for_chain(self.s.exp.chain, config)  # the tab's path
-        best = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
+        front = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
         if self.s.closed:
             return
-        done = len(self._trial)
         verb = "stopped" if self._stop.is_set() else "finished"
-        if best is None:
+        if front is None:
             self.info.content = f"search {verb}: no trial completed"
             return
-        self._show_best(best)
-        lines = [
-            f"search {verb}: {done} trials; best **{best.value:.4g}** (trial {best.number})"
-        ]
-        least = self.s.options.importance_trials
-        weights = tune.importance(study) if done >= least else {}
+        self._show(front)
+        pruned = len(front.points) - len(front.completed)
+        lines = [f"search {verb}: {len(front.points)} trials ({pruned} stopped early), "
+                 f"{len(front.front)} on the front"]
+        weights = tune.importance(study, settings.counts)
         if weights:
-            lines.append("What mattered (Optuna importance): " + ", ".join(
-                f"{label} {value:.2f}" for label, value in list(weights.items())[:3]))
-        elif done < least:
-            lines.append(f"What mattered is shown after {least} trials or more (over {done} "
-                         "it would mean little)")
+            for name, ranked in weights.items():
+                lines.append(f"What mattered for {tune.COUNTS[name].short}: " + ", ".join(
+                    f"{label} {value:.2f}" for label, value in list(ranked.items())[:2]))
+        else:
+            lines.append(
+                f"What mattered is shown once {tune.IMPORTANCE_MIN_TRIALS} trials are judged "
+                f"on every seed ({len(front.completed)} so far): Optuna's importance compares "
+                "the best tenth of the trials with all, and a tenth of fewer is one or two.")
         self.info.content = "  \n".join(lines)
 
     def _on_trial(self, report: tune.TrialReport) -> None:
-        if self.s.closed:
+        if self.s.closed or self._searched is None:
             return
-        with self._lock:
-            if report.value is not None and math.isfinite(report.value):
-                self._trial.append(float(report.number))
-                self._value.append(report.value)
-                self._best_so_far.append(min(self._value))
-            data = (np.array(self._trial), np.array(self._value), np.array(self._best_so_far))
-        if len(data[0]):
-            self.plot.data = data
+        study, config, settings = self._searched
         self.progress.value = 100.0 * report.done / report.total
         self._show_progress(f"{report.done} of {report.total} trials")
-        best = "-" if report.best_value is None else f"{report.best_value:.4g}"
         self.info.content = (
-            f"searching: {report.done} / {report.total} trials, best {best}, "
+            f"searching: {report.done} / {report.total} trials, "
             f"{report.elapsed_s / max(report.done, 1):.2f} s per trial"
         )
-        if report.best_number == report.number and self._searched is not None:
-            study, config = self._searched
-            found = tune.best_of(study, config.learning)
-            if found is not None:
-                self._show_best(found)
+        front = tune.front_of(study, config, settings)
+        if front is not None:
+            self._show(front)
 
-    def _show_best(self, best: tune.Best) -> None:
-        self.best = best
-        q = best.quality
-        self.table.content = (
-            f"**Best: trial {best.number}**, objective {best.value:.4g}; "
-            f"{q.within_1cm:.1f} / {q.neurons} waypoints within 1 cm, spacing CV "
-            f"{q.spacing_cv:.3g}, {q.dead_units:.1f} dead units (means over the seeds)\n\n"
-            + tune.schedule_markdown(best.learning.schedule)
-            + "\n" + fractional_n_note(best.learning)
-        )
-        self.use_best.disabled = False
+    @staticmethod
+    def _label(front: tune.Front, point: tune.Point) -> str:
+        return "Table 1 (trial 0)" if point.number == front.reference.number else \
+            f"trial {point.number}"
+
+    def _show(self, front: tune.Front) -> None:
+        with self._lock:
+            self.front = front
+        picked = front.pick("dominates-table1")
+        self.table.content = tune.front_markdown(front, picked) + "\n" + WHOLE_N_NOTE
+        labels = tuple(self._label(front, p) for p in front.front)
+        keep = self.point.value if self.point.value in labels else None
+        self.point.options = labels
+        self.point.value = keep or (self._label(front, picked) if picked else labels[0])
+        self.use.disabled = False
+        self._draw()
+
+    def _draw(self) -> None:
+        front = self.front
+        if front is None:
+            return
+        pair = plot_pairs(self._objective_of(front)).get(self.pair.value)
+        if pair is None:
+            return
+        data, scales = front_plot_data(front, *pair)
+        self.plot.scales = scales
+        self.plot.axes = ({"label": tune.COUNTS[pair[0]].short},
+                          {"label": tune.COUNTS[pair[1]].short})
+        self.plot.data = data
+
+    @staticmethod
+    def _objective_of(front: tune.Front) -> str:
+        return next(name for name, counts in tune.OBJECTIVES.items() if counts == front.counts)
