@@ -34,7 +34,8 @@ COMMANDS: dict[str, tuple[tuple[str, ...], tuple[Section, ...], tuple[str, ...]]
     "track": (("robot", "path", "learning", "readout", "tracking", "motors"), (),
               ("--trajectory", "--out", "--metrics", "--config")),
     "tune": (("robot", "path", "learning", "tracking", "motors"), (cli_tune.SEARCH,),
-             ("--storage", "--study", "--out", "--config", "--quiet")),
+             ("--storage", "--study", "--jobs", "--pick", "--out", "--plot", "--table",
+              "--config", "--quiet")),
     "serve": (("robot",), (cli_serve.LISTEN,), ("--config",)),
 }
 """Each command: the configuration sections it takes, its own dataclasses' options, and the
