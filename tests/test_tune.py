@@ -450,10 +450,13 @@ def test_jobs_2_completes_the_asked_trials_once_each(tmp_path: Path, tiny_config
     assert len(set(params)) == 6  # each worker drew its own
 
 
-def test_a_killed_study_resumes_with_every_finished_trial(tmp_path: Path,
-                                                          tiny_config: Path) -> None:
-    """``kill -9`` of the command and its workers mid-search, then the same command again: the
-    trials finished before the kill are all there, and the new run adds its own."""
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGINT"])
+def test_a_killed_or_interrupted_study_resumes_with_every_finished_trial(
+    tmp_path: Path, tiny_config: Path, how: str
+) -> None:
+    """``kill -9`` of the command and its workers mid-search (no goodbye), or Ctrl-C (SIGINT
+    to them all, as a terminal sends it), then the same command again: the trials finished
+    before are all there, and the new run adds its own."""
     import signal
 
     url = f"sqlite:///{tmp_path}/killed.db"
@@ -461,8 +464,10 @@ def test_a_killed_study_resumes_with_every_finished_trial(tmp_path: Path,
                str(tiny_config), "--storage", url, "--study", "k", "--jobs", "2", "--quiet",
                "--confirm-seeds", "2"]
     env = {**os.environ, "PYTHONPATH": SRC}
-    first = subprocess.Popen([*command, "--trials", "1000"], env=env, start_new_session=True,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first = subprocess.Popen(  # Ctrl-C as in a terminal: SIGINT not ignored, as it is in the
+        [*command, "--trials", "1000"], env=env, start_new_session=True,  # background
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     quiet_optuna()
 
     def finished() -> list[int]:
@@ -475,10 +480,16 @@ def test_a_killed_study_resumes_with_every_finished_trial(tmp_path: Path,
     deadline = time.monotonic() + 300
     while len(finished()) < 4 and time.monotonic() < deadline and first.poll() is None:
         time.sleep(0.2)
-    os.killpg(first.pid, signal.SIGKILL)  # the command and both workers, no goodbye
-    first.wait()
+    os.killpg(first.pid, getattr(signal, how))
+    _, err = first.communicate(timeout=120)
     before = finished()
     assert len(before) >= 4
+    study = optuna.load_study(study_name="k", storage=url)
+    if how == "SIGINT":  # the workers stopped: their trials in flight failed, "stopped"
+        assert first.returncode == 130 and "keeps every finished trial" in err
+        failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
+        assert all(t.user_attrs.get("stopped") for t in failed)
+        assert not [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
     again = subprocess.run([*command, "--trials", "3"], env=env, capture_output=True,
                            text=True, timeout=600)
     assert again.returncode == 0, again.stderr
@@ -540,7 +551,8 @@ def test_a_killed_trial_is_failed_on_the_next_open_and_the_reference_runs_again(
     settings = tune.TuneConfig(trials=1, seeds=1)
     storage = tune.open_storage(url)
     study = tune.open_study(TINY, settings, storage, "k")
-    running = study.ask()  # the reference trial, then its process killed: no tell, no beats
+    with pytest.warns(UserWarning, match="Heartbeat"):  # Optuna: heartbeats suit optimize()
+        running = study.ask()  # the reference trial, then its process killed: no tell
     with tune.heartbeat(storage, study, running):
         pass  # one beat, the last
     time.sleep(2.2)  # SQLite's clock counts whole seconds: 2 of them past the 1 s grace
