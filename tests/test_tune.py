@@ -227,6 +227,7 @@ def test_picks_on_hand_set_points() -> None:
         4: shift(within_1cm=0.5, dead_units=-0.5),  # dominates, by less each
     }
     assert tune.stats.pick("dominates-table1", front, ref, counts) == 1
+    assert tune.stats.pick("ahead-of-table1", front, ref, counts) == 2  # a large lead, a hair
     assert tune.stats.pick("best-within-1cm", front, ref, counts) == 2  # CV within its noise
     assert tune.stats.pick("best-spacing-cv", front, ref, counts) is None  # dead: too many
     assert tune.stats.pick("best-dead-units", front, ref, counts) == 4

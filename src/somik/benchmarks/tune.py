@@ -8,9 +8,9 @@ seeds.
   Target: <= 5 minutes for 200 trials on 2 cores. The load average is printed beside it.
 - Trials: how many the study holds (each number once), judged on every seed or pruned, and on
   the front.
-- The pick (``dominates-table1``) against Table 1 on the 20 fresh seeds (1000-1019): each
-  count's paired difference, its 95 % bootstrap interval and the verdict; "wins" when better on
-  one count and worse on none.
+- The pick (``ahead-of-table1``, the default) against Table 1 on the 20 fresh seeds
+  (1000-1019): each count's paired difference, its 95 % bootstrap interval and the verdict;
+  "wins" when better on one count and worse on none.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def run(quick: bool = False) -> dict[str, float]:
           f"{len(front.points) - len(front.completed)} pruned, {len(front.front)} on the front")
     print()
     print(done.stdout)
-    picked = front.pick("dominates-table1")
+    picked = front.pick("ahead-of-table1")
     figures = {
         "search_s": wall_s,
         "trials": float(len(numbers)),

@@ -123,8 +123,8 @@ PICK_COUNTS: dict[str, str] = {
 }
 """The ``best-*`` picks' names -> the count each is best on."""
 
-Pick = Literal["dominates-table1", "best-within-1cm", "best-dead-units", "best-spacing-cv",
-               "best-largest-gap", "best-tracking"]
+Pick = Literal["ahead-of-table1", "dominates-table1", "best-within-1cm", "best-dead-units",
+               "best-spacing-cv", "best-largest-gap", "best-tracking"]
 PICKS: tuple[str, ...] = typing.get_args(Pick)
 """The rules that pick one point of the front (:func:`pick`)."""
 
@@ -150,10 +150,13 @@ def pick(rule: str, front: dict[int, PerSeed], reference: PerSeed,
     """The point of ``front`` (key -> its counts on the search's seeds) that ``rule`` names,
     or None when none qualifies.
 
-    - ``dominates-table1``: of the points whose means dominate the reference's (no worse on
-      any count, better on one), the one with the largest sum of z-scores of improvement
-      (:func:`z_scores`), so a lead of several standard errors counts more than a lead of a
-      hair on each count.
+    - ``ahead-of-table1``: of the points better than the reference on one count or more and
+      no worse on any within its noise (at most :data:`NO_WORSE_Z` standard errors worse),
+      the one with the largest sum of z-scores of improvement (:func:`z_scores`), so a lead
+      of several standard errors counts more than a lead of a hair on each count, and a
+      hair's shortfall does not rule out a large lead.
+    - ``dominates-table1``: the same among the points whose means dominate the reference's
+      (no worse on any count, better on one).
     - ``best-COUNT`` (``within-1cm``, ``dead-units``, ``spacing-cv``, ``largest-gap``,
       ``tracking``): of the points better than the reference on that count and no worse on
       the others within their noise (at most :data:`NO_WORSE_Z` standard errors worse), the
@@ -167,6 +170,11 @@ def pick(rule: str, front: dict[int, PerSeed], reference: PerSeed,
         mine = means(per_seed)
         if rule == "dominates-table1":
             if dominates(mine, ref_means, counts):
+                scored.append((sum(z.values()), key))
+            continue
+        if rule == "ahead-of-table1":
+            ahead = any(COUNTS[n].worse_by(mine[n], ref_means[n]) < 0 for n in counts)
+            if ahead and all(z[n] <= NO_WORSE_Z for n in counts):
                 scored.append((sum(z.values()), key))
             continue
         target = PICK_COUNTS[rule.removeprefix("best-")]

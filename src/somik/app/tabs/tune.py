@@ -300,7 +300,7 @@ class TuneFolder:
     def _show(self, front: tune.Front) -> None:
         with self._lock:
             self.front = front
-        picked = front.pick("dominates-table1")
+        picked = front.pick("ahead-of-table1")
         self.table.content = tune.front_markdown(front, picked) + "\n" + WHOLE_N_NOTE
         labels = tuple(self._label(front, p) for p in front.front)
         keep = self.point.value if self.point.value in labels else None
