@@ -86,6 +86,11 @@ def choices_line(point: Point) -> str:
         f"{n} = {getattr(point.learning, n)}" for n in OPTION_FIELDS)
 
 
+def _words(items: list[str]) -> str:
+    """"a", "a and b", "a, b and c"."""
+    return " and ".join(filter(None, [", ".join(items[:-1]), *items[-1:]]))
+
+
 def verdict_line(confirmation: Confirmation | None, rule: str) -> str:
     """The honest answer, one sentence."""
     if confirmation is None:
@@ -95,12 +100,12 @@ def verdict_line(confirmation: Confirmation | None, rule: str) -> str:
     worse = [COUNTS[r.name].label for r in confirmation.rows if r.verdict == "worse"]
     if confirmation.wins:
         return (f"On fresh seeds the picked schedule is better than Table 1 on "
-                f"{', '.join(better)} and no worse on the rest.")
+                f"{_words(better)}, and no different on the rest.")
     if not better and not worse:
         return ("On fresh seeds the picked schedule is no different from Table 1 on every "
                 "count: its lead on the search's seeds was noise.")
-    return (f"On fresh seeds the picked schedule is better on {', '.join(better) or 'nothing'}"
-            f" and worse on {', '.join(worse) or 'nothing'}: it does not beat Table 1.")
+    return (f"On fresh seeds the picked schedule is better on {_words(better) or 'nothing'}"
+            f" and worse on {_words(worse) or 'nothing'}: it does not beat Table 1.")
 
 
 def results_markdown(front: Front, picked: Point | None, confirmation: Confirmation | None,

@@ -90,7 +90,6 @@ class TuneFolder:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._searched: tuple[optuna.Study, SomikConfig, tune.TuneConfig] | None = None
-        self._done = 0
         self.front: tune.Front | None = None
         """The front of the last search (None before its reference trial completes)."""
         self._progress: str | None = None
@@ -198,7 +197,7 @@ class TuneFolder:
                          config.learning.iterations)  # the run can hold the phases
         self._stop.clear()
         with self._lock:
-            self.front, self._done = None, 0
+            self.front = None
         self.use.disabled = True
         self.table.content = ""
         self.progress.value = 0.0
