@@ -40,8 +40,9 @@ def point_label(front: Front, point: Point) -> str:
     return f"trial {point.number}"
 
 
-def front_markdown(front: Front, picked: Point | None = None) -> str:
-    """The Pareto front (means over the search's seeds) with the reference, marked."""
+def front_markdown(front: Front, picked: Point | None = None, short: bool = False) -> str:
+    """The Pareto front (means over the search's seeds) with the reference, marked; ``short``:
+    the counts' short labels (a narrow panel)."""
     seeds = len(front.reference.per_seed)
     rows = []
     shown = list(front.front)
@@ -58,7 +59,8 @@ def front_markdown(front: Front, picked: Point | None = None) -> str:
         f"({len(front.points) - len(front.completed)} more pruned early); means over the "
         "seeds, the reference always shown.",
         "",
-        *_table(["trial", *(COUNTS[n].label for n in front.counts), ""], rows),
+        *_table(["trial", *((COUNTS[n].short if short else COUNTS[n].label)
+                            for n in front.counts), ""], rows),
     ]
     return "\n".join(lines) + "\n"
 

@@ -300,7 +300,8 @@ class TuneFolder:
         with self._lock:
             self.front = front
         picked = front.pick("ahead-of-table1")
-        self.table.content = tune.front_markdown(front, picked) + "\n" + WHOLE_N_NOTE
+        self.table.content = tune.front_markdown(front, picked, short=True) + "\n" + \
+            WHOLE_N_NOTE
         labels = tuple(self._label(front, p) for p in front.front)
         keep = self.point.value if self.point.value in labels else None
         self.point.options = labels
