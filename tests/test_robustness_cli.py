@@ -3,6 +3,7 @@ files a previous run saved are left as they were."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -204,3 +205,21 @@ def test_an_unwritable_output_is_one_line(
     assert run(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("somik: error: cannot write") and len(err.splitlines()) == 1
+
+
+def test_a_wrong_choice_lists_the_choices_in_their_order_once() -> None:
+    """A wrong ``--robot`` names the choices in the order the help lists them, whatever the
+    interpreter's string hashing (tyro's reading of an optional choice went through a set),
+    and says "invalid choice" once."""
+    from somik.arms import PUBLISHED_ARMS
+
+    lines = set()
+    for seed in ("1", "2", "3"):
+        out = subprocess.run(
+            [sys.executable, "-m", "somik", "learn", "--robot", "nope"], capture_output=True,
+            text=True, timeout=120, env={**os.environ, "PYTHONHASHSEED": seed})
+        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        lines.add(out.stderr.strip())
+    (line,) = lines  # the same line every run
+    assert line.lower().count("invalid choice") == 1, line
+    assert ", ".join(repr(name) for name in PUBLISHED_ARMS) in line, line

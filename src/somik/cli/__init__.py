@@ -83,6 +83,8 @@ _PLAIN = (
      "numbers are expected"),
     (r"int: invalid literal for int\(\) with base 10: ('.*?')", r"\1 is not a whole number"),
     (r"float: could not convert string to float: ('.*?')", r"\1 is not a number"),
+    (r"invalid choice ('.*?') for argument '(.+?)'\. Expected one of \((.*?)\)\.",
+     r"invalid choice \1 for \2; expected one of \3"),
 )
 """tyro's words for a value it cannot parse (its internal type names, e.g. ``{None}|INT``), and
 what the condensed message says instead."""
@@ -129,7 +131,7 @@ def _one_line(box: str, argv: list[str]) -> str:
     if reasons:
         message += " (" + "; ".join(reasons) + ")"
     message = re.sub(r"'None', |, 'None'", "", message)  # options that default to the config
-    if title and not message.startswith(title):
+    if title and not message.lower().startswith(title.lower()):  # not "Invalid choice: invalid .."
         message = f"{title}: {message}"
     message = re.sub(r"\s+", " ", message).strip()
     for pattern, plain in _PLAIN:

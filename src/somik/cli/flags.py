@@ -230,9 +230,23 @@ def _specs(config: type) -> tuple[list[tuple[str, Any, Any]], list[Option]]:
         if f.name in APPENDED:
             specs.append((name, Annotated[tp, tyro.conf.UseAppendAction, marker],
                           dataclasses.field(default=())))
+        elif typing.get_origin(tp) is Literal:
+            specs.append((name, Annotated[tp | None, marker, _choice(tp)],
+                          dataclasses.field(default=None)))
         else:
             specs.append((name, Annotated[tp | None, marker], dataclasses.field(default=None)))
     return specs, options
+
+
+def _choice(tp: Any) -> tyro.constructors.PrimitiveConstructorSpec:
+    """How an option of a ``Literal`` type left out by default reads its value: one of the
+    names, which an error and the help list in their declared order (tyro's own reading of
+    ``Literal[...] | None`` lists them in the order of a set, another at every run)."""
+    names = typing.get_args(tp)
+    return tyro.constructors.PrimitiveConstructorSpec(
+        nargs=1, metavar="{" + ",".join(names) + "}", instance_from_str=lambda args: args[0],
+        is_instance=lambda value: value is None or value in names,
+        str_from_instance=lambda value: [str(value)], choices=names)
 
 
 def section(config: type) -> Section:
