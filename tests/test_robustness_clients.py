@@ -25,7 +25,7 @@ import psutil
 import pytest
 
 from somik.app import App, Session
-from somik.app.probe import Probe, open_tab
+from somik.app.probe import Probe, open_tab, wait_until
 from somik.config import SomikConfig, config_from_dict
 from somik.path import PtpPath
 from somik.robot import load_chain
@@ -240,3 +240,44 @@ def test_soak_learn_and_track_cycles_in_one_session(app: App) -> None:
         assert len(session_threads(session.client.client_id)) == 6
     finally:
         probe.close()
+
+
+def test_a_frame_drawn_as_its_tab_closes_warns_of_no_closed_connection(
+    app: App, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A frame under way when its tab closes writes the rest of itself to the closed connection;
+    viser's "Queued ... on a closed connection" warning (one per tab, filling a class's log)
+    is not given for it. The frame is held mid-way until the server has seen the tab go."""
+    import warnings
+
+    probe, session = connect(app)
+    set_speed(probe, session, 1)
+    held, go = threading.Event(), threading.Event()
+    show = session.scene.show_lattice
+
+    def slow_show(*args, **kwargs):
+        if session.exp.engine.iteration > 0 and not held.is_set():
+            held.set()
+            go.wait(30.0)  # the tab closes meanwhile
+        return show(*args, **kwargs)
+
+    monkeypatch.setattr(session.scene, "show_lattice", slow_show)
+    warned: list[str] = []
+    warn = warnings.warn
+
+    def record(message, *args, **kwargs):
+        if "closed connection" in str(message):
+            warned.append(str(message))
+        return warn(message, *args, **kwargs)
+
+    monkeypatch.setattr(warnings, "warn", record)
+    cid = session.client.client_id
+    probe.click("Learn")
+    assert held.wait(30.0), "no learning frame was drawn"
+    probe.close()
+    assert wait_until(lambda: cid not in app.sessions, 15.0)
+    go.set()  # the frame goes on: the lattice, the tabs, the status line, on a closed connection
+    for t in session_threads(cid):
+        t.join(timeout=10.0)
+    assert session_threads(cid) == []
+    assert warned == []

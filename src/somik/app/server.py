@@ -6,6 +6,7 @@ benchmarks start on port 0 and stop again.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
@@ -272,6 +273,7 @@ class App:
         self._lock = threading.Lock()
         self.sessions: dict[int, Session] = {}
         """Live sessions by viser client id."""
+        self._quiet: dict[int, contextlib.ExitStack] = {}
         self.server = viser.ViserServer(host=host, port=port, label="somik", verbose=verbose)
         if port != 0 and self.server.get_port() != port:  # taken between the check and now
             self.server.stop()
@@ -304,12 +306,16 @@ class App:
     def _connect(self, client: viser.ClientHandle) -> None:
         guard_handlers(client._websock_connection, self._rejected, widgets=client.gui)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
+        quiet = contextlib.ExitStack()  # see _close
+        quiet.enter_context(client._websock_connection.get_message_buffer()
+                            .sanctioned_dead_writes())
         try:
             # the tab receives the session's widgets once all of them handle events (a click
             # sent the moment its button arrived could reach the session before it was built)
             with client.atomic():
                 session = Session(client, self.arm, self.options, self.budget)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
+            quiet.close()
             traceback.print_exc()
             client.add_notification(
                 "somik could not start this session", f"{type(exc).__name__}: {exc}", color="red"
@@ -317,6 +323,20 @@ class App:
             return
         with self._lock:
             self.sessions[client.client_id] = session
+            self._quiet[client.client_id] = quiet
+
+    @staticmethod
+    def _close(session: Session, quiet: contextlib.ExitStack) -> None:
+        """Close the session of a tab that has gone. A frame under way as the tab closed writes
+        the rest of itself to the closed connection (its session learns that the tab went only
+        after it): viser warns of such a write ("Queued ... on a closed connection", once a
+        tab), and ``quiet``, held since the tab connected, lets it through without a warning
+        until the session's threads have ended (a write after that would be a leak: it warns).
+        """
+        try:
+            session.close()
+        finally:
+            quiet.close()
 
     def _rejected(self, client_id: int, message: Any, exc: Exception) -> None:
         """A handler failed on a message from tab ``client_id``: one line in the log; a widget
@@ -353,10 +373,12 @@ class App:
         # its threads are joined off the loop.
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
+            quiet = self._quiet.pop(client.client_id, contextlib.ExitStack())
         self.uploads.forget(client.client_id)
         if session is not None:
             session.closed = True
-            threading.Thread(target=session.close, name="somik-close", daemon=True).start()
+            threading.Thread(target=self._close, args=(session, quiet), name="somik-close",
+                             daemon=True).start()
 
     def wait_for_session(self, client_id: int | None = None, timeout: float = 10.0) -> Session:
         """The session of ``client_id`` (or the newest one) once it exists."""
@@ -373,10 +395,10 @@ class App:
     def stop(self) -> None:
         """Close every session and stop the server."""
         with self._lock:
-            sessions = list(self.sessions.values())
+            closing = [(self.sessions[k], self._quiet.pop(k)) for k in self.sessions]
             self.sessions.clear()
-        for session in sessions:
-            session.close()
+        for session, quiet in closing:
+            self._close(session, quiet)
         self.server.stop()
         self.rejects.remove()
 
