@@ -4,12 +4,15 @@ listening process. Nothing here is timed: the rates are in ``somik bench --only 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 
 import psutil
@@ -152,6 +155,70 @@ def test_a_worker_that_stops_is_replaced_and_new_tabs_are_served(served: Served)
     finally:
         for tab in tabs:
             tab.close()
+
+
+@pytest.mark.slow
+def test_a_hung_worker_gets_no_new_tabs_and_is_replaced(served: Served) -> None:
+    """A worker stopped with SIGSTOP keeps its process and port (the kernel still accepts
+    connections on it): once it has missed an answer, tabs opened together all go to the other
+    worker, and after a few missed answers it is stopped and replaced."""
+    from somik.app.health import HealthTimes
+
+    times = HealthTimes()
+    hung = served.workers()[0]
+    os.kill(hung.pid, signal.SIGSTOP)
+    try:
+        time.sleep(times.every_s + times.answer_s + 1.0)  # it has missed one answer
+        tabs = [Probe(served.url, timeout=30.0) for _ in range(4)]
+        try:
+            for tab in tabs:
+                start_learning(tab, iterations_per_frame=10, timeout=60.0)
+            assert wait_until(lambda: all(t.count(FRAMES) > 3 for t in tabs), 60.0)
+        finally:
+            for tab in tabs:
+                tab.close()
+        assert wait_until(lambda: "(hung); stopping it" in served.text,
+                          times.hung_after_s + 30.0), served.text
+    finally:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            hung.resume()
+    assert wait_until(lambda: gone([hung.pid]), 30.0)
+    assert wait_until(lambda: re.search(r"worker \d ready again", served.text) is not None, 120)
+    assert len(served.workers()) == 2 and hung not in served.workers()
+
+
+def listener_sockets(served: Served, ports: set[int]) -> list[psutil._common.pconn]:
+    """The listening process's sockets connected to the client ports ``ports``."""
+    return [c for c in psutil.Process(served.proc.pid).net_connections("tcp")
+            if c.raddr and c.raddr.port in ports]
+
+
+@pytest.mark.slow
+def test_idle_connections_reach_no_worker_and_are_closed(served: Served) -> None:
+    """Connections that send nothing are handed to no worker (they would count as its tabs
+    when the next tab is handed out) and the listening process closes them after
+    ``first_bytes_s``; tabs opened meanwhile are spread as if they were not there."""
+    from somik.app.relay import RelayTimes
+
+    assert wait_until(lambda: all(tabs_on(w) == 0 for w in served.workers()), 30.0)
+    idle = [socket.create_connection(("127.0.0.1", served.port)) for _ in range(5)]
+    try:
+        ports = {s.getsockname()[1] for s in idle}
+        assert wait_until(lambda: len(listener_sockets(served, ports)) == 5, 10.0)
+        tabs = [Probe(served.url, timeout=60.0) for _ in range(2)]
+        try:
+            assert sorted(tabs_on(w) for w in served.workers()) == [1, 1]
+        finally:
+            for tab in tabs:
+                tab.close()
+        assert wait_until(lambda: listener_sockets(served, ports) == [],
+                          RelayTimes().first_bytes_s + 10.0), listener_sockets(served, ports)
+        for s in idle:  # each sees its connection closed
+            s.settimeout(5.0)
+            assert s.recv(1) == b""
+    finally:
+        for s in idle:
+            s.close()
 
 
 @pytest.mark.slow

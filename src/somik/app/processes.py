@@ -13,7 +13,11 @@ per core this process may use) the process the user starts
 - hands each TCP connection to the ready worker with the fewest open connections and copies the
   bytes both ways (a small asyncio proxy): the page, its files, uploads and the tab's websocket,
   which stays on that worker for its life. Closing a tab closes both connections at once, so
-  its session ends as it does without workers.
+  its session ends as it does without workers. A connection is handed to a worker once it has
+  sent something, and one that carries nothing is closed (:mod:`~somik.app.relay`);
+- asks each worker every few seconds whether it serves (:mod:`~somik.app.health`): one that
+  has not answered gets no new connection, one that missed several answers in a row (hung,
+  e.g. stopped) is stopped and replaced.
 
 The page is served as soon as the first worker is ready (the others join when they are; a
 worker's kernels compile in the background, as a single server's do, and the numba cache on
@@ -40,11 +44,13 @@ import signal
 import socket
 import sys
 import threading
+import typing
 from collections.abc import Callable
 
 from somik.config import ServeConfig, SomikConfig, dumps_config, loads_config, usable_cores
 from somik.errors import SomikError, one_line
 
+from . import health
 from .address import (
     address_family,
     announce,
@@ -53,6 +59,7 @@ from .address import (
     port_taken,
     shown_url,
 )
+from .relay import RelayTimes, first_bytes, relay
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +86,8 @@ class Worker:
         """TCP connections handed to this worker and still open."""
         self.failed_starts = 0
         """Starts in a row that stopped before the worker was ready."""
+        self.answering = True
+        """Whether it answered the last question of :mod:`~somik.app.health`."""
 
     @property
     def ready(self) -> bool:
@@ -94,14 +103,19 @@ class WorkerPool:
         count: Worker processes.
         times: How long to wait for them.
         on_line: Prints a line of the server's log (a worker stopped, a worker replaced).
+        checks: How a hung worker is told (:mod:`~somik.app.health`).
+        idle: When a connection that carries nothing is closed (:mod:`~somik.app.relay`).
     """
 
     def __init__(
         self, config: SomikConfig, count: int, times: WorkerTimes | None = None,
         on_line: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+        checks: health.HealthTimes | None = None, idle: RelayTimes | None = None,
     ) -> None:
         self.config = config
         self.times = times or WorkerTimes()
+        self.checks = checks or health.HealthTimes()
+        self.idle = idle or RelayTimes()
         self.workers = [Worker(i) for i in range(count)]
         self.on_line = on_line
         self._any_ready: asyncio.Event | None = None
@@ -135,9 +149,29 @@ class WorkerPool:
             raise SomikError(f"no worker process started within {self.times.start_s:g} s")
 
     def _spawn(self, worker: Worker, delay: float) -> None:
-        task = asyncio.get_running_loop().create_task(self._run(worker, delay))
+        self._task(self._run(worker, delay))
+
+    def _task(self, work: typing.Coroutine[None, None, None]) -> None:
+        task = asyncio.get_running_loop().create_task(work)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
+
+    async def _watch(self, worker: Worker, process: asyncio.subprocess.Process) -> None:
+        """Stop ``process`` (so that it is replaced) once :func:`health.watch` finds it hung."""
+        port = worker.port
+        assert port is not None
+
+        def serving() -> bool:
+            return worker.process is process and worker.port == port and not self._closing
+
+        def answered(ok: bool) -> None:
+            worker.answering = ok
+
+        if await health.watch(port, serving, answered, self.checks):
+            self.on_line(f"somik: worker {worker.index + 1} has not answered for "
+                         f"{self.checks.hung_after_s:g} s (hung); stopping it")
+            with contextlib.suppress(ProcessLookupError):
+                process.kill()
 
     async def _run(self, worker: Worker, delay: float) -> None:
         """Run ``worker`` until it exits; replace it unless the pool is closing."""
@@ -161,8 +195,9 @@ class WorkerPool:
         while line := (await process.stdout.readline()).decode(errors="replace").strip():
             kind, _, rest = line.partition(" ")
             if kind == "ready":
-                worker.port = int(rest)
+                worker.port, worker.answering = int(rest), True
                 worker.failed_starts = 0
+                self._task(self._watch(worker, process))
                 assert self._any_ready is not None
                 self._any_ready.set()
                 if replacing:
@@ -220,8 +255,10 @@ class WorkerPool:
     # -- connections --------------------------------------------------------------------------
 
     def pick(self) -> Worker | None:
-        """The ready worker with the fewest open connections (the first of equals), if any."""
+        """The ready worker with the fewest open connections (the first of equals), if any;
+        one that has not answered :mod:`~somik.app.health` only when none else is ready."""
         ready = [w for w in self.workers if w.ready]
+        ready = [w for w in ready if w.answering] or ready
         return min(ready, key=lambda w: w.connections) if ready else None
 
     async def _wait_for_worker(self) -> Worker | None:
@@ -239,7 +276,8 @@ class WorkerPool:
         upstream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
         held: tuple[Worker, asyncio.subprocess.Process | None] | None = None
         try:
-            for _ in self.workers:
+            sent = await first_bytes(reader, self.idle.first_bytes_s)
+            for _ in self.workers if sent else ():  # no worker for a connection that sends none
                 worker = await self._wait_for_worker()
                 if worker is None:
                     break
@@ -252,7 +290,8 @@ class WorkerPool:
                     worker.connections -= 1
                     held = None
             if upstream is not None:
-                await asyncio.gather(_copy(reader, upstream[1]), _copy(upstream[0], writer))
+                upstream[1].write(sent)
+                await relay((reader, writer), upstream, self.idle)
         finally:
             if held is not None and held[0].process is held[1]:  # not since replaced
                 held[0].connections -= 1
@@ -272,23 +311,6 @@ def _worker_environment() -> dict[str, str]:
     root = os.path.dirname(os.path.dirname(os.path.abspath(somik.__file__)))
     path = os.environ.get("PYTHONPATH")
     return {**os.environ, "PYTHONPATH": root + (os.pathsep + path if path else "")}
-
-
-async def _copy(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-    """Bytes from ``reader`` to ``writer`` until the reader's end closes (then the writer's
-    sending half is closed too, so the other end sees it at once)."""
-    try:
-        while data := await reader.read(1 << 16):
-            writer.write(data)
-            await writer.drain()
-    except OSError:  # a connection reset: the other direction ends with it
-        pass
-    finally:
-        with contextlib.suppress(OSError, RuntimeError):
-            if writer.can_write_eof():
-                writer.write_eof()
-            else:
-                writer.close()
 
 
 async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
