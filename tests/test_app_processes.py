@@ -166,6 +166,7 @@ def test_a_hung_worker_gets_no_new_tabs_and_is_replaced(served: Served) -> None:
 
     times = HealthTimes()
     hung = served.workers()[0]
+    replaced = served.text.count("ready again")
     os.kill(hung.pid, signal.SIGSTOP)
     try:
         time.sleep(times.every_s + times.answer_s + 1.0)  # it has missed one answer
@@ -183,8 +184,8 @@ def test_a_hung_worker_gets_no_new_tabs_and_is_replaced(served: Served) -> None:
         with contextlib.suppress(psutil.NoSuchProcess):
             hung.resume()
     assert wait_until(lambda: gone([hung.pid]), 30.0)
-    assert wait_until(lambda: re.search(r"worker \d ready again", served.text) is not None, 120)
-    assert len(served.workers()) == 2 and hung not in served.workers()
+    assert wait_until(lambda: served.text.count("ready again") > replaced, 120), served.text
+    assert wait_until(lambda: len(served.workers()) == 2 and gone([hung.pid]), 30.0)
 
 
 def listener_sockets(served: Served, ports: set[int]) -> list[psutil._common.pconn]:

@@ -14,6 +14,7 @@ give each the URL of one PostgreSQL or MySQL database (``postgresql://user:pass@
 from __future__ import annotations
 
 import os
+import shlex
 import sys
 from pathlib import Path
 from typing import Annotated, TextIO
@@ -70,6 +71,12 @@ def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
         f"best {best}  {per_trial:.2f} s/trial{end}"
     )
     stream.flush()
+
+
+def watch_line(where: str) -> str:
+    """How to watch the study live in a browser (``where``: its storage URL, password hidden)."""
+    return (f"somik: watch this study live with: optuna-dashboard {shlex.quote(where)}  "
+            "(pip install 'somik[dashboard]'; it serves http://127.0.0.1:8080)")
 
 
 SEARCH = section(TuneConfig)
@@ -135,6 +142,8 @@ def tune(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     where = tuning.safe_url(storage)
     the_study = tuning.open_study(cfg, settings, tuning.open_storage(storage), name, where)
+    if not quiet:
+        print(watch_line(where), file=sys.stderr, flush=True)
     show = not quiet and sys.stderr.isatty()
     told: list[int] = []  # the trials this process finished
 

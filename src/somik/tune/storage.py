@@ -20,6 +20,7 @@ from somik.config import (
     dumps_config,
 )
 
+from .describe import study_words
 from .family import (
     GUARDED,
     OPTION_FIELDS,
@@ -64,12 +65,27 @@ def sqlite_url(path: str) -> str:
     return f"sqlite:///{path}"
 
 
+def driver_url(url: str) -> str:
+    """``url`` with the PostgreSQL driver somik installs (``somik[cluster]``: psycopg 3) named
+    when it names none: SQLAlchemy reads a plain ``postgresql://`` as psycopg2's."""
+    import importlib.util
+
+    scheme, sep, rest = url.partition("://")
+    if sep and scheme in ("postgresql", "postgres") and importlib.util.find_spec(
+            "psycopg2") is None and importlib.util.find_spec("psycopg") is not None:
+        return f"postgresql+psycopg://{rest}"
+    return url
+
+
 def open_storage(url: str | None) -> optuna.storages.BaseStorage:
-    """The Optuna storage at ``url`` (None: in memory). A bad URL, a missing database driver or
-    a server that cannot be reached is a one-line :class:`TuneError`."""
+    """The Optuna storage at ``url`` (None: in memory; a plain ``postgresql://`` through
+    :func:`driver_url`). A bad URL, a missing database driver or a server that cannot be
+    reached is a one-line :class:`TuneError`."""
     if url is None:
         return optuna.storages.InMemoryStorage()
     import sqlalchemy.exc
+
+    given, url = url, driver_url(url)
 
     kwargs: dict[str, Any] = {}
     if url.startswith("sqlite"):
@@ -91,8 +107,9 @@ def open_storage(url: str | None) -> optuna.storages.BaseStorage:
     except (ImportError, ValueError, RuntimeError, OSError, sqlalchemy.exc.SQLAlchemyError) as exc:
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise TuneError(
-            f"cannot open the study storage {safe_url(url)!r}: {reason} (give an Optuna "
-            "storage URL such as sqlite:///somik-tune.db or postgresql://user@host/db)"
+            f"cannot open the study storage {safe_url(given)!r}: {reason} (give an Optuna "
+            "storage URL such as sqlite:///somik-tune.db or postgresql://user@host/db, "
+            "whose driver pip install 'somik[cluster]' installs)"
         ) from None
 
 
@@ -171,6 +188,8 @@ def open_study(
         study, created = _create_or_load(storage, name)
         if created:  # the reference first: a process that sees the record sees it queued
             study.enqueue_trial(reference_params(config.learning, tune))
+            for key, words in study_words(config, tune).items():  # for optuna-dashboard
+                study.set_user_attr(key, words)
             study.set_user_attr(STUDY_KEY, made_for)
         waited = time.monotonic() + MADE_WAIT_S
         while STUDY_KEY not in study.user_attrs and time.monotonic() < waited and all(

@@ -1,0 +1,46 @@
+"""What a somik study is, in words: user attributes of the study, written once when it is created,
+so that a study read without somik (``optuna-dashboard``, ``optuna.load_study``) says what a
+trial is, what it was measured on and what its parameters mean."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from somik.config import SomikConfig
+
+from .family import OBJECTIVES, OPTION_FIELDS, PARAM_LABELS, RANGES, TERMS, TuneConfig
+
+
+def _phases(config: SomikConfig) -> str:
+    return "; ".join(f"until {p.until:,}: N {p.radius:g}, alpha {p.alpha:g}"
+                     for p in config.learning.schedule)
+
+
+def study_words(config: SomikConfig, tune: TuneConfig) -> dict[str, str]:
+    """The study's user attributes that describe it (key -> a sentence), for a person."""
+    learning, path = config.learning, config.path
+    seeds = tune.seed_list(learning)
+    weights = " + ".join(f"{w:g} x {TERMS[t]}" if w != 1 else TERMS[t]
+                         for t, w in OBJECTIVES[tune.objective].items())
+    arm = Path(config.robot.urdf).name if config.robot.urdf else "the paper's bundled arm"
+    searched = ", ".join(f"{name} = {PARAM_LABELS[name]} in [{lo:g}, {hi:g}]"
+                         for name, (lo, hi, _) in RANGES.items())
+    if tune.options:
+        searched += ", and the lattice choices " + ", ".join(OPTION_FIELDS)
+    return {
+        "somik trial": (
+            f"one learning schedule of the SOM, learned on seeds {', '.join(map(str, seeds))}; "
+            "each lattice read out with every neuron a waypoint and tracked under PD control; "
+            f"its value is the objective '{tune.objective}' (lower is better), the mean over "
+            "the seeds; constraints: no worse than the reference schedule (the first trial "
+            "queued) on neurons within 1 cm, dead units and spacing CV (feasible when <= 0)"),
+        "somik objective": f"{tune.objective} = {weights}",
+        "somik parameters": searched + " (1, 1, 0, 1, 1 is the reference schedule itself)",
+        "somik reference schedule": _phases(config),
+        "somik scenario": (
+            f"arm {arm} (tool frame {config.robot.tool_frame}); path from {path.start} to "
+            f"{path.end} m, phi {path.phi_start_deg:g} to {path.phi_end_deg:g} deg; lattice "
+            f"{learning.rows} x {learning.cols}, {learning.iterations:,} iterations, "
+            f"{learning.sampling} sampling"),
+        "somik seeds": ", ".join(map(str, seeds)),
+    }
