@@ -1312,3 +1312,17 @@ def test_the_cli_prints_what_the_tab_shows_for_the_same_run(
         heading, number = (cell.strip() for cell in line.strip("|").split("|"))
         m = next(m for m in metrics.view(metrics.TRACKING) if m.text == heading)
         assert f"  {m.label}: {number}{' ' + m.unit if m.unit else ''}" in out, line
+
+
+def test_a_tab_says_which_server_it_runs_on(app: App) -> None:
+    """The foot of the panel names the server's address and machine (no worker: one process)."""
+    import socket
+
+    probe = Probe(f"ws://127.0.0.1:{app.port}", timeout=60.0)
+    try:
+        found = probe.element(lambda p: "Server " in str(p.get("_markdown", "")), 30.0)
+        text = probe.elements[found]["props"]["_markdown"]
+        assert f"Server 127.0.0.1:{app.port} (machine {socket.gethostname()})" in text
+        assert "worker" not in text
+    finally:
+        probe.close()

@@ -85,6 +85,9 @@ def test_tabs_land_on_different_workers_and_each_receives_frames(served: Served)
             start_learning(tab, iterations_per_frame=10)
         assert wait_until(lambda: all(t.count(FRAMES) > 5 for t in tabs), 60.0)
         assert sorted(tabs_on(w) for w in workers) == [1, 1]  # one tab each
+        places = sorted(place_of(tab) for tab in tabs)  # each says where it runs
+        assert places == [f"Server 127.0.0.1:{served.port} (machine {socket.gethostname()}), "
+                          f"worker {k} of 2" for k in (1, 2)], places
     finally:
         for tab in tabs:
             tab.close()
@@ -103,6 +106,13 @@ def test_twenty_tabs_each_receive_frames_shared_by_the_workers(served: Served) -
     finally:
         for tab in tabs:
             tab.close()
+
+
+def place_of(tab: Probe) -> str:
+    """Where the tab says it runs (the foot of its panel)."""
+    found = tab.element(lambda p: "Server " in str(p.get("_markdown", "")), 30.0)
+    return tab.elements[found]["props"]["_markdown"].removeprefix("<small>").removesuffix(
+        "</small>")
 
 
 def learn_and_open(url: str) -> Probe:

@@ -59,6 +59,7 @@ from .address import (
     port_taken,
     shown_url,
 )
+from .place import Place
 from .relay import RelayTimes, first_bytes, relay
 
 
@@ -105,14 +106,18 @@ class WorkerPool:
         on_line: Prints a line of the server's log (a worker stopped, a worker replaced).
         checks: How a hung worker is told (:mod:`~somik.app.health`).
         idle: When a connection that carries nothing is closed (:mod:`~somik.app.relay`).
+        address: The host:port the listening process serves on (each worker's tabs show it).
     """
 
     def __init__(
         self, config: SomikConfig, count: int, times: WorkerTimes | None = None,
         on_line: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
         checks: health.HealthTimes | None = None, idle: RelayTimes | None = None,
+        address: str = "",
     ) -> None:
         self.config = config
+        self.address = address
+        """The host:port the listening process serves on (each worker's tabs show it)."""
         self.times = times or WorkerTimes()
         self.checks = checks or health.HealthTimes()
         self.idle = idle or RelayTimes()
@@ -180,7 +185,7 @@ class WorkerPool:
             return
         replacing = worker.process is not None
         toml = dumps_config(self.config).encode()  # the configuration's own text form
-        payload = f"{len(self.workers)} {len(toml)}\n".encode() + toml
+        payload = _header(len(self.workers), len(toml), worker.index + 1, self.address) + toml
         process = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "somik.app.processes", env=_worker_environment(),
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
@@ -302,6 +307,12 @@ class WorkerPool:
                         await w.wait_closed()
 
 
+def _header(count: int, size: int, index: int, address: str) -> bytes:
+    """The first line a worker reads: the worker count, the configuration's size, and where
+    its tabs run (its number and the listening address, :class:`~somik.app.place.Place`)."""
+    return f"{count} {size} {index} {address}\n".encode()
+
+
 def _worker_environment() -> dict[str, str]:
     """This process's environment, with the folder this somik was imported from first on the
     module path: a worker runs the same somik as the process that starts it (a checkout's, not
@@ -323,7 +334,8 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(sig, stop.set)
-    pool = WorkerPool(config, count)
+    pool = WorkerPool(config, count, address=Place.of(serve.host, listener.getsockname()[1])
+                      .address)
     try:
         starting = loop.create_task(pool.start())
         stopped = loop.create_task(stop.wait())
@@ -397,11 +409,12 @@ def run_worker() -> int:
     os.dup2(devnull, 1)  # viser's banner and prints go nowhere; the report pipe stays
     os.close(devnull)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the listening process decides when to stop
-    head = sys.stdin.buffer.readline().split()
-    if len(head) != 2:  # the listening process went before it sent the configuration
+    head = sys.stdin.buffer.readline().decode().split()
+    if len(head) < 2:  # the listening process went before it sent the configuration
         return 0
     count, size = int(head[0]), int(head[1])
     config = loads_config(sys.stdin.buffer.read(size).decode())
+    index, address = (int(head[2]), head[3]) if len(head) >= 4 else (0, "")
 
     from .options import StreamOptions
     from .server import App
@@ -421,7 +434,8 @@ def run_worker() -> int:
     threading.Thread(target=watch, name="somik-listener-pipe", daemon=True).start()
     try:
         try:
-            app = App(config, host="127.0.0.1", port=0, options=options)
+            place = Place(address, index, count) if address else None
+            app = App(config, host="127.0.0.1", port=0, options=options, place=place)
         except SomikError as exc:
             report.write(f"error {one_line(str(exc))}\n")
             report.flush()

@@ -25,6 +25,7 @@ from somik.errors import ConfigError, one_line
 from .address import announce, check_host, check_port, shown_url
 from .budget import FrameBudget
 from .options import StreamOptions
+from .place import Place
 from .session import Session
 from .shared import SharedArm
 from .warmup import WarmUp
@@ -247,6 +248,7 @@ class App:
         verbose: Let viser print its connection log.
         options: How sessions stream (default :class:`~somik.app.session.StreamOptions`).
         uploads: Bounds of the unfinished uploads held (default :class:`UploadLimits`).
+        place: Where its tabs run, shown in each (default: this host and port, no worker).
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
@@ -261,6 +263,7 @@ class App:
         verbose: bool = False,
         options: StreamOptions | None = None,
         uploads: UploadLimits | None = None,
+        place: Place | None = None,
     ) -> None:
         check_host(host)
         check_port(host, port)
@@ -291,6 +294,8 @@ class App:
         guard_handlers(self.server._websock_server, self._rejected, report=False)
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+        self.place = place or Place.of(host, self.port)
+        """Where its tabs run (each tab shows it)."""
         self.warm_up = WarmUp(self.arm)
         """The kernels compiling in the background (the URL is already served)."""
 
@@ -314,6 +319,7 @@ class App:
             # sent the moment its button arrived could reach the session before it was built)
             with client.atomic():
                 session = Session(client, self.arm, self.options, self.budget)
+                self.place.show(client)
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
             quiet.close()
             traceback.print_exc()
