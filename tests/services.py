@@ -198,3 +198,93 @@ def wait_for_port(port: int, timeout: float = 30.0) -> bool:
             return True
         time.sleep(0.1)
     return False
+
+
+DEPLOY = Path(__file__).resolve().parents[1] / "docs" / "deploy.md"
+"""The page whose nginx block the tests load."""
+
+DOC_SERVERS = ("10.0.0.11:8080", "10.0.0.12:8080")
+"""The servers the block names (replaced by the test's)."""
+
+
+def nginx_block(page: Path = DEPLOY) -> str:
+    """The first ``nginx`` block of ``page``, as the reader copies it."""
+    text = page.read_text(encoding="utf-8")
+    start = text.index("```nginx\n") + len("```nginx\n")
+    return text[start:text.index("```", start)]
+
+
+def site_for(block: str, servers: list[int], port: int) -> str:
+    """``block`` with its servers replaced by 127.0.0.1:``servers`` and its ``listen 80`` by
+    127.0.0.1:``port``; nothing else changed."""
+    lines = block.splitlines()
+    named = [k for k, line in enumerate(lines) if line.strip().startswith("server ")
+             and any(s in line for s in DOC_SERVERS)]
+    assert len(named) == len(DOC_SERVERS) == len(servers), block
+    for k, server in zip(named, servers, strict=True):
+        doc = next(s for s in DOC_SERVERS if s in lines[k])
+        lines[k] = lines[k].replace(doc, f"127.0.0.1:{server}")
+    listen = [k for k, line in enumerate(lines) if line.strip() == "listen 80;"]
+    assert len(listen) == 1, block
+    lines[listen[0]] = lines[listen[0]].replace("listen 80;", f"listen 127.0.0.1:{port};")
+    return "\n".join(lines) + "\n"
+
+
+class Somik:
+    """``somik serve --host 127.0.0.1 --port PORT ARGS`` as its own process (as docs/deploy.md
+    starts one per machine), once it serves."""
+
+    def __init__(self, *args: str) -> None:
+        import sys
+        import threading
+
+        self.port = free_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "somik", "serve", "--host", "127.0.0.1", "--port",
+             str(self.port), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: self.lines.extend(iter(self.proc.stdout.readline, "")),
+                         daemon=True).start()
+        deadline = time.monotonic() + 180
+        while "serving at" not in self.text and time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert "serving at" in self.text, self.text
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Classroom:
+    """Two ``somik serve`` behind nginx configured with docs/deploy.md's block."""
+
+    def __init__(self, *serve_args: str) -> None:
+        self.servers: list[Somik] = []
+        self.nginx: Nginx | None = None
+        try:
+            self.servers = [Somik(*serve_args) for _ in DOC_SERVERS]
+            self.port = free_port()
+            self.site = site_for(nginx_block(), [s.port for s in self.servers], self.port)
+            self.nginx = Nginx(self.site)
+            assert wait_for_port(self.port), self.nginx.stop()
+        except BaseException:
+            self.stop()
+            raise
+        self.url = f"ws://127.0.0.1:{self.port}"
+
+    def stop(self) -> str:
+        log = self.nginx.stop() if self.nginx is not None else ""
+        for server in self.servers:
+            server.stop()
+        return log

@@ -82,9 +82,13 @@ class Probe:
             :func:`decode_frame`).
     """
 
-    def __init__(self, url: str, timeout: float = 10.0) -> None:
+    def __init__(self, url: str, timeout: float = 10.0, source: str | None = None) -> None:
+        """``source``: the local address to connect from (e.g. 127.0.3.1: another client of a
+        proxy that tells clients apart by address); any when None."""
+        where = {} if source is None else {"source_address": (source, 0)}
         self._ws = connect(
-            url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=timeout
+            url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=timeout,
+            **where,
         )
         self._lock = threading.Lock()
         self.elements: dict[str, dict[str, Any]] = {}
