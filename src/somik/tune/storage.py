@@ -188,7 +188,9 @@ def open_study(
         study, created = _create_or_load(storage, name)
         if created:  # the reference first: a process that sees the record sees it queued
             study.enqueue_trial(reference_params(config.learning, tune))
-            study.set_metric_names([tune.objective])  # for optuna-dashboard, with the words
+            with warnings.catch_warnings():  # "experimental" in Optuna
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                study.set_metric_names([tune.objective])  # for optuna-dashboard, with the words
             for key, words in study_words(config, tune).items():
                 study.set_user_attr(key, words)
             study.set_user_attr(STUDY_KEY, made_for)
