@@ -86,7 +86,9 @@ class Postgres:
 
     USER = "somik"
 
-    def __init__(self) -> None:
+    def __init__(self, durable: bool = False) -> None:
+        """``durable``: each commit waits for the disk (PostgreSQL's default); the tests'
+        server does not (``fsync=off``: a throw-away database needs no crash safety)."""
         bin_dir = postgres_bin()
         if bin_dir is None:
             missing("PostgreSQL (initdb, pg_ctl)")
@@ -99,7 +101,7 @@ class Postgres:
              "--no-sync", "-E", "UTF8"],
             [str(self.bin / "pg_ctl"), "-D", str(self.data), "-l", str(self.folder / "log"),
              "-w", "-o", f"-p {self.port} -k {self.folder} -c listen_addresses=127.0.0.1 "
-             "-c fsync=off -c max_connections=100", "start"],
+             f"-c fsync={'on' if durable else 'off'} -c max_connections=100", "start"],
         ]
         """What starts it (docs/deploy.md shows the same)."""
         for command in self.commands:
@@ -122,8 +124,8 @@ class Postgres:
 
 
 @contextlib.contextmanager
-def postgres() -> Iterator[Postgres]:
-    server = Postgres()
+def postgres(durable: bool = False) -> Iterator[Postgres]:
+    server = Postgres(durable)
     try:
         yield server
     finally:
