@@ -13,7 +13,11 @@ per core this process may use) the process the user starts
 - hands each TCP connection to the ready worker with the fewest open connections and copies the
   bytes both ways (a small asyncio proxy): the page, its files, uploads and the tab's websocket,
   which stays on that worker for its life. Closing a tab closes both connections at once, so
-  its session ends as it does without workers.
+  its session ends as it does without workers. A connection is handed to a worker once it has
+  sent something, and one that carries nothing is closed (:mod:`~somik.app.relay`);
+- asks each worker every few seconds whether it serves (:mod:`~somik.app.health`): one that
+  has not answered gets no new connection, one that missed several answers in a row (hung,
+  e.g. stopped) is stopped and replaced.
 
 The page is served as soon as the first worker is ready (the others join when they are; a
 worker's kernels compile in the background, as a single server's do, and the numba cache on
@@ -40,11 +44,13 @@ import signal
 import socket
 import sys
 import threading
+import typing
 from collections.abc import Callable
 
 from somik.config import ServeConfig, SomikConfig, dumps_config, loads_config, usable_cores
 from somik.errors import SomikError, one_line
 
+from . import health
 from .address import (
     address_family,
     announce,
@@ -53,6 +59,8 @@ from .address import (
     port_taken,
     shown_url,
 )
+from .place import Place
+from .relay import RelayTimes, first_bytes, relay
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +87,8 @@ class Worker:
         """TCP connections handed to this worker and still open."""
         self.failed_starts = 0
         """Starts in a row that stopped before the worker was ready."""
+        self.answering = True
+        """Whether it answered the last question of :mod:`~somik.app.health`."""
 
     @property
     def ready(self) -> bool:
@@ -94,14 +104,23 @@ class WorkerPool:
         count: Worker processes.
         times: How long to wait for them.
         on_line: Prints a line of the server's log (a worker stopped, a worker replaced).
+        checks: How a hung worker is told (:mod:`~somik.app.health`).
+        idle: When a connection that carries nothing is closed (:mod:`~somik.app.relay`).
+        address: The host:port the listening process serves on (each worker's tabs show it).
     """
 
     def __init__(
         self, config: SomikConfig, count: int, times: WorkerTimes | None = None,
         on_line: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+        checks: health.HealthTimes | None = None, idle: RelayTimes | None = None,
+        address: str = "",
     ) -> None:
         self.config = config
+        self.address = address
+        """The host:port the listening process serves on (each worker's tabs show it)."""
         self.times = times or WorkerTimes()
+        self.checks = checks or health.HealthTimes()
+        self.idle = idle or RelayTimes()
         self.workers = [Worker(i) for i in range(count)]
         self.on_line = on_line
         self._any_ready: asyncio.Event | None = None
@@ -135,9 +154,29 @@ class WorkerPool:
             raise SomikError(f"no worker process started within {self.times.start_s:g} s")
 
     def _spawn(self, worker: Worker, delay: float) -> None:
-        task = asyncio.get_running_loop().create_task(self._run(worker, delay))
+        self._task(self._run(worker, delay))
+
+    def _task(self, work: typing.Coroutine[None, None, None]) -> None:
+        task = asyncio.get_running_loop().create_task(work)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
+
+    async def _watch(self, worker: Worker, process: asyncio.subprocess.Process) -> None:
+        """Stop ``process`` (so that it is replaced) once :func:`health.watch` finds it hung."""
+        port = worker.port
+        assert port is not None
+
+        def serving() -> bool:
+            return worker.process is process and worker.port == port and not self._closing
+
+        def answered(ok: bool) -> None:
+            worker.answering = ok
+
+        if await health.watch(port, serving, answered, self.checks):
+            self.on_line(f"somik: worker {worker.index + 1} has not answered for "
+                         f"{self.checks.hung_after_s:g} s (hung); stopping it")
+            with contextlib.suppress(ProcessLookupError):
+                process.kill()
 
     async def _run(self, worker: Worker, delay: float) -> None:
         """Run ``worker`` until it exits; replace it unless the pool is closing."""
@@ -146,7 +185,7 @@ class WorkerPool:
             return
         replacing = worker.process is not None
         toml = dumps_config(self.config).encode()  # the configuration's own text form
-        payload = f"{len(self.workers)} {len(toml)}\n".encode() + toml
+        payload = _header(len(self.workers), len(toml), worker.index + 1, self.address) + toml
         process = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "somik.app.processes", env=_worker_environment(),
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
@@ -161,8 +200,9 @@ class WorkerPool:
         while line := (await process.stdout.readline()).decode(errors="replace").strip():
             kind, _, rest = line.partition(" ")
             if kind == "ready":
-                worker.port = int(rest)
+                worker.port, worker.answering = int(rest), True
                 worker.failed_starts = 0
+                self._task(self._watch(worker, process))
                 assert self._any_ready is not None
                 self._any_ready.set()
                 if replacing:
@@ -220,8 +260,10 @@ class WorkerPool:
     # -- connections --------------------------------------------------------------------------
 
     def pick(self) -> Worker | None:
-        """The ready worker with the fewest open connections (the first of equals), if any."""
+        """The ready worker with the fewest open connections (the first of equals), if any;
+        one that has not answered :mod:`~somik.app.health` only when none else is ready."""
         ready = [w for w in self.workers if w.ready]
+        ready = [w for w in ready if w.answering] or ready
         return min(ready, key=lambda w: w.connections) if ready else None
 
     async def _wait_for_worker(self) -> Worker | None:
@@ -239,7 +281,8 @@ class WorkerPool:
         upstream: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
         held: tuple[Worker, asyncio.subprocess.Process | None] | None = None
         try:
-            for _ in self.workers:
+            sent = await first_bytes(reader, self.idle.first_bytes_s)
+            for _ in self.workers if sent else ():  # no worker for a connection that sends none
                 worker = await self._wait_for_worker()
                 if worker is None:
                     break
@@ -252,7 +295,8 @@ class WorkerPool:
                     worker.connections -= 1
                     held = None
             if upstream is not None:
-                await asyncio.gather(_copy(reader, upstream[1]), _copy(upstream[0], writer))
+                upstream[1].write(sent)
+                await relay((reader, writer), upstream, self.idle)
         finally:
             if held is not None and held[0].process is held[1]:  # not since replaced
                 held[0].connections -= 1
@@ -261,6 +305,12 @@ class WorkerPool:
                     w.close()
                     with contextlib.suppress(OSError):
                         await w.wait_closed()
+
+
+def _header(count: int, size: int, index: int, address: str) -> bytes:
+    """The first line a worker reads: the worker count, the configuration's size, and where
+    its tabs run (its number and the listening address, :class:`~somik.app.place.Place`)."""
+    return f"{count} {size} {index} {address}\n".encode()
 
 
 def _worker_environment() -> dict[str, str]:
@@ -274,23 +324,6 @@ def _worker_environment() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": root + (os.pathsep + path if path else "")}
 
 
-async def _copy(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-    """Bytes from ``reader`` to ``writer`` until the reader's end closes (then the writer's
-    sending half is closed too, so the other end sees it at once)."""
-    try:
-        while data := await reader.read(1 << 16):
-            writer.write(data)
-            await writer.drain()
-    except OSError:  # a connection reset: the other direction ends with it
-        pass
-    finally:
-        with contextlib.suppress(OSError, RuntimeError):
-            if writer.can_write_eof():
-                writer.write_eof()
-            else:
-                writer.close()
-
-
 async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
     count = serve.worker_count
     try:  # bound and listening: a connection waits in the queue until a worker is ready
@@ -301,7 +334,8 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(sig, stop.set)
-    pool = WorkerPool(config, count)
+    pool = WorkerPool(config, count, address=Place.of(serve.host, listener.getsockname()[1])
+                      .address)
     try:
         starting = loop.create_task(pool.start())
         stopped = loop.create_task(stop.wait())
@@ -375,11 +409,12 @@ def run_worker() -> int:
     os.dup2(devnull, 1)  # viser's banner and prints go nowhere; the report pipe stays
     os.close(devnull)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the listening process decides when to stop
-    head = sys.stdin.buffer.readline().split()
-    if len(head) != 2:  # the listening process went before it sent the configuration
+    head = sys.stdin.buffer.readline().decode().split()
+    if len(head) < 2:  # the listening process went before it sent the configuration
         return 0
     count, size = int(head[0]), int(head[1])
     config = loads_config(sys.stdin.buffer.read(size).decode())
+    index, address = (int(head[2]), head[3]) if len(head) >= 4 else (0, "")
 
     from .options import StreamOptions
     from .server import App
@@ -399,7 +434,8 @@ def run_worker() -> int:
     threading.Thread(target=watch, name="somik-listener-pipe", daemon=True).start()
     try:
         try:
-            app = App(config, host="127.0.0.1", port=0, options=options)
+            place = Place(address, index, count) if address else None
+            app = App(config, host="127.0.0.1", port=0, options=options, place=place)
         except SomikError as exc:
             report.write(f"error {one_line(str(exc))}\n")
             report.flush()

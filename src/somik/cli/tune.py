@@ -17,6 +17,7 @@ of one PostgreSQL or MySQL database (``postgresql://user:pass@host/db``). An int
 from __future__ import annotations
 
 import os
+import shlex
 import sys
 from pathlib import Path
 from typing import Annotated, TextIO
@@ -73,6 +74,12 @@ def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
         f"trial {report.number} {how}, {report.elapsed_s:.0f} s{' ' * 8}{end}"
     )
     stream.flush()
+
+
+def watch_line(where: str) -> str:
+    """How to watch the study live in a browser (``where``: its storage URL, password hidden)."""
+    return (f"somik: watch this study live with: optuna-dashboard {shlex.quote(where)}  "
+            "(pip install 'somik[dashboard]'; it serves http://127.0.0.1:8080)")
 
 
 SEARCH = section(TuneConfig)
@@ -167,6 +174,8 @@ def tune(
     where = tuning.safe_url(storage)
     opened = tuning.open_storage(storage)
     the_study = tuning.open_study(cfg, settings, opened, name, where)
+    if not quiet:
+        print(watch_line(where), file=sys.stderr, flush=True)
     show = not quiet and sys.stderr.isatty()
 
     def on_trial(report: tuning.TrialReport) -> None:
