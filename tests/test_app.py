@@ -959,6 +959,17 @@ def test_presentation_mode_from_the_address_or_the_checkbox(app: App, tab: Tab) 
         other = app.sessions[max(set(app.sessions) - before)]
         assert wait(lambda: other.view.presenting, 30.0)
         assert other.tabs.top.presenting.value
+        # the view resized (to a narrow, tall one): framed again for its new aspect
+        camera = other.client.camera
+        before_position = np.array(camera.position)
+        probe.send_camera(image_width=600, image_height=900)
+        assert wait(lambda: camera.image_width == 600
+                    and not np.allclose(camera.position, before_position), 30.0)
+        assert np.linalg.norm(camera.position - camera.look_at) > np.linalg.norm(
+            before_position - camera.look_at)  # farther away: the arm fits the narrow view
+        # a camera the tab moves itself (same size) is left where the tab put it
+        probe.send_camera(image_width=600, image_height=900)
+        assert wait(lambda: np.allclose(camera.position, (2.0, -2.0, 1.5)), 30.0)
     finally:
         probe.close()
 

@@ -117,16 +117,18 @@ class Probe:
         self._counted: tuple[bytes, ...] = ()
         self._thread = threading.Thread(target=self._read, name="somik-probe", daemon=True)
         self._thread.start()
-        self._send_camera()  # viser counts a client as connected from its first camera message
+        self.send_camera()  # viser counts a client as connected from its first camera message
 
-    def _send_camera(self) -> None:
+    def send_camera(self, image_width: int = 1280, image_height: int = 720) -> None:
+        """Report a camera as a browser does (on connecting, moving or resizing its view):
+        a view of ``image_width`` x ``image_height`` px."""
         from viser._messages import ViewerCameraMessage
 
         self.send(
             ViewerCameraMessage(
                 wxyz=(1.0, 0.0, 0.0, 0.0), position=(2.0, -2.0, 1.5), fov=1.0, near=0.01,
-                far=100.0, image_height=720, image_width=1280, look_at=(0.0, 0.0, 0.5),
-                up_direction=(0.0, 0.0, 1.0),
+                far=100.0, image_height=image_height, image_width=image_width,
+                look_at=(0.0, 0.0, 0.5), up_direction=(0.0, 0.0, 1.0),
             )
         )
 

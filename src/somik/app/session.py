@@ -110,6 +110,8 @@ class Session:
         self.companion: Companion | None = None
         """The second run of a comparison, drawn wherever this tab's run is (Compare tab)."""
         self._arm_posed_at = 0.0
+        self._framed_size: tuple[int, int] | None = None
+        """The view's size (px) when presentation mode framed the camera last."""
         self._drawn: tuple[int, np.ndarray] | None = None
         """The live lattice drawn last: its iteration and tool tips (its neurons' moves start
         there); None after a recorded one."""
@@ -129,6 +131,7 @@ class Session:
         self.tabs = Tabs(client.gui, binder, self)
         with self.lock:
             self.report(Changed.EVERYTHING & ~Changed.SETTINGS)
+        client.camera.on_update(self._camera_reported)
         if asks_presentation(client):
             self.set_presenting(True)
         for message in arm.warnings:
@@ -433,20 +436,35 @@ class Session:
             if on:
                 self.frame_arm_and_path()
 
+    def _camera_reported(self, camera: viser.CameraHandle) -> None:
+        """The tab reported its camera (moved, or its view resized): in presentation mode, a
+        view of another size is framed again (the tab's own moves are left alone)."""
+        if self.closed or not self.view.presenting:
+            return
+        if (camera.image_width, camera.image_height) != self._framed_size:
+            with self.lock:
+                self.frame_arm_and_path()
+
     def frame_arm_and_path(self) -> None:
         """Point the camera at the arm plane head-on, the arm and the path filling
-        ``presentation_fill`` of the view's height in the part the GUI panel leaves."""
+        ``presentation_fill`` of the view's height in the part the GUI panel leaves, for the
+        view's size and field of view as the tab last reported them (before its first report,
+        nothing: that report frames it)."""
         exp, camera = self.exp, self.client.camera
+        try:
+            width, height, fov = camera.image_width, camera.image_height, camera.fov
+        except AssertionError:  # viser 1.1: the tab has not reported its camera yet
+            return
+        if width <= 0 or height <= 0:
+            return
+        self._framed_size = (width, height)
         snap = self.shown_snapshot()
         q = (snap.q.reshape(-1, snap.q.shape[-1])[0] if snap is not None
              else np.zeros(exp.chain.n_joints))
         points = np.concatenate([self._skeleton(q), exp.path.point(np.array([0.0, 1.0]))])
-        width, height = camera.image_width, camera.image_height
-        aspect = width / height if width > 0 and height > 0 else 16 / 9
-        fov = camera.fov if camera.fov > 0 else math.radians(50.0)  # viser's default view
-        panel = self.options.presentation_panel_px
-        left = max(0.3, 1.0 - panel / width) if width > 0 else 0.7
-        position, look_at = head_on_camera(points, exp.azimuth(), fov, aspect,
+        fov = fov if fov > 0 else math.radians(50.0)  # viser's default view
+        left = max(0.3, 1.0 - self.options.presentation_panel_px / width)
+        position, look_at = head_on_camera(points, exp.azimuth(), fov, width / height,
                                            self.options.presentation_fill, left)
         camera.up_direction = (0.0, 0.0, 1.0)
         camera.position = tuple(map(float, position))  # moves look_at along with it

@@ -34,6 +34,17 @@ CURSOR_SERIES = {
 """The time cursor of a plot: a vertical line drawn as two points on its own 0..1 scale."""
 NO_LIVE_LEGEND = {"live": False}
 """Plot legends name the series only (no value placeholders while the mouse is elsewhere)."""
+PLOT_PADDING = (14, 16, 0, 4)
+"""A plot's padding (top, right, bottom, left), px: room above the top tick's label (half of
+it stands above the plot area) and right of the x axis' last label."""
+Y_AXIS = {"size": 56, "space": 36}
+"""A y axis: wide enough for a label like "-120.5" beside its tick, at least 36 px between
+two ticks (a short plot gets fewer labels, none overlapping)."""
+LOG_Y_AXIS = {"size": 56, "space": 48}
+"""A log y axis: labelled only at the decades' 1, 2, 5 (or 1) where the labels would crowd
+(uPlot labels a log tick only where the given spacing leaves room)."""
+X_AXIS = {"space": 56}
+"""An x axis: at least 56 px between two labelled ticks."""
 
 
 class Binder:

@@ -28,9 +28,13 @@ from somik.som import eval_samples_for
 from ..view import Shown
 from ..widgets import (
     CURSOR_SERIES,
+    LOG_Y_AXIS,
     NO_LIVE_LEGEND,
+    PLOT_PADDING,
     SERIES_COLORS,
     SPEED_LABELS,
+    X_AXIS,
+    Y_AXIS,
     Binder,
     FieldForm,
     fmt,
@@ -120,6 +124,23 @@ class LearningTab:
                            "Step")
         self.reset = button(gui.add_button("Reset", hint="Back to the seed's initial lattice"),
                             ctl.reset, "Reset")
+        # the readouts first, under the buttons: at 1366 x 768 they stay above the fold
+        self.readouts = gui.add_markdown("")
+        self.trajectory_info = gui.add_markdown("")
+        self.progress = gui.add_progress_bar(0.0)
+        self.learning_time = bind(gui.add_slider(
+            "Learning time", min=0.0, max=float(learning.iterations), step=1.0,
+            initial_value=0.0,
+            hint="Iteration of the recorded run to show (lattice, best unit, neighbourhood, "
+            "phase, plot cursor); recorded log-spaced, nothing is learned again",
+        ), lambda v: ctl.scrub_learning(whole(v)), "Learning time")
+        self.replay = button(gui.add_button(
+            "Replay", hint="Play the recorded learning run from the Learning time on"
+        ), ctl.toggle_replay, "Replay")
+        self.replay_speed = bind(gui.add_dropdown(
+            "Replay speed", tuple(SPEED_LABELS), initial_value="1x",
+            hint="1x: 25 recorded frames a second (the early iterations are recorded densely)",
+        ), lambda v: ctl.set_replay_speed(SPEED_LABELS[v]), "Replay speed")
         self.lesson = bind(gui.add_checkbox(
             "Lesson pace", ctl.view.lesson_pace,
             hint="Give every phase of the schedule the same screen time (Table 1: "
@@ -137,22 +158,6 @@ class LearningTab:
             initial_value=float(ctl.view.speed),
             hint="Learning iterations drawn per frame (50 frames/s) without Lesson pace",
         ), lambda v: ctl.set_speed(whole(v)), "Iterations per frame")
-        self.progress = gui.add_progress_bar(0.0)
-        self.learning_time = bind(gui.add_slider(
-            "Learning time", min=0.0, max=float(learning.iterations), step=1.0,
-            initial_value=0.0,
-            hint="Iteration of the recorded run to show (lattice, best unit, neighbourhood, "
-            "phase, plot cursor); recorded log-spaced, nothing is learned again",
-        ), lambda v: ctl.scrub_learning(whole(v)), "Learning time")
-        self.replay = button(gui.add_button(
-            "Replay", hint="Play the recorded learning run from the Learning time on"
-        ), ctl.toggle_replay, "Replay")
-        self.replay_speed = bind(gui.add_dropdown(
-            "Replay speed", tuple(SPEED_LABELS), initial_value="1x",
-            hint="1x: 25 recorded frames a second (the early iterations are recorded densely)",
-        ), lambda v: ctl.set_replay_speed(SPEED_LABELS[v]), "Replay speed")
-        self.readouts = gui.add_markdown("")
-        self.trajectory_info = gui.add_markdown("")
         self.error_plot = gui.add_uplot(
             with_cursor(np.zeros(1), (np.ones(1), np.zeros(1)), None),
             (
@@ -170,11 +175,12 @@ class LearningTab:
                 "cursor": {"range": [0, 1]},
             },
             axes=(
-                {"label": "iteration (log scale)"},
-                {"scale": "mm", "label": "QE (mm, log scale)"},
-                {"scale": "te", "side": 1, "label": "TE"},
+                {**X_AXIS, "label": "iteration (log scale)"},
+                {**LOG_Y_AXIS, "scale": "mm", "label": "QE (mm, log scale)"},
+                {**Y_AXIS, "scale": "te", "side": 1, "label": "TE", "grid": {"show": False}},
             ),
             legend=NO_LIVE_LEGEND,
+            padding=PLOT_PADDING,
             aspect=1.4,
         )
         gui.add_markdown(

@@ -81,9 +81,17 @@ LEGEND = "\n".join((
 PRESENTATION_CSS = (
     "<style>:root{--mantine-font-size-xs:15px;--mantine-font-size-sm:18px;"
     "--mantine-font-size-md:20px;--mantine-font-size-lg:22px}"
-    ".u-legend,.u-title{font-size:16px!important}</style>"
+    ".u-legend,.u-title{font-size:16px!important}"
+    # a slider's number box is 3 rem wide (viser): at 18 px it would cut "20000" to "2000("
+    ".mantine-Slider-root+.mantine-NumberInput-root{width:4.6em!important}"
+    # a laptop's 768 px: one step smaller, so the readouts stay above the fold
+    "@media (max-height:900px){:root{--mantine-font-size-xs:14px;"
+    "--mantine-font-size-sm:16px;--mantine-font-size-md:18px;--mantine-font-size-lg:20px}}"
+    "</style>"
 )
-"""Presentation mode's text sizes (Mantine's font-size variables, the plots' titles)."""
+"""Presentation mode's text sizes (Mantine's font-size variables, the plots' titles; one step
+smaller on a screen under 900 px high) and the sliders' number boxes wide enough for their
+values."""
 CONTROL_WIDTH_PX = 384.0
 """The panel's width outside presentation mode, px (viser's "large" control width: 24 em)."""
 

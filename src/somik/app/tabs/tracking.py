@@ -17,8 +17,11 @@ from ..view import Shown
 from ..widgets import (
     CURSOR_SERIES,
     NO_LIVE_LEGEND,
+    PLOT_PADDING,
     SERIES_COLORS,
     SPEED_LABELS,
+    X_AXIS,
+    Y_AXIS,
     Binder,
     FieldForm,
     with_cursor,
@@ -94,8 +97,9 @@ class TrackingTab:
                     title=f"{name} (deg): reference vs actual",
                     scales={"x": {"time": False}, "deg": {"range": [-1.0, 1.0]},
                             "cursor": {"range": [0, 1]}},
-                    axes=({"label": "t (s)"}, {"scale": "deg"}),
+                    axes=({**X_AXIS, "label": "t (s)"}, {**Y_AXIS, "scale": "deg"}),
                     legend=NO_LIVE_LEGEND,
+                    padding=PLOT_PADDING,
                     aspect=2.0,
                 )
                 for name in chain.joint_names
@@ -111,8 +115,9 @@ class TrackingTab:
                 title="Tracking error (mm)",
                 scales={"x": {"time": False}, "mm": {"auto": True},
                         "cursor": {"range": [0, 1]}},
-                axes=({"label": "t (s)"}, {"scale": "mm"}),
+                axes=({**X_AXIS, "label": "t (s)"}, {**Y_AXIS, "scale": "mm"}),
                 legend=NO_LIVE_LEGEND,
+                padding=PLOT_PADDING,
                 aspect=2.0,
             )
         with gui.add_folder("Experiment"):
