@@ -214,7 +214,10 @@ def test_learning_to_the_end_reads_out_and_draws_the_trajectory(tab: Tab) -> Non
     traj = s.exp.trajectory
     assert s.exp.snapshot.iteration == SHORT
     assert s.scene.trajectory_line.visible and s.scene.waypoints.visible
-    np.testing.assert_allclose(s.scene.waypoints.points, traj.p_tip, atol=1e-6)
+    # the waypoints the readout gives, and the line through them in their order alone
+    np.testing.assert_allclose(s.scene.waypoints.batched_positions, traj.p_tip, atol=1e-6)
+    np.testing.assert_allclose(s.scene.trajectory_line.points[:, 0], traj.p_tip[:-1], atol=1e-6)
+    np.testing.assert_allclose(s.scene.trajectory_line.points[:, 1], traj.p_tip[1:], atol=1e-6)
     assert tab.panels.learning.progress.value == pytest.approx(100.0)
     assert f"| {SHORT} / {SHORT} |" in tab.panels.learning.readouts.content
     x, qe, te, cursor = tab.panels.learning.error_plot.data
@@ -587,18 +590,27 @@ def test_load_config_upload(tab: Tab) -> None:
 def test_record_scene_downloads_a_self_contained_html_replay(tab: Tab) -> None:
     s, panels = tab.session, tab.panels
     press(panels.export.record)
-    assert panels.export.record.label.startswith("Stop recording")
+    assert panels.export.record.label.startswith("Stop recording (")
     panels.learning.iterations.value = SHORT
     panels.learning.speed.value = 20
     press(panels.learning.learn)
     assert wait(lambda: s.exp.engine.done and not s.streams.learner.running)
+    recorder = s.recorder
+    # the label says how much is recorded: the replay's seconds and its frames
+    assert panels.export.record.label == (
+        f"Stop recording ({recorder.duration_s:.0f} s, {recorder.frames} frames) and download "
+        "HTML")
+    assert recorder.frames >= SHORT // 20
     press(panels.export.record)
     assert panels.export.record.label == "Record scene"
     payload = replay_payload(tab.downloads["somik-replay.html"])
     names = [m.get("name") for _, m in payload["messages"]]
     assert "/arm" in names and "/path/start" in names  # the whole scene, re-created
     assert names.count("/som/tips") >= SHORT // 20  # every streamed lattice frame
-    assert payload["durationSeconds"] > 0.1
+    # the replay holds everything recorded: as long as the label said, every frame in it
+    assert payload["durationSeconds"] == pytest.approx(recorder.duration_s, abs=1e-6)
+    times = [t for t, _ in payload["messages"]]
+    assert len(set(times)) >= recorder.frames - 1  # a frame at every tick of the clock
 
 
 def replay_payload(content: bytes) -> dict:
@@ -961,15 +973,17 @@ def test_presentation_mode_from_the_address_or_the_checkbox(app: App, tab: Tab) 
         assert other.tabs.top.presenting.value
         # the view resized (to a narrow, tall one): framed again for its new aspect
         camera = other.client.camera
-        before_position = np.array(camera.position)
+        reported = (2.0, -2.0, 1.5)  # where the probe says its camera is
+        assert wait(lambda: not np.allclose(camera.position, reported), 30.0)  # framed
+        framed = np.array(camera.position) - np.array(camera.look_at)
         probe.send_camera(image_width=600, image_height=900)
         assert wait(lambda: camera.image_width == 600
-                    and not np.allclose(camera.position, before_position), 30.0)
-        assert np.linalg.norm(camera.position - camera.look_at) > np.linalg.norm(
-            before_position - camera.look_at)  # farther away: the arm fits the narrow view
+                    and not np.allclose(camera.position, reported), 30.0)
+        assert wait(lambda: np.linalg.norm(camera.position - camera.look_at)
+                    > 1.2 * np.linalg.norm(framed))  # farther away: the arm fits the narrow view
         # a camera the tab moves itself (same size) is left where the tab put it
         probe.send_camera(image_width=600, image_height=900)
-        assert wait(lambda: np.allclose(camera.position, (2.0, -2.0, 1.5)), 30.0)
+        assert wait(lambda: np.allclose(camera.position, reported), 30.0)
     finally:
         probe.close()
 

@@ -20,7 +20,8 @@ Scene tree::
     /som/wrist, /som/wrist_edges  the wrist lattice (optional)
     /som/neighbourhood, /som/bmu  the best-matching unit and the lattice edges of its neighbourhood
     /som/target           the path point drawn in the last step (what the units compete for)
-    /trajectory/line, /trajectory/waypoints   the learned path
+    /trajectory/line, /trajectory/waypoints   the learned path (the waypoints: small
+                          octahedra, solid, so they stand over the lattice's flat dots)
     /track/reference, /track/trail            tracking: reference tip path and actual tip trail
 
 The **Show** checkboxes hide groups of these nodes (:data:`SHOW_GROUPS`): a node is visible
@@ -32,7 +33,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -41,6 +41,7 @@ import viser
 from somik.orientation import matrix_to_quaternion
 
 from .arm_drawing import ArmDrawing, ArmView
+from .recording import Recorder
 
 # Colours (RGB 0-255) of the scene elements.
 PATH_COLOR = (40, 40, 40)
@@ -54,6 +55,49 @@ MOVE_COLOR = (170, 90, 0)
 TRAJECTORY_COLOR = (20, 90, 220)
 WAYPOINT_COLOR = (0, 0, 0)
 """Black: no neuron has it (every lattice colour is saturated and at least half bright)."""
+PAPER_PATH_M = 0.834
+"""The paper's path's length, m (the markers' sizes in :data:`MARKERS` are drawn for it)."""
+MARKERS: dict[str, dict[str, float]] = {
+    "ghost_skeleton": {"thickness": 0.006}, "arm_skeleton": {"thickness": 0.01},
+    "path_line": {"thickness": 0.004}, "unreachable": {"point_size": 0.012},
+    "start_handle": {"scale": 0.08}, "end_handle": {"scale": 0.08},
+    "axis_arrows": {"shaft_radius": 0.004, "head_radius": 0.012, "head_length": 0.03},
+    "workspace": {"thickness": 0.003}, "tips": {"point_size": 0.012},
+    "edges": {"thickness": 0.002}, "wrist": {"point_size": 0.008},
+    "wrist_edges": {"thickness": 0.0015}, "neighbourhood": {"thickness": 0.004},
+    "moves": {"thickness": 0.003}, "target": {"point_size": 0.024},
+    "bmu": {"point_size": 0.02}, "trajectory_line": {"thickness": 0.003},
+    "reference": {"thickness": 0.004}, "trail": {"thickness": 0.012},
+}
+"""Each marker's sizes (their viser properties) for the bundled arm on the paper's path, m;
+drawn times :attr:`SessionScene.size` (see :func:`marker_size`)."""
+AXIS_ARROW_M = 0.15
+"""The principal-axis arrows' length for the bundled arm on the paper's path, m."""
+WAYPOINT_RADIUS_M = 0.0135
+"""A waypoint octahedron's corner radius for the bundled arm on the paper's path, m: its
+inscribed sphere (radius / sqrt 3, 7.8 mm) holds a neuron's dot (6 mm), so a waypoint at a
+neuron covers it from every side."""
+
+
+def marker_size(reach_scale: float, path_length_m: float) -> float:
+    """The markers' size relative to the bundled arm's on the paper's path: the geometric mean
+    of the arm's reach scale (its reach over the paper arm's) and the path's length over the
+    paper's (taken between an eighth of the reach scale and the reach scale), so a short path
+    on a small arm is not lost inside its own markers; rounded to a quarter of a factor 2, so
+    dragging a handle resizes them in steps, not at every move."""
+    path_scale = min(max(path_length_m / PAPER_PATH_M, reach_scale / 8.0), reach_scale)
+    raw = math.sqrt(reach_scale * path_scale)
+    return float(2.0 ** (round(4.0 * math.log2(raw)) / 4.0))
+
+
+def octahedron(radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """A regular octahedron of corner radius ``radius`` (m) about the origin: vertices (6, 3)
+    float32 and faces (8, 3) uint32, outward."""
+    vertices = radius * np.array(
+        [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
+    faces = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+                      [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.uint32)
+    return vertices, faces
 EDGE_MESH_COLOR = (110, 110, 110)
 REFERENCE_COLOR = (120, 120, 120)
 TRAIL_COLOR = (255, 0, 170)
@@ -132,69 +176,6 @@ def yaw_wxyz(azimuth: float) -> tuple[float, float, float, float]:
     return (math.cos(azimuth / 2), 0.0, 0.0, math.sin(azimuth / 2))
 
 
-class Recorder:
-    """Records the messages of one session's scene for an offline replay.
-
-    Uses viser's scene serializer on this client's connection (the per-client counterpart of
-    ``ViserServer.get_scene_serializer``, which only sees the scene shared by every client; viser
-    1.1 has no public per-client one, hence ``client._websock_connection``). The session
-    re-creates its scene right after this starts, so the recording holds the whole scene;
-    :meth:`tick` inserts the wall time elapsed since the last frame, so the replay runs at the
-    speed it was recorded. :meth:`html` is viser's ``StateSerializer.as_html``: the built client
-    (one HTML file, scripts inline) with the recording embedded as base64, playable offline.
-    """
-
-    def __init__(
-        self, client: viser.ClientHandle, max_duration_s: float, max_bytes: float,
-        step_s: float | None = None,
-    ) -> None:
-        from viser._messages import (
-            SetCameraLookAtMessage,
-            SetCameraPositionMessage,
-            SetCameraUpDirectionMessage,
-        )
-
-        connection = client._websock_connection
-        self._serializer = connection.get_message_serializer(
-            filter=lambda message: message.include_in_scene_serialization
-        )
-        # The replay opens on the view the user had when recording started.
-        camera = client.camera
-        for message in (
-            SetCameraUpDirectionMessage(tuple(map(float, camera.up_direction))),
-            SetCameraLookAtMessage(tuple(map(float, camera.look_at))),
-            SetCameraPositionMessage(tuple(map(float, camera.position))),
-        ):
-            connection.queue_message(message)
-        self._last = time.perf_counter()
-        self.duration_s = 0.0
-        """Replay time recorded so far, s."""
-        self.nbytes = 0
-        """Array data recorded so far (lattice frames), bytes."""
-        self.max_duration_s = max_duration_s
-        self.max_bytes = max_bytes
-        self.step_s = step_s
-        """Replay time of each frame, s (None: the wall time since the last one)."""
-
-    def tick(self) -> None:
-        """Advance the replay clock by the wall time since the previous tick."""
-        now = time.perf_counter()
-        dt = min(now - self._last, 1.0) if self.step_s is None else self.step_s
-        self._last = now  # idle time is squeezed to at most 1 s
-        self._serializer.insert_sleep(dt)
-        self.duration_s += dt
-
-    @property
-    def full(self) -> bool:
-        """Whether the recording reached its maximum duration or size."""
-        return self.duration_s >= self.max_duration_s or self.nbytes >= self.max_bytes
-
-    def html(self) -> str:
-        """Stop recording; the replay as one self-contained HTML page (viser's client with the
-        recording embedded)."""
-        return self._serializer.as_html()
-
-
 class SessionScene:
     """Every node of one session's 3D scene.
 
@@ -206,8 +187,9 @@ class SessionScene:
             across scene rebuilds. Default: every group shown.
         max_frame_bytes: Most bytes of a lattice frame drawn in full; a lattice whose full
             frame is larger is sent compact (see :meth:`show_lattice`).
-        size: The markers' size relative to the bundled arm's (its reach over the paper
-            arm's: :attr:`somik.arms.ArmSetup.scale`).
+        reach_scale: The arm's reach over the paper arm's (:attr:`somik.arms.ArmSetup.scale`):
+            the grid's size, and with the path's length the markers' (see :meth:`fit_path`).
+        path_length_m: The path's length the markers are first sized for, m.
     """
 
     def __init__(
@@ -217,12 +199,14 @@ class SessionScene:
         joint_names: tuple[str, ...],
         shown: dict[str, bool] | None = None,
         max_frame_bytes: float = math.inf,
-        size: float = 1.0,
+        reach_scale: float = 1.0,
+        path_length_m: float = PAPER_PATH_M,
     ) -> None:
         self.client = client
-        self.size = float(size)
-        """The markers' size (points, lines, arrows, handles, grid) relative to those drawn
-        for the bundled arm: the arm's reach over the paper arm's."""
+        self.reach_scale = float(reach_scale)
+        self.size = size = marker_size(self.reach_scale, path_length_m)
+        """The markers' size (points, lines, arrows, handles) relative to those drawn for the
+        bundled arm on the paper's path (:func:`marker_size`)."""
         self.max_frame_bytes = float(max_frame_bytes)
         self.compact = False
         """Whether the lattice on screen is sent compact (see :meth:`show_lattice`)."""
@@ -230,9 +214,15 @@ class SessionScene:
         self._queued = -1
         self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
         self.recorder: Recorder | None = None
+        """The recording this scene's frames go into (its clock advances with each frame)."""
         scene = client.scene
-        self.grid = scene.add_grid("/grid", width=3.0 * size, height=3.0 * size,
-                                   cell_size=0.1 * size, section_size=0.5 * size)
+        reach = self.reach_scale
+        self.grid = scene.add_grid("/grid", width=3.0 * reach, height=3.0 * reach,
+                                   cell_size=0.1 * reach, section_size=0.5 * reach)
+
+        def sized(attr: str) -> dict[str, float]:
+            return {name: value * size for name, value in MARKERS[attr].items()}
+
         self.arm: ArmView | None = None
         self.ghost: ArmView | None = None
         if drawing is not None:
@@ -241,77 +231,83 @@ class SessionScene:
             self.ghost.visible = False
         zero = np.zeros((1, 2, 3), np.float32)
         self.ghost_skeleton = scene.add_line_segments(
-            "/ghost_skeleton", zero, GHOST_COLOR_RGB, thickness=0.006 * size, visible=False
+            "/ghost_skeleton", zero, GHOST_COLOR_RGB, **sized("ghost_skeleton"), visible=False
         )
         self.arm_skeleton = scene.add_line_segments(
-            "/arm_skeleton", zero, (90, 90, 90), thickness=0.01 * size, visible=drawing is None
+            "/arm_skeleton", zero, (90, 90, 90), **sized("arm_skeleton"),
+            visible=drawing is None,
         )
         self.path_line = scene.add_line_segments(
-            "/path/line", zero, PATH_COLOR, thickness=0.004 * size)
+            "/path/line", zero, PATH_COLOR, **sized("path_line"))
         self.unreachable = scene.add_point_cloud(
             "/path/unreachable", np.zeros((1, 3), np.float32), UNREACHABLE_COLOR,
-            point_size=0.012 * size, point_shape="square", precision="float32", visible=False,
+            **sized("unreachable"), point_shape="square", precision="float32", visible=False,
         )
         # small handles: the principal-axis arrows (0.15 m) and the unreachable marks reach
         # out of them
         self.start_handle = scene.add_transform_controls(
-            "/path/start", scale=0.08 * size, disable_rotations=True, depth_test=False
+            "/path/start", **sized("start_handle"), disable_rotations=True, depth_test=False
         )
         self.end_handle = scene.add_transform_controls(
-            "/path/end", scale=0.08 * size, disable_rotations=True, depth_test=False
+            "/path/end", **sized("end_handle"), disable_rotations=True, depth_test=False
         )
         self.axis_arrows = scene.add_arrows(
             "/path/axis", np.zeros((2, 2, 3), np.float32), AXIS_COLOR,
-            shaft_radius=0.004 * size, head_radius=0.012 * size, head_length=0.03 * size,
+            **sized("axis_arrows"),
         )
         self.workspace = scene.add_line_segments(
-            "/workspace", zero, WORKSPACE_COLOR, thickness=0.003 * size, visible=False
+            "/workspace", zero, WORKSPACE_COLOR, **sized("workspace"), visible=False
         )
         points = np.zeros((1, 3), np.float32)
         self.tips = scene.add_point_cloud(
-            "/som/tips", points, (0, 0, 0), point_size=0.012 * size, point_shape="circle",
+            "/som/tips", points, (0, 0, 0), **sized("tips"), point_shape="circle",
             precision="float32",
         )
-        self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), thickness=0.002 * size)
+        self.edges = scene.add_line_segments("/som/edges", zero, (0, 0, 0), **sized("edges"))
         self.edge_mesh = scene.add_mesh_simple(
             "/som/edge_mesh", np.zeros((2, 3), np.float32), np.array([[0, 1, 1]], np.uint32),
             color=EDGE_MESH_COLOR, wireframe=True, visible=False,
         )
         self.wrist = scene.add_point_cloud(
-            "/som/wrist", points, (0, 0, 0), point_size=0.008 * size, point_shape="circle",
+            "/som/wrist", points, (0, 0, 0), **sized("wrist"), point_shape="circle",
             precision="float32", visible=False,
         )
         self.wrist_edges = scene.add_line_segments(
-            "/som/wrist_edges", zero, (0, 0, 0), thickness=0.0015 * size, visible=False
+            "/som/wrist_edges", zero, (0, 0, 0), **sized("wrist_edges"), visible=False
         )
         # the neighbourhood is drawn as the lattice edges among the neurons that moved (a
         # yellow mesh), so the neurons keep their own colours inside it
         self.neighbourhood = scene.add_line_segments(
-            "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, thickness=0.004 * size, visible=False
+            "/som/neighbourhood", zero, NEIGHBOURHOOD_COLOR, **sized("neighbourhood"), visible=False
         )
         self.moves = scene.add_line_segments(
-            "/som/moves", zero, MOVE_COLOR, thickness=0.003 * size, visible=False
+            "/som/moves", zero, MOVE_COLOR, **sized("moves"), visible=False
         )
         self.target = scene.add_point_cloud(
-            "/som/target", points, TARGET_COLOR, point_size=0.024 * size, point_shape="sparkle",
+            "/som/target", points, TARGET_COLOR, **sized("target"), point_shape="sparkle",
             precision="float32", visible=False,
         )
         self.bmu = scene.add_point_cloud(
-            "/som/bmu", points, BMU_COLOR, point_size=0.02 * size, point_shape="circle",
+            "/som/bmu", points, BMU_COLOR, **sized("bmu"), point_shape="circle",
             precision="float32",
         )
         self.trajectory_line = scene.add_line_segments(
-            "/trajectory/line", zero, TRAJECTORY_COLOR, thickness=0.003 * size, visible=False
+            "/trajectory/line", zero, TRAJECTORY_COLOR, **sized("trajectory_line"),
+            visible=False,
         )
-        self.waypoints = scene.add_point_cloud(
-            "/trajectory/waypoints", points, WAYPOINT_COLOR, point_size=0.012 * size,
-            point_shape="diamond", precision="float32", visible=False,
+        # solid octahedra, not flat dots: a waypoint at a neuron stands over its dot from any
+        # side (a dot is drawn at its centre's depth, the octahedron's front faces before it)
+        vertices, faces = octahedron(WAYPOINT_RADIUS_M * size)
+        self.waypoints = scene.add_batched_meshes_simple(
+            "/trajectory/waypoints", vertices, faces, np.array([[1.0, 0, 0, 0]], np.float32),
+            np.zeros((1, 3), np.float32), batched_colors=WAYPOINT_COLOR, lod="off",
+            flat_shading=True, cast_shadow=False, receive_shadow=False, visible=False,
         )
         self.reference = scene.add_line_segments(
-            "/track/reference", zero, REFERENCE_COLOR, thickness=0.004 * size, visible=False
+            "/track/reference", zero, REFERENCE_COLOR, **sized("reference"), visible=False
         )
         self.trail = scene.add_line_segments(
-            "/track/trail", zero, TRAIL_COLOR, thickness=0.012 * size, visible=False
+            "/track/trail", zero, TRAIL_COLOR, **sized("trail"), visible=False
         )
         self._group_of = {attr: g for g, attrs in SHOW_GROUPS.items() for attr in attrs}
         self._content: dict[str, bool] = {}
@@ -346,6 +342,19 @@ class SessionScene:
         for attr in SHOW_GROUPS[group]:
             if getattr(self, attr) is not None:
                 self._show(attr, self._content.get(attr, False))
+
+    def fit_path(self, length_m: float) -> None:
+        """Size the markers for a path ``length_m`` long (:func:`marker_size`); the nodes are
+        sent their new sizes only when the size changes."""
+        size = marker_size(self.reach_scale, length_m)
+        if size == self.size:
+            return
+        self.size = size
+        for attr, sizes in MARKERS.items():
+            node = getattr(self, attr)
+            for name, value in sizes.items():
+                setattr(node, name, value * size)
+        self.waypoints.vertices = octahedron(WAYPOINT_RADIUS_M * size)[0]
 
     @contextlib.contextmanager
     def frame(self) -> Iterator[None]:
@@ -388,7 +397,7 @@ class SessionScene:
         self.path_line.points = np.stack([p0, p1])[None]
         self.start_handle.position = tuple(map(float, p0))
         self.end_handle.position = tuple(map(float, p1))
-        length = 0.15 * self.size
+        length = AXIS_ARROW_M * self.size
         self.axis_arrows.points = np.array(
             [[p0, p0 + length * np.asarray(axis_start)], [p1, p1 + length * np.asarray(axis_end)]],
             np.float32,
@@ -520,13 +529,18 @@ class SessionScene:
     # -- learned trajectory and tracking -------------------------------------------------------
 
     def show_trajectory(self, p_tip: np.ndarray | None) -> None:
-        """The learned path: polyline and waypoints through ``p_tip (K, 3)``; None hides it."""
+        """The learned path: the readout's waypoints ``p_tip (K, 3)`` (its trajectory's tool
+        tips, in its order) and the line joining them in that order, the one the tracking
+        reference follows; None hides both."""
         if p_tip is None:
             self._show("trajectory_line", False)
             self._show("waypoints", False)
             return
         self.trajectory_line.points = polyline_segments(p_tip)
-        self.waypoints.points = np.asarray(p_tip, np.float32).reshape(-1, 3)
+        positions = np.asarray(p_tip, np.float32).reshape(-1, 3)
+        self.waypoints.batched_wxyzs = np.tile(np.array([1.0, 0, 0, 0], np.float32),
+                                               (len(positions), 1))
+        self.waypoints.batched_positions = positions
         self._show("trajectory_line", True)
         self._show("waypoints", True)
 

@@ -40,7 +40,8 @@ from somik.status import Activity, status_line
 
 from .budget import FrameBudget
 from .options import StreamOptions
-from .scene import Recorder, SessionScene
+from .recording import Recorder
+from .scene import SessionScene
 from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
@@ -249,6 +250,7 @@ class Session:
         # the arrows: the tool's z axis where the model learns its orientation, else phi's
         axes = ((ends[0][:, 2], ends[1][:, 2]) if ends is not None else
                 (exp.axis_direction(path.phi_start), exp.axis_direction(path.phi_end)))
+        self.scene.fit_path(path.length)
         self.scene.show_path(path.p_world_start, path.p_world_end, *axes, exp.path_unreachable())
         self.scene.set_handle_mode(not self.view.mode_3d and exp.has_arm_plane(), exp.azimuth())
         self.scene.set_handle_rotation(ends)
@@ -315,6 +317,7 @@ class Session:
         scene = SessionScene(
             self.client, self.arm.drawing, self.exp.chain.joint_names, self.view.shown,
             options.max_stream_bytes_per_s / options.frame_rate_hz, self.arm.setup.scale,
+            self.exp.path.length,
         )
 
         def on_drag(which: str):

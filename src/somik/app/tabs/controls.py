@@ -12,6 +12,7 @@ from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
 
 from ..options import StreamOptions
+from ..recording import Recorder
 from ..view import Shown, ViewState
 
 
@@ -23,6 +24,8 @@ class Controls(Protocol):
     options: StreamOptions
     view: ViewState
     closed: bool
+    recorder: Recorder | None
+    """The scene recording running (Record scene), or None."""
     name: str
     """Tells this tab's threads apart from other tabs' (its client id)."""
     client: Any

@@ -35,8 +35,9 @@ class ExportTab:
         self.record = button(gui.add_button(
             "Record scene",
             hint="Record what the 3D view shows from now on, at the pace it happens (a pause "
-            "longer than 1 s is kept as 1 s; the status line counts the seconds); press "
-            "again to stop and download it as one HTML page",
+            "longer than 1 s is kept as 1 s, so an idle minute adds 1 s); the button shows "
+            "the seconds and frames recorded so far; press again to stop and download them "
+            "all as one HTML page",
         ), ctl.toggle_record, "Record")
 
         def on_upload(file: Any) -> None:
@@ -49,6 +50,10 @@ class ExportTab:
         binder.on_event(self.upload, self.upload.on_upload, on_upload)
 
     def show(self, changed: Changed, shown: Shown, streaming: bool) -> None:
-        if shown & Shown.RECORDING:
-            self.record.label = ("Stop recording and download HTML" if self.ctl.view.recording
-                                 else "Record scene")
+        """Record's label: what a click does, and while recording, its length so far (the
+        replay's time, s, and its frames), shown again with every frame."""
+        recorder = self.ctl.recorder
+        label = ("Record scene" if recorder is None else
+                 f"Stop recording ({recorder.length_text()}) and download HTML")
+        if self.record.label != label:
+            self.record.label = label
