@@ -998,6 +998,23 @@ def test_path_fields_show_lengths_to_a_tenth_of_a_mm_and_angles_to_a_hundredth(
     assert s.exp.config.path.end == (0.45, -1e-7, 0.31380172)  # the path keeps its numbers
 
 
+def test_tracking_fields_and_gains_show_the_digits_that_matter(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    s.do(lambda e: e.set_tracking(duration_s=2.3718264, settle_tolerance_m=0.00123456,
+                                  damping_ratio=0.7071067811), keeps_lattice=True)
+    fields = panels.tracking.fields
+    assert fields["duration_s"].value == 2.372  # 4 significant digits
+    assert fields["settle_tolerance_m"].value == 0.0012  # 0.1 mm
+    assert fields["damping_ratio"].value == 0.7071
+    s.do(lambda e: e.set_tracking(settle_tolerance_m=5e-5), keeps_lattice=True)
+    assert fields["settle_tolerance_m"].value == 5e-5  # under 1 mm: not rounded to 0
+    assert s.exp.config.tracking.duration_s == 2.3718264  # the config keeps its numbers
+    s.do(lambda e: e.set_gain("kp", 1, 25426.0309579), keeps_lattice=True)
+    assert panels.tracking.kp[1].value == 25426.0  # whole digits kept, no noise after them
+    s.do(lambda e: e.set_gain("kd", 0, 0.123456789), keeps_lattice=True)
+    assert panels.tracking.kd[0].value == 0.1235
+
+
 def test_slow_steps_learn_one_iteration_a_frame_and_draw_the_neurons_moves(tab: Tab) -> None:
     s, panels, probe = tab.session, tab.panels, tab.probe
     panels.learning.slow_steps.value = True

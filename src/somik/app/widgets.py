@@ -198,6 +198,42 @@ def whole(value: Any) -> Any:
     return value
 
 
+MM_TENTHS = 4
+"""Decimals of a length in m shown in a field: 0.1 mm."""
+DEG_HUNDREDTHS = 2
+"""Decimals of an angle in degrees shown in a field: 0.01 deg."""
+
+
+def rounded(value: Any, digits: int) -> Any:
+    """``value`` (a number or a tuple of them) rounded to ``digits`` decimals for a field, -0
+    shown as 0 (a dragged handle's 1e-7 m off the plane is noise, not a number to read)."""
+    if isinstance(value, tuple | list | np.ndarray):
+        return tuple(round(float(v), digits) + 0.0 for v in value)
+    return round(float(value), digits) + 0.0
+
+
+def significant(value: float, digits: int = 4) -> float:
+    """``value`` to ``digits`` significant digits, its whole-number digits kept (25426.03 ->
+    25426, 237.037 -> 237.0, 0.0123456 -> 0.01235); -0 shown as 0."""
+    value = float(value)
+    if value == 0.0 or not np.isfinite(value):
+        return value + 0.0
+    decimals = max(0, digits - 1 - int(np.floor(np.log10(abs(value)))))
+    return round(value, decimals) + 0.0
+
+
+def shown_number(name: str, value: float) -> float:
+    """A configuration field's number as its widget shows it, rounded to what matters: a
+    length (a name ending ``_m``) to 0.1 mm (under 1 mm, to 2 significant digits: a tolerance
+    of 0.05 mm stays 0.05 mm), an angle (``_deg``) to 0.01 deg, any other number to 4
+    significant digits (a gain of 25426.03 N·m/rad reads 25426; 237.037 reads 237.0)."""
+    if name.endswith("_m"):
+        return rounded(value, MM_TENTHS) if abs(value) >= 1e-3 else significant(value, 2)
+    if name.endswith("_deg"):
+        return rounded(value, DEG_HUNDREDTHS)
+    return significant(value)
+
+
 def fmt(x: float, digits: int = 4) -> str:
     """``x`` to ``digits`` significant digits; "-" when it is not finite."""
     return f"{x:.{digits}g}" if np.isfinite(x) else "-"
@@ -272,20 +308,26 @@ class FieldForm:
                                           hint=hint)
             elif kind is bool:
                 handle = gui.add_checkbox(label, value, hint=hint)
-            elif kind in (int, float):
-                step = 1.0 if kind is int else _step(float(value))
-                handle = gui.add_number(label, float(value), step=step, hint=hint)
+            elif kind is int:
+                handle = gui.add_number(label, float(value), step=1.0, hint=hint)
+            elif kind is float:
+                handle = gui.add_number(label, shown_number(name, value),
+                                        step=_step(float(value)), hint=hint)
             else:
                 raise TypeError(f"no widget for {cls.__name__}.{name} of type {kind}")
             self.handles[name] = binder.bind(
                 handle, lambda v, name=name: apply(name, whole(v)), label)
 
     def show(self, values: Any) -> None:
-        """Show the fields of ``values`` (the section as it is now)."""
+        """Show the fields of ``values`` (the section as it is now), each number rounded to
+        what matters (:func:`shown_number`; the section keeps its own)."""
         for name, handle in self.handles.items():
             value = getattr(values, name)
-            self.binder.set(handle, float(value) if isinstance(value, int)
-                            and not isinstance(value, bool) else value)
+            if isinstance(value, float):
+                value = shown_number(name, value)
+            elif isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            self.binder.set(handle, value)
 
 
 def _step(value: float) -> float:

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from somik.experiment import Changed, Experiment
 
 from ..view import Shown
-from ..widgets import Binder
+from ..widgets import DEG_HUNDREDTHS, MM_TENTHS, Binder, rounded
 from .controls import Controls
 
 
@@ -113,20 +111,6 @@ class PathTab:
                 shown = rounded(angles, DEG_HUNDREDTHS)
                 if handle.value != shown:
                     self.binder.set(handle, shown)
-
-
-MM_TENTHS = 4
-"""Decimals of a length in m shown in a field: 0.1 mm."""
-DEG_HUNDREDTHS = 2
-"""Decimals of an angle in degrees shown in a field: 0.01 deg."""
-
-
-def rounded(value: Any, digits: int) -> Any:
-    """``value`` (a number or a tuple of them) rounded to ``digits`` decimals for a field, -0
-    shown as 0 (a dragged handle's 1e-7 m off the plane is noise, not a number to read)."""
-    if isinstance(value, tuple | list | np.ndarray):
-        return tuple(round(float(v), digits) + 0.0 for v in value)
-    return round(float(value), digits) + 0.0
 
 
 def path_info(exp: Experiment) -> str:

@@ -24,6 +24,7 @@ from ..widgets import (
     Y_AXIS,
     Binder,
     FieldForm,
+    significant,
     with_cursor,
 )
 from .controls import Controls
@@ -145,14 +146,14 @@ class TrackingTab:
 
             self.kp = [
                 bind(gui.add_number(
-                    f"Kp {name}", drive.kp[j], min=0.0, step=1.0,
+                    f"Kp {name}", significant(drive.kp[j]), min=0.0, step=1.0,
                     hint=f"Proportional gain of the {name} joint, N·m/rad",
                 ), gain("kp", j), f"Kp {name}")
                 for j, name in enumerate(chain.joint_names)
             ]
             self.kd = [
                 bind(gui.add_number(
-                    f"Kd {name}", drive.kd[j], min=0.0, step=0.1,
+                    f"Kd {name}", significant(drive.kd[j]), min=0.0, step=0.1,
                     hint=f"Derivative gain of the {name} joint, N·m·s/rad",
                 ), gain("kd", j), f"Kd {name}")
                 for j, name in enumerate(chain.joint_names)
@@ -185,9 +186,9 @@ class TrackingTab:
     def _show_gains(self, drive: Any) -> None:
         """Show the gains of ``drive`` (a :class:`somik.tracking.Drive`) in the number widgets."""
         for handle, v in zip(self.kp, drive.kp, strict=True):
-            self.binder.set(handle, float(v))
+            self.binder.set(handle, significant(v))
         for handle, v in zip(self.kd, drive.kd, strict=True):
-            self.binder.set(handle, float(v))
+            self.binder.set(handle, significant(v))
 
     def _show_run(self, result: Any) -> None:
         """Plots of reference vs actual per joint (each on its own range), the tip error, and
