@@ -51,3 +51,30 @@ def test_local_poses_equal_yourdfpy(arm: str) -> None:
             np.testing.assert_allclose(tf.SO3(wxyz[k]).as_matrix(), expected[:3, :3], atol=1e-12)
             np.testing.assert_allclose(position[k], expected[:3, 3], atol=1e-12)
     assert set(chain.joint_names) <= set(drawing.joint_names)
+
+
+@pytest.mark.parametrize("arm", ["bundled", "so100"])
+def test_world_points_are_where_yourdfpy_puts_the_meshes(arm: str) -> None:
+    """The meshes' points at a pose (what presentation mode frames) lie in the bounds of
+    yourdfpy's scene posed the same way, and reach most of them."""
+    urdf, _ = (bundled_urdf(), "tool_tip") if arm == "bundled" else published_urdf(arm)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        model = load_urdf_model(urdf, build_scene_graph=True, load_meshes=True)
+    drawing = ArmDrawing.from_model(model)
+    names = list(model.actuated_joint_names)
+    cfg = np.random.default_rng(5).uniform(-1.0, 1.0, len(names))
+    model.update_cfg(cfg)
+    values = np.zeros(len(drawing.joint_names))
+    for name, v in zip(names, cfg, strict=True):
+        values[drawing.joint_names.index(name)] = v
+    for k, joint in enumerate(drawing.joint_names):  # mimic joints follow their driver
+        driver = drawing.driver[k]
+        if driver is not None and driver != joint:
+            values[k] = drawing.multiplier[k] * values[drawing.joint_names.index(driver)] + (
+                drawing.offset[k])
+    points = drawing.world_points(values)
+    lo, hi = model.scene.bounds
+    margin = 1e-6 + 1e-6 * np.ptp(model.scene.bounds)
+    assert np.all(points >= lo - margin) and np.all(points <= hi + margin)
+    assert np.all(np.ptp(points, axis=0) >= 0.9 * (hi - lo))

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from pages import changed_fraction, wait  # same folder
+from pages import changed_fraction, drawn_rows, wait  # same folder
 
 from somik.app import App, Session
 from somik.arms import published_urdf, robots_data_root
@@ -99,6 +99,53 @@ def test_the_pandas_tool_orientation_is_typed_in_the_path_tab(
         shot = shot_dir / "panda_tool_orientation.png"
         page.screenshot(path=str(shot))
         print(f"screenshot: {shot}")
+        page.close()
+    finally:
+        app.stop()
+
+
+@pytest.mark.parametrize("robot", ["so100", "panda"])
+def test_a_published_arm_in_presentation_mode_is_drawn_at_its_own_scale(
+    browser, shot_dir: Path, robot: str
+) -> None:
+    """``somik serve --robot so100`` (a 0.112 m default path) and ``--robot panda`` at 1920 x
+    1080 in presentation mode: the markers sized for the arm and its path, the arm (its
+    meshes) and the path inside the view and filling at least 60 % of its height (measured on
+    the screenshot with only they shown), and the page saved as a screenshot."""
+    app = App(SomikConfig(robot=RobotConfig(name=robot)), host="127.0.0.1", port=0)
+    try:
+        page = browser.new_page(viewport={"width": 1920, "height": 1080})
+        page.goto(f"http://127.0.0.1:{app.port}/?websocket=ws://127.0.0.1:{app.port}/present")
+        page.get_by_role("tab", name="Learning").click(timeout=120_000)  # after the meshes
+        s: Session = app.wait_for_session()
+        assert wait(lambda: s.view.presenting, 30.0)
+        size, length = s.scene.size, s.exp.path.length
+        # the markers follow the path: a neuron's dot stays a small part of the path's length
+        assert 0.012 * size / length < 0.05, (size, length)
+        # the software-WebGL warning of a GPU-less machine closed (by script: a page busy
+        # drawing the arm's meshes in software can miss a click's deadline)
+        page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton')"
+                      ".forEach(b => b.click())")
+        s.tabs.learning.lesson.value = False
+        s.tabs.learning.speed.value = 1000
+        s.tabs.learning.learn.value = True  # pressed (the page's button is tested elsewhere)
+        assert wait(lambda: s.exp.engine is not None and s.exp.engine.done
+                    and s.exp.trajectory is not None and not s.streams.learner.running, 120.0)
+        page.mouse.move(5, 5)
+        page.wait_for_timeout(2000)
+        page.screenshot(path=str(shot_dir / f"present_{robot}.png"))
+        with s.lock, s.scene.frame():
+            s.scene.grid.visible = False
+            for group in s.view.shown:
+                s.scene.set_shown(group, group in ("Arm", "Path"))
+        page.wait_for_timeout(2000)
+        first, last, height = drawn_rows(page.screenshot(),
+                                         int(1920 - s.options.presentation_panel_px))
+        fill = (last - first + 1) / height
+        print(f"{robot}: markers x{size:.3g}, path {length:.3f} m, arm and path fill {fill:.0%}"
+              f" (rows {first}-{last} of {height})")
+        assert first > 0 and last < height - 1  # inside the view, not cut at its edges
+        assert fill >= 0.6
         page.close()
     finally:
         app.stop()

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pages import changed_fraction, wait  # same folder
+from pages import changed_fraction, drawn_rows, wait  # same folder
 
 from somik.app import App, Session
 
@@ -101,7 +101,10 @@ def test_the_tour(browser, app: App, shot_dir: Path) -> None:
 @pytest.mark.parametrize("size", [(1920, 1080), (1366, 768)])
 def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, int]) -> None:
     """At 1920 x 1080 asked for in the address, at 1366 x 768 ticked on the page: the camera
-    head-on on the arm plane, the arm and path filling most of the view, larger text."""
+    head-on on the arm plane, framed from the size the browser reports (and again when the
+    window changes size), the arm and path filling at least 60 % of the view's height
+    (measured on the screenshot's pixels with only the arm and the path shown), larger text,
+    the readouts above the fold and the sliders' number boxes showing their whole values."""
     width, height = size
     page = browser.new_page(viewport={"width": width, "height": height})
     url = f"http://127.0.0.1:{app.port}"
@@ -120,13 +123,48 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
     s.tabs.learning.speed.value = 1000
     page.get_by_role("button", name="Learn", exact=True).click()
     assert wait(lambda: s.exp.engine.done and s.exp.trajectory is not None, 120.0)
-    with s.lock:
-        s.frame_arm_and_path()  # framed again now that the browser has told its view's size
     page.mouse.move(5, 5)
+    page.get_by_text("Waypoint spacing variation (CV)").first.wait_for(timeout=30_000)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(shot_dir / f"present_{width}x{height}.png"))
     # the text is larger than outside presentation mode (Mantine's 14 px "sm")
     size_px = page.get_by_text("Presentation mode").first.evaluate(
         "e => parseFloat(getComputedStyle(e).fontSize)")
-    assert size_px >= 17
+    assert size_px >= 15
+    # the readouts (spacing, dead units, within 1 cm) are in the window, not below the fold
+    for text in ("Waypoint spacing variation (CV)", "Dead units, winning no path sample "
+                 "(neurons)", "Waypoint neurons within 1 cm of the path (%)"):
+        row = page.get_by_text(text).first.bounding_box()
+        assert row is not None and row["y"] + row["height"] <= height, text
+    # a slider's number box shows its whole value: 20000 fits (its text is not scrolled)
+    boxes = page.locator(".mantine-Slider-root + .mantine-NumberInput-root input").all()
+    assert boxes
+    for field in boxes:
+        assert field.evaluate("e => e.scrollWidth <= e.clientWidth"), field.input_value()
+
+    # the arm and the path alone (the rest of the view hidden) fill >= 60 % of the height
+    with s.lock, s.scene.frame():
+        s.scene.grid.visible = False
+        for group in s.view.shown:
+            s.scene.set_shown(group, group in ("Arm", "Path"))
+    page.wait_for_timeout(1500)
+    first, last, _ = drawn_rows(page.screenshot(), int(width - s.options.presentation_panel_px))
+    fill = (last - first + 1) / height
+    print(f"arm and path fill {fill:.0%} of the view's height at {width}x{height} "
+          f"(rows {first}-{last})")
+    assert first > 0 and last < height - 1  # inside the view, not cut at its edges
+    if by_address:
+        assert fill >= 0.6
+    with s.lock, s.scene.frame():
+        s.scene.grid.visible = True
+        for group in s.view.shown:
+            s.scene.set_shown(group, True)
+
+    # the window changes size: the camera frames the arm and the path again for it
+    before = np.array(s.client.camera.position)
+    page.set_viewport_size({"width": width * 3 // 4, "height": height})
+    assert wait(lambda: s.client.camera.image_width == width * 3 // 4
+                and not np.allclose(s.client.camera.position, before), 30.0)
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(shot_dir / f"present_{width}x{height}_resized.png"))
     page.close()

@@ -117,6 +117,29 @@ class ArmDrawing:
         R0 = tf.SO3(self.wxyz_origin).as_matrix()
         return wxyz, self.p_origin + np.einsum("jab,jb->ja", R0, shift)
 
+    def world_points(self, values: np.ndarray, per_mesh: int = 200) -> np.ndarray:
+        """Points of every mesh in the arm's root frame for the joint values ``values (J,)``,
+        ``(P, 3)`` m: up to ``per_mesh`` of each mesh's vertices (what the arm covers, to frame
+        it; none for an arm without meshes)."""
+        wxyz, position = self.local_poses(values)
+        rotation = tf.SO3(wxyz).as_matrix()
+        local = {name: (rotation[k], position[k]) for k, name in enumerate(self.frame_names)}
+        world: dict[str, tuple[np.ndarray, np.ndarray]] = {"": (np.eye(3), np.zeros(3))}
+
+        def pose(path: str) -> tuple[np.ndarray, np.ndarray]:
+            if path not in world:  # the parent's pose, then this frame's in it
+                R_parent, p_parent = pose(path.rpartition("/")[0])
+                R, p = local.get(path, (np.eye(3), np.zeros(3)))
+                world[path] = (R_parent @ R, R_parent @ p + p_parent)
+            return world[path]
+
+        points = [np.zeros((0, 3))]
+        for name, vertices, _ in self.simple:
+            R, p = pose(name)
+            step = max(1, len(vertices) // per_mesh)
+            points.append(vertices[::step].astype(float) @ R.T + p)
+        return np.concatenate(points)
+
 
 class ArmView:
     """One drawing of the arm under ``root``, posed by joint angles (its own frames: tabs and
@@ -177,6 +200,11 @@ class ArmView:
             self.frames[k].wxyz = wxyz[k]
         for k in self._sliding:
             self.frames[k].position = position[k]
+
+    def world_points(self, q: np.ndarray) -> np.ndarray:
+        """Points of the arm's meshes at ``q (n,)`` (rad, chain order) in the world, ``(P, 3)``
+        m (see :meth:`ArmDrawing.world_points`)."""
+        return self._drawing.world_points(self._values(q))
 
     @property
     def visible(self) -> bool:

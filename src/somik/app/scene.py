@@ -73,10 +73,11 @@ MARKERS: dict[str, dict[str, float]] = {
 drawn times :attr:`SessionScene.size` (see :func:`marker_size`)."""
 AXIS_ARROW_M = 0.15
 """The principal-axis arrows' length for the bundled arm on the paper's path, m."""
-WAYPOINT_RADIUS_M = 0.0135
-"""A waypoint octahedron's corner radius for the bundled arm on the paper's path, m: its
-inscribed sphere (radius / sqrt 3, 7.8 mm) holds a neuron's dot (6 mm), so a waypoint at a
-neuron covers it from every side."""
+WAYPOINT_RADIUS_M = 0.0085
+"""A waypoint octahedron's corner radius for the bundled arm on the paper's path, m: a little
+larger than a neuron's dot (6 mm), and solid, so it stands over the dot of the neuron it is;
+small enough that the refined readout's 100 waypoints on the paper's path (8 mm apart) do not
+hide the lattice under one black rope."""
 
 
 def marker_size(reach_scale: float, path_length_m: float) -> float:

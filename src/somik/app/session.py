@@ -113,6 +113,8 @@ class Session:
         self._arm_posed_at = 0.0
         self._framed_size: tuple[int, int] | None = None
         """The view's size (px) when presentation mode framed the camera last."""
+        self._arm_q: np.ndarray | None = None
+        """The joint angles the arm is drawn at, rad (None before it is drawn)."""
         self._drawn: tuple[int, np.ndarray] | None = None
         """The live lattice drawn last: its iteration and tool tips (its neurons' moves start
         there); None after a recorded one."""
@@ -207,6 +209,9 @@ class Session:
                 scene.show_tracking(None, None)
             if changed & Changed.LATTICE or shown & Shown.FRAME:
                 self._draw_lattice(streaming)
+            if (changed & Changed.TRAJECTORY and self.view.presenting
+                    and exp.trajectory is not None and not exp.live_relearn):
+                self.frame_arm_and_path()  # a learned path: framed with the arm on it
             if changed & Changed.TRAJECTORY or shown & Shown.FRAME:
                 live = exp.snapshot.iteration if exp.snapshot is not None else 0
                 current = exp.trajectory is not None and (
@@ -279,6 +284,7 @@ class Session:
         elif pose_arm:
             self._arm_posed_at = now
             q = snap.q[bmu[0], bmu[1]] if has_step else snap.q.reshape(-1, snap.q.shape[-1])[0]
+            self._arm_q = q
             self.scene.show_arm(q, self._skeleton(q))
         if self.companion is not None:
             self.companion.draw_lattice()
@@ -306,6 +312,7 @@ class Session:
         t = np.asarray(r.t)
         k = int(np.clip(np.searchsorted(t, self.view.play_t), 0, len(t) - 1))
         q, q_ref = np.asarray(r.q[k]), np.asarray(r.q_ref[k])
+        self._arm_q = q
         self.scene.show_arm(q, self._skeleton(q))
         self.scene.show_ghost(q_ref, self._skeleton(q_ref))
         self.scene.show_tracking(np.asarray(r.p_tip_ref), np.asarray(r.p_tip[: k + 1]))
@@ -449,10 +456,12 @@ class Session:
                 self.frame_arm_and_path()
 
     def frame_arm_and_path(self) -> None:
-        """Point the camera at the arm plane head-on, the arm and the path filling
-        ``presentation_fill`` of the view's height in the part the GUI panel leaves, for the
-        view's size and field of view as the tab last reported them (before its first report,
-        nothing: that report frames it)."""
+        """Point the camera at the arm plane head-on, the arm (as drawn, and at the learned
+        path's ends) and the path filling ``presentation_fill`` of the view's height in the
+        part the GUI panel leaves, for the view's size and field of view as the tab last
+        reported them (before its first report, nothing: that report frames it). Presentation
+        mode frames when it is turned on, when the view changes size, and when a learned path
+        appears (not while re-learning live, so a dragged handle does not move the view)."""
         exp, camera = self.exp, self.client.camera
         try:
             width, height, fov = camera.image_width, camera.image_height, camera.fov
@@ -461,13 +470,21 @@ class Session:
         if width <= 0 or height <= 0:
             return
         self._framed_size = (width, height)
-        snap = self.shown_snapshot()
-        q = (snap.q.reshape(-1, snap.q.shape[-1])[0] if snap is not None
-             else np.zeros(exp.chain.n_joints))
-        points = np.concatenate([self._skeleton(q), exp.path.point(np.array([0.0, 1.0]))])
+        # the arm (its joints and meshes) as drawn and at the learned path's ends, and the
+        # path with its axis arrows
+        poses = [q for q in (self._arm_q,) if q is not None]
+        if exp.trajectory is not None:
+            poses += [exp.trajectory.q[0], exp.trajectory.q[-1]]
+        arm = self.scene.arm
+        points = np.concatenate([
+            *(self._skeleton(q) for q in poses),
+            *(arm.world_points(q) for q in poses if arm is not None),
+            exp.path.point(np.array([0.0, 1.0])), self.scene.axis_arrows.points.reshape(-1, 3),
+        ])
+        azimuth = exp.azimuth()
         fov = fov if fov > 0 else math.radians(50.0)  # viser's default view
         left = max(0.3, 1.0 - self.options.presentation_panel_px / width)
-        position, look_at = head_on_camera(points, exp.azimuth(), fov, width / height,
+        position, look_at = head_on_camera(points, azimuth, fov, width / height,
                                            self.options.presentation_fill, left)
         camera.up_direction = (0.0, 0.0, 1.0)
         camera.position = tuple(map(float, position))  # moves look_at along with it
