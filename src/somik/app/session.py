@@ -209,9 +209,6 @@ class Session:
                 scene.show_tracking(None, None)
             if changed & Changed.LATTICE or shown & Shown.FRAME:
                 self._draw_lattice(streaming)
-            if (changed & Changed.TRAJECTORY and self.view.presenting
-                    and exp.trajectory is not None and not exp.live_relearn):
-                self.frame_arm_and_path()  # a learned path: framed with the arm on it
             if changed & Changed.TRAJECTORY or shown & Shown.FRAME:
                 live = exp.snapshot.iteration if exp.snapshot is not None else 0
                 current = exp.trajectory is not None and (
@@ -221,6 +218,9 @@ class Session:
                 self._draw_path()
             if shown & Shown.PLAY_TIME and exp.result is not None:
                 self._draw_track_frame()
+            if (changed & Changed.TRAJECTORY and self.view.presenting
+                    and exp.trajectory is not None and not exp.live_relearn):
+                self.frame_arm_and_path()  # a learned path: framed with the arm as drawn
             self.tabs.show(changed, shown, streaming, status=self.status_text())
         for title, body in exp.notes:
             self.notify(title, body)

@@ -61,8 +61,10 @@ LEGEND = "\n".join((
     f"- {_mark('#282828', '━')} black line: the straight path; {_mark('#fa8c00', '➜')} orange "
     "arrows: the principal axis at its ends (for an arm that learns its tool's orientation, "
     "the tool's z axis; turn a handle to turn it)",
-    f"- {_mark('#000000', '◆')} black diamonds joined by a {_mark('#145adc', '━')} blue line: "
-    "the learned **waypoints** (readout)",
+    f"- {_mark('#000000', '◆')} black diamonds (solid, over the lattice's dots) joined by a "
+    f"{_mark('#145adc', '━')} blue line: the learned **waypoints** (the readout's, in its "
+    "order: the line is the reference Track follows; under the `waypoints` readout a neuron "
+    "off the path is a waypoint too)",
     f"- {_mark('#3c963c', '◯')} green outline: the **workspace**, where the tool tip reaches "
     "in the arm plane: its outer edge, and near the shoulder its inner edge (in each direction "
     "from the shoulder, the nearest the tip comes; its spikes are the grid of joint angles it "
