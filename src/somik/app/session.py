@@ -481,7 +481,12 @@ class Session:
             *(arm.world_points(q) for q in poses if arm is not None),
             exp.path.point(np.array([0.0, 1.0])), self.scene.axis_arrows.points.reshape(-1, 3),
         ])
-        azimuth = exp.azimuth()
+        # head-on to the vertical plane through the world's z axis and the path's middle (the
+        # arm plane of an arm whose waist turns about it; exp.azimuth() is the waist angle
+        # facing the path, which is that plane's direction for the bundled arm alone)
+        middle = exp.path.point(np.array([0.5]))[0]
+        azimuth = (math.atan2(middle[1], middle[0]) if np.hypot(*middle[:2]) > 1e-6
+                   else exp.azimuth())
         fov = fov if fov > 0 else math.radians(50.0)  # viser's default view
         left = max(0.3, 1.0 - self.options.presentation_panel_px / width)
         position, look_at = head_on_camera(points, azimuth, fov, width / height,
