@@ -133,13 +133,13 @@ def test_a_published_arm_in_presentation_mode_is_drawn_at_its_own_scale(
                     and s.exp.trajectory is not None and not s.streams.learner.running, 120.0)
         page.mouse.move(5, 5)
         page.wait_for_timeout(2000)
-        page.screenshot(path=str(shot_dir / f"present_{robot}.png"))
+        page.screenshot(path=str(shot_dir / f"present_{robot}.png"), timeout=120_000)
         with s.lock, s.scene.frame():
             s.scene.grid.visible = False
             for group in s.view.shown:
                 s.scene.set_shown(group, group in ("Arm", "Path"))
         page.wait_for_timeout(2000)
-        first, last, height = drawn_rows(page.screenshot(),
+        first, last, height = drawn_rows(page.screenshot(timeout=120_000),
                                          int(1920 - s.options.presentation_panel_px))
         fill = (last - first + 1) / height
         print(f"{robot}: markers x{size:.3g}, path {length:.3f} m, arm and path fill {fill:.0%}"

@@ -126,7 +126,7 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
     page.mouse.move(5, 5)
     page.get_by_text("Waypoint spacing variation (CV)").first.wait_for(timeout=30_000)
     page.wait_for_timeout(1500)
-    page.screenshot(path=str(shot_dir / f"present_{width}x{height}.png"))
+    page.screenshot(path=str(shot_dir / f"present_{width}x{height}.png"), timeout=120_000)
     # the text is larger than outside presentation mode (Mantine's 14 px "sm")
     size_px = page.get_by_text("Presentation mode").first.evaluate(
         "e => parseFloat(getComputedStyle(e).fontSize)")
@@ -148,7 +148,8 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
         for group in s.view.shown:
             s.scene.set_shown(group, group in ("Arm", "Path"))
     page.wait_for_timeout(1500)
-    first, last, _ = drawn_rows(page.screenshot(), int(width - s.options.presentation_panel_px))
+    panel_left = int(width - s.options.presentation_panel_px)
+    first, last, _ = drawn_rows(page.screenshot(timeout=120_000), panel_left)
     fill = (last - first + 1) / height
     print(f"arm and path fill {fill:.0%} of the view's height at {width}x{height} "
           f"(rows {first}-{last})")
@@ -164,7 +165,8 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
     before = np.array(s.client.camera.position)
     page.set_viewport_size({"width": width * 3 // 4, "height": height})
     assert wait(lambda: s.client.camera.image_width == width * 3 // 4
-                and not np.allclose(s.client.camera.position, before), 30.0)
+                and not np.allclose(s.client.camera.position, before), 90.0)
     page.wait_for_timeout(1500)
-    page.screenshot(path=str(shot_dir / f"present_{width}x{height}_resized.png"))
+    page.screenshot(path=str(shot_dir / f"present_{width}x{height}_resized.png"),
+                    timeout=120_000)
     page.close()

@@ -40,12 +40,13 @@ from somik.status import Activity, status_line
 
 from .budget import FrameBudget
 from .options import StreamOptions
+from .presentation import Framing, facing_azimuth, framed_points
 from .recording import Recorder
 from .scene import SessionScene
 from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
-from .view import ARM_WHILE_LEARNING, Shown, ViewState, head_on_camera
+from .view import ARM_WHILE_LEARNING, Shown, ViewState
 from .widgets import Binder
 from .worker import SerialQueue
 
@@ -111,8 +112,9 @@ class Session:
         self.companion: Companion | None = None
         """The second run of a comparison, drawn wherever this tab's run is (Compare tab)."""
         self._arm_posed_at = 0.0
-        self._framed_size: tuple[int, int] | None = None
-        """The view's size (px) when presentation mode framed the camera last."""
+        self.framing = Framing(client, self.options.presentation_fill,
+                               self.options.presentation_panel_px)
+        """Presentation mode's camera."""
         self._arm_q: np.ndarray | None = None
         """The joint angles the arm is drawn at, rad (None before it is drawn)."""
         self._drawn: tuple[int, np.ndarray] | None = None
@@ -451,49 +453,22 @@ class Session:
         view of another size is framed again (the tab's own moves are left alone)."""
         if self.closed or not self.view.presenting:
             return
-        if (camera.image_width, camera.image_height) != self._framed_size:
+        if self.framing.resized(camera):
             with self.lock:
                 self.frame_arm_and_path()
 
     def frame_arm_and_path(self) -> None:
         """Point the camera at the arm plane head-on, the arm (as drawn, and at the learned
         path's ends) and the path filling ``presentation_fill`` of the view's height in the
-        part the GUI panel leaves, for the view's size and field of view as the tab last
-        reported them (before its first report, nothing: that report frames it). Presentation
+        part the GUI panel leaves (:class:`~somik.app.presentation.Framing`). Presentation
         mode frames when it is turned on, when the view changes size, and when a learned path
         appears (not while re-learning live, so a dragged handle does not move the view)."""
-        exp, camera = self.exp, self.client.camera
-        try:
-            width, height, fov = camera.image_width, camera.image_height, camera.fov
-        except AssertionError:  # viser 1.1: the tab has not reported its camera yet
-            return
-        if width <= 0 or height <= 0:
-            return
-        self._framed_size = (width, height)
-        # the arm (its joints and meshes) as drawn and at the learned path's ends, and the
-        # path with its axis arrows
+        exp = self.exp
         poses = [q for q in (self._arm_q,) if q is not None]
         if exp.trajectory is not None:
             poses += [exp.trajectory.q[0], exp.trajectory.q[-1]]
-        arm = self.scene.arm
-        points = np.concatenate([
-            *(self._skeleton(q) for q in poses),
-            *(arm.world_points(q) for q in poses if arm is not None),
-            exp.path.point(np.array([0.0, 1.0])), self.scene.axis_arrows.points.reshape(-1, 3),
-        ])
-        # head-on to the vertical plane through the world's z axis and the path's middle (the
-        # arm plane of an arm whose waist turns about it; exp.azimuth() is the waist angle
-        # facing the path, which is that plane's direction for the bundled arm alone)
-        middle = exp.path.point(np.array([0.5]))[0]
-        azimuth = (math.atan2(middle[1], middle[0]) if np.hypot(*middle[:2]) > 1e-6
-                   else exp.azimuth())
-        fov = fov if fov > 0 else math.radians(50.0)  # viser's default view
-        left = max(0.3, 1.0 - self.options.presentation_panel_px / width)
-        position, look_at = head_on_camera(points, azimuth, fov, width / height,
-                                           self.options.presentation_fill, left)
-        camera.up_direction = (0.0, 0.0, 1.0)
-        camera.position = tuple(map(float, position))  # moves look_at along with it
-        camera.look_at = tuple(map(float, look_at))
+        self.framing.frame(framed_points(exp, self.scene, poses, self._skeleton),
+                           facing_azimuth(exp))
 
     def set_arm_while_learning(self, choice: str) -> None:
         """What the arm shows while the lattice is on screen (a key of
