@@ -139,8 +139,8 @@ def test_a_published_arm_in_presentation_mode_is_drawn_at_its_own_scale(
             for group in s.view.shown:
                 s.scene.set_shown(group, group in ("Arm", "Path"))
         page.wait_for_timeout(2000)
-        first, last, height = drawn_rows(page.screenshot(timeout=120_000),
-                                         int(1920 - s.options.presentation_panel_px))
+        panel_left = int(1920 - s.options.presentation_panel_px - 48)  # it floats in a little
+        first, last, height = drawn_rows(page.screenshot(timeout=120_000), panel_left)
         fill = (last - first + 1) / height
         print(f"{robot}: markers x{size:.3g}, path {length:.3f} m, arm and path fill {fill:.0%}"
               f" (rows {first}-{last} of {height})")

@@ -148,7 +148,7 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
         for group in s.view.shown:
             s.scene.set_shown(group, group in ("Arm", "Path"))
     page.wait_for_timeout(1500)
-    panel_left = int(width - s.options.presentation_panel_px)
+    panel_left = int(width - s.options.presentation_panel_px - 48)  # it floats in from the edge
     first, last, _ = drawn_rows(page.screenshot(timeout=120_000), panel_left)
     fill = (last - first + 1) / height
     print(f"arm and path fill {fill:.0%} of the view's height at {width}x{height} "
