@@ -161,10 +161,11 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
         for group in s.view.shown:
             s.scene.set_shown(group, True)
 
-    # the window changes size: the camera frames the arm and the path again for it
+    # the window narrows to half (the arm and the path now bound by the width the panel
+    # leaves; a narrower window framed by its height alone keeps the same camera): framed again
     before = np.array(s.client.camera.position)
-    page.set_viewport_size({"width": width * 3 // 4, "height": height})
-    assert wait(lambda: s.client.camera.image_width == width * 3 // 4
+    page.set_viewport_size({"width": width // 2, "height": height})
+    assert wait(lambda: s.client.camera.image_width == width // 2
                 and not np.allclose(s.client.camera.position, before), 90.0)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(shot_dir / f"present_{width}x{height}_resized.png"),
