@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from pages import changed_fraction, drawn_rows, wait  # same folder
 
+from somik import metrics
 from somik.app import App, Session
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -124,7 +125,7 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
     page.get_by_role("button", name="Learn", exact=True).click()
     assert wait(lambda: s.exp.engine.done and s.exp.trajectory is not None, 120.0)
     page.mouse.move(5, 5)
-    page.get_by_text("Waypoint spacing variation (CV)").first.wait_for(timeout=30_000)
+    page.get_by_text(metrics.metric("waypoint_spacing_cv").text).first.wait_for(timeout=60_000)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(shot_dir / f"present_{width}x{height}.png"), timeout=120_000)
     # the text is larger than outside presentation mode (Mantine's 14 px "sm")
@@ -132,8 +133,8 @@ def test_presentation_mode(browser, app: App, shot_dir: Path, size: tuple[int, i
         "e => parseFloat(getComputedStyle(e).fontSize)")
     assert size_px >= 15
     # the readouts (spacing, dead units, within 1 cm) are in the window, not below the fold
-    for text in ("Waypoint spacing variation (CV)", "Dead units, winning no path sample "
-                 "(neurons)", "Waypoint neurons within 1 cm of the path (%)"):
+    for key in ("waypoint_spacing_cv", "dead_units", "neurons_within_1cm_fraction"):
+        text = metrics.metric(key).text  # the label and unit the readouts show
         row = page.get_by_text(text).first.bounding_box()
         assert row is not None and row["y"] + row["height"] <= height, text
     # a slider's number box shows its whole value: 20000 fits (its text is not scrolled)
