@@ -1292,7 +1292,7 @@ def test_the_learned_paths_coverage_is_said_in_words(tab: Tab) -> None:
     assert f"| {cv.text} | {cv.number(m['waypoint_spacing_cv'])} |" in info
     dead = metrics.metric("dead_units")
     assert f"| {dead.text} | {m['dead_units']:.0f} |" in info
-    assert "evenly spaced path samples (100 neurons)" in info
+    assert "best match for no part of the path (of 100 neurons" in info
     press(tab.panels.learning.reset)
     assert tab.panels.learning.trajectory_info.content == ""
 

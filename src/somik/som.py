@@ -236,8 +236,9 @@ class SomEngine:
         rng: random generator for the initial angles and the path samples; default
             ``numpy.random.default_rng(learning.seed)``. It is advanced by the engine.
         eval_samples: K, evenly spaced path samples on which the metrics are measured; default
-            :func:`eval_samples_for` the lattice (at least 4 per neuron, so that a dead unit,
-            a neuron that wins none of them, means a neuron the path does not use).
+            :func:`eval_samples_for` the lattice (at least 4 per neuron); the path's shares
+            (and so the dead units, neurons winning no part of the path) are refined between
+            them exactly (:mod:`somik.shares`).
         history_every: iterations between two rows of the metrics history; default
             :func:`history_every_for` the lattice (every 500 up to 20 x 20).
         model: the arm model (the caller's :meth:`somik.arms.ArmSetup.model`, worked out once

@@ -23,7 +23,6 @@ from somik.config import (
 from somik.experiment import Changed
 from somik.readout_methods import READOUT_METHODS, describe_text
 from somik.schedule import PRESETS, preset_name
-from somik.som import eval_samples_for
 
 from ..view import Shown
 from ..widgets import (
@@ -90,9 +89,9 @@ def trajectory_info(trajectory: Any, neurons: int) -> str:
     table = metrics.markdown(metrics.READOUTS, trajectory.metrics, "Learned path")
     if "dead_units" not in trajectory.metrics:
         return table
-    return (f"{table}\n\nA dead unit wins none of {eval_samples_for(neurons)} evenly spaced path "
-            f"samples ({neurons} neurons): a count that means something only with more samples "
-            "than neurons, as here.")
+    return (f"{table}\n\nA dead unit is a neuron that is the best match for no part of the path "
+            f"(of {neurons} neurons; the path split exactly between neighbouring winners, so "
+            "the count does not depend on how finely the path is sampled).")
 
 
 class LearningTab:
