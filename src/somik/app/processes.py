@@ -59,6 +59,7 @@ from .address import (
     port_taken,
     shown_url,
 )
+from .lecture_hub import LectureHub, lecture_links, new_secret, print_links
 from .place import Place
 from .relay import RelayTimes, first_bytes, relay
 
@@ -107,17 +108,20 @@ class WorkerPool:
         checks: How a hung worker is told (:mod:`~somik.app.health`).
         idle: When a connection that carries nothing is closed (:mod:`~somik.app.relay`).
         address: The host:port the listening process serves on (each worker's tabs show it).
+        lecture: The lecturer's secret and the lecture hub's port (``--lecture``), given to
+            every worker.
     """
 
     def __init__(
         self, config: SomikConfig, count: int, times: WorkerTimes | None = None,
         on_line: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
         checks: health.HealthTimes | None = None, idle: RelayTimes | None = None,
-        address: str = "",
+        address: str = "", lecture: tuple[str, int] | None = None,
     ) -> None:
         self.config = config
         self.address = address
         """The host:port the listening process serves on (each worker's tabs show it)."""
+        self.lecture = lecture
         self.times = times or WorkerTimes()
         self.checks = checks or health.HealthTimes()
         self.idle = idle or RelayTimes()
@@ -185,7 +189,9 @@ class WorkerPool:
             return
         replacing = worker.process is not None
         toml = dumps_config(self.config).encode()  # the configuration's own text form
-        payload = _header(len(self.workers), len(toml), worker.index + 1, self.address) + toml
+        lecture = "" if self.lecture is None else " {} {}".format(*self.lecture)
+        head = _header(len(self.workers), len(toml), worker.index + 1, self.address)
+        payload = head.rstrip(b"\n") + lecture.encode() + b"\n" + toml
         process = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "somik.app.processes", env=_worker_environment(),
             stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
@@ -334,8 +340,12 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(sig, stop.set)
+    hub, lecture = None, None
+    if serve.lecture:  # the secret goes to the workers by their pipes, never to a log
+        hub = LectureHub(lambda line: print(line, file=sys.stderr, flush=True))
+        lecture = new_secret(), await hub.start()
     pool = WorkerPool(config, count, address=Place.of(serve.host, listener.getsockname()[1])
-                      .address)
+                      .address, lecture=lecture)
     try:
         starting = loop.create_task(pool.start())
         stopped = loop.create_task(stop.wait())
@@ -347,8 +357,10 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
         starting.result()  # a worker's reason it could not start
         async with await asyncio.start_server(pool.handle, sock=listener):
             cores = usable_cores()
-            announce(shown_url(serve.host, listener.getsockname()[1]), serve.host,
-                     f"{count} worker processes on {cores} cores; ")
+            url = shown_url(serve.host, listener.getsockname()[1])
+            announce(url, serve.host, f"{count} worker processes on {cores} cores; ")
+            if lecture is not None:
+                print_links(*lecture_links(url, lecture[0]))
             if count > cores:
                 print(f"somik: warning: {count} workers share {cores} cores: no faster than "
                       f"{cores}", flush=True)
@@ -360,6 +372,8 @@ async def _listen(config: SomikConfig, serve: ServeConfig) -> None:
                 raise SomikError(pool.given_up.result())
     finally:
         await pool.close()
+        if hub is not None:
+            await hub.close()
         listener.close()
 
 
@@ -377,7 +391,7 @@ def serve(config: SomikConfig, listen: ServeConfig | None = None) -> None:
     if listen.worker_count == 1:
         from .server import serve_here
 
-        serve_here(config, listen.host, listen.port)
+        serve_here(config, listen.host, listen.port, lecture=listen.lecture)
     else:
         serve_workers(config, listen)
 
@@ -416,8 +430,11 @@ def run_worker() -> int:
     config = loads_config(sys.stdin.buffer.read(size).decode())
     index, address = (int(head[2]), head[3]) if len(head) >= 4 else (0, "")
 
+    from .lecture import LectureSettings
     from .options import StreamOptions
     from .server import App
+
+    lecture = LectureSettings(head[4], int(head[5])) if len(head) >= 6 else None
 
     defaults = StreamOptions()
     options = dataclasses.replace(
@@ -435,7 +452,8 @@ def run_worker() -> int:
     try:
         try:
             place = Place(address, index, count) if address else None
-            app = App(config, host="127.0.0.1", port=0, options=options, place=place)
+            app = App(config, host="127.0.0.1", port=0, options=options, place=place,
+                      lecture=lecture)
         except SomikError as exc:
             report.write(f"error {one_line(str(exc))}\n")
             report.flush()

@@ -24,6 +24,8 @@ from somik.errors import ConfigError, one_line
 
 from .address import announce, check_host, check_port, shown_url
 from .budget import FrameBudget
+from .lecture import Lecture, LectureSettings
+from .lecture_hub import lecture_links, new_secret, print_links
 from .options import StreamOptions
 from .place import Place
 from .session import Session
@@ -249,6 +251,8 @@ class App:
         options: How sessions stream (default :class:`~somik.app.session.StreamOptions`).
         uploads: Bounds of the unfinished uploads held (default :class:`UploadLimits`).
         place: Where its tabs run, shown in each (default: this host and port, no worker).
+        lecture: Serve a lecture (``somik serve --lecture``: :mod:`somik.app.lecture`); None,
+            every tab is a session of its own.
 
     Raises:
         UrdfError: the arm's URDF cannot be read.
@@ -264,6 +268,7 @@ class App:
         options: StreamOptions | None = None,
         uploads: UploadLimits | None = None,
         place: Place | None = None,
+        lecture: LectureSettings | None = None,
     ) -> None:
         check_host(host)
         check_port(host, port)
@@ -298,6 +303,9 @@ class App:
         """Where its tabs run (each tab shows it)."""
         self.warm_up = WarmUp(self.arm)
         """The kernels compiling in the background (the URL is already served)."""
+        self.lecture = None if lecture is None else Lecture(self.server, lecture,
+                                                            self._new_session)
+        """The lecture this server takes part in (``somik serve --lecture``), if any."""
 
     @property
     def port(self) -> int:
@@ -315,17 +323,17 @@ class App:
         quiet.enter_context(client._websock_connection.get_message_buffer()
                             .sanctioned_dead_writes())
         try:
-            # the tab receives the session's widgets once all of them handle events (a click
-            # sent the moment its button arrived could reach the session before it was built)
-            with client.atomic():
-                session = Session(client, self.arm, self.options, self.budget)
-                self.place.show(client)
+            session = (self._new_session(client) if self.lecture is None
+                       else self.lecture.connect(client))
         except Exception as exc:  # a bug: say so in the tab instead of leaving it blank
             quiet.close()
             traceback.print_exc()
             client.add_notification(
                 "somik could not start this session", f"{type(exc).__name__}: {exc}", color="red"
             )
+            return
+        if session is None:  # a follower of the lecture: no session of its own
+            quiet.close()
             return
         with self._lock:
             self.sessions[client.client_id] = session
@@ -343,6 +351,14 @@ class App:
             session.close()
         finally:
             quiet.close()
+
+    def _new_session(self, client: viser.ClientHandle) -> Session:
+        # the tab receives the session's widgets once all of them handle events (a click
+        # sent the moment its button arrived could reach the session before it was built)
+        with client.atomic():
+            session = Session(client, self.arm, self.options, self.budget)
+            self.place.show(client)
+            return session
 
     def _rejected(self, client_id: int, message: Any, exc: Exception) -> None:
         """A handler failed on a message from tab ``client_id``: one line in the log; a widget
@@ -381,6 +397,8 @@ class App:
             session = self.sessions.pop(client.client_id, None)
             quiet = self._quiet.pop(client.client_id, contextlib.ExitStack())
         self.uploads.forget(client.client_id)
+        if self.lecture is not None:
+            self.lecture.disconnect(client.client_id)
         if session is not None:
             session.closed = True
             threading.Thread(target=self._close, args=(session, quiet), name="somik-close",
@@ -409,11 +427,17 @@ class App:
         self.rejects.remove()
 
 
-def serve_here(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080) -> None:
+def serve_here(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080,
+               lecture: bool = False) -> None:
     """The browser app in this process, every session in it, until interrupted (Ctrl-C)
-    (``somik serve --workers 1``; :func:`somik.app.processes.serve` decides)."""
-    app = App(config, host=host, port=port, verbose=False)
+    (``somik serve --workers 1``; :func:`somik.app.processes.serve` decides); with
+    ``lecture``, a lecture (its two links printed)."""
+    secret = new_secret() if lecture else None
+    app = App(config, host=host, port=port, verbose=False,
+              lecture=None if secret is None else LectureSettings(secret))
     announce(app.url, host, "one process; ")
+    if secret is not None:
+        print_links(*lecture_links(app.url, secret))
     try:
         while True:
             time.sleep(3600)

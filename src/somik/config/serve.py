@@ -37,6 +37,10 @@ class ServeConfig:
     """Processes that run the tabs (none: one per core this process may use). Each tab stays on
     one of them; 1 runs every tab in the listening process itself. More than the cores is
     allowed, up to four per core, but no faster."""
+    lecture: bool = False
+    """Serve a lecture: print two links, the lecturer's (it holds a secret: only a tab opened
+    with it leads) and the class's (each tab opened with it shows the lecturer's screen live,
+    read-only, and can stop following to explore from where the lecture is)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
