@@ -118,6 +118,12 @@ class Follower:
         """Times the follower fell ``max_behind`` frames behind and started again."""
         self.task: asyncio.Task[None] | None = None
 
+    @property
+    def behind(self) -> int:
+        """Frames queued since the follower (re)started and not yet taken (at most
+        ``max_behind``)."""
+        return self._live
+
     def start_from(self, frames: list[bytes]) -> None:
         self.queue = deque((f, False) for f in frames)
         self._live = 0
@@ -303,7 +309,7 @@ class Publisher:
         self.feed = feed
         self.state = state
         self.state_s = state_s
-        self.epoch = int(time.time() * 10) & 0xFFFFFFFF
+        self.epoch = time.time_ns() // 1_000_000 & 0xFFFFFFFF  # ms: later tabs, larger
         self.seq = 0
         self._lock = threading.Lock()
         self._kept = AsyncMessageBuffer(feed.loop, persistent_messages=True)
@@ -316,6 +322,7 @@ class Publisher:
         self._snapshot_bytes = 0
         self._state_at = -1e9
         self._state: bytes | None = None
+        self._state_later = False
         self._zstd = zstandard.ZstdCompressor(level=1)
         self.frames = 0
         """Frames encoded (each once, whatever the number of followers)."""
@@ -371,13 +378,27 @@ class Publisher:
         self._delta_bytes += len(data)
         if self._delta_bytes > max(2 * self._snapshot_bytes, 1 << 20):
             self.snapshot_soon()  # a joining follower's catch-up stays short
+        self._publish_state()
+
+    def _publish_state(self) -> None:
+        """A state frame if the lecture's configuration or iteration changed, at most every
+        ``state_s`` (the last change of a burst is published ``state_s`` after it)."""
         now = time.perf_counter()
-        if now - self._state_at >= self.state_s:
-            self._state_at = now
-            state = self.state()
-            if state != self._state:
-                self._state = state
-                self.feed.publish(STATE, self.epoch, seq, state)
+        wait = self._state_at + self.state_s - now
+        if wait > 0:
+            if not self._state_later:
+                self._state_later = True
+                self.feed.loop.call_later(wait, self._state_due)
+            return
+        self._state_at = now
+        state = self.state()
+        if state != self._state and not self.closed:
+            self._state = state
+            self.feed.publish(STATE, self.epoch, self.seq, state)
+
+    def _state_due(self) -> None:
+        self._state_later = False
+        self._publish_state()
 
     def snapshot_soon(self) -> None:
         """Encode the whole lecture as a snapshot (on the loop)."""

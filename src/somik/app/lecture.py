@@ -26,6 +26,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import json
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -64,6 +65,32 @@ class LectureSettings:
     hub_port: int | None = None
     """The port of the hub in the listening process (None: this server holds the whole
     lecture: one process)."""
+
+
+class SecretFilter(logging.Filter):
+    """Takes the lecturer's secret out of every record of the loggers that could hold it (the
+    websockets server's debug log shows each request's path, the lecturer's with it)."""
+
+    LOGGERS = ("websockets", "websockets.server", "websockets.protocol", "asyncio",
+               "somik.server")
+
+    def __init__(self, secret: str) -> None:
+        super().__init__()
+        self.secret = secret
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if self.secret in text:
+            record.msg, record.args = text.replace(self.secret, "(the lecturer's secret)"), None
+        return True
+
+    def install(self) -> None:
+        for name in self.LOGGERS:
+            logging.getLogger(name).addFilter(self)
+
+    def remove(self) -> None:
+        for name in self.LOGGERS:
+            logging.getLogger(name).removeFilter(self)
 
 
 def websocket_path(client: viser.ClientHandle) -> str:
@@ -141,8 +168,14 @@ class Lecture:
         """The lecturer's session here, its publisher, and its "N follow" line."""
         self.clients: dict[int, viser.ClientHandle] = {}
         """The followers' tabs here."""
+        self.secret_filter = SecretFilter(settings.secret)
+        self.secret_filter.install()
         if settings.hub_port is not None:
             asyncio.run_coroutine_threadsafe(self.feed.link(settings.hub_port), self.loop)
+
+    def close(self) -> None:
+        """The server stops."""
+        self.secret_filter.remove()
 
     def connect(self, client: viser.ClientHandle) -> Session | None:
         """Start the tab ``client`` as its address says: its session, or None (a follower)."""

@@ -425,6 +425,8 @@ class App:
             self._close(session, quiet)
         self.server.stop()
         self.rejects.remove()
+        if self.lecture is not None:
+            self.lecture.close()
 
 
 def serve_here(config: SomikConfig, host: str = "127.0.0.1", port: int = 8080,
