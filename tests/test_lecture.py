@@ -224,8 +224,9 @@ def test_the_secret_is_in_no_log(app: App, caplog) -> None:
     wrong = follower_tab(app, f"/lecture/{SECRET}x")
     lecturer.close()
     wrong.close()
-    assert caplog.records  # the websockets server's debug log, with each request's path
-    assert not any(SECRET in r.getMessage() for r in caplog.records)
+    server = [r for r in caplog.records if r.name != "websockets.client"]  # not the probes'
+    assert any("GET /lecture/" in r.getMessage() for r in server)  # each request's path
+    assert not any(SECRET in r.getMessage() for r in server)
 
 
 @pytest.mark.slow

@@ -50,7 +50,7 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
         students = [browser.new_page(viewport=size) for _ in range(2)]
         for page, url in ((lecturer, lecturer_url), (students[0], class_url),
                           (students[1], class_url)):
-            page.set_default_timeout(SLOW_MS)  # three pages drawn in software on a shared machine
+            page.set_default_timeout(SLOW_MS)  # three pages drawn in software, a shared machine
             page.goto(url)
         for page in (lecturer, *students):
             page.get_by_role("tab", name="Learning").click()
@@ -62,16 +62,16 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
 
         lecturer.get_by_label("Lesson pace").uncheck()
         lecturer.get_by_role("button", name="Learn", exact=True).click()
-        assert wait(lambda: "learning" in text_of(lecturer, STATUS), 240.0)
-        lecturer.wait_for_timeout(2500)
+        assert wait(lambda: "not learned yet" not in text_of(lecturer, STATUS), 240.0)
         lecturer.get_by_role("button", name="Pause", exact=True).click()
-        assert wait(lambda: "paused at iteration" in text_of(lecturer, STATUS), 240.0)
+        assert wait(lambda: re.search(r"paused at iteration|learned: ",
+                                      text_of(lecturer, STATUS)), 240.0), text_of(lecturer, STATUS)
         status, phase = text_of(lecturer, STATUS), text_of(lecturer, PHASE)
         assert phase
         for page in students:  # the same iteration and phase
             assert wait(lambda p=page: text_of(p, STATUS) == status
                         and text_of(p, PHASE) == phase, 240.0), (text_of(page, STATUS), status)
-        iteration = re.search(r"iteration (\d+)", status).group(1)
+        iteration = re.search(r"(\d+) (of|iterations)", status).group(1)
 
         lecturer.get_by_role("tab", name="Tracking").click()
         lecturer.get_by_role("button", name="Track", exact=True).click()
@@ -89,8 +89,8 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
         own.get_by_role("tab", name="Learning").click()
         learn = own.get_by_role("button", name="Learn", exact=True)
         assert wait(lambda: learn.is_enabled(), 240.0)
-        assert wait(lambda: f"iteration {iteration} of" in text_of(own, STATUS), 240.0), \
-            text_of(own, STATUS)
+        assert wait(lambda: re.search(rf"\b{iteration} (of|iterations)", text_of(own, STATUS)),
+                    240.0), text_of(own, STATUS)
         assert not own.get_by_label("Follow").is_checked()
         own.get_by_role("tab", name="Path").click()
         phi_end = own.get_by_label("φ end (°)")

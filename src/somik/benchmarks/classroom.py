@@ -57,7 +57,7 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def _cpu_s(pid: int) -> float:
+def cpu_s(pid: int) -> float:
     """CPU time (user + system) process ``pid`` and its children (a server's workers) have
     used, s."""
     server = psutil.Process(pid)
@@ -69,7 +69,7 @@ def _cpu_s(pid: int) -> float:
     return total
 
 
-def _load() -> str:
+def load_text() -> str:
     return "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
@@ -96,11 +96,13 @@ class Served:
 @contextmanager
 def served(
     core: int | None = None, env: dict[str, str] | None = None, workers: int | None = None,
+    options: tuple[str, ...] = (),
 ) -> Iterator[Served]:
     """``somik serve`` as its own process (pinned to ``core`` if given, with ``env`` added to
-    this process's environment, ``--workers`` if given), once its page is served."""
+    this process's environment, ``--workers`` if given, and ``options``), once its page is
+    served."""
     port = _free_port()
-    command = [sys.executable, "-m", "somik", "serve", "--port", str(port)]
+    command = [sys.executable, "-m", "somik", "serve", "--port", str(port), *options]
     if workers is not None:
         command += ["--workers", str(workers)]
     if core is not None:
@@ -138,9 +140,9 @@ def _warm(url: str, pid: int) -> None:
         probe.close()
     deadline = time.perf_counter() + 60.0
     while time.perf_counter() < deadline:
-        cpu0 = _cpu_s(pid)
+        cpu0 = cpu_s(pid)
         time.sleep(0.5)
-        if _cpu_s(pid) - cpu0 < 0.05:
+        if cpu_s(pid) - cpu0 < 0.05:
             break
 
 
@@ -148,11 +150,11 @@ def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], flo
     """Frames/s each of ``n`` learning tabs receives (the tabs in a process of their own,
     :func:`somik.benchmarks.load.learning_tabs`), the server's cores used meanwhile and the
     tabs' own."""
-    cpu0, t0 = _cpu_s(pid), time.perf_counter()
+    cpu0, t0 = cpu_s(pid), time.perf_counter()
     tabs = load.learning_tabs(url, n, seconds)
     # the server's processor time over the whole call: the tabs' set-up and settling too,
     # so its share of the measured seconds (the streaming is steady) is taken
-    cores = (_cpu_s(pid) - cpu0) / (time.perf_counter() - t0)
+    cores = (cpu_s(pid) - cpu0) / (time.perf_counter() - t0)
     time.sleep(1.0)  # the closed tabs' sessions end
     return tabs.rates, cores, tabs.cores
 
@@ -170,7 +172,7 @@ def many_tabs(
                else "one process, --workers 1")
         key = "" if workers is None else f"_workers_{workers}"
         print(f"tabs learning at once on one somik serve ({how}; 10x10, 10 iterations a "
-              f"frame; {_load()})")  # fmt: skip
+              f"frame; {load_text()})")  # fmt: skip
         print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used  "
               "tabs' cores (their own process)")  # fmt: skip
         out[f"workers{key}"] = float(server.workers)
@@ -199,7 +201,7 @@ def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
     if others:
         os.sched_setaffinity(0, others)  # the tabs off the server's core
     print(f"somik serve pinned to core 0 (taskset -c 0; tabs on cores {sorted(others) or [0]};"
-          f" {_load()})")  # fmt: skip
+          f" {load_text()})")  # fmt: skip
     print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used")
     held = 0
     try:
@@ -255,7 +257,7 @@ def big_lattice(seconds: float) -> dict[str, float]:
                   f"{out[f'big_lattice_kb_per_frame_{key}']:4.0f} kB a frame, "
                   f"{out[f'big_lattice_metrics_per_s_{key}']:4.1f} metric measurements/s "
                   f"for drawn frames, {out[f'big_lattice_all_metrics_per_s_{key}']:4.1f} in all "
-                  f"(compact frame: {session.scene.compact}; {_load()})", flush=True)
+                  f"(compact frame: {session.scene.compact}; {load_text()})", flush=True)
         print(f"(target: >= 25 frames/s; metrics at most {session.options.metrics_rate_hz:g}/s)")
         probe.close()
     finally:
@@ -271,6 +273,9 @@ def run(quick: bool = False) -> dict[str, float]:
     if out["workers"] > 1:
         out.update(many_tabs(counts, seconds, workers=1))  # every session in one process
     out.update(big_lattice(seconds))
+    from somik.benchmarks import follow  # the lecture (somik serve --lecture)
+
+    out.update(follow.lecture(seconds, followers=10 if quick else 40))
     if not quick:
         out.update(one_core(seconds))
     return out
