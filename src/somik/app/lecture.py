@@ -40,6 +40,7 @@ from somik.experiment import Changed, Experiment
 
 from .broadcast import Feed, Publisher
 from .lecture_hub import LECTURE_PATH, OWN_PATH
+from .logs import LoggerFilter
 from .session import Session
 
 TO_OWN = ("(() => { const u = new URL(location.href); u.searchParams.set('websocket', "
@@ -67,7 +68,7 @@ class LectureSettings:
     lecture: one process)."""
 
 
-class SecretFilter(logging.Filter):
+class SecretFilter(LoggerFilter):
     """Takes the lecturer's secret out of every record of the loggers that could hold it (the
     websockets server's debug log shows each request's path, the lecturer's with it)."""
 
@@ -83,14 +84,6 @@ class SecretFilter(logging.Filter):
         if self.secret in text:
             record.msg, record.args = text.replace(self.secret, "(the lecturer's secret)"), None
         return True
-
-    def install(self) -> None:
-        for name in self.LOGGERS:
-            logging.getLogger(name).addFilter(self)
-
-    def remove(self) -> None:
-        for name in self.LOGGERS:
-            logging.getLogger(name).removeFilter(self)
 
 
 def websocket_path(client: viser.ClientHandle) -> str:

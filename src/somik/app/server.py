@@ -26,6 +26,7 @@ from .address import announce, check_host, check_port, shown_url
 from .budget import FrameBudget
 from .lecture import Lecture, LectureSettings
 from .lecture_hub import lecture_links, new_secret, print_links
+from .logs import LoggerFilter
 from .options import StreamOptions
 from .place import Place
 from .session import Session
@@ -139,7 +140,7 @@ class UploadGuard:
             self._tabs.pop(client_id, None)
 
 
-class RejectLog(logging.Filter):
+class RejectLog(LoggerFilter):
     """The server's log of what tabs send that cannot be used: one line per rejected message
     (a frame that is not a viser message, a widget value of the wrong type), at most one a
     second per kind of failure, with the count of those held back; never a traceback.
@@ -179,14 +180,6 @@ class RejectLog(logging.Filter):
         line = self._line(what, exc)
         if line is not None:
             self.log.warning(line)
-
-    def install(self) -> None:
-        for name in self.LOGGERS:
-            logging.getLogger(name).addFilter(self)
-
-    def remove(self) -> None:
-        for name in self.LOGGERS:
-            logging.getLogger(name).removeFilter(self)
 
 
 def malformed(message: Any, widgets: Any = None) -> str | None:
