@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from urllib.parse import unquote
 
 import pytest
 from pages import wait
@@ -85,7 +86,7 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
 
         own = students[1]  # unfollows: a session of its own from the lecture's lattice
         own.get_by_label("Follow").click()  # the page loads again: no checked state to wait for
-        assert wait(lambda: "/own" in own.url, 240.0), own.url
+        assert wait(lambda: unquote(own.url).endswith("/own"), 240.0), own.url
         own.get_by_role("tab", name="Learning").click()
         learn = own.get_by_role("button", name="Learn", exact=True)
         assert wait(lambda: learn.is_enabled(), 240.0)
