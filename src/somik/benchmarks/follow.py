@@ -105,13 +105,17 @@ def _browser_tabs(url: str, n: int) -> Iterator[list[list[float]]]:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=[
             "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"])
         arrivals: list[list[float]] = []
+        pages = []
         for _ in range(n):
             page = browser.new_page(viewport={"width": 800, "height": 560})
+            pages.append(page)
             times: list[float] = []
             page.on("websocket", lambda ws, t=times: ws.on(
                 "framereceived", lambda _: t.append(time.perf_counter())))
             page.goto(url, timeout=240_000)
             arrivals.append(times)
+        for page in pages:
+            page.get_by_label("Follow").wait_for(timeout=240_000)  # drawn, following
         try:
             yield arrivals
         finally:
@@ -119,13 +123,15 @@ def _browser_tabs(url: str, n: int) -> Iterator[list[list[float]]]:
 
 
 def _rates(lecturer: Probe, followers: list[Counter], pages: list[list[float]], pid: int,
-           seconds: float) -> tuple[float, list[float], float]:
+           seconds: float) -> tuple[float, list[float], list[float], float]:
+    """The lecturer's frames/s, each headless follower's, each Chromium tab's, and the server's
+    cores used, over ``seconds``."""
     t0, cpu0 = time.perf_counter(), cpu_s(pid)
     time.sleep(seconds)
     wall = time.perf_counter() - t0
     rates = [f.count(t0) / wall for f in followers]
-    rates += [sum(1 for t in times if t > t0) / wall for times in pages]
-    return lecturer.count(FRAMES, t0) / wall, rates, (cpu_s(pid) - cpu0) / wall
+    shown = [sum(1 for t in times if t > t0) / wall for times in pages]
+    return lecturer.count(FRAMES, t0) / wall, rates, shown, (cpu_s(pid) - cpu0) / wall
 
 
 def lecture(seconds: float, followers: int = 40, browsers: int = 2) -> dict[str, float]:
@@ -154,22 +160,26 @@ def lecture(seconds: float, followers: int = 40, browsers: int = 2) -> dict[str,
                 print(f"a lecture on somik serve --lecture ({how}; the lecturer learning 10x10 "
                       f"at 10 iterations a frame; {followers} followers, {len(pages)} of them "
                       f"Chromium tabs; {load_text()})")  # fmt: skip
-                print("                      lecturer  followers (slowest, median)  "
-                      "server cores used")  # fmt: skip
+                print("                      lecturer  headless followers (slowest, median)  "
+                      "Chromium tabs (each)  server cores used")  # fmt: skip
                 stalled = None
                 for label in ("all reading", "one more stalled"):
                     if label == "one more stalled":
                         stalled = _tab(server.url, receive_buffer=4096)  # never read
                         time.sleep(1.0)
-                    rate, rates, cores = _rates(lecturer, tabs, pages, server.pid, seconds)
+                    rate, rates, shown, cores = _rates(lecturer, tabs, pages, server.pid,
+                                                       seconds)
                     key = "" if stalled is None else "_one_stalled"
                     out[f"lecture_lecturer_frames_per_s{key}"] = rate
                     out[f"lecture_follower_frames_per_s_min{key}"] = min(rates)
                     out[f"lecture_follower_frames_per_s_median{key}"] = statistics.median(rates)
+                    for i, r in enumerate(shown):
+                        out[f"lecture_chromium_tab_{i + 1}_frames_per_s{key}"] = r
                     out[f"lecture_server_cores{key}"] = cores
+                    tabs_text = " ".join(f"{r:5.1f}" for r in shown) or "  -"
                     print(f"{label:20s}  {rate:8.1f}  {min(rates):10.1f} "
-                          f"{statistics.median(rates):10.1f}             {cores:6.2f}  "
-                          f"({load_text()})", flush=True)  # fmt: skip
+                          f"{statistics.median(rates):10.1f}                    {tabs_text:20s}"
+                          f"  {cores:6.2f}  ({load_text()})", flush=True)  # fmt: skip
                 if stalled is not None:
                     stalled.close()
                 out["lecture_followers"] = float(followers)
