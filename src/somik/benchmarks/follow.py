@@ -7,8 +7,9 @@ lattice) and presses Learn; the followers open the class's link. Most followers 
 websocket clients that count the lattice frames they receive (:class:`Counter`: each frame
 decompressed and its messages read, not drawn); up to ``browsers`` of them are real Chromium
 tabs (when /usr/bin/chromium and Playwright are here), which draw every frame in software on
-this machine's cores and count the websocket frames they receive. Measured, over the same
-seconds:
+this machine's cores, as a class's laptops would on theirs; their frames are not counted
+(viser's client opens its websocket in a Web Worker, whose frames Playwright does not report),
+only their load. Measured, over the same seconds:
 
 - the lecturer's frames/s and each follower's (slowest and median), the server's cores used;
 - the same with one more follower that never reads (its socket's receive buffer 4 kB): the
@@ -91,9 +92,9 @@ class Counter:
 
 
 @contextlib.contextmanager
-def _browser_tabs(url: str, n: int) -> Iterator[list[list[float]]]:
-    """``n`` real Chromium tabs on ``url``: the arrival times of the websocket frames each
-    receives (none if Chromium or Playwright is not here)."""
+def _browser_tabs(url: str, n: int) -> Iterator[list[Any]]:
+    """``n`` real Chromium tabs on ``url``, each once it follows (none if Chromium or
+    Playwright is not here)."""
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
@@ -104,34 +105,28 @@ def _browser_tabs(url: str, n: int) -> Iterator[list[list[float]]]:
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=[
             "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"])
-        arrivals: list[list[float]] = []
         pages = []
         for _ in range(n):
             page = browser.new_page(viewport={"width": 800, "height": 560})
-            pages.append(page)
-            times: list[float] = []
-            page.on("websocket", lambda ws, t=times: ws.on(
-                "framereceived", lambda _: t.append(time.perf_counter())))
             page.goto(url, timeout=240_000)
-            arrivals.append(times)
+            pages.append(page)
         for page in pages:
             page.get_by_label("Follow").wait_for(timeout=240_000)  # drawn, following
         try:
-            yield arrivals
+            yield pages
         finally:
             browser.close()
 
 
-def _rates(lecturer: Probe, followers: list[Counter], pages: list[list[float]], pid: int,
-           seconds: float) -> tuple[float, list[float], list[float], float]:
-    """The lecturer's frames/s, each headless follower's, each Chromium tab's, and the server's
-    cores used, over ``seconds``."""
+def _rates(lecturer: Probe, followers: list[Counter], pid: int,
+           seconds: float) -> tuple[float, list[float], float]:
+    """The lecturer's frames/s, each headless follower's, and the server's cores used, over
+    ``seconds``."""
     t0, cpu0 = time.perf_counter(), cpu_s(pid)
     time.sleep(seconds)
     wall = time.perf_counter() - t0
     rates = [f.count(t0) / wall for f in followers]
-    shown = [sum(1 for t in times if t > t0) / wall for times in pages]
-    return lecturer.count(FRAMES, t0) / wall, rates, shown, (cpu_s(pid) - cpu0) / wall
+    return lecturer.count(FRAMES, t0) / wall, rates, (cpu_s(pid) - cpu0) / wall
 
 
 def lecture(seconds: float, followers: int = 40, browsers: int = 2) -> dict[str, float]:
@@ -159,27 +154,23 @@ def lecture(seconds: float, followers: int = 40, browsers: int = 2) -> dict[str,
                 how = f"{server.workers} worker processes" if server.workers > 1 else "one process"
                 print(f"a lecture on somik serve --lecture ({how}; the lecturer learning 10x10 "
                       f"at 10 iterations a frame; {followers} followers, {len(pages)} of them "
-                      f"Chromium tabs; {load_text()})")  # fmt: skip
+                      f"Chromium tabs, drawn, not counted; {load_text()})")  # fmt: skip
                 print("                      lecturer  headless followers (slowest, median)  "
-                      "Chromium tabs (each)  server cores used")  # fmt: skip
+                      "server cores used")  # fmt: skip
                 stalled = None
                 for label in ("all reading", "one more stalled"):
                     if label == "one more stalled":
                         stalled = _tab(server.url, receive_buffer=4096)  # never read
                         time.sleep(1.0)
-                    rate, rates, shown, cores = _rates(lecturer, tabs, pages, server.pid,
-                                                       seconds)
+                    rate, rates, cores = _rates(lecturer, tabs, server.pid, seconds)
                     key = "" if stalled is None else "_one_stalled"
                     out[f"lecture_lecturer_frames_per_s{key}"] = rate
                     out[f"lecture_follower_frames_per_s_min{key}"] = min(rates)
                     out[f"lecture_follower_frames_per_s_median{key}"] = statistics.median(rates)
-                    for i, r in enumerate(shown):
-                        out[f"lecture_chromium_tab_{i + 1}_frames_per_s{key}"] = r
                     out[f"lecture_server_cores{key}"] = cores
-                    tabs_text = " ".join(f"{r:5.1f}" for r in shown) or "  -"
                     print(f"{label:20s}  {rate:8.1f}  {min(rates):10.1f} "
-                          f"{statistics.median(rates):10.1f}                    {tabs_text:20s}"
-                          f"  {cores:6.2f}  ({load_text()})", flush=True)  # fmt: skip
+                          f"{statistics.median(rates):10.1f}                    {cores:6.2f}  "
+                          f"({load_text()})", flush=True)  # fmt: skip
                 if stalled is not None:
                     stalled.close()
                 out["lecture_followers"] = float(followers)
