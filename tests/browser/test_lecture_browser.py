@@ -85,7 +85,9 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
         students[0].screenshot(path=str(shot_dir / "lecture-follower.png"))
 
         own = students[1]  # unfollows: a session of its own from the lecture's lattice
-        own.get_by_label("Follow").click()  # the page loads again: no checked state to wait for
+        # one click from the page itself: Playwright would retry a click whose page went away,
+        # on the new page's Follow box (which follows again)
+        own.get_by_label("Follow").evaluate("box => box.click()")
         assert wait(lambda: unquote(own.url).endswith("/own"), 240.0), own.url
         own.get_by_role("tab", name="Learning").click()
         learn = own.get_by_role("button", name="Learn", exact=True)
