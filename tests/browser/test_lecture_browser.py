@@ -88,7 +88,8 @@ def test_a_class_follows_the_lecturer_and_one_student_goes_their_own_way(
         # one click from the page itself: Playwright would retry a click whose page went away,
         # on the new page's Follow box (which follows again)
         own.get_by_label("Follow").evaluate("box => box.click()")
-        assert wait(lambda: unquote(own.url).endswith("/own"), 240.0), own.url
+        # page.url is updated only while Playwright is called (a sleeping wait never sees it)
+        own.wait_for_url(lambda url: unquote(url).endswith("/own"), timeout=SLOW_MS)
         own.get_by_role("tab", name="Learning").click()
         learn = own.get_by_role("button", name="Learn", exact=True)
         assert wait(lambda: learn.is_enabled(), 240.0)
