@@ -1,6 +1,6 @@
-"""A somik study in ``optuna-dashboard`` (docs/deploy.md, "Watching a study"), in Chromium: the
-objective is named, and the study's user attributes say what a somik trial is, so the dashboard
-reads without somik. The screenshot is docs/deploy.md's picture
+"""A somik study in ``optuna-dashboard`` (docs/deploy.md, "Watching a study"), in Chromium: each
+objective of the study is named by its count, and the study's user attributes say what a somik
+trial is, so the dashboard reads without somik. The screenshot is docs/deploy.md's picture
 (``SOMIK_SCREENSHOT_DIR=assets`` makes ``assets/dashboard.png`` again).
 
 Without /usr/bin/chromium or optuna-dashboard (``pip install 'somik[dashboard]'``) the test is
@@ -52,9 +52,13 @@ def test_the_dashboard_shows_what_a_somik_trial_is(browser, shot_dir: Path, tmp_
         body = page.locator("body")
         assert wait(lambda: "somik trial" in body.inner_text(), 30.0)
         text = body.inner_text()
-        for words in ("learned on seeds 0", "somik scenario", "lattice 5 x 5", "somik objective"):
+        for words in ("learned seed by seed on up to 1 seed (0)", "somik scenario",
+                      "lattice 5 x 5", "somik objective", "waypoints: waypoint neurons within"):
             assert words in text, words
-        assert wait(lambda: page.get_by_text("waypoints", exact=True).count() > 0, 30.0)
+        for count in tune.OBJECTIVES["waypoints"]:  # each objective named by its count
+            label = tune.COUNTS[count].short
+            assert wait(lambda label=label: page.get_by_text(label, exact=True).count() > 0,
+                        30.0), label
         page.wait_for_timeout(1500)  # the plots' transitions
         shot = shot_dir / "dashboard.png"
         page.screenshot(path=str(shot), full_page=True)

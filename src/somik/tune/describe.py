@@ -30,12 +30,13 @@ def study_words(config: SomikConfig, tune: TuneConfig) -> dict[str, str]:
         searched += ", and the lattice choices " + ", ".join(OPTION_FIELDS)
     return {
         "somik trial": (
-            f"one learning schedule of the SOM, learned seed by seed on up to {len(seeds)} seeds "
-            f"({', '.join(map(str, seeds))}); each lattice read out with every neuron a "
-            "waypoint (and tracked under PD control for the tracking objective); its values "
-            "are the means over the seeds it was learned on of the counts in 'somik objective', "
-            "one per objective of the study; a trial pruned after a few seeds was worse than "
-            "the reference schedule (the first trial) by more than the noise and better on none"),
+            f"one learning schedule of the SOM, learned seed by seed on up to {len(seeds)} "
+            f"seed{'s' if len(seeds) > 1 else ''} ({', '.join(map(str, seeds))}); each lattice "
+            "read out with every neuron a waypoint (and tracked under PD control for the "
+            "tracking objective); its values are the means over the seeds it was learned on of "
+            "the counts in 'somik objective', one per objective of the study; a trial pruned "
+            "after a few seeds was worse than the reference schedule (the first trial) by more "
+            "than the noise and better on none"),
         "somik objective": f"{tune.objective}: {counts}",
         "somik parameters": searched + " (1, 1, 0, 1, 1 is the reference schedule itself)",
         "somik reference schedule": _phases(config),
