@@ -1,10 +1,12 @@
 """Searches across processes on a real PostgreSQL (docs/deploy.md, "Searches across machines"):
 a throw-away server of its own (:class:`services.Postgres`), then several ``somik tune``
-processes on one study through it, as separate machines would run them."""
+processes on one study through it, as separate machines would run them (each ``--jobs 1``: one
+process, one worker), and one ``--jobs 2`` run whose workers share the study. What a command
+reports (the Pareto front, each row's counts, the picked trial) is checked against what Optuna
+reads back from the database (``optuna.load_study``: ``front_of`` on it, ``best_trials``)."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import re
 import signal
@@ -12,6 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import optuna
@@ -20,15 +23,80 @@ import pytest
 from services import Postgres, postgres
 from somik import tune
 from somik.arms import ArmSetup
-from somik.config import LearningConfig, SomikConfig, dumps_config
+from somik.config import LearningConfig, SomikConfig, dumps_config, load_config
+from somik.schedule import load_schedule
 
 pytestmark = pytest.mark.slow
 
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
 SRC = str(Path(__file__).resolve().parents[1] / "src")
-BEST = re.compile(r"study '(?P<study>[^']+)' in .*?: (?P<trials>\d+) trials \((?P<mine>\d+) by "
-                  r"this process\); best: trial (?P<number>\d+), objective (?P<objective>\w+) = "
-                  r"(?P<value>\S+)")
+HEADER = re.compile(r"study '(?P<study>[^']+)' in (?P<where>\S+): (?P<judged>\d+) trials judged "
+                    r"on (?P<seeds>\d+) seeds, (?P<pruned>\d+) pruned early \((?P<mine>\d+) run "
+                    r"now by (?P<workers>\d+) workers? in \d+ s\)")
+ROW = re.compile(r"^\| (?:Table 1 \()?trial (?P<number>\d+)\)? \| (?P<cells>.*) \| "
+                 r"(?P<marks>[^|]*) \|$", re.MULTILINE)
+PICKED = re.compile(r"^--pick (?P<rule>\S+): trial (?P<number>\d+)$", re.MULTILINE)
+
+
+@dataclass(frozen=True)
+class Report:
+    """What one ``somik tune`` printed: its first line, the front's table and the pick."""
+
+    study: str
+    judged: int
+    pruned: int
+    mine: int
+    workers: int
+    columns: tuple[str, ...]
+    rows: dict[int, tuple[tuple[str, ...], str]]
+    picked: int | None
+
+    @property
+    def front(self) -> set[int]:
+        return {n for n, (_, marks) in self.rows.items() if "on the front" in marks}
+
+
+def reported(out: str) -> Report:
+    found = HEADER.search(out)
+    assert found is not None, out
+    table = out[out.index("Pareto front of"):].splitlines()
+    columns = tuple(c.strip() for c in table[2].strip("|").split("|"))[1:-1]
+    rows = {int(m["number"]): (tuple(c.strip() for c in m["cells"].split("|")), m["marks"])
+            for m in ROW.finditer(out)}
+    picked = PICKED.search(out)
+    assert (picked is None) == ("No point of the front qualifies for --pick" in out), out
+    return Report(found["study"], int(found["judged"]), int(found["pruned"]),
+                  int(found["mine"]), int(found["workers"]), columns, rows,
+                  None if picked is None else int(picked["number"]))
+
+
+def check_against_database(report: Report, study: optuna.Study, settings: tune.TuneConfig,
+                           rule: str = "ahead-of-table1") -> tune.Front:
+    """``report`` says what ``study``, read back from the database, holds: the same trials,
+    the same front (``front_of`` and Optuna's ``best_trials``), each shown row the trial's
+    stored values, the same pick; each front point's schedule what its parameters make."""
+    front = tune.front_of(study, TINY, settings)
+    assert front is not None
+    assert report.study == study.study_name
+    assert (report.judged, report.pruned) == (len(front.completed),
+                                              len(front.points) - len(front.completed))
+    assert report.columns == tuple(tune.COUNTS[c].label for c in settings.counts)
+    on_front = {p.number for p in front.front}
+    assert report.front == on_front and front.reference.number in report.rows
+    assert set(report.rows) == on_front | {front.reference.number}
+    best = study.best_trials  # Optuna's own Pareto front of the stored values
+    assert on_front <= {t.number for t in best}
+    front_values = {tuple(study.trials[n].values) for n in on_front}
+    assert {tuple(t.values) for t in best} == front_values  # the rest: ties of a front point
+    for number, (cells, _) in report.rows.items():
+        assert cells == tuple(f"{v:.3g}" for v in study.trials[number].values), number
+    for point in front.front:
+        trial = study.trials[point.number]
+        assert point.learning.schedule == tune.schedule_of(
+            trial.params, TINY.learning.schedule, TINY.learning.iterations)
+    pick = front.pick(rule)
+    assert report.picked == (None if pick is None else pick.number)
+    return front
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +112,12 @@ def tiny_config(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def tune_command(url: str, study: str, config: Path, *args: str) -> list[str]:
-    return [sys.executable, "-m", "somik", "tune", "--seeds", "1", "--config", str(config),
-            "--storage", url, "--study", study, *args]
+def tune_command(url: str, study: str, config: Path, *args: str, jobs: int = 1) -> list[str]:
+    """``somik tune`` on the tiny scenario: one seed a trial, a short fresh-seed comparison,
+    ``jobs`` worker processes (1: the process runs its trials itself, as one machine would)."""
+    return [sys.executable, "-m", "somik", "tune", "--seeds", "1", "--confirm-seeds", "2",
+            "--config", str(config), "--storage", url, "--study", study, "--jobs", str(jobs),
+            *args]
 
 
 def start(command: list[str]) -> subprocess.Popen[str]:
@@ -60,38 +131,39 @@ def finish(procs: list[subprocess.Popen[str]]) -> list[tuple[int, str, str]]:
     return [(p.returncode, out, err) for p, (out, err) in zip(procs, outputs, strict=True)]
 
 
-def reported(out: str) -> re.Match[str]:
-    found = BEST.search(out)
-    assert found is not None, out
-    return found
-
-
 def states(study: optuna.Study) -> list[str]:
     return [t.state.name for t in study.trials]
+
+
+SETTINGS = tune.TuneConfig(seeds=1)
+"""The search settings of :func:`tune_command` that a study's trials are judged by."""
 
 
 def test_several_processes_complete_every_trial_once(server: Postgres, tiny_config: Path) -> None:
     url = server.url()
     procs = [start(tune_command(url, "shared", tiny_config, "--trials", "3")) for _ in range(3)]
     results = finish(procs)
-    for p, (_, out, err) in zip(procs, results, strict=True):
-        assert p.returncode == 0, err
+    reports = []
+    for code, out, err in results:
+        assert code == 0, err
         assert "Traceback" not in err
         assert f"optuna-dashboard '{url}'" in err or f"optuna-dashboard {url}" in err
-        assert reported(out)["mine"] == "3"
+        report = reported(out)
+        assert (report.mine, report.workers) == (3, 1)
+        reports.append(report)
     study = optuna.load_study(study_name="shared", storage=url)
     assert states(study) == ["COMPLETE"] * 9  # none running, failed, waiting or lost
     assert [t.number for t in study.trials] == list(range(9))
     drawn = [tuple(sorted(t.params.items())) for t in study.trials]
     assert len(set(drawn)) == 9  # no trial drawn twice
-    reference = tune.reference_params(TINY.learning, tune.TuneConfig(seeds=1))
+    reference = tune.reference_params(TINY.learning, SETTINGS)
     assert sum(t.params == reference for t in study.trials) == 1
-    best = tune.best_of(study, TINY.learning)
-    for _, out, _ in results:  # the last to finish saw all 9; each reports the study's best then
-        found = reported(out)
-        if found["trials"] == "9":
-            assert int(found["number"]) == best.number
-            assert float(found["value"]) == pytest.approx(best.value, rel=1e-3)
+    # the process whose trial was told last saw all 9 (each reports the study as it finds it)
+    last = [r for r in reports if r.judged == 9]
+    assert last, [r.judged for r in reports]
+    for report in last:
+        check_against_database(report, study, SETTINGS)
+    assert all(3 <= r.judged <= 9 and r.pruned == 0 for r in reports)
     words = study.user_attrs
     assert words["somik seeds"] == "0" and "5 x 5, 2,000 iterations" in words["somik scenario"]
     assert words["somik_tune"]["objective"] == "waypoints"
@@ -123,7 +195,7 @@ def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
             time.sleep(0.05)
         else:
             pytest.fail(f"no trial under way: {first.communicate(timeout=5)}")
-        first.send_signal(signal.SIGKILL)
+        first.send_signal(signal.SIGKILL)  # --jobs 1: the process that runs the trial
     finally:
         first.kill()
         first.wait()
@@ -132,13 +204,12 @@ def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
     ((code, out, err),) = finish([start(tune_command(url, "killed", tiny_config, "--trials", "2",
                                                       "--quiet"))])
     assert code == 0, err
-    found = reported(out)
-    assert found["mine"] == "2" and int(found["trials"]) == done + 3
+    report = reported(out)
+    assert report.mine == 2 and report.judged == done + 2  # the killed trial not among them
     study = optuna.load_study(study_name="killed", storage=url)
     assert states(study).count("RUNNING") == 1
-    best = tune.best_of(study, TINY.learning)
-    assert int(found["number"]) == best.number
-    assert float(found["value"]) == pytest.approx(best.value, rel=1e-3)
+    assert states(study).count("COMPLETE") == done + 2
+    check_against_database(report, study, SETTINGS)
     # once its heartbeats are older than the grace period, the next open fails it
     monkeypatch.setattr(tune.storage, "STALE_AFTER_S", 1)
     time.sleep(tune.HEARTBEAT_S + 2)
@@ -146,6 +217,7 @@ def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
     again = tune.open_study(TINY, settings, tune.open_storage(url), "killed")
     assert states(again).count("RUNNING") == 0 and states(again).count("FAIL") == 1
     assert tune.search(again, TINY, settings, setup=ArmSetup.load(TINY)) is not None
+    assert states(again).count("COMPLETE") == done + 3
 
 
 def test_two_objectives_starting_together_cannot_share_a_study(
@@ -165,20 +237,40 @@ def test_two_objectives_starting_together_cannot_share_a_study(
         (refused,) = [err for code, _, err in results if code == 2]
         assert f"belongs to objective '{owner}'" in refused and refused.count("\n") == 1
         (winner,) = [out for code, out, _ in results if code == 0]
-        assert reported(winner)["objective"] == owner
+        settings = tune.TuneConfig(seeds=1, objective=owner)
+        report = reported(winner)  # its front's columns are the owner's counts
+        assert report.columns == tuple(tune.COUNTS[c].label for c in tune.OBJECTIVES[owner])
         assert states(study) == ["COMPLETE", "COMPLETE"]  # only the owner's trials
+        assert len(study.directions) == len(tune.OBJECTIVES[owner])
+        check_against_database(report, study, settings)
 
 
-def test_the_best_reported_is_what_optuna_reads_back(server: Postgres, tiny_config: Path) -> None:
+def test_the_front_reported_is_what_optuna_reads_back(
+    server: Postgres, tiny_config: Path, tmp_path: Path,
+) -> None:
+    """Two worker processes (``--jobs 2``) on the study, then the front, the pick and the
+    written schedule read back from the database. Sampler seed 2 draws a trial 2 that
+    dominates Table 1 on the development machine, so a point is picked and written; where the
+    counts come out otherwise (another CPU) the refusal to write is checked instead."""
     url = server.url()
-    ((code, out, err),) = finish([start(tune_command(url, "readback", tiny_config, "--trials",
-                                                      "4", "--quiet"))])
-    assert code == 0, err
-    found = reported(out)
+    out_file = tmp_path / "picked.toml"
+    ((code, out, err),) = finish([start(tune_command(
+        url, "readback", tiny_config, "--trials", "4", "--sampler-seed", "2", "--quiet",
+        "--out", str(out_file), jobs=2))])
+    report = reported(out)
+    assert code == (1 if report.picked is None else 0), err
+    assert (report.mine, report.workers) == (4, 2)
     study = optuna.load_study(study_name="readback", storage=url)
-    best = tune.best_of(study, TINY.learning)
-    assert int(found["number"]) == best.number == study.best_trial.number
-    assert float(found["value"]) == pytest.approx(study.best_trial.value, rel=1e-3)
-    schedule = [list(map(float, row)) for row in study.best_trial.user_attrs["schedule"]]
-    assert schedule == [[float(p.until), p.radius, p.alpha]
-                        for p in dataclasses.replace(best.learning).schedule]
+    assert states(study) == ["COMPLETE"] * 4
+    front = check_against_database(report, study, SETTINGS)
+    if report.picked is None:
+        assert not out_file.exists() and "not written: no point for --pick" in out
+        return
+    assert f"picked schedule: {out_file}" in out and "95 % interval" in out
+    picked = study.trials[report.picked]
+    schedule = tune.schedule_of(picked.params, TINY.learning.schedule, TINY.learning.iterations)
+    assert load_schedule(out_file) == schedule
+    assert [list(row) for row in picked.user_attrs["schedule"]] == [
+        [p.until, p.radius, p.alpha] for p in schedule]
+    assert load_config(out_file).learning == next(
+        p.learning for p in front.front if p.number == report.picked)
