@@ -1,13 +1,14 @@
 """The figures of docs/deploy.md, measured on this machine with the throw-away servers the tests
 use (tests/services.py: Debian's postgresql and nginx):
 
-- trials/s of 1, 2 and 4 ``somik tune`` processes on one study, on SQLite and on PostgreSQL (a
-  small scenario, 5 x 5 lattice, 2000 iterations, one seed, so that the storage's share shows);
+- trials/s of 1, 2 and 4 ``somik tune --jobs 1`` processes on one study (one worker each, as
+  separate machines run them), on SQLite and on PostgreSQL (a small scenario, 5 x 5 lattice,
+  2000 iterations, one seed, so that the storage's share shows);
 - frames/s per tab with 10 and 20 headless tabs learning (10 x 10, 10 iterations a frame), on one
   ``somik serve`` (its workers behind its own listening process) and on two ``somik serve
   --workers 1`` behind nginx (docs/deploy.md's block), with the proxy's CPU.
 
-    python scripts/deploy_figures.py [--only tune|classroom] [--seconds 10]
+    python scripts/deploy_figures.py [--only tune|classroom] [--trials 8] [--seconds 10]
 
 Every line says the machine's load average when it was measured.
 """
@@ -33,8 +34,6 @@ from somik.app.probe import Probe, start_learning, wait_until
 from somik.config import LearningConfig, SomikConfig, dumps_config
 
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
-TRIALS = 8
-"""Trials each tune process runs."""
 SOURCES = [f"127.0.{k}.1" for k in range(1, 21)]
 """A client address per tab (nginx's ip_hash tells clients apart by address)."""
 
@@ -43,11 +42,13 @@ def load() -> str:
     return "load {:.1f} {:.1f} {:.1f}".format(*os.getloadavg())
 
 
-def trials_per_s(url: str, processes: int, config: Path) -> float:
-    """Completed trials per second of ``processes`` tune processes on one new study, from the
-    first trial's start to the last one's end (the processes' imports left out)."""
-    command = [sys.executable, "-m", "somik", "tune", "--trials", str(TRIALS), "--seeds", "1",
-               "--config", str(config), "--storage", url, "--study", "rate", "--quiet"]
+def trials_per_s(url: str, processes: int, trials: int, config: Path) -> float:
+    """Completed trials per second of ``processes`` tune processes of ``trials`` trials each
+    on one new study, from the first trial's start to the last one's end (the processes'
+    imports and their final fresh-seed comparison left out)."""
+    command = [sys.executable, "-m", "somik", "tune", "--trials", str(trials), "--seeds", "1",
+               "--jobs", "1", "--confirm-seeds", "2", "--config", str(config), "--storage",
+               url, "--study", "rate", "--quiet"]
     procs = [subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               text=True) for _ in range(processes)]
     for proc in procs:
@@ -59,18 +60,18 @@ def trials_per_s(url: str, processes: int, config: Path) -> float:
     return len(trials) / span.total_seconds()
 
 
-def tune_figures() -> None:
+def tune_figures(trials: int) -> None:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     folder = Path(tempfile.mkdtemp(prefix="somik-rates-"))
     config = folder / "tiny.toml"
     config.write_text(dumps_config(TINY))
-    print(f"trials/s of somik tune processes on one study ({TRIALS} trials each, 5x5, 2000 "
-          "iterations, 1 seed)")
+    print(f"trials/s of somik tune --jobs 1 processes on one study ({trials} trials each, 5x5, "
+          "2000 iterations, 1 seed)")
     print("processes  SQLite  PostgreSQL (fsync on, as installed)")
     with postgres(durable=True) as pg:
         for n in (1, 2, 4):
-            sqlite = trials_per_s(f"sqlite:///{folder}/rate{n}.db", n, config)
-            pgsql = trials_per_s(pg.url(), n, config)
+            sqlite = trials_per_s(f"sqlite:///{folder}/rate{n}.db", n, trials, config)
+            pgsql = trials_per_s(pg.url(), n, trials, config)
             print(f"{n:9d}  {sqlite:6.2f}  {pgsql:10.2f}   ({load()})", flush=True)
 
 
@@ -154,10 +155,11 @@ def classroom_figures(seconds: float) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", choices=("tune", "classroom"))
+    parser.add_argument("--trials", type=int, default=8, help="trials of each tune process")
     parser.add_argument("--seconds", type=float, default=10.0)
     args = parser.parse_args()
     if args.only in (None, "tune"):
-        tune_figures()
+        tune_figures(args.trials)
     if args.only in (None, "classroom"):
         classroom_figures(args.seconds)
 

@@ -274,3 +274,36 @@ def test_the_front_reported_is_what_optuna_reads_back(
         [p.until, p.radius, p.alpha] for p in schedule]
     assert load_config(out_file).learning == next(
         p.learning for p in front.front if p.number == report.picked)
+
+
+def test_a_process_done_before_anothers_reference_trial_waits_for_it(
+    server: Postgres, tiny_config: Path,
+) -> None:
+    """This test runs the study's reference trial (trial 0) as another machine would, slowly;
+    a ``somik tune --trials 1`` finishes its own trial meanwhile and waits for the reference
+    (the front is judged against it) instead of failing, then reports both."""
+    url = server.url()
+    storage = tune.open_storage(url)
+    study = tune.open_study(TINY, SETTINGS, storage, "waits")
+    setup = ArmSetup.load(TINY)
+    trial = study.ask()  # the reference, queued first
+    with tune.heartbeat(storage, study, trial):
+        learning = tune.suggest(trial, TINY.learning, SETTINGS)
+        assert learning == tune.reference_learning(TINY.learning)
+        per_seed = tune.measure_seeds(setup, learning, SETTINGS.seed_list(TINY.learning))
+        proc = start(tune_command(url, "waits", tiny_config, "--trials", "1", "--quiet"))
+        deadline = time.monotonic() + 300
+        while states(study) != ["RUNNING", "COMPLETE"] and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+        time.sleep(1.0)
+        assert proc.poll() is None  # its trial done, it waits for the reference
+        trial.set_user_attr("schedule", [[p.until, p.radius, p.alpha] for p in learning.schedule])
+        trial.set_user_attr("per_seed", per_seed)
+        means = tune.stats.means(per_seed)
+        study.tell(trial, [means[c] for c in SETTINGS.counts])
+    ((code, out, err),) = finish([proc])
+    assert code == 0, err
+    report = reported(out)
+    assert (report.mine, report.judged) == (1, 2)
+    check_against_database(report, optuna.load_study(study_name="waits", storage=url), SETTINGS)

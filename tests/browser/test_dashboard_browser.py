@@ -55,6 +55,7 @@ def test_the_dashboard_shows_what_a_somik_trial_is(browser, shot_dir: Path, tmp_
         for words in ("learned seed by seed on up to 1 seed (0)", "somik scenario",
                       "lattice 5 x 5", "somik objective", "waypoints: waypoint neurons within"):
             assert words in text, words
+        assert wait(lambda: page.get_by_text("Pareto Front", exact=True).count() > 0, 30.0)
         for count in tune.OBJECTIVES["waypoints"]:  # each objective named by its count
             label = tune.COUNTS[count].short
             assert wait(lambda label=label: page.get_by_text(label, exact=True).count() > 0,

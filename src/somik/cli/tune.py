@@ -201,7 +201,7 @@ def tune(
         return 130
     if show:
         sys.stderr.write("\n")
-    front = tuning.front_of(the_study, cfg, settings)
+    front = tuning.front_once_reference_done(the_study, cfg, settings)  # another's, maybe
     if front is None:
         raise SomikError(f"the reference trial of study {name!r} has not completed; nothing "
                          "to report")

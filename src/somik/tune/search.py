@@ -112,6 +112,27 @@ def front_of(study: optuna.Study, config: SomikConfig, tune: TuneConfig) -> Fron
                  tune.counts)
 
 
+def front_once_reference_done(study: optuna.Study, config: SomikConfig, tune: TuneConfig,
+                              poll_s: float = 0.2) -> Front | None:
+    """The front of ``study`` (:func:`front_of`), once its reference trial has completed: while
+    another process runs it (a process sharing the study may finish its own trials first), wait
+    for it; None when no process is running it (it failed, or was killed and is failed here
+    once its heartbeats are :data:`~somik.tune.STALE_AFTER_S` old)."""
+    reference = reference_params(config.learning, tune)
+    while (found := front_of(study, config, tune)) is None:
+        with storage_errors_as_tune_errors():
+            with warnings.catch_warnings():  # "experimental" in Optuna
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                optuna.storages.fail_stale_trials(study)
+            running = study.get_trials(deepcopy=False,
+                                       states=(optuna.trial.TrialState.RUNNING,))
+        if not any(reference in (t.params, t.system_attrs.get("fixed_params"))
+                   for t in running):
+            return None
+        time.sleep(poll_s)
+    return found
+
+
 # --------------------------------------------------------------------------------------------
 # The search
 
