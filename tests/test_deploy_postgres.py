@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -286,7 +287,9 @@ def test_a_process_done_before_anothers_reference_trial_waits_for_it(
     storage = tune.open_storage(url)
     study = tune.open_study(TINY, SETTINGS, storage, "waits")
     setup = ArmSetup.load(TINY)
-    trial = study.ask()  # the reference, queued first
+    with warnings.catch_warnings():  # Optuna's note that heartbeats suit optimize()
+        warnings.simplefilter("ignore", UserWarning)
+        trial = study.ask()  # the reference, queued first
     with tune.heartbeat(storage, study, trial):
         learning = tune.suggest(trial, TINY.learning, SETTINGS)
         assert learning == tune.reference_learning(TINY.learning)

@@ -128,7 +128,7 @@ def front_once_reference_done(study: optuna.Study, config: SomikConfig, tune: Tu
                                        states=(optuna.trial.TrialState.RUNNING,))
         if not any(reference in (t.params, t.system_attrs.get("fixed_params"))
                    for t in running):
-            return None
+            return front_of(study, config, tune)  # None, unless it completed meanwhile
         time.sleep(poll_s)
     return found
 
