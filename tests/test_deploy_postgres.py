@@ -179,19 +179,20 @@ def test_a_plain_postgresql_url_takes_the_installed_driver(server: Postgres) -> 
     assert optuna.load_study(study_name="plain", storage=url).user_attrs == study.user_attrs
 
 
-def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
-    server: Postgres, tiny_config: Path, monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    url = server.url()
-    first = start(tune_command(url, "killed", tiny_config, "--trials", "1000", "--quiet"))
+def kill_mid_trial(url: str, name: str, config: Path) -> bool:
+    """Start ``somik tune --jobs 1`` on the study ``name`` and ``kill -9`` it once two trials
+    are done and a third has drawn its schedule; whether that trial was left running (False:
+    it finished between the look and the kill)."""
+    first = start(tune_command(url, name, config, "--trials", "1000", "--quiet"))
     try:
         deadline = time.monotonic() + 600
-        while time.monotonic() < deadline:  # two trials done, the third under way
+        while time.monotonic() < deadline:
             try:
-                now = states(optuna.load_study(study_name="killed", storage=url))
+                trials = optuna.load_study(study_name=name, storage=url).trials
             except KeyError:  # not created yet
-                now = []
-            if now.count("COMPLETE") >= 2 and now[-1] == "RUNNING":
+                trials = []
+            now = [t.state.name for t in trials]
+            if now.count("COMPLETE") >= 2 and now[-1] == "RUNNING" and trials[-1].params:
                 break
             time.sleep(0.05)
         else:
@@ -200,22 +201,32 @@ def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
     finally:
         first.kill()
         first.wait()
-    done = states(optuna.load_study(study_name="killed", storage=url)).count("COMPLETE")
+    return "RUNNING" in states(optuna.load_study(study_name=name, storage=url))
+
+
+def test_a_process_killed_mid_trial_leaves_the_study_reportable_and_resumable(
+    server: Postgres, tiny_config: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    url = server.url()
+    name = next((f"killed{k}" for k in range(5) if kill_mid_trial(url, f"killed{k}",
+                                                                   tiny_config)), None)
+    assert name is not None, "each kill landed between two trials"
+    done = states(optuna.load_study(study_name=name, storage=url)).count("COMPLETE")
     # reportable and resumable at once, the killed trial still RUNNING (no heartbeat for < 60 s)
-    ((code, out, err),) = finish([start(tune_command(url, "killed", tiny_config, "--trials", "2",
+    ((code, out, err),) = finish([start(tune_command(url, name, tiny_config, "--trials", "2",
                                                       "--quiet"))])
     assert code == 0, err
     report = reported(out)
     assert report.mine == 2 and report.judged == done + 2  # the killed trial not among them
-    study = optuna.load_study(study_name="killed", storage=url)
+    study = optuna.load_study(study_name=name, storage=url)
     assert states(study).count("RUNNING") == 1
     assert states(study).count("COMPLETE") == done + 2
     check_against_database(report, study, SETTINGS)
     # once its heartbeats are older than the grace period, the next open fails it
     monkeypatch.setattr(tune.storage, "STALE_AFTER_S", 1)
-    time.sleep(tune.HEARTBEAT_S + 2)
+    time.sleep(3.0)  # no beat since the kill
     settings = tune.TuneConfig(trials=1, seeds=1)
-    again = tune.open_study(TINY, settings, tune.open_storage(url), "killed")
+    again = tune.open_study(TINY, settings, tune.open_storage(url), name)
     assert states(again).count("RUNNING") == 0 and states(again).count("FAIL") == 1
     assert tune.search(again, TINY, settings, setup=ArmSetup.load(TINY)) is not None
     assert states(again).count("COMPLETE") == done + 3

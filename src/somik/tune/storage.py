@@ -258,13 +258,14 @@ def heartbeat(storage: optuna.storages.BaseStorage | None, study: optuna.Study,
     trial_id = storage.get_trial_id_from_study_id_trial_number(
         storage.get_study_id_from_name(study.study_name), trial.number)
     done = threading.Event()
+    # the first beat before the trial's work: a trial killed without one is never failed
+    with contextlib.suppress(Exception):  # a locked database: the thread's beats
+        storage.record_heartbeat(trial_id)
 
     def beat() -> None:
-        while True:
+        while not done.wait(HEARTBEAT_S):
             with contextlib.suppress(Exception):  # a locked database: the next beat
                 storage.record_heartbeat(trial_id)
-            if done.wait(HEARTBEAT_S):
-                return
 
     thread = threading.Thread(target=beat, name=f"somik-heartbeat-{trial.number}", daemon=True)
     thread.start()
