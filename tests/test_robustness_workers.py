@@ -211,10 +211,10 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
     chain = load_chain(None)
     path = PtpPath.from_config(PathConfig())
     learning = LearningConfig(rows=40, cols=40, iterations=1500)  # 6400 samples: 2 parts
-    whole = SomEngine(chain, path, learning)
+    whole = SomEngine(chain, path, learning, history_every=500)  # records at 0, 500, ... 1500
     assert len(whole._eval) > _METRICS_PART
     final = whole.run()
-    engine = SomEngine(chain, path, learning)
+    engine = SomEngine(chain, path, learning, history_every=500)
     asks, inside = [0], []
 
     def stop_in_each_record_and_every_fifth_ask() -> bool:

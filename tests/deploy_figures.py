@@ -8,7 +8,7 @@ use (tests/services.py: Debian's postgresql and nginx):
   ``somik serve`` (its workers behind its own listening process) and on two ``somik serve
   --workers 1`` behind nginx (docs/deploy.md's block), with the proxy's CPU.
 
-    python scripts/deploy_figures.py [--only tune|classroom] [--trials 8] [--seconds 10]
+    python tests/deploy_figures.py [--only tune|classroom] [--trials 8] [--seconds 10]
 
 Every line says the machine's load average when it was measured.
 """
@@ -28,7 +28,6 @@ from pathlib import Path
 import optuna
 import psutil
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from services import Classroom, Somik, postgres
 from somik.app.probe import Probe, start_learning, wait_until
 from somik.config import LearningConfig, SomikConfig, dumps_config
