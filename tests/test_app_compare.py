@@ -5,16 +5,22 @@ it, tabulated with the better marked, and exported with it."""
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
-from tests.test_app import SHORT, Tab, press, replay_payload, wait
+from tests.test_app import SHORT, Tab, press, replay_payload
+from tests.test_app import wait as app_wait
 
 from somik.app import App
 from somik.compare import loads_second
 from somik.schedule import apply_preset
 from somik.som import SomEngine
+
+
+def wait(predicate: Callable[[], bool], timeout: float = 90.0) -> bool:
+    """Two runs learn and track here: longer than one tab's waits on a loaded machine."""
+    return app_wait(predicate, timeout)
 
 
 @pytest.fixture
@@ -84,10 +90,10 @@ def test_track_both_plays_both_and_exports_both(tab: Tab) -> None:
     learned_both(tab)
     press(panels.compare.track)
     second = s.companion.second
-    assert wait(lambda: s.exp.result is not None and second.result is not None, 60.0)
+    assert wait(lambda: s.exp.result is not None and second.result is not None, 120.0)
     assert second.config.tracking.gravity_compensation
     assert wait(lambda: "RMS joint error" in panels.compare.table.content)
-    assert panels.compare._joint_data  # per-joint plots of both
+    assert wait(lambda: panels.compare._joint_data)  # both runs' joint plots, after the table
     s.scrub(0.2)
     assert wait(lambda: s.companion.scene.trail.visible)
     for button in (panels.compare.download_trajectories, panels.compare.download_tracking,
@@ -113,7 +119,7 @@ def test_a_dragged_path_relearns_both(tab: Tab) -> None:
     end = np.array(s.exp.path.p_world_end) + np.array([0.0, 0.0, 0.03])
     s.streams.drag("end", end, released=True)
     assert wait(lambda: abs(s.exp.path.p_world_end[2] - end[2]) < 1e-9
-                and not s.streams.relearn.busy, 60.0)
+                and not s.streams.relearn.busy, 120.0)
     second = s.companion.second
     assert wait(lambda: second.trajectory is not None and second.engine.done)
     assert second.config.path == s.exp.config.path
@@ -153,7 +159,7 @@ def test_compare_works_on_a_published_arm_and_follows_its_tool_frame() -> None:
             s.tabs.learning.lesson.value = False
             press(s.tabs.compare.learn)
             assert wait(lambda: s.exp.trajectory is not None and second.trajectory is not None
-                        and not s.streams.learner.running, 60.0)
+                        and not s.streams.learner.running, 120.0)
             assert second.engine.total == 200
             s.tabs.path.tool_frame.value = "j2s6s200_link_finger_tip_1"
             assert wait(lambda: s.exp.chain.tool_frame == "j2s6s200_link_finger_tip_1")
