@@ -160,7 +160,27 @@ class Second:
             text = content.decode("utf-8")
         except UnicodeDecodeError:
             raise ConfigError(f"config {name!r} is not UTF-8 text") from None
-        return cls(name, None, loads_second(text))
+        what = f"config {name!r}"
+        pair = loads_pair(text, what)
+        return cls(name, None, loads_second(text, what)) if pair is None else \
+            cls.of_pair(name, *pair)
+
+    @classmethod
+    def of_pair(cls, name: str, first: SomikConfig, second: SomikConfig) -> Second:
+        """The second run of a comparison's two configurations (:func:`loads_pair`): the
+        second's learning, readout, tracking and motors, and its own seed where it differs from
+        the first's."""
+        seed = second.learning.seed
+        settings = () if seed == first.learning.seed else (("learning", "seed", seed),)
+        return cls(name, None, second, settings)
+
+    @classmethod
+    def of_learning(cls, text: str, learning: LearningConfig,
+                    fields: tuple[str, ...]) -> Second:
+        """The first with ``learning``'s ``fields`` (a tuned schedule's ``schedule``,
+        ``iterations`` and lattice choices), named ``text``."""
+        return cls(text, None, None, tuple(("learning", f, getattr(learning, f))
+                                           for f in fields))
 
     def config(self, first: SomikConfig) -> SomikConfig:
         """The second configuration of ``first``: its arm and path, its seed unless a setting
@@ -193,7 +213,8 @@ PAIR = ("first", "second")
 def dumps_comparison(first: SomikConfig, second: SomikConfig, names: tuple[str, str]) -> str:
     """Both configurations of a comparison as one TOML text: each a whole somik configuration
     under ``[first.*]`` and ``[second.*]`` (``[first.learning]``, ...), the runs' names in a
-    comment. ``--compare`` and the app's Load second config read its ``[second]``
+    comment. ``somik learn --config``, ``somik track --config`` and the app's Load config read
+    both (:func:`loads_pair`); ``--compare`` and Load second config read its ``[second]``
     (:func:`loads_second`)."""
     parts = [f"# two runs of a comparison: first {names[0]!r}, second {names[1]!r}\n"]
     for table, config in zip(PAIR, (first, second), strict=True):
@@ -202,20 +223,80 @@ def dumps_comparison(first: SomikConfig, second: SomikConfig, names: tuple[str, 
     return "\n".join(parts)
 
 
+def _pair_data(data: dict[str, Any], what: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The ``[first]`` and ``[second]`` tables of a parsed TOML text, or None when it holds
+    neither (a whole somik configuration); a file with one of them and not the other, or with
+    other tables beside them, is a one-line ConfigError."""
+    tables = [k for k in PAIR if k in data]
+    if not tables:
+        return None
+    others = sorted(set(data) - set(PAIR))
+    if len(tables) < 2 or others or not all(isinstance(data[k], dict) for k in PAIR):
+        found = ", ".join(f"[{k}]" for k in [*tables, *others])
+        raise ConfigError(f"{what} is not a two-run file: it needs [first] and [second] tables "
+                          f"and nothing else (as Compare's Download both configs writes), "
+                          f"found {found}")
+    return data["first"], data["second"]
+
+
+def _config_of(data: dict[str, Any], what: str) -> SomikConfig:
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{what}: {exc}") from None
+
+
+def _pair_of(data: dict[str, Any], what: str) -> tuple[SomikConfig, SomikConfig] | None:
+    pair = _pair_data(data, what)
+    if pair is None:
+        return None
+    first, second = (_config_of(d, f"{what} [{k}]") for d, k in zip(pair, PAIR, strict=True))
+    for section in ("robot", "path"):
+        if getattr(first, section) != getattr(second, section):
+            raise ConfigError(f"{what}: [second.{section}] differs from [first.{section}]; "
+                              f"both runs of a comparison are on the first's {section} "
+                              f"(drop [second.{section}] or make it the same)")
+    return first, second
+
+
+def loads_pair(text: str, what: str = "the config") -> tuple[SomikConfig, SomikConfig] | None:
+    """Both configurations of a comparison's TOML text (:func:`dumps_comparison`), or None when
+    the text is one somik configuration. The second must stand on the first's arm and path (a
+    comparison's does); a file whose second differs there, or lacks a table, is a one-line
+    ConfigError."""
+    return _pair_of(parse_toml(text, what), what)
+
+
+def read_config_text(path: Path) -> tuple[str, str]:
+    """A configuration file's text (at most ``MAX_CONFIG_BYTES``, UTF-8) and its name for
+    messages."""
+    raw = read_user_file(path, what="config", kind="a TOML file", limit=MAX_CONFIG_BYTES)
+    what = f"config {path}"
+    return decode_text(raw, what), what
+
+
+def load_runs(path: Path) -> tuple[SomikConfig, Second | None]:
+    """A ``--config`` file's configuration, and the second run when it holds two
+    (:func:`loads_pair`; the second named after the file)."""
+    text, what = read_config_text(path)
+    data = parse_toml(text, what)
+    pair = _pair_of(data, what)
+    if pair is None:
+        return config_from_dict(data), None
+    return pair[0], Second.of_pair(path.name, *pair)
+
+
 def loads_second(text: str, what: str = "the config") -> SomikConfig:
     """The configuration of a TOML text: a whole somik configuration, or the ``[second]`` of
     a comparison's file (:func:`dumps_comparison`)."""
     data = parse_toml(text, what)
-    if set(data) == set(PAIR) and isinstance(data["second"], dict):
-        data = data["second"]
-    return config_from_dict(data)
+    pair = _pair_data(data, what)
+    return config_from_dict(data if pair is None else pair[1])
 
 
 def load_second(path: Path) -> SomikConfig:
     """:func:`loads_second` of a file (at most ``MAX_CONFIG_BYTES``)."""
-    raw = read_user_file(path, what="config", kind="a TOML file", limit=MAX_CONFIG_BYTES)
-    what = f"config {path}"
-    return loads_second(decode_text(raw, what), what)
+    return loads_second(*read_config_text(path))
 
 
 def run_values(exp: Experiment) -> dict[str, float]:

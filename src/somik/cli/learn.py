@@ -31,8 +31,9 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
-from somik.compare import Comparison, Second, side_by_side
+from somik.compare import Comparison, Second, load_runs, side_by_side
 from somik.config import SomikConfig
+from somik.errors import ConfigError
 from somik.experiment import Experiment
 from somik.metrics import LEARN, to_json, view
 from somik.readout import Trajectory, read_out
@@ -139,7 +140,9 @@ def learn(
     scenario and Table 1).
 
     Args:
-        config: somik TOML configuration the options are merged into.
+        config: somik TOML configuration the options are merged into; a comparison's file
+            of two runs (the Compare tab's Download both configs) learns both and prints
+            them side by side, as --compare does, the options merged into the first.
         out: Write the trajectory here as CSV (s, joints, x y z, qx qy qz qw of the tool,
             orientation_residual_deg, phi for the paper's arm, reachable, residual_m).
         metrics: Write the metrics here as JSON.
@@ -151,8 +154,12 @@ def learn(
             settings (seed=1, readout=lookup), comma-separated after a preset or file. --out
             and --metrics hold the first run's.
     """
-    base = config_io.load_config(config) if config is not None else SomikConfig()
-    second = Second.parse(compare) if compare is not None else None
+    base, second = load_runs(config) if config is not None else (SomikConfig(), None)
+    if second is not None and compare is not None:
+        raise ConfigError(f"--config {config} holds two runs and --compare names another "
+                          "second run: give one of them")
+    if compare is not None:
+        second = Second.parse(compare)
     options = given(robot=robot, path=path, learning=learning, readout=readout)
     cfg = effective_config(base, **options)
     schedule = options.get("schedule")

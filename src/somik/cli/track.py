@@ -38,8 +38,10 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
-from somik.config import PathConfig, SomikConfig, check_outputs, load_config, write_output
+from somik.compare import Comparison, Second, load_runs, side_by_side
+from somik.config import PathConfig, SomikConfig, check_outputs, write_output
 from somik.errors import SomikError
+from somik.experiment import Experiment
 from somik.metrics import TRACK, view
 
 if TYPE_CHECKING:
@@ -94,6 +96,34 @@ def _speed_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikCon
             f" s; {within:g} s keeps every joint within its limit (--duration auto)")
 
 
+def beside(path: Path) -> Path:
+    """Where a comparison's second run goes beside the first's output ``path``."""
+    return path.with_name(f"{path.stem}-second{path.suffix}")
+
+
+def _track_both(setup: ArmSetup, second: Second, out: Path, metrics: Path | None) -> int:
+    """Learn and track both runs of a comparison, print their tracking metrics side by side
+    and write each run's CSV (and metrics)."""
+    comparison = Comparison(Experiment(setup), second)
+    comparison.run()
+    comparison.track()
+    for name, exp in zip(comparison.names, comparison.experiments, strict=True):
+        c = exp.config
+        print(f"{name}: {c.learning.rows}x{c.learning.cols} lattice, {c.learning.iterations} "
+              f"iterations, seed {c.learning.seed}, readout {c.readout.method}, "
+              f"{c.tracking.controller} for {exp.result.t[-1]:.3g} s at {c.tracking.rate_hz:g} Hz")
+    print(side_by_side(comparison.table(TRACK), comparison.names))
+    written = []
+    for k, exp in enumerate(comparison.experiments):
+        paths = [p if k == 0 else beside(p) for p in (out, metrics) if p is not None]
+        exp.result.to_csv(paths[0])
+        if metrics is not None:
+            write_output(paths[1], exp.result.metrics_json(), what="metrics")
+        written += map(str, paths)
+    print(f"wrote {', '.join(written)}")
+    return 0
+
+
 LEARNED_HERE = ("path", "learning", "readout")
 """The sections that set the lattice learned here when no --trajectory is given."""
 
@@ -125,7 +155,11 @@ def track(
         out: Where to write the tracked run as CSV (time, reference, angles, velocities,
             voltages, torques and tip position per control tick).
         metrics: Also write the tracking metrics here as JSON.
-        config: somik TOML configuration (arm, path, lattice, readout, tracking, motors).
+        config: somik TOML configuration (arm, path, lattice, readout, tracking, motors); a
+            comparison's file of two runs (the Compare tab's Download both configs) learns and
+            tracks both, each with its own settings (the options merged into the first), and
+            prints their metrics side by side; --out and --metrics hold the first run's, the
+            second's are written beside them with -second before the suffix.
     """
     from somik.tracking import read_trajectory_csv, simulate
 
@@ -142,15 +176,26 @@ def track(
             f"{', '.join(learned)} set{'s' if len(learned) == 1 else ''} the lattice learned "
             "here; it cannot be used with --trajectory (drop one of them)"
         )
-    cfg = effective_config(SomikConfig() if config is None else load_config(config), **options)
+    base, second = load_runs(config) if config is not None else (SomikConfig(), None)
+    if second is not None and (trajectory is not None or auto):
+        raise SomikError(f"--config {config} holds two runs, each learned here with its own "
+                         "duration; drop " + ("--trajectory" if trajectory is not None
+                                              else "--duration auto (give seconds)"))
+    cfg = effective_config(base, **options)
+    outputs = {"--out": out, "--metrics": metrics}
+    if second is not None:
+        outputs.update({f"the second run's {flag}": beside(path) for flag, path in
+                        outputs.items() if path is not None})
     check_outputs(
-        {"--out": out, "--metrics": metrics},
+        outputs,
         {"--trajectory": trajectory, "--config": config, "the URDF": cfg.robot.urdf or None},
     )
     on_default_path = cfg.path == PathConfig()
     setup = ArmSetup.load(cfg, warn=lambda m: print(f"somik: warning: {m}", file=sys.stderr))
     cfg, chain = setup.config, setup.chain
     on_default_path &= setup.foreign and trajectory is None
+    if second is not None:
+        return _track_both(setup, second, out, metrics)
     if trajectory is None:
         traj = _learned_trajectory(setup)
         line = np.array([cfg.path.start, cfg.path.end])
