@@ -250,6 +250,8 @@ def _pair_of(data: dict[str, Any], what: str) -> tuple[SomikConfig, SomikConfig]
     pair = _pair_data(data, what)
     if pair is None:
         return None
+    shared = {k: v for k, v in pair[0].items() if k in ("robot", "path")}
+    pair = (pair[0], {**shared, **pair[1]})  # the second's arm and path: the first's if unsaid
     first, second = (_config_of(d, f"{what} [{k}]") for d, k in zip(pair, PAIR, strict=True))
     for section in ("robot", "path"):
         if getattr(first, section) != getattr(second, section):
@@ -261,9 +263,9 @@ def _pair_of(data: dict[str, Any], what: str) -> tuple[SomikConfig, SomikConfig]
 
 def loads_pair(text: str, what: str = "the config") -> tuple[SomikConfig, SomikConfig] | None:
     """Both configurations of a comparison's TOML text (:func:`dumps_comparison`), or None when
-    the text is one somik configuration. The second must stand on the first's arm and path (a
-    comparison's does); a file whose second differs there, or lacks a table, is a one-line
-    ConfigError."""
+    the text is one somik configuration. The second stands on the first's arm and path (a
+    ``[second.robot]`` or ``[second.path]`` left out is the first's); a file whose second
+    differs there, or that lacks a table, is a one-line ConfigError."""
     return _pair_of(parse_toml(text, what), what)
 
 
