@@ -93,7 +93,7 @@ def test_track_both_plays_both_and_exports_both(tab: Tab) -> None:
     assert wait(lambda: s.exp.result is not None and second.result is not None, 120.0)
     assert second.config.tracking.gravity_compensation
     assert wait(lambda: "RMS joint error" in panels.compare.table.content)
-    assert wait(lambda: panels.compare._joint_data)  # both runs' joint plots, after the table
+    assert wait(lambda: panels.tracking.both.shown)  # both runs' joint plots, after the table
     s.scrub(0.2)
     assert wait(lambda: s.companion.scene.trail.visible)
     for button in (panels.compare.download_trajectories, panels.compare.download_tracking,

@@ -113,6 +113,8 @@ class Second:
     """A configuration file's: its learning, readout, tracking and motors are the second's."""
     settings: tuple[tuple[str, str, Any], ...] = ()
     """(section, field, value) set on top."""
+    name: str | None = None
+    """The second run's label (None: its schedule's name, :meth:`names`)."""
 
     @classmethod
     def parse(cls, text: str, read: Callable[[Path], SomikConfig] | None = None) -> Second:
@@ -152,15 +154,10 @@ class Second:
 
     @classmethod
     def of_file(cls, name: str, content: bytes) -> Second:
-        """The second configuration of an uploaded TOML file (its text, UTF-8)."""
-        if len(content) > MAX_CONFIG_BYTES:
-            raise ConfigError(f"config {name!r} is {len(content)} bytes; at most "
-                              f"{MAX_CONFIG_BYTES} are read")
-        try:
-            text = content.decode("utf-8")
-        except UnicodeDecodeError:
-            raise ConfigError(f"config {name!r} is not UTF-8 text") from None
-        what = f"config {name!r}"
+        """The second configuration of an uploaded TOML file (its text, UTF-8): a comparison's
+        second run (:meth:`of_pair`), or a configuration's learning, readout, tracking and
+        motors."""
+        text, what = upload_text(name, content)
         pair = loads_pair(text, what)
         return cls(name, None, loads_second(text, what)) if pair is None else \
             cls.of_pair(name, *pair)
@@ -175,12 +172,12 @@ class Second:
         return cls(name, None, second, settings)
 
     @classmethod
-    def of_learning(cls, text: str, learning: LearningConfig,
+    def of_learning(cls, name: str, learning: LearningConfig,
                     fields: tuple[str, ...]) -> Second:
         """The first with ``learning``'s ``fields`` (a tuned schedule's ``schedule``,
-        ``iterations`` and lattice choices), named ``text``."""
-        return cls(text, None, None, tuple(("learning", f, getattr(learning, f))
-                                           for f in fields))
+        ``iterations`` and lattice choices), labelled ``name``."""
+        return cls(name, None, None, tuple(("learning", f, getattr(learning, f))
+                                           for f in fields), name)
 
     def config(self, first: SomikConfig) -> SomikConfig:
         """The second configuration of ``first``: its arm and path, its seed unless a setting
@@ -200,9 +197,11 @@ class Second:
                                   for section, fields in changes.items()})
 
     def names(self, first: SomikConfig) -> tuple[str, str]:
-        """The two runs' labels: each one's schedule name (:func:`~somik.schedule.preset_name`),
-        the second's with what it was given where the two would read the same."""
-        a, b = preset_name(first.learning), preset_name(self.config(first).learning)
+        """The two runs' labels: each one's schedule name (:func:`~somik.schedule.preset_name`;
+        the second's :attr:`name` if it has one), the second's with what it was given where the
+        two would read the same."""
+        a = preset_name(first.learning)
+        b = self.name or preset_name(self.config(first).learning)
         return (a, b) if a != b else (a, f"{b} ({self.text})")
 
 
@@ -267,6 +266,18 @@ def loads_pair(text: str, what: str = "the config") -> tuple[SomikConfig, SomikC
     ``[second.robot]`` or ``[second.path]`` left out is the first's); a file whose second
     differs there, or that lacks a table, is a one-line ConfigError."""
     return _pair_of(parse_toml(text, what), what)
+
+
+def upload_text(name: str, content: bytes) -> tuple[str, str]:
+    """An uploaded configuration's text (at most ``MAX_CONFIG_BYTES``, UTF-8) and its name for
+    messages."""
+    what = f"config {name!r}"
+    if len(content) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{what} is {len(content)} bytes; at most {MAX_CONFIG_BYTES} are read")
+    try:
+        return content.decode("utf-8"), what
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} is not UTF-8 text") from None
 
 
 def read_config_text(path: Path) -> tuple[str, str]:

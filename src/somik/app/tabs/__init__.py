@@ -43,9 +43,10 @@ class Tabs:
         with tabs.add_tab("Tracking"):
             self.tracking = TrackingTab(gui, binder, ctl)
         with tabs.add_tab("Export"):
-            self.export = ExportTab(gui, binder, ctl)
+            self.export = ExportTab(gui, binder, ctl,
+                                    lambda name, content: self.compare.load_both(name, content))
         with tabs.add_tab("Compare"):
-            self.compare = CompareTab(gui, binder, ctl)
+            self.compare = CompareTab(gui, binder, ctl, tuned=self.learning.tune.chosen)
         self.panels = (self.path, self.learning, self.tracking, self.export, self.compare)
 
     def show(self, changed: Changed, shown: Shown = Shown.NOTHING, streaming: bool = False,

@@ -1,39 +1,57 @@
 """The Compare tab: a second run beside the tab's own, learned from the same seed on the same
 arm and path (:mod:`somik.compare`), drawn in the same scene (:mod:`somik.app.compare_view`).
 
-Compare on: pick the second configuration (a preset, "another seed", a readout, typed
-settings, or a loaded TOML file), Learn both (the Learning tab's Learn: the second follows the
-first to the same iteration, and the Learning time slider and Replay scrub both), Track both
-(the Tracking tab's Track: the second is tracked too, both play on the first's time axis). The
-tab shows both phases, both runs' QE and TE against the iterations, their metrics in two
-columns with the better marked, per-joint reference and actual of both, and exports both.
+Compare on: pick the second configuration (a preset, "another seed", a readout, the Tune
+folder's front point, typed settings, or a loaded TOML file; the Export tab's Load config of a
+comparison's file of two runs loads both and turns Compare on), Learn both (the Learning tab's
+Learn: the second follows the first to the same iteration, and the Learning time slider and
+Replay scrub both), Track both (the Tracking tab's Track: the second is tracked too, both play
+on the first's time axis). The tab shows both phases, both runs' QE and TE against the
+iterations, their metrics in two columns with the better marked, and exports both; the
+Tracking tab plots both tracking runs.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from somik import metrics
-from somik.compare import Row, Second, dumps_comparison, rows, run_values
+from somik.compare import (
+    Row,
+    Second,
+    dumps_comparison,
+    loads_pair,
+    rows,
+    run_values,
+    upload_text,
+)
+from somik.config import dumps_config
 from somik.errors import ConfigError, SomikError
 from somik.experiment import Changed, Experiment
 from somik.schedule import PRESETS
 
-from ..compare_scene import FIRST_COLOR, SECOND_COLOR, hex_color
 from ..compare_view import CompareView
 from ..view import Shown
-from ..widgets import CURSOR_SERIES, NO_LIVE_LEGEND, Binder, with_cursor
+from ..widgets import NO_LIVE_LEGEND, Binder
+from .both_plots import FIRST_HEX, SECOND_HEX
 from .controls import Controls
 from .top import phase_text
+from .tune import TUNED_FIELDS
+
+TUNED = "the tuned best (Learning tab's Tune)"
+"""The choice of the Tune folder's front point (its schedule, run length and lattice
+choices)."""
 
 CHOICES: dict[str, str] = {
     **{name: name for name in PRESETS},
     "another seed (seed + 1)": "",
     **{f"readout {m}": f"readout={m}" for m in ("waypoints", "lookup", "refined")},
     "gravity compensation": "gravity_compensation=on",
+    TUNED: "",
     "typed settings": "",
     "loaded TOML file": "",
 }
@@ -42,7 +60,8 @@ picked)."""
 
 PLACEMENTS = ("side by side", "overlaid")
 
-FIRST_HEX, SECOND_HEX = hex_color(FIRST_COLOR), hex_color(SECOND_COLOR)
+BOTH_PLOTS_NOTE = ("*Each joint's reference and actual of both runs, and both tracking "
+                   "errors: the Tracking tab.*")
 
 
 def table_markdown(table: list[Row], names: tuple[str, str]) -> str:
@@ -72,16 +91,18 @@ def merged_errors(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> tuple
 
 
 class CompareTab:
-    """The Compare widgets."""
+    """The Compare widgets (``tuned``: the Tune folder's front point, None before a search has
+    one; :meth:`somik.app.tabs.tune.TuneFolder.chosen`)."""
 
-    def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
+    def __init__(self, gui: Any, binder: Binder, ctl: Controls,
+                 tuned: Callable[[], Any] = lambda: None) -> None:
         self.ctl = ctl
+        self.tuned = tuned
         self.binder = binder
         self.view: CompareView | None = None
         self.second = Second.parse("unsuitable")
         self._dirty = True
         self._last_plot = 0.0
-        self._joint_data: list[tuple[np.ndarray, tuple[np.ndarray, ...]]] = []
         bind, button = binder.bind, binder.button
         self.on = bind(gui.add_checkbox(
             "Compare", False,
@@ -91,7 +112,8 @@ class CompareTab:
         self.choice = bind(gui.add_dropdown(
             "Second run", tuple(CHOICES), initial_value="unsuitable",
             hint="What the second run changes: a schedule preset, the seed, the readout, the "
-            "gravity compensation, typed settings or a loaded TOML file",
+            "gravity compensation, the Tune folder's front point (its chosen Front point), "
+            "typed settings or a loaded TOML file",
         ), self.pick, "Second run")
         self.settings = bind(gui.add_text(
             "Settings", "seed=1",
@@ -133,21 +155,6 @@ class CompareTab:
                   {"scale": "te", "side": 1, "label": "TE (dashed)"}),
             legend=NO_LIVE_LEGEND, aspect=1.4,
         )
-        with gui.add_folder("Plots of both", expand_by_default=False):
-            self.joint_plots = [gui.add_uplot(
-                with_cursor(np.zeros(1), (np.zeros(1),) * 4, None),
-                ({"label": "t (s)"},
-                 {"label": "① reference", "stroke": FIRST_HEX, "width": 1, "dash": (4.0, 3.0),
-                  "scale": "deg"},
-                 {"label": "① actual", "stroke": FIRST_HEX, "width": 2, "scale": "deg"},
-                 {"label": "② reference", "stroke": SECOND_HEX, "width": 1,
-                  "dash": (4.0, 3.0), "scale": "deg"},
-                 {"label": "② actual", "stroke": SECOND_HEX, "width": 2, "scale": "deg"},
-                 CURSOR_SERIES),
-                title=f"{name} (deg): both runs", scales={
-                    "x": {"time": False}, "deg": {"auto": True}, "cursor": {"range": [0, 1]}},
-                axes=({"label": "t (s)"}, {"scale": "deg"}), legend=NO_LIVE_LEGEND, aspect=2.0,
-            ) for name in ctl.exp.chain.joint_names]
         with gui.add_folder("Export both", expand_by_default=False):
             self.download_trajectories = button(
                 gui.add_button("Download both trajectories (CSV)"),
@@ -211,6 +218,22 @@ class CompareTab:
             self._dirty = True
             ctl.report(Changed.STATUS)
 
+    def load_both(self, name: str, content: bytes) -> bool:
+        """Load an uploaded comparison's file of two runs (:func:`~somik.compare.loads_pair`):
+        the first run as Load config loads a file, the second as the loaded TOML file, and
+        Compare on. False (nothing done) when the file holds one configuration."""
+        pair = loads_pair(*upload_text(name, content))
+        if pair is None:
+            return False
+        first, second = pair
+        self.ctl.load_config(name, dumps_config(first).encode("utf-8"))
+        self.use(Second.of_pair(name, first, second))
+        self.binder.set(self.choice, "loaded TOML file")
+        if not self.on.value:
+            self.binder.set(self.on, True)
+            self.set_on(True)
+        return True
+
     def pick(self, label: str) -> None:
         if label not in CHOICES:
             raise ConfigError(f"second run must be one of {', '.join(CHOICES)}; got {label!r}")
@@ -218,12 +241,24 @@ class CompareTab:
             if self.second.loaded is None:
                 raise ConfigError("load a TOML file first (Load second config)")
             return
-        if label == "typed settings":
+        if label == TUNED:
+            self.use(self.tuned_second())
+        elif label == "typed settings":
             self.use(Second.parse(self.settings.value))
         elif label.startswith("another seed"):
             self.use(Second.parse(f"seed={self.ctl.exp.config.learning.seed + 1}"))
         else:
             self.use(Second.parse(CHOICES[label]))
+
+    def tuned_second(self) -> Second:
+        """The Tune folder's front point as the second run (ConfigError: no search has one)."""
+        point = self.tuned()
+        if point is None:
+            raise ConfigError("no tuned schedule yet: press Start in the Learning tab's Tune "
+                              "folder and let a trial finish, then pick the tuned best again")
+        name = "Table 1 (tuned trial 0)" if point.number == 0 else \
+            f"tuned trial {point.number}"
+        return Second.of_learning(name, point.learning, TUNED_FIELDS)
 
     def type_settings(self, text: str) -> None:
         self.use(Second.parse(text))
@@ -282,8 +317,6 @@ class CompareTab:
         if self._dirty:
             self._dirty = False
             self._show_tables()
-        if shown & Shown.PLAY_TIME and self._joint_data and not busy:
-            self._draw_joint_plots(self.ctl.view.play_t)
 
     def _show_learning(self) -> None:
         """Both phases at the iteration on screen, and both runs' errors."""
@@ -319,31 +352,8 @@ class CompareTab:
         tracking = rows(metrics.TRACKING, a, b)
         text = table_markdown(readouts, names)
         if tracking:
-            text += "\n\n" + table_markdown(tracking, names)
+            text += "\n\n" + table_markdown(tracking, names) + "\n\n" + BOTH_PLOTS_NOTE
         self.table.content = text
-        self._show_joint_plots()
-
-    def _show_joint_plots(self) -> None:
-        view = self.view
-        assert view is not None
-        runs = [e.result for e in view.comparison.experiments]
-        self._joint_data = []
-        if any(r is None for r in runs):
-            return
-        stride = max(1, max(len(r.t) for r in runs) // self.ctl.options.plot_points)
-        t = np.union1d(*(np.asarray(r.t, dtype=float) for r in runs))[::stride]
-        for j, plot in enumerate(self.joint_plots):
-            curves = tuple(np.interp(t, np.asarray(r.t), np.degrees(np.asarray(q)[:, j]),
-                                     right=np.nan)
-                           for r in runs for q in (r.q_ref, r.q))
-            self._joint_data.append((t, curves))
-            plot.scales = {"x": {"time": False, "range": [0.0, float(t[-1])]},
-                           "deg": {"auto": True}, "cursor": {"range": [0, 1]}}
-        self._draw_joint_plots(self.ctl.view.play_t)
-
-    def _draw_joint_plots(self, at: float) -> None:
-        for plot, (t, curves) in zip(self.joint_plots, self._joint_data, strict=True):
-            plot.data = with_cursor(t, curves, at)
 
     def close(self) -> None:
         if self.view is not None:

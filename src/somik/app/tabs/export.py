@@ -3,6 +3,7 @@ recording of the 3D scene as a self-contained HTML replay."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from somik.errors import SomikError
@@ -14,9 +15,11 @@ from .controls import Controls
 
 
 class ExportTab:
-    """The export widgets."""
+    """The export widgets (``load_both``: loads an uploaded file of two runs, a comparison's,
+and says whether it was one)."""
 
-    def __init__(self, gui: Any, binder: Binder, ctl: Controls) -> None:
+    def __init__(self, gui: Any, binder: Binder, ctl: Controls,
+                 load_both: Callable[[str, bytes], bool] = lambda name, content: False) -> None:
         self.ctl = ctl
         button = binder.button
         self.download_trajectory = button(gui.add_button("Download trajectory CSV"),
@@ -43,7 +46,8 @@ class ExportTab:
         def on_upload(file: Any) -> None:
             with binder.gui_lock:
                 try:
-                    ctl.load_config(file.name, file.content)
+                    if not load_both(file.name, file.content):  # a comparison's two runs
+                        ctl.load_config(file.name, file.content)
                 except SomikError as exc:
                     ctl.notify("Load config: not accepted", str(exc), error=True)
 

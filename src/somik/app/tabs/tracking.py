@@ -1,5 +1,7 @@
 """The Tracking tab: Track, playback (Play, time, speed, loop), the metrics in words with units,
-reference vs actual per joint, the tracking experiment's settings and the gains."""
+reference vs actual per joint, the tracking experiment's settings and the gains. While Compare
+has tracked both runs, the metrics are a two-column table (the better marked) and the plots
+those of both runs (:mod:`somik.app.tabs.both_plots`)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from somik import metrics
+from somik.compare import rows, run_values
 from somik.config import TrackingConfig
 from somik.experiment import Changed
 
@@ -27,10 +30,15 @@ from ..widgets import (
     significant,
     with_cursor,
 )
+from .both_plots import BothPlots, joint_range_deg
+from .compare import table_markdown
 from .controls import Controls
 
 GAIN_FIELDS = ("kp", "kd")
 """The TrackingConfig fields the Gains folder shows (one number per joint)."""
+STALE_NOTE = ("⚠ *These results are for the previous tracking settings: press **Track** "
+              "again.*\n\n")
+"""Above the metrics of a tracking run made with other settings than the current ones."""
 EXPERIMENT_LABELS = {
     "duration_s": "Duration (s)", "rate_hz": "Control rate (Hz)", "settle_s": "Settle (s)",
     "gravity_compensation": "Gravity compensation",
@@ -43,15 +51,6 @@ def experiment_fields() -> tuple[str, ...]:
     """The TrackingConfig fields of the Experiment folder: all but the gains."""
     return tuple(f.name for f in dataclasses.fields(TrackingConfig)
                  if f.name not in GAIN_FIELDS)
-
-
-def joint_range_deg(*curves: np.ndarray, least_span: float = 2.0) -> list[float]:
-    """A y range (deg) holding the curves with 5 % margins, at least ``least_span`` wide (a
-    joint that does not move is a flat line in the middle, not on an arbitrary 0..100 axis)."""
-    lo = float(min(np.nanmin(c) for c in curves))
-    hi = float(max(np.nanmax(c) for c in curves))
-    mid, half = (lo + hi) / 2, max((hi - lo) / 2 * 1.05, least_span / 2)
-    return [mid - half, mid + half]
 
 
 class TrackingTab:
@@ -83,7 +82,10 @@ class TrackingTab:
         self.loop = bind(gui.add_checkbox("Loop", False, hint="Play again from the start"),
                          ctl.set_loop, "Loop")
         self.metrics = gui.add_markdown("")  # the registry's tracking view (somik.metrics)
-        with gui.add_folder("Plots"):
+        self._pair: tuple[Any, Any] | None = None
+        """The two tracking runs the pair's plots show (None: one run's)."""
+        self.plots = gui.add_folder("Plots")
+        with self.plots:
             self.joint_plots = [
                 gui.add_uplot(
                     with_cursor(np.zeros(1), (np.zeros(1), np.zeros(1)), None),
@@ -121,6 +123,7 @@ class TrackingTab:
                 padding=PLOT_PADDING,
                 aspect=2.0,
             )
+        self.both = BothPlots(gui, chain.joint_names)
         with gui.add_folder("Experiment"):
             self.experiment = FieldForm(
                 gui, binder, TrackingConfig, experiment_fields(), tracking,
@@ -174,14 +177,41 @@ class TrackingTab:
             else:
                 self._show_run(exp.result)
         elif changed & Changed.TRACKING_STALE and exp.tracking_stale:
-            self.metrics.content = (
-                "⚠ *These results are for the previous tracking settings: press **Track** "
-                "again.*\n\n" + self.metrics.content
-            )
+            self.metrics.content = STALE_NOTE + self.metrics.content
+        self._show_pair(bool(changed & (Changed.TRACKING | Changed.TRACKING_STALE)))
         if shown & Shown.PLAY_TIME:
             self._show_time(self.ctl.view.play_t, streaming)
         if shown & Shown.PLAYING:
             self.play.label = "Pause" if self.ctl.view.playing else "Play"
+
+    def _show_pair(self, again: bool) -> None:
+        """Both runs' plots and metrics while Compare has tracked both (drawn when the pair of
+        runs changed, or ``again``), else the one run's."""
+        companion = self.ctl.companion
+        both = None if companion is None else companion.comparison.experiments
+        pair = None if both is None or any(e.result is None for e in both) else \
+            tuple(e.result for e in both)
+        same = pair is self._pair or (pair is not None and self._pair is not None and all(
+            a is b for a, b in zip(pair, self._pair, strict=True)))
+        if same and not again:
+            return
+        self._pair = pair
+        if pair is None:
+            if self.both.shown:
+                self.both.hide()
+                self.plots.visible = True
+                exp = self.ctl.exp
+                if exp.result is not None:
+                    self._show_run(exp.result)
+            return
+        names = companion.comparison.names
+        self.both.show_runs(pair, names, self.ctl.options.plot_points)
+        self.both.draw(self.ctl.view.play_t)
+        self.plots.visible = False
+        a, b = (run_values(e) for e in both)
+        self.metrics.content = (STALE_NOTE if self.ctl.exp.tracking_stale else "") + \
+            table_markdown(rows(metrics.TRACKING, a, b), names)
+        self.all_metrics.content = table_markdown(rows(metrics.JSON, a, b), names)
 
     def _show_gains(self, drive: Any) -> None:
         """Show the gains of ``drive`` (a :class:`somik.tracking.Drive`) in the number widgets."""
@@ -253,8 +283,11 @@ class TrackingTab:
         ``streaming``, at most every ``plot_interval_s``)."""
         self.binder.set(self.timeline, float(t))
         now = time.perf_counter()
-        if self._track_data and (
+        if (self._track_data or self.both.shown) and (
             not streaming or now - self._last_track_plot >= self.ctl.options.plot_interval_s
         ):
             self._last_track_plot = now
-            self._draw_plots(float(t))
+            if self.both.shown:
+                self.both.draw(float(t))
+            else:
+                self._draw_plots(float(t))

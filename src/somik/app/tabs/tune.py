@@ -34,6 +34,9 @@ from .controls import Controls
 PLOT_COLORS = ("#b0b0b0", "#1f77b4", "#d62728")
 """Points of the trials judged on every seed, of the Pareto front, and of Table 1."""
 
+TUNED_FIELDS = ("schedule", "iterations", *tune.OPTION_FIELDS)
+"""The learning fields a front point sets (Use, and Compare's tuned best)."""
+
 GUI_TRIALS = 40
 """The Trials the folder starts with (``somik tune``'s 200 take minutes in one tab)."""
 
@@ -228,7 +231,7 @@ class TuneFolder:
             raise ConfigError("no front point yet: press Start and let a trial finish")
         learning = point.learning
         changes = {f.name: getattr(learning, f.name) for f in dataclasses.fields(LearningConfig)
-                   if f.name in ("schedule", "iterations", *tune.OPTION_FIELDS)}
+                   if f.name in TUNED_FIELDS}
         self.s.do(lambda e: e.set_learning(**changes)
                   | e.started_again(f"tuned schedule of trial {point.number} loaded"))
 
