@@ -66,7 +66,7 @@ def test_compare_learns_both_from_one_seed_and_draws_both(tab: Tab) -> None:
     assert np.allclose(root.position, 0.0)
     # the table: both columns, the better marked
     table = panels.compare.table.content
-    assert "① paper" in table and "② unsuitable" in table and "✓" in table
+    assert "①\u00a0paper" in table and "②\u00a0unsuitable" in table and "✓" in table
     assert "Quantisation error" in table
     assert "① **paper** at" in panels.compare.phases.content
     assert "② **unsuitable** at" in panels.compare.phases.content

@@ -70,8 +70,8 @@ class BothPlots:
             ) for name in self.joint_names]
             self.error_plot = gui.add_uplot(
                 with_cursor(np.zeros(1), (np.zeros(1),) * 2, None),
-                both_runs_series("tip distance from its reference (mm)", "mm", False),
-                title="Tracking error of both runs (mm)",
+                both_runs_series("tip distance", "mm", False),
+                title="Tracking error of both runs: tip distance from the reference (mm)",
                 scales={"x": {"time": False}, "mm": {"range": [0.0, 1.0]},
                         "cursor": {"range": [0, 1]}},
                 axes=({**X_AXIS, "label": "t (s)"}, {**Y_AXIS, "scale": "mm"}),

@@ -65,16 +65,17 @@ BOTH_PLOTS_NOTE = ("*Each joint's reference and actual of both runs, and both tr
 
 
 def table_markdown(table: list[Row], names: tuple[str, str]) -> str:
-    """The two-column table: the better of each pair in bold with a check mark."""
+    """The two-column table: each metric's unit in its label (the number columns stay narrow
+    enough for a value and its mark on one line), the better of each pair in bold with a check
+    mark."""
     if not table:
         return "*No metrics yet: Learn both.*"
 
-    def cell(r: Row, k: int) -> str:
-        unit = f" {r.metric.unit}" if r.metric.unit and r.texts[k] != "-" else ""
-        return f"**{r.texts[k]}{unit} ✓**" if r.better == k else f"{r.texts[k]}{unit}"
+    def cell(r: Row, k: int) -> str:  # a no-break space: the mark stays beside its value
+        return f"**{r.texts[k]}\u00a0✓**" if r.better == k else r.texts[k]
 
-    body = "\n".join(f"| {r.metric.label} | {cell(r, 0)} | {cell(r, 1)} |" for r in table)
-    return f"| metric | ① {names[0]} | ② {names[1]} |\n|---|---|---|\n{body}"
+    body = "\n".join(f"| {r.metric.text} | {cell(r, 0)} | {cell(r, 1)} |" for r in table)
+    return f"| metric | ①\u00a0{names[0]} | ②\u00a0{names[1]} |\n|---|---|---|\n{body}"
 
 
 def merged_errors(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
