@@ -312,6 +312,12 @@ def load_second(path: Path) -> SomikConfig:
     return loads_second(*read_config_text(path))
 
 
+def beside(path: Path) -> Path:
+    """Where a comparison's second run's output goes beside the first run's ``path``
+    (``track.csv``: ``track-second.csv``)."""
+    return path.with_name(f"{path.stem}-second{path.suffix}")
+
+
 def run_values(exp: Experiment) -> dict[str, float]:
     """What an experiment measured: its run length, its trajectory's metrics, and its tracking
     run's (when there is one for the current settings)."""

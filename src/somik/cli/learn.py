@@ -31,7 +31,7 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
-from somik.compare import Comparison, Second, load_runs, side_by_side
+from somik.compare import Comparison, Second, beside, dumps_comparison, load_runs, side_by_side
 from somik.config import SomikConfig
 from somik.errors import ConfigError
 from somik.experiment import Experiment
@@ -146,13 +146,15 @@ def learn(
         out: Write the trajectory here as CSV (s, joints, x y z, qx qy qz qw of the tool,
             orientation_residual_deg, phi for the paper's arm, reachable, residual_m).
         metrics: Write the metrics here as JSON.
-        save_config: Write the effective configuration here as TOML.
+        save_config: Write the effective configuration here as TOML (with a second run,
+            both, as one file of two runs that --config reads).
         quiet: No progress bar and no summary.
         compare: Learn a second run beside this one, from the same seed on the same arm and
             path, and print the two runs' metrics side by side (the better marked): a schedule
             preset (unsuitable), a somik TOML file (its learning, readout and tracking), or
             settings (seed=1, readout=lookup), comma-separated after a preset or file. --out
-            and --metrics hold the first run's.
+            and --metrics hold the first run's, the second's are written beside them with
+            -second before the suffix.
     """
     base, second = load_runs(config) if config is not None else (SomikConfig(), None)
     if second is not None and compare is not None:
@@ -164,8 +166,12 @@ def learn(
     cfg = effective_config(base, **options)
     schedule = options.get("schedule")
     schedule_file = None if schedule is None or schedule in PRESETS else schedule
+    outputs = {"--out": out, "--metrics": metrics}
+    if second is not None:  # each run's trajectory and metrics
+        outputs.update({f"the second run's {flag}": beside(p) for flag, p in outputs.items()
+                        if p is not None})
     config_io.check_outputs(
-        {"--out": out, "--metrics": metrics, "--save-config": save_config},
+        {**outputs, "--save-config": save_config},
         {"--config": config, "the URDF": cfg.robot.urdf or None, "--schedule": schedule_file},
     )
     if save_config is not None:
@@ -177,18 +183,23 @@ def learn(
     if second is not None:
         comparison = Comparison(Experiment(setup), second)
         comparison.run()
-        traj, learn_s = comparison.first.trajectory, comparison.learn_s[0]
+        runs = [(e.config, e.trajectory, s) for e, s in
+                zip(comparison.experiments, comparison.learn_s, strict=True)]
+        saved = dumps_comparison(*(e.config for e in comparison.experiments), comparison.names)
     else:
         snap, learn_s = run_learning(setup, sys.stderr if show else None)
-        traj = read_out(snap, setup.chain, setup.path, cfg.readout)
-    if out is not None:
-        traj.to_csv(out)
-    if metrics is not None:
-        config_io.write_output(metrics, metrics_json(cfg, traj, learn_s), what="metrics")
+        runs = [(cfg, read_out(snap, setup.chain, setup.path, cfg.readout), learn_s)]
+        saved = config_io.dumps_config(cfg)
+    for k, (run_cfg, traj, learn_s) in enumerate(runs):
+        if out is not None:
+            traj.to_csv(out if k == 0 else beside(out))
+        if metrics is not None:
+            config_io.write_output(metrics if k == 0 else beside(metrics),
+                                   metrics_json(run_cfg, traj, learn_s), what="metrics")
     if save_config is not None:  # after the run: a run that fails leaves no config behind
-        config_io.save_config(cfg, save_config)
+        config_io.write_output(save_config, saved, what="config")
     if not quiet and second is not None:
         print(comparison_summary(comparison))
     elif not quiet:
-        print(summary(cfg, traj, learn_s))
+        print(summary(*runs[0]))
     return 0

@@ -38,7 +38,7 @@ from somik.cli.flags import (
     given,
 )
 from somik.cli.options import option
-from somik.compare import Comparison, Second, load_runs, side_by_side
+from somik.compare import Comparison, Second, beside, load_runs, side_by_side
 from somik.config import PathConfig, SomikConfig, check_outputs, write_output
 from somik.errors import SomikError
 from somik.experiment import Experiment
@@ -94,11 +94,6 @@ def _speed_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikCon
     return (f"the reference needs up to {factor:.3g} times joint {chain.joint_names[j]}'s "
             f"velocity limit ({chain.velocity_limit[j]:.3g} rad/s) in {cfg.tracking.duration_s:g}"
             f" s; {within:g} s keeps every joint within its limit (--duration auto)")
-
-
-def beside(path: Path) -> Path:
-    """Where a comparison's second run goes beside the first's output ``path``."""
-    return path.with_name(f"{path.stem}-second{path.suffix}")
 
 
 def _track_both(setup: ArmSetup, second: Second, out: Path, metrics: Path | None) -> int:
