@@ -4,6 +4,7 @@ it, tabulated with the better marked, and exported with it."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 
@@ -170,3 +171,103 @@ def test_compare_works_on_a_published_arm_and_follows_its_tool_frame() -> None:
             probe.close()
     finally:
         app.stop()
+
+
+def test_the_tracking_tab_plots_both_runs_and_tables_both(tab: Tab) -> None:
+    s, panels = tab.session, tab.panels
+    tracking = panels.tracking
+    compared(tab)
+    panels.learning.readout.value = "waypoints"  # the refined readout: the same IK for both
+    tracking.fields["duration_s"].value = 0.3
+    learned_both(tab)
+    press(panels.compare.track)
+    second = s.companion.second
+    assert wait(lambda: s.exp.result is not None and second.result is not None, 120.0)
+    assert wait(lambda: tracking.both.shown and not tracking.plots.visible
+                and "②\u00a0unsuitable" in tracking.all_metrics.content)
+    assert tracking.both.folder.visible  # both runs' plots, not the first's alone
+    table = tracking.metrics.content
+    assert "①\u00a0paper" in table and "②\u00a0unsuitable" in table and "✓" in table
+    assert "RMS joint error (deg)" in table
+    # each joint plot: run 1's reference and actual, run 2's, the cursor; run 2 orange
+    plot = tracking.both.joint_plots[1]
+    x, ref1, act1, ref2, act2, _cursor = plot.data
+    assert [series.get("stroke") for series in plot.series[1:5]] == [
+        "#1f77b4", "#1f77b4", "#e66e00", "#e66e00"]
+    for result, ref, act in ((s.exp.result, ref1, act1), (second.result, ref2, act2)):
+        t = np.asarray(result.t)
+        inside = (x <= t[-1]) & np.isfinite(act)
+        np.testing.assert_allclose(
+            act[inside], np.interp(x[inside], t, np.degrees(np.asarray(result.q)[:, 1])),
+            atol=1e-5)
+        np.testing.assert_allclose(
+            ref[inside], np.interp(x[inside], t, np.degrees(np.asarray(result.q_ref)[:, 1])),
+            atol=1e-5)
+    errors = tracking.both.error_plot.data
+    assert len(errors) == 4 and np.nanmax(errors[2]) > 0.0
+    s.scrub(0.2)  # the cursor on both runs' plots
+    assert wait(lambda: np.nanmax(tracking.both.joint_plots[0].data[-1]) == 1.0)
+    panels.compare.on.value = False  # one run again: its plots and its table
+    assert wait(lambda: not tracking.both.shown and tracking.plots.visible)
+    assert "| Tracking metric | value |" in tracking.metrics.content
+
+
+def test_the_tuned_best_is_compare_s_second_run(tab: Tab) -> None:
+    from somik.app.tabs.compare import TUNED
+    from somik.tune import Point
+
+    s, panels = tab.session, tab.panels
+    compared(tab)
+    panels.compare.choice.value = TUNED  # no search yet: refused, the last kept
+    assert "no tuned schedule yet" in tab.notes[-1][1]
+    assert panels.compare.choice.value == "unsuitable"
+    assert s.companion.comparison.spec.text == "unsuitable"
+    tune = panels.learning.tune
+    tune.trials.value, tune.seeds.value = 2.0, 1.0
+    press(tune.start)
+    assert wait(lambda: tune.front is not None and not tune.running, 120.0)
+    point = tune.chosen()
+    panels.compare.choice.value = TUNED
+    second = s.companion.second
+    assert second.config.learning.schedule == point.learning.schedule
+    assert second.config.learning.iterations == point.learning.iterations
+    assert second.config.learning.seed == s.exp.config.learning.seed
+    assert s.companion.comparison.names[1] == (
+        "Table 1 (tuned trial 0)" if point.number == 0 else f"tuned trial {point.number}")
+    # a point of another trial: its schedule, named after its trial
+    learning = dataclasses.replace(point.learning, schedule=apply_preset(
+        point.learning, "fast").schedule)
+    panels.compare.tuned = lambda: Point(5, learning, ())
+    panels.compare.choice.value = "unsuitable"
+    panels.compare.choice.value = TUNED
+    assert s.companion.comparison.names == ("paper", "tuned trial 5")
+    assert second.config.learning.schedule == learning.schedule
+
+
+def test_loading_a_file_of_two_runs_starts_a_comparison(tab: Tab) -> None:
+    from somik.compare import dumps_comparison
+    from somik.config import SomikConfig
+
+    s, panels = tab.session, tab.panels
+    base = SomikConfig()
+    first = dataclasses.replace(base, learning=dataclasses.replace(
+        base.learning, rows=5, cols=6, iterations=SHORT, seed=3))
+    second = dataclasses.replace(first, learning=dataclasses.replace(
+        apply_preset(first.learning, "unsuitable"), seed=8),
+        readout=dataclasses.replace(base.readout, method="lookup"))
+    text = dumps_comparison(first, second, ("paper", "unsuitable")).encode()
+    n = len(tab.notes)
+    tab.probe.upload("Load config", "both.toml", text)
+    assert wait(lambda: s.companion is not None)
+    assert s.exp.config.learning == first.learning
+    assert s.companion.second.config.learning == second.learning  # its own seed, 8
+    assert s.companion.second.config.readout.method == "lookup"
+    assert panels.compare.on.value and panels.compare.choice.value == "loaded TOML file"
+    assert len(tab.notes) == n  # nothing refused
+    before = s.exp.config
+    bad = text.decode().replace("[second.path]\nstart = [0.0, 0.0, 1.0]",
+                                "[second.path]\nstart = [0.0, 0.0, 0.9]")
+    tab.probe.upload("Load config", "bad.toml", bad.encode())
+    assert wait(lambda: len(tab.notes) > n)
+    assert "[second.path] differs from [first.path]" in tab.notes[-1][1]
+    assert s.exp.config == before
