@@ -24,6 +24,10 @@ from ..widgets import (
 FIRST_HEX, SECOND_HEX = hex_color(FIRST_COLOR), hex_color(SECOND_COLOR)
 """The two runs' colours in the plots (those of their lattices and arms in the scene)."""
 
+BOTH_Y_AXIS = {**Y_AXIS, "space": 24}
+"""A y axis of these short plots: 24 px between labelled ticks (12 px labels, not touching),
+so a joint's range reads off at least two labels (at 36 px a wrist's -25..45 deg got only 0)."""
+
 
 def both_runs_series(what: str, unit: str, dashed_reference: bool) -> tuple[dict, ...]:
     """A plot's series of two runs: x, then per run its reference (dashed, when
@@ -65,7 +69,7 @@ class BothPlots:
                 title=f"{name} (deg): both runs",
                 scales={"x": {"time": False}, "deg": {"range": [-1.0, 1.0]},
                         "cursor": {"range": [0, 1]}},
-                axes=({**X_AXIS, "label": "t (s)"}, {**Y_AXIS, "scale": "deg"}),
+                axes=({**X_AXIS, "label": "t (s)"}, {**BOTH_Y_AXIS, "scale": "deg"}),
                 legend=NO_LIVE_LEGEND, padding=PLOT_PADDING, aspect=2.0,
             ) for name in self.joint_names]
             self.error_plot = gui.add_uplot(
@@ -74,7 +78,7 @@ class BothPlots:
                 title="Tracking error of both runs: tip distance from the reference (mm)",
                 scales={"x": {"time": False}, "mm": {"range": [0.0, 1.0]},
                         "cursor": {"range": [0, 1]}},
-                axes=({**X_AXIS, "label": "t (s)"}, {**Y_AXIS, "scale": "mm"}),
+                axes=({**X_AXIS, "label": "t (s)"}, {**BOTH_Y_AXIS, "scale": "mm"}),
                 legend=NO_LIVE_LEGEND, padding=PLOT_PADDING, aspect=2.0,
             )
 
