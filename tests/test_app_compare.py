@@ -67,7 +67,7 @@ def test_compare_learns_both_from_one_seed_and_draws_both(tab: Tab) -> None:
     assert np.allclose(root.position, 0.0)
     # the table: both columns, the better marked
     table = panels.compare.table.content
-    assert "①\u00a0paper" in table and "②\u00a0unsuitable" in table and "✓" in table
+    assert "① paper" in table and "② unsuitable" in table and "✓" in table
     assert "Quantisation error" in table
     assert "① **paper** at" in panels.compare.phases.content
     assert "② **unsuitable** at" in panels.compare.phases.content
@@ -184,10 +184,10 @@ def test_the_tracking_tab_plots_both_runs_and_tables_both(tab: Tab) -> None:
     second = s.companion.second
     assert wait(lambda: s.exp.result is not None and second.result is not None, 120.0)
     assert wait(lambda: tracking.both.shown and not tracking.plots.visible
-                and "②\u00a0unsuitable" in tracking.all_metrics.content)
+                and "② unsuitable" in tracking.all_metrics.content)
     assert tracking.both.folder.visible  # both runs' plots, not the first's alone
     table = tracking.metrics.content
-    assert "①\u00a0paper" in table and "②\u00a0unsuitable" in table and "✓" in table
+    assert "① paper" in table and "② unsuitable" in table and "✓" in table
     assert "RMS joint error (deg)" in table
     # each joint plot: run 1's reference and actual, run 2's, the cursor; run 2 orange
     plot = tracking.both.joint_plots[1]

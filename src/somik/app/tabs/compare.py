@@ -71,11 +71,11 @@ def table_markdown(table: list[Row], names: tuple[str, str]) -> str:
     if not table:
         return "*No metrics yet: Learn both.*"
 
-    def cell(r: Row, k: int) -> str:  # a no-break space: the mark stays beside its value
+    def cell(r: Row, k: int) -> str:  # a no-break space: the mark stays by its value
         return f"**{r.texts[k]}\u00a0✓**" if r.better == k else r.texts[k]
 
     body = "\n".join(f"| {r.metric.text} | {cell(r, 0)} | {cell(r, 1)} |" for r in table)
-    return f"| metric | ①\u00a0{names[0]} | ②\u00a0{names[1]} |\n|---|---|---|\n{body}"
+    return f"| metric | ① {names[0]} | ② {names[1]} |\n|---|---|---|\n{body}"
 
 
 def merged_errors(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
