@@ -113,7 +113,7 @@ class CompareTab:
         self.choice = bind(gui.add_dropdown(
             "Second run", tuple(CHOICES), initial_value="unsuitable",
             hint="What the second run changes: a schedule preset, the seed, the readout, the "
-            "gravity compensation, the Tune folder's front point (its chosen Front point), "
+            "gravity compensation, the tuned best (the Tune folder's chosen Front point), "
             "typed settings or a loaded TOML file",
         ), self.pick, "Second run")
         self.settings = bind(gui.add_text(
