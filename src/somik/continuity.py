@@ -140,3 +140,21 @@ def continuous_waypoints(
         keep[i] = True
         i = int(back[i])
     return keep
+
+
+def through_units(q: np.ndarray, s: np.ndarray, units: np.ndarray) -> np.ndarray:
+    """Joint angles ``(K, n)`` that pass through the chosen units in turn instead of holding
+    each: ``q (K, n)`` the held angles of each sample's unit ``units (K,)`` (unwrapped along the
+    path), ``s (K,)`` the samples' path parameters. Each stretch of samples with one unit is a
+    knot at its middle ``s`` with that unit's angles; between knots every joint moves linearly
+    in ``s``, before the first and after the last it holds. Within box joint limits when ``q``
+    is (a segment between two points of a box stays in it)."""
+    if len(units) < 2:
+        return q.copy()
+    first = np.flatnonzero(np.concatenate([[True], units[1:] != units[:-1]]))
+    last = np.concatenate([first[1:], [len(units)]]) - 1
+    if len(first) < 2:
+        return q.copy()
+    s_knot = 0.5 * (s[first] + s[last])
+    q_knot = q[first]
+    return np.stack([np.interp(s, s_knot, q_knot[:, j]) for j in range(q.shape[1])], axis=1)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from somik.config import READOUT_METHODS as READOUT_METHODS  # the names, exported here too
-from somik.continuity import continuous_units, continuous_waypoints
+from somik.continuity import continuous_units, continuous_waypoints, through_units
 from somik.errors import stop_if_asked
 
 if TYPE_CHECKING:
@@ -113,18 +113,22 @@ def waypoints(
 def _looked_up(
     model: ArmModel, neurons: Neurons, path: PtpPath, readout: ReadoutConfig,
     should_stop: Callable[[], bool] | None = None,
-) -> tuple[Targets, np.ndarray, dict[str, float]]:
+) -> tuple[Targets, np.ndarray, np.ndarray, dict[str, float]]:
     """``readout.samples`` evenly spaced samples, each with its best-matching unit's angles on
     the branch (a unit that cannot serve on it: the best-matching one that can); on an arm
     without a named branch the units chosen along the whole path at once, so that they stay
-    on one branch (:func:`somik.continuity.continuous_units`)."""
+    on one branch (:func:`somik.continuity.continuous_units`). Returns the targets, the held
+    angles (each sample its unit's) and the lookup's angles (on an arm without a named branch
+    with ``readout.lookup_angles`` interpolated, :func:`somik.continuity.through_units`; else
+    the held ones), and the counts."""
     t = model.targets(path, path.samples(readout.samples))
     rows = model.matching_rows(neurons)
-    if rows is None or readout.continuity_m_per_rad <= 0:
-        bmu = model.units(neurons, t, should_stop=should_stop)
-    else:
+    chosen = rows is not None and readout.continuity_m_per_rad > 0
+    if chosen:
         bmu = continuous_units(rows, neurons.state, t.match, model.wrapping_joints(),
                                readout.continuity_m_per_rad, should_stop)
+    else:
+        bmu = model.units(neurons, t, should_stop=should_stop)
     state = neurons.state[bmu]
     bad = ~neurons.usable[bmu]
     if np.any(bad) and np.any(neurons.usable):
@@ -132,7 +136,11 @@ def _looked_up(
                                                should_stop)]
     counts = {"branch_replaced": float(np.count_nonzero(neurons.flipped[bmu]))}
     stop_if_asked(should_stop, "readout")
-    return t, model.joint_path(state, t), counts
+    held = model.joint_path(state, t)
+    q = held
+    if chosen and readout.lookup_angles == "interpolated":
+        q = through_units(held, t.s, bmu)
+    return t, held, q, counts
 
 
 @readout("lookup")
@@ -145,10 +153,14 @@ def lookup(
 ) -> ReadoutResult:
     """Evenly spaced path samples, each taking the angles of its best-matching unit.
 
-    As many samples as ``readout.samples``."""
-    t, q, counts = _looked_up(model, neurons, path, readout, should_stop)
+    As many samples as ``readout.samples``. On an arm without a named branch the angles move
+    from one chosen unit to the next between the samples they win (``readout.lookup_angles``);
+    reachability is tested from the held units' angles, the refined readout's starts, so both
+    flag the same samples."""
+    t, held, q, counts = _looked_up(model, neurons, path, readout, should_stop)
     stop_if_asked(should_stop, "readout")
-    return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, None, should_stop), counts)
+    return ReadoutResult(t, q, model.reachable(held, t, neurons, readout, None, should_stop),
+                         counts)
 
 
 @readout("refined")
@@ -161,7 +173,7 @@ def refined(
 ) -> ReadoutResult:
     """The lookup, then damped least-squares steps on the exact forward kinematics started from
     the SOM's answer, joint limits kept (beyond the paper)."""
-    t, q0, counts = _looked_up(model, neurons, path, readout, should_stop)
+    t, q0, _, counts = _looked_up(model, neurons, path, readout, should_stop)
     stop_if_asked(should_stop, "readout")
     q = model.refine(q0, t, neurons, readout, should_stop, counts)
     return ReadoutResult(t, q, model.reachable(q, t, neurons, readout, q, should_stop), counts)

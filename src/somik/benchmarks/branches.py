@@ -79,19 +79,27 @@ class Run:
     unreachable: int
 
 
+VARIANTS: dict[str, dict[str, object]] = {
+    **{method: {"method": method} for method in READOUT_METHODS},
+    "lookup-nearest": {"method": "lookup", "lookup_angles": "nearest"},
+}
+"""The readouts measured: every method with the defaults, and the lookup holding each chosen
+neuron's angles (the paper's lookup, ``readout.lookup_angles = nearest``)."""
+
+
 def readouts(setup: ArmSetup, path: PtpPath, seed: int) -> dict[str, Run]:
-    """Every readout of the lattice of ``seed`` on ``path``, each tracked."""
+    """Every readout of :data:`VARIANTS` of the lattice of ``seed`` on ``path``, each tracked."""
     config = setup.config
     learning = dataclasses.replace(config.learning, seed=seed)
     snapshot = SomEngine(setup.chain, path, learning, model=setup.model(path, learning)).run()
     line = np.stack([path.p_world_start, path.p_world_end])
     out = {}
-    for method in READOUT_METHODS:
+    for name, fields in VARIANTS.items():
         traj = read_out(snapshot, setup.chain, path,
-                        dataclasses.replace(config.readout, method=method))
+                        dataclasses.replace(config.readout, **fields))
         result = simulate(setup.chain, traj, config.tracking, config.motors, p_world_line=line)
-        out[method] = Run(float(np.degrees(traj.metrics["max_joint_step_rad"])),
-                          result.metrics["rms_error_deg"], int(np.count_nonzero(~traj.reachable)))
+        out[name] = Run(float(np.degrees(traj.metrics["max_joint_step_rad"])),
+                        result.metrics["rms_error_deg"], int(np.count_nonzero(~traj.reachable)))
     return out
 
 
@@ -101,7 +109,7 @@ def table(label: str, runs: list[dict[str, Run]], figures: dict[str, float]) -> 
     print(f"{label} ({len(runs)} seeds): refined step median "
           f"{np.median([r.step_deg for r in ref]):.2f} deg, RMS "
           f"{np.median([r.rms_deg for r in ref]):.3f} deg")
-    for method in READOUT_METHODS:
+    for method in VARIANTS:
         mine = [r[method] for r in runs]
         step_ok = sum(m.step_deg <= STEP_TARGET * f.step_deg for m, f in zip(mine, ref,
                                                                               strict=True))
@@ -112,6 +120,12 @@ def table(label: str, runs: list[dict[str, Run]], figures: dict[str, float]) -> 
               f"RMS median {np.median([m.rms_deg for m in mine]):6.3f} deg (largest "
               f"{max(m.rms_deg for m in mine):.3f}; within {RMS_TARGET:g}x on "
               f"{rms_ok}/{len(runs)}), unreachable {sum(m.unreachable for m in mine)} samples")
+        if method != "refined":
+            pairs = list(zip(mine, ref, strict=True))
+            print("    per seed, step / refined's: "
+                  + " ".join(f"{m.step_deg / f.step_deg:.2f}" for m, f in pairs)
+                  + "; RMS / refined's: "
+                  + " ".join(f"{m.rms_deg / f.rms_deg:.2f}" for m, f in pairs))
         key = f"{label.replace(' ', '_')}_{method}"
         figures[f"{key}_step_median_deg"] = float(np.median(steps))
         figures[f"{key}_step_within_target_seeds"] = float(step_ok)

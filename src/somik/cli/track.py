@@ -11,6 +11,7 @@ Examples::
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -65,35 +66,65 @@ def _learned_trajectory(setup: ArmSetup) -> object:
     return trajectory
 
 
-def _within_velocity_limits(cfg: SomikConfig, chain: Chain, traj: object, auto: bool
-                            ) -> SomikConfig:
+def _within_limits(cfg: SomikConfig, chain: Chain, traj: object, auto: bool) -> SomikConfig:
     """``cfg`` with the duration at which the trajectory's reference needs at most the URDF's
-    velocity limits: that duration (``auto``), or at least it (a foreign arm's default path)."""
-    from somik.tracking import duration_within_limits
-
-    needed = duration_within_limits(np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
-                                    chain.velocity_limit)
+    velocity limits (and its effort limits, for the smooth reference): that duration
+    (``auto``), or at least it (a foreign arm's default path)."""
+    needed, limits = _durations_within(cfg, chain, traj)
+    needed = needed if math.isfinite(needed) else cfg.tracking.duration_s
     duration = needed if auto else max(needed, cfg.tracking.duration_s)
     if duration != cfg.tracking.duration_s:
         print(f"duration {duration:g} s: the shortest in which no joint needs more than its "
-              "velocity limit")
+              f"{limits}")
     return dataclasses.replace(
         cfg, tracking=dataclasses.replace(cfg.tracking, duration_s=duration))
 
 
-def _speed_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikConfig) -> str:
-    """What to say of a reference ``qd_ref (T, n)`` faster than the URDF's velocity limits
-    (its factor, the joint, the duration that keeps within them), or nothing."""
-    from somik.tracking import duration_within_limits, speed_factor
+def _durations_within(cfg: SomikConfig, chain: Chain, traj: object) -> tuple[float, str]:
+    """The shortest duration within the limits the reference is held to (inf: none, gravity
+    alone needs more than an effort limit) and which limits those are, in words."""
+    from somik.tracking import (
+        duration_within_effort,
+        duration_within_limits,
+        reference_shape,
+        torque_terms,
+    )
 
+    shape = reference_shape(chain, cfg.tracking)
+    s, q = np.asarray(traj.s), np.asarray(traj.q)
+    velocity = duration_within_limits(s, q, cfg.tracking, chain.velocity_limit, shape)
+    if shape != "smooth":
+        return velocity, "velocity limit"
+    terms = torque_terms(chain, s, q, cfg.tracking, cfg.motors)
+    return max(velocity, duration_within_effort(terms, velocity)), "velocity or effort limit"
+
+
+def _limit_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikConfig) -> str:
+    """What to say of a reference ``qd_ref (T, n)`` beyond the URDF's velocity limits (or, for
+    the smooth reference, its effort limits): the factor, the joint, the duration that keeps
+    within them; or nothing."""
+    from somik.tracking import effort_factor, reference_shape, speed_factor, torque_terms
+
+    T = cfg.tracking.duration_s
+    beyond = []
     factor, j = speed_factor(qd_ref, chain.velocity_limit)
-    if factor <= 1.0 + 1e-9:
+    if factor > 1.0 + 1e-9:
+        beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s velocity limit "
+                      f"({chain.velocity_limit[j]:.3g} rad/s)")
+    if reference_shape(chain, cfg.tracking) == "smooth":
+        terms = torque_terms(chain, np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
+                             cfg.motors)
+        factor, j = effort_factor(terms, T)
+        if factor > 1.0 + 1e-9:
+            beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s effort limit "
+                          f"({terms.drive.effort_limit[j]:.3g} N m)")
+    if not beyond:
         return ""
-    within = duration_within_limits(np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
-                                    chain.velocity_limit)
-    return (f"the reference needs up to {factor:.3g} times joint {chain.joint_names[j]}'s "
-            f"velocity limit ({chain.velocity_limit[j]:.3g} rad/s) in {cfg.tracking.duration_s:g}"
-            f" s; {within:g} s keeps every joint within its limit (--duration auto)")
+    within, _ = _durations_within(cfg, chain, traj)
+    fix = (f"{within:g} s keeps every joint within its limit (--duration auto)"
+           if math.isfinite(within) else "no duration does: holding the arm against gravity "
+           "needs more than an effort limit")
+    return f"the reference needs up to {' and '.join(beyond)} in {T:g} s; {fix}"
 
 
 def _track_both(setup: ArmSetup, second: Second, out: Path, metrics: Path | None) -> int:
@@ -200,11 +231,11 @@ def track(
         # (its s = 0 and s = 1 targets wherever those are reached), not the configured path
         line = chain.tool_position(np.asarray(traj.q)[[0, -1]])
     if auto or (on_default_path and "duration" not in options):
-        cfg = _within_velocity_limits(cfg, chain, traj, auto)
+        cfg = _within_limits(cfg, chain, traj, auto)
     t0 = time.perf_counter()
     result = simulate(chain, traj, cfg.tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
-    too_fast = _speed_warning(result.qd_ref, chain, traj, cfg)
+    too_fast = _limit_warning(result.qd_ref, chain, traj, cfg)
     if too_fast:
         print(f"somik: warning: {too_fast}", file=sys.stderr)
     print(

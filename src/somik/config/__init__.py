@@ -18,9 +18,10 @@ names it and lists the valid keys)::
                  neighbourhood, neighbourhood_n, realisation, damping, orient,
                  orientation_weight_m_per_rad
     [[learning.schedule]]  until, N, alpha   (one table per phase; the old key radius is read too)
-    [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m
+    [readout]    method, samples, refine_steps, refine_damping, reach_tolerance_m,
+                 continuity_m_per_rad, lookup_angles
     [tracking]   controller, duration_s, rate_hz, substeps, settle_s, settle_tolerance_m, kp, kd,
-                 bandwidth_hz, damping_ratio, profile, ramp_fraction, waypoint_timing,
+                 bandwidth_hz, damping_ratio, profile, ramp_fraction, waypoint_timing, reference,
                  gravity_compensation, velocity_feedforward, rate_gain_margin
     [motors]     gear_ratio, torque_constant, back_emf_constant, resistance, rotor_inertia,
                  viscous_friction, coulomb_friction, coulomb_velocity, supply_voltage

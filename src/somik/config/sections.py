@@ -73,6 +73,12 @@ two against each other)."""
 ReadoutMethod = Literal[READOUT_METHODS]  # type: ignore[valid-type]
 """The readout names (``readout.method``)."""
 
+LookupAngles = Literal["interpolated", "nearest"]
+"""What a lookup sample's angles are (``readout.lookup_angles``)."""
+
+ReferenceShape = Literal["auto", "lines", "smooth"]
+"""How the tracking reference joins the trajectory's samples (``tracking.reference``)."""
+
 WaypointTiming = Literal["sequence", "s"]
 """When the tracking reference reaches each trajectory sample (``tracking.waypoint_timing``)."""
 
@@ -369,6 +375,13 @@ class ReadoutConfig:
     stays on one inverse-kinematics branch (arms without an elbow branch of their own, such as
     6- and 7-joint arms learning the tool's pose; the paper's arm keeps its branch by the mirror
     image). 0 takes each sample's best-matching unit and every neuron, as the paper does."""
+    lookup_angles: LookupAngles = "interpolated"
+    """The lookup readout's angles at each sample, on arms without an elbow branch of their own
+    (the paper's arm always takes the nearest neuron's). interpolated: the neurons chosen along
+    the path are passed through in turn, the angles moving linearly from one to the next between
+    the middles of the stretches they win, so the arm moves smoothly and not from neuron to
+    neuron in jumps of the lattice's spacing. nearest: each sample holds its chosen neuron's
+    angles (the paper's lookup)."""
 
     def __post_init__(self) -> None:
         one_of("readout.method", self.method, READOUT_METHODS)
@@ -380,6 +393,7 @@ class ReadoutConfig:
             raise ConfigError(
                 f"readout.reach_tolerance_m must be > 0 m, got {self.reach_tolerance_m}"
             )
+        one_of("readout.lookup_angles", self.lookup_angles, typing.get_args(LookupAngles))
         if finite_number("readout.continuity_m_per_rad", self.continuity_m_per_rad) < 0:
             raise ConfigError("readout.continuity_m_per_rad must be >= 0 m/rad, got "
                               f"{self.continuity_m_per_rad}")
@@ -445,6 +459,14 @@ class TrackingConfig:
     makes the arm crawl and a sparse part makes it jump. s: at the sample's own path parameter
     s, straight lines in joint space between (a gap becomes a smooth ramp). The same for the
     lookup and refined readouts, whose samples are evenly spaced in s."""
+    reference: ReferenceShape = "auto"
+    """How the reference joins the trajectory's samples. lines: straight lines in joint space,
+    as the paper feeds its waypoints to the PD loop one after the other (the speed jumps at
+    every sample, so the acceleration there has no bound). smooth: a cubic through the samples
+    that never overshoots them, its speed continuous and zero at the start and the end, so its
+    acceleration is finite and the torque it needs can be computed (--duration auto then keeps
+    it within the effort limits too). auto: lines for the paper's arm (its figures are the
+    paper's experiment), smooth for every other arm."""
     velocity_feedforward: bool = False
     """Feed the reference velocity forward: D on the velocity error, plus the torque that the
     back-EMF and viscous friction take at the reference velocity (no lag on a ramp). pd only:
@@ -490,6 +512,7 @@ class TrackingConfig:
         one_of("tracking.controller", self.controller, typing.get_args(ControllerName))
         one_of("tracking.profile", self.profile, ("constant", "trapezoidal", "quintic"))
         one_of("tracking.waypoint_timing", self.waypoint_timing, typing.get_args(WaypointTiming))
+        one_of("tracking.reference", self.reference, typing.get_args(ReferenceShape))
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,8 @@ The package, one step per module (data flows down the list):
 
 - :mod:`~somik.tracking.reference`: the reference ``q_ref(t), qd_ref(t)`` from a trajectory
   and the timing profile;
+- :mod:`~somik.tracking.effort`: the torque a smooth reference needs and the shortest
+  duration within the effort limits;
 - :mod:`~somik.tracking.drive`: the motors and gains of a run (:func:`resolve_drive`) and the
   control rate they need;
 - :mod:`~somik.tracking.controllers`: the control laws and their registry;
@@ -43,6 +45,13 @@ from somik.tracking.drive import (
     resolve_drive,
     sampled_loop_radius,
 )
+from somik.tracking.effort import (
+    TorqueTerms,
+    duration_within_effort,
+    effort_factor,
+    torque_at,
+    torque_terms,
+)
 from somik.tracking.metrics import (
     TrackingResult,
     limit_metrics,
@@ -51,8 +60,12 @@ from somik.tracking.metrics import (
 from somik.tracking.reference import (
     duration_within_limits,
     joint_reference,
+    knot_times,
+    monotone_slopes,
     path_timing,
     reference_s,
+    reference_shape,
+    smooth_reference,
     speed_factor,
 )
 from somik.tracking.simulation import (
@@ -80,22 +93,31 @@ __all__ = [
     "Controller",
     "Drive",
     "JointPath",
+    "TorqueTerms",
     "TrackingResult",
     "check_drive",
     "controller",
     "controller_for",
     "derived_gear_ratio",
+    "duration_within_effort",
     "duration_within_limits",
     "effective_inertia",
+    "effort_factor",
     "joint_reference",
+    "knot_times",
     "limit_metrics",
+    "monotone_slopes",
     "path_timing",
     "read_trajectory_csv",
     "reference_s",
+    "reference_shape",
     "resolve_drive",
     "sampled_loop_radius",
     "simulate",
     "simulate_reference",
+    "smooth_reference",
     "speed_factor",
+    "torque_at",
+    "torque_terms",
     "tracking_metrics",
 ]

@@ -15,7 +15,7 @@ from somik.tracking.controllers import controller_for
 from somik.tracking.drive import check_rate, resolve_drive
 from somik.tracking.kernel import run_ticks
 from somik.tracking.metrics import TrackingResult, limit_metrics, tracking_metrics
-from somik.tracking.reference import joint_reference
+from somik.tracking.reference import joint_reference, reference_shape
 
 MAX_TICKS = 1_000_000
 """Most control ticks simulated in one run (10 s at 100 kHz; the result then takes about 200 MB
@@ -205,9 +205,11 @@ def simulate(
     t = np.arange(ticks + 1) / tracking.rate_hz
     q_ref, qd_ref = (np.empty((len(t), chain.n_joints)) for _ in range(2))
     block = 64 * TICKS_PER_SLICE  # 10^6 ticks take 0.2-0.5 s in one call
+    shape = reference_shape(chain, tracking)
     for a in range(0, len(t), block):  # the same numbers: each tick is its own
         stop_if_asked(should_stop, "the tracking reference")
-        q_ref[a:a + block], qd_ref[a:a + block] = joint_reference(s, q, t[a:a + block], tracking)
+        q_ref[a:a + block], qd_ref[a:a + block] = joint_reference(s, q, t[a:a + block], tracking,
+                                                                  shape)
     stop_if_asked(should_stop, "the tracking reference")
     return simulate_reference(
         chain, q_ref, qd_ref, tracking, motors, motion_end_s=tracking.duration_s,
