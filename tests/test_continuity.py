@@ -16,6 +16,7 @@ from somik.continuity import (
     continuous_waypoints,
     joint_steps,
     nearest_rows,
+    through_units,
 )
 from somik.path import PtpPath
 from somik.readout import read_out
@@ -85,16 +86,22 @@ def test_every_readout_of_a_pose_path_stays_on_one_branch(name: str) -> None:
     """A line + slerp path 54 deg apart in joint space (the bench's), seed 0: the lookup and
     waypoint readouts' largest joint step stays within 15 deg (the paper's choice jumps by 120
     to 265 deg), and each tracks within three times the refined readout's RMS joint error (the
-    paper's choice: 13.6 deg on panda, 113 deg on ur5; a lookup's staircase of neurons, 5-7 deg
-    apart on a 10 x 10 lattice, keeps panda's at 2.2 times)."""
-    from somik.benchmarks.branches import pose_path_of, readouts
+    paper's choice: 13.6 deg on panda, 113 deg on ur5). The lookup, passing through its units,
+    meets the step target (at most 5 times the refined readout's step) and tracks within twice
+    its RMS error; holding each unit (``lookup_angles = nearest``) its step is the lattice's
+    spacing, above that target."""
+    from somik.benchmarks.branches import STEP_TARGET, pose_path_of, readouts
 
     setup = _published(name)
     runs = readouts(setup, pose_path_of(name), 0)
-    for method in ("waypoints", "lookup"):
+    refined = runs["refined"]
+    for method in ("waypoints", "lookup", "lookup-nearest"):
         assert runs[method].step_deg <= 15.0, (method, runs[method])
-        assert runs[method].rms_deg <= 3.0 * runs["refined"].rms_deg, (method, runs)
+        assert runs[method].rms_deg <= 3.0 * refined.rms_deg, (method, runs)
         assert runs[method].unreachable == 0
+    assert runs["lookup"].step_deg <= STEP_TARGET * refined.step_deg, runs
+    assert runs["lookup"].rms_deg <= 2.0 * refined.rms_deg, runs
+    assert runs["lookup-nearest"].step_deg > STEP_TARGET * refined.step_deg, runs
 
 
 ISSUE_PATH = PathConfig(
@@ -141,3 +148,19 @@ def test_the_tracked_lookup_of_ur5_stays_near_its_line() -> None:
                       p_world_line=np.stack([path.p_world_start, path.p_world_end]))
     assert result.metrics["rms_error_deg"] < 2.0
     assert math.degrees(traj.metrics["max_joint_step_rad"]) < 15.0
+
+
+def test_the_lookup_passes_through_its_units_between_the_middles_of_their_stretches():
+    """Units 0, 0, 1, 1, 1, 2 at s = 0, 0.2, ..., 1: knots at the stretches' middles (s 0.1,
+    0.6, 1.0) with the units' angles, straight lines in s between them, held before the first;
+    one unit alone is held throughout."""
+    s = np.linspace(0.0, 1.0, 6)
+    units = np.array([0, 0, 1, 1, 1, 2])
+    angles = np.array([[0.0, 1.0], [1.0, 1.0], [3.0, -1.0]])
+    q = through_units(angles[units], s, units)
+    expected = np.stack([np.interp(s, [0.1, 0.6, 1.0], angles[:, j]) for j in range(2)], axis=1)
+    np.testing.assert_allclose(q, expected, atol=1e-12)
+    np.testing.assert_allclose(q[0], angles[0])  # before the first knot: held
+    assert np.max(np.abs(np.diff(q, axis=0))) < np.max(np.abs(np.diff(angles[units], axis=0)))
+    one = np.zeros(6, dtype=np.int64)
+    np.testing.assert_array_equal(through_units(angles[one], s, one), angles[one])

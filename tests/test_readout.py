@@ -317,9 +317,14 @@ def test_general_chain_refined_reaches_and_is_continuous(tmp_path: Path) -> None
     np.testing.assert_allclose(lookup.residual_m, d.min(axis=1), atol=1e-12)
     np.testing.assert_array_equal(lookup.reachable, traj.reachable)
     # chosen along the path: never nearer than the nearest tip, never a larger joint step
-    along = read_out(snap, chain, path, ReadoutConfig(method="lookup"))
+    along = read_out(snap, chain, path, ReadoutConfig(method="lookup", lookup_angles="nearest"))
     assert np.all(along.residual_m >= d.min(axis=1) - 1e-12)
     assert along.metrics["max_joint_step_rad"] <= lookup.metrics["max_joint_step_rad"]
+    # passed through in turn (the default): the same units, a smaller largest step, and the
+    # same samples flagged as by the refined readout
+    through = read_out(snap, chain, path, ReadoutConfig(method="lookup"))
+    assert through.metrics["max_joint_step_rad"] < along.metrics["max_joint_step_rad"]
+    np.testing.assert_array_equal(through.reachable, traj.reachable)
     np.testing.assert_array_equal(along.reachable, traj.reachable)
     wp = read_out(snap, chain, path, dataclasses.replace(paper, method="waypoints"))
     assert np.all(np.diff(wp.s) >= 0.0) and len(wp) == 100

@@ -245,12 +245,17 @@ def trajectory_metrics(
     Keys: ``samples``; ``tip_error_p50_m``, ``tip_error_p95_m``, ``tip_error_max_m``, (planar
     arm, ``phi_target (K,)`` given) ``phi_error_p95_deg``, ``phi_error_max_deg`` and (the path
     asks an ``orientation``) ``orientation_error_p95_deg``, ``orientation_error_max_deg`` over
-    the reachable samples (absent if none is); ``unreachable_fraction`` of the samples;
-    ``max_unreachable_residual_m``; ``max_joint_step_rad``, the largest change of any joint
-    between consecutive samples.
+    the reachable samples (absent if none is); ``tip_error_all_p95_m`` and
+    ``tip_error_all_max_m`` over all samples, the unreachable ones included (shown beside the
+    reachable ones' figures, so that no sample is dropped silently); ``unreachable_fraction``
+    of the samples; ``max_unreachable_residual_m``; ``max_joint_step_rad``, the largest change
+    of any joint between consecutive samples.
     """
     out: dict[str, float] = {"samples": float(len(traj))}
     reach = traj.reachable
+    if len(traj):
+        out["tip_error_all_p95_m"] = float(np.percentile(traj.residual_m, 95))
+        out["tip_error_all_max_m"] = float(np.max(traj.residual_m))
     if np.any(reach):
         err = traj.residual_m[reach]
         out["tip_error_p50_m"] = float(np.percentile(err, 50))

@@ -32,7 +32,8 @@ from somik import _kernels
 from somik.arms import ArmSetup
 from somik.config import LearningConfig, ReadoutConfig, SomikConfig, TrackingConfig
 from somik.readout import read_out
-from somik.schedule import apply_preset
+from somik.schedule import Schedule, apply_preset
+from somik.shares import nearest_numpy, path_shares
 from somik.som import Snapshot, SomEngine, neighbourhood_radius
 from somik.tracking import simulate
 
@@ -86,6 +87,28 @@ def _learned(setup: ArmSetup, learning: LearningConfig) -> Snapshot:
     """The final lattice of ``learning`` on the set-up's path."""
     return SomEngine(setup.chain, setup.path, learning,
                      model=setup.model(setup.path, learning)).run()
+
+
+def plain_dead_units(setup: ArmSetup, learning: LearningConfig) -> int:
+    """Dead units of a plain SOM on the wrist targets: the 2D weights moved directly by eq. (4)
+    (no arm, no joint angles), starting where the seed's neurons start (their wrist points),
+    with the same schedule, neighbourhood and path samples as ``learning``; a dead unit wins no
+    part of the path (:func:`somik.shares.path_shares`)."""
+    engine = SomEngine(setup.chain, setup.path, learning, model=setup.model(setup.path, learning))
+    w = engine.model.weights(engine.initial_state()).copy()
+    x = engine.targets(engine.planned_samples()).match
+    grid = engine.grid
+    radius, alpha = Schedule(learning.schedule).tables(engine.total)
+    radius = np.asarray(engine.lattice_radius(radius), dtype=float)
+    euclidean, gaussian = learning.distance == "euclidean", learning.neighbourhood == "gaussian"
+    for k in range(len(x)):
+        bmu = int(np.argmin(np.sum((w - x[k]) ** 2, axis=1)))
+        h = _kernels.neighbourhood_weights(grid, bmu, radius[k], alpha[k], euclidean, gaussian)
+        w += h[:, None] * (x[k] - w)
+    s = setup.path.samples(engine.eval_samples)
+    match = engine.targets(s).match
+    share = path_shares(w, lambda u: engine.targets(u).match, s, match, nearest_numpy(w, match))
+    return int(np.count_nonzero(share == 0))
 
 
 def measure_reading(
@@ -224,12 +247,22 @@ def run(quick: bool = False) -> dict[str, float]:
     print(presets_markdown(presets, "sequence"), flush=True)
     print("The waypoints tracked with each timing:")
     print(timing_markdown(presets), flush=True)
+    plain = {}
+    for reading in ("width", "radius"):
+        base = dataclasses.replace(apply_preset(setup.config.learning, "paper"),
+                                   neighbourhood_n=reading)
+        plain[reading] = [plain_dead_units(setup, dataclasses.replace(base, seed=seed))
+                          for seed in seeds]
+        print(f"plain SOM on the wrist targets (no arm), {reading} reading: dead units "
+              f"median {np.median(plain[reading]):g} (seeds: {plain[reading]})", flush=True)
     default = rows[0]
     return {
         "dead_units_percent": float(np.median(default.dead_percent)),
         "within_1cm_seeds": float(np.sum(default.within_1cm >= WITHIN_TARGET)),
         "lookup_p95_seeds": float(np.sum(default.lookup_p95_m <= LOOKUP_TARGET_M)),
         "within_1cm_30x30": float(np.median(default.within_1cm_30x30)),
+        "plain_dead_units_width": float(np.median(plain["width"])),
+        "plain_dead_units_radius": float(np.median(plain["radius"])),
         "unsuitable_rms_larger_seeds": float(
             np.sum(presets["unsuitable"]["rms_sequence"] > presets["paper"]["rms_sequence"])
         ),
