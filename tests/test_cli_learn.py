@@ -298,8 +298,9 @@ def test_orientation_weight_counts_only_where_the_orientation_is_learned(
     assert (_run(["--orientation-weight", "1.0"], tmp_path, "bundled_heavy")[0]
             == _run([], tmp_path, "bundled")[0])
     pytest.importorskip("cmeel", reason="the Panda comes from example-robot-data")
-    light, _ = _run(["--robot", "panda"], tmp_path, "panda")
-    heavy, cfg = _run(["--robot", "panda", "--orientation-weight", "1.0"], tmp_path,
-                      "panda_heavy")
+    # the neurons' own orientations (the lookup holding each): what the weight learns
+    nearest = ["--robot", "panda", "--lookup-angles", "nearest"]
+    light, _ = _run(nearest, tmp_path, "panda")
+    heavy, cfg = _run([*nearest, "--orientation-weight", "1.0"], tmp_path, "panda_heavy")
     assert cfg.learning.orientation_weight_m_per_rad == 1.0
     assert heavy["orientation_error_p95_deg"] < 0.1 * light["orientation_error_p95_deg"]

@@ -77,7 +77,8 @@ TYPES: dict[tuple[type, str], Any] = {
 }
 """Options that read something else than their field's type: a file name, a published arm's
 name, a schedule preset's name or file, a duration or ``auto`` (``somik track`` works it out
-from the trajectory, :func:`somik.tracking.duration_within_limits`)."""
+from the trajectory, :func:`somik.tracking.duration_within_limits` and
+:func:`somik.tracking.duration_within_effort`)."""
 
 def _schedule_words() -> str:
     return (f"Preset {', '.join(PRESETS)} or a schedule TOML file; a preset also sets how the "

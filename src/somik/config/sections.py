@@ -415,8 +415,8 @@ class TrackingConfig:
     drive the same motors with the same current limits."""
     duration_s: float = 2.0
     """Time to travel the path from start to end, seconds (somik track --duration auto: the
-    shortest at which no joint needs more than its URDF velocity limit; a foreign arm's default
-    path takes at least that)."""
+    shortest at which no joint needs more than its URDF velocity limit, nor, with the smooth
+    reference, its effort limit; a foreign arm's default path takes at least that)."""
     rate_hz: float = 1000.0
     """Control rate, Hz (the controller runs once per period)."""
     substeps: int = 1
