@@ -5,14 +5,16 @@ the tool poses of two configurations 54 deg apart (a deterministic draw around a
 pose, certified reachable by dense continuation,
 :func:`somik.models.pose_refine.reached_densely`) and the arm's default path
 (:func:`somik.arms.default_path`), seeds 0-9 (``--quick``: 0-2) of the 10 x 10 lattice with
-Table 1 each give the waypoints, lookup and refined readouts; each is tracked with the drive
+Table 1 each give the waypoints, lookup and refined readouts, and the lookup holding each
+chosen neuron's angles (``lookup-nearest``, the paper's lookup); each is tracked with the drive
 derived from the arm (2 s, the defaults). Per readout this prints the largest joint step
-between consecutive samples and the tracked RMS joint error, their medians over the seeds and
-the number of seeds within the targets (a step at most :data:`STEP_TARGET` times the refined
-readout's, an RMS error at most :data:`RMS_TARGET` times its), and the samples flagged
-unreachable. The bundled arm's refined, lookup and waypoint readouts of the paper's path
-(seed 0) are printed too: its readouts keep their own elbow branch (the mirror image), so
-these figures do not move with the pass that keeps the other arms on one branch.
+between consecutive samples and the tracked RMS joint error, their medians over the seeds, the
+number of seeds within the targets (a step at most :data:`STEP_TARGET` times the refined
+readout's, an RMS error at most :data:`RMS_TARGET` times its), each seed's ratios to the
+refined readout's, and the samples flagged unreachable. The bundled arm's refined, lookup and
+waypoint readouts of the paper's path (seed 0) are printed too: its readouts keep their own
+elbow branch (the mirror image) and its lookup the nearest neuron's angles, so these figures
+do not move with the passes that keep the other arms on one branch and smooth their lookup.
 """
 
 from __future__ import annotations
