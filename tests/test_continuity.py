@@ -86,9 +86,10 @@ def test_every_readout_of_a_pose_path_stays_on_one_branch(name: str) -> None:
     """A line + slerp path 54 deg apart in joint space (the bench's), seed 0: the lookup and
     waypoint readouts' largest joint step stays within 15 deg (the paper's choice jumps by 120
     to 265 deg), and each tracks within three times the refined readout's RMS joint error (the
-    paper's choice: 13.6 deg on panda, 113 deg on ur5). The lookup, passing through its units,
-    meets the step target (at most 5 times the refined readout's step) and tracks within twice
-    its RMS error; holding each unit (``lookup_angles = nearest``) its step is the lattice's
+    paper's choice: 13.6 deg on panda, 113 deg on ur5). The waypoints (each neuron continued
+    to its own pose from its predecessor) and the lookup (passing through its units) meet the
+    step target (at most 5 times the refined readout's step) and track within twice its RMS
+    error; holding each unit (``lookup_angles = nearest``) the lookup's step is the lattice's
     spacing, above that target."""
     from somik.benchmarks.branches import STEP_TARGET, pose_path_of, readouts
 
@@ -99,8 +100,9 @@ def test_every_readout_of_a_pose_path_stays_on_one_branch(name: str) -> None:
         assert runs[method].step_deg <= 15.0, (method, runs[method])
         assert runs[method].rms_deg <= 3.0 * refined.rms_deg, (method, runs)
         assert runs[method].unreachable == 0
-    assert runs["lookup"].step_deg <= STEP_TARGET * refined.step_deg, runs
-    assert runs["lookup"].rms_deg <= 2.0 * refined.rms_deg, runs
+    for method in ("waypoints", "lookup"):
+        assert runs[method].step_deg <= STEP_TARGET * refined.step_deg, (method, runs)
+        assert runs[method].rms_deg <= 2.0 * refined.rms_deg, (method, runs)
     assert runs["lookup-nearest"].step_deg > STEP_TARGET * refined.step_deg, runs
 
 
@@ -164,3 +166,27 @@ def test_the_lookup_passes_through_its_units_between_the_middles_of_their_stretc
     assert np.max(np.abs(np.diff(q, axis=0))) < np.max(np.abs(np.diff(angles[units], axis=0)))
     one = np.zeros(6, dtype=np.int64)
     np.testing.assert_array_equal(through_units(angles[one], s, one), angles[one])
+
+
+def test_waypoints_keep_their_neurons_poses_in_one_region_of_the_null_space() -> None:
+    """Panda, the bench's pose path, seed 0: every waypoint is a neuron's own tool pose (the
+    neuron continued to it from its predecessor, in panda's redundant joint), nearly all of the
+    neurons stay waypoints, and the largest joint step is within 5 times the refined readout's
+    (each neuron's own angles: 18 waypoints kept, 10 times)."""
+    from somik.benchmarks.branches import STEP_TARGET, pose_path_of
+
+    setup = _published("panda")
+    path = pose_path_of("panda")
+    learning = LearningConfig(seed=0)
+    snap = SomEngine(setup.chain, path, learning, model=setup.model(path, learning)).run()
+    refined = read_out(snap, setup.chain, path, ReadoutConfig())
+    way = read_out(snap, setup.chain, path, ReadoutConfig(method="waypoints"))
+    q = snap.q.reshape(-1, setup.chain.n_joints)
+    tips, R = setup.chain.tool_position(q), setup.chain.fk(q)[:, -1, :3, :3]
+    d = np.linalg.norm(way.p_tip[:, None] - tips[None], axis=2)
+    nearest = np.argmin(d, axis=1)
+    assert np.max(d[np.arange(len(way)), nearest]) < 1e-6
+    R_way = setup.chain.fk(way.q)[:, -1, :3, :3]
+    assert np.max(np.abs(R_way - R[nearest])) < 1e-5
+    assert len(way) >= 80
+    assert way.metrics["max_joint_step_rad"] <= STEP_TARGET * refined.metrics["max_joint_step_rad"]

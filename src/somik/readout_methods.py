@@ -16,6 +16,7 @@ paragraph says what it does (docs/architecture.md), and its name is added to
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
@@ -89,10 +90,21 @@ def waypoints(
     tip (the paper's section 3.2, "rearranged monotonously").
 
     Nothing is resampled. A neuron that cannot serve on the trajectory's branch is dropped
-    (``waypoints_dropped``), and on an arm without a named branch so is one that would leave
-    the branch the others follow (:func:`somik.continuity.continuous_waypoints`)."""
+    (``waypoints_dropped``). On an arm without a named branch each neuron's own pose is first
+    reached again from its predecessor's configuration (the refined readout's solver and
+    continuation, with the neurons' poses as targets: every waypoint keeps its neuron's pose,
+    and consecutive ones agree in a redundant arm's null space and in their IK branch), then a
+    neuron that would still leave the branch the others follow is dropped
+    (:func:`somik.continuity.continuous_waypoints`); ``readout.continuity_m_per_rad`` 0 keeps
+    the neurons' own angles and every neuron (the paper's)."""
     ok = neurons.usable
     keep = np.flatnonzero(ok)[np.argsort(neurons.s[ok], kind="stable")]
+    own = model.own_targets(neurons, keep)
+    if own is not None and readout.continuity_m_per_rad > 0 and len(keep) > 1:
+        # each neuron's own pose reached again from its predecessor's configuration
+        state = neurons.state.copy()
+        state[keep] = model.refine(neurons.state[keep], own, neurons, readout, should_stop)
+        neurons = dataclasses.replace(neurons, state=state)
     if model.matching_rows(neurons) is not None:
         kept = continuous_waypoints(neurons.state[keep], neurons.dist[keep],
                                     model.wrapping_joints(), readout.continuity_m_per_rad,

@@ -374,7 +374,9 @@ class ReadoutConfig:
     the largest joint's step: they are chosen along the whole path at once, so that the arm
     stays on one inverse-kinematics branch (arms without an elbow branch of their own, such as
     6- and 7-joint arms learning the tool's pose; the paper's arm keeps its branch by the mirror
-    image). 0 takes each sample's best-matching unit and every neuron, as the paper does."""
+    image; the waypoints first reach each neuron's own pose again from the previous waypoint's
+    configuration). 0 takes each sample's best-matching unit and every neuron with its own
+    angles, as the paper does."""
     lookup_angles: LookupAngles = "interpolated"
     """The lookup readout's angles at each sample, on arms without an elbow branch of their own
     (the paper's arm always takes the nearest neuron's). interpolated: the neurons chosen along

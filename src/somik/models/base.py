@@ -247,6 +247,14 @@ class ArmModel(ABC):
         model's named elbow branch)."""
         return None
 
+    def own_targets(self, neurons: Neurons, rows: np.ndarray) -> Targets | None:
+        """The poses the neurons ``rows`` reach themselves, as targets (their tool point, and
+        their orientation where the model learns one), at their ``s``: what the waypoint
+        readout continues them to along the path, so that each keeps its pose and the
+        configurations of consecutive waypoints agree (a redundant arm's null space, an IK
+        branch). None (this default) for a model that keeps its branch by itself."""
+        return None
+
     def wrapping_joints(self) -> np.ndarray:
         """``(n,) bool``: the continuous joints (no limits), whose steps along a path count
         modulo 2 pi (the readouts unwrap them); a joint with limits may not turn past them,

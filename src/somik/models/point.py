@@ -114,6 +114,11 @@ class PointModel(ArmModel):
         """The neurons' world tool points."""
         return neurons.extra["tip"]
 
+    def own_targets(self, neurons: Neurons, rows: np.ndarray) -> Targets:
+        """The neurons' own tool points."""
+        p = neurons.extra["tip"][rows]
+        return Targets(s=neurons.s[rows], p_world=p, match=p, tip=p)
+
     def joint_path(self, state: np.ndarray, targets: Targets) -> np.ndarray:
         return unwrap(state, self.chain.lower, self.chain.upper)
 

@@ -161,6 +161,13 @@ class PoseModel(ArmModel):
         pose = np.ascontiguousarray(neurons.extra["pose"][rows])
         return rows[pk.best_poses(pose, np.ascontiguousarray(targets.match), self.weight)]
 
+    def own_targets(self, neurons: Neurons, rows: np.ndarray) -> PoseTargets:
+        """The neurons' own tool poses."""
+        pose = neurons.extra["pose"][rows]
+        p = np.ascontiguousarray(pose[:, :3])
+        return PoseTargets(s=neurons.s[rows], p_world=p, match=pose, tip=p,
+                           R_world_tool=pk.rotations(pose, self.weight))
+
     def matching_rows(self, neurons: Neurons) -> np.ndarray:
         """The neurons' pose rows: their Euclidean distance from a sample's is the learning's
         distance with the orientation's angle measured by its chord, ``2 sin(angle / 2)``."""
