@@ -15,7 +15,9 @@ of the paper's "rearranged monotonously":
 - :func:`continuous_waypoints` (waypoints): the neurons sorted along the path; the kept ones
   minimise the distances of the kept neurons from the path, ``weight * step`` between
   consecutive kept neurons and ``weight * DROP_RAD`` per neuron left out: a neuron is dropped
-  when keeping it costs more than :data:`DROP_RAD` of joint motion beyond the way without it.
+  when keeping it costs more than :data:`DROP_RAD` of joint motion beyond the way without it
+  (one left out before the first kept neuron or after the last pays the typical step between
+  neighbouring neurons too, the path's own motion that it saves).
 
 The joint steps count linearly: every chain of choices that follows the path travels the same
 joint distance, so what the weight penalises is motion beyond it (a jump to another branch and
@@ -37,7 +39,7 @@ from somik.errors import stop_if_asked
 CANDIDATES = 16
 """The best-matching units each lookup sample chooses among."""
 
-DROP_RAD = math.radians(5.0)
+DROP_RAD = math.radians(4.0)
 """The joint step (rad) whose cost equals that of leaving a waypoint out."""
 
 WINDOW = 64
@@ -120,9 +122,15 @@ def continuous_waypoints(
     if weight <= 0 or N < 3:
         return keep
     drop = weight * DROP_RAD
+    # a neuron left out before the first kept one or after the last also saves its share of
+    # the path's own motion, which one in the middle does not: there it costs that much more
+    # (the typical step between neighbouring neurons, the median, which jumps do not move)
+    d = np.abs(np.diff(q, axis=0))
+    d[:, wraps] = np.abs((d[:, wraps] + math.pi) % (2.0 * math.pi) - math.pi)
+    end_drop = drop + weight * float(np.median(np.max(d, axis=1)))
     # best[i]: least cost of a kept subsequence ending at neuron i (the neurons before the
     # first kept one left out)
-    best = np.arange(N) * drop + dist
+    best = np.arange(N) * end_drop + dist
     back = np.full(N, -1, dtype=np.int64)
     for i in range(1, N):
         if i % 1024 == 0:
@@ -133,7 +141,7 @@ def continuous_waypoints(
         m = int(np.argmin(total))
         if total[m] < best[i]:
             best[i], back[i] = total[m], j[m]
-    end = best + (N - 1 - np.arange(N)) * drop
+    end = best + (N - 1 - np.arange(N)) * end_drop
     i = int(np.argmin(end))
     keep[:] = False
     while i >= 0:
