@@ -34,7 +34,9 @@ brings it nearest the previous sample's, when that stays inside the joint limits
 (not of the paper's type with three planar joints) have no named branch (``n/a``): the lookup and
 waypoint readouts choose their neurons along the whole path at once so that neighbouring samples
 stay on one branch and one region of the null space (:mod:`somik.continuity`,
-``readout.continuity_m_per_rad``), and the refined samples are continued from the neighbouring
+``readout.continuity_m_per_rad``; the waypoints first reach each neuron's own pose again from
+the previous waypoint's configuration, the lookup passes through its chosen neurons,
+``readout.lookup_angles``), and the refined samples are continued from the neighbouring
 sample's solution when that converges and lies nearer than the SOM's, see
 :meth:`~somik.models.point.PointModel.refine`.
 
