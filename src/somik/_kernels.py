@@ -33,7 +33,7 @@ from somik._jit import kernel
 TWO_PI = 2.0 * math.pi
 
 
-def _helper(**options: bool) -> Callable[[Callable[..., Any]], Any]:
+def _helper(**options: bool | str) -> Callable[[Callable[..., Any]], Any]:
     """``numba.njit`` for a helper that only compiled kernels call: without the CPython and C
     wrappers numba otherwise makes for every function (they were a quarter of
     :func:`train_planar`'s compile time on a fresh install). A call from Python would crash:
@@ -124,16 +124,17 @@ def _refresh(
     cosc: np.ndarray,
     sinc: np.ndarray,
 ) -> None:
-    """Wrist (r, z) of neuron j (eq. (8), a = 1) and the cos/sin of its cumulative angles."""
+    """Wrist (r, z) of neuron j (eq. (8), a = 1) and the cos/sin of its cumulative angles
+    (``cosc, sinc (m-1, N)``: a row per link, a column per neuron)."""
     c = 0.0
     r = 0.0
     z = L0
     for k in range(theta.shape[1] - 1):
         c += theta[j, k]
-        cosc[j, k] = math.cos(c)
-        sinc[j, k] = math.sin(c)
-        r += lengths[k] * sinc[j, k]
-        z += lengths[k] * cosc[j, k]
+        cosc[k, j] = math.cos(c)
+        sinc[k, j] = math.sin(c)
+        r += lengths[k] * sinc[k, j]
+        z += lengths[k] * cosc[k, j]
     wrist[j, 0] = r
     wrist[j, 1] = z
 
@@ -144,8 +145,8 @@ def _cumulative_trig(theta: np.ndarray, j: int, cosc: np.ndarray, sinc: np.ndarr
     c = 0.0
     for k in range(theta.shape[1] - 1):
         c += theta[j, k]
-        cosc[j, k] = math.cos(c)
-        sinc[j, k] = math.sin(c)
+        cosc[k, j] = math.cos(c)
+        sinc[k, j] = math.sin(c)
 
 
 @kernel()
@@ -202,55 +203,196 @@ def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
     return c_min, c_max
 
 
+_ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1,
+           -7.500855792314704667340e1, -1.228866684490136173410e2, -6.485021904942025371773e1)
+_ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+           4.853903996359136964868e2, 1.945506571482613964425e2)
+_PI_LOW = 6.123233995736765886130e-17
+"""The coefficients of Cephes' ``atan`` (a rational function of degree 4 / 5 in x^2 on
+|x| <= 0.66, relative error about 1e-16) and pi/2's remainder below double precision
+(``pi/2 = fl(pi/2) + _PI_LOW``), for :func:`_atan2`."""
+
+
+@_helper(error_model="numpy")
+def _atan2(y: float, x: float) -> float:
+    """``atan2(y, x)`` (rad, in [-pi, pi]) without a branch: the C library's to within a few
+    units in the last place, written with selects only, so that a loop calling it over
+    neurons is turned into vector instructions (the C library's ``atan2`` and ``acos`` are
+    calls the compiler cannot vectorise). The ratio of the smaller to the larger of |x|,
+    |y| is reduced to |u| <= 0.66 (``(t - 1) / (t + 1)`` and pi/4 above 0.66) and Cephes'
+    rational function taken there; the octant is then restored. ``atan2(0, 0) = 0`` (also
+    for x = -0: the caller treats a zero vector itself)."""
+    ax = abs(x)
+    ay = abs(y)
+    hi = max(ax, ay)
+    lo = min(ax, ay)
+    t = lo / (hi if hi > 0.0 else 1.0)
+    shifted = (t - 1.0) / (t + 1.0)
+    big = t > 0.66
+    u = shifted if big else t
+    z = u * u
+    P = _ATAN_P
+    Q = _ATAN_Q
+    p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4]
+    q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4]
+    r = u * (z * p / q) + u
+    quarter = 0.25 * math.pi + (r + 0.5 * _PI_LOW)
+    r = quarter if big else r
+    steep = 0.5 * math.pi - r + _PI_LOW
+    r = steep if ay > ax else r
+    behind = math.pi - r + 2.0 * _PI_LOW
+    r = behind if x < 0.0 else r
+    return -r if y < 0.0 else r
+
+
+@_helper(_nrt=False, error_model="numpy")
+def _exact_row(
+    wrist: np.ndarray,
+    cosc: np.ndarray,
+    sinc: np.ndarray,
+    a: int,
+    b: int,
+    h: np.ndarray,
+    xr: float,
+    xz: float,
+    L1: float,
+    L2: float,
+    L0: float,
+    c_min: float,
+    c_max: float,
+    row: np.ndarray,
+) -> None:
+    """The arithmetic of eq. (4) done exactly (:func:`_exact_finish`) for neurons ``a .. b-1``
+    (one row of the region, fractions ``h[j - a]``) on each neuron's own elbow branch, in one
+    loop without a branch or a library call (the compiler vectorises it): neuron j's wrist
+    goes to ``W' = W + h (X - W)``, ``(dr, dz)`` from the shoulder; the elbow's cosine
+    ``c`` from the two-link law, clipped to ``[c_min, c_max]`` (the annulus the elbow's limits
+    reach, :func:`elbow_cosine_range`), its sine ``se`` and angle ``el`` signed as the
+    neuron's own sin(elbow) (read from its cached ``cosc, sinc``); the shoulder angle as one
+    atan2 of ``(y, x)``, the cross and dot products of ``(dr, dz)`` with the elbow triangle's
+    side ``(L1 + L2 c, L2 se)``. Row ``k`` of ``row (8, >= b - a)`` gets, for neuron
+    ``a + k``: dr, dz, c, se, el, x, y and the shoulder angle."""
+    for j in range(a, b):
+        k = j - a
+        wr = wrist[j, 0]
+        wz = wrist[j, 1]
+        dr = wr + h[k] * (xr - wr)
+        dz = wz + h[k] * (xz - wz) - L0
+        c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
+        se = math.sqrt(1.0 - c * c)
+        down = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j] < 0.0  # sin(elbow) < 0
+        sign = -1.0 if down else 1.0
+        side_r = L1 + L2 * c
+        side_z = L2 * sign * se
+        row[0, k] = dr
+        row[1, k] = dz
+        row[2, k] = c
+        row[3, k] = sign * se
+        row[4, k] = sign
+        row[5, k] = dz * side_r + dr * side_z
+        row[6, k] = dr * side_r - dz * side_z
+    # the angles in a loop of their own: one that reads and writes only ``row`` is vectorised
+    for k in range(b - a):
+        row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
+        row[7, k] = _atan2(row[6, k], row[5, k])
+
+
 @_helper(_nrt=False)
-def _exact_wrist_step(
+def _exact_finish_row(
     theta: np.ndarray,
-    j: int,
-    h: float,
+    wrist: np.ndarray,
+    cosc: np.ndarray,
+    sinc: np.ndarray,
+    a: int,
+    b: int,
+    h: np.ndarray,
+    row: np.ndarray,
     lengths: np.ndarray,
     L0: float,
     lower: np.ndarray,
     upper: np.ndarray,
-    wr: float,
-    wz: float,
-    xr: float,
-    xz: float,
-    c_min: float,
-    c_max: float,
-    down: bool,
-) -> bool:
-    """Eq. (4) exactly for two wrist-positioning joints: the wrist goes to ``W + h (X - W)``
-    (clamped radially into the annulus the elbow's limits reach: ``cos(elbow)`` clipped to
-    ``[c_min, c_max]``, :func:`elbow_cosine_range`), shoulder and elbow by the closed-form
-    two-link IK, on neuron j's elbow branch (``down``: sin(elbow) < 0), else on the other one.
-    Returns False (theta unchanged) when both branches leave the joint limits (by more than
-    1e-12 rad of rounding, which is clipped)."""
+    done: np.ndarray,
+) -> None:
+    """Eq. (4) exactly for two wrist-positioning joints, for the neurons ``a .. b-1`` of one
+    row of the region that move (``h[j - a] > 0``), from :func:`_exact_row`'s ``row``: each
+    neuron's shoulder and elbow go to its own elbow branch, else to the other one, each angle
+    the turn nearest the neuron's own (inside the limits if a turn brings it there);
+    ``done[j - a]`` says whether one branch was inside the joint limits (by at most 1e-12 rad
+    of rounding, which is clipped; else theta is unchanged).
+
+    The neuron's wrist and the cos/sin of its cumulative angles (what :func:`_refresh`
+    computes) are set without calling sin or cos: ``(y, x) = rho (sin, cos)`` of the shoulder
+    angle, the elbow's cosine is ``c`` and its sine ``se``, and the sum of the two follows by
+    the angle-addition identities. They equal sin and cos of the stored angles to a few units
+    in the last place (a turn changes neither); where an angle was clipped to a limit, or the
+    wrist is on the shoulder (rho = 0), :func:`_refresh` computes them from the angles."""
     L1 = lengths[0]
     L2 = lengths[1]
-    dr = wr + h * (xr - wr)
-    dz = wz + h * (xz - wz) - L0
-    c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
-    elbow = math.acos(c)
-    sin_elbow = math.sqrt(1.0 - c * c)
-    if down:
-        elbow, sin_elbow = -elbow, -sin_elbow  # the neuron's own branch first
-    for _ in range(2):
-        # shoulder = direction of W' from the shoulder minus that of the elbow triangle's
-        # side (L1 + L2 cos, L2 sin), as one atan2 of their cross and dot products
-        a = L1 + L2 * c
-        b = L2 * sin_elbow
-        t1 = math.atan2(dr * a - dz * b, dz * a + dr * b)
-        t1 = _representative(t1, theta[j, 0], lower[0], upper[0])
-        t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
-        if (
-            lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
-            and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12
-        ):
-            theta[j, 0] = min(max(t1, lower[0]), upper[0])
-            theta[j, 1] = min(max(t2, lower[1]), upper[1])
-            return True
-        elbow, sin_elbow = -elbow, -sin_elbow  # the other branch
-    return False
+    for j in range(a, b):
+        k = j - a
+        done[k] = False
+        if not h[k] > 0.0:
+            continue
+        c = row[2, k]
+        se = row[3, k]
+        elbow = row[4, k]
+        x = row[5, k]
+        y = row[6, k]
+        shoulder = row[7, k]
+        for branch in range(2):
+            if branch == 1:  # the other branch: the elbow and its sine negated
+                se = -se
+                elbow = -elbow
+                side_r = L1 + L2 * c
+                side_z = L2 * se
+                y = row[0, k] * side_r - row[1, k] * side_z
+                x = row[1, k] * side_r + row[0, k] * side_z
+                shoulder = _atan2(y, x)
+            t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
+            t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
+            if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
+                    and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
+                continue
+            q1 = min(max(t1, lower[0]), upper[0])
+            q2 = min(max(t2, lower[1]), upper[1])
+            theta[j, 0] = q1
+            theta[j, 1] = q2
+            done[k] = True
+            rho = math.sqrt(x * x + y * y)
+            if q1 != t1 or q2 != t2 or not rho > 0.0:
+                _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+                break
+            c1 = x / rho
+            s1 = y / rho
+            c2 = c1 * c - s1 * se
+            s2 = s1 * c + c1 * se
+            cosc[0, j] = c1
+            sinc[0, j] = s1
+            cosc[1, j] = c2
+            sinc[1, j] = s2
+            wrist[j, 0] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
+            wrist[j, 1] = L0 + L1 * c1 + L2 * c2
+            break
+
+
+@_helper(_nrt=False)
+def _orient_row(
+    theta: np.ndarray, a: int, b: int, h: np.ndarray, phi_target: float, lower: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    """Eq. (10) for the neurons ``a .. b-1`` that move (fraction ``h[j - a] > 0``): the wrist
+    joint turns so that phi = sum(theta) approaches ``phi_target``."""
+    nw = theta.shape[1] - 1
+    for j in range(a, b):
+        if not h[j - a] > 0.0:
+            continue
+        phi = 0.0
+        for k in range(nw + 1):
+            phi += theta[j, k]
+        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
+        # (clipped: with h = 1 the sum can round a goal on a limit past it)
+        moved = theta[j, nw] + h[j - a] * (goal - theta[j, nw])
+        theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
 
 
 _LANES = 8
@@ -350,89 +492,46 @@ def train_planar(
     # neuron first moves in this call and kept with the wrist from then on (the caller's wrist
     # is eq. (8) of theta already: a call of a few iterations on a big lattice, as the engine's
     # slices are, touches a few neurons, not all N)
-    cosc = np.empty((N, nw))
-    sinc = np.empty((N, nw))
+    cosc = np.zeros((nw, N))
+    sinc = np.zeros((nw, N))
     fresh = np.zeros(N, dtype=np.bool_)
     lane_d = np.empty(_LANES)
     lane_j = np.empty(_LANES, dtype=np.int64)
+    h = np.empty(cols)  # the fractions of one row of the region
+    row = np.empty((8, cols))  # the exact step's arithmetic of one row (_exact_row)
+    done = np.zeros(cols, dtype=np.bool_)  # which of them the exact step moved
+    # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
+    # floor(radius) <= radius of the BMU and moves by alpha
+    square = not euclidean and not gaussian
     bmu = -1
     for t in range(target_wrist.shape[0]):
         xr = target_wrist[t, 0]
         xz = target_wrist[t, 1]
         bmu = _best_matching_unit(wrist, xr, xz, lane_d, lane_j)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
-        for i in range(i0, i1):
-            for jj in range(j0, j1):
-                j = i * cols + jj
-                h = _lattice_weight(grid, j, bmu, radius[t], alpha[t], euclidean, gaussian)
-                if h > 0.0:
-                    if not fresh[j]:
-                        _cumulative_trig(theta, j, cosc, sinc)
-                        fresh[j] = True
-                    _update(
-                        theta, wrist, cosc, sinc, J, j, h, lengths, L0, lower, upper,
-                        xr, xz, target_phi[t], lam2, orient, exact, c_min, c_max,
-                    )  # fmt: skip
+        for i in range(i0, i1):  # the region row by row, each neuron once
+            a = i * cols + j0
+            b = i * cols + j1
+            for j in range(a, b):
+                h[j - a] = alpha[t] if square else _lattice_weight(grid, j, bmu, radius[t],
+                                                                   alpha[t], euclidean,
+                                                                   gaussian)  # fmt: skip
+                if h[j - a] > 0.0 and not fresh[j]:
+                    _cumulative_trig(theta, j, cosc, sinc)
+                    fresh[j] = True
+            if exact:
+                _exact_row(wrist, cosc, sinc, a, b, h, xr, xz, lengths[0], lengths[1], L0,
+                           c_min, c_max, row)  # fmt: skip
+                _exact_finish_row(theta, wrist, cosc, sinc, a, b, h, row, lengths, L0, lower,
+                                  upper, done)  # fmt: skip
+            for j in range(a, b):
+                if h[j - a] > 0.0 and not (exact and done[j - a]):
+                    _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h[j - a], lengths, lower,
+                                    upper, xr, xz, lam2)  # fmt: skip
+                    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+            if orient:
+                _orient_row(theta, a, b, h, target_phi[t], lower, upper)
     return bmu
-
-
-@_helper(_nrt=False)
-def _update(
-    theta: np.ndarray,
-    wrist: np.ndarray,
-    cosc: np.ndarray,
-    sinc: np.ndarray,
-    J: np.ndarray,
-    j: int,
-    h: float,
-    lengths: np.ndarray,
-    L0: float,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    xr: float,
-    xz: float,
-    phi_target: float,
-    lam2: float,
-    orient: bool,
-    exact: bool,
-    c_min: float,
-    c_max: float,
-) -> None:
-    """Neuron j's learning step, fraction h, toward the wrist target (xr, xz) and phi_target."""
-    nw = theta.shape[1] - 1
-    # eq. (4) in the arm plane: move the wrist by h (X - W), exactly by the two-link IK of the
-    # displaced wrist, or (other arms, or both exact branches outside the limits) by one
-    # damped least-squares step of the wrist Jacobian
-    if not (
-        exact
-        and _exact_wrist_step(
-            theta,
-            j,
-            h,
-            lengths,
-            L0,
-            lower,
-            upper,
-            wrist[j, 0],
-            wrist[j, 1],
-            xr,
-            xz,
-            c_min,
-            c_max,
-            sinc[j, 1] * cosc[j, 0] - cosc[j, 1] * sinc[j, 0] < 0.0,  # sin(elbow) < 0
-        )
-    ):
-        _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h, lengths, lower, upper, xr, xz, lam2)
-    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
-    if orient:
-        # eq. (10): turn the wrist joint so that phi = sum(theta) approaches the target
-        phi = 0.0
-        for k in range(nw + 1):
-            phi += theta[j, k]
-        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
-        # (clipped: with h = 1 the sum can round a goal on a limit past it)
-        moved = theta[j, nw] + h * (goal - theta[j, nw])
-        theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
 
 
 @_helper(_nrt=False)
@@ -457,8 +556,8 @@ def _dls_wrist_step(
     er = h * (xr - wrist[j, 0])
     ez = h * (xz - wrist[j, 1])
     for k in range(nw):
-        J[0, k] = lengths[k] * cosc[j, k]
-        J[1, k] = -lengths[k] * sinc[j, k]
+        J[0, k] = lengths[k] * cosc[k, j]
+        J[1, k] = -lengths[k] * sinc[k, j]
     for k in range(nw - 2, -1, -1):  # column k sums the links after joint k
         J[0, k] += J[0, k + 1]
         J[1, k] += J[1, k + 1]
