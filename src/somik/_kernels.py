@@ -12,7 +12,17 @@ Speed: the learning run's helpers that only read and write arrays they are hande
 with numba's ``_nrt=False`` (no reference counting of array arguments: a call to them from the
 learning loop cost more atomic reference-count updates than arithmetic), and the best-matching
 unit is found by a scan over 8 lanes (:func:`_best_matching_unit`). Both leave every result
-bit-identical to the plain loops (``somik bench --only learning`` measures them).
+bit-identical to the plain loops (``somik bench --only learning`` measures them). The exact step
+of the paper's arm visits the region row by row: one loop per row without a branch or a library
+call (:func:`_exact_row`, its ``atan2`` and ``acos`` the branch-free :func:`_atan2`: vector
+instructions, four neurons at a time with AVX2), then the scalar rest per neuron, whose wrist
+and cached cos/sin follow from the IK's own numbers by angle addition (no sin or cos); the row
+helpers are inlined into :func:`train_planar` (a call with a dozen array arguments per neuron
+or row cost as much as the update's arithmetic). These change results by rounding only (a few
+units in the last place of an angle), which a long run amplifies as any rounding change does:
+the same seed learns a lattice of the same quality, not the same lattice to the bit
+(``tests/test_som_quality.py``). No fast-math: a kernel's Python twin (:mod:`somik._twin`)
+gives its results to the bit.
 
 Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
 ``(i, j)``; ``grid (N, 2)`` holds ``(i, j)`` as floats. Planar arms have ``m`` planar joints
@@ -245,7 +255,7 @@ def _atan2(y: float, x: float) -> float:
     return -r if y < 0.0 else r
 
 
-@_helper(_nrt=False, error_model="numpy")
+@_helper(_nrt=False, error_model="numpy", inline="always")
 def _exact_row(
     wrist: np.ndarray,
     cosc: np.ndarray,
@@ -297,7 +307,7 @@ def _exact_row(
         row[7, k] = _atan2(row[6, k], row[5, k])
 
 
-@_helper(_nrt=False)
+@_helper(_nrt=False, inline="always")
 def _exact_finish_row(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -375,7 +385,7 @@ def _exact_finish_row(
             break
 
 
-@_helper(_nrt=False)
+@_helper(_nrt=False, inline="always")
 def _orient_row(
     theta: np.ndarray, a: int, b: int, h: np.ndarray, phi_target: float, lower: np.ndarray,
     upper: np.ndarray,
