@@ -42,10 +42,14 @@ def test_learn_is_measured_against_minisom_and_numbasom(
 
 
 def test_the_phases_count_every_neuron_update(capsys: pytest.CaptureFixture[str]) -> None:
-    """On 4 x 4, Table 1's first 1000 iterations move the whole lattice (16 updates each)."""
+    """On 4 x 4, Table 1's first 1000 iterations move the whole lattice (16 updates each); the
+    phases are printed as multiples of the update's floor."""
     figures = others.phases((4,), rounds=1)
-    assert _finite(figures) and figures["update_floor_ns"] > 0
-    assert "(    16000)" in capsys.readouterr().out
+    assert _finite(figures) and figures["update_floor_ns"] > 0 and figures["libm_floor_ns"] > 0
+    out = capsys.readouterr().out
+    assert "(    16000, " in out
+    early = figures["kernel_ns_per_update_first_1000_4x4"] / figures["update_floor_ns"]
+    assert f"{early:4.1f} x)" in out
 
 
 def test_the_kernel_is_measured_against_minisom(capsys: pytest.CaptureFixture[str]) -> None:

@@ -544,6 +544,41 @@ def train_planar(
     return bmu
 
 
+@kernel()
+def exact_update_floor(
+    theta: np.ndarray,
+    wrist: np.ndarray,
+    lengths: np.ndarray,
+    L0: float,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target_wrist: np.ndarray,
+    target_phi: np.ndarray,
+    alpha: float,
+) -> None:
+    """The arithmetic of :func:`train_planar`'s exact updates alone, for a benchmark's floor:
+    for each of the ``T`` targets every neuron of ``theta (N, 3)`` (its wrist ``wrist (N, 2)``,
+    eq. (8) of it) takes the exact step of eq. (4) and eq. (10) by ``alpha``, the ``N`` neurons
+    as one row of the region (:func:`_exact_row`, :func:`_exact_finish_row`,
+    :func:`_orient_row`), with no best-matching unit, no lattice window and no first-move
+    trigonometry: what an update costs when nothing else is done."""
+    N = theta.shape[0]
+    c_min, c_max = elbow_cosine_range(lower[1], upper[1])
+    cosc = np.empty((2, N))
+    sinc = np.empty((2, N))
+    for j in range(N):
+        _cumulative_trig(theta, j, cosc, sinc)
+    h = np.full(N, alpha)
+    row = np.empty((8, N))
+    done = np.zeros(N, dtype=np.bool_)
+    for t in range(target_wrist.shape[0]):
+        _exact_row(wrist, cosc, sinc, 0, N, h, target_wrist[t, 0], target_wrist[t, 1],
+                   lengths[0], lengths[1], L0, c_min, c_max, row)  # fmt: skip
+        _exact_finish_row(theta, wrist, cosc, sinc, 0, N, h, row, lengths, L0, lower, upper,
+                          done)  # fmt: skip
+        _orient_row(theta, 0, N, h, target_phi[t], lower, upper)
+
+
 @_helper(_nrt=False)
 def _dls_wrist_step(
     theta: np.ndarray,

@@ -21,9 +21,17 @@ ratio does not count the time other processes took the cores.
 
 The phases: somik's learning kernel alone over the first 1000 iterations (Table 1's widest
 neighbourhoods) and over the other 19,000, each in ns per neuron update (its neighbourhood's
-neurons, counted); and the floor of one update's arithmetic on this processor: the C library's
-``acos``, ``atan2``, two ``sin`` and two ``cos`` and a ``sqrt`` that the update calls, timed in a
-compiled loop over the same number of values.
+neurons, counted), against two floors measured on this processor in the same process:
+
+- **the update's arithmetic**: :func:`somik._kernels.exact_update_floor`, the exact step and
+  eq. (10) of every neuron of a 10 x 10 lattice for 1000 targets with nothing else done (no
+  best-matching unit, no window, no first-move trigonometry): the least an update costs with
+  the kernel's own code, so the phases' ratio to it is what the rest of an iteration adds;
+- **the C library's**: ``acos``, ``atan2``, two ``sin``, two ``cos`` and a ``sqrt`` in a
+  compiled loop, what an update calling the C library for its trigonometry (as the kernel did
+  before its exact step was vectorised) could not go below.
+
+All in processor time (``time.process_time``), best of the rounds.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from somik import _kernels
 from somik._jit import kernel
 from somik.config import LearningConfig, PathConfig
 from somik.path import PtpPath
@@ -146,24 +155,48 @@ def _libm_floor(x: np.ndarray) -> float:
     return total
 
 
-def phases(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
-    """somik's kernel per neuron update in the first 1000 iterations and in the rest, and the
-    arithmetic floor of an update, ns."""
-    chain = load_chain()
-    path = PtpPath.from_config(PathConfig())
-    x = np.linspace(-0.9, 0.9, 100_000)
-    _libm_floor(x[:10])
+def _best_cpu(call: Callable[[], object], rounds: int) -> float:
+    """The least processor time of ``rounds`` calls of ``call`` (after one that may compile), s."""
+    call()
     best = np.inf
     for _ in range(rounds):
         start = time.process_time()
-        _libm_floor(x)
+        call()
         best = min(best, time.process_time() - start)
-    floor = best / len(x) * 1e9
-    out: dict[str, float] = {"update_floor_ns": floor}
-    print(f"floor of one update's arithmetic (acos, sqrt, atan2, 2 sin, 2 cos of the C library, "
-          f"compiled): {floor:.0f} ns of processor time; {_load()}")  # fmt: skip
-    print("lattice  first 1000 iterations: ns/update (updates)   the other 19,000: ns/update "
-          "(updates)")  # fmt: skip
+    return best
+
+
+def update_floor_ns(rounds: int) -> float:
+    """ns of processor time per neuron update of :func:`somik._kernels.exact_update_floor` on
+    the paper's arm: a 10 x 10 lattice's seed-0 neurons, 1000 of its path targets, alpha 0.35."""
+    engine = SomEngine(load_chain(), PtpPath.from_config(PathConfig()), LearningConfig())
+    targets = engine.targets(engine.planned_samples()[:1000])
+    arm = engine.model.arm
+    lengths = np.asarray(arm.lengths, dtype=float)
+
+    def one() -> None:
+        theta = engine.initial_state()
+        _kernels.exact_update_floor(theta, engine.model.weights(theta), lengths, float(arm.L0),
+                                    engine.model.lower, engine.model.upper, targets.match,
+                                    targets.phi, 0.35)  # fmt: skip
+
+    return _best_cpu(one, rounds) / (len(targets) * len(engine.grid)) * 1e9
+
+
+def phases(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
+    """somik's kernel per neuron update in the first 1000 iterations and in the rest, and the
+    two floors of an update, ns."""
+    chain = load_chain()
+    path = PtpPath.from_config(PathConfig())
+    x = np.linspace(-0.9, 0.9, 100_000)
+    libm = _best_cpu(lambda: _libm_floor(x), rounds) / len(x) * 1e9
+    floor = update_floor_ns(rounds)
+    out: dict[str, float] = {"update_floor_ns": floor, "libm_floor_ns": libm}
+    print(f"floor of one update: its arithmetic alone {floor:.0f} ns (the kernel's exact step "
+          f"and eq. (10) over a whole 10 x 10 lattice, nothing else); the C library's acos, "
+          f"sqrt, atan2, 2 sin, 2 cos {libm:.0f} ns; processor time; {_load()}")  # fmt: skip
+    print("lattice  first 1000 iterations: ns/update (updates, x floor)   the other 19,000: "
+          "ns/update (updates, x floor)")  # fmt: skip
     for size in sizes:
         engine = SomEngine(chain, path, LearningConfig(rows=size, cols=size))
         targets = engine.targets(engine.planned_samples())
@@ -194,8 +227,8 @@ def phases(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
             out[f"kernel_ns_per_update_{'first_1000' if a == 0 else 'rest'}_{size}x{size}"] = (
                 best / updates * 1e9)
         (early, n_early), (late, n_late) = cells
-        print(f"{size:3d}x{size:<3d}  {early:14.0f} ({n_early:9d})  {late:27.0f} ({n_late:9d})",
-              flush=True)  # fmt: skip
-    print("(processor time per update: the BMU scan of every neuron is in it, so the later rows'"
-          " few updates each carry a whole scan)")  # fmt: skip
+        print(f"{size:3d}x{size:<3d}  {early:14.0f} ({n_early:9d}, {early / floor:4.1f} x)  "
+              f"{late:20.0f} ({n_late:9d}, {late / floor:5.1f} x)", flush=True)  # fmt: skip
+    print("(processor time per update: the BMU scan of every neuron and the window are in it, "
+          "so the later rows' few updates each carry a whole scan)")  # fmt: skip
     return out
