@@ -12,13 +12,13 @@ Speed: the learning run's helpers that only read and write arrays they are hande
 with numba's ``_nrt=False`` (no reference counting of array arguments: a call to them from the
 learning loop cost more atomic reference-count updates than arithmetic), and the best-matching
 unit is found by a scan over 8 lanes (:func:`_best_matching_unit`). Both leave every result
-bit-identical to the plain loops (``somik bench --only learning`` measures them). The exact step
-of the paper's arm visits the region row by row: one loop per row without a branch or a library
-call (:func:`_exact_row`, its ``atan2`` and ``acos`` the branch-free :func:`_atan2`: vector
-instructions, four neurons at a time with AVX2), then the scalar rest per neuron, whose wrist
-and cached cos/sin follow from the IK's own numbers by angle addition (no sin or cos); the row
-helpers are inlined into :func:`train_planar` (a call with a dozen array arguments per neuron
-or row cost as much as the update's arithmetic). These change results by rounding only (a few
+bit-identical to the plain loops (``somik bench --only learning`` measures them). The region
+is learnt row by row, one call of :func:`_learn_row` a row (a call with a dozen array arguments
+per neuron cost as much as the update's arithmetic); the exact step of the paper's arm does its
+trigonometry there in a loop without a branch or a library call (``atan2`` and ``acos`` as the
+branch-free :func:`_atan2`: vector instructions, four neurons at a time with AVX2), then the
+scalar rest per neuron, whose wrist and cached cos/sin follow from the IK's own numbers by angle
+addition (no sin or cos). These change results by rounding only (a few
 units in the last place of an angle), which a long run amplifies as any rounding change does:
 the same seed learns a lattice of the same quality, not the same lattice to the bit
 (``tests/test_som_quality.py``). No fast-math: a kernel's Python twin (:mod:`somik._twin`)
@@ -255,60 +255,8 @@ def _atan2(y: float, x: float) -> float:
     return -r if y < 0.0 else r
 
 
-@_helper(_nrt=False, error_model="numpy", inline="always")
-def _exact_row(
-    wrist: np.ndarray,
-    cosc: np.ndarray,
-    sinc: np.ndarray,
-    a: int,
-    b: int,
-    h: np.ndarray,
-    xr: float,
-    xz: float,
-    L1: float,
-    L2: float,
-    L0: float,
-    c_min: float,
-    c_max: float,
-    row: np.ndarray,
-) -> None:
-    """The arithmetic of eq. (4) done exactly (:func:`_exact_finish`) for neurons ``a .. b-1``
-    (one row of the region, fractions ``h[j - a]``) on each neuron's own elbow branch, in one
-    loop without a branch or a library call (the compiler vectorises it): neuron j's wrist
-    goes to ``W' = W + h (X - W)``, ``(dr, dz)`` from the shoulder; the elbow's cosine
-    ``c`` from the two-link law, clipped to ``[c_min, c_max]`` (the annulus the elbow's limits
-    reach, :func:`elbow_cosine_range`), its sine ``se`` and angle ``el`` signed as the
-    neuron's own sin(elbow) (read from its cached ``cosc, sinc``); the shoulder angle as one
-    atan2 of ``(y, x)``, the cross and dot products of ``(dr, dz)`` with the elbow triangle's
-    side ``(L1 + L2 c, L2 se)``. Row ``k`` of ``row (8, >= b - a)`` gets, for neuron
-    ``a + k``: dr, dz, c, se, el, x, y and the shoulder angle."""
-    for j in range(a, b):
-        k = j - a
-        wr = wrist[j, 0]
-        wz = wrist[j, 1]
-        dr = wr + h[k] * (xr - wr)
-        dz = wz + h[k] * (xz - wz) - L0
-        c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
-        se = math.sqrt(1.0 - c * c)
-        down = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j] < 0.0  # sin(elbow) < 0
-        sign = -1.0 if down else 1.0
-        side_r = L1 + L2 * c
-        side_z = L2 * sign * se
-        row[0, k] = dr
-        row[1, k] = dz
-        row[2, k] = c
-        row[3, k] = sign * se
-        row[4, k] = sign
-        row[5, k] = dz * side_r + dr * side_z
-        row[6, k] = dr * side_r - dz * side_z
-    # the angles in a loop of their own: one that reads and writes only ``row`` is vectorised
-    for k in range(b - a):
-        row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
-        row[7, k] = _atan2(row[6, k], row[5, k])
-
-
-@_helper(_nrt=False, inline="always")
-def _exact_finish_row(
+@_helper(_nrt=False)
+def _learn_row(
     theta: np.ndarray,
     wrist: np.ndarray,
     cosc: np.ndarray,
@@ -317,20 +265,41 @@ def _exact_finish_row(
     b: int,
     h: np.ndarray,
     row: np.ndarray,
+    done: np.ndarray,
+    J: np.ndarray,
     lengths: np.ndarray,
     L0: float,
     lower: np.ndarray,
     upper: np.ndarray,
-    done: np.ndarray,
+    xr: float,
+    xz: float,
+    phi_target: float,
+    c_min: float,
+    c_max: float,
+    lam2: float,
+    orient: bool,
+    exact: bool,
 ) -> None:
-    """Eq. (4) exactly for two wrist-positioning joints, for the neurons ``a .. b-1`` of one
-    row of the region that move (``h[j - a] > 0``), from :func:`_exact_row`'s ``row``: each
-    neuron's shoulder and elbow go to its own elbow branch, else to the other one, each angle
-    the turn nearest the neuron's own (inside the limits if a turn brings it there);
-    ``done[j - a]`` says whether one branch was inside the joint limits (by at most 1e-12 rad
-    of rounding, which is clipped; else theta is unchanged).
+    """One row of the region learns: neurons ``a .. b-1`` with fractions ``h[j - a]`` (those
+    with ``h > 0`` move) take eq. (4) toward the wrist target (xr, xz), exactly where
+    ``exact`` (two wrist-positioning joints), else and where both exact branches leave the
+    joint limits by one damped least-squares step of the wrist Jacobian, clipped to the limits
+    (``J (2, m-1)`` scratch; ``done (>= b - a)`` scratch: which the exact step moved), and with
+    ``orient`` eq. (10) toward ``phi_target``. One function
+    for the whole row, not a call per neuron or per step: a call with a dozen array arguments
+    costs as much as an update's arithmetic.
 
-    The neuron's wrist and the cos/sin of its cumulative angles (what :func:`_refresh`
+    The exact step is done in two passes over the row. The first has no branch and no library
+    call (the compiler vectorises it; ``row (8, >= b - a)`` scratch): neuron j's wrist goes to
+    ``W' = W + h (X - W)``, ``(dr, dz)`` from the shoulder; the elbow's cosine ``c`` from the
+    two-link law, clipped to ``[c_min, c_max]`` (the annulus the elbow's limits reach,
+    :func:`elbow_cosine_range`), its sine ``se`` and angle (``acos(c)`` as :func:`_atan2`)
+    signed as the neuron's own sin(elbow) (read from its cached ``cosc, sinc``); the shoulder
+    angle as one atan2 of ``(y, x)``, the cross and dot products of ``(dr, dz)`` with the elbow
+    triangle's side ``(L1 + L2 c, L2 se)``. The second, per neuron: shoulder and elbow go to
+    its own elbow branch, else to the other one, each angle the turn nearest the neuron's own
+    (inside the limits if a turn brings it there; at most 1e-12 rad of rounding past a limit is
+    clipped), and its wrist and the cos/sin of its cumulative angles (what :func:`_refresh`
     computes) are set without calling sin or cos: ``(y, x) = rho (sin, cos)`` of the shoulder
     angle, the elbow's cosine is ``c`` and its sine ``se``, and the sum of the two follows by
     the angle-addition identities. They equal sin and cos of the stored angles to a few units
@@ -338,71 +307,94 @@ def _exact_finish_row(
     wrist is on the shoulder (rho = 0), :func:`_refresh` computes them from the angles."""
     L1 = lengths[0]
     L2 = lengths[1]
+    for k in range(b - a):
+        done[k] = False
+    if exact:
+        for j in range(a, b):
+            k = j - a
+            wr = wrist[j, 0]
+            wz = wrist[j, 1]
+            dr = wr + h[k] * (xr - wr)
+            dz = wz + h[k] * (xz - wz) - L0
+            c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
+            se = math.sqrt(1.0 - c * c)
+            down = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j] < 0.0  # sin(elbow) < 0
+            sign = -1.0 if down else 1.0
+            side_r = L1 + L2 * c
+            side_z = L2 * sign * se
+            row[0, k] = dr
+            row[1, k] = dz
+            row[2, k] = c
+            row[3, k] = sign * se
+            row[4, k] = sign
+            row[5, k] = dz * side_r + dr * side_z
+            row[6, k] = dr * side_r - dz * side_z
+        # the angles in a loop of their own: one that reads and writes only ``row`` is vectorised
+        for k in range(b - a):
+            row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
+            row[7, k] = _atan2(row[6, k], row[5, k])
+        for j in range(a, b):
+            k = j - a
+            if not h[k] > 0.0:
+                continue
+            c = row[2, k]
+            se = row[3, k]
+            elbow = row[4, k]
+            x = row[5, k]
+            y = row[6, k]
+            shoulder = row[7, k]
+            for branch in range(2):
+                if branch == 1:  # the other branch: the elbow and its sine negated
+                    se = -se
+                    elbow = -elbow
+                    side_r = L1 + L2 * c
+                    side_z = L2 * se
+                    y = row[0, k] * side_r - row[1, k] * side_z
+                    x = row[1, k] * side_r + row[0, k] * side_z
+                    shoulder = _atan2(y, x)
+                t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
+                t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
+                if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
+                        and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
+                    continue
+                q1 = min(max(t1, lower[0]), upper[0])
+                q2 = min(max(t2, lower[1]), upper[1])
+                theta[j, 0] = q1
+                theta[j, 1] = q2
+                done[k] = True
+                rho = math.sqrt(x * x + y * y)
+                if q1 != t1 or q2 != t2 or not rho > 0.0:
+                    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+                    break
+                c1 = x / rho
+                s1 = y / rho
+                c2 = c1 * c - s1 * se
+                s2 = s1 * c + c1 * se
+                cosc[0, j] = c1
+                sinc[0, j] = s1
+                cosc[1, j] = c2
+                sinc[1, j] = s2
+                wrist[j, 0] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
+                wrist[j, 1] = L0 + L1 * c1 + L2 * c2
+                break
     for j in range(a, b):
         k = j - a
-        done[k] = False
-        if not h[k] > 0.0:
-            continue
-        c = row[2, k]
-        se = row[3, k]
-        elbow = row[4, k]
-        x = row[5, k]
-        y = row[6, k]
-        shoulder = row[7, k]
-        for branch in range(2):
-            if branch == 1:  # the other branch: the elbow and its sine negated
-                se = -se
-                elbow = -elbow
-                side_r = L1 + L2 * c
-                side_z = L2 * se
-                y = row[0, k] * side_r - row[1, k] * side_z
-                x = row[1, k] * side_r + row[0, k] * side_z
-                shoulder = _atan2(y, x)
-            t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
-            t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
-            if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
-                    and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
+        if h[k] > 0.0 and not done[k]:
+            _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h[k], lengths, lower, upper, xr,
+                            xz, lam2)  # fmt: skip
+            _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
+    if orient:
+        nw = theta.shape[1] - 1
+        for j in range(a, b):
+            if not h[j - a] > 0.0:
                 continue
-            q1 = min(max(t1, lower[0]), upper[0])
-            q2 = min(max(t2, lower[1]), upper[1])
-            theta[j, 0] = q1
-            theta[j, 1] = q2
-            done[k] = True
-            rho = math.sqrt(x * x + y * y)
-            if q1 != t1 or q2 != t2 or not rho > 0.0:
-                _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
-                break
-            c1 = x / rho
-            s1 = y / rho
-            c2 = c1 * c - s1 * se
-            s2 = s1 * c + c1 * se
-            cosc[0, j] = c1
-            sinc[0, j] = s1
-            cosc[1, j] = c2
-            sinc[1, j] = s2
-            wrist[j, 0] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
-            wrist[j, 1] = L0 + L1 * c1 + L2 * c2
-            break
-
-
-@_helper(_nrt=False, inline="always")
-def _orient_row(
-    theta: np.ndarray, a: int, b: int, h: np.ndarray, phi_target: float, lower: np.ndarray,
-    upper: np.ndarray,
-) -> None:
-    """Eq. (10) for the neurons ``a .. b-1`` that move (fraction ``h[j - a] > 0``): the wrist
-    joint turns so that phi = sum(theta) approaches ``phi_target``."""
-    nw = theta.shape[1] - 1
-    for j in range(a, b):
-        if not h[j - a] > 0.0:
-            continue
-        phi = 0.0
-        for k in range(nw + 1):
-            phi += theta[j, k]
-        goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
-        # (clipped: with h = 1 the sum can round a goal on a limit past it)
-        moved = theta[j, nw] + h[j - a] * (goal - theta[j, nw])
-        theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
+            phi = 0.0
+            for k in range(nw + 1):
+                phi += theta[j, k]
+            goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
+            # (clipped: with h = 1 the sum can round a goal on a limit past it)
+            moved = theta[j, nw] + h[j - a] * (goal - theta[j, nw])
+            theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
 
 
 _LANES = 8
@@ -508,7 +500,7 @@ def train_planar(
     lane_d = np.empty(_LANES)
     lane_j = np.empty(_LANES, dtype=np.int64)
     h = np.empty(cols)  # the fractions of one row of the region
-    row = np.empty((8, cols))  # the exact step's arithmetic of one row (_exact_row)
+    row = np.empty((8, cols))  # the exact step's arithmetic of one row (_learn_row)
     done = np.zeros(cols, dtype=np.bool_)  # which of them the exact step moved
     # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
     # floor(radius) <= radius of the BMU and moves by alpha
@@ -529,18 +521,8 @@ def train_planar(
                 if h[j - a] > 0.0 and not fresh[j]:
                     _cumulative_trig(theta, j, cosc, sinc)
                     fresh[j] = True
-            if exact:
-                _exact_row(wrist, cosc, sinc, a, b, h, xr, xz, lengths[0], lengths[1], L0,
-                           c_min, c_max, row)  # fmt: skip
-                _exact_finish_row(theta, wrist, cosc, sinc, a, b, h, row, lengths, L0, lower,
-                                  upper, done)  # fmt: skip
-            for j in range(a, b):
-                if h[j - a] > 0.0 and not (exact and done[j - a]):
-                    _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h[j - a], lengths, lower,
-                                    upper, xr, xz, lam2)  # fmt: skip
-                    _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
-            if orient:
-                _orient_row(theta, a, b, h, target_phi[t], lower, upper)
+            _learn_row(theta, wrist, cosc, sinc, a, b, h, row, done, J, lengths, L0, lower, upper,
+                       xr, xz, target_phi[t], c_min, c_max, lam2, orient, exact)  # fmt: skip
     return bmu
 
 
@@ -559,9 +541,8 @@ def exact_update_floor(
     """The arithmetic of :func:`train_planar`'s exact updates alone, for a benchmark's floor:
     for each of the ``T`` targets every neuron of ``theta (N, 3)`` (its wrist ``wrist (N, 2)``,
     eq. (8) of it) takes the exact step of eq. (4) and eq. (10) by ``alpha``, the ``N`` neurons
-    as one row of the region (:func:`_exact_row`, :func:`_exact_finish_row`,
-    :func:`_orient_row`), with no best-matching unit, no lattice window and no first-move
-    trigonometry: what an update costs when nothing else is done."""
+    as one row of the region (:func:`_learn_row`), with no best-matching unit, no lattice
+    window and no first-move trigonometry: what an update costs when nothing else is done."""
     N = theta.shape[0]
     c_min, c_max = elbow_cosine_range(lower[1], upper[1])
     cosc = np.empty((2, N))
@@ -571,12 +552,11 @@ def exact_update_floor(
     h = np.full(N, alpha)
     row = np.empty((8, N))
     done = np.zeros(N, dtype=np.bool_)
+    J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
-        _exact_row(wrist, cosc, sinc, 0, N, h, target_wrist[t, 0], target_wrist[t, 1],
-                   lengths[0], lengths[1], L0, c_min, c_max, row)  # fmt: skip
-        _exact_finish_row(theta, wrist, cosc, sinc, 0, N, h, row, lengths, L0, lower, upper,
-                          done)  # fmt: skip
-        _orient_row(theta, 0, N, h, target_phi[t], lower, upper)
+        _learn_row(theta, wrist, cosc, sinc, 0, N, h, row, done, J, lengths, L0, lower, upper,
+                   target_wrist[t, 0], target_wrist[t, 1], target_phi[t], c_min, c_max, 0.0,
+                   True, True)  # fmt: skip
 
 
 @_helper(_nrt=False)
