@@ -36,7 +36,8 @@ def test_learn_is_measured_against_minisom_and_numbasom(
 ) -> None:
     figures = others.against(other, (4,), rounds=1)
     assert set(figures) == {"somik_learn_ms_4x4", "somik_no_history_ms_4x4",
-                            f"{other}_ms_4x4", f"{other}_ratio_4x4", f"{other}_cpu_ratio_4x4"}
+                            f"{other}_ms_4x4", f"{other}_ratio_4x4", f"{other}_cpu_ratio_4x4",
+                            f"{other}_no_history_cpu_ratio_4x4"}
     assert _finite(figures) and min(figures.values()) > 0
     assert "4x4" in capsys.readouterr().out
 
@@ -50,6 +51,16 @@ def test_the_phases_count_every_neuron_update(capsys: pytest.CaptureFixture[str]
     assert "(    16000, " in out
     early = figures["kernel_ns_per_update_first_1000_4x4"] / figures["update_floor_ns"]
     assert f"{early:4.1f} x)" in out
+
+
+def test_the_breakdown_splits_a_run_into_kernel_rest_and_history(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    figures = others.breakdown((4,), rounds=1)
+    assert set(figures) == {"breakdown_kernel_ms_4x4", "breakdown_rest_ms_4x4",
+                            "breakdown_history_ms_4x4"}
+    assert _finite(figures) and figures["breakdown_kernel_ms_4x4"] > 0
+    assert "(39)" in capsys.readouterr().out  # 41 rows every 500 iterations, less the two ends
 
 
 def test_the_kernel_is_measured_against_minisom(capsys: pytest.CaptureFixture[str]) -> None:

@@ -32,6 +32,11 @@ neurons, counted), against two floors measured on this processor in the same pro
   before its exact step was vectorised) could not go below.
 
 All in processor time (``time.process_time``), best of the rounds.
+
+The breakdown (:func:`breakdown`): where a whole :func:`somik.som.learn` spends its processor
+time, per size: the learning kernel over the whole schedule, the rest of a run without a
+history (the targets, setting up the engine, the first and last metrics, the final snapshot)
+and the history's rows.
 """
 
 from __future__ import annotations
@@ -65,6 +70,50 @@ def minisom_train(size: int, targets: np.ndarray, seed: int = 0) -> float:
                   random_seed=seed)  # fmt: skip
     som.train(targets[:n], n)
     return len(targets) / n
+
+
+def breakdown(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
+    """Print and return, per size, the processor time (ms, best of ``rounds`` interleaved) of
+    the kernel alone over the whole schedule, of the rest of a run with no history row but
+    the first and the last, and of the default history's other rows."""
+    chain = load_chain()
+    path = PtpPath.from_config(PathConfig())
+    learn(chain, path, LearningConfig(rows=10, cols=10, iterations=300))  # compiled or loaded
+    out: dict[str, float] = {}
+    print(f"where somik.som.learn's processor time goes (ms, best of {rounds}); {_load()}")
+    print("lattice  kernel  rest without history  history rows (rows)")
+    for size in sizes:
+        cfg = LearningConfig(rows=size, cols=size)
+        engine = SomEngine(chain, path, cfg)
+        targets = engine.targets(engine.planned_samples())
+        n_t, alpha = engine.schedule.tables(engine.total)
+        radius = engine.lattice_radius(n_t)
+
+        def kernel_only(engine: SomEngine = engine, targets: object = targets,
+                        radius: object = radius, alpha: np.ndarray = alpha) -> None:
+            state = engine.initial_state()
+            engine.model.learn(state, engine.model.weights(state), engine.grid, targets, radius,
+                               alpha, engine.learning)  # fmt: skip
+
+        calls = (kernel_only,
+                 lambda cfg=cfg: SomEngine(chain, path, cfg,
+                                           history_every=cfg.iterations + 1).run(),
+                 lambda cfg=cfg: learn(chain, path, cfg))  # fmt: skip
+        best = np.full(3, np.inf)
+        for _ in range(rounds):
+            best = np.minimum(best, [_timed(call)[1] for call in calls])
+        kernel_s, bare_s, whole_s = best
+        rows = len(learn(chain, path, cfg).history) - 2
+        key = f"{size}x{size}"
+        out[f"breakdown_kernel_ms_{key}"] = kernel_s * 1e3
+        out[f"breakdown_rest_ms_{key}"] = (bare_s - kernel_s) * 1e3
+        out[f"breakdown_history_ms_{key}"] = (whole_s - bare_s) * 1e3
+        print(f"{key:7s}  {kernel_s * 1e3:6.1f}  {(bare_s - kernel_s) * 1e3:20.1f}  "
+              f"{(whole_s - bare_s) * 1e3:12.1f} ({rows:2d})", flush=True)  # fmt: skip
+    print("(a history row measures every evaluation sample, 4 per neuron, and each neuron's share"
+          " of the path, in numpy around a compiled nearest search; the rest is mostly the "
+          "targets, the first and last rows and the snapshot)")  # fmt: skip
+    return out
 
 
 def numbasom_train(size: int, targets: np.ndarray) -> float:
@@ -102,7 +151,7 @@ def against(other: str, sizes: tuple[int, ...], rounds: int) -> dict[str, float]
     print(f"somik.som.learn (default history) against {name}, the paper's scenario, "
           f"2x10^4 iterations; best of {rounds} interleaved rounds; {_load()}")  # fmt: skip
     print(f"lattice  somik ms  no history ms  {name:>8s} ms  ratio  no-history ratio  "
-          "ratio of processor times")  # fmt: skip
+          "ratios of processor times (default, no history)")  # fmt: skip
     for size in sizes:
         cfg = LearningConfig(rows=size, cols=size)
         engine = SomEngine(chain, path, cfg)
@@ -118,16 +167,17 @@ def against(other: str, sizes: tuple[int, ...], rounds: int) -> dict[str, float]
                 _timed(lambda size=size, targets=targets: timer(size, targets)),
             )  # fmt: skip
             best = np.minimum(best, np.array(runs))
-        (somik, somik_cpu), (bare, _), (them, them_cpu) = best
+        (somik, somik_cpu), (bare, bare_cpu), (them, them_cpu) = best
         key = f"{size}x{size}"
         out[f"somik_learn_ms_{key}"] = somik * 1e3
         out[f"somik_no_history_ms_{key}"] = bare * 1e3
         out[f"{other}_ms_{key}"] = them * 1e3
         out[f"{other}_ratio_{key}"] = them / somik
         out[f"{other}_cpu_ratio_{key}"] = them_cpu / somik_cpu
+        out[f"{other}_no_history_cpu_ratio_{key}"] = them_cpu / bare_cpu
         print(f"{key:7s}  {somik * 1e3:8.0f}  {bare * 1e3:13.0f}  {them * 1e3:11.0f}  "
-              f"{them / somik:5.2f}  {them / bare:16.2f}  {them_cpu / somik_cpu:6.2f}",
-              flush=True)  # fmt: skip
+              f"{them / somik:5.2f}  {them / bare:16.2f}  {them_cpu / somik_cpu:6.2f}  "
+              f"{them_cpu / bare_cpu:6.2f}", flush=True)  # fmt: skip
     target = "10" if other == "minisom" else "1"
     print(f"(ratio = {name}'s time / somik's; target >= {target} at every size; {_load()})")
     return out
