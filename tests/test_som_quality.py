@@ -9,7 +9,8 @@ figures below are those of seeds 0-9 (the paper's scenario, 10 x 10, Table 1) me
 the kernel before (commit 10a8fe1, each update's sin and cos taken of its new angles), and
 the tolerances say how far the present kernel may be from them: the mean over the ten seeds
 within 3 % (quantisation error), 0.03 (topographic error), 1.5 dead units and 0.02 of the
-neurons within 1 cm; each seed within 12 %, 0.12, 6 dead units and 0.05.
+neurons within 1 cm; each seed within 12 %, 0.12, 6 dead units and 0.05. The branch-free atan2
+the kernel's exact step uses is checked against the C library's.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from somik import _kernels
 from somik.config import LearningConfig, ReadoutConfig
 from somik.readout import read_out
 from somik.som import learn
@@ -69,3 +71,24 @@ def test_a_seed_still_reproduces_to_the_bit(chain, paper_path, figures) -> None:
     snap = learn(chain, paper_path, LearningConfig(seed=3))
     assert (snap.quantisation_error * 1e3, snap.topographic_error, snap.dead_units) == (
         figures[3][:3])
+
+
+def test_the_branch_free_atan2_is_the_c_librarys_within_two_units_in_the_last_place() -> None:
+    import numba
+
+    @numba.njit
+    def atan2_all(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        out = np.empty_like(y)
+        for i in range(y.shape[0]):
+            out[i] = _kernels._atan2(y[i], x[i])
+        return out
+
+    rng = np.random.default_rng(0)
+    y = np.concatenate([rng.uniform(-1, 1, 20_000), rng.normal(0, 1e-3, 2000),
+                        [0.0, 1.0, -1.0, 0.0, 1e-300, 3.0, -2.0, 0.5]])  # fmt: skip
+    x = np.concatenate([rng.uniform(-1, 1, 20_000), rng.normal(0, 1e3, 2000),
+                        [1.0, 0.0, 0.0, -1.0, -1.0, 3.0, -2.0, 0.5]])  # fmt: skip
+    got = atan2_all(y, x)
+    want = np.arctan2(y, x)
+    assert np.all(np.abs(got - want) <= 2.0 * np.spacing(np.abs(want)) + 1e-300)
+    assert got[-8] == 0.0 and got[-5] == pytest.approx(np.pi, abs=4e-16)
