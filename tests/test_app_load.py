@@ -115,6 +115,38 @@ def test_frame_budget_is_shared_equally_by_the_streaming_tabs() -> None:
     assert budget.streaming == 0
 
 
+def test_extras_slow_down_together_as_more_tabs_stream() -> None:
+    """Up to ``full_extras_tabs`` streaming tabs draw their extras (arm, metrics, readouts,
+    plot) at full rate; beyond, each at ``full_extras_tabs / streaming`` of it, so the extras
+    of all tabs together cost what ``full_extras_tabs`` tabs' do; the count is refreshed."""
+    budget = FrameBudget(frames_per_s=600.0, tab_rate_hz=50.0, full_extras_tabs=4)
+    loops = [Loop(True) for _ in range(3)]
+    for loop in loops:
+        budget.add(loop)
+    assert budget.extras_scale() == 1.0
+    loops += [Loop(True) for _ in range(17)]
+    for loop in loops[3:]:
+        budget.add(loop)
+    time.sleep(budget.RECOUNT_S + 0.05)
+    assert budget.extras_scale() == pytest.approx(4 / 20)
+    for loop in loops[:15]:
+        loop.running = False
+    time.sleep(budget.RECOUNT_S + 0.05)
+    assert budget.extras_scale() == pytest.approx(4 / 5)
+
+
+def test_a_rate_limit_at_a_scale_lets_through_that_share() -> None:
+    limit = RateLimit(10.0)
+    assert limit.ready(0.25)
+    start = time.perf_counter()
+    time.sleep(0.15)  # past 1/10 s, not past 1/2.5 s (unless this machine stalled meanwhile)
+    at_a_quarter = limit.ready(0.25)
+    if time.perf_counter() - start < 0.35:
+        assert not at_a_quarter
+        assert limit.ready(1.0)  # at the full rate, 0.1 s is enough
+        assert limit.count == 2
+
+
 def test_rate_limit_counts_what_it_lets_through() -> None:
     limit = RateLimit(10.0)
     start = time.perf_counter()

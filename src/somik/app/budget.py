@@ -10,7 +10,11 @@ falls, the more so as the tabs' frame threads crowd out viser's event loop (see
 :class:`FrameBudget` gives the server a number of frames per second for all its streaming tabs
 together and splits it equally:
 each streaming tab's frame loop runs at ``min(tab rate, budget / streaming tabs)``, so the server
-stays under its capacity and the tabs share it fairly. :class:`RateLimit` lets an event happen
+stays under its capacity and the tabs share it fairly. What a tab draws beside the lattice while
+it streams (the arm posed at its best unit, the lattice metrics, the readouts, the error plot)
+costs the server more than the lattice frame itself; :meth:`FrameBudget.extras_scale` slows
+those down together as more tabs stream, so that the cores go to the lattice frames every tab
+receives. :class:`RateLimit` lets an event happen
 at most so many times a second and in at most a share of the time (the lattice metrics while
 streaming: on a 100x100 lattice one measurement is long) and counts those it let through.
 """
@@ -45,12 +49,19 @@ class FrameBudget:
         frames_at_once: Most frames in progress at once (0: no bound).
         slot_wait_s: Longest wait for a slot, s; a frame that waited this long runs anyway
             (another tab's frame may last seconds: a large lattice, a long readout).
+        full_extras_tabs: Most tabs streaming at once whose extras run at their full rates
+            (see :meth:`extras_scale`).
     """
+
+    RECOUNT_S = 0.25
+    """Longest time :meth:`extras_scale` uses one count of the streaming tabs, s."""
 
     def __init__(
         self, frames_per_s: float, tab_rate_hz: float, frames_at_once: int = 0,
-        slot_wait_s: float = 0.1,
+        slot_wait_s: float = 0.1, full_extras_tabs: int = 4,
     ) -> None:
+        self.full_extras_tabs = max(int(full_extras_tabs), 1)
+        self._counted = (0, -float("inf"))  # (streaming tabs, when counted)
         self.frames_per_s = float(frames_per_s)
         self.tab_rate_hz = float(tab_rate_hz)
         self.frames_at_once = int(frames_at_once)
@@ -92,6 +103,19 @@ class FrameBudget:
             if held:
                 slots.release()
 
+    def extras_scale(self) -> float:
+        """Share of its extras' full rates a streaming tab draws them at now: 1 while at most
+        ``full_extras_tabs`` tabs stream, else ``full_extras_tabs / streaming`` (the arm's
+        poses, the metrics, the readouts and the error plot divided among the tabs like one
+        budget; the lattice frames keep theirs). The tabs are counted at most every
+        :data:`RECOUNT_S`."""
+        count, at = self._counted
+        now = time.perf_counter()
+        if now - at > self.RECOUNT_S:
+            count = self.streaming
+            self._counted = (count, now)
+        return min(1.0, self.full_extras_tabs / max(count, 1))
+
     def period_s(self) -> float:
         """Least time between two frames of one streaming tab now, s."""
         share = self.frames_per_s / max(self.streaming, 1)
@@ -114,10 +138,11 @@ class RateLimit:
         self._last = -float("inf")
         self._wait_s = self.interval_s
 
-    def ready(self) -> bool:
-        """Whether the event may happen now (then it is counted)."""
+    def ready(self, scale: float = 1.0) -> bool:
+        """Whether the event may happen now, at ``scale`` times its rate (then it is
+        counted)."""
         now = time.perf_counter()
-        if now - self._last < self._wait_s:
+        if now - self._last < self._wait_s / scale:
             return False
         self._last = now
         self.count += 1

@@ -290,8 +290,6 @@ class App:
         self.rejects = RejectLog()
         self.rejects.install()
         guard_handlers(self.server._websock_server, self._rejected, report=False)
-        self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(self._disconnect)
         self.place = place or Place.of(host, self.port)
         """Where its tabs run (each tab shows it)."""
         self.warm_up = WarmUp(self.arm)
@@ -299,6 +297,10 @@ class App:
         self.lecture = None if lecture is None else Lecture(self.server, lecture,
                                                             self._new_session)
         """The lecture this server takes part in (``somik serve --lecture``), if any."""
+        # last: a tab connecting meanwhile (the page is served already) gets its session once
+        # everything above exists (viser calls a handler added late for the tabs connected)
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
 
     @property
     def port(self) -> int:

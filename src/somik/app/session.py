@@ -274,7 +274,8 @@ class Session:
         has_step = snap.iteration > 0 and bmu is not None
         now = time.perf_counter()
         pose_arm = not (self.exp.result is not None and self.streams.player.running) and (
-            not streaming or now - self._arm_posed_at >= 1.0 / self.options.arm_rate_hz)
+            not streaming or now - self._arm_posed_at
+            >= 1.0 / (self.options.arm_rate_hz * self.budget.extras_scale()))
         self.scene.show_lattice(
             snap.p_tip, snap.p_wrist, tuple(bmu) if has_step else None,
             snap.neighbourhood if has_step else None, self.view.show_wrist,

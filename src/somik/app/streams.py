@@ -215,7 +215,7 @@ class Streams:
             draw = (engine.iteration + n >= engine.total or host.view.slow_steps
                     or self._may_draw())
             measure = draw and (engine.iteration + n >= engine.total
-                                or self.metrics_rate.ready())
+                                or self.metrics_rate.ready(self.budget.extras_scale()))
             start = time.perf_counter()
             changed = host.exp.learn_slice(n, self._stop_learning, draw=draw, measure=measure)
             if measure:

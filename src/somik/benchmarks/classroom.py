@@ -25,7 +25,6 @@ The machine's load average is printed with the figures: on a shared machine they
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
 import shutil
@@ -40,9 +39,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import psutil
-
 from somik.app import App
+from somik.app.options import StreamOptions
 from somik.app.probe import Probe, open_tab, start_learning, wait_until
 from somik.benchmarks import load
 from somik.config import SomikConfig
@@ -57,16 +55,8 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def cpu_s(pid: int) -> float:
-    """CPU time (user + system) process ``pid`` and its children (a server's workers) have
-    used, s."""
-    server = psutil.Process(pid)
-    total = 0.0
-    for process in (server, *server.children()):
-        with contextlib.suppress(psutil.NoSuchProcess):
-            times = process.cpu_times()
-            total += times.user + times.system
-    return total
+cpu_s = load.process_cpu_s
+"""CPU time (user + system) a process and its children (a server's workers) have used, s."""
 
 
 def load_text() -> str:
@@ -146,48 +136,72 @@ def _warm(url: str, pid: int) -> None:
             break
 
 
-def _rates(url: str, pid: int, n: int, seconds: float) -> tuple[list[float], float, float]:
-    """Frames/s each of ``n`` learning tabs receives (the tabs in a process of their own,
-    :func:`somik.benchmarks.load.learning_tabs`), the server's cores used meanwhile and the
-    tabs' own."""
-    cpu0, t0 = cpu_s(pid), time.perf_counter()
-    tabs = load.learning_tabs(url, n, seconds)
-    # the server's processor time over the whole call: the tabs' set-up and settling too,
-    # so its share of the measured seconds (the streaming is steady) is taken
-    cores = (cpu_s(pid) - cpu0) / (time.perf_counter() - t0)
+def _rates(url: str, pid: int, n: int, seconds: float) -> load.TabLoad:
+    """What ``n`` learning tabs receive (the tabs in a process of their own,
+    :func:`somik.benchmarks.load.learning_tabs`) and the processor time the server (process
+    ``pid`` and its workers) and the tabs used over the measured seconds."""
+    tabs = load.learning_tabs(url, n, seconds, server_pid=pid)
     time.sleep(1.0)  # the closed tabs' sessions end
-    return tabs.rates, cores, tabs.cores
+    return tabs
+
+
+def idle_cores_rate(tabs: load.TabLoad, n: int, cores: float, tab_rate_hz: float) -> float:
+    """Frames/s each of ``n`` tabs would receive from a server given ``cores`` idle cores, at
+    the processor time per frame measured in ``tabs`` (at most ``tab_rate_hz``, a tab's own
+    rate): derived, not measured."""
+    return min(tab_rate_hz, cores / (tabs.server_ms_per_frame / 1000.0 * n))
+
+
+def _usable_cores(workers: int) -> float:
+    """Cores a server of ``workers`` worker processes can use on this machine's cores (one
+    Python process runs on one core at a time)."""
+    return float(min(len(os.sched_getaffinity(0)), max(workers, 1)))
 
 
 def many_tabs(
     counts: tuple[int, ...], seconds: float, workers: int | None = None
 ) -> dict[str, float]:
     """Frames/s per tab and in total with ``counts`` tabs learning at once on one server of
-    ``workers`` worker processes (None: the default, one per core)."""
+    ``workers`` worker processes (None: the default, one per core), the processor time the
+    server spends per frame a tab receives, and the frames/s per tab that would give on this
+    machine's cores idle (derived)."""
     out: dict[str, float] = {}
+    tab_rate_hz = StreamOptions().frame_rate_hz
     with served(workers=workers) as server:
         server.all_ready()
         _warm(server.url, server.pid)
         how = (f"{server.workers} worker processes" if server.workers > 1
                else "one process, --workers 1")
         key = "" if workers is None else f"_workers_{workers}"
+        usable = _usable_cores(server.workers)
         print(f"tabs learning at once on one somik serve ({how}; 10x10, 10 iterations a "
-              f"frame; {load_text()})")  # fmt: skip
-        print("tabs  frames/s per tab (slowest, median)  all tabs  server cores used  "
-              "tabs' cores (their own process)")  # fmt: skip
+              f"frame; the tabs in a process of their own on the same cores; "
+              f"{load_text()})")  # fmt: skip
+        print("tabs  frames/s per tab     all tabs  cores used       server ms   per tab on "
+              f"{usable:g} idle")  # fmt: skip
+        print("      slowest  median              server  tabs   a frame     cores (derived)"
+              "  load")  # fmt: skip
         out[f"workers{key}"] = float(server.workers)
         for n in counts:
-            rates, cores, clients = _rates(server.url, server.pid, n, seconds)
-            out[f"client_cores_{n}_tabs{key}"] = clients
+            tabs = _rates(server.url, server.pid, n, seconds)
+            rates = tabs.rates
+            derived = idle_cores_rate(tabs, n, usable, tab_rate_hz)
+            out[f"client_cores_{n}_tabs{key}"] = tabs.cores
             out[f"frames_per_s_per_tab_{n}_tabs_min{key}"] = min(rates)
             out[f"frames_per_s_per_tab_{n}_tabs_median{key}"] = statistics.median(rates)
             out[f"frames_per_s_total_{n}_tabs{key}"] = sum(rates)
-            out[f"server_cores_{n}_tabs{key}"] = cores
-            print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
-                  f"              {sum(rates):8.1f}  {cores:6.2f}             {clients:6.2f}",
+            out[f"server_cores_{n}_tabs{key}"] = tabs.server_cores
+            out[f"server_ms_per_frame_{n}_tabs{key}"] = tabs.server_ms_per_frame
+            out[f"frames_per_s_per_tab_{n}_tabs_idle_cores_derived{key}"] = derived
+            print(f"{n:4d}  {min(rates):7.1f} {statistics.median(rates):7.1f}  {sum(rates):10.1f}"
+                  f"  {tabs.server_cores:6.2f} {tabs.cores:5.2f}   {tabs.server_ms_per_frame:7.2f}"
+                  f"     {derived:7.1f}          {os.getloadavg()[0]:5.2f}",
                   flush=True)  # fmt: skip
     print(f"(target: >= {TARGET_FRAMES_PER_S:g} frames/s per tab with 20 tabs; the total "
-          "should not fall as tabs are added)")  # fmt: skip
+          "should not fall as tabs are added. \"server ms a frame\": the server's processor "
+          "time over the frames all tabs received; \"per tab on idle cores\" is derived from "
+          "it, not measured: the cores divided by that time and the tabs, at most a tab's "
+          f"{tab_rate_hz:g} frames/s)")  # fmt: skip
     return out
 
 
@@ -208,7 +222,8 @@ def one_core(seconds: float, step: int = 5, most: int = 60) -> dict[str, float]:
         with served(core=0) as server:  # one usable core: one process (--workers 1)
             _warm(server.url, server.pid)
             for n in range(step, most + 1, step):
-                rates, cores, clients = _rates(server.url, server.pid, n, seconds)
+                tabs = _rates(server.url, server.pid, n, seconds)
+                rates, cores, clients = tabs.rates, tabs.server_cores, tabs.cores
                 print(f"{n:4d}  {min(rates):10.1f} {statistics.median(rates):10.1f}"
                       f"              {sum(rates):8.1f}  {cores:6.2f}  (tabs {clients:.2f})",
                       flush=True)  # fmt: skip

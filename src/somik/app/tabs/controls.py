@@ -11,6 +11,7 @@ from typing import Any, Protocol
 from somik.experiment import Changed, Experiment
 from somik.som import Snapshot
 
+from ..budget import FrameBudget
 from ..options import StreamOptions
 from ..recording import Recorder
 from ..view import Shown, ViewState
@@ -34,6 +35,8 @@ class Controls(Protocol):
     """What the server's sessions share (the arm's drawing and set-up)."""
     companion: Any
     """The second run of a comparison, drawn with this tab's (None: Compare is off)."""
+    budget: FrameBudget
+    """The server's frame budget this tab's streams share (its extras' rates too)."""
 
     def scene_frame(self) -> AbstractContextManager[None]:
         """One atomic update of the 3D view."""

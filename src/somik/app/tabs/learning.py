@@ -372,7 +372,8 @@ class LearningTab:
         options = ctl.options
         now = time.perf_counter()
         last = snap.iteration >= total
-        if not streaming or last or now - self._last_readout >= options.readout_interval_s:
+        scale = ctl.budget.extras_scale() if streaming else 1.0  # slower with many tabs
+        if not streaming or last or now - self._last_readout >= options.readout_interval_s / scale:
             self._last_readout = now
             self.progress.value = float(min(100.0, 100.0 * snap.iteration / max(total, 1)))
             at = snap.metrics_iteration
@@ -392,7 +393,7 @@ class LearningTab:
             table = self.top.show_phase(snap.iteration)
             if table is not None:
                 self.schedule_table.content = table
-        if not streaming or last or now - self._last_plot >= options.plot_interval_s:
+        if not streaming or last or now - self._last_plot >= options.plot_interval_s / scale:
             self._last_plot = now
             timeline = exp.timeline
             if timeline is not None and len(timeline):
