@@ -1,7 +1,8 @@
 """The start of ``somik learn`` on a fresh install (somik._compile_ahead): the compile helper
-compiles exactly what the learn path calls, a cold run writes what a warm one writes, the next
-run compiles nothing, the helper never outlives the command, and the numpy metrics of small
-lattices are the kernel's to the bit."""
+compiles exactly what the learn path calls, the command's small kernels run interpreted and
+write what compiled ones write, a cold run writes what a warm one writes, the next run compiles
+nothing, the helper never outlives the command, and the numpy metrics of small lattices are
+the kernel's to the bit."""
 
 from __future__ import annotations
 
@@ -85,8 +86,10 @@ def test_only_a_learn_run_on_the_paper_arm_starts_the_helper() -> None:
 
 _SIGNATURES = """
 import json, sys
+import somik._compile_ahead
 from somik.cli import run
 from somik._compile_ahead import _kernel, learn_path
+somik._compile_ahead.TWINS_FIRST_BUDGET_S = 0.0  # every kernel compiled, none interpreted
 assert run(["learn", "--quiet", "--iterations", "600"]) == 0
 from somik import _kernels
 other = sorted(name for name in dir(_kernels)
@@ -103,7 +106,8 @@ print(json.dumps({
 
 @pytest.mark.slow
 def test_the_helper_compiles_the_signatures_the_learn_path_calls(tmp_path: Path) -> None:
-    """A whole ``somik learn`` run in a fresh process calls each kernel of the list with exactly
+    """A whole ``somik learn`` run in a fresh process, its small kernels compiled (no time for
+    twins), calls each kernel of the list with exactly
     the argument types listed (else the command would compile it itself) and no other kernel
     of somik._kernels (the metrics of its 10 x 10 lattice are numpy); the learning kernel was
     compiled by the helper (its helpers were not compiled here)."""
@@ -113,6 +117,64 @@ def test_the_helper_compiles_the_signatures_the_learn_path_calls(tmp_path: Path)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result == {"same": [True] * 5, "other": [], "learning_kernel_loaded": True}
+
+
+_TWINS = """
+import json, sys
+import somik._compile_ahead
+from somik._compile_ahead import _kernel, _twins_first
+from somik.cli import run
+somik._compile_ahead.TWINS_FIRST_BUDGET_S = float(sys.argv[1])
+assert run(["learn", "--quiet", "--iterations", "2000", "--out", sys.argv[2]]) == 0
+print(json.dumps([bool(_kernel(m, n).signatures) for m, n, _ in _twins_first()]))
+"""
+
+
+@pytest.mark.slow
+def test_the_small_kernels_run_interpreted_and_write_what_compiled_ones_write(
+    tmp_path: Path,
+) -> None:
+    """``somik learn`` on the paper's arm, each run in a fresh process with an empty numba
+    cache: by default the lattice positions, forward kinematics and Jacobian run as their
+    twins (none compiled); with no time for twins all are compiled; the trajectories are the
+    same to the byte (the twin is the kernel's own source: the same operations in the same
+    order)."""
+    found = []
+    for budget in ("0.5", "0"):
+        csv = tmp_path / f"{budget}.csv"
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"cache-{budget}"))
+        env.pop("NUMBA_DISABLE_JIT", None)
+        out = subprocess.run([sys.executable, "-c", _TWINS, budget, str(csv)],
+                             capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        found.append((json.loads(out.stdout.strip().splitlines()[-1]), csv.read_bytes()))
+    (interpreted, twin_csv), (compiled, kernel_csv) = found
+    assert interpreted == [False] * 4 and compiled == [True] * 4
+    assert twin_csv == kernel_csv
+
+
+def test_twins_first_stop_once_their_budget_is_spent() -> None:
+    """A kernel chosen runs as its twin until the twins have taken the budget; then the kernel
+    itself (compiled on its next call); a kernel not chosen is the kernel."""
+    from somik._twin import TwinsFirst, runnable
+    from somik.robot import chain
+
+    names, left = TwinsFirst.names, TwinsFirst.left_s
+    try:
+        TwinsFirst.choose([("somik.robot.chain", "_jacobian_kernel")], 0.05)
+        if chain._jacobian_kernel.signatures:
+            pytest.skip("this process has compiled the kernel already")
+        frames = np.tile(np.eye(4), (1, 3, 1, 1))
+        axes = np.tile([0.0, 0.0, 1.0], (2, 1))
+        J = np.empty((1, 6, 2))
+        assert runnable(chain._fk_kernel) is chain._fk_kernel
+        twin = runnable(chain._jacobian_kernel)
+        assert twin is not chain._jacobian_kernel
+        while TwinsFirst.left_s > 0:
+            runnable(chain._jacobian_kernel)(frames, axes, J)
+        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+    finally:
+        TwinsFirst.names, TwinsFirst.left_s = names, left
 
 
 _COMPILES = """
@@ -135,8 +197,8 @@ finally:
 
 @pytest.mark.slow
 def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: Path) -> None:
-    """One small run with an empty numba cache (the helper and the command each compile their
-    share; the initial lattice is measured on the twins) and then the same run warm: the
+    """One small run with an empty numba cache (the helper compiles the learning kernel, the
+    command's small kernels run as twins) and then the same run warm: the
     trajectory CSV to the byte, the metrics equal but for the learning time; the warm run
     compiles nothing."""
     cache = tmp_path / "cache"

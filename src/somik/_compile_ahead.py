@@ -1,38 +1,41 @@
 """The compile helper of ``somik learn``: on a fresh install, a child process compiles the
-SOM kernels into numba's cache while the command imports and compiles the rest itself.
+SOM learning kernel into numba's cache while the command imports; the command's other kernels
+run interpreted, not compiled.
 
 Why a second process. With an empty numba cache (a fresh install) ``somik learn`` spends most
 of its time in numba's compiler, and that cost is numba's Python front end (type inference and
 the wrappers of each compiled function; LLVM's optimisation is a small part): it holds the
 interpreter, so a thread cannot compile while the command's own thread imports (tyro, trimesh,
-yourdfpy: 1.5-2.5 s) or learns. On a 2-core machine the cold run's wall time is at least
-(warm CPU + compile CPU) / 2, and only a second process gets that second half: it compiles
-:func:`somik._kernels.train_planar` (the largest, 3-4 s with its helpers) while the command
-imports and compiles the lattice's positions and :mod:`somik.robot`'s forward kinematics and
-Jacobian (which the helper would have to import trimesh for), so that the two finish at about
-the same time.
-The metrics of a small lattice are numpy and compile nothing
-(:func:`somik.som.lattice_metrics_part_for`).
+yourdfpy: 1.5-2.5 s) or learns. Only a second process compiles beside the command: it compiles
+:func:`somik._kernels.train_planar` (the largest, 3-4 s of processor time with its helpers)
+while the command imports.
+
+Why the rest interpreted. The command's other kernels (the lattice's positions and
+:mod:`somik.robot`'s forward kinematics and Jacobian) take 1.5-2 s of processor time to compile
+and about 0.2 s run as their twins (:mod:`somik._twin`: the kernels' Python source, the same
+numbers to the bit) over a paper-arm run: on a loaded 2-core machine the first run's time is
+its processor time, so ``somik learn`` on the paper's arm runs them as twins first, cold cache
+or warm (:class:`somik._twin.TwinsFirst`), for at most :data:`TWINS_FIRST_BUDGET_S`, after
+which they compile (a large lattice). The metrics of a small lattice are numpy and compile
+nothing (:func:`somik.som.lattice_metrics_part_for`).
 
 How. :func:`somik.cli.main` starts the helper first thing, before those imports, when the
 command is a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with the
 argument types the command passes them; other arms, named by ``--robot``, ``--urdf`` or
 ``--config``, compile in the command as before), and ends it at once if the command then finds
-every kernel of the helper's part in the cache (``NUMBA_CACHE_DIR``; it looks after starting the
-helper, because importing numba to look takes a few tenths of a second). A thread of the command
+the learning kernel in the cache (``NUMBA_CACHE_DIR``; it looks after starting the helper,
+because importing numba to look takes a few tenths of a second). A thread of the command
 (:class:`CompileAhead`) holds numba's compiler lock meanwhile, as the server's warm-up does
-(:mod:`somik.app.warmup`): it compiles the command's share as soon as the command's import
-defines it, and loads each kernel the helper reports on its pipe. The command waits for that
-lock before it learns (:func:`somik._twin.wait_for_compiles`): learning on the twins instead
-(the kernels' Python source, the same numbers to the bit, :func:`somik._twin.runnable`) would
-take the processor the compile needs for a few hundred iterations that take a millisecond
-compiled; a call made earlier (the initial lattice) runs as its twin. A cold run's files are a
-warm run's to the byte.
+(:mod:`somik.app.warmup`), and loads the kernel once the helper reports it on its pipe. The
+command waits for that lock before it learns (:func:`somik._twin.wait_for_compiles`): learning
+on the twin instead would take the processor the compile needs for a few hundred iterations
+that take a millisecond compiled. A cold run's files are a warm run's to the byte.
 
 The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
-that succeeds waits for it (so that the next run finds every kernel cached); and the helper
-exits by itself when the command's end of the pipe closes (the command killed). If it fails,
-the lock is released and the command compiles what it still needs itself, as without a helper.
+that succeeds waits for it (so that the next run finds the learning kernel cached); and the
+helper exits by itself when the command's end of the pipe closes (the command killed). If it
+fails, the lock is released and the command compiles the learning kernel itself, as without a
+helper.
 """
 
 from __future__ import annotations
@@ -47,6 +50,10 @@ import threading
 import warnings
 from collections.abc import Iterator, Sequence
 from typing import Any
+
+TWINS_FIRST_BUDGET_S = 0.5
+"""Most time ``somik learn`` on the paper's arm runs :func:`_twins_first` interpreted, s;
+then they compile (a large lattice's positions take longer interpreted than compiled)."""
 
 _OTHER_ARM_OPTIONS = ("--robot", "--urdf", "--config", "--tool-frame", "--package-path")
 """Options of ``somik learn`` that may name an arm other than the paper's (whose kernels the
@@ -80,9 +87,15 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
 
 def _compiled_by_the_helper() -> list[tuple[str, str, tuple[Any, ...]]]:
     """The part of :func:`learn_path` the helper compiles: the learning kernel, the largest
-    (2-3 s, about as long as the command takes to import and compile the rest meanwhile, the
-    lattice positions and :mod:`somik.robot`'s kernels, whose import costs trimesh)."""
+    (3-4 s of processor time, more than the command takes to import meanwhile)."""
     return learn_path()[:1]
+
+
+def _twins_first() -> list[tuple[str, str, tuple[Any, ...]]]:
+    """The rest of :func:`learn_path`: kernels the command runs as their twins (the lattice's
+    positions, :mod:`somik.robot`'s forward kinematics and Jacobian: 0.2 s of a paper-arm run
+    interpreted against 1.5-2 s to compile them), :class:`somik._twin.TwinsFirst`."""
+    return learn_path()[1:]
 
 
 def _kernel(module: str, name: str) -> Any:
@@ -143,29 +156,10 @@ class CompileAhead:
     def pid(self) -> int:
         return self._process.pid
 
-    def _defined(self, module: str, name: str) -> Any:
-        """The kernel ``name`` of ``module`` once the command's own import of ``module`` has
-        defined it (this thread imports nothing: two threads importing at once can meet
-        half-initialised modules); None if the helper is closed first."""
-        while not self._closing.is_set():
-            kernel = getattr(sys.modules.get(module), name, None)
-            if kernel is not None:
-                return kernel
-            self._closing.wait(0.02)
-        return None
-
     def _follow(self, held: threading.Event) -> None:
         signatures = {name: (module, sig) for module, name, sig in _compiled_by_the_helper()}
         with self._lock:  # a call of an uncompiled kernel runs as its twin meanwhile
             held.set()
-            for module, name, sig in learn_path():  # the command's share, while the helper
-                if (module, name, sig) in _compiled_by_the_helper():  # compiles its part
-                    continue
-                kernel = self._defined(module, name)
-                if kernel is None:
-                    break
-                with contextlib.suppress(Exception):  # the command compiles it itself then
-                    kernel.compile(sig)
             assert self._process.stdout is not None
             for line in self._process.stdout:
                 name = line.strip()
@@ -195,9 +189,8 @@ class CompileAhead:
             self._thread.join()
         self._process.stdout.close()  # type: ignore[union-attr]
         if wait and self._thread is not None:
-            for module, name, sig in learn_path():
-                if module in sys.modules:  # a module the command did not use: not needed
-                    _kernel(module, name).compile(sig)  # loaded already, or compiled now
+            for module, name, sig in _compiled_by_the_helper():
+                _kernel(module, name).compile(sig)  # loaded already, or compiled now
 
 
 def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
@@ -223,6 +216,9 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
         helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
     except OSError:  # no interpreter to start (an embedded Python): the command compiles
         helper = None
+    from somik._twin import TwinsFirst  # numba: imported once the helper runs
+
+    TwinsFirst.choose(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
     if helper is not None:
         try:
             if _needed():

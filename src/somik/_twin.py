@@ -16,9 +16,10 @@ compile has finished runs compiled.
 from __future__ import annotations
 
 import functools
+import time
 import types
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterable
+from typing import Any, ClassVar
 
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
@@ -57,15 +58,58 @@ def _another_thread_compiles() -> bool:
     return True
 
 
+class TwinsFirst:
+    """Kernels this process runs as their twins, not compiled, until their twin calls have
+    taken ``budget_s`` of processor time in all (then each compiles, or loads from numba's
+    cache, on its next call, as any numba function does): for a short run whose small
+    kernels take less time interpreted than compiled (``somik learn`` on the paper's arm,
+    :mod:`somik._compile_ahead`). The results are the same to the bit either way."""
+
+    names: ClassVar[frozenset[tuple[str, str]]] = frozenset()
+    """The kernels, as (module, function name)."""
+    left_s: ClassVar[float] = 0.0
+    """Time their twins may still take, s."""
+
+    @classmethod
+    def choose(cls, names: Iterable[tuple[str, str]], budget_s: float) -> None:
+        """Run the kernels ``names`` (module, function name) as twins until they have taken
+        ``budget_s`` s."""
+        cls.names, cls.left_s = frozenset(names), float(budget_s)
+
+    @classmethod
+    def twin(cls, kernel: CPUDispatcher) -> Callable[..., Any] | None:
+        """A timed twin of ``kernel`` if it is one of :attr:`names` and the budget is not
+        spent, else None."""
+        f = kernel.py_func
+        if cls.left_s <= 0.0 or (f.__module__, f.__name__) not in cls.names:
+            return None
+        twin = python_twin(kernel)
+
+        def timed(*args: Any) -> Any:
+            start = time.thread_time()  # processor time: a loaded machine's waits not counted
+            try:
+                return twin(*args)
+            finally:
+                TwinsFirst.left_s -= time.thread_time() - start
+
+        return timed
+
+
 def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
     """``kernel`` itself, or its :func:`python_twin` when ``kernel`` has no compiled version
-    yet and another thread is compiling (the server's warm-up holds numba's compiler lock
-    while it compiles): a call then runs at once, interpreted, instead of waiting for the
-    compile. Where no other thread compiles (the command line), the kernel compiles in this
-    thread on its first call, as any numba function does."""
+    yet and either this process runs it as a twin first (:class:`TwinsFirst`) or another
+    thread is compiling (the server's warm-up holds numba's compiler lock while it compiles):
+    a call then runs at once, interpreted, instead of waiting for the compile. Otherwise (the
+    command line) the kernel compiles in this thread on its first call, as any numba function
+    does."""
     if not isinstance(kernel, CPUDispatcher):  # numba's jit disabled: a plain function
         return kernel
-    if kernel.signatures or not _another_thread_compiles():
+    if kernel.signatures:
+        return kernel
+    first = TwinsFirst.twin(kernel)
+    if first is not None:
+        return first
+    if not _another_thread_compiles():
         return kernel
     return python_twin(kernel)
 
