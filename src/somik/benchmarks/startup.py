@@ -7,9 +7,11 @@ repeats are printed.
 
 - ``somik learn`` (the paper's scenario, the default output) from start to exit, and the
   processor time it took (its compile helper's included: on a fresh install the command starts
-  a child process that compiles the learning kernels while the command imports and compiles
-  the rest, :mod:`somik._compile_ahead`; on 2 cores the wall time cannot be below half the
-  processor time);
+  a child process that compiles the learning kernel while the command imports, and runs its
+  small kernels interpreted, :mod:`somik._compile_ahead`; on a loaded machine the wall time
+  follows the processor time), with the load average after each run;
+- what compiling each kernel of that command's path costs, in a process of its own with an
+  empty cache (processor time; the small ones are not compiled by the command);
 - ``somik serve`` started as its own process: seconds to its page (HTTP 200), to a tab's Learn
   button (a headless tab, :class:`somik.app.probe.Probe`, connects as soon as the page is
   served; a tab's widgets arrive once its session is built), and from a click of Learn the
@@ -21,6 +23,7 @@ repeats are printed.
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -47,6 +50,32 @@ def _learn_s(cache_dir: str) -> tuple[float, float]:
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
+_COMPILE_EACH = """
+import importlib, json, sys, time
+from somik._compile_ahead import learn_path
+kernels = [(getattr(importlib.import_module(m), n), n, sig) for m, n, sig in learn_path()]
+found = []
+for kernel, name, sig in kernels:
+    start = time.process_time()
+    kernel.compile(sig)
+    found.append([name, time.process_time() - start])
+print(json.dumps(found))
+"""
+
+
+def compile_each() -> dict[str, float]:
+    """Processor time to compile each kernel of ``somik learn``'s path with an empty numba
+    cache, in order, in a fresh process (its imports done first), s."""
+    with tempfile.TemporaryDirectory() as cache:
+        done = subprocess.run([sys.executable, "-c", _COMPILE_EACH], capture_output=True,
+                              text=True, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    print("compiling somik learn's kernels, empty cache, processor time: "
+          + ", ".join(f"{name} {seconds:.2f} s" for name, seconds in found)
+          + f" (the command compiles only the first; {classroom.load_text()})")  # fmt: skip
+    return {f"compile_cpu_s_{name.strip('_')}": seconds for name, seconds in found}
 
 
 def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
@@ -84,7 +113,14 @@ def _pairs(measure: Callable[[str], Any], repeats: int) -> tuple[np.ndarray, np.
 
 def learn_cold_start(repeats: int) -> dict[str, float]:
     """``somik learn`` with an empty numba cache against the same with that cache warm."""
-    cold_both, warm_both = _pairs(_learn_s, repeats)
+    loads: list[float] = []
+
+    def measure(cache_dir: str) -> tuple[float, float]:
+        found = _learn_s(cache_dir)
+        loads.append(os.getloadavg()[0])
+        return found
+
+    cold_both, warm_both = _pairs(measure, repeats)
     (cold, cold_cpu), (warm, warm_cpu) = cold_both.T, warm_both.T
     ratio = np.median(cold / warm)
     print(f"somik learn, whole process ({repeats} pairs)   empty numba cache   warm cache"
@@ -94,10 +130,14 @@ def learn_cold_start(repeats: int) -> dict[str, float]:
     print(f"{'    min of the pairs':40s} {np.min(cold):10.2f} s  {np.min(warm):9.2f} s  "
           f"{np.min(cold / warm):7.2f} x")  # fmt: skip
     print(f"{'  processor time (helper included)':40s} {np.median(cold_cpu):10.2f} s  "
-          f"{np.median(warm_cpu):9.2f} s")  # fmt: skip
+          f"{np.median(warm_cpu):9.2f} s  {np.median(cold_cpu / warm_cpu):7.2f} x")  # fmt: skip
+    print(f"{'  load average (1 min) after each run':40s} "
+          f"{' '.join(f'{x:.1f}' for x in loads[0::2]):>12s}  "
+          f"{' '.join(f'{x:.1f}' for x in loads[1::2]):>11s}")  # fmt: skip
     return {"learn_cold_s": float(np.median(cold)), "learn_warm_s": float(np.median(warm)),
             "learn_cold_over_warm": float(ratio), "learn_cold_cpu_s": float(np.median(cold_cpu)),
-            "learn_warm_cpu_s": float(np.median(warm_cpu))}  # fmt: skip
+            "learn_warm_cpu_s": float(np.median(warm_cpu)),
+            "learn_cold_over_warm_cpu": float(np.median(cold_cpu / warm_cpu))}  # fmt: skip
 
 
 def serve_cold_start(repeats: int) -> dict[str, float]:
@@ -132,5 +172,6 @@ def run(quick: bool = False) -> dict[str, float]:
         print(f"load average at start: {os.getloadavg()[0]:.1f} (the ratios pair runs moments "
               "apart)")  # fmt: skip
     out = learn_cold_start(repeats)
+    out.update(compile_each())
     out.update(serve_cold_start(repeats))
     return out
