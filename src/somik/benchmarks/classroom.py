@@ -11,7 +11,10 @@ server's, on the same cores). Measured, in one run:
   process per core this process may use, :mod:`somik.app.processes`) and on ``--workers 1``
   (every session in one process): lattice frames/s each tab receives (slowest and median), all
   tabs together, the cores the server used (the CPU time of its processes, the listening one
-  and its workers) and the cores the tabs used;
+  and its workers, over the seconds the tabs count) and the cores the tabs used, the server's
+  processor time per frame a tab received, the frames/s per tab that time would give on the
+  cores the server can use were they idle (derived, not measured: on a shared machine the
+  frames/s measured are the other work's as much as the server's) and the load average;
 - one core: the server pinned to core 0 (one usable core: one process, no workers; this
   process kept off it where the machine has more cores), tabs added 5 at a time: the most tabs
   whose slowest tab still receives 15 frames/s;
@@ -148,8 +151,9 @@ def _rates(url: str, pid: int, n: int, seconds: float) -> load.TabLoad:
 def idle_cores_rate(tabs: load.TabLoad, n: int, cores: float, tab_rate_hz: float) -> float:
     """Frames/s each of ``n`` tabs would receive from a server given ``cores`` idle cores, at
     the processor time per frame measured in ``tabs`` (at most ``tab_rate_hz``, a tab's own
-    rate): derived, not measured."""
-    return min(tab_rate_hz, cores / (tabs.server_ms_per_frame / 1000.0 * n))
+    rate; nan if not measured): derived, not measured."""
+    spent_s = tabs.server_ms_per_frame / 1000.0 * n
+    return tab_rate_hz if spent_s == 0.0 else min(tab_rate_hz, cores / spent_s)
 
 
 def _usable_cores(workers: int) -> float:
