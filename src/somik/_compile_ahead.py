@@ -219,24 +219,27 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     from somik._twin import TwinsFirst  # numba: imported once the helper runs
 
     TwinsFirst.choose(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
-    if helper is not None:
-        try:
-            if _needed():
-                helper.follow()
-            else:
-                helper.close(wait=False)
-                helper = None
-        except BaseException:
-            helper.close(wait=False)
-            raise
     try:
-        yield helper
-    except BaseException:
         if helper is not None:
-            helper.close(wait=False)
-        raise
-    if helper is not None:
-        helper.close(wait=True)
+            try:
+                if _needed():
+                    helper.follow()
+                else:
+                    helper.close(wait=False)
+                    helper = None
+            except BaseException:
+                helper.close(wait=False)
+                raise
+        try:
+            yield helper
+        except BaseException:
+            if helper is not None:
+                helper.close(wait=False)
+            raise
+        if helper is not None:
+            helper.close(wait=True)
+    finally:
+        TwinsFirst.choose((), 0.0)  # a process that goes on (a script, a test) compiles them
 
 
 def _needed() -> bool:
