@@ -208,7 +208,8 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     a ``somik learn`` on the paper's arm and some kernel of the helper's part of
     :func:`learn_path` is not in numba's cache; else None (a helper started is ended at once).
     The helper ends with the block: after its list when the block succeeds, at once when it
-    raises (an error, ``--help``, Ctrl-C)."""
+    raises (an error, ``--help``, Ctrl-C). For a ``somik learn`` on the paper's arm the
+    command's small kernels run as their twins within the block (:func:`_twins_first`)."""
     if not _learns_the_paper_arm(argv):
         yield None
         return
@@ -216,8 +217,12 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
         helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
     except OSError:  # no interpreter to start (an embedded Python): the command compiles
         helper = None
-    from somik._twin import TwinsFirst  # numba: imported once the helper runs
-
+    try:
+        from somik._twin import TwinsFirst  # numba: imported once the helper runs
+    except BaseException:  # Ctrl-C meanwhile
+        if helper is not None:
+            helper.close(wait=False)
+        raise
     TwinsFirst.choose(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
     try:
         if helper is not None:
