@@ -31,11 +31,10 @@ from typing import Any
 
 import msgspec
 import zstandard
-from viser import _messages
-from viser.infra._async_message_buffer import AsyncMessageBuffer
-from viser.infra._infra import _append_aligned_buffers
 
 from .lecture_hub import ASK, COUNT, DELTA, SNAPSHOT, STATE, TOTAL, pack, read_frame
+from .viser_bridge import AsyncMessageBuffer, append_aligned_buffers
+from .viser_bridge import messages as viser_messages
 
 LECTURE_OWNER = "lecture"
 """The scene scope of the lecture's nodes in a follower's page."""
@@ -57,7 +56,7 @@ def encode(messages: Iterable[Any], zstd: zstandard.ZstdCompressor) -> bytes:
     compressed = zstd.compress(inner)
     parts: list[bytes | memoryview] = [
         len(inner).to_bytes(8, "little"), len(compressed).to_bytes(8, "little"), compressed]
-    _append_aligned_buffers(parts, buffers, 16 + len(compressed))
+    append_aligned_buffers(parts, buffers, 16 + len(compressed))
     return b"".join(parts)
 
 
@@ -74,17 +73,17 @@ def read_only(message: Any) -> Any | None:
         if hasattr(out, "owner"):
             object.__setattr__(out, "owner", LECTURE_OWNER)
         props = getattr(out, "props", None)
-        if isinstance(props, _messages.TransformControlsProps):
+        if isinstance(props, viser_messages.TransformControlsProps):
             out.props = dataclasses.replace(props, disable_axes=True, disable_sliders=True,
                                             disable_rotations=True,
                                             active_axes=(False, False, False))
         return out
     if entity != "gui":
         return None
-    if isinstance(message, _messages.GuiUpdateMessage):
+    if isinstance(message, viser_messages.GuiUpdateMessage):
         if "disabled" not in message.updates:
             return message
-        return _messages.GuiUpdateMessage(message.uuid, {**message.updates, "disabled": True})
+        return viser_messages.GuiUpdateMessage(message.uuid, {**message.updates, "disabled": True})
     props = getattr(message, "props", None)
     if props is not None and hasattr(props, "disabled"):
         out = copy.copy(message)
@@ -296,7 +295,8 @@ class Publisher:
     """The lecturer's tab as the lecture's frames: taps the tab's viser connection.
 
     Args:
-        connection: The lecturer tab's viser connection (``client._websock_connection``).
+        connection: The lecturer tab's viser connection
+            (:func:`~somik.app.viser_bridge.connection`).
         feed: Where the frames go.
         state: The lecture's configuration and iteration as JSON bytes (asked at most every
             ``state_s`` seconds).
@@ -329,8 +329,8 @@ class Publisher:
         self.closed = False
         self._queue = connection.queue_message
         connection.queue_message = self._tapped
-        connection.register_handler(_messages.GuiUpdateMessage, self._value_sent)
-        connection.register_handler(_messages.TransformControlsUpdateMessage, self._dragged)
+        connection.register_handler(viser_messages.GuiUpdateMessage, self._value_sent)
+        connection.register_handler(viser_messages.TransformControlsUpdateMessage, self._dragged)
         feed.publisher = self
         feed.loop.call_soon_threadsafe(self.snapshot_soon)
 
@@ -338,12 +338,12 @@ class Publisher:
         self._queue(message)
         self.take(message)
 
-    def _value_sent(self, _: int, message: _messages.GuiUpdateMessage) -> None:
-        self.take(_messages.GuiUpdateMessage(message.uuid, dict(message.updates)))
+    def _value_sent(self, _: int, message: viser_messages.GuiUpdateMessage) -> None:
+        self.take(viser_messages.GuiUpdateMessage(message.uuid, dict(message.updates)))
 
-    def _dragged(self, _: int, message: _messages.TransformControlsUpdateMessage) -> None:
-        self.take(_messages.SetPositionMessage(message.name, tuple(message.position)))
-        self.take(_messages.SetOrientationMessage(message.name, tuple(message.wxyz)))
+    def _dragged(self, _: int, message: viser_messages.TransformControlsUpdateMessage) -> None:
+        self.take(viser_messages.SetPositionMessage(message.name, tuple(message.position)))
+        self.take(viser_messages.SetOrientationMessage(message.name, tuple(message.wxyz)))
 
     def take(self, message: Any) -> None:
         """Keep what a follower is sent of ``message`` (any thread); sent with the frame."""

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import viser
-from viser import _messages
 
 from somik.config import dumps_config
 from somik.experiment import Changed, Experiment
@@ -42,6 +41,7 @@ from .broadcast import Feed, Publisher
 from .lecture_hub import LECTURE_PATH, OWN_PATH
 from .logs import LoggerFilter
 from .session import Session
+from .viser_bridge import broadcast_buffer, connection, run_javascript, socket, websocket_path
 
 TO_OWN = ("(() => { const u = new URL(location.href); u.searchParams.set('websocket', "
           "(location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + "
@@ -86,16 +86,6 @@ class SecretFilter(LoggerFilter):
         return True
 
 
-def websocket_path(client: viser.ClientHandle) -> str:
-    """The path (no query) the tab's page connected its websocket to ('' if unknown; viser
-    1.1 has no public handle on it)."""
-    try:
-        connections = client._viser_server._websock_server._live_connections
-        return str(connections[client.client_id].request.path).partition("?")[0]
-    except (AttributeError, KeyError):
-        return ""
-
-
 def role(path: str, secret: str) -> tuple[str, bool]:
     """Which tab a websocket ``path`` is (``lecturer``, ``own`` or ``class``) and whether it
     held a lecturer's secret that was refused."""
@@ -133,11 +123,6 @@ def adopt(exp: Experiment, state: bytes) -> Changed:
     return changed
 
 
-def run_javascript(client: viser.ClientHandle, source: str) -> None:
-    client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=source))
-    client.flush()
-
-
 class Lecture:
     """The lecture of one server (see the module's docstring).
 
@@ -151,9 +136,8 @@ class Lecture:
                  new_session: Callable[[viser.ClientHandle], Session]) -> None:
         self.settings = settings
         self.new_session = new_session
-        websock = server._websock_server
-        self._websock = websock
-        self.loop: asyncio.AbstractEventLoop = websock._background_event_loop
+        self.server = server
+        self.loop: asyncio.AbstractEventLoop = server.get_event_loop()
         self.feed = Feed(self.loop, on_total=self._show_total)
         self.feed.on_new_epoch = self._reload
         self._lock = threading.Lock()
@@ -183,7 +167,7 @@ class Lecture:
     def _lecturer(self, client: viser.ClientHandle) -> Session:
         holder: list[Session] = []
         publisher = Publisher(  # tapping before the session's widgets and scene are made
-            client._websock_connection, self.feed,
+            connection(client), self.feed,
             lambda: lecture_state(holder[0].exp) if holder else b"",
         )
         count = client.gui.add_markdown(self._count_text(self.feed.total), order=-1)
@@ -234,10 +218,9 @@ class Lecture:
         cid = client.client_id
         with self._lock:
             self.clients[cid] = client
-        websock = self._websock
-        broadcast = websock._broadcast_buffer
+        broadcast = broadcast_buffer(self.server)
         replayed = broadcast.message_counter - 1
-        own = client._websock_connection.get_message_buffer()
+        own = connection(client).get_message_buffer()
         queued = own.message_counter - 1
         client.flush()
 
@@ -246,9 +229,9 @@ class Lecture:
                     and own.generator_cursors.get(cid, -1) >= queued)
 
         def start() -> None:
-            connection = websock._live_connections.get(cid)
-            if connection is not None:
-                self.feed.follow(cid, connection.send, ready)
+            sock = socket(self.server, cid)
+            if sock is not None:
+                self.feed.follow(cid, sock.send, ready)
 
         self.loop.call_soon_threadsafe(start)
 

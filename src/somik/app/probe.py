@@ -22,6 +22,8 @@ import zstandard
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from .viser_bridge import messages
+
 if TYPE_CHECKING:
     from somik.app.server import App
     from somik.app.session import Session
@@ -122,10 +124,9 @@ class Probe:
     def send_camera(self, image_width: int = 1280, image_height: int = 720) -> None:
         """Report a camera as a browser does (on connecting, moving or resizing its view):
         a view of ``image_width`` x ``image_height`` px."""
-        from viser._messages import ViewerCameraMessage
 
         self.send(
-            ViewerCameraMessage(
+            messages.ViewerCameraMessage(
                 wxyz=(1.0, 0.0, 0.0, 0.0), position=(2.0, -2.0, 1.5), fov=1.0, near=0.01,
                 far=100.0, image_height=image_height, image_width=image_width,
                 look_at=(0.0, 0.0, 0.5), up_direction=(0.0, 0.0, 1.0),
@@ -217,20 +218,18 @@ class Probe:
     def click(self, label: str, timeout: float = 10.0) -> float:
         """Press the button ``label`` (waiting up to ``timeout`` s for it to arrive); returns
         the time it was sent (perf_counter)."""
-        from viser._messages import GuiUpdateMessage
 
         uuid = self.uuid(label, timeout)
         t = time.perf_counter()
-        self.send(GuiUpdateMessage(uuid, {"value": True}))
+        self.send(messages.GuiUpdateMessage(uuid, {"value": True}))
         return t
 
     def set_value(self, label: str, value: Any) -> float:
         """Type ``value`` into the widget ``label``; returns the time it was sent."""
-        from viser._messages import GuiUpdateMessage
 
         uuid = self.uuid(label)
         t = time.perf_counter()
-        self.send(GuiUpdateMessage(uuid, {"value": value}))
+        self.send(messages.GuiUpdateMessage(uuid, {"value": value}))
         return t
 
     def upload(
@@ -239,18 +238,17 @@ class Probe:
         """Upload ``content`` as the file ``filename`` through the upload button ``label``."""
         import uuid as uuid_module
 
-        from viser._messages import FileTransferPart, FileTransferStartUpload
 
         source = self.uuid(label)
         transfer = str(uuid_module.uuid4())
         parts = [content[i : i + part_bytes] for i in range(0, len(content), part_bytes)]
         self.send(
-            FileTransferStartUpload(
+            messages.FileTransferStartUpload(
                 source, transfer, filename, "text/plain", len(parts), len(content)
             )
         )
         for i, part in enumerate(parts):
-            self.send(FileTransferPart(source, transfer, i, part))
+            self.send(messages.FileTransferPart(source, transfer, i, part))
 
     def drag(
         self, name: str, position: tuple[float, float, float],
@@ -258,11 +256,10 @@ class Probe:
     ) -> float:
         """Move the transform control ``name`` to ``position``, turned to ``wxyz`` (a
         quaternion, scalar first); returns the time it was sent."""
-        from viser._messages import TransformControlsUpdateMessage
 
         t = time.perf_counter()
         self.send(
-            TransformControlsUpdateMessage(
+            messages.TransformControlsUpdateMessage(
                 name, tuple(map(float, wxyz)), tuple(map(float, position)),
                 owner=self.node_owner.get(name, ""),
             )
@@ -271,10 +268,10 @@ class Probe:
 
     def release(self, name: str) -> float:
         """End a drag of the transform control ``name``; returns the time it was sent."""
-        from viser._messages import TransformControlsDragEndMessage
 
         t = time.perf_counter()
-        self.send(TransformControlsDragEndMessage(name, owner=self.node_owner.get(name, "")))
+        self.send(messages.TransformControlsDragEndMessage(
+            name, owner=self.node_owner.get(name, "")))
         return t
 
     def count(self, name: str, since: float = 0.0) -> int:

@@ -12,7 +12,7 @@ class Recorder:
 
     Uses viser's scene serializer on this client's connection (the per-client counterpart of
     ``ViserServer.get_scene_serializer``, which only sees the scene shared by every client; viser
-    1.1 has no public per-client one, hence ``client._websock_connection``). The session
+    1.1 has no public per-client one: :func:`~somik.app.viser_bridge.connection`). The session
     re-creates its scene right after this starts, so the recording holds the whole scene;
     :meth:`tick` inserts the wall time elapsed since the last frame, so the replay runs at the
     speed it was recorded. :meth:`html` is viser's ``StateSerializer.as_html``: the built client
@@ -23,22 +23,19 @@ class Recorder:
         self, client: viser.ClientHandle, max_duration_s: float, max_bytes: float,
         step_s: float | None = None,
     ) -> None:
-        from viser._messages import (
-            SetCameraLookAtMessage,
-            SetCameraPositionMessage,
-            SetCameraUpDirectionMessage,
-        )
+        from .viser_bridge import connection as connection_of
+        from .viser_bridge import messages
 
-        connection = client._websock_connection
+        connection = connection_of(client)
         self._serializer = connection.get_message_serializer(
             filter=lambda message: message.include_in_scene_serialization
         )
         # The replay opens on the view the user had when recording started.
         camera = client.camera
         for message in (
-            SetCameraUpDirectionMessage(tuple(map(float, camera.up_direction))),
-            SetCameraLookAtMessage(tuple(map(float, camera.look_at))),
-            SetCameraPositionMessage(tuple(map(float, camera.position))),
+            messages.SetCameraUpDirectionMessage(tuple(map(float, camera.up_direction))),
+            messages.SetCameraLookAtMessage(tuple(map(float, camera.look_at))),
+            messages.SetCameraPositionMessage(tuple(map(float, camera.position))),
         ):
             connection.queue_message(message)
         self._last = time.perf_counter()

@@ -42,6 +42,7 @@ from somik.orientation import matrix_to_quaternion
 
 from .arm_drawing import ArmDrawing, ArmView
 from .recording import Recorder
+from .viser_bridge import connection
 
 # Colours (RGB 0-255) of the scene elements.
 PATH_COLOR = (40, 40, 40)
@@ -211,7 +212,7 @@ class SessionScene:
         self.max_frame_bytes = float(max_frame_bytes)
         self.compact = False
         """Whether the lattice on screen is sent compact (see :meth:`show_lattice`)."""
-        self._buffer = client._websock_connection.get_message_buffer()
+        self._buffer = connection(client).get_message_buffer()
         self._queued = -1
         self.shown = shown if shown is not None else dict.fromkeys(SHOW_GROUPS, True)
         self.recorder: Recorder | None = None

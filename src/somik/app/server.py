@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import viser
-from viser import _messages
 
 from somik.config import MAX_CONFIG_BYTES, SomikConfig
 from somik.errors import ConfigError, one_line
@@ -31,6 +30,15 @@ from .options import StreamOptions
 from .place import Place
 from .session import Session
 from .shared import SharedArm
+from .viser_bridge import (
+    connection,
+    input_handle,
+    messages,
+    server_interface,
+    show_value,
+    upload_states,
+    wrap_dispatch,
+)
 from .warmup import WarmUp
 from .widgets import wrong_kind
 
@@ -102,7 +110,7 @@ class UploadGuard:
     def watch(self, client: viser.ClientHandle, notify: Callable[[str, str], None]) -> None:
         """Check each upload message of ``client``'s tab (after viser's own handler has stored
         it); ``notify(title, body)`` tells the tab of a refusal."""
-        states = client.gui._current_file_upload_states
+        states = upload_states(client.gui)
         cid = client.client_id
         with self._lock:
             self._tabs[cid] = states
@@ -121,7 +129,7 @@ class UploadGuard:
             if size > limits.per_upload or state["part_count"] > limits.per_upload:
                 refuse(message.transfer_uuid, f"{name} is {size} bytes; at most "
                        f"{limits.per_upload} are read")
-            elif isinstance(message, _messages.FileTransferStartUpload):
+            elif isinstance(message, messages.FileTransferStartUpload):
                 tab = self._held(states)
                 if tab > limits.per_tab:
                     refuse(message.transfer_uuid, f"{name}: this tab's unfinished uploads would "
@@ -130,9 +138,9 @@ class UploadGuard:
                     refuse(message.transfer_uuid, f"{name}: the server holds {total} bytes of "
                            f"unfinished uploads; at most {limits.per_server} (try again soon)")
 
-        connection = client._websock_connection
-        connection.register_handler(_messages.FileTransferStartUpload, check)
-        connection.register_handler(_messages.FileTransferPart, check)
+        tab = connection(client)
+        tab.register_handler(messages.FileTransferStartUpload, check)
+        tab.register_handler(messages.FileTransferPart, check)
 
     def forget(self, client_id: int) -> None:
         """The tab left (viser drops its uploads)."""
@@ -190,7 +198,7 @@ def malformed(message: Any, widgets: Any = None) -> str | None:
     kind (:func:`~somik.app.widgets.wrong_kind`: viser makes a checkbox sent 5 or "no" true)."""
     kind = type(message).__name__
     if kind == "GuiUpdateMessage" and widgets is not None:
-        handle = widgets._gui_input_handle_from_uuid.get(message.uuid)
+        handle = input_handle(widgets, message.uuid)
         updates = message.updates
         if handle is None or not isinstance(updates, dict) or "value" not in updates:
             return None
@@ -217,20 +225,21 @@ def guard_handlers(
     instead of leaving the exception to asyncio (which prints a traceback per message). Every
     message reaches both the server's interface and its tab's: only one of them (``report``)
     reports a malformed one."""
-    dispatch = interface._handle_incoming_message
+    def wrap(dispatch: Any) -> Any:
+        async def guarded(client_id: int, message: Any) -> None:
+            problem = malformed(message, widgets)
+            if problem is not None:
+                if report:
+                    on_error(client_id, message, ValueError(problem))
+                return
+            try:
+                await dispatch(client_id, message)
+            except Exception as exc:
+                on_error(client_id, message, exc)
 
-    async def guarded(client_id: int, message: Any) -> None:
-        problem = malformed(message, widgets)
-        if problem is not None:
-            if report:
-                on_error(client_id, message, ValueError(problem))
-            return
-        try:
-            await dispatch(client_id, message)
-        except Exception as exc:
-            on_error(client_id, message, exc)
+        return guarded
 
-    interface._handle_incoming_message = guarded
+    wrap_dispatch(interface, wrap)
 
 
 class App:
@@ -289,7 +298,7 @@ class App:
         self.server.initial_camera.look_at = tuple(scale * v for v in (0.38, 0.07, 0.55))
         self.rejects = RejectLog()
         self.rejects.install()
-        guard_handlers(self.server._websock_server, self._rejected, report=False)
+        guard_handlers(server_interface(self.server), self._rejected, report=False)
         self.place = place or Place.of(host, self.port)
         """Where its tabs run (each tab shows it)."""
         self.warm_up = WarmUp(self.arm)
@@ -312,10 +321,10 @@ class App:
         return shown_url(self.server.get_host(), self.port)
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        guard_handlers(client._websock_connection, self._rejected, widgets=client.gui)
+        guard_handlers(connection(client), self._rejected, widgets=client.gui)
         self.uploads.watch(client, lambda title, body: self._notify(client, title, body))
         quiet = contextlib.ExitStack()  # see _close
-        quiet.enter_context(client._websock_connection.get_message_buffer()
+        quiet.enter_context(connection(client).get_message_buffer()
                             .sanctioned_dead_writes())
         try:
             session = (self._new_session(client) if self.lecture is None
@@ -368,13 +377,12 @@ class App:
         uuid = getattr(message, "uuid", None)
         if session is None or kind != "GuiUpdateMessage" or uuid is None:
             return
-        handle = session.client.gui._gui_input_handle_from_uuid.get(uuid)
+        handle = input_handle(session.client.gui, uuid)
         label = getattr(handle, "label", None) or "a widget"
         session.notify(f"{label}: not accepted", f"the value sent cannot be read: {reason}",
                        error=True)
-        if handle is not None and not handle._impl.is_button:  # the tab shows the value kept
-            handle._impl.gui_api._websock_interface.queue_message(
-                _messages.GuiUpdateMessage(uuid, {"value": handle.value}))
+        if handle is not None:  # the tab shows the value kept
+            show_value(session.client, uuid, handle)
 
     def _notify(self, client: viser.ClientHandle, title: str, body: str) -> None:
         """An error notification in ``client``'s tab, through its session if it has one."""

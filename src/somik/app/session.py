@@ -47,6 +47,7 @@ from .shared import SharedArm
 from .streams import Streams
 from .tabs import Tabs
 from .view import ARM_WHILE_LEARNING, Shown, ViewState
+from .viser_bridge import websocket_path
 from .widgets import Binder
 from .worker import SerialQueue
 
@@ -62,14 +63,8 @@ def asks_presentation(client: viser.ClientHandle) -> bool:
     """Whether the tab asked for presentation mode in its address: the page opened as
     ``http://HOST:PORT/?websocket=ws://HOST:PORT/present`` (viser's client connects to the
     ``websocket`` parameter's address, and it drops the page's own query string from it, so
-    ``/present`` is the one part of the page's URL the server sees; viser 1.1 has no public
-    handle on it, hence the server's ``_live_connections``)."""
-    try:
-        connections = client._viser_server._websock_server._live_connections
-        path = connections[client.client_id].request.path
-    except (AttributeError, KeyError):
-        return False
-    return path.partition("?")[0].rstrip("/").endswith("/present")
+    ``/present`` is the one part of the page's URL the server sees)."""
+    return websocket_path(client).rstrip("/").endswith("/present")
 
 
 class Companion(Protocol):

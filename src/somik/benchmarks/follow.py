@@ -33,11 +33,11 @@ from typing import Any
 import msgspec
 import viser
 import zstandard
-from viser._messages import ViewerCameraMessage
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 from somik.app.probe import Probe, start_learning, wait_until
+from somik.app.viser_bridge import messages
 from somik.benchmarks.classroom import cpu_s, load_text, served
 
 FRAMES = "/som/tips"
@@ -48,7 +48,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 
 def _camera() -> bytes:
     """The first message a page sends (viser counts a tab as connected from it)."""
-    return msgspec.msgpack.encode(ViewerCameraMessage(
+    return msgspec.msgpack.encode(messages.ViewerCameraMessage(
         wxyz=(1.0, 0.0, 0.0, 0.0), position=(2.0, -2.0, 1.5), fov=1.0, near=0.01, far=100.0,
         image_height=720, image_width=1280, look_at=(0.0, 0.0, 0.5),
         up_direction=(0.0, 0.0, 1.0)).as_serializable_dict())

@@ -28,8 +28,10 @@ def serve(
             this machine.
     """
     from somik.app.processes import serve as run
+    from somik.app.viser_bridge import check
 
     where = build(LISTEN, listen)
+    check(lecture=where.lecture)  # this viser has what somik reaches beyond its public API
     cfg = load_config(config) if config is not None else SomikConfig()
     run(effective_config(cfg, **given(robot=robot)), where)
     return 0
