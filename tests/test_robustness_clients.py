@@ -216,9 +216,13 @@ def test_soak_learn_and_track_cycles_in_one_session(app: App) -> None:
         set_speed(probe, session, 100)
         results: set[int] = set()
 
+        def learned() -> bool:  # this cycle's run: Learn drops the last cycle's tracking run
+            status = session.status_text()
+            return status.startswith("learned") and "tracked (" not in status
+
         def cycle() -> None:
             probe.click("Learn")
-            assert probe.wait_for(lambda: session.status_text().startswith("learned"), 60.0)
+            assert probe.wait_for(learned, 60.0)
             probe.click("Track")
             assert probe.wait_for(lambda: "tracked (" in session.status_text(), 60.0)
             results.add(id(session.exp.result))

@@ -294,7 +294,7 @@ def run(quick: bool = False) -> dict[str, float]:
     out.update(big_lattice(seconds))
     from somik.benchmarks import follow  # the lecture (somik serve --lecture)
 
-    out.update(follow.lecture(seconds, followers=10 if quick else 40))
+    out.update(follow.run(quick))
     if not quick:
         out.update(one_core(seconds))
     return out
