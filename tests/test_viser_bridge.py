@@ -38,13 +38,13 @@ def test_this_viser_has_every_member_somik_reaches() -> None:
 def test_members_set_in_constructors_are_found_and_absent_ones_are_not() -> None:
     server = viser.infra.WebsockServer("127.0.0.1", 0)  # constructed, not started
     assert isinstance(server._live_connections, dict)
-    assert viser_bridge._has("viser.infra._infra:WebsockServer", "_live_connections")
-    assert viser_bridge._has("viser._viser:ClientHandle", "_websock_connection")
-    assert viser_bridge._has(
+    assert viser_bridge.has_member("viser.infra._infra:WebsockServer", "_live_connections")
+    assert viser_bridge.has_member("viser._viser:ClientHandle", "_websock_connection")
+    assert viser_bridge.has_member(
         "viser.infra._async_message_buffer:AsyncMessageBuffer", "generator_cursors")
-    assert not viser_bridge._has("viser._viser:ClientHandle", "_no_such_member")
-    assert not viser_bridge._has("viser._no_such_module:Thing", "")
-    assert not viser_bridge._has("viser.infra._infra:NoSuchClass", "")
+    assert not viser_bridge.has_member("viser._viser:ClientHandle", "_no_such_member")
+    assert not viser_bridge.has_member("viser._no_such_module:Thing", "")
+    assert not viser_bridge.has_member("viser.infra._infra:NoSuchClass", "")
 
 
 def test_a_live_server_has_the_members_read_from_source() -> None:

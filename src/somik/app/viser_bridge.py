@@ -75,12 +75,14 @@ MEMBERS = (
            "viser's message classes (scripts, uploads, widget values, handles)"),
     Member("viser._viser:ClientHandle", "_websock_connection", "serve",
            "a tab's own connection: queue, tap and handle one tab's messages"),
+    Member("viser._viser:ClientHandle", "_viser_server", "serve",
+           "a tab's server: the websocket the tab opened"),
     Member("viser._viser:ViserServer", "_websock_server", "serve",
            "the websocket server: its dispatch and its live sockets"),
     Member("viser.infra._infra:WebsockMessageHandler", "_handle_incoming_message", "serve",
            "the dispatch of a tab's messages, wrapped to refuse malformed ones"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "", "lecture",
-           "viser's message buffer: the lecture's scene kept by viser's own rules"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "", "serve",
+           "viser's message buffer: what a tab has been sent"),
     Member("viser.infra._infra:WebsockServer", "_live_connections", "serve",
            "the websocket each tab opened: the path its page connected to"),
     Member("viser._gui_api:GuiApi", "_gui_input_handle_from_uuid", "serve",
@@ -88,14 +90,26 @@ MEMBERS = (
     Member("viser._gui_api:GuiApi", "_current_file_upload_states", "serve",
            "a tab's unfinished uploads: bytes held bounded"),
     Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "generator_cursors",
-           "lecture", "how far each tab has been sent: a follower starts after viser's own"),
+           "serve", "how far each tab has been sent: a frame waits for the last to be taken"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "message_counter", "serve",
+           "the messages queued to a tab: a frame waits for the last to be taken"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "sanctioned_dead_writes",
+           "serve", "a frame under way as its tab closes writes without a warning"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "atomic_counter", "lecture",
+           "whether the lecturer's tab is mid-frame: a frame is published whole"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "message_from_id",
+           "lecture", "the lecture's scene as it stands: the snapshot a follower starts from"),
+    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "buffer_lock", "lecture",
+           "the lecture's scene read whole"),
     Member("viser.infra._infra:_append_aligned_buffers", "", "lecture",
            "viser's frame layout: the lecture's frames encoded once, as viser sends them"),
 )
 """Every member this module reaches, with the use that needs it."""
 
 
-def _has(owner: str, name: str) -> bool:
+def has_member(owner: str, name: str) -> bool:
+    """Whether viser's ``owner`` (``module:Class``) exists and has ``name`` ('' the owner
+    itself): an attribute, a dataclass field, or set on the instance in its class's source."""
     module_name, _, attr = owner.partition(":")
     try:
         obj = getattr(importlib.import_module(module_name), attr)
@@ -116,7 +130,7 @@ def missing(lecture: bool = False) -> list[Member]:
     """The members ``somik serve`` (with ``lecture``: ``--lecture`` as well) needs that this
     viser lacks."""
     uses = ("serve", "lecture") if lecture else ("serve",)
-    return [m for m in MEMBERS if m.used_for in uses and not _has(m.owner, m.name)]
+    return [m for m in MEMBERS if m.used_for in uses and not has_member(m.owner, m.name)]
 
 
 def check(lecture: bool = False) -> None:
