@@ -43,8 +43,9 @@ def test_members_set_in_constructors_are_found_and_absent_ones_are_not() -> None
     assert viser_bridge.has_member(
         "viser.infra._async_message_buffer:AsyncMessageBuffer", "generator_cursors")
     assert not viser_bridge.has_member("viser._viser:ClientHandle", "_no_such_member")
-    assert not viser_bridge.has_member("viser._no_such_module:Thing", "")
-    assert not viser_bridge.has_member("viser.infra._infra:NoSuchClass", "")
+    assert viser_bridge.has_member("viser._messages", "GuiUpdateMessage")
+    assert not viser_bridge.has_member("viser._no_such_module:Thing", "x")
+    assert not viser_bridge.has_member("viser.infra._infra:NoSuchClass", "x")
 
 
 def test_a_live_server_has_the_members_read_from_source() -> None:
@@ -61,13 +62,15 @@ def test_serve_lecture_refuses_in_one_line_without_a_member_it_needs(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.delattr(viser.infra._infra, "_append_aligned_buffers")  # a lecture's need
-    assert [m.name for m in viser_bridge.missing(lecture=True)] == [""]
+    assert [name for name, _ in viser_bridge.missing(lecture=True)] == [
+        "_infra._append_aligned_buffers"]
     assert viser_bridge.missing(lecture=False) == []  # a server without --lecture still runs
     capsys.readouterr()
     assert run(["serve", "--lecture", "--port", "0", "--workers", "1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("somik: error: somik serve --lecture needs viser's "
-                          "_append_aligned_buffers") and err.count("\n") == 1
+                          "_infra._append_aligned_buffers (viser's frame layout") \
+        and err.count("\n") == 1
     assert viser.__version__ in err and viser_bridge.BUILT_FOR in err
 
 
@@ -105,3 +108,16 @@ def test_no_module_but_the_bridge_touches_a_viser_private_member() -> None:
                              and node.value.id in ("self", "cls"))):
                 found.append(f"{where} .{node.attr}")
     assert found == []
+
+
+def test_every_message_class_somik_uses_is_checked() -> None:
+    listed = {name for m in viser_bridge.MEMBERS if m.owner == "viser._messages"
+              for name in m.names}
+    used = set()
+    for path in SRC.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in ("messages", "viser_messages")
+                    and node.attr[0].isupper()):
+                used.add(node.attr)
+    assert len(used) >= 10 and used <= listed, used - listed

@@ -60,64 +60,57 @@ BUILT_FOR = "viser>=1.1.0,<1.2"
 
 @dataclass(frozen=True)
 class Member:
-    """A member of viser somik uses though viser does not document it."""
+    """Members of one part of viser that somik uses though viser does not document them."""
 
     owner: str
-    """The class (or module) it belongs to, ``module:Class``."""
-    name: str
+    """A module (``viser._messages``) or a class in one (``module:Class``)."""
+    names: tuple[str, ...]
     used_for: str
     """``serve`` (every server) or ``lecture`` (``somik serve --lecture`` only)."""
     why: str
 
 
+BUFFER = "viser.infra._async_message_buffer:AsyncMessageBuffer"
+
 MEMBERS = (
-    Member("viser._messages:RunJavascriptMessage", "", "serve",
-           "viser's message classes (scripts, uploads, widget values, handles)"),
-    Member("viser._viser:ClientHandle", "_websock_connection", "serve",
-           "a tab's own connection: queue, tap and handle one tab's messages"),
-    Member("viser._viser:ClientHandle", "_viser_server", "serve",
-           "a tab's server: the websocket the tab opened"),
-    Member("viser._viser:ViserServer", "_websock_server", "serve",
+    Member("viser._messages", (
+        "RunJavascriptMessage", "GuiUpdateMessage", "FileTransferStartUpload",
+        "FileTransferPart", "TransformControlsUpdateMessage", "TransformControlsDragEndMessage",
+        "ViewerCameraMessage", "SetCameraLookAtMessage", "SetCameraPositionMessage",
+        "SetCameraUpDirectionMessage", "SetPositionMessage", "SetOrientationMessage",
+        "TransformControlsProps"), "serve",
+        "viser's message classes: scripts, uploads, widget values, handles, the camera"),
+    Member("viser._viser:ClientHandle", ("_websock_connection", "_viser_server"), "serve",
+           "a tab's own connection and server: queue, tap and handle one tab's messages"),
+    Member("viser._viser:ViserServer", ("_websock_server",), "serve",
            "the websocket server: its dispatch and its live sockets"),
-    Member("viser.infra._infra:WebsockMessageHandler", "_handle_incoming_message", "serve",
+    Member("viser.infra._infra:WebsockMessageHandler", ("_handle_incoming_message",), "serve",
            "the dispatch of a tab's messages, wrapped to refuse malformed ones"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "", "serve",
-           "viser's message buffer: what a tab has been sent"),
-    Member("viser.infra._infra:WebsockServer", "_live_connections", "serve",
+    Member("viser.infra._infra:WebsockServer", ("_live_connections",), "serve",
            "the websocket each tab opened: the path its page connected to"),
-    Member("viser._gui_api:GuiApi", "_gui_input_handle_from_uuid", "serve",
-           "a tab's inputs by id: a value of the wrong kind refused"),
-    Member("viser._gui_api:GuiApi", "_current_file_upload_states", "serve",
-           "a tab's unfinished uploads: bytes held bounded"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "generator_cursors",
-           "serve", "how far each tab has been sent: a frame waits for the last to be taken"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "message_counter", "serve",
-           "the messages queued to a tab: a frame waits for the last to be taken"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "sanctioned_dead_writes",
-           "serve", "a frame under way as its tab closes writes without a warning"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "atomic_counter", "lecture",
-           "whether the lecturer's tab is mid-frame: a frame is published whole"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "message_from_id",
-           "lecture", "the lecture's scene as it stands: the snapshot a follower starts from"),
-    Member("viser.infra._async_message_buffer:AsyncMessageBuffer", "buffer_lock", "lecture",
-           "the lecture's scene read whole"),
-    Member("viser.infra._infra:_append_aligned_buffers", "", "lecture",
+    Member("viser._gui_api:GuiApi", ("_gui_input_handle_from_uuid",
+                                     "_current_file_upload_states"), "serve",
+           "a tab's inputs by id (a value of the wrong kind refused) and unfinished uploads"),
+    Member(BUFFER, ("generator_cursors", "message_counter", "sanctioned_dead_writes"), "serve",
+           "what a tab has been sent: a frame waits for the last to be taken"),
+    Member(BUFFER, ("atomic_counter", "message_from_id", "buffer_lock", "push", "atomic_start"),
+           "lecture", "the lecture's scene kept by viser's rules and published a frame whole"),
+    Member("viser.infra._infra", ("_append_aligned_buffers",), "lecture",
            "viser's frame layout: the lecture's frames encoded once, as viser sends them"),
 )
 """Every member this module reaches, with the use that needs it."""
 
 
 def has_member(owner: str, name: str) -> bool:
-    """Whether viser's ``owner`` (``module:Class``) exists and has ``name`` ('' the owner
-    itself): an attribute, a dataclass field, or set on the instance in its class's source."""
+    """Whether viser's ``owner`` (a module, or ``module:Class``) exists and has ``name``: an
+    attribute, a dataclass field, or set on the instance in its class's source."""
     module_name, _, attr = owner.partition(":")
     try:
-        obj = getattr(importlib.import_module(module_name), attr)
+        module = importlib.import_module(module_name)
+        obj = getattr(module, attr) if attr else module
     except (ImportError, AttributeError):
         return False
-    if not name or hasattr(obj, name):
-        return True
-    if name in getattr(obj, "__dataclass_fields__", {}):
+    if hasattr(obj, name) or name in getattr(obj, "__dataclass_fields__", {}):
         return True
     try:  # set on the instance in the constructor: read viser's own source
         source = inspect.getsource(obj)
@@ -126,22 +119,23 @@ def has_member(owner: str, name: str) -> bool:
     return re.search(rf"self\.{re.escape(name)}\b\s*(:[^=\n]+)?=", source) is not None
 
 
-def missing(lecture: bool = False) -> list[Member]:
-    """The members ``somik serve`` (with ``lecture``: ``--lecture`` as well) needs that this
-    viser lacks."""
+def missing(lecture: bool = False) -> list[tuple[str, Member]]:
+    """The members (``Class.name``) ``somik serve`` (with ``lecture``: ``--lecture`` as well)
+    needs that this viser lacks, each with its entry of :data:`MEMBERS`."""
     uses = ("serve", "lecture") if lecture else ("serve",)
-    return [m for m in MEMBERS if m.used_for in uses and not has_member(m.owner, m.name)]
+    return [(f"{m.owner.rpartition(':')[2].rpartition('.')[2]}.{name}", m)
+            for m in MEMBERS if m.used_for in uses
+            for name in m.names if not has_member(m.owner, name)]
 
 
 def check(lecture: bool = False) -> None:
     """Refuse, in one line, to serve with a viser that lacks what somik needs."""
     gone = missing(lecture)
     if gone:
-        what = ", ".join(f"{m.owner.partition(':')[2]}.{m.name}".rstrip(".") for m in gone)
         command = "somik serve --lecture" if lecture else "somik serve"
-        raise SomikError(f"{command} needs viser's {what} ({gone[0].why}), which viser "
-                         f"{viser.__version__} does not have; somik was built for {BUILT_FOR} "
-                         f"(pip install '{BUILT_FOR}')")
+        raise SomikError(f"{command} needs viser's {', '.join(name for name, _ in gone)} "
+                         f"({gone[0][1].why}), which viser {viser.__version__} does not have; "
+                         f"somik was built for {BUILT_FOR} (pip install '{BUILT_FOR}')")
 
 
 # -- a tab --------------------------------------------------------------------------------------
