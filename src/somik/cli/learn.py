@@ -185,11 +185,10 @@ def learn(
         comparison.run()
         runs = [(e.config, e.trajectory, s) for e, s in
                 zip(comparison.experiments, comparison.learn_s, strict=True)]
-        saved = dumps_comparison(*(e.config for e in comparison.experiments), comparison.names)
+        configs = [e.config for e in comparison.experiments]
     else:
         snap, learn_s = run_learning(setup, sys.stderr if show else None)
         runs = [(cfg, read_out(snap, setup.chain, setup.path, cfg.readout), learn_s)]
-        saved = config_io.dumps_config(cfg)
     for k, (run_cfg, traj, learn_s) in enumerate(runs):
         if out is not None:
             traj.to_csv(out if k == 0 else beside(out))
@@ -197,6 +196,8 @@ def learn(
             config_io.write_output(metrics if k == 0 else beside(metrics),
                                    metrics_json(run_cfg, traj, learn_s), what="metrics")
     if save_config is not None:  # after the run: a run that fails leaves no config behind
+        saved = (dumps_comparison(*configs, comparison.names) if second is not None
+                 else config_io.dumps_config(cfg))
         config_io.write_output(save_config, saved, what="config")
     if not quiet and second is not None:
         print(comparison_summary(comparison))
