@@ -32,16 +32,19 @@ pytestmark = pytest.mark.slow
 TINY = SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 HEADER = re.compile(r"study '(?P<study>[^']+)' in (?P<where>\S+): (?P<judged>\d+) trials judged "
-                    r"on (?P<seeds>\d+) seeds, (?P<pruned>\d+) pruned early \((?P<mine>\d+) run "
+                    r"on (?P<seeds>\d+) seeds?, (?P<pruned>\d+) pruned early \((?P<mine>\d+) run "
                     r"now by (?P<workers>\d+) workers? in \d+ s\)")
 ROW = re.compile(r"^\| (?:Table 1 \()?trial (?P<number>\d+)\)? \| (?P<cells>.*) \| "
                  r"(?P<marks>[^|]*) \|$", re.MULTILINE)
 PICKED = re.compile(r"^--pick (?P<rule>\S+): trial (?P<number>\d+)$", re.MULTILINE)
+CANDIDATES = re.compile(r"^candidates of --pick \S+ \(the best first on the search's seeds\): "
+                        r"trials? ([\d, ]+);", re.MULTILINE)
 
 
 @dataclass(frozen=True)
 class Report:
-    """What one ``somik tune`` printed: its first line, the front's table and the pick."""
+    """What one ``somik tune`` printed: its first line, the front's table, the candidates of
+    the pick and the winner (confirmed on the fresh seeds)."""
 
     study: str
     judged: int
@@ -50,6 +53,7 @@ class Report:
     workers: int
     columns: tuple[str, ...]
     rows: dict[int, tuple[tuple[str, ...], str]]
+    candidates: tuple[int, ...]
     picked: int | None
 
     @property
@@ -60,14 +64,17 @@ class Report:
 def reported(out: str) -> Report:
     found = HEADER.search(out)
     assert found is not None, out
-    table = out[out.index("Pareto front of"):].splitlines()
-    columns = tuple(c.strip() for c in table[2].strip("|").split("|"))[1:-1]
+    table = out[out.index("Pareto front of"):].split("\n\n")[1]  # the front's table alone
+    columns = tuple(c.strip() for c in table.splitlines()[0].strip("|").split("|"))[1:-1]
     rows = {int(m["number"]): (tuple(c.strip() for c in m["cells"].split("|")), m["marks"])
-            for m in ROW.finditer(out)}
+            for m in ROW.finditer(table)}
+    listed = CANDIDATES.search(out)
+    candidates = () if listed is None else tuple(int(n) for n in listed[1].split(", "))
     picked = PICKED.search(out)
-    assert (picked is None) == ("No point of the front qualifies for --pick" in out), out
+    assert (listed is None) == ("No point of the front qualifies for --pick" in out), out
+    assert (picked is None) == (listed is None or "Table 1 stands" in out), out
     return Report(found["study"], int(found["judged"]), int(found["pruned"]),
-                  int(found["mine"]), int(found["workers"]), columns, rows,
+                  int(found["mine"]), int(found["workers"]), columns, rows, candidates,
                   None if picked is None else int(picked["number"]))
 
 
@@ -95,8 +102,9 @@ def check_against_database(report: Report, study: optuna.Study, settings: tune.T
         trial = study.trials[point.number]
         assert point.learning.schedule == tune.schedule_of(
             trial.params, TINY.learning.schedule, TINY.learning.iterations)
-    pick = front.pick(rule)
-    assert report.picked == (None if pick is None else pick.number)
+    candidates = tuple(p.number for p in front.candidates(rule, settings.confirm_points))
+    assert report.candidates == candidates
+    assert report.picked is None or report.picked in candidates  # the winner: one of them
     return front
 
 
@@ -270,13 +278,13 @@ def test_the_front_reported_is_what_optuna_reads_back(
         url, "readback", tiny_config, "--trials", "4", "--sampler-seed", "2", "--quiet",
         "--out", str(out_file), jobs=2))])
     report = reported(out)
-    assert code == (1 if report.picked is None else 0), err
+    assert code == (1 if report.picked is None else 0), err  # no winner: nothing written
     assert (report.mine, report.workers) == (4, 2)
     study = optuna.load_study(study_name="readback", storage=url)
     assert states(study) == ["COMPLETE"] * 4
     front = check_against_database(report, study, SETTINGS)
     if report.picked is None:
-        assert not out_file.exists() and "not written: no point for --pick" in out
+        assert not out_file.exists() and "not written: " in out
         return
     assert f"picked schedule: {out_file}" in out and "95 % interval" in out
     picked = study.trials[report.picked]

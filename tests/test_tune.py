@@ -7,11 +7,14 @@ one-line errors (bad storage, unwritable --out, a study of another objective).""
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import os
+import re
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -355,15 +358,21 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
                                str(tmp_path / "results.md")], capsys)
     assert code in (0, 1), err
     assert "| Table 1 (trial 0) |" in text and "waypoint neurons within 1 cm" in text
+    assert "judged on 2 seeds" in text
     study = optuna.load_study(study_name="somik-waypoints", storage=f"sqlite:///{db}")
     front = tune.front_of(study, TINY, tune.TuneConfig(seeds=2, prune_after=1))
-    picked = front.pick("best-within-1cm")
-    if picked is None:
+    candidates = front.candidates("best-within-1cm", 5)
+    winner = re.search(r"^--pick best-within-1cm: trial (\d+)$", text, re.MULTILINE)
+    if not candidates:
         assert code == 1 and "not written: no point for --pick best-within-1cm" in text
-        assert not out.exists()
+        assert not out.exists() and winner is None
+    elif winner is None:  # candidates, none confirmed on the 4 fresh seeds
+        assert code == 1 and "Table 1 stands" in text and not out.exists()
+        assert "beat Table 1 on 4 fresh seeds" in text
     else:
-        assert code == 0 and f"--pick best-within-1cm: trial {picked.number}" in text
-        assert "95 % interval" in text and "verdict" in text
+        picked = next(p for p in candidates if p.number == int(winner[1]))
+        assert code == 0 and "95 % interval" in text and "verdict" in text
+        assert "# confirmed: better than Table 1 on 4 fresh seeds" in out.read_text()
         assert load_schedule(out) == picked.learning.schedule
         assert load_config(out).learning == dataclasses.replace(picked.learning, seed=0)
         main(["learn", "--schedule", str(out), "--config", str(tiny_config), "--quiet"])
@@ -376,6 +385,140 @@ def test_cli_writes_a_schedule_that_learn_and_load_config_read(
     assert "3 run now by 1 worker" in text
     assert len(optuna.load_study(study_name="somik-waypoints",
                                  storage=f"sqlite:///{db}").trials) == 9
+
+
+def test_cli_words_count_one_seed_and_one_worker(tmp_path: Path, tiny_config: Path,
+                                                 capsys) -> None:
+    code, text, err = run_cli(["--trials", "2", "--seeds", "1", "--config", str(tiny_config),
+                               "--storage", f"sqlite:///{tmp_path}/s.db", "--jobs", "1",
+                               "--quiet"], capsys)
+    assert code == 0, err
+    assert "judged on 1 seed," in text and "1 seeds" not in text
+    assert "by 1 worker in" in text and "judged on 1 seed (" in text
+
+
+def short_ordering() -> SomikConfig:
+    return dataclasses.replace(TINY, learning=dataclasses.replace(
+        TINY.learning, schedule=SHORT_ORDERING))
+
+
+def fake_fresh_runs(monkeypatch: pytest.MonkeyPatch, reference: LearningConfig,
+                    shift: Callable[[LearningConfig], dict[str, float]]) -> list[LearningConfig]:
+    """The confirmation's runs replaced by hand-set counts: the reference's from
+    REFERENCE_RUNS-like values, a candidate's shifted by ``shift(its learning)``; returns the
+    learning configurations measured, in order."""
+    measured: list[LearningConfig] = []
+    base = [{"within_1cm": 20.0 + k % 2, "dead_units": 4.0 + k % 2,
+             "spacing_cv": 0.5 + 0.01 * (k % 3), "max_gap_s": 0.07 + 0.001 * (k % 2),
+             "track_rms_deg": 1.0, "learn_s": 0.0} for k in range(40)]
+
+    def measure_seeds(setup, learning, seeds, should_stop=None):
+        measured.append(learning)
+        d = {} if learning == reference else shift(learning)
+        return [{n: v + d.get(n, 0.0) for n, v in base[k].items()} for k in range(len(seeds))]
+
+    monkeypatch.setattr(importlib.import_module("somik.tune.confirm"), "measure_seeds",
+                        measure_seeds)
+    return measured
+
+
+def hand_front(points: dict[int, dict[str, float]]) -> tune.Front:
+    """A front of hand-set points (number -> shift from the reference on the search's
+    seeds), each with a schedule of its own."""
+    ref_runs = [{**r, "max_gap_s": 0.07} for r in REFERENCE_RUNS]
+    reference = tune.Point(0, TINY.learning, tuple(ref_runs))
+    made = [tune.Point(n, dataclasses.replace(TINY.learning, schedule=(
+        Phase(10, 4.0, 0.5), Phase(2000, 0.0, 0.01 * n))),
+        tuple({k: v + d.get(k, 0.0) for k, v in r.items()} for r in ref_runs))
+        for n, d in points.items()]
+    return tune.Front(reference, (reference, *made), tuple(made), tune.OBJECTIVES["waypoints"])
+
+
+def test_the_winner_is_a_confirmed_point_not_a_better_looking_unconfirmed_one(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    front = hand_front({
+        1: {"within_1cm": 4.0, "dead_units": -2.0},  # far ahead on the search's seeds
+        2: {"within_1cm": 1.0},  # ahead by one neuron
+        3: {"spacing_cv": 0.3},  # worse: not a candidate of ahead-of-table1
+    })
+    settings = tune.TuneConfig(seeds=6, confirm_seeds=20, confirm_points=5)
+    assert [p.number for p in front.candidates("ahead-of-table1")] == [1, 2]
+    measured = fake_fresh_runs(monkeypatch, TINY.learning, lambda learning: {
+        # on fresh seeds trial 1 keeps its lead on the neurons but spaces them worse
+        1: {"within_1cm": 3.0, "spacing_cv": 0.1},
+        2: {"within_1cm": 1.0},  # a lead of one neuron on every seed: confirmed
+    }[round(learning.schedule[1].alpha * 100)])
+    outcome = tune.confirm_front(TINY, front, "ahead-of-table1", settings, setup=object())
+    assert measured[0] == TINY.learning and measured.count(TINY.learning) == 1  # once
+    assert outcome.seeds == tuple(range(1000, 1020))
+    first, second = outcome.confirmations
+    assert first.point.number == 1 and not first.wins
+    assert first.verdicts("better") == ("within_1cm",) and first.verdicts("worse") == (
+        "spacing_cv",)
+    assert second.wins and outcome.confirmed == (second,)
+    assert outcome.winner is second
+    words = tune.verdict_line(outcome, front)
+    assert "1 beat Table 1; the winner, trial 2" in words
+    table = tune.outcome_markdown(front, outcome)
+    assert "| trial 1 | +3 [+3, +3] better |" in table and "| winner |" in table
+    # with the winner's lead gone too, none is confirmed: Table 1 stands, in words
+    fake_fresh_runs(monkeypatch, TINY.learning, lambda learning: {
+        1: {"within_1cm": 3.0, "spacing_cv": 0.1}, 2: {}}[
+        round(learning.schedule[1].alpha * 100)])
+    outcome = tune.confirm_front(TINY, front, "ahead-of-table1", settings, setup=object())
+    assert outcome.winner is None
+    words = tune.verdict_line(outcome, front)
+    assert "None of the 2 candidates of --pick ahead-of-table1 beats Table 1" in words
+    assert "trial 1 is better on waypoint neurons within 1 cm of the path and worse on " \
+        "waypoint spacing CV" in words and "trial 2 is no different on every count" in words
+    assert "Table 1 stands" in words and "Table 1 is off the front" in words
+
+
+def test_a_win_must_be_on_within_1cm_dead_units_or_spacing_cv(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    front = hand_front({1: {"max_gap_s": -0.01}})  # better on the largest gap alone
+    settings = tune.TuneConfig(seeds=6, confirm_seeds=20)
+    fake_fresh_runs(monkeypatch, TINY.learning, lambda _: {"max_gap_s": -0.01})
+    for rule, wins in (("ahead-of-table1", False), ("best-largest-gap", True)):
+        outcome = tune.confirm_front(TINY, front, rule, settings, setup=object())
+        (only,) = outcome.confirmations
+        assert only.verdicts("better") == ("max_gap_s",) and only.wins is wins, rule
+
+
+def test_cli_writes_nothing_when_no_candidate_is_confirmed(
+    tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A search whose front beats Table 1 on the search's seeds (the tiny scenario's short
+    ordering phase), its candidates made worse than Table 1 on the fresh seeds by hand: exit
+    1, no file, and the words name the counts; --out-anyway writes the best, marked."""
+    config = short_ordering()
+    path = tmp_path / "short.toml"
+    path.write_text(dumps_config(config))
+    fake_fresh_runs(monkeypatch, tune.reference_learning(config.learning),
+                    lambda _: {"within_1cm": 2.0, "dead_units": 1.0})
+    out = tmp_path / "best.toml"
+    base = ["--trials", "8", "--seeds", "3", "--config", str(path), "--storage",
+            f"sqlite:///{tmp_path}/s.db", "--jobs", "1", "--quiet", "--confirm-points", "2",
+            "--out", str(out)]
+    code, text, err = run_cli(base, capsys)
+    assert code == 1, err
+    assert not out.exists()
+    assert "none of the 2 candidates of --pick ahead-of-table1 beat Table 1 on 20 fresh " \
+        "seeds" in text
+    assert "is better on waypoint neurons within 1 cm of the path and worse on dead units " \
+        "(neurons)" in text
+    assert "Table 1 stands. Table 1 is off the front of the search's seeds" in text
+    assert "of processor time" in text and "the confirmation took" in text
+    assert not re.search(r"^--pick \S+: trial \d+$", text, re.MULTILINE)
+    code, text, err = run_cli([*base[:1], "1", *base[2:], "--out-anyway"], capsys)
+    assert code == 1, err
+    written = out.read_text()
+    assert written.splitlines()[1].startswith("# NOT CONFIRMED: it did not beat Table 1 on "
+                                              "20 fresh seeds")
+    assert load_schedule(out) != config.learning.schedule
+    assert "did NOT beat Table 1" in text
 
 
 @pytest.mark.parametrize(
@@ -599,6 +742,7 @@ def test_the_docs_hold_one_generated_tune_block_with_its_front_and_comparison() 
     block = text[text.index(tune.report.BEGIN):text.index(tune.report.END)]
     assert "Generated by `somik tune --trials 200" in block
     assert "| Table 1 (trial 0) |" in block and "95 % interval" in block
-    assert "On fresh seeds" in block or "No point of the front qualifies" in block
+    assert "fresh seeds" in block and "load average" in block and "processor time" in block
+    assert "the winner, trial" in block or "Table 1 stands" in block
     again = replace_block(text, "x\n", tune.report.BEGIN, tune.report.END)
     assert tune.report.BEGIN + "\nx\n" + tune.report.END in again

@@ -1,9 +1,11 @@
 """The Tune panel of the Learning tab: a real server on port 0, a real websocket client per tab
-(:class:`somik.app.probe.Probe`) pressing Start, Stop and Use on a point of the Pareto front;
-Stop and a closed tab end the search."""
+(:class:`somik.app.probe.Probe`) pressing Start, Stop and Use on a point of the Pareto front,
+and Confirm on fresh seeds (the verdicts in words, Use taking the confirmed winner); Stop and a
+closed tab end the search and the confirmation."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 
@@ -12,6 +14,7 @@ import pytest
 
 from somik.app import App
 from somik.app.probe import open_tab, wait_until
+from somik.app.tabs.tune import RULE
 from somik.config import LearningConfig, SomikConfig
 
 
@@ -126,3 +129,86 @@ def test_tuned_n_is_whole_and_the_folder_says_why() -> None:
     rows = tune.schedule_of(params, TABLE_1, 20_000)
     assert [p.radius for p in rows] == [15.0, 12.0, 8.0, 5.0, 2.0, 0.0, 0.0]
     assert "whole number" in WHOLE_N_NOTE and "N / 2" in WHOLE_N_NOTE
+
+
+def test_confirm_on_fresh_seeds_shows_the_verdicts_and_use_takes_the_winner(app: App) -> None:
+    probe, session = open_tab(app, timeout=60.0)
+    panel = session.tabs.learning.tune
+    try:
+        assert panel.confirm.disabled and panel.confirmed_config() is None  # no front yet
+        probe.set_value("Trials", 12.0)
+        probe.set_value("Seeds", 3.0)
+        assert wait(lambda: panel.trials.value == 12.0 and panel.seeds.value == 3.0)
+        probe.click("Start")
+        assert wait(lambda: panel.running)
+        assert wait(lambda: not panel.running)
+        front = panel.front
+        assert front is not None and not panel.confirm.disabled
+        probe.click("Confirm on fresh seeds")
+        assert wait(lambda: panel.running)
+        assert wait(lambda: not panel.running and panel.outcome is not None, 120.0)
+        outcome = panel.outcome
+        candidates = front.candidates(RULE, 5)
+        assert [c.point.number for c in outcome.confirmations] == [p.number for p in candidates]
+        assert outcome.seeds == tuple(range(1000, 1020))  # fresh: the search used 0-2
+        text = panel.verdict.content
+        if not candidates:
+            assert "No point of the front qualifies" in text
+            return
+        assert "On 20 fresh seeds" in text and "dead units (neurons)" in text  # units
+        assert "95 % interval" in text and ("Table 1 stands" in text or "the winner" in text)
+        for c in outcome.confirmations:
+            assert f"trial {c.point.number}: " in text
+        winner = outcome.winner
+        if winner is None:
+            assert "does not beat Table 1" in text and panel.confirmed_config() is None
+            return
+        assert f"trial {winner.point.number}: " in text and "**winner**" in text
+        assert winner.wins and all(r.verdict != "worse" for r in winner.rows)
+        assert wait(lambda: panel.point.value == f"trial {winner.point.number}")
+        config = panel.confirmed_config()
+        assert config.learning.schedule == winner.point.learning.schedule
+        assert config.learning.seed == session.exp.config.learning.seed
+        probe.click("Use")
+        assert wait(lambda: session.exp.config.learning.schedule
+                    == winner.point.learning.schedule)
+        probe.set_value("Trials", 2.0)  # a new search forgets the confirmation
+        assert wait(lambda: panel.trials.value == 2.0)
+        probe.click("Start")
+        assert wait(lambda: panel.outcome is None and panel.confirmed_config() is None)
+        assert wait(lambda: not panel.running)
+    finally:
+        probe.close()
+
+
+def test_stop_and_a_closed_tab_end_the_confirmation(app: App) -> None:
+    from somik.app.tabs.tune import TuneFolder
+
+    probe, session = open_tab(app, timeout=60.0)
+    panel: TuneFolder = session.tabs.learning.tune
+    try:
+        probe.set_value("Trials", 8.0)
+        probe.set_value("Seeds", 2.0)
+        assert wait(lambda: panel.trials.value == 8.0 and panel.seeds.value == 2.0)
+        probe.click("Start")
+        assert wait(lambda: panel.running)
+        assert wait(lambda: not panel.running)
+        assert panel.front is not None
+        # a front point that beats Table 1 on every count, by hand: there is a candidate
+        front = panel.front
+        better = dataclasses.replace(front.front[0], number=999, per_seed=tuple(
+            {**r, "within_1cm": r["within_1cm"] + 5.0, "dead_units": r["dead_units"] - 2.0}
+            for r in front.reference.per_seed))
+        panel.front = dataclasses.replace(front, front=(*front.front, better))
+        probe.click("Confirm on fresh seeds")
+        assert wait(lambda: panel.running)
+        probe.click("Stop")
+        assert wait(lambda: not panel.running)
+        assert "confirmation stopped" in panel.verdict.content
+        assert panel.outcome is None and panel.confirmed_config() is None
+        probe.click("Confirm on fresh seeds")  # again, then the tab closes
+        assert wait(lambda: panel.running)
+    finally:
+        probe.close()
+    assert wait(lambda: session.closed and not panel.job.alive)
+    assert panel.outcome is None

@@ -1,6 +1,7 @@
 """The Tune panel in a real browser (Debian's Chromium through Playwright): Start in the page
-runs a search whose Pareto front plot and table appear, Use fills the schedule editor with the
-chosen front point.
+runs a search whose Pareto front plot and table appear, Confirm on fresh seeds shows each
+candidate's verdicts in words, and Use fills the schedule editor with the chosen front point
+(the confirmed winner, when there is one).
 
 Without /usr/bin/chromium the test is skipped with the reason; under ``CI=true`` it fails."""
 
@@ -32,16 +33,31 @@ def test_start_in_the_page_shows_the_front_and_use_loads_a_point(
         start = page.get_by_role("button", name="Start", exact=True)
         start.wait_for(timeout=30_000)
         panel.trials.value = 12.0
-        panel.seeds.value = 2.0
+        panel.seeds.value = 3.0
         start.click()
         assert wait(lambda: panel.running, 30.0)
         assert wait(lambda: not panel.running, 120.0)
         page.get_by_text("Table 1 (trial 0)").first.wait_for(timeout=10_000)
         page.get_by_text("search finished: 12 trials", exact=False).wait_for(timeout=10_000)
         assert page.locator(".uplot").count() >= 2  # the error plot and the front plot
+        page.get_by_role("button", name="Confirm on fresh seeds", exact=True).click()
+        assert wait(lambda: panel.running, 30.0)
+        assert wait(lambda: not panel.running and panel.outcome is not None, 120.0)
+        outcome = panel.outcome
+        if outcome.confirmations:
+            page.get_by_text("On 20 fresh seeds", exact=False).first.wait_for(timeout=10_000)
+            page.get_by_text(f"trial {outcome.confirmations[0].point.number}: ",
+                             exact=False).first.wait_for(timeout=10_000)
+        else:
+            page.get_by_text("No point of the front qualifies",
+                             exact=False).first.wait_for(timeout=10_000)
+        winner = outcome.winner
         page.get_by_role("button", name="Use", exact=True).click()
         assert wait(lambda: session.exp.config.learning.schedule
                     == panel.chosen().learning.schedule)
+        if winner is not None:
+            assert panel.chosen().number == winner.point.number
+            assert session.exp.config.learning.schedule == winner.point.learning.schedule
         for close in page.locator(".mantine-Notification-closeButton").all():
             close.click()
         page.set_viewport_size({"width": 1400, "height": 1000})

@@ -8,9 +8,10 @@ seeds.
   Target: <= 5 minutes for 200 trials on 2 cores. The load average is printed beside it.
 - Trials: how many the study holds (each number once), judged on every seed or pruned, and on
   the front.
-- The pick (``ahead-of-table1``, the default) against Table 1 on the 20 fresh seeds
-  (1000-1019): each count's paired difference, its 95 % bootstrap interval and the verdict;
-  "wins" when better on one count and worse on none.
+- The candidates of the pick (``ahead-of-table1``, the default; up to 5) against Table 1 on
+  the 20 fresh seeds (1000-1019): how many beat it (better on the neurons within 1 cm, the dead
+  units or the spacing CV by more than the 95 % paired interval, worse on none), and the
+  winner's paired differences.
 """
 
 from __future__ import annotations
@@ -62,21 +63,22 @@ def run(quick: bool = False) -> dict[str, float]:
           f"{len(front.points) - len(front.completed)} pruned, {len(front.front)} on the front")
     print()
     print(done.stdout)
-    picked = front.pick("ahead-of-table1")
+    outcome = tune.confirm_front(config, front, "ahead-of-table1", tune.TuneConfig())
+    winner = outcome.winner
     figures = {
         "search_s": wall_s,
         "trials": float(len(numbers)),
         "judged": float(len(front.completed)),
         "pruned": float(len(front.points) - len(front.completed)),
         "front": float(len(front.front)),
-        "picked": float(picked is not None),
+        "candidates": float(len(outcome.confirmations)),
+        "confirmed": float(len(outcome.confirmed)),
         "load_before": load_before,
         "load_after": load_after,
     }
-    if picked is not None:
-        confirmation = tune.confirm(config, front, picked, tune.TuneConfig())
-        figures["wins"] = float(confirmation.wins)
-        for row in confirmation.rows:
+    if winner is not None:
+        figures["wins"] = 1.0
+        for row in winner.rows:
             figures[f"difference[{row.name}]"] = row.difference
     return figures
 

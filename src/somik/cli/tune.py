@@ -17,6 +17,7 @@ of one PostgreSQL or MySQL database (``postgresql://user:pass@host/db``). An int
 from __future__ import annotations
 
 import os
+import resource
 import shlex
 import sys
 from pathlib import Path
@@ -45,6 +46,7 @@ from somik.cli.options import option
 from somik.config import SomikConfig, check_outputs, load_config, write_output
 from somik.errors import ConfigError, SomikError
 from somik.tune import TrialReport, TuneConfig
+from somik.tune.report import counted
 from somik.tune.stats import Pick
 
 DEFAULT_STORAGE = "sqlite:///somik-tune.db"
@@ -67,8 +69,9 @@ def _check_out(out: Path | None, inputs: dict[str, str | Path | None]) -> None:
 def _bar(stream: TextIO, report: TrialReport, width: int = 30) -> None:
     filled = width * min(report.done, report.total) // report.total
     end = "\n" if report.done >= report.total else ""
-    how = f"pruned after {report.seeds} seeds" if report.pruned else (
-        "failed" if report.means is None else f"judged on {report.seeds} seeds")
+    seeds = counted(report.seeds, "seed")
+    how = f"pruned after {seeds}" if report.pruned else (
+        "failed" if report.means is None else f"judged on {seeds}")
     stream.write(
         f"\rtrials [{'#' * filled}{'-' * (width - filled)}] {report.done}/{report.total}  "
         f"trial {report.number} {how}, {report.elapsed_s:.0f} s{' ' * 8}{end}"
@@ -100,6 +103,7 @@ def tune(
     jobs: Annotated[int | None, option("N")] = None,
     pick: Annotated[Pick, tyro.conf.arg(metavar="RULE")] = "ahead-of-table1",
     out: Annotated[Path | None, option("best.toml")] = None,
+    out_anyway: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False,
     plot: Annotated[Path | None, option("front.png")] = None,
     table: Annotated[Path | None, option("FILE.md")] = None,
     config: Annotated[Path | None, option("FILE.toml")] = None,
@@ -115,9 +119,12 @@ def tune(
     gap; tracking: those and the PD-tracked RMS joint error). A trial worse than Table 1
     (always trial 0) on a count by more than the seed-to-seed noise and better on none is
     pruned between seeds; the rest are judged on all --seeds. The front is the trials no other
-    dominates. --pick names one point of it; that point and Table 1 are then learned on
-    --confirm-seeds fresh seeds and each count's paired difference is reported with its 95 %
-    bootstrap interval and a verdict: better, no different or worse.
+    dominates. --pick ranks the points of it that beat Table 1 on the search's seeds; the best
+    --confirm-points of them and Table 1 are then learned on --confirm-seeds fresh seeds, and
+    each count's paired difference is reported with its 95 % bootstrap interval and a verdict:
+    better, no different or worse. A candidate beats Table 1 when it is better on the neurons
+    within 1 cm, the dead units or the spacing CV and worse on none; the winner is chosen only
+    among those, and there may be none.
 
     Options left out come from --config if given, else the defaults named below; the path,
     learning, tracking and motor options set the scenario every trial learns and tracks (its
@@ -129,15 +136,18 @@ def tune(
         study: Study name (default somik-OBJECTIVE); a study belongs to one objective and
             scenario.
         jobs: Worker processes running the trials on the study (default: one per core).
-        pick: The point of the front to compare and write. ahead-of-table1: of the points
+        pick: How the front's points are ranked for the fresh seeds. ahead-of-table1: of the points
             better than Table 1 on a count and at most one standard error worse on any, the
             one ahead by most standard errors summed over the counts; dominates-table1: the
             same among the points no worse than Table 1 on any count; best-within-1cm,
             best-dead-units, best-spacing-cv, best-largest-gap, best-tracking: the best on
             that count among the points better than Table 1 on it and no worse than it within
             their noise on the others.
-        out: Write the picked schedule here, as a somik TOML configuration (somik learn
-            --schedule or --config, and the app's Load config, read it).
+        out: Write the winner here (a candidate that beat Table 1 on the fresh seeds), as a
+            somik TOML configuration (somik learn --schedule or --config, and the app's Load
+            config, read it). Without a winner nothing is written and the exit status is 1.
+        out_anyway: Without a winner, write the best candidate to --out all the same, its
+            comment lines saying it did not beat Table 1 (the exit status is still 1).
         plot: Draw the front here as a PNG (needs matplotlib: pip install 'somik[figures]').
         table: Markdown file whose generated tune block (between its marker lines) is
             rewritten with the front, the picked schedule and its comparison.
@@ -150,7 +160,7 @@ def tune(
 
     from somik import tune as tuning
 
-    t0 = time.perf_counter()
+    t0, load_start = time.perf_counter(), os.getloadavg()[0]
     cfg = load_config(config) if config is not None else SomikConfig()
     cfg = effective_config(cfg, **given(robot=robot, path=path, learning=learning,
                                         tracking=tracking, motors=motors))
@@ -207,22 +217,35 @@ def tune(
                          "to report")
     search_s = time.perf_counter() - t0
     print(f"study {name!r} in {where}: {len(front.completed)} trials judged on "
-          f"{settings.seeds} seeds, {len(front.points) - len(front.completed)} pruned early "
-          f"({ran} run now by {workers} worker{'s' if workers > 1 else ''} in {search_s:.0f} s)")
+          f"{counted(settings.seeds, 'seed')}, {len(front.points) - len(front.completed)} "
+          f"pruned early ({ran} run now by {counted(workers, 'worker')} in {search_s:.0f} s)")
     print()
-    picked = front.pick(pick)
-    print(tuning.front_markdown(front, picked))
-    confirmation = None
-    if picked is not None:
-        print(f"--pick {pick}: trial {picked.number}")
+    print(tuning.front_markdown(front))
+    candidates = front.candidates(pick, settings.confirm_points)
+    outcome, confirm_s, confirm_cpu = None, 0.0, 0.0
+    if candidates:
+        print(f"candidates of --pick {pick} (the best first on the search's seeds): "
+              f"trial{'s' if len(candidates) > 1 else ''} "
+              f"{', '.join(str(p.number) for p in candidates)}; each is learned with Table 1 "
+              f"on {counted(settings.confirm_seeds, 'fresh seed')}")
         print()
-        print(tuning.schedule_markdown(picked.learning.schedule))
+        t1, cpu1 = time.perf_counter(), time.process_time()
+        outcome = tuning.confirm_front(cfg, front, pick, settings, setup)
+        confirm_s, confirm_cpu = time.perf_counter() - t1, time.process_time() - cpu1
+        print(tuning.outcome_markdown(front, outcome))
+        print(f"(the confirmation took {confirm_s:.1f} s, {confirm_cpu:.1f} s of processor "
+              "time)")
+        print()
+    winner = outcome.winner if outcome is not None else None
+    if winner is not None:
+        print(f"--pick {pick}: trial {winner.point.number}")
+        print()
+        print(tuning.schedule_markdown(winner.point.learning.schedule))
         if settings.options:
-            print(tuning.report.choices_line(picked))
+            print(tuning.report.choices_line(winner.point))
             print()
-        confirmation = tuning.confirm(cfg, front, picked, settings, setup)
-        print(tuning.confirmation_markdown(front, confirmation))
-    print(tuning.verdict_line(confirmation, pick))
+        print(tuning.confirmation_markdown(front, winner))
+    print(tuning.verdict_line(outcome, front))
     weights = tuning.importance(the_study, settings.counts)
     if weights:
         print()
@@ -236,23 +259,55 @@ def tune(
     if plot is not None:
         from somik.tune.figure import render_front
 
-        print(f"front: {render_front(front, plot, picked)}")
+        print(f"front: {render_front(front, plot, winner.point if winner else None)}")
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = time.process_time() + children.ru_utime + children.ru_stime
     if table is not None:
-        from somik import metrics_table
+        import datetime
 
+        from somik import metrics_table
+        from somik.benchmarks.report import machine
+
+        day = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         how = (f"Generated by `somik tune --trials {settings.trials} --jobs {workers} --pick "
                f"{pick} --table FILE` (objective {settings.objective}, seeds "
                f"{cfg.learning.seed}-{cfg.learning.seed + settings.seeds - 1} in the search, "
-               f"sampler seed {settings.sampler_seed}; the search took {search_s:.0f} s on "
-               f"{os.cpu_count()} cores at load average {os.getloadavg()[0]:.1f}).")
-        text = tuning.results_markdown(front, picked, confirmation, pick, how)
+               f"sampler seed {settings.sampler_seed}) on {day}, {machine()['processor']}, "
+               f"{os.cpu_count()} cores shared with other work, load average "
+               f"{load_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end: the "
+               f"search took {search_s:.0f} s and the confirmation of "
+               f"{counted(len(candidates), 'candidate')} {confirm_s:.0f} s "
+               f"({confirm_cpu:.0f} s of processor time), {time.perf_counter() - t0:.0f} s "
+               f"and {cpu_s:.0f} s of processor time in all.")
+        text = tuning.results_markdown(front, outcome, how)
         marks = (tuning.report.BEGIN, tuning.report.END)
         print(f"tune results: {metrics_table.update_file(table, text, *marks)}")
-    print(f"took {time.perf_counter() - t0:.0f} s")
-    if out is not None:
-        if picked is None:
-            print(f"--out {out} not written: no point for --pick {pick}")
-            return 1
-        write_output(out, tuning.point_toml(cfg, picked, name, pick), what="--out")
+    print(f"took {time.perf_counter() - t0:.0f} s ({cpu_s:.0f} s of processor time, the "
+          f"workers' included; load average {os.getloadavg()[0]:.1f})")
+    if out is None:
+        return 0
+    if winner is not None:
+        note = (f"confirmed: better than Table 1 on {settings.confirm_seeds} fresh seeds "
+                f"({', '.join(tuning.COUNTS[n].label for n in winner.verdicts('better'))}), "
+                "worse on none")
+        write_output(out, tuning.point_toml(cfg, winner.point, name, pick, note),
+                     what="--out")
         print(f"picked schedule: {out}")
-    return 0
+        return 0
+    if not candidates:
+        print(f"--out {out} not written: no point for --pick {pick}")
+        return 1
+    best = outcome.confirmations[0]
+    if out_anyway:
+        note = (f"NOT CONFIRMED: it did not beat Table 1 on {settings.confirm_seeds} fresh "
+                f"seeds ({tuning.report.how_line(best)}); written by --out-anyway")
+        write_output(out, tuning.point_toml(cfg, best.point, name, pick, note), what="--out")
+        print(f"--out-anyway: {out} holds trial {best.point.number}, which did NOT beat "
+              "Table 1 on the fresh seeds (its first lines say so)")
+        return 1
+    which = ("the one candidate" if len(candidates) == 1 else
+             f"none of the {len(candidates)} candidates")
+    print(f"--out {out} not written: {which} of --pick {pick} beat Table 1 on "
+          f"{counted(settings.confirm_seeds, 'fresh seed')} (--out-anyway writes the best of "
+          "them, marked)")
+    return 1

@@ -37,10 +37,12 @@ Statistics (:mod:`somik.tune.stats`): a trial is pruned between seeds when it is
 reference, measured on the same seeds, on some count by more than the noise and better on none
 (:func:`somik.tune.stats.prune_reason`: Optuna's pruners judge one objective, this rule all of
 them). The front (:class:`Front`) is the completed trials no other dominates; a rule
-(:data:`PICKS`) picks one point of it, and :func:`confirm` learns it and the reference on fresh
-seeds and reports each count's paired difference, its bootstrap interval and the verdict
-("better", "no different", "worse"). Parameter importance waits for
-:data:`IMPORTANCE_MIN_TRIALS` completed trials.
+(:data:`PICKS`) ranks the points it may pick (:meth:`Front.candidates`), and
+:func:`confirm_front` learns the best ``TuneConfig.confirm_points`` of them and the reference on
+fresh seeds and reports, for each, every count's paired difference, its bootstrap interval and
+the verdict ("better", "no different", "worse"); the winner (:attr:`Outcome.winner`) is chosen
+only among the candidates that beat the reference there (:attr:`Confirmation.wins`), and there
+may be none. Parameter importance waits for :data:`IMPORTANCE_MIN_TRIALS` completed trials.
 
 Storage: a study lives in an Optuna storage (an SQLite file by default in ``somik tune``, any
 Optuna RDB URL such as PostgreSQL or MySQL, or memory in the GUI); several processes given the
@@ -64,6 +66,7 @@ recorded as failed, "stopped", never as pruned).
 from __future__ import annotations
 
 from . import stats
+from .confirm import Confirmation, Outcome, confirm, confirm_front
 from .family import (
     COUNTS,
     FRESH_SEED_OFFSET,
@@ -90,17 +93,16 @@ from .parallel import default_jobs, run_jobs, shares
 from .report import (
     confirmation_markdown,
     front_markdown,
+    outcome_markdown,
     results_markdown,
     schedule_markdown,
     verdict_line,
 )
 from .search import (
     IMPORTANCE_MIN_TRIALS,
-    Confirmation,
     Front,
     Point,
     TrialReport,
-    confirm,
     front_of,
     front_once_reference_done,
     importance,
@@ -147,6 +149,7 @@ __all__ = [
     "Count",
     "Front",
     "ObjectiveName",
+    "Outcome",
     "Point",
     "Quality",
     "TrialReport",
@@ -154,6 +157,7 @@ __all__ = [
     "TuneError",
     "choices",
     "confirm",
+    "confirm_front",
     "confirmation_markdown",
     "default_jobs",
     "directions",
@@ -167,6 +171,7 @@ __all__ = [
     "measure_seeds",
     "open_storage",
     "open_study",
+    "outcome_markdown",
     "point_toml",
     "reference_learning",
     "reference_params",

@@ -8,12 +8,14 @@ from pathlib import Path
 
 from somik.config import SomikConfig
 
-from .family import COUNTS, OPTION_FIELDS, PARAM_LABELS, RANGES, TuneConfig
+from .family import COUNTS, OPTION_FIELDS, PARAM_LABELS, RANGES, TuneConfig, reference_learning
 
 
 def _phases(config: SomikConfig) -> str:
+    """The reference schedule the study's trials are measured against: the configured one,
+    its phase ends scaled to the configured run length."""
     return "; ".join(f"until {p.until:,}: N {p.radius:g}, alpha {p.alpha:g}"
-                     for p in config.learning.schedule)
+                     for p in reference_learning(config.learning).schedule)
 
 
 def study_words(config: SomikConfig, tune: TuneConfig) -> dict[str, str]:

@@ -110,14 +110,18 @@ class TuneConfig:
     sampler_seed: int = 0
     """Seed of the sampler (with one process the trials are then reproducible)."""
     confirm_seeds: int = 20
-    """Fresh seeds (never used by the search) the picked schedule is compared with the
+    """Fresh seeds (never used by the search) the candidates of --pick are compared with the
     reference on, seed by seed."""
+    confirm_points: int = 5
+    """Candidates of --pick (the best on the search's seeds first) confirmed on the fresh
+    seeds; the one written is chosen only among those that beat the reference there."""
     timeout_s: float | None = None
     """Stop starting trials after this many seconds (none: no limit)."""
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("trials", 1, 100_000), ("seeds", 1, 100),
                              ("prune_after", 1, 100), ("confirm_seeds", 2, 1000),
+                             ("confirm_points", 1, 100),
                              ("sampler_seed", 0, 2**32 - 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:

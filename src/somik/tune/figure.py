@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from .family import COUNTS
+from .report import counted
 from .search import Front, Point
 
 COLORS = {"trial": "#b0b0b0", "pruned": "#e0e0e0", "front": "#1f77b4", "table1": "#d62728",
@@ -19,8 +20,8 @@ Table 1 and the picked point."""
 
 def render_front(front: Front, path: Path, picked: Point | None = None) -> Path:
     """Draw ``front`` (the counts' means over the search's seeds; pruned trials at their means
-    so far, faint, those far off outside the axes) to ``path``; Table 1 a red star, the picked
-    point a green ring."""
+    so far, faint, those far off outside the axes) to ``path``; Table 1 a red star, the
+    winner (confirmed on fresh seeds) a green ring."""
     from somik.figures import matplotlib_figure, save_figure
 
     matplotlib, Figure = matplotlib_figure()
@@ -49,7 +50,7 @@ def render_front(front: Front, path: Path, picked: Point | None = None) -> Path:
                        label="Table 1", zorder=4)
             if picked is not None:
                 ax.scatter([picked.means[x]], [picked.means[y]], s=110, facecolors="none",
-                           edgecolors=COLORS["picked"], linewidths=2, label="picked", zorder=5)
+                           edgecolors=COLORS["picked"], linewidths=2, label="winner", zorder=5)
             judged = [*groups["trial"], *groups["front"], front.reference]
             for axis, name in ((ax.set_xlim, x), (ax.set_ylim, y)):  # pruned far off: clipped
                 lo, hi = (f([p.means[name] for p in judged]) for f in (min, max))
@@ -60,7 +61,7 @@ def render_front(front: Front, path: Path, picked: Point | None = None) -> Path:
             ax.grid(True, alpha=0.3)
             if k == 0:
                 ax.legend(fontsize="small")
-        fig.suptitle(f"somik tune: {len(front.completed)} trials judged on "
-                     f"{len(front.reference.per_seed)} seeds, {len(groups['pruned'])} pruned; "
-                     "means over the seeds")
+        fig.suptitle(f"somik tune: {counted(len(front.completed), 'trial')} judged on "
+                     f"{counted(len(front.reference.per_seed), 'seed')}, "
+                     f"{len(groups['pruned'])} pruned; means over the seeds")
         return save_figure(fig, path)

@@ -1,6 +1,5 @@
 """The search itself: trials learned seed by seed and pruned between seeds, progress reports,
-the points of a study and its Pareto front, parameter importance, and the final comparison of
-a picked point with the reference on fresh seeds."""
+the points of a study and its Pareto front, parameter importance, and a point as TOML."""
 
 from __future__ import annotations
 
@@ -86,11 +85,17 @@ class Front:
         """The trials judged on every seed (not pruned)."""
         return tuple(p for p in self.points if p.pruned is None)
 
+    def candidates(self, rule: str, limit: int | None = None) -> tuple[Point, ...]:
+        """The front's points ``rule`` may pick, best first on the search's seeds
+        (:func:`somik.tune.stats.ranked`), at most ``limit`` of them (None: all)."""
+        keys = stats.ranked(rule, {p.number: p.per_seed for p in self.front},
+                            self.reference.per_seed, self.counts)
+        by_number = {p.number: p for p in self.front}
+        return tuple(by_number[k] for k in keys[:limit])
+
     def pick(self, rule: str) -> Point | None:
-        """The front's point ``rule`` names (:func:`somik.tune.stats.pick`), or None."""
-        key = stats.pick(rule, {p.number: p.per_seed for p in self.front},
-                         self.reference.per_seed, self.counts)
-        return next((p for p in self.front if p.number == key), None)
+        """The front's point ``rule`` ranks first on the search's seeds, or None."""
+        return next(iter(self.candidates(rule, 1)), None)
 
 
 def front_of(study: optuna.Study, config: SomikConfig, tune: TuneConfig) -> Front | None:
@@ -284,7 +289,7 @@ def search(
 
 
 # --------------------------------------------------------------------------------------------
-# Importance and the final comparison
+# Importance, and a point as a file
 
 
 IMPORTANCE_MIN_TRIALS = 30
@@ -313,45 +318,15 @@ def importance(study: optuna.Study, counts: Sequence[str]) -> dict[str, dict[str
     return out
 
 
-@dataclass(frozen=True)
-class Confirmation:
-    """The final comparison: the picked point and the reference on the same fresh seeds.
-
-    Attributes:
-        point: the picked point (from the search).
-        seeds: the fresh seeds.
-        rows: each count's paired difference and verdict.
-    """
-
-    point: Point
-    seeds: tuple[int, ...]
-    rows: tuple[stats.Paired, ...]
-
-    @property
-    def wins(self) -> bool:
-        """Better on one count, by more than its interval, and worse on none."""
-        verdicts = [r.verdict for r in self.rows]
-        return "better" in verdicts and "worse" not in verdicts
-
-
-def confirm(config: SomikConfig, front: Front, point: Point, tune: TuneConfig,
-            setup: ArmSetup | None = None,
-            should_stop: Callable[[], bool] | None = None) -> Confirmation:
-    """``point`` and the reference measured on ``tune.confirm_seeds`` fresh seeds
-    (:meth:`TuneConfig.confirm_seed_list`, never among the search's), compared seed by seed
-    (:func:`somik.tune.stats.paired_comparison`)."""
-    setup = setup or ArmSetup.load(config)
-    seeds = tune.confirm_seed_list(config.learning)
-    mine = measure_seeds(setup, point.learning, seeds, should_stop)
-    ref = measure_seeds(setup, front.reference.learning, seeds, should_stop)
-    return Confirmation(point, seeds, tuple(stats.paired_comparison(front.counts, mine, ref)))
-
-
-def point_toml(config: SomikConfig, point: Point, study_name: str, rule: str) -> str:
+def point_toml(config: SomikConfig, point: Point, study_name: str, rule: str,
+               note: str | None = None) -> str:
     """The whole configuration with ``point``'s learning section, as TOML: ``somik learn
     --schedule FILE`` takes its ``[[learning.schedule]]``, ``--config FILE`` and the GUI's Load
-    config take all of it."""
+    config take all of it. ``note``: a line of comment under the first (what the fresh seeds
+    said of it)."""
     tuned = dataclasses.replace(config, learning=dataclasses.replace(
         point.learning, seed=config.learning.seed))
     header = f"# somik tune: trial {point.number} of study {study_name!r} (--pick {rule})\n"
+    if note is not None:
+        header += "".join(f"# {line}\n" for line in note.splitlines())
     return header + dumps_config(tuned)

@@ -145,46 +145,73 @@ def z_scores(counts: Sequence[str], mine: PerSeed, reference: PerSeed) -> dict[s
     return {name: _z(name, worse_by(name, mine, reference), reference) for name in counts}
 
 
-def pick(rule: str, front: dict[int, PerSeed], reference: PerSeed,
-         counts: Sequence[str]) -> int | None:
-    """The point of ``front`` (key -> its counts on the search's seeds) that ``rule`` names,
-    or None when none qualifies.
+def score(rule: str, mine: PerSeed, reference: PerSeed, counts: Sequence[str]) -> float:
+    """How far ahead of ``reference`` ``rule`` ranks ``mine`` (lower is better): for
+    ``ahead-of-table1`` and ``dominates-table1`` the sum of its z-scores (:func:`z_scores`,
+    positive: worse), for ``best-COUNT`` how much worse it is on that count (negative:
+    better)."""
+    if rule in ("ahead-of-table1", "dominates-table1"):
+        return sum(z_scores(counts, mine, reference).values())
+    target = PICK_COUNTS[rule.removeprefix("best-")]
+    return COUNTS[target].worse_by(means(mine)[target], means(reference)[target])
 
-    - ``ahead-of-table1``: of the points better than the reference on one count or more and
+
+def qualifies(rule: str, mine: PerSeed, reference: PerSeed, counts: Sequence[str]) -> bool:
+    """Whether ``mine`` may be picked by ``rule`` (see :func:`ranked`)."""
+    ref_means, own = means(reference), means(mine)
+    if rule == "dominates-table1":
+        return dominates(own, ref_means, counts)
+    z = z_scores(counts, mine, reference)
+    if rule == "ahead-of-table1":
+        ahead = any(COUNTS[n].worse_by(own[n], ref_means[n]) < 0 for n in counts)
+        return ahead and all(z[n] <= NO_WORSE_Z for n in counts)
+    target = PICK_COUNTS[rule.removeprefix("best-")]
+    better = COUNTS[target].worse_by(own[target], ref_means[target]) < 0
+    return better and all(z[n] <= NO_WORSE_Z for n in counts if n != target)
+
+
+def ranked(rule: str, front: dict[int, PerSeed], reference: PerSeed,
+           counts: Sequence[str]) -> list[int]:
+    """The keys of the points of ``front`` (key -> its counts on the search's seeds) that
+    ``rule`` may pick, best first (ties: the lower key first).
+
+    - ``ahead-of-table1``: the points better than the reference on one count or more and
       no worse on any within its noise (at most :data:`NO_WORSE_Z` standard errors worse),
-      the one with the largest sum of z-scores of improvement (:func:`z_scores`), so a lead
-      of several standard errors counts more than a lead of a hair on each count, and a
-      hair's shortfall does not rule out a large lead.
+      ranked by the sum of z-scores of improvement (:func:`z_scores`), so a lead of several
+      standard errors counts more than a lead of a hair on each count, and a hair's
+      shortfall does not rule out a large lead.
     - ``dominates-table1``: the same among the points whose means dominate the reference's
       (no worse on any count, better on one).
     - ``best-COUNT`` (``within-1cm``, ``dead-units``, ``spacing-cv``, ``largest-gap``,
-      ``tracking``): of the points better than the reference on that count and no worse on
-      the others within their noise (at most :data:`NO_WORSE_Z` standard errors worse), the
-      best on it.
+      ``tracking``): the points better than the reference on that count and no worse on
+      the others within their noise (at most :data:`NO_WORSE_Z` standard errors worse),
+      the best on it first.
     """
     check_pick(rule, counts)
-    ref_means = means(reference)
-    scored: list[tuple[float, int]] = []
-    for key, per_seed in front.items():
-        z = z_scores(counts, per_seed, reference)
-        mine = means(per_seed)
-        if rule == "dominates-table1":
-            if dominates(mine, ref_means, counts):
-                scored.append((sum(z.values()), key))
-            continue
-        if rule == "ahead-of-table1":
-            ahead = any(COUNTS[n].worse_by(mine[n], ref_means[n]) < 0 for n in counts)
-            if ahead and all(z[n] <= NO_WORSE_Z for n in counts):
-                scored.append((sum(z.values()), key))
-            continue
-        target = PICK_COUNTS[rule.removeprefix("best-")]
-        better = COUNTS[target].worse_by(mine[target], ref_means[target]) < 0
-        if better and all(z[n] <= NO_WORSE_Z for n in counts if n != target):
-            worse = COUNTS[target].worse_by(mine[target], ref_means[target])
-            scored.append((worse, key))
-    if not scored:
-        return None
-    return min(scored)[1]
+    scored = sorted((score(rule, per_seed, reference, counts), key)
+                    for key, per_seed in front.items()
+                    if qualifies(rule, per_seed, reference, counts))
+    return [key for _, key in scored]
+
+
+def pick(rule: str, front: dict[int, PerSeed], reference: PerSeed,
+         counts: Sequence[str]) -> int | None:
+    """The first of :func:`ranked`: the point of ``front`` that ``rule`` names, or None when
+    none qualifies."""
+    order = ranked(rule, front, reference, counts)
+    return order[0] if order else None
+
+
+WIN_COUNTS: tuple[str, ...] = ("within_1cm", "dead_units", "spacing_cv")
+"""The counts a schedule must be better on, on the fresh seeds, to beat the reference (one of
+them, or the count a ``best-*`` rule names): the ones the path's waypoints are judged by."""
+
+
+def win_counts(rule: str) -> tuple[str, ...]:
+    """The counts a point picked by ``rule`` may win on (:data:`WIN_COUNTS`, and the count of
+    a ``best-*`` rule)."""
+    target = PICK_COUNTS.get(rule.removeprefix("best-"))
+    return WIN_COUNTS + ((target,) if target is not None and target not in WIN_COUNTS else ())
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,16 @@ Start runs :func:`somik.tune.search` on the panel's own worker thread (a
 :class:`~somik.app.worker.LatestJob`), on the tab's configuration as it is at Start, in an
 in-memory study (a browser click writes no file). Each finished trial redraws the front plot
 (two counts of the objective, chosen with *Plot*: the trials judged on every seed, the front,
-Table 1 marked) and the front's table, and refills *Front point*. Stop ends the search within
-milliseconds, dropping the trial in flight (the search asks between the slices of its learning
-and tracking runs); closing the tab does the same. Use loads the chosen front point's schedule
-(and its run length and lattice choices) into the schedule editor, as a preset would be.
+Table 1 marked) and the front's table, and refills *Front point*. *Confirm on fresh seeds*
+then runs :func:`somik.tune.confirm_front` on the same thread: the best few candidates of
+``ahead-of-table1`` and Table 1 learned on 20 seeds the search never used, each count's paired
+difference and verdict shown in words, and the winner (a candidate better than Table 1 beyond
+the noise and worse on none; there may be none) chosen in *Front point*. Stop ends a search or
+a confirmation within milliseconds, dropping the trial in flight (both ask between the slices
+of their learning and tracking runs); closing the tab does the same. Use loads the chosen
+front point's schedule (and its run length and lattice choices) into the schedule editor, as a
+preset would be; :meth:`TuneFolder.confirmed_config` gives the confirmed winner as a whole
+configuration (for another run of the tab).
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import optuna
 from somik import tune
 from somik.arms import ArmSetup
 from somik.config import LearningConfig, SomikConfig
-from somik.errors import ConfigError
+from somik.errors import ConfigError, Stopped
 from somik.experiment import Changed
 
 from ..widgets import Binder, whole
@@ -36,6 +42,9 @@ PLOT_COLORS = ("#b0b0b0", "#1f77b4", "#d62728")
 
 TUNED_FIELDS = ("schedule", "iterations", *tune.OPTION_FIELDS)
 """The learning fields a front point sets (Use, and Compare's tuned best)."""
+
+RULE = "ahead-of-table1"
+"""How the folder ranks the front's points (``somik tune``'s default ``--pick``)."""
 
 GUI_TRIALS = 40
 """The Trials the folder starts with (``somik tune``'s 200 take minutes in one tab)."""
@@ -79,6 +88,26 @@ def front_plot_data(front: tune.Front, x: str, y: str) -> tuple[tuple[np.ndarray
     return (xs[order], *series), scales
 
 
+def confirmation_words(front: tune.Front, outcome: tune.Outcome) -> str:
+    """The confirmation in words: one line per candidate (what it is better and worse on, and
+    whether it beats Table 1), the winner's (else the first candidate's) table of counts with
+    their units, and the verdict."""
+    if not outcome.confirmations:
+        return tune.verdict_line(outcome, front)
+    seeds = outcome.seeds
+    winner = outcome.winner
+    lines = [f"**On {len(seeds)} fresh seeds** ({seeds[0]}-{seeds[-1]}, never used by the "
+             "search), each candidate against Table 1 seed by seed:", ""]
+    for c in outcome.confirmations:
+        mark = "**winner**" if c is winner else "beats Table 1" if c.wins else \
+            "does not beat Table 1"
+        lines.append(f"- {tune.report.point_label(front, c.point)}: "
+                     f"{tune.report.how_line(c)}; {mark}")
+    shown = winner or outcome.confirmations[0]
+    lines += ["", tune.confirmation_markdown(front, shown), tune.verdict_line(outcome, front)]
+    return "\n".join(lines)
+
+
 class TuneFolder:
     """The Tune folder's widgets and the search they run.
 
@@ -92,9 +121,12 @@ class TuneFolder:
         self.s = ctl
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._searched: tuple[optuna.Study, SomikConfig, tune.TuneConfig] | None = None
+        self._searched: tuple[optuna.Study, SomikConfig, tune.TuneConfig, ArmSetup] | None = None
         self.front: tune.Front | None = None
         """The front of the last search (None before its reference trial completes)."""
+        self.outcome: tune.Outcome | None = None
+        """The last confirmation of the front's candidates on fresh seeds (None: none since
+        the last Start)."""
         self._progress: str | None = None
         defaults = tune.TuneConfig()
         with gui.add_folder("Tune", expand_by_default=False):
@@ -146,14 +178,22 @@ class TuneFolder:
                 aspect=1.4,
             )
             self.table = gui.add_markdown("")
+            self.confirm = gui.add_button(
+                "Confirm on fresh seeds", disabled=True,
+                hint="Learn the best few front points that beat Table 1 on the search's seeds, "
+                "and Table 1, on 20 seeds the search never used; a winner must be better "
+                "beyond the noise and worse on nothing (in the background; Stop ends it)")
+            self.verdict = gui.add_markdown("")
             self.point = gui.add_dropdown("Front point", ("-",), initial_value="-",
                                           hint="A trial of the front (its counts in the table)")
             self.use = gui.add_button(
                 "Use", disabled=True,
-                hint="Load the chosen front point's schedule into the schedule editor")
+                hint="Load the chosen front point's schedule into the schedule editor (after "
+                "a confirmation: the winner, when there is one)")
         self.job = LatestJob(f"somik-tune-{ctl.name}", self._run, ctl.report_error)
         binder.button(self.start, self.begin, "Tune")
         binder.button(self.stop, self.end, "Tune")
+        binder.button(self.confirm, self.confirm_front, "Tune")
         binder.button(self.use, self.apply_point, "Use")
         binder.on_event(self.pair, self.pair.on_update, lambda _: self._draw())
         binder.on_event(self.objective, self.objective.on_update, self._objective_changed)
@@ -200,21 +240,40 @@ class TuneFolder:
                          config.learning.iterations)  # the run can hold the phases
         self._stop.clear()
         with self._lock:
-            self.front = None
-        self.use.disabled = True
-        self.table.content = ""
+            self.front, self.outcome = None, None
+        self.use.disabled = self.confirm.disabled = True
+        self.table.content = self.verdict.content = ""
         self.progress.value = 0.0
         self.info.content = f"searching: 0 / {settings.trials} trials"
         self._objective_changed(settings.objective)
         self._show_progress(f"0 of {settings.trials} trials")
-        self.job.submit((config, settings))
+        self.job.submit(("search", config, settings))
+
+    def confirm_front(self) -> None:
+        """Confirm the front's candidates on fresh seeds (refused while a search or a
+        confirmation runs, and before a front)."""
+        if self.running:
+            raise ConfigError("a search or confirmation is running: press Stop first")
+        front, searched = self.front, self._searched
+        if front is None or searched is None:
+            raise ConfigError("no front yet: press Start and let a trial finish")
+        settings = searched[2]
+        self._stop.clear()
+        with self._lock:
+            self.outcome = None
+        self.progress.value = 0.0
+        self.verdict.content = (f"confirming: learning Table 1 on {settings.confirm_seeds} "
+                                "fresh seeds")
+        self._show_progress("confirming on fresh seeds")
+        self.job.submit(("confirm", front))
 
     def end(self) -> None:
-        """Stop the search (within one slice of the trial in flight, which is dropped)."""
+        """Stop the search or the confirmation (within one slice of the run in flight, which
+        is dropped)."""
         if not self.running:
             return
         self._stop.set()
-        self.info.content = "stopping (the trial in flight is dropped)"
+        self.info.content = "stopping (the run in flight is dropped)"
 
     def chosen(self) -> tune.Point | None:
         """The front point *Front point* names (None: none yet)."""
@@ -222,6 +281,18 @@ class TuneFolder:
         if front is None:
             return None
         return next((p for p in front.front if self._label(front, p) == self.point.value), None)
+
+    def confirmed_config(self) -> SomikConfig | None:
+        """The configuration the last search ran on, with the confirmed winner's learning
+        section (schedule, run length and lattice choices; the configuration's seed kept);
+        None until a confirmation of the current front found a winner."""
+        outcome, searched = self.outcome, self._searched
+        winner = outcome.winner if outcome is not None else None
+        if winner is None or searched is None:
+            return None
+        config = searched[1]
+        return dataclasses.replace(config, learning=dataclasses.replace(
+            winner.point.learning, seed=config.learning.seed))
 
     def apply_point(self) -> None:
         """Load the chosen point's schedule (and run length and lattice choices) into the
@@ -245,9 +316,10 @@ class TuneFolder:
     def _should_stop(self) -> bool:
         return self._stop.is_set() or self.s.closed
 
-    def _run(self, arg: tuple[SomikConfig, tune.TuneConfig]) -> None:
+    def _run(self, arg: tuple[Any, ...]) -> None:
+        kind, *rest = arg
         try:
-            self._search(*arg)
+            (self._search if kind == "search" else self._confirm)(*rest)
         finally:
             if not self.s.closed:
                 self._show_progress(None)
@@ -255,8 +327,8 @@ class TuneFolder:
     def _search(self, config: SomikConfig, settings: tune.TuneConfig) -> None:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # no log line per trial
         study = tune.open_study(config, settings, tune.open_storage(None), "tab", "this tab")
-        self._searched = (study, config, settings)
         setup = ArmSetup.for_chain(self.s.exp.chain, config)  # the tab's path
+        self._searched = (study, config, settings, setup)
         front = tune.search(study, config, settings, self._should_stop, self._on_trial, setup)
         if self.s.closed:
             return
@@ -283,7 +355,7 @@ class TuneFolder:
     def _on_trial(self, report: tune.TrialReport) -> None:
         if self.s.closed or self._searched is None:
             return
-        study, config, settings = self._searched
+        study, config, settings, _ = self._searched
         self.progress.value = 100.0 * report.done / report.total
         self._show_progress(f"{report.done} of {report.total} trials")
         self.info.content = (
@@ -299,18 +371,52 @@ class TuneFolder:
         return "Table 1 (trial 0)" if point.number == front.reference.number else \
             f"trial {point.number}"
 
-    def _show(self, front: tune.Front) -> None:
+    def _show(self, front: tune.Front, winner: tune.Point | None = None) -> None:
+        """Show ``front``; ``winner``: the confirmed winner, marked and chosen."""
         with self._lock:
             self.front = front
-        picked = front.pick("ahead-of-table1")
+        picked = winner or front.pick(RULE)
         self.table.content = tune.front_markdown(front, picked, short=True) + "\n" + \
             WHOLE_N_NOTE
         labels = tuple(self._label(front, p) for p in front.front)
-        keep = self.point.value if self.point.value in labels else None
+        keep = self.point.value if self.point.value in labels and winner is None else None
         self.point.options = labels
         self.point.value = keep or (self._label(front, picked) if picked else labels[0])
-        self.use.disabled = False
+        self.use.disabled = self.confirm.disabled = False
         self._draw()
+
+    # -- the confirmation (on the panel's thread) -----------------------------------------------
+
+    def _confirm(self, front: tune.Front) -> None:
+        assert self._searched is not None  # confirm_front checked
+        _, config, settings, setup = self._searched
+        try:
+            outcome = tune.confirm_front(config, front, RULE, settings, setup,
+                                         self._should_stop, self._on_confirmed)
+        except Stopped:
+            if not self.s.closed:
+                self.verdict.content = "confirmation stopped: nothing confirmed"
+                self.info.content = "confirmation stopped"
+            return
+        if self.s.closed:
+            return
+        with self._lock:
+            self.outcome = outcome
+        winner = outcome.winner
+        self._show(front, winner.point if winner is not None else None)
+        self.progress.value = 100.0
+        self.info.content = "confirmation finished"
+        self.verdict.content = confirmation_words(front, outcome)
+
+    def _on_confirmed(self, done: int, total: int, last: tune.Confirmation | None) -> None:
+        if self.s.closed:
+            return
+        self.progress.value = 100.0 * done / total
+        self._show_progress(f"confirming on fresh seeds, {done} of {total} candidates")
+        self.verdict.content = (
+            f"confirming on fresh seeds: Table 1 learned, {done} of {total} candidates"
+            + ("" if last is None else f" (last: trial {last.point.number}, "
+               f"{tune.report.how_line(last)})"))
 
     def _draw(self) -> None:
         front = self.front
