@@ -35,7 +35,7 @@ COMMANDS: dict[str, tuple[tuple[str, ...], tuple[Section, ...], tuple[str, ...]]
               ("--trajectory", "--out", "--metrics", "--config")),
     "tune": (("robot", "path", "learning", "tracking", "motors"), (cli_tune.SEARCH,),
              ("--storage", "--study", "--jobs", "--pick", "--out", "--plot", "--table",
-              "--config", "--quiet")),
+              "--config", "--quiet", "--out-anyway")),
     "serve": (("robot",), (cli_serve.LISTEN,), ("--config",)),
 }
 """Each command: the configuration sections it takes, its own dataclasses' options, and the

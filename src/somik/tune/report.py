@@ -73,10 +73,13 @@ def front_markdown(front: Front, picked: Point | None = None, short: bool = Fals
     return "\n".join(lines) + "\n"
 
 
-def confirmation_markdown(front: Front, confirmation: Confirmation) -> str:
-    """One point's comparison: each count's means, paired difference, interval and verdict."""
+def confirmation_markdown(front: Front, confirmation: Confirmation,
+                          short: bool = False) -> str:
+    """One point's comparison: each count's means, paired difference, interval and verdict;
+    ``short``: the counts' short labels (a narrow panel)."""
     seeds = confirmation.seeds
-    rows = [[COUNTS[r.name].label, _fmt(r.reference), _fmt(r.mine),
+    rows = [[COUNTS[r.name].short if short else COUNTS[r.name].label, _fmt(r.reference),
+             _fmt(r.mine),
              f"{r.difference:+.3g}", f"[{r.low:+.3g}, {r.high:+.3g}]", r.verdict]
             for r in confirmation.rows]
     label = point_label(front, confirmation.point)

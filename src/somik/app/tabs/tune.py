@@ -104,7 +104,8 @@ def confirmation_words(front: tune.Front, outcome: tune.Outcome) -> str:
         lines.append(f"- {tune.report.point_label(front, c.point)}: "
                      f"{tune.report.how_line(c)}; {mark}")
     shown = winner or outcome.confirmations[0]
-    lines += ["", tune.confirmation_markdown(front, shown), tune.verdict_line(outcome, front)]
+    lines += ["", tune.confirmation_markdown(front, shown, short=True),
+              tune.verdict_line(outcome, front)]
     return "\n".join(lines)
 
 
