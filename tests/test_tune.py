@@ -746,3 +746,16 @@ def test_the_docs_hold_one_generated_tune_block_with_its_front_and_comparison() 
     assert "the winner, trial" in block or "Table 1 stands" in block
     again = replace_block(text, "x\n", tune.report.BEGIN, tune.report.END)
     assert tune.report.BEGIN + "\nx\n" + tune.report.END in again
+
+
+def test_the_study_words_show_the_reference_schedule_it_used() -> None:
+    """A run shorter than Table 1's 20,000 iterations is measured against Table 1's rows with
+    their phase ends scaled to the run: the study's words say those, not Table 1's."""
+    from somik.tune.describe import study_words
+
+    words = study_words(TINY, tune.TuneConfig(seeds=1))
+    used = tune.reference_learning(TINY.learning).schedule
+    assert words["somik reference schedule"].startswith(f"until {used[0].until:,}: N 20")
+    assert "until 2,000: N 0" in words["somik reference schedule"]
+    assert "20,000" not in words["somik reference schedule"]
+    assert "on up to 1 seed (0)" in words["somik trial"]
