@@ -76,19 +76,25 @@ def front_markdown(front: Front, picked: Point | None = None, short: bool = Fals
 def confirmation_markdown(front: Front, confirmation: Confirmation,
                           short: bool = False) -> str:
     """One point's comparison: each count's means, paired difference, interval and verdict;
-    ``short``: the counts' short labels (a narrow panel)."""
+    ``short``: the counts' short labels and the interval beside the difference (a narrow
+    panel)."""
     seeds = confirmation.seeds
-    rows = [[COUNTS[r.name].short if short else COUNTS[r.name].label, _fmt(r.reference),
-             _fmt(r.mine),
-             f"{r.difference:+.3g}", f"[{r.low:+.3g}, {r.high:+.3g}]", r.verdict]
-            for r in confirmation.rows]
     label = point_label(front, confirmation.point)
+    rows = []
+    for r in confirmation.rows:
+        interval = f"[{r.low:+.3g}, {r.high:+.3g}]"
+        rows.append([COUNTS[r.name].short if short else COUNTS[r.name].label, _fmt(r.reference),
+                     _fmt(r.mine), *([f"{r.difference:+.3g} {interval}"] if short else
+                                      [f"{r.difference:+.3g}", interval]), r.verdict])
+    header = ["count", "Table 1", label,
+              *(["difference (95 % interval)"] if short else ["difference", "95 % interval"]),
+              "verdict"]
     lines = [
         f"{label} against Table 1 on {counted(len(seeds), 'fresh seed')} ({seeds[0]}-"
         f"{seeds[-1]}, never used by the search), seed by seed; the interval is a 95 % paired "
         f"bootstrap interval of the mean difference ({label} minus Table 1).",
         "",
-        *_table(["count", "Table 1", label, "difference", "95 % interval", "verdict"], rows),
+        *_table(header, rows),
     ]
     return "\n".join(lines) + "\n"
 
