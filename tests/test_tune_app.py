@@ -22,6 +22,16 @@ def wait(predicate: Callable[[], bool], timeout: float = 60.0) -> bool:
     return wait_until(predicate, timeout)
 
 
+def searched(probe, panel, trials: float, seeds: float) -> None:
+    """Set Trials and Seeds in the tab, press Start and wait for the search to end."""
+    probe.set_value("Trials", trials)
+    probe.set_value("Seeds", seeds)
+    assert wait(lambda: panel.trials.value == trials and panel.seeds.value == seeds)
+    probe.click("Start")
+    assert wait(lambda: panel.running)
+    assert wait(lambda: not panel.running)
+
+
 @pytest.fixture(scope="module")
 def app_config() -> SomikConfig:
     return SomikConfig(learning=LearningConfig(rows=5, cols=5, iterations=2000))
@@ -31,12 +41,7 @@ def test_a_search_plots_its_front_and_use_loads_a_front_point(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
     panel = session.tabs.learning.tune
     try:
-        probe.set_value("Trials", 6.0)
-        probe.set_value("Seeds", 2.0)
-        assert wait(lambda: panel.trials.value == 6.0 and panel.seeds.value == 2.0)
-        probe.click("Start")
-        assert wait(lambda: panel.running)
-        assert wait(lambda: not panel.running)
+        searched(probe, panel, 6.0, 2.0)
         front = panel.front
         assert front is not None and front.reference.number == 0
         assert "search finished: 6 trials" in panel.info.content
@@ -136,12 +141,7 @@ def test_confirm_on_fresh_seeds_shows_the_verdicts_and_use_takes_the_winner(app:
     panel = session.tabs.learning.tune
     try:
         assert panel.confirm.disabled and panel.confirmed_config() is None  # no front yet
-        probe.set_value("Trials", 12.0)
-        probe.set_value("Seeds", 3.0)
-        assert wait(lambda: panel.trials.value == 12.0 and panel.seeds.value == 3.0)
-        probe.click("Start")
-        assert wait(lambda: panel.running)
-        assert wait(lambda: not panel.running)
+        searched(probe, panel, 12.0, 3.0)
         front = panel.front
         assert front is not None and not panel.confirm.disabled
         probe.click("Confirm on fresh seeds")
@@ -187,12 +187,7 @@ def test_stop_and_a_closed_tab_end_the_confirmation(app: App) -> None:
     probe, session = open_tab(app, timeout=60.0)
     panel: TuneFolder = session.tabs.learning.tune
     try:
-        probe.set_value("Trials", 8.0)
-        probe.set_value("Seeds", 2.0)
-        assert wait(lambda: panel.trials.value == 8.0 and panel.seeds.value == 2.0)
-        probe.click("Start")
-        assert wait(lambda: panel.running)
-        assert wait(lambda: not panel.running)
+        searched(probe, panel, 8.0, 2.0)
         assert panel.front is not None
         # a front point that beats Table 1 on every count, by hand: there is a candidate
         front = panel.front
