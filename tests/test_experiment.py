@@ -296,3 +296,29 @@ def test_a_recorded_lattice_is_read_out_on_demand(exp: Experiment) -> None:
     assert m["coverage"] < final["coverage"]
     exp.set_readout(method="lookup")
     assert exp.readout_at(20) is not early  # another readout: read out again
+
+
+def test_track_says_once_when_the_reference_needs_more_than_a_velocity_limit(
+    exp: Experiment,
+) -> None:
+    from somik.tracking import speed_factor
+
+    exp.set_tracking(duration_s=0.2)  # far too fast for the arm's motors
+    tracked(exp)
+    factor, j = speed_factor(exp.result.qd_ref, exp.chain.velocity_limit)
+    assert factor > 1.0
+    notes = [body for title, body in exp.notes if title == "Track"]
+    assert len(notes) == 1
+    assert f"{factor:.3g} times joint {exp.chain.joint_names[j]}'s velocity limit" in notes[0]
+    assert "in 0.2 s" in notes[0] and "Duration (s)" in notes[0]
+    within = float(notes[0].split("; ")[1].split(" s keeps")[0])
+    assert within > 0.2
+    exp.notes.clear()
+    trajectory = exp.ready_to_track()
+    exp.accept_tracking(exp.simulate(trajectory), trajectory)
+    assert not exp.notes  # the same words are not said again at every Track
+    exp.set_tracking(duration_s=within)  # the duration it names keeps within the limits
+    trajectory = exp.ready_to_track()
+    exp.accept_tracking(exp.simulate(trajectory), trajectory)
+    assert speed_factor(exp.result.qd_ref, exp.chain.velocity_limit)[0] <= 1.0 + 1e-9
+    assert not exp.notes

@@ -51,7 +51,7 @@ from somik.schedule import PRESETS, apply_preset
 from somik.som import Snapshot, SomEngine
 from somik.status import status_line
 from somik.timeline import Timeline
-from somik.tracking import TrackingResult, check_drive, resolve_drive, simulate
+from somik.tracking import TrackingResult, check_drive, check_limits, resolve_drive, simulate
 
 
 class Changed(enum.Flag):
@@ -135,6 +135,7 @@ class Experiment:
         change starts a new lattice at once)."""
         self.notes: list[tuple[str, str]] = []
         """Messages for the user the last commands left (title, text); the caller takes them."""
+        self._limits_told = ""
         self.new_run()
 
     @property
@@ -614,6 +615,12 @@ class Experiment:
         self.result = result
         self.tracked = trajectory
         self.tracking_stale = False
+        beyond = check_limits(self.chain, trajectory.s, trajectory.q, result.qd_ref,
+                              self.config.tracking, self.config.motors).words(
+            "Duration (s) on the Tracking tab")
+        if beyond and beyond != self._limits_told:  # said once, not at every Track
+            self.notes.append(("Track", beyond))
+        self._limits_told = beyond
         return Changed.TRACKING | Changed.STATUS
 
     def close(self) -> None:

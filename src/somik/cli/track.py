@@ -70,7 +70,9 @@ def _within_limits(cfg: SomikConfig, chain: Chain, traj: object, auto: bool) -> 
     """``cfg`` with the duration at which the trajectory's reference needs at most the URDF's
     velocity limits (and its effort limits, for the smooth reference): that duration
     (``auto``), or at least it (a foreign arm's default path)."""
-    needed, limits = _durations_within(cfg, chain, traj)
+    from somik.tracking import shortest_duration
+
+    needed, limits = shortest_duration(chain, traj.s, traj.q, cfg.tracking, cfg.motors)
     needed = needed if math.isfinite(needed) else cfg.tracking.duration_s
     duration = needed if auto else max(needed, cfg.tracking.duration_s)
     if duration != cfg.tracking.duration_s:
@@ -78,53 +80,6 @@ def _within_limits(cfg: SomikConfig, chain: Chain, traj: object, auto: bool) -> 
               f"{limits}")
     return dataclasses.replace(
         cfg, tracking=dataclasses.replace(cfg.tracking, duration_s=duration))
-
-
-def _durations_within(cfg: SomikConfig, chain: Chain, traj: object) -> tuple[float, str]:
-    """The shortest duration within the limits the reference is held to (inf: none, gravity
-    alone needs more than an effort limit) and which limits those are, in words."""
-    from somik.tracking import (
-        duration_within_effort,
-        duration_within_limits,
-        reference_shape,
-        torque_terms,
-    )
-
-    shape = reference_shape(chain, cfg.tracking)
-    s, q = np.asarray(traj.s), np.asarray(traj.q)
-    velocity = duration_within_limits(s, q, cfg.tracking, chain.velocity_limit, shape)
-    if shape != "smooth":
-        return velocity, "velocity limit"
-    terms = torque_terms(chain, s, q, cfg.tracking, cfg.motors)
-    return max(velocity, duration_within_effort(terms, velocity)), "velocity or effort limit"
-
-
-def _limit_warning(qd_ref: np.ndarray, chain: Chain, traj: object, cfg: SomikConfig) -> str:
-    """What to say of a reference ``qd_ref (T, n)`` beyond the URDF's velocity limits (or, for
-    the smooth reference, its effort limits): the factor, the joint, the duration that keeps
-    within them; or nothing."""
-    from somik.tracking import effort_factor, reference_shape, speed_factor, torque_terms
-
-    T = cfg.tracking.duration_s
-    beyond = []
-    factor, j = speed_factor(qd_ref, chain.velocity_limit)
-    if factor > 1.0 + 1e-9:
-        beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s velocity limit "
-                      f"({chain.velocity_limit[j]:.3g} rad/s)")
-    if reference_shape(chain, cfg.tracking) == "smooth":
-        terms = torque_terms(chain, np.asarray(traj.s), np.asarray(traj.q), cfg.tracking,
-                             cfg.motors)
-        factor, j = effort_factor(terms, T)
-        if factor > 1.0 + 1e-9:
-            beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s effort limit "
-                          f"({terms.drive.effort_limit[j]:.3g} N m)")
-    if not beyond:
-        return ""
-    within, _ = _durations_within(cfg, chain, traj)
-    fix = (f"{within:g} s keeps every joint within its limit (--duration auto)"
-           if math.isfinite(within) else "no duration does: holding the arm against gravity "
-           "needs more than an effort limit")
-    return f"the reference needs up to {' and '.join(beyond)} in {T:g} s; {fix}"
 
 
 def _track_both(setup: ArmSetup, second: Second, out: Path, metrics: Path | None) -> int:
@@ -187,7 +142,7 @@ def track(
             prints their metrics side by side; --out and --metrics hold the first run's, the
             second's are written beside them with -second before the suffix.
     """
-    from somik.tracking import read_trajectory_csv, simulate
+    from somik.tracking import check_limits, read_trajectory_csv, simulate
 
     sections = dict(robot=robot, tracking=tracking, motors=motors, path=path,
                     learning=learning, readout=readout)
@@ -235,7 +190,8 @@ def track(
     t0 = time.perf_counter()
     result = simulate(chain, traj, cfg.tracking, cfg.motors, p_world_line=line)
     elapsed = time.perf_counter() - t0
-    too_fast = _limit_warning(result.qd_ref, chain, traj, cfg)
+    too_fast = check_limits(chain, traj.s, traj.q, result.qd_ref, cfg.tracking,
+                            cfg.motors).words("--duration auto")
     if too_fast:
         print(f"somik: warning: {too_fast}", file=sys.stderr)
     print(

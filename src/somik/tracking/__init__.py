@@ -10,6 +10,8 @@ The package, one step per module (data flows down the list):
   and the timing profile;
 - :mod:`~somik.tracking.effort`: the torque a smooth reference needs and the shortest
   duration within the effort limits;
+- :mod:`~somik.tracking.limits`: whether a reference keeps within the URDF's velocity (and
+  effort) limits, and the shortest duration that does;
 - :mod:`~somik.tracking.drive`: the motors and gains of a run (:func:`resolve_drive`) and the
   control rate they need;
 - :mod:`~somik.tracking.controllers`: the control laws and their registry;
@@ -52,6 +54,7 @@ from somik.tracking.effort import (
     torque_at,
     torque_terms,
 )
+from somik.tracking.limits import LimitCheck, check_limits, shortest_duration
 from somik.tracking.metrics import (
     TrackingResult,
     limit_metrics,
@@ -93,9 +96,11 @@ __all__ = [
     "Controller",
     "Drive",
     "JointPath",
+    "LimitCheck",
     "TorqueTerms",
     "TrackingResult",
     "check_drive",
+    "check_limits",
     "controller",
     "controller_for",
     "derived_gear_ratio",
@@ -113,6 +118,7 @@ __all__ = [
     "reference_shape",
     "resolve_drive",
     "sampled_loop_radius",
+    "shortest_duration",
     "simulate",
     "simulate_reference",
     "smooth_reference",
