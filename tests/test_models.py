@@ -344,14 +344,19 @@ def _assert_fingerprints(
 
 
 PAPER_LATTICES = {
-    0: ((126.432085323, 445.57417856), (90.0824183392, 360.639112565),
-        (410689.414778, 1684542.91676)),
-    1: ((127.073604512, 539.857669654), (90.0727736821, 360.636285304),
-        (410673.690983, 1684467.59356)),
-    2: ((131.802664427, 502.487138203), (89.6262420317, 358.750923684),
-        (410698.326421, 1684568.58942)),
+    0: ((124.075392624, 440.020976294), (90.4015879005, 360.920566815),
+        (410658.100124, 1684418.59029)),
+    1: ((131.006352967, 556.288651246), (89.7939465195, 360.355422884),
+        (410703.006794, 1684588.29906)),
+    2: ((130.442629858, 500.701663859), (89.7306640591, 358.252110854),
+        (410776.844515, 1684888.5074)),
 }
-"""Seed -> fingerprints of the final q, p_tip and history of the paper's scenario."""
+"""Seed -> fingerprints of the final q, p_tip and history of the paper's scenario, measured with
+the exact step vectorised over each row of the region (its own branch-free atan2 and angle
+addition in place of the C library's atan2, acos, sin and cos): the same on an AVX2 EPYC,
+with numba compiling for Haswell and OpenBLAS's Haswell kernels, and with glibc's non-FMA
+variants. The step before it (the C library's functions) learned other lattices from the same
+seeds, as a last-bit difference carried over 20,000 steps does (seed 0: 126.43 in the sum of q)."""
 
 OTHER_LATTICES = {
     "xarm7": ((313.787669603, 1265.23713185), (114.143456088, 455.685989865),
@@ -374,12 +379,12 @@ iteration (frames in registers, the 6 x 6 Cholesky unrolled, the competition sta
 nearest point): the faster kernel computes the same numbers."""
 
 PINNED_READOUTS = {
-    ("bundled", "waypoints"): ((126.432085323, 502.863958812), (53.744709511, 213.751312508), 99,
-        (0.408165793103, 1.11776672852)),
-    ("bundled", "lookup"): ((117.761820775, 472.75488944), (50, 198.98989899), 95,
-        (0.361115823912, 1.27996871979)),
-    ("bundled", "refined"): ((117.799915322, 472.199189057), (50, 198.98989899), 95,
-        (0.0834297284027, 0.184467092924)),
+    ("bundled", "waypoints"): ((124.075392624, 496.552424866), (52.7532608857, 209.861666771), 99,
+        (0.495360358997, 2.39510099063)),
+    ("bundled", "lookup"): ((117.850631843, 472.616811207), (50, 198.98989899), 95,
+        (0.33829832928, 1.19255618257)),
+    ("bundled", "refined"): ((117.799915446, 472.199189467), (50, 198.98989899), 95,
+        (0.0834297289784, 0.184467093797)),
     ("xarm7", "waypoints"): ((269.805372452, 1045.3256461), (48.3253740783, 192.179839868), 100,
         (0.0120676759683, 0.0500593847244)),
     ("xarm7", "lookup"): ((312.214633825, 1313.84216559), (50, 198.98989899), 100,
