@@ -7,23 +7,11 @@ Forward kinematics of the default arm for 100 configurations, one batched call o
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-
 import numpy as np
 
+from somik.benchmarks import fastest
 from somik.data import bundled_urdf
 from somik.robot import load_chain, load_urdf_model
-
-
-def _best_time(fn: Callable[[], object], repeats: int) -> float:
-    """Fastest of ``repeats`` wall-clock runs of ``fn``, seconds."""
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -39,11 +27,11 @@ def run(quick: bool = False) -> dict[str, float]:
             model.update_cfg(row)
             model.get_transform(chain.tool_frame)
 
-    t_batched = _best_time(lambda: chain.fk(q), repeats)
-    t_yourdfpy = _best_time(per_configuration, max(1, repeats // 4))
-    t_jacobian = _best_time(lambda: chain.jacobian(q), repeats)
-    t_fk_one = _best_time(lambda: [chain.fk(row) for row in q], repeats) / len(q)
-    t_jacobian_one = _best_time(lambda: [chain.jacobian(row) for row in q], repeats) / len(q)
+    t_batched = fastest(lambda: chain.fk(q), repeats)
+    t_yourdfpy = fastest(per_configuration, max(1, repeats // 4))
+    t_jacobian = fastest(lambda: chain.jacobian(q), repeats)
+    t_fk_one = fastest(lambda: [chain.fk(row) for row in q], repeats) / len(q)
+    t_jacobian_one = fastest(lambda: [chain.jacobian(row) for row in q], repeats) / len(q)
     figures = {
         "fk_100_batched_s": t_batched,
         "fk_100_yourdfpy_s": t_yourdfpy,

@@ -50,6 +50,7 @@ import numpy as np
 
 from somik import _kernels
 from somik._jit import kernel
+from somik.benchmarks import fastest
 from somik.config import LearningConfig, PathConfig
 from somik.path import PtpPath
 from somik.robot import load_chain
@@ -208,12 +209,7 @@ def _libm_floor(x: np.ndarray) -> float:
 def _best_cpu(call: Callable[[], object], rounds: int) -> float:
     """The least processor time of ``rounds`` calls of ``call`` (after one that may compile), s."""
     call()
-    best = np.inf
-    for _ in range(rounds):
-        start = time.process_time()
-        call()
-        best = min(best, time.process_time() - start)
-    return best
+    return fastest(call, rounds, time.process_time)
 
 
 def update_floor_ns(rounds: int) -> float:
