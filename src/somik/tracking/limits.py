@@ -16,7 +16,12 @@ from typing import Any
 import numpy as np
 
 from somik.config import MotorConfig, TrackingConfig
-from somik.tracking.effort import duration_within_effort, effort_factor, torque_terms
+from somik.tracking.effort import (
+    TorqueTerms,
+    duration_within_effort,
+    effort_factor,
+    torque_terms,
+)
 from somik.tracking.reference import duration_within_limits, reference_shape, speed_factor
 
 
@@ -51,12 +56,26 @@ def shortest_duration(chain: Any, s: np.ndarray, q: np.ndarray, tracking: Tracki
     """The shortest duration (s) at which the reference of the trajectory ``s (K,)``, ``q (K,
     n)`` needs at most the URDF's velocity limits (and its effort limits, for the smooth
     reference; inf when gravity alone needs more), and which limits those are, in words."""
-    shape = reference_shape(chain, tracking)
     s, q = np.asarray(s, dtype=float), np.asarray(q, dtype=float)
+    return _shortest(chain, s, q, tracking, _torque_terms(chain, s, q, tracking, motors))
+
+
+def _torque_terms(chain: Any, s: np.ndarray, q: np.ndarray, tracking: TrackingConfig,
+                  motors: MotorConfig) -> TorqueTerms | None:
+    """The smooth reference's torque terms (:func:`~somik.tracking.effort.torque_terms`); None
+    for the lines reference, whose torque has no bound."""
+    if reference_shape(chain, tracking) != "smooth":
+        return None
+    return torque_terms(chain, s, q, tracking, motors)
+
+
+def _shortest(chain: Any, s: np.ndarray, q: np.ndarray, tracking: TrackingConfig,
+              terms: TorqueTerms | None) -> tuple[float, str]:
+    """:func:`shortest_duration` from the reference's torque terms (None: lines)."""
+    shape = "smooth" if terms is not None else "lines"
     velocity = duration_within_limits(s, q, tracking, chain.velocity_limit, shape)
-    if shape != "smooth":
+    if terms is None:
         return velocity, "velocity limit"
-    terms = torque_terms(chain, s, q, tracking, motors)
     return max(velocity, duration_within_effort(terms, velocity)), "velocity or effort limit"
 
 
@@ -65,19 +84,19 @@ def check_limits(chain: Any, s: np.ndarray, q: np.ndarray, qd_ref: np.ndarray,
     """What the reference ``qd_ref (T, n)`` (rad/s) of the trajectory ``s (K,)``, ``q (K, n)``
     travelled in ``tracking.duration_s`` needs beyond the URDF's velocity limits (and, for the
     smooth reference, its effort limits), and the shortest duration within them."""
+    s, q = np.asarray(s, dtype=float), np.asarray(q, dtype=float)
+    terms = _torque_terms(chain, s, q, tracking, motors)
     beyond = []
     factor, j = speed_factor(qd_ref, chain.velocity_limit)
     if factor > 1.0 + 1e-9:
         beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s velocity limit "
                       f"({chain.velocity_limit[j]:.3g} rad/s)")
-    if reference_shape(chain, tracking) == "smooth":
-        terms = torque_terms(chain, np.asarray(s, dtype=float), np.asarray(q, dtype=float),
-                             tracking, motors)
+    if terms is not None:
         factor, j = effort_factor(terms, tracking.duration_s)
         if factor > 1.0 + 1e-9:
             beyond.append(f"{factor:.3g} times joint {chain.joint_names[j]}'s effort limit "
                           f"({terms.drive.effort_limit[j]:.3g} N m)")
     if not beyond:
         return LimitCheck(tracking.duration_s, (), tracking.duration_s, "")
-    within, limits = shortest_duration(chain, s, q, tracking, motors)
+    within, limits = _shortest(chain, s, q, tracking, terms)
     return LimitCheck(tracking.duration_s, tuple(beyond), within, limits)
