@@ -194,7 +194,7 @@ def tune(
 
     try:
         if workers > 1:
-            ran = tuning.run_jobs(storage, name, cfg, settings, workers, on_trial)
+            ran = tuning.run_jobs(storage, name, cfg, settings, workers, on_trial, setup)
         else:
             ran = 0
 

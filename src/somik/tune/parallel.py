@@ -1,7 +1,9 @@
 """``somik tune --jobs N``: N worker processes on one study in a shared storage.
 
-Each worker opens the study (made by the parent first, so its record and the reference trial
-exist), runs its share of the trials with :func:`somik.tune.search` and sends a
+The parent opens the study first (so its record exists) and runs the queued reference trial
+itself: SQLite has no row locks, so two workers asking at once could both be handed the queued
+trial and both finish it, one trial counted twice. Each worker then opens the study, runs its
+share of the other trials with :func:`somik.tune.search` and sends a
 :class:`~somik.tune.TrialReport` per finished trial to the parent, which shows the progress.
 A trial is told to the storage when it finishes, so whatever ends the run loses no completed
 trial: Ctrl-C (the parent asks the workers to stop; each records its trial in flight as failed,
@@ -21,11 +23,15 @@ import signal
 from collections.abc import Callable
 from typing import Any
 
+import optuna
+
+from somik.arms import ArmSetup
 from somik.config import SomikConfig
 from somik.errors import SomikError
 
 from .family import TuneConfig, TuneError
-from .search import TrialReport
+from .search import TrialReport, search
+from .storage import open_storage, open_study, safe_url
 
 
 def default_jobs() -> int:
@@ -47,13 +53,6 @@ def _worker(url: str, name: str, config: SomikConfig, tune: TuneConfig, stop: An
             reports: Any, parent: int) -> None:
     """One worker process: its share of the study's trials, each report sent to the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent asks, through ``stop``
-    import optuna
-
-    from somik.arms import ArmSetup
-
-    from .search import search
-    from .storage import open_storage, open_study, safe_url
-
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
         storage = open_storage(url)
@@ -67,25 +66,44 @@ def _worker(url: str, name: str, config: SomikConfig, tune: TuneConfig, stop: An
 
 
 def run_jobs(url: str, name: str, config: SomikConfig, tune: TuneConfig, jobs: int,
-             on_trial: Callable[[TrialReport], None] | None = None) -> int:
-    """Run ``tune.trials`` trials of the study ``name`` at ``url`` (opened already, by this
-    process) in ``jobs`` worker processes; return how many finished. ``on_trial`` sees each
-    finished trial with ``done``/``total`` counted over all the workers.
+             on_trial: Callable[[TrialReport], None] | None = None,
+             setup: ArmSetup | None = None) -> int:
+    """Run ``tune.trials`` trials of the study ``name`` at ``url`` in ``jobs`` worker processes
+    (a queued reference trial in this process first); return how many finished. ``on_trial``
+    sees each finished trial with ``done``/``total`` counted over all the processes.
+    ``setup``: ``config``'s loaded arm and path, for the reference trial (loaded if None).
 
     Raises:
         TuneError: a worker could not go on (its one-line message).
         KeyboardInterrupt: Ctrl-C, after the workers stopped (their finished trials kept).
     """
+    done, errors = 0, []
+
+    def count(message: TrialReport) -> None:
+        nonlocal done
+        done += 1
+        if on_trial is not None:
+            on_trial(TrialReport(message.number, message.means, message.seeds,
+                                 message.pruned, done, tune.trials, message.elapsed_s))
+
+    storage = open_storage(url)
+    study = open_study(config, tune, storage, name, safe_url(url))
+    if study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,)):
+        search(study, config, dataclasses.replace(tune, trials=1), on_trial=count,
+               setup=setup, storage=storage)
+    left = tune.trials - done
+    if left <= 0:
+        return done
     context = multiprocessing.get_context("spawn")
     stop, reports = context.Event(), context.Queue()
     workers = [context.Process(
         target=_worker, name=f"somik-tune-{k}", daemon=True,
         args=(url, name, config, dataclasses.replace(tune, trials=share), stop,
               reports, os.getpid()))
-        for k, share in enumerate(shares(tune.trials, jobs))]
+        for k, share in enumerate(shares(left, jobs))]
     for w in workers:
         w.start()
-    done, errors, running = 0, [], len(workers)
+    running = len(workers)
     try:
         while running:
             try:
@@ -95,10 +113,7 @@ def run_jobs(url: str, name: str, config: SomikConfig, tune: TuneConfig, jobs: i
                     break
                 continue
             if isinstance(message, TrialReport):
-                done += 1
-                if on_trial is not None:
-                    on_trial(TrialReport(message.number, message.means, message.seeds,
-                                         message.pruned, done, tune.trials, message.elapsed_s))
+                count(message)
             elif message[0] == "error":
                 errors.append(message[1])
             else:
