@@ -62,7 +62,8 @@ def run(quick: bool = False) -> dict[str, float]:
           f"{len(front.completed)} judged on 10 seeds, "
           f"{len(front.points) - len(front.completed)} pruned, {len(front.front)} on the front")
     print()
-    print(done.stdout)
+    # the temporary folder's name left out: the generated docs read the same from run to run
+    print(done.stdout.replace(f"in {tune.safe_url(url)}", "in a temporary SQLite file"))
     outcome = tune.confirm_front(config, front, "ahead-of-table1", tune.TuneConfig())
     winner = outcome.winner
     figures = {
