@@ -30,17 +30,17 @@ def _somik(*args: str, cache: Path, **kwargs) -> subprocess.Popen:
 
 
 def _children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` running the compile helper."""
+    """Processes whose parent is ``pid``: the compile helper (a fork of the command, the only
+    process the command starts)."""
     found = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
             stat = (entry / "stat").read_text()
-            cmdline = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and b"somik._compile_ahead" in cmdline:
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
             found.append(int(entry.name))
     return found
 
@@ -159,22 +159,48 @@ def test_twins_first_stop_once_their_budget_is_spent() -> None:
     from somik._twin import TwinsFirst, runnable
     from somik.robot import chain
 
-    names, left = TwinsFirst.names, TwinsFirst.left_s
-    try:
-        TwinsFirst.choose([("somik.robot.chain", "_jacobian_kernel")], 0.05)
-        if chain._jacobian_kernel.signatures:
-            pytest.skip("this process has compiled the kernel already")
-        frames = np.tile(np.eye(4), (1, 3, 1, 1))
-        axes = np.tile([0.0, 0.0, 1.0], (2, 1))
-        J = np.empty((1, 6, 2))
+    if chain._jacobian_kernel.signatures:
+        pytest.skip("this process has compiled the kernel already")
+    frames = np.tile(np.eye(4), (1, 3, 1, 1))
+    axes = np.tile([0.0, 0.0, 1.0], (2, 1))
+    J = np.empty((1, 6, 2))
+    twins = TwinsFirst([("somik.robot.chain", "_jacobian_kernel")], 0.05)
+    assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel  # not running yet
+    with twins.running():
         assert runnable(chain._fk_kernel) is chain._fk_kernel
         twin = runnable(chain._jacobian_kernel)
         assert twin is not chain._jacobian_kernel
-        while TwinsFirst.left_s > 0:
+        while twins.left_s > 0:
             runnable(chain._jacobian_kernel)(frames, axes, J)
         assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
-    finally:
-        TwinsFirst.names, TwinsFirst.left_s = names, left
+    assert twins.left_s <= 0
+
+
+def test_twins_first_hold_their_own_budget_and_only_for_their_context() -> None:
+    """Two TwinsFirst objects do not share a budget; one running in this thread is not asked
+    by another thread, nor after its block (a process that goes on compiles the kernel)."""
+    import threading
+
+    from somik._twin import TwinsFirst, runnable
+    from somik.robot import chain
+
+    if chain._jacobian_kernel.signatures:
+        pytest.skip("this process has compiled the kernel already")
+    names = [("somik.robot.chain", "_jacobian_kernel")]
+    spent, fresh = TwinsFirst(names, 0.0), TwinsFirst(names, 1.0)
+    with spent.running():
+        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+        with fresh.running():
+            assert runnable(chain._jacobian_kernel) is not chain._jacobian_kernel
+            other: list[object] = []
+            thread = threading.Thread(target=lambda: other.append(runnable(
+                chain._jacobian_kernel)))  # fmt: skip
+            thread.start()
+            thread.join()
+            assert other == [chain._jacobian_kernel]
+        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+    assert fresh.left_s == 1.0 and spent.left_s == 0.0
+    assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
 
 
 _COMPILES = """

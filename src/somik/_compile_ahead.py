@@ -44,9 +44,9 @@ import contextlib
 import importlib
 import os
 import signal
-import subprocess
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -123,28 +123,41 @@ def _cached(kernel: Any, signature: tuple[Any, ...]) -> bool:
 
 class CompileAhead:
     """The helper process, and the command's thread that holds numba's compiler lock until
-    both are done: it compiles the command's share of :func:`learn_path` and loads each kernel
-    the helper reports.
+    the helper is done and loads each kernel the helper reports.
 
-    Started by :func:`compile_ahead_for`; :meth:`close` ends both (``wait=True``: let the
+    The helper is a fork of the command (made at construction, while the command has one
+    thread and numba imported): it has numba's start behind it already, compiles the
+    command's share of :func:`learn_path` into numba's cache, reports each kernel on a pipe
+    and exits; it exits by itself when the command's end of a second pipe closes (the command
+    killed). :meth:`follow` starts the thread; :meth:`close` ends both (``wait=True``: let the
     helper finish its list first).
     """
 
     def __init__(self) -> None:
-        self._process = subprocess.Popen(
-            [sys.executable, "-m", "somik._compile_ahead"], stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
-        )  # fmt: skip
-        self._closing = threading.Event()
+        reports, report = os.pipe()  # the helper writes the names of the kernels it cached
+        alive, keep_alive = os.pipe()  # the command holds keep_alive until it ends
+        pid = os.fork()
+        if pid == 0:  # the helper: never returns into the command's code
+            code = 1
+            try:
+                os.close(reports)
+                os.close(keep_alive)
+                code = _compile(report, alive)
+            finally:
+                os._exit(code)
+        os.close(report)
+        os.close(alive)
+        self.pid = pid
+        """The helper's process id."""
+        self._reports = os.fdopen(reports, "r")
+        self._keep_alive = keep_alive
+        self._reaped = False
         self._thread: threading.Thread | None = None
         self.ready: list[str] = []
         """The kernels the helper has compiled and this process has loaded, in order."""
 
     def follow(self) -> None:
         """Start the thread that holds numba's compiler lock (returns once it holds it)."""
-        from numba.core.compiler_lock import global_compiler_lock
-
-        self._lock = global_compiler_lock
         held = threading.Event()
         self._thread = threading.Thread(
             target=self._follow, args=(held,), name="somik-compile-ahead", daemon=True
@@ -152,16 +165,13 @@ class CompileAhead:
         self._thread.start()
         held.wait()
 
-    @property
-    def pid(self) -> int:
-        return self._process.pid
-
     def _follow(self, held: threading.Event) -> None:
+        from numba.core.compiler_lock import global_compiler_lock
+
         signatures = {name: (module, sig) for module, name, sig in _compiled_by_the_helper()}
-        with self._lock:  # a call of an uncompiled kernel runs as its twin meanwhile
+        with global_compiler_lock:  # a call of an uncompiled kernel runs as its twin meanwhile
             held.set()
-            assert self._process.stdout is not None
-            for line in self._process.stdout:
+            for line in self._reports:
                 name = line.strip()
                 if name not in signatures:
                     continue
@@ -169,28 +179,42 @@ class CompileAhead:
                 with contextlib.suppress(Exception):  # the command compiles it itself then
                     _kernel(module, name).compile(sig)  # from the cache the helper wrote
                     self.ready.append(name)
+                if len(self.ready) == len(signatures):
+                    return  # the command learns at once, the helper exits meanwhile
 
     def close(self, wait: bool) -> None:
         """End the helper: with ``wait``, after it has compiled its whole list (and then compile
         here what of :func:`learn_path` this process could not load, so that the next run
         finds all of it cached); else at once."""
         if not wait:
-            self._closing.set()
-            if self._process.poll() is None:
-                self._process.terminate()
-        try:
-            self._process.wait(timeout=None if wait else 5.0)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-            self._process.wait()
-        with contextlib.suppress(OSError):  # after the helper: its end of the pipe ends it
-            self._process.stdin.close()  # type: ignore[union-attr]
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signal.SIGTERM)
+        self._reap(None if wait else 5.0)
+        os.close(self._keep_alive)
         if self._thread is not None:
             self._thread.join()
-        self._process.stdout.close()  # type: ignore[union-attr]
+        self._reports.close()
         if wait and self._thread is not None:
             for module, name, sig in _compiled_by_the_helper():
                 _kernel(module, name).compile(sig)  # loaded already, or compiled now
+
+    def _reap(self, timeout: float | None) -> None:
+        """Wait for the helper to exit (at most ``timeout`` s, then kill it)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._reaped:
+            flags = 0 if deadline is None else os.WNOHANG
+            try:
+                self._reaped = os.waitpid(self.pid, flags)[0] == self.pid
+            except ChildProcessError:  # reaped already
+                self._reaped = True
+            if self._reaped:
+                return
+            if time.monotonic() >= deadline:  # type: ignore[operator]
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.pid, signal.SIGKILL)
+                deadline = None
+            else:
+                time.sleep(0.01)
 
 
 def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
@@ -202,58 +226,50 @@ def _learns_the_paper_arm(argv: Sequence[str]) -> bool:
     )
 
 
+def _can_fork() -> bool:
+    """Whether this process can start the helper: Linux (elsewhere a fork that does not exec
+    is not safe with every system library numpy may use), and one thread only (a fork copies
+    the locks other threads hold, which the helper could then wait for forever)."""
+    return sys.platform.startswith("linux") and threading.active_count() == 1
+
+
 @contextlib.contextmanager
 def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     """Around a run of the ``somik`` command on ``argv``: the compile helper, where ``argv`` is
-    a ``somik learn`` on the paper's arm and some kernel of the helper's part of
-    :func:`learn_path` is not in numba's cache; else None (a helper started is ended at once).
-    The helper ends with the block: after its list when the block succeeds, at once when it
-    raises (an error, ``--help``, Ctrl-C). For a ``somik learn`` on the paper's arm the
-    command's small kernels run as their twins within the block (:func:`_twins_first`)."""
+    a ``somik learn`` on the paper's arm, some kernel of the helper's part of
+    :func:`learn_path` is not in numba's cache and this process can fork (:func:`_can_fork`);
+    else None. The helper ends with the block: after its list when the block succeeds, at once
+    when it raises (an error, ``--help``, Ctrl-C). For a ``somik learn`` on the paper's arm
+    the command's small kernels run as their twins within the block (:func:`_twins_first`,
+    :class:`somik._twin.TwinsFirst`)."""
     if not _learns_the_paper_arm(argv):
         yield None
         return
-    try:
-        helper: CompileAhead | None = CompileAhead()  # it compiles while this process looks
-    except OSError:  # no interpreter to start (an embedded Python): the command compiles
-        helper = None
-    try:
-        from somik._twin import TwinsFirst  # numba: imported once the helper runs
-    except BaseException:  # Ctrl-C meanwhile
-        if helper is not None:
-            helper.close(wait=False)
-        raise
-    TwinsFirst.choose(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
-    try:
-        if helper is not None:
-            try:
-                if _needed():
-                    helper.follow()
-                else:
-                    helper.close(wait=False)
-                    helper = None
-            except BaseException:
-                helper.close(wait=False)
-                raise
+    from somik._twin import TwinsFirst  # numba: the helper is a fork made after this import
+
+    twins = TwinsFirst(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
+    helper = CompileAhead() if _needed() and _can_fork() else None
+    with twins.running():
+        if helper is None:
+            yield None
+            return
         try:
+            helper.follow()
             yield helper
         except BaseException:
-            if helper is not None:
-                helper.close(wait=False)
+            helper.close(wait=False)
             raise
-        if helper is not None:
-            helper.close(wait=True)
-    finally:
-        TwinsFirst.choose((), 0.0)  # a process that goes on (a script, a test) compiles them
+        helper.close(wait=True)
 
 
 def _needed() -> bool:
     """Whether some kernel of the helper's part of :func:`learn_path` is not in numba's cache
     (False as well with numba's jit disabled, or where numba's cache cannot be read as
-    :func:`_cached` reads it: the command then compiles what it needs itself)."""
+    :func:`_cached` reads it: the command then compiles what it needs itself). Looking sets
+    up numba's compiler (its target), which the helper then has ready."""
     from numba.core.registry import CPUDispatcher
 
-    from somik import _kernels  # numba's target is made here, before the lock is held
+    from somik import _kernels
 
     if not isinstance(_kernels.train_planar, CPUDispatcher):
         return False
@@ -265,24 +281,21 @@ def _needed() -> bool:
         return False
 
 
-def _exit_with_the_command() -> None:
-    """In the helper: exit when the command's end of the pipe closes (the command ended)."""
-    sys.stdin.read()
+def _exit_with_the_command(alive: int) -> None:
+    """In the helper: exit when the command's end of the ``alive`` pipe closes (it ended)."""
+    while os.read(alive, 1):
+        pass
     os._exit(0)
 
 
-def _compile() -> None:
-    """The helper process: compile its part of :func:`learn_path` in order into numba's cache
-    (loaded from it where it is there already), printing each kernel's name once written."""
-    from somik._jit import CacheWarning
-
+def _compile(report: int, alive: int) -> int:
+    """The helper: compile its part of :func:`learn_path` in order into numba's cache, writing
+    each kernel's name to the ``report`` pipe once cached; exit status 0. Anything that goes
+    wrong ends it (status 1) without a word: the command then compiles and says so itself."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the command ends the helper
-    warnings.simplefilter("ignore", CacheWarning)  # a broken cache: the command says so
-    threading.Thread(target=_exit_with_the_command, daemon=True).start()
+    warnings.simplefilter("ignore")
+    threading.Thread(target=_exit_with_the_command, args=(alive,), daemon=True).start()
     for module, name, sig in _compiled_by_the_helper():
         _kernel(module, name).compile(sig)
-        print(name, flush=True)
-
-
-if __name__ == "__main__":
-    _compile()
+        os.write(report, f"{name}\n".encode())
+    return 0

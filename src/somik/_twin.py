@@ -15,11 +15,13 @@ compile has finished runs compiled.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import time
 import types
-from collections.abc import Callable, Iterable
-from typing import Any, ClassVar
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
@@ -59,29 +61,40 @@ def _another_thread_compiles() -> bool:
 
 
 class TwinsFirst:
-    """Kernels this process runs as their twins, not compiled, until their twin calls have
-    taken ``budget_s`` of processor time in all (then each compiles, or loads from numba's
-    cache, on its next call, as any numba function does): for a short run whose small
-    kernels take less time interpreted than compiled (``somik learn`` on the paper's arm,
-    :mod:`somik._compile_ahead`). The results are the same to the bit either way."""
+    """Kernels run as their twins, not compiled, until their twin calls have taken
+    ``budget_s`` of processor time in all (then each compiles, or loads from numba's cache, on
+    its next call, as any numba function does): for a short run whose small kernels take less
+    time interpreted than compiled (``somik learn`` on the paper's arm,
+    :mod:`somik._compile_ahead`). The results are the same to the bit either way.
 
-    names: ClassVar[frozenset[tuple[str, str]]] = frozenset()
-    """The kernels, as (module, function name)."""
-    left_s: ClassVar[float] = 0.0
-    """Time their twins may still take, s."""
+    The command that makes one holds it; :func:`runnable` asks it only within
+    :meth:`running` and only in the thread (the context) that entered that block.
 
-    @classmethod
-    def choose(cls, names: Iterable[tuple[str, str]], budget_s: float) -> None:
-        """Run the kernels ``names`` (module, function name) as twins until they have taken
-        ``budget_s`` s."""
-        cls.names, cls.left_s = frozenset(names), float(budget_s)
+    Args:
+        names: The kernels, as (module, function name).
+        budget_s: Processor time their twins may take in all, s.
+    """
 
-    @classmethod
-    def twin(cls, kernel: CPUDispatcher) -> Callable[..., Any] | None:
+    def __init__(self, names: Iterable[tuple[str, str]], budget_s: float) -> None:
+        self.names = frozenset(names)
+        """The kernels, as (module, function name)."""
+        self.left_s = float(budget_s)
+        """Time their twins may still take, s."""
+
+    @contextlib.contextmanager
+    def running(self) -> Iterator[TwinsFirst]:
+        """Within the block, :func:`runnable` in this context hands out these twins."""
+        token = _RUNNING.set(self)
+        try:
+            yield self
+        finally:
+            _RUNNING.reset(token)
+
+    def twin(self, kernel: CPUDispatcher) -> Callable[..., Any] | None:
         """A timed twin of ``kernel`` if it is one of :attr:`names` and the budget is not
         spent, else None."""
         f = kernel.py_func
-        if cls.left_s <= 0.0 or (f.__module__, f.__name__) not in cls.names:
+        if self.left_s <= 0.0 or (f.__module__, f.__name__) not in self.names:
             return None
         twin = python_twin(kernel)
 
@@ -90,14 +103,20 @@ class TwinsFirst:
             try:
                 return twin(*args)
             finally:
-                TwinsFirst.left_s -= time.thread_time() - start
+                self.left_s -= time.thread_time() - start
 
         return timed
 
 
+_RUNNING: contextvars.ContextVar[TwinsFirst | None] = contextvars.ContextVar(
+    "somik_twins_first", default=None
+)
+"""The :class:`TwinsFirst` whose :meth:`~TwinsFirst.running` block this context is in."""
+
+
 def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
     """``kernel`` itself, or its :func:`python_twin` when ``kernel`` has no compiled version
-    yet and either this process runs it as a twin first (:class:`TwinsFirst`) or another
+    yet and either it is to run as a twin first (a :class:`TwinsFirst` running) or another
     thread is compiling (the server's warm-up holds numba's compiler lock while it compiles):
     a call then runs at once, interpreted, instead of waiting for the compile. Otherwise (the
     command line) the kernel compiles in this thread on its first call, as any numba function
@@ -106,7 +125,8 @@ def runnable(kernel: CPUDispatcher) -> Callable[..., Any]:
         return kernel
     if kernel.signatures:
         return kernel
-    first = TwinsFirst.twin(kernel)
+    chosen = _RUNNING.get()
+    first = None if chosen is None else chosen.twin(kernel)
     if first is not None:
         return first
     if not _another_thread_compiles():
