@@ -213,10 +213,14 @@ class Listener(ev.Listener):
     def on_end(self, event):
         pass
 ev.register("numba:compile", Listener())
+import os
+forks, fork = [], os.fork
+os.fork = lambda: forks.append(fork()) or forks[-1]
 from somik.cli import main
 try:
     main(sys.argv[1:])
 finally:
+    print("helpers:", len(forks), file=sys.stderr)  # the helper exits in the fork itself
     print("compiled:", ",".join(compiled), file=sys.stderr)
 """
 
@@ -226,7 +230,7 @@ def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: 
     """One small run with an empty numba cache (the helper compiles the learning kernel, the
     command's small kernels run as twins) and then the same run warm: the
     trajectory CSV to the byte, the metrics equal but for the learning time; the warm run
-    compiles nothing."""
+    compiles nothing and starts no helper."""
     cache = tmp_path / "cache"
     cache.mkdir()
     outputs = []
@@ -242,11 +246,12 @@ def test_a_cold_run_writes_what_a_warm_run_writes_and_fills_the_cache(tmp_path: 
         assert run.returncode == 0, run.stderr
         data = json.loads(metrics.read_text())
         data.pop("learn_time_s")
-        outputs.append((csv.read_bytes(), data, run.stderr.strip().splitlines()[-1]))
-    (cold_csv, cold_metrics, _), (warm_csv, warm_metrics, warm_compiled) = outputs
+        outputs.append((csv.read_bytes(), data, run.stderr.strip().splitlines()[-2:]))
+    (cold_csv, cold_metrics, cold_said), (warm_csv, warm_metrics, warm_said) = outputs
     assert cold_csv == warm_csv
     assert cold_metrics == warm_metrics
-    assert warm_compiled == "compiled:"
+    assert cold_said[0] == "helpers: 1"
+    assert warm_said == ["helpers: 0", "compiled:"]
 
 
 @pytest.mark.slow

@@ -23,6 +23,7 @@ repeats are printed.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -30,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -52,11 +53,114 @@ def _learn_s(cache_dir: str) -> tuple[float, float]:
     return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
+@contextlib.contextmanager
+def every_core_held(held: bool) -> Iterator[int]:
+    """Within the block, with ``held``, one busy process per core (a loop that never waits),
+    so that whatever is measured meanwhile finds no free core (on 2 cores: load 2 besides
+    it); yields how many. They are ended and reaped after the block, so that their processor
+    time is in no figure taken within it."""
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(os.cpu_count() or 1 if held else 0)]  # fmt: skip
+    try:
+        yield len(busy)
+    finally:
+        for process in busy:
+            process.terminate()
+        for process in busy:
+            process.wait()
+
+
+_PHASES = """
+import contextlib, json, resource, sys, time
+start = time.perf_counter(), time.process_time()
+marks = []
+def mark(name):
+    marks.append([name, time.perf_counter(), time.process_time()])
+def around(owner, name, label, before="other"):
+    function = getattr(owner, name)
+    def run(*args, **kwargs):
+        mark(before)
+        try:
+            return function(*args, **kwargs)
+        finally:
+            mark(label)
+    setattr(owner, name, run)
+import somik.cli
+mark("python, somik.cli")
+ahead = somik.cli.compile_ahead_for
+@contextlib.contextmanager
+def timed(argv):
+    with ahead(argv) as helper:
+        mark("numba imported and set up, the cache looked in")
+        import somik.cli.learn as learn, somik.readout
+        mark("somik learn's imports (tyro, trimesh, yourdfpy, ...)")
+        around(learn.ArmSetup, "load", "the arm loaded",
+               before="the other commands' imports, the options read")
+        around(learn, "wait_for_compiles", "waiting for the learning kernel")
+        around(learn, "run_learning", "learning")
+        around(learn, "read_out", "readout")
+        around(somik.readout.Trajectory, "to_csv", "writing the trajectory")
+        yield helper
+        mark("other")
+    mark("the helper reaped")
+somik.cli.compile_ahead_for = timed
+with contextlib.redirect_stdout(sys.stderr):
+    somik.cli.main(["learn", "--out", sys.argv[1]])
+helper = resource.getrusage(resource.RUSAGE_CHILDREN)
+phases, (wall, cpu) = [], start
+for name, w, c in marks:
+    phases.append([name, w - wall, c - cpu])
+    wall, cpu = w, c
+phases.append(["the helper: compiling (its own process)", float("nan"),
+               helper.ru_utime + helper.ru_stime])
+print(json.dumps(phases))
+"""
+
+
+def phases(cache_dir: str) -> list[tuple[str, float, float]]:
+    """Where one ``somik learn`` (the paper scenario) with ``cache_dir`` as numba's cache
+    spends its time, in a fresh process: each phase's wall and processor time (this
+    process's threads), in order, and last the compile helper's processor time, s."""
+    with tempfile.TemporaryDirectory() as out:
+        done = subprocess.run(
+            [sys.executable, "-c", _PHASES, os.path.join(out, "trajectory.csv")],
+            capture_output=True, text=True, check=True,
+            env=dict(os.environ, NUMBA_CACHE_DIR=cache_dir),
+        )  # fmt: skip
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    merged: dict[str, list[float]] = {}
+    for name, wall, cpu in found:  # "other": what lies between two timed phases
+        merged.setdefault(name, [0.0, 0.0])
+        merged[name][0] += wall
+        merged[name][1] += cpu
+    return [(name, wall, cpu) for name, (wall, cpu) in merged.items()]
+
+
+def learn_phases() -> dict[str, float]:
+    """Print :func:`phases` of a cold run (an empty cache) and of the warm run after it."""
+    with tempfile.TemporaryDirectory() as cache:
+        cold = phases(cache)
+        warm = dict((name, (wall, cpu)) for name, wall, cpu in phases(cache))
+    print(f"where somik learn's time goes (one pair, in order; {classroom.load_text()})")
+    print(f"{'':56s} empty cache: wall  processor   warm: wall  processor")
+    out: dict[str, float] = {}
+    for name, wall, cpu in cold:
+        w_wall, w_cpu = warm.get(name, (0.0, 0.0))
+        print(f"  {name:58s} {wall:10.2f} s  {cpu:7.2f} s  {w_wall:9.2f} s  {w_cpu:7.2f} s")
+        key = "".join(c if c.isalnum() else "_" for c in name.split(" (")[0]).strip("_")
+        out[f"phase_cold_cpu_s_{key}"] = cpu
+        out[f"phase_warm_cpu_s_{key}"] = w_cpu
+    return out
+
+
 _COMPILE_EACH = """
 import importlib, json, sys, time
 from somik._compile_ahead import learn_path
 kernels = [(getattr(importlib.import_module(m), n), n, sig) for m, n, sig in learn_path()]
-found = []
+from numba.core.registry import cpu_target
+start = time.process_time()
+cpu_target.target_context.refresh()
+found = [["numba's start", time.process_time() - start]]
 for kernel, name, sig in kernels:
     start = time.process_time()
     kernel.compile(sig)
@@ -66,16 +170,19 @@ print(json.dumps(found))
 
 
 def compile_each() -> dict[str, float]:
-    """Processor time to compile each kernel of ``somik learn``'s path with an empty numba
-    cache, in order, in a fresh process (its imports done first), s."""
+    """Processor time to set up numba's compiler (its target: typing and lowering registries,
+    the first use in a process) and then to compile each kernel of ``somik learn``'s path
+    with an empty numba cache, in order, in a fresh process (its imports done first), s."""
     with tempfile.TemporaryDirectory() as cache:
         done = subprocess.run([sys.executable, "-c", _COMPILE_EACH], capture_output=True,
                               text=True, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
     found = json.loads(done.stdout.strip().splitlines()[-1])
     print("compiling somik learn's kernels, empty cache, processor time: "
           + ", ".join(f"{name} {seconds:.2f} s" for name, seconds in found)
-          + f" (the command compiles only the first; {classroom.load_text()})")  # fmt: skip
-    return {f"compile_cpu_s_{name.strip('_')}": seconds for name, seconds in found}
+          + f" (a run needs numba's start and compiles only the first kernel; "
+          f"{classroom.load_text()})")  # fmt: skip
+    return {f"compile_cpu_s_{name.strip('_').replace(chr(39), '').replace(' ', '_')}": seconds
+            for name, seconds in found}  # fmt: skip
 
 
 def _serve_s(cache_dir: str) -> tuple[float, float, float, float]:
@@ -111,8 +218,9 @@ def _pairs(measure: Callable[[str], Any], repeats: int) -> tuple[np.ndarray, np.
     return np.asarray(cold, dtype=float), np.asarray(warm, dtype=float)
 
 
-def learn_cold_start(repeats: int) -> dict[str, float]:
-    """``somik learn`` with an empty numba cache against the same with that cache warm."""
+def learn_cold_start(repeats: int, held: bool = False) -> dict[str, float]:
+    """``somik learn`` with an empty numba cache against the same with that cache warm; with
+    ``held``, every core held by a busy process meanwhile (:func:`every_core_held`)."""
     loads: list[float] = []
 
     def measure(cache_dir: str) -> tuple[float, float]:
@@ -120,11 +228,16 @@ def learn_cold_start(repeats: int) -> dict[str, float]:
         loads.append(os.getloadavg()[0])
         return found
 
-    cold_both, warm_both = _pairs(measure, repeats)
+    with every_core_held(held) as busy:
+        if busy:
+            time.sleep(5.0)  # the busy processes started, the load average on its way up
+        cold_both, warm_both = _pairs(measure, repeats)
     (cold, cold_cpu), (warm, warm_cpu) = cold_both.T, warm_both.T
     ratio = np.median(cold / warm)
-    print(f"somik learn, whole process ({repeats} pairs)   empty numba cache   warm cache"
-          "   cold/warm")  # fmt: skip
+    where = (f"every core held by a busy process ({busy})" if busy
+             else "the machine as it is")  # fmt: skip
+    print(f"somik learn, whole process ({repeats} pairs), {where}")
+    print(f"{'':40s} empty numba cache   warm cache   cold/warm")
     print(f"{'  paper scenario, start to exit':40s} {np.median(cold):10.2f} s  "
           f"{np.median(warm):9.2f} s  {ratio:7.2f} x   (target <= 2x)")  # fmt: skip
     print(f"{'    min of the pairs':40s} {np.min(cold):10.2f} s  {np.min(warm):9.2f} s  "
@@ -134,10 +247,13 @@ def learn_cold_start(repeats: int) -> dict[str, float]:
     print(f"{'  load average (1 min) after each run':40s} "
           f"{' '.join(f'{x:.1f}' for x in loads[0::2]):>12s}  "
           f"{' '.join(f'{x:.1f}' for x in loads[1::2]):>11s}")  # fmt: skip
-    return {"learn_cold_s": float(np.median(cold)), "learn_warm_s": float(np.median(warm)),
-            "learn_cold_over_warm": float(ratio), "learn_cold_cpu_s": float(np.median(cold_cpu)),
-            "learn_warm_cpu_s": float(np.median(warm_cpu)),
-            "learn_cold_over_warm_cpu": float(np.median(cold_cpu / warm_cpu))}  # fmt: skip
+    tail = "_held" if busy else ""
+    return {f"learn_cold_s{tail}": float(np.median(cold)),
+            f"learn_warm_s{tail}": float(np.median(warm)),
+            f"learn_cold_over_warm{tail}": float(ratio),
+            f"learn_cold_cpu_s{tail}": float(np.median(cold_cpu)),
+            f"learn_warm_cpu_s{tail}": float(np.median(warm_cpu)),
+            f"learn_cold_over_warm_cpu{tail}": float(np.median(cold_cpu / warm_cpu))}  # fmt: skip
 
 
 def serve_cold_start(repeats: int) -> dict[str, float]:
@@ -172,6 +288,8 @@ def run(quick: bool = False) -> dict[str, float]:
         print(f"load average at start: {os.getloadavg()[0]:.1f} (the ratios pair runs moments "
               "apart)")  # fmt: skip
     out = learn_cold_start(repeats)
+    out.update(learn_cold_start(repeats, held=True))
+    out.update(learn_phases())
     out.update(compile_each())
     out.update(serve_cold_start(repeats))
     return out
