@@ -4,36 +4,53 @@ run interpreted, not compiled.
 
 Why a second process. With an empty numba cache (a fresh install) ``somik learn`` spends most
 of its time in numba's compiler, and that cost is numba's Python front end (type inference and
-the wrappers of each compiled function; LLVM's optimisation is a small part): it holds the
+the wrappers of each compiled function; LLVM's optimisation is a fifth of it): it holds the
 interpreter, so a thread cannot compile while the command's own thread imports (tyro, trimesh,
-yourdfpy: 1.5-2.5 s) or learns. Only a second process compiles beside the command: it compiles
-:func:`somik._kernels.train_planar` (the largest, 3-4 s of processor time with its helpers)
-while the command imports.
+yourdfpy: about a second of processor time) or learns. Only a second process compiles beside
+the command: it compiles :func:`somik._kernels.train_planar` (the largest, 3-4 s of processor
+time with its helpers) while the command imports.
+
+Why a fork. The helper is a fork of the command (:class:`CompileAhead`), made once the command
+has imported numba, set up its compiler's target (the typing and lowering registries, which
+numba builds on its first use in a process) and looked in the cache; so the helper starts with
+all of that done and does nothing but compile, and a warm run, which finds the kernel cached,
+starts no helper at all. A helper started as a new interpreter before that would import numba
+and set it up a second time (0.7 s of processor time) and, in a warm run, be started and
+ended for nothing. A fork needs Linux (elsewhere a fork that does not exec is not safe with
+every system library) and a command with one thread; otherwise the command compiles the
+learning kernel itself (:func:`_can_fork`).
 
 Why the rest interpreted. The command's other kernels (the lattice's positions and
 :mod:`somik.robot`'s forward kinematics and Jacobian) take 1.5-2 s of processor time to compile
 and about 0.2 s run as their twins (:mod:`somik._twin`: the kernels' Python source, the same
 numbers to the bit) over a paper-arm run: on a loaded 2-core machine the first run's time is
 its processor time, so ``somik learn`` on the paper's arm runs them as twins first, cold cache
-or warm (:class:`somik._twin.TwinsFirst`), for at most :data:`TWINS_FIRST_BUDGET_S`, after
-which they compile (a large lattice). The metrics of a small lattice are numpy and compile
-nothing (:func:`somik.som.lattice_metrics_part_for`).
+or warm (a :class:`somik._twin.TwinsFirst` the command holds), for at most
+:data:`TWINS_FIRST_BUDGET_S`, after which they compile (a large lattice). The metrics of a
+small lattice are numpy and compile nothing (:func:`somik.som.lattice_metrics_part_for`).
 
-How. :func:`somik.cli.main` starts the helper first thing, before those imports, when the
-command is a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with the
-argument types the command passes them; other arms, named by ``--robot``, ``--urdf`` or
-``--config``, compile in the command as before), and ends it at once if the command then finds
-the learning kernel in the cache (``NUMBA_CACHE_DIR``; it looks after starting the helper,
-because importing numba to look takes a few tenths of a second). A thread of the command
-(:class:`CompileAhead`) holds numba's compiler lock meanwhile, as the server's warm-up does
-(:mod:`somik.app.warmup`), and loads the kernel once the helper reports it on its pipe. The
-command waits for that lock before it learns (:func:`somik._twin.wait_for_compiles`): learning
-on the twin instead would take the processor the compile needs for a few hundred iterations
-that take a millisecond compiled. A cold run's files are a warm run's to the byte.
+How. :func:`somik.cli.main` calls :func:`compile_ahead_for` first thing, before its other
+imports: for a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with
+the argument types the command passes them; other arms, named by ``--robot``, ``--urdf`` or
+``--config``, compile in the command as before) whose learning kernel is not in the cache
+(``NUMBA_CACHE_DIR``), it forks the helper. A thread of the command holds numba's compiler lock
+meanwhile, as the server's warm-up does (:mod:`somik.app.warmup`), and loads the kernel once
+the helper reports it on its pipe. The command waits for that lock before it learns
+(:func:`somik._twin.wait_for_compiles`): learning on the twin instead would take more
+processor time than the compile (4 s over a Table 1 run). A cold run's files are a warm run's
+to the byte. The helper is not niced: the command waits for it, so on a machine without a free
+core a lower priority would only give its share to the other processes.
+
+What is left of a first run's extra time. With every core held by another process (load 2 on
+2 cores) a first run costs its processor time: a warm run's (about 2 s: imports 1.1 s, numba's
+start and the kernel loaded from the cache 0.7 s, learning and readout 0.25 s) plus the
+learning kernel's compile in the helper (3.7-3.9 s), so it takes about 3 times a warm run's
+processor time (``somik bench --only startup`` prints the phases). Nothing else is compiled or
+set up twice, so within 2 times needs that compile to take at most a warm run's processor time.
 
 The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
 that succeeds waits for it (so that the next run finds the learning kernel cached); and the
-helper exits by itself when the command's end of the pipe closes (the command killed). If it
+helper exits by itself when the command's end of a pipe closes (the command killed). If it
 fails, the lock is released and the command compiles the learning kernel itself, as without a
 helper.
 """

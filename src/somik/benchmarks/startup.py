@@ -6,12 +6,18 @@ cold/warm ratio pairs two runs taken moments apart on the same machine; the medi
 repeats are printed.
 
 - ``somik learn`` (the paper's scenario, the default output) from start to exit, and the
-  processor time it took (its compile helper's included: on a fresh install the command starts
-  a child process that compiles the learning kernel while the command imports, and runs its
-  small kernels interpreted, :mod:`somik._compile_ahead`; on a loaded machine the wall time
-  follows the processor time), with the load average after each run;
-- what compiling each kernel of that command's path costs, in a process of its own with an
-  empty cache (processor time; the small ones are not compiled by the command);
+  processor time it took (its compile helper's included: on a fresh install the command forks
+  a process that compiles the learning kernel while the command imports, and runs its small
+  kernels interpreted, :mod:`somik._compile_ahead`; on a loaded machine the wall time follows
+  the processor time), with the load average after each run: once with the machine as it is
+  and once with every core held by a busy process (:func:`every_core_held`: on 2 cores, load
+  2 besides the command, so that the helper finds no free core);
+- where one cold and one warm run spend their time, phase by phase (:func:`phases`: the
+  imports, numba's start, waiting for the learning kernel, learning, readout, writing, and the
+  helper's processor time);
+- what setting up numba's compiler and compiling each kernel of that command's path costs, in
+  a process of its own with an empty cache (processor time; the small ones are not compiled
+  by the command);
 - ``somik serve`` started as its own process: seconds to its page (HTTP 200), to a tab's Learn
   button (a headless tab, :class:`somik.app.probe.Probe`, connects as soon as the page is
   served; a tab's widgets arrive once its session is built), and from a click of Learn the
