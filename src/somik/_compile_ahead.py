@@ -58,6 +58,7 @@ helper.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 import signal
@@ -311,6 +312,7 @@ def _compile(report: int, alive: int) -> int:
     wrong ends it (status 1) without a word: the command then compiles and says so itself."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the command ends the helper
     warnings.simplefilter("ignore")
+    gc.disable()  # a short life: the collector's passes over numba's many objects spared
     threading.Thread(target=_exit_with_the_command, args=(alive,), daemon=True).start()
     for module, name, sig in _compiled_by_the_helper():
         _kernel(module, name).compile(sig)
