@@ -434,3 +434,35 @@ def test_the_metrics_kernel_measures_infinite_points_and_queries_without_reading
                           text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
     assert done.stdout.split() == ["True", "[1,", "0,", "3]"]
+
+
+_NO_FORK = """
+import os, sys
+def fork():
+    raise BlockingIOError(11, "Resource temporarily unavailable")
+os.fork = fork
+from somik.cli import run
+from somik import _kernels
+assert run(["learn", "--quiet", "--iterations", "300", "--out", sys.argv[1]]) == 0
+print(len(_kernels.train_planar.signatures))
+"""
+
+
+@pytest.mark.slow
+def test_a_command_that_cannot_start_the_helper_compiles_itself(tmp_path: Path) -> None:
+    """No process to be had (fork refused) on a fresh install: the command learns anyway,
+    compiling the learning kernel itself, and writes what a run with the helper writes."""
+    outputs = []
+    for script in (_NO_FORK, "from somik.cli import main; import sys; main(sys.argv[2:])"):
+        csv = tmp_path / f"{len(outputs)}.csv"
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"cache-{len(outputs)}"))
+        env.pop("NUMBA_DISABLE_JIT", None)
+        done = subprocess.run(
+            [sys.executable, "-c", script, str(csv), "learn", "--quiet", "--iterations", "300",
+             "--out", str(csv)], capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        outputs.append(csv.read_bytes())
+        if script == _NO_FORK:
+            assert done.stdout.split() == ["1"]
+    assert outputs[0] == outputs[1]

@@ -154,7 +154,12 @@ class CompileAhead:
     def __init__(self) -> None:
         reports, report = os.pipe()  # the helper writes the names of the kernels it cached
         alive, keep_alive = os.pipe()  # the command holds keep_alive until it ends
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:  # no process to be had (a limit reached)
+            for end in (reports, report, alive, keep_alive):
+                os.close(end)
+            raise
         if pid == 0:  # the helper: never returns into the command's code
             code = 1
             try:
@@ -266,7 +271,10 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
     from somik._twin import TwinsFirst  # numba: the helper is a fork made after this import
 
     twins = TwinsFirst(((m, n) for m, n, _ in _twins_first()), TWINS_FIRST_BUDGET_S)
-    helper = CompileAhead() if _needed() and _can_fork() else None
+    helper = None
+    if _needed() and _can_fork():
+        with contextlib.suppress(OSError):  # no helper to be had: the command compiles
+            helper = CompileAhead()
     with twins.running():
         if helper is None:
             yield None
