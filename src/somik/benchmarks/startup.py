@@ -66,7 +66,7 @@ def every_core_held(held: bool) -> Iterator[int]:
     it); yields how many. They are ended and reaped after the block, so that their processor
     time is in no figure taken within it."""
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-            for _ in range(os.cpu_count() or 1 if held else 0)]  # fmt: skip
+            for _ in range((os.cpu_count() or 1) if held else 0)]  # fmt: skip
     try:
         yield len(busy)
     finally:
