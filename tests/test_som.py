@@ -164,8 +164,8 @@ def test_exact_step_puts_the_wrist_on_eq_4(elbow) -> None:
 
 
 @numba.njit
-def _best_matching_unit(wrist, xr, xz, lane_d, lane_j):  # the kernel's helper has no Python
-    return _kernels._best_matching_unit(wrist, xr, xz, lane_d, lane_j)  # entry of its own
+def _best_matching_unit(wrist, xr, xz, bits):  # the kernel's helper has no Python entry
+    return _kernels._best_matching_unit(wrist, xr, xz, bits)  # of its own
 
 
 def test_exact_step_clamps_into_the_annulus_the_elbow_limits_reach() -> None:
@@ -784,21 +784,24 @@ def _first_nearest(wrist: np.ndarray, x: np.ndarray) -> int:
 
 
 @pytest.mark.parametrize("n", [1, 7, 8, 9, 16, 23, 100, 2500])
-def test_lane_scan_finds_the_first_nearest_unit(n) -> None:
-    """The 8-lane best-matching-unit scan equals the plain first-minimum scan: ties (points on
-    a coarse grid, duplicated wrists in different lanes and in the tail) go to the smaller
-    index, and NaN or infinite wrists are never chosen."""
+def test_vector_scan_finds_the_first_nearest_unit(n) -> None:
+    """The best-matching-unit scan (the smallest distance's bits, then the first neuron with
+    them) equals the plain first-minimum scan: ties (points on a coarse grid, duplicated
+    wrists) go to the smaller index, and NaN (of either sign) or infinite wrists are never
+    chosen."""
     rng = np.random.default_rng(n)
-    lane_d, lane_j = np.empty(8), np.empty(8, dtype=np.int64)
+    bits = np.empty(n, dtype=np.int64)
     wrist = rng.integers(0, 3, size=(n, 2)).astype(float)  # many equal distances
     for trial in range(50):
         if trial == 25:
             wrist[rng.integers(0, n, size=max(1, n // 4))] = np.nan
             wrist[rng.integers(0, n, size=max(1, n // 5))] = np.inf
+            wrist[rng.integers(0, n, size=max(1, n // 6)), 0] = -np.nan
         x = rng.integers(0, 3, size=2).astype(float)
         expected = _first_nearest(wrist, x)
-        assert _best_matching_unit(wrist, x[0], x[1], lane_d, lane_j) == expected
-    assert _best_matching_unit(np.full((n, 2), np.nan), 0.0, 0.0, lane_d, lane_j) == 0
+        assert _best_matching_unit(np.ascontiguousarray(wrist.T), x[0], x[1], bits) == expected
+    assert _best_matching_unit(np.full((2, n), np.nan), 0.0, 0.0, bits) == 0
+    assert _best_matching_unit(np.full((2, n), -np.nan), 0.0, 0.0, bits) == 0
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 8, 100, 1001])

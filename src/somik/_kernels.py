@@ -134,8 +134,9 @@ def _refresh(
     cosc: np.ndarray,
     sinc: np.ndarray,
 ) -> None:
-    """Wrist (r, z) of neuron j (eq. (8), a = 1) and the cos/sin of its cumulative angles
-    (``cosc, sinc (m-1, N)``: a row per link, a column per neuron)."""
+    """Wrist ``(r, z) = wrist[:, j]`` of neuron j (eq. (8), a = 1; ``wrist (2, N)``) and the
+    cos/sin of its cumulative angles (``cosc, sinc (m-1, N)``: a row per link, a column per
+    neuron)."""
     c = 0.0
     r = 0.0
     z = L0
@@ -145,8 +146,8 @@ def _refresh(
         sinc[k, j] = math.sin(c)
         r += lengths[k] * sinc[k, j]
         z += lengths[k] * cosc[k, j]
-    wrist[j, 0] = r
-    wrist[j, 1] = z
+    wrist[0, j] = r
+    wrist[1, j] = z
 
 
 @_helper(_nrt=False)
@@ -312,8 +313,8 @@ def _learn_row(
     if exact:
         for j in range(a, b):
             k = j - a
-            wr = wrist[j, 0]
-            wz = wrist[j, 1]
+            wr = wrist[0, j]
+            wz = wrist[1, j]
             dr = wr + h[k] * (xr - wr)
             dz = wz + h[k] * (xz - wz) - L0
             c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
@@ -374,8 +375,8 @@ def _learn_row(
                 sinc[0, j] = s1
                 cosc[1, j] = c2
                 sinc[1, j] = s2
-                wrist[j, 0] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
-                wrist[j, 1] = L0 + L1 * c1 + L2 * c2
+                wrist[0, j] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
+                wrist[1, j] = L0 + L1 * c1 + L2 * c2
                 break
     for j in range(a, b):
         k = j - a
@@ -397,51 +398,37 @@ def _learn_row(
             theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
 
 
-_LANES = 8
-"""Lanes of the best-matching-unit scan: 8 float64 minima fill two AVX2 registers (or four SSE2
-ones), so the compiler vectorises the scan over 8 neurons at a time."""
+_INF_BITS = 0x7FF0000000000000
+"""The bits of ``inf`` as an int64: a non-negative double's bits, read as an int64, order as
+the double does, and every finite one's are below these."""
 
 
 @_helper(_nrt=False)
-def _best_matching_unit(
-    wrist: np.ndarray, xr: float, xz: float, lane_d: np.ndarray, lane_j: np.ndarray
-) -> int:
-    """Eq. (9): the neuron whose wrist is nearest (xr, xz), the first one of equal distances
-    (as a plain scan finds it; 0 if no distance is smaller than inf).
+def _best_matching_unit(wrist: np.ndarray, xr: float, xz: float, bits: np.ndarray) -> int:
+    """Eq. (9): the neuron whose wrist ``(r, z) = wrist[:, j]`` (``wrist (2, N)``) is nearest
+    (xr, xz), the first one of equal distances (as a plain scan finds it; 0 if no distance is
+    smaller than inf).
 
-    The scan keeps one running minimum and its index per lane (neuron ``j`` in lane ``j % 8``;
-    ``lane_d, lane_j (8,)`` are scratch space), a loop the compiler turns into vector compares
-    and selects: about half the time of one minimum per neuron on 10^4 neurons. The lane
-    minima are then merged, the smaller index winning a tie, so the result is the plain scan's.
-    """
-    N = wrist.shape[0]
-    n_lanes = N - N % _LANES
-    for lane in range(_LANES):
-        lane_d[lane] = np.inf
-        lane_j[lane] = 0
-    for j0 in range(0, n_lanes, _LANES):
-        for lane in range(_LANES):
-            j = j0 + lane
-            dr = xr - wrist[j, 0]
-            dz = xz - wrist[j, 1]
-            d2 = dr * dr + dz * dz
-            if d2 < lane_d[lane]:
-                lane_d[lane] = d2
-                lane_j[lane] = j
-    best = np.inf
-    bmu = 0
-    for lane in range(_LANES):
-        if lane_d[lane] < best or (lane_d[lane] == best and lane_j[lane] < bmu):
-            best = lane_d[lane]
-            bmu = lane_j[lane]
-    for j in range(n_lanes, N):
-        dr = xr - wrist[j, 0]
-        dz = xz - wrist[j, 1]
-        d2 = dr * dr + dz * dz
-        if d2 < best:
-            best = d2
-            bmu = j
-    return bmu
+    Two loops without a branch, both of which the compiler turns into vector instructions
+    (four neurons at a time with AVX2; a scan that keeps a running minimum and its index
+    is not vectorised): the first puts each squared distance's bits, read as an int64, into
+    ``bits (N,)`` (scratch) and takes their smallest; the second the first neuron whose bits
+    are that smallest. A non-negative double's bits order as the double does, so this is the
+    plain scan's neuron; the sign bit is cleared, so that a NaN distance (whatever its sign) is
+    above every finite one and, as inf, never chosen."""
+    N = wrist.shape[1]
+    smallest = np.int64(_INF_BITS)
+    for j in range(N):
+        dr = xr - wrist[0, j]
+        dz = xz - wrist[1, j]
+        d = np.float64(dr * dr + dz * dz).view(np.int64) & np.int64(0x7FFFFFFFFFFFFFFF)
+        bits[j] = d
+        smallest = d if d < smallest else smallest
+    first = N
+    for j in range(N):
+        candidate = j if bits[j] == smallest else N
+        first = candidate if candidate < first else first
+    return first if first < N else 0
 
 
 @kernel(nogil=True)
@@ -468,7 +455,8 @@ def train_planar(
     Args:
         theta: (N, m) planar joint angles of every neuron, rad; updated in place.
         wrist: (N, 2) wrist (r, z) of every neuron, m: eq. (8) a = 1 of theta
-            (:func:`wrist_positions`), kept so.
+            (:func:`wrist_positions`), kept so (the run works on a (2, N) copy, whose rows
+            the best-matching unit's scan reads as contiguous arrays).
         grid: (N, 2) lattice coordinates (i, j) of every neuron.
         lengths: (m,) L1..Lm, m.  L0: height of the first planar axis, m.
         lower, upper: (m,) joint limits, rad (may be infinite).
@@ -497,8 +485,11 @@ def train_planar(
     cosc = np.zeros((nw, N))
     sinc = np.zeros((nw, N))
     fresh = np.zeros(N, dtype=np.bool_)
-    lane_d = np.empty(_LANES)
-    lane_j = np.empty(_LANES, dtype=np.int64)
+    match = np.empty((2, N))  # the wrists, a row per coordinate
+    for j in range(N):
+        match[0, j] = wrist[j, 0]
+        match[1, j] = wrist[j, 1]
+    bits = np.empty(N, dtype=np.int64)  # the best-matching unit's scratch
     h = np.empty(cols)  # the fractions of one row of the region
     row = np.empty((8, cols))  # the exact step's arithmetic of one row (_learn_row)
     done = np.zeros(cols, dtype=np.bool_)  # which of them the exact step moved
@@ -509,7 +500,7 @@ def train_planar(
     for t in range(target_wrist.shape[0]):
         xr = target_wrist[t, 0]
         xz = target_wrist[t, 1]
-        bmu = _best_matching_unit(wrist, xr, xz, lane_d, lane_j)
+        bmu = _best_matching_unit(match, xr, xz, bits)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
         for i in range(i0, i1):  # the region row by row, each neuron once
             a = i * cols + j0
@@ -521,8 +512,11 @@ def train_planar(
                 if h[j - a] > 0.0 and not fresh[j]:
                     _cumulative_trig(theta, j, cosc, sinc)
                     fresh[j] = True
-            _learn_row(theta, wrist, cosc, sinc, a, b, h, row, done, J, lengths, L0, lower, upper,
+            _learn_row(theta, match, cosc, sinc, a, b, h, row, done, J, lengths, L0, lower, upper,
                        xr, xz, target_phi[t], c_min, c_max, lam2, orient, exact)  # fmt: skip
+    for j in range(N):
+        wrist[j, 0] = match[0, j]
+        wrist[j, 1] = match[1, j]
     return bmu
 
 
@@ -550,11 +544,15 @@ def exact_update_floor(
     for j in range(N):
         _cumulative_trig(theta, j, cosc, sinc)
     h = np.full(N, alpha)
+    match = np.empty((2, N))
+    for j in range(N):
+        match[0, j] = wrist[j, 0]
+        match[1, j] = wrist[j, 1]
     row = np.empty((8, N))
     done = np.zeros(N, dtype=np.bool_)
     J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
-        _learn_row(theta, wrist, cosc, sinc, 0, N, h, row, done, J, lengths, L0, lower, upper,
+        _learn_row(theta, match, cosc, sinc, 0, N, h, row, done, J, lengths, L0, lower, upper,
                    target_wrist[t, 0], target_wrist[t, 1], target_phi[t], c_min, c_max, 0.0,
                    True, True)  # fmt: skip
 
@@ -578,8 +576,8 @@ def _dls_wrist_step(
     """Eq. (4) by one damped least-squares step of neuron j's wrist Jacobian, clipped to the
     limits (``J (2, m-1)`` is scratch space)."""
     nw = theta.shape[1] - 1
-    er = h * (xr - wrist[j, 0])
-    ez = h * (xz - wrist[j, 1])
+    er = h * (xr - wrist[0, j])
+    ez = h * (xz - wrist[1, j])
     for k in range(nw):
         J[0, k] = lengths[k] * cosc[k, j]
         J[1, k] = -lengths[k] * sinc[k, j]
