@@ -52,13 +52,31 @@ def _helper(**options: bool | str) -> Callable[[Callable[..., Any]], Any]:
     return kernel(no_cpython_wrapper=True, no_cfunc_wrapper=True, **options)
 
 
-@_helper()
+def _learning(**options: bool) -> Callable[[Callable[..., Any]], Any]:
+    """:func:`_helper` for the learning run's helpers: with numpy's error model (a division by
+    zero gives inf or NaN, as in numpy, instead of raising), which spares each division the
+    test and the raising code numba otherwise compiles around it. The learning run divides
+    only by numbers that are not zero (lengths, 2 pi, a radius or distance that is tested
+    first, the determinant of a damped system), so the results are the same."""
+    return _helper(error_model="numpy", **options)
+
+
+@_learning()
+def _clip(x: float, lower: float, upper: float) -> float:
+    """``min(max(x, lower), upper)``, written as the two selects numba's (and Python's) ``max``
+    and ``min`` are: numba compiles its ``min`` and ``max`` anew for every set of compile
+    options that calls them, this once."""
+    low = lower if lower > x else x
+    return upper if upper < low else low
+
+
+@_learning()
 def _wrap(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
 
 
-@_helper()
+@_learning()
 def _turn_into(angle: float, lower: float, upper: float) -> float:
     """``angle`` moved by one turn if that brings it inside [lower, upper], else unchanged."""
     if angle > upper and angle - TWO_PI >= lower:
@@ -68,22 +86,22 @@ def _turn_into(angle: float, lower: float, upper: float) -> float:
     return angle
 
 
-@_helper()
+@_learning()
 def _wrist_goal(q: float, error: float, lower: float, upper: float) -> float:
     """The wrist angle that makes the principal-axis error 0: ``q + error`` taken modulo 2 pi
     to the representative inside [lower, upper] (the nearest turn), clipped if none is."""
     goal = _turn_into(q + _wrap(error), lower, upper)
-    return min(max(goal, lower), upper)
+    return _clip(goal, lower, upper)
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _lattice_weight(
     grid: np.ndarray, j: int, b: int, radius: float, alpha: float, euclidean: bool, gaussian: bool
 ) -> float:
     """Update fraction h_j of neuron j when b is the BMU (0 = does not move)."""
     di = abs(grid[j, 0] - grid[b, 0])
     dj = abs(grid[j, 1] - grid[b, 1])
-    d = math.sqrt(di * di + dj * dj) if euclidean else max(di, dj)
+    d = math.sqrt(di * di + dj * dj) if euclidean else (dj if dj > di else di)  # max
     if d == 0.0:
         return alpha  # the BMU itself, whatever the radius
     if gaussian:
@@ -94,7 +112,7 @@ def _lattice_weight(
     return alpha if d <= radius else 0.0
 
 
-@_helper()
+@_learning()
 def _window(
     bmu: int, radius: float, gaussian: bool, rows: int, cols: int
 ) -> tuple[int, int, int, int]:
@@ -103,10 +121,10 @@ def _window(
     reach = math.floor(3.0 * radius if gaussian else radius)
     bi = bmu // cols
     bj = bmu % cols
-    return (
-        max(0, bi - reach), min(rows, bi + reach + 1), max(0, bj - reach),
-        min(cols, bj + reach + 1),
-    )
+    i0, i1, j0, j1 = bi - reach, bi + reach + 1, bj - reach, bj + reach + 1
+    # max(0, .) and min(rows, .) as selects (see _clip)
+    return i0 if i0 > 0 else 0, rows if rows < i1 else i1, j0 if j0 > 0 else 0, (
+        cols if cols < j1 else j1)
 
 
 @_helper()
@@ -124,7 +142,7 @@ def _wrist_of(theta: np.ndarray, j: int, lengths: np.ndarray, L0: float, out: np
     out[j, 1] = z
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _refresh(
     theta: np.ndarray,
     j: int,
@@ -150,7 +168,7 @@ def _refresh(
     wrist[1, j] = z
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _cumulative_trig(theta: np.ndarray, j: int, cosc: np.ndarray, sinc: np.ndarray) -> None:
     """The cos/sin of neuron j's cumulative angles, as :func:`_refresh` computes them."""
     c = 0.0
@@ -186,14 +204,14 @@ def tip_positions(theta: np.ndarray, lengths: np.ndarray, L0: float) -> np.ndarr
     return out
 
 
-@_helper()
+@_learning()
 def _representative(q: float, current: float, lower: float, upper: float) -> float:
     """The angle ``q`` modulo 2 pi nearest ``current``, moved by one turn if that brings it
     inside [lower, upper] (the caller checks the limits)."""
     return _turn_into(current + _wrap(q - current), lower, upper)
 
 
-@_helper()
+@_learning()
 def _contains_turn(lower: float, upper: float, angle: float) -> bool:
     """Whether [lower, upper] holds ``angle`` modulo 2 pi."""
     if upper - lower >= TWO_PI:
@@ -202,15 +220,17 @@ def _contains_turn(lower: float, upper: float, angle: float) -> bool:
     return angle + k * TWO_PI <= upper
 
 
-@kernel()
+@kernel(error_model="numpy")
 def elbow_cosine_range(lower: float, upper: float) -> tuple[float, float]:
     """Smallest and largest cos(elbow) over elbow angles in [lower, upper] (rad): the range of
     ``c2`` in the two-link law ``|W - shoulder|^2 = L1^2 + L2^2 + 2 L1 L2 c2``, so the wrist
     annulus the elbow's limits reach (folded as far as the limits allow .. stretched)."""
     c_lower = math.cos(lower) if math.isfinite(lower) else -1.0
     c_upper = math.cos(upper) if math.isfinite(upper) else -1.0
-    c_min = -1.0 if _contains_turn(lower, upper, math.pi) else min(c_lower, c_upper)
-    c_max = 1.0 if _contains_turn(lower, upper, 0.0) else max(c_lower, c_upper)
+    smaller = c_upper if c_upper < c_lower else c_lower  # min and max as selects (_clip)
+    larger = c_upper if c_upper > c_lower else c_lower
+    c_min = -1.0 if _contains_turn(lower, upper, math.pi) else smaller
+    c_max = 1.0 if _contains_turn(lower, upper, 0.0) else larger
     return c_min, c_max
 
 
@@ -224,7 +244,7 @@ _PI_LOW = 6.123233995736765886130e-17
 (``pi/2 = fl(pi/2) + _PI_LOW``), for :func:`_atan2`."""
 
 
-@_helper(error_model="numpy")
+@_learning()
 def _atan2(y: float, x: float) -> float:
     """``atan2(y, x)`` (rad, in [-pi, pi]) without a branch: the C library's to within a few
     units in the last place, written with selects only, so that a loop calling it over
@@ -235,8 +255,8 @@ def _atan2(y: float, x: float) -> float:
     for x = -0: the caller treats a zero vector itself)."""
     ax = abs(x)
     ay = abs(y)
-    hi = max(ax, ay)
-    lo = min(ax, ay)
+    hi = ay if ay > ax else ax  # max and min as selects (see _clip)
+    lo = ay if ay < ax else ax
     t = lo / (hi if hi > 0.0 else 1.0)
     shifted = (t - 1.0) / (t + 1.0)
     big = t > 0.66
@@ -256,7 +276,7 @@ def _atan2(y: float, x: float) -> float:
     return -r if y < 0.0 else r
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _learn_row(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -317,7 +337,7 @@ def _learn_row(
             wz = wrist[1, j]
             dr = wr + h[k] * (xr - wr)
             dz = wz + h[k] * (xz - wz) - L0
-            c = min(max((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min), c_max)
+            c = _clip((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min, c_max)
             se = math.sqrt(1.0 - c * c)
             down = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j] < 0.0  # sin(elbow) < 0
             sign = -1.0 if down else 1.0
@@ -358,8 +378,8 @@ def _learn_row(
                 if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
                         and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
                     continue
-                q1 = min(max(t1, lower[0]), upper[0])
-                q2 = min(max(t2, lower[1]), upper[1])
+                q1 = _clip(t1, lower[0], upper[0])
+                q2 = _clip(t2, lower[1], upper[1])
                 theta[j, 0] = q1
                 theta[j, 1] = q2
                 done[k] = True
@@ -395,7 +415,7 @@ def _learn_row(
             goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
             # (clipped: with h = 1 the sum can round a goal on a limit past it)
             moved = theta[j, nw] + h[j - a] * (goal - theta[j, nw])
-            theta[j, nw] = min(max(moved, lower[nw]), upper[nw])
+            theta[j, nw] = _clip(moved, lower[nw], upper[nw])
 
 
 _INF_BITS = 0x7FF0000000000000
@@ -403,7 +423,7 @@ _INF_BITS = 0x7FF0000000000000
 the double does, and every finite one's are below these."""
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _best_matching_unit(wrist: np.ndarray, xr: float, xz: float, bits: np.ndarray) -> int:
     """Eq. (9): the neuron whose wrist ``(r, z) = wrist[:, j]`` (``wrist (2, N)``) is nearest
     (xr, xz), the first one of equal distances (as a plain scan finds it; 0 if no distance is
@@ -431,7 +451,7 @@ def _best_matching_unit(wrist: np.ndarray, xr: float, xz: float, bits: np.ndarra
     return first if first < N else 0
 
 
-@kernel(nogil=True)
+@kernel(nogil=True, error_model="numpy")
 def train_planar(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -557,7 +577,7 @@ def exact_update_floor(
                    True, True)  # fmt: skip
 
 
-@_helper(_nrt=False)
+@_learning(_nrt=False)
 def _dls_wrist_step(
     theta: np.ndarray,
     wrist: np.ndarray,
@@ -596,7 +616,7 @@ def _dls_wrist_step(
     y1 = (a00 * ez - a01 * er) / det
     for k in range(nw):
         q = theta[j, k] + J[0, k] * y0 + J[1, k] * y1
-        theta[j, k] = min(max(q, lower[k]), upper[k])
+        theta[j, k] = _clip(q, lower[k], upper[k])
 
 
 @_helper(_nrt=False)
