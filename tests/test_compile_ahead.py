@@ -99,7 +99,7 @@ print(json.dumps({
     "same": [[str(s) for s in _kernel(m, n).signatures] == [str(sig)]
              for m, n, sig in learn_path()],
     "other": other,
-    "learning_kernel_loaded": not _kernels._learn_row.signatures,  # its helper compiled elsewhere
+    "learning_kernel_loaded": not _kernels._learn_region.signatures,  # its helper: elsewhere
 }))
 """
 

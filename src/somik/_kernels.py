@@ -277,13 +277,13 @@ def _atan2(y: float, x: float) -> float:
 
 
 @_learning(_nrt=False)
-def _learn_row(
+def _learn_region(
     theta: np.ndarray,
     wrist: np.ndarray,
     cosc: np.ndarray,
     sinc: np.ndarray,
-    a: int,
-    b: int,
+    moving: np.ndarray,
+    n: int,
     h: np.ndarray,
     row: np.ndarray,
     done: np.ndarray,
@@ -301,17 +301,17 @@ def _learn_row(
     orient: bool,
     exact: bool,
 ) -> None:
-    """One row of the region learns: neurons ``a .. b-1`` with fractions ``h[j - a]`` (those
-    with ``h > 0`` move) take eq. (4) toward the wrist target (xr, xz), exactly where
-    ``exact`` (two wrist-positioning joints), else and where both exact branches leave the
-    joint limits by one damped least-squares step of the wrist Jacobian, clipped to the limits
-    (``J (2, m-1)`` scratch; ``done (>= b - a)`` scratch: which the exact step moved), and with
-    ``orient`` eq. (10) toward ``phi_target``. One function
-    for the whole row, not a call per neuron or per step: a call with a dozen array arguments
-    costs as much as an update's arithmetic.
+    """The region learns: its neurons ``j = moving[k]``, ``k < n``, each with its fraction
+    ``h[k] > 0``, take eq. (4) toward the wrist target (xr, xz) (``wrist (2, N)``), exactly
+    where ``exact`` (two wrist-positioning joints), else and where both exact branches leave
+    the joint limits by one damped least-squares step of the wrist Jacobian, clipped to the
+    limits (``J (2, m-1)`` scratch; ``done (>= n)`` scratch: which the exact step moved), and
+    with ``orient`` eq. (10) toward ``phi_target``. One call for the whole region, not one per
+    row or per neuron: a call with a dozen array arguments costs as much as an update's
+    arithmetic, and the vectorised loops below run over all the region's neurons at once.
 
-    The exact step is done in two passes over the row. The first has no branch and no library
-    call (the compiler vectorises it; ``row (8, >= b - a)`` scratch): neuron j's wrist goes to
+    The exact step is done in two passes over the region. The first has no branch and no
+    library call (the compiler vectorises it; ``row (8, >= n)`` scratch): neuron j's wrist goes to
     ``W' = W + h (X - W)``, ``(dr, dz)`` from the shoulder; the elbow's cosine ``c`` from the
     two-link law, clipped to ``[c_min, c_max]`` (the annulus the elbow's limits reach,
     :func:`elbow_cosine_range`), its sine ``se`` and angle (``acos(c)`` as :func:`_atan2`)
@@ -328,11 +328,11 @@ def _learn_row(
     wrist is on the shoulder (rho = 0), :func:`_refresh` computes them from the angles."""
     L1 = lengths[0]
     L2 = lengths[1]
-    for k in range(b - a):
+    for k in range(n):
         done[k] = False
     if exact:
-        for j in range(a, b):
-            k = j - a
+        for k in range(n):
+            j = moving[k]
             wr = wrist[0, j]
             wz = wrist[1, j]
             dr = wr + h[k] * (xr - wr)
@@ -351,13 +351,11 @@ def _learn_row(
             row[5, k] = dz * side_r + dr * side_z
             row[6, k] = dr * side_r - dz * side_z
         # the angles in a loop of their own: one that reads and writes only ``row`` is vectorised
-        for k in range(b - a):
+        for k in range(n):
             row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
             row[7, k] = _atan2(row[6, k], row[5, k])
-        for j in range(a, b):
-            k = j - a
-            if not h[k] > 0.0:
-                continue
+        for k in range(n):
+            j = moving[k]
             c = row[2, k]
             se = row[3, k]
             elbow = row[4, k]
@@ -398,23 +396,22 @@ def _learn_row(
                 wrist[0, j] = 0.0 + L1 * s1 + L2 * s2  # summed as _refresh sums them
                 wrist[1, j] = L0 + L1 * c1 + L2 * c2
                 break
-    for j in range(a, b):
-        k = j - a
-        if h[k] > 0.0 and not done[k]:
+    for k in range(n):
+        j = moving[k]
+        if not done[k]:
             _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h[k], lengths, lower, upper, xr,
                             xz, lam2)  # fmt: skip
             _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
     if orient:
         nw = theta.shape[1] - 1
-        for j in range(a, b):
-            if not h[j - a] > 0.0:
-                continue
+        for k in range(n):
+            j = moving[k]
             phi = 0.0
-            for k in range(nw + 1):
-                phi += theta[j, k]
+            for link in range(nw + 1):
+                phi += theta[j, link]
             goal = _wrist_goal(theta[j, nw], phi_target - phi, lower[nw], upper[nw])
             # (clipped: with h = 1 the sum can round a goal on a limit past it)
-            moved = theta[j, nw] + h[j - a] * (goal - theta[j, nw])
+            moved = theta[j, nw] + h[k] * (goal - theta[j, nw])
             theta[j, nw] = _clip(moved, lower[nw], upper[nw])
 
 
@@ -510,9 +507,10 @@ def train_planar(
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
     bits = np.empty(N, dtype=np.int64)  # the best-matching unit's scratch
-    h = np.empty(cols)  # the fractions of one row of the region
-    row = np.empty((8, cols))  # the exact step's arithmetic of one row (_learn_row)
-    done = np.zeros(cols, dtype=np.bool_)  # which of them the exact step moved
+    moving = np.empty(N, dtype=np.int64)  # the region's neurons that move
+    h = np.empty(N)  # and their fractions
+    row = np.empty((8, N))  # the exact step's arithmetic of the region (_learn_region)
+    done = np.zeros(N, dtype=np.bool_)  # which of them the exact step moved
     # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
     # floor(radius) <= radius of the BMU and moves by alpha
     square = not euclidean and not gaussian
@@ -522,18 +520,20 @@ def train_planar(
         xz = target_wrist[t, 1]
         bmu = _best_matching_unit(match, xr, xz, bits)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
-        for i in range(i0, i1):  # the region row by row, each neuron once
-            a = i * cols + j0
-            b = i * cols + j1
-            for j in range(a, b):
-                h[j - a] = alpha[t] if square else _lattice_weight(grid, j, bmu, radius[t],
-                                                                   alpha[t], euclidean,
-                                                                   gaussian)  # fmt: skip
-                if h[j - a] > 0.0 and not fresh[j]:
-                    _cumulative_trig(theta, j, cosc, sinc)
-                    fresh[j] = True
-            _learn_row(theta, match, cosc, sinc, a, b, h, row, done, J, lengths, L0, lower, upper,
-                       xr, xz, target_phi[t], c_min, c_max, lam2, orient, exact)  # fmt: skip
+        n = 0
+        for i in range(i0, i1):  # the region's neurons that move, each once
+            for j in range(i * cols + j0, i * cols + j1):
+                hj = alpha[t] if square else _lattice_weight(grid, j, bmu, radius[t], alpha[t],
+                                                             euclidean, gaussian)  # fmt: skip
+                if hj > 0.0:
+                    if not fresh[j]:
+                        _cumulative_trig(theta, j, cosc, sinc)
+                        fresh[j] = True
+                    moving[n] = j
+                    h[n] = hj
+                    n += 1
+        _learn_region(theta, match, cosc, sinc, moving, n, h, row, done, J, lengths, L0, lower,
+                      upper, xr, xz, target_phi[t], c_min, c_max, lam2, orient, exact)  # fmt: skip
     for j in range(N):
         wrist[j, 0] = match[0, j]
         wrist[j, 1] = match[1, j]
@@ -555,7 +555,7 @@ def exact_update_floor(
     """The arithmetic of :func:`train_planar`'s exact updates alone, for a benchmark's floor:
     for each of the ``T`` targets every neuron of ``theta (N, 3)`` (its wrist ``wrist (N, 2)``,
     eq. (8) of it) takes the exact step of eq. (4) and eq. (10) by ``alpha``, the ``N`` neurons
-    as one row of the region (:func:`_learn_row`), with no best-matching unit, no lattice
+    as one region (:func:`_learn_region`), with no best-matching unit, no lattice
     window and no first-move trigonometry: what an update costs when nothing else is done."""
     N = theta.shape[0]
     c_min, c_max = elbow_cosine_range(lower[1], upper[1])
@@ -564,6 +564,7 @@ def exact_update_floor(
     for j in range(N):
         _cumulative_trig(theta, j, cosc, sinc)
     h = np.full(N, alpha)
+    moving = np.arange(N)
     match = np.empty((2, N))
     for j in range(N):
         match[0, j] = wrist[j, 0]
@@ -572,9 +573,9 @@ def exact_update_floor(
     done = np.zeros(N, dtype=np.bool_)
     J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
-        _learn_row(theta, match, cosc, sinc, 0, N, h, row, done, J, lengths, L0, lower, upper,
-                   target_wrist[t, 0], target_wrist[t, 1], target_phi[t], c_min, c_max, 0.0,
-                   True, True)  # fmt: skip
+        _learn_region(theta, match, cosc, sinc, moving, N, h, row, done, J, lengths, L0, lower,
+                      upper, target_wrist[t, 0], target_wrist[t, 1], target_phi[t], c_min, c_max,
+                      0.0, True, True)  # fmt: skip
 
 
 @_learning(_nrt=False)
