@@ -305,7 +305,7 @@ def _learn_region(
     ``h[k] > 0``, take eq. (4) toward the wrist target (xr, xz) (``wrist (2, N)``), exactly
     where ``exact`` (two wrist-positioning joints), else and where both exact branches leave
     the joint limits by one damped least-squares step of the wrist Jacobian, clipped to the
-    limits (``J (2, m-1)`` scratch; ``done (>= n)`` scratch: which the exact step moved), and
+    limits (``J (2, m-1)`` scratch; ``done (>= n)`` scratch: 1.0 where the exact step moved), and
     with ``orient`` eq. (10) toward ``phi_target``. One call for the whole region, not one per
     row or per neuron: a call with a dozen array arguments costs as much as an update's
     arithmetic, and the vectorised loops below run over all the region's neurons at once.
@@ -329,7 +329,7 @@ def _learn_region(
     L1 = lengths[0]
     L2 = lengths[1]
     for k in range(n):
-        done[k] = False
+        done[k] = 0.0
     if exact:
         for k in range(n):
             j = moving[k]
@@ -380,7 +380,7 @@ def _learn_region(
                 q2 = _clip(t2, lower[1], upper[1])
                 theta[j, 0] = q1
                 theta[j, 1] = q2
-                done[k] = True
+                done[k] = 1.0
                 rho = math.sqrt(x * x + y * y)
                 if q1 != t1 or q2 != t2 or not rho > 0.0:
                     _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
@@ -398,7 +398,7 @@ def _learn_region(
                 break
     for k in range(n):
         j = moving[k]
-        if not done[k]:
+        if done[k] == 0.0:
             _dls_wrist_step(theta, wrist, cosc, sinc, J, j, h[k], lengths, lower, upper, xr,
                             xz, lam2)  # fmt: skip
             _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
@@ -493,24 +493,28 @@ def train_planar(
     nw = m - 1
     rows = int(grid[N - 1, 0]) + 1
     cols = int(grid[N - 1, 1]) + 1
-    J = np.empty((2, nw))
+    J = np.zeros((2, nw))
     lam2 = damping * damping
+    # every array of the run in two allocations, as rows of N (numba compiles each dtype and
+    # number of dimensions of np.zeros and np.empty it is asked for on its own)
+    floats = np.zeros((2 * nw + 13, N))
+    ints = np.empty((2, N), dtype=np.int64)
     # cos and sin of each neuron's cumulative link angles (its Jacobian), worked out when the
-    # neuron first moves in this call and kept with the wrist from then on (the caller's wrist
-    # is eq. (8) of theta already: a call of a few iterations on a big lattice, as the engine's
-    # slices are, touches a few neurons, not all N)
-    cosc = np.zeros((nw, N))
-    sinc = np.zeros((nw, N))
-    fresh = np.zeros(N, dtype=np.bool_)
-    match = np.empty((2, N))  # the wrists, a row per coordinate
+    # neuron first moves in this call (``fresh`` 1.0) and kept with the wrist from then on (the
+    # caller's wrist is eq. (8) of theta already: a call of a few iterations on a big lattice,
+    # as the engine's slices are, touches a few neurons, not all N)
+    cosc = floats[:nw]
+    sinc = floats[nw : 2 * nw]
+    fresh = floats[2 * nw + 12]
+    match = floats[2 * nw : 2 * nw + 2]  # the wrists, a row per coordinate
     for j in range(N):
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
-    bits = np.empty(N, dtype=np.int64)  # the best-matching unit's scratch
-    moving = np.empty(N, dtype=np.int64)  # the region's neurons that move
-    h = np.empty(N)  # and their fractions
-    row = np.empty((8, N))  # the exact step's arithmetic of the region (_learn_region)
-    done = np.zeros(N, dtype=np.bool_)  # which of them the exact step moved
+    bits = ints[0]  # the best-matching unit's scratch
+    moving = ints[1]  # the region's neurons that move
+    h = floats[2 * nw + 10]  # and their fractions
+    row = floats[2 * nw + 2 : 2 * nw + 10]  # the exact step's arithmetic (_learn_region)
+    done = floats[2 * nw + 11]  # which of them the exact step moved (1.0)
     # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
     # floor(radius) <= radius of the BMU and moves by alpha
     square = not euclidean and not gaussian
@@ -526,9 +530,9 @@ def train_planar(
                 hj = alpha[t] if square else _lattice_weight(grid, j, bmu, radius[t], alpha[t],
                                                              euclidean, gaussian)  # fmt: skip
                 if hj > 0.0:
-                    if not fresh[j]:
+                    if fresh[j] == 0.0:
                         _cumulative_trig(theta, j, cosc, sinc)
-                        fresh[j] = True
+                        fresh[j] = 1.0
                     moving[n] = j
                     h[n] = hj
                     n += 1
@@ -570,7 +574,7 @@ def exact_update_floor(
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
     row = np.empty((8, N))
-    done = np.zeros(N, dtype=np.bool_)
+    done = np.zeros(N)
     J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
         _learn_region(theta, match, cosc, sinc, moving, N, h, row, done, J, lengths, L0, lower,
