@@ -331,15 +331,23 @@ def _learn_region(
     for k in range(n):
         done[k] = 0.0
     if exact:
+        # what the neurons' own arrays give the vectorised loops, gathered into ``row``: a loop
+        # that reads a neuron's arrays through ``moving`` is not vectorised
         for k in range(n):
             j = moving[k]
-            wr = wrist[0, j]
-            wz = wrist[1, j]
+            row[0, k] = wrist[0, j]
+            row[1, k] = wrist[1, j]
+            row[4, k] = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j]  # sin(elbow)
+            row[8, k] = theta[j, 0]
+            row[9, k] = theta[j, 1]
+        for k in range(n):
+            wr = row[0, k]
+            wz = row[1, k]
             dr = wr + h[k] * (xr - wr)
             dz = wz + h[k] * (xz - wz) - L0
             c = _clip((dr * dr + dz * dz - L1 * L1 - L2 * L2) / (2.0 * L1 * L2), c_min, c_max)
             se = math.sqrt(1.0 - c * c)
-            down = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j] < 0.0  # sin(elbow) < 0
+            down = row[4, k] < 0.0
             sign = -1.0 if down else 1.0
             side_r = L1 + L2 * c
             side_z = L2 * sign * se
@@ -354,6 +362,14 @@ def _learn_region(
         for k in range(n):
             row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
             row[7, k] = _atan2(row[6, k], row[5, k])
+        # the own branch's angles, turned, and its shoulder direction, vectorised likewise
+        for k in range(n):
+            row[8, k] = _representative(row[7, k], row[8, k], lower[0], upper[0])
+            row[9, k] = _representative(row[4, k], row[9, k], lower[1], upper[1])
+            rho = math.sqrt(row[5, k] * row[5, k] + row[6, k] * row[6, k])
+            row[10, k] = rho
+            row[11, k] = row[5, k] / rho
+            row[12, k] = row[6, k] / rho
         for k in range(n):
             j = moving[k]
             c = row[2, k]
@@ -362,6 +378,11 @@ def _learn_region(
             x = row[5, k]
             y = row[6, k]
             shoulder = row[7, k]
+            t1 = row[8, k]
+            t2 = row[9, k]
+            rho = row[10, k]
+            c1 = row[11, k]
+            s1 = row[12, k]
             for branch in range(2):
                 if branch == 1:  # the other branch: the elbow and its sine negated
                     se = -se
@@ -371,8 +392,11 @@ def _learn_region(
                     y = row[0, k] * side_r - row[1, k] * side_z
                     x = row[1, k] * side_r + row[0, k] * side_z
                     shoulder = _atan2(y, x)
-                t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
-                t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
+                    t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
+                    t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
+                    rho = math.sqrt(x * x + y * y)
+                    c1 = x / rho
+                    s1 = y / rho
                 if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
                         and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
                     continue
@@ -381,12 +405,9 @@ def _learn_region(
                 theta[j, 0] = q1
                 theta[j, 1] = q2
                 done[k] = 1.0
-                rho = math.sqrt(x * x + y * y)
                 if q1 != t1 or q2 != t2 or not rho > 0.0:
                     _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
                     break
-                c1 = x / rho
-                s1 = y / rho
                 c2 = c1 * c - s1 * se
                 s2 = s1 * c + c1 * se
                 cosc[0, j] = c1
@@ -497,7 +518,7 @@ def train_planar(
     lam2 = damping * damping
     # every array of the run in two allocations, as rows of N (numba compiles each dtype and
     # number of dimensions of np.zeros and np.empty it is asked for on its own)
-    floats = np.zeros((2 * nw + 13, N))
+    floats = np.zeros((2 * nw + 18, N))
     ints = np.empty((2, N), dtype=np.int64)
     # cos and sin of each neuron's cumulative link angles (its Jacobian), worked out when the
     # neuron first moves in this call (``fresh`` 1.0) and kept with the wrist from then on (the
@@ -505,16 +526,16 @@ def train_planar(
     # as the engine's slices are, touches a few neurons, not all N)
     cosc = floats[:nw]
     sinc = floats[nw : 2 * nw]
-    fresh = floats[2 * nw + 12]
+    fresh = floats[2 * nw + 17]
     match = floats[2 * nw : 2 * nw + 2]  # the wrists, a row per coordinate
     for j in range(N):
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
     bits = ints[0]  # the best-matching unit's scratch
     moving = ints[1]  # the region's neurons that move
-    h = floats[2 * nw + 10]  # and their fractions
-    row = floats[2 * nw + 2 : 2 * nw + 10]  # the exact step's arithmetic (_learn_region)
-    done = floats[2 * nw + 11]  # which of them the exact step moved (1.0)
+    h = floats[2 * nw + 15]  # and their fractions
+    row = floats[2 * nw + 2 : 2 * nw + 15]  # the exact step's arithmetic (_learn_region)
+    done = floats[2 * nw + 16]  # which of them the exact step moved (1.0)
     # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
     # floor(radius) <= radius of the BMU and moves by alpha
     square = not euclidean and not gaussian
@@ -573,7 +594,7 @@ def exact_update_floor(
     for j in range(N):
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
-    row = np.empty((8, N))
+    row = np.empty((13, N))
     done = np.zeros(N)
     J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
