@@ -10,19 +10,24 @@ learning steps written in plain vectorised numpy; the tests check that each pair
 
 Speed: the learning run's helpers that only read and write arrays they are handed are compiled
 with numba's ``_nrt=False`` (no reference counting of array arguments: a call to them from the
-learning loop cost more atomic reference-count updates than arithmetic), and the best-matching
-unit is found by a scan over 8 lanes (:func:`_best_matching_unit`). Both leave every result
-bit-identical to the plain loops (``somik bench --only learning`` measures them). The region
-is learnt row by row, one call of :func:`_learn_row` a row (a call with a dozen array arguments
-per neuron cost as much as the update's arithmetic); the exact step of the paper's arm does its
-trigonometry there in a loop without a branch or a library call (``atan2`` and ``acos`` as the
-branch-free :func:`_atan2`: vector instructions, four neurons at a time with AVX2), then the
-scalar rest per neuron, whose wrist and cached cos/sin follow from the IK's own numbers by angle
-addition (no sin or cos). These change results by rounding only (a few
-units in the last place of an angle), which a long run amplifies as any rounding change does:
-the same seed learns a lattice of the same quality, not the same lattice to the bit
-(``tests/test_som_quality.py``). No fast-math: a kernel's Python twin (:mod:`somik._twin`)
-gives its results to the bit.
+learning loop cost more atomic reference-count updates than arithmetic). The run keeps the
+wrists as a (2, N) array, a row per coordinate, and finds the best-matching unit by two loops
+without a branch that the compiler turns into vector instructions (:func:`_best_matching_unit`:
+the smallest squared distance's bits, then the first neuron with them), the plain scan's unit
+to the bit. The region's moving neurons learn in one call of :func:`_learn_region` (a call with
+a dozen array arguments cost as much as the update's arithmetic): their wrists and cached
+sin(elbow) are gathered into scratch rows, so that the exact step of the paper's arm does its
+arithmetic and trigonometry in loops without a branch or a library call over the whole region
+(``atan2`` and ``acos`` as the branch-free :func:`_atan2`: vector instructions, four neurons at
+a time with AVX2), then the scalar rest per neuron, whose wrist and cached cos/sin follow from
+the IK's own numbers by angle addition (no sin or cos). The branch-free trigonometry changed
+results by rounding only (a few units in the last place of an angle), which a long run
+amplifies as any rounding change does: the same seed learns a lattice of the same quality, not
+the same lattice to the bit (``tests/test_som_quality.py``); the layouts and loops around it
+leave every result bit-identical. No fast-math: a kernel's Python twin (:mod:`somik._twin`)
+gives its results to the bit. Each vectorised loop costs compile time (numba's front end and
+LLVM, some tenths of a second each on a fresh install), so the scalar rest and eq. (10) stay
+scalar: vectorising them saved about 5 % of a 10 x 10 run and cost a fifth more compile time.
 
 Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
 ``(i, j)``; ``grid (N, 2)`` holds ``(i, j)`` as floats. Planar arms have ``m`` planar joints
@@ -311,7 +316,8 @@ def _learn_region(
     arithmetic, and the vectorised loops below run over all the region's neurons at once.
 
     The exact step is done in two passes over the region. The first has no branch and no
-    library call (the compiler vectorises it; ``row (8, >= n)`` scratch): neuron j's wrist goes to
+    library call (the compiler vectorises its loops; ``row (8, >= n)`` scratch, into which each
+    neuron's wrist and cached sin(elbow) are gathered first): neuron j's wrist goes to
     ``W' = W + h (X - W)``, ``(dr, dz)`` from the shoulder; the elbow's cosine ``c`` from the
     two-link law, clipped to ``[c_min, c_max]`` (the annulus the elbow's limits reach,
     :func:`elbow_cosine_range`), its sine ``se`` and angle (``acos(c)`` as :func:`_atan2`)
@@ -338,8 +344,6 @@ def _learn_region(
             row[0, k] = wrist[0, j]
             row[1, k] = wrist[1, j]
             row[4, k] = sinc[1, j] * cosc[0, j] - cosc[1, j] * sinc[0, j]  # sin(elbow)
-            row[8, k] = theta[j, 0]
-            row[9, k] = theta[j, 1]
         for k in range(n):
             wr = row[0, k]
             wz = row[1, k]
@@ -362,14 +366,6 @@ def _learn_region(
         for k in range(n):
             row[4, k] = row[4, k] * _atan2(abs(row[3, k]), row[2, k])  # the signed acos(c)
             row[7, k] = _atan2(row[6, k], row[5, k])
-        # the own branch's angles, turned, and its shoulder direction, vectorised likewise
-        for k in range(n):
-            row[8, k] = _representative(row[7, k], row[8, k], lower[0], upper[0])
-            row[9, k] = _representative(row[4, k], row[9, k], lower[1], upper[1])
-            rho = math.sqrt(row[5, k] * row[5, k] + row[6, k] * row[6, k])
-            row[10, k] = rho
-            row[11, k] = row[5, k] / rho
-            row[12, k] = row[6, k] / rho
         for k in range(n):
             j = moving[k]
             c = row[2, k]
@@ -378,11 +374,6 @@ def _learn_region(
             x = row[5, k]
             y = row[6, k]
             shoulder = row[7, k]
-            t1 = row[8, k]
-            t2 = row[9, k]
-            rho = row[10, k]
-            c1 = row[11, k]
-            s1 = row[12, k]
             for branch in range(2):
                 if branch == 1:  # the other branch: the elbow and its sine negated
                     se = -se
@@ -392,11 +383,8 @@ def _learn_region(
                     y = row[0, k] * side_r - row[1, k] * side_z
                     x = row[1, k] * side_r + row[0, k] * side_z
                     shoulder = _atan2(y, x)
-                    t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
-                    t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
-                    rho = math.sqrt(x * x + y * y)
-                    c1 = x / rho
-                    s1 = y / rho
+                t1 = _representative(shoulder, theta[j, 0], lower[0], upper[0])
+                t2 = _representative(elbow, theta[j, 1], lower[1], upper[1])
                 if not (lower[0] - 1e-12 <= t1 <= upper[0] + 1e-12
                         and lower[1] - 1e-12 <= t2 <= upper[1] + 1e-12):  # fmt: skip
                     continue
@@ -405,9 +393,12 @@ def _learn_region(
                 theta[j, 0] = q1
                 theta[j, 1] = q2
                 done[k] = 1.0
+                rho = math.sqrt(x * x + y * y)
                 if q1 != t1 or q2 != t2 or not rho > 0.0:
                     _refresh(theta, j, lengths, L0, wrist, cosc, sinc)
                     break
+                c1 = x / rho
+                s1 = y / rho
                 c2 = c1 * c - s1 * se
                 s2 = s1 * c + c1 * se
                 cosc[0, j] = c1
@@ -518,7 +509,7 @@ def train_planar(
     lam2 = damping * damping
     # every array of the run in two allocations, as rows of N (numba compiles each dtype and
     # number of dimensions of np.zeros and np.empty it is asked for on its own)
-    floats = np.zeros((2 * nw + 18, N))
+    floats = np.zeros((2 * nw + 13, N))
     ints = np.empty((2, N), dtype=np.int64)
     # cos and sin of each neuron's cumulative link angles (its Jacobian), worked out when the
     # neuron first moves in this call (``fresh`` 1.0) and kept with the wrist from then on (the
@@ -526,16 +517,16 @@ def train_planar(
     # as the engine's slices are, touches a few neurons, not all N)
     cosc = floats[:nw]
     sinc = floats[nw : 2 * nw]
-    fresh = floats[2 * nw + 17]
+    fresh = floats[2 * nw + 12]
     match = floats[2 * nw : 2 * nw + 2]  # the wrists, a row per coordinate
     for j in range(N):
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
     bits = ints[0]  # the best-matching unit's scratch
     moving = ints[1]  # the region's neurons that move
-    h = floats[2 * nw + 15]  # and their fractions
-    row = floats[2 * nw + 2 : 2 * nw + 15]  # the exact step's arithmetic (_learn_region)
-    done = floats[2 * nw + 16]  # which of them the exact step moved (1.0)
+    h = floats[2 * nw + 10]  # and their fractions
+    row = floats[2 * nw + 2 : 2 * nw + 10]  # the exact step's arithmetic (_learn_region)
+    done = floats[2 * nw + 11]  # which of them the exact step moved (1.0)
     # the paper's region (Chebyshev, hard) is the window itself: every neuron in it is within
     # floor(radius) <= radius of the BMU and moves by alpha
     square = not euclidean and not gaussian
@@ -594,7 +585,7 @@ def exact_update_floor(
     for j in range(N):
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
-    row = np.empty((13, N))
+    row = np.empty((8, N))
     done = np.zeros(N)
     J = np.empty((2, 2))
     for t in range(target_wrist.shape[0]):
