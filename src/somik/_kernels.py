@@ -536,7 +536,7 @@ def train_planar(
         xz = target_wrist[t, 1]
         bmu = _best_matching_unit(match, xr, xz, bits)
         i0, i1, j0, j1 = _window(bmu, radius[t], gaussian, rows, cols)
-        n = 0
+        n = np.int64(0)  # (not the literal 0: numba would compile _learn_region for it too)
         for i in range(i0, i1):  # the region's neurons that move, each once
             for j in range(i * cols + j0, i * cols + j1):
                 hj = alpha[t] if square else _lattice_weight(grid, j, bmu, radius[t], alpha[t],
