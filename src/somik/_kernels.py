@@ -25,9 +25,10 @@ results by rounding only (a few units in the last place of an angle), which a lo
 amplifies as any rounding change does: the same seed learns a lattice of the same quality, not
 the same lattice to the bit (``tests/test_som_quality.py``); the layouts and loops around it
 leave every result bit-identical. No fast-math: a kernel's Python twin (:mod:`somik._twin`)
-gives its results to the bit. Each vectorised loop costs compile time (numba's front end and
-LLVM, some tenths of a second each on a fresh install), so the scalar rest and eq. (10) stay
-scalar: vectorising them saved about 5 % of a 10 x 10 run and cost a fifth more compile time.
+gives its results to the bit. Every loop and array access here costs compile time on a fresh
+install (numba's type inference and lowering more than LLVM), so the scalar rest and eq. (10)
+stay scalar loops: gathered and vectorised, they saved less of a run than they added to the
+compile.
 
 Conventions: ``N = rows * cols`` neurons, flat index ``i * cols + j`` for lattice cell
 ``(i, j)``; ``grid (N, 2)`` holds ``(i, j)`` as floats. Planar arms have ``m`` planar joints
