@@ -589,10 +589,12 @@ def exact_update_floor(
     row = np.empty((8, N))
     done = np.zeros(N)
     J = np.empty((2, 2))
+    on = N > 0  # orient and exact: a bool, not the literal True, for which numba would compile
+    # a _learn_region of its own, its tests of them folded away (not the learning run's code)
     for t in range(target_wrist.shape[0]):
         _learn_region(theta, match, cosc, sinc, moving, N, h, row, done, J, lengths, L0, lower,
                       upper, target_wrist[t, 0], target_wrist[t, 1], target_phi[t], c_min, c_max,
-                      0.0, True, True)  # fmt: skip
+                      0.0, on, on)  # fmt: skip
 
 
 @_learning(_nrt=False)
