@@ -506,21 +506,26 @@ def train_planar(
     nw = m - 1
     rows = int(grid[N - 1, 0]) + 1
     cols = int(grid[N - 1, 1]) + 1
-    J = np.zeros((2, nw))
+    J = np.empty((2, nw))
     lam2 = damping * damping
     # every array of the run in two allocations, as rows of N (numba compiles each dtype and
-    # number of dimensions of np.zeros and np.empty it is asked for on its own)
-    floats = np.zeros((2 * nw + 13, N))
-    ints = np.empty((2, N), dtype=np.int64)
+    # number of dimensions of np.zeros and np.empty it is asked for on its own), none of them
+    # zeroed but ``fresh``: a call of a few iterations on a big lattice, as the engine's slices
+    # are, touches a few neurons, and work of order N in each call would be most of it
+    floats = np.empty((2 * nw + 13, N))
+    ints = np.empty((3, N), dtype=np.int64)
     # cos and sin of each neuron's cumulative link angles (its Jacobian), worked out when the
-    # neuron first moves in this call (``fresh`` 1.0) and kept with the wrist from then on (the
-    # caller's wrist is eq. (8) of theta already: a call of a few iterations on a big lattice,
-    # as the engine's slices are, touches a few neurons, not all N)
+    # neuron first moves in this call (``fresh`` 1.0, its index added to ``touched``) and kept
+    # with the wrist from then on (the caller's wrist is eq. (8) of theta already); only the
+    # touched neurons' wrists change, and only theirs are written back
     cosc = floats[:nw]
     sinc = floats[nw : 2 * nw]
     fresh = floats[2 * nw + 12]
+    touched = ints[2]
+    n_touched = np.int64(0)
     match = floats[2 * nw : 2 * nw + 2]  # the wrists, a row per coordinate
     for j in range(N):
+        fresh[j] = 0.0
         match[0, j] = wrist[j, 0]
         match[1, j] = wrist[j, 1]
     bits = ints[0]  # the best-matching unit's scratch
@@ -546,12 +551,15 @@ def train_planar(
                     if fresh[j] == 0.0:
                         _cumulative_trig(theta, j, cosc, sinc)
                         fresh[j] = 1.0
+                        touched[n_touched] = j
+                        n_touched += 1
                     moving[n] = j
                     h[n] = hj
                     n += 1
         _learn_region(theta, match, cosc, sinc, moving, n, h, row, done, J, lengths, L0, lower,
                       upper, xr, xz, target_phi[t], c_min, c_max, lam2, orient, exact)  # fmt: skip
-    for j in range(N):
+    for k in range(n_touched):
+        j = touched[k]
         wrist[j, 0] = match[0, j]
         wrist[j, 1] = match[1, j]
     return bmu
