@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 
 import numba
 from numba.core.caching import FunctionCache, NullCache
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
 
@@ -80,3 +81,28 @@ def kernel(**options: Any) -> Callable[[Callable[..., Any]], Any]:
         return dispatcher
 
     return decorate
+
+
+def loaded(dispatcher: Any, *args: Any) -> bool:
+    """Whether ``dispatcher`` (a :func:`kernel`) has machine code for arguments like ``args``
+    in this process, loading it from numba's cache if it is there (what its first call would
+    do); it never compiles. False with numba's jit disabled, and while another thread holds
+    numba's compiler lock (a compile under way: asked again, it may answer True)."""
+    if not isinstance(dispatcher, CPUDispatcher):
+        return False
+    signature = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if signature in dispatcher.overloads:
+        return True
+    if not global_compiler_lock._lock.acquire(blocking=False):
+        return False
+    try:  # what numba's Dispatcher.compile does on a cache hit, without compiling on a miss
+        compiled = dispatcher._cache.load_overload(signature, dispatcher.targetctx)
+        if compiled is None:
+            return False
+        dispatcher.targetctx.insert_user_function(
+            compiled.entry_point, compiled.fndesc, [compiled.library]
+        )
+        dispatcher.add_overload(compiled)
+        return True
+    finally:
+        global_compiler_lock._lock.release()

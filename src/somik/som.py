@@ -29,15 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from somik import _kernels
-from somik._twin import runnable
 from somik.arms import ArmSetup
 from somik.config import LearningConfig
 from somik.errors import SomikError
+from somik.lattice_measure import LatticeMeasure, lattice_metrics_part_for  # noqa: F401 (asked here too)
 from somik.models import ArmModel, Targets
 from somik.path import PtpPath
 from somik.robot import Chain
 from somik.schedule import Schedule
-from somik.shares import nearest_numpy, path_shares
 
 PAPER_LATTICE_SIDE = 10
 """The paper's lattice is 10 x 10: the ``scaled`` reading of N(t) measures on that lattice."""
@@ -55,31 +54,6 @@ _PLAN_CHUNK = 4096
 """Iterations whose path samples are drawn and made into the model's targets at once (the
 slices of a big lattice are a few iterations each, and making a few targets at a time cost
 more than learning them). The generator's stream is the same in chunks."""
-
-_METRICS_PART = 4096
-"""Evaluation samples measured in one compiled call of the lattice metrics (the history record,
-a snapshot's metrics) before ``should_stop`` is asked again: a 100 x 100 lattice has 40,000
-(4 per neuron), so about a tenth of them between two asks. A model whose neurons cost more to
-compare (:attr:`~somik.models.base.ArmModel.step_cost`) measures that many times fewer per
-call. The parts give the numbers of one call to the bit."""
-
-
-def lattice_metrics_part_for(samples: int, neurons: int) -> Callable[..., None]:
-    """The function that measures one part of ``samples`` evaluation samples against a lattice
-    of ``neurons`` (:func:`somik._kernels.lattice_metrics_part`'s arguments and numbers to the
-    bit): the compiled kernel once this process has it (its sorted scan visits a few neurons
-    per sample: 0.07 ms for a 10 x 10 lattice's 400 samples); before that, where the matrix of
-    distances is small (at most 2^18 entries, 2 MB), :func:`~somik._kernels.
-    lattice_metrics_part_numpy` (0.4 ms for the 10 x 10 lattice, and nothing to compile: a
-    command that measures a few dozen times is done before the kernel would have compiled),
-    else the kernel (:func:`~somik._twin.runnable`: or its twin while another thread
-    compiles). A server loads the kernel as it starts (:meth:`SomEngine.load_metrics_kernel`),
-    so its tabs measure compiled. Both give the same numbers to the bit."""
-    kernel = _kernels.lattice_metrics_part
-    if samples * neurons <= 1 << 18 and not getattr(kernel, "signatures", None):
-        return _kernels.lattice_metrics_part_numpy
-    return runnable(kernel)
-
 
 @dataclass(frozen=True, eq=False)
 class Snapshot:
@@ -301,6 +275,8 @@ class SomEngine:
         """Lattice metric measurements made so far (each compares every evaluation sample
         with every neuron)."""
         self._eval = self.targets(path.samples(self.eval_samples))
+        self._measure = LatticeMeasure(self._eval, lambda s: self.targets(s).match, self._grid,
+                                       self.model.step_cost)  # fmt: skip
         self.reset()
 
     # ----------------------------------------------------------------------------------------
@@ -384,51 +360,23 @@ class SomEngine:
         return self.model.tips(self._state, self._weights)
 
     def _metrics(self, should_stop: Callable[[], bool] | None = None) -> bool:
-        """Measure the lattice's metrics into ``_measured``, in parts of :data:`_METRICS_PART`
-        samples with ``should_stop`` asked between them; False (nothing measured) if it said
-        stop."""
-        K = len(self._eval)
-        tips = self._tips()
-        wins = np.zeros(len(self._grid), dtype=np.int64)
-        bmus = np.zeros(K, dtype=np.int64)
-        sums = np.zeros(2)
-        part = max(1, _METRICS_PART // self.model.step_cost)
-        measure = lattice_metrics_part_for(min(K, part), len(self._grid))
-        for a in range(0, K, part):
-            if a and should_stop is not None and should_stop():
-                return False
-            measure(self._weights, tips, self._eval.match, self._eval.tip, self._grid, a,
-                    min(K, a + part), wins, sums, bmus)  # fmt: skip
-        if should_stop is not None and should_stop():
+        """Measure the lattice's metrics into ``_measured`` (:class:`~somik.lattice_measure.
+        LatticeMeasure`, ``should_stop`` asked between its parts); False (nothing measured) if
+        it said stop."""
+        measured = self._measure.measure(self._weights, self._tips(), should_stop)
+        if measured is None:
             return False
-        share = path_shares(self._weights, lambda s: self.targets(s).match, self._eval.s,
-                            self._eval.match, bmus, self._nearest(K))  # fmt: skip
-        self._share = share
-        self._measured = float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0))
+        qe, te, dead, self._share = measured
+        self._measured = qe, te, dead
         self.measurements += 1
         self._measured_at = self._iteration  # the lattice changes only by learning on
         return True
 
-    def _nearest(self, samples: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """BMUs of more points for :func:`somik.shares.path_shares`, as the metrics of
-        ``samples`` samples find them (numpy where they are, else the compiled search)."""
-        if lattice_metrics_part_for(samples, len(self._grid)) is (
-                _kernels.lattice_metrics_part_numpy):  # fmt: skip
-            return nearest_numpy
-        two_nearest = runnable(_kernels.two_nearest)
-        return lambda points, queries: two_nearest(points, np.ascontiguousarray(queries))[0]
-
     def load_metrics_kernel(self) -> None:
-        """Compile (or load from numba's cache) the lattice-metrics kernel for the arrays this
-        engine measures with: from then on this process measures every lattice with it
-        (:func:`lattice_metrics_part_for`), small ones included. Nothing is measured."""
-        kernel = _kernels.lattice_metrics_part
-        if not hasattr(kernel, "signatures"):  # numba's jit disabled: nothing to compile
-            return
-        wins = np.zeros(len(self._grid), dtype=np.int64)
-        kernel(self._weights, self._tips(), self._eval.match, self._eval.tip, self._grid, 0,
-               min(1, len(self._eval)), wins, np.zeros(2),
-               np.zeros(len(self._eval), dtype=np.int64))  # fmt: skip
+        """Compile (or load from numba's cache) the lattice-metrics kernels for the arrays this
+        engine measures with: from then on this process measures every lattice with them
+        (:func:`lattice_metrics_part_for`), small ones included. Nothing is recorded."""
+        self._measure.load_kernels(self._weights, self._tips())
 
     def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
         """The due history row (see :meth:`_metrics`); False if stopped: it stays due and is

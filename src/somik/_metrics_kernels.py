@@ -1,0 +1,458 @@
+"""The lattice metrics and the path's shares of one history row, JIT-compiled by numba.
+
+The same numbers as :func:`somik._kernels.lattice_metrics_part` (to the bit) and
+:func:`somik.shares.path_shares` (the same pieces, splits and sums in the same order, so to the
+bit where both find the same best-matching units, as every test run does), for lattices whose
+neurons are all finite (:mod:`somik.som` measures any other in numpy).
+
+Where the time goes. The evaluation samples lie along the path, in its order, so consecutive
+samples are near one another: the best-matching units (BMUs) are found for blocks of
+consecutive samples at once (:func:`_top_two`). A block's candidates are the neurons that can
+be first or second for any of its samples: with ``c`` the block's middle sample, ``R`` the
+farthest of its samples from ``c`` and ``e_j`` each neuron's distance to ``c``, a neuron is the
+first or second of some sample only if ``e_j <= e_(2) + 2 R`` (``e_(2)`` the second least:
+the triangle inequality both ways). A block is cut in :data:`_FAN` smaller ones, each keeping
+only its share of its parent's candidates, down to blocks of at most :data:`_LEAF` samples whose
+candidates are scanned in index order, exactly as a scan of every neuron would (the first of
+equal distances the BMU, the first of the others the second). So each sample compares a few
+neurons, whatever the lattice's size, and nothing is sorted or built per row.
+
+The kernels are pure arithmetic on the arrays they are handed; each gives its Python twin's
+numbers to the bit (:mod:`somik._twin`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from somik._jit import kernel
+
+_LEAF = 8
+"""Most samples in a block whose candidates are scanned for each sample."""
+
+_FAN = 8
+"""Blocks a block of samples is cut into."""
+
+_SLACK = 1e-9
+"""Relative margin of the candidates' test (rounding of the distances it compares)."""
+
+SUBDIVIDE = 10
+"""Pieces a stretch of the path between two samples is cut into where a neuron that wins no
+sample lies near it (:data:`somik.shares._SUBDIVIDE`'s value; a test checks they agree)."""
+
+_ROUNDS = 64
+"""Most rounds of splitting a piece (:data:`somik.shares._ROUNDS`'s value)."""
+
+
+def _helper(function: Callable[..., Any]) -> Any:
+    """``numba.njit`` for a helper only compiled kernels call (no Python wrappers)."""
+    return kernel(no_cpython_wrapper=True, no_cfunc_wrapper=True)(function)
+
+
+@_helper
+def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
+    """Squared distance of row i of ``a`` and row j of ``b``, summed coordinate by coordinate."""
+    dist = 0.0
+    for k in range(a.shape[1]):
+        e = a[i, k] - b[j, k]
+        dist += e * e
+    return dist
+
+
+@_helper
+def _scan(
+    points: np.ndarray, queries: np.ndarray, t: int, pool: np.ndarray, off: int, n: int,
+    b1: np.ndarray, b2: np.ndarray,
+) -> None:
+    """The first and second of the candidates ``pool[off:off + n]`` (ascending indices) to
+    query t, as a scan of them in order finds them (-1 where none is finite)."""
+    d1 = np.inf
+    d2 = np.inf
+    i1 = -1
+    i2 = -1
+    for m in range(n):
+        j = pool[off + m]
+        dist = _dist2(queries, t, points, j)
+        if dist < d1:
+            d2, i2 = d1, i1
+            d1, i1 = dist, j
+        elif dist < d2:
+            d2, i2 = dist, j
+    b1[t] = i1
+    b2[t] = i2
+
+
+@_helper
+def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1: np.ndarray,
+             b2: np.ndarray) -> None:
+    """The first and second nearest of ``points (N, d)`` to ``queries[start:stop]`` into
+    ``b1, b2`` (of ``(len(queries),)``), equal distances going to the lower index, -1 where
+    there is none: a scan of every point's numbers, found block by block (module docstring).
+    Points that are not all finite are scanned whole for each query."""
+    N = points.shape[0]
+    finite = True
+    for j in range(N):
+        for k in range(points.shape[1]):
+            if not math.isfinite(points[j, k]):
+                finite = False
+    depth = 2
+    width = stop - start
+    while width > _LEAF:
+        width = (width + _FAN - 1) // _FAN
+        depth += 1
+    pool = np.empty(depth * N, dtype=np.int64)
+    for j in range(N):
+        pool[j] = j
+    if not finite or N <= 2 * _LEAF:
+        for t in range(start, stop):
+            _scan(points, queries, t, pool, 0, N, b1, b2)
+        return
+    d2 = np.empty(N)
+    # a stack of blocks: samples a..b-1, the parent's candidates pool[off:off + n], and
+    # where in the pool the block's own go (just above its parent's)
+    stack = np.empty((depth * _FAN + 1, 5), dtype=np.int64)
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = start, stop, 0, N, 0
+    top = 1
+    while top > 0:
+        top -= 1
+        a, b, off, n, free = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], \
+            stack[top, 4]  # fmt: skip
+        if free > 0:  # the block's own candidates, of its parent's
+            c = (a + b - 1) // 2
+            reach = 0.0
+            for t in range(a, b):
+                reach = max(reach, math.sqrt(_dist2(queries, t, queries, c)))
+            first = np.inf
+            second = np.inf
+            for m in range(n):
+                dist = _dist2(queries, c, points, pool[off + m])
+                d2[m] = dist
+                if dist < first:
+                    first, second = dist, first
+                elif dist < second:
+                    second = dist
+            bound = (math.sqrt(second) + 2.0 * reach) * (1.0 + _SLACK)
+            bound = bound * bound
+            kept = 0
+            if bound < np.inf:
+                for m in range(n):
+                    if d2[m] <= bound:
+                        pool[free + kept] = pool[off + m]
+                        kept += 1
+            else:  # a query that is not finite: every candidate stays
+                for m in range(n):
+                    pool[free + m] = pool[off + m]
+                kept = n
+            off, n = free, kept
+        if b - a <= _LEAF or n <= _LEAF:
+            for t in range(a, b):
+                _scan(points, queries, t, pool, off, n, b1, b2)
+            continue
+        step = (b - a + _FAN - 1) // _FAN
+        child = b
+        while child > a:
+            lo = a + ((child - a - 1) // step) * step
+            stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4] = \
+                lo, child, off, n, off + n  # fmt: skip
+            top += 1
+            child = lo
+
+
+@kernel(nogil=True)
+def lattice_metrics_part(
+    w_neuron: np.ndarray,
+    tip_neuron: np.ndarray,
+    w_target: np.ndarray,
+    tip_target: np.ndarray,
+    grid: np.ndarray,
+    start: int,
+    stop: int,
+    wins: np.ndarray,
+    sums: np.ndarray,
+    bmus: np.ndarray,
+) -> None:
+    """:func:`somik._kernels.lattice_metrics_part` (the same arguments and numbers to the bit),
+    the BMUs found block by block (:func:`_top_two`)."""
+    K = w_target.shape[0]
+    first = np.empty(K, dtype=np.int64)
+    second = np.empty(K, dtype=np.int64)
+    _top_two(w_neuron, w_target, start, stop, first, second)
+    for k in range(start, stop):
+        b1 = first[k]
+        b2 = second[k]
+        bmus[k] = b1
+        wins[b1] += 1
+        sums[0] += math.sqrt(_dist2(tip_target, k, tip_neuron, b1))
+        if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
+            sums[1] += 1.0
+
+
+@_helper
+def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """The nearest of ``points`` to each of ``queries``, as :func:`somik.shares.nearest_numpy`
+    gives it (0 where no distance is finite)."""
+    K = queries.shape[0]
+    b1 = np.empty(K, dtype=np.int64)
+    b2 = np.empty(K, dtype=np.int64)
+    _top_two(points, queries, 0, K, b1, b2)
+    for k in range(K):
+        if b1[k] < 0:
+            b1[k] = 0
+    return b1
+
+
+@_helper
+def _norm(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
+    """``numpy.linalg.norm`` of row i of ``a`` less row j of ``b``."""
+    return math.sqrt(_dist2(a, i, b, j))
+
+
+@_helper
+def _subdivided(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
+                seg: np.ndarray) -> np.ndarray:
+    """Which stretches ``seg`` (the samples' indices whose next sample has another BMU) are cut
+    in :data:`SUBDIVIDE` pieces: :func:`somik.shares._near_a_loser`'s test."""
+    N, d = weights.shape
+    S = seg.shape[0]
+    near = np.zeros(S, dtype=np.bool_)
+    won = np.zeros(N, dtype=np.bool_)
+    for m in range(S):
+        won[bmus[seg[m]]] = True
+        won[bmus[seg[m] + 1]] = True
+    losers = 0
+    for j in range(N):
+        if not won[j]:
+            losers += 1
+    if losers == 0:
+        return near
+    lw = np.empty((losers, d))
+    index = np.empty(losers, dtype=np.int64)
+    n = 0
+    for j in range(N):
+        if not won[j]:
+            index[n] = j
+            for k in range(d):
+                lw[n, k] = weights[j, k]
+            n += 1
+    middle = np.empty((S, d))
+    for m in range(S):
+        i = seg[m]
+        for k in range(d):
+            middle[m, k] = 0.5 * (match[i, k] + match[i + 1, k])
+    candidate = _nearest(lw, middle)
+    for m in range(S):
+        i = seg[m]
+        reach = 2.0 * (_norm(match, i + 1, match, i) + max(
+            _norm(match, i, weights, bmus[i]), _norm(match, i + 1, weights, bmus[i + 1])))
+        near[m] = _norm(lw, candidate[m], middle, m) <= reach
+    return near
+
+
+@kernel(nogil=True)
+def stretches_to_cut(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray) -> np.ndarray:
+    """The indices i of the samples whose stretch to sample i + 1 :func:`path_shares` cuts in
+    :data:`SUBDIVIDE` pieces (it needs the path's matching coordinates inside them)."""
+    K = bmus.shape[0]
+    seg = _segments(bmus)
+    near = _subdivided(weights, match, bmus, seg) if seg.shape[0] else np.zeros(0, np.bool_)
+    out = np.empty(seg.shape[0], dtype=np.int64)
+    n = 0
+    for m in range(seg.shape[0]):
+        if near[m]:
+            out[n] = seg[m]
+            n += 1
+    return out[:n] if K > 1 else out[:0]
+
+
+@_helper
+def _segments(bmus: np.ndarray) -> np.ndarray:
+    """The indices i whose sample i + 1 has another BMU."""
+    K = bmus.shape[0]
+    seg = np.empty(max(K - 1, 0), dtype=np.int64)
+    n = 0
+    for i in range(K - 1):
+        if bmus[i] != bmus[i + 1]:
+            seg[n] = i
+            n += 1
+    return seg[:n]
+
+
+@kernel(nogil=True)
+def path_shares(
+    weights: np.ndarray, s: np.ndarray, match: np.ndarray, bmus: np.ndarray,
+    inside: np.ndarray, cut: np.ndarray,
+) -> np.ndarray:
+    """:func:`somik.shares.path_shares` of finite ``weights (N, d)``: the share of the path
+    parameter each neuron wins, ``(N,)``.
+
+    Args:
+        weights, s, match, bmus: as for :func:`somik.shares.path_shares`.
+        inside: (M, SUBDIVIDE - 1, d) the path's matching coordinates at
+            ``s[i] + (m / SUBDIVIDE) (s[i + 1] - s[i])``, m = 1 .. SUBDIVIDE - 1, of the
+            stretches ``cut (M,)`` (:func:`stretches_to_cut`, in its order).
+    """
+    N, d = weights.shape
+    K = s.shape[0]
+    share = np.zeros(N)
+    if K < 2:
+        return share
+    for i in range(K - 1):
+        if bmus[i] == bmus[i + 1]:
+            share[bmus[i]] += s[i + 1] - s[i]
+    seg = _segments(bmus)
+    S = seg.shape[0]
+    if S == 0:
+        return share
+    pieces = np.ones(S, dtype=np.int64)
+    where = np.full(S, -1, dtype=np.int64)  # the row of ``inside`` of each cut stretch
+    c = 0
+    for m in range(S):
+        if c < cut.shape[0] and cut[c] == seg[m]:
+            pieces[m] = SUBDIVIDE
+            where[m] = c
+            c += 1
+    P = 0
+    for m in range(S):
+        P += pieces[m]
+    s0 = np.empty(P)
+    s1 = np.empty(P)
+    x0 = np.empty((P, d))
+    a = np.empty(P, dtype=np.int64)
+    inner = np.zeros(P, dtype=np.bool_)
+    p = 0
+    for m in range(S):
+        i = seg[m]
+        ds = s[i + 1] - s[i]
+        n = pieces[m]
+        for q in range(n):
+            f = q / n
+            s0[p] = s[i] + f * ds
+            s1[p] = s0[p] + ds / n if f + 1.0 / n < 1.0 - 1e-12 else s[i + 1]
+            if q == 0:
+                for k in range(d):
+                    x0[p, k] = match[i, k]
+                a[p] = bmus[i]
+            else:
+                for k in range(d):
+                    x0[p, k] = inside[where[m], q - 1, k]
+                inner[p] = True
+            p += 1
+    count = 0
+    for p in range(P):
+        if inner[p]:
+            count += 1
+    if count:
+        xs = np.empty((count, d))
+        n = 0
+        for p in range(P):
+            if inner[p]:
+                for k in range(d):
+                    xs[n, k] = x0[p, k]
+                n += 1
+        found = _nearest(weights, xs)
+        n = 0
+        for p in range(P):
+            if inner[p]:
+                a[p] = found[n]
+                n += 1
+    x1 = np.empty((P, d))
+    b = np.empty(P, dtype=np.int64)
+    p = 0
+    for m in range(S):
+        i = seg[m]
+        for q in range(pieces[m]):
+            if q + 1 < pieces[m]:
+                for k in range(d):
+                    x1[p, k] = x0[p + 1, k]
+                b[p] = a[p + 1]
+            else:
+                for k in range(d):
+                    x1[p, k] = match[i + 1, k]
+                b[p] = bmus[i + 1]
+            p += 1
+    L = 0
+    for p in range(P):
+        if a[p] == b[p]:
+            share[a[p]] += s1[p] - s0[p]
+        else:
+            L += 1
+    # the pieces still to split, in order: A the BMU at s0, B at s1
+    ls0 = np.empty(L)
+    ls1 = np.empty(L)
+    lx0 = np.empty((L, d))
+    lx1 = np.empty((L, d))
+    la = np.empty(L, dtype=np.int64)
+    lb = np.empty(L, dtype=np.int64)
+    n = 0
+    for p in range(P):
+        if a[p] != b[p]:
+            ls0[n], ls1[n], la[n], lb[n] = s0[p], s1[p], a[p], b[p]
+            for k in range(d):
+                lx0[n, k] = x0[p, k]
+                lx1[n, k] = x1[p, k]
+            n += 1
+    for rounds in range(_ROUNDS + 1):
+        L = la.shape[0]
+        if L == 0:
+            break
+        x = np.empty((L, d))
+        sc = np.empty(L)
+        for n in range(L):
+            f0a = 0.0
+            f0b = 0.0
+            f1 = 0.0
+            for k in range(d):
+                ea = lx0[n, k] - weights[la[n], k]
+                eb = lx0[n, k] - weights[lb[n], k]
+                f0a += ea * ea
+                f0b += eb * eb
+                f1 += (lx1[n, k] - lx0[n, k]) * (weights[lb[n], k] - weights[la[n], k])
+            f0 = f0a - f0b
+            f1 = 2.0 * f1
+            t = -f0 / f1 if f1 != 0.0 else 0.5
+            if t != t:
+                t = 0.5
+            t = min(max(t, 0.0), 1.0)
+            for k in range(d):
+                x[n, k] = lx0[n, k] + t * (lx1[n, k] - lx0[n, k])
+            sc[n] = ls0[n] + t * (ls1[n] - ls0[n])
+        cc = _nearest(weights, x)
+        new = np.zeros(L, dtype=np.bool_)
+        kept = 0
+        for n in range(L):
+            da = _dist2(x, n, weights, la[n])
+            dc = _dist2(x, n, weights, cc[n])
+            new[n] = (cc[n] != la[n] and cc[n] != lb[n] and dc < da * (1.0 - 1e-12)
+                      and rounds < _ROUNDS)  # fmt: skip
+            if new[n]:
+                kept += 1
+        for n in range(L):
+            if not new[n]:
+                share[la[n]] += sc[n] - ls0[n]
+        for n in range(L):
+            if not new[n]:
+                share[lb[n]] += ls1[n] - sc[n]
+        ns0 = np.empty(2 * kept)
+        ns1 = np.empty(2 * kept)
+        nx0 = np.empty((2 * kept, d))
+        nx1 = np.empty((2 * kept, d))
+        na = np.empty(2 * kept, dtype=np.int64)
+        nb = np.empty(2 * kept, dtype=np.int64)
+        h = 0
+        for n in range(L):
+            if new[n]:  # the first half, A to C; the second, C to B, after all first halves
+                ns0[h], ns1[h], na[h], nb[h] = ls0[n], sc[n], la[n], cc[n]
+                ns0[kept + h], ns1[kept + h] = sc[n], ls1[n]
+                na[kept + h], nb[kept + h] = cc[n], lb[n]
+                for k in range(d):
+                    nx0[h, k] = lx0[n, k]
+                    nx1[h, k] = x[n, k]
+                    nx0[kept + h, k] = x[n, k]
+                    nx1[kept + h, k] = lx1[n, k]
+                h += 1
+        ls0, ls1, lx0, lx1, la, lb = ns0, ns1, nx0, nx1, na, nb
+    return share
