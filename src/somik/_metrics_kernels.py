@@ -252,22 +252,6 @@ def _subdivided(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
     return near
 
 
-@kernel(nogil=True)
-def stretches_to_cut(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray) -> np.ndarray:
-    """The indices i of the samples whose stretch to sample i + 1 :func:`path_shares` cuts in
-    :data:`SUBDIVIDE` pieces (it needs the path's matching coordinates inside them)."""
-    K = bmus.shape[0]
-    seg = _segments(bmus)
-    near = _subdivided(weights, match, bmus, seg) if seg.shape[0] else np.zeros(0, np.bool_)
-    out = np.empty(seg.shape[0], dtype=np.int64)
-    n = 0
-    for m in range(seg.shape[0]):
-        if near[m]:
-            out[n] = seg[m]
-            n += 1
-    return out[:n] if K > 1 else out[:0]
-
-
 @_helper
 def _segments(bmus: np.ndarray) -> np.ndarray:
     """The indices i whose sample i + 1 has another BMU."""
@@ -284,37 +268,48 @@ def _segments(bmus: np.ndarray) -> np.ndarray:
 @kernel(nogil=True)
 def path_shares(
     weights: np.ndarray, s: np.ndarray, match: np.ndarray, bmus: np.ndarray,
-    inside: np.ndarray, cut: np.ndarray,
-) -> np.ndarray:
-    """:func:`somik.shares.path_shares` of finite ``weights (N, d)``: the share of the path
-    parameter each neuron wins, ``(N,)``.
+    inside: np.ndarray, known: np.ndarray, missing: np.ndarray,
+) -> tuple[np.ndarray, int]:
+    """:func:`somik.shares.path_shares` of ``weights (N, d)``: the share of the path parameter
+    each neuron wins, ``(N,)``, and 0; or, where the path's coordinates inside a stretch it
+    cuts are not known yet, zeros and how many such stretches it wrote into ``missing``; or
+    zeros and -1 where a neuron is not finite (measured in numpy instead).
 
     Args:
         weights, s, match, bmus: as for :func:`somik.shares.path_shares`.
-        inside: (M, SUBDIVIDE - 1, d) the path's matching coordinates at
-            ``s[i] + (m / SUBDIVIDE) (s[i + 1] - s[i])``, m = 1 .. SUBDIVIDE - 1, of the
-            stretches ``cut (M,)`` (:func:`stretches_to_cut`, in its order).
+        inside: (K - 1, SUBDIVIDE - 1, d) the path's matching coordinates at
+            ``s[i] + (m / SUBDIVIDE) (s[i + 1] - s[i])``, m = 1 .. SUBDIVIDE - 1, of each
+            stretch i where ``known[i]``.
+        missing: (K - 1,) where the stretches cut whose ``inside`` is not known are written.
     """
     N, d = weights.shape
     K = s.shape[0]
     share = np.zeros(N)
+    for j in range(N):
+        for k in range(d):
+            if not math.isfinite(weights[j, k]):
+                return share, -1
     if K < 2:
-        return share
+        return share, 0
+    seg = _segments(bmus)
+    S = seg.shape[0]
+    pieces = np.ones(S, dtype=np.int64)
+    if S:
+        near = _subdivided(weights, match, bmus, seg)
+        lacking = 0
+        for m in range(S):
+            if near[m]:
+                pieces[m] = SUBDIVIDE
+                if not known[seg[m]]:
+                    missing[lacking] = seg[m]
+                    lacking += 1
+        if lacking:
+            return share, lacking
     for i in range(K - 1):
         if bmus[i] == bmus[i + 1]:
             share[bmus[i]] += s[i + 1] - s[i]
-    seg = _segments(bmus)
-    S = seg.shape[0]
     if S == 0:
-        return share
-    pieces = np.ones(S, dtype=np.int64)
-    where = np.full(S, -1, dtype=np.int64)  # the row of ``inside`` of each cut stretch
-    c = 0
-    for m in range(S):
-        if c < cut.shape[0] and cut[c] == seg[m]:
-            pieces[m] = SUBDIVIDE
-            where[m] = c
-            c += 1
+        return share, 0
     P = 0
     for m in range(S):
         P += pieces[m]
@@ -338,7 +333,7 @@ def path_shares(
                 a[p] = bmus[i]
             else:
                 for k in range(d):
-                    x0[p, k] = inside[where[m], q - 1, k]
+                    x0[p, k] = inside[i, q - 1, k]
                 inner[p] = True
             p += 1
     count = 0
@@ -455,4 +450,4 @@ def path_shares(
                     nx1[kept + h, k] = lx1[n, k]
                 h += 1
         ls0, ls1, lx0, lx1, la, lb = ns0, ns1, nx0, nx1, na, nb
-    return share
+    return share, 0

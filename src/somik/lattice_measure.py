@@ -85,6 +85,9 @@ class LatticeMeasure:
         """The path's matching coordinates inside each stretch between two samples (rows of
         :func:`somik._metrics_kernels.path_shares`' ``inside``), filled as they are needed."""
         self._known = np.zeros(0, dtype=bool)
+        self._missing = np.zeros(0, dtype=np.int64)
+        self._fast = False
+        """Whether the compiled kernels are compiled or loaded in this process."""
 
     def load_kernels(self, weights: np.ndarray, tips: np.ndarray) -> None:
         """Compile (or load from numba's cache) the compiled kernels for these arrays: from
@@ -93,15 +96,22 @@ class LatticeMeasure:
             return  # numba's jit disabled: nothing to compile
         self.measure(weights, tips, None, compile_now=True)
 
-    def _compiled(self, args: tuple[np.ndarray, ...]) -> bool:
+    def _compiled(self, weights: np.ndarray, tips: np.ndarray) -> bool:
         """Whether to measure with the compiled kernels (see the module docstring)."""
-        kernels = (_metrics_kernels.lattice_metrics_part, _metrics_kernels.stretches_to_cut,
-                   _metrics_kernels.path_shares)  # fmt: skip
-        if all(getattr(k, "signatures", None) for k in kernels):
+        if self._fast:
             return True
-        if self._cached is None:
-            self._cached = all(loaded(k, *a) for k, a in zip(kernels, args, strict=True))
-        return self._cached
+        kernels = (_metrics_kernels.lattice_metrics_part, _metrics_kernels.path_shares)
+        if all(getattr(k, "signatures", None) for k in kernels):
+            self._fast = True
+        elif self._cached is None:
+            ev, N, K = self.eval, len(self.grid), len(self.eval)
+            self._inside_arrays(weights.shape[1])
+            int_array = np.zeros(1, dtype=np.int64)
+            self._cached = loaded(kernels[0], weights, tips, ev.match, ev.tip, self.grid, 0, K,
+                                  np.zeros(N, dtype=np.int64), np.zeros(2), int_array) and loaded(
+                kernels[1], weights, ev.s, ev.match, int_array, self._inside, self._known,
+                int_array)  # fmt: skip
+        return self._fast or bool(self._cached)
 
     def measure(
         self, weights: np.ndarray, tips: np.ndarray,
@@ -117,12 +127,7 @@ class LatticeMeasure:
         bmus = np.zeros(K, dtype=np.int64)
         sums = np.zeros(2)
         part = self.part
-        fast = compile_now or self._compiled((
-            (weights, tips, ev.match, ev.tip, grid, 0, 1, wins, sums, bmus),
-            (weights, ev.match, bmus),
-            (weights, ev.s, ev.match, bmus, np.zeros((1, 1, weights.shape[1])),
-             np.zeros(1, dtype=np.int64))))  # fmt: skip
-        if fast:
+        if compile_now or self._compiled(weights, tips):
             measure = runnable(_metrics_kernels.lattice_metrics_part)
         else:
             measure = lattice_metrics_part_for(min(K, part), N)
@@ -133,24 +138,33 @@ class LatticeMeasure:
                     bmus)  # fmt: skip
         if should_stop is not None and should_stop():
             return None
-        if (fast or measure is not _kernels.lattice_metrics_part_numpy) and np.isfinite(
-                weights).all():  # fmt: skip
+        share = None
+        if measure is not _kernels.lattice_metrics_part_numpy:
             share = self._shares(weights, bmus)
-        else:
+        if share is None:
             share = path_shares(weights, self.curve, ev.s, ev.match, bmus, self._nearest(measure))
         return float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0)), share
 
-    def _shares(self, weights: np.ndarray, bmus: np.ndarray) -> np.ndarray:
-        """:func:`somik._metrics_kernels.path_shares`, the path's coordinates inside the
-        stretches it cuts worked out once per stretch."""
-        ev = self.eval
-        cut = runnable(_metrics_kernels.stretches_to_cut)(weights, ev.match, bmus)
-        if not len(self._known):
+    def _inside_arrays(self, d: int) -> None:
+        """Make the arrays of the path's coordinates inside the stretches (none known)."""
+        if len(self._known) != max(len(self.eval) - 1, 0):
             sub = _metrics_kernels.SUBDIVIDE
-            self._inside = np.zeros((max(len(ev) - 1, 0), sub - 1, weights.shape[1]))
+            self._inside = np.zeros((max(len(self.eval) - 1, 0), sub - 1, d))
             self._known = np.zeros(len(self._inside), dtype=bool)
-        missing = cut[~self._known[cut]]
-        if len(missing):
+            self._missing = np.zeros(len(self._inside), dtype=np.int64)
+
+    def _shares(self, weights: np.ndarray, bmus: np.ndarray) -> np.ndarray | None:
+        """:func:`somik._metrics_kernels.path_shares`, the path's coordinates inside the
+        stretches it cuts worked out once per stretch (None: a neuron is not finite)."""
+        ev = self.eval
+        self._inside_arrays(weights.shape[1])
+        shares = runnable(_metrics_kernels.path_shares)
+        while True:
+            share, lacking = shares(weights, ev.s, ev.match, bmus, self._inside, self._known,
+                                    self._missing)  # fmt: skip
+            if lacking <= 0:
+                return share if lacking == 0 else None
+            missing = self._missing[:lacking]
             if self._inside.size <= _INSIDE_AT_ONCE:  # all at once: one call of the curve
                 missing = np.flatnonzero(~self._known)
             sub = _metrics_kernels.SUBDIVIDE
@@ -158,8 +172,6 @@ class LatticeMeasure:
             s = ev.s[missing, None] + f[None, :] * (ev.s[missing + 1] - ev.s[missing])[:, None]
             self._inside[missing] = self.curve(s.reshape(-1)).reshape(len(missing), sub - 1, -1)
             self._known[missing] = True
-        return runnable(_metrics_kernels.path_shares)(weights, ev.s, ev.match, bmus,
-                                                      self._inside[cut], cut)  # fmt: skip
 
     @staticmethod
     def _nearest(measure: Callable[..., None]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:

@@ -275,8 +275,9 @@ class SomEngine:
         """Lattice metric measurements made so far (each compares every evaluation sample
         with every neuron)."""
         self._eval = self.targets(path.samples(self.eval_samples))
-        self._measure = LatticeMeasure(self._eval, lambda s: self.targets(s).match, self._grid,
-                                       self.model.step_cost)  # fmt: skip
+        self._measure = LatticeMeasure(
+            self._eval, lambda s: self.model.learning_targets(path, s).match, self._grid,
+            self.model.step_cost)
         self.reset()
 
     # ----------------------------------------------------------------------------------------
@@ -439,7 +440,7 @@ class SomEngine:
             return end
         self._plan_start = start
         self._plan_s = self._draw(start, min(self.total, start + _PLAN_CHUNK))
-        self._plan = self.targets(self._plan_s)
+        self._plan = self.model.learning_targets(self.path, self._plan_s)
         return start + len(self._plan_s)
 
     def _learn(self, start: int, stop: int) -> None:

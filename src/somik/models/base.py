@@ -143,6 +143,12 @@ class ArmModel(ABC):
     def targets(self, path: PtpPath, s: np.ndarray) -> Targets:
         """The path samples at ``s (K,)`` as this model sees them."""
 
+    def learning_targets(self, path: PtpPath, s: np.ndarray) -> Targets:
+        """The path samples at ``s (K,)`` as :meth:`learn` reads them: :meth:`targets` (a
+        model may leave out what its learning does not read, and work out only the rest, to
+        the bit as :meth:`targets` does)."""
+        return self.targets(path, s)
+
     @abstractmethod
     def weights(self, state: np.ndarray) -> np.ndarray:
         """Matching weight of every neuron, ``state (N, m) -> (N, d)``: what competes with

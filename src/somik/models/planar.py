@@ -87,11 +87,22 @@ class PlanarModel(ArmModel):
         arm = self.arm
         facing, rho, z = path.plane(s, arm.waist_xy, arm.forward_xy, arm.waist_sign)
         azimuth, r = arm.arm_plane(facing, rho)
-        phi = path.phi(s)
-        Lm = float(arm.lengths[-1])
+        return self._planar_targets(path.point(s), s, r, z, path.phi(s), azimuth)
+
+    def learning_targets(self, path: PtpPath, s: np.ndarray) -> PlanarTargets:
+        """:meth:`targets` without the waist's azimuth (None), which learning does not read:
+        the arm plane's r and z straight from the points (no angle worked out), the same
+        numbers to the bit."""
+        p = path.point(s)
+        r, z = self.arm.plane_rz(p)
+        return self._planar_targets(p, s, r, z, path.phi(s), None)
+
+    def _planar_targets(self, p: np.ndarray, s: np.ndarray, r: np.ndarray, z: np.ndarray,
+                        phi: np.ndarray, azimuth: np.ndarray | None) -> PlanarTargets:
+        Lm = float(self.arm.lengths[-1])
         wrist = np.stack([r - Lm * np.sin(phi), z - Lm * np.cos(phi)], axis=1)
         return PlanarTargets(
-            s=np.asarray(s, dtype=float), p_world=path.point(s), match=wrist,
+            s=np.asarray(s, dtype=float), p_world=p, match=wrist,
             tip=np.stack([r, z], axis=1), azimuth=azimuth, r=r, z=z, phi=phi,
         )
 
