@@ -66,33 +66,42 @@ def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
 @_helper
 def _scan(
     points: np.ndarray, queries: np.ndarray, t: int, pool: np.ndarray, off: int, n: int,
-    b1: np.ndarray, b2: np.ndarray,
+    b1: np.ndarray, b2: np.ndarray, d3: np.ndarray,
 ) -> None:
     """The first and second of the candidates ``pool[off:off + n]`` (ascending indices) to
-    query t, as a scan of them in order finds them (-1 where none is finite)."""
-    d1 = np.inf
-    d2 = np.inf
+    query t, as a scan of them in order finds them (-1 where none is finite), and the third
+    least squared distance (inf where there is none)."""
+    e1 = np.inf
+    e2 = np.inf
+    e3 = np.inf
     i1 = -1
     i2 = -1
     for m in range(n):
         j = pool[off + m]
         dist = _dist2(queries, t, points, j)
-        if dist < d1:
-            d2, i2 = d1, i1
-            d1, i1 = dist, j
-        elif dist < d2:
-            d2, i2 = dist, j
+        if dist < e1:
+            e3 = e2
+            e2, i2 = e1, i1
+            e1, i1 = dist, j
+        elif dist < e2:
+            e3 = e2
+            e2, i2 = dist, j
+        elif dist < e3:
+            e3 = dist
     b1[t] = i1
     b2[t] = i2
+    d3[t] = e3
 
 
 @_helper
 def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1: np.ndarray,
-             b2: np.ndarray) -> None:
+             b2: np.ndarray, d3: np.ndarray) -> None:
     """The first and second nearest of ``points (N, d)`` to ``queries[start:stop]`` into
     ``b1, b2`` (of ``(len(queries),)``), equal distances going to the lower index, -1 where
-    there is none: a scan of every point's numbers, found block by block (module docstring).
-    Points that are not all finite are scanned whole for each query."""
+    there is none: a scan of every point's numbers, found block by block (module docstring);
+    and the third least squared distance into ``d3`` (inf where there is none; a block keeps
+    the candidates within ``e_(3) + 2 R``). Points that are not all finite are scanned whole
+    for each query."""
     N = points.shape[0]
     finite = True
     for j in range(N):
@@ -107,9 +116,9 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
     pool = np.empty(depth * N, dtype=np.int64)
     for j in range(N):
         pool[j] = j
-    if not finite or N <= 2 * _LEAF:
+    if not finite or N <= 2 * _LEAF or stop - start <= 1:
         for t in range(start, stop):
-            _scan(points, queries, t, pool, 0, N, b1, b2)
+            _scan(points, queries, t, pool, 0, N, b1, b2, d3)
         return
     d2 = np.empty(N)
     # a stack of blocks: samples a..b-1, the parent's candidates pool[off:off + n], and
@@ -125,17 +134,21 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
             c = (a + b - 1) // 2
             reach = 0.0
             for t in range(a, b):
-                reach = max(reach, math.sqrt(_dist2(queries, t, queries, c)))
+                reach = max(reach, _dist2(queries, t, queries, c))
+            reach = math.sqrt(reach)
             first = np.inf
             second = np.inf
+            third = np.inf
             for m in range(n):
                 dist = _dist2(queries, c, points, pool[off + m])
                 d2[m] = dist
                 if dist < first:
-                    first, second = dist, first
+                    first, second, third = dist, first, second
                 elif dist < second:
-                    second = dist
-            bound = (math.sqrt(second) + 2.0 * reach) * (1.0 + _SLACK)
+                    second, third = dist, second
+                elif dist < third:
+                    third = dist
+            bound = (math.sqrt(third) + 2.0 * reach) * (1.0 + _SLACK)
             bound = bound * bound
             kept = 0
             if bound < np.inf:
@@ -150,7 +163,7 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
             off, n = free, kept
         if b - a <= _LEAF or n <= _LEAF:
             for t in range(a, b):
-                _scan(points, queries, t, pool, off, n, b1, b2)
+                _scan(points, queries, t, pool, off, n, b1, b2, d3)
             continue
         step = (b - a + _FAN - 1) // _FAN
         child = b
@@ -174,17 +187,17 @@ def lattice_metrics_part(
     wins: np.ndarray,
     sums: np.ndarray,
     bmus: np.ndarray,
+    second: np.ndarray,
+    third: np.ndarray,
 ) -> None:
     """:func:`somik._kernels.lattice_metrics_part` (the same arguments and numbers to the bit),
-    the BMUs found block by block (:func:`_top_two`)."""
-    K = w_target.shape[0]
-    first = np.empty(K, dtype=np.int64)
-    second = np.empty(K, dtype=np.int64)
-    _top_two(w_neuron, w_target, start, stop, first, second)
+    the BMUs found block by block (:func:`_top_two`); also each sample's second BMU into
+    ``second`` and its third least squared distance into ``third`` (both ``(K,)``), with
+    which :func:`path_shares` settles most of its nearest neurons without a search."""
+    _top_two(w_neuron, w_target, start, stop, bmus, second, third)
     for k in range(start, stop):
-        b1 = first[k]
+        b1 = bmus[k]
         b2 = second[k]
-        bmus[k] = b1
         wins[b1] += 1
         sums[0] += math.sqrt(_dist2(tip_target, k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
@@ -198,11 +211,60 @@ def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     K = queries.shape[0]
     b1 = np.empty(K, dtype=np.int64)
     b2 = np.empty(K, dtype=np.int64)
-    _top_two(points, queries, 0, K, b1, b2)
+    _top_two(points, queries, 0, K, b1, b2, np.empty(K))
     for k in range(K):
         if b1[k] < 0:
             b1[k] = 0
     return b1
+
+
+@_helper
+def _nearest_between(
+    weights: np.ndarray, queries: np.ndarray, stretch: np.ndarray, ends: np.ndarray,
+    match: np.ndarray, bmus: np.ndarray, second: np.ndarray, third: np.ndarray,
+) -> np.ndarray:
+    """:func:`_nearest` of finite ``weights`` to ``queries (Q, d)``, query q lying between
+    the samples ``stretch[q]`` and ``stretch[q] + 1``. Every neuron but a sample's first two
+    is at least the sample's third distance less the query's distance to it away (the
+    triangle inequality), so where the nearest of those two samples' first two and the
+    neurons ``ends[q]`` (-1: none) is nearer than that, it is the nearest (the first of equal
+    distances); the others are searched."""
+    Q = queries.shape[0]
+    out = np.empty(Q, dtype=np.int64)
+    pending = np.empty(Q, dtype=np.int64)
+    near = np.empty(6, dtype=np.int64)
+    n = 0
+    for q in range(Q):
+        i = stretch[q]
+        bound = -np.inf
+        for e in (i, i + 1):
+            r3 = math.sqrt(third[e])
+            gap = math.sqrt(_dist2(queries, q, match, e))
+            bound = max(bound, r3 - gap - _SLACK * (r3 + gap))
+        near[0], near[1], near[2], near[3] = bmus[i], second[i], bmus[i + 1], second[i + 1]
+        near[4], near[5] = ends[q, 0], ends[q, 1]
+        best = np.inf
+        which = -1
+        for m in range(6):
+            j = near[m]
+            if j >= 0:
+                dist = _dist2(queries, q, weights, j)
+                if dist < best or (dist == best and j < which):
+                    best, which = dist, j
+        if which >= 0 and math.sqrt(best) < bound:
+            out[q] = which
+        else:
+            pending[n] = q
+            n += 1
+    if n:
+        rest = np.empty((n, queries.shape[1]))
+        for m in range(n):
+            for k in range(queries.shape[1]):
+                rest[m, k] = queries[pending[m], k]
+        found = _nearest(weights, rest)
+        for m in range(n):
+            out[pending[m]] = found[m]
+    return out
 
 
 @_helper
@@ -268,7 +330,8 @@ def _segments(bmus: np.ndarray) -> np.ndarray:
 @kernel(nogil=True)
 def path_shares(
     weights: np.ndarray, s: np.ndarray, match: np.ndarray, bmus: np.ndarray,
-    inside: np.ndarray, known: np.ndarray, missing: np.ndarray,
+    second: np.ndarray, third: np.ndarray, inside: np.ndarray, known: np.ndarray,
+    missing: np.ndarray,
 ) -> tuple[np.ndarray, int]:
     """:func:`somik.shares.path_shares` of ``weights (N, d)``: the share of the path parameter
     each neuron wins, ``(N,)``, and 0; or, where the path's coordinates inside a stretch it
@@ -277,6 +340,8 @@ def path_shares(
 
     Args:
         weights, s, match, bmus: as for :func:`somik.shares.path_shares`.
+        second, third: each sample's second BMU and third least squared distance
+            (:func:`lattice_metrics_part`).
         inside: (K - 1, SUBDIVIDE - 1, d) the path's matching coordinates at
             ``s[i] + (m / SUBDIVIDE) (s[i + 1] - s[i])``, m = 1 .. SUBDIVIDE - 1, of each
             stretch i where ``known[i]``.
@@ -317,6 +382,7 @@ def path_shares(
     s1 = np.empty(P)
     x0 = np.empty((P, d))
     a = np.empty(P, dtype=np.int64)
+    own = np.empty(P, dtype=np.int64)  # the stretch of each piece
     inner = np.zeros(P, dtype=np.bool_)
     p = 0
     for m in range(S):
@@ -327,6 +393,7 @@ def path_shares(
             f = q / n
             s0[p] = s[i] + f * ds
             s1[p] = s0[p] + ds / n if f + 1.0 / n < 1.0 - 1e-12 else s[i + 1]
+            own[p] = i
             if q == 0:
                 for k in range(d):
                     x0[p, k] = match[i, k]
@@ -342,13 +409,16 @@ def path_shares(
             count += 1
     if count:
         xs = np.empty((count, d))
+        xi = np.empty(count, dtype=np.int64)
         n = 0
         for p in range(P):
             if inner[p]:
                 for k in range(d):
                     xs[n, k] = x0[p, k]
+                xi[n] = own[p]
                 n += 1
-        found = _nearest(weights, xs)
+        found = _nearest_between(weights, xs, xi, np.full((count, 2), -1, dtype=np.int64),
+                                 match, bmus, second, third)  # fmt: skip
         n = 0
         for p in range(P):
             if inner[p]:
@@ -382,10 +452,11 @@ def path_shares(
     lx1 = np.empty((L, d))
     la = np.empty(L, dtype=np.int64)
     lb = np.empty(L, dtype=np.int64)
+    li = np.empty(L, dtype=np.int64)
     n = 0
     for p in range(P):
         if a[p] != b[p]:
-            ls0[n], ls1[n], la[n], lb[n] = s0[p], s1[p], a[p], b[p]
+            ls0[n], ls1[n], la[n], lb[n], li[n] = s0[p], s1[p], a[p], b[p], own[p]
             for k in range(d):
                 lx0[n, k] = x0[p, k]
                 lx1[n, k] = x1[p, k]
@@ -396,7 +467,9 @@ def path_shares(
             break
         x = np.empty((L, d))
         sc = np.empty(L)
+        pair = np.empty((L, 2), dtype=np.int64)
         for n in range(L):
+            pair[n, 0], pair[n, 1] = la[n], lb[n]
             f0a = 0.0
             f0b = 0.0
             f1 = 0.0
@@ -415,7 +488,7 @@ def path_shares(
             for k in range(d):
                 x[n, k] = lx0[n, k] + t * (lx1[n, k] - lx0[n, k])
             sc[n] = ls0[n] + t * (ls1[n] - ls0[n])
-        cc = _nearest(weights, x)
+        cc = _nearest_between(weights, x, li, pair, match, bmus, second, third)
         new = np.zeros(L, dtype=np.bool_)
         kept = 0
         for n in range(L):
@@ -437,17 +510,19 @@ def path_shares(
         nx1 = np.empty((2 * kept, d))
         na = np.empty(2 * kept, dtype=np.int64)
         nb = np.empty(2 * kept, dtype=np.int64)
+        ni = np.empty(2 * kept, dtype=np.int64)
         h = 0
         for n in range(L):
             if new[n]:  # the first half, A to C; the second, C to B, after all first halves
                 ns0[h], ns1[h], na[h], nb[h] = ls0[n], sc[n], la[n], cc[n]
                 ns0[kept + h], ns1[kept + h] = sc[n], ls1[n]
                 na[kept + h], nb[kept + h] = cc[n], lb[n]
+                ni[h], ni[kept + h] = li[n], li[n]
                 for k in range(d):
                     nx0[h, k] = lx0[n, k]
                     nx1[h, k] = x[n, k]
                     nx0[kept + h, k] = x[n, k]
                     nx1[kept + h, k] = lx1[n, k]
                 h += 1
-        ls0, ls1, lx0, lx1, la, lb = ns0, ns1, nx0, nx1, na, nb
+        ls0, ls1, lx0, lx1, la, lb, li = ns0, ns1, nx0, nx1, na, nb, ni
     return share, 0

@@ -41,17 +41,14 @@ _PART = 4096
 parts give the numbers of one call to the bit."""
 
 
-def lattice_metrics_part_for(samples: int, neurons: int) -> Callable[..., None]:
-    """The function that measures one part of ``samples`` evaluation samples against a lattice
-    of ``neurons`` (:func:`somik._kernels.lattice_metrics_part`'s arguments and numbers to the
-    bit): :func:`somik._metrics_kernels.lattice_metrics_part` once this process has it
-    compiled or loaded; before that, where the matrix of distances is small (at most 2^18
-    entries), :func:`~somik._kernels.lattice_metrics_part_numpy`, else the compiled kernel
-    (:func:`~somik._twin.runnable`: or its twin while another thread compiles)."""
-    kernel = _metrics_kernels.lattice_metrics_part
-    if samples * neurons <= _SMALL and not getattr(kernel, "signatures", None):
-        return _kernels.lattice_metrics_part_numpy
-    return runnable(kernel)
+def measured_compiled(samples: int, neurons: int) -> bool:
+    """Whether this process measures a part of ``samples`` evaluation samples of a lattice of
+    ``neurons`` with the compiled kernels without looking in numba's cache: once they are
+    compiled or loaded here, and always where numpy's matrix of distances would be large (more
+    than 2^18 entries: the kernels compile, or run as their twins while another thread
+    compiles, :func:`~somik._twin.runnable`)."""
+    kernels = (_metrics_kernels.lattice_metrics_part, _metrics_kernels.path_shares)
+    return samples * neurons > _SMALL or all(getattr(k, "signatures", None) for k in kernels)
 
 
 _INSIDE_AT_ONCE = 1 << 16
@@ -100,17 +97,17 @@ class LatticeMeasure:
         """Whether to measure with the compiled kernels (see the module docstring)."""
         if self._fast:
             return True
-        kernels = (_metrics_kernels.lattice_metrics_part, _metrics_kernels.path_shares)
-        if all(getattr(k, "signatures", None) for k in kernels):
+        if measured_compiled(min(len(self.eval), self.part), len(self.grid)):
             self._fast = True
         elif self._cached is None:
             ev, N, K = self.eval, len(self.grid), len(self.eval)
             self._inside_arrays(weights.shape[1])
-            int_array = np.zeros(1, dtype=np.int64)
-            self._cached = loaded(kernels[0], weights, tips, ev.match, ev.tip, self.grid, 0, K,
-                                  np.zeros(N, dtype=np.int64), np.zeros(2), int_array) and loaded(
-                kernels[1], weights, ev.s, ev.match, int_array, self._inside, self._known,
-                int_array)  # fmt: skip
+            ints, floats = np.zeros(1, dtype=np.int64), np.zeros(1)
+            self._cached = loaded(
+                _metrics_kernels.lattice_metrics_part, weights, tips, ev.match, ev.tip,
+                self.grid, 0, K, np.zeros(N, dtype=np.int64), np.zeros(2), ints, ints, floats,
+            ) and loaded(_metrics_kernels.path_shares, weights, ev.s, ev.match, ints, ints,
+                         floats, self._inside, self._known, ints)  # fmt: skip
         return self._fast or bool(self._cached)
 
     def measure(
@@ -126,23 +123,32 @@ class LatticeMeasure:
         wins = np.zeros(N, dtype=np.int64)
         bmus = np.zeros(K, dtype=np.int64)
         sums = np.zeros(2)
-        part = self.part
-        if compile_now or self._compiled(weights, tips):
-            measure = runnable(_metrics_kernels.lattice_metrics_part)
-        else:
-            measure = lattice_metrics_part_for(min(K, part), N)
-        for a in range(0, K, part):
+        compiled = compile_now or self._compiled(weights, tips)
+        if compiled:
+            second, third = np.zeros(K, dtype=np.int64), np.zeros(K)
+            part = runnable(_metrics_kernels.lattice_metrics_part)
+        for a in range(0, K, self.part):
             if a and should_stop is not None and should_stop():
                 return None
-            measure(weights, tips, ev.match, ev.tip, grid, a, min(K, a + part), wins, sums,
-                    bmus)  # fmt: skip
+            b = min(K, a + self.part)
+            if compiled:
+                part(weights, tips, ev.match, ev.tip, grid, a, b, wins, sums, bmus, second,
+                     third)  # fmt: skip
+            else:
+                _kernels.lattice_metrics_part_numpy(weights, tips, ev.match, ev.tip, grid, a, b,
+                                                    wins, sums, bmus)  # fmt: skip
         if should_stop is not None and should_stop():
             return None
-        share = None
-        if measure is not _kernels.lattice_metrics_part_numpy:
-            share = self._shares(weights, bmus)
+        share = self._shares(weights, bmus, second, third) if compiled else None
         if share is None:
-            share = path_shares(weights, self.curve, ev.s, ev.match, bmus, self._nearest(measure))
+            nearest = nearest_numpy
+            if compiled:  # a neuron that is not finite: the compiled search
+                two_nearest = runnable(_kernels.two_nearest)
+
+                def nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
+                    return two_nearest(points, np.ascontiguousarray(queries))[0]
+
+            share = path_shares(weights, self.curve, ev.s, ev.match, bmus, nearest)
         return float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0)), share
 
     def _inside_arrays(self, d: int) -> None:
@@ -153,15 +159,16 @@ class LatticeMeasure:
             self._known = np.zeros(len(self._inside), dtype=bool)
             self._missing = np.zeros(len(self._inside), dtype=np.int64)
 
-    def _shares(self, weights: np.ndarray, bmus: np.ndarray) -> np.ndarray | None:
+    def _shares(self, weights: np.ndarray, bmus: np.ndarray, second: np.ndarray,
+                third: np.ndarray) -> np.ndarray | None:  # fmt: skip
         """:func:`somik._metrics_kernels.path_shares`, the path's coordinates inside the
         stretches it cuts worked out once per stretch (None: a neuron is not finite)."""
         ev = self.eval
         self._inside_arrays(weights.shape[1])
         shares = runnable(_metrics_kernels.path_shares)
         while True:
-            share, lacking = shares(weights, ev.s, ev.match, bmus, self._inside, self._known,
-                                    self._missing)  # fmt: skip
+            share, lacking = shares(weights, ev.s, ev.match, bmus, second, third, self._inside,
+                                    self._known, self._missing)  # fmt: skip
             if lacking <= 0:
                 return share if lacking == 0 else None
             missing = self._missing[:lacking]
@@ -172,12 +179,3 @@ class LatticeMeasure:
             s = ev.s[missing, None] + f[None, :] * (ev.s[missing + 1] - ev.s[missing])[:, None]
             self._inside[missing] = self.curve(s.reshape(-1)).reshape(len(missing), sub - 1, -1)
             self._known[missing] = True
-
-    @staticmethod
-    def _nearest(measure: Callable[..., None]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """BMUs of more points for :func:`somik.shares.path_shares`, as ``measure`` finds
-        them (numpy where it is numpy, else the compiled search)."""
-        if measure is _kernels.lattice_metrics_part_numpy:
-            return nearest_numpy
-        two_nearest = runnable(_kernels.two_nearest)
-        return lambda points, queries: two_nearest(points, np.ascontiguousarray(queries))[0]

@@ -32,7 +32,7 @@ from somik import _kernels
 from somik.arms import ArmSetup
 from somik.config import LearningConfig
 from somik.errors import SomikError
-from somik.lattice_measure import LatticeMeasure, lattice_metrics_part_for  # noqa: F401 (asked here too)
+from somik.lattice_measure import LatticeMeasure
 from somik.models import ArmModel, Targets
 from somik.path import PtpPath
 from somik.robot import Chain
@@ -376,7 +376,8 @@ class SomEngine:
     def load_metrics_kernel(self) -> None:
         """Compile (or load from numba's cache) the lattice-metrics kernels for the arrays this
         engine measures with: from then on this process measures every lattice with them
-        (:func:`lattice_metrics_part_for`), small ones included. Nothing is recorded."""
+        (:func:`somik.lattice_measure.measured_compiled`), small ones included. Nothing is
+        recorded."""
         self._measure.load_kernels(self._weights, self._tips())
 
     def _record(self, should_stop: Callable[[], bool] | None = None) -> bool:
