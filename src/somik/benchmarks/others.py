@@ -53,7 +53,7 @@ from somik._jit import kernel
 from somik.benchmarks import fastest
 from somik.config import LearningConfig, PathConfig
 from somik.path import PtpPath
-from somik.robot import load_chain
+from somik.robot import Chain, load_chain
 from somik.som import SomEngine, learn
 
 SIZES = (10, 20, 50, 100)
@@ -73,13 +73,20 @@ def minisom_train(size: int, targets: np.ndarray, seed: int = 0) -> float:
     return len(targets) / n
 
 
+def _compiled(chain: Chain, path: PtpPath) -> None:
+    """Compile (or load from numba's cache) the learning kernel and the lattice-metrics
+    kernels, as a process has them that has run them or finds them in numba's cache."""
+    learn(chain, path, LearningConfig(rows=10, cols=10, iterations=300))
+    SomEngine(chain, path, LearningConfig()).load_metrics_kernel()
+
+
 def breakdown(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
     """Print and return, per size, the processor time (ms, best of ``rounds`` interleaved) of
     the kernel alone over the whole schedule, of the rest of a run with no history row but
     the first and the last, and of the default history's other rows."""
     chain = load_chain()
     path = PtpPath.from_config(PathConfig())
-    learn(chain, path, LearningConfig(rows=10, cols=10, iterations=300))  # compiled or loaded
+    _compiled(chain, path)
     out: dict[str, float] = {}
     print(f"where somik.som.learn's processor time goes (ms, best of {rounds}); {_load()}")
     print("lattice  kernel  rest without history  history rows (rows)")
@@ -112,8 +119,8 @@ def breakdown(sizes: tuple[int, ...], rounds: int) -> dict[str, float]:
         print(f"{key:7s}  {kernel_s * 1e3:6.1f}  {(bare_s - kernel_s) * 1e3:20.1f}  "
               f"{(whole_s - bare_s) * 1e3:12.1f} ({rows:2d})", flush=True)  # fmt: skip
     print("(a history row measures every evaluation sample, 4 per neuron, and each neuron's share"
-          " of the path, in numpy around a compiled nearest search; the rest is mostly the "
-          "targets, the first and last rows and the snapshot)")  # fmt: skip
+          " of the path, in compiled kernels; the rest is mostly the targets, the first and "
+          "last rows and the snapshot)")  # fmt: skip
     return out
 
 
@@ -147,7 +154,7 @@ def against(other: str, sizes: tuple[int, ...], rounds: int) -> dict[str, float]
     path = PtpPath.from_config(PathConfig())
     timer = minisom_train if other == "minisom" else numbasom_train
     name = {"minisom": "MiniSom", "numbasom": "NumbaSOM"}[other]
-    learn(chain, path, LearningConfig(rows=10, cols=10, iterations=300))  # compiled or loaded
+    _compiled(chain, path)
     out: dict[str, float] = {}
     print(f"somik.som.learn (default history) against {name}, the paper's scenario, "
           f"2x10^4 iterations; best of {rounds} interleaved rounds; {_load()}")  # fmt: skip
