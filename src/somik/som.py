@@ -409,10 +409,17 @@ class SomEngine:
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
-        with self._lock:
-            stop = min(self.total, self._iteration + int(n))
         work = _SLICE_WORK // self.model.step_cost
-        per_slice = max(1, work // len(self._grid))
+        return self._advance(int(n), max(1, work // len(self._grid)), should_stop, snapshot,
+                             metrics)  # fmt: skip
+
+    def _advance(
+        self, n: int, per_slice: int, should_stop: Callable[[], bool] | None, snapshot: bool,
+        metrics: bool,
+    ) -> Snapshot | None:
+        """:meth:`step` in slices of at most ``per_slice`` iterations."""
+        with self._lock:
+            stop = min(self.total, self._iteration + n)
         while True:
             with self._lock:
                 stopped = self._unrecorded and not self._record(should_stop)
@@ -429,8 +436,15 @@ class SomEngine:
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> Snapshot:
         """Learn to the end (the fast path) and return the final snapshot; with
-        ``should_stop``, end early where it is true (see :meth:`step`)."""
-        return self.step(self.total - self._iteration, should_stop)
+        ``should_stop``, end early where it is true (see :meth:`step`). Without it nothing is
+        asked between slices, so the run learns in slices as long as the history rows and the
+        drawn chunks of samples allow (:data:`_PLAN_CHUNK`; the same lattice as any slicing
+        gives): a :meth:`snapshot` from another thread meanwhile waits for the current one."""
+        if should_stop is not None:
+            return self.step(self.total - self._iteration, should_stop)
+        snap = self._advance(self.total - self._iteration, self.total, None, True, True)
+        assert snap is not None
+        return snap
 
     def _planned_to(self, start: int) -> int:
         """The end of the drawn samples that iteration ``start`` is in: a new chunk of
