@@ -373,17 +373,19 @@ def test_numpy_metrics_equal_the_kernel_on_random_lattices_with_repeated_neurons
 
 
 _METRICS_CHOICE = """
-from somik import _kernels
+import hashlib
 from somik.arms import ArmSetup
 from somik.config import SomikConfig
-from somik.som import SomEngine, lattice_metrics_part_for
+from somik.lattice_measure import measured_compiled
+from somik.som import SomEngine
 
 setup = ArmSetup.load(SomikConfig())
 engine = SomEngine(setup.chain, setup.path, setup.config.learning,
                    model=setup.model(setup.path, setup.config.learning))
-assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part_numpy
-assert lattice_metrics_part_for(4096, 10_000) is _kernels.lattice_metrics_part
+assert not measured_compiled(400, 100)
+assert measured_compiled(4096, 10_000)
 engine.step(700)
+assert not measured_compiled(400, 100)  # an empty cache: numpy, nothing compiled
 def figures(snap):
     return (snap.quantisation_error, snap.topographic_error, snap.dead_units,
             snap.history.tobytes())
@@ -391,21 +393,47 @@ def figures(snap):
 
 before = figures(engine.snapshot())
 engine.load_metrics_kernel()
-assert lattice_metrics_part_for(400, 100) is _kernels.lattice_metrics_part
+assert measured_compiled(400, 100)
 engine.reset()
 engine.step(700)
 after = figures(engine.snapshot())
 assert after == before, (before, after)
-print("ok")
+print("ok", hashlib.sha256(repr(before).encode()).hexdigest())
+"""
+
+_METRICS_CACHED = """
+import hashlib
+from somik.arms import ArmSetup
+from somik.config import SomikConfig
+from somik.lattice_measure import measured_compiled
+from somik.som import SomEngine
+
+setup = ArmSetup.load(SomikConfig())
+engine = SomEngine(setup.chain, setup.path, setup.config.learning,
+                   model=setup.model(setup.path, setup.config.learning))
+engine.step(700)
+assert measured_compiled(400, 100)  # loaded from the cache at the first measurement
+snap = engine.snapshot()
+print("ok", hashlib.sha256(repr((snap.quantisation_error, snap.topographic_error,
+                                 snap.dead_units, snap.history.tobytes())).encode()).hexdigest())
 """
 
 
-def test_small_lattices_are_measured_in_numpy_until_the_kernel_is_loaded() -> None:
-    # a fresh process: this one may have compiled the kernel in another test
+def test_small_lattices_are_measured_in_numpy_until_the_kernels_are_compiled_or_cached(
+    tmp_path,
+) -> None:
+    # a fresh process with an empty numba cache: this one may have compiled the kernels in
+    # another test, and the shared cache may hold them (then they are loaded, not compiled)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     done = subprocess.run([sys.executable, "-c", _METRICS_CHOICE], capture_output=True,
-                          text=True, timeout=300)  # fmt: skip
+                          text=True, timeout=600, env=env)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "ok"
+    assert done.stdout.startswith("ok ")
+    # the next process finds them in the cache: the same figures, measured compiled
+    cached = subprocess.run([sys.executable, "-c", _METRICS_CACHED], capture_output=True,
+                            text=True, timeout=600, env=env)  # fmt: skip
+    assert cached.returncode == 0, cached.stderr
+    assert cached.stdout == done.stdout
 
 
 _INFINITE_POINTS = """
