@@ -41,11 +41,13 @@ _SLACK = 1e-9
 """Relative margin of the candidates' test (rounding of the distances it compares)."""
 
 SUBDIVIDE = 10
-"""Pieces a stretch of the path between two samples is cut into where a neuron that wins no
-sample lies near it (:data:`somik.shares._SUBDIVIDE`'s value; a test checks they agree)."""
+"""Pieces a stretch of the path between two samples with different BMUs is cut into before
+its crossings are found, where a neuron that wins no sample lies near it (4 samples per
+neuron: 40 there); :func:`somik.shares.path_shares` and :func:`path_shares` both."""
 
-_ROUNDS = 64
-"""Most rounds of splitting a piece (:data:`somik.shares._ROUNDS`'s value)."""
+ROUNDS = 64
+"""Most rounds of splitting a piece (each finds a new neuron in it; a lattice needs a
+handful): past them a piece is split at its crossing."""
 
 
 def _helper(function: Callable[..., Any]) -> Any:
@@ -461,7 +463,7 @@ def path_shares(
                 lx0[n, k] = x0[p, k]
                 lx1[n, k] = x1[p, k]
             n += 1
-    for rounds in range(_ROUNDS + 1):
+    for rounds in range(ROUNDS + 1):
         L = la.shape[0]
         if L == 0:
             break
@@ -495,7 +497,7 @@ def path_shares(
             da = _dist2(x, n, weights, la[n])
             dc = _dist2(x, n, weights, cc[n])
             new[n] = (cc[n] != la[n] and cc[n] != lb[n] and dc < da * (1.0 - 1e-12)
-                      and rounds < _ROUNDS)  # fmt: skip
+                      and rounds < ROUNDS)  # fmt: skip
             if new[n]:
                 kept += 1
         for n in range(L):

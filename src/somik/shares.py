@@ -2,7 +2,7 @@
 
 The path between two neighbouring evaluation samples (what competes in eq. (9), at evenly
 spaced s) is split where its BMU changes: a stretch whose two samples have different BMUs is
-cut in :data:`_SUBDIVIDE` straight pieces first (so 40 points per neuron there), then each
+cut in :data:`SUBDIVIDE` straight pieces first (so 40 points per neuron there), then each
 piece whose ends differ is split at its crossings. On a straight piece the BMU changes only
 where it crosses the boundary of a neuron's Voronoi cell, and a cell is convex, so a neuron
 wins one interval of it or none. A piece whose two ends have the same BMU is that neuron's
@@ -26,13 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-_SUBDIVIDE = 10
-"""Pieces a stretch of the path between two samples with different BMUs is cut into before
-its crossings are found (4 samples per neuron: 40 there)."""
-
-_ROUNDS = 64
-"""Most rounds of splitting (each finds a new neuron in a piece; a lattice needs a handful):
-past them a piece is split at its crossing."""
+from somik._metrics_kernels import ROUNDS, SUBDIVIDE
 
 
 def nearest_numpy(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -96,12 +90,12 @@ def path_shares(
     if not len(seg):
         return share
     ends = np.stack([match[seg], match[seg + 1]])
-    # a stretch whose ends differ is cut in _SUBDIVIDE pieces first where a neuron that wins
+    # a stretch whose ends differ is cut in SUBDIVIDE pieces first where a neuron that wins
     # no sample lies near it (where the path bends, such a neuron can win a sliver beside the
     # crossing of the two ends' neurons, not at it): within twice the reach of a winner
     # anywhere on the chord, its length plus the farther end's distance to its BMU
     pieces = np.where(_near_a_loser(weights, ends, bmus[seg], bmus[seg + 1], nearest),
-                      _SUBDIVIDE, 1)  # fmt: skip
+                      SUBDIVIDE, 1)  # fmt: skip
     first = np.concatenate([[0], np.cumsum(pieces)])
     owner = np.repeat(np.arange(len(seg)), pieces)
     f = (np.arange(first[-1]) - first[owner]) / pieces[owner]
@@ -127,7 +121,7 @@ def path_shares(
     np.add.at(share, a[one], s1[one] - s0[one])
     # pieces still to split (straight from x0 at s0 to x1 at s1): A the BMU at s0, B at s1
     s0, s1, x0, x1, a, b = s0[~one], s1[~one], x0[~one], x1[~one], a[~one], b[~one]
-    for rounds in range(_ROUNDS + 1):
+    for rounds in range(ROUNDS + 1):
         if not len(a):
             break
         wa, wb = weights[a], weights[b]
@@ -142,7 +136,7 @@ def path_shares(
         c = nearest(weights, x)
         da = np.sum((x - wa) ** 2, axis=1)
         dc = np.sum((x - weights[c]) ** 2, axis=1)
-        new = (c != a) & (c != b) & (dc < da * (1.0 - 1e-12)) & (rounds < _ROUNDS)
+        new = (c != a) & (c != b) & (dc < da * (1.0 - 1e-12)) & (rounds < ROUNDS)
         done = ~new
         np.add.at(share, a[done], sc[done] - s0[done])
         np.add.at(share, b[done], s1[done] - sc[done])
