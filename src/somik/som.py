@@ -347,6 +347,7 @@ class SomEngine:
             self._plan_start = 0
             self._plan_s = np.zeros(0)
             self._plan: Targets | None = None
+            self._plan_radius = self._plan_alpha = np.zeros(0)  # the chunk's schedule
             self._history: list[tuple[float, float, float, float]] = []
             self._unrecorded = True
             """A history row is due: the first (made by the first step, snapshot or history,
@@ -456,16 +457,17 @@ class SomEngine:
         self._plan_start = start
         self._plan_s = self._draw(start, min(self.total, start + _PLAN_CHUNK))
         self._plan = self.model.learning_targets(self.path, self._plan_s)
+        n_t, self._plan_alpha = self.schedule.tables(start + len(self._plan_s), start=start)
+        self._plan_radius = self.lattice_radius(n_t)
         return start + len(self._plan_s)
 
     def _learn(self, start: int, stop: int) -> None:
         """Learn iterations ``start .. stop-1`` (within one drawn chunk): one kernel call."""
         rows = slice(start - self._plan_start, stop - self._plan_start)
         assert self._plan is not None and stop <= self._plan_start + len(self._plan_s)
-        n_t, alpha = self.schedule.tables(stop, start=start)
         self._last_bmu = self.model.learn(
             self._state, self._weights, self._grid, self._plan.take(rows),
-            self.lattice_radius(n_t), alpha, self.learning,
+            self._plan_radius[rows], self._plan_alpha[rows], self.learning,
         )  # fmt: skip
         self._last_s = float(self._plan_s[rows][-1])
 
