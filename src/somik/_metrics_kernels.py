@@ -154,10 +154,9 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
             bound = bound * bound
             kept = 0
             if bound < np.inf:
-                for m in range(n):
-                    if d2[m] <= bound:
-                        pool[free + kept] = pool[off + m]
-                        kept += 1
+                for m in range(n):  # without a branch: the test is as often true as not
+                    pool[free + kept] = pool[off + m]
+                    kept += d2[m] <= bound
             else:  # a query that is not finite: every candidate stays
                 for m in range(n):
                     pool[free + m] = pool[off + m]
