@@ -85,12 +85,18 @@ def kernel(**options: Any) -> Callable[[Callable[..., Any]], Any]:
 
 def loaded(dispatcher: Any, *args: Any) -> bool:
     """Whether ``dispatcher`` (a :func:`kernel`) has machine code for arguments like ``args``
-    in this process, loading it from numba's cache if it is there (what its first call would
-    do); it never compiles. False with numba's jit disabled, and while another thread holds
-    numba's compiler lock (a compile under way: asked again, it may answer True)."""
+    in this process, loading it from numba's cache if it is there (:func:`load_cached`); it
+    never compiles. False with numba's jit disabled."""
     if not isinstance(dispatcher, CPUDispatcher):
         return False
-    signature = tuple(dispatcher.typeof_pyval(a) for a in args)
+    return load_cached(dispatcher, tuple(dispatcher.typeof_pyval(a) for a in args))
+
+
+def load_cached(dispatcher: CPUDispatcher, signature: tuple[Any, ...]) -> bool:
+    """Whether ``dispatcher`` has a compiled version for ``signature`` (numba types) in this
+    process or in numba's cache (then it is loaded, as its first call would load it); never
+    compiles. False while another thread holds numba's compiler lock (a compile under way:
+    asked again later, it may answer True)."""
     if signature in dispatcher.overloads:
         return True
     if not global_compiler_lock._lock.acquire(blocking=False):

@@ -2,21 +2,21 @@
 errors, each neuron's share of the path and the dead units (a history row, a snapshot's
 metrics).
 
-Three ways give the same numbers (to the bit on every run the tests make):
+Two ways give the same numbers (the errors and dead units to the bit, the shares within
+rounding; the tests compare them on real runs):
 
 - the compiled kernels of :mod:`somik._metrics_kernels` (the best-matching units of blocks of
-  consecutive samples at once, the path's shares split in one call): 20-40 us a row of a
-  10 x 10 lattice. They are used wherever they are compiled or in numba's cache (loaded from
-  it, never compiled, for a small lattice: a command that measures a few dozen times is done
-  before they would have compiled), and compiled for a large lattice, where numpy's matrix of
-  distances would be too big;
+  consecutive samples at once, the path's shares split in one call). They are used wherever
+  this process has them compiled or finds them in numba's cache (loaded at the first
+  measurement, never compiled there for a small lattice: a command that measures a few dozen
+  times is done before they would have compiled), and compiled for a large lattice, whose
+  matrix of distances would be too big for numpy;
 - before that, numpy (:func:`somik._kernels.lattice_metrics_part_numpy` and
-  :func:`somik.shares.path_shares`), where the matrix of distances is small;
-- a lattice with a neuron that is not finite has its shares split in numpy around a compiled
-  nearest search (:func:`somik.shares.path_shares`).
+  :func:`somik.shares.path_shares`), for a small lattice.
 
-A server loads the kernels as it starts (:meth:`LatticeMeasure.load_kernels`), so its tabs
-measure compiled.
+A lattice with a neuron that is not finite has its shares split by :func:`somik.shares.
+path_shares` (around a compiled nearest search where the kernels are used). A server loads
+the kernels as it starts (:meth:`LatticeMeasure.load_kernels`), so its tabs measure compiled.
 """
 
 from __future__ import annotations
