@@ -37,7 +37,7 @@ _LEAF = 8
 _FAN = 8
 """Blocks a block of samples is cut into."""
 
-TOP = 3
+TOP = 4
 """Nearest neurons kept per evaluation sample from one measurement to the next (at least 3)."""
 
 _SLACK = 1e-9
@@ -58,14 +58,7 @@ def _helper(function: Callable[..., Any]) -> Any:
     return kernel(no_cpython_wrapper=True, no_cfunc_wrapper=True)(function)
 
 
-def _leaf(function: Callable[..., Any]) -> Any:
-    """:func:`_helper` for one that only reads and writes the arrays it is handed, called per
-    sample or neuron: without reference counting of its array arguments (numba's
-    ``_nrt=False``; the atomic updates cost more than its arithmetic)."""
-    return kernel(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False)(function)
-
-
-@_leaf
+@_helper
 def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     """Squared distance of row i of ``a`` and row j of ``b``, summed coordinate by coordinate."""
     dist = 0.0
@@ -75,7 +68,7 @@ def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     return dist
 
 
-@_leaf
+@_helper
 def _offer(dist: float, j: int, best: np.ndarray, index: np.ndarray) -> None:
     """Neuron j at squared distance ``dist`` into the least so far, ``best, index (TOP + 1,)``
     ascending by (distance, index): a scan's order (a NaN or infinite distance is never
@@ -92,35 +85,28 @@ def _offer(dist: float, j: int, best: np.ndarray, index: np.ndarray) -> None:
     index[m] = j
 
 
-@_leaf
+@_helper
+def _keep(t: int, best: np.ndarray, index: np.ndarray, near: np.ndarray,
+          beyond: np.ndarray) -> None:
+    """Query t's :data:`TOP` nearest into ``near[t]`` (-1 where fewer) and the distance of the
+    next into ``beyond[t]`` (inf where none)."""
+    for m in range(TOP):
+        near[t, m] = index[m]
+    beyond[t] = math.sqrt(best[TOP])
+
+
+@_helper
 def _scan(
     points: np.ndarray, queries: np.ndarray, t: int, pool: np.ndarray, off: int, n: int,
-    near: np.ndarray, beyond: np.ndarray,
+    near: np.ndarray, beyond: np.ndarray, best: np.ndarray, index: np.ndarray,
 ) -> None:
-    """Query t's :data:`TOP` (3) nearest of the candidates ``pool[off:off + n]`` (ascending
-    indices: a scan's order, equal distances keeping the first) into ``near[t]`` (-1 where
-    fewer are finite) and the next one's distance into ``beyond[t]`` (inf where none)."""
-    e1 = np.inf
-    e2 = np.inf
-    e3 = np.inf
-    e4 = np.inf
-    i1 = -1
-    i2 = -1
-    i3 = -1
+    """Query t's nearest of the candidates ``pool[off:off + n]`` (:func:`_keep`)."""
+    best[:] = np.inf
+    index[:] = -1
     for m in range(n):
         j = pool[off + m]
-        dist = _dist2(queries, t, points, j)
-        if dist < e4:
-            if dist < e1:
-                e4, e3, i3, e2, i2, e1, i1 = e3, e2, i2, e1, i1, dist, j
-            elif dist < e2:
-                e4, e3, i3, e2, i2 = e3, e2, i2, dist, j
-            elif dist < e3:
-                e4, e3, i3 = e3, dist, j
-            else:
-                e4 = dist
-    near[t, 0], near[t, 1], near[t, 2] = i1, i2, i3
-    beyond[t] = math.sqrt(e4)
+        _offer(_dist2(queries, t, points, j), j, best, index)
+    _keep(t, best, index, near, beyond)
 
 
 @_helper
@@ -134,6 +120,8 @@ def _nearest_few(points: np.ndarray, queries: np.ndarray, rows: np.ndarray, near
     not all finite are scanned whole for each query."""
     N = points.shape[0]
     Q = rows.shape[0]
+    best = np.empty(TOP + 1)
+    index = np.empty(TOP + 1, dtype=np.int64)
     finite = True
     for j in range(N):
         for k in range(points.shape[1]):
@@ -149,9 +137,10 @@ def _nearest_few(points: np.ndarray, queries: np.ndarray, rows: np.ndarray, near
         pool[j] = j
     if not finite or N <= 2 * _LEAF or Q <= 1:
         for r in range(Q):
-            _scan(points, queries, rows[r], pool, 0, N, near, beyond)
+            _scan(points, queries, rows[r], pool, 0, N, near, beyond, best, index)
         return
     d2 = np.empty(N)
+    kth = np.empty(TOP + 1)
     # a stack of blocks: rows a..b-1, the parent's candidates pool[off:off + n], and where
     # in the pool the block's own go (just above its parent's)
     stack = np.empty((depth * _FAN + 1, 5), dtype=np.int64)
@@ -167,24 +156,17 @@ def _nearest_few(points: np.ndarray, queries: np.ndarray, rows: np.ndarray, near
             for r in range(a, b):
                 reach = max(reach, _dist2(queries, rows[r], queries, c))
             reach = math.sqrt(reach)
-            k1 = np.inf
-            k2 = np.inf
-            k3 = np.inf
-            k4 = np.inf
+            kth[:] = np.inf
             for m in range(n):
                 dist = _dist2(queries, c, points, pool[off + m])
                 d2[m] = dist
-                if dist < k4:
-                    if dist < k2:
-                        if dist < k1:
-                            k1, k2, k3, k4 = dist, k1, k2, k3
-                        else:
-                            k2, k3, k4 = dist, k2, k3
-                    elif dist < k3:
-                        k3, k4 = dist, k3
-                    else:
-                        k4 = dist
-            bound = (math.sqrt(k4) + 2.0 * reach) * (1.0 + _SLACK)
+                if dist < kth[TOP]:
+                    q = TOP
+                    while q > 0 and dist < kth[q - 1]:
+                        kth[q] = kth[q - 1]
+                        q -= 1
+                    kth[q] = dist
+            bound = (math.sqrt(kth[TOP]) + 2.0 * reach) * (1.0 + _SLACK)
             bound = bound * bound
             kept = 0
             if bound < np.inf:
@@ -198,7 +180,7 @@ def _nearest_few(points: np.ndarray, queries: np.ndarray, rows: np.ndarray, near
             off, n = free, kept
         if b - a <= _LEAF or n <= _LEAF:
             for r in range(a, b):
-                _scan(points, queries, rows[r], pool, off, n, near, beyond)
+                _scan(points, queries, rows[r], pool, off, n, near, beyond, best, index)
             continue
         step = (b - a + _FAN - 1) // _FAN
         child = b
@@ -340,7 +322,7 @@ def _nearest_between(
     return out
 
 
-@_leaf
+@_helper
 def _norm(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     """``numpy.linalg.norm`` of row i of ``a`` less row j of ``b``."""
     return math.sqrt(_dist2(a, i, b, j))
