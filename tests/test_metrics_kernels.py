@@ -33,11 +33,7 @@ def _parts(part, w, tips, queries, query_tips, grid, cuts, extra=False):
     second, third = np.zeros(K, dtype=np.int64), np.zeros(K)
     for a, b in cuts:
         args = (w, tips, queries, query_tips, grid, a, b, wins, sums, bmus)
-        if extra:
-            part(*args, second, third, np.full((K, _metrics_kernels.TOP), -1), np.full(K, -np.inf),
-                 np.inf)  # fmt: skip
-        else:
-            part(*args)
+        part(*args, second, third) if extra else part(*args)
     return wins, sums, bmus, second, third
 
 

@@ -7,7 +7,7 @@ neurons are all finite (:mod:`somik.som` measures any other in numpy).
 
 Where the time goes. The evaluation samples lie along the path, in its order, so consecutive
 samples are near one another: the best-matching units (BMUs) are found for blocks of
-consecutive samples at once (:func:`_nearest_few`). A block's candidates are the neurons that can
+consecutive samples at once (:func:`_top_two`). A block's candidates are the neurons that can
 be first or second for any of its samples: with ``c`` the block's middle sample, ``R`` the
 farthest of its samples from ``c`` and ``e_j`` each neuron's distance to ``c``, a neuron is the
 first or second of some sample only if ``e_j <= e_(2) + 2 R`` (``e_(2)`` the second least:
@@ -36,9 +36,6 @@ _LEAF = 8
 
 _FAN = 8
 """Blocks a block of samples is cut into."""
-
-TOP = 4
-"""Nearest neurons kept per evaluation sample from one measurement to the next (at least 3)."""
 
 _SLACK = 1e-9
 """Relative margin of the candidates' test (rounding of the distances it compares)."""
@@ -69,118 +66,105 @@ def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
 
 
 @_helper
-def _offer(dist: float, j: int, best: np.ndarray, index: np.ndarray) -> None:
-    """Neuron j at squared distance ``dist`` into the least so far, ``best, index (TOP + 1,)``
-    ascending by (distance, index): a scan's order (a NaN or infinite distance is never
-    taken)."""
-    last = best.shape[0] - 1
-    if not (dist < best[last] or (dist == best[last] and j < index[last])):
-        return
-    m = last
-    while m > 0 and (dist < best[m - 1] or (dist == best[m - 1] and j < index[m - 1])):
-        best[m] = best[m - 1]
-        index[m] = index[m - 1]
-        m -= 1
-    best[m] = dist
-    index[m] = j
-
-
-@_helper
-def _keep(t: int, best: np.ndarray, index: np.ndarray, near: np.ndarray,
-          beyond: np.ndarray) -> None:
-    """Query t's :data:`TOP` nearest into ``near[t]`` (-1 where fewer) and the distance of the
-    next into ``beyond[t]`` (inf where none)."""
-    for m in range(TOP):
-        near[t, m] = index[m]
-    beyond[t] = math.sqrt(best[TOP])
-
-
-@_helper
 def _scan(
     points: np.ndarray, queries: np.ndarray, t: int, pool: np.ndarray, off: int, n: int,
-    near: np.ndarray, beyond: np.ndarray, best: np.ndarray, index: np.ndarray,
+    b1: np.ndarray, b2: np.ndarray, d3: np.ndarray,
 ) -> None:
-    """Query t's nearest of the candidates ``pool[off:off + n]`` (:func:`_keep`)."""
-    best[:] = np.inf
-    index[:] = -1
+    """The first and second of the candidates ``pool[off:off + n]`` (ascending indices) to
+    query t, as a scan of them in order finds them (-1 where none is finite), and the third
+    least squared distance (inf where there is none)."""
+    e1 = np.inf
+    e2 = np.inf
+    e3 = np.inf
+    i1 = -1
+    i2 = -1
     for m in range(n):
         j = pool[off + m]
-        _offer(_dist2(queries, t, points, j), j, best, index)
-    _keep(t, best, index, near, beyond)
+        dist = _dist2(queries, t, points, j)
+        if dist < e1:
+            e3 = e2
+            e2, i2 = e1, i1
+            e1, i1 = dist, j
+        elif dist < e2:
+            e3 = e2
+            e2, i2 = dist, j
+        elif dist < e3:
+            e3 = dist
+    b1[t] = i1
+    b2[t] = i2
+    d3[t] = e3
 
 
 @_helper
-def _nearest_few(points: np.ndarray, queries: np.ndarray, rows: np.ndarray, near: np.ndarray,
-                 beyond: np.ndarray) -> None:
-    """The :data:`TOP` nearest of ``points (N, d)`` to each query ``queries[rows]`` (in the
-    order of a scan of every point: the least distance first, equal distances by index) into
-    ``near[rows]``, -1 where there are fewer finite ones, and the next one's distance into
-    ``beyond[rows]`` (inf where none), found block by block of consecutive ``rows`` (module
-    docstring; a block keeps the candidates within ``e_(TOP + 1) + 2 R``). Points that are
-    not all finite are scanned whole for each query."""
+def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1: np.ndarray,
+             b2: np.ndarray, d3: np.ndarray) -> None:
+    """The first and second nearest of ``points (N, d)`` to ``queries[start:stop]`` into
+    ``b1, b2`` (of ``(len(queries),)``), equal distances going to the lower index, -1 where
+    there is none: a scan of every point's numbers, found block by block (module docstring);
+    and the third least squared distance into ``d3`` (inf where there is none; a block keeps
+    the candidates within ``e_(3) + 2 R``). Points that are not all finite are scanned whole
+    for each query."""
     N = points.shape[0]
-    Q = rows.shape[0]
-    best = np.empty(TOP + 1)
-    index = np.empty(TOP + 1, dtype=np.int64)
     finite = True
     for j in range(N):
         for k in range(points.shape[1]):
             if not math.isfinite(points[j, k]):
                 finite = False
     depth = 2
-    width = Q
+    width = stop - start
     while width > _LEAF:
         width = (width + _FAN - 1) // _FAN
         depth += 1
     pool = np.empty(depth * N, dtype=np.int64)
     for j in range(N):
         pool[j] = j
-    if not finite or N <= 2 * _LEAF or Q <= 1:
-        for r in range(Q):
-            _scan(points, queries, rows[r], pool, 0, N, near, beyond, best, index)
+    if not finite or N <= 2 * _LEAF or stop - start <= 1:
+        for t in range(start, stop):
+            _scan(points, queries, t, pool, 0, N, b1, b2, d3)
         return
     d2 = np.empty(N)
-    kth = np.empty(TOP + 1)
-    # a stack of blocks: rows a..b-1, the parent's candidates pool[off:off + n], and where
-    # in the pool the block's own go (just above its parent's)
+    # a stack of blocks: samples a..b-1, the parent's candidates pool[off:off + n], and
+    # where in the pool the block's own go (just above its parent's)
     stack = np.empty((depth * _FAN + 1, 5), dtype=np.int64)
-    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = 0, Q, 0, N, 0
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = start, stop, 0, N, 0
     top = 1
     while top > 0:
         top -= 1
         a, b, off, n, free = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], \
             stack[top, 4]  # fmt: skip
         if free > 0:  # the block's own candidates, of its parent's
-            c = rows[(a + b - 1) // 2]
+            c = (a + b - 1) // 2
             reach = 0.0
-            for r in range(a, b):
-                reach = max(reach, _dist2(queries, rows[r], queries, c))
+            for t in range(a, b):
+                reach = max(reach, _dist2(queries, t, queries, c))
             reach = math.sqrt(reach)
-            kth[:] = np.inf
+            first = np.inf
+            second = np.inf
+            third = np.inf
             for m in range(n):
                 dist = _dist2(queries, c, points, pool[off + m])
                 d2[m] = dist
-                if dist < kth[TOP]:
-                    q = TOP
-                    while q > 0 and dist < kth[q - 1]:
-                        kth[q] = kth[q - 1]
-                        q -= 1
-                    kth[q] = dist
-            bound = (math.sqrt(kth[TOP]) + 2.0 * reach) * (1.0 + _SLACK)
+                if dist < first:
+                    first, second, third = dist, first, second
+                elif dist < second:
+                    second, third = dist, second
+                elif dist < third:
+                    third = dist
+            bound = (math.sqrt(third) + 2.0 * reach) * (1.0 + _SLACK)
             bound = bound * bound
             kept = 0
             if bound < np.inf:
                 for m in range(n):  # without a branch: the test is as often true as not
                     pool[free + kept] = pool[off + m]
                     kept += d2[m] <= bound
-            else:  # a query that is not finite, or fewer than TOP + 1 candidates
+            else:  # a query that is not finite: every candidate stays
                 for m in range(n):
                     pool[free + m] = pool[off + m]
                 kept = n
             off, n = free, kept
         if b - a <= _LEAF or n <= _LEAF:
-            for r in range(a, b):
-                _scan(points, queries, rows[r], pool, off, n, near, beyond, best, index)
+            for t in range(a, b):
+                _scan(points, queries, t, pool, off, n, b1, b2, d3)
             continue
         step = (b - a + _FAN - 1) // _FAN
         child = b
@@ -206,54 +190,15 @@ def lattice_metrics_part(
     bmus: np.ndarray,
     second: np.ndarray,
     third: np.ndarray,
-    near: np.ndarray,
-    beyond: np.ndarray,
-    moved: float,
 ) -> None:
     """:func:`somik._kernels.lattice_metrics_part` (the same arguments and numbers to the bit),
-    and each sample's second BMU into ``second`` and its third least squared distance into
-    ``third`` (both ``(K,)``: :func:`path_shares` settles most of its nearest neurons with
-    them).
-
-    ``near (K, TOP)`` and ``beyond (K,)`` hold each sample's nearest neurons at the last
-    measurement and a distance every other neuron was at least away (-inf: none yet), and
-    ``moved`` is the most any neuron has moved since (m; inf: unknown). Where the sample's
-    third nearest of those neurons, measured now, is nearer than ``beyond - moved`` (every
-    other neuron is at least that far: the triangle inequality), they hold its first three
-    and the block search is not needed; both are updated for the next measurement."""
-    K = stop - start
-    pending = np.empty(K, dtype=np.int64)
-    best = np.empty(TOP + 1)
-    index = np.empty(TOP + 1, dtype=np.int64)
-    n = 0
+    the BMUs found block by block (:func:`_top_two`); also each sample's second BMU into
+    ``second`` and its third least squared distance into ``third`` (both ``(K,)``), with
+    which :func:`path_shares` settles most of its nearest neurons without a search."""
+    _top_two(w_neuron, w_target, start, stop, bmus, second, third)
     for k in range(start, stop):
-        bound = beyond[k] - moved
-        bound -= _SLACK * (abs(beyond[k]) + moved)
-        settled = False
-        if bound > 0.0:
-            best[:] = np.inf
-            index[:] = -1
-            for m in range(TOP):
-                j = near[k, m]
-                if j >= 0:
-                    _offer(_dist2(w_target, k, w_neuron, j), j, best, index)
-            if math.sqrt(best[2]) < bound:  # the first three, every other neuron farther
-                for m in range(TOP):
-                    near[k, m] = index[m]
-                beyond[k] = bound
-                settled = True
-        if not settled:
-            pending[n] = k
-            n += 1
-    if n:
-        _nearest_few(w_neuron, w_target, pending[:n], near, beyond)
-    for k in range(start, stop):
-        b1 = near[k, 0]
-        b2 = near[k, 1]
-        bmus[k] = b1
-        second[k] = b2
-        e3 = _dist2(w_target, k, w_neuron, near[k, 2]) if near[k, 2] >= 0 else np.inf
-        third[k] = e3
+        b1 = bmus[k]
+        b2 = second[k]
         wins[b1] += 1
         sums[0] += math.sqrt(_dist2(tip_target, k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
@@ -265,12 +210,13 @@ def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     """The nearest of ``points`` to each of ``queries``, as :func:`somik.shares.nearest_numpy`
     gives it (0 where no distance is finite)."""
     K = queries.shape[0]
-    near = np.empty((K, TOP), dtype=np.int64)
-    _nearest_few(points, queries, np.arange(K), near, np.empty(K))
-    out = np.empty(K, dtype=np.int64)
+    b1 = np.empty(K, dtype=np.int64)
+    b2 = np.empty(K, dtype=np.int64)
+    _top_two(points, queries, 0, K, b1, b2, np.empty(K))
     for k in range(K):
-        out[k] = max(near[k, 0], 0)
-    return out
+        if b1[k] < 0:
+            b1[k] = 0
+    return b1
 
 
 @_helper

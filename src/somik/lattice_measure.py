@@ -21,7 +21,6 @@ the kernels as it starts (:meth:`LatticeMeasure.load_kernels`), so its tabs meas
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -86,14 +85,6 @@ class LatticeMeasure:
         self._missing = np.zeros(0, dtype=np.int64)
         self._fast = False
         """Whether the compiled kernels are compiled or loaded in this process."""
-        K = len(eval_targets)
-        self._near = np.full((K, _metrics_kernels.TOP), -1, dtype=np.int64)
-        self._beyond = np.full(K, -math.inf)
-        """Each sample's nearest neurons at the last compiled measurement, and a distance
-        every other neuron was at least away (-inf: none): the next measurement starts from
-        them (:func:`somik._metrics_kernels.lattice_metrics_part`)."""
-        self._last: np.ndarray | None = None
-        """The neurons' matching coordinates at that measurement."""
 
     def load_kernels(self, weights: np.ndarray, tips: np.ndarray) -> None:
         """Compile (or load from numba's cache) the compiled kernels for these arrays: from
@@ -115,7 +106,6 @@ class LatticeMeasure:
             self._cached = loaded(
                 _metrics_kernels.lattice_metrics_part, weights, tips, ev.match, ev.tip,
                 self.grid, 0, K, np.zeros(N, dtype=np.int64), np.zeros(2), ints, ints, floats,
-                self._near, floats, 0.0,
             ) and loaded(_metrics_kernels.path_shares, weights, ev.s, ev.match, ints, ints,
                          floats, self._inside, self._known, ints)  # fmt: skip
         return self._fast or bool(self._cached)
@@ -137,24 +127,17 @@ class LatticeMeasure:
         if compiled:
             second, third = np.zeros(K, dtype=np.int64), np.zeros(K)
             part = runnable(_metrics_kernels.lattice_metrics_part)
-            last, self._last = self._last, weights.copy()
-            moved = math.inf
-            if last is not None and last.shape == weights.shape:
-                moved = float(np.sqrt(np.max(np.sum((weights - last) ** 2, axis=1))))
-                moved = moved if moved < math.inf else math.inf  # NaN: unknown
         for a in range(0, K, self.part):
             if a and should_stop is not None and should_stop():
-                self._forget()
                 return None
             b = min(K, a + self.part)
             if compiled:
                 part(weights, tips, ev.match, ev.tip, grid, a, b, wins, sums, bmus, second,
-                     third, self._near, self._beyond, moved)  # fmt: skip
+                     third)  # fmt: skip
             else:
                 _kernels.lattice_metrics_part_numpy(weights, tips, ev.match, ev.tip, grid, a, b,
                                                     wins, sums, bmus)  # fmt: skip
         if should_stop is not None and should_stop():
-            self._forget()
             return None
         share = self._shares(weights, bmus, second, third) if compiled else None
         if share is None:
@@ -167,12 +150,6 @@ class LatticeMeasure:
 
             share = path_shares(weights, self.curve, ev.s, ev.match, bmus, nearest)
         return float(sums[0] / K), float(sums[1] / K), int(np.count_nonzero(share == 0)), share
-
-    def _forget(self) -> None:
-        """Forget the samples' nearest neurons (a measurement stopped part way: some samples'
-        are of the lattice before, some of this one)."""
-        self._last = None
-        self._beyond[:] = -math.inf
 
     def _inside_arrays(self, d: int) -> None:
         """Make the arrays of the path's coordinates inside the stretches (none known)."""
