@@ -42,13 +42,15 @@ def warm_up(arm: SharedArm) -> None:
     config, chain, path = setup.config, setup.chain, setup.path
     chain.fk(np.zeros(chain.n_joints))
     engine = SomEngine(chain, path, config.learning, model=setup.model(path, config.learning))
-    engine.load_metrics_kernel()  # a tab's small lattice is measured by the compiled kernel
     engine.step(min(10, engine.total))
     trajectory = read_out(engine.snapshot(), chain, path, config.readout)
     line = np.stack([path.p_world_start, path.p_world_end])
     for name in CONTROLLERS:  # each controller's kernels
         tracking = dataclasses.replace(config.tracking, controller=name)
         simulate(chain, trajectory, tracking, config.motors, p_world_line=line)
+    # last (the largest to compile): a tab's small lattice is measured in numpy until then,
+    # by the compiled kernels after
+    engine.load_metrics_kernel()
 
 
 class WarmUp:
