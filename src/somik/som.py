@@ -253,6 +253,8 @@ class SomEngine:
         self.total = learning.iterations
         self.history_every = history_every
         self._lock = threading.RLock()
+        self._alone = False
+        """Whether :meth:`run` learns with nothing to ask between slices (longer slices)."""
         self._rng = np.random.default_rng(learning.seed) if rng is None else rng
         if model is None:
             model = ArmSetup.for_chain(chain).model(path, learning)
@@ -410,17 +412,10 @@ class SomEngine:
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
-        work = _SLICE_WORK // self.model.step_cost
-        return self._advance(int(n), max(1, work // len(self._grid)), should_stop, snapshot,
-                             metrics)  # fmt: skip
-
-    def _advance(
-        self, n: int, per_slice: int, should_stop: Callable[[], bool] | None, snapshot: bool,
-        metrics: bool,
-    ) -> Snapshot | None:
-        """:meth:`step` in slices of at most ``per_slice`` iterations."""
         with self._lock:
-            stop = min(self.total, self._iteration + n)
+            stop = min(self.total, self._iteration + int(n))
+        work = _SLICE_WORK // self.model.step_cost
+        per_slice = self.total if self._alone else max(1, work // len(self._grid))
         while True:
             with self._lock:
                 stopped = self._unrecorded and not self._record(should_stop)
@@ -440,10 +435,13 @@ class SomEngine:
         ``should_stop``, end early where it is true (see :meth:`step`). Without it nothing is
         asked between slices, so the run learns in slices as long as the history rows and the
         drawn chunks of samples allow (:data:`_PLAN_CHUNK`; the same lattice as any slicing
-        gives): a :meth:`snapshot` from another thread meanwhile waits for the current one."""
-        if should_stop is not None:
-            return self.step(self.total - self._iteration, should_stop)
-        snap = self._advance(self.total - self._iteration, self.total, None, True, True)
+        gives, to rounding): a :meth:`snapshot` from another thread meanwhile waits for the
+        current one."""
+        self._alone = should_stop is None
+        try:
+            snap = self.step(self.total - self._iteration, should_stop)
+        finally:
+            self._alone = False
         assert snap is not None
         return snap
 
