@@ -206,13 +206,13 @@ def test_a_history_record_stops_between_its_parts_and_is_made_later_the_same() -
     """A 100 x 100 lattice's history record measures 40,000 samples (0.1-0.35 s under load):
     it asks should_stop between parts of the samples, and a record stopped there is made
     before the lattice learns on, with the numbers of one uninterrupted run."""
-    from somik.som import _METRICS_PART
+    from somik.lattice_measure import METRICS_PART
 
     chain = load_chain(None)
     path = PtpPath.from_config(PathConfig())
     learning = LearningConfig(rows=40, cols=40, iterations=1500)  # 6400 samples: 2 parts
     whole = SomEngine(chain, path, learning, history_every=500)  # records at 0, 500, ... 1500
-    assert len(whole._eval) > _METRICS_PART
+    assert len(whole._eval) > METRICS_PART
     final = whole.run()
     engine = SomEngine(chain, path, learning, history_every=500)
     asks, inside = [0], []
@@ -297,7 +297,7 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
 ) -> None:
     """A pose neuron costs 8 planar ones to compare: its lattice metrics are measured in parts
     of 4096 / 8 samples (4096 took 250 ms on a 100 x 100 lattice), the numbers of one call."""
-    import somik.som as som
+    import somik.lattice_measure as lattice_measure
     from somik.arms import ArmSetup, robots_data_root, with_robot
 
     if robots_data_root() is None:
@@ -309,7 +309,7 @@ def test_the_pose_models_metrics_ask_in_smaller_parts_with_the_same_numbers(
     assert engine.model.step_cost == 8 and len(engine._eval) == 3600
     in_record: list[bool] = []  # for each ask, whether a history record's parts asked it
     parts = engine.run(should_stop=lambda: in_record.append(engine._unrecorded) and False)
-    monkeypatch.setattr(som, "_METRICS_PART", 10**9)  # one part
+    monkeypatch.setattr(lattice_measure, "METRICS_PART", 10**9)  # one part
     whole = SomEngine(chain, path, learning).run()
     assert sum(in_record) >= 2 * (3600 // 512 - 1)  # the first record's parts, the last's
     np.testing.assert_array_equal(parts.history, whole.history)

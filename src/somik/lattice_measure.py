@@ -34,7 +34,7 @@ from somik.shares import nearest_numpy, path_shares
 _SMALL = 1 << 18
 """Most sample-neuron pairs of one part measured in numpy (the matrix of distances, 2 MB)."""
 
-_PART = 4096
+METRICS_PART = 4096
 """Evaluation samples measured in one compiled call before ``should_stop`` is asked again (a
 100 x 100 lattice has 40,000, 4 per neuron). A model whose neurons cost more to compare
 (:attr:`~somik.models.base.ArmModel.step_cost`) measures that many times fewer per call. The
@@ -74,7 +74,7 @@ class LatticeMeasure:
         self.eval = eval_targets
         self.curve = curve
         self.grid = grid
-        self.part = max(1, _PART // step_cost)
+        self.part = max(1, METRICS_PART // step_cost)
         self._cached: bool | None = None
         """Whether the compiled kernels were in numba's cache (asked once, at the first
         measurement of a small lattice)."""
