@@ -118,10 +118,7 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
     pool = np.empty(depth * N, dtype=np.int64)
     for j in range(N):
         pool[j] = j
-    if not finite or N <= 2 * _LEAF or stop - start <= 1:
-        for t in range(start, stop):
-            _scan(points, queries, t, pool, 0, N, b1, b2, d3)
-        return
+    whole = not finite or N <= 2 * _LEAF or stop - start <= 1  # each query scans every point
     d2 = np.empty(N)
     # a stack of blocks: samples a..b-1, the parent's candidates pool[off:off + n], and
     # where in the pool the block's own go (just above its parent's)
@@ -162,7 +159,7 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
                     pool[free + m] = pool[off + m]
                 kept = n
             off, n = free, kept
-        if b - a <= _LEAF or n <= _LEAF:
+        if whole or b - a <= _LEAF or n <= _LEAF:
             for t in range(a, b):
                 _scan(points, queries, t, pool, off, n, b1, b2, d3)
             continue
@@ -206,65 +203,62 @@ def lattice_metrics_part(
 
 
 @_helper
-def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    """The nearest of ``points`` to each of ``queries``, as :func:`somik.shares.nearest_numpy`
-    gives it (0 where no distance is finite)."""
-    K = queries.shape[0]
-    b1 = np.empty(K, dtype=np.int64)
-    b2 = np.empty(K, dtype=np.int64)
-    _top_two(points, queries, 0, K, b1, b2, np.empty(K))
-    for k in range(K):
-        if b1[k] < 0:
-            b1[k] = 0
-    return b1
+def _nearest(points: np.ndarray, queries: np.ndarray, out: np.ndarray) -> None:
+    """The nearest of ``points`` to each query ``queries[q]`` whose ``out[q]`` is negative, into
+    ``out[q]``, as :func:`somik.shares.nearest_numpy` gives it (0 where no distance is finite).
+    The only helper of :func:`path_shares` that calls :func:`_top_two` (numba compiles a
+    helper's callees again into each function that calls it)."""
+    Q, d = queries.shape
+    at = np.empty(Q, dtype=np.int64)
+    n = 0
+    for q in range(Q):
+        if out[q] < 0:
+            at[n] = q
+            n += 1
+    rest = np.empty((n, d))
+    for m in range(n):
+        for k in range(d):
+            rest[m, k] = queries[at[m], k]
+    b1 = np.empty(n, dtype=np.int64)
+    b2 = np.empty(n, dtype=np.int64)
+    # numba types n as the literal 0 at first, and 0 as a literal: each would compile
+    # _top_two a second time; the shape's numbers are int64
+    count = rest.shape[0]
+    _top_two(points, rest, count - count, count, b1, b2, np.empty(n))
+    for m in range(n):
+        out[at[m]] = b1[m] if b1[m] >= 0 else 0
 
 
 @_helper
 def _nearest_between(
-    weights: np.ndarray, queries: np.ndarray, stretch: np.ndarray, ends: np.ndarray,
-    match: np.ndarray, bmus: np.ndarray, second: np.ndarray, third: np.ndarray,
+    weights: np.ndarray, queries: np.ndarray, near: np.ndarray, match: np.ndarray,
+    bmus: np.ndarray, second: np.ndarray, third: np.ndarray,
 ) -> np.ndarray:
-    """:func:`_nearest` of finite ``weights`` to ``queries (Q, d)``, query q lying between
-    the samples ``stretch[q]`` and ``stretch[q] + 1``. Every neuron but a sample's first two
-    is at least the sample's third distance less the query's distance to it away (the
-    triangle inequality), so where the nearest of those two samples' first two and the
-    neurons ``ends[q]`` (-1: none) is nearer than that, it is the nearest (the first of equal
-    distances); the others are searched."""
+    """:func:`_nearest` of finite ``weights`` to ``queries (Q, d)`` where it is settled
+    without a search, -1 where it is not (then :func:`_nearest` finds it). Query q lies
+    between the samples ``near[q, 2]`` and ``near[q, 2] + 1``; ``near[q, 0], near[q, 1]`` are
+    neurons (-1: none) that may be its nearest. Every neuron but a sample's first two is at
+    least the sample's third distance less the query's distance to it away (the triangle
+    inequality), so where the nearest of those two samples' first two and the two neurons is
+    nearer than that, it is the nearest (the first of equal distances)."""
     Q = queries.shape[0]
     out = np.empty(Q, dtype=np.int64)
-    pending = np.empty(Q, dtype=np.int64)
-    near = np.empty(6, dtype=np.int64)
-    n = 0
     for q in range(Q):
-        i = stretch[q]
+        i = near[q, 2]
         bound = -np.inf
         for e in (i, i + 1):
             r3 = math.sqrt(third[e])
             gap = math.sqrt(_dist2(queries, q, match, e))
             bound = max(bound, r3 - gap - _SLACK * (r3 + gap))
-        near[0], near[1], near[2], near[3] = bmus[i], second[i], bmus[i + 1], second[i + 1]
-        near[4], near[5] = ends[q, 0], ends[q, 1]
         best = np.inf
         which = -1
         for m in range(6):
-            j = near[m]
+            j = (bmus[i], second[i], bmus[i + 1], second[i + 1], near[q, 0], near[q, 1])[m]
             if j >= 0:
                 dist = _dist2(queries, q, weights, j)
                 if dist < best or (dist == best and j < which):
                     best, which = dist, j
-        if which >= 0 and math.sqrt(best) < bound:
-            out[q] = which
-        else:
-            pending[n] = q
-            n += 1
-    if n:
-        rest = np.empty((n, queries.shape[1]))
-        for m in range(n):
-            for k in range(queries.shape[1]):
-                rest[m, k] = queries[pending[m], k]
-        found = _nearest(weights, rest)
-        for m in range(n):
-            out[pending[m]] = found[m]
+        out[q] = which if which >= 0 and math.sqrt(best) < bound else -1
     return out
 
 
@@ -275,13 +269,13 @@ def _norm(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
 
 
 @_helper
-def _subdivided(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
-                seg: np.ndarray) -> np.ndarray:
-    """Which stretches ``seg`` (the samples' indices whose next sample has another BMU) are cut
-    in :data:`SUBDIVIDE` pieces: :func:`somik.shares._near_a_loser`'s test."""
+def _losers_and_middles(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
+                        seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The neurons that are no end's BMU of the stretches ``seg`` (the samples' indices whose
+    next sample has another BMU), ``(L, d)`` in index order, and each stretch's middle,
+    ``(S, d)``: :func:`somik.shares._near_a_loser`'s."""
     N, d = weights.shape
     S = seg.shape[0]
-    near = np.zeros(S, dtype=np.bool_)
     won = np.zeros(N, dtype=np.bool_)
     for m in range(S):
         won[bmus[seg[m]]] = True
@@ -290,14 +284,10 @@ def _subdivided(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
     for j in range(N):
         if not won[j]:
             losers += 1
-    if losers == 0:
-        return near
     lw = np.empty((losers, d))
-    index = np.empty(losers, dtype=np.int64)
     n = 0
     for j in range(N):
         if not won[j]:
-            index[n] = j
             for k in range(d):
                 lw[n, k] = weights[j, k]
             n += 1
@@ -306,13 +296,30 @@ def _subdivided(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray,
         i = seg[m]
         for k in range(d):
             middle[m, k] = 0.5 * (match[i, k] + match[i + 1, k])
-    candidate = _nearest(lw, middle)
-    for m in range(S):
+    return lw, middle
+
+
+@_helper
+def _cut(
+    weights: np.ndarray, match: np.ndarray, bmus: np.ndarray, seg: np.ndarray, lw: np.ndarray,
+    middle: np.ndarray, candidate: np.ndarray, known: np.ndarray, pieces: np.ndarray,
+    missing: np.ndarray,
+) -> int:
+    """:data:`SUBDIVIDE` into ``pieces[m]`` for each stretch ``seg[m]`` whose middle has the
+    neuron ``lw[candidate[m]]`` that wins no sample near it (:func:`somik.shares.
+    _near_a_loser`'s test); the stretches cut whose inside is not ``known`` into ``missing``,
+    and how many."""
+    lacking = 0
+    for m in range(seg.shape[0]):
         i = seg[m]
         reach = 2.0 * (_norm(match, i + 1, match, i) + max(
             _norm(match, i, weights, bmus[i]), _norm(match, i + 1, weights, bmus[i + 1])))
-        near[m] = _norm(lw, candidate[m], middle, m) <= reach
-    return near
+        if _norm(lw, candidate[m], middle, m) <= reach:
+            pieces[m] = SUBDIVIDE
+            if not known[i]:
+                missing[lacking] = i
+                lacking += 1
+    return lacking
 
 
 @_helper
@@ -360,31 +367,26 @@ def path_shares(
     seg = _segments(bmus)
     S = seg.shape[0]
     pieces = np.ones(S, dtype=np.int64)
-    if S:
-        near = _subdivided(weights, match, bmus, seg)
-        lacking = 0
-        for m in range(S):
-            if near[m]:
-                pieces[m] = SUBDIVIDE
-                if not known[seg[m]]:
-                    missing[lacking] = seg[m]
-                    lacking += 1
+    lw, middle = _losers_and_middles(weights, match, bmus, seg)
+    if lw.shape[0]:
+        candidate = np.full(S, -1, dtype=np.int64)
+        _nearest(lw, middle, candidate)
+        lacking = _cut(weights, match, bmus, seg, lw, middle, candidate, known, pieces, missing)
         if lacking:
             return share, lacking
     for i in range(K - 1):
         if bmus[i] == bmus[i + 1]:
             share[bmus[i]] += s[i + 1] - s[i]
-    if S == 0:
-        return share, 0
     P = 0
     for m in range(S):
         P += pieces[m]
-    s0 = np.empty(P)
-    s1 = np.empty(P)
-    x0 = np.empty((P, d))
-    a = np.empty(P, dtype=np.int64)
-    own = np.empty(P, dtype=np.int64)  # the stretch of each piece
-    inner = np.zeros(P, dtype=np.bool_)
+    # the pieces: ps their s at both ends, px their coordinates at the start, pn their BMUs at
+    # both ends and their stretch; the inner ones' starts (inside a stretch) are searched
+    ps = np.empty((P, 2))
+    px = np.empty((P, d))
+    pn = np.empty((P, 3), dtype=np.int64)
+    xs = np.empty((P - S, d))
+    xn = np.full((P - S, 3), -1, dtype=np.int64)
     p = 0
     for m in range(S):
         i = seg[m]
@@ -392,94 +394,73 @@ def path_shares(
         n = pieces[m]
         for q in range(n):
             f = q / n
-            s0[p] = s[i] + f * ds
-            s1[p] = s0[p] + ds / n if f + 1.0 / n < 1.0 - 1e-12 else s[i + 1]
-            own[p] = i
+            ps[p, 0] = s[i] + f * ds
+            ps[p, 1] = ps[p, 0] + ds / n if f + 1.0 / n < 1.0 - 1e-12 else s[i + 1]
+            pn[p, 2] = i
             if q == 0:
                 for k in range(d):
-                    x0[p, k] = match[i, k]
-                a[p] = bmus[i]
+                    px[p, k] = match[i, k]
+                pn[p, 0] = bmus[i]
             else:
                 for k in range(d):
-                    x0[p, k] = inside[i, q - 1, k]
-                inner[p] = True
+                    px[p, k] = inside[i, q - 1, k]
+                    xs[p - m - 1, k] = px[p, k]
+                xn[p - m - 1, 2] = i
             p += 1
-    count = 0
-    for p in range(P):
-        if inner[p]:
-            count += 1
-    if count:
-        xs = np.empty((count, d))
-        xi = np.empty(count, dtype=np.int64)
-        n = 0
-        for p in range(P):
-            if inner[p]:
-                for k in range(d):
-                    xs[n, k] = x0[p, k]
-                xi[n] = own[p]
-                n += 1
-        found = _nearest_between(weights, xs, xi, np.full((count, 2), -1, dtype=np.int64),
-                                 match, bmus, second, third)  # fmt: skip
-        n = 0
-        for p in range(P):
-            if inner[p]:
-                a[p] = found[n]
-                n += 1
-    x1 = np.empty((P, d))
-    b = np.empty(P, dtype=np.int64)
+    found = _nearest_between(weights, xs, xn, match, bmus, second, third)
+    _nearest(weights, xs, found)
     p = 0
-    for m in range(S):
-        i = seg[m]
-        for q in range(pieces[m]):
-            if q + 1 < pieces[m]:
-                for k in range(d):
-                    x1[p, k] = x0[p + 1, k]
-                b[p] = a[p + 1]
-            else:
-                for k in range(d):
-                    x1[p, k] = match[i + 1, k]
-                b[p] = bmus[i + 1]
-            p += 1
     L = 0
+    for m in range(S):
+        for q in range(pieces[m]):
+            if q:
+                pn[p, 0] = found[p - m - 1]
+            if q:
+                pn[p - 1, 1] = pn[p, 0]
+            if q + 1 == pieces[m]:
+                pn[p, 1] = bmus[seg[m] + 1]
+            p += 1
     for p in range(P):
-        if a[p] == b[p]:
-            share[a[p]] += s1[p] - s0[p]
+        if pn[p, 0] == pn[p, 1]:
+            share[pn[p, 0]] += ps[p, 1] - ps[p, 0]
         else:
             L += 1
-    # the pieces still to split, in order: A the BMU at s0, B at s1
-    ls0 = np.empty(L)
-    ls1 = np.empty(L)
+    # the pieces still to split, in order: their s at both ends and where split (ls), their
+    # coordinates at both ends (lx0, lx1), their BMUs at both ends and their stretch (ln)
+    ls = np.empty((L, 3))
     lx0 = np.empty((L, d))
     lx1 = np.empty((L, d))
-    la = np.empty(L, dtype=np.int64)
-    lb = np.empty(L, dtype=np.int64)
-    li = np.empty(L, dtype=np.int64)
+    ln = np.empty((L, 3), dtype=np.int64)
     n = 0
-    for p in range(P):
-        if a[p] != b[p]:
-            ls0[n], ls1[n], la[n], lb[n], li[n] = s0[p], s1[p], a[p], b[p], own[p]
-            for k in range(d):
-                lx0[n, k] = x0[p, k]
-                lx1[n, k] = x1[p, k]
-            n += 1
+    p = 0
+    for m in range(S):
+        for q in range(pieces[m]):
+            if pn[p, 0] != pn[p, 1]:
+                for c in range(3):
+                    ln[n, c] = pn[p, c]
+                ls[n, 0], ls[n, 1] = ps[p, 0], ps[p, 1]
+                last = q + 1 == pieces[m]
+                for k in range(d):
+                    lx0[n, k] = px[p, k]
+                    lx1[n, k] = match[seg[m] + 1, k] if last else px[p + 1, k]
+                n += 1
+            p += 1
     for rounds in range(ROUNDS + 1):
-        L = la.shape[0]
+        L = ln.shape[0]
         if L == 0:
             break
         x = np.empty((L, d))
-        sc = np.empty(L)
-        pair = np.empty((L, 2), dtype=np.int64)
         for n in range(L):
-            pair[n, 0], pair[n, 1] = la[n], lb[n]
+            a, b = ln[n, 0], ln[n, 1]
             f0a = 0.0
             f0b = 0.0
             f1 = 0.0
             for k in range(d):
-                ea = lx0[n, k] - weights[la[n], k]
-                eb = lx0[n, k] - weights[lb[n], k]
+                ea = lx0[n, k] - weights[a, k]
+                eb = lx0[n, k] - weights[b, k]
                 f0a += ea * ea
                 f0b += eb * eb
-                f1 += (lx1[n, k] - lx0[n, k]) * (weights[lb[n], k] - weights[la[n], k])
+                f1 += (lx1[n, k] - lx0[n, k]) * (weights[b, k] - weights[a, k])
             f0 = f0a - f0b
             f1 = 2.0 * f1
             t = -f0 / f1 if f1 != 0.0 else 0.5
@@ -488,42 +469,40 @@ def path_shares(
             t = min(max(t, 0.0), 1.0)
             for k in range(d):
                 x[n, k] = lx0[n, k] + t * (lx1[n, k] - lx0[n, k])
-            sc[n] = ls0[n] + t * (ls1[n] - ls0[n])
-        cc = _nearest_between(weights, x, li, pair, match, bmus, second, third)
-        new = np.zeros(L, dtype=np.bool_)
+            ls[n, 2] = ls[n, 0] + t * (ls[n, 1] - ls[n, 0])
+        cc = _nearest_between(weights, x, ln, match, bmus, second, third)
+        _nearest(weights, x, cc)
         kept = 0
-        for n in range(L):
-            da = _dist2(x, n, weights, la[n])
+        for n in range(L):  # cc[n] -1 where the piece is not split
+            da = _dist2(x, n, weights, ln[n, 0])
             dc = _dist2(x, n, weights, cc[n])
-            new[n] = (cc[n] != la[n] and cc[n] != lb[n] and dc < da * (1.0 - 1e-12)
-                      and rounds < ROUNDS)  # fmt: skip
-            if new[n]:
+            if (cc[n] != ln[n, 0] and cc[n] != ln[n, 1] and dc < da * (1.0 - 1e-12)
+                    and rounds < ROUNDS):  # fmt: skip
                 kept += 1
+            else:
+                cc[n] = -1
         for n in range(L):
-            if not new[n]:
-                share[la[n]] += sc[n] - ls0[n]
+            if cc[n] < 0:
+                share[ln[n, 0]] += ls[n, 2] - ls[n, 0]
         for n in range(L):
-            if not new[n]:
-                share[lb[n]] += ls1[n] - sc[n]
-        ns0 = np.empty(2 * kept)
-        ns1 = np.empty(2 * kept)
+            if cc[n] < 0:
+                share[ln[n, 1]] += ls[n, 1] - ls[n, 2]
+        ns = np.empty((2 * kept, 3))
         nx0 = np.empty((2 * kept, d))
         nx1 = np.empty((2 * kept, d))
-        na = np.empty(2 * kept, dtype=np.int64)
-        nb = np.empty(2 * kept, dtype=np.int64)
-        ni = np.empty(2 * kept, dtype=np.int64)
+        nn = np.empty((2 * kept, 3), dtype=np.int64)
         h = 0
         for n in range(L):
-            if new[n]:  # the first half, A to C; the second, C to B, after all first halves
-                ns0[h], ns1[h], na[h], nb[h] = ls0[n], sc[n], la[n], cc[n]
-                ns0[kept + h], ns1[kept + h] = sc[n], ls1[n]
-                na[kept + h], nb[kept + h] = cc[n], lb[n]
-                ni[h], ni[kept + h] = li[n], li[n]
+            if cc[n] >= 0:  # the first half, A to C; the second, C to B, after all first halves
+                ns[h, 0], ns[h, 1] = ls[n, 0], ls[n, 2]
+                ns[kept + h, 0], ns[kept + h, 1] = ls[n, 2], ls[n, 1]
+                nn[h, 0], nn[h, 1], nn[h, 2] = ln[n, 0], cc[n], ln[n, 2]
+                nn[kept + h, 0], nn[kept + h, 1], nn[kept + h, 2] = cc[n], ln[n, 1], ln[n, 2]
                 for k in range(d):
                     nx0[h, k] = lx0[n, k]
                     nx1[h, k] = x[n, k]
                     nx0[kept + h, k] = x[n, k]
                     nx1[kept + h, k] = lx1[n, k]
                 h += 1
-        ls0, ls1, lx0, lx1, la, lb, li = ns0, ns1, nx0, nx1, na, nb, ni
+        ls, lx0, lx1, ln = ns, nx0, nx1, nn
     return share, 0
