@@ -276,10 +276,11 @@ def _losers_and_middles(weights: np.ndarray, match: np.ndarray, bmus: np.ndarray
     ``(S, d)``: :func:`somik.shares._near_a_loser`'s."""
     N, d = weights.shape
     S = seg.shape[0]
-    won = np.zeros(N, dtype=np.bool_)
+    won = np.empty(N, dtype=np.int64)  # of np.empty's types only (each compiles its own)
+    won[:] = 0
     for m in range(S):
-        won[bmus[seg[m]]] = True
-        won[bmus[seg[m] + 1]] = True
+        won[bmus[seg[m]]] = 1
+        won[bmus[seg[m] + 1]] = 1
     losers = 0
     for j in range(N):
         if not won[j]:
@@ -357,7 +358,8 @@ def path_shares(
     """
     N, d = weights.shape
     K = s.shape[0]
-    share = np.zeros(N)
+    share = np.empty(N)  # the arrays are of np.empty's four types only (each compiles its own)
+    share[:] = 0.0
     for j in range(N):
         for k in range(d):
             if not math.isfinite(weights[j, k]):
@@ -366,10 +368,12 @@ def path_shares(
         return share, 0
     seg = _segments(bmus)
     S = seg.shape[0]
-    pieces = np.ones(S, dtype=np.int64)
+    pieces = np.empty(S, dtype=np.int64)
+    pieces[:] = 1
     lw, middle = _losers_and_middles(weights, match, bmus, seg)
     if lw.shape[0]:
-        candidate = np.full(S, -1, dtype=np.int64)
+        candidate = np.empty(S, dtype=np.int64)
+        candidate[:] = -1
         _nearest(lw, middle, candidate)
         lacking = _cut(weights, match, bmus, seg, lw, middle, candidate, known, pieces, missing)
         if lacking:
@@ -386,7 +390,8 @@ def path_shares(
     px = np.empty((P, d))
     pn = np.empty((P, 3), dtype=np.int64)
     xs = np.empty((P - S, d))
-    xn = np.full((P - S, 3), -1, dtype=np.int64)
+    xn = np.empty((P - S, 3), dtype=np.int64)
+    xn[:] = -1
     p = 0
     for m in range(S):
         i = seg[m]
