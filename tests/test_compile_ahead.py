@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from somik import _kernels
+from somik import _kernels, _metrics_kernels
 from somik._compile_ahead import _learns_the_paper_arm
 
 
@@ -313,12 +313,17 @@ def _lattice(points: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
 def _both(w, tips, queries, query_tips, grid, parts):
     """wins and sums of the kernel and of the numpy part over the same ``parts``."""
     out = []
-    for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
+    for compiled in (True, False):
         wins = np.zeros(len(w), dtype=np.int64)
         sums = np.zeros(2)
         bmus = np.zeros(len(queries), dtype=np.int64)
+        second, third = np.zeros(len(queries), dtype=np.int64), np.zeros(len(queries))
         for a, b in parts:
-            measure(w, tips, queries, query_tips, grid, a, b, wins, sums, bmus)
+            args = (w, tips, queries, query_tips, grid, a, b, wins, sums, bmus)
+            if compiled:
+                _metrics_kernels.lattice_metrics_part(*args, second, third)
+            else:
+                _kernels.lattice_metrics_part_numpy(*args)
         out.append((wins, sums, bmus))
     np.testing.assert_array_equal(out[0][2], out[1][2])  # each sample's BMU
     np.testing.assert_array_equal(np.bincount(out[1][2][out[1][2] >= 0], minlength=len(w)),
@@ -438,17 +443,24 @@ def test_small_lattices_are_measured_in_numpy_until_the_kernels_are_compiled_or_
 
 _INFINITE_POINTS = """
 import numpy as np
-from somik import _kernels
+from somik import _kernels, _metrics_kernels
 
 w = np.array([[0.0, 0.0], [np.inf, 0.0], [1.0, 1.0]])
 q = np.array([[1e300, 0.0], [0.5, 0.5], [-np.inf, 1.0], [np.nan, 0.0]])
 grid = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]])
 found = []
-for measure in (_kernels.lattice_metrics_part, _kernels.lattice_metrics_part_numpy):
+for compiled in (True, False):
     wins, sums = np.zeros(3, dtype=np.int64), np.zeros(2)
+    args = (w, w, q, q, grid, 0, len(q), wins, sums, np.zeros(len(q), dtype=np.int64))
     with np.errstate(over="ignore", invalid="ignore"):
-        measure(w, w, q, q, grid, 0, len(q), wins, sums, np.zeros(len(q), dtype=np.int64))
+        if compiled:
+            _metrics_kernels.lattice_metrics_part(*args, np.zeros(len(q), dtype=np.int64),
+                                                  np.zeros(len(q)))
+        else:
+            _kernels.lattice_metrics_part_numpy(*args)
     found.append((wins, sums))
+with np.errstate(over="ignore", invalid="ignore"):
+    _kernels.two_nearest(w, q)  # the search of a lattice with a neuron that is not finite
 (kw, ks), (nw, ns) = found
 print(np.array_equal(kw, nw) and np.array_equal(ks, ns, equal_nan=True), kw.tolist())
 """

@@ -1,6 +1,6 @@
-"""The compiled lattice metrics and path shares (somik._metrics_kernels) against the numpy and
-the earlier compiled ones, on hand-set lattices, random ones and real runs; and a history
-measured with them against one measured in numpy."""
+"""The compiled lattice metrics and path shares (somik._metrics_kernels) against the numpy
+ones, on hand-set lattices, random ones and real runs; and a history measured with them
+against one measured in numpy."""
 
 from __future__ import annotations
 
@@ -53,11 +53,11 @@ def _scan(w: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 
 
 @pytest.mark.parametrize("dims", [2, 3, 12])
-def test_the_block_search_equals_the_earlier_kernel_and_a_scan(dims) -> None:
+def test_the_block_search_equals_numpy_and_a_scan(dims) -> None:
     """Random lattices with repeated neurons and samples on a neuron (ties), samples along a
     curve (as the evaluation samples lie) and scattered, in two parts: the same wins, sums
-    and BMUs as :func:`somik._kernels.lattice_metrics_part`, to the bit; the second BMU and
-    third distance as a scan gives them."""
+    and BMUs as :func:`somik._kernels.lattice_metrics_part_numpy`, to the bit; the second BMU
+    and third distance as a scan gives them."""
     rng = np.random.default_rng(dims)
     for rows, cols in ((10, 10), (3, 7), (1, 5), (30, 30), (1, 1), (2, 1), (1, 3)):
         N = rows * cols
@@ -70,7 +70,8 @@ def test_the_block_search_equals_the_earlier_kernel_and_a_scan(dims) -> None:
             queries[::5] = w[0]
             K, grid = len(queries), _grid(rows, cols)
             cuts = [(0, K // 3), (K // 3, K)]
-            old = _parts(_kernels.lattice_metrics_part, w, tips, queries, queries, grid, cuts)
+            old = _parts(_kernels.lattice_metrics_part_numpy, w, tips, queries, queries, grid,
+                         cuts)  # fmt: skip
             new = _parts(_metrics_kernels.lattice_metrics_part, w, tips, queries, queries, grid,
                          cuts, extra=True)  # fmt: skip
             for a, b in zip(old[:3], new[:3], strict=True):
@@ -83,13 +84,14 @@ def test_the_block_search_equals_the_earlier_kernel_and_a_scan(dims) -> None:
 
 def test_the_block_search_with_nan_and_infinite_neurons_and_samples() -> None:
     """A NaN neuron and an infinite one never win; a NaN sample has no BMU (counted for the
-    last neuron, as the earlier kernel does); the same numbers as the earlier kernel."""
+    last neuron, as numpy does); the same numbers as numpy."""
     w = np.array([[np.nan, 0.0], [0.0, 0.0], [np.inf, 0.0], [0.5, 0.5]] + [[0.1 * k, 1.0]
                                                                             for k in range(30)])
     queries = np.array([[0.1, 0.0], [np.nan, 0.0], [0.4, 0.6], [1e3, 0.0], [1e300, 0.0]])
     grid = _grid(1, len(w))
     with np.errstate(over="ignore", invalid="ignore"):
-        old = _parts(_kernels.lattice_metrics_part, w, w, queries, queries, grid, [(0, 5)])
+        old = _parts(_kernels.lattice_metrics_part_numpy, w, w, queries, queries, grid,
+                     [(0, 5)])  # fmt: skip
         new = _parts(_metrics_kernels.lattice_metrics_part, w, w, queries, queries, grid,
                      [(0, 5)], extra=True)  # fmt: skip
     np.testing.assert_array_equal(old[0], new[0])

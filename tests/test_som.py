@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from somik import _kernels
+from somik import _kernels, _metrics_kernels
 from somik.config import TABLE_1, LearningConfig, PathConfig, Phase
 from somik.errors import SomikError
 from somik.path import PtpPath
@@ -732,18 +732,36 @@ def test_a_big_lattice_keeps_every_other_row_of_the_history(chain) -> None:
     np.testing.assert_allclose(sparse.q, dense.q, rtol=0, atol=1e-12)
 
 
+def _lattice_metrics(w: np.ndarray, x: np.ndarray, grid: np.ndarray) -> tuple[float, float, int]:
+    """Quantisation error, topographic error and dead units of lattice ``w`` (tips = weights)
+    on samples ``x``, by the compiled kernel; numpy's numbers are the same to the bit."""
+    out = []
+    for compiled in (True, False):
+        wins, sums = np.zeros(len(w), dtype=np.int64), np.zeros(2)
+        bmus = np.zeros(len(x), dtype=np.int64)
+        if compiled:
+            _metrics_kernels.lattice_metrics_part(w, w, x, x, grid, 0, len(x), wins, sums, bmus,
+                                                  np.zeros(len(x), dtype=np.int64),
+                                                  np.zeros(len(x)))  # fmt: skip
+        else:
+            _kernels.lattice_metrics_part_numpy(w, w, x, x, grid, 0, len(x), wins, sums, bmus)
+        out.append((sums[0] / len(x), sums[1] / len(x), int(np.count_nonzero(wins == 0))))
+    assert out[0] == out[1]
+    return out[0]
+
+
 def test_lattice_metrics_on_a_hand_set_lattice() -> None:
     # a 1 x 4 lattice on the x axis at 0, 1, 2, 3 (tips = weights) and samples at 0, 0.4, 2.9,
     # 3: neurons 1 and 2 win nothing (the sample at 0.4 is nearer 0); at 2.9 and 3 the second
     # BMU (2) is a lattice neighbour, at 0 and 0.4 too (1): no topographic error
     w = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
     x = np.array([[0.0, 0.0], [0.4, 0.0], [2.9, 0.0], [3.0, 0.0]])
-    qe, te, dead = _kernels.lattice_metrics(w, w, x, x, grid_of(1, 4))
+    qe, te, dead = _lattice_metrics(w, x, grid_of(1, 4))
     assert qe == pytest.approx((0.0 + 0.4 + 0.1 + 0.0) / 4)
     assert (te, dead) == (0.0, 2)
     # the lattice folded: neuron 3 sits at 0.5, so the sample at 0.4 has BMUs 0 and 3
     w[3, 0] = 0.5
-    qe, te, dead = _kernels.lattice_metrics(w, w, x, x, grid_of(1, 4))
+    qe, te, dead = _lattice_metrics(w, x, grid_of(1, 4))
     assert te == pytest.approx(2 / 4)  # samples 0 and 0.4: first and second BMU 0 and 3
     assert dead == 1  # neuron 1 wins nothing
 

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from somik import _kernels, dynamics
+from somik import _kernels, _metrics_kernels, dynamics
 from somik._twin import python_twin, runnable
 from somik.config import LearningConfig, SomikConfig
 from somik.path import PtpPath
@@ -76,11 +76,14 @@ def test_the_general_and_metrics_twins_equal_the_compiled_kernels(chain) -> None
     # the lattice metrics of that lattice on 400 samples, and the forward kinematics
     samples = chain.tool_position(q0[rng.integers(0, 36, 400)]) + rng.normal(0, 0.01, (400, 3))
     metrics = []
-    for part in (_kernels.lattice_metrics_part, python_twin(_kernels.lattice_metrics_part)):
+    kernel = _metrics_kernels.lattice_metrics_part
+    for part in (kernel, python_twin(kernel)):
         wins, sums = np.zeros(36, dtype=np.int64), np.zeros(2)
-        bmus = np.zeros(400, dtype=np.int64)
-        part(out[0][2], out[0][2], samples, samples, grid, 0, 400, wins, sums, bmus)
-        metrics.append((wins, sums, bmus))
+        bmus, second, third = np.zeros(400, dtype=np.int64), np.zeros(400, dtype=np.int64), \
+            np.zeros(400)  # fmt: skip
+        part(out[0][2], out[0][2], samples, samples, grid, 0, 400, wins, sums, bmus, second,
+             third)  # fmt: skip
+        metrics.append((wins, sums, bmus, second, third))
     np.testing.assert_array_equal(metrics[1][0], metrics[0][0])
     np.testing.assert_array_equal(metrics[1][1], metrics[0][1])
     np.testing.assert_array_equal(chain.fk(q0, compiled=False), chain.fk(q0))
@@ -107,7 +110,7 @@ _START_PATH = """
 import json, threading
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
-from somik import _kernels
+from somik import _kernels, _metrics_kernels
 from somik.config import LearningConfig, SomikConfig
 from somik.path import PtpPath
 from somik.robot import load_chain
@@ -128,7 +131,8 @@ engine = SomEngine(chain, path, learning)
 engine.step(250)
 engine.step(350)
 interpreted = engine.snapshot()
-twins_only = not _kernels.train_planar.signatures and not _kernels.lattice_metrics_part.signatures
+twins_only = (not _kernels.train_planar.signatures
+              and not _metrics_kernels.lattice_metrics_part.signatures)
 release.set()
 thread.join()
 mixed = engine.run()  # the rest compiled, as somik learn goes on once its helper is done

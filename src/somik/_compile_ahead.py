@@ -27,7 +27,7 @@ numbers to the bit) over a paper-arm run: on a loaded 2-core machine the first r
 its processor time, so ``somik learn`` on the paper's arm runs them as twins first, cold cache
 or warm (a :class:`somik._twin.TwinsFirst` the command holds), for at most
 :data:`TWINS_FIRST_BUDGET_S`, after which they compile (a large lattice). The metrics of a
-small lattice are numpy and compile nothing (:func:`somik.som.lattice_metrics_part_for`).
+small lattice are numpy and compile nothing (:func:`somik.lattice_measure.measured_compiled`).
 
 How. :func:`somik.cli.main` calls :func:`compile_ahead_for` first thing, before its other
 imports: for a ``somik learn`` on the paper's arm (:func:`learn_path` lists its kernels with
@@ -83,7 +83,7 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
     kernel first): ``(module, function name, argument types)`` as the command passes them
     (C-contiguous float64 arrays, the arm's own arrays read-only; a test checks them against
     a run). The metrics of a small lattice are numpy
-    (:func:`somik.som.lattice_metrics_part_for`)."""
+    (:func:`somik.lattice_measure.measured_compiled`)."""
     from numba import types
 
     f8, b1 = types.float64, types.boolean
@@ -118,25 +118,6 @@ def _twins_first() -> list[tuple[str, str, tuple[Any, ...]]]:
 
 def _kernel(module: str, name: str) -> Any:
     return getattr(importlib.import_module(module), name)
-
-
-def _cached(kernel: Any, signature: tuple[Any, ...]) -> bool:
-    """Whether ``kernel`` has a compiled version for ``signature`` in this process or in
-    numba's cache (then it is loaded, as its first call would load it)."""
-    if signature in kernel.overloads:
-        return True
-    from numba.core.compiler_lock import global_compiler_lock
-
-    with global_compiler_lock:
-        # what numba's Dispatcher.compile does on a cache hit, without compiling on a miss
-        compiled = kernel._cache.load_overload(signature, kernel.targetctx)
-        if compiled is None:
-            return False
-        kernel.targetctx.insert_user_function(
-            compiled.entry_point, compiled.fndesc, [compiled.library]
-        )
-        kernel.add_overload(compiled)
-        return True
 
 
 class CompileAhead:
@@ -291,17 +272,20 @@ def compile_ahead_for(argv: Sequence[str]) -> Iterator[CompileAhead | None]:
 def _needed() -> bool:
     """Whether some kernel of the helper's part of :func:`learn_path` is not in numba's cache
     (False as well with numba's jit disabled, or where numba's cache cannot be read as
-    :func:`_cached` reads it: the command then compiles what it needs itself). Looking sets
+    :func:`somik._jit.load_cached` reads it: the command then compiles what it needs
+    itself). Looking sets
     up numba's compiler (its target), which the helper then has ready."""
     from numba.core.registry import CPUDispatcher
 
     from somik import _kernels
+    from somik._jit import load_cached
 
     if not isinstance(_kernels.train_planar, CPUDispatcher):
         return False
     try:
         return not all(
-            _cached(_kernel(module, name), sig) for module, name, sig in _compiled_by_the_helper()
+            load_cached(_kernel(module, name), sig)
+            for module, name, sig in _compiled_by_the_helper()
         )
     except Exception:  # another numba's internals
         return False

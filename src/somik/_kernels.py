@@ -1240,67 +1240,6 @@ def _two_nearest_sorted(
     return b1, b2
 
 
-@kernel(nogil=True)
-def lattice_metrics(
-    w_neuron: np.ndarray,
-    tip_neuron: np.ndarray,
-    w_target: np.ndarray,
-    tip_target: np.ndarray,
-    grid: np.ndarray,
-) -> tuple[float, float, int]:
-    """Quantisation error, topographic error and dead units of a lattice on ``K`` samples.
-
-    Args:
-        w_neuron: (N, d) matching coordinates of every neuron (the wrist for planar arms).
-        tip_neuron: (N, d) tool tips of every neuron.
-        w_target, tip_target: (K, d) the same for K path samples.
-        grid: (N, 2) lattice coordinates.
-
-    Returns:
-        quantisation error (mean tip distance sample -> its BMU, m), topographic error (fraction
-        of samples whose first and second BMU are not 8-neighbours on the lattice), dead units
-        (neurons that are the BMU of no sample: meaningful only with several samples per
-        neuron, K >= 4 N as :class:`somik.som.SomEngine` takes them). The BMUs are
-        :func:`two_nearest`'s (the same as a scan of every neuron).
-    """
-    wins = np.zeros(w_neuron.shape[0], dtype=np.int64)
-    sums = np.zeros(2)
-    lattice_metrics_part(w_neuron, tip_neuron, w_target, tip_target, grid, 0,
-                         w_target.shape[0], wins, sums,
-                         np.empty(w_target.shape[0], dtype=np.int64))
-    return lattice_metrics_of(wins, sums, w_target.shape[0])
-
-
-@kernel(nogil=True)
-def lattice_metrics_part(
-    w_neuron: np.ndarray,
-    tip_neuron: np.ndarray,
-    w_target: np.ndarray,
-    tip_target: np.ndarray,
-    grid: np.ndarray,
-    start: int,
-    stop: int,
-    wins: np.ndarray,
-    sums: np.ndarray,
-    bmus: np.ndarray,
-) -> None:
-    """Samples ``start .. stop-1`` of :func:`lattice_metrics`: adds to ``wins (N,)`` the
-    samples each neuron wins and to ``sums (2,)`` their tip distances to their BMUs (m) and
-    their topographic faults, and sets ``bmus[start:stop]`` (of ``(K,)``) to their BMUs (-1
-    where none is found), in sample order, so that the parts taken in order give
-    :func:`lattice_metrics`'s numbers to the bit (each sample's BMUs do not depend on the
-    others: :func:`two_nearest` gives those of a scan of every neuron)."""
-    first, second = two_nearest(w_neuron, w_target[start:stop])
-    for k in range(stop - start):
-        b1 = first[k]
-        b2 = second[k]
-        bmus[start + k] = b1
-        wins[b1] += 1
-        sums[0] += math.sqrt(_sq_dist(tip_target, start + k, tip_neuron, b1))
-        if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
-            sums[1] += 1.0
-
-
 def lattice_metrics_part_numpy(
     w_neuron: np.ndarray,
     tip_neuron: np.ndarray,
@@ -1313,8 +1252,13 @@ def lattice_metrics_part_numpy(
     sums: np.ndarray,
     bmus: np.ndarray,
 ) -> None:
-    """:func:`lattice_metrics_part` in numpy, the same numbers to the bit, for small lattices
-    (it makes the ``(stop - start, N)`` matrix of squared distances): each squared distance
+    """Samples ``start .. stop-1`` of a lattice's metrics: adds to ``wins (N,)`` the samples
+    each neuron wins and to ``sums (2,)`` their tip distances to their BMUs (m) and their
+    topographic faults (first and second BMU not 8-neighbours on the lattice ``grid (N, 2)``),
+    and sets ``bmus[start:stop]`` (of ``(K,)``) to their BMUs, in sample order, so that the
+    parts taken in order give one call's numbers to the bit. The numbers of
+    :func:`somik._metrics_kernels.lattice_metrics_part` to the bit, for small lattices (it
+    makes the ``(stop - start, N)`` matrix of squared distances): each squared distance
     summed coordinate by coordinate in order, the BMU the first of equal distances and the
     second BMU the first of the others (a scan's ties), a NaN or infinite distance never a BMU
     (-1 when none is finite, which, as in the kernel, counts the win for the last neuron), and
@@ -1347,17 +1291,6 @@ def lattice_metrics_part_numpy(
     b1, b2 = grid[first], grid[second]
     apart = np.maximum(np.abs(b1[:, 0] - b2[:, 0]), np.abs(b1[:, 1] - b2[:, 1])) > 1.0
     sums[1] += float(np.count_nonzero(apart & (second >= 0)))
-
-
-@kernel(nogil=True)
-def lattice_metrics_of(wins: np.ndarray, sums: np.ndarray, K: int) -> tuple[float, float, int]:
-    """:func:`lattice_metrics`'s result from the ``wins`` and ``sums`` of all ``K`` samples
-    (:func:`lattice_metrics_part`)."""
-    dead = 0
-    for j in range(wins.shape[0]):
-        if wins[j] == 0:
-            dead += 1
-    return sums[0] / K, sums[1] / K, dead
 
 
 @kernel()

@@ -1,6 +1,6 @@
 """The lattice metrics and the path's shares of one history row, JIT-compiled by numba.
 
-The same numbers as :func:`somik._kernels.lattice_metrics_part` (to the bit) and
+The same numbers as :func:`somik._kernels.lattice_metrics_part_numpy` (to the bit) and
 :func:`somik.shares.path_shares` (the same pieces, splits and sums in the same order, so to the
 bit where both find the same best-matching units, as every test run does), for lattices whose
 neurons are all finite (:mod:`somik.som` measures any other in numpy).
@@ -188,10 +188,20 @@ def lattice_metrics_part(
     second: np.ndarray,
     third: np.ndarray,
 ) -> None:
-    """:func:`somik._kernels.lattice_metrics_part` (the same arguments and numbers to the bit),
-    the BMUs found block by block (:func:`_top_two`); also each sample's second BMU into
-    ``second`` and its third least squared distance into ``third`` (both ``(K,)``), with
-    which :func:`path_shares` settles most of its nearest neurons without a search."""
+    """Samples ``start .. stop-1`` of a lattice's metrics, as
+    :func:`somik._kernels.lattice_metrics_part_numpy` gives them (the same arguments and
+    numbers to the bit): adds to ``wins (N,)`` the samples each neuron wins and to ``sums (2,)``
+    their tip distances to their BMUs (m) and their topographic faults, and sets
+    ``bmus[start:stop]`` (of ``(K,)``) to their BMUs, found block by block (:func:`_top_two`);
+    also each sample's second BMU into ``second`` and its third least squared distance into
+    ``third`` (both ``(K,)``), with which :func:`path_shares` settles most of its nearest
+    neurons without a search.
+
+    Args:
+        w_neuron, tip_neuron: (N, d) matching coordinates and tool tips of every neuron.
+        w_target, tip_target: (K, d) the same for the K path samples.
+        grid: (N, 2) lattice coordinates.
+    """
     _top_two(w_neuron, w_target, start, stop, bmus, second, third)
     for k in range(start, stop):
         b1 = bmus[k]

@@ -7,7 +7,7 @@ c R01, ..., c R22)`` (``pose (N, 12)``, ``target (T, 12)``), the matrix scaled b
 ``c = w / sqrt(2)`` (:func:`row_scale`): then the plain Euclidean distance of two rows,
 ``|p_t - p|^2 + w^2 (2 sin(angle / 2))^2``, is the competition's distance below to within
 1 % up to 28 deg (the chord of the angle), so the lattice metrics and nearest-neighbour searches
-written for points (:func:`somik._kernels.lattice_metrics_part`) measure poses too.
+written for points (:func:`somik._metrics_kernels.lattice_metrics_part`) measure poses too.
 
 - **Competition** (eq. (9) generalised): the best-matching unit minimises
   ``d^2 = |p_t - p|^2 + w^2 angle(R_t R^T)^2``, ``w`` (m/rad) the orientation weight
