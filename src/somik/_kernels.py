@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from somik._jit import kernel
+from somik._metrics_kernels import squared_distance
 
 TWO_PI = 2.0 * math.pi
 
@@ -985,16 +986,6 @@ def train_planar_reference(
     return theta
 
 
-@_helper()
-def _sq_dist(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
-    """Squared distance between row i of ``a`` and row j of ``b`` (same width)."""
-    dist = 0.0
-    for k in range(a.shape[1]):
-        e = a[i, k] - b[j, k]
-        dist += e * e
-    return dist
-
-
 @kernel()
 def _argsort(values: np.ndarray) -> np.ndarray:
     """Indices that sort ``values (N,)`` ascending, equal values in index order and NaN last
@@ -1070,13 +1061,13 @@ def _strip_scan(
         if xgap2 + gap * gap > best[1]:
             break
         j = yorder[m]
-        _offer(_sq_dist(queries, s, points, j), j, best, index)
+        _offer(squared_distance(queries, s, points, j), j, best, index)
     for m in range(left, b):
         gap = ykey[m] - x1
         if xgap2 + gap * gap > best[1]:
             break
         j = yorder[m]
-        _offer(_sq_dist(queries, s, points, j), j, best, index)
+        _offer(squared_distance(queries, s, points, j), j, best, index)
 
 
 @kernel(nogil=True)
@@ -1148,7 +1139,7 @@ def two_nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np
         if s > 0:  # the last query's two first: queries in order along a path are near
             for j in (b1[s - 1], b2[s - 1]):
                 if j >= 0:
-                    _offer(_sq_dist(queries, s, points, j), j, best, index)
+                    _offer(squared_distance(queries, s, points, j), j, best, index)
         left = 0  # the first strip whose smallest key is > x0, less one: x0's strip
         right = n
         while left < right:
@@ -1229,7 +1220,7 @@ def _two_nearest_sorted(
                 hi += 1
             if gap * gap > d2:
                 break  # every point left on either side is farther than the second best
-            dist = _sq_dist(queries, s, points, j)
+            dist = squared_distance(queries, s, points, j)
             if dist < d1 or (dist == d1 and j < i1):
                 d2, i2 = d1, i1
                 d1, i1 = dist, j

@@ -56,7 +56,7 @@ def _helper(function: Callable[..., Any]) -> Any:
 
 
 @_helper
-def _dist2(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
+def squared_distance(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     """Squared distance of row i of ``a`` and row j of ``b``, summed coordinate by coordinate."""
     dist = 0.0
     for k in range(a.shape[1]):
@@ -80,7 +80,7 @@ def _scan(
     i2 = -1
     for m in range(n):
         j = pool[off + m]
-        dist = _dist2(queries, t, points, j)
+        dist = squared_distance(queries, t, points, j)
         if dist < e1:
             e3 = e2
             e2, i2 = e1, i1
@@ -133,13 +133,13 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
             c = (a + b - 1) // 2
             reach = 0.0
             for t in range(a, b):
-                reach = max(reach, _dist2(queries, t, queries, c))
+                reach = max(reach, squared_distance(queries, t, queries, c))
             reach = math.sqrt(reach)
             first = np.inf
             second = np.inf
             third = np.inf
             for m in range(n):
-                dist = _dist2(queries, c, points, pool[off + m])
+                dist = squared_distance(queries, c, points, pool[off + m])
                 d2[m] = dist
                 if dist < first:
                     first, second, third = dist, first, second
@@ -175,39 +175,20 @@ def _top_two(points: np.ndarray, queries: np.ndarray, start: int, stop: int, b1:
 
 @kernel(nogil=True)
 def lattice_metrics_part(
-    w_neuron: np.ndarray,
-    tip_neuron: np.ndarray,
-    w_target: np.ndarray,
-    tip_target: np.ndarray,
-    grid: np.ndarray,
-    start: int,
-    stop: int,
-    wins: np.ndarray,
-    sums: np.ndarray,
-    bmus: np.ndarray,
-    second: np.ndarray,
-    third: np.ndarray,
+    w_neuron: np.ndarray, tip_neuron: np.ndarray, w_target: np.ndarray, tip_target: np.ndarray,
+    grid: np.ndarray, start: int, stop: int, wins: np.ndarray, sums: np.ndarray,
+    bmus: np.ndarray, second: np.ndarray, third: np.ndarray,
 ) -> None:
-    """Samples ``start .. stop-1`` of a lattice's metrics, as
-    :func:`somik._kernels.lattice_metrics_part_numpy` gives them (the same arguments and
-    numbers to the bit): adds to ``wins (N,)`` the samples each neuron wins and to ``sums (2,)``
-    their tip distances to their BMUs (m) and their topographic faults, and sets
-    ``bmus[start:stop]`` (of ``(K,)``) to their BMUs, found block by block (:func:`_top_two`);
-    also each sample's second BMU into ``second`` and its third least squared distance into
-    ``third`` (both ``(K,)``), with which :func:`path_shares` settles most of its nearest
-    neurons without a search.
-
-    Args:
-        w_neuron, tip_neuron: (N, d) matching coordinates and tool tips of every neuron.
-        w_target, tip_target: (K, d) the same for the K path samples.
-        grid: (N, 2) lattice coordinates.
-    """
+    """:func:`somik._kernels.lattice_metrics_part_numpy` (the same arguments and numbers to the
+    bit), the BMUs found block by block (:func:`_top_two`); also each sample's second BMU into
+    ``second`` and its third least squared distance into ``third`` (both ``(K,)``), with
+    which :func:`path_shares` settles most of its nearest neurons without a search."""
     _top_two(w_neuron, w_target, start, stop, bmus, second, third)
     for k in range(start, stop):
         b1 = bmus[k]
         b2 = second[k]
         wins[b1] += 1
-        sums[0] += math.sqrt(_dist2(tip_target, k, tip_neuron, b1))
+        sums[0] += math.sqrt(squared_distance(tip_target, k, tip_neuron, b1))
         if b2 >= 0 and max(abs(grid[b1, 0] - grid[b2, 0]), abs(grid[b1, 1] - grid[b2, 1])) > 1.0:
             sums[1] += 1.0
 
@@ -258,14 +239,14 @@ def _nearest_between(
         bound = -np.inf
         for e in (i, i + 1):
             r3 = math.sqrt(third[e])
-            gap = math.sqrt(_dist2(queries, q, match, e))
+            gap = math.sqrt(squared_distance(queries, q, match, e))
             bound = max(bound, r3 - gap - _SLACK * (r3 + gap))
         best = np.inf
         which = -1
         for m in range(6):
             j = (bmus[i], second[i], bmus[i + 1], second[i + 1], near[q, 0], near[q, 1])[m]
             if j >= 0:
-                dist = _dist2(queries, q, weights, j)
+                dist = squared_distance(queries, q, weights, j)
                 if dist < best or (dist == best and j < which):
                     best, which = dist, j
         out[q] = which if which >= 0 and math.sqrt(best) < bound else -1
@@ -275,7 +256,7 @@ def _nearest_between(
 @_helper
 def _norm(a: np.ndarray, i: int, b: np.ndarray, j: int) -> float:
     """``numpy.linalg.norm`` of row i of ``a`` less row j of ``b``."""
-    return math.sqrt(_dist2(a, i, b, j))
+    return math.sqrt(squared_distance(a, i, b, j))
 
 
 @_helper
@@ -489,8 +470,8 @@ def path_shares(
         _nearest(weights, x, cc)
         kept = 0
         for n in range(L):  # cc[n] -1 where the piece is not split
-            da = _dist2(x, n, weights, ln[n, 0])
-            dc = _dist2(x, n, weights, cc[n])
+            da = squared_distance(x, n, weights, ln[n, 0])
+            dc = squared_distance(x, n, weights, cc[n])
             if (cc[n] != ln[n, 0] and cc[n] != ln[n, 1] and dc < da * (1.0 - 1e-12)
                     and rounds < ROUNDS):  # fmt: skip
                 kept += 1
