@@ -1,5 +1,6 @@
-"""The SOM's hot loops: the planar and the general-chain learning runs and the lattice metrics,
-JIT-compiled by numba.
+"""The SOM's hot loops: the planar and the general-chain learning runs, JIT-compiled by numba;
+the lattice metrics in numpy and the nearest search of a lattice whose neurons are not all
+finite (the compiled metrics: :mod:`somik._metrics_kernels`).
 
 Each function here works on plain arrays so that a whole run of many iterations happens inside
 one compiled call (the random path samples are drawn beforehand with the seeded generator, in

@@ -19,6 +19,14 @@ neurons, whatever the lattice's size, and nothing is sorted or built per row.
 
 The kernels are pure arithmetic on the arrays they are handed; each gives its Python twin's
 numbers to the bit (:mod:`somik._twin`).
+
+Compile time (a fresh install, or a first large lattice, compiles them). numba compiles a
+helper's callees again into the machine code of each function that calls it, compiles a
+function again for each new set of argument types (a literal such as a constant 0 is a type
+of its own) and each of ``np.empty``, ``np.zeros``, ``np.ones`` and ``np.full`` for each
+array type it makes. So only :func:`_nearest` calls :func:`_top_two` (the largest helper),
+no helper is passed a constant where it is elsewhere passed a variable, and every array is
+made by ``np.empty`` of four types.
 """
 
 from __future__ import annotations
