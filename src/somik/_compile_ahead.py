@@ -7,7 +7,7 @@ of its time in numba's compiler, and that cost is numba's Python front end (type
 the wrappers of each compiled function; LLVM's optimisation is a fifth of it): it holds the
 interpreter, so a thread cannot compile while the command's own thread imports (tyro, trimesh,
 yourdfpy: about a second of processor time) or learns. Only a second process compiles beside
-the command: it compiles :func:`somik._kernels.train_planar` (the largest, 3-4 s of processor
+the command: it compiles :func:`somik._kernels.train_planar` (the largest, about 3 s of processor
 time with its helpers) while the command imports.
 
 Why a fork. The helper is a fork of the command (:class:`CompileAhead`), made once the command
@@ -44,9 +44,10 @@ core a lower priority would only give its share to the other processes.
 What is left of a first run's extra time. With every core held by another process (load 2 on
 2 cores) a first run costs its processor time: a warm run's (about 2 s: imports 1.1 s, numba's
 start and the kernel loaded from the cache 0.7 s, learning and readout 0.25 s) plus the
-learning kernel's compile in the helper (3.7-3.9 s), so it takes about 3 times a warm run's
+learning kernel's compile in the helper (3.0-3.2 s), so it takes about 2.5 times a warm run's
 processor time (``somik bench --only startup`` prints the phases). Nothing else is compiled or
-set up twice, so within 2 times needs that compile to take at most a warm run's processor time.
+set up twice, so within 2 times needs that compile to take at most a warm run's processor time
+(docs/architecture.md says where the compile's time goes and what was tried).
 
 The helper never outlives the command: a command that ends by an error or Ctrl-C ends it; one
 that succeeds waits for it (so that the next run finds the learning kernel cached); and the
@@ -105,7 +106,7 @@ def learn_path() -> list[tuple[str, str, tuple[Any, ...]]]:
 
 def _compiled_by_the_helper() -> list[tuple[str, str, tuple[Any, ...]]]:
     """The part of :func:`learn_path` the helper compiles: the learning kernel, the largest
-    (3-4 s of processor time, more than the command takes to import meanwhile)."""
+    (about 3 s of processor time, more than the command takes to import meanwhile)."""
     return learn_path()[:1]
 
 
