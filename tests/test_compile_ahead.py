@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
@@ -153,27 +154,44 @@ def test_the_small_kernels_run_interpreted_and_write_what_compiled_ones_write(
     assert twin_csv == kernel_csv
 
 
+@numba.njit
+def _never_compiled(values: np.ndarray) -> float:
+    """A kernel no test calls compiled (its ``signatures`` stay empty in any order of tests):
+    a sum in a loop, slow enough as its twin to spend a small budget."""
+    total = 0.0
+    for v in values:
+        total += v
+    return total
+
+
+@numba.njit
+def _also_never_compiled(values: np.ndarray) -> float:
+    """Another kernel that is never compiled, not chosen as a twin."""
+    return values.sum()
+
+
+def _chosen() -> list[tuple[str, str]]:
+    return [(_never_compiled.py_func.__module__, _never_compiled.py_func.__name__)]
+
+
 def test_twins_first_stop_once_their_budget_is_spent() -> None:
     """A kernel chosen runs as its twin until the twins have taken the budget; then the kernel
     itself (compiled on its next call); a kernel not chosen is the kernel."""
     from somik._twin import TwinsFirst, runnable
-    from somik.robot import chain
 
-    if chain._jacobian_kernel.signatures:
-        pytest.skip("this process has compiled the kernel already")
-    frames = np.tile(np.eye(4), (1, 3, 1, 1))
-    axes = np.tile([0.0, 0.0, 1.0], (2, 1))
-    J = np.empty((1, 6, 2))
-    twins = TwinsFirst([("somik.robot.chain", "_jacobian_kernel")], 0.05)
-    assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel  # not running yet
+    values = np.ones(20_000)
+    twins = TwinsFirst(_chosen(), 0.05)
+    assert runnable(_never_compiled) is _never_compiled  # not running yet
     with twins.running():
-        assert runnable(chain._fk_kernel) is chain._fk_kernel
-        twin = runnable(chain._jacobian_kernel)
-        assert twin is not chain._jacobian_kernel
+        assert runnable(_also_never_compiled) is _also_never_compiled
+        twin = runnable(_never_compiled)
+        assert twin is not _never_compiled
+        assert twin(values) == 20_000.0
         while twins.left_s > 0:
-            runnable(chain._jacobian_kernel)(frames, axes, J)
-        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+            runnable(_never_compiled)(values)
+        assert runnable(_never_compiled) is _never_compiled
     assert twins.left_s <= 0
+    assert not _never_compiled.signatures  # only twins ran
 
 
 def test_twins_first_hold_their_own_budget_and_only_for_their_context() -> None:
@@ -182,25 +200,20 @@ def test_twins_first_hold_their_own_budget_and_only_for_their_context() -> None:
     import threading
 
     from somik._twin import TwinsFirst, runnable
-    from somik.robot import chain
 
-    if chain._jacobian_kernel.signatures:
-        pytest.skip("this process has compiled the kernel already")
-    names = [("somik.robot.chain", "_jacobian_kernel")]
-    spent, fresh = TwinsFirst(names, 0.0), TwinsFirst(names, 1.0)
+    spent, fresh = TwinsFirst(_chosen(), 0.0), TwinsFirst(_chosen(), 1.0)
     with spent.running():
-        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+        assert runnable(_never_compiled) is _never_compiled
         with fresh.running():
-            assert runnable(chain._jacobian_kernel) is not chain._jacobian_kernel
+            assert runnable(_never_compiled) is not _never_compiled
             other: list[object] = []
-            thread = threading.Thread(target=lambda: other.append(runnable(
-                chain._jacobian_kernel)))  # fmt: skip
+            thread = threading.Thread(target=lambda: other.append(runnable(_never_compiled)))
             thread.start()
             thread.join()
-            assert other == [chain._jacobian_kernel]
-        assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+            assert other == [_never_compiled]
+        assert runnable(_never_compiled) is _never_compiled
     assert fresh.left_s == 1.0 and spent.left_s == 0.0
-    assert runnable(chain._jacobian_kernel) is chain._jacobian_kernel
+    assert runnable(_never_compiled) is _never_compiled
 
 
 _COMPILES = """
