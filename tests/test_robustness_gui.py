@@ -77,10 +77,14 @@ def test_a_bad_value_is_refused_restored_and_loses_nothing(
     # the last valid value: the server's (the probe's record misses what the probe typed itself)
     shown = session.client.gui._gui_input_handle_from_uuid[probe.uuid(label)].value
     notes = len(probe.notifications)
+
+    def refusals() -> list[tuple[str, str]]:  # not another notification (Track's limit warning
+        return [n for n in probe.notifications[notes:] if "not accepted" in n[0]]  # comes late)
+
     probe.set_value(label, bad)
-    assert probe.wait_for(lambda: len(probe.notifications) > notes, 2.0), "no notification"
-    title, body = probe.notifications[-1]
-    assert "not accepted" in title and body and "\n" not in body
+    assert probe.wait_for(refusals, 2.0), f"no refusal: {probe.notifications[notes:]}"
+    body = refusals()[-1][1]
+    assert body and "\n" not in body
     assert probe.wait_for(lambda: same(value_of(probe, label), shown)), "not restored in the tab"
     time.sleep(0.05)
     assert session.exp.config == config
