@@ -253,8 +253,6 @@ class SomEngine:
         self.total = learning.iterations
         self.history_every = history_every
         self._lock = threading.RLock()
-        self._alone = False
-        """Whether :meth:`run` learns with nothing to ask between slices (longer slices)."""
         self._rng = np.random.default_rng(learning.seed) if rng is None else rng
         if model is None:
             model = ArmSetup.for_chain(chain).model(path, learning)
@@ -412,10 +410,18 @@ class SomEngine:
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise SomikError(f"step needs a number of iterations >= 0, got {n!r}")
+        return self._advance(int(n), should_stop, snapshot, metrics, long_slices=False)
+
+    def _advance(
+        self, n: int, should_stop: Callable[[], bool] | None, snapshot: bool = True,
+        metrics: bool = True, long_slices: bool = False,
+    ) -> Snapshot | None:
+        """:meth:`step`'s work; with ``long_slices`` each slice is as long as the history
+        boundaries and the drawn chunks allow, not :data:`_SLICE_WORK` neuron-iterations."""
         with self._lock:
-            stop = min(self.total, self._iteration + int(n))
+            stop = min(self.total, self._iteration + n)
         work = _SLICE_WORK // self.model.step_cost
-        per_slice = self.total if self._alone else max(1, work // len(self._grid))
+        per_slice = self.total if long_slices else max(1, work // len(self._grid))
         while True:
             with self._lock:
                 stopped = self._unrecorded and not self._record(should_stop)
@@ -437,11 +443,8 @@ class SomEngine:
         drawn chunks of samples allow (:data:`_PLAN_CHUNK`; the same lattice as any slicing
         gives, to rounding): a :meth:`snapshot` from another thread meanwhile waits for the
         current one."""
-        self._alone = should_stop is None
-        try:
-            snap = self.step(self.total - self._iteration, should_stop)
-        finally:
-            self._alone = False
+        snap = self._advance(self.total - self._iteration, should_stop,
+                             long_slices=should_stop is None)
         assert snap is not None
         return snap
 
