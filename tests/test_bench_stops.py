@@ -64,7 +64,7 @@ def test_learning_asks_before_every_slice(scenario: stops.Scenario) -> None:
     per_slice = _SLICE_WORK // 1600  # iterations of a 40 x 40 planar lattice in one slice
     asks = stops.record(lambda stop: SomEngine(scenario.chain, scenario.path, learning).run(stop))
     assert asks.asked >= 2000 // per_slice
-    assert "som.step" in " ".join(asks.where)
+    assert "som._advance" in " ".join(asks.where)
     stream = stops.record(stops.stream_learn(scenario.chain, scenario.path, learning))
     assert stream.asked >= 2000 // per_slice + 2000 // stops.FRAME_ITERATIONS
 
